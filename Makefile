@@ -1,0 +1,31 @@
+# Every target sets up .venv itself (python3 >= 3.11 on PATH is all a fresh machine needs).
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: test bench simulate report compare clean
+
+$(BIN)/python:
+	$(PY) -m venv $(VENV)
+
+$(STAMP): $(BIN)/python pyproject.toml
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+bench: $(STAMP)
+	$(BIN)/python bench/bench_step.py
+
+simulate: $(STAMP)
+	$(BIN)/python -m offboard simulate --config configs/paper.toml --out runs/ssnn-appc
+	$(BIN)/python -m offboard report runs/ssnn-appc
+
+compare: $(STAMP)
+	$(BIN)/python -m offboard compare --config configs/paper.toml --out runs/compare
+
+clean:
+	rm -rf $(VENV) runs .pytest_cache

@@ -1,0 +1,136 @@
+"""Adaptive fixed-time command filter, eq. (27)-(29).
+
+Per channel i, with xi = z - hat z (29):
+
+    (27a)  T d(hat z)/dt = sig^qm(xi) + sig^qn(xi) + T hat eta tanh(xi hat eta / sigma)
+    (27b)  d(hat eta)/dt = -p1 hat eta^qm - p2 hat eta^qn + |xi|,          hat eta >= 0
+    (28)   tilde eta = eta - hat eta  (analysis only)
+
+hat z(0) = z(0) (DESIGN 5).
+
+**Integration.** The q_n = 3 term is stiff: explicit Euler at 1 ms diverges once |xi| exceeds a few units
+(dt * 3 xi^2 / T > 2). We integrate (27a) by backward (implicit) Euler with the input held over the step:
+
+    hat z_{k+1} = hat z_k + dt F(z_k - hat z_{k+1}),   F(xi) = (sig^qm(xi) + sig^qn(xi)) / T + eta tanh(xi eta/sigma)
+
+F is odd and strictly increasing, so the new error xi' solves  xi' + dt F(xi') = z_k - hat z_k  uniquely, with
+the sign of the right-hand side and a smaller magnitude: the filter can never overshoot or diverge, at any dt.
+The derivative handed to the controller is F(xi') = (hat z_{k+1} - hat z_k) / dt, consistent with the output.
+(27b) is integrated the same way (implicitly in hat eta, with |xi'|), which keeps hat eta >= 0.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..jit import njit
+
+__all__ = ["solve_monotone", "filter_step", "CommandFilter"]
+
+
+@njit
+def solve_monotone(target: float, c1: float, c2: float, qm: float, qn: float, c3: float, c4: float) -> float:
+    """The root x in [0, target] of  x + c1 x^qm + c2 x^qn + c3 tanh(c4 x) = target  (target >= 0, c >= 0).
+
+    The left side is strictly increasing from 0, so the root is unique. Safeguarded Newton: each iterate stays in
+    a shrinking bracket, falling back to bisection when Newton would leave it. Converges to ~1e-13 relative.
+    """
+    if target <= 0.0:
+        return 0.0
+    lo, hi = 0.0, target
+    # start from the larger of the two one-term approximations, clipped into the bracket
+    x = target / (1.0 + c1 + c2 * target ** (qn - 1.0) + c3 * c4)
+    if x <= 0.0 or x >= target:
+        x = 0.5 * target
+    tol = 1e-13 * (1.0 + target)
+    for _ in range(80):
+        xqm = x ** qm
+        xqn = x ** qn
+        th = math.tanh(c4 * x)
+        g = x + c1 * xqm + c2 * xqn + c3 * th - target
+        if g > 0.0:
+            hi = x
+        else:
+            lo = x
+        if abs(g) <= tol or hi - lo <= tol:
+            break
+        dg = 1.0 + c1 * qm * xqm / x + c2 * qn * xqn / x + c3 * c4 * (1.0 - th * th)
+        xn = x - g / dg
+        if not (lo < xn < hi):
+            xn = 0.5 * (lo + hi)
+        x = xn
+    return x
+
+
+@njit
+def filter_step(z: np.ndarray, zhat: np.ndarray, eta: np.ndarray, T: np.ndarray, p1: np.ndarray, p2: np.ndarray,
+                qm: float, qn: float, sigma: np.ndarray, dt: float, zhat_dot: np.ndarray, xi: np.ndarray) -> None:
+    """One implicit-Euler step of (27) for every channel; updates zhat and eta in place.
+
+    Writes the filter derivative (27a) into ``zhat_dot`` and the post-step filtering error (29) into ``xi``.
+    Non-finite inputs hold the filter (xi treated as 0) rather than poisoning its state.
+    """
+    for i in range(z.shape[0]):
+        pre = z[i] - zhat[i]
+        if not math.isfinite(pre):
+            pre = 0.0
+        a = abs(pre)
+        e_i = eta[i]
+        x = solve_monotone(a, dt / T[i], dt / T[i], qm, qn, dt * e_i, e_i / sigma[i])
+        new_xi = x if pre >= 0.0 else -x
+        rate = (pre - new_xi) / dt  # = F(new_xi), (27a)
+        zhat[i] = zhat[i] + dt * rate
+        zhat_dot[i] = rate
+        xi[i] = new_xi
+        # (27b), implicit in eta: eta' + dt (p1 eta'^qm + p2 eta'^qn) = eta + dt |xi'|
+        eta[i] = solve_monotone(e_i + dt * x, dt * p1[i], dt * p2[i], qm, qn, 0.0, 0.0)
+
+
+@dataclass
+class CommandFilter:
+    """A bank of n adaptive fixed-time command filters (27)-(29).
+
+    ``step(z, dt)`` returns (hat z, d hat z / dt) for the input z; the first call initialises hat z = z
+    (so xi = 0 and the derivative is 0 at start-up).
+    """
+
+    time_constant_s: np.ndarray
+    p1: np.ndarray
+    p2: np.ndarray
+    q_m: float
+    q_n: float
+    sigma: np.ndarray
+    eta0: np.ndarray
+    zhat: np.ndarray = field(init=False)
+    zhat_dot: np.ndarray = field(init=False)
+    eta_hat: np.ndarray = field(init=False)
+    xi: np.ndarray = field(init=False)
+    started: bool = field(init=False, default=False)
+
+    def __post_init__(self):
+        n = len(self.time_constant_s)
+        self.time_constant_s = np.array(self.time_constant_s, dtype=float)
+        self.p1, self.p2 = np.array(self.p1, dtype=float), np.array(self.p2, dtype=float)
+        self.sigma, self.eta0 = np.array(self.sigma, dtype=float), np.array(self.eta0, dtype=float)
+        if not all(len(a) == n for a in (self.p1, self.p2, self.sigma, self.eta0)):
+            raise ValueError("command filter parameters must all have the same length")
+        self.zhat, self.zhat_dot, self.xi = np.zeros(n), np.zeros(n), np.zeros(n)
+        self.eta_hat = np.maximum(self.eta0, 0.0)
+
+    def reset(self) -> None:
+        self.started = False
+        self.zhat[:] = 0.0
+        self.zhat_dot[:] = 0.0
+        self.xi[:] = 0.0
+        self.eta_hat[:] = np.maximum(self.eta0, 0.0)
+
+    def step(self, z: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+        if not self.started:
+            self.zhat[:] = np.where(np.isfinite(z), z, 0.0)  # hat z(0) = z(0)
+            self.started = True
+        filter_step(z, self.zhat, self.eta_hat, self.time_constant_s, self.p1, self.p2, self.q_m, self.q_n,
+                    self.sigma, dt_s, self.zhat_dot, self.xi)
+        return self.zhat, self.zhat_dot

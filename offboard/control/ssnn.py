@@ -1,0 +1,236 @@
+"""Self-structuring RBF neural network (SSNN), eq. (5)-(9), with the weight law (48) and robust term (49).
+
+* (5)/(45)  D(Z) = W*^T h(Z) + mu(Z);  the estimate is hat D = hat W^T h(Z).
+* (7)       h_j(Z) = exp(-||Z - c_j||^2 / (2 b_j^2)).
+* (8)       split: if h_max <= G_th, add a neuron c_new = (Z + c_best)/2, b_new = b_best, W_new = 0, where
+            "best" is the most activated neuron.
+* (9)       delete: at each revision, I_k <- exp(-nu) I_k for every neuron with h_k <= P_th; neuron k is removed
+            when I_k < I_th. New neurons start with I = 1.
+* (48)      d hat W/dt = kw_a (h(Z) e_2^T - kw_b hat W), integrated exactly over a step (h, e_2 held), so the
+            leakage kw_a kw_b = 300 1/s of Table 1 is stable at any dt.
+* (49)      d hat mu/dt = k_mu (tanh(e_2/Upsilon) e_2 - k5 hat mu - k6 sig^q6(hat mu)), integrated
+            semi-implicitly (stable, keeps hat mu >= 0). The robust term in (47) is hat mu tanh(e_2/Upsilon).
+
+Structure knobs the paper leaves out (DESIGN 5), all configuration: the neuron cap and floor, nu, I_th, how often
+the structure is revised, and at most ``max_changes_per_revision`` splits and deletions per revision (deleting a
+neuron with a large weight makes the output jump; one at a time keeps that bounded and visible in the log).
+
+Neurons live in fixed-capacity arrays (``max_neurons`` rows); the first ``n`` rows are active. ``mode`` selects
+the variant: "ssnn" (self-structuring), "rbf" (fixed 21-neuron RBF baseline: no revision), "none" (no network:
+hat D = 0, the robust term still acts).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..config import SSNNConfig
+from ..jit import njit
+
+__all__ = ["activations", "network_step", "revise_structure", "SelfStructuringNetwork", "MODES"]
+
+MODES = ("ssnn", "rbf", "none")
+
+
+@njit
+def activations(Z: np.ndarray, centres: np.ndarray, widths: np.ndarray, n: int, h: np.ndarray) -> int:
+    """Eq. (7) for the first n neurons into h; returns the index of the most activated neuron."""
+    best, best_h = 0, -1.0
+    dim = Z.shape[0]
+    for j in range(n):
+        s = 0.0
+        for k in range(dim):
+            d = Z[k] - centres[j, k]
+            s += d * d
+        hj = math.exp(-s / (2.0 * widths[j] * widths[j]))
+        h[j] = hj
+        if hj > best_h:
+            best_h, best = hj, j
+    return best
+
+
+@njit
+def network_step(Z: np.ndarray, e2: np.ndarray, centres: np.ndarray, widths: np.ndarray, W: np.ndarray, n: int,
+                 h: np.ndarray, mu: np.ndarray, use_network: bool, kw_a: float, kw_b: float, kmu: float,
+                 upsilon: float, k5: np.ndarray, k6: np.ndarray, q6: float, dt: float, d_hat: np.ndarray,
+                 robust: np.ndarray) -> int:
+    """Estimate, then adapt, for one step.
+
+    Writes hat D = hat W^T h(Z) (45) into d_hat and hat mu tanh(e_2/Upsilon) into robust, both with the weights
+    as they were at the start of the step; then advances (48) and (49). Returns the most activated neuron.
+    """
+    m = e2.shape[0]
+    best = 0
+    for a in range(m):
+        d_hat[a] = 0.0
+    if use_network and n > 0:
+        best = activations(Z, centres, widths, n, h)
+        for j in range(n):
+            for a in range(m):
+                d_hat[a] += W[j, a] * h[j]
+        # (48), exact over the step: W' = W e^{-kw_a kw_b dt} + (1 - e^{-kw_a kw_b dt}) / kw_b * h e2^T
+        if kw_b > 0.0:
+            decay = math.exp(-kw_a * kw_b * dt)
+            gain = (1.0 - decay) / kw_b
+        else:
+            decay, gain = 1.0, kw_a * dt
+        for j in range(n):
+            for a in range(m):
+                W[j, a] = W[j, a] * decay + gain * h[j] * e2[a]
+    for a in range(m):
+        th = math.tanh(e2[a] / upsilon)
+        robust[a] = mu[a] * th
+        # (49), semi-implicit: mu' (1 + dt kmu (k5 + k6 |mu|^(q6-1))) = mu + dt kmu tanh(e2/U) e2
+        num = mu[a] + dt * kmu * th * e2[a]
+        den = 1.0 + dt * kmu * (k5[a] + k6[a] * abs(mu[a]) ** (q6 - 1.0))
+        mu[a] = num / den
+    return best
+
+
+@njit
+def revise_structure(Z: np.ndarray, h: np.ndarray, best: int, centres: np.ndarray, widths: np.ndarray,
+                     W: np.ndarray, index: np.ndarray, n: int, G_th: float, P_th: float, nu: float,
+                     I_th: float, n_min: int, n_max: int, max_changes: int, counts: np.ndarray) -> int:
+    """Apply (8) and (9) once, with h = h(Z) of the current step. Returns the new neuron count.
+
+    counts[0] += splits, counts[1] += deletions. A neuron is deleted when I_k < I_th and it is weakly activated
+    now (h_k <= P_th), smallest index first (swap with the last active row); never below n_min. Then a split
+    happens exactly when h_max <= G_th (deleted neurons had h <= P_th < G_th, so h_max is unchanged unless every
+    neuron is weak), never above n_max.
+    """
+    # (9): decay the censoring index of weakly activated neurons
+    decay = math.exp(-nu)
+    for k in range(n):
+        if h[k] <= P_th:
+            index[k] *= decay
+    # delete up to max_changes neurons with I_k < I_th, weakest index first
+    for _ in range(max_changes):
+        if n <= n_min:
+            break
+        worst, worst_i = -1, I_th
+        for k in range(n):
+            if index[k] < worst_i and h[k] <= P_th:
+                worst_i, worst = index[k], k
+        if worst < 0:
+            break
+        last = n - 1
+        if worst == best:
+            best = -1  # the most activated neuron is being removed (possible only if h_max <= P_th)
+        elif best == last:
+            best = worst
+        centres[worst, :] = centres[last, :]
+        widths[worst] = widths[last]
+        W[worst, :] = W[last, :]
+        index[worst] = index[last]
+        h[worst] = h[last]
+        n = last
+        counts[1] += 1
+    # (8): split when no neuron is activated above G_th
+    h_max = 0.0
+    for k in range(n):
+        if h[k] > h_max:
+            h_max, best = h[k], k
+    if h_max <= G_th and n < n_max and n > 0 and max_changes > 0:
+        for k in range(Z.shape[0]):
+            centres[n, k] = 0.5 * (Z[k] + centres[best, k])
+        widths[n] = widths[best]
+        W[n, :] = 0.0
+        index[n] = 1.0
+        n += 1
+        counts[0] += 1
+    return n
+
+
+@dataclass
+class SelfStructuringNetwork:
+    """One SSNN (input dim, m outputs) with its adaptive laws; see the module docstring for the equations.
+
+    ``kw_a, kw_b`` are (kw1, kw2) for the position network and (kw3, kw4) for the attitude network;
+    ``kmu, upsilon, k5, k6`` likewise (k_mu1, Upsilon_1, k_p5, k_p6) or (k_mu2, Upsilon_2, k_a5, k_a6).
+    """
+
+    cfg: SSNNConfig
+    input_dim: int
+    outputs: int
+    kw_a: float
+    kw_b: float
+    kmu: float
+    upsilon: float
+    k5: np.ndarray
+    k6: np.ndarray
+    mode: str = "ssnn"
+    n: int = field(init=False, default=0)
+    steps: int = field(init=False, default=0)
+    counts: np.ndarray = field(init=False)  # [splits, deletions]
+    d_hat: np.ndarray = field(init=False)
+    robust: np.ndarray = field(init=False)
+    mu_hat: np.ndarray = field(init=False)
+    n_min_seen: int = field(init=False, default=0)
+    n_max_seen: int = field(init=False, default=0)
+
+    def __post_init__(self):
+        if self.mode not in MODES:
+            raise ValueError(f"unknown network mode {self.mode!r}; expected one of {MODES}")
+        cap = self.cfg.max_neurons
+        self.k5 = np.array(self.k5, dtype=float)
+        self.k6 = np.array(self.k6, dtype=float)
+        self.centres = np.zeros((cap, self.input_dim))
+        self.widths = np.zeros(cap)
+        self.W = np.zeros((cap, self.outputs))
+        self.index = np.zeros(cap)
+        self.h = np.zeros(cap)
+        self.counts = np.zeros(2, dtype=np.int64)
+        self.d_hat = np.zeros(self.outputs)
+        self.robust = np.zeros(self.outputs)
+        self.mu_hat = np.zeros(self.outputs)
+        self.reset()
+
+    def reset(self) -> None:
+        c = self.cfg
+        n0 = c.initial_neurons if self.mode != "none" else 0
+        grid = np.linspace(c.centre_min, c.centre_max, c.initial_neurons)
+        self.centres[:] = 0.0
+        self.centres[:n0, :] = grid[:n0, None]  # centre j = grid value j on every input dimension
+        self.widths[:] = c.width
+        self.W[:] = 0.0  # hat W(0) = 0 (Section IV)
+        self.index[:] = 1.0
+        self.h[:] = 0.0
+        self.mu_hat[:] = 0.0
+        self.counts[:] = 0
+        self.n = n0
+        self.n_min_seen = self.n_max_seen = n0
+        self.steps = 0
+
+    def step(self, Z: np.ndarray, e2: np.ndarray, dt_s: float) -> np.ndarray:
+        """hat D(Z) for this step (then adapt by (48), (49), and revise by (8), (9) when due). Returns hat D."""
+        c = self.cfg
+        best = network_step(Z, e2, self.centres, self.widths, self.W, self.n, self.h, self.mu_hat,
+                            self.mode != "none", self.kw_a, self.kw_b, self.kmu, self.upsilon, self.k5, self.k6,
+                            c.q6, dt_s, self.d_hat, self.robust)
+        self.steps += 1
+        if self.mode == "ssnn" and self.steps % c.revise_every_steps == 0:
+            self.n = revise_structure(Z, self.h, best, self.centres, self.widths, self.W, self.index, self.n,
+                                      c.split_threshold_G, c.delete_threshold_P, c.decay_nu,
+                                      c.delete_index_threshold, c.min_neurons, c.max_neurons,
+                                      c.max_changes_per_revision, self.counts)
+            if self.n < self.n_min_seen:
+                self.n_min_seen = self.n
+            if self.n > self.n_max_seen:
+                self.n_max_seen = self.n
+        return self.d_hat
+
+    @property
+    def weight_norm(self) -> float:
+        """||hat W||_F over the active neurons (Fig. 12)."""
+        return float(np.sqrt(np.sum(self.W[: self.n] ** 2)))
+
+    @property
+    def splits(self) -> int:
+        return int(self.counts[0])
+
+    @property
+    def prunes(self) -> int:
+        return int(self.counts[1])

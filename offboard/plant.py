@@ -1,0 +1,199 @@
+"""The quadrotor plant, eq. (1)-(4): the one model used by the offline simulation and by ``simbridge``.
+
+State vector (paper frame, DESIGN 4), 12 floats::
+
+    x = [p (3, m), v (3, m/s), Theta = (phi, theta, psi) (3, rad), omega = dTheta/dt (3, rad/s)]
+
+Inputs are the demanded total thrust tau_f (N) and torques tau_omega (N m); the plant applies the saturation (4)
+itself, so a caller can never exceed the authority. Integration: classic RK4 with the inputs held over the step
+(zero-order hold) and the external disturbance sampled at the RK4 stage times.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from .config import ModelParams
+from .jit import njit
+
+__all__ = ["PlantParams", "QuadrotorPlant", "saturate", "plant_derivative", "rotor_speed_residual"]
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """Numbers the kernels need, flattened from :class:`ModelParams`."""
+
+    mass_kg: float
+    gravity_m_s2: float
+    inertia_kg_m2: np.ndarray  # [Jx, Jy, Jz]
+    drag_position: np.ndarray  # K_p
+    drag_attitude: np.ndarray  # K_a
+    rotor_inertia_kg_m2: float  # J_r
+    thrust_max_N: float
+    torque_max_N_m: np.ndarray
+    mixer_inverse: np.ndarray  # 4x4: [tau_f, tau_phi, tau_theta, tau_psi] -> rotor speeds squared, from (2)
+
+    @classmethod
+    def from_model(cls, m: ModelParams) -> "PlantParams":
+        b, c, arm = m.thrust_coeff_b, m.yaw_coeff_c, m.arm_length_m
+        mixer = np.array([  # eq. (2): rows tau_f, tau_phi, tau_theta, tau_psi; columns omega_1^2 .. omega_4^2
+            [b, b, b, b],
+            [-arm * b, 0.0, arm * b, 0.0],
+            [0.0, -arm * b, 0.0, arm * b],
+            [-c, c, -c, c],
+        ])
+        return cls(m.mass_kg, m.gravity_m_s2, np.array(m.inertia_kg_m2, float), np.array(m.drag_position_K_N_s_m,
+                   float), np.array(m.drag_attitude_K_N_m_s, float), m.rotor_inertia_kg_m2, m.thrust_max_N,
+                   np.array(m.torque_max_N_m, float), np.linalg.inv(mixer))
+
+
+@njit
+def saturate(value: float, limit: float) -> float:
+    """Eq. (4): sat(tau) = tau_max sign(tau) if |tau| > tau_max, else tau."""
+    if value > limit:
+        return limit
+    if value < -limit:
+        return -limit
+    return value
+
+
+@njit
+def rotor_speed_residual(tau_f: float, tau: np.ndarray, mixer_inverse: np.ndarray) -> float:
+    """omega_bar of (1): the residual rotor speed omega_4 + omega_3 - omega_2 - omega_1 (rad/s).
+
+    The paper writes F_4 + F_3 - F_2 - F_1 and calls it a bounded disturbance; the gyroscopic term needs rotor
+    speeds, which we recover from the (saturated) inputs by inverting (2). Negative squares are clipped to 0.
+    """
+    u0, u1, u2, u3 = tau_f, tau[0], tau[1], tau[2]
+    s = np.empty(4)
+    for i in range(4):
+        w2 = mixer_inverse[i, 0] * u0 + mixer_inverse[i, 1] * u1 + mixer_inverse[i, 2] * u2 + mixer_inverse[i, 3] * u3
+        s[i] = math.sqrt(w2) if w2 > 0.0 else 0.0
+    return s[3] + s[2] - s[1] - s[0]
+
+
+@njit
+def plant_derivative(x: np.ndarray, tau_f: float, tau: np.ndarray, d: np.ndarray, mass: float, g: float,
+                     J: np.ndarray, Kp: np.ndarray, Ka: np.ndarray, Jr: float, omega_bar: float,
+                     out: np.ndarray) -> None:
+    """Right-hand side of eq. (1) (equivalently (3)) with already-saturated inputs; d = [d_v (3), d_omega (3)]."""
+    phi, theta, psi = x[6], x[7], x[8]
+    dphi, dtheta, dpsi = x[9], x[10], x[11]
+    cphi, sphi = math.cos(phi), math.sin(phi)
+    cth, sth = math.cos(theta), math.sin(theta)
+    cpsi, spsi = math.cos(psi), math.sin(psi)
+    out[0] = x[3]
+    out[1] = x[4]
+    out[2] = x[5]
+    # translational dynamics, (1) rows 1-3: thrust along the body z axis, gravity, drag K/m, disturbance
+    out[3] = tau_f * (cphi * sth * cpsi + sphi * spsi) / mass - Kp[0] * x[3] / mass + d[0]
+    out[4] = tau_f * (cphi * sth * spsi - sphi * cpsi) / mass - Kp[1] * x[4] / mass + d[1]
+    out[5] = tau_f * (cphi * cth) / mass - g - Kp[2] * x[5] / mass + d[2]
+    out[6] = dphi
+    out[7] = dtheta
+    out[8] = dpsi
+    # rotational dynamics, (1) rows 4-6 (Euler-angle form, as in the paper)
+    Jx, Jy, Jz = J[0], J[1], J[2]
+    out[9] = dtheta * dpsi * (Jy - Jz) / Jx - Jr / Jx * dtheta * omega_bar - Ka[0] / Jx * dphi + tau[0] / Jx + d[3]
+    out[10] = dphi * dpsi * (Jz - Jx) / Jy - Jr / Jy * dphi * omega_bar - Ka[1] / Jy * dtheta + tau[1] / Jy + d[4]
+    out[11] = dphi * dtheta * (Jx - Jy) / Jz - Ka[2] / Jz * dpsi + tau[2] / Jz + d[5]
+
+
+@njit
+def _rk4_step(x: np.ndarray, tau_f: float, tau: np.ndarray, d0: np.ndarray, dm: np.ndarray, d1: np.ndarray,
+              dt: float, mass: float, g: float, J: np.ndarray, Kp: np.ndarray, Ka: np.ndarray, Jr: float,
+              omega_bar: float) -> np.ndarray:
+    k1 = np.empty(12)
+    k2 = np.empty(12)
+    k3 = np.empty(12)
+    k4 = np.empty(12)
+    plant_derivative(x, tau_f, tau, d0, mass, g, J, Kp, Ka, Jr, omega_bar, k1)
+    plant_derivative(x + 0.5 * dt * k1, tau_f, tau, dm, mass, g, J, Kp, Ka, Jr, omega_bar, k2)
+    plant_derivative(x + 0.5 * dt * k2, tau_f, tau, dm, mass, g, J, Kp, Ka, Jr, omega_bar, k3)
+    plant_derivative(x + dt * k3, tau_f, tau, d1, mass, g, J, Kp, Ka, Jr, omega_bar, k4)
+    return x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+Disturbance = Callable[[float], np.ndarray]  # t (s) -> [d_v (3, m/s^2), d_omega (3, rad/s^2)]
+
+
+def no_disturbance(t_s: float) -> np.ndarray:
+    return np.zeros(6)
+
+
+class QuadrotorPlant:
+    """Eq. (1)-(4) integrated at a fixed step.
+
+    ``step(thrust_N, torque_N_m)`` saturates the inputs by (4), advances one ``dt_s`` by RK4 and returns the new
+    state vector. The time is kept as an integer step count so that t = k dt exactly (the disturbance jump at
+    t = 30 s falls on a step boundary). ``ground=True`` adds a floor at z = 0 (for simbridge's vehicle on the
+    ground); the paper scenario has none.
+    """
+
+    def __init__(self, params: PlantParams, x0: np.ndarray, dt_s: float = 0.001,
+                 disturbance: Disturbance = no_disturbance, ground: bool = False):
+        x0 = np.asarray(x0, dtype=float)
+        if x0.shape != (12,):
+            raise ValueError(f"plant state must have 12 entries, got shape {x0.shape}")
+        if not dt_s > 0:
+            raise ValueError("dt_s must be > 0")
+        self.params = params
+        self.dt_s = float(dt_s)
+        self.disturbance = disturbance
+        self.ground = ground
+        self.x = x0.copy()
+        self.steps = 0
+        self.last_thrust_N = 0.0
+        self.last_torque_N_m = np.zeros(3)
+        self.last_disturbance = np.zeros(6)
+
+    @property
+    def t_s(self) -> float:
+        return self.steps * self.dt_s
+
+    def saturate_inputs(self, thrust_N: float, torque_N_m: np.ndarray) -> tuple[float, np.ndarray]:
+        """Eq. (4) on all four channels. Non-finite demands become 0 (never reach the integrator)."""
+        p = self.params
+        f = float(thrust_N) if math.isfinite(thrust_N) else 0.0
+        f = saturate(f, p.thrust_max_N)
+        tq = np.asarray(torque_N_m, dtype=float)
+        tq = np.where(np.isfinite(tq), tq, 0.0)
+        tq = np.clip(tq, -p.torque_max_N_m, p.torque_max_N_m)
+        return f, tq
+
+    def step(self, thrust_N: float, torque_N_m: np.ndarray) -> np.ndarray:
+        p = self.params
+        f, tq = self.saturate_inputs(thrust_N, torque_N_m)
+        t0, dt = self.t_s, self.dt_s
+        d0 = self.disturbance(t0)
+        dm = self.disturbance(t0 + 0.5 * dt)
+        d1 = self.disturbance(t0 + dt)
+        omega_bar = rotor_speed_residual(f, tq, p.mixer_inverse)
+        x = _rk4_step(self.x, f, tq, d0, dm, d1, dt, p.mass_kg, p.gravity_m_s2, p.inertia_kg_m2, p.drag_position,
+                      p.drag_attitude, p.rotor_inertia_kg_m2, omega_bar)
+        if self.ground and x[2] <= 0.0:
+            x[2] = 0.0
+            if x[5] < 0.0:
+                x[5] = 0.0
+            if f * math.cos(x[6]) * math.cos(x[7]) <= p.mass_kg * p.gravity_m_s2:
+                # resting on the ground: no sliding, no tipping
+                x[3] = x[4] = 0.0
+                x[9] = x[10] = x[11] = 0.0
+        self.x = x
+        self.steps += 1
+        self.last_thrust_N, self.last_torque_N_m, self.last_disturbance = f, tq, d0
+        return x
+
+    def acceleration(self, thrust_N: float, torque_N_m: np.ndarray, d: np.ndarray | None = None) -> np.ndarray:
+        """d x / d t at the current state for the given (saturated here) inputs: handy for tests and checks."""
+        p = self.params
+        f, tq = self.saturate_inputs(thrust_N, torque_N_m)
+        out = np.empty(12)
+        plant_derivative(self.x, f, tq, np.zeros(6) if d is None else np.asarray(d, float), p.mass_kg,
+                         p.gravity_m_s2, p.inertia_kg_m2, p.drag_position, p.drag_attitude, p.rotor_inertia_kg_m2,
+                         rotor_speed_residual(f, tq, p.mixer_inverse), out)
+        return out

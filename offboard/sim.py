@@ -147,6 +147,7 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
     neurons = np.zeros((n_steps, 2), dtype=np.int64)
     step_ns = np.zeros(n_steps, dtype=np.int64)
     bar = Progress(f"simulate {controller}", duration, progress)
+    refresh = getattr(ctrl, "refresh_internals", None)
     completed, reason, rows = True, "", 0
     perf = time.perf_counter_ns
     wall0 = time.perf_counter()
@@ -169,6 +170,8 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
             sat[k] = out.saturated
             neurons[k] = ins.neurons
             if k % dec == 0:
+                if refresh is not None:
+                    refresh()
                 log[rows] = _log_row(t, x, ref, out, dist(t), ctrl)
                 rows += 1
             plant.step(out.thrust_N, out.torque_N_m)
@@ -186,6 +189,8 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
     if completed:
         bar.update(duration)
     bar.done()
+    if refresh is not None:
+        refresh()
     ins = ctrl.out.internals
     log_arr = log[:rows]
     nonfinite = (not completed and reason.startswith("plant")) or ins.nonfinite_events > 0 or \
@@ -202,9 +207,6 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
 def _log_row(t, x, ref, out, d_true, ctrl) -> np.ndarray:
     ins = out.internals
     wn = ins.weight_norm
-    nets = getattr(ctrl, "nn_p", None), getattr(ctrl, "nn_a", None)
-    if nets[0] is not None:
-        wn = np.array([nets[0].weight_norm, nets[1].weight_norm])
     return np.concatenate([
         [t], x, ref.position_m,
         ins.position_error_m, ins.velocity_error_m_s, ins.attitude_error_rad, ins.rate_error_rad_s,

@@ -37,13 +37,13 @@ import numpy as np
 from ..config import Config
 from ..jit import njit
 from ..plant import saturate
-from .command_filter import CommandFilter
-from .envelope import Envelope
+from .command_filter import CommandFilter, bank_step
+from .envelope import Envelope, advance_auxiliary, evaluate_axes
 from .powers import sig
-from .ssnn import SelfStructuringNetwork
+from .ssnn import SelfStructuringNetwork, network_update
 from .types import ControlOutput, Reference, VehicleState
 
-__all__ = ["SSNNAPPC", "virtual_control", "control_law", "extract_attitude", "wrap_angle"]
+__all__ = ["SSNNAPPC", "cascade_step", "virtual_control", "control_law", "extract_attitude", "wrap_angle"]
 
 
 @njit
@@ -98,10 +98,96 @@ def extract_attitude(u: np.ndarray, psi_d: float, mass: float, g: float, min_ver
     return tau_f
 
 
+# rows of the packed gain array (8 x 3): k_p1..k_p4, k_a1..k_a4 of Table 1
+G_KP1, G_KP2, G_KP3, G_KP4, G_KA1, G_KA2, G_KA3, G_KA4 = range(8)
+# entries of the scalar vector ``sc``
+S_Q1, S_Q2, S_Q3, S_Q4, S_MINVERT, S_MASS, S_G, S_CLAMP, S_KS1, S_KS2, S_QM, S_QN = range(12)
+
+
+@njit
+def cascade_step(t: float, dt: float, step: int, pos: np.ndarray, vel: np.ndarray, eul: np.ndarray,
+                 rate: np.ndarray, p_d: np.ndarray, v_d: np.ndarray, psi_d: float,
+                 gains: np.ndarray, sc: np.ndarray, J: np.ndarray, limits: np.ndarray,
+                 env_p: np.ndarray, env_cap: np.ndarray, delta_u: np.ndarray, delta_u_dot: np.ndarray,
+                 rho: np.ndarray, eps: np.ndarray, r: np.ndarray, lam: np.ndarray, violations: np.ndarray,
+                 fs_p: np.ndarray, fp_p: np.ndarray, fs_ref: np.ndarray, fp_ref: np.ndarray,
+                 fs_a: np.ndarray, fp_a: np.ndarray,
+                 c_p, b_p, W_p, I_p, h_p, mu_p, dh_p, rb_p, cnt_p, n_p, g_p, k56_p, ss_p,
+                 c_a, b_a, W_a, I_a, h_a, mu_a, dh_a, rb_a, cnt_a, n_a, g_a, k56_a, ss_a,
+                 e_pos: np.ndarray, e_vel: np.ndarray, e_att: np.ndarray, e_rate: np.ndarray,
+                 z_p: np.ndarray, theta_d: np.ndarray, torque_demand: np.ndarray, torque: np.ndarray,
+                 scalars_out: np.ndarray, saturated: np.ndarray, excess: np.ndarray) -> None:
+    """One SSNN-APPC step, in the order of the module docstring. All state is updated in place.
+
+    scalars_out = [thrust demand tau_f, saturated thrust, non-finite flag]. Used by :class:`SSNNAPPC`.
+    """
+    q1, q2, q3, q4 = sc[S_Q1], sc[S_Q2], sc[S_Q3], sc[S_Q4]
+    Z = np.empty(6)
+    u = np.empty(3)
+    z_a = np.empty(3)
+
+    # ---- position loop: (17), (18)-(25), (26), (27), (47)
+    for i in range(3):
+        e_pos[i] = pos[i] - p_d[i]
+    evaluate_axes(t, e_pos, 0, delta_u, delta_u_dot, env_p, sc[S_CLAMP], rho, eps, r, lam, violations)
+    virtual_control(v_d, e_pos, eps, r, lam, 0, gains[G_KP1], gains[G_KP2], q1, q2, z_p)
+    bank_step(z_p, fs_p, fp_p, sc[S_QM], sc[S_QN], dt)
+    for i in range(3):
+        e_vel[i] = vel[i] - fs_p[0, i]
+        Z[i] = e_pos[i]
+        Z[3 + i] = e_vel[i]
+    network_update(Z, e_vel, c_p, b_p, W_p, I_p, h_p, mu_p, dh_p, rb_p, cnt_p, n_p, g_p, k56_p, ss_p, step, dt)
+    control_law(fs_p[1], eps, r, 0, dh_p, rb_p, e_vel, gains[G_KP3], gains[G_KP4], q3, q4, u)
+
+    # ---- attitude extraction (38)
+    tau_f = extract_attitude(u, psi_d, sc[S_MASS], sc[S_G], sc[S_MINVERT], theta_d)
+
+    # ---- attitude loop: (40), (41), (27), (47)
+    bank_step(theta_d, fs_ref, fp_ref, sc[S_QM], sc[S_QN], dt)
+    for i in range(3):
+        e_att[i] = eul[i] - fs_ref[0, i]
+    e_att[2] = wrap_angle(e_att[2])
+    evaluate_axes(t, e_att, 3, delta_u, delta_u_dot, env_p, sc[S_CLAMP], rho, eps, r, lam, violations)
+    virtual_control(fs_ref[1], e_att, eps, r, lam, 3, gains[G_KA1], gains[G_KA2], q1, q2, z_a)
+    bank_step(z_a, fs_a, fp_a, sc[S_QM], sc[S_QN], dt)
+    for i in range(3):
+        e_rate[i] = rate[i] - fs_a[0, i]
+        Z[i] = e_att[i]
+        Z[3 + i] = e_rate[i]
+    network_update(Z, e_rate, c_a, b_a, W_a, I_a, h_a, mu_a, dh_a, rb_a, cnt_a, n_a, g_a, k56_a, ss_a, step, dt)
+    control_law(fs_a[1], eps, r, 3, dh_a, rb_a, e_rate, gains[G_KA3], gains[G_KA4], q3, q4, u)
+    for i in range(3):
+        torque_demand[i] = J[i] * u[i]
+
+    # ---- never emit NaN/inf: fall back to hover thrust and zero torque, and flag it
+    scalars_out[2] = 0.0
+    if not (math.isfinite(tau_f) and math.isfinite(torque_demand[0]) and math.isfinite(torque_demand[1])
+            and math.isfinite(torque_demand[2])):
+        scalars_out[2] = 1.0
+        tau_f = sc[S_MASS] * sc[S_G]
+        for i in range(3):
+            torque_demand[i] = 0.0
+
+    # ---- saturation (4) and its auxiliary (19)
+    scalars_out[0] = tau_f
+    f_sat = saturate(tau_f, limits[0])
+    scalars_out[1] = f_sat
+    excess[0] = tau_f - f_sat
+    for i in range(3):
+        torque[i] = saturate(torque_demand[i], limits[1 + i])
+        excess[1 + i] = torque_demand[i] - torque[i]
+    for c in range(4):
+        saturated[c] = excess[c] != 0.0
+    advance_auxiliary(delta_u, delta_u_dot, excess, sc[S_KS1], sc[S_KS2], env_cap, dt)
+
+
 class SSNNAPPC:
     """SSNN-APPC (``network="ssnn"``) and its ablations: ``"rbf"`` (fixed 21-neuron RBF), ``"none"`` (no NN).
 
     Controller contract (``types.py``): ``update(t_s, state, ref) -> ControlOutput``, one call per ``dt_s``.
+    The parts (``envelope``, ``filter_p``, ``filter_ref``, ``filter_a``, ``nn_p``, ``nn_a``) own their state; one
+    compiled call, :func:`cascade_step`, advances them all (that is what makes the 25 us step target reachable).
+    The returned :class:`ControlOutput` is the same object every step; its internals are views of the parts' state.
     """
 
     NAMES = {"ssnn": "ssnn-appc", "rbf": "rbf", "none": "none"}
@@ -113,12 +199,8 @@ class SSNNAPPC:
         self.name = self.NAMES[network]
         self.network = network
         self.dt_s = float(dt_s if dt_s is not None else cfg.scenario.dt_s)
-        m, f, g, nn = cfg.model, cfg.filter, cfg.controller, cfg.ssnn
-        self.mass, self.gravity = m.mass_kg, m.gravity_m_s2
-        self.J = np.array(m.inertia_kg_m2, dtype=float)
-        self.thrust_max = m.thrust_max_N
-        self.torque_max = np.array(m.torque_max_N_m, dtype=float)
-        self.envelope = Envelope(cfg.envelope)
+        m, f, g, nn, ev = cfg.model, cfg.filter, cfg.controller, cfg.ssnn, cfg.envelope
+        self.envelope = Envelope(ev)
         self.filter_p = CommandFilter(f.time_constant_s[:3], f.p1[:3], f.p2[:3], f.q_m, f.q_n, f.sigma[:3],
                                       f.eta0[:3])
         self.filter_a = CommandFilter(f.time_constant_s[3:], f.p1[3:], f.p2[3:], f.q_m, f.q_n, f.sigma[3:],
@@ -127,17 +209,14 @@ class SSNNAPPC:
                                         f.sigma[3:], f.eta0[3:])
         self.nn_p = SelfStructuringNetwork(nn, 6, 3, nn.kw1, nn.kw2, nn.kmu1, nn.upsilon1, nn.kp5, nn.kp6, network)
         self.nn_a = SelfStructuringNetwork(nn, 6, 3, nn.kw3, nn.kw4, nn.kmu2, nn.upsilon2, nn.ka5, nn.ka6, network)
-        self.gains = tuple(np.array(a, dtype=float) for a in (g.kp1, g.kp2, g.kp3, g.kp4, g.ka1, g.ka2, g.ka3,
-                                                                 g.ka4))
-        self.out = ControlOutput()
-        # work arrays (no allocation on the hot path)
-        self._e = np.zeros(3)
-        self._z = np.zeros(3)
-        self._e2 = np.zeros(3)
-        self._Z = np.zeros(6)
-        self._u = np.zeros(3)
-        self._theta_d = np.zeros(3)
+        self.gains = np.vstack([g.kp1, g.kp2, g.kp3, g.kp4, g.ka1, g.ka2, g.ka3, g.ka4])
+        self.scalars = np.array([g.q1, g.q2, g.q3, g.q4, g.min_vertical_accel_m_s2, m.mass_kg, m.gravity_m_s2,
+                                 ev.clamp_fraction, ev.ks1, ev.ks2, f.q_m, f.q_n])
+        self.J = np.array(m.inertia_kg_m2, dtype=float)
+        self.limits = np.array([m.thrust_max_N, *m.torque_max_N_m], dtype=float)
+        self._scalars_out = np.zeros(3)
         self._excess = np.zeros(4)
+        self.out = ControlOutput()
         self.reset()
 
     def reset(self) -> None:
@@ -146,86 +225,56 @@ class SSNNAPPC:
             flt.reset()
         self.nn_p.reset()
         self.nn_a.reset()
-        self.out = ControlOutput()
-        self.saturation_counts = np.zeros(4, dtype=np.int64)
         self.steps = 0
+        out = self.out = ControlOutput()
+        ins, env = out.internals, self.envelope
+        # internals are views of the parts' state: nothing is copied on the hot path
+        ins.rho, ins.eps, ins.delta_u, ins.violations = env.rho, env.eps, env.delta_u, env.violations
+        ins.desired_euler_filtered_rad = self.filter_ref.zhat
+        out.euler_rate_command_rad_s = self.filter_a.zhat
+        ins.neurons[:] = (self.nn_p.n, self.nn_a.n)
+        self._args = (
+            self.gains, self.scalars, self.J, self.limits,
+            env.params, env.cap, env.delta_u, env.delta_u_dot, env.rho, env.eps, env.r, env.lam, env.violations,
+            self.filter_p.state, self.filter_p.params, self.filter_ref.state, self.filter_ref.params,
+            self.filter_a.state, self.filter_a.params,
+            *self.nn_p.kernel_args(), *self.nn_a.kernel_args(),
+            ins.position_error_m, ins.velocity_error_m_s, ins.attitude_error_rad, ins.rate_error_rad_s,
+            ins.virtual_velocity_m_s, out.desired_euler_rad, out.torque_demand_N_m, out.torque_N_m,
+            self._scalars_out, out.saturated, self._excess,
+        )
 
     def update(self, t_s: float, state: VehicleState, ref: Reference) -> ControlOutput:
-        g, dt, out, ins, env = self.cfg.controller, self.dt_s, self.out, self.out.internals, self.envelope
-        kp1, kp2, kp3, kp4, ka1, ka2, ka3, ka4 = self.gains
-        e, z, e2, Z, u = self._e, self._z, self._e2, self._Z, self._u
-
-        # ---- position loop: (17), (18)-(25), (26), (27), (47)
-        np.subtract(state.position_m, ref.position_m, out=e)
-        env.evaluate(t_s, e, 0)
-        virtual_control(ref.velocity_m_s, e, env.eps, env.r, env.lam, 0, kp1, kp2, g.q1, g.q2, z)
-        ins.virtual_velocity_m_s[:] = z
-        zhat_p, zhat_p_dot = self.filter_p.step(z, dt)
-        np.subtract(state.velocity_m_s, zhat_p, out=e2)
-        Z[:3] = e
-        Z[3:] = e2
-        ins.position_error_m[:] = e
-        ins.velocity_error_m_s[:] = e2
-        d_p = self.nn_p.step(Z, e2, dt)
-        control_law(zhat_p_dot, env.eps, env.r, 0, d_p, self.nn_p.robust, e2, kp3, kp4, g.q3, g.q4, u)
-
-        # ---- attitude extraction (38)
-        theta_d = self._theta_d
-        tau_f = extract_attitude(u, ref.yaw_rad, self.mass, self.gravity, g.min_vertical_accel_m_s2, theta_d)
-        out.desired_euler_rad[:] = theta_d
-
-        # ---- attitude loop: (40), (41), (27), (47)
-        that_d, that_d_dot = self.filter_ref.step(theta_d, dt)
-        np.subtract(state.euler_rad, that_d, out=e)
-        e[2] = wrap_angle(e[2])
-        env.evaluate(t_s, e, 3)
-        virtual_control(that_d_dot, e, env.eps, env.r, env.lam, 3, ka1, ka2, g.q1, g.q2, z)
-        zhat_a, zhat_a_dot = self.filter_a.step(z, dt)
-        np.subtract(state.euler_rate_rad_s, zhat_a, out=e2)
-        Z[:3] = e
-        Z[3:] = e2
-        ins.attitude_error_rad[:] = e
-        ins.rate_error_rad_s[:] = e2
-        d_a = self.nn_a.step(Z, e2, dt)
-        control_law(zhat_a_dot, env.eps, env.r, 3, d_a, self.nn_a.robust, e2, ka3, ka4, g.q3, g.q4, u)
-        tau = out.torque_demand_N_m
-        np.multiply(self.J, u, out=tau)
-
-        # ---- never emit NaN/inf: fall back to hover thrust and zero torque, and count it
-        if not (math.isfinite(tau_f) and math.isfinite(tau[0]) and math.isfinite(tau[1])
-                and math.isfinite(tau[2])):
+        out = self.out
+        cascade_step(t_s, self.dt_s, self.steps, state.position_m, state.velocity_m_s, state.euler_rad,
+                     state.euler_rate_rad_s, ref.position_m, ref.velocity_m_s, ref.yaw_rad, *self._args)
+        self.steps += 1
+        so = self._scalars_out
+        out.thrust_demand_N = so[0]
+        out.thrust_N = so[1]
+        ins = out.internals
+        if so[2]:
             ins.nonfinite_events += 1
-            tau_f = self.mass * self.gravity
-            tau[:] = 0.0
+        nrn = ins.neurons
+        nrn[0] = self.nn_p.n_arr[0]
+        nrn[1] = self.nn_a.n_arr[0]
+        return out
 
-        # ---- saturation (4) and its auxiliary (19)
-        out.thrust_demand_N = tau_f
-        out.thrust_N = saturate(tau_f, self.thrust_max)
-        np.clip(tau, -self.torque_max, self.torque_max, out=out.torque_N_m)
-        exc = self._excess
-        exc[0] = tau_f - out.thrust_N
-        np.subtract(tau, out.torque_N_m, out=exc[1:])
-        np.not_equal(exc, 0.0, out=out.saturated)
-        self.saturation_counts += out.saturated
-        env.advance(exc, dt)
+    def refresh_internals(self) -> None:
+        """Copy the values that are not views (filter errors, eta_hat, NN state) into ``out.internals``.
 
-        # ---- outputs and telemetry internals
-        out.euler_rate_command_rad_s[:] = zhat_a
-        ins.desired_euler_filtered_rad[:] = that_d
-        ins.rho[:] = env.rho
-        ins.eps[:] = env.eps
-        ins.delta_u[:] = env.delta_u
+        Cheap but not free (~2 us); the run logger and telemetry call it when they sample, not every step.
+        """
+        ins = self.out.internals
         ins.filter_error[:3] = self.filter_p.xi
         ins.filter_error[3:] = self.filter_a.xi
         ins.eta_hat[:3] = self.filter_p.eta_hat
         ins.eta_hat[3:] = self.filter_a.eta_hat
-        ins.d_hat[:3] = d_p
-        ins.d_hat[3:] = d_a
+        ins.d_hat[:3] = self.nn_p.d_hat
+        ins.d_hat[3:] = self.nn_a.d_hat
         ins.mu_hat[:3] = self.nn_p.mu_hat
         ins.mu_hat[3:] = self.nn_a.mu_hat
-        ins.neurons[0], ins.neurons[1] = self.nn_p.n, self.nn_a.n
-        ins.splits[0], ins.splits[1] = self.nn_p.counts[0], self.nn_a.counts[0]
-        ins.prunes[0], ins.prunes[1] = self.nn_p.counts[1], self.nn_a.counts[1]
-        ins.violations[:] = env.violations
-        self.steps += 1
-        return out
+        ins.neurons[:] = (self.nn_p.n, self.nn_a.n)
+        ins.splits[:] = (self.nn_p.counts[0], self.nn_a.counts[0])
+        ins.prunes[:] = (self.nn_p.counts[1], self.nn_a.counts[1])
+        ins.weight_norm[:] = (self.nn_p.weight_norm, self.nn_a.weight_norm)

@@ -22,13 +22,13 @@ The derivative handed to the controller is F(xi') = (hat z_{k+1} - hat z_k) / dt
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..jit import njit
 
-__all__ = ["solve_monotone", "filter_step", "CommandFilter"]
+__all__ = ["solve_monotone", "filter_step", "bank_step", "CommandFilter"]
 
 
 @njit
@@ -89,12 +89,24 @@ def filter_step(z: np.ndarray, zhat: np.ndarray, eta: np.ndarray, T: np.ndarray,
         eta[i] = solve_monotone(e_i + dt * x, dt * p1[i], dt * p2[i], qm, qn, 0.0, 0.0)
 
 
+@njit
+def bank_step(z: np.ndarray, state: np.ndarray, params: np.ndarray, qm: float, qn: float, dt: float) -> None:
+    """:func:`filter_step` on a packed bank: state rows [hat z, d hat z/dt, hat eta, xi, started],
+    params rows [T, p1, p2, sigma]. The first call (state[4, 0] == 0) sets hat z = z: hat z(0) = z(0)."""
+    if state[4, 0] == 0.0:
+        for i in range(z.shape[0]):
+            state[0, i] = z[i] if math.isfinite(z[i]) else 0.0
+            state[4, i] = 1.0
+    filter_step(z, state[0], state[2], params[0], params[1], params[2], qm, qn, params[3], dt, state[1], state[3])
+
+
 @dataclass
 class CommandFilter:
     """A bank of n adaptive fixed-time command filters (27)-(29).
 
     ``step(z, dt)`` returns (hat z, d hat z / dt) for the input z; the first call initialises hat z = z
-    (so xi = 0 and the derivative is 0 at start-up).
+    (so xi = 0 and the derivative is 0 at start-up). State and parameters are packed (``state``, ``params``) so
+    the fused cascade kernel can take a bank as two arrays; ``zhat``, ``zhat_dot``, ``eta_hat``, ``xi`` are views.
     """
 
     time_constant_s: np.ndarray
@@ -104,33 +116,28 @@ class CommandFilter:
     q_n: float
     sigma: np.ndarray
     eta0: np.ndarray
-    zhat: np.ndarray = field(init=False)
-    zhat_dot: np.ndarray = field(init=False)
-    eta_hat: np.ndarray = field(init=False)
-    xi: np.ndarray = field(init=False)
-    started: bool = field(init=False, default=False)
 
     def __post_init__(self):
         n = len(self.time_constant_s)
-        self.time_constant_s = np.array(self.time_constant_s, dtype=float)
-        self.p1, self.p2 = np.array(self.p1, dtype=float), np.array(self.p2, dtype=float)
-        self.sigma, self.eta0 = np.array(self.sigma, dtype=float), np.array(self.eta0, dtype=float)
-        if not all(len(a) == n for a in (self.p1, self.p2, self.sigma, self.eta0)):
+        rows = [np.asarray(a, dtype=float) for a in (self.time_constant_s, self.p1, self.p2, self.sigma)]
+        if not all(len(a) == n for a in rows + [np.asarray(self.eta0)]):
             raise ValueError("command filter parameters must all have the same length")
-        self.zhat, self.zhat_dot, self.xi = np.zeros(n), np.zeros(n), np.zeros(n)
-        self.eta_hat = np.maximum(self.eta0, 0.0)
+        if not np.all(rows[0] > 0) or not np.all(rows[3] > 0):
+            raise ValueError("filter time constants T and sigma must be > 0")
+        self.params = np.vstack(rows)
+        self.eta0 = np.maximum(np.asarray(self.eta0, dtype=float), 0.0)
+        self.state = np.zeros((5, n))
+        self.zhat, self.zhat_dot, self.eta_hat, self.xi = self.state[0], self.state[1], self.state[2], self.state[3]
+        self.reset()
 
     def reset(self) -> None:
-        self.started = False
-        self.zhat[:] = 0.0
-        self.zhat_dot[:] = 0.0
-        self.xi[:] = 0.0
-        self.eta_hat[:] = np.maximum(self.eta0, 0.0)
+        self.state[:] = 0.0
+        self.state[2] = self.eta0
+
+    @property
+    def started(self) -> bool:
+        return bool(self.state[4, 0])
 
     def step(self, z: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
-        if not self.started:
-            self.zhat[:] = np.where(np.isfinite(z), z, 0.0)  # hat z(0) = z(0)
-            self.started = True
-        filter_step(z, self.zhat, self.eta_hat, self.time_constant_s, self.p1, self.p2, self.q_m, self.q_n,
-                    self.sigma, dt_s, self.zhat_dot, self.xi)
+        bank_step(np.asarray(z, dtype=float), self.state, self.params, self.q_m, self.q_n, dt_s)
         return self.zhat, self.zhat_dot

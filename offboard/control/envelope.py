@@ -25,7 +25,8 @@ import numpy as np
 from ..config import EnvelopeConfig
 from ..jit import njit
 
-__all__ = ["rho_of", "rho_rate_of", "transform", "delta_u_step", "delta_u_rate", "Envelope", "AXIS_CHANNEL"]
+__all__ = ["rho_of", "rho_rate_of", "transform", "delta_u_step", "delta_u_rate", "evaluate_axes", "advance_auxiliary",
+           "Envelope", "AXIS_CHANNEL"]
 
 # axis -> saturation channel: x, y, z <- thrust (f); phi, theta, psi <- their own torque
 AXIS_CHANNEL = np.array([0, 0, 0, 1, 2, 3], dtype=np.int64)
@@ -78,18 +79,22 @@ def transform(e: float, rho: float, rho_dot: float, beta_lo: float, beta_hi: flo
     return eps, r, lam, violated
 
 
+# rows of the packed parameter array ``Envelope.params`` (7 x 6 axes)
+P_RHO0, P_RHOINF, P_GAMMA, P_K1, P_K2, P_BLO, P_BHI = range(7)
+
+
 @njit
-def _evaluate(t: float, e: np.ndarray, first_axis: int, delta_u: np.ndarray, delta_u_dot: np.ndarray,
-              rho0: np.ndarray, rho_inf: np.ndarray, gamma: np.ndarray, k1: np.ndarray, k2: np.ndarray,
-              beta_lo: np.ndarray, beta_hi: np.ndarray, channel: np.ndarray, clamp_fraction: float,
-              rho_out: np.ndarray, eps_out: np.ndarray, r_out: np.ndarray, lam_out: np.ndarray,
-              violations: np.ndarray) -> None:
+def evaluate_axes(t: float, e: np.ndarray, first_axis: int, delta_u: np.ndarray, delta_u_dot: np.ndarray,
+                  P: np.ndarray, clamp_fraction: float, rho_out: np.ndarray, eps_out: np.ndarray, r_out: np.ndarray,
+                  lam_out: np.ndarray, violations: np.ndarray) -> None:
+    """(18), its derivative, and (22)-(25) for axes first_axis .. first_axis + len(e) - 1."""
     for j in range(e.shape[0]):
         i = first_axis + j
-        ch = channel[i]
-        rho = rho_of(t, delta_u[ch], rho0[i], rho_inf[i], gamma[i], k1[i], k2[i])
-        rho_dot = rho_rate_of(t, delta_u[ch], delta_u_dot[ch], rho0[i], rho_inf[i], gamma[i], k1[i], k2[i])
-        eps, r, lam, violated = transform(e[j], rho, rho_dot, beta_lo[i], beta_hi[i], clamp_fraction)
+        ch = 0 if i < 3 else i - 2  # AXIS_CHANNEL: x, y, z <- thrust; phi, theta, psi <- own torque
+        rho = rho_of(t, delta_u[ch], P[P_RHO0, i], P[P_RHOINF, i], P[P_GAMMA, i], P[P_K1, i], P[P_K2, i])
+        rho_dot = rho_rate_of(t, delta_u[ch], delta_u_dot[ch], P[P_RHO0, i], P[P_RHOINF, i], P[P_GAMMA, i],
+                              P[P_K1, i], P[P_K2, i])
+        eps, r, lam, violated = transform(e[j], rho, rho_dot, P[P_BLO, i], P[P_BHI, i], clamp_fraction)
         rho_out[i] = rho
         eps_out[i] = eps
         r_out[i] = r
@@ -99,7 +104,7 @@ def _evaluate(t: float, e: np.ndarray, first_axis: int, delta_u: np.ndarray, del
 
 
 @njit
-def _advance(delta_u: np.ndarray, delta_u_dot: np.ndarray, excess: np.ndarray, ks1: float, ks2: float,
+def advance_auxiliary(delta_u: np.ndarray, delta_u_dot: np.ndarray, excess: np.ndarray, ks1: float, ks2: float,
              cap: np.ndarray, dt: float) -> None:
     for c in range(delta_u.shape[0]):
         delta_u[c] = delta_u_step(delta_u[c], excess[c], ks1, ks2, cap[c], dt)
@@ -126,19 +131,17 @@ class Envelope:
 
     def __post_init__(self):
         c = self.cfg
-        # contiguous writable copies for the kernels
-        self._p = tuple(np.array(a, dtype=float) for a in (c.rho0, c.rho_inf, c.gamma_1_s, c.k1, c.k2,
-                                                           c.beta_lower, c.beta_upper))
-        self._cap = np.array(c.excess_cap, dtype=float)
+        self.params = np.vstack([c.rho0, c.rho_inf, c.gamma_1_s, c.k1, c.k2, c.beta_lower, c.beta_upper])
+        self.cap = np.array(c.excess_cap, dtype=float)
 
     def reset(self) -> None:
         for a in (self.delta_u, self.delta_u_dot, self.rho, self.eps, self.r, self.lam, self.violations):
             a[:] = 0
 
     def evaluate(self, t_s: float, e: np.ndarray, first_axis: int) -> None:
-        rho0, rho_inf, gamma, k1, k2, blo, bhi = self._p
-        _evaluate(t_s, e, first_axis, self.delta_u, self.delta_u_dot, rho0, rho_inf, gamma, k1, k2, blo, bhi,
-                  AXIS_CHANNEL, self.cfg.clamp_fraction, self.rho, self.eps, self.r, self.lam, self.violations)
+        evaluate_axes(t_s, np.asarray(e, dtype=float), first_axis, self.delta_u, self.delta_u_dot, self.params,
+                      self.cfg.clamp_fraction, self.rho, self.eps, self.r, self.lam, self.violations)
 
     def advance(self, excess: np.ndarray, dt_s: float) -> None:
-        _advance(self.delta_u, self.delta_u_dot, excess, self.cfg.ks1, self.cfg.ks2, self._cap, dt_s)
+        advance_auxiliary(self.delta_u, self.delta_u_dot, np.asarray(excess, dtype=float), self.cfg.ks1,
+                          self.cfg.ks2, self.cap, dt_s)

@@ -30,7 +30,8 @@ import numpy as np
 from ..config import SSNNConfig
 from ..jit import njit
 
-__all__ = ["activations", "network_step", "revise_structure", "SelfStructuringNetwork", "MODES"]
+__all__ = ["activations", "network_step", "revise_structure", "network_update", "weight_norm",
+           "SelfStructuringNetwork", "MODES"]
 
 MODES = ("ssnn", "rbf", "none")
 
@@ -144,6 +145,44 @@ def revise_structure(Z: np.ndarray, h: np.ndarray, best: int, centres: np.ndarra
     return n
 
 
+# indices into the shared structure-parameter vector ``ss`` (see SelfStructuringNetwork.ss)
+SS_G, SS_P, SS_NU, SS_ITH, SS_NMIN, SS_NMAX, SS_MAXCH, SS_Q6, SS_EVERY, SS_USE, SS_REVISE = range(11)
+
+
+@njit
+def network_update(Z: np.ndarray, e2: np.ndarray, centres: np.ndarray, widths: np.ndarray, W: np.ndarray,
+                   index: np.ndarray, h: np.ndarray, mu: np.ndarray, d_hat: np.ndarray, robust: np.ndarray,
+                   counts: np.ndarray, n_arr: np.ndarray, gains: np.ndarray, k56: np.ndarray, ss: np.ndarray,
+                   step: int, dt: float) -> None:
+    """One full SSNN step: estimate + adapt (network_step), then revise by (8), (9) when ``step`` is due.
+
+    gains = [kw_a, kw_b, k_mu, Upsilon]; k56 = [k5; k6] (2 x m); ss: structure parameters (SS_* indices);
+    n_arr[0] is the active neuron count, n_arr[1], n_arr[2] the smallest and largest count seen.
+    """
+    n = n_arr[0]
+    best = network_step(Z, e2, centres, widths, W, n, h, mu, ss[SS_USE] > 0.5, gains[0], gains[1], gains[2],
+                        gains[3], k56[0], k56[1], ss[SS_Q6], dt, d_hat, robust)
+    every = int(ss[SS_EVERY])
+    if ss[SS_REVISE] > 0.5 and (step + 1) % every == 0:
+        n = revise_structure(Z, h, best, centres, widths, W, index, n, ss[SS_G], ss[SS_P], ss[SS_NU],
+                             ss[SS_ITH], int(ss[SS_NMIN]), int(ss[SS_NMAX]), int(ss[SS_MAXCH]), counts)
+        n_arr[0] = n
+        if n < n_arr[1]:
+            n_arr[1] = n
+        if n > n_arr[2]:
+            n_arr[2] = n
+
+
+@njit
+def weight_norm(W: np.ndarray, n: int) -> float:
+    """||hat W||_F over the first n neurons (Fig. 12)."""
+    s = 0.0
+    for j in range(n):
+        for a in range(W.shape[1]):
+            s += W[j, a] * W[j, a]
+    return math.sqrt(s)
+
+
 @dataclass
 class SelfStructuringNetwork:
     """One SSNN (input dim, m outputs) with its adaptive laws; see the module docstring for the equations.
@@ -162,27 +201,25 @@ class SelfStructuringNetwork:
     k5: np.ndarray
     k6: np.ndarray
     mode: str = "ssnn"
-    n: int = field(init=False, default=0)
     steps: int = field(init=False, default=0)
-    counts: np.ndarray = field(init=False)  # [splits, deletions]
-    d_hat: np.ndarray = field(init=False)
-    robust: np.ndarray = field(init=False)
-    mu_hat: np.ndarray = field(init=False)
-    n_min_seen: int = field(init=False, default=0)
-    n_max_seen: int = field(init=False, default=0)
 
     def __post_init__(self):
         if self.mode not in MODES:
             raise ValueError(f"unknown network mode {self.mode!r}; expected one of {MODES}")
-        cap = self.cfg.max_neurons
-        self.k5 = np.array(self.k5, dtype=float)
-        self.k6 = np.array(self.k6, dtype=float)
+        c = self.cfg
+        cap = c.max_neurons
+        self.gains = np.array([self.kw_a, self.kw_b, self.kmu, self.upsilon], dtype=float)
+        self.k56 = np.vstack([np.asarray(self.k5, dtype=float), np.asarray(self.k6, dtype=float)])
+        self.ss = np.array([c.split_threshold_G, c.delete_threshold_P, c.decay_nu, c.delete_index_threshold,
+                            c.min_neurons, c.max_neurons, c.max_changes_per_revision, c.q6, c.revise_every_steps,
+                            1.0 if self.mode != "none" else 0.0, 1.0 if self.mode == "ssnn" else 0.0])
         self.centres = np.zeros((cap, self.input_dim))
         self.widths = np.zeros(cap)
         self.W = np.zeros((cap, self.outputs))
         self.index = np.zeros(cap)
         self.h = np.zeros(cap)
-        self.counts = np.zeros(2, dtype=np.int64)
+        self.counts = np.zeros(2, dtype=np.int64)  # [splits, deletions]
+        self.n_arr = np.zeros(3, dtype=np.int64)  # [n, min seen, max seen]
         self.d_hat = np.zeros(self.outputs)
         self.robust = np.zeros(self.outputs)
         self.mu_hat = np.zeros(self.outputs)
@@ -199,33 +236,39 @@ class SelfStructuringNetwork:
         self.index[:] = 1.0
         self.h[:] = 0.0
         self.mu_hat[:] = 0.0
+        self.d_hat[:] = 0.0
+        self.robust[:] = 0.0
         self.counts[:] = 0
-        self.n = n0
-        self.n_min_seen = self.n_max_seen = n0
+        self.n_arr[:] = n0
         self.steps = 0
+
+    def kernel_args(self) -> tuple:
+        """The arrays :func:`network_update` works on, in its argument order (after Z, e2)."""
+        return (self.centres, self.widths, self.W, self.index, self.h, self.mu_hat, self.d_hat, self.robust,
+                self.counts, self.n_arr, self.gains, self.k56, self.ss)
 
     def step(self, Z: np.ndarray, e2: np.ndarray, dt_s: float) -> np.ndarray:
         """hat D(Z) for this step (then adapt by (48), (49), and revise by (8), (9) when due). Returns hat D."""
-        c = self.cfg
-        best = network_step(Z, e2, self.centres, self.widths, self.W, self.n, self.h, self.mu_hat,
-                            self.mode != "none", self.kw_a, self.kw_b, self.kmu, self.upsilon, self.k5, self.k6,
-                            c.q6, dt_s, self.d_hat, self.robust)
+        network_update(Z, e2, *self.kernel_args(), self.steps, dt_s)
         self.steps += 1
-        if self.mode == "ssnn" and self.steps % c.revise_every_steps == 0:
-            self.n = revise_structure(Z, self.h, best, self.centres, self.widths, self.W, self.index, self.n,
-                                      c.split_threshold_G, c.delete_threshold_P, c.decay_nu,
-                                      c.delete_index_threshold, c.min_neurons, c.max_neurons,
-                                      c.max_changes_per_revision, self.counts)
-            if self.n < self.n_min_seen:
-                self.n_min_seen = self.n
-            if self.n > self.n_max_seen:
-                self.n_max_seen = self.n
         return self.d_hat
+
+    @property
+    def n(self) -> int:
+        return int(self.n_arr[0])
+
+    @property
+    def n_min_seen(self) -> int:
+        return int(self.n_arr[1])
+
+    @property
+    def n_max_seen(self) -> int:
+        return int(self.n_arr[2])
 
     @property
     def weight_norm(self) -> float:
         """||hat W||_F over the active neurons (Fig. 12)."""
-        return float(np.sqrt(np.sum(self.W[: self.n] ** 2)))
+        return weight_norm(self.W, self.n)
 
     @property
     def splits(self) -> int:

@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import warnings
 from pathlib import Path
 from typing import Iterable, Sequence
 
@@ -84,7 +85,9 @@ def load_run(run_dir) -> tuple[dict[str, np.ndarray], dict]:
     if len(set(names)) != len(names):
         raise ReportError(f"{csv}: duplicate column names in header")
     try:
-        data = np.loadtxt(csv, delimiter=",", skiprows=1, ndmin=2, dtype=float)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # "input contained no data": reported below instead
+            data = np.loadtxt(csv, delimiter=",", skiprows=1, ndmin=2, dtype=float)
     except (ValueError, OSError) as exc:
         raise ReportError(f"{csv}: malformed data: {exc}") from exc
     if data.shape[0] == 0:
@@ -135,6 +138,7 @@ class _Run:
         self.t = columns["t_s"]
         self.n = len(self.t)
         self.label = str(summary.get("controller") or self.dir.name)
+        self._scenario_cache: dict | None = None
 
     def has(self, name: str) -> bool:
         return name in self.c
@@ -147,13 +151,25 @@ class _Run:
     def t_end(self) -> float:
         return float(np.nanmax(self.t)) if self.n else 0.0
 
+    def _scenario(self) -> dict:
+        """The run's scenario settings: config.json's [scenario] (written next to the csv), else {}."""
+        if self._scenario_cache is None:
+            self._scenario_cache = {}
+            cj = self.dir / "config.json"
+            try:
+                sc = json.loads(cj.read_text(encoding="utf-8")).get("scenario") if cj.is_file() else None
+            except (OSError, UnicodeDecodeError, json.JSONDecodeError, AttributeError):
+                sc = None  # the figures do not need it: fall back to the paper's t = 30 s
+            if isinstance(sc, dict):
+                self._scenario_cache = sc
+        return self._scenario_cache
+
     def jump_s(self) -> float | None:
-        """Disturbance jump time if it falls inside the run (else None)."""
-        jump = self.s.get("disturbance_jump_s", DEFAULT_JUMP_S)
-        sc = self.s.get("scenario")
-        if isinstance(sc, dict) and "disturbance_jump_s" in sc:
-            jump = sc["disturbance_jump_s"]
-        if self.s.get("disturbance") is False:
+        """Disturbance jump time if it falls inside the run (else None). From summary.json or config.json's
+        scenario (disturbance_jump_s, disturbance), else the paper's 30 s."""
+        sc = self._scenario()
+        jump = self.s.get("disturbance_jump_s", sc.get("disturbance_jump_s", DEFAULT_JUMP_S))
+        if self.s.get("disturbance", sc.get("disturbance")) is False:
             return None
         try:
             jump = float(jump)
@@ -303,7 +319,8 @@ def _fig08(run: _Run, out: Path, written: list[Path]) -> None:
     _clip_demand(ax, run.t, run["thrust_N"], run["thrust_demand_N"], thrust_max, "N", symmetric=False)
     for k, a in enumerate(EUL):
         ax = axes.flat[k + 1]
-        ax.plot(run.t, run[f"torque_demand_{a}"], color="0.55", lw=1.0, label=f"demand $\\tau_{{{_GREEK[a].strip('$')}}}$")
+        g = _GREEK[a].strip("$")
+        ax.plot(run.t, run[f"torque_demand_{a}"], color="0.55", lw=1.0, label=f"demand $\\tau_{{{g}}}$")
         ax.plot(run.t, run[f"torque_{a}"], "b-", lw=1.1, label="applied")
         lim = torque_max[k]
         if lim is not None:
@@ -507,8 +524,6 @@ def _fig14(runs: Sequence[_Run], out: Path, written: list[Path]) -> None:
 # ----------------------------------------------------------------------------------------------------- entry points
 def make_report(run_dir, out_dir=None, compare_dirs: Iterable = ()) -> list[Path]:
     """Draw the figures of ``run_dir`` into ``out_dir`` (default ``run_dir/figures``); return the files written."""
-    import warnings
-
     columns, summary = load_run(run_dir)
     run = _Run(run_dir, columns, summary)
     others = [_Run(d, *load_run(d)) for d in compare_dirs]

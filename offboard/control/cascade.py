@@ -120,8 +120,24 @@ def cascade_step(t: float, dt: float, step: int, pos: np.ndarray, vel: np.ndarra
     """One SSNN-APPC step, in the order of the module docstring. All state is updated in place.
 
     scalars_out = [thrust demand tau_f, saturated thrust, non-finite flag]. Used by :class:`SSNNAPPC`.
+    A non-finite input leaves every state untouched and returns hover thrust with zero torque (flagged).
     """
     q1, q2, q3, q4 = sc[S_Q1], sc[S_Q2], sc[S_Q3], sc[S_Q4]
+    # ---- a non-finite measurement must not reach (and poison) the adaptive state: hold everything, emit hover
+    finite = math.isfinite(psi_d)
+    for i in range(3):
+        finite = finite and math.isfinite(pos[i]) and math.isfinite(vel[i]) and math.isfinite(eul[i]) \
+            and math.isfinite(rate[i]) and math.isfinite(p_d[i]) and math.isfinite(v_d[i])
+    if not finite:
+        scalars_out[2] = 1.0
+        scalars_out[0] = sc[S_MASS] * sc[S_G]
+        scalars_out[1] = saturate(scalars_out[0], limits[0])
+        for i in range(3):
+            torque_demand[i] = 0.0
+            torque[i] = 0.0
+        for c in range(4):
+            saturated[c] = False
+        return
     Z = np.empty(6)
     u = np.empty(3)
     z_a = np.empty(3)

@@ -1,0 +1,215 @@
+"""Autopilot-side control loops of the built-in vehicle (what PX4 or ArduCopter would run under an offboard setpoint).
+
+* :class:`AttitudeRateController` - PX4's multicopter attitude controller (``AttitudeControl.cpp``: reduced
+  "tilt first" attitude error with a yaw weight, P gain to a body-rate setpoint, rate limits) followed by a rate
+  controller (PI on the FRD body-rate error). Its output is a desired body angular acceleration, which is turned
+  into the paper's torque channels through the plant's own model: tau = J * W^-1(Theta) * alpha_body. The paper's
+  torques act on the Euler accelerations (eq. 1), so this is the model-based inverse, not a heuristic gain.
+* :class:`PositionHold` - a PX4-like position/velocity cascade (MPC_*_P, MPC_*_VEL_P_ACC) used by the autopilot's
+  own modes (hold, land, takeoff) and by ArduCopter's climb-rate thrust interpretation.
+
+Frames: attitude quaternions are MAVLink's [w, x, y, z], NED <- body FRD; body rates FRD (rad/s). The plant state is
+the paper frame; every paper <-> MAVLink conversion goes through :mod:`offboard.frames`.
+
+Gains are OURS (the paper says nothing about an autopilot). Attitude P gains and rate limits are PX4's defaults
+(MC_ROLL_P = MC_PITCH_P = 6.5, MC_YAW_P = 2.8, MC_YAW_WEIGHT = 0.4, MC_ROLLRATE_MAX = MC_PITCHRATE_MAX = 220 deg/s,
+MC_YAWRATE_MAX = 200 deg/s). PX4's rate gains are normalised for a real airframe; ours are expressed as a
+closed-loop rate bandwidth instead (20 rad/s roll/pitch, 10 rad/s yaw), which with the attitude P gains gives
+damping ratios of about 0.9 on every axis for the paper's inertia and torque limits.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from offboard import frames
+from offboard.control.cascade import extract_attitude
+
+__all__ = ["InnerLoopGains", "AttitudeRateController", "PositionHold", "quat_multiply", "quat_conjugate",
+           "quat_normalise", "level_quaternion_ned"]
+
+
+# ----------------------------------------------------------------------------------------------- quaternion helpers
+# Plain Hamilton algebra on [w, x, y, z] (control maths, not a frame convention: frames live in offboard.frames).
+
+def quat_multiply(a, b) -> tuple[float, float, float, float]:
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw)
+
+
+def quat_conjugate(q) -> tuple[float, float, float, float]:
+    return (q[0], -q[1], -q[2], -q[3])
+
+
+def quat_normalise(q) -> tuple[float, float, float, float]:
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+
+
+def _dcm_z(q) -> tuple[float, float, float]:
+    """Third column of the rotation matrix of q (the body z axis expressed in the world frame)."""
+    w, x, y, z = q
+    return (2.0 * (w * y + x * z), 2.0 * (y * z - w * x), w * w - x * x - y * y + z * z)
+
+
+def _quat_between(u, v) -> tuple[float, float, float, float]:
+    """Shortest rotation taking unit vector u onto unit vector v (as matrix::Quatf(u, v) in PX4)."""
+    cx = u[1] * v[2] - u[2] * v[1]
+    cy = u[2] * v[0] - u[0] * v[2]
+    cz = u[0] * v[1] - u[1] * v[0]
+    d = u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+    if d < -1.0 + 1e-6:  # opposite: any perpendicular axis
+        ax = (0.0, -u[2], u[1]) if abs(u[0]) < 0.9 else (-u[1], u[0], 0.0)
+        return quat_normalise((0.0,) + ax)
+    return quat_normalise((1.0 + d, cx, cy, cz))
+
+
+def level_quaternion_ned(yaw_ned_rad: float) -> tuple[float, float, float, float]:
+    """Level attitude (roll = pitch = 0) at the given NED yaw, NED <- FRD."""
+    return (math.cos(0.5 * yaw_ned_rad), 0.0, 0.0, math.sin(0.5 * yaw_ned_rad))
+
+
+# ------------------------------------------------------------------------------------------------------ controllers
+
+@dataclass(frozen=True)
+class InnerLoopGains:
+    """OURS, see the module docstring. Units: 1/s for P gains, 1/s^2 for the rate integrators, rad/s for limits."""
+
+    attitude_p: tuple[float, float, float] = (6.5, 6.5, 2.8)  # PX4 MC_ROLL_P, MC_PITCH_P, MC_YAW_P
+    yaw_weight: float = 0.4  # PX4 MC_YAW_WEIGHT
+    rate_max_rad_s: tuple[float, float, float] = (math.radians(220), math.radians(220), math.radians(200))
+    rate_bandwidth: tuple[float, float, float] = (20.0, 20.0, 10.0)  # rate loop P, alpha = K (omega_sp - omega)
+    rate_integral: tuple[float, float, float] = (5.0, 5.0, 2.0)  # PI integral gain
+    integral_limit_rad_s2: float = 10.0  # PX4 MC_*R_INT_LIM analogue (in angular acceleration)
+
+
+class AttitudeRateController:
+    """Attitude (quaternion) -> body-rate setpoint -> torque, as PX4's mc_att_control + mc_rate_control."""
+
+    def __init__(self, inertia_kg_m2, torque_max_N_m, gains: InnerLoopGains = InnerLoopGains()):
+        self.J = np.asarray(inertia_kg_m2, float)
+        self.torque_max = np.asarray(torque_max_N_m, float)
+        self.gains = gains
+        self.integral = np.zeros(3)  # rad/s^2, FRD
+        self.last_rate_sp_frd = np.zeros(3)
+        self.last_q_sp: tuple[float, float, float, float] | None = None
+
+    def reset(self) -> None:
+        self.integral[:] = 0.0
+
+    def attitude_to_rates(self, q, q_sp, yaw_rate_ff_frd: float = 0.0) -> np.ndarray:
+        """PX4 AttitudeControl::update: body-rate setpoint (FRD) from current and desired NED<-FRD quaternions."""
+        g = self.gains
+        e_z = _dcm_z(q)
+        e_z_d = _dcm_z(q_sp)
+        qd_red = _quat_between(e_z, e_z_d)
+        if abs(qd_red[1]) > 1.0 - 1e-5 or abs(qd_red[2]) > 1.0 - 1e-5:
+            qd_red = q_sp  # 180 deg tilt error: use the full setpoint
+        else:
+            qd_red = quat_multiply(qd_red, q)
+        q_mix = quat_multiply(quat_conjugate(qd_red), q_sp)
+        if q_mix[0] < 0.0:
+            q_mix = tuple(-c for c in q_mix)
+        w0 = max(-1.0, min(1.0, q_mix[0]))
+        w3 = max(-1.0, min(1.0, q_mix[3]))
+        yw = g.yaw_weight
+        qd = quat_multiply(qd_red, (math.cos(yw * math.acos(w0)), 0.0, 0.0, math.sin(yw * math.asin(w3))))
+        qe = quat_multiply(quat_conjugate(q), qd)
+        sgn = 1.0 if qe[0] >= 0.0 else -1.0
+        kp = g.attitude_p
+        # PX4 divides the yaw gain by the yaw weight so the full setpoint is tracked at the nominal yaw gain
+        kyaw = kp[2] / yw if yw > 1e-4 else kp[2]
+        rates = np.array([2.0 * sgn * qe[1] * kp[0], 2.0 * sgn * qe[2] * kp[1], 2.0 * sgn * qe[3] * kyaw])
+        rates[2] += yaw_rate_ff_frd
+        return np.clip(rates, -np.asarray(g.rate_max_rad_s), np.asarray(g.rate_max_rad_s))
+
+    def rates_to_torque(self, euler_rad, euler_rate_rad_s, rate_sp_frd, dt_s: float,
+                        landed: bool = False) -> np.ndarray:
+        """Rate loop: desired FRD angular acceleration -> paper torque channels (N m), saturated to tau_max."""
+        g = self.gains
+        rate_sp = np.clip(np.asarray(rate_sp_frd, float), -np.asarray(g.rate_max_rad_s), np.asarray(g.rate_max_rad_s))
+        self.last_rate_sp_frd = rate_sp
+        rate = frames.paper_rates_to_frd_body_rates(euler_rad, euler_rate_rad_s)
+        err = rate_sp - rate
+        if landed:
+            self.integral[:] = 0.0  # PX4 resets the rate integrators while landed
+        alpha_frd = np.asarray(g.rate_bandwidth) * err + self.integral
+        # body FRD angular acceleration -> Euler accelerations (W^-1 alpha, the linear part of the kinematics)
+        euler_acc = frames.frd_body_rates_to_paper_rates(euler_rad, alpha_frd)
+        torque = self.J * euler_acc
+        saturated = np.abs(torque) >= self.torque_max
+        if not landed:
+            # anti-windup: integrate only the axes that are not saturated
+            self.integral += np.where(saturated, 0.0, np.asarray(g.rate_integral) * err * dt_s)
+            lim = g.integral_limit_rad_s2
+            np.clip(self.integral, -lim, lim, out=self.integral)
+        return np.clip(torque, -self.torque_max, self.torque_max)
+
+
+@dataclass(frozen=True)
+class PositionGains:
+    """OURS: PX4 multicopter position-control defaults (MPC_XY_P, MPC_Z_P, MPC_XY_VEL_P_ACC, MPC_Z_VEL_P_ACC,
+    MPC_XY_VEL_I_ACC, MPC_Z_VEL_I_ACC, MPC_XY_VEL_MAX, MPC_Z_VEL_MAX_UP/DN, MPC_TILTMAX_AIR)."""
+
+    pos_p: tuple[float, float, float] = (0.95, 0.95, 1.0)
+    vel_p: tuple[float, float, float] = (1.8, 1.8, 4.0)
+    vel_i: tuple[float, float, float] = (0.4, 0.4, 2.0)
+    vel_max_xy_m_s: float = 12.0
+    vel_max_up_m_s: float = 3.0
+    vel_max_down_m_s: float = 1.5
+    tilt_max_rad: float = math.radians(45.0)
+    integral_limit_m_s2: float = 3.0
+
+
+class PositionHold:
+    """Position or vertical-velocity control in the paper frame -> (thrust_N, desired Euler angles).
+
+    ``update(state, p_sp, yaw_sp, vz_sp=None)``: with ``p_sp`` a 3-vector the vehicle holds that position; with
+    ``vz_sp`` given, z tracks that climb rate and x, y are left free (zero horizontal acceleration demand, level).
+    """
+
+    def __init__(self, mass_kg: float, gravity_m_s2: float, thrust_max_N: float, gains: PositionGains = PositionGains()):
+        self.m, self.g, self.fmax = mass_kg, gravity_m_s2, thrust_max_N
+        self.gains = gains
+        self.integral = np.zeros(3)
+        self._euler = np.zeros(3)
+
+    def reset(self) -> None:
+        self.integral[:] = 0.0
+
+    def update(self, x: np.ndarray, p_sp, yaw_sp: float, dt_s: float, vz_sp: float | None = None,
+               hold_xy: bool = True) -> tuple[float, np.ndarray]:
+        g = self.gains
+        p, v = x[0:3], x[3:6]
+        v_sp = np.zeros(3)
+        if p_sp is not None:
+            v_sp = np.asarray(g.pos_p) * (np.asarray(p_sp, float) - p)
+        if vz_sp is not None:
+            v_sp[2] = vz_sp
+        vxy = math.hypot(v_sp[0], v_sp[1])
+        if vxy > g.vel_max_xy_m_s:
+            v_sp[0:2] *= g.vel_max_xy_m_s / vxy
+        v_sp[2] = min(max(v_sp[2], -g.vel_max_down_m_s), g.vel_max_up_m_s)
+        err = v_sp - v
+        if not hold_xy:
+            err[0:2] = 0.0
+        acc = np.asarray(g.vel_p) * err + self.integral
+        self.integral += np.asarray(g.vel_i) * err * dt_s
+        np.clip(self.integral, -g.integral_limit_m_s2, g.integral_limit_m_s2, out=self.integral)
+        # tilt limit: horizontal demand at most tan(tilt_max) * (a_z + g)
+        azg = max(acc[2] + self.g, 0.5)
+        hmax = math.tan(g.tilt_max_rad) * azg
+        h = math.hypot(acc[0], acc[1])
+        if h > hmax:
+            acc[0:2] *= hmax / h
+        thrust = extract_attitude(acc, yaw_sp, self.m, self.g, 0.5, self._euler)  # eq. (38), the cascade's own
+        # extract_attitude returns the thrust along the tilted body axis; the plant's z dynamics then see
+        # thrust * cos(phi) cos(theta) = m (a_z + g)
+        return min(thrust, self.fmax), self._euler.copy()

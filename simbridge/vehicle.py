@@ -1,0 +1,125 @@
+"""The built-in vehicle: the one plant (:mod:`offboard.plant`, eq. 1-4) with ground contact, the scenario's
+disturbance (eq. 65) on a clock that starts when the scenario starts, and its state in MAVLink frames.
+
+No I/O here. ``SimVehicle.step(thrust_N, torque_N_m)`` advances one plant step (``dt_s``, 1 ms by default) and
+returns the new paper-frame state vector.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from offboard import frames
+from offboard.config import Config
+from offboard.plant import PlantParams, QuadrotorPlant
+from offboard.scenario import PaperDisturbance, initial_state
+
+__all__ = ["ScenarioClockDisturbance", "SimVehicle", "LANDED_ON_GROUND_Z_M"]
+
+LANDED_ON_GROUND_Z_M = 1e-3  # a vehicle at most this high (m) with no upward speed counts as on the ground
+
+
+class ScenarioClockDisturbance:
+    """Eq. (65) on the scenario clock: zero until :meth:`start` (simbridge calls it when the vehicle first enters
+    OFFBOARD / guided), then :class:`offboard.scenario.PaperDisturbance` with ``offset_s`` = the start time, so the
+    flight meets the t = 30 s jump at the same scenario time as the offline simulation."""
+
+    def __init__(self, enabled: bool, jump_s: float):
+        self.paper = PaperDisturbance(enabled, jump_s, 0.0)
+        self.started_at_s: float | None = None
+        self._zero = np.zeros(6)
+
+    def start(self, t_s: float) -> None:
+        if self.started_at_s is None:
+            self.started_at_s = float(t_s)
+            self.paper.offset_s = float(t_s)
+
+    def __call__(self, t_s: float) -> np.ndarray:
+        if self.started_at_s is None or not self.paper.enabled:
+            return self._zero
+        return self.paper(t_s)
+
+
+class SimVehicle:
+    """Plant + disturbance + ground. Time is the plant's step count (t = k dt exactly)."""
+
+    def __init__(self, cfg: Config, disturbance: bool | None = None, x0: np.ndarray | None = None,
+                 dt_s: float | None = None):
+        self.cfg = cfg
+        self.params = PlantParams.from_model(cfg.model)
+        enabled = cfg.scenario.disturbance if disturbance is None else bool(disturbance)
+        self.disturbance = ScenarioClockDisturbance(enabled, cfg.scenario.disturbance_jump_s)
+        x0 = initial_state(cfg.scenario) if x0 is None else np.asarray(x0, float)
+        self.plant = QuadrotorPlant(self.params, x0, cfg.scenario.dt_s if dt_s is None else dt_s,
+                                    self.disturbance, ground=True)
+        self.x0 = x0.copy()
+
+    # ---------------------------------------------------------------------------------------------- time, stepping
+    @property
+    def dt_s(self) -> float:
+        return self.plant.dt_s
+
+    @property
+    def t_s(self) -> float:
+        return self.plant.t_s
+
+    @property
+    def steps(self) -> int:
+        return self.plant.steps
+
+    @property
+    def time_boot_ms(self) -> int:
+        return int(round(self.plant.steps * self.plant.dt_s * 1000.0)) & 0xFFFFFFFF
+
+    @property
+    def time_boot_us(self) -> int:
+        return int(round(self.plant.steps * self.plant.dt_s * 1e6))
+
+    @property
+    def x(self) -> np.ndarray:
+        return self.plant.x
+
+    @property
+    def scenario_time_s(self) -> float | None:
+        """Time on the scenario clock (None before the scenario started)."""
+        s = self.disturbance.started_at_s
+        return None if s is None else self.t_s - s
+
+    def start_scenario(self) -> None:
+        self.disturbance.start(self.t_s)
+
+    def step(self, thrust_N: float, torque_N_m: np.ndarray) -> np.ndarray:
+        return self.plant.step(thrust_N, torque_N_m)
+
+    # ------------------------------------------------------------------------------------------------- state views
+    def on_ground(self) -> bool:
+        x = self.plant.x
+        return x[2] <= LANDED_ON_GROUND_Z_M and x[5] <= 0.05
+
+    def position_ned(self) -> np.ndarray:
+        return frames.enu_to_ned(self.plant.x[0:3])
+
+    def velocity_ned(self) -> np.ndarray:
+        return frames.enu_to_ned(self.plant.x[3:6])
+
+    def euler_ned(self) -> np.ndarray:
+        """MAVLink ATTITUDE (roll, pitch, yaw), rad, yaw wrapped to (-pi, pi]."""
+        return frames.paper_euler_to_ned_euler(self.plant.x[6:9])
+
+    def quaternion_ned(self) -> np.ndarray:
+        """[w, x, y, z], NED <- body FRD."""
+        return frames.paper_euler_to_ned_quaternion(self.plant.x[6:9])
+
+    def body_rates_frd(self) -> np.ndarray:
+        return frames.paper_rates_to_frd_body_rates(self.plant.x[6:9], self.plant.x[9:12])
+
+    def yaw_ned(self) -> float:
+        """NED yaw (rad) of the current attitude."""
+        return float(self.euler_ned()[2])
+
+    def tilt_rad(self) -> float:
+        x = self.plant.x
+        c = math.cos(x[6]) * math.cos(x[7])
+        return math.acos(max(-1.0, min(1.0, c)))

@@ -1,0 +1,53 @@
+"""Paper frame <-> MAVLink frames (DESIGN 4)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from offboard import frames
+
+
+def test_enu_ned_and_flu_frd():
+    np.testing.assert_allclose(frames.enu_to_ned([1, 2, 3]), [2, 1, -3])
+    np.testing.assert_allclose(frames.ned_to_enu(frames.enu_to_ned([1, 2, 3])), [1, 2, 3])
+    np.testing.assert_allclose(frames.flu_to_frd([1, 2, 3]), [1, -2, -3])
+
+
+def test_yaw_conventions():
+    # paper psi = 0 faces +x = east; NED yaw of east is +pi/2
+    np.testing.assert_allclose(frames.paper_euler_to_ned_euler([0, 0, 0]), [0, 0, math.pi / 2], atol=1e-12)
+    # paper psi = pi/2 faces north: NED yaw 0; paper roll maps to NED roll
+    np.testing.assert_allclose(frames.paper_euler_to_ned_euler([0.2, 0, math.pi / 2]), [0.2, 0, 0], atol=1e-12)
+    # nose up: paper theta > 0 tilts thrust toward +x (Xi_x = sin(theta) at psi = 0) ... facing east, body x east:
+    # tilting thrust forward means nose DOWN in FRD terms: NED pitch = -theta
+    rpy = frames.paper_euler_to_ned_euler([0, 0.3, math.pi / 2])
+    np.testing.assert_allclose(rpy, [0, -0.3, 0], atol=1e-12)
+
+
+@pytest.mark.parametrize("e", [[0.1, 0.2, 0.3], [-0.5, 0.4, -2.0], [0.0, 0.0, -math.pi / 4], [1.0, -1.2, 3.0]])
+def test_round_trips(e):
+    q = frames.paper_euler_to_ned_quaternion(e)
+    assert q[0] >= 0 and abs(np.linalg.norm(q) - 1) < 1e-12
+    np.testing.assert_allclose(frames.ned_quaternion_to_paper_euler(q), e, atol=1e-10)
+    np.testing.assert_allclose(frames.ned_euler_to_paper_euler(frames.paper_euler_to_ned_euler(e)), e, atol=1e-10)
+    rates = np.array([0.3, -0.2, 0.5])
+    np.testing.assert_allclose(frames.body_rates_to_euler_rates(e, frames.euler_rates_to_body_rates(e, rates)),
+                               rates, atol=1e-12)
+    np.testing.assert_allclose(
+        frames.frd_body_rates_to_paper_rates(e, frames.paper_rates_to_frd_body_rates(e, rates)), rates, atol=1e-12)
+
+
+def test_body_rates_match_the_rotation_derivative():
+    """omega_b from W(Theta) dTheta/dt equals the skew part of R^T dR/dt (finite difference)."""
+    from scipy.spatial.transform import Rotation
+
+    e0, rates, h = np.array([0.3, -0.4, 1.1]), np.array([0.5, -0.7, 0.9]), 1e-6
+
+    def R(e):
+        return Rotation.from_euler("ZYX", [e[2], e[1], e[0]]).as_matrix()
+
+    dR = (R(e0 + h * rates) - R(e0 - h * rates)) / (2 * h)
+    S = R(e0).T @ dR
+    omega = np.array([S[2, 1], S[0, 2], S[1, 0]])
+    np.testing.assert_allclose(frames.euler_rates_to_body_rates(e0, rates), omega, atol=1e-6)

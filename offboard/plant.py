@@ -188,6 +188,23 @@ class QuadrotorPlant:
         self.last_thrust_N, self.last_torque_N_m, self.last_disturbance = f, tq, d0
         return x
 
+    def lumped_disturbance(self, thrust_N: float, torque_N_m: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """D_p = f_v(v) + d_v and D_a = f_omega(omega) + d_omega of (44): what the SSNNs estimate.
+
+        Computed as the true acceleration minus the nominal input part (sat(tau_f) Xi - g e_z, J^-1 sat(tau)).
+        """
+        p = self.params
+        f, tq = self.saturate_inputs(thrust_N, torque_N_m)
+        acc = self.acceleration(f, tq, d)
+        phi, theta, psi = self.x[6], self.x[7], self.x[8]
+        xi = np.array([math.cos(phi) * math.sin(theta) * math.cos(psi) + math.sin(phi) * math.sin(psi),
+                       math.cos(phi) * math.sin(theta) * math.sin(psi) - math.sin(phi) * math.cos(psi),
+                       math.cos(phi) * math.cos(theta)])
+        out = np.empty(6)
+        out[:3] = acc[3:6] - (f * xi / p.mass_kg - np.array([0.0, 0.0, p.gravity_m_s2]))
+        out[3:] = acc[9:12] - tq / p.inertia_kg_m2
+        return out
+
     def acceleration(self, thrust_N: float, torque_N_m: np.ndarray, d: np.ndarray | None = None) -> np.ndarray:
         """d x / d t at the current state for the given (saturated here) inputs: handy for tests and checks."""
         p = self.params

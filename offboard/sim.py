@@ -62,7 +62,7 @@ LOG_COLUMNS: list[str] = (
     + _cols("rate_cmd", EUL)
     + ["neurons_pos", "neurons_att", "splits_pos", "splits_att", "prunes_pos", "prunes_att",
        "wnorm_pos", "wnorm_att"]
-    + _cols("d_hat", AX6) + _cols("d_true", AX6) + _cols("mu_hat", AX6)
+    + _cols("d_hat", AX6) + _cols("d_true", AX6) + _cols("mu_hat", AX6)  # d_true: lumped D = f + d of (44)
     + ["violations_total", "nonfinite_events"]
 )
 
@@ -172,7 +172,7 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
             if k % dec == 0:
                 if refresh is not None:
                     refresh()
-                log[rows] = _log_row(t, x, ref, out, dist(t), ctrl)
+                log[rows] = _log_row(t, x, ref, out, plant.lumped_disturbance(out.thrust_N, out.torque_N_m, dist(t)))
                 rows += 1
             plant.step(out.thrust_N, out.torque_N_m)
             if not np.all(np.isfinite(plant.x)):
@@ -204,7 +204,7 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
         stop_reason=reason, wall_s=time.perf_counter() - wall0)
 
 
-def _log_row(t, x, ref, out, d_true, ctrl) -> np.ndarray:
+def _log_row(t, x, ref, out, d_true) -> np.ndarray:
     ins = out.internals
     wn = ins.weight_norm
     return np.concatenate([

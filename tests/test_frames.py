@@ -51,3 +51,18 @@ def test_body_rates_match_the_rotation_derivative():
     S = R(e0).T @ dR
     omega = np.array([S[2, 1], S[0, 2], S[1, 0]])
     np.testing.assert_allclose(frames.euler_rates_to_body_rates(e0, rates), omega, atol=1e-6)
+
+
+def test_closed_form_euler_map_matches_rotation_matrices():
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(3)
+    for e in rng.uniform([-1.5, -1.5, -3.1], [1.5, 1.5, 3.1], size=(200, 3)):
+        yaw, pitch, roll = frames._ned_frd_rotation(e).as_euler("ZYX")
+        fast = frames.paper_euler_to_ned_euler(e)
+        d = fast - [roll, pitch, yaw]
+        d[2] = (d[2] + math.pi) % (2 * math.pi) - math.pi
+        assert np.abs(d).max() < 1e-12
+        q = Rotation.from_euler("ZYX", [yaw, pitch, roll]).as_quat()
+        np.testing.assert_allclose(frames.ned_euler_to_paper_euler([roll, pitch, yaw]),
+                                   frames.ned_quaternion_to_paper_euler([q[3], q[0], q[1], q[2]]), atol=1e-12)

@@ -242,6 +242,7 @@ class SSNNAPPC:
         self.nn_p.reset()
         self.nn_a.reset()
         self.steps = 0
+        self._t_prev = None
         out = self.out = ControlOutput()
         ins, env = out.internals, self.envelope
         # internals are views of the parts' state: nothing is copied on the hot path
@@ -260,9 +261,19 @@ class SSNNAPPC:
             self._scalars_out, out.saturated, self._excess,
         )
 
+    MAX_DT_S = 0.1  # a gap longer than this (a stalled link) is integrated as dt_s, not as one huge step
+
     def update(self, t_s: float, state: VehicleState, ref: Reference) -> ControlOutput:
+        """One step. The integration step is the time since the previous call (so a MAVLink loop with jittery
+        or dropped state messages integrates the time that really passed); the first call uses ``dt_s``."""
         out = self.out
-        cascade_step(t_s, self.dt_s, self.steps, state.position_m, state.velocity_m_s, state.euler_rad,
+        dt = self.dt_s
+        if self._t_prev is not None:
+            gap = t_s - self._t_prev
+            if 0.0 < gap <= self.MAX_DT_S:
+                dt = gap
+        self._t_prev = t_s
+        cascade_step(t_s, dt, self.steps, state.position_m, state.velocity_m_s, state.euler_rad,
                      state.euler_rate_rad_s, ref.position_m, ref.velocity_m_s, ref.yaw_rad, *self._args)
         self.steps += 1
         so = self._scalars_out

@@ -1,9 +1,10 @@
-"""Command line: ``python -m offboard <command>``.
+"""Command line: ``python -m offboard [service flags]`` or ``python -m offboard <command>``.
 
-Commands:
+Without a command it is the MAVLink offboard service (``python -m offboard --udp 14550``). Commands:
   simulate   fly the paper scenario offline (plant + controller in one process, no networking)
-  report     draw the paper's figures 5-12 from a run folder
+  report     draw the paper's figures 5-12 from a run folder (offline or flight)
   compare    simulate all four controllers on the same scenario and print/write the comparison table
+  watch      a terminal dashboard of every vehicle publishing on Zenoh
 """
 
 from __future__ import annotations
@@ -30,8 +31,41 @@ def _parser() -> argparse.ArgumentParser:
                "  python -m offboard simulate --controller ft-do --duration 20 --out runs/ftdo\n"
                "  python -m offboard report runs/paper --compare runs/ftdo\n"
                "  python -m offboard compare --out runs/compare --markdown\n")
-    p.add_argument("--udp", type=int, metavar="PORT",
-                   help="run the MAVLink offboard service on this UDP port (not available yet: issue 4)")
+    from .service import OUTPUTS
+
+    svc = p.add_argument_group("the offboard service (no command)")
+    svc.add_argument("--udp", type=int, default=14550, metavar="PORT",
+                     help="listen for the vehicle on UDP PORT (default %(default)s; PX4 SITL's offboard API port is "
+                          "14540, simbridge and QGC-style links use 14550)")
+    svc.add_argument("--host", default="127.0.0.1", help="address to listen on (default %(default)s)")
+    svc.add_argument("--sim", action="store_true", help="first start the built-in vehicle (simbridge) on that port")
+    svc.add_argument("--lockstep", action="store_true",
+                     help="lockstep with the built-in sim: it advances one control period per setpoint "
+                          "(deterministic, faster than real time)")
+    svc.add_argument("--personality", choices=("px4", "ardupilot"), default="px4",
+                     help="personality of the built-in sim with --sim (default %(default)s)")
+    svc.add_argument("--config", default=str(DEFAULT_CONFIG), help="TOML configuration (default: %(default)s)")
+    svc.add_argument("--output", choices=OUTPUTS, default="attitude",
+                     help="attitude: SET_ATTITUDE_TARGET q + thrust (PX4 >= 1.14, ArduPilot); rates: body rates "
+                          "from the APPC attitude loop + thrust; torque: the paper's full cascade, thrust + "
+                          "torques by SET_ACTUATOR_CONTROL_TARGET (simbridge, PX4 <= 1.13). Default %(default)s")
+    svc.add_argument("--controller", choices=("ssnn-appc", "rbf", "none", "ft-do"), default="ssnn-appc",
+                     help="controller to fly (default %(default)s)")
+    svc.add_argument("--duration", type=float, metavar="S", help="flight seconds after offboard entry "
+                                                                  "(default: the scenario's, 60)")
+    svc.add_argument("--control-rate", type=float, metavar="HZ",
+                     help="control rate (default 1 / the scenario dt = 1000 Hz; in lockstep also the sim period)")
+    svc.add_argument("--out", metavar="DIR", help="run folder (default runs/flight-<time>)")
+    svc.add_argument("--sysid", type=int, help="fly this system id (default: the first autopilot heard; with "
+                                               "--sim also the sim's sysid)")
+    svc.add_argument("--vehicle", metavar="NAME", help="Zenoh vehicle name (default vehicle<sysid>)")
+    svc.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key file (32 bytes or 64 hex "
+                                                           "characters); both sides must use the same")
+    svc.add_argument("--zenoh-config", metavar="FILE", help="Zenoh JSON5 session config "
+                                                            "(default configs/zenoh.json5: loopback, no multicast)")
+    svc.add_argument("--no-zenoh", action="store_true", help="do not publish on Zenoh")
+    svc.add_argument("--land", action="store_true", help="at the end, request LAND instead of hold")
+    svc.add_argument("--quiet", action="store_true", help="print only the final table and errors")
     sub = p.add_subparsers(dest="command", metavar="command")
 
     s = sub.add_parser("simulate", help="fly the paper scenario offline and write a run folder",
@@ -62,6 +96,16 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--controllers", nargs="+", choices=CONTROLLERS, default=list(CONTROLLERS))
     c.add_argument("--markdown", action="store_true", help="print the table as Markdown (for the README)")
     c.add_argument("--quiet", action="store_true", help="no progress display")
+
+    w = sub.add_parser("watch", help="terminal dashboard of every vehicle on Zenoh",
+                       description="Subscribes to <prefix>/** and shows each vehicle's live state.")
+    w.add_argument("--connect", default="tcp/127.0.0.1:7447", help="Zenoh endpoint (default %(default)s)")
+    w.add_argument("--zenoh-config", metavar="FILE", help="Zenoh JSON5 session config instead of --connect")
+    w.add_argument("--router", action="store_true",
+                   help="be the router that several services connect to (listen on --connect's endpoint)")
+    w.add_argument("--prefix", default="ssnn_appc", help="key prefix (default %(default)s)")
+    w.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
+    w.add_argument("--once", action="store_true", help="print one plain snapshot after --duration and exit")
     return p
 
 
@@ -131,12 +175,19 @@ def main(argv: list[str] | None = None) -> int:
             Path(args.out, "comparison.md").write_text(format_table(summaries, markdown=True) + "\n")
             print(f"written: {Path(args.out) / 'comparison.md'}")
             return 0
-        if args.udp is not None:
-            print("error: the MAVLink offboard service (--udp) is not implemented yet (issue 4); "
-                  "use 'python -m offboard simulate' for the offline closed loop", file=sys.stderr)
-            return 2
-        _parser().print_help()
-        return 2
+        if args.command == "watch":
+            from .watch import watch_command
+
+            return watch_command(args)
+        from .service import ServiceOptions, run_service
+
+        return run_service(ServiceOptions(
+            udp_port=args.udp, host=args.host, config=Path(args.config), output=args.output,
+            controller=args.controller, duration_s=args.duration, out_dir=Path(args.out) if args.out else None,
+            sysid=args.sysid, vehicle=args.vehicle, signing_key=Path(args.signing_key) if args.signing_key else None,
+            zenoh_config=Path(args.zenoh_config) if args.zenoh_config else None, no_zenoh=args.no_zenoh,
+            sim=args.sim, lockstep=args.lockstep, sim_personality=args.personality,
+            control_rate_hz=args.control_rate, quiet=args.quiet, land_on_exit=args.land))
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -24,6 +24,7 @@ __all__ = [
     "ControllerGains",
     "SSNNConfig",
     "FTDOConfig",
+    "ServiceConfig",
     "Config",
     "load_config",
     "config_to_dict",
@@ -183,6 +184,20 @@ class FTDOConfig:
 
 
 @dataclass(frozen=True)
+class ServiceConfig:
+    """The MAVLink service's timeouts and rates (OURS: the paper has no service). The section is optional."""
+
+    connect_timeout_s: float = 20.0  # wait this long for the vehicle's first HEARTBEAT
+    heartbeat_timeout_s: float = 3.0  # vehicle lost after this long without a HEARTBEAT (MAVSDK's 3 s)
+    state_timeout_s: float = 1.0  # vehicle lost after this long without ATTITUDE / LOCAL_POSITION_NED
+    prestream_s: float = 1.0  # PX4 wants setpoints for >= 1 s before OFFBOARD (COM_OF_LOSS_T)
+    mode_retries: int = 5  # OFFBOARD / arm requests, with back-off 0.25, 0.5, 1, 2, 4 s
+    state_rate_hz: float = 250.0  # ATTITUDE and LOCAL_POSITION_NED rate asked of ArduPilot / real time
+    telemetry_rate_hz: float = 50.0  # Zenoh publishing rate, apart from the control loop
+    zenoh_prefix: str = "ssnn_appc"  # keys are <prefix>/<vehicle>/...
+
+
+@dataclass(frozen=True)
 class Config:
     """The whole effective configuration, one attribute per TOML section."""
 
@@ -193,6 +208,7 @@ class Config:
     controller: ControllerGains
     ssnn: SSNNConfig
     ftdo: FTDOConfig
+    service: ServiceConfig = ServiceConfig()
     source: str = "<dict>"
 
 
@@ -204,7 +220,9 @@ _SECTIONS: dict[str, type] = {
     "controller": ControllerGains,
     "ssnn": SSNNConfig,
     "ftdo": FTDOConfig,
+    "service": ServiceConfig,
 }
+_OPTIONAL_SECTIONS = {"service"}
 
 
 def _coerce(cls: type, section: str, raw: dict, where: str):
@@ -214,11 +232,15 @@ def _coerce(cls: type, section: str, raw: dict, where: str):
     unknown = sorted(set(raw) - set(names))
     if unknown:
         raise ConfigError(f"{where}: [{section}] has unknown key(s) {', '.join(unknown)}; known: {', '.join(names)}")
-    missing = [n for n in names if n not in raw]
+    defaults = {f.name for f in dataclasses.fields(cls)
+                if f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING}
+    missing = [n for n in names if n not in raw and n not in defaults]
     if missing:
         raise ConfigError(f"{where}: [{section}] is missing key(s) {', '.join(missing)}")
     values = {}
     for name in names:
+        if name not in raw:
+            continue  # has a default
         value, kind = raw[name], hints[name]
         key = f"{where}: [{section}] {name}"
         if kind is Vec or kind == "Vec" or kind is np.ndarray:
@@ -242,6 +264,10 @@ def _coerce(cls: type, section: str, raw: dict, where: str):
             if not isinstance(value, (int, float)) or isinstance(value, bool):
                 raise ConfigError(f"{key} must be a number, got {value!r}")
             values[name] = float(value)
+        elif kind is str:
+            if not isinstance(value, str):
+                raise ConfigError(f"{key} must be a string, got {value!r}")
+            values[name] = value
         else:  # pragma: no cover - a new field type must be taught here
             raise TypeError(f"unsupported config field type {kind!r} for {name}")
     return cls(**values)
@@ -255,6 +281,9 @@ def config_from_dict(raw: dict, where: str = "<dict>") -> Config:
     parts = {}
     for section, cls in _SECTIONS.items():
         if section not in raw:
+            if section in _OPTIONAL_SECTIONS:
+                parts[section] = cls()
+                continue
             raise ConfigError(f"{where}: missing section [{section}]")
         parts[section] = _coerce(cls, section, raw[section], where)
     cfg = Config(**parts, source=where)

@@ -1,0 +1,332 @@
+"""The MAVLink link of the service: connection, vehicle discovery, state decoding, setpoints, commands.
+
+pymavlink does the framing and signing (``mavutil.mavlink_connection``, ``setup_signing``). Frames are converted
+by :mod:`offboard.frames` only. Everything here is I/O; the control math stays in :mod:`offboard.control`.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import struct
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from pymavlink import mavutil
+
+from . import frames
+from .control.types import VehicleState
+
+M = mavutil.mavlink
+
+__all__ = ["VehicleInfo", "StateDecoder", "MavLink", "LinkError", "PX4_OFFBOARD", "PX4_LOITER", "AP_GUIDED_NOGPS",
+           "px4_custom_mode", "load_signing_key"]
+
+PX4_OFFBOARD = (6, 0)  # PX4 main mode 6, sub 0
+PX4_LOITER = (4, 3)  # AUTO / LOITER: the hold mode
+PX4_LAND = (4, 6)
+AP_GUIDED_NOGPS = 20
+AP_LAND = 9
+
+
+class LinkError(RuntimeError):
+    """The vehicle could not be reached, refused, or went away. The message says what and what to check."""
+
+
+def px4_custom_mode(custom_mode: int) -> tuple[int, int]:
+    """PX4 packs (main, sub) into custom_mode bits 16-23 and 24-31."""
+    return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+
+
+def load_signing_key(path: str | Path) -> bytes:
+    """A MAVLink 2 signing key file: 32 raw bytes, or 64 hex characters (whitespace ignored)."""
+    data = Path(path).read_bytes()
+    text = data.strip()
+    if len(data) == 32:
+        return data
+    try:
+        key = bytes.fromhex(text.decode("ascii"))
+    except (UnicodeDecodeError, ValueError):
+        key = b""
+    if len(key) != 32:
+        raise LinkError(f"signing key {path}: expected 32 raw bytes or 64 hex characters")
+    return key
+
+
+@dataclass
+class VehicleInfo:
+    """What the first HEARTBEAT says."""
+
+    sysid: int
+    compid: int
+    autopilot: str  # "px4", "ardupilot" or "generic"
+    mav_type: int
+    base_mode: int = 0
+    custom_mode: int = 0
+    system_status: int = 0
+    last_heartbeat_s: float = 0.0  # wall clock (time.monotonic)
+
+    @property
+    def armed(self) -> bool:
+        return bool(self.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+
+    @property
+    def in_offboard(self) -> bool:
+        if self.autopilot == "px4":
+            return px4_custom_mode(self.custom_mode) == PX4_OFFBOARD
+        if self.autopilot == "ardupilot":
+            return self.custom_mode == AP_GUIDED_NOGPS
+        return False
+
+    def update(self, hb) -> None:
+        self.base_mode, self.custom_mode, self.system_status = hb.base_mode, hb.custom_mode, hb.system_status
+        self.last_heartbeat_s = time.monotonic()
+
+    def mode_name(self) -> str:
+        if self.autopilot == "px4":
+            main, sub = px4_custom_mode(self.custom_mode)
+            names = {(1, 0): "MANUAL", (2, 0): "ALTCTL", (3, 0): "POSCTL", (4, 2): "TAKEOFF", (4, 3): "LOITER",
+                     (4, 4): "MISSION", (4, 5): "RTL", (4, 6): "LAND", (5, 0): "ACRO", (6, 0): "OFFBOARD",
+                     (7, 0): "STABILIZED"}
+            return names.get((main, sub), f"PX4({main},{sub})")
+        if self.autopilot == "ardupilot":
+            names = {0: "STABILIZE", 2: "ALT_HOLD", 4: "GUIDED", 5: "LOITER", 6: "RTL", 9: "LAND", 20: "GUIDED_NOGPS"}
+            return names.get(self.custom_mode, f"MODE{self.custom_mode}")
+        return f"custom{self.custom_mode}"
+
+
+@dataclass
+class StateDecoder:
+    """ATTITUDE + LOCAL_POSITION_NED -> :class:`VehicleState` in the paper frame.
+
+    Euler rates come from the body rates (ATTITUDE carries FRD body rates). The clock is the messages'
+    time_boot_ms. ``fresh(lockstep)`` says whether a new state is ready: in lockstep, when both messages carry
+    the same new time stamp; otherwise, on every new ATTITUDE (with the latest position).
+    """
+
+    att_ms: int = -1
+    pos_ms: int = -1
+    stepped_ms: int = -1
+    rpy_ned: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    rates_frd: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    pos_ned: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    vel_ned: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    messages: int = 0
+    rejected: int = 0
+
+    def feed(self, msg) -> bool:
+        """Take a message; True if it was a state message."""
+        t = msg.get_type()
+        if t == "ATTITUDE":
+            vals = (msg.roll, msg.pitch, msg.yaw, msg.rollspeed, msg.pitchspeed, msg.yawspeed)
+            if not all(math.isfinite(v) for v in vals):
+                self.rejected += 1
+                return True
+            self.rpy_ned[:] = vals[:3]
+            self.rates_frd[:] = vals[3:]
+            self.att_ms = msg.time_boot_ms
+            self.messages += 1
+            return True
+        if t == "LOCAL_POSITION_NED":
+            vals = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
+            if not all(math.isfinite(v) for v in vals):
+                self.rejected += 1
+                return True
+            self.pos_ned[:] = vals[:3]
+            self.vel_ned[:] = vals[3:]
+            self.pos_ms = msg.time_boot_ms
+            self.messages += 1
+            return True
+        return False
+
+    def fresh(self, lockstep: bool) -> bool:
+        if self.att_ms < 0 or self.pos_ms < 0:
+            return False
+        if lockstep:
+            return self.att_ms == self.pos_ms and self.att_ms > self.stepped_ms
+        return self.att_ms > self.stepped_ms
+
+    def take(self, out: VehicleState) -> int:
+        """Fill ``out`` (paper frame) and mark this state used; returns its time_boot_ms."""
+        out.position_m[:] = frames.ned_to_enu(self.pos_ned)
+        out.velocity_m_s[:] = frames.ned_to_enu(self.vel_ned)
+        eul = frames.ned_euler_to_paper_euler(self.rpy_ned)
+        out.euler_rad[:] = eul
+        out.euler_rate_rad_s[:] = frames.frd_body_rates_to_paper_rates(eul, self.rates_frd)
+        self.stepped_ms = self.att_ms
+        return self.att_ms
+
+
+class MavLink:
+    """A pymavlink connection to one vehicle, with a tlog of both directions.
+
+    ``url``: a pymavlink connection string; the service uses ``udpin:127.0.0.1:PORT`` (listen; replies go to
+    whoever spoke last), as PX4 SITL and simbridge send to that port.
+    """
+
+    def __init__(self, url: str, source_system: int = 255, source_component: int = M.MAV_COMP_ID_ONBOARD_COMPUTER,
+                 signing_key: bytes | None = None, tlog: str | Path | None = None):
+        self.url = url
+        try:
+            self.conn = mavutil.mavlink_connection(url, source_system=source_system,
+                                                   source_component=source_component, dialect="common")
+        except OSError as exc:
+            raise LinkError(f"cannot open {url}: {exc.strerror or exc} (is another program using the port?)") \
+                from exc
+        self.conn.WIRE_PROTOCOL_VERSION = "2.0"
+        self.mav = self.conn.mav
+        self.signed = signing_key is not None
+        self.unsigned_rejected = 0
+        if signing_key is not None:
+            self.conn.setup_signing(signing_key, sign_outgoing=True, allow_unsigned_callback=self._allow_unsigned)
+        self.tlog = None
+        if tlog is not None:
+            self.tlog = open(tlog, "wb")
+            self.conn.logfile = self.tlog  # mavutil writes every received message with its timestamp
+            self.mav.set_send_callback(self._log_sent)
+        self.sent = 0
+        self.received = 0
+        self.target: VehicleInfo | None = None
+
+    # -- signing and logging -------------------------------------------------------------------------------------
+    def _allow_unsigned(self, mav, msg_id) -> bool:
+        if msg_id == M.MAVLINK_MSG_ID_RADIO_STATUS:
+            return True
+        self.unsigned_rejected += 1
+        return False
+
+    def _log_sent(self, msg) -> None:
+        self.sent += 1
+        if self.tlog is not None:
+            self.tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + msg.get_msgbuf())
+
+    def close(self) -> None:
+        try:
+            self.conn.close()
+        finally:
+            if self.tlog is not None:
+                self.tlog.flush()
+                os.fsync(self.tlog.fileno())
+                self.tlog.close()
+                self.tlog = None
+
+    # -- receiving -----------------------------------------------------------------------------------------------
+    def recv(self, timeout_s: float):
+        """Next message from the target (or any vehicle before discovery); None on timeout."""
+        msg = self.conn.recv_match(blocking=True, timeout=timeout_s)
+        if msg is None:
+            return None
+        if msg.get_type() == "BAD_DATA":
+            return None
+        self.received += 1
+        if self.target is not None and msg.get_srcSystem() != self.target.sysid:
+            return None
+        if self.target is not None and msg.get_type() == "HEARTBEAT" and msg.get_srcComponent() == self.target.compid:
+            self.target.update(msg)
+        return msg
+
+    def wait_heartbeat(self, timeout_s: float, sysid: int | None = None) -> VehicleInfo:
+        """Wait for an autopilot's HEARTBEAT (ignoring GCSs and our own kind); raise LinkError on timeout."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            msg = self.conn.recv_match(type="HEARTBEAT", blocking=True, timeout=max(0.0, deadline - time.monotonic()))
+            if msg is None:
+                break
+            if msg.autopilot == M.MAV_AUTOPILOT_INVALID or msg.type in (M.MAV_TYPE_GCS, M.MAV_TYPE_ONBOARD_CONTROLLER):
+                continue
+            if sysid is not None and msg.get_srcSystem() != sysid:
+                continue
+            kind = {M.MAV_AUTOPILOT_PX4: "px4", M.MAV_AUTOPILOT_ARDUPILOTMEGA: "ardupilot"}.get(msg.autopilot,
+                                                                                           "generic")
+            info = VehicleInfo(msg.get_srcSystem(), msg.get_srcComponent(), kind, msg.type)
+            info.update(msg)
+            self.target = info
+            self.conn.target_system, self.conn.target_component = info.sysid, info.compid
+            return info
+        raise LinkError(f"no vehicle HEARTBEAT on {self.url} within {timeout_s:g} s "
+                        "(is the simulator or autopilot running and sending to this port?)")
+
+    # -- commands ------------------------------------------------------------------------------------------------
+    def command(self, command: int, params=(0, 0, 0, 0, 0, 0, 0), timeout_s: float = 1.0, on_message=None) -> int:
+        """COMMAND_LONG and wait for its COMMAND_ACK; returns MAV_RESULT (or -1 on timeout).
+
+        Messages that arrive meanwhile go to ``on_message`` (so state and heartbeats are not lost).
+        """
+        tgt = self.target
+        p = list(params) + [0] * (7 - len(params))
+        self.mav.command_long_send(tgt.sysid, tgt.compid, command, 0, *p)
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            msg = self.recv(max(0.0, deadline - time.monotonic()))
+            if msg is None:
+                continue
+            if msg.get_type() == "COMMAND_ACK" and msg.command == command:
+                return int(msg.result)
+            if on_message is not None:
+                on_message(msg)
+        return -1
+
+    def set_message_interval(self, msg_id: int, rate_hz: float, **kw) -> int:
+        interval = -1 if rate_hz <= 0 else int(1e6 / rate_hz)
+        return self.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, interval), **kw)
+
+    def request_px4_mode(self, main: int, sub: int = 0, **kw) -> int:
+        base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        return self.command(M.MAV_CMD_DO_SET_MODE, (base, main, sub), **kw)
+
+    def request_ap_mode(self, number: int, **kw) -> int:
+        return self.command(M.MAV_CMD_DO_SET_MODE, (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, number), **kw)
+
+    def arm(self, arm: bool, force: bool = False, **kw) -> int:
+        return self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, (1 if arm else 0, 21196 if force else 0), **kw)
+
+    def read_param(self, name: str, timeout_s: float = 1.0, on_message=None) -> float | None:
+        tgt = self.target
+        self.mav.param_request_read_send(tgt.sysid, tgt.compid, name.encode(), -1)
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            msg = self.recv(max(0.0, deadline - time.monotonic()))
+            if msg is None:
+                continue
+            if msg.get_type() == "PARAM_VALUE" and msg.param_id.rstrip("\x00") == name:
+                return float(msg.param_value)
+            if on_message is not None:
+                on_message(msg)
+        return None
+
+    def set_param(self, name: str, value: float, timeout_s: float = 1.0, on_message=None) -> float | None:
+        tgt = self.target
+        self.mav.param_set_send(tgt.sysid, tgt.compid, name.encode(), float(value), M.MAV_PARAM_TYPE_REAL32)
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            msg = self.recv(max(0.0, deadline - time.monotonic()))
+            if msg is None:
+                continue
+            if msg.get_type() == "PARAM_VALUE" and msg.param_id.rstrip("\x00") == name:
+                return float(msg.param_value)
+            if on_message is not None:
+                on_message(msg)
+        return None
+
+    # -- setpoints -----------------------------------------------------------------------------------------------
+    def send_attitude(self, time_boot_ms: int, q_wxyz, thrust01: float) -> None:
+        """SET_ATTITUDE_TARGET, attitude + thrust (type_mask 7: body rates ignored)."""
+        tgt = self.target
+        self.mav.set_attitude_target_send(time_boot_ms & 0xFFFFFFFF, tgt.sysid, tgt.compid, 0b00000111,
+                                          [float(v) for v in q_wxyz], 0.0, 0.0, 0.0, float(thrust01))
+
+    def send_rates(self, time_boot_ms: int, rates_frd, thrust01: float) -> None:
+        """SET_ATTITUDE_TARGET, body rates + thrust (type_mask 128: attitude ignored)."""
+        tgt = self.target
+        self.mav.set_attitude_target_send(time_boot_ms & 0xFFFFFFFF, tgt.sysid, tgt.compid, 0b10000000,
+                                          [1.0, 0.0, 0.0, 0.0], float(rates_frd[0]), float(rates_frd[1]),
+                                          float(rates_frd[2]), float(thrust01))
+
+    def send_actuators(self, time_usec: int, torque_frd01, thrust01: float) -> None:
+        """SET_ACTUATOR_CONTROL_TARGET group 0: [roll, pitch, yaw] torques -1..1 (FRD), throttle 0..1."""
+        tgt = self.target
+        controls = [float(torque_frd01[0]), float(torque_frd01[1]), float(torque_frd01[2]), float(thrust01),
+                    0.0, 0.0, 0.0, 0.0]
+        self.mav.set_actuator_control_target_send(int(time_usec), 0, tgt.sysid, tgt.compid, controls)

@@ -1,0 +1,519 @@
+"""The offboard service: fly a MAVLink vehicle with SSNN-APPC (DESIGN 3, 6, 8).
+
+Phases:
+1. **connect**: listen on UDP, wait for an autopilot HEARTBEAT, recognise PX4 / ArduPilot.
+2. **preflight**: (ArduPilot) ask for the state streams and make sure GUID_OPTIONS gives real thrust; wait for the
+   first state; stream neutral setpoints for ``prestream_s`` (PX4's proof of life); arm; enter OFFBOARD
+   (PX4 main mode 6) or GUIDED_NOGPS (ArduPilot 20), retrying with back-off on refusals.
+3. **flight**: one controller step per fresh state message; the reference clock starts when the vehicle enters
+   offboard (as simbridge's scenario clock does); setpoints per ``--output``.
+4. **exit**: on the end of the run, Ctrl-C, or a failure: request hold (PX4 AUTO/LOITER, ArduPilot LAND if
+   landed else it keeps GUIDED_NOGPS's own timeout), disarm if on the ground, write the run folder.
+
+The vehicle is lost when its HEARTBEAT or its state stream stops for the configured timeouts: the service stops
+sending and says so.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import frames
+from .config import Config, load_config
+from .control.types import Reference, VehicleState
+from .link import AP_GUIDED_NOGPS, PX4_LOITER, PX4_OFFBOARD, LinkError, MavLink, M, load_signing_key
+from .scenario import reference
+from .sim import LOG_COLUMNS, SimulationResult, _log_row, make_controller
+
+__all__ = ["ServiceOptions", "run_service", "OUTPUTS"]
+
+OUTPUTS = ("attitude", "rates", "torque")
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@dataclass
+class ServiceOptions:
+    udp_port: int = 14550
+    host: str = "127.0.0.1"
+    config: Path = ROOT / "configs" / "paper.toml"
+    output: str = "attitude"
+    controller: str = "ssnn-appc"
+    duration_s: float | None = None
+    out_dir: Path | None = None
+    sysid: int | None = None  # fly this system (default: the first autopilot heard)
+    vehicle: str | None = None  # Zenoh name (default vehicle<sysid>)
+    signing_key: Path | None = None
+    zenoh_config: Path | None = None
+    no_zenoh: bool = False
+    sim: bool = False  # start the built-in simbridge first
+    lockstep: bool = False
+    sim_personality: str = "px4"
+    sim_args: list[str] = field(default_factory=list)
+    control_rate_hz: float | None = None  # default 1 / scenario dt (1 kHz)
+    quiet: bool = False
+    land_on_exit: bool = False
+
+
+class Service:
+    def __init__(self, opts: ServiceOptions, cfg: Config):
+        self.opts, self.cfg = opts, cfg
+        self.period_s = 1.0 / opts.control_rate_hz if opts.control_rate_hz else cfg.scenario.dt_s
+        self.duration_s = opts.duration_s if opts.duration_s is not None else cfg.scenario.duration_s
+        self.state = VehicleState()
+        self.ref = Reference()
+        self.stop_requested = False
+        self.sim_proc: subprocess.Popen | None = None
+        self.telemetry = None
+        self.link: MavLink | None = None
+        self.status = "starting"
+        self.messages: list[str] = []
+
+    # -- output ----------------------------------------------------------------------------------------------
+    def say(self, text: str) -> None:
+        self.messages.append(text)
+        if not self.opts.quiet:
+            print(f"[offboard] {text}", file=sys.stderr, flush=True)
+
+    # -- the built-in sim --------------------------------------------------------------------------------------
+    def start_sim(self) -> None:
+        o = self.opts
+        cmd = [sys.executable, "-m", "simbridge", "--udp", str(o.udp_port), "--config", str(o.config),
+               "--personality", o.sim_personality]
+        if o.lockstep:
+            cmd += ["--lockstep", "--lockstep-period-ms", f"{self.period_s * 1000:g}"]
+        if o.signing_key:
+            cmd += ["--signing-key", str(o.signing_key)]
+        if o.sysid:
+            cmd += ["--sysid", str(o.sysid)]
+        cmd += o.sim_args
+        self.say("starting the built-in vehicle: " + " ".join(cmd[1:]))
+        self.sim_proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL,
+                                         stderr=None if not o.quiet else subprocess.DEVNULL)
+
+    def stop_sim(self) -> None:
+        p = self.sim_proc
+        if p is None:
+            return
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+            try:
+                p.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(timeout=5)
+        self.sim_proc = None
+
+    # -- helpers -----------------------------------------------------------------------------------------------
+    def on_message(self, msg) -> None:
+        """Anything received while waiting for an ACK: keep the state and status text."""
+        if self.decoder.feed(msg):
+            return
+        if msg.get_type() == "STATUSTEXT":
+            self.say(f"vehicle says: {msg.text}")
+
+    def pump(self, timeout_s: float) -> bool:
+        """Receive for up to timeout_s (or until a fresh state); True if a fresh state is ready."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            if self.decoder.fresh(self.opts.lockstep):
+                return True
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return False
+            msg = self.link.recv(remaining)
+            if msg is not None:
+                self.on_message(msg)
+
+    def neutral_setpoint(self) -> None:
+        """Idle setpoint (thrust 0, hold the present attitude / zero rates / zero torque): PX4's proof of life."""
+        ms = max(self.decoder.att_ms, 0)
+        o = self.opts.output
+        if o == "attitude":
+            q = frames.paper_euler_to_ned_quaternion(frames.ned_euler_to_paper_euler(self.decoder.rpy_ned))
+            self.link.send_attitude(ms, q, 0.0)
+        elif o == "rates":
+            self.link.send_rates(ms, (0.0, 0.0, 0.0), 0.0)
+        else:
+            self.link.send_actuators(ms * 1000, (0.0, 0.0, 0.0), 0.0)
+        self.setpoints_sent += 1
+
+    def check_alive(self) -> None:
+        s = self.cfg.service
+        now = time.monotonic()
+        info = self.link.target
+        if now - info.last_heartbeat_s > s.heartbeat_timeout_s:
+            raise LinkError(f"vehicle {info.sysid} lost: no HEARTBEAT for {now - info.last_heartbeat_s:.1f} s "
+                            f"(heartbeat_timeout_s = {s.heartbeat_timeout_s:g})")
+        if now - self.last_state_wall > s.state_timeout_s:
+            raise LinkError(f"vehicle {info.sysid} lost: no state message for {now - self.last_state_wall:.1f} s "
+                            f"(state_timeout_s = {s.state_timeout_s:g})")
+
+    def with_retries(self, what: str, request) -> None:
+        """Send a request until ACCEPTED, streaming setpoints in between; back-off 0.25, 0.5, 1 ... s."""
+        s = self.cfg.service
+        delay = 0.25
+        for attempt in range(1, s.mode_retries + 1):
+            result = request()
+            if result == M.MAV_RESULT_ACCEPTED:
+                return
+            name = {-1: "no answer", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED"}.get(
+                result, str(result))
+            self.say(f"{what}: {name} (attempt {attempt}/{s.mode_retries})")
+            if result in (M.MAV_RESULT_DENIED, M.MAV_RESULT_UNSUPPORTED):
+                break
+            end = time.monotonic() + delay
+            while time.monotonic() < end and not self.stop_requested:
+                if self.pump(min(0.02, max(0.0, end - time.monotonic()))):
+                    self.decoder.take(self.state)
+                    self.last_state_wall = time.monotonic()
+                self.neutral_setpoint()
+                if not self.opts.lockstep:
+                    time.sleep(0.01)
+            delay *= 2
+        raise LinkError(f"{what} refused by the vehicle; see its messages above")
+
+    # -- phases ------------------------------------------------------------------------------------------------
+    def connect(self) -> None:
+        from .link import StateDecoder
+
+        o, s = self.opts, self.cfg.service
+        key = load_signing_key(o.signing_key) if o.signing_key else None
+        tlog = None
+        if self.out_dir is not None:
+            tlog = self.out_dir / "flight.tlog"
+        self.link = MavLink(f"udpin:{o.host}:{o.udp_port}", signing_key=key, tlog=tlog)
+        self.decoder = StateDecoder()
+        self.setpoints_sent = 0
+        self.say(f"listening on udp {o.host}:{o.udp_port}; waiting for a vehicle HEARTBEAT ...")
+        info = self.link.wait_heartbeat(s.connect_timeout_s, o.sysid)
+        self.say(f"found vehicle sysid {info.sysid} compid {info.compid}: {info.autopilot}, mode "
+                 f"{info.mode_name()}, {'armed' if info.armed else 'disarmed'}")
+        self.last_state_wall = time.monotonic()
+
+    def preflight(self) -> None:
+        s, info = self.cfg.service, self.link.target
+        if info.autopilot == "ardupilot":
+            for mid in (M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
+                r = self.link.set_message_interval(mid, s.state_rate_hz, on_message=self.on_message)
+                if r != M.MAV_RESULT_ACCEPTED:
+                    self.say(f"SET_MESSAGE_INTERVAL({mid}) answered {r}")
+            opt = self.link.read_param("GUID_OPTIONS", on_message=self.on_message)
+            if opt is None:
+                self.say("GUID_OPTIONS could not be read; assuming thrust is real thrust")
+            elif not (int(opt) & 8):
+                self.say(f"GUID_OPTIONS = {int(opt)}: thrust would mean climb rate; setting bit 3 (value 8) so "
+                         "SET_ATTITUDE_TARGET thrust is real thrust")
+                new = self.link.set_param("GUID_OPTIONS", int(opt) | 8, on_message=self.on_message)
+                if new is None or not (int(new) & 8):
+                    raise LinkError("could not set GUID_OPTIONS bit 3; the controller needs real thrust")
+        # the first state
+        deadline = time.monotonic() + s.connect_timeout_s
+        while not self.decoder.fresh(False):
+            if time.monotonic() > deadline:
+                raise LinkError("the vehicle sends HEARTBEAT but no ATTITUDE/LOCAL_POSITION_NED "
+                                f"within {s.connect_timeout_s:g} s")
+            if self.opts.lockstep and self.decoder.att_ms < 0:
+                self.neutral_setpoint()  # a lockstep sim answers a setpoint with the state
+            self.pump(0.05)
+        self.decoder.take(self.state)
+        self.last_state_wall = time.monotonic()
+        # proof of life: prestream_s of vehicle time (sim time in lockstep), or of wall time
+        t_start_ms, wall_start = self.decoder.att_ms, time.monotonic()
+        while True:
+            self.neutral_setpoint()
+            if self.pump(0.0 if self.opts.lockstep else 0.02):
+                self.decoder.take(self.state)
+                self.last_state_wall = time.monotonic()
+            elapsed = ((self.decoder.att_ms - t_start_ms) / 1000.0 if self.opts.lockstep
+                       else time.monotonic() - wall_start)
+            if elapsed >= s.prestream_s:
+                break
+            if self.opts.lockstep:
+                self.pump(0.2)  # wait for the answer to this setpoint
+            self.check_alive()
+            if self.stop_requested:
+                raise KeyboardInterrupt
+        link = self.link
+        if info.autopilot == "ardupilot":
+            self.with_retries("GUIDED_NOGPS", lambda: link.request_ap_mode(AP_GUIDED_NOGPS, on_message=self.on_message))
+            self.with_retries("arm", lambda: link.arm(True, on_message=self.on_message))
+        else:
+            self.with_retries("arm", lambda: link.arm(True, on_message=self.on_message))
+            self.with_retries("OFFBOARD", lambda: link.request_px4_mode(*PX4_OFFBOARD, on_message=self.on_message))
+        self.offboard_wall = time.monotonic()
+        self.say(f"vehicle {info.sysid} armed and in {'GUIDED_NOGPS' if info.autopilot == 'ardupilot' else 'OFFBOARD'}"
+                 f"; flying {self.duration_s:g} s with {self.opts.controller}, output {self.opts.output}")
+
+    def fly(self) -> None:
+        cfg, o = self.cfg, self.opts
+        ctrl = self.ctrl = make_controller(o.controller, cfg) if o.controller != "ssnn-appc" else None
+        if ctrl is None:
+            from .control.cascade import SSNNAPPC
+
+            ctrl = self.ctrl = SSNNAPPC(cfg, "ssnn", dt_s=self.period_s)
+        refresh = getattr(ctrl, "refresh_internals", None)
+        n_max = int(math.ceil(self.duration_s / self.period_s)) + 10
+        rec = self.rec = _Recorder(n_max, cfg.scenario.log_decimation)
+        m = cfg.model
+        t0_ms = self.decoder.att_ms  # the reference clock starts at offboard entry
+        tmax_f, tmax_tau = m.thrust_max_N, np.asarray(m.torque_max_N_m, dtype=float)
+        link, dec, st, ref = self.link, self.decoder, self.state, self.ref
+        next_tel = time.monotonic()
+        tel_period = 1.0 / cfg.service.telemetry_rate_hz
+        wall0 = time.monotonic()
+        last_t = None
+        self.status = "flying"
+        dec.stepped_ms = dec.att_ms - 1  # step first on the state at offboard entry (a lockstep sim waits for us)
+        while not self.stop_requested:
+            if not self.pump(0.05 if o.lockstep else 0.01):
+                self.check_alive()
+                continue
+            ms = dec.take(st)
+            self.last_state_wall = time.monotonic()
+            t = (ms - t0_ms) / 1000.0
+            if t > self.duration_s - 0.5 * self.period_s:
+                break
+            reference(t, cfg.scenario.desired_yaw_rad, ref)
+            t_c0 = time.perf_counter_ns()
+            out = ctrl.update(t, st, ref)
+            # ---- the setpoint (never NaN: the controller guarantees finite, clamps keep it in range)
+            thrust01 = min(max(out.thrust_N / tmax_f, 0.0), 1.0)
+            if o.output == "torque":
+                link.send_actuators(ms * 1000, np.clip(frames.flu_to_frd(out.torque_N_m / tmax_tau), -1, 1),
+                                    thrust01)
+            elif o.output == "attitude":
+                link.send_attitude(ms, frames.paper_euler_to_ned_quaternion(out.internals.desired_euler_filtered_rad),
+                                   thrust01)
+            else:
+                link.send_rates(ms, frames.paper_rates_to_frd_body_rates(st.euler_rad, out.euler_rate_command_rad_s),
+                                thrust01)
+            step_ns = time.perf_counter_ns() - t_c0
+            self.setpoints_sent += 1
+            if last_t is not None and t - last_t > 1.5 * self.period_s:
+                rec.deadline_misses += 1
+            last_t = t
+            rec.add(t, st, ref, out, step_ns, refresh)
+            self.last_out, self.last_t, self.last_thrust01 = out, t, thrust01
+            if self.telemetry is not None and time.monotonic() >= next_tel:
+                next_tel += tel_period
+                if refresh is not None:
+                    refresh()
+                self.telemetry.offer(self.snapshot(t, out, thrust01))
+            if rec.n % 5000 == 0 and not o.quiet:
+                print(f"[offboard] t={t:6.2f}s / {self.duration_s:g}s  wall={time.monotonic() - wall0:5.1f}s",
+                      file=sys.stderr, flush=True)
+            info = link.target
+            if info.last_heartbeat_s > self.offboard_wall + 0.05 and not info.in_offboard:
+                raise LinkError(f"vehicle {info.sysid} left offboard (now {info.mode_name()}); stopped sending")
+        self.wall_s = time.monotonic() - wall0
+
+    def snapshot(self, t: float, out, thrust01: float) -> dict:
+        """What the Zenoh topics carry (DESIGN 7), as plain data."""
+        st, ref, ins, info = self.state, self.ref, out.internals, self.link.target
+        axes = ("x", "y", "z", "phi", "theta", "psi")
+        ch = (0, 0, 0, 1, 2, 3)
+        e = np.concatenate([ins.position_error_m, ins.attitude_error_rad])
+        ctrl = self.ctrl
+        nets = {}
+        for key, nn, sl in (("position", getattr(ctrl, "nn_p", None), slice(0, 3)),
+                            ("attitude", getattr(ctrl, "nn_a", None), slice(3, 6))):
+            nets[key] = {"neurons": int(nn.n) if nn else 0, "splits": int(nn.counts[0]) if nn else 0,
+                         "prunes": int(nn.counts[1]) if nn else 0,
+                         "weight_norm": float(nn.weight_norm) if nn else 0.0,
+                         "d_hat": ins.d_hat[sl].tolist(), "mu_hat": ins.mu_hat[sl].tolist()}
+        return {
+            "time_s": t, "sysid": info.sysid,
+            "telemetry": {"time_s": t, "mode": info.mode_name(), "armed": info.armed,
+                          "position_m": st.position_m.tolist(), "velocity_m_s": st.velocity_m_s.tolist(),
+                          "euler_rad": st.euler_rad.tolist(), "euler_rate_rad_s": st.euler_rate_rad_s.tolist(),
+                          "reference_m": ref.position_m.tolist(), "position_error_m": ins.position_error_m.tolist(),
+                          "attitude_error_rad": ins.attitude_error_rad.tolist()},
+            "envelope": {"time_s": t, "axes": {a: {"e": float(e[i]), "rho": float(ins.rho[i]),
+                                                   "lower": -float(ins.rho[i]), "upper": float(ins.rho[i]),
+                                                   "eps": float(ins.eps[i]), "delta_u": float(ins.delta_u[ch[i]]),
+                                                   "violations": int(ins.violations[i])}
+                                               for i, a in enumerate(axes)}},
+            "ssnn": nets,
+            "setpoint": {"time_s": t, "mode": self.opts.output, "thrust": thrust01, "thrust_N": out.thrust_N,
+                         "torque_N_m": out.torque_N_m.tolist(),
+                         "q": frames.paper_euler_to_ned_quaternion(ins.desired_euler_filtered_rad).tolist(),
+                         "rates_frd_rad_s": frames.paper_rates_to_frd_body_rates(
+                             self.state.euler_rad, out.euler_rate_command_rad_s).tolist(),
+                         "saturated": dict(zip(("thrust", "phi", "theta", "psi"),
+                                               (bool(v) for v in out.saturated)))},
+        }
+
+    def leave(self) -> None:
+        """Hold (or land) and disarm on the ground; best effort, never raises."""
+        link = self.link
+        if link is None or link.target is None:
+            return
+        info = link.target
+        try:
+            if info.autopilot == "ardupilot":
+                r = link.request_ap_mode(9 if self.opts.land_on_exit else 5, timeout_s=0.5)  # LAND / LOITER
+                self.say(f"requested {'LAND' if self.opts.land_on_exit else 'LOITER'}: result {r}")
+            else:
+                mode = (4, 6) if self.opts.land_on_exit else PX4_LOITER
+                r = link.request_px4_mode(*mode, timeout_s=0.5)
+                self.say(f"requested {'LAND' if self.opts.land_on_exit else 'hold (AUTO/LOITER)'}: result {r}")
+            if self.state.position_m[2] <= 0.05 and abs(self.state.velocity_m_s[2]) < 0.1:
+                r = link.arm(False, timeout_s=0.5)
+                self.say(f"on the ground: disarm result {r}")
+        except (OSError, LinkError) as exc:
+            self.say(f"could not leave offboard cleanly: {exc}")
+
+    @property
+    def out_dir(self) -> Path | None:
+        return self.opts.out_dir
+
+
+class _Recorder:
+    """Flight data in the offline run's shapes, so summary.json and controller.csv are the same."""
+
+    def __init__(self, n_max: int, decimation: int):
+        self.t = np.zeros(n_max)
+        self.e_pos = np.zeros((n_max, 3))
+        self.e_att = np.zeros((n_max, 3))
+        self.sat = np.zeros((n_max, 4), dtype=bool)
+        self.neurons = np.zeros((n_max, 2), dtype=np.int64)
+        self.step_ns = np.zeros(n_max, dtype=np.int64)
+        self.rows: list[np.ndarray] = []
+        self.dec = decimation
+        self.n = 0
+        self.deadline_misses = 0
+        self.nan_d = np.full(6, np.nan)
+
+    def add(self, t, st, ref, out, step_ns, refresh) -> None:
+        k = self.n
+        if k >= len(self.t):
+            return
+        ins = out.internals
+        self.t[k] = t
+        self.e_pos[k] = ins.position_error_m
+        self.e_att[k] = ins.attitude_error_rad
+        self.sat[k] = out.saturated
+        self.neurons[k] = ins.neurons
+        self.step_ns[k] = step_ns
+        if k % self.dec == 0:
+            if refresh is not None:
+                refresh()
+            self.rows.append(_log_row(t, st.to_vector(), ref, out, self.nan_d))
+        self.n += 1
+
+
+def _result(svc: Service, completed: bool, reason: str) -> SimulationResult:
+    rec, ctrl = svc.rec, svc.ctrl
+    n = rec.n
+    refresh = getattr(ctrl, "refresh_internals", None)
+    if refresh is not None:
+        refresh()
+    ins = ctrl.out.internals
+    log = np.array(rec.rows) if rec.rows else np.zeros((0, len(LOG_COLUMNS)))
+    return SimulationResult(
+        controller=ctrl.name, cfg=svc.cfg, duration_s=svc.duration_s, dt_s=svc.period_s, completed=completed,
+        nonfinite=ins.nonfinite_events > 0 or not bool(np.all(np.isfinite(np.nan_to_num(log, nan=0.0)))),
+        time_s=rec.t[:n], position_error_m=rec.e_pos[:n], attitude_error_rad=rec.e_att[:n], saturated=rec.sat[:n],
+        neurons=rec.neurons[:n], step_time_ns=rec.step_ns[:n], log=log, violations=ins.violations.copy(),
+        nonfinite_events=int(ins.nonfinite_events), splits=(int(ins.splits[0]), int(ins.splits[1])),
+        prunes=(int(ins.prunes[0]), int(ins.prunes[1])), stop_reason=reason, wall_s=getattr(svc, "wall_s", 0.0))
+
+
+def run_service(opts: ServiceOptions) -> int:
+    """The whole service; returns the exit code (0 flown to the end, 1 stopped early, 2 could not fly)."""
+    from .runlog import write_run
+
+    if opts.output not in OUTPUTS:
+        print(f"error: --output must be one of {', '.join(OUTPUTS)}", file=sys.stderr)
+        return 2
+    cfg = load_config(opts.config)
+    if opts.out_dir is None:
+        opts.out_dir = Path("runs") / time.strftime("flight-%Y%m%d-%H%M%S")
+    opts.out_dir = Path(opts.out_dir)
+    opts.out_dir.mkdir(parents=True, exist_ok=True)
+    svc = Service(opts, cfg)
+
+    def on_signal(signum, frame):
+        if svc.stop_requested:
+            raise KeyboardInterrupt
+        svc.stop_requested = True
+        svc.say("Ctrl-C: leaving offboard (Ctrl-C again to abort)")
+
+    old = signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    code, reason, completed = 0, "", False
+    try:
+        if opts.sim:
+            svc.start_sim()
+        svc.connect()
+        if not opts.no_zenoh:
+            from .telemetry import Telemetry, TelemetryError
+            from .config import config_to_dict
+
+            name = opts.vehicle or f"vehicle{svc.link.target.sysid}"
+            try:
+                svc.telemetry = Telemetry(cfg.service.zenoh_prefix, name, opts.zenoh_config, config_to_dict(cfg),
+                                          cfg.service.telemetry_rate_hz)
+                svc.telemetry.start()
+                svc.say(f"zenoh: publishing under {svc.telemetry.prefix}/ ({svc.telemetry.describe()})")
+            except TelemetryError as exc:
+                raise LinkError(f"zenoh: {exc} (use --zenoh-config FILE or --no-zenoh)") from exc
+        svc.preflight()
+        svc.fly()
+        completed = not svc.stop_requested
+        if not completed:
+            reason, code = "stopped by user", 1
+    except KeyboardInterrupt:
+        reason, code = "aborted by user", 1
+    except LinkError as exc:
+        reason, code = str(exc), 2
+        print(f"error: {exc}", file=sys.stderr)
+    finally:
+        svc.leave()
+        if svc.telemetry is not None:
+            final = None
+            if getattr(svc, "last_out", None) is not None:
+                refresh = getattr(svc.ctrl, "refresh_internals", None)
+                if refresh is not None:
+                    refresh()
+                final = svc.snapshot(svc.last_t, svc.last_out, svc.last_thrust01)
+            svc.telemetry.close(final)
+        if svc.link is not None:
+            svc.link.close()
+        svc.stop_sim()
+        signal.signal(signal.SIGINT, old)
+    if getattr(svc, "rec", None) is not None and svc.rec.n > 0:
+        res = _result(svc, completed, reason)
+        summary = write_run(res, opts.out_dir)
+        link = svc.link
+        summary.update({
+            "output": opts.output, "autopilot": link.target.autopilot if link.target else None,
+            "lockstep": opts.lockstep, "setpoints_sent": svc.setpoints_sent, "state_messages": svc.decoder.messages,
+            "state_messages_rejected": svc.decoder.rejected, "unsigned_rejected": link.unsigned_rejected,
+            "loop_rate_hz": svc.rec.n / svc.wall_s if getattr(svc, "wall_s", 0) else None,
+            "deadline_misses": svc.rec.deadline_misses, "sim_s": float(svc.rec.t[svc.rec.n - 1]),
+            "messages": svc.messages[-50:],
+        })
+        summary["realtime_factor"] = summary["sim_s"] / summary["wall_s"] if summary.get("wall_s") else None
+        import json
+
+        (opts.out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        from .runlog import format_table
+
+        print(format_table([summary]))
+        if not opts.quiet:
+            print(f"run folder: {opts.out_dir}  (figures: python -m offboard report {opts.out_dir})")
+        if completed and not summary["completed"]:
+            code = 1
+    elif code == 0:
+        code = 1
+    return code

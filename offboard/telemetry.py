@@ -1,0 +1,127 @@
+"""Zenoh telemetry (DESIGN 7): telemetry, envelope, SSNN state and setpoints for dashboards.
+
+Keys under ``<prefix>/<vehicle>`` (default prefix ``ssnn_appc``, vehicle ``vehicle<sysid>``):
+
+======================  ==========================================================================
+key                     payload (JSON, encoding application/json)
+======================  ==========================================================================
+``telemetry``           time, mode, armed, position/velocity/euler/rates (paper frame), reference, errors
+``envelope``            per axis: e, rho, lower and upper bound, eps, delta_u, violation count
+``ssnn/position``       neuron count, split and prune counts, weight norm, hat D, hat mu
+``ssnn/attitude``       the same for the attitude network
+``setpoint``            what was last sent: mode, thrust, q, FRD rates, torques, saturation flags
+``config`` (queryable)  the effective configuration
+``alive`` (liveliness)  present while the service runs
+======================  ==========================================================================
+
+Publishing runs on its own thread at its own rate: the control loop only hands over the latest snapshot (a dict
+it builds at the telemetry rate) and never waits for Zenoh or for JSON encoding. The default session config
+(``configs/zenoh.json5``) is loopback only with multicast and gossip scouting off.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+from pathlib import Path
+
+__all__ = ["Telemetry", "TelemetryError", "open_session", "DEFAULT_ZENOH_CONFIG"]
+
+DEFAULT_ZENOH_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "zenoh.json5"
+
+
+class TelemetryError(RuntimeError):
+    pass
+
+
+def open_session(config_path: str | Path | None = None, overrides: dict[str, str] | None = None):
+    """A Zenoh session from a JSON5 file (default: the loopback-only one); ``overrides`` are insert_json5 pairs."""
+    import zenoh
+
+    path = Path(config_path) if config_path else DEFAULT_ZENOH_CONFIG
+    try:
+        cfg = zenoh.Config.from_json5(path.read_text())
+        for key, value in (overrides or {}).items():
+            cfg.insert_json5(key, value)
+        return zenoh.open(cfg)
+    except OSError as exc:
+        raise TelemetryError(f"cannot read {path}: {exc}") from exc
+    except Exception as exc:  # zenoh raises its own ZError for bad config / busy endpoint / unreachable router
+        raise TelemetryError(f"cannot open a session with {path}: {exc}") from exc
+
+
+class Telemetry:
+    def __init__(self, prefix: str, vehicle: str, zenoh_config: str | Path | None, effective_config: dict,
+                 rate_hz: float = 50.0):
+        import zenoh
+
+        self.zenoh = zenoh
+        self.prefix = f"{prefix}/{vehicle}"
+        self.config_path = zenoh_config or DEFAULT_ZENOH_CONFIG
+        self.rate_hz = rate_hz
+        self.session = open_session(zenoh_config)
+        enc = zenoh.Encoding.APPLICATION_JSON
+        s = self.session
+        self.pubs = {k: s.declare_publisher(f"{self.prefix}/{k}", encoding=enc)
+                     for k in ("telemetry", "envelope", "ssnn/position", "ssnn/attitude", "setpoint")}
+        config_bytes = json.dumps(effective_config).encode()
+        key = f"{self.prefix}/config"
+        self.queryable = s.declare_queryable(key, lambda q: q.reply(key, config_bytes, encoding=enc))
+        self.token = s.liveliness().declare_token(f"{self.prefix}/alive")
+        self._latest: dict | None = None
+        self._cond = threading.Condition()
+        self._closed = False
+        self.published = 0
+        self._thread = threading.Thread(target=self._run, name="zenoh-telemetry", daemon=True)
+
+    def describe(self) -> str:
+        return f"config {self.config_path}, {self.rate_hz:g} Hz"
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def offer(self, snapshot: dict) -> None:
+        """Hand over the latest snapshot (the previous one, if not yet sent, is replaced). Never blocks long."""
+        with self._cond:
+            self._latest = snapshot
+            self._cond.notify()
+
+    def _run(self) -> None:
+        while True:
+            with self._cond:
+                while self._latest is None and not self._closed:
+                    self._cond.wait(0.5)
+                if self._closed and self._latest is None:
+                    return
+                snap, self._latest = self._latest, None
+            self.publish(snap)
+
+    def publish(self, snap: dict) -> None:
+        p = self.pubs
+        try:
+            p["telemetry"].put(json.dumps(snap["telemetry"]).encode())
+            p["envelope"].put(json.dumps(snap["envelope"]).encode())
+            p["ssnn/position"].put(json.dumps(snap["ssnn"]["position"]).encode())
+            p["ssnn/attitude"].put(json.dumps(snap["ssnn"]["attitude"]).encode())
+            p["setpoint"].put(json.dumps(snap["setpoint"]).encode())
+            self.published += 1
+        except Exception:  # a closing session: telemetry is best effort, the flight goes on
+            pass
+
+    def close(self, final: dict | None = None) -> None:
+        """Publish ``final`` (if given) synchronously, stop the thread, undeclare everything, close the session."""
+        with self._cond:
+            self._closed = True
+            self._cond.notify()
+        if self._thread.is_alive():
+            self._thread.join(timeout=2.0)
+        if final is not None:
+            self.publish(final)
+        try:
+            self.token.undeclare()
+            self.queryable.undeclare()
+            for pub in self.pubs.values():
+                pub.undeclare()
+        except Exception:
+            pass
+        self.session.close()

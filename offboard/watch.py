@@ -1,0 +1,123 @@
+"""``python -m offboard watch``: a terminal dashboard of every vehicle publishing under ``<prefix>/**`` on Zenoh.
+
+It connects as a client to the service's endpoint (default tcp/127.0.0.1:7447), or, with ``--router``, is itself
+the router several services connect to (each with ``--zenoh-config configs/zenoh-client.json5``). On a terminal
+it redraws a table twice a second; otherwise (or with ``--once``) it prints plain lines.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import threading
+import time
+
+__all__ = ["Dashboard", "watch_command"]
+
+
+class Dashboard:
+    """Latest payload per (vehicle, topic), plus liveliness, filled by Zenoh callbacks."""
+
+    def __init__(self, prefix: str):
+        self.prefix = prefix
+        self.data: dict[str, dict[str, dict]] = {}
+        self.alive: dict[str, bool] = {}
+        self.counts: dict[str, int] = {}
+        self.lock = threading.Lock()
+
+    def on_sample(self, sample) -> None:
+        key = str(sample.key_expr)
+        parts = key.split("/")
+        if len(parts) < 3 or parts[0] != self.prefix:
+            return
+        vehicle, topic = parts[1], "/".join(parts[2:])
+        try:
+            payload = json.loads(sample.payload.to_bytes())
+        except (ValueError, UnicodeDecodeError):
+            return
+        with self.lock:
+            self.data.setdefault(vehicle, {})[topic] = payload
+            self.counts[vehicle] = self.counts.get(vehicle, 0) + 1
+
+    def on_liveliness(self, sample) -> None:
+        import zenoh
+
+        parts = str(sample.key_expr).split("/")
+        if len(parts) >= 3:
+            with self.lock:
+                self.alive[parts[1]] = sample.kind == zenoh.SampleKind.PUT
+
+    def lines(self) -> list[str]:
+        out = [f"{'vehicle':12s} {'alive':5s} {'mode':9s} {'t (s)':>7s} {'|e_p| (m)':>9s} {'|e_a| (rad)':>11s} "
+               f"{'rho_x':>6s} {'viol':>5s} {'N_pos':>5s} {'N_att':>5s} {'thrust':>6s} {'sat':>4s} {'msgs':>6s}"]
+        with self.lock:
+            for v in sorted(set(self.data) | set(self.alive)):
+                d = self.data.get(v, {})
+                tel, env = d.get("telemetry", {}), d.get("envelope", {})
+                sp, np_, na = d.get("setpoint", {}), d.get("ssnn/position", {}), d.get("ssnn/attitude", {})
+                ep = _norm(tel.get("position_error_m"))
+                ea = _norm(tel.get("attitude_error_rad"))
+                axes = env.get("axes", {})
+                viol = sum(a.get("violations", 0) for a in axes.values()) if axes else "-"
+                sat = sp.get("saturated", {})
+                out.append(
+                    f"{v:12s} {('yes' if self.alive.get(v) else 'no'):5s} {str(tel.get('mode', '-')):9s} "
+                    f"{_f(tel.get('time_s'), 7, 2)} {_f(ep, 9, 4)} {_f(ea, 11, 5)} "
+                    f"{_f(axes.get('x', {}).get('rho'), 6, 3)} {str(viol):>5s} {str(np_.get('neurons', '-')):>5s} "
+                    f"{str(na.get('neurons', '-')):>5s} {_f(sp.get('thrust'), 6, 3)} "
+                    f"{('yes' if any(sat.values()) else 'no') if sat else '-':>4s} {self.counts.get(v, 0):6d}")
+        return out
+
+
+def _norm(v):
+    if not v:
+        return None
+    return sum(x * x for x in v) ** 0.5
+
+
+def _f(v, w, p):
+    return f"{v:{w}.{p}f}" if isinstance(v, (int, float)) else f"{'-':>{w}s}"
+
+
+def watch_command(args) -> int:
+    from .telemetry import TelemetryError, open_session
+
+    overrides = {}
+    if args.zenoh_config is None:
+        if args.router:
+            overrides = {"mode": '"router"', "listen/endpoints": json.dumps([args.connect]),
+                         "connect/endpoints": "[]"}
+        else:
+            overrides = {"mode": '"client"', "connect/endpoints": json.dumps([args.connect]),
+                         "listen/endpoints": "[]"}
+    try:
+        session = open_session(args.zenoh_config, overrides)
+    except TelemetryError as exc:
+        where = args.zenoh_config or args.connect
+        print(f"error: cannot reach Zenoh at {where}: {exc}\n(is a service running? start one with "
+              "`python -m offboard --sim --lockstep`, or run `python -m offboard watch --router` first)",
+              file=sys.stderr)
+        return 2
+    board = Dashboard(args.prefix)
+    sub = session.declare_subscriber(f"{args.prefix}/**", board.on_sample)
+    live = session.liveliness().declare_subscriber(f"{args.prefix}/*/alive", board.on_liveliness, history=True)
+    tty = sys.stdout.isatty() and not args.once
+    deadline = time.monotonic() + args.duration if args.duration else None
+    try:
+        while deadline is None or time.monotonic() < deadline:
+            time.sleep(0.5 if deadline is None else max(0.0, min(0.5, deadline - time.monotonic())))
+            if tty:
+                sys.stdout.write("\x1b[H\x1b[2J" + f"ssnn-appc vehicles on Zenoh ({args.prefix}/**), Ctrl-C to quit\n"
+                                 + "\n".join(board.lines()) + "\n")
+                sys.stdout.flush()
+            elif not args.once:
+                print(board.lines()[-1] if len(board.lines()) > 1 else "(no vehicle yet)", flush=True)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        if args.once or not tty:
+            print("\n".join(board.lines()), flush=True)
+        sub.undeclare()
+        live.undeclare()
+        session.close()
+    return 0

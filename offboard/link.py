@@ -14,7 +14,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from pymavlink import mavutil
+
+os.environ.setdefault("MAVLINK20", "1")  # before mavutil is imported: MAVLink 2 from the first packet (signing)
+from pymavlink import mavutil  # noqa: E402
 
 from . import frames
 from .control.types import VehicleState
@@ -175,7 +177,6 @@ class MavLink:
         except OSError as exc:
             raise LinkError(f"cannot open {url}: {exc.strerror or exc} (is another program using the port?)") \
                 from exc
-        self.conn.WIRE_PROTOCOL_VERSION = "2.0"
         self.mav = self.conn.mav
         self.signed = signing_key is not None
         self.unsigned_rejected = 0
@@ -183,8 +184,7 @@ class MavLink:
             self.conn.setup_signing(signing_key, sign_outgoing=True, allow_unsigned_callback=self._allow_unsigned)
         self.tlog = None
         if tlog is not None:
-            self.tlog = open(tlog, "wb")
-            self.conn.logfile = self.tlog  # mavutil writes every received message with its timestamp
+            self.tlog = open(tlog, "wb")  # both directions, as mavutil's tlog format: >Q usec + message bytes
             self.mav.set_send_callback(self._log_sent)
         self.sent = 0
         self.received = 0
@@ -199,8 +199,11 @@ class MavLink:
 
     def _log_sent(self, msg) -> None:
         self.sent += 1
+        self._log(msg)
+
+    def _log(self, msg) -> None:
         if self.tlog is not None:
-            self.tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + msg.get_msgbuf())
+            self.tlog.write(struct.pack(">Q", int(time.time() * 1e6) & ~3) + msg.get_msgbuf())
 
     def close(self) -> None:
         try:
@@ -221,6 +224,7 @@ class MavLink:
         if msg.get_type() == "BAD_DATA":
             return None
         self.received += 1
+        self._log(msg)
         if self.target is not None and msg.get_srcSystem() != self.target.sysid:
             return None
         if self.target is not None and msg.get_type() == "HEARTBEAT" and msg.get_srcComponent() == self.target.compid:
@@ -231,9 +235,9 @@ class MavLink:
         """Wait for an autopilot's HEARTBEAT (ignoring GCSs and our own kind); raise LinkError on timeout."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            msg = self.conn.recv_match(type="HEARTBEAT", blocking=True, timeout=max(0.0, deadline - time.monotonic()))
-            if msg is None:
-                break
+            msg = self.recv(max(0.0, deadline - time.monotonic()))
+            if msg is None or msg.get_type() != "HEARTBEAT":
+                continue
             if msg.autopilot == M.MAV_AUTOPILOT_INVALID or msg.type in (M.MAV_TYPE_GCS, M.MAV_TYPE_ONBOARD_CONTROLLER):
                 continue
             if sysid is not None and msg.get_srcSystem() != sysid:

@@ -100,6 +100,9 @@ class AttitudeRateController:
         self.integral = np.zeros(3)  # rad/s^2, FRD
         self.last_rate_sp_frd = np.zeros(3)
         self.last_q_sp: tuple[float, float, float, float] | None = None
+        self._rate_max = np.asarray(gains.rate_max_rad_s, float)
+        self._kp_rate = np.asarray(gains.rate_bandwidth, float)
+        self._ki_rate = np.asarray(gains.rate_integral, float)
 
     def reset(self) -> None:
         self.integral[:] = 0.0
@@ -133,24 +136,24 @@ class AttitudeRateController:
     def rates_to_torque(self, euler_rad, euler_rate_rad_s, rate_sp_frd, dt_s: float,
                         landed: bool = False) -> np.ndarray:
         """Rate loop: desired FRD angular acceleration -> paper torque channels (N m), saturated to tau_max."""
-        g = self.gains
-        rate_sp = np.clip(np.asarray(rate_sp_frd, float), -np.asarray(g.rate_max_rad_s), np.asarray(g.rate_max_rad_s))
+        rate_sp = np.minimum(np.maximum(rate_sp_frd, -self._rate_max), self._rate_max)
         self.last_rate_sp_frd = rate_sp
         rate = frames.paper_rates_to_frd_body_rates(euler_rad, euler_rate_rad_s)
         err = rate_sp - rate
         if landed:
             self.integral[:] = 0.0  # PX4 resets the rate integrators while landed
-        alpha_frd = np.asarray(g.rate_bandwidth) * err + self.integral
+        alpha_frd = self._kp_rate * err + self.integral
         # body FRD angular acceleration -> Euler accelerations (W^-1 alpha, the linear part of the kinematics)
         euler_acc = frames.frd_body_rates_to_paper_rates(euler_rad, alpha_frd)
         torque = self.J * euler_acc
-        saturated = np.abs(torque) >= self.torque_max
+        tmax = self.torque_max
         if not landed:
             # anti-windup: integrate only the axes that are not saturated
-            self.integral += np.where(saturated, 0.0, np.asarray(g.rate_integral) * err * dt_s)
-            lim = g.integral_limit_rad_s2
-            np.clip(self.integral, -lim, lim, out=self.integral)
-        return np.clip(torque, -self.torque_max, self.torque_max)
+            lim = self.gains.integral_limit_rad_s2
+            for i in range(3):
+                if -tmax[i] < torque[i] < tmax[i]:
+                    self.integral[i] = min(max(self.integral[i] + self._ki_rate[i] * err[i] * dt_s, -lim), lim)
+        return np.minimum(np.maximum(torque, -tmax), tmax)
 
 
 @dataclass(frozen=True)

@@ -55,6 +55,8 @@ class SimVehicle:
         self.plant = QuadrotorPlant(self.params, x0, cfg.scenario.dt_s if dt_s is None else dt_s,
                                     self.disturbance, ground=True)
         self.x0 = x0.copy()
+        self._q_cache_step = self._e_cache_step = -1
+        self._q_cache = self._e_cache = None
 
     # ---------------------------------------------------------------------------------------------- time, stepping
     @property
@@ -105,12 +107,18 @@ class SimVehicle:
         return frames.enu_to_ned(self.plant.x[3:6])
 
     def euler_ned(self) -> np.ndarray:
-        """MAVLink ATTITUDE (roll, pitch, yaw), rad, yaw wrapped to (-pi, pi]."""
-        return frames.paper_euler_to_ned_euler(self.plant.x[6:9])
+        """MAVLink ATTITUDE (roll, pitch, yaw), rad, yaw wrapped to (-pi, pi] (computed once per plant step)."""
+        if self._e_cache_step != self.plant.steps:
+            self._e_cache = frames.paper_euler_to_ned_euler(self.plant.x[6:9])
+            self._e_cache_step = self.plant.steps
+        return self._e_cache
 
     def quaternion_ned(self) -> np.ndarray:
-        """[w, x, y, z], NED <- body FRD."""
-        return frames.paper_euler_to_ned_quaternion(self.plant.x[6:9])
+        """[w, x, y, z], NED <- body FRD (computed once per plant step)."""
+        if self._q_cache_step != self.plant.steps:
+            self._q_cache = frames.paper_euler_to_ned_quaternion(self.plant.x[6:9])
+            self._q_cache_step = self.plant.steps
+        return self._q_cache
 
     def body_rates_frd(self) -> np.ndarray:
         return frames.paper_rates_to_frd_body_rates(self.plant.x[6:9], self.plant.x[9:12])

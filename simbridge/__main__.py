@@ -1,0 +1,161 @@
+"""``python -m simbridge``: run the built-in MAVLink quadrotor. See ``--help``."""
+
+from __future__ import annotations
+
+import argparse
+import ipaddress
+import sys
+from pathlib import Path
+
+from .options import DEFAULT_CONFIG, DEFAULT_PARAMS, DEFAULT_RATES_HZ, PERSONALITIES, BridgeOptions
+
+EPILOG = """\
+streams (--rate NAME=HZ, 0 = off): {streams}.
+  px4 defaults: {px4rates}.
+  ardupilot: only HEARTBEAT until SET_MESSAGE_INTERVAL or REQUEST_DATA_STREAM asks.
+parameters (--param NAME=VALUE, also PARAM_SET over MAVLink):
+  px4: {px4params}
+  ardupilot: {apparams}
+
+Frames: LOCAL_POSITION_NED is NED, ATTITUDE rates are FRD body rates, quaternions are NED <- FRD [w,x,y,z];
+SET_ATTITUDE_TARGET thrust 0..1 is thrust / thrust_max_N of the config; SET_ACTUATOR_CONTROL_TARGET group 0:
+controls[0:3] FRD torques -1..1 times torque_max_N_m, controls[3] thrust 0..1. See docs/frames.md.
+On exit (SIGTERM, SIGINT, --duration, --timeout) a JSON line of counters goes to stderr (and to --stats FILE).
+"""
+
+
+def _address(text: str) -> tuple[str, int]:
+    host, sep, port = text.rpartition(":")
+    if not sep:
+        host, port = "127.0.0.1", text
+    host = host or "127.0.0.1"
+    try:
+        port_i = int(port)
+        ip = ipaddress.ip_address(host)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"expected HOST:PORT with a numeric IPv4 host, got {text!r}") from exc
+    if not 0 <= port_i <= 65535 or ip.version != 4:
+        raise argparse.ArgumentTypeError(f"bad address {text!r}")
+    if ip.is_multicast or str(ip) == "255.255.255.255" or str(ip).endswith(".255"):
+        raise argparse.ArgumentTypeError(f"{text}: broadcast and multicast addresses are not allowed")
+    return str(ip), port_i
+
+
+def _key_value(text: str) -> tuple[str, float]:
+    name, sep, value = text.partition("=")
+    if not sep:
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
+    try:
+        return name.strip(), float(value)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"{text!r}: value is not a number") from exc
+
+
+def _probability(text: str) -> float:
+    p = float(text)
+    if not 0.0 <= p <= 1.0:
+        raise argparse.ArgumentTypeError(f"a probability in [0, 1], got {text}")
+    return p
+
+
+def build_parser() -> argparse.ArgumentParser:
+    fmt = lambda d: ", ".join(f"{k}={v:g}" for k, v in d.items())  # noqa: E731
+    epilog = EPILOG.format(streams=", ".join(DEFAULT_RATES_HZ["px4"]), px4rates=fmt(DEFAULT_RATES_HZ["px4"]),
+                           px4params=fmt({k: v for k, (v, _) in DEFAULT_PARAMS["px4"].items()}),
+                           apparams=fmt({k: v for k, (v, _) in DEFAULT_PARAMS["ardupilot"].items()}))
+    p = argparse.ArgumentParser(
+        prog="python -m simbridge",
+        description="A MAVLink quadrotor (the paper's plant, eq. 1-4, and disturbance, eq. 65) that behaves on the "
+                    "wire like PX4 SITL (default) or ArduCopter. Loopback only unless told otherwise.",
+        epilog=epilog, formatter_class=argparse.RawDescriptionHelpFormatter)
+    net = p.add_argument_group("network")
+    net.add_argument("--udp", type=int, default=14550, metavar="PORT",
+                     help="send to 127.0.0.1:PORT until a peer talks to us, then answer the last sender "
+                          "(default 14550, the GCS port PX4 sends to)")
+    net.add_argument("--bind", type=_address, default=("127.0.0.1", 0), metavar="HOST:PORT",
+                     help="local address of the one socket (default 127.0.0.1:0, a free port; it is logged)")
+    net.add_argument("--target", type=_address, default=None, metavar="HOST:PORT",
+                     help="where to send before a peer is known (default 127.0.0.1:--udp)")
+    net.add_argument("--sysid", type=int, default=1, help="MAVLink system id (default 1)")
+    net.add_argument("--compid", type=int, default=1, help="MAVLink component id (default 1, the autopilot)")
+    net.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
+                     help="MAVLink 2 signing: sign everything sent; ignore (and count) unsigned or badly signed "
+                          "commands and setpoints. FILE holds 32 raw bytes, 64 hex digits, or a passphrase "
+                          "(key = sha256(passphrase), as MAVProxy)")
+    veh = p.add_argument_group("vehicle")
+    veh.add_argument("--personality", choices=PERSONALITIES, default="px4",
+                     help="autopilot to behave like on the wire (default px4)")
+    veh.add_argument("--config", type=Path, default=DEFAULT_CONFIG,
+                     help="model and scenario TOML (default configs/paper.toml): mass, inertia, thrust_max_N, "
+                          "torque_max_N_m (the normalisation of setpoints), initial state, disturbance")
+    veh.add_argument("--no-disturbance", action="store_true",
+                     help="turn the scenario's disturbance (eq. 65) off. When on, its clock starts when the "
+                          "vehicle first enters OFFBOARD (px4) or GUIDED/GUIDED_NOGPS (ardupilot)")
+    veh.add_argument("--initial-position", type=float, nargs=3, metavar=("X", "Y", "Z"), default=None,
+                     help="start here instead of the scenario's p(0) (paper frame: x, y horizontal, z up, m)")
+    veh.add_argument("--initial-yaw", type=float, default=None, metavar="PSI",
+                     help="start with this paper-frame yaw psi (rad) instead of the scenario's")
+    veh.add_argument("--param", type=_key_value, action="append", default=[], metavar="NAME=VALUE",
+                     help="set an autopilot parameter at start (repeatable; list below)")
+    tim = p.add_argument_group("timing and streams")
+    tim.add_argument("--lockstep", action="store_true",
+                     help="advance the sim one control period per received setpoint and answer with ATTITUDE + "
+                          "LOCAL_POSITION_NED at once; time_boot_ms is sim time. Otherwise real time at 1 kHz")
+    tim.add_argument("--lockstep-period-ms", type=float, default=1.0, metavar="MS",
+                     help="sim time per setpoint in lockstep (default 1 ms = one plant step)")
+    tim.add_argument("--rate", type=_key_value, action="append", default=[], metavar="NAME=HZ",
+                     help="stream rate override in Hz (repeatable; names below)")
+    tim.add_argument("--duration", type=float, default=None, metavar="S",
+                     help="exit after S seconds of simulated time")
+    tim.add_argument("--timeout", type=float, default=None, metavar="S",
+                     help="exit after S seconds of wall time (a safety net for scripts and tests)")
+    flt = p.add_argument_group("fault injection (seeded, both directions, whole datagrams)")
+    flt.add_argument("--loss", type=_probability, default=0.0, metavar="P", help="drop a datagram with probability P")
+    flt.add_argument("--delay-ms", type=float, default=0.0, metavar="D", help="delay every datagram by D ms")
+    flt.add_argument("--duplicate", type=_probability, default=0.0, metavar="P",
+                     help="send/deliver a datagram twice with probability P")
+    flt.add_argument("--seed", type=int, default=0, help="seed of the fault injector (default 0)")
+    out = p.add_argument_group("output")
+    out.add_argument("--stats", type=Path, default=None, metavar="FILE", help="write the counters as JSON on exit")
+    out.add_argument("--verbose", action="store_true", help="log every received message except setpoints (to stderr)")
+    return p
+
+
+def options_from_args(args: argparse.Namespace) -> BridgeOptions:
+    from .link import read_signing_key
+
+    if args.lockstep_period_ms <= 0:
+        raise SystemExit("--lockstep-period-ms must be > 0")
+    if args.delay_ms < 0:
+        raise SystemExit("--delay-ms must be >= 0")
+    target = args.target if args.target is not None else ("127.0.0.1", args.udp)
+    for host in (args.bind[0], target[0]):
+        if not host.startswith("127."):
+            print(f"simbridge: warning: {host} is not a loopback address", file=sys.stderr)
+    return BridgeOptions(
+        personality=args.personality, config=args.config, sysid=args.sysid, compid=args.compid, bind=args.bind,
+        target=target, disturbance=False if args.no_disturbance else None,
+        initial_position_m=tuple(args.initial_position) if args.initial_position else None,
+        initial_yaw_rad=args.initial_yaw, lockstep=args.lockstep, lockstep_period_s=args.lockstep_period_ms / 1000.0,
+        rates_hz=dict(args.rate), params=dict(args.param), loss=args.loss, delay_ms=args.delay_ms,
+        duplicate=args.duplicate, seed=args.seed,
+        signing_key=read_signing_key(args.signing_key) if args.signing_key else None,
+        duration_s=args.duration, timeout_s=args.timeout, stats_path=args.stats, verbose=args.verbose)
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        options = options_from_args(args)
+        from .bridge import SimBridge
+
+        bridge = SimBridge(options)
+    except (ValueError, OSError) as exc:
+        print(f"simbridge: error: {exc}", file=sys.stderr)
+        return 2
+    bridge.run(install_signal_handlers=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,201 @@
+"""The running vehicle: plant + autopilot shell + UDP link, in real time or in lockstep (DESIGN 3).
+
+* Real time (default): the plant steps at 1 kHz against the wall clock (``dt_s`` of the config); streams are
+  scheduled on sim time, which tracks the wall clock. If the process falls more than ``MAX_CATCH_UP_STEPS``
+  behind (a loaded machine, a suspended process) the clock is re-anchored and the overrun counted.
+* Lockstep (``--lockstep``): time stands still until a valid setpoint (SET_ATTITUDE_TARGET or
+  SET_ACTUATOR_CONTROL_TARGET) arrives; each one advances the sim one control period (``lockstep_period_s``,
+  1 ms by default) and is answered at once by ATTITUDE then LOCAL_POSITION_NED with the new ``time_boot_ms``
+  (= sim time). Other sim-time streams (ATTITUDE_QUATERNION, ATTITUDE_TARGET ...) keep their rates in sim
+  time. HEARTBEAT, SYS_STATUS, EXTENDED_SYS_STATE and SYSTEM_TIME run on the wall clock, so a client can find
+  and arm a vehicle whose clock is not moving.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import time
+
+
+from offboard.config import load_config
+
+from .autopilot import Autopilot, make_autopilot
+from .faults import FaultInjector
+from .link import UdpLink
+from .options import STREAM_IDS, BridgeOptions
+from .vehicle import SimVehicle
+
+__all__ = ["SimBridge"]
+
+MAX_CATCH_UP_STEPS = 200
+LOCKSTEP_FRAME = (STREAM_IDS["ATTITUDE"], STREAM_IDS["LOCAL_POSITION_NED"])
+WALL_CLOCK_STREAMS = (STREAM_IDS["HEARTBEAT"], STREAM_IDS["SYS_STATUS"], STREAM_IDS["EXTENDED_SYS_STATE"],
+                      STREAM_IDS["SYSTEM_TIME"])
+
+
+class SimBridge:
+    """``SimBridge(options).run()`` serves until stopped (signal, ``duration_s`` of sim time or ``timeout_s``)."""
+
+    def __init__(self, options: BridgeOptions, cfg=None):
+        self.options = options
+        self.cfg = cfg if cfg is not None else load_config(options.config)
+        x0 = None
+        if options.initial_position_m is not None or options.initial_yaw_rad is not None:
+            from offboard.scenario import initial_state
+
+            x0 = initial_state(self.cfg.scenario)
+            if options.initial_position_m is not None:
+                x0[0:3] = options.initial_position_m
+            if options.initial_yaw_rad is not None:
+                x0[8] = options.initial_yaw_rad
+        self.vehicle = SimVehicle(self.cfg, options.disturbance, x0)
+        self.faults = FaultInjector(options.loss, options.delay_ms, options.duplicate, options.seed)
+        self.link = UdpLink(options.bind, options.target, options.sysid, options.compid, options.signing_key,
+                            self.faults, log=self.log)
+        self.autopilot: Autopilot = make_autopilot(self.vehicle, options, self.link.mav, log=self.log)
+        self.period_steps = max(1, int(round(options.lockstep_period_s / self.vehicle.dt_s)))
+        self.running = False
+        self.overruns = 0
+        self.wall_started = None
+        self._last_sig_report = -1e9
+
+    # ---------------------------------------------------------------------------------------------------- basics
+    def log(self, text: str) -> None:
+        print(f"simbridge[{self.options.personality}] t={self.vehicle.t_s if hasattr(self, 'vehicle') else 0:.3f}: "
+              f"{text}", file=sys.stderr, flush=True)
+
+    @property
+    def address(self) -> tuple[str, int]:
+        return self.link.local_address
+
+    def stop(self, *_args) -> None:
+        self.running = False
+
+    def flush(self) -> None:
+        ap = self.autopilot
+        while ap.outbox:
+            box, ap.outbox = ap.outbox, []
+            self.link.send_many(box)
+
+    def counters(self) -> dict:
+        c = dict(self.autopilot.counters)
+        c.update(self.link.counters)
+        c.update({f"fault_{k}": v for k, v in self.faults.counts.items()})
+        c["signature_rejected_by_msg_id"] = {str(k): v for k, v in self.link.rejected_by_id.items()}
+        c["overruns"] = self.overruns
+        c["sim_time_s"] = self.vehicle.t_s
+        c["scenario_started_at_s"] = self.vehicle.disturbance.started_at_s
+        c["mode"] = self.autopilot.mode_name()
+        c["armed"] = self.autopilot.armed
+        c["wall_time_s"] = None if self.wall_started is None else time.monotonic() - self.wall_started
+        return c
+
+    def handle_messages(self, msgs) -> int:
+        """Dispatch decoded messages; returns how many valid setpoints were among them."""
+        ticks = 0
+        for m in msgs:
+            if self.options.verbose and m.get_type() not in ("SET_ATTITUDE_TARGET", "SET_ACTUATOR_CONTROL_TARGET"):
+                self.log(f"rx {m.get_type()} from {m.get_srcSystem()}/{m.get_srcComponent()}: {m.to_dict()}")
+            if self.autopilot.handle(m):
+                ticks += 1
+                if self.options.lockstep:
+                    self.lockstep_period()
+            self.flush()
+        n = self.link.take_new_rejections()
+        if n:
+            self.autopilot.counters["signature_rejected"] = self.link.counters["signature_rejected"]
+            self.autopilot.warn_limited("signature", f"signing: {self.link.counters['signature_rejected']} "
+                                                     f"unsigned/badly signed commands or setpoints ignored")
+            self.flush()
+        return ticks
+
+    def step(self, exclude=()) -> None:
+        """One plant step with the autopilot in the loop, then the sim-time streams that fall due."""
+        ap = self.autopilot
+        ap.tick()
+        f, tau = ap.actuation()
+        self.vehicle.step(f, tau)
+        ap.outbox.extend(ap.due_streams(self.vehicle.steps, exclude))
+
+    def lockstep_period(self) -> None:
+        exclude = LOCKSTEP_FRAME + WALL_CLOCK_STREAMS
+        for _ in range(self.period_steps):
+            self.step(exclude)
+        ap = self.autopilot
+        ap.send(ap.build("ATTITUDE"))
+        ap.send(ap.build("LOCAL_POSITION_NED"))
+        self.flush()
+
+    def _done(self) -> bool:
+        o = self.options
+        if o.duration_s is not None and self.vehicle.t_s >= o.duration_s - 1e-9:
+            return True
+        if o.timeout_s is not None and time.monotonic() - self.wall_started >= o.timeout_s:
+            return True
+        return False
+
+    # ------------------------------------------------------------------------------------------------------ loops
+    def run(self, install_signal_handlers: bool = False) -> dict:
+        if install_signal_handlers:
+            signal.signal(signal.SIGTERM, self.stop)
+            signal.signal(signal.SIGINT, self.stop)
+        self.running = True
+        self.wall_started = time.monotonic()
+        self.log(f"listening on {self.address[0]}:{self.address[1]}, sending to {self.link.peer[0]}:"
+                 f"{self.link.peer[1]}, {'lockstep' if self.options.lockstep else 'real time'}, sysid "
+                 f"{self.options.sysid}, disturbance {'on' if self.vehicle.disturbance.paper.enabled else 'off'}"
+                 f"{', signing' if self.link.signing else ''}")
+        try:
+            self.autopilot.send(self.autopilot.heartbeat())  # announce at boot, not 1 s later
+            self.flush()
+            if self.options.lockstep:
+                self._run_lockstep()
+            else:
+                self._run_realtime()
+        finally:
+            self.flush()
+            stats = self.counters()
+            self.log("stats " + json.dumps(stats))
+            if self.options.stats_path is not None:
+                self.options.stats_path.write_text(json.dumps(stats, indent=1))
+            self.link.close()
+        return stats
+
+    def _run_realtime(self) -> None:
+        dt = self.vehicle.dt_s
+        anchor_wall = time.monotonic()
+        anchor_step = self.vehicle.steps
+        while self.running and not self._done():
+            now = time.monotonic()
+            behind = int((now - anchor_wall) / dt) - (self.vehicle.steps - anchor_step)
+            if behind > MAX_CATCH_UP_STEPS:
+                self.overruns += 1
+                anchor_wall = now - MAX_CATCH_UP_STEPS * dt
+                anchor_step = self.vehicle.steps
+                behind = MAX_CATCH_UP_STEPS
+            for _ in range(max(0, behind)):
+                self.step()
+            self.flush()
+            next_due = anchor_wall + (self.vehicle.steps - anchor_step + 1) * dt
+            self.handle_messages(self.link.poll(next_due - time.monotonic()))
+
+    def _run_lockstep(self) -> None:
+        ap = self.autopilot
+        next_wall = {mid: time.monotonic() for mid in WALL_CLOCK_STREAMS}
+        while self.running and not self._done():
+            now = time.monotonic()
+            for mid in WALL_CLOCK_STREAMS:
+                n = ap.interval_steps.get(mid, 0)
+                if n and now >= next_wall[mid]:
+                    ap.send(ap.build(_name(mid)))
+                    next_wall[mid] = now + n * self.vehicle.dt_s
+            self.flush()
+            wait = min([next_wall[mid] for mid in WALL_CLOCK_STREAMS if ap.interval_steps.get(mid, 0)]
+                       + [now + 0.1]) - time.monotonic()
+            self.handle_messages(self.link.poll(max(0.0, wait)))
+
+
+def _name(mid: int) -> str:
+    return {v: k for k, v in STREAM_IDS.items()}[mid]

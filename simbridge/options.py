@@ -1,0 +1,88 @@
+"""Everything the built-in vehicle can be told, with its defaults (the CLI in ``__main__`` maps onto this).
+
+Defaults marked (PX4) / (AP) are the real autopilots' values, with sources in
+``../shared/reference/mavlink-autopilots.md``; values marked OURS are simbridge's choice and say why.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+__all__ = ["BridgeOptions", "DEFAULT_CONFIG", "PERSONALITIES", "STREAM_IDS", "DEFAULT_RATES_HZ", "DEFAULT_PARAMS"]
+
+DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "paper.toml"
+PERSONALITIES = ("px4", "ardupilot")
+
+# messages simbridge can stream, by name -> MAVLink id
+STREAM_IDS = {
+    "HEARTBEAT": 0, "SYS_STATUS": 1, "SYSTEM_TIME": 2, "ATTITUDE": 30, "ATTITUDE_QUATERNION": 31,
+    "LOCAL_POSITION_NED": 32, "ATTITUDE_TARGET": 83, "ACTUATOR_CONTROL_TARGET": 140, "EXTENDED_SYS_STATE": 245,
+    "HOME_POSITION": 242,
+}
+
+# Default stream rates (Hz). PX4: the SITL GCS-link overrides of px4-rc.mavlink (ATTITUDE, ATTITUDE_QUATERNION,
+# ATTITUDE_TARGET, LOCAL_POSITION_NED at 50 Hz), SYS_STATUS / EXTENDED_SYS_STATE at the normal-link 1 Hz,
+# SYSTEM_TIME at the onboard-link 1 Hz. ArduCopter: every stream group defaults to 0 Hz; HEARTBEAT is always 1 Hz.
+DEFAULT_RATES_HZ = {
+    "px4": {"HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "SYSTEM_TIME": 1.0, "ATTITUDE": 50.0, "ATTITUDE_QUATERNION": 50.0,
+            "LOCAL_POSITION_NED": 50.0, "ATTITUDE_TARGET": 50.0, "ACTUATOR_CONTROL_TARGET": 0.0,
+            "EXTENDED_SYS_STATE": 1.0, "HOME_POSITION": 0.0},
+    "ardupilot": {"HEARTBEAT": 1.0, "SYS_STATUS": 0.0, "SYSTEM_TIME": 0.0, "ATTITUDE": 0.0,
+                  "ATTITUDE_QUATERNION": 0.0, "LOCAL_POSITION_NED": 0.0, "ATTITUDE_TARGET": 0.0,
+                  "ACTUATOR_CONTROL_TARGET": 0.0, "EXTENDED_SYS_STATE": 0.0, "HOME_POSITION": 0.0},
+}
+
+# The few parameters each personality knows (PARAM_REQUEST_READ / _LIST / PARAM_SET). Values are the autopilots'
+# defaults. name -> (value, MAV_PARAM_TYPE); 9 = REAL32, 6 = INT32, 4 = INT16, 2 = INT8.
+DEFAULT_PARAMS = {
+    "px4": {
+        "COM_OF_LOSS_T": (1.0, 9),      # s, offboard signal timeout (PX4 commander_params.c)
+        "COM_DISARM_PRFLT": (10.0, 9),  # s, auto-disarm if armed and no takeoff; <= 0 disables
+        "COM_DISARM_LAND": (2.0, 9),    # s, auto-disarm after landing; <= 0 disables
+        "MIS_TAKEOFF_ALT": (2.5, 9),    # m, AUTO/TAKEOFF altitude above home
+        "MPC_LAND_SPEED": (0.7, 9),     # m/s, AUTO/LAND descent speed
+    },
+    "ardupilot": {
+        "GUID_OPTIONS": (0.0, 6),       # bit 3 (8): SET_ATTITUDE_TARGET thrust is thrust, not climb rate
+        "GUID_TIMEOUT": (3.0, 9),       # s, guided angle/rate setpoint timeout (no mode change)
+        "WPNAV_SPEED_UP": (250.0, 9),   # cm/s, climb rate at thrust = 1 (climb-rate thrust meaning)
+        "WPNAV_SPEED_DN": (150.0, 9),   # cm/s, descent rate at thrust = 0
+        "LAND_SPEED": (50.0, 4),        # cm/s, final descent speed in LAND
+        "DISARM_DELAY": (10.0, 2),      # s, auto-disarm on the ground; 0 disables
+    },
+}
+
+
+@dataclass
+class BridgeOptions:
+    """One simbridge instance. Addresses are (host, port); ``bind`` port 0 picks a free port."""
+
+    personality: str = "px4"
+    config: Path = DEFAULT_CONFIG
+    sysid: int = 1  # (PX4) SITL MAV_SYS_ID = instance + 1
+    compid: int = 1  # (PX4/AP) the autopilot is component 1
+    bind: tuple[str, int] = ("127.0.0.1", 0)
+    target: tuple[str, int] = ("127.0.0.1", 14550)  # (PX4) sends to 127.0.0.1:14550 until it learns a peer
+    disturbance: bool | None = None  # None: the config's [scenario] disturbance
+    initial_position_m: tuple[float, float, float] | None = None  # paper frame (z up); None: the scenario's
+    initial_yaw_rad: float | None = None  # paper psi; None: the scenario's
+    lockstep: bool = False
+    # OURS: one control period per setpoint in lockstep. 1 ms = the plant step and the paper's controller period,
+    # so a service stepping once per state message runs at the paper's 1 kHz.
+    lockstep_period_s: float = 0.001
+    rates_hz: dict = field(default_factory=dict)  # overrides of DEFAULT_RATES_HZ[personality]
+    params: dict = field(default_factory=dict)  # overrides of DEFAULT_PARAMS[personality] values
+    loss: float = 0.0
+    delay_ms: float = 0.0
+    duplicate: float = 0.0
+    seed: int = 0
+    signing_key: bytes | None = None
+    duration_s: float | None = None  # stop after this much simulated time
+    timeout_s: float | None = None  # stop after this much wall time (a safety net for tests and scripts)
+    stats_path: Path | None = None  # write the counters as JSON here on exit
+    # OURS: the geodetic origin of the local frame, for HOME_POSITION. PX4 SITL's default home (Zurich).
+    origin_lat_deg: float = 47.397742
+    origin_lon_deg: float = 8.545594
+    origin_alt_m: float = 488.0
+    verbose: bool = False

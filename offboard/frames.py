@@ -84,8 +84,9 @@ def _ned_frd_rotation(euler_rad) -> Rotation:
 
 
 def paper_euler_to_ned_quaternion(euler_rad) -> np.ndarray:
-    """Paper Euler angles -> MAVLink attitude quaternion [w, x, y, z] (rotation NED <- body FRD)."""
-    x, y, z, w = _ned_frd_rotation(euler_rad).as_quat()
+    """Paper Euler angles -> MAVLink attitude quaternion [w, x, y, z] (rotation NED <- body FRD), w >= 0."""
+    roll, pitch, yaw = paper_euler_to_ned_euler(euler_rad)
+    x, y, z, w = Rotation.from_euler("ZYX", [yaw, pitch, roll]).as_quat()
     q = np.array([w, x, y, z])
     return q if w >= 0 else -q
 
@@ -93,10 +94,8 @@ def paper_euler_to_ned_quaternion(euler_rad) -> np.ndarray:
 def ned_quaternion_to_paper_euler(q_wxyz) -> np.ndarray:
     """MAVLink quaternion [w, x, y, z] (NED <- FRD) -> paper Euler angles (phi, theta, psi)."""
     w, x, y, z = q_wxyz
-    r_ned_frd = Rotation.from_quat([x, y, z, w]).as_matrix()
-    r_enu_flu = _ENU_TO_NED @ r_ned_frd @ _FLU_TO_FRD
-    psi, theta, phi = Rotation.from_matrix(r_enu_flu).as_euler("ZYX")
-    return np.array([phi, theta, psi])
+    yaw, pitch, roll = Rotation.from_quat([x, y, z, w]).as_euler("ZYX")
+    return ned_euler_to_paper_euler((roll, pitch, yaw))
 
 
 def _wrap(a: float) -> float:

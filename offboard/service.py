@@ -291,7 +291,7 @@ class Service:
                 link.send_actuators(ms * 1000, np.clip(frames.flu_to_frd(out.torque_N_m / tmax_tau), -1, 1),
                                     thrust01)
             elif o.output == "attitude":
-                link.send_attitude(ms, frames.paper_euler_to_ned_quaternion(out.internals.desired_euler_filtered_rad),
+                link.send_attitude(ms, frames.paper_euler_to_ned_quaternion(out.desired_euler_rad),
                                    thrust01)
             else:
                 link.send_rates(ms, frames.paper_rates_to_frd_body_rates(st.euler_rad, out.euler_rate_command_rad_s),

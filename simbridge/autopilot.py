@@ -122,13 +122,13 @@ class Autopilot:
         self.outbox: list = []
         m = vehicle.params
         self.model = m
-        self.att = AttitudeRateController(m.inertia_kg_m2, m.torque_max_N_m)
         self.pos = PositionHold(m.mass_kg, m.gravity_m_s2, m.thrust_max_N)
         self.params = {k: [v, t] for k, (v, t) in DEFAULT_PARAMS[self.personality].items()}
         for k, v in options.params.items():
             if k not in self.params:
                 raise ValueError(f"unknown {self.personality} parameter {k!r}; known: {', '.join(self.params)}")
             self.params[k][0] = float(v)
+        self.att = self._make_inner_loop()
         rates = dict(DEFAULT_RATES_HZ[self.personality])
         for k, v in options.rates_hz.items():
             if k not in rates:
@@ -173,6 +173,23 @@ class Autopilot:
 
     def param(self, name: str) -> float:
         return self.params[name][0]
+
+    INNER_LOOP_PARAMS = {"px4": ("MC_ROLL_P", "MC_PITCH_P", "MC_YAW_P"),
+                         "ardupilot": ("ATC_ANG_RLL_P", "ATC_ANG_PIT_P", "ATC_ANG_YAW_P")}
+
+    def _make_inner_loop(self) -> AttitudeRateController:
+        """The attitude/rate controller with the gains of the current parameters."""
+        import dataclasses
+
+        from .inner_loop import InnerLoopGains
+
+        names = self.INNER_LOOP_PARAMS.get(self.personality)
+        g = InnerLoopGains()
+        if names and all(n in self.params for n in names):
+            bw_rp, bw_y = self.param("SIM_RATE_BW_RP"), self.param("SIM_RATE_BW_Y")
+            g = dataclasses.replace(g, attitude_p=tuple(self.param(n) for n in names),
+                                    rate_bandwidth=(bw_rp, bw_rp, bw_y))
+        return AttitudeRateController(self.model.inertia_kg_m2, self.model.torque_max_N_m, g)
 
     @property
     def t(self) -> float:
@@ -436,6 +453,8 @@ class Autopilot:
             v = float(int(round(v)))
         self.params[name][0] = v
         self.log(f"param {name} = {v:g}")
+        if name in self.INNER_LOOP_PARAMS.get(self.personality, ()) or name.startswith("SIM_RATE_BW"):
+            self.att = self._make_inner_loop()
         self._param_value(name)
 
     def _on_REQUEST_DATA_STREAM(self, msg) -> None:

@@ -66,3 +66,12 @@ def test_closed_form_euler_map_matches_rotation_matrices():
         q = Rotation.from_euler("ZYX", [yaw, pitch, roll]).as_quat()
         np.testing.assert_allclose(frames.ned_euler_to_paper_euler([roll, pitch, yaw]),
                                    frames.ned_quaternion_to_paper_euler([q[3], q[0], q[1], q[2]]), atol=1e-12)
+
+
+def test_quaternion_matches_the_frame_chain():
+    """q of NED <- FRD equals the rotation T_ned_enu R_enu_flu T_flu_frd built from matrices."""
+    rng = np.random.default_rng(5)
+    for e in rng.uniform([-1.5, -1.5, -3.1], [1.5, 1.5, 3.1], size=(100, 3)):
+        x, y, z, w = frames._ned_frd_rotation(e).as_quat()
+        q_chain = np.array([w, x, y, z]) * (1 if w >= 0 else -1)
+        np.testing.assert_allclose(frames.paper_euler_to_ned_quaternion(e), q_chain, atol=1e-12)

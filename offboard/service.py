@@ -215,7 +215,43 @@ class Service:
                 new = self.link.set_param("GUID_OPTIONS", int(opt) | 8, on_message=self.on_message)
                 if new is None or not (int(new) & 8):
                     raise LinkError("could not set GUID_OPTIONS bit 3; the controller needs real thrust")
-        # the first state
+            # ArduPilot takes attitude setpoints only in GUIDED_NOGPS and needs no proof of life: enter it, arm,
+            # then the first setpoints (which, in lockstep, are also what starts the vehicle's clock)
+            link = self.link
+            self.with_retries("GUIDED_NOGPS", lambda: link.request_ap_mode(AP_GUIDED_NOGPS, on_message=self.on_message))
+            self.with_retries("arm", lambda: link.arm(True, on_message=self.on_message))
+            entry_ms = self.decoder.att_ms if self.decoder.att_ms >= 0 else None
+            self.wait_first_state()
+            # in lockstep the clock stood still until our first setpoint: the mode was entered one period earlier
+            self.t0_ms = entry_ms if entry_ms is not None else self.decoder.att_ms - int(round(self.period_s * 1000))
+        else:
+            self.wait_first_state()
+            # proof of life: prestream_s of vehicle time (sim time in lockstep), or of wall time
+            t_start_ms, wall_start = self.decoder.att_ms, time.monotonic()
+            while True:
+                self.neutral_setpoint()
+                if self.pump(0.0 if self.opts.lockstep else 0.02):
+                    self.decoder.take(self.state)
+                    self.last_state_wall = time.monotonic()
+                elapsed = ((self.decoder.att_ms - t_start_ms) / 1000.0 if self.opts.lockstep
+                           else time.monotonic() - wall_start)
+                if elapsed >= s.prestream_s:
+                    break
+                if self.opts.lockstep:
+                    self.pump(0.2)  # wait for the answer to this setpoint
+                self.check_alive()
+                if self.stop_requested:
+                    raise KeyboardInterrupt
+            link = self.link
+            self.with_retries("arm", lambda: link.arm(True, on_message=self.on_message))
+            self.with_retries("OFFBOARD", lambda: link.request_px4_mode(*PX4_OFFBOARD, on_message=self.on_message))
+            self.t0_ms = self.decoder.att_ms  # the reference clock starts at offboard entry
+        self.offboard_wall = time.monotonic()
+        self.say(f"vehicle {info.sysid} armed and in {'GUIDED_NOGPS' if info.autopilot == 'ardupilot' else 'OFFBOARD'}"
+                 f"; flying {self.duration_s:g} s with {self.opts.controller}, output {self.opts.output}")
+
+    def wait_first_state(self) -> None:
+        s = self.cfg.service
         deadline = time.monotonic() + s.connect_timeout_s
         while not self.decoder.fresh(False):
             if time.monotonic() > deadline:
@@ -226,32 +262,6 @@ class Service:
             self.pump(0.05)
         self.decoder.take(self.state)
         self.last_state_wall = time.monotonic()
-        # proof of life: prestream_s of vehicle time (sim time in lockstep), or of wall time
-        t_start_ms, wall_start = self.decoder.att_ms, time.monotonic()
-        while True:
-            self.neutral_setpoint()
-            if self.pump(0.0 if self.opts.lockstep else 0.02):
-                self.decoder.take(self.state)
-                self.last_state_wall = time.monotonic()
-            elapsed = ((self.decoder.att_ms - t_start_ms) / 1000.0 if self.opts.lockstep
-                       else time.monotonic() - wall_start)
-            if elapsed >= s.prestream_s:
-                break
-            if self.opts.lockstep:
-                self.pump(0.2)  # wait for the answer to this setpoint
-            self.check_alive()
-            if self.stop_requested:
-                raise KeyboardInterrupt
-        link = self.link
-        if info.autopilot == "ardupilot":
-            self.with_retries("GUIDED_NOGPS", lambda: link.request_ap_mode(AP_GUIDED_NOGPS, on_message=self.on_message))
-            self.with_retries("arm", lambda: link.arm(True, on_message=self.on_message))
-        else:
-            self.with_retries("arm", lambda: link.arm(True, on_message=self.on_message))
-            self.with_retries("OFFBOARD", lambda: link.request_px4_mode(*PX4_OFFBOARD, on_message=self.on_message))
-        self.offboard_wall = time.monotonic()
-        self.say(f"vehicle {info.sysid} armed and in {'GUIDED_NOGPS' if info.autopilot == 'ardupilot' else 'OFFBOARD'}"
-                 f"; flying {self.duration_s:g} s with {self.opts.controller}, output {self.opts.output}")
 
     def fly(self) -> None:
         cfg, o = self.cfg, self.opts
@@ -264,7 +274,7 @@ class Service:
         n_max = int(math.ceil(self.duration_s / self.period_s)) + 10
         rec = self.rec = _Recorder(n_max, cfg.scenario.log_decimation)
         m = cfg.model
-        t0_ms = self.decoder.att_ms  # the reference clock starts at offboard entry
+        t0_ms = self.t0_ms  # the reference clock starts at offboard entry
         tmax_f, tmax_tau = m.thrust_max_N, np.asarray(m.torque_max_N_m, dtype=float)
         link, dec, st, ref = self.link, self.decoder, self.state, self.ref
         next_tel = time.monotonic()

@@ -176,6 +176,8 @@ class Autopilot:
 
     INNER_LOOP_PARAMS = {"px4": ("MC_ROLL_P", "MC_PITCH_P", "MC_YAW_P"),
                          "ardupilot": ("ATC_ANG_RLL_P", "ATC_ANG_PIT_P", "ATC_ANG_YAW_P")}
+    RATE_LIMIT_PARAMS = {"px4": ("MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX", "MC_YAWRATE_MAX"),
+                         "ardupilot": ("ATC_RATE_R_MAX", "ATC_RATE_P_MAX", "ATC_RATE_Y_MAX")}
 
     def _make_inner_loop(self) -> AttitudeRateController:
         """The attitude/rate controller with the gains of the current parameters."""
@@ -188,7 +190,9 @@ class Autopilot:
         if names and all(n in self.params for n in names):
             bw_rp, bw_y = self.param("SIM_RATE_BW_RP"), self.param("SIM_RATE_BW_Y")
             g = dataclasses.replace(g, attitude_p=tuple(self.param(n) for n in names),
-                                    rate_bandwidth=(bw_rp, bw_rp, bw_y))
+                                    rate_bandwidth=(bw_rp, bw_rp, bw_y),
+                                    rate_max_rad_s=tuple(math.radians(self.param(n))
+                                                         for n in self.RATE_LIMIT_PARAMS[self.personality]))
         return AttitudeRateController(self.model.inertia_kg_m2, self.model.torque_max_N_m, g)
 
     @property
@@ -453,7 +457,8 @@ class Autopilot:
             v = float(int(round(v)))
         self.params[name][0] = v
         self.log(f"param {name} = {v:g}")
-        if name in self.INNER_LOOP_PARAMS.get(self.personality, ()) or name.startswith("SIM_RATE_BW"):
+        if (name in self.INNER_LOOP_PARAMS.get(self.personality, ()) or name.startswith("SIM_RATE_BW")
+                or name in self.RATE_LIMIT_PARAMS.get(self.personality, ())):
             self.att = self._make_inner_loop()
         self._param_value(name)
 

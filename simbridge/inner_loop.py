@@ -82,15 +82,17 @@ def level_quaternion_ned(yaw_ned_rad: float) -> tuple[float, float, float, float
 class InnerLoopGains:
     """OURS, see the module docstring. Units: 1/s for P gains, 1/s^2 for the rate integrators, rad/s for limits."""
 
-    # OURS: attitude P 40/40/15 and rate bandwidth 150/150/80 rad/s, not PX4's 6.5/6.5/2.8 and ~20 rad/s. The
+    # OURS: attitude P 60/60/15 and rate bandwidth 200/200/80 rad/s, not PX4's 6.5/6.5/2.8 and ~20 rad/s. The
     # paper's position loop gets stiffer as its envelope tightens (r = pi / (2 rho) sec^2); with PX4's defaults the
     # attitude-setpoint loop starts to oscillate at ~24 s (rho_x ~ 0.13 m) and diverges; 25/100 survives to the
-    # t = 30 s jump and then diverges; 40/150 flies the 60 s scenario (measured, lockstep, attitude and rates
-    # output). Settable as MC_ROLL_P, MC_PITCH_P, MC_YAW_P, SIM_RATE_BW_RP, SIM_RATE_BW_Y.
-    attitude_p: tuple[float, float, float] = (40.0, 40.0, 15.0)  # PX4 names: MC_ROLL_P, MC_PITCH_P, MC_YAW_P
+    # t = 30 s jump and then diverges; 40/150 flies the PX4 personality but not the ArduPilot one (limit cycle
+    # against the 220 deg/s rate limit after the jump); 60/200 flies both (measured, lockstep, attitude and rates
+    # output). Raising the rate limit instead (400 deg/s) makes it worse. Settable as MC_ROLL_P, MC_PITCH_P,
+    # MC_YAW_P (ATC_ANG_*_P), SIM_RATE_BW_RP, SIM_RATE_BW_Y, MC_*RATE_MAX (ATC_RATE_*_MAX).
+    attitude_p: tuple[float, float, float] = (60.0, 60.0, 15.0)  # PX4 names: MC_ROLL_P, MC_PITCH_P, MC_YAW_P
     yaw_weight: float = 0.4  # PX4 MC_YAW_WEIGHT
     rate_max_rad_s: tuple[float, float, float] = (math.radians(220), math.radians(220), math.radians(200))
-    rate_bandwidth: tuple[float, float, float] = (150.0, 150.0, 80.0)  # rate loop P, alpha = K (omega_sp - omega)
+    rate_bandwidth: tuple[float, float, float] = (200.0, 200.0, 80.0)  # rate loop P, alpha = K (omega_sp - omega)
     rate_integral: tuple[float, float, float] = (5.0, 5.0, 2.0)  # PI integral gain
     integral_limit_rad_s2: float = 10.0  # PX4 MC_*R_INT_LIM analogue (in angular acceleration)
 

@@ -42,11 +42,14 @@ DEFAULT_PARAMS = {
         "COM_DISARM_LAND": (2.0, 9),    # s, auto-disarm after landing; <= 0 disables
         "MIS_TAKEOFF_ALT": (2.5, 9),    # m, AUTO/TAKEOFF altitude above home
         "MPC_LAND_SPEED": (0.7, 9),     # m/s, AUTO/LAND descent speed
-        "MC_ROLL_P": (40.0, 9),         # 1/s, attitude P (PX4 default 6.5; OURS, see inner_loop.InnerLoopGains)
-        "MC_PITCH_P": (40.0, 9),        # 1/s (PX4 default 6.5)
+        "MC_ROLL_P": (60.0, 9),         # 1/s, attitude P (PX4 default 6.5; OURS, see inner_loop.InnerLoopGains)
+        "MC_PITCH_P": (60.0, 9),        # 1/s (PX4 default 6.5)
         "MC_YAW_P": (15.0, 9),          # 1/s (PX4 default 2.8)
-        "SIM_RATE_BW_RP": (150.0, 9),   # rad/s, rate-loop bandwidth roll/pitch (OURS; PX4 tunes MC_*RATE_P)
+        "SIM_RATE_BW_RP": (200.0, 9),   # rad/s, rate-loop bandwidth roll/pitch (OURS; PX4 tunes MC_*RATE_P)
         "SIM_RATE_BW_Y": (80.0, 9),     # rad/s, rate-loop bandwidth yaw (OURS)
+        "MC_ROLLRATE_MAX": (220.0, 9),  # deg/s, body-rate limit (PX4 default)
+        "MC_PITCHRATE_MAX": (220.0, 9),  # deg/s (PX4 default)
+        "MC_YAWRATE_MAX": (200.0, 9),   # deg/s (PX4 default)
     },
     "ardupilot": {
         "GUID_OPTIONS": (0.0, 6),       # bit 3 (8): SET_ATTITUDE_TARGET thrust is thrust, not climb rate
@@ -55,11 +58,14 @@ DEFAULT_PARAMS = {
         "WPNAV_SPEED_DN": (150.0, 9),   # cm/s, descent rate at thrust = 0
         "LAND_SPEED": (50.0, 4),        # cm/s, final descent speed in LAND
         "DISARM_DELAY": (10.0, 2),      # s, auto-disarm on the ground; 0 disables
-        "ATC_ANG_RLL_P": (40.0, 9),     # 1/s, attitude P (ArduCopter default 4.5; OURS, see inner_loop)
-        "ATC_ANG_PIT_P": (40.0, 9),     # 1/s (ArduCopter default 4.5)
+        "ATC_ANG_RLL_P": (60.0, 9),     # 1/s, attitude P (ArduCopter default 4.5; OURS, see inner_loop)
+        "ATC_ANG_PIT_P": (60.0, 9),     # 1/s (ArduCopter default 4.5)
         "ATC_ANG_YAW_P": (15.0, 9),     # 1/s (ArduCopter default 4.5)
-        "SIM_RATE_BW_RP": (150.0, 9),   # rad/s, rate-loop bandwidth roll/pitch (OURS)
+        "SIM_RATE_BW_RP": (200.0, 9),   # rad/s, rate-loop bandwidth roll/pitch (OURS)
         "SIM_RATE_BW_Y": (80.0, 9),     # rad/s, rate-loop bandwidth yaw (OURS)
+        "ATC_RATE_R_MAX": (220.0, 9),   # deg/s, body-rate limit (ArduCopter: 0 = none; OURS: PX4's values)
+        "ATC_RATE_P_MAX": (220.0, 9),   # deg/s
+        "ATC_RATE_Y_MAX": (200.0, 9),   # deg/s
     },
 }
 

@@ -74,6 +74,7 @@ class Service:
         self.sim_proc: subprocess.Popen | None = None
         self.telemetry = None
         self.link: MavLink | None = None
+        self.reentries = 0
         self.status = "starting"
         self.messages: list[str] = []
 
@@ -323,8 +324,34 @@ class Service:
                       file=sys.stderr, flush=True)
             info = link.target
             if info.last_heartbeat_s > self.offboard_wall + 0.05 and not info.in_offboard:
-                raise LinkError(f"vehicle {info.sysid} left offboard (now {info.mode_name()}); stopped sending")
+                t0_ms = self.wait_reentry()
+                last_t = None
+                ctrl.reset()
+                dec.stepped_ms = dec.att_ms - 1
         self.wall_s = time.monotonic() - wall0
+
+    def wait_reentry(self) -> int:
+        """The vehicle left offboard (a pilot, a GCS or a failsafe): stop flying, keep the proof of life going, and
+        when it enters offboard again restart the reference clock with a reset controller. Returns the new t0."""
+        info, s = self.link.target, self.cfg.service
+        self.say(f"vehicle {info.sysid} left offboard (now {info.mode_name()}): controller output stopped; waiting "
+                 f"up to {s.reentry_timeout_s:g} s for it to re-enter offboard")
+        self.reentries += 1
+        deadline = time.monotonic() + s.reentry_timeout_s
+        while not info.in_offboard:
+            if time.monotonic() > deadline:
+                raise LinkError(f"vehicle {info.sysid} stayed out of offboard (mode {info.mode_name()}) for "
+                                f"{s.reentry_timeout_s:g} s; stopping")
+            if self.stop_requested:
+                raise KeyboardInterrupt
+            if self.pump(0.05):
+                self.decoder.take(self.state)
+                self.last_state_wall = time.monotonic()
+            self.neutral_setpoint()
+            self.check_alive()
+        self.offboard_wall = time.monotonic()
+        self.say(f"vehicle {info.sysid} re-entered offboard: controller reset, reference clock restarted")
+        return self.decoder.att_ms
 
     def snapshot(self, t: float, out, thrust01: float) -> dict:
         """What the Zenoh topics carry (DESIGN 7), as plain data."""
@@ -511,6 +538,7 @@ def run_service(opts: ServiceOptions) -> int:
             "state_messages_rejected": svc.decoder.rejected, "unsigned_rejected": link.unsigned_rejected,
             "loop_rate_hz": svc.rec.n / svc.wall_s if getattr(svc, "wall_s", 0) else None,
             "deadline_misses": svc.rec.deadline_misses, "sim_s": float(svc.rec.t[svc.rec.n - 1]),
+            "offboard_reentries": svc.reentries,
             "messages": svc.messages[-50:],
         })
         summary["realtime_factor"] = summary["sim_s"] / summary["wall_s"] if summary.get("wall_s") else None

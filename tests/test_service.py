@@ -111,3 +111,114 @@ def test_no_vehicle_is_a_clear_error(tmp_path):
               "service", timeout_s=60) as svc:
         code = svc.wait(60)
     assert code == 2 and "no vehicle HEARTBEAT" in svc.stderr
+
+
+@pytest.mark.parametrize("personality, output", [("px4", "attitude"), ("px4", "rates"), ("ardupilot", "attitude")])
+def test_attitude_and_rates_outputs_track(tmp_path, personality, output):
+    args = ["--sim", "--lockstep", "--personality", personality, "--udp", free_port(), "--output", output,
+            "--out", tmp_path / "run", "--no-zenoh", "--quiet"]
+    with Proc("offboard", args, tmp_path, "service", timeout_s=400) as svc:
+        code = svc.wait()
+    assert code == 0, svc.stderr[-3000:]
+    s = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert s["completed"] and not s["nonfinite"] and s["output"] == output and s["autopilot"] == personality
+    assert s["rms_position_m"]["10-30"] <= 0.1 and s["rms_position_m"]["40-60"] <= 0.1
+    assert s["sim_s"] == pytest.approx(60.0, abs=0.002)
+
+
+def _mav(port_out: int, sysid: int = 200, key: bytes | None = None):
+    from pymavlink import mavutil
+
+    conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port_out}", source_system=sysid, source_component=190)
+    if key is not None:
+        conn.setup_signing(key, sign_outgoing=True)
+    return conn
+
+
+def test_signing_both_sides_and_an_unsigned_intruder(tmp_path):
+    key = bytes(range(32))
+    (tmp_path / "key").write_bytes(key)
+    port, sim_port = free_port(), free_port()
+    stats = tmp_path / "stats.json"
+    sim_args = ["--udp", port, "--bind", f"127.0.0.1:{sim_port}", "--lockstep", "--signing-key", tmp_path / "key",
+                "--timeout", 200, "--stats", stats]
+    with Proc("simbridge", sim_args, tmp_path, "sim") as sim:
+        args = ["--udp", port, "--lockstep", "--output", "torque", "--duration", 5, "--signing-key", tmp_path / "key",
+                "--out", tmp_path / "run", "--no-zenoh"]
+        with Proc("offboard", args, tmp_path, "service", timeout_s=200) as svc:
+            assert wait_for(lambda: "armed and in OFFBOARD" in svc.stderr, 60.0), svc.stderr
+            intruder = _mav(sim_port)
+            from pymavlink import mavutil
+
+            M = mavutil.mavlink
+            for _ in range(20):  # unsigned disarm, mode changes and full-thrust setpoints: all must be ignored
+                intruder.mav.command_long_send(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 21196, 0, 0, 0, 0, 0)
+                intruder.mav.command_long_send(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 4, 3, 0, 0, 0, 0)
+                intruder.mav.set_actuator_control_target_send(0, 0, 1, 1, [1, 1, 1, 1, 0, 0, 0, 0])
+            code = svc.wait(200)
+            intruder.close()
+        sim.interrupt()
+        sim.wait(30)
+    assert code == 0, svc.stderr[-3000:]
+    s = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert s["completed"] and s["envelope_violations"] == 0 and s["offboard_reentries"] == 0
+    st = json.loads(stats.read_text())
+    assert st["signature_rejected"] >= 60, st
+    assert st["setpoints_accepted"] >= 5000
+
+
+def test_service_death_sends_the_vehicle_to_hold(tmp_path):
+    """Real time: kill -9 the service mid-flight; simbridge leaves OFFBOARD for hold within COM_OF_LOSS_T."""
+    import time as _time
+
+    from pymavlink import mavutil
+
+    from offboard.link import PX4_LOITER, PX4_OFFBOARD, px4_custom_mode
+
+    port = free_port()
+    with Proc("simbridge", ["--udp", port, "--timeout", 120], tmp_path, "sim"):
+        args = ["--udp", port, "--output", "torque", "--duration", 30, "--out", tmp_path / "run", "--no-zenoh"]
+        with Proc("offboard", args, tmp_path, "service", timeout_s=120) as svc:
+            assert wait_for(lambda: "armed and in OFFBOARD" in svc.stderr, 40.0), svc.stderr
+            _time.sleep(1.0)
+            svc.kill()
+            svc.wait(10)
+            killed = _time.monotonic()
+        # the service's port is free again: listen there as the vehicle's GCS would
+        conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=250)
+        try:
+            modes = []
+            while _time.monotonic() - killed < 5.0:
+                hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+                if hb is not None:
+                    modes.append((_time.monotonic() - killed, px4_custom_mode(hb.custom_mode)))
+                    if modes[-1][1] == PX4_LOITER:
+                        break
+        finally:
+            conn.close()
+    assert modes and modes[-1][1] == PX4_LOITER, modes
+    assert modes[-1][0] <= 1.0 + 1.2 + 0.2, "COM_OF_LOSS_T (1 s) plus at most one heartbeat period, plus margin"
+    assert all(m != PX4_OFFBOARD for _, m in modes[-1:])
+
+
+def test_two_vehicles_one_router_one_dashboard(tmp_path):
+    tcp = free_port(socket.SOCK_STREAM)
+    client = zenoh_client_config(tmp_path, tcp)
+    watch = ["watch", "--router", "--connect", f"tcp/127.0.0.1:{tcp}", "--duration", 40, "--once"]
+    with Proc("offboard", watch, tmp_path, "watch", timeout_s=120) as dash:
+        wait_for(lambda: False, 1.0)  # the router is listening
+        procs = []
+        for sysid in (1, 2):
+            args = ["--sim", "--lockstep", "--udp", free_port(), "--sysid", sysid, "--output", "torque", "--duration",
+                    8, "--zenoh-config", client, "--out", tmp_path / f"run{sysid}", "--quiet"]
+            procs.append(Proc("offboard", args, tmp_path, f"service{sysid}", timeout_s=120).__enter__())
+        try:
+            codes = [p.wait(120) for p in procs]
+        finally:
+            for p in procs:
+                p.__exit__(None, None, None)
+        dash.interrupt()
+        dash.wait(30)
+    assert codes == [0, 0], [p.stderr[-2000:] for p in procs]
+    table = dash.stdout
+    assert "vehicle1" in table and "vehicle2" in table, table

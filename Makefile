@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: test bench simulate report compare clean
+.PHONY: demo test bench simulate report compare clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -14,11 +14,17 @@ $(STAMP): $(BIN)/python pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
+# the main job: the paper scenario flown over MAVLink by the service against the built-in sim, in lockstep
+demo: $(STAMP)
+	$(BIN)/python -m offboard --sim --lockstep --output torque --out runs/demo
+	$(BIN)/python -m offboard report runs/demo
+
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_step.py
+	$(BIN)/python bench/bench_loop.py
 
 simulate: $(STAMP)
 	$(BIN)/python -m offboard simulate --config configs/paper.toml --out runs/ssnn-appc

@@ -71,7 +71,10 @@ class UdpLink:
         self.sock.bind(tuple(bind))
         self.sock.setblocking(False)
         self.local_address = self.sock.getsockname()
-        self.peer = (target[0], int(target[1]))
+        self.peer = (target[0], int(target[1]))  # the latest peer (or the configured target until one speaks)
+        # every peer heard within PEER_TIMEOUT_S gets the streams, so a GCS and an offboard program can share
+        # the vehicle (as PX4's GCS and API links do on their two ports)
+        self.peers: dict[tuple[str, int], float] = {}
         self.faults = faults if faults is not None and faults.active else None
         self._log = log or (lambda text: None)
         self.mav = SimMAVLink(self, sysid, compid)
@@ -116,12 +119,20 @@ class UdpLink:
             return
         self._emit(data)
 
+    PEER_TIMEOUT_S = 5.0
+
+    def _destinations(self):
+        now = time.monotonic()
+        live = [a for a, t in self.peers.items() if now - t <= self.PEER_TIMEOUT_S]
+        return live or [self.peer]
+
     def _emit(self, data: bytes) -> None:
-        if self.faults is not None:
-            for d, a in self.faults.apply("out", data, self.peer, time.monotonic()):
-                self._sendto(d, a)
-        else:
-            self._sendto(data, self.peer)
+        for peer in self._destinations():
+            if self.faults is not None:
+                for d, a in self.faults.apply("out", data, peer, time.monotonic()):
+                    self._sendto(d, a)
+            else:
+                self._sendto(data, peer)
 
     def _sendto(self, data: bytes, addr) -> None:
         try:
@@ -207,6 +218,7 @@ class UdpLink:
             self.counters["bad_datagrams"] += 1
         if good and (not self.signing or any(getattr(m, "_signed", False) for m in good)):
             self.peer = (addr[0], addr[1])
+            self.peers[self.peer] = time.monotonic()
         return good
 
     def close(self) -> None:

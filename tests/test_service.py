@@ -222,3 +222,55 @@ def test_two_vehicles_one_router_one_dashboard(tmp_path):
     assert codes == [0, 0], [p.stderr[-2000:] for p in procs]
     table = dash.stdout
     assert "vehicle1" in table and "vehicle2" in table, table
+
+
+def test_report_works_on_a_flight_run(torque_flight, tmp_path):
+    import subprocess
+    import sys
+
+    run = torque_flight[4]
+    proc = subprocess.run([sys.executable, "-m", "offboard", "report", str(run), "--out", str(tmp_path)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert len(list(tmp_path.glob("fig*.png"))) >= 8
+
+
+def test_ctrl_c_leaves_offboard_cleanly(tmp_path):
+    port = free_port()
+    with Proc("simbridge", ["--udp", port, "--lockstep", "--timeout", 120], tmp_path, "sim") as sim:
+        args = ["--udp", port, "--lockstep", "--output", "torque", "--duration", 60, "--out", tmp_path / "run",
+                "--no-zenoh"]
+        with Proc("offboard", args, tmp_path, "service", timeout_s=120) as svc:
+            assert wait_for(lambda: "t=  5.00s" in svc.stderr, 60.0), svc.stderr
+            svc.interrupt()
+            code = svc.wait(60)
+        assert wait_for(lambda: "OFFBOARD -> AUTO_LOITER" in sim.stderr, 10.0), sim.stderr[-2000:]
+    assert code == 1
+    assert "requested hold" in svc.stderr
+    s = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert not s["completed"] and s["stop_reason"] == "stopped by user" and s["sim_s"] >= 5.0
+
+
+def test_reentering_offboard_resets_the_controller(tmp_path):
+    """Real time: a GCS switches the vehicle to hold and back; the service pauses, then restarts its reference
+    clock with a reset controller."""
+    from pymavlink import mavutil
+
+    M = mavutil.mavlink
+    port, sim_port = free_port(), free_port()
+    with Proc("simbridge", ["--udp", port, "--bind", f"127.0.0.1:{sim_port}", "--timeout", 120], tmp_path, "sim"):
+        args = ["--udp", port, "--output", "torque", "--duration", 6, "--out", tmp_path / "run", "--no-zenoh"]
+        with Proc("offboard", args, tmp_path, "service", timeout_s=120) as svc:
+            assert wait_for(lambda: "armed and in OFFBOARD" in svc.stderr, 40.0), svc.stderr
+            gcs = _mav(sim_port, sysid=250)
+            wait_for(lambda: False, 1.0)
+            gcs.mav.command_long_send(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 4, 3, 0, 0, 0, 0)  # AUTO/LOITER
+            assert wait_for(lambda: "left offboard" in svc.stderr, 5.0), svc.stderr
+            wait_for(lambda: False, 1.5)
+            gcs.mav.command_long_send(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 6, 0, 0, 0, 0, 0)  # OFFBOARD
+            assert wait_for(lambda: "re-entered offboard" in svc.stderr, 5.0), svc.stderr
+            code = svc.wait(60)
+            gcs.close()
+    assert code == 0, svc.stderr[-2000:]
+    s = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert s["offboard_reentries"] == 1

@@ -23,10 +23,13 @@ def _parser() -> argparse.ArgumentParser:
 
     p = argparse.ArgumentParser(
         prog="python -m offboard",
-        description="SSNN-APPC offboard controller (Liu et al., IEEE Access 2023): offline simulation, reports, "
-                    "and (later) the MAVLink offboard service.",
+        description="SSNN-APPC offboard controller (Liu et al., IEEE Access 2023). Without a command: the MAVLink "
+                    "offboard service, which waits for a vehicle's HEARTBEAT on UDP and flies it (--sim starts the "
+                    "built-in one). Commands: offline simulation, reports, comparison, Zenoh dashboard.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="examples:\n"
+               "  python -m offboard --sim --lockstep --output torque     # fly the built-in vehicle (make demo)\n"
+               "  python -m offboard --udp 14540 --output attitude        # a PX4 SITL's offboard port\n"
                "  python -m offboard simulate --config configs/paper.toml --out runs/paper\n"
                "  python -m offboard simulate --controller ft-do --duration 20 --out runs/ftdo\n"
                "  python -m offboard report runs/paper --compare runs/ftdo\n"
@@ -59,8 +62,8 @@ def _parser() -> argparse.ArgumentParser:
     svc.add_argument("--sysid", type=int, help="fly this system id (default: the first autopilot heard; with "
                                                "--sim also the sim's sysid)")
     svc.add_argument("--vehicle", metavar="NAME", help="Zenoh vehicle name (default vehicle<sysid>)")
-    svc.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key file (32 bytes or 64 hex "
-                                                           "characters); both sides must use the same")
+    svc.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key file (32 raw bytes, 64 hex "
+                                                           "digits, or a passphrase); both sides use the same")
     svc.add_argument("--zenoh-config", metavar="FILE", help="Zenoh JSON5 session config "
                                                             "(default configs/zenoh.json5: loopback, no multicast)")
     svc.add_argument("--no-zenoh", action="store_true", help="do not publish on Zenoh")

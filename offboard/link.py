@@ -43,18 +43,24 @@ def px4_custom_mode(custom_mode: int) -> tuple[int, int]:
 
 
 def load_signing_key(path: str | Path) -> bytes:
-    """A MAVLink 2 signing key file: 32 raw bytes, or 64 hex characters (whitespace ignored)."""
-    data = Path(path).read_bytes()
-    text = data.strip()
-    if len(data) == 32:
-        return data
+    """A MAVLink 2 signing key file (both the service and simbridge read keys with this): 32 raw bytes, or
+    64 hex digits, or else a passphrase (key = sha256(passphrase), as MAVProxy's ``signing setup`` does).
+    Surrounding whitespace of a text file is ignored. Raises ValueError for an empty or unreadable file."""
+    import hashlib
+    import re
+
     try:
-        key = bytes.fromhex(text.decode("ascii"))
-    except (UnicodeDecodeError, ValueError):
-        key = b""
-    if len(key) != 32:
-        raise LinkError(f"signing key {path}: expected 32 raw bytes or 64 hex characters")
-    return key
+        raw = Path(path).read_bytes()
+    except OSError as exc:
+        raise ValueError(f"cannot read signing key {path}: {exc.strerror or exc}") from exc
+    if len(raw) == 32:
+        return raw
+    text = raw.decode("utf-8", "replace").strip()
+    if re.fullmatch(r"[0-9a-fA-F]{64}", text):
+        return bytes.fromhex(text)
+    if not text:
+        raise ValueError(f"signing key file {path} is empty")
+    return hashlib.sha256(text.encode("utf-8")).digest()
 
 
 @dataclass

@@ -187,7 +187,10 @@ class Service:
         from .link import StateDecoder
 
         o, s = self.opts, self.cfg.service
-        key = load_signing_key(o.signing_key) if o.signing_key else None
+        try:
+            key = load_signing_key(o.signing_key) if o.signing_key else None
+        except ValueError as exc:
+            raise LinkError(str(exc)) from exc
         tlog = None
         if self.out_dir is not None:
             tlog = self.out_dir / "flight.tlog"

@@ -10,7 +10,6 @@ commands and setpoints (:data:`simbridge.autopilot.GUARDED_MESSAGE_IDS`) must ca
 from __future__ import annotations
 
 import hashlib
-import re
 import select
 import socket
 import time
@@ -46,17 +45,10 @@ class SimMAVLink(mavlink2.MAVLink):
 
 
 def read_signing_key(path) -> bytes:
-    """A key file holds 32 raw bytes, or 64 hex digits, or else a passphrase (key = sha256(passphrase), as
-    MAVProxy's ``signing setup`` does). Surrounding whitespace of a text file is ignored."""
-    raw = Path(path).read_bytes()
-    if len(raw) == 32:
-        return raw
-    text = raw.decode("utf-8", "replace").strip()
-    if re.fullmatch(r"[0-9a-fA-F]{64}", text):
-        return bytes.fromhex(text)
-    if not text:
-        raise ValueError(f"signing key file {path} is empty")
-    return hashlib.sha256(text.encode("utf-8")).digest()
+    """The one key-file reader, shared with the service: see :func:`offboard.link.load_signing_key`."""
+    from offboard.link import load_signing_key
+
+    return load_signing_key(path)
 
 
 def signing_timestamp_now() -> int:

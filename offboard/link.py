@@ -293,22 +293,18 @@ class MavLink:
         return self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, (1 if arm else 0, 21196 if force else 0), **kw)
 
     def read_param(self, name: str, timeout_s: float = 1.0, on_message=None) -> float | None:
+        """PARAM_REQUEST_READ; the value, or None if no PARAM_VALUE came back in time."""
         tgt = self.target
         self.mav.param_request_read_send(tgt.sysid, tgt.compid, name.encode(), -1)
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            msg = self.recv(max(0.0, deadline - time.monotonic()))
-            if msg is None:
-                continue
-            if msg.get_type() == "PARAM_VALUE" and msg.param_id.rstrip("\x00") == name:
-                return float(msg.param_value)
-            if on_message is not None:
-                on_message(msg)
-        return None
+        return self._wait_param(name, timeout_s, on_message)
 
     def set_param(self, name: str, value: float, timeout_s: float = 1.0, on_message=None) -> float | None:
+        """PARAM_SET; the value the vehicle then reports, or None."""
         tgt = self.target
         self.mav.param_set_send(tgt.sysid, tgt.compid, name.encode(), float(value), M.MAV_PARAM_TYPE_REAL32)
+        return self._wait_param(name, timeout_s, on_message)
+
+    def _wait_param(self, name: str, timeout_s: float, on_message) -> float | None:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             msg = self.recv(max(0.0, deadline - time.monotonic()))

@@ -174,6 +174,18 @@ class Autopilot:
     def param(self, name: str) -> float:
         return self.params[name][0]
 
+    def checked_quaternion(self, msg, tolerance: float):
+        """msg.q as a tuple if finite and of unit length within ``tolerance``; else counted, said, and None."""
+        q = tuple(float(c) for c in msg.q)
+        if not _finite(*q):
+            self.reject("setpoints_rejected_nonfinite", "non-finite quaternion")
+            return None
+        n = math.sqrt(sum(c * c for c in q))
+        if abs(n - 1.0) > tolerance:
+            self.reject("setpoints_rejected_invalid", f"quaternion not unit length ({n:.4f})")
+            return None
+        return q
+
     INNER_LOOP_PARAMS = {"px4": ("MC_ROLL_P", "MC_PITCH_P", "MC_YAW_P"),
                          "ardupilot": ("ATC_ANG_RLL_P", "ATC_ANG_PIT_P", "ATC_ANG_YAW_P")}
     RATE_LIMIT_PARAMS = {"px4": ("MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX", "MC_YAWRATE_MAX"),
@@ -925,14 +937,10 @@ class PX4Autopilot(Autopilot):
                 return None
             thrust = self.clamp(float(msg.thrust), 0.0, 1.0)
         if att:
-            q = tuple(float(c) for c in msg.q)
-            if not _finite(*q):
-                self.reject("setpoints_rejected_nonfinite", "non-finite quaternion")
+            q = self.checked_quaternion(msg, 0.1)  # PX4: within 0.1 of unit length, then normalised
+            if q is None:
                 return None
             n = math.sqrt(sum(c * c for c in q))
-            if abs(n - 1.0) > 0.1:
-                self.reject("setpoints_rejected_invalid", f"quaternion norm {n:.3f}")
-                return None
             if abs(n - 1.0) > 1e-3:
                 self.counters["setpoints_clamped"] += 1
             q = tuple(c / n for c in q)
@@ -1106,13 +1114,8 @@ class ArduPilotAutopilot(Autopilot):
         lo = -1.0 if int(self.param("GUID_OPTIONS")) & 8 else 0.0
         thrust = self.clamp(float(msg.thrust), lo, 1.0)
         if att:
-            q = tuple(float(c) for c in msg.q)
-            if not _finite(*q):
-                self.reject("setpoints_rejected_nonfinite", "non-finite quaternion")
-                return None
-            n = math.sqrt(sum(c * c for c in q))
-            if abs(n - 1.0) > 1e-3:
-                self.reject("setpoints_rejected_invalid", f"quaternion not unit length ({n:.4f})")
+            q = self.checked_quaternion(msg, 1e-3)  # ArduCopter: unit length within 1e-3 or rejected
+            if q is None:
                 return None
             return Setpoint("attitude", self.t, tm, q=q, thrust=thrust)
         r = [msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate]

@@ -64,11 +64,7 @@ def closed_loop_times(cfg, ctrl, steps: int) -> tuple[np.ndarray, np.ndarray]:
     for k in range(steps):
         t = k * dt
         reference(t, sc.desired_yaw_rad, ref)
-        x = plant.x
-        st.position_m[:] = x[0:3]
-        st.velocity_m_s[:] = x[3:6]
-        st.euler_rad[:] = x[6:9]
-        st.euler_rate_rad_s[:] = x[9:12]
+        st.set_from_vector(plant.x)
         t0 = perf()
         out = ctrl.update(t, st, ref)
         t1 = perf()

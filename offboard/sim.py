@@ -157,10 +157,7 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
             t = k * dt
             reference(t, sc.desired_yaw_rad, ref)
             x = plant.x
-            state.position_m[:] = x[0:3]
-            state.velocity_m_s[:] = x[3:6]
-            state.euler_rad[:] = x[6:9]
-            state.euler_rate_rad_s[:] = x[9:12]
+            state.set_from_vector(x)
             t0 = perf()
             out = ctrl.update(t, state, ref)
             step_ns[k] = perf() - t0

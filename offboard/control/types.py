@@ -38,6 +38,14 @@ class VehicleState:
         """From the plant's 12-vector [p, v, Theta, omega]."""
         return cls(x[0:3].copy(), x[3:6].copy(), x[6:9].copy(), x[9:12].copy())
 
+    def set_from_vector(self, x: np.ndarray) -> "VehicleState":
+        """Overwrite in place from the plant's 12-vector (no allocation: the loops call this every step)."""
+        self.position_m[:] = x[0:3]
+        self.velocity_m_s[:] = x[3:6]
+        self.euler_rad[:] = x[6:9]
+        self.euler_rate_rad_s[:] = x[9:12]
+        return self
+
     def to_vector(self) -> np.ndarray:
         return np.concatenate([self.position_m, self.velocity_m_s, self.euler_rad, self.euler_rate_rad_s])
 

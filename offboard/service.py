@@ -269,11 +269,7 @@ class Service:
 
     def fly(self) -> None:
         cfg, o = self.cfg, self.opts
-        ctrl = self.ctrl = make_controller(o.controller, cfg) if o.controller != "ssnn-appc" else None
-        if ctrl is None:
-            from .control.cascade import SSNNAPPC
-
-            ctrl = self.ctrl = SSNNAPPC(cfg, "ssnn", dt_s=self.period_s)
+        ctrl = self.ctrl = make_controller(o.controller, cfg, self.period_s)
         refresh = getattr(ctrl, "refresh_internals", None)
         n_max = int(math.ceil(self.duration_s / self.period_s)) + 10
         rec = self.rec = _Recorder(n_max, cfg.scenario.log_decimation)

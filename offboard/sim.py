@@ -25,20 +25,20 @@ __all__ = ["CONTROLLERS", "make_controller", "run_simulation", "SimulationResult
 CONTROLLERS = ("ssnn-appc", "rbf", "none", "ft-do")
 
 
-def make_controller(name: str, cfg: Config) -> Controller:
-    """Build a controller by its CLI name."""
+def make_controller(name: str, cfg: Config, dt_s: float | None = None) -> Controller:
+    """Build a controller by its CLI name; ``dt_s`` is the control period (default: the scenario's dt)."""
     from .control.cascade import SSNNAPPC
 
     if name == "ssnn-appc":
-        return SSNNAPPC(cfg, "ssnn")
+        return SSNNAPPC(cfg, "ssnn", dt_s)
     if name == "rbf":
-        return SSNNAPPC(cfg, "rbf")
+        return SSNNAPPC(cfg, "rbf", dt_s)
     if name == "none":
-        return SSNNAPPC(cfg, "none")
+        return SSNNAPPC(cfg, "none", dt_s)
     if name == "ft-do":
         from .control.ftdo import FiniteTimeDOController
 
-        return FiniteTimeDOController(cfg)
+        return FiniteTimeDOController(cfg, dt_s)
     raise ValueError(f"unknown controller {name!r}; expected one of {', '.join(CONTROLLERS)}")
 
 

@@ -57,7 +57,9 @@ def _parser() -> argparse.ArgumentParser:
     svc.add_argument("--duration", type=float, metavar="S", help="flight seconds after offboard entry "
                                                                   "(default: the scenario's, 60)")
     svc.add_argument("--control-rate", type=float, metavar="HZ",
-                     help="control rate (default 1 / the scenario dt = 1000 Hz; in lockstep also the sim period)")
+                     help="in lockstep: the control period of sim and controller (default 1 / the scenario dt = "
+                          "1000 Hz). In real time the controller steps once per fresh state message; it asks the "
+                          "vehicle for ATTITUDE and LOCAL_POSITION_NED at [service] state_rate_hz (250 Hz)")
     svc.add_argument("--out", metavar="DIR", help="run folder (default runs/flight-<time>)")
     svc.add_argument("--sysid", type=int, help="fly this system id (default: the first autopilot heard; with "
                                                "--sim also the sim's sysid)")
@@ -108,7 +110,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="be the router that several services connect to (listen on --connect's endpoint)")
     w.add_argument("--prefix", default="ssnn_appc", help="key prefix (default %(default)s)")
     w.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
-    w.add_argument("--once", action="store_true", help="print one plain snapshot after --duration and exit")
+    w.add_argument("--once", action="store_true", help="print one plain snapshot after --duration (default 2 s) "
+                                                       "and exit")
     return p
 
 

@@ -310,6 +310,14 @@ def _validate(cfg: Config, where: str) -> None:
         (cfg.model.thrust_max_N > 0 and bool(np.all(cfg.model.torque_max_N_m > 0)),
          "[model] saturation limits must be > 0"),
     ]
+    sv = cfg.service
+    for name in ("connect_timeout_s", "heartbeat_timeout_s", "state_timeout_s", "state_rate_hz",
+                 "telemetry_rate_hz", "reentry_timeout_s"):
+        checks.append((getattr(sv, name) > 0, f"[service] {name} must be > 0"))
+    checks.append((sv.prestream_s >= 0, "[service] prestream_s must be >= 0"))
+    checks.append((sv.mode_retries >= 1, "[service] mode_retries must be >= 1"))
+    checks.append((bool(sv.zenoh_prefix) and "/" not in sv.zenoh_prefix and "*" not in sv.zenoh_prefix,
+                   "[service] zenoh_prefix must be one key chunk (no '/' or '*')"))
     for ok, msg in checks:
         if not ok:
             raise ConfigError(f"{where}: {msg}")

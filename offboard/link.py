@@ -23,14 +23,15 @@ from .control.types import VehicleState
 
 M = mavutil.mavlink
 
-__all__ = ["VehicleInfo", "StateDecoder", "MavLink", "LinkError", "PX4_OFFBOARD", "PX4_LOITER", "AP_GUIDED_NOGPS",
-           "px4_custom_mode", "load_signing_key"]
+__all__ = ["VehicleInfo", "StateDecoder", "MavLink", "LinkError", "PX4_OFFBOARD", "PX4_LOITER", "PX4_LAND",
+           "AP_GUIDED_NOGPS", "AP_LAND", "AP_ALT_HOLD", "px4_custom_mode", "load_signing_key"]
 
 PX4_OFFBOARD = (6, 0)  # PX4 main mode 6, sub 0
 PX4_LOITER = (4, 3)  # AUTO / LOITER: the hold mode
 PX4_LAND = (4, 6)
 AP_GUIDED_NOGPS = 20
 AP_LAND = 9
+AP_ALT_HOLD = 2
 
 
 class LinkError(RuntimeError):
@@ -123,6 +124,9 @@ class StateDecoder:
     vel_ned: np.ndarray = field(default_factory=lambda: np.zeros(3))
     messages: int = 0
     rejected: int = 0
+    att_wall: float = 0.0  # time.monotonic() of the last ATTITUDE / LOCAL_POSITION_NED
+    pos_wall: float = 0.0
+    landed_state: int = 0  # EXTENDED_SYS_STATE (0 = unknown, 1 = on ground, 2 = in air, ...)
 
     def feed(self, msg) -> bool:
         """Take a message; True if it was a state message."""
@@ -135,6 +139,7 @@ class StateDecoder:
             self.rpy_ned[:] = vals[:3]
             self.rates_frd[:] = vals[3:]
             self.att_ms = msg.time_boot_ms
+            self.att_wall = time.monotonic()
             self.messages += 1
             return True
         if t == "LOCAL_POSITION_NED":
@@ -145,8 +150,11 @@ class StateDecoder:
             self.pos_ned[:] = vals[:3]
             self.vel_ned[:] = vals[3:]
             self.pos_ms = msg.time_boot_ms
+            self.pos_wall = time.monotonic()
             self.messages += 1
             return True
+        if t == "EXTENDED_SYS_STATE":
+            self.landed_state = int(msg.landed_state)
         return False
 
     def fresh(self, lockstep: bool) -> bool:
@@ -170,8 +178,8 @@ class StateDecoder:
 class MavLink:
     """A pymavlink connection to one vehicle, with a tlog of both directions.
 
-    ``url``: a pymavlink connection string; the service uses ``udpin:127.0.0.1:PORT`` (listen; replies go to
-    whoever spoke last), as PX4 SITL and simbridge send to that port.
+    ``url``: a pymavlink connection string; the service uses ``udpin:127.0.0.1:PORT`` (listen), as PX4 SITL and
+    simbridge send to that port. Once the vehicle is discovered everything is sent to its address only.
     """
 
     def __init__(self, url: str, source_system: int = 255, source_component: int = M.MAV_COMP_ID_ONBOARD_COMPUTER,
@@ -235,13 +243,18 @@ class MavLink:
             return None
         if self.target is not None and msg.get_type() == "HEARTBEAT" and msg.get_srcComponent() == self.target.compid:
             self.target.update(msg)
+            if self.conn.last_address != getattr(self, "vehicle_address", None):
+                self._bind_to(self.conn.last_address)  # the vehicle moved (restarted on another port)
         return msg
 
-    def wait_heartbeat(self, timeout_s: float, sysid: int | None = None) -> VehicleInfo:
-        """Wait for an autopilot's HEARTBEAT (ignoring GCSs and our own kind); raise LinkError on timeout."""
+    def wait_heartbeat(self, timeout_s: float, sysid: int | None = None, stop=None) -> VehicleInfo:
+        """Wait for an autopilot's HEARTBEAT (ignoring GCSs and our own kind); raise LinkError on timeout.
+        ``stop()`` returning True (Ctrl-C) ends the wait with KeyboardInterrupt."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            msg = self.recv(max(0.0, deadline - time.monotonic()))
+            if stop is not None and stop():
+                raise KeyboardInterrupt
+            msg = self.recv(min(0.2, max(0.0, deadline - time.monotonic())))
             if msg is None or msg.get_type() != "HEARTBEAT":
                 continue
             if msg.autopilot == M.MAV_AUTOPILOT_INVALID or msg.type in (M.MAV_TYPE_GCS, M.MAV_TYPE_ONBOARD_CONTROLLER):
@@ -254,9 +267,26 @@ class MavLink:
             info.update(msg)
             self.target = info
             self.conn.target_system, self.conn.target_component = info.sysid, info.compid
+            self._bind_to(self.conn.last_address)
             return info
         raise LinkError(f"no vehicle HEARTBEAT on {self.url} within {timeout_s:g} s "
                         "(is the simulator or autopilot running and sending to this port?)")
+
+    def _bind_to(self, address) -> None:
+        """From now on send only to the vehicle's address. (pymavlink's udpin would send every packet to every
+        address that ever spoke to the port: a second vehicle or an intruder would get our setpoints.)"""
+        if address is None or not hasattr(self.conn, "port"):
+            return
+        self.vehicle_address = address
+        sock = self.conn.port
+
+        def write(buf):
+            try:
+                sock.sendto(buf, self.vehicle_address)
+            except OSError:  # e.g. ICMP port unreachable after the vehicle went away: the timeouts report it
+                pass
+
+        self.conn.write = write
 
     # -- commands ------------------------------------------------------------------------------------------------
     def command(self, command: int, params=(0, 0, 0, 0, 0, 0, 0), timeout_s: float = 1.0, on_message=None) -> int:

@@ -7,8 +7,9 @@ Phases:
    (PX4 main mode 6) or GUIDED_NOGPS (ArduPilot 20), retrying with back-off on refusals.
 3. **flight**: one controller step per fresh state message; the reference clock starts when the vehicle enters
    offboard (as simbridge's scenario clock does); setpoints per ``--output``.
-4. **exit**: on the end of the run, Ctrl-C, or a failure: request hold (PX4 AUTO/LOITER, ArduPilot LAND if
-   landed else it keeps GUIDED_NOGPS's own timeout), disarm if on the ground, write the run folder.
+4. **exit**: on the end of the run, Ctrl-C, or a failure, if this service took the vehicle over: request hold
+   (PX4 AUTO/LOITER, ArduPilot ALT_HOLD; LAND with ``--land``), disarm if on the ground (EXTENDED_SYS_STATE),
+   and write the run folder.
 
 The vehicle is lost when its HEARTBEAT or its state stream stops for the configured timeouts: the service stops
 sending and says so.
@@ -17,12 +18,12 @@ sending and says so.
 from __future__ import annotations
 
 import math
-import os
 import signal
 import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +31,8 @@ import numpy as np
 from . import frames
 from .config import Config, load_config
 from .control.types import Reference, VehicleState
-from .link import AP_GUIDED_NOGPS, PX4_LOITER, PX4_OFFBOARD, LinkError, MavLink, M, load_signing_key
+from .link import (AP_ALT_HOLD, AP_GUIDED_NOGPS, AP_LAND, PX4_LAND, PX4_LOITER, PX4_OFFBOARD, LinkError, MavLink, M,
+                   load_signing_key)
 from .scenario import reference
 from .sim import LOG_COLUMNS, SimulationResult, _log_row, make_controller
 
@@ -75,6 +77,8 @@ class Service:
         self.telemetry = None
         self.link: MavLink | None = None
         self.reentries = 0
+        self.took_over = False  # armed it / put it in offboard: only then does leave() act
+        self.wall_s = 0.0
         self.status = "starting"
         self.messages: list[str] = []
 
@@ -134,17 +138,21 @@ class Service:
             if msg is not None:
                 self.on_message(msg)
 
-    def neutral_setpoint(self) -> None:
-        """Idle setpoint (thrust 0, hold the present attitude / zero rates / zero torque): PX4's proof of life."""
+    def neutral_setpoint(self, hover: bool = False) -> None:
+        """PX4's proof of life: thrust 0 (on the ground, before arming) or hover thrust (``hover``: waiting in the
+        air for offboard re-entry, so that the first setpoint applied after re-entry does not drop the vehicle),
+        level attitude at the present yaw / zero rates / zero torque."""
         ms = max(self.decoder.att_ms, 0)
+        m = self.cfg.model
+        thrust = min(m.mass_kg * m.gravity_m_s2 / m.thrust_max_N, 1.0) if hover else 0.0
         o = self.opts.output
         if o == "attitude":
-            q = frames.paper_euler_to_ned_quaternion(frames.ned_euler_to_paper_euler(self.decoder.rpy_ned))
-            self.link.send_attitude(ms, q, 0.0)
+            yaw_paper = frames.ned_euler_to_paper_euler(self.decoder.rpy_ned)[2]
+            self.link.send_attitude(ms, frames.paper_euler_to_ned_quaternion((0.0, 0.0, yaw_paper)), thrust)
         elif o == "rates":
-            self.link.send_rates(ms, (0.0, 0.0, 0.0), 0.0)
+            self.link.send_rates(ms, (0.0, 0.0, 0.0), thrust)
         else:
-            self.link.send_actuators(ms * 1000, (0.0, 0.0, 0.0), 0.0)
+            self.link.send_actuators(ms * 1000, (0.0, 0.0, 0.0), thrust)
         self.setpoints_sent += 1
 
     def check_alive(self) -> None:
@@ -157,12 +165,21 @@ class Service:
         if now - self.last_state_wall > s.state_timeout_s:
             raise LinkError(f"vehicle {info.sysid} lost: no state message for {now - self.last_state_wall:.1f} s "
                             f"(state_timeout_s = {s.state_timeout_s:g})")
+        dec = self.decoder
+        if dec.pos_ms >= 0 and dec.att_ms >= 0:
+            stale = now - min(dec.att_wall, dec.pos_wall)
+            if stale > s.state_timeout_s:
+                which = "LOCAL_POSITION_NED" if dec.pos_wall < dec.att_wall else "ATTITUDE"
+                raise LinkError(f"vehicle {info.sysid} lost: no {which} for {stale:.1f} s "
+                                f"(state_timeout_s = {s.state_timeout_s:g})")
 
     def with_retries(self, what: str, request) -> None:
         """Send a request until ACCEPTED, streaming setpoints in between; back-off 0.25, 0.5, 1 ... s."""
         s = self.cfg.service
         delay = 0.25
         for attempt in range(1, s.mode_retries + 1):
+            if self.stop_requested:
+                raise KeyboardInterrupt
             result = request()
             if result == M.MAV_RESULT_ACCEPTED:
                 return
@@ -198,7 +215,10 @@ class Service:
         self.decoder = StateDecoder()
         self.setpoints_sent = 0
         self.say(f"listening on udp {o.host}:{o.udp_port}; waiting for a vehicle HEARTBEAT ...")
-        info = self.link.wait_heartbeat(s.connect_timeout_s, o.sysid)
+        info = self.link.wait_heartbeat(s.connect_timeout_s, o.sysid, stop=lambda: self.stop_requested)
+        if info.autopilot == "generic":
+            raise LinkError(f"vehicle {info.sysid} is neither PX4 nor ArduPilot (autopilot {info.mav_type}); the "
+                            "service knows how to enter offboard only on those two")
         self.say(f"found vehicle sysid {info.sysid} compid {info.compid}: {info.autopilot}, mode "
                  f"{info.mode_name()}, {'armed' if info.armed else 'disarmed'}")
         self.last_state_wall = time.monotonic()
@@ -223,12 +243,19 @@ class Service:
             # then the first setpoints (which, in lockstep, are also what starts the vehicle's clock)
             link = self.link
             self.with_retries("GUIDED_NOGPS", lambda: link.request_ap_mode(AP_GUIDED_NOGPS, on_message=self.on_message))
+            self.took_over = True
             self.with_retries("arm", lambda: link.arm(True, on_message=self.on_message))
             entry_ms = self.decoder.att_ms if self.decoder.att_ms >= 0 else None
             self.wait_first_state()
             # in lockstep the clock stood still until our first setpoint: the mode was entered one period earlier
             self.t0_ms = entry_ms if entry_ms is not None else self.decoder.att_ms - int(round(self.period_s * 1000))
         else:
+            if not self.opts.lockstep:  # (lockstep answers every setpoint with the state anyway)
+                for mid in (M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
+                    r = self.link.set_message_interval(mid, s.state_rate_hz, on_message=self.on_message)
+                    if r != M.MAV_RESULT_ACCEPTED:
+                        self.say(f"SET_MESSAGE_INTERVAL({mid}, {s.state_rate_hz:g} Hz) answered {r}; flying at "
+                                 "the vehicle's own stream rate")
             self.wait_first_state()
             # proof of life: prestream_s of vehicle time (sim time in lockstep), or of wall time
             t_start_ms, wall_start = self.decoder.att_ms, time.monotonic()
@@ -248,6 +275,7 @@ class Service:
                     raise KeyboardInterrupt
             link = self.link
             self.with_retries("arm", lambda: link.arm(True, on_message=self.on_message))
+            self.took_over = True
             self.with_retries("OFFBOARD", lambda: link.request_px4_mode(*PX4_OFFBOARD, on_message=self.on_message))
             self.t0_ms = self.decoder.att_ms  # the reference clock starts at offboard entry
         self.offboard_wall = time.monotonic()
@@ -258,6 +286,8 @@ class Service:
         s = self.cfg.service
         deadline = time.monotonic() + s.connect_timeout_s
         while not self.decoder.fresh(False):
+            if self.stop_requested:
+                raise KeyboardInterrupt
             if time.monotonic() > deadline:
                 raise LinkError("the vehicle sends HEARTBEAT but no ATTITUDE/LOCAL_POSITION_NED "
                                 f"within {s.connect_timeout_s:g} s")
@@ -279,13 +309,19 @@ class Service:
         link, dec, st, ref = self.link, self.decoder, self.state, self.ref
         next_tel = time.monotonic()
         tel_period = 1.0 / cfg.service.telemetry_rate_hz
-        wall0 = time.monotonic()
+        # a step is late when the state it acts on comes more than 1.5 periods after the previous one
+        expected_period = self.period_s if o.lockstep else max(self.period_s, 1.0 / cfg.service.state_rate_hz)
+        wall0 = self.fly_wall0 = time.monotonic()
         last_t = None
         self.status = "flying"
         dec.stepped_ms = dec.att_ms - 1  # step first on the state at offboard entry (a lockstep sim waits for us)
+        last_send = None
         while not self.stop_requested:
-            if not self.pump(0.05 if o.lockstep else 0.01):
-                self.check_alive()
+            fresh = self.pump(0.05 if o.lockstep else 0.01)
+            self.check_alive()
+            if not fresh:
+                if o.lockstep and last_send is not None:
+                    last_send()  # a lost datagram would stall a lockstep sim: send the last setpoint again
                 continue
             ms = dec.take(st)
             self.last_state_wall = time.monotonic()
@@ -298,23 +334,24 @@ class Service:
             # ---- the setpoint (never NaN: the controller guarantees finite, clamps keep it in range)
             thrust01 = min(max(out.thrust_N / tmax_f, 0.0), 1.0)
             if o.output == "torque":
-                link.send_actuators(ms * 1000, np.clip(frames.flu_to_frd(out.torque_N_m / tmax_tau), -1, 1),
-                                    thrust01)
+                u = np.clip(frames.flu_to_frd(out.torque_N_m / tmax_tau), -1, 1)
+                last_send = partial(link.send_actuators, ms * 1000, u, thrust01)
             elif o.output == "attitude":
-                link.send_attitude(ms, frames.paper_euler_to_ned_quaternion(out.desired_euler_rad),
-                                   thrust01)
+                self.last_q = frames.paper_euler_to_ned_quaternion(out.desired_euler_rad)
+                last_send = partial(link.send_attitude, ms, self.last_q, thrust01)
             else:
-                link.send_rates(ms, frames.paper_rates_to_frd_body_rates(st.euler_rad, out.euler_rate_command_rad_s),
-                                thrust01)
+                rates = frames.paper_rates_to_frd_body_rates(st.euler_rad, out.euler_rate_command_rad_s)
+                last_send = partial(link.send_rates, ms, rates, thrust01)
+            last_send()
             step_ns = time.perf_counter_ns() - t_c0
             self.setpoints_sent += 1
-            if last_t is not None and t - last_t > 1.5 * self.period_s:
+            if last_t is not None and t - last_t > 1.5 * expected_period:
                 rec.deadline_misses += 1
             last_t = t
             rec.add(t, st, ref, out, step_ns, refresh)
             self.last_out, self.last_t, self.last_thrust01 = out, t, thrust01
             if self.telemetry is not None and time.monotonic() >= next_tel:
-                next_tel += tel_period
+                next_tel = max(next_tel + tel_period, time.monotonic())
                 if refresh is not None:
                     refresh()
                 self.telemetry.offer(self.snapshot(t, out, thrust01))
@@ -346,7 +383,7 @@ class Service:
             if self.pump(0.05):
                 self.decoder.take(self.state)
                 self.last_state_wall = time.monotonic()
-            self.neutral_setpoint()
+            self.neutral_setpoint(hover=True)
             self.check_alive()
         self.offboard_wall = time.monotonic()
         self.say(f"vehicle {info.sysid} re-entered offboard: controller reset, reference clock restarted")
@@ -381,7 +418,7 @@ class Service:
             "ssnn": nets,
             "setpoint": {"time_s": t, "mode": self.opts.output, "thrust": thrust01, "thrust_N": out.thrust_N,
                          "torque_N_m": out.torque_N_m.tolist(),
-                         "q": frames.paper_euler_to_ned_quaternion(ins.desired_euler_filtered_rad).tolist(),
+                         "q": frames.paper_euler_to_ned_quaternion(out.desired_euler_rad).tolist(),
                          "rates_frd_rad_s": frames.paper_rates_to_frd_body_rates(
                              self.state.euler_rad, out.euler_rate_command_rad_s).tolist(),
                          "saturated": dict(zip(("thrust", "phi", "theta", "psi"),
@@ -391,18 +428,25 @@ class Service:
     def leave(self) -> None:
         """Hold (or land) and disarm on the ground; best effort, never raises."""
         link = self.link
-        if link is None or link.target is None:
-            return
+        if link is None or link.target is None or not self.took_over:
+            return  # never touch a vehicle this service did not take over
         info = link.target
         try:
             if info.autopilot == "ardupilot":
-                r = link.request_ap_mode(9 if self.opts.land_on_exit else 5, timeout_s=0.5)  # LAND / LOITER
-                self.say(f"requested {'LAND' if self.opts.land_on_exit else 'LOITER'}: result {r}")
+                # ALT_HOLD needs no GPS (GUIDED_NOGPS vehicles may have none); LAND on request
+                r = link.request_ap_mode(AP_LAND if self.opts.land_on_exit else AP_ALT_HOLD, timeout_s=0.5)
+                self.say(f"requested {'LAND' if self.opts.land_on_exit else 'ALT_HOLD'}: result {r}")
             else:
-                mode = (4, 6) if self.opts.land_on_exit else PX4_LOITER
+                mode = PX4_LAND if self.opts.land_on_exit else PX4_LOITER
                 r = link.request_px4_mode(*mode, timeout_s=0.5)
                 self.say(f"requested {'LAND' if self.opts.land_on_exit else 'hold (AUTO/LOITER)'}: result {r}")
-            if self.state.position_m[2] <= 0.05 and abs(self.state.velocity_m_s[2]) < 0.1:
+            dec = self.decoder
+            if dec.landed_state:
+                on_ground = dec.landed_state == M.MAV_LANDED_STATE_ON_GROUND
+            else:  # no EXTENDED_SYS_STATE: judge from the last state, if there was one
+                on_ground = dec.pos_ms >= 0 and self.state.position_m[2] <= 0.05 and \
+                    abs(self.state.velocity_m_s[2]) < 0.1
+            if on_ground:
                 r = link.arm(False, timeout_s=0.5)
                 self.say(f"on the ground: disarm result {r}")
         except (OSError, LinkError) as exc:
@@ -431,8 +475,10 @@ class _Recorder:
 
     def add(self, t, st, ref, out, step_ns, refresh) -> None:
         k = self.n
-        if k >= len(self.t):
-            return
+        if k >= len(self.t):  # longer than planned (offboard re-entries): grow, never drop data
+            for name in ("t", "e_pos", "e_att", "sat", "neurons", "step_ns"):
+                a = getattr(self, name)
+                setattr(self, name, np.concatenate([a, np.zeros_like(a)]))
         ins = out.internals
         self.t[k] = t
         self.e_pos[k] = ins.position_error_m
@@ -471,6 +517,12 @@ def run_service(opts: ServiceOptions) -> int:
     if opts.output not in OUTPUTS:
         print(f"error: --output must be one of {', '.join(OUTPUTS)}", file=sys.stderr)
         return 2
+    if opts.control_rate_hz is not None and not (0 < opts.control_rate_hz <= 10000):
+        print("error: --control-rate must be in (0, 10000] Hz", file=sys.stderr)
+        return 2
+    if opts.duration_s is not None and not opts.duration_s > 0:
+        print("error: --duration must be > 0", file=sys.stderr)
+        return 2
     cfg = load_config(opts.config)
     if opts.out_dir is None:
         opts.out_dir = Path("runs") / time.strftime("flight-%Y%m%d-%H%M%S")
@@ -485,7 +537,7 @@ def run_service(opts: ServiceOptions) -> int:
         svc.say("Ctrl-C: leaving offboard (Ctrl-C again to abort)")
 
     old = signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    old_term = signal.signal(signal.SIGTERM, on_signal)
     code, reason, completed = 0, "", False
     try:
         if opts.sim:
@@ -513,7 +565,12 @@ def run_service(opts: ServiceOptions) -> int:
     except LinkError as exc:
         reason, code = str(exc), 2
         print(f"error: {exc}", file=sys.stderr)
+    except Exception as exc:  # anything unexpected: still hold, close and write the run folder; say what happened
+        reason, code = f"internal error: {type(exc).__name__}: {exc}", 2
+        print(f"error: {reason}", file=sys.stderr)
     finally:
+        if getattr(svc, "fly_wall0", None) is not None and not svc.wall_s:
+            svc.wall_s = time.monotonic() - svc.fly_wall0
         svc.leave()
         if svc.telemetry is not None:
             final = None
@@ -527,6 +584,7 @@ def run_service(opts: ServiceOptions) -> int:
             svc.link.close()
         svc.stop_sim()
         signal.signal(signal.SIGINT, old)
+        signal.signal(signal.SIGTERM, old_term)
     if getattr(svc, "rec", None) is not None and svc.rec.n > 0:
         res = _result(svc, completed, reason)
         summary = write_run(res, opts.out_dir)

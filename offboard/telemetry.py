@@ -62,12 +62,16 @@ class Telemetry:
         self.session = open_session(zenoh_config)
         enc = zenoh.Encoding.APPLICATION_JSON
         s = self.session
-        self.pubs = {k: s.declare_publisher(f"{self.prefix}/{k}", encoding=enc)
-                     for k in ("telemetry", "envelope", "ssnn/position", "ssnn/attitude", "setpoint")}
-        config_bytes = json.dumps(effective_config).encode()
-        key = f"{self.prefix}/config"
-        self.queryable = s.declare_queryable(key, lambda q: q.reply(key, config_bytes, encoding=enc))
-        self.token = s.liveliness().declare_token(f"{self.prefix}/alive")
+        try:
+            self.pubs = {k: s.declare_publisher(f"{self.prefix}/{k}", encoding=enc)
+                         for k in ("telemetry", "envelope", "ssnn/position", "ssnn/attitude", "setpoint")}
+            config_bytes = json.dumps(effective_config).encode()
+            key = f"{self.prefix}/config"
+            self.queryable = s.declare_queryable(key, lambda q: q.reply(key, config_bytes, encoding=enc))
+            self.token = s.liveliness().declare_token(f"{self.prefix}/alive")
+        except Exception as exc:  # e.g. a vehicle name that is not a valid key chunk
+            s.close()
+            raise TelemetryError(f"cannot declare {self.prefix}/...: {exc}") from exc
         self._latest: dict | None = None
         self._cond = threading.Condition()
         self._closed = False

@@ -27,10 +27,13 @@ class Dashboard:
 
     def on_sample(self, sample) -> None:
         key = str(sample.key_expr)
-        parts = key.split("/")
-        if len(parts) < 3 or parts[0] != self.prefix:
+        head = self.prefix + "/"
+        if not key.startswith(head):
             return
-        vehicle, topic = parts[1], "/".join(parts[2:])
+        parts = key[len(head):].split("/")
+        if len(parts) < 2:
+            return
+        vehicle, topic = parts[0], "/".join(parts[1:])
         try:
             payload = json.loads(sample.payload.to_bytes())
         except (ValueError, UnicodeDecodeError):
@@ -42,10 +45,11 @@ class Dashboard:
     def on_liveliness(self, sample) -> None:
         import zenoh
 
-        parts = str(sample.key_expr).split("/")
-        if len(parts) >= 3:
+        key = str(sample.key_expr)
+        head = self.prefix + "/"
+        if key.startswith(head) and "/" in key[len(head):]:
             with self.lock:
-                self.alive[parts[1]] = sample.kind == zenoh.SampleKind.PUT
+                self.alive[key[len(head):].split("/")[0]] = sample.kind == zenoh.SampleKind.PUT
 
     def lines(self) -> list[str]:
         out = [f"{'vehicle':12s} {'alive':5s} {'mode':9s} {'t (s)':>7s} {'|e_p| (m)':>9s} {'|e_a| (rad)':>11s} "
@@ -102,7 +106,8 @@ def watch_command(args) -> int:
     sub = session.declare_subscriber(f"{args.prefix}/**", board.on_sample)
     live = session.liveliness().declare_subscriber(f"{args.prefix}/*/alive", board.on_liveliness, history=True)
     tty = sys.stdout.isatty() and not args.once
-    deadline = time.monotonic() + args.duration if args.duration else None
+    duration = args.duration if args.duration else (2.0 if args.once else None)  # --once alone: a 2 s look
+    deadline = time.monotonic() + duration if duration else None
     try:
         while deadline is None or time.monotonic() < deadline:
             time.sleep(0.5 if deadline is None else max(0.0, min(0.5, deadline - time.monotonic())))
@@ -111,7 +116,8 @@ def watch_command(args) -> int:
                                  + "\n".join(board.lines()) + "\n")
                 sys.stdout.flush()
             elif not args.once:
-                print(board.lines()[-1] if len(board.lines()) > 1 else "(no vehicle yet)", flush=True)
+                lines = board.lines()
+                print("\n".join(lines[1:]) if len(lines) > 1 else "(no vehicle yet)", flush=True)
     except KeyboardInterrupt:
         pass
     finally:

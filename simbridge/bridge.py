@@ -157,7 +157,14 @@ class SimBridge:
         finally:
             self.flush()
             stats = self.counters()
-            self.log("stats " + json.dumps(stats))
+            if self.options.verbose:
+                self.log("stats " + json.dumps(stats))
+            else:
+                rejected = sum(v for k, v in stats.items() if k.startswith("setpoints_rejected"))
+                self.log(f"stopped at t={stats.get('sim_time_s', 0.0):.3f}s: {stats.get('setpoints_accepted', 0)} "
+                         f"setpoints accepted, {rejected} rejected, {stats.get('signature_rejected', 0)} bad "
+                         f"signatures, {stats.get('bad_datagrams', 0)} bad datagrams (--verbose or --stats FILE "
+                         "for every counter)")
             if self.options.stats_path is not None:
                 self.options.stats_path.write_text(json.dumps(stats, indent=1))
             self.link.close()

@@ -69,7 +69,7 @@ def test_zenoh_topics_agree_with_the_summary(torque_flight):
     keys = {k for k, _ in col.samples}
     for topic in ("telemetry", "envelope", "ssnn/position", "ssnn/attitude", "setpoint"):
         assert f"ssnn_appc/uav7/{topic}" in keys, topic
-    assert len(col.samples) > 5 * 100, "about 50 Hz of each topic over the flight"
+    assert len(col.samples) > 5 * 10, "each topic many times over the flight (50 Hz of wall time)"
     _, pos = col.last("ssnn/position")
     _, att = col.last("ssnn/attitude")
     assert pos["neurons"] == s["neurons"]["position"]["final"]
@@ -151,17 +151,22 @@ def test_signing_both_sides_and_an_unsigned_intruder(tmp_path):
             from pymavlink import mavutil
 
             M = mavutil.mavlink
+            spoof = _mav(port, sysid=1)  # pretends to be the vehicle, unsigned, towards the service
             for _ in range(20):  # unsigned disarm, mode changes and full-thrust setpoints: all must be ignored
                 intruder.mav.command_long_send(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 21196, 0, 0, 0, 0, 0)
                 intruder.mav.command_long_send(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 4, 3, 0, 0, 0, 0)
                 intruder.mav.set_actuator_control_target_send(0, 0, 1, 1, [1, 1, 1, 1, 0, 0, 0, 0])
+                spoof.mav.attitude_send(0, 3.0, 1.0, 0.0, 0.0, 0.0, 0.0)
+                spoof.mav.heartbeat_send(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, 0, 0, 0)
             code = svc.wait(200)
             intruder.close()
+            spoof.close()
         sim.interrupt()
         sim.wait(30)
     assert code == 0, svc.stderr[-3000:]
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert s["completed"] and s["envelope_violations"] == 0 and s["offboard_reentries"] == 0
+    assert s["unsigned_rejected"] >= 40, "the service ignored the unsigned spoofed vehicle messages"
     st = json.loads(stats.read_text())
     assert st["signature_rejected"] >= 60, st
     assert st["setpoints_accepted"] >= 5000
@@ -198,7 +203,8 @@ def test_service_death_sends_the_vehicle_to_hold(tmp_path):
             conn.close()
     assert modes and modes[-1][1] == PX4_LOITER, modes
     assert modes[-1][0] <= 1.0 + 1.2 + 0.2, "COM_OF_LOSS_T (1 s) plus at most one heartbeat period, plus margin"
-    assert all(m != PX4_OFFBOARD for _, m in modes[-1:])
+    assert modes[-1][0] >= 0.9, "not before COM_OF_LOSS_T: the hold is the offboard-loss failsafe"
+    assert all(m == PX4_OFFBOARD for _, m in modes[:-1]), "in OFFBOARD until then"
 
 
 def test_two_vehicles_one_router_one_dashboard(tmp_path):
@@ -206,7 +212,11 @@ def test_two_vehicles_one_router_one_dashboard(tmp_path):
     client = zenoh_client_config(tmp_path, tcp)
     watch = ["watch", "--router", "--connect", f"tcp/127.0.0.1:{tcp}", "--duration", 40, "--once"]
     with Proc("offboard", watch, tmp_path, "watch", timeout_s=120) as dash:
-        wait_for(lambda: False, 1.0)  # the router is listening
+        def listening():
+            with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as c:
+                return c.connect_ex(("127.0.0.1", tcp)) == 0
+
+        assert wait_for(listening, 30.0), dash.stderr
         procs = []
         for sysid in (1, 2):
             args = ["--sim", "--lockstep", "--udp", free_port(), "--sysid", sysid, "--output", "torque", "--duration",
@@ -274,3 +284,12 @@ def test_reentering_offboard_resets_the_controller(tmp_path):
     assert code == 0, svc.stderr[-2000:]
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert s["offboard_reentries"] == 1
+    from offboard.report import load_run
+
+    cols, _ = load_run(tmp_path / "run")
+    t = cols["t_s"]
+    jumps = np.flatnonzero(np.diff(t) < 0)
+    assert len(jumps) == 1 and t[jumps[0] + 1] < 0.05, "the reference clock restarted at the re-entry"
+    after = jumps[0] + 1
+    assert cols["rho_x"][after] > 3.9 > cols["rho_x"][jumps[0]], "the envelope restarted from rho_0 (reset)"
+    assert cols["neurons_pos"][after] <= 22, "the network restarted from its 21 initial neurons"

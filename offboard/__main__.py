@@ -59,7 +59,7 @@ def _parser() -> argparse.ArgumentParser:
     svc.add_argument("--control-rate", type=float, metavar="HZ",
                      help="in lockstep: the control period of sim and controller (default 1 / the scenario dt = "
                           "1000 Hz). In real time the controller steps once per fresh state message; it asks the "
-                          "vehicle for ATTITUDE and LOCAL_POSITION_NED at [service] state_rate_hz (250 Hz)")
+                          "vehicle for ATTITUDE and LOCAL_POSITION_NED at [service] state_rate_hz (1000 Hz)")
     svc.add_argument("--out", metavar="DIR", help="run folder (default runs/flight-<time>)")
     svc.add_argument("--sysid", type=int, help="fly this system id (default: the first autopilot heard; with "
                                                "--sim also the sim's sysid)")

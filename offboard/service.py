@@ -78,6 +78,7 @@ class Service:
         self.link: MavLink | None = None
         self.reentries = 0
         self.took_over = False  # armed it / put it in offboard: only then does leave() act
+        self.resends = 0  # lockstep setpoints sent again after 0.5 s without an answer
         self.wall_s = 0.0
         self.status = "starting"
         self.messages: list[str] = []
@@ -315,13 +316,15 @@ class Service:
         last_t = None
         self.status = "flying"
         dec.stepped_ms = dec.att_ms - 1  # step first on the state at offboard entry (a lockstep sim waits for us)
-        last_send = None
+        last_send, sent_wall = None, 0.0
         while not self.stop_requested:
             fresh = self.pump(0.05 if o.lockstep else 0.01)
             self.check_alive()
             if not fresh:
-                if o.lockstep and last_send is not None:
+                if o.lockstep and last_send is not None and time.monotonic() - sent_wall > 0.5:
                     last_send()  # a lost datagram would stall a lockstep sim: send the last setpoint again
+                    sent_wall = time.monotonic()
+                    self.resends += 1
                 continue
             ms = dec.take(st)
             self.last_state_wall = time.monotonic()
@@ -343,6 +346,7 @@ class Service:
                 rates = frames.paper_rates_to_frd_body_rates(st.euler_rad, out.euler_rate_command_rad_s)
                 last_send = partial(link.send_rates, ms, rates, thrust01)
             last_send()
+            sent_wall = time.monotonic()
             step_ns = time.perf_counter_ns() - t_c0
             self.setpoints_sent += 1
             if last_t is not None and t - last_t > 1.5 * expected_period:
@@ -595,7 +599,7 @@ def run_service(opts: ServiceOptions) -> int:
             "state_messages_rejected": svc.decoder.rejected, "unsigned_rejected": link.unsigned_rejected,
             "loop_rate_hz": svc.rec.n / svc.wall_s if getattr(svc, "wall_s", 0) else None,
             "deadline_misses": svc.rec.deadline_misses, "sim_s": float(svc.rec.t[svc.rec.n - 1]),
-            "offboard_reentries": svc.reentries,
+            "offboard_reentries": svc.reentries, "lockstep_resends": svc.resends,
             "messages": svc.messages[-50:],
         })
         summary["realtime_factor"] = summary["sim_s"] / summary["wall_s"] if summary.get("wall_s") else None

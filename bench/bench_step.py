@@ -29,9 +29,9 @@ sys.path.insert(0, str(ROOT))
 
 from offboard.config import load_config  # noqa: E402
 from offboard.control.types import ControlOutput, Reference, VehicleState  # noqa: E402
-from offboard.plant import PlantParams, QuadrotorPlant  # noqa: E402
-from offboard.scenario import PaperDisturbance, initial_state, reference  # noqa: E402
-from offboard.sim import make_controller  # noqa: E402
+from offboard.control.registry import make_controller  # noqa: E402
+from offboard.model.plant import PlantParams, QuadrotorPlant  # noqa: E402
+from offboard.model.scenario import PaperDisturbance, initial_state, reference  # noqa: E402
 
 TARGET_US = 25.0
 
@@ -89,7 +89,7 @@ def pure_python(steps: int, cfg_path: str) -> dict | None:
     code = (
         "import sys, json; sys.path.insert(0, %r); sys.path.insert(0, %r)\n"
         "from bench_step import closed_loop_times, stats\n"
-        "from offboard.config import load_config\nfrom offboard.sim import make_controller\n"
+        "from offboard.config import load_config\nfrom offboard.control.registry import make_controller\n"
         "cfg = load_config(%r); c, p = closed_loop_times(cfg, make_controller('ssnn-appc', cfg), %d)\n"
         "print(json.dumps({'controller': stats(c), 'plant': stats(p)}))\n"
     ) % (str(ROOT), str(ROOT / "bench"), cfg_path, steps)

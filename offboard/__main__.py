@@ -15,11 +15,11 @@ import signal
 import sys
 from pathlib import Path
 
-DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "paper.toml"
+from .paths import DEFAULT_CONFIG
 
 
 def _parser() -> argparse.ArgumentParser:
-    from .sim import CONTROLLERS
+    from .control.registry import CONTROLLERS
 
     p = argparse.ArgumentParser(
         prog="python -m offboard",
@@ -52,7 +52,7 @@ def _parser() -> argparse.ArgumentParser:
                      help="attitude: SET_ATTITUDE_TARGET q + thrust (PX4 >= 1.14, ArduPilot); rates: body rates "
                           "from the APPC attitude loop + thrust; torque: the paper's full cascade, thrust + "
                           "torques by SET_ACTUATOR_CONTROL_TARGET (simbridge, PX4 <= 1.13). Default %(default)s")
-    svc.add_argument("--controller", choices=("ssnn-appc", "rbf", "none", "ft-do"), default="ssnn-appc",
+    svc.add_argument("--controller", choices=CONTROLLERS, default="ssnn-appc",
                      help="controller to fly (default %(default)s)")
     svc.add_argument("--duration", type=float, metavar="S", help="flight seconds after offboard entry "
                                                                   "(default: the scenario's, 60)")

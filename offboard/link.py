@@ -1,7 +1,8 @@
 """The MAVLink link of the service: connection, vehicle discovery, state decoding, setpoints, commands.
 
-pymavlink does the framing and signing (``mavutil.mavlink_connection``, ``setup_signing``). Frames are converted
-by :mod:`offboard.frames` only. Everything here is I/O; the control math stays in :mod:`offboard.control`.
+pymavlink does the framing and signing (``mavutil.mavlink_connection``, ``setup_signing``), with the shared
+HMAC-first check of :mod:`offboard.mavlink.signing`; the vocabulary (modes, masks, codes) is
+:mod:`offboard.mavlink.protocol`. Frames are converted by :mod:`offboard.model.frames` only. Everything here is I/O; the control math stays in :mod:`offboard.control`.
 """
 
 from __future__ import annotations
@@ -15,53 +16,19 @@ from pathlib import Path
 
 import numpy as np
 
-os.environ.setdefault("MAVLINK20", "1")  # before mavutil is imported: MAVLink 2 from the first packet (signing)
-from pymavlink import mavutil  # noqa: E402
-
-from . import frames
 from .control.types import VehicleState
+from .mavlink.protocol import (ARM_FORCE_MAGIC, ATTITUDE_ONLY, AUTOPILOT_KINDS, DIALECT, RATES_ONLY, CopterMode,
+                               M, PX4Mode, copter_mode_name, px4_mode_name, px4_unpack)
+from .mavlink.signing import gcs_allows_unsigned, harden
+from .model import frames
 
-M = mavutil.mavlink
+from pymavlink import mavutil  # noqa: E402  (after protocol, which selects MAVLink 2)
 
-__all__ = ["VehicleInfo", "StateDecoder", "MavLink", "LinkError", "PX4_OFFBOARD", "PX4_LOITER", "PX4_LAND",
-           "AP_GUIDED_NOGPS", "AP_LAND", "AP_ALT_HOLD", "px4_custom_mode", "load_signing_key"]
-
-PX4_OFFBOARD = (6, 0)  # PX4 main mode 6, sub 0
-PX4_LOITER = (4, 3)  # AUTO / LOITER: the hold mode
-PX4_LAND = (4, 6)
-AP_GUIDED_NOGPS = 20
-AP_LAND = 9
-AP_ALT_HOLD = 2
+__all__ = ["VehicleInfo", "StateDecoder", "MavLink", "LinkError"]
 
 
 class LinkError(RuntimeError):
     """The vehicle could not be reached, refused, or went away. The message says what and what to check."""
-
-
-def px4_custom_mode(custom_mode: int) -> tuple[int, int]:
-    """PX4 packs (main, sub) into custom_mode bits 16-23 and 24-31."""
-    return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
-
-
-def load_signing_key(path: str | Path) -> bytes:
-    """A MAVLink 2 signing key file (both the service and simbridge read keys with this): 32 raw bytes, or
-    64 hex digits, or else a passphrase (key = sha256(passphrase), as MAVProxy's ``signing setup`` does).
-    Surrounding whitespace of a text file is ignored. Raises ValueError for an empty or unreadable file."""
-    import hashlib
-    import re
-
-    try:
-        raw = Path(path).read_bytes()
-    except OSError as exc:
-        raise ValueError(f"cannot read signing key {path}: {exc.strerror or exc}") from exc
-    if len(raw) == 32:
-        return raw
-    text = raw.decode("utf-8", "replace").strip()
-    if re.fullmatch(r"[0-9a-fA-F]{64}", text):
-        return bytes.fromhex(text)
-    if not text:
-        raise ValueError(f"signing key file {path} is empty")
-    return hashlib.sha256(text.encode("utf-8")).digest()
 
 
 @dataclass
@@ -84,9 +51,9 @@ class VehicleInfo:
     @property
     def in_offboard(self) -> bool:
         if self.autopilot == "px4":
-            return px4_custom_mode(self.custom_mode) == PX4_OFFBOARD
+            return px4_unpack(self.custom_mode) == PX4Mode.OFFBOARD.main_sub
         if self.autopilot == "ardupilot":
-            return self.custom_mode == AP_GUIDED_NOGPS
+            return self.custom_mode == CopterMode.GUIDED_NOGPS
         return False
 
     def update(self, hb) -> None:
@@ -95,14 +62,9 @@ class VehicleInfo:
 
     def mode_name(self) -> str:
         if self.autopilot == "px4":
-            main, sub = px4_custom_mode(self.custom_mode)
-            names = {(1, 0): "MANUAL", (2, 0): "ALTCTL", (3, 0): "POSCTL", (4, 2): "TAKEOFF", (4, 3): "LOITER",
-                     (4, 4): "MISSION", (4, 5): "RTL", (4, 6): "LAND", (5, 0): "ACRO", (6, 0): "OFFBOARD",
-                     (7, 0): "STABILIZED"}
-            return names.get((main, sub), f"PX4({main},{sub})")
+            return px4_mode_name(self.custom_mode)
         if self.autopilot == "ardupilot":
-            names = {0: "STABILIZE", 2: "ALT_HOLD", 4: "GUIDED", 5: "LOITER", 6: "RTL", 9: "LAND", 20: "GUIDED_NOGPS"}
-            return names.get(self.custom_mode, f"MODE{self.custom_mode}")
+            return copter_mode_name(self.custom_mode)
         return f"custom{self.custom_mode}"
 
 
@@ -187,7 +149,7 @@ class MavLink:
         self.url = url
         try:
             self.conn = mavutil.mavlink_connection(url, source_system=source_system,
-                                                   source_component=source_component, dialect="common")
+                                                   source_component=source_component, dialect=DIALECT)
         except OSError as exc:
             raise LinkError(f"cannot open {url}: {exc.strerror or exc} (is another program using the port?)") \
                 from exc
@@ -196,6 +158,7 @@ class MavLink:
         self.unsigned_rejected = 0
         if signing_key is not None:
             self.conn.setup_signing(signing_key, sign_outgoing=True, allow_unsigned_callback=self._allow_unsigned)
+            harden(self.mav)  # HMAC before the stream timestamp: a forged far-future frame cannot poison the stream
         self.tlog = None
         if tlog is not None:
             self.tlog = open(tlog, "wb")  # both directions, as mavutil's tlog format: >Q usec + message bytes
@@ -206,7 +169,7 @@ class MavLink:
 
     # -- signing and logging -------------------------------------------------------------------------------------
     def _allow_unsigned(self, mav, msg_id) -> bool:
-        if msg_id == M.MAVLINK_MSG_ID_RADIO_STATUS:
+        if gcs_allows_unsigned(msg_id):
             return True
         self.unsigned_rejected += 1
         return False
@@ -261,8 +224,7 @@ class MavLink:
                 continue
             if sysid is not None and msg.get_srcSystem() != sysid:
                 continue
-            kind = {M.MAV_AUTOPILOT_PX4: "px4", M.MAV_AUTOPILOT_ARDUPILOTMEGA: "ardupilot"}.get(msg.autopilot,
-                                                                                           "generic")
+            kind = AUTOPILOT_KINDS.get(msg.autopilot, "generic")
             info = VehicleInfo(msg.get_srcSystem(), msg.get_srcComponent(), kind, msg.type)
             info.update(msg)
             self.target = info
@@ -312,15 +274,16 @@ class MavLink:
         interval = -1 if rate_hz <= 0 else int(1e6 / rate_hz)
         return self.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, interval), **kw)
 
-    def request_px4_mode(self, main: int, sub: int = 0, **kw) -> int:
-        base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-        return self.command(M.MAV_CMD_DO_SET_MODE, (base, main, sub), **kw)
+    def request_px4_mode(self, mode: PX4Mode, **kw) -> int:
+        """DO_SET_MODE with the CUSTOM flag, param2 = main mode, param3 = sub mode (Commander.cpp)."""
+        main, sub = mode.main_sub
+        return self.command(M.MAV_CMD_DO_SET_MODE, (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub), **kw)
 
-    def request_ap_mode(self, number: int, **kw) -> int:
-        return self.command(M.MAV_CMD_DO_SET_MODE, (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, number), **kw)
+    def request_ap_mode(self, mode: CopterMode, **kw) -> int:
+        return self.command(M.MAV_CMD_DO_SET_MODE, (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(mode)), **kw)
 
     def arm(self, arm: bool, force: bool = False, **kw) -> int:
-        return self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, (1 if arm else 0, 21196 if force else 0), **kw)
+        return self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, (1 if arm else 0, ARM_FORCE_MAGIC if force else 0), **kw)
 
     def read_param(self, name: str, timeout_s: float = 1.0, on_message=None) -> float | None:
         """PARAM_REQUEST_READ; the value, or None if no PARAM_VALUE came back in time."""
@@ -350,13 +313,13 @@ class MavLink:
     def send_attitude(self, time_boot_ms: int, q_wxyz, thrust01: float) -> None:
         """SET_ATTITUDE_TARGET, attitude + thrust (type_mask 7: body rates ignored)."""
         tgt = self.target
-        self.mav.set_attitude_target_send(time_boot_ms & 0xFFFFFFFF, tgt.sysid, tgt.compid, 0b00000111,
+        self.mav.set_attitude_target_send(time_boot_ms & 0xFFFFFFFF, tgt.sysid, tgt.compid, ATTITUDE_ONLY,
                                           [float(v) for v in q_wxyz], 0.0, 0.0, 0.0, float(thrust01))
 
     def send_rates(self, time_boot_ms: int, rates_frd, thrust01: float) -> None:
         """SET_ATTITUDE_TARGET, body rates + thrust (type_mask 128: attitude ignored)."""
         tgt = self.target
-        self.mav.set_attitude_target_send(time_boot_ms & 0xFFFFFFFF, tgt.sysid, tgt.compid, 0b10000000,
+        self.mav.set_attitude_target_send(time_boot_ms & 0xFFFFFFFF, tgt.sysid, tgt.compid, RATES_ONLY,
                                           [1.0, 0.0, 0.0, 0.0], float(rates_frd[0]), float(rates_frd[1]),
                                           float(rates_frd[2]), float(thrust01))
 

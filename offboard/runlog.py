@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from .config import config_to_dict
+from .paths import PACKAGE_PARENT
 from .sim import LOG_COLUMNS, SimulationResult
 
 __all__ = ["summarize", "write_run", "format_table", "git_commit", "SUMMARY_WINDOWS"]
@@ -27,7 +28,7 @@ def _rms_window(t: np.ndarray, err_norm: np.ndarray, lo: float, hi: float):
 
 def git_commit(repo: Path | None = None) -> str | None:
     """The commit the code ran from, with '+dirty' if the tree had changes; None outside git."""
-    repo = repo or Path(__file__).resolve().parents[1]
+    repo = repo or PACKAGE_PARENT
     try:
         rev = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], cwd=repo, capture_output=True,
                              text=True, timeout=5)

@@ -18,6 +18,7 @@ sending and says so.
 from __future__ import annotations
 
 import math
+import os
 import signal
 import subprocess
 import sys
@@ -28,25 +29,27 @@ from pathlib import Path
 
 import numpy as np
 
-from . import frames
 from .config import Config, load_config
+from .control.registry import make_controller
 from .control.types import Reference, VehicleState
-from .link import (AP_ALT_HOLD, AP_GUIDED_NOGPS, AP_LAND, PX4_LAND, PX4_LOITER, PX4_OFFBOARD, LinkError, MavLink, M,
-                   load_signing_key)
-from .scenario import reference
-from .sim import LOG_COLUMNS, SimulationResult, _log_row, make_controller
+from .link import LinkError, MavLink, StateDecoder
+from .mavlink.protocol import GUID_OPTIONS_THRUST, CopterMode, M, PX4Mode, result_name
+from .mavlink.signing import load_signing_key
+from .model import frames
+from .model.scenario import reference_from_config
+from .paths import DEFAULT_CONFIG, PACKAGE_PARENT
+from .sim import LOG_COLUMNS, SimulationResult, _log_row
 
 __all__ = ["ServiceOptions", "run_service", "OUTPUTS"]
 
 OUTPUTS = ("attitude", "rates", "torque")
-ROOT = Path(__file__).resolve().parents[1]
 
 
 @dataclass
 class ServiceOptions:
     udp_port: int = 14550
     host: str = "127.0.0.1"
-    config: Path = ROOT / "configs" / "paper.toml"
+    config: Path = DEFAULT_CONFIG
     output: str = "attitude"
     controller: str = "ssnn-appc"
     duration_s: float | None = None
@@ -102,7 +105,10 @@ class Service:
             cmd += ["--sysid", str(o.sysid)]
         cmd += o.sim_args
         self.say("starting the built-in vehicle: " + " ".join(cmd[1:]))
-        self.sim_proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL,
+        # the child imports the same simbridge as this process, wherever it is installed or checked out
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, (str(PACKAGE_PARENT),
+                                                                       os.environ.get("PYTHONPATH")))))
+        self.sim_proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL,
                                          stderr=None if not o.quiet else subprocess.DEVNULL)
 
     def stop_sim(self) -> None:
@@ -184,9 +190,7 @@ class Service:
             result = request()
             if result == M.MAV_RESULT_ACCEPTED:
                 return
-            name = {-1: "no answer", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED"}.get(
-                result, str(result))
-            self.say(f"{what}: {name} (attempt {attempt}/{s.mode_retries})")
+            self.say(f"{what}: {result_name(result)} (attempt {attempt}/{s.mode_retries})")
             if result in (M.MAV_RESULT_DENIED, M.MAV_RESULT_UNSUPPORTED):
                 break
             end = time.monotonic() + delay
@@ -202,8 +206,6 @@ class Service:
 
     # -- phases ------------------------------------------------------------------------------------------------
     def connect(self) -> None:
-        from .link import StateDecoder
-
         o, s = self.opts, self.cfg.service
         try:
             key = load_signing_key(o.signing_key) if o.signing_key else None
@@ -234,16 +236,16 @@ class Service:
             opt = self.link.read_param("GUID_OPTIONS", on_message=self.on_message)
             if opt is None:
                 self.say("GUID_OPTIONS could not be read; assuming thrust is real thrust")
-            elif not (int(opt) & 8):
+            elif not (int(opt) & GUID_OPTIONS_THRUST):
                 self.say(f"GUID_OPTIONS = {int(opt)}: thrust would mean climb rate; setting bit 3 (value 8) so "
                          "SET_ATTITUDE_TARGET thrust is real thrust")
-                new = self.link.set_param("GUID_OPTIONS", int(opt) | 8, on_message=self.on_message)
-                if new is None or not (int(new) & 8):
+                new = self.link.set_param("GUID_OPTIONS", int(opt) | GUID_OPTIONS_THRUST, on_message=self.on_message)
+                if new is None or not (int(new) & GUID_OPTIONS_THRUST):
                     raise LinkError("could not set GUID_OPTIONS bit 3; the controller needs real thrust")
             # ArduPilot takes attitude setpoints only in GUIDED_NOGPS and needs no proof of life: enter it, arm,
             # then the first setpoints (which, in lockstep, are also what starts the vehicle's clock)
             link = self.link
-            self.with_retries("GUIDED_NOGPS", lambda: link.request_ap_mode(AP_GUIDED_NOGPS, on_message=self.on_message))
+            self.with_retries("GUIDED_NOGPS", lambda: link.request_ap_mode(CopterMode.GUIDED_NOGPS, on_message=self.on_message))
             self.took_over = True
             self.with_retries("arm", lambda: link.arm(True, on_message=self.on_message))
             entry_ms = self.decoder.att_ms if self.decoder.att_ms >= 0 else None
@@ -277,7 +279,7 @@ class Service:
             link = self.link
             self.with_retries("arm", lambda: link.arm(True, on_message=self.on_message))
             self.took_over = True
-            self.with_retries("OFFBOARD", lambda: link.request_px4_mode(*PX4_OFFBOARD, on_message=self.on_message))
+            self.with_retries("OFFBOARD", lambda: link.request_px4_mode(PX4Mode.OFFBOARD, on_message=self.on_message))
             self.t0_ms = self.decoder.att_ms  # the reference clock starts at offboard entry
         self.offboard_wall = time.monotonic()
         self.say(f"vehicle {info.sysid} armed and in {'GUIDED_NOGPS' if info.autopilot == 'ardupilot' else 'OFFBOARD'}"
@@ -301,7 +303,7 @@ class Service:
     def fly(self) -> None:
         cfg, o = self.cfg, self.opts
         ctrl = self.ctrl = make_controller(o.controller, cfg, self.period_s)
-        refresh = getattr(ctrl, "refresh_internals", None)
+        source = reference_from_config(cfg)
         n_max = int(math.ceil(self.duration_s / self.period_s)) + 10
         rec = self.rec = _Recorder(n_max, cfg.scenario.log_decimation)
         m = cfg.model
@@ -331,7 +333,7 @@ class Service:
             t = (ms - t0_ms) / 1000.0
             if t > self.duration_s - 0.5 * self.period_s:
                 break
-            reference(t, cfg.scenario.desired_yaw_rad, ref)
+            source.sample(t, ref)
             t_c0 = time.perf_counter_ns()
             out = ctrl.update(t, st, ref)
             # ---- the setpoint (never NaN: the controller guarantees finite, clamps keep it in range)
@@ -352,12 +354,11 @@ class Service:
             if last_t is not None and t - last_t > 1.5 * expected_period:
                 rec.deadline_misses += 1
             last_t = t
-            rec.add(t, st, ref, out, step_ns, refresh)
+            rec.add(t, st, ref, out, step_ns, ctrl.internals)
             self.last_out, self.last_t, self.last_thrust01 = out, t, thrust01
             if self.telemetry is not None and time.monotonic() >= next_tel:
                 next_tel = max(next_tel + tel_period, time.monotonic())
-                if refresh is not None:
-                    refresh()
+                ctrl.internals()
                 self.telemetry.offer(self.snapshot(t, out, thrust01))
             if rec.n % 5000 == 0 and not o.quiet:
                 print(f"[offboard] t={t:6.2f}s / {self.duration_s:g}s  wall={time.monotonic() - wall0:5.1f}s",
@@ -438,11 +439,12 @@ class Service:
         try:
             if info.autopilot == "ardupilot":
                 # ALT_HOLD needs no GPS (GUIDED_NOGPS vehicles may have none); LAND on request
-                r = link.request_ap_mode(AP_LAND if self.opts.land_on_exit else AP_ALT_HOLD, timeout_s=0.5)
+                r = link.request_ap_mode(CopterMode.LAND if self.opts.land_on_exit else CopterMode.ALT_HOLD,
+                                         timeout_s=0.5)
                 self.say(f"requested {'LAND' if self.opts.land_on_exit else 'ALT_HOLD'}: result {r}")
             else:
-                mode = PX4_LAND if self.opts.land_on_exit else PX4_LOITER
-                r = link.request_px4_mode(*mode, timeout_s=0.5)
+                mode = PX4Mode.AUTO_LAND if self.opts.land_on_exit else PX4Mode.AUTO_LOITER
+                r = link.request_px4_mode(mode, timeout_s=0.5)
                 self.say(f"requested {'LAND' if self.opts.land_on_exit else 'hold (AUTO/LOITER)'}: result {r}")
             dec = self.decoder
             if dec.landed_state:
@@ -491,8 +493,7 @@ class _Recorder:
         self.neurons[k] = ins.neurons
         self.step_ns[k] = step_ns
         if k % self.dec == 0:
-            if refresh is not None:
-                refresh()
+            refresh()
             self.rows.append(_log_row(t, st.to_vector(), ref, out, self.nan_d))
         self.n += 1
 
@@ -500,10 +501,7 @@ class _Recorder:
 def _result(svc: Service, completed: bool, reason: str) -> SimulationResult:
     rec, ctrl = svc.rec, svc.ctrl
     n = rec.n
-    refresh = getattr(ctrl, "refresh_internals", None)
-    if refresh is not None:
-        refresh()
-    ins = ctrl.out.internals
+    ins = ctrl.internals()
     log = np.array(rec.rows) if rec.rows else np.zeros((0, len(LOG_COLUMNS)))
     return SimulationResult(
         controller=ctrl.name, cfg=svc.cfg, duration_s=svc.duration_s, dt_s=svc.period_s, completed=completed,
@@ -579,9 +577,7 @@ def run_service(opts: ServiceOptions) -> int:
         if svc.telemetry is not None:
             final = None
             if getattr(svc, "last_out", None) is not None:
-                refresh = getattr(svc.ctrl, "refresh_internals", None)
-                if refresh is not None:
-                    refresh()
+                svc.ctrl.internals()
                 final = svc.snapshot(svc.last_t, svc.last_out, svc.last_thrust01)
             svc.telemetry.close(final)
         if svc.link is not None:

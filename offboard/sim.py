@@ -16,31 +16,13 @@ from typing import Callable
 import numpy as np
 
 from .config import Config
-from .control.types import Controller, Reference, VehicleState
-from .plant import PlantParams, QuadrotorPlant
-from .scenario import PaperDisturbance, initial_state, reference
+from .control.registry import make_controller
+from .control.types import Reference, VehicleState
+from .model.plant import PlantParams, QuadrotorPlant
+from .model.scenario import (Disturbance, ReferenceSource, disturbance_from_config, initial_state,
+                             reference_from_config)
 
-__all__ = ["CONTROLLERS", "make_controller", "run_simulation", "SimulationResult", "LOG_COLUMNS"]
-
-CONTROLLERS = ("ssnn-appc", "rbf", "none", "ft-do")
-
-
-def make_controller(name: str, cfg: Config, dt_s: float | None = None) -> Controller:
-    """Build a controller by its CLI name; ``dt_s`` is the control period (default: the scenario's dt)."""
-    from .control.cascade import SSNNAPPC
-
-    if name == "ssnn-appc":
-        return SSNNAPPC(cfg, "ssnn", dt_s)
-    if name == "rbf":
-        return SSNNAPPC(cfg, "rbf", dt_s)
-    if name == "none":
-        return SSNNAPPC(cfg, "none", dt_s)
-    if name == "ft-do":
-        from .control.ftdo import FiniteTimeDOController
-
-        return FiniteTimeDOController(cfg, dt_s)
-    raise ValueError(f"unknown controller {name!r}; expected one of {', '.join(CONTROLLERS)}")
-
+__all__ = ["run_simulation", "SimulationResult", "LOG_COLUMNS"]
 
 def _cols(prefix: str, names) -> list[str]:
     return [f"{prefix}_{n}" for n in names]
@@ -124,8 +106,13 @@ class Progress:
 
 
 def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float | None = None,
-                   progress: bool = True, should_stop: Callable[[], bool] | None = None) -> SimulationResult:
-    """Fly the paper scenario offline. ``should_stop`` (e.g. Ctrl-C flag) ends the run early, keeping the data."""
+                   progress: bool = True, should_stop: Callable[[], bool] | None = None,
+                   reference: ReferenceSource | None = None,
+                   disturbance: Disturbance | None = None) -> SimulationResult:
+    """Fly the configured scenario offline (by default the paper's: reference (64), disturbance (65)).
+
+    ``reference`` and ``disturbance`` replace the configured ones. ``should_stop`` (e.g. Ctrl-C flag) ends the run
+    early, keeping the data."""
     sc = cfg.scenario
     dt = sc.dt_s
     duration = sc.duration_s if duration_s is None else float(duration_s)
@@ -133,7 +120,8 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
         raise ValueError("duration must be > 0")
     n_steps = int(round(duration / dt))
     ctrl = make_controller(controller, cfg)
-    dist = PaperDisturbance(sc.disturbance, sc.disturbance_jump_s)
+    dist = disturbance if disturbance is not None else disturbance_from_config(cfg)
+    source = reference if reference is not None else reference_from_config(cfg)
     plant = QuadrotorPlant(PlantParams.from_model(cfg.model), initial_state(sc), dt, dist)
     ref = Reference()
     state = VehicleState.from_vector(plant.x)
@@ -147,7 +135,6 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
     neurons = np.zeros((n_steps, 2), dtype=np.int64)
     step_ns = np.zeros(n_steps, dtype=np.int64)
     bar = Progress(f"simulate {controller}", duration, progress)
-    refresh = getattr(ctrl, "refresh_internals", None)
     completed, reason, rows = True, "", 0
     perf = time.perf_counter_ns
     wall0 = time.perf_counter()
@@ -155,7 +142,7 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
     try:
         for k in range(n_steps):
             t = k * dt
-            reference(t, sc.desired_yaw_rad, ref)
+            source.sample(t, ref)
             x = plant.x
             state.set_from_vector(x)
             t0 = perf()
@@ -167,8 +154,7 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
             sat[k] = out.saturated
             neurons[k] = ins.neurons
             if k % dec == 0:
-                if refresh is not None:
-                    refresh()
+                ctrl.internals()
                 log[rows] = _log_row(t, x, ref, out, plant.lumped_disturbance(out.thrust_N, out.torque_N_m, dist(t)))
                 rows += 1
             plant.step(out.thrust_N, out.torque_N_m)
@@ -186,9 +172,7 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
     if completed:
         bar.update(duration)
     bar.done()
-    if refresh is not None:
-        refresh()
-    ins = ctrl.out.internals
+    ins = ctrl.internals()
     log_arr = log[:rows]
     nonfinite = (not completed and reason.startswith("plant")) or ins.nonfinite_events > 0 or \
         not bool(np.all(np.isfinite(log_arr)))

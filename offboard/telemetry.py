@@ -27,7 +27,7 @@ from pathlib import Path
 
 __all__ = ["Telemetry", "TelemetryError", "open_session", "DEFAULT_ZENOH_CONFIG"]
 
-DEFAULT_ZENOH_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "zenoh.json5"
+from .paths import DEFAULT_ZENOH_CONFIG
 
 
 class TelemetryError(RuntimeError):

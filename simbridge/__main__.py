@@ -122,7 +122,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def options_from_args(args: argparse.Namespace) -> BridgeOptions:
-    from .link import read_signing_key
+    from offboard.mavlink.signing import load_signing_key
 
     if args.lockstep_period_ms <= 0:
         raise SystemExit("--lockstep-period-ms must be > 0")
@@ -139,7 +139,7 @@ def options_from_args(args: argparse.Namespace) -> BridgeOptions:
         initial_yaw_rad=args.initial_yaw, lockstep=args.lockstep, lockstep_period_s=args.lockstep_period_ms / 1000.0,
         rates_hz=dict(args.rate), params=dict(args.param), loss=args.loss, delay_ms=args.delay_ms,
         duplicate=args.duplicate, seed=args.seed,
-        signing_key=read_signing_key(args.signing_key) if args.signing_key else None,
+        signing_key=load_signing_key(args.signing_key) if args.signing_key else None,
         duration_s=args.duration, timeout_s=args.timeout, stats_path=args.stats, verbose=args.verbose)
 
 

@@ -24,9 +24,12 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from offboard import frames
+from offboard.mavlink.protocol import (AP_ARM_FORCE_NO_CHECKS, ARM_FORCE_MAGIC, EARTH_RADIUS_M, GUARDED_MESSAGE_IDS,
+                                       GUID_OPTIONS_THRUST, PX4_AUTO_SUB, AttitudeMask, CopterMode, M, PX4Main,
+                                       PX4Mode)
+from offboard.mavlink.protocol import px4_pack as px4_custom_mode
+from offboard.model import frames
 
 from .inner_loop import AttitudeRateController, PositionHold, level_quaternion_ned
 from .options import DEFAULT_PARAMS, DEFAULT_RATES_HZ, STREAM_IDS, BridgeOptions
@@ -35,42 +38,14 @@ from .vehicle import SimVehicle
 __all__ = ["Setpoint", "Autopilot", "PX4Autopilot", "ArduPilotAutopilot", "make_autopilot", "px4_custom_mode",
            "PX4_MODES", "COPTER_MODES", "GUARDED_MESSAGE_IDS"]
 
-M = mavlink2
 STREAM_NAMES = {v: k for k, v in STREAM_IDS.items()}
 
-# Messages that command or steer the vehicle: with signing on, these must be signed (DESIGN 6).
-GUARDED_MESSAGE_IDS = frozenset({
-    M.MAVLINK_MSG_ID_COMMAND_LONG, M.MAVLINK_MSG_ID_COMMAND_INT, M.MAVLINK_MSG_ID_SET_MODE,
-    M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET, M.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET,
-    M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED, M.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT,
-    M.MAVLINK_MSG_ID_PARAM_SET, M.MAVLINK_MSG_ID_MANUAL_CONTROL, M.MAVLINK_MSG_ID_REQUEST_DATA_STREAM,
-    M.MAVLINK_MSG_ID_SETUP_SIGNING,
-})
-
 # ---------------------------------------------------------------------------------------------------------- modes
-
-
-def px4_custom_mode(main: int, sub: int = 0) -> int:
-    """PX4 px4_custom_mode.h packing: main mode in bits 16-23, sub mode in bits 24-31."""
-    return ((main & 0xFF) << 16) | ((sub & 0xFF) << 24)
-
-
-PX4_MAIN = {"MANUAL": 1, "ALTCTL": 2, "POSCTL": 3, "AUTO": 4, "ACRO": 5, "OFFBOARD": 6, "STABILIZED": 7,
-            "TERMINATION": 10}
-PX4_AUTO_SUB = {"READY": 1, "TAKEOFF": 2, "LOITER": 3, "MISSION": 4, "RTL": 5, "LAND": 6, "FOLLOW_TARGET": 8,
-                "PRECLAND": 9}
-PX4_MODES = {
-    "MANUAL": px4_custom_mode(1), "ALTCTL": px4_custom_mode(2), "POSCTL": px4_custom_mode(3),
-    "AUTO_TAKEOFF": px4_custom_mode(4, 2), "AUTO_LOITER": px4_custom_mode(4, 3), "AUTO_MISSION": px4_custom_mode(4, 4),
-    "AUTO_RTL": px4_custom_mode(4, 5), "AUTO_LAND": px4_custom_mode(4, 6), "ACRO": px4_custom_mode(5),
-    "OFFBOARD": px4_custom_mode(6), "STABILIZED": px4_custom_mode(7), "TERMINATION": px4_custom_mode(10),
-}
+# (the tables are the shared wire layer's: offboard.mavlink.protocol)
+PX4_MAIN = {m.name: int(m) for m in PX4Main}
+PX4_MODES = {m.name: int(m) for m in PX4Mode}
 PX4_MODE_NAMES = {v: k for k, v in PX4_MODES.items()}
-
-COPTER_MODES = {"STABILIZE": 0, "ACRO": 1, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6,
-                "CIRCLE": 7, "LAND": 9, "DRIFT": 11, "SPORT": 13, "FLIP": 14, "AUTOTUNE": 15, "POSHOLD": 16,
-                "BRAKE": 17, "THROW": 18, "AVOID_ADSB": 19, "GUIDED_NOGPS": 20, "SMART_RTL": 21, "FLOWHOLD": 22,
-                "FOLLOW": 23, "ZIGZAG": 24, "SYSTEMID": 25, "AUTOROTATE": 26, "AUTO_RTL": 27, "TURTLE": 28}
+COPTER_MODES = {m.name: int(m) for m in CopterMode}
 COPTER_MODE_NAMES = {v: k for k, v in COPTER_MODES.items()}
 
 # what a mode does in the sim, independent of personality
@@ -81,10 +56,11 @@ B_IDLE, B_OFFBOARD, B_HOLD, B_LAND, B_TAKEOFF, B_RTL, B_TERMINATE, B_LEVEL_ZERO_
 # runs every step (1 kHz). A new attitude setpoint is acted on at once.
 ATTITUDE_LOOP_DIVIDER = 4
 
-MAGIC_FORCE = 21196
-AP_MAGIC_FORCE_ARM = 2989
+MAGIC_FORCE = ARM_FORCE_MAGIC
+AP_MAGIC_FORCE_ARM = AP_ARM_FORCE_NO_CHECKS
 
-T_ATT_IGNORE, T_THR_IGNORE, T_THRUST_BODY = 128, 64, 32
+T_ATT_IGNORE, T_THR_IGNORE, T_THRUST_BODY = (int(AttitudeMask.ATTITUDE_IGNORE), int(AttitudeMask.THROTTLE_IGNORE),
+                                             int(AttitudeMask.THRUST_BODY_SET))
 
 
 @dataclass
@@ -712,7 +688,7 @@ class Autopilot:
     def build_home_position(self):
         o = self.options
         n, e, d = (float(c) for c in self.home_ned)
-        r_earth = 6378137.0
+        r_earth = EARTH_RADIUS_M
         lat = o.origin_lat_deg + math.degrees(n / r_earth)
         lon = o.origin_lon_deg + math.degrees(e / (r_earth * math.cos(math.radians(o.origin_lat_deg))))
         alt = o.origin_alt_m - d
@@ -882,7 +858,7 @@ class PX4Autopilot(Autopilot):
 
     def _set_home_global(self, lat, lon, alt) -> int:
         o = self.options
-        r = 6378137.0
+        r = EARTH_RADIUS_M
         n = math.radians(lat - o.origin_lat_deg) * r
         e = math.radians(lon - o.origin_lon_deg) * r * math.cos(math.radians(o.origin_lat_deg))
         self.home_ned = np.array([n, e, o.origin_alt_m - alt])
@@ -1111,7 +1087,7 @@ class ArduPilotAutopilot(Autopilot):
         if not math.isfinite(msg.thrust):
             self.reject("setpoints_rejected_nonfinite", "non-finite thrust")
             return None
-        lo = -1.0 if int(self.param("GUID_OPTIONS")) & 8 else 0.0
+        lo = -1.0 if int(self.param("GUID_OPTIONS")) & GUID_OPTIONS_THRUST else 0.0
         thrust = self.clamp(float(msg.thrust), lo, 1.0)
         if att:
             q = self.checked_quaternion(msg, 1e-3)  # ArduCopter: unit length within 1e-3 or rejected
@@ -1142,7 +1118,7 @@ class ArduPilotAutopilot(Autopilot):
             self.log(f"guided timeout ({self.param('GUID_TIMEOUT'):g} s): levelling, climb rate 0, no mode change")
 
     def thrust_is_thrust(self) -> bool:
-        return bool(int(self.param("GUID_OPTIONS")) & 8)
+        return bool(int(self.param("GUID_OPTIONS")) & GUID_OPTIONS_THRUST)
 
     def climb_rate_thrust(self, vz_sp: float, on_ground: bool) -> float:
         """ArduCopter's climb-rate meaning of thrust: a vertical speed loop (the position controller's z axis)."""

@@ -43,7 +43,7 @@ class SimBridge:
         self.cfg = cfg if cfg is not None else load_config(options.config)
         x0 = None
         if options.initial_position_m is not None or options.initial_yaw_rad is not None:
-            from offboard.scenario import initial_state
+            from offboard.model.scenario import initial_state
 
             x0 = initial_state(self.cfg.scenario)
             if options.initial_position_m is not None:
@@ -145,7 +145,7 @@ class SimBridge:
         self.wall_started = time.monotonic()
         self.log(f"listening on {self.address[0]}:{self.address[1]}, sending to {self.link.peer[0]}:"
                  f"{self.link.peer[1]}, {'lockstep' if self.options.lockstep else 'real time'}, sysid "
-                 f"{self.options.sysid}, disturbance {'on' if self.vehicle.disturbance.paper.enabled else 'off'}"
+                 f"{self.options.sysid}, disturbance {'on' if self.vehicle.disturbance.enabled else 'off'}"
                  f"{', signing' if self.link.signing else ''}")
         try:
             self.autopilot.send(self.autopilot.heartbeat())  # announce at boot, not 1 s later

@@ -9,7 +9,7 @@
   own modes (hold, land, takeoff) and by ArduCopter's climb-rate thrust interpretation.
 
 Frames: attitude quaternions are MAVLink's [w, x, y, z], NED <- body FRD; body rates FRD (rad/s). The plant state is
-the paper frame; every paper <-> MAVLink conversion goes through :mod:`offboard.frames`.
+the paper frame; every paper <-> MAVLink conversion goes through :mod:`offboard.model.frames`.
 
 Gains are OURS (the paper says nothing about an autopilot). Attitude P gains and rate limits are PX4's defaults
 (MC_ROLL_P = MC_PITCH_P = 6.5, MC_YAW_P = 2.8, MC_YAW_WEIGHT = 0.4, MC_ROLLRATE_MAX = MC_PITCHRATE_MAX = 220 deg/s,
@@ -25,11 +25,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from offboard import frames
-from offboard.control.cascade import extract_attitude
+from offboard.model import frames
 
 __all__ = ["InnerLoopGains", "AttitudeRateController", "PositionHold", "quat_multiply", "quat_conjugate",
-           "quat_normalise", "level_quaternion_ned"]
+           "quat_normalise", "level_quaternion_ned", "thrust_to_attitude"]
 
 
 # ----------------------------------------------------------------------------------------------- quaternion helpers
@@ -69,6 +68,28 @@ def _quat_between(u, v) -> tuple[float, float, float, float]:
         ax = (0.0, -u[2], u[1]) if abs(u[0]) < 0.9 else (-u[1], u[0], 0.0)
         return quat_normalise((0.0,) + ax)
     return quat_normalise((1.0 + d, cx, cy, cz))
+
+
+def thrust_to_attitude(acc_up: np.ndarray, yaw_rad: float, mass_kg: float, gravity_m_s2: float,
+                       out: np.ndarray) -> float:
+    """PX4 ``ControlMath::thrustToAttitude`` / ``bodyzToAttitude`` in the paper frame (z up): the body z axis along
+    the demanded specific force acc + g e_z, the body x axis in the vertical plane of the yaw heading. Writes the
+    ZYX Euler angles (phi, theta, psi) into ``out``; returns the collective thrust m |acc + g e_z| (N). The caller
+    keeps acc_z + g > 0 (PositionHold's tilt limit)."""
+    fx, fy, fz = acc_up[0], acc_up[1], acc_up[2] + gravity_m_s2
+    norm = math.sqrt(fx * fx + fy * fy + fz * fz)
+    zx, zy, zz = fx / norm, fy / norm, fz / norm  # body z in the world frame
+    s, c = math.sin(yaw_rad), math.cos(yaw_rad)
+    # body x = y_C x body_z (y_C = (-sin psi, cos psi, 0)), normalised; body y = body_z x body_x
+    xx, xy, xz = c * zz, s * zz, -(c * zx + s * zy)
+    n = math.sqrt(xx * xx + xy * xy + xz * xz)
+    xx, xy, xz = xx / n, xy / n, xz / n
+    yz = zx * xy - zy * xx  # third component of body_z x body_x
+    # R = [body_x body_y body_z] = Rz(psi) Ry(theta) Rx(phi): R31 = -sin(theta), R32 = cos(theta) sin(phi)
+    out[1] = math.asin(max(-1.0, min(1.0, -xz)))
+    out[0] = math.atan2(yz, zz)
+    out[2] = yaw_rad
+    return mass_kg * norm
 
 
 def level_quaternion_ned(yaw_ned_rad: float) -> tuple[float, float, float, float]:
@@ -219,7 +240,7 @@ class PositionHold:
         h = math.hypot(acc[0], acc[1])
         if h > hmax:
             acc[0:2] *= hmax / h
-        thrust = extract_attitude(acc, yaw_sp, self.m, self.g, 0.5, self._euler)  # eq. (38), the cascade's own
-        # extract_attitude returns the thrust along the tilted body axis; the plant's z dynamics then see
+        thrust = thrust_to_attitude(acc, yaw_sp, self.m, self.g, self._euler)
+        # the thrust is along the tilted body axis; the plant's z dynamics then see
         # thrust * cos(phi) cos(theta) = m (a_z + g)
         return min(thrust, self.fmax), self._euler.copy()

@@ -3,57 +3,28 @@
 One socket, bound to ``bind`` (loopback by default). It sends to ``target`` until someone talks to it, then
 answers the last sender (as PX4 does with its remote port). Every datagram is parsed on its own, so a truncated
 or garbage datagram cannot corrupt the next one. With a signing key, outgoing packets are signed and incoming
-commands and setpoints (:data:`simbridge.autopilot.GUARDED_MESSAGE_IDS`) must carry a good signature; the rest
-(HEARTBEAT, TIMESYNC, parameter reads) may be unsigned, as telemetry is harmless.
+commands and setpoints (:data:`offboard.mavlink.protocol.GUARDED_MESSAGE_IDS`) must carry a good signature; the
+rest (HEARTBEAT, TIMESYNC, parameter reads) may be unsigned, as telemetry is harmless. The signature check is the
+shared HMAC-first one of :mod:`offboard.mavlink.signing`.
 """
 
 from __future__ import annotations
 
-import hashlib
 import select
 import socket
 import time
-from pathlib import Path
 
-from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+from offboard.mavlink.protocol import M as mavlink2
+from offboard.mavlink.signing import harden, signing_timestamp_now, vehicle_allows_unsigned
 
-from .autopilot import GUARDED_MESSAGE_IDS
 from .faults import FaultInjector
 
-__all__ = ["SimMAVLink", "UdpLink", "read_signing_key", "signing_timestamp_now"]
+__all__ = ["UdpLink"]
 
 MAX_DATAGRAMS_PER_POLL = 512  # bound on one poll's receive loop
 # OURS: messages queued together go out in one datagram of at most this many bytes (PX4 also packs several
 # messages per UDP datagram); 1200 stays under any path MTU.
 MAX_DATAGRAM_BYTES = 1200
-
-
-class SimMAVLink(mavlink2.MAVLink):
-    """pymavlink's MAVLink with one hardening: the HMAC is compared before the stream timestamp is stored.
-
-    Stock pymavlink stores (link_id, sysid, compid) -> timestamp before comparing the signature, so one forged
-    packet with a huge timestamp would make every later genuine packet look like a replay.
-    """
-
-    def check_signature(self, msgbuf, srcSystem, srcComponent) -> bool:
-        h = hashlib.new("sha256")
-        h.update(self.signing.secret_key)
-        h.update(msgbuf[:-6])
-        if h.digest()[:6] != bytes(msgbuf[-6:]):
-            return False
-        return super().check_signature(msgbuf, srcSystem, srcComponent)
-
-
-def read_signing_key(path) -> bytes:
-    """The one key-file reader, shared with the service: see :func:`offboard.link.load_signing_key`."""
-    from offboard.link import load_signing_key
-
-    return load_signing_key(path)
-
-
-def signing_timestamp_now() -> int:
-    """MAVLink signing time: 10 us units since 2015-01-01 00:00 UTC."""
-    return int(max(time.time() - 1420070400, 0) * 100_000)
 
 
 class UdpLink:
@@ -69,7 +40,8 @@ class UdpLink:
         self.peers: dict[tuple[str, int], float] = {}
         self.faults = faults if faults is not None and faults.active else None
         self._log = log or (lambda text: None)
-        self.mav = SimMAVLink(self, sysid, compid)
+        self.mav = mavlink2.MAVLink(self, sysid, compid)
+        harden(self.mav)
         self.mav.robust_parsing = True
         self.signing = signing_key is not None
         self.counters = {"datagrams_in": 0, "datagrams_out": 0, "bad_datagrams": 0, "signature_rejected": 0,
@@ -90,7 +62,7 @@ class UdpLink:
     # --------------------------------------------------------------------------------------------------- signing
     def _allow_unsigned(self, mav, msg_id: int) -> bool:
         """Called for unsigned and badly signed packets: commands and setpoints are refused (and counted)."""
-        if msg_id in GUARDED_MESSAGE_IDS:
+        if not vehicle_allows_unsigned(msg_id):
             self.rejected_by_id[msg_id] = self.rejected_by_id.get(msg_id, 0) + 1
             return False
         return True

@@ -9,9 +9,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from offboard.paths import DEFAULT_CONFIG
+
 __all__ = ["BridgeOptions", "DEFAULT_CONFIG", "PERSONALITIES", "STREAM_IDS", "DEFAULT_RATES_HZ", "DEFAULT_PARAMS"]
 
-DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "paper.toml"
 PERSONALITIES = ("px4", "ardupilot")
 
 # messages simbridge can stream, by name -> MAVLink id

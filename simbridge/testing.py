@@ -18,8 +18,7 @@ import time
 from collections import deque
 from pathlib import Path
 
-os.environ.setdefault("MAVLINK20", "1")  # before mavutil is imported: speak MAVLink 2 from the first packet
-
+import offboard.mavlink.protocol  # noqa: F401  (selects MAVLink 2 before mavutil is imported)
 from pymavlink import mavutil  # noqa: E402
 
 __all__ = ["free_udp_port", "SimbridgeProcess", "ROOT"]

@@ -1,4 +1,4 @@
-"""The built-in vehicle: the one plant (:mod:`offboard.plant`, eq. 1-4) with ground contact, the scenario's
+"""The built-in vehicle: the one plant (:mod:`offboard.model.plant`, eq. 1-4) with ground contact, the scenario's
 disturbance (eq. 65) on a clock that starts when the scenario starts, and its state in MAVLink frames.
 
 No I/O here. ``SimVehicle.step(thrust_N, torque_N_m)`` advances one plant step (``dt_s``, 1 ms by default) and
@@ -11,10 +11,10 @@ import math
 
 import numpy as np
 
-from offboard import frames
 from offboard.config import Config
-from offboard.plant import PlantParams, QuadrotorPlant
-from offboard.scenario import PaperDisturbance, initial_state
+from offboard.model import frames
+from offboard.model.plant import PlantParams, QuadrotorPlant
+from offboard.model.scenario import Disturbance, disturbance_from_config, initial_state
 
 __all__ = ["ScenarioClockDisturbance", "SimVehicle", "LANDED_ON_GROUND_Z_M"]
 
@@ -22,24 +22,27 @@ LANDED_ON_GROUND_Z_M = 1e-3  # a vehicle at most this high (m) with no upward sp
 
 
 class ScenarioClockDisturbance:
-    """Eq. (65) on the scenario clock: zero until :meth:`start` (simbridge calls it when the vehicle first enters
-    OFFBOARD / guided), then :class:`offboard.scenario.PaperDisturbance` with ``offset_s`` = the start time, so the
-    flight meets the t = 30 s jump at the same scenario time as the offline simulation."""
+    """A :class:`~offboard.model.scenario.Disturbance` on the scenario clock: zero until :meth:`start` (simbridge
+    calls it when the vehicle first enters OFFBOARD / guided), then ``inner(t - start)``, so the flight meets the
+    t = 30 s jump of (65) at the same scenario time as the offline simulation."""
 
-    def __init__(self, enabled: bool, jump_s: float):
-        self.paper = PaperDisturbance(enabled, jump_s, 0.0)
+    def __init__(self, inner: Disturbance | None):
+        self.inner = inner  # None: no disturbance at all
         self.started_at_s: float | None = None
         self._zero = np.zeros(6)
+
+    @property
+    def enabled(self) -> bool:
+        return self.inner is not None
 
     def start(self, t_s: float) -> None:
         if self.started_at_s is None:
             self.started_at_s = float(t_s)
-            self.paper.offset_s = float(t_s)
 
     def __call__(self, t_s: float) -> np.ndarray:
-        if self.started_at_s is None or not self.paper.enabled:
+        if self.started_at_s is None or self.inner is None:
             return self._zero
-        return self.paper(t_s)
+        return self.inner(t_s - self.started_at_s)
 
 
 class SimVehicle:
@@ -50,7 +53,7 @@ class SimVehicle:
         self.cfg = cfg
         self.params = PlantParams.from_model(cfg.model)
         enabled = cfg.scenario.disturbance if disturbance is None else bool(disturbance)
-        self.disturbance = ScenarioClockDisturbance(enabled, cfg.scenario.disturbance_jump_s)
+        self.disturbance = ScenarioClockDisturbance(disturbance_from_config(cfg) if enabled else None)
         x0 = initial_state(cfg.scenario) if x0 is None else np.asarray(x0, float)
         self.plant = QuadrotorPlant(self.params, x0, cfg.scenario.dt_s if dt_s is None else dt_s,
                                     self.disturbance, ground=True)

@@ -8,8 +8,13 @@ import pytest
 
 from offboard.config import replace
 from offboard.control.types import ControlOutput, Reference, VehicleState
-from offboard.scenario import initial_state, reference
-from offboard.sim import CONTROLLERS, make_controller, run_simulation
+from offboard.control.registry import CONTROLLERS, make_controller
+from offboard.model.scenario import PaperReference, initial_state
+from offboard.sim import run_simulation
+
+
+def reference(t_s: float) -> Reference:
+    return PaperReference().sample(t_s, Reference())
 
 
 def _state(x):
@@ -60,7 +65,7 @@ def test_startup_step(cfg, name):
                                                      (0.0, 0.0, -2.5, 19.6), (0.6, 0.5, 3.0, 40.0)])
 def test_attitude_extraction_inverts_37(phi, theta, psi, thrust):
     """(38) applied to u of (37) gives back the attitude and thrust."""
-    from offboard.control.cascade import extract_attitude
+    from offboard.control.attitude import extract_attitude
 
     m, g = 2.0, 9.8
     u = np.array([(math.cos(phi) * math.sin(theta) * math.cos(psi) + math.sin(phi) * math.sin(psi)) * thrust / m,
@@ -73,7 +78,7 @@ def test_attitude_extraction_inverts_37(phi, theta, psi, thrust):
 
 
 def test_attitude_extraction_guards():
-    from offboard.control.cascade import extract_attitude
+    from offboard.control.attitude import extract_attitude
 
     out = np.zeros(3)
     tau_f = extract_attitude(np.array([0.0, 0.0, -50.0]), 0.0, 2.0, 9.8, 0.5, out)  # free-fall demand

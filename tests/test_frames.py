@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from offboard import frames
+from offboard.model import frames
 
 
 def test_enu_ned_and_flu_frd():

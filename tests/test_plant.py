@@ -5,8 +5,14 @@ import math
 import numpy as np
 import pytest
 
-from offboard.plant import PlantParams, QuadrotorPlant, rotor_speed_residual
-from offboard.scenario import PaperDisturbance, disturbance, initial_state, reference
+from offboard.control.types import Reference
+from offboard.model.plant import PlantParams, QuadrotorPlant, rotor_speed_residual
+from offboard.model.scenario import PaperDisturbance, PaperReference, disturbance, initial_state
+from simbridge.vehicle import ScenarioClockDisturbance
+
+
+def reference(t_s: float) -> Reference:
+    return PaperReference().sample(t_s, Reference())
 
 
 @pytest.fixture
@@ -98,7 +104,9 @@ def test_scenario_reference_and_disturbance(cfg):
     assert after[0] == pytest.approx(6 * math.sin(12) * math.cos(12))
     assert before[0] == pytest.approx(1.2 * math.sin(6) * math.cos(6), rel=1e-6)
     assert abs(after[0] - before[0]) > 2.0, "the mutation at t = 30 s is a jump"
-    off = PaperDisturbance(True, 30.0, offset_s=5.0)
+    off = ScenarioClockDisturbance(PaperDisturbance(True, 30.0))  # simbridge's scenario clock, started at 5 s
+    assert np.all(off(35.0) == 0)
+    off.start(5.0)
     np.testing.assert_allclose(off(35.0), disturbance(30.0))
     assert np.all(PaperDisturbance(False)(40.0) == 0)
     x0 = initial_state(cfg.scenario)

@@ -178,7 +178,9 @@ def test_service_death_sends_the_vehicle_to_hold(tmp_path):
 
     from pymavlink import mavutil
 
-    from offboard.link import PX4_LOITER, PX4_OFFBOARD, px4_custom_mode
+    from offboard.mavlink.protocol import PX4Mode, px4_unpack
+
+    PX4_LOITER, PX4_OFFBOARD = PX4Mode.AUTO_LOITER.main_sub, PX4Mode.OFFBOARD.main_sub
 
     port = free_port()
     with Proc("simbridge", ["--udp", port, "--timeout", 120], tmp_path, "sim"):
@@ -196,7 +198,7 @@ def test_service_death_sends_the_vehicle_to_hold(tmp_path):
             while _time.monotonic() - killed < 5.0:
                 hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
                 if hb is not None:
-                    modes.append((_time.monotonic() - killed, px4_custom_mode(hb.custom_mode)))
+                    modes.append((_time.monotonic() - killed, px4_unpack(hb.custom_mode)))
                     if modes[-1][1] == PX4_LOITER:
                         break
         finally:

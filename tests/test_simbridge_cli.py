@@ -13,8 +13,8 @@ import numpy as np
 
 from simbridge.testing import ROOT, SimbridgeProcess
 
-from offboard import frames
-from simbridge.autopilot import PX4_MODES, px4_custom_mode
+from offboard.mavlink.protocol import PX4Mode, px4_pack
+from offboard.model import frames
 from simbridge.faults import FaultInjector
 
 from pymavlink import mavutil  # noqa: E402
@@ -57,10 +57,10 @@ def test_docs_frames_worked_example_matches_offboard_frames():
 
 
 def test_px4_custom_mode_packing_matches_pymavlink():
-    assert px4_custom_mode(6) == 0x00060000 and PX4_MODES["AUTO_LOITER"] == 0x03040000
+    assert px4_pack(6) == 0x00060000 and PX4Mode["AUTO_LOITER"] == 0x03040000
     for name, expected in (("OFFBOARD", "OFFBOARD"), ("AUTO_LOITER", "LOITER"), ("AUTO_LAND", "LAND"),
                            ("AUTO_RTL", "RTL"), ("AUTO_TAKEOFF", "TAKEOFF"), ("POSCTL", "POSCTL")):
-        assert mavutil.interpret_px4_mode(1, PX4_MODES[name]) == expected
+        assert mavutil.interpret_px4_mode(1, PX4Mode[name]) == expected
 
 
 def test_fault_injector_is_seeded():
@@ -124,10 +124,10 @@ def test_in_process_api_takeoff_hold_land(cfg):
         ap.outbox.clear()
 
     ap.arm()
-    ap.set_px4_mode(PX4_MODES["AUTO_TAKEOFF"])
+    ap.set_px4_mode(PX4Mode["AUTO_TAKEOFF"])
     run(5.0)
     assert ap.mode_name() == "AUTO_LOITER" and abs(v.x[2] - 2.5) < 0.1  # MIS_TAKEOFF_ALT
     assert np.allclose(v.x[0:2], [7.0, 1.0], atol=0.05)
-    ap.set_px4_mode(PX4_MODES["AUTO_LAND"])
+    ap.set_px4_mode(PX4Mode["AUTO_LAND"])
     run(6.0)
     assert v.on_ground() and not ap.armed  # landed, then COM_DISARM_LAND

@@ -18,9 +18,9 @@ from simbridge.testing import SimbridgeProcess  # sets MAVLINK20 before pymavlin
 
 from pymavlink import mavutil  # noqa: E402
 
-from offboard import frames
-from offboard.plant import PlantParams, QuadrotorPlant
-from offboard.scenario import PaperDisturbance, initial_state
+from offboard.model import frames
+from offboard.model.plant import PlantParams, QuadrotorPlant
+from offboard.model.scenario import PaperDisturbance, initial_state
 
 M = mavutil.mavlink
 LOITER = (4 << 16) | (3 << 24)
@@ -260,8 +260,8 @@ def test_lockstep_body_rate_setpoints_are_realised():
 
 
 def test_lockstep_thrust_torque_stream_moves_the_vehicle_as_the_plant_predicts(cfg):
-    """SET_ACTUATOR_CONTROL_TARGET group 0 against offboard.plant stepped here with the same inputs, disturbance on
-    with its clock started at the OFFBOARD switch; telemetry decoded through offboard.frames."""
+    """SET_ACTUATOR_CONTROL_TARGET group 0 against offboard.model.plant stepped here with the same inputs, disturbance on
+    with its clock started at the OFFBOARD switch; telemetry decoded through offboard.model.frames."""
     u_frd = np.array([0.02, -0.01, 0.03])
     thrust = 0.8
     with SimbridgeProcess(["--lockstep"]) as sb:
@@ -277,9 +277,9 @@ def test_lockstep_thrust_torque_stream_moves_the_vehicle_as_the_plant_predicts(c
             frames_rx.append(sb.frame())
         assert frames_rx[-1][1].time_boot_ms == 401
     params = PlantParams.from_model(cfg.model)
-    paper = PaperDisturbance(True, cfg.scenario.disturbance_jump_s, offset_s=0.001)  # OFFBOARD entered at 1 ms
+    paper = PaperDisturbance(True, cfg.scenario.disturbance_jump_s)  # on the scenario clock: OFFBOARD at 1 ms
     plant = QuadrotorPlant(params, initial_state(cfg.scenario), 0.001,
-                           lambda t: paper(t) if t >= 0.001 - 1e-12 else np.zeros(6), ground=True)
+                           lambda t: paper(t - 0.001) if t >= 0.001 - 1e-12 else np.zeros(6), ground=True)
     plant.step(0.0, np.zeros(3))  # the first (disarmed) period
     torque = frames.frd_to_flu(u_frd) * params.torque_max_N_m
     for k, (att, lpn) in enumerate(frames_rx):

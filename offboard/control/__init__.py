@@ -5,15 +5,16 @@ Where each equation of Liu et al. (2023) lives:
 ======================  ======================================  =============================
 equations               what                                    module
 ======================  ======================================  =============================
-sig^q(x)                signed power (DESIGN 5)                 ``powers.py``
+sig^q(x), (4)           signed power (DESIGN 5), saturation     ``numerics.py``
 (5)-(9), (48), (49)     self-structuring RBF network            ``ssnn.py``
 (18)-(25)               adjustable prescribed performance       ``envelope.py``
 (27)-(29)               adaptive fixed-time command filter      ``command_filter.py``
-(26), (37)-(38), (41),  SSNN-APPC backstepping cascade          ``cascade.py``
-(47)
+(37)-(38)               attitude extraction                     ``attitude.py``
+(26), (41), (47)        SSNN-APPC backstepping cascade          ``cascade.py``
 (66)-(69)               finite-time disturbance observer        ``ftdo.py``
                         baseline
 ======================  ======================================  =============================
 
-Every controller obeys the contract in ``types.py``: ``update(t, state, reference) -> ControlOutput``.
+Every controller obeys the contract in ``types.py``: ``update(t, state, reference) -> ControlOutput`` and
+``internals() -> Internals``; ``registry.make_controller(name, cfg)`` builds one by its CLI name.
 """

@@ -25,7 +25,7 @@ Saturation
 
 Readings (DESIGN 5): (26) is read with the same "- e - lambda e" pair as (41) (e_{p,1} is a diagonal matrix times
 lambda in the text); (41)'s fractional powers act on eps_a; e_2 is measured against the *filtered* virtual control,
-whose derivative the filter supplies; psi errors are wrapped to (-pi, pi].
+whose derivative the filter supplies; psi errors are wrapped to [-pi, pi).
 """
 
 from __future__ import annotations
@@ -36,20 +36,14 @@ import numpy as np
 
 from ..config import Config
 from ..jit import njit
-from ..plant import saturate
+from .attitude import extract_attitude
 from .command_filter import CommandFilter, bank_step
 from .envelope import Envelope, advance_auxiliary, evaluate_axes
-from .powers import sig
+from .numerics import saturate, sig, wrap_angle
 from .ssnn import SelfStructuringNetwork, network_update
-from .types import ControlOutput, Reference, VehicleState
+from .types import ControlOutput, Internals, Reference, VehicleState
 
-__all__ = ["SSNNAPPC", "cascade_step", "virtual_control", "control_law", "extract_attitude", "wrap_angle"]
-
-
-@njit
-def wrap_angle(a: float) -> float:
-    """Wrap to (-pi, pi]."""
-    return a - 2.0 * math.pi * math.floor((a + math.pi) / (2.0 * math.pi))
+__all__ = ["SSNNAPPC", "cascade_step", "virtual_control", "control_law"]
 
 
 @njit
@@ -72,30 +66,6 @@ def control_law(zhat_dot: np.ndarray, eps: np.ndarray, r: np.ndarray, first_axis
         i = first_axis + j
         out[j] = (zhat_dot[j] - r[i] * eps[i] - d_hat[j] - robust[j] - k3[j] * sig(e2[j], q3)
                   - k4[j] * sig(e2[j], q4))
-
-
-@njit
-def extract_attitude(u: np.ndarray, psi_d: float, mass: float, g: float, min_vertical: float, out: np.ndarray):
-    """(38): thrust and desired roll/pitch from the desired acceleration u_p = (37).
-
-    Guards (DESIGN 5): u_z + g is kept >= min_vertical > 0; the arcsin argument is clamped to [-1, 1].
-    Writes [phi_d, theta_d, psi_d] into out and returns tau_f.
-    """
-    ux, uy = u[0], u[1]
-    uzg = u[2] + g
-    if not uzg >= min_vertical:  # also catches NaN
-        uzg = min_vertical
-    tau_f = mass * math.sqrt(ux * ux + uy * uy + uzg * uzg)
-    s, c = math.sin(psi_d), math.cos(psi_d)
-    arg = (ux * s - uy * c) * mass / tau_f
-    if arg > 1.0:
-        arg = 1.0
-    elif arg < -1.0:
-        arg = -1.0
-    out[0] = math.asin(arg)
-    out[1] = math.atan2(ux * c + uy * s, uzg)
-    out[2] = psi_d
-    return tau_f
 
 
 # rows of the packed gain array (8 x 3): k_p1..k_p4, k_a1..k_a4 of Table 1
@@ -287,11 +257,10 @@ class SSNNAPPC:
         nrn[1] = self.nn_a.n_arr[0]
         return out
 
-    def refresh_internals(self) -> None:
-        """Copy the values that are not views (filter errors, eta_hat, NN state) into ``out.internals``.
-
-        Cheap but not free (~2 us); the run logger and telemetry call it when they sample, not every step.
-        """
+    def internals(self) -> Internals:
+        """Every internal, current: the values that are not views of the parts' state (filter errors, eta_hat, NN
+        state) are copied into ``out.internals`` now. Cheap but not free (~2 us): the run logger and telemetry call
+        it when they sample, not every step."""
         ins = self.out.internals
         ins.filter_error[:3] = self.filter_p.xi
         ins.filter_error[3:] = self.filter_a.xi
@@ -305,3 +274,4 @@ class SSNNAPPC:
         ins.splits[:] = (self.nn_p.counts[0], self.nn_a.counts[0])
         ins.prunes[:] = (self.nn_p.counts[1], self.nn_a.counts[1])
         ins.weight_norm[:] = (self.nn_p.weight_norm, self.nn_a.weight_norm)
+        return ins

@@ -85,11 +85,10 @@ import numpy as np
 
 from ..config import Config
 from ..jit import njit
-from ..plant import saturate
-from .cascade import extract_attitude, wrap_angle
+from .attitude import extract_attitude
 from .envelope import Envelope
-from .powers import sig
-from .types import ControlOutput, Reference, VehicleState
+from .numerics import saturate, sig, wrap_angle
+from .types import ControlOutput, Internals, Reference, VehicleState
 
 __all__ = ["FiniteTimeDOController", "observer_step", "ntsm_law", "reference_differentiator_step",
            "reference_differentiator_matrix"]
@@ -248,6 +247,10 @@ class FiniteTimeDOController:
         self.saturation_counts = np.zeros(4, dtype=np.int64)
         self.steps = 0
         self._initialised = False
+
+    def internals(self) -> Internals:
+        """Every internal, current (this controller copies them on every step)."""
+        return self.out.internals
 
     def update(self, t_s: float, state: VehicleState, ref: Reference) -> ControlOutput:
         p, dt, out, ins, env = self.cfg.ftdo, self.dt_s, self.out, self.out.internals, self.envelope

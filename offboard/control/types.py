@@ -1,15 +1,19 @@
 """The controller contract: what goes in (state, reference) and what comes out (thrust, torques, internals).
 
 Everything is in the paper frame (DESIGN 4): world x, y horizontal, z up; Euler angles ZYX (phi, theta, psi);
-the attitude model uses Euler rates (d Theta / dt = omega). Conversion to MAVLink frames is ``offboard.frames``.
+the attitude model uses Euler rates (d Theta / dt = omega). Conversion to MAVLink frames is ``offboard.model.frames``.
 
 A controller is any object with
 
+    name: str
     reset() -> None
     update(t_s: float, state: VehicleState, ref: Reference) -> ControlOutput
+    internals() -> Internals
 
 ``update`` may return the same :class:`ControlOutput` object every call, filled in place (it is on the hot path);
-copy what you keep.
+copy what you keep. ``out.internals`` may hold some values from an earlier step (a controller may update the
+expensive ones only on request); ``internals()`` brings every field up to date and returns it: call it when you
+sample (the run log, telemetry), not on every step.
 """
 
 from __future__ import annotations
@@ -106,3 +110,5 @@ class Controller(Protocol):
     def reset(self) -> None: ...
 
     def update(self, t_s: float, state: VehicleState, ref: Reference) -> ControlOutput: ...
+
+    def internals(self) -> Internals: ...

@@ -13,14 +13,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
-from .config import ModelParams
-from .jit import njit
+from ..config import ModelParams
+from ..jit import njit
+from .scenario import Disturbance, NoDisturbance
 
-__all__ = ["PlantParams", "QuadrotorPlant", "saturate", "plant_derivative", "rotor_speed_residual"]
+__all__ = ["PlantParams", "QuadrotorPlant", "plant_derivative", "rotor_speed_residual"]
 
 
 @dataclass(frozen=True)
@@ -49,16 +49,6 @@ class PlantParams:
         return cls(m.mass_kg, m.gravity_m_s2, np.array(m.inertia_kg_m2, float), np.array(m.drag_position_K_N_s_m,
                    float), np.array(m.drag_attitude_K_N_m_s, float), m.rotor_inertia_kg_m2, m.thrust_max_N,
                    np.array(m.torque_max_N_m, float), np.linalg.inv(mixer))
-
-
-@njit
-def saturate(value: float, limit: float) -> float:
-    """Eq. (4): sat(tau) = tau_max sign(tau) if |tau| > tau_max, else tau."""
-    if value > limit:
-        return limit
-    if value < -limit:
-        return -limit
-    return value
 
 
 @njit
@@ -118,13 +108,6 @@ def _rk4_step(x: np.ndarray, tau_f: float, tau: np.ndarray, d0: np.ndarray, dm: 
     return x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
-Disturbance = Callable[[float], np.ndarray]  # t (s) -> [d_v (3, m/s^2), d_omega (3, rad/s^2)]
-
-
-def no_disturbance(t_s: float) -> np.ndarray:
-    return np.zeros(6)
-
-
 class QuadrotorPlant:
     """Eq. (1)-(4) integrated at a fixed step.
 
@@ -135,7 +118,7 @@ class QuadrotorPlant:
     """
 
     def __init__(self, params: PlantParams, x0: np.ndarray, dt_s: float = 0.001,
-                 disturbance: Disturbance = no_disturbance, ground: bool = False):
+                 disturbance: Disturbance | None = None, ground: bool = False):
         x0 = np.asarray(x0, dtype=float)
         if x0.shape != (12,):
             raise ValueError(f"plant state must have 12 entries, got shape {x0.shape}")
@@ -143,7 +126,7 @@ class QuadrotorPlant:
             raise ValueError("dt_s must be > 0")
         self.params = params
         self.dt_s = float(dt_s)
-        self.disturbance = disturbance
+        self.disturbance = disturbance if disturbance is not None else NoDisturbance()
         self.ground = ground
         self.x = x0.copy()
         self.steps = 0
@@ -156,10 +139,11 @@ class QuadrotorPlant:
         return self.steps * self.dt_s
 
     def saturate_inputs(self, thrust_N: float, torque_N_m: np.ndarray) -> tuple[float, np.ndarray]:
-        """Eq. (4) on all four channels. Non-finite demands become 0 (never reach the integrator)."""
+        """Eq. (4) on all four channels: the actuators' own limits (the controller applies its model of (4) in
+        ``offboard.control.numerics.saturate``). Non-finite demands become 0 (never reach the integrator)."""
         p = self.params
         f = float(thrust_N) if math.isfinite(thrust_N) else 0.0
-        f = saturate(f, p.thrust_max_N)
+        f = min(max(f, -p.thrust_max_N), p.thrust_max_N)
         tq = np.asarray(torque_N_m, dtype=float)
         tq = np.where(np.isfinite(tq), tq, 0.0)
         tq = np.clip(tq, -p.torque_max_N_m, p.torque_max_N_m)

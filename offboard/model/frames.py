@@ -98,22 +98,19 @@ def ned_quaternion_to_paper_euler(q_wxyz) -> np.ndarray:
     return ned_euler_to_paper_euler((roll, pitch, yaw))
 
 
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
-
-
 def paper_euler_to_ned_euler(euler_rad) -> np.ndarray:
     """Paper Euler -> MAVLink ATTITUDE (roll, pitch, yaw), ZYX about NED/FRD axes.
 
     Closed form of R_ned_frd = T R_enu_flu T_b (checked against scipy in tests/test_frames.py):
-    roll = phi, pitch = -theta, yaw = pi/2 - psi (wrapped to [-pi, pi)). Cheap enough for every control step.
+    roll = phi, pitch = -theta, yaw = pi/2 - psi (wrapped to [-pi, pi] by ``math.remainder``). Cheap enough for every
+    control step.
     """
-    return np.array([euler_rad[0], -euler_rad[1], _wrap(math.pi / 2 - euler_rad[2])])
+    return np.array([euler_rad[0], -euler_rad[1], math.remainder(math.pi / 2 - euler_rad[2], 2.0 * math.pi)])
 
 
 def ned_euler_to_paper_euler(rpy_rad) -> np.ndarray:
     """MAVLink (roll, pitch, yaw) -> paper Euler (phi, theta, psi); inverse of :func:`paper_euler_to_ned_euler`."""
-    return np.array([rpy_rad[0], -rpy_rad[1], _wrap(math.pi / 2 - rpy_rad[2])])
+    return np.array([rpy_rad[0], -rpy_rad[1], math.remainder(math.pi / 2 - rpy_rad[2], 2.0 * math.pi)])
 
 
 def paper_rates_to_frd_body_rates(euler_rad, euler_rate_rad_s) -> np.ndarray:

@@ -31,6 +31,8 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
+from .control.types import ATTITUDE_AXES, AXES, CHANNELS, POSITION_AXES
+
 __all__ = ["ReportError", "load_run", "make_report", "report_command", "main", "FIGURES", "COMPARE_FIGURES"]
 
 FIGURES = (
@@ -47,10 +49,7 @@ FIGURES = (
 COMPARE_FIGURES = ("fig13_compare_errors.png", "fig14_compare_inputs.png")
 
 DPI = 110
-XYZ = ("x", "y", "z")
-EUL = ("phi", "theta", "psi")
-AX6 = XYZ + EUL
-CH4 = ("f", "phi", "theta", "psi")
+XYZ, EUL, AX6, CH4 = POSITION_AXES, ATTITUDE_AXES, AXES, CHANNELS
 _GREEK = {"phi": r"$\phi$", "theta": r"$\theta$", "psi": r"$\psi$", "f": r"$f$"}
 DEFAULT_JUMP_S = 30.0
 

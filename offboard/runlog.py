@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from .config import config_to_dict
+from .control.types import ATTITUDE_AXES, AXES, CHANNEL_NAMES, POSITION_AXES
 from .paths import PACKAGE_PARENT
 from .sim import LOG_COLUMNS, SimulationResult
 
@@ -52,7 +53,7 @@ def summarize(res: SimulationResult) -> dict:
     per_axis = {}
     for name, err, windows in (("position", res.position_error_m, SUMMARY_WINDOWS["position"]),
                                ("attitude", res.attitude_error_rad, SUMMARY_WINDOWS["attitude"])):
-        labels = ("x", "y", "z") if name == "position" else ("phi", "theta", "psi")
+        labels = POSITION_AXES if name == "position" else ATTITUDE_AXES
         per_axis[name] = {f"{lo:g}-{hi:g}": {lab: _rms_window(t, np.abs(err[:, i]), lo, hi)
                                              for i, lab in enumerate(labels)} for lo, hi in windows}
     sat = res.saturated
@@ -83,10 +84,10 @@ def summarize(res: SimulationResult) -> dict:
                         "time_s": float(t[-1]) if len(t) else None},
         "rms_per_axis": per_axis,
         "envelope_violations": int(res.violations.sum()),
-        "envelope_violations_per_axis": dict(zip(("x", "y", "z", "phi", "theta", "psi"),
+        "envelope_violations_per_axis": dict(zip(AXES,
                                                  (int(v) for v in res.violations))),
         "saturation_fraction": float(sat.any(axis=1).mean()) if len(t) else 0.0,
-        "saturation_fraction_per_channel": dict(zip(("thrust", "phi", "theta", "psi"),
+        "saturation_fraction_per_channel": dict(zip(CHANNEL_NAMES,
                                                     (float(v) for v in sat.mean(axis=0)) if len(t) else [0.0] * 4)),
         "neurons": neurons,
         "step_time_us": {"median": float(np.median(st)) if len(st) else None,

@@ -31,7 +31,7 @@ import numpy as np
 
 from .config import Config, load_config
 from .control.registry import make_controller
-from .control.types import Reference, VehicleState
+from .control.types import AXES, AXIS_CHANNEL, CHANNEL_NAMES, Reference, VehicleState
 from .link import LinkError, MavLink, StateDecoder
 from .mavlink.protocol import GUID_OPTIONS_THRUST, CopterMode, M, PX4Mode, result_name
 from .mavlink.signing import load_signing_key
@@ -397,8 +397,7 @@ class Service:
     def snapshot(self, t: float, out, thrust01: float) -> dict:
         """What the Zenoh topics carry (DESIGN 7), as plain data."""
         st, ref, ins, info = self.state, self.ref, out.internals, self.link.target
-        axes = ("x", "y", "z", "phi", "theta", "psi")
-        ch = (0, 0, 0, 1, 2, 3)
+        axes, ch = AXES, AXIS_CHANNEL
         e = np.concatenate([ins.position_error_m, ins.attitude_error_rad])
         ctrl = self.ctrl
         nets = {}
@@ -426,7 +425,7 @@ class Service:
                          "q": frames.paper_euler_to_ned_quaternion(out.desired_euler_rad).tolist(),
                          "rates_frd_rad_s": frames.paper_rates_to_frd_body_rates(
                              self.state.euler_rad, out.euler_rate_command_rad_s).tolist(),
-                         "saturated": dict(zip(("thrust", "phi", "theta", "psi"),
+                         "saturated": dict(zip(CHANNEL_NAMES,
                                                (bool(v) for v in out.saturated)))},
         }
 

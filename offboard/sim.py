@@ -17,7 +17,7 @@ import numpy as np
 
 from .config import Config
 from .control.registry import make_controller
-from .control.types import Reference, VehicleState
+from .control.types import ATTITUDE_AXES, AXES, CHANNELS, POSITION_AXES, Reference, VehicleState
 from .model.plant import PlantParams, QuadrotorPlant
 from .model.scenario import (Disturbance, ReferenceSource, disturbance_from_config, initial_state,
                              reference_from_config)
@@ -28,8 +28,7 @@ def _cols(prefix: str, names) -> list[str]:
     return [f"{prefix}_{n}" for n in names]
 
 
-XYZ, EUL, AX6, CH4 = ("x", "y", "z"), ("phi", "theta", "psi"), ("x", "y", "z", "phi", "theta", "psi"), \
-    ("f", "phi", "theta", "psi")
+XYZ, EUL, AX6, CH4 = POSITION_AXES, ATTITUDE_AXES, AXES, CHANNELS
 
 # controller.csv columns, in order (units in docs/telemetry: m, m/s, rad, rad/s, N, N m)
 LOG_COLUMNS: list[str] = (

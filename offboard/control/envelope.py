@@ -26,10 +26,7 @@ from ..config import EnvelopeConfig
 from ..jit import njit
 
 __all__ = ["rho_of", "rho_rate_of", "transform", "delta_u_step", "delta_u_rate", "evaluate_axes", "advance_auxiliary",
-           "Envelope", "AXIS_CHANNEL"]
-
-# axis -> saturation channel: x, y, z <- thrust (f); phi, theta, psi <- their own torque
-AXIS_CHANNEL = np.array([0, 0, 0, 1, 2, 3], dtype=np.int64)
+           "Envelope"]
 
 
 @njit
@@ -90,7 +87,7 @@ def evaluate_axes(t: float, e: np.ndarray, first_axis: int, delta_u: np.ndarray,
     """(18), its derivative, and (22)-(25) for axes first_axis .. first_axis + len(e) - 1."""
     for j in range(e.shape[0]):
         i = first_axis + j
-        ch = 0 if i < 3 else i - 2  # AXIS_CHANNEL: x, y, z <- thrust; phi, theta, psi <- own torque
+        ch = 0 if i < 3 else i - 2  # types.AXIS_CHANNEL: x, y, z <- thrust; phi, theta, psi <- own torque
         rho = rho_of(t, delta_u[ch], P[P_RHO0, i], P[P_RHOINF, i], P[P_GAMMA, i], P[P_K1, i], P[P_K2, i])
         rho_dot = rho_rate_of(t, delta_u[ch], delta_u_dot[ch], P[P_RHO0, i], P[P_RHOINF, i], P[P_GAMMA, i],
                               P[P_K1, i], P[P_K2, i])

@@ -24,6 +24,15 @@ from typing import Protocol
 import numpy as np
 
 
+# The names and order of every per-axis and per-channel array of this contract (Internals, the run log, telemetry)
+POSITION_AXES = ("x", "y", "z")
+ATTITUDE_AXES = ("phi", "theta", "psi")
+AXES = POSITION_AXES + ATTITUDE_AXES  # rho, eps, violations, filter_error, eta_hat, d_hat, mu_hat
+CHANNELS = ("f", "phi", "theta", "psi")  # saturation channels: delta_u, saturated (thrust, then the three torques)
+CHANNEL_NAMES = ("thrust", "phi", "theta", "psi")  # the same channels as summary.json and telemetry spell them
+AXIS_CHANNEL = (0, 0, 0, 1, 2, 3)  # axis -> the channel whose saturation widens its envelope (18): x, y, z <- f
+
+
 def _zeros(n: int):
     return field(default_factory=lambda: np.zeros(n))
 

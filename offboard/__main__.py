@@ -18,25 +18,39 @@ from pathlib import Path
 from .paths import DEFAULT_CONFIG
 
 
-def _parser() -> argparse.ArgumentParser:
-    from .control.registry import CONTROLLERS
+EXAMPLES = """examples:
+  python -m offboard --sim --lockstep --output torque     # fly the built-in vehicle (make demo)
+  python -m offboard --udp 14540 --output attitude        # a PX4 SITL's offboard port
+  python -m offboard simulate --config configs/paper.toml --out runs/paper
+  python -m offboard simulate --controller ft-do --duration 20 --out runs/ftdo
+  python -m offboard report runs/paper --compare runs/ftdo
+  python -m offboard compare --out runs/compare --markdown
+"""
 
+
+def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m offboard",
         description="SSNN-APPC offboard controller (Liu et al., IEEE Access 2023). Without a command: the MAVLink "
                     "offboard service, which waits for a vehicle's HEARTBEAT on UDP and flies it (--sim starts the "
                     "built-in one). Commands: offline simulation, reports, comparison, Zenoh dashboard.",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="examples:\n"
-               "  python -m offboard --sim --lockstep --output torque     # fly the built-in vehicle (make demo)\n"
-               "  python -m offboard --udp 14540 --output attitude        # a PX4 SITL's offboard port\n"
-               "  python -m offboard simulate --config configs/paper.toml --out runs/paper\n"
-               "  python -m offboard simulate --controller ft-do --duration 20 --out runs/ftdo\n"
-               "  python -m offboard report runs/paper --compare runs/ftdo\n"
-               "  python -m offboard compare --out runs/compare --markdown\n")
+        formatter_class=argparse.RawDescriptionHelpFormatter, epilog=EXAMPLES)
+    _add_service_args(p.add_argument_group("the offboard service (no command)"))
+    sub = p.add_subparsers(dest="command", metavar="command")
+    _add_simulate(sub)
+    from .report import build_parser as report_parser
+
+    report_parser(sub.add_parser("report", help="draw the paper's figures (5-12) from a run folder",
+                                 description="Read DIR/controller.csv and DIR/summary.json and write PNG figures."))
+    _add_compare(sub)
+    _add_watch(sub)
+    return p
+
+
+def _add_service_args(svc) -> None:
+    from .control.registry import CONTROLLERS
     from .service import OUTPUTS
 
-    svc = p.add_argument_group("the offboard service (no command)")
     svc.add_argument("--udp", type=int, default=14550, metavar="PORT",
                      help="listen for the vehicle on UDP PORT (default %(default)s; PX4 SITL's offboard API port is "
                           "14540, simbridge and QGC-style links use 14550)")
@@ -71,7 +85,10 @@ def _parser() -> argparse.ArgumentParser:
     svc.add_argument("--no-zenoh", action="store_true", help="do not publish on Zenoh")
     svc.add_argument("--land", action="store_true", help="at the end, request LAND instead of hold")
     svc.add_argument("--quiet", action="store_true", help="print only the final table and errors")
-    sub = p.add_subparsers(dest="command", metavar="command")
+
+
+def _add_simulate(sub) -> None:
+    from .control.registry import CONTROLLERS
 
     s = sub.add_parser("simulate", help="fly the paper scenario offline and write a run folder",
                        description="Step the paper's plant (eq. 1-4) and a controller together at the scenario's "
@@ -86,12 +103,9 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--quiet", action="store_true", help="no progress display")
     s.add_argument("--json", action="store_true", help="print the summary as JSON instead of a table")
 
-    r = sub.add_parser("report", help="draw the paper's figures (5-12) from a run folder",
-                       description="Read DIR/controller.csv and DIR/summary.json and write PNG figures.")
-    r.add_argument("run_dir", metavar="DIR")
-    r.add_argument("--out", metavar="OUT", help="figure folder (default: DIR/figures)")
-    r.add_argument("--compare", nargs="*", default=[], metavar="DIR2",
-                   help="other run folders to overlay (figures 13-14, e.g. the ft-do baseline)")
+
+def _add_compare(sub) -> None:
+    from .control.registry import CONTROLLERS
 
     c = sub.add_parser("compare", help="simulate every controller on the same scenario; print the table",
                        description="Runs ssnn-appc, rbf, none and ft-do with the same configuration and limits.")
@@ -102,6 +116,8 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--markdown", action="store_true", help="print the table as Markdown (for the README)")
     c.add_argument("--quiet", action="store_true", help="no progress display")
 
+
+def _add_watch(sub) -> None:
     w = sub.add_parser("watch", help="terminal dashboard of every vehicle on Zenoh",
                        description="Subscribes to <prefix>/** and shows each vehicle's live state.")
     w.add_argument("--connect", default="tcp/127.0.0.1:7447", help="Zenoh endpoint (default %(default)s)")
@@ -112,7 +128,6 @@ def _parser() -> argparse.ArgumentParser:
     w.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
     w.add_argument("--once", action="store_true", help="print one plain snapshot after --duration (default 2 s) "
                                                        "and exit")
-    return p
 
 
 class _StopFlag:

@@ -1,123 +1,23 @@
-"""Figures of a run folder, named after Liu et al. 2023, Section IV (Figs. 5-14).
+"""The figures of a run, named after Liu et al. 2023, Section IV: Figs. 5-12 of one run, 13-14 comparing runs.
 
-A run folder holds ``controller.csv`` (header row = ``offboard.sim.LOG_COLUMNS``, 100 Hz rows) and, optionally,
-``summary.json`` (``controller``, ``duration_s``, ``dt_s``, ``limits`` = {"thrust_N": f, "torque_N_m": [3]}, ...).
-
-    python -m offboard report DIR [--out OUT] [--compare DIR2 ...]
-
-Figures written (into ``DIR/figures`` by default):
-
-* ``fig05_trajectory_3d.png``   3-D path, actual vs reference.
-* ``fig06_errors_in_envelope.png``  (a) attitude, (b) position errors inside the envelope -rho..+rho.
-* ``fig07_tracking.png``        x, y, z vs reference; phi, theta, psi vs the filtered desired attitude.
-* ``fig08_control_inputs.png``  thrust and torques (applied and demanded, with saturation limits) and the
-  lumped disturbance estimate d_hat vs the true d.
-* ``fig09_filter_errors.png``   command filter errors xi.
-* ``fig10_eta_hat.png``         adaptive filter bounds eta_hat.
-* ``fig11_neurons.png``         SSNN neuron counts.
-* ``fig12_weight_norms.png``    ||W_p||, ||W_a||.
-* ``envelope_delta_u.png``      saturation auxiliary delta_u and envelope rho, with saturated spans shaded.
-* ``fig13_compare_errors.png``, ``fig14_compare_inputs.png`` only with ``--compare``.
+Each ``figNN(run, out, written)`` draws one PNG into ``out`` and appends its path to ``written``.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
-import sys
-import warnings
 from pathlib import Path
 from typing import Iterable, Sequence
 
 import numpy as np
 
-from .control.types import ATTITUDE_AXES, AXES, CHANNELS, POSITION_AXES
-
-__all__ = ["ReportError", "load_run", "make_report", "report_command", "main", "FIGURES", "COMPARE_FIGURES"]
-
-FIGURES = (
-    "fig05_trajectory_3d.png",
-    "fig06_errors_in_envelope.png",
-    "fig07_tracking.png",
-    "fig08_control_inputs.png",
-    "fig09_filter_errors.png",
-    "fig10_eta_hat.png",
-    "fig11_neurons.png",
-    "fig12_weight_norms.png",
-    "envelope_delta_u.png",
-)
-COMPARE_FIGURES = ("fig13_compare_errors.png", "fig14_compare_inputs.png")
+from ..control.types import ATTITUDE_AXES, AXES, CHANNELS, POSITION_AXES
+from .run import Run
 
 DPI = 110
 XYZ, EUL, AX6, CH4 = POSITION_AXES, ATTITUDE_AXES, AXES, CHANNELS
 _GREEK = {"phi": r"$\phi$", "theta": r"$\theta$", "psi": r"$\psi$", "f": r"$f$"}
-DEFAULT_JUMP_S = 30.0
 
 
-class ReportError(ValueError):
-    """A run folder cannot be read or reported."""
-
-
-# ----------------------------------------------------------------------------------------------------- reading
-def load_run(run_dir) -> tuple[dict[str, np.ndarray], dict]:
-    """Read ``controller.csv`` (and ``summary.json`` if present) of a run folder.
-
-    Returns ``(columns, summary)``: a dict column name -> 1-D float array, and the summary dict ({} if absent).
-    Raises ReportError (with the path) if the folder or csv is missing or malformed.
-    """
-    run_dir = Path(run_dir)
-    if not run_dir.is_dir():
-        raise ReportError(f"run folder not found: {run_dir}")
-    csv = run_dir / "controller.csv"
-    if not csv.is_file():
-        raise ReportError(f"no controller.csv in run folder: {csv}")
-    try:
-        with csv.open("r", encoding="utf-8") as fh:
-            header = fh.readline().strip()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ReportError(f"cannot read {csv}: {exc}") from exc
-    if header.startswith("#"):
-        header = header.lstrip("#").strip()
-    names = [n.strip() for n in header.split(",")]
-    if not header or any(not n for n in names) or _is_number(names[0]):
-        raise ReportError(f"{csv}: first line is not a header of column names")
-    if len(set(names)) != len(names):
-        raise ReportError(f"{csv}: duplicate column names in header")
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", UserWarning)  # "input contained no data": reported below instead
-            data = np.loadtxt(csv, delimiter=",", skiprows=1, ndmin=2, dtype=float)
-    except (ValueError, OSError) as exc:
-        raise ReportError(f"{csv}: malformed data: {exc}") from exc
-    if data.shape[0] == 0:
-        raise ReportError(f"{csv}: no data rows")
-    if data.shape[1] != len(names):
-        raise ReportError(f"{csv}: header has {len(names)} columns but rows have {data.shape[1]}")
-    columns = {n: data[:, i].copy() for i, n in enumerate(names)}
-    if "t_s" not in columns:
-        raise ReportError(f"{csv}: no t_s column")
-
-    summary: dict = {}
-    sj = run_dir / "summary.json"
-    if sj.is_file():
-        try:
-            summary = json.loads(sj.read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise ReportError(f"{sj}: malformed summary: {exc}") from exc
-        if not isinstance(summary, dict):
-            raise ReportError(f"{sj}: summary is not a JSON object")
-    return columns, summary
-
-
-def _is_number(s: str) -> bool:
-    try:
-        float(s)
-    except ValueError:
-        return False
-    return True
-
-
-# ----------------------------------------------------------------------------------------------------- helpers
 def _plt():
     import matplotlib
 
@@ -127,77 +27,8 @@ def _plt():
     return plt
 
 
-class _Run:
-    """One loaded run with safe column access (missing columns read as NaN)."""
 
-    def __init__(self, run_dir, columns: dict[str, np.ndarray], summary: dict):
-        self.dir = Path(run_dir)
-        self.c = columns
-        self.s = summary
-        self.t = columns["t_s"]
-        self.n = len(self.t)
-        self.label = str(summary.get("controller") or self.dir.name)
-        self._scenario_cache: dict | None = None
-
-    def has(self, name: str) -> bool:
-        return name in self.c
-
-    def __getitem__(self, name: str) -> np.ndarray:
-        v = self.c.get(name)
-        return v if v is not None else np.full(self.n, np.nan)
-
-    @property
-    def t_end(self) -> float:
-        return float(np.nanmax(self.t)) if self.n else 0.0
-
-    def _scenario(self) -> dict:
-        """The run's scenario settings: config.json's [scenario] (written next to the csv), else {}."""
-        if self._scenario_cache is None:
-            self._scenario_cache = {}
-            cj = self.dir / "config.json"
-            try:
-                sc = json.loads(cj.read_text(encoding="utf-8")).get("scenario") if cj.is_file() else None
-            except (OSError, UnicodeDecodeError, json.JSONDecodeError, AttributeError):
-                sc = None  # the figures do not need it: fall back to the paper's t = 30 s
-            if isinstance(sc, dict):
-                self._scenario_cache = sc
-        return self._scenario_cache
-
-    def jump_s(self) -> float | None:
-        """Disturbance jump time if it falls inside the run (else None). From summary.json or config.json's
-        scenario (disturbance_jump_s, disturbance), else the paper's 30 s."""
-        sc = self._scenario()
-        jump = self.s.get("disturbance_jump_s", sc.get("disturbance_jump_s", DEFAULT_JUMP_S))
-        if self.s.get("disturbance", sc.get("disturbance")) is False:
-            return None
-        try:
-            jump = float(jump)
-        except (TypeError, ValueError):
-            return None
-        if not np.isfinite(jump) or self.n == 0 or not (float(np.nanmin(self.t)) < jump <= self.t_end):
-            return None
-        return jump
-
-    def limits(self) -> tuple[float | None, list[float | None]]:
-        lim = self.s.get("limits")
-        thrust, torque = None, [None, None, None]
-        if isinstance(lim, dict):
-            thrust = _as_float(lim.get("thrust_N"))
-            tq = lim.get("torque_N_m")
-            if isinstance(tq, (list, tuple)) and len(tq) == 3:
-                torque = [_as_float(v) for v in tq]
-        return thrust, torque
-
-
-def _as_float(v) -> float | None:
-    try:
-        f = float(v)
-    except (TypeError, ValueError):
-        return None
-    return f if np.isfinite(f) else None
-
-
-def _jump_line(ax, run: _Run, label: bool = False) -> None:
+def _jump_line(ax, run: Run, label: bool = False) -> None:
     j = run.jump_s()
     if j is not None:
         ax.axvline(j, color="k", ls="--", lw=0.9, alpha=0.7, label=f"disturbance jump t={j:g} s" if label else None)
@@ -231,12 +62,12 @@ def _sat_spans(t: np.ndarray, flag: np.ndarray) -> list[tuple[float, float]]:
     return [(float(t[a]), max(float(t[b]) + dt, float(t[a]) + min_w)) for a, b in zip(starts, ends)]
 
 
-def _norm(run: _Run, names: Iterable[str]) -> np.ndarray:
+def _norm(run: Run, names: Iterable[str]) -> np.ndarray:
     return np.sqrt(np.sum(np.stack([run[n] for n in names]) ** 2, axis=0))
 
 
 # ----------------------------------------------------------------------------------------------------- figures
-def _fig05(run: _Run, out: Path, written: list[Path]) -> None:
+def fig05(run: Run, out: Path, written: list[Path]) -> None:
     plt = _plt()
     fig = plt.figure(figsize=(7.5, 6.0))
     ax = fig.add_subplot(111, projection="3d")
@@ -253,7 +84,7 @@ def _fig05(run: _Run, out: Path, written: list[Path]) -> None:
     _finish(fig, out / "fig05_trajectory_3d.png", written)
 
 
-def _fig06(run: _Run, out: Path, written: list[Path]) -> None:
+def fig06(run: Run, out: Path, written: list[Path]) -> None:
     plt = _plt()
     fig, axes = plt.subplots(2, 3, figsize=(13, 7), sharex=True)
     groups = (("(a) attitude", EUL, "e_att", "rad"), ("(b) position", XYZ, "e_pos", "m"))
@@ -278,7 +109,7 @@ def _fig06(run: _Run, out: Path, written: list[Path]) -> None:
     _finish(fig, out / "fig06_errors_in_envelope.png", written)
 
 
-def _fig07(run: _Run, out: Path, written: list[Path]) -> None:
+def fig07(run: Run, out: Path, written: list[Path]) -> None:
     plt = _plt()
     fig, axes = plt.subplots(2, 3, figsize=(13, 7), sharex=True)
     for c, a in enumerate(XYZ):
@@ -304,7 +135,7 @@ def _fig07(run: _Run, out: Path, written: list[Path]) -> None:
     _finish(fig, out / "fig07_tracking.png", written)
 
 
-def _fig08(run: _Run, out: Path, written: list[Path]) -> None:
+def fig08(run: Run, out: Path, written: list[Path]) -> None:
     plt = _plt()
     thrust_max, torque_max = run.limits()
     fig, axes = plt.subplots(3, 2, figsize=(13, 9.5), sharex=True)
@@ -377,7 +208,7 @@ def _clip_demand(ax, t, applied, demand, limit, unit, symmetric: bool) -> None:
             va="bottom", ha="left")
 
 
-def _six_channels(run: _Run, prefix: str, symbol: str, title: str, fname: str, out: Path,
+def six_channels(run: Run, prefix: str, symbol: str, title: str, fname: str, out: Path,
                   written: list[Path], units: tuple[str, str]) -> None:
     plt = _plt()
     fig, axes = plt.subplots(2, 3, figsize=(13, 6.5), sharex=True)
@@ -396,7 +227,7 @@ def _six_channels(run: _Run, prefix: str, symbol: str, title: str, fname: str, o
     _finish(fig, out / fname, written)
 
 
-def _fig11(run: _Run, out: Path, written: list[Path]) -> None:
+def fig11(run: Run, out: Path, written: list[Path]) -> None:
     plt = _plt()
     fig, ax = plt.subplots(figsize=(8, 4.2))
     ax.step(run.t, run["neurons_pos"], where="post", color="b", lw=1.3, label="position SSNN $N_p$")
@@ -413,7 +244,7 @@ def _fig11(run: _Run, out: Path, written: list[Path]) -> None:
     _finish(fig, out / "fig11_neurons.png", written)
 
 
-def _fig12(run: _Run, out: Path, written: list[Path]) -> None:
+def fig12(run: Run, out: Path, written: list[Path]) -> None:
     plt = _plt()
     fig, axes = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
     for ax, name, lab in zip(axes, ("wnorm_pos", "wnorm_att"), (r"$\|\hat W_p\|$", r"$\|\hat W_a\|$")):
@@ -428,7 +259,7 @@ def _fig12(run: _Run, out: Path, written: list[Path]) -> None:
     _finish(fig, out / "fig12_weight_norms.png", written)
 
 
-def _envelope(run: _Run, out: Path, written: list[Path]) -> None:
+def envelope(run: Run, out: Path, written: list[Path]) -> None:
     """delta_u of each channel and the envelopes it widens; spans where that channel saturates are shaded."""
     plt = _plt()
     # channel f widens the position envelopes (x, y, z); each torque its own attitude axis
@@ -458,13 +289,13 @@ def _envelope(run: _Run, out: Path, written: list[Path]) -> None:
     _finish(fig, out / "envelope_delta_u.png", written)
 
 
-def _positive(ax, run: _Run, axes_names) -> bool:
+def _positive(ax, run: Run, axes_names) -> bool:
     v = np.concatenate([run[f"rho_{a}"] for a in axes_names])
     v = v[np.isfinite(v)]
     return v.size > 0 and bool(np.all(v > 0)) and float(v.max() / v.min()) > 10.0
 
 
-def _fig13(runs: Sequence[_Run], out: Path, written: list[Path]) -> None:
+def fig13(runs: Sequence[Run], out: Path, written: list[Path]) -> None:
     """Error norms of each run; left linear, right log scale (after the transient the runs differ by mm)."""
     plt = _plt()
     fig, axes = plt.subplots(2, 2, figsize=(14, 7.5), sharex=True)
@@ -500,7 +331,7 @@ def _any_positive(ax) -> bool:
     return False
 
 
-def _fig14(runs: Sequence[_Run], out: Path, written: list[Path]) -> None:
+def fig14(runs: Sequence[Run], out: Path, written: list[Path]) -> None:
     plt = _plt()
     fig, axes = plt.subplots(2, 2, figsize=(13, 7.5), sharex=True)
     names = (("thrust_N", "thrust", "N"), ("torque_phi", r"torque $\phi$", "N m"),
@@ -519,70 +350,3 @@ def _fig14(runs: Sequence[_Run], out: Path, written: list[Path]) -> None:
     fig.suptitle("Fig. 14: applied control inputs compared")
     _finish(fig, out / "fig14_compare_inputs.png", written)
 
-
-# ----------------------------------------------------------------------------------------------------- entry points
-def make_report(run_dir, out_dir=None, compare_dirs: Iterable = ()) -> list[Path]:
-    """Draw the figures of ``run_dir`` into ``out_dir`` (default ``run_dir/figures``); return the files written."""
-    columns, summary = load_run(run_dir)
-    run = _Run(run_dir, columns, summary)
-    others = [_Run(d, *load_run(d)) for d in compare_dirs]
-    out = Path(out_dir) if out_dir is not None else Path(run_dir) / "figures"
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ReportError(f"cannot create output folder {out}: {exc}") from exc
-    _plt()
-    written: list[Path] = []
-    with warnings.catch_warnings(), np.errstate(all="ignore"):
-        # all-NaN / constant columns make matplotlib warn about singular limits; the plots are still fine
-        warnings.simplefilter("ignore", UserWarning)
-        warnings.simplefilter("ignore", RuntimeWarning)
-        _fig05(run, out, written)
-        _fig06(run, out, written)
-        _fig07(run, out, written)
-        _fig08(run, out, written)
-        # the filters smooth the virtual controls z_p (velocity) and z_a (body-rate): xi in m/s, rad/s and
-        # eta_hat, a bound on dz/dt (27), in m/s^2, rad/s^2
-        _six_channels(run, "xi", r"\xi", "Fig. 9: command filter errors", "fig09_filter_errors.png", out, written,
-                      ("m/s", "rad/s"))
-        _six_channels(run, "eta_hat", r"\hat\eta", "Fig. 10: adaptive laws of the filter",
-                      "fig10_eta_hat.png", out, written, (r"m/s$^2$", r"rad/s$^2$"))
-        _fig11(run, out, written)
-        _fig12(run, out, written)
-        _envelope(run, out, written)
-        if others:
-            runs = [run, *others]
-            _fig13(runs, out, written)
-            _fig14(runs, out, written)
-    return written
-
-
-def report_command(run_dir: str, out: str | None, compare: list[str] | None) -> int:
-    """CLI body of ``python -m offboard report``: print each written file; 0 on success, 2 on ReportError."""
-    try:
-        files = make_report(run_dir, out, list(compare or ()))
-    except ReportError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    for f in files:
-        print(f)
-    return 0
-
-
-def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    p = parser or argparse.ArgumentParser(prog="python -m offboard report",
-                                          description="Draw the paper's figures (Figs. 5-14) of a run folder.")
-    p.add_argument("run_dir", metavar="DIR", help="run folder with controller.csv (and summary.json)")
-    p.add_argument("--out", default=None, help="output folder (default DIR/figures)")
-    p.add_argument("--compare", nargs="+", default=[], metavar="DIR2",
-                   help="other run folders to compare against (Figs. 13-14)")
-    return p
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    return report_command(args.run_dir, args.out, args.compare)
-
-
-if __name__ == "__main__":  # pragma: no cover
-    raise SystemExit(main())

@@ -12,7 +12,7 @@ import numpy as np
 from .config import config_to_dict
 from .control.types import ATTITUDE_AXES, AXES, CHANNEL_NAMES, POSITION_AXES
 from .paths import PACKAGE_PARENT
-from .sim import LOG_COLUMNS, SimulationResult
+from .recorder import LOG_COLUMNS, SimulationResult
 
 __all__ = ["summarize", "write_run", "format_table", "git_commit", "SUMMARY_WINDOWS"]
 
@@ -43,7 +43,10 @@ def git_commit(repo: Path | None = None) -> str | None:
 
 
 def summarize(res: SimulationResult) -> dict:
-    """The metrics of ``summary.json`` (issue 2 shape, plus per-axis detail and provenance)."""
+    """The metrics of ``summary.json`` (issue 2 shape, plus per-axis detail and provenance), then ``res.extra``.
+
+    ``res.extra`` adds keys (the service's link statistics) or replaces computed ones in place (the service's own
+    ``realtime_factor``, over flown rather than recorded time), so the key order stays that of this function."""
     t = res.time_s
     ep = np.linalg.norm(res.position_error_m, axis=1) if len(t) else np.zeros(0)
     ea = np.linalg.norm(res.attitude_error_rad, axis=1) if len(t) else np.zeros(0)
@@ -66,7 +69,7 @@ def summarize(res: SimulationResult) -> dict:
     st = res.step_time_ns / 1e3
     m = res.cfg.model
     sim_s = len(t) * res.dt_s
-    return {
+    summary = {
         "controller": res.controller,
         "duration_s": res.duration_s,
         "simulated_s": sim_s,
@@ -100,12 +103,16 @@ def summarize(res: SimulationResult) -> dict:
         "commit": git_commit(),
         "config": res.cfg.source,
     }
+    summary.update(res.extra)
+    return summary
 
 
 def write_run(res: SimulationResult, out_dir: str | Path) -> dict:
-    """Write ``summary.json``, ``controller.csv`` and ``config.json`` into out_dir; returns the summary.
+    """Write ``summary.json`` (with ``res.extra``), ``controller.csv`` and ``config.json`` into out_dir; returns the
+    summary.
 
-    Files are written to a temporary name and renamed, so an interrupted write never leaves a half file.
+    Each file is written once, summary.json never with NaN or infinity (``allow_nan=False``). Files are written to a
+    temporary name and renamed, so an interrupted write never leaves a half file.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

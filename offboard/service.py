@@ -38,7 +38,7 @@ from .mavlink.signing import load_signing_key
 from .model import frames
 from .model.scenario import reference_from_config
 from .paths import DEFAULT_CONFIG, PACKAGE_PARENT
-from .sim import LOG_COLUMNS, SimulationResult, _log_row
+from .recorder import FlightRecorder, SimulationResult
 
 __all__ = ["ServiceOptions", "run_service", "OUTPUTS"]
 
@@ -83,6 +83,7 @@ class Service:
         self.took_over = False  # armed it / put it in offboard: only then does leave() act
         self.resends = 0  # lockstep setpoints sent again after 0.5 s without an answer
         self.wall_s = 0.0
+        self.deadline_misses = 0
         self.status = "starting"
         self.messages: list[str] = []
 
@@ -305,7 +306,7 @@ class Service:
         ctrl = self.ctrl = make_controller(o.controller, cfg, self.period_s)
         source = reference_from_config(cfg)
         n_max = int(math.ceil(self.duration_s / self.period_s)) + 10
-        rec = self.rec = _Recorder(n_max, cfg.scenario.log_decimation)
+        rec = self.rec = FlightRecorder(n_max, cfg.scenario.log_decimation, ctrl.internals)
         m = cfg.model
         t0_ms = self.t0_ms  # the reference clock starts at offboard entry
         tmax_f, tmax_tau = m.thrust_max_N, np.asarray(m.torque_max_N_m, dtype=float)
@@ -352,9 +353,9 @@ class Service:
             step_ns = time.perf_counter_ns() - t_c0
             self.setpoints_sent += 1
             if last_t is not None and t - last_t > 1.5 * expected_period:
-                rec.deadline_misses += 1
+                self.deadline_misses += 1
             last_t = t
-            rec.add(t, st, ref, out, step_ns, ctrl.internals)
+            rec.add(t, st, ref, out, step_ns)
             self.last_out, self.last_t, self.last_thrust01 = out, t, thrust01
             if self.telemetry is not None and time.monotonic() >= next_tel:
                 next_tel = max(next_tel + tel_period, time.monotonic())
@@ -462,53 +463,21 @@ class Service:
         return self.opts.out_dir
 
 
-class _Recorder:
-    """Flight data in the offline run's shapes, so summary.json and controller.csv are the same."""
-
-    def __init__(self, n_max: int, decimation: int):
-        self.t = np.zeros(n_max)
-        self.e_pos = np.zeros((n_max, 3))
-        self.e_att = np.zeros((n_max, 3))
-        self.sat = np.zeros((n_max, 4), dtype=bool)
-        self.neurons = np.zeros((n_max, 2), dtype=np.int64)
-        self.step_ns = np.zeros(n_max, dtype=np.int64)
-        self.rows: list[np.ndarray] = []
-        self.dec = decimation
-        self.n = 0
-        self.deadline_misses = 0
-        self.nan_d = np.full(6, np.nan)
-
-    def add(self, t, st, ref, out, step_ns, refresh) -> None:
-        k = self.n
-        if k >= len(self.t):  # longer than planned (offboard re-entries): grow, never drop data
-            for name in ("t", "e_pos", "e_att", "sat", "neurons", "step_ns"):
-                a = getattr(self, name)
-                setattr(self, name, np.concatenate([a, np.zeros_like(a)]))
-        ins = out.internals
-        self.t[k] = t
-        self.e_pos[k] = ins.position_error_m
-        self.e_att[k] = ins.attitude_error_rad
-        self.sat[k] = out.saturated
-        self.neurons[k] = ins.neurons
-        self.step_ns[k] = step_ns
-        if k % self.dec == 0:
-            refresh()
-            self.rows.append(_log_row(t, st.to_vector(), ref, out, self.nan_d))
-        self.n += 1
-
-
 def _result(svc: Service, completed: bool, reason: str) -> SimulationResult:
-    rec, ctrl = svc.rec, svc.ctrl
-    n = rec.n
-    ins = ctrl.internals()
-    log = np.array(rec.rows) if rec.rows else np.zeros((0, len(LOG_COLUMNS)))
-    return SimulationResult(
-        controller=ctrl.name, cfg=svc.cfg, duration_s=svc.duration_s, dt_s=svc.period_s, completed=completed,
-        nonfinite=ins.nonfinite_events > 0 or not bool(np.all(np.isfinite(np.nan_to_num(log, nan=0.0)))),
-        time_s=rec.t[:n], position_error_m=rec.e_pos[:n], attitude_error_rad=rec.e_att[:n], saturated=rec.sat[:n],
-        neurons=rec.neurons[:n], step_time_ns=rec.step_ns[:n], log=log, violations=ins.violations.copy(),
-        nonfinite_events=int(ins.nonfinite_events), splits=(int(ins.splits[0]), int(ins.splits[1])),
-        prunes=(int(ins.prunes[0]), int(ins.prunes[1])), stop_reason=reason, wall_s=getattr(svc, "wall_s", 0.0))
+    rec, link = svc.rec, svc.link
+    sim_s = rec.last_t_s
+    extra = {
+        "output": svc.opts.output, "autopilot": link.target.autopilot if link.target else None,
+        "lockstep": svc.opts.lockstep, "setpoints_sent": svc.setpoints_sent, "state_messages": svc.decoder.messages,
+        "state_messages_rejected": svc.decoder.rejected, "unsigned_rejected": link.unsigned_rejected,
+        "loop_rate_hz": rec.n / svc.wall_s if svc.wall_s else None,
+        "deadline_misses": svc.deadline_misses, "sim_s": sim_s,
+        "offboard_reentries": svc.reentries, "lockstep_resends": svc.resends,
+        "messages": svc.messages[-50:],
+        "realtime_factor": sim_s / svc.wall_s if svc.wall_s else None,
+    }
+    return rec.result(controller=svc.ctrl.name, cfg=svc.cfg, duration_s=svc.duration_s, dt_s=svc.period_s,
+                      completed=completed, reason=reason, wall_s=svc.wall_s, extra=extra)
 
 
 def run_service(opts: ServiceOptions) -> int:
@@ -585,22 +554,7 @@ def run_service(opts: ServiceOptions) -> int:
         signal.signal(signal.SIGINT, old)
         signal.signal(signal.SIGTERM, old_term)
     if getattr(svc, "rec", None) is not None and svc.rec.n > 0:
-        res = _result(svc, completed, reason)
-        summary = write_run(res, opts.out_dir)
-        link = svc.link
-        summary.update({
-            "output": opts.output, "autopilot": link.target.autopilot if link.target else None,
-            "lockstep": opts.lockstep, "setpoints_sent": svc.setpoints_sent, "state_messages": svc.decoder.messages,
-            "state_messages_rejected": svc.decoder.rejected, "unsigned_rejected": link.unsigned_rejected,
-            "loop_rate_hz": svc.rec.n / svc.wall_s if getattr(svc, "wall_s", 0) else None,
-            "deadline_misses": svc.rec.deadline_misses, "sim_s": float(svc.rec.t[svc.rec.n - 1]),
-            "offboard_reentries": svc.reentries, "lockstep_resends": svc.resends,
-            "messages": svc.messages[-50:],
-        })
-        summary["realtime_factor"] = summary["sim_s"] / summary["wall_s"] if summary.get("wall_s") else None
-        import json
-
-        (opts.out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        summary = write_run(_result(svc, completed, reason), opts.out_dir)
         from .runlog import format_table
 
         print(format_table([summary]))

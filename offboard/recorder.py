@@ -1,0 +1,168 @@
+"""What a flight records, offline or over MAVLink: one recorder, one log row, one :class:`SimulationResult`.
+
+The offline loop (:func:`offboard.sim.run_simulation`) and the service's flight loop record the same things in the
+same shapes, so ``summary.json`` and ``controller.csv`` (DESIGN 8) mean the same for both:
+
+* full-rate histories for the metrics: time, position and attitude errors, saturation flags, neuron counts and the
+  controller's step time;
+* every ``decimation``-th step a row of :data:`LOG_COLUMNS` (every internal) for ``controller.csv`` and the figures.
+
+The recorder grows when a flight runs longer than planned (offboard re-entries restart the reference clock), so
+it never drops data; with the right size hint (the offline loop knows its step count) it never grows at all.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from .config import Config
+from .control.types import (ATTITUDE_AXES, AXES, CHANNELS, POSITION_AXES, ControlOutput, Internals, Reference,
+                            VehicleState)
+
+__all__ = ["LOG_COLUMNS", "SimulationResult", "FlightRecorder", "log_row"]
+
+
+def _cols(prefix: str, names) -> list[str]:
+    return [f"{prefix}_{n}" for n in names]
+
+
+XYZ, EUL, AX6, CH4 = POSITION_AXES, ATTITUDE_AXES, AXES, CHANNELS
+
+# controller.csv columns, in order (units in docs/telemetry: m, m/s, rad, rad/s, N, N m)
+LOG_COLUMNS: list[str] = (
+    ["t_s"]
+    + _cols("pos", XYZ) + _cols("vel", XYZ) + _cols("euler", EUL) + _cols("euler_rate", EUL)
+    + _cols("ref_pos", XYZ)
+    + _cols("e_pos", XYZ) + _cols("e_vel", XYZ) + _cols("e_att", EUL) + _cols("e_rate", EUL)
+    + _cols("euler_d", EUL) + _cols("euler_d_filt", EUL)
+    + _cols("rho", AX6) + _cols("eps", AX6) + _cols("delta_u", CH4)
+    + _cols("xi", AX6) + _cols("eta_hat", AX6)
+    + ["thrust_demand_N", "thrust_N"] + _cols("torque_demand", EUL) + _cols("torque", EUL) + _cols("sat", CH4)
+    + _cols("rate_cmd", EUL)
+    + ["neurons_pos", "neurons_att", "splits_pos", "splits_att", "prunes_pos", "prunes_att",
+       "wnorm_pos", "wnorm_att"]
+    + _cols("d_hat", AX6) + _cols("d_true", AX6) + _cols("mu_hat", AX6)  # d_true: lumped D = f + d of (44)
+    + ["violations_total", "nonfinite_events"]
+)
+_D_TRUE = [LOG_COLUMNS.index(c) for c in _cols("d_true", AX6)]
+
+
+@dataclass
+class SimulationResult:
+    """A recorded run, offline or flown: what :func:`offboard.runlog.write_run` turns into a run folder."""
+
+    controller: str
+    cfg: Config
+    duration_s: float
+    dt_s: float
+    completed: bool
+    nonfinite: bool
+    time_s: np.ndarray  # full rate
+    position_error_m: np.ndarray  # (N, 3)
+    attitude_error_rad: np.ndarray  # (N, 3)
+    saturated: np.ndarray  # (N, 4) bool
+    neurons: np.ndarray  # (N, 2)
+    step_time_ns: np.ndarray  # (N,)
+    log: np.ndarray  # (rows, len(LOG_COLUMNS))
+    violations: np.ndarray  # (6,) per axis
+    nonfinite_events: int
+    splits: tuple[int, int] = (0, 0)
+    prunes: tuple[int, int] = (0, 0)
+    stop_reason: str = ""
+    wall_s: float = 0.0
+    extra: dict = field(default_factory=dict)  # more summary.json keys (the service's link statistics)
+
+
+def log_row(t_s: float, state: VehicleState, ref: Reference, out: ControlOutput, d_true: np.ndarray) -> np.ndarray:
+    """One row of :data:`LOG_COLUMNS`. ``out.internals`` must be current (call ``ctrl.internals()`` first)."""
+    ins = out.internals
+    return np.concatenate([
+        [t_s], state.position_m, state.velocity_m_s, state.euler_rad, state.euler_rate_rad_s, ref.position_m,
+        ins.position_error_m, ins.velocity_error_m_s, ins.attitude_error_rad, ins.rate_error_rad_s,
+        out.desired_euler_rad, ins.desired_euler_filtered_rad,
+        ins.rho, ins.eps, ins.delta_u, ins.filter_error, ins.eta_hat,
+        [out.thrust_demand_N, out.thrust_N], out.torque_demand_N_m, out.torque_N_m, out.saturated.astype(float),
+        out.euler_rate_command_rad_s,
+        ins.neurons, ins.splits, ins.prunes, ins.weight_norm,
+        ins.d_hat, d_true, ins.mu_hat,
+        [ins.violations.sum(), ins.nonfinite_events],
+    ])
+
+
+class FlightRecorder:
+    """Records one controller's steps; :meth:`result` builds the :class:`SimulationResult`.
+
+    ``internals`` is the controller's ``internals()``: called only on logged steps, because bringing every
+    internal up to date costs more than a step. ``truth(t_s, out)`` gives the lumped disturbance D the plant really
+    felt, for the ``d_true`` columns; without it (a real or remote vehicle: nobody knows) they are NaN, and NaN there
+    does not count as a non-finite value.
+    """
+
+    _HISTORIES = ("t", "e_pos", "e_att", "sat", "neurons", "step_ns")
+
+    def __init__(self, n_hint: int, decimation: int, internals: Callable[[], Internals],
+                 truth: Callable[[float, ControlOutput], np.ndarray] | None = None):
+        n = max(int(n_hint), 1)
+        self.decimation = int(decimation)
+        self.internals = internals
+        self.truth = truth
+        self.n = 0  # steps recorded
+        self.t = np.zeros(n)
+        self.e_pos = np.zeros((n, 3))
+        self.e_att = np.zeros((n, 3))
+        self.sat = np.zeros((n, 4), dtype=bool)
+        self.neurons = np.zeros((n, 2), dtype=np.int64)
+        self.step_ns = np.zeros(n, dtype=np.int64)
+        self.log = np.zeros((n // self.decimation + 1, len(LOG_COLUMNS)))
+        self.rows = 0  # rows of self.log filled
+        self._no_truth = np.full(6, np.nan)
+
+    def add(self, t_s: float, state: VehicleState, ref: Reference, out: ControlOutput, step_ns: int) -> None:
+        """Record one step: ``state`` and ``ref`` are what the controller was given, ``out`` what it returned."""
+        k = self.n
+        if k >= len(self.t):
+            self._grow()
+        ins = out.internals
+        self.t[k] = t_s
+        self.e_pos[k] = ins.position_error_m
+        self.e_att[k] = ins.attitude_error_rad
+        self.sat[k] = out.saturated
+        self.neurons[k] = ins.neurons
+        self.step_ns[k] = step_ns
+        if k % self.decimation == 0:
+            self.internals()
+            if self.rows >= len(self.log):
+                self.log = np.concatenate([self.log, np.zeros_like(self.log)])
+            d_true = self.truth(t_s, out) if self.truth is not None else self._no_truth
+            self.log[self.rows] = log_row(t_s, state, ref, out, d_true)
+            self.rows += 1
+        self.n = k + 1
+
+    def _grow(self) -> None:
+        for name in self._HISTORIES:
+            a = getattr(self, name)
+            setattr(self, name, np.concatenate([a, np.zeros_like(a)]))
+
+    @property
+    def last_t_s(self) -> float | None:
+        return float(self.t[self.n - 1]) if self.n else None
+
+    def result(self, *, controller: str, cfg: Config, duration_s: float, dt_s: float, completed: bool,
+               reason: str = "", wall_s: float = 0.0, diverged: bool = False,
+               extra: dict | None = None) -> SimulationResult:
+        """The run as recorded. ``diverged``: the run stopped because the plant state became non-finite."""
+        n, log = self.n, self.log[:self.rows]
+        ins = self.internals()
+        checked = log if self.truth is not None else np.delete(log, _D_TRUE, axis=1)
+        nonfinite = diverged or ins.nonfinite_events > 0 or not bool(np.all(np.isfinite(checked)))
+        return SimulationResult(
+            controller=controller, cfg=cfg, duration_s=duration_s, dt_s=dt_s, completed=completed,
+            nonfinite=nonfinite, time_s=self.t[:n], position_error_m=self.e_pos[:n],
+            attitude_error_rad=self.e_att[:n], saturated=self.sat[:n], neurons=self.neurons[:n],
+            step_time_ns=self.step_ns[:n], log=log, violations=ins.violations.copy(),
+            nonfinite_events=int(ins.nonfinite_events), splits=(int(ins.splits[0]), int(ins.splits[1])),
+            prunes=(int(ins.prunes[0]), int(ins.prunes[1])), stop_reason=reason, wall_s=wall_s,
+            extra=dict(extra or {}))

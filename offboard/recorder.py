@@ -101,8 +101,6 @@ class FlightRecorder:
     does not count as a non-finite value.
     """
 
-    _HISTORIES = ("t", "e_pos", "e_att", "sat", "neurons", "step_ns")
-
     def __init__(self, n_hint: int, decimation: int, internals: Callable[[], Internals],
                  truth: Callable[[float, ControlOutput], np.ndarray] | None = None):
         n = max(int(n_hint), 1)
@@ -142,9 +140,10 @@ class FlightRecorder:
         self.n = k + 1
 
     def _grow(self) -> None:
-        for name in self._HISTORIES:
-            a = getattr(self, name)
-            setattr(self, name, np.concatenate([a, np.zeros_like(a)]))
+        """Double the full-rate histories (amortised O(1) per step)."""
+        self.t, self.e_pos, self.e_att, self.sat, self.neurons, self.step_ns = (
+            np.concatenate([a, np.zeros_like(a)])
+            for a in (self.t, self.e_pos, self.e_att, self.sat, self.neurons, self.step_ns))
 
     @property
     def last_t_s(self) -> float | None:

@@ -2,7 +2,8 @@
 
 It connects as a client to the service's endpoint (default tcp/127.0.0.1:7447), or, with ``--router``, is itself
 the router several services connect to (each with ``--zenoh-config configs/zenoh-client.json5``). On a terminal
-it redraws a table twice a second; otherwise (or with ``--once``) it prints plain lines.
+it redraws a table twice a second; otherwise (or with ``--once``) it prints plain lines. Payloads are read with the
+service's telemetry schema (:mod:`offboard.service.schema`); one that does not fit it is counted, not shown.
 """
 
 from __future__ import annotations
@@ -12,17 +13,20 @@ import sys
 import threading
 import time
 
+from .service.schema import EnvelopeTopic, NetworkTopic, SetpointTopic, VehicleTopic, decode_topic
+
 __all__ = ["Dashboard", "watch_command"]
 
 
 class Dashboard:
-    """Latest payload per (vehicle, topic), plus liveliness, filled by Zenoh callbacks."""
+    """Latest payload per (vehicle, topic), decoded by the schema, plus liveliness, filled by Zenoh callbacks."""
 
     def __init__(self, prefix: str):
         self.prefix = prefix
-        self.data: dict[str, dict[str, dict]] = {}
+        self.data: dict[str, dict[str, object]] = {}
         self.alive: dict[str, bool] = {}
         self.counts: dict[str, int] = {}
+        self.unreadable = 0  # payloads that are not JSON or do not fit the schema
         self.lock = threading.Lock()
 
     def on_sample(self, sample) -> None:
@@ -35,11 +39,14 @@ class Dashboard:
             return
         vehicle, topic = parts[0], "/".join(parts[1:])
         try:
-            payload = json.loads(sample.payload.to_bytes())
+            topic_data = decode_topic(topic, json.loads(sample.payload.to_bytes()))
         except (ValueError, UnicodeDecodeError):
-            return
+            topic_data = None
         with self.lock:
-            self.data.setdefault(vehicle, {})[topic] = payload
+            if topic_data is None:
+                self.unreadable += 1
+                return
+            self.data.setdefault(vehicle, {})[topic] = topic_data
             self.counts[vehicle] = self.counts.get(vehicle, 0) + 1
 
     def on_liveliness(self, sample) -> None:
@@ -56,21 +63,24 @@ class Dashboard:
                f"{'rho_x':>6s} {'viol':>5s} {'N_pos':>5s} {'N_att':>5s} {'thrust':>6s} {'sat':>4s} {'msgs':>6s}"]
         with self.lock:
             for v in sorted(set(self.data) | set(self.alive)):
-                d = self.data.get(v, {})
-                tel, env = d.get("telemetry", {}), d.get("envelope", {})
-                sp, np_, na = d.get("setpoint", {}), d.get("ssnn/position", {}), d.get("ssnn/attitude", {})
-                ep = _norm(tel.get("position_error_m"))
-                ea = _norm(tel.get("attitude_error_rad"))
-                axes = env.get("axes", {})
-                viol = sum(a.get("violations", 0) for a in axes.values()) if axes else "-"
-                sat = sp.get("saturated", {})
-                out.append(
-                    f"{v:12s} {('yes' if self.alive.get(v) else 'no'):5s} {str(tel.get('mode', '-')):9s} "
-                    f"{_f(tel.get('time_s'), 7, 2)} {_f(ep, 9, 4)} {_f(ea, 11, 5)} "
-                    f"{_f(axes.get('x', {}).get('rho'), 6, 3)} {str(viol):>5s} {str(np_.get('neurons', '-')):>5s} "
-                    f"{str(na.get('neurons', '-')):>5s} {_f(sp.get('thrust'), 6, 3)} "
-                    f"{('yes' if any(sat.values()) else 'no') if sat else '-':>4s} {self.counts.get(v, 0):6d}")
+                out.append(self._line(v))
         return out
+
+    def _line(self, v: str) -> str:
+        d = self.data.get(v, {})
+        tel: VehicleTopic | None = d.get("telemetry")
+        env: EnvelopeTopic | None = d.get("envelope")
+        sp: SetpointTopic | None = d.get("setpoint")
+        np_: NetworkTopic | None = d.get("ssnn/position")
+        na: NetworkTopic | None = d.get("ssnn/attitude")
+        viol = sum(a.violations for a in env.axes.values()) if env and env.axes else "-"
+        rho_x = env.axes["x"].rho if env and "x" in env.axes else None
+        sat = ("yes" if any(sp.saturated.values()) else "no") if sp and sp.saturated else "-"
+        return (f"{v:12s} {('yes' if self.alive.get(v) else 'no'):5s} {(tel.mode if tel else '-'):9s} "
+                f"{_f(tel and tel.time_s, 7, 2)} {_f(tel and _norm(tel.position_error_m), 9, 4)} "
+                f"{_f(tel and _norm(tel.attitude_error_rad), 11, 5)} {_f(rho_x, 6, 3)} {str(viol):>5s} "
+                f"{str(np_.neurons if np_ else '-'):>5s} {str(na.neurons if na else '-'):>5s} "
+                f"{_f(sp and sp.thrust, 6, 3)} {sat:>4s} {self.counts.get(v, 0):6d}")
 
 
 def _norm(v):
@@ -80,11 +90,11 @@ def _norm(v):
 
 
 def _f(v, w, p):
-    return f"{v:{w}.{p}f}" if isinstance(v, (int, float)) else f"{'-':>{w}s}"
+    return f"{v:{w}.{p}f}" if isinstance(v, (int, float)) and not isinstance(v, bool) else f"{'-':>{w}s}"
 
 
 def watch_command(args) -> int:
-    from .telemetry import TelemetryError, open_session
+    from .service.telemetry import TelemetryError, open_session
 
     overrides = {}
     if args.zenoh_config is None:

@@ -172,6 +172,54 @@ def test_signing_both_sides_and_an_unsigned_intruder(tmp_path):
     assert st["setpoints_accepted"] >= 5000
 
 
+def _forged_vehicle_frames(wrong_key: bytes, years_ahead: float = 10.0) -> list[bytes]:
+    """Frames that claim to be simbridge's vehicle (sysid 1, compid 1, link_id 0), signed with a wrong key and a
+    signing timestamp far in the future. Stock pymavlink stores that timestamp for the stream before it checks the
+    HMAC: every genuine frame of the stream after it would look like a replay, and the vehicle would fall silent."""
+    from offboard.mavlink.protocol import M
+    from offboard.mavlink.signing import signing_timestamp_now
+
+    mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
+    mav.signing.secret_key = wrong_key
+    mav.signing.timestamp = signing_timestamp_now() + int(years_ahead * 365 * 86400 * 100_000)  # 10 us units
+    mav.signing.link_id = 0
+    mav.signing.sign_outgoing = True
+    return [mav.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, 0, 0, 0).pack(mav),
+            mav.attitude_encode(0, 3.0, 1.0, 0.0, 0.0, 0.0, 0.0).pack(mav)]
+
+
+def test_a_forged_far_future_signature_does_not_silence_the_vehicle(tmp_path):
+    """The service checks the HMAC before it stores a stream's signing timestamp (offboard.mavlink.signing.harden):
+    frames forged as the vehicle's, with a wrong key and a timestamp 10 years ahead, are refused and change nothing,
+    and the signed flight goes on to its end."""
+    key = bytes(range(32))
+    (tmp_path / "key").write_bytes(key)
+    port = free_port()
+    frames = _forged_vehicle_frames(bytes(reversed(key)))
+    with Proc("simbridge", ["--udp", port, "--lockstep", "--signing-key", tmp_path / "key", "--timeout", 200],
+              tmp_path, "sim") as sim:
+        args = ["--udp", port, "--lockstep", "--output", "torque", "--duration", 8, "--signing-key", tmp_path / "key",
+                "--out", tmp_path / "run", "--no-zenoh"]
+        with Proc("offboard", args, tmp_path, "service", timeout_s=200) as svc:
+            assert wait_for(lambda: "armed and in OFFBOARD" in svc.stderr, 60.0), svc.stderr
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as forger:
+                for _ in range(5):
+                    for frame in frames:
+                        forger.sendto(frame, ("127.0.0.1", port))
+            code = svc.wait(200)
+        sim.interrupt()
+        sim.wait(30)
+    assert code == 0, svc.stderr[-3000:]
+    assert "lost" not in svc.stderr
+    s = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert s["completed"] and not s["nonfinite"] and s["stop_reason"] == ""
+    assert s["sim_s"] == pytest.approx(8.0, abs=0.002)
+    assert s["unsigned_rejected"] >= len(frames) * 5, "every forged frame was refused"
+    # the vehicle's state kept flowing: in lockstep it answers every setpoint with ATTITUDE + LOCAL_POSITION_NED
+    assert s["state_messages_rejected"] == 0 and s["lockstep_resends"] == 0
+    assert s["state_messages"] == 2 * s["setpoints_sent"] and s["setpoints_sent"] >= 8000 + 1000
+
+
 def test_service_death_sends_the_vehicle_to_hold(tmp_path):
     """Real time: kill -9 the service mid-flight; simbridge leaves OFFBOARD for hold within COM_OF_LOSS_T."""
     import time as _time

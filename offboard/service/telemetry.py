@@ -1,22 +1,12 @@
 """Zenoh telemetry (DESIGN 7): telemetry, envelope, SSNN state and setpoints for dashboards.
 
-Keys under ``<prefix>/<vehicle>`` (default prefix ``ssnn_appc``, vehicle ``vehicle<sysid>``):
+Keys under ``<prefix>/<vehicle>`` (default prefix ``ssnn_appc``, vehicle ``vehicle<sysid>``); what each carries is
+:mod:`.schema` (and docs/telemetry.md, made from it). Besides the topics, ``config`` is a queryable with the
+effective configuration and ``alive`` a liveliness token present while the service runs.
 
-======================  ==========================================================================
-key                     payload (JSON, encoding application/json)
-======================  ==========================================================================
-``telemetry``           time, mode, armed, position/velocity/euler/rates (paper frame), reference, errors
-``envelope``            per axis: e, rho, lower and upper bound, eps, delta_u, violation count
-``ssnn/position``       neuron count, split and prune counts, weight norm, hat D, hat mu
-``ssnn/attitude``       the same for the attitude network
-``setpoint``            what was last sent: mode, thrust, q, FRD rates, torques, saturation flags
-``config`` (queryable)  the effective configuration
-``alive`` (liveliness)  present while the service runs
-======================  ==========================================================================
-
-Publishing runs on its own thread at its own rate: the control loop only hands over the latest snapshot (a dict
-it builds at the telemetry rate) and never waits for Zenoh or for JSON encoding. The default session config
-(``configs/zenoh.json5``) is loopback only with multicast and gossip scouting off.
+Publishing runs on its own thread at its own rate: the control loop only hands over the latest
+:class:`~.schema.TelemetrySnapshot` (built at the telemetry rate) and never waits for Zenoh or for JSON encoding.
+The default session config (``configs/zenoh.json5``) is loopback only with multicast and gossip scouting off.
 """
 
 from __future__ import annotations
@@ -25,9 +15,10 @@ import json
 import threading
 from pathlib import Path
 
-__all__ = ["Telemetry", "TelemetryError", "open_session", "DEFAULT_ZENOH_CONFIG"]
+from ..paths import DEFAULT_ZENOH_CONFIG
+from .schema import TOPICS, TelemetrySnapshot
 
-from .paths import DEFAULT_ZENOH_CONFIG
+__all__ = ["Telemetry", "TelemetryError", "open_session", "DEFAULT_ZENOH_CONFIG"]
 
 
 class TelemetryError(RuntimeError):
@@ -51,6 +42,8 @@ def open_session(config_path: str | Path | None = None, overrides: dict[str, str
 
 
 class Telemetry:
+    """The service's Zenoh publishers, queryable and liveliness token, and the thread that publishes."""
+
     def __init__(self, prefix: str, vehicle: str, zenoh_config: str | Path | None, effective_config: dict,
                  rate_hz: float = 50.0):
         import zenoh
@@ -64,7 +57,7 @@ class Telemetry:
         s = self.session
         try:
             self.pubs = {k: s.declare_publisher(f"{self.prefix}/{k}", encoding=enc)
-                         for k in ("telemetry", "envelope", "ssnn/position", "ssnn/attitude", "setpoint")}
+                         for k in TOPICS}
             config_bytes = json.dumps(effective_config).encode()
             key = f"{self.prefix}/config"
             self.queryable = s.declare_queryable(key, lambda q: q.reply(key, config_bytes, encoding=enc))
@@ -72,7 +65,7 @@ class Telemetry:
         except Exception as exc:  # e.g. a vehicle name that is not a valid key chunk
             s.close()
             raise TelemetryError(f"cannot declare {self.prefix}/...: {exc}") from exc
-        self._latest: dict | None = None
+        self._latest: TelemetrySnapshot | None = None
         self._cond = threading.Condition()
         self._closed = False
         self.published = 0
@@ -84,7 +77,7 @@ class Telemetry:
     def start(self) -> None:
         self._thread.start()
 
-    def offer(self, snapshot: dict) -> None:
+    def offer(self, snapshot: TelemetrySnapshot) -> None:
         """Hand over the latest snapshot (the previous one, if not yet sent, is replaced). Never blocks long."""
         with self._cond:
             self._latest = snapshot
@@ -100,19 +93,15 @@ class Telemetry:
                 snap, self._latest = self._latest, None
             self.publish(snap)
 
-    def publish(self, snap: dict) -> None:
-        p = self.pubs
+    def publish(self, snap: TelemetrySnapshot) -> None:
         try:
-            p["telemetry"].put(json.dumps(snap["telemetry"]).encode())
-            p["envelope"].put(json.dumps(snap["envelope"]).encode())
-            p["ssnn/position"].put(json.dumps(snap["ssnn"]["position"]).encode())
-            p["ssnn/attitude"].put(json.dumps(snap["ssnn"]["attitude"]).encode())
-            p["setpoint"].put(json.dumps(snap["setpoint"]).encode())
+            for key, payload in snap.to_topics().items():
+                self.pubs[key].put(payload)
             self.published += 1
         except Exception:  # a closing session: telemetry is best effort, the flight goes on
             pass
 
-    def close(self, final: dict | None = None) -> None:
+    def close(self, final: TelemetrySnapshot | None = None) -> None:
         """Publish ``final`` (if given) synchronously, stop the thread, undeclare everything, close the session."""
         with self._cond:
             self._closed = True

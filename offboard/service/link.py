@@ -1,140 +1,31 @@
-"""The MAVLink link of the service: connection, vehicle discovery, state decoding, setpoints, commands.
+"""The MAVLink link of the service: connection, tlog, binding to the vehicle, commands, parameters, setpoints.
 
 pymavlink does the framing and signing (``mavutil.mavlink_connection``, ``setup_signing``), with the shared
 HMAC-first check of :mod:`offboard.mavlink.signing`; the vocabulary (modes, masks, codes) is
-:mod:`offboard.mavlink.protocol`. Frames are converted by :mod:`offboard.model.frames` only. Everything here is I/O; the control math stays in :mod:`offboard.control`.
+:mod:`offboard.mavlink.protocol`. What the messages mean is the session's business (:mod:`.decoder`); what a
+setpoint holds is :class:`~.setpoints.WireSetpoint`'s. Everything here is I/O.
 """
 
 from __future__ import annotations
 
-import math
 import os
 import struct
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
-from .control.types import VehicleState
-from .mavlink.protocol import (ARM_FORCE_MAGIC, ATTITUDE_ONLY, AUTOPILOT_KINDS, DIALECT, RATES_ONLY, CopterMode,
-                               M, PX4Mode, copter_mode_name, px4_mode_name, px4_unpack)
-from .mavlink.signing import gcs_allows_unsigned, harden
-from .model import frames
+from ..mavlink.protocol import (ARM_FORCE_MAGIC, ATTITUDE_ONLY, AUTOPILOT_KINDS, DIALECT, RATES_ONLY, CopterMode, M,
+                                PX4Mode)
+from ..mavlink.signing import gcs_allows_unsigned, harden
+from .decoder import VehicleInfo
+from .setpoints import OutputMode, WireSetpoint
 
 from pymavlink import mavutil  # noqa: E402  (after protocol, which selects MAVLink 2)
 
-__all__ = ["VehicleInfo", "StateDecoder", "MavLink", "LinkError"]
+__all__ = ["MavLink", "LinkError"]
 
 
 class LinkError(RuntimeError):
     """The vehicle could not be reached, refused, or went away. The message says what and what to check."""
-
-
-@dataclass
-class VehicleInfo:
-    """What the first HEARTBEAT says."""
-
-    sysid: int
-    compid: int
-    autopilot: str  # "px4", "ardupilot" or "generic"
-    mav_type: int
-    base_mode: int = 0
-    custom_mode: int = 0
-    system_status: int = 0
-    last_heartbeat_s: float = 0.0  # wall clock (time.monotonic)
-
-    @property
-    def armed(self) -> bool:
-        return bool(self.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
-
-    @property
-    def in_offboard(self) -> bool:
-        if self.autopilot == "px4":
-            return px4_unpack(self.custom_mode) == PX4Mode.OFFBOARD.main_sub
-        if self.autopilot == "ardupilot":
-            return self.custom_mode == CopterMode.GUIDED_NOGPS
-        return False
-
-    def update(self, hb) -> None:
-        self.base_mode, self.custom_mode, self.system_status = hb.base_mode, hb.custom_mode, hb.system_status
-        self.last_heartbeat_s = time.monotonic()
-
-    def mode_name(self) -> str:
-        if self.autopilot == "px4":
-            return px4_mode_name(self.custom_mode)
-        if self.autopilot == "ardupilot":
-            return copter_mode_name(self.custom_mode)
-        return f"custom{self.custom_mode}"
-
-
-@dataclass
-class StateDecoder:
-    """ATTITUDE + LOCAL_POSITION_NED -> :class:`VehicleState` in the paper frame.
-
-    Euler rates come from the body rates (ATTITUDE carries FRD body rates). The clock is the messages'
-    time_boot_ms. ``fresh(lockstep)`` says whether a new state is ready: in lockstep, when both messages carry
-    the same new time stamp; otherwise, on every new ATTITUDE (with the latest position).
-    """
-
-    att_ms: int = -1
-    pos_ms: int = -1
-    stepped_ms: int = -1
-    rpy_ned: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    rates_frd: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    pos_ned: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    vel_ned: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    messages: int = 0
-    rejected: int = 0
-    att_wall: float = 0.0  # time.monotonic() of the last ATTITUDE / LOCAL_POSITION_NED
-    pos_wall: float = 0.0
-    landed_state: int = 0  # EXTENDED_SYS_STATE (0 = unknown, 1 = on ground, 2 = in air, ...)
-
-    def feed(self, msg) -> bool:
-        """Take a message; True if it was a state message."""
-        t = msg.get_type()
-        if t == "ATTITUDE":
-            vals = (msg.roll, msg.pitch, msg.yaw, msg.rollspeed, msg.pitchspeed, msg.yawspeed)
-            if not all(math.isfinite(v) for v in vals):
-                self.rejected += 1
-                return True
-            self.rpy_ned[:] = vals[:3]
-            self.rates_frd[:] = vals[3:]
-            self.att_ms = msg.time_boot_ms
-            self.att_wall = time.monotonic()
-            self.messages += 1
-            return True
-        if t == "LOCAL_POSITION_NED":
-            vals = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
-            if not all(math.isfinite(v) for v in vals):
-                self.rejected += 1
-                return True
-            self.pos_ned[:] = vals[:3]
-            self.vel_ned[:] = vals[3:]
-            self.pos_ms = msg.time_boot_ms
-            self.pos_wall = time.monotonic()
-            self.messages += 1
-            return True
-        if t == "EXTENDED_SYS_STATE":
-            self.landed_state = int(msg.landed_state)
-        return False
-
-    def fresh(self, lockstep: bool) -> bool:
-        if self.att_ms < 0 or self.pos_ms < 0:
-            return False
-        if lockstep:
-            return self.att_ms == self.pos_ms and self.att_ms > self.stepped_ms
-        return self.att_ms > self.stepped_ms
-
-    def take(self, out: VehicleState) -> int:
-        """Fill ``out`` (paper frame) and mark this state used; returns its time_boot_ms."""
-        out.position_m[:] = frames.ned_to_enu(self.pos_ned)
-        out.velocity_m_s[:] = frames.ned_to_enu(self.vel_ned)
-        eul = frames.ned_euler_to_paper_euler(self.rpy_ned)
-        out.euler_rad[:] = eul
-        out.euler_rate_rad_s[:] = frames.frd_body_rates_to_paper_rates(eul, self.rates_frd)
-        self.stepped_ms = self.att_ms
-        return self.att_ms
 
 
 class MavLink:
@@ -166,6 +57,13 @@ class MavLink:
         self.sent = 0
         self.received = 0
         self.target: VehicleInfo | None = None
+        self.vehicle_address = None  # (host, port) the vehicle sends from, once discovered
+
+    def __enter__(self) -> "MavLink":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
     # -- signing and logging -------------------------------------------------------------------------------------
     def _allow_unsigned(self, mav, msg_id) -> bool:
@@ -204,11 +102,17 @@ class MavLink:
         self._log(msg)
         if self.target is not None and msg.get_srcSystem() != self.target.sysid:
             return None
-        if self.target is not None and msg.get_type() == "HEARTBEAT" and msg.get_srcComponent() == self.target.compid:
+        if self.is_target_heartbeat(msg):
             self.target.update(msg)
-            if self.conn.last_address != getattr(self, "vehicle_address", None):
+            if self.conn.last_address != self.vehicle_address:
                 self._bind_to(self.conn.last_address)  # the vehicle moved (restarted on another port)
         return msg
+
+    def is_target_heartbeat(self, msg) -> bool:
+        """The vehicle's own HEARTBEAT (its autopilot component, not a camera or a GCS on the same system id)."""
+        t = self.target
+        return t is not None and msg.get_type() == "HEARTBEAT" and msg.get_srcComponent() == t.compid \
+            and msg.get_srcSystem() == t.sysid
 
     def wait_heartbeat(self, timeout_s: float, sysid: int | None = None, stop=None) -> VehicleInfo:
         """Wait for an autopilot's HEARTBEAT (ignoring GCSs and our own kind); raise LinkError on timeout.
@@ -310,6 +214,15 @@ class MavLink:
         return None
 
     # -- setpoints -----------------------------------------------------------------------------------------------
+    def send(self, sp: WireSetpoint) -> None:
+        """Send one setpoint as its mode's message."""
+        if sp.mode is OutputMode.TORQUE:
+            self.send_actuators(sp.time_boot_ms * 1000, sp.torque_frd01, sp.thrust01)
+        elif sp.mode is OutputMode.ATTITUDE:
+            self.send_attitude(sp.time_boot_ms, sp.q_wxyz, sp.thrust01)
+        else:
+            self.send_rates(sp.time_boot_ms, sp.rates_frd_rad_s, sp.thrust01)
+
     def send_attitude(self, time_boot_ms: int, q_wxyz, thrust01: float) -> None:
         """SET_ATTITUDE_TARGET, attitude + thrust (type_mask 7: body rates ignored)."""
         tgt = self.target

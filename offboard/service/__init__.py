@@ -1,0 +1,22 @@
+"""The offboard service: fly a MAVLink vehicle with SSNN-APPC (DESIGN 3, 6, 7, 8). ``python -m offboard [flags]``.
+
+Parts, each with one job:
+
+* :mod:`.options`: what a run is asked to do (``ServiceOptions``, the command line as one value);
+* :mod:`.runner`: the lifecycle (``run_service``): signals, the ExitStack of everything opened, exit codes, run folder;
+* :mod:`.simproc`: the built-in vehicle (``--sim``), a simbridge child process;
+* :mod:`.link`: the MAVLink connection (tlog, signing, binding to the vehicle, commands, parameters, setpoints);
+* :mod:`.decoder`: what the vehicle's HEARTBEAT and state messages say;
+* :mod:`.watchdog`: the wall clocks of the link's health; "lost" when the vehicle goes quiet;
+* :mod:`.session`: the conversation with the vehicle the other parts share;
+* :mod:`.dialects`: PX4 and ArduPilot: mode names, preflight, leaving;
+* :mod:`.setpoints`: ``OutputMode`` and the ``WireSetpoint`` encoder;
+* :mod:`.flight`: the flight loop;
+* :mod:`.schema` and :mod:`.telemetry`: the Zenoh topics and their publisher.
+"""
+
+from .options import ServiceOptions
+from .runner import run_service
+from .setpoints import OUTPUTS, OutputMode
+
+__all__ = ["ServiceOptions", "run_service", "OUTPUTS", "OutputMode"]

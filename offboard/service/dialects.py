@@ -1,0 +1,159 @@
+"""Autopilot dialects: how PX4 and ArduPilot are taken over, named and handed back (DESIGN 6).
+
+Facts and sources: ``../shared/reference/mavlink-autopilots.md``. A dialect knows its autopilot's mode numbering
+(:meth:`~AutopilotDialect.mode_name`, :meth:`~AutopilotDialect.in_offboard`), how to get from a disarmed vehicle to
+one that takes the service's setpoints (:meth:`~AutopilotDialect.preflight`), and which mode to hand it back in
+(:meth:`~AutopilotDialect.leave`). The conversation itself is the :class:`~.session.Session`'s.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import TYPE_CHECKING
+
+from ..mavlink.protocol import (GUID_OPTIONS_THRUST, CopterMode, PX4Mode, copter_mode_name, px4_mode_name,
+                                px4_unpack)
+from .decoder import VehicleInfo
+from .link import LinkError
+
+if TYPE_CHECKING:
+    from .session import Session
+
+__all__ = ["AutopilotDialect", "PX4Dialect", "ArduPilotDialect", "dialect_for"]
+
+
+class AutopilotDialect:
+    """What differs between autopilots; the shared parts of leaving are here."""
+
+    name = ""
+    offboard_mode = ""  # what the service's messages call the mode it flies in
+
+    def mode_name(self, custom_mode: int) -> str:
+        raise NotImplementedError
+
+    def in_offboard(self, custom_mode: int) -> bool:
+        raise NotImplementedError
+
+    def preflight(self, s: Session) -> int:
+        """Make the vehicle take our setpoints: armed, in its offboard mode. Sets ``s.took_over`` once it acted.
+        Returns the time_boot_ms (ms) at which the vehicle entered offboard: the reference clock's zero."""
+        raise NotImplementedError
+
+    def request_hold(self, s: Session, land: bool) -> tuple[int, str]:
+        """Ask for the mode to hand the vehicle back in; (MAV_RESULT, what was asked for)."""
+        raise NotImplementedError
+
+    def leave(self, s: Session, land: bool) -> None:
+        """Hold (or land), and disarm if on the ground. May raise OSError / LinkError (the caller says so)."""
+        r, asked = self.request_hold(s, land)
+        s.say(f"requested {asked}: result {r}")
+        if s.on_ground():
+            r = s.link.arm(False, timeout_s=0.5)
+            s.say(f"on the ground: disarm result {r}")
+
+
+class PX4Dialect(AutopilotDialect):
+    """PX4: OFFBOARD (main mode 6) after a setpoint stream (proof of life), arm first; hold is AUTO/LOITER."""
+
+    name = "px4"
+    offboard_mode = "OFFBOARD"
+
+    def mode_name(self, custom_mode: int) -> str:
+        return px4_mode_name(custom_mode)
+
+    def in_offboard(self, custom_mode: int) -> bool:
+        return px4_unpack(custom_mode) == PX4Mode.OFFBOARD.main_sub
+
+    def preflight(self, s: Session) -> int:
+        if not s.lockstep:  # (lockstep answers every setpoint with the state anyway)
+            rate = s.cfg.service.state_rate_hz
+            for mid, r in s.request_stream_rates():
+                s.say(f"SET_MESSAGE_INTERVAL({mid}, {rate:g} Hz) answered {r}; flying at the vehicle's own "
+                      "stream rate")
+        s.wait_first_state()
+        self._prove_life(s)
+        link = s.link
+        s.with_retries("arm", lambda: link.arm(True, on_message=s.on_message))
+        s.took_over = True
+        s.with_retries("OFFBOARD", lambda: link.request_px4_mode(PX4Mode.OFFBOARD, on_message=s.on_message))
+        return s.decoder.att_ms  # the reference clock starts at offboard entry
+
+    @staticmethod
+    def _prove_life(s: Session) -> None:
+        """Neutral setpoints for ``prestream_s`` of vehicle time (sim time in lockstep), or of wall time."""
+        prestream_s = s.cfg.service.prestream_s
+        t_start_ms, wall_start = s.decoder.att_ms, time.monotonic()
+        while True:
+            s.send_neutral()
+            if s.pump(0.0 if s.lockstep else 0.02):
+                s.take_state()
+            elapsed = ((s.decoder.att_ms - t_start_ms) / 1000.0 if s.lockstep else time.monotonic() - wall_start)
+            if elapsed >= prestream_s:
+                return
+            if s.lockstep:
+                s.pump(0.2)  # wait for the answer to this setpoint
+            s.watchdog.check()
+            s.check_stop()
+
+    def request_hold(self, s: Session, land: bool) -> tuple[int, str]:
+        r = s.link.request_px4_mode(PX4Mode.AUTO_LAND if land else PX4Mode.AUTO_LOITER, timeout_s=0.5)
+        return r, "LAND" if land else "hold (AUTO/LOITER)"
+
+
+class ArduPilotDialect(AutopilotDialect):
+    """ArduCopter: streams only on request, GUID_OPTIONS bit 3 for real thrust, GUIDED_NOGPS then arm (no proof of
+    life); hold is ALT_HOLD (GUIDED_NOGPS vehicles may have no GPS)."""
+
+    name = "ardupilot"
+    offboard_mode = "GUIDED_NOGPS"
+
+    def mode_name(self, custom_mode: int) -> str:
+        return copter_mode_name(custom_mode)
+
+    def in_offboard(self, custom_mode: int) -> bool:
+        return custom_mode == CopterMode.GUIDED_NOGPS
+
+    def preflight(self, s: Session) -> int:
+        for mid, r in s.request_stream_rates():
+            s.say(f"SET_MESSAGE_INTERVAL({mid}) answered {r}")
+        self._ensure_real_thrust(s)
+        # ArduPilot takes attitude setpoints only in GUIDED_NOGPS and needs no proof of life: enter it, arm, then
+        # the first setpoints (which, in lockstep, are also what starts the vehicle's clock)
+        link = s.link
+        s.with_retries("GUIDED_NOGPS", lambda: link.request_ap_mode(CopterMode.GUIDED_NOGPS, on_message=s.on_message))
+        s.took_over = True
+        s.with_retries("arm", lambda: link.arm(True, on_message=s.on_message))
+        entry_ms = s.decoder.att_ms if s.decoder.att_ms >= 0 else None
+        s.wait_first_state()
+        # in lockstep the clock stood still until our first setpoint: the mode was entered one period earlier
+        return entry_ms if entry_ms is not None else s.decoder.att_ms - int(round(s.period_s * 1000))
+
+    @staticmethod
+    def _ensure_real_thrust(s: Session) -> None:
+        """GUID_OPTIONS bit 3 set: SET_ATTITUDE_TARGET thrust is thrust, not a climb rate."""
+        link = s.link
+        opt = link.read_param("GUID_OPTIONS", on_message=s.on_message)
+        if opt is None:
+            s.say("GUID_OPTIONS could not be read; assuming thrust is real thrust")
+        elif not (int(opt) & GUID_OPTIONS_THRUST):
+            s.say(f"GUID_OPTIONS = {int(opt)}: thrust would mean climb rate; setting bit 3 (value 8) so "
+                  "SET_ATTITUDE_TARGET thrust is real thrust")
+            new = link.set_param("GUID_OPTIONS", int(opt) | GUID_OPTIONS_THRUST, on_message=s.on_message)
+            if new is None or not (int(new) & GUID_OPTIONS_THRUST):
+                raise LinkError("could not set GUID_OPTIONS bit 3; the controller needs real thrust")
+
+    def request_hold(self, s: Session, land: bool) -> tuple[int, str]:
+        r = s.link.request_ap_mode(CopterMode.LAND if land else CopterMode.ALT_HOLD, timeout_s=0.5)
+        return r, "LAND" if land else "ALT_HOLD"
+
+
+_DIALECTS = {d.name: d for d in (PX4Dialect, ArduPilotDialect)}
+
+
+def dialect_for(info: VehicleInfo) -> AutopilotDialect:
+    """The dialect of the vehicle's autopilot; LinkError for one the service cannot take over."""
+    cls = _DIALECTS.get(info.autopilot)
+    if cls is None:
+        raise LinkError(f"vehicle {info.sysid} is neither PX4 nor ArduPilot (autopilot {info.mav_type}); the "
+                        "service knows how to enter offboard only on those two")
+    return cls()

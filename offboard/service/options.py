@@ -1,0 +1,44 @@
+"""What a service run is asked to do: the command line as one value (``python -m offboard [flags]``)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..paths import DEFAULT_CONFIG
+from .setpoints import OUTPUTS
+
+__all__ = ["ServiceOptions"]
+
+
+@dataclass
+class ServiceOptions:
+    udp_port: int = 14550
+    host: str = "127.0.0.1"
+    config: Path = DEFAULT_CONFIG
+    output: str = "attitude"  # one of OUTPUTS (setpoints.OutputMode)
+    controller: str = "ssnn-appc"
+    duration_s: float | None = None  # default: the scenario's
+    out_dir: Path | None = None  # default runs/flight-<time>
+    sysid: int | None = None  # fly this system (default: the first autopilot heard)
+    vehicle: str | None = None  # Zenoh name (default vehicle<sysid>)
+    signing_key: Path | None = None
+    zenoh_config: Path | None = None
+    no_zenoh: bool = False
+    sim: bool = False  # start the built-in simbridge first
+    lockstep: bool = False
+    sim_personality: str = "px4"
+    sim_args: list[str] = field(default_factory=list)
+    control_rate_hz: float | None = None  # default 1 / scenario dt (1 kHz)
+    quiet: bool = False
+    land_on_exit: bool = False
+
+    def problem(self) -> str | None:
+        """What is wrong with these options, as the error line says it; None if nothing."""
+        if self.output not in OUTPUTS:
+            return f"--output must be one of {', '.join(OUTPUTS)}"
+        if self.control_rate_hz is not None and not (0 < self.control_rate_hz <= 10000):
+            return "--control-rate must be in (0, 10000] Hz"
+        if self.duration_s is not None and not self.duration_s > 0:
+            return "--duration must be > 0"
+        return None

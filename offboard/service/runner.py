@@ -1,0 +1,193 @@
+"""The runner: one service run from the command line to the run folder (DESIGN 3, 6, 8).
+
+Phases:
+1. **connect**: (``--sim``: start the built-in vehicle,) listen on UDP, wait for an autopilot HEARTBEAT, pick the
+   autopilot's dialect (PX4 / ArduPilot), open Zenoh.
+2. **preflight** (the dialect's): streams, proof of life, arm, enter offboard, retrying with back-off on refusals.
+3. **flight** (:class:`~.flight.FlightLoop`): one controller step per fresh state message; the reference clock
+   starts when the vehicle enters offboard (as simbridge's scenario clock does); setpoints per ``--output``.
+4. **exit**: on the end of the run, Ctrl-C, or a failure, if this service took the vehicle over: request hold
+   (PX4 AUTO/LOITER, ArduPilot ALT_HOLD; LAND with ``--land``), disarm if on the ground (EXTENDED_SYS_STATE).
+   Everything opened is closed in reverse order (an ExitStack), then the run folder is written once.
+
+Exit codes: 0 flown to the end, 1 stopped early (Ctrl-C, or nothing flown), 2 could not fly (the vehicle was not
+found, refused, or was lost: its HEARTBEAT or its state stream stopped for the configured timeouts).
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import time
+from contextlib import ExitStack, contextmanager
+from pathlib import Path
+
+from ..config import Config, config_to_dict, load_config
+from ..control.registry import make_controller
+from ..model.scenario import reference_from_config
+from ..recorder import FlightRecorder
+from ..runlog import format_table, write_run
+from .dialects import dialect_for
+from .flight import FlightLoop
+from .link import LinkError, MavLink
+from .options import ServiceOptions
+from .session import Console, Session, open_link
+from .setpoints import OutputMode, SetpointEncoder
+from .simproc import SimProcess
+
+__all__ = ["run_service"]
+
+
+class StopRequest:
+    """Ctrl-C or SIGTERM: the first asks the run to leave offboard and keep its data, a second one aborts."""
+
+    def __init__(self, console: Console):
+        self.console = console
+        self.requested = False
+
+    def __call__(self) -> bool:
+        return self.requested
+
+    def _on_signal(self, signum, frame) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+        self.console.say("Ctrl-C: leaving offboard (Ctrl-C again to abort)")
+
+    @contextmanager
+    def installed(self):
+        old_int = signal.signal(signal.SIGINT, self._on_signal)
+        old_term = signal.signal(signal.SIGTERM, self._on_signal)
+        try:
+            yield self
+        finally:
+            signal.signal(signal.SIGINT, old_int)
+            signal.signal(signal.SIGTERM, old_term)
+
+
+class ServiceRun:
+    """Everything one run opens, and what it learnt; :meth:`execute` flies, :meth:`write_folder` reports."""
+
+    def __init__(self, opts: ServiceOptions, cfg: Config, out_dir: Path):
+        self.opts, self.cfg, self.out_dir = opts, cfg, out_dir
+        self.period_s = 1.0 / opts.control_rate_hz if opts.control_rate_hz else cfg.scenario.dt_s
+        self.duration_s = opts.duration_s if opts.duration_s is not None else cfg.scenario.duration_s
+        self.console = Console(opts.quiet)
+        self.stop = StopRequest(self.console)
+        self.session: Session | None = None
+        self.flight: FlightLoop | None = None
+
+    def execute(self) -> tuple[int, str, bool]:
+        """Fly; (exit code, stop reason, completed). Whatever happens, everything opened is closed again."""
+        with ExitStack() as stack:
+            try:
+                self._fly(stack)
+                if self.stop():
+                    return 1, "stopped by user", False
+                return 0, "", True
+            except KeyboardInterrupt:
+                return 1, "aborted by user", False
+            except LinkError as exc:
+                print(f"error: {exc}", file=sys.stderr)
+                return 2, str(exc), False
+            except Exception as exc:  # anything unexpected: still hold, close and write the run folder; say what
+                reason = f"internal error: {type(exc).__name__}: {exc}"
+                print(f"error: {reason}", file=sys.stderr)
+                return 2, reason, False
+
+    def _fly(self, stack: ExitStack) -> None:
+        o, cfg, say = self.opts, self.cfg, self.console.say
+        stack.enter_context(self.stop.installed())
+        if o.sim:
+            sim = SimProcess.for_service(o, self.period_s)
+            say("starting the built-in vehicle: " + sim.describe())
+            stack.enter_context(sim)
+        link = stack.enter_context(open_link(o.host, o.udp_port, o.signing_key, self.out_dir / "flight.tlog"))
+        say(f"listening on udp {o.host}:{o.udp_port}; waiting for a vehicle HEARTBEAT ...")
+        info = link.wait_heartbeat(cfg.service.connect_timeout_s, o.sysid, stop=self.stop)
+        dialect = dialect_for(info)
+        say(f"found vehicle sysid {info.sysid} compid {info.compid}: {info.autopilot}, mode "
+            f"{dialect.mode_name(info.custom_mode)}, {'armed' if info.armed else 'disarmed'}")
+        s = self.session = Session(link, dialect, cfg, SetpointEncoder(OutputMode(o.output), cfg.model),
+                                   self.console, self.stop, o.lockstep, self.period_s)
+        telemetry = self._open_telemetry(stack, info.sysid) if not o.no_zenoh else None
+        stack.callback(self._leave)
+        ctrl = make_controller(o.controller, cfg, self.period_s)
+        recorder = FlightRecorder(int(self.duration_s / self.period_s) + 10, cfg.scenario.log_decimation,
+                                  ctrl.internals)
+        self.flight = FlightLoop(s, ctrl, reference_from_config(cfg), recorder, telemetry, self.duration_s,
+                                 progress=not o.quiet)
+        t0_ms = dialect.preflight(s)
+        s.watchdog.entered_offboard()
+        say(f"vehicle {info.sysid} armed and in {dialect.offboard_mode}; flying {self.duration_s:g} s with "
+            f"{o.controller}, output {o.output}")
+        self.flight.run(t0_ms)
+
+    def _open_telemetry(self, stack: ExitStack, sysid: int):
+        from .telemetry import Telemetry, TelemetryError  # zenoh is imported only when it is used
+
+        o, svc = self.opts, self.cfg.service
+        try:
+            tel = Telemetry(svc.zenoh_prefix, o.vehicle or f"vehicle{sysid}", o.zenoh_config,
+                            config_to_dict(self.cfg), svc.telemetry_rate_hz)
+        except TelemetryError as exc:
+            raise LinkError(f"zenoh: {exc} (use --zenoh-config FILE or --no-zenoh)") from exc
+        # the last step is published once more on close, so subscribers end on what summary.json reports
+        stack.callback(lambda: tel.close(self.flight.snapshot() if self.flight is not None else None))
+        tel.start()
+        self.console.say(f"zenoh: publishing under {tel.prefix}/ ({tel.describe()})")
+        return tel
+
+    def _leave(self) -> None:
+        """Hand the vehicle back; best effort, never raises. Never touches a vehicle this service did not take."""
+        s = self.session
+        if s is None or not s.took_over:
+            return
+        try:
+            s.dialect.leave(s, self.opts.land_on_exit)
+        except (OSError, LinkError) as exc:
+            s.say(f"could not leave offboard cleanly: {exc}")
+
+    def write_folder(self, code: int, reason: str, completed: bool) -> int:
+        """Write the run folder if anything was flown; returns the exit code (1 if nothing was)."""
+        f = self.flight
+        if f is None or f.recorder.n == 0:
+            return 1 if code == 0 else code
+        res = f.recorder.result(controller=f.ctrl.name, cfg=self.cfg, duration_s=self.duration_s,
+                                dt_s=self.period_s, completed=completed, reason=reason, wall_s=f.wall_s,
+                                extra=self._summary_extra())
+        summary = write_run(res, self.out_dir)
+        print(format_table([summary]))
+        if not self.opts.quiet:
+            print(f"run folder: {self.out_dir}  (figures: python -m offboard report {self.out_dir})")
+        return code
+
+    def _summary_extra(self) -> dict:
+        """The service's keys of summary.json (after the offline run's keys)."""
+        f, s, o = self.flight, self.session, self.opts
+        link: MavLink = s.link
+        wall, sim_s = f.wall_s, f.recorder.last_t_s
+        return {
+            "output": o.output, "autopilot": s.info.autopilot, "lockstep": o.lockstep,
+            "setpoints_sent": s.setpoints_sent, "state_messages": s.decoder.messages,
+            "state_messages_rejected": s.decoder.rejected, "unsigned_rejected": link.unsigned_rejected,
+            "loop_rate_hz": f.recorder.n / wall if wall else None, "deadline_misses": f.deadline_misses,
+            "sim_s": sim_s, "offboard_reentries": f.reentries, "lockstep_resends": f.resends,
+            "messages": self.console.messages[-50:],
+            "realtime_factor": sim_s / wall if wall else None,  # over flown time, not recorded steps
+        }
+
+
+def run_service(opts: ServiceOptions) -> int:
+    """The whole service; returns the exit code (0 flown to the end, 1 stopped early, 2 could not fly)."""
+    problem = opts.problem()
+    if problem is not None:
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
+    cfg = load_config(opts.config)
+    out_dir = Path(opts.out_dir) if opts.out_dir is not None else \
+        Path("runs") / time.strftime("flight-%Y%m%d-%H%M%S")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    run = ServiceRun(opts, cfg, out_dir)
+    code, reason, completed = run.execute()
+    return run.write_folder(code, reason, completed)

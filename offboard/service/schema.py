@@ -1,0 +1,204 @@
+"""The Zenoh telemetry schema (DESIGN 7), as dataclasses: the one definition of what each topic carries.
+
+From these classes come the JSON payloads (:meth:`TelemetrySnapshot.to_topics`, the one place the JSON is
+written), the dashboard's parsing (:func:`decode_topic`) and the table of docs/telemetry.md
+(:func:`markdown_table`; a test checks the document holds exactly that table). Every field says its unit and
+meaning next to it. The field names, their order and the JSON shapes are a contract with external dashboards:
+change them only on purpose.
+
+Paper frame throughout (world x, y horizontal, z up; ZYX Euler angles; Euler rates), SI units; the setpoint topic
+also shows what went on the wire (MAVLink frames, normalised).
+"""
+
+from __future__ import annotations
+
+import json
+import typing
+from dataclasses import asdict, dataclass, field, fields
+
+import numpy as np
+
+from ..control.types import AXES, AXIS_CHANNEL, CHANNEL_NAMES, ControlOutput, Internals, Reference, VehicleState
+from .setpoints import WireSetpoint
+
+__all__ = ["VehicleTopic", "EnvelopeAxis", "EnvelopeTopic", "NetworkTopic", "SetpointTopic", "TelemetrySnapshot",
+           "TOPICS", "decode_topic", "markdown_table"]
+
+
+def _f(unit: str, doc: str, n: int | None = None):
+    """A schema field: its unit ("" for none), what it means and, for an array, its length (for the docs table)."""
+    return field(metadata={"unit": unit, "doc": doc, "n": n})
+
+
+def _floats(v) -> list[float]:
+    return [float(x) for x in v]
+
+
+@dataclass
+class VehicleTopic:
+    """``telemetry``: the vehicle's state, its reference and the tracking errors."""
+
+    time_s: float = _f("s", "since offboard entry (the reference clock)")
+    mode: str = _f("", "the autopilot's mode name (`OFFBOARD`, `GUIDED_NOGPS`, `AUTO_LOITER` ...)")
+    armed: bool = _f("", "the HEARTBEAT's armed flag")
+    position_m: list[float] = _f("m", "p, z up", 3)
+    velocity_m_s: list[float] = _f("m/s", "v", 3)
+    euler_rad: list[float] = _f("rad", "Theta = phi, theta, psi", 3)
+    euler_rate_rad_s: list[float] = _f("rad/s", "Euler rates dTheta/dt", 3)
+    reference_m: list[float] = _f("m", "p_d", 3)
+    position_error_m: list[float] = _f("m", "e_p1 = p - p_d", 3)
+    attitude_error_rad: list[float] = _f("rad", "e_a1 = Theta - hat Theta_d", 3)
+
+    @classmethod
+    def of(cls, t_s: float, mode: str, armed: bool, st: VehicleState, ref: Reference, ins: Internals):
+        return cls(t_s, mode, armed, st.position_m.tolist(), st.velocity_m_s.tolist(), st.euler_rad.tolist(),
+                   st.euler_rate_rad_s.tolist(), ref.position_m.tolist(), ins.position_error_m.tolist(),
+                   ins.attitude_error_rad.tolist())
+
+
+@dataclass
+class EnvelopeAxis:
+    """One axis of the prescribed-performance envelope (18)-(25)."""
+
+    e: float = _f("m, rad", "tracking error (m for x y z, rad for phi theta psi)")
+    rho: float = _f("m, rad", "envelope rho (18)")
+    lower: float = _f("m, rad", "= -rho")
+    upper: float = _f("m, rad", "= rho")
+    eps: float = _f("", "transformed error (24)")
+    delta_u: float = _f("", "saturation auxiliary (19) of the axis' saturation channel")
+    violations: int = _f("steps", "steps with \\|e\\| >= rho so far")
+
+
+@dataclass
+class EnvelopeTopic:
+    """``envelope``: the envelope of every axis."""
+
+    time_s: float = _f("s", "since offboard entry")
+    axes: dict[str, EnvelopeAxis] = _f("", "one entry per axis: " + " ".join(f"`{a}`" for a in AXES))
+
+    @classmethod
+    def of(cls, t_s: float, ins: Internals):
+        e = np.concatenate([ins.position_error_m, ins.attitude_error_rad])
+        axes = {a: EnvelopeAxis(float(e[i]), float(ins.rho[i]), -float(ins.rho[i]), float(ins.rho[i]),
+                                float(ins.eps[i]), float(ins.delta_u[AXIS_CHANNEL[i]]), int(ins.violations[i]))
+                for i, a in enumerate(AXES)}
+        return cls(t_s, axes)
+
+    @classmethod
+    def from_json(cls, d: dict):
+        return cls(d["time_s"], {a: EnvelopeAxis(**v) for a, v in d["axes"].items()})
+
+
+@dataclass
+class NetworkTopic:
+    """``ssnn/position``, ``ssnn/attitude``: one self-structuring network (5)-(9), (45)-(49)."""
+
+    neurons: int = _f("", "neurons now")
+    splits: int = _f("", "neurons added so far")
+    prunes: int = _f("", "neurons deleted so far")
+    weight_norm: float = _f("", "\\|\\|hat W\\|\\|_F")
+    d_hat: list[float] = _f("m/s^2, rad/s^2", "hat D = hat W^T h (45) (position, attitude network)", 3)
+    mu_hat: list[float] = _f("", "robust-term estimates (49)", 3)
+
+    @classmethod
+    def of(cls, ins: Internals, which: int):
+        """``which``: 0 the position network, 1 the attitude network (the controller's Internals)."""
+        sl = slice(3 * which, 3 * which + 3)
+        return cls(int(ins.neurons[which]), int(ins.splits[which]), int(ins.prunes[which]),
+                   float(ins.weight_norm[which]), ins.d_hat[sl].tolist(), ins.mu_hat[sl].tolist())
+
+
+@dataclass
+class SetpointTopic:
+    """``setpoint``: what was last sent, and what the controller asked for."""
+
+    time_s: float = _f("s", "since offboard entry")
+    mode: str = _f("", "`attitude`, `rates` or `torque` (`--output`)")
+    thrust: float = _f("0..1", "thrust as sent")
+    thrust_N: float = _f("N", "tau_f after saturation (4)")
+    torque_N_m: list[float] = _f("N m", "tau_omega after saturation (4), paper frame", 3)
+    q: list[float] = _f("", "attitude quaternion NED <- FRD, w x y z (sent in `attitude` mode)", 4)
+    rates_frd_rad_s: list[float] = _f("rad/s", "body rates, FRD (sent in `rates` mode)", 3)
+    saturated: dict[str, bool] = _f("", "true/false per channel: " + " ".join(f"`{c}`" for c in CHANNEL_NAMES))
+
+    @classmethod
+    def of(cls, t_s: float, sp: WireSetpoint, out: ControlOutput, q, rates_frd):
+        return cls(t_s, sp.mode.value, sp.thrust01, float(out.thrust_N), out.torque_N_m.tolist(), _floats(q),
+                   _floats(rates_frd), dict(zip(CHANNEL_NAMES, (bool(v) for v in out.saturated))))
+
+
+# key (under <prefix>/<vehicle>/) -> what it carries, in publishing order
+TOPICS: dict[str, type] = {"telemetry": VehicleTopic, "envelope": EnvelopeTopic, "ssnn/position": NetworkTopic,
+                           "ssnn/attitude": NetworkTopic, "setpoint": SetpointTopic}
+OTHER_KEYS = {"config": "queryable: the effective configuration (every section of the TOML), JSON",
+              "alive": "liveliness token: present while the service runs"}
+
+
+@dataclass
+class TelemetrySnapshot:
+    """One control step as the Zenoh topics show it; built at the telemetry rate, encoded off the control loop."""
+
+    time_s: float
+    sysid: int
+    telemetry: VehicleTopic
+    envelope: EnvelopeTopic
+    ssnn_position: NetworkTopic
+    ssnn_attitude: NetworkTopic
+    setpoint: SetpointTopic
+
+    def to_topics(self) -> dict[str, bytes]:
+        """Key -> JSON payload: the one place the payloads are written."""
+        parts = (self.telemetry, self.envelope, self.ssnn_position, self.ssnn_attitude, self.setpoint)
+        return {key: json.dumps(asdict(part)).encode() for key, part in zip(TOPICS, parts)}
+
+
+def decode_topic(topic: str, payload: dict):
+    """A received payload as its dataclass; None for an unknown topic or a payload that does not fit the schema."""
+    cls = TOPICS.get(topic)
+    if cls is None or not isinstance(payload, dict):
+        return None
+    try:
+        if hasattr(cls, "from_json"):
+            return cls.from_json(payload)
+        return cls(**{f.name: payload[f.name] for f in fields(cls)})
+    except (KeyError, TypeError, AttributeError):
+        return None
+
+
+# ------------------------------------------------------------------------------------------------- the docs table
+
+_JSON_TYPES = {float: "number", int: "integer", bool: "boolean", str: "string"}
+
+
+def _json_type(tp, n: int | None = None) -> str:
+    origin = typing.get_origin(tp)
+    if origin is list:
+        return f"{_json_type(typing.get_args(tp)[0])}[{n if n else ''}]"
+    if origin is dict:
+        return "object"
+    return _JSON_TYPES.get(tp, "object")
+
+
+def _rows(cls, prefix: str = ""):
+    hints = typing.get_type_hints(cls)
+    for f in fields(cls):
+        tp = hints[f.name]
+        yield f"{prefix}{f.name}", _json_type(tp, f.metadata["n"]), f.metadata["unit"] or "-", f.metadata["doc"]
+        args = typing.get_args(tp)
+        if typing.get_origin(tp) is dict and args and hasattr(args[1], "__dataclass_fields__"):
+            yield from _rows(args[1], f"{prefix}{f.name}.<axis>.")
+
+
+def markdown_table() -> str:
+    """The table of docs/telemetry.md: every key, every field, its JSON type, unit and meaning."""
+    lines = ["| key | field | JSON | unit | meaning |", "|---|---|---|---|---|"]
+    keys_of = {}
+    for key, cls in TOPICS.items():
+        keys_of.setdefault(cls, []).append(key)
+    for cls, keys in keys_of.items():
+        label = ", ".join(f"`{k}`" for k in keys)
+        for name, json_type, unit, doc in _rows(cls):
+            lines.append(f"| {label} | `{name}` | {json_type} | {unit} | {doc} |")
+    for key, doc in OTHER_KEYS.items():
+        lines.append(f"| `{key}` | - | - | - | {doc} |")
+    return "\n".join(lines) + "\n"

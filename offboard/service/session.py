@@ -1,0 +1,184 @@
+"""The session with one vehicle: the link, what the vehicle's messages say, its watchdog, and the few protocols
+every phase uses (receive until a fresh state, neutral setpoints, requests retried with back-off).
+
+The dialects (preflight, leave) and the flight loop work through a :class:`Session`; it owns no phase itself.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import TYPE_CHECKING, Callable
+
+from ..config import Config
+from ..control.types import VehicleState
+from ..mavlink.protocol import M, result_name
+from ..mavlink.signing import load_signing_key
+from .decoder import STATE_MESSAGES, StateDecoder, VehicleInfo
+from .link import LinkError, MavLink
+from .setpoints import SetpointEncoder, WireSetpoint
+from .watchdog import Watchdog
+
+if TYPE_CHECKING:
+    from .dialects import AutopilotDialect
+
+__all__ = ["Console", "Session", "open_link"]
+
+
+class Console:
+    """The service's messages: on stderr as ``[offboard] ...`` (unless quiet), and kept for summary.json."""
+
+    def __init__(self, quiet: bool):
+        self.quiet = quiet
+        self.messages: list[str] = []
+
+    def say(self, text: str) -> None:
+        self.messages.append(text)
+        if not self.quiet:
+            print(f"[offboard] {text}", file=sys.stderr, flush=True)
+
+
+def open_link(host: str, port: int, signing_key_path, tlog_path) -> MavLink:
+    """Listen on ``udpin:host:port`` (as PX4 SITL and simbridge send there), signed when a key file is given."""
+    try:
+        key = load_signing_key(signing_key_path) if signing_key_path else None
+    except ValueError as exc:
+        raise LinkError(str(exc)) from exc
+    return MavLink(f"udpin:{host}:{port}", signing_key=key, tlog=tlog_path)
+
+
+class Session:
+    """A discovered vehicle (``link.target``) and the state of the conversation with it.
+
+    ``stop()`` is the user's request to stop (Ctrl-C): every wait here ends with KeyboardInterrupt when it is set.
+    ``took_over`` becomes True once the service armed the vehicle or put it in offboard; only then may it leave.
+    """
+
+    def __init__(self, link: MavLink, dialect: "AutopilotDialect", cfg: Config, encoder: SetpointEncoder,
+                 console: Console, stop: Callable[[], bool], lockstep: bool, period_s: float):
+        self.link = link
+        self.info: VehicleInfo = link.target
+        self.dialect = dialect
+        self.cfg = cfg
+        self.encoder = encoder
+        self.console = console
+        self.stop = stop
+        self.lockstep = lockstep
+        self.period_s = period_s
+        self.decoder = StateDecoder()
+        self.watchdog = Watchdog(self.info.sysid, cfg.service)
+        self.state = VehicleState()  # the last state taken, paper frame
+        self.setpoints_sent = 0
+        self.took_over = False
+
+    def say(self, text: str) -> None:
+        self.console.say(text)
+
+    def mode_name(self) -> str:
+        return self.dialect.mode_name(self.info.custom_mode)
+
+    def in_offboard(self) -> bool:
+        return self.dialect.in_offboard(self.info.custom_mode)
+
+    def check_stop(self) -> None:
+        if self.stop():
+            raise KeyboardInterrupt
+
+    # -- receiving -------------------------------------------------------------------------------------------
+    def on_message(self, msg) -> None:
+        """Every message from the vehicle goes here (also those that arrive while waiting for an ACK)."""
+        t = msg.get_type()
+        if t in STATE_MESSAGES:
+            if self.decoder.feed(msg):
+                self.watchdog.heard(t)
+        elif t == "EXTENDED_SYS_STATE":
+            self.decoder.feed(msg)
+        elif t == "HEARTBEAT":
+            if self.link.is_target_heartbeat(msg):
+                self.watchdog.heard(t)
+        elif t == "STATUSTEXT":
+            self.say(f"vehicle says: {msg.text}")
+
+    def pump(self, timeout_s: float) -> bool:
+        """Receive for up to timeout_s (or until a fresh state); True if a fresh state is ready."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            if self.decoder.fresh(self.lockstep):
+                return True
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return False
+            msg = self.link.recv(remaining)
+            if msg is not None:
+                self.on_message(msg)
+
+    def take_state(self) -> int:
+        """Take the fresh state into ``self.state``; returns its time_boot_ms."""
+        ms = self.decoder.take(self.state)
+        self.watchdog.state_used()
+        return ms
+
+    def wait_first_state(self) -> None:
+        s = self.cfg.service
+        deadline = time.monotonic() + s.connect_timeout_s
+        while not self.decoder.fresh(False):
+            self.check_stop()
+            if time.monotonic() > deadline:
+                raise LinkError("the vehicle sends HEARTBEAT but no ATTITUDE/LOCAL_POSITION_NED "
+                                f"within {s.connect_timeout_s:g} s")
+            if self.lockstep and self.decoder.att_ms < 0:
+                self.send_neutral()  # a lockstep sim answers a setpoint with the state
+            self.pump(0.05)
+        self.take_state()
+
+    # -- sending ---------------------------------------------------------------------------------------------
+    def send(self, sp: WireSetpoint) -> None:
+        self.link.send(sp)
+        self.setpoints_sent += 1
+
+    def send_neutral(self, hover: bool = False) -> None:
+        """The proof of life (:meth:`SetpointEncoder.neutral`) at the vehicle's latest clock and heading."""
+        self.send(self.encoder.neutral(max(self.decoder.att_ms, 0), self.decoder.yaw_paper_rad, hover))
+
+    def keep_alive(self, timeout_s: float, hover: bool = False) -> None:
+        """Receive for up to timeout_s (taking a fresh state), then send the proof of life once."""
+        if self.pump(timeout_s):
+            self.take_state()
+        self.send_neutral(hover)
+
+    def with_retries(self, what: str, request: Callable[[], int]) -> None:
+        """Send a request until ACCEPTED, streaming setpoints in between; back-off 0.25, 0.5, 1 ... s."""
+        s = self.cfg.service
+        delay = 0.25
+        for attempt in range(1, s.mode_retries + 1):
+            self.check_stop()
+            result = request()
+            if result == M.MAV_RESULT_ACCEPTED:
+                return
+            self.say(f"{what}: {result_name(result)} (attempt {attempt}/{s.mode_retries})")
+            if result in (M.MAV_RESULT_DENIED, M.MAV_RESULT_UNSUPPORTED):
+                break
+            end = time.monotonic() + delay
+            while time.monotonic() < end and not self.stop():
+                self.keep_alive(min(0.02, max(0.0, end - time.monotonic())))
+                if not self.lockstep:
+                    time.sleep(0.01)
+            delay *= 2
+        raise LinkError(f"{what} refused by the vehicle; see its messages above")
+
+    # -- helpers for the dialects ------------------------------------------------------------------------------
+    def request_stream_rates(self) -> list[tuple[int, int]]:
+        """Ask for ATTITUDE and LOCAL_POSITION_NED at ``[service] state_rate_hz``; (message id, result) of refusals."""
+        refused = []
+        for mid in (M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
+            r = self.link.set_message_interval(mid, self.cfg.service.state_rate_hz, on_message=self.on_message)
+            if r != M.MAV_RESULT_ACCEPTED:
+                refused.append((mid, r))
+        return refused
+
+    def on_ground(self) -> bool:
+        """EXTENDED_SYS_STATE's landed state; without it, judged from the last state, if there was one."""
+        dec = self.decoder
+        if dec.landed_state:
+            return dec.landed_state == M.MAV_LANDED_STATE_ON_GROUND
+        return dec.pos_ms >= 0 and self.state.position_m[2] <= 0.05 and abs(self.state.velocity_m_s[2]) < 0.1

@@ -1,0 +1,92 @@
+"""The setpoint encoder: a controller step (paper frame, N, N m, rad) -> one :class:`WireSetpoint` (MAVLink frames,
+normalised), the one value that the link sends, the lockstep resend repeats and telemetry reports (DESIGN 4, 6).
+
+Output modes (``--output``):
+
+* ``attitude``: SET_ATTITUDE_TARGET with the attitude quaternion (NED <- FRD) of Theta_d (38) and thrust 0..1;
+* ``rates``: SET_ATTITUDE_TARGET with the FRD body rates of the APPC attitude loop's hat z_a and thrust 0..1;
+* ``torque``: SET_ACTUATOR_CONTROL_TARGET group 0 with the paper's torques (FRD, -1..1) and thrust 0..1.
+
+Values are never NaN: the controller guarantees finite outputs and the clamps keep them in range.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+
+from ..config import ModelParams
+from ..control.types import ControlOutput, VehicleState
+from ..model import frames
+
+__all__ = ["OutputMode", "OUTPUTS", "WireSetpoint", "SetpointEncoder"]
+
+
+class OutputMode(str, Enum):
+    """What the service sends (``--output``); the values are the CLI's and telemetry's spelling."""
+
+    ATTITUDE = "attitude"
+    RATES = "rates"
+    TORQUE = "torque"
+
+
+OUTPUTS = tuple(m.value for m in OutputMode)
+
+
+@dataclass(frozen=True, slots=True)
+class WireSetpoint:
+    """One setpoint as it goes on the wire. Exactly the field of its ``mode`` is set besides the thrust."""
+
+    mode: OutputMode
+    time_boot_ms: int  # the vehicle's clock of the state it answers (ms); SET_ACTUATOR_CONTROL_TARGET sends it in us
+    thrust01: float  # collective thrust / thrust_max, 0..1
+    q_wxyz: tuple[float, float, float, float] | None = None  # ATTITUDE: NED <- FRD, w >= 0
+    rates_frd_rad_s: tuple[float, float, float] | None = None  # RATES: body rates, FRD
+    torque_frd01: tuple[float, float, float] | None = None  # TORQUE: torque / torque_max, FRD, -1..1
+
+
+class SetpointEncoder:
+    """Maps controller outputs to :class:`WireSetpoint` for one output mode, with the model's limits."""
+
+    def __init__(self, mode: OutputMode, model: ModelParams):
+        self.mode = OutputMode(mode)
+        self.thrust_max_N = float(model.thrust_max_N)
+        self.torque_max_N_m = np.asarray(model.torque_max_N_m, dtype=float)
+        self.hover01 = min(model.mass_kg * model.gravity_m_s2 / model.thrust_max_N, 1.0)
+
+    def encode(self, time_boot_ms: int, out: ControlOutput, state: VehicleState) -> WireSetpoint:
+        """The setpoint for ``out``, the controller's answer to ``state`` (the rates need its attitude)."""
+        thrust01 = min(max(out.thrust_N / self.thrust_max_N, 0.0), 1.0)
+        mode = self.mode
+        if mode is OutputMode.TORQUE:
+            u = np.clip(frames.flu_to_frd(out.torque_N_m / self.torque_max_N_m), -1, 1)
+            return WireSetpoint(mode, time_boot_ms, thrust01, torque_frd01=tuple(u.tolist()))
+        if mode is OutputMode.ATTITUDE:
+            q = frames.paper_euler_to_ned_quaternion(out.desired_euler_rad)
+            return WireSetpoint(mode, time_boot_ms, thrust01, q_wxyz=tuple(q.tolist()))
+        rates = frames.paper_rates_to_frd_body_rates(state.euler_rad, out.euler_rate_command_rad_s)
+        return WireSetpoint(mode, time_boot_ms, thrust01, rates_frd_rad_s=tuple(rates.tolist()))
+
+    def neutral(self, time_boot_ms: int, yaw_paper_rad: float, hover: bool = False) -> WireSetpoint:
+        """PX4's proof of life: thrust 0 (on the ground, before arming) or hover thrust (``hover``: waiting in the
+        air for offboard re-entry, so that the first setpoint applied after re-entry does not drop the vehicle),
+        level attitude at the present yaw / zero rates / zero torque."""
+        thrust01 = self.hover01 if hover else 0.0
+        mode = self.mode
+        if mode is OutputMode.ATTITUDE:
+            q = frames.paper_euler_to_ned_quaternion((0.0, 0.0, yaw_paper_rad))
+            return WireSetpoint(mode, time_boot_ms, thrust01, q_wxyz=tuple(q.tolist()))
+        if mode is OutputMode.RATES:
+            return WireSetpoint(mode, time_boot_ms, thrust01, rates_frd_rad_s=(0.0, 0.0, 0.0))
+        return WireSetpoint(mode, time_boot_ms, thrust01, torque_frd01=(0.0, 0.0, 0.0))
+
+    @staticmethod
+    def attitude_views(sp: WireSetpoint, out: ControlOutput, state: VehicleState) -> tuple[list, list]:
+        """(q, FRD rates) of a step for telemetry, whatever the mode: what was sent, and for the other output modes
+        what they would have sent (computed only here, at the telemetry rate)."""
+        q = sp.q_wxyz if sp.q_wxyz is not None else frames.paper_euler_to_ned_quaternion(out.desired_euler_rad)
+        rates = sp.rates_frd_rad_s if sp.rates_frd_rad_s is not None else \
+            frames.paper_rates_to_frd_body_rates(state.euler_rad, out.euler_rate_command_rad_s)
+        return [float(v) for v in q], [float(v) for v in rates]

@@ -33,7 +33,7 @@ class FlightLoop:
 
     def __init__(self, session: Session, ctrl: Controller, source: ReferenceSource, recorder: FlightRecorder,
                  telemetry: Telemetry | None, duration_s: float, progress: bool):
-        self.s = session
+        self.session = session
         self.ctrl = ctrl
         self.source = source
         self.recorder = recorder
@@ -69,7 +69,7 @@ class FlightLoop:
 
     def run(self, t0_ms: int) -> None:
         """Fly until the duration is flown or the user asks to stop; LinkError if the vehicle is lost."""
-        s = self.s
+        s = self.session
         self.t0_ms = t0_ms
         self.wall_start_s = self.next_telemetry_s = time.monotonic()
         s.decoder.stepped_ms = s.decoder.att_ms - 1  # step first on the state at offboard entry (lockstep waits)
@@ -90,7 +90,8 @@ class FlightLoop:
             self.wall_end_s = time.monotonic()
 
     def _step(self, ms: int, t: float) -> None:
-        s, ref, st = self.s, self.ref, self.s.state
+        s, ref = self.session, self.ref
+        st = s.state
         self.source.sample(t, ref)
         t_c0 = time.perf_counter_ns()
         out = self.ctrl.update(t, st, ref)
@@ -112,15 +113,17 @@ class FlightLoop:
 
     def _resend_if_stalled(self) -> None:
         """A lost datagram would stall a lockstep sim: send the last setpoint again."""
-        if self.s.lockstep and self.sp is not None and time.monotonic() - self.sent_wall_s > LOCKSTEP_RESEND_S:
-            self.s.link.send(self.sp)
+        s = self.session
+        if s.lockstep and self.sp is not None and time.monotonic() - self.sent_wall_s > LOCKSTEP_RESEND_S:
+            s.link.send(self.sp)  # not counted in setpoints_sent: the same setpoint, again
             self.sent_wall_s = time.monotonic()
             self.resends += 1
 
     def _wait_reentry(self) -> None:
         """The vehicle left offboard: stop flying, keep the proof of life going (hover thrust), and when it enters
         offboard again restart the reference clock with a reset controller."""
-        s, info, timeout_s = self.s, self.s.info, self.s.cfg.service.reentry_timeout_s
+        s = self.session
+        info, timeout_s = s.info, s.cfg.service.reentry_timeout_s
         s.say(f"vehicle {info.sysid} left offboard (now {s.mode_name()}): controller output stopped; waiting "
               f"up to {timeout_s:g} s for it to re-enter offboard")
         self.reentries += 1
@@ -143,7 +146,7 @@ class FlightLoop:
         """The last step as the Zenoh topics show it; None before the first step."""
         if self.sp is None:
             return None
-        s, t, out, sp = self.s, self.t_s, self.out, self.sp
+        s, t, out, sp = self.session, self.t_s, self.out, self.sp
         ins = self.ctrl.internals()
         q, rates = s.encoder.attitude_views(sp, out, s.state)
         return TelemetrySnapshot(

@@ -114,9 +114,7 @@ class Session:
 
     def take_state(self) -> int:
         """Take the fresh state into ``self.state``; returns its time_boot_ms."""
-        ms = self.decoder.take(self.state)
-        self.watchdog.state_used()
-        return ms
+        return self.decoder.take(self.state)
 
     def wait_first_state(self) -> None:
         s = self.cfg.service

@@ -1,9 +1,12 @@
 """The watchdog: every wall clock of the link's health in one object (DESIGN 6).
 
 The vehicle is lost when its HEARTBEAT stops for ``heartbeat_timeout_s``, or its state for ``state_timeout_s``:
-no state used by the service, or one of ATTITUDE / LOCAL_POSITION_NED gone quiet while the other goes on. The
-session tells the watchdog what it heard (:meth:`heard`) and used (:meth:`state_used`); :meth:`check` judges, on
-every step and in every wait, and raises :class:`~.link.LinkError` with what went quiet and for how long.
+no state message at all, or one of ATTITUDE / LOCAL_POSITION_NED gone quiet while the other goes on. The session
+tells the watchdog what it heard (:meth:`heard`, as it reads each message); :meth:`check` judges, on every step
+and in every wait, and raises :class:`~.link.LinkError` with what went quiet and for how long.
+
+The times are those at which the service read the messages, so a service that was itself held up (a loaded
+machine) finds the vehicle's messages waiting in its socket and does not call a vehicle lost that kept talking.
 """
 
 from __future__ import annotations
@@ -31,9 +34,9 @@ class Watchdog:
         self.clock = clock
         now = clock()
         self.heartbeat_s = now  # the vehicle's last HEARTBEAT (discovery is the first)
+        self.state_s = now  # last accepted state message of either kind (discovery starts the clock)
         self.attitude_s: float | None = None  # last accepted ATTITUDE / LOCAL_POSITION_NED
         self.position_s: float | None = None
-        self.state_used_s = now  # last state the service took (a step, or a wait's proof of life)
         self.offboard_since_s = now  # when the vehicle last entered offboard
 
     def heard(self, msg_type: str) -> None:
@@ -42,12 +45,9 @@ class Watchdog:
         if msg_type == "HEARTBEAT":
             self.heartbeat_s = now
         elif msg_type == "ATTITUDE":
-            self.attitude_s = now
+            self.attitude_s = self.state_s = now
         elif msg_type == "LOCAL_POSITION_NED":
-            self.position_s = now
-
-    def state_used(self) -> None:
-        self.state_used_s = self.clock()
+            self.position_s = self.state_s = now
 
     def entered_offboard(self) -> None:
         self.offboard_since_s = self.clock()
@@ -62,8 +62,8 @@ class Watchdog:
         if now - self.heartbeat_s > self.heartbeat_timeout_s:
             raise LinkError(f"vehicle {sysid} lost: no HEARTBEAT for {now - self.heartbeat_s:.1f} s "
                             f"(heartbeat_timeout_s = {self.heartbeat_timeout_s:g})")
-        if now - self.state_used_s > self.state_timeout_s:
-            raise LinkError(f"vehicle {sysid} lost: no state message for {now - self.state_used_s:.1f} s "
+        if now - self.state_s > self.state_timeout_s:
+            raise LinkError(f"vehicle {sysid} lost: no state message for {now - self.state_s:.1f} s "
                             f"(state_timeout_s = {self.state_timeout_s:g})")
         if self.attitude_s is not None and self.position_s is not None:
             stale = now - min(self.attitude_s, self.position_s)

@@ -1,0 +1,107 @@
+"""The service's parts on their own, without processes: watchdog, dialects, the recorder shared with the offline
+loop, the options' checks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from offboard.control.types import ControlOutput, Internals, Reference, VehicleState
+from offboard.mavlink.protocol import CopterMode, PX4Mode
+from offboard.recorder import LOG_COLUMNS, FlightRecorder
+from offboard.service import ServiceOptions
+from offboard.service.decoder import VehicleInfo
+from offboard.service.dialects import ArduPilotDialect, PX4Dialect, dialect_for
+from offboard.service.link import LinkError
+from offboard.service.watchdog import Watchdog
+
+
+class FakeClock:
+    def __init__(self):
+        self.now = 100.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+def test_watchdog_says_what_went_quiet(cfg):
+    clock = FakeClock()
+    dog = Watchdog(7, cfg.service, clock)
+    dog.check()
+    clock.now += 0.5
+    dog.heard("ATTITUDE")
+    dog.heard("LOCAL_POSITION_NED")
+    dog.check()
+    for _ in range(20):  # ATTITUDE goes on, LOCAL_POSITION_NED stops
+        clock.now += 0.1
+        dog.heard("ATTITUDE")
+        dog.heard("HEARTBEAT")
+    with pytest.raises(LinkError, match="vehicle 7 lost: no LOCAL_POSITION_NED for 2.0 s"):
+        dog.check()
+    dog.heard("LOCAL_POSITION_NED")
+    dog.check()
+    clock.now += cfg.service.state_timeout_s + 0.1
+    with pytest.raises(LinkError, match="no state message"):
+        dog.check()
+    dog.entered_offboard()
+    dog.heard("HEARTBEAT")  # sent before the mode change, perhaps: not yet news about the mode
+    assert not dog.heartbeat_since_offboard_entry()
+    clock.now += 0.2
+    dog.heard("HEARTBEAT")
+    assert dog.heartbeat_since_offboard_entry()
+    clock.now += cfg.service.heartbeat_timeout_s + 0.1
+    for kind in ("ATTITUDE", "LOCAL_POSITION_NED"):
+        dog.heard(kind)
+    with pytest.raises(LinkError, match="vehicle 7 lost: no HEARTBEAT for 3.1 s"):
+        dog.check()
+
+
+def test_dialects_name_and_recognise_their_modes():
+    px4, ap = PX4Dialect(), ArduPilotDialect()
+    assert px4.in_offboard(PX4Mode.OFFBOARD) and not px4.in_offboard(PX4Mode.AUTO_LOITER)
+    assert px4.mode_name(PX4Mode.AUTO_LOITER) == "AUTO_LOITER" and px4.offboard_mode == "OFFBOARD"
+    assert ap.in_offboard(CopterMode.GUIDED_NOGPS) and not ap.in_offboard(CopterMode.ALT_HOLD)
+    assert ap.mode_name(CopterMode.ALT_HOLD) == "ALT_HOLD" and ap.offboard_mode == "GUIDED_NOGPS"
+    assert isinstance(dialect_for(VehicleInfo(1, 1, "px4", 2)), PX4Dialect)
+    assert isinstance(dialect_for(VehicleInfo(1, 1, "ardupilot", 2)), ArduPilotDialect)
+    with pytest.raises(LinkError, match="neither PX4 nor ArduPilot"):
+        dialect_for(VehicleInfo(3, 1, "generic", 2))
+
+
+def test_the_recorder_grows_and_judges_finiteness(cfg):
+    calls = []
+
+    def internals():
+        calls.append(1)
+        return out.internals
+
+    out = ControlOutput()
+    rec = FlightRecorder(4, 3, internals)  # a hint far too small: it grows, never drops a step
+    for k in range(10):
+        out.internals.position_error_m[:] = k
+        rec.add(0.001 * k, VehicleState(), Reference(), out, 1000 + k)
+    assert rec.n == 10 and rec.rows == 4 and len(calls) == 4 and rec.last_t_s == pytest.approx(0.009)
+    res = rec.result(controller="x", cfg=cfg, duration_s=0.01, dt_s=0.001, completed=True, extra={"a": 1})
+    assert res.log.shape == (4, len(LOG_COLUMNS)) and list(res.step_time_ns) == list(range(1000, 1010))
+    np.testing.assert_array_equal(res.position_error_m[:, 0], np.arange(10))
+    d_true = [LOG_COLUMNS.index(f"d_true_{a}") for a in ("x", "psi")]
+    assert np.isnan(res.log[:, d_true]).all(), "no truth over MAVLink: d_true is NaN ..."
+    assert not res.nonfinite and res.extra == {"a": 1}, "... and that is not a non-finite value"
+    out.internals.rho[0] = np.inf
+    rec.add(0.01, VehicleState(), Reference(), out, 0)
+    rec.add(0.011, VehicleState(), Reference(), out, 0)
+    rec.add(0.012, VehicleState(), Reference(), out, 0)
+    assert rec.result(controller="x", cfg=cfg, duration_s=0.02, dt_s=0.001, completed=True).nonfinite
+    truth = FlightRecorder(2, 1, lambda: Internals(), truth=lambda t, o: np.full(6, t))
+    truth.add(0.5, VehicleState(), Reference(), ControlOutput(), 0)
+    assert (truth.log[0, d_true] == 0.5).all()
+
+
+@pytest.mark.parametrize("opts, problem", [
+    (ServiceOptions(output="thrust"), "--output must be one of attitude, rates, torque"),
+    (ServiceOptions(control_rate_hz=0), "--control-rate must be in (0, 10000] Hz"),
+    (ServiceOptions(duration_s=-1), "--duration must be > 0"),
+    (ServiceOptions(output="torque", duration_s=5, control_rate_hz=500), None),
+])
+def test_options_are_checked_before_anything_opens(opts, problem):
+    assert opts.problem() == problem

@@ -1,0 +1,226 @@
+"""What the vehicle does in each mode (a :class:`Behaviour`), and the thrust and torques that come of it each step:
+the glue between the autopilot's state and its inner loops (:mod:`simbridge.inner_loop`).
+
+A personality maps its modes onto behaviours (``MODE_BEHAVIOUR`` in ``px4.py`` / ``ardupilot.py``);
+:meth:`BehavioursMixin.actuation` then runs the position cascade (hold, land, takeoff, RTL), the attitude/rate loop
+under an offboard setpoint, or nothing.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from enum import Enum
+
+import numpy as np
+
+from offboard.mavlink.protocol import AttitudeMask
+from offboard.model import frames
+
+from ..inner_loop import AttitudeRateController, InnerLoopGains, PositionHold, level_quaternion_ned
+from .setpoints import Setpoint, SetpointKind
+
+__all__ = ["Behaviour", "BehavioursMixin", "ATTITUDE_LOOP_DIVIDER", "TAKEOFF_DONE_TOLERANCE_M", "RTL_HOME_RADIUS_M"]
+
+
+class Behaviour(str, Enum):
+    """What a mode does in the sim, independent of personality."""
+
+    OFFBOARD = "offboard"  # setpoints steer (PX4 OFFBOARD, ArduCopter guided angle/rate control)
+    HOLD = "hold"  # hold the captured position and yaw
+    LAND = "land"  # descend at the land speed
+    TAKEOFF = "takeoff"  # climb to the takeoff altitude above home
+    RTL = "rtl"  # fly back over home at the current altitude
+    TERMINATE = "terminate"  # motors off
+    LEVEL_ZERO_THRUST = "level-zero-thrust"  # ArduCopter STABILIZE without a pilot: level, throttle 0
+
+
+# modes that fly the position cascade to a target captured on entry
+POSITION_BEHAVIOURS = frozenset({Behaviour.HOLD, Behaviour.LAND, Behaviour.RTL, Behaviour.TAKEOFF})
+# of those, the ones that keep the motors at idle while on the ground
+IDLE_ON_GROUND = frozenset({Behaviour.HOLD, Behaviour.LAND, Behaviour.RTL})
+
+# OURS: the attitude loop runs every 4th plant step (250 Hz, PX4's usual attitude-estimate rate); the rate loop
+# runs every step (1 kHz). A change of control (rates or actuators -> attitude) is acted on at once.
+ATTITUDE_LOOP_DIVIDER = 4
+# OURS: a takeoff is complete within this height (m) of its target; RTL descends within this distance (m) of home
+TAKEOFF_DONE_TOLERANCE_M = 0.1
+RTL_HOME_RADIUS_M = 0.5
+
+# ATTITUDE_TARGET's type_mask says which loop ran last: attitude (q and the rate setpoint are both meaningful),
+# rates only, or neither (actuator control)
+TM_ATTITUDE_LOOP = 0
+TM_RATE_LOOP = int(AttitudeMask.ATTITUDE_IGNORE)
+TM_ACTUATORS = int(AttitudeMask.ATTITUDE_IGNORE | AttitudeMask.RATES_IGNORE)
+
+# parameters of both personalities that set the rate-loop bandwidth (OURS; see inner_loop.InnerLoopGains)
+RATE_BANDWIDTH_PARAMS = ("SIM_RATE_BW_RP", "SIM_RATE_BW_Y")
+
+
+class BehavioursMixin:
+    """Owns :attr:`behaviour`, the hold target, the inner loops (:attr:`att`, :attr:`pos`) and what they last
+    commanded (``last_*``, reported in ATTITUDE_TARGET / ACTUATOR_CONTROL_TARGET).
+
+    The personality supplies :attr:`ATTITUDE_P_PARAMS` / :attr:`RATE_MAX_PARAMS` (its names of the inner-loop
+    gains) and the hooks :meth:`takeoff_altitude`, :meth:`land_speed`, :meth:`thrust_newtons`,
+    :meth:`offboard_actuation`."""
+
+    ATTITUDE_P_PARAMS: tuple[str, ...] = ()  # roll, pitch, yaw attitude P (1/s)
+    RATE_MAX_PARAMS: tuple[str, ...] = ()  # roll, pitch, yaw body-rate limits (deg/s)
+
+    def _init_behaviours(self, behaviour: Behaviour) -> None:
+        m = self.model
+        self.behaviour = behaviour
+        self.pos = PositionHold(m.mass_kg, m.gravity_m_s2, m.thrust_max_N)
+        self.att = self.make_inner_loop()
+        self.hold_target: np.ndarray | None = None
+        self.hold_yaw = 0.0
+        self.last_q_sp = tuple(self.vehicle.quaternion_ned())
+        self.last_rate_sp = np.zeros(3)
+        self._att_rate_sp = np.zeros(3)
+        self.last_thrust_norm = 0.0
+        self.last_type_mask = TM_ATTITUDE_LOOP
+        self.last_torque_norm = np.zeros(3)
+
+    # ----------------------------------------------------------------------------------------------- inner loops
+    def inner_loop_params(self) -> tuple[str, ...]:
+        """The parameters whose PARAM_SET rebuilds the inner loop."""
+        return self.ATTITUDE_P_PARAMS + self.RATE_MAX_PARAMS + RATE_BANDWIDTH_PARAMS
+
+    def make_inner_loop(self) -> AttitudeRateController:
+        """The attitude/rate controller with the gains of the current parameters."""
+        names = self.ATTITUDE_P_PARAMS
+        g = InnerLoopGains()
+        if names and all(n in self.params for n in names):
+            bw_rp, bw_y = (self.param(n) for n in RATE_BANDWIDTH_PARAMS)
+            g = dataclasses.replace(g, attitude_p=tuple(self.param(n) for n in names),
+                                    rate_bandwidth=(bw_rp, bw_rp, bw_y),
+                                    rate_max_rad_s=tuple(math.radians(self.param(n)) for n in self.RATE_MAX_PARAMS))
+        return AttitudeRateController(self.model.inertia_kg_m2, self.model.torque_max_N_m, g)
+
+    # ----------------------------------------------------------------------------------------- personality hooks
+    def takeoff_altitude(self) -> float:
+        """Takeoff altitude above home (m)."""
+        raise NotImplementedError
+
+    def land_speed(self) -> float:
+        """Descent speed (m/s) of the land behaviour."""
+        raise NotImplementedError
+
+    def thrust_newtons(self, sp: Setpoint) -> float:
+        """What a setpoint's normalised thrust means, in newtons (PX4: thrust / thrust_max)."""
+        return sp.thrust * self.model.thrust_max_N
+
+    # ------------------------------------------------------------------------------------------------ transitions
+    def enter_behaviour(self, b: Behaviour) -> None:
+        """Set what the vehicle does; (re)captures hold targets at the current state (a takeoff's at
+        :meth:`takeoff_altitude` above home)."""
+        x = self.vehicle.x
+        self.behaviour = b
+        if b in POSITION_BEHAVIOURS:
+            self.hold_target = x[0:3].copy()
+            self.hold_yaw = float(x[8])
+            self.pos.reset()
+            if b is Behaviour.TAKEOFF:
+                home_up = frames.ned_to_enu(self.home_ned)
+                self.hold_target[2] = home_up[2] + self.takeoff_altitude()
+        if b is Behaviour.OFFBOARD:
+            self.att.reset()
+
+    def takeoff_reached(self) -> bool:
+        return abs(self.vehicle.x[2] - self.hold_target[2]) < TAKEOFF_DONE_TOLERANCE_M
+
+    def over_home(self) -> bool:
+        home_up = frames.ned_to_enu(self.home_ned)
+        return math.hypot(self.vehicle.x[0] - home_up[0], self.vehicle.x[1] - home_up[1]) < RTL_HOME_RADIUS_M
+
+    # -------------------------------------------------------------------------------------------------- actuation
+    def actuation(self) -> tuple[float, np.ndarray]:
+        """Thrust (N) and paper torques (N m) for this step. Never non-finite (the plant saturates them too)."""
+        v = self.vehicle
+        x = v.x
+        zero = (0.0, np.zeros(3))
+        if not self.armed or self.behaviour is Behaviour.TERMINATE:
+            self.last_thrust_norm = 0.0
+            self.att.reset()
+            return zero
+        on_ground = v.on_ground()
+        b = self.behaviour
+        if b is Behaviour.OFFBOARD:
+            out = self.offboard_actuation(on_ground)
+            if out is not None:
+                return self._finite_or_zero(*out)
+            b = Behaviour.HOLD
+        if b is Behaviour.LEVEL_ZERO_THRUST:
+            return self._finite_or_zero(*self.attitude_control(level_quaternion_ned(v.yaw_ned()), 0.0, on_ground))
+        if on_ground and b in IDLE_ON_GROUND:
+            # landed: motors at idle, no lift
+            self.last_thrust_norm = 0.0
+            self.att.reset()
+            self.last_q_sp = tuple(v.quaternion_ned())
+            return zero
+        # position-controlled autopilot modes
+        target = self.hold_target if self.hold_target is not None else x[0:3]
+        vz_sp = None
+        p_sp = target
+        if b is Behaviour.LAND:
+            vz_sp = -self.land_speed()
+        elif b is Behaviour.RTL:
+            home_up = frames.ned_to_enu(self.home_ned)
+            p_sp = np.array([home_up[0], home_up[1], target[2]])
+        thrust_N, euler_d = self.pos.update(x, p_sp, self.hold_yaw, v.dt_s, vz_sp=vz_sp)
+        q_sp = tuple(frames.paper_euler_to_ned_quaternion(euler_d))
+        return self._finite_or_zero(*self.attitude_control(q_sp, thrust_N, on_ground))
+
+    def _finite_or_zero(self, thrust_N, torque):
+        if not math.isfinite(thrust_N) or not np.all(np.isfinite(torque)):
+            self.warn_limited("nonfinite_actuation", "internal: non-finite actuation replaced by zero")
+            return 0.0, np.zeros(3)
+        return thrust_N, torque
+
+    def attitude_control(self, q_sp, thrust_N: float, on_ground: bool, yaw_rate_ff: float = 0.0):
+        """Attitude loop at 1/ATTITUDE_LOOP_DIVIDER of the step rate (PX4: attitude at the estimator rate, rates at
+        the gyro rate), rate loop every step."""
+        x = self.vehicle.x
+        if self.vehicle.steps % ATTITUDE_LOOP_DIVIDER == 0 or self.last_type_mask != TM_ATTITUDE_LOOP:
+            q = self.vehicle.quaternion_ned()
+            self._att_rate_sp = self.att.attitude_to_rates(q, q_sp, yaw_rate_ff)
+        rate_sp = self._att_rate_sp
+        torque = self.att.rates_to_torque(x[6:9], x[9:12], rate_sp, self.vehicle.dt_s, landed=on_ground)
+        self.last_q_sp, self.last_rate_sp = tuple(q_sp), rate_sp
+        self.last_thrust_norm = thrust_N / self.model.thrust_max_N
+        self.last_type_mask = TM_ATTITUDE_LOOP
+        return thrust_N, torque
+
+    def rate_control(self, rates_frd, thrust_N: float, on_ground: bool):
+        x = self.vehicle.x
+        torque = self.att.rates_to_torque(x[6:9], x[9:12], rates_frd, self.vehicle.dt_s, landed=on_ground)
+        self.last_rate_sp = self.att.last_rate_sp_frd
+        self.last_q_sp = tuple(self.vehicle.quaternion_ned())
+        self.last_thrust_norm = thrust_N / self.model.thrust_max_N
+        self.last_type_mask = TM_RATE_LOOP
+        return thrust_N, torque
+
+    def actuator_control(self, sp: Setpoint, thrust_N: float):
+        # group 0 controls are FRD-signed roll/pitch/yaw; the paper's channels are FLU (docs/frames.md)
+        torque = frames.frd_to_flu(sp.torque_norm_frd) * self.model.torque_max_N_m
+        self.last_torque_norm = sp.torque_norm_frd.copy()
+        self.last_thrust_norm = sp.thrust
+        self.last_q_sp = tuple(self.vehicle.quaternion_ned())
+        self.last_rate_sp = np.zeros(3)
+        self.last_type_mask = TM_ACTUATORS
+        return thrust_N, torque
+
+    def offboard_actuation(self, on_ground: bool):
+        """Thrust and torques under the current setpoint, or None (no setpoint: the caller holds)."""
+        sp = self.setpoint
+        if sp is None:
+            return None
+        thrust_N = self.thrust_newtons(sp)
+        if sp.kind is SetpointKind.ATTITUDE:
+            return self.attitude_control(sp.q, thrust_N, on_ground)
+        if sp.kind is SetpointKind.RATES:
+            return self.rate_control(sp.rates_frd, thrust_N, on_ground)
+        if sp.kind is SetpointKind.ACTUATOR:
+            return self.actuator_control(sp, thrust_N)
+        return None

@@ -1,0 +1,218 @@
+"""Offboard setpoints: the :class:`Setpoint` value, and the checks SET_ATTITUDE_TARGET and
+SET_ACTUATOR_CONTROL_TARGET pass before a setpoint is kept.
+
+Where PX4 and ArduCopter differ only in data (quaternion tolerance, which type_mask combinations they take, what
+THROTTLE_IGNORE means), the difference is an :class:`AttitudeTargetRules` row of the personality; what thrust
+*means* once accepted is the personality's :meth:`~simbridge.autopilot.behaviours.BehavioursMixin.thrust_newtons`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import Enum
+
+import numpy as np
+
+from offboard.mavlink.protocol import AttitudeMask
+
+__all__ = ["SetpointKind", "Setpoint", "AttitudeTargetRules", "PX4_ATTITUDE_TARGET", "ARDUPILOT_ATTITUDE_TARGET",
+           "SetpointsMixin", "finite"]
+
+# OURS: a quaternion further than this from unit length that PX4 normalises is counted as clamped
+QUATERNION_NORMALISED_COUNTS_AS_CLAMPED = 1e-3
+
+
+class SetpointKind(str, Enum):
+    """What an accepted setpoint steers."""
+
+    ATTITUDE = "attitude"  # q + thrust
+    RATES = "rates"  # FRD body rates + thrust
+    ACTUATOR = "actuator"  # normalised torques FRD -1..1 + thrust 0..1 (SET_ACTUATOR_CONTROL_TARGET group 0)
+    LEVEL = "level"  # ArduCopter after GUID_TIMEOUT: level at the current yaw, climb rate 0
+
+
+@dataclass
+class Setpoint:
+    """A validated offboard setpoint. ``thrust`` is the normalised value as received (after clamping); what it
+    means (thrust or climb rate) is the personality's business."""
+
+    kind: SetpointKind
+    t_s: float
+    type_mask: int = 0
+    q: tuple = (1.0, 0.0, 0.0, 0.0)
+    rates_frd: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    thrust: float = 0.0
+    torque_norm_frd: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+
+@dataclass(frozen=True)
+class AttitudeTargetRules:
+    """How an autopilot reads SET_ATTITUDE_TARGET (multicopter branch)."""
+
+    quaternion_tolerance: float  # |q| must be within this of 1
+    normalise_quaternion: bool  # then q / |q| is flown (else q as sent)
+    throttle_ignore_keeps_thrust: bool  # THROTTLE_IGNORE: keep the last thrust (else the setpoint is refused)
+    thrust_body: bool  # THRUST_BODY_SET: thrust = -thrust_body[2]
+    rates_all_or_none: bool  # the three rate-ignore bits must agree (else: roll and pitch decide, yaw optional)
+
+
+# mavlink_receiver.cpp handle_message_set_attitude_target
+PX4_ATTITUDE_TARGET = AttitudeTargetRules(quaternion_tolerance=0.1, normalise_quaternion=True,
+                                          throttle_ignore_keeps_thrust=True, thrust_body=True,
+                                          rates_all_or_none=False)
+# GCS_MAVLink_Copter.cpp handle_message_set_attitude_target
+ARDUPILOT_ATTITUDE_TARGET = AttitudeTargetRules(quaternion_tolerance=1e-3, normalise_quaternion=False,
+                                                throttle_ignore_keeps_thrust=False, thrust_body=False,
+                                                rates_all_or_none=True)
+
+_ROLL_PITCH_IGNORE = AttitudeMask.ROLL_RATE_IGNORE | AttitudeMask.PITCH_RATE_IGNORE
+
+
+def finite(*values) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+class SetpointsMixin:
+    """SET_ATTITUDE_TARGET / SET_ACTUATOR_CONTROL_TARGET in; :attr:`setpoint` and :attr:`last_setpoint_s` out.
+
+    The personality supplies :attr:`ATTITUDE_TARGET_RULES`, :attr:`ACCEPTS_ACTUATOR_CONTROL`,
+    :attr:`SETPOINT_TIMEOUT_PARAM` and the hooks :meth:`accept_setpoint_now` and :meth:`min_thrust`."""
+
+    ATTITUDE_TARGET_RULES: AttitudeTargetRules
+    ACCEPTS_ACTUATOR_CONTROL = False  # SET_ACTUATOR_CONTROL_TARGET group 0 (PX4 <= 1.13)
+    SETPOINT_TIMEOUT_PARAM: str  # the setpoint stream counts as live for this many seconds
+
+    def _init_setpoints(self) -> None:
+        self.setpoint: Setpoint | None = None
+        self.last_setpoint_s: float | None = None
+        self._setpoint_ticked = False  # a valid setpoint arrived in the last handle() (lockstep uses it)
+
+    # ----------------------------------------------------------------------------------------- personality hooks
+    def accept_setpoint_now(self) -> bool:
+        """Whether a setpoint received now is kept (PX4 keeps all as proof of life; AP only in guided)."""
+        return True
+
+    def min_thrust(self) -> float:
+        """The lowest normalised thrust a SET_ATTITUDE_TARGET may carry."""
+        return 0.0
+
+    def signal_present(self) -> bool:
+        """A setpoint arrived within the personality's timeout (PX4 offboardCheck.cpp: COM_OF_LOSS_T; ArduCopter:
+        GUID_TIMEOUT)."""
+        return (self.last_setpoint_s is not None
+                and self.t - self.last_setpoint_s < self.param(self.SETPOINT_TIMEOUT_PARAM))
+
+    # --------------------------------------------------------------------------------------------------- handlers
+    def _on_SET_ATTITUDE_TARGET(self, msg) -> None:
+        if not self.for_us(msg.target_system, msg.target_component):
+            self.counters["setpoints_other_target"] += 1
+            return
+        if not self.accept_setpoint_now():
+            self.counters["setpoints_ignored_mode"] += 1
+            return
+        sp = self.parse_attitude_target(msg)
+        if sp is not None:
+            self.accept_setpoint(sp)
+
+    def _on_SET_ACTUATOR_CONTROL_TARGET(self, msg) -> None:
+        """PX4 <= 1.13: group 0 = roll, pitch, yaw (-1..1), throttle (0..1); applied directly in OFFBOARD."""
+        if not self.ACCEPTS_ACTUATOR_CONTROL:
+            self.counters["unsupported_messages"] += 1
+            return
+        if not self.for_us(msg.target_system, msg.target_component):
+            self.counters["setpoints_other_target"] += 1
+            return
+        if msg.group_mlx != 0:
+            self.reject("setpoints_rejected_invalid", f"actuator group {msg.group_mlx} (only 0 is supported)")
+            return
+        c = [float(v) for v in msg.controls[:4]]
+        if not finite(*c):
+            self.reject("setpoints_rejected_nonfinite", "non-finite actuator control")
+            return
+        torque = np.array([self.clamp(c[i], -1.0, 1.0) for i in range(3)])
+        thrust = self.clamp(c[3], 0.0, 1.0)
+        self.accept_setpoint(Setpoint(SetpointKind.ACTUATOR, self.t, 0, thrust=thrust, torque_norm_frd=torque))
+
+    def accept_setpoint(self, sp: Setpoint) -> None:
+        self.setpoint = sp
+        self.last_setpoint_s = self.t
+        self.counters["setpoints_accepted"] += 1
+        self._setpoint_ticked = True
+
+    # ---------------------------------------------------------------------------------------------------- checks
+    def reject(self, counter: str, why: str) -> None:
+        self.counters[counter] += 1
+        self.warn_limited(counter, f"setpoint rejected: {why}")
+
+    def clamp(self, value: float, lo: float, hi: float) -> float:
+        if value < lo or value > hi:
+            self.counters["setpoints_clamped"] += 1
+            return min(max(value, lo), hi)
+        return value
+
+    def checked_quaternion(self, msg, tolerance: float):
+        """msg.q as a tuple if finite and of unit length within ``tolerance``; else counted, said, and None."""
+        q = tuple(float(c) for c in msg.q)
+        if not finite(*q):
+            self.reject("setpoints_rejected_nonfinite", "non-finite quaternion")
+            return None
+        n = math.sqrt(sum(c * c for c in q))
+        if abs(n - 1.0) > tolerance:
+            self.reject("setpoints_rejected_invalid", f"quaternion not unit length ({n:.4f})")
+            return None
+        return q
+
+    def parse_attitude_target(self, msg) -> Setpoint | None:
+        """SET_ATTITUDE_TARGET -> an attitude or a rates setpoint under :attr:`ATTITUDE_TARGET_RULES`, or None
+        (counted and said)."""
+        rules = self.ATTITUDE_TARGET_RULES
+        tm = msg.type_mask
+        if tm & AttitudeMask.THROTTLE_IGNORE and not rules.throttle_ignore_keeps_thrust:
+            self.reject("setpoints_rejected_invalid", "THROTTLE_IGNORE set")
+            return None
+        if rules.rates_all_or_none and (tm & AttitudeMask.RATES_IGNORE) not in (0, AttitudeMask.RATES_IGNORE):
+            self.reject("setpoints_rejected_invalid", f"type_mask {tm}: some but not all rates ignored")
+            return None
+        att = not tm & AttitudeMask.ATTITUDE_IGNORE
+        rates = not tm & _ROLL_PITCH_IGNORE  # roll and pitch rates given (PX4: yaw may be ignored or NaN)
+        if not att and not rates:
+            self.reject("setpoints_rejected_invalid", f"type_mask {tm}: neither attitude nor rates")
+            return None
+        thrust = self._attitude_target_thrust(msg, rules)
+        if thrust is None:
+            return None
+        if att:
+            q = self.checked_quaternion(msg, rules.quaternion_tolerance)
+            if q is None:
+                return None
+            if rules.normalise_quaternion:
+                n = math.sqrt(sum(c * c for c in q))
+                if abs(n - 1.0) > QUATERNION_NORMALISED_COUNTS_AS_CLAMPED:
+                    self.counters["setpoints_clamped"] += 1
+                q = tuple(c / n for c in q)
+            return Setpoint(SetpointKind.ATTITUDE, self.t, tm, q=q, thrust=thrust)
+        r = [msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate]
+        if not finite(*(r if rules.rates_all_or_none else r[:2])):
+            self.reject("setpoints_rejected_nonfinite", "non-finite body rate")
+            return None
+        if tm & AttitudeMask.YAW_RATE_IGNORE or not math.isfinite(r[2]):
+            r[2] = 0.0
+        lim = self.att.gains.rate_max_rad_s
+        rates_frd = np.array([self.clamp(float(r[i]), -lim[i], lim[i]) for i in range(3)])
+        return Setpoint(SetpointKind.RATES, self.t, tm, rates_frd=rates_frd, thrust=thrust)
+
+    def _attitude_target_thrust(self, msg, rules: AttitudeTargetRules) -> float | None:
+        tm = msg.type_mask
+        if tm & AttitudeMask.THRUST_BODY_SET and rules.thrust_body:
+            tb = msg.thrust_body
+            if not finite(*tb):
+                self.reject("setpoints_rejected_nonfinite", "non-finite thrust_body")
+                return None
+            return self.clamp(-float(tb[2]), 0.0, 1.0)
+        if tm & AttitudeMask.THROTTLE_IGNORE:  # (only reached when the rules keep the thrust)
+            return self.setpoint.thrust if self.setpoint is not None else 0.0
+        if not math.isfinite(msg.thrust):
+            self.reject("setpoints_rejected_nonfinite", "non-finite thrust")
+            return None
+        return self.clamp(float(msg.thrust), self.min_thrust(), 1.0)

@@ -139,3 +139,25 @@ def test_signing_ignores_unsigned_and_wrongly_signed_commands_and_setpoints(tmp_
         stats = sb.stop()
     assert stats["signature_rejected"] == 6
     assert stats["signature_rejected_by_msg_id"] == {"76": 2, "82": 2, "11": 2}
+
+
+def test_sys_status_errors_comm_counts_the_links_bad_datagrams(cfg):
+    """SYS_STATUS errors_comm is the link's bad-datagram count (it read a key the autopilot never had: always 0)."""
+    from simbridge.bridge import SimBridge
+    from simbridge.options import BridgeOptions
+
+    bridge = SimBridge(BridgeOptions(), cfg)
+    other = _raw_socket()
+    try:
+        assert bridge.autopilot.build("SYS_STATUS").errors_comm == 0
+        for junk in (b"\xfd" + bytes(20), b"\xfe\x05" + bytes(3), bytes(range(40))):
+            other.sendto(junk, bridge.address)
+        deadline = time.monotonic() + 5.0
+        while bridge.link.counters["bad_datagrams"] < 3 and time.monotonic() < deadline:
+            bridge.link.poll(0.1)
+        bad = bridge.link.counters["bad_datagrams"]
+        assert bad >= 3
+        assert bridge.autopilot.build("SYS_STATUS").errors_comm == bad
+    finally:
+        other.close()
+        bridge.link.close()

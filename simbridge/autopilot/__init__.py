@@ -34,8 +34,12 @@ __all__ = ["Autopilot", "PX4Autopilot", "ArduPilotAutopilot", "make_autopilot", 
 PERSONALITY_CLASSES = {"px4": PX4Autopilot, "ardupilot": ArduPilotAutopilot}
 
 
-def make_autopilot(vehicle: SimVehicle, options: BridgeOptions, encoder=None, log=None) -> Autopilot:
+def make_autopilot(vehicle: SimVehicle, options: BridgeOptions, encoder=None, log=None,
+                   link_counters: dict | None = None) -> Autopilot:
+    """The personality ``options.personality`` around ``vehicle``. ``encoder``: the pymavlink MAVLink object whose
+    sequence numbers and signing the messages use; ``link_counters``: the transport's counters (SYS_STATUS
+    errors_comm reports their ``bad_datagrams``)."""
     cls = PERSONALITY_CLASSES.get(options.personality)
     if cls is None:
         raise ValueError(f"unknown personality {options.personality!r}; expected px4 or ardupilot")
-    return cls(vehicle, options, encoder, log)
+    return cls(vehicle, options, encoder, log, link_counters)

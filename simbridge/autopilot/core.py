@@ -51,7 +51,8 @@ class Autopilot(CommandsMixin, SetpointsMixin, BehavioursMixin, MessagesMixin):
     BOOT_MODE: int  # custom_mode at boot
     MODE_BEHAVIOUR: dict  # custom_mode -> Behaviour
 
-    def __init__(self, vehicle: SimVehicle, options: BridgeOptions, encoder=None, log=None):
+    def __init__(self, vehicle: SimVehicle, options: BridgeOptions, encoder=None, log=None,
+                 link_counters: dict | None = None):
         self.vehicle = vehicle
         self.options = options
         self.mav = encoder if encoder is not None else M.MAVLink(None, options.sysid, options.compid)
@@ -61,6 +62,7 @@ class Autopilot(CommandsMixin, SetpointsMixin, BehavioursMixin, MessagesMixin):
         self.outbox: list = []  # pymavlink messages to send; the link drains it
         self.model = vehicle.params
         self.counters = dict.fromkeys(COUNTERS, 0)
+        self.link_counters = link_counters if link_counters is not None else {}  # the transport's (bad_datagrams)
         self._init_params()
         self._init_streams()
         self._init_setpoints()

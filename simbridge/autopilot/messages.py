@@ -161,7 +161,7 @@ class MessagesMixin:
         health = SENSORS
         if not self.can_arm()[0]:
             health &= ~M.MAV_SYS_STATUS_PREARM_CHECK
-        errors = min(self.counters.get("bad_datagrams", 0), UINT16_MAX)
+        errors = min(self.link_counters.get("bad_datagrams", 0), UINT16_MAX)
         # OURS: load 10 %, battery 16.2 V, current and remaining unknown (-1), no drops; errors_comm
         return self.mav.sys_status_encode(SENSORS, SENSORS, health, 100, 16200, -1, -1, 0, errors, 0, 0, 0, 0)
 

@@ -161,3 +161,20 @@ def test_sys_status_errors_comm_counts_the_links_bad_datagrams(cfg):
     finally:
         other.close()
         bridge.link.close()
+
+
+def test_thrust_body_set_without_the_field_is_refused_not_a_crash(cfg):
+    """PX4 reads thrust_body when type_mask has THRUST_BODY_SET (32); pymavlink 2.4.50's dialect has no such field,
+    and reading it raised AttributeError, which ended the simbridge process. Now it is a counted refusal."""
+    from simbridge.autopilot import make_autopilot
+    from simbridge.options import BridgeOptions
+    from simbridge.vehicle import SimVehicle
+
+    ap = make_autopilot(SimVehicle(cfg, disturbance=False), BridgeOptions(), log=lambda text: None)
+    enc, parser = M.MAVLink(None, 255, 190), M.MAVLink(None, 1, 1)
+    for tm in (7 | 32, 128 | 32):
+        (msg,) = parser.parse_buffer(enc.set_attitude_target_encode(0, 1, 1, tm, [1, 0, 0, 0], 0, 0, 0, 0.7).pack(enc))
+        assert ap.handle(msg) is False
+    assert ap.counters["setpoints_rejected_invalid"] == 2 and ap.counters["setpoints_accepted"] == 0
+    (msg,) = parser.parse_buffer(enc.set_attitude_target_encode(0, 1, 1, 7, [1, 0, 0, 0], 0, 0, 0, 0.7).pack(enc))
+    assert ap.handle(msg) is True  # the next plain setpoint is taken

@@ -205,7 +205,10 @@ class SetpointsMixin:
     def _attitude_target_thrust(self, msg, rules: AttitudeTargetRules) -> float | None:
         tm = msg.type_mask
         if tm & AttitudeMask.THRUST_BODY_SET and rules.thrust_body:
-            tb = msg.thrust_body
+            tb = getattr(msg, "thrust_body", None)
+            if tb is None:  # the dialect (pymavlink 2.4.50) predates the field: the sender's thrust is unreadable
+                self.reject("setpoints_rejected_invalid", "THRUST_BODY_SET: no thrust_body in this dialect")
+                return None
             if not finite(*tb):
                 self.reject("setpoints_rejected_nonfinite", "non-finite thrust_body")
                 return None

@@ -1,11 +1,12 @@
 """simbridge: the built-in MAVLink quadrotor (DESIGN 1, 3, 6).
 
-The paper's plant (:mod:`offboard.plant`) and disturbance (:mod:`offboard.scenario`) inside an autopilot shell that
-behaves on the wire like PX4 (default) or ArduCopter. In-process API:
+The paper's plant (:mod:`offboard.model.plant`) and disturbance (:mod:`offboard.model.scenario`) inside an autopilot
+shell that behaves on the wire like PX4 (default) or ArduCopter. In-process API:
 
 * :class:`simbridge.vehicle.SimVehicle` - plant + ground + scenario-clock disturbance, state in MAVLink frames;
-* :class:`simbridge.autopilot.PX4Autopilot` / :class:`~simbridge.autopilot.ArduPilotAutopilot` - modes, arming,
-  setpoints, failsafes; consumes pymavlink messages, queues replies in ``outbox``; no I/O;
+* :class:`simbridge.autopilot.PX4Autopilot` / :class:`~simbridge.autopilot.ArduPilotAutopilot` (the package
+  ``simbridge/autopilot/``) - modes, arming, setpoints, failsafes; consumes pymavlink messages, queues replies in
+  ``outbox``; no I/O;
 * :class:`simbridge.bridge.SimBridge` - the two together on a UDP socket, real time or lockstep;
 * :class:`simbridge.options.BridgeOptions` - every setting (``python -m simbridge --help`` maps onto it).
 """

@@ -11,11 +11,13 @@
 Frames: attitude quaternions are MAVLink's [w, x, y, z], NED <- body FRD; body rates FRD (rad/s). The plant state is
 the paper frame; every paper <-> MAVLink conversion goes through :mod:`offboard.model.frames`.
 
-Gains are OURS (the paper says nothing about an autopilot). Attitude P gains and rate limits are PX4's defaults
-(MC_ROLL_P = MC_PITCH_P = 6.5, MC_YAW_P = 2.8, MC_YAW_WEIGHT = 0.4, MC_ROLLRATE_MAX = MC_PITCHRATE_MAX = 220 deg/s,
-MC_YAWRATE_MAX = 200 deg/s). PX4's rate gains are normalised for a real airframe; ours are expressed as a
-closed-loop rate bandwidth instead (20 rad/s roll/pitch, 10 rad/s yaw), which with the attitude P gains gives
-damping ratios of about 0.9 on every axis for the paper's inertia and torque limits.
+Gains are OURS (the paper says nothing about an autopilot); see :class:`InnerLoopGains`. The attitude P gains
+(60/60/15 1/s) and the rate loop, expressed as a closed-loop bandwidth (200/200/80 rad/s) because PX4's rate gains
+are normalised for a real airframe, are far stiffer than PX4's defaults (MC_ROLL_P = MC_PITCH_P = 6.5,
+MC_YAW_P = 2.8, a rate loop of about 20 rad/s): the paper's position loop needs it. With the rate loop as a
+first-order lag the attitude loop's damping ratio sqrt(bandwidth / (4 P)) is about 0.9 in roll and pitch and 1.15 in
+yaw. The yaw weight and the rate limits are PX4's defaults (MC_YAW_WEIGHT = 0.4, MC_ROLLRATE_MAX =
+MC_PITCHRATE_MAX = 220 deg/s, MC_YAWRATE_MAX = 200 deg/s).
 """
 
 from __future__ import annotations
@@ -30,9 +32,13 @@ from offboard.model import frames
 __all__ = ["InnerLoopGains", "AttitudeRateController", "PositionHold", "quat_multiply", "quat_conjugate",
            "quat_normalise", "level_quaternion_ned", "thrust_to_attitude"]
 
+# OURS: PositionHold keeps the vertical specific force a_z + g at least this (m/s^2), so the thrust direction and
+# the tilt limit stay defined when the cascade asks to fall faster than gravity
+MIN_VERTICAL_ACC_M_S2 = 0.5
+
 
 # ----------------------------------------------------------------------------------------------- quaternion helpers
-# Plain Hamilton algebra on [w, x, y, z] (control maths, not a frame convention: frames live in offboard.frames).
+# Plain Hamilton algebra on [w, x, y, z] (control maths, not a frame convention: frames live in offboard.model.frames).
 
 def quat_multiply(a, b) -> tuple[float, float, float, float]:
     aw, ax, ay, az = a
@@ -103,13 +109,11 @@ def level_quaternion_ned(yaw_ned_rad: float) -> tuple[float, float, float, float
 class InnerLoopGains:
     """OURS, see the module docstring. Units: 1/s for P gains, 1/s^2 for the rate integrators, rad/s for limits."""
 
-    # OURS: attitude P 60/60/15 and rate bandwidth 200/200/80 rad/s, not PX4's 6.5/6.5/2.8 and ~20 rad/s. The
-    # paper's position loop gets stiffer as its envelope tightens (r = pi / (2 rho) sec^2); with PX4's defaults the
-    # attitude-setpoint loop starts to oscillate at ~24 s (rho_x ~ 0.13 m) and diverges; 25/100 survives to the
-    # t = 30 s jump and then diverges; 40/150 flies the PX4 personality but not the ArduPilot one (limit cycle
-    # against the 220 deg/s rate limit after the jump); 60/200 flies both (measured, lockstep, attitude and rates
-    # output). Raising the rate limit instead (400 deg/s) makes it worse. Settable as MC_ROLL_P, MC_PITCH_P,
-    # MC_YAW_P (ATC_ANG_*_P), SIM_RATE_BW_RP, SIM_RATE_BW_Y, MC_*RATE_MAX (ATC_RATE_*_MAX).
+    # OURS: attitude P 60/60/15 and rate bandwidth 200/200/80 rad/s, not PX4's 6.5/6.5/2.8 and ~20 rad/s: the
+    # paper's position loop stiffens as its envelope tightens, and 60/200 is the softest pair measured that flies
+    # both personalities through the t = 30 s jump (README, "Over MAVLink": "The attitude loop these outputs need").
+    # Settable as MC_ROLL_P, MC_PITCH_P, MC_YAW_P (ATC_ANG_*_P), SIM_RATE_BW_RP, SIM_RATE_BW_Y, MC_*RATE_MAX
+    # (ATC_RATE_*_MAX).
     attitude_p: tuple[float, float, float] = (60.0, 60.0, 15.0)  # PX4 names: MC_ROLL_P, MC_PITCH_P, MC_YAW_P
     yaw_weight: float = 0.4  # PX4 MC_YAW_WEIGHT
     rate_max_rad_s: tuple[float, float, float] = (math.radians(220), math.radians(220), math.radians(200))
@@ -235,7 +239,7 @@ class PositionHold:
         self.integral += np.asarray(g.vel_i) * err * dt_s
         np.clip(self.integral, -g.integral_limit_m_s2, g.integral_limit_m_s2, out=self.integral)
         # tilt limit: horizontal demand at most tan(tilt_max) * (a_z + g)
-        azg = max(acc[2] + self.g, 0.5)
+        azg = max(acc[2] + self.g, MIN_VERTICAL_ACC_M_S2)
         hmax = math.tan(g.tilt_max_rad) * azg
         h = math.hypot(acc[0], acc[1])
         if h > hmax:

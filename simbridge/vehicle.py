@@ -16,9 +16,10 @@ from offboard.model import frames
 from offboard.model.plant import PlantParams, QuadrotorPlant
 from offboard.model.scenario import Disturbance, disturbance_from_config, initial_state
 
-__all__ = ["ScenarioClockDisturbance", "SimVehicle", "LANDED_ON_GROUND_Z_M"]
+__all__ = ["ScenarioClockDisturbance", "SimVehicle", "LANDED_ON_GROUND_Z_M", "LANDED_MAX_CLIMB_M_S"]
 
-LANDED_ON_GROUND_Z_M = 1e-3  # a vehicle at most this high (m) with no upward speed counts as on the ground
+LANDED_ON_GROUND_Z_M = 1e-3  # a vehicle at most this high (m) ...
+LANDED_MAX_CLIMB_M_S = 0.05  # ... climbing at most this fast (m/s) counts as on the ground
 
 
 class ScenarioClockDisturbance:
@@ -101,7 +102,7 @@ class SimVehicle:
     # ------------------------------------------------------------------------------------------------- state views
     def on_ground(self) -> bool:
         x = self.plant.x
-        return x[2] <= LANDED_ON_GROUND_Z_M and x[5] <= 0.05
+        return x[2] <= LANDED_ON_GROUND_Z_M and x[5] <= LANDED_MAX_CLIMB_M_S
 
     def position_ned(self) -> np.ndarray:
         return frames.enu_to_ned(self.plant.x[0:3])
@@ -110,7 +111,7 @@ class SimVehicle:
         return frames.enu_to_ned(self.plant.x[3:6])
 
     def euler_ned(self) -> np.ndarray:
-        """MAVLink ATTITUDE (roll, pitch, yaw), rad, yaw wrapped to (-pi, pi] (computed once per plant step)."""
+        """MAVLink ATTITUDE (roll, pitch, yaw), rad, yaw wrapped to [-pi, pi] (computed once per plant step)."""
         if self._e_cache_step != self.plant.steps:
             self._e_cache = frames.paper_euler_to_ned_euler(self.plant.x[6:9])
             self._e_cache_step = self.plant.steps

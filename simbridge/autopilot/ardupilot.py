@@ -3,7 +3,8 @@ SET_ATTITUDE_TARGET, thrust per GUID_OPTIONS, GUID_TIMEOUT levels the vehicle, r
 requested.
 
 Sources: ``mode.h``, ``GCS_Common.cpp`` (_set_mode_common, arming), ``GCS_MAVLink_Copter.cpp``
-(SET_ATTITUDE_TARGET), ``GCS_MAVLink_Parameters.cpp`` (stream groups); see ``../shared/reference/mavlink-autopilots.md``.
+(SET_ATTITUDE_TARGET), ``GCS_MAVLink_Parameters.cpp`` (stream groups); see
+``../shared/reference/mavlink-autopilots.md``.
 """
 
 from __future__ import annotations
@@ -74,7 +75,8 @@ class ArduPilotAutopilot(Autopilot):
         return COPTER_MODE_NAMES.get(self.custom_mode, str(self.custom_mode))
 
     def base_mode(self) -> int:
-        bm = M.MAV_MODE_FLAG_STABILIZE_ENABLED | M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        bm = (M.MAV_MODE_FLAG_STABILIZE_ENABLED | M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+              | M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
         if self.custom_mode in self.POSITION_CONTROL_MODES and self.behaviour is not Behaviour.OFFBOARD:
             bm |= M.MAV_MODE_FLAG_GUIDED_ENABLED  # the NE position controller is running
         if self.armed:

@@ -18,10 +18,10 @@ import signal
 import sys
 import time
 
-
 from offboard.config import load_config
 
 from .autopilot import Autopilot, make_autopilot
+from .autopilot.messages import STREAM_NAMES
 from .faults import FaultInjector
 from .link import UdpLink
 from .options import STREAM_IDS, BridgeOptions
@@ -197,13 +197,9 @@ class SimBridge:
             for mid in WALL_CLOCK_STREAMS:
                 n = ap.interval_steps.get(mid, 0)
                 if n and now >= next_wall[mid]:
-                    ap.send(ap.build(_name(mid)))
+                    ap.send(ap.build(STREAM_NAMES[mid]))
                     next_wall[mid] = now + n * self.vehicle.dt_s
             self.flush()
             wait = min([next_wall[mid] for mid in WALL_CLOCK_STREAMS if ap.interval_steps.get(mid, 0)]
                        + [now + 0.1]) - time.monotonic()
             self.handle_messages(self.link.poll(max(0.0, wait)))
-
-
-def _name(mid: int) -> str:
-    return {v: k for k, v in STREAM_IDS.items()}[mid]

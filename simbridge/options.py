@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from offboard.mavlink.protocol import M
 from offboard.paths import DEFAULT_CONFIG
 
 __all__ = ["BridgeOptions", "DEFAULT_CONFIG", "PERSONALITIES", "STREAM_IDS", "DEFAULT_RATES_HZ", "DEFAULT_PARAMS"]
@@ -16,11 +17,9 @@ __all__ = ["BridgeOptions", "DEFAULT_CONFIG", "PERSONALITIES", "STREAM_IDS", "DE
 PERSONALITIES = ("px4", "ardupilot")
 
 # messages simbridge can stream, by name -> MAVLink id
-STREAM_IDS = {
-    "HEARTBEAT": 0, "SYS_STATUS": 1, "SYSTEM_TIME": 2, "ATTITUDE": 30, "ATTITUDE_QUATERNION": 31,
-    "LOCAL_POSITION_NED": 32, "ATTITUDE_TARGET": 83, "ACTUATOR_CONTROL_TARGET": 140, "EXTENDED_SYS_STATE": 245,
-    "HOME_POSITION": 242,
-}
+STREAM_IDS = {name: getattr(M, "MAVLINK_MSG_ID_" + name) for name in (
+    "HEARTBEAT", "SYS_STATUS", "SYSTEM_TIME", "ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED",
+    "ATTITUDE_TARGET", "ACTUATOR_CONTROL_TARGET", "EXTENDED_SYS_STATE", "HOME_POSITION")}
 
 # Default stream rates (Hz). PX4: the SITL GCS-link overrides of px4-rc.mavlink (ATTITUDE, ATTITUDE_QUATERNION,
 # ATTITUDE_TARGET, LOCAL_POSITION_NED at 50 Hz), SYS_STATUS / EXTENDED_SYS_STATE at the normal-link 1 Hz,
@@ -35,38 +34,40 @@ DEFAULT_RATES_HZ = {
 }
 
 # The few parameters each personality knows (PARAM_REQUEST_READ / _LIST / PARAM_SET). Values are the autopilots'
-# defaults. name -> (value, MAV_PARAM_TYPE); 9 = REAL32, 6 = INT32, 4 = INT16, 2 = INT8.
+# defaults. name -> (value, MAV_PARAM_TYPE).
+REAL32, INT32, INT16, INT8 = (M.MAV_PARAM_TYPE_REAL32, M.MAV_PARAM_TYPE_INT32, M.MAV_PARAM_TYPE_INT16,
+                              M.MAV_PARAM_TYPE_INT8)
 DEFAULT_PARAMS = {
     "px4": {
-        "COM_OF_LOSS_T": (1.0, 9),      # s, offboard signal timeout (PX4 commander_params.c)
-        "COM_DISARM_PRFLT": (10.0, 9),  # s, auto-disarm if armed and no takeoff; <= 0 disables
-        "COM_DISARM_LAND": (2.0, 9),    # s, auto-disarm after landing; <= 0 disables
-        "MIS_TAKEOFF_ALT": (2.5, 9),    # m, AUTO/TAKEOFF altitude above home
-        "MPC_LAND_SPEED": (0.7, 9),     # m/s, AUTO/LAND descent speed
-        "MC_ROLL_P": (60.0, 9),         # 1/s, attitude P (PX4 default 6.5; OURS, see inner_loop.InnerLoopGains)
-        "MC_PITCH_P": (60.0, 9),        # 1/s (PX4 default 6.5)
-        "MC_YAW_P": (15.0, 9),          # 1/s (PX4 default 2.8)
-        "SIM_RATE_BW_RP": (200.0, 9),   # rad/s, rate-loop bandwidth roll/pitch (OURS; PX4 tunes MC_*RATE_P)
-        "SIM_RATE_BW_Y": (80.0, 9),     # rad/s, rate-loop bandwidth yaw (OURS)
-        "MC_ROLLRATE_MAX": (220.0, 9),  # deg/s, body-rate limit (PX4 default)
-        "MC_PITCHRATE_MAX": (220.0, 9),  # deg/s (PX4 default)
-        "MC_YAWRATE_MAX": (200.0, 9),   # deg/s (PX4 default)
+        "COM_OF_LOSS_T": (1.0, REAL32),       # s, offboard signal timeout (PX4 commander_params.c)
+        "COM_DISARM_PRFLT": (10.0, REAL32),   # s, auto-disarm if armed and no takeoff; <= 0 disables
+        "COM_DISARM_LAND": (2.0, REAL32),     # s, auto-disarm after landing; <= 0 disables
+        "MIS_TAKEOFF_ALT": (2.5, REAL32),     # m, AUTO/TAKEOFF altitude above home
+        "MPC_LAND_SPEED": (0.7, REAL32),      # m/s, AUTO/LAND descent speed
+        "MC_ROLL_P": (60.0, REAL32),          # 1/s, attitude P (PX4 default 6.5; OURS, see inner_loop.InnerLoopGains)
+        "MC_PITCH_P": (60.0, REAL32),         # 1/s (PX4 default 6.5)
+        "MC_YAW_P": (15.0, REAL32),           # 1/s (PX4 default 2.8)
+        "SIM_RATE_BW_RP": (200.0, REAL32),    # rad/s, rate-loop bandwidth roll/pitch (OURS; PX4 tunes MC_*RATE_P)
+        "SIM_RATE_BW_Y": (80.0, REAL32),      # rad/s, rate-loop bandwidth yaw (OURS)
+        "MC_ROLLRATE_MAX": (220.0, REAL32),   # deg/s, body-rate limit (PX4 default)
+        "MC_PITCHRATE_MAX": (220.0, REAL32),  # deg/s (PX4 default)
+        "MC_YAWRATE_MAX": (200.0, REAL32),    # deg/s (PX4 default)
     },
     "ardupilot": {
-        "GUID_OPTIONS": (0.0, 6),       # bit 3 (8): SET_ATTITUDE_TARGET thrust is thrust, not climb rate
-        "GUID_TIMEOUT": (3.0, 9),       # s, guided angle/rate setpoint timeout (no mode change)
-        "WPNAV_SPEED_UP": (250.0, 9),   # cm/s, climb rate at thrust = 1 (climb-rate thrust meaning)
-        "WPNAV_SPEED_DN": (150.0, 9),   # cm/s, descent rate at thrust = 0
-        "LAND_SPEED": (50.0, 4),        # cm/s, final descent speed in LAND
-        "DISARM_DELAY": (10.0, 2),      # s, auto-disarm on the ground; 0 disables
-        "ATC_ANG_RLL_P": (60.0, 9),     # 1/s, attitude P (ArduCopter default 4.5; OURS, see inner_loop)
-        "ATC_ANG_PIT_P": (60.0, 9),     # 1/s (ArduCopter default 4.5)
-        "ATC_ANG_YAW_P": (15.0, 9),     # 1/s (ArduCopter default 4.5)
-        "SIM_RATE_BW_RP": (200.0, 9),   # rad/s, rate-loop bandwidth roll/pitch (OURS)
-        "SIM_RATE_BW_Y": (80.0, 9),     # rad/s, rate-loop bandwidth yaw (OURS)
-        "ATC_RATE_R_MAX": (220.0, 9),   # deg/s, body-rate limit (ArduCopter: 0 = none; OURS: PX4's values)
-        "ATC_RATE_P_MAX": (220.0, 9),   # deg/s
-        "ATC_RATE_Y_MAX": (200.0, 9),   # deg/s
+        "GUID_OPTIONS": (0.0, INT32),         # bit 3 (8): SET_ATTITUDE_TARGET thrust is thrust, not climb rate
+        "GUID_TIMEOUT": (3.0, REAL32),        # s, guided angle/rate setpoint timeout (no mode change)
+        "WPNAV_SPEED_UP": (250.0, REAL32),    # cm/s, climb rate at thrust = 1 (climb-rate thrust meaning)
+        "WPNAV_SPEED_DN": (150.0, REAL32),    # cm/s, descent rate at thrust = 0
+        "LAND_SPEED": (50.0, INT16),          # cm/s, final descent speed in LAND
+        "DISARM_DELAY": (10.0, INT8),         # s, auto-disarm on the ground; 0 disables
+        "ATC_ANG_RLL_P": (60.0, REAL32),      # 1/s, attitude P (ArduCopter default 4.5; OURS, see inner_loop)
+        "ATC_ANG_PIT_P": (60.0, REAL32),      # 1/s (ArduCopter default 4.5)
+        "ATC_ANG_YAW_P": (15.0, REAL32),      # 1/s (ArduCopter default 4.5)
+        "SIM_RATE_BW_RP": (200.0, REAL32),    # rad/s, rate-loop bandwidth roll/pitch (OURS)
+        "SIM_RATE_BW_Y": (80.0, REAL32),      # rad/s, rate-loop bandwidth yaw (OURS)
+        "ATC_RATE_R_MAX": (220.0, REAL32),    # deg/s, body-rate limit (ArduCopter: 0 = none; OURS: PX4's values)
+        "ATC_RATE_P_MAX": (220.0, REAL32),    # deg/s
+        "ATC_RATE_Y_MAX": (200.0, REAL32),    # deg/s
     },
 }
 

@@ -95,7 +95,7 @@ class Autopilot(CommandsMixin, SetpointsMixin, BehavioursMixin, MessagesMixin):
         self.outbox.append(msg)
 
     def statustext(self, text: str, severity: int = M.MAV_SEVERITY_INFO) -> None:
-        self.send(self.mav.statustext_encode(severity, text.encode("ascii", "replace")[:50]))
+        self.send(self.mav.statustext_encode(severity, text.encode("ascii", "replace")[:50]))  # char[50]
 
     def ack(self, msg, command: int, result: int) -> None:
         self.send(self.mav.command_ack_encode(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))

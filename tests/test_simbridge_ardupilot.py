@@ -146,3 +146,70 @@ def test_ardupilot_guid_timeout_levels_the_vehicle_without_a_mode_change():
         stats = sb.stop()
     assert stats["guided_timeouts"] == 1
     assert math.isfinite(stats["sim_time_s"])
+
+
+# ------------------------------------------------------------------- in process: the personalities' setpoint rules
+
+def _in_process(cfg, personality):
+    from offboard.mavlink.protocol import CopterMode
+    from simbridge.autopilot import make_autopilot
+    from simbridge.options import BridgeOptions
+    from simbridge.vehicle import SimVehicle
+
+    ap = make_autopilot(SimVehicle(cfg, disturbance=False), BridgeOptions(personality=personality),
+                        log=lambda text: None)
+    if personality == "ardupilot":
+        assert ap.set_copter_mode(CopterMode.GUIDED_NOGPS)
+    enc, parser = M.MAVLink(None, 255, 190), M.MAVLink(None, 1, 1)
+
+    def send(type_mask, q=(1.0, 0.0, 0.0, 0.0), rates=(0.0, 0.0, 0.0), thrust=0.6):
+        (msg,) = parser.parse_buffer(enc.set_attitude_target_encode(0, 1, 1, type_mask, list(q), *rates,
+                                                                    thrust).pack(enc))
+        return ap.handle(msg)
+
+    return ap, send
+
+
+def test_px4_and_ardupilot_read_set_attitude_target_by_their_own_rules(cfg):
+    """The rows of AttitudeTargetRules, seen from outside: quaternion tolerance and normalising, a NaN or ignored yaw
+    rate, THROTTLE_IGNORE, partly ignored rates."""
+    from simbridge.autopilot import SetpointKind
+
+    px4, px4_send = _in_process(cfg, "px4")
+    ap, ap_send = _in_process(cfg, "ardupilot")
+    # |q| = 1.05: PX4 normalises it (and counts the clamp), ArduCopter wants unit length within 1e-3
+    assert px4_send(7, q=(1.05, 0.0, 0.0, 0.0)) and px4.setpoint.q == (1.0, 0.0, 0.0, 0.0)
+    assert px4.setpoint.kind is SetpointKind.ATTITUDE and px4.counters["setpoints_clamped"] == 1
+    assert not ap_send(7, q=(1.05, 0.0, 0.0, 0.0)) and ap.counters["setpoints_rejected_invalid"] == 1
+    # body rates with a NaN yaw rate: PX4 flies yaw rate 0, ArduCopter refuses
+    assert px4_send(128, rates=(0.1, -0.1, math.nan)) and px4.setpoint.kind is SetpointKind.RATES
+    assert px4.setpoint.rates_frd[2] == 0.0
+    assert not ap_send(128, rates=(0.1, -0.1, math.nan)) and ap.counters["setpoints_rejected_nonfinite"] == 1
+    # yaw rate ignored only: PX4 takes roll and pitch rates; ArduCopter wants all three rates or none
+    assert px4_send(128 | 4, rates=(0.1, 0.2, 5.0)) and px4.setpoint.rates_frd[2] == 0.0
+    assert not ap_send(128 | 4, rates=(0.1, 0.2, 5.0)) and ap.counters["setpoints_rejected_invalid"] == 2
+    # THROTTLE_IGNORE: PX4 keeps the last thrust, ArduCopter refuses
+    px4_send(7, thrust=0.25)
+    assert px4_send(7 | 64, thrust=0.75) and px4.setpoint.thrust == 0.25
+    assert not ap_send(7 | 64) and ap.counters["setpoints_rejected_invalid"] == 3
+    # a thrust below 0: clamped to 0 by both (ArduCopter allows -1 only with GUID_OPTIONS bit 3)
+    assert px4_send(7, thrust=-0.5) and px4.setpoint.thrust == 0.0
+    assert ap_send(7, thrust=-0.5) and ap.setpoint.thrust == 0.0
+    ap.params["GUID_OPTIONS"][0] = 8.0
+    assert ap_send(7, thrust=-0.5) and ap.setpoint.thrust == -0.5
+
+
+def test_mode_tables_use_the_shared_wire_vocabulary():
+    """The personalities' tables are keyed by the protocol's enums, and what a mode does is a Behaviour."""
+    from offboard.mavlink.protocol import CopterMode, PX4Mode
+    from simbridge.autopilot import ArduPilotAutopilot, Behaviour, PX4Autopilot
+
+    assert all(isinstance(m, PX4Mode) for m in PX4Autopilot.MODE_BEHAVIOUR)
+    assert all(isinstance(m, CopterMode) for m in ArduPilotAutopilot.MODE_BEHAVIOUR)
+    for cls in (PX4Autopilot, ArduPilotAutopilot):
+        assert all(isinstance(b, Behaviour) for b in cls.MODE_BEHAVIOUR.values())
+        assert cls.BOOT_MODE in cls.MODE_BEHAVIOUR
+    assert ArduPilotAutopilot.MODE_BEHAVIOUR[CopterMode.GUIDED_NOGPS] is Behaviour.OFFBOARD
+    assert PX4Autopilot.MODE_BEHAVIOUR[PX4Mode.OFFBOARD] is Behaviour.OFFBOARD
+    assert ArduPilotAutopilot.ARMABLE == {CopterMode.STABILIZE, CopterMode.GUIDED, CopterMode.LOITER,
+                                          CopterMode.GUIDED_NOGPS}

@@ -66,7 +66,13 @@ ARDUPILOT_ATTITUDE_TARGET = AttitudeTargetRules(quaternion_tolerance=1e-3, norma
                                                 throttle_ignore_keeps_thrust=False, thrust_body=False,
                                                 rates_all_or_none=True)
 
-_ROLL_PITCH_IGNORE = AttitudeMask.ROLL_RATE_IGNORE | AttitudeMask.PITCH_RATE_IGNORE
+# the type_mask bits as plain ints: IntFlag arithmetic costs about 1 us an operation, and this runs per setpoint
+ATTITUDE_IGNORE = int(AttitudeMask.ATTITUDE_IGNORE)
+THROTTLE_IGNORE = int(AttitudeMask.THROTTLE_IGNORE)
+THRUST_BODY_SET = int(AttitudeMask.THRUST_BODY_SET)
+RATES_IGNORE = int(AttitudeMask.RATES_IGNORE)
+ROLL_PITCH_RATE_IGNORE = int(AttitudeMask.ROLL_RATE_IGNORE | AttitudeMask.PITCH_RATE_IGNORE)
+YAW_RATE_IGNORE = int(AttitudeMask.YAW_RATE_IGNORE)
 
 
 def finite(*values) -> bool:
@@ -168,14 +174,14 @@ class SetpointsMixin:
         (counted and said)."""
         rules = self.ATTITUDE_TARGET_RULES
         tm = msg.type_mask
-        if tm & AttitudeMask.THROTTLE_IGNORE and not rules.throttle_ignore_keeps_thrust:
+        if tm & THROTTLE_IGNORE and not rules.throttle_ignore_keeps_thrust:
             self.reject("setpoints_rejected_invalid", "THROTTLE_IGNORE set")
             return None
-        if rules.rates_all_or_none and (tm & AttitudeMask.RATES_IGNORE) not in (0, AttitudeMask.RATES_IGNORE):
+        if rules.rates_all_or_none and (tm & RATES_IGNORE) not in (0, RATES_IGNORE):
             self.reject("setpoints_rejected_invalid", f"type_mask {tm}: some but not all rates ignored")
             return None
-        att = not tm & AttitudeMask.ATTITUDE_IGNORE
-        rates = not tm & _ROLL_PITCH_IGNORE  # roll and pitch rates given (PX4: yaw may be ignored or NaN)
+        att = not tm & ATTITUDE_IGNORE
+        rates = not tm & ROLL_PITCH_RATE_IGNORE  # roll and pitch rates given (PX4: yaw may be ignored or NaN)
         if not att and not rates:
             self.reject("setpoints_rejected_invalid", f"type_mask {tm}: neither attitude nor rates")
             return None
@@ -196,7 +202,7 @@ class SetpointsMixin:
         if not finite(*(r if rules.rates_all_or_none else r[:2])):
             self.reject("setpoints_rejected_nonfinite", "non-finite body rate")
             return None
-        if tm & AttitudeMask.YAW_RATE_IGNORE or not math.isfinite(r[2]):
+        if tm & YAW_RATE_IGNORE or not math.isfinite(r[2]):
             r[2] = 0.0
         lim = self.att.gains.rate_max_rad_s
         rates_frd = np.array([self.clamp(float(r[i]), -lim[i], lim[i]) for i in range(3)])
@@ -204,7 +210,7 @@ class SetpointsMixin:
 
     def _attitude_target_thrust(self, msg, rules: AttitudeTargetRules) -> float | None:
         tm = msg.type_mask
-        if tm & AttitudeMask.THRUST_BODY_SET and rules.thrust_body:
+        if tm & THRUST_BODY_SET and rules.thrust_body:
             tb = getattr(msg, "thrust_body", None)
             if tb is None:  # the dialect (pymavlink 2.4.50) predates the field: the sender's thrust is unreadable
                 self.reject("setpoints_rejected_invalid", "THRUST_BODY_SET: no thrust_body in this dialect")
@@ -213,7 +219,7 @@ class SetpointsMixin:
                 self.reject("setpoints_rejected_nonfinite", "non-finite thrust_body")
                 return None
             return self.clamp(-float(tb[2]), 0.0, 1.0)
-        if tm & AttitudeMask.THROTTLE_IGNORE:  # (only reached when the rules keep the thrust)
+        if tm & THROTTLE_IGNORE:  # (only reached when the rules keep the thrust)
             return self.setpoint.thrust if self.setpoint is not None else 0.0
         if not math.isfinite(msg.thrust):
             self.reject("setpoints_rejected_nonfinite", "non-finite thrust")

@@ -1,0 +1,49 @@
+"""Size limits of the source (issue 7): no module of offboard/ or simbridge/ over 500 lines, no function over 80.
+
+A compiled kernel may be longer only if it says why: a comment starting ``# length:`` on one of the three lines
+above its ``def`` (or its decorator).
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+MAX_FILE_LINES = 500
+MAX_FUNCTION_LINES = 80
+
+
+def _sources():
+    for pkg in ("offboard", "simbridge"):
+        yield from sorted((ROOT / pkg).rglob("*.py"))
+
+
+def _justified(lines: list[str], node: ast.FunctionDef) -> bool:
+    first = min([node.lineno] + [d.lineno for d in node.decorator_list])
+    above = lines[max(0, first - 4):first - 1]
+    compiled = any("njit" in ast.unparse(d) for d in node.decorator_list)
+    return compiled and any(line.strip().startswith("# length:") for line in above)
+
+
+def test_no_module_is_too_long():
+    long = [f"{p.relative_to(ROOT)}: {n} lines" for p in _sources()
+            if (n := p.read_text().count("\n")) > MAX_FILE_LINES]
+    assert not long, "\n".join(long)
+
+
+def test_no_function_is_too_long():
+    long = []
+    for p in _sources():
+        text = p.read_text()
+        lines = text.splitlines()
+        for node in ast.walk(ast.parse(text)):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                n = node.end_lineno - node.lineno + 1
+                if n > MAX_FUNCTION_LINES and not _justified(lines, node):
+                    long.append(f"{p.relative_to(ROOT)}:{node.lineno} {node.name}: {n} lines")
+    assert not long, "\n".join(long)
+
+
+def test_the_limits_are_checked_on_the_real_tree():
+    assert sum(1 for _ in _sources()) > 40

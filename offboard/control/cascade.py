@@ -31,19 +31,21 @@ whose derivative the filter supplies; psi errors are wrapped to [-pi, pi).
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
 from ..config import Config
 from ..jit import njit
 from .attitude import extract_attitude
-from .command_filter import CommandFilter, bank_step
-from .envelope import Envelope, advance_auxiliary, evaluate_axes
+from .bundles import FlatEntry
+from .command_filter import CommandFilter, FilterParams, FilterState, bank_step
+from .envelope import Envelope, EnvelopeParams, EnvelopeState, advance_auxiliary, evaluate_axes
 from .numerics import saturate, sig, wrap_angle
-from .ssnn import SelfStructuringNetwork, network_update
+from .ssnn import NetworkArrays, NetworkGains, NetworkStructure, SelfStructuringNetwork, network_update
 from .types import ControlOutput, Internals, Reference, VehicleState
 
-__all__ = ["SSNNAPPC", "cascade_step", "virtual_control", "control_law"]
+__all__ = ["SSNNAPPC", "CascadeParams", "CascadeOutputs", "cascade_step", "virtual_control", "control_law"]
 
 
 @njit
@@ -68,103 +70,151 @@ def control_law(zhat_dot: np.ndarray, eps: np.ndarray, r: np.ndarray, first_axis
                   - k4[j] * sig(e2[j], q4))
 
 
-# rows of the packed gain array (8 x 3): k_p1..k_p4, k_a1..k_a4 of Table 1
-G_KP1, G_KP2, G_KP3, G_KP4, G_KA1, G_KA2, G_KA3, G_KA4 = range(8)
-# entries of the scalar vector ``sc``
-S_Q1, S_Q2, S_Q3, S_Q4, S_MINVERT, S_MASS, S_G, S_CLAMP, S_KS1, S_KS2, S_QM, S_QN = range(12)
+class CascadeParams(NamedTuple):
+    """The cascade's own gains and model constants (Table 1, [controller], [model])."""
+
+    kp1: tuple[float, ...]  # (26), per position axis
+    kp2: tuple[float, ...]
+    kp3: tuple[float, ...]  # (47)
+    kp4: tuple[float, ...]
+    ka1: tuple[float, ...]  # (41), per attitude axis
+    ka2: tuple[float, ...]
+    ka3: tuple[float, ...]  # (47)
+    ka4: tuple[float, ...]
+    q1: float  # powers of (26), (41)
+    q2: float
+    q3: float  # powers of (47)
+    q4: float
+    min_vertical: float  # guard of (38) on u_z + g
+    mass: float
+    g: float
+    J: tuple[float, ...]  # inertia (3), the factor of (47)
+    thrust_max: float  # (4)
+    torque_max: tuple[float, ...]  # (4), per torque channel (3)
+
+
+class CascadeOutputs(NamedTuple):
+    """What one step writes in place (views of ``ControlOutput`` and its internals); the thrust is returned."""
+
+    position_error: np.ndarray  # e_p1 (17)
+    velocity_error: np.ndarray  # e_p2 (17)
+    attitude_error: np.ndarray  # e_a1 (40)
+    rate_error: np.ndarray  # e_a2
+    virtual_velocity: np.ndarray  # z_p (26)
+    desired_euler: np.ndarray  # Theta_d (38)
+    torque_demand: np.ndarray  # tau_omega before (4)
+    torque: np.ndarray  # sat(tau_omega)
+    saturated: np.ndarray  # bool per channel [f, phi, theta, psi]
+    excess: np.ndarray  # tau - sat(tau) per channel, the input of (19)
 
 
 @njit
-def cascade_step(t: float, dt: float, step: int, pos: np.ndarray, vel: np.ndarray, eul: np.ndarray,
-                 rate: np.ndarray, p_d: np.ndarray, v_d: np.ndarray, psi_d: float,
-                 gains: np.ndarray, sc: np.ndarray, J: np.ndarray, limits: np.ndarray,
-                 env_p: np.ndarray, env_cap: np.ndarray, delta_u: np.ndarray, delta_u_dot: np.ndarray,
-                 rho: np.ndarray, eps: np.ndarray, r: np.ndarray, lam: np.ndarray, violations: np.ndarray,
-                 fs_p: np.ndarray, fp_p: np.ndarray, fs_ref: np.ndarray, fp_ref: np.ndarray,
-                 fs_a: np.ndarray, fp_a: np.ndarray,
-                 c_p, b_p, W_p, I_p, h_p, mu_p, dh_p, rb_p, cnt_p, n_p, g_p, k56_p, ss_p,
-                 c_a, b_a, W_a, I_a, h_a, mu_a, dh_a, rb_a, cnt_a, n_a, g_a, k56_a, ss_a,
-                 e_pos: np.ndarray, e_vel: np.ndarray, e_att: np.ndarray, e_rate: np.ndarray,
-                 z_p: np.ndarray, theta_d: np.ndarray, torque_demand: np.ndarray, torque: np.ndarray,
-                 scalars_out: np.ndarray, saturated: np.ndarray, excess: np.ndarray) -> None:
-    """One SSNN-APPC step, in the order of the module docstring. All state is updated in place.
-
-    scalars_out = [thrust demand tau_f, saturated thrust, non-finite flag]. Used by :class:`SSNNAPPC`.
-    A non-finite input leaves every state untouched and returns hover thrust with zero torque (flagged).
-    """
-    q1, q2, q3, q4 = sc[S_Q1], sc[S_Q2], sc[S_Q3], sc[S_Q4]
-    # ---- a non-finite measurement must not reach (and poison) the adaptive state: hold everything, emit hover
+def _measurement_finite(pos: np.ndarray, vel: np.ndarray, eul: np.ndarray, rate: np.ndarray, p_d: np.ndarray,
+                        v_d: np.ndarray, psi_d: float) -> bool:
     finite = math.isfinite(psi_d)
     for i in range(3):
         finite = finite and math.isfinite(pos[i]) and math.isfinite(vel[i]) and math.isfinite(eul[i]) \
             and math.isfinite(rate[i]) and math.isfinite(p_d[i]) and math.isfinite(v_d[i])
-    if not finite:
-        scalars_out[2] = 1.0
-        scalars_out[0] = sc[S_MASS] * sc[S_G]
-        scalars_out[1] = saturate(scalars_out[0], limits[0])
-        for i in range(3):
-            torque_demand[i] = 0.0
-            torque[i] = 0.0
-        for c in range(4):
-            saturated[c] = False
-        return
-    Z = np.empty(6)
-    u = np.empty(3)
-    z_a = np.empty(3)
+    return finite
+
+
+@njit
+def _hold(o: CascadeOutputs, par: CascadeParams) -> tuple[float, float, bool]:
+    """A non-finite measurement: touch no state, emit hover thrust and zero torque, flag it."""
+    torque_demand, torque, saturated = o.torque_demand, o.torque, o.saturated
+    for i in range(3):
+        torque_demand[i] = 0.0
+        torque[i] = 0.0
+    for c in range(4):
+        saturated[c] = False
+    hover = par.mass * par.g
+    return hover, saturate(hover, par.thrust_max), True
+
+
+# One kernel, not a position-loop and an attitude-loop helper: numba increfs every array of every bundle argument on
+# entry to a compiled function and does not prune those pairs here, so each helper level costs ~14 ns per array it
+# is handed. Split into three helpers, this step was 1.5 us slower (14.9 vs 13.4 us median, same load, same replayed
+# trajectory); whole, it is 66 lines.
+@njit
+def cascade_step(t: float, dt: float, step: int, pos: np.ndarray, vel: np.ndarray, eul: np.ndarray,
+                 rate: np.ndarray, p_d: np.ndarray, v_d: np.ndarray, psi_d: float,
+                 o: CascadeOutputs, env: EnvelopeState, fp: FilterState, fr: FilterState, fa: FilterState,
+                 nn_p: NetworkArrays, nn_a: NetworkArrays, par: CascadeParams, env_p: EnvelopeParams,
+                 fp_p: FilterParams, fr_p: FilterParams, fa_p: FilterParams, nn_p_g: NetworkGains,
+                 nn_p_s: NetworkStructure, nn_a_g: NetworkGains, nn_a_s: NetworkStructure) -> tuple[float, float, bool]:
+    """One SSNN-APPC step, in the order of the module docstring; returns (tau_f, sat(tau_f), non-finite caught).
+
+    Inputs: the measurement (p, v, Theta, omega) and the reference (p_d, dp_d/dt, psi_d) of this step; then the
+    parts, bound by name in ``SSNNAPPC.reset``: their state (array bundles, updated in place; fp, fr, fa are the
+    filters of z_p, Theta_d and z_a), then their parameters (value bundles).
+    A non-finite input leaves every state untouched and returns hover thrust with zero torque (flagged).
+    """
+    if not _measurement_finite(pos, vel, eul, rate, p_d, v_d, psi_d):
+        return _hold(o, par)
+    Z, u, z_a = np.empty(6), np.empty(3), np.empty(3)
+    eps, r, lam = env.eps, env.r, env.lam
 
     # ---- position loop: (17), (18)-(25), (26), (27), (47)
+    e_pos, e_vel, z_p = o.position_error, o.velocity_error, o.virtual_velocity
     for i in range(3):
         e_pos[i] = pos[i] - p_d[i]
-    evaluate_axes(t, e_pos, 0, delta_u, delta_u_dot, env_p, sc[S_CLAMP], rho, eps, r, lam, violations)
-    virtual_control(v_d, e_pos, eps, r, lam, 0, gains[G_KP1], gains[G_KP2], q1, q2, z_p)
-    bank_step(z_p, fs_p, fp_p, sc[S_QM], sc[S_QN], dt)
+    evaluate_axes(t, e_pos, 0, env, env_p)
+    virtual_control(v_d, e_pos, eps, r, lam, 0, par.kp1, par.kp2, par.q1, par.q2, z_p)
+    bank_step(z_p, dt, fp, fp_p)
+    zhat = fp.zhat
     for i in range(3):
-        e_vel[i] = vel[i] - fs_p[0, i]
+        e_vel[i] = vel[i] - zhat[i]
         Z[i] = e_pos[i]
         Z[3 + i] = e_vel[i]
-    network_update(Z, e_vel, c_p, b_p, W_p, I_p, h_p, mu_p, dh_p, rb_p, cnt_p, n_p, g_p, k56_p, ss_p, step, dt)
-    control_law(fs_p[1], eps, r, 0, dh_p, rb_p, e_vel, gains[G_KP3], gains[G_KP4], q3, q4, u)
+    network_update(Z, e_vel, step, dt, nn_p, nn_p_g, nn_p_s)
+    control_law(fp.zhat_dot, eps, r, 0, nn_p.d_hat, nn_p.robust, e_vel, par.kp3, par.kp4, par.q3, par.q4, u)
 
     # ---- attitude extraction (38)
-    tau_f = extract_attitude(u, psi_d, sc[S_MASS], sc[S_G], sc[S_MINVERT], theta_d)
+    theta_d = o.desired_euler
+    tau_f = extract_attitude(u, psi_d, par.mass, par.g, par.min_vertical, theta_d)
 
     # ---- attitude loop: (40), (41), (27), (47)
-    bank_step(theta_d, fs_ref, fp_ref, sc[S_QM], sc[S_QN], dt)
+    e_att, e_rate, td = o.attitude_error, o.rate_error, o.torque_demand
+    bank_step(theta_d, dt, fr, fr_p)
+    zhat = fr.zhat
     for i in range(3):
-        e_att[i] = eul[i] - fs_ref[0, i]
+        e_att[i] = eul[i] - zhat[i]
     e_att[2] = wrap_angle(e_att[2])
-    evaluate_axes(t, e_att, 3, delta_u, delta_u_dot, env_p, sc[S_CLAMP], rho, eps, r, lam, violations)
-    virtual_control(fs_ref[1], e_att, eps, r, lam, 3, gains[G_KA1], gains[G_KA2], q1, q2, z_a)
-    bank_step(z_a, fs_a, fp_a, sc[S_QM], sc[S_QN], dt)
+    evaluate_axes(t, e_att, 3, env, env_p)
+    virtual_control(fr.zhat_dot, e_att, eps, r, lam, 3, par.ka1, par.ka2, par.q1, par.q2, z_a)
+    bank_step(z_a, dt, fa, fa_p)
+    zhat = fa.zhat
     for i in range(3):
-        e_rate[i] = rate[i] - fs_a[0, i]
+        e_rate[i] = rate[i] - zhat[i]
         Z[i] = e_att[i]
         Z[3 + i] = e_rate[i]
-    network_update(Z, e_rate, c_a, b_a, W_a, I_a, h_a, mu_a, dh_a, rb_a, cnt_a, n_a, g_a, k56_a, ss_a, step, dt)
-    control_law(fs_a[1], eps, r, 3, dh_a, rb_a, e_rate, gains[G_KA3], gains[G_KA4], q3, q4, u)
+    network_update(Z, e_rate, step, dt, nn_a, nn_a_g, nn_a_s)
+    control_law(fa.zhat_dot, eps, r, 3, nn_a.d_hat, nn_a.robust, e_rate, par.ka3, par.ka4, par.q3, par.q4, u)
     for i in range(3):
-        torque_demand[i] = J[i] * u[i]
+        td[i] = par.J[i] * u[i]
 
     # ---- never emit NaN/inf: fall back to hover thrust and zero torque, and flag it
-    scalars_out[2] = 0.0
-    if not (math.isfinite(tau_f) and math.isfinite(torque_demand[0]) and math.isfinite(torque_demand[1])
-            and math.isfinite(torque_demand[2])):
-        scalars_out[2] = 1.0
-        tau_f = sc[S_MASS] * sc[S_G]
+    nonfinite = not (math.isfinite(tau_f) and math.isfinite(td[0]) and math.isfinite(td[1])
+                     and math.isfinite(td[2]))
+    if nonfinite:
+        tau_f = par.mass * par.g
         for i in range(3):
-            torque_demand[i] = 0.0
+            td[i] = 0.0
 
     # ---- saturation (4) and its auxiliary (19)
-    scalars_out[0] = tau_f
-    f_sat = saturate(tau_f, limits[0])
-    scalars_out[1] = f_sat
+    torque, excess, saturated = o.torque, o.excess, o.saturated
+    f_sat = saturate(tau_f, par.thrust_max)
     excess[0] = tau_f - f_sat
     for i in range(3):
-        torque[i] = saturate(torque_demand[i], limits[1 + i])
-        excess[1 + i] = torque_demand[i] - torque[i]
+        torque[i] = saturate(td[i], par.torque_max[i])
+        excess[1 + i] = td[i] - torque[i]
     for c in range(4):
         saturated[c] = excess[c] != 0.0
-    advance_auxiliary(delta_u, delta_u_dot, excess, sc[S_KS1], sc[S_KS2], env_cap, dt)
+    advance_auxiliary(excess, dt, env, env_p)
+    return tau_f, f_sat, nonfinite
+
+
+_CASCADE_STEP = FlatEntry(cascade_step)
 
 
 class SSNNAPPC:
@@ -173,6 +223,8 @@ class SSNNAPPC:
     Controller contract (``types.py``): ``update(t_s, state, ref) -> ControlOutput``, one call per ``dt_s``.
     The parts (``envelope``, ``filter_p``, ``filter_ref``, ``filter_a``, ``nn_p``, ``nn_a``) own their state; one
     compiled call, :func:`cascade_step`, advances them all (that is what makes the 25 us step target reachable).
+    It takes them as named bundles, bound by name once per ``reset()`` and passed flat through its generated
+    entry point (``bundles.py``).
     The returned :class:`ControlOutput` is the same object every step; its internals are views of the parts' state.
     """
 
@@ -195,12 +247,15 @@ class SSNNAPPC:
                                         f.sigma[3:], f.eta0[3:])
         self.nn_p = SelfStructuringNetwork(nn, 6, 3, nn.kw1, nn.kw2, nn.kmu1, nn.upsilon1, nn.kp5, nn.kp6, network)
         self.nn_a = SelfStructuringNetwork(nn, 6, 3, nn.kw3, nn.kw4, nn.kmu2, nn.upsilon2, nn.ka5, nn.ka6, network)
-        self.gains = np.vstack([g.kp1, g.kp2, g.kp3, g.kp4, g.ka1, g.ka2, g.ka3, g.ka4])
-        self.scalars = np.array([g.q1, g.q2, g.q3, g.q4, g.min_vertical_accel_m_s2, m.mass_kg, m.gravity_m_s2,
-                                 ev.clamp_fraction, ev.ks1, ev.ks2, f.q_m, f.q_n])
-        self.J = np.array(m.inertia_kg_m2, dtype=float)
-        self.limits = np.array([m.thrust_max_N, *m.torque_max_N_m], dtype=float)
-        self._scalars_out = np.zeros(3)
+        def vec(v) -> tuple[float, ...]:
+            return tuple(float(x) for x in v)
+
+        self.params = CascadeParams(
+            kp1=vec(g.kp1), kp2=vec(g.kp2), kp3=vec(g.kp3), kp4=vec(g.kp4),
+            ka1=vec(g.ka1), ka2=vec(g.ka2), ka3=vec(g.ka3), ka4=vec(g.ka4),
+            q1=float(g.q1), q2=float(g.q2), q3=float(g.q3), q4=float(g.q4),
+            min_vertical=float(g.min_vertical_accel_m_s2), mass=float(m.mass_kg), g=float(m.gravity_m_s2),
+            J=vec(m.inertia_kg_m2), thrust_max=float(m.thrust_max_N), torque_max=vec(m.torque_max_N_m))
         self._excess = np.zeros(4)
         self.out = ControlOutput()
         self.reset()
@@ -220,16 +275,16 @@ class SSNNAPPC:
         ins.desired_euler_filtered_rad = self.filter_ref.zhat
         out.euler_rate_command_rad_s = self.filter_a.zhat
         ins.neurons[:] = (self.nn_p.n, self.nn_a.n)
-        self._args = (
-            self.gains, self.scalars, self.J, self.limits,
-            env.params, env.cap, env.delta_u, env.delta_u_dot, env.rho, env.eps, env.r, env.lam, env.violations,
-            self.filter_p.state, self.filter_p.params, self.filter_ref.state, self.filter_ref.params,
-            self.filter_a.state, self.filter_a.params,
-            *self.nn_p.kernel_args(), *self.nn_a.kernel_args(),
-            ins.position_error_m, ins.velocity_error_m_s, ins.attitude_error_rad, ins.rate_error_rad_s,
-            ins.virtual_velocity_m_s, out.desired_euler_rad, out.torque_demand_N_m, out.torque_N_m,
-            self._scalars_out, out.saturated, self._excess,
-        )
+        outputs = CascadeOutputs(
+            position_error=ins.position_error_m, velocity_error=ins.velocity_error_m_s,
+            attitude_error=ins.attitude_error_rad, rate_error=ins.rate_error_rad_s,
+            virtual_velocity=ins.virtual_velocity_m_s, desired_euler=out.desired_euler_rad,
+            torque_demand=out.torque_demand_N_m, torque=out.torque_N_m, saturated=out.saturated, excess=self._excess)
+        fp, fr, fa, nn_p, nn_a = self.filter_p, self.filter_ref, self.filter_a, self.nn_p, self.nn_a
+        self._step = _CASCADE_STEP.bind(
+            o=outputs, env=env.state, fp=fp.bank, fr=fr.bank, fa=fa.bank, nn_p=nn_p.arrays, nn_a=nn_a.arrays,
+            par=self.params, env_p=env.params, fp_p=fp.params, fr_p=fr.params, fa_p=fa.params, nn_p_g=nn_p.gains,
+            nn_p_s=nn_p.structure, nn_a_g=nn_a.gains, nn_a_s=nn_a.structure)
 
     MAX_DT_S = 0.1  # a gap longer than this (a stalled link) is integrated as dt_s, not as one huge step
 
@@ -243,14 +298,13 @@ class SSNNAPPC:
             if 0.0 < gap <= self.MAX_DT_S:
                 dt = gap
         self._t_prev = t_s
-        cascade_step(t_s, dt, self.steps, state.position_m, state.velocity_m_s, state.euler_rad,
-                     state.euler_rate_rad_s, ref.position_m, ref.velocity_m_s, ref.yaw_rad, *self._args)
+        bound = self._step
+        out.thrust_demand_N, out.thrust_N, nonfinite = bound.call(
+            t_s, dt, self.steps, state.position_m, state.velocity_m_s, state.euler_rad, state.euler_rate_rad_s,
+            ref.position_m, ref.velocity_m_s, ref.yaw_rad, *bound.args)
         self.steps += 1
-        so = self._scalars_out
-        out.thrust_demand_N = so[0]
-        out.thrust_N = so[1]
         ins = out.internals
-        if so[2]:
+        if nonfinite:
             ins.nonfinite_events += 1
         nrn = ins.neurons
         nrn[0] = self.nn_p.n_arr[0]

@@ -23,12 +23,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from ..jit import njit
+from .bundles import FlatEntry
 
-__all__ = ["solve_monotone", "filter_step", "bank_step", "CommandFilter"]
+__all__ = ["solve_monotone", "bank_step", "FilterState", "FilterParams", "CommandFilter"]
 
 
 @njit
@@ -65,14 +67,41 @@ def solve_monotone(target: float, c1: float, c2: float, qm: float, qn: float, c3
     return x
 
 
-@njit
-def filter_step(z: np.ndarray, zhat: np.ndarray, eta: np.ndarray, T: np.ndarray, p1: np.ndarray, p2: np.ndarray,
-                qm: float, qn: float, sigma: np.ndarray, dt: float, zhat_dot: np.ndarray, xi: np.ndarray) -> None:
-    """One implicit-Euler step of (27) for every channel; updates zhat and eta in place.
+class FilterState(NamedTuple):
+    """A bank of n filters' state: views of the rows of ``CommandFilter.state``."""
 
-    Writes the filter derivative (27a) into ``zhat_dot`` and the post-step filtering error (29) into ``xi``.
-    Non-finite inputs hold the filter (xi treated as 0) rather than poisoning its state.
+    zhat: np.ndarray  # hat z
+    zhat_dot: np.ndarray  # d hat z / dt of the last step, (27a)
+    eta_hat: np.ndarray  # hat eta >= 0, (27b)
+    xi: np.ndarray  # z - hat z after the last step, (29)
+    started: np.ndarray  # 1.0 once hat z(0) = z(0) has been set (channel 0 is read)
+
+
+class FilterParams(NamedTuple):
+    """A bank's parameters, per channel unless noted."""
+
+    T: tuple[float, ...]  # time constants of (27a)
+    p1: tuple[float, ...]  # (27b)
+    p2: tuple[float, ...]
+    sigma: tuple[float, ...]  # (27a)
+    q_m: float  # the powers, shared by every channel
+    q_n: float
+
+
+@njit
+def bank_step(z: np.ndarray, dt: float, f: FilterState, par: FilterParams) -> None:
+    """One implicit-Euler step of (27) for every channel; updates hat z and hat eta in place.
+
+    The first call (``started`` still 0) first sets hat z = z: hat z(0) = z(0). Writes the filter derivative
+    (27a) into ``zhat_dot`` and the post-step filtering error (29) into ``xi``. Non-finite inputs hold the filter
+    (xi treated as 0) rather than poisoning its state.
     """
+    zhat, zhat_dot, eta, xi, started = f.zhat, f.zhat_dot, f.eta_hat, f.xi, f.started
+    T, p1, p2, sigma, qm, qn = par.T, par.p1, par.p2, par.sigma, par.q_m, par.q_n
+    if started[0] == 0.0:
+        for i in range(z.shape[0]):
+            zhat[i] = z[i] if math.isfinite(z[i]) else 0.0
+            started[i] = 1.0
     for i in range(z.shape[0]):
         pre = z[i] - zhat[i]
         if not math.isfinite(pre):
@@ -89,15 +118,7 @@ def filter_step(z: np.ndarray, zhat: np.ndarray, eta: np.ndarray, T: np.ndarray,
         eta[i] = solve_monotone(e_i + dt * x, dt * p1[i], dt * p2[i], qm, qn, 0.0, 0.0)
 
 
-@njit
-def bank_step(z: np.ndarray, state: np.ndarray, params: np.ndarray, qm: float, qn: float, dt: float) -> None:
-    """:func:`filter_step` on a packed bank: state rows [hat z, d hat z/dt, hat eta, xi, started],
-    params rows [T, p1, p2, sigma]. The first call (state[4, 0] == 0) sets hat z = z: hat z(0) = z(0)."""
-    if state[4, 0] == 0.0:
-        for i in range(z.shape[0]):
-            state[0, i] = z[i] if math.isfinite(z[i]) else 0.0
-            state[4, i] = 1.0
-    filter_step(z, state[0], state[2], params[0], params[1], params[2], qm, qn, params[3], dt, state[1], state[3])
+_BANK_STEP = FlatEntry(bank_step)
 
 
 @dataclass
@@ -105,8 +126,9 @@ class CommandFilter:
     """A bank of n adaptive fixed-time command filters (27)-(29).
 
     ``step(z, dt)`` returns (hat z, d hat z / dt) for the input z; the first call initialises hat z = z
-    (so xi = 0 and the derivative is 0 at start-up). State and parameters are packed (``state``, ``params``) so
-    the fused cascade kernel can take a bank as two arrays; ``zhat``, ``zhat_dot``, ``eta_hat``, ``xi`` are views.
+    (so xi = 0 and the derivative is 0 at start-up). The state lives in one array ``state`` (rows hat z,
+    d hat z/dt, hat eta, xi, started); ``zhat``, ``zhat_dot``, ``eta_hat``, ``xi`` and the kernels' bundle
+    ``bank`` (:class:`FilterState`) are views of it. The parameters are the value bundle ``params``.
     """
 
     time_constant_s: np.ndarray
@@ -124,10 +146,15 @@ class CommandFilter:
             raise ValueError("command filter parameters must all have the same length")
         if not np.all(rows[0] > 0) or not np.all(rows[3] > 0):
             raise ValueError("filter time constants T and sigma must be > 0")
-        self.params = np.vstack(rows)
         self.eta0 = np.maximum(np.asarray(self.eta0, dtype=float), 0.0)
         self.state = np.zeros((5, n))
         self.zhat, self.zhat_dot, self.eta_hat, self.xi = self.state[0], self.state[1], self.state[2], self.state[3]
+        self.bank = FilterState(zhat=self.zhat, zhat_dot=self.zhat_dot, eta_hat=self.eta_hat, xi=self.xi,
+                                started=self.state[4])
+        vec = [tuple(float(x) for x in a) for a in rows]
+        self.params = FilterParams(T=vec[0], p1=vec[1], p2=vec[2], sigma=vec[3], q_m=float(self.q_m),
+                                   q_n=float(self.q_n))
+        self._step = _BANK_STEP.bind(f=self.bank, par=self.params)
         self.reset()
 
     def reset(self) -> None:
@@ -139,5 +166,6 @@ class CommandFilter:
         return bool(self.state[4, 0])
 
     def step(self, z: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
-        bank_step(np.asarray(z, dtype=float), self.state, self.params, self.q_m, self.q_n, dt_s)
+        bound = self._step
+        bound.call(np.asarray(z, dtype=float), dt_s, *bound.args)
         return self.zhat, self.zhat_dot

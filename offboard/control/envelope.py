@@ -19,14 +19,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
 from ..config import EnvelopeConfig
 from ..jit import njit
+from .bundles import FlatEntry
 
 __all__ = ["rho_of", "rho_rate_of", "transform", "delta_u_step", "delta_u_rate", "evaluate_axes", "advance_auxiliary",
-           "Envelope"]
+           "EnvelopeState", "EnvelopeParams", "Envelope"]
 
 
 @njit
@@ -76,22 +78,46 @@ def transform(e: float, rho: float, rho_dot: float, beta_lo: float, beta_hi: flo
     return eps, r, lam, violated
 
 
-# rows of the packed parameter array ``Envelope.params`` (7 x 6 axes)
-P_RHO0, P_RHOINF, P_GAMMA, P_K1, P_K2, P_BLO, P_BHI = range(7)
+class EnvelopeState(NamedTuple):
+    """What the six envelopes and four auxiliaries carry from step to step (views of :class:`Envelope`)."""
+
+    delta_u: np.ndarray  # (19) per channel [f, phi, theta, psi]
+    delta_u_dot: np.ndarray  # its rate, for rho_dot
+    rho: np.ndarray  # (18) per axis [x, y, z, phi, theta, psi], last evaluation
+    eps: np.ndarray  # (24)
+    r: np.ndarray  # r of (25)
+    lam: np.ndarray  # lambda of (25)
+    violations: np.ndarray  # int64 per axis: steps with e on or outside (20)
+
+
+class EnvelopeParams(NamedTuple):
+    """The APPF's configuration ([envelope]): per axis (6) unless noted."""
+
+    rho0: tuple[float, ...]  # (18)
+    rho_inf: tuple[float, ...]
+    gamma: tuple[float, ...]
+    k1: tuple[float, ...]
+    k2: tuple[float, ...]
+    beta_lo: tuple[float, ...]  # beta of (20)
+    beta_hi: tuple[float, ...]  # beta_bar of (20)
+    cap: tuple[float, ...]  # per channel (4): the "min" of (19)
+    clamp_fraction: float
+    ks1: float  # (19)
+    ks2: float
 
 
 @njit
-def evaluate_axes(t: float, e: np.ndarray, first_axis: int, delta_u: np.ndarray, delta_u_dot: np.ndarray,
-                  P: np.ndarray, clamp_fraction: float, rho_out: np.ndarray, eps_out: np.ndarray, r_out: np.ndarray,
-                  lam_out: np.ndarray, violations: np.ndarray) -> None:
-    """(18), its derivative, and (22)-(25) for axes first_axis .. first_axis + len(e) - 1."""
+def evaluate_axes(t: float, e: np.ndarray, first_axis: int, st: EnvelopeState, par: EnvelopeParams) -> None:
+    """(18), its derivative, and (22)-(25) for axes first_axis .. first_axis + len(e) - 1, into ``st``."""
+    delta_u, delta_u_dot, rho_out, eps_out, r_out, lam_out = st.delta_u, st.delta_u_dot, st.rho, st.eps, st.r, st.lam
+    rho0, rho_inf, gamma, k1, k2 = par.rho0, par.rho_inf, par.gamma, par.k1, par.k2
+    beta_lo, beta_hi, clamp_fraction, violations = par.beta_lo, par.beta_hi, par.clamp_fraction, st.violations
     for j in range(e.shape[0]):
         i = first_axis + j
         ch = 0 if i < 3 else i - 2  # types.AXIS_CHANNEL: x, y, z <- thrust; phi, theta, psi <- own torque
-        rho = rho_of(t, delta_u[ch], P[P_RHO0, i], P[P_RHOINF, i], P[P_GAMMA, i], P[P_K1, i], P[P_K2, i])
-        rho_dot = rho_rate_of(t, delta_u[ch], delta_u_dot[ch], P[P_RHO0, i], P[P_RHOINF, i], P[P_GAMMA, i],
-                              P[P_K1, i], P[P_K2, i])
-        eps, r, lam, violated = transform(e[j], rho, rho_dot, P[P_BLO, i], P[P_BHI, i], clamp_fraction)
+        rho = rho_of(t, delta_u[ch], rho0[i], rho_inf[i], gamma[i], k1[i], k2[i])
+        rho_dot = rho_rate_of(t, delta_u[ch], delta_u_dot[ch], rho0[i], rho_inf[i], gamma[i], k1[i], k2[i])
+        eps, r, lam, violated = transform(e[j], rho, rho_dot, beta_lo[i], beta_hi[i], clamp_fraction)
         rho_out[i] = rho
         eps_out[i] = eps
         r_out[i] = r
@@ -101,11 +127,16 @@ def evaluate_axes(t: float, e: np.ndarray, first_axis: int, delta_u: np.ndarray,
 
 
 @njit
-def advance_auxiliary(delta_u: np.ndarray, delta_u_dot: np.ndarray, excess: np.ndarray, ks1: float, ks2: float,
-             cap: np.ndarray, dt: float) -> None:
+def advance_auxiliary(excess: np.ndarray, dt: float, st: EnvelopeState, par: EnvelopeParams) -> None:
+    """(19) over one step for every channel, with excess = tau - sat(tau) held."""
+    delta_u, delta_u_dot, cap, ks1, ks2 = st.delta_u, st.delta_u_dot, par.cap, par.ks1, par.ks2
     for c in range(delta_u.shape[0]):
         delta_u[c] = delta_u_step(delta_u[c], excess[c], ks1, ks2, cap[c], dt)
         delta_u_dot[c] = delta_u_rate(delta_u[c], excess[c], ks1, ks2, cap[c])
+
+
+_EVALUATE = FlatEntry(evaluate_axes)
+_ADVANCE = FlatEntry(advance_auxiliary)
 
 
 @dataclass
@@ -128,17 +159,26 @@ class Envelope:
 
     def __post_init__(self):
         c = self.cfg
-        self.params = np.vstack([c.rho0, c.rho_inf, c.gamma_1_s, c.k1, c.k2, c.beta_lower, c.beta_upper])
-        self.cap = np.array(c.excess_cap, dtype=float)
+        def vec(v) -> tuple[float, ...]:
+            return tuple(float(x) for x in v)
+
+        self.params = EnvelopeParams(rho0=vec(c.rho0), rho_inf=vec(c.rho_inf), gamma=vec(c.gamma_1_s), k1=vec(c.k1),
+                                     k2=vec(c.k2), beta_lo=vec(c.beta_lower), beta_hi=vec(c.beta_upper),
+                                     cap=vec(c.excess_cap), clamp_fraction=float(c.clamp_fraction),
+                                     ks1=float(c.ks1), ks2=float(c.ks2))
+        self.state = EnvelopeState(delta_u=self.delta_u, delta_u_dot=self.delta_u_dot, rho=self.rho, eps=self.eps,
+                                   r=self.r, lam=self.lam, violations=self.violations)
+        self._evaluate = _EVALUATE.bind(st=self.state, par=self.params)
+        self._advance = _ADVANCE.bind(st=self.state, par=self.params)
 
     def reset(self) -> None:
-        for a in (self.delta_u, self.delta_u_dot, self.rho, self.eps, self.r, self.lam, self.violations):
+        for a in self.state:
             a[:] = 0
 
     def evaluate(self, t_s: float, e: np.ndarray, first_axis: int) -> None:
-        evaluate_axes(t_s, np.asarray(e, dtype=float), first_axis, self.delta_u, self.delta_u_dot, self.params,
-                      self.cfg.clamp_fraction, self.rho, self.eps, self.r, self.lam, self.violations)
+        bound = self._evaluate
+        bound.call(t_s, np.asarray(e, dtype=float), first_axis, *bound.args)
 
     def advance(self, excess: np.ndarray, dt_s: float) -> None:
-        advance_auxiliary(self.delta_u, self.delta_u_dot, np.asarray(excess, dtype=float), self.cfg.ks1,
-                          self.cfg.ks2, self.cap, dt_s)
+        bound = self._advance
+        bound.call(np.asarray(excess, dtype=float), dt_s, *bound.args)

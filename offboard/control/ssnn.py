@@ -24,14 +24,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
 from ..config import SSNNConfig
 from ..jit import njit
+from .bundles import FlatEntry
 
-__all__ = ["activations", "network_step", "revise_structure", "network_update", "weight_norm",
-           "SelfStructuringNetwork", "MODES"]
+__all__ = ["activations", "network_step", "revise_structure", "network_update", "weight_norm", "NetworkArrays",
+           "NetworkGains", "NetworkStructure", "SelfStructuringNetwork", "MODES"]
 
 MODES = ("ssnn", "rbf", "none")
 
@@ -53,25 +55,67 @@ def activations(Z: np.ndarray, centres: np.ndarray, widths: np.ndarray, n: int, 
     return best
 
 
+class NetworkArrays(NamedTuple):
+    """A network's state, in fixed-capacity arrays (``max_neurons`` rows; the first n are active)."""
+
+    centres: np.ndarray  # (cap, input dim): c_j of (7)
+    widths: np.ndarray  # (cap,): b_j of (7)
+    W: np.ndarray  # (cap, outputs): hat W of (45), (48)
+    index: np.ndarray  # (cap,): censoring index I_k of (9)
+    h: np.ndarray  # (cap,): h(Z) of the last step, (7)
+    mu_hat: np.ndarray  # (outputs,): hat mu of (49)
+    d_hat: np.ndarray  # (outputs,): hat D = hat W^T h of the last step, (45)
+    robust: np.ndarray  # (outputs,): hat mu tanh(e_2 / Upsilon) of the last step, (47)
+    counts: np.ndarray  # int64 [splits, deletions]
+    n_arr: np.ndarray  # int64 [active neuron count n, smallest n seen, largest n seen]
+
+
+class NetworkGains(NamedTuple):
+    """The adaptive laws' gains: (48) kw_a, kw_b; (49) kmu, upsilon, k5, k6 (per output), q6."""
+
+    kw_a: float
+    kw_b: float
+    kmu: float
+    upsilon: float
+    k5: tuple[float, ...]
+    k6: tuple[float, ...]
+    q6: float
+
+
+class NetworkStructure(NamedTuple):
+    """How (8), (9) revise the structure ([ssnn]), and which variant runs (``mode``)."""
+
+    use_network: bool  # False for "none": hat D = 0
+    revise: bool  # True for "ssnn" only: "rbf" keeps its 21 neurons
+    revise_every: int  # steps between revisions
+    split_G: float  # G_th of (8)
+    delete_P: float  # P_th of (9)
+    nu: float  # decay of (9)
+    index_threshold: float  # I_th of (9)
+    n_min: int
+    n_max: int
+    max_changes: int  # splits and deletions per revision
+
+
 @njit
-def network_step(Z: np.ndarray, e2: np.ndarray, centres: np.ndarray, widths: np.ndarray, W: np.ndarray, n: int,
-                 h: np.ndarray, mu: np.ndarray, use_network: bool, kw_a: float, kw_b: float, kmu: float,
-                 upsilon: float, k5: np.ndarray, k6: np.ndarray, q6: float, dt: float, d_hat: np.ndarray,
-                 robust: np.ndarray) -> int:
-    """Estimate, then adapt, for one step.
+def network_step(Z: np.ndarray, e2: np.ndarray, n: int, dt: float, use_network: bool, a: NetworkArrays,
+                 g: NetworkGains) -> int:
+    """Estimate, then adapt, for one step, with the first n neurons.
 
     Writes hat D = hat W^T h(Z) (45) into d_hat and hat mu tanh(e_2/Upsilon) into robust, both with the weights
     as they were at the start of the step; then advances (48) and (49). Returns the most activated neuron.
     """
+    centres, widths, W, h, mu, d_hat, robust = a.centres, a.widths, a.W, a.h, a.mu_hat, a.d_hat, a.robust
+    kw_a, kw_b, kmu, upsilon, k5, k6, q6 = g.kw_a, g.kw_b, g.kmu, g.upsilon, g.k5, g.k6, g.q6
     m = e2.shape[0]
     best = 0
-    for a in range(m):
-        d_hat[a] = 0.0
+    for k in range(m):
+        d_hat[k] = 0.0
     if use_network and n > 0:
         best = activations(Z, centres, widths, n, h)
         for j in range(n):
-            for a in range(m):
-                d_hat[a] += W[j, a] * h[j]
+            for k in range(m):
+                d_hat[k] += W[j, k] * h[j]
         # (48), exact over the step: W' = W e^{-kw_a kw_b dt} + (1 - e^{-kw_a kw_b dt}) / kw_b * h e2^T
         if kw_b > 0.0:
             decay = math.exp(-kw_a * kw_b * dt)
@@ -79,15 +123,15 @@ def network_step(Z: np.ndarray, e2: np.ndarray, centres: np.ndarray, widths: np.
         else:
             decay, gain = 1.0, kw_a * dt
         for j in range(n):
-            for a in range(m):
-                W[j, a] = W[j, a] * decay + gain * h[j] * e2[a]
-    for a in range(m):
-        th = math.tanh(e2[a] / upsilon)
-        robust[a] = mu[a] * th
+            for k in range(m):
+                W[j, k] = W[j, k] * decay + gain * h[j] * e2[k]
+    for k in range(m):
+        th = math.tanh(e2[k] / upsilon)
+        robust[k] = mu[k] * th
         # (49), semi-implicit: mu' (1 + dt kmu (k5 + k6 |mu|^(q6-1))) = mu + dt kmu tanh(e2/U) e2
-        num = mu[a] + dt * kmu * th * e2[a]
-        den = 1.0 + dt * kmu * (k5[a] + k6[a] * abs(mu[a]) ** (q6 - 1.0))
-        mu[a] = num / den
+        num = mu[k] + dt * kmu * th * e2[k]
+        den = 1.0 + dt * kmu * (k5[k] + k6[k] * abs(mu[k]) ** (q6 - 1.0))
+        mu[k] = num / den
     return best
 
 
@@ -145,32 +189,27 @@ def revise_structure(Z: np.ndarray, h: np.ndarray, best: int, centres: np.ndarra
     return n
 
 
-# indices into the shared structure-parameter vector ``ss`` (see SelfStructuringNetwork.ss)
-SS_G, SS_P, SS_NU, SS_ITH, SS_NMIN, SS_NMAX, SS_MAXCH, SS_Q6, SS_EVERY, SS_USE, SS_REVISE = range(11)
-
-
 @njit
-def network_update(Z: np.ndarray, e2: np.ndarray, centres: np.ndarray, widths: np.ndarray, W: np.ndarray,
-                   index: np.ndarray, h: np.ndarray, mu: np.ndarray, d_hat: np.ndarray, robust: np.ndarray,
-                   counts: np.ndarray, n_arr: np.ndarray, gains: np.ndarray, k56: np.ndarray, ss: np.ndarray,
-                   step: int, dt: float) -> None:
+def network_update(Z: np.ndarray, e2: np.ndarray, step: int, dt: float, a: NetworkArrays, g: NetworkGains,
+                   s: NetworkStructure) -> None:
     """One full SSNN step: estimate + adapt (network_step), then revise by (8), (9) when ``step`` is due.
 
-    gains = [kw_a, kw_b, k_mu, Upsilon]; k56 = [k5; k6] (2 x m); ss: structure parameters (SS_* indices);
     n_arr[0] is the active neuron count, n_arr[1], n_arr[2] the smallest and largest count seen.
     """
+    n_arr = a.n_arr
     n = n_arr[0]
-    best = network_step(Z, e2, centres, widths, W, n, h, mu, ss[SS_USE] > 0.5, gains[0], gains[1], gains[2],
-                        gains[3], k56[0], k56[1], ss[SS_Q6], dt, d_hat, robust)
-    every = int(ss[SS_EVERY])
-    if ss[SS_REVISE] > 0.5 and (step + 1) % every == 0:
-        n = revise_structure(Z, h, best, centres, widths, W, index, n, ss[SS_G], ss[SS_P], ss[SS_NU],
-                             ss[SS_ITH], int(ss[SS_NMIN]), int(ss[SS_NMAX]), int(ss[SS_MAXCH]), counts)
+    best = network_step(Z, e2, n, dt, s.use_network, a, g)
+    if s.revise and (step + 1) % s.revise_every == 0:
+        n = revise_structure(Z, a.h, best, a.centres, a.widths, a.W, a.index, n, s.split_G, s.delete_P, s.nu,
+                             s.index_threshold, s.n_min, s.n_max, s.max_changes, a.counts)
         n_arr[0] = n
         if n < n_arr[1]:
             n_arr[1] = n
         if n > n_arr[2]:
             n_arr[2] = n
+
+
+_UPDATE = FlatEntry(network_update)
 
 
 @njit
@@ -208,11 +247,6 @@ class SelfStructuringNetwork:
             raise ValueError(f"unknown network mode {self.mode!r}; expected one of {MODES}")
         c = self.cfg
         cap = c.max_neurons
-        self.gains = np.array([self.kw_a, self.kw_b, self.kmu, self.upsilon], dtype=float)
-        self.k56 = np.vstack([np.asarray(self.k5, dtype=float), np.asarray(self.k6, dtype=float)])
-        self.ss = np.array([c.split_threshold_G, c.delete_threshold_P, c.decay_nu, c.delete_index_threshold,
-                            c.min_neurons, c.max_neurons, c.max_changes_per_revision, c.q6, c.revise_every_steps,
-                            1.0 if self.mode != "none" else 0.0, 1.0 if self.mode == "ssnn" else 0.0])
         self.centres = np.zeros((cap, self.input_dim))
         self.widths = np.zeros(cap)
         self.W = np.zeros((cap, self.outputs))
@@ -223,6 +257,18 @@ class SelfStructuringNetwork:
         self.d_hat = np.zeros(self.outputs)
         self.robust = np.zeros(self.outputs)
         self.mu_hat = np.zeros(self.outputs)
+        self.arrays = NetworkArrays(centres=self.centres, widths=self.widths, W=self.W, index=self.index, h=self.h,
+                                    mu_hat=self.mu_hat, d_hat=self.d_hat, robust=self.robust, counts=self.counts,
+                                    n_arr=self.n_arr)
+        self.gains = NetworkGains(kw_a=float(self.kw_a), kw_b=float(self.kw_b), kmu=float(self.kmu),
+                                  upsilon=float(self.upsilon), k5=tuple(float(x) for x in self.k5),
+                                  k6=tuple(float(x) for x in self.k6), q6=float(c.q6))
+        self.structure = NetworkStructure(
+            use_network=self.mode != "none", revise=self.mode == "ssnn", revise_every=int(c.revise_every_steps),
+            split_G=float(c.split_threshold_G), delete_P=float(c.delete_threshold_P), nu=float(c.decay_nu),
+            index_threshold=float(c.delete_index_threshold), n_min=int(c.min_neurons), n_max=int(c.max_neurons),
+            max_changes=int(c.max_changes_per_revision))
+        self._update = _UPDATE.bind(a=self.arrays, g=self.gains, s=self.structure)
         self.reset()
 
     def reset(self) -> None:
@@ -242,14 +288,10 @@ class SelfStructuringNetwork:
         self.n_arr[:] = n0
         self.steps = 0
 
-    def kernel_args(self) -> tuple:
-        """The arrays :func:`network_update` works on, in its argument order (after Z, e2)."""
-        return (self.centres, self.widths, self.W, self.index, self.h, self.mu_hat, self.d_hat, self.robust,
-                self.counts, self.n_arr, self.gains, self.k56, self.ss)
-
     def step(self, Z: np.ndarray, e2: np.ndarray, dt_s: float) -> np.ndarray:
         """hat D(Z) for this step (then adapt by (48), (49), and revise by (8), (9) when due). Returns hat D."""
-        network_update(Z, e2, *self.kernel_args(), self.steps, dt_s)
+        bound = self._update
+        bound.call(np.asarray(Z, dtype=float), np.asarray(e2, dtype=float), self.steps, dt_s, *bound.args)
         self.steps += 1
         return self.d_hat
 

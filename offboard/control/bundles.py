@@ -1,0 +1,181 @@
+"""Named argument bundles for the compiled kernels, and the flat entry points generated from them.
+
+The kernels take their data as NamedTuples (``EnvelopeState``, ``FilterBank``, ``CascadeParams`` ...): the order of
+every field is written once, in the class; compiled code reads fields by name, so an argument cannot land in the
+wrong slot. Two kinds:
+
+* **array bundles**: every field an ndarray, the state the kernels update in place (views of the parts' arrays);
+* **value bundles**: every field a float, int, bool or tuple of floats, the parameters. Plain values cost
+  nothing in compiled code: an array read out of a bundle, or passed into a compiled function, costs an atomic
+  incref/decref pair, which numba does not prune in kernels of this size (~14 ns a pair, measured).
+
+Across the Python -> numba boundary a NamedTuple is expensive: numba types it on its slow (Python) path. Measured
+with numba 0.68 on the 2-core bench machine: 66 arrays passed flat cost 4.1 us per call to unbox, the same arrays
+in 11 NamedTuples 11.4 us, in 11 plain tuples 5.1 us; a flat array ~63 ns, a float or int ~15 ns, a bool ~38 ns.
+
+So every kernel that Python calls on the hot path gets a **flat entry point**, generated from the kernel's
+signature and the bundles' ``_fields``: a compiled wrapper whose parameters are the leaves (an array bundle gives
+one parameter per field; a value bundle is packed into one float64 array, ints and bools exactly representable)
+and whose body rebuilds the bundles, with constant offsets, and calls the kernel. ``FlatEntry.bind(**bundles)``
+takes the bundles by name, checks every type, and returns the specialised wrapper (tuple lengths are part of the
+generated code) with the matching leaves; each step then calls ``bound.call(<leading arguments>, *bound.args)``.
+Both sides come from the same class definitions: there is no second copy of the order to keep in step by hand.
+
+The wrapper's source is generated, so numba's disk cache needs a real file to stamp: the code object is compiled
+with the kernel's own file as its file name (a change there invalidates the cache, as for the kernel) and the
+function is named with a hash of its source (a change of any bundle gives a new name, so a stale cache entry is
+never loaded). The source is kept in ``Bound.source``. With ``OFFBOARD_NO_JIT=1`` the same wrapper runs uncompiled.
+A value bundle is a copy at ``bind()`` time: parameters do not change while a controller runs.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import inspect
+import numbers
+import typing
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from ..jit import njit
+
+__all__ = ["is_bundle", "is_value_bundle", "FlatEntry", "Bound"]
+
+SCALARS = (float, int, bool)
+
+
+def is_bundle(tp) -> bool:
+    """True for a NamedTuple class (a bundle type)."""
+    return isinstance(tp, type) and issubclass(tp, tuple) and hasattr(tp, "_fields")
+
+
+def _hints(tp) -> dict:
+    return typing.get_type_hints(tp)
+
+
+def _is_float_tuple(tp) -> bool:
+    return typing.get_origin(tp) is tuple and all(a in (float, Ellipsis) for a in typing.get_args(tp))
+
+
+def is_value_bundle(tp) -> bool:
+    """A bundle whose fields are all floats, ints, bools or tuples of floats."""
+    return is_bundle(tp) and all(t in SCALARS or _is_float_tuple(t) for t in _hints(tp).values())
+
+
+def _check(value, tp) -> None:
+    if type(value) is not tp:
+        raise TypeError(f"expected a {tp.__name__} bundle, got {type(value).__name__}")
+
+
+def _pack(value, tp) -> tuple[np.ndarray, tuple]:
+    """A value bundle as one float64 array, and its layout (the length of each tuple field, None for scalars)."""
+    _check(value, tp)
+    hints, flat, layout = _hints(tp), [], []
+    for f, v in zip(tp._fields, value):
+        t = hints[f]
+        if t in SCALARS:
+            if not isinstance(v, numbers.Real) or (t is not float and float(int(v)) != v):
+                raise TypeError(f"{tp.__name__}.{f} must be a {t.__name__}, got {v!r}")
+            flat.append(float(v))
+            layout.append(None)
+        else:
+            if not isinstance(v, tuple):
+                raise TypeError(f"{tp.__name__}.{f} must be a tuple of floats, got {type(v).__name__}")
+            flat += [float(x) for x in v]
+            layout.append(len(v))
+    return np.array(flat, dtype=float), tuple(layout)
+
+
+def _unpack_expr(name: str, tp, layout: tuple, alias: str) -> str:
+    """The expression rebuilding value bundle ``tp`` from the packed array ``name`` (constant offsets)."""
+    hints, parts, o = _hints(tp), [], 0
+    for f, n in zip(tp._fields, layout):
+        t = hints[f]
+        if n is None:
+            parts.append({float: f"float({name}[{o}])", int: f"int({name}[{o}])",
+                          bool: f"bool({name}[{o}] != 0.0)"}[t])
+            o += 1
+        else:
+            items = "".join(f"float({name}[{o + i}]), " for i in range(n))
+            parts.append(f"({items})")
+            o += n
+    return f"{alias}({', '.join(parts)})"
+
+
+class Bound(NamedTuple):
+    """A flat entry point specialised for some bundles: ``call(<leading arguments>, *args)``."""
+
+    call: Any
+    args: tuple
+    source: str
+
+
+class FlatEntry:
+    """The flat, compiled entry points of ``kernel`` (see the module docstring). ``kernel``'s bundle parameters
+    must come last; ``bind`` takes all of them, by name."""
+
+    def __init__(self, kernel):
+        self.kernel = kernel
+        self.py_func = getattr(kernel, "py_func", kernel)
+        self.params = list(inspect.signature(self.py_func).parameters)
+        hints = typing.get_type_hints(self.py_func)
+        self.types = {p: hints.get(p) for p in self.params}
+        n_bundles = 0
+        for p in reversed(self.params):
+            if not is_bundle(self.types[p]):
+                break
+            n_bundles += 1
+        self.leading = self.params[:len(self.params) - n_bundles]
+        self.bundle_params = self.params[len(self.leading):]
+        for p in self.bundle_params:
+            tp = self.types[p]
+            if not is_value_bundle(tp) and not all(t is np.ndarray for t in _hints(tp).values()):
+                raise TypeError(f"{tp.__name__}: a bundle is either all arrays or all values")
+        self._compiled: dict = {}
+
+    def bind(self, **bundles) -> Bound:
+        if set(bundles) != set(self.bundle_params):
+            raise TypeError(f"{self.py_func.__name__}: bind() takes {self.bundle_params}, got {sorted(bundles)}")
+        leaves, spec = [], []
+        for p in self.bundle_params:
+            tp, value = self.types[p], bundles[p]
+            if is_value_bundle(tp):
+                packed, layout = _pack(value, tp)
+                leaves.append(packed)
+                spec.append(layout)
+            else:
+                _check(value, tp)
+                for f, a in zip(tp._fields, value):
+                    if not isinstance(a, np.ndarray):
+                        raise TypeError(f"{tp.__name__}.{f} must be an ndarray, got {type(a).__name__}")
+                leaves += list(value)
+                spec.append(None)
+        key = tuple(spec)
+        if key not in self._compiled:
+            self._compiled[key] = self._generate(spec)
+        call, source = self._compiled[key]
+        return Bound(call, tuple(leaves), source)
+
+    def _generate(self, spec: list):
+        classes: dict = {}
+        flat, args = list(self.leading), list(self.leading)
+        for p, layout in zip(self.bundle_params, spec):
+            tp = self.types[p]
+            alias = classes.setdefault(tp, f"_B{len(classes)}_{tp.__name__}")
+            if layout is not None:
+                flat.append(p)
+                args.append(_unpack_expr(p, tp, layout, alias))
+            else:
+                names = [f"{p}__{f}" for f in tp._fields]
+                flat += names
+                args.append(f"{alias}({', '.join(names)})")
+        kname = self.py_func.__name__
+        head = f"({', '.join(flat)}):\n"
+        body = f"    return {kname}({', '.join(args)})\n"
+        name = f"_flat_{kname}_{hashlib.sha1((head + body).encode()).hexdigest()[:12]}"
+        source = f"def {name}{head}{body}"
+        namespace = {"__name__": self.py_func.__module__, kname: self.kernel}
+        namespace.update({alias: cls for cls, alias in classes.items()})
+        exec(compile(source, inspect.getfile(self.py_func), "exec"), namespace)
+        return njit(namespace[name]), source

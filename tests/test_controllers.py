@@ -129,3 +129,56 @@ def test_disturbance_jump_is_ridden_through(cfg):
     assert r.saturated[win].any(), "the jump drives the inputs into saturation (DESIGN 5: exercise it)"
     e = np.linalg.norm(r.position_error_m[win], axis=1)
     assert e.max() < 0.1
+
+
+# ---- the kernels' named argument bundles (control/bundles.py)
+
+def test_cascade_arguments_come_from_the_bundles_in_field_order(cfg):
+    """The flat arguments of the compiled step are the bundles' leaves, in the order of their ``_fields``: the
+    arrays are the controller's own (views, no copy), the parameters one packed array per value bundle."""
+    from offboard.control.bundles import is_value_bundle
+    from offboard.control.cascade import _CASCADE_STEP as entry
+
+    ctrl = make_controller("ssnn-appc", cfg)
+    bound = ctrl._step
+    expected = []
+    for name in entry.bundle_params:
+        tp = entry.types[name]
+        expected += [name] if is_value_bundle(tp) else [f"{name}__{f}" for f in tp._fields]
+    assert bound.source.split("(", 1)[1].split(")", 1)[0].split(", ") == entry.leading + expected
+    by_name = dict(zip(expected, bound.args))
+    assert by_name["fp__zhat"] is ctrl.filter_p.zhat and by_name["fa__zhat"] is ctrl.filter_a.zhat
+    assert by_name["nn_a__W"] is ctrl.nn_a.W and by_name["env__violations"] is ctrl.envelope.violations
+    assert by_name["o__torque"] is ctrl.out.torque_N_m
+    par = by_name["par"]
+    assert par.dtype == float and par[0:3].tolist() == list(cfg.controller.kp1)  # kp1 is CascadeParams' first field
+
+
+def test_bind_takes_bundles_by_name_and_checks_them(cfg):
+    """A bundle in the wrong parameter, a missing one or a wrongly typed field is an error, not wrong physics."""
+    from offboard.control import ssnn
+
+    nn = make_controller("ssnn-appc", cfg).nn_p
+    entry = ssnn._UPDATE
+    entry.bind(a=nn.arrays, g=nn.gains, s=nn.structure)
+    with pytest.raises(TypeError, match="NetworkGains"):
+        entry.bind(a=nn.arrays, g=nn.structure, s=nn.gains)  # two parameter bundles swapped
+    with pytest.raises(TypeError, match="bind"):
+        entry.bind(a=nn.arrays, g=nn.gains)
+    with pytest.raises(TypeError, match="n_min"):
+        entry.bind(a=nn.arrays, g=nn.gains, s=nn.structure._replace(n_min=2.5))
+    with pytest.raises(TypeError, match="ndarray"):
+        entry.bind(a=nn.arrays._replace(W=nn.W.tolist()), g=nn.gains, s=nn.structure)
+
+
+def test_value_bundles_round_trip_exactly(cfg):
+    """Ints, bools and floats of a value bundle reach the kernel as they were (packed into float64 on the way)."""
+    from offboard.control import bundles as B
+    from offboard.control.ssnn import NetworkStructure
+
+    s = make_controller("rbf", cfg).nn_p.structure
+    packed, layout = B._pack(s, NetworkStructure)
+    rebuilt = eval(B._unpack_expr("p", NetworkStructure, layout, "NetworkStructure"),
+                   {"p": packed, "NetworkStructure": NetworkStructure})
+    assert rebuilt == s and [type(v) for v in rebuilt] == [type(v) for v in s]
+    assert s.use_network is True and s.revise is False  # rbf: a network, but no revision

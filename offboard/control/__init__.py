@@ -13,6 +13,8 @@ sig^q(x), (4)           signed power (DESIGN 5), saturation     ``numerics.py``
 (26), (41), (47)        SSNN-APPC backstepping cascade          ``cascade.py``
 (66)-(69)               finite-time disturbance observer        ``ftdo.py``
                         baseline
+-                       the kernels' named argument bundles,    ``bundles.py``
+                        passed flat into compiled code
 ======================  ======================================  =============================
 
 Every controller obeys the contract in ``types.py``: ``update(t, state, reference) -> ControlOutput`` and

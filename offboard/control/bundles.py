@@ -1,31 +1,42 @@
 """Named argument bundles for the compiled kernels, and the flat entry points generated from them.
 
-The kernels take their data as NamedTuples (``EnvelopeState``, ``FilterBank``, ``CascadeParams`` ...): the order of
-every field is written once, in the class; compiled code reads fields by name, so an argument cannot land in the
-wrong slot. Two kinds:
+The kernels take their data as NamedTuples (``EnvelopeState``, ``FilterParams``, ``NetworkArrays`` ...): the order
+of every field is written once, in the class, and compiled code reads fields by name. There are two kinds:
 
-* **array bundles**: every field an ndarray, the state the kernels update in place (views of the parts' arrays);
-* **value bundles**: every field a float, int, bool or tuple of floats, the parameters. Plain values cost
-  nothing in compiled code: an array read out of a bundle, or passed into a compiled function, costs an atomic
-  incref/decref pair, which numba does not prune in kernels of this size (~14 ns a pair, measured).
+* **array bundles**: every field an ndarray. These hold the state the kernels update in place (views of the
+  parts' arrays).
+* **value bundles**: every field a float, int, bool or tuple of floats. These hold the parameters. Plain values
+  cost nothing in compiled code. An array read out of a bundle, or handed to a compiled function, costs an atomic
+  incref/decref pair that numba does not prune in kernels of this size (~14 ns a pair, measured).
 
-Across the Python -> numba boundary a NamedTuple is expensive: numba types it on its slow (Python) path. Measured
-with numba 0.68 on the 2-core bench machine: 66 arrays passed flat cost 4.1 us per call to unbox, the same arrays
-in 11 NamedTuples 11.4 us, in 11 plain tuples 5.1 us; a flat array ~63 ns, a float or int ~15 ns, a bool ~38 ns.
+Across the Python -> numba boundary a NamedTuple is expensive, because numba types it on its slow (Python) path.
+Measured with numba 0.68 on the 2-core bench machine: 66 arrays passed flat cost 4.1 us per call to unbox; the same
+arrays in 11 NamedTuples cost 11.4 us, and in 11 plain tuples 5.1 us. Per flat argument: ~63 ns for an array,
+~15 ns for a float or int, ~38 ns for a bool.
 
-So every kernel that Python calls on the hot path gets a **flat entry point**, generated from the kernel's
-signature and the bundles' ``_fields``: a compiled wrapper whose parameters are the leaves (an array bundle gives
-one parameter per field; a value bundle is packed into one float64 array, ints and bools exactly representable)
-and whose body rebuilds the bundles, with constant offsets, and calls the kernel. ``FlatEntry.bind(**bundles)``
-takes the bundles by name, checks every type, and returns the specialised wrapper (tuple lengths are part of the
-generated code) with the matching leaves; each step then calls ``bound.call(<leading arguments>, *bound.args)``.
-Both sides come from the same class definitions: there is no second copy of the order to keep in step by hand.
+So every kernel that Python calls on the hot path gets a **flat entry point**. It is a compiled wrapper, generated
+from the kernel's signature and the bundles' ``_fields``:
 
-The wrapper's source is generated, so numba's disk cache needs a real file to stamp: the code object is compiled
-with the kernel's own file as its file name (a change there invalidates the cache, as for the kernel) and the
-function is named with a hash of its source (a change of any bundle gives a new name, so a stale cache entry is
-never loaded). The source is kept in ``Bound.source``. With ``OFFBOARD_NO_JIT=1`` the same wrapper runs uncompiled.
-A value bundle is a copy at ``bind()`` time: parameters do not change while a controller runs.
+* its parameters are the leaves: one per field of an array bundle, and one float64 array per value bundle (ints
+  and bools are exact in it);
+* its body rebuilds the bundles, with constant offsets, and calls the kernel.
+
+``FlatEntry.bind(**bundles)`` takes the bundles by name and checks every type. It returns the wrapper,
+specialised for the tuple lengths (which are part of the generated code), with the matching leaves. Each step then
+calls ``bound.call(<leading arguments>, *bound.args)``. Both sides come from the same class definitions, so no
+second copy of the order has to be kept in step by hand; a bundle in the wrong parameter is a TypeError. A value
+bundle is copied at ``bind()`` time, since parameters do not change while a controller runs. What the named form
+costs: the SSNN-APPC step went from 12.4 to 13.0 us median (the old positional kernel and this one, interleaved in
+one process on the same replayed trajectory). The extra wrapper level is most of it.
+
+The wrapper's source is generated, so numba's disk cache needs a real file to stamp:
+
+* the code object is compiled with the kernel's own file as its file name, so a change there invalidates the cache,
+  as it does for the kernel;
+* the function is named with a hash of its source, so a change to any bundle gives a new name and a stale cache
+  entry is never loaded.
+
+The source is kept in ``Bound.source``. With ``OFFBOARD_NO_JIT=1`` the same wrapper runs uncompiled.
 """
 
 from __future__ import annotations
@@ -40,9 +51,14 @@ import numpy as np
 
 from ..jit import njit
 
-__all__ = ["is_bundle", "is_value_bundle", "FlatEntry", "Bound"]
+__all__ = ["floats", "is_bundle", "is_value_bundle", "FlatEntry", "Bound"]
 
 SCALARS = (float, int, bool)
+
+
+def floats(values) -> tuple[float, ...]:
+    """A value bundle's tuple field (``tuple[float, ...]``) from any sequence of numbers."""
+    return tuple(float(x) for x in values)
 
 
 def is_bundle(tp) -> bool:

@@ -38,7 +38,7 @@ import numpy as np
 from ..config import Config
 from ..jit import njit
 from .attitude import extract_attitude
-from .bundles import FlatEntry
+from .bundles import FlatEntry, floats
 from .command_filter import CommandFilter, FilterParams, FilterState, bank_step
 from .envelope import Envelope, EnvelopeParams, EnvelopeState, advance_auxiliary, evaluate_axes
 from .numerics import saturate, sig, wrap_angle
@@ -50,7 +50,8 @@ __all__ = ["SSNNAPPC", "CascadeParams", "CascadeOutputs", "cascade_step", "virtu
 
 @njit
 def virtual_control(ref_rate: np.ndarray, e: np.ndarray, eps: np.ndarray, r: np.ndarray, lam: np.ndarray,
-                    first_axis: int, k1: np.ndarray, k2: np.ndarray, q1: float, q2: float, out: np.ndarray) -> None:
+                    first_axis: int, k1: tuple[float, ...], k2: tuple[float, ...], q1: float, q2: float,
+                    out: np.ndarray) -> None:
     """(26) / (41): z = ref_rate - e - lambda e - k1 r^-1 sig^q1(eps) - k2 r^-1 sig^q2(eps)."""
     for j in range(e.shape[0]):
         i = first_axis + j
@@ -61,8 +62,8 @@ def virtual_control(ref_rate: np.ndarray, e: np.ndarray, eps: np.ndarray, r: np.
 
 @njit
 def control_law(zhat_dot: np.ndarray, eps: np.ndarray, r: np.ndarray, first_axis: int, d_hat: np.ndarray,
-                robust: np.ndarray, e2: np.ndarray, k3: np.ndarray, k4: np.ndarray, q3: float, q4: float,
-                out: np.ndarray) -> None:
+                robust: np.ndarray, e2: np.ndarray, k3: tuple[float, ...], k4: tuple[float, ...], q3: float,
+                q4: float, out: np.ndarray) -> None:
     """(47) without the J factor: d hat z/dt - r eps - hat D - hat mu tanh(e2/U) - k3 sig^q3(e2) - k4 sig^q4(e2)."""
     for j in range(e2.shape[0]):
         i = first_axis + j
@@ -131,10 +132,10 @@ def _hold(o: CascadeOutputs, par: CascadeParams) -> tuple[float, float, bool]:
     return hover, saturate(hover, par.thrust_max), True
 
 
-# One kernel, not a position-loop and an attitude-loop helper: numba increfs every array of every bundle argument on
-# entry to a compiled function and does not prune those pairs here, so each helper level costs ~14 ns per array it
-# is handed. Split into three helpers, this step was 1.5 us slower (14.9 vs 13.4 us median, same load, same replayed
-# trajectory); whole, it is 66 lines.
+# One kernel, not a position-loop, an attitude-loop and a saturation helper: numba increfs every array of every
+# bundle argument on entry to a compiled function and does not prune those pairs here, so each helper level costs
+# ~14 ns per array it is handed. Split that way, the step was 1.1 us slower (14.0 vs 13.0 us median, interleaved in
+# one process on the same replayed trajectory); whole, it is under the 80-line limit.
 @njit
 def cascade_step(t: float, dt: float, step: int, pos: np.ndarray, vel: np.ndarray, eul: np.ndarray,
                  rate: np.ndarray, p_d: np.ndarray, v_d: np.ndarray, psi_d: float,
@@ -247,15 +248,12 @@ class SSNNAPPC:
                                         f.sigma[3:], f.eta0[3:])
         self.nn_p = SelfStructuringNetwork(nn, 6, 3, nn.kw1, nn.kw2, nn.kmu1, nn.upsilon1, nn.kp5, nn.kp6, network)
         self.nn_a = SelfStructuringNetwork(nn, 6, 3, nn.kw3, nn.kw4, nn.kmu2, nn.upsilon2, nn.ka5, nn.ka6, network)
-        def vec(v) -> tuple[float, ...]:
-            return tuple(float(x) for x in v)
-
         self.params = CascadeParams(
-            kp1=vec(g.kp1), kp2=vec(g.kp2), kp3=vec(g.kp3), kp4=vec(g.kp4),
-            ka1=vec(g.ka1), ka2=vec(g.ka2), ka3=vec(g.ka3), ka4=vec(g.ka4),
+            kp1=floats(g.kp1), kp2=floats(g.kp2), kp3=floats(g.kp3), kp4=floats(g.kp4),
+            ka1=floats(g.ka1), ka2=floats(g.ka2), ka3=floats(g.ka3), ka4=floats(g.ka4),
             q1=float(g.q1), q2=float(g.q2), q3=float(g.q3), q4=float(g.q4),
             min_vertical=float(g.min_vertical_accel_m_s2), mass=float(m.mass_kg), g=float(m.gravity_m_s2),
-            J=vec(m.inertia_kg_m2), thrust_max=float(m.thrust_max_N), torque_max=vec(m.torque_max_N_m))
+            J=floats(m.inertia_kg_m2), thrust_max=float(m.thrust_max_N), torque_max=floats(m.torque_max_N_m))
         self._excess = np.zeros(4)
         self.out = ControlOutput()
         self.reset()
@@ -282,7 +280,7 @@ class SSNNAPPC:
             torque_demand=out.torque_demand_N_m, torque=out.torque_N_m, saturated=out.saturated, excess=self._excess)
         fp, fr, fa, nn_p, nn_a = self.filter_p, self.filter_ref, self.filter_a, self.nn_p, self.nn_a
         self._step = _CASCADE_STEP.bind(
-            o=outputs, env=env.state, fp=fp.bank, fr=fr.bank, fa=fa.bank, nn_p=nn_p.arrays, nn_a=nn_a.arrays,
+            o=outputs, env=env.state, fp=fp.arrays, fr=fr.arrays, fa=fa.arrays, nn_p=nn_p.arrays, nn_a=nn_a.arrays,
             par=self.params, env_p=env.params, fp_p=fp.params, fr_p=fr.params, fa_p=fa.params, nn_p_g=nn_p.gains,
             nn_p_s=nn_p.structure, nn_a_g=nn_a.gains, nn_a_s=nn_a.structure)
 

@@ -28,7 +28,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..jit import njit
-from .bundles import FlatEntry
+from .bundles import FlatEntry, floats
 
 __all__ = ["solve_monotone", "bank_step", "FilterState", "FilterParams", "CommandFilter"]
 
@@ -128,7 +128,7 @@ class CommandFilter:
     ``step(z, dt)`` returns (hat z, d hat z / dt) for the input z; the first call initialises hat z = z
     (so xi = 0 and the derivative is 0 at start-up). The state lives in one array ``state`` (rows hat z,
     d hat z/dt, hat eta, xi, started); ``zhat``, ``zhat_dot``, ``eta_hat``, ``xi`` and the kernels' bundle
-    ``bank`` (:class:`FilterState`) are views of it. The parameters are the value bundle ``params``.
+    ``arrays`` (:class:`FilterState`) are views of it. The parameters are the value bundle ``params``.
     """
 
     time_constant_s: np.ndarray
@@ -149,12 +149,11 @@ class CommandFilter:
         self.eta0 = np.maximum(np.asarray(self.eta0, dtype=float), 0.0)
         self.state = np.zeros((5, n))
         self.zhat, self.zhat_dot, self.eta_hat, self.xi = self.state[0], self.state[1], self.state[2], self.state[3]
-        self.bank = FilterState(zhat=self.zhat, zhat_dot=self.zhat_dot, eta_hat=self.eta_hat, xi=self.xi,
-                                started=self.state[4])
-        vec = [tuple(float(x) for x in a) for a in rows]
-        self.params = FilterParams(T=vec[0], p1=vec[1], p2=vec[2], sigma=vec[3], q_m=float(self.q_m),
-                                   q_n=float(self.q_n))
-        self._step = _BANK_STEP.bind(f=self.bank, par=self.params)
+        self.arrays = FilterState(zhat=self.zhat, zhat_dot=self.zhat_dot, eta_hat=self.eta_hat, xi=self.xi,
+                                  started=self.state[4])
+        T, p1, p2, sigma = (floats(a) for a in rows)
+        self.params = FilterParams(T=T, p1=p1, p2=p2, sigma=sigma, q_m=float(self.q_m), q_n=float(self.q_n))
+        self._step = _BANK_STEP.bind(f=self.arrays, par=self.params)
         self.reset()
 
     def reset(self) -> None:

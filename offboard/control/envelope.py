@@ -25,7 +25,7 @@ import numpy as np
 
 from ..config import EnvelopeConfig
 from ..jit import njit
-from .bundles import FlatEntry
+from .bundles import FlatEntry, floats
 
 __all__ = ["rho_of", "rho_rate_of", "transform", "delta_u_step", "delta_u_rate", "evaluate_axes", "advance_auxiliary",
            "EnvelopeState", "EnvelopeParams", "Envelope"]
@@ -159,13 +159,10 @@ class Envelope:
 
     def __post_init__(self):
         c = self.cfg
-        def vec(v) -> tuple[float, ...]:
-            return tuple(float(x) for x in v)
-
-        self.params = EnvelopeParams(rho0=vec(c.rho0), rho_inf=vec(c.rho_inf), gamma=vec(c.gamma_1_s), k1=vec(c.k1),
-                                     k2=vec(c.k2), beta_lo=vec(c.beta_lower), beta_hi=vec(c.beta_upper),
-                                     cap=vec(c.excess_cap), clamp_fraction=float(c.clamp_fraction),
-                                     ks1=float(c.ks1), ks2=float(c.ks2))
+        self.params = EnvelopeParams(rho0=floats(c.rho0), rho_inf=floats(c.rho_inf), gamma=floats(c.gamma_1_s),
+                                     k1=floats(c.k1), k2=floats(c.k2), beta_lo=floats(c.beta_lower),
+                                     beta_hi=floats(c.beta_upper), cap=floats(c.excess_cap),
+                                     clamp_fraction=float(c.clamp_fraction), ks1=float(c.ks1), ks2=float(c.ks2))
         self.state = EnvelopeState(delta_u=self.delta_u, delta_u_dot=self.delta_u_dot, rho=self.rho, eps=self.eps,
                                    r=self.r, lam=self.lam, violations=self.violations)
         self._evaluate = _EVALUATE.bind(st=self.state, par=self.params)

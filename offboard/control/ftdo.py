@@ -244,7 +244,6 @@ class FiniteTimeDOController:
         self.s_p = np.zeros(3)
         self.s_a = np.zeros(3)
         self.out = ControlOutput()
-        self.saturation_counts = np.zeros(4, dtype=np.int64)
         self.steps = 0
         self._initialised = False
 
@@ -253,60 +252,77 @@ class FiniteTimeDOController:
         return self.out.internals
 
     def update(self, t_s: float, state: VehicleState, ref: Reference) -> ControlOutput:
-        p, dt, out, ins, env = self.cfg.ftdo, self.dt_s, self.out, self.out.internals, self.envelope
-        z, y, b, e, ed, u = self.z, self._y, self._b, self._e, self._ed, self._u
+        """One step, in the order of the module docstring."""
+        self._observer_start(state)
+        tau_f = self._trajectory_loop(t_s, state, ref)
+        tau_f = self._attitude_loop(t_s, state, tau_f)
+        self._saturate(tau_f)
+        self._observe(state)
+        self.steps += 1
+        return self.out
+
+    def _observer_start(self, state: VehicleState) -> None:
+        """The measurement y = [v, omega]; (66)/(67) initial state z1 = y, z2 = z3 = 0 at the first step."""
+        z, y = self.z, self._y
         y[:3] = state.velocity_m_s
         y[3:] = state.euler_rate_rad_s
-        if not self._initialised:  # (66)/(67) initial state: z1 = y, z2 = z3 = 0
+        if not self._initialised:
             z[0] = y
             z[1:] = 0.0
         elif not math.isfinite(z.sum()):  # cannot happen for finite y, b; never let it poison the loop
-            ins.nonfinite_events += 1
+            self.out.internals.nonfinite_events += 1
             z[0] = y
             z[1:] = 0.0
 
-        # ---- trajectory loop (68)
+    def _trajectory_loop(self, t_s: float, state: VehicleState, ref: Reference) -> float:
+        """(68), then (38): the thrust demand tau_f, and Theta_d into ``out.desired_euler_rad``."""
+        p, out, ins, e, ed, u = self.cfg.ftdo, self.out, self.out.internals, self._e, self._ed, self._u
         np.subtract(state.position_m, ref.position_m, out=e)
         np.subtract(state.velocity_m_s, ref.velocity_m_s, out=ed)
-        env.evaluate(t_s, e, 0)  # APPF (18)-(25): monitor only
+        self.envelope.evaluate(t_s, e, 0)  # APPF (18)-(25): monitor only
         ins.position_error_m[:] = e
         ins.velocity_error_m_s[:] = ed
         ins.virtual_velocity_m_s[:] = ref.velocity_m_s
-        ntsm_law(e, ed, ref.acceleration_m_s2, state.velocity_m_s, self.alpha_p_lin, z, 0, p.alpha_p, p.beta_p,
+        ntsm_law(e, ed, ref.acceleration_m_s2, state.velocity_m_s, self.alpha_p_lin, self.z, 0, p.alpha_p, p.beta_p,
                  p.kt1, p.kt2, self.r_p, self.s_p, u)
-
-        # ---- thrust and desired attitude (38)
         theta_d = self._theta_d
         tau_f = extract_attitude(u, ref.yaw_rad, self.mass, self.gravity, self.min_vertical, theta_d)
         out.desired_euler_rad[:] = theta_d
+        return tau_f
 
-        # ---- attitude loop (69)
+    def _attitude_loop(self, t_s: float, state: VehicleState, tau_f: float) -> float:
+        """(69): tau into ``out.torque_demand_N_m``. A non-finite demand becomes hover thrust and zero torque
+        (counted); returns the thrust demand."""
+        p, out, ins, e, ed, u = self.cfg.ftdo, self.out, self.out.internals, self._e, self._ed, self._u
         if not self._initialised:
-            self.x1[:] = theta_d
+            self.x1[:] = self._theta_d
             self.x2[:] = 0.0
             self.x2_dot[:] = 0.0
             self._initialised = True
         else:
-            reference_differentiator_step(self.x1, self.x2, theta_d, self.w, self.phi_td, self.x2_dot)
+            reference_differentiator_step(self.x1, self.x2, self._theta_d, self.w, self.phi_td, self.x2_dot)
         np.subtract(state.euler_rad, self.x1, out=e)
         e[2] = wrap_angle(e[2])
         np.subtract(state.euler_rate_rad_s, self.x2, out=ed)
-        env.evaluate(t_s, e, 3)  # APPF (18)-(25): monitor only
+        self.envelope.evaluate(t_s, e, 3)  # APPF (18)-(25): monitor only
         ins.attitude_error_rad[:] = e
         ins.rate_error_rad_s[:] = ed
-        ntsm_law(e, ed, self.x2_dot, state.euler_rate_rad_s, self.alpha_a_lin, z, 3, p.alpha_a, p.beta_a,
+        ntsm_law(e, ed, self.x2_dot, state.euler_rate_rad_s, self.alpha_a_lin, self.z, 3, p.alpha_a, p.beta_a,
                  p.kt3, p.kt4, self.r_a, self.s_a, u)
         tau = out.torque_demand_N_m
         np.multiply(self.J, u, out=tau)
-
         # ---- never emit NaN/inf: fall back to hover thrust and zero torque, and count it
         if not (math.isfinite(tau_f) and math.isfinite(tau[0]) and math.isfinite(tau[1])
                 and math.isfinite(tau[2])):
             ins.nonfinite_events += 1
             tau_f = self.mass * self.gravity
             tau[:] = 0.0
+        return tau_f
 
-        # ---- saturation (4); the APPF auxiliary (19) sees the same excess as in the cascade
+    def _saturate(self, tau_f: float) -> None:
+        """Saturation (4); the APPF auxiliary (19) sees the same excess as in the cascade. Then the outputs and
+        the telemetry internals (d_hat is the z2 the laws above used)."""
+        out, ins, env, tau = self.out, self.out.internals, self.envelope, self.out.torque_demand_N_m
         out.thrust_demand_N = tau_f
         out.thrust_N = saturate(tau_f, self.thrust_max)
         np.clip(tau, -self.torque_max, self.torque_max, out=out.torque_N_m)
@@ -314,22 +330,19 @@ class FiniteTimeDOController:
         exc[0] = tau_f - out.thrust_N
         np.subtract(tau, out.torque_N_m, out=exc[1:])
         np.not_equal(exc, 0.0, out=out.saturated)
-        self.saturation_counts += out.saturated
-        env.advance(exc, dt)
-
-        # ---- outputs and telemetry internals (d_hat is the z2 the law above used)
+        env.advance(exc, self.dt_s)
         out.euler_rate_command_rad_s[:] = self.x2
         ins.desired_euler_filtered_rad[:] = self.x1
         ins.rho[:] = env.rho
         ins.eps[:] = env.eps
         ins.delta_u[:] = env.delta_u
-        ins.d_hat[:] = z[1]
+        ins.d_hat[:] = self.z[1]
         ins.violations[:] = env.violations
 
-        # ---- observer (66)/(67): z(k) -> z(k+1) with y(k) and the input applied over the coming step
+    def _observe(self, state: VehicleState) -> None:
+        """(66)/(67): z(k) -> z(k+1) with y(k) and the input applied over the coming step."""
+        out, b = self.out, self._b
         thrust_acceleration(out.thrust_N, state.euler_rad, self.mass, self.gravity, self._acc)
         b[:3] = self._acc
         np.divide(out.torque_N_m, self.J, out=b[3:])
-        observer_step(z, y, b, self.alpha, self.observer_gains, dt)
-        self.steps += 1
-        return out
+        observer_step(self.z, self._y, b, self.alpha, self.observer_gains, self.dt_s)

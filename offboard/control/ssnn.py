@@ -30,7 +30,7 @@ import numpy as np
 
 from ..config import SSNNConfig
 from ..jit import njit
-from .bundles import FlatEntry
+from .bundles import FlatEntry, floats
 
 __all__ = ["activations", "network_step", "revise_structure", "network_update", "weight_norm", "NetworkArrays",
            "NetworkGains", "NetworkStructure", "SelfStructuringNetwork", "MODES"]
@@ -261,8 +261,8 @@ class SelfStructuringNetwork:
                                     mu_hat=self.mu_hat, d_hat=self.d_hat, robust=self.robust, counts=self.counts,
                                     n_arr=self.n_arr)
         self.gains = NetworkGains(kw_a=float(self.kw_a), kw_b=float(self.kw_b), kmu=float(self.kmu),
-                                  upsilon=float(self.upsilon), k5=tuple(float(x) for x in self.k5),
-                                  k6=tuple(float(x) for x in self.k6), q6=float(c.q6))
+                                  upsilon=float(self.upsilon), k5=floats(self.k5), k6=floats(self.k6),
+                                  q6=float(c.q6))
         self.structure = NetworkStructure(
             use_network=self.mode != "none", revise=self.mode == "ssnn", revise_every=int(c.revise_every_steps),
             split_G=float(c.split_threshold_G), delete_P=float(c.delete_threshold_P), nu=float(c.decay_nu),

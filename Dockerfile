@@ -13,4 +13,6 @@ COPY bench ./bench
 COPY tests ./tests
 COPY Makefile ./
 RUN pip install --no-cache-dir -e '.[test]' && python -c "import offboard.sim, simbridge"
+# compile every kernel into the image (controllers and plant), so no container pays for it at its first flight
+RUN python -m offboard compare --duration 0.05 --quiet --out /tmp/warm-up && rm -rf /tmp/warm-up
 CMD ["sh", "-c", "python -m offboard --sim --lockstep --output torque --out runs/demo && python -m offboard report runs/demo"]

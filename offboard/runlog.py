@@ -95,6 +95,7 @@ def summarize(res: SimulationResult) -> dict:
         "neurons": neurons,
         "step_time_us": {"median": float(np.median(st)) if len(st) else None,
                          "p99": float(np.percentile(st, 99)) if len(st) else None,
+                         "max": float(st.max()) if len(st) else None,
                          "note": "in-loop timing of controller.update incl. Python call overhead; "
                                  "bench/bench_step.py is the reference"},
         "limits": {"thrust_N": m.thrust_max_N, "torque_N_m": [float(v) for v in m.torque_max_N_m]},

@@ -18,7 +18,10 @@ import signal
 import sys
 import time
 
+import numpy as np
+
 from offboard.config import load_config
+from offboard.model.plant import QuadrotorPlant
 
 from .autopilot import Autopilot, make_autopilot
 from .autopilot.messages import STREAM_NAMES
@@ -51,6 +54,7 @@ class SimBridge:
             if options.initial_yaw_rad is not None:
                 x0[8] = options.initial_yaw_rad
         self.vehicle = SimVehicle(self.cfg, options.disturbance, x0)
+        self._warm_up()
         self.faults = FaultInjector(options.loss, options.delay_ms, options.duplicate, options.seed)
         self.link = UdpLink(options.bind, options.target, options.sysid, options.compid, options.signing_key,
                             self.faults, log=self.log)
@@ -63,6 +67,12 @@ class SimBridge:
         self._last_sig_report = -1e9
 
     # ---------------------------------------------------------------------------------------------------- basics
+    def _warm_up(self) -> None:
+        """Compile the plant's kernels (or load them from numba's cache) on a scratch copy, before the socket opens:
+        a compile at the first setpoint would stall a lockstep client past its state timeout."""
+        v = self.vehicle
+        QuadrotorPlant(v.params, v.x, v.dt_s).step(0.0, np.zeros(3))
+
     def log(self, text: str) -> None:
         print(f"simbridge[{self.options.personality}] t={self.vehicle.t_s if hasattr(self, 'vehicle') else 0:.3f}: "
               f"{text}", file=sys.stderr, flush=True)

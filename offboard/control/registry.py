@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
-from ..config import Config
-from .types import Controller
+import numpy as np
 
-__all__ = ["CONTROLLERS", "make_controller"]
+from ..config import Config
+from .types import Controller, Reference, VehicleState
+
+__all__ = ["CONTROLLERS", "make_controller", "warm_up"]
 
 CONTROLLERS = ("ssnn-appc", "rbf", "none", "ft-do")
 
@@ -20,3 +22,14 @@ def make_controller(name: str, cfg: Config, dt_s: float | None = None) -> Contro
     if name == "ft-do":
         return FiniteTimeDOController(cfg, dt_s)
     raise ValueError(f"unknown controller {name!r}; expected one of {', '.join(CONTROLLERS)}")
+
+
+def warm_up(ctrl: Controller) -> None:
+    """Compile the controller's kernels (or load them from numba's cache) by flying two steps on a hovering state,
+    then reset it: the first step of a real flight must not pay for a compile. Pure: no I/O but numba's cache."""
+    state, ref = VehicleState(), Reference()
+    state.position_m[:] = ref.position_m[:] = np.array([0.0, 0.0, 1.0])
+    for k in range(2):
+        ctrl.update(0.001 * k, state, ref)
+    ctrl.internals()
+    ctrl.reset()

@@ -23,7 +23,7 @@ from contextlib import ExitStack, contextmanager
 from pathlib import Path
 
 from ..config import Config, config_to_dict, load_config
-from ..control.registry import make_controller
+from ..control.registry import make_controller, warm_up
 from ..model.scenario import reference_from_config
 from ..recorder import FlightRecorder
 from ..runlog import format_table, write_run
@@ -95,9 +95,21 @@ class ServiceRun:
                 print(f"error: {reason}", file=sys.stderr)
                 return 2, reason, False
 
+    def _prepare_controller(self):
+        """The controller, compiled (or loaded from the kernel cache) before any vehicle is touched: a compile
+        inside the flight would stall the loop past the state timeout."""
+        t0 = time.monotonic()
+        self.console.say("preparing the controller kernels (compiled on the first run, then loaded from the "
+                         "cache) ...")
+        ctrl = make_controller(self.opts.controller, self.cfg, self.period_s)
+        warm_up(ctrl)
+        self.console.say(f"controller {ctrl.name} ready in {time.monotonic() - t0:.1f} s")
+        return ctrl
+
     def _fly(self, stack: ExitStack) -> None:
         o, cfg, say = self.opts, self.cfg, self.console.say
         stack.enter_context(self.stop.installed())
+        ctrl = self._prepare_controller()
         if o.sim:
             sim = SimProcess.for_service(o, self.period_s)
             say("starting the built-in vehicle: " + sim.describe())
@@ -112,7 +124,6 @@ class ServiceRun:
                                    self.console, self.stop, o.lockstep, self.period_s)
         telemetry = self._open_telemetry(stack, info.sysid) if not o.no_zenoh else None
         stack.callback(self._leave)
-        ctrl = make_controller(o.controller, cfg, self.period_s)
         recorder = FlightRecorder(int(self.duration_s / self.period_s) + 10, cfg.scenario.log_decimation,
                                   ctrl.internals)
         self.flight = FlightLoop(s, ctrl, reference_from_config(cfg), recorder, telemetry, self.duration_s,

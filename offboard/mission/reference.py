@@ -1,0 +1,179 @@
+"""A mission as a ``ReferenceSource``: ``MissionReference`` samples the plan at 1 kHz and re-plans on command.
+
+Clocks: ``t_s`` everywhere is the caller's reference clock (the same ``t`` the offline loop and the service pass
+to ``sample``); the mission starts at ``start_time_s`` on it.
+
+Re-planning (``goto``, ``hover``, ``replace``) starts the new plan from the reference's own state at ``t_now``
+(position, velocity, acceleration, yaw and yaw rate as ``sample`` gives them), so the running reference changes
+without a step. A new plan is checked against the reference's ``limits`` before it replaces the running one; a
+refused command leaves the running plan exactly as it was. The swap is one attribute assignment, so the control
+loop may sample while another thread re-plans; two commands must not re-plan at once (the command plane
+serialises them).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .limits import MissionLimits, validate
+from .plan import Plan, build_plan
+from .segments import Goto, Hover, Mission, MissionError
+
+__all__ = ["MissionReference", "Phase", "Verdict"]
+
+
+@dataclass(frozen=True)
+class Phase:
+    """Where the mission is at a time."""
+
+    index: int  # the active segment of the running mission (0-based); len(segments) after an end without land
+    kind: str  # its kind ("goto", ...); "land" once at the land marker, "end" after the end of a mission without
+    segment_t_s: float  # time since that segment began (s)
+    done: bool  # the mission reached land, or its last segment ended (offline, the run ends here)
+    land: bool  # done at a land marker: the flight hands the vehicle to the autopilot's LAND
+    version: int  # 0 for the mission as started, +1 per accepted re-plan
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """The answer to a live command: accepted, or refused with the reason (one line)."""
+
+    accepted: bool
+    reason: str
+
+    def __bool__(self) -> bool:
+        return self.accepted
+
+
+class _Buffer:
+    """A reference buffer of our own, for reading the reference's state without touching the caller's."""
+
+    def __init__(self):
+        self.position_m, self.velocity_m_s, self.acceleration_m_s2 = np.zeros(3), np.zeros(3), np.zeros(3)
+        self.yaw_rad = self.yaw_rate_rad_s = 0.0
+
+
+def _sample(plan: Plan, t_s: float, out):
+    cursor = plan.cursor
+    piece = plan.pieces[cursor[0]]
+    if not piece.t0 <= t_s < piece.t1:  # moved on: find the piece (bisection), remember it
+        cursor[0] = plan.locate(t_s)
+        piece = plan.pieces[cursor[0]]
+    tau = t_s - piece.t0
+    piece.sample(tau if tau > 0.0 else 0.0, out)
+    yaw = plan.yaw
+    if t_s >= yaw.t1_s:
+        out.yaw_rad, out.yaw_rate_rad_s = yaw.final_rad, 0.0
+    else:
+        out.yaw_rad, out.yaw_rate_rad_s = yaw.at(t_s)
+    return out
+
+
+class MissionReference:
+    """A mission flown from the vehicle's start state, as a :class:`~offboard.model.scenario.ReferenceSource`.
+
+    ``start_position_m`` (and ``start_velocity_m_s``, default at rest; paper frame) is the vehicle's state when
+    the mission starts at ``start_time_s``: it is the mission origin unless the mission's origin is "absolute",
+    and the plan starts from it (apart from a paper segment without lead-in). ``start_yaw_rad``, if given, is the
+    vehicle's yaw: the reference turns smoothly from it to the mission's yaw (absolute missions keep their yaw
+    from t = 0, as the paper's scenario does). ``limits`` check every live command (None: none checked).
+    """
+
+    def __init__(self, mission: Mission, start_time_s: float, start_position_m, start_velocity_m_s=None,
+                 start_yaw_rad: float | None = None, limits: MissionLimits | None = None,
+                 gravity_m_s2: float = 9.81):
+        if not isinstance(mission, Mission):
+            raise TypeError(f"expected a Mission, got {type(mission).__name__}")
+        self.vehicle_origin_m = tuple(float(c) for c in np.asarray(start_position_m, dtype=float).reshape(3))
+        velocity = (0.0, 0.0, 0.0) if start_velocity_m_s is None else np.asarray(start_velocity_m_s, float)
+        self.limits, self.gravity_m_s2 = limits, float(gravity_m_s2)
+        yaw = start_yaw_rad if mission.origin == "vehicle" else None
+        self._plan = build_plan(mission, self.origin_for(mission), float(start_time_s), self.vehicle_origin_m,
+                                velocity, yaw_rad=yaw)
+
+    # ------------------------------------------------------------------------------------------- the hot path
+
+    def sample(self, t_s: float, out):
+        """Fill ``out`` with the reference at ``t_s`` (reference clock) and return it. No allocation."""
+        return _sample(self._plan, t_s, out)
+
+    # ----------------------------------------------------------------------------------------------- reading
+
+    @property
+    def plan(self) -> Plan:
+        """The running plan (what ``validate`` checks)."""
+        return self._plan
+
+    @property
+    def mission(self) -> Mission:
+        """The running mission (after a live command, the command's own one-segment mission)."""
+        return self._plan.mission
+
+    @property
+    def end_time_s(self) -> float:
+        """Reference-clock time at which the running mission is done (inf if it never is, e.g. after a live
+        goto or hover): the offline loop runs until here."""
+        return self._plan.end_s
+
+    def origin_for(self, mission: Mission) -> tuple[float, float, float]:
+        """The origin ``mission``'s positions are relative to: the vehicle's start, or zero if absolute."""
+        return (0.0, 0.0, 0.0) if mission.origin == "absolute" else self.vehicle_origin_m
+
+    def phase(self, t_s: float) -> Phase:
+        """Which segment is active at ``t_s`` and whether the mission is done."""
+        plan = self._plan
+        index = plan.pieces[plan.locate(t_s)].index
+        begun = plan.segment_starts[index] if index < len(plan.segment_starts) else plan.end_s
+        done = t_s >= plan.end_s
+        kind = plan.kind(index)
+        return Phase(index, kind, max(t_s - begun, 0.0), done, done and plan.land, plan.version)
+
+    def state(self, t_s: float) -> _Buffer:
+        """The reference at ``t_s`` in a fresh buffer (for telemetry and tests; the loop uses ``sample``)."""
+        return _sample(self._plan, t_s, _Buffer())
+
+    # ------------------------------------------------------------------------------------------ re-planning
+
+    def goto(self, t_s: float, position_m) -> Verdict:
+        """Leave the mission and fly to ``position_m`` (relative to the running mission's origin), then hover."""
+        try:
+            seg = Goto(position_m)
+        except MissionError as exc:
+            return Verdict(False, f"refused: bad values: {exc}")
+        return self._replan(t_s, self._live((seg, Hover(math.inf)), seg.describe()))
+
+    def hover(self, t_s: float) -> Verdict:
+        """Leave the mission: stop smoothly where the reference is and hold there."""
+        return self._replan(t_s, self._live((Hover(math.inf),), "hover"))
+
+    def replace(self, t_s: float, mission: Mission) -> Verdict:
+        """Fly ``mission`` from now on, starting from the reference's current state. A "vehicle" origin means
+        the running origin (where the vehicle was when offboard began), so the geofence keeps its place."""
+        if not isinstance(mission, Mission):
+            return Verdict(False, f"refused: bad values: not a mission ({type(mission).__name__})")
+        return self._replan(t_s, mission)
+
+    def _live(self, segments, name: str) -> Mission:
+        m = self._plan.mission
+        return Mission(segments, name=name, origin=m.origin, yaw_rad=m.yaw_rad, max_speed_m_s=m.max_speed_m_s,
+                       max_accel_m_s2=m.max_accel_m_s2)
+
+    def _replan(self, t_s: float, mission: Mission) -> Verdict:
+        old = self._plan
+        if not (isinstance(t_s, (int, float)) and math.isfinite(t_s) and t_s >= old.start_s):
+            return Verdict(False, f"refused: bad values: time {t_s!r} is before the running plan began")
+        now = _sample(old, float(t_s), _Buffer())
+        try:
+            new = build_plan(mission, self.origin_for(mission), float(t_s), now.position_m, now.velocity_m_s,
+                             now.acceleration_m_s2, now.yaw_rad, now.yaw_rate_rad_s, version=old.version + 1)
+        except (MissionError, ValueError) as exc:
+            return Verdict(False, f"refused: bad values: {exc}")
+        if self.limits is not None:
+            problems = validate(new, self.limits, self.gravity_m_s2)
+            if problems:
+                return Verdict(False, "refused: " + "; ".join(problems))
+        self._plan = new
+        return Verdict(True, f"accepted: {mission.describe()}")

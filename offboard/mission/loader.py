@@ -29,7 +29,7 @@ The kinds and their keys (``=`` gives the default of an optional key):
 * ``circle``: ``centre_m``, ``radius_m``, ``speed_m_s``, ``turns = 1``, ``clockwise = false``,
   ``start_angle_rad`` (default: the point nearest the vehicle).
 * ``figure8``: ``centre_m``, ``half_length_m`` (along x), ``half_width_m`` (along y), ``speed_m_s``, ``laps = 1``.
-* ``paper``: ``duration_s``, ``lead_in = true``.
+* ``paper``: ``duration_s``, ``lead_in = true``, ``offset_m = [0, 0, 0]`` ((64) starts at (8, 0, 0) + offset_m).
 * ``land``: no keys.
 
 Unknown tables, kinds or keys, missing keys, wrong types and bad values are refused with a
@@ -93,6 +93,8 @@ def mission_from_dict(raw: dict, where: str = "<dict>", default_name: str = "") 
         raise ConfigError(f"{where}: [mission] has unknown key(s) {', '.join(unknown)}; known: "
                           f"{', '.join(_MISSION_KEYS)}")
     segments = raw.get("segment")
+    if isinstance(segments, dict):
+        raise ConfigError(f"{where}: [segment] must be written [[segment]], one table per segment")
     if not isinstance(segments, list) or not segments:
         raise ConfigError(f"{where}: no [[segment]] tables: a mission needs at least one segment")
     parsed = tuple(_segment(s, n, where) for n, s in enumerate(segments, start=1))

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import bisect
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -74,6 +74,7 @@ class Plan:
     segment_starts: tuple[float, ...]  # when each segment (by index) begins
     yaw: YawBlend
     version: int = 0  # 0 for the mission as started, +1 per accepted re-plan
+    previous: "Plan | None" = None  # the plan this one replaced (one back), read for times before start_s
     cursor: list = field(default_factory=lambda: [0], compare=False, repr=False)  # the piece sampled last
 
     def locate(self, t_s: float) -> int:
@@ -149,10 +150,11 @@ class _Planner:
         self.curve(i, seg.shape(self.origin), seg.speed_m_s, 0.0, 2 * math.pi * seg.laps)
 
     def paper(self, i: int, seg: PaperSegment) -> None:
+        shift = self.origin + seg.offset_m
         if seg.lead_in:
             p, v, a = PAPER_START
-            self.quintic_to(i, self.origin + p, v, a)
-        self.add(Paper(self.t, self.t + seg.duration_s, i, self.origin))
+            self.quintic_to(i, shift + p, v, a)
+        self.add(Paper(self.t, self.t + seg.duration_s, i, shift))
 
 
 _STEPS = {Takeoff: _Planner.takeoff, Hover: _Planner.hover, Goto: _Planner.goto, Circle: _Planner.circle,
@@ -161,7 +163,7 @@ _STEPS = {Takeoff: _Planner.takeoff, Hover: _Planner.hover, Goto: _Planner.goto,
 
 def build_plan(mission: Mission, origin_m, start_s: float, position_m, velocity_m_s=ZERO3,
                acceleration_m_s2=ZERO3, yaw_rad: float | None = None, yaw_rate_rad_s: float = 0.0,
-               version: int = 0) -> Plan:
+               version: int = 0, previous: Plan | None = None) -> Plan:
     """Lay ``mission`` out from the state (position, velocity, acceleration; paper frame) at ``start_s``.
 
     ``origin_m`` is the mission origin in the paper frame. ``yaw_rad`` (with its rate) is the yaw to turn from;
@@ -184,4 +186,4 @@ def build_plan(mission: Mission, origin_m, start_s: float, position_m, velocity_
     return Plan(mission=mission, origin_m=tuple(float(c) for c in origin_m), start_s=float(start_s), end_s=end_s,
                 land=land, pieces=tuple(pl.pieces), starts=tuple(p.t0 for p in pl.pieces),
                 segment_starts=tuple(segment_starts), yaw=_yaw_blend(float(start_s), yaw0, rate0, mission.yaw_rad),
-                version=version)
+                version=version, previous=None if previous is None else replace(previous, previous=None))

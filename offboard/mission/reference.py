@@ -6,7 +6,8 @@ to ``sample``); the mission starts at ``start_time_s`` on it.
 Re-planning (``goto``, ``hover``, ``replace``) starts the new plan from the reference's own state at ``t_now``
 (position, velocity, acceleration, yaw and yaw rate as ``sample`` gives them), so the running reference changes
 without a step. A new plan is checked against the reference's ``limits`` before it replaces the running one; a
-refused command leaves the running plan exactly as it was. The swap is one attribute assignment, so the control
+refused command leaves the running plan exactly as it was. An accepted one keeps the plan it replaced for the
+times before the command (one plan back), so the reference stays a function of time across it. The swap is one attribute assignment, so the control
 loop may sample while another thread re-plans; two commands must not re-plan at once (the command plane
 serialises them).
 """
@@ -57,6 +58,8 @@ class _Buffer:
 
 
 def _sample(plan: Plan, t_s: float, out):
+    if t_s < plan.start_s and plan.previous is not None:  # before the last re-plan: what was flown then
+        plan = plan.previous
     cursor = plan.cursor
     piece = plan.pieces[cursor[0]]
     if not piece.t0 <= t_s < piece.t1:  # moved on: find the piece (bisection), remember it
@@ -125,6 +128,8 @@ class MissionReference:
     def phase(self, t_s: float) -> Phase:
         """Which segment is active at ``t_s`` and whether the mission is done."""
         plan = self._plan
+        if t_s < plan.start_s and plan.previous is not None:
+            plan = plan.previous
         index = plan.pieces[plan.locate(t_s)].index
         begun = plan.segment_starts[index] if index < len(plan.segment_starts) else plan.end_s
         done = t_s >= plan.end_s
@@ -168,7 +173,8 @@ class MissionReference:
         now = _sample(old, float(t_s), _Buffer())
         try:
             new = build_plan(mission, self.origin_for(mission), float(t_s), now.position_m, now.velocity_m_s,
-                             now.acceleration_m_s2, now.yaw_rad, now.yaw_rate_rad_s, version=old.version + 1)
+                             now.acceleration_m_s2, now.yaw_rad, now.yaw_rate_rad_s, version=old.version + 1,
+                             previous=old)
         except (MissionError, ValueError) as exc:
             return Verdict(False, f"refused: bad values: {exc}")
         if self.limits is not None:

@@ -191,12 +191,14 @@ class Figure8(_Checked):
 class PaperSegment(_Checked):
     """The paper's reference (64) for ``duration_s``, relative to the origin.
 
-    With ``lead_in`` (the default) a smooth goto first joins (64) at its t = 0 state (8, 0, 0) m, (0, 2.4, 0.5)
-    m/s, so there is no step. Without, (64) starts at once, step and all: the paper's scenario does that by
-    design (the vehicle starts 1.4 m away, at (7, 1, 0))."""
+    (64) is shifted by ``offset_m``: it starts at (8, 0, 0) + offset_m and climbs 0.5 m/s from there. With
+    ``lead_in`` (the default) a smooth goto first joins (64) at its t = 0 state, (8, 0, 0) + offset_m m and
+    (0, 2.4, 0.5) m/s, so there is no step. Without, (64) starts at once, step and all: the paper's scenario does
+    that by design (the vehicle starts 1.4 m away, at (7, 1, 0))."""
 
     duration_s: float
     lead_in: bool = True
+    offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     kind: ClassVar[str] = "paper"
     positive: ClassVar = ("duration_s",)
 

@@ -271,7 +271,8 @@ def _fit(make, v_lim: float, a_lim: float) -> tuple[float, np.ndarray]:
     """The shortest T (s) whose quintic ``make(T)`` stays within |v| <= v_lim, |a| <= a_lim (sampled).
 
     Candidates grow geometrically from 50 ms to 300 s, then bisection refines the first that fits. Should none
-    fit (a start state far beyond the limits), the one closest to fitting is returned: validation reports it."""
+    fit (a start state far beyond the limits), the shortest within 1 % of the closest to fitting is returned:
+    validation reports it."""
     grid = 0.05 * 1.12 ** np.arange(78)
     worst = []
     for k, T in enumerate(grid):
@@ -284,8 +285,13 @@ def _fit(make, v_lim: float, a_lim: float) -> tuple[float, np.ndarray]:
                 vp, ap = _peaks(make(mid), mid)
                 lo, hi = (lo, mid) if max(vp / v_lim, ap / a_lim) <= 1.0 else (mid, hi)
             return float(hi), make(hi)
-    T = float(grid[int(np.argmin(worst))])
+    T = float(grid[int(np.argmax(np.asarray(worst) <= 1.01 * min(worst)))])
     return T, make(T)
+
+
+def _limit(limit: float, *ends: float) -> float:
+    """The limit a fit aims at: just under ``limit``, but never under what an end state already has."""
+    return max(FIT_MARGIN * limit, max(ends) * (1.0 + 1e-9))
 
 
 def _norm(x) -> float:
@@ -305,8 +311,8 @@ def fit_quintic(p0, v0, a0, p1, v1, a1, max_speed_m_s: float, max_accel_m_s2: fl
             return 0.0, quintic_coefficients(1.0, p0, v0, a0, p0, v0, a0)
         T = max(MIN_JERK_PEAK_SPEED * d / max_speed_m_s, math.sqrt(MIN_JERK_PEAK_ACCEL * d / max_accel_m_s2))
         return T, quintic_coefficients(T, p0, v0, a0, p1, v1, a1)
-    v_lim = FIT_MARGIN * max(max_speed_m_s, _norm(v0), _norm(v1))
-    a_lim = FIT_MARGIN * max(max_accel_m_s2, _norm(a0), _norm(a1))
+    v_lim = _limit(max_speed_m_s, _norm(v0), _norm(v1))
+    a_lim = _limit(max_accel_m_s2, _norm(a0), _norm(a1))
     return _fit(lambda T: quintic_coefficients(T, p0, v0, a0, p1, v1, a1), v_lim, a_lim)
 
 
@@ -324,6 +330,4 @@ def brake(p0, v0, a0, max_speed_m_s: float, max_accel_m_s2: float) -> tuple[floa
     def make(T):
         return quintic_coefficients(T, p0, v0, a0, p0 + 0.5 * v0 * T + a0 * T * T / 12.0, zero, zero)
 
-    v_lim = FIT_MARGIN * max(max_speed_m_s, _norm(v0))
-    a_lim = FIT_MARGIN * max(max_accel_m_s2, _norm(a0))
-    return _fit(make, v_lim, a_lim)
+    return _fit(make, _limit(max_speed_m_s, _norm(v0)), _limit(max_accel_m_s2, _norm(a0)))

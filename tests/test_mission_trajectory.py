@@ -9,7 +9,7 @@ import pytest
 from offboard.control.types import Reference
 from offboard.mission.segments import curve_timing
 from offboard.mission.trajectory import (MIN_JERK_PEAK_ACCEL, MIN_JERK_PEAK_SPEED, CircleShape, Curve,
-                                         GeronoShape, Paper, Poly, SpeedRamp, brake, fit_quintic,
+                                         GeronoShape, Paper, Poly, SpeedRamp, brake, fit_quintic, move,
                                          quintic_coefficients)
 
 
@@ -57,6 +57,35 @@ def test_goto_from_a_moving_start_keeps_the_limits():
         assert vp <= 2.0 * (1 + 1e-3) and ap <= 2.0 * (1 + 1e-3)
         p, v, a = piece.states(np.array([0.0, T]))
         assert np.allclose(v[0], v0) and np.allclose(a[0], a0) and np.allclose(p[1], (6, 3, 2), atol=1e-9)
+
+
+def _chain(parts):
+    pieces, t = [], 0.0
+    for T, c in parts:
+        pieces.append((Poly(t, t + T, 0, c), T))
+        t += T
+    return pieces
+
+
+@pytest.mark.parametrize("v0, a0", [((0.0, 0.0, -0.7), (-1.25, 0.08, -0.9)), ((-1.9, 0.5, 0.0), (0.0, 0.0, 0.0)),
+                                    ((0.0, 1.5, 0.0), (1.5, 0.0, 0.0))])
+def test_a_long_move_from_a_moving_start_keeps_near_its_path(v0, a0):
+    """A long quintic would carry the start's v and a along (T and T^2 terms) and swing metres off course: the
+    move stops first instead, and stays within the limits and within a stopping distance of its path."""
+    p0, p1 = np.array([2.6, -2.0, 3.6]), np.array([40.0, 0.0, 2.0])
+    parts = move(p0, v0, a0, p1, (0, 0, 0), (0, 0, 0), 2.0, 2.0)
+    for piece, T in _chain(parts):
+        p, v, a = piece.states(np.linspace(0.0, T, 2001))
+        assert np.linalg.norm(v, axis=1).max() <= 2.0 * (1 + 1e-3)
+        assert np.linalg.norm(a, axis=1).max() <= 2.0 * (1 + 1e-3)
+        assert p[:, 2].min() >= 2.0 - 1.0 and p[:, 2].max() <= 3.6 + 1.0
+    end = _chain(parts)[-1]
+    assert np.allclose(end[0].states(np.array([end[1]]))[0], p1)
+
+
+def test_a_short_move_along_the_motion_does_not_stop_first():
+    parts = move((0, 0, 2), (1.0, 0, 0), (0, 0, 0), (3.0, 0, 2), (0, 0, 0), (0, 0, 0), 2.0, 2.0)
+    assert len(parts) == 1
 
 
 def test_a_faster_end_state_raises_the_limit_to_it_not_beyond():

@@ -11,7 +11,7 @@ The numbers are ours, chosen to suit a real 2 kg quadrotor and the paper's frame
   atan(2 / 9.81) = 11.5 deg and needs at most (g + 2) / g = 1.2 times the hover thrust, i.e. 23.6 N for the
   paper's 2 kg model, inside its 30 N limit, and little for a real quad (thrust/weight about 2).
 * ``figure8``: Gerono's proportion (half as wide as long), 8 m x 4 m, the paper's (64) figure (16 m x 8 m) at
-  half scale; 1.5 m/s at the crossing (the fastest point) asks 0.63 m/s^2 at most once cruising.
+  half scale; 1.5 m/s at the crossing (the fastest point) asks 0.6 m/s^2 at most once cruising, 24 s a lap.
 * ``square``: 4 m sides with 2 s hovers at the corners, so the corner stops are seen on their own.
 """
 

@@ -25,6 +25,7 @@ __all__ = ["MissionLimits", "DEFAULT_LIMITS", "validate", "GRAVITY_M_S2"]
 GRAVITY_M_S2 = 9.81
 TOLERANCE = 1e-6  # relative slack on each limit: a goto timed to reach the speed limit exactly is not "above" it
 AXES = "xyz"
+MAX_SAMPLES = 1_000_000  # per piece: 10 000 s at 100 Hz
 
 
 @dataclass(frozen=True)
@@ -103,10 +104,10 @@ def validate(plan, limits: MissionLimits, gravity_m_s2: float = GRAVITY_M_S2, ra
         # a hold, or the stop after the end, sits where the piece before it ended: say nothing already said
         repeats = isinstance(piece, Hold) or piece.t0 >= plan.end_s
         duration = piece.t1 - piece.t0
-        if math.isinf(duration):
-            taus = np.array([0.0, 1.0])  # a hold: constant
-        else:
-            taus = np.linspace(0.0, duration, max(2, int(math.ceil(duration * rate_hz)) + 1))
+        if isinstance(piece, Hold):
+            taus = np.array([0.0, min(duration, 1.0)])  # constant: its ends say it all
+        else:  # (capped, so that a typo of a duration cannot exhaust memory: it is refused anyway)
+            taus = np.linspace(0.0, duration, min(MAX_SAMPLES, max(2, int(math.ceil(duration * rate_hz)) + 1)))
         label = "the stop at the end" if piece.t0 >= plan.end_s else plan.describe(piece.index)
         p, v, a = piece.states(taus)
         times = piece.t0 - plan.start_s + taus

@@ -22,8 +22,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from .segments import (Circle, Figure8, Goto, Hover, Land, Mission, PaperSegment, Takeoff, curve_timing)
-from .trajectory import (PAPER_START, Curve, Hold, Paper, Poly, SpeedRamp, brake, fit_quintic,
-                         quintic_coefficients)
+from .trajectory import PAPER_START, Curve, Hold, Paper, Poly, SpeedRamp, brake, move, quintic_coefficients
 
 __all__ = ["Plan", "YawBlend", "build_plan", "MAX_YAW_RATE_RAD_S"]
 
@@ -110,8 +109,7 @@ class _Planner:
             self.p, self.v, self.a = p[0], v[0], a[0]
 
     def quintic_to(self, index: int, p1, v1=ZERO3, a1=ZERO3) -> None:
-        T, c = fit_quintic(self.p, self.v, self.a, p1, v1, a1, self.m.max_speed_m_s, self.m.max_accel_m_s2)
-        if T > 0:
+        for T, c in move(self.p, self.v, self.a, p1, v1, a1, self.m.max_speed_m_s, self.m.max_accel_m_s2):
             self.add(Poly(self.t, self.t + T, index, c))
 
     def stop(self, index: int) -> None:

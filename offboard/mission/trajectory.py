@@ -29,12 +29,13 @@ import numpy as np
 from ..model.scenario import reference as paper_reference
 
 __all__ = ["Hold", "Poly", "Curve", "Paper", "CircleShape", "GeronoShape", "SpeedRamp", "quintic_coefficients",
-           "fit_quintic", "brake", "PAPER_START"]
+           "fit_quintic", "brake", "move", "PAPER_START"]
 
 REST_EPS = 1e-9  # |v|, |a| below this count as at rest (m/s, m/s^2)
 MIN_JERK_PEAK_SPEED = 15.0 / 8.0  # rest-to-rest quintic: peak |v| = 15/8 D / T (Flash & Hogan 1985)
 MIN_JERK_PEAK_ACCEL = 10.0 / math.sqrt(3.0)  # rest-to-rest quintic: peak |a| = 10/sqrt(3) D / T^2
 FIT_SAMPLES = 129  # points per candidate duration when fitting a non-rest quintic to the limits
+ZERO3 = (0.0, 0.0, 0.0)
 FIT_MARGIN = 0.995  # non-rest fits aim just under the limits: sampled peaks can miss the true peak slightly
 
 
@@ -267,25 +268,34 @@ def _peaks(coeffs: np.ndarray, T: float) -> tuple[float, float]:
     return float(np.max(np.linalg.norm(v, axis=1))), float(np.max(np.linalg.norm(a, axis=1)))
 
 
-def _fit(make, v_lim: float, a_lim: float) -> tuple[float, np.ndarray]:
-    """The shortest T (s) whose quintic ``make(T)`` stays within |v| <= v_lim, |a| <= a_lim (sampled).
+def _fit(make, v_lim: float, a_lim: float, max_T: float = 300.0):
+    """The shortest T (s) up to ``max_T`` whose quintic ``make(T)`` keeps |v| <= v_lim, |a| <= a_lim (sampled):
+    (T, coeffs), or None if none does.
 
-    Candidates grow geometrically from 50 ms to 300 s, then bisection refines the first that fits. Should none
-    fit (a start state far beyond the limits), the shortest within 1 % of the closest to fitting is returned:
-    validation reports it."""
-    grid = 0.05 * 1.12 ** np.arange(78)
-    worst = []
-    for k, T in enumerate(grid):
+    Candidates grow geometrically from 50 ms, then bisection refines the first that fits."""
+    T_prev = 0.0
+    for T in 0.05 * 1.12 ** np.arange(200):
+        T = min(float(T), max_T)
         vp, ap = _peaks(make(T), T)
-        worst.append(max(vp / v_lim, ap / a_lim))
-        if worst[-1] <= 1.0:
-            lo, hi = (grid[k - 1] if k else 0.0), T
+        if max(vp / v_lim, ap / a_lim) <= 1.0:
+            lo, hi = T_prev, T
             for _ in range(30):
                 mid = 0.5 * (lo + hi)
                 vp, ap = _peaks(make(mid), mid)
                 lo, hi = (lo, mid) if max(vp / v_lim, ap / a_lim) <= 1.0 else (mid, hi)
-            return float(hi), make(hi)
-    T = float(grid[int(np.argmax(np.asarray(worst) <= 1.01 * min(worst)))])
+            return hi, make(hi)
+        if T >= max_T:
+            return None
+        T_prev = T
+    return None  # pragma: no cover - the grid passes 300 s
+
+
+def _closest(make, v_lim: float, a_lim: float) -> tuple[float, np.ndarray]:
+    """When nothing fits (a start far beyond the limits): the shortest T within 1 % of the best, up to 300 s.
+    Validation then reports what it asks."""
+    grid = 0.05 * 1.12 ** np.arange(78)
+    worst = np.array([max(vp / v_lim, ap / a_lim) for vp, ap in (_peaks(make(T), T) for T in grid)])
+    T = float(grid[int(np.argmax(worst <= 1.01 * worst.min()))])
     return T, make(T)
 
 
@@ -298,22 +308,30 @@ def _norm(x) -> float:
     return float(np.linalg.norm(np.asarray(x, dtype=float)))
 
 
-def fit_quintic(p0, v0, a0, p1, v1, a1, max_speed_m_s: float, max_accel_m_s2: float) -> tuple[float, np.ndarray]:
+def fit_quintic(p0, v0, a0, p1, v1, a1, max_speed_m_s: float, max_accel_m_s2: float,
+                max_T: float | None = None):
     """The quickest quintic from (p0, v0, a0) to (p1, v1, a1) within the speed and acceleration limits: (T, coeffs).
 
     From rest to rest the timing is exact (Flash & Hogan's peaks): T = max(15/8 D / v_max, sqrt(10/sqrt(3) D /
     a_max)). Otherwise it is searched. A limit below what an end state already has is raised to it (the end state
-    cannot be changed), so a plan joining a faster reference still fits. T = 0 if there is nothing to do."""
+    cannot be changed). T = 0 if there is nothing to do. With ``max_T``: None if no quintic that short fits;
+    without, the closest to fitting if none fits."""
     ends_at_rest = max(_norm(v0), _norm(a0), _norm(v1), _norm(a1)) < REST_EPS
     if ends_at_rest:
         d = _norm(np.subtract(p1, p0))
         if d < REST_EPS:
             return 0.0, quintic_coefficients(1.0, p0, v0, a0, p0, v0, a0)
         T = max(MIN_JERK_PEAK_SPEED * d / max_speed_m_s, math.sqrt(MIN_JERK_PEAK_ACCEL * d / max_accel_m_s2))
-        return T, quintic_coefficients(T, p0, v0, a0, p1, v1, a1)
+        return (T, quintic_coefficients(T, p0, v0, a0, p1, v1, a1)) if max_T is None or T <= max_T else None
     v_lim = _limit(max_speed_m_s, _norm(v0), _norm(v1))
     a_lim = _limit(max_accel_m_s2, _norm(a0), _norm(a1))
-    return _fit(lambda T: quintic_coefficients(T, p0, v0, a0, p1, v1, a1), v_lim, a_lim)
+
+    def make(T):
+        return quintic_coefficients(T, p0, v0, a0, p1, v1, a1)
+
+    if max_T is not None:
+        return _fit(make, v_lim, a_lim, max_T)
+    return _fit(make, v_lim, a_lim) or _closest(make, v_lim, a_lim)
 
 
 def brake(p0, v0, a0, max_speed_m_s: float, max_accel_m_s2: float) -> tuple[float, np.ndarray]:
@@ -330,4 +348,25 @@ def brake(p0, v0, a0, max_speed_m_s: float, max_accel_m_s2: float) -> tuple[floa
     def make(T):
         return quintic_coefficients(T, p0, v0, a0, p0 + 0.5 * v0 * T + a0 * T * T / 12.0, zero, zero)
 
-    return _fit(make, _limit(max_speed_m_s, _norm(v0)), _limit(max_accel_m_s2, _norm(a0)))
+    v_lim, a_lim = _limit(max_speed_m_s, _norm(v0)), _limit(max_accel_m_s2, _norm(a0))
+    return _fit(make, v_lim, a_lim) or _closest(make, v_lim, a_lim)
+
+
+def move(p0, v0, a0, p1, v1, a1, max_speed_m_s: float, max_accel_m_s2: float) -> list[tuple[float, np.ndarray]]:
+    """From (p0, v0, a0) to (p1, v1, a1) within the limits, as one or two quintics [(T, coeffs), ...].
+
+    From rest, one quintic. From a moving start, one quintic if one fits within the time that stopping first
+    and then going would take; otherwise the stop, then the quintic from rest. Why: a minimum-jerk quintic
+    stretched over a long move carries its start's velocity and acceleration along as terms in T and T^2, and
+    swings far off the straight path (several metres on a 30 m goto); stopping first never does."""
+    lim = (max_speed_m_s, max_accel_m_s2)
+    if max(_norm(v0), _norm(a0)) < REST_EPS:
+        T, c = fit_quintic(p0, v0, a0, p1, v1, a1, *lim)
+        return [(T, c)] if T > 0 else []
+    Tb, cb = brake(p0, v0, a0, *lim)
+    stop = _poly_states(cb, np.array([Tb]))[0][0]
+    Tg, cg = fit_quintic(stop, ZERO3, ZERO3, p1, v1, a1, *lim)
+    direct = fit_quintic(p0, v0, a0, p1, v1, a1, *lim, max_T=Tb + Tg)
+    if direct is not None:
+        return [direct]
+    return [(Tb, cb)] + ([(Tg, cg)] if Tg > 0 else [])

@@ -7,9 +7,9 @@ Re-planning (``goto``, ``hover``, ``replace``) starts the new plan from the refe
 (position, velocity, acceleration, yaw and yaw rate as ``sample`` gives them), so the running reference changes
 without a step. A new plan is checked against the reference's ``limits`` before it replaces the running one; a
 refused command leaves the running plan exactly as it was. An accepted one keeps the plan it replaced for the
-times before the command (one plan back), so the reference stays a function of time across it. The swap is one attribute assignment, so the control
-loop may sample while another thread re-plans; two commands must not re-plan at once (the command plane
-serialises them).
+times before the command (one plan back), so the reference stays a function of time across it. The swap is one
+attribute assignment, so the control loop may sample while another thread re-plans; two commands must not
+re-plan at once (the command plane serialises them).
 """
 
 from __future__ import annotations
@@ -169,7 +169,8 @@ class MissionReference:
     def _replan(self, t_s: float, mission: Mission) -> Verdict:
         old = self._plan
         if not (isinstance(t_s, (int, float)) and math.isfinite(t_s) and t_s >= old.start_s):
-            return Verdict(False, f"refused: bad values: time {t_s!r} is before the running plan began")
+            return Verdict(False, f"refused: bad values: time {t_s!r} is not a time at or after the running "
+                                  f"plan's start ({old.start_s:g} s)")
         now = _sample(old, float(t_s), _Buffer())
         try:
             new = build_plan(mission, self.origin_for(mission), float(t_s), now.position_m, now.velocity_m_s,

@@ -166,7 +166,8 @@ class SpeedRamp:
         w, tr = self.w, self.ramp
         if tau < tr:
             u = tau / tr
-            return self.s0 + w * tr * u ** 3 * (1.0 - 0.5 * u), w * u * u * (3.0 - 2.0 * u), 6.0 * w * u * (1.0 - u) / tr
+            s = self.s0 + w * tr * u ** 3 * (1.0 - 0.5 * u)
+            return s, w * u * u * (3.0 - 2.0 * u), 6.0 * w * u * (1.0 - u) / tr
         tc = tau - tr
         if tc < self.cruise:
             return self.s0 + w * (0.5 * tr + tc), w, 0.0

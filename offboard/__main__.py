@@ -84,6 +84,13 @@ def _add_service_args(svc) -> None:
                                                             "(default configs/zenoh.json5: loopback, no multicast)")
     svc.add_argument("--no-zenoh", action="store_true", help="do not publish on Zenoh")
     svc.add_argument("--land", action="store_true", help="at the end, request LAND instead of hold")
+    svc.add_argument("--mission", default="paper", metavar="NAME|FILE",
+                     help="what to fly: a built-in mission (paper, hover, figure8, square) or a mission TOML file "
+                          "(default %(default)s). Positions are relative to where the vehicle is at offboard entry "
+                          "(the paper's are absolute); a mission's land hands the vehicle to the autopilot's LAND")
+    svc.add_argument("--accept-commands", action="store_true",
+                     help="take live commands on Zenoh: <prefix>/<vehicle>/cmd/goto, hover, mission, land, abort "
+                          "(unauthenticated on loopback: configure Zenoh access control before exposing it)")
     svc.add_argument("--quiet", action="store_true", help="print only the final table and errors")
 
 
@@ -208,7 +215,8 @@ def main(argv: list[str] | None = None) -> int:
             sysid=args.sysid, vehicle=args.vehicle, signing_key=Path(args.signing_key) if args.signing_key else None,
             zenoh_config=Path(args.zenoh_config) if args.zenoh_config else None, no_zenoh=args.no_zenoh,
             sim=args.sim, lockstep=args.lockstep, sim_personality=args.personality,
-            control_rate_hz=args.control_rate, quiet=args.quiet, land_on_exit=args.land))
+            control_rate_hz=args.control_rate, quiet=args.quiet, land_on_exit=args.land,
+            mission=args.mission, accept_commands=args.accept_commands))
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -196,6 +196,7 @@ class ServiceConfig:
     state_rate_hz: float = 1000.0  # ATTITUDE and LOCAL_POSITION_NED rate asked of the vehicle in real time
     telemetry_rate_hz: float = 50.0  # Zenoh publishing rate, apart from the control loop
     zenoh_prefix: str = "ssnn_appc"  # keys are <prefix>/<vehicle>/...
+    land_timeout_s: float = 120.0  # after a mission's land marker: LAND must end in a disarm within this
 
 
 @dataclass(frozen=True)
@@ -312,7 +313,7 @@ def _validate(cfg: Config, where: str) -> None:
     ]
     sv = cfg.service
     for name in ("connect_timeout_s", "heartbeat_timeout_s", "state_timeout_s", "state_rate_hz",
-                 "telemetry_rate_hz", "reentry_timeout_s"):
+                 "telemetry_rate_hz", "reentry_timeout_s", "land_timeout_s"):
         checks.append((getattr(sv, name) > 0, f"[service] {name} must be > 0"))
     checks.append((sv.prestream_s >= 0, "[service] prestream_s must be >= 0"))
     checks.append((sv.mode_retries >= 1, "[service] mode_retries must be >= 1"))

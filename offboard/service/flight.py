@@ -5,6 +5,11 @@ starts there too); wall time only measures the loop (realtime factor, deadline m
 lockstep resend. A step is late (a deadline miss) when the state it acts on comes more than 1.5 expected periods
 after the previous one. If the vehicle leaves offboard (a pilot, a GCS, a failsafe) the loop stops flying, keeps
 the proof of life going, and on re-entry restarts the reference clock with a reset controller.
+
+What it flies is a mission (:mod:`offboard.mission`), started at offboard entry from the vehicle's state there: its
+origin is where the vehicle is then (or the world's, for an absolute mission such as the paper's). The loop ends
+at the run's duration, at the end of the mission, or at its land marker (``landing``: the runner then hands the
+vehicle to the autopilot's LAND); live commands (:mod:`.commands`) are applied between steps.
 """
 
 from __future__ import annotations
@@ -12,9 +17,13 @@ from __future__ import annotations
 import sys
 import time
 
+import math
+
 from ..control.types import Controller, Reference
-from ..model.scenario import ReferenceSource
+from ..mission import (BUILTIN_NAMES, Hover, Mission, MissionLimits, MissionReference, builtin_mission,
+                       mission_from_dict)
 from ..recorder import FlightRecorder
+from .commands import Command, CommandPlane
 from .link import LinkError
 from .schema import EnvelopeTopic, NetworkTopic, SetpointTopic, TelemetrySnapshot, VehicleTopic
 from .session import Session
@@ -31,11 +40,17 @@ PROGRESS_EVERY = 5000  # steps between progress lines (5 s at 1 kHz)
 class FlightLoop:
     """Flies ``ctrl`` on the session's vehicle for ``duration_s`` of reference time; records every step."""
 
-    def __init__(self, session: Session, ctrl: Controller, source: ReferenceSource, recorder: FlightRecorder,
-                 telemetry: Telemetry | None, duration_s: float, progress: bool):
+    def __init__(self, session: Session, ctrl: Controller, mission: Mission, limits: MissionLimits,
+                 recorder: FlightRecorder, telemetry: Telemetry | None, duration_s: float, progress: bool,
+                 commands: CommandPlane | None = None):
         self.session = session
         self.ctrl = ctrl
-        self.source = source
+        self.mission, self.limits = mission, limits
+        self.source: MissionReference | None = None  # built at offboard entry, from the vehicle's state there
+        self.commands = commands
+        self.landing = False  # the mission (or cmd/land) reached its land marker: hand over to the autopilot's LAND
+        self.aborted = False  # cmd/abort: stop flying, hand the vehicle to the autopilot's hold
+        self.end_reason = ""  # why the loop ended before the duration, if it did
         self.recorder = recorder
         self.telemetry = telemetry
         self.duration_s = duration_s
@@ -72,22 +87,67 @@ class FlightLoop:
         s = self.session
         self.t0_ms = t0_ms
         self.wall_start_s = self.next_telemetry_s = time.monotonic()
+        self.source = self._start_mission(self.mission)
         s.decoder.stepped_ms = s.decoder.att_ms - 1  # step first on the state at offboard entry (lockstep waits)
         try:
-            while not s.stop():
+            while not s.stop() and not self.aborted:
                 fresh = s.pump(0.05 if s.lockstep else 0.01)
                 s.watchdog.check()
                 if not fresh:
                     self._resend_if_stalled()
                     continue
                 t = (s.decoder.att_ms - self.t0_ms) / 1000.0
-                if t > self.duration_s - 0.5 * s.period_s:
+                if t > self.duration_s - 0.5 * s.period_s or self._mission_over(t):
                     break
                 self._step(s.take_state(), t)
+                if self.commands is not None and not self.commands.queue.empty():
+                    self.commands.poll(lambda cmd: self._apply(cmd, t))
                 if s.watchdog.heartbeat_since_offboard_entry() and not s.in_offboard():
                     self._wait_reentry()
         finally:
             self.wall_end_s = time.monotonic()
+
+    def _start_mission(self, mission: Mission) -> MissionReference:
+        """The mission from the vehicle's state now (the reference clock's zero), within the run's limits."""
+        st = self.session.state
+        return MissionReference(mission, 0.0, st.position_m, st.velocity_m_s, start_yaw_rad=float(st.euler_rad[2]),
+                                limits=self.limits, gravity_m_s2=self.session.cfg.model.gravity_m_s2)
+
+    def _mission_over(self, t: float) -> bool:
+        """True at the mission's end or land marker (then ``landing``); cheap until the mission's end time."""
+        if self.landing:
+            return True
+        if t < self.source.end_time_s:
+            return False
+        ph = self.source.phase(t)
+        if ph.land:
+            self.landing, self.end_reason = True, f"mission {self.mission.name or ''} reached land at t={t:.2f}s"
+        elif ph.done:
+            self.end_reason = f"mission {self.mission.name or ''} ended at t={t:.2f}s"
+        return ph.done
+
+    def _apply(self, cmd: Command, t: float) -> str | None:
+        """A live command between two steps; None if accepted, else why not."""
+        src = self.source
+        if cmd.kind == "goto":
+            verdict = src.goto(t, cmd.args["position_m"])
+        elif cmd.kind == "hover":
+            verdict = src.hover(t)
+        elif cmd.kind == "mission":
+            # a name is a built-in only: a path from the network must never make the service read a file
+            name = cmd.args.get("name")
+            if name is not None and name not in BUILTIN_NAMES:
+                return f"no built-in mission {name!r}; built-ins: {', '.join(BUILTIN_NAMES)} (or send toml)"
+            mission = builtin_mission(name) if name is not None else \
+                mission_from_dict(_toml(cmd.args["toml"]), "cmd/mission")
+            verdict = src.replace(t, mission)
+        elif cmd.kind == "land":
+            self.landing, self.end_reason = True, f"cmd/land at t={t:.2f}s"
+            return None
+        else:  # abort
+            self.aborted, self.end_reason = True, f"cmd/abort at t={t:.2f}s"
+            return None
+        return None if verdict.accepted else verdict.reason
 
     def _step(self, ms: int, t: float) -> None:
         s, ref = self.session, self.ref
@@ -136,8 +196,16 @@ class FlightLoop:
             s.keep_alive(0.05, hover=True)
             s.watchdog.check()
         s.watchdog.entered_offboard()
-        s.say(f"vehicle {info.sysid} re-entered offboard: controller reset, reference clock restarted")
+        s.say(f"vehicle {info.sysid} re-entered offboard: controller reset, reference clock restarted"
+              + ("" if self.mission.origin == "absolute" else "; holding where it is (send cmd/goto or cmd/mission "
+                                                               "to go on)"))
         self.t0_ms = s.decoder.att_ms
+        # an absolute mission (the paper's) starts again; a mission relative to the vehicle would take off again
+        # from wherever it is now, so the vehicle holds there instead
+        again = self.mission if self.mission.origin == "absolute" else \
+            Mission((Hover(math.inf),), name="hover", max_speed_m_s=self.mission.max_speed_m_s,
+                    max_accel_m_s2=self.mission.max_accel_m_s2)
+        self.source = self._start_mission(again)
         self.prev_t_s = None
         self.ctrl.reset()
         s.decoder.stepped_ms = s.decoder.att_ms - 1
@@ -155,3 +223,12 @@ class FlightLoop:
             envelope=EnvelopeTopic.of(t, ins),
             ssnn_position=NetworkTopic.of(ins, 0), ssnn_attitude=NetworkTopic.of(ins, 1),
             setpoint=SetpointTopic.of(t, sp, out, q, rates))
+
+
+def _toml(text: str) -> dict:
+    import tomllib
+
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"mission is not valid TOML: {exc}") from None

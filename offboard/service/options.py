@@ -32,6 +32,8 @@ class ServiceOptions:
     control_rate_hz: float | None = None  # default 1 / scenario dt (1 kHz)
     quiet: bool = False
     land_on_exit: bool = False
+    mission: str = "paper"  # a built-in mission's name or a mission file (offboard.mission)
+    accept_commands: bool = False  # Zenoh cmd/goto, hover, mission, land, abort (offboard.service.commands)
 
     def problem(self) -> str | None:
         """What is wrong with these options, as the error line says it; None if nothing."""

@@ -24,7 +24,7 @@ from pathlib import Path
 
 from ..config import Config, config_to_dict, load_config
 from ..control.registry import make_controller, warm_up
-from ..model.scenario import reference_from_config
+from ..mission import DEFAULT_LIMITS, Mission, MissionReference, load_mission, validate
 from ..recorder import FlightRecorder
 from ..runlog import format_table, write_run
 from .dialects import dialect_for
@@ -109,6 +109,7 @@ class ServiceRun:
     def _fly(self, stack: ExitStack) -> None:
         o, cfg, say = self.opts, self.cfg, self.console.say
         stack.enter_context(self.stop.installed())
+        mission = self._prepare_mission()
         ctrl = self._prepare_controller()
         if o.sim:
             sim = SimProcess.for_service(o, self.period_s)
@@ -126,13 +127,59 @@ class ServiceRun:
         stack.callback(self._leave)
         recorder = FlightRecorder(int(self.duration_s / self.period_s) + 10, cfg.scenario.log_decimation,
                                   ctrl.internals)
-        self.flight = FlightLoop(s, ctrl, reference_from_config(cfg), recorder, telemetry, self.duration_s,
-                                 progress=not o.quiet)
+        commands = self._open_commands(stack, telemetry) if o.accept_commands else None
+        self.flight = FlightLoop(s, ctrl, mission, DEFAULT_LIMITS, recorder, telemetry, self.duration_s,
+                                 progress=not o.quiet, commands=commands)
         t0_ms = dialect.preflight(s)
         s.watchdog.entered_offboard()
         say(f"vehicle {info.sysid} armed and in {dialect.offboard_mode}; flying {self.duration_s:g} s with "
-            f"{o.controller}, output {o.output}")
+            f"{o.controller}, output {o.output}, mission {mission.name or o.mission}")
         self.flight.run(t0_ms)
+        if self.flight.end_reason:
+            say(self.flight.end_reason)
+        if self.flight.landing:
+            self._land()
+
+    def _prepare_mission(self) -> Mission:
+        """The mission, checked against the limits before any vehicle is touched (a clear refusal otherwise).
+        A vehicle-relative mission is checked from its origin, where it starts."""
+        o, cfg = self.opts, self.cfg
+        try:
+            mission = load_mission(o.mission)
+        except (ValueError, KeyError) as exc:
+            raise LinkError(f"mission {o.mission}: {str(exc).strip(chr(39))}") from exc
+        problems = validate(MissionReference(mission, 0.0, (0.0, 0.0, 0.0), limits=DEFAULT_LIMITS,
+                                             gravity_m_s2=cfg.model.gravity_m_s2),
+                            DEFAULT_LIMITS, gravity_m_s2=cfg.model.gravity_m_s2)
+        if problems:
+            raise LinkError(f"mission {mission.name or o.mission} refused before the flight: " + "; ".join(problems))
+        return mission
+
+    def _open_commands(self, stack: ExitStack, telemetry):
+        from .commands import CommandPlane
+
+        if telemetry is None:
+            raise LinkError("--accept-commands needs Zenoh (drop --no-zenoh)")
+        plane = CommandPlane(telemetry.session, telemetry.prefix)
+        stack.callback(plane.close)
+        self.console.say(f"zenoh: accepting commands under {telemetry.prefix}/cmd/ (goto, hover, mission, land, abort)")
+        return plane
+
+    def _land(self) -> None:
+        """The mission's land marker: the autopilot's LAND, then wait for its disarm on the ground (bounded)."""
+        s, svc = self.session, self.cfg.service
+        r, asked = s.dialect.request_hold(s, land=True)
+        s.say(f"mission: handing the vehicle to the autopilot, requested {asked}: result {r}")
+        deadline = time.monotonic() + svc.land_timeout_s
+        while s.info.armed and time.monotonic() < deadline:
+            s.check_stop()
+            s.keep_alive(0.05)  # the proof of life also moves a lockstep vehicle's clock
+            s.watchdog.check()
+        if s.info.armed:
+            raise LinkError(f"vehicle {s.info.sysid} did not land and disarm within {svc.land_timeout_s:g} s "
+                            "of LAND")
+        s.say(f"vehicle {s.info.sysid} landed and disarmed")
+        s.took_over = False  # nothing left to hand back
 
     def _open_telemetry(self, stack: ExitStack, sysid: int):
         from .telemetry import Telemetry, TelemetryError  # zenoh is imported only when it is used

@@ -1,0 +1,64 @@
+"""Missions over MAVLink (issue 8): the service flies a built-in mission from the ground, hands the vehicle to the
+autopilot's LAND at its land marker and sees it disarm; live Zenoh commands from another process move it, and an
+out-of-fence one is refused with its reason while the flight goes on."""
+
+from __future__ import annotations
+
+import json
+import socket
+
+import numpy as np
+
+from service_procs import Proc, ZenohCollector, free_port, wait_for, zenoh_client_config
+
+
+def test_figure8_from_the_ground_ends_in_land_and_disarm(tmp_path):
+    args = ["--sim", "--lockstep", "--udp", free_port(), "--output", "torque", "--mission", "figure8",
+            "--duration", 90, "--out", tmp_path / "run", "--no-zenoh"]
+    with Proc("offboard", args, tmp_path, "service", timeout_s=400) as svc:
+        code = svc.wait()
+    err = svc.stderr
+    assert code == 0, err[-3000:]
+    assert "mission figure8 reached land" in err and "requested LAND" in err, err[-2000:]
+    assert "landed and disarmed" in err
+    s = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert s["completed"] and not s["nonfinite"] and s["envelope_violations"] == 0
+    assert 50.0 < s["sim_s"] < 60.0, "flown to the land marker (53.7 s), not to --duration"
+    assert s["rms_position_m"]["10-30"] < 0.1 and s["rms_position_m"]["40-60"] < 0.1
+
+
+def _query(session, key: str, payload: dict, timeout_s: float = 5.0) -> dict:
+    replies = list(session.get(key, payload=json.dumps(payload).encode(), timeout=timeout_s))
+    assert len(replies) == 1, replies
+    assert replies[0].ok is not None, replies[0].err
+    return json.loads(replies[0].ok.payload.to_bytes())
+
+
+def test_zenoh_goto_moves_the_vehicle_and_a_fence_breach_is_refused(tmp_path):
+    tcp = free_port(socket.SOCK_STREAM)
+    router = ZenohCollector(tcp)
+    try:
+        args = ["--sim", "--lockstep", "--udp", free_port(), "--output", "torque", "--mission", "hover",
+                "--duration", 20, "--out", tmp_path / "run", "--zenoh-config", zenoh_client_config(tmp_path, tcp),
+                "--vehicle", "uav3", "--accept-commands"]
+        with Proc("offboard", args, tmp_path, "service", timeout_s=300) as svc:
+            assert wait_for(lambda: "t=  5.00s" in svc.stderr, 120.0), svc.stderr[-2000:]
+            base = "ssnn_appc/uav3/cmd"
+            far = _query(router.session, f"{base}/goto", {"position_m": [500.0, 0.0, 2.5]})
+            bad = _query(router.session, f"{base}/goto", {"position_m": [1.0, "x", 2.0]})
+            ok = _query(router.session, f"{base}/goto", {"position_m": [3.0, -2.0, 4.0]})
+            code = svc.wait()
+    finally:
+        router.close()
+    assert code == 0, svc.stderr[-3000:]
+    assert far == {"command": "goto", "accepted": False, "reason": far["reason"]} and "geofence" in far["reason"]
+    assert not bad["accepted"] and "three finite numbers" in bad["reason"]
+    assert ok == {"command": "goto", "accepted": True}
+    s = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert s["completed"] and s["sim_s"] > 19.0, "the refused commands did not end the flight"
+    from offboard.report import load_run
+
+    cols, _ = load_run(tmp_path / "run")
+    start = np.array([cols["pos_x"][0], cols["pos_y"][0], cols["pos_z"][0]])
+    end = np.array([cols["pos_x"][-1], cols["pos_y"][-1], cols["pos_z"][-1]])
+    np.testing.assert_allclose(end - start, [3.0, -2.0, 4.0], atol=0.15)  # it went where it was told

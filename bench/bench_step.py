@@ -31,7 +31,7 @@ from offboard.config import load_config  # noqa: E402
 from offboard.control.types import ControlOutput, Reference, VehicleState  # noqa: E402
 from offboard.control.registry import make_controller  # noqa: E402
 from offboard.model.plant import PlantParams, QuadrotorPlant  # noqa: E402
-from offboard.model.scenario import PaperDisturbance, initial_state, reference  # noqa: E402
+from offboard.model.scenario import disturbance_from_config, initial_state, reference  # noqa: E402
 
 TARGET_US = 25.0
 
@@ -54,8 +54,7 @@ def closed_loop_times(cfg, ctrl, steps: int) -> tuple[np.ndarray, np.ndarray]:
     """Fly the paper scenario for `steps` steps; return (controller ns per step, plant ns per step)."""
     sc = cfg.scenario
     dt = sc.dt_s
-    plant = QuadrotorPlant(PlantParams.from_model(cfg.model), initial_state(sc), dt,
-                           PaperDisturbance(sc.disturbance, sc.disturbance_jump_s))
+    plant = QuadrotorPlant(PlantParams.from_model(cfg.plant), initial_state(sc), dt, disturbance_from_config(cfg))
     ref, st = Reference(), VehicleState()
     c_ns = np.empty(steps, dtype=np.int64)
     p_ns = np.empty(steps, dtype=np.int64)

@@ -1,8 +1,21 @@
 """The one configuration loader: TOML (``configs/*.toml``) into typed, frozen dataclasses.
 
-Every section of ``configs/paper.toml`` is one dataclass below. Keys are checked: an unknown key, a missing key or a
-list of the wrong length raises :class:`ConfigError` naming the file, section and key. Per-axis lists become
-``numpy`` float arrays. Units are in the key names (SI, angles in radians).
+Every section of ``configs/paper.toml`` is one dataclass of :mod:`offboard.config_schema` (re-exported here).
+Keys are checked: an unknown section or key, a missing key, a value of the wrong type or a list of the wrong length
+raises :class:`ConfigError` naming the file, section and key. Per-axis lists become ``numpy`` float arrays. Units
+are in the key names (SI, angles in radians).
+
+How a configuration is composed, in this order (:func:`load_config`):
+
+1. **extends**: a file whose top level says ``extends = "paper.toml"`` (a path relative to that file) is laid over
+   its base, section by section and key by key (a key it gives replaces the base's, lists whole). Bases may extend
+   further bases; a cycle is an error.
+2. **overrides**: ``--set section.key=value`` (:func:`parse_override`), in the order given; the value is read as
+   TOML (``[50, 50, 50]``, ``2.5``, ``false``), a bare word as a string. An unknown section or key is an error
+   that names it.
+3. **[plant]** (what the simulated vehicle is) takes every key of **[model]** (what the controller believes) that
+   it does not give itself, so ``--set plant.mass_kg=2.5`` makes only the vehicle heavier.
+4. types, lengths and the checks of :func:`_validate`.
 """
 
 from __future__ import annotations
@@ -15,10 +28,20 @@ from pathlib import Path
 
 import numpy as np
 
+from .config_schema import (CENTRE_LAYOUTS, DISTURBANCE_KINDS, FTDO_OBSERVER_FORMS, AirframeConfig,  # noqa: F401
+                            ControllerGains, DisturbanceConfig, EnvelopeConfig, FilterConfig, FTDOConfig, ModelParams,
+                            NoiseConfig, OutcomeConfig, ReadingsConfig, ScenarioParams, ServiceConfig, SSNNConfig, Vec)
+from .config_schema import frozen_vec as _vec
+
 __all__ = [
     "ConfigError",
     "ModelParams",
     "ScenarioParams",
+    "DisturbanceConfig",
+    "NoiseConfig",
+    "ReadingsConfig",
+    "OutcomeConfig",
+    "AirframeConfig",
     "EnvelopeConfig",
     "FilterConfig",
     "ControllerGains",
@@ -27,7 +50,12 @@ __all__ = [
     "ServiceConfig",
     "Config",
     "load_config",
+    "config_from_dict",
     "config_to_dict",
+    "parse_override",
+    "DISTURBANCE_KINDS",
+    "FTDO_OBSERVER_FORMS",
+    "CENTRE_LAYOUTS",
 ]
 
 
@@ -35,172 +63,13 @@ class ConfigError(ValueError):
     """A configuration file is malformed: says which file, section and key."""
 
 
-Vec = np.ndarray  # a per-axis float array; its length is given by the ``_lengths`` of each dataclass
-
-
-@dataclass(frozen=True)
-class ModelParams:
-    """Quadrotor model of eq. (1)-(4) (paper, Section IV)."""
-
-    mass_kg: float
-    arm_length_m: float
-    inertia_kg_m2: Vec  # [Jx, Jy, Jz]
-    gravity_m_s2: float
-    thrust_coeff_b: float
-    yaw_coeff_c: float
-    drag_position_K_N_s_m: Vec  # K_p = [Kx, Ky, Kz]
-    drag_attitude_K_N_m_s: Vec  # K_a = [Kphi, Ktheta, Kpsi]
-    rotor_inertia_kg_m2: float  # J_r
-    thrust_max_N: float  # tau_f,max of (4)
-    torque_max_N_m: Vec  # tau_max of (4), [phi, theta, psi]
-    _lengths: typing.ClassVar = {"inertia_kg_m2": 3, "drag_position_K_N_s_m": 3, "drag_attitude_K_N_m_s": 3,
-                                 "torque_max_N_m": 3}
-
-
-@dataclass(frozen=True)
-class ScenarioParams:
-    """The simulation study: duration, step, initial state, disturbance switch."""
-
-    duration_s: float
-    dt_s: float
-    initial_position_m: Vec
-    initial_euler_rad: Vec
-    desired_yaw_rad: float
-    disturbance: bool
-    disturbance_jump_s: float
-    log_decimation: int
-    _lengths: typing.ClassVar = {"initial_position_m": 3, "initial_euler_rad": 3}
-
-
-@dataclass(frozen=True)
-class EnvelopeConfig:
-    """Adjustable prescribed performance function, eq. (18)-(25); six axes [x, y, z, phi, theta, psi]."""
-
-    rho0: Vec
-    rho_inf: Vec
-    gamma_1_s: Vec
-    k1: Vec
-    k2: Vec
-    ks1: float
-    ks2: float
-    beta_lower: Vec
-    beta_upper: Vec
-    excess_cap: Vec  # [f, phi, theta, psi], units of each channel
-    clamp_fraction: float
-    _lengths: typing.ClassVar = {"rho0": 6, "rho_inf": 6, "gamma_1_s": 6, "k1": 6, "k2": 6, "beta_lower": 6,
-                                 "beta_upper": 6, "excess_cap": 4}
-
-
-@dataclass(frozen=True)
-class FilterConfig:
-    """Adaptive fixed-time command filter, eq. (27)-(29); six axes (three position, three attitude filters)."""
-
-    time_constant_s: Vec
-    p1: Vec
-    p2: Vec
-    q_m: float
-    q_n: float
-    sigma: Vec
-    eta0: Vec
-    attitude_reference_time_constant_s: Vec
-    _lengths: typing.ClassVar = {"time_constant_s": 6, "p1": 6, "p2": 6, "sigma": 6, "eta0": 6,
-                                 "attitude_reference_time_constant_s": 3}
-
-
-@dataclass(frozen=True)
-class ControllerGains:
-    """Backstepping gains of (26), (41), (47) and the fixed-time exponents (Table 1)."""
-
-    kp1: Vec
-    kp2: Vec
-    kp3: Vec
-    kp4: Vec
-    ka1: Vec
-    ka2: Vec
-    ka3: Vec
-    ka4: Vec
-    q1: float
-    q2: float
-    q3: float
-    q4: float
-    min_vertical_accel_m_s2: float
-    _lengths: typing.ClassVar = {k: 3 for k in ("kp1", "kp2", "kp3", "kp4", "ka1", "ka2", "ka3", "ka4")}
-
-
-@dataclass(frozen=True)
-class SSNNConfig:
-    """Self-structuring RBF network, eq. (5)-(9), weight law (48), robust term (49)."""
-
-    initial_neurons: int
-    centre_min: float
-    centre_max: float
-    width: float
-    split_threshold_G: float
-    delete_threshold_P: float
-    kw1: float
-    kw2: float
-    kw3: float
-    kw4: float
-    kmu1: float
-    kmu2: float
-    upsilon1: float
-    upsilon2: float
-    kp5: Vec
-    kp6: Vec
-    ka5: Vec
-    ka6: Vec
-    q5: float
-    q6: float
-    decay_nu: float
-    delete_index_threshold: float
-    max_neurons: int
-    min_neurons: int
-    revise_every_steps: int
-    max_changes_per_revision: int
-    _lengths: typing.ClassVar = {"kp5": 3, "kp6": 3, "ka5": 3, "ka6": 3}
-
-
-@dataclass(frozen=True)
-class FTDOConfig:
-    """Finite-time disturbance-observer baseline, eq. (66)-(69), Table 2."""
-
-    lambda1_p: float
-    lambda2_p: float
-    lambda3_p: float
-    lambda1_a: float
-    lambda2_a: float
-    lambda3_a: float
-    L1: float
-    L2: float
-    kt1: float
-    kt2: float
-    kt3: float
-    kt4: float
-    alpha_p: float
-    beta_p: float
-    alpha_a: float
-    beta_a: float
-    reference_differentiator_rad_s: float
-
-
-@dataclass(frozen=True)
-class ServiceConfig:
-    """The MAVLink service's timeouts and rates (OURS: the paper has no service). The section is optional."""
-
-    connect_timeout_s: float = 20.0  # wait this long for the vehicle's first HEARTBEAT
-    heartbeat_timeout_s: float = 3.0  # vehicle lost after this long without a HEARTBEAT (MAVSDK's 3 s)
-    state_timeout_s: float = 1.0  # vehicle lost after this long without ATTITUDE / LOCAL_POSITION_NED
-    prestream_s: float = 1.0  # PX4 wants setpoints for >= 1 s before OFFBOARD (COM_OF_LOSS_T)
-    mode_retries: int = 5  # OFFBOARD / arm requests, with back-off 0.25, 0.5, 1, 2, 4 s
-    reentry_timeout_s: float = 60.0  # after the vehicle leaves offboard, wait this long for it to re-enter
-    state_rate_hz: float = 1000.0  # ATTITUDE and LOCAL_POSITION_NED rate asked of the vehicle in real time
-    telemetry_rate_hz: float = 50.0  # Zenoh publishing rate, apart from the control loop
-    zenoh_prefix: str = "ssnn_appc"  # keys are <prefix>/<vehicle>/...
-
-
 @dataclass(frozen=True)
 class Config:
-    """The whole effective configuration, one attribute per TOML section."""
+    """The whole effective configuration, one attribute per TOML section.
+
+    ``model`` is what the controller believes, ``plant`` what the simulated vehicle is (offline and simbridge);
+    ``plant=None`` means the same as ``model``. ``plant_keys`` are the [plant] keys given explicitly (the others
+    follow [model], also under :func:`replace`); ``overrides`` the ``--set`` texts applied, in order."""
 
     model: ModelParams
     scenario: ScenarioParams
@@ -210,12 +79,30 @@ class Config:
     ssnn: SSNNConfig
     ftdo: FTDOConfig
     service: ServiceConfig = ServiceConfig()
+    plant: ModelParams | None = None
+    disturbance: DisturbanceConfig = DisturbanceConfig()
+    noise: NoiseConfig = NoiseConfig()
+    readings: ReadingsConfig = ReadingsConfig()
+    outcome: OutcomeConfig = OutcomeConfig()
+    airframe: AirframeConfig = AirframeConfig()
     source: str = "<dict>"
+    plant_keys: tuple[str, ...] = ()
+    overrides: tuple[str, ...] = ()
+
+    def __post_init__(self):
+        if self.plant is None:
+            object.__setattr__(self, "plant", self.model)
 
 
 _SECTIONS: dict[str, type] = {
     "model": ModelParams,
+    "plant": ModelParams,
     "scenario": ScenarioParams,
+    "disturbance": DisturbanceConfig,
+    "noise": NoiseConfig,
+    "readings": ReadingsConfig,
+    "outcome": OutcomeConfig,
+    "airframe": AirframeConfig,
     "envelope": EnvelopeConfig,
     "filter": FilterConfig,
     "controller": ControllerGains,
@@ -223,13 +110,67 @@ _SECTIONS: dict[str, type] = {
     "ftdo": FTDOConfig,
     "service": ServiceConfig,
 }
-_OPTIONAL_SECTIONS = {"service"}
+_OPTIONAL_SECTIONS = {"service", "plant", "disturbance", "noise", "readings", "outcome", "airframe"}
+# keys that moved: (section, key) -> where they are now
+_MOVED = {("scenario", "disturbance"): '[disturbance] kind ("paper" or "none")',
+          ("scenario", "disturbance_jump_s"): "[disturbance] jump_s"}
+
+
+def _names(cls: type) -> list[str]:
+    return [f.name for f in dataclasses.fields(cls)]
+
+
+def _check_names(raw: dict, where: str) -> None:
+    """Every section and key of one document (a file, or the overrides) is known; else say which is not."""
+    unknown = sorted(k for k in raw if k not in _SECTIONS)
+    if unknown:
+        raise ConfigError(f"{where}: unknown section(s) {', '.join(unknown)}; known: {', '.join(_SECTIONS)}")
+    for section, body in raw.items():
+        if not isinstance(body, dict):
+            raise ConfigError(f"{where}: [{section}] must be a table of keys, got {body!r}")
+        for key in body:
+            if (section, key) in _MOVED:
+                raise ConfigError(f"{where}: [{section}] {key} has moved to {_MOVED[section, key]}")
+        bad = sorted(set(body) - set(_names(_SECTIONS[section])))
+        if bad:
+            raise ConfigError(f"{where}: [{section}] has unknown key(s) {', '.join(bad)}; known: "
+                              f"{', '.join(_names(_SECTIONS[section]))}")
+
+
+def _coerce_value(value, kind, key: str, length: int | None):
+    """One TOML value as the field's type (``key`` names it in the error)."""
+    if kind is np.ndarray:
+        if not isinstance(value, list) or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                                  for v in value):
+            raise ConfigError(f"{key} must be a list of numbers, got {value!r}")
+        if length is not None and len(value) != length:
+            raise ConfigError(f"{key} must have {length} entries, got {len(value)}")
+        if not all(np.isfinite(value)):
+            raise ConfigError(f"{key} must be finite, got {value!r}")
+        return _vec(*value)
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key} must be true or false, got {value!r}")
+        return value
+    if kind is int:
+        if not isinstance(value, int) or isinstance(value, bool):
+            raise ConfigError(f"{key} must be an integer, got {value!r}")
+        return value
+    if kind is float:
+        if not isinstance(value, (int, float)) or isinstance(value, bool) or not np.isfinite(value):
+            raise ConfigError(f"{key} must be a finite number, got {value!r}")
+        return float(value)
+    if kind is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{key} must be a string, got {value!r}")
+        return value
+    raise TypeError(f"unsupported config field type {kind!r} for {key}")  # pragma: no cover - teach it here
 
 
 def _coerce(cls: type, section: str, raw: dict, where: str):
     hints = typing.get_type_hints(cls)
-    lengths = getattr(cls, "_lengths", {})
-    names = [f.name for f in dataclasses.fields(cls)]
+    lengths, choices = getattr(cls, "_lengths", {}), getattr(cls, "_choices", {})
+    names = _names(cls)
     unknown = sorted(set(raw) - set(names))
     if unknown:
         raise ConfigError(f"{where}: [{section}] has unknown key(s) {', '.join(unknown)}; known: {', '.join(names)}")
@@ -239,57 +180,56 @@ def _coerce(cls: type, section: str, raw: dict, where: str):
     if missing:
         raise ConfigError(f"{where}: [{section}] is missing key(s) {', '.join(missing)}")
     values = {}
-    for name in names:
-        if name not in raw:
-            continue  # has a default
-        value, kind = raw[name], hints[name]
+    for name in (n for n in names if n in raw):  # the others have defaults
         key = f"{where}: [{section}] {name}"
-        if kind is Vec or kind == "Vec" or kind is np.ndarray:
-            if not isinstance(value, list) or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
-                                                      for v in value):
-                raise ConfigError(f"{key} must be a list of numbers, got {value!r}")
-            if name in lengths and len(value) != lengths[name]:
-                raise ConfigError(f"{key} must have {lengths[name]} entries, got {len(value)}")
-            arr = np.asarray(value, dtype=float)
-            arr.setflags(write=False)
-            values[name] = arr
-        elif kind is bool:
-            if not isinstance(value, bool):
-                raise ConfigError(f"{key} must be true or false, got {value!r}")
-            values[name] = value
-        elif kind is int:
-            if not isinstance(value, int) or isinstance(value, bool):
-                raise ConfigError(f"{key} must be an integer, got {value!r}")
-            values[name] = value
-        elif kind is float:
-            if not isinstance(value, (int, float)) or isinstance(value, bool):
-                raise ConfigError(f"{key} must be a number, got {value!r}")
-            values[name] = float(value)
-        elif kind is str:
-            if not isinstance(value, str):
-                raise ConfigError(f"{key} must be a string, got {value!r}")
-            values[name] = value
-        else:  # pragma: no cover - a new field type must be taught here
-            raise TypeError(f"unsupported config field type {kind!r} for {name}")
+        values[name] = _coerce_value(raw[name], hints[name], key, lengths.get(name))
+        if name in choices and values[name] not in choices[name]:
+            raise ConfigError(f"{key} must be one of {', '.join(choices[name])}, got {values[name]!r}")
     return cls(**values)
 
 
-def config_from_dict(raw: dict, where: str = "<dict>") -> Config:
-    """Build a :class:`Config` from a parsed TOML document (all sections required, nothing extra)."""
-    unknown = sorted(set(raw) - set(_SECTIONS))
-    if unknown:
-        raise ConfigError(f"{where}: unknown section(s) {', '.join(unknown)}; known: {', '.join(_SECTIONS)}")
+def config_from_dict(raw: dict, where: str = "<dict>", overrides: typing.Sequence[str] = ()) -> Config:
+    """Build a :class:`Config` from a parsed TOML document, after the ``--set`` texts ``overrides``."""
+    raw = {k: dict(v) if isinstance(v, dict) else v for k, v in raw.items()}
+    _check_names(raw, where)
+    for text in overrides:
+        section, key, value = parse_override(text)
+        raw.setdefault(section, {})[key] = value
     parts = {}
     for section, cls in _SECTIONS.items():
+        if section == "plant":
+            continue
         if section not in raw:
             if section in _OPTIONAL_SECTIONS:
                 parts[section] = cls()
                 continue
             raise ConfigError(f"{where}: missing section [{section}]")
         parts[section] = _coerce(cls, section, raw[section], where)
-    cfg = Config(**parts, source=where)
+    plant_raw = raw.get("plant", {})
+    parts["plant"] = _coerce(ModelParams, "plant", {**raw["model"], **plant_raw}, where) if plant_raw else None
+    cfg = Config(**parts, source=where, plant_keys=tuple(plant_raw), overrides=tuple(overrides))
     _validate(cfg, where)
     return cfg
+
+
+def parse_override(text: str) -> tuple[str, str, object]:
+    """``section.key=value`` -> (section, key, value): the value read as TOML, a bare word as a string. The
+    section and key must exist (:class:`ConfigError` names what does not)."""
+    name, sep, value = text.partition("=")
+    section, dot, key = name.strip().partition(".")
+    if not sep or not dot or not section or not key or "." in key:
+        raise ConfigError(f"--set {text!r}: expected section.key=value (e.g. plant.mass_kg=2.5)")
+    if section not in _SECTIONS:
+        raise ConfigError(f"--set {text}: unknown section [{section}]; known: {', '.join(_SECTIONS)}")
+    if key not in _names(_SECTIONS[section]):
+        raise ConfigError(f"--set {text}: [{section}] has no key {key}; known: "
+                          f"{', '.join(_names(_SECTIONS[section]))}")
+    value = value.strip()
+    try:
+        parsed = tomllib.loads(f"v = {value}")["v"]
+    except tomllib.TOMLDecodeError:
+        parsed = value  # a bare word: disturbance.kind=gust
+    return section, key, parsed
 
 
 def _validate(cfg: Config, where: str) -> None:
@@ -307,8 +247,21 @@ def _validate(cfg: Config, where: str) -> None:
          "[ssnn] needs 1 <= min_neurons <= initial_neurons <= max_neurons"),
         (0.0 < nn.split_threshold_G < 1.0, "[ssnn] split_threshold_G must be in (0, 1)"),
         (nn.revise_every_steps >= 1, "[ssnn] revise_every_steps must be >= 1"),
-        (cfg.model.thrust_max_N > 0 and bool(np.all(cfg.model.torque_max_N_m > 0)),
-         "[model] saturation limits must be > 0"),
+    ]
+    for name in ("model", "plant"):
+        m = getattr(cfg, name)
+        checks += [(m.thrust_max_N > 0 and bool(np.all(m.torque_max_N_m > 0)),
+                    f"[{name}] saturation limits must be > 0"),
+                   (m.mass_kg > 0 and bool(np.all(m.inertia_kg_m2 > 0)), f"[{name}] mass and inertia must be > 0")]
+    d, o = cfg.disturbance, cfg.outcome
+    checks += [
+        (d.scale >= 0, "[disturbance] scale must be >= 0"),
+        (d.gust_peak_m_s2 >= 0 and d.gust_peak_rad_s2 >= 0, "[disturbance] gust peaks must be >= 0"),
+        (0 < d.gust_duration_s <= d.gust_period_s, "[disturbance] needs 0 < gust_duration_s <= gust_period_s"),
+        (min(cfg.noise.position_m, cfg.noise.velocity_m_s, cfg.noise.attitude_rad, cfg.noise.rate_rad_s) >= 0,
+         "[noise] standard deviations must be >= 0"),
+        (o.lost_threshold_m > 0 and o.settle_s >= 0, "[outcome] needs lost_threshold_m > 0 and settle_s >= 0"),
+        (d.seed >= 0 and cfg.noise.seed >= 0 and nn.centre_seed >= 0, "seeds must be >= 0"),
     ]
     sv = cfg.service
     for name in ("connect_timeout_s", "heartbeat_timeout_s", "state_timeout_s", "state_rate_hz",
@@ -323,23 +276,42 @@ def _validate(cfg: Config, where: str) -> None:
             raise ConfigError(f"{where}: {msg}")
 
 
-def load_config(path: str | Path) -> Config:
-    """Read and check a TOML configuration file."""
-    path = Path(path)
+def _read_document(path: Path, chain: tuple[Path, ...] = ()) -> dict:
+    """One file as a TOML document, laid over the documents it ``extends`` (each checked for unknown names)."""
     try:
         text = path.read_bytes()
     except OSError as exc:
-        raise ConfigError(f"cannot read config {path}: {exc.strerror or exc}") from exc
+        via = f" (extended by {chain[-1]})" if chain else ""
+        raise ConfigError(f"cannot read config {path}{via}: {exc.strerror or exc}") from exc
     try:
         raw = tomllib.loads(text.decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
-    return config_from_dict(raw, where=str(path))
+    base_name = raw.pop("extends", None)
+    _check_names(raw, str(path))
+    if base_name is None:
+        return raw
+    if not isinstance(base_name, str) or not base_name:
+        raise ConfigError(f"{path}: extends must be a file name (a string), got {base_name!r}")
+    base_path = (path.parent / base_name).resolve()
+    if base_path in chain + (path.resolve(),):
+        raise ConfigError(f"{path}: extends {base_name} makes a cycle")
+    merged = _read_document(base_path, chain + (path.resolve(),))
+    for section, body in raw.items():  # section by section, key by key
+        merged[section] = {**merged.get(section, {}), **body}
+    return merged
+
+
+def load_config(path: str | Path, overrides: typing.Sequence[str] = ()) -> Config:
+    """Read and check a TOML configuration file (with its ``extends`` bases), then apply the ``--set`` texts."""
+    path = Path(path)
+    return config_from_dict(_read_document(path), where=str(path), overrides=overrides)
 
 
 def config_to_dict(cfg: Config) -> dict:
-    """The effective configuration as plain JSON-able data (for summary.json and the Zenoh config queryable)."""
-    out: dict = {"source": cfg.source}
+    """The effective configuration as plain JSON-able data (for config.json and the Zenoh config queryable):
+    every section with every key, [plant] in full, and the ``--set`` texts that were applied."""
+    out: dict = {"source": cfg.source, "overrides": list(cfg.overrides)}
     for section in _SECTIONS:
         obj = getattr(cfg, section)
         out[section] = {f.name: (getattr(obj, f.name).tolist() if isinstance(getattr(obj, f.name), np.ndarray)
@@ -348,14 +320,24 @@ def config_to_dict(cfg: Config) -> dict:
 
 
 def replace(cfg: Config, **sections) -> Config:
-    """Copy of ``cfg`` with whole sections, or single keys as ``section__key=value``, replaced (for tests/tuning)."""
+    """Copy of ``cfg`` with whole sections, or single keys as ``section__key=value``, replaced (for tests/tuning).
+
+    [plant] keys not set explicitly (``plant__key`` here, or in the file) keep following [model]."""
     parts = {s: getattr(cfg, s) for s in _SECTIONS}
+    plant_keys = set(cfg.plant_keys)
     for key, value in sections.items():
-        if "__" in key:
-            section, name = key.split("__", 1)
+        section, _, name = key.partition("__")
+        if name:
             if isinstance(value, (list, tuple)):
-                value = np.asarray(value, dtype=float)
+                value = _vec(*value)
             parts[section] = dataclasses.replace(parts[section], **{name: value})
+            if section == "plant":
+                plant_keys.add(name)
         else:
-            parts[key] = value
-    return Config(**parts, source=cfg.source)
+            parts[section] = value
+            if section == "plant":
+                plant_keys = set(_names(ModelParams))
+    plant = parts["plant"]
+    parts["plant"] = dataclasses.replace(parts["model"], **{k: getattr(plant, k) for k in plant_keys}) \
+        if plant_keys else None
+    return Config(**parts, source=cfg.source, plant_keys=tuple(sorted(plant_keys)), overrides=cfg.overrides)

@@ -277,7 +277,7 @@ def test_lockstep_thrust_torque_stream_moves_the_vehicle_as_the_plant_predicts(c
             frames_rx.append(sb.frame())
         assert frames_rx[-1][1].time_boot_ms == 401
     params = PlantParams.from_model(cfg.model)
-    paper = PaperDisturbance(True, cfg.scenario.disturbance_jump_s)  # on the scenario clock: OFFBOARD at 1 ms
+    paper = PaperDisturbance(True, cfg.disturbance.jump_s)  # on the scenario clock: OFFBOARD at 1 ms
     plant = QuadrotorPlant(params, initial_state(cfg.scenario), 0.001,
                            lambda t: paper(t - 0.001) if t >= 0.001 - 1e-12 else np.zeros(6), ground=True)
     plant.step(0.0, np.zeros(3))  # the first (disarmed) period

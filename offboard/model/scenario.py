@@ -6,6 +6,11 @@ initial state.
   acceleration (paper frame, m, m/s, m/s^2), yaw and yaw rate (rad, rad/s) into ``out`` and returns it. ``out`` is
   any object with those attributes (the controller's ``Reference``; the model layer does not import the controller).
 * A :class:`Disturbance` maps time to the plant's external disturbance ``[d_v (3, m/s^2), d_omega (3, rad/s^2)]``.
+  It is a pure function of t (the plant samples it at the RK4 stage times, several times per step).
+
+Disturbances ([disturbance] ``kind``, each multiplied by ``scale``): ``paper`` = (65) with its jump at ``jump_s``
+(:class:`PaperDisturbance`), ``none`` (:class:`NoDisturbance`), ``gust`` = steady wind plus seeded 1-cosine gusts
+(:class:`GustDisturbance`, OURS).
 
 The offline loop, the service and simbridge take these interfaces; :func:`reference_from_config` and
 :func:`disturbance_from_config` build the configured ones.
@@ -18,10 +23,10 @@ from typing import Protocol
 
 import numpy as np
 
-from ..config import Config, ScenarioParams
+from ..config import Config, DisturbanceConfig, ScenarioParams
 
 __all__ = ["ReferenceSource", "ReferenceBuffer", "Disturbance", "PaperReference", "PaperDisturbance",
-           "NoDisturbance", "reference", "disturbance", "initial_state", "reference_from_config",
+           "NoDisturbance", "GustDisturbance", "reference", "disturbance", "initial_state", "reference_from_config",
            "disturbance_from_config"]
 
 
@@ -64,6 +69,8 @@ def reference(t_s: float, yaw_rad: float, out: ReferenceBuffer) -> ReferenceBuff
 class PaperReference:
     """Eq. (64) as a :class:`ReferenceSource`, at a constant desired yaw (Section IV: psi_d = 0)."""
 
+    name = "paper"  # summary.json "mission"
+
     def __init__(self, yaw_rad: float = 0.0):
         self.yaw_rad = float(yaw_rad)
 
@@ -96,16 +103,20 @@ def disturbance(t_s: float, jump_s: float = 30.0) -> np.ndarray:
 
 
 class PaperDisturbance:
-    """Eq. (65) as a :class:`Disturbance`, with an on/off switch and the jump time."""
+    """Eq. (65) as a :class:`Disturbance`, with an on/off switch, the jump time and a scale on the whole d."""
 
-    def __init__(self, enabled: bool = True, jump_s: float = 30.0):
+    def __init__(self, enabled: bool = True, jump_s: float = 30.0, scale: float = 1.0):
         self.enabled = enabled
         self.jump_s = jump_s
+        self.scale = float(scale)
 
     def __call__(self, t_s: float) -> np.ndarray:
         if not self.enabled:
             return np.zeros(6)
-        return disturbance(t_s, self.jump_s)
+        d = disturbance(t_s, self.jump_s)
+        if self.scale != 1.0:  # scale 1 leaves (65) bit for bit
+            d *= self.scale
+        return d
 
 
 class NoDisturbance:
@@ -113,6 +124,53 @@ class NoDisturbance:
 
     def __call__(self, t_s: float) -> np.ndarray:
         return np.zeros(6)
+
+
+class GustDisturbance:
+    """OURS (the paper has one disturbance, (65)): a steady wind plus a train of discrete gusts, seeded.
+
+    d_v(t) = wind + g(t) a_k,  d_omega(t) = g(t) b_k,  g(t) = (1 - cos(2 pi (t - t_k) / T_g)) / 2 on [t_k, t_k + T_g)
+    (the 1-cosine discrete gust shape of MIL-F-8785C), else 0; the whole d times ``scale``. Gust k starts at
+    t_k = k P + U_k (P - T_g) in its own period [k P, (k + 1) P), so gusts never overlap; a_k is a random direction
+    times ``peak_m_s2``, b_k random signs times ``peak_rad_s2``. U_k, a_k, b_k are drawn from a generator seeded
+    by (seed, k): d(t) is a pure function of t and the seed, whatever order it is sampled in. Before t = 0: the
+    wind only.
+    """
+
+    def __init__(self, wind_m_s2, peak_m_s2: float, peak_rad_s2: float, period_s: float, duration_s: float,
+                 seed: int = 0, scale: float = 1.0):
+        if not 0 < duration_s <= period_s:
+            raise ValueError("a gust needs 0 < duration_s <= period_s")
+        self.wind = np.asarray(wind_m_s2, dtype=float).reshape(3)
+        self.peak_m_s2, self.peak_rad_s2 = float(peak_m_s2), float(peak_rad_s2)
+        self.period_s, self.duration_s = float(period_s), float(duration_s)
+        self.seed, self.scale = int(seed), float(scale)
+        self._k, self._gust = None, None  # the last gust drawn (sampling is mostly in time order)
+
+    @classmethod
+    def from_config(cls, d: DisturbanceConfig) -> "GustDisturbance":
+        return cls(d.wind_m_s2, d.gust_peak_m_s2, d.gust_peak_rad_s2, d.gust_period_s, d.gust_duration_s, d.seed,
+                   d.scale)
+
+    def gust(self, k: int) -> tuple[float, np.ndarray]:
+        """Gust k: its start time t_k (s) and its peak [a_k (m/s^2), b_k (rad/s^2)]."""
+        if self._k != k:
+            rng = np.random.default_rng([self.seed, k])
+            start = k * self.period_s + rng.uniform() * (self.period_s - self.duration_s)
+            direction = rng.standard_normal(3)
+            direction /= max(float(np.linalg.norm(direction)), 1e-12)
+            signs = np.where(rng.uniform(size=3) < 0.5, -1.0, 1.0)
+            self._k, self._gust = k, (start, np.concatenate([direction * self.peak_m_s2, signs * self.peak_rad_s2]))
+        return self._gust
+
+    def __call__(self, t_s: float) -> np.ndarray:
+        d = np.zeros(6)
+        d[:3] = self.wind
+        if t_s >= 0.0:
+            start, peak = self.gust(int(math.floor(t_s / self.period_s)))
+            if start <= t_s < start + self.duration_s:
+                d += 0.5 * (1.0 - math.cos(2.0 * math.pi * (t_s - start) / self.duration_s)) * peak
+        return d * self.scale
 
 
 # ------------------------------------------------------------------------------------------------- Section IV
@@ -131,5 +189,10 @@ def reference_from_config(cfg: Config) -> ReferenceSource:
 
 
 def disturbance_from_config(cfg: Config) -> Disturbance:
-    """The configured disturbance: the paper's (65) if ``[scenario] disturbance``, with its jump time."""
-    return PaperDisturbance(cfg.scenario.disturbance, cfg.scenario.disturbance_jump_s)
+    """The configured disturbance ([disturbance] kind, scale, jump_s and the gust keys)."""
+    d = cfg.disturbance
+    if d.kind == "paper":
+        return PaperDisturbance(True, d.jump_s, d.scale)
+    if d.kind == "gust":
+        return GustDisturbance.from_config(d)
+    return NoDisturbance()

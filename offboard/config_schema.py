@@ -1,0 +1,251 @@
+"""The sections of the configuration: one typed, frozen dataclass per TOML section (``configs/paper.toml``).
+
+Units are in the key names (SI, angles in radians); per-axis lists are read-only ``numpy`` float arrays whose
+lengths are the ``_lengths`` of each class, and ``_choices`` lists the words a string key may take. A field with a
+default may be left out of a file. :mod:`offboard.config` loads, composes and checks them (and re-exports them).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import typing
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["Vec", "ModelParams", "ScenarioParams", "DisturbanceConfig", "NoiseConfig", "ReadingsConfig",
+           "OutcomeConfig", "AirframeConfig", "EnvelopeConfig", "FilterConfig", "ControllerGains", "SSNNConfig",
+           "FTDOConfig", "ServiceConfig", "DISTURBANCE_KINDS", "FTDO_OBSERVER_FORMS", "CENTRE_LAYOUTS", "frozen_vec"]
+
+Vec = np.ndarray  # a per-axis float array; its length is given by the ``_lengths`` of each dataclass
+
+
+@dataclass(frozen=True)
+class ModelParams:
+    """Quadrotor model of eq. (1)-(4) (paper, Section IV)."""
+
+    mass_kg: float
+    arm_length_m: float
+    inertia_kg_m2: Vec  # [Jx, Jy, Jz]
+    gravity_m_s2: float
+    thrust_coeff_b: float
+    yaw_coeff_c: float
+    drag_position_K_N_s_m: Vec  # K_p = [Kx, Ky, Kz]
+    drag_attitude_K_N_m_s: Vec  # K_a = [Kphi, Ktheta, Kpsi]
+    rotor_inertia_kg_m2: float  # J_r
+    thrust_max_N: float  # tau_f,max of (4)
+    torque_max_N_m: Vec  # tau_max of (4), [phi, theta, psi]
+    _lengths: typing.ClassVar = {"inertia_kg_m2": 3, "drag_position_K_N_s_m": 3, "drag_attitude_K_N_m_s": 3,
+                                 "torque_max_N_m": 3}
+
+
+@dataclass(frozen=True)
+class ScenarioParams:
+    """The simulation study: duration, step, initial state (Section IV). What pushes the plant is [disturbance]."""
+
+    duration_s: float
+    dt_s: float
+    initial_position_m: Vec
+    initial_euler_rad: Vec
+    desired_yaw_rad: float
+    log_decimation: int
+    _lengths: typing.ClassVar = {"initial_position_m": 3, "initial_euler_rad": 3}
+
+
+def frozen_vec(*values: float) -> Vec:
+    arr = np.asarray(values, dtype=float)
+    arr.setflags(write=False)
+    return arr
+
+
+DISTURBANCE_KINDS = ("paper", "none", "gust")
+FTDO_OBSERVER_FORMS = ("textbook", "printed")
+CENTRE_LAYOUTS = ("diagonal", "lattice", "random")
+
+
+@dataclass(frozen=True)
+class DisturbanceConfig:
+    """What pushes the plant (1): ``paper`` = eq. (65), ``none``, or ``gust`` (OURS: steady wind plus 1-cosine gusts,
+    seeded). ``scale`` multiplies the whole d = [d_v (m/s^2), d_omega (rad/s^2)]. The section is optional."""
+
+    kind: str = "paper"
+    scale: float = 1.0
+    jump_s: float = 30.0  # (65) mutates at this time (kind "paper" only)
+    wind_m_s2: Vec = dataclasses.field(default_factory=lambda: frozen_vec(0.5, 0.0, 0.0))  # gust: steady part of d_v
+    gust_peak_m_s2: float = 1.0  # gust: peak of one gust's d_v (a random direction)
+    gust_peak_rad_s2: float = 0.0  # gust: peak of one gust's d_omega (random signs per axis)
+    gust_period_s: float = 5.0  # gust: one gust starts at a random time in each period of this length
+    gust_duration_s: float = 2.0  # gust: how long one gust lasts (<= gust_period_s)
+    seed: int = 0  # gust: the same seed gives the same gusts
+    _lengths: typing.ClassVar = {"wind_m_s2": 3}
+    _choices: typing.ClassVar = {"kind": DISTURBANCE_KINDS}
+
+
+@dataclass(frozen=True)
+class NoiseConfig:
+    """Gaussian noise on what the controller measures (standard deviations, SI units); 0 = off. Optional."""
+
+    position_m: float = 0.0
+    velocity_m_s: float = 0.0
+    attitude_rad: float = 0.0  # on each Euler angle
+    rate_rad_s: float = 0.0  # on each Euler rate (paper frame; simbridge: its FRD body rates follow from them)
+    seed: int = 0  # the same seed gives the same numbers
+
+    @property
+    def enabled(self) -> bool:
+        return any(v > 0 for v in (self.position_m, self.velocity_m_s, self.attitude_rad, self.rate_rad_s))
+
+
+@dataclass(frozen=True)
+class ReadingsConfig:
+    """The readings of the paper that decide outcomes near the saturation limit (README "Our readings"). Optional;
+    the defaults are the readings every figure of the README was made with."""
+
+    minus_e_term: bool = True  # the "- e" of (26) and (41), before "- lambda e"
+    rho_dot_delta_u: bool = True  # the delta_u term of rho_dot, d/dt of k1 (exp(k2 delta_u) - 1) in (18)
+    ftdo_observer: str = "textbook"  # (66)-(67): Levant's form, or "printed" (L^(1/3) on every line, |.|^1 last)
+    _choices: typing.ClassVar = {"ftdo_observer": FTDO_OBSERVER_FORMS}
+
+
+@dataclass(frozen=True)
+class OutcomeConfig:
+    """How a run is judged in summary.json (OURS, the paper has no such test). Optional."""
+
+    lost_threshold_m: float = 1.0  # tracked while the position error norm stays below this after settle_s
+    settle_s: float = 10.0  # the start-up transient (the envelope has shrunk to ~ rho_inf by then) is not judged
+
+
+@dataclass(frozen=True)
+class AirframeConfig:
+    """Which airframe the file describes (summary.json ``airframe``). Optional; the paper's frame by default."""
+
+    name: str = "paper"
+
+
+@dataclass(frozen=True)
+class EnvelopeConfig:
+    """Adjustable prescribed performance function, eq. (18)-(25); six axes [x, y, z, phi, theta, psi]."""
+
+    rho0: Vec
+    rho_inf: Vec
+    gamma_1_s: Vec
+    k1: Vec
+    k2: Vec
+    ks1: float
+    ks2: float
+    beta_lower: Vec
+    beta_upper: Vec
+    excess_cap: Vec  # [f, phi, theta, psi], units of each channel
+    clamp_fraction: float
+    _lengths: typing.ClassVar = {"rho0": 6, "rho_inf": 6, "gamma_1_s": 6, "k1": 6, "k2": 6, "beta_lower": 6,
+                                 "beta_upper": 6, "excess_cap": 4}
+
+
+@dataclass(frozen=True)
+class FilterConfig:
+    """Adaptive fixed-time command filter, eq. (27)-(29); six axes (three position, three attitude filters)."""
+
+    time_constant_s: Vec
+    p1: Vec
+    p2: Vec
+    q_m: float
+    q_n: float
+    sigma: Vec
+    eta0: Vec
+    attitude_reference_time_constant_s: Vec
+    _lengths: typing.ClassVar = {"time_constant_s": 6, "p1": 6, "p2": 6, "sigma": 6, "eta0": 6,
+                                 "attitude_reference_time_constant_s": 3}
+
+
+@dataclass(frozen=True)
+class ControllerGains:
+    """Backstepping gains of (26), (41), (47) and the fixed-time exponents (Table 1)."""
+
+    kp1: Vec
+    kp2: Vec
+    kp3: Vec
+    kp4: Vec
+    ka1: Vec
+    ka2: Vec
+    ka3: Vec
+    ka4: Vec
+    q1: float
+    q2: float
+    q3: float
+    q4: float
+    min_vertical_accel_m_s2: float
+    _lengths: typing.ClassVar = {k: 3 for k in ("kp1", "kp2", "kp3", "kp4", "ka1", "ka2", "ka3", "ka4")}
+
+
+@dataclass(frozen=True)
+class SSNNConfig:
+    """Self-structuring RBF network, eq. (5)-(9), weight law (48), robust term (49)."""
+
+    initial_neurons: int
+    centre_min: float
+    centre_max: float
+    width: float
+    split_threshold_G: float
+    delete_threshold_P: float
+    kw1: float
+    kw2: float
+    kw3: float
+    kw4: float
+    kmu1: float
+    kmu2: float
+    upsilon1: float
+    upsilon2: float
+    kp5: Vec
+    kp6: Vec
+    ka5: Vec
+    ka6: Vec
+    q5: float
+    q6: float
+    decay_nu: float
+    delete_index_threshold: float
+    max_neurons: int
+    min_neurons: int
+    revise_every_steps: int
+    max_changes_per_revision: int
+    centre_layout: str = "diagonal"  # initial centres (OURS; the paper: "uniformly distributed"), see ssnn.py
+    centre_seed: int = 0  # centre_layout "random" only
+    _lengths: typing.ClassVar = {"kp5": 3, "kp6": 3, "ka5": 3, "ka6": 3}
+    _choices: typing.ClassVar = {"centre_layout": CENTRE_LAYOUTS}
+
+
+@dataclass(frozen=True)
+class FTDOConfig:
+    """Finite-time disturbance-observer baseline, eq. (66)-(69), Table 2."""
+
+    lambda1_p: float
+    lambda2_p: float
+    lambda3_p: float
+    lambda1_a: float
+    lambda2_a: float
+    lambda3_a: float
+    L1: float
+    L2: float
+    kt1: float
+    kt2: float
+    kt3: float
+    kt4: float
+    alpha_p: float
+    beta_p: float
+    alpha_a: float
+    beta_a: float
+    reference_differentiator_rad_s: float
+
+
+@dataclass(frozen=True)
+class ServiceConfig:
+    """The MAVLink service's timeouts and rates (OURS: the paper has no service). The section is optional."""
+
+    connect_timeout_s: float = 20.0  # wait this long for the vehicle's first HEARTBEAT
+    heartbeat_timeout_s: float = 3.0  # vehicle lost after this long without a HEARTBEAT (MAVSDK's 3 s)
+    state_timeout_s: float = 1.0  # vehicle lost after this long without ATTITUDE / LOCAL_POSITION_NED
+    prestream_s: float = 1.0  # PX4 wants setpoints for >= 1 s before OFFBOARD (COM_OF_LOSS_T)
+    mode_retries: int = 5  # OFFBOARD / arm requests, with back-off 0.25, 0.5, 1, 2, 4 s
+    reentry_timeout_s: float = 60.0  # after the vehicle leaves offboard, wait this long for it to re-enter
+    state_rate_hz: float = 1000.0  # ATTITUDE and LOCAL_POSITION_NED rate asked of the vehicle in real time
+    telemetry_rate_hz: float = 50.0  # Zenoh publishing rate, apart from the control loop
+    zenoh_prefix: str = "ssnn_appc"  # keys are <prefix>/<vehicle>/...

@@ -26,6 +26,8 @@ Saturation
 Readings (DESIGN 5): (26) is read with the same "- e - lambda e" pair as (41) (e_{p,1} is a diagonal matrix times
 lambda in the text); (41)'s fractional powers act on eps_a; e_2 is measured against the *filtered* virtual control,
 whose derivative the filter supplies; psi errors are wrapped to [-pi, pi).
+Switches ([readings]): ``minus_e_term = false`` drops the "- e" of (26) and (41) (keeping "- lambda e"), and
+``rho_dot_delta_u = false`` drops the delta_u term of rho_dot (envelope.py); both default to the readings above.
 """
 
 from __future__ import annotations
@@ -51,12 +53,15 @@ __all__ = ["SSNNAPPC", "CascadeParams", "CascadeOutputs", "cascade_step", "virtu
 @njit
 def virtual_control(ref_rate: np.ndarray, e: np.ndarray, eps: np.ndarray, r: np.ndarray, lam: np.ndarray,
                     first_axis: int, k1: tuple[float, ...], k2: tuple[float, ...], q1: float, q2: float,
-                    out: np.ndarray) -> None:
-    """(26) / (41): z = ref_rate - e - lambda e - k1 r^-1 sig^q1(eps) - k2 r^-1 sig^q2(eps)."""
+                    out: np.ndarray, minus_e: bool = True) -> None:
+    """(26) / (41): z = ref_rate - e - lambda e - k1 r^-1 sig^q1(eps) - k2 r^-1 sig^q2(eps).
+
+    ``minus_e = False`` ([readings] minus_e_term) drops the "- e": z = ref_rate - lambda e - ..."""
     for j in range(e.shape[0]):
         i = first_axis + j
         inv_r = 1.0 / r[i]
-        out[j] = (ref_rate[j] - e[j] - lam[i] * e[j] - k1[j] * inv_r * sig(eps[i], q1)
+        base = ref_rate[j] - e[j] if minus_e else ref_rate[j]
+        out[j] = (base - lam[i] * e[j] - k1[j] * inv_r * sig(eps[i], q1)
                   - k2[j] * inv_r * sig(eps[i], q2))
 
 
@@ -84,6 +89,7 @@ class CascadeParams(NamedTuple):
     ka4: tuple[float, ...]
     q1: float  # powers of (26), (41)
     q2: float
+    minus_e: bool  # [readings] minus_e_term: the "- e" of (26), (41)
     q3: float  # powers of (47)
     q4: float
     min_vertical: float  # guard of (38) on u_z + g
@@ -160,7 +166,7 @@ def cascade_step(t: float, dt: float, step: int, pos: np.ndarray, vel: np.ndarra
     for i in range(3):
         e_pos[i] = pos[i] - p_d[i]
     evaluate_axes(t, e_pos, 0, env, env_p)
-    virtual_control(v_d, e_pos, eps, r, lam, 0, par.kp1, par.kp2, par.q1, par.q2, z_p)
+    virtual_control(v_d, e_pos, eps, r, lam, 0, par.kp1, par.kp2, par.q1, par.q2, z_p, par.minus_e)
     bank_step(z_p, dt, fp, fp_p)
     zhat = fp.zhat
     for i in range(3):
@@ -182,7 +188,7 @@ def cascade_step(t: float, dt: float, step: int, pos: np.ndarray, vel: np.ndarra
         e_att[i] = eul[i] - zhat[i]
     e_att[2] = wrap_angle(e_att[2])
     evaluate_axes(t, e_att, 3, env, env_p)
-    virtual_control(fr.zhat_dot, e_att, eps, r, lam, 3, par.ka1, par.ka2, par.q1, par.q2, z_a)
+    virtual_control(fr.zhat_dot, e_att, eps, r, lam, 3, par.ka1, par.ka2, par.q1, par.q2, z_a, par.minus_e)
     bank_step(z_a, dt, fa, fa_p)
     zhat = fa.zhat
     for i in range(3):
@@ -239,7 +245,7 @@ class SSNNAPPC:
         self.network = network
         self.dt_s = float(dt_s if dt_s is not None else cfg.scenario.dt_s)
         m, f, g, nn, ev = cfg.model, cfg.filter, cfg.controller, cfg.ssnn, cfg.envelope
-        self.envelope = Envelope(ev)
+        self.envelope = Envelope(ev, rho_dot_delta_u=cfg.readings.rho_dot_delta_u)
         self.filter_p = CommandFilter(f.time_constant_s[:3], f.p1[:3], f.p2[:3], f.q_m, f.q_n, f.sigma[:3],
                                       f.eta0[:3])
         self.filter_a = CommandFilter(f.time_constant_s[3:], f.p1[3:], f.p2[3:], f.q_m, f.q_n, f.sigma[3:],
@@ -251,7 +257,7 @@ class SSNNAPPC:
         self.params = CascadeParams(
             kp1=floats(g.kp1), kp2=floats(g.kp2), kp3=floats(g.kp3), kp4=floats(g.kp4),
             ka1=floats(g.ka1), ka2=floats(g.ka2), ka3=floats(g.ka3), ka4=floats(g.ka4),
-            q1=float(g.q1), q2=float(g.q2), q3=float(g.q3), q4=float(g.q4),
+            q1=float(g.q1), q2=float(g.q2), minus_e=bool(cfg.readings.minus_e_term), q3=float(g.q3), q4=float(g.q4),
             min_vertical=float(g.min_vertical_accel_m_s2), mass=float(m.mass_kg), g=float(m.gravity_m_s2),
             J=floats(m.inertia_kg_m2), thrust_max=float(m.thrust_max_N), torque_max=floats(m.torque_max_N_m))
         self._excess = np.zeros(4)

@@ -13,6 +13,9 @@ Per axis i (x, y, z, phi, theta, psi):
 
 tan() is singular at the envelope: past ``clamp_fraction`` of it, s is clamped so eps and r stay finite, and every
 step with the error on or outside the envelope is counted as a violation.
+
+Reading switch ([readings] rho_dot_delta_u, default on): rho_dot in lambda of (25) is the whole derivative of (18),
+including k1 k2 exp(k2 delta_u) d delta_u/dt; off, that term is dropped (the delta_u term still widens rho itself).
 """
 
 from __future__ import annotations
@@ -104,6 +107,7 @@ class EnvelopeParams(NamedTuple):
     clamp_fraction: float
     ks1: float  # (19)
     ks2: float
+    rho_dot_delta_u: bool  # [readings]: the delta_u term of rho_dot
 
 
 @njit
@@ -116,7 +120,10 @@ def evaluate_axes(t: float, e: np.ndarray, first_axis: int, st: EnvelopeState, p
         i = first_axis + j
         ch = 0 if i < 3 else i - 2  # types.AXIS_CHANNEL: x, y, z <- thrust; phi, theta, psi <- own torque
         rho = rho_of(t, delta_u[ch], rho0[i], rho_inf[i], gamma[i], k1[i], k2[i])
-        rho_dot = rho_rate_of(t, delta_u[ch], delta_u_dot[ch], rho0[i], rho_inf[i], gamma[i], k1[i], k2[i])
+        if par.rho_dot_delta_u:
+            rho_dot = rho_rate_of(t, delta_u[ch], delta_u_dot[ch], rho0[i], rho_inf[i], gamma[i], k1[i], k2[i])
+        else:  # the reading switched off: only the exponential decay of (18) in rho_dot
+            rho_dot = rho_rate_of(t, 0.0, 0.0, rho0[i], rho_inf[i], gamma[i], k1[i], k2[i])
         eps, r, lam, violated = transform(e[j], rho, rho_dot, beta_lo[i], beta_hi[i], clamp_fraction)
         rho_out[i] = rho
         eps_out[i] = eps
@@ -149,6 +156,7 @@ class Envelope:
     """
 
     cfg: EnvelopeConfig
+    rho_dot_delta_u: bool = True  # [readings] rho_dot_delta_u
     delta_u: np.ndarray = field(default_factory=lambda: np.zeros(4))
     delta_u_dot: np.ndarray = field(default_factory=lambda: np.zeros(4))
     rho: np.ndarray = field(default_factory=lambda: np.zeros(6))
@@ -162,7 +170,8 @@ class Envelope:
         self.params = EnvelopeParams(rho0=floats(c.rho0), rho_inf=floats(c.rho_inf), gamma=floats(c.gamma_1_s),
                                      k1=floats(c.k1), k2=floats(c.k2), beta_lo=floats(c.beta_lower),
                                      beta_hi=floats(c.beta_upper), cap=floats(c.excess_cap),
-                                     clamp_fraction=float(c.clamp_fraction), ks1=float(c.ks1), ks2=float(c.ks2))
+                                     clamp_fraction=float(c.clamp_fraction), ks1=float(c.ks1), ks2=float(c.ks2),
+                                     rho_dot_delta_u=bool(self.rho_dot_delta_u))
         self.state = EnvelopeState(delta_u=self.delta_u, delta_u_dot=self.delta_u_dot, rho=self.rho, eps=self.eps,
                                    r=self.r, lam=self.lam, violations=self.violations)
         self._evaluate = _EVALUATE.bind(st=self.state, par=self.params)

@@ -18,19 +18,21 @@ exact differentiator driven by the model, with b the applied (saturated) acceler
     z3_dot = -lambda3 L sign(z3 - nu2)                                                                  (66)/(67)
     z1 -> y, z2 -> d, z3 -> d_dot in finite time if |d_ddot| <= L.
     Reading: the paper prints L^(1/3) on all three lines and |.|^1 sign(.) on the last; we use Levant's standard
-    homogeneous powers L^(1/3), L^(1/2), L and sign(). The paper's "- J^-1 sat(tau)" in (67) is read "+" (the
-    model's sign). Discretisation: explicit Euler at dt; z is initialised at the first call to z1 = y, z2 = z3 = 0;
-    the step z(k) -> z(k+1) uses y(k) and b(k) = the input applied over [t_k, t_k+1] (zero-order hold), so the
-    control at step k uses z2(k), computed from data up to k-1. With Table 2's L the observer gains are tiny
-    (lambda1 L1^(1/3) = 0.50, lambda2 L1^(1/2) = 0.13, lambda3 L1 = 0.006 on position): explicit Euler is far
-    inside its stability region at dt = 1 ms, and the sign() chatter of z3 is lambda3 L dt <= 6e-6 per step.
-    The price of the small L is a slow, inexact observer: it is exact only for |d_ddot| <= L (0.002 m/s^4 on
-    position, 0.0002 rad/s^4 on attitude), which the disturbance (65) violates by orders of magnitude, so z2 is a
-    strongly lagged estimate of d (measured on the paper run: after t = 30 s the RMS of z2 - d is about the RMS of
-    d itself). For a constant d the position observer (lambda = 4, 3, 3) converges (about 19 s to 5 % from
-    z2 = 0, d = 1 at L1); the attitude set lambda = (1, 3, 3) is very poorly damped as a Levant differentiator
-    (a step error decays by ~20 % in 190 s even at L = 1), so with L2 the attitude observer is nearly inert.
-    That is the baseline as the paper tunes it; we do not retune it.
+    homogeneous powers L^(1/3), L^(1/2), L and sign() ([readings] ftdo_observer = "textbook", the default).
+    ``ftdo_observer = "printed"`` runs (66)-(67) as printed instead: gains lambda_k L^(1/3) on all three lines and
+    z3_dot = -lambda3 L^(1/3) |z3 - nu2|^1 sign(z3 - nu2) (linear) on the last. The paper's "- J^-1 sat(tau)" in
+    (67) is read "+" (the model's sign) in both. Discretisation: explicit Euler at dt; z is initialised at the first
+    call to z1 = y, z2 = z3 = 0; the step z(k) -> z(k+1) uses y(k) and b(k) = the input applied over [t_k, t_k+1]
+    (zero-order hold), so the control at step k uses z2(k), computed from data up to k-1. With Table 2's L the
+    observer gains are tiny (lambda1 L1^(1/3) = 0.50, lambda2 L1^(1/2) = 0.13, lambda3 L1 = 0.006 on position):
+    explicit Euler is far inside its stability region at dt = 1 ms, and the sign() chatter of z3 is lambda3 L dt <=
+    6e-6 per step. The price of the small L is a slow, inexact observer: it is exact only for |d_ddot| <= L (0.002
+    m/s^4 on position, 0.0002 rad/s^4 on attitude), which the disturbance (65) violates by orders of magnitude, so
+    z2 is a strongly lagged estimate of d (measured on the paper run: after t = 30 s the RMS of z2 - d is about the
+    RMS of d itself). For a constant d the position observer (lambda = 4, 3, 3) converges (about 19 s to 5 % from z2
+    = 0, d = 1 at L1); the attitude set lambda = (1, 3, 3) is very poorly damped as a Levant differentiator (a step
+    error decays by ~20 % in 190 s even at L = 1), so with L2 the attitude observer is nearly inert. That is the
+    baseline as the paper tunes it; we do not retune it.
 
 Trajectory loop (68), i = x, y, z (the paper prints only the z row, in the thrust form; we use the same law on all
 three axes and obtain thrust and roll/pitch from the acceleration vector by (38), as the cascade does)
@@ -105,11 +107,12 @@ def _sign(x: float) -> float:
 
 @njit
 def observer_step(z: np.ndarray, y: np.ndarray, b: np.ndarray, alpha: np.ndarray, k: np.ndarray,
-                  dt: float) -> None:
+                  dt: float, printed: bool = False) -> None:
     """(66)/(67): one explicit-Euler step of the Levant observer on every axis, in place.
 
     z: (3, n) rows [z1, z2, z3]; y: measured v or omega (n); b: applied acceleration input (n); alpha: the known
-    linear drag coefficient (n); k: (3, n) rows [lambda1 L^(1/3), lambda2 L^(1/2), lambda3 L].
+    linear drag coefficient (n); k: (3, n) rows [lambda1 L^(1/3), lambda2 L^(1/2), lambda3 L] (textbook) or
+    lambda_k L^(1/3) (printed). ``printed``: the last line is -k3 |z3 - nu2|^1 sign(z3 - nu2), as printed.
     """
     for i in range(y.shape[0]):
         z1, z2, z3 = z[0, i], z[1, i], z[2, i]
@@ -117,7 +120,10 @@ def observer_step(z: np.ndarray, y: np.ndarray, b: np.ndarray, alpha: np.ndarray
         nu2 = -k[1, i] * sig(z2 - nu1, 0.5) + z3
         z[0, i] = z1 + dt * (nu1 + alpha[i] * y[i] + b[i])
         z[1, i] = z2 + dt * nu2
-        z[2, i] = z3 - dt * k[2, i] * _sign(z3 - nu2)
+        if printed:
+            z[2, i] = z3 - dt * k[2, i] * (z3 - nu2)
+        else:
+            z[2, i] = z3 - dt * k[2, i] * _sign(z3 - nu2)
 
 
 @njit
@@ -208,17 +214,19 @@ class FiniteTimeDOController:
                                      -np.asarray(m.drag_attitude_K_N_m_s, float) / self.J])
         self.alpha_p_lin = self.alpha[:3].copy()
         self.alpha_a_lin = self.alpha[3:].copy()
-        # observer gains (66)/(67): rows lambda1 L^(1/3), lambda2 L^(1/2), lambda3 L; columns x, y, z, phi, theta, psi
+        # observer gains (66)/(67): rows lambda1 L^(1/3), lambda2 L^(1/2), lambda3 L (textbook) or lambda_k L^(1/3)
+        # on every row (printed); columns x, y, z, phi, theta, psi
+        self.printed_observer = cfg.readings.ftdo_observer == "printed"
+        powers = (1.0 / 3.0,) * 3 if self.printed_observer else (1.0 / 3.0, 0.5, 1.0)
         k = np.zeros((3, 6))
         for cols, lams, L in ((slice(0, 3), (p.lambda1_p, p.lambda2_p, p.lambda3_p), p.L1),
                               (slice(3, 6), (p.lambda1_a, p.lambda2_a, p.lambda3_a), p.L2)):
-            k[0, cols] = lams[0] * L ** (1.0 / 3.0)
-            k[1, cols] = lams[1] * L ** 0.5
-            k[2, cols] = lams[2] * L
+            for row in range(3):
+                k[row, cols] = lams[row] * L ** powers[row]
         self.observer_gains = k
         self.w = float(p.reference_differentiator_rad_s)
         self.phi_td = reference_differentiator_matrix(self.w, self.dt_s)
-        self.envelope = Envelope(cfg.envelope)
+        self.envelope = Envelope(cfg.envelope, rho_dot_delta_u=cfg.readings.rho_dot_delta_u)
         # state and work arrays (no allocation on the hot path)
         self.z = np.zeros((3, 6))  # observer [z1; z2; z3] x [x, y, z, phi, theta, psi]
         self.x1 = np.zeros(3)  # filtered desired attitude
@@ -345,4 +353,4 @@ class FiniteTimeDOController:
         thrust_acceleration(out.thrust_N, state.euler_rad, self.mass, self.gravity, self._acc)
         b[:3] = self._acc
         np.divide(out.torque_N_m, self.J, out=b[3:])
-        observer_step(self.z, self._y, b, self.alpha, self.observer_gains, self.dt_s)
+        observer_step(self.z, self._y, b, self.alpha, self.observer_gains, self.dt_s, self.printed_observer)

@@ -15,6 +15,19 @@ Structure knobs the paper leaves out (DESIGN 5), all configuration: the neuron c
 the structure is revised, and at most ``max_changes_per_revision`` splits and deletions per revision (deleting a
 neuron with a large weight makes the output jump; one at a time keeps that bounded and visible in the log).
 
+Initial centres ([ssnn] centre_layout, OURS: the paper says only "uniformly distributed in [-5, 5]"; a full grid
+of 21 points in 6-D does not exist), on the grid g_0 .. g_{N-1} = linspace(centre_min, centre_max, N):
+
+* ``diagonal`` (default): centre j = (g_j, ..., g_j), every input coordinate takes the same grid value, so the
+  centres lie on the cube's diagonal;
+* ``lattice``: a rank-1 (Korobov) lattice, centre j coordinate k = g_{(j a^k + o_k) mod N}. For a coprime to N each
+  coordinate is a permutation of the grid (a Latin hypercube: the same marginals as ``diagonal``), and the points
+  spread over the cube; o_k puts centre (N-1)//2 on the middle grid value in every coordinate (the origin for odd
+  N, as in ``diagonal``). a is the generator that maximises the smallest distance between centres (ties: the
+  smallest largest correlation between two coordinates, then the smallest a): for N = 21 in 6-D, a = 2, the
+  powers (1, 2, 4, 8, 16, 11), smallest distance 7.2 against 1.2 on the diagonal. Deterministic.
+* ``random``: uniform in [centre_min, centre_max]^dim, from a generator seeded by ``centre_seed``.
+
 Neurons live in fixed-capacity arrays (``max_neurons`` rows); the first ``n`` rows are active. ``mode`` selects
 the variant: "ssnn" (self-structuring), "rbf" (fixed 21-neuron RBF baseline: no revision), "none" (no network:
 hat D = 0, the robust term still acts).
@@ -33,7 +46,8 @@ from ..jit import njit
 from .bundles import FlatEntry, floats
 
 __all__ = ["activations", "network_step", "revise_structure", "network_update", "weight_norm", "NetworkArrays",
-           "NetworkGains", "NetworkStructure", "SelfStructuringNetwork", "MODES"]
+           "NetworkGains", "NetworkStructure", "SelfStructuringNetwork", "MODES", "initial_centres",
+           "lattice_generator"]
 
 MODES = ("ssnn", "rbf", "none")
 
@@ -222,6 +236,43 @@ def weight_norm(W: np.ndarray, n: int) -> float:
     return math.sqrt(s)
 
 
+def lattice_generator(n: int, dim: int) -> int:
+    """The generator a of the ``lattice`` layout (module docstring): maximin distance, then least correlation."""
+    if n < 3:
+        return 1
+    best_key, best_a = None, 1
+    for a in range(1, n):
+        if math.gcd(a, n) != 1:
+            continue
+        idx = _lattice_indices(n, dim, a)
+        diff = idx[:, None, :] - idx[None, :, :]
+        dist = np.sqrt((diff.astype(float) ** 2).sum(axis=2))[np.triu_indices(n, 1)].min()
+        corr = np.corrcoef(idx.T.astype(float)) if dim > 1 else np.ones((1, 1))
+        worst = np.abs(corr[~np.eye(dim, dtype=bool)]).max() if dim > 1 else 0.0
+        key = (-round(float(dist), 9), round(float(worst), 9), a)
+        if best_key is None or key < best_key:
+            best_key, best_a = key, a
+    return best_a
+
+
+def _lattice_indices(n: int, dim: int, a: int) -> np.ndarray:
+    mid = (n - 1) // 2
+    gens = [pow(a, k, n) for k in range(dim)]
+    return np.array([[(j * g + mid - mid * g) % n for g in gens] for j in range(n)])
+
+
+def initial_centres(layout: str, n: int, dim: int, lo: float, hi: float, seed: int = 0) -> np.ndarray:
+    """The n initial centres (n, dim) of a layout (module docstring): diagonal, lattice or random."""
+    grid = np.linspace(lo, hi, n)
+    if layout == "diagonal":
+        return np.repeat(grid[:, None], dim, axis=1)  # centre j = grid value j on every input dimension
+    if layout == "lattice":
+        return grid[_lattice_indices(n, dim, lattice_generator(n, dim))]
+    if layout == "random":
+        return np.random.default_rng(seed).uniform(lo, hi, size=(n, dim))
+    raise ValueError(f"unknown centre layout {layout!r}")
+
+
 @dataclass
 class SelfStructuringNetwork:
     """One SSNN (input dim, m outputs) with its adaptive laws; see the module docstring for the equations.
@@ -269,14 +320,17 @@ class SelfStructuringNetwork:
             index_threshold=float(c.delete_index_threshold), n_min=int(c.min_neurons), n_max=int(c.max_neurons),
             max_changes=int(c.max_changes_per_revision))
         self._update = _UPDATE.bind(a=self.arrays, g=self.gains, s=self.structure)
+        self._layout = initial_centres(c.centre_layout, c.initial_neurons, self.input_dim, c.centre_min,
+                                       c.centre_max, c.centre_seed)
         self.reset()
 
     def reset(self) -> None:
         c = self.cfg
         n0 = c.initial_neurons if self.mode != "none" else 0
-        grid = np.linspace(c.centre_min, c.centre_max, c.initial_neurons)
         self.centres[:] = 0.0
-        self.centres[:n0, :] = grid[:n0, None]  # centre j = grid value j on every input dimension
+        if n0:
+            self.centres[:n0, :] = self._layout
+
         self.widths[:] = c.width
         self.W[:] = 0.0  # hat W(0) = 0 (Section IV)
         self.index[:] = 1.0

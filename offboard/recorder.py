@@ -74,6 +74,7 @@ class SimulationResult:
     stop_reason: str = ""
     wall_s: float = 0.0
     extra: dict = field(default_factory=dict)  # more summary.json keys (the service's link statistics)
+    mission: str = "paper"  # what was flown (the reference's name), summary.json "mission"
 
 
 def log_row(t_s: float, state: VehicleState, ref: Reference, out: ControlOutput, d_true: np.ndarray) -> np.ndarray:
@@ -118,8 +119,12 @@ class FlightRecorder:
         self.rows = 0  # rows of self.log filled
         self._no_truth = np.full(6, np.nan)
 
-    def add(self, t_s: float, state: VehicleState, ref: Reference, out: ControlOutput, step_ns: int) -> None:
-        """Record one step: ``state`` and ``ref`` are what the controller was given, ``out`` what it returned."""
+    def add(self, t_s: float, state: VehicleState, ref: Reference, out: ControlOutput, step_ns: int,
+            sensor_error: np.ndarray | None = None) -> None:
+        """Record one step: ``state`` and ``ref`` are what the controller was given, ``out`` what it returned.
+
+        ``sensor_error`` (offline with [noise]: measured - true 12-vector state) is taken out of the errors of the
+        metrics, so they are the true errors; controller.csv keeps what the controller saw."""
         k = self.n
         if k >= len(self.t):
             self._grow()
@@ -127,6 +132,9 @@ class FlightRecorder:
         self.t[k] = t_s
         self.e_pos[k] = ins.position_error_m
         self.e_att[k] = ins.attitude_error_rad
+        if sensor_error is not None:
+            self.e_pos[k] -= sensor_error[0:3]
+            self.e_att[k] -= sensor_error[6:9]
         self.sat[k] = out.saturated
         self.neurons[k] = ins.neurons
         self.step_ns[k] = step_ns
@@ -151,7 +159,7 @@ class FlightRecorder:
 
     def result(self, *, controller: str, cfg: Config, duration_s: float, dt_s: float, completed: bool,
                reason: str = "", wall_s: float = 0.0, diverged: bool = False,
-               extra: dict | None = None) -> SimulationResult:
+               extra: dict | None = None, mission: str = "paper") -> SimulationResult:
         """The run as recorded. ``diverged``: the run stopped because the plant state became non-finite."""
         n, log = self.n, self.log[:self.rows]
         ins = self.internals()
@@ -164,4 +172,4 @@ class FlightRecorder:
             step_time_ns=self.step_ns[:n], log=log, violations=ins.violations.copy(),
             nonfinite_events=int(ins.nonfinite_events), splits=(int(ins.splits[0]), int(ins.splits[1])),
             prunes=(int(ins.prunes[0]), int(ins.prunes[1])), stop_reason=reason, wall_s=wall_s,
-            extra=dict(extra or {}))
+            extra=dict(extra or {}), mission=mission)

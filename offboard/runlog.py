@@ -1,4 +1,11 @@
-"""Run folders (DESIGN 8): ``summary.json`` metrics and ``controller.csv`` internals of a simulation or flight."""
+"""Run folders (DESIGN 8): ``summary.json`` metrics and ``controller.csv`` internals of a simulation or flight.
+
+Outcome (issue 8): ``completed`` only says the run ended without a non-finite value. ``tracked`` says the position
+error norm stayed below ``[outcome] lost_threshold_m`` at every step after ``[outcome] settle_s``; ``lost_at_s`` is
+the first step after the settle time where it did not (null if none), ``max_position_error_m`` the largest error
+after the settle time. A run that ends before the settle time is not judged (``tracked`` null); one with a
+non-finite value is not tracked. The tables print this where they printed "done".
+"""
 
 from __future__ import annotations
 
@@ -14,7 +21,8 @@ from .control.types import ATTITUDE_AXES, AXES, CHANNEL_NAMES, POSITION_AXES
 from .paths import PACKAGE_PARENT
 from .recorder import LOG_COLUMNS, SimulationResult
 
-__all__ = ["summarize", "write_run", "format_table", "git_commit", "SUMMARY_WINDOWS"]
+__all__ = ["summarize", "write_run", "format_table", "git_commit", "tracking_outcome", "outcome_cell",
+           "SUMMARY_WINDOWS"]
 
 # metric windows (s), as in the issue: tracking before the jump, after it has settled, attitude overall
 SUMMARY_WINDOWS = {"position": ((10.0, 30.0), (40.0, 60.0)), "attitude": ((10.0, 60.0),)}
@@ -42,6 +50,21 @@ def git_commit(repo: Path | None = None) -> str | None:
         return None
 
 
+def tracking_outcome(t: np.ndarray, err_norm: np.ndarray, lost_threshold_m: float, settle_s: float,
+                     nonfinite: bool = False) -> dict:
+    """``tracked``, ``lost_at_s`` and ``max_position_error_m`` of a run (module docstring); a NaN error counts as
+    lost."""
+    after = t >= settle_s
+    if not after.any():
+        return {"tracked": None, "lost_at_s": None, "max_position_error_m": None}
+    e, ta = err_norm[after], t[after]
+    bad = ~(e < lost_threshold_m)
+    lost = float(ta[int(np.argmax(bad))]) if bad.any() else None
+    finite = e[np.isfinite(e)]
+    return {"tracked": lost is None and not nonfinite, "lost_at_s": lost,
+            "max_position_error_m": float(finite.max()) if len(finite) else None}
+
+
 def summarize(res: SimulationResult) -> dict:
     """The metrics of ``summary.json`` (issue 2 shape, plus per-axis detail and provenance), then ``res.extra``.
 
@@ -50,7 +73,8 @@ def summarize(res: SimulationResult) -> dict:
     t = res.time_s
     ep = np.linalg.norm(res.position_error_m, axis=1) if len(t) else np.zeros(0)
     ea = np.linalg.norm(res.attitude_error_rad, axis=1) if len(t) else np.zeros(0)
-    after = t >= res.cfg.scenario.disturbance_jump_s
+    dist = res.cfg.disturbance
+    after = t >= dist.jump_s
     rms_pos = {f"{lo:g}-{hi:g}": _rms_window(t, ep, lo, hi) for lo, hi in SUMMARY_WINDOWS["position"]}
     rms_att = {f"{lo:g}-{hi:g}": _rms_window(t, ea, lo, hi) for lo, hi in SUMMARY_WINDOWS["attitude"]}
     per_axis = {}
@@ -69,12 +93,17 @@ def summarize(res: SimulationResult) -> dict:
     st = res.step_time_ns / 1e3
     m = res.cfg.model
     sim_s = len(t) * res.dt_s
+    oc = res.cfg.outcome
     summary = {
         "controller": res.controller,
+        "mission": res.mission,
+        "airframe": res.cfg.airframe.name,
         "duration_s": res.duration_s,
         "simulated_s": sim_s,
         "dt_s": res.dt_s,
         "completed": res.completed,
+        **tracking_outcome(t, ep, oc.lost_threshold_m, oc.settle_s, res.nonfinite),
+        "tracking_rule": {"lost_threshold_m": oc.lost_threshold_m, "settle_s": oc.settle_s},
         "nonfinite": res.nonfinite,
         "nonfinite_events": res.nonfinite_events,
         "stop_reason": res.stop_reason,
@@ -98,10 +127,13 @@ def summarize(res: SimulationResult) -> dict:
                          "note": "in-loop timing of controller.update incl. Python call overhead; "
                                  "bench/bench_step.py is the reference"},
         "limits": {"thrust_N": m.thrust_max_N, "torque_N_m": [float(v) for v in m.torque_max_N_m]},
+        "disturbance": {"kind": dist.kind, "scale": dist.scale},
+        "disturbance_jump_s": dist.jump_s if dist.kind == "paper" else None,  # the report's t = 30 s line
         "wall_s": res.wall_s,
         "realtime_factor": (sim_s / res.wall_s) if res.wall_s > 0 else None,
         "commit": git_commit(),
         "config": res.cfg.source,
+        "overrides": list(res.cfg.overrides),
     }
     summary.update(res.extra)
     return summary
@@ -139,15 +171,32 @@ def _fmt(v, digits=4):
     return str(v)
 
 
+def outcome_cell(s: dict) -> str:
+    """The table's "tracked" cell: yes, lost at t, not judged (a run shorter than the settle time), NO; then
+    whether the run ended early or with a non-finite value."""
+    lost = s.get("lost_at_s")
+    if s.get("tracked"):
+        cell = "yes"
+    elif lost is not None:
+        cell = f"lost at {lost:.1f} s"
+    else:
+        cell = "not judged" if s.get("tracked") is None else "NO"
+    if s.get("nonfinite"):
+        cell += " (non-finite)"
+    elif not s.get("completed", True):
+        cell += " (stopped)"
+    return cell
+
+
 def format_table(summaries: list[dict], markdown: bool = False) -> str:
     """A short comparison table of one or more summaries."""
-    head = ["controller", "done", "RMS pos 10-30 (m)", "RMS pos 40-60 (m)", "max pos >30 (m)",
+    head = ["controller", "tracked", "RMS pos 10-30 (m)", "RMS pos 40-60 (m)", "max pos >30 (m)",
             "RMS att 10-60 (rad)", "violations", "saturation", "neurons pos", "neurons att", "step us (med/p99)"]
     rows = []
     for s in summaries:
         n = s["neurons"]
         rows.append([
-            s["controller"], "yes" if s["completed"] and not s["nonfinite"] else "NO",
+            s["controller"], outcome_cell(s),
             _fmt(s["rms_position_m"].get("10-30")), _fmt(s["rms_position_m"].get("40-60")),
             _fmt(s["max_abs_position_error_m"].get("after_30")), _fmt(s["rms_attitude_rad"].get("10-60"), 5),
             str(s["envelope_violations"]), f"{100 * s['saturation_fraction']:.2f}%",

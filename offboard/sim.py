@@ -18,6 +18,7 @@ import numpy as np
 from .config import Config
 from .control.registry import make_controller
 from .control.types import Reference, VehicleState
+from .model.noise import MeasurementNoise
 from .model.plant import PlantParams, QuadrotorPlant
 from .model.scenario import (Disturbance, ReferenceSource, disturbance_from_config, initial_state,
                              reference_from_config)
@@ -64,8 +65,10 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
                    disturbance: Disturbance | None = None) -> SimulationResult:
     """Fly the configured scenario offline (by default the paper's: reference (64), disturbance (65)).
 
-    ``reference`` and ``disturbance`` replace the configured ones. ``should_stop`` (e.g. Ctrl-C flag) ends the run
-    early, keeping the data."""
+    The controller is built from ``cfg.model`` (what it believes), the plant from ``cfg.plant`` (what the vehicle
+    is). With [noise] on, the controller is given the plant's state plus noise; the recorded errors of the metrics
+    are the true ones. ``reference`` and ``disturbance`` replace the configured ones. ``should_stop`` (e.g. Ctrl-C
+    flag) ends the run early, keeping the data."""
     sc = cfg.scenario
     dt = sc.dt_s
     duration = sc.duration_s if duration_s is None else float(duration_s)
@@ -75,7 +78,8 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
     ctrl = make_controller(controller, cfg)
     dist = disturbance if disturbance is not None else disturbance_from_config(cfg)
     source = reference if reference is not None else reference_from_config(cfg)
-    plant = QuadrotorPlant(PlantParams.from_model(cfg.model), initial_state(sc), dt, dist)
+    plant = QuadrotorPlant(PlantParams.from_model(cfg.plant), initial_state(sc), dt, dist)
+    noise = MeasurementNoise(cfg.noise) if cfg.noise.enabled else None
     ref = Reference()
     state = VehicleState.from_vector(plant.x)
 
@@ -90,10 +94,10 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
         for k in range(n_steps):
             t = k * dt
             source.sample(t, ref)
-            state.set_from_vector(plant.x)
+            state.set_from_vector(plant.x if noise is None else noise.measure(plant.x))
             t0 = perf()
             out = ctrl.update(t, state, ref)
-            rec.add(t, state, ref, out, perf() - t0)
+            rec.add(t, state, ref, out, perf() - t0, None if noise is None else noise.last)
             plant.step(out.thrust_N, out.torque_N_m)
             if not np.all(np.isfinite(plant.x)):
                 completed, reason = False, f"plant state became non-finite at t={t:.3f}s"
@@ -109,5 +113,6 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
         bar.update(duration)
     bar.done()
     return rec.result(controller=controller, cfg=cfg, duration_s=duration, dt_s=dt, completed=completed,
-                      reason=reason, wall_s=time.perf_counter() - wall0, diverged=reason.startswith("plant"))
+                      reason=reason, wall_s=time.perf_counter() - wall0, diverged=reason.startswith("plant"),
+                      mission=getattr(source, "name", "custom"))
 

@@ -22,6 +22,8 @@ EXAMPLES = """examples:
   python -m offboard --sim --lockstep --output torque     # fly the built-in vehicle (make demo)
   python -m offboard --udp 14540 --output attitude        # a PX4 SITL's offboard port
   python -m offboard simulate --config configs/paper.toml --out runs/paper
+  python -m offboard simulate --set plant.mass_kg=2.5 --out runs/heavy     # the vehicle heavier than the model
+  python -m offboard compare --set model.torque_max_N_m=[50,50,50] --set disturbance.scale=2
   python -m offboard simulate --controller ft-do --duration 20 --out runs/ftdo
   python -m offboard report runs/paper --compare runs/ftdo
   python -m offboard compare --out runs/compare --markdown
@@ -47,6 +49,16 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+SET_HELP = ("override one config key, section.key=VALUE (repeatable; VALUE is TOML: 2.5, [50,50,50], false, a bare "
+            "word is a string), applied after --config and before its checks. plant.* is the simulated vehicle, "
+            "model.* what the controller believes")
+
+
+def _add_set(p, what: str = "") -> None:
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", dest="overrides",
+                   help=SET_HELP + what)
+
+
 def _add_service_args(svc) -> None:
     from .control.registry import CONTROLLERS
     from .service import OUTPUTS
@@ -62,6 +74,7 @@ def _add_service_args(svc) -> None:
     svc.add_argument("--personality", choices=("px4", "ardupilot"), default="px4",
                      help="personality of the built-in sim with --sim (default %(default)s)")
     svc.add_argument("--config", default=str(DEFAULT_CONFIG), help="TOML configuration (default: %(default)s)")
+    _add_set(svc, "; with --sim the built-in vehicle gets the same")
     svc.add_argument("--output", choices=OUTPUTS, default="attitude",
                      help="attitude: SET_ATTITUDE_TARGET q + thrust (PX4 >= 1.14, ArduPilot); rates: body rates "
                           "from the APPC attitude loop + thrust; torque: the paper's full cascade, thrust + "
@@ -95,6 +108,7 @@ def _add_simulate(sub) -> None:
                                    "fixed step (1 ms), with the disturbance (65) and reference (64). Writes "
                                    "DIR/summary.json, DIR/controller.csv and DIR/config.json and prints a table.")
     s.add_argument("--config", default=str(DEFAULT_CONFIG), help="TOML configuration (default: %(default)s)")
+    _add_set(s)
     s.add_argument("--controller", choices=CONTROLLERS, default="ssnn-appc",
                    help="ssnn-appc (the paper's), rbf (fixed 21-neuron RBF), none (APPC without a network), "
                         "ft-do (the paper's finite-time disturbance-observer baseline). Default: %(default)s")
@@ -110,6 +124,7 @@ def _add_compare(sub) -> None:
     c = sub.add_parser("compare", help="simulate every controller on the same scenario; print the table",
                        description="Runs ssnn-appc, rbf, none and ft-do with the same configuration and limits.")
     c.add_argument("--config", default=str(DEFAULT_CONFIG), help="TOML configuration (default: %(default)s)")
+    _add_set(c, "; the same for every controller")
     c.add_argument("--duration", type=float, metavar="S", help="simulated seconds (default: the config's)")
     c.add_argument("--out", default="runs/compare", metavar="DIR", help="parent folder (default: %(default)s)")
     c.add_argument("--controllers", nargs="+", choices=CONTROLLERS, default=list(CONTROLLERS))
@@ -150,12 +165,10 @@ class _StopFlag:
         return self
 
 
-def _simulate(cfg_path: str, controller: str, duration, out, quiet: bool) -> dict:
-    from .config import load_config
+def _simulate(cfg, controller: str, duration, out, quiet: bool) -> dict:
     from .runlog import write_run
     from .sim import run_simulation
 
-    cfg = load_config(cfg_path)
     stop = _StopFlag().install()
     res = run_simulation(cfg, controller, duration, progress=not quiet, should_stop=stop)
     out_dir = Path(out) if out else Path("runs") / controller
@@ -167,14 +180,15 @@ def _simulate(cfg_path: str, controller: str, duration, out, quiet: bool) -> dic
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .config import ConfigError
+    from .config import ConfigError, load_config
 
     args = _parser().parse_args(argv)
     try:
         if args.command == "simulate":
             from .runlog import format_table
 
-            summary = _simulate(args.config, args.controller, args.duration, args.out, args.quiet)
+            cfg = load_config(args.config, args.overrides)
+            summary = _simulate(cfg, args.controller, args.duration, args.out, args.quiet)
             if args.json:
                 print(json.dumps(summary, indent=2))
             else:
@@ -188,9 +202,10 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "compare":
             from .runlog import format_table
 
+            cfg = load_config(args.config, args.overrides)
             summaries = []
             for name in args.controllers:
-                summaries.append(_simulate(args.config, name, args.duration, Path(args.out) / name, args.quiet))
+                summaries.append(_simulate(cfg, name, args.duration, Path(args.out) / name, args.quiet))
             table = format_table(summaries, markdown=args.markdown)
             print(table)
             Path(args.out, "comparison.md").write_text(format_table(summaries, markdown=True) + "\n")
@@ -203,7 +218,8 @@ def main(argv: list[str] | None = None) -> int:
         from .service import ServiceOptions, run_service
 
         return run_service(ServiceOptions(
-            udp_port=args.udp, host=args.host, config=Path(args.config), output=args.output,
+            udp_port=args.udp, host=args.host, config=Path(args.config), overrides=tuple(args.overrides),
+            output=args.output,
             controller=args.controller, duration_s=args.duration, out_dir=Path(args.out) if args.out else None,
             sysid=args.sysid, vehicle=args.vehicle, signing_key=Path(args.signing_key) if args.signing_key else None,
             zenoh_config=Path(args.zenoh_config) if args.zenoh_config else None, no_zenoh=args.no_zenoh,

@@ -86,10 +86,15 @@ def build_parser() -> argparse.ArgumentParser:
     veh.add_argument("--personality", choices=PERSONALITIES, default="px4",
                      help="autopilot to behave like on the wire (default px4)")
     veh.add_argument("--config", type=Path, default=DEFAULT_CONFIG,
-                     help="model and scenario TOML (default configs/paper.toml): mass, inertia, thrust_max_N, "
-                          "torque_max_N_m (the normalisation of setpoints), initial state, disturbance")
+                     help="TOML config (default configs/paper.toml): the vehicle is its [plant] (mass, inertia, "
+                          "thrust_max_N, torque_max_N_m: the normalisation of setpoints; each key defaults to "
+                          "[model]'s), the initial state is [scenario]'s, the disturbance [disturbance]'s, the sensor "
+                          "noise on the telemetry [noise]'s")
+    veh.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", dest="overrides",
+                     help="override one config key (repeatable; VALUE is TOML, a bare word a string), e.g. "
+                          "plant.mass_kg=2.5, disturbance.kind=gust, noise.position_m=0.01")
     veh.add_argument("--no-disturbance", action="store_true",
-                     help="turn the scenario's disturbance (eq. 65) off. When on, its clock starts when the "
+                     help="turn the configured disturbance (default eq. 65) off. When on, its clock starts when the "
                           "vehicle first enters OFFBOARD (px4) or GUIDED/GUIDED_NOGPS (ardupilot)")
     veh.add_argument("--initial-position", type=float, nargs=3, metavar=("X", "Y", "Z"), default=None,
                      help="start here instead of the scenario's p(0) (paper frame: x, y horizontal, z up, m)")
@@ -133,7 +138,8 @@ def options_from_args(args: argparse.Namespace) -> BridgeOptions:
         if not host.startswith("127."):
             print(f"simbridge: warning: {host} is not a loopback address", file=sys.stderr)
     return BridgeOptions(
-        personality=args.personality, config=args.config, sysid=args.sysid, compid=args.compid, bind=args.bind,
+        personality=args.personality, config=args.config, overrides=tuple(args.overrides), sysid=args.sysid,
+        compid=args.compid, bind=args.bind,
         target=target, disturbance=False if args.no_disturbance else None,
         initial_position_m=tuple(args.initial_position) if args.initial_position else None,
         initial_yaw_rad=args.initial_yaw, lockstep=args.lockstep, lockstep_period_s=args.lockstep_period_ms / 1000.0,

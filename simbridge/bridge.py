@@ -40,7 +40,7 @@ class SimBridge:
 
     def __init__(self, options: BridgeOptions, cfg=None):
         self.options = options
-        self.cfg = cfg if cfg is not None else load_config(options.config)
+        self.cfg = cfg if cfg is not None else load_config(options.config, options.overrides)
         x0 = None
         if options.initial_position_m is not None or options.initial_yaw_rad is not None:
             from offboard.model.scenario import initial_state
@@ -146,7 +146,9 @@ class SimBridge:
         self.wall_started = time.monotonic()
         self.log(f"listening on {self.address[0]}:{self.address[1]}, sending to {self.link.peer[0]}:"
                  f"{self.link.peer[1]}, {'lockstep' if self.options.lockstep else 'real time'}, sysid "
-                 f"{self.options.sysid}, disturbance {'on' if self.vehicle.disturbance.enabled else 'off'}"
+                 f"{self.options.sysid}, disturbance "
+                 f"{self.cfg.disturbance.kind if self.vehicle.disturbance.enabled else 'off'}"
+                 f"{', sensor noise' if self.vehicle.noise is not None else ''}"
                  f"{', signing' if self.link.signing else ''}")
         try:
             self.autopilot.send(self.autopilot.heartbeat())  # announce at boot, not 1 s later

@@ -82,7 +82,8 @@ class BridgeOptions:
     compid: int = 1  # (PX4/AP) the autopilot is component 1
     bind: tuple[str, int] = ("127.0.0.1", 0)
     target: tuple[str, int] = ("127.0.0.1", 14550)  # (PX4) sends to 127.0.0.1:14550 until it learns a peer
-    disturbance: bool | None = None  # None: the config's [scenario] disturbance
+    overrides: tuple[str, ...] = ()  # --set section.key=value on the config ([plant], [disturbance], [noise] ...)
+    disturbance: bool | None = None  # None: the config's [disturbance]; False: none (--no-disturbance)
     initial_position_m: tuple[float, float, float] | None = None  # paper frame (z up); None: the scenario's
     initial_yaw_rad: float | None = None  # paper psi; None: the scenario's
     lockstep: bool = False

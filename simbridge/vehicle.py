@@ -1,5 +1,11 @@
 """The built-in vehicle: the one plant (:mod:`offboard.model.plant`, eq. 1-4) with ground contact, the scenario's
-disturbance (eq. 65) on a clock that starts when the scenario starts, and its state in MAVLink frames.
+disturbance ([disturbance], by default eq. 65) on a clock that starts when the scenario starts, and its state in
+MAVLink frames.
+
+The plant is the config's ``[plant]`` (what the vehicle is; it defaults key by key to ``[model]``, what the
+controller believes). With ``[noise]`` on, the state views (``position_ned`` ... ``body_rates_frd``, so the
+telemetry and the autopilot loops that read them) are the sensed state: the true state plus Gaussian noise, one
+draw per plant step, from the configured seed. ``x`` and ground contact stay the truth.
 
 No I/O here. ``SimVehicle.step(thrust_N, torque_N_m)`` advances one plant step (``dt_s``, 1 ms by default) and
 returns the new paper-frame state vector.
@@ -13,6 +19,7 @@ import numpy as np
 
 from offboard.config import Config
 from offboard.model import frames
+from offboard.model.noise import MeasurementNoise
 from offboard.model.plant import PlantParams, QuadrotorPlant
 from offboard.model.scenario import Disturbance, disturbance_from_config, initial_state
 
@@ -47,14 +54,20 @@ class ScenarioClockDisturbance:
 
 
 class SimVehicle:
-    """Plant + disturbance + ground. Time is the plant's step count (t = k dt exactly)."""
+    """Plant + disturbance + ground (+ sensor noise on the views). Time is the plant's step count (t = k dt).
+
+    ``disturbance``: None or True = the config's [disturbance] (off when its kind is "none"), False = off
+    (``--no-disturbance``)."""
 
     def __init__(self, cfg: Config, disturbance: bool | None = None, x0: np.ndarray | None = None,
                  dt_s: float | None = None):
         self.cfg = cfg
-        self.params = PlantParams.from_model(cfg.model)
-        enabled = cfg.scenario.disturbance if disturbance is None else bool(disturbance)
+        self.params = PlantParams.from_model(cfg.plant)
+        enabled = cfg.disturbance.kind != "none" and disturbance is not False
         self.disturbance = ScenarioClockDisturbance(disturbance_from_config(cfg) if enabled else None)
+        self.noise = MeasurementNoise(cfg.noise) if cfg.noise.enabled else None
+        self._sensed_step = -1
+        self._sensed = None
         x0 = initial_state(cfg.scenario) if x0 is None else np.asarray(x0, float)
         self.plant = QuadrotorPlant(self.params, x0, cfg.scenario.dt_s if dt_s is None else dt_s,
                                     self.disturbance, ground=True)
@@ -104,28 +117,38 @@ class SimVehicle:
         x = self.plant.x
         return x[2] <= LANDED_ON_GROUND_Z_M and x[5] <= LANDED_MAX_CLIMB_M_S
 
+    def sensed(self) -> np.ndarray:
+        """The state the sensors report ([noise]): the plant's x, or x plus one noise draw per plant step."""
+        if self.noise is None:
+            return self.plant.x
+        if self._sensed_step != self.plant.steps:
+            self._sensed = self.noise.measure(self.plant.x)
+            self._sensed_step = self.plant.steps
+        return self._sensed
+
     def position_ned(self) -> np.ndarray:
-        return frames.enu_to_ned(self.plant.x[0:3])
+        return frames.enu_to_ned(self.sensed()[0:3])
 
     def velocity_ned(self) -> np.ndarray:
-        return frames.enu_to_ned(self.plant.x[3:6])
+        return frames.enu_to_ned(self.sensed()[3:6])
 
     def euler_ned(self) -> np.ndarray:
         """MAVLink ATTITUDE (roll, pitch, yaw), rad, yaw wrapped to [-pi, pi] (computed once per plant step)."""
         if self._e_cache_step != self.plant.steps:
-            self._e_cache = frames.paper_euler_to_ned_euler(self.plant.x[6:9])
+            self._e_cache = frames.paper_euler_to_ned_euler(self.sensed()[6:9])
             self._e_cache_step = self.plant.steps
         return self._e_cache
 
     def quaternion_ned(self) -> np.ndarray:
         """[w, x, y, z], NED <- body FRD (computed once per plant step)."""
         if self._q_cache_step != self.plant.steps:
-            self._q_cache = frames.paper_euler_to_ned_quaternion(self.plant.x[6:9])
+            self._q_cache = frames.paper_euler_to_ned_quaternion(self.sensed()[6:9])
             self._q_cache_step = self.plant.steps
         return self._q_cache
 
     def body_rates_frd(self) -> np.ndarray:
-        return frames.paper_rates_to_frd_body_rates(self.plant.x[6:9], self.plant.x[9:12])
+        x = self.sensed()
+        return frames.paper_rates_to_frd_body_rates(x[6:9], x[9:12])
 
     def yaw_ned(self) -> float:
         """NED yaw (rad) of the current attitude."""

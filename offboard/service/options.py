@@ -16,6 +16,7 @@ class ServiceOptions:
     udp_port: int = 14550
     host: str = "127.0.0.1"
     config: Path = DEFAULT_CONFIG
+    overrides: tuple[str, ...] = ()  # --set section.key=value, applied to the config (and to the built-in sim's)
     output: str = "attitude"  # one of OUTPUTS (setpoints.OutputMode)
     controller: str = "ssnn-appc"
     duration_s: float | None = None  # default: the scenario's

@@ -155,7 +155,7 @@ class ServiceRun:
             return 1 if code == 0 else code
         res = f.recorder.result(controller=f.ctrl.name, cfg=self.cfg, duration_s=self.duration_s,
                                 dt_s=self.period_s, completed=completed, reason=reason, wall_s=f.wall_s,
-                                extra=self._summary_extra())
+                                extra=self._summary_extra(), mission=getattr(f.source, "name", "custom"))
         summary = write_run(res, self.out_dir)
         print(format_table([summary]))
         if not self.opts.quiet:
@@ -184,7 +184,7 @@ def run_service(opts: ServiceOptions) -> int:
     if problem is not None:
         print(f"error: {problem}", file=sys.stderr)
         return 2
-    cfg = load_config(opts.config)
+    cfg = load_config(opts.config, opts.overrides)
     out_dir = Path(opts.out_dir) if opts.out_dir is not None else \
         Path("runs") / time.strftime("flight-%Y%m%d-%H%M%S")
     out_dir.mkdir(parents=True, exist_ok=True)

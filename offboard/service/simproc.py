@@ -23,9 +23,12 @@ class SimProcess:
 
     @classmethod
     def for_service(cls, opts, period_s: float) -> "SimProcess":
-        """The sim the options ask for: same port, config and key, lockstep at the control period."""
+        """The sim the options ask for: same port, config (with the same --set overrides) and key, lockstep at the
+        control period."""
         o = opts
         args = ["--udp", str(o.udp_port), "--config", str(o.config), "--personality", o.sim_personality]
+        for text in o.overrides:
+            args += ["--set", text]
         if o.lockstep:
             args += ["--lockstep", "--lockstep-period-ms", f"{period_s * 1000:g}"]
         if o.signing_key:

@@ -37,6 +37,19 @@ def test_summary_meets_the_issue(paper_run):
     assert "ssnn-appc" in proc.stdout and "RMS pos 10-30" in proc.stdout  # the short table
 
 
+def test_the_paper_run_is_tracked_with_the_figures_of_before(paper_run):
+    """Issue 8: the new knobs' defaults leave the paper run as it was (0.0222 / 0.0162 m, 0 violations, 21 -> 5
+    neurons, measured before the knobs existed) and it is reported tracked."""
+    _, proc, s = paper_run
+    assert s["tracked"] is True and s["lost_at_s"] is None and s["max_position_error_m"] < 1.0
+    assert s["mission"] == "paper" and s["airframe"] == "paper" and s["overrides"] == []
+    assert s["rms_position_m"]["10-30"] == pytest.approx(0.02218321661119639, rel=1e-6)
+    assert s["rms_position_m"]["40-60"] == pytest.approx(0.01615260428002986, rel=1e-6)
+    assert s["envelope_violations"] == 0
+    assert s["neurons"]["position"]["final"] == 5 and s["neurons"]["attitude"]["final"] == 5
+    assert proc.stdout.split()[1] == "tracked" and "ssnn-appc   yes" in proc.stdout
+
+
 def test_run_folder_contents(paper_run):
     out, _, s = paper_run
     header = (out / "controller.csv").open().readline().strip().split(",")

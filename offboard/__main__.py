@@ -22,6 +22,8 @@ EXAMPLES = """examples:
   python -m offboard --sim --lockstep --output torque     # fly the built-in vehicle (make demo)
   python -m offboard --udp 14540 --output attitude        # a PX4 SITL's offboard port
   python -m offboard simulate --config configs/paper.toml --out runs/paper
+  python -m offboard simulate --set plant.mass_kg=2.5 --out runs/heavy     # the vehicle heavier than the model
+  python -m offboard compare --set model.torque_max_N_m=[50,50,50] --set disturbance.scale=2
   python -m offboard simulate --controller ft-do --duration 20 --out runs/ftdo
   python -m offboard report runs/paper --compare runs/ftdo
   python -m offboard compare --out runs/compare --markdown
@@ -47,6 +49,25 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+SET_HELP = ("override one config key, section.key=VALUE (repeatable; VALUE is TOML: 2.5, [50,50,50], false, a bare "
+            "word is a string), applied after --config and before its checks. plant.* is the simulated vehicle, "
+            "model.* what the controller believes")
+
+
+def _add_set(p, what: str = "") -> None:
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", dest="overrides",
+                   help=SET_HELP + what)
+
+
+MISSION_HELP = ("what to fly: a built-in mission (paper, hover, figure8, square) or a mission TOML file (default: "
+                "[scenario] mission, paper). Positions are relative to where the vehicle starts (the paper's are "
+                "absolute); the mission is checked against [limits] before it flies")
+
+
+def _add_mission(p, what: str = "") -> None:
+    p.add_argument("--mission", metavar="NAME|FILE", default=None, help=MISSION_HELP + what)
+
+
 def _add_service_args(svc) -> None:
     from .control.registry import CONTROLLERS
     from .service import OUTPUTS
@@ -62,6 +83,7 @@ def _add_service_args(svc) -> None:
     svc.add_argument("--personality", choices=("px4", "ardupilot"), default="px4",
                      help="personality of the built-in sim with --sim (default %(default)s)")
     svc.add_argument("--config", default=str(DEFAULT_CONFIG), help="TOML configuration (default: %(default)s)")
+    _add_set(svc, "; with --sim the built-in vehicle gets the same")
     svc.add_argument("--output", choices=OUTPUTS, default="attitude",
                      help="attitude: SET_ATTITUDE_TARGET q + thrust (PX4 >= 1.14, ArduPilot); rates: body rates "
                           "from the APPC attitude loop + thrust; torque: the paper's full cascade, thrust + "
@@ -84,10 +106,7 @@ def _add_service_args(svc) -> None:
                                                             "(default configs/zenoh.json5: loopback, no multicast)")
     svc.add_argument("--no-zenoh", action="store_true", help="do not publish on Zenoh")
     svc.add_argument("--land", action="store_true", help="at the end, request LAND instead of hold")
-    svc.add_argument("--mission", default="paper", metavar="NAME|FILE",
-                     help="what to fly: a built-in mission (paper, hover, figure8, square) or a mission TOML file "
-                          "(default %(default)s). Positions are relative to where the vehicle is at offboard entry "
-                          "(the paper's are absolute); a mission's land hands the vehicle to the autopilot's LAND")
+    _add_mission(svc, "; at its land marker the service hands the vehicle to the autopilot's LAND")
     svc.add_argument("--accept-commands", action="store_true",
                      help="take live commands on Zenoh: <prefix>/<vehicle>/cmd/goto, hover, mission, land, abort "
                           "(unauthenticated on loopback: configure Zenoh access control before exposing it)")
@@ -102,10 +121,13 @@ def _add_simulate(sub) -> None:
                                    "fixed step (1 ms), with the disturbance (65) and reference (64). Writes "
                                    "DIR/summary.json, DIR/controller.csv and DIR/config.json and prints a table.")
     s.add_argument("--config", default=str(DEFAULT_CONFIG), help="TOML configuration (default: %(default)s)")
+    _add_set(s)
     s.add_argument("--controller", choices=CONTROLLERS, default="ssnn-appc",
                    help="ssnn-appc (the paper's), rbf (fixed 21-neuron RBF), none (APPC without a network), "
                         "ft-do (the paper's finite-time disturbance-observer baseline). Default: %(default)s")
-    s.add_argument("--duration", type=float, metavar="S", help="simulated seconds (default: the config's, 60)")
+    s.add_argument("--duration", type=float, metavar="S",
+                   help="simulated seconds (default: until the mission ends, else the config's duration_s, 60)")
+    _add_mission(s)
     s.add_argument("--out", metavar="DIR", help="run folder (default: runs/<controller>)")
     s.add_argument("--quiet", action="store_true", help="no progress display")
     s.add_argument("--json", action="store_true", help="print the summary as JSON instead of a table")
@@ -117,7 +139,10 @@ def _add_compare(sub) -> None:
     c = sub.add_parser("compare", help="simulate every controller on the same scenario; print the table",
                        description="Runs ssnn-appc, rbf, none and ft-do with the same configuration and limits.")
     c.add_argument("--config", default=str(DEFAULT_CONFIG), help="TOML configuration (default: %(default)s)")
-    c.add_argument("--duration", type=float, metavar="S", help="simulated seconds (default: the config's)")
+    _add_set(c, "; the same for every controller")
+    c.add_argument("--duration", type=float, metavar="S",
+                   help="simulated seconds (default: until the mission ends, else the config's duration_s)")
+    _add_mission(c)
     c.add_argument("--out", default="runs/compare", metavar="DIR", help="parent folder (default: %(default)s)")
     c.add_argument("--controllers", nargs="+", choices=CONTROLLERS, default=list(CONTROLLERS))
     c.add_argument("--markdown", action="store_true", help="print the table as Markdown (for the README)")
@@ -157,14 +182,12 @@ class _StopFlag:
         return self
 
 
-def _simulate(cfg_path: str, controller: str, duration, out, quiet: bool) -> dict:
-    from .config import load_config
+def _simulate(cfg, controller: str, duration, out, quiet: bool, mission=None) -> dict:
     from .runlog import write_run
     from .sim import run_simulation
 
-    cfg = load_config(cfg_path)
     stop = _StopFlag().install()
-    res = run_simulation(cfg, controller, duration, progress=not quiet, should_stop=stop)
+    res = run_simulation(cfg, controller, duration, progress=not quiet, should_stop=stop, mission=mission)
     out_dir = Path(out) if out else Path("runs") / controller
     summary = write_run(res, out_dir)
     summary["run_dir"] = str(out_dir)
@@ -173,15 +196,24 @@ def _simulate(cfg_path: str, controller: str, duration, out, quiet: bool) -> dic
     return summary
 
 
+def _mission(args, cfg):
+    """--mission, else the config's [scenario] mission, loaded (ConfigError for a bad name or file)."""
+    from .mission import load_mission
+
+    return load_mission(args.mission or cfg.scenario.mission)
+
+
 def main(argv: list[str] | None = None) -> int:
-    from .config import ConfigError
+    from .config import ConfigError, load_config
+    from .mission import MissionError
 
     args = _parser().parse_args(argv)
     try:
         if args.command == "simulate":
             from .runlog import format_table
 
-            summary = _simulate(args.config, args.controller, args.duration, args.out, args.quiet)
+            cfg = load_config(args.config, args.overrides)
+            summary = _simulate(cfg, args.controller, args.duration, args.out, args.quiet, _mission(args, cfg))
             if args.json:
                 print(json.dumps(summary, indent=2))
             else:
@@ -195,9 +227,11 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "compare":
             from .runlog import format_table
 
+            cfg = load_config(args.config, args.overrides)
+            mission = _mission(args, cfg)
             summaries = []
             for name in args.controllers:
-                summaries.append(_simulate(args.config, name, args.duration, Path(args.out) / name, args.quiet))
+                summaries.append(_simulate(cfg, name, args.duration, Path(args.out) / name, args.quiet, mission))
             table = format_table(summaries, markdown=args.markdown)
             print(table)
             Path(args.out, "comparison.md").write_text(format_table(summaries, markdown=True) + "\n")
@@ -210,14 +244,15 @@ def main(argv: list[str] | None = None) -> int:
         from .service import ServiceOptions, run_service
 
         return run_service(ServiceOptions(
-            udp_port=args.udp, host=args.host, config=Path(args.config), output=args.output,
+            udp_port=args.udp, host=args.host, config=Path(args.config), overrides=tuple(args.overrides),
+            output=args.output,
             controller=args.controller, duration_s=args.duration, out_dir=Path(args.out) if args.out else None,
             sysid=args.sysid, vehicle=args.vehicle, signing_key=Path(args.signing_key) if args.signing_key else None,
             zenoh_config=Path(args.zenoh_config) if args.zenoh_config else None, no_zenoh=args.no_zenoh,
             sim=args.sim, lockstep=args.lockstep, sim_personality=args.personality,
             control_rate_hz=args.control_rate, quiet=args.quiet, land_on_exit=args.land,
             mission=args.mission, accept_commands=args.accept_commands))
-    except ConfigError as exc:
+    except (ConfigError, MissionError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

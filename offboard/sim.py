@@ -18,9 +18,10 @@ import numpy as np
 from .config import Config
 from .control.registry import make_controller
 from .control.types import Reference, VehicleState
+from .model.noise import MeasurementNoise
 from .model.plant import PlantParams, QuadrotorPlant
-from .model.scenario import (Disturbance, ReferenceSource, disturbance_from_config, initial_state,
-                             reference_from_config)
+from .mission import Mission, load_mission, start_mission
+from .model.scenario import Disturbance, ReferenceSource, disturbance_from_config, initial_state
 from .recorder import LOG_COLUMNS, FlightRecorder, SimulationResult
 
 __all__ = ["run_simulation", "SimulationResult", "LOG_COLUMNS", "Progress"]
@@ -61,21 +62,34 @@ class Progress:
 def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float | None = None,
                    progress: bool = True, should_stop: Callable[[], bool] | None = None,
                    reference: ReferenceSource | None = None,
-                   disturbance: Disturbance | None = None) -> SimulationResult:
-    """Fly the configured scenario offline (by default the paper's: reference (64), disturbance (65)).
+                   disturbance: Disturbance | None = None, mission: Mission | None = None) -> SimulationResult:
+    """Fly a mission offline (by default ``[scenario] mission``, the paper's reference (64); disturbance (65)).
 
-    ``reference`` and ``disturbance`` replace the configured ones. ``should_stop`` (e.g. Ctrl-C flag) ends the run
-    early, keeping the data."""
+    The mission starts at t = 0 from the scenario's initial state, within ``[limits]`` (MissionError otherwise), and
+    the run lasts ``duration_s`` (default: until the mission's end or land marker, or ``[scenario] duration_s`` for
+    a mission without an end). A ``reference`` (any ReferenceSource) replaces the mission.
+
+    The controller is built from ``cfg.model`` (what it believes), the plant from ``cfg.plant`` (what the vehicle
+    is). With [noise] on, the controller is given the plant's state plus noise; the recorded errors of the metrics
+    are the true ones. ``reference`` and ``disturbance`` replace the configured ones. ``should_stop`` (e.g. Ctrl-C
+    flag) ends the run early, keeping the data."""
     sc = cfg.scenario
     dt = sc.dt_s
-    duration = sc.duration_s if duration_s is None else float(duration_s)
+    x0 = initial_state(sc)
+    if reference is not None:
+        source, name, end_s = reference, getattr(reference, "name", "custom"), sc.duration_s
+    else:
+        mission = mission if mission is not None else load_mission(sc.mission)
+        source = start_mission(mission, cfg, 0.0, x0[0:3], x0[3:6], float(x0[8]))
+        name, end_s = mission.name or sc.mission, source.end_time_s
+    duration = (end_s if end_s < float("inf") else sc.duration_s) if duration_s is None else float(duration_s)
     if not duration > 0:
         raise ValueError("duration must be > 0")
     n_steps = int(round(duration / dt))
     ctrl = make_controller(controller, cfg)
     dist = disturbance if disturbance is not None else disturbance_from_config(cfg)
-    source = reference if reference is not None else reference_from_config(cfg)
-    plant = QuadrotorPlant(PlantParams.from_model(cfg.model), initial_state(sc), dt, dist)
+    plant = QuadrotorPlant(PlantParams.from_model(cfg.plant), x0, dt, dist)
+    noise = MeasurementNoise(cfg.noise) if cfg.noise.enabled else None
     ref = Reference()
     state = VehicleState.from_vector(plant.x)
 
@@ -90,10 +104,10 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
         for k in range(n_steps):
             t = k * dt
             source.sample(t, ref)
-            state.set_from_vector(plant.x)
+            state.set_from_vector(plant.x if noise is None else noise.measure(plant.x))
             t0 = perf()
             out = ctrl.update(t, state, ref)
-            rec.add(t, state, ref, out, perf() - t0)
+            rec.add(t, state, ref, out, perf() - t0, None if noise is None else noise.last)
             plant.step(out.thrust_N, out.torque_N_m)
             if not np.all(np.isfinite(plant.x)):
                 completed, reason = False, f"plant state became non-finite at t={t:.3f}s"
@@ -109,5 +123,6 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
         bar.update(duration)
     bar.done()
     return rec.result(controller=controller, cfg=cfg, duration_s=duration, dt_s=dt, completed=completed,
-                      reason=reason, wall_s=time.perf_counter() - wall0, diverged=reason.startswith("plant"))
+                      reason=reason, wall_s=time.perf_counter() - wall0, diverged=reason.startswith("plant"),
+                      mission=name)
 

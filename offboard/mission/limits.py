@@ -39,6 +39,12 @@ class MissionLimits:
     max_accel_m_s2: float
     max_tilt_rad: float
 
+    @classmethod
+    def from_config(cls, limits) -> "MissionLimits":
+        """From the config's ``[limits]`` section (:class:`offboard.config.LimitsConfig`, the same keys)."""
+        return cls(tuple(limits.geofence_min_m), tuple(limits.geofence_max_m), limits.max_speed_m_s,
+                   limits.max_accel_m_s2, limits.max_tilt_rad)
+
     def __post_init__(self):
         for name in ("geofence_min_m", "geofence_max_m"):
             value = tuple(float(c) for c in getattr(self, name))

@@ -20,8 +20,8 @@ import time
 import math
 
 from ..control.types import Controller, Reference
-from ..mission import (BUILTIN_NAMES, Hover, Mission, MissionLimits, MissionReference, builtin_mission,
-                       mission_from_dict)
+from ..mission import (BUILTIN_NAMES, Hover, Mission, MissionError, MissionReference, builtin_mission,
+                       mission_from_dict, start_mission)
 from ..recorder import FlightRecorder
 from .commands import Command, CommandPlane
 from .link import LinkError
@@ -40,12 +40,11 @@ PROGRESS_EVERY = 5000  # steps between progress lines (5 s at 1 kHz)
 class FlightLoop:
     """Flies ``ctrl`` on the session's vehicle for ``duration_s`` of reference time; records every step."""
 
-    def __init__(self, session: Session, ctrl: Controller, mission: Mission, limits: MissionLimits,
-                 recorder: FlightRecorder, telemetry: Telemetry | None, duration_s: float, progress: bool,
+    def __init__(self, session: Session, ctrl: Controller, mission: Mission, recorder: FlightRecorder, telemetry: Telemetry | None, duration_s: float, progress: bool,
                  commands: CommandPlane | None = None):
         self.session = session
         self.ctrl = ctrl
-        self.mission, self.limits = mission, limits
+        self.mission = mission
         self.source: MissionReference | None = None  # built at offboard entry, from the vehicle's state there
         self.commands = commands
         self.landing = False  # the mission (or cmd/land) reached its land marker: hand over to the autopilot's LAND
@@ -108,10 +107,14 @@ class FlightLoop:
             self.wall_end_s = time.monotonic()
 
     def _start_mission(self, mission: Mission) -> MissionReference:
-        """The mission from the vehicle's state now (the reference clock's zero), within the run's limits."""
+        """The mission from the vehicle's state now (the reference clock's zero), within [limits]; a refusal here
+        (the vehicle is not where the mission may start from) ends the flight, handing the vehicle back."""
         st = self.session.state
-        return MissionReference(mission, 0.0, st.position_m, st.velocity_m_s, start_yaw_rad=float(st.euler_rad[2]),
-                                limits=self.limits, gravity_m_s2=self.session.cfg.model.gravity_m_s2)
+        try:
+            return start_mission(mission, self.session.cfg, 0.0, st.position_m, st.velocity_m_s,
+                                 float(st.euler_rad[2]))
+        except MissionError as exc:
+            raise LinkError(f"{exc} (at offboard entry, from the vehicle's state there)") from exc
 
     def _mission_over(self, t: float) -> bool:
         """True at the mission's end or land marker (then ``landing``); cheap until the mission's end time."""

@@ -16,6 +16,7 @@ class ServiceOptions:
     udp_port: int = 14550
     host: str = "127.0.0.1"
     config: Path = DEFAULT_CONFIG
+    overrides: tuple[str, ...] = ()  # --set section.key=value, applied to the config (and to the built-in sim's)
     output: str = "attitude"  # one of OUTPUTS (setpoints.OutputMode)
     controller: str = "ssnn-appc"
     duration_s: float | None = None  # default: the scenario's
@@ -32,7 +33,7 @@ class ServiceOptions:
     control_rate_hz: float | None = None  # default 1 / scenario dt (1 kHz)
     quiet: bool = False
     land_on_exit: bool = False
-    mission: str = "paper"  # a built-in mission's name or a mission file (offboard.mission)
+    mission: str | None = None  # a built-in mission's name or a mission file; default [scenario] mission
     accept_commands: bool = False  # Zenoh cmd/goto, hover, mission, land, abort (offboard.service.commands)
 
     def problem(self) -> str | None:

@@ -24,7 +24,7 @@ from pathlib import Path
 
 from ..config import Config, config_to_dict, load_config
 from ..control.registry import make_controller, warm_up
-from ..mission import DEFAULT_LIMITS, Mission, MissionReference, load_mission, validate
+from ..mission import Mission, load_mission, start_mission
 from ..recorder import FlightRecorder
 from ..runlog import format_table, write_run
 from .dialects import dialect_for
@@ -73,6 +73,7 @@ class ServiceRun:
         self.period_s = 1.0 / opts.control_rate_hz if opts.control_rate_hz else cfg.scenario.dt_s
         self.duration_s = opts.duration_s if opts.duration_s is not None else cfg.scenario.duration_s
         self.console = Console(opts.quiet)
+        self.mission_arg = opts.mission or cfg.scenario.mission
         self.stop = StopRequest(self.console)
         self.session: Session | None = None
         self.flight: FlightLoop | None = None
@@ -128,12 +129,12 @@ class ServiceRun:
         recorder = FlightRecorder(int(self.duration_s / self.period_s) + 10, cfg.scenario.log_decimation,
                                   ctrl.internals)
         commands = self._open_commands(stack, telemetry) if o.accept_commands else None
-        self.flight = FlightLoop(s, ctrl, mission, DEFAULT_LIMITS, recorder, telemetry, self.duration_s,
+        self.flight = FlightLoop(s, ctrl, mission, recorder, telemetry, self.duration_s,
                                  progress=not o.quiet, commands=commands)
         t0_ms = dialect.preflight(s)
         s.watchdog.entered_offboard()
         say(f"vehicle {info.sysid} armed and in {dialect.offboard_mode}; flying {self.duration_s:g} s with "
-            f"{o.controller}, output {o.output}, mission {mission.name or o.mission}")
+            f"{o.controller}, output {o.output}, mission {mission.name or self.mission_arg}")
         self.flight.run(t0_ms)
         if self.flight.end_reason:
             say(self.flight.end_reason)
@@ -143,16 +144,11 @@ class ServiceRun:
     def _prepare_mission(self) -> Mission:
         """The mission, checked against the limits before any vehicle is touched (a clear refusal otherwise).
         A vehicle-relative mission is checked from its origin, where it starts."""
-        o, cfg = self.opts, self.cfg
         try:
-            mission = load_mission(o.mission)
-        except (ValueError, KeyError) as exc:
-            raise LinkError(f"mission {o.mission}: {str(exc).strip(chr(39))}") from exc
-        problems = validate(MissionReference(mission, 0.0, (0.0, 0.0, 0.0), limits=DEFAULT_LIMITS,
-                                             gravity_m_s2=cfg.model.gravity_m_s2),
-                            DEFAULT_LIMITS, gravity_m_s2=cfg.model.gravity_m_s2)
-        if problems:
-            raise LinkError(f"mission {mission.name or o.mission} refused before the flight: " + "; ".join(problems))
+            mission = load_mission(self.mission_arg)
+            start_mission(mission, self.cfg, 0.0, (0.0, 0.0, 0.0))  # (the vehicle's own start is checked at entry)
+        except ValueError as exc:  # ConfigError (the file), MissionError (the plan or the limits)
+            raise LinkError(f"{exc} (before the flight: the vehicle was not touched)") from exc
         return mission
 
     def _open_commands(self, stack: ExitStack, telemetry):
@@ -213,7 +209,7 @@ class ServiceRun:
             return 1 if code == 0 else code
         res = f.recorder.result(controller=f.ctrl.name, cfg=self.cfg, duration_s=self.duration_s,
                                 dt_s=self.period_s, completed=completed, reason=reason, wall_s=f.wall_s,
-                                extra=self._summary_extra())
+                                extra=self._summary_extra(), mission=f.mission.name or self.mission_arg)
         summary = write_run(res, self.out_dir)
         print(format_table([summary]))
         if not self.opts.quiet:
@@ -242,7 +238,7 @@ def run_service(opts: ServiceOptions) -> int:
     if problem is not None:
         print(f"error: {problem}", file=sys.stderr)
         return 2
-    cfg = load_config(opts.config)
+    cfg = load_config(opts.config, opts.overrides)
     out_dir = Path(opts.out_dir) if opts.out_dir is not None else \
         Path("runs") / time.strftime("flight-%Y%m%d-%H%M%S")
     out_dir.mkdir(parents=True, exist_ok=True)

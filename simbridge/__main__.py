@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import ipaddress
+import math
 import sys
 from pathlib import Path
 
@@ -70,18 +71,22 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=epilog, formatter_class=argparse.RawDescriptionHelpFormatter)
     net = p.add_argument_group("network")
     net.add_argument("--udp", type=int, default=14550, metavar="PORT",
-                     help="send to 127.0.0.1:PORT until a peer talks to us, then answer the last sender "
-                          "(default 14550, the GCS port PX4 sends to)")
+                     help="send to 127.0.0.1:PORT, and to every peer that talks to us (default 14550, the GCS port "
+                          "PX4 sends to)")
     net.add_argument("--bind", type=_address, default=("127.0.0.1", 0), metavar="HOST:PORT",
                      help="local address of the one socket (default 127.0.0.1:0, a free port; it is logged)")
     net.add_argument("--target", type=_address, default=None, metavar="HOST:PORT",
-                     help="where to send before a peer is known (default 127.0.0.1:--udp)")
+                     help="where to send, besides the live peers (default 127.0.0.1:--udp)")
     net.add_argument("--sysid", type=int, default=1, help="MAVLink system id (default 1)")
     net.add_argument("--compid", type=int, default=1, help="MAVLink component id (default 1, the autopilot)")
     net.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
                      help="MAVLink 2 signing: sign everything sent; ignore (and count) unsigned or badly signed "
                           "commands and setpoints. FILE holds 32 raw bytes, 64 hex digits, or a passphrase "
                           "(key = sha256(passphrase), as MAVProxy)")
+    net.add_argument("--signing-state", type=Path, default=None, metavar="FILE",
+                     help="where the signing stream timestamps persist across restarts, so a signed packet "
+                          "replayed to a restarted simbridge is refused (default: next to the key, "
+                          "KEYFILE.simbridge-sysidN.signing-state; it must be writable)")
     veh = p.add_argument_group("vehicle")
     veh.add_argument("--personality", choices=PERSONALITIES, default="px4",
                      help="autopilot to behave like on the wire (default px4)")
@@ -121,13 +126,59 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def options_from_args(args: argparse.Namespace) -> BridgeOptions:
-    from offboard.mavlink.signing import load_signing_key
+# OURS: bounds of the numeric flags (anything outside is a one-line error, never a traceback)
+MAX_LOCKSTEP_PERIOD_MS = 1000.0
+MAX_INITIAL_POSITION_M = 100_000.0
 
-    if args.lockstep_period_ms <= 0:
-        raise SystemExit("--lockstep-period-ms must be > 0")
-    if args.delay_ms < 0:
-        raise SystemExit("--delay-ms must be >= 0")
+
+def _finite(name: str, value, lo: float = -math.inf, hi: float = math.inf, lo_open: bool = False) -> None:
+    if value is None:
+        return
+    if not math.isfinite(value) or value < lo or value > hi or (lo_open and value == lo):
+        if hi == math.inf:
+            bound = f"> {lo:g}" if lo_open else f">= {lo:g}"
+        else:
+            bound = f"in ({lo:g}, {hi:g}]" if lo_open else f"in {lo:g}..{hi:g}"
+        raise ValueError(f"{name} must be a finite number {bound}, got {value:g}")
+
+
+def _check_stats_path(path: Path | None) -> None:
+    """--stats is written on exit: find out now (by opening it) that it cannot be, not after the run."""
+    if path is None:
+        return
+    existed = path.exists()
+    try:
+        with open(path, "a"):
+            pass
+    except OSError as exc:
+        raise ValueError(f"--stats {path}: cannot write: {exc.strerror or exc}") from exc
+    if not existed:
+        path.unlink()
+
+
+def check_args(args: argparse.Namespace) -> None:
+    """Raises ValueError (one line) for a flag value simbridge cannot run with."""
+    if not 1 <= args.udp <= 65535:
+        raise ValueError(f"--udp must be a port in 1..65535, got {args.udp}")
+    for name, v in (("--sysid", args.sysid), ("--compid", args.compid)):
+        if not 1 <= v <= 255:
+            raise ValueError(f"{name} must be a MAVLink id in 1..255, got {v}")
+    _finite("--lockstep-period-ms", args.lockstep_period_ms, 0.0, MAX_LOCKSTEP_PERIOD_MS, lo_open=True)
+    _finite("--delay-ms", args.delay_ms, 0.0)
+    _finite("--duration", args.duration, 0.0, lo_open=True)
+    _finite("--timeout", args.timeout, 0.0, lo_open=True)
+    for v in args.initial_position or ():
+        _finite("--initial-position", v, -MAX_INITIAL_POSITION_M, MAX_INITIAL_POSITION_M)
+    _finite("--initial-yaw", args.initial_yaw)
+    for name, hz in args.rate:
+        _finite(f"--rate {name}", hz, 0.0)
+    _check_stats_path(args.stats)
+
+
+def options_from_args(args: argparse.Namespace) -> BridgeOptions:
+    from offboard.mavlink.signing import SigningState, load_signing_key
+
+    check_args(args)
     target = args.target if args.target is not None else ("127.0.0.1", args.udp)
     for host in (args.bind[0], target[0]):
         if not host.startswith("127."):
@@ -140,6 +191,9 @@ def options_from_args(args: argparse.Namespace) -> BridgeOptions:
         rates_hz=dict(args.rate), params=dict(args.param), loss=args.loss, delay_ms=args.delay_ms,
         duplicate=args.duplicate, seed=args.seed,
         signing_key=load_signing_key(args.signing_key) if args.signing_key else None,
+        signing_state_path=(args.signing_state or SigningState.default_path(args.signing_key,
+                                                                             f"simbridge-sysid{args.sysid}"))
+        if args.signing_key else None,
         duration_s=args.duration, timeout_s=args.timeout, stats_path=args.stats, verbose=args.verbose)
 
 
@@ -150,10 +204,13 @@ def main(argv=None) -> int:
         from .bridge import SimBridge
 
         bridge = SimBridge(options)
-    except (ValueError, OSError) as exc:
+    except (ValueError, OSError, OverflowError) as exc:
         print(f"simbridge: error: {exc}", file=sys.stderr)
         return 2
     bridge.run(install_signal_handlers=True)
+    if bridge.stats_error is not None:
+        print(f"simbridge: error: {bridge.stats_error}", file=sys.stderr)
+        return 1
     return 0
 
 

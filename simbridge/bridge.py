@@ -33,6 +33,9 @@ from .vehicle import SimVehicle
 __all__ = ["SimBridge"]
 
 MAX_CATCH_UP_STEPS = 200
+# OURS: the signing stream timestamps are saved this often (s), and after a signed command at most this often (s)
+SIGNING_STATE_SAVE_S = 1.0
+SIGNING_STATE_URGENT_MIN_S = 0.2
 LOCKSTEP_FRAME = (STREAM_IDS["ATTITUDE"], STREAM_IDS["LOCAL_POSITION_NED"])
 WALL_CLOCK_STREAMS = (STREAM_IDS["HEARTBEAT"], STREAM_IDS["SYS_STATUS"], STREAM_IDS["EXTENDED_SYS_STATE"],
                       STREAM_IDS["SYSTEM_TIME"])
@@ -57,7 +60,7 @@ class SimBridge:
         self._warm_up()
         self.faults = FaultInjector(options.loss, options.delay_ms, options.duplicate, options.seed)
         self.link = UdpLink(options.bind, options.target, options.sysid, options.compid, options.signing_key,
-                            self.faults, log=self.log)
+                            self.faults, log=self.log, signing_state=self._signing_state())
         self.autopilot: Autopilot = make_autopilot(self.vehicle, options, self.link.mav, log=self.log,
                                                    link_counters=self.link.counters)
         self.period_steps = max(1, int(round(options.lockstep_period_s / self.vehicle.dt_s)))
@@ -65,6 +68,10 @@ class SimBridge:
         self.overruns = 0
         self.wall_started = None
         self._last_sig_report = -1e9
+        self._next_state_save = 0.0
+        self._next_urgent_save = 0.0
+        self.handler_errors = 0
+        self.stats_error: str | None = None
 
     # ---------------------------------------------------------------------------------------------------- basics
     def _warm_up(self) -> None:
@@ -72,6 +79,29 @@ class SimBridge:
         a compile at the first setpoint would stall a lockstep client past its state timeout."""
         v = self.vehicle
         QuadrotorPlant(v.params, v.x, v.dt_s).step(0.0, np.zeros(3))
+
+    def _signing_state(self):
+        """Where the signing stream timestamps persist (issue 10: replay after restart), or None without signing."""
+        o = self.options
+        if o.signing_key is None or o.signing_state_path is None:
+            return None
+        from offboard.mavlink.signing import SigningState
+
+        state = SigningState(o.signing_state_path, o.signing_key)
+        state.check_writable()
+        return state
+
+    def save_signing_state(self, now: float | None = None, force: bool = False) -> None:
+        """Every SIGNING_STATE_SAVE_S, at once after a signed command (rate-limited), and on exit."""
+        link = self.link
+        if link.signing_state is None:
+            return
+        now = time.monotonic() if now is None else now
+        if force or now >= self._next_state_save or (link.state_urgent and now >= self._next_urgent_save):
+            link.save_signing_state()
+            self._next_urgent_save = now + SIGNING_STATE_URGENT_MIN_S
+            if now >= self._next_state_save:
+                self._next_state_save = now + SIGNING_STATE_SAVE_S
 
     def log(self, text: str) -> None:
         print(f"simbridge[{self.options.personality}] t={self.vehicle.t_s if hasattr(self, 'vehicle') else 0:.3f}: "
@@ -96,6 +126,8 @@ class SimBridge:
         c.update({f"fault_{k}": v for k, v in self.faults.counts.items()})
         c["signature_rejected_by_msg_id"] = {str(k): v for k, v in self.link.rejected_by_id.items()}
         c["overruns"] = self.overruns
+        c["handler_errors"] = self.handler_errors
+        c["peers"] = len(self.link.peers)
         c["sim_time_s"] = self.vehicle.t_s
         c["scenario_started_at_s"] = self.vehicle.disturbance.started_at_s
         c["mode"] = self.autopilot.mode_name()
@@ -109,7 +141,14 @@ class SimBridge:
         for m in msgs:
             if self.options.verbose and m.get_type() not in ("SET_ATTITUDE_TARGET", "SET_ACTUATOR_CONTROL_TARGET"):
                 self.log(f"rx {m.get_type()} from {m.get_srcSystem()}/{m.get_srcComponent()}: {m.to_dict()}")
-            if self.autopilot.handle(m):
+            try:
+                valid = self.autopilot.handle(m)
+            except Exception as exc:  # a bug, not the sender's right: count it, say it, keep flying (issue 10)
+                self.handler_errors += 1
+                self.autopilot.warn_limited("handler_error", f"internal: {m.get_type()} not handled: "
+                                                             f"{type(exc).__name__}: {exc}", statustext=False)
+                valid = False
+            if valid:
                 ticks += 1
                 if self.options.lockstep:
                     self.lockstep_period()
@@ -167,6 +206,7 @@ class SimBridge:
                 self._run_realtime()
         finally:
             self.flush()
+            self.save_signing_state(force=True)
             stats = self.counters()
             if self.options.verbose:
                 self.log("stats " + json.dumps(stats))
@@ -177,7 +217,11 @@ class SimBridge:
                          f"signatures, {stats.get('bad_datagrams', 0)} bad datagrams (--verbose or --stats FILE "
                          "for every counter)")
             if self.options.stats_path is not None:
-                self.options.stats_path.write_text(json.dumps(stats, indent=1))
+                try:
+                    self.options.stats_path.write_text(json.dumps(stats, indent=1))
+                except OSError as exc:
+                    self.stats_error = f"cannot write --stats {self.options.stats_path}: {exc.strerror or exc}"
+                    self.log(self.stats_error)
             self.link.close()
         return stats
 
@@ -198,6 +242,7 @@ class SimBridge:
             self.flush()
             next_due = anchor_wall + (self.vehicle.steps - anchor_step + 1) * dt
             self.handle_messages(self.link.poll(next_due - time.monotonic()))
+            self.save_signing_state()
 
     def _run_lockstep(self) -> None:
         ap = self.autopilot
@@ -213,3 +258,4 @@ class SimBridge:
             wait = min([next_wall[mid] for mid in WALL_CLOCK_STREAMS if ap.interval_steps.get(mid, 0)]
                        + [now + 0.1]) - time.monotonic()
             self.handle_messages(self.link.poll(max(0.0, wait)))
+            self.save_signing_state()

@@ -1,21 +1,30 @@
 """UDP transport with pymavlink framing and MAVLink 2 signing (no hand-written framing or CRC).
 
-One socket, bound to ``bind`` (loopback by default). It sends to ``target`` until someone talks to it, then
-answers the last sender (as PX4 does with its remote port). Every datagram is parsed on its own, so a truncated
-or garbage datagram cannot corrupt the next one. With a signing key, outgoing packets are signed and incoming
-commands and setpoints (:data:`offboard.mavlink.protocol.GUARDED_MESSAGE_IDS`) must carry a good signature; the
-rest (HEARTBEAT, TIMESYNC, parameter reads) may be unsigned, as telemetry is harmless. The signature check is the
-shared HMAC-first one of :mod:`offboard.mavlink.signing`.
+One socket, bound to ``bind`` (loopback by default). It always sends to ``target`` (the port the operator named,
+where PX4 sends until it learns a peer), and to every live *peer*. Every datagram is parsed on its own, so a
+truncated or garbage datagram cannot corrupt the next one. With a signing key, outgoing packets are signed and
+incoming commands and setpoints (:data:`offboard.mavlink.protocol.GUARDED_MESSAGE_IDS`) must carry a good signature;
+the rest (HEARTBEAT, TIMESYNC, parameter reads) may be unsigned, as telemetry is harmless. The signature check is the
+shared HMAC-first one of :mod:`offboard.mavlink.signing`; its stream timestamps persist in a
+:class:`~offboard.mavlink.signing.SigningState` file when one is given.
+
+Peers (issue 10, telemetry theft): a sender becomes a peer on its second datagram that holds a valid MAVLink message
+(signed, with signing on) within ``PEER_TIMEOUT_S``; junk never counts, and one-shot senders never get the streams.
+Peers expire ``PEER_TIMEOUT_S`` after they were last heard; the table holds at most ``MAX_PEERS``, and a newcomer
+finds no room rather than evicting a live peer, so nobody can push the vehicle's pilot (or the target) off its
+telemetry. The destinations are a cached list, rebuilt only when the table changes.
 """
 
 from __future__ import annotations
 
 import select
 import socket
+import struct
 import time
 
 from offboard.mavlink.protocol import M as mavlink2
-from offboard.mavlink.signing import harden, signing_timestamp_now, vehicle_allows_unsigned
+from offboard.mavlink.protocol import GUARDED_MESSAGE_IDS
+from offboard.mavlink.signing import SigningState, harden, signing_timestamp_now, vehicle_allows_unsigned
 
 from .faults import FaultInjector
 
@@ -25,19 +34,34 @@ MAX_DATAGRAMS_PER_POLL = 512  # bound on one poll's receive loop
 # OURS: messages queued together go out in one datagram of at most this many bytes (PX4 also packs several
 # messages per UDP datagram); 1200 stays under any path MTU.
 MAX_DATAGRAM_BYTES = 1200
+# OURS: peers heard within this long get the streams; at most MAX_PEERS of them, and MAX_CANDIDATES senders heard
+# once are remembered (the oldest forgotten first)
+PEER_TIMEOUT_S = 5.0
+MAX_PEERS = 8
+MAX_CANDIDATES = 1024
+PRUNE_EVERY_S = 0.5
+# signed messages whose acceptance is saved to the signing state at once (a replayed command is the danger; the
+# setpoint stream is saved with the periodic save)
+SETPOINT_IDS = frozenset({mavlink2.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET, mavlink2.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET})
+URGENT_SAVE_IDS = GUARDED_MESSAGE_IDS - SETPOINT_IDS
 
 
 class UdpLink:
     def __init__(self, bind=("127.0.0.1", 0), target=("127.0.0.1", 14550), sysid: int = 1, compid: int = 1,
-                 signing_key: bytes | None = None, faults: FaultInjector | None = None, log=None):
+                 signing_key: bytes | None = None, faults: FaultInjector | None = None, log=None,
+                 signing_state: SigningState | None = None):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(tuple(bind))
         self.sock.setblocking(False)
         self.local_address = self.sock.getsockname()
-        self.peer = (target[0], int(target[1]))  # the latest peer (or the configured target until one speaks)
+        self.target = (target[0], int(target[1]))
+        self.peer = self.target  # the latest peer (the target until one speaks)
         # every peer heard within PEER_TIMEOUT_S gets the streams, so a GCS and an offboard program can share
         # the vehicle (as PX4's GCS and API links do on their two ports)
-        self.peers: dict[tuple[str, int], float] = {}
+        self.peers: dict[tuple[str, int], float] = {}  # address -> last heard (monotonic s)
+        self._candidates: dict[tuple[str, int], float] = {}  # heard once: address -> when
+        self._dests: list = [self.target]
+        self._next_prune = 0.0
         self.faults = faults if faults is not None and faults.active else None
         self._log = log or (lambda text: None)
         self.mav = mavlink2.MAVLink(self, sysid, compid)
@@ -45,7 +69,8 @@ class UdpLink:
         self.mav.robust_parsing = True
         self.signing = signing_key is not None
         self.counters = {"datagrams_in": 0, "datagrams_out": 0, "bad_datagrams": 0, "signature_rejected": 0,
-                         "send_errors": 0}
+                         "send_errors": 0, "unpackable_messages": 0, "peers_admitted": 0, "peers_expired": 0,
+                         "peers_refused": 0}
         self.rejected_by_id: dict[int, int] = {}
         self._batch: bytearray | None = None
         self._new_rejections = 0
@@ -58,6 +83,13 @@ class UdpLink:
             s.link_id = 0
             s.timestamp = signing_timestamp_now()
             s.allow_unsigned_callback = self._allow_unsigned
+        self.signing_state = signing_state if self.signing else None
+        self.state_dirty = False  # a signed stream moved since the last save
+        self.state_urgent = False  # ... by a command: save now
+        if self.signing_state is not None:
+            restored = self.signing_state.restore(s)
+            if restored:
+                self._log(f"signing: {restored} stream timestamps restored from {self.signing_state.path}")
 
     # --------------------------------------------------------------------------------------------------- signing
     def _allow_unsigned(self, mav, msg_id: int) -> bool:
@@ -83,12 +115,50 @@ class UdpLink:
             return
         self._emit(data)
 
-    PEER_TIMEOUT_S = 5.0
+    PEER_TIMEOUT_S = PEER_TIMEOUT_S
 
     def _destinations(self):
         now = time.monotonic()
-        live = [a for a, t in self.peers.items() if now - t <= self.PEER_TIMEOUT_S]
-        return live or [self.peer]
+        if now >= self._next_prune:
+            self._prune(now)
+        return self._dests
+
+    def _prune(self, now: float) -> None:
+        self._next_prune = now + PRUNE_EVERY_S
+        expired = [a for a, t in self.peers.items() if now - t > self.PEER_TIMEOUT_S]
+        for a in expired:
+            del self.peers[a]
+        self.counters["peers_expired"] += len(expired)
+        for a in [a for a, t in self._candidates.items() if now - t > self.PEER_TIMEOUT_S]:
+            del self._candidates[a]
+        if expired:
+            self._rebuild_destinations()
+
+    def _rebuild_destinations(self) -> None:
+        self._dests = [self.target] + [a for a in self.peers if a != self.target]
+
+    def _heard(self, addr, now: float) -> None:
+        """A datagram from ``addr`` held a valid (with signing: well-signed) message."""
+        addr = (addr[0], addr[1])
+        self.peer = addr
+        if addr in self.peers:
+            self.peers[addr] = now
+            return
+        first = self._candidates.pop(addr, None)
+        if first is None or now - first > self.PEER_TIMEOUT_S:
+            if len(self._candidates) >= MAX_CANDIDATES:
+                self._candidates.pop(next(iter(self._candidates)))
+            self._candidates[addr] = now
+            return
+        if len(self.peers) >= MAX_PEERS:
+            self._prune(now)
+        if len(self.peers) >= MAX_PEERS:
+            self.counters["peers_refused"] += 1
+            self._candidates[addr] = first  # stays a candidate; may get in when a place is free
+            return
+        self.peers[addr] = now
+        self.counters["peers_admitted"] += 1
+        self._rebuild_destinations()
 
     def _emit(self, data: bytes) -> None:
         for peer in self._destinations():
@@ -106,14 +176,20 @@ class UdpLink:
             self.counters["send_errors"] += 1
 
     def send(self, msg) -> None:
-        self.mav.send(msg)
+        self.send_many([msg])
 
     def send_many(self, msgs) -> None:
-        """Frame ``msgs`` and send them packed into as few datagrams as fit MAX_DATAGRAM_BYTES."""
+        """Frame ``msgs`` and send them packed into as few datagrams as fit MAX_DATAGRAM_BYTES. A message that
+        cannot be packed (a field out of its wire type's range: a bug upstream, which the builders guard against)
+        is dropped, counted and logged, never raised."""
         self._batch = bytearray()
         try:
             for m in msgs:
-                self.mav.send(m)
+                try:
+                    self.mav.send(m)
+                except (struct.error, OverflowError, ValueError, TypeError) as exc:
+                    self.counters["unpackable_messages"] += 1
+                    self._log(f"internal: {m.get_type()} not sent, a field does not fit its type: {exc}")
             if self._batch:
                 self._emit(bytes(self._batch))
         finally:
@@ -180,10 +256,31 @@ class UdpLink:
         # a leftover partial packet (truncated datagram) is garbage as well
         if mav.buf_len() > 0:
             self.counters["bad_datagrams"] += 1
-        if good and (not self.signing or any(getattr(m, "_signed", False) for m in good)):
-            self.peer = (addr[0], addr[1])
-            self.peers[self.peer] = time.monotonic()
+        if good:
+            if not self.signing:
+                self._heard(addr, time.monotonic())
+            else:
+                signed = [m for m in good if getattr(m, "_signed", False)]
+                if signed:
+                    self._heard(addr, time.monotonic())
+                    self.state_dirty = True
+                    if any(m.get_msgId() in URGENT_SAVE_IDS for m in signed):
+                        self.state_urgent = True
         return good
+
+    # --------------------------------------------------------------------------------------------- signing state
+    def save_signing_state(self) -> None:
+        """Persist the signing streams if they moved (the bridge calls this periodically, at once after a signed
+        command, and on exit). A failed write is logged; the next call tries again."""
+        if self.signing_state is None or not (self.state_dirty or self.state_urgent):
+            return
+        try:
+            self.signing_state.save(self.mav.signing)
+            self.state_dirty = self.state_urgent = False
+        except OSError as exc:
+            self.state_urgent = False
+            self._log(f"signing: cannot save the stream timestamps to {self.signing_state.path}: "
+                      f"{exc.strerror or exc}")
 
     def close(self) -> None:
         try:

@@ -96,6 +96,7 @@ class BridgeOptions:
     duplicate: float = 0.0
     seed: int = 0
     signing_key: bytes | None = None
+    signing_state_path: Path | None = None  # where the signing stream timestamps persist (None: not at all)
     duration_s: float | None = None  # stop after this much simulated time
     timeout_s: float | None = None  # stop after this much wall time (a safety net for tests and scripts)
     stats_path: Path | None = None  # write the counters as JSON here on exit

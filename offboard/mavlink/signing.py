@@ -10,7 +10,10 @@ from __future__ import annotations
 
 import hashlib
 import hmac
+import json
+import os
 import re
+import tempfile
 import time
 import types
 from pathlib import Path
@@ -18,7 +21,7 @@ from pathlib import Path
 from .protocol import GUARDED_MESSAGE_IDS, M
 
 __all__ = ["load_signing_key", "signing_timestamp_now", "harden", "check_signature_hmac_first",
-           "vehicle_allows_unsigned", "gcs_allows_unsigned", "SIGNING_EPOCH_UNIX_S"]
+           "vehicle_allows_unsigned", "gcs_allows_unsigned", "SIGNING_EPOCH_UNIX_S", "SigningState"]
 
 SIGNING_EPOCH_UNIX_S = 1420070400  # MAVLink signing time counts 10 us units from 2015-01-01 00:00 UTC
 
@@ -71,3 +74,82 @@ def gcs_allows_unsigned(msg_id: int) -> bool:
     """A signed offboard program's policy: nothing unsigned is trusted but RADIO_STATUS (a local radio's own
     report, which radios send unsigned)."""
     return msg_id == M.MAVLINK_MSG_ID_RADIO_STATUS
+
+
+class SigningState:
+    """The signing stream timestamps of one ``MAVLink`` object, persisted in a small JSON file across restarts.
+
+    MAVLink accepts a *new* stream whose timestamp is at most a minute behind the receiver's clock, so a receiver that
+    forgets its stream table on restart accepts a signed packet captured up to a minute earlier (a replayed ARM).
+    :meth:`restore` reloads the table written by :meth:`save` (only for the same key: the file holds a fingerprint
+    of it, never the key), so a stream resumes where it stopped and a replay inside the window is refused; our own
+    outgoing timestamp restarts above the saved one (ArduPilot's ``GCS_Signing.cpp`` saves its timestamp too).
+    Writes are atomic (a temporary file in the same folder, then ``os.replace``)."""
+
+    MAX_STREAMS = 4096  # OURS: streams kept in the file (the newest); only well-signed streams are ever stored
+
+    def __init__(self, path: str | Path, key: bytes):
+        self.path = Path(path)
+        self.fingerprint = hashlib.sha256(b"ssnn-appc signing state\0" + bytes(key)).hexdigest()[:16]
+
+    @staticmethod
+    def default_path(key_path: str | Path, name: str) -> Path:
+        """``KEYFILE.<name>.signing-state``: next to the key, one file per user of the key (``name``)."""
+        key_path = Path(key_path)
+        return key_path.with_name(f"{key_path.name}.{name}.signing-state")
+
+    def check_writable(self) -> None:
+        """Raises ValueError unless the state file can be written (tested by writing it: call before restore)."""
+        folder = self.path.parent
+        if not folder.is_dir():
+            raise ValueError(f"signing state {self.path}: folder {folder} does not exist")
+        if self.path.is_dir():
+            raise ValueError(f"signing state {self.path} is a folder")
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=".signing-", dir=folder)
+            os.close(fd)
+            os.unlink(tmp)
+        except OSError as exc:
+            raise ValueError(f"signing state {self.path}: cannot write in {folder}: {exc.strerror or exc}") from exc
+
+    def restore(self, signing) -> int:
+        """Load the saved streams into ``signing`` (a ``MAVLinkSigning``); returns how many. A missing file, one of
+        another key or an unreadable one restores nothing (raises ValueError only for a corrupt file)."""
+        try:
+            text = self.path.read_text()
+        except FileNotFoundError:
+            return 0
+        except OSError as exc:
+            raise ValueError(f"cannot read signing state {self.path}: {exc.strerror or exc}") from exc
+        try:
+            data = json.loads(text)
+            if data.get("key") != self.fingerprint:
+                return 0
+            streams = {(int(a), int(b), int(c)): int(t) for a, b, c, t in data.get("streams", [])}
+            own = int(data.get("timestamp", 0))
+        except (ValueError, TypeError, AttributeError) as exc:
+            raise ValueError(f"signing state {self.path} is corrupt (delete it to start afresh): {exc}") from exc
+        for k, t in streams.items():
+            if t > signing.stream_timestamps.get(k, -1):
+                signing.stream_timestamps[k] = t
+        signing.timestamp = max(int(signing.timestamp), own + 1)
+        return len(streams)
+
+    def save(self, signing) -> None:
+        """Write the stream table and our timestamp atomically. Raises OSError if the write fails."""
+        streams = sorted(signing.stream_timestamps.items(), key=lambda kv: kv[1])[-self.MAX_STREAMS:]
+        data = {"key": self.fingerprint, "timestamp": int(signing.timestamp),
+                "streams": [[k[0], k[1], k[2], int(t)] for k, t in streams]}
+        fd, tmp = tempfile.mkstemp(prefix=".signing-", dir=self.path.parent)
+        try:
+            with os.fdopen(fd, "w") as f:
+                json.dump(data, f)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, self.path)
+        except BaseException:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+            raise

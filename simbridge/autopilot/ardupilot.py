@@ -25,6 +25,8 @@ COPTER_MODE_NAMES = {m.value: m.name for m in CopterMode}
 # OURS: the climb-rate thrust compensates the tilt up to 60 deg (thrust / cos(tilt) with cos(tilt) >= 0.5)
 TILT_COMPENSATION_MIN_COS = 0.5
 CM_PER_M = 100.0  # ArduPilot speed parameters are in cm/s
+# OURS: the highest NAV_TAKEOFF altitude (m above home) taken; higher is FAILED rather than a climb without end
+TAKEOFF_ALT_MAX_M = 1000.0
 
 
 class ArduPilotAutopilot(Autopilot):
@@ -137,7 +139,8 @@ class ArduPilotAutopilot(Autopilot):
 
     def personality_command(self, msg, cmd: int, p: tuple) -> int:
         if cmd == M.MAV_CMD_NAV_TAKEOFF:
-            if self.custom_mode != CopterMode.GUIDED or not self.armed or not math.isfinite(p[6]):
+            if (self.custom_mode != CopterMode.GUIDED or not self.armed or not math.isfinite(p[6])
+                    or p[6] > TAKEOFF_ALT_MAX_M):
                 return M.MAV_RESULT_FAILED
             self.takeoff_alt_m = max(0.0, float(p[6]))
             self.enter_behaviour(Behaviour.TAKEOFF)

@@ -9,9 +9,14 @@ from offboard.mavlink.protocol import ARM_FORCE_MAGIC, M
 
 from ..options import DEFAULT_PARAMS, STREAM_IDS
 from .messages import REQUESTABLE
+from .params import param_problem
 from .setpoints import finite
 
 __all__ = ["CommandsMixin"]
+
+
+# MESSAGE_INTERVAL interval_us is an int32: the longest interval SET_MESSAGE_INTERVAL can set (and report back)
+MAX_INTERVAL_US = 2**31 - 1
 
 
 def _param_id(msg) -> str:
@@ -36,6 +41,9 @@ class CommandsMixin:
         for k, v in self.options.params.items():
             if k not in self.params:
                 raise ValueError(f"unknown {self.personality} parameter {k!r}; known: {', '.join(self.params)}")
+            problem = param_problem(self.personality, k, float(v))
+            if problem is not None:
+                raise ValueError(f"--param {problem}")
             self.params[k][0] = float(v)
         self._after_ack: list = []  # messages a command asked for: sent right after its COMMAND_ACK
 
@@ -163,6 +171,8 @@ class CommandsMixin:
         mid, us = int(p[0]), p[1]
         if mid not in self.default_interval_steps:
             return M.MAV_RESULT_UNSUPPORTED
+        if us > MAX_INTERVAL_US:  # longer than MESSAGE_INTERVAL can report (35 min)
+            return M.MAV_RESULT_DENIED
         if us < 0:
             self.interval_steps[mid] = 0
         elif us == 0:
@@ -175,7 +185,7 @@ class CommandsMixin:
         if not math.isfinite(p[0]) or int(p[0]) not in self.default_interval_steps:
             return M.MAV_RESULT_UNSUPPORTED
         steps = self.interval_steps[int(p[0])]
-        us = -1 if steps == 0 else int(round(steps * self.vehicle.dt_s * 1e6))
+        us = -1 if steps == 0 else min(int(round(steps * self.vehicle.dt_s * 1e6)), MAX_INTERVAL_US)
         self._after_ack.append(self.mav.message_interval_encode(int(p[0]), us))
         return M.MAV_RESULT_ACCEPTED
 
@@ -235,12 +245,14 @@ class CommandsMixin:
             self.log(f"PARAM_SET for unknown parameter {name!r} ignored")
             return
         v = float(msg.param_value)
-        if not math.isfinite(v):
-            self.warn_limited("param_nan", f"PARAM_SET {name}: non-finite value ignored")
+        if math.isfinite(v) and self.params[name][1] != M.MAV_PARAM_TYPE_REAL32:
+            v = float(int(round(v)))
+        problem = param_problem(self.personality, name, v)
+        if problem is not None:  # refused: the unchanged value answers (issue 10)
+            self.counters["params_rejected"] += 1
+            self.warn_limited("param_rejected", f"Param refused: {problem}", every_s=0.5)
             self._param_value(name)
             return
-        if self.params[name][1] != M.MAV_PARAM_TYPE_REAL32:
-            v = float(int(round(v)))
         self.params[name][0] = v
         self.log(f"param {name} = {v:g}")
         if name in self.inner_loop_params():

@@ -39,7 +39,8 @@ IGNORED_MESSAGES = frozenset({"HEARTBEAT", "BAD_DATA", "RADIO_STATUS", "SYSTEM_T
 # the autopilot's counters (``--stats`` keys, with the link's and the fault injector's)
 COUNTERS = ("messages", "commands", "commands_other_target", "setpoints_accepted", "setpoints_clamped",
             "setpoints_rejected_nonfinite", "setpoints_rejected_invalid", "setpoints_other_target",
-            "setpoints_ignored_mode", "unsupported_messages", "failsafe_offboard_loss", "guided_timeouts")
+            "setpoints_ignored_mode", "unsupported_messages", "failsafe_offboard_loss", "guided_timeouts",
+            "params_rejected", "commands_denied_range")
 
 
 class Autopilot(CommandsMixin, SetpointsMixin, BehavioursMixin, MessagesMixin):

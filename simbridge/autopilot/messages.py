@@ -14,7 +14,8 @@ from offboard.mavlink.protocol import EARTH_RADIUS_M, M
 from ..options import DEFAULT_RATES_HZ, STREAM_IDS
 from .behaviours import Behaviour
 
-__all__ = ["MessagesMixin", "STREAM_NAMES", "REQUESTABLE", "firmware_version", "ned_to_geodetic", "geodetic_to_ned"]
+__all__ = ["MessagesMixin", "STREAM_NAMES", "REQUESTABLE", "firmware_version", "ned_to_geodetic", "geodetic_to_ned",
+           "geodetic_problem", "int32"]
 
 STREAM_NAMES = {v: k for k, v in STREAM_IDS.items()}
 # what REQUEST_MESSAGE can ask for: every stream, and AUTOPILOT_VERSION
@@ -50,6 +51,32 @@ def ned_to_geodetic(ned, origin: tuple[float, float, float]) -> tuple[float, flo
     lat = lat0 + math.degrees(n / EARTH_RADIUS_M)
     lon = lon0 + math.degrees(e / (EARTH_RADIUS_M * math.cos(math.radians(lat0))))
     return lat, lon, alt0 - d
+
+
+# OURS: a home (DO_SET_HOME) lies between 1 km below sea level (the Dead Sea shore is at -430 m) and 100 km above it;
+# the flat-earth map and HOME_POSITION's int32 millimetres (+-2147 km) both hold there
+HOME_ALT_RANGE_M = (-1000.0, 100_000.0)
+INT32_MIN, INT32_MAX = -2**31, 2**31 - 1
+
+
+def geodetic_problem(lat: float, lon: float, alt: float) -> str | None:
+    """Why (lat deg, lon deg, alt m AMSL) cannot be a home position (None if it can)."""
+    if not (math.isfinite(lat) and math.isfinite(lon) and math.isfinite(alt)):
+        return "not finite"
+    if not -90.0 <= lat <= 90.0 or not -180.0 <= lon <= 180.0:
+        return f"latitude {lat:g} / longitude {lon:g} out of range"
+    lo, hi = HOME_ALT_RANGE_M
+    if not lo <= alt <= hi:
+        return f"altitude {alt:g} m outside {lo:g}..{hi:g} m"
+    return None
+
+
+def int32(value: float) -> int:
+    """``value`` rounded to an int32 wire field, saturated (0 if not finite): a builder never makes an unpackable
+    message, whatever state it reports."""
+    if not math.isfinite(value):
+        return 0
+    return int(min(max(round(value), INT32_MIN), INT32_MAX))
 
 
 def geodetic_to_ned(lat: float, lon: float, alt: float, origin: tuple[float, float, float]) -> np.ndarray:
@@ -175,7 +202,7 @@ class MessagesMixin:
         o = self.options
         n, e, d = (float(c) for c in self.home_ned)
         lat, lon, alt = ned_to_geodetic((n, e, d), (o.origin_lat_deg, o.origin_lon_deg, o.origin_alt_m))
-        return self.mav.home_position_encode(int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
+        return self.mav.home_position_encode(int32(lat * 1e7), int32(lon * 1e7), int32(alt * 1000),
                                              n, e, d, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, self.vehicle.time_boot_us)
 
     def _msg_AUTOPILOT_VERSION(self):

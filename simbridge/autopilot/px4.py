@@ -13,8 +13,8 @@ from offboard.mavlink.protocol import PX4_AUTO_SUB, PX4_MODE_NAMES, M, PX4Main, 
 
 from .behaviours import Behaviour
 from .core import Autopilot
-from .messages import firmware_version, geodetic_to_ned
-from .setpoints import PX4_ATTITUDE_TARGET, SetpointKind, finite
+from .messages import firmware_version, geodetic_problem, geodetic_to_ned
+from .setpoints import PX4_ATTITUDE_TARGET, SetpointKind
 
 __all__ = ["PX4Autopilot"]
 
@@ -152,7 +152,10 @@ class PX4Autopilot(Autopilot):
             if p[0] > 0.5:  # param1 1: use the current position
                 self.home_ned = self.vehicle.position_ned()
                 return M.MAV_RESULT_ACCEPTED
-            if not finite(p[4], p[5], p[6]):
+            problem = geodetic_problem(p[4], p[5], p[6])
+            if problem is not None:  # (PX4 Commander: DENIED unless finite; OURS: and a place on earth)
+                self.counters["commands_denied_range"] += 1
+                self.warn_limited("set_home", f"DO_SET_HOME denied: {problem}")
                 return M.MAV_RESULT_DENIED
             o = self.options
             self.home_ned = geodetic_to_ned(p[4], p[5], p[6], (o.origin_lat_deg, o.origin_lon_deg, o.origin_alt_m))

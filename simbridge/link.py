@@ -9,7 +9,8 @@ shared HMAC-first one of :mod:`offboard.mavlink.signing`; its stream timestamps 
 :class:`~offboard.mavlink.signing.SigningState` file when one is given.
 
 Peers (issue 10, telemetry theft): a sender becomes a peer on its second datagram that holds a valid MAVLink message
-(signed, with signing on) within ``PEER_TIMEOUT_S``; junk never counts, and one-shot senders never get the streams.
+(signed, with signing on) and continues the first one's stream (same ids, the sequence number moved on) within
+``PEER_TIMEOUT_S``; junk never counts, and one-shot senders never get the streams.
 Peers expire ``PEER_TIMEOUT_S`` after they were last heard; the table holds at most ``MAX_PEERS``, and a newcomer
 finds no room rather than evicting a live peer, so nobody can push the vehicle's pilot (or the target) off its
 telemetry. The destinations are a cached list, rebuilt only when the table changes.
@@ -40,9 +41,11 @@ PEER_TIMEOUT_S = 5.0
 MAX_PEERS = 8
 MAX_CANDIDATES = 1024
 PRUNE_EVERY_S = 0.5
+SEQ_ADVANCE_MAX = 64  # a candidate's next datagram continues its stream: sequence number 1..64 on (loss allowed)
 # signed messages whose acceptance is saved to the signing state at once (a replayed command is the danger; the
 # setpoint stream is saved with the periodic save)
-SETPOINT_IDS = frozenset({mavlink2.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET, mavlink2.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET})
+SETPOINT_IDS = frozenset({mavlink2.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET,
+                          mavlink2.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET})
 URGENT_SAVE_IDS = GUARDED_MESSAGE_IDS - SETPOINT_IDS
 
 
@@ -59,7 +62,8 @@ class UdpLink:
         # every peer heard within PEER_TIMEOUT_S gets the streams, so a GCS and an offboard program can share
         # the vehicle (as PX4's GCS and API links do on their two ports)
         self.peers: dict[tuple[str, int], float] = {}  # address -> last heard (monotonic s)
-        self._candidates: dict[tuple[str, int], float] = {}  # heard once: address -> when
+        # heard once: (address, sysid, compid) -> (when, MAVLink sequence number)
+        self._candidates: dict[tuple, tuple[float, int]] = {}
         self._dests: list = [self.target]
         self._next_prune = 0.0
         self.faults = faults if faults is not None and faults.active else None
@@ -129,7 +133,7 @@ class UdpLink:
         for a in expired:
             del self.peers[a]
         self.counters["peers_expired"] += len(expired)
-        for a in [a for a, t in self._candidates.items() if now - t > self.PEER_TIMEOUT_S]:
+        for a in [a for a, (t, _) in self._candidates.items() if now - t > self.PEER_TIMEOUT_S]:
             del self._candidates[a]
         if expired:
             self._rebuild_destinations()
@@ -137,24 +141,29 @@ class UdpLink:
     def _rebuild_destinations(self) -> None:
         self._dests = [self.target] + [a for a in self.peers if a != self.target]
 
-    def _heard(self, addr, now: float) -> None:
-        """A datagram from ``addr`` held a valid (with signing: well-signed) message."""
+    def _heard(self, addr, msg, now: float) -> None:
+        """A datagram from ``addr`` held a valid (with signing: well-signed) message, ``msg`` its first. The sender
+        becomes a peer when a later datagram continues its MAVLink stream: same sysid and compid, sequence number 1
+        to SEQ_ADVANCE_MAX further on. A one-shot sender (or a copy of one datagram, or another one-shot sender that
+        the kernel happened to give the same port) never does."""
         addr = (addr[0], addr[1])
         self.peer = addr
         if addr in self.peers:
             self.peers[addr] = now
             return
-        first = self._candidates.pop(addr, None)
-        if first is None or now - first > self.PEER_TIMEOUT_S:
+        key = (addr, msg.get_srcSystem(), msg.get_srcComponent())
+        seq = msg.get_seq()
+        first = self._candidates.pop(key, None)
+        if first is None or now - first[0] > self.PEER_TIMEOUT_S or not 1 <= (seq - first[1]) % 256 <= SEQ_ADVANCE_MAX:
             if len(self._candidates) >= MAX_CANDIDATES:
                 self._candidates.pop(next(iter(self._candidates)))
-            self._candidates[addr] = now
+            self._candidates[key] = (now, seq)
             return
         if len(self.peers) >= MAX_PEERS:
             self._prune(now)
         if len(self.peers) >= MAX_PEERS:
             self.counters["peers_refused"] += 1
-            self._candidates[addr] = first  # stays a candidate; may get in when a place is free
+            self._candidates[key] = (now, seq)  # stays a candidate; may get in when a place is free
             return
         self.peers[addr] = now
         self.counters["peers_admitted"] += 1
@@ -258,11 +267,11 @@ class UdpLink:
             self.counters["bad_datagrams"] += 1
         if good:
             if not self.signing:
-                self._heard(addr, time.monotonic())
+                self._heard(addr, good[0], time.monotonic())
             else:
                 signed = [m for m in good if getattr(m, "_signed", False)]
                 if signed:
-                    self._heard(addr, time.monotonic())
+                    self._heard(addr, signed[0], time.monotonic())
                     self.state_dirty = True
                     if any(m.get_msgId() in URGENT_SAVE_IDS for m in signed):
                         self.state_urgent = True

@@ -73,7 +73,7 @@ class UdpLink:
         self.mav.robust_parsing = True
         self.signing = signing_key is not None
         self.counters = {"datagrams_in": 0, "datagrams_out": 0, "bad_datagrams": 0, "signature_rejected": 0,
-                         "send_errors": 0, "unpackable_messages": 0, "peers_admitted": 0, "peers_expired": 0,
+                         "send_errors": 0, "unpackable_messages": 0, "unknown_messages": 0, "peers_admitted": 0, "peers_expired": 0,
                          "peers_refused": 0}
         self.rejected_by_id: dict[int, int] = {}
         self._batch: bytearray | None = None
@@ -254,6 +254,9 @@ class UdpLink:
             return []
         good = []
         for m in msgs:
+            if isinstance(m, mavlink2.MAVLink_unknown):  # an id we have no definition of: neither CRC nor
+                self.counters["unknown_messages"] += 1  # signature could be checked, so it is garbage too
+                continue
             if m.get_type() == "BAD_DATA":
                 if "signature" in str(getattr(m, "reason", "")).lower():
                     self.counters["signature_rejected"] += 1

@@ -110,11 +110,10 @@ class FuzzTraffic:
         if kind < 0.45:
             return bytes(good[:r.randint(1, len(good) - 1)])
         if kind < 0.8:
-            for _ in range(r.randint(1, 3)):  # one to three flipped bits: CRC-16 catches every such error
-                i = r.randrange(1, len(good))
-                good[i] ^= 1 << r.randrange(8)
+            for bit in r.sample(range(8, 8 * len(good)), r.randint(1, 3)):  # one to three distinct bits: CRC-16
+                good[bit // 8] ^= 1 << (bit % 8)  # catches every such error (an unknown id: no CRC to check)
             return bytes(good)
         if kind < 0.9:
-            good[1] = r.choice((0, 1, 255, (good[1] + 1) % 256))  # payload length that lies
+            good[1] = r.choice([n for n in (0, 1, 255, (good[1] + 1) % 256) if n != good[1]])  # a lying length
             return bytes(good)
         return bytes([0xFD, 255]) + bytes(r.randrange(256) for _ in range(r.randint(0, 8)))  # claims 255 bytes

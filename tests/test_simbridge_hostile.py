@@ -10,6 +10,8 @@ import math
 import socket
 import time
 
+import pytest
+
 from simbridge.testing import SimbridgeProcess
 
 from pymavlink import mavutil  # noqa: E402
@@ -224,9 +226,9 @@ def test_20000_one_shot_senders_change_nothing_in_a_lockstep_loop():
         stats = sb.stop()
     assert lost == 0
     assert stats["setpoints_accepted"] == frames
-    assert stats["peers"] <= 8 and stats["peers_admitted"] <= 1, stats
     # one datagram per frame, plus the 1 Hz wall-clock streams: nothing went to the strangers
     assert stats["datagrams_out"] <= frames + 20 * stats["wall_time_s"] + 20, stats
+    assert stats["peers"] <= 8 and stats["peers_admitted"] <= 1, stats
 
 
 def test_the_peer_table_is_bounded_and_expires(cfg):
@@ -288,7 +290,6 @@ def _replay_after_restart(tmp_path, hard_kill: bool) -> None:
             time.sleep(0.6)  # a signed command is saved within 0.2 s
             sb.proc.kill()
             sb.proc.wait(10)
-    assert (tmp_path / "key.bin.simbridge-sysid1.signing-state").exists()
     with SimbridgeProcess(args, signing_key=key) as sb:  # restarted, well inside the one-minute window
         sb.conn.port.sendto(arm, sb.vehicle_address)
         assert sb.recv("COMMAND_ACK", 1.5) is None, "the replayed ARM was answered"
@@ -296,6 +297,7 @@ def _replay_after_restart(tmp_path, hard_kill: bool) -> None:
         assert sb.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED  # a live client: fine
         stats = sb.stop()
     assert stats["signature_rejected"] >= 1 and stats["armed"]
+    assert (tmp_path / "key.bin.simbridge-sysid1.signing-state").exists()  # next to the key
 
 
 def test_a_signed_arm_replayed_to_a_restarted_simbridge_is_refused(tmp_path):
@@ -307,8 +309,6 @@ def test_a_signed_arm_replayed_after_a_hard_kill_is_refused(tmp_path):
 
 
 def test_signing_state_round_trip(tmp_path):
-    import pytest
-
     from offboard.mavlink.signing import SigningState
 
     key, other = bytes(range(32)), bytes(32)
@@ -333,8 +333,19 @@ def test_signing_state_round_trip(tmp_path):
 
 
 # ------------------------------------------------------------------------------------------------ bad local input
-def test_bad_flags_are_one_line_errors(tmp_path):
-    """Each of these was a traceback (or, for --duration -1, a silent exit 0) on c5da0f8."""
+BAD_FLAGS = [["--udp", "70000"], ["--udp", "0"], ["--sysid", "300"], ["--compid", "0"],
+             ["--lockstep-period-ms", "inf"], ["--lockstep-period-ms", "nan"], ["--stats", "{plain}/s.json"],
+             ["--stats", "{tmp}/no/such/dir.json"], ["--duration", "-1"], ["--duration", "nan"], ["--timeout", "-5"],
+             ["--param", "MC_ROLL_P=nan"], ["--param", "MC_ROLLRATE_MAX=-1.8"], ["--rate", "ATTITUDE=nan"],
+             ["--rate", "ATTITUDE=-3"], ["--delay-ms", "inf"], ["--initial-position", "nan", "0", "0"],
+             ["--initial-position", "0", "0", "1e9"], ["--initial-yaw", "inf"],
+             ["--signing-key", "{tmp}/key", "--signing-state", "{plain}/state"]]
+
+
+@pytest.mark.parametrize("args", BAD_FLAGS, ids=lambda a: " ".join(a))
+def test_bad_flags_are_one_line_errors(tmp_path, args):
+    """Each of these was a traceback (--udp 70000, --sysid 300, --lockstep-period-ms inf, an unwritable --stats),
+    or was taken silently (--param MC_ROLL_P=nan), or exited 0 at once (--duration -1), on c5da0f8."""
     import subprocess
     import sys
 
@@ -343,21 +354,13 @@ def test_bad_flags_are_one_line_errors(tmp_path):
     plain = tmp_path / "plain"
     plain.write_text("x")
     (tmp_path / "key").write_bytes(bytes(32))
-    cases = [["--udp", "70000"], ["--udp", "0"], ["--sysid", "300"], ["--compid", "0"],
-             ["--lockstep-period-ms", "inf"], ["--lockstep-period-ms", "nan"], ["--stats", str(plain / "s.json")],
-             ["--stats", str(tmp_path / "no" / "such" / "dir.json")], ["--duration", "-1"], ["--duration", "nan"],
-             ["--timeout", "-5"], ["--param", "MC_ROLL_P=nan"], ["--param", "MC_ROLLRATE_MAX=-1.8"],
-             ["--rate", "ATTITUDE=nan"], ["--rate", "ATTITUDE=-3"], ["--delay-ms", "inf"],
-             ["--initial-position", "nan", "0", "0"], ["--initial-position", "0", "0", "1e9"],
-             ["--initial-yaw", "inf"],
-             ["--signing-key", str(tmp_path / "key"), "--signing-state", str(plain / "state")]]
-    for args in cases:
-        out = subprocess.run([sys.executable, "-m", "simbridge", "--timeout", "3", *args], cwd=ROOT,
-                             capture_output=True, text=True, timeout=60)
-        lines = out.stderr.strip().splitlines()
-        assert out.returncode != 0, (args, out.stderr)
-        assert "Traceback" not in out.stderr and len(lines) == 1 and "error" in lines[0], (args, out.stderr)
-    assert not (tmp_path / "no").exists() and sorted(p.name for p in tmp_path.iterdir()) == ["key", "plain"]
+    args = [a.format(plain=plain, tmp=tmp_path) for a in args]
+    out = subprocess.run([sys.executable, "-m", "simbridge", "--timeout", "3", *args], cwd=ROOT,
+                         capture_output=True, text=True, timeout=60)
+    lines = out.stderr.strip().splitlines()
+    assert out.returncode != 0, out.stderr
+    assert "Traceback" not in out.stderr and len(lines) == 1 and "error" in lines[0], out.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["key", "plain"]  # nothing left behind
 
 
 # -------------------------------------------------------------------------------------- the service and a stranger

@@ -84,7 +84,8 @@ class SigningState:
     :meth:`restore` reloads the table written by :meth:`save` (only for the same key: the file holds a fingerprint
     of it, never the key), so a stream resumes where it stopped and a replay inside the window is refused; our own
     outgoing timestamp restarts above the saved one (ArduPilot's ``GCS_Signing.cpp`` saves its timestamp too).
-    Writes are atomic (a temporary file in the same folder, then ``os.replace``)."""
+    Writes are atomic (a temporary file in the same folder, then ``os.replace``): a reader finds the old file or the
+    new one, never half of one."""
 
     MAX_STREAMS = 4096  # OURS: streams kept in the file (the newest); only well-signed streams are ever stored
 
@@ -142,10 +143,8 @@ class SigningState:
                 "streams": [[k[0], k[1], k[2], int(t)] for k, t in streams]}
         fd, tmp = tempfile.mkstemp(prefix=".signing-", dir=self.path.parent)
         try:
-            with os.fdopen(fd, "w") as f:
-                json.dump(data, f)
-                f.flush()
-                os.fsync(f.fileno())
+            with os.fdopen(fd, "w") as f:  # no fsync: the rename is atomic against a crash of the process, and
+                json.dump(data, f)  # an fsync (milliseconds on some disks) would stall a 1 kHz loop once a second
             os.replace(tmp, self.path)
         except BaseException:
             try:

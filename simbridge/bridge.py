@@ -33,9 +33,6 @@ from .vehicle import SimVehicle
 __all__ = ["SimBridge"]
 
 MAX_CATCH_UP_STEPS = 200
-# OURS: the signing stream timestamps are saved this often (s), and after a signed command at most this often (s)
-SIGNING_STATE_SAVE_S = 1.0
-SIGNING_STATE_URGENT_MIN_S = 0.2
 LOCKSTEP_FRAME = (STREAM_IDS["ATTITUDE"], STREAM_IDS["LOCAL_POSITION_NED"])
 WALL_CLOCK_STREAMS = (STREAM_IDS["HEARTBEAT"], STREAM_IDS["SYS_STATUS"], STREAM_IDS["EXTENDED_SYS_STATE"],
                       STREAM_IDS["SYSTEM_TIME"])
@@ -60,7 +57,7 @@ class SimBridge:
         self._warm_up()
         self.faults = FaultInjector(options.loss, options.delay_ms, options.duplicate, options.seed)
         self.link = UdpLink(options.bind, options.target, options.sysid, options.compid, options.signing_key,
-                            self.faults, log=self.log, signing_state=self._signing_state())
+                            self.faults, log=self.log, signing_state_path=options.signing_state_path)
         self.autopilot: Autopilot = make_autopilot(self.vehicle, options, self.link.mav, log=self.log,
                                                    link_counters=self.link.counters)
         self.period_steps = max(1, int(round(options.lockstep_period_s / self.vehicle.dt_s)))
@@ -68,8 +65,6 @@ class SimBridge:
         self.overruns = 0
         self.wall_started = None
         self._last_sig_report = -1e9
-        self._next_state_save = 0.0
-        self._next_urgent_save = 0.0
         self.handler_errors = 0
         self.stats_error: str | None = None
 
@@ -79,29 +74,6 @@ class SimBridge:
         a compile at the first setpoint would stall a lockstep client past its state timeout."""
         v = self.vehicle
         QuadrotorPlant(v.params, v.x, v.dt_s).step(0.0, np.zeros(3))
-
-    def _signing_state(self):
-        """Where the signing stream timestamps persist (issue 10: replay after restart), or None without signing."""
-        o = self.options
-        if o.signing_key is None or o.signing_state_path is None:
-            return None
-        from offboard.mavlink.signing import SigningState
-
-        state = SigningState(o.signing_state_path, o.signing_key)
-        state.check_writable()
-        return state
-
-    def save_signing_state(self, now: float | None = None, force: bool = False) -> None:
-        """Every SIGNING_STATE_SAVE_S, at once after a signed command (rate-limited), and on exit."""
-        link = self.link
-        if link.signing_state is None:
-            return
-        now = time.monotonic() if now is None else now
-        if force or now >= self._next_state_save or (link.state_urgent and now >= self._next_urgent_save):
-            link.save_signing_state()
-            self._next_urgent_save = now + SIGNING_STATE_URGENT_MIN_S
-            if now >= self._next_state_save:
-                self._next_state_save = now + SIGNING_STATE_SAVE_S
 
     def log(self, text: str) -> None:
         print(f"simbridge[{self.options.personality}] t={self.vehicle.t_s if hasattr(self, 'vehicle') else 0:.3f}: "
@@ -206,7 +178,7 @@ class SimBridge:
                 self._run_realtime()
         finally:
             self.flush()
-            self.save_signing_state(force=True)
+            self.link.save_signing_state(force=True)
             stats = self.counters()
             if self.options.verbose:
                 self.log("stats " + json.dumps(stats))
@@ -242,7 +214,7 @@ class SimBridge:
             self.flush()
             next_due = anchor_wall + (self.vehicle.steps - anchor_step + 1) * dt
             self.handle_messages(self.link.poll(next_due - time.monotonic()))
-            self.save_signing_state()
+            self.link.save_signing_state()
 
     def _run_lockstep(self) -> None:
         ap = self.autopilot
@@ -258,4 +230,4 @@ class SimBridge:
             wait = min([next_wall[mid] for mid in WALL_CLOCK_STREAMS if ap.interval_steps.get(mid, 0)]
                        + [now + 0.1]) - time.monotonic()
             self.handle_messages(self.link.poll(max(0.0, wait)))
-            self.save_signing_state()
+            self.link.save_signing_state()

@@ -47,12 +47,15 @@ SEQ_ADVANCE_MAX = 64  # a candidate's next datagram continues its stream: sequen
 SETPOINT_IDS = frozenset({mavlink2.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET,
                           mavlink2.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET})
 URGENT_SAVE_IDS = GUARDED_MESSAGE_IDS - SETPOINT_IDS
+# OURS: the signing state is saved this often (s) while signed traffic flows, and within this long (s) of a command
+SIGNING_STATE_SAVE_S = 1.0
+SIGNING_STATE_URGENT_S = 0.2
 
 
 class UdpLink:
     def __init__(self, bind=("127.0.0.1", 0), target=("127.0.0.1", 14550), sysid: int = 1, compid: int = 1,
                  signing_key: bytes | None = None, faults: FaultInjector | None = None, log=None,
-                 signing_state: SigningState | None = None):
+                 signing_state_path=None):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(tuple(bind))
         self.sock.setblocking(False)
@@ -73,8 +76,8 @@ class UdpLink:
         self.mav.robust_parsing = True
         self.signing = signing_key is not None
         self.counters = {"datagrams_in": 0, "datagrams_out": 0, "bad_datagrams": 0, "signature_rejected": 0,
-                         "send_errors": 0, "unpackable_messages": 0, "unknown_messages": 0, "peers_admitted": 0, "peers_expired": 0,
-                         "peers_refused": 0}
+                         "send_errors": 0, "unpackable_messages": 0, "unknown_messages": 0, "peers_admitted": 0,
+                         "peers_expired": 0, "peers_refused": 0}
         self.rejected_by_id: dict[int, int] = {}
         self._batch: bytearray | None = None
         self._new_rejections = 0
@@ -87,10 +90,14 @@ class UdpLink:
             s.link_id = 0
             s.timestamp = signing_timestamp_now()
             s.allow_unsigned_callback = self._allow_unsigned
-        self.signing_state = signing_state if self.signing else None
+        # issue 10, replay after restart: the signing streams persist in a state file (checked writable now)
+        self.signing_state = None
         self.state_dirty = False  # a signed stream moved since the last save
-        self.state_urgent = False  # ... by a command: save now
-        if self.signing_state is not None:
+        self.state_urgent = False  # ... by a command: save soon
+        self._next_save = self._next_urgent_save = 0.0
+        if self.signing and signing_state_path is not None:
+            self.signing_state = SigningState(signing_state_path, signing_key)
+            self.signing_state.check_writable()
             restored = self.signing_state.restore(s)
             if restored:
                 self._log(f"signing: {restored} stream timestamps restored from {self.signing_state.path}")
@@ -281,16 +288,20 @@ class UdpLink:
         return good
 
     # --------------------------------------------------------------------------------------------- signing state
-    def save_signing_state(self) -> None:
-        """Persist the signing streams if they moved (the bridge calls this periodically, at once after a signed
-        command, and on exit). A failed write is logged; the next call tries again."""
+    def save_signing_state(self, force: bool = False) -> None:
+        """Persist the signing streams if they moved: every SIGNING_STATE_SAVE_S, within SIGNING_STATE_URGENT_S of a
+        signed command, and when ``force``d (on exit). The bridge calls this once per loop. A failed write is
+        logged; the next call tries again."""
         if self.signing_state is None or not (self.state_dirty or self.state_urgent):
             return
+        now = time.monotonic()
+        if not (force or now >= self._next_save or (self.state_urgent and now >= self._next_urgent_save)):
+            return
+        self._next_save, self._next_urgent_save = now + SIGNING_STATE_SAVE_S, now + SIGNING_STATE_URGENT_S
         try:
             self.signing_state.save(self.mav.signing)
             self.state_dirty = self.state_urgent = False
         except OSError as exc:
-            self.state_urgent = False
             self._log(f"signing: cannot save the stream timestamps to {self.signing_state.path}: "
                       f"{exc.strerror or exc}")
 

@@ -57,7 +57,7 @@ class SimBridge:
         self._warm_up()
         self.faults = FaultInjector(options.loss, options.delay_ms, options.duplicate, options.seed)
         self.link = UdpLink(options.bind, options.target, options.sysid, options.compid, options.signing_key,
-                            self.faults, log=self.log)
+                            self.faults, log=self.log, signing_state_path=options.signing_state_path)
         self.autopilot: Autopilot = make_autopilot(self.vehicle, options, self.link.mav, log=self.log,
                                                    link_counters=self.link.counters)
         self.period_steps = max(1, int(round(options.lockstep_period_s / self.vehicle.dt_s)))
@@ -65,6 +65,8 @@ class SimBridge:
         self.overruns = 0
         self.wall_started = None
         self._last_sig_report = -1e9
+        self.handler_errors = 0
+        self.stats_error: str | None = None
 
     # ---------------------------------------------------------------------------------------------------- basics
     def _warm_up(self) -> None:
@@ -96,6 +98,8 @@ class SimBridge:
         c.update({f"fault_{k}": v for k, v in self.faults.counts.items()})
         c["signature_rejected_by_msg_id"] = {str(k): v for k, v in self.link.rejected_by_id.items()}
         c["overruns"] = self.overruns
+        c["handler_errors"] = self.handler_errors
+        c["peers"] = len(self.link.peers)
         c["sim_time_s"] = self.vehicle.t_s
         c["scenario_started_at_s"] = self.vehicle.disturbance.started_at_s
         c["mode"] = self.autopilot.mode_name()
@@ -109,7 +113,14 @@ class SimBridge:
         for m in msgs:
             if self.options.verbose and m.get_type() not in ("SET_ATTITUDE_TARGET", "SET_ACTUATOR_CONTROL_TARGET"):
                 self.log(f"rx {m.get_type()} from {m.get_srcSystem()}/{m.get_srcComponent()}: {m.to_dict()}")
-            if self.autopilot.handle(m):
+            try:
+                valid = self.autopilot.handle(m)
+            except Exception as exc:  # a bug, not the sender's right: count it, say it, keep flying (issue 10)
+                self.handler_errors += 1
+                self.autopilot.warn_limited("handler_error", f"internal: {m.get_type()} not handled: "
+                                                             f"{type(exc).__name__}: {exc}", statustext=False)
+                valid = False
+            if valid:
                 ticks += 1
                 if self.options.lockstep:
                     self.lockstep_period()
@@ -169,6 +180,7 @@ class SimBridge:
                 self._run_realtime()
         finally:
             self.flush()
+            self.link.save_signing_state(force=True)
             stats = self.counters()
             if self.options.verbose:
                 self.log("stats " + json.dumps(stats))
@@ -179,7 +191,11 @@ class SimBridge:
                          f"signatures, {stats.get('bad_datagrams', 0)} bad datagrams (--verbose or --stats FILE "
                          "for every counter)")
             if self.options.stats_path is not None:
-                self.options.stats_path.write_text(json.dumps(stats, indent=1))
+                try:
+                    self.options.stats_path.write_text(json.dumps(stats, indent=1))
+                except OSError as exc:
+                    self.stats_error = f"cannot write --stats {self.options.stats_path}: {exc.strerror or exc}"
+                    self.log(self.stats_error)
             self.link.close()
         return stats
 
@@ -200,6 +216,7 @@ class SimBridge:
             self.flush()
             next_due = anchor_wall + (self.vehicle.steps - anchor_step + 1) * dt
             self.handle_messages(self.link.poll(next_due - time.monotonic()))
+            self.link.save_signing_state()
 
     def _run_lockstep(self) -> None:
         ap = self.autopilot
@@ -215,3 +232,4 @@ class SimBridge:
             wait = min([next_wall[mid] for mid in WALL_CLOCK_STREAMS if ap.interval_steps.get(mid, 0)]
                        + [now + 0.1]) - time.monotonic()
             self.handle_messages(self.link.poll(max(0.0, wait)))
+            self.link.save_signing_state()

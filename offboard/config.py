@@ -256,10 +256,12 @@ def _validate(cfg: Config, where: str) -> None:
         m = getattr(cfg, name)
         checks += [(m.thrust_max_N > 0 and bool(np.all(m.torque_max_N_m > 0)),
                     f"[{name}] saturation limits must be > 0"),
-                   (m.mass_kg > 0 and bool(np.all(m.inertia_kg_m2 > 0)), f"[{name}] mass and inertia must be > 0")]
+                   (m.mass_kg > 0 and bool(np.all(m.inertia_kg_m2 > 0)), f"[{name}] mass and inertia must be > 0"),
+                   (m.motor_time_constant_s >= 0, f"[{name}] motor_time_constant_s must be >= 0")]
     d, o = cfg.disturbance, cfg.outcome
     checks += [
         (d.scale >= 0, "[disturbance] scale must be >= 0"),
+        (bool(np.all(d.channel_scale >= 0)), "[disturbance] channel_scale must be >= 0"),
         (d.gust_peak_m_s2 >= 0 and d.gust_peak_rad_s2 >= 0, "[disturbance] gust peaks must be >= 0"),
         (0 < d.gust_duration_s <= d.gust_period_s, "[disturbance] needs 0 < gust_duration_s <= gust_period_s"),
         (min(cfg.noise.position_m, cfg.noise.velocity_m_s, cfg.noise.attitude_rad, cfg.noise.rate_rad_s) >= 0,

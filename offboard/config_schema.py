@@ -35,6 +35,9 @@ class ModelParams:
     rotor_inertia_kg_m2: float  # J_r
     thrust_max_N: float  # tau_f,max of (4)
     torque_max_N_m: Vec  # tau_max of (4), [phi, theta, psi]
+    # OURS (the paper's plant has none): a first-order lag of the actuators, on the saturated thrust and torques
+    # alike; 0 = none, the paper's plant. An airframe file sets its motors' time constant. The controllers ignore it.
+    motor_time_constant_s: float = 0.0
     _lengths: typing.ClassVar = {"inertia_kg_m2": 3, "drag_position_K_N_s_m": 3, "drag_attitude_K_N_m_s": 3,
                                  "torque_max_N_m": 3}
 
@@ -67,10 +70,13 @@ CENTRE_LAYOUTS = ("diagonal", "lattice", "random")
 @dataclass(frozen=True)
 class DisturbanceConfig:
     """What pushes the plant (1): ``paper`` = eq. (65), ``none``, or ``gust`` (OURS: steady wind plus 1-cosine gusts,
-    seeded). ``scale`` multiplies the whole d = [d_v (m/s^2), d_omega (rad/s^2)]. The section is optional."""
+    seeded). ``scale`` multiplies the whole d = [d_v (m/s^2), d_omega (rad/s^2)], ``channel_scale`` each of its six
+    channels [x, y, z, phi, theta, psi] on top (an airframe file uses it to fit (65) to that frame's authority,
+    docs/airframes.md section 6). The section is optional."""
 
     kind: str = "paper"
     scale: float = 1.0
+    channel_scale: Vec = dataclasses.field(default_factory=lambda: frozen_vec(1.0, 1.0, 1.0, 1.0, 1.0, 1.0))
     jump_s: float = 30.0  # (65) mutates at this time (kind "paper" only)
     wind_m_s2: Vec = dataclasses.field(default_factory=lambda: frozen_vec(0.5, 0.0, 0.0))  # gust: steady part of d_v
     gust_peak_m_s2: float = 1.0  # gust: peak of one gust's d_v (a random direction)
@@ -78,7 +84,7 @@ class DisturbanceConfig:
     gust_period_s: float = 5.0  # gust: one gust starts at a random time in each period of this length
     gust_duration_s: float = 2.0  # gust: how long one gust lasts (<= gust_period_s)
     seed: int = 0  # gust: the same seed gives the same gusts
-    _lengths: typing.ClassVar = {"wind_m_s2": 3}
+    _lengths: typing.ClassVar = {"wind_m_s2": 3, "channel_scale": 6}
     _choices: typing.ClassVar = {"kind": DISTURBANCE_KINDS}
 
 

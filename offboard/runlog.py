@@ -128,7 +128,8 @@ def summarize(res: SimulationResult) -> dict:
                          "note": "in-loop timing of controller.update incl. Python call overhead; "
                                  "bench/bench_step.py is the reference"},
         "limits": {"thrust_N": m.thrust_max_N, "torque_N_m": [float(v) for v in m.torque_max_N_m]},
-        "disturbance": {"kind": dist.kind, "scale": dist.scale},
+        "disturbance": {"kind": dist.kind, "scale": dist.scale,
+                        "channel_scale": [float(v) for v in dist.channel_scale]},
         "disturbance_jump_s": dist.jump_s if dist.kind == "paper" else None,  # the report's t = 30 s line
         "wall_s": res.wall_s,
         "realtime_factor": (sim_s / res.wall_s) if res.wall_s > 0 else None,

@@ -5,7 +5,10 @@ State vector (paper frame, DESIGN 4), 12 floats::
     x = [p (3, m), v (3, m/s), Theta = (phi, theta, psi) (3, rad), omega = dTheta/dt (3, rad/s)]
 
 Inputs are the demanded total thrust tau_f (N) and torques tau_omega (N m); the plant applies the saturation (4)
-itself, so a caller can never exceed the authority. Integration: classic RK4 with the inputs held over the step
+itself, so a caller can never exceed the authority. With ``motor_time_constant_s`` > 0 (OURS, an airframe's motors;
+the paper's plant has none) the saturated inputs then pass a first-order lag (its state advanced exactly over the
+step with the input held, starting at the first input), whose new value acts over the step. ``lumped_disturbance``
+(the D of (44)) stays that of the paper's lag-free plant. Integration: classic RK4 with the inputs held over the step
 (zero-order hold) and the external disturbance sampled at the RK4 stage times.
 """
 
@@ -36,6 +39,7 @@ class PlantParams:
     thrust_max_N: float
     torque_max_N_m: np.ndarray
     mixer_inverse: np.ndarray  # 4x4: [tau_f, tau_phi, tau_theta, tau_psi] -> rotor speeds squared, from (2)
+    motor_time_constant_s: float = 0.0  # first-order actuator lag (OURS); 0 = none
 
     @classmethod
     def from_model(cls, m: ModelParams) -> "PlantParams":
@@ -48,7 +52,7 @@ class PlantParams:
         ])
         return cls(m.mass_kg, m.gravity_m_s2, np.array(m.inertia_kg_m2, float), np.array(m.drag_position_K_N_s_m,
                    float), np.array(m.drag_attitude_K_N_m_s, float), m.rotor_inertia_kg_m2, m.thrust_max_N,
-                   np.array(m.torque_max_N_m, float), np.linalg.inv(mixer))
+                   np.array(m.torque_max_N_m, float), np.linalg.inv(mixer), float(m.motor_time_constant_s))
 
 
 @njit
@@ -133,6 +137,9 @@ class QuadrotorPlant:
         self.last_thrust_N = 0.0
         self.last_torque_N_m = np.zeros(3)
         self.last_disturbance = np.zeros(6)
+        tau = params.motor_time_constant_s
+        self._lag_keep = math.exp(-self.dt_s / tau) if tau > 0 else 0.0  # share of the old actuator state kept
+        self._actuator: np.ndarray | None = None  # lagged [tau_f, tau (3)]; None until the first input
 
     @property
     def t_s(self) -> float:
@@ -152,6 +159,8 @@ class QuadrotorPlant:
     def step(self, thrust_N: float, torque_N_m: np.ndarray) -> np.ndarray:
         p = self.params
         f, tq = self.saturate_inputs(thrust_N, torque_N_m)
+        if self._lag_keep > 0.0:
+            f, tq = self._lagged(f, tq)
         t0, dt = self.t_s, self.dt_s
         d0 = self.disturbance(t0)
         dm = self.disturbance(t0 + 0.5 * dt)
@@ -171,6 +180,17 @@ class QuadrotorPlant:
         self.steps += 1
         self.last_thrust_N, self.last_torque_N_m, self.last_disturbance = f, tq, d0
         return x
+
+    def _lagged(self, f: float, tq: np.ndarray) -> tuple[float, np.ndarray]:
+        """The actuators' first-order lag advanced one step (exact for the input held over it); its new value."""
+        a = self._actuator
+        if a is None:
+            a = self._actuator = np.concatenate(([f], tq))
+        else:
+            k = self._lag_keep
+            a[0] = k * a[0] + (1.0 - k) * f
+            a[1:] = k * a[1:] + (1.0 - k) * tq
+        return float(a[0]), a[1:].copy()
 
     def lumped_disturbance(self, thrust_N: float, torque_N_m: np.ndarray, d: np.ndarray) -> np.ndarray:
         """D_p = f_v(v) + d_v and D_a = f_omega(omega) + d_omega of (44): what the SSNNs estimate.

@@ -10,7 +10,8 @@ initial state.
 
 Disturbances ([disturbance] ``kind``, each multiplied by ``scale``): ``paper`` = (65) with its jump at ``jump_s``
 (:class:`PaperDisturbance`), ``none`` (:class:`NoDisturbance`), ``gust`` = steady wind plus seeded 1-cosine gusts
-(:class:`GustDisturbance`, OURS).
+(:class:`GustDisturbance`, OURS). ``channel_scale`` (six factors, [x, y, z, phi, theta, psi]) multiplies each
+channel on top (:class:`ChannelScaled`); all ones, the default, leaves the disturbance untouched.
 
 The offline loop, the service and simbridge take these interfaces; :func:`reference_from_config` and
 :func:`disturbance_from_config` build the configured ones.
@@ -26,7 +27,7 @@ import numpy as np
 from ..config import Config, DisturbanceConfig, ScenarioParams
 
 __all__ = ["ReferenceSource", "ReferenceBuffer", "Disturbance", "PaperReference", "PaperDisturbance",
-           "NoDisturbance", "GustDisturbance", "reference", "disturbance", "initial_state", "reference_from_config",
+           "NoDisturbance", "GustDisturbance", "ChannelScaled", "reference", "disturbance", "initial_state", "reference_from_config",
            "disturbance_from_config"]
 
 
@@ -173,6 +174,20 @@ class GustDisturbance:
         return d * self.scale
 
 
+class ChannelScaled:
+    """Another :class:`Disturbance` with each of its six channels multiplied by its own factor ([disturbance]
+    ``channel_scale``): how an airframe file fits (65) to a frame whose authority differs per channel
+    (docs/airframes.md section 6: the disturbance keeps the share of each channel's authority it takes on the paper's
+    frame)."""
+
+    def __init__(self, inner: Disturbance, factors):
+        self.inner = inner
+        self.factors = np.asarray(factors, dtype=float).reshape(6).copy()
+
+    def __call__(self, t_s: float) -> np.ndarray:
+        return self.inner(t_s) * self.factors
+
+
 # ------------------------------------------------------------------------------------------------- Section IV
 
 def initial_state(sc: ScenarioParams) -> np.ndarray:
@@ -189,10 +204,14 @@ def reference_from_config(cfg: Config) -> ReferenceSource:
 
 
 def disturbance_from_config(cfg: Config) -> Disturbance:
-    """The configured disturbance ([disturbance] kind, scale, jump_s and the gust keys)."""
+    """The configured disturbance ([disturbance] kind, scale, jump_s, the gust keys, then channel_scale)."""
     d = cfg.disturbance
     if d.kind == "paper":
-        return PaperDisturbance(True, d.jump_s, d.scale)
-    if d.kind == "gust":
-        return GustDisturbance.from_config(d)
-    return NoDisturbance()
+        dist = PaperDisturbance(True, d.jump_s, d.scale)
+    elif d.kind == "gust":
+        dist = GustDisturbance.from_config(d)
+    else:
+        return NoDisturbance()
+    if np.all(d.channel_scale == 1.0):  # all ones: the disturbance bit for bit
+        return dist
+    return ChannelScaled(dist, d.channel_scale)

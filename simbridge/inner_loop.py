@@ -29,7 +29,7 @@ import numpy as np
 
 from offboard.model import frames
 
-__all__ = ["InnerLoopGains", "AttitudeRateController", "PositionHold", "quat_multiply", "quat_conjugate",
+__all__ = ["InnerLoopGains", "lag_limited_gains", "AttitudeRateController", "PositionHold", "quat_multiply", "quat_conjugate",
            "quat_normalise", "level_quaternion_ned", "thrust_to_attitude"]
 
 # OURS: PositionHold keeps the vertical specific force a_z + g at least this (m/s^2), so the thrust direction and
@@ -120,6 +120,23 @@ class InnerLoopGains:
     rate_bandwidth: tuple[float, float, float] = (200.0, 200.0, 80.0)  # rate loop P, alpha = K (omega_sp - omega)
     rate_integral: tuple[float, float, float] = (5.0, 5.0, 2.0)  # PI integral gain
     integral_limit_rad_s2: float = 10.0  # PX4 MC_*R_INT_LIM analogue (in angular acceleration)
+
+
+def lag_limited_gains(motor_time_constant_s: float, gains: InnerLoopGains = InnerLoopGains()
+                      ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """(attitude P, rate bandwidth), each [roll, pitch, yaw], for a vehicle whose actuators lag by
+    ``motor_time_constant_s`` (the plant's first-order lag; 0 = none: ``gains`` unchanged).
+
+    OURS: the rate bandwidth at most 1 / tau (the loop then crosses over near the lag's corner, about 45 deg of phase
+    margin) and the attitude P at most a quarter of it (damping ratio sqrt(bandwidth / (4 P)) = 1, as the defaults
+    are sized). The defaults (200 rad/s, 60 1/s) against a 25 ms lag (the x500's) hold the vehicle in a saturated
+    limit cycle (every step saturated, 17 deg of tilt, in hold and land); 40 rad/s and 10 1/s hold it within 4 deg."""
+    bw, p = tuple(gains.rate_bandwidth), tuple(gains.attitude_p)
+    if motor_time_constant_s <= 0:
+        return p, bw
+    cap = 1.0 / motor_time_constant_s
+    bw = tuple(min(b, cap) for b in bw)
+    return tuple(min(pi, b / 4.0) for pi, b in zip(p, bw)), bw
 
 
 class AttitudeRateController:

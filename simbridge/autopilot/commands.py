@@ -7,7 +7,9 @@ import math
 
 from offboard.mavlink.protocol import ARM_FORCE_MAGIC, M
 
+from ..inner_loop import InnerLoopGains, lag_limited_gains
 from ..options import DEFAULT_PARAMS, STREAM_IDS
+from .behaviours import RATE_BANDWIDTH_PARAMS
 from .messages import REQUESTABLE
 from .setpoints import finite
 
@@ -33,11 +35,27 @@ class CommandsMixin:
 
     def _init_params(self) -> None:
         self.params = {k: [v, t] for k, (v, t) in DEFAULT_PARAMS[self.personality].items()}
+        self._fit_inner_loop_defaults()
         for k, v in self.options.params.items():
             if k not in self.params:
                 raise ValueError(f"unknown {self.personality} parameter {k!r}; known: {', '.join(self.params)}")
             self.params[k][0] = float(v)
         self._after_ack: list = []  # messages a command asked for: sent right after its COMMAND_ACK
+
+    def _fit_inner_loop_defaults(self) -> None:
+        """A vehicle with a motor lag ([plant] motor_time_constant_s > 0, an airframe file) gets inner-loop defaults
+        its lag can fly (``inner_loop.lag_limited_gains``), as a real autopilot is tuned for its frame; explicit
+        ``--param`` values and PARAM_SET still win. Without a lag (the paper's plant) nothing changes."""
+        names = getattr(self, "ATTITUDE_P_PARAMS", ())
+        tau = float(getattr(self.model, "motor_time_constant_s", 0.0))
+        if tau <= 0 or not names or not all(n in self.params for n in names + RATE_BANDWIDTH_PARAMS):
+            return
+        bw_rp, bw_y = (self.params[n][0] for n in RATE_BANDWIDTH_PARAMS)
+        gains = InnerLoopGains(attitude_p=tuple(self.params[n][0] for n in names), rate_bandwidth=(bw_rp, bw_rp, bw_y))
+        p, bw = lag_limited_gains(tau, gains)
+        for n, v in zip(names, p):
+            self.params[n][0] = v
+        self.params[RATE_BANDWIDTH_PARAMS[0]][0], self.params[RATE_BANDWIDTH_PARAMS[1]][0] = bw[0], bw[2]
 
     def param(self, name: str) -> float:
         return self.params[name][0]

@@ -23,6 +23,7 @@ EXAMPLES = """examples:
   python -m offboard --udp 14540 --output attitude        # a PX4 SITL's offboard port
   python -m offboard simulate --config configs/paper.toml --out runs/paper
   python -m offboard simulate --set plant.mass_kg=2.5 --out runs/heavy     # the vehicle heavier than the model
+  python -m offboard simulate --config configs/airframes/x500.toml --mission square   # PX4's x500, from the ground
   python -m offboard compare --set model.torque_max_N_m=[50,50,50] --set disturbance.scale=2
   python -m offboard simulate --controller ft-do --duration 20 --out runs/ftdo
   python -m offboard report runs/paper --compare runs/ftdo

@@ -29,8 +29,8 @@ import numpy as np
 
 from offboard.model import frames
 
-__all__ = ["InnerLoopGains", "lag_limited_gains", "AttitudeRateController", "PositionHold", "quat_multiply", "quat_conjugate",
-           "quat_normalise", "level_quaternion_ned", "thrust_to_attitude"]
+__all__ = ["InnerLoopGains", "lag_limited_gains", "AttitudeRateController", "PositionHold", "quat_multiply",
+           "quat_conjugate", "quat_normalise", "level_quaternion_ned", "thrust_to_attitude"]
 
 # OURS: PositionHold keeps the vertical specific force a_z + g at least this (m/s^2), so the thrust direction and
 # the tilt limit stay defined when the cascade asks to fall faster than gravity

@@ -27,6 +27,7 @@ def test_a_built_wheel_simulates_from_another_directory(tmp_path):
     _run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--target", site, wheel], cwd=tmp_path)
     assert (site / "offboard" / "configs" / "paper.toml").is_file()
     assert (site / "offboard" / "configs" / "zenoh.json5").is_file()
+    assert (site / "offboard" / "configs" / "airframes" / "x500.toml").is_file()  # extends ../paper.toml there
     env = dict(os.environ, PYTHONPATH=str(site))
     where = _run([sys.executable, "-c", "import offboard, simbridge; print(offboard.__file__); "
                   "print(simbridge.__file__)"], cwd=elsewhere, env=env).stdout.split()

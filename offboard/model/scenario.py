@@ -27,8 +27,8 @@ import numpy as np
 from ..config import Config, DisturbanceConfig, ScenarioParams
 
 __all__ = ["ReferenceSource", "ReferenceBuffer", "Disturbance", "PaperReference", "PaperDisturbance",
-           "NoDisturbance", "GustDisturbance", "ChannelScaled", "reference", "disturbance", "initial_state", "reference_from_config",
-           "disturbance_from_config"]
+           "NoDisturbance", "GustDisturbance", "ChannelScaled", "reference", "disturbance", "initial_state",
+           "reference_from_config", "disturbance_from_config"]
 
 
 class ReferenceBuffer(Protocol):

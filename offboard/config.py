@@ -31,7 +31,7 @@ import numpy as np
 from .config_schema import (CENTRE_LAYOUTS, DISTURBANCE_KINDS, FTDO_OBSERVER_FORMS, AirframeConfig,  # noqa: F401
                             ControllerGains, DisturbanceConfig, EnvelopeConfig, FilterConfig, FTDOConfig,
                             LimitsConfig, ModelParams, NoiseConfig, OutcomeConfig, ReadingsConfig, ScenarioParams,
-                            ServiceConfig, SSNNConfig, Vec)
+                            ServiceConfig, SSNNConfig, SupervisorConfig, Vec)
 from .config_schema import frozen_vec as _vec
 
 __all__ = [
@@ -50,6 +50,7 @@ __all__ = [
     "SSNNConfig",
     "FTDOConfig",
     "ServiceConfig",
+    "SupervisorConfig",
     "Config",
     "load_config",
     "config_from_dict",
@@ -88,6 +89,7 @@ class Config:
     outcome: OutcomeConfig = OutcomeConfig()
     airframe: AirframeConfig = AirframeConfig()
     limits: LimitsConfig = LimitsConfig()
+    supervisor: SupervisorConfig = SupervisorConfig()
     source: str = "<dict>"
     plant_keys: tuple[str, ...] = ()
     overrides: tuple[str, ...] = ()
@@ -113,8 +115,10 @@ _SECTIONS: dict[str, type] = {
     "ssnn": SSNNConfig,
     "ftdo": FTDOConfig,
     "service": ServiceConfig,
+    "supervisor": SupervisorConfig,
 }
-_OPTIONAL_SECTIONS = {"service", "plant", "disturbance", "noise", "readings", "outcome", "airframe", "limits"}
+_OPTIONAL_SECTIONS = {"service", "plant", "disturbance", "noise", "readings", "outcome", "airframe", "limits",
+                      "supervisor"}
 # keys that moved: (section, key) -> where they are now
 _MOVED = {("scenario", "disturbance"): '[disturbance] kind ("paper" or "none")',
           ("scenario", "disturbance_jump_s"): "[disturbance] jump_s"}
@@ -266,6 +270,15 @@ def _validate(cfg: Config, where: str) -> None:
          "[noise] standard deviations must be >= 0"),
         (o.lost_threshold_m > 0 and o.settle_s >= 0, "[outcome] needs lost_threshold_m > 0 and settle_s >= 0"),
         (d.seed >= 0 and cfg.noise.seed >= 0 and nn.centre_seed >= 0, "seeds must be >= 0"),
+    ]
+    su = cfg.supervisor
+    checks += [
+        (0.0 < su.reopen_fraction < su.recover_ratio < 1.0,
+         "[supervisor] needs 0 < reopen_fraction < recover_ratio < 1"),
+        (su.saturation_s > 0 and su.max_position_error_m > 0 and su.arm_after_s >= 0,
+         "[supervisor] needs saturation_s > 0, max_position_error_m > 0 and arm_after_s >= 0"),
+        (0.0 < su.max_tilt_rad < np.pi and su.geofence_margin_m >= 0,
+         "[supervisor] needs 0 < max_tilt_rad < pi and geofence_margin_m >= 0"),
     ]
     sv = cfg.service
     for name in ("connect_timeout_s", "heartbeat_timeout_s", "state_timeout_s", "state_rate_hz",

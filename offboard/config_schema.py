@@ -15,7 +15,7 @@ import numpy as np
 
 __all__ = ["Vec", "ModelParams", "ScenarioParams", "DisturbanceConfig", "NoiseConfig", "ReadingsConfig",
            "OutcomeConfig", "AirframeConfig", "EnvelopeConfig", "FilterConfig", "ControllerGains", "SSNNConfig",
-           "FTDOConfig", "ServiceConfig", "DISTURBANCE_KINDS", "FTDO_OBSERVER_FORMS", "CENTRE_LAYOUTS", "frozen_vec"]
+           "FTDOConfig", "ServiceConfig", "SupervisorConfig", "DISTURBANCE_KINDS", "FTDO_OBSERVER_FORMS", "CENTRE_LAYOUTS", "frozen_vec"]
 
 Vec = np.ndarray  # a per-axis float array; its length is given by the ``_lengths`` of each dataclass
 
@@ -129,6 +129,22 @@ class LimitsConfig:
     max_accel_m_s2: float = 5.0
     max_tilt_rad: float = 0.6  # 34 deg
     _lengths: typing.ClassVar = {"geofence_min_m": 3, "geofence_max_m": 3}
+
+
+@dataclass(frozen=True)
+class SupervisorConfig:
+    """Graceful degradation (OURS: the paper has none; ``offboard.supervisor``, README "Graceful degradation"):
+    envelope recovery and hand-over to the autopilot. Optional; off by default, so a file turns it on with one
+    line (``enabled = true``) and the paper's numbers do not move."""
+
+    enabled: bool = False
+    recover_ratio: float = 0.95  # |e| / rho on an axis above this re-opens that axis' envelope
+    reopen_fraction: float = 0.25  # the re-opened envelope puts |e| at this fraction of rho (eps = tan(pi/8))
+    saturation_s: float = 0.5  # a channel saturated this long without a break re-opens the axes it drives
+    max_position_error_m: float = 1.0  # hand over at this position error (from arm_after_s on)
+    arm_after_s: float = 10.0  # the position-error limit is not applied to the start-up before this
+    max_tilt_rad: float = 1.0471975511965976  # hand over above this tilt (60 deg: PX4 FD_FAIL_R/P)
+    geofence_margin_m: float = 0.0  # hand over this far outside the [limits] geofence
 
 
 @dataclass(frozen=True)

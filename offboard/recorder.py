@@ -19,6 +19,7 @@ from typing import Callable
 import numpy as np
 
 from .config import Config
+from .supervisor import SupervisionReport
 from .control.types import (ATTITUDE_AXES, AXES, CHANNELS, POSITION_AXES, ControlOutput, Internals, Reference,
                             VehicleState)
 
@@ -75,6 +76,7 @@ class SimulationResult:
     wall_s: float = 0.0
     extra: dict = field(default_factory=dict)  # more summary.json keys (the service's link statistics)
     mission: str = "paper"  # what was flown (the reference's name), summary.json "mission"
+    supervision: SupervisionReport | None = None  # recoveries and hand-over; None: no supervisor ran
 
 
 def log_row(t_s: float, state: VehicleState, ref: Reference, out: ControlOutput, d_true: np.ndarray) -> np.ndarray:
@@ -159,8 +161,10 @@ class FlightRecorder:
 
     def result(self, *, controller: str, cfg: Config, duration_s: float, dt_s: float, completed: bool,
                reason: str = "", wall_s: float = 0.0, diverged: bool = False,
-               extra: dict | None = None, mission: str = "paper") -> SimulationResult:
-        """The run as recorded. ``diverged``: the run stopped because the plant state became non-finite."""
+               extra: dict | None = None, mission: str = "paper",
+               supervision: SupervisionReport | None = None) -> SimulationResult:
+        """The run as recorded. ``diverged``: the run stopped because the plant state became non-finite.
+        ``supervision``: the supervisor's report (``Supervisor.report()``), if one ran."""
         n, log = self.n, self.log[:self.rows]
         ins = self.internals()
         checked = log if self.truth is not None else np.delete(log, _D_TRUE, axis=1)
@@ -172,4 +176,4 @@ class FlightRecorder:
             step_time_ns=self.step_ns[:n], log=log, violations=ins.violations.copy(),
             nonfinite_events=int(ins.nonfinite_events), splits=(int(ins.splits[0]), int(ins.splits[1])),
             prunes=(int(ins.prunes[0]), int(ins.prunes[1])), stop_reason=reason, wall_s=wall_s,
-            extra=dict(extra or {}), mission=mission)
+            extra=dict(extra or {}), mission=mission, supervision=supervision)

@@ -4,7 +4,13 @@ Outcome (issue 8): ``completed`` only says the run ended without a non-finite va
 error norm stayed below ``[outcome] lost_threshold_m`` at every step after ``[outcome] settle_s``; ``lost_at_s`` is
 the first step after the settle time where it did not (null if none), ``max_position_error_m`` the largest error
 after the settle time. A run that ends before the settle time is not judged (``tracked`` null); one with a
-non-finite value is not tracked. The tables print this where they printed "done".
+non-finite value is not tracked.
+
+Outcome (issue 9): ``outcome`` is ``handed_over`` when the supervisor handed the vehicle to the autopilot (then
+``handed_over_at_s`` and ``handover_reason`` say when and why), else ``lost`` when not tracked, ``recovered`` when
+tracked with envelope recoveries (``recoveries``, ``recoveries_per_axis``), ``tracked`` when tracked without any,
+null when not judged. ``supervisor`` says whether one ran. The tables print the outcome where they printed
+"tracked".
 """
 
 from __future__ import annotations
@@ -22,7 +28,9 @@ from .paths import PACKAGE_PARENT
 from .recorder import LOG_COLUMNS, SimulationResult
 
 __all__ = ["summarize", "write_run", "format_table", "git_commit", "tracking_outcome", "outcome_cell",
-           "SUMMARY_WINDOWS"]
+           "run_outcome", "supervision_summary", "OUTCOMES", "SUMMARY_WINDOWS"]
+
+OUTCOMES = ("tracked", "recovered", "handed_over", "lost")
 
 # metric windows (s), as in the issue: tracking before the jump, after it has settled, attitude overall
 SUMMARY_WINDOWS = {"position": ((10.0, 30.0), (40.0, 60.0)), "attitude": ((10.0, 60.0),)}
@@ -65,6 +73,27 @@ def tracking_outcome(t: np.ndarray, err_norm: np.ndarray, lost_threshold_m: floa
             "max_position_error_m": float(finite.max()) if len(finite) else None}
 
 
+def run_outcome(tracked: bool | None, recoveries: int, handed_over_at_s: float | None) -> str | None:
+    """One of :data:`OUTCOMES` (module docstring), or None for a run that is not judged."""
+    if handed_over_at_s is not None:
+        return "handed_over"
+    if tracked is None:
+        return None
+    if not tracked:
+        return "lost"
+    return "recovered" if recoveries > 0 else "tracked"
+
+
+def supervision_summary(res: SimulationResult, tracked: bool | None) -> dict:
+    """The outcome keys of summary.json (issue 9) for a recorded run."""
+    sv = res.supervision
+    per_axis = sv.recoveries_per_axis if sv is not None else (0,) * len(AXES)
+    at = sv.handed_over_at_s if sv is not None else None
+    return {"outcome": run_outcome(tracked, sum(per_axis), at), "supervisor": sv is not None,
+            "recoveries": int(sum(per_axis)), "recoveries_per_axis": dict(zip(AXES, (int(n) for n in per_axis))),
+            "handed_over_at_s": at, "handover_reason": sv.handover_reason if sv is not None else ""}
+
+
 def summarize(res: SimulationResult) -> dict:
     """The metrics of ``summary.json`` (issue 2 shape, plus per-axis detail and provenance), then ``res.extra``.
 
@@ -94,6 +123,7 @@ def summarize(res: SimulationResult) -> dict:
     m = res.cfg.model
     sim_s = len(t) * res.dt_s
     oc = res.cfg.outcome
+    tracking = tracking_outcome(t, ep, oc.lost_threshold_m, oc.settle_s, res.nonfinite)
     summary = {
         "controller": res.controller,
         "mission": res.mission,
@@ -102,7 +132,8 @@ def summarize(res: SimulationResult) -> dict:
         "simulated_s": sim_s,
         "dt_s": res.dt_s,
         "completed": res.completed,
-        **tracking_outcome(t, ep, oc.lost_threshold_m, oc.settle_s, res.nonfinite),
+        **supervision_summary(res, tracking["tracked"]),
+        **tracking,
         "tracking_rule": {"lost_threshold_m": oc.lost_threshold_m, "settle_s": oc.settle_s},
         "nonfinite": res.nonfinite,
         "nonfinite_events": res.nonfinite_events,
@@ -173,11 +204,19 @@ def _fmt(v, digits=4):
 
 
 def outcome_cell(s: dict) -> str:
-    """The table's "tracked" cell: yes, lost at t, not judged (a run shorter than the settle time), NO; then
-    whether the run ended early or with a non-finite value."""
-    lost = s.get("lost_at_s")
-    if s.get("tracked"):
-        cell = "yes"
+    """The table's "outcome" cell: tracked, recovered (n recoveries), handed over at t (the limit), lost at t,
+    not judged (a run shorter than the settle time), NO (lost without a time: non-finite); then whether the run
+    stopped early or had a non-finite value. A summary from before issue 9 (no "outcome") is read from "tracked"."""
+    lost, outcome = s.get("lost_at_s"), s.get("outcome")
+    if "outcome" not in s:
+        outcome = run_outcome(s.get("tracked"), 0, None)
+    if outcome == "handed_over":
+        why = (s.get("handover_reason") or "").partition(":")[0]
+        cell = f"handed over at {s['handed_over_at_s']:.1f} s" + (f" ({why})" if why else "")
+    elif outcome == "recovered":
+        cell = f"recovered ({s.get('recoveries', 0)})"
+    elif outcome == "tracked":
+        cell = "tracked"
     elif lost is not None:
         cell = f"lost at {lost:.1f} s"
     else:
@@ -191,7 +230,7 @@ def outcome_cell(s: dict) -> str:
 
 def format_table(summaries: list[dict], markdown: bool = False) -> str:
     """A short comparison table of one or more summaries."""
-    head = ["controller", "tracked", "RMS pos 10-30 (m)", "RMS pos 40-60 (m)", "max pos >30 (m)",
+    head = ["controller", "outcome", "RMS pos 10-30 (m)", "RMS pos 40-60 (m)", "max pos >30 (m)",
             "RMS att 10-60 (rad)", "violations", "saturation", "neurons pos", "neurons att", "step us (med/p99)"]
     rows = []
     for s in summaries:

@@ -23,6 +23,7 @@ from .model.plant import PlantParams, QuadrotorPlant
 from .mission import Mission, load_mission, start_mission
 from .model.scenario import Disturbance, ReferenceSource, disturbance_from_config, initial_state
 from .recorder import LOG_COLUMNS, FlightRecorder, SimulationResult
+from .supervisor import make_supervisor
 
 __all__ = ["run_simulation", "SimulationResult", "LOG_COLUMNS", "Progress"]
 
@@ -72,7 +73,10 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
     The controller is built from ``cfg.model`` (what it believes), the plant from ``cfg.plant`` (what the vehicle
     is). With [noise] on, the controller is given the plant's state plus noise; the recorded errors of the metrics
     are the true ones. ``reference`` and ``disturbance`` replace the configured ones. ``should_stop`` (e.g. Ctrl-C
-    flag) ends the run early, keeping the data."""
+    flag) ends the run early, keeping the data.
+
+    With ``[supervisor] enabled`` the supervisor (:mod:`offboard.supervisor`) judges every step: it may re-open
+    envelopes, and a hand-over ends the run at that step (its setpoint is recorded but never applied)."""
     sc = cfg.scenario
     dt = sc.dt_s
     x0 = initial_state(sc)
@@ -82,11 +86,13 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
         mission = mission if mission is not None else load_mission(sc.mission)
         source = start_mission(mission, cfg, 0.0, x0[0:3], x0[3:6], float(x0[8]))
         name, end_s = mission.name or sc.mission, source.end_time_s
+    origin = source.plan.origin_m if hasattr(source, "plan") else (0.0, 0.0, 0.0)
     duration = (end_s if end_s < float("inf") else sc.duration_s) if duration_s is None else float(duration_s)
     if not duration > 0:
         raise ValueError("duration must be > 0")
     n_steps = int(round(duration / dt))
     ctrl = make_controller(controller, cfg)
+    sup = make_supervisor(cfg, ctrl, origin)
     dist = disturbance if disturbance is not None else disturbance_from_config(cfg)
     plant = QuadrotorPlant(PlantParams.from_model(cfg.plant), x0, dt, dist)
     noise = MeasurementNoise(cfg.noise) if cfg.noise.enabled else None
@@ -108,6 +114,10 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
             t0 = perf()
             out = ctrl.update(t, state, ref)
             rec.add(t, state, ref, out, perf() - t0, None if noise is None else noise.last)
+            if sup is not None and sup.step(t, state, ref, out) is not None:
+                h = sup.handover
+                reason = f"handed over to the autopilot at t={t:.3f}s ({h.kind}: {h.reason})"
+                break
             plant.step(out.thrust_N, out.torque_N_m)
             if not np.all(np.isfinite(plant.x)):
                 completed, reason = False, f"plant state became non-finite at t={t:.3f}s"
@@ -124,5 +134,5 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
     bar.done()
     return rec.result(controller=controller, cfg=cfg, duration_s=duration, dt_s=dt, completed=completed,
                       reason=reason, wall_s=time.perf_counter() - wall0, diverged=reason.startswith("plant"),
-                      mission=name)
+                      mission=name, supervision=None if sup is None else sup.report())
 

@@ -30,11 +30,11 @@ def test_tracked_while_under_the_threshold_after_the_settle_time():
 
 
 def test_table_cells():
-    assert outcome_cell({"tracked": True, "completed": True}) == "yes"
+    assert outcome_cell({"tracked": True, "completed": True}) == "tracked"  # issue 9: the outcome, not "yes"
     assert outcome_cell({"tracked": False, "lost_at_s": 31.255, "completed": True}) == "lost at 31.3 s"
     assert outcome_cell({"tracked": None, "completed": True}) == "not judged"
     assert outcome_cell({"tracked": False, "lost_at_s": None, "nonfinite": True}) == "NO (non-finite)"
-    assert outcome_cell({"tracked": True, "completed": False}) == "yes (stopped)"
+    assert outcome_cell({"tracked": True, "completed": False}) == "tracked (stopped)"
 
 
 def _cli(args, timeout=300):
@@ -56,7 +56,7 @@ def test_simulate_with_set_end_to_end(tmp_path):
     c = json.loads((out / "config.json").read_text())
     assert c["plant"]["thrust_max_N"] == 15.0 and c["model"]["thrust_max_N"] == 30.0
     assert c["overrides"] == s["overrides"]
-    assert "tracked" in proc.stdout and f"lost at {s['lost_at_s']:.1f} s" in proc.stdout
+    assert "outcome" in proc.stdout and f"lost at {s['lost_at_s']:.1f} s" in proc.stdout
 
 
 @pytest.mark.parametrize("args, words", [
@@ -100,17 +100,17 @@ def test_the_service_passes_set_to_its_vehicle(tmp_path):
     assert c["plant"]["mass_kg"] == 2.1 and c["model"]["mass_kg"] == 2.0 and c["disturbance"]["kind"] == "none"
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert s["tracked"] is None and s["overrides"] == ["disturbance.kind=none", "plant.mass_kg=2.1"]
-    assert "tracked" in svc.stdout and "not judged" in svc.stdout
+    assert "outcome" in svc.stdout and "not judged" in svc.stdout
 
 
-def test_table_header_says_tracked():
+def test_table_header_says_outcome():
     s = {"controller": "x", "tracked": True, "completed": True, "nonfinite": False,
          "rms_position_m": {"10-30": 0.02, "40-60": 0.01}, "max_abs_position_error_m": {"after_30": 0.03},
          "rms_attitude_rad": {"10-60": 0.002}, "envelope_violations": 0, "saturation_fraction": 0.01,
          "neurons": {k: {"initial": 21, "final": 5, "min": 4, "max": 30} for k in ("position", "attitude")},
          "step_time_us": {"median": 13.0, "p99": 20.0}}
     lines = format_table([s]).splitlines()
-    assert lines[0].split()[:2] == ["controller", "tracked"] and lines[1].split()[:2] == ["x", "yes"]
+    assert lines[0].split()[:2] == ["controller", "outcome"] and lines[1].split()[:2] == ["x", "tracked"]
 
 
 @pytest.mark.slow

@@ -47,7 +47,8 @@ def test_the_paper_run_is_tracked_with_the_figures_of_before(paper_run):
     assert s["rms_position_m"]["40-60"] == pytest.approx(0.01615260428002986, rel=1e-6)
     assert s["envelope_violations"] == 0
     assert s["neurons"]["position"]["final"] == 5 and s["neurons"]["attitude"]["final"] == 5
-    assert proc.stdout.split()[1] == "tracked" and "ssnn-appc   yes" in proc.stdout
+    assert proc.stdout.split()[1] == "outcome" and "ssnn-appc   tracked" in proc.stdout
+    assert s["outcome"] == "tracked" and s["supervisor"] is False and s["recoveries"] == 0
 
 
 def test_run_folder_contents(paper_run):

@@ -276,6 +276,7 @@ class SSNNAPPC:
         ins, env = out.internals, self.envelope
         # internals are views of the parts' state: nothing is copied on the hot path
         ins.rho, ins.eps, ins.delta_u, ins.violations = env.rho, env.eps, env.delta_u, env.violations
+        ins.recoveries = env.recoveries
         ins.desired_euler_filtered_rad = self.filter_ref.zhat
         out.euler_rate_command_rad_s = self.filter_a.zhat
         ins.neurons[:] = (self.nn_p.n, self.nn_a.n)
@@ -314,6 +315,11 @@ class SSNNAPPC:
         nrn[0] = self.nn_p.n_arr[0]
         nrn[1] = self.nn_a.n_arr[0]
         return out
+
+    def reopen_envelope(self, axis: int, t_s: float, rho_m: float) -> float:
+        """Envelope recovery (OURS; ``types.EnvelopeRecovery``, ``Envelope.reopen``): restart (18)'s decay of
+        ``axis`` at ``t_s`` from a rho of at least ``rho_m``; the next ``update`` uses it."""
+        return self.envelope.reopen(axis, t_s, rho_m)
 
     def internals(self) -> Internals:
         """Every internal, current: the values that are not views of the parts' state (filter errors, eta_hat, NN

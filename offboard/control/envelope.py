@@ -16,6 +16,11 @@ step with the error on or outside the envelope is counted as a violation.
 
 Reading switch ([readings] rho_dot_delta_u, default on): rho_dot in lambda of (25) is the whole derivative of (18),
 including k1 k2 exp(k2 delta_u) d delta_u/dt; off, that term is dropped (the delta_u term still widens rho itself).
+
+Envelope recovery (OURS, not in the paper; README "Graceful degradation"): (18) is evaluated per axis as
+rho_i(t) = (R_i - rho_inf) exp(-gamma (t - t_i)) + rho_inf + k1 (exp(k2 delta_u) - 1), with R_i = rho_0 and t_i = 0
+until :meth:`Envelope.reopen` restarts the decay of axis i at t_i from a larger R_i (the supervisor,
+``offboard.supervisor``, decides when). Without a reopen this is (18) exactly, bit for bit.
 """
 
 from __future__ import annotations
@@ -91,6 +96,8 @@ class EnvelopeState(NamedTuple):
     r: np.ndarray  # r of (25)
     lam: np.ndarray  # lambda of (25)
     violations: np.ndarray  # int64 per axis: steps with e on or outside (20)
+    rho_start: np.ndarray  # R_i: the rho_0 of (18)'s decay per axis; rho_0 until a recovery restarts it (OURS)
+    t_start: np.ndarray  # t_i: when that decay started (s); 0 until a recovery
 
 
 class EnvelopeParams(NamedTuple):
@@ -112,18 +119,21 @@ class EnvelopeParams(NamedTuple):
 
 @njit
 def evaluate_axes(t: float, e: np.ndarray, first_axis: int, st: EnvelopeState, par: EnvelopeParams) -> None:
-    """(18), its derivative, and (22)-(25) for axes first_axis .. first_axis + len(e) - 1, into ``st``."""
+    """(18), its derivative, and (22)-(25) for axes first_axis .. first_axis + len(e) - 1, into ``st``.
+
+    (18)'s decay of axis i runs from st.rho_start[i] at st.t_start[i] (rho_0 at 0 unless a recovery restarted it)."""
     delta_u, delta_u_dot, rho_out, eps_out, r_out, lam_out = st.delta_u, st.delta_u_dot, st.rho, st.eps, st.r, st.lam
-    rho0, rho_inf, gamma, k1, k2 = par.rho0, par.rho_inf, par.gamma, par.k1, par.k2
+    rho0, t0, rho_inf, gamma, k1, k2 = st.rho_start, st.t_start, par.rho_inf, par.gamma, par.k1, par.k2
     beta_lo, beta_hi, clamp_fraction, violations = par.beta_lo, par.beta_hi, par.clamp_fraction, st.violations
     for j in range(e.shape[0]):
         i = first_axis + j
         ch = 0 if i < 3 else i - 2  # types.AXIS_CHANNEL: x, y, z <- thrust; phi, theta, psi <- own torque
-        rho = rho_of(t, delta_u[ch], rho0[i], rho_inf[i], gamma[i], k1[i], k2[i])
+        tau = t - t0[i]
+        rho = rho_of(tau, delta_u[ch], rho0[i], rho_inf[i], gamma[i], k1[i], k2[i])
         if par.rho_dot_delta_u:
-            rho_dot = rho_rate_of(t, delta_u[ch], delta_u_dot[ch], rho0[i], rho_inf[i], gamma[i], k1[i], k2[i])
+            rho_dot = rho_rate_of(tau, delta_u[ch], delta_u_dot[ch], rho0[i], rho_inf[i], gamma[i], k1[i], k2[i])
         else:  # the reading switched off: only the exponential decay of (18) in rho_dot
-            rho_dot = rho_rate_of(t, 0.0, 0.0, rho0[i], rho_inf[i], gamma[i], k1[i], k2[i])
+            rho_dot = rho_rate_of(tau, 0.0, 0.0, rho0[i], rho_inf[i], gamma[i], k1[i], k2[i])
         eps, r, lam, violated = transform(e[j], rho, rho_dot, beta_lo[i], beta_hi[i], clamp_fraction)
         rho_out[i] = rho
         eps_out[i] = eps
@@ -164,6 +174,9 @@ class Envelope:
     r: np.ndarray = field(default_factory=lambda: np.zeros(6))
     lam: np.ndarray = field(default_factory=lambda: np.zeros(6))
     violations: np.ndarray = field(default_factory=lambda: np.zeros(6, dtype=np.int64))
+    rho_start: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    t_start: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    recoveries: np.ndarray = field(default_factory=lambda: np.zeros(6, dtype=np.int64))  # reopen() per axis
 
     def __post_init__(self):
         c = self.cfg
@@ -173,13 +186,41 @@ class Envelope:
                                      clamp_fraction=float(c.clamp_fraction), ks1=float(c.ks1), ks2=float(c.ks2),
                                      rho_dot_delta_u=bool(self.rho_dot_delta_u))
         self.state = EnvelopeState(delta_u=self.delta_u, delta_u_dot=self.delta_u_dot, rho=self.rho, eps=self.eps,
-                                   r=self.r, lam=self.lam, violations=self.violations)
+                                   r=self.r, lam=self.lam, violations=self.violations, rho_start=self.rho_start,
+                                   t_start=self.t_start)
         self._evaluate = _EVALUATE.bind(st=self.state, par=self.params)
         self._advance = _ADVANCE.bind(st=self.state, par=self.params)
+        self.reset()
 
     def reset(self) -> None:
         for a in self.state:
             a[:] = 0
+        self.rho_start[:] = self.params.rho0
+        self.recoveries[:] = 0
+
+    def decay_part(self, axis: int, t_s: float) -> float:
+        """(R_i - rho_inf) exp(-gamma (t - t_i)) + rho_inf: (18) of ``axis`` at ``t_s`` without its delta_u term."""
+        p = self.params
+        return rho_of(t_s - float(self.t_start[axis]), 0.0, float(self.rho_start[axis]), p.rho_inf[axis],
+                      p.gamma[axis], p.k1[axis], p.k2[axis])
+
+    def reopen(self, axis: int, t_s: float, rho_m: float) -> float:
+        """Envelope recovery (OURS): restart (18)'s decay of ``axis`` at ``t_s`` so that rho is at least ``rho_m``
+        there (units of the axis), then let it decay again at the same gamma towards rho_inf.
+
+        The new R_i is ``rho_m`` less the delta_u term, never below the decaying part it replaces (a reopen never
+        narrows the envelope) nor below rho_inf. Counted in ``recoveries``; returns the new R_i. The next
+        ``evaluate`` uses it."""
+        if not (0 <= axis < 6 and math.isfinite(t_s) and math.isfinite(rho_m)):
+            raise ValueError(f"reopen needs an axis 0..5 and a finite time and rho, got {axis}, {t_s}, {rho_m}")
+        p = self.params
+        ch = 0 if axis < 3 else axis - 2
+        widening = p.k1[axis] * (math.exp(p.k2[axis] * float(self.delta_u[ch])) - 1.0)
+        start = max(rho_m - widening, self.decay_part(axis, t_s), p.rho_inf[axis])
+        self.rho_start[axis] = start
+        self.t_start[axis] = t_s
+        self.recoveries[axis] += 1
+        return start
 
     def evaluate(self, t_s: float, e: np.ndarray, first_axis: int) -> None:
         bound = self._evaluate

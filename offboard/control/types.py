@@ -10,6 +10,8 @@ A controller is any object with
     update(t_s: float, state: VehicleState, ref: Reference) -> ControlOutput
     internals() -> Internals
 
+and optionally ``reopen_envelope(axis, t_s, rho_m)`` (:class:`EnvelopeRecovery`, for the supervisor).
+
 ``update`` may return the same :class:`ControlOutput` object every call, filled in place (it is on the hot path);
 copy what you keep. ``out.internals`` may hold some values from an earlier step (a controller may update the
 expensive ones only on request); ``internals()`` brings every field up to date and returns it: call it when you
@@ -96,6 +98,9 @@ class Internals:
     d_hat: np.ndarray = _zeros(6)  # hat D_p, hat D_a = hat W^T h (45)
     mu_hat: np.ndarray = _zeros(6)  # robust-term estimates (49)
     violations: np.ndarray = field(default_factory=lambda: np.zeros(6, dtype=np.int64))  # steps with |e| >= rho
+    # envelope recoveries per axis since the last reset (OURS: the supervisor's reopen, envelope.py); 0 for a
+    # controller without them (ft-do's envelope is a monitor only)
+    recoveries: np.ndarray = field(default_factory=lambda: np.zeros(6, dtype=np.int64))
     nonfinite_events: int = 0  # steps where a non-finite value was caught and replaced
 
 
@@ -121,3 +126,11 @@ class Controller(Protocol):
     def update(self, t_s: float, state: VehicleState, ref: Reference) -> ControlOutput: ...
 
     def internals(self) -> Internals: ...
+
+
+class EnvelopeRecovery(Protocol):
+    """What a controller whose law runs through the APPF envelope offers the supervisor (OURS, envelope.py):
+    restart (18)'s decay of ``axis`` (0..5, ``AXES``) at ``t_s`` from a rho of at least ``rho_m``. Returns the new
+    start value R_i. SSNN-APPC and its ablations have it; ft-do does not (its envelope is a monitor)."""
+
+    def reopen_envelope(self, axis: int, t_s: float, rho_m: float) -> float: ...

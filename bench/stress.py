@@ -1,0 +1,143 @@
+"""The stress matrix of issue 9 (not a test): every stress x controller, supervisor off and on, as Markdown.
+
+Each cell is one offline run (``run_simulation``) of the paper frame (configs/paper.toml) with the stress's
+``--set`` overrides, then ``supervisor.enabled=false`` or ``true``: its outcome (summary.json ``outcome``) and, when
+it flew the whole run, the RMS position error over 10-30 s / 40-60 s. Every run is also checked for what the
+supervisor promises: every logged setpoint finite and within the [model] limits (4).
+
+Usage: python bench/stress.py [--stress NAME ...] [--controllers NAME ...] [--duration S] [--json FILE]
+Runs one at a time (about 10 min for the whole matrix on the 2-core bench machine).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from offboard.config import load_config  # noqa: E402
+from offboard.control.registry import CONTROLLERS  # noqa: E402
+from offboard.mission import load_mission  # noqa: E402
+from offboard.recorder import LOG_COLUMNS  # noqa: E402
+from offboard.runlog import summarize  # noqa: E402
+from offboard.sim import run_simulation  # noqa: E402
+
+CIRCLE = str(ROOT / "configs" / "missions" / "fast-circle.toml")
+CIRCLE_LIMITS = ("limits.max_speed_m_s=8", "limits.max_accel_m_s2=8", "limits.max_tilt_rad=0.7")
+
+# name -> (what it is, --set overrides, mission file or None). The first five are issue 9's table; the last two
+# are ours (README "Graceful degradation" says why).
+STRESSES: dict[str, tuple[str, tuple[str, ...], str | None]] = {
+    "nominal": ("nominal (30 N, 80/80/160 N m)", (), None),
+    "disturbance-x2": ("disturbance x2, 45 N thrust", ("disturbance.scale=2", "model.thrust_max_N=45"), None),
+    "heavy": ("plant mass +25 %, 30 N", ("plant.mass_kg=2.5",), None),
+    "weak": ("25 N / 50 N m limits", ("model.thrust_max_N=25", "model.torque_max_N_m=[50,50,50]"), None),
+    "circle": ("circle r = 8 m at 0.9 rad/s, (65)", CIRCLE_LIMITS, CIRCLE),
+    "gusts": ("OURS: gusts 4 m/s^2 + 2 rad/s^2 every 5 s", (
+        "disturbance.kind=gust", "disturbance.gust_peak_m_s2=4", "disturbance.gust_peak_rad_s2=2"), None),
+    "inertia-x2": ("OURS: plant inertia x2, 40 N m", (
+        "plant.inertia_kg_m2=[2.5,2.5,5.0]", "model.torque_max_N_m=[40,40,80]"), None),
+}
+
+_THRUST, _TORQUE = LOG_COLUMNS.index("thrust_N"), [LOG_COLUMNS.index(f"torque_{a}") for a in ("phi", "theta", "psi")]
+
+
+def setpoints_sane(res) -> bool:
+    """Every logged setpoint finite and within the controller's limits (4)."""
+    m, log = res.cfg.model, res.log
+    f, tq = log[:, _THRUST], log[:, _TORQUE]
+    return bool(np.all(np.isfinite(f)) and np.all(np.isfinite(tq)) and np.all((f >= 0) & (f <= m.thrust_max_N))
+                and np.all(np.abs(tq) <= np.asarray(m.torque_max_N_m)))
+
+
+def run_cell(stress: str, controller: str, supervised: bool, duration_s: float | None) -> dict:
+    """One run of the matrix: its summary (a few keys) and the setpoint check."""
+    _, sets, mission = STRESSES[stress]
+    cfg = load_config(ROOT / "configs" / "paper.toml",
+                      list(sets) + [f"supervisor.enabled={'true' if supervised else 'false'}"])
+    res = run_simulation(cfg, controller, duration_s, progress=False,
+                         mission=load_mission(mission) if mission else None)
+    s = summarize(res)
+    keep = ("outcome", "tracked", "lost_at_s", "recoveries", "recoveries_per_axis", "handed_over_at_s",
+            "handover_reason", "rms_position_m", "max_position_error_m", "envelope_violations", "nonfinite",
+            "simulated_s", "wall_s")
+    return {"stress": stress, "controller": controller, "supervisor": supervised, "setpoints_sane":
+            setpoints_sane(res), **{k: s[k] for k in keep}}
+
+
+def cell_text(r: dict) -> str:
+    """The Markdown cell of one run: outcome, then RMS 10-30 / 40-60 (m) when the run flew them."""
+    o = r["outcome"]
+    if o == "handed_over":
+        text = f"handed over {r['handed_over_at_s']:.1f} s ({r['handover_reason'].partition(':')[0]})"
+    elif o == "lost":
+        text = f"**lost** {r['lost_at_s']:.1f} s" if r["lost_at_s"] is not None else "**lost**"
+    elif o == "recovered":
+        text = f"recovered ({r['recoveries']})"
+    else:
+        text = str(o)
+    rms = r["rms_position_m"]
+    if o != "lost" and rms.get("40-60") is not None:
+        text += f", {rms['10-30']:.3f} / {rms['40-60']:.3f}"
+    if not r["setpoints_sane"] or r["nonfinite"]:
+        text += " NON-FINITE/OVER LIMIT"
+    return text
+
+
+def matrix_markdown(rows: list[dict], stresses, controllers) -> str:
+    head = ["stress"] + [f"{c} {'on' if sup else 'off'}" for c in controllers for sup in (False, True)]
+    lines = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
+    by = {(r["stress"], r["controller"], r["supervisor"]): r for r in rows}
+    for st in stresses:
+        cells = [STRESSES[st][0]] + [cell_text(by[st, c, sup]) if (st, c, sup) in by else "-"
+                                     for c in controllers for sup in (False, True)]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], cwd=ROOT, capture_output=True,
+                              text=True, timeout=5).stdout.strip() or "?"
+    except (OSError, subprocess.SubprocessError):
+        return "?"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--stress", nargs="+", choices=list(STRESSES), default=list(STRESSES))
+    ap.add_argument("--controllers", nargs="+", choices=CONTROLLERS, default=list(CONTROLLERS))
+    ap.add_argument("--supervisor", choices=("off", "on", "both"), default="both")
+    ap.add_argument("--duration", type=float, metavar="S", help="simulated seconds (default: the mission's, 60)")
+    ap.add_argument("--json", default=str(ROOT / "runs" / "stress.json"), help="where to write every run's figures")
+    args = ap.parse_args(argv)
+    sups = {"off": (False,), "on": (True,), "both": (False, True)}[args.supervisor]
+    load0, t0, rows = os.getloadavg(), time.perf_counter(), []
+    for st in args.stress:
+        for c in args.controllers:
+            for sup in sups:
+                rows.append(run_cell(st, c, sup, args.duration))
+                print(f"{st:16s} {c:10s} supervisor {'on ' if sup else 'off'}: {cell_text(rows[-1])}",
+                      file=sys.stderr, flush=True)
+    wall, load1 = time.perf_counter() - t0, os.getloadavg()
+    print(matrix_markdown(rows, args.stress, args.controllers))
+    print(f"\ncommit {_commit()}, {platform.processor() or platform.machine()} ({os.cpu_count()} cores), "
+          f"1-min load {load0[0]:.2f} at the start, {load1[0]:.2f} at the end; {len(rows)} runs in {wall:.0f} s")
+    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.json).write_text(json.dumps({"commit": _commit(), "load_avg_1m": [load0[0], load1[0]], "wall_s": wall,
+                                           "runs": rows}, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

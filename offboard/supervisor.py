@@ -52,7 +52,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import Config, SupervisorConfig
-from .control.types import AXES, AXIS_CHANNEL, ControlOutput, Controller, Reference, VehicleState
+from .control.types import AXES, ControlOutput, Controller, Reference, VehicleState
+from .jit import njit
 
 __all__ = ["Supervisor", "Handover", "SupervisionReport", "make_supervisor", "HANDOVER_KINDS"]
 
@@ -81,6 +82,65 @@ class SupervisionReport:
         return int(sum(self.recoveries_per_axis))
 
 
+# what judge() found: 0 nothing, else the index in HANDOVER_KINDS + 1
+_NONE = 0
+
+
+@njit
+def judge(t: float, pos: np.ndarray, eul: np.ndarray, p_d: np.ndarray, thrust: float, torque: np.ndarray,
+          euler_cmd: np.ndarray, rate_cmd: np.ndarray, e_pos: np.ndarray, e_att: np.ndarray, rho: np.ndarray,
+          saturated: np.ndarray, sat_since: np.ndarray, targets: np.ndarray, origin: np.ndarray,
+          fence_lo: np.ndarray, fence_hi: np.ndarray, torque_max: np.ndarray, thrust_max: float,
+          cos_max_tilt: float, arm_after_s: float, max_error: float, recover_ratio: float,
+          reopen_fraction: float, saturation_s: float, recover: bool) -> tuple[int, float, int]:
+    """One step's verdict (module docstring), compiled: (limit, value, mask).
+
+    ``limit`` is 0 (none) or 1 + the index of the limit broken in HANDOVER_KINDS, ``value`` what broke it (the
+    tilt in rad, the position error in m; else 0). Without a hand-over and with ``recover``, bit i of ``mask`` asks
+    to re-open axis i to ``targets[i]``; ``sat_since`` (when each channel's unbroken saturation began, NaN if it is
+    not saturated) is advanced in place."""
+    ok = math.isfinite(thrust) and 0.0 <= thrust <= thrust_max
+    for i in range(3):
+        ok = ok and math.isfinite(torque[i]) and abs(torque[i]) <= torque_max[i] and math.isfinite(euler_cmd[i]) \
+            and math.isfinite(rate_cmd[i])
+    if not ok:
+        return 1, 0.0, 0
+    cos_tilt = math.cos(eul[0]) * math.cos(eul[1])
+    if not cos_tilt >= cos_max_tilt:  # NaN too
+        return 2, math.acos(max(-1.0, min(1.0, cos_tilt))) if math.isfinite(cos_tilt) else math.nan, 0
+    inside, err2 = True, 0.0
+    for i in range(3):
+        rel = pos[i] - origin[i]
+        inside = inside and fence_lo[i] <= rel <= fence_hi[i]
+        d = pos[i] - p_d[i]
+        err2 += d * d
+    if not inside:
+        return 3, 0.0, 0
+    err = math.sqrt(err2)
+    if t >= arm_after_s and not err < max_error:
+        return 4, err, 0
+    if not recover:
+        return _NONE, 0.0, 0
+    long_sat = 0  # bit per channel: saturated without a break for saturation_s
+    for c in range(4):
+        if not saturated[c]:
+            sat_since[c] = math.nan
+        elif math.isnan(sat_since[c]):
+            sat_since[c] = t
+        elif t - sat_since[c] >= saturation_s:
+            long_sat |= 1 << c
+            sat_since[c] = t  # the next trigger on this channel after another saturation_s
+    mask = 0
+    for i in range(6):
+        e = e_pos[i] if i < 3 else e_att[i - 3]
+        ratio = abs(e) / rho[i]
+        ch = 0 if i < 3 else i - 2  # types.AXIS_CHANNEL
+        if math.isfinite(ratio) and (ratio > recover_ratio or ((long_sat >> ch) & 1 and ratio > reopen_fraction)):
+            mask |= 1 << i
+            targets[i] = abs(e) / reopen_fraction
+    return _NONE, 0.0, mask
+
+
 class Supervisor:
     """Envelope recovery and hand-over (module docstring) for one controller on one flight.
 
@@ -99,14 +159,14 @@ class Supervisor:
         self.fence_lo_m = np.asarray(lim.geofence_min_m, dtype=float) - margin
         self.fence_hi_m = np.asarray(lim.geofence_max_m, dtype=float) + margin
         self.recoveries = np.zeros(len(AXES), dtype=np.int64)  # over the whole flight (the envelope's count resets)
-        self._e = np.zeros(len(AXES))
+        self._targets = np.zeros(len(AXES))  # the rho each axis asks to be re-opened to (judge)
         self._sat_since = np.full(4, math.nan)  # when each channel's current saturation began (NaN: not saturated)
         self.handover: Handover | None = None
         self.start(origin_m)
 
     def start(self, origin_m) -> None:
-        """A (re)start of the flight at the mission origin ``origin_m``: saturation timers cleared. Call it after
-        ``ctrl.reset()`` (the controller's envelope restarts with it); the flight's counts are kept."""
+        """A (re)start of the flight at the mission origin ``origin_m`` (offboard entry, or re-entry with a reset
+        controller, whose envelope restarts with it): saturation timers cleared, the flight's counts kept."""
         self.origin_m = np.asarray(origin_m, dtype=float).reshape(3).copy()
         self._sat_since[:] = math.nan
 
@@ -117,73 +177,38 @@ class Supervisor:
         step's setpoint), else None (send it; a recovery may have re-opened envelopes for the next step)."""
         if self.handover is not None:
             return self.handover
-        found = self._setpoint_problem(out) or self._flight_problem(t_s, state, ref)
-        if found is not None:
-            self.handover = Handover(float(t_s), found[0], found[1])
+        c, ins = self.cfg, out.internals
+        limit, value, mask = judge(
+            t_s, state.position_m, state.euler_rad, ref.position_m, out.thrust_N, out.torque_N_m,
+            out.desired_euler_rad, out.euler_rate_command_rad_s, ins.position_error_m, ins.attitude_error_rad,
+            ins.rho, out.saturated, self._sat_since, self._targets, self.origin_m, self.fence_lo_m, self.fence_hi_m,
+            self.torque_max_N_m, self.thrust_max_N, self.cos_max_tilt, c.arm_after_s, c.max_position_error_m,
+            c.recover_ratio, c.reopen_fraction, c.saturation_s, self.reopen is not None)
+        if limit:
+            kind = HANDOVER_KINDS[limit - 1]
+            self.handover = Handover(float(t_s), kind, self._why(kind, value, state, out))
             return self.handover
-        if self.reopen is not None:
-            self._recover(t_s, out)
+        if mask:
+            for i in range(len(AXES)):
+                if (mask >> i) & 1:
+                    self.reopen(i, t_s, float(self._targets[i]))
+                    self.recoveries[i] += 1
         return None
 
-    def _setpoint_problem(self, out: ControlOutput) -> tuple[str, str] | None:
-        f, tq = out.thrust_N, out.torque_N_m
-        if not (math.isfinite(f) and 0.0 <= f <= self.thrust_max_N):
-            return "setpoint", f"thrust {f!r} N is not in [0, {self.thrust_max_N:g}] N"
-        if not (np.all(np.isfinite(tq)) and np.all(np.abs(tq) <= self.torque_max_N_m)):
-            return "setpoint", f"torque {tq.tolist()!r} N m is beyond +-{self.torque_max_N_m.tolist()} N m"
-        if not (np.all(np.isfinite(out.desired_euler_rad)) and np.all(np.isfinite(out.euler_rate_command_rad_s))):
-            return "setpoint", "the attitude or rate command is not finite"
-        return None
-
-    def _flight_problem(self, t_s: float, state: VehicleState, ref: Reference) -> tuple[str, str] | None:
+    def _why(self, kind: str, value: float, state: VehicleState, out: ControlOutput) -> str:
+        """The hand-over's reason in words (only when it happens)."""
         c = self.cfg
-        phi, theta = float(state.euler_rad[0]), float(state.euler_rad[1])
-        cos_tilt = math.cos(phi) * math.cos(theta)
-        if not cos_tilt >= self.cos_max_tilt:  # NaN too
-            tilt = math.acos(max(-1.0, min(1.0, cos_tilt))) if math.isfinite(cos_tilt) else math.nan
-            return "tilt", f"tilt {tilt:.3f} rad is above max_tilt_rad {c.max_tilt_rad:g}"
-        p = state.position_m
-        rel = p - self.origin_m
-        if not (np.all(rel >= self.fence_lo_m) and np.all(rel <= self.fence_hi_m)):
-            return "geofence", (f"position {_xyz(rel)} m (from the mission origin) is outside the [limits] geofence "
-                                f"{_xyz(self.fence_lo_m)} .. {_xyz(self.fence_hi_m)} m (margin included)")
-        if t_s >= c.arm_after_s:
-            d = p - ref.position_m
-            err = math.sqrt(float(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]))
-            if not err < c.max_position_error_m:
-                return "position_error", (f"position error {err:.3f} m reached max_position_error_m "
-                                          f"{c.max_position_error_m:g} m")
-        return None
-
-    def _recover(self, t_s: float, out: ControlOutput) -> None:
-        """Re-open each axis whose error is at the envelope or whose channel has stayed saturated too long."""
-        c, ins, e = self.cfg, out.internals, self._e
-        e[:3] = ins.position_error_m
-        e[3:] = ins.attitude_error_rad
-        ratio = np.abs(e) / ins.rho
-        sat, since = out.saturated, self._sat_since
-        long_sat = None
-        if sat.any():
-            for ch in range(4):
-                if not sat[ch]:
-                    since[ch] = math.nan
-                elif math.isnan(since[ch]):
-                    since[ch] = t_s
-                elif t_s - since[ch] >= c.saturation_s:
-                    long_sat = (long_sat or []) + [ch]
-                    since[ch] = t_s  # the next trigger on this channel after another saturation_s
-        else:
-            since[:] = math.nan
-        if long_sat is None and not ratio.max() > c.recover_ratio:
-            return
-        for i in range(len(AXES)):
-            r = ratio[i]
-            if not math.isfinite(r):
-                continue
-            if r > c.recover_ratio or (long_sat is not None and AXIS_CHANNEL[i] in long_sat
-                                       and r > c.reopen_fraction):
-                self.reopen(i, t_s, abs(float(e[i])) / c.reopen_fraction)
-                self.recoveries[i] += 1
+        if kind == "tilt":
+            return f"tilt {value:.3f} rad is above max_tilt_rad {c.max_tilt_rad:g}"
+        if kind == "position_error":
+            return f"position error {value:.3f} m reached max_position_error_m {c.max_position_error_m:g} m"
+        if kind == "geofence":
+            return (f"position {_xyz(state.position_m - self.origin_m)} m (from the mission origin) is outside the "
+                    f"[limits] geofence {_xyz(self.fence_lo_m)} .. {_xyz(self.fence_hi_m)} m (margin included)")
+        return (f"the controller's output is non-finite or beyond the limits (4): thrust {out.thrust_N!r} N (max "
+                f"{self.thrust_max_N:g}), torque {out.torque_N_m.tolist()!r} N m (max "
+                f"{self.torque_max_N_m.tolist()}), attitude command {out.desired_euler_rad.tolist()!r} rad, rate "
+                f"command {out.euler_rate_command_rad_s.tolist()!r} rad/s")
 
     # -------------------------------------------------------------------------------------------------- results
 

@@ -77,7 +77,7 @@ def test_compare_with_set_tells_who_tracked(tmp_path):
                  "--out", tmp_path, "--set", "plant.thrust_max_N=15", "--set", "outcome.settle_s=1"])
     assert proc.returncode == 0, proc.stderr
     table = (tmp_path / "comparison.md").read_text()
-    assert table.startswith("| controller | tracked |")
+    assert table.startswith("| controller | outcome |")
     for name in ("ssnn-appc", "ft-do"):
         s = json.loads((tmp_path / name / "summary.json").read_text())
         assert s["tracked"] is False and f"| {name} | lost at {s['lost_at_s']:.1f} s |" in table

@@ -10,6 +10,11 @@ What it flies is a mission (:mod:`offboard.mission`), started at offboard entry 
 origin is where the vehicle is then (or the world's, for an absolute mission such as the paper's). The loop ends
 at the run's duration, at the end of the mission, or at its land marker (``landing``: the runner then hands the
 vehicle to the autopilot's LAND); live commands (:mod:`.commands`) are applied between steps.
+
+Supervisor hook (issue 9): given a :class:`~offboard.supervisor.Supervisor`, the loop asks it about every step
+before that step's setpoint is sent. On a hand-over the setpoint is not sent, ``handed_over`` holds the decision
+(time, limit, reason) and the loop ends: the runner then asks the autopilot for its hold (or LAND) and records
+``supervisor.report()``. Without one (the default) nothing changes.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ from ..control.types import Controller, Reference
 from ..mission import (BUILTIN_NAMES, Hover, Mission, MissionError, MissionReference, builtin_mission,
                        mission_from_dict, start_mission)
 from ..recorder import FlightRecorder
+from ..supervisor import Handover, Supervisor
 from .commands import Command, CommandPlane
 from .link import LinkError
 from .schema import EnvelopeTopic, NetworkTopic, SetpointTopic, TelemetrySnapshot, VehicleTopic
@@ -41,7 +47,7 @@ class FlightLoop:
     """Flies ``ctrl`` on the session's vehicle for ``duration_s`` of reference time; records every step."""
 
     def __init__(self, session: Session, ctrl: Controller, mission: Mission, recorder: FlightRecorder, telemetry: Telemetry | None, duration_s: float, progress: bool,
-                 commands: CommandPlane | None = None):
+                 commands: CommandPlane | None = None, supervisor: Supervisor | None = None):
         self.session = session
         self.ctrl = ctrl
         self.mission = mission
@@ -50,6 +56,8 @@ class FlightLoop:
         self.landing = False  # the mission (or cmd/land) reached its land marker: hand over to the autopilot's LAND
         self.aborted = False  # cmd/abort: stop flying, hand the vehicle to the autopilot's hold
         self.end_reason = ""  # why the loop ended before the duration, if it did
+        self.supervisor = supervisor  # judges every step before its setpoint is sent (None: no supervisor)
+        self.handed_over: Handover | None = None  # the supervisor handed the vehicle over: stop, ask for hold
         self.recorder = recorder
         self.telemetry = telemetry
         self.duration_s = duration_s
@@ -89,7 +97,7 @@ class FlightLoop:
         self.source = self._start_mission(self.mission)
         s.decoder.stepped_ms = s.decoder.att_ms - 1  # step first on the state at offboard entry (lockstep waits)
         try:
-            while not s.stop() and not self.aborted:
+            while not s.stop() and not self.aborted and self.handed_over is None:
                 fresh = s.pump(0.05 if s.lockstep else 0.01)
                 s.watchdog.check()
                 if not fresh:
@@ -111,10 +119,13 @@ class FlightLoop:
         (the vehicle is not where the mission may start from) ends the flight, handing the vehicle back."""
         st = self.session.state
         try:
-            return start_mission(mission, self.session.cfg, 0.0, st.position_m, st.velocity_m_s,
-                                 float(st.euler_rad[2]))
+            source = start_mission(mission, self.session.cfg, 0.0, st.position_m, st.velocity_m_s,
+                                   float(st.euler_rad[2]))
         except MissionError as exc:
             raise LinkError(f"{exc} (at offboard entry, from the vehicle's state there)") from exc
+        if self.supervisor is not None:
+            self.supervisor.start(source.plan.origin_m)
+        return source
 
     def _mission_over(self, t: float) -> bool:
         """True at the mission's end or land marker (then ``landing``); cheap until the mission's end time."""
@@ -158,6 +169,8 @@ class FlightLoop:
         self.source.sample(t, ref)
         t_c0 = time.perf_counter_ns()
         out = self.ctrl.update(t, st, ref)
+        if self.supervisor is not None and self._handed_over(t, st, ref, out, t_c0):
+            return
         sp = s.encoder.encode(ms, out, st)
         s.send(sp)
         self.sent_wall_s = time.monotonic()
@@ -173,6 +186,17 @@ class FlightLoop:
         if self.progress and self.recorder.n % PROGRESS_EVERY == 0:
             print(f"[offboard] t={t:6.2f}s / {self.duration_s:g}s  wall={self.wall_s:5.1f}s", file=sys.stderr,
                   flush=True)
+
+    def _handed_over(self, t: float, st, ref: Reference, out, t_c0_ns: int) -> bool:
+        """Ask the supervisor about this step; on a hand-over record the step (its setpoint is not sent), keep
+        the decision in ``handed_over`` and say why the loop ends."""
+        h = self.supervisor.step(t, st, ref, out)
+        if h is None:
+            return False
+        self.handed_over = h
+        self.end_reason = f"supervisor hands the vehicle over at t={h.t_s:.2f}s ({h.kind}: {h.reason})"
+        self.recorder.add(t, st, ref, out, time.perf_counter_ns() - t_c0_ns)
+        return True
 
     def _resend_if_stalled(self) -> None:
         """A lost datagram would stall a lockstep sim: send the last setpoint again."""

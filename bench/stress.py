@@ -43,8 +43,8 @@ STRESSES: dict[str, tuple[str, tuple[str, ...], str | None]] = {
     "heavy": ("plant mass +25 %, 30 N", ("plant.mass_kg=2.5",), None),
     "weak": ("25 N / 50 N m limits", ("model.thrust_max_N=25", "model.torque_max_N_m=[50,50,50]"), None),
     "circle": ("circle r = 8 m at 0.9 rad/s, (65)", CIRCLE_LIMITS, CIRCLE),
-    "gusts": ("OURS: gusts 4 m/s^2 + 2 rad/s^2 every 5 s", (
-        "disturbance.kind=gust", "disturbance.gust_peak_m_s2=4", "disturbance.gust_peak_rad_s2=2"), None),
+    "gusts": ("OURS: gusts of 6 m/s^2 and 3 rad/s^2", (
+        "disturbance.kind=gust", "disturbance.gust_peak_m_s2=6", "disturbance.gust_peak_rad_s2=3"), None),
     "inertia-x2": ("OURS: plant inertia x2, 40 N m", (
         "plant.inertia_kg_m2=[2.5,2.5,5.0]", "model.torque_max_N_m=[40,40,80]"), None),
 }

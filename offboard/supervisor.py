@@ -1,0 +1,227 @@
+"""The supervisor: graceful degradation between the controller and the vehicle (issue 9; OURS, the paper has none).
+
+It sits outside the pure maths (DESIGN 2): after every controller step, before the setpoint goes out, it looks at
+the step and may do one of two things.
+
+**Envelope recovery.** SSNN-APPC's transform (24), eps = tan(pi e / (2 rho)), is singular at |e| = rho: when a
+stress pushes the error onto the envelope, eps and r of (25) explode, the demands of (26), (41), (47) climb to
+~1e9 and the vehicle is lost. The supervisor re-opens the envelope before that. On axis i (x, y, z, phi, theta,
+psi), when
+
+* |e_i| > ``recover_ratio`` rho_i (default 0.95), or
+* the channel driving axis i ((18): thrust for x, y, z, each torque for its own attitude axis) has been saturated
+  without a break for ``saturation_s`` (default 0.5 s) and |e_i| > ``reopen_fraction`` rho_i,
+
+it restarts (18)'s decay of that axis now, from the rho that puts |e_i| at ``reopen_fraction`` (default 0.5) of it:
+R_i = |e_i| / reopen_fraction less (18)'s delta_u term, never narrower than before (``Envelope.reopen``). From there
+rho_i decays again at the axis' own gamma towards rho_inf, so the prescribed performance comes back as the error
+does. Each reopen is one recovery of that axis. The recovery acts on the step after the one that triggered it (that
+step's setpoint is already saturated by (4)). Only a controller whose law runs through the envelope
+(:class:`~offboard.control.types.EnvelopeRecovery`: SSNN-APPC, rbf, none) can recover; ft-do cannot (its envelope
+is a monitor), so for it the supervisor only hands over.
+
+**Hand-over.** When tracking is lost past hard limits, the supervisor hands the vehicle to the autopilot (the
+service asks for its hold, PX4 HOLD / ArduPilot LOITER, or LAND; offline the run ends there). The limits, checked
+in this order on the step's state (before its setpoint is sent):
+
+* ``setpoint``: the controller's output is non-finite or beyond the [model] limits (4) (a backstop: the controllers
+  already guard it, so this should never fire);
+* ``tilt``: the vehicle's tilt from upright, acos(cos phi cos theta), is above ``max_tilt_rad``;
+* ``geofence``: the vehicle is outside the [limits] geofence (relative to the mission origin) by more than
+  ``geofence_margin_m``;
+* ``position_error``: from ``arm_after_s`` on (the start-up transient is not judged), |p - p_d| >=
+  ``max_position_error_m``. The defaults (1 m, 10 s) are [outcome]'s lost_threshold_m and settle_s, so a run the
+  study would call lost is handed over at that moment instead.
+
+The first hand-over is final: :meth:`Supervisor.step` returns it from then on and the caller must not send that
+step's setpoint. The setpoints sent before it are all finite and within the limits (the ``setpoint`` check).
+
+Use (the offline loop, and later the service's flight loop)::
+
+    sup = make_supervisor(cfg, ctrl, origin_m)      # None when [supervisor] enabled = false
+    ...
+    out = ctrl.update(t, state, ref)
+    handover = sup.step(t, state, ref, out)          # None: send the setpoint; else hand the vehicle over
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import Config, SupervisorConfig
+from .control.types import AXES, ControlOutput, Controller, Reference, VehicleState
+from .jit import njit
+
+__all__ = ["Supervisor", "Handover", "SupervisionReport", "make_supervisor", "HANDOVER_KINDS"]
+
+HANDOVER_KINDS = ("setpoint", "tilt", "geofence", "position_error")
+
+
+@dataclass(frozen=True)
+class Handover:
+    """The supervisor's decision to give the vehicle to the autopilot: when, which limit, and why in words."""
+
+    t_s: float
+    kind: str  # one of HANDOVER_KINDS
+    reason: str
+
+
+@dataclass(frozen=True)
+class SupervisionReport:
+    """What a supervised run adds to summary.json (``offboard.runlog``)."""
+
+    recoveries_per_axis: tuple[int, ...]  # AXES order
+    handed_over_at_s: float | None
+    handover_reason: str  # "" unless handed over: "<kind>: <words>"
+
+    @property
+    def recoveries(self) -> int:
+        return int(sum(self.recoveries_per_axis))
+
+
+# what judge() found: 0 nothing, else the index in HANDOVER_KINDS + 1
+_NONE = 0
+
+
+@njit
+def judge(t: float, pos: np.ndarray, eul: np.ndarray, p_d: np.ndarray, thrust: float, torque: np.ndarray,
+          euler_cmd: np.ndarray, rate_cmd: np.ndarray, e_pos: np.ndarray, e_att: np.ndarray, rho: np.ndarray,
+          saturated: np.ndarray, sat_since: np.ndarray, targets: np.ndarray, origin: np.ndarray,
+          fence_lo: np.ndarray, fence_hi: np.ndarray, torque_max: np.ndarray, thrust_max: float,
+          cos_max_tilt: float, arm_after_s: float, max_error: float, recover_ratio: float,
+          reopen_fraction: float, saturation_s: float, recover: bool) -> tuple[int, float, int]:
+    """One step's verdict (module docstring), compiled: (limit, value, mask).
+
+    ``limit`` is 0 (none) or 1 + the index of the limit broken in HANDOVER_KINDS, ``value`` what broke it (the
+    tilt in rad, the position error in m; else 0). Without a hand-over and with ``recover``, bit i of ``mask`` asks
+    to re-open axis i to ``targets[i]``; ``sat_since`` (when each channel's unbroken saturation began, NaN if it is
+    not saturated) is advanced in place."""
+    ok = math.isfinite(thrust) and 0.0 <= thrust <= thrust_max
+    for i in range(3):
+        ok = ok and math.isfinite(torque[i]) and abs(torque[i]) <= torque_max[i] and math.isfinite(euler_cmd[i]) \
+            and math.isfinite(rate_cmd[i])
+    if not ok:
+        return 1, 0.0, 0
+    cos_tilt = math.cos(eul[0]) * math.cos(eul[1])
+    if not cos_tilt >= cos_max_tilt:  # NaN too
+        return 2, math.acos(max(-1.0, min(1.0, cos_tilt))) if math.isfinite(cos_tilt) else math.nan, 0
+    inside, err2 = True, 0.0
+    for i in range(3):
+        rel = pos[i] - origin[i]
+        inside = inside and fence_lo[i] <= rel <= fence_hi[i]
+        d = pos[i] - p_d[i]
+        err2 += d * d
+    if not inside:
+        return 3, 0.0, 0
+    err = math.sqrt(err2)
+    if t >= arm_after_s and not err < max_error:
+        return 4, err, 0
+    if not recover:
+        return _NONE, 0.0, 0
+    long_sat = 0  # bit per channel: saturated without a break for saturation_s
+    for c in range(4):
+        if not saturated[c]:
+            sat_since[c] = math.nan
+        elif math.isnan(sat_since[c]):
+            sat_since[c] = t
+        elif t - sat_since[c] >= saturation_s:
+            long_sat |= 1 << c
+            sat_since[c] = t  # the next trigger on this channel after another saturation_s
+    mask = 0
+    for i in range(6):
+        e = e_pos[i] if i < 3 else e_att[i - 3]
+        ratio = abs(e) / rho[i]
+        ch = 0 if i < 3 else i - 2  # types.AXIS_CHANNEL
+        if math.isfinite(ratio) and (ratio > recover_ratio or ((long_sat >> ch) & 1 and ratio > reopen_fraction)):
+            mask |= 1 << i
+            targets[i] = abs(e) / reopen_fraction
+    return _NONE, 0.0, mask
+
+
+class Supervisor:
+    """Envelope recovery and hand-over (module docstring) for one controller on one flight.
+
+    ``origin_m`` is the mission origin (paper frame), the geofence's reference point. ``ctrl`` may offer
+    ``reopen_envelope`` (:class:`~offboard.control.types.EnvelopeRecovery`); without it only hand-over applies."""
+
+    def __init__(self, cfg: Config, ctrl: Controller, origin_m=(0.0, 0.0, 0.0)):
+        self.cfg: SupervisorConfig = cfg.supervisor
+        self.ctrl = ctrl
+        self.reopen = getattr(ctrl, "reopen_envelope", None)
+        m, lim = cfg.model, cfg.limits
+        self.thrust_max_N = float(m.thrust_max_N)
+        self.torque_max_N_m = np.asarray(m.torque_max_N_m, dtype=float).copy()
+        self.cos_max_tilt = math.cos(self.cfg.max_tilt_rad)
+        margin = self.cfg.geofence_margin_m
+        self.fence_lo_m = np.asarray(lim.geofence_min_m, dtype=float) - margin
+        self.fence_hi_m = np.asarray(lim.geofence_max_m, dtype=float) + margin
+        self.recoveries = np.zeros(len(AXES), dtype=np.int64)  # over the whole flight (the envelope's count resets)
+        self._targets = np.zeros(len(AXES))  # the rho each axis asks to be re-opened to (judge)
+        self._sat_since = np.full(4, math.nan)  # when each channel's current saturation began (NaN: not saturated)
+        self.handover: Handover | None = None
+        self.start(origin_m)
+
+    def start(self, origin_m) -> None:
+        """A (re)start of the flight at the mission origin ``origin_m`` (offboard entry, or re-entry with a reset
+        controller, whose envelope restarts with it): saturation timers cleared, the flight's counts kept."""
+        self.origin_m = np.asarray(origin_m, dtype=float).reshape(3).copy()
+        self._sat_since[:] = math.nan
+
+    # ------------------------------------------------------------------------------------------------- per step
+
+    def step(self, t_s: float, state: VehicleState, ref: Reference, out: ControlOutput) -> Handover | None:
+        """Judge one controller step: the Handover if the vehicle must be handed over now (do not send this
+        step's setpoint), else None (send it; a recovery may have re-opened envelopes for the next step)."""
+        if self.handover is not None:
+            return self.handover
+        c, ins = self.cfg, out.internals
+        limit, value, mask = judge(
+            t_s, state.position_m, state.euler_rad, ref.position_m, out.thrust_N, out.torque_N_m,
+            out.desired_euler_rad, out.euler_rate_command_rad_s, ins.position_error_m, ins.attitude_error_rad,
+            ins.rho, out.saturated, self._sat_since, self._targets, self.origin_m, self.fence_lo_m, self.fence_hi_m,
+            self.torque_max_N_m, self.thrust_max_N, self.cos_max_tilt, c.arm_after_s, c.max_position_error_m,
+            c.recover_ratio, c.reopen_fraction, c.saturation_s, self.reopen is not None)
+        if limit:
+            kind = HANDOVER_KINDS[limit - 1]
+            self.handover = Handover(float(t_s), kind, self._why(kind, value, state, out))
+            return self.handover
+        if mask:
+            for i in range(len(AXES)):
+                if (mask >> i) & 1:
+                    self.reopen(i, t_s, float(self._targets[i]))
+                    self.recoveries[i] += 1
+        return None
+
+    def _why(self, kind: str, value: float, state: VehicleState, out: ControlOutput) -> str:
+        """The hand-over's reason in words (only when it happens)."""
+        c = self.cfg
+        if kind == "tilt":
+            return f"tilt {value:.3f} rad is above max_tilt_rad {c.max_tilt_rad:g}"
+        if kind == "position_error":
+            return f"position error {value:.3f} m reached max_position_error_m {c.max_position_error_m:g} m"
+        if kind == "geofence":
+            return (f"position {_xyz(state.position_m - self.origin_m)} m (from the mission origin) is outside the "
+                    f"[limits] geofence {_xyz(self.fence_lo_m)} .. {_xyz(self.fence_hi_m)} m (margin included)")
+        return (f"the controller's output is non-finite or beyond the limits (4): thrust {out.thrust_N!r} N (max "
+                f"{self.thrust_max_N:g}), torque {out.torque_N_m.tolist()!r} N m (max "
+                f"{self.torque_max_N_m.tolist()}), attitude command {out.desired_euler_rad.tolist()!r} rad, rate "
+                f"command {out.euler_rate_command_rad_s.tolist()!r} rad/s")
+
+    # -------------------------------------------------------------------------------------------------- results
+
+    def report(self) -> SupervisionReport:
+        h = self.handover
+        return SupervisionReport(tuple(int(n) for n in self.recoveries), None if h is None else h.t_s,
+                                 "" if h is None else f"{h.kind}: {h.reason}")
+
+
+def make_supervisor(cfg: Config, ctrl: Controller, origin_m=(0.0, 0.0, 0.0)) -> Supervisor | None:
+    """The configured supervisor for ``ctrl``, or None when ``[supervisor] enabled = false``."""
+    return Supervisor(cfg, ctrl, origin_m) if cfg.supervisor.enabled else None
+
+
+def _xyz(v) -> str:
+    return "(" + ", ".join(f"{float(x):.2f}" for x in v) + ")"

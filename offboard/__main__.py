@@ -106,6 +106,8 @@ def _add_service_args(svc) -> None:
                                                             "(default configs/zenoh.json5: loopback, no multicast)")
     svc.add_argument("--no-zenoh", action="store_true", help="do not publish on Zenoh")
     svc.add_argument("--land", action="store_true", help="at the end, request LAND instead of hold")
+    svc.add_argument("--no-tlog", action="store_true", help="write no flight.tlog (by default it is written, "
+                                                            "capped at [service] tlog_max_mb)")
     _add_mission(svc, "; at its land marker the service hands the vehicle to the autopilot's LAND")
     svc.add_argument("--accept-commands", action="store_true",
                      help="take live commands on Zenoh: <prefix>/<vehicle>/cmd/goto, hover, mission, land, abort "
@@ -251,7 +253,7 @@ def main(argv: list[str] | None = None) -> int:
             zenoh_config=Path(args.zenoh_config) if args.zenoh_config else None, no_zenoh=args.no_zenoh,
             sim=args.sim, lockstep=args.lockstep, sim_personality=args.personality,
             control_rate_hz=args.control_rate, quiet=args.quiet, land_on_exit=args.land,
-            mission=args.mission, accept_commands=args.accept_commands))
+            mission=args.mission, accept_commands=args.accept_commands, no_tlog=args.no_tlog))
     except (ConfigError, MissionError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -267,17 +267,49 @@ def _validate(cfg: Config, where: str) -> None:
         (o.lost_threshold_m > 0 and o.settle_s >= 0, "[outcome] needs lost_threshold_m > 0 and settle_s >= 0"),
         (d.seed >= 0 and cfg.noise.seed >= 0 and nn.centre_seed >= 0, "seeds must be >= 0"),
     ]
+    checks += _gain_checks(cfg)
     sv = cfg.service
     for name in ("connect_timeout_s", "heartbeat_timeout_s", "state_timeout_s", "state_rate_hz",
                  "telemetry_rate_hz", "reentry_timeout_s", "land_timeout_s"):
         checks.append((getattr(sv, name) > 0, f"[service] {name} must be > 0"))
     checks.append((sv.prestream_s >= 0, "[service] prestream_s must be >= 0"))
+    checks.append((sv.tlog_max_mb >= 0, "[service] tlog_max_mb must be >= 0 (0: no cap)"))
     checks.append((sv.mode_retries >= 1, "[service] mode_retries must be >= 1"))
     checks.append((bool(sv.zenoh_prefix) and "/" not in sv.zenoh_prefix and "*" not in sv.zenoh_prefix,
                    "[service] zenoh_prefix must be one key chunk (no '/' or '*')"))
     for ok, msg in checks:
         if not ok:
             raise ConfigError(f"{where}: {msg}")
+
+
+# gains, rates and widths that must be > 0 (issue 10: a negative or zero gain is refused, not flown), by section;
+# (name, lo, hi): an exponent in the open interval (lo, hi)
+_POSITIVE = {
+    "controller": ("kp1", "kp2", "kp3", "kp4", "ka1", "ka2", "ka3", "ka4", "min_vertical_accel_m_s2"),
+    "envelope": ("gamma_1_s", "k1", "k2", "ks1", "ks2", "beta_lower", "beta_upper", "excess_cap"),
+    "filter": ("p1", "p2", "attitude_reference_time_constant_s"),
+    "ssnn": ("width", "kw1", "kw2", "kw3", "kw4", "kmu1", "kmu2", "upsilon1", "upsilon2", "kp5", "kp6", "ka5", "ka6",
+             "decay_nu", "delete_index_threshold"),
+    "ftdo": ("lambda1_p", "lambda2_p", "lambda3_p", "lambda1_a", "lambda2_a", "lambda3_a", "L1", "L2", "kt1", "kt2",
+             "kt3", "kt4", "alpha_p", "beta_p", "alpha_a", "beta_a", "reference_differentiator_rad_s"),
+}
+_NON_NEGATIVE = {"filter": ("sigma", "eta0")}
+_EXPONENTS = {"controller": (("q1", 0, 1), ("q2", 1, np.inf), ("q3", 0, 1), ("q4", 1, np.inf)),
+              "ssnn": (("q5", 0, 1), ("q6", 1, np.inf))}
+
+
+def _gain_checks(cfg: Config) -> list:
+    checks = []
+    for section, names in _POSITIVE.items():
+        obj = getattr(cfg, section)
+        checks += [(bool(np.all(np.asarray(getattr(obj, n)) > 0)), f"[{section}] {n} must be > 0") for n in names]
+    for section, names in _NON_NEGATIVE.items():
+        obj = getattr(cfg, section)
+        checks += [(bool(np.all(np.asarray(getattr(obj, n)) >= 0)), f"[{section}] {n} must be >= 0") for n in names]
+    for section, rows in _EXPONENTS.items():
+        obj = getattr(cfg, section)
+        checks += [(lo < getattr(obj, n) < hi, f"[{section}] {n} must be in ({lo:g}, {hi:g})") for n, lo, hi in rows]
+    return checks
 
 
 def _read_document(path: Path, chain: tuple[Path, ...] = ()) -> dict:

@@ -266,3 +266,4 @@ class ServiceConfig:
     telemetry_rate_hz: float = 50.0  # Zenoh publishing rate, apart from the control loop
     zenoh_prefix: str = "ssnn_appc"  # keys are <prefix>/<vehicle>/...
     land_timeout_s: float = 120.0  # after a mission's land marker: LAND must end in a disarm within this
+    tlog_max_mb: float = 64.0  # flight.tlog + flight.tlog.1 together at most this (MiB); 0: no cap (--no-tlog: none)

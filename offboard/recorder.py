@@ -9,11 +9,18 @@ same shapes, so ``summary.json`` and ``controller.csv`` (DESIGN 8) mean the same
 
 The recorder grows when a flight runs longer than planned (offboard re-entries restart the reference clock), so
 it never drops data; with the right size hint (the offline loop knows its step count) it never grows at all.
+
+A service flight may last any time (issue 10), so its recorder is *bounded* (``spool=PATH``): the full-rate
+histories are folded into :class:`~offboard.metrics.RunningMetrics` every ``CHUNK_STEPS`` steps and forgotten, and
+the log rows are appended to the ``spool`` file (controller.csv's text, the same format) every ``LOG_CHUNK_ROWS``
+rows. Its memory is then the same after a minute or a day; the summary metrics are the same (see
+:mod:`offboard.metrics` for the one approximation).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -21,8 +28,12 @@ import numpy as np
 from .config import Config
 from .control.types import (ATTITUDE_AXES, AXES, CHANNELS, POSITION_AXES, ControlOutput, Internals, Reference,
                             VehicleState)
+from .metrics import RunningMetrics
 
-__all__ = ["LOG_COLUMNS", "SimulationResult", "FlightRecorder", "log_row"]
+__all__ = ["LOG_COLUMNS", "SimulationResult", "FlightRecorder", "log_row", "CHUNK_STEPS", "LOG_CHUNK_ROWS"]
+
+CHUNK_STEPS = 8192  # a bounded recorder folds its full-rate histories into the metrics this often
+LOG_CHUNK_ROWS = 256  # ... and appends its log rows to the spool file this often
 
 
 def _cols(prefix: str, names) -> list[str]:
@@ -75,6 +86,10 @@ class SimulationResult:
     wall_s: float = 0.0
     extra: dict = field(default_factory=dict)  # more summary.json keys (the service's link statistics)
     mission: str = "paper"  # what was flown (the reference's name), summary.json "mission"
+    # a bounded recorder's run: the metrics folded so far (the histories above then hold only the last chunk) and
+    # the file controller.csv's rows were streamed to (``log`` is then empty)
+    metrics: RunningMetrics | None = None
+    log_path: Path | None = None
 
 
 def log_row(t_s: float, state: VehicleState, ref: Reference, out: ControlOutput, d_true: np.ndarray) -> np.ndarray:
@@ -99,25 +114,41 @@ class FlightRecorder:
     ``internals`` is the controller's ``internals()``: called only on logged steps, because bringing every
     internal up to date costs more than a step. ``truth(t_s, out)`` gives the lumped disturbance D the plant really
     felt, for the ``d_true`` columns; without it (a real or remote vehicle: nobody knows) they are NaN, and NaN there
-    does not count as a non-finite value.
+    does not count as a non-finite value. ``spool`` (a file path) makes the recorder bounded (module docstring);
+    its metrics then need ``cfg`` (the disturbance jump and the tracking rule).
     """
 
     def __init__(self, n_hint: int, decimation: int, internals: Callable[[], Internals],
-                 truth: Callable[[float, ControlOutput], np.ndarray] | None = None):
-        n = max(int(n_hint), 1)
+                 truth: Callable[[float, ControlOutput], np.ndarray] | None = None, spool: Path | None = None,
+                 cfg: Config | None = None):
+        self.spool = Path(spool) if spool is not None else None
+        n = max(int(n_hint), 1) if self.spool is None else CHUNK_STEPS
         self.decimation = int(decimation)
         self.internals = internals
         self.truth = truth
         self.n = 0  # steps recorded
+        self._base = 0  # steps folded into the metrics and forgotten (bounded recorder)
         self.t = np.zeros(n)
         self.e_pos = np.zeros((n, 3))
         self.e_att = np.zeros((n, 3))
         self.sat = np.zeros((n, 4), dtype=bool)
         self.neurons = np.zeros((n, 2), dtype=np.int64)
         self.step_ns = np.zeros(n, dtype=np.int64)
-        self.log = np.zeros((n // self.decimation + 1, len(LOG_COLUMNS)))
+        rows = n // self.decimation + 1 if self.spool is None else LOG_CHUNK_ROWS
+        self.log = np.zeros((rows, len(LOG_COLUMNS)))
         self.rows = 0  # rows of self.log filled
+        self.rows_written = 0  # rows appended to the spool file
         self._no_truth = np.full(6, np.nan)
+        self.metrics = None
+        self._last = None  # (t, e_pos, e_att) of the last step folded (bounded recorder)
+        self._spool_file = None
+        self._log_finite = True  # every row written so far was finite (where it must be)
+        if self.spool is not None:
+            if cfg is None:
+                raise ValueError("a bounded recorder (spool) needs cfg for its metrics")
+            self.metrics = RunningMetrics(cfg.disturbance.jump_s, cfg.outcome.lost_threshold_m, cfg.outcome.settle_s)
+            self._spool_file = open(self.spool, "w")
+            self._spool_file.write(",".join(LOG_COLUMNS) + "\n")
 
     def add(self, t_s: float, state: VehicleState, ref: Reference, out: ControlOutput, step_ns: int,
             sensor_error: np.ndarray | None = None) -> None:
@@ -125,9 +156,10 @@ class FlightRecorder:
 
         ``sensor_error`` (offline with [noise]: measured - true 12-vector state) is taken out of the errors of the
         metrics, so they are the true errors; controller.csv keeps what the controller saw."""
-        k = self.n
+        k = self.n - self._base
         if k >= len(self.t):
-            self._grow()
+            self._grow() if self.spool is None else self._fold()
+            k = self.n - self._base
         ins = out.internals
         self.t[k] = t_s
         self.e_pos[k] = ins.position_error_m
@@ -138,14 +170,17 @@ class FlightRecorder:
         self.sat[k] = out.saturated
         self.neurons[k] = ins.neurons
         self.step_ns[k] = step_ns
-        if k % self.decimation == 0:
+        if self.n % self.decimation == 0:
             self.internals()
             if self.rows >= len(self.log):
-                self.log = np.concatenate([self.log, np.zeros_like(self.log)])
+                if self.spool is None:
+                    self.log = np.concatenate([self.log, np.zeros_like(self.log)])
+                else:
+                    self._flush_rows()
             d_true = self.truth(t_s, out) if self.truth is not None else self._no_truth
             self.log[self.rows] = log_row(t_s, state, ref, out, d_true)
             self.rows += 1
-        self.n = k + 1
+        self.n += 1
 
     def _grow(self) -> None:
         """Double the full-rate histories (amortised O(1) per step)."""
@@ -153,16 +188,45 @@ class FlightRecorder:
             np.concatenate([a, np.zeros_like(a)])
             for a in (self.t, self.e_pos, self.e_att, self.sat, self.neurons, self.step_ns))
 
+    def _fold(self) -> None:
+        """Bounded: fold the held steps into the metrics and start the chunk again."""
+        k = self.n - self._base
+        self.metrics.fold(self.t[:k], self.e_pos[:k], self.e_att[:k], self.sat[:k], self.neurons[:k],
+                          self.step_ns[:k])
+        self._last = (self.t[k - 1], self.e_pos[k - 1].copy(), self.e_att[k - 1].copy()) if k else None
+        self._base = self.n
+
+    def _flush_rows(self) -> None:
+        """Bounded: append the held log rows to the spool file (controller.csv's format)."""
+        rows = self.log[:self.rows]
+        if self.truth is None:
+            rows_checked = np.delete(rows, _D_TRUE, axis=1)
+        else:
+            rows_checked = rows
+        self._log_finite = self._log_finite and bool(np.all(np.isfinite(rows_checked)))
+        if self.rows:
+            np.savetxt(self._spool_file, rows, delimiter=",", fmt="%.9g")
+        self.rows_written += self.rows
+        self.rows = 0
+
     @property
     def last_t_s(self) -> float | None:
-        return float(self.t[self.n - 1]) if self.n else None
+        k = self.n - self._base
+        if k:
+            return float(self.t[k - 1])
+        return float(self._last[0]) if self.n else None
 
     def result(self, *, controller: str, cfg: Config, duration_s: float, dt_s: float, completed: bool,
                reason: str = "", wall_s: float = 0.0, diverged: bool = False,
                extra: dict | None = None, mission: str = "paper") -> SimulationResult:
-        """The run as recorded. ``diverged``: the run stopped because the plant state became non-finite."""
-        n, log = self.n, self.log[:self.rows]
+        """The run as recorded. ``diverged``: the run stopped because the plant state became non-finite. A bounded
+        recorder's spool file is complete (and closed) after this; the result names it in ``log_path``."""
         ins = self.internals()
+        if self.spool is not None:
+            return self._bounded_result(ins, controller=controller, cfg=cfg, duration_s=duration_s, dt_s=dt_s,
+                                        completed=completed, reason=reason, wall_s=wall_s, diverged=diverged,
+                                        extra=extra, mission=mission)
+        n, log = self.n, self.log[:self.rows]
         checked = log if self.truth is not None else np.delete(log, _D_TRUE, axis=1)
         nonfinite = diverged or ins.nonfinite_events > 0 or not bool(np.all(np.isfinite(checked)))
         return SimulationResult(
@@ -173,3 +237,30 @@ class FlightRecorder:
             nonfinite_events=int(ins.nonfinite_events), splits=(int(ins.splits[0]), int(ins.splits[1])),
             prunes=(int(ins.prunes[0]), int(ins.prunes[1])), stop_reason=reason, wall_s=wall_s,
             extra=dict(extra or {}), mission=mission)
+
+    def _bounded_result(self, ins: Internals, *, cfg: Config, diverged: bool, extra, reason: str,
+                        **kw) -> SimulationResult:
+        k = self.n - self._base
+        held = (self.t[:k].copy(), self.e_pos[:k].copy(), self.e_att[:k].copy(), self.sat[:k].copy(),
+                self.neurons[:k].copy(), self.step_ns[:k].copy())
+        if k:
+            self._fold()
+        if self._spool_file is not None:
+            self._flush_rows()
+            self._spool_file.close()
+            self._spool_file = None
+        nonfinite = diverged or ins.nonfinite_events > 0 or not self._log_finite
+        return SimulationResult(
+            cfg=cfg, nonfinite=nonfinite, time_s=held[0], position_error_m=held[1], attitude_error_rad=held[2],
+            saturated=held[3], neurons=held[4], step_time_ns=held[5], log=np.zeros((0, len(LOG_COLUMNS))),
+            violations=ins.violations.copy(), nonfinite_events=int(ins.nonfinite_events),
+            splits=(int(ins.splits[0]), int(ins.splits[1])), prunes=(int(ins.prunes[0]), int(ins.prunes[1])),
+            stop_reason=reason, extra=dict(extra or {}), metrics=self.metrics, log_path=self.spool, **kw)
+
+    def discard(self) -> None:
+        """Close and delete a bounded recorder's spool file (nothing was flown worth a run folder)."""
+        if self._spool_file is not None:
+            self._spool_file.close()
+            self._spool_file = None
+        if self.spool is not None and self.spool.exists():
+            self.spool.unlink()

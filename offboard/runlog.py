@@ -19,20 +19,11 @@ import numpy as np
 from .config import config_to_dict
 from .control.types import ATTITUDE_AXES, AXES, CHANNEL_NAMES, POSITION_AXES
 from .paths import PACKAGE_PARENT
+from .metrics import SUMMARY_WINDOWS, RunningMetrics
 from .recorder import LOG_COLUMNS, SimulationResult
 
 __all__ = ["summarize", "write_run", "format_table", "git_commit", "tracking_outcome", "outcome_cell",
            "SUMMARY_WINDOWS"]
-
-# metric windows (s), as in the issue: tracking before the jump, after it has settled, attitude overall
-SUMMARY_WINDOWS = {"position": ((10.0, 30.0), (40.0, 60.0)), "attitude": ((10.0, 60.0),)}
-
-
-def _rms_window(t: np.ndarray, err_norm: np.ndarray, lo: float, hi: float):
-    mask = (t >= lo) & (t < hi)
-    if not mask.any():
-        return None
-    return float(np.sqrt(np.mean(err_norm[mask] ** 2)))
 
 
 def git_commit(repo: Path | None = None) -> str | None:
@@ -68,32 +59,25 @@ def tracking_outcome(t: np.ndarray, err_norm: np.ndarray, lost_threshold_m: floa
 def summarize(res: SimulationResult) -> dict:
     """The metrics of ``summary.json`` (issue 2 shape, plus per-axis detail and provenance), then ``res.extra``.
 
+    The metrics come from ``res.metrics`` when the recorder streamed them (a service flight: the histories were
+    folded chunk by chunk, :mod:`offboard.metrics`), else from the histories in ``res``, folded here at once.
     ``res.extra`` adds keys (the service's link statistics) or replaces computed ones in place (the service's own
     ``realtime_factor``, over flown rather than recorded time), so the key order stays that of this function."""
-    t = res.time_s
-    ep = np.linalg.norm(res.position_error_m, axis=1) if len(t) else np.zeros(0)
-    ea = np.linalg.norm(res.attitude_error_rad, axis=1) if len(t) else np.zeros(0)
-    dist = res.cfg.disturbance
-    after = t >= dist.jump_s
-    rms_pos = {f"{lo:g}-{hi:g}": _rms_window(t, ep, lo, hi) for lo, hi in SUMMARY_WINDOWS["position"]}
-    rms_att = {f"{lo:g}-{hi:g}": _rms_window(t, ea, lo, hi) for lo, hi in SUMMARY_WINDOWS["attitude"]}
-    per_axis = {}
-    for name, err, windows in (("position", res.position_error_m, SUMMARY_WINDOWS["position"]),
-                               ("attitude", res.attitude_error_rad, SUMMARY_WINDOWS["attitude"])):
-        labels = POSITION_AXES if name == "position" else ATTITUDE_AXES
-        per_axis[name] = {f"{lo:g}-{hi:g}": {lab: _rms_window(t, np.abs(err[:, i]), lo, hi)
-                                             for i, lab in enumerate(labels)} for lo, hi in windows}
-    sat = res.saturated
-    neurons = {}
-    for i, key in enumerate(("position", "attitude")):
-        col = res.neurons[:, i] if len(t) else np.zeros(1, dtype=np.int64)
-        neurons[key] = {"initial": int(col[0]), "min": int(col.min()), "max": int(col.max()),
-                        "final": int(col[-1]), "splits": res.splits[i], "prunes": res.prunes[i],
-                        "changed": bool(col.min() != col.max())}
-    st = res.step_time_ns / 1e3
+    dist, oc = res.cfg.disturbance, res.cfg.outcome
+    mx = res.metrics
+    if mx is None:
+        mx = RunningMetrics(dist.jump_s, oc.lost_threshold_m, oc.settle_s)
+        mx.fold(res.time_s, res.position_error_m, res.attitude_error_rad, res.saturated, res.neurons,
+                res.step_time_ns)
+    rms_pos = {w.label: w.rms() for w in mx.position}
+    rms_att = {w.label: w.rms() for w in mx.attitude}
+    per_axis = {name: {w.label: dict(zip(labels, w.rms_axes())) for w in windows}
+                for name, windows, labels in (("position", mx.position, POSITION_AXES),
+                                              ("attitude", mx.attitude, ATTITUDE_AXES))}
+    n = mx.n
     m = res.cfg.model
-    sim_s = len(t) * res.dt_s
-    oc = res.cfg.outcome
+    sim_s = n * res.dt_s
+    final = mx.final
     summary = {
         "controller": res.controller,
         "mission": res.mission,
@@ -102,29 +86,25 @@ def summarize(res: SimulationResult) -> dict:
         "simulated_s": sim_s,
         "dt_s": res.dt_s,
         "completed": res.completed,
-        **tracking_outcome(t, ep, oc.lost_threshold_m, oc.settle_s, res.nonfinite),
+        **mx.outcome(res.nonfinite),
         "tracking_rule": {"lost_threshold_m": oc.lost_threshold_m, "settle_s": oc.settle_s},
         "nonfinite": res.nonfinite,
         "nonfinite_events": res.nonfinite_events,
         "stop_reason": res.stop_reason,
         "rms_position_m": rms_pos,
-        "max_abs_position_error_m": {"after_30": float(ep[after].max()) if after.any() else None,
-                                     "overall": float(ep.max()) if len(ep) else None},
+        "max_abs_position_error_m": {"after_30": mx.max_after_jump, "overall": mx.max_overall},
         "rms_attitude_rad": rms_att,
-        "final_error": {"position_m": res.position_error_m[-1].tolist() if len(t) else None,
-                        "attitude_rad": res.attitude_error_rad[-1].tolist() if len(t) else None,
-                        "time_s": float(t[-1]) if len(t) else None},
+        "final_error": {"position_m": final[1] if final else None, "attitude_rad": final[2] if final else None,
+                        "time_s": final[0] if final else None},
         "rms_per_axis": per_axis,
         "envelope_violations": int(res.violations.sum()),
         "envelope_violations_per_axis": dict(zip(AXES,
                                                  (int(v) for v in res.violations))),
-        "saturation_fraction": float(sat.any(axis=1).mean()) if len(t) else 0.0,
+        "saturation_fraction": mx.sat_any / n if n else 0.0,
         "saturation_fraction_per_channel": dict(zip(CHANNEL_NAMES,
-                                                    (float(v) for v in sat.mean(axis=0)) if len(t) else [0.0] * 4)),
-        "neurons": neurons,
-        "step_time_us": {"median": float(np.median(st)) if len(st) else None,
-                         "p99": float(np.percentile(st, 99)) if len(st) else None,
-                         "max": float(st.max()) if len(st) else None,
+                                                    (float(v) / n for v in mx.sat_channels) if n else [0.0] * 4)),
+        "neurons": mx.neurons(res.splits, res.prunes),
+        "step_time_us": {**mx.step_time_us(),
                          "note": "in-loop timing of controller.update incl. Python call overhead; "
                                  "bench/bench_step.py is the reference"},
         "limits": {"thrust_N": m.thrust_max_N, "torque_N_m": [float(v) for v in m.torque_max_N_m]},
@@ -151,9 +131,12 @@ def write_run(res: SimulationResult, out_dir: str | Path) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     summary = summarize(res)
     _atomic_write(out / "summary.json", json.dumps(summary, indent=2, allow_nan=False) + "\n")
-    tmp = out / "controller.csv.tmp"
-    np.savetxt(tmp, res.log, delimiter=",", header=",".join(LOG_COLUMNS), comments="", fmt="%.9g")
-    os.replace(tmp, out / "controller.csv")
+    if res.log_path is not None:  # the recorder streamed the rows to this file: move it into place
+        os.replace(res.log_path, out / "controller.csv")
+    else:
+        tmp = out / "controller.csv.tmp"
+        np.savetxt(tmp, res.log, delimiter=",", header=",".join(LOG_COLUMNS), comments="", fmt="%.9g")
+        os.replace(tmp, out / "controller.csv")
     _atomic_write(out / "config.json", json.dumps(config_to_dict(res.cfg), indent=2) + "\n")
     return summary
 

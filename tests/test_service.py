@@ -166,7 +166,8 @@ def test_signing_both_sides_and_an_unsigned_intruder(tmp_path):
     assert code == 0, svc.stderr[-3000:]
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert s["completed"] and s["envelope_violations"] == 0 and s["offboard_reentries"] == 0
-    assert s["unsigned_rejected"] >= 40, "the service ignored the unsigned spoofed vehicle messages"
+    # the spoofer is not at the vehicle's address: its datagrams are dropped before any parsing (issue 10)
+    assert s["link"]["foreign_datagrams"] >= 40, "the service ignored the unsigned spoofed vehicle messages"
     st = json.loads(stats.read_text())
     assert st["signature_rejected"] >= 60, st
     assert st["setpoints_accepted"] >= 5000
@@ -189,9 +190,10 @@ def _forged_vehicle_frames(wrong_key: bytes, years_ahead: float = 10.0) -> list[
 
 
 def test_a_forged_far_future_signature_does_not_silence_the_vehicle(tmp_path):
-    """The service checks the HMAC before it stores a stream's signing timestamp (offboard.mavlink.signing.harden):
-    frames forged as the vehicle's, with a wrong key and a timestamp 10 years ahead, are refused and change nothing,
-    and the signed flight goes on to its end."""
+    """Frames forged as the vehicle's, with a wrong key and a timestamp 10 years ahead, are refused and change
+    nothing, and the signed flight goes on to its end. From another address they are dropped unparsed (the vehicle is
+    pinned); from the vehicle's own address the HMAC-first check refuses them (offboard.mavlink.signing.harden,
+    test_service_link.py::test_forged_frames_from_the_vehicle_address_change_nothing)."""
     key = bytes(range(32))
     (tmp_path / "key").write_bytes(key)
     port = free_port()
@@ -214,7 +216,7 @@ def test_a_forged_far_future_signature_does_not_silence_the_vehicle(tmp_path):
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert s["completed"] and not s["nonfinite"] and s["stop_reason"] == ""
     assert s["sim_s"] == pytest.approx(8.0, abs=0.002)
-    assert s["unsigned_rejected"] >= len(frames) * 5, "every forged frame was refused"
+    assert s["link"]["foreign_datagrams"] >= len(frames) * 5, "every forged frame was refused"
     # the vehicle's state kept flowing: in lockstep it answers every setpoint with ATTITUDE + LOCAL_POSITION_NED
     assert s["state_messages_rejected"] == 0 and s["lockstep_resends"] == 0
     assert s["state_messages"] == 2 * s["setpoints_sent"] and s["setpoints_sent"] >= 8000 + 1000

@@ -1,12 +1,17 @@
 """What the vehicle's messages say: its HEARTBEAT (:class:`VehicleInfo`) and its state (:class:`StateDecoder`).
 
-Both are plain data fed by the session; neither keeps a wall clock (the watchdog does) nor knows the autopilot's
-mode numbering (the dialect does). Frames are converted by :mod:`offboard.model.frames` only.
+Both are plain data fed by the session; neither knows the autopilot's mode numbering (the dialect does). Frames are
+converted by :mod:`offboard.model.frames` only.
+
+Nothing one packet says changes what the service flies (issue 10): a new mode or armed state in a HEARTBEAT is
+believed once ``CONFIRM_HEARTBEATS`` HEARTBEATs in a row say it (or the vehicle ACKed our own request for it), a
+new landed state once ``CONFIRM_REPORTS`` EXTENDED_SYS_STATEs in a row say it, and every state message passes the
+checks of :mod:`.plausibility` first.
 """
 
 from __future__ import annotations
 
-import math
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -14,15 +19,18 @@ import numpy as np
 from ..control.types import VehicleState
 from ..mavlink.protocol import M
 from ..model import frames
+from .plausibility import StateCheck
 
-__all__ = ["VehicleInfo", "StateDecoder", "STATE_MESSAGES"]
+__all__ = ["VehicleInfo", "StateDecoder", "STATE_MESSAGES", "CONFIRM_HEARTBEATS", "CONFIRM_REPORTS"]
 
 STATE_MESSAGES = ("ATTITUDE", "LOCAL_POSITION_NED")  # what the controller steps on
+CONFIRM_HEARTBEATS = 2  # consecutive HEARTBEATs that must agree before a new mode / armed state is believed
+CONFIRM_REPORTS = 2  # consecutive EXTENDED_SYS_STATEs that must agree before a new landed state is believed
 
 
 @dataclass
 class VehicleInfo:
-    """The vehicle the service flies, and what its last HEARTBEAT said."""
+    """The vehicle the service flies, and what its HEARTBEATs say (``base_mode``, ``custom_mode``: believed)."""
 
     sysid: int
     compid: int
@@ -31,13 +39,40 @@ class VehicleInfo:
     base_mode: int = 0
     custom_mode: int = 0
     system_status: int = 0
+    heartbeats: int = 0
+    unconfirmed: int = 0  # HEARTBEATs whose new mode / armed state was not (yet) confirmed
+    _pending: tuple | None = None  # (armed, custom_mode) said by the last HEARTBEAT(s), not yet believed
+    _pending_count: int = 0
 
     @property
     def armed(self) -> bool:
         return bool(self.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
 
-    def update(self, hb) -> None:
-        self.base_mode, self.custom_mode, self.system_status = hb.base_mode, hb.custom_mode, hb.system_status
+    def update(self, hb, confirmed: bool = False) -> None:
+        """A HEARTBEAT of the vehicle. ``confirmed``: believe it at once (the first one, at discovery)."""
+        self.heartbeats += 1
+        self.system_status = hb.system_status
+        said = (bool(hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED), int(hb.custom_mode))
+        if confirmed or said == (self.armed, self.custom_mode):
+            self.base_mode, self.custom_mode = int(hb.base_mode), int(hb.custom_mode)
+            self._pending, self._pending_count = None, 0
+            return
+        self._pending_count = self._pending_count + 1 if said == self._pending else 1
+        self._pending = said
+        if self._pending_count >= CONFIRM_HEARTBEATS:
+            self.base_mode, self.custom_mode = int(hb.base_mode), int(hb.custom_mode)
+            self._pending, self._pending_count = None, 0
+        else:
+            self.unconfirmed += 1
+
+    def assume(self, custom_mode: int | None = None, armed: bool | None = None) -> None:
+        """The vehicle ACKed our request for this mode / armed state: believe it now (its HEARTBEATs follow)."""
+        if custom_mode is not None:
+            self.custom_mode = int(custom_mode)
+        if armed is not None:
+            flag = M.MAV_MODE_FLAG_SAFETY_ARMED
+            self.base_mode = (self.base_mode | flag) if armed else (self.base_mode & ~flag)
+        self._pending, self._pending_count = None, 0
 
 
 def _zeros3():
@@ -50,10 +85,14 @@ class StateDecoder:
 
     Euler rates come from the body rates (ATTITUDE carries FRD body rates). The clock is the messages'
     time_boot_ms. ``fresh(lockstep)`` says whether a new state is ready: in lockstep, when both messages carry
-    the same new time stamp; otherwise, on every new ATTITUDE (with the latest position). A message with a
-    non-finite field is counted in ``rejected`` and changes nothing.
+    the same new time stamp; otherwise, on every new ATTITUDE (with the latest position). A message that fails the
+    checks of :mod:`.plausibility` (non-finite, out of bounds, a jump of clock or physics) is counted in
+    ``rejected`` (by reason in ``check.rejected``) and changes nothing. ``skipped`` counts fresh states that a newer
+    one replaced before the loop took them (the loop acts on the newest).
     """
 
+    max_step_ms: float = 250.0
+    clock: object = time.monotonic
     att_ms: int = -1
     pos_ms: int = -1
     stepped_ms: int = -1  # time_boot_ms of the last state taken
@@ -63,16 +102,24 @@ class StateDecoder:
     vel_ned: np.ndarray = _zeros3()
     messages: int = 0
     rejected: int = 0
-    landed_state: int = 0  # EXTENDED_SYS_STATE (0 = unknown, 1 = on ground, 2 = in air, ...)
+    skipped: int = 0
+    landed_state: int = 0  # EXTENDED_SYS_STATE, believed (0 = unknown, 1 = on ground, 2 = in air, ...)
+    _landed_said: int = 0
+    _landed_count: int = 0
+
+    def __post_init__(self):
+        self.check = StateCheck(self.max_step_ms, self.clock)
 
     def feed(self, msg) -> bool:
         """Take ATTITUDE, LOCAL_POSITION_NED or EXTENDED_SYS_STATE; True if it was a state message and accepted."""
         t = msg.get_type()
         if t == "ATTITUDE":
             vals = (msg.roll, msg.pitch, msg.yaw, msg.rollspeed, msg.pitchspeed, msg.yawspeed)
-            if not all(math.isfinite(v) for v in vals):
+            if not self.check.judge(t, msg.time_boot_ms, vals):
                 self.rejected += 1
                 return False
+            if self.fresh(False) and msg.time_boot_ms > self.att_ms:
+                self.skipped += 1
             self.rpy_ned[:] = vals[:3]
             self.rates_frd[:] = vals[3:]
             self.att_ms = msg.time_boot_ms
@@ -80,7 +127,7 @@ class StateDecoder:
             return True
         if t == "LOCAL_POSITION_NED":
             vals = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
-            if not all(math.isfinite(v) for v in vals):
+            if not self.check.judge(t, msg.time_boot_ms, vals):
                 self.rejected += 1
                 return False
             self.pos_ned[:] = vals[:3]
@@ -89,8 +136,17 @@ class StateDecoder:
             self.messages += 1
             return True
         if t == "EXTENDED_SYS_STATE":
-            self.landed_state = int(msg.landed_state)
+            self._landed(int(msg.landed_state))
         return False
+
+    def _landed(self, said: int) -> None:
+        if said == self.landed_state or self.landed_state == 0:
+            self.landed_state, self._landed_count = said, 0
+            return
+        self._landed_count = self._landed_count + 1 if said == self._landed_said else 1
+        self._landed_said = said
+        if self._landed_count >= CONFIRM_REPORTS:
+            self.landed_state, self._landed_count = said, 0
 
     @property
     def has_state(self) -> bool:

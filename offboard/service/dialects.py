@@ -85,13 +85,11 @@ class PX4Dialect(AutopilotDialect):
         t_start_ms, wall_start = s.decoder.att_ms, time.monotonic()
         while True:
             s.send_neutral()
-            if s.pump(0.0 if s.lockstep else 0.02):
+            if s.pump(0.2 if s.lockstep else 0.02):  # (in lockstep: the answer to this setpoint)
                 s.take_state()
             elapsed = ((s.decoder.att_ms - t_start_ms) / 1000.0 if s.lockstep else time.monotonic() - wall_start)
             if elapsed >= prestream_s:
                 return
-            if s.lockstep:
-                s.pump(0.2)  # wait for the answer to this setpoint
             s.watchdog.check()
             s.check_stop()
 

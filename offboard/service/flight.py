@@ -32,6 +32,8 @@ from .telemetry import Telemetry
 
 __all__ = ["FlightLoop"]
 
+MONITOR_EVERY_S = 5.0  # wall seconds between the loop's looks at its own rate and at what the link ignored
+SKIPPED_WARN_FRACTION = 0.05  # more fresh states than this replaced unstepped: the loop cannot keep up
 LOCKSTEP_RESEND_S = 0.5  # a lockstep sim that has not answered for this long lost our setpoint: send it again
 LATE_FACTOR = 1.5  # a state later than this many expected periods after the previous one is a deadline miss
 PROGRESS_EVERY = 5000  # steps between progress lines (5 s at 1 kHz)
@@ -72,6 +74,9 @@ class FlightLoop:
         self.resends = 0
         self.reentries = 0
         self.deadline_misses = 0
+        self.rate_warnings = 0
+        self._monitor_s = 0.0
+        self._seen: dict = {}  # counters at the last look (the monitor reports what changed)
 
     @property
     def wall_s(self) -> float:
@@ -86,12 +91,18 @@ class FlightLoop:
         s = self.session
         self.t0_ms = t0_ms
         self.wall_start_s = self.next_telemetry_s = time.monotonic()
+        self._monitor_s = self.wall_start_s + MONITOR_EVERY_S
+        self._seen = self._counts()
         self.source = self._start_mission(self.mission)
         s.decoder.stepped_ms = s.decoder.att_ms - 1  # step first on the state at offboard entry (lockstep waits)
+        s.decoder.skipped = 0  # (counted in flight only)
         try:
             while not s.stop() and not self.aborted:
                 fresh = s.pump(0.05 if s.lockstep else 0.01)
                 s.watchdog.check()
+                s.check_in_flight()
+                if time.monotonic() >= self._monitor_s:
+                    self._monitor()
                 if not fresh:
                     self._resend_if_stalled()
                     continue
@@ -198,6 +209,7 @@ class FlightLoop:
             s.check_stop()
             s.keep_alive(0.05, hover=True)
             s.watchdog.check()
+            s.check_in_flight()
         s.watchdog.entered_offboard()
         s.say(f"vehicle {info.sysid} re-entered offboard: controller reset, reference clock restarted"
               + ("" if self.mission.origin == "absolute" else "; holding where it is (send cmd/goto or cmd/mission "
@@ -212,6 +224,35 @@ class FlightLoop:
         self.prev_t_s = None
         self.ctrl.reset()
         s.decoder.stepped_ms = s.decoder.att_ms - 1
+
+    def _counts(self) -> dict:
+        s = self.session
+        c = s.link.counters
+        return {"steps": self.recorder.n, "skipped": s.decoder.skipped, "rejected": s.decoder.rejected,
+                "foreign": c["foreign_datagrams"], "senders": c["foreign_addresses"],
+                "junk": c["junk_datagrams"] + c["bad_frames"] + c["truncated_datagrams"] + c["unknown_messages"]
+                + c["other_ids"] + s.link.unsigned_rejected}
+
+    def _monitor(self) -> None:
+        """Every MONITOR_EVERY_S: say if the loop fell behind the vehicle's states (it acts on the newest, so it
+        skips the others) and what the link refused or ignored meanwhile; one line each at most."""
+        s, now = self.session, time.monotonic()
+        seen, self._seen = self._seen, self._counts()
+        d = {k: self._seen[k] - seen[k] for k in seen}
+        window = MONITOR_EVERY_S + max(0.0, now - self._monitor_s)
+        self._monitor_s = now + MONITOR_EVERY_S
+        offered = d["steps"] + d["skipped"]
+        if offered and d["skipped"] > SKIPPED_WARN_FRACTION * offered:
+            self.rate_warnings += 1
+            s.say(f"the loop cannot keep up with the vehicle's states: stepped {d['steps']} of {offered} in the "
+                  f"last {window:.0f} s ({d['steps'] / window:.0f} Hz), each time on the newest")
+        if d["foreign"]:
+            s.say(f"ignored {d['foreign']} datagrams from other addresses than the vehicle's in the last "
+                  f"{window:.0f} s ({self._seen['senders']} senders so far)")
+        if d["junk"] or d["rejected"]:
+            s.say(f"refused from the vehicle's address in the last {window:.0f} s: {d['junk']} bad, unsigned or "
+                  f"foreign-id messages, {d['rejected']} implausible states "
+                  f"({', '.join(f'{k}: {v}' for k, v in s.decoder.check.rejected.items()) or 'none'} so far)")
 
     def snapshot(self) -> TelemetrySnapshot | None:
         """The last step as the Zenoh topics show it; None before the first step."""

@@ -1,69 +1,102 @@
-"""The MAVLink link of the service: connection, tlog, binding to the vehicle, commands, parameters, setpoints.
+"""The MAVLink link of the service: one vehicle, found by asking, pinned by address; its commands, parameters and
+setpoints; the tlog.
 
-pymavlink does the framing and signing (``mavutil.mavlink_connection``, ``setup_signing``), with the shared
-HMAC-first check of :mod:`offboard.mavlink.signing`; the vocabulary (modes, masks, codes) is
-:mod:`offboard.mavlink.protocol`. What the messages mean is the session's business (:mod:`.decoder`); what a
-setpoint holds is :class:`~.setpoints.WireSetpoint`'s. Everything here is I/O.
+pymavlink does the framing and signing (a ``MAVLink`` object, with the shared HMAC-first check of
+:mod:`offboard.mavlink.signing`); the socket, the per-datagram parse and the pinning are :mod:`.transport`'s; the
+vocabulary (modes, masks, codes) is :mod:`offboard.mavlink.protocol`. What the messages mean is the session's
+business (:mod:`.decoder`); what a setpoint holds is :class:`~.setpoints.WireSetpoint`'s. Everything here is I/O.
+
+Discovery (issue 10, the heartbeat race): a HEARTBEAT only makes its sender a *candidate*; each candidate is
+asked (COMMAND_LONG REQUEST_MESSAGE AUTOPILOT_VERSION, sent to its address alone), and the first one that answers
+from the same address and ids is the vehicle. From then on only that address is heard and only it is sent to.
 """
 
 from __future__ import annotations
 
-import os
-import struct
+import collections
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
-from ..mavlink.protocol import (ARM_FORCE_MAGIC, ATTITUDE_ONLY, AUTOPILOT_KINDS, DIALECT, RATES_ONLY, CopterMode, M,
+from ..mavlink.protocol import (ARM_FORCE_MAGIC, ATTITUDE_ONLY, AUTOPILOT_KINDS, RATES_ONLY, CopterMode, M,
                                 PX4Mode)
-from ..mavlink.signing import gcs_allows_unsigned, harden
+from ..mavlink.signing import gcs_allows_unsigned, harden, signing_timestamp_now
 from .decoder import VehicleInfo
 from .setpoints import OutputMode, WireSetpoint
+from .tlog import TlogWriter
+from .transport import UdpTransport
 
-from pymavlink import mavutil  # noqa: E402  (after protocol, which selects MAVLink 2)
+__all__ = ["MavLink", "LinkError", "VehicleLost"]
 
-__all__ = ["MavLink", "LinkError"]
+PROBE_INTERVAL_S = 0.25  # a candidate is asked again this often ...
+PROBES_PER_CANDIDATE = 8  # ... this many times at most
+MAX_CANDIDATES = 32  # candidates remembered at once (a flood of fake HEARTBEATs evicts the oldest unanswered)
+PROBE_COMMAND = M.MAV_CMD_REQUEST_MESSAGE
+NOT_VEHICLES = (M.MAV_TYPE_GCS, M.MAV_TYPE_ONBOARD_CONTROLLER)
 
 
 class LinkError(RuntimeError):
     """The vehicle could not be reached, refused, or went away. The message says what and what to check."""
 
 
+class VehicleLost(LinkError):
+    """The vehicle was lost in flight: it went silent, disarmed or crashed. The run is ``lost``, not completed."""
+
+
+@dataclass
+class _Candidate:
+    address: tuple
+    info: VehicleInfo
+    probes: int = 0
+    next_probe_s: float = 0.0
+
+
 class MavLink:
-    """A pymavlink connection to one vehicle, with a tlog of both directions.
+    """A MAVLink 2 link on ``udpin`` ``host:port`` to one vehicle, with a tlog of both directions.
 
-    ``url``: a pymavlink connection string; the service uses ``udpin:127.0.0.1:PORT`` (listen), as PX4 SITL and
-    simbridge send to that port. Once the vehicle is discovered everything is sent to its address only.
-    """
+    ``tlog``: the tlog's path (None: no tlog); ``tlog_max_bytes`` caps it (:class:`~.tlog.TlogWriter`)."""
 
-    def __init__(self, url: str, source_system: int = 255, source_component: int = M.MAV_COMP_ID_ONBOARD_COMPUTER,
-                 signing_key: bytes | None = None, tlog: str | Path | None = None):
-        self.url = url
+    def __init__(self, host: str, port: int, source_system: int = 255,
+                 source_component: int = M.MAV_COMP_ID_ONBOARD_COMPUTER, signing_key: bytes | None = None,
+                 tlog: str | Path | None = None, tlog_max_bytes: int | None = None):
+        self.url = f"udpin:{host}:{port}"
         try:
-            self.conn = mavutil.mavlink_connection(url, source_system=source_system,
-                                                   source_component=source_component, dialect=DIALECT)
+            self.transport = UdpTransport(host, port)
         except OSError as exc:
-            raise LinkError(f"cannot open {url}: {exc.strerror or exc} (is another program using the port?)") \
-                from exc
-        self.mav = self.conn.mav
+            raise LinkError(f"cannot listen on udp {host}:{port}: {exc.strerror or exc} (is another program "
+                            "using the port?)") from exc
+        self.mav = M.MAVLink(self.transport, source_system, source_component)
+        self.transport.attach(self.mav)
         self.signed = signing_key is not None
         self.unsigned_rejected = 0
         if signing_key is not None:
-            self.conn.setup_signing(signing_key, sign_outgoing=True, allow_unsigned_callback=self._allow_unsigned)
+            s = self.mav.signing
+            s.secret_key, s.sign_outgoing, s.link_id = bytes(signing_key), True, 0
+            s.timestamp = signing_timestamp_now()
+            s.allow_unsigned_callback = self._allow_unsigned
             harden(self.mav)  # HMAC before the stream timestamp: a forged far-future frame cannot poison the stream
-        self.tlog = None
-        if tlog is not None:
-            self.tlog = open(tlog, "wb")  # both directions, as mavutil's tlog format: >Q usec + message bytes
-            self.mav.set_send_callback(self._log_sent)
+        self.tlog = TlogWriter(tlog, tlog_max_bytes) if tlog is not None else None
+        self.mav.set_send_callback(self._log_sent)
         self.sent = 0
         self.received = 0
+        self.other_ids = 0  # messages from the vehicle's address with another sysid/compid: ignored
         self.target: VehicleInfo | None = None
-        self.vehicle_address = None  # (host, port) the vehicle sends from, once discovered
+        self._queue: collections.deque = collections.deque()
 
     def __enter__(self) -> "MavLink":
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+    @property
+    def vehicle_address(self):
+        return self.transport.pinned
+
+    @property
+    def counters(self) -> dict:
+        return {**self.transport.counters, "other_ids": self.other_ids,
+                "foreign_addresses": len(self.transport.foreign_addresses)}
 
     # -- signing and logging -------------------------------------------------------------------------------------
     def _allow_unsigned(self, mav, msg_id) -> bool:
@@ -78,35 +111,47 @@ class MavLink:
 
     def _log(self, msg) -> None:
         if self.tlog is not None:
-            self.tlog.write(struct.pack(">Q", int(time.time() * 1e6) & ~3) + msg.get_msgbuf())
+            self.tlog.write(msg.get_msgbuf())
 
     def close(self) -> None:
         try:
-            self.conn.close()
+            self.transport.close()
         finally:
             if self.tlog is not None:
-                self.tlog.flush()
-                os.fsync(self.tlog.fileno())
                 self.tlog.close()
-                self.tlog = None
 
     # -- receiving -----------------------------------------------------------------------------------------------
+    def receive(self, timeout_s: float) -> list:
+        """Everything the vehicle sent that has arrived (waiting up to ``timeout_s`` for the first datagram)."""
+        out = list(self._queue)
+        self._queue.clear()
+        for msg, _ in self.transport.poll(0.0 if out else timeout_s):
+            if self._from_target(msg):
+                out.append(msg)
+        return out
+
     def recv(self, timeout_s: float):
-        """Next message from the target (or any vehicle before discovery); None on timeout."""
-        msg = self.conn.recv_match(blocking=True, timeout=timeout_s)
-        if msg is None:
-            return None
-        if msg.get_type() == "BAD_DATA":
-            return None
+        """The vehicle's next message; None on timeout."""
+        if not self._queue:
+            deadline = time.monotonic() + timeout_s
+            while not self._queue:
+                for msg, _ in self.transport.poll(max(0.0, deadline - time.monotonic())):
+                    if self._from_target(msg):
+                        self._queue.append(msg)
+                if time.monotonic() >= deadline:
+                    break
+        return self._queue.popleft() if self._queue else None
+
+    def _from_target(self, msg) -> bool:
+        t = self.target
+        if msg.get_srcSystem() != t.sysid or msg.get_srcComponent() != t.compid:
+            self.other_ids += 1
+            return False
         self.received += 1
         self._log(msg)
-        if self.target is not None and msg.get_srcSystem() != self.target.sysid:
-            return None
-        if self.is_target_heartbeat(msg):
-            self.target.update(msg)
-            if self.conn.last_address != self.vehicle_address:
-                self._bind_to(self.conn.last_address)  # the vehicle moved (restarted on another port)
-        return msg
+        if msg.get_type() == "HEARTBEAT":
+            t.update(msg)
+        return True
 
     def is_target_heartbeat(self, msg) -> bool:
         """The vehicle's own HEARTBEAT (its autopilot component, not a camera or a GCS on the same system id)."""
@@ -114,45 +159,72 @@ class MavLink:
         return t is not None and msg.get_type() == "HEARTBEAT" and msg.get_srcComponent() == t.compid \
             and msg.get_srcSystem() == t.sysid
 
+    # -- discovery -----------------------------------------------------------------------------------------------
     def wait_heartbeat(self, timeout_s: float, sysid: int | None = None, stop=None) -> VehicleInfo:
-        """Wait for an autopilot's HEARTBEAT (ignoring GCSs and our own kind); raise LinkError on timeout.
-        ``stop()`` returning True (Ctrl-C) ends the wait with KeyboardInterrupt."""
+        """Find the vehicle (module docstring): the first autopilot (of ``sysid``, if given) that answers. Raise
+        LinkError on timeout; ``stop()`` returning True (Ctrl-C) ends the wait with KeyboardInterrupt."""
+        candidates: dict[tuple, _Candidate] = {}
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             if stop is not None and stop():
                 raise KeyboardInterrupt
-            msg = self.recv(min(0.2, max(0.0, deadline - time.monotonic())))
-            if msg is None or msg.get_type() != "HEARTBEAT":
-                continue
-            if msg.autopilot == M.MAV_AUTOPILOT_INVALID or msg.type in (M.MAV_TYPE_GCS, M.MAV_TYPE_ONBOARD_CONTROLLER):
-                continue
-            if sysid is not None and msg.get_srcSystem() != sysid:
-                continue
-            kind = AUTOPILOT_KINDS.get(msg.autopilot, "generic")
-            info = VehicleInfo(msg.get_srcSystem(), msg.get_srcComponent(), kind, msg.type)
-            info.update(msg)
-            self.target = info
-            self.conn.target_system, self.conn.target_component = info.sysid, info.compid
-            self._bind_to(self.conn.last_address)
-            return info
+            for msg, addr in self.transport.poll(min(0.05, max(0.0, deadline - time.monotonic()))):
+                found = self._discovery_message(msg, addr, candidates, sysid)
+                if found is not None:
+                    return self._pin(found)
+            now = time.monotonic()
+            for c in candidates.values():
+                if c.probes < PROBES_PER_CANDIDATE and now >= c.next_probe_s:
+                    self._probe(c, now)
+        heard = [f"sysid {c.info.sysid} at {c.address[0]}:{c.address[1]}" for c in candidates.values()]
+        if heard:
+            raise LinkError(f"no vehicle answered on {self.url} within {timeout_s:g} s: HEARTBEAT from "
+                            f"{', '.join(heard[:4])} but no answer to REQUEST_MESSAGE (an impostor, or an autopilot "
+                            "that cannot hear us: check where it sends)")
         raise LinkError(f"no vehicle HEARTBEAT on {self.url} within {timeout_s:g} s "
                         "(is the simulator or autopilot running and sending to this port?)")
 
-    def _bind_to(self, address) -> None:
-        """From now on send only to the vehicle's address. (pymavlink's udpin would send every packet to every
-        address that ever spoke to the port: a second vehicle or an intruder would get our setpoints.)"""
-        if address is None or not hasattr(self.conn, "port"):
-            return
-        self.vehicle_address = address
-        sock = self.conn.port
+    def _discovery_message(self, msg, addr, candidates: dict, sysid: int | None) -> _Candidate | None:
+        key = (addr, msg.get_srcSystem(), msg.get_srcComponent())
+        t = msg.get_type()
+        if t == "HEARTBEAT":
+            if msg.autopilot == M.MAV_AUTOPILOT_INVALID or msg.type in NOT_VEHICLES:
+                return None
+            if sysid is not None and key[1] != sysid:
+                return None
+            c = candidates.get(key)
+            if c is None:
+                if len(candidates) >= MAX_CANDIDATES:
+                    oldest = min(candidates, key=lambda k: (candidates[k].probes < PROBES_PER_CANDIDATE,
+                                                            candidates[k].next_probe_s))
+                    del candidates[oldest]
+                info = VehicleInfo(key[1], key[2], AUTOPILOT_KINDS.get(msg.autopilot, "generic"), msg.type)
+                c = candidates[key] = _Candidate(addr, info)
+            c.info.update(msg, confirmed=True)
+            return None
+        c = candidates.get(key)
+        if c is None or c.probes == 0:
+            return None
+        if (t == "COMMAND_ACK" and msg.command == PROBE_COMMAND) or t == "AUTOPILOT_VERSION":
+            self._log(msg)
+            return c
+        return None
 
-        def write(buf):
-            try:
-                sock.sendto(buf, self.vehicle_address)
-            except OSError:  # e.g. ICMP port unreachable after the vehicle went away: the timeouts report it
-                pass
+    def _probe(self, c: _Candidate, now: float) -> None:
+        """REQUEST_MESSAGE(AUTOPILOT_VERSION) to this candidate's address only."""
+        c.probes += 1
+        c.next_probe_s = now + PROBE_INTERVAL_S
+        self.transport.dest = c.address
+        try:
+            self.mav.command_long_send(c.info.sysid, c.info.compid, PROBE_COMMAND, 0,
+                                       M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
+        finally:
+            self.transport.dest = None
 
-        self.conn.write = write
+    def _pin(self, c: _Candidate) -> VehicleInfo:
+        self.target = c.info
+        self.transport.pin(c.address)
+        return c.info
 
     # -- commands ------------------------------------------------------------------------------------------------
     def command(self, command: int, params=(0, 0, 0, 0, 0, 0, 0), timeout_s: float = 1.0, on_message=None) -> int:
@@ -179,15 +251,25 @@ class MavLink:
         return self.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, interval), **kw)
 
     def request_px4_mode(self, mode: PX4Mode, **kw) -> int:
-        """DO_SET_MODE with the CUSTOM flag, param2 = main mode, param3 = sub mode (Commander.cpp)."""
+        """DO_SET_MODE with the CUSTOM flag, param2 = main mode, param3 = sub mode (Commander.cpp). An ACCEPTED
+        mode is believed at once (the vehicle's HEARTBEATs follow)."""
         main, sub = mode.main_sub
-        return self.command(M.MAV_CMD_DO_SET_MODE, (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub), **kw)
+        r = self.command(M.MAV_CMD_DO_SET_MODE, (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub), **kw)
+        if r == M.MAV_RESULT_ACCEPTED:
+            self.target.assume(custom_mode=int(mode))
+        return r
 
     def request_ap_mode(self, mode: CopterMode, **kw) -> int:
-        return self.command(M.MAV_CMD_DO_SET_MODE, (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(mode)), **kw)
+        r = self.command(M.MAV_CMD_DO_SET_MODE, (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(mode)), **kw)
+        if r == M.MAV_RESULT_ACCEPTED:
+            self.target.assume(custom_mode=int(mode))
+        return r
 
     def arm(self, arm: bool, force: bool = False, **kw) -> int:
-        return self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, (1 if arm else 0, ARM_FORCE_MAGIC if force else 0), **kw)
+        r = self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, (1 if arm else 0, ARM_FORCE_MAGIC if force else 0), **kw)
+        if r == M.MAV_RESULT_ACCEPTED:
+            self.target.assume(armed=arm)
+        return r
 
     def read_param(self, name: str, timeout_s: float = 1.0, on_message=None) -> float | None:
         """PARAM_REQUEST_READ; the value, or None if no PARAM_VALUE came back in time."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -35,13 +36,21 @@ class ServiceOptions:
     land_on_exit: bool = False
     mission: str | None = None  # a built-in mission's name or a mission file; default [scenario] mission
     accept_commands: bool = False  # Zenoh cmd/goto, hover, mission, land, abort (offboard.service.commands)
+    no_tlog: bool = False  # write no flight.tlog
 
     def problem(self) -> str | None:
         """What is wrong with these options, as the error line says it; None if nothing."""
+        if not 1 <= self.udp_port <= 65535:
+            return f"--udp must be a port in 1..65535, got {self.udp_port}"
+        if self.sysid is not None and not 1 <= self.sysid <= 255:
+            return f"--sysid must be a MAVLink system id in 1..255, got {self.sysid}"
+        return self._flight_problem()
+
+    def _flight_problem(self) -> str | None:
         if self.output not in OUTPUTS:
             return f"--output must be one of {', '.join(OUTPUTS)}"
         if self.control_rate_hz is not None and not (0 < self.control_rate_hz <= 10000):
             return "--control-rate must be in (0, 10000] Hz"
-        if self.duration_s is not None and not self.duration_s > 0:
+        if self.duration_s is not None and not (self.duration_s > 0 and math.isfinite(self.duration_s)):
             return "--duration must be > 0"
         return None

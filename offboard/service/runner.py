@@ -11,11 +11,19 @@ Phases:
    Everything opened is closed in reverse order (an ExitStack), then the run folder is written once.
 
 Exit codes: 0 flown to the end, 1 stopped early (Ctrl-C, or nothing flown), 2 could not fly (the vehicle was not
-found, refused, or was lost: its HEARTBEAT or its state stream stopped for the configured timeouts).
+found, refused, or was lost: its HEARTBEAT or its state stream stopped for the configured timeouts, or it disarmed
+or came down in flight without being told to). A lost vehicle's run is reported ``tracked: false`` with
+``lost_at_s`` the last step flown, whatever its errors were until then.
+
+Memory and disk are bounded over a flight of any length (issue 10): the recorder streams controller.csv to the run
+folder as it flies and keeps only running metrics (:mod:`offboard.metrics`), and the tlog is capped
+(``[service] tlog_max_mb``, or none with ``--no-tlog``). summary.json reports the service's resident memory at
+offboard entry and at the end (``rss_mb``).
 """
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import time
@@ -24,12 +32,13 @@ from pathlib import Path
 
 from ..config import Config, config_to_dict, load_config
 from ..control.registry import make_controller, warm_up
+from ..mavlink.signing import load_signing_key
 from ..mission import Mission, load_mission, start_mission
 from ..recorder import FlightRecorder
 from ..runlog import format_table, write_run
 from .dialects import dialect_for
 from .flight import FlightLoop
-from .link import LinkError, MavLink
+from .link import LinkError, MavLink, VehicleLost
 from .options import ServiceOptions
 from .session import Console, Session, open_link
 from .setpoints import OutputMode, SetpointEncoder
@@ -77,6 +86,8 @@ class ServiceRun:
         self.stop = StopRequest(self.console)
         self.session: Session | None = None
         self.flight: FlightLoop | None = None
+        self.lost = False  # the vehicle was lost in flight (VehicleLost)
+        self.rss_mb: dict[str, float | None] = {"offboard_entry": None, "end": None}
 
     def execute(self) -> tuple[int, str, bool]:
         """Fly; (exit code, stop reason, completed). Whatever happens, everything opened is closed again."""
@@ -88,6 +99,10 @@ class ServiceRun:
                 return 0, "", True
             except KeyboardInterrupt:
                 return 1, "aborted by user", False
+            except VehicleLost as exc:
+                self.lost = True
+                print(f"error: {exc}", file=sys.stderr)
+                return 2, str(exc), False
             except LinkError as exc:
                 print(f"error: {exc}", file=sys.stderr)
                 return 2, str(exc), False
@@ -116,8 +131,10 @@ class ServiceRun:
             sim = SimProcess.for_service(o, self.period_s)
             say("starting the built-in vehicle: " + sim.describe())
             stack.enter_context(sim)
-        link = stack.enter_context(open_link(o.host, o.udp_port, o.signing_key, self.out_dir / "flight.tlog"))
-        say(f"listening on udp {o.host}:{o.udp_port}; waiting for a vehicle HEARTBEAT ...")
+        link = stack.enter_context(open_link(o.host, o.udp_port, o.signing_key,
+                                             None if o.no_tlog else self.out_dir / "flight.tlog",
+                                             cfg.service.tlog_max_mb))
+        say(f"listening on udp {o.host}:{o.udp_port}; waiting for a vehicle that answers ...")
         info = link.wait_heartbeat(cfg.service.connect_timeout_s, o.sysid, stop=self.stop)
         dialect = dialect_for(info)
         say(f"found vehicle sysid {info.sysid} compid {info.compid}: {info.autopilot}, mode "
@@ -126,13 +143,14 @@ class ServiceRun:
                                    self.console, self.stop, o.lockstep, self.period_s)
         telemetry = self._open_telemetry(stack, info.sysid) if not o.no_zenoh else None
         stack.callback(self._leave)
-        recorder = FlightRecorder(int(self.duration_s / self.period_s) + 10, cfg.scenario.log_decimation,
-                                  ctrl.internals)
+        recorder = FlightRecorder(0, cfg.scenario.log_decimation, ctrl.internals,
+                                  spool=self.out_dir / "controller.csv.part", cfg=cfg)
         commands = self._open_commands(stack, telemetry) if o.accept_commands else None
         self.flight = FlightLoop(s, ctrl, mission, recorder, telemetry, self.duration_s,
                                  progress=not o.quiet, commands=commands)
         t0_ms = dialect.preflight(s)
         s.watchdog.entered_offboard()
+        self.rss_mb["offboard_entry"] = rss_mb()
         say(f"vehicle {info.sysid} armed and in {dialect.offboard_mode}; flying {self.duration_s:g} s with "
             f"{o.controller}, output {o.output}, mission {mission.name or self.mission_arg}")
         self.flight.run(t0_ms)
@@ -205,7 +223,10 @@ class ServiceRun:
     def write_folder(self, code: int, reason: str, completed: bool) -> int:
         """Write the run folder if anything was flown; returns the exit code (1 if nothing was)."""
         f = self.flight
+        self.rss_mb["end"] = rss_mb()
         if f is None or f.recorder.n == 0:
+            if f is not None:
+                f.recorder.discard()
             return 1 if code == 0 else code
         res = f.recorder.result(controller=f.ctrl.name, cfg=self.cfg, duration_s=self.duration_s,
                                 dt_s=self.period_s, completed=completed, reason=reason, wall_s=f.wall_s,
@@ -221,27 +242,57 @@ class ServiceRun:
         f, s, o = self.flight, self.session, self.opts
         link: MavLink = s.link
         wall, sim_s = f.wall_s, f.recorder.last_t_s
+        lost = {"tracked": False, "lost_at_s": sim_s} if self.lost else {}
         return {
+            **lost,
             "output": o.output, "autopilot": s.info.autopilot, "lockstep": o.lockstep,
             "setpoints_sent": s.setpoints_sent, "state_messages": s.decoder.messages,
             "state_messages_rejected": s.decoder.rejected, "unsigned_rejected": link.unsigned_rejected,
             "loop_rate_hz": f.recorder.n / wall if wall else None, "deadline_misses": f.deadline_misses,
             "sim_s": sim_s, "offboard_reentries": f.reentries, "lockstep_resends": f.resends,
-            "messages": self.console.messages[-50:],
+            "messages": list(self.console.messages)[-50:],
             "realtime_factor": sim_s / wall if wall else None,  # over flown time, not recorded steps
+            "link": link.counters, "state_rejected_by_reason": dict(s.decoder.check.rejected),
+            "states_skipped": s.decoder.skipped, "heartbeats_unconfirmed": s.info.unconfirmed,
+            "nonfinite_setpoints": s.encoder.nonfinite, "rate_warnings": f.rate_warnings,
+            "tlog": None if link.tlog is None else {"bytes": link.tlog.size_bytes(), "rotations": link.tlog.rotations,
+                                                    "max_mb": self.cfg.service.tlog_max_mb},
+            "rss_mb": dict(self.rss_mb),
         }
+
+
+def rss_mb() -> float | None:
+    """This process's resident memory (MiB), from /proc (None where there is none)."""
+    try:
+        with open("/proc/self/statm") as f:
+            pages = int(f.read().split()[1])
+        return pages * os.sysconf("SC_PAGE_SIZE") / (1024 * 1024)
+    except (OSError, ValueError, IndexError):
+        return None
 
 
 def run_service(opts: ServiceOptions) -> int:
     """The whole service; returns the exit code (0 flown to the end, 1 stopped early, 2 could not fly)."""
     problem = opts.problem()
+    if problem is None and opts.signing_key is not None:
+        try:
+            load_signing_key(opts.signing_key)  # an unreadable or empty key file: say so before anything opens
+        except ValueError as exc:
+            problem = f"--signing-key: {exc}"
     if problem is not None:
         print(f"error: {problem}", file=sys.stderr)
         return 2
     cfg = load_config(opts.config, opts.overrides)
     out_dir = Path(opts.out_dir) if opts.out_dir is not None else \
         Path("runs") / time.strftime("flight-%Y%m%d-%H%M%S")
-    out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        probe = out_dir / ".write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        print(f"error: cannot use {out_dir} as the run folder: {exc.strerror or exc}", file=sys.stderr)
+        return 2
     run = ServiceRun(opts, cfg, out_dir)
     code, reason, completed = run.execute()
     return run.write_folder(code, reason, completed)

@@ -6,6 +6,7 @@ The dialects (preflight, leave) and the flight loop work through a :class:`Sessi
 
 from __future__ import annotations
 
+import collections
 import sys
 import time
 from typing import TYPE_CHECKING, Callable
@@ -15,7 +16,7 @@ from ..control.types import VehicleState
 from ..mavlink.protocol import M, result_name
 from ..mavlink.signing import load_signing_key
 from .decoder import STATE_MESSAGES, StateDecoder, VehicleInfo
-from .link import LinkError, MavLink
+from .link import LinkError, MavLink, VehicleLost
 from .setpoints import SetpointEncoder, WireSetpoint
 from .watchdog import Watchdog
 
@@ -24,27 +25,36 @@ if TYPE_CHECKING:
 
 __all__ = ["Console", "Session", "open_link"]
 
+MAX_MESSAGES = 200  # the console keeps the last this many messages for summary.json
+
 
 class Console:
     """The service's messages: on stderr as ``[offboard] ...`` (unless quiet), and kept for summary.json."""
 
     def __init__(self, quiet: bool):
         self.quiet = quiet
-        self.messages: list[str] = []
+        self.messages: collections.deque[str] = collections.deque(maxlen=MAX_MESSAGES)  # bounded: a long flight
+        self.said = 0
 
     def say(self, text: str) -> None:
+        self.said += 1
         self.messages.append(text)
         if not self.quiet:
             print(f"[offboard] {text}", file=sys.stderr, flush=True)
 
 
-def open_link(host: str, port: int, signing_key_path, tlog_path) -> MavLink:
-    """Listen on ``udpin:host:port`` (as PX4 SITL and simbridge send there), signed when a key file is given."""
+def open_link(host: str, port: int, signing_key_path, tlog_path, tlog_max_mb: float = 0.0) -> MavLink:
+    """Listen on ``udpin:host:port`` (as PX4 SITL and simbridge send there), signed when a key file is given; the
+    tlog (None: none) capped at ``tlog_max_mb`` (0: no cap)."""
     try:
         key = load_signing_key(signing_key_path) if signing_key_path else None
     except ValueError as exc:
         raise LinkError(str(exc)) from exc
-    return MavLink(f"udpin:{host}:{port}", signing_key=key, tlog=tlog_path)
+    cap = int(tlog_max_mb * 1024 * 1024) if tlog_max_mb > 0 else None
+    try:
+        return MavLink(host, port, signing_key=key, tlog=tlog_path, tlog_max_bytes=cap)
+    except OSError as exc:  # the tlog could not be created
+        raise LinkError(f"cannot write the tlog {tlog_path}: {exc.strerror or exc}") from exc
 
 
 class Session:
@@ -65,11 +75,12 @@ class Session:
         self.stop = stop
         self.lockstep = lockstep
         self.period_s = period_s
-        self.decoder = StateDecoder()
+        self.decoder = StateDecoder(max_step_ms=max(250.0, 3000.0 * period_s))
         self.watchdog = Watchdog(self.info.sysid, cfg.service)
         self.state = VehicleState()  # the last state taken, paper frame
         self.setpoints_sent = 0
         self.took_over = False
+        self.airborne = False  # the vehicle said IN_AIR since offboard entry (then ON_GROUND is a crash)
 
     def say(self, text: str) -> None:
         self.console.say(text)
@@ -100,17 +111,18 @@ class Session:
             self.say(f"vehicle says: {msg.text}")
 
     def pump(self, timeout_s: float) -> bool:
-        """Receive for up to timeout_s (or until a fresh state); True if a fresh state is ready."""
+        """Take everything that has arrived (so the state is the newest, not a queued one), then wait up to
+        timeout_s for a fresh state; True if a fresh state is ready."""
         deadline = time.monotonic() + timeout_s
+        wait = 0.0
         while True:
+            for msg in self.link.receive(wait):
+                self.on_message(msg)
             if self.decoder.fresh(self.lockstep):
                 return True
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
+            wait = deadline - time.monotonic()
+            if wait <= 0:
                 return False
-            msg = self.link.recv(remaining)
-            if msg is not None:
-                self.on_message(msg)
 
     def take_state(self) -> int:
         """Take the fresh state into ``self.state``; returns its time_boot_ms."""
@@ -173,6 +185,20 @@ class Session:
             if r != M.MAV_RESULT_ACCEPTED:
                 refused.append((mid, r))
         return refused
+
+    def check_in_flight(self) -> None:
+        """Raise VehicleLost if the vehicle, which this service flies, disarmed (a crash detector, a failsafe or a
+        pilot: not this service) or, having flown, says it is on the ground (a crash or a forced landing). Both
+        are believed only when confirmed (:mod:`.decoder`)."""
+        info, landed = self.info, self.decoder.landed_state
+        if not info.armed:
+            raise VehicleLost(f"vehicle {info.sysid} disarmed in flight, not by this service (crashed, or a "
+                              "failsafe or a pilot disarmed it)")
+        if landed == M.MAV_LANDED_STATE_IN_AIR:
+            self.airborne = True
+        elif self.airborne and landed == M.MAV_LANDED_STATE_ON_GROUND:
+            raise VehicleLost(f"vehicle {info.sysid} is on the ground in flight (crashed or forced down): "
+                              "EXTENDED_SYS_STATE says ON_GROUND after IN_AIR")
 
     def on_ground(self) -> bool:
         """EXTENDED_SYS_STATE's landed state; without it, judged from the last state, if there was one."""

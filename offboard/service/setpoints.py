@@ -7,7 +7,9 @@ Output modes (``--output``):
 * ``rates``: SET_ATTITUDE_TARGET with the FRD body rates of the APPC attitude loop's hat z_a and thrust 0..1;
 * ``torque``: SET_ACTUATOR_CONTROL_TARGET group 0 with the paper's torques (FRD, -1..1) and thrust 0..1.
 
-Values are never NaN: the controller guarantees finite outputs and the clamps keep them in range.
+Values are never NaN and never absurd (issue 10): the controller guarantees finite outputs, the clamps keep them in
+range, and an output that is non-finite all the same becomes the neutral hover setpoint (counted in
+``SetpointEncoder.nonfinite``) rather than reach the wire. Body rates are clamped to ``MAX_RATE_RAD_S``.
 """
 
 from __future__ import annotations
@@ -21,7 +23,9 @@ from ..config import ModelParams
 from ..control.types import ControlOutput, VehicleState
 from ..model import frames
 
-__all__ = ["OutputMode", "OUTPUTS", "WireSetpoint", "SetpointEncoder"]
+__all__ = ["OutputMode", "OUTPUTS", "WireSetpoint", "SetpointEncoder", "MAX_RATE_RAD_S"]
+
+MAX_RATE_RAD_S = 30.0  # OURS: body-rate setpoints are clamped here (PX4's MC_*RATE_MAX top out at 1800 deg/s)
 
 
 class OutputMode(str, Enum):
@@ -55,9 +59,19 @@ class SetpointEncoder:
         self.thrust_max_N = float(model.thrust_max_N)
         self.torque_max_N_m = np.asarray(model.torque_max_N_m, dtype=float)
         self.hover01 = min(model.mass_kg * model.gravity_m_s2 / model.thrust_max_N, 1.0)
+        self.nonfinite = 0  # controller outputs that were not finite and went out as the neutral hover instead
 
     def encode(self, time_boot_ms: int, out: ControlOutput, state: VehicleState) -> WireSetpoint:
         """The setpoint for ``out``, the controller's answer to ``state`` (the rates need its attitude)."""
+        sp = self._encode(time_boot_ms, out, state)
+        values = (sp.thrust01,) + (sp.q_wxyz or sp.rates_frd_rad_s or sp.torque_frd01)
+        if not all(np.isfinite(values)):
+            self.nonfinite += 1
+            return self.neutral(time_boot_ms, float(state.euler_rad[2]) if np.isfinite(state.euler_rad[2]) else 0.0,
+                                hover=True)
+        return sp
+
+    def _encode(self, time_boot_ms: int, out: ControlOutput, state: VehicleState) -> WireSetpoint:
         thrust01 = min(max(out.thrust_N / self.thrust_max_N, 0.0), 1.0)
         mode = self.mode
         if mode is OutputMode.TORQUE:
@@ -66,7 +80,8 @@ class SetpointEncoder:
         if mode is OutputMode.ATTITUDE:
             q = frames.paper_euler_to_ned_quaternion(out.desired_euler_rad)
             return WireSetpoint(mode, time_boot_ms, thrust01, q_wxyz=tuple(q.tolist()))
-        rates = frames.paper_rates_to_frd_body_rates(state.euler_rad, out.euler_rate_command_rad_s)
+        rates = np.clip(frames.paper_rates_to_frd_body_rates(state.euler_rad, out.euler_rate_command_rad_s),
+                        -MAX_RATE_RAD_S, MAX_RATE_RAD_S)
         return WireSetpoint(mode, time_boot_ms, thrust01, rates_frd_rad_s=tuple(rates.tolist()))
 
     def neutral(self, time_boot_ms: int, yaw_paper_rad: float, hover: bool = False) -> WireSetpoint:

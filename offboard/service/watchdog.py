@@ -3,7 +3,7 @@
 The vehicle is lost when its HEARTBEAT stops for ``heartbeat_timeout_s``, or its state for ``state_timeout_s``:
 no state message at all, or one of ATTITUDE / LOCAL_POSITION_NED gone quiet while the other goes on. The session
 tells the watchdog what it heard (:meth:`heard`, as it reads each message); :meth:`check` judges, on every step
-and in every wait, and raises :class:`~.link.LinkError` with what went quiet and for how long.
+and in every wait, and raises :class:`~.link.VehicleLost` with what went quiet and for how long.
 
 The times are those at which the service read the messages, so a service that was itself held up (a loaded
 machine) finds the vehicle's messages waiting in its socket and does not call a vehicle lost that kept talking.
@@ -15,7 +15,7 @@ import time
 from typing import Callable
 
 from ..config import ServiceConfig
-from .link import LinkError
+from .link import VehicleLost
 
 __all__ = ["Watchdog"]
 
@@ -57,17 +57,17 @@ class Watchdog:
         return self.heartbeat_s > self.offboard_since_s + HEARTBEAT_AFTER_ENTRY_S
 
     def check(self) -> None:
-        """Raise LinkError if the vehicle is lost."""
+        """Raise VehicleLost if the vehicle is lost."""
         now, sysid = self.clock(), self.sysid
         if now - self.heartbeat_s > self.heartbeat_timeout_s:
-            raise LinkError(f"vehicle {sysid} lost: no HEARTBEAT for {now - self.heartbeat_s:.1f} s "
+            raise VehicleLost(f"vehicle {sysid} lost: no HEARTBEAT for {now - self.heartbeat_s:.1f} s "
                             f"(heartbeat_timeout_s = {self.heartbeat_timeout_s:g})")
         if now - self.state_s > self.state_timeout_s:
-            raise LinkError(f"vehicle {sysid} lost: no state message for {now - self.state_s:.1f} s "
+            raise VehicleLost(f"vehicle {sysid} lost: no state message for {now - self.state_s:.1f} s "
                             f"(state_timeout_s = {self.state_timeout_s:g})")
         if self.attitude_s is not None and self.position_s is not None:
             stale = now - min(self.attitude_s, self.position_s)
             if stale > self.state_timeout_s:
                 which = "LOCAL_POSITION_NED" if self.position_s < self.attitude_s else "ATTITUDE"
-                raise LinkError(f"vehicle {sysid} lost: no {which} for {stale:.1f} s "
+                raise VehicleLost(f"vehicle {sysid} lost: no {which} for {stale:.1f} s "
                                 f"(state_timeout_s = {self.state_timeout_s:g})")

@@ -1,0 +1,123 @@
+"""What a state message may say, given the one accepted before it (issue 10; DESIGN 6 "checks every state message
+for plausibility").
+
+Every ATTITUDE and LOCAL_POSITION_NED is checked before the decoder takes it:
+
+* **finite** and within absolute bounds no multicopter leaves (speed, body rates, local position);
+* **its clock**: ``time_boot_ms`` never goes back (per message kind), and goes forward at most
+  ``max_step_ms`` plus ``MAX_CLOCK_RATE`` times the wall time since the last accepted state. One packet that says
+  ``0xFFFFFFF0`` is refused, and the vehicle's real clock goes on. A vehicle that reboots (its clock restarts at 0)
+  is refused until the watchdog calls it lost: the service hands it back rather than chase it;
+* **its physics**: the move from the last accepted message of its kind, over the vehicle time between them, must be
+  one a vehicle can make: position by at most the distance the last velocity and ``MAX_ACCEL_M_S2`` cover, velocity
+  by what ``MAX_ACCEL_M_S2`` gives, attitude by the rotation (the angle between the two orientations, so Euler
+  singularities do not matter) that ``MAX_RATE_RAD_S`` gives, each plus a slack for sensor noise and estimator
+  corrections.
+
+The bounds are OURS, chosen far above any multicopter (10 g, 100 m/s, 50 rad/s: PX4's rate limits top out at
+1800 deg/s = 31 rad/s), so they refuse only what no vehicle does. A real estimator reset that jumps further is
+refused too: the state then stops and the watchdog hands the vehicle back.
+"""
+
+from __future__ import annotations
+
+import math
+
+__all__ = ["StateCheck", "attitude_problem", "position_problem", "rotation_angle_rad", "MAX_CLOCK_RATE"]
+
+MAX_SPEED_M_S = 100.0
+MAX_ACCEL_M_S2 = 100.0
+MAX_RATE_RAD_S = 50.0
+MAX_POSITION_M = 1.0e6  # a local frame 1000 km across
+POSITION_SLACK_M = 0.5
+VELOCITY_SLACK_M_S = 1.0
+ATTITUDE_SLACK_RAD = 0.2
+MAX_CLOCK_RATE = 100.0  # vehicle ms per wall ms at most (a lockstep sim runs faster than real time)
+
+
+def _quat(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
+    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
+    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy)
+
+
+def rotation_angle_rad(a, b) -> float:
+    """The angle (rad, 0..pi) of the rotation between two ZYX Euler attitudes (roll, pitch, yaw)."""
+    qa, qb = _quat(*a), _quat(*b)
+    dot = abs(qa[0] * qb[0] + qa[1] * qb[1] + qa[2] * qb[2] + qa[3] * qb[3])
+    return 2.0 * math.acos(min(dot, 1.0))
+
+
+def attitude_problem(vals, prev, dt_s: float) -> str | None:
+    """Why ATTITUDE ``vals`` (roll, pitch, yaw, p, q, r) is implausible after ``prev`` (or None for the first), or
+    None if it is plausible."""
+    if not all(math.isfinite(v) for v in vals):
+        return "non-finite"
+    if any(abs(v) > MAX_RATE_RAD_S for v in vals[3:]):
+        return "body rates beyond any vehicle"
+    if any(abs(v) > 2 * math.pi for v in vals[:3]):
+        return "angles out of range"
+    if prev is not None and rotation_angle_rad(vals[:3], prev[:3]) > ATTITUDE_SLACK_RAD + MAX_RATE_RAD_S * dt_s:
+        return "attitude jump"
+    return None
+
+
+def position_problem(vals, prev, dt_s: float) -> str | None:
+    """Why LOCAL_POSITION_NED ``vals`` (x, y, z, vx, vy, vz) is implausible after ``prev``, or None."""
+    if not all(math.isfinite(v) for v in vals):
+        return "non-finite"
+    if any(abs(v) > MAX_POSITION_M for v in vals[:3]) or math.hypot(*vals[3:]) > MAX_SPEED_M_S:
+        return "position or speed beyond any vehicle"
+    if prev is None:
+        return None
+    speed = math.hypot(*prev[3:])
+    moved = math.dist(vals[:3], prev[:3])
+    if moved > POSITION_SLACK_M + (speed + MAX_ACCEL_M_S2 * dt_s) * dt_s:
+        return "position jump"
+    if math.dist(vals[3:], prev[3:]) > VELOCITY_SLACK_M_S + MAX_ACCEL_M_S2 * dt_s:
+        return "velocity jump"
+    return None
+
+
+class StateCheck:
+    """The clock rule of the module docstring, plus the last accepted values per message kind.
+
+    ``clock()`` is the wall clock (monotonic seconds), injectable for tests. ``max_step_ms`` is the largest step
+    of the vehicle's clock between two messages that needs no wall time to explain it (a lockstep period, or the
+    bursts of a real link)."""
+
+    def __init__(self, max_step_ms: float, clock):
+        self.max_step_ms = float(max_step_ms)
+        self.clock = clock
+        self.last_ms: dict[str, int] = {}
+        self.last_vals: dict[str, tuple] = {}
+        self.latest_ms = -1  # the newest accepted time_boot_ms, either kind
+        self.latest_wall_s = 0.0
+        self.rejected: dict[str, int] = {}
+
+    def judge(self, kind: str, time_ms: int, vals: tuple) -> bool:
+        """True (and remembered) if the message is plausible; otherwise counted under its reason."""
+        why = self._problem(kind, int(time_ms), vals)
+        if why is not None:
+            self.rejected[why] = self.rejected.get(why, 0) + 1
+            return False
+        self.last_ms[kind] = int(time_ms)
+        self.last_vals[kind] = vals
+        if time_ms > self.latest_ms:
+            self.latest_ms = int(time_ms)
+        self.latest_wall_s = self.clock()
+        return True
+
+    def _problem(self, kind: str, time_ms: int, vals: tuple) -> str | None:
+        last = self.last_ms.get(kind)
+        if last is not None and time_ms < last:
+            return "clock went back"
+        if self.latest_ms >= 0:
+            wall_ms = max(0.0, self.clock() - self.latest_wall_s) * 1000.0
+            if time_ms - self.latest_ms > self.max_step_ms + MAX_CLOCK_RATE * wall_ms:
+                return "clock jump"
+        dt_s = 0.0 if last is None else (time_ms - last) / 1000.0
+        check = attitude_problem if kind == "ATTITUDE" else position_problem
+        return check(vals, self.last_vals.get(kind), dt_s)

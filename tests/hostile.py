@@ -12,12 +12,13 @@ import struct
 import threading
 import time
 
-from offboard.mavlink.protocol import M, PX4Mode
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink.dialects.v20 import ardupilotmega as M  # noqa: E402  (plain pymavlink: runs against any version)
 
 __all__ = ["Attacker", "heartbeats", "spoofed_mode", "wild_state", "random_bytes", "truncated_headers",
            "clock_jump", "unknown_flood", "strangers", "frame"]
 
-LOITER = int(PX4Mode.AUTO_LOITER)
+LOITER = (4 << 16) | (3 << 24)  # PX4 AUTO/LOITER custom_mode (main 4, sub 3)
 ARMED_CUSTOM = M.MAV_MODE_FLAG_SAFETY_ARMED | M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 
 

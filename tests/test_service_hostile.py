@@ -10,13 +10,14 @@ after that only its address is heard and only it is sent to. Anything else on th
 from __future__ import annotations
 
 import json
+import socket
 import threading
 import time
 
 import pytest
 
-from hostile import (Attacker, clock_jump, heartbeats, random_bytes, spoofed_mode, strangers, truncated_headers,
-                     unknown_flood, wild_state)
+from hostile import (Attacker, M, clock_jump, frame, heartbeats, random_bytes, spoofed_mode, strangers,
+                     truncated_headers, unknown_flood, wild_state)
 from service_procs import Proc, free_port, wait_for
 
 ENTERED = "armed and in OFFBOARD"
@@ -121,11 +122,11 @@ def _start(attackers):
 
 # ----------------------------------------------------------------------------------------- one attack per flight
 def test_heartbeat_race_does_not_capture_the_service(tmp_path):
-    """c5da0f8: the first HEARTBEAT won, so an impostor's (sysid 7, or the vehicle's own sysid 1 from another port)
-    that came before the vehicle's captured the service, which failed 20 s later. Now the vehicle is the one that
-    answers a request; the impostors were asked and said nothing."""
-    code, s, err, _ = fly(tmp_path, "race", 3.0, before=lambda port: _start(
-        [Attacker(port, heartbeats(7)), Attacker(port, heartbeats(1))]))
+    """c5da0f8: the first HEARTBEAT won, so an impostor's (here sysid 7) that came before the vehicle's captured the
+    service, which failed 20 s later. Now the vehicle is the one that answers a request; the impostor was asked and
+    said nothing. (One with the vehicle's own sysid from another port: test_service_link.py, and the all-at-once
+    flight above.)"""
+    code, s, err, _ = fly(tmp_path, "race", 3.0, before=lambda port: _start([Attacker(port, heartbeats(7))]))
     assert "found vehicle sysid 1" in err and "sysid 7" not in err.split("found vehicle")[1][:20], err[-2000:]
     _assert_flown(code, s, err, 3.0)
 
@@ -203,3 +204,28 @@ def test_unknown_message_flood_against_a_signed_flight(tmp_path):
     _assert_flown(code, s, err, 8.0)
     assert s["link"]["foreign_datagrams"] >= 10000
     assert s["state_messages"] == 2 * s["setpoints_sent"]
+
+
+def test_a_disarm_in_flight_ends_the_flight_as_lost(tmp_path):
+    """c5da0f8 never looked at the armed state in flight: a vehicle that crashed and was disarmed was "flown" to the
+    end, exit 0, completed. Here a GCS force-disarms the vehicle 2 s into a 10 s flight; the service calls it lost
+    (exit 2, not completed, not tracked, the reason in summary.json) and does not fly on."""
+    port, sim_port = free_port(), free_port()
+    enc = M.MAVLink(None)
+    with Proc("simbridge", ["--udp", port, "--bind", f"127.0.0.1:{sim_port}", "--lockstep", "--timeout", 120],
+              tmp_path, "sim"):
+        args = ["--udp", port, "--lockstep", "--output", "torque", "--duration", 10, "--out", tmp_path / "run",
+                "--no-zenoh"]
+        with Proc("offboard", args, tmp_path, "service", timeout_s=120) as svc:
+            assert wait_for(lambda: ENTERED in svc.stderr, 60.0), svc.stderr
+            time.sleep(1.5)
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as gcs:
+                cmd = enc.command_long_encode(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 21196, 0, 0, 0, 0, 0)
+                for k in range(3):
+                    gcs.sendto(frame(cmd, 250, 190, k), ("127.0.0.1", sim_port))
+            code = svc.wait(60)
+    s = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert code == 2, svc.stderr[-2000:]
+    assert "disarmed in flight" in s["stop_reason"] and not s["completed"], s["stop_reason"]
+    assert s["tracked"] is False and s["lost_at_s"] == pytest.approx(s["sim_s"])
+    assert s["sim_s"] < 9.0, "it did not fly on"

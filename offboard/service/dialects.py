@@ -11,7 +11,7 @@ from __future__ import annotations
 import time
 from typing import TYPE_CHECKING
 
-from ..mavlink.protocol import (GUID_OPTIONS_THRUST, CopterMode, PX4Mode, copter_mode_name, px4_mode_name,
+from ..mavlink.protocol import (GUID_OPTIONS_THRUST, CopterMode, M, PX4Mode, copter_mode_name, px4_mode_name,
                                 px4_unpack)
 from .decoder import VehicleInfo
 from .link import LinkError
@@ -20,6 +20,8 @@ if TYPE_CHECKING:
     from .session import Session
 
 __all__ = ["AutopilotDialect", "PX4Dialect", "ArduPilotDialect", "dialect_for"]
+
+LANDED_STATE_RATE_HZ = 2.0  # EXTENDED_SYS_STATE asked of ArduCopter (PX4 streams it at 1 Hz by default)
 
 
 class AutopilotDialect:
@@ -114,6 +116,11 @@ class ArduPilotDialect(AutopilotDialect):
     def preflight(self, s: Session) -> int:
         for mid, r in s.request_stream_rates():
             s.say(f"SET_MESSAGE_INTERVAL({mid}) answered {r}")
+        # the landed state is watched in flight (a crash); ArduCopter streams EXTENDED_SYS_STATE only on request
+        r = s.link.set_message_interval(M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, LANDED_STATE_RATE_HZ,
+                                        on_message=s.on_message)
+        if r != M.MAV_RESULT_ACCEPTED:
+            s.say(f"EXTENDED_SYS_STATE answered {r}: the landed state is not watched, only the armed state")
         self._ensure_real_thrust(s)
         # ArduPilot takes attitude setpoints only in GUIDED_NOGPS and needs no proof of life: enter it, arm, then
         # the first setpoints (which, in lockstep, are also what starts the vehicle's clock)

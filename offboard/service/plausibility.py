@@ -9,8 +9,8 @@ Every ATTITUDE and LOCAL_POSITION_NED is checked before the decoder takes it:
   ``0xFFFFFFF0`` is refused, and the vehicle's real clock goes on. A vehicle that reboots (its clock restarts at 0)
   is refused until the watchdog calls it lost: the service hands it back rather than chase it;
 * **its physics**: the move from the last accepted message of its kind, over the vehicle time between them, must be
-  one a vehicle can make: position by at most the distance the last velocity and ``MAX_ACCEL_M_S2`` cover, velocity
-  by what ``MAX_ACCEL_M_S2`` gives, attitude by the rotation (the angle between the two orientations, so Euler
+  one a vehicle can make: position by at most the distance the last velocity and ``MAX_ACCEL_M_S2`` cover, speed
+  up by at most what ``MAX_ACCEL_M_S2`` gives (down by anything: a crash stops a vehicle at once), attitude by the rotation (the angle between the two orientations, so Euler
   singularities do not matter) that ``MAX_RATE_RAD_S`` gives, each plus a slack for sensor noise and estimator
   corrections.
 
@@ -76,8 +76,8 @@ def position_problem(vals, prev, dt_s: float) -> str | None:
     moved = math.dist(vals[:3], prev[:3])
     if moved > POSITION_SLACK_M + (speed + MAX_ACCEL_M_S2 * dt_s) * dt_s:
         return "position jump"
-    if math.dist(vals[3:], prev[3:]) > VELOCITY_SLACK_M_S + MAX_ACCEL_M_S2 * dt_s:
-        return "velocity jump"
+    if math.hypot(*vals[3:]) > speed + VELOCITY_SLACK_M_S + MAX_ACCEL_M_S2 * dt_s:
+        return "velocity jump"  # (slowing down is always possible: an impact stops a vehicle at once)
     return None
 
 

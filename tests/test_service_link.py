@@ -188,12 +188,15 @@ def test_unknown_ids_from_the_vehicle_address_are_dropped_before_any_storage():
             mid = 20000 + k * 997
             veh.send_raw(struct.pack("<BBBBBBBHB", M.PROTOCOL_MARKER_V2, 4, 0, 0, k % 256, 1 + k % 250, 1,
                                      mid & 0xFFFF, mid >> 16) + b"abcd" + b"\x00\x00")
+        unsigned = M.MAVLink(None, srcSystem=1, srcComponent=1)
+        for k in range(100):  # and unsigned frames as the vehicle: refused, nothing stored for them either
+            veh.send_raw(bytes(ENC.attitude_encode(500 + k, 3.0, 0, 0, 0, 0, 0).pack(unsigned)))
         veh.send(ENC.attitude_encode(777, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
         heard = _recv_all(link, 0.5)
         assert not any(m.get_type().startswith("UNKNOWN") for m in heard)
         assert [m.time_boot_ms for m in heard if m.get_type() == "ATTITUDE"] == [777]
         assert len(link.mav.signing.stream_timestamps) == 1, "only the vehicle's signed stream is stored"
-        assert link.counters["unknown_messages"] == 500
+        assert link.counters["unknown_messages"] == 500 and link.unsigned_rejected == 100
     finally:
         veh.close()
         link.close()

@@ -25,6 +25,7 @@ control before exposing it beyond the machine).
 
 from __future__ import annotations
 
+import collections
 import json
 import math
 import queue
@@ -37,6 +38,7 @@ COMMANDS = ("goto", "hover", "mission", "land", "abort")
 MAX_PAYLOAD_BYTES = 65536  # a mission file is a few kB; anything larger is not a command
 MAX_QUEUED = 8  # commands waiting for the flight loop; more are refused as busy
 MAX_PER_POLL = 2  # applied per control step at most, so a burst cannot stall the loop
+MAX_LOG = 200  # lines of the command log kept
 _KEYS = {"goto": {"position_m"}, "hover": set(), "mission": {"name", "toml"}, "land": set(), "abort": set()}
 
 
@@ -92,7 +94,8 @@ class CommandPlane:
         self.prefix = prefix
         self.queue: queue.Queue = queue.Queue(maxsize=MAX_QUEUED)
         self.received = self.refused = self.accepted = 0
-        self.log: list[str] = []  # what was asked and what came of it, for the run's messages
+        # what was asked and what came of it, for the run's messages (the last MAX_LOG: queries come from the network)
+        self.log: collections.deque[str] = collections.deque(maxlen=MAX_LOG)
         self._queryables = [session.declare_queryable(f"{prefix}/cmd/{kind}", self._on_query(kind))
                             for kind in COMMANDS]
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import socket
+import threading
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -130,6 +131,17 @@ def _free_udp_port() -> int:
         return s.getsockname()[1]
 
 
+def _answer_discovery(vehicle, M) -> None:
+    """The vehicle's side of discovery: HEARTBEATs until the service's REQUEST_MESSAGE, which it ACKs."""
+    end = time.monotonic() + 5.0
+    while time.monotonic() < end:
+        vehicle.mav.heartbeat_send(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, 0, 0, 0)
+        m = vehicle.recv_match(type="COMMAND_LONG", blocking=True, timeout=0.1)
+        if m is not None:
+            vehicle.mav.command_ack_send(m.command, M.MAV_RESULT_ACCEPTED)
+            return
+
+
 def test_wire_setpoints_arrive_as_sent(cfg, tmp_path):
     """Each output mode's WireSetpoint, through MavLink.send, as a vehicle's pymavlink parses it."""
     import offboard.mavlink.protocol as protocol
@@ -138,12 +150,14 @@ def test_wire_setpoints_arrive_as_sent(cfg, tmp_path):
 
     M = protocol.M
     port = _free_udp_port()
-    with MavLink(f"udpin:127.0.0.1:{port}", tlog=tmp_path / "t.tlog") as link:
+    with MavLink("127.0.0.1", port, tlog=tmp_path / "t.tlog") as link:
         vehicle = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1,
                                              dialect=protocol.DIALECT)
         try:
-            vehicle.mav.heartbeat_send(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, 0, 0, 0)
+            answer = threading.Thread(target=_answer_discovery, args=(vehicle, M), daemon=True)
+            answer.start()
             info = link.wait_heartbeat(5.0)
+            answer.join(5.0)
             assert (info.sysid, info.autopilot) == (1, "px4")
             sent = [WireSetpoint(OutputMode.TORQUE, 42, 0.5, torque_frd01=(0.1, -0.2, 0.3)),
                     WireSetpoint(OutputMode.ATTITUDE, 43, 0.6, q_wxyz=(1.0, 0.0, 0.0, 0.0)),

@@ -78,6 +78,7 @@ class DisturbanceConfig:
     scale: float = 1.0
     channel_scale: Vec = dataclasses.field(default_factory=lambda: frozen_vec(1.0, 1.0, 1.0, 1.0, 1.0, 1.0))
     jump_s: float = 30.0  # (65) mutates at this time (kind "paper" only)
+    jump_scale: float = 1.0  # OURS: an extra factor on (65) after jump_s (a forced loss mid-flight, e.g. 5)
     wind_m_s2: Vec = dataclasses.field(default_factory=lambda: frozen_vec(0.5, 0.0, 0.0))  # gust: steady part of d_v
     gust_peak_m_s2: float = 1.0  # gust: peak of one gust's d_v (a random direction)
     gust_peak_rad_s2: float = 0.0  # gust: peak of one gust's d_omega (random signs per axis)

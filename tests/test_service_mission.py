@@ -62,3 +62,37 @@ def test_zenoh_goto_moves_the_vehicle_and_a_fence_breach_is_refused(tmp_path):
     start = np.array([cols["pos_x"][0], cols["pos_y"][0], cols["pos_z"][0]])
     end = np.array([cols["pos_x"][-1], cols["pos_y"][-1], cols["pos_z"][-1]])
     np.testing.assert_allclose(end - start, [3.0, -2.0, 4.0], atol=0.15)  # it went where it was told
+
+
+def test_a_forced_loss_in_real_time_ends_in_a_hand_over_to_hold(tmp_path):
+    """Real time, supervisor on: the disturbance jumps to 5x (65)'s at t = 6 s; the supervisor hands the vehicle back
+    to the autopilot instead of chasing it, the vehicle ends in hold, and every setpoint sent was sane."""
+    from pymavlink import mavutil
+
+    sets = ["supervisor.enabled=true", "supervisor.arm_after_s=2", "disturbance.jump_scale=5", "disturbance.jump_s=6"]
+    args = ["--sim", "--udp", free_port(), "--output", "attitude", "--duration", 20, "--out", tmp_path / "run",
+            "--no-zenoh"] + [a for kv in sets for a in ("--set", kv)]
+    with Proc("offboard", args, tmp_path, "service", timeout_s=200) as svc:
+        code = svc.wait()
+    err = svc.stderr
+    assert code == 1, err[-3000:]
+    assert "supervisor hands the vehicle over" in err and "requested hold" in err, err[-3000:]
+    s = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert s["outcome"] == "handed_over" and s["handover_reason"], s.get("outcome")
+    assert 6.0 <= s["handed_over_at_s"] <= 15.0, "after the jump, not before"
+    log = mavutil.mavlink_connection(str(tmp_path / "run" / "flight.tlog"))
+    sent, modes = [], []
+    for _ in range(2_000_000):
+        m = log.recv_match()
+        if m is None:
+            break
+        if m.get_type() == "SET_ATTITUDE_TARGET":
+            sent.append((list(m.q), m.thrust))
+        elif m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1:
+            modes.append(m.custom_mode)
+    assert sent, "setpoints were logged"
+    for q, thrust in sent:
+        assert all(np.isfinite(q)) and abs(np.linalg.norm(q) - 1.0) < 1e-3 and 0.0 <= thrust <= 1.0
+    from offboard.mavlink.protocol import PX4Mode
+
+    assert modes and modes[-1] == PX4Mode.AUTO_LOITER, "the vehicle ended in hold"

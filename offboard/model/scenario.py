@@ -104,19 +104,22 @@ def disturbance(t_s: float, jump_s: float = 30.0) -> np.ndarray:
 
 
 class PaperDisturbance:
-    """Eq. (65) as a :class:`Disturbance`, with an on/off switch, the jump time and a scale on the whole d."""
+    """Eq. (65) as a :class:`Disturbance`, with an on/off switch, the jump time, a scale on the whole d and an extra
+    factor on its part after the jump (a forced loss mid-flight: ``jump_scale`` 5 makes the jump 5 times harder)."""
 
-    def __init__(self, enabled: bool = True, jump_s: float = 30.0, scale: float = 1.0):
+    def __init__(self, enabled: bool = True, jump_s: float = 30.0, scale: float = 1.0, jump_scale: float = 1.0):
         self.enabled = enabled
         self.jump_s = jump_s
         self.scale = float(scale)
+        self.jump_scale = float(jump_scale)
 
     def __call__(self, t_s: float) -> np.ndarray:
         if not self.enabled:
             return np.zeros(6)
         d = disturbance(t_s, self.jump_s)
-        if self.scale != 1.0:  # scale 1 leaves (65) bit for bit
-            d *= self.scale
+        k = self.scale * (self.jump_scale if t_s >= self.jump_s else 1.0)
+        if k != 1.0:  # 1 leaves (65) bit for bit
+            d *= k
         return d
 
 
@@ -207,7 +210,7 @@ def disturbance_from_config(cfg: Config) -> Disturbance:
     """The configured disturbance ([disturbance] kind, scale, jump_s, the gust keys, then channel_scale)."""
     d = cfg.disturbance
     if d.kind == "paper":
-        dist = PaperDisturbance(True, d.jump_s, d.scale)
+        dist = PaperDisturbance(True, d.jump_s, d.scale, d.jump_scale)
     elif d.kind == "gust":
         dist = GustDisturbance.from_config(d)
     else:

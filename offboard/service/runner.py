@@ -35,6 +35,7 @@ from ..control.registry import make_controller, warm_up
 from ..mavlink.signing import load_signing_key
 from ..mission import Mission, load_mission, start_mission
 from ..recorder import FlightRecorder
+from ..supervisor import Supervisor
 from ..runlog import format_table, write_run
 from .dialects import dialect_for
 from .flight import FlightLoop
@@ -96,6 +97,8 @@ class ServiceRun:
                 self._fly(stack)
                 if self.stop():
                     return 1, "stopped by user", False
+                if self.flight.handed_over is not None:  # the vehicle is the autopilot's again (hold), by design
+                    return 1, self.flight.end_reason, False
                 return 0, "", True
             except KeyboardInterrupt:
                 return 1, "aborted by user", False
@@ -146,8 +149,9 @@ class ServiceRun:
         recorder = FlightRecorder(0, cfg.scenario.log_decimation, ctrl.internals,
                                   spool=self.out_dir / "controller.csv.part", cfg=cfg)
         commands = self._open_commands(stack, telemetry) if o.accept_commands else None
+        supervisor = Supervisor(cfg, ctrl) if cfg.supervisor.enabled else None
         self.flight = FlightLoop(s, ctrl, mission, recorder, telemetry, self.duration_s,
-                                 progress=not o.quiet, commands=commands)
+                                 progress=not o.quiet, commands=commands, supervisor=supervisor)
         t0_ms = dialect.preflight(s)
         s.watchdog.entered_offboard()
         self.rss_mb["offboard_entry"] = rss_mb()
@@ -158,6 +162,8 @@ class ServiceRun:
             say(self.flight.end_reason)
         if self.flight.landing:
             self._land()
+        elif self.flight.handed_over is not None:
+            say("handing the vehicle back to its autopilot (hold); the last setpoint sent was the step before")
 
     def _prepare_mission(self) -> Mission:
         """The mission, checked against the limits before any vehicle is touched (a clear refusal otherwise).
@@ -230,7 +236,8 @@ class ServiceRun:
             return 1 if code == 0 else code
         res = f.recorder.result(controller=f.ctrl.name, cfg=self.cfg, duration_s=self.duration_s,
                                 dt_s=self.period_s, completed=completed, reason=reason, wall_s=f.wall_s,
-                                extra=self._summary_extra(), mission=f.mission.name or self.mission_arg)
+                                extra=self._summary_extra(), mission=f.mission.name or self.mission_arg,
+                                supervision=None if f.supervisor is None else f.supervisor.report())
         summary = write_run(res, self.out_dir)
         print(format_table([summary]))
         if not self.opts.quiet:

@@ -216,9 +216,10 @@ def unknown_flood(signed_like: bool = False, rate_hz: float | None = None, seed:
     return body
 
 
-def strangers(port: int, n: int = 300, listen_s: float = 1.0) -> list[int]:
+def strangers(port: int, n: int = 300, listen_s: float = 1.0, used: set | None = None) -> list[int]:
     """``n`` strangers, each its own socket, send one 3-byte datagram to the service, then listen ``listen_s``;
-    how many datagrams each got back."""
+    how many datagrams each got back. ``used`` collects the (host, port) each stranger sent from: the OS may hand a
+    closed stranger's port to a later one, so the distinct count is what the service can have seen."""
     socks = []
     try:
         for _ in range(n):
@@ -226,6 +227,8 @@ def strangers(port: int, n: int = 300, listen_s: float = 1.0) -> list[int]:
             s.bind(("127.0.0.1", 0))
             s.setblocking(False)
             socks.append(s)
+            if used is not None:
+                used.add(s.getsockname())
             s.sendto(b"\xfd\x00\x00", ("127.0.0.1", port))
         got = [0] * n
         end = time.monotonic() + listen_s

@@ -182,13 +182,14 @@ def test_strangers_get_nothing_and_do_not_starve_the_loop(tmp_path):
 
     def attack(port, svc):
         time.sleep(0.5)
-        got["one"] = strangers(port, 1, 1.0)
-        got["many"] = strangers(port, 300, 2.0)
+        got["used"] = set()
+        got["one"] = strangers(port, 1, 1.0, got["used"])
+        got["many"] = strangers(port, 300, 2.0, got["used"])
     code, s, err, _ = fly(tmp_path, "strangers", 8.0, attack=attack)
     assert got["one"] == [0], "a stranger that sent one datagram got something back"
     assert sum(got["many"]) == 0, f"{sum(1 for g in got['many'] if g)} of 300 strangers got datagrams"
     _assert_flown(code, s, err, 8.0)
-    assert s["link"]["foreign_datagrams"] >= 301 and s["link"]["foreign_addresses"] >= 301
+    assert s["link"]["foreign_datagrams"] >= 301 and s["link"]["foreign_addresses"] >= len(got["used"]) >= 300
 
 
 def test_unknown_message_flood_against_a_signed_flight(tmp_path):

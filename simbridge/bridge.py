@@ -21,6 +21,7 @@ import time
 import numpy as np
 
 from offboard.config import load_config
+from offboard.mavlink.protocol import M
 from offboard.model.plant import QuadrotorPlant
 
 from .autopilot import Autopilot, make_autopilot
@@ -34,6 +35,7 @@ __all__ = ["SimBridge"]
 
 MAX_CATCH_UP_STEPS = 200
 LOCKSTEP_FRAME = (STREAM_IDS["ATTITUDE"], STREAM_IDS["LOCAL_POSITION_NED"])
+LOCKSTEP_CLASSES = (M.MAVLink_attitude_message, M.MAVLink_local_position_ned_message)
 WALL_CLOCK_STREAMS = (STREAM_IDS["HEARTBEAT"], STREAM_IDS["SYS_STATUS"], STREAM_IDS["EXTENDED_SYS_STATE"],
                       STREAM_IDS["SYSTEM_TIME"])
 
@@ -64,6 +66,7 @@ class SimBridge:
         self.running = False
         self.overruns = 0
         self.wall_started = None
+        self.cpu_started = None  # process CPU time when serving began (the stats report the CPU spent serving)
         self._last_sig_report = -1e9
         self.handler_errors = 0
         self.stats_error: str | None = None
@@ -105,6 +108,7 @@ class SimBridge:
         c["mode"] = self.autopilot.mode_name()
         c["armed"] = self.autopilot.armed
         c["wall_time_s"] = None if self.wall_started is None else time.monotonic() - self.wall_started
+        c["cpu_time_s"] = None if self.cpu_started is None else time.process_time() - self.cpu_started
         return c
 
     def handle_messages(self, msgs) -> int:
@@ -146,8 +150,10 @@ class SimBridge:
         for _ in range(self.period_steps):
             self.step(exclude)
         ap = self.autopilot
-        ap.send(ap.build("ATTITUDE"))
-        ap.send(ap.build("LOCAL_POSITION_NED"))
+        box, ap.outbox = ap.outbox, []
+        # the frame: what the step queued, then ATTITUDE and LOCAL_POSITION_NED, packed from their fields alone
+        self.link.send_many(box, ((LOCKSTEP_CLASSES[0], ap.fields_ATTITUDE()),
+                                  (LOCKSTEP_CLASSES[1], ap.fields_LOCAL_POSITION_NED())))
         self.flush()
 
     def _done(self) -> bool:
@@ -165,6 +171,7 @@ class SimBridge:
             signal.signal(signal.SIGINT, self.stop)
         self.running = True
         self.wall_started = time.monotonic()
+        self.cpu_started = time.process_time()
         self.log(f"listening on {self.address[0]}:{self.address[1]}, sending to {self.link.peer[0]}:"
                  f"{self.link.peer[1]}, {'lockstep' if self.options.lockstep else 'real time'}, sysid "
                  f"{self.options.sysid}, disturbance "
@@ -221,15 +228,17 @@ class SimBridge:
     def _run_lockstep(self) -> None:
         ap = self.autopilot
         next_wall = {mid: time.monotonic() for mid in WALL_CLOCK_STREAMS}
+        dt = self.vehicle.dt_s
         while self.running and not self._done():
             now = time.monotonic()
+            due = now + 0.1
             for mid in WALL_CLOCK_STREAMS:
                 n = ap.interval_steps.get(mid, 0)
-                if n and now >= next_wall[mid]:
-                    ap.send(ap.build(STREAM_NAMES[mid]))
-                    next_wall[mid] = now + n * self.vehicle.dt_s
+                if n:
+                    if now >= next_wall[mid]:
+                        ap.send(ap.build(STREAM_NAMES[mid]))
+                        next_wall[mid] = now + n * dt
+                    due = min(due, next_wall[mid])
             self.flush()
-            wait = min([next_wall[mid] for mid in WALL_CLOCK_STREAMS if ap.interval_steps.get(mid, 0)]
-                       + [now + 0.1]) - time.monotonic()
-            self.handle_messages(self.link.poll(max(0.0, wait)))
+            self.handle_messages(self.link.poll(max(0.0, due - time.monotonic())))
             self.link.save_signing_state()

@@ -23,6 +23,7 @@ import socket
 import struct
 import time
 
+from offboard.mavlink.fastpath import FrameDecoder, FramePacker
 from offboard.mavlink.protocol import M as mavlink2
 from offboard.mavlink.protocol import GUARDED_MESSAGE_IDS
 from offboard.mavlink.signing import SigningState, harden, signing_timestamp_now, vehicle_allows_unsigned
@@ -49,7 +50,11 @@ SETPOINT_IDS = frozenset({mavlink2.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET,
 URGENT_SAVE_IDS = GUARDED_MESSAGE_IDS - SETPOINT_IDS
 # OURS: the signing state is saved this often (s) while signed traffic flows, and within this long (s) of a command
 SIGNING_STATE_SAVE_S = 1.0
+PACK_ERRORS = (struct.error, OverflowError, ValueError, TypeError)  # a field that does not fit its wire type
 SIGNING_STATE_URGENT_S = 0.2
+# what a client sends every step, decoded on the lean path when a datagram holds nothing else (issue 11; never with
+# signing on: then every datagram goes through pymavlink and the HMAC-first check)
+LEAN_IDS = tuple(SETPOINT_IDS) + (mavlink2.MAVLINK_MSG_ID_HEARTBEAT,)
 
 
 class UdpLink:
@@ -60,6 +65,9 @@ class UdpLink:
         self.sock.bind(tuple(bind))
         self.sock.setblocking(False)
         self.local_address = self.sock.getsockname()
+        poller = select.poll()
+        poller.register(self.sock, select.POLLIN)
+        self._queued = poller.poll  # _queued(0): a non-empty list while a datagram (or an error) is queued
         self.target = (target[0], int(target[1]))
         self.peer = self.target  # the latest peer (the target until one speaks)
         # every peer heard within PEER_TIMEOUT_S gets the streams, so a GCS and an offboard program can share
@@ -74,6 +82,8 @@ class UdpLink:
         self.mav = mavlink2.MAVLink(self, sysid, compid)
         harden(self.mav)
         self.mav.robust_parsing = True
+        self.lean = FrameDecoder(self.mav, LEAN_IDS)
+        self.packer = FramePacker(self.mav)  # pymavlink's bytes (and, signed, pymavlink's packing)
         self.signing = signing_key is not None
         self.counters = {"datagrams_in": 0, "datagrams_out": 0, "bad_datagrams": 0, "signature_rejected": 0,
                          "send_errors": 0, "unpackable_messages": 0, "unknown_messages": 0, "peers_admitted": 0,
@@ -119,12 +129,15 @@ class UdpLink:
         """pymavlink's MAVLink.send() calls this with a framed (and, if signing, signed) packet."""
         data = bytes(buf)
         if self._batch is not None:
-            if self._batch and len(self._batch) + len(data) > MAX_DATAGRAM_BYTES:
-                self._emit(bytes(self._batch))
-                self._batch.clear()
-            self._batch.extend(data)
+            self._add_to_batch(data)
             return
         self._emit(data)
+
+    def _add_to_batch(self, data: bytes) -> None:
+        if self._batch and len(self._batch) + len(data) > MAX_DATAGRAM_BYTES:
+            self._emit(bytes(self._batch))
+            self._batch.clear()
+        self._batch.extend(data)
 
     PEER_TIMEOUT_S = PEER_TIMEOUT_S
 
@@ -194,22 +207,36 @@ class UdpLink:
     def send(self, msg) -> None:
         self.send_many([msg])
 
-    def send_many(self, msgs) -> None:
-        """Frame ``msgs`` and send them packed into as few datagrams as fit MAX_DATAGRAM_BYTES. A message that
+    def send_many(self, msgs, fields=()) -> None:
+        """Frame ``msgs``, then the ``fields`` pairs (message class, its constructor's arguments: packed without
+        building the message), and send them packed into as few datagrams as fit MAX_DATAGRAM_BYTES. A message that
         cannot be packed (a field out of its wire type's range: a bug upstream, which the builders guard against)
-        is dropped, counted and logged, never raised."""
+        is dropped, counted and logged, never raised. The bytes are pymavlink's (``FramePacker``)."""
         self._batch = bytearray()
+        packer = self.packer
         try:
             for m in msgs:
                 try:
-                    self.mav.send(m)
-                except (struct.error, OverflowError, ValueError, TypeError) as exc:
-                    self.counters["unpackable_messages"] += 1
-                    self._log(f"internal: {m.get_type()} not sent, a field does not fit its type: {exc}")
+                    data = packer.pack_message(m)
+                except PACK_ERRORS as exc:
+                    self._unpackable(m.get_type(), exc)
+                    continue
+                self._add_to_batch(data)
+            for cls, args in fields:
+                try:
+                    data = packer.pack(cls, *args)
+                except PACK_ERRORS as exc:
+                    self._unpackable(cls.msgname, exc)
+                    continue
+                self._add_to_batch(data)
             if self._batch:
                 self._emit(bytes(self._batch))
         finally:
             self._batch = None
+
+    def _unpackable(self, name: str, exc: Exception) -> None:
+        self.counters["unpackable_messages"] += 1
+        self._log(f"internal: {name} not sent, a field does not fit its type: {exc}")
 
     # ----------------------------------------------------------------------------------------------------- input
     def next_fault_release(self) -> float | None:
@@ -227,6 +254,7 @@ class UdpLink:
             ready = []
         if ready:
             now = time.monotonic()
+            queued = self._queued
             for _ in range(MAX_DATAGRAMS_PER_POLL):
                 try:
                     data, addr = self.sock.recvfrom(65535)
@@ -239,6 +267,8 @@ class UdpLink:
                         out.extend(self._parse(d, a))
                 else:
                     out.extend(self._parse(data, addr))
+                if not queued(0):  # (asked of a poll object: cheaper than the EAGAIN exception)
+                    break
         if self.faults is not None:
             for direction, d, a in self.faults.due(time.monotonic()):
                 if direction == "in":
@@ -249,6 +279,10 @@ class UdpLink:
 
     def _parse(self, data: bytes, addr) -> list:
         self.counters["datagrams_in"] += 1
+        good = self.lean.decode(data)  # None unless pymavlink would accept the whole datagram as it is
+        if good is not None:
+            self._heard(addr, good[0], time.monotonic())
+            return good
         mav = self.mav
         # parse each datagram on its own: drop whatever a previous bad datagram left in the parser
         mav.buf = bytearray()

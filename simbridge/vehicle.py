@@ -72,8 +72,8 @@ class SimVehicle:
         self.plant = QuadrotorPlant(self.params, x0, cfg.scenario.dt_s if dt_s is None else dt_s,
                                     self.disturbance, ground=True)
         self.x0 = x0.copy()
-        self._q_cache_step = self._e_cache_step = -1
-        self._q_cache = self._e_cache = None
+        self._q_cache_step = self._e_cache_step = self._w_cache_step = self._m_cache_step = -1
+        self._q_cache = self._e_cache = self._w_cache = self._m_cache = None
 
     # ---------------------------------------------------------------------------------------------- time, stepping
     @property
@@ -147,8 +147,21 @@ class SimVehicle:
         return self._q_cache
 
     def body_rates_frd(self) -> np.ndarray:
-        x = self.sensed()
-        return frames.paper_rates_to_frd_body_rates(x[6:9], x[9:12])
+        """MAVLink ATTITUDE body rates (FRD), rad/s (computed once per plant step)."""
+        if self._w_cache_step != self.plant.steps:
+            x = self.sensed()
+            self._w_cache = frames.paper_rates_to_frd_body_rates(x[6:9], x[9:12])
+            self._w_cache_step = self.plant.steps
+        return self._w_cache
+
+    def mavlink_state(self) -> tuple:
+        """(roll, pitch, yaw, rollspeed, pitchspeed, yawspeed, x, y, z, vx, vy, vz): ATTITUDE's and
+        LOCAL_POSITION_NED's values, the same as :meth:`euler_ned`, :meth:`body_rates_frd`, :meth:`position_ned` and
+        :meth:`velocity_ned` give, as floats (computed once per plant step: the lockstep frame)."""
+        if self._m_cache_step != self.plant.steps:
+            self._m_cache = frames.paper_state_to_mavlink(self.sensed())
+            self._m_cache_step = self.plant.steps
+        return self._m_cache
 
     def yaw_ned(self) -> float:
         """NED yaw (rad) of the current attitude."""

@@ -75,3 +75,38 @@ def test_quaternion_matches_the_frame_chain():
         x, y, z, w = frames._ned_frd_rotation(e).as_quat()
         q_chain = np.array([w, x, y, z]) * (1 if w >= 0 else -1)
         np.testing.assert_allclose(frames.paper_euler_to_ned_quaternion(e), q_chain, atol=1e-12)
+
+
+def test_quaternion_is_scipys_to_the_last_bit():
+    """The written-out Euler -> quaternion (issue 11: 3 us, not 30) is scipy's composition, operation for operation:
+    flights stay bit for bit what they were with Rotation.from_euler."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(11)
+    for e in rng.uniform(-7.0, 7.0, size=(20000, 3)):
+        roll, pitch, yaw = frames.paper_euler_to_ned_euler(e)
+        x, y, z, w = Rotation.from_euler("ZYX", [yaw, pitch, roll]).as_quat()
+        want = np.array([w, x, y, z]) if w >= 0 else -np.array([w, x, y, z])
+        got = frames.paper_euler_to_ned_quaternion(e)
+        assert got.tobytes() == want.tobytes(), e
+
+
+def test_mavlink_state_to_paper_is_the_composed_maps():
+    rng = np.random.default_rng(12)
+    for v in rng.uniform(-3.0, 3.0, size=(5000, 12)):
+        rpy, rates, pos, vel = v[0:3], v[3:6], v[6:9], v[9:12]
+        eul = frames.ned_euler_to_paper_euler(rpy)
+        want = np.concatenate([frames.ned_to_enu(pos), frames.ned_to_enu(vel), eul,
+                               frames.frd_body_rates_to_paper_rates(eul, rates)])
+        got = np.zeros((4, 3))
+        frames.mavlink_state_to_paper(tuple(v[0:6]), tuple(v[6:12]), *got)
+        assert got.ravel().tobytes() == want.tobytes()
+
+
+def test_paper_state_to_mavlink_is_the_composed_maps():
+    rng = np.random.default_rng(13)
+    for x in rng.uniform(-3.0, 3.0, size=(5000, 12)):
+        want = np.concatenate([frames.paper_euler_to_ned_euler(x[6:9]),
+                               frames.paper_rates_to_frd_body_rates(x[6:9], x[9:12]),
+                               frames.enu_to_ned(x[0:3]), frames.enu_to_ned(x[3:6])])
+        assert np.array(frames.paper_state_to_mavlink(x)).tobytes() == want.tobytes()

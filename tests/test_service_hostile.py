@@ -209,13 +209,15 @@ def test_unknown_message_flood_against_a_signed_flight(tmp_path):
 
 def test_a_disarm_in_flight_ends_the_flight_as_lost(tmp_path):
     """c5da0f8 never looked at the armed state in flight: a vehicle that crashed and was disarmed was "flown" to the
-    end, exit 0, completed. Here a GCS force-disarms the vehicle 2 s into a 10 s flight; the service calls it lost
-    (exit 2, not completed, not tracked, the reason in summary.json) and does not fly on."""
+    end, exit 0, completed. Here a GCS force-disarms the vehicle 1.5 s (wall) into a 30 s flight; the service calls
+    it lost (exit 2, not completed, not tracked, the reason in summary.json) and does not fly on. (A disarm is
+    believed on two HEARTBEATs, which a lockstep sim sends on the wall clock while the loop runs faster than real
+    time: here at 10 Hz, so the flight cannot end before they come, however fast the loop.)"""
     port, sim_port = free_port(), free_port()
     enc = M.MAVLink(None)
-    with Proc("simbridge", ["--udp", port, "--bind", f"127.0.0.1:{sim_port}", "--lockstep", "--timeout", 120],
-              tmp_path, "sim"):
-        args = ["--udp", port, "--lockstep", "--output", "torque", "--duration", 10, "--out", tmp_path / "run",
+    with Proc("simbridge", ["--udp", port, "--bind", f"127.0.0.1:{sim_port}", "--lockstep", "--timeout", 120,
+                            "--rate", "HEARTBEAT=10"], tmp_path, "sim"):
+        args = ["--udp", port, "--lockstep", "--output", "torque", "--duration", 30, "--out", tmp_path / "run",
                 "--no-zenoh"]
         with Proc("offboard", args, tmp_path, "service", timeout_s=120) as svc:
             assert wait_for(lambda: ENTERED in svc.stderr, 60.0), svc.stderr
@@ -229,4 +231,4 @@ def test_a_disarm_in_flight_ends_the_flight_as_lost(tmp_path):
     assert code == 2, svc.stderr[-2000:]
     assert "disarmed in flight" in s["stop_reason"] and not s["completed"], s["stop_reason"]
     assert s["tracked"] is False and s["lost_at_s"] == pytest.approx(s["sim_s"])
-    assert s["sim_s"] < 9.0, "it did not fly on"
+    assert s["sim_s"] < 25.0, "it did not fly on"

@@ -82,24 +82,30 @@ class PaperReference:
 # ---------------------------------------------------------------------------------------------------- eq. (65)
 
 def disturbance(t_s: float, jump_s: float = 30.0) -> np.ndarray:
-    """Eq. (65): [d_x, d_y, d_z] (m/s^2) and [d_phi, d_theta, d_psi] (rad/s^2), mutating at t = jump_s."""
+    """Eq. (65): [d_x, d_y, d_z] (m/s^2) and [d_phi, d_theta, d_psi] (rad/s^2), mutating at t = jump_s.
+
+    Each sine and cosine is computed once (the plant calls this three times per RK4 step); the products are the
+    same operations in the same order as the equation's, so the values are the same to the last bit."""
     t = t_s
     if t < jump_s:
+        s2, c2 = math.sin(0.2 * t), math.cos(0.2 * t)
         return np.array([
-            1.2 * math.sin(0.2 * t) * math.cos(0.2 * t),
+            1.2 * s2 * c2,
             1.6 * math.cos(0.1 * t) * math.sin(0.3 * t),
-            1.3 * math.sin(0.4 * t) * math.cos(0.2 * t),
-            0.3 * math.sin(0.2 * t) * math.cos(0.2 * t),
-            0.2 * math.cos(0.2 * t) * math.sin(0.1 * t),
-            0.5 * math.sin(0.2 * t) * math.cos(0.3 * t),
+            1.3 * math.sin(0.4 * t) * c2,
+            0.3 * s2 * c2,
+            0.2 * c2 * math.sin(0.1 * t),
+            0.5 * s2 * math.cos(0.3 * t),
         ])
+    s4, c4 = math.sin(0.4 * t), math.cos(0.4 * t)
+    c2 = math.cos(0.2 * t)
     return np.array([
-        6.0 * math.sin(0.4 * t) * math.cos(0.4 * t),
-        6.0 * math.cos(0.2 * t) * math.sin(0.4 * t),
-        6.0 * math.sin(0.4 * t) * math.cos(0.4 * t),
-        2.0 * math.sin(0.4 * t) * math.cos(0.4 * t),
-        2.0 * math.cos(0.2 * t) * math.sin(0.4 * t),
-        2.0 * math.sin(0.4 * t) * math.cos(0.3 * t),
+        6.0 * s4 * c4,
+        6.0 * c2 * s4,
+        6.0 * s4 * c4,
+        2.0 * s4 * c4,
+        2.0 * c2 * s4,
+        2.0 * s4 * math.cos(0.3 * t),
     ])
 
 

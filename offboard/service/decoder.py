@@ -12,7 +12,7 @@ checks of :mod:`.plausibility` first.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -26,6 +26,7 @@ __all__ = ["VehicleInfo", "StateDecoder", "STATE_MESSAGES", "CONFIRM_HEARTBEATS"
 STATE_MESSAGES = ("ATTITUDE", "LOCAL_POSITION_NED")  # what the controller steps on
 CONFIRM_HEARTBEATS = 2  # consecutive HEARTBEATs that must agree before a new mode / armed state is believed
 CONFIRM_REPORTS = 2  # consecutive EXTENDED_SYS_STATEs that must agree before a new landed state is believed
+_ZERO6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
 @dataclass
@@ -75,10 +76,6 @@ class VehicleInfo:
         self._pending, self._pending_count = None, 0
 
 
-def _zeros3():
-    return field(default_factory=lambda: np.zeros(3))
-
-
 @dataclass
 class StateDecoder:
     """ATTITUDE + LOCAL_POSITION_NED -> :class:`VehicleState` in the paper frame.
@@ -96,10 +93,8 @@ class StateDecoder:
     att_ms: int = -1
     pos_ms: int = -1
     stepped_ms: int = -1  # time_boot_ms of the last state taken
-    rpy_ned: np.ndarray = _zeros3()
-    rates_frd: np.ndarray = _zeros3()
-    pos_ned: np.ndarray = _zeros3()
-    vel_ned: np.ndarray = _zeros3()
+    att: tuple = _ZERO6  # the last accepted ATTITUDE: roll, pitch, yaw (NED), rollspeed, pitchspeed, yawspeed (FRD)
+    pos: tuple = _ZERO6  # the last accepted LOCAL_POSITION_NED: x, y, z, vx, vy, vz
     messages: int = 0
     rejected: int = 0
     skipped: int = 0
@@ -110,6 +105,12 @@ class StateDecoder:
     def __post_init__(self):
         self.check = StateCheck(self.max_step_ms, self.clock)
 
+    # the last accepted state in MAVLink frames, as arrays
+    rpy_ned = property(lambda self: np.array(self.att[:3]))
+    rates_frd = property(lambda self: np.array(self.att[3:]))
+    pos_ned = property(lambda self: np.array(self.pos[:3]))
+    vel_ned = property(lambda self: np.array(self.pos[3:]))
+
     def feed(self, msg) -> bool:
         """Take ATTITUDE, LOCAL_POSITION_NED or EXTENDED_SYS_STATE; True if it was a state message and accepted."""
         t = msg.get_type()
@@ -118,10 +119,9 @@ class StateDecoder:
             if not self.check.judge(t, msg.time_boot_ms, vals):
                 self.rejected += 1
                 return False
-            if self.fresh(False) and msg.time_boot_ms > self.att_ms:
+            if msg.time_boot_ms > self.att_ms and self.fresh(False):
                 self.skipped += 1
-            self.rpy_ned[:] = vals[:3]
-            self.rates_frd[:] = vals[3:]
+            self.att = vals
             self.att_ms = msg.time_boot_ms
             self.messages += 1
             return True
@@ -130,8 +130,7 @@ class StateDecoder:
             if not self.check.judge(t, msg.time_boot_ms, vals):
                 self.rejected += 1
                 return False
-            self.pos_ned[:] = vals[:3]
-            self.vel_ned[:] = vals[3:]
+            self.pos = vals
             self.pos_ms = msg.time_boot_ms
             self.messages += 1
             return True
@@ -163,14 +162,11 @@ class StateDecoder:
     @property
     def yaw_paper_rad(self) -> float:
         """The latest heading, paper frame (for neutral setpoints)."""
-        return float(frames.ned_euler_to_paper_euler(self.rpy_ned)[2])
+        return float(frames.ned_euler_to_paper_euler(self.att[:3])[2])
 
     def take(self, out: VehicleState) -> int:
         """Fill ``out`` (paper frame) and mark this state used; returns its time_boot_ms."""
-        out.position_m[:] = frames.ned_to_enu(self.pos_ned)
-        out.velocity_m_s[:] = frames.ned_to_enu(self.vel_ned)
-        eul = frames.ned_euler_to_paper_euler(self.rpy_ned)
-        out.euler_rad[:] = eul
-        out.euler_rate_rad_s[:] = frames.frd_body_rates_to_paper_rates(eul, self.rates_frd)
+        frames.mavlink_state_to_paper(self.att, self.pos, out.position_m, out.velocity_m_s, out.euler_rad,
+                                      out.euler_rate_rad_s)
         self.stepped_ms = self.att_ms
         return self.att_ms

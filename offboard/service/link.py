@@ -20,6 +20,7 @@ from pathlib import Path
 
 from ..mavlink.protocol import (ARM_FORCE_MAGIC, ATTITUDE_ONLY, AUTOPILOT_KINDS, RATES_ONLY, CopterMode, M,
                                 PX4Mode)
+from ..mavlink.fastpath import FramePacker
 from ..mavlink.signing import gcs_allows_unsigned, harden, signing_timestamp_now
 from .decoder import VehicleInfo
 from .setpoints import OutputMode, WireSetpoint
@@ -33,6 +34,13 @@ PROBES_PER_CANDIDATE = 8  # ... this many times at most
 MAX_CANDIDATES = 32  # candidates remembered at once (a flood of fake HEARTBEATs evicts the oldest unanswered)
 PROBE_COMMAND = M.MAV_CMD_REQUEST_MESSAGE
 NOT_VEHICLES = (M.MAV_TYPE_GCS, M.MAV_TYPE_ONBOARD_CONTROLLER)
+# what a vehicle streams, decoded on the lean path when a datagram holds nothing else (issue 11): the state, and
+# the streams PX4 (and simbridge) send beside it
+LEAN_IDS = (M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_HEARTBEAT,
+            M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, M.MAVLINK_MSG_ID_ATTITUDE_TARGET,
+            M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_SYSTEM_TIME, M.MAVLINK_MSG_ID_ACTUATOR_CONTROL_TARGET)
+_ACTUATORS = M.MAVLink_set_actuator_control_target_message
+_ATTITUDE_TARGET = M.MAVLink_set_attitude_target_message
 
 
 class LinkError(RuntimeError):
@@ -66,7 +74,8 @@ class MavLink:
             raise LinkError(f"cannot listen on udp {host}:{port}: {exc.strerror or exc} (is another program "
                             "using the port?)") from exc
         self.mav = M.MAVLink(self.transport, source_system, source_component)
-        self.transport.attach(self.mav)
+        self.transport.attach(self.mav, LEAN_IDS)
+        self.packer = FramePacker(self.mav)  # the setpoints' bytes, as pymavlink packs them (signed: by pymavlink)
         self.signed = signing_key is not None
         self.unsigned_rejected = 0
         if signing_key is not None:
@@ -308,19 +317,29 @@ class MavLink:
     def send_attitude(self, time_boot_ms: int, q_wxyz, thrust01: float) -> None:
         """SET_ATTITUDE_TARGET, attitude + thrust (type_mask 7: body rates ignored)."""
         tgt = self.target
-        self.mav.set_attitude_target_send(time_boot_ms & 0xFFFFFFFF, tgt.sysid, tgt.compid, ATTITUDE_ONLY,
-                                          [float(v) for v in q_wxyz], 0.0, 0.0, 0.0, float(thrust01))
+        self._send_frame(self.packer.pack(_ATTITUDE_TARGET, time_boot_ms & 0xFFFFFFFF, tgt.sysid, tgt.compid,
+                                          ATTITUDE_ONLY, [float(v) for v in q_wxyz], 0.0, 0.0, 0.0,
+                                          float(thrust01)))
 
     def send_rates(self, time_boot_ms: int, rates_frd, thrust01: float) -> None:
         """SET_ATTITUDE_TARGET, body rates + thrust (type_mask 128: attitude ignored)."""
         tgt = self.target
-        self.mav.set_attitude_target_send(time_boot_ms & 0xFFFFFFFF, tgt.sysid, tgt.compid, RATES_ONLY,
-                                          [1.0, 0.0, 0.0, 0.0], float(rates_frd[0]), float(rates_frd[1]),
-                                          float(rates_frd[2]), float(thrust01))
+        self._send_frame(self.packer.pack(_ATTITUDE_TARGET, time_boot_ms & 0xFFFFFFFF, tgt.sysid, tgt.compid,
+                                          RATES_ONLY, [1.0, 0.0, 0.0, 0.0], float(rates_frd[0]),
+                                          float(rates_frd[1]), float(rates_frd[2]), float(thrust01)))
 
     def send_actuators(self, time_usec: int, torque_frd01, thrust01: float) -> None:
         """SET_ACTUATOR_CONTROL_TARGET group 0: [roll, pitch, yaw] torques -1..1 (FRD), throttle 0..1."""
         tgt = self.target
         controls = [float(torque_frd01[0]), float(torque_frd01[1]), float(torque_frd01[2]), float(thrust01),
                     0.0, 0.0, 0.0, 0.0]
-        self.mav.set_actuator_control_target_send(int(time_usec), 0, tgt.sysid, tgt.compid, controls)
+        self._send_frame(self.packer.pack(_ACTUATORS, int(time_usec), 0, tgt.sysid, tgt.compid, controls))
+
+    def _send_frame(self, buf: bytes) -> None:
+        """A setpoint packed by :attr:`packer`: sent, counted and logged as ``mav.send`` would; then the tlog
+        records held since the last setpoint are written (while the vehicle works on this one)."""
+        self.transport.write(buf)
+        self.sent += 1
+        if self.tlog is not None:
+            self.tlog.write(buf)
+            self.tlog.drain()

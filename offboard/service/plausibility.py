@@ -50,33 +50,40 @@ def rotation_angle_rad(a, b) -> float:
     return 2.0 * math.acos(min(dot, 1.0))
 
 
+_isfinite = math.isfinite
+_TWO_PI = 2 * math.pi
+
+
 def attitude_problem(vals, prev, dt_s: float) -> str | None:
     """Why ATTITUDE ``vals`` (roll, pitch, yaw, p, q, r) is implausible after ``prev`` (or None for the first), or
-    None if it is plausible."""
-    if not all(math.isfinite(v) for v in vals):
+    None if it is plausible. (Written out, not as generator expressions: this runs every step.)"""
+    r, p, y, wx, wy, wz = vals
+    if not (_isfinite(r) and _isfinite(p) and _isfinite(y) and _isfinite(wx) and _isfinite(wy) and _isfinite(wz)):
         return "non-finite"
-    if any(abs(v) > MAX_RATE_RAD_S for v in vals[3:]):
+    if abs(wx) > MAX_RATE_RAD_S or abs(wy) > MAX_RATE_RAD_S or abs(wz) > MAX_RATE_RAD_S:
         return "body rates beyond any vehicle"
-    if any(abs(v) > 2 * math.pi for v in vals[:3]):
+    if abs(r) > _TWO_PI or abs(p) > _TWO_PI or abs(y) > _TWO_PI:
         return "angles out of range"
-    if prev is not None and rotation_angle_rad(vals[:3], prev[:3]) > ATTITUDE_SLACK_RAD + MAX_RATE_RAD_S * dt_s:
+    if prev is not None and rotation_angle_rad((r, p, y), prev[:3]) > ATTITUDE_SLACK_RAD + MAX_RATE_RAD_S * dt_s:
         return "attitude jump"
     return None
 
 
 def position_problem(vals, prev, dt_s: float) -> str | None:
     """Why LOCAL_POSITION_NED ``vals`` (x, y, z, vx, vy, vz) is implausible after ``prev``, or None."""
-    if not all(math.isfinite(v) for v in vals):
+    x, y, z, vx, vy, vz = vals
+    if not (_isfinite(x) and _isfinite(y) and _isfinite(z) and _isfinite(vx) and _isfinite(vy) and _isfinite(vz)):
         return "non-finite"
-    if any(abs(v) > MAX_POSITION_M for v in vals[:3]) or math.hypot(*vals[3:]) > MAX_SPEED_M_S:
+    speed_now = math.hypot(vx, vy, vz)
+    if abs(x) > MAX_POSITION_M or abs(y) > MAX_POSITION_M or abs(z) > MAX_POSITION_M or speed_now > MAX_SPEED_M_S:
         return "position or speed beyond any vehicle"
     if prev is None:
         return None
-    speed = math.hypot(*prev[3:])
-    moved = math.dist(vals[:3], prev[:3])
+    speed = math.hypot(prev[3], prev[4], prev[5])
+    moved = math.dist((x, y, z), prev[:3])
     if moved > POSITION_SLACK_M + (speed + MAX_ACCEL_M_S2 * dt_s) * dt_s:
         return "position jump"
-    if math.hypot(*vals[3:]) > speed + VELOCITY_SLACK_M_S + MAX_ACCEL_M_S2 * dt_s:
+    if speed_now > speed + VELOCITY_SLACK_M_S + MAX_ACCEL_M_S2 * dt_s:
         return "velocity jump"  # (slowing down is always possible: an impact stops a vehicle at once)
     return None
 

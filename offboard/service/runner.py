@@ -89,6 +89,7 @@ class ServiceRun:
         self.flight: FlightLoop | None = None
         self.lost = False  # the vehicle was lost in flight (VehicleLost)
         self.rss_mb: dict[str, float | None] = {"offboard_entry": None, "end": None}
+        self.cpu_s: float | None = None  # this process's CPU time over the flight loop (all threads)
 
     def execute(self) -> tuple[int, str, bool]:
         """Fly; (exit code, stop reason, completed). Whatever happens, everything opened is closed again."""
@@ -157,7 +158,11 @@ class ServiceRun:
         self.rss_mb["offboard_entry"] = rss_mb()
         say(f"vehicle {info.sysid} armed and in {dialect.offboard_mode}; flying {self.duration_s:g} s with "
             f"{o.controller}, output {o.output}, mission {mission.name or self.mission_arg}")
-        self.flight.run(t0_ms)
+        cpu0 = time.process_time()
+        try:
+            self.flight.run(t0_ms)
+        finally:
+            self.cpu_s = time.process_time() - cpu0
         if self.flight.end_reason:
             say(self.flight.end_reason)
         if self.flight.landing:
@@ -265,6 +270,7 @@ class ServiceRun:
             "tlog": None if link.tlog is None else {"bytes": link.tlog.size_bytes(), "rotations": link.tlog.rotations,
                                                     "max_mb": self.cfg.service.tlog_max_mb},
             "rss_mb": dict(self.rss_mb),
+            "cpu_s": self.cpu_s,  # the service's CPU over the loop (user + system, all threads): cost per step
         }
 
 

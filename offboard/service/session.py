@@ -114,7 +114,7 @@ class Session:
         """Take everything that has arrived (so the state is the newest, not a queued one), then wait up to
         timeout_s for a fresh state; True if a fresh state is ready."""
         deadline = time.monotonic() + timeout_s
-        wait = 0.0
+        wait = timeout_s  # (what has arrived is taken at once: the wait ends on the first datagram)
         while True:
             for msg in self.link.receive(wait):
                 self.on_message(msg)

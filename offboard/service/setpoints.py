@@ -14,6 +14,7 @@ range, and an output that is non-finite all the same becomes the neutral hover s
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import Enum
 
@@ -26,6 +27,12 @@ from ..model import frames
 __all__ = ["OutputMode", "OUTPUTS", "WireSetpoint", "SetpointEncoder", "MAX_RATE_RAD_S"]
 
 MAX_RATE_RAD_S = 30.0  # OURS: body-rate setpoints are clamped here (PX4's MC_*RATE_MAX top out at 1800 deg/s)
+_isfinite = math.isfinite
+
+
+def _clip(x: float, limit: float) -> float:
+    """``np.clip(x, -limit, limit)`` for one float: NaN stays NaN, -0.0 stays -0.0."""
+    return -limit if x < -limit else (limit if x > limit else x)
 
 
 class OutputMode(str, Enum):
@@ -58,31 +65,37 @@ class SetpointEncoder:
         self.mode = OutputMode(mode)
         self.thrust_max_N = float(model.thrust_max_N)
         self.torque_max_N_m = np.asarray(model.torque_max_N_m, dtype=float)
+        self._torque_max = tuple(float(v) for v in self.torque_max_N_m)
         self.hover01 = min(model.mass_kg * model.gravity_m_s2 / model.thrust_max_N, 1.0)
         self.nonfinite = 0  # controller outputs that were not finite and went out as the neutral hover instead
 
     def encode(self, time_boot_ms: int, out: ControlOutput, state: VehicleState) -> WireSetpoint:
         """The setpoint for ``out``, the controller's answer to ``state`` (the rates need its attitude)."""
         sp = self._encode(time_boot_ms, out, state)
-        values = (sp.thrust01,) + (sp.q_wxyz or sp.rates_frd_rad_s or sp.torque_frd01)
-        if not all(np.isfinite(values)):
+        values = sp.q_wxyz or sp.rates_frd_rad_s or sp.torque_frd01
+        if not (_isfinite(sp.thrust01) and _isfinite(values[0]) and _isfinite(values[1]) and _isfinite(values[2])
+                and (len(values) == 3 or _isfinite(values[3]))):
             self.nonfinite += 1
             return self.neutral(time_boot_ms, float(state.euler_rad[2]) if np.isfinite(state.euler_rad[2]) else 0.0,
                                 hover=True)
         return sp
 
     def _encode(self, time_boot_ms: int, out: ControlOutput, state: VehicleState) -> WireSetpoint:
+        # scalar arithmetic (issue 11): the same IEEE operations as the array form (divide, FLU -> FRD, clip to
+        # -1..1, which keeps a NaN a NaN for the check above), without NumPy's per-call cost
         thrust01 = min(max(out.thrust_N / self.thrust_max_N, 0.0), 1.0)
         mode = self.mode
         if mode is OutputMode.TORQUE:
-            u = np.clip(frames.flu_to_frd(out.torque_N_m / self.torque_max_N_m), -1, 1)
-            return WireSetpoint(mode, time_boot_ms, thrust01, torque_frd01=tuple(u.tolist()))
+            tq, tm = out.torque_N_m, self._torque_max
+            u = (_clip(float(tq[0]) / tm[0], 1.0), _clip(-(float(tq[1]) / tm[1]), 1.0),
+                 _clip(-(float(tq[2]) / tm[2]), 1.0))
+            return WireSetpoint(mode, time_boot_ms, thrust01, torque_frd01=u)
         if mode is OutputMode.ATTITUDE:
             q = frames.paper_euler_to_ned_quaternion(out.desired_euler_rad)
             return WireSetpoint(mode, time_boot_ms, thrust01, q_wxyz=tuple(q.tolist()))
-        rates = np.clip(frames.paper_rates_to_frd_body_rates(state.euler_rad, out.euler_rate_command_rad_s),
-                        -MAX_RATE_RAD_S, MAX_RATE_RAD_S)
-        return WireSetpoint(mode, time_boot_ms, thrust01, rates_frd_rad_s=tuple(rates.tolist()))
+        r = frames.paper_rates_to_frd_body_rates(state.euler_rad, out.euler_rate_command_rad_s).tolist()
+        rates = (_clip(r[0], MAX_RATE_RAD_S), _clip(r[1], MAX_RATE_RAD_S), _clip(r[2], MAX_RATE_RAD_S))
+        return WireSetpoint(mode, time_boot_ms, thrust01, rates_frd_rad_s=rates)
 
     def neutral(self, time_boot_ms: int, yaw_paper_rad: float, hover: bool = False) -> WireSetpoint:
         """PX4's proof of life: thrust 0 (on the ground, before arming) or hover thrust (``hover``: waiting in the

@@ -18,8 +18,16 @@ from pathlib import Path
 __all__ = ["TlogWriter"]
 
 
+_STAMP = struct.Struct(">Q")
+PENDING_RECORDS = 512  # records held before they are written at the latest (the link drains after each setpoint)
+
+
 class TlogWriter:
-    """Append records to ``path``; ``max_bytes`` None (or 0) means no cap. ``rotations`` counts the rotations."""
+    """Append records to ``path``; ``max_bytes`` None (or 0) means no cap. ``rotations`` counts the rotations.
+
+    :meth:`write` only notes the record (its time taken now); :meth:`drain` writes the noted records, which the link
+    does after each setpoint has gone out, so the file work happens while the vehicle computes (issue 11). The
+    records, their times and their order are the same as if each were written at once."""
 
     def __init__(self, path: str | Path, max_bytes: int | None = None):
         self.path = Path(path)
@@ -28,6 +36,7 @@ class TlogWriter:
         self.limit = None if self.max_bytes is None else max(self.max_bytes // 2, 1)
         self.rotations = 0
         self.written = 0  # bytes in the current file
+        self._pending: list = []  # (time s, frame) not yet written
         if self.old_path.exists():  # an old run's rotated half would be mistaken for this run's
             self.old_path.unlink()
         self.file = open(self.path, "wb")
@@ -36,12 +45,27 @@ class TlogWriter:
         """One record: the time (now, or ``t_unix_s``) and one MAVLink frame."""
         if self.file is None:
             return
-        t = time.time() if t_unix_s is None else t_unix_s
-        record = struct.pack(">Q", int(t * 1e6) & ~3) + frame
-        if self.limit is not None and self.written + len(record) > self.limit and self.written > 0:
-            self._rotate()
-        self.file.write(record)
-        self.written += len(record)
+        p = self._pending
+        p.append((time.time() if t_unix_s is None else t_unix_s, frame))
+        if len(p) >= PENDING_RECORDS:
+            self.drain()
+
+    def drain(self) -> None:
+        """Write the records noted so far (rotating the file where the cap says so)."""
+        pending = self._pending
+        if not pending or self.file is None:
+            return
+        self._pending = []
+        stamp, limit, chunk = _STAMP.pack, self.limit, []
+        for t, frame in pending:
+            record = stamp(int(t * 1e6) & ~3) + frame
+            if limit is not None and self.written + len(record) > limit and self.written > 0:
+                self.file.write(b"".join(chunk))
+                chunk = []
+                self._rotate()
+            chunk.append(record)
+            self.written += len(record)
+        self.file.write(b"".join(chunk))
 
     def _rotate(self) -> None:
         self.file.close()
@@ -53,15 +77,19 @@ class TlogWriter:
     def size_bytes(self) -> int:
         """Bytes on disk in both files (after a flush)."""
         if self.file is not None:
+            self.drain()
             self.file.flush()
         return sum(p.stat().st_size for p in (self.path, self.old_path) if p.exists())
 
     def close(self) -> None:
-        f, self.file = self.file, None
-        if f is None:
+        if self.file is None:
             return
         try:
-            f.flush()
-            os.fsync(f.fileno())
+            self.drain()
         finally:
-            f.close()
+            f, self.file = self.file, None
+            try:
+                f.flush()
+                os.fsync(f.fileno())
+            finally:
+                f.close()

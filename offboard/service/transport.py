@@ -13,7 +13,9 @@ pinned vehicle address, and a count of everything else.
   the session acts on the newest state rather than a queued one.
 
 pymavlink does the framing, CRC and (hardened) signature checks; nothing here keeps state per sender but the
-bounded set of foreign addresses kept for the report.
+bounded set of foreign addresses kept for the report. The loop's own messages (ATTITUDE, LOCAL_POSITION_NED ...) take
+the lean path of :mod:`offboard.mavlink.fastpath` when a datagram holds nothing else and is clean and unsigned: the
+same message objects at a fraction of the cost; every other datagram is pymavlink's, as before.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from __future__ import annotations
 import select
 import socket
 
+from ..mavlink.fastpath import FrameDecoder
 from ..mavlink.protocol import M
 
 __all__ = ["UdpTransport", "MAX_DATAGRAM_BYTES", "MAX_DRAIN"]
@@ -50,7 +53,11 @@ class UdpTransport:
         except OSError:  # capped by net.core.rmem_max: the default depth is what we get
             pass
         self.local_address = self.sock.getsockname()
+        poller = select.poll()
+        poller.register(self.sock, select.POLLIN)
+        self._queued = poller.poll  # _queued(0): a non-empty list while a datagram (or an error) is queued
         self.mav = None
+        self.lean: FrameDecoder | None = None  # the lean decoder of the loop's messages (issue 11), if any
         self.pinned: tuple[str, int] | None = None
         self.dest: tuple[str, int] | None = None
         self.foreign_addresses: set = set()
@@ -58,10 +65,13 @@ class UdpTransport:
                          "truncated_datagrams": 0, "unknown_messages": 0, "signature_rejected": 0,
                          "datagrams_out": 0, "send_errors": 0, "unsent": 0}
 
-    def attach(self, mav) -> None:
-        """The pymavlink ``MAVLink`` object that parses for this transport and writes to it."""
+    def attach(self, mav, lean_ids=()) -> None:
+        """The pymavlink ``MAVLink`` object that parses for this transport and writes to it; ``lean_ids``: the message
+        ids a datagram may hold to take the lean path (:mod:`offboard.mavlink.fastpath`: same messages, same
+        verdicts, never with signing on)."""
         self.mav = mav
         mav.robust_parsing = True
+        self.lean = FrameDecoder(mav, lean_ids) if lean_ids else None
 
     # -- sending -------------------------------------------------------------------------------------------------
     def pin(self, address) -> None:
@@ -81,7 +91,8 @@ class UdpTransport:
 
     # -- receiving -----------------------------------------------------------------------------------------------
     def poll(self, timeout_s: float) -> list:
-        """Wait up to ``timeout_s`` for a datagram, then drain the socket; the accepted messages as (msg, address)."""
+        """Wait up to ``timeout_s`` for a datagram, then drain the socket; the accepted messages as (msg, address).
+        (Whether more is queued is asked of a ``poll`` object, not found out by an EAGAIN exception: cheaper.)"""
         out: list = []
         if timeout_s > 0:
             try:
@@ -90,7 +101,9 @@ class UdpTransport:
                 return out
             if not ready:
                 return out
-        recv, pinned, counters = self.sock.recvfrom, self.pinned, self.counters
+        elif not self._queued(0):
+            return out
+        recv, pinned, counters, queued = self.sock.recvfrom, self.pinned, self.counters, self._queued
         for _ in range(MAX_DRAIN):
             try:
                 data, addr = recv(65535)
@@ -101,8 +114,10 @@ class UdpTransport:
             counters["datagrams_in"] += 1
             if pinned is not None and addr != pinned:
                 self._foreign(addr)
-                continue
-            self._parse(data, addr, out)
+            else:
+                self._parse(data, addr, out)
+            if not queued(0):
+                break
         return out
 
     def _foreign(self, addr) -> None:
@@ -115,6 +130,12 @@ class UdpTransport:
         if not data or len(data) > MAX_DATAGRAM_BYTES or data[0] not in _MAGIC:
             c["junk_datagrams"] += 1
             return
+        if self.lean is not None:
+            msgs = self.lean.decode(data)  # None unless pymavlink would accept the whole datagram as it is
+            if msgs is not None:
+                for m in msgs:
+                    out.append((m, addr))
+                return
         mav = self.mav
         mav.buf, mav.buf_index, mav.expected_length = bytearray(), 0, M.HEADER_LEN_V1 + 2  # this datagram alone
         mav.have_prefix_error = False

@@ -196,7 +196,7 @@ class BehavioursMixin:
         x = self.vehicle.x
         torque = self.att.rates_to_torque(x[6:9], x[9:12], rates_frd, self.vehicle.dt_s, landed=on_ground)
         self.last_rate_sp = self.att.last_rate_sp_frd
-        self.last_q_sp = tuple(self.vehicle.quaternion_ned())
+        self.last_q_sp = tuple(self.vehicle.quaternion_ned().tolist())
         self.last_thrust_norm = thrust_N / self.model.thrust_max_N
         self.last_type_mask = TM_RATE_LOOP
         return thrust_N, torque
@@ -206,7 +206,7 @@ class BehavioursMixin:
         torque = frames.frd_to_flu(sp.torque_norm_frd) * self.model.torque_max_N_m
         self.last_torque_norm = sp.torque_norm_frd.copy()
         self.last_thrust_norm = sp.thrust
-        self.last_q_sp = tuple(self.vehicle.quaternion_ned())
+        self.last_q_sp = tuple(self.vehicle.quaternion_ned().tolist())
         self.last_rate_sp = np.zeros(3)
         self.last_type_mask = TM_ACTUATORS
         return thrust_N, torque

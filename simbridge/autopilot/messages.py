@@ -157,10 +157,13 @@ class MessagesMixin:
                                          self.custom_mode, self.system_status(), MAVLINK_PROTOCOL_VERSION)
 
     def _msg_ATTITUDE(self):
+        return self.mav.attitude_encode(*self.fields_ATTITUDE())
+
+    def fields_ATTITUDE(self) -> tuple:
+        """ATTITUDE's fields now (the lockstep frame packs these without building the message)."""
         v = self.vehicle
-        r, p, y = v.euler_ned()
-        w = v.body_rates_frd()
-        return self.mav.attitude_encode(v.time_boot_ms, r, p, y, w[0], w[1], w[2])
+        s = v.mavlink_state()
+        return (v.time_boot_ms, s[0], s[1], s[2], s[3], s[4], s[5])
 
     def _msg_ATTITUDE_QUATERNION(self):
         v = self.vehicle
@@ -170,9 +173,13 @@ class MessagesMixin:
                                                    [0, 0, 0, 0])
 
     def _msg_LOCAL_POSITION_NED(self):
+        return self.mav.local_position_ned_encode(*self.fields_LOCAL_POSITION_NED())
+
+    def fields_LOCAL_POSITION_NED(self) -> tuple:
+        """LOCAL_POSITION_NED's fields now."""
         v = self.vehicle
-        p, vel = v.position_ned(), v.velocity_ned()
-        return self.mav.local_position_ned_encode(v.time_boot_ms, p[0], p[1], p[2], vel[0], vel[1], vel[2])
+        s = v.mavlink_state()
+        return (v.time_boot_ms, s[6], s[7], s[8], s[9], s[10], s[11])
 
     def _msg_ATTITUDE_TARGET(self):
         r = self.last_rate_sp

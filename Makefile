@@ -22,9 +22,13 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
+# make bench: every figure of README "Speed" (about 12 min); make bench QUICK=1: a short pass of each (about 3 min)
 bench: $(STAMP)
-	$(BIN)/python bench/bench_step.py
-	$(BIN)/python bench/bench_loop.py
+	$(BIN)/python bench/bench_step.py $(if $(QUICK),--duration 10 --repeats 1)
+	$(BIN)/python bench/bench_loop.py $(if $(QUICK),--quick)
+	$(BIN)/python bench/bench_start.py $(if $(QUICK),--quick)
+	$(BIN)/python bench/bench_realtime.py $(if $(QUICK),--quick)
+	$(BIN)/python bench/bench_scale.py $(if $(QUICK),--quick)
 
 simulate: $(STAMP)
 	$(BIN)/python -m offboard simulate --config configs/paper.toml --out runs/ssnn-appc

@@ -1,13 +1,15 @@
-"""Full-loop benchmark (not a test): the 60 s paper scenario over MAVLink in lockstep, wall time, beside the floor
-of a bare pymavlink exchange on this machine.
+"""Full-loop benchmark (not a test): the 60 s paper flight over MAVLink in lockstep at 1 kHz, torque and attitude
+outputs, beside the floor of a bare pymavlink exchange, measured back to back in the same run (issue 11).
 
-  * floor        - a client and an echo process in the same shape as the loop (one SET_ACTUATOR_CONTROL_TARGET
-                   out, ATTITUDE + LOCAL_POSITION_NED back in one datagram), no plant, no controller, pymavlink on
-                   both ends: what the transport alone costs per control period;
-  * lockstep     - `python -m offboard --sim --lockstep --output torque` for the whole scenario, at 1 kHz and at
-                   250 Hz control (`--control-rate 250`), wall time and real-time factor from its summary.
+  * floor        - a client and an echo process in the loop's shape (one SET_ACTUATOR_CONTROL_TARGET out,
+                   ATTITUDE + LOCAL_POSITION_NED back in one datagram), pymavlink on both ends (mavutil on the
+                   client, as a pymavlink program would), no plant, no controller: what the exchange alone costs;
+  * floor, pure-Python CRC - the same with pymavlink's fallback CRC (fastcrc hidden): what fastcrc is worth;
+  * lockstep     - ``python -m offboard --sim --lockstep --output torque|attitude`` for the whole scenario: wall
+                   time, us per step, p50 / p99 of the step period (from the tlog), the service's CPU per step.
 
-Usage: python bench/bench_loop.py [--repeats N] [--json FILE]
+Each run measures the floor, then the flights, so every ratio compares figures taken minutes apart at most.
+Usage: python bench/bench_loop.py [--repeats N] [--quick] [--json FILE]
 """
 
 from __future__ import annotations
@@ -15,25 +17,25 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import socket
 import subprocess
 import sys
-import tempfile
-import time
 from pathlib import Path
 
-import numpy as np
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-ROOT = Path(__file__).resolve().parents[1]
-os.environ.setdefault("MAVLINK20", "1")
+from common import (PY, ROOT, fmt, flight_figures, free_port, machine, run_service, service_cmd,  # noqa: E402
+                    stats, temp_dir, write_json)
 
-ECHO = r"""
-import os, socket, sys
+NO_FASTCRC = "import sys\nif sys.argv[3] == 'python-crc':\n    sys.modules['fastcrc'] = None  # pymavlink's fallback\n"
+
+ECHO = NO_FASTCRC + r"""
+import os, socket
 os.environ["MAVLINK20"] = "1"
 from pymavlink.dialects.v20 import common as mavlink
 port, reply_port = int(sys.argv[1]), int(sys.argv[2])
 s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 s.bind(("127.0.0.1", port))
+s.settimeout(30.0)
 mav = mavlink.MAVLink(None, 1, 1)
 t = 0
 while True:
@@ -49,93 +51,115 @@ while True:
     s.sendto(a + p, ("127.0.0.1", reply_port))
 """
 
+CLIENT = NO_FASTCRC + r"""
+import json, os, socket, time
+os.environ["MAVLINK20"] = "1"
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common
+echo_port, n = int(sys.argv[1]), int(sys.argv[2])
+my_port = int(sys.argv[4])
+conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{my_port}", source_system=255, source_component=191)
+out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+mav = conn.mav
+per = []
+time.sleep(0.5)
+t_start = time.perf_counter()
+for k in range(n):
+    t0 = time.perf_counter()
+    buf = mav.set_actuator_control_target_encode(k, 0, 1, 1, [0.1, 0.2, 0.3, 0.5, 0, 0, 0, 0]).pack(mav)
+    out.sendto(buf, ("127.0.0.1", echo_port))
+    got = 0
+    deadline = t0 + 1.0
+    while got < 2 and time.perf_counter() < deadline:
+        m = conn.recv_match(blocking=True, timeout=0.5)
+        if m is not None and m.get_type() in ("ATTITUDE", "LOCAL_POSITION_NED"):
+            got += 1
+    per.append(time.perf_counter() - t0)
+wall = time.perf_counter() - t_start
+out.sendto(mav.command_long_encode(1, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0).pack(mav), ("127.0.0.1", echo_port))
+print(json.dumps({"wall_s": wall, "per_s": per, "crc": common.x25crc.__name__}))
+"""
 
-def free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
-
-def floor(round_trips: int) -> dict:
-    from pymavlink import mavutil
-
+def floor(round_trips: int, crc: str = "fastcrc") -> dict:
+    """The bare exchange, ``round_trips`` times; ``crc`` "fastcrc" (as installed) or "python-crc"."""
     echo_port, my_port = free_port(), free_port()
-    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{my_port}", source_system=255, source_component=191)
-    proc = subprocess.Popen([sys.executable, "-c", ECHO, str(echo_port), str(my_port)])
+    echo = subprocess.Popen([PY, "-c", ECHO, str(echo_port), str(my_port), crc])
     try:
-        out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        mav = conn.mav
-        time.sleep(0.5)
-        per = np.empty(round_trips)
-        t_start = time.perf_counter()
-        for k in range(round_trips):
-            t0 = time.perf_counter()
-            buf = mav.set_actuator_control_target_encode(k, 0, 1, 1, [0.1, 0.2, 0.3, 0.5, 0, 0, 0, 0]).pack(mav)
-            out.sendto(buf, ("127.0.0.1", echo_port))
-            got = 0
-            deadline = t0 + 1.0
-            while got < 2 and time.perf_counter() < deadline:
-                m = conn.recv_match(blocking=True, timeout=0.5)
-                if m is not None and m.get_type() in ("ATTITUDE", "LOCAL_POSITION_NED"):
-                    got += 1
-            per[k] = time.perf_counter() - t0
-        wall = time.perf_counter() - t_start
-        out.sendto(mav.command_long_encode(1, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0).pack(mav), ("127.0.0.1", echo_port))
+        r = subprocess.run([PY, "-c", CLIENT, str(echo_port), str(round_trips), crc, str(my_port)], cwd=ROOT,
+                           capture_output=True, text=True, timeout=600)
+        if r.returncode != 0:
+            raise RuntimeError(r.stderr[-2000:])
+        res = json.loads(r.stdout)
     finally:
         try:
-            proc.wait(timeout=5)
+            echo.wait(timeout=10)
         except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=5)
-        conn.close()
-    return {"round_trips": round_trips, "wall_s": wall, "median_us": float(np.median(per) * 1e6),
-            "p99_us": float(np.percentile(per, 99) * 1e6)}
+            echo.kill()
+            echo.wait(timeout=5)
+    per = stats(x * 1e6 for x in res["per_s"])
+    return {"crc": crc, "crc_class": res["crc"], "round_trips": round_trips, "wall_s": res["wall_s"],
+            "us_per_round_trip": 1e6 * res["wall_s"] / round_trips, "median_us": per["median"], "p99_us": per["p99"]}
 
 
-def lockstep(rate_hz: float | None) -> dict:
-    with tempfile.TemporaryDirectory() as tmp:
-        cmd = [sys.executable, "-m", "offboard", "--sim", "--lockstep", "--output", "torque", "--no-zenoh",
-               "--quiet", "--udp", str(free_port()), "--out", tmp]
-        if rate_hz:
-            cmd += ["--control-rate", str(rate_hz)]
-        t0 = time.perf_counter()
-        proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=900)
-        total = time.perf_counter() - t0
-        if proc.returncode != 0:
-            raise RuntimeError(proc.stderr[-2000:])
-        s = json.loads((Path(tmp) / "summary.json").read_text())
-    return {"control_rate_hz": rate_hz or 1000.0, "steps": s["setpoints_sent"], "flight_wall_s": s["wall_s"],
-            "process_wall_s": total, "sim_s": s["sim_s"], "realtime_factor": s["realtime_factor"],
-            "rms_position_m": s["rms_position_m"], "envelope_violations": s["envelope_violations"],
-            "service_step_us_median": s["step_time_us"]["median"]}
+def lockstep(output: str, duration_s: float | None) -> dict:
+    with temp_dir("loop") as tmp:
+        s = run_service(service_cmd(Path(tmp), output, lockstep=True, duration_s=duration_s))
+        return {"output": output, **flight_figures(s, Path(tmp))}
+
+
+def table(res: dict) -> str:
+    """The README's rows: medians over the runs (range in brackets)."""
+    rows = ["| what | runs | wall s | x real time | us per step (mean) | step p50 / p99 us | service CPU us/step |",
+            "|---|---|---|---|---|---|---|"]
+    for crc in ("fastcrc", "python-crc"):
+        fl = [f for f in res["floors"] if f["crc"] == crc]
+        if fl:
+            us = [f["us_per_round_trip"] for f in fl]
+            rows.append(f"| floor: bare pymavlink exchange, {fl[0]['round_trips']} round trips ({crc}) | {len(fl)} | "
+                        f"{fmt(stats(f['wall_s'] for f in fl)['median'])} | - | {fmt(stats(us)['median'])} "
+                        f"({fmt(min(us))}-{fmt(max(us))}) | {fmt(stats(f['median_us'] for f in fl)['median'])} / "
+                        f"{fmt(stats(f['p99_us'] for f in fl)['median'])} | - |")
+    floor_us = stats(f["us_per_round_trip"] for f in res["floors"] if f["crc"] == "fastcrc")["median"]
+    for output in ("torque", "attitude"):
+        fl = [f for f in res["lockstep"] if f["output"] == output]
+        if not fl:
+            continue
+        wall = [f["wall_s"] for f in fl]
+        us = [f["us_per_step"] for f in fl]
+        ratio = f", {stats(us)['median'] / floor_us:.2f}x floor" if floor_us else ""
+        rows.append(f"| lockstep 1 kHz, {output} ({fl[0]['steps']} steps) | {len(fl)} | {fmt(stats(wall)['median'])} "
+                    f"({fmt(min(wall))}-{fmt(max(wall))}) | {fmt(stats(f['realtime_factor'] for f in fl)['median'], 2)}"
+                    f" | {fmt(stats(us)['median'])} ({fmt(min(us))}-{fmt(max(us))}){ratio} | "
+                    f"{fmt(stats(f['period_p50_us'] for f in fl)['median'])} / "
+                    f"{fmt(stats(f['period_p99_us'] for f in fl)['median'])} | "
+                    f"{fmt(stats(f['service_cpu_us_per_step'] for f in fl)['median'])} |")
+    return "\n".join(rows)
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--repeats", type=int, default=2, help="lockstep runs per rate (default 2)")
+    ap.add_argument("--repeats", type=int, default=3, help="runs of (floor, torque, attitude) (default 3)")
+    ap.add_argument("--quick", action="store_true", help="one run, 20 s flights, 20000 round trips")
     ap.add_argument("--json", default=str(ROOT / "runs" / "bench_loop.json"))
     args = ap.parse_args(argv)
-    res = {"machine": {"cores": os.cpu_count(), "load_avg_1m": os.getloadavg()[0]}}
-    print("floor: bare pymavlink exchange, 60000 round trips ...", file=sys.stderr)
-    res["floor_1khz"] = floor(60000)
-    res["lockstep"] = []
-    for rate in (None, 250.0):
-        for r in range(args.repeats):
-            print(f"lockstep 60 s at {rate or 1000:g} Hz, run {r + 1}/{args.repeats} ...", file=sys.stderr)
-            res["lockstep"].append(lockstep(rate))
-    f = res["floor_1khz"]
-    print(f"\n{'what':52s} {'wall s':>8s} {'x real time':>11s} {'per step us':>12s}")
-    print(f"{'floor: 60000 bare pymavlink round trips':52s} {f['wall_s']:8.1f} {60.0 / f['wall_s']:11.2f} "
-          f"{f['median_us']:12.1f}")
-    for x in res["lockstep"]:
-        name = f"lockstep 60 s scenario, {x['control_rate_hz']:g} Hz ({x['steps']} steps)"
-        print(f"{name:52s} {x['flight_wall_s']:8.1f} {x['realtime_factor']:11.2f} "
-              f"{1e6 * x['flight_wall_s'] / x['steps']:12.1f}")
-    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.json).write_text(json.dumps(res, indent=2) + "\n")
-    print(f"written: {args.json}")
+    repeats, duration, trips = (1, 20.0, 20000) if args.quick else (args.repeats, None, 60000)
+    res = {"machine_before": machine(), "floors": [], "lockstep": []}
+    for r in range(repeats):
+        print(f"run {r + 1}/{repeats}: floor ({trips} round trips) ...", file=sys.stderr)
+        res["floors"].append(floor(trips))
+        if r == 0:
+            print("floor with pymavlink's pure-Python CRC ...", file=sys.stderr)
+            res["floors"].append(floor(trips // 4, "python-crc"))
+        for output in ("torque", "attitude"):
+            print(f"run {r + 1}/{repeats}: lockstep {output} ...", file=sys.stderr)
+            res["lockstep"].append(lockstep(output, duration))
+    res["machine_after"] = machine()
+    res["table"] = table(res)
+    print(f"\ncommit {res['machine_before']['commit']}; load before: {res['machine_before']['uptime']}; "
+          f"after: {res['machine_after']['uptime']}\n")
+    print(res["table"])
+    write_json(args.json, res)
     return 0
 
 

@@ -16,8 +16,20 @@ from __future__ import annotations
 
 import math
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-from scipy.spatial.transform import Rotation
+
+if TYPE_CHECKING:
+    from scipy.spatial.transform import Rotation
+
+
+def _rotation():
+    """scipy's Rotation, imported when first needed (scipy.spatial costs 0.3 s at start-up, and the hot paths do
+    not need it: issue 11, warm start)."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation
 
 __all__ = [
     "enu_to_ned", "ned_to_enu", "flu_to_frd", "frd_to_flu",
@@ -78,12 +90,12 @@ def body_rates_to_euler_rates(euler_rad, body_rate_rad_s) -> np.ndarray:
 
 def _paper_rotation(euler_rad) -> Rotation:
     phi, theta, psi = euler_rad[0], euler_rad[1], euler_rad[2]
-    return Rotation.from_euler("ZYX", [psi, theta, phi])
+    return _rotation().from_euler("ZYX", [psi, theta, phi])
 
 
 def _ned_frd_rotation(euler_rad) -> Rotation:
     r_enu_flu = _paper_rotation(euler_rad).as_matrix()
-    return Rotation.from_matrix(_ENU_TO_NED @ r_enu_flu @ _FLU_TO_FRD)
+    return _rotation().from_matrix(_ENU_TO_NED @ r_enu_flu @ _FLU_TO_FRD)
 
 
 def _zyx_quaternion_xyzw(yaw: float, pitch: float, roll: float) -> tuple[float, float, float, float]:
@@ -117,7 +129,7 @@ def paper_euler_to_ned_quaternion(euler_rad) -> np.ndarray:
 def ned_quaternion_to_paper_euler(q_wxyz) -> np.ndarray:
     """MAVLink quaternion [w, x, y, z] (NED <- FRD) -> paper Euler angles (phi, theta, psi)."""
     w, x, y, z = q_wxyz[0], q_wxyz[1], q_wxyz[2], q_wxyz[3]
-    yaw, pitch, roll = Rotation.from_quat([x, y, z, w]).as_euler("ZYX")
+    yaw, pitch, roll = _rotation().from_quat([x, y, z, w]).as_euler("ZYX")
     return ned_euler_to_paper_euler((roll, pitch, yaw))
 
 

@@ -130,14 +130,17 @@ class ServiceRun:
         o, cfg, say = self.opts, self.cfg, self.console.say
         stack.enter_context(self.stop.installed())
         mission = self._prepare_mission()
-        ctrl = self._prepare_controller()
+        # listen first (what a vehicle sends meanwhile waits in the socket), then start the built-in vehicle, and
+        # prepare the controller while it boots (issue 11: the two start-ups overlap); the vehicle is only
+        # touched once the controller is ready
+        link = stack.enter_context(open_link(o.host, o.udp_port, o.signing_key,
+                                             None if o.no_tlog else self.out_dir / "flight.tlog",
+                                             cfg.service.tlog_max_mb))
         if o.sim:
             sim = SimProcess.for_service(o, self.period_s)
             say("starting the built-in vehicle: " + sim.describe())
             stack.enter_context(sim)
-        link = stack.enter_context(open_link(o.host, o.udp_port, o.signing_key,
-                                             None if o.no_tlog else self.out_dir / "flight.tlog",
-                                             cfg.service.tlog_max_mb))
+        ctrl = self._prepare_controller()
         say(f"listening on udp {o.host}:{o.udp_port}; waiting for a vehicle that answers ...")
         info = link.wait_heartbeat(cfg.service.connect_timeout_s, o.sysid, stop=self.stop)
         dialect = dialect_for(info)

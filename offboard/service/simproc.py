@@ -1,4 +1,4 @@
-"""The built-in vehicle (``--sim``): simbridge in a child process, started before the service listens and ended
+"""The built-in vehicle (``--sim``): simbridge in a child process, started once the service listens and ended
 by its own PID (SIGINT, then kill) when the service stops."""
 
 from __future__ import annotations

@@ -62,6 +62,14 @@ def _step(cfg, output: OutputMode):
 
 
 @pytest.mark.parametrize("output", list(OutputMode))
+def test_payloads_are_the_dataclasses_as_json(cfg, output):
+    """to_topics builds its dicts without dataclasses.asdict (issue 11: a fifth of the cost): the same bytes."""
+    _, _, _, _, snap = _step(cfg, output)
+    parts = (snap.telemetry, snap.envelope, snap.ssnn_position, snap.ssnn_attitude, snap.setpoint)
+    assert snap.to_topics() == {k: json.dumps(asdict(p)).encode() for k, p in zip(TOPICS, parts)}
+
+
+@pytest.mark.parametrize("output", list(OutputMode))
 def test_payloads_keep_their_names_and_shapes(cfg, output):
     ctrl, st, out, sp, snap = _step(cfg, output)
     topics = snap.to_topics()

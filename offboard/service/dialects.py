@@ -24,6 +24,8 @@ __all__ = ["AutopilotDialect", "PX4Dialect", "ArduPilotDialect", "dialect_for"]
 LANDED_STATE_RATE_HZ = 2.0  # EXTENDED_SYS_STATE asked of ArduCopter (PX4 streams it at 1 Hz by default)
 
 
+_PX4_OFFBOARD = PX4Mode.OFFBOARD.main_sub  # (main, sub) of OFFBOARD
+
 class AutopilotDialect:
     """What differs between autopilots; the shared parts of leaving are here."""
 
@@ -64,7 +66,7 @@ class PX4Dialect(AutopilotDialect):
         return px4_mode_name(custom_mode)
 
     def in_offboard(self, custom_mode: int) -> bool:
-        return px4_unpack(custom_mode) == PX4Mode.OFFBOARD.main_sub
+        return px4_unpack(custom_mode) == _PX4_OFFBOARD  # (asked every step)
 
     def preflight(self, s: Session) -> int:
         if not s.lockstep:  # (lockstep answers every setpoint with the state anyway)

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import json
 import typing
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -147,9 +147,30 @@ class TelemetrySnapshot:
     setpoint: SetpointTopic
 
     def to_topics(self) -> dict[str, bytes]:
-        """Key -> JSON payload: the one place the payloads are written."""
+        """Key -> JSON payload: the one place the payloads are written (``dataclasses.asdict``'s dict, built without
+        its deep copies: a fifth of the cost, the same JSON; tests/test_service_parts.py)."""
         parts = (self.telemetry, self.envelope, self.ssnn_position, self.ssnn_attitude, self.setpoint)
-        return {key: json.dumps(asdict(part)).encode() for key, part in zip(TOPICS, parts)}
+        return {key: _dumps(_plain(part)).encode() for key, part in zip(TOPICS, parts)}
+
+
+_dumps = json.JSONEncoder().encode
+_FIELD_NAMES: dict[type, tuple[str, ...]] = {}
+
+
+def _plain(x):
+    """What ``dataclasses.asdict`` gives for the schema's values (dataclasses, dicts, lists and scalars), for JSON:
+    a list of scalars is passed as it is, not copied element by element."""
+    names = _FIELD_NAMES.get(type(x))
+    if names is None and hasattr(x, "__dataclass_fields__"):
+        names = _FIELD_NAMES[type(x)] = tuple(f.name for f in fields(x))
+    if names is not None:
+        return {n: _plain(getattr(x, n)) for n in names}
+    if isinstance(x, dict):
+        return {k: _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)) and x and (isinstance(x[0], (dict, list, tuple))
+                                               or hasattr(x[0], "__dataclass_fields__")):
+        return [_plain(v) for v in x]
+    return x
 
 
 def decode_topic(topic: str, payload: dict):

@@ -173,7 +173,8 @@ class BehavioursMixin:
         return self._finite_or_zero(*self.attitude_control(q_sp, thrust_N, on_ground))
 
     def _finite_or_zero(self, thrust_N, torque):
-        if not math.isfinite(thrust_N) or not np.all(np.isfinite(torque)):
+        isf = math.isfinite  # (three scalar checks: np.all(np.isfinite(.)) costs 2 us every step)
+        if not (isf(thrust_N) and isf(torque[0]) and isf(torque[1]) and isf(torque[2])):
             self.warn_limited("nonfinite_actuation", "internal: non-finite actuation replaced by zero")
             return 0.0, np.zeros(3)
         return thrust_N, torque

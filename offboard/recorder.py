@@ -34,7 +34,9 @@ from .metrics import RunningMetrics
 __all__ = ["LOG_COLUMNS", "SimulationResult", "FlightRecorder", "log_row", "CHUNK_STEPS", "LOG_CHUNK_ROWS"]
 
 CHUNK_STEPS = 8192  # a bounded recorder folds its full-rate histories into the metrics this often
-LOG_CHUNK_ROWS = 256  # ... and appends its log rows to the spool file this often
+# ... and appends its log rows to the spool file this often: 16 rows are 1 ms of text formatting (256 were 13 ms at
+# once, a stall of a dozen steps of a 1 kHz loop every 2.56 s; issue 11)
+LOG_CHUNK_ROWS = 16
 
 
 def _cols(prefix: str, names) -> list[str]:

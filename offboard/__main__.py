@@ -5,6 +5,7 @@ Without a command it is the MAVLink offboard service (``python -m offboard --udp
   report     draw the paper's figures 5-12 from a run folder (offline or flight)
   compare    simulate all four controllers on the same scenario and print/write the comparison table
   watch      a terminal dashboard of every vehicle publishing on Zenoh
+  sweep      a study: a grid of offline runs (axes over --set keys x controllers x repeats), locally or on Dask
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ EXAMPLES = """examples:
   python -m offboard simulate --controller ft-do --duration 20 --out runs/ftdo
   python -m offboard report runs/paper --compare runs/ftdo
   python -m offboard compare --out runs/compare --markdown
+  python -m offboard sweep configs/sweeps/robustness.toml --workers 2   # a study; rerun to resume
 """
 
 
@@ -47,6 +49,7 @@ def _parser() -> argparse.ArgumentParser:
                                  description="Read DIR/controller.csv and DIR/summary.json and write PNG figures."))
     _add_compare(sub)
     _add_watch(sub)
+    _add_sweep(sub)
     return p
 
 
@@ -165,6 +168,53 @@ def _add_watch(sub) -> None:
                                                        "and exit")
 
 
+SWEEP_DESCRIPTION = """Run a study: every cell of SPEC.toml (the product of its axes, for each controller and repeat)
+is flown offline by the same code as `simulate`, on a local process pool (--workers) or a Dask cluster (--dask).
+
+The spec ([sweep] config, mission, duration_s, controllers, repeats, seed, repeat_seeds, set, map; [[axis]] key
+with values = [...], range = {start, stop, num|step} or random = {low, high, n, seed, log}) is described in
+offboard/sweep/spec.py and the README; configs/sweeps/robustness.toml is an example.
+
+Writes OUT/results.csv (one row per run: the cell's values, the summary's figures, an error column), appended as
+each run finishes, and when every cell has a row OUT/outcome_map.png, OUT/rms.png and OUT/digest.md. Rerunning the
+same command skips the cells already in the table (keyed by a hash of their resolved values) and runs failed cells
+again; Ctrl-C keeps every row written. Exit status: 0 all cells ran, 1 some cells failed (recorded, see the
+digest), 2 a bad spec or --dask trouble, 130 interrupted (rerun to resume)."""
+
+
+def _add_sweep(sub) -> None:
+    s = sub.add_parser("sweep", help="run a study: a grid of offline runs, locally or on a Dask cluster",
+                       description=SWEEP_DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
+    s.add_argument("spec", metavar="SPEC.toml", help="the sweep spec")
+    s.add_argument("--out", metavar="DIR", help="output folder (default runs/sweep-<name of the spec>)")
+    s.add_argument("--workers", type=int, metavar="N",
+                   help="local worker processes (default: the core count); ignored with --dask")
+    s.add_argument("--dask", metavar="ADDRESS",
+                   help="run on the Dask cluster whose scheduler is at ADDRESS (e.g. tcp://127.0.0.1:8786) instead "
+                        "of locally; needs dask.distributed (pip install '.[dask]') and this package on the workers")
+    s.add_argument("--mcap", action="store_true", help="also write OUT/runs/<key>/flight.mcap for every run")
+    s.add_argument("--no-figures", action="store_true", help="write the table only")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _sweep(args) -> int:
+    from .sweep import SweepOptions, run_sweep, summary_line
+
+    if args.workers is not None and args.workers < 1:
+        print("error: --workers must be >= 1", file=sys.stderr)
+        return 2
+    res = run_sweep(SweepOptions(spec=Path(args.spec), out=Path(args.out) if args.out else None,
+                                 workers=args.workers, dask=args.dask, mcap=args.mcap, quiet=args.quiet,
+                                 figures=not args.no_figures))
+    print(summary_line(res))
+    for path in res.written:
+        print(f"written: {path}")
+    if res.interrupted:
+        print("interrupted: every finished run is in the table; rerun the same command to resume", file=sys.stderr)
+        return 130
+    return 0 if all(r.ok for r in res.rows) and res.complete else 1
+
+
 class _StopFlag:
     """First Ctrl-C asks the run to stop and keep its data; a second one aborts."""
 
@@ -240,6 +290,8 @@ def main(argv: list[str] | None = None) -> int:
             Path(args.out, "comparison.md").write_text(format_table(summaries, markdown=True) + "\n")
             print(f"written: {Path(args.out) / 'comparison.md'}")
             return 0
+        if args.command == "sweep":
+            return _sweep(args)
         if args.command == "watch":
             from .watch import watch_command
 
@@ -256,6 +308,13 @@ def main(argv: list[str] | None = None) -> int:
             control_rate_hz=args.control_rate, quiet=args.quiet, land_on_exit=args.land,
             mission=args.mission, accept_commands=args.accept_commands, no_tlog=args.no_tlog))
     except (ConfigError, MissionError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except RuntimeError as exc:
+        from .sweep import ExecutorError
+
+        if not isinstance(exc, ExecutorError):
+            raise
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -56,6 +56,7 @@ __all__ = [
     "config_from_dict",
     "config_to_dict",
     "parse_override",
+    "read_document",
     "DISTURBANCE_KINDS",
     "FTDO_OBSERVER_FORMS",
     "CENTRE_LAYOUTS",
@@ -351,6 +352,13 @@ def _read_document(path: Path, chain: tuple[Path, ...] = ()) -> dict:
     for section, body in raw.items():  # section by section, key by key
         merged[section] = {**merged.get(section, {}), **body}
     return merged
+
+
+def read_document(path: str | Path) -> dict:
+    """A configuration file as the TOML document it means, laid over its ``extends`` bases, names checked but not
+    yet typed: :func:`config_from_dict` turns it (with overrides) into a :class:`Config`. The sweep sends this
+    document to its workers, so they need no files."""
+    return _read_document(Path(path))
 
 
 def load_config(path: str | Path, overrides: typing.Sequence[str] = ()) -> Config:

@@ -1,0 +1,174 @@
+"""A whole sweep: the spec's cells, minus those already in the table, run where asked; then figures and digest.
+
+Output folder (``--out``, default ``runs/sweep-<name>``):
+
+* ``results.csv``: one row per run (:mod:`.table`), appended as each run finishes;
+* ``outcome_map.png``, ``rms.png``, ``digest.md``: written when every cell has a row (:mod:`.figures`,
+  :mod:`.digest`);
+* ``spec.toml``: a copy of the spec as run; ``runs/<key>/flight.mcap`` with ``--mcap``.
+
+Resuming: a cell whose key (:mod:`.cells`) has a row without an error is done and skipped; a failed cell is run
+again (its new row replaces the old one when the table is rewritten). Ctrl-C (or SIGTERM) stops the workers, keeps
+every row written, and the next invocation carries on.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .cells import Cell, make_cells, make_tasks
+from .executors import run_dask, run_local
+from .progress import SweepProgress, clock
+from .spec import SweepSpec, load_spec
+from .table import ResultsTable, RunRow
+
+__all__ = ["SweepOptions", "SweepResult", "run_sweep", "default_workers", "ordered_rows"]
+
+
+def default_workers() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+@dataclass(frozen=True)
+class SweepOptions:
+    spec: Path
+    out: Path | None = None
+    workers: int | None = None  # None: the core count
+    dask: str | None = None  # a scheduler address: run on that cluster instead
+    mcap: bool = False
+    quiet: bool = False
+    figures: bool = True
+    timeout_s: float = 7 * 24 * 3600.0  # every wait is bounded; a sweep can be long
+
+
+@dataclass
+class SweepResult:
+    spec: SweepSpec
+    out: Path
+    rows: list[RunRow]  # the spec's rows in the grid's order (those that exist)
+    ran: int = 0
+    skipped: int = 0
+    failed: int = 0
+    wall_s: float = 0.0
+    executor: str = ""
+    interrupted: bool = False
+    written: list[Path] = field(default_factory=list)
+
+    @property
+    def complete(self) -> bool:
+        return len(self.rows) == self.spec.n_cells
+
+
+def ordered_rows(cells: list[Cell], rows: list[RunRow]) -> tuple[list[RunRow], list[RunRow]]:
+    """(the spec's rows in the grid's order, the rows of cells not in the spec); a later row of the same key wins
+    over an earlier one (a failed cell run again)."""
+    latest: dict[str, RunRow] = {}
+    for r in rows:
+        if r.key not in latest or r.ok or not latest[r.key].ok:
+            latest[r.key] = r
+    mine = [latest.pop(c.key) for c in cells if c.key in latest]
+    return mine, list(latest.values())
+
+
+def _write_mcap(out: Path, key: str, blob: bytes) -> None:
+    folder = out / "runs" / key
+    folder.mkdir(parents=True, exist_ok=True)
+    tmp = folder / "flight.mcap.tmp"
+    tmp.write_bytes(blob)
+    os.replace(tmp, folder / "flight.mcap")
+
+
+def _note(row: RunRow) -> str:
+    vals = " ".join(f"{k.split('.')[-1]}={v}" for k, v in row.values)
+    return f"last: {row.controller} {vals} -> {row.outcome if row.ok else 'ERROR ' + row.error[:60]}"
+
+
+class _SigTerm:
+    """SIGTERM stops the sweep as Ctrl-C does (rows kept), while it runs."""
+
+    def __enter__(self):
+        def handler(signum, frame):
+            raise KeyboardInterrupt
+
+        try:
+            self.old = signal.signal(signal.SIGTERM, handler)
+        except ValueError:  # not the main thread
+            self.old = None
+        return self
+
+    def __exit__(self, *exc):
+        if self.old is not None:
+            signal.signal(signal.SIGTERM, self.old)
+
+
+def run_sweep(opts: SweepOptions) -> SweepResult:
+    """Run (or resume) the sweep of ``opts.spec``; ConfigError for a bad spec, ExecutorError for --dask trouble."""
+    spec = load_spec(opts.spec)
+    out = Path(opts.out) if opts.out else Path("runs") / f"sweep-{spec.name}"
+    out.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(spec.path, out / "spec.toml")
+    cells = make_cells(spec)
+    table = ResultsTable(out / "results.csv", [a.key for a in spec.axes])
+    done = {r.key for r in table.read() if r.ok}
+    todo = [c for c in cells if c.key not in done]
+    workers = opts.workers or default_workers()
+    executor = f"dask {opts.dask}" if opts.dask else f"local, {workers} workers"
+    result = SweepResult(spec, out, [], skipped=len(cells) - len(todo), executor=executor)
+    bar = SweepProgress(len(cells), result.skipped, enabled=not opts.quiet)
+    bar.start()
+
+    def on_result(row: RunRow, blob: bytes | None) -> None:
+        table.append(row)
+        if blob is not None:
+            _write_mcap(out, row.key, blob)
+        result.ran += 1
+        result.failed += int(not row.ok)
+        bar.update(_note(row), failed=not row.ok)
+
+    t0 = time.monotonic()
+    tasks = make_tasks(spec, todo, mcap=opts.mcap)
+    try:
+        with _SigTerm():
+            if opts.dask:
+                run_dask(tasks, opts.dask, on_result, opts.timeout_s)
+            else:
+                run_local(tasks, workers, on_result, opts.timeout_s)
+    except KeyboardInterrupt:
+        result.interrupted = True
+    finally:
+        bar.finish()
+        result.wall_s = time.monotonic() - t0
+    mine, others = ordered_rows(cells, table.read())
+    table.rewrite(mine + others)
+    result.rows = mine
+    if result.complete and opts.figures:
+        result.written = _outputs(result, others)
+    return result
+
+
+def _outputs(result: SweepResult, others: list[RunRow]) -> list[Path]:
+    from .digest import write_digest
+    from .figures import outcome_map, rms_figure
+
+    out = result.out
+    paths = [outcome_map(result.spec, result.rows, out / "outcome_map.png"),
+             rms_figure(result.spec, result.rows, out / "rms.png")]
+    paths.append(write_digest(result, out / "digest.md", extra_rows=len(others)))
+    return paths
+
+
+def summary_line(result: SweepResult) -> str:
+    n = len(result.rows)
+    state = "interrupted" if result.interrupted else ("done" if result.complete else "incomplete")
+    fails = sum(1 for r in result.rows if not r.ok)
+    return (f"sweep {result.spec.name}: {state}, {n}/{result.spec.n_cells} runs in the table ({fails} failed); "
+            f"this time ran {result.ran}, skipped {result.skipped} done, {clock(result.wall_s)} "
+            f"({result.executor}) -> {result.out}")

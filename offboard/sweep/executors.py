@@ -104,7 +104,7 @@ def run_dask(tasks: Sequence[CellTask], address: str, on_result: OnResult, timeo
     try:
         futures = client.map(run_task, list(tasks), pure=False)
         by_key = {f.key: t for f, t in zip(futures, tasks)}
-        for fut in as_completed(futures, timeout=timeout_s):
+        for fut in as_completed(futures, loop=client.loop, timeout=timeout_s):
             task = by_key[fut.key]
             try:
                 row, blob = fut.result()

@@ -24,7 +24,7 @@ from pathlib import Path
 from .cells import Cell, make_cells, make_tasks
 from .executors import run_dask, run_local
 from .progress import SweepProgress, clock
-from .spec import SweepSpec, load_spec
+from .spec import SweepSpec, load_spec, toml_literal
 from .table import ResultsTable, RunRow
 
 __all__ = ["SweepOptions", "SweepResult", "run_sweep", "default_workers", "ordered_rows"]
@@ -87,7 +87,7 @@ def _write_mcap(out: Path, key: str, blob: bytes) -> None:
 
 
 def _note(row: RunRow) -> str:
-    vals = " ".join(f"{k.split('.')[-1]}={v}" for k, v in row.values)
+    vals = " ".join(f"{k}={toml_literal(v)}" for k, v in row.values)
     return f"last: {row.controller} {vals} -> {row.outcome if row.ok else 'ERROR ' + row.error[:60]}"
 
 

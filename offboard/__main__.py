@@ -5,6 +5,7 @@ Without a command it is the MAVLink offboard service (``python -m offboard --udp
   report     draw the paper's figures 5-12 from a run folder (offline or flight)
   compare    simulate all four controllers on the same scenario and print/write the comparison table
   watch      a terminal dashboard of every vehicle publishing on Zenoh
+  foxglove   a Foxglove WebSocket bridge of every vehicle on Zenoh (3D scene, envelopes, networks, setpoints)
   sweep      a study: a grid of offline runs (axes over --set keys x controllers x repeats), locally or on Dask
 """
 
@@ -50,6 +51,7 @@ def _parser() -> argparse.ArgumentParser:
     _add_compare(sub)
     _add_watch(sub)
     _add_sweep(sub)
+    _add_foxglove(sub)
     return p
 
 
@@ -197,6 +199,29 @@ def _add_sweep(sub) -> None:
     s.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
+def _add_foxglove(sub) -> None:
+    f = sub.add_parser(
+        "foxglove", help="serve every vehicle on Zenoh to Foxglove (WebSocket), live",
+        description="Subscribe to <prefix>/** on Zenoh and serve each vehicle's pose (frame transform world -> "
+                    "<vehicle>), reference and path, envelopes (e, +rho, -rho per axis), neuron counts, "
+                    "saturation and setpoints over the Foxglove WebSocket protocol (foxglove-sdk), on loopback. "
+                    "In Foxglove: Open connection > Foxglove WebSocket > ws://127.0.0.1:8765, then import the "
+                    "layout docs/foxglove-layout.json. Every run folder also holds flight.mcap with the same "
+                    "channels (File > Open).")
+    f.add_argument("--port", type=int, default=8765, help="WebSocket port (default %(default)s; 0: any free one)")
+    f.add_argument("--host", default="127.0.0.1", help="address to serve on (default %(default)s: loopback only)")
+    f.add_argument("--connect", default="tcp/127.0.0.1:7447", help="Zenoh endpoint to connect to as a client "
+                                                                  "(default %(default)s, the service's)")
+    f.add_argument("--zenoh-config", metavar="FILE", help="Zenoh JSON5 session config instead of --connect")
+    f.add_argument("--prefix", default="ssnn_appc", help="key prefix (default %(default)s)")
+    f.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
+    f.add_argument("--quiet", action="store_true", help="print only the address and the final count")
+    f.add_argument("--write-layout", metavar="FILE", help="write the Foxglove layout of these channels to FILE "
+                                                          "(docs/foxglove-layout.json is the one for vehicle1) and "
+                                                          "exit")
+    f.add_argument("--vehicle", default="vehicle1", help="the vehicle --write-layout is for (default %(default)s)")
+
+
 def _sweep(args) -> int:
     from .sweep import SweepOptions, run_sweep, summary_line
 
@@ -292,6 +317,16 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         if args.command == "sweep":
             return _sweep(args)
+        if args.command == "foxglove" and args.write_layout:
+            from .foxglove.layout import layout_json
+
+            Path(args.write_layout).write_text(layout_json(args.vehicle))
+            print(f"written: {args.write_layout}")
+            return 0
+        if args.command == "foxglove":
+            from .foxglove.bridge import foxglove_command
+
+            return foxglove_command(args)
         if args.command == "watch":
             from .watch import watch_command
 

@@ -153,8 +153,9 @@ def summarize(res: SimulationResult) -> dict:
 
 
 def write_run(res: SimulationResult, out_dir: str | Path) -> dict:
-    """Write ``summary.json`` (with ``res.extra``), ``controller.csv`` and ``config.json`` into out_dir; returns the
-    summary.
+    """Write ``controller.csv``, ``flight.mcap`` (the Foxglove channels, issue 12), ``summary.json`` (with
+    ``res.extra`` and ``mcap``: the recording's message counts per channel) and ``config.json`` into out_dir; returns
+    the summary.
 
     Each file is written once, summary.json never with NaN or infinity (``allow_nan=False``). Files are written to a
     temporary name and renamed, so an interrupted write never leaves a half file.
@@ -162,15 +163,33 @@ def write_run(res: SimulationResult, out_dir: str | Path) -> dict:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     summary = summarize(res)
-    _atomic_write(out / "summary.json", json.dumps(summary, indent=2, allow_nan=False) + "\n")
     if res.log_path is not None:  # the recorder streamed the rows to this file: move it into place
         os.replace(res.log_path, out / "controller.csv")
     else:
         tmp = out / "controller.csv.tmp"
         np.savetxt(tmp, res.log, delimiter=",", header=",".join(LOG_COLUMNS), comments="", fmt="%.9g")
         os.replace(tmp, out / "controller.csv")
+    summary["mcap"] = _flight_mcap(res, out)
+    _atomic_write(out / "summary.json", json.dumps(summary, indent=2, allow_nan=False) + "\n")
     _atomic_write(out / "config.json", json.dumps(config_to_dict(res.cfg), indent=2) + "\n")
     return summary
+
+
+def _flight_mcap(res: SimulationResult, out: Path) -> dict:
+    """flight.mcap of the run (issue 12; :mod:`offboard.foxglove.record`): the Foxglove bridge's channels from
+    controller.csv's rows; its message counts per channel, or the error that kept it from being written."""
+    from .foxglove.record import MCAP_NAME, csv_rows, write_mcap
+
+    flown = "output" in res.extra  # a service flight (its summary says which output it flew)
+    kw = {"vehicle": res.extra.get("vehicle", "vehicle1"), "thrust_max_N": res.cfg.model.thrust_max_N,
+          "mode": "OFFBOARD" if flown else "OFFLINE", "output": res.extra.get("output", "torque")}
+    try:
+        if res.log_path is not None or flown:
+            columns, rows = csv_rows(out / "controller.csv")
+            return write_mcap(out / MCAP_NAME, rows, columns, **kw)
+        return write_mcap(out / MCAP_NAME, res.log, LOG_COLUMNS, **kw)
+    except Exception as exc:  # the recording is a view of the run: it never costs the run folder
+        return {"file": None, "error": " ".join(f"{type(exc).__name__}: {exc}".split())}
 
 
 def _atomic_write(path: Path, text: str) -> None:

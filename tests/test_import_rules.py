@@ -6,6 +6,11 @@
   shared layers: they import only themselves, config and jit.
 * ``simbridge`` imports of ``offboard`` only the shared layers (and ``offboard.paths``), never the controller or the
   service.
+* ``offboard.sweep`` (the offline study at scale) flies through the offline loop (``sim``, ``runlog``, ``mission``,
+  the controller registry) and records through ``offboard.foxglove.record``; it never imports the service,
+  simbridge, MAVLink or Zenoh.
+* ``offboard.foxglove`` reads the published contracts (the recorder's log columns, the Zenoh telemetry schema and
+  session helper, the controller's axis names), never the service's internals, the controllers or MAVLink.
 """
 
 from __future__ import annotations
@@ -26,6 +31,11 @@ RULES = {
     "offboard.model": (("offboard.model", "offboard.config", "offboard.jit"), IO_LIBRARIES),
     "offboard.mavlink": (("offboard.mavlink",), ()),
     "simbridge": (("simbridge",) + SHARED, ()),
+    "offboard.sweep": (("offboard.sweep", "offboard.sim", "offboard.runlog", "offboard.recorder", "offboard.mission",
+                        "offboard.control.registry", "offboard.foxglove.record") + SHARED,
+                       ("socket", "pymavlink", "zenoh")),
+    "offboard.foxglove": (("offboard.foxglove", "offboard.recorder", "offboard.control.types",
+                           "offboard.service.schema", "offboard.service.telemetry") + SHARED, ("pymavlink",)),
 }
 PROJECT = ("offboard", "simbridge")
 
@@ -98,6 +108,11 @@ def test_the_layers_hold():
     ("simbridge.bridge", "from offboard import service\n"),
     ("simbridge.vehicle", "from offboard.sim import run_simulation\n"),
     ("offboard.mavlink.signing", "from ..link import MavLink\n"),
+    ("offboard.sweep.cells", "from ..service.runner import ServiceRunner\n"),
+    ("offboard.sweep.executors", "import zenoh\n"),
+    ("offboard.sweep.run", "from simbridge.vehicle import Vehicle\n"),
+    ("offboard.foxglove.bridge", "from ..service.flight import FlightLoop\n"),
+    ("offboard.foxglove.channels", "from ..control.cascade import SSNNAPPC\n"),
 ])
 def test_a_forbidden_import_is_caught(module, source):
     assert violations_of(source, module), f"{source.strip()!r} in {module} must be refused"
@@ -108,6 +123,8 @@ def test_a_forbidden_import_is_caught(module, source):
     ("offboard.model.plant", "from ..config import ModelParams\nfrom .scenario import Disturbance\n"),
     ("simbridge.vehicle", "from offboard.model import frames\nfrom offboard.mavlink.protocol import M\n"),
     ("offboard.service", "from .control.registry import make_controller\n"),
+    ("offboard.sweep.cells", "from ..sim import run_simulation\nfrom ..foxglove.record import mcap_of_result\n"),
+    ("offboard.foxglove.bridge", "from ..service.schema import TOPICS\nfrom ..service.telemetry import open_session\n"),
 ])
 def test_an_allowed_import_passes(module, source):
     assert violations_of(source, module) == []

@@ -91,7 +91,7 @@ def test_help_explains_the_sweep(capsys):
 
 
 def test_local_sweep_records_a_failing_cell_and_writes_its_outputs(tmp_path):
-    res = run_sweep(SweepOptions(spec=_spec(tmp_path, TINY), out=tmp_path / "out", workers=2, quiet=True))
+    res = run_sweep(SweepOptions(spec=_spec(tmp_path, TINY), out=tmp_path / "out", workers=2, quiet=True, mcap=True))
     assert res.complete and not res.interrupted and res.ran == 2
     ok, bad = res.rows
     assert ok.ok and ok.figures.outcome == "tracked" and ok.figures.simulated_s == pytest.approx(1.5)
@@ -102,6 +102,11 @@ def test_local_sweep_records_a_failing_cell_and_writes_its_outputs(tmp_path):
     assert "1 run(s) failed" in digest and "1.5 s, set by the spec's `duration_s`" in digest
     rows = ResultsTable(tmp_path / "out" / "results.csv", ["plant.mass_kg"]).read()
     assert [r.key for r in rows] == [ok.key, bad.key] and rows[0].figures == ok.figures
+    mcap_reader = pytest.importorskip("mcap.reader")
+    with open(tmp_path / "out" / "runs" / ok.key / "flight.mcap", "rb") as f:  # --mcap: the run's recording
+        counts = mcap_reader.make_reader(f).get_summary().statistics.channel_message_counts
+    assert sorted(counts.values())[-1] == 150  # 1.5 s at the log's 100 Hz
+    assert not (tmp_path / "out" / "runs" / bad.key).exists()
 
 
 def test_a_partial_last_line_is_dropped(tmp_path):

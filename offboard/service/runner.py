@@ -253,6 +253,7 @@ class ServiceRun:
         return {
             **lost,
             "output": o.output, "autopilot": s.info.autopilot, "lockstep": o.lockstep,
+            "vehicle": o.vehicle or f"vehicle{s.info.sysid}",
             "setpoints_sent": s.setpoints_sent, "state_messages": s.decoder.messages,
             "state_messages_rejected": s.decoder.rejected, "unsigned_rejected": link.unsigned_rejected,
             "loop_rate_hz": f.recorder.n / wall if wall else None, "deadline_misses": f.deadline_misses,

@@ -11,6 +11,7 @@ import numpy as np
 from ..runlog import OUTCOMES
 from .figures import LETTERS, ORDER, _label
 from .progress import clock
+from .run import invocations
 from .table import RunRow
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -28,7 +29,12 @@ def outcome_counts(rows: Sequence[RunRow], controllers: Sequence[str]) -> dict[s
 
 def _head(spec: "SweepSpec", result: "SweepResult") -> list[str]:
     rows = result.rows
-    sim = sorted({r.figures.simulated_s for r in rows if r.ok})
+    sim = [r.figures.simulated_s for r in rows if r.ok]
+    full = max(sim, default=0.0)
+    short = [s for s in sim if s < full - 1e-9]
+    flown = f"{full:g} s by {len(sim) - len(short)} runs" + (
+        f", {min(short):g}-{max(short):g} s by {len(short)} that ended early (handed over, or stopped)" if short
+        else "")
     if spec.duration_s is None:
         dur = "the mission's own length, as `simulate` flies it"
     else:
@@ -36,17 +42,20 @@ def _head(spec: "SweepSpec", result: "SweepResult") -> list[str]:
     commits = sorted({r.commit for r in rows if r.commit})
     lines = [f"# Sweep `{spec.name}`", "",
              f"- spec: `{spec.path.name}`; base config `{spec.config.name}`; mission `{Path(spec.mission).name}`",
-             f"- duration: {dur}; simulated: {', '.join(f'{s:g}' for s in sim[:6]) or '-'} s"
-             + (" (runs handed over end early)" if len(sim) > 1 else ""),
+             f"- duration: {dur}; simulated: {flown if sim else '-'}",
              f"- controllers: {', '.join(spec.controllers)}; repeats per cell: {spec.repeats} (repeat r sets "
              f"{', '.join(spec.repeat_seeds) or 'no seed'} to {spec.seed} + r)",
              f"- every run: {', '.join(f'`--set {s}`' for s in spec.fixed) or 'no extra --set'}",
              "- axes:"]
     for a in spec.axes:
         lines.append(f"  - `{a.key}`: {', '.join(_label(v) for v in a.values)} ({a.how})")
+    calls = invocations(result.out)
+    done = "; ".join(f"{clock(c['wall_s'])} ({c['executor']}): ran {c['ran']}, skipped {c['skipped']}"
+                     + (", interrupted" if c["interrupted"] else "") for c in calls if c["ran"] or c["interrupted"])
     lines += [f"- runs: {len(rows)} of {spec.n_cells}; {sum(r.wall_s for r in rows) / 60:.1f} min of run wall "
-              f"time in all; this invocation ran {result.ran} and skipped {result.skipped} done, in "
-              f"{clock(result.wall_s)} ({result.executor})",
+              f"time in all (summed over runs)",
+              f"- invocations that ran cells: {done or 'none'}; wall time in all "
+              f"{clock(sum(c['wall_s'] for c in calls))}",
               f"- code: commit {', '.join(f'`{c}`' for c in commits) or 'unknown'}", ""]
     return lines
 

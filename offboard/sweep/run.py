@@ -14,6 +14,7 @@ every row written, and the next invocation carries on.
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import signal
@@ -91,22 +92,25 @@ def _note(row: RunRow) -> str:
     return f"last: {row.controller} {vals} -> {row.outcome if row.ok else 'ERROR ' + row.error[:60]}"
 
 
-class _SigTerm:
-    """SIGTERM stops the sweep as Ctrl-C does (rows kept), while it runs."""
+class _Signals:
+    """While the sweep runs, Ctrl-C and SIGTERM stop it (rows kept), even when the shell that started it in the
+    background left SIGINT ignored."""
 
     def __enter__(self):
         def handler(signum, frame):
             raise KeyboardInterrupt
 
+        self.old = {}
         try:
-            self.old = signal.signal(signal.SIGTERM, handler)
-        except ValueError:  # not the main thread
-            self.old = None
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self.old[sig] = signal.signal(sig, handler)
+        except ValueError:  # not the main thread: leave the signals alone
+            pass
         return self
 
     def __exit__(self, *exc):
-        if self.old is not None:
-            signal.signal(signal.SIGTERM, self.old)
+        for sig, old in self.old.items():
+            signal.signal(sig, old)
 
 
 def run_sweep(opts: SweepOptions) -> SweepResult:
@@ -136,7 +140,7 @@ def run_sweep(opts: SweepOptions) -> SweepResult:
     t0 = time.monotonic()
     tasks = make_tasks(spec, todo, mcap=opts.mcap)
     try:
-        with _SigTerm():
+        with _Signals():
             if opts.dask:
                 run_dask(tasks, opts.dask, on_result, opts.timeout_s)
             else:
@@ -149,9 +153,32 @@ def run_sweep(opts: SweepOptions) -> SweepResult:
     mine, others = ordered_rows(cells, table.read())
     table.rewrite(mine + others)
     result.rows = mine
+    _log_invocation(out, result)
     if result.complete and opts.figures:
         result.written = _outputs(result, others)
     return result
+
+
+INVOCATIONS = "invocations.jsonl"
+
+
+def _log_invocation(out: Path, result: SweepResult) -> None:
+    """One line per invocation of the sweep in OUT/invocations.jsonl (the digest sums them)."""
+    line = json.dumps({"ended": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "executor": result.executor,
+                       "ran": result.ran, "skipped": result.skipped, "failed": result.failed,
+                       "wall_s": round(result.wall_s, 3), "interrupted": result.interrupted}) + "\n"
+    fd = os.open(out / INVOCATIONS, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    try:
+        os.write(fd, line.encode())
+    finally:
+        os.close(fd)
+
+
+def invocations(out: Path) -> list[dict]:
+    path = out / INVOCATIONS
+    if not path.exists():
+        return []
+    return [json.loads(x) for x in path.read_text().splitlines() if x.strip().endswith("}")]
 
 
 def _outputs(result: SweepResult, others: list[RunRow]) -> list[Path]:

@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench simulate report compare clean
+.PHONY: demo test bench simulate report compare sweep clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -32,6 +32,10 @@ simulate: $(STAMP)
 
 compare: $(STAMP)
 	$(BIN)/python -m offboard compare --config configs/paper.toml --out runs/compare
+
+# the robustness study (issue 12): 144 offline runs on the local cores; rerun to resume after an interruption
+sweep: $(STAMP)
+	nice -n 10 $(BIN)/python -m offboard sweep configs/sweeps/robustness.toml --workers 2
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

@@ -39,7 +39,8 @@ def _parser() -> argparse.ArgumentParser:
         prog="python -m offboard",
         description="SSNN-APPC offboard controller (Liu et al., IEEE Access 2023). Without a command: the MAVLink "
                     "offboard service, which waits for a vehicle's HEARTBEAT on UDP and flies it (--sim starts the "
-                    "built-in one). Commands: offline simulation, reports, comparison, Zenoh dashboard.",
+                    "built-in one). Commands: offline simulation, reports, comparison, Zenoh dashboard, "
+                    "Foxglove bridge, sweeps (studies over a grid of runs, locally or on Dask).",
         formatter_class=argparse.RawDescriptionHelpFormatter, epilog=EXAMPLES)
     _add_service_args(p.add_argument_group("the offboard service (no command)"))
     sub = p.add_subparsers(dest="command", metavar="command")

@@ -153,6 +153,11 @@ def test_interrupted_sweep_resumes_without_redoing_finished_cells(tmp_path):
     assert [r.figures.simulated_s for r in after] == [pytest.approx(1.0), pytest.approx(15.0)]
     assert after[0] == rows[0], "the finished cell was not run again"
     assert (out / "outcome_map.png").exists()
+    from offboard.sweep.run import invocations
+
+    calls = invocations(out)
+    assert [(c.ran, c.skipped, c.interrupted) for c in calls] == [(1, 0, True), (1, 1, False)]
+    assert "ran 1, skipped 0, interrupted" in (out / "digest.md").read_text()
 
 
 def test_dask_without_dask_installed_is_a_clear_error(tmp_path, monkeypatch):

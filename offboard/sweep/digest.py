@@ -50,12 +50,12 @@ def _head(spec: "SweepSpec", result: "SweepResult") -> list[str]:
     for a in spec.axes:
         lines.append(f"  - `{a.key}`: {', '.join(_label(v) for v in a.values)} ({a.how})")
     calls = invocations(result.out)
-    done = "; ".join(f"{clock(c['wall_s'])} ({c['executor']}): ran {c['ran']}, skipped {c['skipped']}"
-                     + (", interrupted" if c["interrupted"] else "") for c in calls if c["ran"] or c["interrupted"])
+    done = "; ".join(f"{clock(c.wall_s)} ({c.executor}): ran {c.ran}, skipped {c.skipped}"
+                     + (", interrupted" if c.interrupted else "") for c in calls if c.ran or c.interrupted)
     lines += [f"- runs: {len(rows)} of {spec.n_cells}; {sum(r.wall_s for r in rows) / 60:.1f} min of run wall "
               f"time in all (summed over runs)",
               f"- invocations that ran cells: {done or 'none'}; wall time in all "
-              f"{clock(sum(c['wall_s'] for c in calls))}",
+              f"{clock(sum(c.wall_s for c in calls))}",
               f"- code: commit {', '.join(f'`{c}`' for c in commits) or 'unknown'}", ""]
     return lines
 

@@ -14,6 +14,7 @@ every row written, and the next invocation carries on.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
@@ -162,23 +163,42 @@ def run_sweep(opts: SweepOptions) -> SweepResult:
 INVOCATIONS = "invocations.jsonl"
 
 
+@dataclass(frozen=True)
+class Invocation:
+    """One invocation of a sweep, as OUT/invocations.jsonl keeps it (one JSON object a line)."""
+
+    ended: str  # local time, ISO 8601
+    executor: str
+    ran: int
+    skipped: int
+    failed: int
+    wall_s: float
+    interrupted: bool
+
+
 def _log_invocation(out: Path, result: SweepResult) -> None:
     """One line per invocation of the sweep in OUT/invocations.jsonl (the digest sums them)."""
-    line = json.dumps({"ended": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "executor": result.executor,
-                       "ran": result.ran, "skipped": result.skipped, "failed": result.failed,
-                       "wall_s": round(result.wall_s, 3), "interrupted": result.interrupted}) + "\n"
+    inv = Invocation(time.strftime("%Y-%m-%dT%H:%M:%S%z"), result.executor, result.ran, result.skipped,
+                     result.failed, round(result.wall_s, 3), result.interrupted)
     fd = os.open(out / INVOCATIONS, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
     try:
-        os.write(fd, line.encode())
+        os.write(fd, (json.dumps(dataclasses.asdict(inv)) + "\n").encode())
     finally:
         os.close(fd)
 
 
-def invocations(out: Path) -> list[dict]:
+def invocations(out: Path) -> list[Invocation]:
+    """Every invocation logged in OUT (a line that is not a whole record is skipped)."""
     path = out / INVOCATIONS
     if not path.exists():
         return []
-    return [json.loads(x) for x in path.read_text().splitlines() if x.strip().endswith("}")]
+    found = []
+    for line in path.read_text().splitlines():
+        try:
+            found.append(Invocation(**json.loads(line)))
+        except (ValueError, TypeError):
+            continue
+    return found
 
 
 def _outputs(result: SweepResult, others: list[RunRow]) -> list[Path]:

@@ -31,7 +31,7 @@ import numpy as np
 from .config_schema import (CENTRE_LAYOUTS, DISTURBANCE_KINDS, FTDO_OBSERVER_FORMS, AirframeConfig,  # noqa: F401
                             ControllerGains, DisturbanceConfig, EnvelopeConfig, FilterConfig, FTDOConfig,
                             LimitsConfig, ModelParams, NoiseConfig, OutcomeConfig, ReadingsConfig, ScenarioParams,
-                            ServiceConfig, SSNNConfig, SupervisorConfig, Vec)
+                            ServiceConfig, SimbridgeConfig, SSNNConfig, SupervisorConfig, Vec)
 from .config_schema import frozen_vec as _vec
 
 __all__ = [
@@ -51,6 +51,7 @@ __all__ = [
     "FTDOConfig",
     "ServiceConfig",
     "SupervisorConfig",
+    "SimbridgeConfig",
     "Config",
     "load_config",
     "config_from_dict",
@@ -90,6 +91,7 @@ class Config:
     airframe: AirframeConfig = AirframeConfig()
     limits: LimitsConfig = LimitsConfig()
     supervisor: SupervisorConfig = SupervisorConfig()
+    simbridge: SimbridgeConfig = SimbridgeConfig()
     source: str = "<dict>"
     plant_keys: tuple[str, ...] = ()
     overrides: tuple[str, ...] = ()
@@ -116,9 +118,10 @@ _SECTIONS: dict[str, type] = {
     "ftdo": FTDOConfig,
     "service": ServiceConfig,
     "supervisor": SupervisorConfig,
+    "simbridge": SimbridgeConfig,
 }
 _OPTIONAL_SECTIONS = {"service", "plant", "disturbance", "noise", "readings", "outcome", "airframe", "limits",
-                      "supervisor"}
+                      "supervisor", "simbridge"}
 # keys that moved: (section, key) -> where they are now
 _MOVED = {("scenario", "disturbance"): '[disturbance] kind ("paper" or "none")',
           ("scenario", "disturbance_jump_s"): "[disturbance] jump_s"}
@@ -261,7 +264,11 @@ def _validate(cfg: Config, where: str) -> None:
         checks += [(m.thrust_max_N > 0 and bool(np.all(m.torque_max_N_m > 0)),
                     f"[{name}] saturation limits must be > 0"),
                    (m.mass_kg > 0 and bool(np.all(m.inertia_kg_m2 > 0)), f"[{name}] mass and inertia must be > 0"),
-                   (m.motor_time_constant_s >= 0, f"[{name}] motor_time_constant_s must be >= 0")]
+                   (m.motor_time_constant_s >= 0, f"[{name}] motor_time_constant_s must be >= 0"),
+                   (abs(float(np.sum(m.rotor_thrust_curve)) - 1.0) < 1e-6 and m.rotor_thrust_curve[0] >= 0
+                    and m.rotor_thrust_curve[1] >= 0 and 0.0 <= m.thrust_model_factor <= 1.0,
+                    f"[{name}] rotor_thrust_curve must be >= 0 at u = 0, rising, sum to 1, and thrust_model_factor "
+                    "in [0, 1]")]
     d, o = cfg.disturbance, cfg.outcome
     checks += [
         (d.scale >= 0, "[disturbance] scale must be >= 0"),

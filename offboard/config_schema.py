@@ -15,9 +15,18 @@ import numpy as np
 
 __all__ = ["Vec", "ModelParams", "ScenarioParams", "DisturbanceConfig", "NoiseConfig", "ReadingsConfig",
            "OutcomeConfig", "AirframeConfig", "EnvelopeConfig", "FilterConfig", "ControllerGains", "SSNNConfig",
-           "FTDOConfig", "ServiceConfig", "SupervisorConfig", "DISTURBANCE_KINDS", "FTDO_OBSERVER_FORMS", "CENTRE_LAYOUTS", "frozen_vec"]
+           "FTDOConfig", "ServiceConfig", "SupervisorConfig", "SimbridgeConfig", "ROTOR_LAYOUTS", "INNER_LOOP_PROFILES",
+           "DISTURBANCE_KINDS", "FTDO_OBSERVER_FORMS", "CENTRE_LAYOUTS", "frozen_vec"]
 
 Vec = np.ndarray  # a per-axis float array; its length is given by the ``_lengths`` of each dataclass
+ROTOR_LAYOUTS = ("none", "x", "plus")
+INNER_LOOP_PROFILES = ("stiff", "stock")
+
+
+def frozen_vec(*values: float) -> Vec:
+    arr = np.asarray(values, dtype=float)
+    arr.setflags(write=False)
+    return arr
 
 
 @dataclass(frozen=True)
@@ -38,8 +47,19 @@ class ModelParams:
     # OURS (the paper's plant has none): a first-order lag of the actuators, on the saturated thrust and torques
     # alike; 0 = none, the paper's plant. An airframe file sets its motors' time constant. The controllers ignore it.
     motor_time_constant_s: float = 0.0
+    # OURS (the paper's plant has none): the rotors behind (4) (``offboard.model.rotors``). "none" = the paper's box
+    # (4) on the four channels. "x" / "plus": the demand is allocated to four rotors of thrust_max_N / 4 each (lever
+    # arm_length_m, yaw moment yaw_coeff_c / thrust_coeff_b N m per N), each rotor saturates (torque authority
+    # shrinks near full thrust and near idle), motor_time_constant_s lags each rotor's command, and the rotor's
+    # thrust is rotor_thrust_curve [c0, c1, c2] of its command u in [0, 1] (T / T_max = c0 + c1 u + c2 u^2, summing
+    # to 1), which the mixer linearises with thrust_model_factor f (PX4 THR_MDL_FAC, ArduCopter MOT_THST_EXPO: it
+    # assumes T / T_max = (1 - f) u + f u^2).
+    rotor_layout: str = "none"
+    rotor_thrust_curve: Vec = dataclasses.field(default_factory=lambda: frozen_vec(0.0, 1.0, 0.0))
+    thrust_model_factor: float = 0.0
     _lengths: typing.ClassVar = {"inertia_kg_m2": 3, "drag_position_K_N_s_m": 3, "drag_attitude_K_N_m_s": 3,
-                                 "torque_max_N_m": 3}
+                                 "torque_max_N_m": 3, "rotor_thrust_curve": 3}
+    _choices: typing.ClassVar = {"rotor_layout": ROTOR_LAYOUTS}
 
 
 @dataclass(frozen=True)
@@ -54,12 +74,6 @@ class ScenarioParams:
     log_decimation: int
     mission: str = "paper"  # what `simulate`, `compare` and the service fly without --mission (offboard.mission)
     _lengths: typing.ClassVar = {"initial_position_m": 3, "initial_euler_rad": 3}
-
-
-def frozen_vec(*values: float) -> Vec:
-    arr = np.asarray(values, dtype=float)
-    arr.setflags(write=False)
-    return arr
 
 
 DISTURBANCE_KINDS = ("paper", "none", "gust")
@@ -151,6 +165,19 @@ class SupervisorConfig:
     arm_after_s: float = 10.0  # the position-error limit is not applied to the start-up before this
     max_tilt_rad: float = 1.0471975511965976  # hand over above this tilt (60 deg: PX4 FD_FAIL_R/P)
     geofence_margin_m: float = 0.0  # hand over this far outside the [limits] geofence
+
+
+@dataclass(frozen=True)
+class SimbridgeConfig:
+    """What the built-in vehicle's autopilot runs under an ``attitude`` or ``rates`` setpoint (OURS: the paper has
+    no autopilot; ``simbridge.inner_loop``, README "Stock autopilot dynamics"). Optional. ``inner_loop = "stiff"``:
+    the paper frame's profile, an attitude P 60/60/15 and a 200/200/80 rad/s rate loop in angular acceleration,
+    which the paper's gains need; ``"stock"``: the personality's stock loop (PX4 MC_* attitude P and rate PID with
+    K, or ArduCopter ATC_ANG_* and ATC_RAT_* PIDs) with its default parameters, its output a normalised torque
+    that the autopilot's mixer normalisation turns into newton metres. The airframe files choose "stock"."""
+
+    inner_loop: str = "stiff"
+    _choices: typing.ClassVar = {"inner_loop": INNER_LOOP_PROFILES}
 
 
 @dataclass(frozen=True)

@@ -4,7 +4,8 @@
   scheduled on sim time, which tracks the wall clock. If the process falls more than ``MAX_CATCH_UP_STEPS``
   behind (a loaded machine, a suspended process) the clock is re-anchored and the overrun counted.
 * Lockstep (``--lockstep``): time stands still until a valid setpoint (SET_ATTITUDE_TARGET or
-  SET_ACTUATOR_CONTROL_TARGET) arrives; each one advances the sim one control period (``lockstep_period_s``,
+  SET_ACTUATOR_CONTROL_TARGET) arrives, or a well-formed one addressed to the vehicle that its mode ignores
+  (ArduCopter outside guided, counted ``setpoints_ignored_mode``: the clock is the simulator's); each one advances the sim one control period (``lockstep_period_s``,
   1 ms by default) and is answered at once by ATTITUDE then LOCAL_POSITION_NED with the new ``time_boot_ms``
   (= sim time). Other sim-time streams (ATTITUDE_QUATERNION, ATTITUDE_TARGET ...) keep their rates in sim
   time. HEARTBEAT, SYS_STATUS, EXTENDED_SYS_STATE and SYSTEM_TIME run on the wall clock, so a client can find

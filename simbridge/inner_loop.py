@@ -156,6 +156,10 @@ class AttitudeRateController:
     def reset(self) -> None:
         self.integral[:] = 0.0
 
+    def shape_rate_setpoint(self, rates_frd, dt_s: float):
+        """A body-rate setpoint as the rate loop takes it (here unchanged; ArduCopter's stock loop slews it)."""
+        return rates_frd
+
     def attitude_to_rates(self, q, q_sp, yaw_rate_ff_frd: float = 0.0) -> np.ndarray:
         """PX4 AttitudeControl::update: body-rate setpoint (FRD) from current and desired NED<-FRD quaternions."""
         g = self.gains

@@ -8,7 +8,9 @@ Inputs are the demanded total thrust tau_f (N) and torques tau_omega (N m); the 
 itself, so a caller can never exceed the authority. With ``motor_time_constant_s`` > 0 (OURS, an airframe's motors;
 the paper's plant has none) the saturated inputs then pass a first-order lag (its state advanced exactly over the
 step with the input held, starting at the first input), whose new value acts over the step. ``lumped_disturbance``
-(the D of (44)) stays that of the paper's lag-free plant. Integration: classic RK4 with the inputs held over the step
+(the D of (44)) stays that of the paper's lag-free plant. With ``rotor_layout`` "x" or "plus" (OURS, an airframe's
+rotors, ``rotors.py``) the box (4) gives way to four rotors: the demand is allocated to them, each saturates, the lag
+acts on each rotor's command and a thrust curve maps it to thrust. Integration: classic RK4 with the inputs held over the step
 (zero-order hold) and the external disturbance sampled at the RK4 stage times.
 """
 
@@ -21,6 +23,7 @@ import numpy as np
 
 from ..config import ModelParams
 from ..jit import njit
+from .rotors import effectiveness, rotor_step
 from .scenario import Disturbance, NoDisturbance
 
 __all__ = ["PlantParams", "QuadrotorPlant", "plant_derivative", "rotor_speed_residual"]
@@ -40,6 +43,19 @@ class PlantParams:
     torque_max_N_m: np.ndarray
     mixer_inverse: np.ndarray  # 4x4: [tau_f, tau_phi, tau_theta, tau_psi] -> rotor speeds squared, from (2)
     motor_time_constant_s: float = 0.0  # first-order actuator lag (OURS); 0 = none
+    # the rotors behind (4) (OURS, ``rotors.py``): None = the paper's box on the four channels
+    rotor_layout: str = "none"
+    rotor_B: np.ndarray | None = None  # effectiveness, [tau_f, tau (3)] = B T (4 rotors)
+    rotor_B_inv: np.ndarray | None = None
+    rotor_thrust_max_N: float = 0.0  # per rotor: thrust_max_N / 4
+    rotor_lever_m: float = 0.0  # arm_length_m
+    rotor_yaw_moment_N_m_per_N: float = 0.0  # yaw_coeff_c / thrust_coeff_b
+    rotor_thrust_curve: np.ndarray | None = None  # [c0, c1, c2] of T / T_max in the command u
+    thrust_model_factor: float = 0.0  # what the mixer assumes: (1 - f) u + f u^2
+
+    @property
+    def rotors(self) -> bool:
+        return self.rotor_layout != "none"
 
     @classmethod
     def from_model(cls, m: ModelParams) -> "PlantParams":
@@ -50,9 +66,18 @@ class PlantParams:
             [0.0, -arm * b, 0.0, arm * b],
             [-c, c, -c, c],
         ])
+        rotor = {}
+        if m.rotor_layout != "none":
+            k_m = m.yaw_coeff_c / m.thrust_coeff_b
+            B = effectiveness(m.rotor_layout, m.arm_length_m, k_m)
+            rotor = dict(rotor_layout=m.rotor_layout, rotor_B=B, rotor_B_inv=np.linalg.inv(B),
+                         rotor_thrust_max_N=float(m.thrust_max_N) / 4.0, rotor_lever_m=float(m.arm_length_m),
+                         rotor_yaw_moment_N_m_per_N=float(k_m),
+                         rotor_thrust_curve=np.array(m.rotor_thrust_curve, float),
+                         thrust_model_factor=float(m.thrust_model_factor))
         return cls(m.mass_kg, m.gravity_m_s2, np.array(m.inertia_kg_m2, float), np.array(m.drag_position_K_N_s_m,
                    float), np.array(m.drag_attitude_K_N_m_s, float), m.rotor_inertia_kg_m2, m.thrust_max_N,
-                   np.array(m.torque_max_N_m, float), np.linalg.inv(mixer), float(m.motor_time_constant_s))
+                   np.array(m.torque_max_N_m, float), np.linalg.inv(mixer), float(m.motor_time_constant_s), **rotor)
 
 
 @njit
@@ -140,6 +165,9 @@ class QuadrotorPlant:
         tau = params.motor_time_constant_s
         self._lag_keep = math.exp(-self.dt_s / tau) if tau > 0 else 0.0  # share of the old actuator state kept
         self._actuator: np.ndarray | None = None  # lagged [tau_f, tau (3)]; None until the first input
+        self.rotor_command = np.zeros(4)  # the rotors' lagged commands u (rotor_layout "x" / "plus")
+        self._rotor_started = False
+        self._rotor_out = np.zeros(4)
 
     @property
     def t_s(self) -> float:
@@ -150,16 +178,20 @@ class QuadrotorPlant:
         ``offboard.control.numerics.saturate``). Non-finite demands become 0 (never reach the integrator)."""
         p = self.params
         f = float(thrust_N) if math.isfinite(thrust_N) else 0.0
-        f = min(max(f, -p.thrust_max_N), p.thrust_max_N)
+        f = min(max(f, 0.0 if p.rotor_B is not None else -p.thrust_max_N), p.thrust_max_N)
         tq = np.asarray(torque_N_m, dtype=float)
         tq = np.where(np.isfinite(tq), tq, 0.0)
+        if p.rotor_B is not None:
+            return f, tq  # the rotors limit the torques (rotors.py), not the box
         tq = np.clip(tq, -p.torque_max_N_m, p.torque_max_N_m)
         return f, tq
 
     def step(self, thrust_N: float, torque_N_m: np.ndarray) -> np.ndarray:
         p = self.params
         f, tq = self.saturate_inputs(thrust_N, torque_N_m)
-        if self._lag_keep > 0.0:
+        if p.rotor_B is not None:
+            f, tq = self._through_rotors(f, tq)
+        elif self._lag_keep > 0.0:
             f, tq = self._lagged(f, tq)
         t0, dt = self.t_s, self.dt_s
         d0 = self.disturbance(t0)
@@ -191,6 +223,14 @@ class QuadrotorPlant:
             a[0] = k * a[0] + (1.0 - k) * f
             a[1:] = k * a[1:] + (1.0 - k) * tq
         return float(a[0]), a[1:].copy()
+
+    def _through_rotors(self, f: float, tq: np.ndarray) -> tuple[float, np.ndarray]:
+        """The demand allocated to the rotors, saturated, lagged and through the thrust curve (rotors.py)."""
+        p, out = self.params, self._rotor_out
+        rotor_step(f, tq, p.rotor_B, p.rotor_B_inv, p.rotor_thrust_max_N, p.rotor_thrust_curve,
+                   p.thrust_model_factor, self._lag_keep, self.rotor_command, self._rotor_started, out)
+        self._rotor_started = True
+        return float(out[0]), out[1:].copy()
 
     def lumped_disturbance(self, thrust_N: float, torque_N_m: np.ndarray, d: np.ndarray) -> np.ndarray:
         """D_p = f_v(v) + d_v and D_a = f_omega(omega) + d_omega of (44): what the SSNNs estimate.

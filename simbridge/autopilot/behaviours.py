@@ -16,8 +16,10 @@ import numpy as np
 
 from offboard.mavlink.protocol import AttitudeMask
 from offboard.model import frames
+from offboard.model.rotors import normalised_torque_authority
 
 from ..inner_loop import AttitudeRateController, InnerLoopGains, PositionHold, level_quaternion_ned
+from ..options import STOCK_PARAMS
 from .setpoints import Setpoint, SetpointKind
 
 __all__ = ["Behaviour", "BehavioursMixin", "ATTITUDE_LOOP_DIVIDER", "TAKEOFF_DONE_TOLERANCE_M", "RTL_HOME_RADIUS_M"]
@@ -83,13 +85,36 @@ class BehavioursMixin:
         self.last_torque_norm = np.zeros(3)
 
     # ----------------------------------------------------------------------------------------------- inner loops
+    def inner_loop_profile(self) -> str:
+        """``[simbridge] inner_loop`` of the vehicle's configuration: "stiff" (the paper frame's) or "stock"."""
+        return self.vehicle.cfg.simbridge.inner_loop
+
     def inner_loop_params(self) -> tuple[str, ...]:
         """The parameters whose PARAM_SET rebuilds the inner loop."""
+        if self.inner_loop_profile() == "stock":
+            return tuple(STOCK_PARAMS[self.personality]) + self.RATE_MAX_PARAMS
         return self.ATTITUDE_P_PARAMS + self.RATE_MAX_PARAMS + RATE_BANDWIDTH_PARAMS
+
+    def torque_authority(self) -> np.ndarray:
+        """N m per unit of the stock loop's normalised torque: the personality's mixer normalisation on the plant's
+        rotors (``rotors.normalised_torque_authority``); without rotors (the box (4)), the box."""
+        m = self.model
+        if not m.rotors:
+            return np.asarray(m.torque_max_N_m, float)
+        return normalised_torque_authority(m.rotor_layout, m.rotor_lever_m, m.rotor_yaw_moment_N_m_per_N,
+                                           m.rotor_thrust_max_N, self.personality)
+
+    def make_stock_loop(self, gains: InnerLoopGains) -> AttitudeRateController:
+        """Personality hook: the stock attitude/rate loop with the current parameters."""
+        raise NotImplementedError
 
     def make_inner_loop(self) -> AttitudeRateController:
         """The attitude/rate controller with the gains of the current parameters."""
         names = self.ATTITUDE_P_PARAMS
+        if self.inner_loop_profile() == "stock":
+            g = InnerLoopGains(attitude_p=tuple(self.param(n) for n in names),
+                               rate_max_rad_s=tuple(math.radians(self.param(n)) for n in self.RATE_MAX_PARAMS))
+            return self.make_stock_loop(g)
         g = InnerLoopGains()
         if names and all(n in self.params for n in names):
             bw_rp, bw_y = (self.param(n) for n in RATE_BANDWIDTH_PARAMS)
@@ -194,6 +219,7 @@ class BehavioursMixin:
 
     def rate_control(self, rates_frd, thrust_N: float, on_ground: bool):
         x = self.vehicle.x
+        rates_frd = self.att.shape_rate_setpoint(rates_frd, self.vehicle.dt_s)
         torque = self.att.rates_to_torque(x[6:9], x[9:12], rates_frd, self.vehicle.dt_s, landed=on_ground)
         self.last_rate_sp = self.att.last_rate_sp_frd
         self.last_q_sp = tuple(self.vehicle.quaternion_ned())

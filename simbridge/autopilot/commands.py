@@ -8,7 +8,7 @@ import math
 from offboard.mavlink.protocol import ARM_FORCE_MAGIC, M
 
 from ..inner_loop import InnerLoopGains, lag_limited_gains
-from ..options import DEFAULT_PARAMS, STREAM_IDS
+from ..options import STREAM_IDS, personality_params
 from .behaviours import RATE_BANDWIDTH_PARAMS
 from .messages import REQUESTABLE
 from .params import param_problem
@@ -39,8 +39,10 @@ class CommandsMixin:
     STREAM_GROUPS: dict = {}  # REQUEST_DATA_STREAM group -> stream names (empty: the message is not supported)
 
     def _init_params(self) -> None:
-        self.params = {k: [v, t] for k, (v, t) in DEFAULT_PARAMS[self.personality].items()}
-        self._fit_inner_loop_defaults()
+        profile = self.vehicle.cfg.simbridge.inner_loop
+        self.params = {k: [v, t] for k, (v, t) in personality_params(self.personality, profile).items()}
+        if profile == "stiff":
+            self._fit_inner_loop_defaults()
         for k, v in self.options.params.items():
             if k not in self.params:
                 raise ValueError(f"unknown {self.personality} parameter {k!r}; known: {', '.join(self.params)}")

@@ -108,7 +108,8 @@ class Autopilot(CommandsMixin, SetpointsMixin, BehavioursMixin, MessagesMixin):
 
     # --------------------------------------------------------------------------------------------- messages in
     def handle(self, msg) -> bool:
-        """Process one decoded message. Returns True if it was a valid setpoint (lockstep advances on these)."""
+        """Process one decoded message. Returns True if it was a valid setpoint, or a well-formed one its mode ignores
+        (lockstep advances on these)."""
         self._setpoint_ticked = False
         self.counters["messages"] += 1
         name = msg.get_type()

@@ -27,6 +27,28 @@ ATT_P = (0.0, 200.0)
 RATE_MAX_PX4 = (1.0, 1800.0)  # (PX4: MC_*RATE_MAX 0 .. 1800)
 RATE_MAX_AP = (1.0, 1080.0)  # (AP: ATC_RATE_*_MAX 0 .. 1080, where 0 means no limit)
 
+# The stock profile's parameters. PX4: the @min/@max of mc_rate_control_params.yaml and mc_att_control_params.yaml
+# (a missing @max is OURS: 10 for an I gain, 0.1 for a D gain, 1 for a feed-forward and an integrator limit, since
+# the output is a normalised torque of at most 1). ArduCopter: OURS throughout (ranges that hold the defaults and
+# refuse nonsense; the @Range of ArduPilot's parameter docs were not read).
+PX4_STOCK_RANGES = {
+    "MC_YAW_WEIGHT": (0.0, 1.0), "MC_YAW_TQ_CUTOFF": (0.0, 10.0),
+    "IMU_DGYRO_CUTOFF": (0.0, 500.0),  # OURS: Hz, below the 1 kHz loop's Nyquist; 0 disables
+    "MC_ROLLRATE_P": (0.01, 0.5), "MC_PITCHRATE_P": (0.01, 0.6), "MC_YAWRATE_P": (0.0, 0.6),
+    "MC_ROLLRATE_D": (0.0, 0.01), "MC_PITCHRATE_D": (0.0, 0.1), "MC_YAWRATE_D": (0.0, 0.1),
+    **{f"MC_{a}RATE_I": (0.0, 10.0) for a in ("ROLL", "PITCH", "YAW")},
+    **{f"MC_{a}RATE_FF": (0.0, 1.0) for a in ("ROLL", "PITCH", "YAW")},
+    **{f"MC_{a}RATE_K": (0.01, 5.0) for a in ("ROLL", "PITCH", "YAW")},
+    **{f"MC_{a}_INT_LIM": (0.0, 1.0) for a in ("RR", "PR", "YR")},
+}
+AP_STOCK_RANGES = {
+    **{f"ATC_RAT_{a}_{k}": r for a in ("RLL", "PIT", "YAW") for k, r in (
+        ("P", (0.0, 2.5)), ("I", (0.0, 2.5)), ("D", (0.0, 0.1)), ("FF", (0.0, 1.0)), ("IMAX", (0.0, 1.0)),
+        ("FLTT", (0.0, 500.0)), ("FLTE", (0.0, 500.0)), ("FLTD", (0.0, 500.0)))},
+    "ATC_ACCEL_R_MAX": (0.0, 500000.0), "ATC_ACCEL_P_MAX": (0.0, 500000.0), "ATC_ACCEL_Y_MAX": (0.0, 200000.0),
+    "ATC_INPUT_TC": (0.0, 1.0),  # s; 0 = no shaping
+}
+
 PARAM_RANGES = {
     "px4": {
         "COM_OF_LOSS_T": (0.0, 60.0),        # (PX4) s
@@ -42,6 +64,7 @@ PARAM_RANGES = {
         "MC_ROLLRATE_MAX": RATE_MAX_PX4,
         "MC_PITCHRATE_MAX": RATE_MAX_PX4,
         "MC_YAWRATE_MAX": RATE_MAX_PX4,
+        **PX4_STOCK_RANGES,
     },
     "ardupilot": {
         "GUID_OPTIONS": (0.0, 255.0),        # (AP) bitmask, bits 0..7
@@ -58,6 +81,7 @@ PARAM_RANGES = {
         "ATC_RATE_R_MAX": RATE_MAX_AP,
         "ATC_RATE_P_MAX": RATE_MAX_AP,
         "ATC_RATE_Y_MAX": RATE_MAX_AP,
+        **AP_STOCK_RANGES,
     },
 }
 

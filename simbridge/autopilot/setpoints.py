@@ -115,7 +115,10 @@ class SetpointsMixin:
             self.counters["setpoints_other_target"] += 1
             return
         if not self.accept_setpoint_now():
+            # ignored by the mode (ArduCopter outside guided), but the simulator's lockstep clock still advances on
+            # a well-formed setpoint addressed to the vehicle: the clock is the simulator's, not the autopilot's
             self.counters["setpoints_ignored_mode"] += 1
+            self._setpoint_ticked = self._well_formed(msg)
             return
         sp = self.parse_attitude_target(msg)
         if sp is not None:
@@ -139,6 +142,15 @@ class SetpointsMixin:
         torque = np.array([self.clamp(c[i], -1.0, 1.0) for i in range(3)])
         thrust = self.clamp(c[3], 0.0, 1.0)
         self.accept_setpoint(Setpoint(SetpointKind.ACTUATOR, self.t, 0, thrust=thrust, torque_norm_frd=torque))
+
+    @staticmethod
+    def _well_formed(msg) -> bool:
+        """A SET_ATTITUDE_TARGET whose thrust and attitude (or, with the attitude ignored, rates) are finite."""
+        if not finite(float(msg.thrust)):
+            return False
+        if not msg.type_mask & ATTITUDE_IGNORE:
+            return finite(*(float(c) for c in msg.q))
+        return finite(float(msg.body_roll_rate), float(msg.body_pitch_rate))
 
     def accept_setpoint(self, sp: Setpoint) -> None:
         self.setpoint = sp

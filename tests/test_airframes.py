@@ -53,8 +53,8 @@ DOCUMENTED = {
 }
 
 
-def _load(name: str):
-    return load_config(ROOT / "configs" / "airframes" / FRAMES[name])
+def _load(name: str, overrides=()):
+    return load_config(ROOT / "configs" / "airframes" / FRAMES[name], overrides)
 
 
 # ------------------------------------------------------------------------------------------------------ the files
@@ -106,7 +106,8 @@ def test_channel_scale_multiplies_each_channel_and_all_ones_is_bit_for_bit(cfg):
 
 
 def test_motor_lag_is_a_first_order_step_response_and_zero_is_the_papers_plant(cfg):
-    m = _load("x500").model
+    # the lag on the four channels (no rotors; with rotors it acts per rotor: tests/test_stock_dynamics.py)
+    m = _load("x500", ["model.rotor_layout=none"]).model
     x0 = np.zeros(12)
     lagged = QuadrotorPlant(PlantParams.from_model(m), x0, 0.001)
     tau = m.motor_time_constant_s
@@ -139,13 +140,15 @@ def test_simbridge_fits_its_inner_loop_defaults_to_a_lagging_frame(cfg):
     paper, gains = params(cfg)  # no lag: the defaults, unchanged
     assert (paper["MC_ROLL_P"], paper["MC_YAW_P"], paper["SIM_RATE_BW_RP"], paper["SIM_RATE_BW_Y"]) == \
         (60.0, 15.0, 200.0, 80.0)
-    x500, gains = params(_load("x500"))  # 25 ms: rate bandwidth <= 1/tau = 40 rad/s, attitude P <= 40/4
+    # the stiff profile on a lagging frame (the airframe files fly the stock profile, tests/test_stock_dynamics.py)
+    stiff = ["simbridge.inner_loop=stiff"]
+    x500, gains = params(_load("x500", stiff))  # 25 ms: rate bandwidth <= 1/tau = 40 rad/s, attitude P <= 40/4
     assert (x500["MC_ROLL_P"], x500["MC_YAW_P"], x500["SIM_RATE_BW_RP"], x500["SIM_RATE_BW_Y"]) == \
         (10.0, 10.0, 40.0, 40.0)
     assert gains.attitude_p == (10.0, 10.0, 10.0) and gains.rate_bandwidth == (40.0, 40.0, 40.0)
-    ap_x500, _ = params(_load("x500"), personality="ardupilot")
+    ap_x500, _ = params(_load("x500", stiff), personality="ardupilot")
     assert ap_x500["ATC_ANG_RLL_P"] == 10.0 and ap_x500["SIM_RATE_BW_RP"] == 40.0
-    explicit, gains = params(_load("x500"), params={"MC_ROLL_P": 30.0})  # an explicit --param still wins
+    explicit, gains = params(_load("x500", stiff), params={"MC_ROLL_P": 30.0})  # an explicit --param still wins
     assert explicit["MC_ROLL_P"] == 30.0 and gains.attitude_p[0] == 30.0
 
 

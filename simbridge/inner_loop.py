@@ -1,5 +1,8 @@
 """Autopilot-side control loops of the built-in vehicle (what PX4 or ArduCopter would run under an offboard setpoint).
 
+This module is the **stiff profile** (``[simbridge] inner_loop = "stiff"``, the paper frame's); the airframe files fly
+the stock profile, :mod:`simbridge.stock_loops`, which reuses :class:`AttitudeRateController`'s attitude law.
+
 * :class:`AttitudeRateController` - PX4's multicopter attitude controller (``AttitudeControl.cpp``: reduced
   "tilt first" attitude error with a yaw weight, P gain to a body-rate setpoint, rate limits) followed by a rate
   controller (PI on the FRD body-rate error). Its output is a desired body angular acceleration, which is turned

@@ -92,6 +92,7 @@ class DisturbanceConfig:
     scale: float = 1.0
     channel_scale: Vec = dataclasses.field(default_factory=lambda: frozen_vec(1.0, 1.0, 1.0, 1.0, 1.0, 1.0))
     jump_s: float = 30.0  # (65) mutates at this time (kind "paper" only)
+    jump_scale: float = 1.0  # OURS: an extra factor on (65) after jump_s (a forced loss mid-flight, e.g. 5)
     wind_m_s2: Vec = dataclasses.field(default_factory=lambda: frozen_vec(0.5, 0.0, 0.0))  # gust: steady part of d_v
     gust_peak_m_s2: float = 1.0  # gust: peak of one gust's d_v (a random direction)
     gust_peak_rad_s2: float = 0.0  # gust: peak of one gust's d_omega (random signs per axis)
@@ -315,3 +316,4 @@ class ServiceConfig:
     telemetry_rate_hz: float = 50.0  # Zenoh publishing rate, apart from the control loop
     zenoh_prefix: str = "ssnn_appc"  # keys are <prefix>/<vehicle>/...
     land_timeout_s: float = 120.0  # after a mission's land marker: LAND must end in a disarm within this
+    tlog_max_mb: float = 64.0  # flight.tlog + flight.tlog.1 together at most this (MiB); 0: no cap (--no-tlog: none)

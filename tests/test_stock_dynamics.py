@@ -26,7 +26,7 @@ AIRFRAMES = ROOT / "configs" / "airframes"
 
 
 def _x500(**model):
-    cfg = load_config(AIRFRAMES / "x500.toml")
+    cfg = load_config(AIRFRAMES / "x500_autopilot.toml")
     return dataclasses.replace(cfg.model, **model)
 
 
@@ -84,7 +84,7 @@ def test_rotor_lag_is_first_order_per_rotor_and_the_thrust_curve_bends_the_comma
 
 def test_x500_thrust_model_factor_fits_its_curve():
     """The x500 file's THR_MDL_FAC 0.67 linearises (0.15 + 0.85 u)^2 to within 3 % of full thrust."""
-    cfg = load_config(AIRFRAMES / "x500.toml")
+    cfg = load_config(AIRFRAMES / "x500_autopilot.toml")
     u = np.linspace(0, 1, 101)
     c, f = cfg.model.rotor_thrust_curve, cfg.model.thrust_model_factor
     np.testing.assert_allclose(c[0] + c[1] * u + c[2] * u * u, (0.15 + 0.85 * u) ** 2, atol=1e-12)
@@ -102,15 +102,17 @@ def test_normalised_torque_authority_follows_each_autopilots_mixer_normalisation
 
 def test_rotor_config_is_checked():
     with pytest.raises(ConfigError, match="rotor_layout"):
-        load_config(AIRFRAMES / "x500.toml", ["model.rotor_layout=hexa"])
+        load_config(AIRFRAMES / "x500_autopilot.toml", ["model.rotor_layout=hexa"])
     with pytest.raises(ConfigError, match="rotor_thrust_curve"):
-        load_config(AIRFRAMES / "x500.toml", ["model.rotor_thrust_curve=[0.0, 1.0, 0.5]"])
+        load_config(AIRFRAMES / "x500_autopilot.toml", ["model.rotor_thrust_curve=[0.0, 1.0, 0.5]"])
 
 
 def test_paper_frame_has_no_rotors_and_the_stiff_profile(cfg):
     assert cfg.model.rotor_layout == "none" and cfg.simbridge.inner_loop == "stiff"
-    for name in ("x500.toml", "sih.toml", "ardupilot_quad.toml"):
-        c = load_config(AIRFRAMES / name)
+    for name in ("x500", "sih", "ardupilot_quad"):  # the frame files: the stock loop, actuators one lag per channel
+        c = load_config(AIRFRAMES / f"{name}.toml")
+        assert c.model.rotor_layout == "none" and c.simbridge.inner_loop == "stock"
+        c = load_config(AIRFRAMES / f"{name}_autopilot.toml")  # through the autopilot: its mixer and rotors too
         assert c.model.rotor_layout in ("x", "plus") and c.simbridge.inner_loop == "stock"
 
 
@@ -132,7 +134,7 @@ def _autopilot(frame: str, personality: str, **params):
 
 @pytest.mark.parametrize("personality, cls", [("px4", PX4StockLoop), ("ardupilot", ArduCopterStockLoop)])
 def test_airframes_get_the_stock_loop_with_the_autopilots_defaults(personality, cls):
-    ap = _autopilot("x500.toml", personality)
+    ap = _autopilot("x500_autopilot.toml", personality)
     assert isinstance(ap.att, cls)
     for name, (value, _) in STOCK_PARAMS[personality].items():
         assert ap.param(name) == value, name
@@ -144,7 +146,7 @@ def test_airframes_get_the_stock_loop_with_the_autopilots_defaults(personality, 
 
 
 def test_px4_rate_loop_is_the_parallel_form_with_k_in_normalised_torque():
-    ap = _autopilot("x500.toml", "px4", MC_ROLLRATE_K=2.0, MC_ROLLRATE_D=0.0, MC_YAW_TQ_CUTOFF=0.0)
+    ap = _autopilot("x500_autopilot.toml", "px4", MC_ROLLRATE_K=2.0, MC_ROLLRATE_D=0.0, MC_YAW_TQ_CUTOFF=0.0)
     att = ap.att
     euler, rates = np.zeros(3), np.zeros(3)
     tq = att.rates_to_torque(euler, rates, np.array([0.5, 0.0, 0.0]), 0.001)
@@ -161,7 +163,7 @@ def test_px4_rate_loop_is_the_parallel_form_with_k_in_normalised_torque():
 
 
 def test_stock_parameters_are_settable_over_mavlink_and_rebuild_the_loop():
-    ap = _autopilot("sih.toml", "px4")
+    ap = _autopilot("sih_autopilot.toml", "px4")
     enc, parser = M.MAVLink(None, 255, 190), M.MAVLink(None, 1, 1)
 
     def param_set(name, value):

@@ -1,11 +1,11 @@
 """The stress matrix of issue 9 (not a test): every stress x controller, supervisor off and on, as Markdown.
 
-Each cell is one offline run (``run_simulation``) of the paper frame (configs/paper.toml) with the stress's
+Each cell is one offline run (``run_simulation``) of the paper frame (configs/paper.toml, or ``--frame``'s file) with the stress's
 ``--set`` overrides, then ``supervisor.enabled=false`` or ``true``: its outcome (summary.json ``outcome``) and, when
 it flew the whole run, the RMS position error over 10-30 s / 40-60 s. Every run is also checked for what the
 supervisor promises: every logged setpoint finite and within the [model] limits (4).
 
-Usage: python bench/stress.py [--stress NAME ...] [--controllers NAME ...] [--duration S] [--json FILE]
+Usage: python bench/stress.py [--frame paper|x500|sih|ardupilot-quad] [--stress NAME ...] [--controllers NAME ...] [--duration S] [--json FILE]
 Runs one at a time (about 10 min for the whole matrix on the 2-core bench machine).
 """
 
@@ -35,19 +35,36 @@ from offboard.sim import run_simulation  # noqa: E402
 CIRCLE = str(ROOT / "configs" / "missions" / "fast-circle.toml")
 CIRCLE_LIMITS = ("limits.max_speed_m_s=8", "limits.max_accel_m_s2=8", "limits.max_tilt_rad=0.7")
 
-# name -> (what it is, --set overrides, mission file or None). The first five are issue 9's table; the last two
-# are ours (README "Graceful degradation" says why).
-STRESSES: dict[str, tuple[str, tuple[str, ...], str | None]] = {
-    "nominal": ("nominal (30 N, 80/80/160 N m)", (), None),
-    "disturbance-x2": ("disturbance x2, 45 N thrust", ("disturbance.scale=2", "model.thrust_max_N=45"), None),
-    "heavy": ("plant mass +25 %, 30 N", ("plant.mass_kg=2.5",), None),
-    "weak": ("25 N / 50 N m limits", ("model.thrust_max_N=25", "model.torque_max_N_m=[50,50,50]"), None),
-    "circle": ("circle r = 8 m at 0.9 rad/s, (65)", CIRCLE_LIMITS, CIRCLE),
-    "gusts": ("OURS: gusts of 6 m/s^2 and 3 rad/s^2", (
+FRAMES = {"paper": "configs/paper.toml", "x500": "configs/airframes/x500.toml",
+          "sih": "configs/airframes/sih.toml", "ardupilot-quad": "configs/airframes/ardupilot_quad.toml"}
+
+
+def _v(xs) -> str:
+    return "[" + ",".join(repr(float(x)) for x in xs) + "]"
+
+
+# name -> (what it is, the --set overrides as a function of the frame's own config, mission file or None). The
+# first five are issue 9's table, written relative to the frame so that the same kind of stress applies to every
+# airframe file (on the paper frame they are the issue's values exactly: 45 N, 2.5 kg, 25 N / 50 N m, ...); the
+# last two are ours (README "Graceful degradation" says why). The circle is the paper frame's only (its mission
+# is placed in the paper's absolute coordinates); the airframes fly their own default mission (figure8).
+STRESSES: dict[str, tuple[str, object, str | None]] = {
+    "nominal": ("nominal (30 N, 80/80/160 N m)", lambda c: (), None),
+    "disturbance-x2": ("disturbance x2, 45 N thrust (1.5x)", lambda c: (
+        f"disturbance.scale={c.disturbance.scale * 2!r}", f"model.thrust_max_N={c.model.thrust_max_N * 1.5!r}"), None),
+    "heavy": ("plant mass +25 %, 30 N", lambda c: (f"plant.mass_kg={c.model.mass_kg * 1.25!r}",), None),
+    "weak": ("25 N / 50 N m limits (5/6, 5/8, 5/8, 5/16)", lambda c: (
+        f"model.thrust_max_N={c.model.thrust_max_N * 5 / 6!r}",
+        "model.torque_max_N_m=" + _v(t * k for t, k in zip(c.model.torque_max_N_m, (5 / 8, 5 / 8, 5 / 16)))), None),
+    "circle": ("circle r = 8 m at 0.9 rad/s, (65)", lambda c: CIRCLE_LIMITS, CIRCLE),
+    "gusts": ("OURS: gusts of 6 m/s^2 and 3 rad/s^2", lambda c: (
         "disturbance.kind=gust", "disturbance.gust_peak_m_s2=6", "disturbance.gust_peak_rad_s2=3"), None),
-    "inertia-x2": ("OURS: plant inertia x2, 40 N m", (
-        "plant.inertia_kg_m2=[2.5,2.5,5.0]", "model.torque_max_N_m=[40,40,80]"), None),
+    "inertia-x2": ("OURS: plant inertia x2, 40 N m (half the torque)", lambda c: (
+        "plant.inertia_kg_m2=" + _v(2 * j for j in c.model.inertia_kg_m2),
+        "model.torque_max_N_m=" + _v(t / 2 for t in c.model.torque_max_N_m)), None),
 }
+FRAME_STRESSES = [name for name in STRESSES if name != "circle"]
+
 
 _THRUST, _TORQUE = LOG_COLUMNS.index("thrust_N"), [LOG_COLUMNS.index(f"torque_{a}") for a in ("phi", "theta", "psi")]
 
@@ -60,18 +77,19 @@ def setpoints_sane(res) -> bool:
                 and np.all(np.abs(tq) <= np.asarray(m.torque_max_N_m)))
 
 
-def run_cell(stress: str, controller: str, supervised: bool, duration_s: float | None) -> dict:
+def run_cell(stress: str, controller: str, supervised: bool, duration_s: float | None, frame: str = "paper") -> dict:
     """One run of the matrix: its summary (a few keys) and the setpoint check."""
     _, sets, mission = STRESSES[stress]
-    cfg = load_config(ROOT / "configs" / "paper.toml",
-                      list(sets) + [f"supervisor.enabled={'true' if supervised else 'false'}"])
+    base = ROOT / FRAMES[frame]
+    overrides = list(sets(load_config(base))) + [f"supervisor.enabled={'true' if supervised else 'false'}"]
+    cfg = load_config(base, overrides)
     res = run_simulation(cfg, controller, duration_s, progress=False,
                          mission=load_mission(mission) if mission else None)
     s = summarize(res)
     keep = ("outcome", "tracked", "lost_at_s", "recoveries", "recoveries_per_axis", "handed_over_at_s",
             "handover_reason", "rms_position_m", "max_position_error_m", "envelope_violations", "nonfinite",
             "simulated_s", "wall_s")
-    return {"stress": stress, "controller": controller, "supervisor": supervised, "setpoints_sane":
+    return {"frame": frame, "stress": stress, "controller": controller, "supervisor": supervised, "setpoints_sane":
             setpoints_sane(res), **{k: s[k] for k in keep}}
 
 
@@ -115,23 +133,26 @@ def _commit() -> str:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--stress", nargs="+", choices=list(STRESSES), default=list(STRESSES))
+    ap.add_argument("--frame", choices=list(FRAMES), default="paper",
+                    help="the airframe file the stresses apply to (default paper; the airframes skip the circle)")
+    ap.add_argument("--stress", nargs="+", choices=list(STRESSES), help="default: all (the airframes: all but circle)")
     ap.add_argument("--controllers", nargs="+", choices=CONTROLLERS, default=list(CONTROLLERS))
     ap.add_argument("--supervisor", choices=("off", "on", "both"), default="both")
     ap.add_argument("--duration", type=float, metavar="S", help="simulated seconds (default: the mission's, 60)")
     ap.add_argument("--json", default=str(ROOT / "runs" / "stress.json"), help="where to write every run's figures")
     args = ap.parse_args(argv)
+    args.stress = args.stress or (list(STRESSES) if args.frame == "paper" else FRAME_STRESSES)
     sups = {"off": (False,), "on": (True,), "both": (False, True)}[args.supervisor]
     load0, t0, rows = os.getloadavg(), time.perf_counter(), []
     for st in args.stress:
         for c in args.controllers:
             for sup in sups:
-                rows.append(run_cell(st, c, sup, args.duration))
-                print(f"{st:16s} {c:10s} supervisor {'on ' if sup else 'off'}: {cell_text(rows[-1])}",
+                rows.append(run_cell(st, c, sup, args.duration, args.frame))
+                print(f"{args.frame} {st:16s} {c:10s} supervisor {'on ' if sup else 'off'}: {cell_text(rows[-1])}",
                       file=sys.stderr, flush=True)
     wall, load1 = time.perf_counter() - t0, os.getloadavg()
     print(matrix_markdown(rows, args.stress, args.controllers))
-    print(f"\ncommit {_commit()}, {platform.processor() or platform.machine()} ({os.cpu_count()} cores), "
+    print(f"\n{args.frame} ({FRAMES[args.frame]}), commit {_commit()}, {platform.processor() or platform.machine()} ({os.cpu_count()} cores), "
           f"1-min load {load0[0]:.2f} at the start, {load1[0]:.2f} at the end; {len(rows)} runs in {wall:.0f} s")
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps({"commit": _commit(), "load_avg_1m": [load0[0], load1[0]], "wall_s": wall,

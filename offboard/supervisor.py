@@ -147,8 +147,14 @@ class Supervisor:
     ``origin_m`` is the mission origin (paper frame), the geofence's reference point. ``ctrl`` may offer
     ``reopen_envelope`` (:class:`~offboard.control.types.EnvelopeRecovery`); without it only hand-over applies."""
 
-    def __init__(self, cfg: Config, ctrl: Controller, origin_m=(0.0, 0.0, 0.0)):
+    def __init__(self, cfg: Config, ctrl: Controller, origin_m=(0.0, 0.0, 0.0),
+                 channels_sent: tuple[bool, bool, bool, bool] = (True, True, True, True)):
+        """``channels_sent`` (thrust, roll, pitch, yaw torque): the channels whose saturation reaches the vehicle.
+        In the service's ``attitude`` and ``rates`` outputs only the thrust is sent (the autopilot flies the
+        attitude), so the controller's own torque saturation is not a loss of authority and triggers nothing."""
         self.cfg: SupervisorConfig = cfg.supervisor
+        self._sent = np.asarray(channels_sent, dtype=bool).reshape(4)
+        self._all_sent = bool(self._sent.all())
         self.ctrl = ctrl
         self.reopen = getattr(ctrl, "reopen_envelope", None)
         m, lim = cfg.model, cfg.limits
@@ -181,7 +187,7 @@ class Supervisor:
         limit, value, mask = judge(
             t_s, state.position_m, state.euler_rad, ref.position_m, out.thrust_N, out.torque_N_m,
             out.desired_euler_rad, out.euler_rate_command_rad_s, ins.position_error_m, ins.attitude_error_rad,
-            ins.rho, out.saturated, self._sat_since, self._targets, self.origin_m, self.fence_lo_m, self.fence_hi_m,
+            ins.rho, out.saturated if self._all_sent else out.saturated & self._sent, self._sat_since, self._targets, self.origin_m, self.fence_lo_m, self.fence_hi_m,
             self.torque_max_N_m, self.thrust_max_N, self.cos_max_tilt, c.arm_after_s, c.max_position_error_m,
             c.recover_ratio, c.reopen_fraction, c.saturation_s, self.reopen is not None)
         if limit:

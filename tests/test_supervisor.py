@@ -163,6 +163,22 @@ def test_a_long_saturation_reopens_the_axes_of_its_channel(on):
     assert sup.recoveries.sum() == 1
 
 
+def test_a_torque_the_service_does_not_send_triggers_nothing(on):
+    """attitude / rates outputs send only the thrust: the controller's own torque saturation is not the vehicle's."""
+    ctrl, st, ref, out = _hovering(on)
+    sup, ins = Supervisor(on, ctrl, channels_sent=(True, False, False, False)), out.internals
+    ins.attitude_error_rad[:] = 0.3 * ins.rho[3:]
+    ins.position_error_m[:] = 0.3 * ins.rho[:3]
+    out.saturated[:] = (False, True, True, True)
+    for k in range(600):
+        assert sup.step(20.0 + k * 0.001, st, ref, out) is None
+    assert sup.recoveries.sum() == 0
+    out.saturated[:] = (True, True, True, True)  # the thrust is sent: it still counts
+    for k in range(600):
+        sup.step(21.0 + k * 0.001, st, ref, out)
+    assert sup.recoveries[:3].tolist() == [1, 1, 1] and sup.recoveries[3:].sum() == 0
+
+
 def test_ftdo_has_no_envelope_to_reopen_but_is_handed_over(on):
     ctrl, st, ref, out = _hovering(on, "ft-do")
     sup = Supervisor(on, ctrl)

@@ -149,7 +149,8 @@ class ServiceRun:
         recorder = FlightRecorder(0, cfg.scenario.log_decimation, ctrl.internals,
                                   spool=self.out_dir / "controller.csv.part", cfg=cfg)
         commands = self._open_commands(stack, telemetry) if o.accept_commands else None
-        supervisor = Supervisor(cfg, ctrl) if cfg.supervisor.enabled else None
+        torque_sent = OutputMode(o.output) is OutputMode.TORQUE  # attitude / rates: the autopilot flies the attitude
+        supervisor = Supervisor(cfg, ctrl, channels_sent=(True, *(torque_sent,) * 3)) if cfg.supervisor.enabled else None
         self.flight = FlightLoop(s, ctrl, mission, recorder, telemetry, self.duration_s,
                                  progress=not o.quiet, commands=commands, supervisor=supervisor)
         t0_ms = dialect.preflight(s)

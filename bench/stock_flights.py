@@ -65,10 +65,13 @@ def row(frame: str, personality: str, output: str, clock: str, r: dict) -> str:
     s = r["summary"]
     rms = s.get("rms_position_m", {})
     outcome = s.get("outcome", f"exit {r['code']}")
-    if s.get("lost_at_s") is not None:
-        outcome += f" at {s['lost_at_s']:.1f} s"
     if s.get("handed_over_at_s") is not None:
-        outcome += f" at {s['handed_over_at_s']:.1f} s"
+        outcome += f" at {s['handed_over_at_s']:.1f} s ({s.get('handover_reason', '').partition(':')[0]})"
+    elif s.get("lost_at_s") is not None:
+        outcome += f" at {s['lost_at_s']:.1f} s"
+    sim_s = s.get("sim_s")
+    if outcome.startswith("tracked") and sim_s is not None and sim_s < 50.0:  # ended before the land marker
+        outcome = f"ended at {sim_s:.1f} s: {s.get('stop_reason', '?')}"
     return (f"| {frame} | {personality} | {output} | {clock} | {outcome} | {_f(rms.get('10-30'))} | "
             f"{_f(rms.get('40-60'))} | {_f(s.get('max_position_error_m'))} | {s.get('envelope_violations', '-')} | "
             f"{_f(s.get('saturation_fraction'), '{:.1%}')} | {r['wall_s']:.0f} | {r['load']:.1f} |")
@@ -97,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
                         out = Path(tmp) / f"{frame}-{personality}-{output}-{clock.replace(' ', '')}"
                         r = fly(frame, personality, output, clock, out)
                         print(row(frame, personality, output, clock, r), flush=True)
-                        if r["summary"].get("outcome") != "tracked":
+                        if r["summary"].get("outcome") != "tracked" or r["summary"].get("sim_s", 0) < 50:
                             bad += 1
                             print(r["stderr_tail"], file=sys.stderr)
     return 1 if bad else 0

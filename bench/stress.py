@@ -49,17 +49,17 @@ def _v(xs) -> str:
 # last two are ours (README "Graceful degradation" says why). The circle is the paper frame's only (its mission
 # is placed in the paper's absolute coordinates); the airframes fly their own default mission (figure8).
 STRESSES: dict[str, tuple[str, object, str | None]] = {
-    "nominal": ("nominal (30 N, 80/80/160 N m)", lambda c: (), None),
-    "disturbance-x2": ("disturbance x2, 45 N thrust (1.5x)", lambda c: (
+    "nominal": ("nominal (the frame's limits; paper 30 N, 80/80/160 N m)", lambda c: (), None),
+    "disturbance-x2": ("disturbance x2, thrust x1.5 (paper 45 N)", lambda c: (
         f"disturbance.scale={c.disturbance.scale * 2!r}", f"model.thrust_max_N={c.model.thrust_max_N * 1.5!r}"), None),
-    "heavy": ("plant mass +25 %, 30 N", lambda c: (f"plant.mass_kg={c.model.mass_kg * 1.25!r}",), None),
-    "weak": ("25 N / 50 N m limits (5/6, 5/8, 5/8, 5/16)", lambda c: (
+    "heavy": ("plant mass +25 % (paper 2.5 kg at 30 N)", lambda c: (f"plant.mass_kg={c.model.mass_kg * 1.25!r}",), None),
+    "weak": ("thrust x5/6, torques x5/8, 5/8, 5/16 (paper 25 N / 50 N m)", lambda c: (
         f"model.thrust_max_N={c.model.thrust_max_N * 5 / 6!r}",
         "model.torque_max_N_m=" + _v(t * k for t, k in zip(c.model.torque_max_N_m, (5 / 8, 5 / 8, 5 / 16)))), None),
     "circle": ("circle r = 8 m at 0.9 rad/s, (65)", lambda c: CIRCLE_LIMITS, CIRCLE),
     "gusts": ("OURS: gusts of 6 m/s^2 and 3 rad/s^2", lambda c: (
         "disturbance.kind=gust", "disturbance.gust_peak_m_s2=6", "disturbance.gust_peak_rad_s2=3"), None),
-    "inertia-x2": ("OURS: plant inertia x2, 40 N m (half the torque)", lambda c: (
+    "inertia-x2": ("OURS: plant inertia x2, torques /2 (paper 40/40/80 N m)", lambda c: (
         "plant.inertia_kg_m2=" + _v(2 * j for j in c.model.inertia_kg_m2),
         "model.torque_max_N_m=" + _v(t / 2 for t in c.model.torque_max_N_m)), None),
 }

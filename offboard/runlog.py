@@ -149,6 +149,8 @@ def summarize(res: SimulationResult) -> dict:
         "overrides": list(res.cfg.overrides),
     }
     summary.update(res.extra)
+    if "tracked" in res.extra:  # the service judged the flight itself (a lost vehicle): the outcome follows it
+        summary["outcome"] = run_outcome(summary["tracked"], summary["recoveries"], summary["handed_over_at_s"])
     return summary
 
 

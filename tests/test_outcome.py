@@ -125,3 +125,18 @@ def test_a_heavier_plant_is_lost_after_the_jump(tmp_path):
     assert s["completed"] is True and s["nonfinite"] is False, "completed keeps its meaning"
     assert s["tracked"] is False and 30.5 < s["lost_at_s"] < 32.5, s["lost_at_s"]
     assert s["rms_position_m"]["10-30"] < 0.1, "it tracked until the jump"
+
+
+def test_a_flight_the_service_calls_lost_has_the_outcome_lost():
+    """The service's own verdict (a vehicle lost on the link, disarmed or crashed in flight) replaces `tracked` in
+    summary.json; `outcome` must follow it, not the error norm of the steps recorded before the loss."""
+    import dataclasses
+
+    from offboard.config import load_config
+    from offboard.runlog import summarize
+    from offboard.sim import run_simulation
+
+    res = run_simulation(load_config(PAPER), "none", 0.2, progress=False)
+    assert summarize(res)["outcome"] is None, "0.2 s: before the settle time, not judged"
+    lost = summarize(dataclasses.replace(res, extra={"tracked": False, "lost_at_s": 0.2}))
+    assert lost["outcome"] == "lost" and lost["tracked"] is False and lost["lost_at_s"] == 0.2

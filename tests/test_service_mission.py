@@ -96,3 +96,18 @@ def test_a_forced_loss_in_real_time_ends_in_a_hand_over_to_hold(tmp_path):
     from offboard.mavlink.protocol import PX4Mode
 
     assert modes and modes[-1] == PX4Mode.AUTO_LOITER, "the vehicle ended in hold"
+
+
+def test_ardupilot_hands_over_to_loiter(tmp_path):
+    """The ArduPilot personality's hold is LOITER (ALT_HOLD would fly a throttle stick nobody holds; simbridge
+    refuses it): a forced loss in lockstep ends with LOITER accepted."""
+    sets = ["supervisor.enabled=true", "supervisor.arm_after_s=2", "disturbance.jump_scale=5", "disturbance.jump_s=6"]
+    args = ["--sim", "--lockstep", "--personality", "ardupilot", "--udp", free_port(), "--output", "attitude",
+            "--duration", 20, "--out", tmp_path / "run", "--no-zenoh"] + [a for kv in sets for a in ("--set", kv)]
+    with Proc("offboard", args, tmp_path, "service", timeout_s=200) as svc:
+        code = svc.wait()
+    err = svc.stderr
+    assert code == 1, err[-3000:]
+    assert "requested hold (LOITER): result 0" in err, err[-3000:]
+    s = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert s["outcome"] == "handed_over" and 6.0 <= s["handed_over_at_s"] <= 15.0

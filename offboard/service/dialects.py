@@ -102,7 +102,7 @@ class PX4Dialect(AutopilotDialect):
 
 class ArduPilotDialect(AutopilotDialect):
     """ArduCopter: streams only on request, GUID_OPTIONS bit 3 for real thrust, GUIDED_NOGPS then arm (no proof of
-    life); hold is ALT_HOLD (GUIDED_NOGPS vehicles may have no GPS)."""
+    life); hold is LOITER, or LAND where LOITER is refused (GUIDED_NOGPS vehicles may have no GPS)."""
 
     name = "ardupilot"
     offboard_mode = "GUIDED_NOGPS"
@@ -148,8 +148,16 @@ class ArduPilotDialect(AutopilotDialect):
                 raise LinkError("could not set GUID_OPTIONS bit 3; the controller needs real thrust")
 
     def request_hold(self, s: Session, land: bool) -> tuple[int, str]:
-        r = s.link.request_ap_mode(CopterMode.LAND if land else CopterMode.ALT_HOLD, timeout_s=0.5)
-        return r, "LAND" if land else "ALT_HOLD"
+        """LOITER (holds position, needs a position estimate); where it is refused (no GPS: GUIDED_NOGPS vehicles
+        may have none), LAND, which needs none. Not ALT_HOLD: it flies the pilot's throttle stick, and there is
+        no pilot (simbridge refuses it for that reason)."""
+        if land:
+            return s.link.request_ap_mode(CopterMode.LAND, timeout_s=0.5), "LAND"
+        r = s.link.request_ap_mode(CopterMode.LOITER, timeout_s=0.5)
+        if r == M.MAV_RESULT_ACCEPTED:
+            return r, "hold (LOITER)"
+        s.say(f"LOITER answered {r}; asking for LAND instead")
+        return s.link.request_ap_mode(CopterMode.LAND, timeout_s=0.5), "LAND (LOITER refused)"
 
 
 _DIALECTS = {d.name: d for d in (PX4Dialect, ArduPilotDialect)}

@@ -58,3 +58,13 @@ def test_simulate_records_the_hand_over(tmp_path):
     assert s["stop_reason"].startswith("handed over to the autopilot") and s["simulated_s"] < 2.5
     assert sum(s["recoveries_per_axis"].values()) == s["recoveries"]
     assert f"handed over at {s['handed_over_at_s']:.1f} s (tilt)" in proc.stdout
+
+
+def test_an_airframe_file_hands_over_where_it_would_be_lost():
+    """The same kind of stress on the x500 file (supervisor on by default there): inertia x2, torques /2, figure8.
+    Lost at 30.9 s without the supervisor; handed over on tilt at 30.6 s with it (README per-airframe matrix)."""
+    off = stress.run_cell("inertia-x2", "ssnn-appc", False, 32.0, frame="x500")
+    assert off["outcome"] == "lost" and 30.0 < off["lost_at_s"] < 32.0, off
+    on = stress.run_cell("inertia-x2", "ssnn-appc", True, 32.0, frame="x500")
+    assert on["outcome"] == "handed_over" and on["handover_reason"].startswith("tilt"), on
+    assert on["setpoints_sane"] and not on["nonfinite"]

@@ -236,6 +236,14 @@ def _assert_close(a, b, path=""):
 
 
 def _rss_bytes() -> int:
+    """Resident memory, after handing the allocator's free heap back to the OS (glibc keeps freed memory, e.g. this
+    test's own large inputs, wherever small live blocks pin the heap's top: that is not the recorder holding it)."""
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):  # not glibc: the raw figure
+        pass
     with open("/proc/self/statm") as f:
         return int(f.read().split()[1]) * 4096
 

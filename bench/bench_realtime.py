@@ -21,13 +21,14 @@ from common import (ROOT, CpuHog, fmt, machine, run_service, service_cmd, stats,
 
 
 def flight(duration_s: float, hog: bool) -> dict:
+    load_before = machine()["load_1m"]
     with temp_dir("rt") as tmp:
         cmd = service_cmd(Path(tmp), "attitude", lockstep=False, duration_s=duration_s)
         if hog:
             with CpuHog(limit_s=duration_s + 120.0):
-                s = run_service(cmd)
+                s = run_service(cmd, lost_ok=True)
         else:
-            s = run_service(cmd)
+            s = run_service(cmd, lost_ok=True)
         steps = int(round(s["loop_rate_hz"] * s["wall_s"]))
         periods_ms = np.diff(tlog_setpoint_times_s(Path(tmp) / "flight.tlog")[-steps:]) * 1e3
         per = stats(periods_ms)
@@ -35,17 +36,20 @@ def flight(duration_s: float, hog: bool) -> dict:
                 "deadline_misses": s["deadline_misses"], "states_skipped": s["states_skipped"],
                 "period_p50_ms": per["median"], "period_p99_ms": per["p99"], "period_max_ms": per["max"],
                 "late_over_2ms": int((periods_ms > 2.0).sum()), "rms_position_m": s["rms_position_m"],
-                "service_cpu_fraction": s["cpu_s"] / s["wall_s"] if s.get("cpu_s") else None, "load": machine()}
+                "outcome": s.get("outcome"), "flown_s": s.get("sim_s"), "stop_reason": s.get("stop_reason"),
+                "service_cpu_fraction": s["cpu_s"] / s["wall_s"] if s.get("cpu_s") else None,
+                "load_1m_before": load_before, "load_1m_after": machine()["load_1m"]}
 
 
 def table(res: dict) -> str:
-    rows = ["| real time, 1 kHz, attitude output | flight s | loop Hz | step period p50 / p99 / max ms | "
-            "deadline misses | periods > 2 ms | load (1 min) |", "|---|---|---|---|---|---|---|"]
+    rows = ["| real time, 1 kHz, attitude output | flown s | outcome | loop Hz | step period p50 / p99 / max ms | "
+            "deadline misses | periods > 2 ms | 1-min load before -> after |", "|---|---|---|---|---|---|---|---|"]
     for r in res["runs"]:
         rows.append(f"| {'beside one CPU-bound process' if r['beside_cpu_hog'] else 'machine as it is'} | "
-                    f"{r['duration_s']:g} | {fmt(r['loop_rate_hz'], 0)} | {fmt(r['period_p50_ms'], 3)} / "
+                    f"{fmt(r['flown_s'], 1)} of {r['duration_s']:g} | {r['outcome']} | {fmt(r['loop_rate_hz'], 0)} | "
+                    f"{fmt(r['period_p50_ms'], 3)} / "
                     f"{fmt(r['period_p99_ms'], 3)} / {fmt(r['period_max_ms'], 1)} | {r['deadline_misses']} | "
-                    f"{r['late_over_2ms']} | {r['load']['load_1m']} |")
+                    f"{r['late_over_2ms']} | {r['load_1m_before']} -> {r['load_1m_after']} |")
     return "\n".join(rows)
 
 

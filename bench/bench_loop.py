@@ -116,7 +116,8 @@ def table(res: dict) -> str:
         fl = [f for f in res["floors"] if f["crc"] == crc]
         if fl:
             us = [f["us_per_round_trip"] for f in fl]
-            rows.append(f"| floor: bare pymavlink exchange, {fl[0]['round_trips']} round trips ({crc}) | {len(fl)} | "
+            label = "fastcrc" if crc == "fastcrc" else "pymavlink's pure-Python CRC"
+            rows.append(f"| floor: bare pymavlink exchange, {fl[0]['round_trips']} round trips ({label}) | {len(fl)} | "
                         f"{fmt(stats(f['wall_s'] for f in fl)['median'])} | - | {fmt(stats(us)['median'])} "
                         f"({fmt(min(us))}-{fmt(max(us))}) | {fmt(stats(f['median_us'] for f in fl)['median'])} / "
                         f"{fmt(stats(f['p99_us'] for f in fl)['median'])} | - |")

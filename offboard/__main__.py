@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import signal
 import sys
 from pathlib import Path
@@ -83,6 +84,9 @@ def _add_service_args(svc) -> None:
                           "(deterministic, faster than real time)")
     svc.add_argument("--personality", choices=("px4", "ardupilot"), default="px4",
                      help="personality of the built-in sim with --sim (default %(default)s)")
+    svc.add_argument("--sim-args", action="append", default=[], metavar="ARGS",
+                     help="with --sim: more simbridge arguments, split as a shell would (repeatable), e.g. "
+                          "--sim-args='--loss 0.1 --delay-ms 20 --seed 1' (the link's faults)")
     svc.add_argument("--config", default=str(DEFAULT_CONFIG), help="TOML configuration (default: %(default)s)")
     _add_set(svc, "; with --sim the built-in vehicle gets the same")
     svc.add_argument("--output", choices=OUTPUTS, default="attitude",
@@ -253,6 +257,7 @@ def main(argv: list[str] | None = None) -> int:
             sysid=args.sysid, vehicle=args.vehicle, signing_key=Path(args.signing_key) if args.signing_key else None,
             zenoh_config=Path(args.zenoh_config) if args.zenoh_config else None, no_zenoh=args.no_zenoh,
             sim=args.sim, lockstep=args.lockstep, sim_personality=args.personality,
+            sim_args=[a for text in args.sim_args for a in shlex.split(text)],
             control_rate_hz=args.control_rate, quiet=args.quiet, land_on_exit=args.land,
             mission=args.mission, accept_commands=args.accept_commands, no_tlog=args.no_tlog))
     except (ConfigError, MissionError) as exc:

@@ -290,6 +290,10 @@ def _validate(cfg: Config, where: str) -> None:
     checks.append((sv.prestream_s >= 0, "[service] prestream_s must be >= 0"))
     checks.append((sv.tlog_max_mb >= 0, "[service] tlog_max_mb must be >= 0 (0: no cap)"))
     checks.append((sv.mode_retries >= 1, "[service] mode_retries must be >= 1"))
+    checks.append((sv.latency_max_ms > 0 and sv.latency_window_s > 0,
+                   "[service] latency_max_ms and latency_window_s must be > 0"))
+    checks.append((sv.latency_residual_s >= 0 and sv.timesync_rate_hz >= 0,
+                   "[service] latency_residual_s and timesync_rate_hz must be >= 0 (0: none)"))
     checks.append((bool(sv.zenoh_prefix) and "/" not in sv.zenoh_prefix and "*" not in sv.zenoh_prefix,
                    "[service] zenoh_prefix must be one key chunk (no '/' or '*')"))
     for ok, msg in checks:

@@ -15,7 +15,8 @@ import numpy as np
 
 __all__ = ["Vec", "ModelParams", "ScenarioParams", "DisturbanceConfig", "NoiseConfig", "ReadingsConfig",
            "OutcomeConfig", "AirframeConfig", "EnvelopeConfig", "FilterConfig", "ControllerGains", "SSNNConfig",
-           "FTDOConfig", "ServiceConfig", "SupervisorConfig", "DISTURBANCE_KINDS", "FTDO_OBSERVER_FORMS", "CENTRE_LAYOUTS", "frozen_vec"]
+           "FTDOConfig", "ServiceConfig", "SupervisorConfig", "DISTURBANCE_KINDS", "FTDO_OBSERVER_FORMS", "CENTRE_LAYOUTS", "LATENCY_COMPENSATIONS",
+           "frozen_vec"]
 
 Vec = np.ndarray  # a per-axis float array; its length is given by the ``_lengths`` of each dataclass
 
@@ -65,6 +66,7 @@ def frozen_vec(*values: float) -> Vec:
 DISTURBANCE_KINDS = ("paper", "none", "gust")
 FTDO_OBSERVER_FORMS = ("textbook", "printed")
 CENTRE_LAYOUTS = ("diagonal", "lattice", "random")
+LATENCY_COMPENSATIONS = ("predict", "off")
 
 
 @dataclass(frozen=True)
@@ -280,7 +282,7 @@ class ServiceConfig:
     """The MAVLink service's timeouts and rates (OURS: the paper has no service). The section is optional."""
 
     connect_timeout_s: float = 20.0  # wait this long for the vehicle's first HEARTBEAT
-    heartbeat_timeout_s: float = 3.0  # vehicle lost after this long without a HEARTBEAT (MAVSDK's 3 s)
+    heartbeat_timeout_s: float = 10.0  # vehicle lost after this long without a HEARTBEAT (lossy links: see paper.toml)
     state_timeout_s: float = 1.0  # vehicle lost after this long without ATTITUDE / LOCAL_POSITION_NED
     prestream_s: float = 1.0  # PX4 wants setpoints for >= 1 s before OFFBOARD (COM_OF_LOSS_T)
     mode_retries: int = 5  # OFFBOARD / arm requests, with back-off 0.25, 0.5, 1, 2, 4 s
@@ -290,3 +292,10 @@ class ServiceConfig:
     zenoh_prefix: str = "ssnn_appc"  # keys are <prefix>/<vehicle>/...
     land_timeout_s: float = 120.0  # after a mission's land marker: LAND must end in a disarm within this
     tlog_max_mb: float = 64.0  # flight.tlog + flight.tlog.1 together at most this (MiB); 0: no cap (--no-tlog: none)
+    # the link's latency (offboard/service/latency.py): "predict" the state forward by the measured delay, or "off"
+    latency_compensation: str = "predict"
+    latency_max_ms: float = 100.0  # the prediction horizon's cap; an excess beyond it is the vehicle's clock moving
+    latency_window_s: float = 2.0  # the minimum offset and the minimum TIMESYNC round trip are taken over this
+    latency_residual_s: float = 0.2  # time constant of the model's residual acceleration (0: the model alone)
+    timesync_rate_hz: float = 10.0  # TIMESYNC requests to the vehicle per second in real time (0: none)
+    _choices: typing.ClassVar = {"latency_compensation": LATENCY_COMPENSATIONS}

@@ -52,7 +52,8 @@ def test_watchdog_says_what_went_quiet(cfg):
     clock.now += cfg.service.heartbeat_timeout_s + 0.1
     for kind in ("ATTITUDE", "LOCAL_POSITION_NED"):
         dog.heard(kind)
-    with pytest.raises(LinkError, match="vehicle 7 lost: no HEARTBEAT for 3.1 s"):
+    quiet_s = cfg.service.heartbeat_timeout_s + 0.1
+    with pytest.raises(LinkError, match=f"vehicle 7 lost: no HEARTBEAT for {quiet_s:.1f} s"):
         dog.check()
 
 

@@ -33,6 +33,8 @@ LEGACY_FIELDS = {
     "setpoint": ["time_s", "mode", "thrust", "thrust_N", "torque_N_m", "q", "rates_frd_rad_s", "saturated"],
 }
 LEGACY_AXIS_FIELDS = ["e", "rho", "lower", "upper", "eps", "delta_u", "violations"]
+# topics added since, after the legacy ones (issue 10: the link's latency)
+ADDED_FIELDS = {"link": ["time_s", "compensation", "delay_ms", "rtt_ms", "horizon_ms", "timesync_answers"]}
 
 
 def test_docs_hold_exactly_the_schema_table():
@@ -65,9 +67,9 @@ def _step(cfg, output: OutputMode):
 def test_payloads_keep_their_names_and_shapes(cfg, output):
     ctrl, st, out, sp, snap = _step(cfg, output)
     topics = snap.to_topics()
-    assert list(topics) == list(LEGACY_FIELDS) == list(TOPICS)
+    assert list(topics) == list(LEGACY_FIELDS) + list(ADDED_FIELDS) == list(TOPICS)
     payloads = {k: json.loads(v) for k, v in topics.items()}
-    for key, names in LEGACY_FIELDS.items():
+    for key, names in {**LEGACY_FIELDS, **ADDED_FIELDS}.items():
         assert list(payloads[key]) == names, key
     axes = payloads["envelope"]["axes"]
     assert list(axes) == ["x", "y", "z", "phi", "theta", "psi"]

@@ -24,6 +24,8 @@ import time
 
 import math
 
+import numpy as np
+
 from ..control.types import Controller, Reference
 from ..mission import (BUILTIN_NAMES, Hover, Mission, MissionError, MissionReference, builtin_mission,
                        mission_from_dict, start_mission)
@@ -31,7 +33,7 @@ from ..recorder import FlightRecorder
 from ..supervisor import Handover, Supervisor
 from .commands import Command, CommandPlane
 from .link import LinkError
-from .schema import EnvelopeTopic, NetworkTopic, SetpointTopic, TelemetrySnapshot, VehicleTopic
+from .schema import EnvelopeTopic, LinkTopic, NetworkTopic, SetpointTopic, TelemetrySnapshot, VehicleTopic
 from .session import Session
 from .setpoints import WireSetpoint
 from .telemetry import Telemetry
@@ -69,6 +71,9 @@ class FlightLoop:
         period = session.period_s
         self.expected_period_s = period if session.lockstep else max(period, 1.0 / svc.state_rate_hz)
         self.ref = Reference()
+        self.ref_ahead = Reference()  # the reference at the predicted state's time (latency compensation)
+        self.latency = session.latency
+        self._sensor_error = np.zeros(12)  # predicted - measured, as the recorder takes it out of the metrics
         self.t0_ms = 0  # the reference clock's zero (time_boot_ms of offboard entry)
         # the last step: its reference time (s), the controller's output and the setpoint sent for it
         self.t_s: float | None = None
@@ -118,6 +123,7 @@ class FlightLoop:
                 if t > self.duration_s - 0.5 * s.period_s or self._mission_over(t):
                     break
                 self._step(s.take_state(), t)
+                s.request_timesync()
                 if self.commands is not None and not self.commands.queue.empty():
                     self.commands.poll(lambda cmd: self._apply(cmd, t))
                 if s.watchdog.heartbeat_since_offboard_entry() and not s.in_offboard():
@@ -175,21 +181,29 @@ class FlightLoop:
         return None if verdict.accepted else verdict.reason
 
     def _step(self, ms: int, t: float) -> None:
-        s, ref = self.session, self.ref
+        """One step on the state stamped ``ms`` (reference time ``t``). With latency compensation the controller is
+        given the state predicted H ahead and the reference of t + H (:mod:`.latency`); what is recorded, judged
+        and published stays the measured state against the reference of t."""
+        s, ref, lat = self.session, self.ref, self.latency
         st = s.state
+        h = lat.prepare(st, ms, time.monotonic()) if lat.enabled else 0.0
         self.source.sample(t, ref)
         t_c0 = time.perf_counter_ns()
-        out = self.ctrl.update(t, st, ref)
+        st_c, ref_c = st, ref
+        if h > 0.0:
+            st_c, ref_c = lat.state, self.source.sample(t + h, self.ref_ahead)
+        out = self.ctrl.update(t + h, st_c, ref_c)
         if self.supervisor is not None and self._handed_over(t, st, ref, out, t_c0):
             return
-        sp = s.encoder.encode(ms, out, st)
+        sp = s.encoder.encode(ms, out, st_c)
         s.send(sp)
         self.sent_wall_s = time.monotonic()
+        lat.sent(self.sent_wall_s, out)
         step_ns = time.perf_counter_ns() - t_c0
         if self.prev_t_s is not None and t - self.prev_t_s > LATE_FACTOR * self.expected_period_s:
             self.deadline_misses += 1
         self.prev_t_s = t
-        self.recorder.add(t, st, ref, out, step_ns)
+        self.recorder.add(t, st, ref, out, step_ns, None if h == 0.0 else self._ahead_error(st, st_c, ref, ref_c))
         self.t_s, self.out, self.sp = t, out, sp
         if self.telemetry is not None and self.sent_wall_s >= self.next_telemetry_s:
             self.next_telemetry_s = max(self.next_telemetry_s + self.telemetry_period_s, time.monotonic())
@@ -197,6 +211,15 @@ class FlightLoop:
         if self.progress and self.recorder.n % PROGRESS_EVERY == 0:
             print(f"[offboard] t={t:6.2f}s / {self.duration_s:g}s  wall={self.wall_s:5.1f}s", file=sys.stderr,
                   flush=True)
+
+    def _ahead_error(self, st, ahead, ref: Reference, ref_ahead: Reference) -> np.ndarray:
+        """What the recorder takes out of the controller's errors (its ``sensor_error``) so that the metrics are the
+        measured state's against the reference of its own time: (predicted - reference ahead) - (measured -
+        reference now) in position, predicted - measured in attitude."""
+        e = self._sensor_error
+        e[0:3] = (ahead.position_m - ref_ahead.position_m) - (st.position_m - ref.position_m)
+        e[6:9] = ahead.euler_rad - st.euler_rad
+        return e
 
     def _handed_over(self, t: float, st, ref: Reference, out, t_c0_ns: int) -> bool:
         """Ask the supervisor about this step; on a hand-over record the step (its setpoint is not sent), keep
@@ -247,6 +270,7 @@ class FlightLoop:
         self.source = self._start_mission(again)
         self.prev_t_s = None
         self.ctrl.reset()
+        self.latency.reset()
         s.decoder.stepped_ms = s.decoder.att_ms - 1
 
     def _counts(self) -> dict:
@@ -290,7 +314,12 @@ class FlightLoop:
             telemetry=VehicleTopic.of(t, s.mode_name(), s.info.armed, s.state, self.ref, ins),
             envelope=EnvelopeTopic.of(t, ins),
             ssnn_position=NetworkTopic.of(ins, 0), ssnn_attitude=NetworkTopic.of(ins, 1),
-            setpoint=SetpointTopic.of(t, sp, out, q, rates))
+            setpoint=SetpointTopic.of(t, sp, out, q, rates), link=self._link_topic(t))
+
+    def _link_topic(self, t: float) -> LinkTopic:
+        lat = self.latency
+        est = lat.estimator
+        return LinkTopic.of(t, lat.mode_name, est.delay_s, est.rtt_s, lat.horizon_s, est.timesync_answers)
 
 
 def _toml(text: str) -> dict:

@@ -265,6 +265,7 @@ class ServiceRun:
             "tlog": None if link.tlog is None else {"bytes": link.tlog.size_bytes(), "rotations": link.tlog.rotations,
                                                     "max_mb": self.cfg.service.tlog_max_mb},
             "rss_mb": dict(self.rss_mb),
+            "latency": {**s.latency.report(), "timesync_requests_answered": s.timesync_answered},
         }
 
 

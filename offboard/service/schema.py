@@ -21,7 +21,8 @@ import numpy as np
 from ..control.types import AXES, AXIS_CHANNEL, CHANNEL_NAMES, ControlOutput, Internals, Reference, VehicleState
 from .setpoints import WireSetpoint
 
-__all__ = ["VehicleTopic", "EnvelopeAxis", "EnvelopeTopic", "NetworkTopic", "SetpointTopic", "TelemetrySnapshot",
+__all__ = ["VehicleTopic", "EnvelopeAxis", "EnvelopeTopic", "NetworkTopic", "SetpointTopic", "LinkTopic",
+           "TelemetrySnapshot",
            "TOPICS", "decode_topic", "markdown_table"]
 
 
@@ -127,9 +128,32 @@ class SetpointTopic:
                    _floats(rates_frd), dict(zip(CHANNEL_NAMES, (bool(v) for v in out.saturated))))
 
 
+@dataclass
+class LinkTopic:
+    """``link``: the link's latency as measured, and the compensation's horizon (offboard/service/latency.py)."""
+
+    time_s: float = _f("s", "since offboard entry")
+    compensation: str = _f("", "`predict`, `off` (`[service] latency_compensation`) or `lockstep` (no delay)")
+    delay_ms: float = _f("ms", "one-way delay of the latest state: the TIMESYNC floor + its excess over the "
+                               "window's fastest state")
+    rtt_ms: float = _f("ms", "the latest TIMESYNC round trip; -1 while the autopilot has answered none")
+    horizon_ms: float = _f("ms", "how far ahead the controller's state was predicted this step (0: not at all)")
+    timesync_answers: int = _f("", "TIMESYNC answers received so far")
+
+    @classmethod
+    def of(cls, t_s: float, compensation: str, delay_s: float, rtt_s: float | None, horizon_s: float,
+           answers: int):
+        return cls(t_s, compensation, 1000.0 * delay_s, -1.0 if rtt_s is None else 1000.0 * rtt_s,
+                   1000.0 * horizon_s, int(answers))
+
+    @classmethod
+    def none(cls) -> "LinkTopic":
+        return cls(0.0, "off", 0.0, -1.0, 0.0, 0)
+
+
 # key (under <prefix>/<vehicle>/) -> what it carries, in publishing order
 TOPICS: dict[str, type] = {"telemetry": VehicleTopic, "envelope": EnvelopeTopic, "ssnn/position": NetworkTopic,
-                           "ssnn/attitude": NetworkTopic, "setpoint": SetpointTopic}
+                           "ssnn/attitude": NetworkTopic, "setpoint": SetpointTopic, "link": LinkTopic}
 OTHER_KEYS = {"config": "queryable: the effective configuration (every section of the TOML), JSON",
               "alive": "liveliness token: present while the service runs"}
 
@@ -145,10 +169,11 @@ class TelemetrySnapshot:
     ssnn_position: NetworkTopic
     ssnn_attitude: NetworkTopic
     setpoint: SetpointTopic
+    link: LinkTopic = field(default_factory=LinkTopic.none)
 
     def to_topics(self) -> dict[str, bytes]:
         """Key -> JSON payload: the one place the payloads are written."""
-        parts = (self.telemetry, self.envelope, self.ssnn_position, self.ssnn_attitude, self.setpoint)
+        parts = (self.telemetry, self.envelope, self.ssnn_position, self.ssnn_attitude, self.setpoint, self.link)
         return {key: json.dumps(asdict(part)).encode() for key, part in zip(TOPICS, parts)}
 
 

@@ -16,6 +16,7 @@ from ..control.types import VehicleState
 from ..mavlink.protocol import M, result_name
 from ..mavlink.signing import load_signing_key
 from .decoder import STATE_MESSAGES, StateDecoder, VehicleInfo
+from .latency import LatencyCompensator
 from .link import LinkError, MavLink, VehicleLost
 from .setpoints import SetpointEncoder, WireSetpoint
 from .watchdog import Watchdog
@@ -81,6 +82,8 @@ class Session:
         self.setpoints_sent = 0
         self.took_over = False
         self.airborne = False  # the vehicle said IN_AIR since offboard entry (then ON_GROUND is a crash)
+        self.latency = LatencyCompensator(cfg, encoder.mode, lockstep)  # the link's delay: measured, compensated
+        self.timesync_answered = 0  # the vehicle's own TIMESYNC requests we answered
 
     def say(self, text: str) -> None:
         self.console.say(text)
@@ -102,6 +105,8 @@ class Session:
         if t in STATE_MESSAGES:
             if self.decoder.feed(msg):
                 self.watchdog.heard(t)
+                if t == "ATTITUDE" and not self.lockstep:
+                    self.latency.estimator.on_state(msg.time_boot_ms, time.monotonic())
         elif t == "EXTENDED_SYS_STATE":
             self.decoder.feed(msg)
         elif t == "HEARTBEAT":
@@ -109,6 +114,23 @@ class Session:
                 self.watchdog.heard(t)
         elif t == "STATUSTEXT":
             self.say(f"vehicle says: {msg.text}")
+        elif t == "TIMESYNC":
+            self._on_timesync(msg)
+
+    def _on_timesync(self, msg) -> None:
+        """An answer to our TIMESYNC request (the delay estimator's), or the vehicle's own request: answered as
+        MAVSDK and MAVROS answer it (tc1 = our clock in ns, ts1 echoed)."""
+        if msg.tc1 == 0:
+            self.link.mav.timesync_send(time.monotonic_ns(), msg.ts1)
+            self.timesync_answered += 1
+        else:
+            self.latency.estimator.on_timesync(msg.tc1, msg.ts1, time.monotonic())
+
+    def request_timesync(self) -> None:
+        """Ask the vehicle for its clock, when the estimator wants a new round trip (never in lockstep)."""
+        ts1 = self.latency.estimator.request_due(time.monotonic())
+        if ts1 is not None:
+            self.link.mav.timesync_send(0, ts1)
 
     def pump(self, timeout_s: float) -> bool:
         """Take everything that has arrived (so the state is the newest, not a queued one), then wait up to
@@ -155,6 +177,7 @@ class Session:
         if self.pump(timeout_s):
             self.take_state()
         self.send_neutral(hover)
+        self.request_timesync()
 
     def with_retries(self, what: str, request: Callable[[], int]) -> None:
         """Send a request until ACCEPTED, streaming setpoints in between; back-off 0.25, 0.5, 1 ... s."""

@@ -45,6 +45,9 @@ def test_torque_mode_reproduces_the_offline_run(torque_flight, cfg):
         got = s["rms_position_m"][f"{lo}-{hi}"]
         assert abs(got - ref) <= 0.10 * ref, (lo, hi, got, ref)
     assert s["setpoints_sent"] >= 60000 and s["state_messages"] >= 120000
+    # lockstep has no delay in vehicle time: nothing predicted, so the default compensation flies these numbers
+    lat = s["latency"]
+    assert lat["compensation"] == "lockstep" and lat["steps_predicted"] == 0 and lat["timesync_sent"] == 0
     assert s["sim_s"] == pytest.approx(60.0, abs=0.002)
     assert (run / "flight.tlog").stat().st_size > 1_000_000
     assert (run / "controller.csv").exists()
@@ -85,6 +88,8 @@ def test_zenoh_topics_agree_with_the_summary(torque_flight):
     assert all(math.isfinite(a["rho"]) and a["lower"] == -a["rho"] for a in env["axes"].values())
     _, sp = col.last("setpoint")
     assert sp["mode"] == "torque" and 0.0 <= sp["thrust"] <= 1.0
+    _, link = col.last("link")
+    assert link["compensation"] == "lockstep" and link["horizon_ms"] == 0.0 and link["rtt_ms"] == -1.0
     assert any("alive" in k for k, _ in col.alive)
 
 

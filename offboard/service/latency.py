@@ -52,6 +52,9 @@ __all__ = ["DelayEstimator", "CommandHistory", "LatencyCompensator", "COMPENSATI
 
 PENDING_REQUESTS = 16  # TIMESYNC requests remembered for their answer (older ones are forgotten: their answer is late)
 HISTORY_ROWS = 4096  # setpoints kept for the prediction (4 s at 1 kHz; the horizon is at most latency_max_ms)
+# OURS: a horizon under this is none (a tenth of the 1 ms period, and of the 1 ms resolution of time_boot_ms): a link
+# without delay flies the uncompensated numbers, not ones a rounding of the clocks moved
+MIN_HORIZON_S = 1e-4
 
 
 class _WindowMin:
@@ -250,7 +253,7 @@ class LatencyCompensator:
         x = self._x
         x[0:3], x[3:6], x[6:9], x[9:12] = st.position_m, st.velocity_m_s, st.euler_rad, st.euler_rate_rad_s
         hist = self.history
-        if hist.n == 0 or not h > 0.0:
+        if hist.n == 0 or not h >= MIN_HORIZON_S:
             self.horizon_s = 0.0
             self._prev = (s_t, x.copy())
             return 0.0

@@ -121,8 +121,10 @@ class Autopilot(CommandsMixin, SetpointsMixin, BehavioursMixin, MessagesMixin):
         return self._setpoint_ticked
 
     def _on_TIMESYNC(self, msg) -> None:
-        if msg.tc1 == 0:  # a request: answer with our clock (sim time, ns) and the request's ts1
-            self.send(self.mav.timesync_encode(self.vehicle.time_boot_us * 1000, msg.ts1))
+        if msg.tc1 == 0:  # a request: answer with our clock (sim time, ns) and the request's ts1, as PX4
+            # (mavlink_timesync.cpp) and ArduPilot (handle_timesync) do; at least 1 ns, since tc1 = 0 would make
+            # the answer a request (a lockstep sim's clock is 0 until the first setpoint)
+            self.send(self.mav.timesync_encode(max(1, self.vehicle.time_boot_us * 1000), msg.ts1))
 
     # ------------------------------------------------------------------------------------------------- per step
     def tick(self) -> None:

@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench simulate report compare clean
+.PHONY: demo test soak bench simulate report compare clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -21,6 +21,11 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
+
+# issue 10's soak: 10^6 fuzzed inputs against a simbridge process and against a flying service (minutes; README
+# "Link faults"); SOAK_INPUTS=N for fewer. Niced: it shares the machine
+soak: $(STAMP)
+	nice -n 10 $(BIN)/python tests/soak.py
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_step.py

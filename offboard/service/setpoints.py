@@ -14,6 +14,7 @@ range, and an output that is non-finite all the same becomes the neutral hover s
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import Enum
 
@@ -63,8 +64,11 @@ class SetpointEncoder:
 
     def encode(self, time_boot_ms: int, out: ControlOutput, state: VehicleState) -> WireSetpoint:
         """The setpoint for ``out``, the controller's answer to ``state`` (the rates need its attitude)."""
-        sp = self._encode(time_boot_ms, out, state)
-        values = (sp.thrust01,) + (sp.q_wxyz or sp.rates_frd_rad_s or sp.torque_frd01)
+        try:
+            sp = self._encode(time_boot_ms, out, state)
+            values = (sp.thrust01,) + (sp.q_wxyz or sp.rates_frd_rad_s or sp.torque_frd01)
+        except (ValueError, OverflowError):  # an infinite angle has no wrapped value (found by tests/test_properties)
+            values = (math.nan,)
         if not all(np.isfinite(values)):
             self.nonfinite += 1
             return self.neutral(time_boot_ms, float(state.euler_rad[2]) if np.isfinite(state.euler_rad[2]) else 0.0,

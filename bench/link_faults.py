@@ -101,26 +101,26 @@ def _num(v, fmt: str = "{:.3f}") -> str:
     return "-" if v is None else fmt.format(v)
 
 
+def _outcome(r: dict) -> str:
+    outcome = r.get("outcome") or "-"
+    if outcome == "lost" and r.get("lost_at_s") is not None:
+        outcome += f" at {r['lost_at_s']:.1f} s"
+    if outcome == "handed_over" and r.get("handed_over_at_s") is not None:
+        outcome += f" at {r['handed_over_at_s']:.1f} s ({r.get('handover_reason') or ''})"
+    return outcome
+
+
 def table(results: list[dict]) -> str:
+    """Every attempt, one line each, in row order (a repeated row has several)."""
     lines = ["| link | RMS 10-30 / 40-60 (m) | outcome | delay / horizon (ms) | loop Hz | 1-min load before / "
-             "after | runs |", "|---|---|---|---|---|---|---|"]
+             "after |", "|---|---|---|---|---|---|"]
     for row in ROWS:
-        tries = [r for r in results if r["row"] == row]
-        if not tries:
-            continue
-        r = tries[-1]
-        rms = r.get("rms") or {}
-        outcome = r.get("outcome") or "-"
-        if outcome == "lost" and r.get("lost_at_s") is not None:
-            outcome += f" at {r['lost_at_s']:.1f} s"
-        if outcome == "handed_over" and r.get("handed_over_at_s") is not None:
-            outcome += f" at {r['handed_over_at_s']:.1f} s ({r.get('handover_reason') or ''})"
-        others = ", ".join(f"{t.get('outcome')} (load {t['load_before']:.1f}/{t['load_after']:.1f})"
-                           for t in tries[:-1])
-        lines.append(f"| {r['link']} | {_num(rms.get('10-30'))} / {_num(rms.get('40-60'))} | {outcome} | "
-                     f"{_num(r.get('delay_mean_ms'), '{:.1f}')} / {_num(r.get('horizon_mean_ms'), '{:.1f}')} | "
-                     f"{_num(r.get('loop_rate_hz'), '{:.0f}')} | {r['load_before']:.2f} / {r['load_after']:.2f} | "
-                     f"{len(tries)}{' (earlier: ' + others + ')' if others else ''} |")
+        for r in (r for r in results if r["row"] == row):
+            rms = r.get("rms") or {}
+            lines.append(f"| {r['link']} | {_num(rms.get('10-30'))} / {_num(rms.get('40-60'))} | {_outcome(r)} | "
+                         f"{_num(r.get('delay_mean_ms'), '{:.1f}')} / {_num(r.get('horizon_mean_ms'), '{:.1f}')} | "
+                         f"{_num(r.get('loop_rate_hz'), '{:.0f}')} | {r['load_before']:.2f} / "
+                         f"{r['load_after']:.2f} |")
     return "\n".join(lines) + "\n"
 
 

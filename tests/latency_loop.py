@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import collections
 import math
+import random
 
 import numpy as np
 
@@ -35,8 +36,10 @@ def _rms(e: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum(e * e, axis=1)))) if len(e) else float("nan")
 
 
-def delayed_flight(cfg: Config, output: str, delay_steps: int, duration_s: float, controller: str = "ssnn-appc"):
-    """Fly the paper mission for ``duration_s`` over a link of ``delay_steps`` periods each way. Returns a dict:
+def delayed_flight(cfg: Config, output: str, delay_steps: int, duration_s: float, controller: str = "ssnn-appc",
+                   loss: float = 0.0, seed: int = 0):
+    """Fly the paper mission for ``duration_s`` over a link of ``delay_steps`` periods each way that loses each
+    state, setpoint and TIMESYNC with probability ``loss`` (seeded). Returns a dict:
     RMS of the true position error over 10-30 s and 40-60 s (the part flown), the largest error after 1 s, whether
     the flight stayed finite and bounded, and the compensator's report."""
     dt = cfg.scenario.dt_s
@@ -54,11 +57,14 @@ def delayed_flight(cfg: Config, output: str, delay_steps: int, duration_s: float
     applied = (cfg.model.mass_kg * cfg.model.gravity_m_s2, np.zeros(3), None)
     rate_sp = np.zeros(3)
     errors, n_steps, bounded = [], int(round(duration_s / dt)), True
+    rng = random.Random(seed)
+    kept = (lambda: loss <= 0.0 or rng.random() >= loss)
     for k in range(n_steps):
         now = CLOCK_OFFSET_S + k * dt
-        up.append((k + delay_steps, k, plant.x.copy()))
+        if kept():
+            up.append((k + delay_steps, k, plant.x.copy()))
         ts1 = comp.estimator.request_due(now)
-        if ts1 is not None:  # the vehicle answers at k + delay with its clock; we hear it at k + 2 delay
+        if ts1 is not None and kept():  # the vehicle answers at k + delay with its clock; we hear it at k + 2 delay
             answers.append((k + 2 * delay_steps, int((k + delay_steps) * dt * 1e9) + 1, ts1))
         while answers and answers[0][0] <= k:
             _, tc1, ts1 = answers.popleft()
@@ -78,7 +84,8 @@ def delayed_flight(cfg: Config, output: str, delay_steps: int, duration_s: float
             out = ctrl.update(t + h, st, r)
             comp.sent(now, out)
             q_sp = tuple(frames.paper_euler_to_ned_quaternion(out.desired_euler_rad))
-            down.append((k + delay_steps, float(out.thrust_N), out.torque_N_m.copy(), q_sp))
+            if kept():
+                down.append((k + delay_steps, float(out.thrust_N), out.torque_N_m.copy(), q_sp))
         while down and down[0][0] <= k:
             _, f, tq, q_sp = down.popleft()
             applied = (f, tq, q_sp)

@@ -286,6 +286,7 @@ class ServiceConfig:
     state_timeout_s: float = 1.0  # vehicle lost after this long without ATTITUDE / LOCAL_POSITION_NED
     prestream_s: float = 1.0  # PX4 wants setpoints for >= 1 s before OFFBOARD (COM_OF_LOSS_T)
     mode_retries: int = 5  # OFFBOARD / arm requests, with back-off 0.25, 0.5, 1, 2, 4 s
+    command_ack_timeout_s: float = 0.3  # an arm / mode request's ACK is waited for this long (no setpoints meanwhile)
     reentry_timeout_s: float = 60.0  # after the vehicle leaves offboard, wait this long for it to re-enter
     state_rate_hz: float = 1000.0  # ATTITUDE and LOCAL_POSITION_NED rate asked of the vehicle in real time
     telemetry_rate_hz: float = 50.0  # Zenoh publishing rate, apart from the control loop

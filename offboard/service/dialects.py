@@ -74,10 +74,11 @@ class PX4Dialect(AutopilotDialect):
                       "stream rate")
         s.wait_first_state()
         self._prove_life(s)
-        link = s.link
-        s.with_retries("arm", lambda: link.arm(True, on_message=s.on_message))
+        link, ack_s = s.link, s.cfg.service.command_ack_timeout_s  # (no setpoint goes out while it waits)
+        s.with_retries("arm", lambda: link.arm(True, on_message=s.on_message, timeout_s=ack_s))
         s.took_over = True
-        s.with_retries("OFFBOARD", lambda: link.request_px4_mode(PX4Mode.OFFBOARD, on_message=s.on_message))
+        s.with_retries("OFFBOARD", lambda: link.request_px4_mode(PX4Mode.OFFBOARD, on_message=s.on_message,
+                                                                  timeout_s=ack_s))
         return s.decoder.att_ms  # the reference clock starts at offboard entry
 
     @staticmethod
@@ -124,10 +125,11 @@ class ArduPilotDialect(AutopilotDialect):
         self._ensure_real_thrust(s)
         # ArduPilot takes attitude setpoints only in GUIDED_NOGPS and needs no proof of life: enter it, arm, then
         # the first setpoints (which, in lockstep, are also what starts the vehicle's clock)
-        link = s.link
-        s.with_retries("GUIDED_NOGPS", lambda: link.request_ap_mode(CopterMode.GUIDED_NOGPS, on_message=s.on_message))
+        link, ack_s = s.link, s.cfg.service.command_ack_timeout_s  # (no setpoint goes out while it waits)
+        s.with_retries("GUIDED_NOGPS", lambda: link.request_ap_mode(CopterMode.GUIDED_NOGPS, on_message=s.on_message,
+                                                                     timeout_s=ack_s))
         s.took_over = True
-        s.with_retries("arm", lambda: link.arm(True, on_message=s.on_message))
+        s.with_retries("arm", lambda: link.arm(True, on_message=s.on_message, timeout_s=ack_s))
         entry_ms = s.decoder.att_ms if s.decoder.att_ms >= 0 else None
         s.wait_first_state()
         # in lockstep the clock stood still until our first setpoint: the mode was entered one period earlier

@@ -204,7 +204,10 @@ class Session:
         """Ask for ATTITUDE and LOCAL_POSITION_NED at ``[service] state_rate_hz``; (message id, result) of refusals."""
         refused = []
         for mid in (M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
-            r = self.link.set_message_interval(mid, self.cfg.service.state_rate_hz, on_message=self.on_message)
+            for _ in range(self.cfg.service.mode_retries):  # no answer (-1: the request or its ACK was lost): again
+                r = self.link.set_message_interval(mid, self.cfg.service.state_rate_hz, on_message=self.on_message)
+                if r != -1:
+                    break
             if r != M.MAV_RESULT_ACCEPTED:
                 refused.append((mid, r))
         return refused

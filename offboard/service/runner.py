@@ -149,7 +149,8 @@ class ServiceRun:
         recorder = FlightRecorder(0, cfg.scenario.log_decimation, ctrl.internals,
                                   spool=self.out_dir / "controller.csv.part", cfg=cfg)
         commands = self._open_commands(stack, telemetry) if o.accept_commands else None
-        supervisor = Supervisor(cfg, ctrl) if cfg.supervisor.enabled else None
+        torque_sent = OutputMode(o.output) is OutputMode.TORQUE  # attitude / rates: the autopilot flies the attitude
+        supervisor = Supervisor(cfg, ctrl, channels_sent=(True, *(torque_sent,) * 3)) if cfg.supervisor.enabled else None
         self.flight = FlightLoop(s, ctrl, mission, recorder, telemetry, self.duration_s,
                                  progress=not o.quiet, commands=commands, supervisor=supervisor)
         t0_ms = dialect.preflight(s)
@@ -253,6 +254,7 @@ class ServiceRun:
         return {
             **lost,
             "output": o.output, "autopilot": s.info.autopilot, "lockstep": o.lockstep,
+            "vehicle": o.vehicle or f"vehicle{s.info.sysid}",
             "setpoints_sent": s.setpoints_sent, "state_messages": s.decoder.messages,
             "state_messages_rejected": s.decoder.rejected, "unsigned_rejected": link.unsigned_rejected,
             "loop_rate_hz": f.recorder.n / wall if wall else None, "deadline_misses": f.deadline_misses,

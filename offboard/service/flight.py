@@ -109,6 +109,7 @@ class FlightLoop:
         self.source = self._start_mission(self.mission)
         s.decoder.stepped_ms = s.decoder.att_ms - 1  # step first on the state at offboard entry (lockstep waits)
         s.decoder.skipped = 0  # (counted in flight only)
+        self.latency.estimator.restart_stats()  # (the delay's mean and largest: the flight's)
         try:
             while not s.stop() and not self.aborted and self.handed_over is None:
                 fresh = s.pump(0.05 if s.lockstep else 0.01)

@@ -114,6 +114,10 @@ class DelayEstimator:
         self._delay_sum_s += d
         self._delay_n += 1
 
+    def restart_stats(self) -> None:
+        """The report's mean and largest delay count from here (offboard entry: the flight's figures)."""
+        self.max_delay_s, self._delay_sum_s, self._delay_n = 0.0, 0.0, 0
+
     @property
     def min_offset_s(self) -> float | None:
         return self._offsets.value

@@ -171,13 +171,13 @@ class Session:
     def send_neutral(self, hover: bool = False) -> None:
         """The proof of life (:meth:`SetpointEncoder.neutral`) at the vehicle's latest clock and heading."""
         self.send(self.encoder.neutral(max(self.decoder.att_ms, 0), self.decoder.yaw_paper_rad, hover))
+        self.request_timesync()  # (from the first proof of life on: the floor is known by offboard entry)
 
     def keep_alive(self, timeout_s: float, hover: bool = False) -> None:
         """Receive for up to timeout_s (taking a fresh state), then send the proof of life once."""
         if self.pump(timeout_s):
             self.take_state()
         self.send_neutral(hover)
-        self.request_timesync()
 
     def with_retries(self, what: str, request: Callable[[], int]) -> None:
         """Send a request until ACCEPTED, streaming setpoints in between; back-off 0.25, 0.5, 1 ... s."""

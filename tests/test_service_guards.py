@@ -298,8 +298,10 @@ def test_the_loop_says_when_it_cannot_keep_up(cfg):
     counters = {"foreign_datagrams": 0, "foreign_addresses": 0, "junk_datagrams": 0, "bad_frames": 0,
                 "truncated_datagrams": 0, "unknown_messages": 0, "other_ids": 0}
     link = SimpleNamespace(counters=counters, unsigned_rejected=0)
+    from offboard.service.latency import LatencyCompensator
+
     session = SimpleNamespace(cfg=cfg, period_s=0.001, lockstep=False, link=link, decoder=StateDecoder(),
-                              say=said.append)
+                              say=said.append, latency=LatencyCompensator(cfg, "attitude", lockstep=False))
     rec = SimpleNamespace(n=0)
     loop = FlightLoop(session, None, builtin_mission("hover"), rec, None, 10.0, progress=False)
     loop._seen = loop._counts()

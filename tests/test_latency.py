@@ -167,6 +167,25 @@ def test_the_horizon_is_the_state_age_plus_the_setpoints_way_back(cfg):
     assert late == pytest.approx(0.1) and comp.capped == 1
 
 
+def test_a_position_older_than_its_attitude_is_brought_to_its_time(cfg):
+    """A vehicle that streams LOCAL_POSITION_NED slower than ATTITUDE: the position (stamped 15 ms before the
+    attitude) is predicted over its own 15 ms more, the attitude only over the horizon."""
+    comp, now = _fed(cfg)
+    st = VehicleState.from_vector(X0)
+    h = comp.prepare(st, 199, now, position_ms=184)
+    ref = np.empty(12)
+    est, hist = comp.estimator, comp.history
+    s_p, s_t = est.sample_time_s(184), est.sample_time_s(199)
+    caught_up = X0.copy()
+    comp.kernel(X0, s_p, s_t, hist.times[:hist.n], hist.inputs[:hist.n], hist.n, comp.d, ref)
+    caught_up[0:6] = ref[0:6]  # position and velocity at the attitude's time; the attitude as measured
+    comp.kernel(caught_up, s_t, s_t + h, hist.times[:hist.n], hist.inputs[:hist.n], hist.n, comp.d, ref)
+    np.testing.assert_allclose(comp.state.to_vector(), ref, rtol=0, atol=1e-12)
+    assert float(np.linalg.norm(ref[0:3] - X0[0:3])) > float(np.linalg.norm(0.04 * X0[3:6])) + 1e-3, \
+        "the position moved over its own lag too, not only over the horizon"
+    assert comp.report()["position_catch_ups"] == 1
+
+
 @pytest.mark.parametrize("lockstep, sets", [(True, ()), (False, ("service.latency_compensation=off",))])
 def test_lockstep_and_off_predict_nothing(cfg, lockstep, sets):
     comp, now = _fed(cfg, lockstep=lockstep, sets=sets)

@@ -187,7 +187,7 @@ class FlightLoop:
         and published stays the measured state against the reference of t."""
         s, ref, lat = self.session, self.ref, self.latency
         st = s.state
-        h = lat.prepare(st, ms, time.monotonic()) if lat.enabled else 0.0
+        h = lat.prepare(st, ms, time.monotonic(), s.decoder.pos_ms) if lat.enabled else 0.0
         self.source.sample(t, ref)
         t_c0 = time.perf_counter_ns()
         st_c, ref_c = st, ref

@@ -233,6 +233,7 @@ class LatencyCompensator:
         self.horizon_s = 0.0
         self.steps = 0  # steps predicted
         self.capped = 0  # steps whose horizon was cut to latency_max_ms
+        self.position_catch_ups = 0  # steps whose position was older than their attitude, brought to its time
         self._h_sum, self.horizon_max_s = 0.0, 0.0
 
     def reset(self) -> None:
@@ -242,9 +243,11 @@ class LatencyCompensator:
         self._prev = None
         self.horizon_s = 0.0
 
-    def prepare(self, st: VehicleState, time_boot_ms: int, now_s: float) -> float:
+    def prepare(self, st: VehicleState, time_boot_ms: int, now_s: float, position_ms: int | None = None) -> float:
         """The horizon H (s) for the state ``st`` stamped ``time_boot_ms``; if > 0, ``self.state`` is ``st``
-        predicted by H. 0 when compensation is off, in lockstep, or before anything was measured or sent."""
+        predicted by H. 0 when compensation is off, in lockstep, or before anything was measured or sent.
+        ``position_ms``: the stamp of its position and velocity when older than its attitude (a vehicle that streams
+        LOCAL_POSITION_NED slower than ATTITUDE): they are first brought to the attitude's time."""
         est = self.estimator
         if not self.enabled or est.min_offset_s is None:
             self.horizon_s = 0.0
@@ -261,6 +264,12 @@ class LatencyCompensator:
             self.horizon_s = 0.0
             self._prev = (s_t, x.copy())
             return 0.0
+        if position_ms is not None and 0 < time_boot_ms - position_ms <= 1000.0 * self.max_s:
+            s_p = est.sample_time_s(position_ms)
+            i0 = hist.since(s_p)
+            self.kernel(x, s_p, s_t, hist.times[i0:hist.n], hist.inputs[i0:hist.n], hist.n - i0, self.d, self._xp)
+            x[0:6] = self._xp[0:6]
+            self.position_catch_ups += 1
         self._update_residual(s_t, x)
         i0 = hist.since(s_t)
         self.kernel(x, s_t, s_t + h, hist.times[i0:hist.n], hist.inputs[i0:hist.n], hist.n - i0, self.d, self._xp)
@@ -299,5 +308,6 @@ class LatencyCompensator:
         r = {"compensation": self.mode_name, **self.estimator.report(),
              "horizon_mean_ms": round(1000.0 * self._h_sum / self.steps, 3) if self.steps else 0.0,
              "horizon_max_ms": round(1000.0 * self.horizon_max_s, 3), "steps_predicted": self.steps,
-             "horizon_capped": self.capped, "residual_m_s2": [round(float(v), 4) for v in self.d[:3]]}
+             "horizon_capped": self.capped, "position_catch_ups": self.position_catch_ups,
+             "residual_m_s2": [round(float(v), 4) for v in self.d[:3]]}
         return r

@@ -89,6 +89,7 @@ class ServiceRun:
         self.flight: FlightLoop | None = None
         self.lost = False  # the vehicle was lost in flight (VehicleLost)
         self.rss_mb: dict[str, float | None] = {"offboard_entry": None, "end": None}
+        self.cpu_s: float | None = None  # this process's CPU time over the flight loop (all threads)
 
     def execute(self) -> tuple[int, str, bool]:
         """Fly; (exit code, stop reason, completed). Whatever happens, everything opened is closed again."""
@@ -129,14 +130,17 @@ class ServiceRun:
         o, cfg, say = self.opts, self.cfg, self.console.say
         stack.enter_context(self.stop.installed())
         mission = self._prepare_mission()
-        ctrl = self._prepare_controller()
+        # listen first (what a vehicle sends meanwhile waits in the socket), then start the built-in vehicle, and
+        # prepare the controller while it boots (issue 11: the two start-ups overlap); the vehicle is only
+        # touched once the controller is ready
+        link = stack.enter_context(open_link(o.host, o.udp_port, o.signing_key,
+                                             None if o.no_tlog else self.out_dir / "flight.tlog",
+                                             cfg.service.tlog_max_mb))
         if o.sim:
             sim = SimProcess.for_service(o, self.period_s)
             say("starting the built-in vehicle: " + sim.describe())
             stack.enter_context(sim)
-        link = stack.enter_context(open_link(o.host, o.udp_port, o.signing_key,
-                                             None if o.no_tlog else self.out_dir / "flight.tlog",
-                                             cfg.service.tlog_max_mb))
+        ctrl = self._prepare_controller()
         say(f"listening on udp {o.host}:{o.udp_port}; waiting for a vehicle that answers ...")
         info = link.wait_heartbeat(cfg.service.connect_timeout_s, o.sysid, stop=self.stop)
         dialect = dialect_for(info)
@@ -158,7 +162,11 @@ class ServiceRun:
         self.rss_mb["offboard_entry"] = rss_mb()
         say(f"vehicle {info.sysid} armed and in {dialect.offboard_mode}; flying {self.duration_s:g} s with "
             f"{o.controller}, output {o.output}, mission {mission.name or self.mission_arg}")
-        self.flight.run(t0_ms)
+        cpu0 = time.process_time()
+        try:
+            self.flight.run(t0_ms)
+        finally:
+            self.cpu_s = time.process_time() - cpu0
         if self.flight.end_reason:
             say(self.flight.end_reason)
         if self.flight.landing:
@@ -268,6 +276,7 @@ class ServiceRun:
                                                     "max_mb": self.cfg.service.tlog_max_mb},
             "rss_mb": dict(self.rss_mb),
             "latency": {**s.latency.report(), "timesync_requests_answered": s.timesync_answered},
+            "cpu_s": self.cpu_s,  # the service's CPU over the loop (user + system, all threads): cost per step
         }
 
 

@@ -198,7 +198,8 @@ class BehavioursMixin:
         return self._finite_or_zero(*self.attitude_control(q_sp, thrust_N, on_ground))
 
     def _finite_or_zero(self, thrust_N, torque):
-        if not math.isfinite(thrust_N) or not np.all(np.isfinite(torque)):
+        isf = math.isfinite  # (three scalar checks: np.all(np.isfinite(.)) costs 2 us every step)
+        if not (isf(thrust_N) and isf(torque[0]) and isf(torque[1]) and isf(torque[2])):
             self.warn_limited("nonfinite_actuation", "internal: non-finite actuation replaced by zero")
             return 0.0, np.zeros(3)
         return thrust_N, torque
@@ -222,7 +223,7 @@ class BehavioursMixin:
         rates_frd = self.att.shape_rate_setpoint(rates_frd, self.vehicle.dt_s)
         torque = self.att.rates_to_torque(x[6:9], x[9:12], rates_frd, self.vehicle.dt_s, landed=on_ground)
         self.last_rate_sp = self.att.last_rate_sp_frd
-        self.last_q_sp = tuple(self.vehicle.quaternion_ned())
+        self.last_q_sp = tuple(self.vehicle.quaternion_ned().tolist())
         self.last_thrust_norm = thrust_N / self.model.thrust_max_N
         self.last_type_mask = TM_RATE_LOOP
         return thrust_N, torque
@@ -232,7 +233,7 @@ class BehavioursMixin:
         torque = frames.frd_to_flu(sp.torque_norm_frd) * self.model.torque_max_N_m
         self.last_torque_norm = sp.torque_norm_frd.copy()
         self.last_thrust_norm = sp.thrust
-        self.last_q_sp = tuple(self.vehicle.quaternion_ned())
+        self.last_q_sp = tuple(self.vehicle.quaternion_ned().tolist())
         self.last_rate_sp = np.zeros(3)
         self.last_type_mask = TM_ACTUATORS
         return thrust_N, torque

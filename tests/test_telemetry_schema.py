@@ -33,6 +33,8 @@ LEGACY_FIELDS = {
     "setpoint": ["time_s", "mode", "thrust", "thrust_N", "torque_N_m", "q", "rates_frd_rad_s", "saturated"],
 }
 LEGACY_AXIS_FIELDS = ["e", "rho", "lower", "upper", "eps", "delta_u", "violations"]
+# topics added since, after the legacy ones (issue 10: the link's latency)
+ADDED_FIELDS = {"link": ["time_s", "compensation", "delay_ms", "rtt_ms", "horizon_ms", "timesync_answers"]}
 
 
 def test_docs_hold_exactly_the_schema_table():
@@ -65,7 +67,7 @@ def _step(cfg, output: OutputMode):
 def test_payloads_are_the_dataclasses_as_json(cfg, output):
     """to_topics builds its dicts without dataclasses.asdict (issue 11: a fifth of the cost): the same bytes."""
     _, _, _, _, snap = _step(cfg, output)
-    parts = (snap.telemetry, snap.envelope, snap.ssnn_position, snap.ssnn_attitude, snap.setpoint)
+    parts = (snap.telemetry, snap.envelope, snap.ssnn_position, snap.ssnn_attitude, snap.setpoint, snap.link)
     assert snap.to_topics() == {k: json.dumps(asdict(p)).encode() for k, p in zip(TOPICS, parts)}
 
 
@@ -73,9 +75,9 @@ def test_payloads_are_the_dataclasses_as_json(cfg, output):
 def test_payloads_keep_their_names_and_shapes(cfg, output):
     ctrl, st, out, sp, snap = _step(cfg, output)
     topics = snap.to_topics()
-    assert list(topics) == list(LEGACY_FIELDS) == list(TOPICS)
+    assert list(topics) == list(LEGACY_FIELDS) + list(ADDED_FIELDS) == list(TOPICS)
     payloads = {k: json.loads(v) for k, v in topics.items()}
-    for key, names in LEGACY_FIELDS.items():
+    for key, names in {**LEGACY_FIELDS, **ADDED_FIELDS}.items():
         assert list(payloads[key]) == names, key
     axes = payloads["envelope"]["axes"]
     assert list(axes) == ["x", "y", "z", "phi", "theta", "psi"]

@@ -71,10 +71,14 @@ class SetpointEncoder:
 
     def encode(self, time_boot_ms: int, out: ControlOutput, state: VehicleState) -> WireSetpoint:
         """The setpoint for ``out``, the controller's answer to ``state`` (the rates need its attitude)."""
-        sp = self._encode(time_boot_ms, out, state)
-        values = sp.q_wxyz or sp.rates_frd_rad_s or sp.torque_frd01
-        if not (_isfinite(sp.thrust01) and _isfinite(values[0]) and _isfinite(values[1]) and _isfinite(values[2])
-                and (len(values) == 3 or _isfinite(values[3]))):
+        try:
+            sp = self._encode(time_boot_ms, out, state)
+            values = sp.q_wxyz or sp.rates_frd_rad_s or sp.torque_frd01
+            finite = (_isfinite(sp.thrust01) and _isfinite(values[0]) and _isfinite(values[1])
+                      and _isfinite(values[2]) and (len(values) == 3 or _isfinite(values[3])))
+        except (ValueError, OverflowError):  # an infinite angle has no wrapped value (found by tests/test_properties)
+            finite = False
+        if not finite:
             self.nonfinite += 1
             return self.neutral(time_boot_ms, float(state.euler_rad[2]) if np.isfinite(state.euler_rad[2]) else 0.0,
                                 hover=True)

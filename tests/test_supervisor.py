@@ -219,8 +219,12 @@ class _Session:
     """What FlightLoop._step touches of a session: its state, encoder and send (nothing on the wire)."""
 
     def __init__(self, cfg, st):
+        from offboard.service.latency import LatencyCompensator
+        from offboard.service.setpoints import OutputMode
+
         self.cfg, self.state, self.period_s, self.lockstep, self.sent = cfg, st, 0.001, True, []
         self.encoder = self
+        self.latency = LatencyCompensator(cfg, OutputMode.TORQUE, lockstep=True)  # lockstep: nothing predicted
 
     def encode(self, ms, out, st):
         return ("setpoint", ms, out.thrust_N)

@@ -103,15 +103,26 @@ def floor(round_trips: int, crc: str = "fastcrc") -> dict:
 
 
 def lockstep(output: str, duration_s: float | None) -> dict:
+    """One flight; besides the service's figures, simbridge's CPU per step (its ``--stats`` file: the CPU it spent
+    serving, from its boot to its stop, so a little more than the flight's)."""
     with temp_dir("loop") as tmp:
-        s = run_service(service_cmd(Path(tmp), output, lockstep=True, duration_s=duration_s))
-        return {"output": output, **flight_figures(s, Path(tmp))}
+        stats_file = Path(tmp) / "simbridge-stats.json"
+        s = run_service(service_cmd(Path(tmp) / "run", output, lockstep=True, duration_s=duration_s,
+                                    extra=(f"--sim-args=--stats {stats_file}",)))
+        fig = {"output": output, **flight_figures(s, Path(tmp) / "run")}
+        try:
+            sim_cpu_s = json.loads(stats_file.read_text()).get("cpu_time_s")
+        except (OSError, ValueError):
+            sim_cpu_s = None
+        fig["sim_cpu_us_per_step"] = 1e6 * sim_cpu_s / fig["steps"] if sim_cpu_s else None
+        return fig
 
 
 def table(res: dict) -> str:
     """The README's rows: medians over the runs (range in brackets)."""
-    rows = ["| what | runs | wall s | x real time | us per step (mean) | step p50 / p99 us | service CPU us/step |",
-            "|---|---|---|---|---|---|---|"]
+    rows = ["| what | runs | wall s | x real time | us per step (mean) | x floor (same run) | step p50 / p99 us "
+            "| CPU us/step: service / simbridge |",
+            "|---|---|---|---|---|---|---|---|"]
     for crc in ("fastcrc", "python-crc"):
         fl = [f for f in res["floors"] if f["crc"] == crc]
         if fl:
@@ -119,7 +130,7 @@ def table(res: dict) -> str:
             label = "fastcrc" if crc == "fastcrc" else "pymavlink's pure-Python CRC"
             rows.append(f"| floor: bare pymavlink exchange, {fl[0]['round_trips']} round trips ({label}) | {len(fl)} | "
                         f"{fmt(stats(f['wall_s'] for f in fl)['median'])} | - | {fmt(stats(us)['median'])} "
-                        f"({fmt(min(us))}-{fmt(max(us))}) | {fmt(stats(f['median_us'] for f in fl)['median'])} / "
+                        f"({fmt(min(us))}-{fmt(max(us))}) | - | {fmt(stats(f['median_us'] for f in fl)['median'])} / "
                         f"{fmt(stats(f['p99_us'] for f in fl)['median'])} | - |")
     floor_us = stats(f["us_per_round_trip"] for f in res["floors"] if f["crc"] == "fastcrc")["median"]
     for output in ("torque", "attitude"):
@@ -128,13 +139,17 @@ def table(res: dict) -> str:
             continue
         wall = [f["wall_s"] for f in fl]
         us = [f["us_per_step"] for f in fl]
-        ratio = f", {stats(us)['median'] / floor_us:.2f}x floor" if floor_us else ""
+        ratio = f", {stats(us)['median'] / floor_us:.2f}x the median floor" if floor_us else ""
+        pair = [f["floor_ratio"] for f in fl if f.get("floor_ratio")]
+        pair_txt = f"{stats(pair)['median']:.2f} ({min(pair):.2f}-{max(pair):.2f})" if pair else "-"
+        sim_cpu = stats(f["sim_cpu_us_per_step"] for f in fl if f.get("sim_cpu_us_per_step"))["median"]
         rows.append(f"| lockstep 1 kHz, {output} ({fl[0]['steps']} steps) | {len(fl)} | {fmt(stats(wall)['median'])} "
                     f"({fmt(min(wall))}-{fmt(max(wall))}) | {fmt(stats(f['realtime_factor'] for f in fl)['median'], 2)}"
-                    f" | {fmt(stats(us)['median'])} ({fmt(min(us))}-{fmt(max(us))}){ratio} | "
+                    f" | {fmt(stats(us)['median'])} ({fmt(min(us))}-{fmt(max(us))}){ratio} | {pair_txt} | "
                     f"{fmt(stats(f['period_p50_us'] for f in fl)['median'])} / "
                     f"{fmt(stats(f['period_p99_us'] for f in fl)['median'])} | "
-                    f"{fmt(stats(f['service_cpu_us_per_step'] for f in fl)['median'])} |")
+                    f"{fmt(stats(f['service_cpu_us_per_step'] for f in fl)['median'])} / "
+                    f"{fmt(sim_cpu) if sim_cpu else '-'} |")
     return "\n".join(rows)
 
 
@@ -152,9 +167,12 @@ def main(argv=None) -> int:
         if r == 0:
             print("floor with pymavlink's pure-Python CRC ...", file=sys.stderr)
             res["floors"].append(floor(trips // 4, "python-crc"))
+        run_floor_us = res["floors"][-1 if r else -2]["us_per_round_trip"]  # this run's fastcrc floor
         for output in ("torque", "attitude"):
             print(f"run {r + 1}/{repeats}: lockstep {output} ...", file=sys.stderr)
-            res["lockstep"].append(lockstep(output, duration))
+            fig = lockstep(output, duration)
+            fig["floor_ratio"] = fig["us_per_step"] / run_floor_us  # against the floor of the same run
+            res["lockstep"].append(fig)
     res["machine_after"] = machine()
     res["table"] = table(res)
     print(f"\ncommit {res['machine_before']['commit']}; load before: {res['machine_before']['uptime']}; "

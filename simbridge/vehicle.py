@@ -21,7 +21,7 @@ from offboard.config import Config
 from offboard.model import frames
 from offboard.model.noise import MeasurementNoise
 from offboard.model.plant import PlantParams, QuadrotorPlant
-from offboard.model.scenario import Disturbance, disturbance_from_config, initial_state
+from offboard.model.scenario import KERNEL_NONE, Disturbance, disturbance_from_config, initial_state
 
 __all__ = ["ScenarioClockDisturbance", "SimVehicle", "LANDED_ON_GROUND_Z_M", "LANDED_MAX_CLIMB_M_S"]
 
@@ -51,6 +51,21 @@ class ScenarioClockDisturbance:
         if self.started_at_s is None or self.inner is None:
             return self._zero
         return self.inner(t_s - self.started_at_s)
+
+    def kernel_spec(self) -> tuple | None:
+        """The fused plant kernel's view (``offboard.model.plant_kernel``): zero before the start, (65) of
+        t - start_s after it; None (sampled in Python) for an inner disturbance the kernel does not compute."""
+        if self.started_at_s is None or self.inner is None:
+            return KERNEL_NONE
+        spec = getattr(self.inner, "kernel_spec", None)
+        if spec is None:
+            return None
+        spec = spec()
+        if spec[0] == 0:
+            return KERNEL_NONE
+        if spec[1] != 0.0:
+            return None
+        return (spec[0], self.started_at_s) + spec[2:]
 
 
 class SimVehicle:

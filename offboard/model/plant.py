@@ -159,15 +159,40 @@ class QuadrotorPlant:
         self.ground = ground
         self.x = x0.copy()
         self.steps = 0
-        self.last_thrust_N = 0.0
-        self.last_torque_N_m = np.zeros(3)
-        self.last_disturbance = np.zeros(6)
+        self._applied = np.zeros(4)  # the inputs that acted over the last step: [tau_f (N), tau (3, N m)]
+        self._d = np.zeros((3, 6))  # the disturbance at the last step's RK4 stage times t0, t0 + dt/2, t0 + dt
+        self._given = np.zeros((3, 6))  # (a disturbance the kernel cannot compute: its three vectors, from Python)
+        self._dist = np.zeros(4)  # (the paper's (65): start_s, jump_s, scale, jump_scale)
+        self._dist_spec: tuple | None = None
         tau = params.motor_time_constant_s
         self._lag_keep = math.exp(-self.dt_s / tau) if tau > 0 else 0.0  # share of the old actuator state kept
-        self._actuator: np.ndarray | None = None  # lagged [tau_f, tau (3)]; None until the first input
+        self._actuator = np.zeros(4)  # lagged [tau_f, tau (3)], once _lag_started (at the first input)
+        self._lag_started = False
         self.rotor_command = np.zeros(4)  # the rotors' lagged commands u (rotor_layout "x" / "plus")
         self._rotor_started = False
         self._rotor_out = np.zeros(4)
+        # the box (4): the whole step in one kernel (plant_kernel.py); the rotors take the general path
+        self.fused = params.rotor_B is None
+        from . import plant_kernel  # (here: it imports this module's kernels)
+
+        self._kernel = plant_kernel.fused_step
+        self._dist_given = plant_kernel.DIST_GIVEN
+        self._consts = plant_kernel.kernel_constants(params, self.dt_s, self._lag_keep)  # the kernel's numbers
+
+    @property
+    def last_thrust_N(self) -> float:
+        """tau_f (N) that acted over the last step (saturated, lagged)."""
+        return float(self._applied[0])
+
+    @property
+    def last_torque_N_m(self) -> np.ndarray:
+        """tau (3, N m) that acted over the last step (saturated, lagged)."""
+        return self._applied[1:4].copy()
+
+    @property
+    def last_disturbance(self) -> np.ndarray:
+        """The external disturbance at the start of the last step ([d_v (m/s^2), d_omega (rad/s^2)])."""
+        return self._d[0].copy()
 
     @property
     def t_s(self) -> float:
@@ -187,6 +212,43 @@ class QuadrotorPlant:
         return f, tq
 
     def step(self, thrust_N: float, torque_N_m: np.ndarray) -> np.ndarray:
+        """(4), the lag, RK4 over (1) and the ground: one ``dt_s``; returns the new state (a new array)."""
+        if self.fused:
+            return self.step3(thrust_N, torque_N_m[0], torque_N_m[1], torque_N_m[2])
+        return self.step_general(thrust_N, torque_N_m)
+
+    def step3(self, thrust_N: float, tau_phi: float, tau_theta: float, tau_psi: float) -> np.ndarray:
+        """:meth:`step` with the torques (N m) as three floats, through the fused kernel (plant_kernel.py; the box
+        (4) only: the rotors go through :meth:`step_general`)."""
+        if not self.fused:
+            return self.step_general(thrust_N, np.array([tau_phi, tau_theta, tau_psi], dtype=float))
+        p = self.params
+        t0, dt = self.steps * self.dt_s, self.dt_s
+        dist = self.disturbance
+        spec = dist.kernel_spec() if hasattr(dist, "kernel_spec") else None
+        if spec is None:
+            mode = self._dist_given
+            g = self._given
+            g[0] = dist(t0)
+            g[1] = dist(t0 + 0.5 * dt)
+            g[2] = dist(t0 + dt)
+        else:
+            mode = spec[0]
+            if spec != self._dist_spec:
+                self._dist_spec = spec
+                self._dist[:] = spec[1:]
+        x = self._kernel(self.x, float(thrust_N), float(tau_phi), float(tau_theta), float(tau_psi), t0, mode,
+                         self._dist, self._given, self._actuator, self._lag_started, self.ground, self._consts,
+                         p.mixer_inverse, self._applied, self._d)
+        self._lag_started = True
+        self.x = x
+        self.steps += 1
+        return x
+
+    def step_general(self, thrust_N: float, torque_N_m: np.ndarray) -> np.ndarray:
+        """The step from its pieces: (4) (``saturate_inputs``), the rotors or the lag, the disturbance sampled in
+        Python at the RK4 stage times, RK4 over (1), the ground. The rotor airframes' path, and the reference the
+        fused kernel is checked against."""
         p = self.params
         f, tq = self.saturate_inputs(thrust_N, torque_N_m)
         if p.rotor_B is not None:
@@ -210,14 +272,18 @@ class QuadrotorPlant:
                 x[9] = x[10] = x[11] = 0.0
         self.x = x
         self.steps += 1
-        self.last_thrust_N, self.last_torque_N_m, self.last_disturbance = f, tq, d0
+        self._applied[0] = f
+        self._applied[1:4] = tq
+        self._d[0], self._d[1], self._d[2] = d0, dm, d1
         return x
 
     def _lagged(self, f: float, tq: np.ndarray) -> tuple[float, np.ndarray]:
         """The actuators' first-order lag advanced one step (exact for the input held over it); its new value."""
         a = self._actuator
-        if a is None:
-            a = self._actuator = np.concatenate(([f], tq))
+        if not self._lag_started:
+            self._lag_started = True
+            a[0] = f
+            a[1:] = tq
         else:
             k = self._lag_keep
             a[0] = k * a[0] + (1.0 - k) * f

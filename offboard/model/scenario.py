@@ -81,6 +81,10 @@ class PaperReference:
 
 # ---------------------------------------------------------------------------------------------------- eq. (65)
 
+# a disturbance's ``kernel_spec()`` (optional): how the plant's fused kernel computes it without calling Python
+# (plant_kernel.DIST_*): (mode, start_s, jump_s, scale, jump_scale); a disturbance without one is sampled in Python
+KERNEL_NONE = (0, 0.0, 0.0, 1.0, 1.0)
+
 def disturbance(t_s: float, jump_s: float = 30.0) -> np.ndarray:
     """Eq. (65): [d_x, d_y, d_z] (m/s^2) and [d_phi, d_theta, d_psi] (rad/s^2), mutating at t = jump_s.
 
@@ -128,12 +132,22 @@ class PaperDisturbance:
             d *= k
         return d
 
+    def kernel_spec(self) -> tuple:
+        """What the plant's fused kernel needs to compute this disturbance itself (plant_kernel.py): (mode,
+        start_s, jump_s, scale, jump_scale); the same operations, so the same bits."""
+        if not self.enabled:
+            return KERNEL_NONE
+        return (1, 0.0, float(self.jump_s), self.scale, self.jump_scale)
+
 
 class NoDisturbance:
     """No external disturbance."""
 
     def __call__(self, t_s: float) -> np.ndarray:
         return np.zeros(6)
+
+    def kernel_spec(self) -> tuple:
+        return KERNEL_NONE
 
 
 class GustDisturbance:

@@ -29,6 +29,7 @@ from offboard.mavlink.protocol import GUARDED_MESSAGE_IDS
 from offboard.mavlink.signing import SigningState, harden, signing_timestamp_now, vehicle_allows_unsigned
 
 from .faults import FaultInjector
+from .lean import FieldPacker, SetpointDecoder
 
 __all__ = ["UdpLink"]
 
@@ -83,7 +84,9 @@ class UdpLink:
         harden(self.mav)
         self.mav.robust_parsing = True
         self.lean = FrameDecoder(self.mav, LEAN_IDS)
+        self.lean_setpoint = SetpointDecoder(self.mav)  # a datagram of one setpoint: no pymavlink object (lean.py)
         self.packer = FramePacker(self.mav)  # pymavlink's bytes (and, signed, pymavlink's packing)
+        self.field_packer = FieldPacker(self.mav, self.packer)
         self.signing = signing_key is not None
         self.counters = {"datagrams_in": 0, "datagrams_out": 0, "bad_datagrams": 0, "signature_rejected": 0,
                          "send_errors": 0, "unpackable_messages": 0, "unknown_messages": 0, "peers_admitted": 0,
@@ -222,9 +225,10 @@ class UdpLink:
                     self._unpackable(m.get_type(), exc)
                     continue
                 self._add_to_batch(data)
+            pack_fields = self.field_packer.pack
             for cls, args in fields:
                 try:
-                    data = packer.pack(cls, *args)
+                    data = pack_fields(cls, args)
                 except PACK_ERRORS as exc:
                     self._unpackable(cls.msgname, exc)
                     continue
@@ -279,6 +283,10 @@ class UdpLink:
 
     def _parse(self, data: bytes, addr) -> list:
         self.counters["datagrams_in"] += 1
+        m = self.lean_setpoint.decode(data)  # None unless the datagram is one good unsigned setpoint frame
+        if m is not None:
+            self._heard(addr, m, time.monotonic())
+            return [m]
         good = self.lean.decode(data)  # None unless pymavlink would accept the whole datagram as it is
         if good is not None:
             self._heard(addr, good[0], time.monotonic())

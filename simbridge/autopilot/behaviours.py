@@ -55,6 +55,8 @@ TM_ATTITUDE_LOOP = 0
 TM_RATE_LOOP = int(AttitudeMask.ATTITUDE_IGNORE)
 TM_ACTUATORS = int(AttitudeMask.ATTITUDE_IGNORE | AttitudeMask.RATES_IGNORE)
 
+ZERO3 = (0.0, 0.0, 0.0)
+
 # parameters of both personalities that set the rate-loop bandwidth (OURS; see inner_loop.InnerLoopGains)
 RATE_BANDWIDTH_PARAMS = ("SIM_RATE_BW_RP", "SIM_RATE_BW_Y")
 
@@ -82,7 +84,7 @@ class BehavioursMixin:
         self._att_rate_sp = np.zeros(3)
         self.last_thrust_norm = 0.0
         self.last_type_mask = TM_ATTITUDE_LOOP
-        self.last_torque_norm = np.zeros(3)
+        self.last_torque_norm = ZERO3
 
     # ----------------------------------------------------------------------------------------------- inner loops
     def inner_loop_profile(self) -> str:
@@ -223,20 +225,42 @@ class BehavioursMixin:
         rates_frd = self.att.shape_rate_setpoint(rates_frd, self.vehicle.dt_s)
         torque = self.att.rates_to_torque(x[6:9], x[9:12], rates_frd, self.vehicle.dt_s, landed=on_ground)
         self.last_rate_sp = self.att.last_rate_sp_frd
-        self.last_q_sp = tuple(self.vehicle.quaternion_ned().tolist())
+        self.last_q_sp_of(self.vehicle.sensed())
         self.last_thrust_norm = thrust_N / self.model.thrust_max_N
         self.last_type_mask = TM_RATE_LOOP
         return thrust_N, torque
 
     def actuator_control(self, sp: Setpoint, thrust_N: float):
-        # group 0 controls are FRD-signed roll/pitch/yaw; the paper's channels are FLU (docs/frames.md)
-        torque = frames.frd_to_flu(sp.torque_norm_frd) * self.model.torque_max_N_m
-        self.last_torque_norm = sp.torque_norm_frd.copy()
+        """Thrust (N) and paper torques (N m, a tuple of floats) of an actuator setpoint: group 0 controls are
+        FRD-signed roll/pitch/yaw, the paper's channels FLU (docs/frames.md), times tau_max of (4) (the arithmetic of
+        ``frames.frd_to_flu(c) * torque_max_N_m``, on floats)."""
+        c = sp.torque_norm_frd
+        tm = self.model.torque_max_N_m
+        torque = (c[0] * tm[0], -c[1] * tm[1], -c[2] * tm[2])
+        self.last_torque_norm = tuple(c)
         self.last_thrust_norm = sp.thrust
-        self.last_q_sp = tuple(self.vehicle.quaternion_ned().tolist())
-        self.last_rate_sp = np.zeros(3)
+        self.last_q_sp_of(self.vehicle.sensed())
+        self.last_rate_sp = ZERO3
         self.last_type_mask = TM_ACTUATORS
         return thrust_N, torque
+
+    # the attitude reported in ATTITUDE_TARGET under rate or actuator control: the vehicle's own, computed when a
+    # message needs it (the state array it comes from is replaced, not changed, at every plant step)
+    @property
+    def last_q_sp(self) -> tuple:
+        q = self._last_q_sp
+        if q is None:
+            q = self._last_q_sp = tuple(frames.paper_euler_to_ned_quaternion(self._last_q_state[6:9]).tolist())
+        return q
+
+    @last_q_sp.setter
+    def last_q_sp(self, q: tuple) -> None:
+        self._last_q_sp = q
+
+    def last_q_sp_of(self, sensed_state: np.ndarray) -> None:
+        """ATTITUDE_TARGET's q = the attitude of ``sensed_state`` (the 12-vector of ``SimVehicle.sensed``)."""
+        self._last_q_sp = None
+        self._last_q_state = sensed_state
 
     def offboard_actuation(self, on_ground: bool):
         """Thrust and torques under the current setpoint, or None (no setpoint: the caller holds)."""

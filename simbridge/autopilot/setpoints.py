@@ -19,6 +19,7 @@ from offboard.mavlink.protocol import AttitudeMask
 __all__ = ["SetpointKind", "Setpoint", "AttitudeTargetRules", "PX4_ATTITUDE_TARGET", "ARDUPILOT_ATTITUDE_TARGET",
            "SetpointsMixin", "finite"]
 
+ZERO3 = (0.0, 0.0, 0.0)
 # OURS: a quaternion further than this from unit length that PX4 normalises is counted as clamped
 QUATERNION_NORMALISED_COUNTS_AS_CLAMPED = 1e-3
 
@@ -41,9 +42,9 @@ class Setpoint:
     t_s: float
     type_mask: int = 0
     q: tuple = (1.0, 0.0, 0.0, 0.0)
-    rates_frd: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    rates_frd: np.ndarray | tuple = field(default_factory=lambda: np.zeros(3))  # rad/s, FRD
     thrust: float = 0.0
-    torque_norm_frd: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    torque_norm_frd: tuple[float, float, float] = (0.0, 0.0, 0.0)  # -1..1, FRD (SET_ACTUATOR_CONTROL_TARGET)
 
 
 @dataclass(frozen=True)
@@ -135,13 +136,17 @@ class SetpointsMixin:
         if msg.group_mlx != 0:
             self.reject("setpoints_rejected_invalid", f"actuator group {msg.group_mlx} (only 0 is supported)")
             return
-        c = [float(v) for v in msg.controls[:4]]
-        if not finite(*c):
+        c = msg.controls
+        c0, c1, c2, c3 = float(c[0]), float(c[1]), float(c[2]), float(c[3])
+        isf = math.isfinite  # (scalar checks: this runs at every lockstep step)
+        if not (isf(c0) and isf(c1) and isf(c2) and isf(c3)):
             self.reject("setpoints_rejected_nonfinite", "non-finite actuator control")
             return
-        torque = np.array([self.clamp(c[i], -1.0, 1.0) for i in range(3)])
-        thrust = self.clamp(c[3], 0.0, 1.0)
-        self.accept_setpoint(Setpoint(SetpointKind.ACTUATOR, self.t, 0, thrust=thrust, torque_norm_frd=torque))
+        if not (-1.0 <= c0 <= 1.0 and -1.0 <= c1 <= 1.0 and -1.0 <= c2 <= 1.0 and 0.0 <= c3 <= 1.0):
+            c0, c1, c2 = self.clamp(c0, -1.0, 1.0), self.clamp(c1, -1.0, 1.0), self.clamp(c2, -1.0, 1.0)
+            c3 = self.clamp(c3, 0.0, 1.0)
+        self.accept_setpoint(Setpoint(SetpointKind.ACTUATOR, self.t, 0, rates_frd=ZERO3, thrust=c3,
+                                      torque_norm_frd=(c0, c1, c2)))
 
     @staticmethod
     def _well_formed(msg) -> bool:

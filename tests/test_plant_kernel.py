@@ -1,0 +1,103 @@
+"""The fused plant kernel (offboard/model/plant_kernel.py, issue 11) gives the bits of the general step: (4), the
+motor lag, the disturbance (65) (on a scenario clock, with its t = 30 s jump), RK4 over (1) and the ground, step
+for step, with saturated and non-finite demands."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from offboard.config import load_config
+from offboard.model.plant import PlantParams, QuadrotorPlant
+from offboard.model.plant_kernel import paper_disturbance_into
+from offboard.model.scenario import (ChannelScaled, GustDisturbance, NoDisturbance, PaperDisturbance, disturbance,
+                                     initial_state)
+from offboard.paths import DEFAULT_CONFIG
+from simbridge.vehicle import ScenarioClockDisturbance
+
+CFG = load_config(DEFAULT_CONFIG)
+
+
+def _fly(params, fused: bool, make_dist, ground: bool, steps: int, seed: int = 3) -> np.ndarray:
+    """Random demands around hover, beyond the box (4) and sometimes NaN / inf; every step's state, inputs that
+    acted and disturbance, as one array."""
+    p = QuadrotorPlant(params, initial_state(CFG.scenario), 0.001, make_dist(), ground=ground)
+    p.fused = fused and p.fused
+    rng = np.random.default_rng(seed)
+    fmax = params.thrust_max_N
+    rows = []
+    for k in range(steps):
+        f = rng.normal(0.45 * fmax, 0.6 * fmax)
+        tq = rng.normal(0.0, 1.5, 3) * params.torque_max_N_m
+        if k % 997 == 0:
+            f = math.nan
+        if k % 1231 == 0:
+            tq[1] = math.inf
+        if k % 1409 == 0:
+            tq[2] = -math.nan
+        x = p.step(f, tq)
+        rows.append(np.concatenate([x, [p.last_thrust_N], p.last_torque_N_m, p.last_disturbance]))
+    return np.array(rows)
+
+
+def _clock(inner, start_s=0.2345):
+    def make():
+        c = ScenarioClockDisturbance(inner())
+        c.start(start_s)
+        return c
+    return make
+
+
+CASES = {
+    "paper": lambda: PaperDisturbance(True, 30.0),
+    "paper-clock": _clock(lambda: PaperDisturbance(True, 30.0)),
+    "paper-scaled": _clock(lambda: PaperDisturbance(True, 30.0, scale=0.7, jump_scale=2.5)),
+    "off": lambda: PaperDisturbance(False),
+    "none": NoDisturbance,
+    "clock-not-started": lambda: ScenarioClockDisturbance(PaperDisturbance(True, 30.0)),
+    "gust": lambda: GustDisturbance((0.3, -0.2, 0.0), 1.5, 0.8, 4.0, 1.0, seed=5),
+    "channel-scaled-clock": _clock(lambda: ChannelScaled(PaperDisturbance(True, 30.0), [1, 2, 0.5, 1, 1, 3])),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+@pytest.mark.parametrize("lag_s", [0.0, 0.025])
+def test_fused_step_is_the_general_step_bit_for_bit(case, lag_s):
+    params = dataclasses.replace(PlantParams.from_model(CFG.plant), motor_time_constant_s=lag_s)
+    steps = 31500 if case.startswith("paper") else 4000  # the paper cases cross the t = 30 s jump
+    for ground in (True, False):
+        general = _fly(params, False, CASES[case], ground, steps)
+        fused = _fly(params, True, CASES[case], ground, steps)
+        assert general.tobytes() == fused.tobytes(), (case, lag_s, ground)
+
+
+def test_step3_is_step():
+    params = PlantParams.from_model(CFG.plant)
+    a = QuadrotorPlant(params, initial_state(CFG.scenario), 0.001, PaperDisturbance(), ground=True)
+    b = QuadrotorPlant(params, initial_state(CFG.scenario), 0.001, PaperDisturbance(), ground=True)
+    for k in range(500):
+        tq = (0.01 * math.sin(k), -0.02, 0.5 * math.cos(k))
+        assert a.step(20.0 + k % 7, np.array(tq)).tobytes() == b.step3(20.0 + k % 7, *tq).tobytes()
+
+
+def test_kernel_disturbance_is_eq_65_bit_for_bit():
+    """numba's sin and cos are CPython's (the same libm): (65) in the kernel is (65) in scenario.py."""
+    out = np.empty(6)
+    rng = np.random.default_rng(0)
+    ts = np.concatenate([np.arange(0, 62000) * 0.0005, rng.uniform(-50.0, 200.0, 20000), [29.9995, 30.0, 30.0005]])
+    for t in ts.tolist():
+        paper_disturbance_into(t, 30.0, 1.0, 1.0, out)
+        assert out.tobytes() == disturbance(t, 30.0).tobytes(), t
+    for t in (1.0, 31.0):
+        paper_disturbance_into(t, 30.0, 0.5, 3.0, out)
+        assert out.tobytes() == PaperDisturbance(True, 30.0, 0.5, 3.0)(t).tobytes()
+
+
+def test_rotor_airframes_keep_the_general_path():
+    x500 = load_config(Path(__file__).resolve().parent.parent / "configs" / "airframes" / "x500_autopilot.toml")
+    params = PlantParams.from_model(x500.plant)
+    assert params.rotors and not QuadrotorPlant(params, np.zeros(12)).fused

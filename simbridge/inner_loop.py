@@ -163,8 +163,9 @@ class AttitudeRateController:
         """A body-rate setpoint as the rate loop takes it (here unchanged; ArduCopter's stock loop slews it)."""
         return rates_frd
 
-    def attitude_to_rates(self, q, q_sp, yaw_rate_ff_frd: float = 0.0) -> np.ndarray:
-        """PX4 AttitudeControl::update: body-rate setpoint (FRD) from current and desired NED<-FRD quaternions."""
+    def attitude_to_rates(self, q, q_sp, yaw_rate_ff_frd: float = 0.0) -> tuple[float, float, float]:
+        """PX4 AttitudeControl::update: body-rate setpoint (FRD, rad/s) from current and desired NED<-FRD
+        quaternions."""
         g = self.gains
         e_z = _dcm_z(q)
         e_z_d = _dcm_z(q_sp)
@@ -185,31 +186,57 @@ class AttitudeRateController:
         kp = g.attitude_p
         # PX4 divides the yaw gain by the yaw weight so the full setpoint is tracked at the nominal yaw gain
         kyaw = kp[2] / yw if yw > 1e-4 else kp[2]
-        rates = np.array([2.0 * sgn * qe[1] * kp[0], 2.0 * sgn * qe[2] * kp[1], 2.0 * sgn * qe[3] * kyaw])
-        rates[2] += yaw_rate_ff_frd
-        return np.clip(rates, -np.asarray(g.rate_max_rad_s), np.asarray(g.rate_max_rad_s))
+        rates = [2.0 * sgn * qe[1] * kp[0], 2.0 * sgn * qe[2] * kp[1], 2.0 * sgn * qe[3] * kyaw + yaw_rate_ff_frd]
+        rm = g.rate_max_rad_s
+        for i in range(3):  # (np.clip on floats)
+            if rates[i] < -rm[i]:
+                rates[i] = -rm[i]
+            elif rates[i] > rm[i]:
+                rates[i] = rm[i]
+        return rates[0], rates[1], rates[2]
 
     def rates_to_torque(self, euler_rad, euler_rate_rad_s, rate_sp_frd, dt_s: float,
-                        landed: bool = False) -> np.ndarray:
-        """Rate loop: desired FRD angular acceleration -> paper torque channels (N m), saturated to tau_max."""
-        rate_sp = np.minimum(np.maximum(rate_sp_frd, -self._rate_max), self._rate_max)
-        self.last_rate_sp_frd = rate_sp
-        rate = frames.paper_rates_to_frd_body_rates(euler_rad, euler_rate_rad_s)
-        err = rate_sp - rate
+                        landed: bool = False) -> tuple[float, float, float]:
+        """Rate loop: desired FRD angular acceleration -> paper torque channels (N m), saturated to tau_max.
+
+        On floats (it runs every plant step): the arithmetic of ``frames.paper_rates_to_frd_body_rates`` (the ZYX
+        kinematics W dTheta/dt, FLU -> FRD) and ``frames.frd_body_rates_to_paper_rates`` (W^-1, the linear part of
+        the kinematics), element by element in the same order, so the same bits as the array form."""
+        rm, kp, ki, J, tmax = self._rate_max, self._kp_rate, self._ki_rate, self.J, self.torque_max
+        sp = [rate_sp_frd[0], rate_sp_frd[1], rate_sp_frd[2]]
+        for i in range(3):  # (np.minimum(np.maximum(.)) on floats: NaN stays NaN)
+            if sp[i] < -rm[i]:
+                sp[i] = -rm[i]
+            elif sp[i] > rm[i]:
+                sp[i] = rm[i]
+        self.last_rate_sp_frd = rate_sp = tuple(sp)
+        phi, theta = euler_rad[0], euler_rad[1]
+        dphi, dtheta, dpsi = euler_rate_rad_s[0], euler_rate_rad_s[1], euler_rate_rad_s[2]
+        sphi, cphi, sth, cth = math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta)
+        rate = (dphi - dpsi * sth, -(dtheta * cphi + dpsi * sphi * cth), -(-dtheta * sphi + dpsi * cphi * cth))
+        err = (rate_sp[0] - rate[0], rate_sp[1] - rate[1], rate_sp[2] - rate[2])
+        integral = self.integral
         if landed:
-            self.integral[:] = 0.0  # PX4 resets the rate integrators while landed
-        alpha_frd = self._kp_rate * err + self.integral
-        # body FRD angular acceleration -> Euler accelerations (W^-1 alpha, the linear part of the kinematics)
-        euler_acc = frames.frd_body_rates_to_paper_rates(euler_rad, alpha_frd)
-        torque = self.J * euler_acc
-        tmax = self.torque_max
+            integral[:] = 0.0  # PX4 resets the rate integrators while landed
+        # body FRD angular acceleration (FLU: p, -q, -r) -> Euler accelerations
+        p = kp[0] * err[0] + integral[0]
+        q = -(kp[1] * err[1] + integral[1])
+        r = -(kp[2] * err[2] + integral[2])
+        tth = math.tan(theta)
+        torque = [J[0] * (p + q * sphi * tth + r * cphi * tth), J[1] * (q * cphi - r * sphi),
+                  J[2] * ((q * sphi + r * cphi) / cth)]
         if not landed:
             # anti-windup: integrate only the axes that are not saturated
             lim = self.gains.integral_limit_rad_s2
             for i in range(3):
                 if -tmax[i] < torque[i] < tmax[i]:
-                    self.integral[i] = min(max(self.integral[i] + self._ki_rate[i] * err[i] * dt_s, -lim), lim)
-        return np.minimum(np.maximum(torque, -tmax), tmax)
+                    integral[i] = min(max(integral[i] + ki[i] * err[i] * dt_s, -lim), lim)
+        for i in range(3):
+            if torque[i] < -tmax[i]:
+                torque[i] = -tmax[i]
+            elif torque[i] > tmax[i]:
+                torque[i] = tmax[i]
+        return torque[0], torque[1], torque[2]
 
 
 @dataclass(frozen=True)

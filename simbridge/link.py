@@ -252,10 +252,7 @@ class UdpLink:
         release = self.next_fault_release()
         if release is not None:
             timeout_s = min(timeout_s, release - time.monotonic())
-        try:
-            ready, _, _ = select.select([self.sock], [], [], max(0.0, timeout_s))
-        except (InterruptedError, ValueError):
-            ready = []
+        ready = self._wait(timeout_s)
         if ready:
             now = time.monotonic()
             queued = self._queued
@@ -280,6 +277,19 @@ class UdpLink:
                 else:
                     self._sendto(d, a)
         return out
+
+    def _wait(self, timeout_s: float) -> bool:
+        """Whether a datagram (or an error) is queued, waiting at most ``timeout_s`` for one. A poll object in whole
+        milliseconds, rounded down (cheaper than select's lists; an early return only means the caller asks again
+        for the rest), select below a millisecond."""
+        try:
+            if timeout_s >= 0.001:
+                return bool(self._queued(int(min(timeout_s, 3600.0) * 1000.0)))
+            if timeout_s <= 0.0:
+                return bool(self._queued(0))
+            return bool(select.select([self.sock], [], [], timeout_s)[0])
+        except (InterruptedError, ValueError, OverflowError):
+            return False
 
     def _parse(self, data: bytes, addr) -> list:
         self.counters["datagrams_in"] += 1

@@ -35,6 +35,7 @@ from .vehicle import SimVehicle
 __all__ = ["SimBridge"]
 
 MAX_CATCH_UP_STEPS = 200
+LOCKSTEP_DATAGRAMS_PER_POLL = 1
 LOCKSTEP_FRAME = (STREAM_IDS["ATTITUDE"], STREAM_IDS["LOCAL_POSITION_NED"])
 LOCKSTEP_CLASSES = (M.MAVLink_attitude_message, M.MAVLink_local_position_ned_message)
 WALL_CLOCK_STREAMS = (STREAM_IDS["HEARTBEAT"], STREAM_IDS["SYS_STATUS"], STREAM_IDS["EXTENDED_SYS_STATE"],
@@ -241,5 +242,7 @@ class SimBridge:
                         next_wall[mid] = now + n * dt
                     due = min(due, next_wall[mid])
             self.flush()
-            self.handle_messages(self.link.poll(max(0.0, due - time.monotonic())))
+            # one datagram per poll: each setpoint is answered before the next is read, as before, without the
+            # syscall that asks whether another is queued
+            self.handle_messages(self.link.poll(max(0.0, due - time.monotonic()), LOCKSTEP_DATAGRAMS_PER_POLL))
             self.link.save_signing_state()

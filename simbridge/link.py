@@ -53,6 +53,10 @@ URGENT_SAVE_IDS = GUARDED_MESSAGE_IDS - SETPOINT_IDS
 SIGNING_STATE_SAVE_S = 1.0
 PACK_ERRORS = (struct.error, OverflowError, ValueError, TypeError)  # a field that does not fit its wire type
 SIGNING_STATE_URGENT_S = 0.2
+# OURS: the longest SO_RCVTIMEO of lockstep's blocking read (ms); also how late a stop signal may be seen at most
+RCVTIMEO_MAX_MS = 64
+_DONTWAIT = socket.MSG_DONTWAIT
+_timeval = struct.Struct("@ll")  # struct timeval (s, us)
 # what a client sends every step, decoded on the lean path when a datagram holds nothing else (issue 11; never with
 # signing on: then every datagram goes through pymavlink and the HMAC-first check)
 LEAN_IDS = tuple(SETPOINT_IDS) + (mavlink2.MAVLINK_MSG_ID_HEARTBEAT,)
@@ -64,7 +68,11 @@ class UdpLink:
                  signing_state_path=None):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(tuple(bind))
-        self.sock.setblocking(False)
+        # blocking, so that lockstep's wait and read can be one recvfrom bounded by SO_RCVTIMEO (_receive_one); every
+        # other read and every send passes MSG_DONTWAIT, as on a non-blocking socket
+        self.sock.setblocking(True)
+        self._rcvtimeo_ms = -1  # the SO_RCVTIMEO asked for now (ms; -1: none set) ...
+        self._rcvtimeo_s = 0.0  # ... and the one the kernel keeps (s: rounded up to its tick)
         self.local_address = self.sock.getsockname()
         poller = select.poll()
         poller.register(self.sock, select.POLLIN)
@@ -202,7 +210,7 @@ class UdpLink:
 
     def _sendto(self, data: bytes, addr) -> None:
         try:
-            self.sock.sendto(data, addr)
+            self.sock.sendto(data, _DONTWAIT, addr)
             self.counters["datagrams_out"] += 1
         except OSError:  # e.g. ECONNREFUSED after an ICMP port-unreachable: nobody listening yet
             self.counters["send_errors"] += 1
@@ -246,8 +254,14 @@ class UdpLink:
     def next_fault_release(self) -> float | None:
         return self.faults.next_release() if self.faults is not None else None
 
-    def poll(self, timeout_s: float) -> list:
-        """Wait up to ``timeout_s`` for datagrams; return the decoded, accepted messages."""
+    def poll(self, timeout_s: float, max_datagrams: int = MAX_DATAGRAMS_PER_POLL) -> list:
+        """Wait up to ``timeout_s`` for datagrams; return the decoded, accepted messages of at most
+        ``max_datagrams`` of them (lockstep reads one at a time: no syscall to ask whether another is queued; the
+        next poll finds it at once)."""
+        if max_datagrams == 1 and self.faults is None and timeout_s >= 0.001:
+            got = self._receive_one(timeout_s)
+            if got is not None:
+                return got
         out: list = []
         release = self.next_fault_release()
         if release is not None:
@@ -256,9 +270,9 @@ class UdpLink:
         if ready:
             now = time.monotonic()
             queued = self._queued
-            for _ in range(MAX_DATAGRAMS_PER_POLL):
+            for i in range(min(max_datagrams, MAX_DATAGRAMS_PER_POLL)):
                 try:
-                    data, addr = self.sock.recvfrom(65535)
+                    data, addr = self.sock.recvfrom(65535, _DONTWAIT)
                 except (BlockingIOError, InterruptedError):
                     break
                 except OSError:  # ICMP errors surface here on Linux; ignore and keep reading
@@ -268,7 +282,7 @@ class UdpLink:
                         out.extend(self._parse(d, a))
                 else:
                     out.extend(self._parse(data, addr))
-                if not queued(0):  # (asked of a poll object: cheaper than the EAGAIN exception)
+                if i + 1 >= max_datagrams or not queued(0):  # (a poll object: cheaper than the EAGAIN exception)
                     break
         if self.faults is not None:
             for direction, d, a in self.faults.due(time.monotonic()):
@@ -277,6 +291,27 @@ class UdpLink:
                 else:
                     self._sendto(d, a)
         return out
+
+    def _receive_one(self, timeout_s: float) -> list | None:
+        """One datagram within ``timeout_s`` (>= 1 ms), waited for and read by one blocking recvfrom whose bound is
+        SO_RCVTIMEO: the longest of 1, 2, 4 ... RCVTIMEO_MAX_MS ms not above ``timeout_s`` (shorter only means the
+        caller asks again for the rest), set again only when that changes. The kernel rounds the bound up to its
+        clock tick (4 ms at HZ = 250): when the bound it keeps exceeds ``timeout_s``, None (the caller waits its
+        usual way), so the wait is never longer than asked. No faults here (their release times are :meth:`poll`'s)."""
+        ms = 1
+        while ms < RCVTIMEO_MAX_MS and 2 * ms <= timeout_s * 1000.0:
+            ms *= 2
+        if ms != self._rcvtimeo_ms:
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, _timeval.pack(0, ms * 1000))
+            sec, usec = _timeval.unpack(self.sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, _timeval.size))
+            self._rcvtimeo_ms, self._rcvtimeo_s = ms, sec + usec * 1e-6
+        if self._rcvtimeo_s > timeout_s:
+            return None
+        try:
+            data, addr = self.sock.recvfrom(65535)
+        except OSError:  # EAGAIN: nothing within the bound; ICMP errors surface here on Linux too
+            return []
+        return self._parse(data, addr)
 
     def _wait(self, timeout_s: float) -> bool:
         """Whether a datagram (or an error) is queued, waiting at most ``timeout_s`` for one. A poll object in whole

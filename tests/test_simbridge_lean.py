@@ -171,3 +171,31 @@ def test_lean_and_general_paths_give_the_same_verdicts_counters_and_states(outpu
     assert c1["setpoints_rejected_nonfinite"] > 0 and c1["setpoints_clamped"] > 0
     if output == "torque":
         assert c1["setpoints_rejected_invalid"] > 0  # group 1
+
+
+def test_lockstep_read_waits_no_longer_than_asked_and_reads_one_datagram():
+    """Lockstep's read is one blocking recvfrom bounded by SO_RCVTIMEO, never above the timeout asked for."""
+    import struct
+
+    from simbridge.link import UdpLink
+
+    link = UdpLink(target=("127.0.0.1", 9))
+    other = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        used = 0
+        for timeout_s in (0.001, 0.0015, 0.0042, 0.01, 0.05, 0.1, 7.0):
+            assert link.poll(timeout_s, 1) == []
+            sec, usec = struct.unpack("@ll", link.sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, 16))
+            bound_us = sec * 1_000_000 + usec
+            assert bound_us > 0 and link._rcvtimeo_s == bound_us * 1e-6
+            used += bound_us <= timeout_s * 1e6  # (else the kernel's tick is longer: poll waited its usual way)
+        assert used >= 3
+        enc = _enc()
+        for k in range(3):
+            other.sendto(_actuator(enc, [0.1, 0.2, 0.3, 0.4], t=k), link.local_address)
+        got = [link.poll(1.0, 1) for _ in range(3)]
+        assert [len(g) for g in got] == [1, 1, 1] and [g[0].time_usec for g in got] == [0, 1, 2]
+        assert link.counters["datagrams_in"] == 3
+    finally:
+        other.close()
+        link.close()

@@ -9,7 +9,7 @@ THROTTLE_IGNORE means), the difference is an :class:`AttitudeTargetRules` row of
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from enum import Enum
 
 import numpy as np
@@ -19,7 +19,6 @@ from offboard.mavlink.protocol import AttitudeMask
 __all__ = ["SetpointKind", "Setpoint", "AttitudeTargetRules", "PX4_ATTITUDE_TARGET", "ARDUPILOT_ATTITUDE_TARGET",
            "SetpointsMixin", "finite"]
 
-ZERO3 = (0.0, 0.0, 0.0)
 # OURS: a quaternion further than this from unit length that PX4 normalises is counted as clamped
 QUATERNION_NORMALISED_COUNTS_AS_CLAMPED = 1e-3
 
@@ -42,7 +41,7 @@ class Setpoint:
     t_s: float
     type_mask: int = 0
     q: tuple = (1.0, 0.0, 0.0, 0.0)
-    rates_frd: np.ndarray | tuple = field(default_factory=lambda: np.zeros(3))  # rad/s, FRD
+    rates_frd: np.ndarray | tuple = (0.0, 0.0, 0.0)  # rad/s, FRD (an array for a rates setpoint)
     thrust: float = 0.0
     torque_norm_frd: tuple[float, float, float] = (0.0, 0.0, 0.0)  # -1..1, FRD (SET_ACTUATOR_CONTROL_TARGET)
 
@@ -74,6 +73,11 @@ THRUST_BODY_SET = int(AttitudeMask.THRUST_BODY_SET)
 RATES_IGNORE = int(AttitudeMask.RATES_IGNORE)
 ROLL_PITCH_RATE_IGNORE = int(AttitudeMask.ROLL_RATE_IGNORE | AttitudeMask.PITCH_RATE_IGNORE)
 YAW_RATE_IGNORE = int(AttitudeMask.YAW_RATE_IGNORE)
+
+
+def quaternion_norm(q) -> float:
+    """|q| of a 4-tuple: sum() of the squares, as the handlers always computed it (same bits)."""
+    return math.sqrt(sum((q[0] * q[0], q[1] * q[1], q[2] * q[2], q[3] * q[3])))
 
 
 def finite(*values) -> bool:
@@ -145,8 +149,7 @@ class SetpointsMixin:
         if not (-1.0 <= c0 <= 1.0 and -1.0 <= c1 <= 1.0 and -1.0 <= c2 <= 1.0 and 0.0 <= c3 <= 1.0):
             c0, c1, c2 = self.clamp(c0, -1.0, 1.0), self.clamp(c1, -1.0, 1.0), self.clamp(c2, -1.0, 1.0)
             c3 = self.clamp(c3, 0.0, 1.0)
-        self.accept_setpoint(Setpoint(SetpointKind.ACTUATOR, self.t, 0, rates_frd=ZERO3, thrust=c3,
-                                      torque_norm_frd=(c0, c1, c2)))
+        self.accept_setpoint(Setpoint(SetpointKind.ACTUATOR, self.t, 0, thrust=c3, torque_norm_frd=(c0, c1, c2)))
 
     @staticmethod
     def _well_formed(msg) -> bool:
@@ -176,11 +179,13 @@ class SetpointsMixin:
 
     def checked_quaternion(self, msg, tolerance: float):
         """msg.q as a tuple if finite and of unit length within ``tolerance``; else counted, said, and None."""
-        q = tuple(float(c) for c in msg.q)
-        if not finite(*q):
+        c = msg.q
+        q = (float(c[0]), float(c[1]), float(c[2]), float(c[3]))
+        isf = math.isfinite
+        if not (isf(q[0]) and isf(q[1]) and isf(q[2]) and isf(q[3])):
             self.reject("setpoints_rejected_nonfinite", "non-finite quaternion")
             return None
-        n = math.sqrt(sum(c * c for c in q))
+        n = quaternion_norm(q)
         if abs(n - 1.0) > tolerance:
             self.reject("setpoints_rejected_invalid", f"quaternion not unit length ({n:.4f})")
             return None
@@ -210,10 +215,10 @@ class SetpointsMixin:
             if q is None:
                 return None
             if rules.normalise_quaternion:
-                n = math.sqrt(sum(c * c for c in q))
+                n = quaternion_norm(q)
                 if abs(n - 1.0) > QUATERNION_NORMALISED_COUNTS_AS_CLAMPED:
                     self.counters["setpoints_clamped"] += 1
-                q = tuple(c / n for c in q)
+                q = (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
             return Setpoint(SetpointKind.ATTITUDE, self.t, tm, q=q, thrust=thrust)
         r = [msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate]
         if not finite(*(r if rules.rates_all_or_none else r[:2])):

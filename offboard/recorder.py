@@ -62,6 +62,7 @@ LOG_COLUMNS: list[str] = (
     + ["violations_total", "nonfinite_events"]
 )
 _D_TRUE = [LOG_COLUMNS.index(c) for c in _cols("d_true", AX6)]
+_ROW_FORMAT = ",".join(["%.9g"] * len(LOG_COLUMNS)) + "\n"  # one controller.csv row, as np.savetxt writes it
 
 
 @dataclass
@@ -208,8 +209,8 @@ class FlightRecorder:
         else:
             rows_checked = rows
         self._log_finite = self._log_finite and bool(np.all(np.isfinite(rows_checked)))
-        if self.rows:
-            np.savetxt(self._spool_file, rows, delimiter=",", fmt="%.9g")
+        if self.rows:  # np.savetxt(..., delimiter=",", fmt="%.9g")'s text, formatted in one go (issue 11)
+            self._spool_file.write((_ROW_FORMAT * len(rows)) % tuple(rows.ravel().tolist()))
         self.rows_written += self.rows
         self.rows = 0
 

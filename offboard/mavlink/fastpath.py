@@ -22,7 +22,7 @@ from operator import attrgetter
 
 from .protocol import M
 
-__all__ = ["FrameDecoder", "FramePacker", "lean_capable"]
+__all__ = ["FrameDecoder", "FramePacker", "StateLane", "STATE_IDS", "lean_capable"]
 
 _V2 = M.PROTOCOL_MARKER_V2
 _HEADER = M.HEADER_LEN_V2  # 10
@@ -201,6 +201,19 @@ class FramePacker:
             payload = lay.unpacker.pack(*flat)
         return self._frame(lay, payload)
 
+    @property
+    def signing(self) -> bool:
+        """Outgoing frames are signed: pack with :meth:`pack` (pymavlink packs and signs), not :meth:`pack_wire`."""
+        return bool(self.mav.signing.sign_outgoing)
+
+    def pack_wire(self, cls, *values) -> bytes:
+        """:meth:`pack` from the payload's values in wire order (``cls.ordered_fieldnames``, each array's elements
+        in its place): the hot path's setpoints, with nothing to reorder. Unsigned links only (:attr:`signing`)."""
+        lay = self._layouts.get(cls)
+        if lay is None:
+            lay = self._layout(cls)
+        return self._frame(lay, lay.unpacker.pack(*values))
+
     def pack_message(self, msg) -> bytes:
         """``msg.pack(mav)`` with the sequence number moved on (as ``mav.send``), for a message object; a message
         with char fields, or any with signing on, is pymavlink's to pack."""
@@ -225,14 +238,91 @@ class FramePacker:
 
     def _frame(self, lay: _Layout, payload: bytes) -> bytes:
         mav = self.mav
-        plen = len(payload)
-        while plen > 1 and payload[plen - 1] == 0:
-            plen -= 1
+        payload = payload.rstrip(b"\x00") or payload[:1]  # MAVLink 2 strips trailing zeros, keeping one byte
         mid = lay.msg_id
-        head = _v2_header.pack(_V2, plen, 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, mid & 0xFFFF, mid >> 16)
-        body = head + payload[:plen]
+        head = _v2_header.pack(_V2, len(payload), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, mid & 0xFFFF,
+                               mid >> 16)
+        body = head + payload
         buf = body + _crc_field.pack(_crc(body, len(body), lay.extra))
         mav.seq = (mav.seq + 1) % 256
         mav.total_packets_sent += 1
         mav.total_bytes_sent += len(buf)
         return buf
+
+
+_STATE_PAYLOAD = struct.Struct("<Iffffff")  # ATTITUDE and LOCAL_POSITION_NED: time_boot_ms, then six float32
+_STATE_ZEROS = bytes(_STATE_PAYLOAD.size)
+STATE_IDS = (M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
+
+
+class StateLane:
+    """The state datagram straight to floats (issue 11): ``decode(data)`` gives, for a datagram that is nothing but
+    complete, unsigned MAVLink 2 ATTITUDE / LOCAL_POSITION_NED frames with good CRCs from the vehicle
+    (``src = (sysid, compid)``), one ``(name, time_boot_ms, values, frame)`` per frame, in order: the message name
+    (``get_type()``), its time stamp, its six floats in wire order (roll, pitch, yaw, rollspeed, pitchspeed,
+    yawspeed / x, y, z, vx, vy, vz: the values pymavlink's decode gives, zero-truncated payloads padded as it pads
+    them) and the frame's bytes (``get_msgbuf()``, for the tlog). A frame of another id that ``others`` (a
+    :class:`FrameDecoder`) decodes comes as its message object, in its place (the streams sent beside the state).
+    Anything else gives None and goes the general way (:class:`FrameDecoder`, then pymavlink), which counts it as
+    before; so do frames from other ids. Never with signing on, a parse callback, or without fastcrc (pymavlink's
+    CRC then; nothing to gain). Checked field for field against pymavlink in ``tests/test_mavlink_fastpath.py``."""
+
+    def __init__(self, mav, others: FrameDecoder | None = None):
+        self.mav = mav
+        self.others = others.layouts if others is not None else {}
+        self.kinds = {}
+        for mid in STATE_IDS:
+            cls = M.mavlink_map[mid]
+            if cls.unpacker.format != _STATE_PAYLOAD.format or tuple(cls.orders) != tuple(range(7)):
+                raise ValueError(f"{cls.msgname}: not the layout the state lane reads")
+            self.kinds[mid] = (cls.msgname, bytes([cls.crc_extra]))
+        self.src = -1  # (sysid << 8) | compid of the vehicle; -1 (none yet): nothing takes the lane
+        self.decoded = 0  # messages that took the lane
+
+    @property
+    def open(self) -> bool:
+        return _mcrf4xx is not None and self.src >= 0
+
+    def pin(self, sysid: int, compid: int) -> None:
+        self.src = (int(sysid) << 8) | int(compid)
+
+    def decode(self, data: bytes) -> list | None:
+        """The state messages of ``data``, or None when it must go the general way (class docstring)."""
+        mav = self.mav
+        if mav.signing.secret_key is not None or mav.callback is not None or _mcrf4xx is None:
+            return None
+        n, off, out = len(data), 0, []
+        kinds, src, crc16, unpack_from = self.kinds, self.src, _mcrf4xx, _STATE_PAYLOAD.unpack_from
+        while off < n:  # a bad frame anywhere sends the whole datagram the general way
+            if n - off < _MIN_FRAME or data[off] != _V2 or data[off + 2] != 0:
+                return None
+            mlen = data[off + 1]
+            end = off + _HEADER + mlen
+            if end + 2 > n or ((data[off + 5] << 8) | data[off + 6]) != src:
+                return None
+            mid = data[off + 7] | (data[off + 8] << 8) | (data[off + 9] << 16)
+            kind = kinds.get(mid)
+            if kind is None:
+                lay = self.others.get(mid)
+                if lay is None:
+                    return None
+                frame, crc = data[off:end + 2], data[end] | (data[end + 1] << 8)
+                if crc16(lay.extra, crc16(frame[1:end - off], _FFFF)) != crc:
+                    return None
+                out.append(FrameDecoder._message(lay, frame, crc))
+                off = end + 2
+                continue
+            if crc16(kind[1], crc16(data[off + 1:end], _FFFF)) != data[end] | (data[end + 1] << 8):
+                return None
+            if mlen >= 28:
+                t = unpack_from(data, off + _HEADER)
+            else:  # MAVLink 2 strips the payload's trailing zeros: pad as pymavlink does
+                t = unpack_from(data[off + _HEADER:end] + _STATE_ZEROS[mlen:])
+            out.append((kind[0], t[0], t[1:], data[off:end + 2]))
+            off = end + 2
+        if not out:
+            return None
+        self.decoded += len(out)
+        mav.total_bytes_received += n
+        mav.total_packets_received += len(out)
+        return out

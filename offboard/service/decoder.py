@@ -115,28 +115,31 @@ class StateDecoder:
         """Take ATTITUDE, LOCAL_POSITION_NED or EXTENDED_SYS_STATE; True if it was a state message and accepted."""
         t = msg.get_type()
         if t == "ATTITUDE":
-            vals = (msg.roll, msg.pitch, msg.yaw, msg.rollspeed, msg.pitchspeed, msg.yawspeed)
-            if not self.check.judge(t, msg.time_boot_ms, vals):
-                self.rejected += 1
-                return False
-            if msg.time_boot_ms > self.att_ms and self.fresh(False):
-                self.skipped += 1
-            self.att = vals
-            self.att_ms = msg.time_boot_ms
-            self.messages += 1
-            return True
+            return self.accept(t, msg.time_boot_ms, (msg.roll, msg.pitch, msg.yaw, msg.rollspeed, msg.pitchspeed,
+                                                     msg.yawspeed))
         if t == "LOCAL_POSITION_NED":
-            vals = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
-            if not self.check.judge(t, msg.time_boot_ms, vals):
-                self.rejected += 1
-                return False
-            self.pos = vals
-            self.pos_ms = msg.time_boot_ms
-            self.messages += 1
-            return True
+            return self.accept(t, msg.time_boot_ms, (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz))
         if t == "EXTENDED_SYS_STATE":
             self._landed(int(msg.landed_state))
         return False
+
+    def accept(self, kind: str, time_ms: int, vals: tuple) -> bool:
+        """One state message as its values: ``kind`` "ATTITUDE" (roll, pitch, yaw rad NED, rollspeed, pitchspeed,
+        yawspeed rad/s FRD) or "LOCAL_POSITION_NED" (x, y, z m, vx, vy, vz m/s NED), stamped ``time_ms``
+        (time_boot_ms); True if it passed the checks and was taken (what :meth:`feed` does with a message)."""
+        if not self.check.judge(kind, time_ms, vals):
+            self.rejected += 1
+            return False
+        if kind == "ATTITUDE":
+            if time_ms > self.att_ms and self.fresh(False):
+                self.skipped += 1
+            self.att = vals
+            self.att_ms = time_ms
+        else:
+            self.pos = vals
+            self.pos_ms = time_ms
+        self.messages += 1
+        return True
 
     def _landed(self, said: int) -> None:
         if said == self.landed_state or self.landed_state == 0:

@@ -20,7 +20,7 @@ from pathlib import Path
 
 from ..mavlink.protocol import (ARM_FORCE_MAGIC, ATTITUDE_ONLY, AUTOPILOT_KINDS, RATES_ONLY, CopterMode, M,
                                 PX4Mode)
-from ..mavlink.fastpath import FramePacker
+from ..mavlink.fastpath import FramePacker, StateLane
 from ..mavlink.signing import gcs_allows_unsigned, harden, signing_timestamp_now
 from .decoder import VehicleInfo
 from .setpoints import OutputMode, WireSetpoint
@@ -75,6 +75,7 @@ class MavLink:
                             "using the port?)") from exc
         self.mav = M.MAVLink(self.transport, source_system, source_component)
         self.transport.attach(self.mav, LEAN_IDS)
+        self.lane = StateLane(self.mav, self.transport.lean)  # the state datagrams of the pinned vehicle, straight to floats (issue 11)
         self.packer = FramePacker(self.mav)  # the setpoints' bytes, as pymavlink packs them (signed: by pymavlink)
         self.signed = signing_key is not None
         self.unsigned_rejected = 0
@@ -131,11 +132,21 @@ class MavLink:
 
     # -- receiving -----------------------------------------------------------------------------------------------
     def receive(self, timeout_s: float) -> list:
-        """Everything the vehicle sent that has arrived (waiting up to ``timeout_s`` for the first datagram)."""
-        out = list(self._queue)
-        self._queue.clear()
-        for msg, _ in self.transport.poll(0.0 if out else timeout_s):
-            if self._from_target(msg):
+        """Everything the vehicle sent that has arrived (waiting up to ``timeout_s`` for the first datagram): message
+        objects, and for its state datagrams the state lane's ``(name, time_boot_ms, values, frame)`` tuples
+        (:class:`~offboard.mavlink.fastpath.StateLane`: only the vehicle's ids take it, so they are its own)."""
+        queue = self._queue
+        out = list(queue)
+        queue.clear()
+        lane = self.lane if self.lane.open else None
+        tlog = self.tlog
+        for msg, _ in self.transport.poll(0.0 if out else timeout_s, lane):
+            if msg.__class__ is tuple:
+                self.received += 1
+                if tlog is not None:
+                    tlog.write(msg[3])
+                out.append(msg)
+            elif self._from_target(msg):
                 out.append(msg)
         return out
 
@@ -233,6 +244,7 @@ class MavLink:
     def _pin(self, c: _Candidate) -> VehicleInfo:
         self.target = c.info
         self.transport.pin(c.address)
+        self.lane.pin(c.info.sysid, c.info.compid)
         return c.info
 
     # -- commands ------------------------------------------------------------------------------------------------
@@ -316,30 +328,44 @@ class MavLink:
 
     def send_attitude(self, time_boot_ms: int, q_wxyz, thrust01: float) -> None:
         """SET_ATTITUDE_TARGET, attitude + thrust (type_mask 7: body rates ignored)."""
-        tgt = self.target
-        self._send_frame(self.packer.pack(_ATTITUDE_TARGET, time_boot_ms & 0xFFFFFFFF, tgt.sysid, tgt.compid,
-                                          ATTITUDE_ONLY, [float(v) for v in q_wxyz], 0.0, 0.0, 0.0,
-                                          float(thrust01)))
+        tgt, packer = self.target, self.packer
+        if packer.signing:
+            self._send_frame(packer.pack(_ATTITUDE_TARGET, time_boot_ms & 0xFFFFFFFF, tgt.sysid, tgt.compid,
+                                         ATTITUDE_ONLY, [float(v) for v in q_wxyz], 0.0, 0.0, 0.0, float(thrust01)))
+            return
+        self._send_frame(packer.pack_wire(_ATTITUDE_TARGET, time_boot_ms & 0xFFFFFFFF, float(q_wxyz[0]),
+                                          float(q_wxyz[1]), float(q_wxyz[2]), float(q_wxyz[3]), 0.0, 0.0, 0.0,
+                                          float(thrust01), tgt.sysid, tgt.compid, ATTITUDE_ONLY))
 
     def send_rates(self, time_boot_ms: int, rates_frd, thrust01: float) -> None:
         """SET_ATTITUDE_TARGET, body rates + thrust (type_mask 128: attitude ignored)."""
-        tgt = self.target
-        self._send_frame(self.packer.pack(_ATTITUDE_TARGET, time_boot_ms & 0xFFFFFFFF, tgt.sysid, tgt.compid,
-                                          RATES_ONLY, [1.0, 0.0, 0.0, 0.0], float(rates_frd[0]),
-                                          float(rates_frd[1]), float(rates_frd[2]), float(thrust01)))
+        tgt, packer = self.target, self.packer
+        if packer.signing:
+            self._send_frame(packer.pack(_ATTITUDE_TARGET, time_boot_ms & 0xFFFFFFFF, tgt.sysid, tgt.compid,
+                                         RATES_ONLY, [1.0, 0.0, 0.0, 0.0], float(rates_frd[0]), float(rates_frd[1]),
+                                         float(rates_frd[2]), float(thrust01)))
+            return
+        self._send_frame(packer.pack_wire(_ATTITUDE_TARGET, time_boot_ms & 0xFFFFFFFF, 1.0, 0.0, 0.0, 0.0,
+                                          float(rates_frd[0]), float(rates_frd[1]), float(rates_frd[2]),
+                                          float(thrust01), tgt.sysid, tgt.compid, RATES_ONLY))
 
     def send_actuators(self, time_usec: int, torque_frd01, thrust01: float) -> None:
         """SET_ACTUATOR_CONTROL_TARGET group 0: [roll, pitch, yaw] torques -1..1 (FRD), throttle 0..1."""
-        tgt = self.target
-        controls = [float(torque_frd01[0]), float(torque_frd01[1]), float(torque_frd01[2]), float(thrust01),
-                    0.0, 0.0, 0.0, 0.0]
-        self._send_frame(self.packer.pack(_ACTUATORS, int(time_usec), 0, tgt.sysid, tgt.compid, controls))
+        tgt, packer = self.target, self.packer
+        if packer.signing:
+            controls = [float(torque_frd01[0]), float(torque_frd01[1]), float(torque_frd01[2]), float(thrust01),
+                        0.0, 0.0, 0.0, 0.0]
+            self._send_frame(packer.pack(_ACTUATORS, int(time_usec), 0, tgt.sysid, tgt.compid, controls))
+            return
+        self._send_frame(packer.pack_wire(_ACTUATORS, int(time_usec), float(torque_frd01[0]), float(torque_frd01[1]),
+                                          float(torque_frd01[2]), float(thrust01), 0.0, 0.0, 0.0, 0.0, 0, tgt.sysid,
+                                          tgt.compid))
 
     def _send_frame(self, buf: bytes) -> None:
         """A setpoint packed by :attr:`packer`: sent, counted and logged as ``mav.send`` would; then the tlog
-        records held since the last setpoint are written (while the vehicle works on this one)."""
+        records held are written in a batch (while the vehicle works on this one)."""
         self.transport.write(buf)
         self.sent += 1
         if self.tlog is not None:
             self.tlog.write(buf)
-            self.tlog.drain()
+            self.tlog.drain_batch()

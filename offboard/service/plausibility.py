@@ -93,7 +93,12 @@ class StateCheck:
 
     ``clock()`` is the wall clock (monotonic seconds), injectable for tests. ``max_step_ms`` is the largest step
     of the vehicle's clock between two messages that needs no wall time to explain it (a lockstep period, or the
-    bursts of a real link)."""
+    bursts of a real link).
+
+    :meth:`judge` gives the verdicts of :func:`attitude_problem` and :func:`position_problem` (same order of checks,
+    same arithmetic) with the last accepted message's quaternion and speed kept rather than computed again, and one
+    reading of the clock per message (issue 11: this runs twice a step); ``tests/test_service_guards.py`` checks it
+    against those functions."""
 
     def __init__(self, max_step_ms: float, clock):
         self.max_step_ms = float(max_step_ms)
@@ -103,28 +108,64 @@ class StateCheck:
         self.latest_ms = -1  # the newest accepted time_boot_ms, either kind
         self.latest_wall_s = 0.0
         self.rejected: dict[str, int] = {}
+        self._last_q: tuple | None = None  # _quat of the last accepted ATTITUDE's angles
+        self._last_speed_m_s = 0.0  # |v| of the last accepted LOCAL_POSITION_NED
 
     def judge(self, kind: str, time_ms: int, vals: tuple) -> bool:
         """True (and remembered) if the message is plausible; otherwise counted under its reason."""
-        why = self._problem(kind, int(time_ms), vals)
+        time_ms = int(time_ms)
+        now = self.clock()
+        last = self.last_ms.get(kind)
+        if last is not None and time_ms < last:
+            why = "clock went back"
+        elif self.latest_ms >= 0 and time_ms - self.latest_ms > \
+                self.max_step_ms + MAX_CLOCK_RATE * (max(0.0, now - self.latest_wall_s) * 1000.0):
+            why = "clock jump"
+        else:
+            dt_s = 0.0 if last is None else (time_ms - last) / 1000.0
+            why = self._attitude(vals, last is not None, dt_s) if kind == "ATTITUDE" else \
+                self._position(vals, self.last_vals.get(kind), dt_s)
         if why is not None:
             self.rejected[why] = self.rejected.get(why, 0) + 1
             return False
-        self.last_ms[kind] = int(time_ms)
+        self.last_ms[kind] = time_ms
         self.last_vals[kind] = vals
         if time_ms > self.latest_ms:
-            self.latest_ms = int(time_ms)
-        self.latest_wall_s = self.clock()
+            self.latest_ms = time_ms
+        self.latest_wall_s = now
         return True
 
-    def _problem(self, kind: str, time_ms: int, vals: tuple) -> str | None:
-        last = self.last_ms.get(kind)
-        if last is not None and time_ms < last:
-            return "clock went back"
-        if self.latest_ms >= 0:
-            wall_ms = max(0.0, self.clock() - self.latest_wall_s) * 1000.0
-            if time_ms - self.latest_ms > self.max_step_ms + MAX_CLOCK_RATE * wall_ms:
-                return "clock jump"
-        dt_s = 0.0 if last is None else (time_ms - last) / 1000.0
-        check = attitude_problem if kind == "ATTITUDE" else position_problem
-        return check(vals, self.last_vals.get(kind), dt_s)
+    def _attitude(self, vals, has_prev: bool, dt_s: float) -> str | None:
+        """:func:`attitude_problem`, the previous quaternion kept (it becomes this one's when accepted)."""
+        r, p, y, wx, wy, wz = vals
+        if not (_isfinite(r) and _isfinite(p) and _isfinite(y) and _isfinite(wx) and _isfinite(wy) and _isfinite(wz)):
+            return "non-finite"
+        if abs(wx) > MAX_RATE_RAD_S or abs(wy) > MAX_RATE_RAD_S or abs(wz) > MAX_RATE_RAD_S:
+            return "body rates beyond any vehicle"
+        if abs(r) > _TWO_PI or abs(p) > _TWO_PI or abs(y) > _TWO_PI:
+            return "angles out of range"
+        qa = _quat(r, p, y)
+        if has_prev:
+            qb = self._last_q
+            dot = abs(qa[0] * qb[0] + qa[1] * qb[1] + qa[2] * qb[2] + qa[3] * qb[3])
+            if 2.0 * math.acos(min(dot, 1.0)) > ATTITUDE_SLACK_RAD + MAX_RATE_RAD_S * dt_s:
+                return "attitude jump"
+        self._last_q = qa  # (judge keeps it only on acceptance: nothing below can refuse)
+        return None
+
+    def _position(self, vals, prev, dt_s: float) -> str | None:
+        """:func:`position_problem`, the previous speed kept."""
+        x, y, z, vx, vy, vz = vals
+        if not (_isfinite(x) and _isfinite(y) and _isfinite(z) and _isfinite(vx) and _isfinite(vy) and _isfinite(vz)):
+            return "non-finite"
+        speed_now = math.hypot(vx, vy, vz)
+        if abs(x) > MAX_POSITION_M or abs(y) > MAX_POSITION_M or abs(z) > MAX_POSITION_M or speed_now > MAX_SPEED_M_S:
+            return "position or speed beyond any vehicle"
+        if prev is not None:
+            speed = self._last_speed_m_s
+            if math.dist((x, y, z), prev[:3]) > POSITION_SLACK_M + (speed + MAX_ACCEL_M_S2 * dt_s) * dt_s:
+                return "position jump"
+            if speed_now > speed + VELOCITY_SLACK_M_S + MAX_ACCEL_M_S2 * dt_s:
+                return "velocity jump"
+        self._last_speed_m_s = speed_now
+        return None

@@ -100,7 +100,15 @@ class Session:
 
     # -- receiving -------------------------------------------------------------------------------------------
     def on_message(self, msg) -> None:
-        """Every message from the vehicle goes here (also those that arrive while waiting for an ACK)."""
+        """Every message from the vehicle goes here (also those that arrive while waiting for an ACK); a state
+        message of the state lane comes as its ``(name, time_boot_ms, values, frame)`` (:meth:`MavLink.receive`)."""
+        if msg.__class__ is tuple:
+            kind, time_ms, vals, _ = msg
+            if self.decoder.accept(kind, time_ms, vals):
+                self.watchdog.heard(kind)
+                if kind == "ATTITUDE" and not self.lockstep:
+                    self.latency.estimator.on_state(time_ms, time.monotonic())
+            return
         t = msg.get_type()
         if t in STATE_MESSAGES:
             if self.decoder.feed(msg):

@@ -19,15 +19,17 @@ __all__ = ["TlogWriter"]
 
 
 _STAMP = struct.Struct(">Q")
-PENDING_RECORDS = 512  # records held before they are written at the latest (the link drains after each setpoint)
+PENDING_RECORDS = 512  # records held before they are written at the latest
+BATCH_RECORDS = 96  # ... and written after a setpoint once this many are held (about 32 lockstep steps' worth)
 
 
 class TlogWriter:
     """Append records to ``path``; ``max_bytes`` None (or 0) means no cap. ``rotations`` counts the rotations.
 
     :meth:`write` only notes the record (its time taken now); :meth:`drain` writes the noted records, which the link
-    does after each setpoint has gone out, so the file work happens while the vehicle computes (issue 11). The
-    records, their times and their order are the same as if each were written at once."""
+    does after a setpoint has gone out (:meth:`drain_batch`: once ``BATCH_RECORDS`` are held, so one file write
+    serves some thirty steps), so the file work happens while the vehicle computes (issue 11). The records, their
+    times and their order are the same as if each were written at once; :meth:`close` writes what is held."""
 
     def __init__(self, path: str | Path, max_bytes: int | None = None):
         self.path = Path(path)
@@ -66,6 +68,11 @@ class TlogWriter:
             chunk.append(record)
             self.written += len(record)
         self.file.write(b"".join(chunk))
+
+    def drain_batch(self) -> None:
+        """:meth:`drain` once ``BATCH_RECORDS`` records are held (the link's call after each setpoint)."""
+        if len(self._pending) >= BATCH_RECORDS:
+            self.drain()
 
     def _rotate(self) -> None:
         self.file.close()

@@ -23,7 +23,7 @@ from __future__ import annotations
 import select
 import socket
 
-from ..mavlink.fastpath import FrameDecoder
+from ..mavlink.fastpath import FrameDecoder, StateLane
 from ..mavlink.protocol import M
 
 __all__ = ["UdpTransport", "MAX_DATAGRAM_BYTES", "MAX_DRAIN"]
@@ -90,8 +90,10 @@ class UdpTransport:
             self.counters["send_errors"] += 1
 
     # -- receiving -----------------------------------------------------------------------------------------------
-    def poll(self, timeout_s: float) -> list:
+    def poll(self, timeout_s: float, lane: StateLane | None = None) -> list:
         """Wait up to ``timeout_s`` for a datagram, then drain the socket; the accepted messages as (msg, address).
+        With ``lane`` (pinned only), a datagram of nothing but the vehicle's state messages gives the lane's
+        ``(name, time_boot_ms, values, frame)`` tuples in place of message objects (:class:`StateLane`).
         (Whether more is queued is asked of a ``poll`` object, not found out by an EAGAIN exception: cheaper.)"""
         out: list = []
         if timeout_s > 0:
@@ -114,8 +116,11 @@ class UdpTransport:
             counters["datagrams_in"] += 1
             if pinned is not None and addr != pinned:
                 self._foreign(addr)
-            else:
+            elif lane is None or len(data) > MAX_DATAGRAM_BYTES or (states := lane.decode(data)) is None:
                 self._parse(data, addr, out)
+            else:
+                for m in states:
+                    out.append((m, addr))
             if not queued(0):
                 break
         return out

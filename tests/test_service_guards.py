@@ -322,3 +322,63 @@ def test_the_loop_says_when_it_cannot_keep_up(cfg):
     rec.n += 1000  # a good window: nothing to say
     loop._monitor()
     assert said == [] and flight_module.SKIPPED_WARN_FRACTION == 0.05
+
+
+class _ReferenceCheck:
+    """StateCheck as it was written before issue 11's lean version: attitude_problem / position_problem on the
+    previous values, the clock read for the rule and again on acceptance."""
+
+    def __init__(self, max_step_ms, clock):
+        from offboard.service import plausibility as P
+
+        self.P, self.max_step_ms, self.clock = P, float(max_step_ms), clock
+        self.last_ms, self.last_vals, self.latest_ms, self.latest_wall_s, self.rejected = {}, {}, -1, 0.0, {}
+
+    def judge(self, kind, time_ms, vals):
+        P, time_ms = self.P, int(time_ms)
+        last, why = self.last_ms.get(kind), None
+        if last is not None and time_ms < last:
+            why = "clock went back"
+        elif self.latest_ms >= 0 and time_ms - self.latest_ms > \
+                self.max_step_ms + P.MAX_CLOCK_RATE * (max(0.0, self.clock() - self.latest_wall_s) * 1000.0):
+            why = "clock jump"  # (wall_ms = max(0, clock() - latest_wall_s) * 1000, then the bound, as it was)
+        else:
+            dt_s = 0.0 if last is None else (time_ms - last) / 1000.0
+            check = P.attitude_problem if kind == "ATTITUDE" else P.position_problem
+            why = check(vals, self.last_vals.get(kind), dt_s)
+        if why is not None:
+            self.rejected[why] = self.rejected.get(why, 0) + 1
+            return False
+        self.last_ms[kind], self.last_vals[kind] = time_ms, vals
+        self.latest_ms = max(self.latest_ms, time_ms)
+        self.latest_wall_s = self.clock()
+        return True
+
+
+def test_the_lean_check_gives_the_reference_verdicts():
+    """Issue 11: StateCheck keeps the last quaternion and speed and reads the clock once; for the same inputs it
+    accepts and refuses exactly what attitude_problem / position_problem and the clock rule do, reason for reason."""
+    import random
+
+    from offboard.service.plausibility import StateCheck
+
+    rng = random.Random(31)
+    for trial in range(40):
+        clock = Clock()
+        lean, ref = StateCheck(250.0, clock), _ReferenceCheck(250.0, clock)
+        ms = {"ATTITUDE": 1000, "LOCAL_POSITION_NED": 1000}
+        state = {"ATTITUDE": [0.0] * 6, "LOCAL_POSITION_NED": [0.0] * 6}
+        for k in range(400):
+            kind = rng.choice(("ATTITUDE", "LOCAL_POSITION_NED"))
+            clock.t += rng.choice((0.0, 0.0005, 0.001, 0.01, 0.5))
+            ms[kind] += rng.choice((0, 1, 1, 1, 5, -3, 400, 70_000))
+            v = state[kind]
+            for i in range(6):  # mostly small moves, now and then a wild one
+                v[i] += rng.gauss(0.0, 0.002) if rng.random() < 0.95 else rng.choice(
+                    (3.0, -60.0, 1e7, float("nan"), float("inf"), 400.0))
+                if not math.isfinite(v[i]) or abs(v[i]) > 1e6:
+                    v[i] = v[i] if rng.random() < 0.5 else 0.0
+            vals = tuple(v)
+            assert lean.judge(kind, ms[kind], vals) == ref.judge(kind, ms[kind], vals), (trial, k, kind, vals)
+        assert lean.rejected == ref.rejected and lean.last_ms == ref.last_ms and lean.latest_ms == ref.latest_ms
+        assert len(lean.rejected) >= 3, "several reasons were tried"

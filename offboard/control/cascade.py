@@ -290,6 +290,8 @@ class SSNNAPPC:
             o=outputs, env=env.state, fp=fp.arrays, fr=fr.arrays, fa=fa.arrays, nn_p=nn_p.arrays, nn_a=nn_a.arrays,
             par=self.params, env_p=env.params, fp_p=fp.params, fr_p=fr.params, fa_p=fa.params, nn_p_g=nn_p.gains,
             nn_p_s=nn_p.structure, nn_a_g=nn_a.gains, nn_a_s=nn_a.structure)
+        self._call, self._leaves = self._step.call, self._step.args  # (update's two lookups, once)
+        self._n_p, self._n_a = self.nn_p.n_arr, self.nn_a.n_arr
 
     MAX_DT_S = 0.1  # a gap longer than this (a stalled link) is integrated as dt_s, not as one huge step
 
@@ -303,17 +305,16 @@ class SSNNAPPC:
             if 0.0 < gap <= self.MAX_DT_S:
                 dt = gap
         self._t_prev = t_s
-        bound = self._step
-        out.thrust_demand_N, out.thrust_N, nonfinite = bound.call(
+        out.thrust_demand_N, out.thrust_N, nonfinite = self._call(
             t_s, dt, self.steps, state.position_m, state.velocity_m_s, state.euler_rad, state.euler_rate_rad_s,
-            ref.position_m, ref.velocity_m_s, ref.yaw_rad, *bound.args)
+            ref.position_m, ref.velocity_m_s, ref.yaw_rad, *self._leaves)
         self.steps += 1
         ins = out.internals
         if nonfinite:
             ins.nonfinite_events += 1
         nrn = ins.neurons
-        nrn[0] = self.nn_p.n_arr[0]
-        nrn[1] = self.nn_a.n_arr[0]
+        nrn[0] = self._n_p[0]
+        nrn[1] = self._n_a[0]
         return out
 
     def reopen_envelope(self, axis: int, t_s: float, rho_m: float) -> float:

@@ -58,6 +58,26 @@ class WireSetpoint:
     torque_frd01: tuple[float, float, float] | None = None  # TORQUE: torque / torque_max, FRD, -1..1
 
 
+_new = object.__new__
+_SET_FIELDS = tuple(WireSetpoint.__dict__[f].__set__ for f in ("mode", "time_boot_ms", "thrust01", "q_wxyz",
+                                                                "rates_frd_rad_s", "torque_frd01"))
+
+
+def _wire(mode: OutputMode, time_boot_ms: int, thrust01: float, q_wxyz=None, rates_frd_rad_s=None,
+          torque_frd01=None) -> WireSetpoint:
+    """``WireSetpoint(...)``, the same (frozen) object, its slots set directly: a third of the cost of the frozen
+    ``__init__``, which goes through ``object.__setattr__`` field by field (issue 11: once a step)."""
+    sp = _new(WireSetpoint)
+    s_mode, s_ms, s_thrust, s_q, s_rates, s_torque = _SET_FIELDS
+    s_mode(sp, mode)
+    s_ms(sp, time_boot_ms)
+    s_thrust(sp, thrust01)
+    s_q(sp, q_wxyz)
+    s_rates(sp, rates_frd_rad_s)
+    s_torque(sp, torque_frd01)
+    return sp
+
+
 class SetpointEncoder:
     """Maps controller outputs to :class:`WireSetpoint` for one output mode, with the model's limits."""
 
@@ -90,16 +110,15 @@ class SetpointEncoder:
         thrust01 = min(max(out.thrust_N / self.thrust_max_N, 0.0), 1.0)
         mode = self.mode
         if mode is OutputMode.TORQUE:
-            tq, tm = out.torque_N_m, self._torque_max
-            u = (_clip(float(tq[0]) / tm[0], 1.0), _clip(-(float(tq[1]) / tm[1]), 1.0),
-                 _clip(-(float(tq[2]) / tm[2]), 1.0))
-            return WireSetpoint(mode, time_boot_ms, thrust01, torque_frd01=u)
+            (t0, t1, t2), tm = out.torque_N_m.tolist(), self._torque_max
+            u = (_clip(t0 / tm[0], 1.0), _clip(-(t1 / tm[1]), 1.0), _clip(-(t2 / tm[2]), 1.0))
+            return _wire(mode, time_boot_ms, thrust01, torque_frd01=u)
         if mode is OutputMode.ATTITUDE:
             q = frames.paper_euler_to_ned_quaternion(out.desired_euler_rad)
-            return WireSetpoint(mode, time_boot_ms, thrust01, q_wxyz=tuple(q.tolist()))
+            return _wire(mode, time_boot_ms, thrust01, q_wxyz=tuple(q.tolist()))
         r = frames.paper_rates_to_frd_body_rates(state.euler_rad, out.euler_rate_command_rad_s).tolist()
         rates = (_clip(r[0], MAX_RATE_RAD_S), _clip(r[1], MAX_RATE_RAD_S), _clip(r[2], MAX_RATE_RAD_S))
-        return WireSetpoint(mode, time_boot_ms, thrust01, rates_frd_rad_s=rates)
+        return _wire(mode, time_boot_ms, thrust01, rates_frd_rad_s=rates)
 
     def neutral(self, time_boot_ms: int, yaw_paper_rad: float, hover: bool = False) -> WireSetpoint:
         """PX4's proof of life: thrust 0 (on the ground, before arming) or hover thrust (``hover``: waiting in the

@@ -134,24 +134,39 @@ def test_disturbance_jump_is_ridden_through(cfg):
 # ---- the kernels' named argument bundles (control/bundles.py)
 
 def test_cascade_arguments_come_from_the_bundles_in_field_order(cfg):
-    """The flat arguments of the compiled step are the bundles' leaves, in the order of their ``_fields``: the
-    arrays are the controller's own (views, no copy), the parameters one packed array per value bundle."""
-    from offboard.control.bundles import is_value_bundle
+    """The compiled step is handed the controller's own memory, no copies: each array of a bundle is passed itself,
+    or (issue 11) as the buffer it is a view of (``bundles.carve``: one argument per buffer, rebuilt at constant
+    offsets), and the parameters as one packed array for all value bundles; the bundles in the kernel's order."""
     from offboard.control.cascade import _CASCADE_STEP as entry
 
     ctrl = make_controller("ssnn-appc", cfg)
     bound = ctrl._step
-    expected = []
-    for name in entry.bundle_params:
-        tp = entry.types[name]
-        expected += [name] if is_value_bundle(tp) else [f"{name}__{f}" for f in tp._fields]
-    assert bound.source.split("(", 1)[1].split(")", 1)[0].split(", ") == entry.leading + expected
-    by_name = dict(zip(expected, bound.args))
-    assert by_name["fp__zhat"] is ctrl.filter_p.zhat and by_name["fa__zhat"] is ctrl.filter_a.zhat
-    assert by_name["nn_a__W"] is ctrl.nn_a.W and by_name["env__violations"] is ctrl.envelope.violations
-    assert by_name["o__torque"] is ctrl.out.torque_N_m
-    par = by_name["par"]
+    params = bound.source.split("(", 1)[1].split(")", 1)[0].split(", ")
+    assert params[:len(entry.leading)] == entry.leading
+    args = dict(zip(params[len(entry.leading):], bound.args))
+    assert len(args) == len(bound.args) < 16, "63 arguments before issue 11"
+    buffers = [a for n, a in args.items() if n.startswith("_h")]
+    for arr in (ctrl.filter_p.zhat, ctrl.filter_a.zhat, ctrl.nn_a.W, ctrl.nn_p.n_arr, ctrl.envelope.violations,
+                ctrl.envelope.rho, ctrl.out.torque_N_m, ctrl.out.internals.position_error_m):
+        assert sum(np.shares_memory(arr, b) for b in buffers) == 1
+    assert args["o__saturated"] is ctrl.out.saturated
+    par = args["_values"]
     assert par.dtype == float and par[0:3].tolist() == list(cfg.controller.kp1)  # kp1 is CascadeParams' first field
+    body = bound.source.split("\n")[1]
+    at = 0
+    for p in entry.bundle_params:  # the bundles in the kernel's parameter order (ValueError otherwise)
+        at = body.index(f"_{entry.types[p].__name__}(", at) + 1
+
+
+def test_the_kernel_writes_the_controllers_own_arrays(cfg):
+    """Through the buffers, a step writes the arrays the controller shows (outputs, internals, states)."""
+    ctrl = make_controller("ssnn-appc", cfg)
+    st, ref = VehicleState(), Reference()
+    st.position_m[:] = (7.0, 1.0, 0.0)
+    out = ctrl.update(0.0, st, ref)
+    assert out.internals.position_error_m.tolist() == [7.0, 1.0, 0.0]
+    assert np.any(out.torque_demand_N_m != 0.0) and np.any(ctrl.filter_p.zhat != 0.0)
+    assert np.any(ctrl.envelope.rho != 0.0) and ctrl.nn_p.n_arr[0] == ctrl.nn_p.n > 0
 
 
 def test_bind_takes_bundles_by_name_and_checks_them(cfg):

@@ -17,9 +17,12 @@ arrays in 11 NamedTuples cost 11.4 us, and in 11 plain tuples 5.1 us. Per flat a
 So every kernel that Python calls on the hot path gets a **flat entry point**. It is a compiled wrapper, generated
 from the kernel's signature and the bundles' ``_fields``:
 
-* its parameters are the leaves: one per field of an array bundle, and one float64 array per value bundle (ints
-  and bools are exact in it);
-* its body rebuilds the bundles, with constant offsets, and calls the kernel.
+* its parameters are the leaves: each array of an array bundle, except that the arrays that are views of one
+  buffer (:func:`carve`; a filter's state rows) are passed as that buffer, once; and one float64 array holding
+  every value bundle (ints and bools are exact in it). So the SSNN-APPC step takes 12 arrays, not 63 (issue 11:
+  unboxing 63 arrays was 4 us of a 13 us step hot, 9-15 us with cold caches);
+* its body rebuilds the bundles, with constant offsets (``buffer[a:b]``, reshaped for 2-D fields: views, the same
+  memory and the same C-contiguous types as before), and calls the kernel.
 
 ``FlatEntry.bind(**bundles)`` takes the bundles by name and checks every type. It returns the wrapper,
 specialised for the tuple lengths (which are part of the generated code), with the matching leaves. Each step then
@@ -51,7 +54,7 @@ import numpy as np
 
 from ..jit import njit
 
-__all__ = ["floats", "is_bundle", "is_value_bundle", "FlatEntry", "Bound"]
+__all__ = ["floats", "is_bundle", "is_value_bundle", "carve", "FlatEntry", "Bound"]
 
 SCALARS = (float, int, bool)
 
@@ -103,9 +106,10 @@ def _pack(value, tp) -> tuple[np.ndarray, tuple]:
     return np.array(flat, dtype=float), tuple(layout)
 
 
-def _unpack_expr(name: str, tp, layout: tuple, alias: str) -> str:
-    """The expression rebuilding value bundle ``tp`` from the packed array ``name`` (constant offsets)."""
-    hints, parts, o = _hints(tp), [], 0
+def _unpack_expr(name: str, tp, layout: tuple, alias: str, start: int = 0) -> str:
+    """The expression rebuilding value bundle ``tp`` from the packed array ``name`` (constant offsets from
+    ``start``)."""
+    hints, parts, o = _hints(tp), [], start
     for f, n in zip(tp._fields, layout):
         t = hints[f]
         if n is None:
@@ -117,6 +121,34 @@ def _unpack_expr(name: str, tp, layout: tuple, alias: str) -> str:
             parts.append(f"({items})")
             o += n
     return f"{alias}({', '.join(parts)})"
+
+
+def carve(fields, dtype=float) -> np.ndarray:
+    """Move the arrays named by ``fields`` ((object, attribute) pairs, all of ``dtype``) into one buffer: each
+    attribute becomes a view of its own part of the buffer, holding the same values. A kernel's entry point then
+    takes the buffer once, not each array (``bind``: one array to unbox per buffer, not one per field)."""
+    arrays = [np.asarray(getattr(o, a)) for o, a in fields]
+    buf = np.zeros(sum(a.size for a in arrays), dtype=dtype)
+    at = 0
+    for (o, name), a in zip(fields, arrays):
+        view = buf[at:at + a.size].reshape(a.shape)
+        view[...] = a
+        setattr(o, name, view)
+        at += a.size
+    return buf
+
+
+def _home(a: np.ndarray):
+    """(buffer, element offset) when ``a`` is a non-empty C-contiguous view inside a C-contiguous array of its
+    dtype that owns its memory (a :func:`carve` buffer, a filter's state rows), else None."""
+    b = a.base
+    if not isinstance(b, np.ndarray) or b.base is not None or not b.flags.c_contiguous \
+            or not a.flags.c_contiguous or b.dtype != a.dtype or a.size == 0 or a.ndim == 0:
+        return None
+    off, rem = divmod(a.__array_interface__["data"][0] - b.__array_interface__["data"][0], a.itemsize)
+    if rem or off < 0 or off + a.size > b.size:
+        return None
+    return b, off
 
 
 class Bound(NamedTuple):
@@ -153,39 +185,57 @@ class FlatEntry:
     def bind(self, **bundles) -> Bound:
         if set(bundles) != set(self.bundle_params):
             raise TypeError(f"{self.py_func.__name__}: bind() takes {self.bundle_params}, got {sorted(bundles)}")
-        leaves, spec = [], []
+        flat, homes, values, spec = [], {}, [], []
         for p in self.bundle_params:
             tp, value = self.types[p], bundles[p]
             if is_value_bundle(tp):
                 packed, layout = _pack(value, tp)
-                leaves.append(packed)
-                spec.append(layout)
-            else:
-                _check(value, tp)
-                for f, a in zip(tp._fields, value):
-                    if not isinstance(a, np.ndarray):
-                        raise TypeError(f"{tp.__name__}.{f} must be an ndarray, got {type(a).__name__}")
-                leaves += list(value)
-                spec.append(None)
-        key = tuple(spec)
+                spec.append(("values", sum(v.size for v in values), layout))
+                values.append(packed)
+                continue
+            _check(value, tp)
+            fields = []
+            for f, a in zip(tp._fields, value):
+                if not isinstance(a, np.ndarray):
+                    raise TypeError(f"{tp.__name__}.{f} must be an ndarray, got {type(a).__name__}")
+                home = _home(a)
+                if home is None:
+                    fields.append(None)
+                    flat.append(a)
+                else:  # a view of a buffer: the buffer is passed (once), the view rebuilt at a constant offset
+                    k = homes.setdefault(id(home[0]), (len(homes), home[0]))[0]
+                    fields.append((k, home[1], a.shape))
+            spec.append(("arrays", tuple(fields)))
+        key = (tuple(spec), len(homes), bool(values))
         if key not in self._compiled:
-            self._compiled[key] = self._generate(spec)
+            self._compiled[key] = self._generate(*key)
         call, source = self._compiled[key]
-        return Bound(call, tuple(leaves), source)
+        buffers = [b.reshape(-1) for _, b in sorted(homes.values(), key=lambda kb: kb[0])]
+        packed = [np.concatenate(values)] if values else []
+        return Bound(call, tuple(flat + buffers + packed), source)
 
-    def _generate(self, spec: list):
+    def _generate(self, spec: tuple, n_homes: int, has_values: bool):
+        """The wrapper's source and its compiled function: parameters ``leading``, the arrays passed flat
+        (``<bundle>__<field>``), the buffers ``_h0``, ``_h1`` ... and ``_values`` (every value bundle, packed)."""
         classes: dict = {}
         flat, args = list(self.leading), list(self.leading)
-        for p, layout in zip(self.bundle_params, spec):
+        for p, sp in zip(self.bundle_params, spec):
             tp = self.types[p]
             alias = classes.setdefault(tp, f"_B{len(classes)}_{tp.__name__}")
-            if layout is not None:
-                flat.append(p)
-                args.append(_unpack_expr(p, tp, layout, alias))
-            else:
-                names = [f"{p}__{f}" for f in tp._fields]
-                flat += names
-                args.append(f"{alias}({', '.join(names)})")
+            if sp[0] == "values":
+                args.append(_unpack_expr("_values", tp, sp[2], alias, sp[1]))
+                continue
+            parts = []
+            for f, home in zip(tp._fields, sp[1]):
+                if home is None:
+                    flat.append(f"{p}__{f}")
+                    parts.append(f"{p}__{f}")
+                else:
+                    k, off, shape = home
+                    n = int(np.prod(shape))
+                    parts.append(f"_h{k}[{off}:{off + n}]" + ("" if len(shape) == 1 else f".reshape({shape!r})"))
+            args.append(f"{alias}({', '.join(parts)})")
+        flat += [f"_h{k}" for k in range(n_homes)] + (["_values"] if has_values else [])
         kname = self.py_func.__name__
         head = f"({', '.join(flat)}):\n"
         body = f"    return {kname}({', '.join(args)})\n"

@@ -40,7 +40,7 @@ import numpy as np
 from ..config import Config
 from ..jit import njit
 from .attitude import extract_attitude
-from .bundles import FlatEntry, floats
+from .bundles import FlatEntry, carve, floats
 from .command_filter import CommandFilter, FilterParams, FilterState, bank_step
 from .envelope import Envelope, EnvelopeParams, EnvelopeState, advance_auxiliary, evaluate_axes
 from .numerics import saturate, sig, wrap_angle
@@ -280,6 +280,10 @@ class SSNNAPPC:
         ins.desired_euler_filtered_rad = self.filter_ref.zhat
         out.euler_rate_command_rad_s = self.filter_a.zhat
         ins.neurons[:] = (self.nn_p.n, self.nn_a.n)
+        # what the step writes, in one buffer (one array to unbox per call, not eight; bundles.carve)
+        carve([(ins, "position_error_m"), (ins, "velocity_error_m_s"), (ins, "attitude_error_rad"),
+               (ins, "rate_error_rad_s"), (ins, "virtual_velocity_m_s"), (out, "desired_euler_rad"),
+               (out, "torque_demand_N_m"), (out, "torque_N_m"), (self, "_excess")])
         outputs = CascadeOutputs(
             position_error=ins.position_error_m, velocity_error=ins.velocity_error_m_s,
             attitude_error=ins.attitude_error_rad, rate_error=ins.rate_error_rad_s,

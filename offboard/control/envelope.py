@@ -33,7 +33,7 @@ import numpy as np
 
 from ..config import EnvelopeConfig
 from ..jit import njit
-from .bundles import FlatEntry, floats
+from .bundles import FlatEntry, carve, floats
 
 __all__ = ["rho_of", "rho_rate_of", "transform", "delta_u_step", "delta_u_rate", "evaluate_axes", "advance_auxiliary",
            "EnvelopeState", "EnvelopeParams", "Envelope"]
@@ -185,6 +185,8 @@ class Envelope:
                                      beta_hi=floats(c.beta_upper), cap=floats(c.excess_cap),
                                      clamp_fraction=float(c.clamp_fraction), ks1=float(c.ks1), ks2=float(c.ks2),
                                      rho_dot_delta_u=bool(self.rho_dot_delta_u))
+        carve([(self, n) for n in ("delta_u", "delta_u_dot", "rho", "eps", "r", "lam", "rho_start", "t_start")])
+        carve([(self, "violations"), (self, "recoveries")], np.int64)  # (two buffers: one array each to unbox)
         self.state = EnvelopeState(delta_u=self.delta_u, delta_u_dot=self.delta_u_dot, rho=self.rho, eps=self.eps,
                                    r=self.r, lam=self.lam, violations=self.violations, rho_start=self.rho_start,
                                    t_start=self.t_start)

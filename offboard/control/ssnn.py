@@ -43,7 +43,7 @@ import numpy as np
 
 from ..config import SSNNConfig
 from ..jit import njit
-from .bundles import FlatEntry, floats
+from .bundles import FlatEntry, carve, floats
 
 __all__ = ["activations", "network_step", "revise_structure", "network_update", "weight_norm", "NetworkArrays",
            "NetworkGains", "NetworkStructure", "SelfStructuringNetwork", "MODES", "initial_centres",
@@ -308,6 +308,8 @@ class SelfStructuringNetwork:
         self.d_hat = np.zeros(self.outputs)
         self.robust = np.zeros(self.outputs)
         self.mu_hat = np.zeros(self.outputs)
+        carve([(self, n) for n in ("centres", "widths", "W", "index", "h", "d_hat", "robust", "mu_hat")])
+        carve([(self, "counts"), (self, "n_arr")], np.int64)  # (two buffers: one array each to unbox)
         self.arrays = NetworkArrays(centres=self.centres, widths=self.widths, W=self.W, index=self.index, h=self.h,
                                     mu_hat=self.mu_hat, d_hat=self.d_hat, robust=self.robust, counts=self.counts,
                                     n_arr=self.n_arr)

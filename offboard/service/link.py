@@ -75,7 +75,8 @@ class MavLink:
                             "using the port?)") from exc
         self.mav = M.MAVLink(self.transport, source_system, source_component)
         self.transport.attach(self.mav, LEAN_IDS)
-        self.lane = StateLane(self.mav, self.transport.lean)  # the state datagrams of the pinned vehicle, straight to floats (issue 11)
+        self.lane = StateLane(self.mav, self.transport.lean)
+        self._open_lane: StateLane | None = None  # the lane, once the vehicle is pinned (and fastcrc is there)  # the state datagrams of the pinned vehicle, straight to floats (issue 11)
         self.packer = FramePacker(self.mav)  # the setpoints' bytes, as pymavlink packs them (signed: by pymavlink)
         self.signed = signing_key is not None
         self.unsigned_rejected = 0
@@ -136,10 +137,9 @@ class MavLink:
         objects, and for its state datagrams the state lane's ``(name, time_boot_ms, values, frame)`` tuples
         (:class:`~offboard.mavlink.fastpath.StateLane`: only the vehicle's ids take it, so they are its own)."""
         queue = self._queue
-        out = list(queue)
+        out = list(queue) if queue else []
         queue.clear()
-        lane = self.lane if self.lane.open else None
-        tlog = self.tlog
+        lane, tlog = self._open_lane, self.tlog
         for msg, _ in self.transport.poll(0.0 if out else timeout_s, lane):
             if msg.__class__ is tuple:
                 self.received += 1
@@ -245,6 +245,7 @@ class MavLink:
         self.target = c.info
         self.transport.pin(c.address)
         self.lane.pin(c.info.sysid, c.info.compid)
+        self._open_lane = self.lane if self.lane.open else None
         return c.info
 
     # -- commands ------------------------------------------------------------------------------------------------

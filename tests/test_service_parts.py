@@ -98,6 +98,28 @@ def test_the_recorder_grows_and_judges_finiteness(cfg):
     assert (truth.log[0, d_true] == 0.5).all()
 
 
+def test_the_bounded_recorder_writes_what_np_savetxt_writes(cfg, tmp_path):
+    """Issue 11: the spooled controller.csv rows are formatted in one go; the text is np.savetxt's (%.9g, ","),
+    NaN, infinities, -0.0, tiny and huge values included."""
+    import io
+
+    out = ControlOutput()
+    rec = FlightRecorder(0, 1, lambda: out.internals, spool=tmp_path / "c.csv", cfg=cfg)
+    from offboard.recorder import log_row
+
+    rng, rows = np.random.default_rng(5), []
+    for k in range(40):
+        out.internals.rho[:] = rng.standard_normal(6) * 10.0 ** rng.integers(-300, 300, 6)
+        out.internals.eps[:] = (np.nan, np.inf, -np.inf, -0.0, 0.0, 1e-320)
+        out.thrust_N = float(rng.standard_normal())
+        rec.add(0.001 * k, VehicleState(), Reference(), out, k)
+        rows.append(log_row(0.001 * k, VehicleState(), Reference(), out, np.full(6, np.nan)))
+    rec.result(controller="x", cfg=cfg, duration_s=0.04, dt_s=0.001, completed=True)
+    want = io.StringIO()
+    np.savetxt(want, np.array(rows), delimiter=",", fmt="%.9g")
+    assert (tmp_path / "c.csv").read_text().split("\n", 1)[1] == want.getvalue()
+
+
 @pytest.mark.parametrize("opts, problem", [
     (ServiceOptions(output="thrust"), "--output must be one of attitude, rates, torque"),
     (ServiceOptions(control_rate_hz=0), "--control-rate must be in (0, 10000] Hz"),

@@ -68,7 +68,7 @@ def decode_frame_transform(buf: bytes) -> dict:
 
 
 async def run(url: str, out: Path, ready: Path, stop: Path, seconds: float) -> None:
-    channels, subs, messages, info = {}, {}, {}, None
+    channels, subs, messages, info, others, retries = {}, {}, {}, None, [], {}
     deadline = time.monotonic() + seconds
     async with websockets.connect(url, subprotocols=SUBPROTOCOLS, max_size=None, open_timeout=10) as ws:
         chosen = ws.subprotocol
@@ -82,6 +82,19 @@ async def run(url: str, out: Path, ready: Path, stop: Path, seconds: float) -> N
                 msg = json.loads(frame)
                 if msg.get("op") == "serverInfo":
                     info = msg
+                elif msg.get("op") == "status" and str(msg.get("message", "")).startswith("Unknown channel ID: "):
+                    # the SDK's server can get a subscribe before it has registered the channel it just advertised
+                    # (a race under load: foxglove/foxglove-sdk#533 is of the same kind); subscribe again, as a
+                    # robust client does (bounded: a channel id the server never knows is asked at most 5 times)
+                    others.append(msg)
+                    cid = int(msg["message"].rsplit(" ", 1)[1])
+                    retries[cid] = retries.get(cid, 0) + 1
+                    if cid in channels and retries[cid] <= 5:
+                        await asyncio.sleep(0.05)
+                        sub_id = len(subs) + 1
+                        subs[sub_id] = cid
+                        again = {"op": "subscribe", "subscriptions": [{"id": sub_id, "channelId": cid}]}
+                        await ws.send(json.dumps(again))
                 elif msg.get("op") == "advertise":
                     new = []
                     for ch in msg["channels"]:
@@ -90,6 +103,8 @@ async def run(url: str, out: Path, ready: Path, stop: Path, seconds: float) -> N
                         subs[sub_id] = ch["id"]
                         new.append({"id": sub_id, "channelId": ch["id"]})
                     await ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
+                else:
+                    others.append(msg)
                 continue
             if frame[0] != 1:  # 1 = message data: op, u32 subscription, u64 log time, payload
                 continue
@@ -105,7 +120,7 @@ async def run(url: str, out: Path, ready: Path, stop: Path, seconds: float) -> N
             kept = messages.setdefault(ch["topic"], [])
             if len(kept) < MAX_PER_TOPIC:
                 kept.append({"log_time": log_time, "value": value})
-    out.write_text(json.dumps({"subprotocol": chosen, "server": info, "channels": list(channels.values()), "messages": messages}))
+    out.write_text(json.dumps({"subprotocol": chosen, "server": info, "channels": list(channels.values()), "messages": messages, "others": others}))
 
 
 def main() -> None:

@@ -98,10 +98,16 @@ def heartbeats(sysid: int, period_s: float = 0.02):
     return body
 
 
-def spoofed_mode(period_s: float = 0.01):
-    """HEARTBEATs as the vehicle (sysid 1, compid 1) saying it is armed in AUTO/LOITER."""
+def spoofed_mode(period_s: float = 0.01, burst: int = 0):
+    """HEARTBEATs as the vehicle (sysid 1, compid 1) saying it is armed in AUTO/LOITER: ``burst`` back to back at
+    once (so that a count of them does not depend on how long the flight lasts in wall time), then one every
+    ``period_s``."""
     def body(a: Attacker) -> None:
         k = 0
+        for _ in range(burst):
+            a.send(frame(_ENC.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, ARMED_CUSTOM, LOITER,
+                                               M.MAV_STATE_ACTIVE), 1, 1, k))
+            k += 1
         while a.running:
             a.send(frame(_ENC.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, ARMED_CUSTOM, LOITER,
                                                M.MAV_STATE_ACTIVE), 1, 1, k))

@@ -66,7 +66,7 @@ def test_the_bridge_advertises_every_channel_with_its_schema(live):
             assert json.loads(ch["schema"]) == SCHEMAS[schema]
         else:
             assert ch["encoding"] == "protobuf" and ch["schema"]
-        assert got["messages"].get(topic), f"no message on {topic}"
+        assert got["messages"].get(topic), f"no message on {topic}; others: {got.get('others')}; channels: {[(c['id'], c['topic']) for c in got['channels']]}"
 
 
 def test_the_bridge_messages_carry_the_zenoh_values(live):

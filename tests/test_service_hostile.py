@@ -134,10 +134,10 @@ def test_heartbeat_race_does_not_capture_the_service(tmp_path):
 def test_spoofed_mode_from_another_address_changes_nothing(tmp_path):
     """c5da0f8: HEARTBEATs as the vehicle saying AUTO/LOITER made the service stop flying (re-entries, the real
     vehicle still in OFFBOARD drifting off)."""
-    code, s, err, _ = fly(tmp_path, "mode", 6.0, attack=_during(spoofed_mode()))
+    code, s, err, _ = fly(tmp_path, "mode", 6.0, attack=_during(spoofed_mode(burst=100)))
     assert "left offboard" not in err, err[-2000:]
     _assert_flown(code, s, err, 6.0)
-    assert s["link"]["foreign_datagrams"] >= 100
+    assert s["link"]["foreign_datagrams"] >= 100  # the burst, whatever the loop's speed; then 100 Hz
 
 
 def test_wild_state_from_another_address_is_not_flown(tmp_path):

@@ -16,7 +16,8 @@ import numpy as np
 __all__ = ["Vec", "ModelParams", "ScenarioParams", "DisturbanceConfig", "NoiseConfig", "ReadingsConfig",
            "OutcomeConfig", "AirframeConfig", "EnvelopeConfig", "FilterConfig", "ControllerGains", "SSNNConfig",
            "FTDOConfig", "ServiceConfig", "SupervisorConfig", "SimbridgeConfig", "ROTOR_LAYOUTS", "INNER_LOOP_PROFILES",
-           "DISTURBANCE_KINDS", "FTDO_OBSERVER_FORMS", "CENTRE_LAYOUTS", "LATENCY_COMPENSATIONS", "frozen_vec"]
+           "DISTURBANCE_KINDS", "FTDO_OBSERVER_FORMS", "CENTRE_LAYOUTS", "LATENCY_COMPENSATIONS", "LOCKSTEP_CPUS",
+           "frozen_vec"]
 
 Vec = np.ndarray  # a per-axis float array; its length is given by the ``_lengths`` of each dataclass
 ROTOR_LAYOUTS = ("none", "x", "plus")
@@ -80,6 +81,7 @@ DISTURBANCE_KINDS = ("paper", "none", "gust")
 FTDO_OBSERVER_FORMS = ("textbook", "printed")
 CENTRE_LAYOUTS = ("diagonal", "lattice", "random")
 LATENCY_COMPENSATIONS = ("predict", "off")
+LOCKSTEP_CPUS = ("shared", "any")  # [service] lockstep_cpu (offboard/service/affinity.py)
 
 
 @dataclass(frozen=True)
@@ -325,4 +327,7 @@ class ServiceConfig:
     latency_window_s: float = 2.0  # the minimum offset and the minimum TIMESYNC round trip are taken over this
     latency_residual_s: float = 0.2  # time constant of the model's residual acceleration (0: the model alone)
     timesync_rate_hz: float = 10.0  # TIMESYNC requests to the vehicle per second in real time (0: none)
-    _choices: typing.ClassVar = {"latency_compensation": LATENCY_COMPENSATIONS}
+    # --sim --lockstep: "shared" runs the flight loop and the built-in vehicle on one CPU (they take turns), "any"
+    # leaves them to the scheduler (offboard/service/affinity.py)
+    lockstep_cpu: str = "shared"
+    _choices: typing.ClassVar = {"latency_compensation": LATENCY_COMPENSATIONS, "lockstep_cpu": LOCKSTEP_CPUS}

@@ -43,6 +43,7 @@ from .link import LinkError, MavLink, VehicleLost
 from .options import ServiceOptions
 from .session import Console, Session, open_link
 from .setpoints import OutputMode, SetpointEncoder
+from .affinity import CpuShare
 from .simproc import SimProcess
 
 __all__ = ["run_service"]
@@ -90,6 +91,7 @@ class ServiceRun:
         self.lost = False  # the vehicle was lost in flight (VehicleLost)
         self.rss_mb: dict[str, float | None] = {"offboard_entry": None, "end": None}
         self.cpu_s: float | None = None  # this process's CPU time over the flight loop (all threads)
+        self.lockstep_cpu: int | None = None  # --sim --lockstep with [service] lockstep_cpu = "shared": the CPU
 
     def execute(self) -> tuple[int, str, bool]:
         """Fly; (exit code, stop reason, completed). Whatever happens, everything opened is closed again."""
@@ -136,6 +138,7 @@ class ServiceRun:
         link = stack.enter_context(open_link(o.host, o.udp_port, o.signing_key,
                                              None if o.no_tlog else self.out_dir / "flight.tlog",
                                              cfg.service.tlog_max_mb))
+        sim = None
         if o.sim:
             sim = SimProcess.for_service(o, self.period_s)
             say("starting the built-in vehicle: " + sim.describe())
@@ -162,6 +165,8 @@ class ServiceRun:
         self.rss_mb["offboard_entry"] = rss_mb()
         say(f"vehicle {info.sysid} armed and in {dialect.offboard_mode}; flying {self.duration_s:g} s with "
             f"{o.controller}, output {o.output}, mission {mission.name or self.mission_arg}")
+        if sim is not None and o.lockstep and cfg.service.lockstep_cpu == "shared":
+            self._say_shared(stack.enter_context(CpuShare(sim.proc.pid)))
         cpu0 = time.process_time()
         try:
             self.flight.run(t0_ms)
@@ -173,6 +178,12 @@ class ServiceRun:
             self._land()
         elif self.flight.handed_over is not None:
             say("handing the vehicle back to its autopilot (hold); the last setpoint sent was the step before")
+
+    def _say_shared(self, share: CpuShare) -> None:
+        """The lockstep pair on one CPU (:mod:`.affinity`; this thread gets its CPUs back when the run ends)."""
+        self.lockstep_cpu = share.cpu
+        self.console.say(f"lockstep: flight loop and built-in vehicle on CPU {share.cpu} (they take turns)"
+                         if share.cpu is not None else f"lockstep: not pinned to one CPU ({share.why})")
 
     def _prepare_mission(self) -> Mission:
         """The mission, checked against the limits before any vehicle is touched (a clear refusal otherwise).
@@ -277,6 +288,7 @@ class ServiceRun:
             "rss_mb": dict(self.rss_mb),
             "latency": {**s.latency.report(), "timesync_requests_answered": s.timesync_answered},
             "cpu_s": self.cpu_s,  # the service's CPU over the loop (user + system, all threads): cost per step
+            "lockstep_cpu": self.lockstep_cpu,  # the CPU the lockstep pair shared (None: not pinned)
         }
 
 

@@ -1,0 +1,98 @@
+"""Lockstep on one CPU (issue 11): the service's flight loop and the built-in vehicle take turns (each waits for
+the other's datagram), so they never need two CPUs at once; on one CPU each hand-over is a local wake-up, while
+across two it is an inter-processor interrupt, which under a hypervisor costs tens of microseconds (README
+"Speed": 60 s at 1 kHz took about half the wall time on one CPU on the 2-vCPU machine it was measured on).
+
+``[service] lockstep_cpu = "shared"`` (the default) pins the flight loop's thread and simbridge's process to one
+CPU when the flight starts: the allowed CPU that was idlest over the last 0.1 s (/proc/stat), so that several
+lockstep pairs on one machine spread over its CPUs (ties: the CPU the loop is on); ``"any"`` leaves both to the
+scheduler. Only with ``--sim --lockstep``:
+in real time the vehicle keeps its own clock and must never wait behind the controller. Linux only; elsewhere (or
+when the calls fail) nothing is pinned, and the flight says so.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+__all__ = ["current_cpu", "idlest_cpu", "CpuShare"]
+
+SAMPLE_S = 0.1  # how long the CPUs' idle time is watched before one is chosen
+
+
+def current_cpu() -> int | None:
+    """The CPU the calling thread ran on last (field 39 of /proc/thread-self/stat), None if unknown."""
+    try:
+        with open("/proc/thread-self/stat") as f:
+            stat = f.read()
+        return int(stat.rsplit(")", 1)[1].split()[36])  # fields after "(comm)" start at field 3
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def _idle_ticks() -> dict[int, int]:
+    """Idle + iowait ticks per CPU since boot (/proc/stat), {} if unreadable."""
+    out = {}
+    try:
+        with open("/proc/stat") as f:
+            for line in f:
+                if line.startswith("cpu") and line[3:4].isdigit():
+                    v = line.split()
+                    out[int(v[0][3:])] = int(v[4]) + int(v[5])
+    except (OSError, ValueError, IndexError):
+        return {}
+    return out
+
+
+def idlest_cpu(allowed: set[int], sample_s: float = SAMPLE_S) -> int:
+    """The CPU of ``allowed`` with the most idle time over ``sample_s`` (ties and no data: the current CPU, if
+    allowed, else the lowest)."""
+    here = current_cpu()
+    default = here if here in allowed else min(allowed)
+    a = _idle_ticks()
+    time.sleep(sample_s)
+    b = _idle_ticks()
+    idle = {c: b[c] - a[c] for c in allowed if c in a and c in b}
+    if not idle:
+        return default
+    best = max(idle.values())
+    return default if idle.get(default) == best else min(c for c, v in idle.items() if v == best)
+
+
+class CpuShare:
+    """``with CpuShare(sim_pid) as share:`` pins this thread and ``sim_pid`` to one CPU, and gives the thread its
+    former CPUs back on exit (simbridge ends with the run). ``share.cpu`` is the CPU (None: nothing pinned, and
+    ``share.why`` says why)."""
+
+    def __init__(self, sim_pid: int):
+        self.sim_pid = sim_pid
+        self.cpu: int | None = None
+        self.why = ""
+        self._before: set[int] | None = None
+
+    def __enter__(self) -> "CpuShare":
+        if not hasattr(os, "sched_setaffinity"):
+            self.why = "this OS cannot pin threads"
+            return self
+        try:
+            before = os.sched_getaffinity(0)
+            if len(before) < 2:
+                self.why = "only one CPU allowed already"
+                return self
+            cpu = idlest_cpu(before)
+            os.sched_setaffinity(self.sim_pid, {cpu})
+            os.sched_setaffinity(0, {cpu})  # (0: the calling thread on Linux, not the whole process)
+        except OSError as exc:
+            self.why = f"cannot pin: {exc.strerror or exc}"
+            return self
+        self._before, self.cpu = before, cpu
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._before is not None:
+            try:
+                os.sched_setaffinity(0, self._before)
+            except OSError:
+                pass
+            self._before = None

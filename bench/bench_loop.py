@@ -4,11 +4,15 @@ outputs, beside the floor of a bare pymavlink exchange, measured back to back in
   * floor        - a client and an echo process in the loop's shape (one SET_ACTUATOR_CONTROL_TARGET out,
                    ATTITUDE + LOCAL_POSITION_NED back in one datagram), pymavlink on both ends (mavutil on the
                    client, as a pymavlink program would), no plant, no controller: what the exchange alone costs;
+  * floor, one CPU - the same with both ends pinned to one CPU, as the service pins a lockstep pair by default
+                   (``[service] lockstep_cpu = "shared"``): a wake-up on the same CPU is cheaper than one across;
   * floor, pure-Python CRC - the same with pymavlink's fallback CRC (fastcrc hidden): what fastcrc is worth;
-  * lockstep     - ``python -m offboard --sim --lockstep --output torque|attitude`` for the whole scenario: wall
-                   time, us per step, p50 / p99 of the step period (from the tlog), the service's CPU per step.
+  * lockstep     - ``python -m offboard --sim --lockstep --output torque|attitude`` for the whole scenario (one CPU,
+                   the default), and torque once more with ``lockstep_cpu = "any"``: wall time, us per step, p50 /
+                   p99 of the step period (from the tlog), the CPU per step of the service and of simbridge.
 
-Each run measures the floor, then the flights, so every ratio compares figures taken minutes apart at most.
+Each run measures the floors, then the flights, so every ratio compares figures taken minutes apart at most, and
+each flight is compared with the floor on the same CPUs (one, or the scheduler's).
 Usage: python bench/bench_loop.py [--repeats N] [--quick] [--json FILE]
 """
 
@@ -22,6 +26,8 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from offboard.service.affinity import idlest_cpu  # noqa: E402
 
 from common import (PY, ROOT, fmt, flight_figures, free_port, machine, run_service, service_cmd,  # noqa: E402
                     stats, temp_dir, write_json)
@@ -81,13 +87,16 @@ print(json.dumps({"wall_s": wall, "per_s": per, "crc": common.x25crc.__name__}))
 """
 
 
-def floor(round_trips: int, crc: str = "fastcrc") -> dict:
-    """The bare exchange, ``round_trips`` times; ``crc`` "fastcrc" (as installed) or "python-crc"."""
+def floor(round_trips: int, crc: str = "fastcrc", one_cpu: bool = False) -> dict:
+    """The bare exchange, ``round_trips`` times; ``crc`` "fastcrc" (as installed) or "python-crc"; ``one_cpu``: both
+    ends pinned to one CPU, as the service pins a lockstep pair (``[service] lockstep_cpu = "shared"``)."""
     echo_port, my_port = free_port(), free_port()
-    echo = subprocess.Popen([PY, "-c", ECHO, str(echo_port), str(my_port), crc])
+    cpu = idlest_cpu(os.sched_getaffinity(0)) if one_cpu else None
+    pin = (lambda: os.sched_setaffinity(0, {cpu})) if cpu is not None else None
+    echo = subprocess.Popen([PY, "-c", ECHO, str(echo_port), str(my_port), crc], preexec_fn=pin)
     try:
         r = subprocess.run([PY, "-c", CLIENT, str(echo_port), str(round_trips), crc, str(my_port)], cwd=ROOT,
-                           capture_output=True, text=True, timeout=600)
+                           capture_output=True, text=True, timeout=600, preexec_fn=pin)
         if r.returncode != 0:
             raise RuntimeError(r.stderr[-2000:])
         res = json.loads(r.stdout)
@@ -98,18 +107,19 @@ def floor(round_trips: int, crc: str = "fastcrc") -> dict:
             echo.kill()
             echo.wait(timeout=5)
     per = stats(x * 1e6 for x in res["per_s"])
-    return {"crc": crc, "crc_class": res["crc"], "round_trips": round_trips, "wall_s": res["wall_s"],
+    return {"crc": crc, "crc_class": res["crc"], "one_cpu": cpu is not None, "round_trips": round_trips, "wall_s": res["wall_s"],
             "us_per_round_trip": 1e6 * res["wall_s"] / round_trips, "median_us": per["median"], "p99_us": per["p99"]}
 
 
-def lockstep(output: str, duration_s: float | None) -> dict:
+def lockstep(output: str, duration_s: float | None, cpu: str = "shared") -> dict:
     """One flight; besides the service's figures, simbridge's CPU per step (its ``--stats`` file: the CPU it spent
     serving, from its boot to its stop, so a little more than the flight's)."""
     with temp_dir("loop") as tmp:
         stats_file = Path(tmp) / "simbridge-stats.json"
         s = run_service(service_cmd(Path(tmp) / "run", output, lockstep=True, duration_s=duration_s,
-                                    extra=(f"--sim-args=--stats {stats_file}",)))
-        fig = {"output": output, **flight_figures(s, Path(tmp) / "run")}
+                                    extra=(f"--sim-args=--stats {stats_file}", "--set",
+                                           f"service.lockstep_cpu={cpu}")))
+        fig = {"output": output, "lockstep_cpu": cpu, **flight_figures(s, Path(tmp) / "run")}
         try:
             sim_cpu_s = json.loads(stats_file.read_text()).get("cpu_time_s")
         except (OSError, ValueError):
@@ -123,18 +133,21 @@ def table(res: dict) -> str:
     rows = ["| what | runs | wall s | x real time | us per step (mean) | x floor (same run) | step p50 / p99 us "
             "| CPU us/step: service / simbridge |",
             "|---|---|---|---|---|---|---|---|"]
-    for crc in ("fastcrc", "python-crc"):
-        fl = [f for f in res["floors"] if f["crc"] == crc]
+    for crc, one in (("fastcrc", True), ("fastcrc", False), ("python-crc", False)):
+        fl = [f for f in res["floors"] if f["crc"] == crc and f.get("one_cpu", False) == one]
         if fl:
             us = [f["us_per_round_trip"] for f in fl]
-            label = "fastcrc" if crc == "fastcrc" else "pymavlink's pure-Python CRC"
+            label = ("fastcrc" if crc == "fastcrc" else "pymavlink's pure-Python CRC") + \
+                (", both ends on one CPU" if one else ", the scheduler's CPUs")
             rows.append(f"| floor: bare pymavlink exchange, {fl[0]['round_trips']} round trips ({label}) | {len(fl)} | "
                         f"{fmt(stats(f['wall_s'] for f in fl)['median'])} | - | {fmt(stats(us)['median'])} "
                         f"({fmt(min(us))}-{fmt(max(us))}) | - | {fmt(stats(f['median_us'] for f in fl)['median'])} / "
                         f"{fmt(stats(f['p99_us'] for f in fl)['median'])} | - |")
-    floor_us = stats(f["us_per_round_trip"] for f in res["floors"] if f["crc"] == "fastcrc")["median"]
-    for output in ("torque", "attitude"):
-        fl = [f for f in res["lockstep"] if f["output"] == output]
+    for output, cpu in (("torque", "shared"), ("attitude", "shared"), ("torque", "any")):
+        one = cpu == "shared"
+        floor_us = stats(f["us_per_round_trip"] for f in res["floors"]
+                         if f["crc"] == "fastcrc" and f.get("one_cpu", False) == one)["median"]
+        fl = [f for f in res["lockstep"] if f["output"] == output and f.get("lockstep_cpu", "shared") == cpu]
         if not fl:
             continue
         wall = [f["wall_s"] for f in fl]
@@ -143,7 +156,8 @@ def table(res: dict) -> str:
         pair = [f["floor_ratio"] for f in fl if f.get("floor_ratio")]
         pair_txt = f"{stats(pair)['median']:.2f} ({min(pair):.2f}-{max(pair):.2f})" if pair else "-"
         sim_cpu = stats(f["sim_cpu_us_per_step"] for f in fl if f.get("sim_cpu_us_per_step"))["median"]
-        rows.append(f"| lockstep 1 kHz, {output} ({fl[0]['steps']} steps) | {len(fl)} | {fmt(stats(wall)['median'])} "
+        where = "one CPU" if one else "the scheduler's CPUs"
+        rows.append(f"| lockstep 1 kHz, {output}, {where} ({fl[0]['steps']} steps) | {len(fl)} | {fmt(stats(wall)['median'])} "
                     f"({fmt(min(wall))}-{fmt(max(wall))}) | {fmt(stats(f['realtime_factor'] for f in fl)['median'], 2)}"
                     f" | {fmt(stats(us)['median'])} ({fmt(min(us))}-{fmt(max(us))}){ratio} | {pair_txt} | "
                     f"{fmt(stats(f['period_p50_us'] for f in fl)['median'])} / "
@@ -167,11 +181,14 @@ def main(argv=None) -> int:
         if r == 0:
             print("floor with pymavlink's pure-Python CRC ...", file=sys.stderr)
             res["floors"].append(floor(trips // 4, "python-crc"))
-        run_floor_us = res["floors"][-1 if r else -2]["us_per_round_trip"]  # this run's fastcrc floor
-        for output in ("torque", "attitude"):
-            print(f"run {r + 1}/{repeats}: lockstep {output} ...", file=sys.stderr)
-            fig = lockstep(output, duration)
-            fig["floor_ratio"] = fig["us_per_step"] / run_floor_us  # against the floor of the same run
+        print(f"run {r + 1}/{repeats}: floor, both ends on one CPU ...", file=sys.stderr)
+        res["floors"].append(floor(trips, one_cpu=True))
+        run_floor = {True: res["floors"][-1]["us_per_round_trip"],  # this run's fastcrc floors
+                     False: res["floors"][-2 if r else -3]["us_per_round_trip"]}
+        for output, cpu in (("torque", "shared"), ("attitude", "shared"), ("torque", "any")):
+            print(f"run {r + 1}/{repeats}: lockstep {output}, lockstep_cpu={cpu} ...", file=sys.stderr)
+            fig = lockstep(output, duration, cpu)
+            fig["floor_ratio"] = fig["us_per_step"] / run_floor[cpu == "shared"]  # the same run's floor, same CPUs
             res["lockstep"].append(fig)
     res["machine_after"] = machine()
     res["table"] = table(res)

@@ -285,7 +285,9 @@ def test_two_vehicles_one_router_one_dashboard(tmp_path):
             for p in procs:
                 p.__exit__(None, None, None)
         dash.interrupt()
-        dash.wait(30)
+        # (once, in CI under load, the dashboard had not ended 30 s after its SIGINT; it ends by its own
+        # --duration 40 at the latest, and then prints its table too: wait past that)
+        dash.wait(60)
     assert codes == [0, 0], [p.stderr[-2000:] for p in procs]
     table = dash.stdout
     assert "vehicle1" in table and "vehicle2" in table, table

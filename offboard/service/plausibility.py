@@ -54,16 +54,34 @@ _isfinite = math.isfinite
 _TWO_PI = 2 * math.pi
 
 
-def attitude_problem(vals, prev, dt_s: float) -> str | None:
-    """Why ATTITUDE ``vals`` (roll, pitch, yaw, p, q, r) is implausible after ``prev`` (or None for the first), or
-    None if it is plausible. (Written out, not as generator expressions: this runs every step.)"""
-    r, p, y, wx, wy, wz = vals
+def _attitude_range(r, p, y, wx, wy, wz) -> str | None:
+    """The checks of one ATTITUDE on its own (finite, body rates and angles in range), or None."""
     if not (_isfinite(r) and _isfinite(p) and _isfinite(y) and _isfinite(wx) and _isfinite(wy) and _isfinite(wz)):
         return "non-finite"
     if abs(wx) > MAX_RATE_RAD_S or abs(wy) > MAX_RATE_RAD_S or abs(wz) > MAX_RATE_RAD_S:
         return "body rates beyond any vehicle"
     if abs(r) > _TWO_PI or abs(p) > _TWO_PI or abs(y) > _TWO_PI:
         return "angles out of range"
+    return None
+
+
+def _position_range(x, y, z, vx, vy, vz) -> tuple[str | None, float]:
+    """The checks of one LOCAL_POSITION_NED on its own (finite, position and speed in range) and its speed (m/s)."""
+    if not (_isfinite(x) and _isfinite(y) and _isfinite(z) and _isfinite(vx) and _isfinite(vy) and _isfinite(vz)):
+        return "non-finite", 0.0
+    speed_now = math.hypot(vx, vy, vz)
+    if abs(x) > MAX_POSITION_M or abs(y) > MAX_POSITION_M or abs(z) > MAX_POSITION_M or speed_now > MAX_SPEED_M_S:
+        return "position or speed beyond any vehicle", speed_now
+    return None, speed_now
+
+
+def attitude_problem(vals, prev, dt_s: float) -> str | None:
+    """Why ATTITUDE ``vals`` (roll, pitch, yaw, p, q, r) is implausible after ``prev`` (or None for the first), or
+    None if it is plausible. (Written out, not as generator expressions: this runs every step.)"""
+    why = _attitude_range(*vals)
+    if why is not None:
+        return why
+    r, p, y = vals[0], vals[1], vals[2]
     if prev is not None and rotation_angle_rad((r, p, y), prev[:3]) > ATTITUDE_SLACK_RAD + MAX_RATE_RAD_S * dt_s:
         return "attitude jump"
     return None
@@ -71,16 +89,13 @@ def attitude_problem(vals, prev, dt_s: float) -> str | None:
 
 def position_problem(vals, prev, dt_s: float) -> str | None:
     """Why LOCAL_POSITION_NED ``vals`` (x, y, z, vx, vy, vz) is implausible after ``prev``, or None."""
-    x, y, z, vx, vy, vz = vals
-    if not (_isfinite(x) and _isfinite(y) and _isfinite(z) and _isfinite(vx) and _isfinite(vy) and _isfinite(vz)):
-        return "non-finite"
-    speed_now = math.hypot(vx, vy, vz)
-    if abs(x) > MAX_POSITION_M or abs(y) > MAX_POSITION_M or abs(z) > MAX_POSITION_M or speed_now > MAX_SPEED_M_S:
-        return "position or speed beyond any vehicle"
+    why, speed_now = _position_range(*vals)
+    if why is not None:
+        return why
     if prev is None:
         return None
     speed = math.hypot(prev[3], prev[4], prev[5])
-    moved = math.dist((x, y, z), prev[:3])
+    moved = math.dist(vals[:3], prev[:3])
     if moved > POSITION_SLACK_M + (speed + MAX_ACCEL_M_S2 * dt_s) * dt_s:
         return "position jump"
     if speed_now > speed + VELOCITY_SLACK_M_S + MAX_ACCEL_M_S2 * dt_s:
@@ -137,14 +152,10 @@ class StateCheck:
 
     def _attitude(self, vals, has_prev: bool, dt_s: float) -> str | None:
         """:func:`attitude_problem`, the previous quaternion kept (it becomes this one's when accepted)."""
-        r, p, y, wx, wy, wz = vals
-        if not (_isfinite(r) and _isfinite(p) and _isfinite(y) and _isfinite(wx) and _isfinite(wy) and _isfinite(wz)):
-            return "non-finite"
-        if abs(wx) > MAX_RATE_RAD_S or abs(wy) > MAX_RATE_RAD_S or abs(wz) > MAX_RATE_RAD_S:
-            return "body rates beyond any vehicle"
-        if abs(r) > _TWO_PI or abs(p) > _TWO_PI or abs(y) > _TWO_PI:
-            return "angles out of range"
-        qa = _quat(r, p, y)
+        why = _attitude_range(*vals)
+        if why is not None:
+            return why
+        qa = _quat(vals[0], vals[1], vals[2])
         if has_prev:
             qb = self._last_q
             dot = abs(qa[0] * qb[0] + qa[1] * qb[1] + qa[2] * qb[2] + qa[3] * qb[3])
@@ -155,15 +166,12 @@ class StateCheck:
 
     def _position(self, vals, prev, dt_s: float) -> str | None:
         """:func:`position_problem`, the previous speed kept."""
-        x, y, z, vx, vy, vz = vals
-        if not (_isfinite(x) and _isfinite(y) and _isfinite(z) and _isfinite(vx) and _isfinite(vy) and _isfinite(vz)):
-            return "non-finite"
-        speed_now = math.hypot(vx, vy, vz)
-        if abs(x) > MAX_POSITION_M or abs(y) > MAX_POSITION_M or abs(z) > MAX_POSITION_M or speed_now > MAX_SPEED_M_S:
-            return "position or speed beyond any vehicle"
+        why, speed_now = _position_range(*vals)
+        if why is not None:
+            return why
         if prev is not None:
             speed = self._last_speed_m_s
-            if math.dist((x, y, z), prev[:3]) > POSITION_SLACK_M + (speed + MAX_ACCEL_M_S2 * dt_s) * dt_s:
+            if math.dist(vals[:3], prev[:3]) > POSITION_SLACK_M + (speed + MAX_ACCEL_M_S2 * dt_s) * dt_s:
                 return "position jump"
             if speed_now > speed + VELOCITY_SLACK_M_S + MAX_ACCEL_M_S2 * dt_s:
                 return "velocity jump"

@@ -29,8 +29,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from offboard.service.affinity import idlest_cpu  # noqa: E402
 
-from common import (PY, ROOT, fmt, flight_figures, free_port, machine, run_service, service_cmd,  # noqa: E402
-                    stats, temp_dir, write_json)
+from common import (finish, PY, ROOT, fmt, flight_figures, free_port, machine, run_service, service_cmd,  # noqa: E402
+                    stats, temp_dir)
 
 NO_FASTCRC = "import sys\nif sys.argv[3] == 'python-crc':\n    sys.modules['fastcrc'] = None  # pymavlink's fallback\n"
 
@@ -190,13 +190,7 @@ def main(argv=None) -> int:
             fig = lockstep(output, duration, cpu)
             fig["floor_ratio"] = fig["us_per_step"] / run_floor[cpu == "shared"]  # the same run's floor, same CPUs
             res["lockstep"].append(fig)
-    res["machine_after"] = machine()
-    res["table"] = table(res)
-    print(f"\ncommit {res['machine_before']['commit']}; load before: {res['machine_before']['uptime']}; "
-          f"after: {res['machine_after']['uptime']}\n")
-    print(res["table"])
-    write_json(args.json, res)
-    return 0
+    return finish(res, table, args.json)
 
 
 if __name__ == "__main__":

@@ -16,8 +16,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from common import (ROOT, CpuHog, fmt, machine, run_service, service_cmd, stats, temp_dir,  # noqa: E402
-                    tlog_setpoint_times_s, write_json)
+from common import (finish, ROOT, CpuHog, fmt, machine, run_service, service_cmd, stats, temp_dir,  # noqa: E402
+                    tlog_setpoint_times_s)
 
 
 def flight(duration_s: float, hog: bool) -> dict:
@@ -64,13 +64,7 @@ def main(argv=None) -> int:
     for hog in (False, True):
         print(f"real time {duration:g} s{' beside a CPU-bound process' if hog else ''} ...", file=sys.stderr)
         res["runs"].append(flight(duration, hog))
-    res["machine_after"] = machine()
-    res["table"] = table(res)
-    print(f"\ncommit {res['machine_before']['commit']}; load before: {res['machine_before']['uptime']}; "
-          f"after: {res['machine_after']['uptime']}\n")
-    print(res["table"])
-    write_json(args.json, res)
-    return 0
+    return finish(res, table, args.json)
 
 
 if __name__ == "__main__":

@@ -19,8 +19,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from common import (ROOT, fmt, flight_figures, machine, run_service, service_cmd, stats, temp_dir,  # noqa: E402
-                    write_json, zenoh_config)
+from common import (finish, ROOT, fmt, flight_figures, machine, run_service, service_cmd, stats,  # noqa: E402
+                    temp_dir, zenoh_config)
 
 
 def zenoh_flight(duration_s: float, zenoh: bool) -> dict:
@@ -94,13 +94,7 @@ def main(argv=None) -> int:
     for n in (1, 2, 4):
         print(f"{n} vehicle(s) at once ...", file=sys.stderr)
         res["fleet"].append(vehicles(n, duration))
-    res["machine_after"] = machine()
-    res["table"] = table(res)
-    print(f"\ncommit {res['machine_before']['commit']}; load before: {res['machine_before']['uptime']}; "
-          f"after: {res['machine_after']['uptime']}\n")
-    print(res["table"])
-    write_json(args.json, res)
-    return 0
+    return finish(res, table, args.json)
 
 
 if __name__ == "__main__":

@@ -15,8 +15,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from common import (ROOT, fmt, machine, run_service, service_cmd, stats, temp_dir,  # noqa: E402
-                    tlog_setpoint_times_s, write_json)
+from common import (finish, ROOT, fmt, machine, run_service, service_cmd, stats, temp_dir,  # noqa: E402
+                    tlog_setpoint_times_s)
 
 READY = re.compile(r"controller \S+ ready in ([0-9.]+) s")
 
@@ -66,13 +66,7 @@ def main(argv=None) -> int:
         if k < cold:
             print(f"cold start {k + 1}/{cold} ...", file=sys.stderr)
             res["runs"].append(start(True))
-    res["machine_after"] = machine()
-    res["table"] = table(res)
-    print(f"\ncommit {res['machine_before']['commit']}; load before: {res['machine_before']['uptime']}; "
-          f"after: {res['machine_after']['uptime']}\n")
-    print(res["table"])
-    write_json(args.json, res)
-    return 0
+    return finish(res, table, args.json)
 
 
 if __name__ == "__main__":

@@ -187,3 +187,15 @@ def write_json(path: str | Path, res: dict) -> None:
 
 def fmt(x, nd: int = 1) -> str:
     return "-" if x is None else f"{x:.{nd}f}"
+
+
+def finish(res: dict, table, json_path) -> int:
+    """The end of every benchmark script: the machine after, the table (``table(res)``), printed under the commit
+    and the load before and after, and everything written to ``json_path``; exit code 0."""
+    res["machine_after"] = machine()
+    res["table"] = table(res)
+    print(f"\ncommit {res['machine_before']['commit']}; load before: {res['machine_before']['uptime']}; "
+          f"after: {res['machine_after']['uptime']}\n")
+    print(res["table"])
+    write_json(json_path, res)
+    return 0

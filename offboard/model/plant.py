@@ -96,22 +96,29 @@ def rotor_speed_residual(tau_f: float, tau: np.ndarray, mixer_inverse: np.ndarra
 
 
 @njit
-def plant_derivative(x: np.ndarray, tau_f: float, tau: np.ndarray, d: np.ndarray, mass: float, g: float,
-                     J: np.ndarray, Kp: np.ndarray, Ka: np.ndarray, Jr: float, omega_bar: float,
-                     out: np.ndarray) -> None:
-    """Right-hand side of eq. (1) (equivalently (3)) with already-saturated inputs; d = [d_v (3), d_omega (3)]."""
-    phi, theta, psi = x[6], x[7], x[8]
-    dphi, dtheta, dpsi = x[9], x[10], x[11]
+def translational_derivative(x: np.ndarray, phi: float, theta: float, psi: float, tau_f: float, d: np.ndarray,
+                             mass: float, g: float, Kp: np.ndarray, out: np.ndarray) -> None:
+    """(1) rows 1-3 into ``out[0:6]``: p' = v, v' = thrust along the body z axis of the attitude (phi, theta, psi)
+    (rad), gravity, drag K/m and the disturbance d_v. The plant passes its own attitude; the predictor
+    (:mod:`.predict`) the commanded one."""
     cphi, sphi = math.cos(phi), math.sin(phi)
     cth, sth = math.cos(theta), math.sin(theta)
     cpsi, spsi = math.cos(psi), math.sin(psi)
     out[0] = x[3]
     out[1] = x[4]
     out[2] = x[5]
-    # translational dynamics, (1) rows 1-3: thrust along the body z axis, gravity, drag K/m, disturbance
     out[3] = tau_f * (cphi * sth * cpsi + sphi * spsi) / mass - Kp[0] * x[3] / mass + d[0]
     out[4] = tau_f * (cphi * sth * spsi - sphi * cpsi) / mass - Kp[1] * x[4] / mass + d[1]
     out[5] = tau_f * (cphi * cth) / mass - g - Kp[2] * x[5] / mass + d[2]
+
+
+@njit
+def plant_derivative(x: np.ndarray, tau_f: float, tau: np.ndarray, d: np.ndarray, mass: float, g: float,
+                     J: np.ndarray, Kp: np.ndarray, Ka: np.ndarray, Jr: float, omega_bar: float,
+                     out: np.ndarray) -> None:
+    """Right-hand side of eq. (1) (equivalently (3)) with already-saturated inputs; d = [d_v (3), d_omega (3)]."""
+    dphi, dtheta, dpsi = x[9], x[10], x[11]
+    translational_derivative(x, x[6], x[7], x[8], tau_f, d, mass, g, Kp, out)
     out[6] = dphi
     out[7] = dtheta
     out[8] = dpsi

@@ -27,7 +27,7 @@ import math
 import numpy as np
 
 from ..jit import njit
-from .plant import PlantParams, plant_derivative, rotor_speed_residual
+from .plant import PlantParams, plant_derivative, rotor_speed_residual, translational_derivative
 
 __all__ = ["TORQUE_INPUTS", "ATTITUDE_INPUTS", "INPUT_WIDTH", "predict_state", "StatePredictorKernel"]
 
@@ -41,16 +41,7 @@ MAX_SUBSTEPS = 100_000  # a bound on one call's loop (a horizon of 100 s at 1 ms
 def _attitude_derivative(x: np.ndarray, tau_f: float, att: np.ndarray, d: np.ndarray, mass: float, g: float,
                          Kp: np.ndarray, out: np.ndarray) -> None:
     """(1)'s translational rows with the thrust along the commanded attitude ``att``; Theta at its rate (no torque)."""
-    phi, theta, psi = att[0], att[1], att[2]
-    cphi, sphi = math.cos(phi), math.sin(phi)
-    cth, sth = math.cos(theta), math.sin(theta)
-    cpsi, spsi = math.cos(psi), math.sin(psi)
-    out[0] = x[3]
-    out[1] = x[4]
-    out[2] = x[5]
-    out[3] = tau_f * (cphi * sth * cpsi + sphi * spsi) / mass - Kp[0] * x[3] / mass + d[0]
-    out[4] = tau_f * (cphi * sth * spsi - sphi * cpsi) / mass - Kp[1] * x[4] / mass + d[1]
-    out[5] = tau_f * (cphi * cth) / mass - g - Kp[2] * x[5] / mass + d[2]
+    translational_derivative(x, att[0], att[1], att[2], tau_f, d, mass, g, Kp, out)
     out[6] = x[9]
     out[7] = x[10]
     out[8] = x[11]

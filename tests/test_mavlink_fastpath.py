@@ -244,3 +244,41 @@ def test_packs_wire_order_values_as_pymavlink_packs():
             ref_mav.seq = (ref_mav.seq + 1) % 256
             assert packer.pack_wire(type(m), *wire) == want
     assert lean_mav.seq == ref_mav.seq
+
+
+def test_the_state_lane_reads_the_full_length_pair_in_one_unpack_with_the_same_verdicts():
+    """Lockstep simbridge's datagram, ATTITUDE then LOCAL_POSITION_NED, both of full length (80 bytes), takes one
+    unpack (``StateLane._pair``). Every byte of it corrupted in turn: the lane gives what pymavlink accepts, or None
+    (the general way), never anything pymavlink would refuse; and the pair in the other order is read frame by frame."""
+    sender = _mav()
+    att = bytes(sender.attitude_encode(77, 0.1, -0.2, 0.3, 0.4, -0.5, 0.6).pack(sender))
+    pos = bytes(sender.local_position_ned_encode(77, 1.0, -2.0, 3.0, 0.1, 0.2, -0.3).pack(sender))
+    data = att + pos
+    assert len(att) == len(pos) == 40
+    lane = _lane()
+    assert lane._pair(data) is not None, "the clean pair takes the one-unpack path"
+    want = [_as_lane(m) for m in _parse(data)]
+    got = lane.decode(data)
+    for a, b in zip(got, want, strict=True):
+        _same_values(a, b)
+    for i in range(len(data)):  # (the CRC covers every byte but the magic: each corruption is refused)
+        for flip in (0x01, 0x80, 0xFF):
+            bad = data[:i] + bytes([data[i] ^ flip]) + data[i + 1:]
+            ref = [m for m in _parse(bad) if m.get_type() in ("ATTITUDE", "LOCAL_POSITION_NED")]
+            assert len(ref) < 2 and _lane().decode(bad) is None, (i, flip)
+    for seq in (0, 200, 255):  # what differs between good pairs: the sequence, the time, the values
+        sender.seq = seq
+        good = bytes(sender.attitude_encode(seq, 0.5, 0.25, -1.0, 2.0, 3.0, -4.0).pack(sender)) + \
+            bytes(sender.local_position_ned_encode(seq, -5.0, 6.0, 7.0, 8.0, 9.0, 1.5).pack(sender))
+        assert _lane()._pair(good) is not None
+        for a, b in zip(_lane().decode(good), _parse(good), strict=True):
+            _same_values(a, _as_lane(b))
+    assert _lane(sysid=2)._pair(data) is None and _lane(sysid=2).decode(data) is None, "another vehicle's"
+    other = _mav(1, 2)
+    other_att = bytes(other.attitude_encode(77, 0.1, -0.2, 0.3, 0.4, -0.5, 0.6).pack(other))
+    other_pos = bytes(other.local_position_ned_encode(77, 1.0, -2.0, 3.0, 0.1, 0.2, -0.3).pack(other))
+    for mixed in (att + other_pos, other_att + pos):
+        assert _lane().decode(mixed) is None, "one frame from another component"
+    swapped = _lane().decode(pos + att)
+    assert [g[0] for g in swapped] == ["LOCAL_POSITION_NED", "ATTITUDE"]
+    assert _lane()._pair(pos + att) is None

@@ -252,7 +252,11 @@ class FramePacker:
 
 _STATE_PAYLOAD = struct.Struct("<Iffffff")  # ATTITUDE and LOCAL_POSITION_NED: time_boot_ms, then six float32
 _STATE_ZEROS = bytes(_STATE_PAYLOAD.size)
+_FULL_STATE_FRAME = _HEADER + _STATE_PAYLOAD.size + 2  # 40 bytes: a state frame whose payload kept all 28 bytes
+# two such frames (lockstep simbridge's datagram; PX4 sends each in its own): header, payload and CRC of each
+_STATE_PAIR = struct.Struct("<" + 2 * ("BBBBBBBHB" + _STATE_PAYLOAD.format[1:] + "H"))
 STATE_IDS = (M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
+_ATT, _LPN = STATE_IDS
 
 
 class StateLane:
@@ -286,12 +290,36 @@ class StateLane:
     def pin(self, sysid: int, compid: int) -> None:
         self.src = (int(sysid) << 8) | int(compid)
 
+    def _pair(self, data: bytes) -> list | None:
+        """:meth:`decode` of the commonest state datagram in one unpack: an ATTITUDE and a LOCAL_POSITION_NED frame,
+        both of full length (40 bytes each), from the vehicle, with good CRCs; None for anything else (and
+        :meth:`decode` then reads it frame by frame, with the same verdicts)."""
+        u = _STATE_PAIR.unpack(data)  # 0-8 header, 9-15 payload, 16 CRC; the same at 17-33
+        src, crc16 = self.src, _mcrf4xx
+        if (u[0] != _V2 or u[1] != 28 or u[2] != 0 or ((u[5] << 8) | u[6]) != src or (u[7] | (u[8] << 16)) != _ATT
+                or u[17] != _V2 or u[18] != 28 or u[19] != 0 or ((u[22] << 8) | u[23]) != src
+                or (u[24] | (u[25] << 16)) != _LPN):
+            return None
+        kinds = self.kinds
+        att, lpn = kinds[_ATT], kinds[_LPN]
+        if crc16(att[1], crc16(data[1:38], _FFFF)) != u[16] or crc16(lpn[1], crc16(data[41:78], _FFFF)) != u[33]:
+            return None
+        return [(att[0], u[9], u[10:16], data[:40]), (lpn[0], u[26], u[27:33], data[40:])]
+
     def decode(self, data: bytes) -> list | None:
         """The state messages of ``data``, or None when it must go the general way (class docstring)."""
         mav = self.mav
         if mav.signing.secret_key is not None or mav.callback is not None or _mcrf4xx is None:
             return None
-        n, off, out = len(data), 0, []
+        n = len(data)
+        if n == 2 * _FULL_STATE_FRAME:
+            out = self._pair(data)
+            if out is not None:
+                self.decoded += 2
+                mav.total_bytes_received += n
+                mav.total_packets_received += 2
+                return out
+        off, out = 0, []
         kinds, src, crc16, unpack_from = self.kinds, self.src, _mcrf4xx, _STATE_PAYLOAD.unpack_from
         while off < n:  # a bad frame anywhere sends the whole datagram the general way
             if n - off < _MIN_FRAME or data[off] != _V2 or data[off + 2] != 0:
@@ -322,7 +350,7 @@ class StateLane:
             off = end + 2
         if not out:
             return None
-        self.decoded += len(out)
+        self.decoded += len(out)  # (the counts as :meth:`_pair` keeps them)
         mav.total_bytes_received += n
         mav.total_packets_received += len(out)
         return out

@@ -10,7 +10,9 @@ pinned vehicle address, and a count of everything else.
 * **Sent only to the vehicle.** :meth:`write` (the pymavlink ``MAVLink`` object's file) sends to ``dest``: the
   pinned address, or, during discovery, the one candidate being probed; with neither it sends nothing.
 * **Drained.** :meth:`poll` waits for the first datagram, then reads what is queued (at most ``MAX_DRAIN``), so
-  the session acts on the newest state rather than a queued one.
+  the session acts on the newest state rather than a queued one. The wait and the first read are one blocking
+  ``recvfrom`` bounded by ``SO_RCVTIMEO`` (:class:`~offboard.sockets.BoundedRecv`; ``select`` for a wait shorter
+  than the kernel's tick); every other read and every send passes ``MSG_DONTWAIT``.
 
 pymavlink does the framing, CRC and (hardened) signature checks; nothing here keeps state per sender but the
 bounded set of foreign addresses kept for the report. The loop's own messages (ATTITUDE, LOCAL_POSITION_NED ...) take
@@ -25,6 +27,7 @@ import socket
 
 from ..mavlink.fastpath import FrameDecoder, StateLane
 from ..mavlink.protocol import M
+from ..sockets import DONTWAIT, EMPTY, UNBOUNDED, BoundedRecv
 
 __all__ = ["UdpTransport", "MAX_DATAGRAM_BYTES", "MAX_DRAIN"]
 
@@ -47,7 +50,8 @@ class UdpTransport:
         except OSError:
             self.sock.close()
             raise
-        self.sock.setblocking(False)
+        self.sock.setblocking(True)  # for BoundedRecv's one-syscall wait; every other call passes MSG_DONTWAIT
+        self._bounded = BoundedRecv(self.sock)
         try:
             self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
         except OSError:  # capped by net.core.rmem_max: the default depth is what we get
@@ -84,7 +88,7 @@ class UdpTransport:
             self.counters["unsent"] += 1
             return
         try:
-            self.sock.sendto(buf, dest)
+            self.sock.sendto(buf, DONTWAIT, dest)
             self.counters["datagrams_out"] += 1
         except OSError:  # ICMP port unreachable after the vehicle went away: the watchdog reports it
             self.counters["send_errors"] += 1
@@ -96,7 +100,14 @@ class UdpTransport:
         ``(name, time_boot_ms, values, frame)`` tuples in place of message objects (:class:`StateLane`).
         (Whether more is queued is asked of a ``poll`` object, not found out by an EAGAIN exception: cheaper.)"""
         out: list = []
-        if timeout_s > 0:
+        got = self._bounded.recv(timeout_s)  # the wait and the first read in one syscall, when it can be bounded
+        if got is EMPTY:
+            return out
+        if got is not UNBOUNDED:
+            self._take(got[0], got[1], lane, out)
+            if not self._queued(0):
+                return out
+        elif timeout_s > 0:
             try:
                 ready, _, _ = select.select([self.sock], [], [], timeout_s)
             except (InterruptedError, ValueError):
@@ -105,25 +116,29 @@ class UdpTransport:
                 return out
         elif not self._queued(0):
             return out
-        recv, pinned, counters, queued = self.sock.recvfrom, self.pinned, self.counters, self._queued
+        recv, take, queued = self.sock.recvfrom, self._take, self._queued
         for _ in range(MAX_DRAIN):
             try:
-                data, addr = recv(65535)
+                data, addr = recv(65535, DONTWAIT)
             except (BlockingIOError, InterruptedError):
                 break
             except OSError:  # ICMP errors surface here on Linux; keep reading
                 continue
-            counters["datagrams_in"] += 1
-            if pinned is not None and addr != pinned:
-                self._foreign(addr)
-            elif lane is None or len(data) > MAX_DATAGRAM_BYTES or (states := lane.decode(data)) is None:
-                self._parse(data, addr, out)
-            else:
-                for m in states:
-                    out.append((m, addr))
+            take(data, addr, lane, out)
             if not queued(0):
                 break
         return out
+
+    def _take(self, data: bytes, addr, lane: StateLane | None, out: list) -> None:
+        """One datagram: counted; a foreign sender's dropped, the state lane's or the parser's messages appended."""
+        self.counters["datagrams_in"] += 1
+        if self.pinned is not None and addr != self.pinned:
+            self._foreign(addr)
+        elif lane is None or len(data) > MAX_DATAGRAM_BYTES or (states := lane.decode(data)) is None:
+            self._parse(data, addr, out)
+        else:
+            for m in states:
+                out.append((m, addr))
 
     def _foreign(self, addr) -> None:
         self.counters["foreign_datagrams"] += 1

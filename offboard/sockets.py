@@ -1,0 +1,57 @@
+"""A UDP wait and read in one syscall (issue 11): :class:`BoundedRecv`, shared by the service's transport and
+simbridge's link.
+
+A lockstep loop spends most of its time waiting for the other end's one datagram. Waiting with ``select`` or ``poll``
+and then reading is two syscalls, and two wake-ups' worth of kernel work; a blocking ``recvfrom`` whose wait is
+bounded by ``SO_RCVTIMEO`` is one. The socket must then be in blocking mode, so every *other* read and every send
+on it passes ``MSG_DONTWAIT`` (:data:`DONTWAIT`), which behaves as on a non-blocking socket.
+
+The kernel rounds ``SO_RCVTIMEO`` *up* to its clock tick (4 ms at HZ = 250). A bound is never allowed to become
+longer than the caller asked: :meth:`BoundedRecv.recv` answers :data:`UNBOUNDED` when the bound the kernel keeps
+exceeds the time asked, and the caller waits its usual way.
+"""
+
+from __future__ import annotations
+
+import socket
+import struct
+
+__all__ = ["BoundedRecv", "DONTWAIT", "EMPTY", "UNBOUNDED", "RCVTIMEO_MAX_MS"]
+
+# OURS: the longest SO_RCVTIMEO of the blocking read (ms); also how late a stop request may be seen at most
+RCVTIMEO_MAX_MS = 64
+DONTWAIT = socket.MSG_DONTWAIT
+EMPTY = ()  # recv: nothing arrived within the bound (or an ICMP error surfaced instead of a datagram)
+UNBOUNDED = None  # recv: this wait cannot be bounded as asked; wait another way
+_timeval = struct.Struct("@ll")  # struct timeval (s, us)
+
+
+class BoundedRecv:
+    """``BoundedRecv(sock)``: :meth:`recv` waits for and reads one datagram of ``sock`` (a blocking UDP socket)."""
+
+    def __init__(self, sock: socket.socket):
+        self.sock = sock
+        self._ms = -1  # the SO_RCVTIMEO asked for now (ms; -1: none set) ...
+        self._kept_s = 0.0  # ... and the one the kernel keeps (s: rounded up to its tick)
+
+    def recv(self, timeout_s: float):
+        """``(data, address)`` of one datagram that arrives within ``timeout_s`` (at least 1 ms), :data:`EMPTY` if
+        none did, or :data:`UNBOUNDED`. The bound is the longest of 1, 2, 4 ... :data:`RCVTIMEO_MAX_MS` ms not above
+        ``timeout_s`` (a shorter wait only means the caller asks again for the rest), set again only when that
+        changes."""
+        if timeout_s < 0.001:
+            return UNBOUNDED
+        ms = 1
+        while ms < RCVTIMEO_MAX_MS and 2 * ms <= timeout_s * 1000.0:
+            ms *= 2
+        if ms != self._ms:
+            sock = self.sock
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, _timeval.pack(0, ms * 1000))
+            sec, usec = _timeval.unpack(sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, _timeval.size))
+            self._ms, self._kept_s = ms, sec + usec * 1e-6
+        if self._kept_s > timeout_s:
+            return UNBOUNDED
+        try:
+            return self.sock.recvfrom(65535)
+        except OSError:  # EAGAIN: nothing within the bound; ICMP errors surface here on Linux too
+            return EMPTY

@@ -1,0 +1,74 @@
+"""offboard.sockets.BoundedRecv (issue 11): the wait and the read in one blocking recvfrom bounded by SO_RCVTIMEO,
+never bounded longer than asked; and the service's transport on it (a blocking socket that never blocks a send
+or a drain)."""
+
+from __future__ import annotations
+
+import socket
+import struct
+
+from offboard.service.transport import UdpTransport
+from offboard.sockets import EMPTY, RCVTIMEO_MAX_MS, UNBOUNDED, BoundedRecv
+
+
+def _pair():
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    return rx, tx
+
+
+def _bound_s(sock) -> float:
+    sec, usec = struct.unpack("@ll", sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, 16))
+    return sec + usec * 1e-6
+
+
+def test_reads_one_datagram_and_says_when_none_came():
+    rx, tx = _pair()
+    try:
+        b = BoundedRecv(rx)
+        tx.sendto(b"one", rx.getsockname())
+        tx.sendto(b"two", rx.getsockname())
+        assert b.recv(0.5)[0] == b"one" and b.recv(0.5)[0] == b"two"
+        assert b.recv(0.01) is EMPTY
+    finally:
+        rx.close()
+        tx.close()
+
+
+def test_the_bound_is_never_longer_than_asked():
+    rx, tx = _pair()
+    try:
+        b = BoundedRecv(rx)
+        assert b.recv(0.0005) is UNBOUNDED, "under a millisecond: the caller waits its own way"
+        used = 0
+        for timeout_s in (0.001, 0.0015, 0.0042, 0.01, 0.05, 0.1, 7.0):
+            got = b.recv(timeout_s)
+            kept = _bound_s(rx)
+            assert 0.0 < kept <= RCVTIMEO_MAX_MS / 1000.0 + 0.02  # (the kernel rounds up to its tick)
+            if got is UNBOUNDED:
+                assert kept > timeout_s, "refused only when the kernel's bound is longer than asked"
+            else:
+                assert got is EMPTY and kept <= timeout_s
+                used += 1
+        assert used >= 3, "the longer waits are bounded reads"
+    finally:
+        rx.close()
+        tx.close()
+
+
+def test_the_transport_drains_and_never_blocks_on_an_empty_socket():
+    t = UdpTransport("127.0.0.1", 0)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        assert t.sock.getblocking(), "blocking: the bounded read needs it"
+        assert t.poll(0.0) == [] and t.poll(0.0005) == [], "an empty socket and a short wait return at once"
+        for k in range(3):  # junk, so nothing needs parsing: each is counted
+            tx.sendto(b"junk%d" % k, t.local_address)
+        assert t.poll(0.5) == [] and t.counters["datagrams_in"] == 3, "one wait, then what is queued, drained"
+        t.dest = tx.getsockname()
+        t.write(b"x")  # MSG_DONTWAIT: a send never waits
+        assert t.counters["datagrams_out"] == 1
+    finally:
+        tx.close()
+        t.close()

@@ -12,9 +12,12 @@ it never drops data; with the right size hint (the offline loop knows its step c
 
 A service flight may last any time (issue 10), so its recorder is *bounded* (``spool=PATH``): the full-rate
 histories are folded into :class:`~offboard.metrics.RunningMetrics` every ``CHUNK_STEPS`` steps and forgotten, and
-the log rows are appended to the ``spool`` file (controller.csv's text, the same format) every ``LOG_CHUNK_ROWS``
-rows. Its memory is then the same after a minute or a day; the summary metrics are the same (see
-:mod:`offboard.metrics` for the one approximation).
+the log rows are appended every ``LOG_CHUNK_ROWS`` rows to a binary spool beside the ``spool`` path (``.f64``: the
+rows' float64 values as they are, a copy of bytes), which :meth:`FlightRecorder.result` turns into the ``spool`` file,
+controller.csv's text, chunk by chunk after the flight (issue 11: formatting a row's 110 values as text costs some
+60 us, 6 us a step of a 1 kHz loop at decimation 10; writing their bytes costs next to nothing). Its memory is then the
+same after a minute or a day; the summary metrics are the same (see :mod:`offboard.metrics` for the one
+approximation), and so is the text, byte for byte.
 """
 
 from __future__ import annotations
@@ -34,9 +37,9 @@ from .metrics import RunningMetrics
 __all__ = ["LOG_COLUMNS", "SimulationResult", "FlightRecorder", "log_row", "CHUNK_STEPS", "LOG_CHUNK_ROWS"]
 
 CHUNK_STEPS = 8192  # a bounded recorder folds its full-rate histories into the metrics this often
-# ... and appends its log rows to the spool file this often: 16 rows are 1 ms of text formatting (256 were 13 ms at
-# once, a stall of a dozen steps of a 1 kHz loop every 2.56 s; issue 11)
+# ... and appends its log rows to the binary spool this often (14 KB of bytes; issue 11)
 LOG_CHUNK_ROWS = 16
+TEXT_CHUNK_ROWS = 4096  # rows turned into controller.csv's text at a time after the flight (3.6 MB of floats)
 
 
 def _cols(prefix: str, names) -> list[str]:
@@ -152,8 +155,8 @@ class FlightRecorder:
             if cfg is None:
                 raise ValueError("a bounded recorder (spool) needs cfg for its metrics")
             self.metrics = RunningMetrics(cfg.disturbance.jump_s, cfg.outcome.lost_threshold_m, cfg.outcome.settle_s)
-            self._spool_file = open(self.spool, "w")
-            self._spool_file.write(",".join(LOG_COLUMNS) + "\n")
+            self.binary_spool = self.spool.with_name(self.spool.name + ".f64")
+            self._spool_file = open(self.binary_spool, "wb")
 
     def add(self, t_s: float, state: VehicleState, ref: Reference, out: ControlOutput, step_ns: int,
             sensor_error: np.ndarray | None = None) -> None:
@@ -202,17 +205,28 @@ class FlightRecorder:
         self._base = self.n
 
     def _flush_rows(self) -> None:
-        """Bounded: append the held log rows to the spool file (controller.csv's format)."""
+        """Bounded: append the held log rows to the binary spool (their float64 bytes)."""
         rows = self.log[:self.rows]
         if self.truth is None:
             rows_checked = np.delete(rows, _D_TRUE, axis=1)
         else:
             rows_checked = rows
         self._log_finite = self._log_finite and bool(np.all(np.isfinite(rows_checked)))
-        if self.rows:  # np.savetxt(..., delimiter=",", fmt="%.9g")'s text, formatted in one go (issue 11)
-            self._spool_file.write((_ROW_FORMAT * len(rows)) % tuple(rows.ravel().tolist()))
+        if self.rows:
+            self._spool_file.write(rows.tobytes())
         self.rows_written += self.rows
         self.rows = 0
+
+    def _write_text(self) -> None:
+        """Bounded, after the flight: the binary spool as controller.csv's text in the ``spool`` file (np.savetxt's
+        text: ``%.9g``, ",", formatted in one ``%`` per chunk), then the binary spool deleted."""
+        width = len(LOG_COLUMNS)
+        with open(self.binary_spool, "rb") as src, open(self.spool, "w") as dst:
+            dst.write(",".join(LOG_COLUMNS) + "\n")
+            while chunk := src.read(TEXT_CHUNK_ROWS * width * 8):
+                values = np.frombuffer(chunk, dtype=np.float64)
+                dst.write((_ROW_FORMAT * (len(values) // width)) % tuple(values.tolist()))
+        self.binary_spool.unlink()
 
     @property
     def last_t_s(self) -> float | None:
@@ -256,6 +270,7 @@ class FlightRecorder:
             self._flush_rows()
             self._spool_file.close()
             self._spool_file = None
+            self._write_text()
         nonfinite = diverged or ins.nonfinite_events > 0 or not self._log_finite
         return SimulationResult(
             cfg=cfg, nonfinite=nonfinite, time_s=held[0], position_error_m=held[1], attitude_error_rad=held[2],
@@ -269,5 +284,7 @@ class FlightRecorder:
         if self._spool_file is not None:
             self._spool_file.close()
             self._spool_file = None
-        if self.spool is not None and self.spool.exists():
-            self.spool.unlink()
+        if self.spool is not None:
+            for path in (self.spool, self.binary_spool):
+                if path.exists():
+                    path.unlink()

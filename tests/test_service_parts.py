@@ -120,6 +120,31 @@ def test_the_bounded_recorder_writes_what_np_savetxt_writes(cfg, tmp_path):
     assert (tmp_path / "c.csv").read_text().split("\n", 1)[1] == want.getvalue()
 
 
+def test_the_bounded_recorder_spools_bytes_in_flight_and_text_after(cfg, tmp_path):
+    """Issue 11: in flight the rows go to a binary spool (``.f64``, their float64 bytes: no text formatting in the
+    loop); the result turns it into controller.csv's text and deletes it; discard deletes both."""
+    from offboard.recorder import LOG_CHUNK_ROWS, LOG_COLUMNS
+
+    out = ControlOutput()
+    rec = FlightRecorder(0, 1, lambda: out.internals, spool=tmp_path / "c.csv", cfg=cfg)
+    for k in range(3 * LOG_CHUNK_ROWS + 5):
+        out.thrust_N = 0.5 * k
+        rec.add(0.001 * k, VehicleState(), Reference(), out, k)
+    binary = tmp_path / "c.csv.f64"
+    assert not (tmp_path / "c.csv").exists()
+    assert binary.stat().st_size == 3 * LOG_CHUNK_ROWS * len(LOG_COLUMNS) * 8
+    rec.result(controller="x", cfg=cfg, duration_s=0.05, dt_s=0.001, completed=True)
+    assert not binary.exists()
+    lines = (tmp_path / "c.csv").read_text().splitlines()
+    assert lines[0].split(",") == LOG_COLUMNS and len(lines) == 1 + 3 * LOG_CHUNK_ROWS + 5
+    assert float(lines[-1].split(",")[LOG_COLUMNS.index("thrust_N")]) == 0.5 * (3 * LOG_CHUNK_ROWS + 4)
+    gone = FlightRecorder(0, 1, lambda: out.internals, spool=tmp_path / "d.csv", cfg=cfg)
+    for k in range(LOG_CHUNK_ROWS + 1):
+        gone.add(0.001 * k, VehicleState(), Reference(), out, k)
+    gone.discard()
+    assert not (tmp_path / "d.csv").exists() and not (tmp_path / "d.csv.f64").exists()
+
+
 @pytest.mark.parametrize("opts, problem", [
     (ServiceOptions(output="thrust"), "--output must be one of attitude, rates, torque"),
     (ServiceOptions(control_rate_hz=0), "--control-rate must be in (0, 10000] Hz"),

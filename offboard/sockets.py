@@ -13,17 +13,30 @@ exceeds the time asked, and the caller waits its usual way.
 
 from __future__ import annotations
 
+import math
 import socket
 import struct
 
-__all__ = ["BoundedRecv", "DONTWAIT", "EMPTY", "UNBOUNDED", "RCVTIMEO_MAX_MS"]
+__all__ = ["BoundedRecv", "DONTWAIT", "EMPTY", "UNBOUNDED", "RCVTIMEO_MAX_MS", "receive_bound_ms"]
 
-# OURS: the longest SO_RCVTIMEO of the blocking read (ms); also how late a stop request may be seen at most
+# OURS: the longest SO_RCVTIMEO of the blocking read (ms; a power of two, as every bound is); also how late a stop
+# request may be seen at most
 RCVTIMEO_MAX_MS = 64
 DONTWAIT = socket.MSG_DONTWAIT
 EMPTY = ()  # recv: nothing arrived within the bound (or an ICMP error surfaced instead of a datagram)
 UNBOUNDED = None  # recv: this wait cannot be bounded as asked; wait another way
 _timeval = struct.Struct("@ll")  # struct timeval (s, us)
+
+
+def receive_bound_ms(timeout_s: float) -> int:
+    """The SO_RCVTIMEO (ms) of a read within ``timeout_s``: the longest of 1, 2, 4 ... :data:`RCVTIMEO_MAX_MS` ms
+    not above it (1 if none is). Waits of 64 ms and more, the lockstep loops' usual ones, get the longest at once."""
+    ms_asked = timeout_s * 1000.0
+    if ms_asked >= RCVTIMEO_MAX_MS:
+        return RCVTIMEO_MAX_MS
+    if ms_asked < 2.0:
+        return 1
+    return 1 << int(math.log2(ms_asked))  # (exact: log2 of a power of two is exact in IEEE arithmetic)
 
 
 class BoundedRecv:
@@ -41,9 +54,7 @@ class BoundedRecv:
         changes."""
         if timeout_s < 0.001:
             return UNBOUNDED
-        ms = 1
-        while ms < RCVTIMEO_MAX_MS and 2 * ms <= timeout_s * 1000.0:
-            ms *= 2
+        ms = receive_bound_ms(timeout_s)
         if ms != self._ms:
             sock = self.sock
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, _timeval.pack(0, ms * 1000))

@@ -72,3 +72,13 @@ def test_the_transport_drains_and_never_blocks_on_an_empty_socket():
     finally:
         tx.close()
         t.close()
+
+
+def test_the_bound_is_the_longest_power_of_two_not_above_the_wait():
+    from offboard.sockets import receive_bound_ms
+
+    for ms_asked in [0.0, 0.5, 1.0, 1.5, 1.999, 2.0, 3.0, 4.0, 7.9, 8.0, 31.99, 32.0, 50.0, 63.999, 64.0, 100.0, 1e9]:
+        want = 1
+        while want < RCVTIMEO_MAX_MS and 2 * want <= ms_asked:
+            want *= 2
+        assert receive_bound_ms(ms_asked / 1000.0) == want, ms_asked

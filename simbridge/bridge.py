@@ -40,6 +40,7 @@ LOCKSTEP_FRAME = (STREAM_IDS["ATTITUDE"], STREAM_IDS["LOCAL_POSITION_NED"])
 LOCKSTEP_CLASSES = (M.MAVLink_attitude_message, M.MAVLink_local_position_ned_message)
 WALL_CLOCK_STREAMS = (STREAM_IDS["HEARTBEAT"], STREAM_IDS["SYS_STATUS"], STREAM_IDS["EXTENDED_SYS_STATE"],
                       STREAM_IDS["SYSTEM_TIME"])
+LOCKSTEP_EXCLUDED = LOCKSTEP_FRAME + WALL_CLOCK_STREAMS  # the sim-time schedule's part that lockstep sends itself
 
 
 class SimBridge:
@@ -148,14 +149,14 @@ class SimBridge:
         ap.outbox.extend(ap.due_streams(self.vehicle.steps, exclude))
 
     def lockstep_period(self) -> None:
-        exclude = LOCKSTEP_FRAME + WALL_CLOCK_STREAMS
+        step = self.step
         for _ in range(self.period_steps):
-            self.step(exclude)
+            step(LOCKSTEP_EXCLUDED)
         ap = self.autopilot
         box, ap.outbox = ap.outbox, []
         # the frame: what the step queued, then ATTITUDE and LOCAL_POSITION_NED, packed from their fields alone
-        self.link.send_many(box, ((LOCKSTEP_CLASSES[0], ap.fields_ATTITUDE()),
-                                  (LOCKSTEP_CLASSES[1], ap.fields_LOCAL_POSITION_NED())))
+        attitude, position = ap.fields_state()
+        self.link.send_many(box, ((LOCKSTEP_CLASSES[0], attitude), (LOCKSTEP_CLASSES[1], position)))
         self.flush()
 
     def _done(self) -> bool:
@@ -229,20 +230,24 @@ class SimBridge:
 
     def _run_lockstep(self) -> None:
         ap = self.autopilot
-        next_wall = {mid: time.monotonic() for mid in WALL_CLOCK_STREAMS}
+        link = self.link
+        monotonic = time.monotonic
+        next_wall = {mid: monotonic() for mid in WALL_CLOCK_STREAMS}
         dt = self.vehicle.dt_s
         while self.running and not self._done():
-            now = time.monotonic()
+            now = monotonic()
             due = now + 0.1
+            intervals = ap.interval_steps
             for mid in WALL_CLOCK_STREAMS:
-                n = ap.interval_steps.get(mid, 0)
+                n = intervals.get(mid, 0)
                 if n:
                     if now >= next_wall[mid]:
                         ap.send(ap.build(STREAM_NAMES[mid]))
                         next_wall[mid] = now + n * dt
-                    due = min(due, next_wall[mid])
+                    if next_wall[mid] < due:
+                        due = next_wall[mid]
             self.flush()
             # one datagram per poll: each setpoint is answered before the next is read, as before, without the
             # syscall that asks whether another is queued
-            self.handle_messages(self.link.poll(max(0.0, due - time.monotonic()), LOCKSTEP_DATAGRAMS_PER_POLL))
-            self.link.save_signing_state()
+            self.handle_messages(link.poll(max(0.0, due - monotonic()), LOCKSTEP_DATAGRAMS_PER_POLL))
+            link.save_signing_state()

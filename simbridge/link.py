@@ -31,7 +31,7 @@ from offboard.mavlink.signing import SigningState, harden, signing_timestamp_now
 from .faults import FaultInjector
 from .lean import FieldPacker, SetpointDecoder
 
-__all__ = ["UdpLink"]
+__all__ = ["UdpLink", "datagrams", "receive_bound_ms"]
 
 MAX_DATAGRAMS_PER_POLL = 512  # bound on one poll's receive loop
 # OURS: messages queued together go out in one datagram of at most this many bytes (PX4 also packs several
@@ -54,12 +54,43 @@ SIGNING_STATE_SAVE_S = 1.0
 PACK_ERRORS = (struct.error, OverflowError, ValueError, TypeError)  # a field that does not fit its wire type
 SIGNING_STATE_URGENT_S = 0.2
 # OURS: the longest SO_RCVTIMEO of lockstep's blocking read (ms); also how late a stop signal may be seen at most
-RCVTIMEO_MAX_MS = 64
+RCVTIMEO_MAX_MS = 64  # (a power of two: _receive_one's bounds are)
 _DONTWAIT = socket.MSG_DONTWAIT
 _timeval = struct.Struct("@ll")  # struct timeval (s, us)
 # what a client sends every step, decoded on the lean path when a datagram holds nothing else (issue 11; never with
 # signing on: then every datagram goes through pymavlink and the HMAC-first check)
 LEAN_IDS = tuple(SETPOINT_IDS) + (mavlink2.MAVLINK_MSG_ID_HEARTBEAT,)
+
+
+def receive_bound_ms(timeout_s: float) -> int:
+    """The SO_RCVTIMEO of a blocking read within ``timeout_s`` (:meth:`UdpLink._receive_one`): the longest of 1, 2,
+    4 ... RCVTIMEO_MAX_MS ms not above it (1 if none is). The usual lockstep wait, 100 ms, gets the longest bound at
+    once (issue 11: every step)."""
+    ms_asked = timeout_s * 1000.0
+    if ms_asked >= RCVTIMEO_MAX_MS:
+        return RCVTIMEO_MAX_MS
+    ms = 1
+    while 2 * ms <= ms_asked:
+        ms *= 2
+    return ms
+
+
+def datagrams(frames: list) -> list[bytes]:
+    """``frames`` (bytes-like, in order) as the datagrams that carry them: each frame appended to the current
+    datagram while that stays within MAX_DATAGRAM_BYTES, else starting the next one (a longer frame goes alone).
+    The usual case, everything in one datagram, is one join."""
+    joined = b"".join(frames)
+    if len(joined) <= MAX_DATAGRAM_BYTES:
+        return [joined]
+    out: list[bytes] = []
+    batch = bytearray()
+    for data in frames:
+        if batch and len(batch) + len(data) > MAX_DATAGRAM_BYTES:
+            out.append(bytes(batch))
+            batch.clear()
+        batch.extend(data)
+    out.append(bytes(batch))
+    return out
 
 
 class UdpLink:
@@ -100,7 +131,6 @@ class UdpLink:
                          "send_errors": 0, "unpackable_messages": 0, "unknown_messages": 0, "peers_admitted": 0,
                          "peers_expired": 0, "peers_refused": 0}
         self.rejected_by_id: dict[int, int] = {}
-        self._batch: bytearray | None = None
         self._new_rejections = 0
         if signing_key is not None:
             if len(signing_key) != 32:
@@ -137,18 +167,8 @@ class UdpLink:
 
     # ---------------------------------------------------------------------------------------------------- output
     def write(self, buf) -> None:
-        """pymavlink's MAVLink.send() calls this with a framed (and, if signing, signed) packet."""
-        data = bytes(buf)
-        if self._batch is not None:
-            self._add_to_batch(data)
-            return
-        self._emit(data)
-
-    def _add_to_batch(self, data: bytes) -> None:
-        if self._batch and len(self._batch) + len(data) > MAX_DATAGRAM_BYTES:
-            self._emit(bytes(self._batch))
-            self._batch.clear()
-        self._batch.extend(data)
+        """pymavlink's MAVLink.send() calls this with a framed (and, if signing, signed) packet: one datagram."""
+        self._emit(bytes(buf))
 
     PEER_TIMEOUT_S = PEER_TIMEOUT_S
 
@@ -223,28 +243,23 @@ class UdpLink:
         building the message), and send them packed into as few datagrams as fit MAX_DATAGRAM_BYTES. A message that
         cannot be packed (a field out of its wire type's range: a bug upstream, which the builders guard against)
         is dropped, counted and logged, never raised. The bytes are pymavlink's (``FramePacker``)."""
-        self._batch = bytearray()
+        frames = []
         packer = self.packer
-        try:
-            for m in msgs:
-                try:
-                    data = packer.pack_message(m)
-                except PACK_ERRORS as exc:
-                    self._unpackable(m.get_type(), exc)
-                    continue
-                self._add_to_batch(data)
+        for m in msgs:
+            try:
+                frames.append(packer.pack_message(m))
+            except PACK_ERRORS as exc:
+                self._unpackable(m.get_type(), exc)
+        if fields:
             pack_fields = self.field_packer.pack
             for cls, args in fields:
                 try:
-                    data = pack_fields(cls, args)
+                    frames.append(pack_fields(cls, args))
                 except PACK_ERRORS as exc:
                     self._unpackable(cls.msgname, exc)
-                    continue
-                self._add_to_batch(data)
-            if self._batch:
-                self._emit(bytes(self._batch))
-        finally:
-            self._batch = None
+        if frames:
+            for data in datagrams(frames):
+                self._emit(data)
 
     def _unpackable(self, name: str, exc: Exception) -> None:
         self.counters["unpackable_messages"] += 1
@@ -298,9 +313,7 @@ class UdpLink:
         caller asks again for the rest), set again only when that changes. The kernel rounds the bound up to its
         clock tick (4 ms at HZ = 250): when the bound it keeps exceeds ``timeout_s``, None (the caller waits its
         usual way), so the wait is never longer than asked. No faults here (their release times are :meth:`poll`'s)."""
-        ms = 1
-        while ms < RCVTIMEO_MAX_MS and 2 * ms <= timeout_s * 1000.0:
-            ms *= 2
+        ms = receive_bound_ms(timeout_s)
         if ms != self._rcvtimeo_ms:
             self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, _timeval.pack(0, ms * 1000))
             sec, usec = _timeval.unpack(self.sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, _timeval.size))

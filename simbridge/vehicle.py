@@ -32,32 +32,51 @@ LANDED_MAX_CLIMB_M_S = 0.05  # ... climbing at most this fast (m/s) counts as on
 class ScenarioClockDisturbance:
     """A :class:`~offboard.model.scenario.Disturbance` on the scenario clock: zero until :meth:`start` (simbridge
     calls it when the vehicle first enters OFFBOARD / guided), then ``inner(t - start)``, so the flight meets the
-    t = 30 s jump of (65) at the same scenario time as the offline simulation."""
+    t = 30 s jump of (65) at the same scenario time as the offline simulation.
+
+    ``inner`` and the start are fixed once set (read-only properties; ``inner``'s own parameters are not changed
+    after it is given), so :meth:`kernel_spec`, which the plant reads at every step, is worked out once at
+    construction and once at :meth:`start`, not per step."""
 
     def __init__(self, inner: Disturbance | None):
-        self.inner = inner  # None: no disturbance at all
-        self.started_at_s: float | None = None
+        self._inner = inner  # None: no disturbance at all
+        self._started_at_s: float | None = None
         self._zero = np.zeros(6)
+        self._kernel_spec = self._work_out_kernel_spec()
+
+    @property
+    def inner(self) -> Disturbance | None:
+        return self._inner
+
+    @property
+    def started_at_s(self) -> float | None:
+        """Plant time (s) at which the scenario clock started (None: not yet)."""
+        return self._started_at_s
 
     @property
     def enabled(self) -> bool:
-        return self.inner is not None
+        return self._inner is not None
 
     def start(self, t_s: float) -> None:
-        if self.started_at_s is None:
-            self.started_at_s = float(t_s)
+        if self._started_at_s is None:
+            self._started_at_s = float(t_s)
+            self._kernel_spec = self._work_out_kernel_spec()
 
     def __call__(self, t_s: float) -> np.ndarray:
-        if self.started_at_s is None or self.inner is None:
+        if self._started_at_s is None or self._inner is None:
             return self._zero
-        return self.inner(t_s - self.started_at_s)
+        return self._inner(t_s - self._started_at_s)
 
     def kernel_spec(self) -> tuple | None:
         """The fused plant kernel's view (``offboard.model.plant_kernel``): zero before the start, (65) of
         t - start_s after it; None (sampled in Python) for an inner disturbance the kernel does not compute."""
-        if self.started_at_s is None or self.inner is None:
+        return self._kernel_spec
+
+    def _work_out_kernel_spec(self) -> tuple | None:
+        """:meth:`kernel_spec` from the start and the inner disturbance's own ``kernel_spec``."""
+        if self._started_at_s is None or self._inner is None:
             return KERNEL_NONE
-        spec = getattr(self.inner, "kernel_spec", None)
+        spec = getattr(self._inner, "kernel_spec", None)
         if spec is None:
             return None
         spec = spec()
@@ -65,7 +84,7 @@ class ScenarioClockDisturbance:
             return KERNEL_NONE
         if spec[1] != 0.0:
             return None
-        return (spec[0], self.started_at_s) + spec[2:]
+        return (spec[0], self._started_at_s) + spec[2:]
 
 
 class SimVehicle:

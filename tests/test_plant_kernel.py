@@ -84,6 +84,51 @@ def test_step3_is_step():
         assert a.step(20.0 + k % 7, np.array(tq)).tobytes() == b.step3(20.0 + k % 7, *tq).tobytes()
 
 
+def test_scenario_clock_kernel_spec_is_worked_out_at_the_start():
+    """ScenarioClockDisturbance keeps its kernel_spec from construction to start() and from start() on (the plant
+    reads it every step): zero before the start, (65) from it, and the start happens once."""
+    from offboard.model.scenario import KERNEL_NONE
+
+    c = ScenarioClockDisturbance(PaperDisturbance(True, 30.0, scale=0.7, jump_scale=2.5))
+    assert c.kernel_spec() == KERNEL_NONE and c.started_at_s is None
+    c.start(1.25)
+    assert c.kernel_spec() == (1, 1.25, 30.0, 0.7, 2.5) and c.started_at_s == 1.25
+    c.start(9.0)  # the scenario clock starts once
+    assert c.kernel_spec() == (1, 1.25, 30.0, 0.7, 2.5) and c.started_at_s == 1.25
+    for inner, after in ((None, KERNEL_NONE), (PaperDisturbance(False), KERNEL_NONE),
+                         (GustDisturbance((0.3, -0.2, 0.0), 1.5, 0.8, 4.0, 1.0, seed=5), None)):
+        d = ScenarioClockDisturbance(inner)
+        assert d.kernel_spec() == KERNEL_NONE
+        d.start(2.0)
+        assert d.kernel_spec() == after
+    with pytest.raises(AttributeError):
+        c.started_at_s = 3.0  # (read-only: the spec could not follow)
+    with pytest.raises(AttributeError):
+        c.inner = None
+
+
+@pytest.mark.parametrize("inner", ["paper", "gust"])
+def test_scenario_clock_started_mid_flight_is_the_general_step_bit_for_bit(inner):
+    """The start of the scenario clock during a flight (simbridge's OFFBOARD entry) reaches the fused kernel at the
+    step it happens, as it reaches the general step."""
+    params = PlantParams.from_model(CFG.plant)
+    make = {"paper": lambda: PaperDisturbance(True, 0.9),
+            "gust": lambda: GustDisturbance((0.3, -0.2, 0.0), 1.5, 0.8, 0.5, 0.2, seed=5)}[inner]
+    runs = []
+    for fused in (False, True):
+        clock = ScenarioClockDisturbance(make())
+        p = QuadrotorPlant(params, initial_state(CFG.scenario), 0.001, clock, ground=False)
+        p.fused = fused and p.fused
+        rows = []
+        for k in range(2500):
+            if k == 700:
+                clock.start(p.t_s)
+            rows.append(np.concatenate([p.step(19.0 + k % 5, np.array([0.01, -0.02, 0.005])), p.last_disturbance]))
+        runs.append(np.array(rows))
+    assert np.any(runs[0][701:, 12:] != 0.0) and not np.any(runs[0][:700, 12:])
+    assert runs[0].tobytes() == runs[1].tobytes()
+
+
 def test_kernel_disturbance_is_eq_65_bit_for_bit():
     """numba's sin and cos are CPython's (the same libm): (65) in the kernel is (65) in scenario.py."""
     out = np.empty(6)

@@ -199,3 +199,69 @@ def test_lockstep_read_waits_no_longer_than_asked_and_reads_one_datagram():
     finally:
         other.close()
         link.close()
+
+
+def test_receive_bound_is_the_doubling_it_replaces():
+    """receive_bound_ms (the lockstep read's SO_RCVTIMEO) gives what the doubling loop it replaced gave."""
+    from simbridge.link import RCVTIMEO_MAX_MS, receive_bound_ms
+
+    def doubling(timeout_s):
+        ms = 1
+        while ms < RCVTIMEO_MAX_MS and 2 * ms <= timeout_s * 1000.0:
+            ms *= 2
+        return ms
+
+    edges = [0.0, -1.0, 0.0009, 0.001, 0.00199, 0.002, 0.0039, 0.004, 0.0319, 0.032, 0.0639, 0.064, 0.0640001, 0.1,
+             7.0, 3600.0, math.inf]
+    for t in edges + np.linspace(0.0, 0.2, 4001).tolist():
+        assert receive_bound_ms(t) == doubling(t), t
+
+
+def test_datagrams_fill_each_up_to_the_limit_in_order():
+    """send_many's datagrams: the frames in order, each datagram filled while it stays within MAX_DATAGRAM_BYTES
+    (a longer frame alone), as the batch it replaced filled them."""
+    from simbridge.link import MAX_DATAGRAM_BYTES, datagrams
+
+    def batched(frames):
+        out, batch = [], bytearray()
+        for d in frames:
+            if batch and len(batch) + len(d) > MAX_DATAGRAM_BYTES:
+                out.append(bytes(batch))
+                batch.clear()
+            batch.extend(d)
+        if batch:
+            out.append(bytes(batch))
+        return out
+
+    rng = np.random.default_rng(1)
+    for k in range(400):
+        frames = [rng.integers(0, 256, int(rng.integers(1, 700)), dtype=np.uint8).tobytes()
+                  for _ in range(int(rng.integers(1, 9)))]
+        if k % 3 == 0:
+            frames = [bytearray(f) for f in frames]  # (pymavlink's pack gives bytearrays)
+        got = datagrams(frames)
+        assert got == batched(frames) and all(type(d) is bytes and len(d) > 0 for d in got)
+        assert b"".join(got) == b"".join(frames)
+    big = bytes(MAX_DATAGRAM_BYTES + 5)
+    assert datagrams([b"a", big, b"b"]) == [b"a", big, b"b"]
+    assert datagrams([bytes(600), bytes(600)]) == [bytes(1200)]
+
+
+def test_state_fields_are_the_messages_fields():
+    """fields_state (the lockstep frame, one read of the clock and the state) gives ATTITUDE's and
+    LOCAL_POSITION_NED's fields as their builders do, step after step."""
+    from offboard.config import load_config
+    from offboard.paths import DEFAULT_CONFIG
+    from simbridge.autopilot import make_autopilot
+    from simbridge.vehicle import SimVehicle
+
+    ap = make_autopilot(SimVehicle(load_config(DEFAULT_CONFIG)), BridgeOptions(), log=lambda text: None)
+    names = {"ATTITUDE": ("time_boot_ms", "roll", "pitch", "yaw", "rollspeed", "pitchspeed", "yawspeed"),
+             "LOCAL_POSITION_NED": ("time_boot_ms", "x", "y", "z", "vx", "vy", "vz")}
+    for k in range(30):
+        ap.vehicle.step(18.0 + k, np.array([0.01, -0.02, 0.03]))
+        attitude, position = ap.fields_state()
+        assert attitude == ap.fields_ATTITUDE() and position == ap.fields_LOCAL_POSITION_NED()
+        for fields, msg in ((attitude, ap._msg_ATTITUDE()), (position, ap._msg_LOCAL_POSITION_NED())):
+            assert fields == tuple(getattr(msg, n) for n in names[msg.get_type()])
+        assert attitude[0] == ap.vehicle.time_boot_ms == k + 1

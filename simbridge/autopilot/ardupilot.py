@@ -16,10 +16,10 @@ from offboard.mavlink.protocol import AP_ARM_FORCE_NO_CHECKS, ARM_FORCE_MAGIC, G
 
 from ..inner_loop import level_quaternion_ned
 from ..stock_loops import ArduCopterGains, ArduCopterStockLoop
-from .behaviours import ATTITUDE_LOOP_DIVIDER, Behaviour
+from .behaviours import ATTITUDE_LOOP_DIVIDER, HOLD, LAND, OFFBOARD, RTL, TAKEOFF, Behaviour
 from .core import Autopilot
 from .messages import firmware_version
-from .setpoints import ARDUPILOT_ATTITUDE_TARGET, Setpoint, SetpointKind
+from .setpoints import ARDUPILOT_ATTITUDE_TARGET, KIND_LEVEL, Setpoint, SetpointKind
 
 __all__ = ["ArduPilotAutopilot"]
 
@@ -170,7 +170,7 @@ class ArduPilotAutopilot(Autopilot):
 
     def check_liveness(self) -> None:
         """GUID_TIMEOUT: angle/rate control without setpoints -> level at current yaw, zero rates, climb 0."""
-        if (self.behaviour is Behaviour.OFFBOARD and self.setpoint is not None and not self.guided_timed_out
+        if (self.behaviour is OFFBOARD and self.setpoint is not None and not self.guided_timed_out
                 and not self.signal_present()):
             self.guided_timed_out = True
             self.counters["guided_timeouts"] += 1
@@ -212,7 +212,7 @@ class ArduPilotAutopilot(Autopilot):
 
     def offboard_actuation(self, on_ground: bool):
         sp = self.setpoint
-        if sp is None or sp.kind is SetpointKind.LEVEL:
+        if sp is None or sp.kind is KIND_LEVEL:
             # GUIDED_NOGPS entry or after the guided timeout: level at the current yaw, zero climb rate
             thrust = self.climb_rate_thrust(0.0, on_ground)
             return self.attitude_control(level_quaternion_ned(self.vehicle.yaw_ned()), thrust, on_ground)
@@ -221,8 +221,8 @@ class ArduPilotAutopilot(Autopilot):
     def progress_behaviour(self, on_ground: bool) -> None:
         if self.hold_target is None:
             return
-        if self.behaviour is Behaviour.TAKEOFF:
+        if self.behaviour is TAKEOFF:
             if self.takeoff_reached():
-                self.behaviour = Behaviour.HOLD
-        elif self.behaviour is Behaviour.RTL and self.armed and self.over_home():
-            self.behaviour = Behaviour.LAND
+                self.behaviour = HOLD
+        elif self.behaviour is RTL and self.armed and self.over_home():
+            self.behaviour = LAND

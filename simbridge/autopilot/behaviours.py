@@ -20,7 +20,7 @@ from offboard.model.rotors import normalised_torque_authority
 
 from ..inner_loop import AttitudeRateController, InnerLoopGains, PositionHold, level_quaternion_ned
 from ..options import STOCK_PARAMS
-from .setpoints import Setpoint, SetpointKind
+from .setpoints import KIND_ACTUATOR, KIND_ATTITUDE, KIND_RATES, Setpoint
 
 __all__ = ["Behaviour", "BehavioursMixin", "ATTITUDE_LOOP_DIVIDER", "TAKEOFF_DONE_TOLERANCE_M", "RTL_HOME_RADIUS_M"]
 
@@ -36,6 +36,12 @@ class Behaviour(str, Enum):
     TERMINATE = "terminate"  # motors off
     LEVEL_ZERO_THRUST = "level-zero-thrust"  # ArduCopter STABILIZE without a pilot: level, throttle 0
 
+
+# the behaviours as module globals for the per-step code (a member read off its Enum class costs about 60 ns more
+# than a global on Python 3.11; actuation and the personalities' per-step hooks run every plant step)
+OFFBOARD, HOLD, LAND, TAKEOFF, RTL, TERMINATE, LEVEL_ZERO_THRUST = (
+    Behaviour.OFFBOARD, Behaviour.HOLD, Behaviour.LAND, Behaviour.TAKEOFF, Behaviour.RTL, Behaviour.TERMINATE,
+    Behaviour.LEVEL_ZERO_THRUST)
 
 # modes that fly the position cascade to a target captured on entry
 POSITION_BEHAVIOURS = frozenset({Behaviour.HOLD, Behaviour.LAND, Behaviour.RTL, Behaviour.TAKEOFF})
@@ -165,34 +171,33 @@ class BehavioursMixin:
     def actuation(self) -> tuple[float, np.ndarray]:
         """Thrust (N) and paper torques (N m) for this step. Never non-finite (the plant saturates them too)."""
         v = self.vehicle
-        x = v.x
-        zero = (0.0, np.zeros(3))
-        if not self.armed or self.behaviour is Behaviour.TERMINATE:
+        if not self.armed or self.behaviour is TERMINATE:
             self.last_thrust_norm = 0.0
             self.att.reset()
-            return zero
+            return 0.0, np.zeros(3)
         on_ground = v.on_ground()
         b = self.behaviour
-        if b is Behaviour.OFFBOARD:
+        if b is OFFBOARD:
             out = self.offboard_actuation(on_ground)
             if out is not None:
                 return self._finite_or_zero(*out)
-            b = Behaviour.HOLD
-        if b is Behaviour.LEVEL_ZERO_THRUST:
+            b = HOLD
+        if b is LEVEL_ZERO_THRUST:
             return self._finite_or_zero(*self.attitude_control(level_quaternion_ned(v.yaw_ned()), 0.0, on_ground))
         if on_ground and b in IDLE_ON_GROUND:
             # landed: motors at idle, no lift
             self.last_thrust_norm = 0.0
             self.att.reset()
             self.last_q_sp = tuple(v.quaternion_ned())
-            return zero
+            return 0.0, np.zeros(3)
         # position-controlled autopilot modes
+        x = v.x
         target = self.hold_target if self.hold_target is not None else x[0:3]
         vz_sp = None
         p_sp = target
-        if b is Behaviour.LAND:
+        if b is LAND:
             vz_sp = -self.land_speed()
-        elif b is Behaviour.RTL:
+        elif b is RTL:
             home_up = frames.ned_to_enu(self.home_ned)
             p_sp = np.array([home_up[0], home_up[1], target[2]])
         thrust_N, euler_d = self.pos.update(x, p_sp, self.hold_yaw, v.dt_s, vz_sp=vz_sp)
@@ -268,10 +273,11 @@ class BehavioursMixin:
         if sp is None:
             return None
         thrust_N = self.thrust_newtons(sp)
-        if sp.kind is SetpointKind.ATTITUDE:
+        kind = sp.kind
+        if kind is KIND_ATTITUDE:
             return self.attitude_control(sp.q, thrust_N, on_ground)
-        if sp.kind is SetpointKind.RATES:
+        if kind is KIND_RATES:
             return self.rate_control(sp.rates_frd, thrust_N, on_ground)
-        if sp.kind is SetpointKind.ACTUATOR:
+        if kind is KIND_ACTUATOR:
             return self.actuator_control(sp, thrust_N)
         return None

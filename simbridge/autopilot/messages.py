@@ -160,10 +160,16 @@ class MessagesMixin:
         return self.mav.attitude_encode(*self.fields_ATTITUDE())
 
     def fields_ATTITUDE(self) -> tuple:
-        """ATTITUDE's fields now (the lockstep frame packs these without building the message)."""
+        """ATTITUDE's fields now."""
+        return self.fields_state()[0]
+
+    def fields_state(self) -> tuple[tuple, tuple]:
+        """ATTITUDE's and LOCAL_POSITION_NED's fields now, from one read of the clock and of the state: the lockstep
+        frame packs these without building the messages (issue 11: every step)."""
         v = self.vehicle
+        t = v.time_boot_ms
         s = v.mavlink_state()
-        return (v.time_boot_ms, s[0], s[1], s[2], s[3], s[4], s[5])
+        return (t, s[0], s[1], s[2], s[3], s[4], s[5]), (t, s[6], s[7], s[8], s[9], s[10], s[11])
 
     def _msg_ATTITUDE_QUATERNION(self):
         v = self.vehicle
@@ -177,9 +183,7 @@ class MessagesMixin:
 
     def fields_LOCAL_POSITION_NED(self) -> tuple:
         """LOCAL_POSITION_NED's fields now."""
-        v = self.vehicle
-        s = v.mavlink_state()
-        return (v.time_boot_ms, s[6], s[7], s[8], s[9], s[10], s[11])
+        return self.fields_state()[1]
 
     def _msg_ATTITUDE_TARGET(self):
         r = self.last_rate_sp

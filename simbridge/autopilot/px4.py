@@ -13,12 +13,14 @@ import math
 from offboard.mavlink.protocol import PX4_AUTO_SUB, PX4_MODE_NAMES, M, PX4Main, PX4Mode, px4_pack, px4_unpack
 
 from ..stock_loops import PX4RateGains, PX4StockLoop
-from .behaviours import Behaviour
+from .behaviours import RTL, TAKEOFF, Behaviour
 from .core import Autopilot
 from .messages import firmware_version, geodetic_problem, geodetic_to_ned
 from .setpoints import PX4_ATTITUDE_TARGET, SetpointKind
 
 __all__ = ["PX4Autopilot"]
+
+OFFBOARD_MODE = int(PX4Mode.OFFBOARD)  # (a plain int for the per-step check: an IntEnum member costs ~80 ns a read)
 
 
 class PX4Autopilot(Autopilot):
@@ -183,7 +185,7 @@ class PX4Autopilot(Autopilot):
 
     # ------------------------------------------------------------------------------------------------- per step
     def check_liveness(self) -> None:
-        if self.custom_mode == PX4Mode.OFFBOARD and not self.signal_present():
+        if self.custom_mode == OFFBOARD_MODE and not self.signal_present():
             self.counters["failsafe_offboard_loss"] += 1
             self.set_px4_mode(PX4Mode.AUTO_LOITER, "offboard signal lost", failsafe=True)
             self.statustext("Failsafe activated: offboard signal lost", M.MAV_SEVERITY_CRITICAL)
@@ -192,9 +194,9 @@ class PX4Autopilot(Autopilot):
     def progress_behaviour(self, on_ground: bool) -> None:
         if not self.armed or self.hold_target is None:
             return
-        if self.behaviour is Behaviour.TAKEOFF and self.takeoff_reached():
+        if self.behaviour is TAKEOFF and self.takeoff_reached():
             target = self.hold_target.copy()
             self.set_px4_mode(PX4Mode.AUTO_LOITER, "takeoff complete")
             self.hold_target = target  # hold at the takeoff altitude, not where the climb was when it ended
-        elif self.behaviour is Behaviour.RTL and self.over_home():
+        elif self.behaviour is RTL and self.over_home():
             self.behaviour = Behaviour.LAND  # RTL's land phase, still reported as AUTO/RTL

@@ -32,6 +32,12 @@ class SetpointKind(str, Enum):
     LEVEL = "level"  # ArduCopter after GUID_TIMEOUT: level at the current yaw, climb rate 0
 
 
+# the kinds as module globals for the per-step code: reading a member off its Enum class costs about 60 ns more than
+# a global on Python 3.11 (issue 11: the handlers and the actuation run every lockstep step)
+KIND_ATTITUDE, KIND_RATES, KIND_ACTUATOR, KIND_LEVEL = (SetpointKind.ATTITUDE, SetpointKind.RATES,
+                                                        SetpointKind.ACTUATOR, SetpointKind.LEVEL)
+
+
 @dataclass
 class Setpoint:
     """A validated offboard setpoint. ``thrust`` is the normalised value as received (after clamping); what it
@@ -149,7 +155,7 @@ class SetpointsMixin:
         if not (-1.0 <= c0 <= 1.0 and -1.0 <= c1 <= 1.0 and -1.0 <= c2 <= 1.0 and 0.0 <= c3 <= 1.0):
             c0, c1, c2 = self.clamp(c0, -1.0, 1.0), self.clamp(c1, -1.0, 1.0), self.clamp(c2, -1.0, 1.0)
             c3 = self.clamp(c3, 0.0, 1.0)
-        self.accept_setpoint(Setpoint(SetpointKind.ACTUATOR, self.t, 0, thrust=c3, torque_norm_frd=(c0, c1, c2)))
+        self.accept_setpoint(Setpoint(KIND_ACTUATOR, self.t, 0, thrust=c3, torque_norm_frd=(c0, c1, c2)))
 
     @staticmethod
     def _well_formed(msg) -> bool:
@@ -161,8 +167,9 @@ class SetpointsMixin:
         return finite(float(msg.body_roll_rate), float(msg.body_pitch_rate))
 
     def accept_setpoint(self, sp: Setpoint) -> None:
+        """Keep ``sp``, made by a handler now: its ``t_s`` is the time it arrived."""
         self.setpoint = sp
-        self.last_setpoint_s = self.t
+        self.last_setpoint_s = sp.t_s
         self.counters["setpoints_accepted"] += 1
         self._setpoint_ticked = True
 
@@ -219,7 +226,7 @@ class SetpointsMixin:
                 if abs(n - 1.0) > QUATERNION_NORMALISED_COUNTS_AS_CLAMPED:
                     self.counters["setpoints_clamped"] += 1
                 q = (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
-            return Setpoint(SetpointKind.ATTITUDE, self.t, tm, q=q, thrust=thrust)
+            return Setpoint(KIND_ATTITUDE, self.t, tm, q=q, thrust=thrust)
         r = [msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate]
         if not finite(*(r if rules.rates_all_or_none else r[:2])):
             self.reject("setpoints_rejected_nonfinite", "non-finite body rate")
@@ -228,7 +235,7 @@ class SetpointsMixin:
             r[2] = 0.0
         lim = self.att.gains.rate_max_rad_s
         rates_frd = np.array([self.clamp(float(r[i]), -lim[i], lim[i]) for i in range(3)])
-        return Setpoint(SetpointKind.RATES, self.t, tm, rates_frd=rates_frd, thrust=thrust)
+        return Setpoint(KIND_RATES, self.t, tm, rates_frd=rates_frd, thrust=thrust)
 
     def _attitude_target_thrust(self, msg, rules: AttitudeTargetRules) -> float | None:
         tm = msg.type_mask

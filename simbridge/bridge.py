@@ -117,21 +117,23 @@ class SimBridge:
     def handle_messages(self, msgs) -> int:
         """Dispatch decoded messages; returns how many valid setpoints were among them."""
         ticks = 0
+        o, ap = self.options, self.autopilot
         for m in msgs:
-            if self.options.verbose and m.get_type() not in ("SET_ATTITUDE_TARGET", "SET_ACTUATOR_CONTROL_TARGET"):
+            if o.verbose and m.get_type() not in ("SET_ATTITUDE_TARGET", "SET_ACTUATOR_CONTROL_TARGET"):
                 self.log(f"rx {m.get_type()} from {m.get_srcSystem()}/{m.get_srcComponent()}: {m.to_dict()}")
             try:
-                valid = self.autopilot.handle(m)
+                valid = ap.handle(m)
             except Exception as exc:  # a bug, not the sender's right: count it, say it, keep flying (issue 10)
                 self.handler_errors += 1
-                self.autopilot.warn_limited("handler_error", f"internal: {m.get_type()} not handled: "
-                                                             f"{type(exc).__name__}: {exc}", statustext=False)
+                ap.warn_limited("handler_error", f"internal: {m.get_type()} not handled: "
+                                                 f"{type(exc).__name__}: {exc}", statustext=False)
                 valid = False
             if valid:
                 ticks += 1
-                if self.options.lockstep:
+                if o.lockstep:
                     self.lockstep_period()
-            self.flush()
+            if ap.outbox:
+                self.flush()
         n = self.link.take_new_rejections()
         if n:
             self.autopilot.counters["signature_rejected"] = self.link.counters["signature_rejected"]

@@ -99,10 +99,10 @@ class SetpointDecoder:
         crc = data[end] | (data[end + 1] << 8)
         if _mcrf4xx(plan.extra, _mcrf4xx(data[1:end], 0xFFFF)) != crc:
             return None
-        payload = data[_HEADER:end]
-        if end - _HEADER < plan.size:
-            payload += bytes(plan.size - (end - _HEADER))  # MAVLink 2 strips trailing zeros
-        t = plan.unpacker.unpack_from(payload)
+        if end - _HEADER < plan.size:  # MAVLink 2 strips trailing zeros
+            t = plan.unpacker.unpack(data[_HEADER:end] + bytes(plan.size - (end - _HEADER)))
+        else:
+            t = plan.unpacker.unpack_from(data, _HEADER)
         m = LeanMessage()
         d = m.__dict__
         for name, i, k in plan.fields:

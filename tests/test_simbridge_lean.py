@@ -265,3 +265,11 @@ def test_state_fields_are_the_messages_fields():
         for fields, msg in ((attitude, ap._msg_ATTITUDE()), (position, ap._msg_LOCAL_POSITION_NED())):
             assert fields == tuple(getattr(msg, n) for n in names[msg.get_type()])
         assert attitude[0] == ap.vehicle.time_boot_ms == k + 1
+
+
+def test_handler_attribute_is_the_handlers_name_interned_once():
+    from simbridge.autopilot.core import handler_attribute
+
+    a = handler_attribute("SET_ACTUATOR_CONTROL_TARGET")
+    assert a == "_on_SET_ACTUATOR_CONTROL_TARGET" and handler_attribute("SET_ACTUATOR_CONTROL_TARGET") is a
+    assert handler_attribute("".join(["HEART", "BEAT"])) is handler_attribute("HEARTBEAT") == "_on_HEARTBEAT"

@@ -29,13 +29,27 @@ from .commands import CommandsMixin
 from .messages import MessagesMixin
 from .setpoints import SetpointsMixin
 
-__all__ = ["Autopilot", "TOOK_OFF_HEIGHT_M", "COUNTERS"]
+__all__ = ["Autopilot", "TOOK_OFF_HEIGHT_M", "COUNTERS", "handler_attribute"]
 
 # OURS: an armed vehicle higher than this (m) and off the ground has taken off (auto-disarm then uses the
 # landed timeout, not the preflight one)
 TOOK_OFF_HEIGHT_M = 0.05
 # messages that need no handler and are not counted as unsupported
 IGNORED_MESSAGES = frozenset({"HEARTBEAT", "BAD_DATA", "RADIO_STATUS", "SYSTEM_TIME", "PING"})
+# message name -> its handler's attribute name "_on_<NAME>", interned: getattr with a freshly built string misses the
+# type's attribute cache and walks the mixins every time (issue 11: a setpoint every step). Bounded: the names are
+# the dialect's message types.
+_HANDLER_ATTRIBUTES: dict[str, str] = {}
+
+
+def handler_attribute(name: str) -> str:
+    """``"_on_" + name``, interned once per message name."""
+    attribute = _HANDLER_ATTRIBUTES.get(name)
+    if attribute is None:
+        attribute = _HANDLER_ATTRIBUTES[name] = sys.intern("_on_" + name)
+    return attribute
+
+
 # the autopilot's counters (``--stats`` keys, with the link's and the fault injector's)
 COUNTERS = ("messages", "commands", "commands_other_target", "setpoints_accepted", "setpoints_clamped",
             "setpoints_rejected_nonfinite", "setpoints_rejected_invalid", "setpoints_other_target",
@@ -113,7 +127,7 @@ class Autopilot(CommandsMixin, SetpointsMixin, BehavioursMixin, MessagesMixin):
         self._setpoint_ticked = False
         self.counters["messages"] += 1
         name = msg.get_type()
-        fn = getattr(self, "_on_" + name, None)
+        fn = getattr(self, _HANDLER_ATTRIBUTES.get(name) or handler_attribute(name), None)
         if fn is None:
             if name not in IGNORED_MESSAGES:
                 self.counters["unsupported_messages"] += 1
@@ -134,7 +148,7 @@ class Autopilot(CommandsMixin, SetpointsMixin, BehavioursMixin, MessagesMixin):
         v = self.vehicle
         on_ground = v.on_ground()
         if self.armed:
-            if not on_ground and v.x[2] > TOOK_OFF_HEIGHT_M:
+            if not self.took_off and not on_ground and v.x[2] > TOOK_OFF_HEIGHT_M:  # (once is enough)
                 self.took_off = True
             if on_ground:
                 if self.ground_since_s is None:

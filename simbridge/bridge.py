@@ -40,6 +40,7 @@ LOCKSTEP_FRAME = (STREAM_IDS["ATTITUDE"], STREAM_IDS["LOCAL_POSITION_NED"])
 LOCKSTEP_CLASSES = (M.MAVLink_attitude_message, M.MAVLink_local_position_ned_message)
 WALL_CLOCK_STREAMS = (STREAM_IDS["HEARTBEAT"], STREAM_IDS["SYS_STATUS"], STREAM_IDS["EXTENDED_SYS_STATE"],
                       STREAM_IDS["SYSTEM_TIME"])
+LOCKSTEP_EXCLUDED = LOCKSTEP_FRAME + WALL_CLOCK_STREAMS  # the sim-time schedule's part that lockstep sends itself
 
 
 class SimBridge:
@@ -116,21 +117,23 @@ class SimBridge:
     def handle_messages(self, msgs) -> int:
         """Dispatch decoded messages; returns how many valid setpoints were among them."""
         ticks = 0
+        o, ap = self.options, self.autopilot
         for m in msgs:
-            if self.options.verbose and m.get_type() not in ("SET_ATTITUDE_TARGET", "SET_ACTUATOR_CONTROL_TARGET"):
+            if o.verbose and m.get_type() not in ("SET_ATTITUDE_TARGET", "SET_ACTUATOR_CONTROL_TARGET"):
                 self.log(f"rx {m.get_type()} from {m.get_srcSystem()}/{m.get_srcComponent()}: {m.to_dict()}")
             try:
-                valid = self.autopilot.handle(m)
+                valid = ap.handle(m)
             except Exception as exc:  # a bug, not the sender's right: count it, say it, keep flying (issue 10)
                 self.handler_errors += 1
-                self.autopilot.warn_limited("handler_error", f"internal: {m.get_type()} not handled: "
-                                                             f"{type(exc).__name__}: {exc}", statustext=False)
+                ap.warn_limited("handler_error", f"internal: {m.get_type()} not handled: "
+                                                 f"{type(exc).__name__}: {exc}", statustext=False)
                 valid = False
             if valid:
                 ticks += 1
-                if self.options.lockstep:
+                if o.lockstep:
                     self.lockstep_period()
-            self.flush()
+            if ap.outbox:
+                self.flush()
         n = self.link.take_new_rejections()
         if n:
             self.autopilot.counters["signature_rejected"] = self.link.counters["signature_rejected"]
@@ -148,14 +151,14 @@ class SimBridge:
         ap.outbox.extend(ap.due_streams(self.vehicle.steps, exclude))
 
     def lockstep_period(self) -> None:
-        exclude = LOCKSTEP_FRAME + WALL_CLOCK_STREAMS
+        step = self.step
         for _ in range(self.period_steps):
-            self.step(exclude)
+            step(LOCKSTEP_EXCLUDED)
         ap = self.autopilot
         box, ap.outbox = ap.outbox, []
         # the frame: what the step queued, then ATTITUDE and LOCAL_POSITION_NED, packed from their fields alone
-        self.link.send_many(box, ((LOCKSTEP_CLASSES[0], ap.fields_ATTITUDE()),
-                                  (LOCKSTEP_CLASSES[1], ap.fields_LOCAL_POSITION_NED())))
+        attitude, position = ap.fields_state()
+        self.link.send_many(box, ((LOCKSTEP_CLASSES[0], attitude), (LOCKSTEP_CLASSES[1], position)))
         self.flush()
 
     def _done(self) -> bool:
@@ -229,20 +232,24 @@ class SimBridge:
 
     def _run_lockstep(self) -> None:
         ap = self.autopilot
-        next_wall = {mid: time.monotonic() for mid in WALL_CLOCK_STREAMS}
+        link = self.link
+        monotonic = time.monotonic
+        next_wall = {mid: monotonic() for mid in WALL_CLOCK_STREAMS}
         dt = self.vehicle.dt_s
         while self.running and not self._done():
-            now = time.monotonic()
+            now = monotonic()
             due = now + 0.1
+            intervals = ap.interval_steps
             for mid in WALL_CLOCK_STREAMS:
-                n = ap.interval_steps.get(mid, 0)
+                n = intervals.get(mid, 0)
                 if n:
                     if now >= next_wall[mid]:
                         ap.send(ap.build(STREAM_NAMES[mid]))
                         next_wall[mid] = now + n * dt
-                    due = min(due, next_wall[mid])
+                    if next_wall[mid] < due:
+                        due = next_wall[mid]
             self.flush()
             # one datagram per poll: each setpoint is answered before the next is read, as before, without the
             # syscall that asks whether another is queued
-            self.handle_messages(self.link.poll(max(0.0, due - time.monotonic()), LOCKSTEP_DATAGRAMS_PER_POLL))
-            self.link.save_signing_state()
+            self.handle_messages(link.poll(max(0.0, due - monotonic()), LOCKSTEP_DATAGRAMS_PER_POLL))
+            link.save_signing_state()

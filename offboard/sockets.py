@@ -34,7 +34,7 @@ def receive_bound_ms(timeout_s: float) -> int:
     ms_asked = timeout_s * 1000.0
     if ms_asked >= RCVTIMEO_MAX_MS:
         return RCVTIMEO_MAX_MS
-    if ms_asked < 2.0:
+    if not ms_asked >= 2.0:  # (NaN too)
         return 1
     return 1 << int(math.log2(ms_asked))  # (exact: log2 of a power of two is exact in IEEE arithmetic)
 
@@ -52,7 +52,7 @@ class BoundedRecv:
         none did, or :data:`UNBOUNDED`. The bound is the longest of 1, 2, 4 ... :data:`RCVTIMEO_MAX_MS` ms not above
         ``timeout_s`` (a shorter wait only means the caller asks again for the rest), set again only when that
         changes."""
-        if timeout_s < 0.001:
+        if not timeout_s >= 0.001:  # (NaN too)
             return UNBOUNDED
         ms = receive_bound_ms(timeout_s)
         if ms != self._ms:

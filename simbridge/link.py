@@ -27,11 +27,12 @@ from offboard.mavlink.fastpath import FrameDecoder, FramePacker
 from offboard.mavlink.protocol import M as mavlink2
 from offboard.mavlink.protocol import GUARDED_MESSAGE_IDS
 from offboard.mavlink.signing import SigningState, harden, signing_timestamp_now, vehicle_allows_unsigned
+from offboard.sockets import DONTWAIT, EMPTY, UNBOUNDED, BoundedRecv
 
 from .faults import FaultInjector
 from .lean import FieldPacker, SetpointDecoder
 
-__all__ = ["UdpLink", "datagrams", "receive_bound_ms"]
+__all__ = ["UdpLink", "datagrams"]
 
 MAX_DATAGRAMS_PER_POLL = 512  # bound on one poll's receive loop
 # OURS: messages queued together go out in one datagram of at most this many bytes (PX4 also packs several
@@ -53,26 +54,9 @@ URGENT_SAVE_IDS = GUARDED_MESSAGE_IDS - SETPOINT_IDS
 SIGNING_STATE_SAVE_S = 1.0
 PACK_ERRORS = (struct.error, OverflowError, ValueError, TypeError)  # a field that does not fit its wire type
 SIGNING_STATE_URGENT_S = 0.2
-# OURS: the longest SO_RCVTIMEO of lockstep's blocking read (ms); also how late a stop signal may be seen at most
-RCVTIMEO_MAX_MS = 64  # (a power of two: _receive_one's bounds are)
-_DONTWAIT = socket.MSG_DONTWAIT
-_timeval = struct.Struct("@ll")  # struct timeval (s, us)
 # what a client sends every step, decoded on the lean path when a datagram holds nothing else (issue 11; never with
 # signing on: then every datagram goes through pymavlink and the HMAC-first check)
 LEAN_IDS = tuple(SETPOINT_IDS) + (mavlink2.MAVLINK_MSG_ID_HEARTBEAT,)
-
-
-def receive_bound_ms(timeout_s: float) -> int:
-    """The SO_RCVTIMEO of a blocking read within ``timeout_s`` (:meth:`UdpLink._receive_one`): the longest of 1, 2,
-    4 ... RCVTIMEO_MAX_MS ms not above it (1 if none is). The usual lockstep wait, 100 ms, gets the longest bound at
-    once (issue 11: every step)."""
-    ms_asked = timeout_s * 1000.0
-    if ms_asked >= RCVTIMEO_MAX_MS:
-        return RCVTIMEO_MAX_MS
-    ms = 1
-    while 2 * ms <= ms_asked:
-        ms *= 2
-    return ms
 
 
 def datagrams(frames: list) -> list[bytes]:
@@ -100,10 +84,9 @@ class UdpLink:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(tuple(bind))
         # blocking, so that lockstep's wait and read can be one recvfrom bounded by SO_RCVTIMEO (_receive_one); every
-        # other read and every send passes MSG_DONTWAIT, as on a non-blocking socket
+        # other read and every send passes MSGDONTWAIT, as on a non-blocking socket
         self.sock.setblocking(True)
-        self._rcvtimeo_ms = -1  # the SO_RCVTIMEO asked for now (ms; -1: none set) ...
-        self._rcvtimeo_s = 0.0  # ... and the one the kernel keeps (s: rounded up to its tick)
+        self._bounded = BoundedRecv(self.sock)
         self.local_address = self.sock.getsockname()
         poller = select.poll()
         poller.register(self.sock, select.POLLIN)
@@ -230,7 +213,7 @@ class UdpLink:
 
     def _sendto(self, data: bytes, addr) -> None:
         try:
-            self.sock.sendto(data, _DONTWAIT, addr)
+            self.sock.sendto(data, DONTWAIT, addr)
             self.counters["datagrams_out"] += 1
         except OSError:  # e.g. ECONNREFUSED after an ICMP port-unreachable: nobody listening yet
             self.counters["send_errors"] += 1
@@ -287,7 +270,7 @@ class UdpLink:
             queued = self._queued
             for i in range(min(max_datagrams, MAX_DATAGRAMS_PER_POLL)):
                 try:
-                    data, addr = self.sock.recvfrom(65535, _DONTWAIT)
+                    data, addr = self.sock.recvfrom(65535, DONTWAIT)
                 except (BlockingIOError, InterruptedError):
                     break
                 except OSError:  # ICMP errors surface here on Linux; ignore and keep reading
@@ -308,23 +291,15 @@ class UdpLink:
         return out
 
     def _receive_one(self, timeout_s: float) -> list | None:
-        """One datagram within ``timeout_s`` (>= 1 ms), waited for and read by one blocking recvfrom whose bound is
-        SO_RCVTIMEO: the longest of 1, 2, 4 ... RCVTIMEO_MAX_MS ms not above ``timeout_s`` (shorter only means the
-        caller asks again for the rest), set again only when that changes. The kernel rounds the bound up to its
-        clock tick (4 ms at HZ = 250): when the bound it keeps exceeds ``timeout_s``, None (the caller waits its
-        usual way), so the wait is never longer than asked. No faults here (their release times are :meth:`poll`'s)."""
-        ms = receive_bound_ms(timeout_s)
-        if ms != self._rcvtimeo_ms:
-            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, _timeval.pack(0, ms * 1000))
-            sec, usec = _timeval.unpack(self.sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, _timeval.size))
-            self._rcvtimeo_ms, self._rcvtimeo_s = ms, sec + usec * 1e-6
-        if self._rcvtimeo_s > timeout_s:
+        """One datagram within ``timeout_s``, waited for and read by one blocking recvfrom bounded by SO_RCVTIMEO
+        (:class:`offboard.sockets.BoundedRecv`): its messages, [] if none came, None if the wait cannot be bounded
+        as asked (the caller waits its usual way). No faults here (their release times are :meth:`poll`'s)."""
+        got = self._bounded.recv(timeout_s)
+        if got is UNBOUNDED:
             return None
-        try:
-            data, addr = self.sock.recvfrom(65535)
-        except OSError:  # EAGAIN: nothing within the bound; ICMP errors surface here on Linux too
+        if got is EMPTY:
             return []
-        return self._parse(data, addr)
+        return self._parse(got[0], got[1])
 
     def _wait(self, timeout_s: float) -> bool:
         """Whether a datagram (or an error) is queued, waiting at most ``timeout_s`` for one. A poll object in whole

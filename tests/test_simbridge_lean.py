@@ -187,7 +187,7 @@ def test_lockstep_read_waits_no_longer_than_asked_and_reads_one_datagram():
             assert link.poll(timeout_s, 1) == []
             sec, usec = struct.unpack("@ll", link.sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, 16))
             bound_us = sec * 1_000_000 + usec
-            assert bound_us > 0 and link._rcvtimeo_s == bound_us * 1e-6
+            assert bound_us > 0 and link._bounded._kept_s == bound_us * 1e-6
             used += bound_us <= timeout_s * 1e6  # (else the kernel's tick is longer: poll waited its usual way)
         assert used >= 3
         enc = _enc()
@@ -199,22 +199,6 @@ def test_lockstep_read_waits_no_longer_than_asked_and_reads_one_datagram():
     finally:
         other.close()
         link.close()
-
-
-def test_receive_bound_is_the_doubling_it_replaces():
-    """receive_bound_ms (the lockstep read's SO_RCVTIMEO) gives what the doubling loop it replaced gave."""
-    from simbridge.link import RCVTIMEO_MAX_MS, receive_bound_ms
-
-    def doubling(timeout_s):
-        ms = 1
-        while ms < RCVTIMEO_MAX_MS and 2 * ms <= timeout_s * 1000.0:
-            ms *= 2
-        return ms
-
-    edges = [0.0, -1.0, 0.0009, 0.001, 0.00199, 0.002, 0.0039, 0.004, 0.0319, 0.032, 0.0639, 0.064, 0.0640001, 0.1,
-             7.0, 3600.0, math.inf]
-    for t in edges + np.linspace(0.0, 0.2, 4001).tolist():
-        assert receive_bound_ms(t) == doubling(t), t
 
 
 def test_datagrams_fill_each_up_to_the_limit_in_order():

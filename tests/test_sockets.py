@@ -75,10 +75,21 @@ def test_the_transport_drains_and_never_blocks_on_an_empty_socket():
 
 
 def test_the_bound_is_the_longest_power_of_two_not_above_the_wait():
+    """receive_bound_ms gives what the doubling loop it replaced gave (simbridge's, then the service's), edges,
+    NaN and infinities included."""
+    import math
+
     from offboard.sockets import receive_bound_ms
 
-    for ms_asked in [0.0, 0.5, 1.0, 1.5, 1.999, 2.0, 3.0, 4.0, 7.9, 8.0, 31.99, 32.0, 50.0, 63.999, 64.0, 100.0, 1e9]:
-        want = 1
-        while want < RCVTIMEO_MAX_MS and 2 * want <= ms_asked:
-            want *= 2
-        assert receive_bound_ms(ms_asked / 1000.0) == want, ms_asked
+    def doubling(timeout_s):
+        ms = 1
+        while ms < RCVTIMEO_MAX_MS and 2 * ms <= timeout_s * 1000.0:
+            ms *= 2
+        return ms
+
+    edges = [0.0, -1.0, 0.0009, 0.001, 0.00199, 0.002, 0.0039, 0.004, 0.0319, 0.032, 0.0639, 0.064, 0.0640001, 0.1,
+             7.0, 3600.0, math.inf, -math.inf, math.nan]
+    for t in edges + [k * 0.2 / 4000 for k in range(4001)]:
+        assert receive_bound_ms(t) == doubling(t), t
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        assert BoundedRecv(sock).recv(math.nan) is UNBOUNDED

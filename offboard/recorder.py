@@ -150,7 +150,7 @@ class FlightRecorder:
         self.metrics = None
         self._last = None  # (t, e_pos, e_att) of the last step folded (bounded recorder)
         self._spool_file = None
-        self._log_finite = True  # every row written so far was finite (where it must be)
+        self._log_finite = True  # every row was finite where it must be (bounded: found after the flight)
         if self.spool is not None:
             if cfg is None:
                 raise ValueError("a bounded recorder (spool) needs cfg for its metrics")
@@ -205,27 +205,26 @@ class FlightRecorder:
         self._base = self.n
 
     def _flush_rows(self) -> None:
-        """Bounded: append the held log rows to the binary spool (their float64 bytes)."""
-        rows = self.log[:self.rows]
-        if self.truth is None:
-            rows_checked = np.delete(rows, _D_TRUE, axis=1)
-        else:
-            rows_checked = rows
-        self._log_finite = self._log_finite and bool(np.all(np.isfinite(rows_checked)))
+        """Bounded: append the held log rows to the binary spool (their float64 bytes; checked after the flight)."""
         if self.rows:
-            self._spool_file.write(rows.tobytes())
+            self._spool_file.write(self.log[:self.rows].tobytes())
         self.rows_written += self.rows
         self.rows = 0
 
     def _write_text(self) -> None:
         """Bounded, after the flight: the binary spool as controller.csv's text in the ``spool`` file (np.savetxt's
-        text: ``%.9g``, ",", formatted in one ``%`` per chunk), then the binary spool deleted."""
+        text: ``%.9g``, ",", formatted in one ``%`` per chunk), each value checked finite where it must be (not
+        ``d_true`` without a truth), then the binary spool deleted."""
         width = len(LOG_COLUMNS)
+        checked = np.ones(width, dtype=bool)
+        if self.truth is None:
+            checked[_D_TRUE] = False
         with open(self.binary_spool, "rb") as src, open(self.spool, "w") as dst:
             dst.write(",".join(LOG_COLUMNS) + "\n")
             while chunk := src.read(TEXT_CHUNK_ROWS * width * 8):
-                values = np.frombuffer(chunk, dtype=np.float64)
-                dst.write((_ROW_FORMAT * (len(values) // width)) % tuple(values.tolist()))
+                rows = np.frombuffer(chunk, dtype=np.float64).reshape(-1, width)
+                self._log_finite = self._log_finite and bool(np.isfinite(rows[:, checked]).all())
+                dst.write((_ROW_FORMAT * len(rows)) % tuple(rows.ravel().tolist()))
         self.binary_spool.unlink()
 
     @property
@@ -270,7 +269,7 @@ class FlightRecorder:
             self._flush_rows()
             self._spool_file.close()
             self._spool_file = None
-            self._write_text()
+            self._write_text()  # (also finds whether every row was finite)
         nonfinite = diverged or ins.nonfinite_events > 0 or not self._log_finite
         return SimulationResult(
             cfg=cfg, nonfinite=nonfinite, time_s=held[0], position_error_m=held[1], attitude_error_rad=held[2],

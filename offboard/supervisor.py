@@ -141,6 +141,16 @@ def judge(t: float, pos: np.ndarray, eul: np.ndarray, p_d: np.ndarray, thrust: f
     return _NONE, 0.0, mask
 
 
+def warm_up(cfg: Config, ctrl: Controller) -> None:
+    """Compile :func:`judge` (or load it from numba's cache) by judging one hovering step of ``ctrl``, then reset
+    ``ctrl``: with ``[supervisor] enabled`` the first judged step of a flight must not pay for a compile (issue 11).
+    Pure: no I/O but numba's cache."""
+    state, ref = VehicleState(), Reference()
+    state.position_m[:] = ref.position_m[:] = (0.0, 0.0, 1.0)
+    Supervisor(cfg, ctrl).step(0.0, state, ref, ctrl.update(0.0, state, ref))
+    ctrl.reset()
+
+
 class Supervisor:
     """Envelope recovery and hand-over (module docstring) for one controller on one flight.
 

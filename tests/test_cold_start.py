@@ -1,19 +1,25 @@
 """A first run with no kernel cache: the controller and the plant are compiled before the vehicle is touched, so no
-compile lands inside the flight and no timeout counts it (issue 11, cold start)."""
+compile lands inside the flight and no timeout counts it (issue 11, cold start). In lockstep, and in real time, where
+the latency predictor runs too: its kernel, compiled at the first prediction, stalled a real-time torque flight for
+some 2 s until the vehicle crashed (found at c706ca5; now compiled beside the controller's)."""
 
 from __future__ import annotations
 
+import csv
 import json
 import os
+
+import pytest
 
 from service_procs import Proc, free_port
 
 
-def test_a_cold_cache_compiles_before_the_flight(tmp_path):
+@pytest.mark.parametrize("timing", ["lockstep", "real time"])
+def test_a_cold_cache_compiles_before_the_flight(tmp_path, timing):
     cache = tmp_path / "empty-kernel-cache"
     cache.mkdir()
-    args = ["--sim", "--lockstep", "--udp", free_port(), "--output", "torque", "--duration", 3, "--out",
-            tmp_path / "run", "--no-zenoh"]
+    args = ["--sim", "--udp", free_port(), "--output", "torque", "--duration", 3, "--out", tmp_path / "run",
+            "--no-zenoh"] + (["--lockstep"] if timing == "lockstep" else [])
     env_before = os.environ.get("NUMBA_CACHE_DIR")
     os.environ["NUMBA_CACHE_DIR"] = str(cache)  # inherited by the service and the simbridge it starts
     try:
@@ -34,3 +40,9 @@ def test_a_cold_cache_compiles_before_the_flight(tmp_path):
     # a compile takes seconds; a flight step takes well under a millisecond: none of the steps paid for one
     assert s["step_time_us"]["max"] < 500_000, s["step_time_us"]
     assert "lost" not in err
+    with open(tmp_path / "run" / "controller.csv") as f:
+        t = [float(row["t_s"]) for row in csv.DictReader(f)]
+    gaps = [b - a for a, b in zip(t, t[1:])]
+    assert len(t) > 250 and max(gaps) < 0.5, f"the loop stalled {max(gaps):.2f} s (vehicle time) in flight"
+    if timing == "real time":
+        assert s["latency"]["compensation"] == "predict" and s["latency"]["steps_predicted"] > 1000

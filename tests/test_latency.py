@@ -268,3 +268,16 @@ def test_a_real_time_flight_measures_the_delay_of_its_link(tmp_path):
     assert lat["rtt_ms"] >= 40.0 and lat["floor_ms"] >= 20.0
     assert lat["delay_mean_ms"] >= 20.0 and lat["horizon_mean_ms"] >= 40.0 and lat["steps_predicted"] > 0
     assert all(v is None or math.isfinite(v) for v in lat.values() if not isinstance(v, (list, str)))
+
+
+def test_the_predictors_warm_up_changes_nothing():
+    """LatencyCompensator.warm_up (issue 11: the kernel compiled before the flight) predicts on a throwaway history:
+    the compensator's own history, residual and counts stay as they were."""
+    from conftest import PAPER
+    from offboard.service.latency import LatencyCompensator
+    from offboard.service.setpoints import OutputMode
+
+    lat = LatencyCompensator(load_config(PAPER), OutputMode.TORQUE, lockstep=False)
+    assert lat.enabled
+    lat.warm_up()
+    assert lat.history.n == 0 and lat.steps == 0 and not lat.d.any() and not lat.state.position_m.any()

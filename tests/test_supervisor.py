@@ -273,3 +273,17 @@ def test_a_supervisor_that_never_acts_changes_nothing(cfg, on):
     s_on, s_off = summarize(on_run), summarize(off_run)
     assert s_on["supervisor"] is True and s_off["supervisor"] is False and off_run.supervision is None
     assert s_on["handed_over_at_s"] is None and s_on["outcome"] is None, "3 s is shorter than the settle time"
+
+
+def test_the_warm_up_leaves_the_controller_as_it_was(on):
+    """supervisor.warm_up (issue 11: judge compiled before the flight) judges one step and resets the controller:
+    what the controller does next is what a fresh one does, to the bit."""
+    from offboard.supervisor import warm_up
+
+    warmed, fresh = make_controller("ssnn-appc", on), make_controller("ssnn-appc", on)
+    warm_up(on, warmed)
+    state, ref = VehicleState(), Reference()
+    state.position_m[:] = (0.3, -0.2, 1.5)
+    for k in range(3):
+        a, b = warmed.update(0.001 * k, state, ref), fresh.update(0.001 * k, state, ref)
+        assert a.thrust_N == b.thrust_N and (a.torque_N_m == b.torque_N_m).all()

@@ -236,6 +236,16 @@ class LatencyCompensator:
         self.position_catch_ups = 0  # steps whose position was older than their attitude, brought to its time
         self._h_sum, self.horizon_max_s = 0.0, 0.0
 
+    def warm_up(self) -> None:
+        """Compile the predictor's kernel (or load it from numba's cache) by predicting once, the way :meth:`prepare`
+        calls it, on a throwaway history; nothing of this compensator changes. Issue 11: called before the vehicle
+        is touched, so that no compile lands in a real-time flight (the first prediction would otherwise stall the
+        loop for seconds while the vehicle flies on its last setpoint)."""
+        hist = CommandHistory(rows=2)
+        hist.add(0.0, ControlOutput())
+        self.kernel(np.zeros(12), 0.0, 0.001, hist.times[0:hist.n], hist.inputs[0:hist.n], hist.n, np.zeros(6),
+                    np.zeros(12))
+
     def reset(self) -> None:
         """A (re)start of the flight: forget the setpoints and the residual (the estimator keeps measuring)."""
         self.history.clear()

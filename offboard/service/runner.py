@@ -36,9 +36,11 @@ from ..mavlink.signing import load_signing_key
 from ..mission import Mission, load_mission, start_mission
 from ..recorder import FlightRecorder
 from ..supervisor import Supervisor
+from ..supervisor import warm_up as warm_up_supervisor
 from ..runlog import format_table, write_run
 from .dialects import dialect_for
 from .flight import FlightLoop
+from .latency import LatencyCompensator
 from .link import LinkError, MavLink, VehicleLost
 from .options import ServiceOptions
 from .session import Console, Session, open_link
@@ -119,12 +121,20 @@ class ServiceRun:
 
     def _prepare_controller(self):
         """The controller, compiled (or loaded from the kernel cache) before any vehicle is touched: a compile
-        inside the flight would stall the loop past the state timeout."""
+        inside the flight would stall the loop past the state timeout. So are the other kernels a flight runs: the
+        latency predictor's (real time with ``latency_compensation = "predict"``) and the supervisor's (if
+        enabled)."""
         t0 = time.monotonic()
         self.console.say("preparing the controller kernels (compiled on the first run, then loaded from the "
                          "cache) ...")
-        ctrl = make_controller(self.opts.controller, self.cfg, self.period_s)
+        o, cfg = self.opts, self.cfg
+        ctrl = make_controller(o.controller, cfg, self.period_s)
         warm_up(ctrl)
+        latency = LatencyCompensator(cfg, OutputMode(o.output), o.lockstep)
+        if latency.enabled:
+            latency.warm_up()
+        if cfg.supervisor.enabled:
+            warm_up_supervisor(cfg, ctrl)
         self.console.say(f"controller {ctrl.name} ready in {time.monotonic() - t0:.1f} s")
         return ctrl
 

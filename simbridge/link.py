@@ -27,7 +27,7 @@ from offboard.mavlink.fastpath import FrameDecoder, FramePacker
 from offboard.mavlink.protocol import M as mavlink2
 from offboard.mavlink.protocol import GUARDED_MESSAGE_IDS
 from offboard.mavlink.signing import SigningState, harden, signing_timestamp_now, vehicle_allows_unsigned
-from offboard.sockets import DONTWAIT, EMPTY, UNBOUNDED, BoundedRecv
+from offboard.mavlink.udp import DONTWAIT, EMPTY, UNBOUNDED, BoundedRecv
 
 from .faults import FaultInjector
 from .lean import FieldPacker, SetpointDecoder
@@ -292,7 +292,7 @@ class UdpLink:
 
     def _receive_one(self, timeout_s: float) -> list | None:
         """One datagram within ``timeout_s``, waited for and read by one blocking recvfrom bounded by SO_RCVTIMEO
-        (:class:`offboard.sockets.BoundedRecv`): its messages, [] if none came, None if the wait cannot be bounded
+        (:class:`offboard.mavlink.udp.BoundedRecv`): its messages, [] if none came, None if the wait cannot be bounded
         as asked (the caller waits its usual way). No faults here (their release times are :meth:`poll`'s)."""
         got = self._bounded.recv(timeout_s)
         if got is UNBOUNDED:

@@ -2,7 +2,7 @@
 
 * ``offboard.control`` (pure maths) imports nothing of the project outside itself but ``offboard.config`` and
   ``offboard.jit``, and no I/O library.
-* ``offboard.model`` (plant, scenario, frames) and ``offboard.mavlink`` (the wire vocabulary, signing) are the
+* ``offboard.model`` (plant, scenario, frames) and ``offboard.mavlink`` (the wire vocabulary, signing, the UDP read) are the
   shared layers: they import only themselves, config and jit.
 * ``simbridge`` imports of ``offboard`` only the shared layers (and ``offboard.paths``), never the controller or the
   service.

@@ -11,7 +11,7 @@ pinned vehicle address, and a count of everything else.
   pinned address, or, during discovery, the one candidate being probed; with neither it sends nothing.
 * **Drained.** :meth:`poll` waits for the first datagram, then reads what is queued (at most ``MAX_DRAIN``), so
   the session acts on the newest state rather than a queued one. The wait and the first read are one blocking
-  ``recvfrom`` bounded by ``SO_RCVTIMEO`` (:class:`~offboard.sockets.BoundedRecv`; ``select`` for a wait shorter
+  ``recvfrom`` bounded by ``SO_RCVTIMEO`` (:class:`~offboard.mavlink.udp.BoundedRecv`; ``select`` for a wait shorter
   than the kernel's tick); every other read and every send passes ``MSG_DONTWAIT``.
 
 pymavlink does the framing, CRC and (hardened) signature checks; nothing here keeps state per sender but the
@@ -27,7 +27,7 @@ import socket
 
 from ..mavlink.fastpath import FrameDecoder, StateLane
 from ..mavlink.protocol import M
-from ..sockets import DONTWAIT, EMPTY, UNBOUNDED, BoundedRecv
+from ..mavlink.udp import DONTWAIT, EMPTY, UNBOUNDED, BoundedRecv
 
 __all__ = ["UdpTransport", "MAX_DATAGRAM_BYTES", "MAX_DRAIN"]
 

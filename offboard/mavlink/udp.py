@@ -1,5 +1,5 @@
-"""A UDP wait and read in one syscall (issue 11): :class:`BoundedRecv`, shared by the service's transport and
-simbridge's link.
+"""The wire's UDP side: a wait and a read in one syscall (issue 11), :class:`BoundedRecv`, shared by the service's
+transport and simbridge's link.
 
 A lockstep loop spends most of its time waiting for the other end's one datagram. Waiting with ``select`` or ``poll``
 and then reading is two syscalls, and two wake-ups' worth of kernel work; a blocking ``recvfrom`` whose wait is

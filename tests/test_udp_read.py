@@ -1,4 +1,4 @@
-"""offboard.sockets.BoundedRecv (issue 11): the wait and the read in one blocking recvfrom bounded by SO_RCVTIMEO,
+"""offboard.mavlink.udp.BoundedRecv (issue 11): the wait and the read in one blocking recvfrom bounded by SO_RCVTIMEO,
 never bounded longer than asked; and the service's transport on it (a blocking socket that never blocks a send
 or a drain)."""
 
@@ -8,7 +8,7 @@ import socket
 import struct
 
 from offboard.service.transport import UdpTransport
-from offboard.sockets import EMPTY, RCVTIMEO_MAX_MS, UNBOUNDED, BoundedRecv
+from offboard.mavlink.udp import EMPTY, RCVTIMEO_MAX_MS, UNBOUNDED, BoundedRecv
 
 
 def _pair():
@@ -79,7 +79,7 @@ def test_the_bound_is_the_longest_power_of_two_not_above_the_wait():
     NaN and infinities included."""
     import math
 
-    from offboard.sockets import receive_bound_ms
+    from offboard.mavlink.udp import receive_bound_ms
 
     def doubling(timeout_s):
         ms = 1

@@ -312,45 +312,40 @@ class StateLane:
         if mav.signing.secret_key is not None or mav.callback is not None or _mcrf4xx is None:
             return None
         n = len(data)
-        if n == 2 * _FULL_STATE_FRAME:
-            out = self._pair(data)
-            if out is not None:
-                self.decoded += 2
-                mav.total_bytes_received += n
-                mav.total_packets_received += 2
-                return out
-        off, out = 0, []
-        kinds, src, crc16, unpack_from = self.kinds, self.src, _mcrf4xx, _STATE_PAYLOAD.unpack_from
-        while off < n:  # a bad frame anywhere sends the whole datagram the general way
-            if n - off < _MIN_FRAME or data[off] != _V2 or data[off + 2] != 0:
-                return None
-            mlen = data[off + 1]
-            end = off + _HEADER + mlen
-            if end + 2 > n or ((data[off + 5] << 8) | data[off + 6]) != src:
-                return None
-            mid = data[off + 7] | (data[off + 8] << 8) | (data[off + 9] << 16)
-            kind = kinds.get(mid)
-            if kind is None:
-                lay = self.others.get(mid)
-                if lay is None:
+        out = self._pair(data) if n == 2 * _FULL_STATE_FRAME else None
+        if out is None:  # frame by frame
+            off, out = 0, []
+            kinds, src, crc16, unpack_from = self.kinds, self.src, _mcrf4xx, _STATE_PAYLOAD.unpack_from
+            while off < n:  # a bad frame anywhere sends the whole datagram the general way
+                if n - off < _MIN_FRAME or data[off] != _V2 or data[off + 2] != 0:
                     return None
-                frame, crc = data[off:end + 2], data[end] | (data[end + 1] << 8)
-                if crc16(lay.extra, crc16(frame[1:end - off], _FFFF)) != crc:
+                mlen = data[off + 1]
+                end = off + _HEADER + mlen
+                if end + 2 > n or ((data[off + 5] << 8) | data[off + 6]) != src:
                     return None
-                out.append(FrameDecoder._message(lay, frame, crc))
+                mid = data[off + 7] | (data[off + 8] << 8) | (data[off + 9] << 16)
+                kind = kinds.get(mid)
+                if kind is None:
+                    lay = self.others.get(mid)
+                    if lay is None:
+                        return None
+                    frame, crc = data[off:end + 2], data[end] | (data[end + 1] << 8)
+                    if crc16(lay.extra, crc16(frame[1:end - off], _FFFF)) != crc:
+                        return None
+                    out.append(FrameDecoder._message(lay, frame, crc))
+                    off = end + 2
+                    continue
+                if crc16(kind[1], crc16(data[off + 1:end], _FFFF)) != data[end] | (data[end + 1] << 8):
+                    return None
+                if mlen >= 28:
+                    t = unpack_from(data, off + _HEADER)
+                else:  # MAVLink 2 strips the payload's trailing zeros: pad as pymavlink does
+                    t = unpack_from(data[off + _HEADER:end] + _STATE_ZEROS[mlen:])
+                out.append((kind[0], t[0], t[1:], data[off:end + 2]))
                 off = end + 2
-                continue
-            if crc16(kind[1], crc16(data[off + 1:end], _FFFF)) != data[end] | (data[end + 1] << 8):
-                return None
-            if mlen >= 28:
-                t = unpack_from(data, off + _HEADER)
-            else:  # MAVLink 2 strips the payload's trailing zeros: pad as pymavlink does
-                t = unpack_from(data[off + _HEADER:end] + _STATE_ZEROS[mlen:])
-            out.append((kind[0], t[0], t[1:], data[off:end + 2]))
-            off = end + 2
         if not out:
             return None
-        self.decoded += len(out)  # (the counts as :meth:`_pair` keeps them)
+        self.decoded += len(out)
         mav.total_bytes_received += n
         mav.total_packets_received += len(out)
         return out

@@ -84,7 +84,7 @@ class UdpLink:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(tuple(bind))
         # blocking, so that lockstep's wait and read can be one recvfrom bounded by SO_RCVTIMEO (_receive_one); every
-        # other read and every send passes MSGDONTWAIT, as on a non-blocking socket
+        # other read and every send passes MSG_DONTWAIT, as on a non-blocking socket
         self.sock.setblocking(True)
         self._bounded = BoundedRecv(self.sock)
         self.local_address = self.sock.getsockname()

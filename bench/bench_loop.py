@@ -11,8 +11,9 @@ outputs, beside the floor of a bare pymavlink exchange, measured back to back in
                    the default), and torque once more with ``lockstep_cpu = "any"``: wall time, us per step, p50 /
                    p99 of the step period (from the tlog), the CPU per step of the service and of simbridge.
 
-Each run measures the floors, then the flights, so every ratio compares figures taken minutes apart at most, and
-each flight is compared with the floor on the same CPUs (one, or the scheduler's).
+Each flight is measured between two floors on the same CPUs (one, or the scheduler's), one just before and one just
+after it, and its ratio ("x floor, bracketed") is to the mean of those two: this host's speed drifts by 10-30 % over
+minutes, and a floor taken on one side only would carry that drift into the ratio.
 Usage: python bench/bench_loop.py [--repeats N] [--quick] [--json FILE]
 """
 
@@ -130,7 +131,7 @@ def lockstep(output: str, duration_s: float | None, cpu: str = "shared") -> dict
 
 def table(res: dict) -> str:
     """The README's rows: medians over the runs (range in brackets)."""
-    rows = ["| what | runs | wall s | x real time | us per step (mean) | x floor (same run) | step p50 / p99 us "
+    rows = ["| what | runs | wall s | x real time | us per step (mean) | x floor (bracketed): mean; p50 | step p50 / p99 us "
             "| CPU us/step: service / simbridge |",
             "|---|---|---|---|---|---|---|---|"]
     for crc, one in (("fastcrc", True), ("fastcrc", False), ("python-crc", False)):
@@ -155,6 +156,9 @@ def table(res: dict) -> str:
         ratio = f", {stats(us)['median'] / floor_us:.2f}x the median floor" if floor_us else ""
         pair = [f["floor_ratio"] for f in fl if f.get("floor_ratio")]
         pair_txt = f"{stats(pair)['median']:.2f} ({min(pair):.2f}-{max(pair):.2f})" if pair else "-"
+        p50 = [f["p50_ratio"] for f in fl if f.get("p50_ratio")]
+        if p50:
+            pair_txt += f"; p50 {stats(p50)['median']:.2f} ({min(p50):.2f}-{max(p50):.2f})"
         sim_cpu = stats(f["sim_cpu_us_per_step"] for f in fl if f.get("sim_cpu_us_per_step"))["median"]
         where = "one CPU" if one else "the scheduler's CPUs"
         rows.append(f"| lockstep 1 kHz, {output}, {where} ({fl[0]['steps']} steps) | {len(fl)} | {fmt(stats(wall)['median'])} "
@@ -176,20 +180,27 @@ def main(argv=None) -> int:
     repeats, duration, trips = (1, 20.0, 20000) if args.quick else (args.repeats, None, 60000)
     res = {"machine_before": machine(), "floors": [], "lockstep": []}
     for r in range(repeats):
-        print(f"run {r + 1}/{repeats}: floor ({trips} round trips) ...", file=sys.stderr)
-        res["floors"].append(floor(trips))
         if r == 0:
             print("floor with pymavlink's pure-Python CRC ...", file=sys.stderr)
             res["floors"].append(floor(trips // 4, "python-crc"))
-        print(f"run {r + 1}/{repeats}: floor, both ends on one CPU ...", file=sys.stderr)
-        res["floors"].append(floor(trips, one_cpu=True))
-        run_floor = {True: res["floors"][-1]["us_per_round_trip"],  # this run's fastcrc floors
-                     False: res["floors"][-2 if r else -3]["us_per_round_trip"]}
-        for output, cpu in (("torque", "shared"), ("attitude", "shared"), ("torque", "any")):
-            print(f"run {r + 1}/{repeats}: lockstep {output}, lockstep_cpu={cpu} ...", file=sys.stderr)
-            fig = lockstep(output, duration, cpu)
-            fig["floor_ratio"] = fig["us_per_step"] / run_floor[cpu == "shared"]  # the same run's floor, same CPUs
-            res["lockstep"].append(fig)
+        # each flight between two floors on the same CPUs, measured just before and just after it: its ratio is
+        # to their mean, so a drift of the machine's speed during the run moves both sides alike
+        for one_cpu, flights in ((True, (("torque", "shared"), ("attitude", "shared"))), (False, (("torque", "any"),))):
+            where = "both ends on one CPU" if one_cpu else "the scheduler's CPUs"
+            print(f"run {r + 1}/{repeats}: floor ({trips} round trips, {where}) ...", file=sys.stderr)
+            before = floor(trips, one_cpu=one_cpu)
+            res["floors"].append(before)
+            for output, cpu in flights:
+                print(f"run {r + 1}/{repeats}: lockstep {output}, lockstep_cpu={cpu} ...", file=sys.stderr)
+                fig = lockstep(output, duration, cpu)
+                print(f"run {r + 1}/{repeats}: floor ({trips} round trips, {where}) ...", file=sys.stderr)
+                after = floor(trips, one_cpu=one_cpu)
+                res["floors"].append(after)
+                fig["floor_before_us"], fig["floor_after_us"] = before["us_per_round_trip"], after["us_per_round_trip"]
+                fig["floor_ratio"] = fig["us_per_step"] / (0.5 * (fig["floor_before_us"] + fig["floor_after_us"]))
+                fig["p50_ratio"] = fig["period_p50_us"] / (0.5 * (before["median_us"] + after["median_us"]))
+                res["lockstep"].append(fig)
+                before = after
     return finish(res, table, args.json)
 
 

@@ -89,6 +89,8 @@ def test_quaternion_is_scipys_to_the_last_bit():
         want = np.array([w, x, y, z]) if w >= 0 else -np.array([w, x, y, z])
         got = frames.paper_euler_to_ned_quaternion(e)
         assert got.tobytes() == want.tobytes(), e
+        wxyz = frames.paper_euler_to_ned_wxyz(*e.tolist())  # (the tuple form the attitude output sends)
+        assert type(wxyz) is tuple and np.array(wxyz).tobytes() == want.tobytes(), e
 
 
 def test_mavlink_state_to_paper_is_the_composed_maps():

@@ -34,7 +34,7 @@ def _rotation():
 __all__ = [
     "enu_to_ned", "ned_to_enu", "flu_to_frd", "frd_to_flu",
     "euler_rates_to_body_rates", "body_rates_to_euler_rates",
-    "paper_euler_to_ned_quaternion", "ned_quaternion_to_paper_euler",
+    "paper_euler_to_ned_quaternion", "paper_euler_to_ned_wxyz", "ned_quaternion_to_paper_euler",
     "paper_euler_to_ned_euler", "ned_euler_to_paper_euler",
     "paper_rates_to_frd_body_rates", "frd_body_rates_to_paper_rates", "mavlink_state_to_paper",
     "paper_state_to_mavlink",
@@ -120,10 +120,14 @@ def _zyx_quaternion_xyzw(yaw: float, pitch: float, roll: float) -> tuple[float, 
 
 def paper_euler_to_ned_quaternion(euler_rad) -> np.ndarray:
     """Paper Euler angles -> MAVLink attitude quaternion [w, x, y, z] (rotation NED <- body FRD), w >= 0."""
-    rpy = paper_euler_to_ned_euler(euler_rad)
-    x, y, z, w = _zyx_quaternion_xyzw(float(rpy[2]), float(rpy[1]), float(rpy[0]))
-    q = np.array([w, x, y, z])
-    return q if w >= 0 else -q
+    return np.array(paper_euler_to_ned_wxyz(float(euler_rad[0]), float(euler_rad[1]), float(euler_rad[2])))
+
+
+def paper_euler_to_ned_wxyz(phi: float, theta: float, psi: float) -> tuple[float, float, float, float]:
+    """:func:`paper_euler_to_ned_quaternion` of (phi, theta, psi) rad as a tuple (w, x, y, z): the same arithmetic
+    on floats, without the arrays (issue 11: every step of the attitude output)."""
+    x, y, z, w = _zyx_quaternion_xyzw(math.remainder(math.pi / 2 - psi, 2.0 * math.pi), -theta, phi)
+    return (w, x, y, z) if w >= 0 else (-w, -x, -y, -z)
 
 
 def ned_quaternion_to_paper_euler(q_wxyz) -> np.ndarray:

@@ -114,8 +114,8 @@ class SetpointEncoder:
             u = (_clip(t0 / tm[0], 1.0), _clip(-(t1 / tm[1]), 1.0), _clip(-(t2 / tm[2]), 1.0))
             return _wire(mode, time_boot_ms, thrust01, torque_frd01=u)
         if mode is OutputMode.ATTITUDE:
-            q = frames.paper_euler_to_ned_quaternion(out.desired_euler_rad)
-            return _wire(mode, time_boot_ms, thrust01, q_wxyz=tuple(q.tolist()))
+            e0, e1, e2 = out.desired_euler_rad.tolist()
+            return _wire(mode, time_boot_ms, thrust01, q_wxyz=frames.paper_euler_to_ned_wxyz(e0, e1, e2))
         r = frames.paper_rates_to_frd_body_rates(state.euler_rad, out.euler_rate_command_rad_s).tolist()
         rates = (_clip(r[0], MAX_RATE_RAD_S), _clip(r[1], MAX_RATE_RAD_S), _clip(r[2], MAX_RATE_RAD_S))
         return _wire(mode, time_boot_ms, thrust01, rates_frd_rad_s=rates)

@@ -74,6 +74,25 @@ def test_the_transport_drains_and_never_blocks_on_an_empty_socket():
         t.close()
 
 
+def test_without_drain_a_read_takes_one_datagram_and_the_next_reads_the_rest():
+    """Lockstep's read (drain False): the first datagram alone; what is queued behind it is read by the next calls."""
+    import time
+
+    t = UdpTransport("127.0.0.1", 0)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        for k in range(3):
+            tx.sendto(b"junk%d" % k, t.local_address)
+        time.sleep(0.05)  # (all three queued before the first read)
+        assert t.poll(0.5, drain=False) == [] and t.counters["datagrams_in"] == 1
+        assert t.poll(0.5, drain=False) == [] and t.counters["datagrams_in"] == 2
+        assert t.poll(0.5, drain=False) == [] and t.counters["datagrams_in"] == 3
+        assert t.poll(0.5) == [] and t.counters["datagrams_in"] == 3  # (drained by default; empty now)
+    finally:
+        tx.close()
+        t.close()
+
+
 def test_the_bound_is_the_longest_power_of_two_not_above_the_wait():
     """receive_bound_ms gives what the doubling loop it replaced gave (simbridge's, then the service's), edges,
     NaN and infinities included."""

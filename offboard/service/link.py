@@ -132,15 +132,16 @@ class MavLink:
                 self.tlog.close()
 
     # -- receiving -----------------------------------------------------------------------------------------------
-    def receive(self, timeout_s: float) -> list:
+    def receive(self, timeout_s: float, drain: bool = True) -> list:
         """Everything the vehicle sent that has arrived (waiting up to ``timeout_s`` for the first datagram): message
         objects, and for its state datagrams the state lane's ``(name, time_boot_ms, values, frame)`` tuples
-        (:class:`~offboard.mavlink.fastpath.StateLane`: only the vehicle's ids take it, so they are its own)."""
+        (:class:`~offboard.mavlink.fastpath.StateLane`: only the vehicle's ids take it, so they are its own).
+        ``drain`` False: only the first datagram's (lockstep; :meth:`UdpTransport.poll`)."""
         queue = self._queue
         out = list(queue) if queue else []
         queue.clear()
         lane, tlog = self._open_lane, self.tlog
-        for msg, _ in self.transport.poll(0.0 if out else timeout_s, lane):
+        for msg, _ in self.transport.poll(0.0 if out else timeout_s, lane, drain):
             if msg.__class__ is tuple:
                 self.received += 1
                 if tlog is not None:

@@ -142,11 +142,13 @@ class Session:
 
     def pump(self, timeout_s: float) -> bool:
         """Take everything that has arrived (so the state is the newest, not a queued one), then wait up to
-        timeout_s for a fresh state; True if a fresh state is ready."""
+        timeout_s for a fresh state; True if a fresh state is ready. In lockstep the vehicle sends one state per
+        setpoint, so none newer can be queued behind it: a datagram at a time is taken (``receive``'s ``drain``)."""
         deadline = time.monotonic() + timeout_s
         wait = timeout_s  # (what has arrived is taken at once: the wait ends on the first datagram)
+        drain = not self.lockstep
         while True:
-            for msg in self.link.receive(wait):
+            for msg in self.link.receive(wait, drain):
                 self.on_message(msg)
             if self.decoder.fresh(self.lockstep):
                 return True

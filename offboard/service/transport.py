@@ -94,18 +94,21 @@ class UdpTransport:
             self.counters["send_errors"] += 1
 
     # -- receiving -----------------------------------------------------------------------------------------------
-    def poll(self, timeout_s: float, lane: StateLane | None = None) -> list:
+    def poll(self, timeout_s: float, lane: StateLane | None = None, drain: bool = True) -> list:
         """Wait up to ``timeout_s`` for a datagram, then drain the socket; the accepted messages as (msg, address).
         With ``lane`` (pinned only), a datagram of nothing but the vehicle's state messages gives the lane's
         ``(name, time_boot_ms, values, frame)`` tuples in place of message objects (:class:`StateLane`).
-        (Whether more is queued is asked of a ``poll`` object, not found out by an EAGAIN exception: cheaper.)"""
+        (Whether more is queued is asked of a ``poll`` object, not found out by an EAGAIN exception: cheaper.)
+        ``drain`` False (lockstep: the vehicle sends one state per setpoint, so none newer can wait behind the one
+        read): a bounded read returns its datagram alone, and what else is queued is read by the next call, at once
+        (issue 11: one syscall a step less)."""
         out: list = []
         got = self._bounded.recv(timeout_s)  # the wait and the first read in one syscall, when it can be bounded
         if got is EMPTY:
             return out
         if got is not UNBOUNDED:
             self._take(got[0], got[1], lane, out)
-            if not self._queued(0):
+            if not drain or not self._queued(0):
                 return out
         elif timeout_s > 0:
             try:

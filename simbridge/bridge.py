@@ -134,8 +134,7 @@ class SimBridge:
                     self.lockstep_period()
             if ap.outbox:
                 self.flush()
-        n = self.link.take_new_rejections()
-        if n:
+        if self.link.new_rejections and self.link.take_new_rejections():
             self.autopilot.counters["signature_rejected"] = self.link.counters["signature_rejected"]
             self.autopilot.warn_limited("signature", f"signing: {self.link.counters['signature_rejected']} "
                                                      f"unsigned/badly signed commands or setpoints ignored")
@@ -145,21 +144,28 @@ class SimBridge:
     def step(self, exclude=()) -> None:
         """One plant step with the autopilot in the loop, then the sim-time streams that fall due."""
         ap = self.autopilot
-        ap.tick()
-        f, tau = ap.actuation()
-        self.vehicle.step(f, tau)
-        ap.outbox.extend(ap.due_streams(self.vehicle.steps, exclude))
+        on_ground = ap.tick()
+        f, tau = ap.actuation(on_ground)
+        vehicle = self.vehicle
+        vehicle.step(f, tau)
+        due = ap.due_streams(vehicle.steps, exclude)
+        if due:
+            ap.outbox.extend(due)
 
     def lockstep_period(self) -> None:
+        """The period a lockstep setpoint buys (``period_steps`` plant steps), then its answer: what the steps
+        queued, then ATTITUDE and LOCAL_POSITION_NED, packed from their fields alone, in one datagram."""
         step = self.step
         for _ in range(self.period_steps):
             step(LOCKSTEP_EXCLUDED)
         ap = self.autopilot
-        box, ap.outbox = ap.outbox, []
-        # the frame: what the step queued, then ATTITUDE and LOCAL_POSITION_NED, packed from their fields alone
+        box = ap.outbox
+        if box:
+            ap.outbox = []
         attitude, position = ap.fields_state()
         self.link.send_many(box, ((LOCKSTEP_CLASSES[0], attitude), (LOCKSTEP_CLASSES[1], position)))
-        self.flush()
+        if ap.outbox:
+            self.flush()
 
     def _done(self) -> bool:
         o = self.options
@@ -236,20 +242,32 @@ class SimBridge:
         monotonic = time.monotonic
         next_wall = {mid: monotonic() for mid in WALL_CLOCK_STREAMS}
         dt = self.vehicle.dt_s
+        # the wall-clock streams that are on, (id, interval in steps), and the earliest time one falls due: worked out
+        # again when the stream table changes (its streams_version moves on) or one of them is sent
+        version, wall, earliest = None, (), 0.0
+        # the signing state exists from the link's construction or never (UdpLink.__init__)
+        save = link.save_signing_state if link.signing_state is not None else None
+        handle, poll = self.handle_messages, link.poll
         while self.running and not self._done():
             now = monotonic()
-            due = now + 0.1
-            intervals = ap.interval_steps
-            for mid in WALL_CLOCK_STREAMS:
-                n = intervals.get(mid, 0)
-                if n:
+            if ap.streams_version != version:
+                version = ap.streams_version
+                intervals = ap.interval_steps
+                wall = tuple((mid, intervals[mid]) for mid in WALL_CLOCK_STREAMS if intervals.get(mid, 0))
+                earliest = min((next_wall[mid] for mid, _ in wall), default=float("inf"))
+            if now >= earliest:
+                for mid, n in wall:
                     if now >= next_wall[mid]:
                         ap.send(ap.build(STREAM_NAMES[mid]))
                         next_wall[mid] = now + n * dt
-                    if next_wall[mid] < due:
-                        due = next_wall[mid]
-            self.flush()
+                earliest = min((next_wall[mid] for mid, _ in wall), default=float("inf"))
+            if ap.outbox:
+                self.flush()
+            due = now + 0.1
+            if earliest < due:
+                due = earliest
             # one datagram per poll: each setpoint is answered before the next is read, as before, without the
             # syscall that asks whether another is queued
-            self.handle_messages(link.poll(max(0.0, due - monotonic()), LOCKSTEP_DATAGRAMS_PER_POLL))
-            link.save_signing_state()
+            handle(poll(max(0.0, due - monotonic()), LOCKSTEP_DATAGRAMS_PER_POLL))
+            if save is not None:
+                save()

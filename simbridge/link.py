@@ -114,7 +114,7 @@ class UdpLink:
                          "send_errors": 0, "unpackable_messages": 0, "unknown_messages": 0, "peers_admitted": 0,
                          "peers_expired": 0, "peers_refused": 0}
         self.rejected_by_id: dict[int, int] = {}
-        self._new_rejections = 0
+        self.new_rejections = 0  # signature rejections since the last take_new_rejections (read it to skip the call)
         if signing_key is not None:
             if len(signing_key) != 32:
                 raise ValueError("a MAVLink signing key is 32 bytes")
@@ -145,7 +145,7 @@ class UdpLink:
         return True
 
     def take_new_rejections(self) -> int:
-        n, self._new_rejections = self._new_rejections, 0
+        n, self.new_rejections = self.new_rejections, 0
         return n
 
     # ---------------------------------------------------------------------------------------------------- output
@@ -342,7 +342,7 @@ class UdpLink:
             if m.get_type() == "BAD_DATA":
                 if "signature" in str(getattr(m, "reason", "")).lower():
                     self.counters["signature_rejected"] += 1
-                    self._new_rejections += 1
+                    self.new_rejections += 1
                 else:
                     self.counters["bad_datagrams"] += 1
                 continue

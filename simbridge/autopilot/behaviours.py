@@ -168,14 +168,16 @@ class BehavioursMixin:
         return math.hypot(self.vehicle.x[0] - home_up[0], self.vehicle.x[1] - home_up[1]) < RTL_HOME_RADIUS_M
 
     # -------------------------------------------------------------------------------------------------- actuation
-    def actuation(self) -> tuple[float, np.ndarray]:
-        """Thrust (N) and paper torques (N m) for this step. Never non-finite (the plant saturates them too)."""
+    def actuation(self, on_ground: bool | None = None) -> tuple[float, np.ndarray]:
+        """Thrust (N) and paper torques (N m) for this step. Never non-finite (the plant saturates them too).
+        ``on_ground``: what :meth:`tick` of this step returned (None: asked of the vehicle here)."""
         v = self.vehicle
         if not self.armed or self.behaviour is TERMINATE:
             self.last_thrust_norm = 0.0
             self.att.reset()
             return 0.0, np.zeros(3)
-        on_ground = v.on_ground()
+        if on_ground is None:
+            on_ground = v.on_ground()
         b = self.behaviour
         if b is OFFBOARD:
             out = self.offboard_actuation(on_ground)

@@ -194,11 +194,11 @@ class CommandsMixin:
         if us > MAX_INTERVAL_US:  # longer than MESSAGE_INTERVAL can report (35 min)
             return M.MAV_RESULT_DENIED
         if us < 0:
-            self.interval_steps[mid] = 0
+            self.set_stream_interval(mid, 0)
         elif us == 0:
-            self.interval_steps[mid] = self.default_interval_steps[mid]
+            self.set_stream_interval(mid, self.default_interval_steps[mid])
         else:
-            self.interval_steps[mid] = max(1, int(round(us * 1e-6 / self.vehicle.dt_s)))
+            self.set_stream_interval(mid, max(1, int(round(us * 1e-6 / self.vehicle.dt_s))))
         return M.MAV_RESULT_ACCEPTED
 
     def cmd_get_message_interval(self, p: tuple) -> int:
@@ -229,7 +229,7 @@ class CommandsMixin:
         hz = float(msg.req_message_rate) if msg.start_stop else 0.0
         for g in groups:
             for name in self.STREAM_GROUPS.get(g, ()):
-                self.interval_steps[STREAM_IDS[name]] = self.hz_to_steps(hz)
+                self.set_stream_interval(STREAM_IDS[name], self.hz_to_steps(hz))
 
     # ------------------------------------------------------------------------------------------------ parameters
     def _param_value(self, name: str) -> None:

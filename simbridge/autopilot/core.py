@@ -91,7 +91,10 @@ class Autopilot(CommandsMixin, SetpointsMixin, BehavioursMixin, MessagesMixin):
 
     @property
     def t(self) -> float:
-        return self.vehicle.t_s
+        """Sim time (s): the plant's ``t_s`` (steps * dt_s), read here rather than through the vehicle's property
+        (the per-step checks read it; the same float)."""
+        plant = self.vehicle.plant
+        return plant.steps * plant.dt_s
 
     # ------------------------------------------------------------------------------------------------ speaking
     def log(self, text: str) -> None:
@@ -142,8 +145,10 @@ class Autopilot(CommandsMixin, SetpointsMixin, BehavioursMixin, MessagesMixin):
             self.send(self.mav.timesync_encode(max(1, self.vehicle.time_boot_us * 1000), msg.ts1))
 
     # ------------------------------------------------------------------------------------------------- per step
-    def tick(self) -> None:
-        """Once per plant step, before :meth:`actuation`: liveness, failsafes, auto-disarm, mode progress."""
+    def tick(self) -> bool:
+        """Once per plant step, before :meth:`actuation`: liveness, failsafes, auto-disarm, mode progress. Returns
+        whether the vehicle is on the ground (what :meth:`actuation` of the same step may be given: nothing here
+        moves the plant)."""
         self.check_liveness()
         v = self.vehicle
         on_ground = v.on_ground()
@@ -159,6 +164,7 @@ class Autopilot(CommandsMixin, SetpointsMixin, BehavioursMixin, MessagesMixin):
             else:
                 self.ground_since_s = None
         self.progress_behaviour(on_ground)
+        return on_ground
 
     def check_liveness(self) -> None:
         """Personality hook: setpoint-stream failsafes."""

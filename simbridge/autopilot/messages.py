@@ -5,6 +5,7 @@ latitude and longitude."""
 from __future__ import annotations
 
 import math
+import sys
 import time
 
 import numpy as np
@@ -87,6 +88,32 @@ def geodetic_to_ned(lat: float, lon: float, alt: float, origin: tuple[float, flo
     return np.array([n, e, alt0 - alt])
 
 
+# stream name -> its builder's attribute "_msg_<NAME>", interned (getattr with a fresh string misses the type's
+# attribute cache; see core.handler_attribute)
+_BUILDER_ATTRIBUTES = {name: sys.intern("_msg_" + name) for name in REQUESTABLE.values()}
+
+
+class _DueSchedule:
+    """What :meth:`MessagesMixin.due_streams` works out from the stream table once, not at every step: the streams
+    that are on and not excluded, ``(interval, builder attribute)`` in table order, and the next step at which one
+    of them falls due. Valid while the table stays at ``version`` (:meth:`MessagesMixin.set_stream_interval` moves
+    it on) and for the one ``exclude`` it was made for. ``last < step < next``: nothing is due at ``step``, as
+    ``step % n != 0`` for every interval ``n`` there (``next`` is the least multiple above ``last``)."""
+
+    __slots__ = ("streams", "exclude", "version", "last", "next")
+
+    def __init__(self, intervals: dict, exclude, version: int):
+        self.streams = tuple((n, _BUILDER_ATTRIBUTES[STREAM_NAMES[mid]]) for mid, n in intervals.items()
+                             if n and mid not in exclude)
+        self.exclude, self.version = exclude, version
+        self.last = self.next = 0  # (nothing is skipped until moved_to has run once)
+
+    def moved_to(self, step: int) -> None:
+        """``step`` was answered in full: until the next multiple of an interval, nothing is due."""
+        self.last = step
+        self.next = min(((step // n + 1) * n for n, _ in self.streams), default=step + 2**62)
+
+
 class MessagesMixin:
     """Builds what the vehicle says; owns the stream table (:attr:`interval_steps`, message id -> plant steps,
     0 = off). The personality supplies :attr:`SW_VERSION`, :attr:`PARAM_ENCODING` and the hooks :meth:`mode_name`,
@@ -103,6 +130,16 @@ class MessagesMixin:
             rates[k] = float(v)
         self.default_interval_steps = {STREAM_IDS[k]: self.hz_to_steps(v) for k, v in rates.items()}
         self.interval_steps = dict(self.default_interval_steps)
+        self.streams_version = 0  # moves on at every change of interval_steps (set_stream_interval)
+        self._due = None  # due_streams' schedule (_DueSchedule), valid for one streams_version and one exclude
+
+    def set_stream_interval(self, mid: int, steps: int) -> None:
+        """Stream ``mid`` every ``steps`` plant steps (0 = off). The one place :attr:`interval_steps` changes after
+        boot: it moves :attr:`streams_version` on, which invalidates what was worked out from the table (the
+        schedule of :meth:`due_streams`, the bridge's wall-clock streams)."""
+        self.interval_steps[mid] = steps
+        self.streams_version += 1
+        self._due = None
 
     def hz_to_steps(self, hz: float) -> int:
         """A stream rate as an interval in plant steps (0 = off)."""
@@ -110,17 +147,25 @@ class MessagesMixin:
             return 0
         return max(1, int(round(1.0 / (hz * self.vehicle.dt_s))))
 
-    def due_streams(self, step: int, exclude=()) -> list:
-        """Messages whose interval divides ``step`` (sim-time scheduling), except the ``exclude`` ids."""
+    def due_streams(self, step: int, exclude=()) -> list | tuple:
+        """Messages whose interval divides ``step`` (sim-time scheduling), except the ``exclude`` ids; in the order
+        of the stream table. Most steps nothing is due: the schedule (:class:`_DueSchedule`) knows the next step at
+        which something is, and answers an empty tuple before it without looking at the table."""
+        due = self._due
+        if due is None or due.exclude is not exclude or due.version != self.streams_version:
+            due = self._due = _DueSchedule(self.interval_steps, exclude, self.streams_version)
+        elif due.last < step < due.next:
+            return ()
         out = []
-        for mid, n in self.interval_steps.items():
-            if n and step % n == 0 and mid not in exclude:
-                out.append(self.build(STREAM_NAMES[mid]))
+        for n, attribute in due.streams:
+            if step % n == 0:
+                out.append(getattr(self, attribute)())
+        due.moved_to(step)
         return out
 
     def build(self, name: str):
         """The message ``name`` (a key of :data:`REQUESTABLE`'s values) as the vehicle would send it now."""
-        fn = getattr(self, "_msg_" + name, None)
+        fn = getattr(self, _BUILDER_ATTRIBUTES.get(name) or "_msg_" + name, None)
         if fn is None:
             raise KeyError(name)
         return fn()

@@ -38,10 +38,10 @@ KIND_ATTITUDE, KIND_RATES, KIND_ACTUATOR, KIND_LEVEL = (SetpointKind.ATTITUDE, S
                                                         SetpointKind.ACTUATOR, SetpointKind.LEVEL)
 
 
-@dataclass
+@dataclass(slots=True)
 class Setpoint:
     """A validated offboard setpoint. ``thrust`` is the normalised value as received (after clamping); what it
-    means (thrust or climb rate) is the personality's business."""
+    means (thrust or climb rate) is the personality's business. (Slots: one is made per lockstep step.)"""
 
     kind: SetpointKind
     t_s: float
@@ -117,8 +117,8 @@ class SetpointsMixin:
     def signal_present(self) -> bool:
         """A setpoint arrived within the personality's timeout (PX4 offboardCheck.cpp: COM_OF_LOSS_T; ArduCopter:
         GUID_TIMEOUT)."""
-        return (self.last_setpoint_s is not None
-                and self.t - self.last_setpoint_s < self.param(self.SETPOINT_TIMEOUT_PARAM))
+        last = self.last_setpoint_s  # (every step: the parameter read as param() does, without the call)
+        return last is not None and self.t - last < self.params[self.SETPOINT_TIMEOUT_PARAM][0]
 
     # --------------------------------------------------------------------------------------------------- handlers
     def _on_SET_ATTITUDE_TARGET(self, msg) -> None:

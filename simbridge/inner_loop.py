@@ -155,6 +155,11 @@ class AttitudeRateController:
         self._rate_max = np.asarray(gains.rate_max_rad_s, float)
         self._kp_rate = np.asarray(gains.rate_bandwidth, float)
         self._ki_rate = np.asarray(gains.rate_integral, float)
+        # the same numbers as Python floats for the per-step arithmetic of rates_to_torque (float arithmetic on
+        # numpy scalars gives the same bits, slower); fixed, as the arrays above are, for the controller's life
+        self._rate_floats = (tuple(self._rate_max.tolist()), tuple(self._kp_rate.tolist()),
+                             tuple(self._ki_rate.tolist()), tuple(self.J.tolist()), tuple(self.torque_max.tolist()),
+                             float(gains.integral_limit_rad_s2))
 
     def reset(self) -> None:
         self.integral[:] = 0.0
@@ -165,8 +170,11 @@ class AttitudeRateController:
 
     def attitude_to_rates(self, q, q_sp, yaw_rate_ff_frd: float = 0.0) -> tuple[float, float, float]:
         """PX4 AttitudeControl::update: body-rate setpoint (FRD, rad/s) from current and desired NED<-FRD
-        quaternions."""
+        quaternions. (On Python floats: the vehicle's quaternion is an array, whose elements are numpy scalars; the
+        same bits, faster.)"""
         g = self.gains
+        q = (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+        q_sp = (float(q_sp[0]), float(q_sp[1]), float(q_sp[2]), float(q_sp[3]))
         e_z = _dcm_z(q)
         e_z_d = _dcm_z(q_sp)
         qd_red = _quat_between(e_z, e_z_d)
@@ -201,8 +209,9 @@ class AttitudeRateController:
 
         On floats (it runs every plant step): the arithmetic of ``frames.paper_rates_to_frd_body_rates`` (the ZYX
         kinematics W dTheta/dt, FLU -> FRD) and ``frames.frd_body_rates_to_paper_rates`` (W^-1, the linear part of
-        the kinematics), element by element in the same order, so the same bits as the array form."""
-        rm, kp, ki, J, tmax = self._rate_max, self._kp_rate, self._ki_rate, self.J, self.torque_max
+        the kinematics), element by element in the same order, so the same bits as the array form. The state and
+        the integrators are read as Python floats (numpy scalars give the same bits, slower)."""
+        rm, kp, ki, J, tmax, lim = self._rate_floats
         sp = [rate_sp_frd[0], rate_sp_frd[1], rate_sp_frd[2]]
         for i in range(3):  # (np.minimum(np.maximum(.)) on floats: NaN stays NaN)
             if sp[i] < -rm[i]:
@@ -210,27 +219,27 @@ class AttitudeRateController:
             elif sp[i] > rm[i]:
                 sp[i] = rm[i]
         self.last_rate_sp_frd = rate_sp = tuple(sp)
-        phi, theta = euler_rad[0], euler_rad[1]
-        dphi, dtheta, dpsi = euler_rate_rad_s[0], euler_rate_rad_s[1], euler_rate_rad_s[2]
+        phi, theta = float(euler_rad[0]), float(euler_rad[1])
+        dphi, dtheta, dpsi = float(euler_rate_rad_s[0]), float(euler_rate_rad_s[1]), float(euler_rate_rad_s[2])
         sphi, cphi, sth, cth = math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta)
         rate = (dphi - dpsi * sth, -(dtheta * cphi + dpsi * sphi * cth), -(-dtheta * sphi + dpsi * cphi * cth))
         err = (rate_sp[0] - rate[0], rate_sp[1] - rate[1], rate_sp[2] - rate[2])
         integral = self.integral
         if landed:
             integral[:] = 0.0  # PX4 resets the rate integrators while landed
+        i0, i1, i2 = integral.tolist()
         # body FRD angular acceleration (FLU: p, -q, -r) -> Euler accelerations
-        p = kp[0] * err[0] + integral[0]
-        q = -(kp[1] * err[1] + integral[1])
-        r = -(kp[2] * err[2] + integral[2])
+        p = kp[0] * err[0] + i0
+        q = -(kp[1] * err[1] + i1)
+        r = -(kp[2] * err[2] + i2)
         tth = math.tan(theta)
         torque = [J[0] * (p + q * sphi * tth + r * cphi * tth), J[1] * (q * cphi - r * sphi),
                   J[2] * ((q * sphi + r * cphi) / cth)]
         if not landed:
             # anti-windup: integrate only the axes that are not saturated
-            lim = self.gains.integral_limit_rad_s2
-            for i in range(3):
+            for i, old in ((0, i0), (1, i1), (2, i2)):
                 if -tmax[i] < torque[i] < tmax[i]:
-                    integral[i] = min(max(integral[i] + ki[i] * err[i] * dt_s, -lim), lim)
+                    integral[i] = min(max(old + ki[i] * err[i] * dt_s, -lim), lim)
         for i in range(3):
             if torque[i] < -tmax[i]:
                 torque[i] = -tmax[i]

@@ -204,12 +204,19 @@ class UdpLink:
         self._rebuild_destinations()
 
     def _emit(self, data: bytes) -> None:
-        for peer in self._destinations():
-            if self.faults is not None:
-                for d, a in self.faults.apply("out", data, peer, time.monotonic()):
-                    self._sendto(d, a)
-            else:
-                self._sendto(data, peer)
+        destinations = self._destinations()
+        if self.faults is None:  # (every lockstep step: _sendto's body, inline, with its method bound once)
+            sendto, counters = self.sock.sendto, self.counters
+            for peer in destinations:
+                try:
+                    sendto(data, DONTWAIT, peer)
+                    counters["datagrams_out"] += 1
+                except OSError:  # as in _sendto
+                    counters["send_errors"] += 1
+            return
+        for peer in destinations:
+            for d, a in self.faults.apply("out", data, peer, time.monotonic()):
+                self._sendto(d, a)
 
     def _sendto(self, data: bytes, addr) -> None:
         try:
@@ -241,6 +248,10 @@ class UdpLink:
                 except PACK_ERRORS as exc:
                     self._unpackable(cls.msgname, exc)
         if frames:
+            joined = b"".join(frames)  # (the usual case, one datagram: datagrams() would join them the same way)
+            if len(joined) <= MAX_DATAGRAM_BYTES:
+                self._emit(joined)
+                return
             for data in datagrams(frames):
                 self._emit(data)
 

@@ -114,7 +114,7 @@ class UdpLink:
                          "send_errors": 0, "unpackable_messages": 0, "unknown_messages": 0, "peers_admitted": 0,
                          "peers_expired": 0, "peers_refused": 0}
         self.rejected_by_id: dict[int, int] = {}
-        self._new_rejections = 0
+        self.new_rejections = 0  # signature rejections since the last take_new_rejections (read it to skip the call)
         if signing_key is not None:
             if len(signing_key) != 32:
                 raise ValueError("a MAVLink signing key is 32 bytes")
@@ -145,7 +145,7 @@ class UdpLink:
         return True
 
     def take_new_rejections(self) -> int:
-        n, self._new_rejections = self._new_rejections, 0
+        n, self.new_rejections = self.new_rejections, 0
         return n
 
     # ---------------------------------------------------------------------------------------------------- output
@@ -204,12 +204,19 @@ class UdpLink:
         self._rebuild_destinations()
 
     def _emit(self, data: bytes) -> None:
-        for peer in self._destinations():
-            if self.faults is not None:
-                for d, a in self.faults.apply("out", data, peer, time.monotonic()):
-                    self._sendto(d, a)
-            else:
-                self._sendto(data, peer)
+        destinations = self._destinations()
+        if self.faults is None:  # (every lockstep step: _sendto's body, inline, with its method bound once)
+            sendto, counters = self.sock.sendto, self.counters
+            for peer in destinations:
+                try:
+                    sendto(data, DONTWAIT, peer)
+                    counters["datagrams_out"] += 1
+                except OSError:  # as in _sendto
+                    counters["send_errors"] += 1
+            return
+        for peer in destinations:
+            for d, a in self.faults.apply("out", data, peer, time.monotonic()):
+                self._sendto(d, a)
 
     def _sendto(self, data: bytes, addr) -> None:
         try:
@@ -241,6 +248,10 @@ class UdpLink:
                 except PACK_ERRORS as exc:
                     self._unpackable(cls.msgname, exc)
         if frames:
+            joined = b"".join(frames)  # (the usual case, one datagram: datagrams() would join them the same way)
+            if len(joined) <= MAX_DATAGRAM_BYTES:
+                self._emit(joined)
+                return
             for data in datagrams(frames):
                 self._emit(data)
 
@@ -342,7 +353,7 @@ class UdpLink:
             if m.get_type() == "BAD_DATA":
                 if "signature" in str(getattr(m, "reason", "")).lower():
                     self.counters["signature_rejected"] += 1
-                    self._new_rejections += 1
+                    self.new_rejections += 1
                 else:
                     self.counters["bad_datagrams"] += 1
                 continue

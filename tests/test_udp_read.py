@@ -7,6 +7,8 @@ from __future__ import annotations
 import socket
 import struct
 
+import pytest
+
 from offboard.service.transport import UdpTransport
 from offboard.mavlink.udp import EMPTY, RCVTIMEO_MAX_MS, UNBOUNDED, BoundedRecv
 
@@ -57,40 +59,42 @@ def test_the_bound_is_never_longer_than_asked():
         tx.close()
 
 
-def test_the_transport_drains_and_never_blocks_on_an_empty_socket():
+@pytest.fixture
+def transport():
+    """A service transport on loopback and a socket that sends to it; three junk datagrams queued (junk, so nothing
+    needs parsing: each is counted). Loopback delivers within ``sendto``: they are queued when it returns."""
     t = UdpTransport("127.0.0.1", 0)
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
-        assert t.sock.getblocking(), "blocking: the bounded read needs it"
-        assert t.poll(0.0) == [] and t.poll(0.0005) == [], "an empty socket and a short wait return at once"
-        for k in range(3):  # junk, so nothing needs parsing: each is counted
-            tx.sendto(b"junk%d" % k, t.local_address)
-        assert t.poll(0.5) == [] and t.counters["datagrams_in"] == 3, "one wait, then what is queued, drained"
-        t.dest = tx.getsockname()
-        t.write(b"x")  # MSG_DONTWAIT: a send never waits
-        assert t.counters["datagrams_out"] == 1
+        yield t, tx
     finally:
         tx.close()
         t.close()
 
 
-def test_without_drain_a_read_takes_one_datagram_and_the_next_reads_the_rest():
+def _queue_three(t, tx) -> None:
+    for k in range(3):
+        tx.sendto(b"junk%d" % k, t.local_address)
+
+
+def test_the_transport_drains_and_never_blocks_on_an_empty_socket(transport):
+    t, tx = transport
+    assert t.sock.getblocking(), "blocking: the bounded read needs it"
+    assert t.poll(0.0) == [] and t.poll(0.0005) == [], "an empty socket and a short wait return at once"
+    _queue_three(t, tx)
+    assert t.poll(0.5) == [] and t.counters["datagrams_in"] == 3, "one wait, then what is queued, drained"
+    t.dest = tx.getsockname()
+    t.write(b"x")  # MSG_DONTWAIT: a send never waits
+    assert t.counters["datagrams_out"] == 1
+
+
+def test_without_drain_a_read_takes_one_datagram_and_the_next_reads_the_rest(transport):
     """Lockstep's read (drain False): the first datagram alone; what is queued behind it is read by the next calls."""
-    import time
-
-    t = UdpTransport("127.0.0.1", 0)
-    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        for k in range(3):
-            tx.sendto(b"junk%d" % k, t.local_address)
-        time.sleep(0.05)  # (all three queued before the first read)
-        assert t.poll(0.5, drain=False) == [] and t.counters["datagrams_in"] == 1
-        assert t.poll(0.5, drain=False) == [] and t.counters["datagrams_in"] == 2
-        assert t.poll(0.5, drain=False) == [] and t.counters["datagrams_in"] == 3
-        assert t.poll(0.5) == [] and t.counters["datagrams_in"] == 3  # (drained by default; empty now)
-    finally:
-        tx.close()
-        t.close()
+    t, tx = transport
+    _queue_three(t, tx)
+    for n in (1, 2, 3):
+        assert t.poll(0.5, drain=False) == [] and t.counters["datagrams_in"] == n
+    assert t.poll(0.5) == [] and t.counters["datagrams_in"] == 3  # (drained by default; empty now)
 
 
 def test_the_bound_is_the_longest_power_of_two_not_above_the_wait():

@@ -27,6 +27,7 @@ from offboard.model.plant import QuadrotorPlant
 
 from .autopilot import Autopilot, make_autopilot
 from .autopilot.messages import STREAM_NAMES
+from . import inner_loop
 from .faults import FaultInjector
 from .link import UdpLink
 from .options import STREAM_IDS, BridgeOptions
@@ -76,10 +77,12 @@ class SimBridge:
 
     # ---------------------------------------------------------------------------------------------------- basics
     def _warm_up(self) -> None:
-        """Compile the plant's kernels (or load them from numba's cache) on a scratch copy, before the socket opens:
-        a compile at the first setpoint would stall a lockstep client past its state timeout."""
+        """Compile the plant's and the inner loop's kernels (or load them from numba's cache) on scratch copies,
+        before the socket opens: a compile at the first setpoint would stall a lockstep client past its state
+        timeout."""
         v = self.vehicle
         QuadrotorPlant(v.params, v.x, v.dt_s).step(0.0, np.zeros(3))
+        inner_loop.warm_up()
 
     def log(self, text: str) -> None:
         print(f"simbridge[{self.options.personality}] t={self.vehicle.t_s if hasattr(self, 'vehicle') else 0:.3f}: "

@@ -30,10 +30,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from offboard.model import frames
+from offboard.jit import jitable, njit
 
 __all__ = ["InnerLoopGains", "lag_limited_gains", "AttitudeRateController", "PositionHold", "quat_multiply",
-           "quat_conjugate", "quat_normalise", "level_quaternion_ned", "thrust_to_attitude"]
+           "quat_conjugate", "quat_normalise", "level_quaternion_ned", "thrust_to_attitude", "attitude_rates_kernel",
+           "rate_loop_kernel", "warm_up"]
 
 # OURS: PositionHold keeps the vertical specific force a_z + g at least this (m/s^2), so the thrust direction and
 # the tilt limit stay defined when the cascade asks to fall faster than gravity
@@ -43,6 +44,7 @@ MIN_VERTICAL_ACC_M_S2 = 0.5
 # ----------------------------------------------------------------------------------------------- quaternion helpers
 # Plain Hamilton algebra on [w, x, y, z] (control maths, not a frame convention: frames live in offboard.model.frames).
 
+@jitable
 def quat_multiply(a, b) -> tuple[float, float, float, float]:
     aw, ax, ay, az = a
     bw, bx, by, bz = b
@@ -52,21 +54,25 @@ def quat_multiply(a, b) -> tuple[float, float, float, float]:
             aw * bz + ax * by - ay * bx + az * bw)
 
 
+@jitable
 def quat_conjugate(q) -> tuple[float, float, float, float]:
     return (q[0], -q[1], -q[2], -q[3])
 
 
+@jitable
 def quat_normalise(q) -> tuple[float, float, float, float]:
     n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
     return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
 
 
+@jitable
 def _dcm_z(q) -> tuple[float, float, float]:
     """Third column of the rotation matrix of q (the body z axis expressed in the world frame)."""
     w, x, y, z = q
     return (2.0 * (w * y + x * z), 2.0 * (y * z - w * x), w * w - x * x - y * y + z * z)
 
 
+@jitable
 def _quat_between(u, v) -> tuple[float, float, float, float]:
     """Shortest rotation taking unit vector u onto unit vector v (as matrix::Quatf(u, v) in PX4)."""
     cx = u[1] * v[2] - u[2] * v[1]
@@ -155,11 +161,11 @@ class AttitudeRateController:
         self._rate_max = np.asarray(gains.rate_max_rad_s, float)
         self._kp_rate = np.asarray(gains.rate_bandwidth, float)
         self._ki_rate = np.asarray(gains.rate_integral, float)
-        # the same numbers as Python floats for the per-step arithmetic of rates_to_torque (float arithmetic on
-        # numpy scalars gives the same bits, slower); fixed, as the arrays above are, for the controller's life
-        self._rate_floats = (tuple(self._rate_max.tolist()), tuple(self._kp_rate.tolist()),
-                             tuple(self._ki_rate.tolist()), tuple(self.J.tolist()), tuple(self.torque_max.tolist()),
-                             float(gains.integral_limit_rad_s2))
+        # the kernels' constants (fixed, as the arrays above are, for the controller's life: a parameter change
+        # builds a new controller)
+        self._attitude_consts = _attitude_consts(gains)
+        self._rate_consts = _rate_consts(self._rate_max, self._kp_rate, self._ki_rate, self.J, self.torque_max,
+                                         gains.integral_limit_rad_s2)
 
     def reset(self) -> None:
         self.integral[:] = 0.0
@@ -170,82 +176,149 @@ class AttitudeRateController:
 
     def attitude_to_rates(self, q, q_sp, yaw_rate_ff_frd: float = 0.0) -> tuple[float, float, float]:
         """PX4 AttitudeControl::update: body-rate setpoint (FRD, rad/s) from current and desired NED<-FRD
-        quaternions. (On Python floats: the vehicle's quaternion is an array, whose elements are numpy scalars; the
-        same bits, faster.)"""
-        g = self.gains
-        q = (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
-        q_sp = (float(q_sp[0]), float(q_sp[1]), float(q_sp[2]), float(q_sp[3]))
-        e_z = _dcm_z(q)
-        e_z_d = _dcm_z(q_sp)
-        qd_red = _quat_between(e_z, e_z_d)
-        if abs(qd_red[1]) > 1.0 - 1e-5 or abs(qd_red[2]) > 1.0 - 1e-5:
-            qd_red = q_sp  # 180 deg tilt error: use the full setpoint
-        else:
-            qd_red = quat_multiply(qd_red, q)
-        q_mix = quat_multiply(quat_conjugate(qd_red), q_sp)
-        if q_mix[0] < 0.0:
-            q_mix = tuple(-c for c in q_mix)
-        w0 = max(-1.0, min(1.0, q_mix[0]))
-        w3 = max(-1.0, min(1.0, q_mix[3]))
-        yw = g.yaw_weight
-        qd = quat_multiply(qd_red, (math.cos(yw * math.acos(w0)), 0.0, 0.0, math.sin(yw * math.asin(w3))))
-        qe = quat_multiply(quat_conjugate(q), qd)
-        sgn = 1.0 if qe[0] >= 0.0 else -1.0
-        kp = g.attitude_p
-        # PX4 divides the yaw gain by the yaw weight so the full setpoint is tracked at the nominal yaw gain
-        kyaw = kp[2] / yw if yw > 1e-4 else kp[2]
-        rates = [2.0 * sgn * qe[1] * kp[0], 2.0 * sgn * qe[2] * kp[1], 2.0 * sgn * qe[3] * kyaw + yaw_rate_ff_frd]
-        rm = g.rate_max_rad_s
-        for i in range(3):  # (np.clip on floats)
-            if rates[i] < -rm[i]:
-                rates[i] = -rm[i]
-            elif rates[i] > rm[i]:
-                rates[i] = rm[i]
-        return rates[0], rates[1], rates[2]
+        quaternions ([w, x, y, z], any sequence of 4 numbers). The law is :func:`attitude_rates_kernel`."""
+        return attitude_rates_kernel((float(q[0]), float(q[1]), float(q[2]), float(q[3])),
+                                     (float(q_sp[0]), float(q_sp[1]), float(q_sp[2]), float(q_sp[3])),
+                                     float(yaw_rate_ff_frd), self._attitude_consts)
 
     def rates_to_torque(self, euler_rad, euler_rate_rad_s, rate_sp_frd, dt_s: float,
                         landed: bool = False) -> tuple[float, float, float]:
-        """Rate loop: desired FRD angular acceleration -> paper torque channels (N m), saturated to tau_max.
+        """Rate loop: desired FRD angular acceleration -> paper torque channels (N m), saturated to tau_max; the
+        rate integrators (:attr:`integral`) advance by ``dt_s``. The law is :func:`rate_loop_kernel`; the clipped
+        rate setpoint is kept as :attr:`last_rate_sp_frd`."""
+        t0, t1, t2, s0, s1, s2 = rate_loop_kernel(
+            float(euler_rad[0]), float(euler_rad[1]), float(euler_rate_rad_s[0]), float(euler_rate_rad_s[1]),
+            float(euler_rate_rad_s[2]), float(rate_sp_frd[0]), float(rate_sp_frd[1]), float(rate_sp_frd[2]),
+            self.integral, self._rate_consts, float(dt_s), bool(landed))
+        self.last_rate_sp_frd = (s0, s1, s2)
+        return t0, t1, t2
 
-        On floats (it runs every plant step): the arithmetic of ``frames.paper_rates_to_frd_body_rates`` (the ZYX
-        kinematics W dTheta/dt, FLU -> FRD) and ``frames.frd_body_rates_to_paper_rates`` (W^-1, the linear part of
-        the kinematics), element by element in the same order, so the same bits as the array form. The state and
-        the integrators are read as Python floats (numpy scalars give the same bits, slower)."""
-        rm, kp, ki, J, tmax, lim = self._rate_floats
-        sp = [rate_sp_frd[0], rate_sp_frd[1], rate_sp_frd[2]]
-        for i in range(3):  # (np.minimum(np.maximum(.)) on floats: NaN stays NaN)
-            if sp[i] < -rm[i]:
-                sp[i] = -rm[i]
-            elif sp[i] > rm[i]:
-                sp[i] = rm[i]
-        self.last_rate_sp_frd = rate_sp = tuple(sp)
-        phi, theta = float(euler_rad[0]), float(euler_rad[1])
-        dphi, dtheta, dpsi = float(euler_rate_rad_s[0]), float(euler_rate_rad_s[1]), float(euler_rate_rad_s[2])
-        sphi, cphi, sth, cth = math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta)
-        rate = (dphi - dpsi * sth, -(dtheta * cphi + dpsi * sphi * cth), -(-dtheta * sphi + dpsi * cphi * cth))
-        err = (rate_sp[0] - rate[0], rate_sp[1] - rate[1], rate_sp[2] - rate[2])
-        integral = self.integral
-        if landed:
-            integral[:] = 0.0  # PX4 resets the rate integrators while landed
-        i0, i1, i2 = integral.tolist()
-        # body FRD angular acceleration (FLU: p, -q, -r) -> Euler accelerations
-        p = kp[0] * err[0] + i0
-        q = -(kp[1] * err[1] + i1)
-        r = -(kp[2] * err[2] + i2)
-        tth = math.tan(theta)
-        torque = [J[0] * (p + q * sphi * tth + r * cphi * tth), J[1] * (q * cphi - r * sphi),
-                  J[2] * ((q * sphi + r * cphi) / cth)]
-        if not landed:
-            # anti-windup: integrate only the axes that are not saturated
-            for i, old in ((0, i0), (1, i1), (2, i2)):
-                if -tmax[i] < torque[i] < tmax[i]:
-                    integral[i] = min(max(old + ki[i] * err[i] * dt_s, -lim), lim)
-        for i in range(3):
-            if torque[i] < -tmax[i]:
-                torque[i] = -tmax[i]
-            elif torque[i] > tmax[i]:
-                torque[i] = tmax[i]
-        return torque[0], torque[1], torque[2]
+
+# The two laws of AttitudeRateController, compiled (issue 11: the rate loop runs every plant step, the attitude loop
+# every ATTITUDE_LOOP_DIVIDER-th; in Python they cost the vehicle ~5 us a step). Every argument is a float, a bool,
+# a tuple of floats or a float64 array the controller owns, so a call can never compile a second specialisation in
+# flight. Their arithmetic is the Python form's, operation for operation (numba keeps IEEE order without fastmath;
+# the maths functions are the C library's), so the compiled and the interpreted laws agree bit for bit
+# (tests/test_inner_loop_floats.py checks it against ``.py_func``).
+
+def _attitude_consts(gains: InnerLoopGains) -> np.ndarray:
+    """attitude_rates_kernel's constants: [P roll, P pitch, P yaw, yaw weight, rate max roll, pitch, yaw]."""
+    return np.array(list(gains.attitude_p) + [gains.yaw_weight] + list(gains.rate_max_rad_s), float)
+
+
+def _rate_consts(rate_max, kp, ki, inertia, torque_max, integral_limit) -> np.ndarray:
+    """rate_loop_kernel's constants: rate max (3), rate P (3), rate I (3), J (3), tau_max (3), integral limit."""
+    return np.array([*rate_max, *kp, *ki, *inertia, *torque_max, integral_limit], float)
+
+
+@njit
+def attitude_rates_kernel(q, q_sp, yaw_rate_ff_frd, c):
+    """PX4 AttitudeControl::update (reduced "tilt first" error, yaw weight, P gain, rate limits) on NED <- FRD
+    quaternions q, q_sp (tuples w, x, y, z); ``c`` from :func:`_attitude_consts`. Returns the FRD rate setpoint."""
+    e_z = _dcm_z(q)
+    e_z_d = _dcm_z(q_sp)
+    qd_red = _quat_between(e_z, e_z_d)
+    if abs(qd_red[1]) > 1.0 - 1e-5 or abs(qd_red[2]) > 1.0 - 1e-5:
+        qd_red = q_sp  # 180 deg tilt error: use the full setpoint
+    else:
+        qd_red = quat_multiply(qd_red, q)
+    q_mix = quat_multiply(quat_conjugate(qd_red), q_sp)
+    if q_mix[0] < 0.0:
+        q_mix = (-q_mix[0], -q_mix[1], -q_mix[2], -q_mix[3])
+    w0 = max(-1.0, min(1.0, q_mix[0]))
+    w3 = max(-1.0, min(1.0, q_mix[3]))
+    yw = c[3]
+    qd = quat_multiply(qd_red, (math.cos(yw * math.acos(w0)), 0.0, 0.0, math.sin(yw * math.asin(w3))))
+    qe = quat_multiply(quat_conjugate(q), qd)
+    sgn = 1.0 if qe[0] >= 0.0 else -1.0
+    # PX4 divides the yaw gain by the yaw weight so the full setpoint is tracked at the nominal yaw gain
+    kyaw = c[2] / yw if yw > 1e-4 else c[2]
+    r0 = 2.0 * sgn * qe[1] * c[0]
+    r1 = 2.0 * sgn * qe[2] * c[1]
+    r2 = 2.0 * sgn * qe[3] * kyaw + yaw_rate_ff_frd
+    # np.clip on floats (NaN stays NaN)
+    if r0 < -c[4]:
+        r0 = -c[4]
+    elif r0 > c[4]:
+        r0 = c[4]
+    if r1 < -c[5]:
+        r1 = -c[5]
+    elif r1 > c[5]:
+        r1 = c[5]
+    if r2 < -c[6]:
+        r2 = -c[6]
+    elif r2 > c[6]:
+        r2 = c[6]
+    return r0, r1, r2
+
+
+@jitable
+def _clip(v, lo, hi):
+    """np.clip of one float (NaN stays NaN)."""
+    if v < lo:
+        return lo
+    if v > hi:
+        return hi
+    return v
+
+
+@njit
+def rate_loop_kernel(phi, theta, dphi, dtheta, dpsi, sp0, sp1, sp2, integral, c, dt_s, landed):
+    """Rate loop (PX4 mc_rate_control as a PI on the FRD rate error, K = the rate bandwidth) and the model-based
+    inverse tau = J W^-1(Theta) alpha_body: the paper's torque channels act on the Euler accelerations (eq. 1).
+    (phi, theta) rad and their rates with dpsi (rad/s) are the plant state; sp* the FRD rate setpoint (rad/s);
+    ``integral`` (rad/s^2, FRD) is advanced in place, with anti-windup on the saturated axes and reset while landed;
+    ``c`` from :func:`_rate_consts`. Returns (tau (3, N m, saturated), the clipped rate setpoint (3))."""
+    sp0 = _clip(sp0, -c[0], c[0])
+    sp1 = _clip(sp1, -c[1], c[1])
+    sp2 = _clip(sp2, -c[2], c[2])
+    # the ZYX kinematics W dTheta/dt, FLU -> FRD (frames.paper_rates_to_frd_body_rates)
+    sphi, cphi, sth, cth = math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta)
+    r0 = dphi - dpsi * sth
+    r1 = -(dtheta * cphi + dpsi * sphi * cth)
+    r2 = -(-dtheta * sphi + dpsi * cphi * cth)
+    e0, e1, e2 = sp0 - r0, sp1 - r1, sp2 - r2
+    if landed:
+        integral[0] = 0.0  # PX4 resets the rate integrators while landed
+        integral[1] = 0.0
+        integral[2] = 0.0
+    i0, i1, i2 = integral[0], integral[1], integral[2]
+    # body FRD angular acceleration (FLU: p, -q, -r) -> Euler accelerations (frames.frd_body_rates_to_paper_rates)
+    p = c[3] * e0 + i0
+    q = -(c[4] * e1 + i1)
+    r = -(c[5] * e2 + i2)
+    tth = math.tan(theta)
+    t0 = c[9] * (p + q * sphi * tth + r * cphi * tth)
+    t1 = c[10] * (q * cphi - r * sphi)
+    t2 = c[11] * ((q * sphi + r * cphi) / cth)
+    if not landed:
+        # anti-windup: integrate only the axes that are not saturated; min(max(v, -lim), lim) as Python's
+        lim = c[15]
+        if -c[12] < t0 < c[12]:
+            integral[0] = _python_min_max(i0 + c[6] * e0 * dt_s, lim)
+        if -c[13] < t1 < c[13]:
+            integral[1] = _python_min_max(i1 + c[7] * e1 * dt_s, lim)
+        if -c[14] < t2 < c[14]:
+            integral[2] = _python_min_max(i2 + c[8] * e2 * dt_s, lim)
+    return (_clip(t0, -c[12], c[12]), _clip(t1, -c[13], c[13]), _clip(t2, -c[14], c[14]), sp0, sp1, sp2)
+
+
+@jitable
+def _python_min_max(v, lim):
+    """``min(max(v, -lim), lim)`` with Python's semantics (a NaN v stays NaN)."""
+    if -lim > v:
+        v = -lim
+    if lim < v:
+        v = lim
+    return v
+
+
+def warm_up() -> None:
+    """Compile the two kernels (or load them from numba's cache) on scratch data, before a vehicle flies: a compile
+    at the first offboard setpoint would stall a lockstep client past its state timeout."""
+    c = AttitudeRateController((0.01, 0.01, 0.02), (1.0, 1.0, 0.5))
+    c.attitude_to_rates((1.0, 0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+    c.rates_to_torque((0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.001)
 
 
 @dataclass(frozen=True)

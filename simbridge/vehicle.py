@@ -175,8 +175,13 @@ class SimVehicle:
 
     def quaternion_ned(self) -> np.ndarray:
         """[w, x, y, z], NED <- body FRD (computed once per plant step)."""
+        return np.array(self.quaternion_ned_wxyz())
+
+    def quaternion_ned_wxyz(self) -> tuple[float, float, float, float]:
+        """:meth:`quaternion_ned` as a tuple of floats (computed once per plant step; the inner loop's form)."""
         if self._q_cache_step != self.plant.steps:
-            self._q_cache = frames.paper_euler_to_ned_quaternion(self.sensed()[6:9])
+            e = self.sensed()
+            self._q_cache = frames.paper_euler_to_ned_wxyz(float(e[6]), float(e[7]), float(e[8]))
             self._q_cache_step = self.plant.steps
         return self._q_cache
 

@@ -1,6 +1,6 @@
-"""The inner loop on floats (issue 11) is the array form bit for bit: ``rates_to_torque`` and the end of
-``attitude_to_rates`` against the NumPy code they replaced, over random states, with saturation, the landed reset
-and the anti-windup."""
+"""The inner loop on floats and compiled (issue 11) is the array form bit for bit: ``rates_to_torque`` and the end
+of ``attitude_to_rates`` against the NumPy code they replaced, over random states, with saturation, the landed
+reset and the anti-windup; the compiled laws against their Python source."""
 
 from __future__ import annotations
 
@@ -8,8 +8,10 @@ import dataclasses
 import math
 
 import numpy as np
+import pytest
 
 from offboard.model import frames
+from simbridge import inner_loop
 from simbridge.inner_loop import AttitudeRateController, quat_normalise
 
 
@@ -64,3 +66,42 @@ def test_attitude_to_rates_clip_on_floats():
         assert np.array(got).tobytes() == want.tobytes()
         clipped += bool(np.any(np.abs(want) == rm))
     assert clipped > 100
+
+
+def _same(a, b) -> bool:
+    """Equal bit for bit, except that any NaN equals any NaN (a NaN's sign is not kept alike: compiled, -x of a NaN
+    is a subtraction from -0.0, which leaves its sign bit)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    nan = np.isnan(a)
+    return bool(np.array_equal(nan, np.isnan(b)) and a[~nan].tobytes() == b[~nan].tobytes())
+
+
+def test_compiled_laws_are_the_python_laws_bit_for_bit():
+    """The compiled attitude and rate laws (issue 11) against their own Python source (``py_func``), over random
+    states, setpoints and integrators, with saturation, the landed reset, the 180 deg tilt error and a NaN."""
+    if not hasattr(inner_loop.rate_loop_kernel, "py_func"):
+        pytest.skip("OFFBOARD_NO_JIT=1: the laws run as Python")
+    c = AttitudeRateController([0.0347, 0.0458, 0.0977], [1.5, 1.5, 0.4])
+    rng = np.random.default_rng(6)
+    compiled_integral, python_integral = np.zeros(3), np.zeros(3)
+    for k in range(20000):
+        e = rng.normal(0.0, [0.5, 0.5, 3.0, 3.0, 3.0])
+        sp = rng.normal(0.0, 6.0, 3)
+        if k % 997 == 0:
+            sp[k % 3] = math.nan
+        landed = k % 53 == 0
+        args = (*e, *sp)
+        got = inner_loop.rate_loop_kernel(*args, compiled_integral, c._rate_consts, 0.001, landed)
+        want = inner_loop.rate_loop_kernel.py_func(*args, python_integral, c._rate_consts, 0.001, landed)
+        assert _same(got, want), k
+        assert _same(compiled_integral, python_integral), k
+        if k % 997 == 0:  # a NaN setpoint poisons that axis's integrator alike; start both afresh
+            compiled_integral[:] = python_integral[:] = 0.0
+        q = quat_normalise(tuple(rng.normal(size=4)))
+        q_sp = quat_normalise(tuple(rng.normal(size=4)))
+        if k % 101 == 0:  # the setpoint's body z opposite the vehicle's: the full-setpoint branch
+            q_sp = inner_loop.quat_multiply(q, (0.0, 1.0, 0.0, 0.0))
+        ff = float(rng.normal(0.0, 3.0))
+        got = inner_loop.attitude_rates_kernel(q, q_sp, ff, c._attitude_consts)
+        want = inner_loop.attitude_rates_kernel.py_func(q, q_sp, ff, c._attitude_consts)
+        assert _same(got, want), k

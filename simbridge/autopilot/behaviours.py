@@ -216,12 +216,13 @@ class BehavioursMixin:
     def attitude_control(self, q_sp, thrust_N: float, on_ground: bool, yaw_rate_ff: float = 0.0):
         """Attitude loop at 1/ATTITUDE_LOOP_DIVIDER of the step rate (PX4: attitude at the estimator rate, rates at
         the gyro rate), rate loop every step."""
-        x = self.vehicle.x
-        if self.vehicle.steps % ATTITUDE_LOOP_DIVIDER == 0 or self.last_type_mask != TM_ATTITUDE_LOOP:
-            q = self.vehicle.quaternion_ned()
-            self._att_rate_sp = self.att.attitude_to_rates(q, q_sp, yaw_rate_ff)
+        v, att = self.vehicle, self.att
+        plant = v.plant
+        x = plant.x
+        if plant.steps % ATTITUDE_LOOP_DIVIDER == 0 or self.last_type_mask != TM_ATTITUDE_LOOP:
+            self._att_rate_sp = att.attitude_to_rates(v.quaternion_ned_wxyz(), q_sp, yaw_rate_ff)
         rate_sp = self._att_rate_sp
-        torque = self.att.rates_to_torque(x[6:9], x[9:12], rate_sp, self.vehicle.dt_s, landed=on_ground)
+        torque = att.rates_to_torque(x[6:9], x[9:12], rate_sp, plant.dt_s, on_ground)
         self.last_q_sp, self.last_rate_sp = tuple(q_sp), rate_sp
         self.last_thrust_norm = thrust_N / self.model.thrust_max_N
         self.last_type_mask = TM_ATTITUDE_LOOP

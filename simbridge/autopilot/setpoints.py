@@ -185,7 +185,8 @@ class SetpointsMixin:
         return value
 
     def checked_quaternion(self, msg, tolerance: float):
-        """msg.q as a tuple if finite and of unit length within ``tolerance``; else counted, said, and None."""
+        """(msg.q as a tuple, its norm) if finite and of unit length within ``tolerance``; else counted, said, and
+        None."""
         c = msg.q
         q = (float(c[0]), float(c[1]), float(c[2]), float(c[3]))
         isf = math.isfinite
@@ -196,7 +197,7 @@ class SetpointsMixin:
         if abs(n - 1.0) > tolerance:
             self.reject("setpoints_rejected_invalid", f"quaternion not unit length ({n:.4f})")
             return None
-        return q
+        return q, n
 
     def parse_attitude_target(self, msg) -> Setpoint | None:
         """SET_ATTITUDE_TARGET -> an attitude or a rates setpoint under :attr:`ATTITUDE_TARGET_RULES`, or None
@@ -218,11 +219,11 @@ class SetpointsMixin:
         if thrust is None:
             return None
         if att:
-            q = self.checked_quaternion(msg, rules.quaternion_tolerance)
-            if q is None:
+            checked = self.checked_quaternion(msg, rules.quaternion_tolerance)
+            if checked is None:
                 return None
+            q, n = checked
             if rules.normalise_quaternion:
-                n = quaternion_norm(q)
                 if abs(n - 1.0) > QUATERNION_NORMALISED_COUNTS_AS_CLAMPED:
                     self.counters["setpoints_clamped"] += 1
                 q = (q[0] / n, q[1] / n, q[2] / n, q[3] / n)

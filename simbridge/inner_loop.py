@@ -166,6 +166,7 @@ class AttitudeRateController:
         self._attitude_consts = _attitude_consts(gains)
         self._rate_consts = _rate_consts(self._rate_max, self._kp_rate, self._ki_rate, self.J, self.torque_max,
                                          gains.integral_limit_rad_s2)
+        self._own_rate_loop = type(self).rates_to_torque is AttitudeRateController.rates_to_torque
 
     def reset(self) -> None:
         self.integral[:] = 0.0
@@ -190,6 +191,18 @@ class AttitudeRateController:
             float(euler_rad[0]), float(euler_rad[1]), float(euler_rate_rad_s[0]), float(euler_rate_rad_s[1]),
             float(euler_rate_rad_s[2]), float(rate_sp_frd[0]), float(rate_sp_frd[1]), float(rate_sp_frd[2]),
             self.integral, self._rate_consts, float(dt_s), bool(landed))
+        self.last_rate_sp_frd = (s0, s1, s2)
+        return t0, t1, t2
+
+    def state_rates_to_torque(self, x, rate_sp_frd, dt_s: float, landed: bool = False):
+        """:meth:`rates_to_torque` of the plant's state vector ``x`` (the paper's 12: Euler angles x[6:9], their
+        rates x[9:12]). The rate loop of this class reads the elements straight into its kernel (two slices cost
+        more than the law); a subclass with its own ``rates_to_torque`` gets the slices."""
+        if not self._own_rate_loop:
+            return self.rates_to_torque(x[6:9], x[9:12], rate_sp_frd, dt_s, landed)
+        t0, t1, t2, s0, s1, s2 = rate_loop_kernel(
+            float(x[6]), float(x[7]), float(x[9]), float(x[10]), float(x[11]), float(rate_sp_frd[0]),
+            float(rate_sp_frd[1]), float(rate_sp_frd[2]), self.integral, self._rate_consts, float(dt_s), bool(landed))
         self.last_rate_sp_frd = (s0, s1, s2)
         return t0, t1, t2
 

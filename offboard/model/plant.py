@@ -26,6 +26,8 @@ from ..jit import njit
 from .rotors import effectiveness, rotor_step
 from .scenario import Disturbance, NoDisturbance
 
+_empty = np.empty  # (a global: the fused step allocates the new state every step)
+
 __all__ = ["PlantParams", "QuadrotorPlant", "plant_derivative", "rotor_speed_residual"]
 
 
@@ -185,6 +187,7 @@ class QuadrotorPlant:
         self._kernel = plant_kernel.fused_step
         self._dist_given = plant_kernel.DIST_GIVEN
         self._consts = plant_kernel.kernel_constants(params, self.dt_s, self._lag_keep)  # the kernel's numbers
+        self._work = np.empty((6, 12))  # the kernel's scratch
 
     @property
     def last_thrust_N(self) -> float:
@@ -244,9 +247,10 @@ class QuadrotorPlant:
             if spec != self._dist_spec:
                 self._dist_spec = spec
                 self._dist[:] = spec[1:]
-        x = self._kernel(self.x, float(thrust_N), float(tau_phi), float(tau_theta), float(tau_psi), t0, mode,
-                         self._dist, self._given, self._actuator, self._lag_started, self.ground, self._consts,
-                         p.mixer_inverse, self._applied, self._d)
+        x = _empty(12)  # a new array each step: callers may keep the last state
+        self._kernel(self.x, float(thrust_N), float(tau_phi), float(tau_theta), float(tau_psi), t0, mode,
+                     self._dist, self._given, self._actuator, self._lag_started, self.ground, self._consts,
+                     p.mixer_inverse, self._applied, self._d, self._work, x)
         self._lag_started = True
         self.x = x
         self.steps += 1

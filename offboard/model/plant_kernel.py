@@ -1,6 +1,6 @@
 """The plant's whole step in one compiled kernel (issue 11): the box saturation (4), the optional first-order motor
-lag, the disturbance (65) at the RK4 stage times, RK4 over (1) and the ground contact, with no per-step allocation
-but the new state vector.
+lag, the disturbance (65) at the RK4 stage times, RK4 over (1) and the ground contact, with no allocation (the
+caller passes the new state vector and a scratch array).
 
 It performs the same floating-point operations in the same order as the step of :class:`~.plant.QuadrotorPlant`
 built from the separate pieces (``saturate_inputs``, ``_lagged``, the disturbance's Python ``__call__``,
@@ -90,11 +90,14 @@ def kernel_constants(params, dt_s: float, lag_keep: float) -> np.ndarray:
 @njit
 def fused_step(x: np.ndarray, thrust_N: float, tau0: float, tau1: float, tau2: float, t0: float, dist_mode: int,
                dist: np.ndarray, given: np.ndarray, actuator: np.ndarray, lag_started: bool, ground: bool,
-               consts: np.ndarray, mixer_inverse: np.ndarray, applied: np.ndarray, d: np.ndarray) -> np.ndarray:
-    """One plant step of (1)-(4) (see the module docstring) at plant time ``t0`` (s); returns the new state. The
-    plant's numbers are ``consts`` (:func:`kernel_constants`). Writes the inputs that acted into ``applied`` =
-    [tau_f (N), tau (3, N m)], the stage disturbances into ``d`` (3 x 6), and advances the lag state ``actuator``
-    (4) when the lag's kept share > 0 (``lag_started`` False: it starts at this input)."""
+               consts: np.ndarray, mixer_inverse: np.ndarray, applied: np.ndarray, d: np.ndarray, work: np.ndarray,
+               out: np.ndarray) -> None:
+    """One plant step of (1)-(4) (see the module docstring) at plant time ``t0`` (s); writes the new state into
+    ``out`` (12, not ``x``). The plant's numbers are ``consts`` (:func:`kernel_constants`). Writes the inputs that
+    acted into ``applied`` = [tau_f (N), tau (3, N m)], the stage disturbances into ``d`` (3 x 6), and advances the
+    lag state ``actuator`` (4) when the lag's kept share > 0 (``lag_started`` False: it starts at this input).
+    ``work`` (6 x 12) is scratch: the RK4 stages, the stage state and the inputs. (Nothing is allocated or returned:
+    a returned array costs its boxing, about a microsecond a step.)"""
     mass, g, Jr, thrust_max = consts[0], consts[1], consts[2], consts[3]
     lag_keep, dt = consts[4], consts[5]
     J, Kp, Ka, torque_max = consts[6:9], consts[9:12], consts[12:15], consts[15:18]
@@ -105,7 +108,7 @@ def fused_step(x: np.ndarray, thrust_N: float, tau0: float, tau1: float, tau2: f
         f = lo
     if thrust_max < f:
         f = thrust_max
-    tq = np.empty(3)
+    tq = work[5, 0:3]
     tq[0], tq[1], tq[2] = tau0, tau1, tau2
     for i in range(3):
         v = tq[i] if math.isfinite(tq[i]) else 0.0
@@ -129,11 +132,7 @@ def fused_step(x: np.ndarray, thrust_N: float, tau0: float, tau1: float, tau2: f
     _disturbances(dist_mode, t0, dt, dist, given, d)
     omega_bar = rotor_speed_residual(f, tq, mixer_inverse)
     # RK4 with the inputs held (zero-order hold), the disturbance at the stage times
-    k1 = np.empty(12)
-    k2 = np.empty(12)
-    k3 = np.empty(12)
-    k4 = np.empty(12)
-    s = np.empty(12)
+    k1, k2, k3, k4, s = work[0], work[1], work[2], work[3], work[4]
     h = 0.5 * dt
     plant_derivative(x, f, tq, d[0], mass, g, J, Kp, Ka, Jr, omega_bar, k1)
     for i in range(12):
@@ -145,7 +144,6 @@ def fused_step(x: np.ndarray, thrust_N: float, tau0: float, tau1: float, tau2: f
     for i in range(12):
         s[i] = x[i] + dt * k3[i]
     plant_derivative(s, f, tq, d[2], mass, g, J, Kp, Ka, Jr, omega_bar, k4)
-    out = np.empty(12)
     w = dt / 6.0
     for i in range(12):
         out[i] = x[i] + w * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
@@ -161,4 +159,3 @@ def fused_step(x: np.ndarray, thrust_N: float, tau0: float, tau1: float, tau2: f
             out[11] = 0.0
     applied[0] = f
     applied[1:4] = tq
-    return out

@@ -222,7 +222,7 @@ class BehavioursMixin:
         if plant.steps % ATTITUDE_LOOP_DIVIDER == 0 or self.last_type_mask != TM_ATTITUDE_LOOP:
             self._att_rate_sp = att.attitude_to_rates(v.quaternion_ned_wxyz(), q_sp, yaw_rate_ff)
         rate_sp = self._att_rate_sp
-        torque = att.rates_to_torque(x[6:9], x[9:12], rate_sp, plant.dt_s, on_ground)
+        torque = att.state_rates_to_torque(x, rate_sp, plant.dt_s, on_ground)
         self.last_q_sp, self.last_rate_sp = tuple(q_sp), rate_sp
         self.last_thrust_norm = thrust_N / self.model.thrust_max_N
         self.last_type_mask = TM_ATTITUDE_LOOP
@@ -231,7 +231,7 @@ class BehavioursMixin:
     def rate_control(self, rates_frd, thrust_N: float, on_ground: bool):
         x = self.vehicle.x
         rates_frd = self.att.shape_rate_setpoint(rates_frd, self.vehicle.dt_s)
-        torque = self.att.rates_to_torque(x[6:9], x[9:12], rates_frd, self.vehicle.dt_s, landed=on_ground)
+        torque = self.att.state_rates_to_torque(x, rates_frd, self.vehicle.dt_s, on_ground)
         self.last_rate_sp = self.att.last_rate_sp_frd
         self.last_q_sp_of(self.vehicle.sensed())
         self.last_thrust_norm = thrust_N / self.model.thrust_max_N

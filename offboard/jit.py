@@ -35,3 +35,20 @@ else:
     def jitable(func):
         """``OFFBOARD_NO_JIT=1``: leave ``func`` as plain Python."""
         return func
+
+
+def compiled_entry(kernel, *example_args):
+    """The compiled entry point of ``kernel`` for the types of ``example_args`` (compiled, or loaded from the cache,
+    now), or ``kernel`` itself without JIT.
+
+    Calling the entry point skips the dispatcher: no type inference from the arguments and no choice of overload,
+    about 2500 instructions a call (a microsecond per step on the simulated vehicle). It also skips the dispatcher's
+    check that the arguments are of the types compiled for: floats and bools are converted as Python would, but an
+    array is read as the compiled dtype whatever it holds. So use it only where the caller's own code makes every
+    array argument, once, of the example's dtype and layout (issue 11: the inner loop's integrators and constants)."""
+    if not JIT_ENABLED:
+        return kernel
+    from numba import typeof
+
+    kernel(*example_args)
+    return kernel.overloads[tuple(typeof(a) for a in example_args)].entry_point

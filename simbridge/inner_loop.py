@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from offboard.jit import jitable, njit
+from offboard.jit import compiled_entry, jitable, njit
 
 __all__ = ["InnerLoopGains", "lag_limited_gains", "AttitudeRateController", "PositionHold", "quat_multiply",
            "quat_conjugate", "quat_normalise", "level_quaternion_ned", "thrust_to_attitude", "attitude_rates_kernel",
@@ -167,6 +167,12 @@ class AttitudeRateController:
         self._rate_consts = _rate_consts(self._rate_max, self._kp_rate, self._ki_rate, self.J, self.torque_max,
                                          gains.integral_limit_rad_s2)
         self._own_rate_loop = type(self).rates_to_torque is AttitudeRateController.rates_to_torque
+        # the kernels' compiled entries (offboard.jit.compiled_entry): every argument is a float, a bool, a tuple of
+        # floats or one of the two float64 arrays above (the integrators are only ever written in place)
+        self._attitude_law = compiled_entry(attitude_rates_kernel, (1.0, 0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), 0.0,
+                                            self._attitude_consts)
+        self._rate_law = compiled_entry(rate_loop_kernel, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, np.zeros(3),
+                                        self._rate_consts, 0.001, False)
 
     def reset(self) -> None:
         self.integral[:] = 0.0
@@ -178,7 +184,7 @@ class AttitudeRateController:
     def attitude_to_rates(self, q, q_sp, yaw_rate_ff_frd: float = 0.0) -> tuple[float, float, float]:
         """PX4 AttitudeControl::update: body-rate setpoint (FRD, rad/s) from current and desired NED<-FRD
         quaternions ([w, x, y, z], any sequence of 4 numbers). The law is :func:`attitude_rates_kernel`."""
-        return attitude_rates_kernel((float(q[0]), float(q[1]), float(q[2]), float(q[3])),
+        return self._attitude_law((float(q[0]), float(q[1]), float(q[2]), float(q[3])),
                                      (float(q_sp[0]), float(q_sp[1]), float(q_sp[2]), float(q_sp[3])),
                                      float(yaw_rate_ff_frd), self._attitude_consts)
 
@@ -187,7 +193,7 @@ class AttitudeRateController:
         """Rate loop: desired FRD angular acceleration -> paper torque channels (N m), saturated to tau_max; the
         rate integrators (:attr:`integral`) advance by ``dt_s``. The law is :func:`rate_loop_kernel`; the clipped
         rate setpoint is kept as :attr:`last_rate_sp_frd`."""
-        t0, t1, t2, s0, s1, s2 = rate_loop_kernel(
+        t0, t1, t2, s0, s1, s2 = self._rate_law(
             float(euler_rad[0]), float(euler_rad[1]), float(euler_rate_rad_s[0]), float(euler_rate_rad_s[1]),
             float(euler_rate_rad_s[2]), float(rate_sp_frd[0]), float(rate_sp_frd[1]), float(rate_sp_frd[2]),
             self.integral, self._rate_consts, float(dt_s), bool(landed))
@@ -200,7 +206,7 @@ class AttitudeRateController:
         more than the law); a subclass with its own ``rates_to_torque`` gets the slices."""
         if not self._own_rate_loop:
             return self.rates_to_torque(x[6:9], x[9:12], rate_sp_frd, dt_s, landed)
-        t0, t1, t2, s0, s1, s2 = rate_loop_kernel(
+        t0, t1, t2, s0, s1, s2 = self._rate_law(
             float(x[6]), float(x[7]), float(x[9]), float(x[10]), float(x[11]), float(rate_sp_frd[0]),
             float(rate_sp_frd[1]), float(rate_sp_frd[2]), self.integral, self._rate_consts, float(dt_s), bool(landed))
         self.last_rate_sp_frd = (s0, s1, s2)

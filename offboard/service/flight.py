@@ -124,7 +124,8 @@ class FlightLoop:
                 if t > self.duration_s - 0.5 * s.period_s or self._mission_over(t):
                     break
                 self._step(s.take_state(), t)
-                s.request_timesync()
+                if not s.lockstep:  # (in lockstep the delay estimator never asks: no TIMESYNC, latency.py)
+                    s.request_timesync()
                 if self.commands is not None and not self.commands.queue.empty():
                     self.commands.poll(lambda cmd: self._apply(cmd, t))
                 if s.watchdog.heartbeat_since_offboard_entry() and not s.in_offboard():

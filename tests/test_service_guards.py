@@ -382,3 +382,33 @@ def test_the_lean_check_gives_the_reference_verdicts():
             assert lean.judge(kind, ms[kind], vals) == ref.judge(kind, ms[kind], vals), (trial, k, kind, vals)
         assert lean.rejected == ref.rejected and lean.last_ms == ref.last_ms and lean.latest_ms == ref.latest_ms
         assert len(lean.rejected) >= 3, "several reasons were tried"
+
+
+def test_the_attitude_bound_shortcut_gives_the_exact_verdict():
+    """Issue 11: StateCheck skips the quaternions when |d roll| + |d pitch| + |d yaw| is within the limit (a bound of
+    the rotation angle). Pairs of attitudes about the limit apart, and the yaw wrapping at +-pi (a large bound, a
+    small rotation), get attitude_problem's verdict; both verdicts occur, and the wrap is accepted."""
+    import random
+
+    from offboard.service import plausibility as P
+
+    rng = random.Random(32)
+    verdicts = set()
+    for k in range(4000):
+        prev = (rng.uniform(-1.2, 1.2), rng.uniform(-1.2, 1.2), rng.uniform(-math.pi, math.pi))
+        step = rng.uniform(0.0, 0.5) * rng.choice((1.0, 0.5, 0.1))
+        d = [rng.gauss(0.0, 1.0) for _ in range(3)]
+        n = math.sqrt(sum(c * c for c in d))
+        cur = [prev[i] + step * d[i] / n for i in range(3)]
+        if k % 4 == 0:  # the same heading written across the wrap
+            cur[2] = prev[2] - math.copysign(2.0 * math.pi, prev[2])
+        vals = (*cur, 0.0, 0.0, 0.0)
+        check = P.StateCheck(250.0, Clock())
+        assert check.judge("ATTITUDE", 1000, (*prev, 0.0, 0.0, 0.0))
+        got = check.judge("ATTITUDE", 1001, vals)
+        want = P.attitude_problem(vals, (*prev, 0.0, 0.0, 0.0), 0.001) is None
+        assert got == want, (k, prev, cur)
+        verdicts.add(got)
+        if k % 4 == 0 and step < 0.1:
+            assert got, "a small rotation across the yaw wrap is accepted"
+    assert verdicts == {True, False}

@@ -123,7 +123,7 @@ class StateCheck:
         self.latest_ms = -1  # the newest accepted time_boot_ms, either kind
         self.latest_wall_s = 0.0
         self.rejected: dict[str, int] = {}
-        self._last_q: tuple | None = None  # _quat of the last accepted ATTITUDE's angles
+        self._last_angles: tuple | None = None  # (roll, pitch, yaw) of the last accepted ATTITUDE
         self._last_speed_m_s = 0.0  # |v| of the last accepted LOCAL_POSITION_NED
 
     def judge(self, kind: str, time_ms: int, vals: tuple) -> bool:
@@ -151,17 +151,26 @@ class StateCheck:
         return True
 
     def _attitude(self, vals, has_prev: bool, dt_s: float) -> str | None:
-        """:func:`attitude_problem`, the previous quaternion kept (it becomes this one's when accepted)."""
+        """:func:`attitude_problem`, the previous angles kept (they become this one's when accepted).
+
+        The rotation angle between two ZYX attitudes is at most |d roll| + |d pitch| + |d yaw|: the angle is a
+        metric on the rotations, unchanged by a rotation applied on either side, so the triangle inequality through
+        the two intermediate attitudes (one angle changed at a time) bounds it by the three elementary rotations'
+        angles. A message within the limit by that bound, as every message of a flying vehicle is, needs no
+        quaternions (issue 11: this runs every step); one beyond it gets the exact angle."""
         why = _attitude_range(*vals)
         if why is not None:
             return why
-        qa = _quat(vals[0], vals[1], vals[2])
+        r, p, y = vals[0], vals[1], vals[2]
         if has_prev:
-            qb = self._last_q
-            dot = abs(qa[0] * qb[0] + qa[1] * qb[1] + qa[2] * qb[2] + qa[3] * qb[3])
-            if 2.0 * math.acos(min(dot, 1.0)) > ATTITUDE_SLACK_RAD + MAX_RATE_RAD_S * dt_s:
-                return "attitude jump"
-        self._last_q = qa  # (judge keeps it only on acceptance: nothing below can refuse)
+            limit = ATTITUDE_SLACK_RAD + MAX_RATE_RAD_S * dt_s
+            pr, pp, py = self._last_angles
+            if abs(r - pr) + abs(p - pp) + abs(y - py) > limit:
+                qa, qb = _quat(r, p, y), _quat(pr, pp, py)
+                dot = abs(qa[0] * qb[0] + qa[1] * qb[1] + qa[2] * qb[2] + qa[3] * qb[3])
+                if 2.0 * math.acos(min(dot, 1.0)) > limit:
+                    return "attitude jump"
+        self._last_angles = (r, p, y)  # (judge keeps them only on acceptance: nothing below can refuse)
         return None
 
     def _position(self, vals, prev, dt_s: float) -> str | None:

@@ -146,3 +146,21 @@ def test_rotor_airframes_keep_the_general_path():
     x500 = load_config(Path(__file__).resolve().parent.parent / "configs" / "airframes" / "x500_autopilot.toml")
     params = PlantParams.from_model(x500.plant)
     assert params.rotors and not QuadrotorPlant(params, np.zeros(12)).fused
+
+
+def test_a_state_set_from_outside_is_read_as_floats():
+    """The fused step calls its kernel's compiled entry, which reads the state as float64 in C order without the
+    dispatcher's type check (issue 11): a state assigned from outside (integers, a strided view) is made such first,
+    so the step is the one from the same state as floats; a state of the wrong length is refused."""
+    params = PlantParams.from_model(CFG.plant)
+    tau = np.array([0.1, -0.1, 0.05])
+    want = QuadrotorPlant(params, np.arange(12, dtype=float)).step(20.0, tau)
+    for given in (np.arange(12), np.arange(24, dtype=float)[::2] / 2.0):
+        plant = QuadrotorPlant(params, np.zeros(12))
+        plant.step(20.0, tau)
+        plant.x = given
+        assert plant.step(20.0, tau).tobytes() == want.tobytes()
+    plant = QuadrotorPlant(params, np.zeros(12))
+    plant.x = np.zeros(13)
+    with pytest.raises(ValueError):
+        plant.step(20.0, tau)

@@ -22,11 +22,19 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..config import ModelParams
-from ..jit import njit
+from ..jit import compiled_entry, njit
 from .rotors import effectiveness, rotor_step
 from .scenario import Disturbance, NoDisturbance
 
 _empty = np.empty  # (a global: the fused step allocates the new state every step)
+
+
+def _state_vector(x) -> np.ndarray:
+    """``x`` as the plant's state array: 12 float64 in C order (a copy if it is not one already)."""
+    a = np.ascontiguousarray(x, dtype=float)
+    if a.shape != (12,):
+        raise ValueError(f"plant state must have 12 entries, got shape {a.shape}")
+    return a
 
 __all__ = ["PlantParams", "QuadrotorPlant", "plant_derivative", "rotor_speed_residual"]
 
@@ -167,6 +175,7 @@ class QuadrotorPlant:
         self.disturbance = disturbance if disturbance is not None else NoDisturbance()
         self.ground = ground
         self.x = x0.copy()
+        self._x_made = None  # the state array step3 made last (anything else is checked before its kernel reads it)
         self.steps = 0
         self._applied = np.zeros(4)  # the inputs that acted over the last step: [tau_f (N), tau (3, N m)]
         self._d = np.zeros((3, 6))  # the disturbance at the last step's RK4 stage times t0, t0 + dt/2, t0 + dt
@@ -184,10 +193,21 @@ class QuadrotorPlant:
         self.fused = params.rotor_B is None
         from . import plant_kernel  # (here: it imports this module's kernels)
 
-        self._kernel = plant_kernel.fused_step
         self._dist_given = plant_kernel.DIST_GIVEN
         self._consts = plant_kernel.kernel_constants(params, self.dt_s, self._lag_keep)  # the kernel's numbers
         self._work = np.empty((6, 12))  # the kernel's scratch
+        self._kernel = plant_kernel.fused_step
+        if self.fused:
+            # its compiled entry (offboard.jit.compiled_entry), typed on scratch copies of this plant's arrays: the
+            # step passes only arrays the plant made itself (float64, C order), the new state too
+            scratch = [a.copy() for a in (self.x, self._dist, self._given, self._actuator, self._consts,
+                                          np.asarray(params.mixer_inverse, float), self._applied, self._d,
+                                          self._work, self.x)]
+            x, dist, given, actuator, consts, mixer_inverse, applied, d, work, out = scratch
+            self._mixer_inverse = mixer_inverse.copy()
+            self._kernel = compiled_entry(plant_kernel.fused_step, x, 0.0, 0.0, 0.0, 0.0, 0.0, plant_kernel.DIST_NONE,
+                                          dist, given, actuator, False, bool(ground), consts, mixer_inverse, applied,
+                                          d, work, out)
 
     @property
     def last_thrust_N(self) -> float:
@@ -247,10 +267,14 @@ class QuadrotorPlant:
             if spec != self._dist_spec:
                 self._dist_spec = spec
                 self._dist[:] = spec[1:]
+        x_now = self.x
+        if x_now is not self._x_made:  # set from outside the step: the compiled entry reads float64, C order, 12
+            x_now = self.x = _state_vector(x_now)
         x = _empty(12)  # a new array each step: callers may keep the last state
-        self._kernel(self.x, float(thrust_N), float(tau_phi), float(tau_theta), float(tau_psi), t0, mode,
+        self._x_made = x
+        self._kernel(x_now, float(thrust_N), float(tau_phi), float(tau_theta), float(tau_psi), t0, mode,
                      self._dist, self._given, self._actuator, self._lag_started, self.ground, self._consts,
-                     p.mixer_inverse, self._applied, self._d, self._work, x)
+                     self._mixer_inverse, self._applied, self._d, self._work, x)
         self._lag_started = True
         self.x = x
         self.steps += 1

@@ -339,8 +339,10 @@ class SSNNAPPC:
         ins.d_hat[3:] = self.nn_a.d_hat
         ins.mu_hat[:3] = self.nn_p.mu_hat
         ins.mu_hat[3:] = self.nn_a.mu_hat
-        ins.neurons[:] = (self.nn_p.n, self.nn_a.n)
-        ins.splits[:] = (self.nn_p.counts[0], self.nn_a.counts[0])
-        ins.prunes[:] = (self.nn_p.counts[1], self.nn_a.counts[1])
-        ins.weight_norm[:] = (self.nn_p.weight_norm, self.nn_a.weight_norm)
+        nn_p, nn_a = self.nn_p, self.nn_a
+        # (element by element: a tuple into a slice makes NumPy discover its type and shape first)
+        ins.neurons[0], ins.neurons[1] = nn_p.n, nn_a.n
+        ins.splits[0], ins.splits[1] = nn_p.counts[0], nn_a.counts[0]
+        ins.prunes[0], ins.prunes[1] = nn_p.counts[1], nn_a.counts[1]
+        ins.weight_norm[0], ins.weight_norm[1] = nn_p.weight_norm, nn_a.weight_norm
         return ins

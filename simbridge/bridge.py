@@ -38,7 +38,6 @@ __all__ = ["SimBridge"]
 MAX_CATCH_UP_STEPS = 200
 LOCKSTEP_DATAGRAMS_PER_POLL = 1
 LOCKSTEP_FRAME = (STREAM_IDS["ATTITUDE"], STREAM_IDS["LOCAL_POSITION_NED"])
-LOCKSTEP_CLASSES = (M.MAVLink_attitude_message, M.MAVLink_local_position_ned_message)
 WALL_CLOCK_STREAMS = (STREAM_IDS["HEARTBEAT"], STREAM_IDS["SYS_STATUS"], STREAM_IDS["EXTENDED_SYS_STATE"],
                       STREAM_IDS["SYSTEM_TIME"])
 LOCKSTEP_EXCLUDED = LOCKSTEP_FRAME + WALL_CLOCK_STREAMS  # the sim-time schedule's part that lockstep sends itself
@@ -166,7 +165,7 @@ class SimBridge:
         if box:
             ap.outbox = []
         attitude, position = ap.fields_state()
-        self.link.send_many(box, ((LOCKSTEP_CLASSES[0], attitude), (LOCKSTEP_CLASSES[1], position)))
+        self.link.send_state(box, attitude, position)
         if ap.outbox:
             self.flush()
 

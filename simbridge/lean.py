@@ -9,7 +9,8 @@ pymavlink's objects and :mod:`offboard.mavlink.fastpath`'s general ones.
   takes the general path.
 * :class:`FieldPacker` packs a message from its constructor's arguments into the bytes ``FramePacker.pack`` gives
   (MAVLink 2, trailing zeros of the payload stripped, the ``MAVLink`` object's sequence number and ids), for
-  scalar-only messages, with signing off (else it hands over to ``FramePacker``).
+  scalar-only messages, with signing off (else it hands over to ``FramePacker``); and the lockstep state frame
+  (ATTITUDE + LOCAL_POSITION_NED) in one go.
 
 Both are checked against pymavlink in ``tests/test_simbridge_lean.py``.
 """
@@ -27,13 +28,18 @@ try:  # pymavlink's CRC when installed (fastpath uses the same); without it the 
 except ImportError:  # pragma: no cover
     _mcrf4xx = None
 
-__all__ = ["LeanMessage", "SetpointDecoder", "FieldPacker", "LEAN_SETPOINT_CLASSES"]
+__all__ = ["LeanMessage", "SetpointDecoder", "FieldPacker", "LEAN_SETPOINT_CLASSES", "STATE_PAIR_CLASSES"]
 
 _V2 = M.PROTOCOL_MARKER_V2
 _HEADER = M.HEADER_LEN_V2  # 10
 _v2_header = struct.Struct("<BBBBBBBHB")
 _crc_field = struct.Struct("<H")
 LEAN_SETPOINT_CLASSES = (M.MAVLink_set_actuator_control_target_message, M.MAVLink_set_attitude_target_message)
+STATE_PAIR_CLASSES = (M.MAVLink_attitude_message, M.MAVLink_local_position_ned_message)  # the lockstep frame
+# both frames of the lockstep state datagram, header, payload (time_boot_ms, six float32) and CRC each
+_STATE_PAYLOAD = "Iffffff"
+_STATE_PAIR = struct.Struct("<" + 2 * ("BBBBBBBHB" + _STATE_PAYLOAD + "H"))
+_PAIR_ERRORS = (struct.error, OverflowError, ValueError, TypeError)  # (link.PACK_ERRORS)
 
 
 class LeanMessage:
@@ -123,6 +129,37 @@ class FieldPacker:
         self.mav = mav
         self.packer = packer
         self._plans: dict = {}
+        att, lpn = STATE_PAIR_CLASSES
+        # the state pair's layout: both messages must be time_boot_ms then six floats, in constructor order
+        self._pair = None
+        if all(c.unpacker.format == "<" + _STATE_PAYLOAD and tuple(c.orders) == tuple(range(7)) for c in (att, lpn)):
+            self._pair = (att.id, bytes([att.crc_extra]), lpn.id, bytes([lpn.crc_extra]))
+
+    def pack_state_pair(self, attitude, position) -> bytes | None:
+        """ATTITUDE then LOCAL_POSITION_NED from their fields, as :meth:`pack` of each in turn gives them (the same
+        bytes, sequence numbers and counters), in one ``struct`` call (issue 11: the lockstep frame, every step).
+        None, and nothing counted, when the caller must pack them one by one: a payload that would lose trailing
+        zeros (a last field of +0.0), a field that does not fit its type, signing on, or pymavlink's CRC."""
+        mav, pair = self.mav, self._pair
+        if pair is None or _mcrf4xx is None or mav.signing.sign_outgoing:
+            return None
+        att_id, att_extra, lpn_id, lpn_extra = pair
+        seq, sysid, compid = mav.seq, mav.srcSystem, mav.srcComponent
+        try:
+            data = _STATE_PAIR.pack(_V2, 28, 0, 0, seq, sysid, compid, att_id & 0xFFFF, att_id >> 16, *attitude, 0,
+                                    _V2, 28, 0, 0, (seq + 1) % 256, sysid, compid, lpn_id & 0xFFFF, lpn_id >> 16,
+                                    *position, 0)
+        except _PAIR_ERRORS:
+            return None
+        if data[37] == 0 or data[77] == 0:  # MAVLink 2 would strip the payload's trailing zeros
+            return None
+        buf = bytearray(data)
+        _crc_field.pack_into(buf, 38, _mcrf4xx(att_extra, _mcrf4xx(data[1:38], 0xFFFF)))
+        _crc_field.pack_into(buf, 78, _mcrf4xx(lpn_extra, _mcrf4xx(data[41:78], 0xFFFF)))
+        mav.seq = (seq + 2) % 256
+        mav.total_packets_sent += 2
+        mav.total_bytes_sent += 80
+        return bytes(buf)
 
     def pack(self, cls, args) -> bytes:
         mav = self.mav

@@ -30,7 +30,7 @@ from offboard.mavlink.signing import SigningState, harden, signing_timestamp_now
 from offboard.mavlink.udp import DONTWAIT, EMPTY, UNBOUNDED, BoundedRecv
 
 from .faults import FaultInjector
-from .lean import FieldPacker, SetpointDecoder
+from .lean import STATE_PAIR_CLASSES, FieldPacker, SetpointDecoder
 
 __all__ = ["UdpLink", "datagrams"]
 
@@ -254,6 +254,17 @@ class UdpLink:
                 return
             for data in datagrams(frames):
                 self._emit(data)
+
+    def send_state(self, msgs, attitude, position) -> None:
+        """:meth:`send_many` of ``msgs`` and the lockstep state frame (ATTITUDE's and LOCAL_POSITION_NED's fields):
+        with nothing else queued, the frame packed in one go (``FieldPacker.pack_state_pair``; the same bytes)."""
+        if not msgs:
+            data = self.field_packer.pack_state_pair(attitude, position)
+            if data is not None:
+                self._emit(data)
+                return
+        att, lpn = STATE_PAIR_CLASSES
+        self.send_many(msgs, ((att, attitude), (lpn, position)))
 
     def _unpackable(self, name: str, exc: Exception) -> None:
         self.counters["unpackable_messages"] += 1

@@ -99,6 +99,40 @@ def test_field_packer_is_frame_packers_bytes():
     assert lean.pack is not None
 
 
+def test_state_pair_is_frame_packers_two_frames():
+    """The lockstep frame in one go (issue 11): FramePacker's ATTITUDE then LOCAL_POSITION_NED, byte for byte, with
+    the same sequence numbers and counters, across the sequence wrap; None (nothing counted) for what must be packed
+    one by one: a last field of +0.0 (trailing zeros stripped), a value beyond float32, a clock beyond uint32."""
+    a, b = M.MAVLink(None, 1, 1), M.MAVLink(None, 1, 1)
+    lean, ref = FieldPacker(a, FramePacker(a)), FramePacker(b)
+    rng = np.random.default_rng(3)
+    packed = refused = 0
+    for k in range(700):
+        att = [k * 7 % 2**32] + [float(x) for x in rng.normal(size=6)]
+        pos = [k * 7 % 2**32] + [float(x) for x in rng.normal(size=6) * 50.0]
+        if k % 5 == 0:
+            (att if k % 2 else pos)[-1] = 0.0
+        if k % 7 == 0:
+            att[-1] = -0.0  # a sign bit: no trailing zero
+        if k % 50 == 0:
+            pos[3] = 1e39
+        if k % 51 == 0:
+            att[0] = 2**32
+        before = (a.seq, a.total_packets_sent, a.total_bytes_sent)
+        data = lean.pack_state_pair(tuple(att), tuple(pos))
+        if data is None:
+            refused += 1
+            assert (a.seq, a.total_packets_sent, a.total_bytes_sent) == before
+            a.seq = b.seq  # (the caller then packs them one by one: here, the reference does)
+            continue
+        packed += 1
+        assert data == ref.pack(M.MAVLink_attitude_message, *att) + ref.pack(M.MAVLink_local_position_ned_message, *pos)
+        assert (a.seq, a.total_packets_sent, a.total_bytes_sent) == (b.seq, b.total_packets_sent, b.total_bytes_sent)
+    assert packed > 400 and refused > 100
+    a.signing.sign_outgoing = True  # signing: never in one go
+    assert lean.pack_state_pair((1, *[0.5] * 6), (1, *[0.5] * 6)) is None
+
+
 def _bridge(lean: bool):
     sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sink.bind(("127.0.0.1", 0))

@@ -156,8 +156,8 @@ class StateCheck:
         The rotation angle between two ZYX attitudes is at most |d roll| + |d pitch| + |d yaw|: the angle is a
         metric on the rotations, unchanged by a rotation applied on either side, so the triangle inequality through
         the two intermediate attitudes (one angle changed at a time) bounds it by the three elementary rotations'
-        angles. A message within the limit by that bound, as every message of a flying vehicle is, needs no
-        quaternions (issue 11: this runs every step); one beyond it gets the exact angle."""
+        angles. A message within the limit by that bound (nearly every message of a flying vehicle: not one whose yaw
+        wraps at +-pi) needs no quaternions (issue 11: this runs every step); one beyond it gets the exact angle."""
         why = _attitude_range(*vals)
         if why is not None:
             return why

@@ -230,6 +230,16 @@ def _rate_consts(rate_max, kp, ki, inertia, torque_max, integral_limit) -> np.nd
     return np.array([*rate_max, *kp, *ki, *inertia, *torque_max, integral_limit], float)
 
 
+@jitable
+def _clip(v, lo, hi):
+    """np.clip of one float (NaN stays NaN)."""
+    if v < lo:
+        return lo
+    if v > hi:
+        return hi
+    return v
+
+
 @njit
 def attitude_rates_kernel(q, q_sp, yaw_rate_ff_frd, c):
     """PX4 AttitudeControl::update (reduced "tilt first" error, yaw weight, P gain, rate limits) on NED <- FRD
@@ -255,30 +265,7 @@ def attitude_rates_kernel(q, q_sp, yaw_rate_ff_frd, c):
     r0 = 2.0 * sgn * qe[1] * c[0]
     r1 = 2.0 * sgn * qe[2] * c[1]
     r2 = 2.0 * sgn * qe[3] * kyaw + yaw_rate_ff_frd
-    # np.clip on floats (NaN stays NaN)
-    if r0 < -c[4]:
-        r0 = -c[4]
-    elif r0 > c[4]:
-        r0 = c[4]
-    if r1 < -c[5]:
-        r1 = -c[5]
-    elif r1 > c[5]:
-        r1 = c[5]
-    if r2 < -c[6]:
-        r2 = -c[6]
-    elif r2 > c[6]:
-        r2 = c[6]
-    return r0, r1, r2
-
-
-@jitable
-def _clip(v, lo, hi):
-    """np.clip of one float (NaN stays NaN)."""
-    if v < lo:
-        return lo
-    if v > hi:
-        return hi
-    return v
+    return _clip(r0, -c[4], c[4]), _clip(r1, -c[5], c[5]), _clip(r2, -c[6], c[6])
 
 
 @njit
@@ -333,11 +320,10 @@ def _python_min_max(v, lim):
 
 
 def warm_up() -> None:
-    """Compile the two kernels (or load them from numba's cache) on scratch data, before a vehicle flies: a compile
-    at the first offboard setpoint would stall a lockstep client past its state timeout."""
-    c = AttitudeRateController((0.01, 0.01, 0.02), (1.0, 1.0, 0.5))
-    c.attitude_to_rates((1.0, 0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
-    c.rates_to_torque((0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.001)
+    """Compile the two kernels (or load them from numba's cache) before a vehicle flies: a compile at the first
+    offboard setpoint would stall a lockstep client past its state timeout. A controller does it as it is made (its
+    compiled entries), so this makes one on scratch numbers."""
+    AttitudeRateController((0.01, 0.01, 0.02), (1.0, 1.0, 0.5))
 
 
 @dataclass(frozen=True)

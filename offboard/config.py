@@ -30,9 +30,11 @@ import numpy as np
 
 from .config_schema import (CENTRE_LAYOUTS, DISTURBANCE_KINDS, FTDO_OBSERVER_FORMS, AirframeConfig,  # noqa: F401
                             ControllerGains, DisturbanceConfig, EnvelopeConfig, FilterConfig, FTDOConfig,
-                            LimitsConfig, ModelParams, NoiseConfig, OutcomeConfig, ReadingsConfig, ScenarioParams,
+                            LimitsConfig, ModelParams, NoiseConfig, EstimatorConfig, OutcomeConfig, ReadingsConfig, ScenarioParams,
                             ServiceConfig, SimbridgeConfig, SSNNConfig, SupervisorConfig, Vec)
+from .config_schema import NOISE_PROFILES
 from .config_schema import frozen_vec as _vec
+from .paths import shipped_config
 
 __all__ = [
     "ConfigError",
@@ -87,6 +89,7 @@ class Config:
     plant: ModelParams | None = None
     disturbance: DisturbanceConfig = DisturbanceConfig()
     noise: NoiseConfig = NoiseConfig()
+    estimator: EstimatorConfig = EstimatorConfig()
     readings: ReadingsConfig = ReadingsConfig()
     outcome: OutcomeConfig = OutcomeConfig()
     airframe: AirframeConfig = AirframeConfig()
@@ -108,6 +111,7 @@ _SECTIONS: dict[str, type] = {
     "scenario": ScenarioParams,
     "disturbance": DisturbanceConfig,
     "noise": NoiseConfig,
+    "estimator": EstimatorConfig,
     "readings": ReadingsConfig,
     "outcome": OutcomeConfig,
     "airframe": AirframeConfig,
@@ -121,7 +125,7 @@ _SECTIONS: dict[str, type] = {
     "supervisor": SupervisorConfig,
     "simbridge": SimbridgeConfig,
 }
-_OPTIONAL_SECTIONS = {"service", "plant", "disturbance", "noise", "readings", "outcome", "airframe", "limits",
+_OPTIONAL_SECTIONS = {"service", "plant", "disturbance", "noise", "estimator", "readings", "outcome", "airframe", "limits",
                       "supervisor", "simbridge"}
 # keys that moved: (section, key) -> where they are now
 _MOVED = {("scenario", "disturbance"): '[disturbance] kind ("paper" or "none")',
@@ -207,6 +211,7 @@ def config_from_dict(raw: dict, where: str = "<dict>", overrides: typing.Sequenc
     for text in overrides:
         section, key, value = parse_override(text)
         raw.setdefault(section, {})[key] = value
+    _apply_noise_profile(raw, where)
     parts = {}
     for section, cls in _SECTIONS.items():
         if section == "plant":
@@ -222,6 +227,20 @@ def config_from_dict(raw: dict, where: str = "<dict>", overrides: typing.Sequenc
     cfg = Config(**parts, source=where, plant_keys=tuple(plant_raw), overrides=tuple(overrides))
     _validate(cfg, where)
     return cfg
+
+
+def _apply_noise_profile(raw: dict, where: str) -> None:
+    """[noise] profile = NAME: the keys of ``configs/noise/NAME.toml``'s [noise] under the ones written (in place)."""
+    noise = raw.get("noise", {})
+    name = noise.get("profile", "none")
+    if name == "none" or name not in NOISE_PROFILES:
+        return  # (an unknown name is refused by the section's own check, with the choices)
+    path = shipped_config(f"noise/{name}.toml")
+    try:
+        base = tomllib.loads(path.read_text("utf-8")).get("noise", {})
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise ConfigError(f"{where}: [noise] profile {name!r}: cannot read {path}: {exc}") from exc
+    raw["noise"] = {**base, **noise}
 
 
 def parse_override(text: str) -> tuple[str, str, object]:
@@ -276,8 +295,15 @@ def _validate(cfg: Config, where: str) -> None:
         (bool(np.all(d.channel_scale >= 0)), "[disturbance] channel_scale must be >= 0"),
         (d.gust_peak_m_s2 >= 0 and d.gust_peak_rad_s2 >= 0, "[disturbance] gust peaks must be >= 0"),
         (0 < d.gust_duration_s <= d.gust_period_s, "[disturbance] needs 0 < gust_duration_s <= gust_period_s"),
-        (min(cfg.noise.position_m, cfg.noise.velocity_m_s, cfg.noise.attitude_rad, cfg.noise.rate_rad_s) >= 0,
-         "[noise] standard deviations must be >= 0"),
+        (min(cfg.noise.position_m, cfg.noise.velocity_m_s, cfg.noise.attitude_rad, cfg.noise.rate_rad_s,
+             cfg.noise.position_drift_m, cfg.noise.velocity_drift_m_s, cfg.noise.delay_s,
+             cfg.noise.state_rate_hz) >= 0, "[noise] standard deviations, delay_s and state_rate_hz must be >= 0"),
+        (cfg.estimator.position_noise_m > 0 and cfg.estimator.velocity_noise_m_s > 0
+         and cfg.estimator.jerk_intensity > 0, "[estimator] noise levels and jerk_intensity must be > 0"),
+        (cfg.noise.drift_time_constant_s > 0 and 0 <= cfg.noise.jitter < 1,
+         "[noise] needs drift_time_constant_s > 0 and 0 <= jitter < 1"),
+        (cfg.noise.delay_s <= 1.0 and cfg.noise.state_rate_hz <= 1.0 / sc.dt_s,
+         "[noise] needs delay_s <= 1 s and state_rate_hz <= the plant's rate 1/dt_s"),
         (o.lost_threshold_m > 0 and o.settle_s >= 0, "[outcome] needs lost_threshold_m > 0 and settle_s >= 0"),
         (d.seed >= 0 and cfg.noise.seed >= 0 and nn.centre_seed >= 0, "seeds must be >= 0"),
     ]
@@ -320,7 +346,7 @@ _POSITIVE = {
     "ftdo": ("lambda1_p", "lambda2_p", "lambda3_p", "lambda1_a", "lambda2_a", "lambda3_a", "L1", "L2", "kt1", "kt2",
              "kt3", "kt4", "alpha_p", "beta_p", "alpha_a", "beta_a", "reference_differentiator_rad_s"),
 }
-_NON_NEGATIVE = {"filter": ("sigma", "eta0")}
+_NON_NEGATIVE = {"filter": ("sigma", "eta0", "linear_zone"), "controller": ("linear_zone",)}
 _EXPONENTS = {"controller": (("q1", 0, 1), ("q2", 1, np.inf), ("q3", 0, 1), ("q4", 1, np.inf)),
               "ssnn": (("q5", 0, 1), ("q6", 1, np.inf))}
 

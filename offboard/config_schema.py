@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Vec", "ModelParams", "ScenarioParams", "DisturbanceConfig", "NoiseConfig", "ReadingsConfig",
+__all__ = ["Vec", "ModelParams", "ScenarioParams", "DisturbanceConfig", "NoiseConfig", "EstimatorConfig", "ReadingsConfig",
            "OutcomeConfig", "AirframeConfig", "EnvelopeConfig", "FilterConfig", "ControllerGains", "SSNNConfig",
            "FTDOConfig", "ServiceConfig", "SupervisorConfig", "SimbridgeConfig", "ROTOR_LAYOUTS", "INNER_LOOP_PROFILES",
            "DISTURBANCE_KINDS", "FTDO_OBSERVER_FORMS", "CENTRE_LAYOUTS", "LATENCY_COMPENSATIONS", "LOCKSTEP_CPUS",
@@ -22,6 +22,7 @@ __all__ = ["Vec", "ModelParams", "ScenarioParams", "DisturbanceConfig", "NoiseCo
 Vec = np.ndarray  # a per-axis float array; its length is given by the ``_lengths`` of each dataclass
 ROTOR_LAYOUTS = ("none", "x", "plus")
 INNER_LOOP_PROFILES = ("stiff", "stock")
+NOISE_PROFILES = ("none", "realistic")  # configs/noise/<name>.toml ("none": no file)
 
 
 def frozen_vec(*values: float) -> Vec:
@@ -108,17 +109,42 @@ class DisturbanceConfig:
 
 @dataclass(frozen=True)
 class NoiseConfig:
-    """Gaussian noise on what the controller measures (standard deviations, SI units); 0 = off. Optional."""
+    """What the controller measures: the estimator error model of ``offboard.model.noise`` (delay, Gauss-Markov
+    drift, white noise) and the stream's rate and jitter. SI units, standard deviations; 0 = off. Optional.
+    ``profile = "realistic"`` fills every key not written from ``configs/noise/realistic.toml``."""
 
-    position_m: float = 0.0
+    profile: str = "none"  # "none": the keys as written (default: the paper's noiseless 1 kHz truth); "realistic"
+    position_m: float = 0.0  # white, per axis
     velocity_m_s: float = 0.0
     attitude_rad: float = 0.0  # on each Euler angle
     rate_rad_s: float = 0.0  # on each Euler rate (paper frame; simbridge: its FRD body rates follow from them)
+    position_drift_m: float = 0.0  # Gauss-Markov drift, stationary standard deviation per axis
+    velocity_drift_m_s: float = 0.0
+    drift_time_constant_s: float = 10.0  # its correlation time
+    delay_s: float = 0.0  # the estimate is the truth of this long ago (whole plant steps)
+    state_rate_hz: float = 0.0  # how often a new estimate comes (0: every plant step, the paper's 1 kHz)
+    jitter: float = 0.0  # each gap spread uniformly by +- this fraction of the period (0 <= jitter < 1)
     seed: int = 0  # the same seed gives the same numbers
+    _choices: typing.ClassVar = {"profile": NOISE_PROFILES}
 
     @property
     def enabled(self) -> bool:
-        return any(v > 0 for v in (self.position_m, self.velocity_m_s, self.attitude_rad, self.rate_rad_s))
+        """Any error on the estimate (the rate and jitter are the schedule's, not errors)."""
+        return any(v > 0 for v in (self.position_m, self.velocity_m_s, self.attitude_rad, self.rate_rad_s,
+                                   self.position_drift_m, self.velocity_drift_m_s, self.delay_s))
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """OURS (noise robustness): a Kalman filter on the measured position and velocity in front of the APPC
+    cascade (``offboard/control/estimator.py``). Optional; off by default (the paper's controller sees the state as
+    measured). px4-pos and ft-do never use it: they fly the estimate as the autopilot gives it."""
+
+    kind: str = "none"  # "none" or "kalman"
+    position_noise_m: float = 0.002  # r_p: the white position noise it expects (standard deviation)
+    velocity_noise_m_s: float = 0.01  # r_v
+    jerk_intensity: float = 100.0  # q, m^2/s^5: how fast the lumped disturbance d may change
+    _choices: typing.ClassVar = {"kind": ("none", "kalman")}
 
 
 @dataclass(frozen=True)
@@ -222,8 +248,13 @@ class FilterConfig:
     sigma: Vec
     eta0: Vec
     attitude_reference_time_constant_s: Vec
+    # OURS (noise robustness, offboard/control/command_filter.py): the linear zone of sig^q_m in (27a), per filter
+    # input: [z_p x3 (position filters), Theta_d x3 (attitude reference filters), z_a x3 (attitude filters)], in
+    # that input's unit (m/s, rad, rad/s). 0 = none: the paper's filter, which is a one-step differentiator of its
+    # input near xi = 0 (sig^q_m's gain is unbounded there).
+    linear_zone: Vec = dataclasses.field(default_factory=lambda: frozen_vec(*([0.0] * 9)))
     _lengths: typing.ClassVar = {"time_constant_s": 6, "p1": 6, "p2": 6, "sigma": 6, "eta0": 6,
-                                 "attitude_reference_time_constant_s": 3}
+                                 "attitude_reference_time_constant_s": 3, "linear_zone": 9}
 
 
 @dataclass(frozen=True)
@@ -243,7 +274,12 @@ class ControllerGains:
     q3: float
     q4: float
     min_vertical_accel_m_s2: float
-    _lengths: typing.ClassVar = {k: 3 for k in ("kp1", "kp2", "kp3", "kp4", "ka1", "ka2", "ka3", "ka4")}
+    # OURS (noise robustness, numerics.sig_linear_zone): the linear zone of the q < 1 powers, per term:
+    # [sig^q1(eps_p) of (26), sig^q3(e_p2) of (47), sig^q1(eps_a) of (41), sig^q3(e_a2) of (47)], in each argument's
+    # unit (eps: none; e_p2 m/s; e_a2 rad/s). 0 = none: the paper's powers.
+    linear_zone: Vec = dataclasses.field(default_factory=lambda: frozen_vec(0.0, 0.0, 0.0, 0.0))
+    _lengths: typing.ClassVar = {**{k: 3 for k in ("kp1", "kp2", "kp3", "kp4", "ka1", "ka2", "ka3", "ka4")},
+                                 "linear_zone": 4}
 
 
 @dataclass(frozen=True)

@@ -18,7 +18,7 @@ import numpy as np
 from .config import Config
 from .control.registry import make_controller
 from .control.types import Reference, VehicleState
-from .model.noise import MeasurementNoise
+from .model.noise import MeasurementNoise, StateSchedule
 from .model.plant import PlantParams, QuadrotorPlant
 from .mission import Mission, load_mission, start_mission
 from .model.scenario import Disturbance, ReferenceSource, disturbance_from_config, initial_state
@@ -60,6 +60,23 @@ class Progress:
             self.stream.flush()
 
 
+def _what_to_fly(cfg: Config, x0: np.ndarray, reference: ReferenceSource | None, mission: Mission | None,
+                 duration_s: float | None) -> tuple:
+    """(source, name, duration_s, origin) of a run: the reference, or the mission started from x0."""
+    sc = cfg.scenario
+    if reference is not None:
+        source, name, end_s = reference, getattr(reference, "name", "custom"), sc.duration_s
+    else:
+        mission = mission if mission is not None else load_mission(sc.mission)
+        source = start_mission(mission, cfg, 0.0, x0[0:3], x0[3:6], float(x0[8]))
+        name, end_s = mission.name or sc.mission, source.end_time_s
+    origin = source.plan.origin_m if hasattr(source, "plan") else (0.0, 0.0, 0.0)
+    duration = (end_s if end_s < float("inf") else sc.duration_s) if duration_s is None else float(duration_s)
+    if not duration > 0:
+        raise ValueError("duration must be > 0")
+    return source, name, duration, origin
+
+
 def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float | None = None,
                    progress: bool = True, should_stop: Callable[[], bool] | None = None,
                    reference: ReferenceSource | None = None,
@@ -71,8 +88,9 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
     a mission without an end). A ``reference`` (any ReferenceSource) replaces the mission.
 
     The controller is built from ``cfg.model`` (what it believes), the plant from ``cfg.plant`` (what the vehicle
-    is). With [noise] on, the controller is given the plant's state plus noise; the recorded errors of the metrics
-    are the true ones. ``reference`` and ``disturbance`` replace the configured ones. ``should_stop`` (e.g. Ctrl-C
+    is). With [noise] on, the controller is given the estimate of :mod:`offboard.model.noise` (late, drifting,
+    noisy) at the stream's rate and jitter, and its output is held between estimates; the recorded errors of the
+    metrics are the true ones. ``reference`` and ``disturbance`` replace the configured ones. ``should_stop`` (e.g. Ctrl-C
     flag) ends the run early, keeping the data.
 
     With ``[supervisor] enabled`` the supervisor (:mod:`offboard.supervisor`) judges every step: it may re-open
@@ -80,45 +98,46 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
     sc = cfg.scenario
     dt = sc.dt_s
     x0 = initial_state(sc)
-    if reference is not None:
-        source, name, end_s = reference, getattr(reference, "name", "custom"), sc.duration_s
-    else:
-        mission = mission if mission is not None else load_mission(sc.mission)
-        source = start_mission(mission, cfg, 0.0, x0[0:3], x0[3:6], float(x0[8]))
-        name, end_s = mission.name or sc.mission, source.end_time_s
-    origin = source.plan.origin_m if hasattr(source, "plan") else (0.0, 0.0, 0.0)
-    duration = (end_s if end_s < float("inf") else sc.duration_s) if duration_s is None else float(duration_s)
-    if not duration > 0:
-        raise ValueError("duration must be > 0")
+    source, name, duration, origin = _what_to_fly(cfg, x0, reference, mission, duration_s)
     n_steps = int(round(duration / dt))
     ctrl = make_controller(controller, cfg)
     sup = make_supervisor(cfg, ctrl, origin)
     dist = disturbance if disturbance is not None else disturbance_from_config(cfg)
     plant = QuadrotorPlant(PlantParams.from_model(cfg.plant), x0, dt, dist)
-    noise = MeasurementNoise(cfg.noise) if cfg.noise.enabled else None
+    noise = MeasurementNoise(cfg.noise, dt) if cfg.noise.enabled else None
+    schedule = StateSchedule(cfg.noise, dt)
     ref = Reference()
     state = VehicleState.from_vector(plant.x)
-
-    rec = FlightRecorder(n_steps, sc.log_decimation, ctrl.internals,
+    # a log row per ~log_decimation plant steps, whatever the state rate
+    decimation = max(1, int(round(sc.log_decimation / schedule.period_steps)))
+    rec = FlightRecorder(n_steps, decimation, ctrl.internals,
                          truth=lambda t, out: plant.lumped_disturbance(out.thrust_N, out.torque_N_m, dist(t)))
     bar = Progress(f"simulate {controller}", duration, progress)
     completed, reason = True, ""
     perf = time.perf_counter_ns
     wall0 = time.perf_counter()
-    k = 0
+    k, next_k, out = 0, 0, None
+    seen = getattr(ctrl, "seen", None)
     try:
         for k in range(n_steps):
             t = k * dt
-            source.sample(t, ref)
-            state.set_from_vector(plant.x if noise is None else noise.measure(plant.x))
-            t0 = perf()
-            out = ctrl.update(t, state, ref)
-            rec.add(t, state, ref, out, perf() - t0, None if noise is None else noise.last)
-            if sup is not None and sup.step(t, state, ref, out) is not None:
-                h = sup.handover
-                reason = f"handed over to the autopilot at t={t:.3f}s ({h.kind}: {h.reason})"
-                break
+            if k >= next_k:  # a new estimate: one controller step; its output is held until the next one
+                source.sample(t, ref)
+                state.set_from_vector(plant.x if noise is None else noise.measure(plant.x, t))
+                t0 = perf()
+                out = ctrl.update(t, state, ref)
+                # the error of what the controller acted on (a front end's filtered state, or the estimate), so the
+                # metrics are the true errors
+                err = (seen.to_vector() - plant.x) if seen is not None else None if noise is None else noise.last
+                rec.add(t, state, ref, out, perf() - t0, err)
+                if sup is not None and sup.step(t, state, ref, out) is not None:
+                    h = sup.handover
+                    reason = f"handed over to the autopilot at t={t:.3f}s ({h.kind}: {h.reason})"
+                    break
+                next_k = k + schedule.next_gap_steps()
             plant.step(out.thrust_N, out.torque_N_m)
+            if noise is not None:
+                noise.observe(plant.x)
             if not np.all(np.isfinite(plant.x)):
                 completed, reason = False, f"plant state became non-finite at t={t:.3f}s"
                 break

@@ -23,6 +23,7 @@ import numpy as np
 
 from offboard.config import load_config
 from offboard.mavlink.protocol import M
+from offboard.model.noise import StateSchedule
 from offboard.model.plant import QuadrotorPlant
 
 from .autopilot import Autopilot, make_autopilot
@@ -66,6 +67,10 @@ class SimBridge:
         self.autopilot: Autopilot = make_autopilot(self.vehicle, options, self.link.mav, log=self.log,
                                                    link_counters=self.link.counters)
         self.period_steps = max(1, int(round(options.lockstep_period_s / self.vehicle.dt_s)))
+        # [noise] state_rate_hz > 0: in lockstep each setpoint buys the gap to the autopilot's next estimate (its
+        # rate and jitter, offboard.model.noise.StateSchedule), as the offline loop flies it; else lockstep_period_s
+        self.schedule = StateSchedule(self.cfg.noise, self.vehicle.dt_s) if self.cfg.noise.state_rate_hz > 0 \
+            else None
         self.running = False
         self.overruns = 0
         self.wall_started = None
@@ -155,10 +160,12 @@ class SimBridge:
             ap.outbox.extend(due)
 
     def lockstep_period(self) -> None:
-        """The period a lockstep setpoint buys (``period_steps`` plant steps), then its answer: what the steps
+        """The period a lockstep setpoint buys (``period_steps`` plant steps, or the [noise] schedule's next gap),
+        then its answer: what the steps
         queued, then ATTITUDE and LOCAL_POSITION_NED, packed from their fields alone, in one datagram."""
         step = self.step
-        for _ in range(self.period_steps):
+        n = self.period_steps if self.schedule is None else self.schedule.next_gap_steps()
+        for _ in range(n):
             step(LOCKSTEP_EXCLUDED)
         ap = self.autopilot
         box = ap.outbox

@@ -99,7 +99,8 @@ class SimVehicle:
         self.params = PlantParams.from_model(cfg.plant)
         enabled = cfg.disturbance.kind != "none" and disturbance is not False
         self.disturbance = ScenarioClockDisturbance(disturbance_from_config(cfg) if enabled else None)
-        self.noise = MeasurementNoise(cfg.noise) if cfg.noise.enabled else None
+        self.noise = MeasurementNoise(cfg.noise, cfg.scenario.dt_s if dt_s is None else dt_s) if cfg.noise.enabled \
+            else None
         self._sensed_step = -1
         self._sensed = None
         x0 = initial_state(cfg.scenario) if x0 is None else np.asarray(x0, float)
@@ -144,7 +145,10 @@ class SimVehicle:
         self.disturbance.start(self.t_s)
 
     def step(self, thrust_N: float, torque_N_m: np.ndarray) -> np.ndarray:
-        return self.plant.step(thrust_N, torque_N_m)
+        x = self.plant.step(thrust_N, torque_N_m)
+        if self.noise is not None:
+            self.noise.observe(x)
+        return x
 
     # ------------------------------------------------------------------------------------------------- state views
     def on_ground(self) -> bool:
@@ -156,7 +160,7 @@ class SimVehicle:
         if self.noise is None:
             return self.plant.x
         if self._sensed_step != self.plant.steps:
-            self._sensed = self.noise.measure(self.plant.x)
+            self._sensed = self.noise.measure(self.plant.x, self.plant.t_s)
             self._sensed_step = self.plant.steps
         return self._sensed
 

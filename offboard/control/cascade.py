@@ -43,7 +43,7 @@ from .attitude import extract_attitude
 from .bundles import FlatEntry, carve, floats
 from .command_filter import CommandFilter, FilterParams, FilterState, bank_step
 from .envelope import Envelope, EnvelopeParams, EnvelopeState, advance_auxiliary, evaluate_axes
-from .numerics import saturate, sig, wrap_angle
+from .numerics import saturate, sig, sig_linear_zone, wrap_angle
 from .ssnn import NetworkArrays, NetworkGains, NetworkStructure, SelfStructuringNetwork, network_update
 from .types import ControlOutput, Internals, Reference, VehicleState
 
@@ -53,26 +53,28 @@ __all__ = ["SSNNAPPC", "CascadeParams", "CascadeOutputs", "cascade_step", "virtu
 @njit
 def virtual_control(ref_rate: np.ndarray, e: np.ndarray, eps: np.ndarray, r: np.ndarray, lam: np.ndarray,
                     first_axis: int, k1: tuple[float, ...], k2: tuple[float, ...], q1: float, q2: float,
-                    out: np.ndarray, minus_e: bool = True) -> None:
+                    out: np.ndarray, minus_e: bool = True, zone: float = 0.0) -> None:
     """(26) / (41): z = ref_rate - e - lambda e - k1 r^-1 sig^q1(eps) - k2 r^-1 sig^q2(eps).
 
-    ``minus_e = False`` ([readings] minus_e_term) drops the "- e": z = ref_rate - lambda e - ..."""
+    ``minus_e = False`` ([readings] minus_e_term) drops the "- e": z = ref_rate - lambda e - ...
+    ``zone`` > 0 ([controller] linear_zone, OURS): sig^q1 with a linear zone (``numerics.sig_linear_zone``)."""
     for j in range(e.shape[0]):
         i = first_axis + j
         inv_r = 1.0 / r[i]
         base = ref_rate[j] - e[j] if minus_e else ref_rate[j]
-        out[j] = (base - lam[i] * e[j] - k1[j] * inv_r * sig(eps[i], q1)
+        out[j] = (base - lam[i] * e[j] - k1[j] * inv_r * sig_linear_zone(eps[i], q1, zone)
                   - k2[j] * inv_r * sig(eps[i], q2))
 
 
 @njit
 def control_law(zhat_dot: np.ndarray, eps: np.ndarray, r: np.ndarray, first_axis: int, d_hat: np.ndarray,
                 robust: np.ndarray, e2: np.ndarray, k3: tuple[float, ...], k4: tuple[float, ...], q3: float,
-                q4: float, out: np.ndarray) -> None:
-    """(47) without the J factor: d hat z/dt - r eps - hat D - hat mu tanh(e2/U) - k3 sig^q3(e2) - k4 sig^q4(e2)."""
+                q4: float, out: np.ndarray, zone: float = 0.0) -> None:
+    """(47) without the J factor: d hat z/dt - r eps - hat D - hat mu tanh(e2/U) - k3 sig^q3(e2) - k4 sig^q4(e2);
+    ``zone`` > 0: sig^q3 with a linear zone (OURS, as in :func:`virtual_control`)."""
     for j in range(e2.shape[0]):
         i = first_axis + j
-        out[j] = (zhat_dot[j] - r[i] * eps[i] - d_hat[j] - robust[j] - k3[j] * sig(e2[j], q3)
+        out[j] = (zhat_dot[j] - r[i] * eps[i] - d_hat[j] - robust[j] - k3[j] * sig_linear_zone(e2[j], q3, zone)
                   - k4[j] * sig(e2[j], q4))
 
 
@@ -92,6 +94,7 @@ class CascadeParams(NamedTuple):
     minus_e: bool  # [readings] minus_e_term: the "- e" of (26), (41)
     q3: float  # powers of (47)
     q4: float
+    zone: tuple[float, ...]  # [controller] linear_zone: sig^q1 of (26), sig^q3 of (47) position, (41), (47) attitude
     min_vertical: float  # guard of (38) on u_z + g
     mass: float
     g: float
@@ -166,7 +169,7 @@ def cascade_step(t: float, dt: float, step: int, pos: np.ndarray, vel: np.ndarra
     for i in range(3):
         e_pos[i] = pos[i] - p_d[i]
     evaluate_axes(t, e_pos, 0, env, env_p)
-    virtual_control(v_d, e_pos, eps, r, lam, 0, par.kp1, par.kp2, par.q1, par.q2, z_p, par.minus_e)
+    virtual_control(v_d, e_pos, eps, r, lam, 0, par.kp1, par.kp2, par.q1, par.q2, z_p, par.minus_e, par.zone[0])
     bank_step(z_p, dt, fp, fp_p)
     zhat = fp.zhat
     for i in range(3):
@@ -174,7 +177,8 @@ def cascade_step(t: float, dt: float, step: int, pos: np.ndarray, vel: np.ndarra
         Z[i] = e_pos[i]
         Z[3 + i] = e_vel[i]
     network_update(Z, e_vel, step, dt, nn_p, nn_p_g, nn_p_s)
-    control_law(fp.zhat_dot, eps, r, 0, nn_p.d_hat, nn_p.robust, e_vel, par.kp3, par.kp4, par.q3, par.q4, u)
+    control_law(fp.zhat_dot, eps, r, 0, nn_p.d_hat, nn_p.robust, e_vel, par.kp3, par.kp4, par.q3, par.q4, u,
+                par.zone[1])
 
     # ---- attitude extraction (38)
     theta_d = o.desired_euler
@@ -188,7 +192,8 @@ def cascade_step(t: float, dt: float, step: int, pos: np.ndarray, vel: np.ndarra
         e_att[i] = eul[i] - zhat[i]
     e_att[2] = wrap_angle(e_att[2])
     evaluate_axes(t, e_att, 3, env, env_p)
-    virtual_control(fr.zhat_dot, e_att, eps, r, lam, 3, par.ka1, par.ka2, par.q1, par.q2, z_a, par.minus_e)
+    virtual_control(fr.zhat_dot, e_att, eps, r, lam, 3, par.ka1, par.ka2, par.q1, par.q2, z_a, par.minus_e,
+                    par.zone[2])
     bank_step(z_a, dt, fa, fa_p)
     zhat = fa.zhat
     for i in range(3):
@@ -196,7 +201,8 @@ def cascade_step(t: float, dt: float, step: int, pos: np.ndarray, vel: np.ndarra
         Z[i] = e_att[i]
         Z[3 + i] = e_rate[i]
     network_update(Z, e_rate, step, dt, nn_a, nn_a_g, nn_a_s)
-    control_law(fa.zhat_dot, eps, r, 3, nn_a.d_hat, nn_a.robust, e_rate, par.ka3, par.ka4, par.q3, par.q4, u)
+    control_law(fa.zhat_dot, eps, r, 3, nn_a.d_hat, nn_a.robust, e_rate, par.ka3, par.ka4, par.q3, par.q4, u,
+                par.zone[3])
     for i in range(3):
         td[i] = par.J[i] * u[i]
 
@@ -246,18 +252,20 @@ class SSNNAPPC:
         self.dt_s = float(dt_s if dt_s is not None else cfg.scenario.dt_s)
         m, f, g, nn, ev = cfg.model, cfg.filter, cfg.controller, cfg.ssnn, cfg.envelope
         self.envelope = Envelope(ev, rho_dot_delta_u=cfg.readings.rho_dot_delta_u)
+        lz = f.linear_zone
         self.filter_p = CommandFilter(f.time_constant_s[:3], f.p1[:3], f.p2[:3], f.q_m, f.q_n, f.sigma[:3],
-                                      f.eta0[:3])
+                                      f.eta0[:3], lz[0:3])
         self.filter_a = CommandFilter(f.time_constant_s[3:], f.p1[3:], f.p2[3:], f.q_m, f.q_n, f.sigma[3:],
-                                      f.eta0[3:])
+                                      f.eta0[3:], lz[6:9])
         self.filter_ref = CommandFilter(f.attitude_reference_time_constant_s, f.p1[3:], f.p2[3:], f.q_m, f.q_n,
-                                        f.sigma[3:], f.eta0[3:])
+                                        f.sigma[3:], f.eta0[3:], lz[3:6])
         self.nn_p = SelfStructuringNetwork(nn, 6, 3, nn.kw1, nn.kw2, nn.kmu1, nn.upsilon1, nn.kp5, nn.kp6, network)
         self.nn_a = SelfStructuringNetwork(nn, 6, 3, nn.kw3, nn.kw4, nn.kmu2, nn.upsilon2, nn.ka5, nn.ka6, network)
         self.params = CascadeParams(
             kp1=floats(g.kp1), kp2=floats(g.kp2), kp3=floats(g.kp3), kp4=floats(g.kp4),
             ka1=floats(g.ka1), ka2=floats(g.ka2), ka3=floats(g.ka3), ka4=floats(g.ka4),
             q1=float(g.q1), q2=float(g.q2), minus_e=bool(cfg.readings.minus_e_term), q3=float(g.q3), q4=float(g.q4),
+            zone=floats(g.linear_zone),
             min_vertical=float(g.min_vertical_accel_m_s2), mass=float(m.mass_kg), g=float(m.gravity_m_s2),
             J=floats(m.inertia_kg_m2), thrust_max=float(m.thrust_max_N), torque_max=floats(m.torque_max_N_m))
         self._excess = np.zeros(4)

@@ -34,22 +34,29 @@ __all__ = ["solve_monotone", "bank_step", "FilterState", "FilterParams", "Comman
 
 
 @njit
-def solve_monotone(target: float, c1: float, c2: float, qm: float, qn: float, c3: float, c4: float) -> float:
-    """The root x in [0, target] of  x + c1 x^qm + c2 x^qn + c3 tanh(c4 x) = target  (target >= 0, c >= 0).
+def solve_monotone(target: float, c1: float, c2: float, qm: float, qn: float, c3: float, c4: float,
+                   zone: float = 0.0) -> float:
+    """The root x in [0, target] of  x + c1 lin^qm(x) + c2 x^qn + c3 tanh(c4 x) = target  (target >= 0, c >= 0),
+    with lin^qm(x) = x^qm, or zone^(qm-1) x below ``zone`` (the linear zone; 0 = none, the paper's x^qm).
 
     The left side is strictly increasing from 0, so the root is unique. Safeguarded Newton: each iterate stays in
     a shrinking bracket, falling back to bisection when Newton would leave it. Converges to ~1e-13 relative.
     """
     if target <= 0.0:
         return 0.0
+    slope = 0.0  # lin^qm's gain inside the zone (exp/log: no power of a zero zone is ever formed)
+    if zone > 0.0:
+        slope = math.exp((qm - 1.0) * math.log(zone))
     lo, hi = 0.0, target
     # start from the larger of the two one-term approximations, clipped into the bracket
-    x = target / (1.0 + c1 + c2 * target ** (qn - 1.0) + c3 * c4)
+    x = target / (1.0 + c1 + c2 * target ** (qn - 1.0) + c3 * c4) if slope == 0.0 else \
+        target / (1.0 + c1 + c1 * slope + c2 * target ** (qn - 1.0) + c3 * c4)
     if x <= 0.0 or x >= target:
         x = 0.5 * target
     tol = 1e-13 * (1.0 + target)
     for _ in range(80):
-        xqm = x ** qm
+        in_zone = x < zone
+        xqm = slope * x if in_zone else x ** qm
         xqn = x ** qn
         th = math.tanh(c4 * x)
         g = x + c1 * xqm + c2 * xqn + c3 * th - target
@@ -59,7 +66,8 @@ def solve_monotone(target: float, c1: float, c2: float, qm: float, qn: float, c3
             lo = x
         if abs(g) <= tol or hi - lo <= tol:
             break
-        dg = 1.0 + c1 * qm * xqm / x + c2 * qn * xqn / x + c3 * c4 * (1.0 - th * th)
+        dterm = c1 * slope if in_zone else c1 * qm * xqm / x  # (the paper's expression, bit for bit, outside)
+        dg = 1.0 + dterm + c2 * qn * xqn / x + c3 * c4 * (1.0 - th * th)
         xn = x - g / dg
         if not (lo < xn < hi):
             xn = 0.5 * (lo + hi)
@@ -86,6 +94,7 @@ class FilterParams(NamedTuple):
     sigma: tuple[float, ...]  # (27a)
     q_m: float  # the powers, shared by every channel
     q_n: float
+    zone: tuple[float, ...]  # linear zone of sig^q_m in (27a), per channel (0: none, the paper's)
 
 
 @njit
@@ -97,7 +106,7 @@ def bank_step(z: np.ndarray, dt: float, f: FilterState, par: FilterParams) -> No
     (xi treated as 0) rather than poisoning its state.
     """
     zhat, zhat_dot, eta, xi, started = f.zhat, f.zhat_dot, f.eta_hat, f.xi, f.started
-    T, p1, p2, sigma, qm, qn = par.T, par.p1, par.p2, par.sigma, par.q_m, par.q_n
+    T, p1, p2, sigma, qm, qn, zone = par.T, par.p1, par.p2, par.sigma, par.q_m, par.q_n, par.zone
     if started[0] == 0.0:
         for i in range(z.shape[0]):
             zhat[i] = z[i] if math.isfinite(z[i]) else 0.0
@@ -108,7 +117,7 @@ def bank_step(z: np.ndarray, dt: float, f: FilterState, par: FilterParams) -> No
             pre = 0.0
         a = abs(pre)
         e_i = eta[i]
-        x = solve_monotone(a, dt / T[i], dt / T[i], qm, qn, dt * e_i, e_i / sigma[i])
+        x = solve_monotone(a, dt / T[i], dt / T[i], qm, qn, dt * e_i, e_i / sigma[i], zone[i])
         new_xi = x if pre >= 0.0 else -x
         rate = (pre - new_xi) / dt  # = F(new_xi), (27a)
         zhat[i] = zhat[i] + dt * rate
@@ -138,6 +147,7 @@ class CommandFilter:
     q_n: float
     sigma: np.ndarray
     eta0: np.ndarray
+    linear_zone: np.ndarray | None = None  # per channel; None or 0: the paper's sig^q_m (see the module docstring)
 
     def __post_init__(self):
         n = len(self.time_constant_s)
@@ -152,7 +162,11 @@ class CommandFilter:
         self.arrays = FilterState(zhat=self.zhat, zhat_dot=self.zhat_dot, eta_hat=self.eta_hat, xi=self.xi,
                                   started=self.state[4])
         T, p1, p2, sigma = (floats(a) for a in rows)
-        self.params = FilterParams(T=T, p1=p1, p2=p2, sigma=sigma, q_m=float(self.q_m), q_n=float(self.q_n))
+        zone = np.zeros(n) if self.linear_zone is None else np.asarray(self.linear_zone, dtype=float)
+        if zone.shape != (n,) or not np.all(zone >= 0):
+            raise ValueError("command filter linear_zone must have one entry >= 0 per channel")
+        self.params = FilterParams(T=T, p1=p1, p2=p2, sigma=sigma, q_m=float(self.q_m), q_n=float(self.q_n),
+                                   zone=floats(zone))
         self._step = _BANK_STEP.bind(f=self.arrays, par=self.params)
         self.reset()
 

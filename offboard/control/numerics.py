@@ -6,7 +6,7 @@ import math
 
 from ..jit import njit
 
-__all__ = ["sig", "clamp", "saturate", "wrap_angle"]
+__all__ = ["sig", "sig_linear_zone", "clamp", "saturate", "wrap_angle"]
 
 @njit
 def sig(x: float, q: float) -> float:
@@ -19,6 +19,22 @@ def sig(x: float, q: float) -> float:
         a = 1e100  # keep a^q finite; callers clamp far below this anyway
     v = a ** q
     return v if x > 0.0 else -v
+
+
+@njit
+def sig_linear_zone(x: float, q: float, zone: float) -> float:
+    """sig^q(x) with a linear zone: zone^(q-1) x for |x| < zone, sig^q(x) outside (continuous at |x| = zone).
+
+    OURS for q < 1 (noise robustness): sig^q's gain q |x|^(q-1) is unbounded at 0, so at a finite sample rate,
+    behind a lag, a measurement noise of any size drives the loop into chatter or a limit cycle. Inside the zone the
+    term is linear with the gain zone^(q-1) it has at the zone's edge; outside it is the paper's. The device is the
+    standard one for singular fractional powers: Yu, Yu, Shirinzadeh and Man, "Continuous finite-time control for
+    robotic manipulators with terminal sliding mode", Automatica 41(11), 2005 (a linear piece near zero); its price
+    is that convergence inside the zone is exponential, not finite- or fixed-time. ``zone = 0``: sig^q itself."""
+    if zone > 0.0:
+        if abs(x) < zone:
+            return x * math.exp((q - 1.0) * math.log(zone))
+    return sig(x, q)
 
 
 @njit

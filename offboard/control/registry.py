@@ -18,7 +18,13 @@ def make_controller(name: str, cfg: Config, dt_s: float | None = None) -> Contro
     from .ftdo import FiniteTimeDOController
 
     if name in ("ssnn-appc", "rbf", "none"):
-        return SSNNAPPC(cfg, {"ssnn-appc": "ssnn"}.get(name, name), dt_s)
+        ctrl = SSNNAPPC(cfg, {"ssnn-appc": "ssnn"}.get(name, name), dt_s)
+        if cfg.estimator.kind == "kalman":  # [estimator]: the APPC cascade sees a Kalman-filtered p, v
+            from .estimator import EstimatorParams, KalmanFrontEnd
+            e, m = cfg.estimator, cfg.model
+            ctrl = KalmanFrontEnd(ctrl, EstimatorParams(e.position_noise_m, e.velocity_noise_m_s, e.jerk_intensity),
+                                  m.mass_kg, m.gravity_m_s2, m.drag_position_K_N_s_m)
+        return ctrl
     if name == "ft-do":
         return FiniteTimeDOController(cfg, dt_s)
     raise ValueError(f"unknown controller {name!r}; expected one of {', '.join(CONTROLLERS)}")

@@ -1,34 +1,110 @@
-"""Sensor noise ([noise]): what the controller measures is the plant's state plus Gaussian noise.
+"""What an autopilot's estimator hands an offboard computer ([noise]): the true state, late, drifting and noisy.
 
-``MeasurementNoise(cfg.noise).measure(x)`` returns x + n for the plant's 12-vector x = [p, v, Theta, omega] (paper
-frame), with n ~ N(0, diag(sigma^2)) and sigma the configured standard deviation of each group (position m,
-velocity m/s, Euler angles rad, Euler rates rad/s). One generator seeded by ``seed`` draws 12 numbers per call, so
-the same seed and the same sequence of calls give the same numbers, and another seed others. OURS: the paper's
-study has no sensor noise; the default is off.
+``MeasurementNoise(cfg.noise, dt_s)`` is the estimator error model; ``StateSchedule(cfg.noise, dt_s)`` says at which
+plant steps a new estimate is streamed. Both run the same way offline (``offboard.sim``) and in simbridge
+(``simbridge.vehicle``), so a sweep maps what a MAVLink flight meets.
+
+Error model, on the plant's 12-vector x = [p, v, Theta, omega] (paper frame), at time t:
+
+    measured(t) = x(t - delay_s) + b(t) + w,     w ~ N(0, diag(sigma_white^2))         white, a new draw per estimate
+    b = [b_p, b_v, 0, 0]: first-order Gauss-Markov drift per axis of p and v, time constant tau = drift_time_constant_s,
+    stationary standard deviation sigma_drift, advanced exactly over the time since the last estimate:
+        b(t + h) = a b(t) + sigma_drift sqrt(1 - a^2) n,   a = exp(-h / tau),  n ~ N(0, 1)
+    (the exact discretisation of the first-order Gauss-Markov process db = -b/tau dt + sigma sqrt(2/tau) dW;
+    Maybeck, "Stochastic Models, Estimation and Control" vol. 1 (1979), ch. 4, the standard model of a slowly
+    correlated sensor or navigation error). The delay is a whole number of plant steps (``observe`` keeps the truth of the last ones).
+
+``noise.last`` is measured - true (the truth of *now*), so the run log can take the estimator's error out of the
+metrics: outcomes are judged by the true flight.
+
+Profiles (``[noise] profile``): ``"none"`` (default: every key as written, 0 = off: the paper's noiseless 1 kHz
+truth) and ``"realistic"`` (``configs/noise/realistic.toml``: the levels and rates of a PX4 EKF2 / ArduPilot EKF3
+estimate on an onboard link, each cited); a key written in the file or by --set overrides its profile value.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
 from ..config import NoiseConfig
 
-__all__ = ["MeasurementNoise"]
-
+__all__ = ["MeasurementNoise", "StateSchedule"]
 
 class MeasurementNoise:
-    """Gaussian noise on the 12-vector state, per group standard deviations, one seeded generator."""
+    """The estimator error model of the module docstring: delay + Gauss-Markov drift + white noise, one generator.
 
-    def __init__(self, cfg: NoiseConfig):
+    ``measure(x, t_s)`` returns the estimate for the true state ``x`` at time ``t_s``; with a delay, ``observe(x)``
+    must be called once per plant step (after it) so the model knows the recent truth. The same seed and the same
+    sequence of calls give the same numbers."""
+
+    def __init__(self, cfg: NoiseConfig, dt_s: float = 0.001):
         self.std = np.repeat([cfg.position_m, cfg.velocity_m_s, cfg.attitude_rad, cfg.rate_rad_s], 3).astype(float)
+        self.drift_std = np.repeat([cfg.position_drift_m, cfg.velocity_drift_m_s], 3).astype(float)
+        self.tau_s = float(cfg.drift_time_constant_s)
         self.rng = np.random.default_rng(cfg.seed)
-        self.last = np.zeros(12)  # the noise of the last measurement (measured - true)
+        self.drift = self.rng.standard_normal(6) * self.drift_std  # stationary start
+        self.delay_steps = int(round(cfg.delay_s / dt_s)) if cfg.delay_s > 0 else 0
+        self._history = np.zeros((self.delay_steps + 1, 12))  # ring buffer of the truth of the last steps
+        self._filled = 0
+        self._head = 0
+        self._t_prev: float | None = None
+        self.last = np.zeros(12)  # the error of the last estimate (measured - true now)
 
     @property
     def enabled(self) -> bool:
-        return bool(np.any(self.std > 0))
+        return bool(np.any(self.std > 0) or np.any(self.drift_std > 0) or self.delay_steps > 0)
 
-    def measure(self, x: np.ndarray) -> np.ndarray:
-        """x + n: a new draw for every call (the caller keeps what it needs)."""
-        self.last = self.rng.standard_normal(12) * self.std
-        return x + self.last
+    def observe(self, x: np.ndarray) -> None:
+        """Record the truth of one plant step (needed only with a delay)."""
+        if self.delay_steps:
+            self._head = (self._head + 1) % len(self._history)
+            self._history[self._head] = x
+            self._filled = min(self._filled + 1, len(self._history))
+
+    def _delayed(self, x: np.ndarray) -> np.ndarray:
+        if not self.delay_steps or self._filled == 0:
+            return x
+        back = min(self.delay_steps, self._filled - 1)
+        return self._history[(self._head - back) % len(self._history)]
+
+    def measure(self, x: np.ndarray, t_s: float | None = None) -> np.ndarray:
+        """The estimate of ``x`` (the truth now) at ``t_s``: a new draw for every call (the caller keeps what it
+        needs). Without ``t_s`` the drift does not move (the white part still does)."""
+        est = self._delayed(x) + self.rng.standard_normal(12) * self.std
+        if np.any(self.drift_std > 0):
+            if t_s is not None and self._t_prev is not None and t_s > self._t_prev:
+                a = math.exp(-(t_s - self._t_prev) / self.tau_s)
+                self.drift = a * self.drift + self.drift_std * math.sqrt(1.0 - a * a) * self.rng.standard_normal(6)
+            est[0:6] += self.drift
+        if t_s is not None:
+            self._t_prev = t_s
+        self.last = est - x
+        return est
+
+
+class StateSchedule:
+    """When the autopilot streams a new estimate: every ``1 / state_rate_hz`` s, each gap spread uniformly by
+    +-``jitter`` of the period, on the plant's step grid (at least one step). ``state_rate_hz = 0``: every plant
+    step (the paper's 1 kHz). A generator of its own (seed ``seed + 1``), so the noise draws do not move with the
+    spacing."""
+
+    def __init__(self, cfg: NoiseConfig, dt_s: float):
+        self.dt_s = float(dt_s)
+        self.period_steps = (1.0 / cfg.state_rate_hz / self.dt_s) if cfg.state_rate_hz > 0 else 1.0
+        self.jitter = float(cfg.jitter)
+        self.rng = np.random.default_rng(cfg.seed + 1)
+
+    @property
+    def every_step(self) -> bool:
+        return self.period_steps <= 1.0 and self.jitter == 0.0
+
+    def next_gap_steps(self) -> int:
+        """Plant steps until the next estimate."""
+        if self.every_step:
+            return 1
+        gap = self.period_steps
+        if self.jitter > 0.0:
+            gap *= 1.0 + self.jitter * (2.0 * self.rng.random() - 1.0)
+        return max(1, int(round(gap)))

@@ -3,7 +3,7 @@
 Without a command it is the MAVLink offboard service (``python -m offboard --udp 14550``). Commands:
   simulate   fly the paper scenario offline (plant + controller in one process, no networking)
   report     draw the paper's figures 5-12 from a run folder (offline or flight)
-  compare    simulate all four controllers on the same scenario and print/write the comparison table
+  compare    simulate every controller on the same scenario and print/write the comparison table
   watch      a terminal dashboard of every vehicle publishing on Zenoh
   foxglove   a Foxglove WebSocket bridge of every vehicle on Zenoh (3D scene, envelopes, networks, setpoints)
   sweep      a study: a grid of offline runs (axes over --set keys x controllers x repeats), locally or on Dask
@@ -137,7 +137,8 @@ def _add_simulate(sub) -> None:
     _add_set(s)
     s.add_argument("--controller", choices=CONTROLLERS, default="ssnn-appc",
                    help="ssnn-appc (the paper's), rbf (fixed 21-neuron RBF), none (APPC without a network), "
-                        "ft-do (the paper's finite-time disturbance-observer baseline). Default: %(default)s")
+                        "ft-do (the paper's finite-time disturbance-observer baseline), px4-pos (PX4's own position, "
+                        "attitude and rate controllers with their stock gains: the yardstick). Default: %(default)s")
     s.add_argument("--duration", type=float, metavar="S",
                    help="simulated seconds (default: until the mission ends, else the config's duration_s, 60)")
     _add_mission(s)
@@ -150,7 +151,8 @@ def _add_compare(sub) -> None:
     from .control.registry import CONTROLLERS
 
     c = sub.add_parser("compare", help="simulate every controller on the same scenario; print the table",
-                       description="Runs ssnn-appc, rbf, none and ft-do with the same configuration and limits.")
+                       description="Runs ssnn-appc, rbf, none, ft-do and px4-pos with the same configuration and "
+                                   "limits.")
     c.add_argument("--config", default=str(DEFAULT_CONFIG), help="TOML configuration (default: %(default)s)")
     _add_set(c, "; the same for every controller")
     c.add_argument("--duration", type=float, metavar="S",

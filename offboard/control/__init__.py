@@ -13,6 +13,11 @@ sig^q(x), (4)           signed power (DESIGN 5), saturation     ``numerics.py``
 (26), (41), (47)        SSNN-APPC backstepping cascade          ``cascade.py``
 (66)-(69)               finite-time disturbance observer        ``ftdo.py``
                         baseline
+-                       ``px4-pos``: PX4's mc_pos_control (P    ``px4_pos.py``
+                        position, PID velocity, ControlMath's
+                        thrust to attitude, MPC_* limits)
+-                       PX4's mc_att_control and                ``px4_att.py``
+                        mc_rate_control, for px4-pos
 -                       the kernels' named argument bundles,    ``bundles.py``
                         passed flat into compiled code
 ======================  ======================================  =============================

@@ -9,18 +9,21 @@ from .types import Controller, Reference, VehicleState
 
 __all__ = ["CONTROLLERS", "make_controller", "warm_up"]
 
-CONTROLLERS = ("ssnn-appc", "rbf", "none", "ft-do")
+CONTROLLERS = ("ssnn-appc", "rbf", "none", "ft-do", "px4-pos")
 
 
 def make_controller(name: str, cfg: Config, dt_s: float | None = None) -> Controller:
     """Build a controller by its CLI name; ``dt_s`` is the control period (default: the scenario's dt)."""
     from .cascade import SSNNAPPC
     from .ftdo import FiniteTimeDOController
+    from .px4_pos import PX4PositionController
 
     if name in ("ssnn-appc", "rbf", "none"):
         return SSNNAPPC(cfg, {"ssnn-appc": "ssnn"}.get(name, name), dt_s)
     if name == "ft-do":
         return FiniteTimeDOController(cfg, dt_s)
+    if name == "px4-pos":
+        return PX4PositionController(cfg, dt_s)
     raise ValueError(f"unknown controller {name!r}; expected one of {', '.join(CONTROLLERS)}")
 
 

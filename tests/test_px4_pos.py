@@ -12,8 +12,8 @@ from hypothesis import given, settings, strategies as st
 from offboard.config import load_config
 from offboard.control.px4_att import (PX4AttitudeParams, RateController, attitude_rates, body_rates_to_euler_rates,
                                       euler_rates_to_body_rates, euler_to_quaternion, quaternion_between)
-from offboard.control.px4_pos import (PX4PosParams, acceleration_to_thrust, constrain_xy, limit_thrust, limit_tilt,
-                                      thrust_to_attitude, velocity_control)
+from offboard.control.px4_pos import (POS_STATE_SIZE, PX4PosParams, acceleration_to_thrust, constrain_xy,
+                                      limit_thrust, limit_tilt, thrust_to_attitude, velocity_control)
 from offboard.control.registry import make_controller
 from offboard.control.types import Reference, VehicleState
 
@@ -22,6 +22,16 @@ X500 = ROOT / "configs" / "airframes" / "x500.toml"
 PAR = PX4PosParams()
 G = 9.8
 S2 = math.sqrt(0.5)
+C = PAR.position_constants(0.5, G, 1.0)  # hover thrust 0.5
+CA = PAR.attitude.attitude_constants()
+
+
+def _vc(vel_sp, z_int=0.0, dt=0.01, vel=(0.0, 0.0, 0.0)):
+    """velocity_control from rest, vel_int = (0, 0, z_int): (the integral after, demand, thrust, acc)."""
+    st = np.zeros(POS_STATE_SIZE)
+    st[2] = z_int
+    demand, thr, acc = velocity_control(vel_sp, vel, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), st, C, dt)
+    return st[0:3].copy(), demand, thr, acc
 
 
 def _rotation(phi, theta, psi):
@@ -99,38 +109,34 @@ def test_thrust_priority_is_vertical_with_a_horizontal_margin():
 
 def test_vertical_anti_windup_at_the_thrust_limits():
     for vz in (10.0, -10.0):  # thrust at MPC_THR_MAX pushing up / at MPC_THR_MIN pushing down
-        vi = [0.0, 0.0, 0.5]
-        velocity_control((0, 0, vz), (0, 0, 0), (0, 0, 0), (0, 0, 0), vi, PAR, 0.5, G, 0.01)
+        vi, demand, _, _ = _vc((0.0, 0.0, vz), z_int=0.5)
         assert vi[2] == 0.5
-    vi = [0.0, 0.0, 0.5]
-    velocity_control((0, 0, 0.1), (0, 0, 0), (0, 0, 0), (0, 0, 0), vi, PAR, 0.5, G, 0.01)
+        assert demand[2] >= 1.0 if vz > 0 else demand[2] == pytest.approx(PAR.thr_min)
+    vi, _, _, _ = _vc((0.0, 0.0, 0.1), z_int=0.5)
     assert vi[2] == pytest.approx(0.5 + 0.1 * PAR.z_vel_i * 0.01)
 
 
 def test_horizontal_tracking_anti_windup():
     """Saturated (tilt limit): the integrator sees the error less 2 / MPC_XY_VEL_P_ACC times the acceleration that
     was not produced; unsaturated it sees the error."""
-    vi = [0.0, 0.0, 0.0]
-    demand, thr, acc = velocity_control((10, 0, 0), (0, 0, 0), (0, 0, 0), (0, 0, 0), vi, PAR, 0.5, G, 0.01)
+    vi, _, thr, acc = _vc((10.0, 0.0, 0.0))
     assert acc[0] == pytest.approx(18.0)
     np.testing.assert_allclose(thr, (0.5, 0, 0.5), atol=1e-12)  # 45 deg at hover 0.5
     e = 10.0 - 2.0 / 1.8 * (18.0 - 0.5 * G / 0.5)
     assert vi[0] == pytest.approx(e * 0.4 * 0.01)
-    vi = [0.0, 0.0, 0.0]
-    velocity_control((0.1, 0, 0), (0, 0, 0), (0, 0, 0), (0, 0, 0), vi, PAR, 0.5, G, 0.01)
+    vi, _, _, _ = _vc((0.1, 0.0, 0.0))
     assert vi[0] == pytest.approx(0.1 * 0.4 * 0.01, rel=1e-9)
 
 
 def test_vertical_integral_is_kept_within_g():
-    vi = [0.0, 0.0, 50.0]
-    velocity_control((0, 0, 0), (0, 0, 0), (0, 0, 0), (0, 0, 0), vi, PAR, 0.5, G, 0.0)
+    vi, _, _, _ = _vc((0.0, 0.0, 0.0), z_int=50.0, dt=0.0)
     assert vi[2] == G
 
 
 # ------------------------------------------------------------------------------------- attitude and rate loops
 
 def test_attitude_p_law_by_hand():
-    par = PX4AttitudeParams()
+    par = CA
     level = euler_to_quaternion(0, 0, 0)
     assert attitude_rates(level, level, 0.0, par) == (0.0, 0.0, 0.0)
     r = attitude_rates(level, euler_to_quaternion(0.1, 0, 0), 0.0, par)
@@ -197,12 +203,12 @@ def test_nonfinite_input_gives_hover_and_is_counted(cfg):
     ctrl = make_controller("px4-pos", cfg)
     ref = Reference()
     ctrl.update(0.0, _state((0, 0, 0), (0, 0, 0), (0, 0, 0.3), (0, 0, 0)), ref)
-    before = list(ctrl.vel_int)
+    before = ctrl.vel_int.copy()
     out = ctrl.update(0.001, _state((0, math.nan, 0), (0, 0, 0), (0, 0, 0.3), (0, 0, 0)), ref)
     assert out.internals.nonfinite_events == 1
     assert out.thrust_N == pytest.approx(cfg.model.mass_kg * cfg.model.gravity_m_s2)
     assert np.all(out.torque_N_m == 0) and tuple(out.desired_euler_rad) == (0.0, 0.0, 0.3)
-    assert ctrl.vel_int == before
+    np.testing.assert_array_equal(ctrl.vel_int, before)
 
 
 _f = st.floats(allow_nan=False, allow_infinity=False)

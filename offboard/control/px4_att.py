@@ -1,6 +1,7 @@
 """PX4's multicopter attitude and rate controllers in the paper frame, for the ``px4-pos`` yardstick (``px4_pos.py``).
 
-Pure maths on Python floats (no I/O, no arrays on the hot path). Sources, PX4/PX4-Autopilot:
+Pure maths on floats and float tuples (no I/O); every function is ``jitable``: plain Python for a Python caller (the
+tests), compiled into ``px4_pos.px4_step`` (one numba kernel a step). Sources, PX4/PX4-Autopilot:
 
 * ``src/modules/mc_att_control/AttitudeControl/AttitudeControl.cpp``, ``AttitudeControl::update`` and
   ``setProportionalGain``: the "tilt first" quaternion P law. The reduced attitude qd_red turns the body z axis onto
@@ -38,11 +39,20 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
+from ..jit import jitable
+
 __all__ = ["PX4AttitudeParams", "euler_to_quaternion", "quaternion_between", "attitude_rates",
-           "euler_rates_to_body_rates", "body_rates_to_euler_rates", "RateController", "lowpass_gain"]
+           "euler_rates_to_body_rates", "body_rates_to_euler_rates", "RateController", "lowpass_gain", "rate_step",
+           "RATE_STATE_SIZE"]
 
 I_FACTOR_RATE_RAD_S = math.radians(400.0)  # rate_control.cpp updateIntegral: i_factor = 1 - (e / radians(400))^2
 MIN_COS_THETA = 1e-3  # OURS: W^-1 is singular at theta = +-pi/2 (Assumption 3 excludes it); |cos theta| kept above
+# the rate loop's state (rate_step): integral (3, normalised torque), low-passed gyro derivative (3, rad/s^2), last
+# rate (3) and whether there is one, the low-passed yaw command and whether it started, the last command u (3)
+RS_INT, RS_ACC, RS_PREV, RS_HAS_PREV, RS_YAW, RS_YAW_STARTED, RS_U = 0, 3, 6, 9, 10, 11, 12
+RATE_STATE_SIZE = 15
 
 
 @dataclass(frozen=True)
@@ -63,7 +73,21 @@ class PX4AttitudeParams:
     yaw_torque_cutoff_hz: float = 2.0  # MC_YAW_TQ_CUTOFF
     dgyro_cutoff_hz: float = 30.0  # IMU_DGYRO_CUTOFF
 
+    def attitude_constants(self) -> np.ndarray:
+        """:func:`attitude_rates`'s constants: [MC_*_P (3), MC_YAW_WEIGHT, MC_*RATE_MAX (3)] (rad/s)."""
+        return np.array([*self.attitude_p, self.yaw_weight, *self.rate_max_rad_s], float)
 
+    def rate_constants(self, torque_max_N_m, inertia_kg_m2) -> np.ndarray:
+        """:func:`rate_step`'s constants: K P, K I, K D, FF, integrator limits (3 each), the model's torque_max and
+        J (3 each), IMU_DGYRO_CUTOFF, MC_YAW_TQ_CUTOFF."""
+        k = self.rate_k
+        return np.array([*(a * b for a, b in zip(k, self.rate_p)), *(a * b for a, b in zip(k, self.rate_i)),
+                         *(a * b for a, b in zip(k, self.rate_d)), *self.rate_ff, *self.rate_int_lim,
+                         *(float(v) for v in torque_max_N_m), *(float(v) for v in inertia_kg_m2),
+                         self.dgyro_cutoff_hz, self.yaw_torque_cutoff_hz], float)
+
+
+@jitable
 def lowpass_gain(dt_s: float, cutoff_hz: float) -> float:
     """Per-step gain of a first-order low-pass (PX4 AlphaFilter::setCutoffFreq: dt / (dt + 1 / (2 pi f))); a cutoff
     <= 0 disables the filter (gain 1)."""
@@ -75,6 +99,7 @@ def lowpass_gain(dt_s: float, cutoff_hz: float) -> float:
 # ------------------------------------------------------------------------------------------ quaternions, kinematics
 # Hamilton quaternions (w, x, y, z), world <- body, as float tuples.
 
+@jitable
 def _qmul(a, b):
     aw, ax, ay, az = a
     bw, bx, by, bz = b
@@ -82,23 +107,27 @@ def _qmul(a, b):
             aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
 
 
+@jitable
 def _qconj(q):
     return (q[0], -q[1], -q[2], -q[3])
 
 
+@jitable
 def _qnormalise(q):
     n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
     return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
 
 
+@jitable
 def _dcm_z(q):
     """Third column of R(q): the body z axis in the world frame (matrix::Quaternion::dcm_z)."""
     w, x, y, z = q
     return (2.0 * (w * y + x * z), 2.0 * (y * z - w * x), w * w - x * x - y * y + z * z)
 
 
+@jitable
 def euler_to_quaternion(phi: float, theta: float, psi: float):
-    """ZYX Euler angles (paper frame) -> q = q_z(psi) q_y(theta) q_x(phi), w >= 0 not enforced."""
+    """ZYX Euler angles (paper frame) -> q = q_z(psi) q_y(theta) q_x(phi)."""
     cr, sr = math.cos(0.5 * phi), math.sin(0.5 * phi)
     cp, sp = math.cos(0.5 * theta), math.sin(0.5 * theta)
     cy, sy = math.cos(0.5 * psi), math.sin(0.5 * psi)
@@ -106,25 +135,30 @@ def euler_to_quaternion(phi: float, theta: float, psi: float):
             cr * cp * sy - sr * sp * cy)
 
 
-def quaternion_between(u, v, eps: float = 1e-5):
+@jitable
+def quaternion_between(u, v):
     """The shortest rotation taking unit vector u onto v: matrix::Quaternion(src, dst) of PX4's matrix library
-    (half-way solution; for opposite vectors a rotation by pi about an axis perpendicular to u)."""
+    (half-way solution; for opposite vectors a rotation by pi about an axis perpendicular to u; eps 1e-5)."""
     cx, cy, cz = u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]
     d = u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
-    if math.sqrt(cx * cx + cy * cy + cz * cz) < eps and d < 0.0:
-        a = (abs(u[0]), abs(u[1]), abs(u[2]))
-        if a[0] < a[1]:
-            e = (1.0, 0.0, 0.0) if a[0] < a[2] else (0.0, 0.0, 1.0)
-        else:
-            e = (0.0, 1.0, 0.0) if a[1] < a[2] else (0.0, 0.0, 1.0)
-        cx, cy, cz = u[1] * e[2] - u[2] * e[1], u[2] * e[0] - u[0] * e[2], u[0] * e[1] - u[1] * e[0]
+    if math.sqrt(cx * cx + cy * cy + cz * cz) < 1e-5 and d < 0.0:
+        a0, a1, a2 = abs(u[0]), abs(u[1]), abs(u[2])
+        e0, e1, e2 = 0.0, 0.0, 1.0
+        if a0 < a1:
+            if a0 < a2:
+                e0, e2 = 1.0, 0.0
+        elif a1 < a2:
+            e1, e2 = 1.0, 0.0
+        cx, cy, cz = u[1] * e2 - u[2] * e1, u[2] * e0 - u[0] * e2, u[0] * e1 - u[1] * e0
         return _qnormalise((0.0, cx, cy, cz))
     return _qnormalise((d + 1.0, cx, cy, cz))  # |u| = |v| = 1
 
 
-def attitude_rates(q, q_sp, yaw_rate_ff: float, par: PX4AttitudeParams):
+@jitable
+def attitude_rates(q, q_sp, yaw_rate_ff: float, c):
     """AttitudeControl::update: the body-rate setpoint (FLU, rad/s) that turns attitude q toward q_sp (world <-
-    body quaternions), with the yaw-rate feed-forward ``yaw_rate_ff`` (rad/s about the world z axis)."""
+    body quaternions), with the yaw-rate feed-forward ``yaw_rate_ff`` (rad/s about the world z axis); ``c`` from
+    :meth:`PX4AttitudeParams.attitude_constants`."""
     e_z, e_z_d = _dcm_z(q), _dcm_z(q_sp)
     qd_red = quaternion_between(e_z, e_z_d)
     if abs(qd_red[1]) > 1.0 - 1e-5 or abs(qd_red[2]) > 1.0 - 1e-5:
@@ -135,26 +169,26 @@ def attitude_rates(q, q_sp, yaw_rate_ff: float, par: PX4AttitudeParams):
     if q_mix[0] < 0.0:  # canonicalize
         q_mix = (-q_mix[0], -q_mix[1], -q_mix[2], -q_mix[3])
     w0, w3 = min(max(q_mix[0], -1.0), 1.0), min(max(q_mix[3], -1.0), 1.0)
-    yw = min(max(par.yaw_weight, 0.0), 1.0)
+    yw = min(max(c[3], 0.0), 1.0)
     qd = _qmul(qd_red, (math.cos(yw * math.acos(w0)), 0.0, 0.0, math.sin(yw * math.asin(w3))))
     qe = _qmul(_qconj(q), qd)
     s = 2.0 if qe[0] >= 0.0 else -2.0  # 2 qe.canonical().imag()
-    kp = par.attitude_p
-    kyaw = kp[2] / yw if yw > 1e-4 else kp[2]  # setProportionalGain: the yaw gain compensates the weight
+    kyaw = c[2] / yw if yw > 1e-4 else c[2]  # setProportionalGain: the yaw gain compensates the weight
     w, x, y, z = q  # world z in the body frame: the third row of R(q), (q^-1).dcm_z()
-    r0 = s * qe[1] * kp[0] + 2.0 * (x * z - w * y) * yaw_rate_ff
-    r1 = s * qe[2] * kp[1] + 2.0 * (y * z + w * x) * yaw_rate_ff
+    r0 = s * qe[1] * c[0] + 2.0 * (x * z - w * y) * yaw_rate_ff
+    r1 = s * qe[2] * c[1] + 2.0 * (y * z + w * x) * yaw_rate_ff
     r2 = s * qe[3] * kyaw + (w * w - x * x - y * y + z * z) * yaw_rate_ff
-    lim = par.rate_max_rad_s
-    return (min(max(r0, -lim[0]), lim[0]), min(max(r1, -lim[1]), lim[1]), min(max(r2, -lim[2]), lim[2]))
+    return (min(max(r0, -c[4]), c[4]), min(max(r1, -c[5]), c[5]), min(max(r2, -c[6]), c[6]))
 
 
+@jitable
 def euler_rates_to_body_rates(phi: float, theta: float, dphi: float, dtheta: float, dpsi: float):
     """ZYX kinematics, body rates (FLU) omega_b = W(phi, theta) dTheta/dt."""
     sphi, cphi, sth, cth = math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta)
     return (dphi - dpsi * sth, dtheta * cphi + dpsi * sphi * cth, -dtheta * sphi + dpsi * cphi * cth)
 
 
+@jitable
 def body_rates_to_euler_rates(phi: float, theta: float, p: float, q: float, r: float):
     """W^-1: Euler rates from body rates (FLU); |cos theta| is kept >= MIN_COS_THETA (finite at the singularity)."""
     sphi, cphi, sth, cth = math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta)
@@ -166,71 +200,67 @@ def body_rates_to_euler_rates(phi: float, theta: float, p: float, q: float, r: f
 
 # ------------------------------------------------------------------------------------------------------ rate loop
 
+@jitable
+def rate_step(rate, rate_sp, phi: float, theta: float, dt_s: float, rs, c):
+    """RateControl::update (PID with K, FF) with MulticopterRateControl's filters, on FLU body rates (tuples, rad/s),
+    in normalised torque; then the paper torque demand J .* W^-1 ((u .* tau_max) ./ J) (module docstring, "Torque
+    units"), returned (3 floats, N m, before (4)). ``rs``: the state (RATE_STATE_SIZE, advanced in place over
+    ``dt_s``; 0: no time passed, nothing filters or integrates); ``c``: :meth:`PX4AttitudeParams.rate_constants`."""
+    if rs[RS_HAS_PREV] != 0.0 and dt_s > 0.0:  # the gyro derivative, low-passed (IMU_DGYRO_CUTOFF)
+        a = lowpass_gain(dt_s, c[21])
+        for i in range(3):
+            rs[RS_ACC + i] += a * ((rate[i] - rs[RS_PREV + i]) / dt_s - rs[RS_ACC + i])
+    for i in range(3):
+        rs[RS_PREV + i] = rate[i]
+    rs[RS_HAS_PREV] = 1.0
+    e0, e1, e2 = rate_sp[0] - rate[0], rate_sp[1] - rate[1], rate_sp[2] - rate[2]
+    u0 = c[0] * e0 + rs[RS_INT] - c[6] * rs[RS_ACC] + c[9] * rate_sp[0]
+    u1 = c[1] * e1 + rs[RS_INT + 1] - c[7] * rs[RS_ACC + 1] + c[10] * rate_sp[1]
+    u2 = c[2] * e2 + rs[RS_INT + 2] - c[8] * rs[RS_ACC + 2] + c[11] * rate_sp[2]
+    if rs[RS_YAW_STARTED] == 0.0:
+        rs[RS_YAW], rs[RS_YAW_STARTED] = u2, 1.0
+    elif dt_s > 0.0:  # MC_YAW_TQ_CUTOFF
+        rs[RS_YAW] += lowpass_gain(dt_s, c[22]) * (u2 - rs[RS_YAW])
+    u0, u1, u2 = min(max(u0, -1.0), 1.0), min(max(u1, -1.0), 1.0), min(max(rs[RS_YAW], -1.0), 1.0)
+    rs[RS_U], rs[RS_U + 1], rs[RS_U + 2] = u0, u1, u2
+    d0, d1, d2 = body_rates_to_euler_rates(phi, theta, u0 * c[15] / c[18], u1 * c[16] / c[19], u2 * c[17] / c[20])
+    tau = (c[18] * d0, c[19] * d1, c[20] * d2)
+    if dt_s > 0.0:
+        _integrate(rs, (e0, e1, e2), (u0, u1, u2), tau, dt_s, c)
+    return tau
+
+
+@jitable
+def _integrate(rs, e, u, tau, dt_s: float, c) -> None:
+    """updateIntegral: frozen in the direction of a saturated axis (the normalised command at +-1, or the paper
+    channel at its limit (4)), i_factor, clamped to MC_*_INT_LIM; a non-finite result is not kept."""
+    for i in range(3):
+        ei = e[i]
+        tm = c[15 + i]
+        if u[i] >= 1.0 or tau[i] >= tm:
+            ei = min(ei, 0.0)
+        if u[i] <= -1.0 or tau[i] <= -tm:
+            ei = max(ei, 0.0)
+        f = ei / I_FACTOR_RATE_RAD_S
+        f = max(0.0, 1.0 - f * f)
+        v = rs[RS_INT + i] + f * c[3 + i] * ei * dt_s
+        if math.isfinite(v):
+            lim = c[12 + i]
+            rs[RS_INT + i] = min(max(v, -lim), lim)
+
+
 class RateController:
-    """RateControl (PID with K, i_factor, integrator limits and saturation freeze) with MulticopterRateControl's
-    filters, on FLU body rates, in normalised torque; :meth:`update` returns the paper-frame torque demand (N m,
-    before (4)) for the model's ``torque_max`` and ``inertia`` (module docstring, "Torque units")."""
+    """:func:`rate_step` with its own state, for Python callers (tests, tools): ``update(rate, rate_sp, phi, theta,
+    dt_s)`` -> the paper torque demand; ``integral`` and ``u`` (the last normalised command) are views."""
 
     def __init__(self, par: PX4AttitudeParams, torque_max_N_m, inertia_kg_m2):
-        self.par = par
-        self.kp = tuple(k * p for k, p in zip(par.rate_k, par.rate_p))
-        self.ki = tuple(k * i for k, i in zip(par.rate_k, par.rate_i))
-        self.kd = tuple(k * d for k, d in zip(par.rate_k, par.rate_d))
-        self.tau_max = tuple(float(v) for v in torque_max_N_m)
-        self.J = tuple(float(v) for v in inertia_kg_m2)
-        self.reset()
+        self.c = par.rate_constants(torque_max_N_m, inertia_kg_m2)
+        self.state = np.zeros(RATE_STATE_SIZE)
+        self.integral = self.state[RS_INT:RS_INT + 3]
+        self.u = self.state[RS_U:RS_U + 3]
 
     def reset(self) -> None:
-        self.integral = [0.0, 0.0, 0.0]  # normalised torque
-        self.accel = [0.0, 0.0, 0.0]  # low-passed d(omega)/dt (rad/s^2)
-        self.prev_rate: tuple[float, float, float] | None = None
-        self.yaw_torque = 0.0  # low-passed yaw command
-        self.yaw_started = False
-        self.u = (0.0, 0.0, 0.0)  # the last normalised torque command, clipped to -1..1
+        self.state[:] = 0.0
 
-    def update(self, rate, rate_sp, euler_phi: float, euler_theta: float, dt_s: float):
-        """One step on the measured body rate ``rate`` and setpoint ``rate_sp`` (FLU tuples, rad/s) over ``dt_s``
-        (0: no time passed, nothing integrates). Returns the paper torque demand (3 floats, N m)."""
-        par = self.par
-        if self.prev_rate is not None and dt_s > 0.0:  # the gyro derivative, low-passed (IMU_DGYRO_CUTOFF)
-            a = lowpass_gain(dt_s, par.dgyro_cutoff_hz)
-            for i in range(3):
-                self.accel[i] += a * ((rate[i] - self.prev_rate[i]) / dt_s - self.accel[i])
-        self.prev_rate = (rate[0], rate[1], rate[2])
-        e = (rate_sp[0] - rate[0], rate_sp[1] - rate[1], rate_sp[2] - rate[2])
-        ff, integ, acc = par.rate_ff, self.integral, self.accel
-        u = [self.kp[i] * e[i] + integ[i] - self.kd[i] * acc[i] + ff[i] * rate_sp[i] for i in range(3)]
-        if not self.yaw_started:
-            self.yaw_torque, self.yaw_started = u[2], True
-        elif dt_s > 0.0:  # MC_YAW_TQ_CUTOFF
-            self.yaw_torque += lowpass_gain(dt_s, par.yaw_torque_cutoff_hz) * (u[2] - self.yaw_torque)
-        u[2] = self.yaw_torque
-        u = [min(max(v, -1.0), 1.0) for v in u]
-        self.u = (u[0], u[1], u[2])
-        tau = self.to_paper_torque(u, euler_phi, euler_theta)
-        if dt_s > 0.0:
-            self._integrate(e, u, tau, dt_s)
-        return tau
-
-    def to_paper_torque(self, u, phi: float, theta: float):
-        """Normalised body torque -> the paper's torque channels: J .* W^-1 ((u .* tau_max) ./ J)."""
-        tm, J = self.tau_max, self.J
-        ax, ay, az = u[0] * tm[0] / J[0], u[1] * tm[1] / J[1], u[2] * tm[2] / J[2]
-        d0, d1, d2 = body_rates_to_euler_rates(phi, theta, ax, ay, az)
-        return (J[0] * d0, J[1] * d1, J[2] * d2)
-
-    def _integrate(self, e, u, tau, dt_s: float) -> None:
-        """updateIntegral: frozen in the direction of a saturated axis (the normalised command at +-1, or the
-        paper channel at its limit (4)), i_factor, clamped to MC_*_INT_LIM; a non-finite result is not kept."""
-        lim = self.par.rate_int_lim
-        for i in range(3):
-            ei = e[i]
-            if u[i] >= 1.0 or tau[i] >= self.tau_max[i]:
-                ei = min(ei, 0.0)
-            if u[i] <= -1.0 or tau[i] <= -self.tau_max[i]:
-                ei = max(ei, 0.0)
-            f = ei / I_FACTOR_RATE_RAD_S
-            f = max(0.0, 1.0 - f * f)
-            v = self.integral[i] + f * self.ki[i] * ei * dt_s
-            if math.isfinite(v):
-                self.integral[i] = min(max(v, -lim[i]), lim[i])
+    def update(self, rate, rate_sp, phi: float, theta: float, dt_s: float):
+        return rate_step(tuple(rate), tuple(rate_sp), phi, theta, dt_s, self.state, self.c)

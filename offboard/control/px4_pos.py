@@ -45,6 +45,10 @@ Readings (OURS, where the paper frame or this contract differs from PX4):
   estimate of the lumped disturbance. The APPF envelope (18)-(25) and its auxiliary (19) run as a monitor (as for
   ft-do), so violations count against the same bounds for every controller. The SSNN and filter fields are 0, not
   NaN: the run log must stay finite (``recorder.py``) and the contract test checks it.
+* Speed: the whole step is one numba kernel (:func:`px4_step`, the ``jitable`` pieces of this module and of
+  ``px4_att.py`` inlined), called through its compiled entry with the state as float tuples and the controller's
+  own arrays; the monitor envelope is the APPF's own compiled code. About ssnn-appc's step time; with
+  ``OFFBOARD_NO_JIT=1`` the same source runs as Python, bit for bit the same.
 * Never NaN or inf out: a non-finite measurement or reference (or, as a backstop, result) gives hover thrust and
   zero torque at a level attitude, counted in ``nonfinite_events``; no integrator moves on that step.
 """
@@ -57,17 +61,27 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..config import Config
+from ..jit import compiled_entry, jitable, njit
 from .envelope import Envelope
 from .numerics import wrap_angle
-from .px4_att import (PX4AttitudeParams, RateController, attitude_rates, body_rates_to_euler_rates,
-                      euler_rates_to_body_rates, euler_to_quaternion, lowpass_gain)
+from .px4_att import (RATE_STATE_SIZE, PX4AttitudeParams, attitude_rates, body_rates_to_euler_rates,
+                      euler_rates_to_body_rates, euler_to_quaternion, lowpass_gain, rate_step)
 from .types import ControlOutput, Reference, VehicleState
 
 __all__ = ["PX4PosParams", "PX4PositionController", "constrain_xy", "limit_tilt", "acceleration_to_thrust",
-           "limit_thrust", "thrust_to_attitude", "velocity_control", "MAX_INTERVAL_S"]
+           "limit_thrust", "thrust_to_attitude", "velocity_control", "px4_step", "MAX_INTERVAL_S",
+           "POS_STATE_SIZE"]
 
 MAX_INTERVAL_S = 0.1  # OURS: the longest interval integrated in one step (a longer gap counts as this)
 _FLT_EPSILON = 1.1920929e-07  # FLT_EPSILON of ControlMath's float arithmetic
+# PX4PosParams.position_constants(): velocity P, I, D (3 each, x y z), then the scalars below
+C_XY_P, C_Z_P, C_XY_VMAX, C_Z_UP, C_Z_DN, C_TILT, C_THR_MIN, C_THR_MAX, C_MARGIN = 9, 10, 11, 12, 13, 14, 15, 16, 17
+C_HOVER, C_G, C_DECOUPLE, C_VELD_LP, C_LIMIT_FF, C_ACC_HOR, C_ACC_UP, C_ACC_DN, C_THRUST_MAX = (18, 19, 20, 21, 22,
+                                                                                           23, 24, 25, 26)
+# the position loop's state: the velocity integral (3, m/s^2), the low-passed velocity derivative (3), the last
+# velocity (3) and whether there is one
+ST_INT, ST_VDOT, ST_PREV, ST_HAS_PREV = 0, 3, 6, 9
+POS_STATE_SIZE = 10
 
 
 @dataclass(frozen=True)
@@ -101,18 +115,27 @@ class PX4PosParams:
     limit_feedforward: bool = False  # OURS: bound the reference acceleration by the three above
     attitude: PX4AttitudeParams = field(default_factory=PX4AttitudeParams)  # mc_att_control, mc_rate_control
 
+    def position_constants(self, hover: float, g: float, thrust_max_N: float) -> np.ndarray:
+        """The kernels' constants (index names ``C_*``): MPC_*_VEL_P/I/D_ACC per axis, then the gains and limits,
+        the hover thrust, g and the model's thrust_max_N."""
+        return np.array([self.xy_vel_p, self.xy_vel_p, self.z_vel_p, self.xy_vel_i, self.xy_vel_i, self.z_vel_i,
+                         self.xy_vel_d, self.xy_vel_d, self.z_vel_d, self.xy_p, self.z_p, self.xy_vel_max_m_s,
+                         self.z_vel_max_up_m_s, self.z_vel_max_dn_m_s, self.tilt_max_rad, self.thr_min,
+                         self.thr_max, self.thr_xy_margin, hover, g, float(self.acc_decouple), self.veld_lp_hz,
+                         float(self.limit_feedforward), self.acc_hor_max_m_s2, self.acc_up_max_m_s2,
+                         self.acc_down_max_m_s2, thrust_max_N], float)
+
 
 # ------------------------------------------------------------------------------------------------- ControlMath
 
-def constrain_xy(v0x: float, v0y: float, v1x: float, v1y: float, vmax: float) -> tuple[float, float]:
+@jitable
+def constrain_xy(v0x: float, v0y: float, v1x: float, v1y: float, vmax: float):
     """ControlMath::constrainXY: v0 + v1 limited to |.| <= vmax, v0 (the P part) keeping priority over v1."""
     sx, sy = v0x + v1x, v0y + v1y
     if math.hypot(sx, sy) <= vmax:
         return sx, sy
     n0 = math.hypot(v0x, v0y)
-    if n0 >= vmax:
-        return v0x / n0 * vmax, v0y / n0 * vmax
-    if math.hypot(v1x - v0x, v1y - v0y) < 0.001:
+    if n0 >= vmax or math.hypot(v1x - v0x, v1y - v0y) < 0.001:
         return v0x / n0 * vmax, v0y / n0 * vmax
     n1 = math.hypot(v1x, v1y)
     if n0 < 0.001:
@@ -124,7 +147,8 @@ def constrain_xy(v0x: float, v0y: float, v1x: float, v1y: float, vmax: float) ->
     return v0x + ux * s, v0y + uy * s
 
 
-def limit_tilt(x: float, y: float, z: float, max_angle: float) -> tuple[float, float, float]:
+@jitable
+def limit_tilt(x: float, y: float, z: float, max_angle: float):
     """ControlMath::limitTilt of a unit vector against the world z axis (up): its angle to it at most max_angle."""
     dot = min(max(z, -1.0), 1.0)  # (PX4 takes acosf of the dot product as is)
     angle = min(math.acos(dot), max_angle)
@@ -132,25 +156,25 @@ def limit_tilt(x: float, y: float, z: float, max_angle: float) -> tuple[float, f
     n2 = rx * rx + ry * ry
     if n2 < _FLT_EPSILON:
         rx, ry, n2 = 1.0, 0.0, 1.0
-    n = math.sqrt(n2)
-    s = math.sin(angle) / n
+    s = math.sin(angle) / math.sqrt(n2)
     return rx * s, ry * s, math.cos(angle)
 
 
+@jitable
 def acceleration_to_thrust(ax: float, ay: float, az: float, hover: float, g: float, tilt_max: float,
-                           thr_min: float, decouple: bool = True) -> tuple[float, float, float]:
+                           thr_min: float, decouple: bool = True):
     """PositionControl::_accelerationControl: the normalised thrust vector (z up) for the acceleration setpoint."""
     zf = g if decouple else g + az  # the vertical specific force the attitude assumes
     n = math.sqrt(ax * ax + ay * ay + zf * zf)
-    if n < _FLT_EPSILON:  # (matrix::normalized of a zero vector is NaN in PX4; here: level)
-        bx, by, bz = 0.0, 0.0, 1.0
-    else:
+    bx, by, bz = 0.0, 0.0, 1.0  # (matrix::normalized of a zero vector is NaN in PX4; here: level)
+    if n >= _FLT_EPSILON:
         bx, by, bz = limit_tilt(ax / n, ay / n, zf / n, tilt_max)
     collective = max(hover * (1.0 + az / g) / bz, thr_min)  # bz >= cos(tilt_max) > 0
     return bx * collective, by * collective, bz * collective
 
 
-def limit_thrust(tx: float, ty: float, tz: float, thr_max: float, margin: float) -> tuple[float, float, float]:
+@jitable
+def limit_thrust(tx: float, ty: float, tz: float, thr_max: float, margin: float):
     """PositionControl::_velocityControl's thrust limits: vertical priority keeping a horizontal margin, then the
     horizontal thrust limited to what MPC_THR_MAX leaves."""
     nxy = math.hypot(tx, ty)
@@ -163,35 +187,38 @@ def limit_thrust(tx: float, ty: float, tz: float, thr_max: float, margin: float)
     return tx, ty, tz
 
 
-def velocity_control(vel_sp, vel, vel_dot, acc_ff, vel_int: list, par: PX4PosParams, hover: float, g: float,
-                     dt_s: float):
-    """PositionControl::_velocityControl (with _accelerationControl): returns (thrust before the limits, thrust
-    after them, acc_sp), normalised, z up; advances the integral ``vel_int`` (a list, m/s^2) in place by dt_s."""
-    vel_int[2] = min(max(vel_int[2], -g), g)
-    kp, ki, kd = (par.xy_vel_p, par.xy_vel_p, par.z_vel_p), (par.xy_vel_i, par.xy_vel_i, par.z_vel_i), \
-        (par.xy_vel_d, par.xy_vel_d, par.z_vel_d)
-    e = [vel_sp[i] - vel[i] for i in range(3)]
-    acc = [acc_ff[i] + kp[i] * e[i] + vel_int[i] - kd[i] * vel_dot[i] for i in range(3)]
-    demand = acceleration_to_thrust(acc[0], acc[1], acc[2], hover, g, par.tilt_max_rad, par.thr_min,
-                                    par.acc_decouple)
+@jitable
+def velocity_control(vel_sp, vel, vel_dot, acc_ff, st, c, dt_s: float):
+    """PositionControl::_velocityControl (with _accelerationControl) on tuples (z up): returns (the thrust before
+    the limits, the thrust after them, acc_sp), normalised; advances the integral st[ST_INT:ST_INT + 3] (m/s^2) by
+    dt_s. ``c``: :meth:`PX4PosParams.position_constants`."""
+    g, hover, thr_min, thr_max = c[C_G], c[C_HOVER], c[C_THR_MIN], c[C_THR_MAX]
+    st[ST_INT + 2] = min(max(st[ST_INT + 2], -g), g)
+    e0, e1, e2 = vel_sp[0] - vel[0], vel_sp[1] - vel[1], vel_sp[2] - vel[2]
+    a0 = acc_ff[0] + c[0] * e0 + st[ST_INT] - c[6] * vel_dot[0]
+    a1 = acc_ff[1] + c[1] * e1 + st[ST_INT + 1] - c[7] * vel_dot[1]
+    a2 = acc_ff[2] + c[2] * e2 + st[ST_INT + 2] - c[8] * vel_dot[2]
+    demand = acceleration_to_thrust(a0, a1, a2, hover, g, c[C_TILT], thr_min, c[C_DECOUPLE] != 0.0)
     # vertical anti-windup: not while the thrust sits at a limit and the error pushes further out
-    if (demand[2] <= par.thr_min and e[2] <= 0.0) or (demand[2] >= par.thr_max and e[2] >= 0.0):
-        e[2] = 0.0
-    thr = limit_thrust(demand[0], demand[1], demand[2], par.thr_max, par.thr_xy_margin)
+    if (demand[2] <= thr_min and e2 <= 0.0) or (demand[2] >= thr_max and e2 >= 0.0):
+        e2 = 0.0
+    thr = limit_thrust(demand[0], demand[1], demand[2], thr_max, c[C_MARGIN])
     # horizontal tracking anti-windup, only when the produced acceleration is smaller than the demand
     px, py = thr[0] * g / hover, thr[1] * g / hover
-    if acc[0] * acc[0] + acc[1] * acc[1] > px * px + py * py:
-        arw = 2.0 / par.xy_vel_p
-        e[0] -= arw * (acc[0] - px)
-        e[1] -= arw * (acc[1] - py)
+    if a0 * a0 + a1 * a1 > px * px + py * py:
+        arw = 2.0 / c[0]
+        e0 -= arw * (a0 - px)
+        e1 -= arw * (a1 - py)
+    es = (e0, e1, e2)
     for i in range(3):
-        v = vel_int[i] + e[i] * ki[i] * dt_s
+        v = st[ST_INT + i] + es[i] * c[3 + i] * dt_s
         if math.isfinite(v):
-            vel_int[i] = v
-    return demand, thr, acc
+            st[ST_INT + i] = v
+    return demand, thr, (a0, a1, a2)
 
 
-def thrust_to_attitude(tx: float, ty: float, tz: float, yaw: float) -> tuple[float, float, float]:
+@jitable
+def thrust_to_attitude(tx: float, ty: float, tz: float, yaw: float):
     """ControlMath::thrustToAttitude -> bodyzToAttitude in the paper frame: the ZYX Euler angles (phi, theta, psi)
     of the attitude whose body z axis is along the thrust vector and whose body x axis lies in the vertical plane
     of the heading ``yaw``."""
@@ -213,14 +240,92 @@ def thrust_to_attitude(tx: float, ty: float, tz: float, yaw: float) -> tuple[flo
     return math.atan2(yz, zz), math.asin(min(max(-xz, -1.0), 1.0)), math.atan2(xy, xx)
 
 
+# ----------------------------------------------------------------------------------------- the step, compiled
+
+@jitable
+def _position_control(x, r, c):
+    """PositionControl::_positionControl: the velocity setpoint (z up) from the state x and the reference r."""
+    px, py = c[C_XY_P] * (r[0] - x[0]), c[C_XY_P] * (r[1] - x[1])
+    vx, vy = constrain_xy(px, py, r[3], r[4], c[C_XY_VMAX])
+    vz = min(max(r[5] + c[C_Z_P] * (r[2] - x[2]), -c[C_Z_DN]), c[C_Z_UP])
+    return vx, vy, vz
+
+
+@jitable
+def _velocity_derivative(x, dt: float, st, c):
+    """BlockDerivative of the velocity x[3:6], low-passed at MPC_VELD_LP; 0 at the first call."""
+    if st[ST_HAS_PREV] != 0.0 and dt > 0.0:
+        a = lowpass_gain(dt, c[C_VELD_LP])
+        for i in range(3):
+            st[ST_VDOT + i] += a * ((x[3 + i] - st[ST_PREV + i]) / dt - st[ST_VDOT + i])
+    for i in range(3):
+        st[ST_PREV + i] = x[3 + i]
+    st[ST_HAS_PREV] = 1.0
+    return st[ST_VDOT], st[ST_VDOT + 1], st[ST_VDOT + 2]
+
+
+@jitable
+def _feedforward(r, c):
+    """The reference acceleration r[6:9], bounded by MPC_ACC_* with ``limit_feedforward`` (module docstring)."""
+    ax, ay, az = r[6], r[7], r[8]
+    if c[C_LIMIT_FF] != 0.0:
+        n = math.hypot(ax, ay)
+        if n > c[C_ACC_HOR]:
+            ax, ay = ax / n * c[C_ACC_HOR], ay / n * c[C_ACC_HOR]
+        az = min(max(az, -c[C_ACC_DN]), c[C_ACC_UP])
+    return ax, ay, az
+
+
+@njit
+def px4_step(x, r, dt, cp, ca, cr, st, rs, torque, torque_demand, euler_d, euler_d_filt, rate_cmd, vel_sp_out,
+             e_pos, e_vel, e_att, e_rate, d_hat, sat, scal):
+    """One px4-pos step. x: the state (12 floats: p, v, Theta, dTheta/dt), r: the reference (11: p, v, a, yaw, yaw
+    rate), dt: the interval; cp, ca, cr: the position, attitude and rate constants; st, rs: the position and rate
+    loops' state (advanced in place). Writes the outputs and internals named by the arguments that follow (arrays
+    of the step's ControlOutput), ``sat`` (4 bools) and ``scal`` ([thrust demand, thrust (N), the excesses over (4)
+    (4)]). Returns 0, or 1 (a non-finite input: nothing written, no state moved) or 2 (a non-finite result: the
+    backstop; cannot happen for finite inputs)."""
+    for i in range(12):
+        if not math.isfinite(x[i]):
+            return 1
+    for i in range(11):
+        if not math.isfinite(r[i]):
+            return 1
+    vel_sp = _position_control(x, r, cp)
+    demand, thr, _ = velocity_control(vel_sp, (x[3], x[4], x[5]), _velocity_derivative(x, dt, st, cp),
+                                      _feedforward(r, cp), st, cp, dt)
+    ed = thrust_to_attitude(thr[0], thr[1], thr[2], r[9])
+    q = euler_to_quaternion(x[6], x[7], x[8])
+    rate_sp = attitude_rates(q, euler_to_quaternion(ed[0], ed[1], ed[2]), r[10], ca)
+    rc = body_rates_to_euler_rates(x[6], x[7], rate_sp[0], rate_sp[1], rate_sp[2])
+    tau = rate_step(euler_rates_to_body_rates(x[6], x[7], x[9], x[10], x[11]), rate_sp, x[6], x[7], dt, rs, cr)
+    fmax = cp[C_THRUST_MAX]
+    f_demand = math.sqrt(demand[0] ** 2 + demand[1] ** 2 + demand[2] ** 2) * fmax
+    f = min(math.sqrt(thr[0] ** 2 + thr[1] ** 2 + thr[2] ** 2) * fmax, fmax)
+    if not (math.isfinite(f_demand) and math.isfinite(f) and math.isfinite(tau[0] + tau[1] + tau[2])
+            and math.isfinite(rc[0] + rc[1] + rc[2]) and math.isfinite(ed[0] + ed[1])):
+        return 2
+    scal[0], scal[1], scal[2] = f_demand, f, f_demand - f
+    sat[0] = scal[2] > 1e-9 * fmax
+    for i in range(3):
+        tm = cr[15 + i]
+        applied = min(max(tau[i], -tm), tm)
+        torque[i], torque_demand[i], scal[3 + i] = applied, tau[i], tau[i] - applied
+        sat[1 + i] = applied != tau[i]
+        euler_d[i] = euler_d_filt[i] = ed[i]
+        rate_cmd[i] = rc[i]
+        vel_sp_out[i] = vel_sp[i]
+        e_pos[i] = x[i] - r[i]
+        e_vel[i] = x[3 + i] - vel_sp[i]
+        e_att[i] = x[6 + i] - ed[i]
+        e_rate[i] = x[9 + i] - rc[i]
+        d_hat[i] = -st[ST_INT + i]
+        d_hat[3 + i] = -rs[i] * tm / cr[18 + i]  # the rate integral as an angular acceleration (Euler, at level)
+    e_att[2] = wrap_angle(e_att[2])
+    return 0
+
+
 # --------------------------------------------------------------------------------------------------- controller
-
-def _finite(*values) -> bool:
-    for v in values:
-        if not math.isfinite(v):
-            return False
-    return True
-
 
 class PX4PositionController:
     """PX4 mc_pos_control + mc_att_control + mc_rate_control (module docstring). Controller contract of
@@ -233,30 +338,42 @@ class PX4PositionController:
         self.par = params if params is not None else PX4PosParams()
         self.dt_s = float(dt_s if dt_s is not None else cfg.scenario.dt_s)
         m, p = cfg.model, self.par
-        self.mass, self.g = float(m.mass_kg), float(m.gravity_m_s2)
-        self.thrust_max = float(m.thrust_max_N)
-        self.torque_max = tuple(float(v) for v in m.torque_max_N_m)
-        self.J = tuple(float(v) for v in m.inertia_kg_m2)
-        hover = p.thr_hover if p.thr_hover is not None else self.mass * self.g / self.thrust_max
-        self.hover = min(max(hover, p.thr_min), p.thr_max)  # MPC_THR_HOVER within [MPC_THR_MIN, MPC_THR_MAX]
+        self.mass, self.g, self.thrust_max = float(m.mass_kg), float(m.gravity_m_s2), float(m.thrust_max_N)
         if not (self.mass > 0 and self.g > 0 and self.thrust_max > 0 and p.xy_vel_p > 0 and 0 < p.thr_min < p.thr_max):
             raise ValueError("px4-pos needs mass, g, thrust_max_N, MPC_XY_VEL_P_ACC > 0 and 0 < MPC_THR_MIN < "
                              "MPC_THR_MAX")
-        self.rate = RateController(p.attitude, self.torque_max, self.J)
+        hover = p.thr_hover if p.thr_hover is not None else self.mass * self.g / self.thrust_max
+        self.hover = min(max(hover, p.thr_min), p.thr_max)  # MPC_THR_HOVER within [MPC_THR_MIN, MPC_THR_MAX]
+        # the kernel's arrays, made once (its compiled entry reads them as float64 / bool, C order)
+        self.cp = p.position_constants(self.hover, self.g, self.thrust_max)
+        self.ca = p.attitude.attitude_constants()
+        self.cr = p.attitude.rate_constants(m.torque_max_N_m, m.inertia_kg_m2)
+        self.st, self.rs = np.zeros(POS_STATE_SIZE), np.zeros(RATE_STATE_SIZE)
+        self.vel_int, self.rate_integral = self.st[ST_INT:ST_INT + 3], self.rs[0:3]  # views
+        self._scal = np.zeros(6)
+        self._excess = self._scal[2:6]
+        scratch = ControlOutput()  # (compiled for the types of the arrays every ControlOutput holds)
+        self._step = compiled_entry(px4_step, (0.0,) * 12, (0.0,) * 11, 0.001, *self._arrays(scratch))
         self.envelope = Envelope(cfg.envelope, rho_dot_delta_u=cfg.readings.rho_dot_delta_u)
-        self._e = np.zeros(3)
-        self._excess = np.zeros(4)
         self.reset()
 
     def reset(self) -> None:
         self.envelope.reset()
-        self.rate.reset()
-        self.vel_int = [0.0, 0.0, 0.0]
-        self.vel_dot = [0.0, 0.0, 0.0]
-        self._prev_vel: tuple[float, float, float] | None = None
+        self.st[:] = 0.0
+        self.rs[:] = 0.0
         self._t_prev: float | None = None
         self.out = ControlOutput()
+        self._args = self._arrays(self.out)
         self.steps = 0
+
+    def _arrays(self, out: ControlOutput) -> tuple:
+        """px4_step's array arguments: the constants, the loops' state and ``out``'s arrays (made by this controller,
+        float64 and bool in C order: what its compiled entry reads)."""
+        ins = out.internals
+        return (self.cp, self.ca, self.cr, self.st, self.rs, out.torque_N_m, out.torque_demand_N_m,
+                out.desired_euler_rad, ins.desired_euler_filtered_rad, out.euler_rate_command_rad_s,
+                ins.virtual_velocity_m_s, ins.position_error_m, ins.velocity_error_m_s, ins.attitude_error_rad,
+                ins.rate_error_rad_s, ins.d_hat, out.saturated, self._scal)
 
     def internals(self):
         """Every internal, current (written on every step)."""
@@ -277,98 +394,28 @@ class PX4PositionController:
         return min(dt, MAX_INTERVAL_S)
 
     def update(self, t_s: float, state: VehicleState, ref: Reference) -> ControlOutput:
-        """One step: position and velocity loops, thrust to attitude, attitude P, rate PID, (4)."""
+        """One step (:func:`px4_step`), then the monitor envelope; a non-finite input gives :meth:`_fallback`."""
         dt = self.interval(t_s)
-        p, v = state.position_m.tolist(), state.velocity_m_s.tolist()
-        eul, deul = state.euler_rad.tolist(), state.euler_rate_rad_s.tolist()
-        pr, vr, ar = ref.position_m.tolist(), ref.velocity_m_s.tolist(), ref.acceleration_m_s2.tolist()
-        yaw_sp, yaw_rate = float(ref.yaw_rad), float(ref.yaw_rate_rad_s)
-        if not _finite(*p, *v, *eul, *deul, *pr, *vr, *ar, yaw_sp, yaw_rate):
-            return self._fallback(eul)
-        vel_sp = self._position_control(p, pr, vr)
-        demand, thr, _ = velocity_control(vel_sp, v, self._velocity_derivative(v, dt), self._feedforward(ar),
-                                          self.vel_int, self.par, self.hover, self.g, dt)
-        euler_d = thrust_to_attitude(thr[0], thr[1], thr[2], yaw_sp)
-        q = euler_to_quaternion(eul[0], eul[1], eul[2])
-        rate_sp = attitude_rates(q, euler_to_quaternion(*euler_d), yaw_rate, self.par.attitude)
-        rate_cmd = body_rates_to_euler_rates(eul[0], eul[1], *rate_sp)
-        rate = euler_rates_to_body_rates(eul[0], eul[1], deul[0], deul[1], deul[2])
-        tau = self.rate.update(rate, rate_sp, eul[0], eul[1], dt)
-        f_demand = math.sqrt(demand[0] ** 2 + demand[1] ** 2 + demand[2] ** 2) * self.thrust_max
-        f = math.sqrt(thr[0] ** 2 + thr[1] ** 2 + thr[2] ** 2) * self.thrust_max
-        if not _finite(f, f_demand, *tau, *euler_d, *rate_cmd):  # backstop: cannot happen for finite inputs
-            return self._fallback(eul)
-        self._write(t_s, dt, f_demand, f, tau, euler_d, rate_cmd, p, v, pr, vel_sp, eul, deul)
-        self.steps += 1
-        return self.out
-
-    def _position_control(self, p, pr, vr):
-        """PositionControl::_positionControl: the velocity setpoint (3 floats, z up)."""
-        par = self.par
-        px, py = par.xy_p * (pr[0] - p[0]), par.xy_p * (pr[1] - p[1])
-        vx, vy = constrain_xy(px, py, vr[0], vr[1], par.xy_vel_max_m_s)
-        vz = min(max(vr[2] + par.z_p * (pr[2] - p[2]), -par.z_vel_max_dn_m_s), par.z_vel_max_up_m_s)
-        return vx, vy, vz
-
-    def _velocity_derivative(self, v, dt: float):
-        """BlockDerivative of the velocity, low-passed at MPC_VELD_LP; 0 at the first call."""
-        d, prev = self.vel_dot, self._prev_vel
-        if prev is not None and dt > 0.0:
-            a = lowpass_gain(dt, self.par.veld_lp_hz)
-            for i in range(3):
-                d[i] += a * ((v[i] - prev[i]) / dt - d[i])
-        self._prev_vel = (v[0], v[1], v[2])
-        return d
-
-    def _feedforward(self, ar):
-        """The reference acceleration, bounded by MPC_ACC_* when ``limit_feedforward`` (module docstring)."""
-        par = self.par
-        if not par.limit_feedforward:
-            return ar
-        ax, ay = ar[0], ar[1]
-        n = math.hypot(ax, ay)
-        if n > par.acc_hor_max_m_s2:
-            ax, ay = ax / n * par.acc_hor_max_m_s2, ay / n * par.acc_hor_max_m_s2
-        return ax, ay, min(max(ar[2], -par.acc_down_max_m_s2), par.acc_up_max_m_s2)
-
-    def _write(self, t_s, dt, f_demand, f, tau, euler_d, rate_cmd, p, v, pr, vel_sp, eul, deul) -> None:
-        """Saturation (4), the outputs, the internals and the monitor envelope."""
-        out, ins, tm = self.out, self.out.internals, self.torque_max
-        out.thrust_demand_N = f_demand
-        out.thrust_N = min(f, self.thrust_max)
-        exc, sat, e = self._excess, out.saturated, self._e
-        exc[0] = f_demand - out.thrust_N
-        sat[0] = exc[0] > 1e-9 * self.thrust_max
-        for i in range(3):
-            out.torque_demand_N_m[i] = tau[i]
-            applied = min(max(tau[i], -tm[i]), tm[i])
-            out.torque_N_m[i] = applied
-            exc[1 + i] = tau[i] - applied
-            sat[1 + i] = applied != tau[i]
-            out.desired_euler_rad[i] = euler_d[i]
-            out.euler_rate_command_rad_s[i] = rate_cmd[i]
-            ins.desired_euler_filtered_rad[i] = euler_d[i]
-            ins.virtual_velocity_m_s[i] = vel_sp[i]
-            ins.velocity_error_m_s[i] = v[i] - vel_sp[i]
-            ins.rate_error_rad_s[i] = deul[i] - rate_cmd[i]
-            e[i] = p[i] - pr[i]
-            ins.position_error_m[i] = e[i]
-            ins.d_hat[i] = -self.vel_int[i]
-            ins.d_hat[3 + i] = -self.rate.integral[i] * tm[i] / self.J[i]
-        self.envelope.evaluate(t_s, e, 0)
-        for i in range(3):
-            e[i] = eul[i] - euler_d[i]
-        e[2] = wrap_angle(e[2])
-        ins.attitude_error_rad[:] = e
-        self.envelope.evaluate(t_s, e, 3)
+        x = (*state.position_m.tolist(), *state.velocity_m_s.tolist(), *state.euler_rad.tolist(),
+             *state.euler_rate_rad_s.tolist())
+        r = (*ref.position_m.tolist(), *ref.velocity_m_s.tolist(), *ref.acceleration_m_s2.tolist(),
+             float(ref.yaw_rad), float(ref.yaw_rate_rad_s))
+        if self._step(x, r, dt, *self._args):
+            return self._fallback(x[8])
+        out, ins = self.out, self.out.internals
+        out.thrust_demand_N, out.thrust_N = self._scal[0:2].tolist()
         env = self.envelope
-        env.advance(exc, dt)
+        env.evaluate(t_s, ins.position_error_m, 0)
+        env.evaluate(t_s, ins.attitude_error_rad, 3)
+        env.advance(self._excess, dt)
         ins.rho[:] = env.rho
         ins.eps[:] = env.eps
         ins.delta_u[:] = env.delta_u
         ins.violations[:] = env.violations
+        self.steps += 1
+        return out
 
-    def _fallback(self, eul) -> ControlOutput:
+    def _fallback(self, yaw: float) -> ControlOutput:
         """A non-finite input or result: hover thrust, zero torque, level at the measured yaw (or 0), counted."""
         out = self.out
         out.internals.nonfinite_events += 1
@@ -376,7 +423,6 @@ class PX4PositionController:
         out.torque_N_m[:] = 0.0
         out.torque_demand_N_m[:] = 0.0
         out.saturated[:] = False
-        yaw = eul[2] if math.isfinite(eul[2]) else 0.0
-        out.desired_euler_rad[:] = (0.0, 0.0, yaw)
+        out.desired_euler_rad[:] = (0.0, 0.0, yaw if math.isfinite(yaw) else 0.0)
         out.euler_rate_command_rad_s[:] = 0.0
         return out

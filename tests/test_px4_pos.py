@@ -211,6 +211,29 @@ def test_nonfinite_input_gives_hover_and_is_counted(cfg):
     np.testing.assert_array_equal(ctrl.vel_int, before)
 
 
+def test_the_compiled_step_is_its_python_source(cfg):
+    """px4_step compiled and as Python (its .py_func, the jitable pieces as Python) agree bit for bit."""
+    from offboard.control.px4_pos import px4_step
+    from offboard.model.scenario import PaperReference, initial_state
+
+    if not hasattr(px4_step, "py_func"):
+        pytest.skip("OFFBOARD_NO_JIT=1: nothing is compiled")
+    a, b = make_controller("px4-pos", cfg), make_controller("px4-pos", cfg)
+    b._step = px4_step.py_func
+    x = initial_state(cfg.scenario)
+    rng = np.random.default_rng(3)
+    for k in range(200):
+        ref = PaperReference().sample(0.004 * k, Reference())
+        s = VehicleState.from_vector(x + rng.normal(0, 0.05, 12) * (k > 0))
+        oa, ob = a.update(0.004 * k, s, ref), b.update(0.004 * k, s, ref)
+        assert (oa.thrust_N, oa.thrust_demand_N) == (ob.thrust_N, ob.thrust_demand_N)
+        for name in ("torque_N_m", "torque_demand_N_m", "desired_euler_rad", "euler_rate_command_rad_s",
+                     "saturated"):
+            np.testing.assert_array_equal(getattr(oa, name), getattr(ob, name))
+    np.testing.assert_array_equal(a.st, b.st)
+    np.testing.assert_array_equal(a.rs, b.rs)
+
+
 _f = st.floats(allow_nan=False, allow_infinity=False)
 _any = st.one_of(_f, st.sampled_from([math.nan, math.inf, -math.inf]))
 

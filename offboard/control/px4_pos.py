@@ -47,8 +47,8 @@ Readings (OURS, where the paper frame or this contract differs from PX4):
   NaN: the run log must stay finite (``recorder.py``) and the contract test checks it.
 * Speed: the whole step is one numba kernel (:func:`px4_step`, the ``jitable`` pieces of this module and of
   ``px4_att.py`` inlined), called through its compiled entry with the state as float tuples and the controller's
-  own arrays; the monitor envelope is the APPF's own compiled code. About ssnn-appc's step time; with
-  ``OFFBOARD_NO_JIT=1`` the same source runs as Python, bit for bit the same.
+  own arrays; the monitor envelope is the APPF's own compiled code. About ssnn-appc's step time. With
+  ``OFFBOARD_NO_JIT=1`` the same source runs as Python (tests/test_px4_pos.py checks the two agree bit for bit).
 * Never NaN or inf out: a non-finite measurement or reference (or, as a backstop, result) gives hover thrust and
   zero torque at a level attitude, counted in ``nonfinite_events``; no integrator moves on that step.
 """

@@ -2,7 +2,7 @@
 
 Every figure is measured in this run, beside its baselines:
   * floor      - a controller that does nothing, called through the same loop: the cost of the call and timer;
-  * ssnn-appc, rbf, none, ft-do - the four controllers, compiled (numba), in the closed loop of the paper
+  * ssnn-appc, rbf, none, ft-do, px4-pos - the five controllers, compiled (numba), in the closed loop of the paper
                  scenario (start-up, the t = 30 s jump and saturation included), repeated to show the noise;
   * pure-python - ssnn-appc with OFFBOARD_NO_JIT=1 (the same code, uncompiled), in a subprocess;
   * plant      - one RK4 step of eq. (1)-(4) with the disturbance (65).
@@ -117,7 +117,7 @@ def main(argv=None) -> int:
                                  "load_avg_1m": os.getloadavg()[0]},
                      "steps_per_run": steps, "target_us": TARGET_US}
     # warm-up: compile and load every kernel before timing
-    for name in ("ssnn-appc", "rbf", "none", "ft-do"):
+    for name in ("ssnn-appc", "rbf", "none", "ft-do", "px4-pos"):
         closed_loop_times(cfg, make_controller(name, cfg), 50)
     rows = []
     c, p = closed_loop_times(cfg, NullController(cfg), steps)
@@ -135,7 +135,7 @@ def main(argv=None) -> int:
     results["ssnn-appc"] = {"runs": runs, "median_of_medians_us": float(np.median(med)),
                             "spread_of_medians_us": [float(min(med)), float(max(med))]}
     rows.append(("ssnn-appc (compiled)", runs[int(np.argsort(med)[len(med) // 2])]))
-    for name in ("rbf", "none", "ft-do"):
+    for name in ("rbf", "none", "ft-do", "px4-pos"):
         c, p = closed_loop_times(cfg, make_controller(name, cfg), steps)
         results[name] = stats(c)
         rows.append((f"{name} (compiled)", stats(c)))

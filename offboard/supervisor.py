@@ -17,8 +17,8 @@ R_i = |e_i| / reopen_fraction less (18)'s delta_u term, never narrower than befo
 rho_i decays again at the axis' own gamma towards rho_inf, so the prescribed performance comes back as the error
 does. Each reopen is one recovery of that axis. The recovery acts on the step after the one that triggered it (that
 step's setpoint is already saturated by (4)). Only a controller whose law runs through the envelope
-(:class:`~offboard.control.types.EnvelopeRecovery`: SSNN-APPC, rbf, none) can recover; ft-do cannot (its envelope
-is a monitor), so for it the supervisor only hands over.
+(:class:`~offboard.control.types.EnvelopeRecovery`: SSNN-APPC, rbf, none) can recover; ft-do and px4-pos cannot
+(their envelopes are monitors), so for them the supervisor only hands over.
 
 **Hand-over.** When tracking is lost past hard limits, the supervisor hands the vehicle to the autopilot (the
 service asks for its hold, PX4 HOLD / ArduPilot LOITER, or LAND; offline the run ends there). The limits, checked

@@ -31,7 +31,7 @@ def test_a_heavier_plant_is_lost_without_the_supervisor_and_recovered_with_it():
     assert on["recoveries_per_axis"]["z"] > 0 and on["handed_over_at_s"] is None
 
 
-@pytest.mark.parametrize("controller", ["ssnn-appc", "rbf", "none", "ft-do"])
+@pytest.mark.parametrize("controller", ["ssnn-appc", "rbf", "none", "ft-do", "px4-pos"])
 def test_no_controller_is_lost_with_the_supervisor_on(controller):
     """Plant inertia x2 with 40 N m: the stress of ours that bites soonest (ssnn-appc tips over within 2 s)."""
     on = _cell("inertia-x2", controller, True, 12.0)

@@ -71,7 +71,7 @@ class Reference:
 
     position_m: np.ndarray = _zeros(3)  # p_d
     velocity_m_s: np.ndarray = _zeros(3)  # dp_d/dt
-    acceleration_m_s2: np.ndarray = _zeros(3)  # d2p_d/dt2 (used by the ft-do baseline only)
+    acceleration_m_s2: np.ndarray = _zeros(3)  # d2p_d/dt2 (the feed-forward of ft-do and px4-pos)
     yaw_rad: float = 0.0  # psi_d
     yaw_rate_rad_s: float = 0.0
 

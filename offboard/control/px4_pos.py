@@ -49,8 +49,9 @@ Readings (OURS, where the paper frame or this contract differs from PX4):
   ``px4_att.py`` inlined), called through its compiled entry with the state as float tuples and the controller's
   own arrays; the monitor envelope is the APPF's own compiled code. About ssnn-appc's step time. With
   ``OFFBOARD_NO_JIT=1`` the same source runs as Python (tests/test_px4_pos.py checks the two agree bit for bit).
-* Never NaN or inf out: a non-finite measurement or reference (or, as a backstop, result) gives hover thrust and
-  zero torque at a level attitude, counted in ``nonfinite_events``; no integrator moves on that step.
+* Never NaN or inf out: a non-finite measurement or reference gives hover thrust and zero torque at a level attitude,
+  counted in ``nonfinite_events``, and no integrator or filter moves on that step; a non-finite result (the
+  backstop: it cannot happen for finite inputs, every integrator keeps only finite values) gives the same.
 """
 
 from __future__ import annotations

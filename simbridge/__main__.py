@@ -127,6 +127,9 @@ def build_parser() -> argparse.ArgumentParser:
     flt.add_argument("--seed", type=int, default=0, help="seed of the fault injector (default 0)")
     out = p.add_argument_group("output")
     out.add_argument("--stats", type=Path, default=None, metavar="FILE", help="write the counters as JSON on exit")
+    out.add_argument("--truth", type=Path, default=None, metavar="FILE",
+                     help="write the true position and the estimate streamed for it (paper frame, m) every 10 ms "
+                          "of the scenario clock as CSV on exit: judge a flight on where the vehicle really was")
     out.add_argument("--verbose", action="store_true", help="log every received message except setpoints (to stderr)")
     return p
 
@@ -147,8 +150,8 @@ def _finite(name: str, value, lo: float = -math.inf, hi: float = math.inf, lo_op
         raise ValueError(f"{name} must be a finite number {bound}, got {value:g}")
 
 
-def _check_stats_path(path: Path | None) -> None:
-    """--stats is written on exit: find out now (by opening it) that it cannot be, not after the run."""
+def _check_stats_path(path: Path | None, flag: str = "--stats") -> None:
+    """--stats (and --truth) is written on exit: find out now (by opening it) that it cannot be, not after the run."""
     if path is None:
         return
     existed = path.exists()
@@ -156,7 +159,7 @@ def _check_stats_path(path: Path | None) -> None:
         with open(path, "a"):
             pass
     except OSError as exc:
-        raise ValueError(f"--stats {path}: cannot write: {exc.strerror or exc}") from exc
+        raise ValueError(f"{flag} {path}: cannot write: {exc.strerror or exc}") from exc
     if not existed:
         path.unlink()
 
@@ -178,6 +181,7 @@ def check_args(args: argparse.Namespace) -> None:
     for name, hz in args.rate:
         _finite(f"--rate {name}", hz, 0.0)
     _check_stats_path(args.stats)
+    _check_stats_path(args.truth, "--truth")
 
 
 def options_from_args(args: argparse.Namespace) -> BridgeOptions:
@@ -200,7 +204,8 @@ def options_from_args(args: argparse.Namespace) -> BridgeOptions:
         signing_state_path=(args.signing_state or SigningState.default_path(args.signing_key,
                                                                              f"simbridge-sysid{args.sysid}"))
         if args.signing_key else None,
-        duration_s=args.duration, timeout_s=args.timeout, stats_path=args.stats, verbose=args.verbose)
+        duration_s=args.duration, timeout_s=args.timeout, stats_path=args.stats, truth_path=args.truth,
+        verbose=args.verbose)
 
 
 def main(argv=None) -> int:

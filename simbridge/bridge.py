@@ -34,6 +34,8 @@ from .link import UdpLink
 from .options import STREAM_IDS, BridgeOptions
 from .vehicle import SimVehicle
 
+TRUTH_EVERY_STEPS = 10  # --truth: a row every 10 plant steps (100 Hz at the 1 ms step)
+
 __all__ = ["SimBridge"]
 
 MAX_CATCH_UP_STEPS = 200
@@ -71,6 +73,7 @@ class SimBridge:
         # rate and jitter, offboard.model.noise.StateSchedule), as the offline loop flies it; else lockstep_period_s
         self.schedule = StateSchedule(self.cfg.noise, self.vehicle.dt_s) if self.cfg.noise.state_rate_hz > 0 \
             else None
+        self.truth = [] if options.truth_path is not None else None  # --truth rows (TRUTH_EVERY_STEPS)
         self.running = False
         self.overruns = 0
         self.wall_started = None
@@ -155,9 +158,30 @@ class SimBridge:
         f, tau = ap.actuation(on_ground)
         vehicle = self.vehicle
         vehicle.step(f, tau)
+        if self.truth is not None and vehicle.steps % TRUTH_EVERY_STEPS == 0:
+            self._record_truth()
         due = ap.due_streams(vehicle.steps, exclude)
         if due:
             ap.outbox.extend(due)
+
+    def _record_truth(self) -> None:
+        """--truth: the true position and the estimate streamed for it (paper frame), on the scenario clock (the
+        service's reference clock: both start at offboard entry), so a flight is judged on where the vehicle was."""
+        v = self.vehicle
+        t = v.scenario_time_s
+        if t is not None:
+            x, est = v.x, v.sensed()
+            self.truth.append((t, x[0], x[1], x[2], est[0], est[1], est[2]))
+
+    def _write_truth(self) -> None:
+        path = self.options.truth_path
+        try:
+            rows = np.array(self.truth, dtype=float).reshape(-1, 7)
+            np.savetxt(path, rows, delimiter=",", fmt="%.6f", header="t_s,x_m,y_m,z_m,est_x_m,est_y_m,est_z_m",
+                       comments="")
+        except OSError as exc:
+            self.stats_error = f"cannot write --truth {path}: {exc.strerror or exc}"
+            self.log(self.stats_error)
 
     def lockstep_period(self) -> None:
         """The period a lockstep setpoint buys (``period_steps`` plant steps, or the [noise] schedule's next gap),
@@ -217,6 +241,8 @@ class SimBridge:
                          f"setpoints accepted, {rejected} rejected, {stats.get('signature_rejected', 0)} bad "
                          f"signatures, {stats.get('bad_datagrams', 0)} bad datagrams (--verbose or --stats FILE "
                          "for every counter)")
+            if self.truth is not None:
+                self._write_truth()
             if self.options.stats_path is not None:
                 try:
                     self.options.stats_path.write_text(json.dumps(stats, indent=1))

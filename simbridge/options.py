@@ -158,6 +158,7 @@ class BridgeOptions:
     duration_s: float | None = None  # stop after this much simulated time
     timeout_s: float | None = None  # stop after this much wall time (a safety net for tests and scripts)
     stats_path: Path | None = None  # write the counters as JSON here on exit
+    truth_path: Path | None = None  # write the true and the streamed position (CSV, scenario clock) here on exit
     # OURS: the geodetic origin of the local frame, for HOME_POSITION. PX4 SITL's default home (Zurich).
     origin_lat_deg: float = 47.397742
     origin_lon_deg: float = 8.545594

@@ -155,13 +155,31 @@ def test_simbridge_fits_its_inner_loop_defaults_to_a_lagging_frame(cfg):
 # ------------------------------------------------------------------------------------------------------- flights
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["paper", *FRAMES])
-def test_hover_figure8_square_are_tracked_offline(name):
-    """What `python -m offboard simulate --config <file> --mission M` reports (README "Airframes" table)."""
+@pytest.mark.parametrize("name", FRAMES)
+def test_figure8_and_hover_are_tracked_on_the_realistic_estimate(name):
+    """The files as shipped ([noise] profile = "realistic": a late, drifting, noisy estimate at 200 Hz with jitter),
+    judged on the true flight: tracked, no envelope violation, well inside the 1 m loss bound. Seed 7 (the seed of
+    issue 19's measurement); the README's table has 20 seeds per cell."""
     from offboard.runlog import summarize
     from offboard.sim import run_simulation
 
-    cfg = load_config(ROOT / "configs" / "paper.toml") if name == "paper" else _load(name)
+    cfg = _load(name, ["noise.seed=7"])
+    assert cfg.noise.profile == "realistic" and cfg.noise.state_rate_hz == 200.0
+    for mission in ("figure8", "hover"):
+        s = summarize(run_simulation(cfg, "ssnn-appc", progress=False, mission=load_mission(mission)))
+        assert s["outcome"] == "tracked" and s["envelope_violations"] == 0 and not s["nonfinite"], (name, mission, s)
+        assert s["max_position_error_m"] < 0.35, (name, mission, s["max_position_error_m"])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["paper", *FRAMES])
+def test_hover_figure8_square_are_tracked_offline(name):
+    """What `python -m offboard simulate --config <file> --mission M --set noise.profile=none` reports (README
+    "Airframes" table: each frame's tuning on the noiseless 1 kHz truth)."""
+    from offboard.runlog import summarize
+    from offboard.sim import run_simulation
+
+    cfg = load_config(ROOT / "configs" / "paper.toml") if name == "paper" else _load(name, ["noise.profile=none"])
     for mission in ("hover", "figure8", "square"):
         s = summarize(run_simulation(cfg, "ssnn-appc", progress=False, mission=load_mission(mission)))
         assert s["tracked"] is True and s["envelope_violations"] == 0 and not s["nonfinite"], (name, mission, s)
@@ -189,4 +207,5 @@ def test_x500_flies_figure8_over_mavlink_from_the_ground_to_land_and_disarm(tmp_
     from offboard.report import load_run
 
     cols, _ = load_run(tmp_path / "run")
-    assert abs(cols["pos_x"][0]) < 1e-3 and abs(cols["pos_y"][0]) < 1e-3 and abs(cols["pos_z"][0]) < 1e-3
+    # from the ground at the origin: the first estimate is the truth plus the realistic profile's error (2 cm drift)
+    assert abs(cols["pos_x"][0]) < 0.1 and abs(cols["pos_y"][0]) < 0.1 and abs(cols["pos_z"][0]) < 0.1

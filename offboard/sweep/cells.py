@@ -96,7 +96,10 @@ def run_task(task: CellTask) -> tuple[RunRow, bytes | None]:
     blob = None
     try:
         cfg = config_from_dict(task.document, task.where, c.overrides)
-        res = run_simulation(cfg, c.controller, task.duration_s, progress=False, mission=task.mission)
+        mission = task.mission  # the spec's, unless the cell sets scenario.mission (an axis over missions)
+        if any(o.partition("=")[0] == "scenario.mission" for o in c.overrides):
+            mission = load_mission(cfg.scenario.mission)
+        res = run_simulation(cfg, c.controller, task.duration_s, progress=False, mission=mission)
         summary = summarize(res)
         figures, error, commit = RunFigures.from_summary(summary), "", summary.get("commit") or ""
         if task.mcap:

@@ -6,7 +6,8 @@
     name = "robustness"                 # the default output folder is runs/sweep-<name>
     config = "../paper.toml"            # the base configuration (relative to this file), with its extends
     mission = "paper"                   # optional: a built-in name or a mission file (relative to this file);
-                                        # default: the config's [scenario] mission
+                                        # default: the config's [scenario] mission; an axis on
+                                        # scenario.mission (built-in names) flies each cell's own
     duration_s = 60.0                   # optional: simulated seconds (default: the mission's, as `simulate`)
     controllers = ["ssnn-appc", "rbf", "none", "ft-do"]
     repeats = 1                         # runs per cell; repeat r sets every key of repeat_seeds to seed + r

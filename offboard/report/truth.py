@@ -1,0 +1,43 @@
+"""A MAVLink flight judged on the true flight: simbridge's ``--truth`` log against the run's reference.
+
+Over MAVLink the service only knows the estimate the vehicle streams; with the realistic profile that estimate is
+late, drifting and noisy, so the run's own RMS is the error of the estimate, not of the vehicle. simbridge's
+``--truth FILE`` writes the true position on the scenario clock (which starts at offboard entry, as the service's
+reference clock does); :func:`true_flight` interpolates it at the run's rows and measures it against the reference
+recorded there, with the run's own rules (``[outcome]``: lost past ``lost_threshold_m`` after ``settle_s``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["true_flight"]
+
+
+def _rms(t: np.ndarray, e: np.ndarray, lo: float, hi: float) -> float | None:
+    m = (t >= lo) & (t < hi)
+    return float(np.sqrt(np.mean(e[m] ** 2))) if np.any(m) else None
+
+
+def true_flight(run_dir: str | Path, truth_csv: str | Path, lost_threshold_m: float = 1.0,
+                settle_s: float = 10.0) -> dict:
+    """{"rms_10_30", "rms_40_60", "max_after_settle", "outcome", "estimate_rms"} of the true position error norm (m).
+    ``estimate_rms``: the RMS of estimate - truth over the flight (what the vehicle's estimate adds)."""
+    from . import load_run
+
+    cols, _ = load_run(Path(run_dir))
+    truth = np.loadtxt(truth_csv, delimiter=",", skiprows=1, ndmin=2)
+    t = np.asarray(cols["t_s"], dtype=float)
+    inside = (t >= truth[0, 0]) & (t <= truth[-1, 0])
+    t = t[inside]
+    true_p = np.stack([np.interp(t, truth[:, 0], truth[:, i]) for i in (1, 2, 3)], axis=1)
+    ref = np.stack([np.asarray(cols[f"ref_pos_{a}"], dtype=float)[inside] for a in "xyz"], axis=1)
+    e = np.linalg.norm(true_p - ref, axis=1)
+    late = t >= settle_s
+    worst = float(e[late].max()) if np.any(late) else None
+    lost = worst is not None and worst > lost_threshold_m
+    est_err = np.linalg.norm(truth[:, 4:7] - truth[:, 1:4], axis=1)
+    return {"rms_10_30": _rms(t, e, 10.0, 30.0), "rms_40_60": _rms(t, e, 40.0, 60.0), "max_after_settle": worst,
+            "outcome": "lost" if lost else "tracked", "estimate_rms": float(np.sqrt(np.mean(est_err ** 2)))}

@@ -39,5 +39,10 @@ def true_flight(run_dir: str | Path, truth_csv: str | Path, lost_threshold_m: fl
     worst = float(e[late].max()) if np.any(late) else None
     lost = worst is not None and worst > lost_threshold_m
     est_err = np.linalg.norm(truth[:, 4:7] - truth[:, 1:4], axis=1)
+    import json
+
+    run_outcome = json.loads((Path(run_dir) / "summary.json").read_text()).get("outcome") or ""
+    # the run's own verdict stands where it ended the flight early (a hand-over); the truth decides the rest
+    outcome = "lost" if lost else run_outcome if run_outcome.startswith(("handed_over", "lost")) else "tracked"
     return {"rms_10_30": _rms(t, e, 10.0, 30.0), "rms_40_60": _rms(t, e, 40.0, 60.0), "max_after_settle": worst,
-            "outcome": "lost" if lost else "tracked", "estimate_rms": float(np.sqrt(np.mean(est_err ** 2)))}
+            "outcome": outcome, "estimate_rms": float(np.sqrt(np.mean(est_err ** 2)))}

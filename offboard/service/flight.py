@@ -3,8 +3,12 @@
 Clocks: the reference clock is the vehicle's (``time_boot_ms`` since offboard entry: simbridge's scenario clock
 starts there too); wall time only measures the loop (realtime factor, deadline misses, telemetry rate) and the
 lockstep resend. A step is late (a deadline miss) when the state it acts on comes more than 1.5 expected periods
-after the previous one. If the vehicle leaves offboard (a pilot, a GCS, a failsafe) the loop stops flying, keeps
-the proof of life going, and on re-entry restarts the reference clock with a reset controller.
+after the previous one: the longer of the configured period and the stream's own (the running mean of its on-time
+gaps, so an autopilot that streams at 200 Hz is not late at every step). The controller integrates the measured
+interval between the states' vehicle times (``time_boot_ms``), so a skipped or late state never slows its clock: a
+gap of up to 0.1 s is integrated as it is, a longer one (a stalled link) as one nominal step; a state with no newer
+time than the last is not a fresh state and steps nothing.
+If the vehicle leaves offboard (a pilot, a GCS, a failsafe) the loop stops flying, keeps the proof of life going, and on re-entry restarts the reference clock with a reset controller.
 
 What it flies is a mission (:mod:`offboard.mission`), started at offboard entry from the vehicle's state there: its
 origin is where the vehicle is then (or the world's, for an absolute mission such as the paper's). The loop ends
@@ -44,6 +48,7 @@ MONITOR_EVERY_S = 5.0  # wall seconds between the loop's looks at its own rate a
 SKIPPED_WARN_FRACTION = 0.05  # more fresh states than this replaced unstepped: the loop cannot keep up
 LOCKSTEP_RESEND_S = 0.5  # a lockstep sim that has not answered for this long lost our setpoint: send it again
 LATE_FACTOR = 1.5  # a state later than this many expected periods after the previous one is a deadline miss
+STREAM_PERIOD_GAIN = 0.02  # the running mean of the stream's on-time gaps (its period) follows them this fast
 PROGRESS_EVERY = 5000  # steps between progress lines (5 s at 1 kHz)
 
 
@@ -80,6 +85,7 @@ class FlightLoop:
         self.out = None
         self.sp: WireSetpoint | None = None
         self.prev_t_s: float | None = None  # for deadline accounting; None after a (re)start
+        self.stream_period_s: float | None = None  # the running mean of the on-time gaps between states
         self.sent_wall_s = 0.0
         self.next_telemetry_s = 0.0
         self.wall_start_s: float | None = None
@@ -202,8 +208,13 @@ class FlightLoop:
         self.sent_wall_s = time.monotonic()
         lat.sent(self.sent_wall_s, out)
         step_ns = time.perf_counter_ns() - t_c0
-        if self.prev_t_s is not None and t - self.prev_t_s > LATE_FACTOR * self.expected_period_s:
-            self.deadline_misses += 1
+        if self.prev_t_s is not None:
+            gap = t - self.prev_t_s  # late against what the stream really gives (a 200 Hz estimate is not late)
+            if gap > LATE_FACTOR * max(self.expected_period_s, self.stream_period_s or gap):
+                self.deadline_misses += 1
+            else:
+                self.stream_period_s = gap if self.stream_period_s is None else \
+                    (1.0 - STREAM_PERIOD_GAIN) * self.stream_period_s + STREAM_PERIOD_GAIN * gap
         self.prev_t_s = t
         self.recorder.add(t, st, ref, out, step_ns, None if h == 0.0 else self._ahead_error(st, st_c, ref, ref_c))
         self.t_s, self.out, self.sp = t, out, sp

@@ -17,6 +17,8 @@ from .setpoints import finite
 __all__ = ["CommandsMixin"]
 
 
+# the state streams a [noise] state_rate_hz caps (ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED)
+STATE_STREAM_IDS = (M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
 # MESSAGE_INTERVAL interval_us is an int32: the longest interval SET_MESSAGE_INTERVAL can set (and report back)
 MAX_INTERVAL_US = 2**31 - 1
 
@@ -198,7 +200,11 @@ class CommandsMixin:
         elif us == 0:
             self.set_stream_interval(mid, self.default_interval_steps[mid])
         else:
-            self.set_stream_interval(mid, max(1, int(round(us * 1e-6 / self.vehicle.dt_s))))
+            steps = max(1, int(round(us * 1e-6 / self.vehicle.dt_s)))
+            rate = self.vehicle.cfg.noise.state_rate_hz  # [noise]: the autopilot's most (PX4 SITL: ~220 Hz)
+            if rate > 0 and mid in STATE_STREAM_IDS:
+                steps = max(steps, int(round(1.0 / rate / self.vehicle.dt_s)))
+            self.set_stream_interval(mid, steps)  # accepted, at the rate it can give (as PX4 does)
         return M.MAV_RESULT_ACCEPTED
 
     def cmd_get_message_interval(self, p: tuple) -> int:

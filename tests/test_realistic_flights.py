@@ -1,0 +1,52 @@
+"""Over MAVLink on the realistic estimate (issue 19), judged on the true flight (simbridge --truth).
+
+The airframe files stream a late, drifting, noisy estimate at 200 Hz with jitter; in lockstep each setpoint buys the
+gap to the next estimate (about 5 ms), so a 54 s flight is ~11,000 exchanges, not 54,000. The run's own RMS is the
+error against the estimate; these tests read simbridge's truth log (``offboard.report.truth``)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from offboard.report.truth import true_flight
+from service_procs import Proc, free_port
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _fly(tmp_path: Path, frame: str, output: str, controller: str = "ssnn-appc", extra=()) -> tuple[dict, dict]:
+    truth = tmp_path / "truth.csv"
+    args = ["--sim", "--lockstep", "--udp", free_port(), "--config", ROOT / "configs" / "airframes" / frame,
+            "--output", output, "--controller", controller, "--mission", "figure8", "--out", tmp_path / "run",
+            "--no-zenoh", f"--sim-args=--truth {truth}", *extra]
+    with Proc("offboard", args, tmp_path, "service", timeout_s=500) as svc:
+        code = svc.wait()
+    assert code == 0, svc.stderr[-3000:]
+    return json.loads((tmp_path / "run" / "summary.json").read_text()), true_flight(tmp_path / "run", truth)
+
+
+def test_x500_figure8_on_the_realistic_estimate_is_tracked_in_the_true_flight(tmp_path):
+    s, true = _fly(tmp_path, "x500.toml", "torque")
+    assert s["outcome"] == "tracked" and not s["nonfinite"] and s["envelope_violations"] == 0
+    assert 50.0 < s["sim_s"] < 60.0
+    # the estimate really was off (2 cm drift, 2 mm white) ...
+    assert 0.01 < true["estimate_rms"] < 0.1
+    # ... and the vehicle tracked anyway: as offline (0.03-0.06 m over seeds), well inside the 1 m loss bound
+    assert true["outcome"] == "tracked" and true["max_after_settle"] < 0.3
+    assert true["rms_10_30"] < 0.1 and true["rms_40_60"] < 0.1
+    # one exchange per estimate: about 200 Hz of simulated time, not 1 kHz
+    # (setpoints_sent also counts the stream before offboard and after the land marker: ~235 per flight second)
+    assert 180.0 < s["setpoints_sent"] / s["sim_s"] < 300.0, (s["setpoints_sent"], s["sim_s"])
+
+
+@pytest.mark.slow
+def test_through_the_stock_px4_loop_the_autopilot_overlay_tracks_the_realistic_estimate(tmp_path):
+    """attitude output through simbridge's stock PX4 loop with x500_autopilot.toml's 1.0 m floors (issue 20 is
+    the one that narrows them): tracked on the true flight, at the accuracy the noiseless run has (0.12 / 0.40-0.49
+    m in the README), not better."""
+    s, true = _fly(tmp_path, "x500_autopilot.toml", "attitude")
+    assert s["outcome"] == "tracked" and not s["nonfinite"]
+    assert true["outcome"] == "tracked" and true["max_after_settle"] < 1.0

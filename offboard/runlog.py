@@ -105,8 +105,11 @@ def summarize(res: SimulationResult) -> dict:
                                               ("attitude", mx.attitude, ATTITUDE_AXES))}
     n = mx.n
     m = res.cfg.model
-    sim_s = n * res.dt_s
     final = mx.final
+    sim_s = n * res.dt_s  # one step a plant step; with a slower state stream ([noise] state_rate_hz) the flown time:
+    last_t = final[0] if final else None
+    if last_t is not None and last_t + res.dt_s > sim_s + 1e-9:
+        sim_s = last_t + res.dt_s
     tracking = mx.outcome(res.nonfinite)
     summary = {
         "controller": res.controller,

@@ -18,6 +18,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _fly(tmp_path: Path, frame: str, output: str, controller: str = "ssnn-appc", extra=()) -> tuple[dict, dict]:
+    tmp_path.mkdir(parents=True, exist_ok=True)
     truth = tmp_path / "truth.csv"
     args = ["--sim", "--lockstep", "--udp", free_port(), "--config", ROOT / "configs" / "airframes" / frame,
             "--output", output, "--controller", controller, "--mission", "figure8", "--out", tmp_path / "run",
@@ -50,3 +51,36 @@ def test_through_the_stock_px4_loop_the_autopilot_overlay_tracks_the_realistic_e
     s, true = _fly(tmp_path, "x500_autopilot.toml", "attitude")
     assert s["outcome"] == "tracked" and not s["nonfinite"]
     assert true["outcome"] == "tracked" and true["max_after_settle"] < 1.0
+
+
+@pytest.mark.slow
+def test_in_real_time_beside_two_cpu_bound_processes_figure8_tracks_as_in_lockstep(tmp_path):
+    """Issue 19: figure8 on x500 with the realistic estimate, in real time, while two CPU-bound processes (started
+    and ended here, by PID) compete for this machine's cores: tracked on the true flight, its RMS within 1.5x of the
+    same flight in lockstep. The hogs are niced (as a desktop's background work is), the service and simbridge
+    are not."""
+    import subprocess
+    import sys
+
+    _, lock = _fly(tmp_path / "lockstep", "x500.toml", "torque")
+    hogs = [subprocess.Popen([sys.executable, "-c", "import time\nt = time.monotonic()\n"
+                              "while time.monotonic() - t < 240: pass"], preexec_fn=lambda: __import__("os").nice(5))
+            for _ in range(2)]
+    try:
+        truth = tmp_path / "rt" / "truth.csv"
+        (tmp_path / "rt").mkdir()
+        args = ["--sim", "--udp", free_port(), "--config", ROOT / "configs" / "airframes" / "x500.toml", "--output",
+                "torque", "--mission", "figure8", "--out", tmp_path / "rt" / "run", "--no-zenoh",
+                f"--sim-args=--truth {truth}"]
+        with Proc("offboard", args, tmp_path / "rt", "service", timeout_s=240) as svc:
+            code = svc.wait()
+        assert all(h.poll() is None for h in hogs), "the CPU-bound processes ran through the flight"
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait(timeout=10)
+    assert code == 0, svc.stderr[-3000:]
+    rt = true_flight(tmp_path / "rt" / "run", truth)
+    assert rt["outcome"] == "tracked", (rt, svc.stderr[-2000:])
+    for w in ("rms_10_30", "rms_40_60"):
+        assert rt[w] <= 1.5 * lock[w], (w, rt[w], lock[w])

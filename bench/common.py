@@ -120,7 +120,7 @@ def service_cmd(out_dir: Path, output: str = "torque", lockstep: bool = True, du
 def run_service(cmd: list[str], env: dict | None = None, timeout_s: float = 900.0, lost_ok: bool = False) -> dict:
     """Run one service (which starts and ends its own simbridge); its summary.json, plus ``process_wall_s``,
     ``launch_unix_s`` and ``exit_code``. Raises RuntimeError with the end of stderr if it failed (``lost_ok``: not
-    when the vehicle was lost in flight, exit 2 with a summary: that is a result)."""
+    when the vehicle was lost or handed over in flight, exit 2 or 1 with a summary: that is a result)."""
     out_dir = Path(cmd[cmd.index("--out") + 1])
     launch = time.time()
     t0 = time.perf_counter()
@@ -128,7 +128,7 @@ def run_service(cmd: list[str], env: dict | None = None, timeout_s: float = 900.
                           env=None if env is None else {**os.environ, **env})
     total = time.perf_counter() - t0
     summary = out_dir / "summary.json"
-    if proc.returncode != 0 and not (lost_ok and proc.returncode == 2 and summary.exists()):
+    if proc.returncode != 0 and not (lost_ok and proc.returncode in (1, 2) and summary.exists()):
         raise RuntimeError(f"{' '.join(cmd[2:])}: exit {proc.returncode}\n{proc.stderr[-3000:]}")
     s = json.loads(summary.read_text())
     s["process_wall_s"], s["launch_unix_s"], s["stderr"], s["exit_code"] = total, launch, proc.stderr, proc.returncode

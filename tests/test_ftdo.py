@@ -157,3 +157,30 @@ def test_rejects_invalid_exponents(cfg):
         FiniteTimeDOController(replace(cfg, ftdo__alpha_p=2.0))
     with pytest.raises(ValueError):
         FiniteTimeDOController(cfg, reaching_power="bogus")
+
+
+def test_ftdo_integrates_the_measured_interval_so_a_slower_stream_does_not_slow_its_clock():
+    """Issue 19: at a 200 Hz state stream each step is 5 ms, not the scenario's 1 ms. The observers and the
+    desired-attitude differentiator advance by the time that passed: after 40 ms the filtered desired attitude is
+    where the 1 kHz run has it (it used to lag 5x: its clock ran at a fifth of the vehicle's)."""
+    from offboard.config import load_config
+    from offboard.control.ftdo import FiniteTimeDOController
+    from offboard.control.types import Reference, VehicleState
+    from offboard.paths import CONFIG_DIR
+
+    cfg = load_config(CONFIG_DIR / "paper.toml")
+
+    def x1_after(step_s: float) -> np.ndarray:
+        c = FiniteTimeDOController(cfg)
+        st, ref = VehicleState(), Reference()
+        st.position_m[:] = [0.0, 0.0, 1.0]
+        ref.position_m[:] = [0.0, 0.0, 1.0]
+        c.update(0.0, st, ref)  # level: the differentiator starts at no tilt
+        ref.position_m[:] = [0.5, 0.0, 1.0]  # then a step: a tilt is asked for, the differentiator follows it
+        for k in range(1, int(round(0.04 / step_s)) + 1):
+            c.update(k * step_s, st, ref)
+        return c.x1.copy()
+
+    fast, slow = x1_after(0.001), x1_after(0.005)
+    assert np.linalg.norm(fast) > 1e-3
+    np.testing.assert_allclose(slow, fast, rtol=0.15, atol=1e-4)

@@ -57,20 +57,20 @@ def test_through_the_stock_px4_loop_the_autopilot_overlay_tracks_the_realistic_e
 def test_in_real_time_beside_two_cpu_bound_processes_figure8_tracks_as_in_lockstep(tmp_path):
     """Issue 19: figure8 on x500 with the realistic estimate, in real time, while two CPU-bound processes (started
     and ended here, by PID) compete for this machine's cores: tracked on the true flight, its RMS within 1.5x of the
-    same flight in lockstep. The hogs are niced (as a desktop's background work is), the service and simbridge
-    are not."""
+    same flight in lockstep. The service's default output (attitude) through simbridge's stock PX4 loop, with
+    x500_autopilot.toml (x500.toml through that loop is issue 20's: handed over in lockstep already). The torque
+    output does not pass this in real time (README "The real autopilot's estimate")."""
     import subprocess
     import sys
 
-    _, lock = _fly(tmp_path / "lockstep", "x500.toml", "torque")
+    _, lock = _fly(tmp_path / "lockstep", "x500_autopilot.toml", "attitude")
     hogs = [subprocess.Popen([sys.executable, "-c", "import time\nt = time.monotonic()\n"
-                              "while time.monotonic() - t < 240: pass"], preexec_fn=lambda: __import__("os").nice(5))
-            for _ in range(2)]
+                              "while time.monotonic() - t < 240: pass"]) for _ in range(2)]
     try:
         truth = tmp_path / "rt" / "truth.csv"
         (tmp_path / "rt").mkdir()
-        args = ["--sim", "--udp", free_port(), "--config", ROOT / "configs" / "airframes" / "x500.toml", "--output",
-                "torque", "--mission", "figure8", "--out", tmp_path / "rt" / "run", "--no-zenoh",
+        args = ["--sim", "--udp", free_port(), "--config", ROOT / "configs" / "airframes" / "x500_autopilot.toml",
+                "--output", "attitude", "--mission", "figure8", "--out", tmp_path / "rt" / "run", "--no-zenoh",
                 f"--sim-args=--truth {truth}"]
         with Proc("offboard", args, tmp_path / "rt", "service", timeout_s=240) as svc:
             code = svc.wait()

@@ -254,13 +254,29 @@ class FiniteTimeDOController:
         self.out = ControlOutput()
         self.steps = 0
         self._initialised = False
+        self._t_prev: float | None = None
+        self._dt = self._phi_dt = self.dt_s  # the step of this update (s), and the one phi_td was made for
+        self.phi_td = reference_differentiator_matrix(self.w, self.dt_s)
 
     def internals(self) -> Internals:
         """Every internal, current (this controller copies them on every step)."""
         return self.out.internals
 
+    MAX_DT_S = 0.1  # a gap longer than this (a stalled link) is integrated as dt_s, not as one huge step
+
     def update(self, t_s: float, state: VehicleState, ref: Reference) -> ControlOutput:
-        """One step, in the order of the module docstring."""
+        """One step, in the order of the module docstring. The step is the measured interval since the previous
+        call (the first call, a gap of 0 or over ``MAX_DT_S``: ``dt_s``; within 1 ns of ``dt_s``: ``dt_s`` itself,
+        so the paper's 1 kHz run is the fixed-step one bit for bit); the observers' coming step is taken to be the
+        same (the stream's period)."""
+        if self._t_prev is not None:
+            gap = t_s - self._t_prev
+            if 0.0 < gap <= self.MAX_DT_S:
+                self._dt = self.dt_s if abs(gap - self.dt_s) < 1e-9 else gap
+        self._t_prev = t_s
+        if self._dt != self._phi_dt:
+            self.phi_td = reference_differentiator_matrix(self.w, self._dt)
+            self._phi_dt = self._dt
         self._observer_start(state)
         tau_f = self._trajectory_loop(t_s, state, ref)
         tau_f = self._attitude_loop(t_s, state, tau_f)
@@ -338,7 +354,7 @@ class FiniteTimeDOController:
         exc[0] = tau_f - out.thrust_N
         np.subtract(tau, out.torque_N_m, out=exc[1:])
         np.not_equal(exc, 0.0, out=out.saturated)
-        env.advance(exc, self.dt_s)
+        env.advance(exc, self._dt)
         out.euler_rate_command_rad_s[:] = self.x2
         ins.desired_euler_filtered_rad[:] = self.x1
         ins.rho[:] = env.rho
@@ -353,4 +369,4 @@ class FiniteTimeDOController:
         thrust_acceleration(out.thrust_N, state.euler_rad, self.mass, self.gravity, self._acc)
         b[:3] = self._acc
         np.divide(out.torque_N_m, self.J, out=b[3:])
-        observer_step(self.z, self._y, b, self.alpha, self.observer_gains, self.dt_s, self.printed_observer)
+        observer_step(self.z, self._y, b, self.alpha, self.observer_gains, self._dt, self.printed_observer)

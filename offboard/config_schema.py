@@ -317,6 +317,9 @@ class ServiceConfig:
     command_ack_timeout_s: float = 0.3  # an arm / mode request's ACK is waited for this long (no setpoints meanwhile)
     reentry_timeout_s: float = 60.0  # after the vehicle leaves offboard, wait this long for it to re-enter
     state_rate_hz: float = 1000.0  # ATTITUDE and LOCAL_POSITION_NED rate asked of the vehicle in real time
+    min_state_rate_hz: float = 20.0  # a refused rate request steps down (x0.8) to no lower than this
+    ready_timeout_s: float = 120.0  # before arming: wait this long for the estimator and local position
+    arm_timeout_s: float = 30.0  # arming is retried (about 1 Hz) while prearm checks settle, this long
     telemetry_rate_hz: float = 50.0  # Zenoh publishing rate, apart from the control loop
     zenoh_prefix: str = "ssnn_appc"  # keys are <prefix>/<vehicle>/...
     land_timeout_s: float = 120.0  # after a mission's land marker: LAND must end in a disarm within this

@@ -15,6 +15,8 @@ from ..mavlink.protocol import (GUID_OPTIONS_THRUST, CopterMode, M, PX4Mode, cop
                                 px4_unpack)
 from .decoder import VehicleInfo
 from .link import LinkError
+from . import readiness
+from .readiness import EstimatorWatch
 
 if TYPE_CHECKING:
     from .session import Session
@@ -47,6 +49,29 @@ class AutopilotDialect:
         """Ask for the mode to hand the vehicle back in; (MAV_RESULT, what was asked for)."""
         raise NotImplementedError
 
+    @staticmethod
+    def get_ready(s: Session, watch: EstimatorWatch) -> None:
+        """Real time (issue 22): the estimator report asked for, the vehicle's estimator and local position waited
+        for, and the stream rates it really gives measured: the flight loop runs on them (:mod:`.readiness`)."""
+        readiness.request_reports(s, watch)
+        readiness.wait_ready(s, watch)
+        rates = readiness.measure_rates(s, watch)
+        att, lpos = rates["ATTITUDE"], rates["LOCAL_POSITION_NED"]
+        if att > 0:
+            s.state_rate_hz = att
+        s.say(f"the vehicle streams ATTITUDE at {att:.0f} Hz and LOCAL_POSITION_NED at {lpos:.0f} Hz (of its "
+              f"clock; asked {s.cfg.service.state_rate_hz:g} Hz): the controller steps on each ATTITUDE")
+
+    @staticmethod
+    def arm(s: Session, watch: EstimatorWatch) -> None:
+        """Arm: in lockstep (the built-in sim) with the usual retries; in real time politely, while the prearm
+        checks settle (:func:`.readiness.arm`)."""
+        if s.lockstep:
+            link, ack_s = s.link, s.cfg.service.command_ack_timeout_s
+            s.with_retries("arm", lambda: link.arm(True, on_message=s.on_message, timeout_s=ack_s))
+        else:
+            readiness.arm(s, watch)
+
     def leave(self, s: Session, land: bool) -> None:
         """Hold (or land), and disarm if on the ground. May raise OSError / LinkError (the caller says so)."""
         r, asked = self.request_hold(s, land)
@@ -69,16 +94,19 @@ class PX4Dialect(AutopilotDialect):
         return px4_unpack(custom_mode) == _PX4_OFFBOARD  # (asked every step)
 
     def preflight(self, s: Session) -> int:
+        watch = EstimatorWatch(self.name)
         if not s.lockstep:  # (lockstep answers every setpoint with the state anyway)
-            rate = s.cfg.service.state_rate_hz
-            for mid, r in s.request_stream_rates():
-                s.say(f"SET_MESSAGE_INTERVAL({mid}, {rate:g} Hz) answered {r}; flying at the vehicle's own "
-                      "stream rate")
+            try:
+                readiness.negotiate_rates(s)
+            except LinkError as exc:  # PX4 streams on its own: fly on what it streams
+                s.say(f"{exc}; flying at the vehicle's own stream rate")
         s.wait_first_state()
+        if not s.lockstep:
+            self.get_ready(s, watch)
         self._prove_life(s)
-        link, ack_s = s.link, s.cfg.service.command_ack_timeout_s  # (no setpoint goes out while it waits)
-        s.with_retries("arm", lambda: link.arm(True, on_message=s.on_message, timeout_s=ack_s))
+        self.arm(s, watch)
         s.took_over = True
+        link, ack_s = s.link, s.cfg.service.command_ack_timeout_s  # (no setpoint goes out while it waits)
         s.with_retries("OFFBOARD", lambda: link.request_px4_mode(PX4Mode.OFFBOARD, on_message=s.on_message,
                                                                   timeout_s=ack_s))
         return s.decoder.att_ms  # the reference clock starts at offboard entry
@@ -117,21 +145,23 @@ class ArduPilotDialect(AutopilotDialect):
         return custom_mode == CopterMode.GUIDED_NOGPS
 
     def preflight(self, s: Session) -> int:
-        for mid, r in s.request_stream_rates():
-            s.say(f"SET_MESSAGE_INTERVAL({mid}) answered {r}")
+        watch = EstimatorWatch(self.name)
+        readiness.negotiate_rates(s)  # (it streams nothing unasked: a refusal of every rate is an error)
         # the landed state is watched in flight (a crash); ArduCopter streams EXTENDED_SYS_STATE only on request
         r = s.link.set_message_interval(M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, LANDED_STATE_RATE_HZ,
                                         on_message=s.on_message)
         if r != M.MAV_RESULT_ACCEPTED:
             s.say(f"EXTENDED_SYS_STATE answered {r}: the landed state is not watched, only the armed state")
         self._ensure_real_thrust(s)
+        if not s.lockstep:  # a real ArduCopter: ~42 s of its time from boot to a position (readiness)
+            self.get_ready(s, watch)
         # ArduPilot takes attitude setpoints only in GUIDED_NOGPS and needs no proof of life: enter it, arm, then
         # the first setpoints (which, in lockstep, are also what starts the vehicle's clock)
         link, ack_s = s.link, s.cfg.service.command_ack_timeout_s  # (no setpoint goes out while it waits)
         s.with_retries("GUIDED_NOGPS", lambda: link.request_ap_mode(CopterMode.GUIDED_NOGPS, on_message=s.on_message,
                                                                      timeout_s=ack_s))
         s.took_over = True
-        s.with_retries("arm", lambda: link.arm(True, on_message=s.on_message, timeout_s=ack_s))
+        self.arm(s, watch)
         entry_ms = s.decoder.att_ms if s.decoder.att_ms >= 0 else None
         s.wait_first_state()
         # in lockstep the clock stood still until our first setpoint: the mode was entered one period earlier

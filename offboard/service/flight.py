@@ -103,6 +103,8 @@ class FlightLoop:
         """Fly until the duration is flown or the user asks to stop; LinkError if the vehicle is lost."""
         s = self.session
         self.t0_ms = t0_ms
+        if not s.lockstep:  # the rate the vehicle really streams, measured in preflight (readiness.measure_rates)
+            self.expected_period_s = max(s.period_s, 1.0 / s.state_rate_hz)
         self.wall_start_s = self.next_telemetry_s = time.monotonic()
         self._monitor_s = self.wall_start_s + MONITOR_EVERY_S
         self._seen = self._counts()

@@ -84,6 +84,9 @@ class Session:
         self.airborne = False  # the vehicle said IN_AIR since offboard entry (then ON_GROUND is a crash)
         self.latency = LatencyCompensator(cfg, encoder.mode, lockstep)  # the link's delay: measured, compensated
         self.timesync_answered = 0  # the vehicle's own TIMESYNC requests we answered
+        # the ATTITUDE rate the vehicle really streams (Hz of its clock; readiness.measure_rates): the flight
+        # loop's expected period in real time. Until it is measured, what was asked
+        self.state_rate_hz = cfg.service.state_rate_hz
 
     def say(self, text: str) -> None:
         self.console.say(text)
@@ -210,18 +213,6 @@ class Session:
         raise LinkError(f"{what} refused by the vehicle; see its messages above")
 
     # -- helpers for the dialects ------------------------------------------------------------------------------
-    def request_stream_rates(self) -> list[tuple[int, int]]:
-        """Ask for ATTITUDE and LOCAL_POSITION_NED at ``[service] state_rate_hz``; (message id, result) of refusals."""
-        refused = []
-        for mid in (M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
-            for _ in range(self.cfg.service.mode_retries):  # no answer (-1: the request or its ACK was lost): again
-                r = self.link.set_message_interval(mid, self.cfg.service.state_rate_hz, on_message=self.on_message)
-                if r != -1:
-                    break
-            if r != M.MAV_RESULT_ACCEPTED:
-                refused.append((mid, r))
-        return refused
-
     def check_in_flight(self) -> None:
         """Raise VehicleLost if the vehicle, which this service flies, disarmed (a crash detector, a failsafe or a
         pilot: not this service) or, having flown, says it is on the ground (a crash or a forced landing). Both

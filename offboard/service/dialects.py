@@ -24,6 +24,8 @@ if TYPE_CHECKING:
 __all__ = ["AutopilotDialect", "PX4Dialect", "ArduPilotDialect", "dialect_for"]
 
 LANDED_STATE_RATE_HZ = 2.0  # EXTENDED_SYS_STATE asked of ArduCopter (PX4 streams it at 1 Hz by default)
+ARMING_DELAY_S = 2.0  # ArduCopter's ARMING_DELAY_SEC (AP_Arming_Copter, fixed): motors off this long after arming
+SPOOL_MARGIN_S = 0.25  # OURS: on top of the arming delay and MOT_SPOOL_TIME, before the mission clock starts
 
 
 _PX4_OFFBOARD = PX4Mode.OFFBOARD.main_sub  # (main, sub) of OFFBOARD
@@ -153,8 +155,10 @@ class ArduPilotDialect(AutopilotDialect):
         if r != M.MAV_RESULT_ACCEPTED:
             s.say(f"EXTENDED_SYS_STATE answered {r}: the landed state is not watched, only the armed state")
         self._ensure_real_thrust(s)
+        spool_s = None
         if not s.lockstep:  # a real ArduCopter: ~42 s of its time from boot to a position (readiness)
             self.get_ready(s, watch)
+            spool_s = self._spool_time(s)
         # ArduPilot takes attitude setpoints only in GUIDED_NOGPS and needs no proof of life: enter it, arm, then
         # the first setpoints (which, in lockstep, are also what starts the vehicle's clock)
         link, ack_s = s.link, s.cfg.service.command_ack_timeout_s  # (no setpoint goes out while it waits)
@@ -162,10 +166,25 @@ class ArduPilotDialect(AutopilotDialect):
                                                                      timeout_s=ack_s))
         s.took_over = True
         self.arm(s, watch)
+        if spool_s is not None:
+            readiness.spool_up(s, spool_s)
         entry_ms = s.decoder.att_ms if s.decoder.att_ms >= 0 else None
         s.wait_first_state()
         # in lockstep the clock stood still until our first setpoint: the mode was entered one period earlier
         return entry_ms if entry_ms is not None else s.decoder.att_ms - int(round(s.period_s * 1000))
+
+    @staticmethod
+    def _spool_time(s: Session) -> float | None:
+        """How long (its time) an ArduCopter takes from arming to thrust: its fixed arming delay (ARMING_DELAY_SEC,
+        2 s: the motors stay off) plus MOT_SPOOL_TIME (ground idle to full range). None for a vehicle without
+        MOT_SPOOL_TIME (simbridge: thrust at once)."""
+        spool = s.link.read_param("MOT_SPOOL_TIME", on_message=s.on_message)
+        if spool is None:
+            return None
+        total = ARMING_DELAY_S + max(0.0, float(spool)) + SPOOL_MARGIN_S
+        s.say(f"ArduCopter spools up after arming: {ARMING_DELAY_S:g} s arming delay + MOT_SPOOL_TIME {spool:g} s; "
+              f"the mission starts {total:g} s (its time) after arming")
+        return total
 
     @staticmethod
     def _ensure_real_thrust(s: Session) -> None:

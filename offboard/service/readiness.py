@@ -26,6 +26,7 @@ Not in lockstep: the built-in sim's lockstep clock stands still until the first 
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from typing import TYPE_CHECKING
 
@@ -36,7 +37,7 @@ if TYPE_CHECKING:
     from .session import Session
 
 __all__ = ["EstimatorWatch", "estimator_missing", "negotiate_rates", "request_reports", "wait_ready",
-           "measure_rates", "arm", "RATE_STEP"]
+           "measure_rates", "arm", "spool_up", "RATE_STEP", "SPOOL_THRUST"]
 
 RATE_STEP = 0.8  # a refused stream rate is asked again at this times the rate (1000 -> 800 -> ... -> 328 Hz)
 PROGRESS_EVERY_S = 5.0  # wall seconds between the progress lines of the readiness wait
@@ -46,6 +47,8 @@ REPORT_RATE_HZ = 2.0  # EKF_STATUS_REPORT / ESTIMATOR_STATUS and (ArduPilot) SYS
 MEASURE_VEHICLE_S = 1.0  # the stream rates are measured over this much of the vehicle's time ...
 MEASURE_WALL_S = 3.0  # ... or this much wall time, whichever ends first
 ARM_RETRY_S = 1.0  # between two arm requests while prearm checks settle (ArduPilot runs them at 1 Hz)
+SPOOL_THRUST = 0.05  # OURS: thrust (0..1) sent while the motors spool up: positive (ArduCopter's guided angle mode
+# takes positive thrust as "take off" and spools to full range), far below hover (~0.37): the vehicle stays down
 
 # EKF_STATUS_FLAGS (ArduPilot EKF_STATUS_REPORT) and ESTIMATOR_STATUS_FLAGS (PX4 ESTIMATOR_STATUS): the same bits
 NEEDED = ((M.EKF_ATTITUDE, "attitude"), (M.EKF_VELOCITY_HORIZ, "horizontal velocity"),
@@ -266,4 +269,21 @@ def _keep_alive(s: "Session", watch: EstimatorWatch, duration_s: float) -> None:
         if s.decoder.fresh(s.lockstep):
             s.take_state()
         s.send_neutral()
+        s.watchdog.check()
+
+
+def spool_up(s: "Session", duration_s: float) -> None:
+    """After arming, before the mission clock starts: ``duration_s`` of the vehicle's time (at most 3 times that
+    plus 2 s of wall time) of level setpoints at the present yaw with ``SPOOL_THRUST``, so that the motors are at
+    full range when the mission's take-off asks for thrust (ArduCopter: 2 s of arming delay, then MOT_SPOOL_TIME;
+    flown without it, the take-off reference climbed 2.5 m while the vehicle sat at full thrust on the ground, and
+    the controller wound up to 280 N of demand)."""
+    start_ms, end_wall = s.decoder.att_ms, time.monotonic() + 3.0 * duration_s + 2.0
+    while (s.decoder.att_ms - start_ms) < duration_s * 1000.0 and time.monotonic() < end_wall:
+        s.check_stop()
+        _receive(s, None, 0.02)
+        if s.decoder.fresh(s.lockstep):
+            s.take_state()
+        sp = s.encoder.neutral(max(s.decoder.att_ms, 0), s.decoder.yaw_paper_rad)
+        s.send(dataclasses.replace(sp, thrust01=SPOOL_THRUST))
         s.watchdog.check()

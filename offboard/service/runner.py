@@ -299,6 +299,10 @@ class ServiceRun:
             "latency": {**s.latency.report(), "timesync_requests_answered": s.timesync_answered},
             "cpu_s": self.cpu_s,  # the service's CPU over the loop (user + system, all threads): cost per step
             "lockstep_cpu": self.lockstep_cpu,  # the CPU the lockstep pair shared (None: not pinned)
+            # the vehicle's time_boot_ms (ms) at the reference clock's zero (offboard entry, or the last re-entry):
+            # what maps controller.csv's t_s onto the vehicle's clock (and its tlog, issue 22's truth)
+            "reference_zero_boot_ms": f.t0_ms,
+            "stream_rate_hz": s.state_rate_hz,  # the ATTITUDE rate flown on (measured in real time; asked in lockstep)
         }
 
 

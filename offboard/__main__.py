@@ -106,7 +106,10 @@ def _add_service_args(svc) -> None:
     svc.add_argument("--control-rate", type=float, metavar="HZ",
                      help="in lockstep: the control period of sim and controller (default 1 / the scenario dt = "
                           "1000 Hz). In real time the controller steps once per fresh state message; it asks the "
-                          "vehicle for ATTITUDE and LOCAL_POSITION_NED at [service] state_rate_hz (1000 Hz)")
+                          "vehicle for ATTITUDE and LOCAL_POSITION_NED at [service] state_rate_hz (1000 Hz), lower "
+                          "on a refusal (x0.8, down to min_state_rate_hz), and flies on the rate it then measures. "
+                          "Before arming a real autopilot it waits for its EKF and local position ([service] "
+                          "ready_timeout_s, 120 s) and retries arming while prearm checks settle (arm_timeout_s)")
     svc.add_argument("--out", metavar="DIR", help="run folder (default runs/flight-<time>)")
     svc.add_argument("--sysid", type=int, help="fly this system id (default: the first autopilot heard; with "
                                                "--sim also the sim's sysid)")

@@ -88,8 +88,6 @@ def find_px4() -> Found:
                                     "PX4_SITL to the folder of run_sih.sh)", where=where)
     if not (folder / "etc").is_dir():
         return Found("px4", why=f"no etc/ in {folder}", where=where)
-    if shutil.which("bc") is None:
-        return Found("px4", why="PX4's start script needs bc for a speed factor; bc is not installed", where=where)
     return Found("px4", script, where=where)
 
 
@@ -186,6 +184,11 @@ def arducopter(found: Found, speedup: float = 1.0, port: int | None = None, extr
            f"-I{inst}", "-w", "--home", home, "--serial0", f"udpclient:127.0.0.1:{port}",
            "--serial1", "none", "--serial2", "none", *extra]
     return Sitl("arducopter", port, speedup, cmd, dict(os.environ), work, inst)
+
+
+def px4_speedup(wanted: float) -> float:
+    """PX4's start script needs ``bc`` for a speed factor: ``wanted`` where bc is installed, else 1 (real time)."""
+    return wanted if shutil.which("bc") is not None else 1.0
 
 
 def px4(found: Found, speedup: float = 1.0) -> Sitl:

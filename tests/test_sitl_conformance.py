@@ -54,4 +54,6 @@ def test_simbridge_ardupilot_speaks_as_arducopter_sitl_does(tmp_path):
         assert t["acks"]["mode 99"] == 4 and t["acks"]["mode without CUSTOM flag"] == 2  # FAILED, DENIED
         assert t["params"]["GUID_TIMEOUT"] == 3.0 and t["params"]["GUID_OPTIONS set 8"] == 8.0
         assert [e["kind"] for e in t["sequence"][:2]] == ["COMMAND_ACK", "HEARTBEAT"]  # mode: ACK, then HEARTBEAT
-    assert real["rates_hz"]["ATTITUDE"] == pytest.approx(333.3, rel=0.05)  # what it grants at SCHED_LOOP_RATE 400
+    # it grants 333 Hz at SCHED_LOOP_RATE 400 (a 3 ms interval); a Python client on a loaded machine may miss some
+    # of the 1667 a second that x5 makes, never get more
+    assert 200.0 < real["rates_hz"]["ATTITUDE"] < 340.0

@@ -1,9 +1,9 @@
 """The service against the real PX4 SITL with SIH (issue 22): PX4's own firmware, its SIH physics and EKF2.
 
 Found through ``PX4_SITL`` or ``<repo>/../shared/sitl/px4/`` (tests/sitl.py); skipped, with the reason, where it is
-absent. PX4 runs lockstep with SIH at ``PX4_SIM_SPEED_FACTOR`` 5 (measured 4.9x), in a fresh PX4_WORKDIR, on the
-first instance whose ports are free; nothing is relaxed (no parameter is changed). Judged by PX4's ground truth
-(HIL_STATE_QUATERNION), not by what the service saw.
+absent. PX4 runs lockstep with SIH at ``PX4_SIM_SPEED_FACTOR`` 5 (measured 4.9x; 1 without ``bc``), in a fresh
+PX4_WORKDIR, on the first instance whose ports are free; nothing is relaxed (no parameter is changed). Judged by
+PX4's ground truth (HIL_STATE_QUATERNION), not by what the service saw.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from service_procs import Proc
 FOUND = sitl.find_px4()
 pytestmark = pytest.mark.skipif(bool(FOUND.why), reason=FOUND.why or "PX4 SITL present")
 
-SPEEDUP = 5.0
+SPEEDUP = sitl.px4_speedup(5.0)  # (real time where bc, which PX4's start script needs for a factor, is missing)
 CONFIG = "configs/airframes/sih_autopilot.toml"
 FLIGHT_TIMEOUT_S = 240.0  # wall (a cold kernel cache compiles the controller first: ~60 s)
 

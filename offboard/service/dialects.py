@@ -26,6 +26,7 @@ __all__ = ["AutopilotDialect", "PX4Dialect", "ArduPilotDialect", "dialect_for"]
 LANDED_STATE_RATE_HZ = 2.0  # EXTENDED_SYS_STATE asked of ArduCopter (PX4 streams it at 1 Hz by default)
 ARMING_DELAY_S = 2.0  # ArduCopter's ARMING_DELAY_SEC (AP_Arming_Copter, fixed): motors off this long after arming
 SPOOL_MARGIN_S = 0.25  # OURS: on top of the arming delay and MOT_SPOOL_TIME, before the mission clock starts
+SPOOL_READS = 2  # MOT_SPOOL_TIME is asked this many times (1 s each) before the vehicle is taken to have none
 
 
 _PX4_OFFBOARD = PX4Mode.OFFBOARD.main_sub  # (main, sub) of OFFBOARD
@@ -178,7 +179,11 @@ class ArduPilotDialect(AutopilotDialect):
         """How long (its time) an ArduCopter takes from arming to thrust: its fixed arming delay (ARMING_DELAY_SEC,
         2 s: the motors stay off) plus MOT_SPOOL_TIME (ground idle to full range). None for a vehicle without
         MOT_SPOOL_TIME (simbridge: thrust at once)."""
-        spool = s.link.read_param("MOT_SPOOL_TIME", on_message=s.on_message)
+        spool = None
+        for _ in range(SPOOL_READS):
+            spool = s.link.read_param("MOT_SPOOL_TIME", on_message=s.on_message)
+            if spool is not None:
+                break
         if spool is None:
             return None
         total = ARMING_DELAY_S + max(0.0, float(spool)) + SPOOL_MARGIN_S
@@ -190,7 +195,11 @@ class ArduPilotDialect(AutopilotDialect):
     def _ensure_real_thrust(s: Session) -> None:
         """GUID_OPTIONS bit 3 set: SET_ATTITUDE_TARGET thrust is thrust, not a climb rate."""
         link = s.link
-        opt = link.read_param("GUID_OPTIONS", on_message=s.on_message)
+        opt = None
+        for _ in range(s.cfg.service.mode_retries):  # (a lost request or answer: ask again)
+            opt = link.read_param("GUID_OPTIONS", on_message=s.on_message)
+            if opt is not None:
+                break
         if opt is None:
             s.say("GUID_OPTIONS could not be read; assuming thrust is real thrust")
         elif not (int(opt) & GUID_OPTIONS_THRUST):

@@ -80,6 +80,8 @@ def find_px4() -> Found:
     env = os.environ.get("PX4_SITL")
     where = f"PX4_SITL={env}" if env else str(SHARED_SITL / "px4")
     base = Path(env) if env else SHARED_SITL / "px4"
+    if not base.exists():
+        return Found("px4", why=f"no PX4 SITL (SIH) at {base} (set PX4_SITL to the folder of run_sih.sh)", where=where)
     script = base / "run_sih.sh" if base.is_dir() else base
     folder = script.parent
     for need in (script, folder / "bin" / "px4"):

@@ -314,7 +314,8 @@ def judge_by_truth(run_dir: Path) -> dict:
     controller.csv row, the true displacement since offboard entry against the reference's, (truth(t) - truth(0))
     - (ref(t) - ref(0)) (so the estimator's offset on the ground cancels). {"rms_m": {window: RMS of the error
     norm}, "max_after_settle_m", "tracked" (the summary's own rule: the error stays under lost_threshold_m after
-    settle_s), "rows", "climb_m" (highest true altitude over the start), "end_height_m"}."""
+    settle_s), "estimate_rms_m" (how far the estimate the service flew on was from the truth, the same way), "rows",
+    "climb_m" (highest true altitude over the start), "end_height_m"}."""
     import csv
     import json
 
@@ -326,13 +327,14 @@ def judge_by_truth(run_dir: Path) -> dict:
     if len(truth) < 10:
         raise AssertionError(f"no simulator truth in {run_dir / 'flight.tlog'} ({len(truth)} samples)")
     with open(run_dir / "controller.csv") as f:
-        rows = [(float(r["t_s"]), float(r["ref_pos_x"]), float(r["ref_pos_y"]), float(r["ref_pos_z"]))
-                for r in csv.DictReader(f)]
-    ref = np.array(rows)
+        rows = [(float(r["t_s"]), float(r["ref_pos_x"]), float(r["ref_pos_y"]), float(r["ref_pos_z"]),
+                 float(r["pos_x"]), float(r["pos_y"]), float(r["pos_z"])) for r in csv.DictReader(f)]
+    ref, est = np.array(rows)[:, :4], np.array(rows)[:, 4:]
     tt = zero_s + ref[:, 0]
     pos = np.stack([np.interp(tt, truth[:, 0], truth[:, k]) for k in (1, 2, 3)], axis=1)
     true0 = np.array([np.interp(zero_s, truth[:, 0], truth[:, k]) for k in (1, 2, 3)])
     err = np.linalg.norm((pos - true0) - (ref[:, 1:] - ref[0, 1:]), axis=1)
+    est_err = np.linalg.norm((est - est[0]) - (pos - pos[0]), axis=1)  # the estimate's own error, same footing
     rule = summary["tracking_rule"]
     rms = {}
     for a, b in ((10.0, 30.0), (40.0, 60.0)):
@@ -343,5 +345,6 @@ def judge_by_truth(run_dir: Path) -> dict:
     ground = true0[2]
     after = truth[truth[:, 0] >= zero_s]
     return {"rms_m": rms, "max_after_settle_m": worst, "tracked": worst < rule["lost_threshold_m"],
+            "estimate_rms_m": float(np.sqrt(np.mean(est_err ** 2))),
             "rows": len(ref), "climb_m": float(after[:, 3].max() - ground), "end_height_m": float(after[-1, 3] - ground),
             "summary": summary}

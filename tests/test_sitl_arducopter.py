@@ -59,7 +59,8 @@ def test_plumbing_ekf_arm_takeoff_land_disarm(vehicle, tmp_path):
     judged = sitl.judge_by_truth(run)
     s = judged["summary"]
     print(f"hover: {wall:.1f} s wall; streams {s['stream_rate_hz']:.0f} Hz; RMS 10-30 s {judged['rms_m']['10-30']:.3f} m "
-          f"true, {s['rms_position_m']['10-30']:.3f} m as the service saw it; climbed {judged['climb_m']:.2f} m")
+          f"true, {s['rms_position_m']['10-30']:.3f} m as the service saw it, its estimate {judged['estimate_rms_m']:.3f} m "
+          f"off the truth; climbed {judged['climb_m']:.2f} m")
     assert 250.0 <= s["stream_rate_hz"] <= 400.0  # SCHED_LOOP_RATE 400: 333 Hz granted, not the 1 kHz asked
     assert judged["climb_m"] > 2.0  # the hover mission is 2.5 m above the start
     assert abs(judged["end_height_m"]) < 0.3  # and it ended on the ground (it disarmed: the service saw that)

@@ -52,10 +52,12 @@ def test_plumbing_offboard_takeoff_land_disarm(vehicle, tmp_path):
     judged = sitl.judge_by_truth(run)
     s = judged["summary"]
     print(f"hover: {wall:.1f} s wall; streams {s['stream_rate_hz']:.0f} Hz; RMS 10-30 s {judged['rms_m']['10-30']:.3f} m "
-          f"true, {s['rms_position_m']['10-30']:.3f} m as the service saw it; climbed {judged['climb_m']:.2f} m")
+          f"true, {s['rms_position_m']['10-30']:.3f} m as the service saw it, its estimate {judged['estimate_rms_m']:.3f} m "
+          f"off the truth; climbed {judged['climb_m']:.2f} m")
     assert judged["climb_m"] > 2.0
     assert abs(judged["end_height_m"]) < 0.3
     assert judged["tracked"] and s["outcome"] == "tracked"
-    # the truth's error is about twice what the service sees: SIH's EKF2 (GPS only) is itself 0.1-0.3 m off the
-    # truth, and the controller tracks the estimate. Measured 0.20, 0.32, 0.54 m (0.10-0.16 m as seen)
-    assert judged["rms_m"]["10-30"] < 0.8
+    # the truth's error is about twice what the service sees: SIH's EKF2 (GPS only) is itself 0.1-0.4 m off the
+    # truth (estimate_rms_m), and the controller tracks the estimate. Measured 0.19-0.76 m true (0.10-0.30 m as
+    # seen) over six runs: the bound is the summary's own "lost" threshold, judged on the truth
+    assert judged["rms_m"]["10-30"] < s["tracking_rule"]["lost_threshold_m"]

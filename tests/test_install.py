@@ -28,6 +28,7 @@ def test_a_built_wheel_simulates_from_another_directory(tmp_path):
     assert (site / "offboard" / "configs" / "paper.toml").is_file()
     assert (site / "offboard" / "configs" / "zenoh.json5").is_file()
     assert (site / "offboard" / "configs" / "airframes" / "x500.toml").is_file()  # extends ../paper.toml there
+    assert (site / "offboard" / "configs" / "noise" / "realistic.toml").is_file()  # the airframes' [noise] profile
     env = dict(os.environ, PYTHONPATH=str(site))
     where = _run([sys.executable, "-c", "import offboard, simbridge; print(offboard.__file__); "
                   "print(simbridge.__file__)"], cwd=elsewhere, env=env).stdout.split()
@@ -37,5 +38,10 @@ def test_a_built_wheel_simulates_from_another_directory(tmp_path):
     summary = json.loads((elsewhere / "run" / "summary.json").read_text())
     assert summary["completed"] and not summary["nonfinite"]
     assert summary["config"].endswith("paper.toml") and Path(summary["config"]).is_relative_to(site)
+    # an airframe file: its [noise] profile = "realistic" is read from the installed package, not the checkout
+    _run([sys.executable, "-m", "offboard", "simulate", "--duration", "2", "--out", "x500", "--quiet", "--config",
+          site / "offboard" / "configs" / "airframes" / "x500.toml"], cwd=elsewhere, env=env)
+    x500 = json.loads((elsewhere / "x500" / "config.json").read_text())
+    assert x500["noise"]["profile"] == "realistic" and x500["noise"]["state_rate_hz"] == 200.0
     help_text = _run([sys.executable, "-m", "simbridge", "--help"], cwd=elsewhere, env=env).stdout
     assert "paper.toml" in help_text

@@ -121,8 +121,9 @@ def _add_service_args(svc) -> None:
                                                             "capped at [service] tlog_max_mb)")
     _add_mission(svc, "; at its land marker the service hands the vehicle to the autopilot's LAND")
     svc.add_argument("--accept-commands", action="store_true",
-                     help="take live commands on Zenoh: <prefix>/<vehicle>/cmd/goto, hover, mission, land, abort "
-                          "(unauthenticated on loopback: configure Zenoh access control before exposing it)")
+                     help="take live commands on Zenoh: a GET on the exact key <prefix>/<vehicle>/cmd/goto, hover, "
+                          "mission, land or abort with a JSON payload (a wildcard read never runs one; numbers "
+                          "bounded). Unauthenticated on loopback: configure Zenoh access control before exposing it")
     svc.add_argument("--quiet", action="store_true", help="print only the final table and errors")
 
 

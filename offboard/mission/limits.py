@@ -20,7 +20,7 @@ import numpy as np
 
 from .trajectory import Hold
 
-__all__ = ["MissionLimits", "DEFAULT_LIMITS", "validate", "GRAVITY_M_S2"]
+__all__ = ["MissionLimits", "DEFAULT_LIMITS", "validate", "moving_duration_s", "GRAVITY_M_S2"]
 
 GRAVITY_M_S2 = 9.81
 TOLERANCE = 1e-6  # relative slack on each limit: a goto timed to reach the speed limit exactly is not "above" it
@@ -98,6 +98,13 @@ def _piece_problems(label: str, times: np.ndarray, p, v, a, origin, limits: Miss
     return out
 
 
+def moving_duration_s(plan) -> float:
+    """How long ``plan`` (a Plan, or anything with a ``.plan``) moves: the summed durations of its pieces other than
+    holds. What :func:`validate` samples at ``rate_hz``, so its cost (about 0.25 us a sample here)."""
+    plan = getattr(plan, "plan", plan)
+    return float(sum(p.t1 - p.t0 for p in plan.pieces if not isinstance(p, Hold)))
+
+
 def validate(plan, limits: MissionLimits, gravity_m_s2: float = GRAVITY_M_S2, rate_hz: float = 100.0) -> list[str]:
     """Problems of a planned reference against ``limits``: empty if it may fly.
 
@@ -112,8 +119,14 @@ def validate(plan, limits: MissionLimits, gravity_m_s2: float = GRAVITY_M_S2, ra
         duration = piece.t1 - piece.t0
         if isinstance(piece, Hold):
             taus = np.array([0.0, min(duration, 1.0)])  # constant: its ends say it all
+        elif not math.isfinite(duration):  # (the segments' magnitude checks keep plans finite: never flown)
+            found.append((piece.t0 - plan.start_s, f"{plan.describe(piece.index)} has no finite duration "
+                                                   f"({duration!r} s)"))
+            continue
         else:  # (capped, so that a typo of a duration cannot exhaust memory: it is refused anyway)
-            taus = np.linspace(0.0, duration, min(MAX_SAMPLES, max(2, int(math.ceil(duration * rate_hz)) + 1)))
+            count = duration * rate_hz
+            taus = np.linspace(0.0, duration, MAX_SAMPLES if not count < MAX_SAMPLES else
+                               max(2, int(math.ceil(count)) + 1))
         label = "the stop at the end" if piece.t0 >= plan.end_s else plan.describe(piece.index)
         p, v, a = piece.states(taus)
         times = piece.t0 - plan.start_s + taus

@@ -19,11 +19,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .limits import MissionLimits, validate
+from .limits import MissionLimits, moving_duration_s, validate
 from .plan import Plan, build_plan
 from .segments import Goto, Hover, Mission, MissionError
 
-__all__ = ["MissionReference", "Phase", "Verdict"]
+__all__ = ["MissionReference", "Phase", "Verdict", "MAX_LIVE_MOVING_S"]
+
+# OURS (issue 23): a live re-plan is checked against the limits between two control steps, sampled at 100 Hz; one
+# that moves for longer than this (its check: about 15 ms) would stall the loop for seconds (a 1e5 s paper segment:
+# 1.5 s), and a vehicle without setpoints for a second leaves offboard. A longer mission flies from a file.
+MAX_LIVE_MOVING_S = 600.0
 
 
 @dataclass(frozen=True)
@@ -179,6 +184,11 @@ class MissionReference:
         except (MissionError, ValueError) as exc:
             return Verdict(False, f"refused: bad values: {exc}")
         if self.limits is not None:
+            moving = moving_duration_s(new)
+            if not moving <= MAX_LIVE_MOVING_S:
+                return Verdict(False, f"refused: the new plan moves for {moving:.0f} s, longer than a live command "
+                                      f"may ({MAX_LIVE_MOVING_S:g} s: checking it would stall the control loop); "
+                                      "fly it as a mission file")
             problems = validate(new, self.limits, self.gravity_m_s2)
             if problems:
                 return Verdict(False, "refused: " + "; ".join(problems))

@@ -25,6 +25,19 @@ __all__ = ["MissionError", "Takeoff", "Hover", "Goto", "Circle", "Figure8", "Pap
            "Mission", "SEGMENT_KINDS", "ORIGINS", "curve_timing"]
 
 ORIGINS = ("vehicle", "absolute")
+# OURS (issue 23): the sane magnitudes of a mission's numbers, far beyond any multicopter flight and small enough that
+# no plan of them overflows a float (a goto to 1e308 m made an infinite duration: an OverflowError, not an error
+# line). Positions and lengths within 100 km of the origin, durations within 1e5 s (28 h: no battery lasts), speeds
+# and accelerations 0.01..100 (plausibility's bounds), turns and laps up to 1000, angles within one turn either way.
+MAX_COORDINATE_M = 1.0e5
+MAX_DURATION_S = 1.0e5
+MAX_ROUNDS = 1000.0
+MAX_ANGLE_RAD = 2 * math.pi
+SPEED_RANGE = (0.01, 100.0)  # m/s, and m/s^2 for max_accel_m_s2
+_MAGNITUDES = {"altitude_m": MAX_COORDINATE_M, "radius_m": MAX_COORDINATE_M, "half_length_m": MAX_COORDINATE_M,
+               "half_width_m": MAX_COORDINATE_M, "duration_s": MAX_DURATION_S, "speed_m_s": SPEED_RANGE[1],
+               "turns": MAX_ROUNDS, "laps": MAX_ROUNDS, "start_angle_rad": MAX_ANGLE_RAD,
+               "yaw_rad": MAX_ANGLE_RAD}
 CENTRIPETAL_SHARE = 0.9  # a curve may use at most this share of max_accel at cruise: the rest is for its ramps
 MIN_RAMP_S = 1.0  # a curve takes at least 1 s to reach its speed: gentle on a real frame, jerk <= ~6 V m/s^3
 
@@ -62,7 +75,8 @@ class _Checked:
 
     kind: ClassVar[str]
     positive: ClassVar[tuple[str, ...]] = ()  # fields that must be > 0
-    non_negative: ClassVar[tuple[str, ...]] = ()  # fields that must be >= 0 (may be inf)
+    non_negative: ClassVar[tuple[str, ...]] = ()  # fields that must be >= 0
+    endless: ClassVar[tuple[str, ...]] = ()  # fields that may also be inf (a hover until a live command)
 
     def __post_init__(self):
         hints = typing.get_type_hints(type(self))
@@ -76,6 +90,24 @@ class _Checked:
         for name in self.non_negative:
             if not getattr(self, name) >= 0:
                 raise MissionError(f"must be >= 0, got {_g(getattr(self, name))}", key=name)
+        for f in fields(self):
+            _check_magnitude(f.name, getattr(self, f.name), self.endless)
+
+
+def _check_magnitude(name: str, value, endless=()) -> None:
+    """MissionError unless ``value`` (a field or mission key, already normalised) is within its sane magnitude:
+    coordinates within MAX_COORDINATE_M, the named fields of ``_MAGNITUDES`` within theirs (inf only if ``endless``
+    names the field)."""
+    if isinstance(value, tuple):
+        if not all(abs(c) <= MAX_COORDINATE_M for c in value):
+            raise MissionError(f"must be within {_g(MAX_COORDINATE_M)} m of the origin on every axis, got "
+                               f"{list(value)!r}", key=name)
+        return
+    bound = _MAGNITUDES.get(name)
+    if bound is None or not isinstance(value, float) or (math.isinf(value) and value > 0 and name in endless):
+        return
+    if not abs(value) <= bound:
+        raise MissionError(f"must be at most {_g(bound)} in magnitude, got {_g(value)}", key=name)
 
 
 def _normalise(name: str, value, hint):
@@ -124,6 +156,7 @@ class Hover(_Checked):
     duration_s: float
     kind: ClassVar[str] = "hover"
     non_negative: ClassVar = ("duration_s",)
+    endless: ClassVar = ("duration_s",)
 
     def describe(self) -> str:
         return f"hover {_g(self.duration_s)} s"
@@ -260,6 +293,10 @@ class Mission:
             if not math.isfinite(value) or (key != "yaw_rad" and value <= 0):
                 raise MissionError(f"must be a finite number{' > 0' if key != 'yaw_rad' else ''}, got {value!r}",
                                    key=key)
+            if key != "yaw_rad" and not SPEED_RANGE[0] <= value <= SPEED_RANGE[1]:
+                raise MissionError(f"must be in [{_g(SPEED_RANGE[0])}, {_g(SPEED_RANGE[1])}], got {_g(value)}",
+                                   key=key)
+            _check_magnitude(key, value)
             object.__setattr__(self, key, value)
         if not self.segments:
             raise MissionError("a mission needs at least one segment")

@@ -1,9 +1,14 @@
 """The live command plane on Zenoh (issue 8): ``<prefix>/cmd/{goto,hover,mission,land,abort}`` as queries.
 
-Each query gets exactly one JSON reply: ``{"command": ..., "accepted": true}`` or ``{"command": ..., "accepted":
-false, "reason": "..."}``. Zenoh calls the queryable on its own thread; the callback only checks the payload's shape
-and queues the command, and the flight loop applies it between two control steps (:meth:`CommandPlane.poll`), so
-the reference is never changed under the controller's feet. Payloads (JSON objects):
+A command is a GET on its **exact** key **with a payload** (issue 23): a read, whether a wildcard one such as
+``ssnn_appc/**`` or ``.../cmd/*`` or one on the exact key without a payload, never runs one. Zenoh hands a queryable
+every query whose key expression intersects its key, so the callback compares the query's key expression with the
+command's key, character for character: a wildcard read is not answered at all (it is counted), and an exact read
+without a payload is answered with a refusal. Each command gets exactly one JSON reply: ``{"command": ...,
+"accepted": true}`` or ``{"command": ..., "accepted": false, "reason": "..."}``. Zenoh calls the queryable on its own
+thread; the callback only checks the payload and queues the command, and the flight loop applies it between two
+control steps (:meth:`CommandPlane.poll`), so the reference is never changed under the controller's feet. Payloads
+(JSON objects):
 
 ======================  =========================================================================================
 key                     payload
@@ -17,10 +22,14 @@ key                     payload
 ``cmd/abort``           ``{}``: stop flying and hand the vehicle to the autopilot's hold
 ======================  =========================================================================================
 
-Every payload is hostile until checked: at most ``MAX_PAYLOAD_BYTES``, a JSON object, only the keys above, finite
-numbers. The queue is bounded; a command that finds it full is refused ("busy"). The plane is off unless the service
-is started with ``--accept-commands``: Zenoh on loopback has no authentication of its own (configure Zenoh access
-control before exposing it beyond the machine).
+Every payload is hostile until checked (:mod:`.payload`): at most ``MAX_PAYLOAD_BYTES``, nested at most 4 deep
+(a mission's TOML 8), checked before it is parsed; a JSON object with only the keys above; every number finite and
+within a sane magnitude (the mission's bounds, :mod:`offboard.mission.segments`), and a goto or mission within the
+geofence (the flight loop's check). A mission from the network has at most ``MAX_SEGMENTS`` segments and no endless
+hover (``cmd/hover`` is the endless hover). The queue is bounded; a command that finds it full is refused ("busy").
+An internal error while checking or applying a command refuses that command and never ends the flight. The plane
+is off unless the service is started with ``--accept-commands``; Zenoh on loopback has no authentication of its own:
+configure Zenoh access control before exposing it beyond the machine.
 """
 
 from __future__ import annotations
@@ -32,13 +41,18 @@ import queue
 from dataclasses import dataclass, field
 from typing import Callable
 
-__all__ = ["Command", "CommandPlane", "parse_command", "COMMANDS", "MAX_PAYLOAD_BYTES"]
+from ..mission import Hover, Mission, mission_from_dict
+from ..mission.segments import MAX_COORDINATE_M
+from .payload import json_object, toml_table
+
+__all__ = ["Command", "CommandPlane", "parse_command", "check_network_mission", "COMMANDS", "MAX_PAYLOAD_BYTES"]
 
 COMMANDS = ("goto", "hover", "mission", "land", "abort")
 MAX_PAYLOAD_BYTES = 65536  # a mission file is a few kB; anything larger is not a command
 MAX_QUEUED = 8  # commands waiting for the flight loop; more are refused as busy
 MAX_PER_POLL = 2  # applied per control step at most, so a burst cannot stall the loop
 MAX_LOG = 200  # lines of the command log kept
+MAX_SEGMENTS = 64  # OURS: segments of a mission sent as a command
 _KEYS = {"goto": {"position_m"}, "hover": set(), "mission": {"name", "toml"}, "land": set(), "abort": set()}
 
 
@@ -54,15 +68,9 @@ def parse_command(kind: str, payload: bytes | None) -> Command:
     """The command ``kind`` with ``payload``, checked; ValueError with the reason otherwise."""
     if kind not in COMMANDS:
         raise ValueError(f"unknown command {kind!r}; known: {', '.join(COMMANDS)}")
-    raw = payload or b"{}"
-    if len(raw) > MAX_PAYLOAD_BYTES:
-        raise ValueError(f"payload of {len(raw)} bytes is larger than {MAX_PAYLOAD_BYTES}")
-    try:
-        args = json.loads(raw.decode("utf-8")) if raw.strip() else {}
-    except (UnicodeDecodeError, ValueError) as exc:
-        raise ValueError(f"payload is not JSON: {exc}") from None
-    if not isinstance(args, dict):
-        raise ValueError("payload must be a JSON object")
+    if not payload:
+        raise ValueError("a command takes a JSON object payload (e.g. {}); a read without one runs nothing")
+    args = json_object(payload, MAX_PAYLOAD_BYTES)
     unknown = set(args) - _KEYS[kind]
     if unknown:
         raise ValueError(f"unknown key(s) {', '.join(sorted(unknown))} for {kind}")
@@ -71,12 +79,29 @@ def parse_command(kind: str, payload: bytes | None) -> Command:
         if not (isinstance(p, list) and len(p) == 3 and all(isinstance(v, (int, float)) and not isinstance(v, bool)
                                                             and math.isfinite(v) for v in p)):
             raise ValueError("goto needs position_m: three finite numbers [x, y, z] (m)")
+        if not all(abs(v) <= MAX_COORDINATE_M for v in p):
+            raise ValueError(f"goto position_m must be within {MAX_COORDINATE_M:g} m of the origin on every axis")
         args = {"position_m": tuple(float(v) for v in p)}
     if kind == "mission":
         given = [k for k in ("name", "toml") if k in args]
         if len(given) != 1 or not isinstance(args[given[0]], str) or not args[given[0]].strip():
             raise ValueError("mission needs exactly one of name (a built-in mission) or toml (a mission file's text)")
+        if "toml" in args:
+            check_network_mission(args["toml"])
     return Command(kind, args)
+
+
+def check_network_mission(text: str) -> Mission:
+    """A mission file's text from the network, checked as the flight loop will load it (bounded first), plus the
+    network's own rules: at most MAX_SEGMENTS segments, no endless hover. ValueError with the reason."""
+    mission = mission_from_dict(toml_table(text, "mission"), "cmd/mission")
+    if len(mission.segments) > MAX_SEGMENTS:
+        raise ValueError(f"mission has {len(mission.segments)} segments, more than {MAX_SEGMENTS}")
+    for i, seg in enumerate(mission.segments, start=1):
+        if isinstance(seg, Hover) and not math.isfinite(seg.duration_s):
+            raise ValueError(f"cmd/mission: [[segment]] {i} (hover) duration_s: must be finite over the network "
+                             "(cmd/hover is the endless hover)")
+    return mission
 
 
 def _reply_bytes(kind: str, accepted: bool, reason: str = "") -> bytes:
@@ -88,44 +113,71 @@ def _reply_bytes(kind: str, accepted: bool, reason: str = "") -> bytes:
 
 class CommandPlane:
     """Queryables under ``<prefix>/cmd/``, a bounded queue, and the replies. ``poll(apply)`` runs in the flight
-    loop: ``apply(command) -> str | None`` changes what is flown and returns None, or returns why it refused."""
+    loop: ``apply(command) -> str | None`` changes what is flown and returns None, or returns why it refused.
+    ``say``: where each outcome is told (the service's console), besides the bounded :attr:`log`."""
 
-    def __init__(self, session, prefix: str):
+    def __init__(self, session, prefix: str, say: Callable[[str], None] | None = None):
         self.prefix = prefix
+        self.say = say
         self.queue: queue.Queue = queue.Queue(maxsize=MAX_QUEUED)
         self.received = self.refused = self.accepted = 0
+        self.reads_ignored = 0  # queries that were not on a command's exact key (wildcard reads): not run
         # what was asked and what came of it, for the run's messages (the last MAX_LOG: queries come from the network)
         self.log: collections.deque[str] = collections.deque(maxlen=MAX_LOG)
         self._queryables = [session.declare_queryable(f"{prefix}/cmd/{kind}", self._on_query(kind))
                             for kind in COMMANDS]
 
+    def report(self) -> dict:
+        """What the plane got (for summary.json): counts and the last lines of the log."""
+        return {"received": self.received, "accepted": self.accepted, "refused": self.refused,
+                "reads_ignored": self.reads_ignored, "log": list(self.log)[-50:]}
+
     def _on_query(self, kind: str) -> Callable:
         key = f"{self.prefix}/cmd/{kind}"
 
-        def on_query(query) -> None:  # on a Zenoh thread: check and queue, never block
-            self.received += 1
+        def on_query(query) -> None:  # on a Zenoh thread: check and queue, never block, never raise
             try:
-                cmd = parse_command(kind, query.payload.to_bytes() if query.payload is not None else None)
-                self.queue.put_nowait((cmd, query))
-            except ValueError as exc:
-                self._answer(query, key, kind, False, str(exc))
-            except queue.Full:
-                self._answer(query, key, kind, False, "busy: commands are queued faster than they are applied")
+                if str(query.key_expr) != key:  # a wildcard read that reached this queryable: never a command
+                    self.reads_ignored += 1
+                    query.drop()
+                    return
+                self.received += 1
+                self._check_and_queue(kind, key, query)
+            except Exception as exc:  # a bug here must not kill Zenoh's thread: refuse this command, say what
+                self._answer(query, key, kind, False, f"internal error: {type(exc).__name__}: {exc}")
         return on_query
+
+    def _check_and_queue(self, kind: str, key: str, query) -> None:
+        try:
+            cmd = parse_command(kind, query.payload.to_bytes() if query.payload is not None else None)
+            self.queue.put_nowait((cmd, query))
+        except ValueError as exc:
+            self._answer(query, key, kind, False, str(exc))
+        except queue.Full:
+            self._answer(query, key, kind, False, "busy: commands are queued faster than they are applied")
 
     def _answer(self, query, key: str, kind: str, accepted: bool, reason: str = "") -> None:
         if accepted:
             self.accepted += 1
         else:
             self.refused += 1
-        self.log.append(f"cmd/{kind}: {'accepted' if accepted else 'refused: ' + reason}")
+        line = f"cmd/{kind}: {'accepted' if accepted else 'refused: ' + reason}"
+        self.log.append(line)
+        if self.say is not None:
+            self.say("zenoh " + line)
         try:
             query.reply(key, _reply_bytes(kind, accepted, reason))
+        except Exception:  # the asker is gone, or the session closes: the command's outcome stands
+            pass
         finally:
-            query.drop()
+            try:
+                query.drop()
+            except Exception:
+                pass
 
     def poll(self, apply: Callable[[Command], str | None]) -> list[Command]:
-        """Apply up to MAX_PER_POLL queued commands; returns the accepted ones."""
+        """Apply up to MAX_PER_POLL queued commands; returns the accepted ones. A command whose ``apply`` raises is
+        refused with the error: the flight goes on."""
         done = []
         for _ in range(MAX_PER_POLL):
             try:
@@ -136,6 +188,8 @@ class CommandPlane:
                 reason = apply(cmd)
             except ValueError as exc:  # a mission file that does not load, a plan the limits refuse
                 reason = str(exc)
+            except Exception as exc:  # a bug in applying this command: refuse it, never end the flight for it
+                reason = f"internal error: {type(exc).__name__}: {exc} (the command was not applied)"
             self._answer(query, f"{self.prefix}/cmd/{cmd.kind}", cmd.kind, reason is None, reason or "")
             if reason is None:
                 done.append(cmd)

@@ -94,6 +94,7 @@ class ServiceRun:
         self.rss_mb: dict[str, float | None] = {"offboard_entry": None, "end": None}
         self.cpu_s: float | None = None  # this process's CPU time over the flight loop (all threads)
         self.lockstep_cpu: int | None = None  # --sim --lockstep with [service] lockstep_cpu = "shared": the CPU
+        self.commands = None  # the Zenoh command plane, with --accept-commands
 
     def execute(self) -> tuple[int, str, bool]:
         """Fly; (exit code, stop reason, completed). Whatever happens, everything opened is closed again."""
@@ -210,7 +211,7 @@ class ServiceRun:
 
         if telemetry is None:
             raise LinkError("--accept-commands needs Zenoh (drop --no-zenoh)")
-        plane = CommandPlane(telemetry.session, telemetry.prefix)
+        plane = self.commands = CommandPlane(telemetry.session, telemetry.prefix, say=self.console.say)
         stack.callback(plane.close)
         self.console.say(f"zenoh: accepting commands under {telemetry.prefix}/cmd/ (goto, hover, mission, land, abort)")
         return plane
@@ -299,6 +300,7 @@ class ServiceRun:
             "latency": {**s.latency.report(), "timesync_requests_answered": s.timesync_answered},
             "cpu_s": self.cpu_s,  # the service's CPU over the loop (user + system, all threads): cost per step
             "lockstep_cpu": self.lockstep_cpu,  # the CPU the lockstep pair shared (None: not pinned)
+            "commands": None if self.commands is None else self.commands.report(),  # the Zenoh command plane
         }
 
 

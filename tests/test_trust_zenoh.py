@@ -1,0 +1,151 @@
+"""The Zenoh command plane against a hostile local peer (issue 23, items 3 and 4): a real service in lockstep with
+the built-in vehicle, a Zenoh router in the test (loopback TCP, no scouting), every query bounded by its timeout.
+Each test here broke the service at 2e0221c; each says what it did then.
+
+* A read is not a command: a wildcard GET (``ssnn_appc/**``, ``.../cmd/**``, ``.../cmd/*``) ran ``hover`` and
+  ``abort``, and the flight was aborted. Now only a GET on a command's exact key with a payload runs it.
+* Every number bounded, every payload bounded before it is parsed: ``goto [1e308, 1e308, 1e308]`` ended the flight
+  ("internal error: OverflowError"), JSON nested 30,000 deep was a RecursionError in Zenoh's thread (no reply), an
+  endless hover came in through ``cmd/mission``.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import time
+
+import pytest
+
+from service_procs import Proc, ZenohCollector, free_port, wait_for, zenoh_client_config
+
+ENTERED = "armed and in OFFBOARD"
+VEHICLE = "uav9"
+CMD = f"ssnn_appc/{VEHICLE}/cmd"
+KINDS = ("goto", "hover", "mission", "land", "abort")
+PACED = "--sim-args=--delay-ms 0.5"  # a lockstep step takes >= 1 ms of wall time: the flight outlasts the queries
+
+
+class Flight:
+    """A paced lockstep hover flight with --accept-commands, and the router the test queries through."""
+
+    def __init__(self, tmp, duration_s: float):
+        self.tmp, self.duration_s = tmp, duration_s
+        self.tcp = free_port(socket.SOCK_STREAM)
+
+    def __enter__(self) -> "Flight":
+        self.router = ZenohCollector(self.tcp)
+        args = ["--sim", "--lockstep", "--udp", free_port(), "--output", "torque", "--mission", "hover",
+                "--duration", self.duration_s, "--out", self.tmp / "run", "--zenoh-config",
+                zenoh_client_config(self.tmp, self.tcp), "--vehicle", VEHICLE, "--accept-commands", PACED]
+        self.svc = Proc("offboard", args, self.tmp, "service", timeout_s=300).__enter__()
+        assert wait_for(lambda: ENTERED in self.svc.stderr or self.svc.proc.poll() is not None, 120.0), \
+            self.svc.stderr[-2000:]
+        assert self.svc.proc.poll() is None, self.svc.stderr[-3000:]
+        time.sleep(0.5)  # the queryables are declared before offboard entry; the router has heard of them
+        return self
+
+    def get(self, selector: str, payload: bytes | None = None, timeout_s: float = 3.0) -> list:
+        """Every reply to one GET: (key, decoded JSON or the error)."""
+        kw = {} if payload is None else {"payload": payload}
+        out = []
+        for r in self.router.session.get(selector, timeout=timeout_s, **kw):
+            if r.ok is not None:
+                out.append((str(r.ok.key_expr), json.loads(r.ok.payload.to_bytes())))
+            else:
+                out.append(("error", r.err.payload.to_string()))
+        return out
+
+    def command(self, kind: str, payload: bytes) -> dict:
+        replies = self.get(f"{CMD}/{kind}", payload, timeout_s=10.0)
+        assert len(replies) == 1, f"cmd/{kind} with {payload[:60]!r}...: {len(replies)} replies {replies}"
+        key, body = replies[0]
+        assert key == f"{CMD}/{kind}", replies
+        return body
+
+    def finish(self):
+        code = self.svc.wait()
+        s = json.loads((self.tmp / "run" / "summary.json").read_text())
+        return code, s, self.svc.stderr
+
+    def __exit__(self, *exc) -> None:
+        try:
+            self.svc.__exit__(*exc)
+        finally:
+            self.router.close()
+
+
+WILDCARDS = ("**", "ssnn_appc/**", f"ssnn_appc/{VEHICLE}/**", f"{CMD}/**", "ssnn_appc/*/cmd/*", f"{CMD}/*",
+             f"{CMD}/abo$*", f"ssnn_appc/*/cmd/abort", f"ssnn_appc/{VEHICLE}/*/hover")
+
+
+def test_a_wildcard_get_on_every_key_of_a_flying_service_changes_nothing(tmp_path):
+    """2e0221c: a plain GET on ssnn_appc/** (or .../cmd/**) ran hover and abort: the flight was aborted. Now every
+    wildcard read, with or without a payload, runs nothing and is not answered by a command (the config queryable
+    still answers it, as a read); a read on a command's exact key without a payload is refused with the reason; the
+    flight goes to its end as if nothing was asked."""
+    duration_s = 10.0
+    with Flight(tmp_path, duration_s) as f:
+        reads = {}
+        for sel in WILDCARDS:
+            reads[sel] = f.get(sel)
+            reads[sel + " {}"] = f.get(sel, b"{}")
+        exact = {kind: f.get(f"{CMD}/{kind}") for kind in KINDS}
+        flying = f.svc.proc.poll() is None
+        code, s, err = f.finish()
+    assert flying, "the service stopped while it was read"
+    assert s["sim_s"] == pytest.approx(duration_s, abs=0.01), (s["stop_reason"], err[-2000:])
+    assert code == 0 and s["completed"] and "cmd/abort at" not in err and ": accepted" not in err, err[-3000:]
+    for sel, replies in reads.items():
+        assert all("/cmd/" not in key for key, _ in replies), f"a command answered the read {sel}: {replies}"
+    assert any(key.endswith(f"{VEHICLE}/config") for key, _ in reads["ssnn_appc/**"]), "reads are still reads"
+    for kind, replies in exact.items():
+        assert len(replies) == 1 and replies[0][1]["accepted"] is False, (kind, replies)
+        assert "payload" in replies[0][1]["reason"]
+    c = s["commands"]
+    assert c["accepted"] == 0 and c["received"] == len(KINDS), c
+    assert c["reads_ignored"] >= 2 * len(WILDCARDS), c
+
+
+def _nested_json(depth: int) -> bytes:
+    return ('{"position_m": ' + "[" * depth + "]" * depth + "}").encode()
+
+
+def _mission(toml: str) -> bytes:
+    return json.dumps({"toml": toml}).encode()
+
+
+HOSTILE = [  # (command, payload, a word the reason must hold)
+    ("goto", b'{"position_m": [1e308, 1e308, 1e308]}', "within"),
+    ("goto", b'{"position_m": [1e300, 0, 2.5]}', "within"),
+    ("goto", b'{"position_m": [1e999, 0, 2.5]}', "finite"),
+    ("goto", b'{"position_m": [NaN, 0, 2.5]}', "finite"),
+    ("goto", _nested_json(30000), "nested"),
+    ("hover", b"[" * 30000 + b"]" * 30000, "nested"),
+    ("goto", b'{"position_m": [' + b"9" * 5000 + b', 0, 2.5]}', "JSON"),
+    ("mission", _mission('[[segment]]\nkind = "hover"\nduration_s = inf\n'), "finite"),
+    ("mission", _mission('[[segment]]\nkind = "goto"\nposition_m = [1e308, 1e308, 1e308]\n'), "within"),
+    ("mission", _mission("a = " + "[" * 30000 + "]" * 30000 + "\n"), "nested"),
+    ("mission", _mission('[[segment]]\nkind = "paper"\nduration_s = 1e308\n'), "magnitude"),
+    ("mission", _mission('[[segment]]\nkind = "paper"\nduration_s = 90000\n'), "longer than a live command"),
+    ("mission", _mission('[mission]\nmax_speed_m_s = 1e-300\n[[segment]]\nkind = "hover"\nduration_s = 1\n'),
+     "max_speed_m_s"),
+]
+
+
+def test_hostile_numbers_and_payloads_are_refused_and_the_flight_goes_on(tmp_path):
+    """2e0221c: goto [1e308, 1e308, 1e308] ended the flight ("internal error: OverflowError", hold, exit 2); JSON
+    nested 30,000 deep raised RecursionError in the callback and got no reply; cmd/mission took an endless hover.
+    Now each of these gets one reply, a refusal that says why, and the flight flies on to its end; a good command
+    afterwards is still taken."""
+    duration_s = 10.0
+    with Flight(tmp_path, duration_s) as f:
+        answers = [(kind, payload[:50], word, f.command(kind, payload)) for kind, payload, word in HOSTILE]
+        good = f.command("goto", b'{"position_m": [1.0, 0.0, 2.5]}')
+        code, s, err = f.finish()
+    assert s["sim_s"] == pytest.approx(duration_s, abs=0.01), (s["stop_reason"], err[-2000:])
+    assert code == 0 and s["completed"] and "internal error" not in err, err[-3000:]
+    for kind, head, word, body in answers:
+        assert body["accepted"] is False and word in body["reason"], (kind, head, body)
+    assert good == {"command": "goto", "accepted": True}
+    assert s["commands"]["accepted"] == 1 and s["commands"]["refused"] == len(HOSTILE)

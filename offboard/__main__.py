@@ -111,8 +111,12 @@ def _add_service_args(svc) -> None:
     svc.add_argument("--sysid", type=int, help="fly this system id (default: the first autopilot heard; with "
                                                "--sim also the sim's sysid)")
     svc.add_argument("--vehicle", metavar="NAME", help="Zenoh vehicle name (default vehicle<sysid>)")
-    svc.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key file (32 raw bytes, 64 hex "
-                                                           "digits, or a passphrase); both sides use the same")
+    svc.add_argument("--signing-key", metavar="FILE",
+                     help="MAVLink 2 signing key file: exactly 32 raw bytes or 64 hex digits (anything else is an "
+                          "error; a warning if others can read it). Both sides use the same")
+    svc.add_argument("--signing-passphrase", metavar="FILE",
+                     help="MAVLink 2 signing with a passphrase instead: FILE holds one line of at least 8 "
+                          "characters, the key is sha256(passphrase) (as MAVProxy's signing setup)")
     svc.add_argument("--zenoh-config", metavar="FILE", help="Zenoh JSON5 session config "
                                                             "(default configs/zenoh.json5: loopback, no multicast)")
     svc.add_argument("--no-zenoh", action="store_true", help="do not publish on Zenoh")
@@ -344,6 +348,7 @@ def main(argv: list[str] | None = None) -> int:
             output=args.output,
             controller=args.controller, duration_s=args.duration, out_dir=Path(args.out) if args.out else None,
             sysid=args.sysid, vehicle=args.vehicle, signing_key=Path(args.signing_key) if args.signing_key else None,
+            signing_passphrase=Path(args.signing_passphrase) if args.signing_passphrase else None,
             zenoh_config=Path(args.zenoh_config) if args.zenoh_config else None, no_zenoh=args.no_zenoh,
             sim=args.sim, lockstep=args.lockstep, sim_personality=args.personality,
             sim_args=[a for text in args.sim_args for a in shlex.split(text)],

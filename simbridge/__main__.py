@@ -81,8 +81,11 @@ def build_parser() -> argparse.ArgumentParser:
     net.add_argument("--compid", type=int, default=1, help="MAVLink component id (default 1, the autopilot)")
     net.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
                      help="MAVLink 2 signing: sign everything sent; ignore (and count) unsigned or badly signed "
-                          "commands and setpoints. FILE holds 32 raw bytes, 64 hex digits, or a passphrase "
-                          "(key = sha256(passphrase), as MAVProxy)")
+                          "commands and setpoints. FILE holds exactly 32 raw bytes or 64 hex digits (anything else "
+                          "is an error; a warning if others can read it)")
+    net.add_argument("--signing-passphrase", type=Path, default=None, metavar="FILE",
+                     help="signing with a passphrase instead of --signing-key: FILE holds one line of at least 8 "
+                          "characters; key = sha256(passphrase), as MAVProxy")
     net.add_argument("--signing-state", type=Path, default=None, metavar="FILE",
                      help="where the signing stream timestamps persist across restarts, so a signed packet "
                           "replayed to a restarted simbridge is refused (default: next to the key, "
@@ -180,10 +183,29 @@ def check_args(args: argparse.Namespace) -> None:
     _check_stats_path(args.stats)
 
 
+def _signing_key(args: argparse.Namespace) -> tuple[bytes | None, Path | None]:
+    """(key, its file) from --signing-key or --signing-passphrase (ValueError for a bad or weak one); a warning
+    if the file can be read by others."""
+    from offboard.mavlink.signing import KeyFile, key_file_warning, load_signing_key
+
+    if args.signing_key is not None and args.signing_passphrase is not None:
+        raise ValueError("give --signing-key or --signing-passphrase, not both")
+    path = args.signing_key or args.signing_passphrase
+    if path is None:
+        return None, None
+    source = KeyFile(path, passphrase=args.signing_passphrase is not None)
+    key = load_signing_key(source)
+    warning = key_file_warning(source)
+    if warning is not None:
+        print(f"simbridge: warning: {warning}", file=sys.stderr)
+    return key, path
+
+
 def options_from_args(args: argparse.Namespace) -> BridgeOptions:
-    from offboard.mavlink.signing import SigningState, load_signing_key
+    from offboard.mavlink.signing import SigningState
 
     check_args(args)
+    key, key_path = _signing_key(args)
     target = args.target if args.target is not None else ("127.0.0.1", args.udp)
     for host in (args.bind[0], target[0]):
         if not host.startswith("127."):
@@ -196,10 +218,9 @@ def options_from_args(args: argparse.Namespace) -> BridgeOptions:
         initial_yaw_rad=args.initial_yaw, lockstep=args.lockstep, lockstep_period_s=args.lockstep_period_ms / 1000.0,
         rates_hz=dict(args.rate), params=dict(args.param), loss=args.loss, delay_ms=args.delay_ms,
         duplicate=args.duplicate, seed=args.seed,
-        signing_key=load_signing_key(args.signing_key) if args.signing_key else None,
-        signing_state_path=(args.signing_state or SigningState.default_path(args.signing_key,
-                                                                             f"simbridge-sysid{args.sysid}"))
-        if args.signing_key else None,
+        signing_key=key,
+        signing_state_path=(args.signing_state or SigningState.default_path(key_path, f"simbridge-sysid{args.sysid}"))
+        if key is not None else None,
         duration_s=args.duration, timeout_s=args.timeout, stats_path=args.stats, verbose=args.verbose)
 
 

@@ -353,7 +353,8 @@ def test_bad_flags_are_one_line_errors(tmp_path, args):
 
     plain = tmp_path / "plain"
     plain.write_text("x")
-    (tmp_path / "key").write_bytes(bytes(32))
+    (tmp_path / "key").write_bytes(bytes(range(32)))  # a key (32 NUL bytes is not one: issue 23) ...
+    (tmp_path / "key").chmod(0o600)  # ... that only its owner reads (else a warning line: issue 23)
     args = [a.format(plain=plain, tmp=tmp_path) for a in args]
     out = subprocess.run([sys.executable, "-m", "simbridge", "--timeout", "3", *args], cwd=ROOT,
                          capture_output=True, text=True, timeout=60)

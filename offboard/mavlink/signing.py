@@ -13,35 +13,102 @@ import hmac
 import json
 import os
 import re
+import stat
 import tempfile
 import time
 import types
+from dataclasses import dataclass
 from pathlib import Path
 
 from .protocol import GUARDED_MESSAGE_IDS, M
 
-__all__ = ["load_signing_key", "signing_timestamp_now", "harden", "check_signature_hmac_first",
+__all__ = ["load_signing_key", "KeyFile", "key_file_warning", "signing_timestamp_now", "harden", "check_signature_hmac_first",
            "vehicle_allows_unsigned", "gcs_allows_unsigned", "SIGNING_EPOCH_UNIX_S", "SigningState"]
 
 SIGNING_EPOCH_UNIX_S = 1420070400  # MAVLink signing time counts 10 us units from 2015-01-01 00:00 UTC
 
 
-def load_signing_key(path: str | Path) -> bytes:
-    """A MAVLink 2 signing key file (both the service and simbridge read keys with this): 32 raw bytes, or
-    64 hex digits, or else a passphrase (key = sha256(passphrase), as MAVProxy's ``signing setup`` does).
-    Surrounding whitespace of a text file is ignored. Raises ValueError for an empty or unreadable file."""
+MAX_KEY_FILE_BYTES = 4096  # OURS: a key file is 32 bytes, 64 hex digits or a passphrase line; no more is read
+MIN_PASSPHRASE_CHARS = 8  # OURS: shorter passphrases are refused
+MAX_PASSPHRASE_BYTES = 1024
+
+
+@dataclass(frozen=True)
+class KeyFile:
+    """Where a signing key comes from: ``path``, and whether the file holds a passphrase (``--signing-passphrase``)
+    rather than the key itself (``--signing-key``). :func:`load_signing_key` takes one of these or a plain path."""
+
+    path: Path
+    passphrase: bool = False
+
+    def __fspath__(self) -> str:  # (so that it can be named in messages and passed on as the file it is)
+        return str(self.path)
+
+    def __str__(self) -> str:
+        return str(self.path)
+
+
+def load_signing_key(source, passphrase: bool = False) -> bytes:
+    """A MAVLink 2 signing key (both the service and simbridge read keys with this), from ``source`` (a path or a
+    :class:`KeyFile`). A key file holds exactly 32 raw bytes, or 64 hex digits (whitespace around them ignored);
+    anything else is a ValueError that says what the file holds (issue 23: a 1-byte, 31- or 33-byte, 63- or
+    65-digit or 20 MB file was taken as a passphrase, silently). A key of one repeated byte (32 NUL bytes) is
+    refused. With ``passphrase`` (or a KeyFile that says so) the file holds a passphrase of at least
+    MIN_PASSPHRASE_CHARS characters on one line, and the key is sha256(passphrase), as MAVProxy's ``signing setup``."""
+    if isinstance(source, KeyFile):
+        path, passphrase = source.path, source.passphrase or passphrase
+    else:
+        path = Path(source)
     try:
-        raw = Path(path).read_bytes()
+        with open(path, "rb") as f:
+            raw = f.read(MAX_KEY_FILE_BYTES + 1)
     except OSError as exc:
         raise ValueError(f"cannot read signing key {path}: {exc.strerror or exc}") from exc
+    if len(raw) > MAX_KEY_FILE_BYTES:
+        raise ValueError(f"signing key file {path} is larger than {MAX_KEY_FILE_BYTES} bytes: not a key")
+    if passphrase:
+        return _passphrase_key(raw, path)
     if len(raw) == 32:
-        return raw
-    text = raw.decode("utf-8", "replace").strip()
+        return _strong(raw, path)
+    text = raw.decode("ascii", "replace").strip()
     if re.fullmatch(r"[0-9a-fA-F]{64}", text):
-        return bytes.fromhex(text)
-    if not text:
+        return _strong(bytes.fromhex(text), path)
+    if not raw.strip():
         raise ValueError(f"signing key file {path} is empty")
+    what = f"{len(text)} hex digits" if re.fullmatch(r"[0-9a-fA-F]+", text) else f"{len(raw)} bytes"
+    raise ValueError(f"signing key file {path} holds {what}: a key is exactly 32 raw bytes or 64 hex digits "
+                     "(for a passphrase, use --signing-passphrase FILE)")
+
+
+def _strong(key: bytes, path) -> bytes:
+    if len(set(key)) == 1:
+        raise ValueError(f"signing key file {path} is one byte (0x{key[0]:02x}) repeated 32 times: not a key")
+    return key
+
+
+def _passphrase_key(raw: bytes, path) -> bytes:
+    try:
+        text = raw.decode("utf-8").strip()
+    except UnicodeDecodeError:
+        raise ValueError(f"passphrase file {path} is not UTF-8 text") from None
+    if "\n" in text or len(text.encode("utf-8")) > MAX_PASSPHRASE_BYTES:
+        raise ValueError(f"passphrase file {path} must hold one line of at most {MAX_PASSPHRASE_BYTES} bytes")
+    if len(text) < MIN_PASSPHRASE_CHARS:
+        raise ValueError(f"passphrase in {path} has {len(text)} characters; at least {MIN_PASSPHRASE_CHARS}")
     return hashlib.sha256(text.encode("utf-8")).digest()
+
+
+def key_file_warning(source) -> str | None:
+    """A warning if the key file can be read by other users than its owner (group or others), else None."""
+    path = source.path if isinstance(source, KeyFile) else Path(source)
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        return None
+    if mode & (stat.S_IRGRP | stat.S_IROTH):
+        return (f"signing key file {path} is readable by other users (mode {stat.S_IMODE(mode):04o}): anyone who "
+                f"reads it can sign as this link; chmod 600 {path}")
+    return None
 
 
 def signing_timestamp_now() -> int:

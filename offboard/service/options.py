@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..mavlink.signing import KeyFile
 from ..paths import DEFAULT_CONFIG
 from .setpoints import OUTPUTS
 
@@ -24,7 +25,8 @@ class ServiceOptions:
     out_dir: Path | None = None  # default runs/flight-<time>
     sysid: int | None = None  # fly this system (default: the first autopilot heard)
     vehicle: str | None = None  # Zenoh name (default vehicle<sysid>)
-    signing_key: Path | None = None
+    signing_key: Path | None = None  # 32 raw bytes or 64 hex digits
+    signing_passphrase: Path | None = None  # or a file with a passphrase (key = sha256 of it)
     zenoh_config: Path | None = None
     no_zenoh: bool = False
     sim: bool = False  # start the built-in simbridge first
@@ -38,12 +40,21 @@ class ServiceOptions:
     accept_commands: bool = False  # Zenoh cmd/goto, hover, mission, land, abort (offboard.service.commands)
     no_tlog: bool = False  # write no flight.tlog
 
+    @property
+    def key_file(self) -> KeyFile | None:
+        """The signing key's file (and whether it holds a passphrase); None without signing."""
+        if self.signing_passphrase is not None:
+            return KeyFile(Path(self.signing_passphrase), passphrase=True)
+        return KeyFile(Path(self.signing_key)) if self.signing_key is not None else None
+
     def problem(self) -> str | None:
         """What is wrong with these options, as the error line says it; None if nothing."""
         if not 1 <= self.udp_port <= 65535:
             return f"--udp must be a port in 1..65535, got {self.udp_port}"
         if self.sysid is not None and not 1 <= self.sysid <= 255:
             return f"--sysid must be a MAVLink system id in 1..255, got {self.sysid}"
+        if self.signing_key is not None and self.signing_passphrase is not None:
+            return "give --signing-key or --signing-passphrase, not both"
         return self._flight_problem()
 
     def _flight_problem(self) -> str | None:

@@ -32,7 +32,7 @@ from pathlib import Path
 
 from ..config import Config, config_to_dict, load_config
 from ..control.registry import make_controller, warm_up
-from ..mavlink.signing import load_signing_key
+from ..mavlink.signing import key_file_warning, load_signing_key
 from ..mission import Mission, load_mission, start_mission
 from ..recorder import FlightRecorder
 from ..supervisor import Supervisor
@@ -146,7 +146,7 @@ class ServiceRun:
         # listen first (what a vehicle sends meanwhile waits in the socket), then start the built-in vehicle, and
         # prepare the controller while it boots (issue 11: the two start-ups overlap); the vehicle is only
         # touched once the controller is ready
-        link = stack.enter_context(open_link(o.host, o.udp_port, o.signing_key,
+        link = stack.enter_context(open_link(o.host, o.udp_port, o.key_file,
                                              None if o.no_tlog else self.out_dir / "flight.tlog",
                                              cfg.service.tlog_max_mb))
         sim = None
@@ -317,11 +317,17 @@ def rss_mb() -> float | None:
 def run_service(opts: ServiceOptions) -> int:
     """The whole service; returns the exit code (0 flown to the end, 1 stopped early, 2 could not fly)."""
     problem = opts.problem()
-    if problem is None and opts.signing_key is not None:
+    key_file = opts.key_file if problem is None else None
+    if key_file is not None:
+        flag = "--signing-passphrase" if key_file.passphrase else "--signing-key"
         try:
-            load_signing_key(opts.signing_key)  # an unreadable or empty key file: say so before anything opens
+            load_signing_key(key_file)  # an unreadable, empty or weak key file: say so before anything opens
         except ValueError as exc:
-            problem = f"--signing-key: {exc}"
+            problem = f"{flag}: {exc}"
+        else:
+            warning = key_file_warning(key_file)
+            if warning is not None:
+                print(f"warning: {flag}: {warning}", file=sys.stderr)
     if problem is not None:
         print(f"error: {problem}", file=sys.stderr)
         return 2

@@ -33,6 +33,8 @@ class SimProcess:
             args += ["--lockstep", "--lockstep-period-ms", f"{period_s * 1000:g}"]
         if o.signing_key:
             args += ["--signing-key", str(o.signing_key)]
+        if o.signing_passphrase:
+            args += ["--signing-passphrase", str(o.signing_passphrase)]
         if o.sysid:
             args += ["--sysid", str(o.sysid)]
         return cls(args + list(o.sim_args), o.quiet)

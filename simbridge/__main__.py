@@ -71,12 +71,16 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=epilog, formatter_class=argparse.RawDescriptionHelpFormatter)
     net = p.add_argument_group("network")
     net.add_argument("--udp", type=int, default=14550, metavar="PORT",
-                     help="send to 127.0.0.1:PORT, and to every peer that talks to us (default 14550, the GCS port "
-                          "PX4 sends to)")
+                     help="send to 127.0.0.1:PORT, and to the peers (--peer; default 14550, the GCS port PX4 "
+                          "sends to)")
     net.add_argument("--bind", type=_address, default=("127.0.0.1", 0), metavar="HOST:PORT",
                      help="local address of the one socket (default 127.0.0.1:0, a free port; it is logged)")
     net.add_argument("--target", type=_address, default=None, metavar="HOST:PORT",
                      help="where to send, besides the live peers (default 127.0.0.1:--udp)")
+    net.add_argument("--peer", type=_address, action="append", default=[], metavar="HOST:PORT",
+                     help="also send the streams to HOST:PORT, always (repeatable: a GCS beside the service). On "
+                          "an unsigned link these and the target are the only peers: a stranger that talks to us "
+                          "gets nothing; with signing, a sender of two signed messages in sequence is a peer too")
     net.add_argument("--sysid", type=int, default=1, help="MAVLink system id (default 1)")
     net.add_argument("--compid", type=int, default=1, help="MAVLink component id (default 1, the autopilot)")
     net.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
@@ -207,13 +211,13 @@ def options_from_args(args: argparse.Namespace) -> BridgeOptions:
     check_args(args)
     key, key_path = _signing_key(args)
     target = args.target if args.target is not None else ("127.0.0.1", args.udp)
-    for host in (args.bind[0], target[0]):
+    for host in (args.bind[0], target[0], *(h for h, _ in args.peer)):
         if not host.startswith("127."):
             print(f"simbridge: warning: {host} is not a loopback address", file=sys.stderr)
     return BridgeOptions(
         personality=args.personality, config=args.config, overrides=tuple(args.overrides), sysid=args.sysid,
         compid=args.compid, bind=args.bind,
-        target=target, disturbance=False if args.no_disturbance else None,
+        target=target, peers=tuple(args.peer), disturbance=False if args.no_disturbance else None,
         initial_position_m=tuple(args.initial_position) if args.initial_position else None,
         initial_yaw_rad=args.initial_yaw, lockstep=args.lockstep, lockstep_period_s=args.lockstep_period_ms / 1000.0,
         rates_hz=dict(args.rate), params=dict(args.param), loss=args.loss, delay_ms=args.delay_ms,

@@ -62,7 +62,8 @@ class SimBridge:
         self._warm_up()
         self.faults = FaultInjector(options.loss, options.delay_ms, options.duplicate, options.seed)
         self.link = UdpLink(options.bind, options.target, options.sysid, options.compid, options.signing_key,
-                            self.faults, log=self.log, signing_state_path=options.signing_state_path)
+                            self.faults, log=self.log, signing_state_path=options.signing_state_path,
+                            peers=options.peers)
         self.autopilot: Autopilot = make_autopilot(self.vehicle, options, self.link.mav, log=self.log,
                                                    link_counters=self.link.counters)
         self.period_steps = max(1, int(round(options.lockstep_period_s / self.vehicle.dt_s)))

@@ -8,12 +8,16 @@ the rest (HEARTBEAT, TIMESYNC, parameter reads) may be unsigned, as telemetry is
 shared HMAC-first one of :mod:`offboard.mavlink.signing`; its stream timestamps persist in a
 :class:`~offboard.mavlink.signing.SigningState` file when one is given.
 
-Peers (issue 10, telemetry theft): a sender becomes a peer on its second datagram that holds a valid MAVLink message
-(signed, with signing on) and continues the first one's stream (same ids, the sequence number moved on) within
-``PEER_TIMEOUT_S``; junk never counts, and one-shot senders never get the streams.
-Peers expire ``PEER_TIMEOUT_S`` after they were last heard; the table holds at most ``MAX_PEERS``, and a newcomer
-finds no room rather than evicting a live peer, so nobody can push the vehicle's pilot (or the target) off its
-telemetry. The destinations are a cached list, rebuilt only when the table changes.
+Peers (issue 10, telemetry theft; issue 23): the target, and the ``peers`` the operator names (``--peer``), always get
+the streams. Besides them, a peer must meet a rule a stranger cannot meet. On an **unsigned** link there is none:
+any program on the machine can send from a port of its own and continue its own MAVLink stream (at 2e0221c 400 such
+strangers filled the 8 peer slots and slowed the loop by 46 %), so nobody else is ever a peer and a stranger gets
+nothing back, whatever it sends. With **signing**, a sender becomes a peer on its second datagram that holds a
+well-signed message and continues the first one's stream (same ids, the sequence number moved on) within
+``PEER_TIMEOUT_S``: only a holder of the key can. Peers expire ``PEER_TIMEOUT_S`` after they were last heard; the
+table holds at most ``MAX_PEERS``, and a newcomer finds no room rather than evicting a live peer, so nobody can push
+the vehicle's pilot (or the target) off its telemetry. The destinations are a cached list, rebuilt only when the
+table changes.
 """
 
 from __future__ import annotations
@@ -80,7 +84,7 @@ def datagrams(frames: list) -> list[bytes]:
 class UdpLink:
     def __init__(self, bind=("127.0.0.1", 0), target=("127.0.0.1", 14550), sysid: int = 1, compid: int = 1,
                  signing_key: bytes | None = None, faults: FaultInjector | None = None, log=None,
-                 signing_state_path=None):
+                 signing_state_path=None, peers=()):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(tuple(bind))
         # blocking, so that lockstep's wait and read can be one recvfrom bounded by SO_RCVTIMEO (_receive_one); every
@@ -96,9 +100,11 @@ class UdpLink:
         # every peer heard within PEER_TIMEOUT_S gets the streams, so a GCS and an offboard program can share
         # the vehicle (as PX4's GCS and API links do on their two ports)
         self.peers: dict[tuple[str, int], float] = {}  # address -> last heard (monotonic s)
+        # the operator's own peers (--peer): sent to like the target, never expire
+        self.fixed_peers = tuple(dict.fromkeys((h, int(p)) for h, p in peers if (h, int(p)) != self.target))
         # heard once: (address, sysid, compid) -> (when, MAVLink sequence number)
         self._candidates: dict[tuple, tuple[float, int]] = {}
-        self._dests: list = [self.target]
+        self._dests: list = [self.target, *self.fixed_peers]
         self._next_prune = 0.0
         self.faults = faults if faults is not None and faults.active else None
         self._log = log or (lambda text: None)
@@ -173,7 +179,8 @@ class UdpLink:
             self._rebuild_destinations()
 
     def _rebuild_destinations(self) -> None:
-        self._dests = [self.target] + [a for a in self.peers if a != self.target]
+        fixed = (self.target, *self.fixed_peers)
+        self._dests = list(fixed) + [a for a in self.peers if a not in fixed]
 
     def _heard(self, addr, msg, now: float) -> None:
         """A datagram from ``addr`` held a valid (with signing: well-signed) message, ``msg`` its first. The sender
@@ -182,6 +189,8 @@ class UdpLink:
         the kernel happened to give the same port) never does."""
         addr = (addr[0], addr[1])
         self.peer = addr
+        if not self.signing:  # no rule a stranger cannot meet: the target and --peer only (module docstring)
+            return
         if addr in self.peers:
             self.peers[addr] = now
             return
@@ -372,6 +381,10 @@ class UdpLink:
         # a leftover partial packet (truncated datagram) is garbage as well
         if mav.buf_len() > 0:
             self.counters["bad_datagrams"] += 1
+        if good and addr != self.target and (addr[0], addr[1]) not in self.peers and \
+                (addr[0], addr[1]) not in self.fixed_peers:
+            for m in good:  # (the autopilot refuses a stranger's stream requests: commands.stream_request_problem)
+                m._stranger = True
         if good:
             if not self.signing:
                 self._heard(addr, good[0], time.monotonic())

@@ -139,6 +139,7 @@ class BridgeOptions:
     compid: int = 1  # (PX4/AP) the autopilot is component 1
     bind: tuple[str, int] = ("127.0.0.1", 0)
     target: tuple[str, int] = ("127.0.0.1", 14550)  # (PX4) sends to 127.0.0.1:14550 until it learns a peer
+    peers: tuple = ()  # more (host, port) that always get the streams, as the target does (--peer)
     overrides: tuple[str, ...] = ()  # --set section.key=value on the config ([plant], [disturbance], [noise] ...)
     disturbance: bool | None = None  # None: the config's [disturbance]; False: none (--no-disturbance)
     initial_position_m: tuple[float, float, float] | None = None  # paper frame (z up); None: the scenario's

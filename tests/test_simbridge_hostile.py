@@ -166,7 +166,8 @@ def test_every_parameter_has_a_range_that_holds_its_default(cfg):
 def test_a_stranger_that_talks_first_does_not_take_the_telemetry():
     """c5da0f8 sent the streams only to live peers once there was one, so one HEARTBEAT from a stranger, before the
     real client had said anything, took every stream away from the configured port for 5 s. Now the target always
-    gets them, one-shot senders get nothing, and a stranger that keeps talking shares them without taking them."""
+    gets them, one-shot senders get nothing, and (issue 23: on an unsigned link no rule tells a stranger from a
+    peer) neither does a stranger that keeps talking, its sequence number moving on."""
     with SimbridgeProcess(["--no-disturbance"]) as sb:
         vehicle = sb.vehicle_address
         stranger = _raw_socket()
@@ -190,16 +191,17 @@ def test_a_stranger_that_talks_first_does_not_take_the_telemetry():
             stranger.sendto(hb, vehicle)  # the same datagram again is no proof of a live stream
             enc.seq = 1
             stranger.sendto(enc.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0).pack(enc), vehicle)
-            # heard twice, in sequence: a peer now, sharing the streams
+            # heard twice, in sequence: a peer at c5da0f8, sharing the streams; unsigned, nobody is now (issue 23)
             time.sleep(0.3)
             got = sb.collect(1.0, {"LOCAL_POSITION_NED"})
             assert len(got) >= 25
-            stranger.settimeout(1.0)
-            assert stranger.recvfrom(65535)[0]
+            stranger.settimeout(0.5)
+            with pytest.raises(OSError):
+                stranger.recvfrom(65535)
         finally:
             stranger.close()
         stats = sb.stop()
-    assert stats["peers_admitted"] == 1
+    assert stats["peers_admitted"] == 0
 
 
 def test_20000_one_shot_senders_change_nothing_in_a_lockstep_loop():
@@ -232,18 +234,22 @@ def test_20000_one_shot_senders_change_nothing_in_a_lockstep_loop():
 
 
 def test_the_peer_table_is_bounded_and_expires(cfg):
+    """(Signed: on an unsigned link nobody but the target and --peer is ever a peer, issue 23.)"""
+    from offboard.mavlink.signing import signing_timestamp_now
     from simbridge.link import MAX_PEERS, UdpLink
 
-    link = UdpLink(log=lambda text: None)
+    key = bytes(range(32))
+    link = UdpLink(log=lambda text: None, signing_key=key)
     link.PEER_TIMEOUT_S = 0.5
     enc = M.MAVLink(None, 77, 190)
+    enc.signing.secret_key, enc.signing.sign_outgoing, enc.signing.timestamp = key, True, signing_timestamp_now()
     socks = [_raw_socket() for _ in range(3 * MAX_PEERS)]
     try:
         for rnd in range(2):
             enc.seq = rnd
-            hb = enc.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0).pack(enc)
-            for s in socks:
-                s.sendto(hb, link.local_address)
+            for s in socks:  # each its own signed frame (a copy of one would be a replay)
+                s.sendto(enc.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0).pack(enc),
+                         link.local_address)
             deadline = time.monotonic() + 5.0
             while link.counters["datagrams_in"] < (rnd + 1) * len(socks) and time.monotonic() < deadline:
                 link.poll(0.05)

@@ -19,6 +19,14 @@ __all__ = ["CommandsMixin"]
 
 # MESSAGE_INTERVAL interval_us is an int32: the longest interval SET_MESSAGE_INTERVAL can set (and report back)
 MAX_INTERVAL_US = 2**31 - 1
+# OURS (issue 23): the streams a client cannot switch off, and the slowest rate (Hz) it may ask of them by
+# SET_MESSAGE_INTERVAL or REQUEST_DATA_STREAM: HEARTBEAT at MAVLink's 1 Hz (every GCS, and the service's watchdog,
+# count on it; ArduCopter sends it at 1 Hz whatever its stream rates). A request below it is DENIED and changes
+# nothing; an unsigned link cannot tell a fuzzer from the client, so it holds for everyone. (--rate at start is the
+# operator's, not a client's.) The other streams are the client's to set, as on the real autopilots, but only the
+# client's: a real autopilot keeps a stream table per link, simbridge one for the target and its peers, so a request
+# from any other address (a stranger, who gets no streams) is DENIED too.
+STREAM_FLOORS_HZ = {M.MAVLINK_MSG_ID_HEARTBEAT: 1.0}
 
 
 def _param_id(msg) -> str:
@@ -125,7 +133,7 @@ class CommandsMixin:
                 return M.MAV_RESULT_DENIED
             return self.handle_set_mode_command(msg, int(p[0]), p[1], p[2] if math.isfinite(p[2]) else 0.0)
         if cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
-            return self.cmd_set_message_interval(p)
+            return self.cmd_set_message_interval(p, msg)
         if cmd == M.MAV_CMD_GET_MESSAGE_INTERVAL:
             return self.cmd_get_message_interval(p)
         if cmd == M.MAV_CMD_REQUEST_MESSAGE:
@@ -185,7 +193,7 @@ class CommandsMixin:
         self.log(f"disarmed ({why})")
 
     # --------------------------------------------------------------------------------------------------- streams
-    def cmd_set_message_interval(self, p: tuple) -> int:
+    def cmd_set_message_interval(self, p: tuple, msg=None) -> int:
         if not finite(p[0], p[1]):
             return M.MAV_RESULT_DENIED
         mid, us = int(p[0]), p[1]
@@ -194,12 +202,31 @@ class CommandsMixin:
         if us > MAX_INTERVAL_US:  # longer than MESSAGE_INTERVAL can report (35 min)
             return M.MAV_RESULT_DENIED
         if us < 0:
-            self.set_stream_interval(mid, 0)
+            steps = 0
         elif us == 0:
-            self.set_stream_interval(mid, self.default_interval_steps[mid])
+            steps = self.default_interval_steps[mid]
         else:
-            self.set_stream_interval(mid, max(1, int(round(us * 1e-6 / self.vehicle.dt_s))))
+            steps = max(1, int(round(us * 1e-6 / self.vehicle.dt_s)))
+        problem = self.stream_request_problem(msg, mid, steps)
+        if problem is not None:
+            self.warn_limited("stream_request", f"SET_MESSAGE_INTERVAL denied: {problem}", every_s=0.5)
+            return M.MAV_RESULT_DENIED
+        self.set_stream_interval(mid, steps)
         return M.MAV_RESULT_ACCEPTED
+
+    def stream_request_problem(self, msg, mid: int, steps: int) -> str | None:
+        """Why ``msg`` may not set stream ``mid`` to every ``steps`` plant steps (0: off), or None: it comes from
+        another address than the target's or a peer's (the link marks those), or it would take a stream below its
+        floor (STREAM_FLOORS_HZ)."""
+        if getattr(msg, "_stranger", False):
+            self.counters["stream_requests_denied"] += 1
+            return "the streams are the target's and its peers': not changed from another address"
+        floor_hz = STREAM_FLOORS_HZ.get(mid)
+        if floor_hz is not None and not 0 < steps <= self.hz_to_steps(floor_hz):
+            self.counters["stream_requests_denied"] += 1
+            name = M.mavlink_map[mid].msgname if mid in M.mavlink_map else str(mid)
+            return f"{name} may not be switched off or be slower than {floor_hz:g} Hz"
+        return None
 
     def cmd_get_message_interval(self, p: tuple) -> int:
         if not math.isfinite(p[0]) or int(p[0]) not in self.default_interval_steps:
@@ -229,7 +256,12 @@ class CommandsMixin:
         hz = float(msg.req_message_rate) if msg.start_stop else 0.0
         for g in groups:
             for name in self.STREAM_GROUPS.get(g, ()):
-                self.set_stream_interval(STREAM_IDS[name], self.hz_to_steps(hz))
+                mid, steps = STREAM_IDS[name], self.hz_to_steps(hz)
+                problem = self.stream_request_problem(msg, mid, steps)
+                if problem is not None:  # that stream keeps its rate
+                    self.warn_limited("stream_request", f"REQUEST_DATA_STREAM ignored: {problem}", every_s=0.5)
+                    continue
+                self.set_stream_interval(mid, steps)
 
     # ------------------------------------------------------------------------------------------------ parameters
     def _param_value(self, name: str) -> None:

@@ -54,7 +54,7 @@ def handler_attribute(name: str) -> str:
 COUNTERS = ("messages", "commands", "commands_other_target", "setpoints_accepted", "setpoints_clamped",
             "setpoints_rejected_nonfinite", "setpoints_rejected_invalid", "setpoints_other_target",
             "setpoints_ignored_mode", "unsupported_messages", "failsafe_offboard_loss", "guided_timeouts",
-            "params_rejected", "commands_denied_range")
+            "params_rejected", "commands_denied_range", "stream_requests_denied")
 
 
 class Autopilot(CommandsMixin, SetpointsMixin, BehavioursMixin, MessagesMixin):

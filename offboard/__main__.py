@@ -108,9 +108,13 @@ def _add_service_args(svc) -> None:
                           "1000 Hz). In real time the controller steps once per fresh state message; it asks the "
                           "vehicle for ATTITUDE and LOCAL_POSITION_NED at [service] state_rate_hz (1000 Hz)")
     svc.add_argument("--out", metavar="DIR", help="run folder (default runs/flight-<time>)")
-    svc.add_argument("--sysid", type=int, help="fly this system id (default: the first autopilot heard; with "
-                                               "--sim also the sim's sysid)")
+    svc.add_argument("--sysid", type=int, help="fly this system id (default: the one autopilot that answers; "
+                                               "with --sim also the sim's sysid)")
     svc.add_argument("--vehicle", metavar="NAME", help="Zenoh vehicle name (default vehicle<sysid>)")
+    svc.add_argument("--vehicle-address", metavar="HOST:PORT",
+                     help="fly only the autopilot that sends from HOST:PORT (nothing else on the port is even "
+                          "asked). Without it the service listens 1.5 s after the first autopilot answers and "
+                          "refuses to choose if two did (one may be an impostor), naming both; --sim pins its own")
     svc.add_argument("--signing-key", metavar="FILE",
                      help="MAVLink 2 signing key file: exactly 32 raw bytes or 64 hex digits (anything else is an "
                           "error; a warning if others can read it). Both sides use the same")
@@ -347,7 +351,7 @@ def main(argv: list[str] | None = None) -> int:
             udp_port=args.udp, host=args.host, config=Path(args.config), overrides=tuple(args.overrides),
             output=args.output,
             controller=args.controller, duration_s=args.duration, out_dir=Path(args.out) if args.out else None,
-            sysid=args.sysid, vehicle=args.vehicle, signing_key=Path(args.signing_key) if args.signing_key else None,
+            sysid=args.sysid, vehicle=args.vehicle, vehicle_address=args.vehicle_address, signing_key=Path(args.signing_key) if args.signing_key else None,
             signing_passphrase=Path(args.signing_passphrase) if args.signing_passphrase else None,
             zenoh_config=Path(args.zenoh_config) if args.zenoh_config else None, no_zenoh=args.no_zenoh,
             sim=args.sim, lockstep=args.lockstep, sim_personality=args.personality,

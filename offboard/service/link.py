@@ -6,34 +6,30 @@ pymavlink does the framing and signing (a ``MAVLink`` object, with the shared HM
 vocabulary (modes, masks, codes) is :mod:`offboard.mavlink.protocol`. What the messages mean is the session's
 business (:mod:`.decoder`); what a setpoint holds is :class:`~.setpoints.WireSetpoint`'s. Everything here is I/O.
 
-Discovery (issue 10, the heartbeat race): a HEARTBEAT only makes its sender a *candidate*; each candidate is
-asked (COMMAND_LONG REQUEST_MESSAGE AUTOPILOT_VERSION, sent to its address alone), and the first one that answers
-from the same address and ids is the vehicle. From then on only that address is heard and only it is sent to.
+Discovery (issue 10, the heartbeat race; issue 23, the answer race): :mod:`.discovery`. A HEARTBEAT only makes
+its sender a *candidate*; each candidate is asked (REQUEST_MESSAGE AUTOPILOT_VERSION, to its address alone); the
+vehicle is the one that answers, pinned by address if asked, and two that answer are refused, not raced. From then
+on only that address is heard and only it is sent to.
 """
 
 from __future__ import annotations
 
 import collections
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
-from ..mavlink.protocol import (ARM_FORCE_MAGIC, ATTITUDE_ONLY, AUTOPILOT_KINDS, RATES_ONLY, CopterMode, M,
+from ..mavlink.protocol import (ARM_FORCE_MAGIC, ATTITUDE_ONLY, RATES_ONLY, CopterMode, M,
                                 PX4Mode)
 from ..mavlink.fastpath import FramePacker, StateLane
 from ..mavlink.signing import gcs_allows_unsigned, harden, signing_timestamp_now
 from .decoder import VehicleInfo
+from .discovery import PROBE_COMMAND, PROBE_INTERVAL_S, WINDOW_S, Discovery
 from .setpoints import OutputMode, WireSetpoint
 from .tlog import TlogWriter
 from .transport import UdpTransport
 
 __all__ = ["MavLink", "LinkError", "VehicleLost"]
 
-PROBE_INTERVAL_S = 0.25  # a candidate is asked again this often ...
-PROBES_PER_CANDIDATE = 8  # ... this many times at most
-MAX_CANDIDATES = 32  # candidates remembered at once (a flood of fake HEARTBEATs evicts the oldest unanswered)
-PROBE_COMMAND = M.MAV_CMD_REQUEST_MESSAGE
-NOT_VEHICLES = (M.MAV_TYPE_GCS, M.MAV_TYPE_ONBOARD_CONTROLLER)
 # what a vehicle streams, decoded on the lean path when a datagram holds nothing else (issue 11): the state, and
 # the streams PX4 (and simbridge) send beside it
 LEAN_IDS = (M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_HEARTBEAT,
@@ -49,14 +45,6 @@ class LinkError(RuntimeError):
 
 class VehicleLost(LinkError):
     """The vehicle was lost in flight: it went silent, disarmed or crashed. The run is ``lost``, not completed."""
-
-
-@dataclass
-class _Candidate:
-    address: tuple
-    info: VehicleInfo
-    probes: int = 0
-    next_probe_s: float = 0.0
 
 
 class MavLink:
@@ -181,58 +169,21 @@ class MavLink:
             and msg.get_srcSystem() == t.sysid
 
     # -- discovery -----------------------------------------------------------------------------------------------
-    def wait_heartbeat(self, timeout_s: float, sysid: int | None = None, stop=None) -> VehicleInfo:
-        """Find the vehicle (module docstring): the first autopilot (of ``sysid``, if given) that answers. Raise
-        LinkError on timeout; ``stop()`` returning True (Ctrl-C) ends the wait with KeyboardInterrupt."""
-        candidates: dict[tuple, _Candidate] = {}
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            if stop is not None and stop():
-                raise KeyboardInterrupt
-            for msg, addr in self.transport.poll(min(0.05, max(0.0, deadline - time.monotonic()))):
-                found = self._discovery_message(msg, addr, candidates, sysid)
-                if found is not None:
-                    return self._pin(found)
-            now = time.monotonic()
-            for c in candidates.values():
-                if c.probes < PROBES_PER_CANDIDATE and now >= c.next_probe_s:
-                    self._probe(c, now)
-        heard = [f"sysid {c.info.sysid} at {c.address[0]}:{c.address[1]}" for c in candidates.values()]
-        if heard:
-            raise LinkError(f"no vehicle answered on {self.url} within {timeout_s:g} s: HEARTBEAT from "
-                            f"{', '.join(heard[:4])} but no answer to REQUEST_MESSAGE (an impostor, or an autopilot "
-                            "that cannot hear us: check where it sends)")
-        raise LinkError(f"no vehicle HEARTBEAT on {self.url} within {timeout_s:g} s "
-                        "(is the simulator or autopilot running and sending to this port?)")
+    def wait_heartbeat(self, timeout_s: float, sysid: int | None = None, stop=None, address=None,
+                       window_s: float | None = None) -> VehicleInfo:
+        """Find the vehicle (:mod:`.discovery`): the one autopilot (of ``sysid``, at ``address``, if given) that
+        answers. Raise LinkError on timeout or when two answer; ``stop()`` returning True (Ctrl-C) ends the wait
+        with KeyboardInterrupt. ``window_s``: how long to listen after the first answer (default WINDOW_S)."""
+        found = Discovery(self, LinkError, sysid, address, WINDOW_S if window_s is None else window_s) \
+            .run(timeout_s, stop)
+        return self._pin(found)
 
-    def _discovery_message(self, msg, addr, candidates: dict, sysid: int | None) -> _Candidate | None:
-        key = (addr, msg.get_srcSystem(), msg.get_srcComponent())
-        t = msg.get_type()
-        if t == "HEARTBEAT":
-            if msg.autopilot == M.MAV_AUTOPILOT_INVALID or msg.type in NOT_VEHICLES:
-                return None
-            if sysid is not None and key[1] != sysid:
-                return None
-            c = candidates.get(key)
-            if c is None:
-                if len(candidates) >= MAX_CANDIDATES:
-                    oldest = min(candidates, key=lambda k: (candidates[k].probes < PROBES_PER_CANDIDATE,
-                                                            candidates[k].next_probe_s))
-                    del candidates[oldest]
-                info = VehicleInfo(key[1], key[2], AUTOPILOT_KINDS.get(msg.autopilot, "generic"), msg.type)
-                c = candidates[key] = _Candidate(addr, info)
-            c.info.update(msg, confirmed=True)
-            return None
-        c = candidates.get(key)
-        if c is None or c.probes == 0:
-            return None
-        if (t == "COMMAND_ACK" and msg.command == PROBE_COMMAND) or t == "AUTOPILOT_VERSION":
-            self._log(msg)
-            return c
-        return None
+    def log_message(self, msg) -> None:
+        """A message heard before the vehicle is pinned, into the tlog (discovery's answers)."""
+        self._log(msg)
 
-    def _probe(self, c: _Candidate, now: float) -> None:
-        """REQUEST_MESSAGE(AUTOPILOT_VERSION) to this candidate's address only."""
+    def probe(self, c, now: float) -> None:
+        """REQUEST_MESSAGE(AUTOPILOT_VERSION) to this discovery candidate's address only."""
         c.probes += 1
         c.next_probe_s = now + PROBE_INTERVAL_S
         self.transport.dest = c.address
@@ -242,7 +193,7 @@ class MavLink:
         finally:
             self.transport.dest = None
 
-    def _pin(self, c: _Candidate) -> VehicleInfo:
+    def _pin(self, c) -> VehicleInfo:
         self.target = c.info
         self.transport.pin(c.address)
         self.lane.pin(c.info.sysid, c.info.compid)

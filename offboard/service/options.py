@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ipaddress
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,6 +26,7 @@ class ServiceOptions:
     out_dir: Path | None = None  # default runs/flight-<time>
     sysid: int | None = None  # fly this system (default: the first autopilot heard)
     vehicle: str | None = None  # Zenoh name (default vehicle<sysid>)
+    vehicle_address: str | None = None  # HOST:PORT the vehicle sends from: pins discovery (offboard.service.discovery)
     signing_key: Path | None = None  # 32 raw bytes or 64 hex digits
     signing_passphrase: Path | None = None  # or a file with a passphrase (key = sha256 of it)
     zenoh_config: Path | None = None
@@ -41,6 +43,16 @@ class ServiceOptions:
     no_tlog: bool = False  # write no flight.tlog
 
     @property
+    def pinned_address(self) -> tuple[str, int] | None:
+        """--vehicle-address as (host, port); None if not given or not an IPv4 HOST:PORT."""
+        host, sep, port = (self.vehicle_address or "").rpartition(":")
+        try:
+            ip, port_i = ipaddress.IPv4Address(host), int(port)
+        except ValueError:
+            return None
+        return (str(ip), port_i) if sep and 1 <= port_i <= 65535 else None
+
+    @property
     def key_file(self) -> KeyFile | None:
         """The signing key's file (and whether it holds a passphrase); None without signing."""
         if self.signing_passphrase is not None:
@@ -53,6 +65,8 @@ class ServiceOptions:
             return f"--udp must be a port in 1..65535, got {self.udp_port}"
         if self.sysid is not None and not 1 <= self.sysid <= 255:
             return f"--sysid must be a MAVLink system id in 1..255, got {self.sysid}"
+        if self.vehicle_address is not None and self.pinned_address is None:
+            return f"--vehicle-address must be HOST:PORT with a numeric IPv4 host, got {self.vehicle_address!r}"
         if self.signing_key is not None and self.signing_passphrase is not None:
             return "give --signing-key or --signing-passphrase, not both"
         return self._flight_problem()

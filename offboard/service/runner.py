@@ -155,8 +155,11 @@ class ServiceRun:
             say("starting the built-in vehicle: " + sim.describe())
             stack.enter_context(sim)
         ctrl = self._prepare_controller()
-        say(f"listening on udp {o.host}:{o.udp_port}; waiting for a vehicle that answers ...")
-        info = link.wait_heartbeat(cfg.service.connect_timeout_s, o.sysid, stop=self.stop)
+        pinned = o.pinned_address or (sim.address if sim is not None else None)
+        say(f"listening on udp {o.host}:{o.udp_port}; waiting for "
+            + (f"the vehicle at {pinned[0]}:{pinned[1]} to answer ..." if pinned else
+               "the autopilot that answers (and for any other, to refuse a choice between two) ..."))
+        info = link.wait_heartbeat(cfg.service.connect_timeout_s, o.sysid, stop=self.stop, address=pinned)
         dialect = dialect_for(info)
         say(f"found vehicle sysid {info.sysid} compid {info.compid}: {info.autopilot}, mode "
             f"{dialect.mode_name(info.custom_mode)}, {'armed' if info.armed else 'disarmed'}")

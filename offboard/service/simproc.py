@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import signal
+import socket
 import subprocess
 import sys
 
@@ -13,12 +14,20 @@ from ..paths import PACKAGE_PARENT
 __all__ = ["SimProcess"]
 
 
+def _free_udp_port() -> int:
+    """A loopback UDP port that was free a moment ago (the sim binds it at once)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
 class SimProcess:
     """``python -m simbridge`` for one service run; a context manager that always ends the child it started."""
 
-    def __init__(self, args: list[str], quiet: bool):
+    def __init__(self, args: list[str], quiet: bool, address: tuple[str, int] | None = None):
         self.cmd = [sys.executable, "-m", "simbridge"] + [str(a) for a in args]
         self.quiet = quiet
+        self.address = address  # where the sim sends from (its --bind), when this service chose it
         self.proc: subprocess.Popen | None = None
 
     @classmethod
@@ -37,7 +46,12 @@ class SimProcess:
             args += ["--signing-passphrase", str(o.signing_passphrase)]
         if o.sysid:
             args += ["--sysid", str(o.sysid)]
-        return cls(args + list(o.sim_args), o.quiet)
+        address = None
+        if "--bind" not in o.sim_args and not any(a.startswith("--bind=") for a in o.sim_args):
+            # its own port, chosen here, so that discovery pins it (issue 23): nothing else on ours is even asked
+            address = ("127.0.0.1", _free_udp_port())
+            args += ["--bind", f"{address[0]}:{address[1]}"]
+        return cls(args + list(o.sim_args), o.quiet, address)
 
     def describe(self) -> str:
         return " ".join(self.cmd[1:])

@@ -149,3 +149,67 @@ def test_hostile_numbers_and_payloads_are_refused_and_the_flight_goes_on(tmp_pat
         assert body["accepted"] is False and word in body["reason"], (kind, head, body)
     assert good == {"command": "goto", "accepted": True}
     assert s["commands"]["accepted"] == 1 and s["commands"]["refused"] == len(HOSTILE)
+
+
+# ------------------------------------------------------------------------------- in process: the plane's own guards
+class _Payload:
+    def __init__(self, data: bytes):
+        self.data = data
+
+    def to_bytes(self) -> bytes:
+        return self.data
+
+
+class _Query:
+    def __init__(self, key: str, payload: bytes | None):
+        self.key_expr, self.payload = key, None if payload is None else _Payload(payload)
+        self.replies, self.dropped = [], False
+
+    def reply(self, key, data) -> None:
+        self.replies.append((key, json.loads(data)))
+
+    def drop(self) -> None:
+        self.dropped = True
+
+
+class _Session:
+    def __init__(self):
+        self.callbacks = {}
+
+    def declare_queryable(self, key, callback):
+        self.callbacks[key] = callback
+        return type("Q", (), {"undeclare": lambda self: None})()
+
+
+def test_an_internal_error_refuses_one_command_and_the_plane_goes_on(monkeypatch):
+    """The guard behind every check above: an exception in checking a command (on Zenoh's thread) or in applying it
+    (in the flight loop) is that command's refusal, with its reason; the next command is taken as usual."""
+    from offboard.service import commands
+
+    session = _Session()
+    plane = commands.CommandPlane(session, "ssnn_appc/x")
+    on_goto = session.callbacks["ssnn_appc/x/cmd/goto"]
+    wildcard = _Query("ssnn_appc/**", b"{}")
+    on_goto(wildcard)
+    assert wildcard.replies == [] and wildcard.dropped and plane.reads_ignored == 1 and plane.queue.empty()
+    real_parse = commands.parse_command
+    monkeypatch.setattr(commands, "parse_command", lambda kind, payload: 1 / 0)
+    broken = _Query("ssnn_appc/x/cmd/goto", b'{"position_m": [1, 0, 2]}')
+    on_goto(broken)
+    assert broken.replies[0][1]["accepted"] is False and "ZeroDivisionError" in broken.replies[0][1]["reason"]
+    monkeypatch.setattr(commands, "parse_command", real_parse)
+    q1, q2 = (_Query("ssnn_appc/x/cmd/goto", b'{"position_m": [1, 0, 2]}') for _ in range(2))
+    on_goto(q1)
+    on_goto(q2)
+    calls = []
+
+    def apply(cmd):
+        calls.append(cmd)
+        if len(calls) == 1:
+            raise OverflowError("cannot convert float infinity to integer")
+        return None
+    done = plane.poll(apply)
+    assert len(done) == 1 and len(calls) == 2
+    assert q1.replies[0][1]["accepted"] is False and "OverflowError" in q1.replies[0][1]["reason"]
+    assert q2.replies[0][1] == {"command": "goto", "accepted": True}
+    assert plane.report()["refused"] == 2 and plane.report()["accepted"] == 1

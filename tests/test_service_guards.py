@@ -115,7 +115,13 @@ def test_a_mode_or_armed_change_needs_two_heartbeats():
     assert info.custom_mode == LOITER and info.armed, "two in a row: believed"
     info.assume(custom_mode=OFFBOARD)
     assert info.custom_mode == OFFBOARD
+    now = [0.0]
+    info.clock = lambda: now[0]
+    info.update(hb(OFFBOARD))  # armed, at t = 0
     info.update(hb(OFFBOARD, base_mode=1))
+    info.update(hb(OFFBOARD, base_mode=1))
+    assert info.armed, "a disarm while HEARTBEATs still say armed (issue 23)"
+    now[0] = 1.6  # QUIET_S without a HEARTBEAT saying armed
     info.update(hb(OFFBOARD, base_mode=1))
     assert not info.armed
 
@@ -138,9 +144,11 @@ def test_a_disarm_or_a_crash_in_flight_is_lost(cfg):
     and reported completed. Now a (confirmed) disarm, or ON_GROUND after IN_AIR, ends the flight as lost."""
     from offboard.service.link import VehicleLost
 
-    info = VehicleInfo(1, 1, "px4", 2)
+    now = [0.0]
+    info = VehicleInfo(1, 1, "px4", 2, clock=lambda: now[0])
     info.update(hb(OFFBOARD), confirmed=True)
     s = _session(cfg, info)
+    s.decoder.clock = lambda: now[0]
     s.decoder.feed(ess(1))  # on the ground at offboard entry: fine
     s.check_in_flight()
     s.decoder.feed(ess(2))
@@ -148,6 +156,9 @@ def test_a_disarm_or_a_crash_in_flight_is_lost(cfg):
     s.check_in_flight()
     s.decoder.feed(ess(1))
     s.check_in_flight()  # one report: not yet
+    s.decoder.feed(ess(1))
+    s.check_in_flight()  # two, but IN_AIR was said 0 s ago (issue 23: believed after QUIET_S without it)
+    now[0] = 1.6
     s.decoder.feed(ess(1))
     with pytest.raises(VehicleLost, match="on the ground in flight"):
         s.check_in_flight()

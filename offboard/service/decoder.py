@@ -7,6 +7,12 @@ Nothing one packet says changes what the service flies (issue 10): a new mode or
 believed once ``CONFIRM_HEARTBEATS`` HEARTBEATs in a row say it (or the vehicle ACKed our own request for it), a
 new landed state once ``CONFIRM_REPORTS`` EXTENDED_SYS_STATEs in a row say it, and every state message passes the
 checks of :mod:`.plausibility` first.
+
+A disarm of an armed vehicle, and ON_GROUND after IN_AIR, end a flight, so they take more (issue 23: two forged
+"disarmed" HEARTBEATs from the vehicle's address ended a flight while the vehicle flew on, armed). Forged messages
+can be added to the vehicle's, not take their place (a forger that can drop the vehicle's own is beyond what an
+unsigned link can defend against), so such a change is believed only once the old word has gone quiet: no HEARTBEAT
+has said armed (no report said IN_AIR) for ``QUIET_S``. A real disarm is seen ``QUIET_S`` later than before.
 """
 
 from __future__ import annotations
@@ -26,6 +32,9 @@ __all__ = ["VehicleInfo", "StateDecoder", "STATE_MESSAGES", "CONFIRM_HEARTBEATS"
 STATE_MESSAGES = ("ATTITUDE", "LOCAL_POSITION_NED")  # what the controller steps on
 CONFIRM_HEARTBEATS = 2  # consecutive HEARTBEATs that must agree before a new mode / armed state is believed
 CONFIRM_REPORTS = 2  # consecutive EXTENDED_SYS_STATEs that must agree before a new landed state is believed
+# OURS (issue 23): a disarm in flight (ON_GROUND after IN_AIR) is believed only after this long without a HEARTBEAT
+# saying armed (a report saying IN_AIR): a 1 Hz HEARTBEAT with half a second of jitter, or two missed 1 Hz reports
+QUIET_S = 1.5
 _ZERO6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
@@ -44,6 +53,8 @@ class VehicleInfo:
     unconfirmed: int = 0  # HEARTBEATs whose new mode / armed state was not (yet) confirmed
     _pending: tuple | None = None  # (armed, custom_mode) said by the last HEARTBEAT(s), not yet believed
     _pending_count: int = 0
+    clock: object = time.monotonic
+    _armed_said_s: float = -1e18  # when a HEARTBEAT last said armed (clock())
 
     @property
     def armed(self) -> bool:
@@ -54,12 +65,18 @@ class VehicleInfo:
         self.heartbeats += 1
         self.system_status = hb.system_status
         said = (bool(hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED), int(hb.custom_mode))
+        now = self.clock()
+        if said[0]:
+            self._armed_said_s = now
         if confirmed or said == (self.armed, self.custom_mode):
             self.base_mode, self.custom_mode = int(hb.base_mode), int(hb.custom_mode)
             self._pending, self._pending_count = None, 0
             return
         self._pending_count = self._pending_count + 1 if said == self._pending else 1
         self._pending = said
+        if self.armed and not said[0] and now - self._armed_said_s < QUIET_S:
+            self.unconfirmed += 1  # a disarm while HEARTBEATs still say armed: not believed (module docstring)
+            return
         if self._pending_count >= CONFIRM_HEARTBEATS:
             self.base_mode, self.custom_mode = int(hb.base_mode), int(hb.custom_mode)
             self._pending, self._pending_count = None, 0
@@ -71,6 +88,8 @@ class VehicleInfo:
         if custom_mode is not None:
             self.custom_mode = int(custom_mode)
         if armed is not None:
+            if armed:
+                self._armed_said_s = self.clock()
             flag = M.MAV_MODE_FLAG_SAFETY_ARMED
             self.base_mode = (self.base_mode | flag) if armed else (self.base_mode & ~flag)
         self._pending, self._pending_count = None, 0
@@ -101,6 +120,7 @@ class StateDecoder:
     landed_state: int = 0  # EXTENDED_SYS_STATE, believed (0 = unknown, 1 = on ground, 2 = in air, ...)
     _landed_said: int = 0
     _landed_count: int = 0
+    _in_air_said_s: float = -1e18  # when a report last said IN_AIR (clock())
 
     def __post_init__(self):
         self.check = StateCheck(self.max_step_ms, self.clock)
@@ -142,11 +162,17 @@ class StateDecoder:
         return True
 
     def _landed(self, said: int) -> None:
+        now = self.clock()
+        if said == M.MAV_LANDED_STATE_IN_AIR:
+            self._in_air_said_s = now
         if said == self.landed_state or self.landed_state == 0:
             self.landed_state, self._landed_count = said, 0
             return
         self._landed_count = self._landed_count + 1 if said == self._landed_said else 1
         self._landed_said = said
+        if self.landed_state == M.MAV_LANDED_STATE_IN_AIR and said == M.MAV_LANDED_STATE_ON_GROUND and \
+                now - self._in_air_said_s < QUIET_S:
+            return  # on the ground while reports still say in the air: not believed (module docstring)
         if self._landed_count >= CONFIRM_REPORTS:
             self.landed_state, self._landed_count = said, 0
 

@@ -77,6 +77,7 @@ class MavLink:
         self.tlog = TlogWriter(tlog, tlog_max_bytes) if tlog is not None else None
         self.mav.set_send_callback(self._log_sent)
         self.sent = 0
+        self.setpoints_framed = 0  # setpoint frames sent (resends too): what a lockstep vehicle's clock moves by
         self.received = 0
         self.other_ids = 0  # messages from the vehicle's address with another sysid/compid: ignored
         self.target: VehicleInfo | None = None
@@ -319,6 +320,7 @@ class MavLink:
         records held are written in a batch (while the vehicle works on this one)."""
         self.transport.write(buf)
         self.sent += 1
+        self.setpoints_framed += 1
         if self.tlog is not None:
             self.tlog.write(buf)
             self.tlog.drain_batch()

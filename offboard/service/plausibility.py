@@ -7,7 +7,11 @@ Every ATTITUDE and LOCAL_POSITION_NED is checked before the decoder takes it:
 * **its clock**: ``time_boot_ms`` never goes back (per message kind), and goes forward at most
   ``max_step_ms`` plus ``MAX_CLOCK_RATE`` times the wall time since the last accepted state. One packet that says
   ``0xFFFFFFF0`` is refused, and the vehicle's real clock goes on. A vehicle that reboots (its clock restarts at 0)
-  is refused until the watchdog calls it lost: the service hands it back rather than chase it;
+  is refused until the watchdog calls it lost: the service hands it back rather than chase it. **In lockstep**
+  (issue 23: a forged state 20 ms ahead locked every real one out as "clock went back") the vehicle's clock moves
+  only by the periods the service's setpoints buy (:meth:`StateCheck.pace`): a state further ahead of the newest
+  accepted one than ``PACE_FACTOR`` times the periods sent since (plus ``PACE_SLACK_MS``) is refused as forged, so
+  the real states are never locked out;
 * **its physics**: the move from the last accepted message of its kind, over the vehicle time between them, must be
   one a vehicle can make: position by at most the distance the last velocity and ``MAX_ACCEL_M_S2`` cover, speed
   up by at most what ``MAX_ACCEL_M_S2`` gives (down by anything: a crash stops a vehicle at once), attitude by the rotation (the angle between the two orientations, so Euler
@@ -33,6 +37,11 @@ POSITION_SLACK_M = 0.5
 VELOCITY_SLACK_M_S = 1.0
 ATTITUDE_SLACK_RAD = 0.2
 MAX_CLOCK_RATE = 100.0  # vehicle ms per wall ms at most (a lockstep sim runs faster than real time)
+# OURS (lockstep): a setpoint buys one period; twice that covers a setpoint the link delivered twice, and 1 ms the
+# rounding of time_boot_ms to whole milliseconds
+PACE_FACTOR = 2.0
+PACE_SLACK_MS = 1.0
+AHEAD_OF_PACE = "ahead of the setpoints sent"
 
 
 def _quat(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
@@ -125,6 +134,17 @@ class StateCheck:
         self.rejected: dict[str, int] = {}
         self._last_angles: tuple | None = None  # (roll, pitch, yaw) of the last accepted ATTITUDE
         self._last_speed_m_s = 0.0  # |v| of the last accepted LOCAL_POSITION_NED
+        self._paid = None  # lockstep (pace): how many setpoints were sent so far; None in real time
+        self._pace_ms = 0.0  # ... the vehicle ms each one buys (PACE_FACTOR periods)
+        self._paid_at_latest = 0  # ... and how many had been sent when latest_ms was accepted
+
+    def pace(self, setpoints_sent, period_s: float) -> None:
+        """Lockstep: the vehicle's clock moves one ``period_s`` per setpoint, and ``setpoints_sent()`` counts them
+        (every one, resends included). From now on a state further ahead than the setpoints sent since the newest
+        accepted state can have bought is refused (module docstring)."""
+        self._paid = setpoints_sent
+        self._pace_ms = PACE_FACTOR * period_s * 1000.0
+        self._paid_at_latest = setpoints_sent()
 
     def judge(self, kind: str, time_ms: int, vals: tuple) -> bool:
         """True (and remembered) if the message is plausible; otherwise counted under its reason."""
@@ -136,6 +156,9 @@ class StateCheck:
         elif self.latest_ms >= 0 and time_ms - self.latest_ms > \
                 self.max_step_ms + MAX_CLOCK_RATE * (max(0.0, now - self.latest_wall_s) * 1000.0):
             why = "clock jump"
+        elif self._paid is not None and self.latest_ms >= 0 and time_ms - self.latest_ms > \
+                (self._paid() - self._paid_at_latest) * self._pace_ms + PACE_SLACK_MS:
+            why = AHEAD_OF_PACE
         else:
             dt_s = 0.0 if last is None else (time_ms - last) / 1000.0
             why = self._attitude(vals, last is not None, dt_s) if kind == "ATTITUDE" else \
@@ -147,6 +170,8 @@ class StateCheck:
         self.last_vals[kind] = vals
         if time_ms > self.latest_ms:
             self.latest_ms = time_ms
+            if self._paid is not None:
+                self._paid_at_latest = self._paid()
         self.latest_wall_s = now
         return True
 

@@ -165,6 +165,8 @@ class ServiceRun:
             f"{dialect.mode_name(info.custom_mode)}, {'armed' if info.armed else 'disarmed'}")
         s = self.session = Session(link, dialect, cfg, SetpointEncoder(OutputMode(o.output), cfg.model),
                                    self.console, self.stop, o.lockstep, self.period_s)
+        if o.lockstep:  # the vehicle's clock moves by what our setpoints buy (plausibility: no state from the future)
+            s.decoder.check.pace(lambda: link.setpoints_framed, self.period_s)
         telemetry = self._open_telemetry(stack, info.sysid) if not o.no_zenoh else None
         stack.callback(self._leave)
         recorder = FlightRecorder(0, cfg.scenario.log_decimation, ctrl.internals,

@@ -131,7 +131,8 @@ def _add_service_args(svc) -> None:
     svc.add_argument("--accept-commands", action="store_true",
                      help="take live commands on Zenoh: a GET on the exact key <prefix>/<vehicle>/cmd/goto, hover, "
                           "mission, land or abort with a JSON payload (a wildcard read never runs one; numbers "
-                          "bounded). Unauthenticated on loopback: configure Zenoh access control before exposing it")
+                          "bounded). The default session authenticates nobody: on a shared network use "
+                          "configs/zenoh-router-secure.json5 and zenoh-client-secure.json5 (docs/zenoh-security.md)")
     svc.add_argument("--quiet", action="store_true", help="print only the final table and errors")
 
 

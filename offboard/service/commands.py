@@ -28,8 +28,9 @@ within a sane magnitude (the mission's bounds, :mod:`offboard.mission.segments`)
 geofence (the flight loop's check). A mission from the network has at most ``MAX_SEGMENTS`` segments and no endless
 hover (``cmd/hover`` is the endless hover). The queue is bounded; a command that finds it full is refused ("busy").
 An internal error while checking or applying a command refuses that command and never ends the flight. The plane
-is off unless the service is started with ``--accept-commands``; Zenoh on loopback has no authentication of its own:
-configure Zenoh access control before exposing it beyond the machine.
+is off unless the service is started with ``--accept-commands``; the default session authenticates nobody: beyond
+the machine use the secure configs (``configs/zenoh-*-secure.json5``: TLS, a password per session, Zenoh's access
+control by role; docs/zenoh-security.md).
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ Every ATTITUDE and LOCAL_POSITION_NED is checked before the decoder takes it:
   (issue 23: a forged state 20 ms ahead locked every real one out as "clock went back") the vehicle's clock moves
   only by the periods the service's setpoints buy (:meth:`StateCheck.pace`): a state further ahead of the newest
   accepted one than ``PACE_FACTOR`` times the periods sent since (plus ``PACE_SLACK_MS``) is refused as forged, so
-  the real states are never locked out;
+  the real states are never locked out (so the service must be the lockstep vehicle's only client, at its period);
 * **its physics**: the move from the last accepted message of its kind, over the vehicle time between them, must be
   one a vehicle can make: position by at most the distance the last velocity and ``MAX_ACCEL_M_S2`` cover, speed
   up by at most what ``MAX_ACCEL_M_S2`` gives (down by anything: a crash stops a vehicle at once), attitude by the rotation (the angle between the two orientations, so Euler

@@ -111,11 +111,19 @@ def _add_service_args(svc) -> None:
                           "Before arming a real autopilot it waits for its EKF and local position ([service] "
                           "ready_timeout_s, 120 s) and retries arming while prearm checks settle (arm_timeout_s)")
     svc.add_argument("--out", metavar="DIR", help="run folder (default runs/flight-<time>)")
-    svc.add_argument("--sysid", type=int, help="fly this system id (default: the first autopilot heard; with "
-                                               "--sim also the sim's sysid)")
+    svc.add_argument("--sysid", type=int, help="fly this system id (default: the one autopilot that answers; "
+                                               "with --sim also the sim's sysid)")
     svc.add_argument("--vehicle", metavar="NAME", help="Zenoh vehicle name (default vehicle<sysid>)")
-    svc.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key file (32 raw bytes, 64 hex "
-                                                           "digits, or a passphrase); both sides use the same")
+    svc.add_argument("--vehicle-address", metavar="HOST:PORT",
+                     help="fly only the autopilot that sends from HOST:PORT (nothing else on the port is even "
+                          "asked). Without it the service listens 1.5 s after the first autopilot answers and "
+                          "refuses to choose if two did (one may be an impostor), naming both; --sim pins its own")
+    svc.add_argument("--signing-key", metavar="FILE",
+                     help="MAVLink 2 signing key file: exactly 32 raw bytes or 64 hex digits (anything else is an "
+                          "error; a warning if others can read it). Both sides use the same")
+    svc.add_argument("--signing-passphrase", metavar="FILE",
+                     help="MAVLink 2 signing with a passphrase instead: FILE holds one line of at least 8 "
+                          "characters, the key is sha256(passphrase) (as MAVProxy's signing setup)")
     svc.add_argument("--zenoh-config", metavar="FILE", help="Zenoh JSON5 session config "
                                                             "(default configs/zenoh.json5: loopback, no multicast)")
     svc.add_argument("--no-zenoh", action="store_true", help="do not publish on Zenoh")
@@ -124,8 +132,10 @@ def _add_service_args(svc) -> None:
                                                             "capped at [service] tlog_max_mb)")
     _add_mission(svc, "; at its land marker the service hands the vehicle to the autopilot's LAND")
     svc.add_argument("--accept-commands", action="store_true",
-                     help="take live commands on Zenoh: <prefix>/<vehicle>/cmd/goto, hover, mission, land, abort "
-                          "(unauthenticated on loopback: configure Zenoh access control before exposing it)")
+                     help="take live commands on Zenoh: a GET on the exact key <prefix>/<vehicle>/cmd/goto, hover, "
+                          "mission, land or abort with a JSON payload (a wildcard read never runs one; numbers "
+                          "bounded). The default session authenticates nobody: on a shared network use "
+                          "configs/zenoh-router-secure.json5 and zenoh-client-secure.json5 (docs/zenoh-security.md)")
     svc.add_argument("--quiet", action="store_true", help="print only the final table and errors")
 
 
@@ -347,7 +357,8 @@ def main(argv: list[str] | None = None) -> int:
             udp_port=args.udp, host=args.host, config=Path(args.config), overrides=tuple(args.overrides),
             output=args.output,
             controller=args.controller, duration_s=args.duration, out_dir=Path(args.out) if args.out else None,
-            sysid=args.sysid, vehicle=args.vehicle, signing_key=Path(args.signing_key) if args.signing_key else None,
+            sysid=args.sysid, vehicle=args.vehicle, vehicle_address=args.vehicle_address, signing_key=Path(args.signing_key) if args.signing_key else None,
+            signing_passphrase=Path(args.signing_passphrase) if args.signing_passphrase else None,
             zenoh_config=Path(args.zenoh_config) if args.zenoh_config else None, no_zenoh=args.no_zenoh,
             sim=args.sim, lockstep=args.lockstep, sim_personality=args.personality,
             sim_args=[a for text in args.sim_args for a in shlex.split(text)],

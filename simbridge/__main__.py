@@ -71,18 +71,25 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=epilog, formatter_class=argparse.RawDescriptionHelpFormatter)
     net = p.add_argument_group("network")
     net.add_argument("--udp", type=int, default=14550, metavar="PORT",
-                     help="send to 127.0.0.1:PORT, and to every peer that talks to us (default 14550, the GCS port "
-                          "PX4 sends to)")
+                     help="send to 127.0.0.1:PORT, and to the peers (--peer; default 14550, the GCS port PX4 "
+                          "sends to)")
     net.add_argument("--bind", type=_address, default=("127.0.0.1", 0), metavar="HOST:PORT",
                      help="local address of the one socket (default 127.0.0.1:0, a free port; it is logged)")
     net.add_argument("--target", type=_address, default=None, metavar="HOST:PORT",
                      help="where to send, besides the live peers (default 127.0.0.1:--udp)")
+    net.add_argument("--peer", type=_address, action="append", default=[], metavar="HOST:PORT",
+                     help="also send the streams to HOST:PORT, always (repeatable: a GCS beside the service). On "
+                          "an unsigned link these and the target are the only peers: a stranger that talks to us "
+                          "gets nothing; with signing, a sender of two signed messages in sequence is a peer too")
     net.add_argument("--sysid", type=int, default=1, help="MAVLink system id (default 1)")
     net.add_argument("--compid", type=int, default=1, help="MAVLink component id (default 1, the autopilot)")
     net.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
                      help="MAVLink 2 signing: sign everything sent; ignore (and count) unsigned or badly signed "
-                          "commands and setpoints. FILE holds 32 raw bytes, 64 hex digits, or a passphrase "
-                          "(key = sha256(passphrase), as MAVProxy)")
+                          "commands and setpoints. FILE holds exactly 32 raw bytes or 64 hex digits (anything else "
+                          "is an error; a warning if others can read it)")
+    net.add_argument("--signing-passphrase", type=Path, default=None, metavar="FILE",
+                     help="signing with a passphrase instead of --signing-key: FILE holds one line of at least 8 "
+                          "characters; key = sha256(passphrase), as MAVProxy")
     net.add_argument("--signing-state", type=Path, default=None, metavar="FILE",
                      help="where the signing stream timestamps persist across restarts, so a signed packet "
                           "replayed to a restarted simbridge is refused (default: next to the key, "
@@ -184,26 +191,44 @@ def check_args(args: argparse.Namespace) -> None:
     _check_stats_path(args.truth, "--truth")
 
 
+def _signing_key(args: argparse.Namespace) -> tuple[bytes | None, Path | None]:
+    """(key, its file) from --signing-key or --signing-passphrase (ValueError for a bad or weak one); a warning
+    if the file can be read by others."""
+    from offboard.mavlink.signing import KeyFile, key_file_warning, load_signing_key
+
+    if args.signing_key is not None and args.signing_passphrase is not None:
+        raise ValueError("give --signing-key or --signing-passphrase, not both")
+    path = args.signing_key or args.signing_passphrase
+    if path is None:
+        return None, None
+    source = KeyFile(path, passphrase=args.signing_passphrase is not None)
+    key = load_signing_key(source)
+    warning = key_file_warning(source)
+    if warning is not None:
+        print(f"simbridge: warning: {warning}", file=sys.stderr)
+    return key, path
+
+
 def options_from_args(args: argparse.Namespace) -> BridgeOptions:
-    from offboard.mavlink.signing import SigningState, load_signing_key
+    from offboard.mavlink.signing import SigningState
 
     check_args(args)
+    key, key_path = _signing_key(args)
     target = args.target if args.target is not None else ("127.0.0.1", args.udp)
-    for host in (args.bind[0], target[0]):
+    for host in (args.bind[0], target[0], *(h for h, _ in args.peer)):
         if not host.startswith("127."):
             print(f"simbridge: warning: {host} is not a loopback address", file=sys.stderr)
     return BridgeOptions(
         personality=args.personality, config=args.config, overrides=tuple(args.overrides), sysid=args.sysid,
         compid=args.compid, bind=args.bind,
-        target=target, disturbance=False if args.no_disturbance else None,
+        target=target, peers=tuple(args.peer), disturbance=False if args.no_disturbance else None,
         initial_position_m=tuple(args.initial_position) if args.initial_position else None,
         initial_yaw_rad=args.initial_yaw, lockstep=args.lockstep, lockstep_period_s=args.lockstep_period_ms / 1000.0,
         rates_hz=dict(args.rate), params=dict(args.param), loss=args.loss, delay_ms=args.delay_ms,
         duplicate=args.duplicate, seed=args.seed,
-        signing_key=load_signing_key(args.signing_key) if args.signing_key else None,
-        signing_state_path=(args.signing_state or SigningState.default_path(args.signing_key,
-                                                                             f"simbridge-sysid{args.sysid}"))
-        if args.signing_key else None,
+        signing_key=key,
+        signing_state_path=(args.signing_state or SigningState.default_path(key_path, f"simbridge-sysid{args.sysid}"))
+        if key is not None else None,
         duration_s=args.duration, timeout_s=args.timeout, stats_path=args.stats, truth_path=args.truth,
         verbose=args.verbose)
 

@@ -32,7 +32,7 @@ from pathlib import Path
 
 from ..config import Config, config_to_dict, load_config
 from ..control.registry import make_controller, warm_up
-from ..mavlink.signing import load_signing_key
+from ..mavlink.signing import key_file_warning, load_signing_key
 from ..mission import Mission, load_mission, start_mission
 from ..recorder import FlightRecorder
 from ..supervisor import Supervisor
@@ -94,6 +94,7 @@ class ServiceRun:
         self.rss_mb: dict[str, float | None] = {"offboard_entry": None, "end": None}
         self.cpu_s: float | None = None  # this process's CPU time over the flight loop (all threads)
         self.lockstep_cpu: int | None = None  # --sim --lockstep with [service] lockstep_cpu = "shared": the CPU
+        self.commands = None  # the Zenoh command plane, with --accept-commands
 
     def execute(self) -> tuple[int, str, bool]:
         """Fly; (exit code, stop reason, completed). Whatever happens, everything opened is closed again."""
@@ -145,7 +146,7 @@ class ServiceRun:
         # listen first (what a vehicle sends meanwhile waits in the socket), then start the built-in vehicle, and
         # prepare the controller while it boots (issue 11: the two start-ups overlap); the vehicle is only
         # touched once the controller is ready
-        link = stack.enter_context(open_link(o.host, o.udp_port, o.signing_key,
+        link = stack.enter_context(open_link(o.host, o.udp_port, o.key_file,
                                              None if o.no_tlog else self.out_dir / "flight.tlog",
                                              cfg.service.tlog_max_mb))
         sim = None
@@ -154,13 +155,18 @@ class ServiceRun:
             say("starting the built-in vehicle: " + sim.describe())
             stack.enter_context(sim)
         ctrl = self._prepare_controller()
-        say(f"listening on udp {o.host}:{o.udp_port}; waiting for a vehicle that answers ...")
-        info = link.wait_heartbeat(cfg.service.connect_timeout_s, o.sysid, stop=self.stop)
+        pinned = o.pinned_address or (sim.address if sim is not None else None)
+        say(f"listening on udp {o.host}:{o.udp_port}; waiting for "
+            + (f"the vehicle at {pinned[0]}:{pinned[1]} to answer ..." if pinned else
+               "the autopilot that answers (and for any other, to refuse a choice between two) ..."))
+        info = link.wait_heartbeat(cfg.service.connect_timeout_s, o.sysid, stop=self.stop, address=pinned)
         dialect = dialect_for(info)
         say(f"found vehicle sysid {info.sysid} compid {info.compid}: {info.autopilot}, mode "
             f"{dialect.mode_name(info.custom_mode)}, {'armed' if info.armed else 'disarmed'}")
         s = self.session = Session(link, dialect, cfg, SetpointEncoder(OutputMode(o.output), cfg.model),
                                    self.console, self.stop, o.lockstep, self.period_s)
+        if o.lockstep:  # the vehicle's clock moves by what our setpoints buy (plausibility: no state from the future)
+            s.decoder.check.pace(lambda: link.setpoints_framed, self.period_s)
         telemetry = self._open_telemetry(stack, info.sysid) if not o.no_zenoh else None
         stack.callback(self._leave)
         recorder = FlightRecorder(0, cfg.scenario.log_decimation, ctrl.internals,
@@ -210,7 +216,7 @@ class ServiceRun:
 
         if telemetry is None:
             raise LinkError("--accept-commands needs Zenoh (drop --no-zenoh)")
-        plane = CommandPlane(telemetry.session, telemetry.prefix)
+        plane = self.commands = CommandPlane(telemetry.session, telemetry.prefix, say=self.console.say)
         stack.callback(plane.close)
         self.console.say(f"zenoh: accepting commands under {telemetry.prefix}/cmd/ (goto, hover, mission, land, abort)")
         return plane
@@ -303,6 +309,7 @@ class ServiceRun:
             # what maps controller.csv's t_s onto the vehicle's clock (and its tlog, issue 22's truth)
             "reference_zero_boot_ms": f.t0_ms,
             "stream_rate_hz": s.state_rate_hz,  # the ATTITUDE rate flown on (measured in real time; asked in lockstep)
+            "commands": None if self.commands is None else self.commands.report(),  # the Zenoh command plane
         }
 
 
@@ -319,11 +326,17 @@ def rss_mb() -> float | None:
 def run_service(opts: ServiceOptions) -> int:
     """The whole service; returns the exit code (0 flown to the end, 1 stopped early, 2 could not fly)."""
     problem = opts.problem()
-    if problem is None and opts.signing_key is not None:
+    key_file = opts.key_file if problem is None else None
+    if key_file is not None:
+        flag = "--signing-passphrase" if key_file.passphrase else "--signing-key"
         try:
-            load_signing_key(opts.signing_key)  # an unreadable or empty key file: say so before anything opens
+            load_signing_key(key_file)  # an unreadable, empty or weak key file: say so before anything opens
         except ValueError as exc:
-            problem = f"--signing-key: {exc}"
+            problem = f"{flag}: {exc}"
+        else:
+            warning = key_file_warning(key_file)
+            if warning is not None:
+                print(f"warning: {flag}: {warning}", file=sys.stderr)
     if problem is not None:
         print(f"error: {problem}", file=sys.stderr)
         return 2

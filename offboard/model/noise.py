@@ -100,6 +100,12 @@ class StateSchedule:
     def every_step(self) -> bool:
         return self.period_steps <= 1.0 and self.jitter == 0.0
 
+    def longest_gap_s(self) -> float:
+        """The longest gap :meth:`next_gap_steps` can give (s): what one lockstep setpoint can buy at most."""
+        if self.every_step:
+            return self.dt_s
+        return max(1, int(round(self.period_steps * (1.0 + self.jitter)))) * self.dt_s
+
     def next_gap_steps(self) -> int:
         """Plant steps until the next estimate."""
         if self.every_step:

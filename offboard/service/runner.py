@@ -34,6 +34,7 @@ from ..config import Config, config_to_dict, load_config
 from ..control.registry import make_controller, warm_up
 from ..mavlink.signing import key_file_warning, load_signing_key
 from ..mission import Mission, load_mission, start_mission
+from ..model.noise import StateSchedule
 from ..recorder import FlightRecorder
 from ..supervisor import Supervisor
 from ..supervisor import warm_up as warm_up_supervisor
@@ -166,7 +167,10 @@ class ServiceRun:
         s = self.session = Session(link, dialect, cfg, SetpointEncoder(OutputMode(o.output), cfg.model),
                                    self.console, self.stop, o.lockstep, self.period_s)
         if o.lockstep:  # the vehicle's clock moves by what our setpoints buy (plausibility: no state from the future)
-            s.decoder.check.pace(lambda: link.setpoints_framed, self.period_s)
+            # (with a [noise] state rate, simbridge gives each setpoint the gap to its next estimate: up to this)
+            bought = StateSchedule(cfg.noise, cfg.scenario.dt_s).longest_gap_s() if cfg.noise.state_rate_hz > 0 \
+                else self.period_s
+            s.decoder.check.pace(lambda: link.setpoints_framed, max(self.period_s, bought))
         telemetry = self._open_telemetry(stack, info.sysid) if not o.no_zenoh else None
         stack.callback(self._leave)
         recorder = FlightRecorder(0, cfg.scenario.log_decimation, ctrl.internals,

@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from offboard.report.truth import true_flight
@@ -38,9 +39,12 @@ def test_x500_figure8_on_the_realistic_estimate_is_tracked_in_the_true_flight(tm
     # ... and the vehicle tracked anyway: as offline (0.03-0.06 m over seeds), well inside the 1 m loss bound
     assert true["outcome"] == "tracked" and true["max_after_settle"] < 0.3
     assert true["rms_10_30"] < 0.1 and true["rms_40_60"] < 0.1
-    # one exchange per estimate: about 200 Hz of simulated time, not 1 kHz
-    # (setpoints_sent also counts the stream before offboard and after the land marker: ~235 per flight second)
-    assert 180.0 < s["setpoints_sent"] / s["sim_s"] < 300.0, (s["setpoints_sent"], s["sim_s"])
+    # one controller step per estimate: about 200 Hz of the vehicle's time, not 1 kHz (controller.csv has a row
+    # every log_decimation steps)
+    t = np.loadtxt(tmp_path / "run" / "controller.csv", delimiter=",", skiprows=1, usecols=0)
+    decimation = json.loads((tmp_path / "run" / "config.json").read_text())["scenario"]["log_decimation"]
+    step_s = float(np.median(np.diff(t))) / decimation
+    assert 0.0045 < step_s < 0.0055, step_s
 
 
 @pytest.mark.slow

@@ -51,6 +51,9 @@ class MeasurementNoise:
         self._head = 0
         self._t_prev: float | None = None
         self.last = np.zeros(12)  # the error of the last estimate (measured - true now)
+        self._est = np.zeros(12)
+        self._drifting = bool(np.any(self.drift_std > 0))
+        self._h, self._a, self._b = -1.0, 1.0, np.zeros(6)  # the drift's step and factors, kept while h repeats
 
     @property
     def enabled(self) -> bool:
@@ -71,17 +74,24 @@ class MeasurementNoise:
 
     def measure(self, x: np.ndarray, t_s: float | None = None) -> np.ndarray:
         """The estimate of ``x`` (the truth now) at ``t_s``: a new draw for every call (the caller keeps what it
-        needs). Without ``t_s`` the drift does not move (the white part still does)."""
-        est = self._delayed(x) + self.rng.standard_normal(12) * self.std
-        if np.any(self.drift_std > 0):
+        needs). Without ``t_s`` the drift does not move (the white part still does). (Preallocated: simbridge calls
+        this once per plant step.)"""
+        est = self._est
+        np.multiply(self.rng.standard_normal(12), self.std, out=est)
+        est += self._delayed(x)
+        if self._drifting:
             if t_s is not None and self._t_prev is not None and t_s > self._t_prev:
-                a = math.exp(-(t_s - self._t_prev) / self.tau_s)
-                self.drift = a * self.drift + self.drift_std * math.sqrt(1.0 - a * a) * self.rng.standard_normal(6)
+                h = t_s - self._t_prev
+                if h != self._h:  # (a steady stream: the same step, the same factors)
+                    self._h, self._a = h, math.exp(-h / self.tau_s)
+                    self._b = self.drift_std * math.sqrt(1.0 - self._a * self._a)
+                self.drift *= self._a
+                self.drift += self._b * self.rng.standard_normal(6)
             est[0:6] += self.drift
         if t_s is not None:
             self._t_prev = t_s
-        self.last = est - x
-        return est
+        np.subtract(est, x, out=self.last)
+        return est.copy()
 
 
 class StateSchedule:

@@ -233,7 +233,7 @@ class BehavioursMixin:
         rates_frd = self.att.shape_rate_setpoint(rates_frd, self.vehicle.dt_s)
         torque = self.att.state_rates_to_torque(x, rates_frd, self.vehicle.dt_s, on_ground)
         self.last_rate_sp = self.att.last_rate_sp_frd
-        self.last_q_sp_of(self.vehicle.sensed())
+        self.last_q_sp_of(None)  # the vehicle's own attitude, read when a message needs it
         self.last_thrust_norm = thrust_N / self.model.thrust_max_N
         self.last_type_mask = TM_RATE_LOOP
         return thrust_N, torque
@@ -247,7 +247,7 @@ class BehavioursMixin:
         torque = (c[0] * tm[0], -c[1] * tm[1], -c[2] * tm[2])
         self.last_torque_norm = tuple(c)
         self.last_thrust_norm = sp.thrust
-        self.last_q_sp_of(self.vehicle.sensed())
+        self.last_q_sp_of(None)  # the vehicle's own attitude, read when a message needs it
         self.last_rate_sp = ZERO3
         self.last_type_mask = TM_ACTUATORS
         return thrust_N, torque
@@ -258,15 +258,17 @@ class BehavioursMixin:
     def last_q_sp(self) -> tuple:
         q = self._last_q_sp
         if q is None:
-            q = self._last_q_sp = tuple(frames.paper_euler_to_ned_quaternion(self._last_q_state[6:9]).tolist())
+            state = self._last_q_state if self._last_q_state is not None else self.vehicle.sensed()
+            q = self._last_q_sp = tuple(frames.paper_euler_to_ned_quaternion(state[6:9]).tolist())
         return q
 
     @last_q_sp.setter
     def last_q_sp(self, q: tuple) -> None:
         self._last_q_sp = q
 
-    def last_q_sp_of(self, sensed_state: np.ndarray) -> None:
-        """ATTITUDE_TARGET's q = the attitude of ``sensed_state`` (the 12-vector of ``SimVehicle.sensed``)."""
+    def last_q_sp_of(self, sensed_state: np.ndarray | None) -> None:
+        """ATTITUDE_TARGET's q = the attitude of ``sensed_state`` (the 12-vector of ``SimVehicle.sensed``); None:
+        the vehicle's sensed attitude when a message reads it (no estimate drawn at every plant step for nothing)."""
         self._last_q_sp = None
         self._last_q_state = sensed_state
 

@@ -78,10 +78,13 @@ def setpoints_sane(res) -> bool:
 
 
 def run_cell(stress: str, controller: str, supervised: bool, duration_s: float | None, frame: str = "paper") -> dict:
-    """One run of the matrix: its summary (a few keys) and the setpoint check."""
+    """One run of the matrix: its summary (a few keys) and the setpoint check. On the noiseless 1 kHz truth
+    (``noise.profile=none``), as the matrix was made: the airframe files' realistic estimate is its own study
+    (README "The real autopilot's estimate")."""
     _, sets, mission = STRESSES[stress]
     base = ROOT / FRAMES[frame]
-    overrides = list(sets(load_config(base))) + [f"supervisor.enabled={'true' if supervised else 'false'}"]
+    overrides = (["noise.profile=none"] + list(sets(load_config(base, ["noise.profile=none"])))
+                 + [f"supervisor.enabled={'true' if supervised else 'false'}"])
     cfg = load_config(base, overrides)
     res = run_simulation(cfg, controller, duration_s, progress=False,
                          mission=load_mission(mission) if mission else None)

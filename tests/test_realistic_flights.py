@@ -85,6 +85,7 @@ def test_in_real_time_beside_two_cpu_bound_processes_figure8_tracks_as_in_lockst
             h.wait(timeout=10)
     assert code == 0, svc.stderr[-3000:]
     rt = true_flight(tmp_path / "rt" / "run", truth)
+    print(f"\nreal time beside two CPU-bound processes: {rt}\nlockstep: {lock}")  # (pytest -s shows the figures)
     assert rt["outcome"] == "tracked", (rt, svc.stderr[-2000:])
     for w in ("rms_10_30", "rms_40_60"):
         assert rt[w] <= 1.5 * lock[w], (w, rt[w], lock[w])

@@ -35,6 +35,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from simbridge.testing import free_udp_port  # noqa: F401 (also used as sitl.free_udp_port)
+
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_SITL = ROOT.parent / "shared" / "sitl"
 HOME = "-35.363261,149.165230,584,353"  # ArduPilot's CMAC test field, as sim_vehicle.py and fly_test.py use
@@ -101,15 +103,6 @@ def udp_free(port: int) -> bool:
         return True
     except OSError:
         return False
-    finally:
-        s.close()
-
-
-def free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
     finally:
         s.close()
 

@@ -20,6 +20,8 @@ from pathlib import Path
 
 from .paths import DEFAULT_CONFIG
 
+DEFAULT_UDP_PORT = 14550  # the usual MAVLink GCS port, where PX4 SITL and simbridge send by default
+
 
 EXAMPLES = """examples:
   python -m offboard --sim --lockstep --output torque     # fly the built-in vehicle (make demo)
@@ -80,9 +82,11 @@ def _add_service_args(svc) -> None:
     from .control.registry import CONTROLLERS
     from .service import OUTPUTS
 
-    svc.add_argument("--udp", type=int, default=14550, metavar="PORT",
-                     help="listen for the vehicle on UDP PORT (default %(default)s; PX4 SITL's offboard API port is "
-                          "14540, simbridge and QGC-style links use 14550)")
+    svc.add_argument("--udp", type=int, default=None, metavar="PORT",
+                     help=f"listen for the vehicle on UDP PORT (default {DEFAULT_UDP_PORT}; PX4 SITL's offboard API "
+                          "port is 14540, simbridge and QGC-style links use 14550). With --sim and no --udp, a taken "
+                          "default port (a ground station listening there) moves both ends to a free one, said on "
+                          "stderr")
     svc.add_argument("--host", default="127.0.0.1", help="address to listen on (default %(default)s)")
     svc.add_argument("--sim", action="store_true", help="first start the built-in vehicle (simbridge) on that port")
     svc.add_argument("--lockstep", action="store_true",
@@ -301,6 +305,24 @@ def _mission(args, cfg):
     return load_mission(args.mission or cfg.scenario.mission)
 
 
+def _service_options(args):
+    """The service's options from its command line (no command)."""
+    from .service import ServiceOptions
+
+    return ServiceOptions(
+        udp_port=args.udp if args.udp is not None else DEFAULT_UDP_PORT, auto_port=args.sim and args.udp is None,
+        host=args.host, config=Path(args.config), overrides=tuple(args.overrides),
+        output=args.output,
+        controller=args.controller, duration_s=args.duration, out_dir=Path(args.out) if args.out else None,
+        sysid=args.sysid, vehicle=args.vehicle, vehicle_address=args.vehicle_address, signing_key=Path(args.signing_key) if args.signing_key else None,
+        signing_passphrase=Path(args.signing_passphrase) if args.signing_passphrase else None,
+        zenoh_config=Path(args.zenoh_config) if args.zenoh_config else None, no_zenoh=args.no_zenoh,
+        sim=args.sim, lockstep=args.lockstep, sim_personality=args.personality,
+        sim_args=[a for text in args.sim_args for a in shlex.split(text)],
+        control_rate_hz=args.control_rate, quiet=args.quiet, land_on_exit=args.land,
+        mission=args.mission, accept_commands=args.accept_commands, no_tlog=args.no_tlog)
+
+
 def main(argv: list[str] | None = None) -> int:
     from .config import ConfigError, load_config
     from .mission import MissionError
@@ -351,19 +373,9 @@ def main(argv: list[str] | None = None) -> int:
             from .watch import watch_command
 
             return watch_command(args)
-        from .service import ServiceOptions, run_service
+        from .service import run_service
 
-        return run_service(ServiceOptions(
-            udp_port=args.udp, host=args.host, config=Path(args.config), overrides=tuple(args.overrides),
-            output=args.output,
-            controller=args.controller, duration_s=args.duration, out_dir=Path(args.out) if args.out else None,
-            sysid=args.sysid, vehicle=args.vehicle, vehicle_address=args.vehicle_address, signing_key=Path(args.signing_key) if args.signing_key else None,
-            signing_passphrase=Path(args.signing_passphrase) if args.signing_passphrase else None,
-            zenoh_config=Path(args.zenoh_config) if args.zenoh_config else None, no_zenoh=args.no_zenoh,
-            sim=args.sim, lockstep=args.lockstep, sim_personality=args.personality,
-            sim_args=[a for text in args.sim_args for a in shlex.split(text)],
-            control_rate_hz=args.control_rate, quiet=args.quiet, land_on_exit=args.land,
-            mission=args.mission, accept_commands=args.accept_commands, no_tlog=args.no_tlog))
+        return run_service(_service_options(args))
     except (ConfigError, MissionError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -61,6 +61,7 @@ class MavLink:
         except OSError as exc:
             raise LinkError(f"cannot listen on udp {host}:{port}: {exc.strerror or exc} (is another program "
                             "using the port?)") from exc
+        self.url = f"udpin:{host}:{self.transport.local_address[1]}"  # (port 0: the one the system chose)
         self.mav = M.MAVLink(self.transport, source_system, source_component)
         self.transport.attach(self.mav, LEAN_IDS)
         self.lane = StateLane(self.mav, self.transport.lean)

@@ -17,6 +17,7 @@ __all__ = ["ServiceOptions"]
 @dataclass
 class ServiceOptions:
     udp_port: int = 14550
+    auto_port: bool = False  # --sim without --udp: if udp_port is taken, both ends move to a free port
     host: str = "127.0.0.1"
     config: Path = DEFAULT_CONFIG
     overrides: tuple[str, ...] = ()  # --set section.key=value, applied to the config (and to the built-in sim's)

@@ -28,6 +28,7 @@ import signal
 import sys
 import time
 from contextlib import ExitStack, contextmanager
+from dataclasses import replace
 from pathlib import Path
 
 from ..config import Config, config_to_dict, load_config
@@ -147,9 +148,8 @@ class ServiceRun:
         # listen first (what a vehicle sends meanwhile waits in the socket), then start the built-in vehicle, and
         # prepare the controller while it boots (issue 11: the two start-ups overlap); the vehicle is only
         # touched once the controller is ready
-        link = stack.enter_context(open_link(o.host, o.udp_port, o.key_file,
-                                             None if o.no_tlog else self.out_dir / "flight.tlog",
-                                             cfg.service.tlog_max_mb))
+        link = self._listen(stack)
+        o = self.opts  # (the port may have moved)
         sim = None
         if o.sim:
             sim = SimProcess.for_service(o, self.period_s)
@@ -198,6 +198,23 @@ class ServiceRun:
             self._land()
         elif self.flight.handed_over is not None:
             say("handing the vehicle back to its autopilot (hold); the last setpoint sent was the step before")
+
+    def _listen(self, stack: ExitStack) -> MavLink:
+        """The link on ``--udp``'s port. With ``--sim`` and no ``--udp`` (``auto_port``), a taken default port
+        (14550 is QGroundControl's too) is no reason to stop: both ends move to a free loopback port, and say so."""
+        o = self.opts
+        tlog = None if o.no_tlog else self.out_dir / "flight.tlog"
+        try:
+            return stack.enter_context(open_link(o.host, o.udp_port, o.key_file, tlog, self.cfg.service.tlog_max_mb))
+        except LinkError as exc:
+            if not (o.sim and o.auto_port) or isinstance(exc.__cause__, ValueError):  # (a bad key is no port's)
+                raise
+        link = stack.enter_context(open_link(o.host, 0, o.key_file, tlog, self.cfg.service.tlog_max_mb))
+        port = link.transport.local_address[1]
+        self.console.say(f"udp {o.host}:{o.udp_port} is taken (by a ground station such as QGroundControl, or "
+                         f"another service): this service and the built-in vehicle use udp {o.host}:{port} instead")
+        self.opts = replace(o, udp_port=port)
+        return link
 
     def _say_shared(self, share: CpuShare) -> None:
         """The lockstep pair on one CPU (:mod:`.affinity`; this thread gets its CPUs back when the run ends)."""

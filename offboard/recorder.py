@@ -5,7 +5,10 @@ same shapes, so ``summary.json`` and ``controller.csv`` (DESIGN 8) mean the same
 
 * full-rate histories for the metrics: time, position and attitude errors, saturation flags, neuron counts and the
   controller's step time;
-* every ``decimation``-th step a row of :data:`LOG_COLUMNS` (every internal) for ``controller.csv`` and the figures.
+* a row of :data:`LOG_COLUMNS` (every internal) for ``controller.csv`` and the figures: every ``decimation``-th step
+  (offline, where the steps are the fixed plant step), or with ``log_period_s`` the first step at or after each
+  multiple of it on the flight's own clock (the service, whose steps follow the vehicle's state messages: its
+  rows are then at the stated rate of vehicle time however fast or slow the loop runs, and never more often).
 
 The recorder grows when a flight runs longer than planned (offboard re-entries restart the reference clock), so
 it never drops data; with the right size hint (the offline loop knows its step count) it never grows at all.
@@ -128,8 +131,12 @@ class FlightRecorder:
 
     def __init__(self, n_hint: int, decimation: int, internals: Callable[[], Internals],
                  truth: Callable[[float, ControlOutput], np.ndarray] | None = None, spool: Path | None = None,
-                 cfg: Config | None = None):
+                 cfg: Config | None = None, log_period_s: float | None = None):
         self.spool = Path(spool) if spool is not None else None
+        if log_period_s is not None and not log_period_s > 0:
+            raise ValueError(f"log_period_s must be > 0, got {log_period_s}")
+        self.log_period_s = log_period_s
+        self._next_log_s = -np.inf  # (log_period_s) the clock time of the next row
         n = max(int(n_hint), 1) if self.spool is None else CHUNK_STEPS
         self.decimation = int(decimation)
         self.internals = internals
@@ -178,7 +185,7 @@ class FlightRecorder:
         self.sat[k] = out.saturated
         self.neurons[k] = ins.neurons
         self.step_ns[k] = step_ns
-        if self.n % self.decimation == 0:
+        if self._logs(t_s):
             self.internals()
             if self.rows >= len(self.log):
                 if self.spool is None:
@@ -189,6 +196,19 @@ class FlightRecorder:
             self.log[self.rows] = log_row(t_s, state, ref, out, d_true)
             self.rows += 1
         self.n += 1
+
+    def _logs(self, t_s: float) -> bool:
+        """Whether the step at ``t_s`` gets a log row (module docstring)."""
+        period = self.log_period_s
+        if period is None:
+            return self.n % self.decimation == 0
+        tol = 1e-6 * period  # (a clock in whole ms, or k * dt, lands on the multiple within rounding)
+        if t_s + tol < self._next_log_s - period:  # the clock went back (a re-entry restarts it): start again
+            self._next_log_s = -np.inf
+        if t_s + tol < self._next_log_s:
+            return False
+        self._next_log_s = (np.floor(t_s / period + 1e-6) + 1.0) * period
+        return True
 
     def _grow(self) -> None:
         """Double the full-rate histories (amortised O(1) per step)."""

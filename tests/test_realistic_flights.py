@@ -39,12 +39,13 @@ def test_x500_figure8_on_the_realistic_estimate_is_tracked_in_the_true_flight(tm
     # ... and the vehicle tracked anyway: as offline (0.03-0.06 m over seeds), well inside the 1 m loss bound
     assert true["outcome"] == "tracked" and true["max_after_settle"] < 0.3
     assert true["rms_10_30"] < 0.1 and true["rms_40_60"] < 0.1
-    # one controller step per estimate: about 200 Hz of the vehicle's time, not 1 kHz (controller.csv has a row
-    # every log_decimation steps)
-    t = np.loadtxt(tmp_path / "run" / "controller.csv", delimiter=",", skiprows=1, usecols=0)
-    decimation = json.loads((tmp_path / "run" / "config.json").read_text())["scenario"]["log_decimation"]
-    step_s = float(np.median(np.diff(t))) / decimation
+    # one controller step per estimate: about 200 Hz of the vehicle's time, not 1 kHz (the steps flown are
+    # loop_rate_hz x wall_s: the loop's own count over its own wall time)
+    step_s = s["sim_s"] / (s["loop_rate_hz"] * s["wall_s"])
     assert 0.0045 < step_s < 0.0055, step_s
+    # ... and controller.csv is at its stated 100 Hz of vehicle time all the same, not one row in 10 steps (20 Hz)
+    t = np.loadtxt(tmp_path / "run" / "controller.csv", delimiter=",", skiprows=1, usecols=0)
+    assert 0.0095 < float(np.median(np.diff(t))) < 0.0105
 
 
 @pytest.mark.slow

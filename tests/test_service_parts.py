@@ -98,6 +98,35 @@ def test_the_recorder_grows_and_judges_finiteness(cfg):
     assert (truth.log[0, d_true] == 0.5).all()
 
 
+@pytest.mark.parametrize("bounded", [False, True])
+def test_the_service_recorder_logs_on_the_flight_clock_at_its_stated_rate(cfg, tmp_path, bounded):
+    """controller.csv at 100 Hz of the flight's clock, whatever the loop's step rate: a 1 kHz stretch, a jittery
+    200 Hz one, a stall (a step every 35 ms: one row a step, never a made-up one), then a re-entry that restarts
+    the clock at 0 (rows again from there). A row-every-10th-step recorder would give 20 Hz on the 200 Hz stretch."""
+    out = ControlOutput()
+    spool = {"spool": tmp_path / "c.csv", "cfg": cfg} if bounded else {}
+    rec = FlightRecorder(0, 10, lambda: out.internals, log_period_s=0.01, **spool)
+    rng = np.random.default_rng(3)
+    t = list(np.arange(0, 1000) * 0.001)  # 0 .. 0.999 s at 1 kHz
+    t += list(1.0 + np.arange(200) * 0.005 + rng.uniform(0, 0.002, 200))  # 1 .. 2 s at ~200 Hz, jittered
+    t += list(2.0 + np.arange(1, 11) * 0.035)  # a stall: 35 ms between steps
+    t += list(np.arange(0, 300) * 0.001)  # re-entry: the reference clock starts again
+    for k, tk in enumerate(t):
+        rec.add(float(tk), VehicleState(), Reference(), out, k)
+    res = rec.result(controller="x", cfg=cfg, duration_s=3.0, dt_s=0.001, completed=True)
+    logged = np.loadtxt(tmp_path / "c.csv", delimiter=",", skiprows=1, usecols=0) if bounded else res.log[:, 0]
+    first, jittery, stall, again = (logged[:100], logged[100:200], logged[200:210], logged[210:])
+    np.testing.assert_allclose(first, np.arange(100) * 0.01, atol=1e-12)  # the multiples themselves
+    assert len(jittery) == 100 and np.all(np.floor(jittery * 100 + 1e-6) == np.arange(100, 200))  # one a bin
+    np.testing.assert_allclose(stall, 2.0 + np.arange(1, 11) * 0.035)
+    assert len(again) == 30 and again[0] == 0.0
+
+
+def test_a_log_period_must_be_positive():
+    with pytest.raises(ValueError, match="log_period_s"):
+        FlightRecorder(0, 10, lambda: None, log_period_s=0.0)
+
+
 def test_the_bounded_recorder_writes_what_np_savetxt_writes(cfg, tmp_path):
     """Issue 11: the spooled controller.csv rows are formatted in one go; the text is np.savetxt's (%.9g, ","),
     NaN, infinities, -0.0, tiny and huge values included."""

@@ -173,8 +173,10 @@ class ServiceRun:
             s.decoder.check.pace(lambda: link.setpoints_framed, max(self.period_s, bought))
         telemetry = self._open_telemetry(stack, info.sysid) if not o.no_zenoh else None
         stack.callback(self._leave)
+        # controller.csv at the stated rate of vehicle time (log_decimation plant steps: 100 Hz), not per loop step
         recorder = FlightRecorder(0, cfg.scenario.log_decimation, ctrl.internals,
-                                  spool=self.out_dir / "controller.csv.part", cfg=cfg)
+                                  spool=self.out_dir / "controller.csv.part", cfg=cfg,
+                                  log_period_s=cfg.scenario.log_decimation * cfg.scenario.dt_s)
         commands = self._open_commands(stack, telemetry) if o.accept_commands else None
         torque_sent = OutputMode(o.output) is OutputMode.TORQUE  # attitude / rates: the autopilot flies the attitude
         supervisor = Supervisor(cfg, ctrl, channels_sent=(True, *(torque_sent,) * 3)) if cfg.supervisor.enabled else None
@@ -192,6 +194,8 @@ class ServiceRun:
             self.flight.run(t0_ms)
         finally:
             self.cpu_s = time.process_time() - cpu0
+        last = self.flight.recorder.last_t_s
+        say(f"flight loop ended at t={last if last is not None else 0.0:.2f}s")
         if self.flight.end_reason:
             say(self.flight.end_reason)
         if self.flight.landing:

@@ -181,6 +181,10 @@ def _add_compare(sub) -> None:
     c.add_argument("--quiet", action="store_true", help="no progress display")
 
 
+WAIT_HELP = ("when nothing answers at the Zenoh endpoint yet (started before the service), try again for up to S "
+             "seconds, with a progress line (default %(default)s; 0: fail at once)")
+
+
 def _add_watch(sub) -> None:
     w = sub.add_parser("watch", help="terminal dashboard of every vehicle on Zenoh",
                        description="Subscribes to <prefix>/** and shows each vehicle's live state.")
@@ -189,6 +193,7 @@ def _add_watch(sub) -> None:
     w.add_argument("--router", action="store_true",
                    help="be the router that several services connect to (listen on --connect's endpoint)")
     w.add_argument("--prefix", default="ssnn_appc", help="key prefix (default %(default)s)")
+    w.add_argument("--wait", type=float, default=300.0, metavar="S", help=WAIT_HELP)
     w.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
     w.add_argument("--once", action="store_true", help="print one plain snapshot after --duration (default 2 s) "
                                                        "and exit")
@@ -238,6 +243,7 @@ def _add_foxglove(sub) -> None:
                                                                   "(default %(default)s, the service's)")
     f.add_argument("--zenoh-config", metavar="FILE", help="Zenoh JSON5 session config instead of --connect")
     f.add_argument("--prefix", default="ssnn_appc", help="key prefix (default %(default)s)")
+    f.add_argument("--wait", type=float, default=300.0, metavar="S", help=WAIT_HELP)
     f.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
     f.add_argument("--quiet", action="store_true", help="print only the address and the final count")
     f.add_argument("--write-layout", metavar="FILE", help="write the Foxglove layout of these channels to FILE "

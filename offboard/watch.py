@@ -93,8 +93,12 @@ def _f(v, w, p):
     return f"{v:{w}.{p}f}" if isinstance(v, (int, float)) and not isinstance(v, bool) else f"{'-':>{w}s}"
 
 
+def _say(text: str) -> None:
+    print(text, file=sys.stderr, flush=True)
+
+
 def watch_command(args) -> int:
-    from .service.telemetry import TelemetryError, open_session
+    from .service.telemetry import TelemetryError, open_session_waiting
 
     overrides = {}
     if args.zenoh_config is None:
@@ -104,10 +108,13 @@ def watch_command(args) -> int:
         else:
             overrides = {"mode": '"client"', "connect/endpoints": json.dumps([args.connect]),
                          "listen/endpoints": "[]"}
+    where = args.zenoh_config or args.connect
     try:
-        session = open_session(args.zenoh_config, overrides)
+        # a router listens, it waits for nobody; a client waits (bounded) for the service it connects to
+        session = open_session_waiting(args.zenoh_config, overrides, 0.0 if args.router else args.wait, _say, where)
+    except KeyboardInterrupt:
+        return 130
     except TelemetryError as exc:
-        where = args.zenoh_config or args.connect
         print(f"error: cannot reach Zenoh at {where}: {exc}\n(is a service running? start one with "
               "`python -m offboard --sim --lockstep`, or run `python -m offboard watch --router` first)",
               file=sys.stderr)

@@ -79,12 +79,17 @@ class Bridge:
 
 
 def _session(args):
-    from ..service.telemetry import open_session
+    """The Zenoh client session, waited for (bounded, ``--wait``) when started before the service."""
+    from ..service.telemetry import open_session_waiting
 
     overrides = {}
     if args.zenoh_config is None:
         overrides = {"mode": '"client"', "connect/endpoints": json.dumps([args.connect]), "listen/endpoints": "[]"}
-    return open_session(args.zenoh_config, overrides)
+
+    def say(text: str) -> None:
+        print(text, file=sys.stderr, flush=True)
+
+    return open_session_waiting(args.zenoh_config, overrides, args.wait, say, args.zenoh_config or args.connect)
 
 
 def _stop_on_signals() -> None:
@@ -107,6 +112,8 @@ def foxglove_command(args) -> int:
         return 2
     try:
         session = _session(args)
+    except KeyboardInterrupt:
+        return 130
     except TelemetryError as exc:
         print(f"error: cannot reach Zenoh at {args.zenoh_config or args.connect}: {exc}", file=sys.stderr)
         return 2

@@ -13,12 +13,16 @@ from __future__ import annotations
 
 import json
 import threading
+import time
 from pathlib import Path
+from typing import Callable
 
 from ..paths import DEFAULT_ZENOH_CONFIG
 from .schema import TOPICS, TelemetrySnapshot
 
-__all__ = ["Telemetry", "TelemetryError", "open_session", "DEFAULT_ZENOH_CONFIG"]
+__all__ = ["Telemetry", "TelemetryError", "open_session", "open_session_waiting", "DEFAULT_ZENOH_CONFIG"]
+
+WAIT_SAY_EVERY_S = 10.0  # a viewer waiting for Zenoh says so this often
 
 
 class TelemetryError(RuntimeError):
@@ -39,6 +43,33 @@ def open_session(config_path: str | Path | None = None, overrides: dict[str, str
         raise TelemetryError(f"cannot read {path}: {exc}") from exc
     except Exception as exc:  # zenoh raises its own ZError for bad config / busy endpoint / unreachable router
         raise TelemetryError(f"cannot open a session with {path}: {exc}") from exc
+
+
+def open_session_waiting(config_path: str | Path | None, overrides: dict[str, str] | None, wait_s: float,
+                         say: Callable[[str], None], where: str, retry_s: float = 1.0):
+    """:func:`open_session`, tried again every ``retry_s`` while nothing answers at the endpoint, for up to
+    ``wait_s`` seconds (0: one try): a viewer started before the service waits for it, as the service opens its
+    Zenoh session only once it has found its vehicle and compiled its kernels. ``say`` gets a progress line at
+    the first miss and every :data:`WAIT_SAY_EVERY_S`; any other error (an unreadable or bad config) is raised
+    at once. The TelemetryError at the end says how long it waited."""
+    t0 = time.monotonic()
+    next_say = 0.0
+    while True:
+        try:
+            return open_session(config_path, overrides)
+        except TelemetryError as exc:
+            waited = time.monotonic() - t0
+            if "Unable to connect" not in str(exc):
+                raise
+            if waited >= wait_s:
+                if wait_s > 0:
+                    raise TelemetryError(f"{exc} (nothing answered in {waited:.0f} s of waiting)") from exc
+                raise
+            if waited >= next_say:
+                say(f"waiting for Zenoh at {where}: nothing answers yet (a service opens it once it has found its "
+                    f"vehicle); {waited:.0f} of at most {wait_s:g} s, Ctrl-C to give up")
+                next_say = waited + WAIT_SAY_EVERY_S
+            time.sleep(max(0.0, min(retry_s, wait_s - waited)))
 
 
 class Telemetry:

@@ -21,6 +21,7 @@ How a configuration is composed, in this order (:func:`load_config`):
 from __future__ import annotations
 
 import dataclasses
+import re
 import tomllib
 import typing
 from dataclasses import dataclass
@@ -183,7 +184,9 @@ def _coerce_value(value, kind, key: str, length: int | None):
     raise TypeError(f"unsupported config field type {kind!r} for {key}")  # pragma: no cover - teach it here
 
 
-def _coerce(cls: type, section: str, raw: dict, where: str):
+def _coerce(cls: type, section: str, raw: dict, where: str, set_by: dict | None = None):
+    """The section as ``cls``; a bad value is blamed on its ``--set`` text when ``set_by[(section, key)]`` has one
+    (a value from the command line is not the file's fault), else on the file ``where``."""
     hints = typing.get_type_hints(cls)
     lengths, choices = getattr(cls, "_lengths", {}), getattr(cls, "_choices", {})
     names = _names(cls)
@@ -197,7 +200,8 @@ def _coerce(cls: type, section: str, raw: dict, where: str):
         raise ConfigError(f"{where}: [{section}] is missing key(s) {', '.join(missing)}")
     values = {}
     for name in (n for n in names if n in raw):  # the others have defaults
-        key = f"{where}: [{section}] {name}"
+        key = f"--set {set_by[section, name]}: [{section}] {name}" if set_by and (section, name) in set_by \
+            else f"{where}: [{section}] {name}"
         values[name] = _coerce_value(raw[name], hints[name], key, lengths.get(name))
         if name in choices and values[name] not in choices[name]:
             raise ConfigError(f"{key} must be one of {', '.join(choices[name])}, got {values[name]!r}")
@@ -208,9 +212,11 @@ def config_from_dict(raw: dict, where: str = "<dict>", overrides: typing.Sequenc
     """Build a :class:`Config` from a parsed TOML document, after the ``--set`` texts ``overrides``."""
     raw = {k: dict(v) if isinstance(v, dict) else v for k, v in raw.items()}
     _check_names(raw, where)
+    set_by = {}  # (section, key) -> the --set text that gave it
     for text in overrides:
         section, key, value = parse_override(text)
         raw.setdefault(section, {})[key] = value
+        set_by[section, key] = text
     _apply_noise_profile(raw, where)
     parts = {}
     for section, cls in _SECTIONS.items():
@@ -221,11 +227,12 @@ def config_from_dict(raw: dict, where: str = "<dict>", overrides: typing.Sequenc
                 parts[section] = cls()
                 continue
             raise ConfigError(f"{where}: missing section [{section}]")
-        parts[section] = _coerce(cls, section, raw[section], where)
+        parts[section] = _coerce(cls, section, raw[section], where, set_by)
     plant_raw = raw.get("plant", {})
-    parts["plant"] = _coerce(ModelParams, "plant", {**raw["model"], **plant_raw}, where) if plant_raw else None
+    parts["plant"] = _coerce(ModelParams, "plant", {**raw["model"], **plant_raw}, where, set_by) \
+        if plant_raw else None
     cfg = Config(**parts, source=where, plant_keys=tuple(plant_raw), overrides=tuple(overrides))
-    _validate(cfg, where)
+    _validate(cfg, where, set_by)
     return cfg
 
 
@@ -263,7 +270,8 @@ def parse_override(text: str) -> tuple[str, str, object]:
     return section, key, parsed
 
 
-def _validate(cfg: Config, where: str) -> None:
+def _validate(cfg: Config, where: str, set_by: dict | None = None) -> None:
+    """The checks across keys; a failed one is blamed on the ``--set`` texts of its section or keys, if any."""
     env, sc, nn = cfg.envelope, cfg.scenario, cfg.ssnn
     checks = [
         (sc.dt_s > 0, "[scenario] dt_s must be > 0"),
@@ -333,7 +341,16 @@ def _validate(cfg: Config, where: str) -> None:
                    "[service] zenoh_prefix must be one key chunk (no '/' or '*')"))
     for ok, msg in checks:
         if not ok:
-            raise ConfigError(f"{where}: {msg}")
+            raise ConfigError(_blame(msg, where, set_by or {}))
+
+
+def _blame(msg: str, where: str, set_by: dict) -> str:
+    """A failed check's message, blamed on the --set texts of the keys it names (by their first word: "mass"
+    for mass_kg) in its section, else on those of its section, else on the file."""
+    ours = [(s, k, t) for (s, k), t in set_by.items() if f"[{s}]" in msg or "[" not in msg]
+    named = [t for s, k, t in ours if re.search(rf"\b{re.escape(k.split('_')[0])}", msg)]
+    blamed = named or [t for s, k, t in ours if f"[{s}]" in msg]
+    return f"--set {', '.join(blamed)} (on {where}): {msg}" if blamed else f"{where}: {msg}"
 
 
 # gains, rates and widths that must be > 0 (issue 10: a negative or zero gain is refused, not flown), by section;

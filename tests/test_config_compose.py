@@ -133,3 +133,26 @@ def test_replace_keeps_the_plant_following_the_model(cfg):
     assert heavy.plant.mass_kg == 2.5 and heavy.model.mass_kg == 2.0
     both = replace(heavy, model__thrust_max_N=40.0)
     assert both.plant.mass_kg == 2.5 and both.plant.thrust_max_N == 40.0
+
+
+@pytest.mark.parametrize("text, blamed", [
+    ("plant.mass_kg=abc", "--set plant.mass_kg=abc: [plant] mass_kg must be a finite number"),
+    ("model.torque_max_N_m=[50,50]", "--set model.torque_max_N_m=[50,50]: [model] torque_max_N_m must have 3"),
+    ("disturbance.kind=wind", "--set disturbance.kind=wind: [disturbance] kind must be one of"),
+    ("plant.mass_kg=-1", "--set plant.mass_kg=-1 (on "),  # a check across keys: the --set of its section
+    ("disturbance.seed=-3", "--set disturbance.seed=-3 (on "),  # ... or of the key it names
+])
+def test_a_bad_set_is_blamed_on_the_set_not_on_the_file(text, blamed):
+    with pytest.raises(ConfigError) as err:
+        load_config(PAPER, ["plant.arm_length_m=0.3", text])
+    msg = str(err.value)
+    assert msg.startswith(blamed), msg
+    assert "arm_length_m" not in msg, "a good --set is not blamed"
+
+
+def test_a_bad_file_value_is_still_blamed_on_the_file(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('extends = "%s"\n[plant]\nmass_kg = -1.0\n' % PAPER)
+    with pytest.raises(ConfigError) as err:
+        load_config(bad, ["disturbance.scale=2"])
+    assert str(err.value).startswith(f"{bad}: [plant] mass and inertia must be > 0"), str(err.value)

@@ -326,8 +326,8 @@ def _validate(cfg: Config, where: str, set_by: dict | None = None) -> None:
     ]
     checks += _gain_checks(cfg)
     sv = cfg.service
-    for name in ("connect_timeout_s", "heartbeat_timeout_s", "state_timeout_s", "state_rate_hz",
-                 "telemetry_rate_hz", "reentry_timeout_s", "land_timeout_s", "command_ack_timeout_s",
+    for name in ("connect_timeout_s", "sim_start_timeout_s", "heartbeat_timeout_s", "state_timeout_s",
+                 "state_rate_hz", "telemetry_rate_hz", "reentry_timeout_s", "land_timeout_s", "command_ack_timeout_s",
                  "min_state_rate_hz", "ready_timeout_s", "arm_timeout_s"):
         checks.append((getattr(sv, name) > 0, f"[service] {name} must be > 0"))
     checks.append((sv.prestream_s >= 0, "[service] prestream_s must be >= 0"))

@@ -346,6 +346,7 @@ class ServiceConfig:
     """The MAVLink service's timeouts and rates (OURS: the paper has no service). The section is optional."""
 
     connect_timeout_s: float = 20.0  # wait this long for the vehicle's first HEARTBEAT
+    sim_start_timeout_s: float = 600.0  # --sim: wait this long for the built-in vehicle to start (its compile)
     heartbeat_timeout_s: float = 10.0  # vehicle lost after this long without a HEARTBEAT (lossy links: see paper.toml)
     state_timeout_s: float = 1.0  # vehicle lost after this long without ATTITUDE / LOCAL_POSITION_NED
     prestream_s: float = 1.0  # PX4 wants setpoints for >= 1 s before OFFBOARD (COM_OF_LOSS_T)

@@ -138,6 +138,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help="write the true position and the estimate streamed for it (paper frame, m) every 10 ms "
                           "of the scenario clock as CSV on exit: judge a flight on where the vehicle really was")
     out.add_argument("--verbose", action="store_true", help="log every received message except setpoints (to stderr)")
+    out.add_argument("--ready-file", type=Path, default=None, metavar="FILE",
+                     help="create FILE once the kernels are compiled (or loaded from the cache) and the socket is "
+                          "open, just before the first HEARTBEAT: what a parent that started this waits for (the "
+                          "service's --sim), so a first compile is never mistaken for a missing vehicle")
     return p
 
 
@@ -239,10 +243,15 @@ def main(argv=None) -> int:
         options = options_from_args(args)
         from .bridge import SimBridge
 
-        bridge = SimBridge(options)
+        bridge = SimBridge(options)  # (compiles the kernels, or loads them from the cache, then opens the socket)
+        if args.ready_file is not None:
+            args.ready_file.write_text(f"{bridge.address[0]}:{bridge.address[1]}\n")
     except (ValueError, OSError, OverflowError) as exc:
         print(f"simbridge: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # Ctrl-C while compiling: numba writes a cache entry whole or not at all
+        print("simbridge: interrupted during start-up", file=sys.stderr)
+        return 130
     bridge.run(install_signal_handlers=True)
     if bridge.stats_error is not None:
         print(f"simbridge: error: {bridge.stats_error}", file=sys.stderr)

@@ -48,7 +48,7 @@ from .options import ServiceOptions
 from .session import Console, Session, open_link
 from .setpoints import OutputMode, SetpointEncoder
 from .affinity import CpuShare
-from .simproc import SimProcess
+from .simproc import SimProcess, SimStartError
 
 __all__ = ["run_service"]
 
@@ -114,7 +114,7 @@ class ServiceRun:
                 self.lost = True
                 print(f"error: {exc}", file=sys.stderr)
                 return 2, str(exc), False
-            except LinkError as exc:
+            except (LinkError, SimStartError) as exc:
                 print(f"error: {exc}", file=sys.stderr)
                 return 2, str(exc), False
             except Exception as exc:  # anything unexpected: still hold, close and write the run folder; say what
@@ -156,6 +156,10 @@ class ServiceRun:
             say("starting the built-in vehicle: " + sim.describe())
             stack.enter_context(sim)
         ctrl = self._prepare_controller()
+        if sim is not None:  # its compile is no missing vehicle: the HEARTBEAT timeout starts once it is ready
+            waited = sim.wait_ready(cfg.service.sim_start_timeout_s, self.stop, say)
+            if waited > 1.0:
+                say(f"the built-in vehicle is ready (after {waited:.1f} s more of its start-up)")
         pinned = o.pinned_address or (sim.address if sim is not None else None)
         say(f"listening on udp {o.host}:{o.udp_port}; waiting for "
             + (f"the vehicle at {pinned[0]}:{pinned[1]} to answer ..." if pinned else
@@ -287,6 +291,11 @@ class ServiceRun:
         except (OSError, LinkError) as exc:
             s.say(f"could not leave offboard cleanly: {exc}")
 
+    @property
+    def flight_recorded(self) -> int:
+        """The steps recorded (0: nothing was flown)."""
+        return 0 if self.flight is None else self.flight.recorder.n
+
     def write_folder(self, code: int, reason: str, completed: bool) -> int:
         """Write the run folder if anything was flown; returns the exit code (1 if nothing was)."""
         f = self.flight
@@ -368,6 +377,7 @@ def run_service(opts: ServiceOptions) -> int:
     cfg = load_config(opts.config, opts.overrides)
     out_dir = Path(opts.out_dir) if opts.out_dir is not None else \
         Path("runs") / time.strftime("flight-%Y%m%d-%H%M%S")
+    created = not out_dir.exists()  # a folder this run made is removed again if nothing is flown into it
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
         probe = out_dir / ".write-test"
@@ -378,4 +388,23 @@ def run_service(opts: ServiceOptions) -> int:
         return 2
     run = ServiceRun(opts, cfg, out_dir)
     code, reason, completed = run.execute()
-    return run.write_folder(code, reason, completed)
+    code = run.write_folder(code, reason, completed)
+    if created and run.flight_recorded == 0:
+        _remove_unflown(out_dir, keep_tlog=code == 2)
+    return code
+
+
+def _remove_unflown(out_dir: Path, keep_tlog: bool) -> None:
+    """Nothing was flown: no run folder (a bad mission, Ctrl-C or no vehicle in the start-up). Kept only for a
+    failure whose tlog heard something: that is what the vehicle said, the one clue to why."""
+    tlog = out_dir / "flight.tlog"
+    if keep_tlog and tlog.exists() and tlog.stat().st_size > 0:
+        print(f"nothing was flown; {tlog} holds what the link heard", file=sys.stderr)
+        return
+    for path in out_dir.iterdir():
+        if path.is_file() and (path.name == "flight.tlog" or path.name.startswith("controller.csv.part")):
+            path.unlink()
+    try:
+        out_dir.rmdir()
+    except OSError:  # something else is in it: not ours to delete
+        pass

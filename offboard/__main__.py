@@ -18,7 +18,7 @@ import signal
 import sys
 from pathlib import Path
 
-from .paths import DEFAULT_CONFIG
+from .paths import DEFAULT_CONFIG, new_run_dir
 
 DEFAULT_UDP_PORT = 14550  # the usual MAVLink GCS port, where PX4 SITL and simbridge send by default
 
@@ -159,7 +159,8 @@ def _add_simulate(sub) -> None:
     s.add_argument("--duration", type=float, metavar="S",
                    help="simulated seconds (default: until the mission ends, else the config's duration_s, 60)")
     _add_mission(s)
-    s.add_argument("--out", metavar="DIR", help="run folder (default: runs/<controller>)")
+    s.add_argument("--out", metavar="DIR", help="run folder (default: a new runs/<controller>-<date>-<time>, "
+                                                "printed; an existing DIR is written over)")
     s.add_argument("--quiet", action="store_true", help="no progress display")
     s.add_argument("--json", action="store_true", help="print the summary as JSON instead of a table")
 
@@ -296,7 +297,7 @@ def _simulate(cfg, controller: str, duration, out, quiet: bool, mission=None) ->
 
     stop = _StopFlag().install()
     res = run_simulation(cfg, controller, duration, progress=not quiet, should_stop=stop, mission=mission)
-    out_dir = Path(out) if out else Path("runs") / controller
+    out_dir = Path(out) if out else new_run_dir(Path("runs"), controller)  # never another run's folder
     summary = write_run(res, out_dir)
     summary["run_dir"] = str(out_dir)
     if res.stop_reason:

@@ -6,9 +6,10 @@ package data, so the defaults below work in a checkout, in an editable install a
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
-__all__ = ["CONFIG_DIR", "DEFAULT_CONFIG", "DEFAULT_ZENOH_CONFIG", "PACKAGE_PARENT", "shipped_config"]
+__all__ = ["CONFIG_DIR", "DEFAULT_CONFIG", "DEFAULT_ZENOH_CONFIG", "PACKAGE_PARENT", "new_run_dir", "shipped_config"]
 
 CONFIG_DIR = Path(__file__).parent / "configs"
 DEFAULT_CONFIG = CONFIG_DIR / "paper.toml"  # the paper's study, Table 1-2 and Section IV
@@ -19,3 +20,18 @@ PACKAGE_PARENT = Path(__file__).resolve().parents[1]  # the folder holding offbo
 def shipped_config(name: str) -> Path:
     """A file of the shipped ``configs/`` by name (``paper.toml``, ``zenoh-client.json5`` ...)."""
     return CONFIG_DIR / name
+
+
+def new_run_dir(parent: Path, stem: str, max_tries: int = 1000) -> Path:
+    """A run folder made here that did not exist: ``parent/stem-YYYYmmdd-HHMMSS``, then ``...-2``, ``...-3`` if
+    that is taken (made, not only named, so two runs started in the same second get two folders)."""
+    base = f"{stem}-{time.strftime('%Y%m%d-%H%M%S')}"
+    parent.mkdir(parents=True, exist_ok=True)
+    for n in range(1, max_tries + 1):
+        path = parent / (base if n == 1 else f"{base}-{n}")
+        try:
+            path.mkdir()
+        except FileExistsError:
+            continue
+        return path
+    raise FileExistsError(f"no free run folder name {base}-N under {parent} in {max_tries} tries")

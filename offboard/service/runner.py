@@ -34,6 +34,7 @@ from pathlib import Path
 from ..config import Config, config_to_dict, load_config
 from ..control.registry import make_controller, warm_up
 from ..mavlink.signing import key_file_warning, load_signing_key
+from ..paths import new_run_dir
 from ..mission import Mission, load_mission, start_mission
 from ..model.noise import StateSchedule
 from ..recorder import FlightRecorder
@@ -375,16 +376,18 @@ def run_service(opts: ServiceOptions) -> int:
         print(f"error: {problem}", file=sys.stderr)
         return 2
     cfg = load_config(opts.config, opts.overrides)
-    out_dir = Path(opts.out_dir) if opts.out_dir is not None else \
-        Path("runs") / time.strftime("flight-%Y%m%d-%H%M%S")
-    created = not out_dir.exists()  # a folder this run made is removed again if nothing is flown into it
+    # a folder this run made is removed again if nothing is flown into it
+    out_dir = Path(opts.out_dir) if opts.out_dir is not None else None
+    created = out_dir is None or not out_dir.exists()
     try:
+        out_dir = new_run_dir(Path("runs"), "flight") if out_dir is None else out_dir
         out_dir.mkdir(parents=True, exist_ok=True)
         probe = out_dir / ".write-test"
         probe.write_bytes(b"")
         probe.unlink()
     except OSError as exc:
-        print(f"error: cannot use {out_dir} as the run folder: {exc.strerror or exc}", file=sys.stderr)
+        where = out_dir if out_dir is not None else Path("runs")
+        print(f"error: cannot use {where} as the run folder: {exc.strerror or exc}", file=sys.stderr)
         return 2
     run = ServiceRun(opts, cfg, out_dir)
     code, reason, completed = run.execute()

@@ -78,11 +78,18 @@ def test_an_endless_hold_out_of_the_fence_is_said_once():
     assert len(validate(ref, DEFAULT_LIMITS)) == 1
 
 
-def test_validation_of_a_live_plan_counts_from_the_command():
+def test_a_live_plan_is_refused_at_its_time_on_the_flight_clock_and_since_the_command():
+    """The time the flight's own clock shows (the progress line's, controller.csv's t_s), and how long after the
+    command: neither reads as a time in the past or one far ahead."""
     ref = MissionReference(builtin_mission("figure8"), 0.0, ORIGIN, limits=DEFAULT_LIMITS)
     verdict = ref.goto(40.0, (0.0, 25.0, 2.5))
     t = float(verdict.reason.split("t = ")[1].split(" s")[0])
-    assert not verdict and 0.0 < t < 40.0, "t since the command, not since the mission began"
+    after = float(verdict.reason.split(" s (")[1].split(" s after it starts)")[0])
+    assert not verdict and 40.0 < t < 80.0 and after == pytest.approx(t - 40.0, abs=0.11), verdict.reason
+    # a mission from its start (t = 0): the one time, nothing more to say
+    far = MissionReference(Mission((Goto((0.0, 25.0, 2.5)),)), 0.0, ORIGIN)
+    (problem,) = validate(far, DEFAULT_LIMITS)
+    assert "leaves the geofence y <= 20 m at t = " in problem and "after it starts" not in problem, problem
 
 
 @pytest.mark.parametrize("bad, match", [

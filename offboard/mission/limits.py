@@ -4,7 +4,8 @@ The check samples every piece of the plan densely (``rate_hz``, 100 Hz by defaul
 5 cm between samples) and a hold by its two ends (it is constant), so it sees the reference exactly as the
 controller will get it, curves and stops included. It answers with one line per problem, the first time each
 segment breaks each limit: what, where and when ("goto (30, 0, 2) leaves the geofence x <= 20 m at t = 4.1 s"),
-with t counted from the start of the plan (the mission start, or the live command that made it).
+with t on the reference clock (the flight's t, as the progress line and controller.csv show it) and, for a plan
+that starts later (a live command), how long after its start as well ("at t = 86.6 s (16.6 s after it starts)").
 
 Tilt is the attitude the reference's acceleration demands of a thrust-vectoring vehicle: the thrust must supply
 a + g z_hat, so the tilt from vertical is atan(|a_xy| / (g + a_z)); past 90 deg when g + a_z < 0 (a demand to
@@ -76,8 +77,16 @@ def _first_above(values: np.ndarray, limit: float):
     return int(np.argmax(over)) if over.any() else None
 
 
-def _piece_problems(label: str, times: np.ndarray, p, v, a, origin, limits: MissionLimits, g: float):
-    """(key, time, message) of each limit this stretch of reference breaks, at the first time it does."""
+def _when(t_s: float, start_s: float, word: str = "at") -> str:
+    """A time of the reference clock as a message says it; for a plan that starts later (a live command), also how
+    long after its start, so a refusal never reads as a time in the past or far ahead."""
+    return f"{word} t = {t_s:.1f} s" + (f" ({t_s - start_s:.1f} s after it starts)" if start_s > 0 else "")
+
+
+def _piece_problems(label: str, times: np.ndarray, p, v, a, origin, limits: MissionLimits, g: float,
+                    start_s: float = 0.0):
+    """(key, time, message) of each limit this stretch of reference breaks, at the first time it does;
+    ``times`` on the reference clock, the plan starting at ``start_s``."""
     out = []
     rel = p - origin
     for k, axis in enumerate(AXES):
@@ -85,7 +94,7 @@ def _piece_problems(label: str, times: np.ndarray, p, v, a, origin, limits: Miss
         for j, bound, side in ((_first_above(rel[:, k], hi), hi, "<="), (_first_above(-rel[:, k], -lo), lo, ">=")):
             if j is not None:
                 out.append((f"fence {axis}{side}", times[j],
-                            f"{label} leaves the geofence {axis} {side} {bound:g} m at t = {times[j]:.1f} s"))
+                            f"{label} leaves the geofence {axis} {side} {bound:g} m {_when(times[j], start_s)}"))
     tilt = np.arctan2(np.hypot(a[:, 0], a[:, 1]), g + a[:, 2])
     for name, values, limit, unit, what in (
             ("max_speed_m_s", np.linalg.norm(v, axis=1), limits.max_speed_m_s, "m/s", "a speed of"),
@@ -94,7 +103,7 @@ def _piece_problems(label: str, times: np.ndarray, p, v, a, origin, limits: Miss
         j = _first_above(values, limit)
         if j is not None:
             out.append((name, times[j], f"{label} asks for {what} {float(np.max(values)):.3g} {unit}, above "
-                                        f"{name} {limit:g}, from t = {times[j]:.1f} s"))
+                                        f"{name} {limit:g}, {_when(times[j], start_s, 'from')}"))
     return out
 
 
@@ -120,7 +129,7 @@ def validate(plan, limits: MissionLimits, gravity_m_s2: float = GRAVITY_M_S2, ra
         if isinstance(piece, Hold):
             taus = np.array([0.0, min(duration, 1.0)])  # constant: its ends say it all
         elif not math.isfinite(duration):  # (the segments' magnitude checks keep plans finite: never flown)
-            found.append((piece.t0 - plan.start_s, f"{plan.describe(piece.index)} has no finite duration "
+            found.append((piece.t0, f"{plan.describe(piece.index)} has no finite duration "
                                                    f"({duration!r} s)"))
             continue
         else:  # (capped, so that a typo of a duration cannot exhaust memory: it is refused anyway)
@@ -129,8 +138,9 @@ def validate(plan, limits: MissionLimits, gravity_m_s2: float = GRAVITY_M_S2, ra
                                max(2, int(math.ceil(count)) + 1))
         label = "the stop at the end" if piece.t0 >= plan.end_s else plan.describe(piece.index)
         p, v, a = piece.states(taus)
-        times = piece.t0 - plan.start_s + taus
-        for key, t, message in _piece_problems(label, times, p, v, a, origin, limits, float(gravity_m_s2)):
+        times = piece.t0 + taus  # the reference clock's (the flight's t), which the progress line shows
+        for key, t, message in _piece_problems(label, times, p, v, a, origin, limits, float(gravity_m_s2),
+                                               plan.start_s):
             if (piece.index, key) not in seen and not (repeats and key in keys):
                 seen.add((piece.index, key))
                 keys.add(key)

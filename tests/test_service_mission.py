@@ -21,6 +21,10 @@ def test_figure8_from_the_ground_ends_in_land_and_disarm(tmp_path):
     assert code == 0, err[-3000:]
     assert "mission figure8 reached land" in err and "requested LAND" in err, err[-2000:]
     assert "landed and disarmed" in err
+    # its length said as the mission's (53.7 s), not --duration's, at entry and on every progress line
+    assert "flying 53.7 s (the mission's end; at most 90 s)" in err, err[-2000:]
+    progress = [line for line in err.splitlines() if "wall=" in line and line.startswith("[offboard] t=")]
+    assert progress and all("s / 53.7s" in line for line in progress), progress
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert s["completed"] and not s["nonfinite"] and s["envelope_violations"] == 0
     assert 50.0 < s["sim_s"] < 60.0, "flown to the land marker (53.7 s), not to --duration"

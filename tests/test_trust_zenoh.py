@@ -213,3 +213,21 @@ def test_an_internal_error_refuses_one_command_and_the_plane_goes_on(monkeypatch
     assert q1.replies[0][1]["accepted"] is False and "OverflowError" in q1.replies[0][1]["reason"]
     assert q2.replies[0][1] == {"command": "goto", "accepted": True}
     assert plane.report()["refused"] == 2 and plane.report()["accepted"] == 1
+
+
+def test_an_accepted_command_is_logged_with_what_it_changes():
+    """The run's messages (and the console) say where an accepted goto sends the vehicle, not only "accepted"; the
+    reply stays the bare verdict."""
+    from offboard.service import commands
+
+    session, said = _Session(), []
+    plane = commands.CommandPlane(session, "ssnn_appc/x", say=said.append)
+    goto = _Query("ssnn_appc/x/cmd/goto", b'{"position_m": [3, -2, 4.5]}')
+    session.callbacks["ssnn_appc/x/cmd/goto"](goto)
+    mission = _Query("ssnn_appc/x/cmd/mission", b'{"name": "square"}')
+    session.callbacks["ssnn_appc/x/cmd/mission"](mission)
+    assert len(plane.poll(lambda cmd: None)) == 2
+    assert said == ["zenoh cmd/goto: accepted, goto to (3, -2, 4.5) m from the mission origin",
+                    "zenoh cmd/mission: accepted, mission built-in square"]
+    assert plane.report()["log"] == [s.removeprefix("zenoh ") for s in said]
+    assert goto.replies[0][1] == {"command": "goto", "accepted": True}

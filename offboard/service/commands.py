@@ -92,6 +92,15 @@ def parse_command(kind: str, payload: bytes | None) -> Command:
     return Command(kind, args)
 
 
+def describe_command(cmd: Command) -> str:
+    """What an accepted command changes, as the log says it: the goto's target, the mission's name."""
+    if cmd.kind == "goto":
+        return "to ({:g}, {:g}, {:g}) m from the mission origin".format(*cmd.args["position_m"])
+    if cmd.kind == "mission":
+        return f"built-in {cmd.args['name']}" if "name" in cmd.args else "a mission file's text"
+    return ""
+
+
 def check_network_mission(text: str) -> Mission:
     """A mission file's text from the network, checked as the flight loop will load it (bounded first), plus the
     network's own rules: at most MAX_SEGMENTS segments, no endless hover. ValueError with the reason."""
@@ -157,12 +166,14 @@ class CommandPlane:
         except queue.Full:
             self._answer(query, key, kind, False, "busy: commands are queued faster than they are applied")
 
-    def _answer(self, query, key: str, kind: str, accepted: bool, reason: str = "") -> None:
+    def _answer(self, query, key: str, kind: str, accepted: bool, reason: str = "", detail: str = "") -> None:
+        """Count, log and reply; ``detail``: what an accepted command changes (logged, not replied)."""
         if accepted:
             self.accepted += 1
         else:
             self.refused += 1
-        line = f"cmd/{kind}: {'accepted' if accepted else 'refused: ' + reason}"
+        line = f"cmd/{kind}: " + (("accepted" + (f", {kind} {detail}" if detail else "")) if accepted else
+                                  "refused: " + reason)
         self.log.append(line)
         if self.say is not None:
             self.say("zenoh " + line)
@@ -191,7 +202,8 @@ class CommandPlane:
                 reason = str(exc)
             except Exception as exc:  # a bug in applying this command: refuse it, never end the flight for it
                 reason = f"internal error: {type(exc).__name__}: {exc} (the command was not applied)"
-            self._answer(query, f"{self.prefix}/cmd/{cmd.kind}", cmd.kind, reason is None, reason or "")
+            self._answer(query, f"{self.prefix}/cmd/{cmd.kind}", cmd.kind, reason is None, reason or "",
+                         describe_command(cmd) if reason is None else "")
             if reason is None:
                 done.append(cmd)
         return done

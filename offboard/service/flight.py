@@ -224,8 +224,8 @@ class FlightLoop:
             self.next_telemetry_s = max(self.next_telemetry_s + self.telemetry_period_s, time.monotonic())
             self.telemetry.offer(self.snapshot())
         if self.progress and self.recorder.n % PROGRESS_EVERY == 0:
-            print(f"[offboard] t={t:6.2f}s / {self.duration_s:g}s  wall={self.wall_s:5.1f}s", file=sys.stderr,
-                  flush=True)
+            print(f"[offboard] t={t:6.2f}s / {min(self.duration_s, self.source.end_time_s):.1f}s  "
+                  f"wall={self.wall_s:5.1f}s", file=sys.stderr, flush=True)  # (the mission's end, if sooner)
 
     def _ahead_error(self, st, ahead, ref: Reference, ref_ahead: Reference) -> np.ndarray:
         """What the recorder takes out of the controller's errors (its ``sensor_error``) so that the metrics are the

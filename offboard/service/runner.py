@@ -98,6 +98,7 @@ class ServiceRun:
         self.cpu_s: float | None = None  # this process's CPU time over the flight loop (all threads)
         self.lockstep_cpu: int | None = None  # --sim --lockstep with [service] lockstep_cpu = "shared": the CPU
         self.commands = None  # the Zenoh command plane, with --accept-commands
+        self.mission_end_s = float("inf")  # when the mission ends (from its origin; inf: never)
 
     def execute(self) -> tuple[int, str, bool]:
         """Fly; (exit code, stop reason, completed). Whatever happens, everything opened is closed again."""
@@ -190,7 +191,7 @@ class ServiceRun:
         t0_ms = dialect.preflight(s)
         s.watchdog.entered_offboard()
         self.rss_mb["offboard_entry"] = rss_mb()
-        say(f"vehicle {info.sysid} armed and in {dialect.offboard_mode}; flying {self.duration_s:g} s with "
+        say(f"vehicle {info.sysid} armed and in {dialect.offboard_mode}; flying {self._flight_length()} with "
             f"{o.controller}, output {o.output}, mission {mission.name or self.mission_arg}")
         if sim is not None and o.lockstep and cfg.service.lockstep_cpu == "shared":
             self._say_shared(stack.enter_context(CpuShare(sim.proc.pid)))
@@ -225,6 +226,14 @@ class ServiceRun:
         self.opts = replace(o, udp_port=port)
         return link
 
+    def _flight_length(self) -> str:
+        """How long the flight is to last, as said: the mission's own length when it ends first (a mission that
+        lands at 12.7 s is not "60 s"), else the duration."""
+        end = self.mission_end_s
+        if end < self.duration_s:
+            return f"{end:.1f} s (the mission's end; at most {self.duration_s:g} s)"
+        return f"{self.duration_s:g} s"
+
     def _say_shared(self, share: CpuShare) -> None:
         """The lockstep pair on one CPU (:mod:`.affinity`; this thread gets its CPUs back when the run ends)."""
         self.lockstep_cpu = share.cpu
@@ -236,7 +245,8 @@ class ServiceRun:
         A vehicle-relative mission is checked from its origin, where it starts."""
         try:
             mission = load_mission(self.mission_arg)
-            start_mission(mission, self.cfg, 0.0, (0.0, 0.0, 0.0))  # (the vehicle's own start is checked at entry)
+            # (the vehicle's own start is checked at entry)
+            self.mission_end_s = start_mission(mission, self.cfg, 0.0, (0.0, 0.0, 0.0)).end_time_s
         except ValueError as exc:  # ConfigError (the file), MissionError (the plan or the limits)
             raise LinkError(f"{exc} (before the flight: the vehicle was not touched)") from exc
         return mission

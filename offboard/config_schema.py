@@ -212,9 +212,14 @@ class SimbridgeConfig:
 
 @dataclass(frozen=True)
 class AirframeConfig:
-    """Which airframe the file describes (summary.json ``airframe``). Optional; the paper's frame by default."""
+    """Which airframe the file describes (summary.json ``airframe``). Optional; the paper's frame by default.
+
+    ``autopilot_overlay``: the file (beside this one) that flies this frame through an autopilot's own inner loop
+    (the service's ``attitude`` and ``rates`` outputs). The service takes it for those outputs when given this file,
+    and says so; "" (the default, and in the overlay itself) takes the file as it is."""
 
     name: str = "paper"
+    autopilot_overlay: str = ""
 
 
 @dataclass(frozen=True)

@@ -386,6 +386,7 @@ def run_service(opts: ServiceOptions) -> int:
         print(f"error: {problem}", file=sys.stderr)
         return 2
     cfg = load_config(opts.config, opts.overrides)
+    opts, cfg = for_output(opts, cfg)
     # a folder this run made is removed again if nothing is flown into it
     out_dir = Path(opts.out_dir) if opts.out_dir is not None else None
     created = out_dir is None or not out_dir.exists()
@@ -405,6 +406,23 @@ def run_service(opts: ServiceOptions) -> int:
     if created and run.flight_recorded == 0:
         _remove_unflown(out_dir, keep_tlog=code == 2)
     return code
+
+
+def for_output(opts: ServiceOptions, cfg: Config) -> tuple[ServiceOptions, Config]:
+    """The options and config to fly: for the attitude and rates outputs (the autopilot flies the inner loop) an
+    airframe file's ``[airframe] autopilot_overlay`` (x500.toml -> x500_autopilot.toml) instead of the file, said
+    on stdout, so that the obvious command flies; the torque output, or a file without one, as given. The built-in
+    vehicle gets the same file."""
+    name = cfg.airframe.autopilot_overlay
+    if not name or OutputMode(opts.output) is OutputMode.TORQUE:
+        return opts, cfg
+    given = Path(opts.config)
+    overlay = given.parent / name
+    cfg = load_config(overlay, opts.overrides)
+    if not opts.quiet:
+        print(f"--output {opts.output} with {given.name}: flying {overlay} (its outer loop tuned for an autopilot's "
+              f"own inner loop); --set airframe.autopilot_overlay='\"\"' flies {given.name} as it is", flush=True)
+    return replace(opts, config=overlay), cfg
 
 
 def _remove_unflown(out_dir: Path, keep_tlog: bool) -> None:

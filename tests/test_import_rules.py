@@ -11,6 +11,21 @@
   simbridge, MAVLink or Zenoh.
 * ``offboard.foxglove`` reads the published contracts (the recorder's log columns, the Zenoh telemetry schema and
   session helper, the controller's axis names), never the service's internals, the controllers or MAVLink.
+
+Every other package and module has its place too, lowest first (each imports only what is below it):
+
+* the base: ``paths``, ``jit``, ``config_schema``, then ``config`` (the one loader);
+* beside control, model and MAVLink: ``metrics`` (the summary's figures);
+* ``mission`` (plans and limits: config and model's scenario), ``supervisor`` (judges the controller's output:
+  config and the controller's types);
+* ``recorder`` (one log row, one result), then ``runlog`` (the run folder);
+* ``sim`` (the offline loop: controller, plant, mission, recorder, supervisor; no networking) and ``service``
+  (the MAVLink loop: the same plus MAVLink and the run folder; never the sweep, Foxglove, the report or simbridge);
+* the viewers: ``report`` (run folders), ``watch`` (the Zenoh schema and session helper); and ``__main__`` on top.
+
+:data:`KNOWN_BACK_EDGES` lists the edges that still point the wrong way, each with its way out; a new one fails
+:func:`test_the_layers_hold`, and one that is gone fails :func:`test_the_known_back_edges_are_still_there` (so the
+list only shrinks).
 """
 
 from __future__ import annotations
@@ -23,7 +38,9 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 SHARED = ("offboard.config", "offboard.jit", "offboard.paths", "offboard.model", "offboard.mavlink")
+BASE = ("offboard.paths", "offboard.jit", "offboard.config", "offboard.config_schema")
 IO_LIBRARIES = ("socket", "select", "pymavlink", "zenoh", "subprocess", "threading", "asyncio")
+NETWORK = ("socket", "pymavlink", "zenoh")
 
 # package prefix -> (allowed project modules, forbidden third-party roots)
 RULES = {
@@ -36,8 +53,44 @@ RULES = {
                        ("socket", "pymavlink", "zenoh")),
     "offboard.foxglove": (("offboard.foxglove", "offboard.recorder", "offboard.control.types",
                            "offboard.service.schema", "offboard.service.telemetry") + SHARED, ("pymavlink",)),
+    # the base
+    "offboard.paths": (("offboard.paths",), IO_LIBRARIES),
+    "offboard.jit": (("offboard.jit",), IO_LIBRARIES),
+    "offboard.config_schema": (("offboard.config_schema",), IO_LIBRARIES),
+    "offboard.config": (("offboard.config", "offboard.config_schema", "offboard.paths"), IO_LIBRARIES),
+    "offboard.metrics": (("offboard.metrics",) + BASE, IO_LIBRARIES),
+    # plans and judges
+    "offboard.mission": (("offboard.mission", "offboard.model") + BASE, IO_LIBRARIES),
+    "offboard.supervisor": (("offboard.supervisor", "offboard.control.types") + BASE, IO_LIBRARIES),
+    # what a flight records, and the run folder
+    "offboard.recorder": (("offboard.recorder", "offboard.control.types", "offboard.metrics") + BASE, IO_LIBRARIES),
+    "offboard.runlog": (("offboard.runlog", "offboard.recorder", "offboard.metrics", "offboard.control.types") + BASE,
+                        NETWORK),
+    # the two loops
+    "offboard.sim": (("offboard.sim", "offboard.control.registry", "offboard.control.types", "offboard.model",
+                      "offboard.mission", "offboard.recorder", "offboard.supervisor", "offboard.metrics") + BASE,
+                     IO_LIBRARIES),
+    "offboard.service": (("offboard.service", "offboard.control.registry", "offboard.control.types",
+                          "offboard.mavlink", "offboard.model", "offboard.mission", "offboard.recorder",
+                          "offboard.runlog", "offboard.supervisor", "offboard.metrics") + BASE, ()),
+    # the viewers, and the command line on top
+    "offboard.report": (("offboard.report", "offboard.control.types", "offboard.recorder", "offboard.metrics") + BASE,
+                        NETWORK),
+    "offboard.watch": (("offboard.watch", "offboard.service.schema", "offboard.service.telemetry") + BASE,
+                       ("pymavlink",)),
+    "offboard.__main__": (("offboard",), ()),
+    "offboard": ((), IO_LIBRARIES),  # the package's __init__ only (an exact rule): it imports nothing of ours
 }
+EXACT_ONLY = ("offboard",)  # rules for that module alone, not for the modules under it
 PROJECT = ("offboard", "simbridge")
+
+# (module prefix, imported prefix): edges that still point the wrong way, and the way out of each
+KNOWN_BACK_EDGES = {
+    ("offboard.runlog", "offboard.foxglove.record"):
+        "the run folder writes flight.mcap itself; the loops (sim, service, sweep) could hand it the writer",
+    ("offboard.recorder", "offboard.supervisor"):
+        "for the SupervisionReport type of SimulationResult; it can live below both once supervisor.py is free",
+}
 
 
 def _within(name: str, prefixes) -> bool:
@@ -63,14 +116,25 @@ def imported_modules(source: str, module: str, is_package: bool) -> list[tuple[i
     return found
 
 
-def violations_of(source: str, module: str, is_package: bool = False) -> list[str]:
-    rule = next((r for prefix, r in RULES.items() if _within(module, (prefix,))), None)
+def rule_for(module: str):
+    """The module's rule: the longest prefix of it that has one (an EXACT_ONLY rule for that module alone)."""
+    found = [p for p in RULES if module == p or (p not in EXACT_ONLY and _within(module, (p,)))]
+    return RULES[max(found, key=len)] if found else None
+
+
+def _known(module: str, name: str) -> bool:
+    return any(_within(module, (m,)) and _within(name, (n,)) for m, n in KNOWN_BACK_EDGES)
+
+
+def violations_of(source: str, module: str, is_package: bool = False, known: bool = True) -> list[str]:
+    """The imports of ``source`` (the text of ``module``) its rule refuses; ``known``: pass the known back-edges."""
+    rule = rule_for(module)
     if rule is None:
         return []
     allowed, forbidden_libs = rule
     out = []
     for line, name in imported_modules(source, module, is_package):
-        if _within(name, PROJECT) and not _within(name, allowed):
+        if _within(name, PROJECT) and not _within(name, allowed) and not (known and _known(module, name)):
             out.append(f"{module}:{line} imports {name}")
         elif name.split(".")[0] in forbidden_libs:
             out.append(f"{module}:{line} imports the I/O library {name}")
@@ -98,6 +162,21 @@ def test_the_layers_hold():
     assert not bad, "\n".join(bad)
 
 
+def test_every_module_has_a_rule():
+    ruleless = [module for _, module, _ in project_modules() if rule_for(module) is None]
+    assert not ruleless, f"modules no import rule covers: {ruleless}"
+
+
+def test_the_known_back_edges_are_still_there():
+    """Each listed exception is still needed: once an edge is gone, its entry goes too (the list only shrinks)."""
+    still = set()
+    for path, module, is_package in project_modules():
+        for line in violations_of(path.read_text(), module, is_package, known=False):
+            name = line.split(" imports ", 1)[1]
+            still |= {edge for edge in KNOWN_BACK_EDGES if _within(module, (edge[0],)) and _within(name, (edge[1],))}
+    assert still == set(KNOWN_BACK_EDGES), f"no longer back-edges, remove them: {set(KNOWN_BACK_EDGES) - still}"
+
+
 @pytest.mark.parametrize("module, source", [
     ("offboard.control.cascade", "from ..model.plant import QuadrotorPlant\n"),
     ("offboard.control.cascade", "from offboard.sim import run_simulation\n"),
@@ -113,6 +192,31 @@ def test_the_layers_hold():
     ("offboard.sweep.run", "from simbridge.vehicle import Vehicle\n"),
     ("offboard.foxglove.bridge", "from ..service.flight import FlightLoop\n"),
     ("offboard.foxglove.channels", "from ..control.cascade import SSNNAPPC\n"),
+    # every layer against what sits above it
+    ("offboard.config", "from .model.plant import QuadrotorPlant\n"),
+    ("offboard.config_schema", "from .config import load_config\n"),
+    ("offboard.paths", "from .config import load_config\n"),
+    ("offboard.metrics", "from .recorder import FlightRecorder\n"),
+    ("offboard.mission.plan", "from ..service.flight import FlightLoop\n"),
+    ("offboard.mission.limits", "from ..sim import run_simulation\n"),
+    ("offboard.supervisor", "from .recorder import FlightRecorder\n"),
+    ("offboard.supervisor", "from .control.cascade import SSNNAPPC\n"),
+    ("offboard.recorder", "from .runlog import write_run\n"),
+    ("offboard.recorder", "from .foxglove.record import mcap_of_result\n"),
+    ("offboard.runlog", "from .sim import run_simulation\n"),
+    ("offboard.runlog", "from .foxglove.bridge import Bridge\n"),  # (only record is a known back-edge)
+    ("offboard.runlog", "import zenoh\n"),
+    ("offboard.sim", "from .service.runner import run_service\n"),
+    ("offboard.sim", "from .runlog import write_run\n"),
+    ("offboard.sim", "import socket\n"),
+    ("offboard.service.flight", "from ..sweep import run_sweep\n"),
+    ("offboard.service.runner", "from ..foxglove.bridge import Bridge\n"),
+    ("offboard.service.runner", "from ..sim import run_simulation\n"),
+    ("offboard.service.simproc", "from simbridge.bridge import SimBridge\n"),
+    ("offboard.service.flight", "from ..control.cascade import SSNNAPPC\n"),
+    ("offboard.report.run", "from ..service.runner import ServiceRun\n"),
+    ("offboard.watch", "from .service.runner import ServiceRun\n"),
+    ("offboard", "import offboard.service\n"),
 ])
 def test_a_forbidden_import_is_caught(module, source):
     assert violations_of(source, module), f"{source.strip()!r} in {module} must be refused"
@@ -125,6 +229,11 @@ def test_a_forbidden_import_is_caught(module, source):
     ("offboard.service", "from .control.registry import make_controller\n"),
     ("offboard.sweep.cells", "from ..sim import run_simulation\nfrom ..foxglove.record import mcap_of_result\n"),
     ("offboard.foxglove.bridge", "from ..service.schema import TOPICS\nfrom ..service.telemetry import open_session\n"),
+    ("offboard.runlog", "from .foxglove.record import mcap_of_result\n"),  # a known back-edge, listed
+    ("offboard.service.runner", "from ..runlog import write_run\nfrom ..mavlink.signing import KeyFile\n"),
+    ("offboard.sim", "from .mission import load_mission\nfrom .supervisor import Supervisor\n"),
+    ("offboard.__main__", "from .sweep import run_sweep\nfrom .foxglove.bridge import foxglove_command\n"),
+    ("offboard.mission.start", "from ..model.scenario import initial_state\n"),
 ])
 def test_an_allowed_import_passes(module, source):
     assert violations_of(source, module) == []

@@ -132,7 +132,11 @@ def build_parser() -> argparse.ArgumentParser:
     flt.add_argument("--duplicate", type=_probability, default=0.0, metavar="P",
                      help="send/deliver a datagram twice with probability P")
     flt.add_argument("--seed", type=int, default=0, help="seed of the fault injector (default 0)")
-    out = p.add_argument_group("output")
+    _add_output(p.add_argument_group("output"))
+    return p
+
+
+def _add_output(out) -> None:
     out.add_argument("--stats", type=Path, default=None, metavar="FILE", help="write the counters as JSON on exit")
     out.add_argument("--truth", type=Path, default=None, metavar="FILE",
                      help="write the true position and the estimate streamed for it (paper frame, m) every 10 ms "
@@ -142,7 +146,6 @@ def build_parser() -> argparse.ArgumentParser:
                      help="create FILE once the kernels are compiled (or loaded from the cache) and the socket is "
                           "open, just before the first HEARTBEAT: what a parent that started this waits for (the "
                           "service's --sim), so a first compile is never mistaken for a missing vehicle")
-    return p
 
 
 # OURS: bounds of the numeric flags (anything outside is a one-line error, never a traceback)

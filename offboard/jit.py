@@ -45,7 +45,7 @@ def compiled_entry(kernel, *example_args):
     about 2500 instructions a call (a microsecond per step on the simulated vehicle). It also skips the dispatcher's
     check that the arguments are of the types compiled for: floats and bools are converted as Python would, but an
     array is read as the compiled dtype whatever it holds. So use it only where the caller's own code makes every
-    array argument, once, of the example's dtype and layout (issue 11: the inner loop's integrators and constants)."""
+    array argument, once, of the example's dtype and layout (the inner loop's integrators and constants)."""
     if not JIT_ENABLED:
         return kernel
     from numba import typeof

@@ -1,4 +1,4 @@
-"""The summary metrics of a run, accumulated chunk by chunk (issue 10: a flight of any length in flat memory).
+"""The summary metrics of a run, accumulated chunk by chunk (a flight of any length in flat memory).
 
 :class:`RunningMetrics` takes the full-rate histories in chunks (:meth:`~RunningMetrics.fold`) and keeps only sums,
 counts, extremes and the first and last values, so a recorder can forget each chunk once it is folded. Folding a

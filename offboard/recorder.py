@@ -13,11 +13,11 @@ same shapes, so ``summary.json`` and ``controller.csv`` (DESIGN 8) mean the same
 The recorder grows when a flight runs longer than planned (offboard re-entries restart the reference clock), so
 it never drops data; with the right size hint (the offline loop knows its step count) it never grows at all.
 
-A service flight may last any time (issue 10), so its recorder is *bounded* (``spool=PATH``): the full-rate
+A service flight may last any time, so its recorder is *bounded* (``spool=PATH``): the full-rate
 histories are folded into :class:`~offboard.metrics.RunningMetrics` every ``CHUNK_STEPS`` steps and forgotten, and
 the log rows are appended every ``LOG_CHUNK_ROWS`` rows to a binary spool beside the ``spool`` path (``.f64``: the
 rows' float64 values as they are, a copy of bytes), which :meth:`FlightRecorder.result` turns into the ``spool`` file,
-controller.csv's text, chunk by chunk after the flight (issue 11: formatting a row's 110 values as text costs some
+controller.csv's text, chunk by chunk after the flight (formatting a row's 110 values as text costs some
 60 us, 6 us a step of a 1 kHz loop at decimation 10; writing their bytes costs next to nothing). Its memory is then the
 same after a minute or a day; the summary metrics are the same (see :mod:`offboard.metrics` for the one
 approximation), and so is the text, byte for byte.
@@ -40,7 +40,7 @@ from .metrics import RunningMetrics
 __all__ = ["LOG_COLUMNS", "SimulationResult", "FlightRecorder", "log_row", "CHUNK_STEPS", "LOG_CHUNK_ROWS"]
 
 CHUNK_STEPS = 8192  # a bounded recorder folds its full-rate histories into the metrics this often
-# ... and appends its log rows to the binary spool this often (14 KB of bytes; issue 11)
+# ... and appends its log rows to the binary spool this often (14 KB of bytes)
 LOG_CHUNK_ROWS = 16
 TEXT_CHUNK_ROWS = 4096  # rows turned into controller.csv's text at a time after the flight (3.6 MB of floats)
 

@@ -134,7 +134,7 @@ class SimBridge:
                 self.log(f"rx {m.get_type()} from {m.get_srcSystem()}/{m.get_srcComponent()}: {m.to_dict()}")
             try:
                 valid = ap.handle(m)
-            except Exception as exc:  # a bug, not the sender's right: count it, say it, keep flying (issue 10)
+            except Exception as exc:  # a bug, not the sender's right: count it, say it, keep flying
                 self.handler_errors += 1
                 ap.warn_limited("handler_error", f"internal: {m.get_type()} not handled: "
                                                  f"{type(exc).__name__}: {exc}", statustext=False)

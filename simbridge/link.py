@@ -8,7 +8,7 @@ the rest (HEARTBEAT, TIMESYNC, parameter reads) may be unsigned, as telemetry is
 shared HMAC-first one of :mod:`offboard.mavlink.signing`; its stream timestamps persist in a
 :class:`~offboard.mavlink.signing.SigningState` file when one is given.
 
-Peers (issue 10, telemetry theft; issue 23): the target, and the ``peers`` the operator names (``--peer``), always get
+Peers (telemetry theft): the target, and the ``peers`` the operator names (``--peer``), always get
 the streams. Besides them, a peer must meet a rule a stranger cannot meet. On an **unsigned** link there is none:
 any program on the machine can send from a port of its own and continue its own MAVLink stream (at 2e0221c 400 such
 strangers filled the 8 peer slots and slowed the loop by 46 %), so nobody else is ever a peer and a stranger gets
@@ -58,7 +58,7 @@ URGENT_SAVE_IDS = GUARDED_MESSAGE_IDS - SETPOINT_IDS
 SIGNING_STATE_SAVE_S = 1.0
 PACK_ERRORS = (struct.error, OverflowError, ValueError, TypeError)  # a field that does not fit its wire type
 SIGNING_STATE_URGENT_S = 0.2
-# what a client sends every step, decoded on the lean path when a datagram holds nothing else (issue 11; never with
+# what a client sends every step, decoded on the lean path when a datagram holds nothing else (never with
 # signing on: then every datagram goes through pymavlink and the HMAC-first check)
 LEAN_IDS = tuple(SETPOINT_IDS) + (mavlink2.MAVLINK_MSG_ID_HEARTBEAT,)
 
@@ -130,7 +130,7 @@ class UdpLink:
             s.link_id = 0
             s.timestamp = signing_timestamp_now()
             s.allow_unsigned_callback = self._allow_unsigned
-        # issue 10, replay after restart: the signing streams persist in a state file (checked writable now)
+        # no replay after a restart: the signing streams persist in a state file (checked writable now)
         self.signing_state = None
         self.state_dirty = False  # a signed stream moved since the last save
         self.state_urgent = False  # ... by a command: save soon

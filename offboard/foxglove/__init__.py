@@ -1,2 +1,2 @@
-"""Foxglove (issue 12): the live bridge from Zenoh (:mod:`.bridge`) and flight.mcap of every run (:mod:`.record`),
+"""Foxglove: the live bridge from Zenoh (:mod:`.bridge`) and flight.mcap of every run (:mod:`.record`),
 with the same channels (:mod:`.channels`)."""

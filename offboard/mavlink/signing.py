@@ -51,7 +51,7 @@ class KeyFile:
 def load_signing_key(source, passphrase: bool = False) -> bytes:
     """A MAVLink 2 signing key (both the service and simbridge read keys with this), from ``source`` (a path or a
     :class:`KeyFile`). A key file holds exactly 32 raw bytes, or 64 hex digits (whitespace around them ignored);
-    anything else is a ValueError that says what the file holds (issue 23: a 1-byte, 31- or 33-byte, 63- or
+    anything else is a ValueError that says what the file holds (a 1-byte, 31- or 33-byte, 63- or
     65-digit or 20 MB file was taken as a passphrase, silently). A key of one repeated byte (32 NUL bytes) is
     refused. With ``passphrase`` (or a KeyFile that says so) the file holds a passphrase of at least
     MIN_PASSPHRASE_CHARS characters on one line, and the key is sha256(passphrase), as MAVProxy's ``signing setup``."""

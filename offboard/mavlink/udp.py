@@ -1,4 +1,4 @@
-"""The wire's UDP side: a wait and a read in one syscall (issue 11), :class:`BoundedRecv`, shared by the service's
+"""The wire's UDP side: a wait and a read in one syscall, :class:`BoundedRecv`, shared by the service's
 transport and simbridge's link.
 
 A lockstep loop spends most of its time waiting for the other end's one datagram. Waiting with ``select`` or ``poll``

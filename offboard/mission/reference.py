@@ -25,7 +25,7 @@ from .segments import Goto, Hover, Mission, MissionError
 
 __all__ = ["MissionReference", "Phase", "Verdict", "MAX_LIVE_MOVING_S"]
 
-# OURS (issue 23): a live re-plan is checked against the limits between two control steps, sampled at 100 Hz; one
+# OURS: a live re-plan is checked against the limits between two control steps, sampled at 100 Hz; one
 # that moves for longer than this (its check: about 15 ms) would stall the loop for seconds (a 1e5 s paper segment:
 # 1.5 s), and a vehicle without setpoints for a second leaves offboard. A longer mission flies from a file.
 MAX_LIVE_MOVING_S = 600.0

@@ -25,7 +25,7 @@ __all__ = ["MissionError", "Takeoff", "Hover", "Goto", "Circle", "Figure8", "Pap
            "Mission", "SEGMENT_KINDS", "ORIGINS", "curve_timing"]
 
 ORIGINS = ("vehicle", "absolute")
-# OURS (issue 23): the sane magnitudes of a mission's numbers, far beyond any multicopter flight and small enough that
+# OURS: the sane magnitudes of a mission's numbers, far beyond any multicopter flight and small enough that
 # no plan of them overflows a float (a goto to 1e308 m made an infinite duration: an OverflowError, not an error
 # line). Positions and lengths within 100 km of the origin, durations within 1e5 s (28 h: no battery lasts), speeds
 # and accelerations 0.01..100 (plausibility's bounds), turns and laps up to 1000, angles within one turn either way.

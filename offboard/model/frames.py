@@ -26,7 +26,7 @@ if TYPE_CHECKING:
 
 def _rotation():
     """scipy's Rotation, imported when first needed (scipy.spatial costs 0.3 s at start-up, and the hot paths do
-    not need it: issue 11, warm start)."""
+    not need it: a warm start stays quick)."""
     from scipy.spatial.transform import Rotation
 
     return Rotation
@@ -125,7 +125,7 @@ def paper_euler_to_ned_quaternion(euler_rad) -> np.ndarray:
 
 def paper_euler_to_ned_wxyz(phi: float, theta: float, psi: float) -> tuple[float, float, float, float]:
     """:func:`paper_euler_to_ned_quaternion` of (phi, theta, psi) rad as a tuple (w, x, y, z): the same arithmetic
-    on floats, without the arrays (issue 11: every step of the attitude output)."""
+    on floats, without the arrays (it runs every step of the attitude output)."""
     x, y, z, w = _zyx_quaternion_xyzw(math.remainder(math.pi / 2 - psi, 2.0 * math.pi), -theta, phi)
     return (w, x, y, z) if w >= 0 else (-w, -x, -y, -z)
 

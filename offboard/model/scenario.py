@@ -60,7 +60,7 @@ def reference(t_s: float, yaw_rad: float, out: ReferenceBuffer) -> ReferenceBuff
     c3, s3 = math.cos(0.3 * t_s), math.sin(0.3 * t_s)
     c6, s6 = math.cos(0.6 * t_s), math.sin(0.6 * t_s)
     # element by element: a tuple into a slice makes NumPy discover the tuple's type and shape, about 1 us each
-    # (issue 11: the paper mission samples this every step)
+    # (the paper mission samples this every step)
     p, v, a = out.position_m, out.velocity_m_s, out.acceleration_m_s2
     p[0], p[1], p[2] = 8.0 * c3, 4.0 * s6, 0.5 * t_s
     v[0], v[1], v[2] = -2.4 * s3, 2.4 * c6, 0.5

@@ -1,4 +1,4 @@
-"""Lockstep on one CPU (issue 11): the service's flight loop and the built-in vehicle take turns (each waits for
+"""Lockstep on one CPU: the service's flight loop and the built-in vehicle take turns (each waits for
 the other's datagram), so they never need two CPUs at once; on one CPU each hand-over is a local wake-up, while
 across two it is an inter-processor interrupt, which under a hypervisor costs tens of microseconds (README
 "Speed": 60 s at 1 kHz took about half the wall time on one CPU on the 2-vCPU machine it was measured on).

@@ -1,6 +1,6 @@
-"""The live command plane on Zenoh (issue 8): ``<prefix>/cmd/{goto,hover,mission,land,abort}`` as queries.
+"""The live command plane on Zenoh: ``<prefix>/cmd/{goto,hover,mission,land,abort}`` as queries.
 
-A command is a GET on its **exact** key **with a payload** (issue 23): a read, whether a wildcard one such as
+A command is a GET on its **exact** key **with a payload**: a read, whether a wildcard one such as
 ``ssnn_appc/**`` or ``.../cmd/*`` or one on the exact key without a payload, never runs one. Zenoh hands a queryable
 every query whose key expression intersects its key, so the callback compares the query's key expression with the
 command's key, character for character: a wildcard read is not answered at all (it is counted), and an exact read

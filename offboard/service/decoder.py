@@ -3,12 +3,12 @@
 Both are plain data fed by the session; neither knows the autopilot's mode numbering (the dialect does). Frames are
 converted by :mod:`offboard.model.frames` only.
 
-Nothing one packet says changes what the service flies (issue 10): a new mode or armed state in a HEARTBEAT is
+Nothing one packet says changes what the service flies: a new mode or armed state in a HEARTBEAT is
 believed once ``CONFIRM_HEARTBEATS`` HEARTBEATs in a row say it (or the vehicle ACKed our own request for it), a
 new landed state once ``CONFIRM_REPORTS`` EXTENDED_SYS_STATEs in a row say it, and every state message passes the
 checks of :mod:`.plausibility` first.
 
-A disarm of an armed vehicle, and ON_GROUND after IN_AIR, end a flight, so they take more (issue 23: two forged
+A disarm of an armed vehicle, and ON_GROUND after IN_AIR, end a flight, so they take more (two forged
 "disarmed" HEARTBEATs from the vehicle's address ended a flight while the vehicle flew on, armed). Forged messages
 can be added to the vehicle's, not take their place (a forger that can drop the vehicle's own is beyond what an
 unsigned link can defend against), so such a change is believed only once the old word has gone quiet: no HEARTBEAT
@@ -32,7 +32,7 @@ __all__ = ["VehicleInfo", "StateDecoder", "STATE_MESSAGES", "CONFIRM_HEARTBEATS"
 STATE_MESSAGES = ("ATTITUDE", "LOCAL_POSITION_NED")  # what the controller steps on
 CONFIRM_HEARTBEATS = 2  # consecutive HEARTBEATs that must agree before a new mode / armed state is believed
 CONFIRM_REPORTS = 2  # consecutive EXTENDED_SYS_STATEs that must agree before a new landed state is believed
-# OURS (issue 23): a disarm in flight (ON_GROUND after IN_AIR) is believed only after this long without a HEARTBEAT
+# OURS: a disarm in flight (ON_GROUND after IN_AIR) is believed only after this long without a HEARTBEAT
 # saying armed (a report saying IN_AIR): a 1 Hz HEARTBEAT with half a second of jitter, or two missed 1 Hz reports
 QUIET_S = 1.5
 _ZERO6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)

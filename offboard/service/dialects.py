@@ -54,7 +54,7 @@ class AutopilotDialect:
 
     @staticmethod
     def get_ready(s: Session, watch: EstimatorWatch) -> None:
-        """Real time (issue 22): the estimator report asked for, the vehicle's estimator and local position waited
+        """Real time: the estimator report asked for, the vehicle's estimator and local position waited
         for, and the stream rates it really gives measured: the flight loop runs on them (:mod:`.readiness`)."""
         readiness.request_reports(s, watch)
         readiness.wait_ready(s, watch)

@@ -1,4 +1,4 @@
-"""Finding the vehicle (issue 10, the heartbeat race; issue 23, the answer race): who on the port is the autopilot
+"""Finding the vehicle (the heartbeat race; the answer race): who on the port is the autopilot
 the service flies.
 
 A HEARTBEAT of an autopilot only makes its sender a *candidate* (address, sysid, compid); each candidate is asked

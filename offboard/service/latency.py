@@ -1,4 +1,4 @@
-"""The link's latency (issue 10): measured from the vehicle's clock and TIMESYNC, reported, and compensated by
+"""The link's latency: measured from the vehicle's clock and TIMESYNC, reported, and compensated by
 predicting the state forward with the controller's model.
 
 **Measured.** Two clocks are compared, the vehicle's (``time_boot_ms`` of its state messages; TIMESYNC's ``tc1``) and
@@ -238,7 +238,7 @@ class LatencyCompensator:
 
     def warm_up(self) -> None:
         """Compile the predictor's kernel (or load it from numba's cache) by predicting once, the way :meth:`prepare`
-        calls it, on a throwaway history; nothing of this compensator changes. Issue 11: called before the vehicle
+        calls it, on a throwaway history; nothing of this compensator changes. Called before the vehicle
         is touched, so that no compile lands in a real-time flight (the first prediction would otherwise stall the
         loop for seconds while the vehicle flies on its last setpoint)."""
         hist = CommandHistory(rows=2)

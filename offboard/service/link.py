@@ -6,7 +6,7 @@ pymavlink does the framing and signing (a ``MAVLink`` object, with the shared HM
 vocabulary (modes, masks, codes) is :mod:`offboard.mavlink.protocol`. What the messages mean is the session's
 business (:mod:`.decoder`); what a setpoint holds is :class:`~.setpoints.WireSetpoint`'s. Everything here is I/O.
 
-Discovery (issue 10, the heartbeat race; issue 23, the answer race): :mod:`.discovery`. A HEARTBEAT only makes
+Discovery (the heartbeat race; the answer race): :mod:`.discovery`. A HEARTBEAT only makes
 its sender a *candidate*; each candidate is asked (REQUEST_MESSAGE AUTOPILOT_VERSION, to its address alone); the
 vehicle is the one that answers, pinned by address if asked, and two that answer are refused, not raced. From then
 on only that address is heard and only it is sent to.
@@ -30,7 +30,7 @@ from .transport import UdpTransport
 
 __all__ = ["MavLink", "LinkError", "VehicleLost"]
 
-# what a vehicle streams, decoded on the lean path when a datagram holds nothing else (issue 11): the state, and
+# what a vehicle streams, decoded on the lean path when a datagram holds nothing else: the state, and
 # the streams PX4 (and simbridge) send beside it
 LEAN_IDS = (M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_HEARTBEAT,
             M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, M.MAVLINK_MSG_ID_ATTITUDE_TARGET,
@@ -65,7 +65,9 @@ class MavLink:
         self.mav = M.MAVLink(self.transport, source_system, source_component)
         self.transport.attach(self.mav, LEAN_IDS)
         self.lane = StateLane(self.mav, self.transport.lean)
-        self._open_lane: StateLane | None = None  # the lane, once the vehicle is pinned (and fastcrc is there)  # the state datagrams of the pinned vehicle, straight to floats (issue 11)
+        # the state datagrams of the pinned vehicle, straight to floats: the lane, once the vehicle is pinned (and
+        # fastcrc is there)
+        self._open_lane: StateLane | None = None
         self.packer = FramePacker(self.mav)  # the setpoints' bytes, as pymavlink packs them (signed: by pymavlink)
         self.signed = signing_key is not None
         self.unsigned_rejected = 0

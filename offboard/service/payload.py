@@ -1,4 +1,4 @@
-"""Bounded payloads from the network (issue 23): size and nesting depth are checked on the raw text *before* any
+"""Bounded payloads from the network: size and nesting depth are checked on the raw text *before* any
 parser sees it, so a JSON or TOML text nested 30,000 deep is one refusal, never a RecursionError in a Zenoh
 callback; numbers come out finite.
 

@@ -1,4 +1,4 @@
-"""What a state message may say, given the one accepted before it (issue 10; DESIGN 6 "checks every state message
+"""What a state message may say, given the one accepted before it (DESIGN 6 "checks every state message
 for plausibility").
 
 Every ATTITUDE and LOCAL_POSITION_NED is checked before the decoder takes it:
@@ -8,7 +8,7 @@ Every ATTITUDE and LOCAL_POSITION_NED is checked before the decoder takes it:
   ``max_step_ms`` plus ``MAX_CLOCK_RATE`` times the wall time since the last accepted state. One packet that says
   ``0xFFFFFFF0`` is refused, and the vehicle's real clock goes on. A vehicle that reboots (its clock restarts at 0)
   is refused until the watchdog calls it lost: the service hands it back rather than chase it. **In lockstep**
-  (issue 23: a forged state 20 ms ahead locked every real one out as "clock went back") the vehicle's clock moves
+  (a forged state 20 ms ahead locked every real one out as "clock went back") the vehicle's clock moves
   only by the periods the service's setpoints buy (:meth:`StateCheck.pace`): a state further ahead of the newest
   accepted one than ``PACE_FACTOR`` times the periods sent since (plus ``PACE_SLACK_MS``) is refused as forged, so
   the real states are never locked out (so the service must be the lockstep vehicle's only client, at its period);
@@ -121,7 +121,7 @@ class StateCheck:
 
     :meth:`judge` gives the verdicts of :func:`attitude_problem` and :func:`position_problem` (same order of checks,
     same arithmetic) with the last accepted message's quaternion and speed kept rather than computed again, and one
-    reading of the clock per message (issue 11: this runs twice a step); ``tests/test_service_guards.py`` checks it
+    reading of the clock per message (this runs twice a step); ``tests/test_service_guards.py`` checks it
     against those functions."""
 
     def __init__(self, max_step_ms: float, clock):
@@ -182,7 +182,7 @@ class StateCheck:
         metric on the rotations, unchanged by a rotation applied on either side, so the triangle inequality through
         the two intermediate attitudes (one angle changed at a time) bounds it by the three elementary rotations'
         angles. A message within the limit by that bound (nearly every message of a flying vehicle: not one whose yaw
-        wraps at +-pi) needs no quaternions (issue 11: this runs every step); one beyond it gets the exact angle."""
+        wraps at +-pi) needs no quaternions (this runs every step); one beyond it gets the exact angle."""
         why = _attitude_range(*vals)
         if why is not None:
             return why

@@ -1,4 +1,4 @@
-"""Is the vehicle ready to be flown (issue 22): the stream rates it grants, its estimator, its prearm checks.
+"""Is the vehicle ready to be flown: the stream rates it grants, its estimator, its prearm checks.
 
 A real autopilot is not ready when its first HEARTBEAT is heard. What the real firmware does (``../shared/sitl/``,
 measured; ``../shared/reference/mavlink-autopilots.md``):

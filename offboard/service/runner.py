@@ -15,7 +15,7 @@ found, refused, or was lost: its HEARTBEAT or its state stream stopped for the c
 or came down in flight without being told to). A lost vehicle's run is reported ``tracked: false`` with
 ``lost_at_s`` the last step flown, whatever its errors were until then.
 
-Memory and disk are bounded over a flight of any length (issue 10): the recorder streams controller.csv to the run
+Memory and disk are bounded over a flight of any length: the recorder streams controller.csv to the run
 folder as it flies and keeps only running metrics (:mod:`offboard.metrics`), and the tlog is capped
 (``[service] tlog_max_mb``, or none with ``--no-tlog``). summary.json reports the service's resident memory at
 offboard entry and at the end (``rss_mb``).
@@ -148,7 +148,7 @@ class ServiceRun:
         stack.enter_context(self.stop.installed())
         mission = self._prepare_mission()
         # listen first (what a vehicle sends meanwhile waits in the socket), then start the built-in vehicle, and
-        # prepare the controller while it boots (issue 11: the two start-ups overlap); the vehicle is only
+        # prepare the controller while it boots (the two start-ups overlap); the vehicle is only
         # touched once the controller is ready
         link = self._listen(stack)
         o = self.opts  # (the port may have moved)
@@ -351,7 +351,7 @@ class ServiceRun:
             "cpu_s": self.cpu_s,  # the service's CPU over the loop (user + system, all threads): cost per step
             "lockstep_cpu": self.lockstep_cpu,  # the CPU the lockstep pair shared (None: not pinned)
             # the vehicle's time_boot_ms (ms) at the reference clock's zero (offboard entry, or the last re-entry):
-            # what maps controller.csv's t_s onto the vehicle's clock (and its tlog, issue 22's truth)
+            # what maps controller.csv's t_s onto the vehicle's clock (and its tlog, which a real flight is judged by)
             "reference_zero_boot_ms": f.t0_ms,
             "stream_rate_hz": s.state_rate_hz,  # the ATTITUDE rate flown on (measured in real time; asked in lockstep)
             "commands": None if self.commands is None else self.commands.report(),  # the Zenoh command plane

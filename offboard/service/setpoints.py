@@ -7,7 +7,7 @@ Output modes (``--output``):
 * ``rates``: SET_ATTITUDE_TARGET with the FRD body rates of the APPC attitude loop's hat z_a and thrust 0..1;
 * ``torque``: SET_ACTUATOR_CONTROL_TARGET group 0 with the paper's torques (FRD, -1..1) and thrust 0..1.
 
-Values are never NaN and never absurd (issue 10): the controller guarantees finite outputs, the clamps keep them in
+Values are never NaN and never absurd: the controller guarantees finite outputs, the clamps keep them in
 range, and an output that is non-finite all the same becomes the neutral hover setpoint (counted in
 ``SetpointEncoder.nonfinite``) rather than reach the wire. Body rates are clamped to ``MAX_RATE_RAD_S``.
 """
@@ -66,7 +66,7 @@ _SET_FIELDS = tuple(WireSetpoint.__dict__[f].__set__ for f in ("mode", "time_boo
 def _wire(mode: OutputMode, time_boot_ms: int, thrust01: float, q_wxyz=None, rates_frd_rad_s=None,
           torque_frd01=None) -> WireSetpoint:
     """``WireSetpoint(...)``, the same (frozen) object, its slots set directly: a third of the cost of the frozen
-    ``__init__``, which goes through ``object.__setattr__`` field by field (issue 11: once a step)."""
+    ``__init__``, which goes through ``object.__setattr__`` field by field (it runs once a step)."""
     sp = _new(WireSetpoint)
     s_mode, s_ms, s_thrust, s_q, s_rates, s_torque = _SET_FIELDS
     s_mode(sp, mode)
@@ -105,7 +105,7 @@ class SetpointEncoder:
         return sp
 
     def _encode(self, time_boot_ms: int, out: ControlOutput, state: VehicleState) -> WireSetpoint:
-        # scalar arithmetic (issue 11): the same IEEE operations as the array form (divide, FLU -> FRD, clip to
+        # scalar arithmetic: the same IEEE operations as the array form (divide, FLU -> FRD, clip to
         # -1..1, which keeps a NaN a NaN for the check above), without NumPy's per-call cost
         thrust01 = min(max(out.thrust_N / self.thrust_max_N, 0.0), 1.0)
         mode = self.mode

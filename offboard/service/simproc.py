@@ -68,7 +68,7 @@ class SimProcess:
             args += ["--sysid", str(o.sysid)]
         address = None
         if "--bind" not in o.sim_args and not any(a.startswith("--bind=") for a in o.sim_args):
-            # its own port, chosen here, so that discovery pins it (issue 23): nothing else on ours is even asked
+            # its own port, chosen here, so that discovery pins it: nothing else on ours is even asked
             address = ("127.0.0.1", _free_udp_port())
             args += ["--bind", f"{address[0]}:{address[1]}"]
         return cls(args + list(o.sim_args), o.quiet, address)

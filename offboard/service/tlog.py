@@ -1,4 +1,4 @@
-"""The flight's tlog (DESIGN 8), size-capped and rotated (issue 10: a long flight must not fill the disk).
+"""The flight's tlog (DESIGN 8), size-capped and rotated (a long flight must not fill the disk).
 
 The format is mavutil's: each record is the time (``>Q`` microseconds since the Unix epoch) and the raw MAVLink
 frame, so ``mavutil.mavlink_connection("flight.tlog")`` and MAVExplorer read it. With a cap of ``max_bytes`` the
@@ -28,7 +28,7 @@ class TlogWriter:
 
     :meth:`write` only notes the record (its time taken now); :meth:`drain` writes the noted records, which the link
     does after a setpoint has gone out (:meth:`drain_batch`: once ``BATCH_RECORDS`` are held, so one file write
-    serves some thirty steps), so the file work happens while the vehicle computes (issue 11). The records, their
+    serves some thirty steps), so the file work happens while the vehicle computes. The records, their
     times and their order are the same as if each were written at once; :meth:`close` writes what is held."""
 
     def __init__(self, path: str | Path, max_bytes: int | None = None):

@@ -1,4 +1,4 @@
-"""The service's UDP transport (issue 10; DESIGN 6, "Trust"): one socket, each datagram parsed on its own, one
+"""The service's UDP transport (DESIGN 6, "Trust"): one socket, each datagram parsed on its own, one
 pinned vehicle address, and a count of everything else.
 
 * **Each datagram alone.** The parser's buffer is emptied before every datagram, so a truncated frame (a 10-byte
@@ -61,7 +61,7 @@ class UdpTransport:
         poller.register(self.sock, select.POLLIN)
         self._queued = poller.poll  # _queued(0): a non-empty list while a datagram (or an error) is queued
         self.mav = None
-        self.lean: FrameDecoder | None = None  # the lean decoder of the loop's messages (issue 11), if any
+        self.lean: FrameDecoder | None = None  # the lean decoder of the loop's messages, if any
         self.pinned: tuple[str, int] | None = None
         self.dest: tuple[str, int] | None = None
         self.foreign_addresses: set = set()
@@ -101,7 +101,7 @@ class UdpTransport:
         (Whether more is queued is asked of a ``poll`` object, not found out by an EAGAIN exception: cheaper.)
         ``drain`` False (lockstep: the vehicle sends one state per setpoint, so none newer can wait behind the one
         read): a bounded read returns its datagram alone, and what else is queued is read by the next call, at once
-        (issue 11: one syscall a step less)."""
+        (one syscall a step less)."""
         out: list = []
         got = self._bounded.recv(timeout_s)  # the wait and the first read in one syscall, when it can be bounded
         if got is EMPTY:

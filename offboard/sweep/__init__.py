@@ -1,4 +1,4 @@
-"""Studies at scale (issue 12): ``python -m offboard sweep SPEC.toml``.
+"""Studies at scale: ``python -m offboard sweep SPEC.toml``.
 
 A spec (:mod:`.spec`) names a base config and mission, axes over any ``--set`` key, the controllers and the
 repeats. Every cell (:mod:`.cells`) is flown by the same code as ``simulate`` (``run_simulation`` + ``summarize``),

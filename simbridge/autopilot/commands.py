@@ -21,7 +21,7 @@ __all__ = ["CommandsMixin"]
 STATE_STREAM_IDS = (M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
 # MESSAGE_INTERVAL interval_us is an int32: the longest interval SET_MESSAGE_INTERVAL can set (and report back)
 MAX_INTERVAL_US = 2**31 - 1
-# OURS (issue 23): the streams a client cannot switch off, and the slowest rate (Hz) it may ask of them by
+# OURS: the streams a client cannot switch off, and the slowest rate (Hz) it may ask of them by
 # SET_MESSAGE_INTERVAL or REQUEST_DATA_STREAM: HEARTBEAT at MAVLink's 1 Hz (every GCS, and the service's watchdog,
 # count on it; ArduCopter sends it at 1 Hz whatever its stream rates). A request below it is DENIED and changes
 # nothing; an unsigned link cannot tell a fuzzer from the client, so it holds for everyone. (--rate at start is the
@@ -305,7 +305,7 @@ class CommandsMixin:
         if math.isfinite(v) and self.params[name][1] != M.MAV_PARAM_TYPE_REAL32:
             v = float(int(round(v)))
         problem = param_problem(self.personality, name, v)
-        if problem is not None:  # refused: the unchanged value answers (issue 10)
+        if problem is not None:  # refused: the unchanged value answers
             self.counters["params_rejected"] += 1
             self.warn_limited("param_rejected", f"Param refused: {problem}", every_s=0.5)
             self._param_value(name)

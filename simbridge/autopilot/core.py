@@ -37,7 +37,7 @@ TOOK_OFF_HEIGHT_M = 0.05
 # messages that need no handler and are not counted as unsupported
 IGNORED_MESSAGES = frozenset({"HEARTBEAT", "BAD_DATA", "RADIO_STATUS", "SYSTEM_TIME", "PING"})
 # message name -> its handler's attribute name "_on_<NAME>", interned: getattr with a freshly built string misses the
-# type's attribute cache and walks the mixins every time (issue 11: a setpoint every step). Bounded: the names are
+# type's attribute cache and walks the mixins every time (a setpoint every step). Bounded: the names are
 # the dialect's message types.
 _HANDLER_ATTRIBUTES: dict[str, str] = {}
 

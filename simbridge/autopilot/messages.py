@@ -210,7 +210,7 @@ class MessagesMixin:
 
     def fields_state(self) -> tuple[tuple, tuple]:
         """ATTITUDE's and LOCAL_POSITION_NED's fields now, from one read of the clock and of the state: the lockstep
-        frame packs these without building the messages (issue 11: every step)."""
+        frame packs these without building the messages (they go out every step)."""
         v = self.vehicle
         t = v.time_boot_ms
         s = v.mavlink_state()

@@ -1,4 +1,4 @@
-"""The valid range of every parameter simbridge knows (issue 10: an unsigned PARAM_SET of MC_ROLLRATE_MAX = -1.8
+"""The valid range of every parameter simbridge knows (an unsigned PARAM_SET of MC_ROLLRATE_MAX = -1.8
 used to be taken).
 
 A value outside its range, or not finite, is refused: PARAM_VALUE answers the unchanged value (as a real autopilot

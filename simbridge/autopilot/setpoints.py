@@ -33,7 +33,7 @@ class SetpointKind(str, Enum):
 
 
 # the kinds as module globals for the per-step code: reading a member off its Enum class costs about 60 ns more than
-# a global on Python 3.11 (issue 11: the handlers and the actuation run every lockstep step)
+# a global on Python 3.11 (the handlers and the actuation run every lockstep step)
 KIND_ATTITUDE, KIND_RATES, KIND_ACTUATOR, KIND_LEVEL = (SetpointKind.ATTITUDE, SetpointKind.RATES,
                                                         SetpointKind.ACTUATOR, SetpointKind.LEVEL)
 

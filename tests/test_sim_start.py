@@ -65,14 +65,13 @@ def test_ctrl_c_while_it_starts_ends_the_wait_and_the_child_without_a_traceback(
     sim = _fake(30.0)
     sim.cmd[2] = "import time; time.sleep(30)"  # a start-up that would take long (no handler of its own)
     with sim:
-        pid = sim.proc.pid
-        os.kill(pid, signal.SIGINT)  # what the terminal sends the whole group: ignored while it starts
+        child = sim.proc
+        os.kill(child.pid, signal.SIGINT)  # what the terminal sends the whole group: ignored while it starts
         time.sleep(0.5)
-        assert sim.proc.poll() is None
+        assert child.poll() is None
         with pytest.raises(KeyboardInterrupt):
             sim.wait_ready(60.0, lambda: True, print)
-        t0 = time.monotonic()
-    assert time.monotonic() - t0 < 4.0, "ended at once (SIGTERM), not after the kill timeout"
+    assert child.returncode == -signal.SIGTERM, "ended by SIGTERM, not by the kill after it"
     assert "Traceback" not in capfd.readouterr().err
 
 

@@ -297,6 +297,8 @@ def _simulate(cfg, controller: str, duration, out, quiet: bool, mission=None) ->
 
     stop = _StopFlag().install()
     res = run_simulation(cfg, controller, duration, progress=not quiet, should_stop=stop, mission=mission)
+    if res.stop_reason and len(res.time_s) <= 1:  # Ctrl-C in the start-up (the compile): nothing flown, no folder
+        raise KeyboardInterrupt
     out_dir = Path(out) if out else new_run_dir(Path("runs"), controller)  # never another run's folder
     summary = write_run(res, out_dir)
     summary["run_dir"] = str(out_dir)
@@ -399,4 +401,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except KeyboardInterrupt:  # Ctrl-C before main's own handling (the imports): no traceback either
+        print("aborted", file=sys.stderr)
+        sys.exit(130)

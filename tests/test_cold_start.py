@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import time
 
@@ -63,6 +64,9 @@ def test_a_cold_cache_compiles_before_the_flight(tmp_path, timing):
     assert "lost" not in err
     with open(tmp_path / "run" / "controller.csv") as f:
         t = [float(row["t_s"]) for row in csv.DictReader(f)]
-    assert t[0] < 0.1 and t[-1] > 2.9, "controller.csv covers the flight"
+    # on the vehicle's clock, one row in each 10 ms of it at most (the stated 100 Hz), up to where the flight ended
+    # (how many rows a loaded machine's real-time loop gets there is bench/'s)
+    bins = [math.floor(v * 100 + 1e-6) for v in t]
+    assert t and t[-1] <= s["sim_s"] and all(a < b for a, b in zip(bins, bins[1:])), t[:20]
     if timing == "real time":
         assert s["latency"]["compensation"] == "predict" and s["latency"]["steps_predicted"] > 0

@@ -300,6 +300,8 @@ def _validate(cfg: Config, where: str) -> None:
              cfg.noise.state_rate_hz) >= 0, "[noise] standard deviations, delay_s and state_rate_hz must be >= 0"),
         (cfg.estimator.position_noise_m > 0 and cfg.estimator.velocity_noise_m_s > 0
          and cfg.estimator.jerk_intensity > 0, "[estimator] noise levels and jerk_intensity must be > 0"),
+        (cfg.estimator.fast_step_hz >= 0 and 0 <= cfg.estimator.delay_s <= 0.1,
+         "[estimator] fast_step_hz must be >= 0 and delay_s in [0, 0.1] s"),
         (cfg.noise.drift_time_constant_s > 0 and 0 <= cfg.noise.jitter < 1,
          "[noise] needs drift_time_constant_s > 0 and 0 <= jitter < 1"),
         (cfg.noise.delay_s <= 1.0 and cfg.noise.state_rate_hz <= 1.0 / sc.dt_s,

@@ -144,6 +144,18 @@ class EstimatorConfig:
     position_noise_m: float = 0.002  # r_p: the white position noise it expects (standard deviation)
     velocity_noise_m_s: float = 0.01  # r_v
     jerk_intensity: float = 100.0  # q, m^2/s^5: how fast the lumped disturbance d may change
+    # OURS (issue 19, the controller at its own rate): > 0 steps the APPC cascade every 1 / fast_step_hz s between
+    # estimates, the predictor (offboard/model/predict.py: the model (1)-(4) with the outputs it held) carrying the
+    # state from the last estimate; 0 (default): one step per estimate, the output held until the next one
+    fast_step_hz: float = 0.0
+    # OURS: the age of each estimate (s) the predictor moves it forward by (0: taken as the state of its arrival).
+    # With fast_step_hz = 0 and delay_s > 0 each estimate is still predicted forward by its age (delay compensation)
+    delay_s: float = 0.0
+    # OURS: the time constants (s) over which each estimate's correction of the predicted state is blended in,
+    # [p and v, Theta and omega]: a complementary filter of the prediction and the estimate (as PX4 EKF2's output
+    # predictor, EKF2_TAU_POS / EKF2_TAU_VEL); 0: the estimate replaces the prediction. Only with the predictor
+    blend_s: Vec = dataclasses.field(default_factory=lambda: frozen_vec(0.0, 0.0))
+    _lengths: typing.ClassVar = {"blend_s": 2}
     _choices: typing.ClassVar = {"kind": ("none", "kalman")}
 
 

@@ -16,16 +16,38 @@ from typing import Callable
 import numpy as np
 
 from .config import Config
+from .control.cascade import SSNNAPPC
+from .control.estimator import FastStepFrontEnd, KalmanFrontEnd
 from .control.registry import make_controller
 from .control.types import Reference, VehicleState
 from .model.noise import MeasurementNoise, StateSchedule
 from .model.plant import PlantParams, QuadrotorPlant
+from .model.predict import TORQUE_INPUTS, StatePredictorKernel
 from .mission import Mission, load_mission, start_mission
 from .model.scenario import Disturbance, ReferenceSource, disturbance_from_config, initial_state
 from .recorder import LOG_COLUMNS, FlightRecorder, SimulationResult
 from .supervisor import make_supervisor
 
-__all__ = ["run_simulation", "SimulationResult", "LOG_COLUMNS", "Progress"]
+__all__ = ["run_simulation", "SimulationResult", "LOG_COLUMNS", "Progress", "fast_step_front_end"]
+
+
+def fast_step_front_end(ctrl, cfg: Config, kind: int = TORQUE_INPUTS):
+    """``ctrl`` behind :class:`~offboard.control.estimator.FastStepFrontEnd` when ``[estimator] fast_step_hz`` or
+    ``delay_s`` asks for it (the APPC family only: px4-pos and ft-do fly the estimate as it comes), else ``ctrl``.
+    ``kind``: the predictor's input model (torque output offline; ATTITUDE_INPUTS where the autopilot closes the
+    attitude loop)."""
+    e = cfg.estimator
+    if not (e.fast_step_hz > 0 or e.delay_s > 0):
+        return ctrl
+    inner, kf = ctrl, None
+    if isinstance(ctrl, KalmanFrontEnd):
+        inner, kf = ctrl.inner, ctrl.kf
+    if not isinstance(inner, SSNNAPPC):
+        return ctrl
+    m = cfg.model
+    return FastStepFrontEnd(inner, StatePredictorKernel(PlantParams.from_model(m), kind), e.delay_s, kf,
+                            m.mass_kg, m.gravity_m_s2, m.drag_position_K_N_s_m, e.blend_s,
+                            m.motor_time_constant_s, 1.0 / e.fast_step_hz if e.fast_step_hz > 0 else 0.0)
 
 
 class Progress:
@@ -100,7 +122,10 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
     x0 = initial_state(sc)
     source, name, duration, origin = _what_to_fly(cfg, x0, reference, mission, duration_s)
     n_steps = int(round(duration / dt))
-    ctrl = make_controller(controller, cfg)
+    ctrl = fast_step_front_end(make_controller(controller, cfg), cfg)
+    # [estimator] fast_step_hz: the cascade steps at least every fast_steps plant steps between estimates
+    fast = isinstance(ctrl, FastStepFrontEnd) and cfg.estimator.fast_step_hz > 0
+    fast_steps = max(1, int(round(1.0 / (cfg.estimator.fast_step_hz * dt)))) if fast else 0
     sup = make_supervisor(cfg, ctrl, origin)
     dist = disturbance if disturbance is not None else disturbance_from_config(cfg)
     plant = QuadrotorPlant(PlantParams.from_model(cfg.plant), x0, dt, dist)
@@ -109,23 +134,36 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
     ref = Reference()
     state = VehicleState.from_vector(plant.x)
     # a log row per ~log_decimation plant steps, whatever the state rate
-    decimation = max(1, int(round(sc.log_decimation / schedule.period_steps)))
+    decimation = max(1, int(round(sc.log_decimation / (min(schedule.period_steps, fast_steps) if fast
+                                                        else schedule.period_steps))))
     rec = FlightRecorder(n_steps, decimation, ctrl.internals,
                          truth=lambda t, out: plant.lumped_disturbance(out.thrust_N, out.torque_N_m, dist(t)))
     bar = Progress(f"simulate {controller}", duration, progress)
     completed, reason = True, ""
     perf = time.perf_counter_ns
     wall0 = time.perf_counter()
-    k, next_k, out = 0, 0, None
+    k, next_k, out, last_k = 0, 0, None, 0
     seen = getattr(ctrl, "seen", None)
     try:
         for k in range(n_steps):
             t = k * dt
-            if k >= next_k:  # a new estimate: one controller step; its output is held until the next one
-                source.sample(t, ref)
+            new = k >= next_k
+            if fast and new:  # fast_step_hz: an estimate is taken as it comes; the cascade steps on its own grid
                 state.set_from_vector(plant.x if noise is None else noise.measure(plant.x, t))
+                if not ctrl.measure(t, state) and out is not None:
+                    new = False  # (a non-finite estimate: the next fast step predicts from the last good one)
+                next_k = k + schedule.next_gap_steps()
+            if (not fast and new) or (fast and (out is None or k - last_k >= fast_steps)):
+                # one controller step; its output is held until the next one (the next estimate; fast_step_hz: the
+                # next fast step, on the last estimate moved forward by the predictor)
+                source.sample(t, ref)
+                if not fast:
+                    state.set_from_vector(plant.x if noise is None else noise.measure(plant.x, t))
                 t0 = perf()
-                out = ctrl.update(t, state, ref)
+                out = ctrl.predict_step(t, ref) if fast else None
+                if out is None:  # (fast_step_hz: no good estimate yet; the cascade's own guard takes it)
+                    out = ctrl.update(t, state, ref)
+                last_k = k
                 # the error of what the controller acted on (a front end's filtered state, or the estimate), so the
                 # metrics are the true errors
                 err = (seen.to_vector() - plant.x) if seen is not None else None if noise is None else noise.last
@@ -134,7 +172,8 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
                     h = sup.handover
                     reason = f"handed over to the autopilot at t={t:.3f}s ({h.kind}: {h.reason})"
                     break
-                next_k = k + schedule.next_gap_steps()
+                if not fast:
+                    next_k = k + schedule.next_gap_steps()
             plant.step(out.thrust_N, out.torque_N_m)
             if noise is not None:
                 noise.observe(plant.x)

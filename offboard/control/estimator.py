@@ -32,7 +32,7 @@ import numpy as np
 from ..jit import njit
 from .types import ControlOutput, Internals, Reference, VehicleState
 
-__all__ = ["EstimatorParams", "PositionKalman", "KalmanFrontEnd", "kalman_step"]
+__all__ = ["EstimatorParams", "PositionKalman", "KalmanFrontEnd", "FastStepFrontEnd", "kalman_step"]
 
 
 @dataclass(frozen=True)
@@ -164,6 +164,159 @@ class KalmanFrontEnd:
         out = self.inner.update(t_s, est, ref)
         if math.isfinite(out.thrust_N):
             self._thrust = out.thrust_N
+        return out
+
+    def internals(self) -> Internals:
+        return self.inner.internals()
+
+
+HISTORY_ROWS = 256  # outputs kept for the prediction (>= 1 s at 250 Hz: far beyond a stream's gap)
+
+
+class FastStepFrontEnd:
+    """The APPC cascade at its own fast step between estimates, the predictor carrying the state (OURS, issue 19:
+    ``[estimator] fast_step_hz``, ``delay_s``).
+
+    ``update(t, state, ref)`` takes a new estimate (stamped ``t - delay_s``: its age), filters p and v with the
+    Kalman filter of this module when one is given, and steps the wrapped controller on the state moved forward to
+    ``t``. ``predict_step(t, ref)`` steps it between estimates on the last estimate moved forward to ``t``. The
+    prediction is ``predict(x0, t0, t1, times, inputs, n, d, out)`` (:class:`offboard.model.predict.StatePredictorKernel`,
+    injected by the caller: this package does no modelling of its own), the model (1)-(4) run from the estimate
+    with the outputs this front end issued since, each from the time it was issued, and the Kalman filter's lumped
+    disturbance d as a constant acceleration (zero without it; none on the rotational rows). This is the standard
+    cure for a slow or late measurement under a fast loop: a model-based predictor between samples (Smith,
+    "Closer control of loops with dead time", Chem. Eng. Prog. 53, 1957; the inter-sample prediction of multirate
+    control, Astrom & Wittenmark, "Computer-Controlled Systems", 3rd ed. 1997, ch. 7), as PX4's EKF2 output
+    predictor propagates its delayed fusion to the IMU's time.
+
+    An input row is [tau_f, tau_phi, tau_theta, tau_psi, phi_d, theta_d, psi_d]: the thrust and torques held (torque
+    output) and the commanded attitude Theta_d of (38) (the attitude input model)."""
+
+    def __init__(self, inner, predict, delay_s: float = 0.0, kalman: PositionKalman | None = None,
+                 mass_kg: float = 1.0, gravity_m_s2: float = 9.81, drag_N_s_m=(0.0, 0.0, 0.0),
+                 blend_s=(0.0, 0.0), motor_time_constant_s: float = 0.0, step_s: float = 0.0):
+        self.inner = inner
+        self.name = inner.name
+        self.predict = predict
+        self.delay_s = float(delay_s)
+        self.kf = kalman
+        self.m, self.g = float(mass_kg), float(gravity_m_s2)
+        self.drag = np.asarray(drag_N_s_m, dtype=float)
+        self.state = self.seen = VehicleState()  # what the wrapped controller is given (``seen``: for the run log)
+        self._times = np.zeros(HISTORY_ROWS)
+        self._inputs = np.zeros((HISTORY_ROWS, 7))
+        self._x0 = np.zeros(12)  # this estimate's state (filtered p, v)
+        self._x_base = np.zeros(12)  # the state the predictions start from, at time _t0
+        self._prior = np.zeros(12)
+        b = np.asarray(blend_s, dtype=float)
+        self._blend_s = np.repeat(b, 6) if b.size == 2 else np.broadcast_to(b, (12,)).copy()
+        self._x = np.zeros(12)
+        self._d = np.zeros(6)
+        self._acc = np.zeros(3)
+        self.lag_s, self.step_s = float(motor_time_constant_s), float(step_s)
+        self._cmd = np.zeros(4)  # the last command [tau_f, tau_omega] and the motors' response to the commands (lag)
+        self._act = np.zeros(4)
+        if hasattr(inner, "reopen_envelope"):
+            self.reopen_envelope = inner.reopen_envelope
+        self.reset(inner_too=False)
+
+    def reset(self, inner_too: bool = True) -> None:
+        if inner_too:
+            self.inner.reset()
+        if self.kf is not None:
+            self.kf.reset()
+        self._n = 0
+        self._t0: float | None = None
+        self._thrust = None
+        self._d[:] = 0.0
+        self._t_issue: float | None = None
+
+    _commanded_acceleration = KalmanFrontEnd._commanded_acceleration
+
+    def _trim(self) -> None:
+        """Drop the rows that ended before the estimate's time (keep the one in effect at it)."""
+        n, t0 = self._n, self._t0
+        i = 0 if t0 is None else int(np.searchsorted(self._times[:n], t0, side="right")) - 1
+        if i > 0:
+            self._times[: n - i] = self._times[i:n]
+            self._inputs[: n - i] = self._inputs[i:n]
+            self._n = n - i
+        if self._n == HISTORY_ROWS:  # (cannot happen at any stream rate >= 1 Hz: keep the newest half)
+            h = HISTORY_ROWS // 2
+            self._times[:h], self._inputs[:h] = self._times[h:].copy(), self._inputs[h:].copy()
+            self._n = h
+
+    def update(self, t_s: float, state: VehicleState, ref: Reference) -> ControlOutput:
+        """A new estimate at ``t_s`` (the state of ``t_s - delay_s``), then one step."""
+        if not self.measure(t_s, state):  # the wrapped controller's own guard takes the non-finite measurement
+            return self._issue(t_s, self.inner.update(t_s, state, ref))
+        return self._step(t_s, ref)
+
+    def measure(self, t_s: float, state: VehicleState) -> bool:
+        """Take a new estimate that arrived at ``t_s`` (the state of ``t_s - delay_s``) without stepping: the next
+        step starts its prediction from it. False (and nothing to predict from) for a non-finite one."""
+        finite = bool(np.all(np.isfinite(state.position_m)) and np.all(np.isfinite(state.velocity_m_s))
+                      and np.all(np.isfinite(state.euler_rad)) and np.all(np.isfinite(state.euler_rate_rad_s)))
+        if not finite:
+            self._t0 = None
+            return False
+        stamp = t_s - self.delay_s
+        x0 = self._x0
+        if self.kf is not None:
+            p, v = self.kf.step(stamp, state.position_m, state.velocity_m_s, self._commanded_acceleration(state))
+            x0[0:3], x0[3:6] = p, v
+            self._d[0:3] = self.kf.s[:, 2]
+        else:
+            x0[0:3], x0[3:6] = state.position_m, state.velocity_m_s
+        x0[6:9], x0[9:12] = state.euler_rad, state.euler_rate_rad_s
+        if self._t0 is not None and stamp > self._t0 and self._n > 0 and np.any(self._blend_s > 0):
+            # the correction blended in: the prior (the last base moved to this estimate's time) + g (estimate - prior)
+            prior = self._prior
+            self.predict(self._x_base, self._t0, stamp, self._times, self._inputs, self._n, self._d, prior)
+            h = stamp - self._t0
+            g = np.where(self._blend_s > 0, -np.expm1(-h / np.maximum(self._blend_s, 1e-12)), 1.0)
+            x0 += (1.0 - g) * (prior - x0)
+        self._x_base[:] = x0
+        self._t0 = stamp
+        self._trim()
+        return True
+
+    def predict_step(self, t_s: float, ref: Reference) -> ControlOutput | None:
+        """One step between estimates at ``t_s``; None before the first estimate."""
+        if self._t0 is None:
+            return None
+        return self._step(t_s, ref)
+
+    def _step(self, t_s: float, ref: Reference) -> ControlOutput:
+        if self._n > 0:
+            self.predict(self._x_base, self._t0, t_s, self._times, self._inputs, self._n, self._d, self._x)
+        else:
+            self._x[:] = self._x_base
+        self.state.set_from_vector(self._x)
+        return self._issue(t_s, self.inner.update(t_s, self.state, ref))
+
+    def _issue(self, t_s: float, out: ControlOutput) -> ControlOutput:
+        if math.isfinite(out.thrust_N):
+            self._thrust = out.thrust_N
+        if self._n == HISTORY_ROWS:
+            self._trim()
+        row = self._inputs[self._n]
+        row[0], row[1:4], row[4:7] = out.thrust_N, out.torque_N_m, out.desired_euler_rad
+        if self.lag_s > 0:
+            # the motors' first-order lag ([model] motor_time_constant_s; the predictor has none): the response a
+            # to the commands c is advanced exactly to now, a(t) = c + (a(t') - c) exp(-(t - t') / T); the row is
+            # its mean over the next nominal step h under the new command: c + (a - c) (T / h) (1 - exp(-h / T))
+            c, a = self._cmd, self._act
+            if self._t_issue is None or not np.all(np.isfinite(a)):
+                a[0], a[1:4] = out.thrust_N, out.torque_N_m
+            else:
+                a += (c - a) * -math.expm1(-max(t_s - self._t_issue, 0.0) / self.lag_s)
+            c[0], c[1:4] = out.thrust_N, out.torque_N_m
+            h = self.step_s if self.step_s > 0 else max(t_s - (self._t_issue or t_s), 1e-3)
+            row[0:4] = c + (a - c) * (self.lag_s / h) * -math.expm1(-h / self.lag_s)
+            self._t_issue = t_s
+        self._times[self._n] = t_s
+        self._n += 1
         return out
 
     def internals(self) -> Internals:

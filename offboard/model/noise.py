@@ -29,8 +29,36 @@ import math
 import numpy as np
 
 from ..config import NoiseConfig
+from ..jit import njit
 
 __all__ = ["MeasurementNoise", "StateSchedule"]
+
+NORMALS_CHUNK = 4096  # standard normals drawn per call of the generator (the same stream as one draw per use)
+
+
+@njit
+def _measure_kernel(est: np.ndarray, std: np.ndarray, z: np.ndarray, i: int, delayed: np.ndarray, drift: np.ndarray,
+                    a: float, b: np.ndarray, advance: bool, drifting: bool, x: np.ndarray, last: np.ndarray) -> int:
+    """:meth:`MeasurementNoise.measure`'s arithmetic in one call, in its order: est = std z + delayed; the drift
+    advanced (drift = a drift + b z) and added to p, v; last = est - x. ``z[i:]`` are the next standard normals;
+    returns the index after the ones used."""
+    for k in range(12):
+        est[k] = z[i + k] * std[k]
+    i += 12
+    for k in range(12):
+        est[k] += delayed[k]
+    if drifting:
+        if advance:
+            for k in range(6):
+                drift[k] *= a
+            for k in range(6):
+                drift[k] += b[k] * z[i + k]
+            i += 6
+        for k in range(6):
+            est[k] += drift[k]
+    for k in range(12):
+        last[k] = est[k] - x[k]
+    return i
 
 class MeasurementNoise:
     """The estimator error model of the module docstring: delay + Gauss-Markov drift + white noise, one generator.
@@ -54,6 +82,9 @@ class MeasurementNoise:
         self._est = np.zeros(12)
         self._drifting = bool(np.any(self.drift_std > 0))
         self._h, self._a, self._b = -1.0, 1.0, np.zeros(6)  # the drift's step and factors, kept while h repeats
+        # the white and drift draws, from one buffer of the generator's standard normals (drawn NORMALS_CHUNK at a
+        # time: the same numbers in the same order as one draw per use, at a fraction of the calls)
+        self._z, self._zi = np.zeros(0), 0
 
     @property
     def enabled(self) -> bool:
@@ -77,20 +108,20 @@ class MeasurementNoise:
         needs). Without ``t_s`` the drift does not move (the white part still does). (Preallocated: simbridge calls
         this once per plant step.)"""
         est = self._est
-        np.multiply(self.rng.standard_normal(12), self.std, out=est)
-        est += self._delayed(x)
-        if self._drifting:
-            if t_s is not None and self._t_prev is not None and t_s > self._t_prev:
-                h = t_s - self._t_prev
-                if h != self._h:  # (a steady stream: the same step, the same factors)
-                    self._h, self._a = h, math.exp(-h / self.tau_s)
-                    self._b = self.drift_std * math.sqrt(1.0 - self._a * self._a)
-                self.drift *= self._a
-                self.drift += self._b * self.rng.standard_normal(6)
-            est[0:6] += self.drift
+        advance = bool(self._drifting and t_s is not None and self._t_prev is not None and t_s > self._t_prev)
+        if advance:
+            h = t_s - self._t_prev
+            if h != self._h:  # (a steady stream: the same step, the same factors)
+                self._h, self._a = h, math.exp(-h / self.tau_s)
+                self._b = self.drift_std * math.sqrt(1.0 - self._a * self._a)
+        if self._zi + 18 > len(self._z):  # the generator's next chunk, after what is left of this one
+            self._z = np.concatenate((self._z[self._zi:], self.rng.standard_normal(NORMALS_CHUNK)))
+            self._zi = 0
+        self._zi = _measure_kernel(est, self.std, self._z, self._zi, self._delayed(x), self.drift, self._a,
+                                   self._b, advance, self._drifting, np.ascontiguousarray(x, dtype=np.float64),
+                                   self.last)
         if t_s is not None:
             self._t_prev = t_s
-        np.subtract(est, x, out=self.last)
         return est.copy()
 
 

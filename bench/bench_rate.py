@@ -8,7 +8,9 @@ flight runs when each exchange buys one estimate period (4 ms at 250 Hz), not 1 
 
 Reported per configuration over ``--repeats`` flights: the median and p99 of the real-time factor (simulated over
 wall seconds of the flight) and of the us per exchange, and the service's own RMS. Goal: 25x real time at 250 Hz.
-Usage: python bench/bench_rate.py [--repeats N] [--rates 250 100] [--json FILE]
+``--against DIR`` flies every configuration also from another checkout (e.g. ``git archive REV | tar -x -C DIR``),
+interleaved in the same rounds: a before / after of one run.
+Usage: python bench/bench_rate.py [--repeats N] [--rates 250 100] [--against DIR] [--json FILE]
 """
 
 from __future__ import annotations
@@ -21,15 +23,16 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from common import ROOT, finish, flight_figures, fmt, machine, run_service, service_cmd, stats, temp_dir  # noqa: E402
 
-X500 = ROOT / "configs" / "airframes" / "x500.toml"
-
-
-def flight(rate_hz: float | None) -> dict:
-    extra = ["--config", X500, "--mission", "figure8", "--set",
+def flight(rate_hz: float | None, tree: Path | None = None) -> dict:
+    """One flight; ``tree``: from that checkout (its own offboard and simbridge), else this one."""
+    root = ROOT if tree is None else tree
+    extra = ["--config", root / "configs" / "airframes" / "x500.toml", "--mission", "figure8", "--set",
              "noise.profile=none" if rate_hz is None else f"noise.state_rate_hz={rate_hz:g}"]
+    env = None if tree is None else {"PYTHONPATH": str(tree)}
     with temp_dir("rate") as tmp:
-        s = run_service(service_cmd(Path(tmp) / "run", "torque", lockstep=True, extra=extra))
-        return flight_figures(s, Path(tmp) / "run")
+        s = run_service(service_cmd(Path(tmp) / "run", "torque", lockstep=True, extra=extra), env=env, cwd=root)
+        f = flight_figures(s, Path(tmp) / "run")
+    return f
 
 
 def table(res: dict) -> str:
@@ -51,15 +54,21 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--rates", type=float, nargs="+", default=[250.0, 100.0])
     ap.add_argument("--quick", action="store_true", help="one flight each")
+    ap.add_argument("--against", default=None, help="another checkout to fly beside this one (before / after)")
+    ap.add_argument("--no-baseline", action="store_true", help="skip the 1 kHz truth flights")
     ap.add_argument("--json", default=str(ROOT / "runs" / "bench" / "rate.json"))
     a = ap.parse_args(argv)
     repeats = 1 if a.quick else a.repeats
     res = {"machine_before": machine(), "runs": {}}
-    labels = [f"{r:g} Hz (realistic)" for r in a.rates] + ["1 kHz truth (baseline)"]
+    confs = [(f"{r:g} Hz (realistic)", r) for r in a.rates] + ([] if a.no_baseline else
+                                                                [("1 kHz truth (baseline)", None)])
+    trees = [(None, "")] + ([(Path(a.against).resolve(), f", {Path(a.against).name}")] if a.against else [])
     for _ in range(repeats):  # interleaved: every configuration once per round
-        for label, rate in zip(labels, list(a.rates) + [None]):
-            res["runs"].setdefault(label, []).append(flight(rate))
-            print(f"{label}: {res['runs'][label][-1]['realtime_factor']:.1f}x real time", file=sys.stderr)
+        for tree, suffix in trees:
+            for label, rate in confs:
+                key = label + suffix
+                res["runs"].setdefault(key, []).append(flight(rate, tree))
+                print(f"{key}: {res['runs'][key][-1]['realtime_factor']:.1f}x real time", file=sys.stderr)
     return finish(res, table, a.json)
 
 

@@ -117,14 +117,15 @@ def service_cmd(out_dir: Path, output: str = "torque", lockstep: bool = True, du
     return cmd + [str(a) for a in extra]
 
 
-def run_service(cmd: list[str], env: dict | None = None, timeout_s: float = 900.0, lost_ok: bool = False) -> dict:
+def run_service(cmd: list[str], env: dict | None = None, timeout_s: float = 900.0, lost_ok: bool = False,
+                cwd: Path | None = None) -> dict:
     """Run one service (which starts and ends its own simbridge); its summary.json, plus ``process_wall_s``,
     ``launch_unix_s`` and ``exit_code``. Raises RuntimeError with the end of stderr if it failed (``lost_ok``: not
     when the vehicle was lost or handed over in flight, exit 2 or 1 with a summary: that is a result)."""
     out_dir = Path(cmd[cmd.index("--out") + 1])
     launch = time.time()
     t0 = time.perf_counter()
-    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=timeout_s,
+    proc = subprocess.run(cmd, cwd=ROOT if cwd is None else cwd, capture_output=True, text=True, timeout=timeout_s,
                           env=None if env is None else {**os.environ, **env})
     total = time.perf_counter() - t0
     summary = out_dir / "summary.json"

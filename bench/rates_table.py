@@ -2,7 +2,7 @@
 estimate, px4-pos and ft-do beside it) and realistic-rates-fast.toml (the cascade at its own 250 Hz step, the
 predictor between estimates), one row per state rate x jitter x controller.
 
-    python bench/rates_table.py runs/sweep-realistic-rates runs/sweep-realistic-rates-fast
+    python bench/rates_table.py [--wide] runs/sweep-realistic-rates runs/sweep-realistic-rates-fast
 
 Judged on the true flight (offline); a run not tracked counts in "tracked" and not in the medians.
 """
@@ -31,11 +31,34 @@ def rows_of(folder: Path, label: str) -> dict:
     return out
 
 
+def wide(cells: dict) -> None:
+    """One row per state rate x jitter, a column per controller: tracked, median RMS 10-30 / 40-60 (m)."""
+    names = sorted({k[2] for k in cells}, key=lambda n: ({"ssnn-appc": 0, "px4-pos": 8, "ft-do": 9}.get(n, 1), n))
+    print("| state rate (Hz) | jitter | " + " | ".join(names) + " |")
+    print("|---|---|" + "---|" * len(names))
+    for rate, jit in sorted({(k[0], k[1]) for k in cells}, key=lambda k: (-k[0], k[1])):
+        row = []
+        for n in names:
+            runs = cells.get((rate, jit, n), [])
+            ok = [r for r in runs if r["outcome"] == "tracked"]
+            med = []
+            for w in ("rms_position_10_30_m", "rms_position_40_60_m"):
+                v = [x for x in (_f(r[w]) for r in ok) if x is not None]
+                med.append(_fmt(statistics.median(v)) if v else "-")
+            row.append(f"{len(ok)}/{len(runs)}" + (f" {med[0]} / {med[1]}" if ok else ""))
+        print(f"| {rate:g} | {100 * jit:.0f}% | " + " | ".join(row) + " |")
+
+
 def main(argv=None) -> int:
-    folders = [Path(a) for a in (argv if argv is not None else sys.argv[1:])]
+    args = list(argv if argv is not None else sys.argv[1:])
+    as_wide = "--wide" in args
+    folders = [Path(a) for a in args if a != "--wide"]
     cells = {}
     for f in folders:
         cells.update(rows_of(f, f" (fast step {f.name.split('-fast')[1] or '500'} Hz)" if "-fast" in f.name else ""))
+    if as_wide:
+        wide(cells)
+        return 0
     def order(name: str) -> tuple:
         return ({"ssnn-appc": 1, "px4-pos": 2, "ft-do": 3}.get(name, 0), name)
     print("| state rate (Hz) | jitter | controller | tracked | RMS 10-30 median / worst | RMS 40-60 median / worst "

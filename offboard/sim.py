@@ -99,6 +99,13 @@ def _what_to_fly(cfg: Config, x0: np.ndarray, reference: ReferenceSource | None,
     return source, name, duration, origin
 
 
+def _controller(cfg: Config, controller: str, dt_s: float) -> tuple:
+    """(the controller, behind the fast-step front end if configured; plant steps per fast step, 0: none)."""
+    ctrl = fast_step_front_end(make_controller(controller, cfg), cfg)
+    fast = isinstance(ctrl, FastStepFrontEnd) and cfg.estimator.fast_step_hz > 0
+    return ctrl, max(1, int(round(1.0 / (cfg.estimator.fast_step_hz * dt_s)))) if fast else 0
+
+
 def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float | None = None,
                    progress: bool = True, should_stop: Callable[[], bool] | None = None,
                    reference: ReferenceSource | None = None,
@@ -111,10 +118,9 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
 
     The controller is built from ``cfg.model`` (what it believes), the plant from ``cfg.plant`` (what the vehicle
     is). With [noise] on, the controller is given the estimate of :mod:`offboard.model.noise` (late, drifting,
-    noisy) at the stream's rate and jitter, and its output is held between estimates; the recorded errors of the
-    metrics are the true ones. ``reference`` and ``disturbance`` replace the configured ones. ``should_stop`` (e.g. Ctrl-C
-    flag) ends the run early, keeping the data.
-
+    noisy) at the stream's rate and jitter, and its output is held until its next step: the next estimate, or
+    with ``[estimator] fast_step_hz`` its own next step on the predicted state. The metrics' errors are the true
+    ones. ``reference``, ``disturbance`` replace the configured ones; ``should_stop`` ends the run, keeping the data.
     With ``[supervisor] enabled`` the supervisor (:mod:`offboard.supervisor`) judges every step: it may re-open
     envelopes, and a hand-over ends the run at that step (its setpoint is recorded but never applied)."""
     sc = cfg.scenario
@@ -122,58 +128,45 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
     x0 = initial_state(sc)
     source, name, duration, origin = _what_to_fly(cfg, x0, reference, mission, duration_s)
     n_steps = int(round(duration / dt))
-    ctrl = fast_step_front_end(make_controller(controller, cfg), cfg)
-    # [estimator] fast_step_hz: the cascade steps at least every fast_steps plant steps between estimates
-    fast = isinstance(ctrl, FastStepFrontEnd) and cfg.estimator.fast_step_hz > 0
-    fast_steps = max(1, int(round(1.0 / (cfg.estimator.fast_step_hz * dt)))) if fast else 0
+    ctrl, fast_steps = _controller(cfg, controller, dt)
     sup = make_supervisor(cfg, ctrl, origin)
     dist = disturbance if disturbance is not None else disturbance_from_config(cfg)
     plant = QuadrotorPlant(PlantParams.from_model(cfg.plant), x0, dt, dist)
     noise = MeasurementNoise(cfg.noise, dt) if cfg.noise.enabled else None
     schedule = StateSchedule(cfg.noise, dt)
-    ref = Reference()
-    state = VehicleState.from_vector(plant.x)
+    ref, state = Reference(), VehicleState.from_vector(plant.x)
     # a log row per ~log_decimation plant steps, whatever the state rate
-    decimation = max(1, int(round(sc.log_decimation / (min(schedule.period_steps, fast_steps) if fast
-                                                        else schedule.period_steps))))
+    decimation = max(1, int(round(sc.log_decimation / min(schedule.period_steps, fast_steps or float("inf")))))
     rec = FlightRecorder(n_steps, decimation, ctrl.internals,
                          truth=lambda t, out: plant.lumped_disturbance(out.thrust_N, out.torque_N_m, dist(t)))
     bar = Progress(f"simulate {controller}", duration, progress)
-    completed, reason = True, ""
-    perf = time.perf_counter_ns
-    wall0 = time.perf_counter()
+    completed, reason, seen = True, "", getattr(ctrl, "seen", None)
+    perf, wall0 = time.perf_counter_ns, time.perf_counter()
     k, next_k, out, last_k = 0, 0, None, 0
-    seen = getattr(ctrl, "seen", None)
     try:
         for k in range(n_steps):
             t = k * dt
-            new = k >= next_k
-            if fast and new:  # fast_step_hz: an estimate is taken as it comes; the cascade steps on its own grid
+            step_now = fast_steps > 0 and (out is None or k - last_k >= fast_steps)
+            if k >= next_k:  # a new estimate: a controller step (fast_step_hz: taken, for the next fast step)
                 state.set_from_vector(plant.x if noise is None else noise.measure(plant.x, t))
-                if not ctrl.measure(t, state) and out is not None:
-                    new = False  # (a non-finite estimate: the next fast step predicts from the last good one)
                 next_k = k + schedule.next_gap_steps()
-            if (not fast and new) or (fast and (out is None or k - last_k >= fast_steps)):
-                # one controller step; its output is held until the next one (the next estimate; fast_step_hz: the
-                # next fast step, on the last estimate moved forward by the predictor)
+                step_now = step_now or not fast_steps
+                if fast_steps:
+                    ctrl.measure(t, state)
+            if step_now:  # its output is held until the next step (fast_step_hz: on the predicted state)
                 source.sample(t, ref)
-                if not fast:
-                    state.set_from_vector(plant.x if noise is None else noise.measure(plant.x, t))
                 t0 = perf()
-                out = ctrl.predict_step(t, ref) if fast else None
-                if out is None:  # (fast_step_hz: no good estimate yet; the cascade's own guard takes it)
+                out = ctrl.predict_step(t, ref) if fast_steps else None
+                if out is None:  # (fast_step_hz: no good estimate to predict from: the cascade's own guard)
                     out = ctrl.update(t, state, ref)
                 last_k = k
-                # the error of what the controller acted on (a front end's filtered state, or the estimate), so the
-                # metrics are the true errors
+                # the error of what the controller acted on (a front end's state, or the estimate): true metrics
                 err = (seen.to_vector() - plant.x) if seen is not None else None if noise is None else noise.last
                 rec.add(t, state, ref, out, perf() - t0, err)
                 if sup is not None and sup.step(t, state, ref, out) is not None:
                     h = sup.handover
                     reason = f"handed over to the autopilot at t={t:.3f}s ({h.kind}: {h.reason})"
                     break
-                if not fast:
-                    next_k = k + schedule.next_gap_steps()
             plant.step(out.thrust_N, out.torque_N_m)
             if noise is not None:
                 noise.observe(plant.x)

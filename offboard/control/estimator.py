@@ -180,7 +180,8 @@ class FastStepFrontEnd:
     ``update(t, state, ref)`` takes a new estimate (stamped ``t - delay_s``: its age), filters p and v with the
     Kalman filter of this module when one is given, and steps the wrapped controller on the state moved forward to
     ``t``. ``predict_step(t, ref)`` steps it between estimates on the last estimate moved forward to ``t``. The
-    prediction is ``predict(x0, t0, t1, times, inputs, n, d, out)`` (:class:`offboard.model.predict.StatePredictorKernel`,
+    prediction is ``predict(x0, t0, t1, times, inputs, n, d, out)``
+    (:class:`offboard.model.predict.StatePredictorKernel`,
     injected by the caller: this package does no modelling of its own), the model (1)-(4) run from the estimate
     with the outputs this front end issued since, each from the time it was issued, and the Kalman filter's lumped
     disturbance d as a constant acceleration (zero without it; none on the rotational rows). This is the standard

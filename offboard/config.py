@@ -31,7 +31,7 @@ import numpy as np
 from .config_schema import (CENTRE_LAYOUTS, DISTURBANCE_KINDS, FTDO_OBSERVER_FORMS, AirframeConfig,  # noqa: F401
                             ControllerGains, DisturbanceConfig, EnvelopeConfig, FilterConfig, FTDOConfig,
                             LimitsConfig, ModelParams, NoiseConfig, EstimatorConfig, OutcomeConfig, ReadingsConfig, ScenarioParams,
-                            ServiceConfig, SimbridgeConfig, SSNNConfig, SupervisorConfig, Vec)
+                            ServiceConfig, SetpointConfig, SimbridgeConfig, SSNNConfig, SupervisorConfig, Vec)
 from .config_schema import NOISE_PROFILES
 from .config_schema import frozen_vec as _vec
 from .paths import shipped_config
@@ -54,6 +54,7 @@ __all__ = [
     "ServiceConfig",
     "SupervisorConfig",
     "SimbridgeConfig",
+    "SetpointConfig",
     "Config",
     "load_config",
     "config_from_dict",
@@ -96,6 +97,7 @@ class Config:
     limits: LimitsConfig = LimitsConfig()
     supervisor: SupervisorConfig = SupervisorConfig()
     simbridge: SimbridgeConfig = SimbridgeConfig()
+    setpoint: SetpointConfig = SetpointConfig()
     source: str = "<dict>"
     plant_keys: tuple[str, ...] = ()
     overrides: tuple[str, ...] = ()
@@ -124,9 +126,10 @@ _SECTIONS: dict[str, type] = {
     "service": ServiceConfig,
     "supervisor": SupervisorConfig,
     "simbridge": SimbridgeConfig,
+    "setpoint": SetpointConfig,
 }
 _OPTIONAL_SECTIONS = {"service", "plant", "disturbance", "noise", "estimator", "readings", "outcome", "airframe", "limits",
-                      "supervisor", "simbridge"}
+                      "supervisor", "simbridge", "setpoint"}
 # keys that moved: (section, key) -> where they are now
 _MOVED = {("scenario", "disturbance"): '[disturbance] kind ("paper" or "none")',
           ("scenario", "disturbance_jump_s"): "[disturbance] jump_s"}
@@ -263,6 +266,20 @@ def parse_override(text: str) -> tuple[str, str, object]:
     return section, key, parsed
 
 
+def _range_checks(cfg: Config) -> list[tuple[bool, str]]:
+    """Every value of a section with ``_ranges`` (config_schema) within its (min, max)."""
+    checks = []
+    for name, cls in _SECTIONS.items():
+        ranges = getattr(cls, "_ranges", None)
+        if not ranges:
+            continue
+        section = getattr(cfg, name)
+        for key, (lo, hi) in ranges.items():
+            v = getattr(section, key)
+            checks.append((bool(lo <= v <= hi), f"[{name}] {key} must be in [{lo:g}, {hi:g}] (got {v!r})"))
+    return checks
+
+
 def _validate(cfg: Config, where: str) -> None:
     env, sc, nn = cfg.envelope, cfg.scenario, cfg.ssnn
     checks = [
@@ -317,6 +334,9 @@ def _validate(cfg: Config, where: str) -> None:
          "[supervisor] needs 0 < max_tilt_rad < pi and geofence_margin_m >= 0"),
     ]
     checks += _gain_checks(cfg)
+    checks += _range_checks(cfg)
+    sp = cfg.setpoint
+    checks.append((sp.thrust_min < sp.thrust_max, "[setpoint] needs thrust_min < thrust_max"))
     sv = cfg.service
     for name in ("connect_timeout_s", "heartbeat_timeout_s", "state_timeout_s", "state_rate_hz",
                  "telemetry_rate_hz", "reentry_timeout_s", "land_timeout_s", "command_ack_timeout_s",

@@ -15,7 +15,7 @@ import numpy as np
 
 __all__ = ["Vec", "ModelParams", "ScenarioParams", "DisturbanceConfig", "NoiseConfig", "EstimatorConfig", "ReadingsConfig",
            "OutcomeConfig", "AirframeConfig", "EnvelopeConfig", "FilterConfig", "ControllerGains", "SSNNConfig",
-           "FTDOConfig", "ServiceConfig", "SupervisorConfig", "SimbridgeConfig", "ROTOR_LAYOUTS", "INNER_LOOP_PROFILES",
+           "FTDOConfig", "ServiceConfig", "SupervisorConfig", "SimbridgeConfig", "SetpointConfig", "ROTOR_LAYOUTS", "INNER_LOOP_PROFILES",
            "DISTURBANCE_KINDS", "FTDO_OBSERVER_FORMS", "CENTRE_LAYOUTS", "LATENCY_COMPENSATIONS", "LOCKSTEP_CPUS",
            "frozen_vec"]
 
@@ -208,6 +208,42 @@ class SimbridgeConfig:
 
     inner_loop: str = "stiff"
     _choices: typing.ClassVar = {"inner_loop": INNER_LOOP_PROFILES}
+
+
+@dataclass(frozen=True)
+class SetpointConfig:
+    """What the service asks of the autopilot's attitude loop (issue 20; OURS to have it, the values PX4's): the
+    limits PX4's position controller keeps on its own attitude setpoints (``offboard.control.limits``), the body-rate
+    feed-forward of the ``attitude`` output, and the hover thrust learned in flight (``offboard.control.hover``).
+    Optional; every switch off by default, so the paper's run does not move (paper.toml has no [setpoint]); the
+    airframe files turn them on. ``_ranges``: (min, max) of each value, PX4's @min/@max where it has them; the unit
+    is in the name (normalised thrust: of the model's thrust_max_N)."""
+
+    # the limits (offboard/control/limits.py): on the thrust vector of (38) in the cascade (so simulate flies them
+    # too) and on every attitude / rates setpoint the service encodes
+    limits: bool = False
+    tilt_max_rad: float = 0.7853981633974483  # MPC_TILTMAX_AIR 45 deg (multicopter_position_control_limits_params)
+    thrust_min: float = 0.12  # MPC_THR_MIN (same file)
+    thrust_max: float = 1.0  # MPC_THR_MAX (same file)
+    thrust_xy_margin: float = 0.3  # MPC_THR_XY_MARG (multicopter_position_control_params.yaml)
+    roll_rate_max_rad_s: float = 3.839724354387525  # MC_ROLLRATE_MAX 220 deg/s (mc_att_control_params)
+    pitch_rate_max_rad_s: float = 3.839724354387525  # MC_PITCHRATE_MAX 220 deg/s
+    yaw_rate_max_rad_s: float = 1.0471975511965976  # MPC_YAWRAUTO_MAX 60 deg/s (multicopter_autonomous_params)
+    # the attitude output's SET_ATTITUDE_TARGET carries the body rates of the path of Theta_d (type_mask 0) as
+    # feed-forward; off: attitude + thrust only (type_mask 7), as before
+    feedforward: bool = False
+    # the hover thrust learned in flight (offboard/control/hover.py, after PX4's mc_hover_thrust_estimator)
+    hover_thrust_estimator: bool = False
+    hover_thrust_noise: float = 0.0036  # HTE_HT_NOISE: the process noise of the hover thrust (normalised / s)
+    hover_acc_noise_m_s2: float = 0.5  # HTE_ACC_GATE's companion: the std of the vertical acceleration measured
+    hover_thrust_err_init: float = 0.1  # HTE_HT_ERR_INIT: the initial std of the hover thrust (normalised)
+    _ranges: typing.ClassVar = {"tilt_max_rad": (0.3490658503988659, 1.5533430342749532),  # 20..89 deg
+                                "thrust_min": (0.05, 0.5), "thrust_max": (0.1, 1.0), "thrust_xy_margin": (0.0, 0.5),
+                                "roll_rate_max_rad_s": (0.0, 31.41592653589793),  # 0..1800 deg/s
+                                "pitch_rate_max_rad_s": (0.0, 31.41592653589793),
+                                "yaw_rate_max_rad_s": (0.08726646259971647, 6.283185307179586),  # 5..360 deg/s
+                                "hover_thrust_noise": (0.0001, 1.0), "hover_acc_noise_m_s2": (0.01, 10.0),
+                                "hover_thrust_err_init": (0.0, 0.5)}
 
 
 @dataclass(frozen=True)

@@ -42,6 +42,7 @@ from ..jit import njit
 from .attitude import extract_attitude
 from .bundles import FlatEntry, carve, floats
 from .command_filter import CommandFilter, FilterParams, FilterState, bank_step
+from .limits import SetpointLimits, limit_force
 from .envelope import Envelope, EnvelopeParams, EnvelopeState, advance_auxiliary, evaluate_axes
 from .numerics import saturate, sig, sig_linear_zone, wrap_angle
 from .ssnn import NetworkArrays, NetworkGains, NetworkStructure, SelfStructuringNetwork, network_update
@@ -101,6 +102,13 @@ class CascadeParams(NamedTuple):
     J: tuple[float, ...]  # inertia (3), the factor of (47)
     thrust_max: float  # (4)
     torque_max: tuple[float, ...]  # (4), per torque channel (3)
+    # [setpoint] limits (issue 20, OURS to apply them here): the thrust vector of (38) within PX4's position
+    # controller's limits (limits.py) before the attitude is extracted; off: (38) as the paper has it
+    limit_on: bool
+    tilt_max: float  # MPC_TILTMAX_AIR (rad)
+    thr_min: float  # MPC_THR_MIN, normalised
+    thr_max: float  # MPC_THR_MAX, normalised
+    xy_margin: float  # MPC_THR_XY_MARG, normalised
 
 
 class CascadeOutputs(NamedTuple):
@@ -180,9 +188,23 @@ def cascade_step(t: float, dt: float, step: int, pos: np.ndarray, vel: np.ndarra
     control_law(fp.zhat_dot, eps, r, 0, nn_p.d_hat, nn_p.robust, e_vel, par.kp3, par.kp4, par.q3, par.q4, u,
                 par.zone[1])
 
-    # ---- attitude extraction (38)
+    # ---- attitude extraction (38), the thrust vector first within [setpoint] limits when they are on
     theta_d = o.desired_euler
+    tau_raw = 0.0
+    if par.limit_on:
+        m = par.mass
+        fz = u[2] + par.g
+        if not fz >= par.min_vertical:  # the guard of (38)
+            fz = par.min_vertical
+        fx, fy, fz = m * u[0], m * u[1], m * fz
+        tau_raw = math.sqrt(fx * fx + fy * fy + fz * fz)
+        lim = SetpointLimits(True, par.tilt_max, par.thr_min, par.thr_max, par.xy_margin, par.thrust_max, 0.0, 0.0,
+                             0.0)
+        fx, fy, fz = limit_force(fx, fy, fz, m * par.g, lim)
+        u[0], u[1], u[2] = fx / m, fy / m, fz / m - par.g
     tau_f = extract_attitude(u, psi_d, par.mass, par.g, par.min_vertical, theta_d)
+    if not (par.limit_on and math.isfinite(tau_raw)):
+        tau_raw = tau_f
 
     # ---- attitude loop: (40), (41), (27), (47)
     e_att, e_rate, td = o.attitude_error, o.rate_error, o.torque_demand
@@ -211,20 +233,21 @@ def cascade_step(t: float, dt: float, step: int, pos: np.ndarray, vel: np.ndarra
                      and math.isfinite(td[2]))
     if nonfinite:
         tau_f = par.mass * par.g
+        tau_raw = tau_f
         for i in range(3):
             td[i] = 0.0
 
     # ---- saturation (4) and its auxiliary (19)
     torque, excess, saturated = o.torque, o.excess, o.saturated
     f_sat = saturate(tau_f, par.thrust_max)
-    excess[0] = tau_f - f_sat
+    excess[0] = tau_raw - f_sat  # (with the limits on: the demand before them, so (19) sees what they took)
     for i in range(3):
         torque[i] = saturate(td[i], par.torque_max[i])
         excess[1 + i] = td[i] - torque[i]
     for c in range(4):
         saturated[c] = excess[c] != 0.0
     advance_auxiliary(excess, dt, env, env_p)
-    return tau_f, f_sat, nonfinite
+    return tau_raw, f_sat, nonfinite
 
 
 _CASCADE_STEP = FlatEntry(cascade_step)
@@ -267,7 +290,10 @@ class SSNNAPPC:
             q1=float(g.q1), q2=float(g.q2), minus_e=bool(cfg.readings.minus_e_term), q3=float(g.q3), q4=float(g.q4),
             zone=floats(g.linear_zone),
             min_vertical=float(g.min_vertical_accel_m_s2), mass=float(m.mass_kg), g=float(m.gravity_m_s2),
-            J=floats(m.inertia_kg_m2), thrust_max=float(m.thrust_max_N), torque_max=floats(m.torque_max_N_m))
+            J=floats(m.inertia_kg_m2), thrust_max=float(m.thrust_max_N), torque_max=floats(m.torque_max_N_m),
+            limit_on=bool(cfg.setpoint.limits), tilt_max=float(cfg.setpoint.tilt_max_rad),
+            thr_min=float(cfg.setpoint.thrust_min), thr_max=float(cfg.setpoint.thrust_max),
+            xy_margin=float(cfg.setpoint.thrust_xy_margin))
         self._excess = np.zeros(4)
         self.out = ControlOutput()
         self.reset()
@@ -287,6 +313,7 @@ class SSNNAPPC:
         ins.recoveries = env.recoveries
         ins.desired_euler_filtered_rad = self.filter_ref.zhat
         out.euler_rate_command_rad_s = self.filter_a.zhat
+        out.desired_euler_rate_rad_s = self.filter_ref.zhat_dot
         ins.neurons[:] = (self.nn_p.n, self.nn_a.n)
         # what the step writes, in one buffer (one array to unbox per call, not eight; bundles.carve)
         carve([(ins, "position_error_m"), (ins, "velocity_error_m_s"), (ins, "attitude_error_rad"),

@@ -115,6 +115,9 @@ class ControlOutput:
     saturated: np.ndarray = field(default_factory=lambda: np.zeros(4, dtype=bool))  # [f, phi, theta, psi]
     desired_euler_rad: np.ndarray = _zeros(3)  # Theta_d from (38), unfiltered
     euler_rate_command_rad_s: np.ndarray = _zeros(3)  # hat z_a: the filtered attitude-loop virtual control
+    # d hat Theta_d / dt of the command filter on Theta_d (27): the rate of the desired attitude along the path, the
+    # attitude output's feed-forward ([setpoint] feedforward); zeros from a controller that has none
+    desired_euler_rate_rad_s: np.ndarray = _zeros(3)
     internals: Internals = field(default_factory=Internals)
 
 

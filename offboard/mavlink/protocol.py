@@ -17,7 +17,7 @@ from pymavlink.dialects.v20 import ardupilotmega as M  # noqa: E402  (the one di
 
 __all__ = [
     "M", "DIALECT", "PX4Main", "PX4Mode", "px4_pack", "px4_unpack", "PX4_MODE_NAMES", "px4_mode_name", "PX4_AUTO_SUB",
-    "CopterMode", "copter_mode_name", "AttitudeMask", "ATTITUDE_ONLY", "RATES_ONLY", "GUID_OPTIONS_THRUST",
+    "CopterMode", "copter_mode_name", "AttitudeMask", "ATTITUDE_ONLY", "ATTITUDE_AND_RATES", "RATES_ONLY", "GUID_OPTIONS_THRUST",
     "ARM_FORCE_MAGIC", "AP_ARM_FORCE_NO_CHECKS", "EARTH_RADIUS_M", "result_name", "GUARDED_MESSAGE_IDS",
     "AUTOPILOT_KINDS",
 ]
@@ -143,6 +143,8 @@ class AttitudeMask(IntFlag):
 
 ATTITUDE_ONLY = AttitudeMask.RATES_IGNORE  # attitude + thrust: what the service's attitude output sends
 RATES_ONLY = AttitudeMask.ATTITUDE_IGNORE  # body rates + thrust: the rates output
+# attitude + body-rate feed-forward + thrust (issue 20, [setpoint] feedforward): every rate given, as ArduCopter needs
+ATTITUDE_AND_RATES = AttitudeMask(0)
 
 # ArduCopter GUID_OPTIONS bit 3: SET_ATTITUDE_TARGET thrust is thrust (set) or a climb rate (clear)
 GUID_OPTIONS_THRUST = 8

@@ -18,7 +18,7 @@ import collections
 import time
 from pathlib import Path
 
-from ..mavlink.protocol import (ARM_FORCE_MAGIC, ATTITUDE_ONLY, RATES_ONLY, CopterMode, M,
+from ..mavlink.protocol import (ARM_FORCE_MAGIC, ATTITUDE_AND_RATES, ATTITUDE_ONLY, RATES_ONLY, CopterMode, M,
                                 PX4Mode)
 from ..mavlink.fastpath import FramePacker, StateLane
 from ..mavlink.signing import gcs_allows_unsigned, harden, signing_timestamp_now
@@ -276,20 +276,25 @@ class MavLink:
         if sp.mode is OutputMode.TORQUE:
             self.send_actuators(sp.time_boot_ms * 1000, sp.torque_frd01, sp.thrust01)
         elif sp.mode is OutputMode.ATTITUDE:
-            self.send_attitude(sp.time_boot_ms, sp.q_wxyz, sp.thrust01)
+            self.send_attitude(sp.time_boot_ms, sp.q_wxyz, sp.thrust01, sp.rates_frd_rad_s)
         else:
             self.send_rates(sp.time_boot_ms, sp.rates_frd_rad_s, sp.thrust01)
 
-    def send_attitude(self, time_boot_ms: int, q_wxyz, thrust01: float) -> None:
-        """SET_ATTITUDE_TARGET, attitude + thrust (type_mask 7: body rates ignored)."""
+    def send_attitude(self, time_boot_ms: int, q_wxyz, thrust01: float, ff_rates_frd=None) -> None:
+        """SET_ATTITUDE_TARGET, attitude + thrust (type_mask 7: body rates ignored), or with ``ff_rates_frd``
+        attitude + body-rate feed-forward + thrust (type_mask 0; README "Feed-forward in SET_ATTITUDE_TARGET")."""
         tgt, packer = self.target, self.packer
+        if ff_rates_frd is None:
+            mask, p, q, r = ATTITUDE_ONLY, 0.0, 0.0, 0.0
+        else:
+            mask, p, q, r = ATTITUDE_AND_RATES, float(ff_rates_frd[0]), float(ff_rates_frd[1]), float(ff_rates_frd[2])
         if packer.signing:
             self._send_frame(packer.pack(_ATTITUDE_TARGET, time_boot_ms & 0xFFFFFFFF, tgt.sysid, tgt.compid,
-                                         ATTITUDE_ONLY, [float(v) for v in q_wxyz], 0.0, 0.0, 0.0, float(thrust01)))
+                                         mask, [float(v) for v in q_wxyz], p, q, r, float(thrust01)))
             return
         self._send_frame(packer.pack_wire(_ATTITUDE_TARGET, time_boot_ms & 0xFFFFFFFF, float(q_wxyz[0]),
-                                          float(q_wxyz[1]), float(q_wxyz[2]), float(q_wxyz[3]), 0.0, 0.0, 0.0,
-                                          float(thrust01), tgt.sysid, tgt.compid, ATTITUDE_ONLY))
+                                          float(q_wxyz[1]), float(q_wxyz[2]), float(q_wxyz[3]), p, q, r,
+                                          float(thrust01), tgt.sysid, tgt.compid, mask))
 
     def send_rates(self, time_boot_ms: int, rates_frd, thrust01: float) -> None:
         """SET_ATTITUDE_TARGET, body rates + thrust (type_mask 128: attitude ignored)."""

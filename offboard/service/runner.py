@@ -164,8 +164,8 @@ class ServiceRun:
         dialect = dialect_for(info)
         say(f"found vehicle sysid {info.sysid} compid {info.compid}: {info.autopilot}, mode "
             f"{dialect.mode_name(info.custom_mode)}, {'armed' if info.armed else 'disarmed'}")
-        s = self.session = Session(link, dialect, cfg, SetpointEncoder(OutputMode(o.output), cfg.model),
-                                   self.console, self.stop, o.lockstep, self.period_s)
+        encoder = SetpointEncoder(OutputMode(o.output), cfg.model, cfg.setpoint)
+        s = self.session = Session(link, dialect, cfg, encoder, self.console, self.stop, o.lockstep, self.period_s)
         if o.lockstep:  # the vehicle's clock moves by what our setpoints buy (plausibility: no state from the future)
             # (with a [noise] state rate, simbridge gives each setpoint the gap to its next estimate: up to this)
             bought = StateSchedule(cfg.noise, cfg.scenario.dt_s).longest_gap_s() if cfg.noise.state_rate_hz > 0 \
@@ -302,7 +302,8 @@ class ServiceRun:
             "realtime_factor": sim_s / wall if wall else None,  # over flown time, not recorded steps
             "link": link.counters, "state_rejected_by_reason": dict(s.decoder.check.rejected),
             "states_skipped": s.decoder.skipped, "heartbeats_unconfirmed": s.info.unconfirmed,
-            "nonfinite_setpoints": s.encoder.nonfinite, "rate_warnings": f.rate_warnings,
+            "nonfinite_setpoints": s.encoder.nonfinite,
+            "limited_setpoints": s.encoder.limited_count, "rate_warnings": f.rate_warnings,
             "tlog": None if link.tlog is None else {"bytes": link.tlog.size_bytes(), "rotations": link.tlog.rotations,
                                                     "max_mb": self.cfg.service.tlog_max_mb},
             "rss_mb": dict(self.rss_mb),

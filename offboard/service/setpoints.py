@@ -4,12 +4,19 @@ normalised), the one value that the link sends, the lockstep resend repeats and 
 Output modes (``--output``):
 
 * ``attitude``: SET_ATTITUDE_TARGET with the attitude quaternion (NED <- FRD) of Theta_d (38) and thrust 0..1;
+  with ``[setpoint] feedforward`` also the FRD body rates of d hat Theta_d / dt at Theta_d (type_mask 0), the
+  feed-forward that PX4 (yaw) and ArduCopter (all three) fly (README "Feed-forward in SET_ATTITUDE_TARGET");
 * ``rates``: SET_ATTITUDE_TARGET with the FRD body rates of the APPC attitude loop's hat z_a and thrust 0..1;
 * ``torque``: SET_ACTUATOR_CONTROL_TARGET group 0 with the paper's torques (FRD, -1..1) and thrust 0..1.
 
 Values are never NaN and never absurd (issue 10): the controller guarantees finite outputs, the clamps keep them in
 range, and an output that is non-finite all the same becomes the neutral hover setpoint (counted in
 ``SetpointEncoder.nonfinite``) rather than reach the wire. Body rates are clamped to ``MAX_RATE_RAD_S``.
+With ``[setpoint] limits`` (issue 20) every attitude and rates setpoint is within PX4's position-controller limits
+(``offboard.control.limits``): the tilt of the attitude at most MPC_TILTMAX_AIR (a setpoint beyond it is limited
+as the thrust vector it stands for, thrust included), the thrust in [MPC_THR_MIN, MPC_THR_MAX], the body rates
+(sent, or feed-forward) within MC_ROLLRATE_MAX / MC_PITCHRATE_MAX / MPC_YAWRAUTO_MAX. The neutral setpoints are
+not flight setpoints: on the ground before arming they carry thrust 0 (below MPC_THR_MIN, as PX4's own idle).
 """
 
 from __future__ import annotations
@@ -20,7 +27,9 @@ from enum import Enum
 
 import numpy as np
 
-from ..config import ModelParams
+from ..config import ModelParams, SetpointConfig
+from ..control.limits import (euler_to_force_direction, force_to_euler, limit_body_rates, limit_force,
+                              limits_from_config)
 from ..control.types import ControlOutput, VehicleState
 from ..model import frames
 
@@ -54,7 +63,8 @@ class WireSetpoint:
     time_boot_ms: int  # the vehicle's clock of the state it answers (ms); SET_ACTUATOR_CONTROL_TARGET sends it in us
     thrust01: float  # collective thrust / thrust_max, 0..1
     q_wxyz: tuple[float, float, float, float] | None = None  # ATTITUDE: NED <- FRD, w >= 0
-    rates_frd_rad_s: tuple[float, float, float] | None = None  # RATES: body rates, FRD
+    # RATES: body rates, FRD; ATTITUDE: their feed-forward with [setpoint] feedforward (type_mask 0), else None
+    rates_frd_rad_s: tuple[float, float, float] | None = None
     torque_frd01: tuple[float, float, float] | None = None  # TORQUE: torque / torque_max, FRD, -1..1
 
 
@@ -81,8 +91,15 @@ def _wire(mode: OutputMode, time_boot_ms: int, thrust01: float, q_wxyz=None, rat
 class SetpointEncoder:
     """Maps controller outputs to :class:`WireSetpoint` for one output mode, with the model's limits."""
 
-    def __init__(self, mode: OutputMode, model: ModelParams):
+    def __init__(self, mode: OutputMode, model: ModelParams, setpoint: SetpointConfig | None = None):
         self.mode = OutputMode(mode)
+        setpoint = setpoint if setpoint is not None else SetpointConfig()
+        self.limits = limits_from_config(setpoint, model.thrust_max_N)
+        self.limited = self.limits.enabled  # [setpoint] limits
+        self.feedforward = bool(setpoint.feedforward)
+        self._cos_tilt_max = math.cos(self.limits.tilt_max_rad)
+        self._thr_range = (self.limits.thrust_min, self.limits.thrust_max) if self.limited else (0.0, 1.0)
+        self.limited_count = 0  # attitude setpoints the encoder had to bring within the tilt or thrust limits
         self.thrust_max_N = float(model.thrust_max_N)
         self.torque_max_N_m = np.asarray(model.torque_max_N_m, dtype=float)
         self._torque_max = tuple(float(v) for v in self.torque_max_N_m)
@@ -96,6 +113,9 @@ class SetpointEncoder:
             values = sp.q_wxyz or sp.rates_frd_rad_s or sp.torque_frd01
             finite = (_isfinite(sp.thrust01) and _isfinite(values[0]) and _isfinite(values[1])
                       and _isfinite(values[2]) and (len(values) == 3 or _isfinite(values[3])))
+            ff = sp.rates_frd_rad_s if sp.q_wxyz is not None else None  # the attitude output's feed-forward
+            if ff is not None:
+                finite = finite and _isfinite(ff[0]) and _isfinite(ff[1]) and _isfinite(ff[2])
         except (ValueError, OverflowError):  # an infinite angle has no wrapped value (found by tests/test_properties)
             finite = False
         if not finite:
@@ -107,18 +127,43 @@ class SetpointEncoder:
     def _encode(self, time_boot_ms: int, out: ControlOutput, state: VehicleState) -> WireSetpoint:
         # scalar arithmetic (issue 11): the same IEEE operations as the array form (divide, FLU -> FRD, clip to
         # -1..1, which keeps a NaN a NaN for the check above), without NumPy's per-call cost
-        thrust01 = min(max(out.thrust_N / self.thrust_max_N, 0.0), 1.0)
         mode = self.mode
         if mode is OutputMode.TORQUE:
+            thrust01 = min(max(out.thrust_N / self.thrust_max_N, 0.0), 1.0)
             (t0, t1, t2), tm = out.torque_N_m.tolist(), self._torque_max
             u = (_clip(t0 / tm[0], 1.0), _clip(-(t1 / tm[1]), 1.0), _clip(-(t2 / tm[2]), 1.0))
             return _wire(mode, time_boot_ms, thrust01, torque_frd01=u)
+        lo, hi = self._thr_range
+        thrust01 = min(max(out.thrust_N / self.thrust_max_N, lo), hi)
         if mode is OutputMode.ATTITUDE:
             e0, e1, e2 = out.desired_euler_rad.tolist()
-            return _wire(mode, time_boot_ms, thrust01, q_wxyz=frames.paper_euler_to_ned_wxyz(e0, e1, e2))
+            if self.limited and not math.cos(e0) * math.cos(e1) >= self._cos_tilt_max:
+                thrust01, e0, e1 = self._within_tilt(out.thrust_N, e0, e1, e2)
+            ff = None
+            if self.feedforward:
+                r = frames.paper_rates_to_frd_body_rates((e0, e1, e2), out.desired_euler_rate_rad_s).tolist()
+                ff = self._rates(r[0], r[1], r[2])
+            return _wire(mode, time_boot_ms, thrust01, q_wxyz=frames.paper_euler_to_ned_wxyz(e0, e1, e2),
+                         rates_frd_rad_s=ff)
         r = frames.paper_rates_to_frd_body_rates(state.euler_rad, out.euler_rate_command_rad_s).tolist()
-        rates = (_clip(r[0], MAX_RATE_RAD_S), _clip(r[1], MAX_RATE_RAD_S), _clip(r[2], MAX_RATE_RAD_S))
-        return _wire(mode, time_boot_ms, thrust01, rates_frd_rad_s=rates)
+        return _wire(mode, time_boot_ms, thrust01, rates_frd_rad_s=self._rates(r[0], r[1], r[2]))
+
+    def _rates(self, p: float, q: float, r: float) -> tuple[float, float, float]:
+        """FRD body rates within MC_ROLLRATE_MAX / MC_PITCHRATE_MAX / MPC_YAWRAUTO_MAX ([setpoint] limits) or
+        MAX_RATE_RAD_S (a NaN stays a NaN without the limits, for encode's check; with them it becomes 0)."""
+        if self.limited:
+            return limit_body_rates(p, q, r, self.limits)
+        return (_clip(p, MAX_RATE_RAD_S), _clip(q, MAX_RATE_RAD_S), _clip(r, MAX_RATE_RAD_S))
+
+    def _within_tilt(self, thrust_N: float, phi: float, theta: float, psi: float) -> tuple[float, float, float]:
+        """An attitude setpoint beyond MPC_TILTMAX_AIR, limited as the thrust vector it stands for (limits.py):
+        (thrust01, phi, theta) within every limit; the heading psi kept."""
+        self.limited_count += 1
+        dx, dy, dz = euler_to_force_direction(phi, theta, psi)
+        f = thrust_N if math.isfinite(thrust_N) else self.hover01 * self.thrust_max_N
+        fx, fy, fz = limit_force(f * dx, f * dy, f * dz, self.hover01 * self.thrust_max_N, self.limits)
+        phi, theta = force_to_euler(fx, fy, fz, psi)
+        return math.sqrt(fx * fx + fy * fy + fz * fz) / self.thrust_max_N, phi, theta
 
     def neutral(self, time_boot_ms: int, yaw_paper_rad: float, hover: bool = False) -> WireSetpoint:
         """PX4's proof of life: thrust 0 (on the ground, before arming) or hover thrust (``hover``: waiting in the

@@ -181,12 +181,13 @@ class AttitudeRateController:
         """A body-rate setpoint as the rate loop takes it (here unchanged; ArduCopter's stock loop slews it)."""
         return rates_frd
 
-    def attitude_to_rates(self, q, q_sp, yaw_rate_ff_frd: float = 0.0) -> tuple[float, float, float]:
+    def attitude_to_rates(self, q, q_sp, ff_frd=(0.0, 0.0, 0.0)) -> tuple[float, float, float]:
         """PX4 AttitudeControl::update: body-rate setpoint (FRD, rad/s) from current and desired NED<-FRD
-        quaternions ([w, x, y, z], any sequence of 4 numbers). The law is :func:`attitude_rates_kernel`."""
+        quaternions ([w, x, y, z], any sequence of 4 numbers). The law is :func:`attitude_rates_kernel`. Of the
+        feed-forward ``ff_frd`` only the yaw rate is flown (PX4: the attitude setpoint's yaw_sp_move_rate)."""
         return self._attitude_law((float(q[0]), float(q[1]), float(q[2]), float(q[3])),
                                      (float(q_sp[0]), float(q_sp[1]), float(q_sp[2]), float(q_sp[3])),
-                                     float(yaw_rate_ff_frd), self._attitude_consts)
+                                     float(ff_frd[2]), self._attitude_consts)
 
     def rates_to_torque(self, euler_rad, euler_rate_rad_s, rate_sp_frd, dt_s: float,
                         landed: bool = False) -> tuple[float, float, float]:

@@ -210,7 +210,9 @@ class ArduCopterStockLoop(_NormalisedTorqueLoop):
         self._ang_vel_target = np.zeros(3)  # its body rate (FRD), the feed-forward
         self._slewed_rate = None
 
-    def attitude_to_rates(self, q, q_sp, yaw_rate_ff_frd: float = 0.0) -> np.ndarray:
+    def attitude_to_rates(self, q, q_sp, ff_frd=(0.0, 0.0, 0.0)) -> np.ndarray:
+        """AC_AttitudeControl::input_quaternion(attitude_desired_quat, ang_vel_body): the feed-forward body rate
+        ``ff_frd`` is added to the shaping's desired rate (input_shaping_angle's desired_ang_vel), per axis."""
         dt, p = self.attitude_dt_s, self.gains.attitude_p
         if self._q_target is None:
             self._q_target = tuple(q)
@@ -219,14 +221,13 @@ class ArduCopterStockLoop(_NormalisedTorqueLoop):
         w = self._ang_vel_target
         inv_tc = 1.0 / max(self.rate.input_tc_s, 1e-4)
         for i in range(3):
-            desired = sqrt_controller(err_sp[i], inv_tc, self._accel[i], dt)
+            desired = sqrt_controller(err_sp[i], inv_tc, self._accel[i], dt) + ff_frd[i]
             step = self._accel[i] * dt
             w[i] += min(max(desired - w[i], -step), step)
         self._q_target = quat_normalise(quat_multiply(self._q_target, _quat_from_rotation_vector(w * dt)))
         # angle P on the error to the shaped target, plus the target's rate
         err = _rotation_vector(quat_multiply(quat_conjugate(tuple(q)), self._q_target))
         rates = np.array([w[i] + sqrt_controller(err[i], p[i], self._accel_half[i], dt) for i in range(3)])
-        rates[2] += yaw_rate_ff_frd
         return np.clip(rates, -self._rate_max, self._rate_max)
 
     def rates_to_torque(self, euler_rad, euler_rate_rad_s, rate_sp_frd, dt_s: float,

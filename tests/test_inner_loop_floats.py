@@ -60,7 +60,7 @@ def test_attitude_to_rates_clip_on_floats():
     for _ in range(5000):
         q = quat_normalise(tuple(rng.normal(size=4)))
         q_sp = quat_normalise(tuple(rng.normal(size=4)))
-        ff = float(rng.normal(0.0, 3.0))
+        ff = (0.0, 0.0, float(rng.normal(0.0, 3.0)))  # (of the feed-forward, this loop flies the yaw rate)
         want = np.clip(np.array(free.attitude_to_rates(q, q_sp, ff)), -rm, rm)
         got = c.attitude_to_rates(q, q_sp, ff)
         assert np.array(got).tobytes() == want.tobytes()

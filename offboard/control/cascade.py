@@ -149,6 +149,22 @@ def _hold(o: CascadeOutputs, par: CascadeParams) -> tuple[float, float, bool]:
     return hover, saturate(hover, par.thrust_max), True
 
 
+@njit
+def _limit_demand(u: np.ndarray, par: CascadeParams) -> float:
+    """[setpoint] limits on (38)'s thrust vector m (u_x, u_y, u_z + g) (limits.py): u rewritten in place to the
+    limited one; returns the demand's magnitude before the limits (N)."""
+    m = par.mass
+    fz = u[2] + par.g
+    if not fz >= par.min_vertical:  # the guard of (38)
+        fz = par.min_vertical
+    fx, fy, fz = m * u[0], m * u[1], m * fz
+    tau_raw = math.sqrt(fx * fx + fy * fy + fz * fz)
+    lim = SetpointLimits(True, par.tilt_max, par.thr_min, par.thr_max, par.xy_margin, par.thrust_max, 0.0, 0.0, 0.0)
+    fx, fy, fz = limit_force(fx, fy, fz, m * par.g, lim)
+    u[0], u[1], u[2] = fx / m, fy / m, fz / m - par.g
+    return tau_raw
+
+
 # One kernel, not a position-loop, an attitude-loop and a saturation helper: numba increfs every array of every
 # bundle argument on entry to a compiled function and does not prune those pairs here, so each helper level costs
 # ~14 ns per array it is handed. Split that way, the step was 1.1 us slower (14.0 vs 13.0 us median, interleaved in
@@ -161,7 +177,6 @@ def cascade_step(t: float, dt: float, step: int, pos: np.ndarray, vel: np.ndarra
                  fp_p: FilterParams, fr_p: FilterParams, fa_p: FilterParams, nn_p_g: NetworkGains,
                  nn_p_s: NetworkStructure, nn_a_g: NetworkGains, nn_a_s: NetworkStructure) -> tuple[float, float, bool]:
     """One SSNN-APPC step, in the order of the module docstring; returns (tau_f, sat(tau_f), non-finite caught).
-
     Inputs: the measurement (p, v, Theta, omega) and the reference (p_d, dp_d/dt, psi_d) of this step; then the
     parts, bound by name in ``SSNNAPPC.reset``: their state (array bundles, updated in place; fp, fr, fa are the
     filters of z_p, Theta_d and z_a), then their parameters (value bundles).
@@ -190,21 +205,9 @@ def cascade_step(t: float, dt: float, step: int, pos: np.ndarray, vel: np.ndarra
 
     # ---- attitude extraction (38), the thrust vector first within [setpoint] limits when they are on
     theta_d = o.desired_euler
-    tau_raw = 0.0
-    if par.limit_on:
-        m = par.mass
-        fz = u[2] + par.g
-        if not fz >= par.min_vertical:  # the guard of (38)
-            fz = par.min_vertical
-        fx, fy, fz = m * u[0], m * u[1], m * fz
-        tau_raw = math.sqrt(fx * fx + fy * fy + fz * fz)
-        lim = SetpointLimits(True, par.tilt_max, par.thr_min, par.thr_max, par.xy_margin, par.thrust_max, 0.0, 0.0,
-                             0.0)
-        fx, fy, fz = limit_force(fx, fy, fz, m * par.g, lim)
-        u[0], u[1], u[2] = fx / m, fy / m, fz / m - par.g
+    tau_raw = _limit_demand(u, par) if par.limit_on else math.nan
     tau_f = extract_attitude(u, psi_d, par.mass, par.g, par.min_vertical, theta_d)
-    if not (par.limit_on and math.isfinite(tau_raw)):
-        tau_raw = tau_f
+    tau_raw = tau_raw if math.isfinite(tau_raw) else tau_f
 
     # ---- attitude loop: (40), (41), (27), (47)
     e_att, e_rate, td = o.attitude_error, o.rate_error, o.torque_demand
@@ -232,8 +235,7 @@ def cascade_step(t: float, dt: float, step: int, pos: np.ndarray, vel: np.ndarra
     nonfinite = not (math.isfinite(tau_f) and math.isfinite(td[0]) and math.isfinite(td[1])
                      and math.isfinite(td[2]))
     if nonfinite:
-        tau_f = par.mass * par.g
-        tau_raw = tau_f
+        tau_raw = tau_f = par.mass * par.g
         for i in range(3):
             td[i] = 0.0
 

@@ -303,7 +303,11 @@ class ServiceRun:
             "link": link.counters, "state_rejected_by_reason": dict(s.decoder.check.rejected),
             "states_skipped": s.decoder.skipped, "heartbeats_unconfirmed": s.info.unconfirmed,
             "nonfinite_setpoints": s.encoder.nonfinite,
-            "limited_setpoints": s.encoder.limited_count, "rate_warnings": f.rate_warnings,
+            "limited_setpoints": s.encoder.limited_count,
+            "hover_thrust": None if s.encoder.hover is None else {
+                "file": s.encoder.hover.hover0, "learned": s.encoder.hover.hover,
+                "std": s.encoder.hover.state_var ** 0.5, "fused": s.encoder.hover.fused,
+                "rejected": s.encoder.hover.rejected}, "rate_warnings": f.rate_warnings,
             "tlog": None if link.tlog is None else {"bytes": link.tlog.size_bytes(), "rotations": link.tlog.rotations,
                                                     "max_mb": self.cfg.service.tlog_max_mb},
             "rss_mb": dict(self.rss_mb),

@@ -28,6 +28,7 @@ from enum import Enum
 import numpy as np
 
 from ..config import ModelParams, SetpointConfig
+from ..control.hover import ACC_LOWPASS_S, HoverThrustEstimator
 from ..control.limits import (euler_to_force_direction, force_to_euler, limit_body_rates, limit_force,
                               limits_from_config)
 from ..control.types import ControlOutput, VehicleState
@@ -105,6 +106,14 @@ class SetpointEncoder:
         self._torque_max = tuple(float(v) for v in self.torque_max_N_m)
         self.hover01 = min(model.mass_kg * model.gravity_m_s2 / model.thrust_max_N, 1.0)
         self.nonfinite = 0  # controller outputs that were not finite and went out as the neutral hover instead
+        # [setpoint] hover_thrust_estimator (offboard/control/hover.py): m g maps to the hover thrust learned in
+        # flight, not to the file's m g / thrust_max_N
+        self.hover = None if not setpoint.hover_thrust_estimator else HoverThrustEstimator(
+            self.hover01, setpoint.hover_thrust_noise, setpoint.hover_thrust_err_init, model.gravity_m_s2)
+        self._hte_prev = None  # (time_boot_ms, vertical velocity) of the last state learned from
+        self._acc_f = self._tz_f = 0.0
+        self._z0 = None  # OURS: the height of the first state; learn only 0.3 m above it (PX4: its landed detector)
+        self._last_thrust01 = None
 
     def encode(self, time_boot_ms: int, out: ControlOutput, state: VehicleState) -> WireSetpoint:
         """The setpoint for ``out``, the controller's answer to ``state`` (the rates need its attitude)."""
@@ -118,7 +127,9 @@ class SetpointEncoder:
                 finite = finite and _isfinite(ff[0]) and _isfinite(ff[1]) and _isfinite(ff[2])
         except (ValueError, OverflowError):  # an infinite angle has no wrapped value (found by tests/test_properties)
             finite = False
-        if not finite:
+        if finite:
+            self._last_thrust01 = sp.thrust01
+        else:
             self.nonfinite += 1
             return self.neutral(time_boot_ms, float(state.euler_rad[2]) if np.isfinite(state.euler_rad[2]) else 0.0,
                                 hover=True)
@@ -134,11 +145,15 @@ class SetpointEncoder:
             u = (_clip(t0 / tm[0], 1.0), _clip(-(t1 / tm[1]), 1.0), _clip(-(t2 / tm[2]), 1.0))
             return _wire(mode, time_boot_ms, thrust01, torque_frd01=u)
         lo, hi = self._thr_range
-        thrust01 = min(max(out.thrust_N / self.thrust_max_N, lo), hi)
+        thrust_N = out.thrust_N
+        if self.hover is not None:
+            self._learn(time_boot_ms, state)
+            thrust_N = thrust_N * self.hover.scale()
+        thrust01 = min(max(thrust_N / self.thrust_max_N, lo), hi)
         if mode is OutputMode.ATTITUDE:
             e0, e1, e2 = out.desired_euler_rad.tolist()
             if self.limited and not math.cos(e0) * math.cos(e1) >= self._cos_tilt_max:
-                thrust01, e0, e1 = self._within_tilt(out.thrust_N, e0, e1, e2)
+                thrust01, e0, e1 = self._within_tilt(thrust_N, e0, e1, e2)
             ff = None
             if self.feedforward:
                 r = frames.paper_rates_to_frd_body_rates((e0, e1, e2), out.desired_euler_rate_rad_s).tolist()
@@ -147,6 +162,26 @@ class SetpointEncoder:
                          rates_frd_rad_s=ff)
         r = frames.paper_rates_to_frd_body_rates(state.euler_rad, out.euler_rate_command_rad_s).tolist()
         return _wire(mode, time_boot_ms, thrust01, rates_frd_rad_s=self._rates(r[0], r[1], r[2]))
+
+    def _learn(self, time_boot_ms: int, state: VehicleState) -> None:
+        """One measurement for the hover thrust estimator (hover.py): the low-passed derivative of the vertical
+        velocity against the low-passed vertical part of the thrust last sent, once per new state."""
+        vz, z = float(state.velocity_m_s[2]), float(state.position_m[2])
+        if not (math.isfinite(vz) and math.isfinite(z)):
+            return
+        if self._z0 is None:
+            self._z0 = z
+        prev, self._hte_prev = self._hte_prev, (time_boot_ms, vz)
+        if prev is None or self._last_thrust01 is None or time_boot_ms <= prev[0]:
+            return
+        dt = (time_boot_ms - prev[0]) * 1e-3
+        tz = self._last_thrust01 * math.cos(float(state.euler_rad[0])) * math.cos(float(state.euler_rad[1]))
+        a = dt / (ACC_LOWPASS_S + dt)
+        self._acc_f += a * ((vz - prev[1]) / dt - self._acc_f)
+        self._tz_f += a * (tz - self._tz_f)
+        self.hover.predict(dt)
+        if z > self._z0 + 0.3:
+            self.hover.fuse(self._acc_f, self._tz_f)
 
     def _rates(self, p: float, q: float, r: float) -> tuple[float, float, float]:
         """FRD body rates within MC_ROLLRATE_MAX / MC_PITCHRATE_MAX / MPC_YAWRAUTO_MAX ([setpoint] limits) or

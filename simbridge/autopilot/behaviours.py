@@ -213,14 +213,14 @@ class BehavioursMixin:
             return 0.0, np.zeros(3)
         return thrust_N, torque
 
-    def attitude_control(self, q_sp, thrust_N: float, on_ground: bool, yaw_rate_ff: float = 0.0):
+    def attitude_control(self, q_sp, thrust_N: float, on_ground: bool, ff_frd=ZERO3):
         """Attitude loop at 1/ATTITUDE_LOOP_DIVIDER of the step rate (PX4: attitude at the estimator rate, rates at
         the gyro rate), rate loop every step."""
         v, att = self.vehicle, self.att
         plant = v.plant
         x = plant.x
         if plant.steps % ATTITUDE_LOOP_DIVIDER == 0 or self.last_type_mask != TM_ATTITUDE_LOOP:
-            self._att_rate_sp = att.attitude_to_rates(v.quaternion_ned_wxyz(), q_sp, yaw_rate_ff)
+            self._att_rate_sp = att.attitude_to_rates(v.quaternion_ned_wxyz(), q_sp, ff_frd)
         rate_sp = self._att_rate_sp
         torque = att.state_rates_to_torque(x, rate_sp, plant.dt_s, on_ground)
         self.last_q_sp, self.last_rate_sp = tuple(q_sp), rate_sp
@@ -280,7 +280,7 @@ class BehavioursMixin:
         thrust_N = self.thrust_newtons(sp)
         kind = sp.kind
         if kind is KIND_ATTITUDE:
-            return self.attitude_control(sp.q, thrust_N, on_ground)
+            return self.attitude_control(sp.q, thrust_N, on_ground, sp.rates_frd)
         if kind is KIND_RATES:
             return self.rate_control(sp.rates_frd, thrust_N, on_ground)
         if kind is KIND_ACTUATOR:

@@ -61,6 +61,10 @@ class AttitudeTargetRules:
     throttle_ignore_keeps_thrust: bool  # THROTTLE_IGNORE: keep the last thrust (else the setpoint is refused)
     thrust_body: bool  # THRUST_BODY_SET: thrust = -thrust_body[2]
     rates_all_or_none: bool  # the three rate-ignore bits must agree (else: roll and pitch decide, yaw optional)
+    # what an attitude setpoint's body rates feed forward (issue 20): "yaw" (PX4 mavlink_receiver.cpp: only
+    # body_yaw_rate, as the attitude setpoint's yaw_sp_move_rate; roll and pitch rates are not read with an
+    # attitude) or "body" (ArduCopter: the three as ang_vel_body of ModeGuided::set_angle -> input_quaternion)
+    attitude_feedforward: str = "yaw"
 
 
 # mavlink_receiver.cpp handle_message_set_attitude_target
@@ -70,7 +74,7 @@ PX4_ATTITUDE_TARGET = AttitudeTargetRules(quaternion_tolerance=0.1, normalise_qu
 # GCS_MAVLink_Copter.cpp handle_message_set_attitude_target
 ARDUPILOT_ATTITUDE_TARGET = AttitudeTargetRules(quaternion_tolerance=1e-3, normalise_quaternion=False,
                                                 throttle_ignore_keeps_thrust=False, thrust_body=False,
-                                                rates_all_or_none=True)
+                                                rates_all_or_none=True, attitude_feedforward="body")
 
 # the type_mask bits as plain ints: IntFlag arithmetic costs about 1 us an operation, and this runs per setpoint
 ATTITUDE_IGNORE = int(AttitudeMask.ATTITUDE_IGNORE)
@@ -227,7 +231,7 @@ class SetpointsMixin:
                 if abs(n - 1.0) > QUATERNION_NORMALISED_COUNTS_AS_CLAMPED:
                     self.counters["setpoints_clamped"] += 1
                 q = (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
-            return Setpoint(KIND_ATTITUDE, self.t, tm, q=q, thrust=thrust)
+            return Setpoint(KIND_ATTITUDE, self.t, tm, q=q, thrust=thrust, rates_frd=self._attitude_feedforward(msg, rules))
         r = [msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate]
         if not finite(*(r if rules.rates_all_or_none else r[:2])):
             self.reject("setpoints_rejected_nonfinite", "non-finite body rate")
@@ -237,6 +241,24 @@ class SetpointsMixin:
         lim = self.att.gains.rate_max_rad_s
         rates_frd = np.array([self.clamp(float(r[i]), -lim[i], lim[i]) for i in range(3)])
         return Setpoint(KIND_RATES, self.t, tm, rates_frd=rates_frd, thrust=thrust)
+
+    def _attitude_feedforward(self, msg, rules: AttitudeTargetRules) -> tuple[float, float, float]:
+        """The body-rate feed-forward (FRD, rad/s) of an attitude setpoint, as the personality reads it (rules'
+        ``attitude_feedforward``); zeros when the mask ignores the rates or a rate is not finite; within the rate
+        limits (PX4 MC_*RATE_MAX, ArduCopter ang_vel_limit)."""
+        tm = msg.type_mask
+        lim = self.att.gains.rate_max_rad_s
+        if rules.attitude_feedforward == "body":
+            if tm & RATES_IGNORE:
+                return (0.0, 0.0, 0.0)
+            r = (float(msg.body_roll_rate), float(msg.body_pitch_rate), float(msg.body_yaw_rate))
+            if not finite(*r):
+                return (0.0, 0.0, 0.0)
+            return tuple(self.clamp(r[i], -lim[i], lim[i]) for i in range(3))
+        y = float(msg.body_yaw_rate)
+        if tm & YAW_RATE_IGNORE or not math.isfinite(y):
+            return (0.0, 0.0, 0.0)
+        return (0.0, 0.0, self.clamp(y, -lim[2], lim[2]))
 
     def _attitude_target_thrust(self, msg, rules: AttitudeTargetRules) -> float | None:
         tm = msg.type_mask

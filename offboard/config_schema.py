@@ -15,7 +15,8 @@ import numpy as np
 
 __all__ = ["Vec", "ModelParams", "ScenarioParams", "DisturbanceConfig", "NoiseConfig", "EstimatorConfig", "ReadingsConfig",
            "OutcomeConfig", "AirframeConfig", "EnvelopeConfig", "FilterConfig", "ControllerGains", "SSNNConfig",
-           "FTDOConfig", "ServiceConfig", "SupervisorConfig", "SimbridgeConfig", "SetpointConfig", "ROTOR_LAYOUTS", "INNER_LOOP_PROFILES",
+           "FTDOConfig", "ServiceConfig", "SupervisorConfig", "SimbridgeConfig", "SetpointConfig", "ROTOR_LAYOUTS",
+           "INNER_LOOP_PROFILES",
            "DISTURBANCE_KINDS", "FTDO_OBSERVER_FORMS", "CENTRE_LAYOUTS", "LATENCY_COMPENSATIONS", "LOCKSTEP_CPUS",
            "frozen_vec"]
 
@@ -232,6 +233,9 @@ class SetpointConfig:
     # the attitude output's SET_ATTITUDE_TARGET carries the body rates of the path of Theta_d (type_mask 0) as
     # feed-forward; off: attitude + thrust only (type_mask 7), as before
     feedforward: bool = False
+    # a lead on Theta_d for the attitude output (OURS): the attitude sent is Theta_d + lead d hat Theta_d/dt (roll
+    # and pitch), which cancels a first-order attitude response of that time constant (PX4: ~1 / MC_ROLL_P); 0: none
+    attitude_lead_s: float = 0.0
     # the hover thrust learned in flight (offboard/control/hover.py, after PX4's mc_hover_thrust_estimator)
     hover_thrust_estimator: bool = False
     hover_thrust_noise: float = 0.0036  # HTE_HT_NOISE: the process noise of the hover thrust (normalised / s)
@@ -243,7 +247,7 @@ class SetpointConfig:
                                 "pitch_rate_max_rad_s": (0.0, 31.41592653589793),
                                 "yaw_rate_max_rad_s": (0.08726646259971647, 6.283185307179586),  # 5..360 deg/s
                                 "hover_thrust_noise": (0.0001, 1.0), "hover_acc_noise_m_s2": (0.01, 10.0),
-                                "hover_thrust_err_init": (0.0, 0.5)}
+                                "hover_thrust_err_init": (0.0, 0.5), "attitude_lead_s": (0.0, 1.0)}
 
 
 @dataclass(frozen=True)

@@ -52,6 +52,22 @@ def _key_value(text: str) -> tuple[str, float]:
         raise argparse.ArgumentTypeError(f"{text!r}: value is not a number") from exc
 
 
+def _push(text: str) -> tuple:
+    """``FX,FY,FZ@T0+DURATION`` -> ((fx, fy, fz), t0, duration)."""
+    force, at, when = text.partition("@")
+    t0, plus, dur = when.partition("+")
+    try:
+        f = tuple(float(v) for v in force.split(","))
+        t0_s, dur_s = float(t0), float(dur)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"expected FX,FY,FZ@T0+DURATION (N, s), got {text!r}") from exc
+    if not (at and plus and len(f) == 3 and all(math.isfinite(v) and abs(v) <= 1e4 for v in f)
+            and math.isfinite(t0_s) and t0_s >= 0.0 and math.isfinite(dur_s) and 0.0 < dur_s <= 3600.0):
+        raise argparse.ArgumentTypeError(f"expected FX,FY,FZ@T0+DURATION with |F| <= 1e4 N, T0 >= 0, "
+                                         f"0 < DURATION <= 3600 s, got {text!r}")
+    return f, t0_s, dur_s
+
+
 def _probability(text: str) -> float:
     p = float(text)
     if not 0.0 <= p <= 1.0:
@@ -108,6 +124,10 @@ def build_parser() -> argparse.ArgumentParser:
     veh.add_argument("--no-disturbance", action="store_true",
                      help="turn the configured disturbance (default eq. 65) off. When on, its clock starts when the "
                           "vehicle first enters OFFBOARD (px4) or GUIDED/GUIDED_NOGPS (ardupilot)")
+    veh.add_argument("--push", type=_push, default=None, metavar="FX,FY,FZ@T0+DURATION",
+                     help="push the vehicle: a constant force (N, paper frame: x, y horizontal, z up) from T0 for "
+                          "DURATION seconds of the scenario clock (the disturbance's: it starts at the first "
+                          "offboard / guided entry), added to [disturbance]; e.g. 5,0,0@20+2")
     veh.add_argument("--initial-position", type=float, nargs=3, metavar=("X", "Y", "Z"), default=None,
                      help="start here instead of the scenario's p(0) (paper frame: x, y horizontal, z up, m)")
     veh.add_argument("--initial-yaw", type=float, default=None, metavar="PSI",
@@ -222,6 +242,7 @@ def options_from_args(args: argparse.Namespace) -> BridgeOptions:
         personality=args.personality, config=args.config, overrides=tuple(args.overrides), sysid=args.sysid,
         compid=args.compid, bind=args.bind,
         target=target, peers=tuple(args.peer), disturbance=False if args.no_disturbance else None,
+        push=args.push,
         initial_position_m=tuple(args.initial_position) if args.initial_position else None,
         initial_yaw_rad=args.initial_yaw, lockstep=args.lockstep, lockstep_period_s=args.lockstep_period_ms / 1000.0,
         rates_hz=dict(args.rate), params=dict(args.param), loss=args.loss, delay_ms=args.delay_ms,

@@ -61,7 +61,7 @@ class SimBridge:
                 x0[0:3] = options.initial_position_m
             if options.initial_yaw_rad is not None:
                 x0[8] = options.initial_yaw_rad
-        self.vehicle = SimVehicle(self.cfg, options.disturbance, x0)
+        self.vehicle = SimVehicle(self.cfg, options.disturbance, x0, push=options.push)
         self._warm_up()
         self.faults = FaultInjector(options.loss, options.delay_ms, options.duplicate, options.seed)
         self.link = UdpLink(options.bind, options.target, options.sysid, options.compid, options.signing_key,

@@ -142,6 +142,7 @@ class BridgeOptions:
     peers: tuple = ()  # more (host, port) that always get the streams, as the target does (--peer)
     overrides: tuple[str, ...] = ()  # --set section.key=value on the config ([plant], [disturbance], [noise] ...)
     disturbance: bool | None = None  # None: the config's [disturbance]; False: none (--no-disturbance)
+    push: tuple | None = None  # ((fx, fy, fz) N paper frame, start_s, duration_s) on the scenario clock (--push)
     initial_position_m: tuple[float, float, float] | None = None  # paper frame (z up); None: the scenario's
     initial_yaw_rad: float | None = None  # paper psi; None: the scenario's
     lockstep: bool = False

@@ -21,7 +21,7 @@ from offboard.config import Config
 from offboard.model import frames
 from offboard.model.noise import MeasurementNoise
 from offboard.model.plant import PlantParams, QuadrotorPlant
-from offboard.model.scenario import KERNEL_NONE, Disturbance, disturbance_from_config, initial_state
+from offboard.model.scenario import KERNEL_NONE, Disturbance, Push, disturbance_from_config, initial_state
 
 __all__ = ["ScenarioClockDisturbance", "SimVehicle", "LANDED_ON_GROUND_Z_M", "LANDED_MAX_CLIMB_M_S"]
 
@@ -91,14 +91,18 @@ class SimVehicle:
     """Plant + disturbance + ground (+ sensor noise on the views). Time is the plant's step count (t = k dt).
 
     ``disturbance``: None or True = the config's [disturbance] (off when its kind is "none"), False = off
-    (``--no-disturbance``)."""
+    (``--no-disturbance``). ``push``: (force_N (3, paper frame), start_s, duration_s) on the same scenario clock,
+    or None (``--push``)."""
 
     def __init__(self, cfg: Config, disturbance: bool | None = None, x0: np.ndarray | None = None,
-                 dt_s: float | None = None):
+                 dt_s: float | None = None, push: tuple | None = None):
         self.cfg = cfg
         self.params = PlantParams.from_model(cfg.plant)
         enabled = cfg.disturbance.kind != "none" and disturbance is not False
-        self.disturbance = ScenarioClockDisturbance(disturbance_from_config(cfg) if enabled else None)
+        inner = disturbance_from_config(cfg) if enabled else None
+        if push is not None:
+            inner = Push(inner, push[0], push[1], push[2], cfg.plant.mass_kg)
+        self.disturbance = ScenarioClockDisturbance(inner)
         self.noise = MeasurementNoise(cfg.noise, cfg.scenario.dt_s if dt_s is None else dt_s) if cfg.noise.enabled \
             else None
         self._sensed_step = -1

@@ -110,7 +110,7 @@ def _encoder(mode, setpoint):
 @pytest.mark.parametrize("feedforward", [False, True])
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")  # (NaN and inf among the draws)
 def test_every_encoded_setpoint_is_within_the_limits(mode, feedforward):
-    sp_cfg = dataclasses.replace(STOCK, feedforward=feedforward)
+    sp_cfg = dataclasses.replace(STOCK, feedforward=feedforward, attitude_lead_s=0.3 if feedforward else 0.0)
     enc = _encoder(mode, sp_cfg)
     lim = enc.limits
     rng = np.random.default_rng(23 + feedforward)
@@ -160,7 +160,8 @@ def test_without_the_limits_the_encoder_sends_what_it_is_given():
     lim_sp = lim_enc.encode(1, out, state)
     assert math.degrees(_tilt_of_q(lim_sp.q_wxyz)) == pytest.approx(45.0)
     # the vertical thrust kept: 20 cos 70 deg
-    assert lim_sp.thrust01 * lim_enc.thrust_max_N * math.cos(math.radians(45.0)) == pytest.approx(20.0 * math.cos(math.radians(70)))
+    vertical_N = lim_sp.thrust01 * lim_enc.thrust_max_N * math.cos(math.radians(45.0))
+    assert vertical_N == pytest.approx(20.0 * math.cos(math.radians(70)))
 
 
 def test_the_cascade_with_limits_never_asks_beyond_them():

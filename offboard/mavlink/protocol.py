@@ -17,7 +17,8 @@ from pymavlink.dialects.v20 import ardupilotmega as M  # noqa: E402  (the one di
 
 __all__ = [
     "M", "DIALECT", "PX4Main", "PX4Mode", "px4_pack", "px4_unpack", "PX4_MODE_NAMES", "px4_mode_name", "PX4_AUTO_SUB",
-    "CopterMode", "copter_mode_name", "AttitudeMask", "ATTITUDE_ONLY", "ATTITUDE_AND_RATES", "RATES_ONLY", "GUID_OPTIONS_THRUST",
+    "CopterMode", "copter_mode_name", "AttitudeMask", "ATTITUDE_ONLY", "ATTITUDE_AND_RATES", "RATES_ONLY",
+    "GUID_OPTIONS_THRUST",
     "ARM_FORCE_MAGIC", "AP_ARM_FORCE_NO_CHECKS", "EARTH_RADIUS_M", "result_name", "GUARDED_MESSAGE_IDS",
     "AUTOPILOT_KINDS",
 ]

@@ -200,6 +200,25 @@ class GustDisturbance:
         return d * self.scale
 
 
+class Push:
+    """Another :class:`Disturbance` (or none) plus a push (OURS, issue 20; simbridge ``--push``): a constant force
+    ``force_N`` (paper frame, ENU, z up) on the vehicle's centre of mass from ``start_s`` for ``duration_s`` of the
+    disturbance's clock, as the acceleration force / ``mass_kg`` on the translational channels of (1)."""
+
+    def __init__(self, inner: Disturbance | None, force_N, start_s: float, duration_s: float, mass_kg: float):
+        self.inner = inner
+        self.accel = np.asarray(force_N, dtype=float).reshape(3) / float(mass_kg)
+        self.start_s, self.end_s = float(start_s), float(start_s) + float(duration_s)
+        if not (np.all(np.isfinite(self.accel)) and math.isfinite(self.end_s) and duration_s > 0 and mass_kg > 0):
+            raise ValueError("a push needs a finite force, start and duration > 0, and a mass > 0")
+
+    def __call__(self, t_s: float) -> np.ndarray:
+        d = np.zeros(6) if self.inner is None else np.array(self.inner(t_s), dtype=float)
+        if self.start_s <= t_s < self.end_s:
+            d[:3] += self.accel
+        return d
+
+
 class ChannelScaled:
     """Another :class:`Disturbance` with each of its six channels multiplied by its own factor ([disturbance]
     ``channel_scale``): how an airframe file fits (65) to a frame whose authority differs per channel

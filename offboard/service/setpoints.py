@@ -98,6 +98,7 @@ class SetpointEncoder:
         self.limits = limits_from_config(setpoint, model.thrust_max_N)
         self.limited = self.limits.enabled  # [setpoint] limits
         self.feedforward = bool(setpoint.feedforward)
+        self.lead_s = float(setpoint.attitude_lead_s)
         self._cos_tilt_max = math.cos(self.limits.tilt_max_rad)
         self._thr_range = (self.limits.thrust_min, self.limits.thrust_max) if self.limited else (0.0, 1.0)
         self.limited_count = 0  # attitude setpoints the encoder had to bring within the tilt or thrust limits
@@ -152,6 +153,9 @@ class SetpointEncoder:
         thrust01 = min(max(thrust_N / self.thrust_max_N, lo), hi)
         if mode is OutputMode.ATTITUDE:
             e0, e1, e2 = out.desired_euler_rad.tolist()
+            if self.lead_s > 0.0:  # [setpoint] attitude_lead_s: Theta_d + lead d hat Theta_d/dt (roll, pitch)
+                r0, r1, _ = out.desired_euler_rate_rad_s.tolist()
+                e0, e1 = e0 + self.lead_s * r0, e1 + self.lead_s * r1
             if self.limited and not math.cos(e0) * math.cos(e1) >= self._cos_tilt_max:
                 thrust01, e0, e1 = self._within_tilt(thrust_N, e0, e1, e2)
             ff = None

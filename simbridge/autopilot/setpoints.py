@@ -231,7 +231,8 @@ class SetpointsMixin:
                 if abs(n - 1.0) > QUATERNION_NORMALISED_COUNTS_AS_CLAMPED:
                     self.counters["setpoints_clamped"] += 1
                 q = (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
-            return Setpoint(KIND_ATTITUDE, self.t, tm, q=q, thrust=thrust, rates_frd=self._attitude_feedforward(msg, rules))
+            return Setpoint(KIND_ATTITUDE, self.t, tm, q=q, thrust=thrust,
+                            rates_frd=self._attitude_feedforward(msg, rules))
         r = [msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate]
         if not finite(*(r if rules.rates_all_or_none else r[:2])):
             self.reject("setpoints_rejected_nonfinite", "non-finite body rate")

@@ -206,11 +206,13 @@ class Push:
     disturbance's clock, as the acceleration force / ``mass_kg`` on the translational channels of (1)."""
 
     def __init__(self, inner: Disturbance | None, force_N, start_s: float, duration_s: float, mass_kg: float):
-        self.inner = inner
-        self.accel = np.asarray(force_N, dtype=float).reshape(3) / float(mass_kg)
-        self.start_s, self.end_s = float(start_s), float(start_s) + float(duration_s)
-        if not (np.all(np.isfinite(self.accel)) and math.isfinite(self.end_s) and duration_s > 0 and mass_kg > 0):
+        force = np.asarray(force_N, dtype=float).reshape(3)
+        if not (np.all(np.isfinite(force)) and math.isfinite(start_s) and math.isfinite(duration_s)
+                and duration_s > 0 and mass_kg > 0):
             raise ValueError("a push needs a finite force, start and duration > 0, and a mass > 0")
+        self.inner = inner
+        self.accel = force / float(mass_kg)
+        self.start_s, self.end_s = float(start_s), float(start_s) + float(duration_s)
 
     def __call__(self, t_s: float) -> np.ndarray:
         d = np.zeros(6) if self.inner is None else np.array(self.inner(t_s), dtype=float)

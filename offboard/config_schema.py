@@ -239,14 +239,13 @@ class SetpointConfig:
     # the hover thrust learned in flight (offboard/control/hover.py, after PX4's mc_hover_thrust_estimator)
     hover_thrust_estimator: bool = False
     hover_thrust_noise: float = 0.0036  # HTE_HT_NOISE: the process noise of the hover thrust (normalised / s)
-    hover_acc_noise_m_s2: float = 0.5  # HTE_ACC_GATE's companion: the std of the vertical acceleration measured
     hover_thrust_err_init: float = 0.1  # HTE_HT_ERR_INIT: the initial std of the hover thrust (normalised)
     _ranges: typing.ClassVar = {"tilt_max_rad": (0.3490658503988659, 1.5533430342749532),  # 20..89 deg
                                 "thrust_min": (0.05, 0.5), "thrust_max": (0.1, 1.0), "thrust_xy_margin": (0.0, 0.5),
                                 "roll_rate_max_rad_s": (0.0, 31.41592653589793),  # 0..1800 deg/s
                                 "pitch_rate_max_rad_s": (0.0, 31.41592653589793),
                                 "yaw_rate_max_rad_s": (0.08726646259971647, 6.283185307179586),  # 5..360 deg/s
-                                "hover_thrust_noise": (0.0001, 1.0), "hover_acc_noise_m_s2": (0.01, 10.0),
+                                "hover_thrust_noise": (0.0001, 1.0),
                                 "hover_thrust_err_init": (0.0, 0.5), "attitude_lead_s": (0.0, 1.0)}
 
 

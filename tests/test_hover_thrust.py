@@ -48,3 +48,32 @@ def test_noise_and_garbage_do_not_move_it_far():
         est.predict(0.005)
         est.fuse(200.0, 0.5)
     assert 0.1 <= est.hover <= 0.9 and abs(est.hover - before) < 0.05
+
+
+@pytest.mark.slow
+def test_a_vehicle_21_percent_stronger_than_its_file_hovers_within_centimetres(tmp_path):
+    """Lockstep through simbridge's stock PX4 loop, x500_autopilot.toml with the limits on, the plant's thrust 21 %
+    above the file's (plant.thrust_max_N), (65) off, a 40 s hover; judged on the true flight. Without the
+    estimator the same flight sits ~0.19 m high (README, issue 20)."""
+    import json
+    from pathlib import Path
+
+    from offboard.report.truth import true_flight
+    from service_procs import Proc, free_port
+
+    root = Path(__file__).resolve().parents[1]
+    truth = tmp_path / "truth.csv"
+    args = ["--sim", "--lockstep", "--udp", free_port(), "--config", root / "configs/airframes/x500_autopilot.toml",
+            "--output", "attitude", "--mission", root / "configs/missions/hover-long.toml", "--out", tmp_path / "run",
+            "--no-zenoh", "--set", "plant.thrust_max_N=41.37", "--set", "disturbance.kind=none",
+            "--set", "setpoint.limits=true", "--set", "setpoint.hover_thrust_estimator=true",
+            f"--sim-args=--truth {truth}"]
+    with Proc("offboard", args, tmp_path, "service", timeout_s=500) as svc:
+        code = svc.wait()
+    assert code == 0, svc.stderr[-3000:]
+    s = json.loads((tmp_path / "run" / "summary.json").read_text())
+    true = true_flight(tmp_path / "run", truth)
+    assert s["outcome"] == "tracked" and true["outcome"] == "tracked"
+    # learned: the file's 0.59 over 1.21 (0.49; the rotors' thrust curve moves it by ~1 %)
+    assert s["hover_thrust"]["learned"] == pytest.approx(s["hover_thrust"]["file"] / 1.21, rel=0.03)
+    assert true["rms_10_30"] < 0.05 and true["max_after_settle"] < 0.08

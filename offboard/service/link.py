@@ -282,7 +282,7 @@ class MavLink:
 
     def send_attitude(self, time_boot_ms: int, q_wxyz, thrust01: float, ff_rates_frd=None) -> None:
         """SET_ATTITUDE_TARGET, attitude + thrust (type_mask 7: body rates ignored), or with ``ff_rates_frd``
-        attitude + body-rate feed-forward + thrust (type_mask 0; README "Feed-forward in SET_ATTITUDE_TARGET")."""
+        attitude + body-rate feed-forward + thrust (type_mask 0; docs/setpoints.md)."""
         tgt, packer = self.target, self.packer
         if ff_rates_frd is None:
             mask, p, q, r = ATTITUDE_ONLY, 0.0, 0.0, 0.0

@@ -5,7 +5,7 @@ Output modes (``--output``):
 
 * ``attitude``: SET_ATTITUDE_TARGET with the attitude quaternion (NED <- FRD) of Theta_d (38) and thrust 0..1;
   with ``[setpoint] feedforward`` also the FRD body rates of d hat Theta_d / dt at Theta_d (type_mask 0), the
-  feed-forward that PX4 (yaw) and ArduCopter (all three) fly (README "Feed-forward in SET_ATTITUDE_TARGET");
+  feed-forward that PX4 (yaw) and ArduCopter (all three) fly (docs/setpoints.md);
 * ``rates``: SET_ATTITUDE_TARGET with the FRD body rates of the APPC attitude loop's hat z_a and thrust 0..1;
 * ``torque``: SET_ACTUATOR_CONTROL_TARGET group 0 with the paper's torques (FRD, -1..1) and thrust 0..1.
 

@@ -75,6 +75,34 @@ def _probability(text: str) -> float:
     return p
 
 
+def _vehicle_arguments(p: argparse.ArgumentParser) -> None:
+    """The "vehicle" group of :func:`build_parser`."""
+    veh = p.add_argument_group("vehicle")
+    veh.add_argument("--personality", choices=PERSONALITIES, default="px4",
+                     help="autopilot to behave like on the wire (default px4)")
+    veh.add_argument("--config", type=Path, default=DEFAULT_CONFIG,
+                     help="TOML config (default configs/paper.toml): the vehicle is its [plant] (mass, inertia, "
+                          "thrust_max_N, torque_max_N_m: the normalisation of setpoints; each key defaults to "
+                          "[model]'s), the initial state is [scenario]'s, the disturbance [disturbance]'s, the sensor "
+                          "noise on the telemetry [noise]'s")
+    veh.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", dest="overrides",
+                     help="override one config key (repeatable; VALUE is TOML, a bare word a string), e.g. "
+                          "plant.mass_kg=2.5, disturbance.kind=gust, noise.position_m=0.01")
+    veh.add_argument("--no-disturbance", action="store_true",
+                     help="turn the configured disturbance (default eq. 65) off. When on, its clock starts when the "
+                          "vehicle first enters OFFBOARD (px4) or GUIDED/GUIDED_NOGPS (ardupilot)")
+    veh.add_argument("--push", type=_push, default=None, metavar="FX,FY,FZ@T0+DURATION",
+                     help="push the vehicle: a constant force (N, paper frame: x, y horizontal, z up) from T0 for "
+                          "DURATION seconds of the scenario clock (the disturbance's: it starts at the first "
+                          "offboard / guided entry), added to [disturbance]; e.g. 5,0,0@20+2")
+    veh.add_argument("--initial-position", type=float, nargs=3, metavar=("X", "Y", "Z"), default=None,
+                     help="start here instead of the scenario's p(0) (paper frame: x, y horizontal, z up, m)")
+    veh.add_argument("--initial-yaw", type=float, default=None, metavar="PSI",
+                     help="start with this paper-frame yaw psi (rad) instead of the scenario's")
+    veh.add_argument("--param", type=_key_value, action="append", default=[], metavar="NAME=VALUE",
+                     help="set an autopilot parameter at start (repeatable; list below)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     fmt = lambda d: ", ".join(f"{k}={v:g}" for k, v in d.items())  # noqa: E731
     epilog = EPILOG.format(streams=", ".join(DEFAULT_RATES_HZ["px4"]), px4rates=fmt(DEFAULT_RATES_HZ["px4"]),
@@ -110,30 +138,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="where the signing stream timestamps persist across restarts, so a signed packet "
                           "replayed to a restarted simbridge is refused (default: next to the key, "
                           "KEYFILE.simbridge-sysidN.signing-state; it must be writable)")
-    veh = p.add_argument_group("vehicle")
-    veh.add_argument("--personality", choices=PERSONALITIES, default="px4",
-                     help="autopilot to behave like on the wire (default px4)")
-    veh.add_argument("--config", type=Path, default=DEFAULT_CONFIG,
-                     help="TOML config (default configs/paper.toml): the vehicle is its [plant] (mass, inertia, "
-                          "thrust_max_N, torque_max_N_m: the normalisation of setpoints; each key defaults to "
-                          "[model]'s), the initial state is [scenario]'s, the disturbance [disturbance]'s, the sensor "
-                          "noise on the telemetry [noise]'s")
-    veh.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", dest="overrides",
-                     help="override one config key (repeatable; VALUE is TOML, a bare word a string), e.g. "
-                          "plant.mass_kg=2.5, disturbance.kind=gust, noise.position_m=0.01")
-    veh.add_argument("--no-disturbance", action="store_true",
-                     help="turn the configured disturbance (default eq. 65) off. When on, its clock starts when the "
-                          "vehicle first enters OFFBOARD (px4) or GUIDED/GUIDED_NOGPS (ardupilot)")
-    veh.add_argument("--push", type=_push, default=None, metavar="FX,FY,FZ@T0+DURATION",
-                     help="push the vehicle: a constant force (N, paper frame: x, y horizontal, z up) from T0 for "
-                          "DURATION seconds of the scenario clock (the disturbance's: it starts at the first "
-                          "offboard / guided entry), added to [disturbance]; e.g. 5,0,0@20+2")
-    veh.add_argument("--initial-position", type=float, nargs=3, metavar=("X", "Y", "Z"), default=None,
-                     help="start here instead of the scenario's p(0) (paper frame: x, y horizontal, z up, m)")
-    veh.add_argument("--initial-yaw", type=float, default=None, metavar="PSI",
-                     help="start with this paper-frame yaw psi (rad) instead of the scenario's")
-    veh.add_argument("--param", type=_key_value, action="append", default=[], metavar="NAME=VALUE",
-                     help="set an autopilot parameter at start (repeatable; list below)")
+    _vehicle_arguments(p)
     tim = p.add_argument_group("timing and streams")
     tim.add_argument("--lockstep", action="store_true",
                      help="advance the sim one control period per received setpoint and answer with ATTITUDE + "

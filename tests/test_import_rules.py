@@ -67,10 +67,16 @@ RULES = {
     "offboard.runlog": (("offboard.runlog", "offboard.recorder", "offboard.metrics", "offboard.control.types") + BASE,
                         NETWORK),
     # the two loops
-    "offboard.sim": (("offboard.sim", "offboard.control.registry", "offboard.control.types", "offboard.model",
+    # sim builds the estimate's front ends itself (the fast-step one is handed the plant model's predictor, which
+    # control may not import)
+    "offboard.sim": (("offboard.sim", "offboard.control.registry", "offboard.control.types",
+                      "offboard.control.estimator", "offboard.control.cascade", "offboard.model",
                       "offboard.mission", "offboard.recorder", "offboard.supervisor", "offboard.metrics") + BASE,
                      IO_LIBRARIES),
+    # beside the registry, the pure laws the service applies to what it sends and receives: the setpoint limits,
+    # the hover thrust estimate and the follow monitor
     "offboard.service": (("offboard.service", "offboard.control.registry", "offboard.control.types",
+                          "offboard.control.limits", "offboard.control.hover", "offboard.control.follow",
                           "offboard.mavlink", "offboard.model", "offboard.mission", "offboard.recorder",
                           "offboard.runlog", "offboard.supervisor", "offboard.metrics") + BASE, ()),
     # the viewers, and the command line on top

@@ -323,6 +323,7 @@ def _validate(cfg: Config, where: str) -> None:
                  "min_state_rate_hz", "ready_timeout_s", "arm_timeout_s"):
         checks.append((getattr(sv, name) > 0, f"[service] {name} must be > 0"))
     checks.append((sv.prestream_s >= 0, "[service] prestream_s must be >= 0"))
+    checks.append((0 <= sv.reentry_hold_s <= 60, "[service] reentry_hold_s must be within 0 .. 60 s"))
     checks.append((sv.tlog_max_mb >= 0, "[service] tlog_max_mb must be >= 0 (0: no cap)"))
     checks.append((sv.mode_retries >= 1, "[service] mode_retries must be >= 1"))
     checks.append((sv.latency_max_ms > 0 and sv.latency_window_s > 0,

@@ -352,6 +352,7 @@ class ServiceConfig:
     mode_retries: int = 5  # OFFBOARD / arm requests, with back-off 0.25, 0.5, 1, 2, 4 s
     command_ack_timeout_s: float = 0.3  # an arm / mode request's ACK is waited for this long (no setpoints meanwhile)
     reentry_timeout_s: float = 60.0  # after the vehicle leaves offboard, wait this long for it to re-enter
+    reentry_hold_s: float = 1.0  # on re-entry: hold where the vehicle stopped this long, then re-join the mission
     state_rate_hz: float = 1000.0  # ATTITUDE and LOCAL_POSITION_NED rate asked of the vehicle in real time
     min_state_rate_hz: float = 20.0  # a refused rate request steps down (x0.8) to no lower than this
     ready_timeout_s: float = 120.0  # before arming: wait this long for the estimator and local position

@@ -22,9 +22,10 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from .segments import (Circle, Figure8, Goto, Hover, Land, Mission, PaperSegment, Takeoff, curve_timing)
-from .trajectory import PAPER_START, Curve, Hold, Paper, Poly, SpeedRamp, brake, move, quintic_coefficients
+from .trajectory import (PAPER_START, Curve, Hold, Paper, Poly, Shifted, SpeedRamp, brake, fit_quintic, move,
+                         quintic_coefficients)
 
-__all__ = ["Plan", "YawBlend", "build_plan", "MAX_YAW_RATE_RAD_S"]
+__all__ = ["Plan", "YawBlend", "build_plan", "rejoin_plan", "hold_plan", "MAX_YAW_RATE_RAD_S"]
 
 MAX_YAW_RATE_RAD_S = 0.5  # peak yaw rate of a yaw change: a slow, visible turn on any frame (~30 deg/s)
 MIN_YAW_TURN_S = 1.0
@@ -74,6 +75,7 @@ class Plan:
     yaw: YawBlend
     version: int = 0  # 0 for the mission as started, +1 per accepted re-plan
     previous: "Plan | None" = None  # the plan this one replaced (one back), read for times before start_s
+    delay_s: float = 0.0  # how much later than planned the mission flies: the re-joins' stops, holds and moves (s)
     cursor: list = field(default_factory=lambda: [0], compare=False, repr=False)  # the piece sampled last
 
     def locate(self, t_s: float) -> int:
@@ -185,3 +187,71 @@ def build_plan(mission: Mission, origin_m, start_s: float, position_m, velocity_
                 land=land, pieces=tuple(pl.pieces), starts=tuple(p.t0 for p in pl.pieces),
                 segment_starts=tuple(segment_starts), yaw=_yaw_blend(float(start_s), yaw0, rate0, mission.yaw_rad),
                 version=version, previous=None if previous is None else replace(previous, previous=None))
+
+
+def _later(piece, shift_s: float, t0: float):
+    """``piece`` flown ``shift_s`` later, from ``t0`` on (a hold stays a Hold: the limits check reads it as one)."""
+    if isinstance(piece, Hold):
+        return Hold(t0, piece.t1 + shift_s, piece.index, (piece.x, piece.y, piece.z))
+    return Shifted(piece, shift_s, t0)
+
+
+def _stop_above(pl: _Planner, index: int, accel_m_s2: float) -> None:
+    """A smooth stop from the planner's state, as quick as ``accel_m_s2`` allows (the mission's speed limit, or the
+    state's own speed), that never ends lower than it starts: where the free stop (:func:`brake`) would end, but
+    no lower than the start (a vehicle coming down is stopped and brought back up to where the stop began, so a
+    re-entry at speed towards the ground stops in the air)."""
+    p0, v0 = pl.p.copy(), pl.v.copy()
+    if max(float(np.linalg.norm(v0)), float(np.linalg.norm(pl.a))) < 1e-9:
+        return
+    Tb, cb = brake(p0, v0, pl.a, pl.m.max_speed_m_s, accel_m_s2)
+    stop = np.asarray(Poly(0.0, Tb, index, cb).states(np.array([Tb]))[0][0], dtype=float)
+    stop[2] = max(stop[2], p0[2])
+    T, c = fit_quintic(p0, v0, pl.a, stop, ZERO3, ZERO3, pl.m.max_speed_m_s, accel_m_s2)
+    if T > 0:
+        pl.add(Poly(pl.t, pl.t + T, index, c))
+
+
+def rejoin_plan(resume: Plan, resume_s: float, start_s: float, position_m, velocity_m_s, yaw_rad: float,
+                hold_s: float, stop_accel_m_s2: float = 0.0, previous: Plan | None = None) -> Plan:
+    """The re-join after a loss of offboard (issue 23): from the vehicle's state at ``start_s`` (position, velocity;
+    paper frame), a smooth stop (:func:`_stop_above`, at up to ``stop_accel_m_s2`` or the mission's acceleration
+    limit, the larger), a hold of ``hold_s`` where it stopped, a move
+    within the same limits to ``resume``'s state (p, v, a) at ``resume_s`` (where the mission was left), then
+    ``resume`` from ``resume_s`` on, later by the time the stop, hold and move took (added to ``delay_s``).
+    Nothing of the mission is skipped or flown twice; yaw turns from the vehicle's to the mission's on the plan's
+    usual blend."""
+    m = resume.mission
+    at = resume.locate(resume_s)
+    first = resume.pieces[at]
+    tau = max(float(resume_s) - first.t0, 0.0)
+    p1, v1, a1 = (x[0] for x in first.states(np.array([tau])))
+    pl = _Planner(m, resume.origin_m, start_s, position_m, velocity_m_s, ZERO3)
+    index = first.index
+    _stop_above(pl, index, max(stop_accel_m_s2, m.max_accel_m_s2))
+    pl.hold(index, hold_s)
+    pl.quintic_to(index, p1, v1, a1)
+    shift = pl.t - (first.t0 + tau)
+    for k, piece in enumerate(resume.pieces[at:]):
+        pl.pieces.append(_later(piece, shift, pl.t if k == 0 else piece.t0 + shift))
+    starts = tuple(t + shift if t >= first.t0 else t for t in resume.segment_starts)
+    return Plan(mission=m, origin_m=resume.origin_m, start_s=float(start_s), end_s=resume.end_s + shift,
+                land=resume.land, pieces=tuple(pl.pieces), starts=tuple(p.t0 for p in pl.pieces),
+                segment_starts=starts, yaw=_yaw_blend(float(start_s), float(yaw_rad), 0.0, resume.yaw.final_rad),
+                version=resume.version + 1, previous=None if previous is None else replace(previous, previous=None),
+                delay_s=resume.delay_s + shift)
+
+
+def hold_plan(mission: Mission, origin_m, start_s: float, position_m, velocity_m_s, yaw_rad: float,
+              stop_accel_m_s2: float = 0.0, version: int = 0, previous: Plan | None = None) -> Plan:
+    """The stop of :func:`rejoin_plan` from the vehicle's state, then an endless hold where it stopped (a re-join
+    the limits refused: the vehicle holds until a live command)."""
+    pl = _Planner(mission, origin_m, start_s, position_m, velocity_m_s, ZERO3)
+    _stop_above(pl, 0, max(stop_accel_m_s2, mission.max_accel_m_s2))
+    pl.hold(0, math.inf)
+    hover = Mission((Hover(math.inf),), name="hold", origin=mission.origin, yaw_rad=mission.yaw_rad,
+                    max_speed_m_s=mission.max_speed_m_s, max_accel_m_s2=mission.max_accel_m_s2)
+    return Plan(mission=hover, origin_m=tuple(float(c) for c in origin_m), start_s=float(start_s), end_s=math.inf,
+                land=False, pieces=tuple(pl.pieces), starts=tuple(p.t0 for p in pl.pieces), segment_starts=(start_s,),
+                yaw=_yaw_blend(float(start_s), float(yaw_rad), 0.0, mission.yaw_rad), version=version,
+                previous=None if previous is None else replace(previous, previous=None))

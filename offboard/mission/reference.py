@@ -15,12 +15,12 @@ re-plan at once (the command plane serialises them).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from .limits import MissionLimits, moving_duration_s, validate
-from .plan import Plan, build_plan
+from .plan import Plan, build_plan, hold_plan, rejoin_plan
 from .segments import Goto, Hover, Mission, MissionError
 
 __all__ = ["MissionReference", "Phase", "Verdict", "MAX_LIVE_MOVING_S"]
@@ -165,6 +165,40 @@ class MissionReference:
         if not isinstance(mission, Mission):
             return Verdict(False, f"refused: bad values: not a mission ({type(mission).__name__})")
         return self._replan(t_s, mission)
+
+    def rejoin(self, t_s: float, resume: Plan, resume_s: float, position_m, velocity_m_s, yaw_rad: float,
+               hold_s: float) -> Verdict:
+        """Offboard re-entered at ``t_s`` with the vehicle at ``position_m`` / ``velocity_m_s`` / ``yaw_rad``:
+        stop it smoothly there (as quickly as ``limits``' acceleration allows, never ending lower), hold ``hold_s``, then re-join ``resume`` (the plan flown when offboard was lost) at
+        its state at ``resume_s`` (when it was lost), and fly the rest of it from there, later by the time this
+        took (:func:`~.plan.rejoin_plan`); within the mission's speed and acceleration limits, checked against
+        ``limits``. If the check refuses it (the vehicle is outside the fence, say), or the values are bad, the
+        vehicle holds where it stops (:func:`~.plan.hold_plan`), and the verdict says why."""
+        old = self._plan
+        try:
+            args = (float(t_s), np.asarray(position_m, float).reshape(3), np.asarray(velocity_m_s, float).reshape(3),
+                    float(yaw_rad))
+            if not all(np.all(np.isfinite(a)) for a in args) or not math.isfinite(resume_s):
+                raise ValueError(f"a non-finite re-entry state or time {args!r}, {resume_s!r}")
+            stop = self.limits.max_accel_m_s2 if self.limits is not None else 0.0  # the stop: as quick as allowed
+            new = rejoin_plan(resume, float(resume_s), *args[:3], args[3], float(hold_s), stop, previous=old)
+            # (the stop is not judged: it only slows the vehicle down from whatever speed it re-entered at)
+            stopping = float(np.linalg.norm(args[2])) >= 1e-9  # (then the plan's first piece is the stop)
+            judged = replace(new, pieces=new.pieces[1:], starts=new.starts[1:]) if stopping else new
+            problems = validate(judged, self.limits, self.gravity_m_s2) if self.limits is not None else []
+        except (MissionError, ValueError) as exc:
+            problems = [f"bad values: {exc}"]
+        if not problems:
+            self._plan = new
+            return Verdict(True, f"accepted: re-join {resume.mission.name or 'the mission'} at its t = "
+                                 f"{resume_s:.2f} s, {new.delay_s - resume.delay_s:.2f} s later")
+        p = np.nan_to_num(np.asarray(position_m, float).reshape(3))
+        v = np.nan_to_num(np.asarray(velocity_m_s, float).reshape(3))
+        self._plan = hold_plan(resume.mission, resume.origin_m, float(t_s), p, v,
+                               float(yaw_rad) if math.isfinite(yaw_rad) else 0.0,
+                               self.limits.max_accel_m_s2 if self.limits is not None else 0.0,
+                               version=old.version + 1, previous=old)
+        return Verdict(False, "refused: " + "; ".join(problems) + " (holding where the vehicle stops)")
 
     def _live(self, segments, name: str) -> Mission:
         m = self._plan.mission

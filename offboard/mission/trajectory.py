@@ -29,7 +29,7 @@ import numpy as np
 from ..model.scenario import reference as paper_reference
 
 __all__ = ["Hold", "Poly", "Curve", "Paper", "CircleShape", "GeronoShape", "SpeedRamp", "quintic_coefficients",
-           "fit_quintic", "brake", "move", "PAPER_START"]
+           "fit_quintic", "brake", "move", "PAPER_START", "Shifted"]
 
 REST_EPS = 1e-9  # |v|, |a| below this count as at rest (m/s, m/s^2)
 MIN_JERK_PEAK_SPEED = 15.0 / 8.0  # rest-to-rest quintic: peak |v| = 15/8 D / T (Flash & Hogan 1985)
@@ -212,6 +212,25 @@ class Curve:
         zero = np.zeros_like(x)
         return (np.column_stack((x, y, z)), np.column_stack((dx * ds, dy * ds, zero)),
                 np.column_stack((ddx * ds ** 2 + dx * dds, ddy * ds ** 2 + dy * dds, zero)))
+
+
+class Shifted:
+    """Another piece flown later (a re-join after a loss of offboard, ``plan.rejoin_plan``): it runs from ``t0`` to
+    the inner piece's end + ``shift_s``, and at tau gives what the inner piece gives at tau + ``skip_s`` (``skip_s``
+    > 0 only for the piece the re-join joins in the middle of)."""
+
+    __slots__ = ("t0", "t1", "index", "inner", "skip_s")
+
+    def __init__(self, inner, shift_s: float, t0: float):
+        self.inner, self.index = inner, inner.index
+        self.t0, self.t1 = t0, inner.t1 + shift_s
+        self.skip_s = t0 - (inner.t0 + shift_s)
+
+    def sample(self, tau: float, out):
+        return self.inner.sample(tau + self.skip_s, out)
+
+    def states(self, tau: np.ndarray):
+        return self.inner.states(np.asarray(tau, dtype=float) + self.skip_s)
 
 
 # (64) at t = 0: where a lead-in must arrive to join the paper's reference without a step

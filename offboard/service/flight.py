@@ -8,7 +8,21 @@ gaps, so an autopilot that streams at 200 Hz is not late at every step). The con
 interval between the states' vehicle times (``time_boot_ms``), so a skipped or late state never slows its clock: a
 gap of up to 0.1 s is integrated as it is, a longer one (a stalled link) as one nominal step; a state with no newer
 time than the last is not a fresh state and steps nothing.
-If the vehicle leaves offboard (a pilot, a GCS, a failsafe) the loop stops flying, keeps the proof of life going, and on re-entry restarts the reference clock with a reset controller.
+
+Leaving offboard and re-entering it (issue 23: safe by construction). If the vehicle says it left offboard (a pilot,
+a GCS, a failsafe, or a forged HEARTBEAT on an unsigned link: nothing tells them apart) the mission pauses and the
+loop steps the controller on a reference that is the vehicle's own position at rest, recording nothing. Those
+setpoints only brake: an autopilot out of offboard ignores them, and a vehicle that is in offboard (it re-entered
+before two HEARTBEATs say so, or a forged HEARTBEAT said it left) is held. (Two we tried and measured: the neutral
+hover setpoint let a vehicle under a forged "hold" sink 2.5 m to the ground in the 5 s before its own HEARTBEATs
+were believed again; a fixed hold point wound the controller up against the autopilot's own hold, and the
+re-entered vehicle, flown on it before the re-entry was seen, dived into the ground.) On re-entry the controller is reset (its clock, the one its envelope
+decays on, restarts there) and the reference starts from the vehicle's own state: a smooth stop where it is, a hold
+of ``[service] reentry_hold_s``, then a move within the mission's speed and acceleration limits to the mission's
+state at the time it was left, and the rest of the mission from there (:meth:`MissionReference.rejoin`). Nothing is
+restarted from the mission's absolute start and nothing skipped. The reference clock runs on (``t`` is the
+vehicle's time since the first offboard entry, as simbridge's scenario clock and its ``--truth`` are); the run's
+duration counts mission time, so it is extended by the time out of offboard and the re-join (``mission_delay_s``).
 
 What it flies is a mission (:mod:`offboard.mission`), started at offboard entry from the vehicle's state there: its
 origin is where the vehicle is then (or the world's, for an absolute mission such as the paper's). The loop ends
@@ -31,8 +45,8 @@ import math
 import numpy as np
 
 from ..control.types import Controller, Reference
-from ..mission import (BUILTIN_NAMES, Hover, Mission, MissionError, MissionReference, builtin_mission,
-                       mission_from_dict, start_mission)
+from ..mission import (BUILTIN_NAMES, Mission, MissionError, MissionReference, builtin_mission, mission_from_dict,
+                       start_mission)
 from ..recorder import FlightRecorder
 from ..supervisor import Handover, Supervisor
 from .commands import Command, CommandPlane
@@ -92,6 +106,9 @@ class FlightLoop:
         self.wall_end_s: float | None = None
         self.resends = 0
         self.reentries = 0
+        self.ctrl_t0_s = 0.0  # the reference time of the controller's last reset (its own clock starts there)
+        self.mission_delay_s = 0.0  # how much later than planned the mission flies: time out of offboard + re-joins
+        self.rejoins: list[dict] = []  # one per re-entry: when, from where, what the re-join was
         self.deadline_misses = 0
         self.rate_warnings = 0
         self._monitor_s = 0.0
@@ -129,7 +146,7 @@ class FlightLoop:
                     self._resend_if_stalled()
                     continue
                 t = (s.decoder.att_ms - self.t0_ms) / 1000.0
-                if t > self.duration_s - 0.5 * s.period_s or self._mission_over(t):
+                if t - self.mission_delay_s > self.duration_s - 0.5 * s.period_s or self._mission_over(t):
                     break
                 self._step(s.take_state(), t)
                 if not s.lockstep:  # (in lockstep the delay estimator never asks: no TIMESYNC, latency.py)
@@ -202,7 +219,7 @@ class FlightLoop:
         st_c, ref_c = st, ref
         if h > 0.0:
             st_c, ref_c = lat.state, self.source.sample(t + h, self.ref_ahead)
-        out = self.ctrl.update(t + h, st_c, ref_c)
+        out = self.ctrl.update(t + h - self.ctrl_t0_s, st_c, ref_c)
         if self.supervisor is not None and self._handed_over(t, st, ref, out, t_c0):
             return
         sp = s.encoder.encode(ms, out, st_c)
@@ -239,11 +256,11 @@ class FlightLoop:
     def _handed_over(self, t: float, st, ref: Reference, out, t_c0_ns: int) -> bool:
         """Ask the supervisor about this step; on a hand-over record the step (its setpoint is not sent), keep
         the decision in ``handed_over`` and say why the loop ends."""
-        h = self.supervisor.step(t, st, ref, out)
+        h = self.supervisor.step(t - self.ctrl_t0_s, st, ref, out)  # (on the controller's clock: its envelope's)
         if h is None:
             return False
         self.handed_over = h
-        self.end_reason = f"supervisor hands the vehicle over at t={h.t_s:.2f}s ({h.kind}: {h.reason})"
+        self.end_reason = f"supervisor hands the vehicle over at t={t:.2f}s ({h.kind}: {h.reason})"
         self.recorder.add(t, st, ref, out, time.perf_counter_ns() - t_c0_ns)
         return True
 
@@ -256,12 +273,14 @@ class FlightLoop:
             self.resends += 1
 
     def _wait_reentry(self) -> None:
-        """The vehicle left offboard: stop flying, keep the proof of life going (hover thrust), and when it enters
-        offboard again restart the reference clock with a reset controller."""
+        """The vehicle left offboard: stop flying the mission, hold where the vehicle is (:meth:`_hold_step`), and
+        when it enters offboard again reset the controller and re-join the mission (:meth:`_rejoin`)."""
         s = self.session
         info, timeout_s = s.info, s.cfg.service.reentry_timeout_s
-        s.say(f"vehicle {info.sysid} left offboard (now {s.mode_name()}): controller output stopped; waiting "
-              f"up to {timeout_s:g} s for it to re-enter offboard")
+        t_left = self.t_s if self.t_s is not None else 0.0  # the last step flown in offboard
+        resume = self.source.plan
+        s.say(f"vehicle {info.sysid} left offboard (now {s.mode_name()}) at t={t_left:.2f}s: mission paused, "
+              f"holding where the vehicle is; waiting up to {timeout_s:g} s for it to re-enter offboard")
         self.reentries += 1
         deadline = time.monotonic() + timeout_s
         while not s.in_offboard():
@@ -269,23 +288,60 @@ class FlightLoop:
                 raise LinkError(f"vehicle {info.sysid} stayed out of offboard (mode {s.mode_name()}) for "
                                 f"{timeout_s:g} s; stopping")
             s.check_stop()
-            s.keep_alive(0.05, hover=True)
+            if s.pump(0.05 if s.lockstep else 0.01):
+                self._hold_step(s.take_state())
+            elif self.sp is not None and time.monotonic() - self.sent_wall_s > \
+                    (LOCKSTEP_RESEND_S if s.lockstep else 0.05):
+                s.link.send(self.sp)  # the proof of life when no state came (a lockstep sim: the stall resend)
+                self.sent_wall_s = time.monotonic()
             s.watchdog.check()
             s.check_in_flight()
         s.watchdog.entered_offboard()
-        s.say(f"vehicle {info.sysid} re-entered offboard: controller reset, reference clock restarted"
-              + ("" if self.mission.origin == "absolute" else "; holding where it is (send cmd/goto or cmd/mission "
-                                                               "to go on)"))
-        self.t0_ms = s.decoder.att_ms
-        # an absolute mission (the paper's) starts again; a mission relative to the vehicle would take off again
-        # from wherever it is now, so the vehicle holds there instead
-        again = self.mission if self.mission.origin == "absolute" else \
-            Mission((Hover(math.inf),), name="hover", max_speed_m_s=self.mission.max_speed_m_s,
-                    max_accel_m_s2=self.mission.max_accel_m_s2)
-        self.source = self._start_mission(again)
-        self.prev_t_s = None
+        self._rejoin(resume, t_left)
+
+    def _hold_step(self, ms: int) -> None:
+        """One step out of offboard, recorded nowhere: the controller with the reference where the vehicle is now,
+        at rest (so it has no position error to wind up on while an autopilot flies, and only brakes: what a
+        vehicle that re-entered, or never left, may be given at any moment)."""
+        s, ref = self.session, self.ref
+        st = s.state
+        t = (ms - self.t0_ms) / 1000.0
+        ref.position_m[:] = st.position_m
+        ref.velocity_m_s[:] = 0.0
+        ref.acceleration_m_s2[:] = 0.0
+        ref.yaw_rad, ref.yaw_rate_rad_s = float(st.euler_rad[2]), 0.0
+        out = self.ctrl.update(t - self.ctrl_t0_s, st, ref)
+        self.sp = s.encoder.encode(ms, out, st)
+        s.send(self.sp)
+        self.sent_wall_s = time.monotonic()
+
+    def _rejoin(self, resume, t_left: float) -> None:
+        """Offboard re-entered: a reset controller on a reference that starts from the vehicle's state, stops it,
+        holds, and re-joins ``resume`` where it was left at ``t_left`` (:meth:`MissionReference.rejoin`)."""
+        s = self.session
+        st = s.state
+        t_re = (s.decoder.att_ms - self.t0_ms) / 1000.0
+        hold_s = s.cfg.service.reentry_hold_s
+        verdict = self.source.rejoin(t_re, resume, t_left, st.position_m, st.velocity_m_s, float(st.euler_rad[2]),
+                                     hold_s)
+        plan = self.source.plan
+        late = plan.delay_s - resume.delay_s if verdict.accepted else math.inf  # (time out of offboard included)
+        if verdict.accepted:
+            self.mission_delay_s += late
+        self.rejoins.append({"left_s": t_left, "reentered_s": t_re, "accepted": verdict.accepted,
+                             "reason": verdict.reason, "mission_delay_s": late if verdict.accepted else None,
+                             "position_m": [float(c) for c in st.position_m],
+                             "speed_m_s": float(np.linalg.norm(st.velocity_m_s))})
+        s.say(f"vehicle {s.info.sysid} re-entered offboard at t={t_re:.2f}s: controller reset; the reference stops "
+              f"where the vehicle is, holds {hold_s:g} s, then re-joins the mission where it was left (t="
+              f"{t_left:.2f}s): {verdict.reason}" + (f"; the mission now runs {self.mission_delay_s:.2f} s late"
+                                                     if verdict.accepted else ""))
         self.ctrl.reset()
+        self.ctrl_t0_s = t_re
         self.latency.reset()
+        if self.supervisor is not None:
+            self.supervisor.start(plan.origin_m)
+        self.prev_t_s = None
         s.decoder.stepped_ms = s.decoder.att_ms - 1
 
     def _counts(self) -> dict:

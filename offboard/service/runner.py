@@ -298,6 +298,7 @@ class ServiceRun:
             "state_messages_rejected": s.decoder.rejected, "unsigned_rejected": link.unsigned_rejected,
             "loop_rate_hz": f.recorder.n / wall if wall else None, "deadline_misses": f.deadline_misses,
             "sim_s": sim_s, "offboard_reentries": f.reentries, "lockstep_resends": f.resends,
+            "offboard_rejoins": f.rejoins, "mission_delay_s": f.mission_delay_s,
             "messages": list(self.console.messages)[-50:],
             "realtime_factor": sim_s / wall if wall else None,  # over flown time, not recorded steps
             "link": link.counters, "state_rejected_by_reason": dict(s.decoder.check.rejected),
@@ -309,8 +310,9 @@ class ServiceRun:
             "latency": {**s.latency.report(), "timesync_requests_answered": s.timesync_answered},
             "cpu_s": self.cpu_s,  # the service's CPU over the loop (user + system, all threads): cost per step
             "lockstep_cpu": self.lockstep_cpu,  # the CPU the lockstep pair shared (None: not pinned)
-            # the vehicle's time_boot_ms (ms) at the reference clock's zero (offboard entry, or the last re-entry):
-            # what maps controller.csv's t_s onto the vehicle's clock (and its tlog, issue 22's truth)
+            # the vehicle's time_boot_ms (ms) at the reference clock's zero (the first offboard entry: the clock runs
+            # on across re-entries): what maps controller.csv's t_s onto the vehicle's clock (and its tlog, issue
+            # 22's truth)
             "reference_zero_boot_ms": f.t0_ms,
             "stream_rate_hz": s.state_rate_hz,  # the ATTITUDE rate flown on (measured in real time; asked in lockstep)
             "commands": None if self.commands is None else self.commands.report(),  # the Zenoh command plane

@@ -1,0 +1,168 @@
+"""Re-entry is safe by construction (issue 23, item 2), full loop over loopback: simbridge in lockstep (with
+``--truth``), between it and the service an on-path relay (:mod:`onpath`: its socket is the vehicle's address), and
+a GCS-like pymavlink client on simbridge's own socket; each a process or thread the test starts and stops.
+
+Each flight leaves offboard twice and re-enters: first a real mode change from the GCS (PX4: COMMAND_LONG
+DO_SET_MODE to AUTO/LOITER and back to OFFBOARD; ArduPilot: SET_MODE to LOITER and back to GUIDED_NOGPS), then a
+forged HEARTBEAT saying "hold" from the vehicle's own address (the vehicle never left offboard; its next own
+HEARTBEAT says so). At 2e0221c the service restarted the reference from the mission's absolute start on each
+re-entry: the paper mission, from (8, 0, 0) at t = 0, drove the vehicle into the ground (true max error 20.5 m PX4,
+53.9 m ArduPilot), and a mission relative to the vehicle was dropped for an endless hover. Now, every built-in
+mission and both personalities: the vehicle's true error (simbridge's truth against the recorded reference) stays
+under 2 m, it never touches the ground, and after each re-entry the reference is the mission's own plan again, later
+by the summary's ``mission_delay_s`` (nothing restarted, nothing skipped).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from hostile import M, frame
+from onpath import Relay
+from service_procs import Proc, free_port, wait_for
+
+from offboard.config import load_config
+from offboard.mavlink.protocol import PX4Mode
+from offboard.mission import builtin_mission, start_mission
+from offboard.report import load_run
+
+ENTERED = "armed and in OFFBOARD", "armed and in GUIDED_NOGPS"
+MISSION_S = 20.0  # mission time flown (the re-joins and the time out of offboard come on top)
+AP_LOITER, AP_GUIDED_NOGPS = 5, 20
+PROGRESS = re.compile(r"t=\s*([0-9.]+)s /")
+
+
+def _progress_t(err: str) -> float:
+    found = PROGRESS.findall(err)
+    return float(found[-1]) if found else -1.0
+
+
+def _gcs_mode(gcs, personality: str, hold: bool) -> None:
+    """The GCS's mode change, as QGroundControl / MAVProxy send it."""
+    if personality == "px4":
+        main, sub = (4, 3) if hold else (6, 0)  # AUTO/LOITER, OFFBOARD
+        gcs.mav.command_long_send(1, 1, M.MAV_CMD_DO_SET_MODE, 0, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub,
+                                  0, 0, 0, 0)
+    else:
+        gcs.mav.set_mode_send(1, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, AP_LOITER if hold else AP_GUIDED_NOGPS)
+
+
+def _forged_hold(personality: str, k: int) -> bytes:
+    """A HEARTBEAT as the vehicle (sysid 1, compid 1) saying it is armed in hold."""
+    armed = M.MAV_MODE_FLAG_SAFETY_ARMED | M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    if personality == "px4":
+        return frame(M.MAVLink(None).heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, armed,
+                                                      int(PX4Mode.AUTO_LOITER), M.MAV_STATE_ACTIVE), 1, 1, k)
+    return frame(M.MAVLink(None).heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA, armed,
+                                                  AP_LOITER, M.MAV_STATE_ACTIVE), 1, 1, k)
+
+
+def _script(personality: str, sim_port: int, log: dict):
+    """The two losses of offboard, each once the flight is far enough on (read from the service's progress)."""
+    from pymavlink import mavutil
+
+    def run(relay: Relay, svc: Proc) -> None:
+        err = lambda: svc.stderr  # noqa: E731
+        alive = lambda: svc.proc.poll() is None  # noqa: E731
+        gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{sim_port}", source_system=250, source_component=190)
+        try:
+            if not wait_for(lambda: _progress_t(err()) >= 5.0 or not alive(), 120.0):
+                return
+            _gcs_mode(gcs, personality, hold=True)
+            log["gcs_hold"] = wait_for(lambda: "left offboard" in err() or not alive(), 20.0)
+            wait_for(lambda: not alive(), 1.0)  # out of offboard for a second of wall time
+            for _ in range(3):  # (a datagram to a lockstep sim is read between steps: once is enough, thrice sure)
+                _gcs_mode(gcs, personality, hold=False)
+                if wait_for(lambda: "re-entered offboard" in err() or not alive(), 5.0):
+                    break
+            log["gcs_back"] = "re-entered offboard" in err()
+            first = _progress_t(err())
+            if not wait_for(lambda: _progress_t(err()) >= first + 9.0 or not alive(), 120.0):
+                return
+            for k in range(3):
+                relay.inject(_forged_hold(personality, 200 + k))
+            log["forged"] = wait_for(lambda: err().count("re-entered offboard") >= 2 or not alive(), 30.0)
+        finally:
+            gcs.close()
+    return run
+
+
+def _fly(tmp, personality: str, mission: str):
+    port, sim_port = free_port(), free_port()
+    relay = Relay(port)
+    relay.start()
+    truth = tmp / "truth.csv"
+    sim_args = ["--udp", port, "--target", f"127.0.0.1:{relay.address[1]}", "--bind", f"127.0.0.1:{sim_port}",
+                "--lockstep", "--personality", personality, "--truth", truth, "--timeout", 400]
+    log: dict = {}
+    try:
+        with Proc("simbridge", sim_args, tmp, "sim") as sim:
+            args = ["--udp", port, "--lockstep", "--output", "attitude", "--mission", mission, "--duration",
+                    MISSION_S, "--no-zenoh", "--out", tmp / "run"]
+            with Proc("offboard", args, tmp, "service", timeout_s=400) as svc:
+                t = None
+                if wait_for(lambda: any(e in svc.stderr for e in ENTERED) or svc.proc.poll() is not None, 120.0):
+                    t = threading.Thread(target=_script(personality, sim_port, log), args=(relay, svc), daemon=True)
+                    t.start()
+                code = svc.wait()
+                if t is not None:
+                    t.join(30)
+            sim.interrupt()
+            sim.wait(30)
+    finally:
+        relay.stop()
+    path = tmp / "run" / "summary.json"
+    assert path.exists(), svc.stderr[-3000:]
+    return code, json.loads(path.read_text()), svc.stderr, log, truth
+
+
+def _planned(run, mission: str, t: np.ndarray, delay_s: np.ndarray) -> np.ndarray:
+    """The mission's own plan from the vehicle's position at the first offboard entry, at t - delay."""
+    cfg = load_config("configs/paper.toml")  # (the service's default: the limits do not change a plan)
+    cols, _ = load_run(run)
+    start = [float(cols[f"ref_pos_{a}"][0]) for a in "xyz"]
+    src = start_mission(builtin_mission(mission), cfg, 0.0, start)
+    return np.array([src.state(float(x)).position_m for x in t - delay_s])
+
+
+@pytest.mark.parametrize("personality", ["px4", "ardupilot"])
+@pytest.mark.parametrize("mission", ["paper", "hover", "figure8", "square"])
+def test_a_reentry_holds_then_rejoins_the_mission_without_touching_the_ground(tmp_path, personality, mission):
+    code, s, err, log, truth_path = _fly(tmp_path, personality, mission)
+    assert log.get("gcs_hold") and log.get("gcs_back") and log.get("forged"), (log, err[-3000:])
+    assert code == 0, err[-3000:]
+    assert s["offboard_reentries"] == 2, s["offboard_reentries"]
+    rejoins = s["offboard_rejoins"]
+    assert len(rejoins) == 2 and all(r["accepted"] for r in rejoins), rejoins
+    run = tmp_path / "run"
+    cols, _ = load_run(run)
+    t = np.asarray(cols["t_s"], float)
+    assert np.all(np.diff(t) > 0), "the reference clock runs on across the re-entries"
+    ref = np.stack([np.asarray(cols[f"ref_pos_{a}"], float) for a in "xyz"], axis=1)
+    truth = np.loadtxt(truth_path, delimiter=",", skiprows=1, ndmin=2)
+    true_p = np.stack([np.interp(t, truth[:, 0], truth[:, i]) for i in (1, 2, 3)], axis=1)
+    err_true = np.linalg.norm(true_p - ref, axis=1)
+    # the whole truth from take-off to the last step flown: never back on the ground (nor below 0.3 m)
+    airborne = np.flatnonzero(truth[:, 3] > 0.5)
+    flown = truth[airborne[0]:np.searchsorted(truth[:, 0], t[-1])]
+    print(f"{personality} {mission}: true max error {err_true.max():.3f} m, lowest {flown[:, 3].min():.2f} m, "
+          f"mission delay {s['mission_delay_s']:.2f} s, rejoins {[round(r['mission_delay_s'], 2) for r in rejoins]}")
+    assert err_true.max() < 2.0, f"true max error {err_true.max():.2f} m at t = {t[np.argmax(err_true)]:.2f} s"
+    assert flown[:, 3].min() > 0.3, f"down to {flown[:, 3].min():.2f} m at t = {flown[np.argmin(flown[:, 3]), 0]} s"
+    # after each re-join the reference is the mission's own plan again, later by the time lost (not restarted)
+    delay = np.zeros_like(t)
+    for r in rejoins:
+        delay[t >= r["reentered_s"]] += r["mission_delay_s"]
+    back = np.zeros_like(t, dtype=bool)
+    for k, r in enumerate(rejoins):
+        end = rejoins[k + 1]["left_s"] if k + 1 < len(rejoins) else t[-1] + 1.0
+        back |= (t >= r["left_s"] + r["mission_delay_s"] + 0.01) & (t < end)  # (the re-join is over)
+    assert back.sum() > 1000, "the flight went on past the re-joins"
+    gap = np.linalg.norm(ref[back] - _planned(run, mission, t[back], delay[back]), axis=1)
+    assert gap.max() < 1e-3, f"the reference is not the mission's plan after the re-join: {gap.max():.3f} m off"

@@ -31,7 +31,7 @@ import numpy as np
 from .config_schema import (CENTRE_LAYOUTS, DISTURBANCE_KINDS, FTDO_OBSERVER_FORMS, AirframeConfig,  # noqa: F401
                             ControllerGains, DisturbanceConfig, EnvelopeConfig, FilterConfig, FTDOConfig,
                             LimitsConfig, ModelParams, NoiseConfig, EstimatorConfig, OutcomeConfig, ReadingsConfig, ScenarioParams,
-                            ServiceConfig, SimbridgeConfig, SSNNConfig, SupervisorConfig, Vec)
+                            ServiceConfig, SimbridgeConfig, SSNNConfig, SupervisorConfig, FollowConfig, Vec)
 from .config_schema import NOISE_PROFILES
 from .config_schema import frozen_vec as _vec
 from .paths import shipped_config
@@ -53,6 +53,7 @@ __all__ = [
     "FTDOConfig",
     "ServiceConfig",
     "SupervisorConfig",
+    "FollowConfig",
     "SimbridgeConfig",
     "Config",
     "load_config",
@@ -95,6 +96,7 @@ class Config:
     airframe: AirframeConfig = AirframeConfig()
     limits: LimitsConfig = LimitsConfig()
     supervisor: SupervisorConfig = SupervisorConfig()
+    follow: FollowConfig = FollowConfig()
     simbridge: SimbridgeConfig = SimbridgeConfig()
     source: str = "<dict>"
     plant_keys: tuple[str, ...] = ()
@@ -123,10 +125,11 @@ _SECTIONS: dict[str, type] = {
     "ftdo": FTDOConfig,
     "service": ServiceConfig,
     "supervisor": SupervisorConfig,
+    "follow": FollowConfig,
     "simbridge": SimbridgeConfig,
 }
 _OPTIONAL_SECTIONS = {"service", "plant", "disturbance", "noise", "estimator", "readings", "outcome", "airframe", "limits",
-                      "supervisor", "simbridge"}
+                      "supervisor", "follow", "simbridge"}
 # keys that moved: (section, key) -> where they are now
 _MOVED = {("scenario", "disturbance"): '[disturbance] kind ("paper" or "none")',
           ("scenario", "disturbance_jump_s"): "[disturbance] jump_s"}
@@ -316,6 +319,11 @@ def _validate(cfg: Config, where: str) -> None:
         (0.0 < su.max_tilt_rad < np.pi and su.geofence_margin_m >= 0,
          "[supervisor] needs 0 < max_tilt_rad < pi and geofence_margin_m >= 0"),
     ]
+    fo = cfg.follow
+    checks.append((all(float(x) > 0 for v in (fo.attitude_time_constant_s, fo.rate_time_constant_s,
+                                              fo.attitude_tolerance_rad, fo.rate_tolerance_rad_s) for x in v)
+                   and fo.persistence_s > 0 and fo.leak_s > 0 and fo.arm_after_s >= 0,
+                   "[follow] needs positive time constants, tolerances, persistence_s and leak_s, arm_after_s >= 0"))
     checks += _gain_checks(cfg)
     sv = cfg.service
     for name in ("connect_timeout_s", "heartbeat_timeout_s", "state_timeout_s", "state_rate_hz",

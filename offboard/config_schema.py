@@ -15,7 +15,7 @@ import numpy as np
 
 __all__ = ["Vec", "ModelParams", "ScenarioParams", "DisturbanceConfig", "NoiseConfig", "EstimatorConfig", "ReadingsConfig",
            "OutcomeConfig", "AirframeConfig", "EnvelopeConfig", "FilterConfig", "ControllerGains", "SSNNConfig",
-           "FTDOConfig", "ServiceConfig", "SupervisorConfig", "SimbridgeConfig", "ROTOR_LAYOUTS", "INNER_LOOP_PROFILES",
+           "FTDOConfig", "ServiceConfig", "SupervisorConfig", "FollowConfig", "SimbridgeConfig", "ROTOR_LAYOUTS", "INNER_LOOP_PROFILES",
            "DISTURBANCE_KINDS", "FTDO_OBSERVER_FORMS", "CENTRE_LAYOUTS", "LATENCY_COMPENSATIONS", "LOCKSTEP_CPUS",
            "frozen_vec"]
 
@@ -195,6 +195,32 @@ class SupervisorConfig:
     arm_after_s: float = 10.0  # the position-error limit is not applied to the start-up before this
     max_tilt_rad: float = 1.0471975511965976  # hand over above this tilt (60 deg: PX4 FD_FAIL_R/P)
     geofence_margin_m: float = 0.0  # hand over this far outside the [limits] geofence
+
+
+FOLLOW_FALLBACKS = ("rates", "handover")
+
+
+@dataclass(frozen=True)
+class FollowConfig:
+    """The follow monitor (OURS, issue 23; ``offboard.control.follow``, README "Trust"): does the vehicle follow the
+    attitudes (``--output attitude``) or body rates (``rates``) it is sent, on its inner loop's first-order
+    response? Optional; off by default (the paper's frame flies torques). When it stops following: ``fallback =
+    "rates"`` sends body rates from then on (they bypass the attitude P gains), watched in turn on the rate loop's
+    response, and hands over (the autopilot's hold) if those are not followed either; ``"handover"`` hands over at
+    once."""
+
+    enabled: bool = False
+    attitude_time_constant_s: Vec = dataclasses.field(default_factory=lambda: frozen_vec(0.25, 0.25, 0.357))
+    rate_time_constant_s: Vec = dataclasses.field(default_factory=lambda: frozen_vec(0.04, 0.04, 0.4))
+    attitude_tolerance_rad: Vec = dataclasses.field(default_factory=lambda: frozen_vec(0.1, 0.1, 0.2))
+    rate_tolerance_rad_s: Vec = dataclasses.field(default_factory=lambda: frozen_vec(1.0, 1.0, 1.0))
+    persistence_s: float = 0.3  # |residual| above the tolerance this long without a break: not following
+    leak_s: float = 1.0  # the model's pull towards the measurement (its own error does not accumulate)
+    arm_after_s: float = 2.0  # nothing judged this long after offboard entry (or re-entry, or the fallback)
+    fallback: str = "rates"
+    _lengths: typing.ClassVar = {"attitude_time_constant_s": 3, "rate_time_constant_s": 3,
+                                 "attitude_tolerance_rad": 3, "rate_tolerance_rad_s": 3}
+    _choices: typing.ClassVar = {"fallback": FOLLOW_FALLBACKS}
 
 
 @dataclass(frozen=True)

@@ -321,8 +321,8 @@ def test_ctrl_c_leaves_offboard_cleanly(tmp_path):
 
 
 def test_reentering_offboard_resets_the_controller(tmp_path):
-    """Real time: a GCS switches the vehicle to hold and back; the service pauses, then restarts its reference
-    clock with a reset controller."""
+    """Real time: a GCS switches the vehicle to hold and back; the service pauses, then resets its controller and
+    re-joins the mission where it was left (issue 23: the reference clock runs on; tests/test_trust_reentry.py)."""
     from pymavlink import mavutil
 
     M = mavutil.mavlink
@@ -347,8 +347,9 @@ def test_reentering_offboard_resets_the_controller(tmp_path):
 
     cols, _ = load_run(tmp_path / "run")
     t = cols["t_s"]
-    jumps = np.flatnonzero(np.diff(t) < 0)
-    assert len(jumps) == 1 and t[jumps[0] + 1] < 0.05, "the reference clock restarted at the re-entry"
-    after = jumps[0] + 1
-    assert cols["rho_x"][after] > 3.9 > cols["rho_x"][jumps[0]], "the envelope restarted from rho_0 (reset)"
+    assert np.all(np.diff(t) > 0), "the reference clock runs on across the re-entry"
+    rejoin = s["offboard_rejoins"][0]
+    assert rejoin["accepted"] and s["mission_delay_s"] > 0, s["offboard_rejoins"]
+    after = int(np.searchsorted(t, rejoin["reentered_s"]))
+    assert cols["rho_x"][after] > 3.9 > cols["rho_x"][after - 1], "the envelope restarted from rho_0 (reset)"
     assert cols["neurons_pos"][after] <= 22, "the network restarted from its 21 initial neurons"

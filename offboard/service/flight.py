@@ -50,10 +50,11 @@ from ..mission import (BUILTIN_NAMES, Mission, MissionError, MissionReference, b
 from ..recorder import FlightRecorder
 from ..supervisor import Handover, Supervisor
 from .commands import Command, CommandPlane
+from .following import FollowGuard
 from .link import LinkError
 from .schema import EnvelopeTopic, LinkTopic, NetworkTopic, SetpointTopic, TelemetrySnapshot, VehicleTopic
 from .session import Session
-from .setpoints import WireSetpoint
+from .setpoints import OutputMode, WireSetpoint
 from .telemetry import Telemetry
 
 __all__ = ["FlightLoop"]
@@ -109,6 +110,7 @@ class FlightLoop:
         self.ctrl_t0_s = 0.0  # the reference time of the controller's last reset (its own clock starts there)
         self.mission_delay_s = 0.0  # how much later than planned the mission flies: time out of offboard + re-joins
         self.rejoins: list[dict] = []  # one per re-entry: when, from where, what the re-join was
+        self.follow = FollowGuard(session.cfg.follow, session.encoder.mode)  # does the vehicle follow? (issue 23)
         self.deadline_misses = 0
         self.rate_warnings = 0
         self._monitor_s = 0.0
@@ -222,6 +224,8 @@ class FlightLoop:
         out = self.ctrl.update(t + h - self.ctrl_t0_s, st_c, ref_c)
         if self.supervisor is not None and self._handed_over(t, st, ref, out, t_c0):
             return
+        if self.follow.active and self._not_followed(t, st, ref, out, t_c0):
+            return
         sp = s.encoder.encode(ms, out, st_c)
         s.send(sp)
         self.sent_wall_s = time.monotonic()
@@ -261,6 +265,25 @@ class FlightLoop:
             return False
         self.handed_over = h
         self.end_reason = f"supervisor hands the vehicle over at t={t:.2f}s ({h.kind}: {h.reason})"
+        self.recorder.add(t, st, ref, out, time.perf_counter_ns() - t_c0_ns)
+        return True
+
+    def _not_followed(self, t: float, st, ref: Reference, out, t_c0_ns: int) -> bool:
+        """The follow guard's look at this step (:mod:`.following`): on a fall-back to rates the encoder sends
+        body rates from this step on; on a hand-over the step is recorded, its setpoint not sent, and the loop
+        ends (True)."""
+        action = self.follow.step(t, st, out)
+        if action is None:
+            return False
+        s = self.session
+        if action == "rates":
+            s.encoder.mode = OutputMode.RATES
+            s.say(f"t={t:.3f}s: {self.follow.reason}; sending body rates from now on (they bypass the attitude "
+                  "P gains), watched on the rate loop's response")
+            return False
+        self.handed_over = Handover(t, "not_following", self.follow.reason)
+        self.end_reason = f"the vehicle is handed over at t={t:.2f}s: {self.follow.reason}"
+        s.say(self.end_reason)
         self.recorder.add(t, st, ref, out, time.perf_counter_ns() - t_c0_ns)
         return True
 
@@ -337,6 +360,7 @@ class FlightLoop:
               f"{t_left:.2f}s): {verdict.reason}" + (f"; the mission now runs {self.mission_delay_s:.2f} s late"
                                                      if verdict.accepted else ""))
         self.ctrl.reset()
+        self.follow.reset()
         self.ctrl_t0_s = t_re
         self.latency.reset()
         if self.supervisor is not None:

@@ -277,12 +277,25 @@ class ServiceRun:
         res = f.recorder.result(controller=f.ctrl.name, cfg=self.cfg, duration_s=self.duration_s,
                                 dt_s=self.period_s, completed=completed, reason=reason, wall_s=f.wall_s,
                                 extra=self._summary_extra(), mission=f.mission.name or self.mission_arg,
-                                supervision=None if f.supervisor is None else f.supervisor.report())
+                                supervision=self._supervision())
         summary = write_run(res, self.out_dir)
         print(format_table([summary]))
         if not self.opts.quiet:
             print(f"run folder: {self.out_dir}  (figures: python -m offboard report {self.out_dir})")
         return code
+
+    def _supervision(self):
+        """The supervisor's report, or, when the follow guard handed the vehicle over, that hand-over (the run's
+        outcome is then ``handed_over`` with or without a supervisor)."""
+        from ..supervisor import AXES, SupervisionReport
+
+        f = self.flight
+        rep = None if f.supervisor is None else f.supervisor.report()
+        h = f.handed_over
+        if h is not None and h.kind == "not_following":
+            recoveries = rep.recoveries_per_axis if rep is not None else tuple(0 for _ in AXES)
+            rep = SupervisionReport(recoveries, h.t_s, f"{h.kind}: {h.reason}")
+        return rep
 
     def _summary_extra(self) -> dict:
         """The service's keys of summary.json (after the offline run's keys)."""
@@ -299,6 +312,7 @@ class ServiceRun:
             "loop_rate_hz": f.recorder.n / wall if wall else None, "deadline_misses": f.deadline_misses,
             "sim_s": sim_s, "offboard_reentries": f.reentries, "lockstep_resends": f.resends,
             "offboard_rejoins": f.rejoins, "mission_delay_s": f.mission_delay_s,
+            "follow_monitor": f.follow.report(),  # does the vehicle follow what it is sent (issue 23)
             "messages": list(self.console.messages)[-50:],
             "realtime_factor": sim_s / wall if wall else None,  # over flown time, not recorded steps
             "link": link.counters, "state_rejected_by_reason": dict(s.decoder.check.rejected),

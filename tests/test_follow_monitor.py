@@ -1,0 +1,77 @@
+"""The follow monitor's math (issue 23, item 5; offboard/control/follow.py), offline: a vehicle that follows the
+first-order loop is never flagged, whatever it is sent, sensor noise included; one that holds still while it is
+sent attitudes is flagged once the gap has lasted the persistence time; a glitch shorter than that is not."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from offboard.control.follow import FollowMonitor
+
+DT = 0.001
+TAU = (0.25, 0.25, 0.357)
+TOL = (0.1, 0.1, 0.2)
+
+
+def _monitor(**kw):
+    return FollowMonitor(TAU, TOL, persistence_s=0.3, leak_s=1.0, arm_after_s=kw.pop("arm_after_s", 0.0),
+                         wrap_yaw=True, **kw)
+
+
+def _setpoint(t):
+    """Roll/pitch up to 0.3 rad moving at up to 1.5 rad/s, yaw turning through +-pi (the wrap)."""
+    return (0.3 * math.sin(5.0 * t), 0.2 * math.sin(3.0 * t + 1.0), math.pi * math.sin(0.5 * t))
+
+
+def test_a_first_order_vehicle_with_noise_is_never_flagged():
+    rng = np.random.default_rng(1)
+    m = _monitor()
+    y = np.array(_setpoint(0.0))
+    u = y.copy()
+    for k in range(20000):
+        t = k * DT
+        y += DT * (u - y) / np.array(TAU)
+        noisy = y + rng.normal(0.0, 0.01, 3)
+        noisy[2] = (noisy[2] + math.pi) % (2 * math.pi) - math.pi  # the measured yaw is wrapped
+        assert m.step(t, u, noisy) is None, (t, m.residual)
+        u = np.array(_setpoint(t))
+    assert max(m.peak) < 0.06, m.peak
+
+
+@pytest.mark.parametrize("axis", [0, 1])
+def test_a_vehicle_that_holds_still_is_flagged_after_the_persistence_time(axis):
+    m = _monitor()
+    y = np.zeros(3)
+    fired = None
+    for k in range(5000):
+        t = k * DT
+        u = np.zeros(3)
+        if t >= 1.0:
+            u[axis] = 0.3  # sent 0.3 rad from t = 1 s; the vehicle stays level (attitude P = 0)
+        v = m.step(t, u, y)
+        if v is not None:
+            fired = v
+            break
+    assert fired is not None and fired.axis == axis
+    # r = 0.3 (1 - exp(-t (1/tau + 1/leak))) tau-ish: past 0.1 rad within ~0.1 s, then 0.3 s of persistence
+    assert 1.3 <= fired.t_s <= 1.6 and fired.since_s < 1.2, fired
+
+
+def test_a_glitch_shorter_than_the_persistence_is_not_flagged_and_arming_waits():
+    m = _monitor(arm_after_s=1.0)
+    for k in range(3000):
+        t = k * DT
+        y = np.zeros(3)
+        if 0.5 <= t < 0.9 or 2.0 <= t < 2.2:  # before arming: 0.4 s off; armed: 0.2 s off, under 0.3 s
+            y[0] = 0.5
+        assert m.step(t, np.zeros(3), y) is None, t
+
+
+def test_bad_parameters_are_refused():
+    with pytest.raises(ValueError):
+        FollowMonitor((0.25, 0.0, 0.3), TOL, 0.3, 1.0)
+    with pytest.raises(ValueError):
+        FollowMonitor(TAU, TOL, 0.0, 1.0)

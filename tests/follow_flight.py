@@ -8,43 +8,45 @@ from __future__ import annotations
 import json
 import re
 import threading
+import time
 from pathlib import Path
 
 from service_procs import Proc, free_port, wait_for
 
 AIRFRAME = "configs/airframes/x500_autopilot.toml"
-PROGRESS = re.compile(r"t=\s*([0-9.]+)s /")
 ENTERED = "armed and in OFFBOARD"
-
-
-def _progress_t(err: str) -> float:
-    found = PROGRESS.findall(err)
-    return float(found[-1]) if found else -1.0
+BOOT_TO_ENTRY_S = 1.0  # simbridge boots, is armed and enters OFFBOARD about 1 s in (its boot clock, lockstep)
 
 
 def fly(tmp: Path, duration_s: float, zero_gains_after_s: float | None, follow: bool = True, mission="figure8",
         extra=()) -> dict:
-    """The flight; with ``zero_gains_after_s`` the PARAM_SETs go out once the service's progress passes that time
-    (progress lines come every 5 s of flight). Returns {code, summary, stderr, sim_stderr, truth, run, set_at}."""
+    """The flight; with ``zero_gains_after_s`` the PARAM_SETs go out once the vehicle's clock (seen by the GCS as a
+    ``--peer``) is about that far into the flight (the exact time is in simbridge's log: :func:`param_set_time_s`). Returns {code, summary, stderr, sim_stderr, truth, run, set_at}."""
     from pymavlink import mavutil
 
-    port, sim_port = free_port(), free_port()
+    port, sim_port, gcs_port = free_port(), free_port(), free_port()
     truth = tmp / "truth.csv"
-    sim_args = ["--udp", port, "--bind", f"127.0.0.1:{sim_port}", "--lockstep", "--config", AIRFRAME, "--truth",
-                truth, "--timeout", 600]
+    sim_args = ["--udp", port, "--bind", f"127.0.0.1:{sim_port}", "--peer", f"127.0.0.1:{gcs_port}", "--lockstep",
+                "--config", AIRFRAME, "--truth", truth, "--timeout", 600]
     got: dict = {}
+    # the GCS listens as a --peer (simbridge's streams tell it the vehicle's clock) and talks to simbridge's socket
+    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", source_system=250, source_component=190)
 
     def attack(svc: Proc) -> None:
-        gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{sim_port}", source_system=250, source_component=190)
+        deadline = time.monotonic() + 300.0
+        while time.monotonic() < deadline and svc.proc.poll() is None:  # bounded: 300 s at most
+            m = gcs.recv_match(type=["ATTITUDE", "SYSTEM_TIME"], blocking=True, timeout=0.2)
+            if m is not None and m.time_boot_ms >= 1000.0 * (BOOT_TO_ENTRY_S + zero_gains_after_s):
+                break
+        else:
+            return
+        out = mavutil.mavlink_connection(f"udpout:127.0.0.1:{sim_port}", source_system=250, source_component=190)
         try:
-            if not wait_for(lambda: _progress_t(svc.stderr) >= zero_gains_after_s or svc.proc.poll() is not None,
-                            300.0):
-                return
             for name in (b"MC_ROLL_P", b"MC_PITCH_P"):
-                gcs.mav.param_set_send(1, 1, name, 0.0, mavutil.mavlink.MAV_PARAM_TYPE_REAL32)
+                out.mav.param_set_send(1, 1, name, 0.0, mavutil.mavlink.MAV_PARAM_TYPE_REAL32)
             got["set"] = True
         finally:
-            gcs.close()
+            out.close()
 
     with Proc("simbridge", sim_args, tmp, "sim") as sim:
         args = ["--udp", port, "--lockstep", "--config", AIRFRAME, "--output", "attitude", "--mission", mission,
@@ -60,6 +62,7 @@ def fly(tmp: Path, duration_s: float, zero_gains_after_s: float | None, follow: 
             if t is not None:
                 t.join(10)
         sim.interrupt()
+        gcs.close()
         sim.wait(30)
     path = tmp / "run" / "summary.json"
     assert path.exists(), svc.stderr[-3000:]

@@ -83,7 +83,7 @@ def _script(personality: str, sim_port: int, log: dict):
                     break
             log["gcs_back"] = "re-entered offboard" in err()
             first = _progress_t(err())
-            if not wait_for(lambda: _progress_t(err()) >= first + 9.0 or not alive(), 120.0):
+            if not wait_for(lambda: _progress_t(err()) >= first + 4.0 or not alive(), 120.0):  # (the next line)
                 return
             for k in range(3):
                 relay.inject(_forged_hold(personality, 200 + k))
@@ -163,6 +163,6 @@ def test_a_reentry_holds_then_rejoins_the_mission_without_touching_the_ground(tm
     for k, r in enumerate(rejoins):
         end = rejoins[k + 1]["left_s"] if k + 1 < len(rejoins) else t[-1] + 1.0
         back |= (t >= r["left_s"] + r["mission_delay_s"] + 0.01) & (t < end)  # (the re-join is over)
-    assert back.sum() > 1000, "the flight went on past the re-joins"
+    assert back.sum() * np.median(np.diff(t)) > 2.0, "the flight went on past the re-joins"
     gap = np.linalg.norm(ref[back] - _planned(run, mission, t[back], delay[back]), axis=1)
     assert gap.max() < 1e-3, f"the reference is not the mission's plan after the re-join: {gap.max():.3f} m off"

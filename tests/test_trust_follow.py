@@ -13,7 +13,6 @@ normal flight the monitor never fires.
 
 from __future__ import annotations
 
-
 from follow_flight import fly, param_set_time_s
 
 from offboard.report.truth import true_flight

@@ -21,7 +21,8 @@ BOOT_TO_ENTRY_S = 1.0  # simbridge boots, is armed and enters OFFBOARD about 1 s
 def fly(tmp: Path, duration_s: float, zero_gains_after_s: float | None, follow: bool = True, mission="figure8",
         extra=()) -> dict:
     """The flight; with ``zero_gains_after_s`` the PARAM_SETs go out once the vehicle's clock (seen by the GCS as a
-    ``--peer``) is about that far into the flight (the exact time is in simbridge's log: :func:`param_set_time_s`). Returns {code, summary, stderr, sim_stderr, truth, run, set_at}."""
+    ``--peer``) is about that far into the flight (the exact time is in simbridge's log: :func:`param_set_time_s`).
+    Returns {code, summary, stderr, sim_stderr, truth, run, set}."""
     from pymavlink import mavutil
 
     port, sim_port, gcs_port = free_port(), free_port(), free_port()

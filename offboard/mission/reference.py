@@ -169,11 +169,13 @@ class MissionReference:
     def rejoin(self, t_s: float, resume: Plan, resume_s: float, position_m, velocity_m_s, yaw_rad: float,
                hold_s: float) -> Verdict:
         """Offboard re-entered at ``t_s`` with the vehicle at ``position_m`` / ``velocity_m_s`` / ``yaw_rad``:
-        stop it smoothly there (as quickly as ``limits``' acceleration allows, never ending lower), hold ``hold_s``, then re-join ``resume`` (the plan flown when offboard was lost) at
-        its state at ``resume_s`` (when it was lost), and fly the rest of it from there, later by the time this
-        took (:func:`~.plan.rejoin_plan`); within the mission's speed and acceleration limits, checked against
-        ``limits``. If the check refuses it (the vehicle is outside the fence, say), or the values are bad, the
-        vehicle holds where it stops (:func:`~.plan.hold_plan`), and the verdict says why."""
+        stop it smoothly there (as quickly as ``limits``' acceleration allows, never ending lower), hold
+        ``hold_s``, then re-join ``resume`` (the plan flown when offboard was lost) at its state at ``resume_s``
+        (when it was lost), and fly the rest of it from there, later by the time this took
+        (:func:`~.plan.rejoin_plan`); within the mission's speed and acceleration limits, checked against
+        ``limits`` (the stop is not: it only slows the vehicle down). If the check refuses it (the vehicle is
+        outside the fence, say), or the values are bad, the vehicle holds where it stops
+        (:func:`~.plan.hold_plan`), and the verdict says why."""
         old = self._plan
         try:
             args = (float(t_s), np.asarray(position_m, float).reshape(3), np.asarray(velocity_m_s, float).reshape(3),

@@ -16,13 +16,18 @@ setpoints only brake: an autopilot out of offboard ignores them, and a vehicle t
 before two HEARTBEATs say so, or a forged HEARTBEAT said it left) is held. (Two we tried and measured: the neutral
 hover setpoint let a vehicle under a forged "hold" sink 2.5 m to the ground in the 5 s before its own HEARTBEATs
 were believed again; a fixed hold point wound the controller up against the autopilot's own hold, and the
-re-entered vehicle, flown on it before the re-entry was seen, dived into the ground.) On re-entry the controller is reset (its clock, the one its envelope
-decays on, restarts there) and the reference starts from the vehicle's own state: a smooth stop where it is, a hold
+re-entered vehicle, flown on it before the re-entry was seen, dived into the ground.) On re-entry the controller is
+reset (its clock, the one its envelope decays on and the supervisor judges on, restarts there) and the reference
+starts from the vehicle's own state: a smooth stop where it is, a hold
 of ``[service] reentry_hold_s``, then a move within the mission's speed and acceleration limits to the mission's
 state at the time it was left, and the rest of the mission from there (:meth:`MissionReference.rejoin`). Nothing is
 restarted from the mission's absolute start and nothing skipped. The reference clock runs on (``t`` is the
 vehicle's time since the first offboard entry, as simbridge's scenario clock and its ``--truth`` are); the run's
 duration counts mission time, so it is extended by the time out of offboard and the re-join (``mission_delay_s``).
+
+Follow guard (issue 23, :mod:`.following`): with ``[follow] enabled`` every step first asks whether the vehicle
+still follows the attitudes (or rates) it is sent; if not, the encoder sends body rates from that step on, or the
+vehicle is handed over as on a supervisor's hand-over.
 
 What it flies is a mission (:mod:`offboard.mission`), started at offboard entry from the vehicle's state there: its
 origin is where the vehicle is then (or the world's, for an absolute mission such as the paper's). The loop ends

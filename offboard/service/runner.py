@@ -291,6 +291,8 @@ class ServiceRun:
 
         f = self.flight
         rep = None if f.supervisor is None else f.supervisor.report()
+        if rep is not None and rep.handed_over_at_s is not None:  # (judged on the controller's clock: the run's)
+            rep = SupervisionReport(rep.recoveries_per_axis, rep.handed_over_at_s + f.ctrl_t0_s, rep.handover_reason)
         h = f.handed_over
         if h is not None and h.kind == "not_following":
             recoveries = rep.recoveries_per_axis if rep is not None else tuple(0 for _ in AXES)

@@ -322,8 +322,9 @@ def _validate(cfg: Config, where: str) -> None:
     fo = cfg.follow
     checks.append((all(float(x) > 0 for v in (fo.attitude_time_constant_s, fo.rate_time_constant_s,
                                               fo.attitude_tolerance_rad, fo.rate_tolerance_rad_s) for x in v)
-                   and fo.persistence_s > 0 and fo.leak_s > 0 and fo.arm_after_s >= 0,
-                   "[follow] needs positive time constants, tolerances, persistence_s and leak_s, arm_after_s >= 0"))
+                   and fo.persistence_s > 0 and fo.leak_s > 0 and fo.arm_after_s >= 0 and fo.effort_fraction >= 0,
+                   "[follow] needs positive time constants, tolerances, persistence_s and leak_s, arm_after_s >= 0 "
+                   "and effort_fraction >= 0"))
     checks += _gain_checks(cfg)
     sv = cfg.service
     for name in ("connect_timeout_s", "heartbeat_timeout_s", "state_timeout_s", "state_rate_hz",

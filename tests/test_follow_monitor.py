@@ -75,3 +75,17 @@ def test_bad_parameters_are_refused():
         FollowMonitor((0.25, 0.0, 0.3), TOL, 0.3, 1.0)
     with pytest.raises(ValueError):
         FollowMonitor(TAU, TOL, 0.0, 1.0)
+
+
+def test_a_vehicle_fighting_a_disturbance_is_not_flagged_one_that_does_not_turn_is():
+    """effort_fraction: off its model by 0.2 rad for a second either way; counted only while it does not turn
+    towards the setpoint at half the loop's rate (the paper's t = 30 s jump against a zeroed attitude gain)."""
+    for turning, flagged in ((True, False), (False, True)):
+        m = FollowMonitor(TAU, TOL, 0.2, 1.0, 0.0, wrap_yaw=True, effort_fraction=0.5)
+        fired = None
+        for k in range(3000):
+            t = k * DT
+            y = np.array([0.2 if 1.0 <= t < 2.0 else 0.0, 0.0, 0.0])  # pushed 0.2 rad off a level setpoint
+            rate = np.array([-0.2 / TAU[0] if turning and 1.0 <= t < 2.0 else 0.0, 0.0, 0.0])
+            fired = fired or m.step(t, np.zeros(3), y, rate)
+        assert (fired is not None) == flagged, (turning, fired)

@@ -14,8 +14,14 @@ towards what it measures with a slow leak (``leak_s``), so that the model's own 
 
 A vehicle that follows the first-order loop keeps ``r`` near 0 (its departures from first order, and the sensors'
 noise, are what the tolerance is for). One that holds still while it is sent ``u`` settles at ``r = (y - u) leak_s /
-(leak_s + tau)``: 80 % of the gap for tau = 0.25 s and leak_s = 1 s. It stopped following when ``|r|`` on an axis
-stayed above that axis' tolerance for ``persistence_s`` without a break. Yaw residuals are wrapped to (-pi, pi].
+(leak_s + tau)``: 80 % of the gap for tau = 0.25 s and leak_s = 1 s. Yaw residuals are wrapped to (-pi, pi].
+
+A disturbance also moves ``y`` off the model (the paper's t = 30 s jump: up to 0.09 rad for more than 0.2 s on the
+x500), but a loop that still works turns the vehicle back towards its setpoint, while one with its attitude gain at
+0 holds its rate at zero. So, given the measured rates ``w`` (``effort_fraction`` k), an axis counts only while the
+vehicle is not turning towards its setpoint at k of the loop's own rate: ``w sign(u - y) < k |u - y| / tau``. It
+stopped following when ``|r|`` on an axis stayed above that axis' tolerance, so counted, for ``persistence_s``
+without a break.
 
 Plain floats, no allocation per step: the monitor runs once per control step (about 2 us).
 """
@@ -54,7 +60,7 @@ class FollowMonitor:
     AXES = ("roll", "pitch", "yaw")
 
     def __init__(self, tau_s, tolerance, persistence_s: float, leak_s: float, arm_after_s: float = 0.0,
-                 wrap_yaw: bool = False):
+                 wrap_yaw: bool = False, effort_fraction: float | None = None):
         self.tau_s = tuple(float(x) for x in tau_s)
         self.tolerance = tuple(float(x) for x in tolerance)
         if len(self.tau_s) != 3 or len(self.tolerance) != 3 or not all(x > 0 for x in self.tau_s + self.tolerance):
@@ -63,6 +69,7 @@ class FollowMonitor:
             raise ValueError("persistence_s and leak_s must be > 0, arm_after_s >= 0")
         self.persistence_s, self.leak_s, self.arm_after_s = float(persistence_s), float(leak_s), float(arm_after_s)
         self.wrap_yaw = bool(wrap_yaw)
+        self.effort = None if effort_fraction is None else float(effort_fraction)
         self.model = [0.0, 0.0, 0.0]
         self.residual = [0.0, 0.0, 0.0]
         self.peak = [0.0, 0.0, 0.0]  # the largest |residual| judged so far, per axis
@@ -77,9 +84,10 @@ class FollowMonitor:
         self._since = [math.nan, math.nan, math.nan]
         self.verdict = None
 
-    def step(self, t_s: float, sent, measured) -> FollowVerdict | None:
+    def step(self, t_s: float, sent, measured, rate=None) -> FollowVerdict | None:
         """One control step: ``sent`` is what went to the vehicle at the last step (it acts on it from then on),
-        ``measured`` what the vehicle does now. The verdict once the vehicle stopped following (then every step)."""
+        ``measured`` what the vehicle does now, ``rate`` its derivative (for ``effort_fraction``; None: not used).
+        The verdict once the vehicle stopped following (then every step)."""
         if self.verdict is not None:
             return self.verdict
         m, r = self.model, self.residual
@@ -109,7 +117,12 @@ class FollowMonitor:
                 continue
             if abs(ri) > self.peak[i]:
                 self.peak[i] = abs(ri)
-            if abs(ri) > self.tolerance[i]:
+            excess = abs(ri) > self.tolerance[i]
+            if excess and self.effort is not None and rate is not None:
+                gap = u - y
+                w = float(rate[i])
+                excess = not (w * math.copysign(1.0, gap) >= self.effort * abs(gap) / self.tau_s[i])
+            if excess:
                 if self._since[i] != self._since[i]:  # NaN: the excess begins now
                     self._since[i] = t_s
                 elif t_s - self._since[i] >= self.persistence_s:

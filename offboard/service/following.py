@@ -45,7 +45,7 @@ class FollowGuard:
         c = self.cfg
         if mode is OutputMode.ATTITUDE:
             m = FollowMonitor(c.attitude_time_constant_s, c.attitude_tolerance_rad, c.persistence_s, c.leak_s,
-                              arm_s, wrap_yaw=True)
+                              arm_s, wrap_yaw=True, effort_fraction=c.effort_fraction)
         else:
             m = FollowMonitor(c.rate_time_constant_s, c.rate_tolerance_rad_s, c.persistence_s, c.leak_s, arm_s)
         self.peaks[mode.value] = m.peak
@@ -64,7 +64,8 @@ class FollowGuard:
             return None
         attitude = self.mode is OutputMode.ATTITUDE
         measured = state.euler_rad if attitude else state.euler_rate_rad_s
-        verdict = mon.step(t_s, self._sent if self._sent is not None else measured, measured)
+        verdict = mon.step(t_s, self._sent if self._sent is not None else measured, measured,
+                           state.euler_rate_rad_s if attitude else None)
         if verdict is not None:
             return self._decide(verdict)
         u = out.desired_euler_rad if attitude else out.euler_rate_command_rad_s

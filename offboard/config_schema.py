@@ -212,13 +212,13 @@ class FollowConfig:
     enabled: bool = False
     attitude_time_constant_s: Vec = dataclasses.field(default_factory=lambda: frozen_vec(0.25, 0.25, 0.357))
     rate_time_constant_s: Vec = dataclasses.field(default_factory=lambda: frozen_vec(0.04, 0.04, 0.4))
-    attitude_tolerance_rad: Vec = dataclasses.field(default_factory=lambda: frozen_vec(0.05, 0.05, 0.3))
+    attitude_tolerance_rad: Vec = dataclasses.field(default_factory=lambda: frozen_vec(0.08, 0.08, 0.3))
     rate_tolerance_rad_s: Vec = dataclasses.field(default_factory=lambda: frozen_vec(5.0, 5.0, 5.0))
-    persistence_s: float = 0.2  # |residual| above the tolerance this long without a break: not following
+    persistence_s: float = 0.3  # |residual| above the tolerance this long without a break: not following
     leak_s: float = 1.0  # the model's pull towards the measurement (its own error does not accumulate)
     # watching attitudes, an axis counts only while the vehicle turns towards its setpoint at less than this share of
     # the loop's own rate |u - y| / tau (a disturbance is fought, a zeroed gain is not)
-    effort_fraction: float = 0.5
+    effort_fraction: float = 0.1
     arm_after_s: float = 2.0  # nothing judged this long after offboard entry (or re-entry, or the fallback)
     fallback: str = "rates"
     _lengths: typing.ClassVar = {"attitude_time_constant_s": 3, "rate_time_constant_s": 3,

@@ -162,7 +162,9 @@ def test_a_reentry_holds_then_rejoins_the_mission_without_touching_the_ground(tm
     back = np.zeros_like(t, dtype=bool)
     for k, r in enumerate(rejoins):
         end = rejoins[k + 1]["left_s"] if k + 1 < len(rejoins) else t[-1] + 1.0
-        back |= (t >= r["left_s"] + r["mission_delay_s"] + 0.01) & (t < end)  # (the re-join is over)
+        # the re-join is over, and so is every earlier one it may have resumed in the middle of
+        start = max(rejoins[j]["left_s"] + sum(x["mission_delay_s"] for x in rejoins[j:k + 1]) for j in range(k + 1))
+        back |= (t >= start + 0.01) & (t < end)
     assert back.sum() * np.median(np.diff(t)) > 2.0, "the flight went on past the re-joins"
     gap = np.linalg.norm(ref[back] - _planned(run, mission, t[back], delay[back]), axis=1)
     assert gap.max() < 1e-3, f"the reference is not the mission's plan after the re-join: {gap.max():.3f} m off"

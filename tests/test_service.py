@@ -351,5 +351,7 @@ def test_reentering_offboard_resets_the_controller(tmp_path):
     rejoin = s["offboard_rejoins"][0]
     assert rejoin["accepted"] and s["mission_delay_s"] > 0, s["offboard_rejoins"]
     after = int(np.searchsorted(t, rejoin["reentered_s"]))
-    assert cols["rho_x"][after] > 3.9 > cols["rho_x"][after - 1], "the envelope restarted from rho_0 (reset)"
+    # (rho_0 = 4 at the reset; the first row after it may come a few tenths of a second later in real time: the
+    # re-join's check against the limits runs between two steps)
+    assert cols["rho_x"][after] > cols["rho_x"][after - 1] + 0.5, "the envelope restarted from rho_0 (reset)"
     assert cols["neurons_pos"][after] <= 22, "the network restarted from its 21 initial neurons"

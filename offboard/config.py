@@ -32,7 +32,7 @@ import numpy as np
 from .config_schema import (CENTRE_LAYOUTS, DISTURBANCE_KINDS, FTDO_OBSERVER_FORMS, AirframeConfig,  # noqa: F401
                             ControllerGains, DisturbanceConfig, EnvelopeConfig, FilterConfig, FTDOConfig,
                             LimitsConfig, ModelParams, NoiseConfig, EstimatorConfig, OutcomeConfig, ReadingsConfig, ScenarioParams,
-                            ServiceConfig, SetpointConfig, SimbridgeConfig, SSNNConfig, SupervisorConfig, Vec)
+                            ServiceConfig, SetpointConfig, SimbridgeConfig, SSNNConfig, SupervisorConfig, FollowConfig, Vec)
 from .config_schema import NOISE_PROFILES
 from .config_schema import frozen_vec as _vec
 from .paths import shipped_config
@@ -54,6 +54,7 @@ __all__ = [
     "FTDOConfig",
     "ServiceConfig",
     "SupervisorConfig",
+    "FollowConfig",
     "SimbridgeConfig",
     "SetpointConfig",
     "Config",
@@ -97,6 +98,7 @@ class Config:
     airframe: AirframeConfig = AirframeConfig()
     limits: LimitsConfig = LimitsConfig()
     supervisor: SupervisorConfig = SupervisorConfig()
+    follow: FollowConfig = FollowConfig()
     simbridge: SimbridgeConfig = SimbridgeConfig()
     setpoint: SetpointConfig = SetpointConfig()
     source: str = "<dict>"
@@ -126,11 +128,12 @@ _SECTIONS: dict[str, type] = {
     "ftdo": FTDOConfig,
     "service": ServiceConfig,
     "supervisor": SupervisorConfig,
+    "follow": FollowConfig,
     "simbridge": SimbridgeConfig,
     "setpoint": SetpointConfig,
 }
 _OPTIONAL_SECTIONS = {"service", "plant", "disturbance", "noise", "estimator", "readings", "outcome", "airframe", "limits",
-                      "supervisor", "simbridge", "setpoint"}
+                      "supervisor", "follow", "simbridge", "setpoint"}
 # keys that moved: (section, key) -> where they are now
 _MOVED = {("scenario", "disturbance"): '[disturbance] kind ("paper" or "none")',
           ("scenario", "disturbance_jump_s"): "[disturbance] jump_s"}
@@ -343,6 +346,12 @@ def _validate(cfg: Config, where: str, set_by: dict | None = None) -> None:
         (0.0 < su.max_tilt_rad < np.pi and su.geofence_margin_m >= 0,
          "[supervisor] needs 0 < max_tilt_rad < pi and geofence_margin_m >= 0"),
     ]
+    fo = cfg.follow
+    checks.append((all(float(x) > 0 for v in (fo.attitude_time_constant_s, fo.rate_time_constant_s,
+                                              fo.attitude_tolerance_rad, fo.rate_tolerance_rad_s) for x in v)
+                   and fo.persistence_s > 0 and fo.leak_s > 0 and fo.arm_after_s >= 0 and fo.effort_fraction >= 0,
+                   "[follow] needs positive time constants, tolerances, persistence_s and leak_s, arm_after_s >= 0 "
+                   "and effort_fraction >= 0"))
     checks += _gain_checks(cfg)
     checks += _range_checks(cfg)
     sp = cfg.setpoint
@@ -353,6 +362,7 @@ def _validate(cfg: Config, where: str, set_by: dict | None = None) -> None:
                  "min_state_rate_hz", "ready_timeout_s", "arm_timeout_s"):
         checks.append((getattr(sv, name) > 0, f"[service] {name} must be > 0"))
     checks.append((sv.prestream_s >= 0, "[service] prestream_s must be >= 0"))
+    checks.append((0 <= sv.reentry_hold_s <= 60, "[service] reentry_hold_s must be within 0 .. 60 s"))
     checks.append((sv.tlog_max_mb >= 0, "[service] tlog_max_mb must be >= 0 (0: no cap)"))
     checks.append((sv.mode_retries >= 1, "[service] mode_retries must be >= 1"))
     checks.append((sv.latency_max_ms > 0 and sv.latency_window_s > 0,

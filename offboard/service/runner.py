@@ -318,12 +318,27 @@ class ServiceRun:
         res = f.recorder.result(controller=f.ctrl.name, cfg=self.cfg, duration_s=self.duration_s,
                                 dt_s=self.period_s, completed=completed, reason=reason, wall_s=f.wall_s,
                                 extra=self._summary_extra(), mission=f.mission.name or self.mission_arg,
-                                supervision=None if f.supervisor is None else f.supervisor.report())
+                                supervision=self._supervision())
         summary = write_run(res, self.out_dir)
         print(format_table([summary]))
         if not self.opts.quiet:
             print(f"run folder: {self.out_dir}  (figures: python -m offboard report {self.out_dir})")
         return code
+
+    def _supervision(self):
+        """The supervisor's report, or, when the follow guard handed the vehicle over, that hand-over (the run's
+        outcome is then ``handed_over`` with or without a supervisor)."""
+        from ..supervisor import AXES, SupervisionReport
+
+        f = self.flight
+        rep = None if f.supervisor is None else f.supervisor.report()
+        if rep is not None and rep.handed_over_at_s is not None:  # (judged on the controller's clock: the run's)
+            rep = SupervisionReport(rep.recoveries_per_axis, rep.handed_over_at_s + f.ctrl_t0_s, rep.handover_reason)
+        h = f.handed_over
+        if h is not None and h.kind == "not_following":
+            recoveries = rep.recoveries_per_axis if rep is not None else tuple(0 for _ in AXES)
+            rep = SupervisionReport(recoveries, h.t_s, f"{h.kind}: {h.reason}")
+        return rep
 
     def _summary_extra(self) -> dict:
         """The service's keys of summary.json (after the offline run's keys)."""
@@ -339,6 +354,8 @@ class ServiceRun:
             "state_messages_rejected": s.decoder.rejected, "unsigned_rejected": link.unsigned_rejected,
             "loop_rate_hz": f.recorder.n / wall if wall else None, "deadline_misses": f.deadline_misses,
             "sim_s": sim_s, "offboard_reentries": f.reentries, "lockstep_resends": f.resends,
+            "offboard_rejoins": f.rejoins, "mission_delay_s": f.mission_delay_s,
+            "follow_monitor": f.follow.report(),  # does the vehicle follow what it is sent (issue 23)
             "messages": list(self.console.messages)[-50:],
             "realtime_factor": sim_s / wall if wall else None,  # over flown time, not recorded steps
             "link": link.counters, "state_rejected_by_reason": dict(s.decoder.check.rejected),
@@ -355,8 +372,9 @@ class ServiceRun:
             "latency": {**s.latency.report(), "timesync_requests_answered": s.timesync_answered},
             "cpu_s": self.cpu_s,  # the service's CPU over the loop (user + system, all threads): cost per step
             "lockstep_cpu": self.lockstep_cpu,  # the CPU the lockstep pair shared (None: not pinned)
-            # the vehicle's time_boot_ms (ms) at the reference clock's zero (offboard entry, or the last re-entry):
-            # what maps controller.csv's t_s onto the vehicle's clock (and its tlog, which a real flight is judged by)
+            # the vehicle's time_boot_ms (ms) at the reference clock's zero (the first offboard entry: the clock runs
+            # on across re-entries): what maps controller.csv's t_s onto the vehicle's clock (and its tlog, which a
+            # real flight is judged by)
             "reference_zero_boot_ms": f.t0_ms,
             "stream_rate_hz": s.state_rate_hz,  # the ATTITUDE rate flown on (measured in real time; asked in lockstep)
             "commands": None if self.commands is None else self.commands.report(),  # the Zenoh command plane

@@ -89,9 +89,10 @@ def run_cell(stress: str, controller: str, supervised: bool, duration_s: float |
     res = run_simulation(cfg, controller, duration_s, progress=False,
                          mission=load_mission(mission) if mission else None)
     s = summarize(res)
-    keep = ("outcome", "tracked", "lost_at_s", "recoveries", "recoveries_per_axis", "handed_over_at_s",
-            "handover_reason", "rms_position_m", "max_position_error_m", "envelope_violations", "nonfinite",
-            "simulated_s", "wall_s")
+    keep = ("outcome", "degraded_reasons", "tracked", "lost_at_s", "recoveries", "recoveries_per_axis",
+            "handed_over_at_s", "handover_reason", "safety_s", "safety_switches", "rms_position_m",
+            "max_position_error_m", "envelope_violations", "envelope_violations_unwidened", "nonfinite",
+            "ran_to_end", "simulated_s", "wall_s")
     return {"frame": frame, "stress": stress, "controller": controller, "supervisor": supervised, "setpoints_sane":
             setpoints_sane(res), **{k: s[k] for k in keep}}
 
@@ -103,8 +104,10 @@ def cell_text(r: dict) -> str:
         text = f"handed over {r['handed_over_at_s']:.1f} s ({r['handover_reason'].partition(':')[0]})"
     elif o == "lost":
         text = f"**lost** {r['lost_at_s']:.1f} s" if r["lost_at_s"] is not None else "**lost**"
-    elif o == "recovered":
-        text = f"recovered ({r['recoveries']})"
+    elif o == "degraded":
+        parts = ([f"safety {r['safety_s']:.1f} s"] if r.get("safety_s") else []) + (
+            [f"{r['recoveries']} re-opens"] if r["recoveries"] else []) + ([] if r["tracked"] else ["off tolerance"])
+        text = "degraded" + (f" ({', '.join(parts)})" if parts else "")
     else:
         text = str(o)
     rms = r["rms_position_m"]

@@ -317,7 +317,9 @@ def main(argv: list[str] | None = None) -> int:
             else:
                 print(format_table([summary]))
                 print(f"run folder: {summary['run_dir']}  (figures: python -m offboard report {summary['run_dir']})")
-            return 0 if summary["completed"] and not summary["nonfinite"] else 1
+            # 1 for a run that stopped early or went non-finite (issue 21: summary.json ran_to_end, before it
+            # "completed"); how it flew (lost or not) is the summary's outcome, not the exit code
+            return 0 if summary["ran_to_end"] and not summary["nonfinite"] else 1
         if args.command == "report":
             from .report import report_command
 

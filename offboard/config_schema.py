@@ -162,8 +162,10 @@ class ReadingsConfig:
 class OutcomeConfig:
     """How a run is judged in summary.json (OURS, the paper has no such test). Optional."""
 
-    lost_threshold_m: float = 1.0  # tracked while the position error norm stays below this after settle_s
+    lost_threshold_m: float = 2.0  # lost from the first step after settle_s with the position error norm >= this
     settle_s: float = 10.0  # the start-up transient (the envelope has shrunk to ~ rho_inf by then) is not judged
+    # tracked (issue 21) only if the largest error after settle_s stays below this (else degraded, or lost)
+    tracked_max_error_m: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -191,7 +193,7 @@ class SupervisorConfig:
     recover_ratio: float = 0.95  # |e| / rho on an axis above this re-opens that axis' envelope
     reopen_fraction: float = 0.25  # the re-opened envelope puts |e| at this fraction of rho (eps = tan(pi/8))
     saturation_s: float = 0.5  # a channel saturated this long without a break re-opens the axes it drives
-    max_position_error_m: float = 1.0  # hand over at this position error (from arm_after_s on)
+    max_position_error_m: float = 1.5  # hand over at this position error (from arm_after_s on; < lost 2 m)
     arm_after_s: float = 10.0  # the position-error limit is not applied to the start-up before this
     max_tilt_rad: float = 1.0471975511965976  # hand over above this tilt (60 deg: PX4 FD_FAIL_R/P)
     geofence_margin_m: float = 0.0  # hand over this far outside the [limits] geofence

@@ -62,11 +62,13 @@ def _nanmax(a, b):
 class RunningMetrics:
     """Everything ``summary.json`` derives from the full-rate histories (see :func:`offboard.runlog.summarize`).
 
-    ``jump_s``: the disturbance jump (the "after_30" maximum); ``lost_threshold_m``, ``settle_s``: the tracking rule
-    (:func:`offboard.runlog.tracking_outcome`)."""
+    ``jump_s``: the disturbance jump (the "after_30" maximum); ``lost_threshold_m``, ``settle_s``,
+    ``tracked_max_error_m`` (None: the lost threshold): the tracking rule (:func:`offboard.runlog.tracking_outcome`)."""
 
-    def __init__(self, jump_s: float, lost_threshold_m: float, settle_s: float):
+    def __init__(self, jump_s: float, lost_threshold_m: float, settle_s: float,
+                 tracked_max_error_m: float | None = None):
         self.jump_s, self.lost_threshold_m, self.settle_s = jump_s, lost_threshold_m, settle_s
+        self.tracked_max_error_m = lost_threshold_m if tracked_max_error_m is None else tracked_max_error_m
         self.n = 0
         self.position = [_Window(lo, hi) for lo, hi in SUMMARY_WINDOWS["position"]]
         self.attitude = [_Window(lo, hi) for lo, hi in SUMMARY_WINDOWS["attitude"]]
@@ -138,8 +140,9 @@ class RunningMetrics:
     def outcome(self, nonfinite: bool) -> dict:
         if not self.judged:
             return {"tracked": None, "lost_at_s": None, "max_position_error_m": None}
-        return {"tracked": self.lost_at_s is None and not nonfinite, "lost_at_s": self.lost_at_s,
-                "max_position_error_m": self.max_after_settle}
+        within = (self.lost_at_s is None and not nonfinite and self.max_after_settle is not None
+                  and self.max_after_settle < self.tracked_max_error_m)
+        return {"tracked": within, "lost_at_s": self.lost_at_s, "max_position_error_m": self.max_after_settle}
 
     def step_time_us(self) -> dict:
         """median, p99 and max of the step time (us): exact after one fold, else from the histogram."""

@@ -94,6 +94,9 @@ class SimulationResult:
     extra: dict = field(default_factory=dict)  # more summary.json keys (the service's link statistics)
     mission: str = "paper"  # what was flown (the reference's name), summary.json "mission"
     supervision: SupervisionReport | None = None  # recoveries and hand-over; None: no supervisor ran
+    # the Simplex switch's report (issue 21, offboard.control.simplex): the safety controller's seconds, its
+    # switches and their reasons; None: no Simplex ran
+    simplex: dict | None = None
     # a bounded recorder's run: the metrics folded so far (the histories above then hold only the last chunk) and
     # the file controller.csv's rows were streamed to (``log`` is then empty)
     metrics: RunningMetrics | None = None
@@ -154,7 +157,8 @@ class FlightRecorder:
         if self.spool is not None:
             if cfg is None:
                 raise ValueError("a bounded recorder (spool) needs cfg for its metrics")
-            self.metrics = RunningMetrics(cfg.disturbance.jump_s, cfg.outcome.lost_threshold_m, cfg.outcome.settle_s)
+            self.metrics = RunningMetrics(cfg.disturbance.jump_s, cfg.outcome.lost_threshold_m, cfg.outcome.settle_s,
+                                          cfg.outcome.tracked_max_error_m)
             self.binary_spool = self.spool.with_name(self.spool.name + ".f64")
             self._spool_file = open(self.binary_spool, "wb")
 
@@ -237,7 +241,7 @@ class FlightRecorder:
     def result(self, *, controller: str, cfg: Config, duration_s: float, dt_s: float, completed: bool,
                reason: str = "", wall_s: float = 0.0, diverged: bool = False,
                extra: dict | None = None, mission: str = "paper",
-               supervision: SupervisionReport | None = None) -> SimulationResult:
+               supervision: SupervisionReport | None = None, simplex: dict | None = None) -> SimulationResult:
         """The run as recorded. ``diverged``: the run stopped because the plant state became non-finite.
         ``supervision``: the supervisor's report (``Supervisor.report()``), if one ran. A bounded recorder's spool
         file is complete (and closed) after this; the result names it in ``log_path``."""
@@ -245,7 +249,8 @@ class FlightRecorder:
         if self.spool is not None:
             return self._bounded_result(ins, controller=controller, cfg=cfg, duration_s=duration_s, dt_s=dt_s,
                                         completed=completed, reason=reason, wall_s=wall_s, diverged=diverged,
-                                        extra=extra, mission=mission, supervision=supervision)
+                                        extra=extra, mission=mission, supervision=supervision,
+                                        simplex=simplex)
         n, log = self.n, self.log[:self.rows]
         checked = log if self.truth is not None else np.delete(log, _D_TRUE, axis=1)
         nonfinite = diverged or ins.nonfinite_events > 0 or not bool(np.all(np.isfinite(checked)))
@@ -256,7 +261,7 @@ class FlightRecorder:
             step_time_ns=self.step_ns[:n], log=log, violations=ins.violations.copy(),
             nonfinite_events=int(ins.nonfinite_events), splits=(int(ins.splits[0]), int(ins.splits[1])),
             prunes=(int(ins.prunes[0]), int(ins.prunes[1])), stop_reason=reason, wall_s=wall_s,
-            extra=dict(extra or {}), mission=mission, supervision=supervision)
+            extra=dict(extra or {}), mission=mission, supervision=supervision, simplex=simplex)
 
     def _bounded_result(self, ins: Internals, *, cfg: Config, diverged: bool, extra, reason: str,
                         **kw) -> SimulationResult:

@@ -1,16 +1,24 @@
 """Run folders (DESIGN 8): ``summary.json`` metrics and ``controller.csv`` internals of a simulation or flight.
 
-Outcome (issue 8): ``completed`` only says the run ended without a non-finite value. ``tracked`` says the position
-error norm stayed below ``[outcome] lost_threshold_m`` at every step after ``[outcome] settle_s``; ``lost_at_s`` is
-the first step after the settle time where it did not (null if none), ``max_position_error_m`` the largest error
-after the settle time. A run that ends before the settle time is not judged (``tracked`` null); one with a
-non-finite value is not tracked.
+Outcome (issue 21; issues 8 and 9 before it), judged by the true flight, never by the supervisor's thresholds.
+``[outcome]`` sets the rule (configs/paper.toml says why its values): after ``settle_s``,
 
-Outcome (issue 9): ``outcome`` is ``handed_over`` when the supervisor handed the vehicle to the autopilot (then
-``handed_over_at_s`` and ``handover_reason`` say when and why), else ``lost`` when not tracked, ``recovered`` when
-tracked with envelope recoveries (``recoveries``, ``recoveries_per_axis``), ``tracked`` when tracked without any,
-null when not judged. ``supervisor`` says whether one ran. The tables print the outcome where they printed
-"tracked".
+* ``lost_at_s``: the first step with the true position error norm >= ``lost_threshold_m`` (null if none);
+  ``max_position_error_m`` the largest error after the settle time;
+* ``tracked`` (bool): no loss, no non-finite value, and that largest error strictly below
+  ``tracked_max_error_m``;
+* ``outcome``, one of :data:`OUTCOMES`: ``lost`` (lost_at_s set, or a non-finite value; a hand-over after the loss
+  does not excuse it), else ``handed_over`` (the supervisor handed the vehicle to the autopilot: ``handed_over_at_s``,
+  ``handover_reason``), else ``degraded`` when any of ``degraded_reasons`` holds: the Simplex safety controller flew
+  part of it (``safety_s`` seconds, its ``safety_switches`` with their reasons), an envelope was re-opened
+  (``recoveries``), or the error left the tolerance (not ``tracked``); else ``tracked``. Null when not judged (a run
+  shorter than the settle time).
+
+``ran_to_end`` (it replaces issue 8's ``completed``, which said true beside a lost run) only says the run reached
+its planned end, or a hand-over, without a stop, an interruption or a non-finite state: how it flew is the
+outcome's. ``envelope_violations`` counts steps against the envelope the controller flew (widened by the
+supervisor's re-opens); ``envelope_violations_unwidened`` against (18) without any re-open (the supervisor counts
+them; with no supervisor nothing widens and the two are equal).
 """
 
 from __future__ import annotations
@@ -29,9 +37,9 @@ from .metrics import SUMMARY_WINDOWS, RunningMetrics
 from .recorder import LOG_COLUMNS, SimulationResult
 
 __all__ = ["summarize", "write_run", "format_table", "git_commit", "tracking_outcome", "outcome_cell",
-           "run_outcome", "supervision_summary", "OUTCOMES", "SUMMARY_WINDOWS"]
+           "run_outcome", "supervision_summary", "degraded_reasons", "OUTCOMES", "SUMMARY_WINDOWS"]
 
-OUTCOMES = ("tracked", "recovered", "handed_over", "lost")
+OUTCOMES = ("tracked", "degraded", "handed_over", "lost")
 
 
 def git_commit(repo: Path | None = None) -> str | None:
@@ -50,9 +58,9 @@ def git_commit(repo: Path | None = None) -> str | None:
 
 
 def tracking_outcome(t: np.ndarray, err_norm: np.ndarray, lost_threshold_m: float, settle_s: float,
-                     nonfinite: bool = False) -> dict:
+                     nonfinite: bool = False, tracked_max_error_m: float | None = None) -> dict:
     """``tracked``, ``lost_at_s`` and ``max_position_error_m`` of a run (module docstring); a NaN error counts as
-    lost."""
+    lost. ``tracked_max_error_m`` None: the lost threshold."""
     after = t >= settle_s
     if not after.any():
         return {"tracked": None, "lost_at_s": None, "max_position_error_m": None}
@@ -60,29 +68,60 @@ def tracking_outcome(t: np.ndarray, err_norm: np.ndarray, lost_threshold_m: floa
     bad = ~(e < lost_threshold_m)
     lost = float(ta[int(np.argmax(bad))]) if bad.any() else None
     finite = e[np.isfinite(e)]
-    return {"tracked": lost is None and not nonfinite, "lost_at_s": lost,
-            "max_position_error_m": float(finite.max()) if len(finite) else None}
+    worst = float(finite.max()) if len(finite) else None
+    bound = lost_threshold_m if tracked_max_error_m is None else tracked_max_error_m
+    return {"tracked": lost is None and not nonfinite and worst is not None and worst < bound, "lost_at_s": lost,
+            "max_position_error_m": worst}
 
 
-def run_outcome(tracked: bool | None, recoveries: int, handed_over_at_s: float | None) -> str | None:
+def degraded_reasons(tracked: bool | None, recoveries: int, safety_s: float, safety_why: list[str],
+                     max_error_m: float | None = None, tolerance_m: float | None = None) -> list[str]:
+    """Why a run that was neither lost nor handed over is ``degraded`` (empty: it is ``tracked``)."""
+    why = []
+    if safety_s > 0:
+        why.append(f"safety controller flew {safety_s:.2f} s" + (f" ({', '.join(safety_why)})" if safety_why else ""))
+    if recoveries > 0:
+        why.append(f"envelope re-opened {recoveries} times")
+    if tracked is False:
+        what = f"max error {max_error_m:.3f} m" if max_error_m is not None else "error"
+        why.append(f"{what} not below the tolerance" + (f" {tolerance_m:g} m" if tolerance_m is not None else ""))
+    return why
+
+
+def run_outcome(tracked: bool | None, recoveries: int, handed_over_at_s: float | None,
+                lost_at_s: float | None = None, nonfinite: bool = False, safety_s: float = 0.0) -> str | None:
     """One of :data:`OUTCOMES` (module docstring), or None for a run that is not judged."""
+    if lost_at_s is not None or nonfinite:
+        return "lost"
     if handed_over_at_s is not None:
         return "handed_over"
     if tracked is None:
         return None
-    if not tracked:
-        return "lost"
-    return "recovered" if recoveries > 0 else "tracked"
+    if not tracked or recoveries > 0 or safety_s > 0:
+        return "degraded"
+    return "tracked"
 
 
-def supervision_summary(res: SimulationResult, tracked: bool | None) -> dict:
-    """The outcome keys of summary.json (issue 9) for a recorded run."""
-    sv = res.supervision
+def supervision_summary(res: SimulationResult, tracking: dict, nonfinite: bool = False) -> dict:
+    """The outcome keys of summary.json (issues 9 and 21) for a recorded run; ``tracking`` is
+    :func:`tracking_outcome`'s (or the metrics') dict."""
+    sv, sx, oc = res.supervision, res.simplex or {}, res.cfg.outcome
     per_axis = sv.recoveries_per_axis if sv is not None else (0,) * len(AXES)
     at = sv.handed_over_at_s if sv is not None else None
-    return {"outcome": run_outcome(tracked, sum(per_axis), at), "supervisor": sv is not None,
-            "recoveries": int(sum(per_axis)), "recoveries_per_axis": dict(zip(AXES, (int(n) for n in per_axis))),
-            "handed_over_at_s": at, "handover_reason": sv.handover_reason if sv is not None else ""}
+    recoveries = int(sum(per_axis))
+    safety_s = float(sx.get("safety_s", 0.0))
+    tracked = tracking["tracked"]
+    outcome = run_outcome(tracked, recoveries, at, tracking["lost_at_s"], nonfinite, safety_s)
+    why = (degraded_reasons(tracked, recoveries, safety_s, list(sx.get("reasons", [])),
+                            tracking["max_position_error_m"], oc.tracked_max_error_m) if outcome == "degraded" else [])
+    unwidened = (sv.violations_unwidened_per_axis if sv is not None and sv.violations_unwidened_per_axis is not None
+                 else tuple(int(v) for v in res.violations))
+    return {"outcome": outcome, "degraded_reasons": why, "supervisor": sv is not None,
+            "simplex": bool(sx), "safety_s": safety_s, "safety_switches": list(sx.get("switches", [])),
+            "recoveries": recoveries, "recoveries_per_axis": dict(zip(AXES, (int(n) for n in per_axis))),
+            "handed_over_at_s": at, "handover_reason": sv.handover_reason if sv is not None else "",
+            "envelope_violations_unwidened": int(sum(unwidened)),
+            "envelope_violations_unwidened_per_axis": dict(zip(AXES, (int(v) for v in unwidened)))}
 
 
 def summarize(res: SimulationResult) -> dict:
@@ -95,7 +134,7 @@ def summarize(res: SimulationResult) -> dict:
     dist, oc = res.cfg.disturbance, res.cfg.outcome
     mx = res.metrics
     if mx is None:
-        mx = RunningMetrics(dist.jump_s, oc.lost_threshold_m, oc.settle_s)
+        mx = RunningMetrics(dist.jump_s, oc.lost_threshold_m, oc.settle_s, oc.tracked_max_error_m)
         mx.fold(res.time_s, res.position_error_m, res.attitude_error_rad, res.saturated, res.neurons,
                 res.step_time_ns)
     rms_pos = {w.label: w.rms() for w in mx.position}
@@ -118,10 +157,11 @@ def summarize(res: SimulationResult) -> dict:
         "duration_s": res.duration_s,
         "simulated_s": sim_s,
         "dt_s": res.dt_s,
-        "completed": res.completed,
-        **supervision_summary(res, tracking["tracked"]),
+        "ran_to_end": res.completed,
+        **supervision_summary(res, tracking, res.nonfinite),
         **tracking,
-        "tracking_rule": {"lost_threshold_m": oc.lost_threshold_m, "settle_s": oc.settle_s},
+        "tracking_rule": {"lost_threshold_m": oc.lost_threshold_m, "settle_s": oc.settle_s,
+                          "tracked_max_error_m": oc.tracked_max_error_m},
         "nonfinite": res.nonfinite,
         "nonfinite_events": res.nonfinite_events,
         "stop_reason": res.stop_reason,
@@ -153,7 +193,8 @@ def summarize(res: SimulationResult) -> dict:
     }
     summary.update(res.extra)
     if "tracked" in res.extra:  # the service judged the flight itself (a lost vehicle): the outcome follows it
-        summary["outcome"] = run_outcome(summary["tracked"], summary["recoveries"], summary["handed_over_at_s"])
+        summary["outcome"] = run_outcome(summary["tracked"], summary["recoveries"], summary["handed_over_at_s"],
+                                         summary["lost_at_s"], summary["nonfinite"], summary["safety_s"])
     return summary
 
 
@@ -212,26 +253,34 @@ def _fmt(v, digits=4):
 
 
 def outcome_cell(s: dict) -> str:
-    """The table's "outcome" cell: tracked, recovered (n recoveries), handed over at t (the limit), lost at t,
-    not judged (a run shorter than the settle time), NO (lost without a time: non-finite); then whether the run
-    stopped early or had a non-finite value. A summary from before issue 9 (no "outcome") is read from "tracked"."""
+    """The table's "outcome" cell: tracked, degraded (its safety seconds and re-opens), handed over at t (the
+    limit), lost at t, not judged (a run shorter than the settle time), NO (lost without a time: non-finite); then
+    whether the run stopped early or had a non-finite value. A summary from before issue 9 (no "outcome") is read
+    from "tracked"; one from before issue 21 may say "recovered" and "completed"."""
     lost, outcome = s.get("lost_at_s"), s.get("outcome")
-    if "outcome" not in s:
-        outcome = run_outcome(s.get("tracked"), 0, None)
-    if outcome == "handed_over":
+    if "outcome" not in s:  # before issue 9 "tracked" was the verdict: false was lost
+        outcome = {True: "tracked", False: "lost"}.get(s.get("tracked"))
+    if outcome == "lost" or (outcome is None and lost is not None):
+        cell = f"lost at {lost:.1f} s" if lost is not None else "NO"
+    elif outcome == "handed_over":
         why = (s.get("handover_reason") or "").partition(":")[0]
         cell = f"handed over at {s['handed_over_at_s']:.1f} s" + (f" ({why})" if why else "")
-    elif outcome == "recovered":
-        cell = f"recovered ({s.get('recoveries', 0)})"
+    elif outcome in ("degraded", "recovered"):
+        parts = []
+        if s.get("safety_s"):
+            parts.append(f"safety {s['safety_s']:.1f} s")
+        if s.get("recoveries"):
+            parts.append(f"{s['recoveries']} re-opens")
+        if s.get("tracked") is False:
+            parts.append("off tolerance")
+        cell = "degraded" + (f" ({', '.join(parts)})" if parts else "")
     elif outcome == "tracked":
         cell = "tracked"
-    elif lost is not None:
-        cell = f"lost at {lost:.1f} s"
     else:
         cell = "not judged" if s.get("tracked") is None else "NO"
     if s.get("nonfinite"):
         cell += " (non-finite)"
-    elif not s.get("completed", True):
+    elif not s.get("ran_to_end", s.get("completed", True)):
         cell += " (stopped)"
     return cell
 

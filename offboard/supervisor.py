@@ -76,6 +76,8 @@ class SupervisionReport:
     recoveries_per_axis: tuple[int, ...]  # AXES order
     handed_over_at_s: float | None
     handover_reason: str  # "" unless handed over: "<kind>: <words>"
+    # judged steps with the error on or outside (20) of the un-widened (18) (no re-open), AXES order (issue 21)
+    violations_unwidened_per_axis: tuple[int, ...] | None = None
 
     @property
     def recoveries(self) -> int:
@@ -141,6 +143,22 @@ def judge(t: float, pos: np.ndarray, eul: np.ndarray, p_d: np.ndarray, thrust: f
     return _NONE, 0.0, mask
 
 
+@njit
+def count_unwidened(t: float, e_pos: np.ndarray, e_att: np.ndarray, delta_u: np.ndarray, env: np.ndarray,
+                    counts: np.ndarray) -> None:
+    """Issue 21: count a step against the envelope (18)/(20) as the paper has it, never re-opened: rho_i(t) from
+    rho_0 at t = 0 with the delta_u term of the step's controller (0 where it has none or it is non-finite).
+    ``env`` rows: rho0, rho_inf, gamma, k1, k2, beta_lo, beta_hi (6 each); ``counts`` (6) advanced in place."""
+    for i in range(6):
+        e = e_pos[i] if i < 3 else e_att[i - 3]
+        ch = 0 if i < 3 else i - 2
+        du = delta_u[ch] if math.isfinite(delta_u[ch]) else 0.0
+        rho = (env[0, i] - env[1, i]) * math.exp(-env[2, i] * t) + env[1, i] + env[3, i] * (
+            math.exp(env[4, i] * du) - 1.0)
+        if not (-env[5, i] * rho < e < env[6, i] * rho):
+            counts[i] += 1
+
+
 def warm_up(cfg: Config, ctrl: Controller) -> None:
     """Compile :func:`judge` (or load it from numba's cache) by judging one hovering step of ``ctrl``, then reset
     ``ctrl``: with ``[supervisor] enabled`` the first judged step of a flight must not pay for a compile (issue 11).
@@ -175,6 +193,10 @@ class Supervisor:
         self.fence_lo_m = np.asarray(lim.geofence_min_m, dtype=float) - margin
         self.fence_hi_m = np.asarray(lim.geofence_max_m, dtype=float) + margin
         self.recoveries = np.zeros(len(AXES), dtype=np.int64)  # over the whole flight (the envelope's count resets)
+        ev = cfg.envelope
+        self._env = np.array([ev.rho0, ev.rho_inf, ev.gamma_1_s, ev.k1, ev.k2, ev.beta_lower, ev.beta_upper],
+                             dtype=float)
+        self.violations_unwidened = np.zeros(len(AXES), dtype=np.int64)
         self._targets = np.zeros(len(AXES))  # the rho each axis asks to be re-opened to (judge)
         self._sat_since = np.full(4, math.nan)  # when each channel's current saturation began (NaN: not saturated)
         self.handover: Handover | None = None
@@ -194,6 +216,8 @@ class Supervisor:
         if self.handover is not None:
             return self.handover
         c, ins = self.cfg, out.internals
+        count_unwidened(t_s, ins.position_error_m, ins.attitude_error_rad, ins.delta_u, self._env,
+                        self.violations_unwidened)
         limit, value, mask = judge(
             t_s, state.position_m, state.euler_rad, ref.position_m, out.thrust_N, out.torque_N_m,
             out.desired_euler_rad, out.euler_rate_command_rad_s, ins.position_error_m, ins.attitude_error_rad,
@@ -231,7 +255,8 @@ class Supervisor:
     def report(self) -> SupervisionReport:
         h = self.handover
         return SupervisionReport(tuple(int(n) for n in self.recoveries), None if h is None else h.t_s,
-                                 "" if h is None else f"{h.kind}: {h.reason}")
+                                 "" if h is None else f"{h.kind}: {h.reason}",
+                                 tuple(int(n) for n in self.violations_unwidened))
 
 
 def make_supervisor(cfg: Config, ctrl: Controller, origin_m=(0.0, 0.0, 0.0)) -> Supervisor | None:

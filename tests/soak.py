@@ -208,7 +208,7 @@ def soak_service(n: int, seed: int) -> dict:
             if total["inputs"] >= n:
                 break
             fuzzed, sent, mem = _flight(Path(tmp), f"fuzzed{i}", n - total["inputs"], seed + 1 + i)
-            check(fuzzed["outcome"] == "tracked" and fuzzed["completed"], f"flight {i}: outcome {fuzzed['outcome']}")
+            check(fuzzed["outcome"] == "tracked" and fuzzed["ran_to_end"], f"flight {i}: outcome {fuzzed['outcome']}")
             check(fuzzed["rms_position_m"] == clean["rms_position_m"],
                   f"flight {i}: {fuzzed['rms_position_m']} != clean {clean['rms_position_m']}")
             check(fuzzed["state_messages_rejected"] == 0 and fuzzed["offboard_reentries"] == 0,

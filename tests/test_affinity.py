@@ -69,6 +69,6 @@ def test_a_lockstep_flight_flies_the_same_bits_on_one_cpu_or_any(tmp_path):
     if len(os.sched_getaffinity(0)) >= 2:
         assert shared["lockstep_cpu"] is not None
     assert free["lockstep_cpu"] is None
-    assert shared["completed"] and free["completed"]
+    assert shared["ran_to_end"] and free["ran_to_end"]
     assert (tmp_path / "shared" / "controller.csv").read_bytes() == (tmp_path / "any" / "controller.csv").read_bytes()
     assert shared["setpoints_sent"] == free["setpoints_sent"]

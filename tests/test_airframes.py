@@ -201,7 +201,7 @@ def test_x500_flies_figure8_over_mavlink_from_the_ground_to_land_and_disarm(tmp_
     assert "landed and disarmed" in err, err[-2000:]
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert s["airframe"] == "x500" and s["mission"] == "figure8"
-    assert s["tracked"] is True and s["completed"] and not s["nonfinite"] and s["envelope_violations"] == 0
+    assert s["tracked"] is True and s["ran_to_end"] and not s["nonfinite"] and s["envelope_violations"] == 0
     assert 50.0 < s["sim_s"] < 60.0, "flown to the land marker (53.7 s)"
     assert s["rms_position_m"]["10-30"] < 0.05 and s["rms_position_m"]["40-60"] < 0.05
     from offboard.report import load_run

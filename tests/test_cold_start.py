@@ -36,7 +36,7 @@ def test_a_cold_cache_compiles_before_the_flight(tmp_path, timing):
     ready, armed = err.find("controller ssnn-appc ready in"), err.find("armed and in OFFBOARD")
     assert 0 <= ready < armed, "compiled before the vehicle was armed"
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
-    assert s["completed"] and s["sim_s"] > 2.9
+    assert s["ran_to_end"] and s["sim_s"] > 2.9
     # a compile takes seconds; a flight step takes well under a millisecond: none of the steps paid for one
     assert s["step_time_us"]["max"] < 500_000, s["step_time_us"]
     assert "lost" not in err

@@ -36,7 +36,7 @@ def test_a_built_wheel_simulates_from_another_directory(tmp_path):
     _run([sys.executable, "-m", "offboard", "simulate", "--duration", "2", "--out", "run", "--quiet"], cwd=elsewhere,
          env=env)
     summary = json.loads((elsewhere / "run" / "summary.json").read_text())
-    assert summary["completed"] and not summary["nonfinite"]
+    assert summary["ran_to_end"] and not summary["nonfinite"]
     assert summary["config"].endswith("paper.toml") and Path(summary["config"]).is_relative_to(site)
     # an airframe file: its [noise] profile = "realistic" is read from the installed package, not the checkout
     _run([sys.executable, "-m", "offboard", "simulate", "--duration", "2", "--out", "x500", "--quiet", "--config",

@@ -30,11 +30,11 @@ def test_tracked_while_under_the_threshold_after_the_settle_time():
 
 
 def test_table_cells():
-    assert outcome_cell({"tracked": True, "completed": True}) == "tracked"  # issue 9: the outcome, not "yes"
-    assert outcome_cell({"tracked": False, "lost_at_s": 31.255, "completed": True}) == "lost at 31.3 s"
-    assert outcome_cell({"tracked": None, "completed": True}) == "not judged"
+    assert outcome_cell({"tracked": True, "ran_to_end": True}) == "tracked"  # issue 9: the outcome, not "yes"
+    assert outcome_cell({"tracked": False, "lost_at_s": 31.255, "ran_to_end": True}) == "lost at 31.3 s"
+    assert outcome_cell({"tracked": None, "ran_to_end": True}) == "not judged"
     assert outcome_cell({"tracked": False, "lost_at_s": None, "nonfinite": True}) == "NO (non-finite)"
-    assert outcome_cell({"tracked": True, "completed": False}) == "tracked (stopped)"
+    assert outcome_cell({"tracked": True, "ran_to_end": False}) == "tracked (stopped)"
 
 
 def _cli(args, timeout=300):
@@ -49,8 +49,9 @@ def test_simulate_with_set_end_to_end(tmp_path):
                  "--set", "plant.thrust_max_N=15", "--set", "outcome.settle_s=1", "--set", "airframe.name=weak"])
     assert proc.returncode == 0, proc.stderr
     s = json.loads((out / "summary.json").read_text())
-    assert s["completed"] is True and s["tracked"] is False and 1.0 <= s["lost_at_s"] < 3.0
-    assert s["max_position_error_m"] >= 1.0 and s["airframe"] == "weak" and s["mission"] == "paper"
+    assert s["ran_to_end"] is True and s["tracked"] is False and 1.0 <= s["lost_at_s"] < 3.0
+    assert s["max_position_error_m"] >= 2.0 and s["airframe"] == "weak" and s["mission"] == "paper"
+    assert s["outcome"] == "lost" and s["ran_to_end"] is True, "ran to its end, and lost: the outcome says which"
     assert s["overrides"] == ["plant.thrust_max_N=15", "outcome.settle_s=1", "airframe.name=weak"]
     assert s["limits"]["thrust_N"] == 30.0, "the controller's limits: [model] is unchanged"
     c = json.loads((out / "config.json").read_text())
@@ -104,7 +105,7 @@ def test_the_service_passes_set_to_its_vehicle(tmp_path):
 
 
 def test_table_header_says_outcome():
-    s = {"controller": "x", "tracked": True, "completed": True, "nonfinite": False,
+    s = {"controller": "x", "tracked": True, "ran_to_end": True, "nonfinite": False,
          "rms_position_m": {"10-30": 0.02, "40-60": 0.01}, "max_abs_position_error_m": {"after_30": 0.03},
          "rms_attitude_rad": {"10-60": 0.002}, "envelope_violations": 0, "saturation_fraction": 0.01,
          "neurons": {k: {"initial": 21, "final": 5, "min": 4, "max": 30} for k in ("position", "attitude")},
@@ -122,7 +123,7 @@ def test_a_heavier_plant_is_lost_after_the_jump(tmp_path):
                  "--set", "plant.mass_kg=2.5"], timeout=600)
     assert proc.returncode == 0, proc.stderr
     s = json.loads((out / "summary.json").read_text())
-    assert s["completed"] is True and s["nonfinite"] is False, "completed keeps its meaning"
+    assert s["ran_to_end"] is True and s["nonfinite"] is False, "ran_to_end (once completed) keeps its meaning"
     assert s["tracked"] is False and 30.5 < s["lost_at_s"] < 32.5, s["lost_at_s"]
     assert s["rms_position_m"]["10-30"] < 0.1, "it tracked until the jump"
 

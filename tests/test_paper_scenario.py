@@ -22,7 +22,7 @@ def paper_run(tmp_path_factory):
 def test_summary_meets_the_issue(paper_run):
     out, proc, s = paper_run
     assert s["controller"] == "ssnn-appc" and s["duration_s"] == 60.0 and s["dt_s"] == 0.001
-    assert s["completed"] is True and s["nonfinite"] is False
+    assert s["ran_to_end"] is True and s["nonfinite"] is False
     assert s["envelope_violations"] == 0
     assert s["saturation_fraction"] > 0
     assert s["rms_position_m"]["10-30"] <= 0.05 and s["rms_position_m"]["40-60"] <= 0.05

@@ -304,5 +304,5 @@ def test_paper_scenario_is_tracked_to_the_jump(cfg):
     from offboard.sim import run_simulation
 
     s = summarize(run_simulation(cfg, "px4-pos", 30.0, progress=False))
-    assert s["completed"] and not s["nonfinite"] and s["tracked"]
+    assert s["ran_to_end"] and not s["nonfinite"] and s["tracked"]
     assert s["rms_position_m"]["10-30"] < 0.5

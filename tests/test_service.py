@@ -34,7 +34,7 @@ def torque_flight(tmp_path_factory, cfg):
 def test_torque_mode_reproduces_the_offline_run(torque_flight, cfg):
     code, s, _, svc, run = torque_flight
     assert code == 0, svc.stderr[-3000:]
-    assert s["completed"] and not s["nonfinite"]
+    assert s["ran_to_end"] and not s["nonfinite"]
     assert s["output"] == "torque" and s["autopilot"] == "px4" and s["lockstep"] is True
     assert s["envelope_violations"] == 0
     offline = run_simulation(cfg, "ssnn-appc", progress=False)
@@ -106,7 +106,7 @@ def test_vehicle_gone_is_reported(tmp_path):
     assert code == 2
     assert "lost" in svc.stderr
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
-    assert not s["completed"] and "lost" in s["stop_reason"]
+    assert not s["ran_to_end"] and "lost" in s["stop_reason"]
 
 
 def test_no_vehicle_is_a_clear_error(tmp_path):
@@ -126,7 +126,7 @@ def test_attitude_and_rates_outputs_track(tmp_path, personality, output):
         code = svc.wait()
     assert code == 0, svc.stderr[-3000:]
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
-    assert s["completed"] and not s["nonfinite"] and s["output"] == output and s["autopilot"] == personality
+    assert s["ran_to_end"] and not s["nonfinite"] and s["output"] == output and s["autopilot"] == personality
     assert s["rms_position_m"]["10-30"] <= 0.1 and s["rms_position_m"]["40-60"] <= 0.1
     assert s["sim_s"] == pytest.approx(60.0, abs=0.002)
 
@@ -170,7 +170,7 @@ def test_signing_both_sides_and_an_unsigned_intruder(tmp_path):
         sim.wait(30)
     assert code == 0, svc.stderr[-3000:]
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
-    assert s["completed"] and s["envelope_violations"] == 0 and s["offboard_reentries"] == 0
+    assert s["ran_to_end"] and s["envelope_violations"] == 0 and s["offboard_reentries"] == 0
     # the spoofer is not at the vehicle's address: its datagrams are dropped before any parsing (issue 10)
     assert s["link"]["foreign_datagrams"] >= 40, "the service ignored the unsigned spoofed vehicle messages"
     st = json.loads(stats.read_text())
@@ -219,7 +219,7 @@ def test_a_forged_far_future_signature_does_not_silence_the_vehicle(tmp_path):
     assert code == 0, svc.stderr[-3000:]
     assert "lost" not in svc.stderr
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
-    assert s["completed"] and not s["nonfinite"] and s["stop_reason"] == ""
+    assert s["ran_to_end"] and not s["nonfinite"] and s["stop_reason"] == ""
     assert s["sim_s"] == pytest.approx(8.0, abs=0.002)
     assert s["link"]["foreign_datagrams"] >= len(frames) * 5, "every forged frame was refused"
     # the vehicle's state kept flowing: in lockstep it answers every setpoint with ATTITUDE + LOCAL_POSITION_NED
@@ -317,7 +317,7 @@ def test_ctrl_c_leaves_offboard_cleanly(tmp_path):
     assert code == 1
     assert "requested hold" in svc.stderr
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
-    assert not s["completed"] and s["stop_reason"] == "stopped by user" and s["sim_s"] >= 5.0
+    assert not s["ran_to_end"] and s["stop_reason"] == "stopped by user" and s["sim_s"] >= 5.0
 
 
 def test_reentering_offboard_resets_the_controller(tmp_path):

@@ -86,7 +86,7 @@ def _during(*bodies, settle_s: float = 0.0):
 
 def _assert_flown(code, s, err, duration_s: float, max_resends: int = 0):
     assert code == 0, err[-3000:]
-    assert s["completed"] and not s["nonfinite"] and s["stop_reason"] == "", err[-2000:]
+    assert s["ran_to_end"] and not s["nonfinite"] and s["stop_reason"] == "", err[-2000:]
     assert s["sim_s"] == pytest.approx(duration_s, abs=0.002), "flown to the end, on the vehicle's clock"
     assert s["offboard_reentries"] == 0 and s["lockstep_resends"] <= max_resends, s["lockstep_resends"]
 
@@ -242,6 +242,6 @@ def test_a_disarm_in_flight_ends_the_flight_as_lost(tmp_path):
             code = svc.wait(60)
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert code == 2, svc.stderr[-2000:]
-    assert "disarmed in flight" in s["stop_reason"] and not s["completed"], s["stop_reason"]
+    assert "disarmed in flight" in s["stop_reason"] and not s["ran_to_end"], s["stop_reason"]
     assert s["tracked"] is False and s["lost_at_s"] == pytest.approx(s["sim_s"])
     assert s["sim_s"] < 25.0, "it did not fly on"

@@ -22,7 +22,7 @@ def test_figure8_from_the_ground_ends_in_land_and_disarm(tmp_path):
     assert "mission figure8 reached land" in err and "requested LAND" in err, err[-2000:]
     assert "landed and disarmed" in err
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
-    assert s["completed"] and not s["nonfinite"] and s["envelope_violations"] == 0
+    assert s["ran_to_end"] and not s["nonfinite"] and s["envelope_violations"] == 0
     assert 50.0 < s["sim_s"] < 60.0, "flown to the land marker (53.7 s), not to --duration"
     assert s["rms_position_m"]["10-30"] < 0.1 and s["rms_position_m"]["40-60"] < 0.1
 
@@ -55,7 +55,7 @@ def test_zenoh_goto_moves_the_vehicle_and_a_fence_breach_is_refused(tmp_path):
     assert not bad["accepted"] and "three finite numbers" in bad["reason"]
     assert ok == {"command": "goto", "accepted": True}
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
-    assert s["completed"] and s["sim_s"] > 19.0, "the refused commands did not end the flight"
+    assert s["ran_to_end"] and s["sim_s"] > 19.0, "the refused commands did not end the flight"
     from offboard.report import load_run
 
     cols, _ = load_run(tmp_path / "run")

@@ -412,6 +412,6 @@ def test_a_stranger_sending_junk_and_heartbeats_does_not_stop_the_service(tmp_pa
         sim.wait(30)
     assert code == 0, svc.stderr[-3000:]
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
-    assert s["completed"] and s["sim_s"] >= 3.99
+    assert s["ran_to_end"] and s["sim_s"] >= 3.99
     st = json.loads((tmp_path / "stats.json").read_text())
     assert st["bad_datagrams"] >= 20 and st["peers_admitted"] <= 1, st

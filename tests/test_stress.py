@@ -54,7 +54,7 @@ def test_simulate_records_the_hand_over(tmp_path):
     assert proc.returncode == 0, proc.stderr
     s = json.loads((out / "summary.json").read_text())
     assert s["outcome"] == "handed_over" and s["supervisor"] is True and 1.0 < s["handed_over_at_s"] < 2.5
-    assert s["handover_reason"].startswith("tilt:") and s["completed"] is True and not s["nonfinite"]
+    assert s["handover_reason"].startswith("tilt:") and s["ran_to_end"] is True and not s["nonfinite"]
     assert s["stop_reason"].startswith("handed over to the autopilot") and s["simulated_s"] < 2.5
     assert sum(s["recoveries_per_axis"].values()) == s["recoveries"]
     assert f"handed over at {s['handed_over_at_s']:.1f} s (tilt)" in proc.stdout

@@ -112,7 +112,7 @@ def test_each_hard_limit_hands_over_once_and_for_good(on, kind):
     elif kind == "geofence":
         st.position_m[2] = ref.position_m[2] = -0.6  # below [limits] geofence_min_m z = -0.5 (origin 0)
     else:
-        ref.position_m[0] += 1.0
+        ref.position_m[0] += 1.5  # [supervisor] max_position_error_m (issue 21: 1.5 m, below the lost 2 m)
     h = sup.step(20.0, st, ref, out)
     assert h is not None and h.kind == kind and h.t_s == 20.0 and h.reason
     out.torque_N_m[1] = 0.0
@@ -194,14 +194,20 @@ def test_ftdo_has_no_envelope_to_reopen_but_is_handed_over(on):
 
 def test_the_outcome_words():
     assert run_outcome(True, 0, None) == "tracked"
-    assert run_outcome(True, 3, None) == "recovered"
-    assert run_outcome(False, 3, None) == "lost"
+    assert run_outcome(True, 3, None) == "degraded"  # issue 21: a re-opened envelope is not "tracked"
+    assert run_outcome(False, 0, None) == "degraded"  # off the tolerance, not lost
+    assert run_outcome(True, 0, None, safety_s=2.5) == "degraded"  # the safety controller flew part of it
+    assert run_outcome(False, 3, None, lost_at_s=31.2) == "lost"
+    assert run_outcome(True, 0, None, nonfinite=True) == "lost"
     assert run_outcome(False, 0, 36.9) == "handed_over" and run_outcome(None, 0, 1.6) == "handed_over"
+    assert run_outcome(False, 0, 36.9, lost_at_s=35.0) == "lost", "a hand-over after the loss does not excuse it"
     assert run_outcome(None, 0, None) is None
     assert outcome_cell({"outcome": "handed_over", "handed_over_at_s": 36.93, "handover_reason": "tilt: 1.1 rad",
-                         "tracked": False, "lost_at_s": 36.93, "completed": True}) == "handed over at 36.9 s (tilt)"
-    assert outcome_cell({"outcome": "recovered", "recoveries": 6, "tracked": True, "completed": True}) == \
-        "recovered (6)"
+                         "tracked": False, "lost_at_s": 36.93, "ran_to_end": True}) == "handed over at 36.9 s (tilt)"
+    assert outcome_cell({"outcome": "degraded", "recoveries": 6, "tracked": True, "ran_to_end": True}) == \
+        "degraded (6 re-opens)"
+    assert outcome_cell({"outcome": "degraded", "recoveries": 0, "safety_s": 3.25, "tracked": False}) == \
+        "degraded (safety 3.2 s, off tolerance)"
     assert outcome_cell({"outcome": "lost", "tracked": False, "lost_at_s": 31.255}) == "lost at 31.3 s"
 
 

@@ -133,7 +133,7 @@ def test_a_pinned_vehicle_is_flown_and_the_fake_gets_nothing(tmp_path, how):
     else:
         code, s, err, fake, sim_stats, _ = _fly(tmp_path, ["--sysid", "1"], fake_sysid=7)
     assert code == 0, err[-3000:]
-    assert s["completed"] and s["sim_s"] == pytest.approx(3.0, abs=0.002)
+    assert s["ran_to_end"] and s["sim_s"] == pytest.approx(3.0, abs=0.002)
     assert fake.setpoints == 0, fake.got
     if how == "vehicle-address":
         assert fake.got.get("COMMAND_LONG", 0) == 0, "the fake was not even asked"
@@ -148,7 +148,7 @@ def test_with_signing_only_a_signed_vehicle_counts(tmp_path):
     key.chmod(0o600)
     code, s, err, fake, sim_stats, _ = _fly(tmp_path, key=key)
     assert code == 0, err[-3000:]
-    assert s["completed"] and s["sim_s"] == pytest.approx(3.0, abs=0.002) and "answered" not in err
+    assert s["ran_to_end"] and s["sim_s"] == pytest.approx(3.0, abs=0.002) and "answered" not in err
     assert fake.setpoints == 0 and fake.got.get("COMMAND_LONG", 0) == 0, fake.got
 
 

@@ -94,7 +94,7 @@ def test_a_forged_state_from_the_future_does_not_lock_out_the_real_ones(tmp_path
     code, s, err, relay = _fly(tmp_path, 6.0, on_vehicle=_ahead(20, on), before=True, paced=False,
                                attack=lambda relay, svc: on.set())
     assert code == 0, err[-3000:]
-    assert s["completed"] and s["sim_s"] == pytest.approx(6.0, abs=0.002) and s["offboard_reentries"] == 0
+    assert s["ran_to_end"] and s["sim_s"] == pytest.approx(6.0, abs=0.002) and s["offboard_reentries"] == 0
     rejected = s["state_rejected_by_reason"]
     assert rejected.get("clock went back", 0) == 0, rejected
     assert sum(rejected.values()) >= 4000 and relay.injected >= 2000, (rejected, relay.injected)
@@ -125,6 +125,6 @@ def test_a_forged_disarmed_heartbeat_does_not_end_the_flight_of_an_armed_vehicle
     HEARTBEAT has said armed for DISARM_QUIET_S: the vehicle's own, at 1 Hz, keep saying it."""
     code, s, err, relay = _fly(tmp_path, 8.0, attack=_disarmed_heartbeats())
     assert code == 0, err[-3000:]
-    assert s["completed"] and s["sim_s"] == pytest.approx(8.0, abs=0.002), s["stop_reason"]
+    assert s["ran_to_end"] and s["sim_s"] == pytest.approx(8.0, abs=0.002), s["stop_reason"]
     assert "disarmed in flight" not in err and relay.injected >= 100
     assert s["heartbeats_unconfirmed"] >= 100

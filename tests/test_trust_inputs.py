@@ -133,5 +133,5 @@ def test_a_passphrase_is_an_explicit_option_and_flies(tmp_path):
         code = svc.wait()
     assert code == 0, svc.stderr[-3000:]
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
-    assert s["completed"] and s["sim_s"] >= 1.99 and s["unsigned_rejected"] == 0
+    assert s["ran_to_end"] and s["sim_s"] >= 1.99 and s["unsigned_rejected"] == 0
     assert "--signing-passphrase" in (tmp_path / "service.err").read_text()  # passed on to the built-in vehicle

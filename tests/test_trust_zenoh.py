@@ -95,7 +95,7 @@ def test_a_wildcard_get_on_every_key_of_a_flying_service_changes_nothing(tmp_pat
         code, s, err = f.finish()
     assert flying, "the service stopped while it was read"
     assert s["sim_s"] == pytest.approx(duration_s, abs=0.01), (s["stop_reason"], err[-2000:])
-    assert code == 0 and s["completed"] and "cmd/abort at" not in err and ": accepted" not in err, err[-3000:]
+    assert code == 0 and s["ran_to_end"] and "cmd/abort at" not in err and ": accepted" not in err, err[-3000:]
     for sel, replies in reads.items():
         assert all("/cmd/" not in key for key, _ in replies), f"a command answered the read {sel}: {replies}"
     assert any(key.endswith(f"{VEHICLE}/config") for key, _ in reads["ssnn_appc/**"]), "reads are still reads"
@@ -144,7 +144,7 @@ def test_hostile_numbers_and_payloads_are_refused_and_the_flight_goes_on(tmp_pat
         good = f.command("goto", b'{"position_m": [1.0, 0.0, 2.5]}')
         code, s, err = f.finish()
     assert s["sim_s"] == pytest.approx(duration_s, abs=0.01), (s["stop_reason"], err[-2000:])
-    assert code == 0 and s["completed"] and "internal error" not in err, err[-3000:]
+    assert code == 0 and s["ran_to_end"] and "internal error" not in err, err[-3000:]
     for kind, head, word, body in answers:
         assert body["accepted"] is False and word in body["reason"], (kind, head, body)
     assert good == {"command": "goto", "accepted": True}

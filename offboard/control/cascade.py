@@ -329,6 +329,21 @@ class SSNNAPPC:
         nrn[1] = self._n_a[0]
         return out
 
+    def resume(self, t_s: float, reopen_fraction: float) -> None:
+        """Take the vehicle back from the Simplex safety controller (issue 21, ``simplex.py``; OURS): the command
+        filters (27)-(29) restart (their next step starts at the input, xi = 0: no stale virtual control), each
+        envelope (18) re-opens so that the error at the last step puts |e_i| at ``reopen_fraction`` of rho_i (never
+        narrower), and the next interval is ``dt_s``. The networks keep what they learned. Nothing runs while the
+        safety controller flies, so the error used is the vehicle's at ``t_s`` (``last_error``, set by the caller)."""
+        for flt in (self.filter_p, self.filter_a, self.filter_ref):
+            flt.reset()
+        self._t_prev = None
+        e = getattr(self, "last_error", None)
+        if e is not None:
+            for i in range(6):
+                if math.isfinite(e[i]) and reopen_fraction > 0:
+                    self.envelope.reopen(i, t_s, abs(float(e[i])) / reopen_fraction)
+
     def reopen_envelope(self, axis: int, t_s: float, rho_m: float) -> float:
         """Envelope recovery (OURS; ``types.EnvelopeRecovery``, ``Envelope.reopen``): restart (18)'s decay of
         ``axis`` at ``t_s`` from a rho of at least ``rho_m``; the next ``update`` uses it."""

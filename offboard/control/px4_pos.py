@@ -367,6 +367,40 @@ class PX4PositionController:
         self._args = self._arrays(self.out)
         self.steps = 0
 
+    def take_over(self, t_s: float, state: VehicleState, ref: Reference, thrust_N: float) -> None:
+        """Bumpless start as the Simplex safety controller (issue 21, ``simplex.py``; OURS): a :meth:`reset`, then
+        the loops' state initialised from the vehicle and the thrust the controller it replaces last sent, so the
+        first step asks for what the vehicle was already doing. The velocity derivative starts at zero from the
+        measured velocity, the next interval is ``dt_s``, and the velocity integral is set so that PX4's
+        acceleration setpoint (``velocity_control``) equals the acceleration that thrust gives along the measured
+        attitude (the inverse of ``acceleration_to_thrust`` with MPC_ACC_DECOUPLE: a_xy = g b_xy / b_z,
+        a_z = g (T b_z / hover - 1)), the vertical part within PX4's +-g, the horizontal within +-g too (ours). The
+        rate loop starts from zero (the attitude loop's P term brings the rates; its integral is small)."""
+        self.reset()
+        self._t_prev = float(t_s) - self.dt_s
+        v = state.velocity_m_s
+        self.st[ST_PREV:ST_PREV + 3] = v
+        self.st[ST_HAS_PREV] = 1.0
+        x = (*state.position_m.tolist(), *v.tolist(), *state.euler_rad.tolist(), *state.euler_rate_rad_s.tolist())
+        r = (*ref.position_m.tolist(), *ref.velocity_m_s.tolist(), *ref.acceleration_m_s2.tolist(),
+             float(ref.yaw_rad), float(ref.yaw_rate_rad_s))
+        if not (all(math.isfinite(a) for a in x + r) and math.isfinite(thrust_N)):
+            return
+        phi, theta, psi = x[6:9]
+        b = (math.cos(phi) * math.sin(theta) * math.cos(psi) + math.sin(phi) * math.sin(psi),
+             math.cos(phi) * math.sin(theta) * math.sin(psi) - math.sin(phi) * math.cos(psi),
+             math.cos(phi) * math.cos(theta))
+        if b[2] < 0.1:  # past ~84 deg of tilt there is no acceleration to match: start from the plain reset
+            return
+        g, hover = self.cp[C_G], self.cp[C_HOVER]
+        collective = min(max(thrust_N, 0.0), self.thrust_max) / self.thrust_max
+        a_now = (g * b[0] / b[2], g * b[1] / b[2], g * (collective * b[2] / hover - 1.0))
+        vel_sp = _position_control(x, r, self.cp)
+        ff = _feedforward(r, self.cp)
+        for i in range(3):
+            integral = a_now[i] - ff[i] - self.cp[i] * (vel_sp[i] - v[i])
+            self.st[ST_INT + i] = min(max(integral, -g), g)
+
     def _arrays(self, out: ControlOutput) -> tuple:
         """px4_step's array arguments: the constants, the loops' state and ``out``'s arrays (made by this controller,
         float64 and bool in C order: what its compiled entry reads)."""

@@ -106,7 +106,7 @@ def _rms_table(spec: "SweepSpec", rows: Sequence[RunRow]) -> list[str]:
     for c, (field, label) in itertools.product(spec.controllers, (("rms_position_10_30_m", "10-30 s"),
                                                                   ("rms_position_40_60_m", "40-60 s"))):
         ok = [r for r in rows if r.controller == c and r.ok and getattr(r.figures, field) is not None]
-        good = [getattr(r.figures, field) for r in ok if r.outcome in ("tracked", "recovered")]
+        good = [getattr(r.figures, field) for r in ok if r.outcome in ("tracked", "degraded", "recovered")]
         med = f"{np.median(good):.4g}" if good else "-"
         lines.append(f"| {c} | {label} | {len(ok)} | {_stats([getattr(r.figures, field) for r in ok])} | "
                      f"{len(good)} | {med} |")

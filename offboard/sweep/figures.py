@@ -24,9 +24,9 @@ from .table import RunRow
 __all__ = ["outcome_map", "rms_figure", "COLOURS", "LETTERS"]
 
 DPI = 110
-COLOURS = {"tracked": "#2e7d32", "recovered": "#1e88e5", "handed_over": "#fb8c00", "lost": "#c62828",
+COLOURS = {"tracked": "#2e7d32", "degraded": "#1e88e5", "recovered": "#1e88e5", "handed_over": "#fb8c00", "lost": "#c62828",
            "error": "#616161", "not_judged": "#bdbdbd"}
-LETTERS = {"tracked": "T", "recovered": "R", "handed_over": "H", "lost": "L", "error": "E", "not_judged": "-"}
+LETTERS = {"tracked": "T", "degraded": "D", "recovered": "R", "handed_over": "H", "lost": "L", "error": "E", "not_judged": "-"}
 ORDER = OUTCOMES + ("not_judged", "error")
 MAX_STRIPS = 12
 

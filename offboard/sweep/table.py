@@ -47,7 +47,7 @@ class RunFigures:
     saturation_fraction: float
     neurons_position_final: int
     neurons_attitude_final: int
-    completed: bool
+    ran_to_end: bool  # summary.json ran_to_end (issue 21; before it "completed")
     nonfinite: bool
     simulated_s: float
     stop_reason: str
@@ -65,7 +65,7 @@ class RunFigures:
             max_position_error_after_30_m=s["max_abs_position_error_m"]["after_30"],
             envelope_violations=int(s["envelope_violations"]), saturation_fraction=float(s["saturation_fraction"]),
             neurons_position_final=int(n["position"]["final"]), neurons_attitude_final=int(n["attitude"]["final"]),
-            completed=bool(s["completed"]), nonfinite=bool(s["nonfinite"]), simulated_s=float(s["simulated_s"]),
+            ran_to_end=bool(s["ran_to_end"] if "ran_to_end" in s else s["completed"]), nonfinite=bool(s["nonfinite"]), simulated_s=float(s["simulated_s"]),
             stop_reason=" ".join(str(s["stop_reason"]).split()))
 
 

@@ -57,6 +57,14 @@ STRESSES: dict[str, tuple[str, object, str | None]] = {
         f"model.thrust_max_N={c.model.thrust_max_N * 5 / 6!r}",
         "model.torque_max_N_m=" + _v(t * k for t, k in zip(c.model.torque_max_N_m, (5 / 8, 5 / 8, 5 / 16)))), None),
     "circle": ("circle r = 8 m at 0.9 rad/s, (65)", lambda c: CIRCLE_LIMITS, CIRCLE),
+    # issue 21's three more: a 15 N wind step for 5 s after the jump, thrust at 50 % for 0.5 s, the sensor noise
+    "wind-step": ("wind step 15 N (paper frame; x m g / 2 kg elsewhere) for 5 s at 35 s", lambda c: (
+        f"disturbance.step_force_N=[{15.0 * c.model.mass_kg / 2.0!r},0.0,0.0]", "disturbance.step_start_s=35",
+        "disturbance.step_duration_s=5"), None),
+    "thrust-dip": ("thrust at 50 % for 0.5 s at 35 s", lambda c: (
+        "disturbance.thrust_dip_fraction=0.5", "disturbance.thrust_dip_start_s=35",
+        "disturbance.thrust_dip_duration_s=0.5"), None),
+    "noise": ("sensor noise (the realistic estimate profile)", lambda c: ("noise.profile=realistic",), None),
     "gusts": ("OURS: gusts of 6 m/s^2 and 3 rad/s^2", lambda c: (
         "disturbance.kind=gust", "disturbance.gust_peak_m_s2=6", "disturbance.gust_peak_rad_s2=3"), None),
     "inertia-x2": ("OURS: plant inertia x2, torques /2 (paper 40/40/80 N m)", lambda c: (
@@ -84,7 +92,8 @@ def run_cell(stress: str, controller: str, supervised: bool, duration_s: float |
     _, sets, mission = STRESSES[stress]
     base = ROOT / FRAMES[frame]
     overrides = (["noise.profile=none"] + list(sets(load_config(base, ["noise.profile=none"])))
-                 + [f"supervisor.enabled={'true' if supervised else 'false'}"])
+                 + [f"supervisor.enabled={'true' if supervised else 'false'}",
+                    f"simplex.enabled={'true' if supervised else 'false'}"])
     cfg = load_config(base, overrides)
     res = run_simulation(cfg, controller, duration_s, progress=False,
                          mission=load_mission(mission) if mission else None)

@@ -31,7 +31,7 @@ import numpy as np
 from .config_schema import (CENTRE_LAYOUTS, DISTURBANCE_KINDS, FTDO_OBSERVER_FORMS, AirframeConfig,  # noqa: F401
                             ControllerGains, DisturbanceConfig, EnvelopeConfig, FilterConfig, FTDOConfig,
                             LimitsConfig, ModelParams, NoiseConfig, EstimatorConfig, OutcomeConfig, ReadingsConfig, ScenarioParams,
-                            ServiceConfig, SimbridgeConfig, SSNNConfig, SupervisorConfig, Vec)
+                            ServiceConfig, SimbridgeConfig, SSNNConfig, SupervisorConfig, SimplexConfig, Vec)
 from .config_schema import NOISE_PROFILES
 from .config_schema import frozen_vec as _vec
 from .paths import shipped_config
@@ -53,6 +53,7 @@ __all__ = [
     "FTDOConfig",
     "ServiceConfig",
     "SupervisorConfig",
+    "SimplexConfig",
     "SimbridgeConfig",
     "Config",
     "load_config",
@@ -95,6 +96,7 @@ class Config:
     airframe: AirframeConfig = AirframeConfig()
     limits: LimitsConfig = LimitsConfig()
     supervisor: SupervisorConfig = SupervisorConfig()
+    simplex: SimplexConfig = SimplexConfig()
     simbridge: SimbridgeConfig = SimbridgeConfig()
     source: str = "<dict>"
     plant_keys: tuple[str, ...] = ()
@@ -123,10 +125,11 @@ _SECTIONS: dict[str, type] = {
     "ftdo": FTDOConfig,
     "service": ServiceConfig,
     "supervisor": SupervisorConfig,
+    "simplex": SimplexConfig,
     "simbridge": SimbridgeConfig,
 }
 _OPTIONAL_SECTIONS = {"service", "plant", "disturbance", "noise", "estimator", "readings", "outcome", "airframe", "limits",
-                      "supervisor", "simbridge"}
+                      "supervisor", "simplex", "simbridge"}
 # keys that moved: (section, key) -> where they are now
 _MOVED = {("scenario", "disturbance"): '[disturbance] kind ("paper" or "none")',
           ("scenario", "disturbance_jump_s"): "[disturbance] jump_s"}
@@ -315,6 +318,19 @@ def _validate(cfg: Config, where: str) -> None:
          "[supervisor] needs saturation_s > 0, max_position_error_m > 0 and arm_after_s >= 0"),
         (0.0 < su.max_tilt_rad < np.pi and su.geofence_margin_m >= 0,
          "[supervisor] needs 0 < max_tilt_rad < pi and geofence_margin_m >= 0"),
+    ]
+    sx = cfg.simplex
+    checks += [
+        (sx.safety_controller == "px4-pos", "[simplex] safety_controller must be \"px4-pos\""),
+        (sx.horizon_s >= 0 and sx.duty_window_s > 0 and 0 < sx.min_margin < 1 and 0 < sx.max_saturation_duty <= 1,
+         "[simplex] needs horizon_s >= 0, duty_window_s > 0, 0 < min_margin < 1, 0 < max_saturation_duty <= 1"),
+        (0 < sx.back_tilt_rad < sx.max_tilt_rad < np.pi and 0 < sx.back_tilt_rate_rad_s < sx.max_tilt_rate_rad_s
+         and 0 < sx.back_error_m < sx.max_error_m, "[simplex] each back_* threshold must be > 0 and below its max_*"),
+        (sx.min_dwell_s >= 0 and sx.back_hold_s >= 0 and sx.arm_after_s >= 0 and sx.max_error_growth_m_s > 0
+         and sx.growth_floor_m >= 0 and 0 < sx.reopen_fraction < 1,
+         "[simplex] needs min_dwell_s, back_hold_s, arm_after_s, growth_floor_m >= 0, max_error_growth_m_s > 0 and "
+         "0 < reopen_fraction < 1"),
+        (o.tracked_max_error_m > 0, "[outcome] needs tracked_max_error_m > 0"),
     ]
     checks += _gain_checks(cfg)
     sv = cfg.service

@@ -15,7 +15,7 @@ import numpy as np
 
 __all__ = ["Vec", "ModelParams", "ScenarioParams", "DisturbanceConfig", "NoiseConfig", "EstimatorConfig", "ReadingsConfig",
            "OutcomeConfig", "AirframeConfig", "EnvelopeConfig", "FilterConfig", "ControllerGains", "SSNNConfig",
-           "FTDOConfig", "ServiceConfig", "SupervisorConfig", "SimbridgeConfig", "ROTOR_LAYOUTS", "INNER_LOOP_PROFILES",
+           "FTDOConfig", "ServiceConfig", "SupervisorConfig", "SimplexConfig", "SimbridgeConfig", "ROTOR_LAYOUTS", "INNER_LOOP_PROFILES",
            "DISTURBANCE_KINDS", "FTDO_OBSERVER_FORMS", "CENTRE_LAYOUTS", "LATENCY_COMPENSATIONS", "LOCKSTEP_CPUS",
            "frozen_vec"]
 
@@ -103,7 +103,16 @@ class DisturbanceConfig:
     gust_period_s: float = 5.0  # gust: one gust starts at a random time in each period of this length
     gust_duration_s: float = 2.0  # gust: how long one gust lasts (<= gust_period_s)
     seed: int = 0  # gust: the same seed gives the same gusts
-    _lengths: typing.ClassVar = {"wind_m_s2": 3, "channel_scale": 6}
+    # OURS (issue 21's stresses, offline only): a force step added to any kind (a wind step of step_force_N on the
+    # plant's mass from step_start_s for step_duration_s), and a thrust dip (the plant can give only
+    # thrust_dip_fraction of what is asked from thrust_dip_start_s for thrust_dip_duration_s; 1: no dip)
+    step_force_N: Vec = dataclasses.field(default_factory=lambda: frozen_vec(0.0, 0.0, 0.0))
+    step_start_s: float = 35.0
+    step_duration_s: float = 5.0
+    thrust_dip_fraction: float = 1.0
+    thrust_dip_start_s: float = 35.0
+    thrust_dip_duration_s: float = 0.5
+    _lengths: typing.ClassVar = {"wind_m_s2": 3, "channel_scale": 6, "step_force_N": 3}
     _choices: typing.ClassVar = {"kind": DISTURBANCE_KINDS}
 
 
@@ -197,6 +206,41 @@ class SupervisorConfig:
     arm_after_s: float = 10.0  # the position-error limit is not applied to the start-up before this
     max_tilt_rad: float = 1.0471975511965976  # hand over above this tilt (60 deg: PX4 FD_FAIL_R/P)
     geofence_margin_m: float = 0.0  # hand over this far outside the [limits] geofence
+
+
+@dataclass(frozen=True)
+class SimplexConfig:
+    """The Simplex switch (issue 21; OURS, after Sha, "Using simplicity to control complexity", IEEE Software 2001;
+    ``offboard.control.simplex``): a safety controller takes the vehicle from SSNN-APPC (and its ablations) while
+    recovery is still easy, and gives it back once the state has sat in the recovery region. Optional; off by
+    default (paper.toml's numbers do not move). Every threshold is ours: configs/paper.toml says why each value."""
+
+    enabled: bool = False
+    safety_controller: str = "px4-pos"
+    horizon_s: float = 0.2  # the plant-model prediction's horizon
+    min_margin: float = 0.15  # switch when 1 - |e_i|/rho_i falls below this on any axis
+    duty_window_s: float = 0.5  # the saturation duty's time constant
+    max_saturation_duty: float = 0.6  # switch above this fraction of recent steps with a channel saturated
+    max_tilt_rad: float = 1.0  # switch above this measured tilt
+    max_predicted_tilt_rad: float = 1.3  # switch above this tilt predicted horizon_s ahead
+    max_tilt_rate_rad_s: float = 5.0  # switch above this tilt rate (|d phi/dt|, |d theta/dt|)
+    max_error_m: float = 1.2  # switch above this position error, measured or predicted (from arm_after_s on)
+    max_error_growth_m_s: float = 2.0  # switch when the error grows faster than this while above growth_floor_m
+    growth_floor_m: float = 0.3
+    arm_after_s: float = 10.0  # the error tests start here (the start-up transient is the envelope's)
+    min_dwell_s: float = 1.0  # the safety controller flies at least this long
+    back_error_m: float = 0.8  # back to SSNN-APPC once error, tilt and tilt rate sit below these ...
+    back_tilt_rad: float = 0.4
+    back_tilt_rate_rad_s: float = 1.0
+    back_hold_s: float = 1.0  # ... for this long without a break
+    reopen_fraction: float = 0.25  # at the switch back each envelope puts |e_i| at this fraction of rho_i
+    # the safety controller's position and velocity gains (MPC_XY_P, MPC_Z_P, MPC_XY_VEL_P_ACC, MPC_XY_VEL_I_ACC,
+    # MPC_Z_VEL_I_ACC): PX4's stock values by default, as a user tunes them per airframe
+    safety_xy_p: float = 0.95
+    safety_z_p: float = 1.0
+    safety_xy_vel_p: float = 1.8
+    safety_xy_vel_i: float = 0.4
+    safety_z_vel_i: float = 2.0
 
 
 @dataclass(frozen=True)

@@ -9,6 +9,7 @@ This is the reference the MAVLink loop must reproduce (DESIGN 3). ``run_simulati
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from typing import Callable
@@ -114,6 +115,10 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
                          truth=lambda t, out: plant.lumped_disturbance(out.thrust_N, out.torque_N_m, dist(t)))
     bar = Progress(f"simulate {controller}", duration, progress)
     completed, reason = True, ""
+    dd = cfg.disturbance  # the thrust dip (OURS, issue 21): the plant gives at most this share of its thrust
+    dip_from, dip_to = (dd.thrust_dip_start_s, dd.thrust_dip_start_s + dd.thrust_dip_duration_s) \
+        if dd.thrust_dip_fraction < 1.0 else (math.inf, math.inf)
+    dip_N = dd.thrust_dip_fraction * cfg.plant.thrust_max_N
     perf = time.perf_counter_ns
     wall0 = time.perf_counter()
     k, next_k, out = 0, 0, None
@@ -135,7 +140,7 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
                     reason = f"handed over to the autopilot at t={t:.3f}s ({h.kind}: {h.reason})"
                     break
                 next_k = k + schedule.next_gap_steps()
-            plant.step(out.thrust_N, out.torque_N_m)
+            plant.step(min(out.thrust_N, dip_N) if dip_from <= t < dip_to else out.thrust_N, out.torque_N_m)
             if noise is not None:
                 noise.observe(plant.x)
             if not np.all(np.isfinite(plant.x)):
@@ -153,5 +158,6 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
     bar.done()
     return rec.result(controller=controller, cfg=cfg, duration_s=duration, dt_s=dt, completed=completed,
                       reason=reason, wall_s=time.perf_counter() - wall0, diverged=reason.startswith("plant"),
-                      mission=name, supervision=None if sup is None else sup.report())
+                      mission=name, supervision=None if sup is None else sup.report(),
+                      simplex=ctrl.report() if hasattr(ctrl, "switches") else None)
 

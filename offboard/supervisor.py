@@ -223,7 +223,8 @@ class Supervisor:
             out.desired_euler_rad, out.euler_rate_command_rad_s, ins.position_error_m, ins.attitude_error_rad,
             ins.rho, out.saturated if self._all_sent else out.saturated & self._sent, self._sat_since, self._targets, self.origin_m, self.fence_lo_m, self.fence_hi_m,
             self.torque_max_N_m, self.thrust_max_N, self.cos_max_tilt, c.arm_after_s, c.max_position_error_m,
-            c.recover_ratio, c.reopen_fraction, c.saturation_s, self.reopen is not None)
+            c.recover_ratio, c.reopen_fraction, c.saturation_s,
+            self.reopen is not None and getattr(self.ctrl, "envelope_flying", True))
         if limit:
             kind = HANDOVER_KINDS[limit - 1]
             self.handover = Handover(float(t_s), kind, self._why(kind, value, state, out))

@@ -25,6 +25,13 @@ def make_controller(name: str, cfg: Config, dt_s: float | None = None) -> Contro
             e, m = cfg.estimator, cfg.model
             ctrl = KalmanFrontEnd(ctrl, EstimatorParams(e.position_noise_m, e.velocity_noise_m_s, e.jerk_intensity),
                                   m.mass_kg, m.gravity_m_s2, m.drag_position_K_N_s_m)
+        if cfg.simplex.enabled:  # [simplex] (issue 21): the px4-pos safety controller and the switch between them
+            from .px4_pos import PX4PosParams
+            from .simplex import SimplexController
+            sx = cfg.simplex
+            gains = PX4PosParams(xy_p=sx.safety_xy_p, z_p=sx.safety_z_p, xy_vel_p=sx.safety_xy_vel_p,
+                                 xy_vel_i=sx.safety_xy_vel_i, z_vel_i=sx.safety_z_vel_i)
+            ctrl = SimplexController(cfg, ctrl, PX4PositionController(cfg, dt_s, gains), dt_s)
         return ctrl
     if name == "ft-do":
         return FiniteTimeDOController(cfg, dt_s)

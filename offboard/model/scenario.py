@@ -229,15 +229,34 @@ def reference_from_config(cfg: Config) -> ReferenceSource:
     return PaperReference(cfg.scenario.desired_yaw_rad)
 
 
+class StepAdded:
+    """OURS (issue 21): another :class:`Disturbance` plus a force step, ``accel_m_s2`` on d_v over
+    [start_s, start_s + duration_s) (a wind step: [disturbance] step_force_N over the plant's mass)."""
+
+    def __init__(self, inner: Disturbance, accel_m_s2, start_s: float, duration_s: float):
+        self.inner = inner
+        self.add = np.zeros(6)
+        self.add[:3] = np.asarray(accel_m_s2, dtype=float).reshape(3)
+        self.start_s, self.end_s = float(start_s), float(start_s) + float(duration_s)
+
+    def __call__(self, t_s: float) -> np.ndarray:
+        d = self.inner(t_s)
+        return d + self.add if self.start_s <= t_s < self.end_s else d
+
+
 def disturbance_from_config(cfg: Config) -> Disturbance:
-    """The configured disturbance ([disturbance] kind, scale, jump_s, the gust keys, then channel_scale)."""
+    """The configured disturbance ([disturbance] kind, scale, jump_s, the gust keys, then channel_scale, then the
+    force step)."""
     d = cfg.disturbance
     if d.kind == "paper":
         dist = PaperDisturbance(True, d.jump_s, d.scale, d.jump_scale)
     elif d.kind == "gust":
         dist = GustDisturbance.from_config(d)
     else:
-        return NoDisturbance()
-    if np.all(d.channel_scale == 1.0):  # all ones: the disturbance bit for bit
-        return dist
-    return ChannelScaled(dist, d.channel_scale)
+        dist = NoDisturbance()
+    if d.kind in ("paper", "gust") and not np.all(d.channel_scale == 1.0):  # all ones: the disturbance bit for bit
+        dist = ChannelScaled(dist, d.channel_scale)
+    if np.any(np.asarray(d.step_force_N) != 0.0) and d.step_duration_s > 0:
+        dist = StepAdded(dist, np.asarray(d.step_force_N, dtype=float) / cfg.plant.mass_kg, d.step_start_s,
+                         d.step_duration_s)
+    return dist

@@ -1,0 +1,237 @@
+"""The Simplex switch (issue 21; OURS, the paper has none): SSNN-APPC flies, a simple safety controller takes over
+while recovery is still easy, and gives the vehicle back once the state has sat in the recovery region.
+
+The pattern is Sha's Simplex architecture (L. Sha, "Using simplicity to control complexity", IEEE Software 18(4),
+2001; in flight control e.g. Seto, Krogh, Sha, Chutinan, "The Simplex architecture for safe online control system
+upgrades", ACC 1998): a high-performance controller, a simple well-understood safety controller, and a decision
+module between them that switches to the safety controller while the state is still inside the region the safety
+controller is known to recover from. Here:
+
+* **high-performance controller**: SSNN-APPC or its ablations (rbf, none);
+* **safety controller**: ``px4-pos`` (``px4_pos.py``: PX4's stock cascade, flown on every airframe the project
+  knows), started **bumpless** (:meth:`~offboard.control.px4_pos.PX4PositionController.take_over`: its velocity
+  integral set so that its first acceleration setpoint is the one the APPC's last thrust gave along the measured
+  attitude, its derivative from the measured velocity);
+* **decision module**: :func:`recoverability` (pure arithmetic on one step) and :class:`SimplexController` (the
+  hysteresis and the dwell). Every threshold is ``[simplex]`` (configs/paper.toml says why each value).
+
+The recoverability test (any one reason switches), on the APPC's step:
+
+* ``margin``: the transform's margin 1 - |e_i| / rho_i of (24) below ``min_margin`` on any axis (at 0 the transform
+  is singular: that is where the APPC is lost);
+* ``saturation``: the saturation duty (the fraction of recent steps with any channel saturated, low-passed over
+  ``duty_window_s``) above ``max_saturation_duty``;
+* ``tilt`` / ``tilt rate``: acos(cos phi cos theta) above ``max_tilt_rad``, |d phi/dt| or |d theta/dt| above
+  ``max_tilt_rate_rad_s``;
+* ``predicted tilt`` / ``predicted error``: the plant model (:mod:`offboard.model.predict`, the controller's own
+  [model]) run ``horizon_s`` ahead with the step's thrust held and no torque (the vehicle coasting at its measured
+  rates), its tilt and its position error against the reference extrapolated at its velocity and acceleration;
+* ``error`` / ``error growth`` (from ``arm_after_s`` on: the start-up transient is the envelope's): the position
+  error above ``max_error_m``, or growing faster than ``max_error_growth_m_s`` (low-passed as the duty) while above
+  ``growth_floor_m``.
+
+Hysteresis and dwell: the safety controller flies at least ``min_dwell_s``; the vehicle goes back to the APPC only
+after its error, tilt and tilt rate have sat below the ``back_*`` thresholds (each below its switching threshold:
+the hysteresis) for ``back_hold_s`` without a break. At the switch back the APPC's command filters restart and its
+envelopes re-open around the error (:meth:`~offboard.control.cascade.SSNNAPPC.resume`); its networks keep what they
+learned. The APPC does not run while the safety controller flies.
+
+Hand-over to the autopilot stays the supervisor's (``offboard.supervisor``): with the Simplex its hard limits are
+reached only when the safety controller too has failed to hold the vehicle.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from ..config import Config
+from ..model.plant import PlantParams
+from ..model.predict import TORQUE_INPUTS, StatePredictorKernel
+from .types import AXES, ControlOutput, Controller, Internals, Reference, VehicleState
+
+__all__ = ["SimplexController", "recoverability", "in_recovery_region", "REASONS", "APPC_CONTROLLERS"]
+
+REASONS = ("margin", "saturation", "tilt", "tilt rate", "predicted tilt", "predicted error", "error",
+           "error growth")
+APPC_CONTROLLERS = ("ssnn-appc", "rbf", "none")
+PREDICT_STEP_S = 0.02  # OURS: the prediction's RK4 sub-step (0.3 s in 15 steps: the coasting state is smooth)
+
+
+def tilt_of(phi: float, theta: float) -> float:
+    """The tilt from upright, acos(cos phi cos theta) (rad)."""
+    return math.acos(max(-1.0, min(1.0, math.cos(phi) * math.cos(theta))))
+
+
+def recoverability(t_s: float, x: np.ndarray, p_ref: np.ndarray, e: np.ndarray, rho: np.ndarray, duty: float,
+                   growth_m_s: float, predicted: np.ndarray | None, p_ref_ahead: np.ndarray | None,
+                   c) -> list[str]:
+    """The reasons (module docstring, :data:`REASONS`) the step at ``t_s`` is no longer easy to recover, empty if
+    none. ``x``: the measured 12-state; ``p_ref``: the reference position; ``e``, ``rho``: the APPC's six errors
+    and envelopes; ``duty``, ``growth_m_s``: the low-passed saturation duty and error growth; ``predicted``: the
+    state ``horizon_s`` ahead (None: no prediction), ``p_ref_ahead`` the reference there; ``c``: [simplex]."""
+    why = []
+    margin = 1.0
+    for i in range(6):
+        if math.isfinite(e[i]) and rho[i] > 0:
+            margin = min(margin, 1.0 - abs(e[i]) / rho[i])
+    if not margin >= c.min_margin:
+        why.append("margin")
+    if duty > c.max_saturation_duty:
+        why.append("saturation")
+    if not tilt_of(x[6], x[7]) <= c.max_tilt_rad:
+        why.append("tilt")
+    if not max(abs(x[9]), abs(x[10])) <= c.max_tilt_rate_rad_s:
+        why.append("tilt rate")
+    armed = t_s >= c.arm_after_s
+    if predicted is not None:
+        if not tilt_of(predicted[6], predicted[7]) <= c.max_predicted_tilt_rad:
+            why.append("predicted tilt")
+        if armed and not float(np.linalg.norm(predicted[0:3] - p_ref_ahead)) <= c.max_error_m:
+            why.append("predicted error")
+    if armed:
+        err = float(np.linalg.norm(x[0:3] - p_ref))
+        if not err <= c.max_error_m:
+            why.append("error")
+        elif err > c.growth_floor_m and growth_m_s > c.max_error_growth_m_s:
+            why.append("error growth")
+    return why
+
+
+def in_recovery_region(x: np.ndarray, p_ref: np.ndarray, c) -> bool:
+    """The state the APPC may take back: error, tilt and tilt rate below the ``back_*`` thresholds of [simplex]."""
+    return (float(np.linalg.norm(x[0:3] - p_ref)) < c.back_error_m and tilt_of(x[6], x[7]) < c.back_tilt_rad
+            and max(abs(x[9]), abs(x[10])) < c.back_tilt_rate_rad_s)
+
+
+class SimplexController:
+    """SSNN-APPC (``primary``) with the px4-pos safety controller (``safety``) and the decision module between them
+    (module docstring). The controller contract of ``types.py``; its name is the primary's. :meth:`report` is what
+    summary.json says of it (``offboard.runlog``)."""
+
+    def __init__(self, cfg: Config, primary: Controller, safety: Controller, dt_s: float | None = None):
+        self.c = cfg.simplex
+        self.primary, self.safety = primary, safety
+        self.name = primary.name
+        self.dt_s = float(dt_s if dt_s is not None else cfg.scenario.dt_s)
+        self._core = getattr(primary, "inner", primary)  # a front end's wrapped controller (it has resume)
+        self.predictor = StatePredictorKernel(PlantParams.from_model(cfg.model), TORQUE_INPUTS, PREDICT_STEP_S)
+        self._x = np.zeros(12)
+        self._pred = np.zeros(12)
+        self._times = np.zeros(1)
+        self._inputs = np.zeros((1, 7))
+        self._d = np.zeros(6)
+        self._e = np.zeros(6)
+        self.reset()
+
+    # -------------------------------------------------------------------------------------------- contract
+
+    def reset(self) -> None:
+        self.primary.reset()
+        self.safety.reset()
+        self.active = self.primary
+        self.switches: list[dict] = []
+        self.safety_s = 0.0
+        self._t_prev: float | None = None
+        self._since = 0.0  # when the active controller took over
+        self._region_since: float | None = None
+        self._duty = 0.0
+        self._growth = 0.0
+        self._err_prev: float | None = None
+        self._viol_done = np.zeros(len(AXES), dtype=np.int64)  # violations of the safety's finished phases
+        self._nonfinite_done = 0
+
+    @property
+    def on_safety(self) -> bool:
+        return self.active is self.safety
+
+    @property
+    def envelope_flying(self) -> bool:
+        """Whether the APPC's envelope flies the vehicle now (the supervisor's recovery re-opens only then)."""
+        return not self.on_safety
+
+    def internals(self) -> Internals:
+        """The active controller's internals, with the violations and non-finite events of the whole flight."""
+        ins = self.active.internals()
+        v, n = self._viol_done.copy(), self._nonfinite_done  # the primary's counts persist over its phases
+        for ctrl in (self.primary, self.safety) if self.on_safety else (self.primary,):
+            other = ctrl.internals() if ctrl is not self.active else ins
+            v += other.violations
+            n += int(other.nonfinite_events)
+        return dataclasses.replace(ins, violations=v, nonfinite_events=n)
+
+    def reopen_envelope(self, axis: int, t_s: float, rho_m: float) -> float:
+        """The supervisor's envelope recovery, for the APPC (only while it flies; else nothing happens)."""
+        return self.primary.reopen_envelope(axis, t_s, rho_m) if not self.on_safety else rho_m
+
+    def update(self, t_s: float, state: VehicleState, ref: Reference) -> ControlOutput:
+        dt = self.dt_s if self._t_prev is None or not 0 < t_s - self._t_prev <= 0.1 else t_s - self._t_prev
+        self._t_prev = t_s
+        x = self._x
+        x[0:3], x[3:6], x[6:9], x[9:12] = state.position_m, state.velocity_m_s, state.euler_rad, state.euler_rate_rad_s
+        err = float(np.linalg.norm(x[0:3] - ref.position_m))
+        a = min(1.0, dt / self.c.duty_window_s)
+        if self._err_prev is not None and math.isfinite(err):
+            self._growth += a * ((err - self._err_prev) / dt - self._growth)
+        self._err_prev = err if math.isfinite(err) else self._err_prev
+        if not self.on_safety:
+            out = self.primary.update(t_s, state, ref)
+            self._duty += a * (float(bool(out.saturated.any())) - self._duty)
+            why = self._test(t_s, x, ref, out)
+            if why:
+                self._to_safety(t_s, state, ref, out.thrust_N, why)
+                out = self.safety.update(t_s, state, ref)
+            return out
+        out = self.safety.update(t_s, state, ref)
+        self.safety_s += dt
+        self._duty += a * (float(bool(out.saturated.any())) - self._duty)
+        if in_recovery_region(x, ref.position_m, self.c):
+            if self._region_since is None:
+                self._region_since = t_s
+        else:
+            self._region_since = None
+        if (t_s - self._since >= self.c.min_dwell_s and self._region_since is not None
+                and t_s - self._region_since >= self.c.back_hold_s):
+            self._to_primary(t_s, out)
+            out = self.primary.update(t_s, state, ref)
+        return out
+
+    # ------------------------------------------------------------------------------------------ decision
+
+    def _test(self, t_s: float, x: np.ndarray, ref: Reference, out: ControlOutput) -> list[str]:
+        ins = out.internals
+        e = self._e
+        e[0:3], e[3:6] = ins.position_error_m, ins.attitude_error_rad
+        c = self.c
+        pred, ahead = None, None
+        if c.horizon_s > 0 and math.isfinite(out.thrust_N):
+            self._inputs[0, 0] = out.thrust_N  # thrust held, no torque, the attitude at its measured rate
+            self.predictor(x, t_s, t_s + c.horizon_s, self._times, self._inputs, 1, self._d, self._pred)
+            h = c.horizon_s
+            pred = self._pred
+            ahead = ref.position_m + ref.velocity_m_s * h + 0.5 * ref.acceleration_m_s2 * h * h
+        return recoverability(t_s, x, ref.position_m, e, ins.rho, self._duty, self._growth, pred, ahead, c)
+
+    def _to_safety(self, t_s: float, state: VehicleState, ref: Reference, thrust_N: float, why: list[str]) -> None:
+        self.safety.take_over(t_s, state, ref, thrust_N)
+        self.active, self._since, self._region_since = self.safety, t_s, None
+        self.switches.append({"at_s": round(float(t_s), 4), "back_at_s": None, "reasons": list(why)})
+
+    def _to_primary(self, t_s: float, out: ControlOutput) -> None:
+        ins = self.safety.internals()
+        self._viol_done += ins.violations
+        self._nonfinite_done += int(ins.nonfinite_events)
+        core = self._core
+        core.last_error = np.concatenate([ins.position_error_m, ins.attitude_error_rad])
+        core.resume(t_s, self.c.reopen_fraction)
+        self.active, self._since, self._region_since = self.primary, t_s, None
+        self._duty = 0.0
+        self.switches[-1]["back_at_s"] = round(float(t_s), 4)
+
+    def report(self) -> dict:
+        """summary.json's Simplex keys (``offboard.runlog``): the safety controller's seconds, every switch (when,
+        back when, why) and the reasons that ever fired."""
+        reasons = sorted({r for s in self.switches for r in s["reasons"]}, key=REASONS.index)
+        return {"safety_s": float(self.safety_s), "switches": [dict(s) for s in self.switches], "reasons": reasons}

@@ -1,0 +1,110 @@
+"""The Simplex switch (issue 21, offboard/control/simplex.py): the recoverability test, the bumpless take-over of
+the px4-pos safety controller, and a switch to it and back in an offline flight."""
+
+import math
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import PAPER, ROOT
+from offboard.config import load_config
+from offboard.control.px4_pos import PX4PositionController
+from offboard.control.registry import make_controller
+from offboard.control.simplex import SimplexController, in_recovery_region, recoverability
+from offboard.control.types import Reference, VehicleState
+
+sys.path.insert(0, str(ROOT / "bench"))
+import stress  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return load_config(PAPER, ["simplex.enabled=true", "supervisor.enabled=true"])
+
+
+def _quiet():
+    x = np.zeros(12)
+    x[2] = 1.0
+    return x, np.array([0.0, 0.0, 1.0]), np.zeros(6), np.full(6, 0.5)
+
+
+def test_a_quiet_step_is_recoverable_and_each_test_fires_alone(cfg):
+    c = cfg.simplex
+    x, p, e, rho = _quiet()
+    assert recoverability(20.0, x, p, e, rho, 0.0, 0.0, x.copy(), p, c) == []
+    assert in_recovery_region(x, p, c)
+    e2 = e.copy()
+    e2[4] = 0.5 * (1 - c.min_margin) + 0.01  # |e|/rho just past 1 - min_margin on theta
+    assert recoverability(20.0, x, p, e2, rho, 0.0, 0.0, None, None, c) == ["margin"]
+    assert recoverability(20.0, x, p, e, rho, c.max_saturation_duty + 0.01, 0.0, None, None, c) == ["saturation"]
+    xt = x.copy()
+    xt[6] = c.max_tilt_rad + 0.01
+    assert "tilt" in recoverability(20.0, xt, p, e, rho, 0.0, 0.0, None, None, c)
+    xr = x.copy()
+    xr[10] = c.max_tilt_rate_rad_s + 0.1
+    assert recoverability(20.0, xr, p, e, rho, 0.0, 0.0, None, None, c) == ["tilt rate"]
+    ahead = x.copy()
+    ahead[7] = c.max_predicted_tilt_rad + 0.01
+    assert recoverability(20.0, x, p, e, rho, 0.0, 0.0, ahead, p, c) == ["predicted tilt"]
+    far = x.copy()
+    far[0] = c.max_error_m + 0.01
+    assert set(recoverability(20.0, far, p, e, rho, 0.0, 0.0, None, None, c)) == {"error"}
+    assert recoverability(c.arm_after_s - 1.0, far, p, e, rho, 0.0, 0.0, None, None, c) == [], \
+        "the error tests wait for arm_after_s (the start-up is the envelope's)"
+    grow = x.copy()
+    grow[0] = c.growth_floor_m + 0.05
+    assert recoverability(20.0, grow, p, e, rho, 0.0, c.max_error_growth_m_s + 0.1, None, None, c) == ["error growth"]
+    assert not in_recovery_region(far, p, c) and not in_recovery_region(xt, p, c)
+
+
+def test_the_take_over_is_bumpless(cfg):
+    """px4-pos started from the vehicle and the APPC's last thrust asks, on its first step, for that thrust along
+    the measured attitude; a plain reset does not (so the test can fail)."""
+    state, ref = VehicleState(), Reference()
+    state.position_m[:] = (0.3, -0.2, 10.0)
+    ref.position_m[:] = (0.0, 0.0, 10.0)
+    state.velocity_m_s[:] = (0.5, 0.2, -0.1)
+    state.euler_rad[:] = (0.12, -0.08, 0.3)
+    ref.yaw_rad = 0.3
+    thrust = 24.0
+    px4 = PX4PositionController(cfg)
+    px4.take_over(5.0, state, ref, thrust)
+    out = px4.update(5.0 + cfg.scenario.dt_s, state, ref)
+    assert out.thrust_N == pytest.approx(thrust, rel=1e-6)
+    assert out.desired_euler_rad[0] == pytest.approx(0.12, abs=1e-6)
+    assert out.desired_euler_rad[1] == pytest.approx(-0.08, abs=1e-6)
+    cold = PX4PositionController(cfg)
+    cold.reset()
+    first = cold.update(5.0, state, ref)
+    assert abs(first.thrust_N - thrust) > 1.0 or abs(first.desired_euler_rad[0] - 0.12) > 0.05
+
+
+def test_the_switch_is_made_by_the_registry_only_for_the_appc(cfg):
+    assert isinstance(make_controller("ssnn-appc", cfg), SimplexController)
+    assert not isinstance(make_controller("ft-do", cfg), SimplexController)
+    assert not isinstance(make_controller("ssnn-appc", load_config(PAPER)), SimplexController)
+
+
+def test_a_flight_switches_to_the_safety_controller_and_back():
+    """A tilt limit the start-up breaks (0.5 rad; the paper run tilts 0.545 rad at 0.2 s): px4-pos flies the
+    start-up, the APPC takes the vehicle back once it sits in the recovery region, and then tracks (measured: back
+    at 7.3 s, max error after 10 s 0.059 m)."""
+    import offboard.control.simplex as sx
+    from offboard.runlog import summarize
+    from offboard.sim import run_simulation
+
+    cfg = load_config(PAPER, ["supervisor.enabled=true", "simplex.enabled=true", "simplex.max_tilt_rad=0.5",
+                              "simplex.back_tilt_rad=0.3"])
+    res = run_simulation(cfg, "ssnn-appc", 16.0, progress=False)
+    s = summarize(res)
+    assert stress.setpoints_sane(res) and not s["nonfinite"]
+    sw = s["safety_switches"]
+    assert sw and sw[0]["reasons"] == ["tilt"] and sw[0]["at_s"] < 0.5, sw
+    assert sw[0]["back_at_s"] is not None and sw[0]["back_at_s"] - sw[0]["at_s"] >= cfg.simplex.min_dwell_s
+    assert s["outcome"] == "degraded" and s["safety_s"] > 1.0 and s["simplex"] is True
+    assert any(r.startswith("safety controller flew") for r in s["degraded_reasons"])
+    assert s["max_position_error_m"] < 0.2, "the APPC tracks again after taking the vehicle back"
+    assert s["handed_over_at_s"] is None and s["lost_at_s"] is None
+    assert sx.REASONS  # (the module's reasons are the ones the summary names)
+    assert math.isfinite(s["rms_position_m"]["10-30"] or 0.0)

@@ -220,10 +220,10 @@ class SimplexConfig:
     horizon_s: float = 0.2  # the plant-model prediction's horizon
     min_margin: float = 0.15  # switch when 1 - |e_i|/rho_i falls below this on any axis
     duty_window_s: float = 0.5  # the saturation duty's time constant
-    max_saturation_duty: float = 0.6  # switch above this fraction of recent steps with a channel saturated
+    max_saturation_duty: float = 0.9  # switch above this fraction of recent steps with a channel saturated
     max_tilt_rad: float = 1.0  # switch above this measured tilt
-    max_predicted_tilt_rad: float = 1.3  # switch above this tilt predicted horizon_s ahead
-    max_tilt_rate_rad_s: float = 5.0  # switch above this tilt rate (|d phi/dt|, |d theta/dt|)
+    max_predicted_tilt_rad: float = 1.45  # switch above this tilt predicted horizon_s ahead
+    max_tilt_rate_rad_s: float = 8.0  # switch above this tilt rate (|d phi/dt|, |d theta/dt|)
     max_error_m: float = 1.2  # switch above this position error, measured or predicted (from arm_after_s on)
     max_error_growth_m_s: float = 2.0  # switch when the error grows faster than this while above growth_floor_m
     growth_floor_m: float = 0.3

@@ -287,8 +287,12 @@ def _fly(config, mission, *sets, duration=None):
 
 
 def test_x500_hover_is_tracked():
+    """Issue 21's tolerance (tracked only below 0.5 m) calls this hover degraded: measured max 0.542 m, never lost
+    (it was "tracked" under the old 1 m rule)."""
     s = _fly(X500, "hover")
-    assert s["outcome"] == "tracked" and not s["nonfinite"]
+    assert s["outcome"] == "degraded" and not s["nonfinite"] and s["lost_at_s"] is None
+    assert s["degraded_reasons"] and "tolerance" in s["degraded_reasons"][0]
+    assert 0.5 <= s["max_position_error_m"] < 0.6
     assert s["rms_position_m"]["10-30"] < 0.6  # the paper's (65) pushes up to 1.6 m/s^2; PX4's I gains are slow
 
 
@@ -304,5 +308,7 @@ def test_paper_scenario_is_tracked_to_the_jump(cfg):
     from offboard.sim import run_simulation
 
     s = summarize(run_simulation(cfg, "px4-pos", 30.0, progress=False))
-    assert s["ran_to_end"] and not s["nonfinite"] and s["tracked"]
+    # issue 21: within 2 m all the way, but its max 0.681 m is past the 0.5 m tolerance: degraded, not tracked
+    assert s["ran_to_end"] and not s["nonfinite"] and s["lost_at_s"] is None and s["outcome"] == "degraded"
+    assert 0.5 <= s["max_position_error_m"] < 0.8
     assert s["rms_position_m"]["10-30"] < 0.5

@@ -329,14 +329,21 @@ class SSNNAPPC:
         nrn[1] = self._n_a[0]
         return out
 
-    def resume(self, t_s: float, reopen_fraction: float) -> None:
+    def resume(self, t_s: float, reopen_fraction: float, state: VehicleState | None = None) -> None:
         """Take the vehicle back from the Simplex safety controller (issue 21, ``simplex.py``; OURS): the command
         filters (27)-(29) restart (their next step starts at the input, xi = 0: no stale virtual control), each
         envelope (18) re-opens so that the error at the last step puts |e_i| at ``reopen_fraction`` of rho_i (never
-        narrower), and the next interval is ``dt_s``. The networks keep what they learned. Nothing runs while the
+        narrower), and the next interval is ``dt_s``. With ``state`` the filters start at what the vehicle is doing
+        (hat z_p = v, hat Theta_d = Theta, hat z_a = dTheta/dt: no step in the commands). The networks keep what
+        they learned. Nothing runs while the
         safety controller flies, so the error used is the vehicle's at ``t_s`` (``last_error``, set by the caller)."""
-        for flt in (self.filter_p, self.filter_a, self.filter_ref):
-            flt.reset()
+        if state is None:
+            for flt in (self.filter_p, self.filter_a, self.filter_ref):
+                flt.reset()
+        else:  # bumpless: hat z_p at the velocity, hat Theta_d at the attitude, hat z_a at the Euler rates
+            self.filter_p.start_at(state.velocity_m_s)
+            self.filter_ref.start_at(state.euler_rad)
+            self.filter_a.start_at(state.euler_rate_rad_s)
         self._t_prev = None
         e = getattr(self, "last_error", None)
         if e is not None:

@@ -174,6 +174,14 @@ class CommandFilter:
         self.state[:] = 0.0
         self.state[2] = self.eta0
 
+    def start_at(self, zhat) -> None:
+        """A restart with hat z already at ``zhat`` (non-finite entries: 0) instead of at the next input (issue 21:
+        the APPC taking the vehicle back starts its filters at what the vehicle is doing); hat eta at eta0."""
+        self.reset()
+        v = np.asarray(zhat, dtype=float).reshape(self.zhat.shape)
+        self.zhat[:] = np.where(np.isfinite(v), v, 0.0)
+        self.state[4] = 1.0
+
     @property
     def started(self) -> bool:
         return bool(self.state[4, 0])

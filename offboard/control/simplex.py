@@ -124,24 +124,37 @@ class SimplexController:
         self._inputs = np.zeros((1, 7))
         self._d = np.zeros(6)
         self._e = np.zeros(6)
+        self.switches: list[dict] = []  # over the whole flight: a reset (an offboard re-entry) keeps them
+        self.safety_s = 0.0
+        self._viol_done = np.zeros(len(AXES), dtype=np.int64)  # violations of the safety's finished phases
+        self._nonfinite_done = 0
         self.reset()
 
     # -------------------------------------------------------------------------------------------- contract
 
     def reset(self) -> None:
+        if self.active_is_safety_at_reset():
+            self._close_safety_phase(None)
         self.primary.reset()
         self.safety.reset()
         self.active = self.primary
-        self.switches: list[dict] = []
-        self.safety_s = 0.0
         self._t_prev: float | None = None
         self._since = 0.0  # when the active controller took over
         self._region_since: float | None = None
         self._duty = 0.0
         self._growth = 0.0
         self._err_prev: float | None = None
-        self._viol_done = np.zeros(len(AXES), dtype=np.int64)  # violations of the safety's finished phases
-        self._nonfinite_done = 0
+
+    def active_is_safety_at_reset(self) -> bool:
+        return getattr(self, "active", None) is self.safety
+
+    def _close_safety_phase(self, back_at_s: float | None) -> None:
+        """The safety controller's phase ends (its counts kept; a reset ends it without a switch back)."""
+        ins = self.safety.internals()
+        self._viol_done += ins.violations
+        self._nonfinite_done += int(ins.nonfinite_events)
+        if self.switches:
+            self.switches[-1]["back_at_s"] = None if back_at_s is None else round(float(back_at_s), 4)
 
     @property
     def on_safety(self) -> bool:
@@ -194,7 +207,7 @@ class SimplexController:
             self._region_since = None
         if (t_s - self._since >= self.c.min_dwell_s and self._region_since is not None
                 and t_s - self._region_since >= self.c.back_hold_s):
-            self._to_primary(t_s, out)
+            self._to_primary(t_s, state)
             out = self.primary.update(t_s, state, ref)
         return out
 
@@ -219,16 +232,14 @@ class SimplexController:
         self.active, self._since, self._region_since = self.safety, t_s, None
         self.switches.append({"at_s": round(float(t_s), 4), "back_at_s": None, "reasons": list(why)})
 
-    def _to_primary(self, t_s: float, out: ControlOutput) -> None:
+    def _to_primary(self, t_s: float, state: VehicleState) -> None:
         ins = self.safety.internals()
-        self._viol_done += ins.violations
-        self._nonfinite_done += int(ins.nonfinite_events)
         core = self._core
         core.last_error = np.concatenate([ins.position_error_m, ins.attitude_error_rad])
-        core.resume(t_s, self.c.reopen_fraction)
+        self._close_safety_phase(t_s)
+        core.resume(t_s, self.c.reopen_fraction, state)
         self.active, self._since, self._region_since = self.primary, t_s, None
         self._duty = 0.0
-        self.switches[-1]["back_at_s"] = round(float(t_s), 4)
 
     def report(self) -> dict:
         """summary.json's Simplex keys (``offboard.runlog``): the safety controller's seconds, every switch (when,

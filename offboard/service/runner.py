@@ -277,7 +277,8 @@ class ServiceRun:
         res = f.recorder.result(controller=f.ctrl.name, cfg=self.cfg, duration_s=self.duration_s,
                                 dt_s=self.period_s, completed=completed, reason=reason, wall_s=f.wall_s,
                                 extra=self._summary_extra(), mission=f.mission.name or self.mission_arg,
-                                supervision=None if f.supervisor is None else f.supervisor.report())
+                                supervision=None if f.supervisor is None else f.supervisor.report(),
+                                simplex=f.ctrl.report() if hasattr(f.ctrl, "switches") else None)
         summary = write_run(res, self.out_dir)
         print(format_table([summary]))
         if not self.opts.quiet:

@@ -1,8 +1,9 @@
 """The stress matrix of issue 9 (not a test): every stress x controller, supervisor off and on, as Markdown.
 
 Each cell is one offline run (``run_simulation``) of the paper frame (configs/paper.toml, or ``--frame``'s file) with the stress's
-``--set`` overrides, then ``supervisor.enabled=false`` or ``true``: its outcome (summary.json ``outcome``) and, when
-it flew the whole run, the RMS position error over 10-30 s / 40-60 s. Every run is also checked for what the
+``--set`` overrides, then ``supervisor.enabled`` and ``simplex.enabled`` both false ("off") or both true ("on":
+the supervisor and, for the APPC controllers, issue 21's Simplex switch): its outcome (summary.json ``outcome``) and,
+when it flew the whole run, the RMS position error over 10-30 s / 40-60 s. Every run is also checked for what the
 supervisor promises: every logged setpoint finite and within the [model] limits (4).
 
 Usage: python bench/stress.py [--frame paper|x500|sih|ardupilot-quad] [--stress NAME ...] [--controllers NAME ...] [--duration S] [--json FILE]
@@ -85,15 +86,17 @@ def setpoints_sane(res) -> bool:
                 and np.all(np.abs(tq) <= np.asarray(m.torque_max_N_m)))
 
 
-def run_cell(stress: str, controller: str, supervised: bool, duration_s: float | None, frame: str = "paper") -> dict:
+def run_cell(stress: str, controller: str, supervised: bool, duration_s: float | None, frame: str = "paper",
+             simplex: bool | None = None) -> dict:
     """One run of the matrix: its summary (a few keys) and the setpoint check. On the noiseless 1 kHz truth
     (``noise.profile=none``), as the matrix was made: the airframe files' realistic estimate is its own study
-    (README "The real autopilot's estimate")."""
+    (README "The real autopilot's estimate"). ``simplex`` (issue 21; None: as ``supervised``) turns the Simplex
+    switch on or off on its own."""
     _, sets, mission = STRESSES[stress]
     base = ROOT / FRAMES[frame]
     overrides = (["noise.profile=none"] + list(sets(load_config(base, ["noise.profile=none"])))
                  + [f"supervisor.enabled={'true' if supervised else 'false'}",
-                    f"simplex.enabled={'true' if supervised else 'false'}"])
+                    f"simplex.enabled={'true' if (supervised if simplex is None else simplex) else 'false'}"])
     cfg = load_config(base, overrides)
     res = run_simulation(cfg, controller, duration_s, progress=False,
                          mission=load_mission(mission) if mission else None)
@@ -102,7 +105,8 @@ def run_cell(stress: str, controller: str, supervised: bool, duration_s: float |
             "handed_over_at_s", "handover_reason", "safety_s", "safety_switches", "rms_position_m",
             "max_position_error_m", "envelope_violations", "envelope_violations_unwidened", "nonfinite",
             "ran_to_end", "simulated_s", "wall_s")
-    return {"frame": frame, "stress": stress, "controller": controller, "supervisor": supervised, "setpoints_sane":
+    return {"frame": frame, "stress": stress, "controller": controller, "supervisor": supervised,
+            "simplex_on": bool(cfg.simplex.enabled), "setpoints_sane":
             setpoints_sane(res), **{k: s[k] for k in keep}}
 
 

@@ -1,6 +1,7 @@
-"""A subset of issue 9's stress matrix (bench/stress.py has the whole of it, the README shows it): short runs where
-the stress bites early. With the supervisor off the APPC controllers are lost; with it on no run ends lost, and
-every setpoint stays finite and within the limits (4)."""
+"""A subset of the stress matrix of issues 9 and 21 (bench/stress.py has the whole of it, the README shows it): short
+runs where the stress bites early. With the supervisor off the APPC controllers are lost; with it on (the supervisor
+and, for the APPC controllers, the Simplex switch: issue 21) no run ends lost, and every setpoint stays finite and
+within the limits (4). Outcomes are issue 21's: lost at 2 m, hand-over at 1.5 m."""
 
 import json
 import subprocess
@@ -20,22 +21,34 @@ def _cell(name, controller, supervised, duration_s):
     return r
 
 
-def test_a_heavier_plant_is_lost_without_the_supervisor_and_recovered_with_it():
-    """Plant mass +25 % at 30 N: lost at 31.3 s after the t = 30 s jump; the supervisor re-opens the envelopes
-    instead, and the vehicle is still within 1 m of the path at 35 s (measured: 0.44 m, handed over at 37.0 s on
-    position error when flown on)."""
+def test_a_heavier_plant_is_lost_without_the_supervisor_and_not_with_it():
+    """Plant mass +25 % at 30 N (the thrust-limited cell: about 32 N needed at the peaks of d_z): lost (2 m) at
+    31.6 s after the t = 30 s jump. Supervised, the run is never lost: the Simplex and the re-opened envelopes hold
+    the error under the 1.5 m hand-over until 35 s or hand over before the 2 m loss; and the steps outside the
+    un-widened envelope are counted too (never fewer than outside the widened one)."""
     off = _cell("heavy", "ssnn-appc", False, 35.0)
-    assert off["outcome"] == "lost" and 30.5 < off["lost_at_s"] < 32.0, off
+    assert off["outcome"] == "lost" and 30.5 < off["lost_at_s"] < 32.5, off
+    assert off["envelope_violations_unwidened"] == off["envelope_violations"], "nothing widens without a supervisor"
     on = _cell("heavy", "ssnn-appc", True, 35.0)
-    assert on["outcome"] == "recovered" and on["tracked"] is True and on["recoveries"] > 0, on
-    assert on["recoveries_per_axis"]["z"] > 0 and on["handed_over_at_s"] is None
+    assert on["outcome"] in ("degraded", "handed_over") and on["lost_at_s"] is None, on
+    assert on["max_position_error_m"] < 2.0
+    assert on["envelope_violations_unwidened"] >= on["envelope_violations"]
+    if on["outcome"] == "degraded":
+        assert on["recoveries"] > 0 or on["safety_s"] > 0
+
+
+def test_the_simplex_never_switches_on_the_nominal_paper_run():
+    """Supervisor and Simplex on, the paper's run past its t = 30 s jump: no switch, tracked, the paper's figure."""
+    on = _cell("nominal", "ssnn-appc", True, 40.0)
+    assert on["outcome"] == "tracked" and on["safety_s"] == 0 and on["safety_switches"] == [], on
+    assert on["rms_position_m"]["10-30"] == pytest.approx(0.0222, abs=5e-5)
 
 
 @pytest.mark.parametrize("controller", ["ssnn-appc", "rbf", "none", "ft-do", "px4-pos"])
 def test_no_controller_is_lost_with_the_supervisor_on(controller):
     """Plant inertia x2 with 40 N m: the stress of ours that bites soonest (ssnn-appc tips over within 2 s)."""
     on = _cell("inertia-x2", controller, True, 12.0)
-    assert on["outcome"] in ("tracked", "recovered", "handed_over"), on
+    assert on["outcome"] in ("tracked", "degraded", "handed_over"), on
     if on["outcome"] == "handed_over":
         assert on["handover_reason"].split(":")[0] in ("tilt", "geofence", "position_error", "setpoint")
 
@@ -60,11 +73,11 @@ def test_simulate_records_the_hand_over(tmp_path):
     assert f"handed over at {s['handed_over_at_s']:.1f} s (tilt)" in proc.stdout
 
 
-def test_an_airframe_file_hands_over_where_it_would_be_lost():
-    """The same kind of stress on the x500 file (supervisor on by default there): inertia x2, torques /2, figure8.
-    Lost at 30.9 s without the supervisor; handed over on tilt at 30.6 s with it (README per-airframe matrix)."""
-    off = stress.run_cell("inertia-x2", "ssnn-appc", False, 32.0, frame="x500")
-    assert off["outcome"] == "lost" and 30.0 < off["lost_at_s"] < 32.0, off
-    on = stress.run_cell("inertia-x2", "ssnn-appc", True, 32.0, frame="x500")
-    assert on["outcome"] == "handed_over" and on["handover_reason"].startswith("tilt"), on
+def test_an_airframe_file_is_not_lost_where_it_would_be():
+    """The same kind of stress on the x500 file: inertia x2, torques /2, figure8. Lost without the supervisor
+    (README per-airframe matrix); with it and the Simplex not lost (degraded or handed over before the 2 m)."""
+    off = stress.run_cell("inertia-x2", "ssnn-appc", False, 34.0, frame="x500")
+    assert off["outcome"] == "lost" and 30.0 < off["lost_at_s"] < 34.0, off
+    on = stress.run_cell("inertia-x2", "ssnn-appc", True, 34.0, frame="x500")
+    assert on["outcome"] in ("degraded", "handed_over") and on["lost_at_s"] is None, on
     assert on["setpoints_sane"] and not on["nonfinite"]

@@ -4,7 +4,7 @@ directions), one row per link, as Markdown.
 
 Each row is one service run, ``python -m offboard --sim --output OUTPUT --sim-args=...`` (60 s, configs/paper.toml),
 optionally with ``--set`` overrides (e.g. ``supervisor.enabled=true``, ``service.latency_compensation=off``). A row
-records its outcome (summary.json ``outcome``: tracked, recovered, handed_over, lost), the RMS position error over
+records its outcome (summary.json ``outcome``: tracked, degraded, handed_over, lost), the RMS position error over
 10-30 s / 40-60 s, the measured one-way delay and the prediction horizon, the loop's rate, and the machine's 1-min
 load (/proc/loadavg) before and after the run.
 

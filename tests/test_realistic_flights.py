@@ -36,7 +36,7 @@ def test_x500_figure8_on_the_realistic_estimate_is_tracked_in_the_true_flight(tm
     assert 50.0 < s["sim_s"] < 60.0
     # the estimate really was off (2 cm drift, 2 mm white) ...
     assert 0.01 < true["estimate_rms"] < 0.1
-    # ... and the vehicle tracked anyway: as offline (0.03-0.06 m over seeds), well inside the 1 m loss bound
+    # ... and the vehicle tracked anyway: as offline (0.03-0.06 m over seeds), well inside the 0.5 m tolerance and the 2 m loss
     assert true["outcome"] == "tracked" and true["max_after_settle"] < 0.3
     assert true["rms_10_30"] < 0.1 and true["rms_40_60"] < 0.1
     # one controller step per estimate: about 200 Hz of the vehicle's time, not 1 kHz (controller.csv has a row
@@ -53,8 +53,9 @@ def test_through_the_stock_px4_loop_the_autopilot_overlay_tracks_the_realistic_e
     the one that narrows them): tracked on the true flight, at the accuracy the noiseless run has (0.12 / 0.40-0.49
     m in the README), not better."""
     s, true = _fly(tmp_path, "x500_autopilot.toml", "attitude")
-    assert s["outcome"] == "tracked" and not s["nonfinite"]
-    assert true["outcome"] == "tracked" and true["max_after_settle"] < 1.0
+    # issue 21: tracked only below 0.5 m; at this accuracy a run may be "degraded" (off the tolerance), never lost
+    assert s["outcome"] in ("tracked", "degraded") and not s["nonfinite"]
+    assert true["outcome"] in ("tracked", "degraded") and true["max_after_settle"] < 1.0
 
 
 @pytest.mark.slow

@@ -108,3 +108,44 @@ def test_a_flight_switches_to_the_safety_controller_and_back():
     assert s["handed_over_at_s"] is None and s["lost_at_s"] is None
     assert sx.REASONS  # (the module's reasons are the ones the summary names)
     assert math.isfinite(s["rms_position_m"]["10-30"] or 0.0)
+
+
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+_f = st.floats(-30, 30)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(_f, min_size=3, max_size=3), st.lists(st.floats(-10, 10), min_size=3, max_size=3),
+       st.tuples(st.floats(-1.4, 1.4), st.floats(-1.4, 1.4), st.floats(-4, 4)),
+       st.lists(st.floats(-8, 8), min_size=3, max_size=3), st.floats(-100.0, 100.0),
+       st.sampled_from([0.0, math.nan, math.inf]), st.booleans())
+def test_every_setpoint_through_the_switch_is_finite_and_within_the_limits(p, v, eul, deul, thrust, bad, back):
+    """Whatever the state, the APPC's last thrust (even absurd or non-finite) and the switching (a tilt limit that
+    fires at once; a recovery region that takes the vehicle back at once or never), every output is finite and
+    within the [model] limits (4)."""
+    over = ["simplex.enabled=true", "simplex.max_tilt_rad=0.01", "simplex.back_tilt_rad=0.005",
+            "simplex.min_dwell_s=0", "simplex.back_hold_s=0"]
+    if back:
+        over += ["simplex.back_error_m=1000", "simplex.max_error_m=2000", "simplex.back_tilt_rad=1.5",
+                 "simplex.max_tilt_rad=1.55", "simplex.back_tilt_rate_rad_s=100", "simplex.max_tilt_rate_rad_s=200"]
+    cfg = load_config(PAPER, over)
+    m = cfg.model
+    ctrl = make_controller("ssnn-appc", cfg)
+    px4 = PX4PositionController(cfg)
+    state, ref = VehicleState(), Reference()
+    state.position_m[:], state.velocity_m_s[:], state.euler_rad[:], state.euler_rate_rad_s[:] = p, v, eul, deul
+    px4.take_over(1.0, state, ref, thrust + bad)
+    outs = [px4.update(1.001, state, ref)]
+    for k in range(6):
+        if k == 3:
+            state.velocity_m_s[0] = bad if bad else v[0]
+        elif k == 4:
+            state.velocity_m_s[0] = v[0]
+        outs.append(ctrl.update(0.001 * k, state, ref))
+    for out in outs:
+        assert math.isfinite(out.thrust_N) and 0.0 <= out.thrust_N <= m.thrust_max_N
+        assert np.all(np.isfinite(out.torque_N_m)) and np.all(np.abs(out.torque_N_m) <= m.torque_max_N_m)
+        assert np.all(np.isfinite(out.desired_euler_rad)) and np.all(np.isfinite(out.euler_rate_command_rad_s))
+    if math.acos(math.cos(eul[0]) * math.cos(eul[1])) > 0.02 and not back:
+        assert ctrl.switches and ctrl.on_safety, "the switching was exercised"

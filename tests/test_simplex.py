@@ -149,3 +149,24 @@ def test_every_setpoint_through_the_switch_is_finite_and_within_the_limits(p, v,
         assert np.all(np.isfinite(out.desired_euler_rad)) and np.all(np.isfinite(out.euler_rate_command_rad_s))
     if math.acos(math.cos(eul[0]) * math.cos(eul[1])) > 0.02 and not back:
         assert ctrl.switches and ctrl.on_safety, "the switching was exercised"
+
+
+def test_over_mavlink_the_service_flies_the_switch_and_reports_it(tmp_path):
+    """The service (lockstep, the built-in vehicle, torque output) with the same forced switch as offline: px4-pos
+    flies the start-up and SSNN-APPC takes the vehicle back, the summary says when and why (measured: 0.165 s to
+    7.301 s, as offline)."""
+    import json
+
+    from service_procs import Proc, free_port
+
+    args = ["--sim", "--lockstep", "--udp", free_port(), "--output", "torque", "--mission", "paper", "--duration",
+            "12", "--no-zenoh", "--quiet", "--out", tmp_path / "run", "--set", "supervisor.enabled=true", "--set",
+            "simplex.enabled=true", "--set", "simplex.max_tilt_rad=0.5", "--set", "simplex.back_tilt_rad=0.3"]
+    with Proc("offboard", args, tmp_path, "service", timeout_s=400) as svc:
+        assert svc.wait() == 0, svc.stderr[-3000:]
+    s = json.loads((tmp_path / "run" / "summary.json").read_text())
+    sw = s["safety_switches"]
+    assert s["simplex"] is True and len(sw) == 1 and sw[0]["reasons"] == ["tilt"], sw
+    assert sw[0]["at_s"] < 0.5 and sw[0]["back_at_s"] is not None and sw[0]["back_at_s"] < 10.0
+    assert s["outcome"] == "degraded" and s["safety_s"] > 1.0 and s["ran_to_end"] and not s["nonfinite"]
+    assert s["neurons"]["position"]["min"] > 0, "the neuron counts stay the APPC's while px4-pos flies"

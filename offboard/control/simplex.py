@@ -195,9 +195,9 @@ class SimplexController:
             why = self._test(t_s, x, ref, out)
             if why:
                 self._to_safety(t_s, state, ref, out.thrust_N, why)
-                out = self.safety.update(t_s, state, ref)
+                out = self._safety_step(t_s, state, ref)
             return out
-        out = self.safety.update(t_s, state, ref)
+        out = self._safety_step(t_s, state, ref)
         self.safety_s += dt
         self._duty += a * (float(bool(out.saturated.any())) - self._duty)
         if in_recovery_region(x, ref.position_m, self.c):
@@ -209,6 +209,13 @@ class SimplexController:
                 and t_s - self._region_since >= self.c.back_hold_s):
             self._to_primary(t_s, state)
             out = self.primary.update(t_s, state, ref)
+        return out
+
+    def _safety_step(self, t_s: float, state: VehicleState, ref: Reference) -> ControlOutput:
+        out = self.safety.update(t_s, state, ref)
+        primary_out = getattr(self._core, "out", None)
+        if primary_out is not None:  # the run log's neuron counts stay the APPC's (px4-pos has none)
+            out.internals.neurons[:] = primary_out.internals.neurons
         return out
 
     # ------------------------------------------------------------------------------------------ decision

@@ -30,8 +30,13 @@ in this order on the step's state (before its setpoint is sent):
 * ``geofence``: the vehicle is outside the [limits] geofence (relative to the mission origin) by more than
   ``geofence_margin_m``;
 * ``position_error``: from ``arm_after_s`` on (the start-up transient is not judged), |p - p_d| >=
-  ``max_position_error_m``. The defaults (1 m, 10 s) are [outcome]'s lost_threshold_m and settle_s, so a run the
-  study would call lost is handed over at that moment instead.
+  ``max_position_error_m``. The defaults are 1.5 m and 10 s (issue 21: below [outcome]'s 2 m lost_threshold_m, so a
+  hand-over is no longer the loss renamed; before, both were 1 m).
+
+With the Simplex switch on (``offboard.control.simplex``) the APPC hands the vehicle to px4-pos first; these limits
+are then reached only once px4-pos too has failed. Envelope recovery acts only while the APPC flies
+(``envelope_flying``). Every judged step is also counted against the un-widened envelope (18) (no re-open:
+:func:`count_unwidened`, summary.json ``envelope_violations_unwidened``).
 
 The first hand-over is final: :meth:`Supervisor.step` returns it from then on and the caller must not send that
 step's setpoint. The setpoints sent before it are all finite and within the limits (the ``setpoint`` check).

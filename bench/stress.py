@@ -1,8 +1,9 @@
 """The stress matrix of issue 9 (not a test): every stress x controller, supervisor off and on, as Markdown.
 
 Each cell is one offline run (``run_simulation``) of the paper frame (configs/paper.toml, or ``--frame``'s file) with the stress's
-``--set`` overrides, then ``supervisor.enabled=false`` or ``true``: its outcome (summary.json ``outcome``) and, when
-it flew the whole run, the RMS position error over 10-30 s / 40-60 s. Every run is also checked for what the
+``--set`` overrides, then ``supervisor.enabled`` and ``simplex.enabled`` both false ("off") or both true ("on":
+the supervisor and, for the APPC controllers, issue 21's Simplex switch): its outcome (summary.json ``outcome``) and,
+when it flew the whole run, the RMS position error over 10-30 s / 40-60 s. Every run is also checked for what the
 supervisor promises: every logged setpoint finite and within the [model] limits (4).
 
 Usage: python bench/stress.py [--frame paper|x500|sih|ardupilot-quad] [--stress NAME ...] [--controllers NAME ...] [--duration S] [--json FILE]
@@ -57,6 +58,14 @@ STRESSES: dict[str, tuple[str, object, str | None]] = {
         f"model.thrust_max_N={c.model.thrust_max_N * 5 / 6!r}",
         "model.torque_max_N_m=" + _v(t * k for t, k in zip(c.model.torque_max_N_m, (5 / 8, 5 / 8, 5 / 16)))), None),
     "circle": ("circle r = 8 m at 0.9 rad/s, (65)", lambda c: CIRCLE_LIMITS, CIRCLE),
+    # issue 21's three more: a 15 N wind step for 5 s after the jump, thrust at 50 % for 0.5 s, the sensor noise
+    "wind-step": ("wind step 15 N (paper frame; x m g / 2 kg elsewhere) for 5 s at 35 s", lambda c: (
+        f"disturbance.step_force_N=[{15.0 * c.model.mass_kg / 2.0!r},0.0,0.0]", "disturbance.step_start_s=35",
+        "disturbance.step_duration_s=5"), None),
+    "thrust-dip": ("thrust at 50 % for 0.5 s at 35 s", lambda c: (
+        "disturbance.thrust_dip_fraction=0.5", "disturbance.thrust_dip_start_s=35",
+        "disturbance.thrust_dip_duration_s=0.5"), None),
+    "noise": ("sensor noise (the realistic estimate profile)", lambda c: ("noise.profile=realistic",), None),
     "gusts": ("OURS: gusts of 6 m/s^2 and 3 rad/s^2", lambda c: (
         "disturbance.kind=gust", "disturbance.gust_peak_m_s2=6", "disturbance.gust_peak_rad_s2=3"), None),
     "inertia-x2": ("OURS: plant inertia x2, torques /2 (paper 40/40/80 N m)", lambda c: (
@@ -77,22 +86,27 @@ def setpoints_sane(res) -> bool:
                 and np.all(np.abs(tq) <= np.asarray(m.torque_max_N_m)))
 
 
-def run_cell(stress: str, controller: str, supervised: bool, duration_s: float | None, frame: str = "paper") -> dict:
+def run_cell(stress: str, controller: str, supervised: bool, duration_s: float | None, frame: str = "paper",
+             simplex: bool | None = None) -> dict:
     """One run of the matrix: its summary (a few keys) and the setpoint check. On the noiseless 1 kHz truth
     (``noise.profile=none``), as the matrix was made: the airframe files' realistic estimate is its own study
-    (README "The real autopilot's estimate")."""
+    (README "The real autopilot's estimate"). ``simplex`` (issue 21; None: as ``supervised``) turns the Simplex
+    switch on or off on its own."""
     _, sets, mission = STRESSES[stress]
     base = ROOT / FRAMES[frame]
     overrides = (["noise.profile=none"] + list(sets(load_config(base, ["noise.profile=none"])))
-                 + [f"supervisor.enabled={'true' if supervised else 'false'}"])
+                 + [f"supervisor.enabled={'true' if supervised else 'false'}",
+                    f"simplex.enabled={'true' if (supervised if simplex is None else simplex) else 'false'}"])
     cfg = load_config(base, overrides)
     res = run_simulation(cfg, controller, duration_s, progress=False,
                          mission=load_mission(mission) if mission else None)
     s = summarize(res)
-    keep = ("outcome", "tracked", "lost_at_s", "recoveries", "recoveries_per_axis", "handed_over_at_s",
-            "handover_reason", "rms_position_m", "max_position_error_m", "envelope_violations", "nonfinite",
-            "simulated_s", "wall_s")
-    return {"frame": frame, "stress": stress, "controller": controller, "supervisor": supervised, "setpoints_sane":
+    keep = ("outcome", "degraded_reasons", "tracked", "lost_at_s", "recoveries", "recoveries_per_axis",
+            "handed_over_at_s", "handover_reason", "safety_s", "safety_switches", "rms_position_m",
+            "max_position_error_m", "envelope_violations", "envelope_violations_unwidened", "nonfinite",
+            "ran_to_end", "simulated_s", "wall_s")
+    return {"frame": frame, "stress": stress, "controller": controller, "supervisor": supervised,
+            "simplex_on": bool(cfg.simplex.enabled), "setpoints_sane":
             setpoints_sane(res), **{k: s[k] for k in keep}}
 
 
@@ -103,8 +117,10 @@ def cell_text(r: dict) -> str:
         text = f"handed over {r['handed_over_at_s']:.1f} s ({r['handover_reason'].partition(':')[0]})"
     elif o == "lost":
         text = f"**lost** {r['lost_at_s']:.1f} s" if r["lost_at_s"] is not None else "**lost**"
-    elif o == "recovered":
-        text = f"recovered ({r['recoveries']})"
+    elif o == "degraded":
+        parts = ([f"safety {r['safety_s']:.1f} s"] if r.get("safety_s") else []) + (
+            [f"{r['recoveries']} re-opens"] if r["recoveries"] else []) + ([] if r["tracked"] else ["off tolerance"])
+        text = "degraded" + (f" ({', '.join(parts)})" if parts else "")
     else:
         text = str(o)
     rms = r["rms_position_m"]

@@ -32,7 +32,7 @@ import numpy as np
 from .config_schema import (CENTRE_LAYOUTS, DISTURBANCE_KINDS, FTDO_OBSERVER_FORMS, AirframeConfig,  # noqa: F401
                             ControllerGains, DisturbanceConfig, EnvelopeConfig, FilterConfig, FTDOConfig,
                             LimitsConfig, ModelParams, NoiseConfig, EstimatorConfig, OutcomeConfig, ReadingsConfig, ScenarioParams,
-                            ServiceConfig, SetpointConfig, SimbridgeConfig, SSNNConfig, SupervisorConfig, FollowConfig, Vec)
+                            ServiceConfig, SetpointConfig, SimbridgeConfig, SSNNConfig, SupervisorConfig, FollowConfig, SimplexConfig, Vec)
 from .config_schema import NOISE_PROFILES
 from .config_schema import frozen_vec as _vec
 from .paths import shipped_config
@@ -55,6 +55,7 @@ __all__ = [
     "ServiceConfig",
     "SupervisorConfig",
     "FollowConfig",
+    "SimplexConfig",
     "SimbridgeConfig",
     "SetpointConfig",
     "Config",
@@ -99,6 +100,7 @@ class Config:
     limits: LimitsConfig = LimitsConfig()
     supervisor: SupervisorConfig = SupervisorConfig()
     follow: FollowConfig = FollowConfig()
+    simplex: SimplexConfig = SimplexConfig()
     simbridge: SimbridgeConfig = SimbridgeConfig()
     setpoint: SetpointConfig = SetpointConfig()
     source: str = "<dict>"
@@ -129,11 +131,12 @@ _SECTIONS: dict[str, type] = {
     "service": ServiceConfig,
     "supervisor": SupervisorConfig,
     "follow": FollowConfig,
+    "simplex": SimplexConfig,
     "simbridge": SimbridgeConfig,
     "setpoint": SetpointConfig,
 }
 _OPTIONAL_SECTIONS = {"service", "plant", "disturbance", "noise", "estimator", "readings", "outcome", "airframe", "limits",
-                      "supervisor", "follow", "simbridge", "setpoint"}
+                      "supervisor", "follow", "simplex", "simbridge", "setpoint"}
 # keys that moved: (section, key) -> where they are now
 _MOVED = {("scenario", "disturbance"): '[disturbance] kind ("paper" or "none")',
           ("scenario", "disturbance_jump_s"): "[disturbance] jump_s"}
@@ -352,6 +355,19 @@ def _validate(cfg: Config, where: str, set_by: dict | None = None) -> None:
                    and fo.persistence_s > 0 and fo.leak_s > 0 and fo.arm_after_s >= 0 and fo.effort_fraction >= 0,
                    "[follow] needs positive time constants, tolerances, persistence_s and leak_s, arm_after_s >= 0 "
                    "and effort_fraction >= 0"))
+    sx = cfg.simplex
+    checks += [
+        (sx.safety_controller == "px4-pos", "[simplex] safety_controller must be \"px4-pos\""),
+        (sx.horizon_s >= 0 and sx.duty_window_s > 0 and 0 < sx.min_margin < 1 and 0 < sx.max_saturation_duty <= 1,
+         "[simplex] needs horizon_s >= 0, duty_window_s > 0, 0 < min_margin < 1, 0 < max_saturation_duty <= 1"),
+        (0 < sx.back_tilt_rad < sx.max_tilt_rad < np.pi and 0 < sx.back_tilt_rate_rad_s < sx.max_tilt_rate_rad_s
+         and 0 < sx.back_error_m < sx.max_error_m, "[simplex] each back_* threshold must be > 0 and below its max_*"),
+        (sx.min_dwell_s >= 0 and sx.back_hold_s >= 0 and sx.arm_after_s >= 0 and sx.max_error_growth_m_s > 0
+         and sx.growth_floor_m >= 0 and 0 < sx.reopen_fraction < 1,
+         "[simplex] needs min_dwell_s, back_hold_s, arm_after_s, growth_floor_m >= 0, max_error_growth_m_s > 0 and "
+         "0 < reopen_fraction < 1"),
+        (o.tracked_max_error_m > 0, "[outcome] needs tracked_max_error_m > 0"),
+    ]
     checks += _gain_checks(cfg)
     checks += _range_checks(cfg)
     sp = cfg.setpoint

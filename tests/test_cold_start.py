@@ -60,7 +60,7 @@ def test_a_cold_cache_compiles_before_the_flight(tmp_path, timing):
     ready, armed_at = err.find("controller ssnn-appc ready in"), err.find("armed and in OFFBOARD")
     assert 0 <= ready < armed_at, "compiled before the vehicle was armed"
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
-    assert s["completed"] and s["sim_s"] > 2.9
+    assert s["ran_to_end"] and s["sim_s"] > 2.9
     assert "lost" not in err
     with open(tmp_path / "run" / "controller.csv") as f:
         t = [float(row["t_s"]) for row in csv.DictReader(f)]

@@ -318,7 +318,8 @@ class ServiceRun:
         res = f.recorder.result(controller=f.ctrl.name, cfg=self.cfg, duration_s=self.duration_s,
                                 dt_s=self.period_s, completed=completed, reason=reason, wall_s=f.wall_s,
                                 extra=self._summary_extra(), mission=f.mission.name or self.mission_arg,
-                                supervision=self._supervision())
+                                supervision=self._supervision(),
+                                simplex=f.ctrl.report() if hasattr(f.ctrl, "switches") else None)
         summary = write_run(res, self.out_dir)
         print(format_table([summary]))
         if not self.opts.quiet:

@@ -2,7 +2,7 @@
 
 Units are in the key names (SI, angles in radians); per-axis lists are read-only ``numpy`` float arrays whose
 lengths are the ``_lengths`` of each class, and ``_choices`` lists the words a string key may take. A field with a
-default may be left out of a file. :mod:`offboard.config` loads, composes and checks them (and re-exports them).
+default may be left out of a file. The sections that guard a flight are in :mod:`offboard.config_guards`. :mod:`offboard.config` loads, composes and checks them (and re-exports them).
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import numpy as np
 
 __all__ = ["Vec", "ModelParams", "ScenarioParams", "DisturbanceConfig", "NoiseConfig", "EstimatorConfig", "ReadingsConfig",
            "OutcomeConfig", "AirframeConfig", "EnvelopeConfig", "FilterConfig", "ControllerGains", "SSNNConfig",
-           "FTDOConfig", "ServiceConfig", "SupervisorConfig", "FollowConfig", "SimplexConfig", "SimbridgeConfig", "SetpointConfig", "ROTOR_LAYOUTS",
+           "FTDOConfig", "ServiceConfig", "SimbridgeConfig", "ROTOR_LAYOUTS",
            "INNER_LOOP_PROFILES",
            "DISTURBANCE_KINDS", "FTDO_OBSERVER_FORMS", "CENTRE_LAYOUTS", "LATENCY_COMPENSATIONS", "LOCKSTEP_CPUS",
            "frozen_vec"]
@@ -206,86 +206,6 @@ class LimitsConfig:
 
 
 @dataclass(frozen=True)
-class SupervisorConfig:
-    """Graceful degradation (OURS: the paper has none; ``offboard.supervisor``, README "Graceful degradation"):
-    envelope recovery and hand-over to the autopilot. Optional; off by default, so a file turns it on with one
-    line (``enabled = true``) and the paper's numbers do not move."""
-
-    enabled: bool = False
-    recover_ratio: float = 0.95  # |e| / rho on an axis above this re-opens that axis' envelope
-    reopen_fraction: float = 0.25  # the re-opened envelope puts |e| at this fraction of rho (eps = tan(pi/8))
-    saturation_s: float = 0.5  # a channel saturated this long without a break re-opens the axes it drives
-    max_position_error_m: float = 1.5  # hand over at this position error (from arm_after_s on; < lost 2 m)
-    arm_after_s: float = 10.0  # the position-error limit is not applied to the start-up before this
-    max_tilt_rad: float = 1.0471975511965976  # hand over above this tilt (60 deg: PX4 FD_FAIL_R/P)
-    geofence_margin_m: float = 0.0  # hand over this far outside the [limits] geofence
-
-
-FOLLOW_FALLBACKS = ("rates", "handover")
-
-
-@dataclass(frozen=True)
-class FollowConfig:
-    """The follow monitor (OURS, issue 23; ``offboard.control.follow``, README "Trust"): does the vehicle follow the
-    attitudes (``--output attitude``) or body rates (``rates``) it is sent, on its inner loop's first-order
-    response? Optional; off by default (the paper's frame flies torques). When it stops following: ``fallback =
-    "rates"`` sends body rates from then on (they bypass the attitude P gains), watched in turn on the rate loop's
-    response, and hands over (the autopilot's hold) if those are not followed either; ``"handover"`` hands over at
-    once."""
-
-    enabled: bool = False
-    attitude_time_constant_s: Vec = dataclasses.field(default_factory=lambda: frozen_vec(0.25, 0.25, 0.357))
-    rate_time_constant_s: Vec = dataclasses.field(default_factory=lambda: frozen_vec(0.04, 0.04, 0.4))
-    attitude_tolerance_rad: Vec = dataclasses.field(default_factory=lambda: frozen_vec(0.08, 0.08, 0.3))
-    rate_tolerance_rad_s: Vec = dataclasses.field(default_factory=lambda: frozen_vec(5.0, 5.0, 5.0))
-    persistence_s: float = 0.3  # |residual| above the tolerance this long without a break: not following
-    leak_s: float = 1.0  # the model's pull towards the measurement (its own error does not accumulate)
-    # watching attitudes, an axis counts only while the vehicle turns towards its setpoint at less than this share of
-    # the loop's own rate |u - y| / tau (a disturbance is fought, a zeroed gain is not)
-    effort_fraction: float = 0.1
-    arm_after_s: float = 2.0  # nothing judged this long after offboard entry (or re-entry, or the fallback)
-    fallback: str = "rates"
-    _lengths: typing.ClassVar = {"attitude_time_constant_s": 3, "rate_time_constant_s": 3,
-                                 "attitude_tolerance_rad": 3, "rate_tolerance_rad_s": 3}
-    _choices: typing.ClassVar = {"fallback": FOLLOW_FALLBACKS}
-
-
-@dataclass(frozen=True)
-class SimplexConfig:
-    """The Simplex switch (issue 21; OURS, after Sha, "Using simplicity to control complexity", IEEE Software 2001;
-    ``offboard.control.simplex``): a safety controller takes the vehicle from SSNN-APPC (and its ablations) while
-    recovery is still easy, and gives it back once the state has sat in the recovery region. Optional; off by
-    default (paper.toml's numbers do not move). Every threshold is ours: configs/paper.toml says why each value."""
-
-    enabled: bool = False
-    safety_controller: str = "px4-pos"
-    horizon_s: float = 0.2  # the plant-model prediction's horizon
-    min_margin: float = 0.15  # switch when 1 - |e_i|/rho_i falls below this on any axis
-    duty_window_s: float = 0.5  # the saturation duty's time constant
-    max_saturation_duty: float = 0.9  # switch above this fraction of recent steps with a channel saturated
-    max_tilt_rad: float = 1.0  # switch above this measured tilt
-    max_predicted_tilt_rad: float = 1.45  # switch above this tilt predicted horizon_s ahead
-    max_tilt_rate_rad_s: float = 8.0  # switch above this tilt rate (|d phi/dt|, |d theta/dt|)
-    max_error_m: float = 1.2  # switch above this position error, measured or predicted (from arm_after_s on)
-    max_error_growth_m_s: float = 2.0  # switch when the error grows faster than this while above growth_floor_m
-    growth_floor_m: float = 0.3
-    arm_after_s: float = 10.0  # the error tests start here (the start-up transient is the envelope's)
-    min_dwell_s: float = 1.0  # the safety controller flies at least this long
-    back_error_m: float = 0.8  # back to SSNN-APPC once error, tilt and tilt rate sit below these ...
-    back_tilt_rad: float = 0.4
-    back_tilt_rate_rad_s: float = 1.0
-    back_hold_s: float = 1.0  # ... for this long without a break
-    reopen_fraction: float = 0.25  # at the switch back each envelope puts |e_i| at this fraction of rho_i
-    # the safety controller's position and velocity gains (MPC_XY_P, MPC_Z_P, MPC_XY_VEL_P_ACC, MPC_XY_VEL_I_ACC,
-    # MPC_Z_VEL_I_ACC): PX4's stock values by default, as a user tunes them per airframe
-    safety_xy_p: float = 0.95
-    safety_z_p: float = 1.0
-    safety_xy_vel_p: float = 1.8
-    safety_xy_vel_i: float = 0.4
-    safety_z_vel_i: float = 2.0
-
-
-@dataclass(frozen=True)
 class SimbridgeConfig:
     """What the built-in vehicle's autopilot runs under an ``attitude`` or ``rates`` setpoint (OURS: the paper has
     no autopilot; ``simbridge.inner_loop``, README "Stock autopilot dynamics"). Optional. ``inner_loop = "stiff"``:
@@ -296,44 +216,6 @@ class SimbridgeConfig:
 
     inner_loop: str = "stiff"
     _choices: typing.ClassVar = {"inner_loop": INNER_LOOP_PROFILES}
-
-
-@dataclass(frozen=True)
-class SetpointConfig:
-    """What the service asks of the autopilot's attitude loop (issue 20; OURS to have it, the values PX4's): the
-    limits PX4's position controller keeps on its own attitude setpoints (``offboard.control.limits``), the body-rate
-    feed-forward of the ``attitude`` output, and the hover thrust learned in flight (``offboard.control.hover``).
-    Optional; every switch off by default, so the paper's run does not move (paper.toml has no [setpoint]); the
-    airframe files turn them on. ``_ranges``: (min, max) of each value, PX4's @min/@max where it has them; the unit
-    is in the name (normalised thrust: of the model's thrust_max_N)."""
-
-    # the limits (offboard/control/limits.py): on the thrust vector of (38) in the cascade (so simulate flies them
-    # too) and on every attitude / rates setpoint the service encodes
-    limits: bool = False
-    tilt_max_rad: float = 0.7853981633974483  # MPC_TILTMAX_AIR 45 deg (multicopter_position_control_limits_params)
-    thrust_min: float = 0.12  # MPC_THR_MIN (same file)
-    thrust_max: float = 1.0  # MPC_THR_MAX (same file)
-    thrust_xy_margin: float = 0.3  # MPC_THR_XY_MARG (multicopter_position_control_params.yaml)
-    roll_rate_max_rad_s: float = 3.839724354387525  # MC_ROLLRATE_MAX 220 deg/s (mc_att_control_params)
-    pitch_rate_max_rad_s: float = 3.839724354387525  # MC_PITCHRATE_MAX 220 deg/s
-    yaw_rate_max_rad_s: float = 1.0471975511965976  # MPC_YAWRAUTO_MAX 60 deg/s (multicopter_autonomous_params)
-    # the attitude output's SET_ATTITUDE_TARGET carries the body rates of the path of Theta_d (type_mask 0) as
-    # feed-forward; off: attitude + thrust only (type_mask 7), as before
-    feedforward: bool = False
-    # a lead on Theta_d for the attitude output (OURS): the attitude sent is Theta_d + lead d hat Theta_d/dt (roll
-    # and pitch), which cancels a first-order attitude response of that time constant (PX4: ~1 / MC_ROLL_P); 0: none
-    attitude_lead_s: float = 0.0
-    # the hover thrust learned in flight (offboard/control/hover.py, after PX4's mc_hover_thrust_estimator)
-    hover_thrust_estimator: bool = False
-    hover_thrust_noise: float = 0.0036  # HTE_HT_NOISE: the process noise of the hover thrust (normalised / s)
-    hover_thrust_err_init: float = 0.1  # HTE_HT_ERR_INIT: the initial std of the hover thrust (normalised)
-    _ranges: typing.ClassVar = {"tilt_max_rad": (0.3490658503988659, 1.5533430342749532),  # 20..89 deg
-                                "thrust_min": (0.05, 0.5), "thrust_max": (0.1, 1.0), "thrust_xy_margin": (0.0, 0.5),
-                                "roll_rate_max_rad_s": (0.0, 31.41592653589793),  # 0..1800 deg/s
-                                "pitch_rate_max_rad_s": (0.0, 31.41592653589793),
-                                "yaw_rate_max_rad_s": (0.08726646259971647, 6.283185307179586),  # 5..360 deg/s
-                                "hover_thrust_noise": (0.0001, 1.0),
-                                "hover_thrust_err_init": (0.0, 0.5), "attitude_lead_s": (0.0, 1.0)}
 
 
 @dataclass(frozen=True)

@@ -107,6 +107,16 @@ def _controller(cfg: Config, controller: str, dt_s: float) -> tuple:
     return ctrl, max(1, int(round(1.0 / (cfg.estimator.fast_step_hz * dt_s)))) if fast else 0
 
 
+def _thrust_dip(cfg: Config) -> tuple[float, float, float]:
+    """The thrust dip stress (OURS; ``[disturbance] thrust_dip_*``): from and to (s), and the most thrust (N) the
+    plant gives in between; (inf, inf, inf) without one."""
+    dd = cfg.disturbance
+    if dd.thrust_dip_fraction >= 1.0:
+        return math.inf, math.inf, math.inf
+    return (dd.thrust_dip_start_s, dd.thrust_dip_start_s + dd.thrust_dip_duration_s,
+            dd.thrust_dip_fraction * cfg.plant.thrust_max_N)
+
+
 def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float | None = None,
                    progress: bool = True, should_stop: Callable[[], bool] | None = None,
                    reference: ReferenceSource | None = None,
@@ -124,8 +134,7 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
     ones. ``reference``, ``disturbance`` replace the configured ones; ``should_stop`` ends the run, keeping the data.
     With ``[supervisor] enabled`` the supervisor (:mod:`offboard.supervisor`) judges every step: it may re-open
     envelopes, and a hand-over ends the run at that step (its setpoint is recorded but never applied)."""
-    sc = cfg.scenario
-    dt = sc.dt_s
+    sc, dt = cfg.scenario, cfg.scenario.dt_s
     x0 = initial_state(sc)
     source, name, duration, origin = _what_to_fly(cfg, x0, reference, mission, duration_s)
     n_steps = int(round(duration / dt))
@@ -133,8 +142,7 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
     sup = make_supervisor(cfg, ctrl, origin)
     dist = disturbance if disturbance is not None else disturbance_from_config(cfg)
     plant = QuadrotorPlant(PlantParams.from_model(cfg.plant), x0, dt, dist)
-    noise = MeasurementNoise(cfg.noise, dt) if cfg.noise.enabled else None
-    schedule = StateSchedule(cfg.noise, dt)
+    noise, schedule = MeasurementNoise(cfg.noise, dt) if cfg.noise.enabled else None, StateSchedule(cfg.noise, dt)
     ref, state = Reference(), VehicleState.from_vector(plant.x)
     # a log row per ~log_decimation plant steps, whatever the state rate
     decimation = max(1, int(round(sc.log_decimation / min(schedule.period_steps, fast_steps or float("inf")))))
@@ -144,10 +152,7 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
     completed, reason, seen = True, "", getattr(ctrl, "seen", None)
     perf, wall0 = time.perf_counter_ns, time.perf_counter()
     k, next_k, out, last_k = 0, 0, None, 0
-    dd = cfg.disturbance  # the thrust dip (OURS): the plant gives at most this share of its thrust
-    dip_from, dip_to = (dd.thrust_dip_start_s, dd.thrust_dip_start_s + dd.thrust_dip_duration_s) \
-        if dd.thrust_dip_fraction < 1.0 else (math.inf, math.inf)
-    dip_N = dd.thrust_dip_fraction * cfg.plant.thrust_max_N
+    dip_from, dip_to, dip_N = _thrust_dip(cfg)
     try:
         for k in range(n_steps):
             t = k * dt

@@ -38,7 +38,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 SHARED = ("offboard.config", "offboard.jit", "offboard.paths", "offboard.model", "offboard.mavlink")
-BASE = ("offboard.paths", "offboard.jit", "offboard.config", "offboard.config_schema")
+BASE = ("offboard.paths", "offboard.jit", "offboard.config", "offboard.config_schema", "offboard.config_guards")
 IO_LIBRARIES = ("socket", "select", "pymavlink", "zenoh", "subprocess", "threading", "asyncio")
 NETWORK = ("socket", "pymavlink", "zenoh")
 
@@ -46,6 +46,9 @@ NETWORK = ("socket", "pymavlink", "zenoh")
 RULES = {
     "offboard.control": (("offboard.control", "offboard.config", "offboard.jit"), IO_LIBRARIES),
     "offboard.model": (("offboard.model", "offboard.config", "offboard.jit"), IO_LIBRARIES),
+    # the Simplex switch predicts the coasting vehicle with the plant model's predictor (pure maths as well)
+    "offboard.control.simplex": (("offboard.control", "offboard.config", "offboard.jit", "offboard.model.plant",
+                                  "offboard.model.predict"), IO_LIBRARIES),
     "offboard.mavlink": (("offboard.mavlink",), ()),
     "simbridge": (("simbridge",) + SHARED, ()),
     "offboard.sweep": (("offboard.sweep", "offboard.sim", "offboard.runlog", "offboard.recorder", "offboard.mission",
@@ -57,7 +60,10 @@ RULES = {
     "offboard.paths": (("offboard.paths",), IO_LIBRARIES),
     "offboard.jit": (("offboard.jit",), IO_LIBRARIES),
     "offboard.config_schema": (("offboard.config_schema",), IO_LIBRARIES),
-    "offboard.config": (("offboard.config", "offboard.config_schema", "offboard.paths"), IO_LIBRARIES),
+    "offboard.config_guards": (("offboard.config_guards", "offboard.config_schema"), IO_LIBRARIES),
+    "offboard.config_checks": (("offboard.config_checks",), IO_LIBRARIES),
+    "offboard.config": (("offboard.config", "offboard.config_schema", "offboard.config_guards",
+                         "offboard.config_checks", "offboard.paths"), IO_LIBRARIES),
     "offboard.metrics": (("offboard.metrics",) + BASE, IO_LIBRARIES),
     # plans and judges
     "offboard.mission": (("offboard.mission", "offboard.model") + BASE, IO_LIBRARIES),

@@ -16,7 +16,7 @@ summary.json's ``follow_monitor``.
 
 from __future__ import annotations
 
-from ..config_schema import FollowConfig
+from ..config_guards import FollowConfig
 from ..control.follow import FollowMonitor, FollowVerdict
 from ..control.types import ControlOutput, VehicleState
 from .setpoints import OutputMode

@@ -53,7 +53,7 @@ def test_through_the_stock_px4_loop_the_autopilot_overlay_tracks_the_realistic_e
     """attitude output through simbridge's stock PX4 loop with x500_autopilot.toml's 1.0 m floors (issue 20 is
     the one that narrows them): tracked on the true flight, at the accuracy the noiseless run has (0.12 / 0.40-0.49
     m in the README), not better. Since issue 20 the overlay keeps PX4's setpoint limits: at the t = 30 s jump the
-    tilt limit bites and the supervisor re-opens an envelope once ("recovered", README issue 20: 0.137 / 0.518 m on
+    tilt limit bites and the supervisor re-opens an envelope once ("degraded", README issue 20: 0.137 / 0.518 m on
     the true flight); x500_px4_attitude.toml is the overlay that narrows the floors."""
     s, true = _fly(tmp_path, "x500_autopilot.toml", "attitude")
     # issue 21: tracked only below 0.5 m; at this accuracy a run may be "degraded" (off the tolerance), never lost

@@ -94,4 +94,6 @@ def test_the_monitor_does_not_fire_on_a_normal_flight_with_the_realistic_estimat
     assert max(peak["roll"], peak["pitch"]) < 0.15 and peak["yaw"] < 0.25, peak  # (above 0.08, but not counted)
     att, rates = _setpoint_kinds(r["run"], s["reference_zero_boot_ms"])
     assert att and not rates and max(att) > 50.0, "attitudes only, to the mission's end"
-    assert s["outcome"] == "tracked", s["outcome"]
+    # 1.0 m floors through the stock loop: tracked, or degraded (past the 0.5 m tolerance at the jump), never
+    # handed over or lost
+    assert s["outcome"] in ("tracked", "degraded"), (s["outcome"], s.get("degraded_reasons"))

@@ -320,7 +320,8 @@ def test_the_loop_says_when_it_cannot_keep_up(cfg):
     from offboard.service.latency import LatencyCompensator
 
     session = SimpleNamespace(cfg=cfg, period_s=0.001, lockstep=False, link=link, decoder=StateDecoder(),
-                              say=said.append, latency=LatencyCompensator(cfg, "attitude", lockstep=False))
+                              say=said.append, latency=LatencyCompensator(cfg, "attitude", lockstep=False),
+                              encoder=SimpleNamespace(mode="attitude"))
     rec = SimpleNamespace(n=0)
     loop = FlightLoop(session, None, builtin_mission("hover"), rec, None, 10.0, progress=False)
     loop._seen = loop._counts()

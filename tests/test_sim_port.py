@@ -42,7 +42,7 @@ def test_a_taken_default_port_moves_both_ends_to_a_free_one(tmp_path):
     assert int(moved) != port
     assert f"--udp {moved} " in p.stderr, "the built-in vehicle was told the new port"
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
-    assert s["completed"] and s["sim_s"] > 0.4
+    assert s["ran_to_end"] and s["sim_s"] > 0.4
 
 
 def test_a_taken_port_given_with_udp_is_an_error(tmp_path):

@@ -132,10 +132,10 @@ def run_sweep(opts: SweepOptions) -> SweepResult:
 
     def on_result(row: RunRow, blob: bytes | None) -> None:
         table.append(row)
+        result.ran += 1  # counted with the row it wrote (an interrupt in the mcap write below keeps the count)
+        result.failed += int(not row.ok)
         if blob is not None:
             _write_mcap(out, row.key, blob)
-        result.ran += 1
-        result.failed += int(not row.ok)
         bar.update(_note(row), failed=not row.ok)
 
     t0 = time.monotonic()

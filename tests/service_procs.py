@@ -125,3 +125,29 @@ def wait_for(pred, timeout_s: float, step_s: float = 0.05) -> bool:
             return True
         time.sleep(step_s)
     return pred()
+
+
+def fly_through_relay(tmp: Path, relay, sim_args: list, args: list, *, entered: tuple[str, ...], attack=None,
+                      wait_s: float = 90.0, timeout_s: float = 200.0, join_s: float = 10.0) -> tuple[int, dict, str]:
+    """simbridge and the service (``args``; its run folder ``tmp / "run"``) flown through an on-path ``relay``
+    (started by the caller, stopped here), both ended by their own PIDs. ``attack(relay, svc)`` runs in a thread once
+    the service has said one of ``entered`` (within ``wait_s``) and must return by itself. Returns (the service's exit
+    code, its summary.json, its stderr)."""
+    try:
+        with Proc("simbridge", sim_args, tmp, "sim") as sim:
+            with Proc("offboard", args, tmp, "service", timeout_s=timeout_s) as svc:
+                t = None
+                if attack is not None and wait_for(
+                        lambda: any(e in svc.stderr for e in entered) or svc.proc.poll() is not None, wait_s):
+                    t = threading.Thread(target=attack, args=(relay, svc), daemon=True)
+                    t.start()
+                code = svc.wait()
+                if t is not None:
+                    t.join(join_s)
+            sim.interrupt()
+            sim.wait(30)
+    finally:
+        relay.stop()
+    path = tmp / "run" / "summary.json"
+    assert path.exists(), svc.stderr[-3000:]
+    return code, json.loads(path.read_text()), svc.stderr

@@ -10,7 +10,6 @@ states out, and a forged "disarmed" HEARTBEAT must not end the flight while the 
 
 from __future__ import annotations
 
-import json
 import threading
 import time
 
@@ -18,7 +17,7 @@ import pytest
 
 from hostile import M, frame
 from onpath import Relay
-from service_procs import Proc, free_port, wait_for
+from service_procs import fly_through_relay, free_port
 
 from offboard.mavlink.protocol import PX4Mode
 
@@ -34,26 +33,10 @@ def _fly(tmp, duration_s: float, on_vehicle=None, before=False, attack=None, pac
     relay.start()
     sim_args = ["--udp", port, "--target", f"127.0.0.1:{relay.address[1]}", "--lockstep", "--timeout", 200,
                 *(PACED if paced else ())]
-    try:
-        with Proc("simbridge", sim_args, tmp, "sim") as sim:
-            args = ["--udp", port, "--lockstep", "--output", "torque", "--duration", duration_s, "--no-zenoh",
-                    "--out", tmp / "run"]  # (the relay is the one autopilot on the port: no pin needed)
-            with Proc("offboard", args, tmp, "service", timeout_s=200) as svc:
-                t = None
-                if attack is not None and wait_for(lambda: ENTERED in svc.stderr or svc.proc.poll() is not None,
-                                                   90.0):
-                    t = threading.Thread(target=attack, args=(relay, svc), daemon=True)
-                    t.start()
-                code = svc.wait()
-                if t is not None:
-                    t.join(10)
-            sim.interrupt()
-            sim.wait(30)
-    finally:
-        relay.stop()
-    path = tmp / "run" / "summary.json"
-    assert path.exists(), svc.stderr[-3000:]
-    return code, json.loads(path.read_text()), svc.stderr, relay
+    args = ["--udp", port, "--lockstep", "--output", "torque", "--duration", duration_s, "--no-zenoh",
+            "--out", tmp / "run"]  # (the relay is the one autopilot on the port: no pin needed)
+    code, summary, err = fly_through_relay(tmp, relay, sim_args, args, entered=(ENTERED,), attack=attack)
+    return code, summary, err, relay
 
 
 def _ahead(lead_ms: int, on: threading.Event):

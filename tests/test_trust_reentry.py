@@ -15,9 +15,7 @@ by the summary's ``mission_delay_s`` (nothing restarted, nothing skipped).
 
 from __future__ import annotations
 
-import json
 import re
-import threading
 import time
 
 import numpy as np
@@ -25,7 +23,7 @@ import pytest
 
 from hostile import M, frame
 from onpath import Relay
-from service_procs import Proc, free_port, wait_for
+from service_procs import Proc, fly_through_relay, free_port, wait_for
 
 from offboard.config import load_config
 from offboard.mavlink.protocol import PX4Mode
@@ -106,26 +104,12 @@ def _fly(tmp, personality: str, mission: str):
     sim_args = ["--udp", port, "--target", f"127.0.0.1:{relay.address[1]}", "--bind", f"127.0.0.1:{sim_port}",
                 "--lockstep", "--personality", personality, "--truth", truth, "--timeout", 400]
     log: dict = {}
-    try:
-        with Proc("simbridge", sim_args, tmp, "sim") as sim:
-            args = ["--udp", port, "--lockstep", "--output", "attitude", "--mission", mission, "--duration",
-                    MISSION_S, "--no-zenoh", "--out", tmp / "run"]
-            with Proc("offboard", args, tmp, "service", timeout_s=400) as svc:
-                t = None
-                if wait_for(lambda: any(e in svc.stderr for e in ENTERED) or svc.proc.poll() is not None, 120.0):
-                    script = _script(personality, sim_port, log, FIRST_S.get(mission, 5.0))
-                    t = threading.Thread(target=script, args=(relay, svc), daemon=True)
-                    t.start()
-                code = svc.wait()
-                if t is not None:
-                    t.join(30)
-            sim.interrupt()
-            sim.wait(30)
-    finally:
-        relay.stop()
-    path = tmp / "run" / "summary.json"
-    assert path.exists(), svc.stderr[-3000:]
-    return code, json.loads(path.read_text()), svc.stderr, log, truth
+    args = ["--udp", port, "--lockstep", "--output", "attitude", "--mission", mission, "--duration", MISSION_S,
+            "--no-zenoh", "--out", tmp / "run"]
+    script = _script(personality, sim_port, log, FIRST_S.get(mission, 5.0))
+    code, summary, err = fly_through_relay(tmp, relay, sim_args, args, entered=ENTERED, attack=script, wait_s=120.0,
+                                           timeout_s=400.0, join_s=30.0)
+    return code, summary, err, log, truth
 
 
 def _planned(run, mission: str, t: np.ndarray, delay_s: np.ndarray) -> np.ndarray:

@@ -32,10 +32,6 @@ from offboard.report import load_run
 
 ENTERED = "armed and in OFFBOARD", "armed and in GUIDED_NOGPS"
 MISSION_S = 20.0  # mission time flown (the re-joins and the time out of offboard come on top)
-# The paper scenario starts 1.4 m off its reference and converges until its settle time (10 s): a loss of offboard
-# in that transient (at 5 s, moving at ~2 m/s) was measured at 2.8-6.0 m of true error (the README's trust section
-# says so); a flight of it would take its first loss after the start-up
-FIRST_S = {"paper": 11.0}
 AP_LOITER, AP_GUIDED_NOGPS = 5, 20
 PROGRESS = re.compile(r"t=\s*([0-9.]+)s /")
 
@@ -106,7 +102,7 @@ def _fly(tmp, personality: str, mission: str):
     log: dict = {}
     args = ["--udp", port, "--lockstep", "--output", "attitude", "--mission", mission, "--duration", MISSION_S,
             "--no-zenoh", "--out", tmp / "run"]
-    script = _script(personality, sim_port, log, FIRST_S.get(mission, 5.0))
+    script = _script(personality, sim_port, log)
     code, summary, err = fly_through_relay(tmp, relay, sim_args, args, entered=ENTERED, attack=script, wait_s=120.0,
                                            timeout_s=400.0, join_s=30.0)
     return code, summary, err, log, truth

@@ -23,6 +23,8 @@ __all__ = ["Vec", "ModelParams", "ScenarioParams", "DisturbanceConfig", "NoiseCo
 Vec = np.ndarray  # a per-axis float array; its length is given by the ``_lengths`` of each dataclass
 ROTOR_LAYOUTS = ("none", "x", "plus")
 INNER_LOOP_PROFILES = ("stiff", "stock")
+OUTPUTS = ("torque", "attitude", "rates")  # [scenario] output (the service's OutputMode values)
+PERSONALITIES = ("px4", "ardupilot")  # [simbridge] personality (simbridge.options.PERSONALITIES)
 NOISE_PROFILES = ("none", "realistic")  # configs/noise/<name>.toml ("none": no file)
 
 
@@ -76,7 +78,11 @@ class ScenarioParams:
     desired_yaw_rad: float
     log_decimation: int
     mission: str = "paper"  # what `simulate`, `compare` and the service fly without --mission (offboard.mission)
+    # what the offline loop sends the vehicle (the service's --output): "torque" (the paper's plant inputs), or
+    # "attitude" / "rates" (the service's setpoints, flown through [simbridge] inner_loop of [simbridge] personality)
+    output: str = "torque"
     _lengths: typing.ClassVar = {"initial_position_m": 3, "initial_euler_rad": 3}
+    _choices: typing.ClassVar = {"output": OUTPUTS}
 
 
 DISTURBANCE_KINDS = ("paper", "none", "gust")
@@ -215,7 +221,14 @@ class SimbridgeConfig:
     that the autopilot's mixer normalisation turns into newton metres. The airframe files choose "stock"."""
 
     inner_loop: str = "stiff"
-    _choices: typing.ClassVar = {"inner_loop": INNER_LOOP_PROFILES}
+    # the personality whose loop the offline loop (``simulate``, ``sweep``) flies under [scenario] output "attitude"
+    # or "rates" (simbridge itself takes --personality)
+    personality: str = "px4"
+    # OURS (issue 20's robustness grid): the stock rate PID times this (PX4 MC_*RATE_K, ArduCopter ATC_RAT_*_P/I/D),
+    # in simbridge and offline; 1 = the autopilot's stock gains
+    rate_gain_scale: float = 1.0
+    _choices: typing.ClassVar = {"inner_loop": INNER_LOOP_PROFILES, "personality": PERSONALITIES}
+    _ranges: typing.ClassVar = {"rate_gain_scale": (0.01, 100.0)}
 
 
 @dataclass(frozen=True)

@@ -23,13 +23,17 @@ from .control.registry import make_controller
 from .control.types import Reference, VehicleState
 from .model.noise import MeasurementNoise, StateSchedule
 from .model.plant import PlantParams, QuadrotorPlant
-from .model.predict import TORQUE_INPUTS, StatePredictorKernel
+from .model.inner_loops import AttitudeRateController, InnerLoopGains
+from .model.predict import ATTITUDE_INPUTS, TORQUE_INPUTS, StatePredictorKernel
+from .model.stock_loops import AutopilotInnerLoop, mixer_authority, stock_defaults, stock_loop
 from .mission import Mission, load_mission, start_mission
 from .model.scenario import Disturbance, ReferenceSource, disturbance_from_config, initial_state
 from .recorder import LOG_COLUMNS, FlightRecorder, SimulationResult
+from .setpoints import OutputMode, SetpointEncoder
 from .supervisor import make_supervisor
 
-__all__ = ["run_simulation", "SimulationResult", "LOG_COLUMNS", "Progress", "fast_step_front_end"]
+__all__ = ["run_simulation", "SimulationResult", "LOG_COLUMNS", "Progress", "fast_step_front_end",
+           "autopilot_inner_loop"]
 
 
 def fast_step_front_end(ctrl, cfg: Config, kind: int = TORQUE_INPUTS):
@@ -102,9 +106,28 @@ def _what_to_fly(cfg: Config, x0: np.ndarray, reference: ReferenceSource | None,
 
 def _controller(cfg: Config, controller: str, dt_s: float) -> tuple:
     """(the controller, behind the fast-step front end if configured; plant steps per fast step, 0: none)."""
-    ctrl = fast_step_front_end(make_controller(controller, cfg), cfg)
+    kind = TORQUE_INPUTS if cfg.scenario.output == "torque" else ATTITUDE_INPUTS
+    ctrl = fast_step_front_end(make_controller(controller, cfg), cfg, kind)
     fast = isinstance(ctrl, FastStepFrontEnd) and cfg.estimator.fast_step_hz > 0
     return ctrl, max(1, int(round(1.0 / (cfg.estimator.fast_step_hz * dt_s)))) if fast else 0
+
+
+def autopilot_inner_loop(cfg: Config, dt_s: float) -> tuple:
+    """(the setpoint encoder, the autopilot's inner loop) of ``[scenario] output`` "attitude" or "rates": the
+    service's :class:`~offboard.setpoints.SetpointEncoder` (its [setpoint] limits, feed-forward and hover thrust
+    estimate) and the loop simbridge runs under ``[simbridge] inner_loop`` ("stock": the personality's stock loop
+    with its default parameters and ``rate_gain_scale``; "stiff": the stiff profile), on the vehicle ``[plant]``.
+    (None, None) for "torque": the controller's torques go to the plant as they are."""
+    if cfg.scenario.output == "torque":
+        return None, None
+    encoder = SetpointEncoder(OutputMode(cfg.scenario.output), cfg.model, cfg.setpoint)
+    p, sb = PlantParams.from_model(cfg.plant), cfg.simbridge
+    if sb.inner_loop == "stock":
+        loop = stock_loop(sb.personality, stock_defaults(sb.personality), p.inertia_kg_m2,
+                          mixer_authority(p, sb.personality), dt_s, sb.rate_gain_scale)
+    else:
+        loop = AttitudeRateController(p.inertia_kg_m2, p.torque_max_N_m, InnerLoopGains())
+    return encoder, AutopilotInnerLoop(loop, p.thrust_max_N, dt_s)
 
 
 def _thrust_dip(cfg: Config) -> tuple[float, float, float]:
@@ -131,7 +154,9 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
     is). With [noise] on, the controller is given the estimate of :mod:`offboard.model.noise` (late, drifting,
     noisy) at the stream's rate and jitter, and its output is held until its next step: the next estimate, or
     with ``[estimator] fast_step_hz`` its own next step on the predicted state. The metrics' errors are the true
-    ones. ``reference``, ``disturbance`` replace the configured ones; ``should_stop`` ends the run, keeping the data.
+    ones. With ``[scenario] output`` "attitude" or "rates" the controller's output goes through the service's setpoint
+    encoder and the autopilot's inner loop (:func:`autopilot_inner_loop`) to the plant. ``reference``,
+    ``disturbance`` replace the configured ones; ``should_stop`` ends the run, keeping the data.
     With ``[supervisor] enabled`` the supervisor (:mod:`offboard.supervisor`) judges every step: it may re-open
     envelopes, and a hand-over ends the run at that step (its setpoint is recorded but never applied)."""
     sc, dt = cfg.scenario, cfg.scenario.dt_s
@@ -144,6 +169,8 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
     plant = QuadrotorPlant(PlantParams.from_model(cfg.plant), x0, dt, dist)
     noise, schedule = MeasurementNoise(cfg.noise, dt) if cfg.noise.enabled else None, StateSchedule(cfg.noise, dt)
     ref, state = Reference(), VehicleState.from_vector(plant.x)
+    encoder, autopilot = autopilot_inner_loop(cfg, dt)
+    wire = None
     # a log row per ~log_decimation plant steps, whatever the state rate
     decimation = max(1, int(round(sc.log_decimation / min(schedule.period_steps, fast_steps or float("inf")))))
     rec = FlightRecorder(n_steps, decimation, ctrl.internals,
@@ -173,11 +200,17 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
                 # the error of what the controller acted on (a front end's state, or the estimate): true metrics
                 err = (seen.to_vector() - plant.x) if seen is not None else None if noise is None else noise.last
                 rec.add(t, state, ref, out, perf() - t0, err)
+                if encoder is not None:  # what the service would send for it (held, as the wire's last setpoint)
+                    wire = encoder.encode(int(round(t * 1000.0)), out, state)
                 if sup is not None and sup.step(t, state, ref, out) is not None:
                     h = sup.handover
                     reason = f"handed over to the autopilot at t={t:.3f}s ({h.kind}: {h.reason})"
                     break
-            plant.step(min(out.thrust_N, dip_N) if dip_from <= t < dip_to else out.thrust_N, out.torque_N_m)
+            if autopilot is None:
+                thrust_N, torque = out.thrust_N, out.torque_N_m
+            else:  # [scenario] output attitude / rates: the autopilot's inner loop turns the setpoint into torques
+                thrust_N, torque = autopilot.step(plant.x, wire.q_wxyz, wire.rates_frd_rad_s, wire.thrust01)
+            plant.step(min(thrust_N, dip_N) if dip_from <= t < dip_to else thrust_N, torque)
             if noise is not None:
                 noise.observe(plant.x)
             if not np.all(np.isfinite(plant.x)):

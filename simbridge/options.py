@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from offboard.mavlink.protocol import M
+from offboard.model.stock_loops import STOCK_PARAM_DEFAULTS
 from offboard.paths import DEFAULT_CONFIG
 
 __all__ = ["BridgeOptions", "DEFAULT_CONFIG", "PERSONALITIES", "STREAM_IDS", "DEFAULT_RATES_HZ", "DEFAULT_PARAMS",
@@ -78,46 +79,10 @@ STIFF_LOOP_PARAMS = frozenset({"MC_ROLL_P", "MC_PITCH_P", "MC_YAW_P", "SIM_RATE_
                                "ATC_ANG_RLL_P", "ATC_ANG_PIT_P", "ATC_ANG_YAW_P"})
 
 
-def _rate_axis(prefix: str, p: float, i: float, d: float, int_lim_name: str) -> dict:
-    return {f"{prefix}_P": (p, REAL32), f"{prefix}_I": (i, REAL32), f"{prefix}_D": (d, REAL32),
-            f"{prefix}_FF": (0.0, REAL32), f"{prefix}_K": (1.0, REAL32), int_lim_name: (0.3, REAL32)}
-
-
-def _ap_rate_axis(axis: str, p: float, i: float, d: float, flt_e: float, flt_d: float) -> dict:
-    n = f"ATC_RAT_{axis}"
-    return {f"{n}_P": (p, REAL32), f"{n}_I": (i, REAL32), f"{n}_D": (d, REAL32), f"{n}_FF": (0.0, REAL32),
-            f"{n}_IMAX": (0.5, REAL32), f"{n}_FLTT": (20.0, REAL32), f"{n}_FLTE": (flt_e, REAL32),
-            f"{n}_FLTD": (flt_d, REAL32)}
-
-
-# The stock profile ([simbridge] inner_loop = "stock", the airframe files'): the autopilots' own defaults.
-# PX4: mc_att_control_params.yaml and mc_rate_control_params.yaml @e87d6afa (docs/airframes.md section 4; the rate
-# yaml re-read for this table: MC_YAW_TQ_CUTOFF 2 Hz); IMU_DGYRO_CUTOFF 30 Hz (PX4 sensors, the D-term input's
-# first-order low-pass). ArduCopter: AC_AttitudeControl.h @00f51f63 (ATC_ANG_*_P 4.5, ATC_ACCEL_R/P/Y_MAX 110000 /
-# 110000 / 27000 cdeg/s^2, ATC_INPUT_TC 0.15 s = AC_ATTITUDE_CONTROL_INPUT_TC_DEFAULT), AC_AttitudeControl_Multi.h
-# @05ae9d2f (ATC_RAT_RLL/PIT P 0.135, I 0.135, D 0.0036, IMAX 0.5, 20 Hz on the target and the derivative;
-# ATC_RAT_YAW P 0.18, I 0.018, D 0, IMAX 0.5, 20 Hz on the target, 2.5 Hz on the error). ArduPilot SITL's
-# copter.parm halves the yaw gains (0.09 / 0.009); we keep the code defaults, one table for every frame.
-STOCK_PARAMS = {
-    "px4": {
-        "MC_ROLL_P": (4.0, REAL32), "MC_PITCH_P": (4.0, REAL32), "MC_YAW_P": (2.8, REAL32),  # 1/s
-        "MC_YAW_WEIGHT": (0.4, REAL32),
-        **_rate_axis("MC_ROLLRATE", 0.15, 0.2, 0.003, "MC_RR_INT_LIM"),
-        **_rate_axis("MC_PITCHRATE", 0.15, 0.2, 0.003, "MC_PR_INT_LIM"),
-        **_rate_axis("MC_YAWRATE", 0.2, 0.1, 0.0, "MC_YR_INT_LIM"),
-        "MC_YAW_TQ_CUTOFF": (2.0, REAL32),   # Hz, low-pass of the yaw torque
-        "IMU_DGYRO_CUTOFF": (30.0, REAL32),  # Hz, low-pass of the D term's rate derivative
-    },
-    "ardupilot": {
-        "ATC_ANG_RLL_P": (4.5, REAL32), "ATC_ANG_PIT_P": (4.5, REAL32), "ATC_ANG_YAW_P": (4.5, REAL32),
-        **_ap_rate_axis("RLL", 0.135, 0.135, 0.0036, 0.0, 20.0),
-        **_ap_rate_axis("PIT", 0.135, 0.135, 0.0036, 0.0, 20.0),
-        **_ap_rate_axis("YAW", 0.18, 0.018, 0.0, 2.5, 0.0),
-        "ATC_ACCEL_R_MAX": (110000.0, REAL32), "ATC_ACCEL_P_MAX": (110000.0, REAL32),  # cdeg/s^2
-        "ATC_ACCEL_Y_MAX": (27000.0, REAL32),
-        "ATC_INPUT_TC": (0.15, REAL32),      # s, attitude target shaping
-    },
-}
+# The stock profile ([simbridge] inner_loop = "stock", the airframe files'): the autopilots' own defaults, from the
+# one table of the loops' code (offboard.model.stock_loops.STOCK_PARAM_DEFAULTS, with their sources), as REAL32.
+STOCK_PARAMS = {personality: {name: (value, REAL32) for name, value in table.items()}
+                for personality, table in STOCK_PARAM_DEFAULTS.items()}
 
 
 def personality_params(personality: str, profile: str) -> dict:

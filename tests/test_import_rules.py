@@ -75,13 +75,17 @@ RULES = {
     # the two loops
     # sim builds the estimate's front ends itself (the fast-step one is handed the plant model's predictor, which
     # control may not import)
-    "offboard.sim": (("offboard.sim", "offboard.control.registry", "offboard.control.types",
+    # the setpoint encoder (what the service sends; the offline loop sends the same): the limits, the hover thrust
+    # estimate, the controller's types, the frames
+    "offboard.setpoints": (("offboard.setpoints", "offboard.control.limits", "offboard.control.hover",
+                            "offboard.control.types", "offboard.model") + BASE, IO_LIBRARIES),
+    "offboard.sim": (("offboard.sim", "offboard.setpoints", "offboard.control.registry", "offboard.control.types",
                       "offboard.control.estimator", "offboard.control.cascade", "offboard.model",
                       "offboard.mission", "offboard.recorder", "offboard.supervisor", "offboard.metrics") + BASE,
                      IO_LIBRARIES),
     # beside the registry, the pure laws the service applies to what it sends and receives: the setpoint limits,
     # the hover thrust estimate and the follow monitor
-    "offboard.service": (("offboard.service", "offboard.control.registry", "offboard.control.types",
+    "offboard.service": (("offboard.service", "offboard.setpoints", "offboard.control.registry", "offboard.control.types",
                           "offboard.control.limits", "offboard.control.hover", "offboard.control.follow",
                           "offboard.mavlink", "offboard.model", "offboard.mission", "offboard.recorder",
                           "offboard.runlog", "offboard.supervisor", "offboard.metrics") + BASE, ()),

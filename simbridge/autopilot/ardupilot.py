@@ -15,7 +15,7 @@ import math
 from offboard.mavlink.protocol import AP_ARM_FORCE_NO_CHECKS, ARM_FORCE_MAGIC, GUID_OPTIONS_THRUST, CopterMode, M
 
 from ..inner_loop import level_quaternion_ned
-from ..stock_loops import ArduCopterGains, ArduCopterStockLoop
+from offboard.model.stock_loops import ardupilot_stock_loop
 from .behaviours import ATTITUDE_LOOP_DIVIDER, HOLD, LAND, OFFBOARD, RTL, TAKEOFF, Behaviour
 from .core import Autopilot
 from .messages import firmware_version
@@ -179,17 +179,9 @@ class ArduPilotAutopilot(Autopilot):
 
     # ------------------------------------------------------------------------------------------------ inner loop
     def make_stock_loop(self, gains):
-        """AC_AttitudeControl_Multi with the ATC_* parameters (stock_loops.ArduCopterStockLoop)."""
-        axes = ("RLL", "PIT", "YAW")
-        keys = {"p": "P", "i": "I", "d": "D", "ff": "FF", "imax": "IMAX", "flt_t_hz": "FLTT", "flt_e_hz": "FLTE",
-                "flt_d_hz": "FLTD"}
-        rate = ArduCopterGains(
-            **{k: tuple(self.param(f"ATC_RAT_{a}_{n}") for a in axes) for k, n in keys.items()},
-            accel_max_rad_s2=tuple(math.radians(self.param(f"ATC_ACCEL_{a}_MAX") / 100.0) for a in "RPY"),
-            input_tc_s=self.param("ATC_INPUT_TC"))
-        dt = self.vehicle.dt_s
-        return ArduCopterStockLoop(self.model.inertia_kg_m2, self.torque_authority(), dataclasses.replace(
-            gains, yaw_weight=1.0), rate, dt, dt * ATTITUDE_LOOP_DIVIDER)
+        """AC_AttitudeControl_Multi with the ATC_* parameters (offboard.model.stock_loops.ardupilot_stock_loop)."""
+        return ardupilot_stock_loop(self.param, gains, self.model.inertia_kg_m2, self.torque_authority(),
+                                    self.vehicle.dt_s, self.vehicle.cfg.simbridge.rate_gain_scale)
 
     # ------------------------------------------------------------------------------------------------ actuation
     def climb_rate_thrust(self, vz_sp: float, on_ground: bool) -> float:

@@ -16,7 +16,7 @@ import numpy as np
 
 from offboard.mavlink.protocol import AttitudeMask
 from offboard.model import frames
-from offboard.model.rotors import normalised_torque_authority
+from offboard.model.stock_loops import ATTITUDE_LOOP_DIVIDER, mixer_authority
 
 from ..inner_loop import AttitudeRateController, InnerLoopGains, PositionHold, level_quaternion_ned
 from ..options import STOCK_PARAMS
@@ -48,9 +48,8 @@ POSITION_BEHAVIOURS = frozenset({Behaviour.HOLD, Behaviour.LAND, Behaviour.RTL, 
 # of those, the ones that keep the motors at idle while on the ground
 IDLE_ON_GROUND = frozenset({Behaviour.HOLD, Behaviour.LAND, Behaviour.RTL})
 
-# OURS: the attitude loop runs every 4th plant step (250 Hz, PX4's usual attitude-estimate rate); the rate loop
-# runs every step (1 kHz). A change of control (rates or actuators -> attitude) is acted on at once.
-ATTITUDE_LOOP_DIVIDER = 4
+# ATTITUDE_LOOP_DIVIDER (offboard.model.stock_loops, OURS): the attitude loop every 4th plant step, the rate loop every
+# step. A change of control (rates or actuators -> attitude) is acted on at once.
 # OURS: a takeoff is complete within this height (m) of its target; RTL descends within this distance (m) of home
 TAKEOFF_DONE_TOLERANCE_M = 0.1
 RTL_HOME_RADIUS_M = 0.5
@@ -106,11 +105,7 @@ class BehavioursMixin:
     def torque_authority(self) -> np.ndarray:
         """N m per unit of the stock loop's normalised torque: the personality's mixer normalisation on the plant's
         rotors (``rotors.normalised_torque_authority``); without rotors (the box (4)), the box."""
-        m = self.model
-        if not m.rotors:
-            return np.asarray(m.torque_max_N_m, float)
-        return normalised_torque_authority(m.rotor_layout, m.rotor_lever_m, m.rotor_yaw_moment_N_m_per_N,
-                                           m.rotor_thrust_max_N, self.personality)
+        return mixer_authority(self.model, self.personality)
 
     def make_stock_loop(self, gains: InnerLoopGains) -> AttitudeRateController:
         """Personality hook: the stock attitude/rate loop with the current parameters."""

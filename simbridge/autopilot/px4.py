@@ -12,7 +12,7 @@ import math
 
 from offboard.mavlink.protocol import PX4_AUTO_SUB, PX4_MODE_NAMES, M, PX4Main, PX4Mode, px4_pack, px4_unpack
 
-from ..stock_loops import PX4RateGains, PX4StockLoop
+from offboard.model.stock_loops import px4_stock_loop
 from .behaviours import RTL, TAKEOFF, Behaviour
 from .core import Autopilot
 from .messages import firmware_version, geodetic_problem, geodetic_to_ned
@@ -174,14 +174,9 @@ class PX4Autopilot(Autopilot):
 
     # ------------------------------------------------------------------------------------------------ inner loop
     def make_stock_loop(self, gains):
-        """mc_att_control + mc_rate_control with the MC_* parameters (stock_loops.PX4StockLoop)."""
-        g = dataclasses.replace(gains, yaw_weight=self.param("MC_YAW_WEIGHT"))
-        axes = ("MC_ROLLRATE", "MC_PITCHRATE", "MC_YAWRATE")
-        rate = PX4RateGains(
-            **{k: tuple(self.param(f"{a}_{k.upper()}") for a in axes) for k in ("p", "i", "d", "ff", "k")},
-            int_lim=tuple(self.param(n) for n in ("MC_RR_INT_LIM", "MC_PR_INT_LIM", "MC_YR_INT_LIM")),
-            yaw_torque_cutoff_hz=self.param("MC_YAW_TQ_CUTOFF"), dgyro_cutoff_hz=self.param("IMU_DGYRO_CUTOFF"))
-        return PX4StockLoop(self.model.inertia_kg_m2, self.torque_authority(), g, rate, self.vehicle.dt_s)
+        """mc_att_control + mc_rate_control with the MC_* parameters (offboard.model.stock_loops.px4_stock_loop)."""
+        return px4_stock_loop(self.param, gains, self.model.inertia_kg_m2, self.torque_authority(), self.vehicle.dt_s,
+                              self.vehicle.cfg.simbridge.rate_gain_scale)
 
     # ------------------------------------------------------------------------------------------------- per step
     def check_liveness(self) -> None:

@@ -33,7 +33,7 @@ from .setpoints import OutputMode, SetpointEncoder
 from .supervisor import make_supervisor
 
 __all__ = ["run_simulation", "SimulationResult", "LOG_COLUMNS", "Progress", "fast_step_front_end",
-           "autopilot_inner_loop"]
+           "autopilot_inner_loop", "PlantInputs"]
 
 
 def fast_step_front_end(ctrl, cfg: Config, kind: int = TORQUE_INPUTS):
@@ -140,6 +140,31 @@ def _thrust_dip(cfg: Config) -> tuple[float, float, float]:
             dd.thrust_dip_fraction * cfg.plant.thrust_max_N)
 
 
+class PlantInputs:
+    """What the plant is given each step: the controller's thrust and torques (``[scenario] output = "torque"``), or
+    the setpoint the service would send for them, held until the next controller step, through the autopilot's inner
+    loop (:func:`autopilot_inner_loop`); the thrust capped by the thrust dip stress (:func:`_thrust_dip`)."""
+
+    def __init__(self, cfg: Config, dt_s: float):
+        self.encoder, self.autopilot = autopilot_inner_loop(cfg, dt_s)
+        self.dip_from, self.dip_to, self.dip_N = _thrust_dip(cfg)
+        self.wire = None
+
+    def command(self, t_s: float, out, state: VehicleState) -> None:
+        """A controller step's output ``out`` for ``state``: encoded as the service does (its time_boot_ms = t)."""
+        if self.encoder is not None:
+            self.wire = self.encoder.encode(int(round(t_s * 1000.0)), out, state)
+
+    def __call__(self, t_s: float, x: np.ndarray, out) -> tuple:
+        """(thrust N, torques N m) for the plant step at ``t_s`` from state ``x``, the last output being ``out``."""
+        if self.autopilot is None:
+            thrust_N, torque = out.thrust_N, out.torque_N_m
+        else:
+            w = self.wire
+            thrust_N, torque = self.autopilot.step(x, w.q_wxyz, w.rates_frd_rad_s, w.thrust01)
+        return (min(thrust_N, self.dip_N) if self.dip_from <= t_s < self.dip_to else thrust_N), torque
+
+
 def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float | None = None,
                    progress: bool = True, should_stop: Callable[[], bool] | None = None,
                    reference: ReferenceSource | None = None,
@@ -154,13 +179,11 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
     is). With [noise] on, the controller is given the estimate of :mod:`offboard.model.noise` (late, drifting,
     noisy) at the stream's rate and jitter, and its output is held until its next step: the next estimate, or
     with ``[estimator] fast_step_hz`` its own next step on the predicted state. The metrics' errors are the true
-    ones. With ``[scenario] output`` "attitude" or "rates" the controller's output goes through the service's setpoint
-    encoder and the autopilot's inner loop (:func:`autopilot_inner_loop`) to the plant. ``reference``,
-    ``disturbance`` replace the configured ones; ``should_stop`` ends the run, keeping the data.
+    ones. ``[scenario] output`` "attitude" / "rates": the plant flies the autopilot's answer (:class:`PlantInputs`).
+    ``reference``, ``disturbance`` replace the configured ones; ``should_stop`` ends the run, keeping the data.
     With ``[supervisor] enabled`` the supervisor (:mod:`offboard.supervisor`) judges every step: it may re-open
     envelopes, and a hand-over ends the run at that step (its setpoint is recorded but never applied)."""
-    sc, dt = cfg.scenario, cfg.scenario.dt_s
-    x0 = initial_state(sc)
+    sc, dt, x0 = cfg.scenario, cfg.scenario.dt_s, initial_state(cfg.scenario)
     source, name, duration, origin = _what_to_fly(cfg, x0, reference, mission, duration_s)
     n_steps = int(round(duration / dt))
     ctrl, fast_steps = _controller(cfg, controller, dt)
@@ -168,9 +191,7 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
     dist = disturbance if disturbance is not None else disturbance_from_config(cfg)
     plant = QuadrotorPlant(PlantParams.from_model(cfg.plant), x0, dt, dist)
     noise, schedule = MeasurementNoise(cfg.noise, dt) if cfg.noise.enabled else None, StateSchedule(cfg.noise, dt)
-    ref, state = Reference(), VehicleState.from_vector(plant.x)
-    encoder, autopilot = autopilot_inner_loop(cfg, dt)
-    wire = None
+    ref, state, inputs = Reference(), VehicleState.from_vector(plant.x), PlantInputs(cfg, dt)
     # a log row per ~log_decimation plant steps, whatever the state rate
     decimation = max(1, int(round(sc.log_decimation / min(schedule.period_steps, fast_steps or float("inf")))))
     rec = FlightRecorder(n_steps, decimation, ctrl.internals,
@@ -179,7 +200,6 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
     completed, reason, seen = True, "", getattr(ctrl, "seen", None)
     perf, wall0 = time.perf_counter_ns, time.perf_counter()
     k, next_k, out, last_k = 0, 0, None, 0
-    dip_from, dip_to, dip_N = _thrust_dip(cfg)
     try:
         for k in range(n_steps):
             t = k * dt
@@ -200,17 +220,12 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
                 # the error of what the controller acted on (a front end's state, or the estimate): true metrics
                 err = (seen.to_vector() - plant.x) if seen is not None else None if noise is None else noise.last
                 rec.add(t, state, ref, out, perf() - t0, err)
-                if encoder is not None:  # what the service would send for it (held, as the wire's last setpoint)
-                    wire = encoder.encode(int(round(t * 1000.0)), out, state)
+                inputs.command(t, out, state)
                 if sup is not None and sup.step(t, state, ref, out) is not None:
                     h = sup.handover
                     reason = f"handed over to the autopilot at t={t:.3f}s ({h.kind}: {h.reason})"
                     break
-            if autopilot is None:
-                thrust_N, torque = out.thrust_N, out.torque_N_m
-            else:  # [scenario] output attitude / rates: the autopilot's inner loop turns the setpoint into torques
-                thrust_N, torque = autopilot.step(plant.x, wire.q_wxyz, wire.rates_frd_rad_s, wire.thrust01)
-            plant.step(min(thrust_N, dip_N) if dip_from <= t < dip_to else thrust_N, torque)
+            plant.step(*inputs(t, plant.x, out))
             if noise is not None:
                 noise.observe(plant.x)
             if not np.all(np.isfinite(plant.x)):

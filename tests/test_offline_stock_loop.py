@@ -66,3 +66,27 @@ def test_an_offline_flight_through_the_stock_px4_loop_matches_lockstep_over_mavl
     for axis in "xyz":
         a_off = off_s["rms_per_axis"]["position"]["10-30"][axis]
         assert abs(ls["rms_per_axis"]["position"]["10-30"][axis] - a_off) < TOLERANCE_M, axis
+
+
+@pytest.mark.parametrize("personality", ["px4", "ardupilot"])
+def test_simbridge_flies_the_same_rate_gain_scale(personality):
+    from simbridge.autopilot import make_autopilot
+    from simbridge.options import BridgeOptions
+    from simbridge.vehicle import SimVehicle
+
+    def loop(*sets):
+        cfg = load_config(X500_AP, overrides=list(sets))
+        return make_autopilot(SimVehicle(cfg, disturbance=False), BridgeOptions(personality=personality),
+                              log=lambda text: None).att
+
+    stock, soft = loop(), loop("simbridge.rate_gain_scale=0.3")
+    if personality == "px4":
+        np.testing.assert_allclose(soft._kp, 0.3 * stock._kp)
+        np.testing.assert_allclose(soft._kd, 0.3 * stock._kd)
+    else:
+        np.testing.assert_allclose(np.asarray(soft.rate.p), 0.3 * np.asarray(stock.rate.p))
+        np.testing.assert_allclose(np.asarray(soft.rate.i), 0.3 * np.asarray(stock.rate.i))
+    offline = autopilot_inner_loop(load_config(X500_AP, overrides=[
+        "scenario.output=rates", f"simbridge.personality={personality}", "simbridge.rate_gain_scale=0.3"]), 0.001)[1]
+    assert type(offline.loop) is type(soft)
+    np.testing.assert_array_equal(offline.loop.authority, soft.authority)  # the same mixer normalisation

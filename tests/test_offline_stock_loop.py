@@ -21,10 +21,12 @@ X500_AP = ROOT / "configs" / "airframes" / "x500_autopilot.toml"
 # OURS: figure8 for 15 s, noise off: past the take-off transient and into the 10-30 s RMS window (the figures are
 # the summary's), short enough for a lockstep flight in under a minute
 DURATION_S = 15.0
-# OURS: measured at 20 s, offline 0.087128 m against lockstep 0.087120 m RMS (10-30 s), per axis within 1e-5 m:
+# OURS: measured at 20 s, offline 0.087128 m against lockstep 0.087120 m RMS (10-30 s) on PX4 / x500, 0.096156
+# against 0.096165 m on ArduCopter / its SITL quad, per axis within 1e-5 m:
 # the same loops on the same plant; what differs is the lockstep's take-off on the ground contact and its start
-# phase of the attitude-loop divider. 2 mm is 200 times that, and 2 % of the RMS.
-TOLERANCE_M = 0.002
+# phase of the attitude-loop divider. 0.05 mm is 5 times that. What it tells apart (PX4, 15 s, offline): the torque
+# output differs by 2.2 / 1.9 / 0.1 mm per axis, a rate loop at x0.5 by 19 mm in x, one at x2 by 0.11 mm in x.
+TOLERANCE_M = 0.00005
 
 
 def test_the_default_output_is_torque_and_has_no_autopilot():
@@ -47,13 +49,16 @@ def test_the_offline_autopilot_is_the_personalitys_stock_loop_with_the_rate_gain
     assert same._kp.tobytes() == stock._kp.tobytes()  # x1 is the parameters bit for bit
 
 
-def test_an_offline_flight_through_the_stock_px4_loop_matches_lockstep_over_mavlink(tmp_path):
-    sets = ["noise.profile=none"]
-    cfg = load_config(X500_AP, overrides=sets + ["scenario.output=attitude", "scenario.mission=figure8"])
+@pytest.mark.parametrize("frame, personality", [("x500_autopilot.toml", "px4"),
+                                                ("ardupilot_quad_autopilot.toml", "ardupilot")])
+def test_an_offline_flight_through_the_stock_loop_matches_lockstep_over_mavlink(tmp_path, frame, personality):
+    sets, path = ["noise.profile=none"], ROOT / "configs" / "airframes" / frame
+    cfg = load_config(path, overrides=sets + ["scenario.output=attitude", "scenario.mission=figure8",
+                                              f"simbridge.personality={personality}"])
     off = run_simulation(cfg, "ssnn-appc", duration_s=DURATION_S, progress=False)
     assert off.completed
     off_s = summarize(off)
-    args = ["--sim", "--lockstep", "--udp", free_port(), "--personality", "px4", "--config", X500_AP,
+    args = ["--sim", "--lockstep", "--udp", free_port(), "--personality", personality, "--config", path,
             "--output", "attitude", "--mission", "figure8", "--duration", DURATION_S, "--set", sets[0],
             "--out", tmp_path / "run", "--no-zenoh", "--quiet"]
     with Proc("offboard", args, tmp_path, "service", timeout_s=500) as svc:

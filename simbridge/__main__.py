@@ -8,6 +8,7 @@ import math
 import sys
 from pathlib import Path
 
+from .ending import DEFAULT_AFTER_HANDOVER_S, DEFAULT_HOVER_RADIUS_M
 from .options import DEFAULT_CONFIG, DEFAULT_PARAMS, DEFAULT_RATES_HZ, PERSONALITIES, BridgeOptions
 
 EPILOG = """\
@@ -166,6 +167,16 @@ def _add_output(out) -> None:
     out.add_argument("--truth", type=Path, default=None, metavar="FILE",
                      help="write the true position and the estimate streamed for it (paper frame, m) every 10 ms "
                           "of the scenario clock as CSV on exit: judge a flight on where the vehicle really was")
+    out.add_argument("--after-handover-s", type=float, default=DEFAULT_AFTER_HANDOVER_S, metavar="S",
+                     help="after a hand-over (offboard left while armed and airborne) fly the autopilot's hold or LAND "
+                          "for S seconds of sim time, or until landed and disarmed; in lockstep on simbridge's own "
+                          f"clock (default {DEFAULT_AFTER_HANDOVER_S:g}; 0: off, the lockstep clock stands still)")
+    out.add_argument("--hover-radius-m", type=float, default=DEFAULT_HOVER_RADIUS_M, metavar="M",
+                     help="the hold caught the vehicle (\"hovering\") within M metres of the hand-over point "
+                          f"(default {DEFAULT_HOVER_RADIUS_M:g})")
+    out.add_argument("--ending", type=Path, default=None, metavar="FILE",
+                     help="write where the flight ended after the hand-over (hovering, landed, on_ground, crashed "
+                          "with the speed at ground contact, airborne, retaken) as JSON, when the window closes")
     out.add_argument("--verbose", action="store_true", help="log every received message except setpoints (to stderr)")
     out.add_argument("--ready-file", type=Path, default=None, metavar="FILE",
                      help="create FILE once the kernels are compiled (or loaded from the cache) and the socket is "
@@ -217,10 +228,13 @@ def check_args(args: argparse.Namespace) -> None:
     for v in args.initial_position or ():
         _finite("--initial-position", v, -MAX_INITIAL_POSITION_M, MAX_INITIAL_POSITION_M)
     _finite("--initial-yaw", args.initial_yaw)
+    _finite("--after-handover-s", args.after_handover_s, 0.0, 3600.0)
+    _finite("--hover-radius-m", args.hover_radius_m, 0.0, 1000.0, lo_open=True)
     for name, hz in args.rate:
         _finite(f"--rate {name}", hz, 0.0)
     _check_stats_path(args.stats)
     _check_stats_path(args.truth, "--truth")
+    _check_stats_path(args.ending, "--ending")
 
 
 def _signing_key(args: argparse.Namespace) -> tuple[bytes | None, Path | None]:
@@ -263,6 +277,7 @@ def options_from_args(args: argparse.Namespace) -> BridgeOptions:
         signing_state_path=(args.signing_state or SigningState.default_path(key_path, f"simbridge-sysid{args.sysid}"))
         if key is not None else None,
         duration_s=args.duration, timeout_s=args.timeout, stats_path=args.stats, truth_path=args.truth,
+        after_handover_s=args.after_handover_s, hover_radius_m=args.hover_radius_m, ending_path=args.ending,
         verbose=args.verbose)
 
 

@@ -10,6 +10,10 @@
   (= sim time). Other sim-time streams (ATTITUDE_QUATERNION, ATTITUDE_TARGET ...) keep their rates in sim
   time. HEARTBEAT, SYS_STATUS, EXTENDED_SYS_STATE and SYSTEM_TIME run on the wall clock, so a client can find
   and arm a vehicle whose clock is not moving.
+* After a hand-over (issue 21: the vehicle leaves offboard control while armed, for the autopilot's hold or LAND),
+  nobody steps a lockstep vehicle any more: simbridge then advances its own clock, flying that behaviour, for
+  ``after_handover_s`` of sim time or until landed and disarmed (:mod:`.ending` says where it ended; ``--ending``).
+  In real time the hold is flown on the wall clock as ever, and the same window is watched.
 """
 
 from __future__ import annotations
@@ -27,7 +31,9 @@ from offboard.model.noise import StateSchedule
 from offboard.model.plant import QuadrotorPlant
 
 from .autopilot import Autopilot, make_autopilot
+from .autopilot.behaviours import Behaviour
 from .autopilot.messages import STREAM_NAMES
+from .ending import HoldWatch
 from . import inner_loop
 from .faults import FaultInjector
 from .link import UdpLink
@@ -44,6 +50,9 @@ LOCKSTEP_FRAME = (STREAM_IDS["ATTITUDE"], STREAM_IDS["LOCAL_POSITION_NED"])
 WALL_CLOCK_STREAMS = (STREAM_IDS["HEARTBEAT"], STREAM_IDS["SYS_STATUS"], STREAM_IDS["EXTENDED_SYS_STATE"],
                       STREAM_IDS["SYSTEM_TIME"])
 LOCKSTEP_EXCLUDED = LOCKSTEP_FRAME + WALL_CLOCK_STREAMS  # the sim-time schedule's part that lockstep sends itself
+# after a lockstep hand-over, the self-clocked hold runs this many plant steps (50 ms) between looks at the socket
+HOLD_CHUNK_STEPS = 50
+OFFBOARD = Behaviour.OFFBOARD
 
 
 class SimBridge:
@@ -75,6 +84,11 @@ class SimBridge:
         self.schedule = StateSchedule(self.cfg.noise, self.vehicle.dt_s) if self.cfg.noise.state_rate_hz > 0 \
             else None
         self.truth = [] if options.truth_path is not None else None  # --truth rows (TRUTH_EVERY_STEPS)
+        # the window after a hand-over (issue 21): off with after_handover_s = 0
+        self.hold_watch = HoldWatch(options.after_handover_s, options.hover_radius_m, path=options.ending_path,
+                                    log=self.log) if options.after_handover_s > 0 else None
+        self._behaviour = self.autopilot.behaviour  # the last behaviour a step saw (a change may be a hand-over)
+        self._stop_after_hold = False
         self.running = False
         self.overruns = 0
         self.wall_started = None
@@ -101,6 +115,12 @@ class SimBridge:
         return self.link.local_address
 
     def stop(self, *_args) -> None:
+        """SIGTERM / SIGINT. In lockstep, a hold window still open is flown to its end first (bounded: at most
+        ``after_handover_s`` of sim time); a second signal stops at once."""
+        w = self.hold_watch
+        if self.options.lockstep and w is not None and w.active and not self._stop_after_hold:
+            self._stop_after_hold = True
+            return
         self.running = False
 
     def flush(self) -> None:
@@ -139,9 +159,11 @@ class SimBridge:
                 ap.warn_limited("handler_error", f"internal: {m.get_type()} not handled: "
                                                  f"{type(exc).__name__}: {exc}", statustext=False)
                 valid = False
+            if ap.behaviour is not self._behaviour:  # a mode command (the clock may stand still: no step sees it)
+                self._behaviour_changed(self.vehicle.on_ground())
             if valid:
                 ticks += 1
-                if o.lockstep:
+                if o.lockstep and not self._flying_hold():
                     self.lockstep_period()
             if ap.outbox:
                 self.flush()
@@ -161,9 +183,35 @@ class SimBridge:
         vehicle.step(f, tau)
         if self.truth is not None and vehicle.steps % TRUTH_EVERY_STEPS == 0:
             self._record_truth()
+        if ap.behaviour is not self._behaviour:
+            self._behaviour_changed(on_ground)
+        w = self.hold_watch
+        if w is not None and w.active:
+            w.observe(vehicle.t_s, vehicle.x)
+            if w.due(vehicle.t_s, ap.armed, vehicle.on_ground()):
+                self._end_hold()
         due = ap.due_streams(vehicle.steps, exclude)
         if due:
             ap.outbox.extend(due)
+
+    def _behaviour_changed(self, on_ground: bool) -> None:
+        """A hand-over opens the hold window: offboard control left while armed and airborne."""
+        ap, v, w = self.autopilot, self.vehicle, self.hold_watch
+        was, self._behaviour = self._behaviour, ap.behaviour
+        if w is None:
+            return
+        if was is OFFBOARD and ap.armed and not on_ground:
+            w.start(v.t_s, v.scenario_time_s, v.x, ap.mode_name(), v.tilt_rad())
+        elif ap.behaviour is OFFBOARD and w.active:
+            self._end_hold(retaken=True)
+
+    def _end_hold(self, complete: bool = True, retaken: bool = False) -> None:
+        v, ap = self.vehicle, self.autopilot
+        self.hold_watch.finish(v.t_s, v.x, ap.armed, v.on_ground(), complete=complete, retaken=retaken)
+        err = self.hold_watch.write() if self.hold_watch.result is not None else None
+        if err is not None:
+            self.stats_error = err
+            self.log(err)
 
     def _record_truth(self) -> None:
         """--truth: the true position and the estimate streamed for it (paper frame), on the scenario clock (the
@@ -200,6 +248,21 @@ class SimBridge:
         self.link.send_state(box, attitude, position)
         if ap.outbox:
             self.flush()
+
+    def _flying_hold(self) -> bool:
+        """Lockstep after a hand-over: simbridge's own clock flies the hold (setpoints do not step it)."""
+        w = self.hold_watch
+        return w is not None and w.active
+
+    def _fly_hold(self) -> None:
+        """One chunk of the self-clocked hold: HOLD_CHUNK_STEPS plant steps with every sim-time stream at its
+        rate, as in real time."""
+        step = self.step
+        for _ in range(HOLD_CHUNK_STEPS):
+            step()
+            if not self._flying_hold() or self._done():
+                break
+        self.flush()
 
     def _done(self) -> bool:
         o = self.options
@@ -242,6 +305,9 @@ class SimBridge:
                          f"setpoints accepted, {rejected} rejected, {stats.get('signature_rejected', 0)} bad "
                          f"signatures, {stats.get('bad_datagrams', 0)} bad datagrams (--verbose or --stats FILE "
                          "for every counter)")
+            w = self.hold_watch
+            if w is not None and w.active:
+                self._end_hold(complete=False)
             if self.truth is not None:
                 self._write_truth()
             if self.options.stats_path is not None:
@@ -285,6 +351,8 @@ class SimBridge:
         save = link.save_signing_state if link.signing_state is not None else None
         handle, poll = self.handle_messages, link.poll
         while self.running and not self._done():
+            if self._stop_after_hold and not self._flying_hold():
+                break
             now = monotonic()
             if ap.streams_version != version:
                 version = ap.streams_version
@@ -302,6 +370,9 @@ class SimBridge:
             due = now + 0.1
             if earliest < due:
                 due = earliest
+            if self._flying_hold():
+                self._fly_hold()
+                due = now  # a look at the socket, no wait
             # one datagram per poll: each setpoint is answered before the next is read, as before, without the
             # syscall that asks whether another is queued
             handle(poll(max(0.0, due - monotonic()), LOCKSTEP_DATAGRAMS_PER_POLL))

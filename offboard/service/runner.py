@@ -154,7 +154,7 @@ class ServiceRun:
         o = self.opts  # (the port may have moved)
         sim = None
         if o.sim:
-            sim = SimProcess.for_service(o, self.period_s)
+            sim = SimProcess.for_service(o, self.period_s, ending=self.out_dir / "ending.json")
             say("starting the built-in vehicle: " + sim.describe())
             stack.enter_context(sim)
         ctrl = self._prepare_controller()

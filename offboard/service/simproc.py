@@ -26,6 +26,9 @@ from ..paths import PACKAGE_PARENT
 __all__ = ["SimProcess", "SimStartError"]
 
 SAY_EVERY_S = 15.0  # while the built-in vehicle starts, say so this often
+# OURS: after SIGTERM, a lockstep simbridge first flies out the hold after a hand-over (at most its
+# --after-handover-s of sim time, 20 s: a few seconds of CPU), then exits; kill it only after this long
+STOP_WAIT_S = 30.0
 
 
 class SimStartError(RuntimeError):
@@ -51,9 +54,10 @@ class SimProcess:
         self.ready = False
 
     @classmethod
-    def for_service(cls, opts, period_s: float) -> "SimProcess":
+    def for_service(cls, opts, period_s: float, ending: Path | None = None) -> "SimProcess":
         """The sim the options ask for: same port, config (with the same --set overrides) and key, lockstep at the
-        control period."""
+        control period; ``ending``: where it writes how the flight ended after a hand-over (its ``--ending``, issue
+        21: the run folder's ``ending.json``), unless ``--sim-args`` names one."""
         o = opts
         args = ["--udp", str(o.udp_port), "--config", str(o.config), "--personality", o.sim_personality]
         for text in o.overrides:
@@ -66,6 +70,8 @@ class SimProcess:
             args += ["--signing-passphrase", str(o.signing_passphrase)]
         if o.sysid:
             args += ["--sysid", str(o.sysid)]
+        if ending is not None and not any(a == "--ending" or a.startswith("--ending=") for a in o.sim_args):
+            args += ["--ending", str(ending)]
         address = None
         if "--bind" not in o.sim_args and not any(a.startswith("--bind=") for a in o.sim_args):
             # its own port, chosen here, so that discovery pins it: nothing else on ours is even asked
@@ -132,7 +138,7 @@ class SimProcess:
             # SIGTERM: serving, simbridge's clean stop (its counters line); still starting, an end without a traceback
             p.send_signal(signal.SIGTERM)
             try:
-                p.wait(timeout=5)
+                p.wait(timeout=STOP_WAIT_S)
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait(timeout=5)

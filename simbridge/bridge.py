@@ -11,8 +11,9 @@
   time. HEARTBEAT, SYS_STATUS, EXTENDED_SYS_STATE and SYSTEM_TIME run on the wall clock, so a client can find
   and arm a vehicle whose clock is not moving.
 * After a hand-over (issue 21: the vehicle leaves offboard control while armed, for the autopilot's hold or LAND),
-  nobody steps a lockstep vehicle any more: once no setpoint has stepped it for ``HOLD_SELF_CLOCK_AFTER_S`` (or a
-  stop is asked for), simbridge advances its own clock, flying that behaviour, for
+  the lockstep clock stands still while nobody steps it; once the stepping client has stopped (a stop is asked for:
+  the service's ``--sim`` ends its vehicle with SIGTERM, a test with SIGINT) simbridge first advances its own clock,
+  flying that behaviour, for
   ``after_handover_s`` of sim time or until landed and disarmed (:mod:`.ending` says where it ended; ``--ending``).
   In real time the hold is flown on the wall clock as ever, and the same window is watched.
 """
@@ -53,9 +54,6 @@ WALL_CLOCK_STREAMS = (STREAM_IDS["HEARTBEAT"], STREAM_IDS["SYS_STATUS"], STREAM_
 LOCKSTEP_EXCLUDED = LOCKSTEP_FRAME + WALL_CLOCK_STREAMS  # the sim-time schedule's part that lockstep sends itself
 # after a lockstep hand-over, the self-clocked hold runs this many plant steps (50 ms) between looks at the socket
 HOLD_CHUNK_STEPS = 50
-# OURS: ... once no setpoint has stepped it for this long (wall s): a service that re-enters offboard goes on stepping
-# through the autopilot's mode (PX4 wants the stream before the switch), and a stepping service is ~1 ms apart
-HOLD_SELF_CLOCK_AFTER_S = 0.5
 OFFBOARD = Behaviour.OFFBOARD
 
 
@@ -354,7 +352,6 @@ class SimBridge:
         # the signing state exists from the link's construction or never (UdpLink.__init__)
         save = link.save_signing_state if link.signing_state is not None else None
         handle, poll = self.handle_messages, link.poll
-        last_tick = monotonic()
         while self.running and not self._done():
             if self._stop_after_hold and not self._flying_hold():
                 break
@@ -375,12 +372,14 @@ class SimBridge:
             due = now + 0.1
             if earliest < due:
                 due = earliest
-            if self._flying_hold() and (self._stop_after_hold or now - last_tick >= HOLD_SELF_CLOCK_AFTER_S):
+            # the client stopped with a hold window open: fly it out on our own clock (it stood still since the
+            # hand-over, so this is the flight it would have been); before, a client that re-enters offboard after a
+            # hold (a GCS's mode change) steps it as ever
+            if self._stop_after_hold and self._flying_hold():
                 self._fly_hold()
                 due = now  # a look at the socket, no wait
             # one datagram per poll: each setpoint is answered before the next is read, as before, without the
             # syscall that asks whether another is queued
-            if handle(poll(max(0.0, due - monotonic()), LOCKSTEP_DATAGRAMS_PER_POLL)):
-                last_tick = now
+            handle(poll(max(0.0, due - monotonic()), LOCKSTEP_DATAGRAMS_PER_POLL))
             if save is not None:
                 save()

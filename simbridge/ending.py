@@ -2,7 +2,8 @@
 
 When the vehicle leaves offboard control while armed (the service asked for its hold or LAND, or a failsafe did),
 simbridge goes on flying the autopilot's behaviour for ``after_s`` of sim time, or until landed and disarmed: in
-lockstep on its own clock (:meth:`simbridge.bridge.SimBridge._fly_hold`), in real time on the wall clock as ever.
+lockstep on its own clock once the stepping client has stopped (:meth:`simbridge.bridge.SimBridge._fly_hold`), in
+real time on the wall clock as ever.
 :class:`HoldWatch` follows that window on the true state and says how it ended:
 
 * ``crashed``: a ground contact faster than ``crash_speed_m_s`` (the speed of the step before the contact);
@@ -54,8 +55,10 @@ class HoldWatch:
         self._prev_z = self._prev_v = None
 
     def start(self, t_s: float, scenario_t_s: float | None, x, mode: str, tilt_rad: float) -> None:
-        if self.started_at_s is not None:
-            return  # the first hand-over only
+        if self.active or (self.result is not None and self.result["ending"] != "retaken"):
+            return  # the first hand-over only (one retaken by offboard control does not count)
+        self.result = None
+        self.contacts = []
         self.active = True
         self.started_at_s = t_s
         self.scenario_started_at_s = scenario_t_s

@@ -170,7 +170,8 @@ def _add_output(out) -> None:
     out.add_argument("--after-handover-s", type=float, default=DEFAULT_AFTER_HANDOVER_S, metavar="S",
                      help="after a hand-over (offboard left while armed and airborne) fly the autopilot's hold or LAND "
                           "for S seconds of sim time, or until landed and disarmed; in lockstep on simbridge's own "
-                          f"clock (default {DEFAULT_AFTER_HANDOVER_S:g}; 0: off, the lockstep clock stands still)")
+                          "clock when the client stops (the first SIGTERM / SIGINT flies it out, a second stops at "
+                          f"once; default {DEFAULT_AFTER_HANDOVER_S:g}; 0: off, the lockstep clock stands still)")
     out.add_argument("--hover-radius-m", type=float, default=DEFAULT_HOVER_RADIUS_M, metavar="M",
                      help="the hold caught the vehicle (\"hovering\") within M metres of the hand-over point "
                           f"(default {DEFAULT_HOVER_RADIUS_M:g})")

@@ -162,8 +162,8 @@ class BridgeOptions:
     stats_path: Path | None = None  # write the counters as JSON here on exit
     truth_path: Path | None = None  # write the true and the streamed position (CSV, scenario clock) here on exit
     # issue 21: after a hand-over (offboard left while armed and airborne) the autopilot's hold / LAND is flown this
-    # long (s of sim time; in lockstep on simbridge's own clock), or until landed and disarmed; 0: not watched (and a
-    # lockstep clock stands still, as before). OURS: 20 s (simbridge.ending.DEFAULT_AFTER_HANDOVER_S says why)
+    # long (s of sim time; in lockstep on simbridge's own clock once the client stops), or until landed and disarmed;
+    # 0: not watched, a lockstep stop is immediate, as before. OURS: 20 s (simbridge.ending.DEFAULT_AFTER_HANDOVER_S says why)
     after_handover_s: float = 20.0
     hover_radius_m: float = 1.0  # OURS: "hovering" = within this of the hand-over point at the window's end
     ending_path: Path | None = None  # where the window ended (JSON, simbridge.ending), written when it closes

@@ -288,7 +288,7 @@ def _validate(cfg: Config, where: str, set_by: dict | None = None) -> None:
         (sc.dt_s > 0, "[scenario] dt_s must be > 0"),
         (sc.duration_s > 0, "[scenario] duration_s must be > 0"),
         (sc.log_decimation >= 1, "[scenario] log_decimation must be >= 1"),
-        (bool(np.all(env.rho0 > env.rho_inf)), "[envelope] rho0 must exceed rho_inf (DESIGN 5 reading of (18))"),
+        (bool(np.all(env.rho0 > env.rho_inf)), "[envelope] rho0 must exceed rho_inf (docs/design.md §5 reading of (18))"),
         (bool(np.all(env.rho_inf > 0)), "[envelope] rho_inf must be > 0"),
         (0.0 < env.clamp_fraction < 1.0, "[envelope] clamp_fraction must be in (0, 1)"),
         (bool(np.all(cfg.filter.time_constant_s > 0)), "[filter] time_constant_s must be > 0"),

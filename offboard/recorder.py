@@ -1,7 +1,7 @@
 """What a flight records, offline or over MAVLink: one recorder, one log row, one :class:`SimulationResult`.
 
 The offline loop (:func:`offboard.sim.run_simulation`) and the service's flight loop record the same things in the
-same shapes, so ``summary.json`` and ``controller.csv`` (DESIGN 8) mean the same for both:
+same shapes, so ``summary.json`` and ``controller.csv`` (docs/design.md §8) mean the same for both:
 
 * full-rate histories for the metrics: time, position and attitude errors, saturation flags, neuron counts and the
   controller's step time;

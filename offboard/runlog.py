@@ -1,4 +1,4 @@
-"""Run folders (DESIGN 8): ``summary.json`` metrics and ``controller.csv`` internals of a simulation or flight.
+"""Run folders (docs/design.md §8): ``summary.json`` metrics and ``controller.csv`` internals of a simulation or flight.
 
 Outcome (issue 21; issues 8 and 9 before it), judged by the true flight, never by the supervisor's thresholds.
 ``[outcome]`` sets the rule (configs/paper.toml says why its values): after ``settle_s``,

@@ -1,5 +1,5 @@
 """The setpoint encoder: a controller step (paper frame, N, N m, rad) -> one :class:`WireSetpoint` (MAVLink frames,
-normalised), the one value that the link sends, the lockstep resend repeats and telemetry reports (DESIGN 4, 6).
+normalised), the one value that the link sends, the lockstep resend repeats and telemetry reports (docs/design.md §4, 6).
 
 Output modes (``--output``):
 

@@ -1,6 +1,6 @@
 """Offline closed loop: the paper's plant and a controller stepped in one process, no I/O on the hot path.
 
-This is the reference the MAVLink loop must reproduce (DESIGN 3). ``run_simulation`` returns a
+This is the reference the MAVLink loop must reproduce (docs/design.md §3). ``run_simulation`` returns a
 :class:`SimulationResult` with full-rate error histories (for the metrics), a decimated log of every internal
 (for ``controller.csv`` and the figures) and the per-step controller time, recorded by the same
 :class:`~offboard.recorder.FlightRecorder` as the service's flights. ``LOG_COLUMNS`` and ``SimulationResult`` live in

@@ -1,6 +1,6 @@
 """The supervisor: graceful degradation between the controller and the vehicle (issue 9; OURS, the paper has none).
 
-It sits outside the pure maths (DESIGN 2): after every controller step, before the setpoint goes out, it looks at
+It sits outside the pure maths (docs/design.md §2): after every controller step, before the setpoint goes out, it looks at
 the step and may do one of two things.
 
 **Envelope recovery.** SSNN-APPC's transform (24), eps = tan(pi e / (2 rho)), is singular at |e| = rho: when a

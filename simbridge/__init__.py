@@ -1,4 +1,4 @@
-"""simbridge: the built-in MAVLink quadrotor (DESIGN 1, 3, 6).
+"""simbridge: the built-in MAVLink quadrotor (docs/design.md §1, 3, 6).
 
 The paper's plant (:mod:`offboard.model.plant`) and disturbance (:mod:`offboard.model.scenario`) inside an autopilot
 shell that behaves on the wire like PX4 (default) or ArduCopter. In-process API:

@@ -1,4 +1,4 @@
-"""The running vehicle: plant + autopilot shell + UDP link, in real time or in lockstep (DESIGN 3).
+"""The running vehicle: plant + autopilot shell + UDP link, in real time or in lockstep (docs/design.md §3).
 
 * Real time (default): the plant steps at 1 kHz against the wall clock (``dt_s`` of the config); streams are
   scheduled on sim time, which tracks the wall clock. If the process falls more than ``MAX_CATCH_UP_STEPS``

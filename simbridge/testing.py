@@ -3,7 +3,7 @@
 ``with SimbridgeProcess(["--lockstep"]) as sb: sb.conn.recv_match(...)`` starts ``python -m simbridge`` on a free
 loopback port with a wall-clock ``--timeout`` safety net, opens a ``mavutil`` ``udpin:`` connection on that port,
 waits for the first HEARTBEAT, and on exit terminates the process by its own PID (then kills it if it lingers).
-Every receive loop here is bounded in count and time (DESIGN 9).
+Every receive loop here is bounded in count and time (docs/design.md §9).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The real autopilots as test fixtures (issue 22; DESIGN 10 "Real firmware as a test fixture").
+"""The real autopilots as test fixtures (issue 22; docs/design.md §10 "Real firmware as a test fixture").
 
 Finds the SITL builds, starts one on free loopback ports in a fresh temporary working folder, waits until the
 vehicle says its estimator is ready, and ends it by its PID. Nothing is copied into the repository (ArduPilot is
@@ -13,7 +13,7 @@ Where they are looked for, first hit wins:
 
 Absent (or not runnable): :func:`find_arducopter` / :func:`find_px4` say why, and the tests skip with that reason.
 
-Network (DESIGN 9): both send MAVLink only to 127.0.0.1, but neither can be kept entirely off other addresses.
+Network (docs/design.md §9): both send MAVLink only to 127.0.0.1, but neither can be kept entirely off other addresses.
 ArduCopter opens a receive-only RC-input socket on UDP 0.0.0.0:5501 (+10 per instance; it sends nothing, and it
 cannot be turned off without patching the source); its TCP servers on 5762/5763 are turned off here
 (``--serial1 none --serial2 none``). PX4 binds its UDP listening ports (14580+i, 18570+i, ...) on 0.0.0.0 and sends

@@ -126,7 +126,7 @@ def test_disturbance_jump_is_ridden_through(cfg):
     t = r.time_s
     win = (t >= 29.5) & (t < 34.0)
     assert r.violations.sum() == 0
-    assert r.saturated[win].any(), "the jump drives the inputs into saturation (DESIGN 5: exercise it)"
+    assert r.saturated[win].any(), "the jump drives the inputs into saturation (docs/design.md §5: exercise it)"
     e = np.linalg.norm(r.position_error_m[win], axis=1)
     assert e.max() < 0.1
 

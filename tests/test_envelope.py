@@ -41,7 +41,7 @@ def test_rho_grows_under_saturation(cfg):
     assert env.delta_u[0] > 0 and env.delta_u[2] > 0
     assert env.delta_u[1] == 0 and env.delta_u[3] == 0
     grew = env.rho - free.rho
-    assert np.all(grew[:3] > 1e-3), "thrust saturation widens x, y, z (DESIGN 5)"
+    assert np.all(grew[:3] > 1e-3), "thrust saturation widens x, y, z (docs/design.md §5)"
     assert grew[4] > 1e-3, "pitch saturation widens theta"
     assert grew[3] == 0 and grew[5] == 0, "phi, psi not saturated: unchanged"
     # and delta_u relaxes back once saturation ends

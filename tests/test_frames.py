@@ -1,4 +1,4 @@
-"""Paper frame <-> MAVLink frames (DESIGN 4)."""
+"""Paper frame <-> MAVLink frames (docs/design.md §4)."""
 
 import math
 

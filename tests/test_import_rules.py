@@ -1,4 +1,4 @@
-"""The layering of DESIGN 2, checked on the source: every import statement of every module, relative ones resolved.
+"""The layering of docs/design.md §2, checked on the source: every import statement of every module, relative ones resolved.
 
 * ``offboard.control`` (pure maths) imports nothing of the project outside itself but ``offboard.config`` and
   ``offboard.jit``, and no I/O library.

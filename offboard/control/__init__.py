@@ -5,7 +5,7 @@ Where each equation of Liu et al. (2023) lives:
 ======================  ======================================  =============================
 equations               what                                    module
 ======================  ======================================  =============================
-sig^q(x), (4)           signed power (DESIGN 5), saturation     ``numerics.py``
+sig^q(x), (4)           signed power (docs/design.md §5), saturation     ``numerics.py``
 (5)-(9), (48), (49)     self-structuring RBF network            ``ssnn.py``
 (18)-(25)               adjustable prescribed performance       ``envelope.py``
 (27)-(29)               adaptive fixed-time command filter      ``command_filter.py``

@@ -16,7 +16,7 @@ __all__ = ["extract_attitude"]
 def extract_attitude(u: np.ndarray, psi_d: float, mass: float, g: float, min_vertical: float, out: np.ndarray):
     """(38): thrust and desired roll/pitch from the desired acceleration u_p = (37).
 
-    Guards (DESIGN 5): u_z + g is kept >= min_vertical > 0; the arcsin argument is clamped to [-1, 1].
+    Guards (docs/design.md §5): u_z + g is kept >= min_vertical > 0; the arcsin argument is clamped to [-1, 1].
     Writes [phi_d, theta_d, psi_d] into out and returns tau_f.
     """
     ux, uy = u[0], u[1]

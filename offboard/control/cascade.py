@@ -23,7 +23,7 @@ Attitude loop
 Saturation
     sat(tau) by (4); delta_u advanced by (19) with the excess tau - sat(tau)
 
-Readings (DESIGN 5): (26) is read with the same "- e - lambda e" pair as (41) (e_{p,1} is a diagonal matrix times
+Readings (docs/design.md §5): (26) is read with the same "- e - lambda e" pair as (41) (e_{p,1} is a diagonal matrix times
 lambda in the text); (41)'s fractional powers act on eps_a; e_2 is measured against the *filtered* virtual control,
 whose derivative the filter supplies; psi errors are wrapped to [-pi, pi).
 Switches ([readings]): ``minus_e_term = false`` drops the "- e" of (26) and (41) (keeping "- lambda e"), and

@@ -6,7 +6,7 @@ Per channel i, with xi = z - hat z (29):
     (27b)  d(hat eta)/dt = -p1 hat eta^qm - p2 hat eta^qn + |xi|,          hat eta >= 0
     (28)   tilde eta = eta - hat eta  (analysis only)
 
-hat z(0) = z(0) (DESIGN 5).
+hat z(0) = z(0) (docs/design.md §5).
 
 **Integration.** The q_n = 3 term is stiff: explicit Euler at 1 ms diverges once |xi| exceeds a few units
 (dt * 3 xi^2 / T > 2). We integrate (27a) by backward (implicit) Euler with the input held over the step:

@@ -3,9 +3,9 @@
 Per axis i (x, y, z, phi, theta, psi):
 
 * (18)  rho_i(t) = (rho_0 - rho_inf) exp(-gamma t) + rho_inf + k1 (exp(k2 delta_u) - 1), with rho_0 > rho_inf
-        (DESIGN 5: the paper's text has the inequality reversed) so rho_i(0) = rho_0 when delta_u(0) = 0.
+        (docs/design.md §5: the paper's text has the inequality reversed) so rho_i(0) = rho_0 when delta_u(0) = 0.
 * (19)  d delta_u / dt = -ks1 delta_u + ks2 min{|tau - sat(tau)|, cap}; delta_{u,f} (thrust) drives x, y, z and
-        delta_{u,phi/theta/psi} drive the attitude axes. ``cap`` is our reading of the "min" (DESIGN 5).
+        delta_{u,phi/theta/psi} drive the attitude axes. ``cap`` is our reading of the "min" (docs/design.md §5).
 * (20)  -beta rho < e < beta_bar rho.
 * (23)/(24)  eps = tan(pi s / 2) with s = (2 e / rho - (beta_bar - beta)) / (beta + beta_bar); for
         beta = beta_bar = 1 this is the paper's eps = tan(pi e / (2 rho)).

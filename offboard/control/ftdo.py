@@ -74,7 +74,7 @@ Reading of (69): its "-1/(alpha_j J_j^-1) |e_dot|^(2-alpha_a)" and outer "-1/b_j
 under (69); Theta_d's first and second derivatives, which (69) needs, come from the tracking differentiator (OURS,
 ``[ftdo] reference_differentiator_rad_s``), integrated exactly (exp(A dt), critically damped; stable for any dt).
 
-Guards (as the cascade, DESIGN 5): (38) keeps u_z + g >= min_vertical_accel; a non-finite demand is replaced by
+Guards (as the cascade, docs/design.md §5): (38) keeps u_z + g >= min_vertical_accel; a non-finite demand is replaced by
 hover thrust and zero torque and counted in ``internals.nonfinite_events``; the observer state is reset to the
 measurement if it ever becomes non-finite.
 """

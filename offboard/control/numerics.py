@@ -1,4 +1,4 @@
-"""Scalar helpers every kernel shares: the signed power of DESIGN 5, clamps, the saturation (4), angle wrapping."""
+"""Scalar helpers every kernel shares: the signed power of docs/design.md §5, clamps, the saturation (4), angle wrapping."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ __all__ = ["sig", "sig_linear_zone", "clamp", "saturate", "wrap_angle"]
 
 @njit
 def sig(x: float, q: float) -> float:
-    """sig^q(x) = |x|^q sign(x), the reading of every ``x^q`` of a signed quantity (DESIGN 5); sig^q(0) = 0.
+    """sig^q(x) = |x|^q sign(x), the reading of every ``x^q`` of a signed quantity (docs/design.md §5); sig^q(0) = 0.
     Finite for finite x (a^q is computed on min(a, 1e100) when q > 1)."""
     if x == 0.0:
         return 0.0

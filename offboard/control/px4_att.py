@@ -16,7 +16,7 @@ tests), compiled into ``px4_pos.px4_step`` (one numba kernel a step). Sources, P
   output. ``src/modules/mc_rate_control/MulticopterRateControl.cpp``: the D term's input is the gyro derivative,
   low-passed (IMU_DGYRO_CUTOFF); the yaw torque is low-passed at MC_YAW_TQ_CUTOFF.
 
-Frames. The paper frame is ENU world / FLU body with ZYX Euler angles (DESIGN 4). PX4 computes in NED / FRD, but the
+Frames. The paper frame is ENU world / FLU body with ZYX Euler angles (docs/design.md §4). PX4 computes in NED / FRD, but the
 two are related by fixed rotations (ENU->NED and FLU->FRD are both proper rotations by pi), so the quaternion law above
 and the per-axis PID, with equal roll and pitch gains and limits symmetric in sign, give the same body rates and
 torques up to that fixed map: we evaluate them directly in ENU / FLU. The ZYX kinematics between Euler rates and

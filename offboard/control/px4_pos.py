@@ -1,7 +1,7 @@
 """The ``px4-pos`` yardstick: PX4's multicopter position controller (mc_pos_control) behind the controller contract.
 
 What a user first compares an adaptive controller against is the autopilot's own position controller on the same
-vehicle and mission (DESIGN 10, issue 19). This is PX4's, in the paper frame (ENU world, z up; DESIGN 4), with its
+vehicle and mission (docs/design.md §10, issue 19). This is PX4's, in the paper frame (ENU world, z up; docs/design.md §4), with its
 stock MPC_* gains and limits (:class:`PX4PosParams`), followed by PX4's attitude and rate controllers
 (``px4_att.py``) so that it flies every output: ``attitude`` (thrust + the desired attitude), ``rates`` (thrust +
 the attitude P loop's body rates, as Euler rates) and ``torque`` (thrust + the rate loop's torques).

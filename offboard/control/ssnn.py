@@ -11,7 +11,7 @@
 * (49)      d hat mu/dt = k_mu (tanh(e_2/Upsilon) e_2 - k5 hat mu - k6 sig^q6(hat mu)), integrated
             semi-implicitly (stable, keeps hat mu >= 0). The robust term in (47) is hat mu tanh(e_2/Upsilon).
 
-Structure knobs the paper leaves out (DESIGN 5), all configuration: the neuron cap and floor, nu, I_th, how often
+Structure knobs the paper leaves out (docs/design.md §5), all configuration: the neuron cap and floor, nu, I_th, how often
 the structure is revised, and at most ``max_changes_per_revision`` splits and deletions per revision (deleting a
 neuron with a large weight makes the output jump; one at a time keeps that bounded and visible in the log).
 

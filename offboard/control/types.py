@@ -1,6 +1,6 @@
 """The controller contract: what goes in (state, reference) and what comes out (thrust, torques, internals).
 
-Everything is in the paper frame (DESIGN 4): world x, y horizontal, z up; Euler angles ZYX (phi, theta, psi);
+Everything is in the paper frame (docs/design.md §4): world x, y horizontal, z up; Euler angles ZYX (phi, theta, psi);
 the attitude model uses Euler rates (d Theta / dt = omega). Conversion to MAVLink frames is ``offboard.model.frames``.
 
 A controller is any object with

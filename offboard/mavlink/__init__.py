@@ -1,4 +1,4 @@
-"""The shared wire layer (DESIGN 2, 6): MAVLink vocabulary and hardened signing, used by the service and simbridge.
+"""The shared wire layer (docs/design.md §2, 6): MAVLink vocabulary and hardened signing, used by the service and simbridge.
 
 * :mod:`.protocol` - the one dialect, PX4 and ArduCopter mode tables, type masks, magic codes, result names;
 * :mod:`.signing` - key files, the signing clock, and the HMAC-first signature check both ends install.

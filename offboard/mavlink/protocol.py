@@ -158,7 +158,7 @@ EARTH_RADIUS_M = 6378137.0
 
 AUTOPILOT_KINDS = {M.MAV_AUTOPILOT_PX4: "px4", M.MAV_AUTOPILOT_ARDUPILOTMEGA: "ardupilot"}
 
-# Messages that command or steer a vehicle: with signing on, a vehicle accepts these only signed (DESIGN 6).
+# Messages that command or steer a vehicle: with signing on, a vehicle accepts these only signed (docs/design.md §6).
 GUARDED_MESSAGE_IDS = frozenset({
     M.MAVLINK_MSG_ID_COMMAND_LONG, M.MAVLINK_MSG_ID_COMMAND_INT, M.MAVLINK_MSG_ID_SET_MODE,
     M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET, M.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET,

@@ -3,7 +3,7 @@
 pymavlink frames and signs (``MAVLink.signing``); this module adds one hardening that both the service and simbridge
 install with :func:`harden`: the HMAC is compared **before** the stream timestamp is stored. Stock pymavlink
 (2.4.50 ``check_signature``) stores ``(link_id, sysid, compid) -> timestamp`` first, so one forged packet with a
-far-future timestamp would make every later genuine packet of that stream look like a replay (DESIGN 6).
+far-future timestamp would make every later genuine packet of that stream look like a replay (docs/design.md §6).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The one frames module: paper frame <-> MAVLink frames (DESIGN 4).
+"""The one frames module: paper frame <-> MAVLink frames (docs/design.md §4).
 
 * Paper world frame: x, y horizontal, z up. We take it as ENU (x east, y north, z up), so
   (x, y, z)_NED = (y, x, -z)_ENU.

@@ -1,6 +1,6 @@
 """The quadrotor plant, eq. (1)-(4): the one model used by the offline simulation and by ``simbridge``.
 
-State vector (paper frame, DESIGN 4), 12 floats::
+State vector (paper frame, docs/design.md §4), 12 floats::
 
     x = [p (3, m), v (3, m/s), Theta = (phi, theta, psi) (3, rad), omega = dTheta/dt (3, rad/s)]
 

@@ -1,4 +1,4 @@
-"""Reading a run folder (DESIGN 8): ``controller.csv`` by column name, ``summary.json`` and ``config.json``."""
+"""Reading a run folder (docs/design.md §8): ``controller.csv`` by column name, ``summary.json`` and ``config.json``."""
 
 from __future__ import annotations
 

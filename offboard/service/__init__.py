@@ -1,4 +1,4 @@
-"""The offboard service: fly a MAVLink vehicle with SSNN-APPC (DESIGN 3, 6, 7, 8). ``python -m offboard [flags]``.
+"""The offboard service: fly a MAVLink vehicle with SSNN-APPC (docs/design.md §3, 6, 7, 8). ``python -m offboard [flags]``.
 
 Parts, each with one job:
 

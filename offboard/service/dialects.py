@@ -1,4 +1,4 @@
-"""Autopilot dialects: how PX4 and ArduPilot are taken over, named and handed back (DESIGN 6).
+"""Autopilot dialects: how PX4 and ArduPilot are taken over, named and handed back (docs/design.md §6).
 
 Facts and sources: ``../shared/reference/mavlink-autopilots.md``. A dialect knows its autopilot's mode numbering
 (:meth:`~AutopilotDialect.mode_name`, :meth:`~AutopilotDialect.in_offboard`), how to get from a disarmed vehicle to

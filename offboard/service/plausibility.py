@@ -1,4 +1,4 @@
-"""What a state message may say, given the one accepted before it (DESIGN 6 "checks every state message
+"""What a state message may say, given the one accepted before it (docs/design.md §6 "checks every state message
 for plausibility").
 
 Every ATTITUDE and LOCAL_POSITION_NED is checked before the decoder takes it:

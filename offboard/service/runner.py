@@ -1,4 +1,4 @@
-"""The runner: one service run from the command line to the run folder (DESIGN 3, 6, 8).
+"""The runner: one service run from the command line to the run folder (docs/design.md §3, 6, 8).
 
 Phases:
 1. **connect**: (``--sim``: start the built-in vehicle,) listen on UDP, wait for an autopilot HEARTBEAT, pick the

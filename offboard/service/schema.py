@@ -1,4 +1,4 @@
-"""The Zenoh telemetry schema (DESIGN 7), as dataclasses: the one definition of what each topic carries.
+"""The Zenoh telemetry schema (docs/design.md §7), as dataclasses: the one definition of what each topic carries.
 
 From these classes come the JSON payloads (:meth:`TelemetrySnapshot.to_topics`, the one place the JSON is
 written), the dashboard's parsing (:func:`decode_topic`) and the table of docs/telemetry.md

@@ -1,4 +1,4 @@
-"""Zenoh telemetry (DESIGN 7): telemetry, envelope, SSNN state and setpoints for dashboards.
+"""Zenoh telemetry (docs/design.md §7): telemetry, envelope, SSNN state and setpoints for dashboards.
 
 Keys under ``<prefix>/<vehicle>`` (default prefix ``ssnn_appc``, vehicle ``vehicle<sysid>``); what each carries is
 :mod:`.schema` (and docs/telemetry.md, made from it). Besides the topics, ``config`` is a queryable with the

@@ -1,4 +1,4 @@
-"""The flight's tlog (DESIGN 8), size-capped and rotated (a long flight must not fill the disk).
+"""The flight's tlog (docs/design.md §8), size-capped and rotated (a long flight must not fill the disk).
 
 The format is mavutil's: each record is the time (``>Q`` microseconds since the Unix epoch) and the raw MAVLink
 frame, so ``mavutil.mavlink_connection("flight.tlog")`` and MAVExplorer read it. With a cap of ``max_bytes`` the

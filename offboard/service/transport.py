@@ -1,4 +1,4 @@
-"""The service's UDP transport (DESIGN 6, "Trust"): one socket, each datagram parsed on its own, one
+"""The service's UDP transport (docs/design.md §6, "Trust"): one socket, each datagram parsed on its own, one
 pinned vehicle address, and a count of everything else.
 
 * **Each datagram alone.** The parser's buffer is emptied before every datagram, so a truncated frame (a 10-byte

@@ -1,4 +1,4 @@
-"""The watchdog: every wall clock of the link's health in one object (DESIGN 6).
+"""The watchdog: every wall clock of the link's health in one object (docs/design.md §6).
 
 The vehicle is lost when its HEARTBEAT stops for ``heartbeat_timeout_s``, or its state for ``state_timeout_s``:
 no state message at all, or one of ATTITUDE / LOCAL_POSITION_NED gone quiet while the other goes on. The session

@@ -159,7 +159,7 @@ def test_simbridge_fits_its_inner_loop_defaults_to_a_lagging_frame(cfg):
 def test_figure8_and_hover_are_tracked_on_the_realistic_estimate(name):
     """The files as shipped ([noise] profile = "realistic": a late, drifting, noisy estimate at 200 Hz with jitter),
     judged on the true flight: tracked, no envelope violation, well inside the 1 m loss bound. Seed 7 (the seed of
-    issue 19's measurement); the README's table has 20 seeds per cell."""
+    issue 19's measurement); docs/results/estimate.md's table has 20 seeds per cell."""
     from offboard.runlog import summarize
     from offboard.sim import run_simulation
 
@@ -174,8 +174,8 @@ def test_figure8_and_hover_are_tracked_on_the_realistic_estimate(name):
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["paper", *FRAMES])
 def test_hover_figure8_square_are_tracked_offline(name):
-    """What `python -m offboard simulate --config <file> --mission M --set noise.profile=none` reports (README
-    "Airframes" table: each frame's tuning on the noiseless 1 kHz truth)."""
+    """What `python -m offboard simulate --config <file> --mission M --set noise.profile=none` reports (docs/results/
+    airframes.md, the table: each frame's tuning on the noiseless 1 kHz truth)."""
     from offboard.runlog import summarize
     from offboard.sim import run_simulation
 

@@ -54,7 +54,7 @@ def test_noise_and_garbage_do_not_move_it_far():
 def test_a_vehicle_21_percent_stronger_than_its_file_hovers_within_centimetres(tmp_path):
     """Lockstep through simbridge's stock PX4 loop, x500_autopilot.toml with the limits on, the plant's thrust 21 %
     above the file's (plant.thrust_max_N), (65) off, a 40 s hover; judged on the true flight. Without the
-    estimator the same flight sits ~0.19 m high (README, issue 20)."""
+    estimator the same flight sits ~0.19 m high (docs/results/stock-loops.md, "Hover thrust")."""
     import json
     from pathlib import Path
 

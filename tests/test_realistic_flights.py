@@ -52,8 +52,8 @@ def test_x500_figure8_on_the_realistic_estimate_is_tracked_in_the_true_flight(tm
 def test_through_the_stock_px4_loop_the_autopilot_overlay_tracks_the_realistic_estimate(tmp_path):
     """attitude output through simbridge's stock PX4 loop with x500_autopilot.toml's 1.0 m floors (issue 20 is
     the one that narrows them): tracked on the true flight, at the accuracy the noiseless run has (0.12 / 0.40-0.49
-    m in the README), not better. Since issue 20 the overlay keeps PX4's setpoint limits: at the t = 30 s jump the
-    tilt limit bites and the supervisor re-opens an envelope once ("degraded", README issue 20: 0.137 / 0.518 m on
+    m in docs/results/stock-loops.md), not better. Since issue 20 the overlay keeps PX4's setpoint limits: at the t = 30 s jump the
+    tilt limit bites and the supervisor re-opens an envelope once ("degraded", docs/results/stock-loops.md: 0.137 / 0.518 m on
     the true flight); x500_px4_attitude.toml is the overlay that narrows the floors."""
     s, true = _fly(tmp_path, "x500_autopilot.toml", "attitude")
     # issue 21: tracked only below 0.5 m; at this accuracy a run may be "degraded" (off the tolerance), never lost
@@ -67,7 +67,7 @@ def test_in_real_time_beside_two_cpu_bound_processes_figure8_tracks_as_in_lockst
     and ended here, by PID) compete for this machine's cores: tracked on the true flight, its RMS within 1.5x of the
     same flight in lockstep. The service's default output (attitude) through simbridge's stock PX4 loop, with
     x500_autopilot.toml (x500.toml through that loop is issue 20's: handed over in lockstep already). The torque
-    output does not pass this in real time (README "The real autopilot's estimate")."""
+    output does not pass this in real time (docs/results/estimate.md, "Real time")."""
     import subprocess
     import sys
 

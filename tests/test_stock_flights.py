@@ -1,7 +1,7 @@
 """The service flies stock autopilots (issue 9): figure8 in lockstep through simbridge's stock inner loops (PX4 on
 the x500, ArduCopter on the ArduPilot SITL quad), attitude output, from the ground to the autopilot's LAND and a
-disarm, tracked. The full matrix (every airframe x personality x output, lockstep and real time) is README
-"Stock autopilot dynamics"; this is its representative subset."""
+disarm, tracked. The full matrix (every airframe x personality x output, lockstep and real time) is in
+docs/results/stock-loops.md, "Stock autopilot dynamics"; this is its representative subset."""
 
 from __future__ import annotations
 
@@ -28,8 +28,8 @@ def test_figure8_through_the_stock_inner_loop_is_tracked(tmp_path, frame, person
     # ArduCopter in lockstep: LAND ignores the service's setpoints, which still advance the sim's clock to the disarm
     assert "mission figure8 reached land" in err and "landed and disarmed" in err, err[-2000:]
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
-    # the overlays' 1.0 m floors: past the 0.5 m tracking tolerance at the t = 30 s jump ("degraded", README
-    # "Fitting the autopilot it flies through"), never handed over or lost
+    # the overlays' 1.0 m floors: past the 0.5 m tracking tolerance at the t = 30 s jump ("degraded", docs/results/
+    # stock-loops.md, "Fitting the autopilot it flies through"), never handed over or lost
     assert s["outcome"] in ("tracked", "degraded") and s["lost_at_s"] is None and not s["nonfinite"], s["outcome"]
     assert 50.0 < s["sim_s"] < 60.0, "flown to the land marker (53.7 s)"
-    assert s["max_position_error_m"] < 1.0  # tracked's own bound; the measured figures are in the README
+    assert s["max_position_error_m"] < 1.0  # tracked's own bound; the measured figures are in docs/results/stock-loops.md

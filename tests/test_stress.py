@@ -1,4 +1,4 @@
-"""A subset of the stress matrix of issues 9 and 21 (bench/stress.py has the whole of it, the README shows it): short
+"""A subset of the stress matrix of issues 9 and 21 (bench/stress.py has the whole of it, docs/results/stress.md shows it): short
 runs where the stress bites early. With the supervisor off the APPC controllers are lost; with it on (the supervisor
 and, for the APPC controllers, the Simplex switch: issue 21) no run ends lost, and every setpoint stays finite and
 within the limits (4). Outcomes are issue 21's: lost at 2 m, hand-over at 1.5 m."""
@@ -75,7 +75,7 @@ def test_simulate_records_the_hand_over(tmp_path):
 
 def test_an_airframe_file_is_not_lost_where_it_would_be():
     """The same kind of stress on the x500 file: inertia x2, torques /2, figure8. Lost without the supervisor
-    (README per-airframe matrix); with it and the Simplex not lost (degraded or handed over before the 2 m)."""
+    (docs/results/stress.md, the per-airframe matrix); with it and the Simplex not lost (degraded or handed over before the 2 m)."""
     off = stress.run_cell("inertia-x2", "ssnn-appc", False, 34.0, frame="x500")
     assert off["outcome"] == "lost" and 30.0 < off["lost_at_s"] < 34.0, off
     on = stress.run_cell("inertia-x2", "ssnn-appc", True, 34.0, frame="x500")

@@ -2,7 +2,7 @@
 the service, and between them an attacker on the path (:mod:`onpath`: its socket is the address the service pins as
 the vehicle), each a process or thread the test starts and stops. Each test broke the service at 2e0221c.
 
-What an unsigned link can promise here (README, "Trust on unsigned links"): nothing tells a forged datagram from the
+What an unsigned link can promise here (docs/results/trust.md, "Trust on unsigned links"): nothing tells a forged datagram from the
 vehicle's, so a forger on the path can always feed the service a state of its own. What it must not be able to do
 is make the service refuse the vehicle's real messages: a forged state from the future must not lock the real
 states out, and a forged "disarmed" HEARTBEAT must not end the flight while the vehicle's own HEARTBEATs say armed.
@@ -72,7 +72,7 @@ def test_a_forged_state_from_the_future_does_not_lock_out_the_real_ones(tmp_path
     every real state after them was refused as "clock went back" and the lockstep vehicle, no longer stepped, was
     lost. A lockstep vehicle's clock moves only by the periods the service's setpoints buy, so a state further ahead
     than that is refused as forged, and the real ones fly the flight to its end. (The forger starts in flight: one
-    there before the first state is heard owns the clock from then on, and is flown; README, trust.)"""
+    there before the first state is heard owns the clock from then on, and is flown; docs/results/trust.md.)"""
     on = threading.Event()
     code, s, err, relay = _fly(tmp_path, 6.0, on_vehicle=_ahead(20, on), before=True, paced=False,
                                attack=lambda relay, svc: on.set())

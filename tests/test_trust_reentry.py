@@ -118,7 +118,7 @@ def _planned(run, mission: str, t: np.ndarray, delay_s: np.ndarray) -> np.ndarra
 
 
 @pytest.mark.parametrize("personality", ["px4", "ardupilot"])
-# Not the paper mission: its re-join is an open gap (README "Trust": 6.7 and 8.1 m of true error in 2 of 6 runs
+# Not the paper mission: its re-join is an open gap (docs/results/trust.md: 6.7 and 8.1 m of true error in 2 of 6 runs
 # after its start-up, 1.41 m, its start offset, in the others; 2.8-6.0 m with the loss inside the start-up)
 @pytest.mark.parametrize("mission", ["hover", "figure8", "square"])
 def test_a_reentry_holds_then_rejoins_the_mission_without_touching_the_ground(tmp_path, personality, mission):

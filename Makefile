@@ -22,12 +22,12 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
-# issue 10's soak: 10^6 fuzzed inputs against a simbridge process and against a flying service (minutes; README
-# "Link faults"); SOAK_INPUTS=N for fewer. Niced: it shares the machine
+# issue 10's soak: 10^6 fuzzed inputs against a simbridge process and against a flying service (minutes;
+# docs/results/link-faults.md); SOAK_INPUTS=N for fewer. Niced: it shares the machine
 soak: $(STAMP)
 	nice -n 10 $(BIN)/python tests/soak.py
 
-# make bench: every figure of README "Speed" (about 12 min); make bench QUICK=1: a short pass of each (about 3 min)
+# make bench: every figure of docs/results/speed.md (about 12 min); make bench QUICK=1: a short pass of each (about 3 min)
 bench: $(STAMP)
 	$(BIN)/python bench/bench_step.py $(if $(QUICK),--duration 10 --repeats 1)
 	$(BIN)/python bench/bench_loop.py $(if $(QUICK),--quick)

@@ -1,8 +1,8 @@
-"""The airframe table of the README: every airframe file x the built-in missions, offline, as
+"""The airframe table of docs/results/airframes.md: every airframe file x the built-in missions, offline, as
 ``python -m offboard simulate --config <file> --mission <m>`` flies them (the same ``run_simulation`` and
 ``summarize``), printed as Markdown.
 
-    python bench/airframes.py              # the README table (12 runs)
+    python bench/airframes.py              # the table of docs/results/airframes.md (12 runs)
     python bench/airframes.py --stress     # plus the stress table: 1.5x motor lag, docs/airframes.md section 6
                                            # scaling, (65) jumping at 5 s, start yaw 3 rad off
     python bench/airframes.py --tuning     # plus the tuning runs the airframe files cite (Table 1 against the

@@ -130,7 +130,7 @@ def lockstep(output: str, duration_s: float | None, cpu: str = "shared") -> dict
 
 
 def table(res: dict) -> str:
-    """The README's rows: medians over the runs (range in brackets)."""
+    """The rows of docs/results/speed.md: medians over the runs (range in brackets)."""
     rows = ["| what | runs | wall s | x real time | us per step (mean) | x floor (bracketed): mean; p50 | step p50 / p99 us "
             "| CPU us/step: service / simbridge |",
             "|---|---|---|---|---|---|---|---|"]

@@ -1,4 +1,4 @@
-"""The follow monitor's figure (README "Trust on unsigned links", issue 23 item 5): an unsigned PARAM_SET of
+"""The follow monitor's figure (docs/results/trust.md, issue 23 item 5): an unsigned PARAM_SET of
 MC_ROLL_P = MC_PITCH_P = 0 mid-flight through simbridge's stock PX4 loop (x500_autopilot.toml, attitude output,
 figure8, lockstep, realistic estimate), flown three ways, each judged on simbridge's ``--truth``:
 

@@ -1,4 +1,4 @@
-"""Where measurement noise enters SSNN-APPC, and what the fix does: README "Noise" (the figure and its table).
+"""Where measurement noise enters SSNN-APPC, and what the fix does: docs/results/estimate.md "Where the noise enters" (the figure and its table).
 
 For each stage of the cascade (26) -> (27) -> (38) -> (27) -> (41) -> (27) -> (47), the standard deviation of
 (noisy twin - clean controller) along the same noiseless flight (open loop: the twin's outputs are never applied),

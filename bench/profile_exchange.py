@@ -1,4 +1,4 @@
-"""Profile one lockstep flight on both ends (issue 19, README "Speed" of the realistic estimate; not a test).
+"""Profile one lockstep flight on both ends (issue 19, docs/results/estimate.md "Speed"; not a test).
 
 The service and the simbridge it starts each run under cProfile (a ``sitecustomize`` hook on PYTHONPATH, active
 only with OFFBOARD_PROFILE_DIR set; each process dumps ``<pid>.prof`` on exit), x500.toml, torque, figure8, the

@@ -1,4 +1,4 @@
-"""Why a 50 Hz estimate lost SSNN-APPC, and what the predictor does: README "The state rate" (its figure and table).
+"""Why a 50 Hz estimate lost SSNN-APPC, and what the predictor does: docs/results/estimate.md "The state rate" (its figure and table).
 
 x500.toml, figure8, torque output offline, a 50 Hz stream, seed 0, the supervisor on as the file ships; one change
 at a time:

@@ -1,4 +1,4 @@
-"""README "The state rate" (issue 19): the rate map of configs/sweeps/realistic-rates.toml (the cascade stepped per
+"""docs/results/estimate.md "The state rate" (issue 19): the rate map of configs/sweeps/realistic-rates.toml (the cascade stepped per
 estimate, px4-pos and ft-do beside it) and realistic-rates-fast.toml (the cascade at its own 250 Hz step, the
 predictor between estimates), one row per state rate x jitter x controller.
 

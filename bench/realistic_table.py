@@ -1,4 +1,4 @@
-"""README "Realistic estimate": the per-cell table of the realistic sweeps (configs/sweeps/realistic-*.toml).
+"""docs/results/estimate.md "Realistic estimate": the per-cell table of the realistic sweeps (configs/sweeps/realistic-*.toml).
 
     python bench/realistic_table.py runs/sweep-realistic-x500 runs/sweep-realistic-sih ...
 

@@ -1,4 +1,4 @@
-"""The README table "Stock autopilot dynamics": figure8 flown by the service through simbridge's stock inner loops,
+"""The table "Stock autopilot dynamics" of docs/results/stock-loops.md: figure8 flown by the service through simbridge's stock inner loops,
 
     python -m offboard --sim [--lockstep] --personality P --config configs/airframes/F_autopilot.toml \\
         --output O --mission figure8

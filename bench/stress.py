@@ -47,7 +47,7 @@ def _v(xs) -> str:
 # name -> (what it is, the --set overrides as a function of the frame's own config, mission file or None). The
 # first five are issue 9's table, written relative to the frame so that the same kind of stress applies to every
 # airframe file (on the paper frame they are the issue's values exactly: 45 N, 2.5 kg, 25 N / 50 N m, ...); the
-# last two are ours (README "Graceful degradation" says why). The circle is the paper frame's only (its mission
+# last two are ours (docs/results/stress.md "Graceful degradation" says why). The circle is the paper frame's only (its mission
 # is placed in the paper's absolute coordinates); the airframes fly their own default mission (figure8).
 STRESSES: dict[str, tuple[str, object, str | None]] = {
     "nominal": ("nominal (the frame's limits; paper 30 N, 80/80/160 N m)", lambda c: (), None),
@@ -90,7 +90,7 @@ def run_cell(stress: str, controller: str, supervised: bool, duration_s: float |
              simplex: bool | None = None) -> dict:
     """One run of the matrix: its summary (a few keys) and the setpoint check. On the noiseless 1 kHz truth
     (``noise.profile=none``), as the matrix was made: the airframe files' realistic estimate is its own study
-    (README "The real autopilot's estimate"). ``simplex`` (issue 21; None: as ``supervised``) turns the Simplex
+    (docs/results/estimate.md). ``simplex`` (issue 21; None: as ``supervised``) turns the Simplex
     switch on or off on its own."""
     _, sets, mission = STRESSES[stress]
     base = ROOT / FRAMES[frame]

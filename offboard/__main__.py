@@ -178,7 +178,7 @@ def _add_compare(sub) -> None:
     _add_mission(c)
     c.add_argument("--out", default="runs/compare", metavar="DIR", help="parent folder (default: %(default)s)")
     c.add_argument("--controllers", nargs="+", choices=CONTROLLERS, default=list(CONTROLLERS))
-    c.add_argument("--markdown", action="store_true", help="print the table as Markdown (for the README)")
+    c.add_argument("--markdown", action="store_true", help="print the table as Markdown (for docs/results/comparison.md)")
     c.add_argument("--quiet", action="store_true", help="no progress display")
 
 
@@ -205,7 +205,7 @@ is flown offline by the same code as `simulate`, on a local process pool (--work
 
 The spec ([sweep] config, mission, duration_s, controllers, repeats, seed, repeat_seeds, set, map; [[axis]] key
 with values = [...], range = {start, stop, num|step} or random = {low, high, n, seed, log}) is described in
-offboard/sweep/spec.py and the README; configs/sweeps/robustness.toml is an example.
+offboard/sweep/spec.py and docs/sweep.md; configs/sweeps/robustness.toml is an example.
 
 Writes OUT/results.csv (one row per run: the cell's values, the summary's figures, an error column), appended as
 each run finishes, and when every cell has a row OUT/outcome_map.png, OUT/rms.png and OUT/digest.md. Rerunning the

@@ -16,7 +16,7 @@ __all__ = ["SupervisorConfig", "FollowConfig", "SimplexConfig", "SetpointConfig"
 
 @dataclass(frozen=True)
 class SupervisorConfig:
-    """Graceful degradation (OURS: the paper has none; ``offboard.supervisor``, README "Graceful degradation"):
+    """Graceful degradation (OURS: the paper has none; ``offboard.supervisor``, docs/results/stress.md "Graceful degradation"):
     envelope recovery and hand-over to the autopilot. Optional; off by default, so a file turns it on with one
     line (``enabled = true``) and the paper's numbers do not move."""
 
@@ -35,7 +35,7 @@ FOLLOW_FALLBACKS = ("rates", "handover")
 
 @dataclass(frozen=True)
 class FollowConfig:
-    """The follow monitor (OURS, issue 23; ``offboard.control.follow``, README "Trust"): does the vehicle follow the
+    """The follow monitor (OURS, issue 23; ``offboard.control.follow``, docs/results/trust.md): does the vehicle follow the
     attitudes (``--output attitude``) or body rates (``rates``) it is sent, on its inner loop's first-order
     response? Optional; off by default (the paper's frame flies torques). When it stops following: ``fallback =
     "rates"`` sends body rates from then on (they bypass the attitude P gains), watched in turn on the rate loop's

@@ -177,8 +177,8 @@ class EstimatorConfig:
 
 @dataclass(frozen=True)
 class ReadingsConfig:
-    """The readings of the paper that decide outcomes near the saturation limit (README "Our readings"). Optional;
-    the defaults are the readings every figure of the README was made with."""
+    """The readings of the paper that decide outcomes near the saturation limit (docs/design.md §5). Optional;
+    the defaults are the readings every figure of docs/results/ was made with."""
 
     minus_e_term: bool = True  # the "- e" of (26) and (41), before "- lambda e"
     rho_dot_delta_u: bool = True  # the delta_u term of rho_dot, d/dt of k1 (exp(k2 delta_u) - 1) in (18)
@@ -214,7 +214,7 @@ class LimitsConfig:
 @dataclass(frozen=True)
 class SimbridgeConfig:
     """What the built-in vehicle's autopilot runs under an ``attitude`` or ``rates`` setpoint (OURS: the paper has
-    no autopilot; ``simbridge.inner_loop``, README "Stock autopilot dynamics"). Optional. ``inner_loop = "stiff"``:
+    no autopilot; ``simbridge.inner_loop``, docs/results/stock-loops.md "Stock autopilot dynamics"). Optional. ``inner_loop = "stiff"``:
     the paper frame's profile, an attitude P 60/60/15 and a 200/200/80 rad/s rate loop in angular acceleration,
     which the paper's gains need; ``"stock"``: the personality's stock loop (PX4 MC_* attitude P and rate PID with
     K, or ArduCopter ATC_ANG_* and ATC_RAT_* PIDs) with its default parameters, its output a normalised torque

@@ -17,7 +17,7 @@ step with the error on or outside the envelope is counted as a violation.
 Reading switch ([readings] rho_dot_delta_u, default on): rho_dot in lambda of (25) is the whole derivative of (18),
 including k1 k2 exp(k2 delta_u) d delta_u/dt; off, that term is dropped (the delta_u term still widens rho itself).
 
-Envelope recovery (OURS, not in the paper; README "Graceful degradation"): (18) is evaluated per axis as
+Envelope recovery (OURS, not in the paper; docs/results/stress.md "Graceful degradation"): (18) is evaluated per axis as
 rho_i(t) = (R_i - rho_inf) exp(-gamma (t - t_i)) + rho_inf + k1 (exp(k2 delta_u) - 1), with R_i = rho_0 and t_i = 0
 until :meth:`Envelope.reopen` restarts the decay of axis i at t_i from a larger R_i (the supervisor,
 ``offboard.supervisor``, decides when). Without a reopen this is (18) exactly, bit for bit.

@@ -1,6 +1,6 @@
 """A Kalman filter on the measured position and velocity, in front of a controller (OURS: noise robustness).
 
-Why (README "Noise"): the paper's cascade differentiates its position error three times on the way to the torque,
+Why (docs/results/estimate.md "Where the noise enters"): the paper's cascade differentiates its position error three times on the way to the torque,
 through (26), the command filters (27) (whose sig^q_m gain is unbounded at xi = 0) and the attitude extraction
 (38); 2 mm of white position noise becomes ~2,000 N m of torque demand on the paper frame. Attitude and rate noise
 of the realistic profile pass almost unamplified. So the position and velocity estimate is cleaned before the

@@ -121,7 +121,7 @@ class InnerLoopGains:
 
     # OURS: attitude P 60/60/15 and rate bandwidth 200/200/80 rad/s, not PX4's 6.5/6.5/2.8 and ~20 rad/s: the
     # paper's position loop stiffens as its envelope tightens, and 60/200 is the softest pair measured that flies
-    # both personalities through the t = 30 s jump (README, "Over MAVLink": "The attitude loop these outputs need").
+    # both personalities through the t = 30 s jump (docs/results/comparison.md, "Over MAVLink": "The attitude loop these outputs need").
     # Settable as MC_ROLL_P, MC_PITCH_P, MC_YAW_P (ATC_ANG_*_P), SIM_RATE_BW_RP, SIM_RATE_BW_Y, MC_*RATE_MAX
     # (ATC_RATE_*_MAX).
     attitude_p: tuple[float, float, float] = (60.0, 60.0, 15.0)  # PX4 names: MC_ROLL_P, MC_PITCH_P, MC_YAW_P

@@ -1,7 +1,7 @@
 """Lockstep on one CPU: the service's flight loop and the built-in vehicle take turns (each waits for
 the other's datagram), so they never need two CPUs at once; on one CPU each hand-over is a local wake-up, while
-across two it is an inter-processor interrupt, which under a hypervisor costs tens of microseconds (README
-"Speed": 60 s at 1 kHz took about half the wall time on one CPU on the 2-vCPU machine it was measured on).
+across two it is an inter-processor interrupt, which under a hypervisor costs tens of microseconds (docs/results/speed.md:
+60 s at 1 kHz took about half the wall time on one CPU on the 2-vCPU machine it was measured on).
 
 ``[service] lockstep_cpu = "shared"`` (the default) pins the flight loop's thread and simbridge's process to one
 CPU when the flight starts: the allowed CPU that was idlest over the last 0.1 s (/proc/stat), so that several

@@ -25,15 +25,8 @@ ROOT = Path(__file__).resolve().parents[1]
 PY = sys.executable
 SETPOINT_IDS = (82, 139)  # SET_ATTITUDE_TARGET, SET_ACTUATOR_CONTROL_TARGET
 SERVICE_SYSID = 255
-
-
-def free_port(kind=socket.SOCK_DGRAM) -> int:
-    s = socket.socket(socket.AF_INET, kind)
-    try:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-    finally:
-        s.close()
+sys.path.insert(0, str(ROOT))
+from offboard.mavlink.udp import free_port  # noqa: E402  (the one free-port helper)
 
 
 def commit() -> str:

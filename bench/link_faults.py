@@ -21,13 +21,15 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import socket
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+from offboard.mavlink.udp import free_port  # noqa: E402  (the one free-port helper)
+
 
 # row name -> (what the table says, simbridge fault arguments)
 ROWS: dict[str, tuple[str, str]] = {
@@ -47,10 +49,6 @@ def load1() -> float:
         return float(f.read().split()[0])
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def wait_for_load(max_load: float, wait_s: float) -> float:

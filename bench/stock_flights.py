@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import socket
 import subprocess
 import sys
 import tempfile
@@ -29,6 +28,9 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+from offboard.mavlink.udp import free_port  # noqa: E402  (the one free-port helper)
+
 FRAMES = {"x500": "x500_autopilot.toml", "sih": "sih_autopilot.toml", "ardupilot-quad": "ardupilot_quad_autopilot.toml"}
 PERSONALITIES = ("px4", "ardupilot")
 OUTPUTS = ("attitude", "rates")
@@ -36,18 +38,13 @@ CLOCKS = ("lockstep", "real time")
 TIMEOUT_S = 600.0  # one flight: 54 s of flight plus take-off and landing; lockstep is faster
 
 
-def free_port() -> str:
-    """A UDP port free on 127.0.0.1 now (several flights may run on this machine at once: not the default 14550)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return str(s.getsockname()[1])
 
 
 def fly(frame: str, personality: str, output: str, clock: str, out: Path) -> dict:
     """One service flight against the built-in sim; its summary plus the exit code and wall time."""
     args = [sys.executable, "-m", "offboard", "--sim", "--personality", personality, "--config",
             str(ROOT / "configs" / "airframes" / FRAMES[frame]), "--output", output, "--mission", "figure8",
-            "--out", str(out), "--no-zenoh", "--udp", free_port()] + (["--lockstep"] if clock == "lockstep" else [])
+            "--out", str(out), "--no-zenoh", "--udp", str(free_port())] + (["--lockstep"] if clock == "lockstep" else [])
     load = os.getloadavg()[0]
     t0 = time.monotonic()
     proc = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=TIMEOUT_S)

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import os
-import socket
 import subprocess
 import sys
 import tempfile
@@ -19,21 +18,15 @@ from collections import deque
 from pathlib import Path
 
 import offboard.mavlink.protocol  # noqa: F401  (selects MAVLink 2 before mavutil is imported)
+from offboard.mavlink.udp import free_port  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
-__all__ = ["free_udp_port", "SimbridgeProcess", "ROOT"]
+__all__ = ["free_port", "free_udp_port", "SimbridgeProcess", "ROOT"]
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def free_udp_port() -> int:
-    """A UDP port on 127.0.0.1 that was free a moment ago (bind port 0, read it, close)."""
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-    finally:
-        s.close()
+free_udp_port = free_port  # (the name the tests have used: a UDP port is free_port's default)
 
 
 class SimbridgeProcess:

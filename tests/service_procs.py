@@ -6,23 +6,17 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
 import time
 from pathlib import Path
 
+from simbridge.testing import free_port  # noqa: F401  (the one free-port helper, for the tests that import it from here)
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def free_port(kind=socket.SOCK_DGRAM) -> int:
-    s = socket.socket(socket.AF_INET, kind)
-    try:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-    finally:
-        s.close()
 
 
 def zenoh_client_config(tmp: Path, tcp_port: int) -> Path:

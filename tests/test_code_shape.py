@@ -47,3 +47,16 @@ def test_no_function_is_too_long():
 
 def test_the_limits_are_checked_on_the_real_tree():
     assert sum(1 for _ in _sources()) > 40
+
+
+def test_one_free_port_helper():
+    """A free loopback port is asked of ``offboard.mavlink.udp.free_port`` alone (the service's ``--sim``, the
+    test support and bench/ import it), not written again."""
+    again = []
+    for pkg in ("offboard", "simbridge", "tests", "bench"):
+        for p in sorted((ROOT / pkg).rglob("*.py")):
+            for node in ast.walk(ast.parse(p.read_text())):
+                if isinstance(node, ast.FunctionDef) and "free" in node.name and "port" in node.name \
+                        and not node.name.startswith("test_"):
+                    again.append(f"{p.relative_to(ROOT)}:{node.lineno} {node.name}")
+    assert len(again) == 1 and again[0].startswith("offboard/mavlink/udp.py:"), again

@@ -4,7 +4,6 @@ setpoint the service sends is one value, from the encoder to the wire."""
 from __future__ import annotations
 
 import json
-import socket
 import threading
 import time
 from dataclasses import asdict
@@ -19,6 +18,7 @@ from offboard.model import frames
 from offboard.service.schema import (TOPICS, EnvelopeTopic, NetworkTopic, SetpointTopic, TelemetrySnapshot,
                                      VehicleTopic, decode_topic, markdown_table)
 from offboard.service.setpoints import OUTPUTS, OutputMode, SetpointEncoder, WireSetpoint
+from simbridge.testing import free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -135,10 +135,6 @@ def test_encoder_neutral_setpoints(cfg):
     assert OUTPUTS == ("attitude", "rates", "torque")
 
 
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _answer_discovery(vehicle, M) -> None:
@@ -159,7 +155,7 @@ def test_wire_setpoints_arrive_as_sent(cfg, tmp_path):
     from pymavlink import mavutil
 
     M = protocol.M
-    port = _free_udp_port()
+    port = free_port()
     with MavLink("127.0.0.1", port, tlog=tmp_path / "t.tlog") as link:
         vehicle = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1,
                                              dialect=protocol.DIALECT)

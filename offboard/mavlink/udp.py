@@ -17,7 +17,7 @@ import math
 import socket
 import struct
 
-__all__ = ["BoundedRecv", "DONTWAIT", "EMPTY", "UNBOUNDED", "RCVTIMEO_MAX_MS", "receive_bound_ms"]
+__all__ = ["BoundedRecv", "DONTWAIT", "EMPTY", "UNBOUNDED", "RCVTIMEO_MAX_MS", "free_port", "receive_bound_ms"]
 
 # OURS: the longest SO_RCVTIMEO of the blocking read (ms; a power of two, as every bound is); also how late a stop
 # request may be seen at most
@@ -26,6 +26,14 @@ DONTWAIT = socket.MSG_DONTWAIT
 EMPTY = ()  # recv: nothing arrived within the bound (or an ICMP error surfaced instead of a datagram)
 UNBOUNDED = None  # recv: this wait cannot be bounded as asked; wait another way
 _timeval = struct.Struct("@ll")  # struct timeval (s, us)
+
+
+def free_port(kind: int = socket.SOCK_DGRAM) -> int:
+    """A port on 127.0.0.1 that was free a moment ago (bind port 0, read it, close): UDP, or TCP with
+    ``kind=socket.SOCK_STREAM``. The one helper: the service's ``--sim``, the test support and bench/ use it."""
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
 
 
 def receive_bound_ms(timeout_s: float) -> int:

@@ -13,7 +13,6 @@ from __future__ import annotations
 import os
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -21,6 +20,7 @@ import time
 from pathlib import Path
 from typing import Callable
 
+from ..mavlink.udp import free_port
 from ..paths import PACKAGE_PARENT
 
 __all__ = ["SimProcess", "SimStartError"]
@@ -35,11 +35,6 @@ class SimStartError(RuntimeError):
     """The built-in vehicle did not start: it exited, or was not ready in time (the message says which)."""
 
 
-def _free_udp_port() -> int:
-    """A loopback UDP port that was free a moment ago (the sim binds it at once)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class SimProcess:
@@ -75,7 +70,7 @@ class SimProcess:
         address = None
         if "--bind" not in o.sim_args and not any(a.startswith("--bind=") for a in o.sim_args):
             # its own port, chosen here, so that discovery pins it: nothing else on ours is even asked
-            address = ("127.0.0.1", _free_udp_port())
+            address = ("127.0.0.1", free_port())
             args += ["--bind", f"{address[0]}:{address[1]}"]
         return cls(args + list(o.sim_args), o.quiet, address)
 

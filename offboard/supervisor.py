@@ -57,7 +57,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import Config, SupervisorConfig
-from .control.types import AXES, ControlOutput, Controller, Reference, VehicleState
+from .control.types import AXES, AXIS_CHANNEL, ControlOutput, Controller, Reference, VehicleState
 from .jit import njit
 
 __all__ = ["Supervisor", "Handover", "SupervisionReport", "make_supervisor", "HANDOVER_KINDS"]
@@ -141,7 +141,7 @@ def judge(t: float, pos: np.ndarray, eul: np.ndarray, p_d: np.ndarray, thrust: f
     for i in range(6):
         e = e_pos[i] if i < 3 else e_att[i - 3]
         ratio = abs(e) / rho[i]
-        ch = 0 if i < 3 else i - 2  # types.AXIS_CHANNEL
+        ch = AXIS_CHANNEL[i]
         if math.isfinite(ratio) and (ratio > recover_ratio or ((long_sat >> ch) & 1 and ratio > reopen_fraction)):
             mask |= 1 << i
             targets[i] = abs(e) / reopen_fraction
@@ -156,7 +156,7 @@ def count_unwidened(t: float, e_pos: np.ndarray, e_att: np.ndarray, delta_u: np.
     ``env`` rows: rho0, rho_inf, gamma, k1, k2, beta_lo, beta_hi (6 each); ``counts`` (6) advanced in place."""
     for i in range(6):
         e = e_pos[i] if i < 3 else e_att[i - 3]
-        ch = 0 if i < 3 else i - 2
+        ch = AXIS_CHANNEL[i]
         du = delta_u[ch] if math.isfinite(delta_u[ch]) else 0.0
         rho = (env[0, i] - env[1, i]) * math.exp(-env[2, i] * t) + env[1, i] + env[3, i] * (
             math.exp(env[4, i] * du) - 1.0)

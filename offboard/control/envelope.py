@@ -34,6 +34,7 @@ import numpy as np
 from ..config import EnvelopeConfig
 from ..jit import njit
 from .bundles import FlatEntry, carve, floats
+from .types import AXIS_CHANNEL
 
 __all__ = ["rho_of", "rho_rate_of", "transform", "delta_u_step", "delta_u_rate", "evaluate_axes", "advance_auxiliary",
            "EnvelopeState", "EnvelopeParams", "Envelope"]
@@ -127,7 +128,7 @@ def evaluate_axes(t: float, e: np.ndarray, first_axis: int, st: EnvelopeState, p
     beta_lo, beta_hi, clamp_fraction, violations = par.beta_lo, par.beta_hi, par.clamp_fraction, st.violations
     for j in range(e.shape[0]):
         i = first_axis + j
-        ch = 0 if i < 3 else i - 2  # types.AXIS_CHANNEL: x, y, z <- thrust; phi, theta, psi <- own torque
+        ch = AXIS_CHANNEL[i]  # x, y, z <- thrust; phi, theta, psi <- own torque
         tau = t - t0[i]
         rho = rho_of(tau, delta_u[ch], rho0[i], rho_inf[i], gamma[i], k1[i], k2[i])
         if par.rho_dot_delta_u:
@@ -216,7 +217,7 @@ class Envelope:
         if not (0 <= axis < 6 and math.isfinite(t_s) and math.isfinite(rho_m)):
             raise ValueError(f"reopen needs an axis 0..5 and a finite time and rho, got {axis}, {t_s}, {rho_m}")
         p = self.params
-        ch = 0 if axis < 3 else axis - 2
+        ch = AXIS_CHANNEL[axis]
         widening = p.k1[axis] * (math.exp(p.k2[axis] * float(self.delta_u[ch])) - 1.0)
         start = max(rho_m - widening, self.decay_part(axis, t_s), p.rho_inf[axis])
         self.rho_start[axis] = start

@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 from collections import deque
 
-from ..control.types import ATTITUDE_AXES, AXES, CHANNEL_NAMES, POSITION_AXES
+from ..control.types import ATTITUDE_AXES, AXES, AXIS_CHANNEL, CHANNEL_NAMES, POSITION_AXES
 
 __all__ = ["VehicleChannels", "channel_topics", "SCHEMAS", "PATH_STEP_S", "PATH_SEND_S", "PATH_POINTS"]
 
@@ -198,8 +198,9 @@ class VehicleChannels:
             total += int(v["violations"])
         msg["violations"] = total
         axes = d["axes"]
-        self._delta_u = {"thrust": float(axes["z"]["delta_u"]), "phi": float(axes["phi"]["delta_u"]),
-                         "theta": float(axes["theta"]["delta_u"]), "psi": float(axes["psi"]["delta_u"])}
+        # each channel's delta_u, read off the first axis it drives (all of them carry the same one)
+        self._delta_u = {name: float(axes[AXES[AXIS_CHANNEL.index(c)]]["delta_u"])
+                         for c, name in enumerate(CHANNEL_NAMES)}
         self._log("envelope", self.json["envelope"], msg, ts_ns)
 
     def _setpoint(self, d: dict, ts_ns: int) -> None:

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..control.types import ATTITUDE_AXES, AXES, CHANNEL_NAMES, POSITION_AXES
+from ..control.types import ATTITUDE_AXES, AXES, AXIS_CHANNEL, CHANNEL_NAMES, CHANNELS, POSITION_AXES
 from ..recorder import LOG_COLUMNS
 from .channels import VehicleChannels
 
@@ -25,7 +25,6 @@ __all__ = ["write_mcap", "mcap_bytes", "mcap_of_result", "topics_of_row", "csv_r
 
 MCAP_NAME = "flight.mcap"
 _DELTA_U_COL = {"thrust": "delta_u_f", "phi": "delta_u_phi", "theta": "delta_u_theta", "psi": "delta_u_psi"}
-_AXIS_CHANNEL = {"x": "f", "y": "f", "z": "f", "phi": "phi", "theta": "theta", "psi": "psi"}
 _SAT_COL = {"thrust": "sat_f", "phi": "sat_phi", "theta": "sat_theta", "psi": "sat_psi"}
 
 
@@ -56,7 +55,7 @@ def topics_of_row(cols: _Row, row, thrust_max_N: float, mode: str, output: str) 
     for i, a in enumerate(AXES):
         rho = float(row[cols.ix[f"rho_{a}"]])
         axes[a] = {"e": errors[i], "rho": rho, "lower": -rho, "upper": rho, "eps": float(row[cols.ix[f"eps_{a}"]]),
-                   "delta_u": float(row[cols.ix[f"delta_u_{_AXIS_CHANNEL[a]}"]]),
+                   "delta_u": float(row[cols.ix[f"delta_u_{CHANNELS[AXIS_CHANNEL[i]]}"]]),
                    "violations": total if i == 0 else 0}
     nets = []
     for which, tag in (("position", "pos"), ("attitude", "att")):

@@ -222,13 +222,20 @@ class AttitudeRateController:
 # the maths functions are the C library's), so the compiled and the interpreted laws agree bit for bit
 # (tests/test_inner_loop_floats.py checks it against ``.py_func``).
 
+# the layout of attitude_rates_kernel's constants (the first index of each 3-vector: roll, pitch, yaw after it)
+A_P, A_YAW_WEIGHT, A_RATE_MAX = 0, 3, 4
+# the layout of rate_loop_kernel's constants (likewise)
+R_RATE_MAX, R_KP, R_KI, R_J, R_TORQUE_MAX, R_INTEGRAL_LIMIT = 0, 3, 6, 9, 12, 15
+
+
 def _attitude_consts(gains: InnerLoopGains) -> np.ndarray:
-    """attitude_rates_kernel's constants: [P roll, P pitch, P yaw, yaw weight, rate max roll, pitch, yaw]."""
+    """attitude_rates_kernel's constants (``A_*``): P (3: roll, pitch, yaw), yaw weight, rate max (3)."""
     return np.array(list(gains.attitude_p) + [gains.yaw_weight] + list(gains.rate_max_rad_s), float)
 
 
 def _rate_consts(rate_max, kp, ki, inertia, torque_max, integral_limit) -> np.ndarray:
-    """rate_loop_kernel's constants: rate max (3), rate P (3), rate I (3), J (3), tau_max (3), integral limit."""
+    """rate_loop_kernel's constants (``R_*``): rate max (3), rate P (3), rate I (3), J (3), tau_max (3), integral
+    limit."""
     return np.array([*rate_max, *kp, *ki, *inertia, *torque_max, integral_limit], float)
 
 
@@ -258,16 +265,17 @@ def attitude_rates_kernel(q, q_sp, yaw_rate_ff_frd, c):
         q_mix = (-q_mix[0], -q_mix[1], -q_mix[2], -q_mix[3])
     w0 = max(-1.0, min(1.0, q_mix[0]))
     w3 = max(-1.0, min(1.0, q_mix[3]))
-    yw = c[3]
+    yw = c[A_YAW_WEIGHT]
     qd = quat_multiply(qd_red, (math.cos(yw * math.acos(w0)), 0.0, 0.0, math.sin(yw * math.asin(w3))))
     qe = quat_multiply(quat_conjugate(q), qd)
     sgn = 1.0 if qe[0] >= 0.0 else -1.0
     # PX4 divides the yaw gain by the yaw weight so the full setpoint is tracked at the nominal yaw gain
-    kyaw = c[2] / yw if yw > 1e-4 else c[2]
-    r0 = 2.0 * sgn * qe[1] * c[0]
-    r1 = 2.0 * sgn * qe[2] * c[1]
+    kyaw = c[A_P + 2] / yw if yw > 1e-4 else c[A_P + 2]
+    r0 = 2.0 * sgn * qe[1] * c[A_P]
+    r1 = 2.0 * sgn * qe[2] * c[A_P + 1]
     r2 = 2.0 * sgn * qe[3] * kyaw + yaw_rate_ff_frd
-    return _clip(r0, -c[4], c[4]), _clip(r1, -c[5], c[5]), _clip(r2, -c[6], c[6])
+    m0, m1, m2 = c[A_RATE_MAX], c[A_RATE_MAX + 1], c[A_RATE_MAX + 2]
+    return _clip(r0, -m0, m0), _clip(r1, -m1, m1), _clip(r2, -m2, m2)
 
 
 @njit
@@ -277,9 +285,9 @@ def rate_loop_kernel(phi, theta, dphi, dtheta, dpsi, sp0, sp1, sp2, integral, c,
     (phi, theta) rad and their rates with dpsi (rad/s) are the plant state; sp* the FRD rate setpoint (rad/s);
     ``integral`` (rad/s^2, FRD) is advanced in place, with anti-windup on the saturated axes and reset while landed;
     ``c`` from :func:`_rate_consts`. Returns (tau (3, N m, saturated), the clipped rate setpoint (3))."""
-    sp0 = _clip(sp0, -c[0], c[0])
-    sp1 = _clip(sp1, -c[1], c[1])
-    sp2 = _clip(sp2, -c[2], c[2])
+    sp0 = _clip(sp0, -c[R_RATE_MAX], c[R_RATE_MAX])
+    sp1 = _clip(sp1, -c[R_RATE_MAX + 1], c[R_RATE_MAX + 1])
+    sp2 = _clip(sp2, -c[R_RATE_MAX + 2], c[R_RATE_MAX + 2])
     # the ZYX kinematics W dTheta/dt, FLU -> FRD (frames.paper_rates_to_frd_body_rates)
     sphi, cphi, sth, cth = math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta)
     r0 = dphi - dpsi * sth
@@ -292,23 +300,24 @@ def rate_loop_kernel(phi, theta, dphi, dtheta, dpsi, sp0, sp1, sp2, integral, c,
         integral[2] = 0.0
     i0, i1, i2 = integral[0], integral[1], integral[2]
     # body FRD angular acceleration (FLU: p, -q, -r) -> Euler accelerations (frames.frd_body_rates_to_paper_rates)
-    p = c[3] * e0 + i0
-    q = -(c[4] * e1 + i1)
-    r = -(c[5] * e2 + i2)
+    p = c[R_KP] * e0 + i0
+    q = -(c[R_KP + 1] * e1 + i1)
+    r = -(c[R_KP + 2] * e2 + i2)
     tth = math.tan(theta)
-    t0 = c[9] * (p + q * sphi * tth + r * cphi * tth)
-    t1 = c[10] * (q * cphi - r * sphi)
-    t2 = c[11] * ((q * sphi + r * cphi) / cth)
+    t0 = c[R_J] * (p + q * sphi * tth + r * cphi * tth)
+    t1 = c[R_J + 1] * (q * cphi - r * sphi)
+    t2 = c[R_J + 2] * ((q * sphi + r * cphi) / cth)
     if not landed:
         # anti-windup: integrate only the axes that are not saturated; min(max(v, -lim), lim) as Python's
-        lim = c[15]
-        if -c[12] < t0 < c[12]:
-            integral[0] = _python_min_max(i0 + c[6] * e0 * dt_s, lim)
-        if -c[13] < t1 < c[13]:
-            integral[1] = _python_min_max(i1 + c[7] * e1 * dt_s, lim)
-        if -c[14] < t2 < c[14]:
-            integral[2] = _python_min_max(i2 + c[8] * e2 * dt_s, lim)
-    return (_clip(t0, -c[12], c[12]), _clip(t1, -c[13], c[13]), _clip(t2, -c[14], c[14]), sp0, sp1, sp2)
+        lim = c[R_INTEGRAL_LIMIT]
+        if -c[R_TORQUE_MAX] < t0 < c[R_TORQUE_MAX]:
+            integral[0] = _python_min_max(i0 + c[R_KI] * e0 * dt_s, lim)
+        if -c[R_TORQUE_MAX + 1] < t1 < c[R_TORQUE_MAX + 1]:
+            integral[1] = _python_min_max(i1 + c[R_KI + 1] * e1 * dt_s, lim)
+        if -c[R_TORQUE_MAX + 2] < t2 < c[R_TORQUE_MAX + 2]:
+            integral[2] = _python_min_max(i2 + c[R_KI + 2] * e2 * dt_s, lim)
+    m0, m1, m2 = c[R_TORQUE_MAX], c[R_TORQUE_MAX + 1], c[R_TORQUE_MAX + 2]
+    return (_clip(t0, -m0, m0), _clip(t1, -m1, m1), _clip(t2, -m2, m2), sp0, sp1, sp2)
 
 
 @jitable

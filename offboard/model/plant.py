@@ -22,7 +22,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..config import ModelParams
-from ..jit import compiled_entry, njit
+from ..jit import compiled_entry
+from . import plant_kernel
+from .dynamics import (TORQUE_INPUTS, U_F, U_OMEGA_BAR, U_TAU, W_INPUT, plant_constants, plant_derivative, rk4_step,
+                       rotor_speed_residual)
 from .rotors import effectiveness, rotor_step
 from .scenario import Disturbance, NoDisturbance
 
@@ -36,7 +39,7 @@ def _state_vector(x) -> np.ndarray:
         raise ValueError(f"plant state must have 12 entries, got shape {a.shape}")
     return a
 
-__all__ = ["PlantParams", "QuadrotorPlant", "plant_derivative", "rotor_speed_residual"]
+__all__ = ["PlantParams", "QuadrotorPlant", "plant_derivative", "rotor_speed_residual"]  # (the last two: .dynamics')
 
 
 @dataclass(frozen=True)
@@ -90,70 +93,6 @@ class PlantParams:
                    np.array(m.torque_max_N_m, float), np.linalg.inv(mixer), float(m.motor_time_constant_s), **rotor)
 
 
-@njit
-def rotor_speed_residual(tau_f: float, tau: np.ndarray, mixer_inverse: np.ndarray) -> float:
-    """omega_bar of (1): the residual rotor speed omega_4 + omega_3 - omega_2 - omega_1 (rad/s).
-
-    The paper writes F_4 + F_3 - F_2 - F_1 and calls it a bounded disturbance; the gyroscopic term needs rotor
-    speeds, which we recover from the (saturated) inputs by inverting (2). Negative squares are clipped to 0.
-    """
-    u0, u1, u2, u3 = tau_f, tau[0], tau[1], tau[2]
-    s = np.empty(4)
-    for i in range(4):
-        w2 = mixer_inverse[i, 0] * u0 + mixer_inverse[i, 1] * u1 + mixer_inverse[i, 2] * u2 + mixer_inverse[i, 3] * u3
-        s[i] = math.sqrt(w2) if w2 > 0.0 else 0.0
-    return s[3] + s[2] - s[1] - s[0]
-
-
-@njit
-def translational_derivative(x: np.ndarray, phi: float, theta: float, psi: float, tau_f: float, d: np.ndarray,
-                             mass: float, g: float, Kp: np.ndarray, out: np.ndarray) -> None:
-    """(1) rows 1-3 into ``out[0:6]``: p' = v, v' = thrust along the body z axis of the attitude (phi, theta, psi)
-    (rad), gravity, drag K/m and the disturbance d_v. The plant passes its own attitude; the predictor
-    (:mod:`.predict`) the commanded one."""
-    cphi, sphi = math.cos(phi), math.sin(phi)
-    cth, sth = math.cos(theta), math.sin(theta)
-    cpsi, spsi = math.cos(psi), math.sin(psi)
-    out[0] = x[3]
-    out[1] = x[4]
-    out[2] = x[5]
-    out[3] = tau_f * (cphi * sth * cpsi + sphi * spsi) / mass - Kp[0] * x[3] / mass + d[0]
-    out[4] = tau_f * (cphi * sth * spsi - sphi * cpsi) / mass - Kp[1] * x[4] / mass + d[1]
-    out[5] = tau_f * (cphi * cth) / mass - g - Kp[2] * x[5] / mass + d[2]
-
-
-@njit
-def plant_derivative(x: np.ndarray, tau_f: float, tau: np.ndarray, d: np.ndarray, mass: float, g: float,
-                     J: np.ndarray, Kp: np.ndarray, Ka: np.ndarray, Jr: float, omega_bar: float,
-                     out: np.ndarray) -> None:
-    """Right-hand side of eq. (1) (equivalently (3)) with already-saturated inputs; d = [d_v (3), d_omega (3)]."""
-    dphi, dtheta, dpsi = x[9], x[10], x[11]
-    translational_derivative(x, x[6], x[7], x[8], tau_f, d, mass, g, Kp, out)
-    out[6] = dphi
-    out[7] = dtheta
-    out[8] = dpsi
-    # rotational dynamics, (1) rows 4-6 (Euler-angle form, as in the paper)
-    Jx, Jy, Jz = J[0], J[1], J[2]
-    out[9] = dtheta * dpsi * (Jy - Jz) / Jx - Jr / Jx * dtheta * omega_bar - Ka[0] / Jx * dphi + tau[0] / Jx + d[3]
-    out[10] = dphi * dpsi * (Jz - Jx) / Jy - Jr / Jy * dphi * omega_bar - Ka[1] / Jy * dtheta + tau[1] / Jy + d[4]
-    out[11] = dphi * dtheta * (Jx - Jy) / Jz - Ka[2] / Jz * dpsi + tau[2] / Jz + d[5]
-
-
-@njit
-def _rk4_step(x: np.ndarray, tau_f: float, tau: np.ndarray, d0: np.ndarray, dm: np.ndarray, d1: np.ndarray,
-              dt: float, mass: float, g: float, J: np.ndarray, Kp: np.ndarray, Ka: np.ndarray, Jr: float,
-              omega_bar: float) -> np.ndarray:
-    k1 = np.empty(12)
-    k2 = np.empty(12)
-    k3 = np.empty(12)
-    k4 = np.empty(12)
-    plant_derivative(x, tau_f, tau, d0, mass, g, J, Kp, Ka, Jr, omega_bar, k1)
-    plant_derivative(x + 0.5 * dt * k1, tau_f, tau, dm, mass, g, J, Kp, Ka, Jr, omega_bar, k2)
-    plant_derivative(x + 0.5 * dt * k2, tau_f, tau, dm, mass, g, J, Kp, Ka, Jr, omega_bar, k3)
-    plant_derivative(x + dt * k3, tau_f, tau, d1, mass, g, J, Kp, Ka, Jr, omega_bar, k4)
-    return x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-
-
 class QuadrotorPlant:
     """Eq. (1)-(4) integrated at a fixed step.
 
@@ -191,11 +130,10 @@ class QuadrotorPlant:
         self._rotor_out = np.zeros(4)
         # the box (4): the whole step in one kernel (plant_kernel.py); the rotors take the general path
         self.fused = params.rotor_B is None
-        from . import plant_kernel  # (here: it imports this module's kernels)
-
         self._dist_given = plant_kernel.DIST_GIVEN
-        self._consts = plant_kernel.kernel_constants(params, self.dt_s, self._lag_keep)  # the kernel's numbers
-        self._work = np.empty((6, 12))  # the kernel's scratch
+        self._consts = plant_constants(params, self.dt_s, self._lag_keep)  # the kernels' numbers (.dynamics)
+        self._work = np.empty((6, 12))  # the kernels' scratch (.dynamics.rk4_step's rows)
+        self._stages = np.empty((3, 6))  # the general step's disturbance at the RK4 stage times
         self._kernel = plant_kernel.fused_step
         if self.fused:
             # its compiled entry (offboard.jit.compiled_entry), typed on scratch copies of this plant's arrays: the
@@ -294,9 +232,12 @@ class QuadrotorPlant:
         d0 = self.disturbance(t0)
         dm = self.disturbance(t0 + 0.5 * dt)
         d1 = self.disturbance(t0 + dt)
-        omega_bar = rotor_speed_residual(f, tq, p.mixer_inverse)
-        x = _rk4_step(self.x, f, tq, d0, dm, d1, dt, p.mass_kg, p.gravity_m_s2, p.inertia_kg_m2, p.drag_position,
-                      p.drag_attitude, p.rotor_inertia_kg_m2, omega_bar)
+        u = self._work[W_INPUT]
+        u[U_F], u[U_TAU], u[U_OMEGA_BAR] = f, tq, rotor_speed_residual(f, tq, p.mixer_inverse)
+        stages = self._stages
+        stages[0], stages[1], stages[2] = d0, dm, d1
+        x = np.empty(12)
+        rk4_step(TORQUE_INPUTS, _state_vector(self.x), stages, dt, self._consts, self._work, x)
         if self.ground and x[2] <= 0.0:
             x[2] = 0.0
             if x[5] < 0.0:
@@ -355,7 +296,6 @@ class QuadrotorPlant:
         p = self.params
         f, tq = self.saturate_inputs(thrust_N, torque_N_m)
         out = np.empty(12)
-        plant_derivative(self.x, f, tq, np.zeros(6) if d is None else np.asarray(d, float), p.mass_kg,
-                         p.gravity_m_s2, p.inertia_kg_m2, p.drag_position, p.drag_attitude, p.rotor_inertia_kg_m2,
+        plant_derivative(self.x, f, tq, np.zeros(6) if d is None else np.asarray(d, float), self._consts,
                          rotor_speed_residual(f, tq, p.mixer_inverse), out)
         return out

@@ -4,7 +4,7 @@ caller passes the new state vector and a scratch array).
 
 It performs the same floating-point operations in the same order as the step of :class:`~.plant.QuadrotorPlant`
 built from the separate pieces (``saturate_inputs``, ``_lagged``, the disturbance's Python ``__call__``,
-``_rk4_step``, the ground check), so it gives the same bits; ``tests/test_plant_kernel.py`` checks that step for
+``dynamics.rk4_step``, the ground check), so it gives the same bits; ``tests/test_plant_kernel.py`` checks that step for
 step. numba's ``math.sin`` / ``math.cos`` call the same libm as CPython's (no SVML), which the tests check too.
 
 Disturbance modes (``DIST_*``): none; the paper's (65) on a scenario clock, computed in the kernel from
@@ -19,9 +19,10 @@ import math
 import numpy as np
 
 from ..jit import njit
-from .plant import plant_derivative, rotor_speed_residual
+from .dynamics import (C_DT, C_G, C_LAG_KEEP, C_MASS, C_THRUST_MAX, C_TORQUE_MAX, TORQUE_INPUTS, U_F, U_OMEGA_BAR,
+                       U_TAU, W_INPUT, rk4_step, rotor_speed_residual)
 
-__all__ = ["DIST_NONE", "DIST_PAPER", "DIST_GIVEN", "fused_step", "kernel_constants", "paper_disturbance_into"]
+__all__ = ["DIST_NONE", "DIST_PAPER", "DIST_GIVEN", "fused_step", "paper_disturbance_into"]
 
 DIST_NONE = 0  # d = 0
 DIST_PAPER = 1  # (65) of (t - start_s), scaled as PaperDisturbance does
@@ -70,37 +71,20 @@ def _disturbances(mode: int, t0: float, dt: float, dist: np.ndarray, given: np.n
         d[:, :] = 0.0
 
 
-# the layout of ``fused_step``'s ``consts`` (see :func:`kernel_constants`)
-C_MASS, C_G, C_JR, C_THRUST_MAX, C_LAG_KEEP, C_DT = 0, 1, 2, 3, 4, 5
-C_J, C_KP, C_KA, C_TORQUE_MAX = slice(6, 9), slice(9, 12), slice(12, 15), slice(15, 18)
-
-
-def kernel_constants(params, dt_s: float, lag_keep: float) -> np.ndarray:
-    """The plant's numbers in one array for :func:`fused_step` (one argument to unbox, not ten): mass (kg), g
-    (m/s^2), J_r (kg m^2), tau_f,max (N), the lag's kept share, dt (s), J (3, kg m^2), K_p (3), K_a (3),
-    tau_max (3, N m)."""
-    c = np.empty(18)
-    c[C_MASS], c[C_G], c[C_JR] = params.mass_kg, params.gravity_m_s2, params.rotor_inertia_kg_m2
-    c[C_THRUST_MAX], c[C_LAG_KEEP], c[C_DT] = params.thrust_max_N, lag_keep, dt_s
-    c[C_J], c[C_KP], c[C_KA] = params.inertia_kg_m2, params.drag_position, params.drag_attitude
-    c[C_TORQUE_MAX] = params.torque_max_N_m
-    return c
-
-
 @njit
 def fused_step(x: np.ndarray, thrust_N: float, tau0: float, tau1: float, tau2: float, t0: float, dist_mode: int,
                dist: np.ndarray, given: np.ndarray, actuator: np.ndarray, lag_started: bool, ground: bool,
                consts: np.ndarray, mixer_inverse: np.ndarray, applied: np.ndarray, d: np.ndarray, work: np.ndarray,
                out: np.ndarray) -> None:
     """One plant step of (1)-(4) (see the module docstring) at plant time ``t0`` (s); writes the new state into
-    ``out`` (12, not ``x``). The plant's numbers are ``consts`` (:func:`kernel_constants`). Writes the inputs that
-    acted into ``applied`` = [tau_f (N), tau (3, N m)], the stage disturbances into ``d`` (3 x 6), and advances the
+    ``out`` (12, not ``x``). The plant's numbers are ``consts`` (:func:`.dynamics.plant_constants`). Writes the
+    inputs that acted into ``applied`` = [tau_f (N), tau (3, N m)], the stage disturbances into ``d`` (3 x 6), and advances the
     lag state ``actuator`` (4) when the lag's kept share > 0 (``lag_started`` False: it starts at this input).
-    ``work`` (6 x 12) is scratch: the RK4 stages, the stage state and the inputs. (Nothing is allocated or returned:
-    a returned array costs its boxing, about a microsecond a step.)"""
-    mass, g, Jr, thrust_max = consts[0], consts[1], consts[2], consts[3]
-    lag_keep, dt = consts[4], consts[5]
-    J, Kp, Ka, torque_max = consts[6:9], consts[9:12], consts[12:15], consts[15:18]
+    ``work`` (6 x 12) is :func:`.dynamics.rk4_step`'s scratch: the RK4 stages, the stage state and the inputs.
+    (Nothing is allocated or returned: a returned array costs its boxing, about a microsecond a step.)"""
+    mass, g, thrust_max = consts[C_MASS], consts[C_G], consts[C_THRUST_MAX]
+    lag_keep, dt = consts[C_LAG_KEEP], consts[C_DT]
+    torque_max = consts[C_TORQUE_MAX]
     # (4): non-finite demands become 0, then the box
     f = thrust_N if math.isfinite(thrust_N) else 0.0
     lo = -thrust_max
@@ -108,7 +92,8 @@ def fused_step(x: np.ndarray, thrust_N: float, tau0: float, tau1: float, tau2: f
         f = lo
     if thrust_max < f:
         f = thrust_max
-    tq = work[5, 0:3]
+    u = work[W_INPUT]
+    tq = u[U_TAU]
     tq[0], tq[1], tq[2] = tau0, tau1, tau2
     for i in range(3):
         v = tq[i] if math.isfinite(tq[i]) else 0.0
@@ -130,23 +115,9 @@ def fused_step(x: np.ndarray, thrust_N: float, tau0: float, tau1: float, tau2: f
         f = actuator[0]
         tq[:] = actuator[1:4]
     _disturbances(dist_mode, t0, dt, dist, given, d)
-    omega_bar = rotor_speed_residual(f, tq, mixer_inverse)
-    # RK4 with the inputs held (zero-order hold), the disturbance at the stage times
-    k1, k2, k3, k4, s = work[0], work[1], work[2], work[3], work[4]
-    h = 0.5 * dt
-    plant_derivative(x, f, tq, d[0], mass, g, J, Kp, Ka, Jr, omega_bar, k1)
-    for i in range(12):
-        s[i] = x[i] + h * k1[i]
-    plant_derivative(s, f, tq, d[1], mass, g, J, Kp, Ka, Jr, omega_bar, k2)
-    for i in range(12):
-        s[i] = x[i] + h * k2[i]
-    plant_derivative(s, f, tq, d[1], mass, g, J, Kp, Ka, Jr, omega_bar, k3)
-    for i in range(12):
-        s[i] = x[i] + dt * k3[i]
-    plant_derivative(s, f, tq, d[2], mass, g, J, Kp, Ka, Jr, omega_bar, k4)
-    w = dt / 6.0
-    for i in range(12):
-        out[i] = x[i] + w * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    u[U_F] = f
+    u[U_OMEGA_BAR] = rotor_speed_residual(f, tq, mixer_inverse)
+    rk4_step(TORQUE_INPUTS, x, d, dt, consts, work, out)  # the inputs held (zero-order hold), d at the stage times
     if ground and out[2] <= 0.0:
         out[2] = 0.0
         if out[5] < 0.0:

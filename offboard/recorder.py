@@ -32,7 +32,7 @@ from typing import Callable
 import numpy as np
 
 from .config import Config
-from .supervisor import SupervisionReport
+from .supervision import SupervisionReport
 from .control.types import (ATTITUDE_AXES, AXES, CHANNELS, POSITION_AXES, ControlOutput, Internals, Reference,
                             VehicleState)
 from .metrics import RunningMetrics

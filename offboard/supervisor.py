@@ -59,6 +59,7 @@ import numpy as np
 from .config import Config, SupervisorConfig
 from .control.types import AXES, AXIS_CHANNEL, ControlOutput, Controller, Reference, VehicleState
 from .jit import njit
+from .supervision import SupervisionReport
 
 __all__ = ["Supervisor", "Handover", "SupervisionReport", "make_supervisor", "HANDOVER_KINDS"]
 
@@ -72,21 +73,6 @@ class Handover:
     t_s: float
     kind: str  # one of HANDOVER_KINDS
     reason: str
-
-
-@dataclass(frozen=True)
-class SupervisionReport:
-    """What a supervised run adds to summary.json (``offboard.runlog``)."""
-
-    recoveries_per_axis: tuple[int, ...]  # AXES order
-    handed_over_at_s: float | None
-    handover_reason: str  # "" unless handed over: "<kind>: <words>"
-    # judged steps with the error on or outside (20) of the un-widened (18) (no re-open), AXES order (issue 21)
-    violations_unwidened_per_axis: tuple[int, ...] | None = None
-
-    @property
-    def recoveries(self) -> int:
-        return int(sum(self.recoveries_per_axis))
 
 
 # what judge() found: 0 nothing, else the index in HANDOVER_KINDS + 1

@@ -16,8 +16,8 @@ Every other package and module has its place too, lowest first (each imports onl
 
 * the base: ``paths``, ``jit``, ``config_schema``, then ``config`` (the one loader);
 * beside control, model and MAVLink: ``metrics`` (the summary's figures);
-* ``mission`` (plans and limits: config and model's scenario), ``supervisor`` (judges the controller's output:
-  config and the controller's types);
+* ``mission`` (plans and limits: config and model's scenario), ``supervision`` (what a supervised run reports),
+  ``supervisor`` (judges the controller's output: config, the controller's types and ``supervision``);
 * ``recorder`` (one log row, one result), then ``runlog`` (the run folder);
 * ``sim`` (the offline loop: controller, plant, mission, recorder, supervisor; no networking) and ``service``
   (the MAVLink loop: the same plus MAVLink and the run folder; never the sweep, Foxglove, the report or simbridge);
@@ -25,7 +25,8 @@ Every other package and module has its place too, lowest first (each imports onl
 
 :data:`KNOWN_BACK_EDGES` lists the edges that still point the wrong way, each with its way out; a new one fails
 :func:`test_the_layers_hold`, and one that is gone fails :func:`test_the_known_back_edges_are_still_there` (so the
-list only shrinks).
+list only shrinks). And no module imports, at run time (inside a function too), a module that imports it back:
+:func:`test_no_import_cycles` (an ``if TYPE_CHECKING:`` import is an annotation's, not a dependency).
 """
 
 from __future__ import annotations
@@ -67,9 +68,12 @@ RULES = {
     "offboard.metrics": (("offboard.metrics",) + BASE, IO_LIBRARIES),
     # plans and judges
     "offboard.mission": (("offboard.mission", "offboard.model") + BASE, IO_LIBRARIES),
-    "offboard.supervisor": (("offboard.supervisor", "offboard.control.types") + BASE, IO_LIBRARIES),
+    "offboard.supervision": (("offboard.supervision",) + BASE, IO_LIBRARIES),
+    "offboard.supervisor": (("offboard.supervisor", "offboard.supervision", "offboard.control.types") + BASE,
+                            IO_LIBRARIES),
     # what a flight records, and the run folder
-    "offboard.recorder": (("offboard.recorder", "offboard.control.types", "offboard.metrics") + BASE, IO_LIBRARIES),
+    "offboard.recorder": (("offboard.recorder", "offboard.supervision", "offboard.control.types", "offboard.metrics")
+                          + BASE, IO_LIBRARIES),
     "offboard.runlog": (("offboard.runlog", "offboard.recorder", "offboard.metrics", "offboard.control.types") + BASE,
                         NETWORK),
     # the two loops
@@ -81,14 +85,15 @@ RULES = {
                             "offboard.control.types", "offboard.model") + BASE, IO_LIBRARIES),
     "offboard.sim": (("offboard.sim", "offboard.setpoints", "offboard.control.registry", "offboard.control.types",
                       "offboard.control.estimator", "offboard.control.cascade", "offboard.model",
-                      "offboard.mission", "offboard.recorder", "offboard.supervisor", "offboard.metrics") + BASE,
-                     IO_LIBRARIES),
+                      "offboard.mission", "offboard.recorder", "offboard.supervision", "offboard.supervisor",
+                      "offboard.metrics") + BASE, IO_LIBRARIES),
     # beside the registry, the pure laws the service applies to what it sends and receives: the setpoint limits,
     # the hover thrust estimate and the follow monitor
     "offboard.service": (("offboard.service", "offboard.setpoints", "offboard.control.registry", "offboard.control.types",
                           "offboard.control.limits", "offboard.control.hover", "offboard.control.follow",
                           "offboard.mavlink", "offboard.model", "offboard.mission", "offboard.recorder",
-                          "offboard.runlog", "offboard.supervisor", "offboard.metrics") + BASE, ()),
+                          "offboard.runlog", "offboard.supervision", "offboard.supervisor", "offboard.metrics")
+                         + BASE, ()),
     # the viewers, and the command line on top
     "offboard.report": (("offboard.report", "offboard.control.types", "offboard.recorder", "offboard.metrics") + BASE,
                         NETWORK),
@@ -104,8 +109,6 @@ PROJECT = ("offboard", "simbridge")
 KNOWN_BACK_EDGES = {
     ("offboard.runlog", "offboard.foxglove.record"):
         "the run folder writes flight.mcap itself; the loops (sim, service, sweep) could hand it the writer",
-    ("offboard.recorder", "offboard.supervisor"):
-        "for the SupervisionReport type of SimulationResult; it can live below both once supervisor.py is free",
 }
 
 
@@ -113,11 +116,26 @@ def _within(name: str, prefixes) -> bool:
     return any(name == p or name.startswith(p + ".") for p in prefixes)
 
 
-def imported_modules(source: str, module: str, is_package: bool) -> list[tuple[int, str]]:
-    """(line, absolute module name) of every import in ``source``, the module being ``module``."""
+def _type_checking(node) -> bool:
+    """``if TYPE_CHECKING:`` (or ``typing.TYPE_CHECKING``): imports for annotations only."""
+    return isinstance(node, ast.If) and ast.unparse(node.test) in ("TYPE_CHECKING", "typing.TYPE_CHECKING")
+
+
+def _nodes(tree, runtime: bool):
+    """Every node of ``tree``; with ``runtime``, none under an ``if TYPE_CHECKING:``."""
+    todo = [tree]
+    while todo:
+        node = todo.pop()
+        yield node
+        todo += [n for n in ast.iter_child_nodes(node) if not (runtime and _type_checking(n))]
+
+
+def imported_modules(source: str, module: str, is_package: bool, runtime: bool = False) -> list[tuple[int, str]]:
+    """(line, absolute module name) of every import in ``source``, the module being ``module``; ``runtime``: not
+    those under ``if TYPE_CHECKING:``."""
     package = module if is_package else module.rpartition(".")[0]
     found = []
-    for node in ast.walk(ast.parse(source)):
+    for node in _nodes(ast.parse(source), runtime):
         if isinstance(node, ast.Import):
             found += [(node.lineno, a.name) for a in node.names]
         elif isinstance(node, ast.ImportFrom):
@@ -193,6 +211,62 @@ def test_the_known_back_edges_are_still_there():
     assert still == set(KNOWN_BACK_EDGES), f"no longer back-edges, remove them: {set(KNOWN_BACK_EDGES) - still}"
 
 
+def import_graph(sources: dict) -> dict:
+    """module -> the project modules it imports at run time; ``sources``: module -> (text, is_package). A name that
+    is not a module (``from .plant import PlantParams``) stands for the longest module it starts with."""
+    def module_of(name):
+        while name and name not in sources:
+            name = name.rpartition(".")[0]
+        return name
+    return {m: {module_of(n) for _, n in imported_modules(text, m, pkg, runtime=True) if module_of(n) not in ("", m)}
+            for m, (text, pkg) in sources.items()}
+
+
+def cycles(graph: dict) -> list[list[str]]:
+    """The import cycles of ``graph``: its strongly connected components of more than one module (Tarjan)."""
+    index, low, stack, on, found = {}, {}, [], set(), []
+
+    def visit(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                found.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return found
+
+
+def test_no_import_cycles():
+    sources = {module: (path.read_text(), pkg) for path, module, pkg in project_modules()}
+    found = cycles(import_graph(sources))
+    assert not found, f"import cycles (a lazy import inside a function counts): {found}"
+
+
+def test_a_lazy_import_cycle_is_caught():
+    sources = {"offboard.model.plant": ("def f():\n    from . import plant_kernel\n", False),
+               "offboard.model.plant_kernel": ("from .plant import plant_derivative\n", False),
+               "offboard.model.predict": ("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n"
+                                          "    from .plant_kernel import fused_step\n", False)}
+    assert cycles(import_graph(sources)) == [["offboard.model.plant", "offboard.model.plant_kernel"]]
+
+
 @pytest.mark.parametrize("module, source", [
     ("offboard.control.cascade", "from ..model.plant import QuadrotorPlant\n"),
     ("offboard.control.cascade", "from offboard.sim import run_simulation\n"),
@@ -216,6 +290,8 @@ def test_the_known_back_edges_are_still_there():
     ("offboard.mission.plan", "from ..service.flight import FlightLoop\n"),
     ("offboard.mission.limits", "from ..sim import run_simulation\n"),
     ("offboard.supervisor", "from .recorder import FlightRecorder\n"),
+    ("offboard.recorder", "from .supervisor import Supervisor\n"),
+    ("offboard.supervision", "from .supervisor import Supervisor\n"),
     ("offboard.supervisor", "from .control.cascade import SSNNAPPC\n"),
     ("offboard.recorder", "from .runlog import write_run\n"),
     ("offboard.recorder", "from .foxglove.record import mcap_of_result\n"),

@@ -4,19 +4,16 @@ from __future__ import annotations
 
 import itertools
 from pathlib import Path
-from typing import TYPE_CHECKING, Sequence
+from typing import Sequence
 
 import numpy as np
 
 from ..runlog import OUTCOMES
 from .figures import LETTERS, ORDER, _label
 from .progress import clock
-from .run import invocations
+from .result import SweepResult, invocations
+from .spec import SweepSpec
 from .table import RunRow
-
-if TYPE_CHECKING:  # pragma: no cover
-    from .run import SweepResult
-    from .spec import SweepSpec
 
 __all__ = ["write_digest", "outcome_counts"]
 

@@ -14,19 +14,20 @@ every row written, and the next invocation carries on.
 
 from __future__ import annotations
 
-import dataclasses
-import json
 import os
 import shutil
 import signal
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 from .cells import Cell, make_cells, make_tasks
+from .digest import write_digest
 from .executors import run_dask, run_local
+from .figures import outcome_map, rms_figure
 from .progress import SweepProgress, clock
-from .spec import SweepSpec, load_spec, toml_literal
+from .result import SweepResult, invocations, log_invocation  # noqa: F401  (invocations: for the callers of before)
+from .spec import load_spec, toml_literal
 from .table import ResultsTable, RunRow
 
 __all__ = ["SweepOptions", "SweepResult", "run_sweep", "default_workers", "ordered_rows"]
@@ -49,24 +50,6 @@ class SweepOptions:
     quiet: bool = False
     figures: bool = True
     timeout_s: float = 7 * 24 * 3600.0  # every wait is bounded; a sweep can be long
-
-
-@dataclass
-class SweepResult:
-    spec: SweepSpec
-    out: Path
-    rows: list[RunRow]  # the spec's rows in the grid's order (those that exist)
-    ran: int = 0
-    skipped: int = 0
-    failed: int = 0
-    wall_s: float = 0.0
-    executor: str = ""
-    interrupted: bool = False
-    written: list[Path] = field(default_factory=list)
-
-    @property
-    def complete(self) -> bool:
-        return len(self.rows) == self.spec.n_cells
 
 
 def ordered_rows(cells: list[Cell], rows: list[RunRow]) -> tuple[list[RunRow], list[RunRow]]:
@@ -154,56 +137,13 @@ def run_sweep(opts: SweepOptions) -> SweepResult:
     mine, others = ordered_rows(cells, table.read())
     table.rewrite(mine + others)
     result.rows = mine
-    _log_invocation(out, result)
+    log_invocation(out, result)
     if result.complete and opts.figures:
         result.written = _outputs(result, others)
     return result
 
 
-INVOCATIONS = "invocations.jsonl"
-
-
-@dataclass(frozen=True)
-class Invocation:
-    """One invocation of a sweep, as OUT/invocations.jsonl keeps it (one JSON object a line)."""
-
-    ended: str  # local time, ISO 8601
-    executor: str
-    ran: int
-    skipped: int
-    failed: int
-    wall_s: float
-    interrupted: bool
-
-
-def _log_invocation(out: Path, result: SweepResult) -> None:
-    """One line per invocation of the sweep in OUT/invocations.jsonl (the digest sums them)."""
-    inv = Invocation(time.strftime("%Y-%m-%dT%H:%M:%S%z"), result.executor, result.ran, result.skipped,
-                     result.failed, round(result.wall_s, 3), result.interrupted)
-    fd = os.open(out / INVOCATIONS, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
-    try:
-        os.write(fd, (json.dumps(dataclasses.asdict(inv)) + "\n").encode())
-    finally:
-        os.close(fd)
-
-
-def invocations(out: Path) -> list[Invocation]:
-    """Every invocation logged in OUT (a line that is not a whole record is skipped)."""
-    path = out / INVOCATIONS
-    if not path.exists():
-        return []
-    found = []
-    for line in path.read_text().splitlines():
-        try:
-            found.append(Invocation(**json.loads(line)))
-        except (ValueError, TypeError):
-            continue
-    return found
-
-
 def _outputs(result: SweepResult, others: list[RunRow]) -> list[Path]:
-    from .digest import write_digest
-    from .figures import outcome_map, rms_figure
 
     out = result.out
     paths = [outcome_map(result.spec, result.rows, out / "outcome_map.png"),

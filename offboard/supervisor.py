@@ -53,17 +53,19 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from enum import IntEnum
+from typing import NamedTuple
 
 import numpy as np
 
 from .config import Config, SupervisorConfig
+from .control.bundles import FlatEntry, floats
 from .control.types import AXES, AXIS_CHANNEL, ControlOutput, Controller, Reference, VehicleState
 from .jit import njit
 from .supervision import SupervisionReport
 
-__all__ = ["Supervisor", "Handover", "SupervisionReport", "make_supervisor", "HANDOVER_KINDS"]
-
-HANDOVER_KINDS = ("setpoint", "tilt", "geofence", "position_error")
+__all__ = ["Supervisor", "Handover", "SupervisionReport", "make_supervisor", "HANDOVER_KINDS", "Verdict", "JudgedStep",
+           "JudgeState", "JudgeLimits", "judge"]
 
 
 @dataclass(frozen=True)
@@ -75,32 +77,86 @@ class Handover:
     reason: str
 
 
-# what judge() found: 0 nothing, else the index in HANDOVER_KINDS + 1
-_NONE = 0
+class Verdict(IntEnum):
+    """What :func:`judge` found: nothing, or the hand-over limit broken (HANDOVER_KINDS, in the order checked)."""
+
+    NONE = 0
+    SETPOINT = 1
+    TILT = 2
+    GEOFENCE = 3
+    POSITION_ERROR = 4
+
+    @property
+    def kind(self) -> str:
+        """The limit's name in HANDOVER_KINDS ("" for NONE)."""
+        return "" if self is Verdict.NONE else self.name.lower()
+
+
+HANDOVER_KINDS = tuple(v.kind for v in Verdict if v is not Verdict.NONE)  # setpoint, tilt, geofence, position_error
+# the verdicts as the compiled kernel returns them (plain ints)
+_NONE, _SETPOINT, _TILT, _GEOFENCE, _POSITION_ERROR = (int(v) for v in Verdict)
+
+
+class JudgedStep(NamedTuple):
+    """The step's arrays that :func:`judge` reads (new ones each step: passed at each call, in this order)."""
+
+    position_m: np.ndarray  # the vehicle's (3), paper frame
+    euler_rad: np.ndarray  # its attitude (3)
+    reference_m: np.ndarray  # p_d (3)
+    torque_N_m: np.ndarray  # the controller's output (3)
+    euler_cmd_rad: np.ndarray  # its attitude command (3)
+    rate_cmd_rad_s: np.ndarray  # its rate command (3)
+    e_pos_m: np.ndarray  # the position error of its envelope (3)
+    e_att_rad: np.ndarray  # the attitude error (3)
+    rho: np.ndarray  # the envelope (6, AXES order)
+    saturated: np.ndarray  # (4, bool) the channels saturated and sent
+
+
+class JudgeState(NamedTuple):
+    """What :func:`judge` keeps between steps (the supervisor's arrays, advanced in place)."""
+
+    sat_since: np.ndarray  # (4) s: when each channel's unbroken saturation began, NaN if it is not saturated
+    targets: np.ndarray  # (6) the rho each axis asks to be re-opened to
+    origin_m: np.ndarray  # (3) the mission origin, the geofence's reference point
+
+
+class JudgeLimits(NamedTuple):
+    """The flight's limits (fixed while it lasts): [model] (4), [limits] geofence, [supervisor]."""
+
+    thrust_max_N: float
+    torque_max_N_m: tuple[float, ...]  # (3)
+    cos_max_tilt: float
+    fence_lo_m: tuple[float, ...]  # (3) relative to the origin, the margin included
+    fence_hi_m: tuple[float, ...]  # (3)
+    arm_after_s: float
+    max_position_error_m: float
+    recover_ratio: float
+    reopen_fraction: float
+    saturation_s: float
 
 
 @njit
-def judge(t: float, pos: np.ndarray, eul: np.ndarray, p_d: np.ndarray, thrust: float, torque: np.ndarray,
-          euler_cmd: np.ndarray, rate_cmd: np.ndarray, e_pos: np.ndarray, e_att: np.ndarray, rho: np.ndarray,
-          saturated: np.ndarray, sat_since: np.ndarray, targets: np.ndarray, origin: np.ndarray,
-          fence_lo: np.ndarray, fence_hi: np.ndarray, torque_max: np.ndarray, thrust_max: float,
-          cos_max_tilt: float, arm_after_s: float, max_error: float, recover_ratio: float,
-          reopen_fraction: float, saturation_s: float, recover: bool) -> tuple[int, float, int]:
+def judge(t: float, thrust: float, recover: bool, step: JudgedStep, st: JudgeState,
+          lim: JudgeLimits) -> tuple[int, float, int]:
     """One step's verdict (module docstring), compiled: (limit, value, mask).
 
-    ``limit`` is 0 (none) or 1 + the index of the limit broken in HANDOVER_KINDS, ``value`` what broke it (the
-    tilt in rad, the position error in m; else 0). Without a hand-over and with ``recover``, bit i of ``mask`` asks
-    to re-open axis i to ``targets[i]``; ``sat_since`` (when each channel's unbroken saturation began, NaN if it is
-    not saturated) is advanced in place."""
-    ok = math.isfinite(thrust) and 0.0 <= thrust <= thrust_max
+    ``limit`` is a :class:`Verdict` (as an int), ``value`` what broke it (the tilt in rad, the position error in m;
+    else 0). Without a hand-over and with ``recover``, bit i of ``mask`` asks to re-open axis i to
+    ``st.targets[i]``; ``st.sat_since`` is advanced in place."""
+    torque, euler_cmd, rate_cmd, torque_max = step.torque_N_m, step.euler_cmd_rad, step.rate_cmd_rad_s, \
+        lim.torque_max_N_m
+    ok = math.isfinite(thrust) and 0.0 <= thrust <= lim.thrust_max_N
     for i in range(3):
         ok = ok and math.isfinite(torque[i]) and abs(torque[i]) <= torque_max[i] and math.isfinite(euler_cmd[i]) \
             and math.isfinite(rate_cmd[i])
     if not ok:
-        return 1, 0.0, 0
+        return _SETPOINT, 0.0, 0
+    eul = step.euler_rad
     cos_tilt = math.cos(eul[0]) * math.cos(eul[1])
-    if not cos_tilt >= cos_max_tilt:  # NaN too
-        return 2, math.acos(max(-1.0, min(1.0, cos_tilt))) if math.isfinite(cos_tilt) else math.nan, 0
+    if not cos_tilt >= lim.cos_max_tilt:  # NaN too
+        return _TILT, math.acos(max(-1.0, min(1.0, cos_tilt))) if math.isfinite(cos_tilt) else math.nan, 0
+    pos, p_d, origin, fence_lo, fence_hi = step.position_m, step.reference_m, st.origin_m, lim.fence_lo_m, \
+        lim.fence_hi_m
     inside, err2 = True, 0.0
     for i in range(3):
         rel = pos[i] - origin[i]
@@ -108,30 +164,41 @@ def judge(t: float, pos: np.ndarray, eul: np.ndarray, p_d: np.ndarray, thrust: f
         d = pos[i] - p_d[i]
         err2 += d * d
     if not inside:
-        return 3, 0.0, 0
+        return _GEOFENCE, 0.0, 0
     err = math.sqrt(err2)
-    if t >= arm_after_s and not err < max_error:
-        return 4, err, 0
+    if t >= lim.arm_after_s and not err < lim.max_position_error_m:
+        return _POSITION_ERROR, err, 0
     if not recover:
         return _NONE, 0.0, 0
+    return _NONE, 0.0, _reopen_mask(t, step, st, lim)
+
+
+@njit
+def _reopen_mask(t: float, step: JudgedStep, st: JudgeState, lim: JudgeLimits) -> int:
+    """Bit i: re-open axis i to ``st.targets[i]`` (module docstring); advances ``st.sat_since``."""
+    saturated, sat_since, targets = step.saturated, st.sat_since, st.targets
     long_sat = 0  # bit per channel: saturated without a break for saturation_s
     for c in range(4):
         if not saturated[c]:
             sat_since[c] = math.nan
         elif math.isnan(sat_since[c]):
             sat_since[c] = t
-        elif t - sat_since[c] >= saturation_s:
+        elif t - sat_since[c] >= lim.saturation_s:
             long_sat |= 1 << c
             sat_since[c] = t  # the next trigger on this channel after another saturation_s
     mask = 0
+    e_pos, e_att, rho, reopen_fraction = step.e_pos_m, step.e_att_rad, step.rho, lim.reopen_fraction
     for i in range(6):
         e = e_pos[i] if i < 3 else e_att[i - 3]
         ratio = abs(e) / rho[i]
         ch = AXIS_CHANNEL[i]
-        if math.isfinite(ratio) and (ratio > recover_ratio or ((long_sat >> ch) & 1 and ratio > reopen_fraction)):
+        if math.isfinite(ratio) and (ratio > lim.recover_ratio or ((long_sat >> ch) & 1 and ratio > reopen_fraction)):
             mask |= 1 << i
             targets[i] = abs(e) / reopen_fraction
-    return _NONE, 0.0, mask
+    return mask
+
+
+_JUDGE = FlatEntry(judge, per_call=("step",))
 
 
 @njit
@@ -190,13 +257,22 @@ class Supervisor:
         self.violations_unwidened = np.zeros(len(AXES), dtype=np.int64)
         self._targets = np.zeros(len(AXES))  # the rho each axis asks to be re-opened to (judge)
         self._sat_since = np.full(4, math.nan)  # when each channel's current saturation began (NaN: not saturated)
+        self.origin_m = np.zeros(3)  # the mission origin (paper frame), set by start()
         self.handover: Handover | None = None
         self.start(origin_m)
+        c = self.cfg
+        self._judge = _JUDGE.bind(
+            st=JudgeState(sat_since=self._sat_since, targets=self._targets, origin_m=self.origin_m),
+            lim=JudgeLimits(thrust_max_N=self.thrust_max_N, torque_max_N_m=floats(self.torque_max_N_m),
+                            cos_max_tilt=self.cos_max_tilt, fence_lo_m=floats(self.fence_lo_m),
+                            fence_hi_m=floats(self.fence_hi_m), arm_after_s=float(c.arm_after_s),
+                            max_position_error_m=float(c.max_position_error_m), recover_ratio=float(c.recover_ratio),
+                            reopen_fraction=float(c.reopen_fraction), saturation_s=float(c.saturation_s)))
 
     def start(self, origin_m) -> None:
         """A (re)start of the flight at the mission origin ``origin_m`` (offboard entry, or re-entry with a reset
         controller, whose envelope restarts with it): saturation timers cleared, the flight's counts kept."""
-        self.origin_m = np.asarray(origin_m, dtype=float).reshape(3).copy()
+        self.origin_m[:] = np.asarray(origin_m, dtype=float).reshape(3)  # (in place: judge's state holds it)
         self._sat_since[:] = math.nan
 
     # ------------------------------------------------------------------------------------------------- per step
@@ -206,18 +282,18 @@ class Supervisor:
         step's setpoint), else None (send it; a recovery may have re-opened envelopes for the next step)."""
         if self.handover is not None:
             return self.handover
-        c, ins = self.cfg, out.internals
+        ins, j = out.internals, self._judge
         count_unwidened(t_s, ins.position_error_m, ins.attitude_error_rad, ins.delta_u, self._env,
                         self.violations_unwidened)
-        limit, value, mask = judge(
-            t_s, state.position_m, state.euler_rad, ref.position_m, out.thrust_N, out.torque_N_m,
-            out.desired_euler_rad, out.euler_rate_command_rad_s, ins.position_error_m, ins.attitude_error_rad,
-            ins.rho, out.saturated if self._all_sent else out.saturated & self._sent, self._sat_since, self._targets, self.origin_m, self.fence_lo_m, self.fence_hi_m,
-            self.torque_max_N_m, self.thrust_max_N, self.cos_max_tilt, c.arm_after_s, c.max_position_error_m,
-            c.recover_ratio, c.reopen_fraction, c.saturation_s,
-            self.reopen is not None and getattr(self.ctrl, "envelope_flying", True))
+        step = JudgedStep(position_m=state.position_m, euler_rad=state.euler_rad, reference_m=ref.position_m,
+                          torque_N_m=out.torque_N_m, euler_cmd_rad=out.desired_euler_rad,
+                          rate_cmd_rad_s=out.euler_rate_command_rad_s, e_pos_m=ins.position_error_m,
+                          e_att_rad=ins.attitude_error_rad, rho=ins.rho,
+                          saturated=out.saturated if self._all_sent else out.saturated & self._sent)
+        limit, value, mask = j.call(t_s, out.thrust_N, self.reopen is not None and getattr(self.ctrl, "envelope_flying",
+                                                                                            True), *step, *j.args)
         if limit:
-            kind = HANDOVER_KINDS[limit - 1]
+            kind = Verdict(limit).kind
             self.handover = Handover(float(t_s), kind, self._why(kind, value, state, out))
             return self.handover
         if mask:

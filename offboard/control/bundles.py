@@ -24,6 +24,10 @@ from the kernel's signature and the bundles' ``_fields``:
 * its body rebuilds the bundles, with constant offsets (``buffer[a:b]``, reshaped for 2-D fields: views, the same
   memory and the same C-contiguous types as before), and calls the kernel.
 
+An array bundle whose arrays change from call to call (a step's inputs) is named in ``FlatEntry(kernel,
+per_call=(...))``: it is not bound, and its fields are the wrapper's parameters right after the leading ones, in
+the bundle's field order, so the caller passes ``*Bundle(field=..., ...)`` (the NamedTuple keeps the order).
+
 ``FlatEntry.bind(**bundles)`` takes the bundles by name and checks every type. It returns the wrapper,
 specialised for the tuple lengths (which are part of the generated code), with the matching leaves. Each step then
 calls ``bound.call(<leading arguments>, *bound.args)``. Both sides come from the same class definitions, so no
@@ -161,9 +165,9 @@ class Bound(NamedTuple):
 
 class FlatEntry:
     """The flat, compiled entry points of ``kernel`` (see the module docstring). ``kernel``'s bundle parameters
-    must come last; ``bind`` takes all of them, by name."""
+    must come last; ``bind`` takes all of them, by name, but those named in ``per_call`` (passed at each call)."""
 
-    def __init__(self, kernel):
+    def __init__(self, kernel, per_call: tuple[str, ...] = ()):
         self.kernel = kernel
         self.py_func = getattr(kernel, "py_func", kernel)
         self.params = list(inspect.signature(self.py_func).parameters)
@@ -180,13 +184,21 @@ class FlatEntry:
             tp = self.types[p]
             if not is_value_bundle(tp) and not all(t is np.ndarray for t in _hints(tp).values()):
                 raise TypeError(f"{tp.__name__}: a bundle is either all arrays or all values")
+        self.per_call = tuple(per_call)
+        for p in self.per_call:
+            if p not in self.bundle_params or is_value_bundle(self.types[p]):
+                raise TypeError(f"{self.py_func.__name__}: per_call {p!r} is not an array bundle parameter")
         self._compiled: dict = {}
 
     def bind(self, **bundles) -> Bound:
-        if set(bundles) != set(self.bundle_params):
-            raise TypeError(f"{self.py_func.__name__}: bind() takes {self.bundle_params}, got {sorted(bundles)}")
+        bound = [p for p in self.bundle_params if p not in self.per_call]
+        if set(bundles) != set(bound):
+            raise TypeError(f"{self.py_func.__name__}: bind() takes {bound}, got {sorted(bundles)}")
         flat, homes, values, spec = [], {}, [], []
         for p in self.bundle_params:
+            if p in self.per_call:
+                spec.append(("per_call",))
+                continue
             tp, value = self.types[p], bundles[p]
             if is_value_bundle(tp):
                 packed, layout = _pack(value, tp)
@@ -219,9 +231,13 @@ class FlatEntry:
         (``<bundle>__<field>``), the buffers ``_h0``, ``_h1`` ... and ``_values`` (every value bundle, packed)."""
         classes: dict = {}
         flat, args = list(self.leading), list(self.leading)
+        flat += [f"{p}__{f}" for p in self.per_call for f in self.types[p]._fields]
         for p, sp in zip(self.bundle_params, spec):
             tp = self.types[p]
             alias = classes.setdefault(tp, f"_B{len(classes)}_{tp.__name__}")
+            if sp[0] == "per_call":
+                args.append(f"{alias}({', '.join(f'{p}__{f}' for f in tp._fields)})")
+                continue
             if sp[0] == "values":
                 args.append(_unpack_expr("_values", tp, sp[2], alias, sp[1]))
                 continue

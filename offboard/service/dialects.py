@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 from ..mavlink.protocol import (GUID_OPTIONS_THRUST, CopterMode, M, PX4Mode, copter_mode_name, px4_mode_name,
                                 px4_unpack)
 from .decoder import VehicleInfo
-from .link import LinkError
+from .link import LinkError, MavLink
 from . import readiness
 from .readiness import EstimatorWatch
 
@@ -51,6 +51,19 @@ class AutopilotDialect:
     def request_hold(self, s: Session, land: bool) -> tuple[int, str]:
         """Ask for the mode to hand the vehicle back in; (MAV_RESULT, what was asked for)."""
         raise NotImplementedError
+
+    def request_mode(self, link: MavLink, mode: int, **kw) -> int:
+        """Ask for the autopilot's ``mode`` (its custom mode) over ``link``; MAV_RESULT (-1: no answer in time)."""
+        raise NotImplementedError
+
+    @staticmethod
+    def _set_mode(link: MavLink, params: tuple, mode: int, **kw) -> int:
+        """DO_SET_MODE with the CUSTOM flag and the dialect's ``params`` after it. An ACCEPTED mode is believed at
+        once (the vehicle's HEARTBEATs follow)."""
+        r = link.command(M.MAV_CMD_DO_SET_MODE, (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, *params), **kw)
+        if r == M.MAV_RESULT_ACCEPTED:
+            link.target.assume(custom_mode=int(mode))
+        return r
 
     @staticmethod
     def get_ready(s: Session, watch: EstimatorWatch) -> None:
@@ -93,6 +106,11 @@ class PX4Dialect(AutopilotDialect):
     def mode_name(self, custom_mode: int) -> str:
         return px4_mode_name(custom_mode)
 
+    def request_mode(self, link: MavLink, mode: PX4Mode, **kw) -> int:
+        """DO_SET_MODE with the CUSTOM flag, param2 = main mode, param3 = sub mode (Commander.cpp)."""
+        main, sub = mode.main_sub
+        return self._set_mode(link, (main, sub), mode, **kw)
+
     def in_offboard(self, custom_mode: int) -> bool:
         return px4_unpack(custom_mode) == _PX4_OFFBOARD  # (asked every step)
 
@@ -110,8 +128,8 @@ class PX4Dialect(AutopilotDialect):
         self.arm(s, watch)
         s.took_over = True
         link, ack_s = s.link, s.cfg.service.command_ack_timeout_s  # (no setpoint goes out while it waits)
-        s.with_retries("OFFBOARD", lambda: link.request_px4_mode(PX4Mode.OFFBOARD, on_message=s.on_message,
-                                                                  timeout_s=ack_s))
+        s.with_retries("OFFBOARD", lambda: self.request_mode(link, PX4Mode.OFFBOARD, on_message=s.on_message,
+                                                              timeout_s=ack_s))
         return s.decoder.att_ms  # the reference clock starts at offboard entry
 
     @staticmethod
@@ -130,7 +148,7 @@ class PX4Dialect(AutopilotDialect):
             s.check_stop()
 
     def request_hold(self, s: Session, land: bool) -> tuple[int, str]:
-        r = s.link.request_px4_mode(PX4Mode.AUTO_LAND if land else PX4Mode.AUTO_LOITER, timeout_s=0.5)
+        r = self.request_mode(s.link, PX4Mode.AUTO_LAND if land else PX4Mode.AUTO_LOITER, timeout_s=0.5)
         return r, "LAND" if land else "hold (AUTO/LOITER)"
 
 
@@ -143,6 +161,10 @@ class ArduPilotDialect(AutopilotDialect):
 
     def mode_name(self, custom_mode: int) -> str:
         return copter_mode_name(custom_mode)
+
+    def request_mode(self, link: MavLink, mode: CopterMode, **kw) -> int:
+        """DO_SET_MODE with the CUSTOM flag, param2 = the Copter mode number."""
+        return self._set_mode(link, (int(mode),), mode, **kw)
 
     def in_offboard(self, custom_mode: int) -> bool:
         return custom_mode == CopterMode.GUIDED_NOGPS
@@ -163,8 +185,8 @@ class ArduPilotDialect(AutopilotDialect):
         # ArduPilot takes attitude setpoints only in GUIDED_NOGPS and needs no proof of life: enter it, arm, then
         # the first setpoints (which, in lockstep, are also what starts the vehicle's clock)
         link, ack_s = s.link, s.cfg.service.command_ack_timeout_s  # (no setpoint goes out while it waits)
-        s.with_retries("GUIDED_NOGPS", lambda: link.request_ap_mode(CopterMode.GUIDED_NOGPS, on_message=s.on_message,
-                                                                     timeout_s=ack_s))
+        s.with_retries("GUIDED_NOGPS", lambda: self.request_mode(link, CopterMode.GUIDED_NOGPS,
+                                                                  on_message=s.on_message, timeout_s=ack_s))
         s.took_over = True
         self.arm(s, watch)
         if spool_s is not None:
@@ -214,12 +236,12 @@ class ArduPilotDialect(AutopilotDialect):
         may have none), LAND, which needs none. Not ALT_HOLD: it flies the pilot's throttle stick, and there is
         no pilot (simbridge refuses it for that reason)."""
         if land:
-            return s.link.request_ap_mode(CopterMode.LAND, timeout_s=0.5), "LAND"
-        r = s.link.request_ap_mode(CopterMode.LOITER, timeout_s=0.5)
+            return self.request_mode(s.link, CopterMode.LAND, timeout_s=0.5), "LAND"
+        r = self.request_mode(s.link, CopterMode.LOITER, timeout_s=0.5)
         if r == M.MAV_RESULT_ACCEPTED:
             return r, "hold (LOITER)"
         s.say(f"LOITER answered {r}; asking for LAND instead")
-        return s.link.request_ap_mode(CopterMode.LAND, timeout_s=0.5), "LAND (LOITER refused)"
+        return self.request_mode(s.link, CopterMode.LAND, timeout_s=0.5), "LAND (LOITER refused)"
 
 
 _DIALECTS = {d.name: d for d in (PX4Dialect, ArduPilotDialect)}

@@ -18,8 +18,7 @@ import collections
 import time
 from pathlib import Path
 
-from ..mavlink.protocol import (ARM_FORCE_MAGIC, ATTITUDE_AND_RATES, ATTITUDE_ONLY, RATES_ONLY, CopterMode, M,
-                                PX4Mode)
+from ..mavlink.protocol import ARM_FORCE_MAGIC, ATTITUDE_AND_RATES, ATTITUDE_ONLY, RATES_ONLY, M
 from ..mavlink.fastpath import FramePacker, StateLane
 from ..mavlink.signing import gcs_allows_unsigned, harden, signing_timestamp_now
 from .decoder import VehicleInfo
@@ -227,21 +226,6 @@ class MavLink:
     def set_message_interval(self, msg_id: int, rate_hz: float, **kw) -> int:
         interval = -1 if rate_hz <= 0 else int(1e6 / rate_hz)
         return self.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, interval), **kw)
-
-    def request_px4_mode(self, mode: PX4Mode, **kw) -> int:
-        """DO_SET_MODE with the CUSTOM flag, param2 = main mode, param3 = sub mode (Commander.cpp). An ACCEPTED
-        mode is believed at once (the vehicle's HEARTBEATs follow)."""
-        main, sub = mode.main_sub
-        r = self.command(M.MAV_CMD_DO_SET_MODE, (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub), **kw)
-        if r == M.MAV_RESULT_ACCEPTED:
-            self.target.assume(custom_mode=int(mode))
-        return r
-
-    def request_ap_mode(self, mode: CopterMode, **kw) -> int:
-        r = self.command(M.MAV_CMD_DO_SET_MODE, (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(mode)), **kw)
-        if r == M.MAV_RESULT_ACCEPTED:
-            self.target.assume(custom_mode=int(mode))
-        return r
 
     def arm(self, arm: bool, force: bool = False, **kw) -> int:
         r = self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, (1 if arm else 0, ARM_FORCE_MAGIC if force else 0), **kw)

@@ -21,6 +21,7 @@ How a configuration is composed, in this order (:func:`load_config`):
 from __future__ import annotations
 
 import dataclasses
+import math
 import re
 import tomllib
 import typing
@@ -65,6 +66,9 @@ __all__ = [
     "config_from_dict",
     "config_to_dict",
     "parse_override",
+    "coerce_value",
+    "toml_value",
+    "toml_literal",
     "read_document",
     "DISTURBANCE_KINDS",
     "FTDO_OBSERVER_FORMS",
@@ -165,8 +169,10 @@ def _check_names(raw: dict, where: str) -> None:
                               f"{', '.join(_names(_SECTIONS[section]))}")
 
 
-def _coerce_value(value, kind, key: str, length: int | None):
-    """One TOML value as the field's type (``key`` names it in the error)."""
+def coerce_value(value, kind, key: str, length: int | None):
+    """One TOML value as the field's type (``key`` names it in the error): the one coercer of a config field, a
+    sweep's numbers and a --set value; ``kind`` is np.ndarray (a list of numbers, of ``length`` if given), bool,
+    int, float (finite) or str."""
     if kind is np.ndarray:
         if not isinstance(value, list) or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
                                                   for v in value):
@@ -213,7 +219,7 @@ def _coerce(cls: type, section: str, raw: dict, where: str, set_by: dict | None 
     for name in (n for n in names if n in raw):  # the others have defaults
         key = f"--set {set_by[section, name]}: [{section}] {name}" if set_by and (section, name) in set_by \
             else f"{where}: [{section}] {name}"
-        values[name] = _coerce_value(raw[name], hints[name], key, lengths.get(name))
+        values[name] = coerce_value(raw[name], hints[name], key, lengths.get(name))
         if name in choices and values[name] not in choices[name]:
             raise ConfigError(f"{key} must be one of {', '.join(choices[name])}, got {values[name]!r}")
     return cls(**values)
@@ -273,12 +279,35 @@ def parse_override(text: str) -> tuple[str, str, object]:
     if key not in _names(_SECTIONS[section]):
         raise ConfigError(f"--set {text}: [{section}] has no key {key}; known: "
                           f"{', '.join(_names(_SECTIONS[section]))}")
-    value = value.strip()
+    return section, key, toml_value(value.strip())
+
+
+def toml_value(text: str):
+    """``text`` read as one TOML value (2.5, [50.0, 50.0], true, "x"); a bare word that is no TOML value is the
+    string itself (``gust``, as in disturbance.kind=gust). The one reader of a value given as text: --set, a sweep's
+    results table."""
     try:
-        parsed = tomllib.loads(f"v = {value}")["v"]
+        return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
-        parsed = value  # a bare word: disturbance.kind=gust
-    return section, key, parsed
+        return text
+
+
+def toml_literal(value) -> str:
+    """A value as TOML text, the way ``--set`` reads it back: 2.5, 3, true, "gust", [50.0, 50.0, 50.0]
+    (:func:`toml_value`'s inverse)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            raise ConfigError(f"{value!r} is not a finite number")
+        return repr(value)
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(toml_literal(v) for v in value) + "]"
+    raise ConfigError(f"{value!r} cannot be a --set value (a number, boolean, string or list)")
 
 
 def _validate(cfg: Config, where: str, set_by: dict | None = None) -> None:

@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import ConfigError, config_from_dict, parse_override, read_document
+from ..config import ConfigError, coerce_value, config_from_dict, parse_override, read_document, toml_literal
 from ..control.registry import CONTROLLERS
 from ..mission import load_mission
 from ..mission.builtin import BUILTIN_NAMES
@@ -89,29 +89,12 @@ class SweepSpec:
         return next(a for a in self.axes if a.key == key)
 
 
-def toml_literal(value) -> str:
-    """A value as TOML text, the way ``--set`` reads it back: 2.5, 3, true, "gust", [50.0, 50.0, 50.0]."""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        if not math.isfinite(value):
-            raise ConfigError(f"{value!r} is not a finite number")
-        return repr(value)
-    if isinstance(value, str):
-        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(toml_literal(v) for v in value) + "]"
-    raise ConfigError(f"{value!r} cannot be a --set value (a number, boolean, string or list)")
-
-
 def _number(raw: dict, name: str, where: str, required: bool = True):
+    """The number ``raw[name]`` as written (an int stays an int: it names the cells), checked as a config float."""
     v = raw.get(name)
     if v is None and not required:
         return None
-    if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
-        raise ConfigError(f"{where}: {name} must be a finite number, got {v!r}")
+    coerce_value(v, float, f"{where}: {name}", None)
     return v
 
 

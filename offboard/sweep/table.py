@@ -18,12 +18,11 @@ import dataclasses
 import io
 import math
 import os
-import tomllib
 import typing
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..config import ConfigError
+from ..config import ConfigError, toml_literal, toml_value
 
 __all__ = ["RunFigures", "RunRow", "ResultsTable", "FIGURE_FIELDS"]
 
@@ -100,8 +99,6 @@ class RunRow:
 
 
 def _text(v) -> str:
-    from .spec import toml_literal
-
     if v is None:
         return ""
     if isinstance(v, float):
@@ -118,13 +115,6 @@ def _parse(text: str, tp):
     if base is bool:
         return text == "true"
     return base(text)
-
-
-def _parse_value(text: str):
-    try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        return text
 
 
 class ResultsTable:
@@ -168,7 +158,7 @@ class ResultsTable:
 
     def _from_cols(self, cols: list[str]) -> RunRow:
         d = dict(zip(self.columns, cols))
-        values = tuple((k, _parse_value(d[k])) for k in self.axis_keys)
+        values = tuple((k, toml_value(d[k])) for k in self.axis_keys)
         figures = None
         if not d["error"]:
             figures = RunFigures(**{f: _parse(d[f], _FIGURE_TYPES[f]) for f in FIGURE_FIELDS})

@@ -60,3 +60,73 @@ def test_one_free_port_helper():
                         and not node.name.startswith("test_"):
                     again.append(f"{p.relative_to(ROOT)}:{node.lineno} {node.name}")
     assert len(again) == 1 and again[0].startswith("offboard/mavlink/udp.py:"), again
+
+
+MAX_PARAMETERS = 8
+# functions with more parameters, each with its count now (self and cls not counted; a generated flat entry of
+# offboard.control.bundles is not in the source): a new one fails, and so does one that grew or shrank (then
+# lower its entry, or drop it once it is within the limit: the list only shrinks). Most are compiled kernels whose
+# flat arguments were measured cheaper than bundles (offboard/control/bundles.py); they are the next to bundle.
+KNOWN_WIDE = {
+    "offboard/control/cascade.py:cascade_step": 26,
+    "offboard/control/px4_pos.py:px4_step": 21,
+    "offboard/model/plant_kernel.py:fused_step": 18,
+    "offboard/control/ssnn.py:revise_structure": 16,
+    "offboard/control/ftdo.py:ntsm_law": 14,
+    "offboard/control/cascade.py:control_law": 13,
+    "offboard/control/cascade.py:virtual_control": 13,
+    "offboard/model/inner_loops.py:rate_loop_kernel": 12,
+    "offboard/model/noise.py:_measure_kernel": 12,
+    "offboard/model/predict.py:predict_state": 12,
+    "offboard/recorder.py:FlightRecorder.result": 12,
+    "offboard/model/rotors.py:rotor_step": 11,
+    "offboard/control/estimator.py:FastStepFrontEnd.__init__": 10,
+    "offboard/control/simplex.py:recoverability": 10,
+    "offboard/mission/plan.py:build_plan": 10,
+    "offboard/control/estimator.py:kalman_step": 9,
+    "offboard/mission/limits.py:_piece_problems": 9,
+    "offboard/mission/plan.py:hold_plan": 9,
+    "offboard/mission/plan.py:rejoin_plan": 9,
+    "offboard/mission/trajectory.py:fit_quintic": 9,
+    "offboard/service/flight.py:FlightLoop.__init__": 9,
+    "simbridge/link.py:UdpLink.__init__": 9,
+}
+
+
+def _parameters(node) -> int:
+    a = node.args
+    names = [x.arg for x in a.posonlyargs + a.args + a.kwonlyargs]
+    if names and names[0] in ("self", "cls"):
+        names = names[1:]
+    return len(names) + (a.vararg is not None) + (a.kwarg is not None)
+
+
+def _functions(body, prefix=""):
+    """(qualified name, node) of every function in ``body``, methods and nested functions included."""
+    for node in body:
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            yield prefix + node.name, node
+            yield from _functions(node.body, f"{prefix}{node.name}.")
+        elif isinstance(node, ast.ClassDef):
+            yield from _functions(node.body, f"{prefix}{node.name}.")
+        elif isinstance(node, (ast.If, ast.Try, ast.With)):
+            yield from _functions(ast.iter_child_nodes(node), prefix)
+
+
+def wide_functions(pkgs=("offboard", "simbridge")) -> dict[str, int]:
+    """``path:qualified name`` -> parameters, for every function of ``pkgs`` with more than MAX_PARAMETERS."""
+    found = {}
+    for pkg in pkgs:
+        for p in sorted((ROOT / pkg).rglob("*.py")):
+            for name, node in _functions(ast.parse(p.read_text()).body):
+                if _parameters(node) > MAX_PARAMETERS:
+                    found[f"{p.relative_to(ROOT)}:{name}"] = _parameters(node)
+    return found
+
+
+def test_no_function_has_too_many_parameters():
+    found = wide_functions()
+    new = {k: n for k, n in found.items() if k not in KNOWN_WIDE}
+    assert not new, f"functions with more than {MAX_PARAMETERS} parameters (take a bundle or a dataclass): {new}"
+    changed = {k: (KNOWN_WIDE[k], found.get(k)) for k in KNOWN_WIDE if found.get(k) != KNOWN_WIDE[k]}
+    assert not changed, f"KNOWN_WIDE is out of date (listed, found): {changed}"

@@ -98,7 +98,8 @@ _NONE, _SETPOINT, _TILT, _GEOFENCE, _POSITION_ERROR = (int(v) for v in Verdict)
 
 
 class JudgedStep(NamedTuple):
-    """The step's arrays that :func:`judge` reads (new ones each step: passed at each call, in this order)."""
+    """The step's arrays that :func:`judge` reads (new ones each step: passed flat at each call, in this order, by
+    :meth:`Supervisor.step`)."""
 
     position_m: np.ndarray  # the vehicle's (3), paper frame
     euler_rad: np.ndarray  # its attitude (3)
@@ -285,13 +286,12 @@ class Supervisor:
         ins, j = out.internals, self._judge
         count_unwidened(t_s, ins.position_error_m, ins.attitude_error_rad, ins.delta_u, self._env,
                         self.violations_unwidened)
-        step = JudgedStep(position_m=state.position_m, euler_rad=state.euler_rad, reference_m=ref.position_m,
-                          torque_N_m=out.torque_N_m, euler_cmd_rad=out.desired_euler_rad,
-                          rate_cmd_rad_s=out.euler_rate_command_rad_s, e_pos_m=ins.position_error_m,
-                          e_att_rad=ins.attitude_error_rad, rho=ins.rho,
-                          saturated=out.saturated if self._all_sent else out.saturated & self._sent)
-        limit, value, mask = j.call(t_s, out.thrust_N, self.reopen is not None and getattr(self.ctrl, "envelope_flying",
-                                                                                            True), *step, *j.args)
+        recover = self.reopen is not None and getattr(self.ctrl, "envelope_flying", True)
+        # JudgedStep's fields, in its order, passed flat: a NamedTuple built here each step costs more than judge
+        limit, value, mask = j.call(
+            t_s, out.thrust_N, recover, state.position_m, state.euler_rad, ref.position_m, out.torque_N_m,
+            out.desired_euler_rad, out.euler_rate_command_rad_s, ins.position_error_m, ins.attitude_error_rad,
+            ins.rho, out.saturated if self._all_sent else out.saturated & self._sent, *j.args)
         if limit:
             kind = Verdict(limit).kind
             self.handover = Handover(float(t_s), kind, self._why(kind, value, state, out))

@@ -26,7 +26,8 @@ from the kernel's signature and the bundles' ``_fields``:
 
 An array bundle whose arrays change from call to call (a step's inputs) is named in ``FlatEntry(kernel,
 per_call=(...))``: it is not bound, and its fields are the wrapper's parameters right after the leading ones, in
-the bundle's field order, so the caller passes ``*Bundle(field=..., ...)`` (the NamedTuple keeps the order).
+the bundle's field order: the caller passes ``*Bundle(field=..., ...)`` (the NamedTuple keeps the order), or, where
+building the tuple each call costs too much, the arrays themselves in that order.
 
 ``FlatEntry.bind(**bundles)`` takes the bundles by name and checks every type. It returns the wrapper,
 specialised for the tuple lengths (which are part of the generated code), with the matching leaves. Each step then

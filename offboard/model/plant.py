@@ -39,7 +39,7 @@ def _state_vector(x) -> np.ndarray:
         raise ValueError(f"plant state must have 12 entries, got shape {a.shape}")
     return a
 
-__all__ = ["PlantParams", "QuadrotorPlant", "plant_derivative", "rotor_speed_residual"]  # (the last two: .dynamics')
+__all__ = ["PlantParams", "QuadrotorPlant", "plant_derivative", "rotor_speed_residual"]  # (the last two re-exported from .dynamics)
 
 
 @dataclass(frozen=True)

@@ -311,6 +311,7 @@ def _validate(cfg: Config, where: str, set_by: dict | None = None) -> None:
     d, o = cfg.disturbance, cfg.outcome
     checks += [
         (d.scale >= 0 and d.jump_scale >= 0, "[disturbance] scale and jump_scale must be >= 0"),
+        (d.burst_scale >= 0 and d.burst_duration_s >= 0, "[disturbance] burst_scale and burst_duration_s must be >= 0"),
         (bool(np.all(d.channel_scale >= 0)), "[disturbance] channel_scale must be >= 0"),
         (d.gust_peak_m_s2 >= 0 and d.gust_peak_rad_s2 >= 0, "[disturbance] gust peaks must be >= 0"),
         (0 < d.gust_duration_s <= d.gust_period_s, "[disturbance] needs 0 < gust_duration_s <= gust_period_s"),

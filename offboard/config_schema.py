@@ -119,6 +119,11 @@ class DisturbanceConfig:
     thrust_dip_fraction: float = 1.0
     thrust_dip_start_s: float = 35.0
     thrust_dip_duration_s: float = 0.5
+    # OURS: a burst, the whole d (after channel_scale) times burst_scale from burst_start_s for burst_duration_s
+    # (1: none): a disturbance x5 mid-flight that a vehicle can live through, then the flight goes on as before
+    burst_scale: float = 1.0
+    burst_start_s: float = 15.0
+    burst_duration_s: float = 1.0
     _lengths: typing.ClassVar = {"wind_m_s2": 3, "channel_scale": 6, "step_force_N": 3}
     _choices: typing.ClassVar = {"kind": DISTURBANCE_KINDS}
 

@@ -265,9 +265,23 @@ class StepAdded:
         return d + self.add if self.start_s <= t_s < self.end_s else d
 
 
+class Burst:
+    """OURS: another :class:`Disturbance` times ``factor`` over [start_s, start_s + duration_s) ([disturbance]
+    burst_*): a short, hard push mid-flight (x5 for 1 s) after which the flight's own disturbance goes on."""
+
+    def __init__(self, inner: Disturbance, factor: float, start_s: float, duration_s: float):
+        self.inner = inner
+        self.factor = float(factor)
+        self.start_s, self.end_s = float(start_s), float(start_s) + float(duration_s)
+
+    def __call__(self, t_s: float) -> np.ndarray:
+        d = self.inner(t_s)
+        return d * self.factor if self.start_s <= t_s < self.end_s else d
+
+
 def disturbance_from_config(cfg: Config) -> Disturbance:
     """The configured disturbance ([disturbance] kind, scale, jump_s, the gust keys, then channel_scale, then the
-    force step)."""
+    burst, then the force step)."""
     d = cfg.disturbance
     if d.kind == "paper":
         dist = PaperDisturbance(True, d.jump_s, d.scale, d.jump_scale)
@@ -277,6 +291,8 @@ def disturbance_from_config(cfg: Config) -> Disturbance:
         dist = NoDisturbance()
     if d.kind in ("paper", "gust") and not np.all(d.channel_scale == 1.0):  # all ones: the disturbance bit for bit
         dist = ChannelScaled(dist, d.channel_scale)
+    if d.kind in ("paper", "gust") and d.burst_scale != 1.0 and d.burst_duration_s > 0:
+        dist = Burst(dist, d.burst_scale, d.burst_start_s, d.burst_duration_s)
     if np.any(np.asarray(d.step_force_N) != 0.0) and d.step_duration_s > 0:
         dist = StepAdded(dist, np.asarray(d.step_force_N, dtype=float) / cfg.plant.mass_kg, d.step_start_s,
                          d.step_duration_s)

@@ -85,6 +85,9 @@ class SimplexConfig:
     back_tilt_rate_rad_s: float = 1.0
     back_hold_s: float = 1.0  # ... for this long without a break
     reopen_fraction: float = 0.25  # at the switch back each envelope puts |e_i| at this fraction of rho_i
+    # at the switch back the attitude envelopes restart from at least this rho (rad): the APPC's attitude error is
+    # against its own Theta_d, which px4-pos never computed, so no measured error can size them
+    back_attitude_rho_rad: float = 4.0
     # the safety controller's position and velocity gains (MPC_XY_P, MPC_Z_P, MPC_XY_VEL_P_ACC, MPC_XY_VEL_I_ACC,
     # MPC_Z_VEL_I_ACC): PX4's stock values by default, as a user tunes them per airframe
     safety_xy_p: float = 0.95

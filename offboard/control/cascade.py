@@ -358,7 +358,8 @@ class SSNNAPPC:
         nrn[1] = self._n_a[0]
         return out
 
-    def resume(self, t_s: float, reopen_fraction: float, state: VehicleState | None = None) -> None:
+    def resume(self, t_s: float, reopen_fraction: float, state: VehicleState | None = None,
+               attitude_rho_rad: float = 0.0) -> None:
         """Take the vehicle back from the Simplex safety controller (issue 21, ``simplex.py``; OURS): the command
         filters (27)-(29) restart (their next step starts at the input, xi = 0: no stale virtual control), each
         envelope (18) re-opens so that the error at the last step puts |e_i| at ``reopen_fraction`` of rho_i (never
@@ -378,7 +379,8 @@ class SSNNAPPC:
         if e is not None:
             for i in range(6):
                 if math.isfinite(e[i]) and reopen_fraction > 0:
-                    self.envelope.reopen(i, t_s, abs(float(e[i])) / reopen_fraction)
+                    floor = attitude_rho_rad if i >= 3 else 0.0
+                    self.envelope.reopen(i, t_s, max(abs(float(e[i])) / reopen_fraction, floor))
 
     def reopen_envelope(self, axis: int, t_s: float, rho_m: float) -> float:
         """Envelope recovery (OURS; ``types.EnvelopeRecovery``, ``Envelope.reopen``): restart (18)'s decay of

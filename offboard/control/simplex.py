@@ -244,7 +244,7 @@ class SimplexController:
         core = self._core
         core.last_error = np.concatenate([ins.position_error_m, ins.attitude_error_rad])
         self._close_safety_phase(t_s)
-        core.resume(t_s, self.c.reopen_fraction, state)
+        core.resume(t_s, self.c.reopen_fraction, state, self.c.back_attitude_rho_rad)
         self.active, self._since, self._region_since = self.primary, t_s, None
         self._duty = 0.0
 

@@ -17,6 +17,7 @@ Figures written (into ``DIR/figures`` by default):
 * ``fig11_neurons.png``         SSNN neuron counts.
 * ``fig12_weight_norms.png``    ||W_p||, ||W_a||.
 * ``envelope_delta_u.png``      saturation auxiliary delta_u and envelope rho, with saturated spans shaded.
+* ``simplex_switch.png``        only when summary.json lists Simplex switches: error, tilt, thrust, px4-pos's spans.
 * ``fig13_compare_errors.png``, ``fig14_compare_inputs.png`` only with ``--compare``.
 """
 
@@ -81,6 +82,7 @@ def make_report(run_dir, out_dir=None, compare_dirs: Iterable = ()) -> list[Path
         F.fig11(run, out, written)
         F.fig12(run, out, written)
         F.envelope(run, out, written)
+        F.simplex(run, out, written)
         if others:
             runs = [run, *others]
             F.fig13(runs, out, written)
@@ -118,3 +120,18 @@ def main(argv: Sequence[str] | None = None) -> int:
 if __name__ == "__main__":  # pragma: no cover
     raise SystemExit(main())
 
+
+
+def simplex_story(run_dir) -> Path | None:
+    """``run_dir/figures/simplex_switch.png`` when the run's summary.json lists Simplex switches (the service draws
+    it itself at the end of a flight, so the run folder tells the switch's story); None when there were none."""
+    columns, summary = load_run(run_dir)
+    if not summary.get("safety_switches"):
+        return None
+    out = Path(run_dir) / "figures"
+    out.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore", UserWarning)
+        F.simplex(Run(run_dir, columns, summary), out, written)
+    return written[0] if written else None

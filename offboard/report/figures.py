@@ -350,3 +350,37 @@ def fig14(runs: Sequence[Run], out: Path, written: list[Path]) -> None:
     fig.suptitle("Fig. 14: applied control inputs compared")
     _finish(fig, out / "fig14_compare_inputs.png", written)
 
+
+
+def simplex(run: Run, out: Path, written: list[Path]) -> None:
+    """The Simplex story (``simplex_switch.png``, only for a run whose summary.json lists safety switches): the
+    position error norm, the tilt and the thrust, with the spans px4-pos flew shaded and each switch's reasons."""
+    switches = run.s.get("safety_switches") or []
+    if not switches:
+        return
+    plt = _plt()
+    t, end = run.t, run.t_end
+    tilt = np.arccos(np.clip(np.cos(run["euler_phi"]) * np.cos(run["euler_theta"]), -1.0, 1.0))
+    panels = [(_norm(run, ("e_pos_x", "e_pos_y", "e_pos_z")), "|e_p| (m)"), (np.degrees(tilt), "tilt (deg)"),
+              (run["thrust_N"], "thrust (N)")]
+    fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
+    for k, (ax, (y, label)) in enumerate(zip(axes, panels)):
+        ax.plot(t, y, lw=0.9)
+        for i, sw in enumerate(switches):
+            a = float(sw["at_s"])
+            b = float(sw["back_at_s"]) if sw.get("back_at_s") is not None else end
+            ax.axvspan(a, b, color="tab:orange", alpha=0.25, label="px4-pos flies" if i == 0 else None)
+            if k == 0:
+                ax.annotate(", ".join(sw.get("reasons", [])), (a, 1.0), xycoords=("data", "axes fraction"),
+                            fontsize=7, va="top", rotation=90)
+        h = run.s.get("handed_over_at_s")
+        if h is not None:
+            ax.axvline(float(h), color="r", lw=1.0, label="handed over" if k == 0 else None)
+        ax.set_ylabel(label)
+        _safe_ylim(ax)
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="upper left", fontsize=8)
+    axes[0].set_title(f"{run.label}: outcome {run.s.get('outcome')}, px4-pos {run.s.get('safety_s', 0):.2f} s "
+                      f"in {len(switches)} switch(es)")
+    axes[-1].set_xlabel("t (s)")
+    _finish(fig, out / "simplex_switch.png", written)

@@ -322,9 +322,24 @@ class ServiceRun:
                                 simplex=f.ctrl.report() if hasattr(f.ctrl, "switches") else None)
         summary = write_run(res, self.out_dir)
         print(format_table([summary]))
+        self._tell_switches(summary)
         if not self.opts.quiet:
             print(f"run folder: {self.out_dir}  (figures: python -m offboard report {self.out_dir})")
         return code
+
+    def _tell_switches(self, summary: dict) -> None:
+        """Each Simplex switch on the console, and its figure into the run folder (figures/simplex_switch.png)."""
+        switches = summary.get("safety_switches") or []
+        name = summary.get("controller", "the controller")
+        for sw in switches:
+            back = "" if sw.get("back_at_s") is None else f", back to {name} at {sw['back_at_s']:.3f} s"
+            self.console.say(f"simplex: px4-pos took over at {sw['at_s']:.3f} s ({', '.join(sw['reasons'])}){back}")
+        if switches:
+            try:
+                from ..report import simplex_story
+                self.console.say(f"simplex: figure {simplex_story(self.out_dir)}")
+            except Exception as exc:  # noqa: BLE001 (a figure never fails a flight that has already been written)
+                self.console.say(f"simplex: no figure ({exc})")
 
     def _supervision(self):
         """The supervisor's report, or, when the follow guard handed the vehicle over, that hand-over (the run's

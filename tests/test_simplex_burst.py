@@ -1,0 +1,106 @@
+"""The Simplex switch under a disturbance x5 mid-flight (offboard/control/simplex.py; [disturbance] burst_*): the
+whole (65) five times for 2 s from t = 17.5 s (about 6 m/s^2 and up to 1.8 rad/s^2, d_z down at ~5 m/s^2 so that
+the 30 N of thrust is all used). SSNN-APPC alone is lost in it; with the Simplex px4-pos takes over, gives the vehicle
+back, and the switch back holds. Offline, then over MAVLink (the service and simbridge, lockstep and real time),
+where simbridge's truth and its flown hold judge the flight. Real processes, loopback, bounded."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from offboard.config import load_config
+
+PAPER = Path(__file__).resolve().parents[1] / "configs" / "paper.toml"
+BURST = ["disturbance.burst_scale=5", "disturbance.burst_start_s=17.5", "disturbance.burst_duration_s=2"]
+SIMPLEX = ["supervisor.enabled=true", "simplex.enabled=true"]
+
+
+def _offline(sets: list[str], duration_s: float = 24.0) -> dict:
+    from offboard.runlog import summarize
+    from offboard.sim import run_simulation
+
+    return summarize(run_simulation(load_config(PAPER, BURST + sets), "ssnn-appc", duration_s, progress=False))
+
+
+def test_offline_ssnn_appc_alone_is_lost_in_the_burst():
+    """Measured: lost at 19.8 s (the tilt past 1.8 rad at 19.3 s, thrust saturated from 17.6 s)."""
+    s = _offline([], 21.0)
+    assert s["outcome"] == "lost" and 18.0 < s["lost_at_s"] < 21.0, (s["outcome"], s["lost_at_s"])
+
+
+@pytest.mark.parametrize("attitude_rho", [4.0, 0.0])
+def test_offline_the_switch_to_px4_pos_and_back_holds(attitude_rho):
+    """Measured with the default back_attitude_rho_rad (4 rad): px4-pos from 19.207 s (saturation) to 20.208 s, then
+    SSNN-APPC tracks (max error 0.49 m, during the burst; 0.02-0.04 m from 21.5 s). With 0 (the envelopes sized by
+    px4-pos's attitude error, as before) the APPC breaks its attitude envelope 2 ms after it is given the vehicle
+    and px4-pos takes it again (margin): that is what the restart of the attitude envelopes fixes."""
+    s = _offline(SIMPLEX + [f"simplex.back_attitude_rho_rad={attitude_rho}"])
+    sw = s["safety_switches"]
+    assert s["handed_over_at_s"] is None and s["outcome"] == "degraded" and s["max_position_error_m"] < 1.5, s
+    assert sw[0]["reasons"] and 17.5 < sw[0]["at_s"] < 20.0 and sw[0]["back_at_s"] is not None, sw
+    if attitude_rho > 0:
+        assert len(sw) == 1 and s["max_position_error_m"] < 0.8, sw
+        assert s["rms_position_m"]["10-30"] < 0.2
+    else:
+        assert len(sw) >= 2 and sw[1]["at_s"] - sw[0]["back_at_s"] < 0.1 and "margin" in sw[1]["reasons"], sw
+
+
+def _fly(tmp_path, lockstep: bool, duration_s: float) -> tuple[dict, dict, np.ndarray, str]:
+    from service_procs import Proc, free_port
+
+    truth = tmp_path / "truth.csv"
+    sets = SIMPLEX + BURST
+    args = (["--sim"] + (["--lockstep"] if lockstep else []) + [
+        "--udp", free_port(), "--output", "torque", "--mission", "paper", "--duration", duration_s, "--no-zenoh",
+        "--out", tmp_path / "run", f"--sim-args=--truth {truth}"] + [a for kv in sets for a in ("--set", kv)])
+    with Proc("offboard", args, tmp_path, "service", timeout_s=600) as svc:
+        code = svc.wait()
+    assert code == 0, svc.stderr[-3000:]
+    run = tmp_path / "run"
+    s = json.loads((run / "summary.json").read_text())
+    ending = json.loads((run / "ending.json").read_text())
+    return s, ending, np.loadtxt(truth, delimiter=",", skiprows=1, ndmin=2), svc.stderr
+
+
+def _true_error(truth: np.ndarray, t0_s: float, t1_s: float) -> float:
+    """The largest true position error against (64) over [t0_s, t1_s) of the scenario clock (truth.csv: t, p, ...)."""
+    from offboard.model.scenario import PaperReference
+    from offboard.control.types import Reference
+
+    ref, worst = PaperReference(), 0.0
+    buf = Reference()
+    for row in truth[(truth[:, 0] >= t0_s) & (truth[:, 0] < t1_s)][::10]:
+        worst = max(worst, float(np.linalg.norm(row[1:4] - ref.sample(float(row[0]), buf).position_m)))
+    return worst
+
+
+def _story(s: dict, ending: dict, truth: np.ndarray, err: str, run: Path) -> list[dict]:
+    """What every MAVLink flight of the burst must show: one switch to px4-pos and back, reported in summary.json,
+    on the console and in the figure; no hand-over; simbridge's true flight near the path and never on the ground."""
+    sw = s["safety_switches"]
+    assert s["simplex"] is True and len(sw) == 1 and sw[0]["back_at_s"] is not None, sw
+    assert 17.5 < sw[0]["at_s"] < 20.0 and sw[0]["back_at_s"] - sw[0]["at_s"] >= 1.0, sw
+    assert s["outcome"] == "degraded" and s["handed_over_at_s"] is None and s["ran_to_end"] and not s["nonfinite"]
+    assert "simplex: px4-pos took over at" in err and (run / "figures" / "simplex_switch.png").stat().st_size > 0
+    assert _true_error(truth, 10.0, 17.5) < 0.1 and _true_error(truth, 17.5, sw[0]["at_s"] + 3.0) < 1.5
+    assert _true_error(truth, sw[0]["back_at_s"] + 2.0, s["duration_s"]) < 0.15, "back on the path under SSNN-APPC"
+    assert ending["ground_contacts"] == [] and ending["ending"] in ("hovering", "airborne"), ending
+    assert ending["min_height_m"] > 5.0 and float(truth[truth[:, 0] > 5.0, 3].min()) > 2.0, "never near the ground"
+    return sw
+
+
+def test_over_mavlink_lockstep_the_burst_is_switched_to_px4_pos_and_back(tmp_path):
+    """Lockstep, PX4 personality, torque output; after the flight the service hands the vehicle to its hold and
+    simbridge flies it (ending.json)."""
+    s, ending, truth, err = _fly(tmp_path, True, 24)
+    _story(s, ending, truth, err, tmp_path / "run")
+
+
+def test_over_mavlink_in_real_time_the_burst_is_switched_to_px4_pos_and_back(tmp_path):
+    """Real time, the same flight (the one short real-time case: 24 s of flight, then the 20 s hold)."""
+    s, ending, truth, err = _fly(tmp_path, False, 24)
+    _story(s, ending, truth, err, tmp_path / "run")

@@ -6,7 +6,8 @@ the supervisor and, for the APPC controllers, issue 21's Simplex switch): its ou
 when it flew the whole run, the RMS position error over 10-30 s / 40-60 s. Every run is also checked for what the
 supervisor promises: every logged setpoint finite and within the [model] limits (4).
 
-Usage: python bench/stress.py [--frame paper|x500|sih|ardupilot-quad] [--stress NAME ...] [--controllers NAME ...] [--duration S] [--json FILE]
+Usage: python bench/stress.py [--frame paper|x500|sih|ardupilot-quad] [--stress NAME ...] [--controllers NAME ...]
+       [--supervisor off|on|both] [--duration S] [--json FILE] [--set KEY=VALUE ...]
 Runs one at a time (about 10 min for the whole matrix on the 2-core bench machine).
 """
 
@@ -87,16 +88,17 @@ def setpoints_sane(res) -> bool:
 
 
 def run_cell(stress: str, controller: str, supervised: bool, duration_s: float | None, frame: str = "paper",
-             simplex: bool | None = None) -> dict:
+             simplex: bool | None = None, extra: tuple[str, ...] = ()) -> dict:
     """One run of the matrix: its summary (a few keys) and the setpoint check. On the noiseless 1 kHz truth
     (``noise.profile=none``), as the matrix was made: the airframe files' realistic estimate is its own study
     (README "The real autopilot's estimate"). ``simplex`` (issue 21; None: as ``supervised``) turns the Simplex
-    switch on or off on its own."""
+    switch on or off on its own; ``extra``: more ``--set`` overrides, applied last."""
     _, sets, mission = STRESSES[stress]
     base = ROOT / FRAMES[frame]
     overrides = (["noise.profile=none"] + list(sets(load_config(base, ["noise.profile=none"])))
                  + [f"supervisor.enabled={'true' if supervised else 'false'}",
-                    f"simplex.enabled={'true' if (supervised if simplex is None else simplex) else 'false'}"])
+                    f"simplex.enabled={'true' if (supervised if simplex is None else simplex) else 'false'}"]
+                 + list(extra))
     cfg = load_config(base, overrides)
     res = run_simulation(cfg, controller, duration_s, progress=False,
                          mission=load_mission(mission) if mission else None)
@@ -121,8 +123,13 @@ def cell_text(r: dict) -> str:
         parts = ([f"safety {r['safety_s']:.1f} s"] if r.get("safety_s") else []) + (
             [f"{r['recoveries']} re-opens"] if r["recoveries"] else []) + ([] if r["tracked"] else ["off tolerance"])
         text = "degraded" + (f" ({', '.join(parts)})" if parts else "")
+        if r["max_position_error_m"] is not None:
+            text += f", max {r['max_position_error_m']:.2f} m"
     else:
         text = str(o)
+    sw = r.get("safety_switches") or []
+    if sw:
+        text += f"; {len(sw)} switch{'es' if len(sw) > 1 else ''} from {sw[0]['at_s']:.1f} s ({sw[0]['reasons'][0]})"
     rms = r["rms_position_m"]
     if o != "lost" and rms.get("40-60") is not None:
         text += f", {rms['10-30']:.3f} / {rms['40-60']:.3f}"
@@ -159,6 +166,8 @@ def main(argv=None) -> int:
     ap.add_argument("--supervisor", choices=("off", "on", "both"), default="both")
     ap.add_argument("--duration", type=float, metavar="S", help="simulated seconds (default: the mission's, 60)")
     ap.add_argument("--json", default=str(ROOT / "runs" / "stress.json"), help="where to write every run's figures")
+    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                    help="one more config override for every cell, applied last (repeatable)")
     args = ap.parse_args(argv)
     args.stress = args.stress or (list(STRESSES) if args.frame == "paper" else FRAME_STRESSES)
     sups = {"off": (False,), "on": (True,), "both": (False, True)}[args.supervisor]
@@ -166,7 +175,7 @@ def main(argv=None) -> int:
     for st in args.stress:
         for c in args.controllers:
             for sup in sups:
-                rows.append(run_cell(st, c, sup, args.duration, args.frame))
+                rows.append(run_cell(st, c, sup, args.duration, args.frame, extra=tuple(args.sets)))
                 print(f"{args.frame} {st:16s} {c:10s} supervisor {'on ' if sup else 'off'}: {cell_text(rows[-1])}",
                       file=sys.stderr, flush=True)
     wall, load1 = time.perf_counter() - t0, os.getloadavg()

@@ -74,7 +74,7 @@ def flight_checks(cfg) -> list[tuple[bool, str]]:
                    "and effort_fraction >= 0"))
     sx = cfg.simplex
     checks += [
-        (sx.safety_controller == "px4-pos", "[simplex] safety_controller must be \"px4-pos\""),
+        (sx.safety_controller in ("px4-pos", "ft-do"), "[simplex] safety_controller must be \"px4-pos\" or \"ft-do\""),
         (sx.horizon_s >= 0 and sx.duty_window_s > 0 and 0 < sx.min_margin < 1 and 0 < sx.max_saturation_duty <= 1,
          "[simplex] needs horizon_s >= 0, duty_window_s > 0, 0 < min_margin < 1, 0 < max_saturation_duty <= 1"),
         (0 < sx.back_tilt_rad < sx.max_tilt_rad < np.pi and 0 < sx.back_tilt_rate_rad_s < sx.max_tilt_rate_rad_s

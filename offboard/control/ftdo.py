@@ -258,6 +258,13 @@ class FiniteTimeDOController:
         self._dt = self._phi_dt = self.dt_s  # the step of this update (s), and the one phi_td was made for
         self.phi_td = reference_differentiator_matrix(self.w, self.dt_s)
 
+    def take_over(self, t_s: float, state: VehicleState, ref: Reference, thrust_N: float) -> None:
+        """Start as the Simplex safety controller (``simplex.py``; OURS): a :meth:`reset`; the observers then start
+        at the measurement (z1 = y, z2 = z3 = 0) and the reference differentiator at the reference, on the first
+        step, as at t = 0. Not bumpless: the first step is the law's own answer to the state (its disturbance
+        estimate converges in finite time, (66)-(67))."""
+        self.reset()
+
     def internals(self) -> Internals:
         """Every internal, current (this controller copies them on every step)."""
         return self.out.internals

@@ -31,7 +31,9 @@ def make_controller(name: str, cfg: Config, dt_s: float | None = None) -> Contro
             sx = cfg.simplex
             gains = PX4PosParams(xy_p=sx.safety_xy_p, z_p=sx.safety_z_p, xy_vel_p=sx.safety_xy_vel_p,
                                  xy_vel_i=sx.safety_xy_vel_i, z_vel_i=sx.safety_z_vel_i)
-            ctrl = SimplexController(cfg, ctrl, PX4PositionController(cfg, dt_s, gains), dt_s)
+            safety = (FiniteTimeDOController(cfg, dt_s) if sx.safety_controller == "ft-do"
+                      else PX4PositionController(cfg, dt_s, gains))
+            ctrl = SimplexController(cfg, ctrl, safety, dt_s)
         return ctrl
     if name == "ft-do":
         return FiniteTimeDOController(cfg, dt_s)

@@ -332,6 +332,20 @@ def _service_options(args):
         mission=args.mission, accept_commands=args.accept_commands, no_tlog=args.no_tlog)
 
 
+def _simplex_figure(run_dir: Path) -> None:
+    """After a flight: the Simplex switch's figure into the run folder (figures/simplex_switch.png) when there was a
+    switch; a figure never fails a flight that has already been written."""
+    try:
+        from .report import simplex_story
+
+        path = simplex_story(run_dir)
+    except Exception as exc:  # noqa: BLE001
+        print(f"[offboard] simplex: no figure ({exc})", file=sys.stderr)
+        return
+    if path is not None:
+        print(f"[offboard] simplex: figure {path}", file=sys.stderr)
+
+
 def main(argv: list[str] | None = None) -> int:
     from .config import ConfigError, load_config
     from .mission import MissionError
@@ -386,7 +400,7 @@ def main(argv: list[str] | None = None) -> int:
             return watch_command(args)
         from .service import run_service
 
-        return run_service(_service_options(args))
+        return run_service(_service_options(args), after=_simplex_figure)
     except (ConfigError, MissionError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -328,18 +328,12 @@ class ServiceRun:
         return code
 
     def _tell_switches(self, summary: dict) -> None:
-        """Each Simplex switch on the console, and its figure into the run folder (figures/simplex_switch.png)."""
+        """Each Simplex switch on the console (``__main__`` then draws its figure into the run folder)."""
         switches = summary.get("safety_switches") or []
         name = summary.get("controller", "the controller")
         for sw in switches:
             back = "" if sw.get("back_at_s") is None else f", back to {name} at {sw['back_at_s']:.3f} s"
             self.console.say(f"simplex: px4-pos took over at {sw['at_s']:.3f} s ({', '.join(sw['reasons'])}){back}")
-        if switches:
-            try:
-                from ..report import simplex_story
-                self.console.say(f"simplex: figure {simplex_story(self.out_dir)}")
-            except Exception as exc:  # noqa: BLE001 (a figure never fails a flight that has already been written)
-                self.console.say(f"simplex: no figure ({exc})")
 
     def _supervision(self):
         """The supervisor's report, or, when the follow guard handed the vehicle over, that hand-over (the run's
@@ -407,8 +401,9 @@ def rss_mb() -> float | None:
         return None
 
 
-def run_service(opts: ServiceOptions) -> int:
-    """The whole service; returns the exit code (0 flown to the end, 1 stopped early, 2 could not fly)."""
+def run_service(opts: ServiceOptions, after=None) -> int:
+    """The whole service; returns the exit code (0 flown to the end, 1 stopped early, 2 could not fly). ``after``
+    (a callable, or None) is given the run folder once it is written (``__main__`` draws the Simplex figure)."""
     problem = opts.problem()
     key_file = opts.key_file if problem is None else None
     if key_file is not None:
@@ -444,6 +439,8 @@ def run_service(opts: ServiceOptions) -> int:
     code = run.write_folder(code, reason, completed)
     if created and run.flight_recorded == 0:
         _remove_unflown(out_dir, keep_tlog=code == 2)
+    elif after is not None and run.flight_recorded:
+        after(out_dir)
     return code
 
 

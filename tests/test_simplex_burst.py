@@ -7,6 +7,7 @@ where simbridge's truth and its flown hold judge the flight. Real processes, loo
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -59,11 +60,25 @@ def _fly(tmp_path, lockstep: bool, duration_s: float, output: str = "torque") ->
         "--out", tmp_path / "run", f"--sim-args=--truth {truth}"] + [a for kv in sets for a in ("--set", kv)])
     with Proc("offboard", args, tmp_path, "service", timeout_s=600) as svc:
         code = svc.wait()
+    if not lockstep:
+        _real_time_or_skip(svc.stderr)
     assert code == 0, svc.stderr[-3000:]
     run = tmp_path / "run"
     s = json.loads((run / "summary.json").read_text())
     ending = json.loads((run / "ending.json").read_text())
     return s, ending, np.loadtxt(truth, delimiter=",", skiprows=1, ndmin=2), svc.stderr
+
+
+REAL_TIME_FLOOR_HZ = 200.0  # below this the 1 kHz controller was not flown in real time (measured pass: 241-420 Hz)
+
+
+def _real_time_or_skip(err: str) -> None:
+    """Skip (not pass) a real-time flight the machine could not give real time: the service says how many states it
+    stepped in each 5 s when it falls behind. Measured on the loaded 2-core machine: 44-52 Hz at a 1-min load of 31,
+    where the flight tips at start-up or is handed over at 10.7 s, before any burst: no verdict on the switch."""
+    rates = [float(m) for m in re.findall(r"in the last 5 s \(([0-9.]+) Hz\)", err)]
+    if rates and min(rates) < REAL_TIME_FLOOR_HZ:
+        pytest.skip(f"the flight loop stepped at {min(rates):.0f} Hz (< {REAL_TIME_FLOOR_HZ:.0f}): no real time here")
 
 
 def _true_error(truth: np.ndarray, t0_s: float, t1_s: float) -> float:

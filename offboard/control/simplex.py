@@ -9,7 +9,7 @@ controller is known to recover from. Here:
 
 * **high-performance controller**: SSNN-APPC or its ablations (rbf, none);
 * **safety controller**: ``px4-pos`` (``px4_pos.py``: PX4's stock cascade, flown on every airframe the project
-  knows), started **bumpless** (:meth:`~offboard.control.px4_pos.PX4PositionController.take_over`: its velocity
+  knows; or ``ft-do`` with ``[simplex] safety_controller``, whose take-over is a plain reset), started **bumpless** (:meth:`~offboard.control.px4_pos.PX4PositionController.take_over`: its velocity
   integral set so that its first acceleration setpoint is the one the APPC's last thrust gave along the measured
   attitude, its derivative from the measured velocity);
 * **decision module**: :func:`recoverability` (pure arithmetic on one step) and :class:`SimplexController` (the
@@ -32,8 +32,11 @@ The recoverability test (any one reason switches), on the APPC's step:
 
 Hysteresis and dwell: the safety controller flies at least ``min_dwell_s``; the vehicle goes back to the APPC only
 after its error, tilt and tilt rate have sat below the ``back_*`` thresholds (each below its switching threshold:
-the hysteresis) for ``back_hold_s`` without a break. At the switch back the APPC's command filters restart and its
-envelopes re-open around the error (:meth:`~offboard.control.cascade.SSNNAPPC.resume`); its networks keep what they
+the hysteresis) for ``back_hold_s`` without a break. At the switch back the APPC is re-initialised from the flown
+state (:meth:`~offboard.control.cascade.SSNNAPPC.resume`): its command filters start at the vehicle's velocity,
+attitude and rates, its position envelopes re-open around the measured error, and its attitude envelopes restart
+from at least ``back_attitude_rho_rad`` (the safety controller's attitude error is against its own desired attitude,
+which is not the APPC's: sized on it, the APPC broke its attitude envelope at once); its networks keep what they
 learned. The APPC does not run while the safety controller flies.
 
 Hand-over to the autopilot stays the supervisor's (``offboard.supervisor``): with the Simplex its hard limits are

@@ -17,9 +17,8 @@ from typing import Callable
 import numpy as np
 
 from .config import Config
-from .control.cascade import SSNNAPPC
-from .control.estimator import FastStepFrontEnd, KalmanFrontEnd
-from .control.registry import make_controller
+from .control.estimator import FastStepFrontEnd
+from .control.registry import make_controller, with_fast_step
 from .control.types import Reference, VehicleState
 from .model.noise import MeasurementNoise, StateSchedule
 from .model.plant import PlantParams, QuadrotorPlant
@@ -37,22 +36,13 @@ __all__ = ["run_simulation", "SimulationResult", "LOG_COLUMNS", "Progress", "fas
 
 
 def fast_step_front_end(ctrl, cfg: Config, kind: int = TORQUE_INPUTS):
-    """``ctrl`` behind :class:`~offboard.control.estimator.FastStepFrontEnd` when ``[estimator] fast_step_hz`` or
-    ``delay_s`` asks for it (the APPC family only: px4-pos and ft-do fly the estimate as it comes), else ``ctrl``.
-    ``kind``: the predictor's input model (torque output offline; ATTITUDE_INPUTS where the autopilot closes the
-    attitude loop)."""
+    """``ctrl`` behind the fast-step front end when ``[estimator]`` asks for it
+    (:func:`offboard.control.registry.with_fast_step`), the predictor of input model ``kind`` (torque output
+    offline; ATTITUDE_INPUTS where the autopilot closes the attitude loop) on ``[model]``."""
     e = cfg.estimator
     if not (e.fast_step_hz > 0 or e.delay_s > 0):
         return ctrl
-    inner, kf = ctrl, None
-    if isinstance(ctrl, KalmanFrontEnd):
-        inner, kf = ctrl.inner, ctrl.kf
-    if not isinstance(inner, SSNNAPPC):
-        return ctrl
-    m = cfg.model
-    return FastStepFrontEnd(inner, StatePredictorKernel(PlantParams.from_model(m), kind), e.delay_s, kf,
-                            m.mass_kg, m.gravity_m_s2, m.drag_position_K_N_s_m, e.blend_s,
-                            m.motor_time_constant_s, 1.0 / e.fast_step_hz if e.fast_step_hz > 0 else 0.0)
+    return with_fast_step(ctrl, cfg, StatePredictorKernel(PlantParams.from_model(cfg.model), kind))
 
 
 class Progress:

@@ -146,6 +146,11 @@ def build_parser() -> argparse.ArgumentParser:
                           "LOCAL_POSITION_NED at once; time_boot_ms is sim time. Otherwise real time at 1 kHz")
     tim.add_argument("--lockstep-period-ms", type=float, default=1.0, metavar="MS",
                      help="sim time per setpoint in lockstep (default 1 ms = one plant step)")
+    tim.add_argument("--lockstep-fast-step", action="store_true",
+                     help="with [noise] state_rate_hz: each setpoint buys --lockstep-period-ms (the controller's own "
+                          "fast step) and the estimate comes on its schedule inside it; every answer carries "
+                          "SYSTEM_TIME, and ATTITUDE + LOCAL_POSITION_NED only when an estimate fell due (default: "
+                          "each setpoint buys the gap to the next estimate)")
     tim.add_argument("--rate", type=_key_value, action="append", default=[], metavar="NAME=HZ",
                      help="stream rate override in Hz (repeatable; names below)")
     tim.add_argument("--duration", type=float, default=None, metavar="S",
@@ -272,6 +277,7 @@ def options_from_args(args: argparse.Namespace) -> BridgeOptions:
         push=args.push,
         initial_position_m=tuple(args.initial_position) if args.initial_position else None,
         initial_yaw_rad=args.initial_yaw, lockstep=args.lockstep, lockstep_period_s=args.lockstep_period_ms / 1000.0,
+        lockstep_fast_step=args.lockstep_fast_step,
         rates_hz=dict(args.rate), params=dict(args.param), loss=args.loss, delay_ms=args.delay_ms,
         duplicate=args.duplicate, seed=args.seed,
         signing_key=key,

@@ -85,6 +85,9 @@ class SimBridge:
         # rate and jitter, offboard.model.noise.StateSchedule), as the offline loop flies it; else lockstep_period_s
         self.schedule = StateSchedule(self.cfg.noise, self.vehicle.dt_s) if self.cfg.noise.state_rate_hz > 0 \
             else None
+        # --lockstep-fast-step: a setpoint buys period_steps, the estimate falls due on the schedule inside them
+        self.fast_step = bool(options.lockstep_fast_step and self.schedule is not None)
+        self._next_estimate_step = 0
         self.truth = [] if options.truth_path is not None else None  # --truth rows (TRUTH_EVERY_STEPS)
         # the window after a hand-over (issue 21): off with after_handover_s = 0
         self.hold_watch = HoldWatch(options.after_handover_s, options.hover_radius_m, path=options.ending_path,
@@ -238,6 +241,9 @@ class SimBridge:
         """The period a lockstep setpoint buys (``period_steps`` plant steps, or the [noise] schedule's next gap),
         then its answer: what the steps
         queued, then ATTITUDE and LOCAL_POSITION_NED, packed from their fields alone, in one datagram."""
+        if self.fast_step:
+            self._lockstep_fast_period()
+            return
         step = self.step
         n = self.period_steps if self.schedule is None else self.schedule.next_gap_steps()
         for _ in range(n):
@@ -248,6 +254,28 @@ class SimBridge:
             ap.outbox = []
         attitude, position = ap.fields_state()
         self.link.send_state(box, attitude, position)
+        if ap.outbox:
+            self.flush()
+
+    def _lockstep_fast_period(self) -> None:
+        """--lockstep-fast-step: ``period_steps`` plant steps; an estimate that falls due after one of them (the
+        schedule's gaps, as offline) is taken there, stamped with its time; the answer is SYSTEM_TIME (the clock: a
+        controller step is due) and, if an estimate fell due, that estimate's ATTITUDE and LOCAL_POSITION_NED (the
+        newest, if the stream is faster than the step)."""
+        step, v, ap = self.step, self.vehicle, self.autopilot
+        estimate = None
+        for _ in range(self.period_steps):
+            step(LOCKSTEP_EXCLUDED)
+            if v.steps >= self._next_estimate_step:
+                estimate = ap.fields_state()
+                self._next_estimate_step = v.steps + self.schedule.next_gap_steps()
+        box = ap.outbox
+        ap.outbox = []
+        box.append(ap.build("SYSTEM_TIME"))
+        if estimate is None:
+            self.link.send_many(box)
+        else:
+            self.link.send_state(box, *estimate)
         if ap.outbox:
             self.flush()
 

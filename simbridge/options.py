@@ -114,6 +114,11 @@ class BridgeOptions:
     # OURS: one control period per setpoint in lockstep. 1 ms = the plant step and the paper's controller period,
     # so a service stepping once per state message runs at the paper's 1 kHz.
     lockstep_period_s: float = 0.001
+    # with [noise] state_rate_hz: each setpoint buys lockstep_period_s (the controller's own fast step), the estimate
+    # comes on its own schedule inside it, and every answer carries SYSTEM_TIME (the clock) and the state frame only
+    # when an estimate fell due (--lockstep-fast-step; the service's [estimator] fast_step_hz). False: each setpoint
+    # buys the gap to the next estimate
+    lockstep_fast_step: bool = False
     rates_hz: dict = field(default_factory=dict)  # overrides of DEFAULT_RATES_HZ[personality]
     params: dict = field(default_factory=dict)  # overrides of DEFAULT_PARAMS[personality] values
     loss: float = 0.0

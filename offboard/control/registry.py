@@ -7,9 +7,30 @@ import numpy as np
 from ..config import Config
 from .types import Controller, Reference, VehicleState
 
-__all__ = ["CONTROLLERS", "make_controller", "warm_up"]
+__all__ = ["CONTROLLERS", "make_controller", "warm_up", "with_fast_step"]
 
 CONTROLLERS = ("ssnn-appc", "rbf", "none", "ft-do", "px4-pos")
+
+
+def with_fast_step(ctrl, cfg: Config, predict):
+    """``ctrl`` behind :class:`~offboard.control.estimator.FastStepFrontEnd` when ``[estimator] fast_step_hz`` or
+    ``delay_s`` asks for it (the APPC family only: px4-pos and ft-do fly the estimate as it comes), else ``ctrl``.
+    ``predict``: the state predictor (:class:`offboard.model.predict.StatePredictorKernel` of the loop's input
+    model; injected: this package does no modelling of its own). The offline loop and the service build it alike."""
+    from .cascade import SSNNAPPC
+    from .estimator import FastStepFrontEnd, KalmanFrontEnd
+
+    e = cfg.estimator
+    if not (e.fast_step_hz > 0 or e.delay_s > 0):
+        return ctrl
+    inner, kf = ctrl, None
+    if isinstance(ctrl, KalmanFrontEnd):
+        inner, kf = ctrl.inner, ctrl.kf
+    if not isinstance(inner, SSNNAPPC):
+        return ctrl
+    m = cfg.model
+    return FastStepFrontEnd(inner, predict, e.delay_s, kf, m.mass_kg, m.gravity_m_s2, m.drag_position_K_N_s_m,
+                            e.blend_s, m.motor_time_constant_s, 1.0 / e.fast_step_hz if e.fast_step_hz > 0 else 0.0)
 
 
 def make_controller(name: str, cfg: Config, dt_s: float | None = None) -> Controller:

@@ -118,6 +118,11 @@ class StateDecoder:
     rejected: int = 0
     skipped: int = 0
     landed_state: int = 0  # EXTENDED_SYS_STATE, believed (0 = unknown, 1 = on ground, 2 = in air, ...)
+    # lockstep at the controller's own fast step (simbridge --lockstep-fast-step): every answer carries SYSTEM_TIME,
+    # the clock a step is due at, and the state frame only when a new estimate came; fresh = a newer clock
+    fast_step: bool = False
+    tick_ms: int = -1  # the newest SYSTEM_TIME time_boot_ms
+    ticked_ms: int = -1  # the clock of the last state taken
     _landed_said: int = 0
     _landed_count: int = 0
     _in_air_said_s: float = -1e18  # when a report last said IN_AIR (clock())
@@ -181,9 +186,26 @@ class StateDecoder:
         """Both messages have been heard."""
         return self.att_ms >= 0 and self.pos_ms >= 0
 
+    def tick(self, time_ms: int) -> None:
+        """SYSTEM_TIME's time_boot_ms (the fast step's clock); an older one changes nothing."""
+        if time_ms > self.tick_ms:
+            self.tick_ms = time_ms
+
+    @property
+    def new_estimate(self) -> bool:
+        """A complete state newer than the last one taken (lockstep: both messages of one time stamp)."""
+        return self.has_state and self.att_ms == self.pos_ms and self.att_ms > self.stepped_ms
+
+    @property
+    def clock_ms(self) -> int:
+        """The time a step is due at: SYSTEM_TIME's at the fast step, else the newest ATTITUDE's."""
+        return self.tick_ms if self.fast_step else self.att_ms
+
     def fresh(self, lockstep: bool) -> bool:
         if not self.has_state:
             return False
+        if lockstep and self.fast_step:
+            return self.tick_ms > self.ticked_ms
         if lockstep:
             return self.att_ms == self.pos_ms and self.att_ms > self.stepped_ms
         return self.att_ms > self.stepped_ms
@@ -198,4 +220,5 @@ class StateDecoder:
         frames.mavlink_state_to_paper(self.att, self.pos, out.position_m, out.velocity_m_s, out.euler_rad,
                                       out.euler_rate_rad_s)
         self.stepped_ms = self.att_ms
+        self.ticked_ms = self.tick_ms
         return self.att_ms

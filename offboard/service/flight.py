@@ -117,6 +117,7 @@ class FlightLoop:
         self.rejoins: list[dict] = []  # one per re-entry: when, from where, what the re-join was
         self.follow = FollowGuard(session.cfg.follow, session.encoder.mode)  # does the vehicle follow? (issue 23)
         self.deadline_misses = 0
+        self._estimate_t: float | None = None  # the fast step: the new estimate's reference time (None: none came)
         self.rate_warnings = 0
         self._monitor_s = 0.0
         self._seen: dict = {}  # counters at the last look (the monitor reports what changed)
@@ -140,6 +141,7 @@ class FlightLoop:
         self._seen = self._counts()
         self.source = self._start_mission(self.mission)
         s.decoder.stepped_ms = s.decoder.att_ms - 1  # step first on the state at offboard entry (lockstep waits)
+        s.decoder.ticked_ms = s.decoder.tick_ms - 1
         s.decoder.skipped = 0  # (counted in flight only)
         self.latency.estimator.restart_stats()  # (the delay's mean and largest: the flight's)
         try:
@@ -152,10 +154,15 @@ class FlightLoop:
                 if not fresh:
                     self._resend_if_stalled()
                     continue
-                t = (s.decoder.att_ms - self.t0_ms) / 1000.0
+                t = (s.decoder.clock_ms - self.t0_ms) / 1000.0
                 if t - self.mission_delay_s > self.duration_s - 0.5 * s.period_s or self._mission_over(t):
                     break
-                self._step(s.take_state(), t)
+                new = s.decoder.new_estimate
+                ms = s.take_state()
+                if s.fast_step:  # the estimate's own time, if one came; the step's is the clock's
+                    self._estimate_t = (ms - self.t0_ms) / 1000.0 if new else None
+                    ms = s.decoder.tick_ms
+                self._step(ms, t)
                 if not s.lockstep:  # (in lockstep the delay estimator never asks: no TIMESYNC, latency.py)
                     s.request_timesync()
                 if self.commands is not None and not self.commands.queue.empty():
@@ -226,7 +233,7 @@ class FlightLoop:
         st_c, ref_c = st, ref
         if h > 0.0:
             st_c, ref_c = lat.state, self.source.sample(t + h, self.ref_ahead)
-        out = self.ctrl.update(t + h - self.ctrl_t0_s, st_c, ref_c)
+        out = self._control(t + h - self.ctrl_t0_s, st_c, ref_c)
         if self.supervisor is not None and self._handed_over(t, st, ref, out, t_c0):
             return
         if self.follow.active and self._not_followed(t, st, ref, out, t_c0):
@@ -252,6 +259,19 @@ class FlightLoop:
         if self.progress and self.recorder.n % PROGRESS_EVERY == 0:
             print(f"[offboard] t={t:6.2f}s / {min(self.duration_s, self.source.end_time_s):.1f}s  "
                   f"wall={self.wall_s:5.1f}s", file=sys.stderr, flush=True)  # (the mission's end, if sooner)
+
+    def _control(self, t_c: float, st, ref: Reference):
+        """The controller's step at its time ``t_c`` on ``st``; at the fast step (lockstep, [estimator]
+        fast_step_hz), a new estimate is taken first at its own time, and the step is on the state the front end
+        predicts for ``t_c`` (as the offline loop does); before any good estimate, on ``st`` itself."""
+        ctrl = self.ctrl
+        if self.session.fast_step and hasattr(ctrl, "predict_step"):
+            if self._estimate_t is not None:
+                ctrl.measure(self._estimate_t - self.ctrl_t0_s, st)
+            out = ctrl.predict_step(t_c, ref)
+            if out is not None:
+                return out
+        return ctrl.update(t_c, st, ref)
 
     def _ahead_error(self, st, ahead, ref: Reference, ref_ahead: Reference) -> np.ndarray:
         """What the recorder takes out of the controller's errors (its ``sensor_error``) so that the metrics are the

@@ -32,11 +32,13 @@ from dataclasses import replace
 from pathlib import Path
 
 from ..config import Config, config_to_dict, load_config
-from ..control.registry import make_controller, warm_up
+from ..control.registry import make_controller, warm_up, with_fast_step
 from ..mavlink.signing import key_file_warning, load_signing_key
 from ..paths import new_run_dir
 from ..mission import Mission, load_mission, start_mission
 from ..model.noise import StateSchedule
+from ..model.plant import PlantParams
+from ..model.predict import ATTITUDE_INPUTS, TORQUE_INPUTS, StatePredictorKernel
 from ..recorder import FlightRecorder
 from ..supervisor import Supervisor
 from ..supervisor import warm_up as warm_up_supervisor
@@ -87,6 +89,12 @@ class ServiceRun:
     def __init__(self, opts: ServiceOptions, cfg: Config, out_dir: Path):
         self.opts, self.cfg, self.out_dir = opts, cfg, out_dir
         self.period_s = 1.0 / opts.control_rate_hz if opts.control_rate_hz else cfg.scenario.dt_s
+        # [estimator] fast_step_hz in lockstep on a [noise] stream: the controller steps on its own grid, a setpoint
+        # buying one fast step, the estimate coming on its schedule (simbridge --lockstep-fast-step); real time
+        # steps per state (no timer of its own)
+        e, n = cfg.estimator, cfg.noise
+        self.fast_step = bool(opts.lockstep and e.fast_step_hz > 0 and n.enabled and n.state_rate_hz > 0)
+        self.exchange_s = 1.0 / e.fast_step_hz if self.fast_step else self.period_s  # what a setpoint buys
         self.duration_s = opts.duration_s if opts.duration_s is not None else cfg.scenario.duration_s
         self.console = Console(opts.quiet)
         self.mission_arg = opts.mission or cfg.scenario.mission
@@ -134,6 +142,12 @@ class ServiceRun:
                          "cache) ...")
         o, cfg = self.opts, self.cfg
         ctrl = make_controller(o.controller, cfg, self.period_s)
+        if o.lockstep or cfg.estimator.fast_step_hz == 0:  # (real time: no own step grid; say so below)
+            kind = TORQUE_INPUTS if o.output == "torque" else ATTITUDE_INPUTS
+            ctrl = with_fast_step(ctrl, cfg, StatePredictorKernel(PlantParams.from_model(cfg.model), kind))
+        elif cfg.estimator.fast_step_hz > 0:
+            self.console.say("[estimator] fast_step_hz is flown in lockstep only: in real time the controller "
+                             "steps on each state")
         warm_up(ctrl)
         latency = LatencyCompensator(cfg, OutputMode(o.output), o.lockstep)
         if latency.enabled:
@@ -154,7 +168,8 @@ class ServiceRun:
         o = self.opts  # (the port may have moved)
         sim = None
         if o.sim:
-            sim = SimProcess.for_service(o, self.period_s, ending=self.out_dir / "ending.json")
+            sim = SimProcess.for_service(o, self.exchange_s, ending=self.out_dir / "ending.json",
+                                         fast_step=self.fast_step)
             say("starting the built-in vehicle: " + sim.describe())
             stack.enter_context(sim)
         ctrl = self._prepare_controller()
@@ -171,12 +186,13 @@ class ServiceRun:
         say(f"found vehicle sysid {info.sysid} compid {info.compid}: {info.autopilot}, mode "
             f"{dialect.mode_name(info.custom_mode)}, {'armed' if info.armed else 'disarmed'}")
         encoder = SetpointEncoder(OutputMode(o.output), cfg.model, cfg.setpoint)
-        s = self.session = Session(link, dialect, cfg, encoder, self.console, self.stop, o.lockstep, self.period_s)
+        s = self.session = Session(link, dialect, cfg, encoder, self.console, self.stop, o.lockstep, self.exchange_s,
+                                   fast_step=self.fast_step)
         if o.lockstep:  # the vehicle's clock moves by what our setpoints buy (plausibility: no state from the future)
             # (with a [noise] state rate, simbridge gives each setpoint the gap to its next estimate: up to this)
             bought = StateSchedule(cfg.noise, cfg.scenario.dt_s).longest_gap_s() if cfg.noise.state_rate_hz > 0 \
-                else self.period_s
-            s.decoder.check.pace(lambda: link.setpoints_framed, max(self.period_s, bought))
+                and not self.fast_step else self.exchange_s
+            s.decoder.check.pace(lambda: link.setpoints_framed, max(self.exchange_s, bought))
         telemetry = self._open_telemetry(stack, info.sysid) if not o.no_zenoh else None
         stack.callback(self._leave)
         # controller.csv at the stated rate of vehicle time (log_decimation plant steps: 100 Hz), not per loop step

@@ -66,7 +66,7 @@ class Session:
     """
 
     def __init__(self, link: MavLink, dialect: "AutopilotDialect", cfg: Config, encoder: SetpointEncoder,
-                 console: Console, stop: Callable[[], bool], lockstep: bool, period_s: float):
+                 console: Console, stop: Callable[[], bool], lockstep: bool, period_s: float, fast_step: bool = False):
         self.link = link
         self.info: VehicleInfo = link.target
         self.dialect = dialect
@@ -77,6 +77,8 @@ class Session:
         self.lockstep = lockstep
         self.period_s = period_s
         self.decoder = StateDecoder(max_step_ms=max(250.0, 3000.0 * period_s))
+        # lockstep at the controller's own fast step: a step per SYSTEM_TIME, an estimate when one came (decoder)
+        self.fast_step = self.decoder.fast_step = bool(fast_step and lockstep)
         self.watchdog = Watchdog(self.info.sysid, cfg.service)
         self.state = VehicleState()  # the last state taken, paper frame
         self.setpoints_sent = 0
@@ -127,6 +129,8 @@ class Session:
             self.say(f"vehicle says: {msg.text}")
         elif t == "TIMESYNC":
             self._on_timesync(msg)
+        elif t == "SYSTEM_TIME" and self.fast_step:
+            self.decoder.tick(msg.time_boot_ms)
 
     def _on_timesync(self, msg) -> None:
         """An answer to our TIMESYNC request (the delay estimator's), or the vehicle's own request: answered as

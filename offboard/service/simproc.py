@@ -54,16 +54,19 @@ class SimProcess:
         self.ready = False
 
     @classmethod
-    def for_service(cls, opts, period_s: float, ending: Path | None = None) -> "SimProcess":
+    def for_service(cls, opts, period_s: float, ending: Path | None = None, fast_step: bool = False) -> "SimProcess":
         """The sim the options ask for: same port, config (with the same --set overrides) and key, lockstep at the
         control period; ``ending``: where it writes how the flight ended after a hand-over (its ``--ending``, issue
-        21: the run folder's ``ending.json``), unless ``--sim-args`` names one."""
+        21: the run folder's ``ending.json``), unless ``--sim-args`` names one; ``fast_step``: a setpoint buys
+        ``period_s`` whatever the [noise] stream (simbridge ``--lockstep-fast-step``)."""
         o = opts
         args = ["--udp", str(o.udp_port), "--config", str(o.config), "--personality", o.sim_personality]
         for text in o.overrides:
             args += ["--set", text]
         if o.lockstep:
             args += ["--lockstep", "--lockstep-period-ms", f"{period_s * 1000:g}"]
+            if fast_step:  # the controller's own fast step: the estimate comes on its schedule inside it
+                args += ["--lockstep-fast-step"]
         if o.signing_key:
             args += ["--signing-key", str(o.signing_key)]
         if o.signing_passphrase:

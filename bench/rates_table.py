@@ -3,6 +3,7 @@ estimate, px4-pos and ft-do beside it) and realistic-rates-fast.toml (the cascad
 predictor between estimates), one row per state rate x jitter x controller.
 
     python bench/rates_table.py [--wide] runs/sweep-realistic-rates runs/sweep-realistic-rates-fast
+    python bench/rates_table.py [--wide] runs/sweep-realistic-rates runs/sweep-realistic-rates-map  # 5 seeds
 
 Judged on the true flight (offline); a run not tracked counts in "tracked" and not in the medians.
 """
@@ -55,7 +56,9 @@ def main(argv=None) -> int:
     folders = [Path(a) for a in args if a != "--wide"]
     cells = {}
     for f in folders:
-        cells.update(rows_of(f, f" (fast step {f.name.split('-fast')[1] or '500'} Hz)" if "-fast" in f.name else ""))
+        label = f" (fast step {f.name.split('-fast')[1] or '500'} Hz)" if "-fast" in f.name else \
+            " (fast step 500 Hz, q 3)" if f.name.endswith("-map") else ""
+        cells.update(rows_of(f, label))
     if as_wide:
         wide(cells)
         return 0

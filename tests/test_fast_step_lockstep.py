@@ -5,9 +5,11 @@ estimate only when one came."""
 
 from __future__ import annotations
 
+import json
 import os
 
 import numpy as np
+import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -16,6 +18,7 @@ from offboard.paths import CONFIG_DIR  # noqa: E402
 from offboard.service.decoder import StateDecoder  # noqa: E402
 from simbridge.bridge import SimBridge  # noqa: E402
 from simbridge.options import BridgeOptions  # noqa: E402
+from service_procs import Proc, free_port  # noqa: E402
 
 
 def _bridge(rate_hz: float, jitter: float, period_s: float) -> SimBridge:
@@ -92,3 +95,31 @@ def test_the_decoder_steps_on_each_new_clock_and_takes_an_estimate_only_when_one
     d.tick(16)
     assert d.fresh(True) and d.new_estimate
     assert not StateDecoder().fast_step and StateDecoder().clock_ms == -1
+
+
+@pytest.mark.slow
+def test_the_service_flies_the_fast_step_in_lockstep_at_its_own_rate(tmp_path):
+    """`--sim --lockstep` with [estimator] fast_step_hz = 500 on a 50 Hz, 30 %-jitter estimate: simbridge is started
+    with --lockstep-fast-step, the service steps every 2 ms of vehicle time (not every estimate's 20 ms), and the
+    take-off tracks."""
+    args = ["--sim", "--lockstep", "--udp", free_port(), "--config", CONFIG_DIR / "airframes" / "x500.toml",
+            "--output", "torque", "--mission", "figure8", "--duration", "6", "--out", tmp_path / "run", "--no-zenoh",
+            "--set", "noise.state_rate_hz=50", "--set", "noise.jitter=0.3", "--set", "estimator.fast_step_hz=500",
+            "--set", "estimator.delay_s=0.005", "--set", "estimator.jerk_intensity=3",
+            "--set", "estimator.blend_s=[0.05, 0.0]", "--sim-args=--after-handover-s 0"]
+    with Proc("offboard", args, tmp_path, "service", timeout_s=600) as svc:
+        code = svc.wait()
+    err = svc.stderr
+    assert code == 0, err[-3000:]
+    assert "--lockstep-fast-step" in err and "--lockstep-period-ms 2" in err, err[:2000]
+    s = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert 5.9 < s["sim_s"] < 6.1 and not s["nonfinite"] and s["deadline_misses"] == 0
+    from offboard.report import load_run
+
+    cols, _ = load_run(tmp_path / "run")
+    t = np.asarray(cols["t_s"], dtype=float)
+    # the recorder logs every 10 ms of vehicle time; the flight's setpoints: one per 2 ms (plus preflight's)
+    assert s["setpoints_sent"] >= 0.95 * 6.0 * 500, s["setpoints_sent"]
+    assert np.all(np.isfinite(cols["thrust_N"])) and t[-1] > 5.8
+    e = np.hypot(np.asarray(cols["e_pos_x"], float), np.asarray(cols["e_pos_y"], float))
+    assert np.max(e[t > 3.0]) < 0.3, "the take-off and the first metres of figure8 track"

@@ -33,7 +33,7 @@ from .config_schema import (CENTRE_LAYOUTS, DISTURBANCE_KINDS, FTDO_OBSERVER_FOR
                             ControllerGains, DisturbanceConfig, EnvelopeConfig, FilterConfig, FTDOConfig,
                             LimitsConfig, ModelParams, NoiseConfig, EstimatorConfig, OutcomeConfig, ReadingsConfig, ScenarioParams,
                             ServiceConfig, SimbridgeConfig, SSNNConfig, Vec)
-from .config_guards import FollowConfig, SetpointConfig, SimplexConfig, SupervisorConfig  # noqa: F401
+from .config_guards import FollowConfig, SetpointConfig, SimplexConfig, SupervisorConfig, TuningConfig  # noqa: F401
 from .config_checks import flight_checks, gain_checks, range_checks
 from .config_schema import NOISE_PROFILES
 from .config_schema import frozen_vec as _vec
@@ -60,6 +60,7 @@ __all__ = [
     "SimplexConfig",
     "SimbridgeConfig",
     "SetpointConfig",
+    "TuningConfig",
     "Config",
     "load_config",
     "config_from_dict",
@@ -105,6 +106,7 @@ class Config:
     simplex: SimplexConfig = SimplexConfig()
     simbridge: SimbridgeConfig = SimbridgeConfig()
     setpoint: SetpointConfig = SetpointConfig()
+    tuning: TuningConfig = TuningConfig()
     source: str = "<dict>"
     plant_keys: tuple[str, ...] = ()
     overrides: tuple[str, ...] = ()
@@ -136,9 +138,10 @@ _SECTIONS: dict[str, type] = {
     "simplex": SimplexConfig,
     "simbridge": SimbridgeConfig,
     "setpoint": SetpointConfig,
+    "tuning": TuningConfig,
 }
 _OPTIONAL_SECTIONS = {"service", "plant", "disturbance", "noise", "estimator", "readings", "outcome", "airframe", "limits",
-                      "supervisor", "follow", "simplex", "simbridge", "setpoint"}
+                      "supervisor", "follow", "simplex", "simbridge", "setpoint", "tuning"}
 # keys that moved: (section, key) -> where they are now
 _MOVED = {("scenario", "disturbance"): '[disturbance] kind ("paper" or "none")',
           ("scenario", "disturbance_jump_s"): "[disturbance] jump_s"}

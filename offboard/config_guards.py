@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 from .config_schema import Vec, frozen_vec
 
-__all__ = ["SupervisorConfig", "FollowConfig", "SimplexConfig", "SetpointConfig", "FOLLOW_FALLBACKS"]
+__all__ = ["SupervisorConfig", "FollowConfig", "SimplexConfig", "SetpointConfig", "TuningConfig", "FOLLOW_FALLBACKS"]
 
 
 @dataclass(frozen=True)
@@ -130,3 +130,26 @@ class SetpointConfig:
                                 "yaw_rate_max_rad_s": (0.08726646259971647, 6.283185307179586),  # 5..360 deg/s
                                 "hover_thrust_noise": (0.0001, 1.0),
                                 "hover_thrust_err_init": (0.0, 0.5), "attitude_lead_s": (0.0, 1.0)}
+
+
+@dataclass(frozen=True)
+class TuningConfig:
+    """The outer loop set from the inner loop it flies through (``offboard/control/inner_loop_fit.py``; OURS: the
+    paper flies no autopilot). With ``auto``, the ``attitude`` output identifies the autopilot's attitude response
+    (commanded against measured roll and pitch, a first-order lag with a dead time) from the flight itself, no
+    extra manoeuvre, and sets the lead on Theta_d ([setpoint] attitude_lead_s) from it: the first fit at take-off,
+    then refitted every ``refit_s``. Optional; off by default, so a file that does not turn it on flies as before."""
+
+    auto: bool = False
+    sample_s: float = 0.01  # one sample every this long (the estimate comes at 200 Hz; 100 Hz is plenty for a ~0.3 s lag)
+    window_s: float = 4.0  # the samples fitted: the last this long (figure8's ~6 s turn, most of it)
+    first_fit_s: float = 4.0  # no lead is changed before this much flight (the window must be full)
+    refit_s: float = 2.0  # refitted this often after that (0: the first fit only)
+    max_delay_s: float = 0.2  # dead times scanned 0..this
+    min_excitation_rad: float = 0.02  # a window whose commanded attitude moves less (std) is not fitted
+    min_r2: float = 0.9  # a fit that explains less of the measured attitude's variance is not used
+    lead_max_s: float = 0.6  # the lead never beyond this
+    delay_share: float = 0.0  # the lead is T + this share of the fitted dead time
+    _ranges: typing.ClassVar = {"sample_s": (0.001, 0.1), "window_s": (0.5, 30.0), "first_fit_s": (0.5, 60.0),
+                                "refit_s": (0.0, 60.0), "max_delay_s": (0.0, 1.0), "min_excitation_rad": (0.0, 1.0),
+                                "min_r2": (0.0, 1.0), "lead_max_s": (0.0, 1.0), "delay_share": (0.0, 2.0)}

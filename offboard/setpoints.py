@@ -27,14 +27,15 @@ from enum import Enum
 
 import numpy as np
 
-from .config import ModelParams, SetpointConfig
+from .config import ModelParams, SetpointConfig, TuningConfig
 from .control.hover import ACC_LOWPASS_S, HoverThrustEstimator
+from .control.inner_loop_fit import InnerLoopIdentifier, lead_for
 from .control.limits import (euler_to_force_direction, force_to_euler, limit_body_rates, limit_force,
                               limits_from_config)
 from .control.types import ControlOutput, VehicleState
 from .model import frames
 
-__all__ = ["OutputMode", "OUTPUTS", "WireSetpoint", "SetpointEncoder", "MAX_RATE_RAD_S"]
+__all__ = ["OutputMode", "OUTPUTS", "WireSetpoint", "SetpointEncoder", "AutoLead", "MAX_RATE_RAD_S"]
 
 MAX_RATE_RAD_S = 30.0  # OURS: body-rate setpoints are clamped here (PX4's MC_*RATE_MAX top out at 1800 deg/s)
 _isfinite = math.isfinite
@@ -89,10 +90,56 @@ def _wire(mode: OutputMode, time_boot_ms: int, thrust01: float, q_wxyz=None, rat
     return sp
 
 
+class AutoLead:
+    """[tuning] auto for the ``attitude`` output: the autopilot's roll / pitch response identified from the
+    attitudes sent and the attitudes measured (:class:`~offboard.control.inner_loop_fit.InnerLoopIdentifier`), and
+    the lead on Theta_d set from each fit (:func:`~offboard.control.inner_loop_fit.lead_for`): the first after
+    ``first_fit_s`` of flight, then every ``refit_s``. ``fits``: (t, fit, lead) of every fit tried (fit None: the
+    window did not give one, the lead is kept). The file's lead stands until the first fit."""
+
+    def __init__(self, tuning: TuningConfig, lead_s: float):
+        self.cfg = tuning
+        self.ident = InnerLoopIdentifier(2, tuning.sample_s, tuning.window_s, tuning.max_delay_s,
+                                         tuning.min_excitation_rad, tuning.min_r2)
+        self.lead_s = float(lead_s)
+        self.initial_lead_s = float(lead_s)
+        self.fits: list = []
+        self._t0 = None
+        self._next_s = math.inf
+
+    def observe(self, t_s: float, phi_sent: float, theta_sent: float, euler_measured) -> float | None:
+        """One step's sent roll and pitch (rad, paper frame) and measured attitude; a new lead (s) when a fit is
+        due and gives one, else None."""
+        if self._t0 is None:
+            self._t0 = t_s
+            self._next_s = t_s + self.cfg.first_fit_s
+        self.ident.add(t_s, (phi_sent, theta_sent), (float(euler_measured[0]), float(euler_measured[1])))
+        if t_s < self._next_s:
+            return None
+        self._next_s = t_s + self.cfg.refit_s if self.cfg.refit_s > 0 else math.inf
+        fit = self.ident.fit()
+        lead = lead_for(fit, self.cfg.lead_max_s, self.cfg.delay_share)
+        if lead is not None:
+            self.lead_s = lead
+        self.fits.append((t_s, fit, self.lead_s))
+        return lead
+
+    def report(self) -> dict:
+        """summary.json ``tuning``: the lead in use, the file's, and every fit (time, T, dead time, gain, r2)."""
+        last = next((f for _, f, _ in reversed(self.fits) if f is not None), None)
+        return {"auto": True, "lead_s": self.lead_s, "file_lead_s": self.initial_lead_s,
+                "fits_tried": len(self.fits), "fits_used": sum(1 for _, f, _ in self.fits if f is not None),
+                "last_fit": None if last is None else last.as_dict(),
+                "history": [[round(t, 3), None if f is None else round(f.time_constant_s, 4),
+                             None if f is None else round(f.delay_s, 4), round(lead, 4)]
+                            for t, f, lead in self.fits]}
+
+
 class SetpointEncoder:
     """Maps controller outputs to :class:`WireSetpoint` for one output mode, with the model's limits."""
 
-    def __init__(self, mode: OutputMode, model: ModelParams, setpoint: SetpointConfig | None = None):
+    def __init__(self, mode: OutputMode, model: ModelParams, setpoint: SetpointConfig | None = None,
+                 tuning: TuningConfig | None = None):
         self.mode = OutputMode(mode)
         setpoint = setpoint if setpoint is not None else SetpointConfig()
         self.limits = limits_from_config(setpoint, model.thrust_max_N)
@@ -115,6 +162,8 @@ class SetpointEncoder:
         self._acc_f = self._tz_f = 0.0
         self._z0 = None  # OURS: the height of the first state; learn only 0.3 m above it (PX4: its landed detector)
         self._last_thrust01 = None
+        self.tuner = AutoLead(tuning, self.lead_s) if (tuning is not None and tuning.auto
+                                                       and self.mode is OutputMode.ATTITUDE) else None
 
     def encode(self, time_boot_ms: int, out: ControlOutput, state: VehicleState) -> WireSetpoint:
         """The setpoint for ``out``, the controller's answer to ``state`` (the rates need its attitude)."""
@@ -158,6 +207,10 @@ class SetpointEncoder:
                 e0, e1 = e0 + self.lead_s * r0, e1 + self.lead_s * r1
             if self.limited and not math.cos(e0) * math.cos(e1) >= self._cos_tilt_max:
                 thrust01, e0, e1 = self._within_tilt(thrust_N, e0, e1, e2)
+            if self.tuner is not None:  # [tuning] auto: what is sent against what the vehicle does
+                lead = self.tuner.observe(time_boot_ms * 1e-3, e0, e1, state.euler_rad)
+                if lead is not None:
+                    self.lead_s = lead
             ff = None
             if self.feedforward:
                 r = frames.paper_rates_to_frd_body_rates((e0, e1, e2), out.desired_euler_rate_rad_s).tolist()

@@ -120,7 +120,7 @@ def autopilot_inner_loop(cfg: Config, dt_s: float) -> tuple:
     (None, None) for "torque": the controller's torques go to the plant as they are."""
     if cfg.scenario.output == "torque":
         return None, None
-    encoder = SetpointEncoder(OutputMode(cfg.scenario.output), cfg.model, cfg.setpoint)
+    encoder = SetpointEncoder(OutputMode(cfg.scenario.output), cfg.model, cfg.setpoint, cfg.tuning)
     p, sb = PlantParams.from_model(cfg.plant), cfg.simbridge
     if sb.inner_loop == "stock":
         loop = stock_loop(sb.personality, stock_defaults(sb.personality), p.inertia_kg_m2,
@@ -154,6 +154,11 @@ class PlantInputs:
         """A controller step's output ``out`` for ``state``: encoded as the service does (its time_boot_ms = t)."""
         if self.encoder is not None:
             self.wire = self.encoder.encode(int(round(t_s * 1000.0)), out, state)
+
+    def report(self) -> dict:
+        """summary.json keys of the encoder: ``tuning`` ([tuning] auto's fits and lead), when it ran."""
+        tuner = getattr(self.encoder, "tuner", None)
+        return {} if tuner is None else {"tuning": tuner.report()}
 
     def __call__(self, t_s: float, x: np.ndarray, out) -> tuple:
         """(thrust N, torques N m) for the plant step at ``t_s`` from state ``x``, the last output being ``out``."""
@@ -243,6 +248,6 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
     bar.done()
     return rec.result(controller=controller, cfg=cfg, duration_s=duration, dt_s=dt, completed=completed,
                       reason=reason, wall_s=time.perf_counter() - wall0, diverged=reason.startswith("plant"),
-                      mission=name, supervision=None if sup is None else sup.report(),
+                      mission=name, supervision=None if sup is None else sup.report(), extra=inputs.report(),
                       simplex=ctrl.report() if hasattr(ctrl, "switches") else None)
 

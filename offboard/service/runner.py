@@ -170,7 +170,7 @@ class ServiceRun:
         dialect = dialect_for(info)
         say(f"found vehicle sysid {info.sysid} compid {info.compid}: {info.autopilot}, mode "
             f"{dialect.mode_name(info.custom_mode)}, {'armed' if info.armed else 'disarmed'}")
-        encoder = SetpointEncoder(OutputMode(o.output), cfg.model, cfg.setpoint)
+        encoder = SetpointEncoder(OutputMode(o.output), cfg.model, cfg.setpoint, cfg.tuning)
         s = self.session = Session(link, dialect, cfg, encoder, self.console, self.stop, o.lockstep, self.period_s)
         if o.lockstep:  # the vehicle's clock moves by what our setpoints buy (plausibility: no state from the future)
             # (with a [noise] state rate, simbridge gives each setpoint the gap to its next estimate: up to this)
@@ -363,6 +363,7 @@ class ServiceRun:
             "states_skipped": s.decoder.skipped, "heartbeats_unconfirmed": s.info.unconfirmed,
             "nonfinite_setpoints": s.encoder.nonfinite,
             "limited_setpoints": s.encoder.limited_count,
+            "tuning": None if s.encoder.tuner is None else s.encoder.tuner.report(),
             "hover_thrust": None if s.encoder.hover is None else {
                 "file": s.encoder.hover.hover0, "learned": s.encoder.hover.hover,
                 "std": s.encoder.hover.state_var ** 0.5, "fused": s.encoder.hover.fused,

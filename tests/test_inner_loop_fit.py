@@ -1,0 +1,95 @@
+"""The inner-loop identification (inner_loop_fit.py): it recovers a known lag and dead time, and refuses to answer
+when the data cannot give one."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy import signal
+
+from offboard.control.inner_loop_fit import InnerLoopIdentifier, fit_lag, lead_for
+
+H = 0.01
+
+
+def _command(seconds: float = 4.0) -> tuple[np.ndarray, np.ndarray]:
+    t = np.arange(0.0, seconds, H)
+    return t, 0.3 * np.sin(2 * np.pi * 0.3 * t) + 0.1 * np.sin(2 * np.pi * 1.1 * t + 0.4)
+
+
+def _fopdt_discrete(u: np.ndarray, tau_s: float, delay_steps: int, gain: float = 1.0) -> np.ndarray:
+    a = math.exp(-H / tau_s)
+    y = np.zeros_like(u)
+    for k in range(len(u) - 1):
+        y[k + 1] = a * y[k] + gain * (1 - a) * (u[k - delay_steps] if k >= delay_steps else 0.0)
+    return y
+
+
+@pytest.mark.parametrize("tau_s,delay_steps", [(0.25, 5), (0.08, 0), (0.45, 12)])
+def test_the_discrete_model_is_recovered_exactly(tau_s, delay_steps):
+    _, u = _command()
+    fit = fit_lag(u, _fopdt_discrete(u, tau_s, delay_steps), H, max_delay_s=0.2)
+    assert fit is not None
+    assert fit.time_constant_s == pytest.approx(tau_s, rel=1e-6)
+    assert fit.delay_s == pytest.approx(delay_steps * H)
+    assert fit.gain == pytest.approx(1.0, rel=1e-6)
+    assert fit.r2 > 0.999999
+
+
+def test_a_continuous_lag_with_noise_is_recovered_within_ten_percent():
+    t, u = _command(6.0)
+    _, y, _ = signal.lsim(signal.TransferFunction([1.0], [0.3, 1.0]), u, t)
+    y = np.concatenate([np.zeros(6), y[:-6]]) + np.random.default_rng(0).normal(0.0, 0.001, len(y))
+    fit = fit_lag(u, y, H, max_delay_s=0.2)
+    assert fit is not None
+    assert fit.time_constant_s == pytest.approx(0.3, rel=0.1)
+    assert abs(fit.delay_s - 0.06) <= 0.021
+
+
+def test_two_axes_share_the_lag_and_keep_their_own_offsets():
+    _, u = _command()
+    u2 = np.stack([u, -0.5 * u + 0.05], axis=1)
+    y2 = np.stack([_fopdt_discrete(u2[:, i], 0.2, 3) for i in range(2)], axis=1) + np.array([0.01, -0.02])
+    fit = fit_lag(u2, y2, H)
+    assert fit is not None and fit.time_constant_s == pytest.approx(0.2, rel=1e-3) and fit.delay_s == pytest.approx(0.03)
+
+
+def test_no_answer_without_excitation_nan_or_a_response_that_is_not_a_lag():
+    _, u = _command()
+    assert fit_lag(np.full_like(u, 0.1), np.full_like(u, 0.1), H) is None  # the command does not move
+    assert fit_lag(0.001 * u, _fopdt_discrete(0.001 * u, 0.2, 2), H, min_excitation=0.02) is None
+    bad = u.copy()
+    bad[10] = math.nan
+    assert fit_lag(bad, _fopdt_discrete(u, 0.2, 2), H) is None
+    # an oscillating (underdamped, 2nd-order) response explained badly by a first-order lag: not used at r2 0.999
+    t = np.arange(0.0, 4.0, H)
+    _, y, _ = signal.lsim(signal.TransferFunction([100.0], [1.0, 2.0, 100.0]), u, t)
+    fit = fit_lag(u, y, H, min_r2=0.999)
+    assert fit is None or fit.r2 >= 0.999
+    assert fit_lag(u, -_fopdt_discrete(u, 0.2, 2), H) is None  # a reversed response (b < 0) is no lag
+
+
+def test_the_identifier_fits_only_a_full_window_of_consecutive_samples():
+    _, u = _command(6.0)
+    y = _fopdt_discrete(u, 0.25, 4)
+    ident = InnerLoopIdentifier(axes=1, sample_s=H, window_s=2.0)
+    kept = 0
+    for k in range(len(u)):
+        for sub in range(5):  # called at 500 Hz: one sample in five kept
+            kept += ident.add(k * H + sub * H / 5, (u[k],), (y[k],))
+        if k == 150:
+            assert ident.fit() is None  # 1.5 s of a 2 s window
+    assert kept == len(u)
+    fit = ident.fit()
+    assert fit is not None and fit.time_constant_s == pytest.approx(0.25, rel=1e-6) and fit.delay_s == pytest.approx(0.04)
+    ident.add(len(u) * H + 1.0, (0.0,), (0.0,))  # a gap: the window starts again
+    assert ident.fit() is None
+
+
+def test_the_lead_is_the_time_constant_within_its_cap():
+    _, u = _command()
+    fit = fit_lag(u, _fopdt_discrete(u, 0.3, 5), H)
+    assert lead_for(fit, 0.6) == pytest.approx(0.3, rel=1e-6)
+    assert lead_for(fit, 0.6, delay_share=1.0) == pytest.approx(0.35, rel=1e-6)
+    assert lead_for(fit, 0.2) == 0.2
+    assert lead_for(None, 0.6) is None

@@ -145,11 +145,17 @@ class TuningConfig:
     window_s: float = 4.0  # the samples fitted: the last this long (figure8's ~6 s turn, most of it)
     first_fit_s: float = 4.0  # no lead is changed before this much flight (the window must be full)
     refit_s: float = 2.0  # refitted this often after that (0: the first fit only)
-    max_delay_s: float = 0.2  # dead times scanned 0..this
+    max_delay_s: float = 0.6  # equivalent lags scanned 0..this
+    prefilter_hz: float = 1.5  # u and y low-passed alike here before the fit (the outer loop's band: figure8 < 0.5 Hz)
     min_excitation_rad: float = 0.02  # a window whose commanded attitude moves less (std) is not fitted
     min_r2: float = 0.9  # a fit that explains less of the measured attitude's variance is not used
     lead_max_s: float = 0.6  # the lead never beyond this
-    delay_share: float = 0.0  # the lead is T + this share of the fitted dead time
+    delay_share: float = 1.0  # the lead is the fitted T + this share of the fitted lag (fit_delay: T is 0)
+    # the position floors rho_inf ([envelope]) raised with the fitted lag: the file's times max(1, lag /
+    # floors_reference_lag_s), never lowered in a flight, at most floors_max_m; 0: the file's floors stand
+    floors_reference_lag_s: float = 0.0
+    floors_max_m: float = 1.5
     _ranges: typing.ClassVar = {"sample_s": (0.001, 0.1), "window_s": (0.5, 30.0), "first_fit_s": (0.5, 60.0),
-                                "refit_s": (0.0, 60.0), "max_delay_s": (0.0, 1.0), "min_excitation_rad": (0.0, 1.0),
-                                "min_r2": (0.0, 1.0), "lead_max_s": (0.0, 1.0), "delay_share": (0.0, 2.0)}
+                                "refit_s": (0.0, 60.0), "max_delay_s": (0.0, 1.0), "prefilter_hz": (0.1, 20.0), "min_excitation_rad": (0.0, 1.0),
+                                "min_r2": (0.0, 1.0), "lead_max_s": (0.0, 1.0), "delay_share": (0.0, 2.0),
+                                "floors_reference_lag_s": (0.0, 2.0), "floors_max_m": (0.01, 10.0)}

@@ -27,7 +27,7 @@ from enum import Enum
 
 import numpy as np
 
-from .config import ModelParams, SetpointConfig, TuningConfig
+from .config import EnvelopeConfig, ModelParams, SetpointConfig, TuningConfig
 from .control.hover import ACC_LOWPASS_S, HoverThrustEstimator
 from .control.inner_loop_fit import InnerLoopIdentifier, lead_for
 from .control.limits import (euler_to_force_direction, force_to_euler, limit_body_rates, limit_force,
@@ -100,10 +100,13 @@ class AutoLead:
     def __init__(self, tuning: TuningConfig, lead_s: float):
         self.cfg = tuning
         self.ident = InnerLoopIdentifier(2, tuning.sample_s, tuning.window_s, tuning.max_delay_s,
-                                         tuning.min_excitation_rad, tuning.min_r2)
+                                         tuning.min_excitation_rad, tuning.min_r2, tuning.prefilter_hz)
         self.lead_s = float(lead_s)
         self.initial_lead_s = float(lead_s)
         self.fits: list = []
+        self.floor_scale = 1.0  # the file's position floors times this (never lowered; 1 without floors tuning)
+        self.floors_due = False  # a new floor_scale for the controller (the caller: apply_floors)
+        self.floors_m = None  # the position floors last set on the controller (None: the file's)
         self._t0 = None
         self._next_s = math.inf
 
@@ -121,13 +124,34 @@ class AutoLead:
         lead = lead_for(fit, self.cfg.lead_max_s, self.cfg.delay_share)
         if lead is not None:
             self.lead_s = lead
+            ref = self.cfg.floors_reference_lag_s
+            scale = (fit.time_constant_s + fit.delay_s) / ref if ref > 0 else 1.0
+            if scale > self.floor_scale:
+                self.floor_scale, self.floors_due = scale, True
         self.fits.append((t_s, fit, self.lead_s))
         return lead
+
+    def apply_floors(self, ctrl, envelope: EnvelopeConfig) -> list | None:
+        """The file's position floors (``envelope`` rho_inf) times ``floor_scale``, within [the file's,
+        floors_max_m] and below rho0, set on the controller (its ``set_position_floors``, found behind ``inner``
+        front ends) and cleared from ``floors_due``; returns them, or None for a controller with no floors of its
+        own (px4-pos: its envelope only monitors)."""
+        self.floors_due = False
+        while not hasattr(ctrl, "set_position_floors") and hasattr(ctrl, "inner"):
+            ctrl = ctrl.inner
+        if not hasattr(ctrl, "set_position_floors"):
+            return None
+        floors = [min(max(f * self.floor_scale, f), max(self.cfg.floors_max_m, f), 0.99 * r0)
+                  for f, r0 in zip(envelope.rho_inf[:3].tolist(), envelope.rho0[:3].tolist())]
+        ctrl.set_position_floors(floors)
+        self.floors_m = floors
+        return floors
 
     def report(self) -> dict:
         """summary.json ``tuning``: the lead in use, the file's, and every fit (time, T, dead time, gain, r2)."""
         last = next((f for _, f, _ in reversed(self.fits) if f is not None), None)
-        return {"auto": True, "lead_s": self.lead_s, "file_lead_s": self.initial_lead_s,
+        return {"auto": True, "lead_s": self.lead_s, "file_lead_s": self.initial_lead_s, "floor_scale": self.floor_scale,
+                "floors_m": self.floors_m,
                 "fits_tried": len(self.fits), "fits_used": sum(1 for _, f, _ in self.fits if f is not None),
                 "last_fit": None if last is None else last.as_dict(),
                 "history": [[round(t, 3), None if f is None else round(f.time_constant_s, 4),

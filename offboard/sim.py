@@ -155,6 +155,12 @@ class PlantInputs:
         if self.encoder is not None:
             self.wire = self.encoder.encode(int(round(t_s * 1000.0)), out, state)
 
+    def tune(self, ctrl, cfg: Config) -> None:
+        """[tuning] auto's new position floors, if its last fit raised them, given to the controller."""
+        tuner = getattr(self.encoder, "tuner", None)
+        if tuner is not None and tuner.floors_due:
+            tuner.apply_floors(ctrl, cfg.envelope)
+
     def report(self) -> dict:
         """summary.json keys of the encoder: ``tuning`` ([tuning] auto's fits and lead), when it ran."""
         tuner = getattr(self.encoder, "tuner", None)
@@ -226,6 +232,7 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
                 err = (seen.to_vector() - plant.x) if seen is not None else None if noise is None else noise.last
                 rec.add(t, state, ref, out, perf() - t0, err)
                 inputs.command(t, out, state)
+                inputs.tune(ctrl, cfg)
                 if sup is not None and sup.step(t, state, ref, out) is not None:
                     h = sup.handover
                     reason = f"handed over to the autopilot at t={t:.3f}s ({h.kind}: {h.reason})"

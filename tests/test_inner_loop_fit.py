@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from offboard.control.inner_loop_fit import InnerLoopIdentifier, fit_lag, lead_for
+from offboard.control.inner_loop_fit import InnerLoopIdentifier, fit_delay, fit_lag, lead_for
 
 H = 0.01
 
@@ -80,8 +80,12 @@ def test_the_identifier_fits_only_a_full_window_of_consecutive_samples():
         if k == 150:
             assert ident.fit() is None  # 1.5 s of a 2 s window
     assert kept == len(u)
-    fit = ident.fit()
+    fit = ident.fit_fopdt()
     assert fit is not None and fit.time_constant_s == pytest.approx(0.25, rel=1e-6) and fit.delay_s == pytest.approx(0.04)
+    # the equivalent lag the tuner uses: T + dead time (0.29 s) at low frequency, less with this command's 1.1 Hz
+    # part (a lag's phase grows slower than omega T)
+    lag = ident.fit()
+    assert lag is not None and 0.2 <= lag.delay_s <= 0.29
     ident.add(len(u) * H + 1.0, (0.0,), (0.0,))  # a gap: the window starts again
     assert ident.fit() is None
 
@@ -89,7 +93,37 @@ def test_the_identifier_fits_only_a_full_window_of_consecutive_samples():
 def test_the_lead_is_the_time_constant_within_its_cap():
     _, u = _command()
     fit = fit_lag(u, _fopdt_discrete(u, 0.3, 5), H)
-    assert lead_for(fit, 0.6) == pytest.approx(0.3, rel=1e-6)
-    assert lead_for(fit, 0.6, delay_share=1.0) == pytest.approx(0.35, rel=1e-6)
+    assert lead_for(fit, 0.6, delay_share=0.0) == pytest.approx(0.3, rel=1e-6)
+    assert lead_for(fit, 0.6) == pytest.approx(0.35, rel=1e-6)
     assert lead_for(fit, 0.2) == 0.2
     assert lead_for(None, 0.6) is None
+
+
+def _slow_command(seconds: float = 6.0) -> tuple[np.ndarray, np.ndarray]:
+    t = np.arange(0.0, seconds, H)  # figure8-like: well below the prefilter's 1.5 Hz
+    return t, 0.3 * np.sin(2 * np.pi * 0.15 * t) + 0.1 * np.sin(2 * np.pi * 0.4 * t + 0.4)
+
+
+def test_the_equivalent_lag_of_a_pure_delay_is_the_delay():
+    _, u = _slow_command()
+    y = 0.9 * np.concatenate([np.zeros(23), u[:-23]]) + 0.02
+    fit = fit_delay(u, y, H, max_delay_s=0.6)
+    assert fit is not None and fit.delay_s == pytest.approx(0.23) and fit.gain == pytest.approx(0.9, rel=1e-3)
+
+
+@pytest.mark.parametrize("tau_s,delay_s", [(0.2, 0.05), (0.1, 0.12), (0.3, 0.0)])
+def test_the_equivalent_lag_of_a_slowly_driven_lag_is_its_time_constant_plus_dead_time(tau_s, delay_s):
+    t, u = _slow_command()
+    _, y, _ = signal.lsim(signal.TransferFunction([1.0], [tau_s, 1.0]), u, t)
+    n = int(round(delay_s / H))
+    y = np.concatenate([np.zeros(n), y[:len(y) - n]]) + np.random.default_rng(1).normal(0.0, 0.001, len(y))
+    fit = fit_delay(u, y, H, max_delay_s=0.6)
+    assert fit is not None and abs(fit.delay_s - (tau_s + delay_s)) <= 0.03, fit
+    assert lead_for(fit, 0.6) == pytest.approx(fit.delay_s)
+
+
+def test_no_equivalent_lag_without_excitation_or_for_a_reversed_response():
+    _, u = _slow_command()
+    assert fit_delay(np.full_like(u, 0.1), np.full_like(u, 0.1), H) is None
+    assert fit_delay(u, -np.concatenate([np.zeros(10), u[:-10]]), H) is None
+    assert fit_delay(u[:50], u[:50], H, max_delay_s=0.6) is None  # shorter than two scans of the delay

@@ -326,6 +326,12 @@ class SSNNAPPC:
             attitude_error=ins.attitude_error_rad, rate_error=ins.rate_error_rad_s,
             virtual_velocity=ins.virtual_velocity_m_s, desired_euler=out.desired_euler_rad,
             torque_demand=out.torque_demand_N_m, torque=out.torque_N_m, saturated=out.saturated, excess=self._excess)
+        self._outputs = outputs
+        self._bind()
+
+    def _bind(self) -> None:
+        """The compiled step bound to the parts' state and parameters (again after :meth:`set_position_floors`)."""
+        outputs, env = self._outputs, self.envelope
         fp, fr, fa, nn_p, nn_a = self.filter_p, self.filter_ref, self.filter_a, self.nn_p, self.nn_a
         self._step = _CASCADE_STEP.bind(
             o=outputs, env=env.state, fp=fp.arrays, fr=fr.arrays, fa=fa.arrays, nn_p=nn_p.arrays, nn_a=nn_a.arrays,
@@ -333,6 +339,12 @@ class SSNNAPPC:
             nn_p_s=nn_p.structure, nn_a_g=nn_a.gains, nn_a_s=nn_a.structure)
         self._call, self._leaves = self._step.call, self._step.args  # (update's two lookups, once)
         self._n_p, self._n_a = self.nn_p.n_arr, self.nn_a.n_arr
+
+    def set_position_floors(self, rho_inf_m) -> None:
+        """New position floors rho_inf of (18) for x, y, z (m; [tuning] auto, OURS) from the next step on, the state
+        kept: rho moves by (new - old)(1 - exp(-gamma t)), so a raised floor widens the envelope at once."""
+        self.envelope.set_floors(rho_inf_m)
+        self._bind()
 
     MAX_DT_S = 0.1  # a gap longer than this (a stalled link) is integrated as dt_s, not as one huge step
 

@@ -190,9 +190,22 @@ class Envelope:
         self.state = EnvelopeState(delta_u=self.delta_u, delta_u_dot=self.delta_u_dot, rho=self.rho, eps=self.eps,
                                    r=self.r, lam=self.lam, violations=self.violations, rho_start=self.rho_start,
                                    t_start=self.t_start)
+        self._bind()
+        self.reset()
+
+    def _bind(self) -> None:
         self._evaluate = _EVALUATE.bind(st=self.state, par=self.params)
         self._advance = _ADVANCE.bind(st=self.state, par=self.params)
-        self.reset()
+
+    def set_floors(self, rho_inf_pos_m) -> None:
+        """The position floors rho_inf (x, y, z, m) replaced, the attitude floors and the state kept (OURS:
+        [tuning] auto). Each must be finite, > 0 and below its rho0 ((18) needs rho0 > rho_inf)."""
+        new = [float(v) for v in rho_inf_pos_m]
+        p = self.params
+        if len(new) != 3 or not all(math.isfinite(v) and 0.0 < v < r0 for v, r0 in zip(new, p.rho0[:3])):
+            raise ValueError(f"position floors must be 3 finite values in (0, rho0), got {rho_inf_pos_m}")
+        self.params = p._replace(rho_inf=tuple(new) + tuple(p.rho_inf[3:]))
+        self._bind()
 
     def reset(self) -> None:
         for a in self.state:

@@ -21,6 +21,12 @@ is reported only when it explains the data (``min_r2``) with 0 < a < 1 (a stable
 Bias: an equation-error fit with noise on y is biased towards a smaller T (Ljung section 7.3); the estimate's
 attitude noise (configs/noise/realistic.toml, ~1 mrad) is small against figure8's ~0.1-0.4 rad of command.
 
+Measured in closed loop (figure8 through PX4's stock loop, offline), that equation-error fit is not stable enough to
+tune from: over 2-s refits T ranged 0.3-4 s as the lead it set changed u's spectrum (a response of several lags in
+series is no first-order lag, and the fit weights whatever frequencies u holds). The tuner therefore uses
+:func:`fit_delay`, the equivalent lag at the outer loop's frequencies (u and y prefiltered alike): on the same
+flights 0.21-0.24 s at stock rate gains and 0.28-0.30 s at x0.3, window after window.
+
 :class:`InnerLoopIdentifier` keeps the last ``window_s`` of samples (one every ``sample_s``) in a ring buffer and fits
 on demand. :func:`lead_for` turns a fit into the lead on Theta_d that cancels it (setpoints.py ``attitude_lead_s``:
 Theta_d + T_lead d Theta_d/dt is the inverse of a first-order lag T_lead).
@@ -33,7 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["LagFit", "fit_lag", "InnerLoopIdentifier", "lead_for"]
+__all__ = ["LagFit", "fit_lag", "fit_delay", "InnerLoopIdentifier", "lead_for"]
 
 
 @dataclass(frozen=True)
@@ -102,16 +108,68 @@ def fit_lag(u: np.ndarray, y: np.ndarray, sample_s: float, max_delay_s: float = 
                   samples=int(target.size), excitation=excitation)
 
 
+def fit_delay(u: np.ndarray, y: np.ndarray, sample_s: float, max_delay_s: float = 0.6, prefilter_hz: float = 1.5,
+              min_excitation: float = 0.0, min_r2: float = 0.9) -> LagFit | None:
+    """The equivalent lag of the response at the outer loop's frequencies: y(t) ~ g u(t - tau) + c per axis, fitted
+    by least squares for every tau in 0..``max_delay_s`` (one sample apart) on u and y low-passed alike by a
+    zero-phase 2nd-order Butterworth at ``prefilter_hz`` (``scipy.signal.sosfiltfilt``), the tau of the smallest
+    residual. The same prefilter on input and output leaves their relation unchanged and weights the fit towards
+    its passband (Ljung 1999, section 14.4, prefiltering); the delay of the best match is the time-delay estimate
+    of correlation analysis (Ljung section 6.1; Knapp and Carter, IEEE Trans. ASSP 24(4), 1976). For a lag T with
+    a dead time d at omega << 1/T the phase is omega (T + d): tau estimates T + d, the lead that cancels it.
+    Returned as a :class:`LagFit` with time_constant_s 0 and delay_s = tau; None as :func:`fit_lag`."""
+    from scipy import signal  # (only here: the rest of the module is numpy)
+
+    u2 = np.asarray(u, dtype=float).reshape(len(u), -1)
+    y2 = np.asarray(y, dtype=float).reshape(len(y), -1)
+    if u2.shape != y2.shape or not (sample_s > 0 and math.isfinite(sample_s)) or not 0 < prefilter_hz < 0.5 / sample_s:
+        return None
+    if not (np.all(np.isfinite(u2)) and np.all(np.isfinite(y2))):
+        return None
+    n_max = max(0, int(round(max_delay_s / sample_s)))
+    if len(u2) < 2 * n_max + 20:
+        return None
+    excitation = float(np.mean(np.std(u2, axis=0)))
+    if not excitation >= min_excitation or excitation == 0.0:
+        return None
+    sos = signal.butter(2, prefilter_hz, fs=1.0 / sample_s, output="sos")
+    uf, yf = signal.sosfiltfilt(sos, u2, axis=0), signal.sosfiltfilt(sos, y2, axis=0)
+    k_len, axes = yf.shape
+    target = yf[n_max:].T.reshape(-1)  # the same samples of y for every tau (comparable residuals)
+    best = None
+    for n in range(n_max + 1):
+        ud = uf[n_max - n:k_len - n]
+        phi = np.zeros((axes, len(ud), 1 + axes))
+        for i in range(axes):
+            phi[i, :, 0], phi[i, :, 1 + i] = ud[:, i], 1.0
+        theta, res, rank, _ = np.linalg.lstsq(phi.reshape(-1, 1 + axes), target, rcond=None)
+        if rank < 1 + axes:
+            continue
+        sse = float(res[0]) if res.size else float(np.sum((phi.reshape(-1, 1 + axes) @ theta - target) ** 2))
+        if best is None or sse < best[0]:
+            best = (sse, n, float(theta[0]))
+    if best is None:
+        return None
+    sse, n, g = best
+    var = float(np.sum((target - np.repeat(yf[n_max:].mean(axis=0), k_len - n_max)) ** 2))
+    r2 = 1.0 - sse / var if var > 0 else 0.0
+    if not (g > 0.0 and r2 >= min_r2):
+        return None
+    return LagFit(time_constant_s=0.0, delay_s=n * sample_s, gain=g, r2=r2, samples=int(target.size),
+                  excitation=excitation)
+
+
 class InnerLoopIdentifier:
     """The last ``window_s`` of (commanded, measured) samples of ``axes`` axes, one kept every ``sample_s`` (the
     first call after each interval), and their fit (:func:`fit_lag`) on demand."""
 
-    def __init__(self, axes: int = 2, sample_s: float = 0.01, window_s: float = 4.0, max_delay_s: float = 0.2,
-                 min_excitation: float = 0.02, min_r2: float = 0.9):
+    def __init__(self, axes: int = 2, sample_s: float = 0.01, window_s: float = 4.0, max_delay_s: float = 0.6,
+                 min_excitation: float = 0.02, min_r2: float = 0.9, prefilter_hz: float = 1.5):
         if not (sample_s > 0 and window_s > 10 * sample_s and axes >= 1):
             raise ValueError("InnerLoopIdentifier needs sample_s > 0, window_s > 10 sample_s and axes >= 1")
         self.sample_s, self.max_delay_s = float(sample_s), float(max_delay_s)
         self.min_excitation, self.min_r2 = float(min_excitation), float(min_r2)
+        self.prefilter_hz = float(prefilter_hz)
         self.size = int(round(window_s / sample_s))
         self._u = np.zeros((self.size, axes))
         self._y = np.zeros((self.size, axes))
@@ -144,14 +202,21 @@ class InnerLoopIdentifier:
         return np.roll(self._u, -i, axis=0), np.roll(self._y, -i, axis=0)
 
     def fit(self) -> LagFit | None:
-        """The fit of the window (None until it is full, or when :func:`fit_lag` gives none)."""
+        """The equivalent lag of the window (:func:`fit_delay`; None until it is full, or when it gives none)."""
         if self.count < self.size:
             return None
         u, y = self.window()
-        return fit_lag(u, y, self.sample_s, self.max_delay_s, self.min_excitation, self.min_r2)
+        return fit_delay(u, y, self.sample_s, self.max_delay_s, self.prefilter_hz, self.min_excitation, self.min_r2)
+
+    def fit_fopdt(self) -> LagFit | None:
+        """The window's first-order-plus-dead-time fit (:func:`fit_lag`, dead times up to 0.2 s), for comparison."""
+        if self.count < self.size:
+            return None
+        u, y = self.window()
+        return fit_lag(u, y, self.sample_s, min(self.max_delay_s, 0.2), self.min_excitation, self.min_r2)
 
 
-def lead_for(fit: LagFit | None, lead_max_s: float, delay_share: float = 0.0) -> float | None:
+def lead_for(fit: LagFit | None, lead_max_s: float, delay_share: float = 1.0) -> float | None:
     """The lead on Theta_d (s) that cancels the fitted lag: T plus ``delay_share`` of the dead time (a lead of a
     first-order inverse can only cancel a dead time approximately, e^{-s d} ~ 1 / (1 + s d)), within [0,
     ``lead_max_s``]; None without a fit."""

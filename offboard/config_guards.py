@@ -150,6 +150,9 @@ class TuningConfig:
     min_excitation_rad: float = 0.02  # a window whose commanded attitude moves less (std) is not fitted
     min_r2: float = 0.9  # a fit that explains less of the measured attitude's variance is not used
     lead_max_s: float = 0.6  # the lead never beyond this
+    # the lead is the median of the last this many fits' (1: the last fit's). 5 (10 s at refit_s 2): after the
+    # t = 30 s jump of (65) single windows fitted 0.10-0.13 s against 0.19-0.22 s before it (x500, PX4 stock)
+    lead_median_of: int = 5
     delay_share: float = 1.0  # the lead is the fitted T + this share of the fitted lag (fit_delay: T is 0)
     # the position floors rho_inf ([envelope]) raised with the fitted lag: the file's times max(1, lag /
     # floors_reference_lag_s), never lowered in a flight, at most floors_max_m; 0: the file's floors stand
@@ -158,4 +161,5 @@ class TuningConfig:
     _ranges: typing.ClassVar = {"sample_s": (0.001, 0.1), "window_s": (0.5, 30.0), "first_fit_s": (0.5, 60.0),
                                 "refit_s": (0.0, 60.0), "max_delay_s": (0.0, 1.0), "prefilter_hz": (0.1, 20.0), "min_excitation_rad": (0.0, 1.0),
                                 "min_r2": (0.0, 1.0), "lead_max_s": (0.0, 1.0), "delay_share": (0.0, 2.0),
+                                "lead_median_of": (1, 100),
                                 "floors_reference_lag_s": (0.0, 2.0), "floors_max_m": (0.01, 10.0)}

@@ -93,8 +93,9 @@ def _wire(mode: OutputMode, time_boot_ms: int, thrust01: float, q_wxyz=None, rat
 class AutoLead:
     """[tuning] auto for the ``attitude`` output: the autopilot's roll / pitch response identified from the
     attitudes sent and the attitudes measured (:class:`~offboard.control.inner_loop_fit.InnerLoopIdentifier`), and
-    the lead on Theta_d set from each fit (:func:`~offboard.control.inner_loop_fit.lead_for`): the first after
-    ``first_fit_s`` of flight, then every ``refit_s``. ``fits``: (t, fit, lead) of every fit tried (fit None: the
+    the lead on Theta_d set from the fits (:func:`~offboard.control.inner_loop_fit.lead_for`, the median of the last
+    ``lead_median_of``): the first after ``first_fit_s`` of flight, then every ``refit_s``; the position floors
+    raised with the lead (``floors_reference_lag_s``). ``fits``: (t, fit, lead) of every fit tried (fit None: the
     window did not give one, the lead is kept). The file's lead stands until the first fit."""
 
     def __init__(self, tuning: TuningConfig, lead_s: float):
@@ -104,6 +105,7 @@ class AutoLead:
         self.lead_s = float(lead_s)
         self.initial_lead_s = float(lead_s)
         self.fits: list = []
+        self._leads: list = []
         self.floor_scale = 1.0  # the file's position floors times this (never lowered; 1 without floors tuning)
         self.floors_due = False  # a new floor_scale for the controller (the caller: apply_floors)
         self.floors_m = None  # the position floors last set on the controller (None: the file's)
@@ -122,10 +124,11 @@ class AutoLead:
         self._next_s = t_s + self.cfg.refit_s if self.cfg.refit_s > 0 else math.inf
         fit = self.ident.fit()
         lead = lead_for(fit, self.cfg.lead_max_s, self.cfg.delay_share)
-        if lead is not None:
-            self.lead_s = lead
+        if lead is not None:  # the median of the last lead_median_of leads: one odd window does not move it
+            self._leads = (self._leads + [lead])[-self.cfg.lead_median_of:]
+            lead = self.lead_s = float(np.median(self._leads))
             ref = self.cfg.floors_reference_lag_s
-            scale = (fit.time_constant_s + fit.delay_s) / ref if ref > 0 else 1.0
+            scale = lead / ref if ref > 0 else 1.0
             if scale > self.floor_scale:
                 self.floor_scale, self.floors_due = scale, True
         self.fits.append((t_s, fit, self.lead_s))

@@ -147,23 +147,22 @@ class PlantInputs:
 
     def __init__(self, cfg: Config, dt_s: float):
         self.encoder, self.autopilot = autopilot_inner_loop(cfg, dt_s)
+        self.envelope = cfg.envelope  # the file's floors, which [tuning] auto raises from
         self.dip_from, self.dip_to, self.dip_N = _thrust_dip(cfg)
         self.wire = None
 
-    def command(self, t_s: float, out, state: VehicleState) -> None:
-        """A controller step's output ``out`` for ``state``: encoded as the service does (its time_boot_ms = t)."""
+    def command(self, t_s: float, out, state: VehicleState, ctrl=None) -> None:
+        """A controller step's output ``out`` for ``state``: encoded as the service does (its time_boot_ms = t);
+        then [tuning] auto's new position floors, if its last fit raised them, given to ``ctrl``."""
         if self.encoder is not None:
             self.wire = self.encoder.encode(int(round(t_s * 1000.0)), out, state)
-
-    def tune(self, ctrl, cfg: Config) -> None:
-        """[tuning] auto's new position floors, if its last fit raised them, given to the controller."""
-        tuner = getattr(self.encoder, "tuner", None)
-        if tuner is not None and tuner.floors_due:
-            tuner.apply_floors(ctrl, cfg.envelope)
+            tuner = self.encoder.tuner
+            if tuner is not None and tuner.floors_due and ctrl is not None:
+                tuner.apply_floors(ctrl, self.envelope)
 
     def report(self) -> dict:
         """summary.json keys of the encoder: ``tuning`` ([tuning] auto's fits and lead), when it ran."""
-        tuner = getattr(self.encoder, "tuner", None)
+        tuner = None if self.encoder is None else self.encoder.tuner
         return {} if tuner is None else {"tuning": tuner.report()}
 
     def __call__(self, t_s: float, x: np.ndarray, out) -> tuple:
@@ -231,8 +230,7 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
                 # the error of what the controller acted on (a front end's state, or the estimate): true metrics
                 err = (seen.to_vector() - plant.x) if seen is not None else None if noise is None else noise.last
                 rec.add(t, state, ref, out, perf() - t0, err)
-                inputs.command(t, out, state)
-                inputs.tune(ctrl, cfg)
+                inputs.command(t, out, state, ctrl)
                 if sup is not None and sup.step(t, state, ref, out) is not None:
                     h = sup.handover
                     reason = f"handed over to the autopilot at t={t:.3f}s ({h.kind}: {h.reason})"

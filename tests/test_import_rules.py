@@ -76,8 +76,9 @@ RULES = {
     # sim builds the estimate's front ends itself (the fast-step one is handed the plant model's predictor, which
     # control may not import)
     # the setpoint encoder (what the service sends; the offline loop sends the same): the limits, the hover thrust
-    # estimate, the controller's types, the frames
+    # estimate, the inner loop's identification ([tuning] auto), the controller's types, the frames
     "offboard.setpoints": (("offboard.setpoints", "offboard.control.limits", "offboard.control.hover",
+                            "offboard.control.inner_loop_fit",
                             "offboard.control.types", "offboard.model") + BASE, IO_LIBRARIES),
     "offboard.sim": (("offboard.sim", "offboard.setpoints", "offboard.control.registry", "offboard.control.types",
                       "offboard.control.estimator", "offboard.control.cascade", "offboard.model",

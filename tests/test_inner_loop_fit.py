@@ -127,3 +127,38 @@ def test_no_equivalent_lag_without_excitation_or_for_a_reversed_response():
     assert fit_delay(np.full_like(u, 0.1), np.full_like(u, 0.1), H) is None
     assert fit_delay(u, -np.concatenate([np.zeros(10), u[:-10]]), H) is None
     assert fit_delay(u[:50], u[:50], H, max_delay_s=0.6) is None  # shorter than two scans of the delay
+
+
+def test_auto_lead_sets_the_lead_and_raises_the_floors_of_the_controller_it_flies():
+    """[tuning] auto in the encoder (setpoints.AutoLead): a vehicle whose attitude follows what is sent 0.3 s late
+    gets a 0.3 s lead after first_fit_s, the floors 0.4 m x 0.3 / 0.25 on the cascade; none in the rates output."""
+    from pathlib import Path
+
+    from offboard.config import load_config
+    from offboard.control.registry import make_controller
+    from offboard.setpoints import AutoLead, OutputMode, SetpointEncoder
+
+    cfg = load_config(Path(__file__).resolve().parents[1] / "configs" / "airframes" / "x500_px4_attitude.toml")
+    assert cfg.tuning.auto and cfg.tuning.floors_reference_lag_s == 0.25
+    assert SetpointEncoder(OutputMode.RATES, cfg.model, cfg.setpoint, cfg.tuning).tuner is None
+    tuner = SetpointEncoder(OutputMode.ATTITUDE, cfg.model, cfg.setpoint, cfg.tuning).tuner
+    assert isinstance(tuner, AutoLead) and tuner.lead_s == 0.25  # the file's until the first fit
+    t, u = _slow_command(12.0)
+    lag = 30  # 0.3 s
+    for k in range(len(t)):  # 5 ms steps of the 200 Hz estimate
+        for half in (0.0, 0.005):
+            j = max(k - lag, 0)
+            tuner.observe(t[k] + half, u[k], 0.5 * u[k], (u[j], 0.5 * u[j], 0.0))
+    assert len(tuner.fits) >= 2 and all(f is not None for _, f, _ in tuner.fits)
+    assert tuner.lead_s == pytest.approx(0.3, abs=0.011)
+    assert tuner.floors_due and tuner.floor_scale == pytest.approx(tuner.lead_s / 0.25)
+    ctrl = make_controller("ssnn-appc", cfg)
+    floors = tuner.apply_floors(ctrl, cfg.envelope)
+    assert floors == pytest.approx([0.4 * tuner.floor_scale] * 3) and not tuner.floors_due
+    inner = ctrl
+    while not hasattr(inner, "envelope"):
+        inner = inner.inner
+    assert inner.envelope.params.rho_inf[:3] == pytest.approx(tuple(floors))
+    assert inner.envelope.params.rho_inf[3:] == tuple(cfg.envelope.rho_inf[3:].tolist())
+    assert tuner.report()["floors_m"] == floors and tuner.report()["lead_s"] == tuner.lead_s
+    assert tuner.apply_floors(make_controller("px4-pos", cfg), cfg.envelope) is None  # no floors of its own

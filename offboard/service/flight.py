@@ -232,8 +232,9 @@ class FlightLoop:
         if self.follow.active and self._not_followed(t, st, ref, out, t_c0):
             return
         sp = s.encoder.encode(ms, out, st_c)
-        if s.encoder.tuner is not None and s.encoder.tuner.floors_due:  # [tuning] auto raised the floors
-            s.encoder.tuner.apply_floors(self.ctrl, s.cfg.envelope)
+        tuner = getattr(s.encoder, "tuner", None)  # (a stand-in encoder has none)
+        if tuner is not None and tuner.floors_due:  # [tuning] auto raised the floors
+            tuner.apply_floors(self.ctrl, s.cfg.envelope)
         s.send(sp)
         self.sent_wall_s = time.monotonic()
         lat.sent(self.sent_wall_s, out)

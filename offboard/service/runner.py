@@ -363,7 +363,7 @@ class ServiceRun:
             "states_skipped": s.decoder.skipped, "heartbeats_unconfirmed": s.info.unconfirmed,
             "nonfinite_setpoints": s.encoder.nonfinite,
             "limited_setpoints": s.encoder.limited_count,
-            "tuning": None if s.encoder.tuner is None else s.encoder.tuner.report(),
+            "tuning": None if getattr(s.encoder, "tuner", None) is None else s.encoder.tuner.report(),
             "hover_thrust": None if s.encoder.hover is None else {
                 "file": s.encoder.hover.hover0, "learned": s.encoder.hover.hover,
                 "std": s.encoder.hover.state_var ** 0.5, "fused": s.encoder.hover.fused,

@@ -185,7 +185,7 @@ class ServiceRun:
         dialect = dialect_for(info)
         say(f"found vehicle sysid {info.sysid} compid {info.compid}: {info.autopilot}, mode "
             f"{dialect.mode_name(info.custom_mode)}, {'armed' if info.armed else 'disarmed'}")
-        encoder = SetpointEncoder(OutputMode(o.output), cfg.model, cfg.setpoint)
+        encoder = SetpointEncoder(OutputMode(o.output), cfg.model, cfg.setpoint, cfg.tuning)
         s = self.session = Session(link, dialect, cfg, encoder, self.console, self.stop, o.lockstep, self.exchange_s,
                                    fast_step=self.fast_step)
         if o.lockstep:  # the vehicle's clock moves by what our setpoints buy (plausibility: no state from the future)
@@ -388,6 +388,7 @@ class ServiceRun:
             "states_skipped": s.decoder.skipped, "heartbeats_unconfirmed": s.info.unconfirmed,
             "nonfinite_setpoints": s.encoder.nonfinite,
             "limited_setpoints": s.encoder.limited_count,
+            "tuning": None if getattr(s.encoder, "tuner", None) is None else s.encoder.tuner.report(),
             "hover_thrust": None if s.encoder.hover is None else {
                 "file": s.encoder.hover.hover0, "learned": s.encoder.hover.hover,
                 "std": s.encoder.hover.state_var ** 0.5, "fused": s.encoder.hover.fused,

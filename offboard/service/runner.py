@@ -186,8 +186,8 @@ class ServiceRun:
         say(f"found vehicle sysid {info.sysid} compid {info.compid}: {info.autopilot}, mode "
             f"{dialect.mode_name(info.custom_mode)}, {'armed' if info.armed else 'disarmed'}")
         encoder = SetpointEncoder(OutputMode(o.output), cfg.model, cfg.setpoint, cfg.tuning)
-        s = self.session = Session(link, dialect, cfg, encoder, self.console, self.stop, o.lockstep, self.exchange_s,
-                                   fast_step=self.fast_step)
+        s = self.session = Session(link, dialect, cfg, encoder, self.console, self.stop, o.lockstep, self.exchange_s)
+        s.use_fast_step(self.fast_step)
         if o.lockstep:  # the vehicle's clock moves by what our setpoints buy (plausibility: no state from the future)
             # (with a [noise] state rate, simbridge gives each setpoint the gap to its next estimate: up to this)
             bought = StateSchedule(cfg.noise, cfg.scenario.dt_s).longest_gap_s() if cfg.noise.state_rate_hz > 0 \

@@ -66,7 +66,7 @@ class Session:
     """
 
     def __init__(self, link: MavLink, dialect: "AutopilotDialect", cfg: Config, encoder: SetpointEncoder,
-                 console: Console, stop: Callable[[], bool], lockstep: bool, period_s: float, fast_step: bool = False):
+                 console: Console, stop: Callable[[], bool], lockstep: bool, period_s: float):
         self.link = link
         self.info: VehicleInfo = link.target
         self.dialect = dialect
@@ -77,8 +77,7 @@ class Session:
         self.lockstep = lockstep
         self.period_s = period_s
         self.decoder = StateDecoder(max_step_ms=max(250.0, 3000.0 * period_s))
-        # lockstep at the controller's own fast step: a step per SYSTEM_TIME, an estimate when one came (decoder)
-        self.fast_step = self.decoder.fast_step = bool(fast_step and lockstep)
+        self.fast_step = self.decoder.fast_step = False  # use_fast_step
         self.watchdog = Watchdog(self.info.sysid, cfg.service)
         self.state = VehicleState()  # the last state taken, paper frame
         self.setpoints_sent = 0
@@ -89,6 +88,11 @@ class Session:
         # the ATTITUDE rate the vehicle really streams (Hz of its clock; readiness.measure_rates): the flight
         # loop's expected period in real time. Until it is measured, what was asked
         self.state_rate_hz = cfg.service.state_rate_hz
+
+    def use_fast_step(self, on: bool) -> None:
+        """Lockstep at the controller's own fast step: a step per SYSTEM_TIME, an estimate when one came (decoder).
+        Real time has no timer of its own to step on, so there it stays one step per state."""
+        self.fast_step = self.decoder.fast_step = bool(on and self.lockstep)
 
     def say(self, text: str) -> None:
         self.console.say(text)

@@ -107,8 +107,8 @@ def udp_free(port: int) -> bool:
         s.close()
 
 
-def _instance(ports_of, limit: int) -> int:
-    for i in range(limit):
+def _instance(ports_of, limit: int, first: int = 0) -> int:
+    for i in range(first, limit):
         if all(udp_free(p) for p in ports_of(i)):
             return i
     raise RuntimeError(f"no free SITL instance among 0..{limit - 1} (their UDP ports are in use)")
@@ -169,11 +169,12 @@ class Sitl:
 
 
 def arducopter(found: Found, speedup: float = 1.0, port: int | None = None, extra: tuple = (),
-               home: str = HOME) -> Sitl:
-    """ArduCopter ``--model quad`` (the README's command), not started. Instance: the first whose RC-input port
-    (5501 + 10 i) is free; it sends MAVLink 2 to udp 127.0.0.1:``port`` (``--serial0 udpclient``)."""
+               home: str = HOME, first_instance: int = 0) -> Sitl:
+    """ArduCopter ``--model quad`` (the README's command), not started. Instance: the first from
+    ``first_instance`` whose RC-input port (5501 + 10 i) is free; it sends MAVLink 2 to udp 127.0.0.1:``port``
+    (``--serial0 udpclient``)."""
     port = port or free_udp_port()
-    inst = _instance(lambda i: (5501 + 10 * i,), 10)
+    inst = _instance(lambda i: (5501 + 10 * i,), 16, first_instance)
     work = Path(tempfile.mkdtemp(prefix="sitl-arducopter-"))
     cmd = [str(found.program), "--model", "quad", "--speedup", f"{speedup:g}", "--defaults", str(found.defaults),
            f"-I{inst}", "-w", "--home", home, "--serial0", f"udpclient:127.0.0.1:{port}",
@@ -186,10 +187,11 @@ def px4_speedup(wanted: float) -> float:
     return wanted if shutil.which("bc") is not None else 1.0
 
 
-def px4(found: Found, speedup: float = 1.0) -> Sitl:
+def px4(found: Found, speedup: float = 1.0, first_instance: int = 0) -> Sitl:
     """PX4 SIH quad through ``run_sih.sh`` (PX4_WORKDIR a fresh folder, PX4_INSTANCE the first whose ports are
     free), not started. It sends its offboard (onboard-mode) link to 127.0.0.1:14540+i."""
-    inst = _instance(lambda i: (14540 + i, 14580 + i, 18570 + i, 14280 + i, 13030 + i, 19450 + i), 10)
+    inst = _instance(lambda i: (14540 + i, 14580 + i, 18570 + i, 14280 + i, 13030 + i, 19450 + i), 16,
+                     first_instance)
     work = Path(tempfile.mkdtemp(prefix="sitl-px4-"))  # (not "px4_*": PX4 keeps its own /tmp/px4_lock-i)
     env = dict(os.environ, PX4_WORKDIR=str(work), PX4_INSTANCE=str(inst))
     if speedup != 1.0:
@@ -325,8 +327,13 @@ def judge_by_truth(run_dir: Path) -> dict:
     ref, est = np.array(rows)[:, :4], np.array(rows)[:, 4:]
     tt = zero_s + ref[:, 0]
     pos = np.stack([np.interp(tt, truth[:, 0], truth[:, k]) for k in (1, 2, 3)], axis=1)
-    true0 = np.array([np.interp(zero_s, truth[:, 0], truth[:, k]) for k in (1, 2, 3)])
-    err = np.linalg.norm((pos - true0) - (ref[:, 1:] - ref[0, 1:]), axis=1)
+    # the anchor: where the truth and the reference are taken to coincide (the start on the ground); a run that
+    # starts its rows later (tests/sitl_yardstick.py: ArduCopter's own take-off first) names it ("truth_anchor")
+    anchor = summary.get("truth_anchor") or {}
+    anchor_s = anchor["boot_ms"] / 1000.0 if anchor else zero_s
+    ref0 = np.array(anchor["ref_m"], dtype=float) if anchor else ref[0, 1:]
+    true0 = np.array([np.interp(anchor_s, truth[:, 0], truth[:, k]) for k in (1, 2, 3)])
+    err = np.linalg.norm((pos - true0) - (ref[:, 1:] - ref0), axis=1)
     est_err = np.linalg.norm((est - est[0]) - (pos - pos[0]), axis=1)  # the estimate's own error, same footing
     rule = summary["tracking_rule"]
     rms = {}

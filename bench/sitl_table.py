@@ -1,0 +1,118 @@
+"""The real-SITL comparison table (docs/results/sitl.md): ssnn-appc, px4-pos and the autopilot's own position
+controller on the same missions, against ArduCopter SITL and PX4 SIH, judged by the simulator's truth.
+
+One SITL per autopilot (tests/sitl.py: a fresh folder, a free port, ended by its PID), started, waited for, then
+every flight of the list in turn from the ground (each ends landed and disarmed, so the next starts on the
+ground again). A flight is ``CONTROLLER:OUTPUT:MISSION`` for the service (``python -m offboard --udp PORT
+--controller C --output O --mission M --config CONFIG --no-zenoh --out RUN``) or ``own:-:MISSION`` for the
+autopilot's own position controller (tests/sitl_yardstick.py). One JSON line per flight, then the table rows.
+
+    nice -n 5 python bench/sitl_table.py --autopilot arducopter --speedup 5 \
+        ssnn-appc:attitude:figure8 px4-pos:attitude:figure8 own:-:figure8
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))
+
+import sitl  # noqa: E402
+import sitl_yardstick  # noqa: E402
+
+CONFIGS = {"arducopter": "configs/airframes/ardupilot_quad_autopilot.toml", "px4": "configs/airframes/sih_autopilot.toml"}
+FLIGHT_TIMEOUT_S = 300.0  # wall, per flight
+
+
+def service_cmd(port: int, controller: str, output: str, mission: str, config: str, run: Path) -> list[str]:
+    return [sys.executable, "-m", "offboard", "--udp", str(port), "--config", config, "--controller", controller,
+            "--output", output, "--mission", mission, "--no-zenoh", "--out", str(run)]
+
+
+def fly_one(v: sitl.Sitl, spec: str, config: str, out: Path, timeout_s: float = FLIGHT_TIMEOUT_S) -> dict:
+    """One flight of ``spec`` against the running ``v``: its judged result (``judge_by_truth``) and how it went."""
+    controller, output, mission = spec.split(":")
+    run = out / spec.replace(":", "-")
+    t0 = time.monotonic()
+    if controller == "own":
+        sitl_yardstick.fly(v.kind, v.port, mission, config, run, timeout_s)
+        rc, err = 0, ""
+    else:
+        run.parent.mkdir(parents=True, exist_ok=True)
+        with open(out / f"{run.name}.err", "w") as ef:
+            p = subprocess.run(service_cmd(v.port, controller, output, mission, config, run), cwd=ROOT,
+                               stdout=subprocess.DEVNULL, stderr=ef, timeout=timeout_s)
+        rc, err = p.returncode, (out / f"{run.name}.err").read_text()
+    wall = time.monotonic() - t0
+    res = {"autopilot": v.kind, "speedup": v.speedup, "spec": spec, "rc": rc, "wall_s": round(wall, 1),
+           "landed_by_us": sitl_yardstick.settle_on_ground(v.kind, v.port)}
+    try:
+        j = sitl.judge_by_truth(run)
+    except (OSError, AssertionError, KeyError, ValueError) as exc:
+        res["error"] = f"{type(exc).__name__}: {exc}"
+        res["tail"] = err[-1500:]
+        return res
+    s = j.pop("summary")
+    res.update(rms_m=j["rms_m"], max_m=round(j["max_after_settle_m"], 3), tracked_by_truth=j["tracked"],
+               outcome=s.get("outcome"), estimate_rms_m=round(j["estimate_rms_m"], 3),
+               end_height_m=round(j["end_height_m"], 3), climb_m=round(j["climb_m"], 2),
+               landed_and_disarmed=("landed and disarmed" in err) if controller != "own" else True,
+               handed_over=s.get("handed_over_reason") or s.get("hand_over_reason"))
+    return res
+
+
+def row(r: dict) -> str:
+    if "error" in r:
+        return f"| {r['autopilot']} x{r['speedup']:g} | {r['spec']} | failed: {r['error'][:80]} | | | | |"
+    rms = r["rms_m"]
+    f = (lambda x: "-" if x is None else f"{x:.3f}")
+    return (f"| {r['autopilot']} x{r['speedup']:g} | {r['spec']} | {r['outcome']} | {f(rms.get('10-30'))} | "
+            f"{f(rms.get('40-60'))} | {r['max_m']:.3f} | {r['wall_s']:.0f} |")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--autopilot", choices=tuple(CONFIGS), required=True)
+    ap.add_argument("--speedup", type=float, default=5.0)
+    ap.add_argument("--instance", type=int, default=7, help="the first SITL instance tried (default 7)")
+    ap.add_argument("--port", type=int, help="ArduCopter: the UDP port it sends to (default: a free one)")
+    ap.add_argument("--out", type=Path, default=Path("runs/sitl-table"))
+    ap.add_argument("--config", help="the airframe file (default: the autopilot's *_autopilot.toml)")
+    ap.add_argument("flights", nargs="+", help="CONTROLLER:OUTPUT:MISSION, or own:-:MISSION")
+    a = ap.parse_args(argv)
+    found = sitl.find_arducopter() if a.autopilot == "arducopter" else sitl.find_px4()
+    if found.why:
+        print(found.why, file=sys.stderr)
+        return 2
+    config = a.config or CONFIGS[a.autopilot]
+    speed = a.speedup if a.autopilot == "arducopter" else sitl.px4_speedup(a.speedup)
+    v = (sitl.arducopter(found, speed, port=a.port, first_instance=a.instance) if a.autopilot == "arducopter"
+         else sitl.px4(found, speed, first_instance=a.instance))
+    results = []
+    try:
+        ready = sitl.start_ready(v, 120.0)
+        print(f"# {a.autopilot} x{speed:g} instance {v.instance} port {v.port}: ready after {ready.ready_s:.1f} s wall",
+              file=sys.stderr)
+        for spec in a.flights:
+            r = fly_one(v, spec, config, a.out)
+            results.append(r)
+            print(json.dumps(r), flush=True)
+            if not v.alive():
+                print(f"# the SITL died:\n{v.log_tail()}", file=sys.stderr)
+                break
+    finally:
+        v.stop()
+    for r in results:
+        print(row(r))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -182,6 +182,17 @@ def arducopter(found: Found, speedup: float = 1.0, port: int | None = None, extr
     return Sitl("arducopter", port, speedup, cmd, dict(os.environ), work, inst)
 
 
+def speedup(default: float) -> float:
+    """The tests' speed-up: ``$SITL_SPEEDUP`` if set (1 on a loaded machine: at 5 the service's loop must keep up
+    with five times the vehicle's stream, and starved of CPU it cannot), else ``default``."""
+    raw = os.environ.get("SITL_SPEEDUP", "")
+    try:
+        value = float(raw) if raw else default
+    except ValueError:
+        value = default
+    return value if 0.0 < value <= 20.0 else default
+
+
 def px4_speedup(wanted: float) -> float:
     """PX4's start script needs ``bc`` for a speed factor: ``wanted`` where bc is installed, else 1 (real time)."""
     return wanted if shutil.which("bc") is not None else 1.0

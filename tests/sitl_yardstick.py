@@ -26,6 +26,7 @@ import argparse
 import csv
 import json
 import math
+import struct
 import sys
 import time
 from pathlib import Path
@@ -52,7 +53,7 @@ class Link:
 
         self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=246, source_component=190,
                                                dialect="ardupilotmega")
-        self.conn.setup_logfile(str(tlog), mode="wb")
+        self.tlog = open(tlog, "wb")  # (pymavlink's setup_logfile does not log a UDP link)
         self.sysid, self.armed, self.custom_mode = 1, False, -1
         self.att_ms, self.lpos = -1, None
 
@@ -61,6 +62,8 @@ class Link:
         if msg is None:
             return None
         t = msg.get_type()
+        if t != "BAD_DATA":  # tlog: 8 bytes of big-endian microseconds, then the message as it came
+            self.tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + msg.get_msgbuf())
         if t == "HEARTBEAT" and msg.get_srcComponent() == 1:
             self.sysid = msg.get_srcSystem()
             self.armed = bool(msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
@@ -109,8 +112,7 @@ class Link:
             p[1], p[0], -p[2], v[1], v[0], -v[2], a[1], a[0], -a[2], yaw, -ref.yaw_rate_rad_s)
 
     def close(self) -> None:
-        if self.conn.logfile is not None:  # (pymavlink buffers it and does not close it)
-            self.conn.logfile.close()
+        self.tlog.close()
         self.conn.close()
 
 

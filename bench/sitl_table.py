@@ -31,12 +31,15 @@ CONFIGS = {"arducopter": "configs/airframes/ardupilot_quad_autopilot.toml", "px4
 FLIGHT_TIMEOUT_S = 300.0  # wall, per flight
 
 
-def service_cmd(port: int, controller: str, output: str, mission: str, config: str, run: Path) -> list[str]:
+def service_cmd(port: int, controller: str, output: str, mission: str, config: str, run: Path,
+                sets: tuple = ()) -> list[str]:
     return [sys.executable, "-m", "offboard", "--udp", str(port), "--config", config, "--controller", controller,
-            "--output", output, "--mission", mission, "--no-zenoh", "--out", str(run)]
+            "--output", output, "--mission", mission, "--no-zenoh", "--out", str(run),
+            *[a for kv in sets for a in ("--set", kv)]]
 
 
-def fly_one(v: sitl.Sitl, spec: str, config: str, out: Path, timeout_s: float = FLIGHT_TIMEOUT_S) -> dict:
+def fly_one(v: sitl.Sitl, spec: str, config: str, out: Path, timeout_s: float = FLIGHT_TIMEOUT_S,
+            sets: tuple = ()) -> dict:
     """One flight of ``spec`` against the running ``v``: its judged result (``judge_by_truth``) and how it went."""
     controller, output, mission = spec.split(":")
     run = out / spec.replace(":", "-")
@@ -47,11 +50,11 @@ def fly_one(v: sitl.Sitl, spec: str, config: str, out: Path, timeout_s: float = 
     else:
         run.parent.mkdir(parents=True, exist_ok=True)
         with open(out / f"{run.name}.err", "w") as ef:
-            p = subprocess.run(service_cmd(v.port, controller, output, mission, config, run), cwd=ROOT,
+            p = subprocess.run(service_cmd(v.port, controller, output, mission, config, run, sets), cwd=ROOT,
                                stdout=subprocess.DEVNULL, stderr=ef, timeout=timeout_s)
         rc, err = p.returncode, (out / f"{run.name}.err").read_text()
     wall = time.monotonic() - t0
-    res = {"autopilot": v.kind, "speedup": v.speedup, "spec": spec, "rc": rc, "wall_s": round(wall, 1),
+    res = {"autopilot": v.kind, "speedup": v.speedup, "spec": spec, "sets": list(sets), "rc": rc, "wall_s": round(wall, 1),
            "landed_by_us": sitl_yardstick.settle_on_ground(v.kind, v.port)}
     try:
         j = sitl.judge_by_truth(run)
@@ -64,8 +67,13 @@ def fly_one(v: sitl.Sitl, spec: str, config: str, out: Path, timeout_s: float = 
                outcome=s.get("outcome"), estimate_rms_m=round(j["estimate_rms_m"], 3),
                end_height_m=round(j["end_height_m"], 3), climb_m=round(j["climb_m"], 2),
                landed_and_disarmed=("landed and disarmed" in err) if controller != "own" else True,
-               handed_over=s.get("handed_over_reason") or s.get("hand_over_reason"))
+               handover=s.get("handover_reason") or None, loop_rate_hz=_round(s.get("loop_rate_hz")),
+               stream_rate_hz=_round(s.get("stream_rate_hz")), realtime_factor=_round(s.get("realtime_factor"), 2))
     return res
+
+
+def _round(x, nd: int = 0):
+    return None if x is None else round(float(x), nd)
 
 
 def row(r: dict) -> str:
@@ -85,6 +93,8 @@ def main(argv=None) -> int:
     ap.add_argument("--port", type=int, help="ArduCopter: the UDP port it sends to (default: a free one)")
     ap.add_argument("--out", type=Path, default=Path("runs/sitl-table"))
     ap.add_argument("--config", help="the airframe file (default: the autopilot's *_autopilot.toml)")
+    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                    help="passed to the service (--set), e.g. service.state_rate_hz=100")
     ap.add_argument("flights", nargs="+", help="CONTROLLER:OUTPUT:MISSION, or own:-:MISSION")
     a = ap.parse_args(argv)
     found = sitl.find_arducopter() if a.autopilot == "arducopter" else sitl.find_px4()
@@ -101,7 +111,7 @@ def main(argv=None) -> int:
         print(f"# {a.autopilot} x{speed:g} instance {v.instance} port {v.port}: ready after {ready.ready_s:.1f} s wall",
               file=sys.stderr)
         for spec in a.flights:
-            r = fly_one(v, spec, config, a.out)
+            r = fly_one(v, spec, config, a.out, sets=tuple(a.sets))
             results.append(r)
             print(json.dumps(r), flush=True)
             if not v.alive():

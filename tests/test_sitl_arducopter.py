@@ -63,25 +63,6 @@ def report(name: str, judged: dict) -> None:
           f"{s['realtime_factor']:.2f}")
 
 
-def test_plumbing_ekf_arm_takeoff_land_disarm(vehicle, tmp_path):
-    """Ready, connected, armed, off the ground, landed by ArduCopter's LAND and disarmed: the whole plumbing."""
-    rc, err, run, wall = fly(vehicle, tmp_path, "hover")
-    assert rc == 0, err[-3000:]
-    for said in ("granted at", "vehicle ready after", "the vehicle streams ATTITUDE at", "armed and in GUIDED_NOGPS",
-                 "requested LAND: result 0", "landed and disarmed"):
-        assert said in err, f"{said!r} not in the service's messages:\n{err[-3000:]}"
-    judged = sitl.judge_by_truth(run)
-    s = judged["summary"]
-    print(f"hover: {wall:.1f} s wall; streams {s['stream_rate_hz']:.0f} Hz; RMS 10-30 s {judged['rms_m']['10-30']:.3f} m "
-          f"true, {s['rms_position_m']['10-30']:.3f} m as the service saw it, its estimate {judged['estimate_rms_m']:.3f} m "
-          f"off the truth; climbed {judged['climb_m']:.2f} m")
-    assert 250.0 <= s["stream_rate_hz"] <= 400.0  # SCHED_LOOP_RATE 400: 333 Hz granted, not the 1 kHz asked
-    assert judged["climb_m"] > 2.0  # the hover mission is 2.5 m above the start
-    assert abs(judged["end_height_m"]) < 0.3  # and it ended on the ground (it disarmed: the service saw that)
-    assert judged["tracked"] and s["outcome"] == "tracked"
-    assert judged["rms_m"]["10-30"] < 0.25
-
-
 # the bounds: what each flew here at x1 and x5 (docs/results/sitl.md), with a margin; by the truth
 @pytest.mark.parametrize("controller, mission, rms_max_m", [
     ("ssnn-appc", "figure8", 0.25), ("px4-pos", "figure8", 0.5), ("ssnn-appc", "square", 0.4),
@@ -91,9 +72,14 @@ def test_mission_from_the_ground_to_disarmed(vehicle, tmp_path, controller, miss
     from the ground to landed and disarmed, tracked by the truth."""
     rc, err, run, wall = fly(vehicle, tmp_path, mission, controller=controller)
     assert rc == 0, err[-3000:]
-    assert "landed and disarmed" in err, err[-3000:]
+    # the plumbing, in the service's own words: rates negotiated, EKF waited for, armed, LAND, disarmed
+    for said in ("granted at", "vehicle ready after", "the vehicle streams ATTITUDE at", "armed and in GUIDED_NOGPS",
+                 "requested LAND: result 0", "landed and disarmed"):
+        assert said in err, f"{said!r} not in the service's messages:\n{err[-3000:]}"
     judged = sitl.judge_by_truth(run)
     report(f"{controller} {mission}", judged)
+    assert 250.0 <= judged["summary"]["stream_rate_hz"] <= 400.0  # SCHED_LOOP_RATE 400: 333 Hz, not the 1 kHz asked
+    assert judged["climb_m"] > 2.0  # the missions fly 2.5 m above the start
     assert judged["tracked"], judged
     assert judged["rms_m"]["10-30"] < rms_max_m
     assert abs(judged["end_height_m"]) < 0.3

@@ -11,7 +11,6 @@ has the table.
 
 from __future__ import annotations
 
-import time
 
 import pytest
 
@@ -39,34 +38,6 @@ def vehicle():
         v.stop()
 
 
-def test_plumbing_offboard_takeoff_land_disarm(vehicle, tmp_path):
-    """Ready, connected, armed, OFFBOARD, off the ground, AUTO/LAND and disarmed; tracked by the truth."""
-    run = tmp_path / "run"
-    args = ["--udp", vehicle.port, "--config", CONFIG, "--output", "attitude", "--mission", "hover", "--no-zenoh",
-            "--out", run]
-    t0 = time.monotonic()
-    with Proc("offboard", args, tmp_path, "service", timeout_s=FLIGHT_TIMEOUT_S) as p:
-        rc = p.wait()
-    wall = time.monotonic() - t0
-    err = p.stderr
-    assert rc == 0, err[-3000:]
-    for said in ("vehicle ready after", "the vehicle streams ATTITUDE at", "armed and in OFFBOARD",
-                 "requested LAND: result 0", "landed and disarmed"):
-        assert said in err, f"{said!r} not in the service's messages:\n{err[-3000:]}"
-    judged = sitl.judge_by_truth(run)
-    s = judged["summary"]
-    print(f"hover: {wall:.1f} s wall; streams {s['stream_rate_hz']:.0f} Hz; RMS 10-30 s {judged['rms_m']['10-30']:.3f} m "
-          f"true, {s['rms_position_m']['10-30']:.3f} m as the service saw it, its estimate {judged['estimate_rms_m']:.3f} m "
-          f"off the truth; climbed {judged['climb_m']:.2f} m")
-    assert judged["climb_m"] > 2.0
-    assert abs(judged["end_height_m"]) < 0.3
-    assert judged["tracked"] and s["outcome"] == "tracked"
-    # the truth's error is about twice what the service sees: SIH's EKF2 (GPS only) is itself 0.1-0.4 m off the
-    # truth (estimate_rms_m), and the controller tracks the estimate. Measured 0.19-0.76 m true (0.10-0.30 m as
-    # seen) over six runs: the bound is the summary's own "lost" threshold, judged on the truth
-    assert judged["rms_m"]["10-30"] < s["tracking_rule"]["lost_threshold_m"]
-
-
 def fly(v: sitl.Sitl, tmp_path, mission: str, output: str = "attitude", controller: str = "ssnn-appc"):
     run = tmp_path / "run"
     args = ["--udp", v.port, "--config", CONFIG, "--controller", controller, "--output", output, "--mission", mission,
@@ -91,7 +62,11 @@ def fly(v: sitl.Sitl, tmp_path, mission: str, output: str = "attitude", controll
 def test_mission_from_the_ground_to_disarmed(vehicle, tmp_path, controller, mission):
     """figure8 and the square of waypoints, attitude output, supervisor on: landed and disarmed, tracked by the truth."""
     rc, err, judged = fly(vehicle, tmp_path, mission, controller=controller)
-    assert rc == 0 and "landed and disarmed" in err, err[-3000:]
+    assert rc == 0, err[-3000:]
+    for said in ("vehicle ready after", "the vehicle streams ATTITUDE at", "armed and in OFFBOARD",
+                 "requested LAND: result 0", "landed and disarmed"):
+        assert said in err, f"{said!r} not in the service's messages:\n{err[-3000:]}"
+    assert judged["climb_m"] > 2.0
     assert judged["tracked"], judged
     assert judged["rms_m"]["10-30"] < judged["summary"]["tracking_rule"]["lost_threshold_m"]
     assert abs(judged["end_height_m"]) < 0.3

@@ -63,6 +63,7 @@ def fly_one(v: sitl.Sitl, spec: str, config: str, out: Path, timeout_s: float = 
         res["tail"] = err[-1500:]
         return res
     s = j.pop("summary")
+    res["seen_rms_m"] = seen_rms(run)
     res.update(rms_m=j["rms_m"], max_m=round(j["max_after_settle_m"], 3), tracked_by_truth=j["tracked"],
                outcome=s.get("outcome"), estimate_rms_m=round(j["estimate_rms_m"], 3),
                end_height_m=round(j["end_height_m"], 3), climb_m=round(j["climb_m"], 2),
@@ -72,17 +73,54 @@ def fly_one(v: sitl.Sitl, spec: str, config: str, out: Path, timeout_s: float = 
     return res
 
 
+def seen_rms(run: Path) -> dict:
+    """The RMS of |estimate - reference| (what the flying controller saw: the vehicle's own estimate against the
+    reference) over 10-30 s and 40-60 s, from controller.csv, the same way for every controller."""
+    import numpy as np
+
+    d = np.genfromtxt(run / "controller.csv", delimiter=",", names=True)
+    t = d["t_s"]
+    e = np.sqrt(sum((d[f"pos_{a}"] - d[f"ref_pos_{a}"]) ** 2 for a in "xyz"))
+    out = {}
+    for lo, hi in ((10.0, 30.0), (40.0, 60.0)):
+        m = (t >= lo) & (t <= hi)
+        out[f"{lo:g}-{hi:g}"] = round(float(np.sqrt(np.mean(e[m] ** 2))), 3) if m.any() else None
+    return out
+
+
 def _round(x, nd: int = 0):
     return None if x is None else round(float(x), nd)
 
 
+HEADER = ("| autopilot | controller | output | mission | outcome | true RMS 10-30 s | true RMS 40-60 s | true max after "
+          "10 s | seen RMS 10-30 / 40-60 | wall (s) |\n|---|---|---|---|---|---|---|---|---|---|")
+
+
 def row(r: dict) -> str:
+    """One table row (docs/results/sitl.md): by the truth, then as the flying controller saw it (its estimate)."""
+    controller, output, mission = r["spec"].split(":")
+    name = {"own": f"{'ArduCopter GUIDED' if r['autopilot'] == 'arducopter' else 'PX4 OFFBOARD'} position"}.get(
+        controller, controller)
+    head = f"| {r['autopilot']} x{r['speedup']:g} | {name} | {'position' if controller == 'own' else output} | {mission} |"
     if "error" in r:
-        return f"| {r['autopilot']} x{r['speedup']:g} | {r['spec']} | failed: {r['error'][:80]} | | | | |"
-    rms = r["rms_m"]
+        return f"{head} failed: {r['error'][:80]} | | | | | |"
     f = (lambda x: "-" if x is None else f"{x:.3f}")
-    return (f"| {r['autopilot']} x{r['speedup']:g} | {r['spec']} | {r['outcome']} | {f(rms.get('10-30'))} | "
-            f"{f(rms.get('40-60'))} | {r['max_m']:.3f} | {r['wall_s']:.0f} |")
+    rms, seen = r["rms_m"], r.get("seen_rms_m") or {}
+    outcome = "landed" if controller == "own" else r["outcome"]
+    return (f"{head} {outcome} | {f(rms.get('10-30'))} | {f(rms.get('40-60'))} | {r['max_m']:.3f} | "
+            f"{f(seen.get('10-30'))} / {f(seen.get('40-60'))} | {r['wall_s']:.0f} |")
+
+
+def rows_from_log(log: Path, out: Path) -> list[str]:
+    """The rows of a finished run of this script (its JSON lines in ``log``, its run folders in ``out``)."""
+    rows = []
+    for line in log.read_text().splitlines():
+        if line.startswith("{"):
+            r = json.loads(line)
+            if "error" not in r:
+                r["seen_rms_m"] = seen_rms(out / r["spec"].replace(":", "-"))
+            rows.append(row(r))
+    return rows
 
 
 def main(argv=None) -> int:
@@ -95,8 +133,13 @@ def main(argv=None) -> int:
     ap.add_argument("--config", help="the airframe file (default: the autopilot's *_autopilot.toml)")
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                     help="passed to the service (--set), e.g. service.state_rate_hz=100")
-    ap.add_argument("flights", nargs="+", help="CONTROLLER:OUTPUT:MISSION, or own:-:MISSION")
+    ap.add_argument("flights", nargs="*", help="CONTROLLER:OUTPUT:MISSION, or own:-:MISSION")
+    ap.add_argument("--rows-from", type=Path, metavar="LOG", help="print the rows of an earlier run (its output "
+                    "LOG, its --out folder) and fly nothing")
     a = ap.parse_args(argv)
+    if a.rows_from:
+        print("\n".join([HEADER, *rows_from_log(a.rows_from, a.out)]))
+        return 0
     found = sitl.find_arducopter() if a.autopilot == "arducopter" else sitl.find_px4()
     if found.why:
         print(found.why, file=sys.stderr)
@@ -119,8 +162,7 @@ def main(argv=None) -> int:
                 break
     finally:
         v.stop()
-    for r in results:
-        print(row(r))
+    print("\n".join([HEADER, *(row(r) for r in results)]))
     return 0
 
 

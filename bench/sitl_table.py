@@ -56,6 +56,11 @@ def fly_one(v: sitl.Sitl, spec: str, config: str, out: Path, timeout_s: float = 
     wall = time.monotonic() - t0
     res = {"autopilot": v.kind, "speedup": v.speedup, "spec": spec, "sets": list(sets), "rc": rc, "wall_s": round(wall, 1),
            "landed_by_us": sitl_yardstick.settle_on_ground(v.kind, v.port)}
+    return judge(res, run, err, own=controller == "own")
+
+
+def judge(res: dict, run: Path, err: str, own: bool) -> dict:
+    """``res`` with the flight of ``run`` judged by the truth (``judge_by_truth``) and as the controller saw it."""
     try:
         j = sitl.judge_by_truth(run)
     except (OSError, AssertionError, KeyError, ValueError) as exc:
@@ -67,7 +72,7 @@ def fly_one(v: sitl.Sitl, spec: str, config: str, out: Path, timeout_s: float = 
     res.update(rms_m=j["rms_m"], max_m=round(j["max_after_settle_m"], 3), tracked_by_truth=j["tracked"],
                outcome=s.get("outcome"), estimate_rms_m=round(j["estimate_rms_m"], 3),
                end_height_m=round(j["end_height_m"], 3), climb_m=round(j["climb_m"], 2),
-               landed_and_disarmed=("landed and disarmed" in err) if controller != "own" else True,
+               landed_and_disarmed=True if own else ("landed and disarmed" in err),
                handover=s.get("handover_reason") or None, loop_rate_hz=_round(s.get("loop_rate_hz")),
                stream_rate_hz=_round(s.get("stream_rate_hz")), realtime_factor=_round(s.get("realtime_factor"), 2))
     return res
@@ -117,8 +122,10 @@ def rows_from_log(log: Path, out: Path) -> list[str]:
     for line in log.read_text().splitlines():
         if line.startswith("{"):
             r = json.loads(line)
-            if "error" not in r:
-                r["seen_rms_m"] = seen_rms(out / r["spec"].replace(":", "-"))
+            if "error" not in r:  # (judged again: the judge may have changed since)
+                run = out / r["spec"].replace(":", "-")
+                err_file = out / f"{run.name}.err"
+                r = judge(r, run, err_file.read_text() if err_file.exists() else "", r["spec"].startswith("own:"))
             rows.append(row(r))
     return rows
 

@@ -338,13 +338,15 @@ def judge_by_truth(run_dir: Path) -> dict:
     ref, est = np.array(rows)[:, :4], np.array(rows)[:, 4:]
     tt = zero_s + ref[:, 0]
     pos = np.stack([np.interp(tt, truth[:, 0], truth[:, k]) for k in (1, 2, 3)], axis=1)
-    # the anchor: where the truth and the reference are taken to coincide (the start on the ground); a run that
-    # starts its rows later (tests/sitl_yardstick.py: ArduCopter's own take-off first) names it ("truth_anchor")
+    # the anchor: a moment where the estimate is taken to be the truth (the estimator's offset cancels), the first
+    # row's (the vehicle on the ground, or just off it where the first rows came late), or the one the run names
+    # ("truth_anchor": tests/sitl_yardstick.py, whose rows start after the autopilot's own take-off); the truth is
+    # moved into the estimate's frame there, then measured against the reference
     anchor = summary.get("truth_anchor") or {}
-    anchor_s = anchor["boot_ms"] / 1000.0 if anchor else zero_s
-    ref0 = np.array(anchor["ref_m"], dtype=float) if anchor else ref[0, 1:]
+    anchor_s = anchor["boot_ms"] / 1000.0 if anchor else tt[0]
+    est_a = np.array(anchor["ref_m"], dtype=float) if anchor else est[0]
     true0 = np.array([np.interp(anchor_s, truth[:, 0], truth[:, k]) for k in (1, 2, 3)])
-    err = np.linalg.norm((pos - true0) - (ref[:, 1:] - ref0), axis=1)
+    err = np.linalg.norm((pos - true0 + est_a) - ref[:, 1:], axis=1)
     est_err = np.linalg.norm((est - est[0]) - (pos - pos[0]), axis=1)  # the estimate's own error, same footing
     rule = summary["tracking_rule"]
     rms = {}
@@ -353,7 +355,7 @@ def judge_by_truth(run_dir: Path) -> dict:
         rms[f"{a:g}-{b:g}"] = float(np.sqrt(np.mean(err[sel] ** 2))) if sel.any() else None
     late = err[ref[:, 0] >= rule["settle_s"]]
     worst = float(late.max()) if late.size else float(err.max())
-    ground = true0[2]
+    ground = float(np.interp(anchor_s if anchor else zero_s, truth[:, 0], truth[:, 3]))  # (on the ground, both)
     after = truth[truth[:, 0] >= zero_s]
     return {"rms_m": rms, "max_after_settle_m": worst, "tracked": worst < rule["lost_threshold_m"],
             "estimate_rms_m": float(np.sqrt(np.mean(est_err ** 2))),

@@ -56,6 +56,7 @@ class Link:
         self.tlog = open(tlog, "wb")  # (pymavlink's setup_logfile does not log a UDP link)
         self.sysid, self.armed, self.custom_mode = 1, False, -1
         self.att_ms, self.lpos = -1, None
+        self.keepalive = None  # called on every LOCAL_POSITION_NED while set (PX4: OFFBOARD's proof of life)
 
     def pump(self, timeout_s: float = 0.05):
         msg = self.conn.recv_match(blocking=True, timeout=timeout_s)
@@ -72,6 +73,8 @@ class Link:
             self.att_ms = msg.time_boot_ms
         elif t == "LOCAL_POSITION_NED":
             self.lpos = msg
+            if self.keepalive is not None:
+                self.keepalive()
         elif t == "STATUSTEXT":
             print(f"[vehicle] {msg.text}", file=sys.stderr)
         return msg
@@ -157,10 +160,10 @@ def _take_off(link: Link, autopilot: str, ref, ground_m) -> float:
                   60.0, f"ArduCopter's take-off to {alt:.2f} m")
         return t1
     start = ref.state(0.0)
+    link.keepalive = lambda: link.target(start)  # (until the reference is followed: while waiting for ACKs too)
     end = time.monotonic() + 2.0  # wall: the proof of life OFFBOARD needs (> 2 Hz for a while)
     while time.monotonic() < end:
-        if link.pump() is not None and link.lpos is not None:
-            link.target(start)
+        link.pump()
     link.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_OFFBOARD)
     link.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     return 0.0
@@ -170,6 +173,7 @@ def _follow(link: Link, ref, t_from: float, rows: list, timeout_s: float) -> int
     """Stream the reference from ``t_from`` (reference time) until its end; the reference's zero (vehicle ms)."""
     from offboard.mission.reference import _Buffer
 
+    link.keepalive = None
     zero_ms = link.att_ms - int(round(t_from * 1000))
     buf, end_s, last_ms = _Buffer(), ref.end_time_s, None
     deadline = time.monotonic() + timeout_s

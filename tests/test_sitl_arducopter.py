@@ -63,10 +63,11 @@ def report(name: str, judged: dict) -> None:
           f"{s['realtime_factor']:.2f}")
 
 
-# the bounds: what each flew here at x1 and x5 (docs/results/sitl.md), with a margin; by the truth
+# the bounds, by the truth: what each flew here (docs/results/sitl.md: x1 0.076-0.082 m ssnn-appc, 0.125-0.166 m
+# px4-pos; x5 0.115 m and 0.12-0.16 m) with about twice that as the margin
 @pytest.mark.parametrize("controller, mission, rms_max_m", [
-    ("ssnn-appc", "figure8", 0.25), ("px4-pos", "figure8", 0.5), ("ssnn-appc", "square", 0.4),
-    ("px4-pos", "square", 0.6)])
+    ("ssnn-appc", "figure8", 0.25), ("px4-pos", "figure8", 0.3), ("ssnn-appc", "square", 0.25),
+    ("px4-pos", "square", 0.4)])
 def test_mission_from_the_ground_to_disarmed(vehicle, tmp_path, controller, mission, rms_max_m):
     """figure8 (two laps of 8 m x 4 m at 1.5 m/s) and the square of waypoints, attitude output, supervisor on:
     from the ground to landed and disarmed, tracked by the truth."""
@@ -94,7 +95,7 @@ def test_arducopter_own_position_controller(vehicle, tmp_path):
           f"{judged['max_after_settle_m']:.3f} m")
     assert judged["climb_m"] > 2.0 and abs(judged["end_height_m"]) < 0.3
     assert judged["tracked"], judged
-    assert judged["rms_m"]["10-30"] < 1.0
+    assert judged["rms_m"]["10-30"] < 0.25  # (measured 0.068 and 0.086 m at x1)
 
 
 @pytest.mark.parametrize("controller", ["ssnn-appc", "px4-pos"])
@@ -106,3 +107,4 @@ def test_rates_output(vehicle, tmp_path, controller):
     assert judged["climb_m"] > 1.0  # it took off on rates
     assert rc == 0 and "landed and disarmed" in err, err[-3000:]
     assert judged["tracked"], judged
+    assert judged["rms_m"]["10-30"] < 0.25  # (measured 0.051 m ssnn-appc, 0.034 m px4-pos at x1)

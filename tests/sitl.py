@@ -107,8 +107,8 @@ def udp_free(port: int) -> bool:
         s.close()
 
 
-def _instance(ports_of, limit: int) -> int:
-    for i in range(limit):
+def _instance(ports_of, limit: int, first: int = 0) -> int:
+    for i in range(first, limit):
         if all(udp_free(p) for p in ports_of(i)):
             return i
     raise RuntimeError(f"no free SITL instance among 0..{limit - 1} (their UDP ports are in use)")
@@ -169,11 +169,12 @@ class Sitl:
 
 
 def arducopter(found: Found, speedup: float = 1.0, port: int | None = None, extra: tuple = (),
-               home: str = HOME) -> Sitl:
-    """ArduCopter ``--model quad`` (the README's command), not started. Instance: the first whose RC-input port
-    (5501 + 10 i) is free; it sends MAVLink 2 to udp 127.0.0.1:``port`` (``--serial0 udpclient``)."""
+               home: str = HOME, first_instance: int = 0) -> Sitl:
+    """ArduCopter ``--model quad`` (the README's command), not started. Instance: the first from
+    ``first_instance`` whose RC-input port (5501 + 10 i) is free; it sends MAVLink 2 to udp 127.0.0.1:``port``
+    (``--serial0 udpclient``)."""
     port = port or free_udp_port()
-    inst = _instance(lambda i: (5501 + 10 * i,), 10)
+    inst = _instance(lambda i: (5501 + 10 * i,), 16, first_instance)
     work = Path(tempfile.mkdtemp(prefix="sitl-arducopter-"))
     cmd = [str(found.program), "--model", "quad", "--speedup", f"{speedup:g}", "--defaults", str(found.defaults),
            f"-I{inst}", "-w", "--home", home, "--serial0", f"udpclient:127.0.0.1:{port}",
@@ -181,15 +182,27 @@ def arducopter(found: Found, speedup: float = 1.0, port: int | None = None, extr
     return Sitl("arducopter", port, speedup, cmd, dict(os.environ), work, inst)
 
 
+def speedup(default: float) -> float:
+    """The tests' speed-up: ``$SITL_SPEEDUP`` if set (1 on a loaded machine: at 5 the service's loop must keep up
+    with five times the vehicle's stream, and starved of CPU it cannot), else ``default``."""
+    raw = os.environ.get("SITL_SPEEDUP", "")
+    try:
+        value = float(raw) if raw else default
+    except ValueError:
+        value = default
+    return value if 0.0 < value <= 20.0 else default
+
+
 def px4_speedup(wanted: float) -> float:
     """PX4's start script needs ``bc`` for a speed factor: ``wanted`` where bc is installed, else 1 (real time)."""
     return wanted if shutil.which("bc") is not None else 1.0
 
 
-def px4(found: Found, speedup: float = 1.0) -> Sitl:
+def px4(found: Found, speedup: float = 1.0, first_instance: int = 0) -> Sitl:
     """PX4 SIH quad through ``run_sih.sh`` (PX4_WORKDIR a fresh folder, PX4_INSTANCE the first whose ports are
     free), not started. It sends its offboard (onboard-mode) link to 127.0.0.1:14540+i."""
-    inst = _instance(lambda i: (14540 + i, 14580 + i, 18570 + i, 14280 + i, 13030 + i, 19450 + i), 10)
+    inst = _instance(lambda i: (14540 + i, 14580 + i, 18570 + i, 14280 + i, 13030 + i, 19450 + i), 16,
+                     first_instance)
     work = Path(tempfile.mkdtemp(prefix="sitl-px4-"))  # (not "px4_*": PX4 keeps its own /tmp/px4_lock-i)
     env = dict(os.environ, PX4_WORKDIR=str(work), PX4_INSTANCE=str(inst))
     if speedup != 1.0:
@@ -325,8 +338,15 @@ def judge_by_truth(run_dir: Path) -> dict:
     ref, est = np.array(rows)[:, :4], np.array(rows)[:, 4:]
     tt = zero_s + ref[:, 0]
     pos = np.stack([np.interp(tt, truth[:, 0], truth[:, k]) for k in (1, 2, 3)], axis=1)
-    true0 = np.array([np.interp(zero_s, truth[:, 0], truth[:, k]) for k in (1, 2, 3)])
-    err = np.linalg.norm((pos - true0) - (ref[:, 1:] - ref[0, 1:]), axis=1)
+    # the anchor: a moment where the estimate is taken to be the truth (the estimator's offset cancels), the first
+    # row's (the vehicle on the ground, or just off it where the first rows came late), or the one the run names
+    # ("truth_anchor": tests/sitl_yardstick.py, whose rows start after the autopilot's own take-off); the truth is
+    # moved into the estimate's frame there, then measured against the reference
+    anchor = summary.get("truth_anchor") or {}
+    anchor_s = anchor["boot_ms"] / 1000.0 if anchor else tt[0]
+    est_a = np.array(anchor["ref_m"], dtype=float) if anchor else est[0]
+    true0 = np.array([np.interp(anchor_s, truth[:, 0], truth[:, k]) for k in (1, 2, 3)])
+    err = np.linalg.norm((pos - true0 + est_a) - ref[:, 1:], axis=1)
     est_err = np.linalg.norm((est - est[0]) - (pos - pos[0]), axis=1)  # the estimate's own error, same footing
     rule = summary["tracking_rule"]
     rms = {}
@@ -335,7 +355,7 @@ def judge_by_truth(run_dir: Path) -> dict:
         rms[f"{a:g}-{b:g}"] = float(np.sqrt(np.mean(err[sel] ** 2))) if sel.any() else None
     late = err[ref[:, 0] >= rule["settle_s"]]
     worst = float(late.max()) if late.size else float(err.max())
-    ground = true0[2]
+    ground = float(np.interp(anchor_s if anchor else zero_s, truth[:, 0], truth[:, 3]))  # (on the ground, both)
     after = truth[truth[:, 0] >= zero_s]
     return {"rms_m": rms, "max_after_settle_m": worst, "tracked": worst < rule["lost_threshold_m"],
             "estimate_rms_m": float(np.sqrt(np.mean(est_err ** 2))),

@@ -229,6 +229,7 @@ class _Session:
         from offboard.service.setpoints import OutputMode
 
         self.cfg, self.state, self.period_s, self.lockstep, self.sent = cfg, st, 0.001, True, []
+        self.fast_step = False  # one step per state (Session.use_fast_step)
         self.encoder, self.mode = self, OutputMode.TORQUE  # (the encoder's output mode: the follow guard reads it)
         self.latency = LatencyCompensator(cfg, OutputMode.TORQUE, lockstep=True)  # lockstep: nothing predicted
 

@@ -300,11 +300,18 @@ def _simulate(cfg, controller: str, duration, out, quiet: bool, mission=None) ->
     if res.stop_reason and len(res.time_s) <= 1:  # Ctrl-C in the start-up (the compile): nothing flown, no folder
         raise KeyboardInterrupt
     out_dir = Path(out) if out else new_run_dir(Path("runs"), controller)  # never another run's folder
-    summary = write_run(res, out_dir)
+    summary = write_run(res, out_dir, _flight_mcap)
     summary["run_dir"] = str(out_dir)
     if res.stop_reason:
         print(f"note: {res.stop_reason}; the partial run was written", file=sys.stderr)
     return summary
+
+
+def _flight_mcap(res, out_dir: Path) -> dict:
+    """flight.mcap of a run folder (``runlog.write_run``'s recording), Foxglove imported only when one is written."""
+    from .foxglove.record import record_run_folder
+
+    return record_run_folder(res, out_dir)
 
 
 def _mission(args, cfg):
@@ -329,7 +336,8 @@ def _service_options(args):
         sim=args.sim, lockstep=args.lockstep, sim_personality=args.personality,
         sim_args=[a for text in args.sim_args for a in shlex.split(text)],
         control_rate_hz=args.control_rate, quiet=args.quiet, land_on_exit=args.land,
-        mission=args.mission, accept_commands=args.accept_commands, no_tlog=args.no_tlog)
+        mission=args.mission, accept_commands=args.accept_commands, no_tlog=args.no_tlog,
+        recording=_flight_mcap)
 
 
 def _simplex_figure(run_dir: Path) -> None:

@@ -27,6 +27,7 @@ import json
 import os
 import subprocess
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -37,9 +38,11 @@ from .metrics import SUMMARY_WINDOWS, RunningMetrics
 from .recorder import LOG_COLUMNS, SimulationResult
 
 __all__ = ["summarize", "write_run", "format_table", "git_commit", "tracking_outcome", "outcome_cell",
-           "run_outcome", "supervision_summary", "degraded_reasons", "OUTCOMES", "SUMMARY_WINDOWS"]
+           "run_outcome", "supervision_summary", "degraded_reasons", "OUTCOMES", "SUMMARY_WINDOWS", "RunRecording"]
 
 OUTCOMES = ("tracked", "degraded", "handed_over", "lost")
+# writes a run folder's recording (flight.mcap) from its result and folder; returns summary.json ``mcap``
+RunRecording = Callable[[SimulationResult, Path], dict]
 
 
 def git_commit(repo: Path | None = None) -> str | None:
@@ -198,10 +201,14 @@ def summarize(res: SimulationResult) -> dict:
     return summary
 
 
-def write_run(res: SimulationResult, out_dir: str | Path) -> dict:
-    """Write ``controller.csv``, ``flight.mcap`` (the Foxglove channels, issue 12), ``summary.json`` (with
-    ``res.extra`` and ``mcap``: the recording's message counts per channel) and ``config.json`` into out_dir; returns
-    the summary.
+def write_run(res: SimulationResult, out_dir: str | Path, recording: RunRecording | None = None) -> dict:
+    """Write ``controller.csv``, ``summary.json`` (with ``res.extra`` and ``mcap``) and ``config.json`` into out_dir,
+    and ``flight.mcap`` (the Foxglove channels) through ``recording``; returns the summary.
+
+    ``recording(res, out_dir)`` writes the recording once controller.csv is in place and returns its message counts
+    per channel (summary.json ``mcap``). The caller hands it in (the command line:
+    :func:`offboard.foxglove.record.record_run_folder`), since the run folder sits below Foxglove; None writes no
+    recording (``mcap`` null). A recording that fails never costs the run folder: ``mcap`` then holds its error.
 
     Each file is written once, summary.json never with NaN or infinity (``allow_nan=False``). Files are written to a
     temporary name and renamed, so an interrupted write never leaves a half file.
@@ -215,25 +222,18 @@ def write_run(res: SimulationResult, out_dir: str | Path) -> dict:
         tmp = out / "controller.csv.tmp"
         np.savetxt(tmp, res.log, delimiter=",", header=",".join(LOG_COLUMNS), comments="", fmt="%.9g")
         os.replace(tmp, out / "controller.csv")
-    summary["mcap"] = _flight_mcap(res, out)
+    summary["mcap"] = _recorded(recording, res, out)
     _atomic_write(out / "summary.json", json.dumps(summary, indent=2, allow_nan=False) + "\n")
     _atomic_write(out / "config.json", json.dumps(config_to_dict(res.cfg), indent=2) + "\n")
     return summary
 
 
-def _flight_mcap(res: SimulationResult, out: Path) -> dict:
-    """flight.mcap of the run (issue 12; :mod:`offboard.foxglove.record`): the Foxglove bridge's channels from
-    controller.csv's rows; its message counts per channel, or the error that kept it from being written."""
-    from .foxglove.record import MCAP_NAME, csv_rows, write_mcap
-
-    flown = "output" in res.extra  # a service flight (its summary says which output it flew)
-    kw = {"vehicle": res.extra.get("vehicle", "vehicle1"), "thrust_max_N": res.cfg.model.thrust_max_N,
-          "mode": "OFFBOARD" if flown else "OFFLINE", "output": res.extra.get("output", "torque")}
+def _recorded(recording: RunRecording | None, res: SimulationResult, out: Path) -> dict | None:
+    """What ``recording`` wrote (summary.json ``mcap``), or the error that kept it from being written."""
+    if recording is None:
+        return None
     try:
-        if res.log_path is not None or flown:
-            columns, rows = csv_rows(out / "controller.csv")
-            return write_mcap(out / MCAP_NAME, rows, columns, **kw)
-        return write_mcap(out / MCAP_NAME, res.log, LOG_COLUMNS, **kw)
+        return recording(res, out)
     except Exception as exc:  # the recording is a view of the run: it never costs the run folder
         return {"file": None, "error": " ".join(f"{type(exc).__name__}: {exc}".split())}
 

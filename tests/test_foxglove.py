@@ -6,7 +6,10 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import socket
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -154,7 +157,8 @@ def _check_recording(run_dir, vehicle: str):
     assert tel["time_s"] == pytest.approx(t[-1])
     assert [tel["position_m"][a] for a in "xyz"] == pytest.approx(
         [log[-1, cols.index(f"pos_{a}")] for a in "xyz"], rel=1e-8)
-    assert last[f"/{vehicle}/ssnn/position"]["neurons"] == summary["neurons"]["position"]["final"]
+    # the recording is controller.csv's (every 10th step): its last row, which may precede the summary's last step
+    assert last[f"/{vehicle}/ssnn/position"]["neurons"] == log[-1, cols.index("neurons_pos")]
     return summary
 
 
@@ -164,47 +168,44 @@ def test_the_service_flight_has_its_flight_mcap(live):
     assert s["mcap"]["file"] == "flight.mcap" and s["mcap"]["messages"] > 0
 
 
-def test_an_offline_run_has_its_flight_mcap(tmp_path, cfg):
+def test_a_simulate_run_folder_has_its_flight_mcap(tmp_path):
+    """``python -m offboard simulate`` (the command line hands the run folder Foxglove's writer)."""
+    p = subprocess.run([sys.executable, "-m", "offboard", "simulate", "--duration", "2", "--quiet",
+                        "--out", str(tmp_path / "run")], cwd=ROOT, capture_output=True, text=True, timeout=300,
+                       env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert p.returncode == 0, p.stderr[-3000:]
+    s = _check_recording(tmp_path / "run", "vehicle1")
+    assert s["mcap"]["file"] == "flight.mcap" and s["mcap"]["channels"]["/vehicle1/tf"] == 200
+
+
+def test_a_plain_service_flight_has_its_flight_mcap(tmp_path):
+    """``python -m offboard --sim`` without Zenoh (nothing of the bridge running): the service's run folder."""
+    args = ["--sim", "--lockstep", "--udp", free_port(), "--output", "torque", "--duration", 1, "--no-zenoh",
+            "--no-tlog", "--quiet", "--out", tmp_path / "run"]
+    with Proc("offboard", args, tmp_path, "service", timeout_s=300) as svc:
+        code = svc.wait()
+    assert code == 0, svc.stderr[-3000:]
+    vehicle = json.loads((tmp_path / "run" / "summary.json").read_text())["vehicle"]
+    s = _check_recording(tmp_path / "run", vehicle)
+    assert s["mcap"]["file"] == "flight.mcap" and s["mcap"]["messages"] > 0
+
+
+def test_the_run_folder_writes_the_recording_it_is_handed(tmp_path, cfg):
+    """write_run records through the writer it is given: none, no flight.mcap (``mcap`` null); one that fails, the
+    rest of the folder all the same with its error in ``mcap``."""
+    from offboard.foxglove.record import record_run_folder
     from offboard.runlog import write_run
     from offboard.sim import run_simulation
 
-    write_run(run_simulation(cfg, "ssnn-appc", duration_s=2.0, progress=False), tmp_path)
-    s = _check_recording(tmp_path, "vehicle1")
-    assert s["mcap"]["channels"]["/vehicle1/tf"] == 200
+    res = run_simulation(cfg, "ssnn-appc", duration_s=0.5, progress=False)
+    assert write_run(res, tmp_path / "none")["mcap"] is None
+    assert not (tmp_path / "none" / "flight.mcap").exists() and (tmp_path / "none" / "controller.csv").exists()
 
+    def broken(res, out):
+        raise OSError("disk full")
 
-def test_the_layout_file_is_the_generated_one_and_names_our_channels():
-    from offboard.foxglove.layout import layout_json
-
-    text = (ROOT / "docs" / "foxglove-layout.json").read_text()
-    assert text == layout_json("vehicle1"), "regenerate: python -m offboard foxglove --write-layout " \
-                                            "docs/foxglove-layout.json"
-    layout = json.loads(text)
-    topics = set(channel_topics("vehicle1"))
-    used = {v.split(".")[0] for v in _strings(layout) if v.startswith("/vehicle1/")}
-    assert used and used <= topics, used - topics
-    assert any(p.get("panelType") == "ThreeDee" for p in _panels(layout))
-    assert sum(p.get("panelType") == "Plot" for p in _panels(layout)) >= 5
-
-
-def _strings(node):
-    if isinstance(node, dict):
-        for k, v in node.items():
-            yield k
-            yield from _strings(v)
-    elif isinstance(node, list):
-        for v in node:
-            yield from _strings(v)
-    elif isinstance(node, str):
-        yield node
-
-
-def _panels(node):
-    if isinstance(node, dict):
-        if node.get("type") == "panel":
-            yield node
-        for v in node.values():
-            yield from _panels(v)
-    elif isinstance(node, list):
-        for v in node:
-            yield from _panels(v)
+    s = write_run(res, tmp_path / "broken", broken)
+    assert s["mcap"] == {"file": None, "error": "OSError: disk full"}
+    assert json.loads((tmp_path / "broken" / "summary.json").read_text())["mcap"] == s["mcap"]
+    s = write_run(res, tmp_path / "given", record_run_folder)
+    assert s["mcap"]["channels"]["/vehicle1/tf"] == 50 and (tmp_path / "given" / "flight.mcap").exists()

@@ -24,7 +24,8 @@ Every other package and module has its place too, lowest first (each imports onl
   (the MAVLink loop: the same plus MAVLink and the run folder; never the sweep, Foxglove, the report or simbridge);
 * the viewers: ``report`` (run folders), ``watch`` (the Zenoh schema and session helper); and ``__main__`` on top.
 
-:data:`KNOWN_BACK_EDGES` lists the edges that still point the wrong way, each with its way out; a new one fails
+:data:`KNOWN_BACK_EDGES` lists the edges that still point the wrong way, each with its way out (none now: the run
+folder's flight.mcap writer is handed down by ``__main__``, not imported by ``runlog``); a new one fails
 :func:`test_the_layers_hold`, and one that is gone fails :func:`test_the_known_back_edges_are_still_there` (so the
 list only shrinks). And no module imports, at run time (inside a function too), a module that imports it back:
 :func:`test_no_import_cycles` (an ``if TYPE_CHECKING:`` import is an annotation's, not a dependency).
@@ -108,11 +109,9 @@ RULES = {
 EXACT_ONLY = ("offboard",)  # rules for that module alone, not for the modules under it
 PROJECT = ("offboard", "simbridge")
 
-# (module prefix, imported prefix): edges that still point the wrong way, and the way out of each
-KNOWN_BACK_EDGES = {
-    ("offboard.runlog", "offboard.foxglove.record"):
-        "the run folder writes flight.mcap itself; the loops (sim, service, sweep) could hand it the writer",
-}
+# (module prefix, imported prefix) -> the way out: edges that still point the wrong way (none now; a new one is
+# fixed, not listed)
+KNOWN_BACK_EDGES: dict[tuple[str, str], str] = {}
 
 
 def _within(name: str, prefixes) -> bool:
@@ -299,7 +298,9 @@ def test_a_lazy_import_cycle_is_caught():
     ("offboard.recorder", "from .runlog import write_run\n"),
     ("offboard.recorder", "from .foxglove.record import mcap_of_result\n"),
     ("offboard.runlog", "from .sim import run_simulation\n"),
-    ("offboard.runlog", "from .foxglove.bridge import Bridge\n"),  # (only record is a known back-edge)
+    ("offboard.runlog", "from .foxglove.bridge import Bridge\n"),
+    ("offboard.runlog", "from .foxglove.record import record_run_folder\n"),  # the command line hands it in
+    ("offboard.service.runner", "from ..foxglove.record import record_run_folder\n"),
     ("offboard.runlog", "import zenoh\n"),
     ("offboard.sim", "from .service.runner import run_service\n"),
     ("offboard.sim", "from .runlog import write_run\n"),
@@ -324,7 +325,7 @@ def test_a_forbidden_import_is_caught(module, source):
     ("offboard.service", "from .control.registry import make_controller\n"),
     ("offboard.sweep.cells", "from ..sim import run_simulation\nfrom ..foxglove.record import mcap_of_result\n"),
     ("offboard.foxglove.bridge", "from ..service.schema import TOPICS\nfrom ..service.telemetry import open_session\n"),
-    ("offboard.runlog", "from .foxglove.record import mcap_of_result\n"),  # a known back-edge, listed
+    ("offboard.__main__", "from .foxglove.record import record_run_folder\n"),  # it hands the run folder the writer
     ("offboard.service.runner", "from ..runlog import write_run\nfrom ..mavlink.signing import KeyFile\n"),
     ("offboard.sim", "from .mission import load_mission\nfrom .supervisor import Supervisor\n"),
     ("offboard.__main__", "from .sweep import run_sweep\nfrom .foxglove.bridge import foxglove_command\n"),

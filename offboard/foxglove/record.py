@@ -21,7 +21,8 @@ from ..control.types import ATTITUDE_AXES, AXES, AXIS_CHANNEL, CHANNEL_NAMES, CH
 from ..recorder import LOG_COLUMNS
 from .channels import VehicleChannels
 
-__all__ = ["write_mcap", "mcap_bytes", "mcap_of_result", "topics_of_row", "csv_rows", "MCAP_NAME"]
+__all__ = ["write_mcap", "mcap_bytes", "mcap_of_result", "record_run_folder", "topics_of_row", "csv_rows",
+           "MCAP_NAME"]
 
 MCAP_NAME = "flight.mcap"
 _DELTA_U_COL = {"thrust": "delta_u_f", "phi": "delta_u_phi", "theta": "delta_u_theta", "psi": "delta_u_psi"}
@@ -127,3 +128,19 @@ def mcap_bytes(log: np.ndarray, columns=LOG_COLUMNS, vehicle: str = "vehicle1", 
 def mcap_of_result(res) -> bytes:
     """The flight.mcap of an offline SimulationResult, in memory (the sweep's ``--mcap``)."""
     return mcap_bytes(res.log, LOG_COLUMNS, thrust_max_N=res.cfg.model.thrust_max_N)
+
+
+def record_run_folder(res, out_dir: str | Path) -> dict:
+    """flight.mcap of a run folder (``out_dir``, where :func:`offboard.runlog.write_run` has put controller.csv)
+    from its SimulationResult ``res``: a service flight's (or a streamed log's) rows read back from controller.csv,
+    an offline run's from ``res.log``; returns the message counts per channel (summary.json ``mcap``).
+
+    The command line hands this to ``write_run`` (the run folder may not import Foxglove: dependencies point down)."""
+    out = Path(out_dir)
+    flown = "output" in res.extra  # a service flight (its summary says which output it flew)
+    kw = {"vehicle": res.extra.get("vehicle", "vehicle1"), "thrust_max_N": res.cfg.model.thrust_max_N,
+          "mode": "OFFBOARD" if flown else "OFFLINE", "output": res.extra.get("output", "torque")}
+    if res.log_path is not None or flown:
+        columns, rows = csv_rows(out / "controller.csv")
+        return write_mcap(out / MCAP_NAME, rows, columns, **kw)
+    return write_mcap(out / MCAP_NAME, res.log, LOG_COLUMNS, **kw)

@@ -6,6 +6,7 @@ import ipaddress
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 from ..mavlink.signing import KeyFile
 from ..paths import DEFAULT_CONFIG
@@ -42,6 +43,9 @@ class ServiceOptions:
     mission: str | None = None  # a built-in mission's name or a mission file; default [scenario] mission
     accept_commands: bool = False  # Zenoh cmd/goto, hover, mission, land, abort (offboard.service.commands)
     no_tlog: bool = False  # write no flight.tlog
+    # writes the run folder's flight.mcap (runlog.RunRecording): the command line hands in Foxglove's writer, which
+    # the service may not import; None writes none
+    recording: Callable[..., dict] | None = field(default=None, repr=False, compare=False)
 
     @property
     def pinned_address(self) -> tuple[str, int] | None:

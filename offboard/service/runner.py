@@ -336,7 +336,7 @@ class ServiceRun:
                                 extra=self._summary_extra(), mission=f.mission.name or self.mission_arg,
                                 supervision=self._supervision(),
                                 simplex=f.ctrl.report() if hasattr(f.ctrl, "switches") else None)
-        summary = write_run(res, self.out_dir)
+        summary = write_run(res, self.out_dir, self.opts.recording)
         print(format_table([summary]))
         self._tell_switches(summary)
         if not self.opts.quiet:

@@ -209,3 +209,40 @@ def test_the_run_folder_writes_the_recording_it_is_handed(tmp_path, cfg):
     assert json.loads((tmp_path / "broken" / "summary.json").read_text())["mcap"] == s["mcap"]
     s = write_run(res, tmp_path / "given", record_run_folder)
     assert s["mcap"]["channels"]["/vehicle1/tf"] == 50 and (tmp_path / "given" / "flight.mcap").exists()
+
+
+def test_the_layout_file_is_the_generated_one_and_names_our_channels():
+    from offboard.foxglove.layout import layout_json
+
+    text = (ROOT / "docs" / "foxglove-layout.json").read_text()
+    assert text == layout_json("vehicle1"), "regenerate: python -m offboard foxglove --write-layout " \
+                                            "docs/foxglove-layout.json"
+    layout = json.loads(text)
+    topics = set(channel_topics("vehicle1"))
+    used = {v.split(".")[0] for v in _strings(layout) if v.startswith("/vehicle1/")}
+    assert used and used <= topics, used - topics
+    assert any(p.get("panelType") == "ThreeDee" for p in _panels(layout))
+    assert sum(p.get("panelType") == "Plot" for p in _panels(layout)) >= 5
+
+
+def _strings(node):
+    if isinstance(node, dict):
+        for k, v in node.items():
+            yield k
+            yield from _strings(v)
+    elif isinstance(node, list):
+        for v in node:
+            yield from _strings(v)
+    elif isinstance(node, str):
+        yield node
+
+
+def _panels(node):
+    if isinstance(node, dict):
+        if node.get("type") == "panel":
+            yield node
+        for v in node.values():
+            yield from _panels(v)
+    elif isinstance(node, list):
+        for v in node:
+            yield from _panels(v)

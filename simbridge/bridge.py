@@ -38,7 +38,7 @@ from .autopilot.messages import STREAM_NAMES
 from .ending import HoldWatch
 from . import inner_loop
 from .faults import FaultInjector
-from .link import UdpLink
+from .link import LinkSigning, UdpLink
 from .options import STREAM_IDS, BridgeOptions
 from .vehicle import SimVehicle
 
@@ -75,9 +75,10 @@ class SimBridge:
         self.vehicle = SimVehicle(self.cfg, options.disturbance, x0, push=options.push)
         self._warm_up()
         self.faults = FaultInjector(options.loss, options.delay_ms, options.duplicate, options.seed)
-        self.link = UdpLink(options.bind, options.target, options.sysid, options.compid, options.signing_key,
-                            self.faults, log=self.log, signing_state_path=options.signing_state_path,
-                            peers=options.peers)
+        signing = LinkSigning(options.signing_key, options.signing_state_path) \
+            if options.signing_key is not None else None
+        self.link = UdpLink(options.bind, options.target, options.sysid, options.compid, signing, self.faults,
+                            log=self.log, peers=options.peers)
         self.autopilot: Autopilot = make_autopilot(self.vehicle, options, self.link.mav, log=self.log,
                                                    link_counters=self.link.counters)
         self.period_steps = max(1, int(round(options.lockstep_period_s / self.vehicle.dt_s)))

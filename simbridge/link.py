@@ -26,6 +26,8 @@ import select
 import socket
 import struct
 import time
+from dataclasses import dataclass
+from pathlib import Path
 
 from offboard.mavlink.fastpath import FrameDecoder, FramePacker
 from offboard.mavlink.protocol import M as mavlink2
@@ -36,7 +38,7 @@ from offboard.mavlink.udp import DONTWAIT, EMPTY, UNBOUNDED, BoundedRecv
 from .faults import FaultInjector
 from .lean import STATE_PAIR_CLASSES, FieldPacker, SetpointDecoder
 
-__all__ = ["UdpLink", "datagrams"]
+__all__ = ["UdpLink", "LinkSigning", "datagrams"]
 
 MAX_DATAGRAMS_PER_POLL = 512  # bound on one poll's receive loop
 # OURS: messages queued together go out in one datagram of at most this many bytes (PX4 also packs several
@@ -81,10 +83,19 @@ def datagrams(frames: list) -> list[bytes]:
     return out
 
 
+@dataclass(frozen=True)
+class LinkSigning:
+    """MAVLink 2 signing of the link: its key and where its streams' timestamps persist."""
+
+    key: bytes  # 32 bytes
+    state_path: Path | None = None  # the signing state file (no replay after a restart); None: not kept
+
+
 class UdpLink:
     def __init__(self, bind=("127.0.0.1", 0), target=("127.0.0.1", 14550), sysid: int = 1, compid: int = 1,
-                 signing_key: bytes | None = None, faults: FaultInjector | None = None, log=None,
-                 signing_state_path=None, peers=()):
+                 signing: LinkSigning | None = None, faults: FaultInjector | None = None, log=None, peers=()):
+        signing_key = signing.key if signing is not None else None
+        signing_state_path = signing.state_path if signing is not None else None
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(tuple(bind))
         # blocking, so that lockstep's wait and read can be one recvfrom bounded by SO_RCVTIMEO (_receive_one); every

@@ -80,16 +80,14 @@ KNOWN_WIDE = {
     "offboard/model/predict.py:predict_state": 12,
     "offboard/recorder.py:FlightRecorder.result": 12,
     "offboard/model/rotors.py:rotor_step": 11,
-    "offboard/control/estimator.py:FastStepFrontEnd.__init__": 10,
     "offboard/control/simplex.py:recoverability": 10,
     "offboard/mission/plan.py:build_plan": 10,
+    "offboard/control/estimator.py:FastStepFrontEnd.__init__": 10,
     "offboard/control/estimator.py:kalman_step": 9,
-    "offboard/mission/limits.py:_piece_problems": 9,
     "offboard/mission/plan.py:hold_plan": 9,
     "offboard/mission/plan.py:rejoin_plan": 9,
     "offboard/mission/trajectory.py:fit_quintic": 9,
     "offboard/service/flight.py:FlightLoop.__init__": 9,
-    "simbridge/link.py:UdpLink.__init__": 9,
 }
 
 

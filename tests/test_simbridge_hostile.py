@@ -236,10 +236,10 @@ def test_20000_one_shot_senders_change_nothing_in_a_lockstep_loop():
 def test_the_peer_table_is_bounded_and_expires(cfg):
     """(Signed: on an unsigned link nobody but the target and --peer is ever a peer, issue 23.)"""
     from offboard.mavlink.signing import signing_timestamp_now
-    from simbridge.link import MAX_PEERS, UdpLink
+    from simbridge.link import MAX_PEERS, LinkSigning, UdpLink
 
     key = bytes(range(32))
-    link = UdpLink(log=lambda text: None, signing_key=key)
+    link = UdpLink(log=lambda text: None, signing=LinkSigning(key))
     link.PEER_TIMEOUT_S = 0.5
     enc = M.MAVLink(None, 77, 190)
     enc.signing.secret_key, enc.signing.sign_outgoing, enc.signing.timestamp = key, True, signing_timestamp_now()

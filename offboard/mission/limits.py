@@ -83,10 +83,12 @@ def _when(t_s: float, start_s: float, word: str = "at") -> str:
     return f"{word} t = {t_s:.1f} s" + (f" ({t_s - start_s:.1f} s after it starts)" if start_s > 0 else "")
 
 
-def _piece_problems(label: str, times: np.ndarray, p, v, a, origin, limits: MissionLimits, g: float,
+def _piece_problems(label: str, times: np.ndarray, states, origin, limits: MissionLimits, g: float,
                     start_s: float = 0.0):
     """(key, time, message) of each limit this stretch of reference breaks, at the first time it does;
-    ``times`` on the reference clock, the plan starting at ``start_s``."""
+    ``times`` on the reference clock, the plan starting at ``start_s``; ``states``: the stretch's (position,
+    velocity, acceleration) at those times (``Piece.states``)."""
+    p, v, a = states
     out = []
     rel = p - origin
     for k, axis in enumerate(AXES):
@@ -137,10 +139,9 @@ def validate(plan, limits: MissionLimits, gravity_m_s2: float = GRAVITY_M_S2, ra
             taus = np.linspace(0.0, duration, MAX_SAMPLES if not count < MAX_SAMPLES else
                                max(2, int(math.ceil(count)) + 1))
         label = "the stop at the end" if piece.t0 >= plan.end_s else plan.describe(piece.index)
-        p, v, a = piece.states(taus)
         times = piece.t0 + taus  # the reference clock's (the flight's t), which the progress line shows
-        for key, t, message in _piece_problems(label, times, p, v, a, origin, limits, float(gravity_m_s2),
-                                               plan.start_s):
+        for key, t, message in _piece_problems(label, times, piece.states(taus), origin, limits,
+                                               float(gravity_m_s2), plan.start_s):
             if (piece.index, key) not in seen and not (repeats and key in keys):
                 seen.add((piece.index, key))
                 keys.add(key)

@@ -82,7 +82,6 @@ KNOWN_WIDE = {
     "offboard/model/rotors.py:rotor_step": 11,
     "offboard/control/simplex.py:recoverability": 10,
     "offboard/mission/plan.py:build_plan": 10,
-    "offboard/control/estimator.py:FastStepFrontEnd.__init__": 10,
     "offboard/control/estimator.py:kalman_step": 9,
     "offboard/mission/plan.py:hold_plan": 9,
     "offboard/mission/plan.py:rejoin_plan": 9,

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from offboard.config import load_config
-from offboard.control.estimator import FastStepFrontEnd
+from offboard.control.estimator import FastStepFrontEnd, PointMass
 from offboard.control.types import ControlOutput, Internals, Reference, VehicleState
 from offboard.model.plant import PlantParams, QuadrotorPlant
 from offboard.model.predict import TORQUE_INPUTS, StatePredictorKernel
@@ -83,8 +83,8 @@ def test_between_estimates_the_controller_sees_the_true_state_the_held_outputs_m
 def test_the_blend_moves_the_prediction_only_part_of_the_way_to_a_new_estimate():
     cfg, plant, predict = _plant_and_predictor(0.0)
     inner = _Recording([_out(cfg.model.mass_kg * cfg.model.gravity_m_s2, [0.0, 0.0, 0.0])])
-    fs = FastStepFrontEnd(inner, predict, blend_s=(0.05, 0.0), mass_kg=cfg.model.mass_kg,
-                          gravity_m_s2=cfg.model.gravity_m_s2)
+    fs = FastStepFrontEnd(inner, predict, blend_s=(0.05, 0.0),
+                          body=PointMass(cfg.model.mass_kg, cfg.model.gravity_m_s2))
     st, ref = VehicleState(), Reference()
     st.position_m[:] = [0.0, 0.0, 5.0]
     fs.update(0.0, st, ref)

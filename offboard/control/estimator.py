@@ -18,7 +18,7 @@ measured interval between states (any spacing), predicted with F(h) = [[1, h, h^
 Q(h) = q [[h^5/20, h^4/8, h^3/6], [h^4/8, h^3/3, h^2/2], [h^3/6, h^2/2, h]], then updated with the measurement. The
 first measurement initialises it (d = 0). Attitude and rates pass through unchanged.
 
-``KalmanFrontEnd(controller, params, model)`` obeys the controller contract (``types.py``) and hands the wrapped
+``KalmanFrontEnd(controller, params, body)`` obeys the controller contract (``types.py``) and hands the wrapped
 controller the filtered state; everything else (internals, envelope recovery) is the wrapped controller's.
 """
 
@@ -32,7 +32,8 @@ import numpy as np
 from ..jit import njit
 from .types import ControlOutput, Internals, Reference, VehicleState
 
-__all__ = ["EstimatorParams", "PositionKalman", "KalmanFrontEnd", "FastStepFrontEnd", "kalman_step"]
+__all__ = ["EstimatorParams", "PointMass", "PositionKalman", "KalmanFrontEnd", "FastStepFrontEnd",
+           "kalman_step"]
 
 
 @dataclass(frozen=True)
@@ -42,6 +43,21 @@ class EstimatorParams:
     position_noise_m: float  # r_p: the measurement's white position noise, standard deviation
     velocity_noise_m_s: float  # r_v
     jerk_intensity: float  # q (m^2/s^5): how fast d may change; larger trusts the measurement more
+
+
+@dataclass(frozen=True)
+class PointMass:
+    """The translational model (1) the front ends' commanded acceleration uses: thrust along body z, gravity and
+    linear drag (``[model]`` mass_kg, gravity_m_s2, drag_position_K_N_s_m)."""
+
+    mass_kg: float = 1.0
+    gravity_m_s2: float = 9.81
+    drag_N_s_m: tuple[float, float, float] = (0.0, 0.0, 0.0)  # per axis x, y, z (world frame)
+
+    @classmethod
+    def of(cls, model) -> "PointMass":
+        """That of the config's ``[model]`` (``ModelParams``)."""
+        return cls(model.mass_kg, model.gravity_m_s2, tuple(float(d) for d in model.drag_position_K_N_s_m))
 
 
 @njit
@@ -123,12 +139,12 @@ class PositionKalman:
 class KalmanFrontEnd:
     """A controller that sees the Kalman filter's position and velocity instead of the measured ones."""
 
-    def __init__(self, inner, par: EstimatorParams, mass_kg: float, gravity_m_s2: float, drag_N_s_m: np.ndarray):
+    def __init__(self, inner, par: EstimatorParams, body: PointMass):
         self.inner = inner
         self.name = inner.name
         self.kf = PositionKalman(par)
-        self.m, self.g = float(mass_kg), float(gravity_m_s2)
-        self.drag = np.asarray(drag_N_s_m, dtype=float)
+        self.m, self.g = float(body.mass_kg), float(body.gravity_m_s2)
+        self.drag = np.asarray(body.drag_N_s_m, dtype=float)
         self.state = self.seen = VehicleState()  # what the wrapped controller is given (``seen``: for the run log)
         self._thrust = None  # the last commanded thrust (N); None before the first step
         self._acc = np.zeros(3)
@@ -194,15 +210,15 @@ class FastStepFrontEnd:
     output) and the commanded attitude Theta_d of (38) (the attitude input model)."""
 
     def __init__(self, inner, predict, delay_s: float = 0.0, kalman: PositionKalman | None = None,
-                 mass_kg: float = 1.0, gravity_m_s2: float = 9.81, drag_N_s_m=(0.0, 0.0, 0.0),
-                 blend_s=(0.0, 0.0), motor_time_constant_s: float = 0.0, step_s: float = 0.0):
+                 body: PointMass = PointMass(), blend_s=(0.0, 0.0), motor_time_constant_s: float = 0.0,
+                 step_s: float = 0.0):
         self.inner = inner
         self.name = inner.name
         self.predict = predict
         self.delay_s = float(delay_s)
         self.kf = kalman
-        self.m, self.g = float(mass_kg), float(gravity_m_s2)
-        self.drag = np.asarray(drag_N_s_m, dtype=float)
+        self.m, self.g = float(body.mass_kg), float(body.gravity_m_s2)
+        self.drag = np.asarray(body.drag_N_s_m, dtype=float)
         self.state = self.seen = VehicleState()  # what the wrapped controller is given (``seen``: for the run log)
         self._times = np.zeros(HISTORY_ROWS)
         self._inputs = np.zeros((HISTORY_ROWS, 7))

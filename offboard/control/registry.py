@@ -18,7 +18,7 @@ def with_fast_step(ctrl, cfg: Config, predict):
     ``predict``: the state predictor (:class:`offboard.model.predict.StatePredictorKernel` of the loop's input
     model; injected: this package does no modelling of its own). The offline loop and the service build it alike."""
     from .cascade import SSNNAPPC
-    from .estimator import FastStepFrontEnd, KalmanFrontEnd
+    from .estimator import FastStepFrontEnd, KalmanFrontEnd, PointMass
 
     e = cfg.estimator
     if not (e.fast_step_hz > 0 or e.delay_s > 0):
@@ -29,8 +29,8 @@ def with_fast_step(ctrl, cfg: Config, predict):
     if not isinstance(inner, SSNNAPPC):
         return ctrl
     m = cfg.model
-    return FastStepFrontEnd(inner, predict, e.delay_s, kf, m.mass_kg, m.gravity_m_s2, m.drag_position_K_N_s_m,
-                            e.blend_s, m.motor_time_constant_s, 1.0 / e.fast_step_hz if e.fast_step_hz > 0 else 0.0)
+    return FastStepFrontEnd(inner, predict, e.delay_s, kf, PointMass.of(m), e.blend_s, m.motor_time_constant_s,
+                            1.0 / e.fast_step_hz if e.fast_step_hz > 0 else 0.0)
 
 
 def make_controller(name: str, cfg: Config, dt_s: float | None = None) -> Controller:
@@ -42,10 +42,10 @@ def make_controller(name: str, cfg: Config, dt_s: float | None = None) -> Contro
     if name in ("ssnn-appc", "rbf", "none"):
         ctrl = SSNNAPPC(cfg, {"ssnn-appc": "ssnn"}.get(name, name), dt_s)
         if cfg.estimator.kind == "kalman":  # [estimator]: the APPC cascade sees a Kalman-filtered p, v
-            from .estimator import EstimatorParams, KalmanFrontEnd
-            e, m = cfg.estimator, cfg.model
+            from .estimator import EstimatorParams, KalmanFrontEnd, PointMass
+            e = cfg.estimator
             ctrl = KalmanFrontEnd(ctrl, EstimatorParams(e.position_noise_m, e.velocity_noise_m_s, e.jerk_intensity),
-                                  m.mass_kg, m.gravity_m_s2, m.drag_position_K_N_s_m)
+                                  PointMass.of(cfg.model))
         if cfg.simplex.enabled:  # [simplex] (issue 21): the px4-pos safety controller and the switch between them
             from .px4_pos import PX4PosParams
             from .simplex import SimplexController

@@ -81,10 +81,7 @@ KNOWN_WIDE = {
     "offboard/recorder.py:FlightRecorder.result": 12,
     "offboard/model/rotors.py:rotor_step": 11,
     "offboard/control/simplex.py:recoverability": 10,
-    "offboard/mission/plan.py:build_plan": 10,
     "offboard/control/estimator.py:kalman_step": 9,
-    "offboard/mission/plan.py:hold_plan": 9,
-    "offboard/mission/plan.py:rejoin_plan": 9,
     "offboard/mission/trajectory.py:fit_quintic": 9,
     "offboard/service/flight.py:FlightLoop.__init__": 9,
 }

@@ -25,11 +25,23 @@ from .segments import (Circle, Figure8, Goto, Hover, Land, Mission, PaperSegment
 from .trajectory import (PAPER_START, Curve, Hold, Paper, Poly, Shifted, SpeedRamp, brake, fit_quintic, move,
                          quintic_coefficients)
 
-__all__ = ["Plan", "YawBlend", "build_plan", "rejoin_plan", "hold_plan", "MAX_YAW_RATE_RAD_S"]
+__all__ = ["Plan", "PlanStart", "YawBlend", "build_plan", "rejoin_plan", "hold_plan", "MAX_YAW_RATE_RAD_S"]
 
 MAX_YAW_RATE_RAD_S = 0.5  # peak yaw rate of a yaw change: a slow, visible turn on any frame (~30 deg/s)
 MIN_YAW_TURN_S = 1.0
 ZERO3 = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class PlanStart:
+    """The state a plan is laid out from (paper frame), at ``time_s`` on the reference clock."""
+
+    time_s: float
+    position_m: tuple | np.ndarray
+    velocity_m_s: tuple | np.ndarray = ZERO3
+    acceleration_m_s2: tuple | np.ndarray = ZERO3
+    yaw_rad: float | None = None  # the yaw to turn from; None: the mission's (build_plan)
+    yaw_rate_rad_s: float = 0.0  # its rate (build_plan; a re-join or a hold turns from rest)
 
 
 @dataclass(frozen=True)
@@ -161,14 +173,13 @@ _STEPS = {Takeoff: _Planner.takeoff, Hover: _Planner.hover, Goto: _Planner.goto,
           Figure8: _Planner.figure8, PaperSegment: _Planner.paper}
 
 
-def build_plan(mission: Mission, origin_m, start_s: float, position_m, velocity_m_s=ZERO3,
-               acceleration_m_s2=ZERO3, yaw_rad: float | None = None, yaw_rate_rad_s: float = 0.0,
-               version: int = 0, previous: Plan | None = None) -> Plan:
-    """Lay ``mission`` out from the state (position, velocity, acceleration; paper frame) at ``start_s``.
+def build_plan(mission: Mission, origin_m, start: PlanStart, version: int = 0, previous: Plan | None = None) -> Plan:
+    """Lay ``mission`` out from ``start`` (position, velocity, acceleration; paper frame, at ``start.time_s``).
 
-    ``origin_m`` is the mission origin in the paper frame. ``yaw_rad`` (with its rate) is the yaw to turn from;
-    None starts at the mission's yaw."""
-    pl = _Planner(mission, origin_m, start_s, position_m, velocity_m_s, acceleration_m_s2)
+    ``origin_m`` is the mission origin in the paper frame. ``start.yaw_rad`` (with its rate) is the yaw to turn
+    from; None starts at the mission's yaw."""
+    start_s, yaw_rad, yaw_rate_rad_s = start.time_s, start.yaw_rad, start.yaw_rate_rad_s
+    pl = _Planner(mission, origin_m, start_s, start.position_m, start.velocity_m_s, start.acceleration_m_s2)
     segment_starts, land = [], False
     for i, seg in enumerate(mission.segments):
         segment_starts.append(pl.t)
@@ -212,11 +223,12 @@ def _stop_above(pl: _Planner, index: int, accel_m_s2: float) -> None:
         pl.add(Poly(pl.t, pl.t + T, index, c))
 
 
-def rejoin_plan(resume: Plan, resume_s: float, start_s: float, position_m, velocity_m_s, yaw_rad: float,
-                hold_s: float, stop_accel_m_s2: float = 0.0, previous: Plan | None = None) -> Plan:
-    """The re-join after a loss of offboard (issue 23): from the vehicle's state at ``start_s`` (position, velocity;
-    paper frame), a smooth stop (:func:`_stop_above`, at up to ``stop_accel_m_s2`` or the mission's acceleration
-    limit, the larger), a hold of ``hold_s`` where it stopped, a move
+def rejoin_plan(resume: Plan, resume_s: float, start: PlanStart, hold_s: float, stop_accel_m_s2: float = 0.0,
+                previous: Plan | None = None) -> Plan:
+    """The re-join after a loss of offboard (issue 23): from the vehicle's state ``start`` (position, velocity and
+    yaw, paper frame, at ``start.time_s``; its acceleration and yaw rate are taken as zero), a smooth stop
+    (:func:`_stop_above`, at up to ``stop_accel_m_s2`` or the mission's acceleration limit, the larger), a hold of
+    ``hold_s`` where it stopped, a move
     within the same limits to ``resume``'s state (p, v, a) at ``resume_s`` (where the mission was left), then
     ``resume`` from ``resume_s`` on, later by the time the stop, hold and move took (added to ``delay_s``).
     Nothing of the mission is skipped or flown twice; yaw turns from the vehicle's to the mission's on the plan's
@@ -226,7 +238,8 @@ def rejoin_plan(resume: Plan, resume_s: float, start_s: float, position_m, veloc
     first = resume.pieces[at]
     tau = max(float(resume_s) - first.t0, 0.0)
     p1, v1, a1 = (x[0] for x in first.states(np.array([tau])))
-    pl = _Planner(m, resume.origin_m, start_s, position_m, velocity_m_s, ZERO3)
+    start_s, yaw_rad = start.time_s, start.yaw_rad
+    pl = _Planner(m, resume.origin_m, start_s, start.position_m, start.velocity_m_s, ZERO3)
     index = first.index
     _stop_above(pl, index, max(stop_accel_m_s2, m.max_accel_m_s2))
     pl.hold(index, hold_s)
@@ -242,11 +255,13 @@ def rejoin_plan(resume: Plan, resume_s: float, start_s: float, position_m, veloc
                 delay_s=resume.delay_s + shift)
 
 
-def hold_plan(mission: Mission, origin_m, start_s: float, position_m, velocity_m_s, yaw_rad: float,
-              stop_accel_m_s2: float = 0.0, version: int = 0, previous: Plan | None = None) -> Plan:
-    """The stop of :func:`rejoin_plan` from the vehicle's state, then an endless hold where it stopped (a re-join
-    the limits refused: the vehicle holds until a live command)."""
-    pl = _Planner(mission, origin_m, start_s, position_m, velocity_m_s, ZERO3)
+def hold_plan(mission: Mission, origin_m, start: PlanStart, stop_accel_m_s2: float = 0.0, version: int = 0,
+              previous: Plan | None = None) -> Plan:
+    """The stop of :func:`rejoin_plan` from the vehicle's state ``start`` (as there: its acceleration and yaw rate
+    taken as zero), then an endless hold where it stopped (a re-join the limits refused: the vehicle holds until a
+    live command)."""
+    start_s, yaw_rad = start.time_s, start.yaw_rad
+    pl = _Planner(mission, origin_m, start_s, start.position_m, start.velocity_m_s, ZERO3)
     _stop_above(pl, 0, max(stop_accel_m_s2, mission.max_accel_m_s2))
     pl.hold(0, math.inf)
     hover = Mission((Hover(math.inf),), name="hold", origin=mission.origin, yaw_rad=mission.yaw_rad,

@@ -20,7 +20,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .limits import MissionLimits, moving_duration_s, validate
-from .plan import Plan, build_plan, hold_plan, rejoin_plan
+from .plan import Plan, PlanStart, build_plan, hold_plan, rejoin_plan
 from .segments import Goto, Hover, Mission, MissionError
 
 __all__ = ["MissionReference", "Phase", "Verdict", "MAX_LIVE_MOVING_S"]
@@ -99,8 +99,8 @@ class MissionReference:
         velocity = (0.0, 0.0, 0.0) if start_velocity_m_s is None else np.asarray(start_velocity_m_s, float)
         self.limits, self.gravity_m_s2 = limits, float(gravity_m_s2)
         yaw = start_yaw_rad if mission.origin == "vehicle" else None
-        self._plan = build_plan(mission, self.origin_for(mission), float(start_time_s), self.vehicle_origin_m,
-                                velocity, yaw_rad=yaw)
+        self._plan = build_plan(mission, self.origin_for(mission),
+                                PlanStart(float(start_time_s), self.vehicle_origin_m, velocity, yaw_rad=yaw))
 
     # ------------------------------------------------------------------------------------------- the hot path
 
@@ -183,7 +183,8 @@ class MissionReference:
             if not all(np.all(np.isfinite(a)) for a in args) or not math.isfinite(resume_s):
                 raise ValueError(f"a non-finite re-entry state or time {args!r}, {resume_s!r}")
             stop = self.limits.max_accel_m_s2 if self.limits is not None else 0.0  # the stop: as quick as allowed
-            new = rejoin_plan(resume, float(resume_s), *args[:3], args[3], float(hold_s), stop, previous=old)
+            start = PlanStart(args[0], args[1], args[2], yaw_rad=args[3])
+            new = rejoin_plan(resume, float(resume_s), start, float(hold_s), stop, previous=old)
             # (the stop is not judged: it only slows the vehicle down from whatever speed it re-entered at)
             stopping = float(np.linalg.norm(args[2])) >= 1e-9  # (then the plan's first piece is the stop)
             judged = replace(new, pieces=new.pieces[1:], starts=new.starts[1:]) if stopping else new
@@ -196,8 +197,8 @@ class MissionReference:
                                  f"{resume_s:.2f} s, {new.delay_s - resume.delay_s:.2f} s later")
         p = np.nan_to_num(np.asarray(position_m, float).reshape(3))
         v = np.nan_to_num(np.asarray(velocity_m_s, float).reshape(3))
-        self._plan = hold_plan(resume.mission, resume.origin_m, float(t_s), p, v,
-                               float(yaw_rad) if math.isfinite(yaw_rad) else 0.0,
+        start = PlanStart(float(t_s), p, v, yaw_rad=float(yaw_rad) if math.isfinite(yaw_rad) else 0.0)
+        self._plan = hold_plan(resume.mission, resume.origin_m, start,
                                self.limits.max_accel_m_s2 if self.limits is not None else 0.0,
                                version=old.version + 1, previous=old)
         return Verdict(False, "refused: " + "; ".join(problems) + " (holding where the vehicle stops)")
@@ -214,9 +215,9 @@ class MissionReference:
                                   f"plan's start ({old.start_s:g} s)")
         now = _sample(old, float(t_s), _Buffer())
         try:
-            new = build_plan(mission, self.origin_for(mission), float(t_s), now.position_m, now.velocity_m_s,
-                             now.acceleration_m_s2, now.yaw_rad, now.yaw_rate_rad_s, version=old.version + 1,
-                             previous=old)
+            start = PlanStart(float(t_s), now.position_m, now.velocity_m_s, now.acceleration_m_s2, now.yaw_rad,
+                              now.yaw_rate_rad_s)
+            new = build_plan(mission, self.origin_for(mission), start, version=old.version + 1, previous=old)
         except (MissionError, ValueError) as exc:
             return Verdict(False, f"refused: bad values: {exc}")
         if self.limits is not None:

@@ -80,7 +80,6 @@ KNOWN_WIDE = {
     "offboard/model/predict.py:predict_state": 12,
     "offboard/recorder.py:FlightRecorder.result": 12,
     "offboard/model/rotors.py:rotor_step": 11,
-    "offboard/control/simplex.py:recoverability": 10,
     "offboard/control/estimator.py:kalman_step": 9,
     "offboard/mission/trajectory.py:fit_quintic": 9,
     "offboard/service/flight.py:FlightLoop.__init__": 9,

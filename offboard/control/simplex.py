@@ -68,13 +68,14 @@ def tilt_of(phi: float, theta: float) -> float:
     return math.acos(max(-1.0, min(1.0, math.cos(phi) * math.cos(theta))))
 
 
-def recoverability(t_s: float, x: np.ndarray, p_ref: np.ndarray, e: np.ndarray, rho: np.ndarray, duty: float,
-                   growth_m_s: float, predicted: np.ndarray | None, p_ref_ahead: np.ndarray | None,
-                   c) -> list[str]:
+def recoverability(t_s: float, x: np.ndarray, p_ref: np.ndarray, envelope: tuple[np.ndarray, np.ndarray],
+                   duty: float, growth_m_s: float, ahead: tuple[np.ndarray, np.ndarray] | None, c) -> list[str]:
     """The reasons (module docstring, :data:`REASONS`) the step at ``t_s`` is no longer easy to recover, empty if
-    none. ``x``: the measured 12-state; ``p_ref``: the reference position; ``e``, ``rho``: the APPC's six errors
-    and envelopes; ``duty``, ``growth_m_s``: the low-passed saturation duty and error growth; ``predicted``: the
-    state ``horizon_s`` ahead (None: no prediction), ``p_ref_ahead`` the reference there; ``c``: [simplex]."""
+    none. ``x``: the measured 12-state; ``p_ref``: the reference position; ``envelope``: (e, rho), the APPC's six
+    errors and envelopes; ``duty``, ``growth_m_s``: the low-passed saturation duty and error growth; ``ahead``:
+    (the state ``horizon_s`` ahead, the reference position there), None without a prediction; ``c``: [simplex]."""
+    e, rho = envelope
+    predicted, p_ref_ahead = ahead if ahead is not None else (None, None)
     why = []
     margin = 1.0
     for i in range(6):
@@ -235,7 +236,8 @@ class SimplexController:
             h = c.horizon_s
             pred = self._pred
             ahead = ref.position_m + ref.velocity_m_s * h + 0.5 * ref.acceleration_m_s2 * h * h
-        return recoverability(t_s, x, ref.position_m, e, ins.rho, self._duty, self._growth, pred, ahead, c)
+        return recoverability(t_s, x, ref.position_m, (e, ins.rho), self._duty, self._growth,
+                              None if pred is None else (pred, ahead), c)
 
     def _to_safety(self, t_s: float, state: VehicleState, ref: Reference, thrust_N: float, why: list[str]) -> None:
         self.safety.take_over(t_s, state, ref, thrust_N)

@@ -65,8 +65,11 @@ def test_one_free_port_helper():
 MAX_PARAMETERS = 8
 # functions with more parameters, each with its count now (self and cls not counted; a generated flat entry of
 # offboard.control.bundles is not in the source): a new one fails, and so does one that grew or shrank (then
-# lower its entry, or drop it once it is within the limit: the list only shrinks). Most are compiled kernels whose
-# flat arguments were measured cheaper than bundles (offboard/control/bundles.py); they are the next to bundle.
+# lower its entry, or drop it once it is within the limit: the list only shrinks). All but the last three are
+# compiled kernels whose flat arguments were measured cheaper than bundles (offboard/control/bundles.py). The
+# three: FlightRecorder.result's keyword-only arguments are SimulationResult's own fields (a bundle would be a
+# second SimulationResult); fit_quintic keeps the boundary conditions (p0, v0, a0, p1, v1, a1) as
+# quintic_coefficients, move and brake take them; FlightLoop.__init__ goes with the FlightLoop's own split.
 KNOWN_WIDE = {
     "offboard/control/cascade.py:cascade_step": 26,
     "offboard/control/px4_pos.py:px4_step": 21,

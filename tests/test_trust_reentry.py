@@ -92,8 +92,9 @@ def _script(personality: str, sim_port: int, log: dict, first_s: float = 5.0):
     return run
 
 
-def _fly(tmp, personality: str, mission: str):
-    port, sim_port = free_port(), free_port()
+def _fly(tmp, personality: str, mission: str, first_s: float = 5.0, ports: tuple[int, int] | None = None):
+    """One flight with the two losses, the first at ``first_s``; ``ports`` (service, simbridge's own) or free ones."""
+    port, sim_port = ports or (free_port(), free_port())
     relay = Relay(port)
     relay.start()
     truth = tmp / "truth.csv"
@@ -102,7 +103,7 @@ def _fly(tmp, personality: str, mission: str):
     log: dict = {}
     args = ["--udp", port, "--lockstep", "--output", "attitude", "--mission", mission, "--duration", MISSION_S,
             "--no-zenoh", "--out", tmp / "run"]
-    script = _script(personality, sim_port, log)
+    script = _script(personality, sim_port, log, first_s)
     code, summary, err = fly_through_relay(tmp, relay, sim_args, args, entered=ENTERED, attack=script, wait_s=120.0,
                                            timeout_s=400.0, join_s=30.0)
     return code, summary, err, log, truth

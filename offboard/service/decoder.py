@@ -83,6 +83,12 @@ class VehicleInfo:
         else:
             self.unconfirmed += 1
 
+    @property
+    def said_custom_mode(self) -> int:
+        """The custom mode the last HEARTBEAT said, believed or not yet (a change on its way): what the flight loop
+        reads to leave offboard at the first HEARTBEAT saying so (``Session.offboard_now``)."""
+        return self._pending[1] if self._pending is not None else self.custom_mode
+
     def assume(self, custom_mode: int | None = None, armed: bool | None = None) -> None:
         """The vehicle ACKed our request for this mode / armed state: believe it now (its HEARTBEATs follow)."""
         if custom_mode is not None:

@@ -160,7 +160,7 @@ class FlightLoop:
                     s.request_timesync()
                 if self.commands is not None and not self.commands.queue.empty():
                     self.commands.poll(lambda cmd: self._apply(cmd, t))
-                if s.watchdog.heartbeat_since_offboard_entry() and not s.in_offboard():
+                if s.watchdog.heartbeat_since_offboard_entry() and not s.offboard_now():
                     self._wait_reentry()
         finally:
             self.wall_end_s = time.monotonic()
@@ -311,7 +311,7 @@ class FlightLoop:
               f"holding where the vehicle is; waiting up to {timeout_s:g} s for it to re-enter offboard")
         self.reentries += 1
         deadline = time.monotonic() + timeout_s
-        while not s.in_offboard():
+        while not s.offboard_now():
             if time.monotonic() > deadline:
                 raise LinkError(f"vehicle {info.sysid} stayed out of offboard (mode {s.mode_name()}) for "
                                 f"{timeout_s:g} s; stopping")

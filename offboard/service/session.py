@@ -97,6 +97,14 @@ class Session:
     def in_offboard(self) -> bool:
         return self.dialect.in_offboard(self.info.custom_mode)
 
+    def offboard_now(self) -> bool:
+        """In offboard as believed (two HEARTBEATs in a row), and the last HEARTBEAT says so too. A loss of offboard
+        is acted on at its first HEARTBEAT: pausing is the safe direction (the same pause a forged pair of
+        HEARTBEATs could always ask), and two would leave the mission flying on, recorded, away from a vehicle the
+        autopilot already holds, for up to a HEARTBEAT period of wall time: in lockstep, seconds of vehicle time
+        (the paper mission's reference at 3.4 m/s ran 6-8 m off). A re-entry still takes two."""
+        return self.in_offboard() and self.dialect.in_offboard(self.info.said_custom_mode)
+
     def check_stop(self) -> None:
         if self.stop():
             raise KeyboardInterrupt

@@ -109,8 +109,16 @@ def main(argv=None) -> int:
                 tmp = a.out / f"{a.mission}-{pers}-{first:g}-{k}-{int(time.time())}"
                 tmp.mkdir()
                 t0 = time.monotonic()
-                code, s, err, log, truth = _fly(tmp, pers, a.mission, first, (port, port + 1))
-                port = a.port_base + (port + 2 - a.port_base) % 900
+                port_pair = (port, port + 1)
+                port = a.port_base + (port + 2 - a.port_base) % 300
+                try:
+                    code, s, err, log, truth = _fly(tmp, pers, a.mission, first, port_pair)
+                except Exception as exc:  # noqa: BLE001 - a flight that did not finish is reported, not hidden
+                    results.append({"mission": a.mission, "personality": pers, "first_s": first, "repeat": k,
+                                    "dir": str(tmp), "error": repr(exc)[:500]})
+                    results_path.write_text(json.dumps(results, indent=1))
+                    print(json.dumps(results[-1]), flush=True)
+                    continue
                 row = {"mission": a.mission, "personality": pers, "first_s": first, "repeat": k, "exit": code,
                        "script": log, "wall_s": round(time.monotonic() - t0, 1), "dir": str(tmp)}
                 try:

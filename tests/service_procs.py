@@ -145,7 +145,9 @@ def fly_through_relay(tmp: Path, relay, sim_args: list, args: list, *, entered: 
                 if t is not None:
                     t.join(join_s)
             sim.interrupt()
-            sim.wait(30)
+            # (after the stop simbridge flies the hand-over's hold out, 20 s of its time, before it writes --truth:
+            # on a loaded 2-CPU machine that took longer than 30 s of wall time)
+            sim.wait(180)
     finally:
         relay.stop()
     path = tmp / "run" / "summary.json"

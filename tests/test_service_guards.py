@@ -135,6 +135,28 @@ def _session(cfg, info):
                    lambda: False, True, 0.001)
 
 
+def test_a_loss_of_offboard_pauses_at_its_first_heartbeat_a_reentry_takes_two(cfg):
+    """Two HEARTBEATs to believe a loss of offboard left the mission flying on, recorded, for up to a HEARTBEAT
+    period of wall time after the autopilot took the vehicle: in lockstep seconds of vehicle time, and the paper
+    mission's reference (3.4 m/s) ran 6-8 m away from the vehicle in hold. Pausing is the safe direction (a forged
+    pair could always ask it), so the first HEARTBEAT saying "not offboard" pauses; entering still takes two."""
+    info = VehicleInfo(1, 1, "px4", 2)
+    info.update(hb(OFFBOARD), confirmed=True)
+    s = _session(cfg, info)
+    assert s.offboard_now()
+    info.update(hb(LOITER))
+    assert s.in_offboard() and not s.offboard_now(), "one HEARTBEAT saying hold pauses the mission"
+    info.update(hb(OFFBOARD))  # (a forged one: the vehicle's own next HEARTBEAT says offboard)
+    assert s.offboard_now(), "the vehicle's own HEARTBEAT: back in offboard, nothing was believed"
+    info.update(hb(LOITER))
+    info.update(hb(LOITER))
+    assert not s.in_offboard() and not s.offboard_now()
+    info.update(hb(OFFBOARD))
+    assert not s.offboard_now(), "one HEARTBEAT saying offboard re-enters nothing"
+    info.update(hb(OFFBOARD))
+    assert s.offboard_now()
+
+
 def ess(state):
     return SimpleNamespace(get_type=lambda: "EXTENDED_SYS_STATE", landed_state=state)
 

@@ -118,12 +118,18 @@ def _planned(run, mission: str, t: np.ndarray, delay_s: np.ndarray) -> np.ndarra
     return np.array([src.state(float(x)).position_m for x in t - delay_s])
 
 
+# The paper mission twice: its first loss inside the scenario's start-up (5 s: 1.4 m off at t = 0, converging at
+# ~2 m/s, the envelope still wide) and after it (asked at 11 s; the service's progress lines come every 5 s, so it
+# lands at ~15 s). Both reached 5.8-8.1 m of true error when a loss of offboard took two HEARTBEATs to believe (the
+# mission flew on at 3.4 m/s, recorded, away from the vehicle the autopilot held; docs/results/reentry.md).
+CASES = [("hover", 5.0), ("figure8", 5.0), ("square", 5.0), ("paper", 5.0), ("paper", 11.0)]
+
+
 @pytest.mark.parametrize("personality", ["px4", "ardupilot"])
-# Not the paper mission: its re-join is an open gap (README "Trust": 6.7 and 8.1 m of true error in 2 of 6 runs
-# after its start-up, 1.41 m, its start offset, in the others; 2.8-6.0 m with the loss inside the start-up)
-@pytest.mark.parametrize("mission", ["hover", "figure8", "square"])
-def test_a_reentry_holds_then_rejoins_the_mission_without_touching_the_ground(tmp_path, personality, mission):
-    code, s, err, log, truth_path = _fly(tmp_path, personality, mission)
+@pytest.mark.parametrize("mission, first_s", CASES, ids=[f"{m}-{f:g}s" for m, f in CASES])
+def test_a_reentry_holds_then_rejoins_the_mission_without_touching_the_ground(tmp_path, personality, mission,
+                                                                              first_s):
+    code, s, err, log, truth_path = _fly(tmp_path, personality, mission, first_s)
     assert log.get("gcs_hold") and log.get("gcs_back") and log.get("forged"), (log, err[-3000:])
     assert code == 0, err[-3000:]
     assert s["offboard_reentries"] == 2, s["offboard_reentries"]

@@ -81,6 +81,8 @@ def analyse(tmp: Path, s: dict, err: str, truth_path: Path) -> dict:
         "max_true_error_after_loss_m": float(e[after].max()) if after.any() else float("nan"),
         "after_loss_at_s": float(t[after][np.argmax(e[after])]) if after.any() else float("nan"),
         "lowest_m": float(flown[:, 3].min()) if len(flown) else float("nan"),
+        "lowest_after_loss_m": float(flown[flown[:, 0] >= first_left, 3].min())
+        if len(flown) and (flown[:, 0] >= first_left).any() else float("nan"),
         "mission_delay_s": s.get("mission_delay_s"), "reentries": s.get("offboard_reentries"),
         "rejoins": [{k: r[k] for k in ("left_s", "reentered_s", "accepted", "mission_delay_s", "speed_m_s")}
                     for r in rejoins],
@@ -90,15 +92,54 @@ def analyse(tmp: Path, s: dict, err: str, truth_path: Path) -> dict:
     }
 
 
+def _span(xs, fmt="{:.3f}") -> str:
+    xs = [x for x in xs if x is not None and x == x]
+    if not xs:
+        return "-"
+    lo, hi = min(xs), max(xs)
+    return fmt.format(hi) if lo == hi else f"{fmt.format(lo)}-{fmt.format(hi)}"
+
+
+def table(paths: list[Path]) -> str:
+    """The markdown table of docs/results/reentry.md from results.json files: one row per controller, personality
+    and first-loss time; the maxima over the repeats, the ranges of the rest."""
+    rows = [r for p in paths for r in json.loads(Path(p).read_text())]
+    head = ("| controller | personality | first loss asked at (s) | runs (exit 0) | first loss at (s) | pause after the "
+            "vehicle's hold (s) | max true error from the first loss (m) | max true error, whole flight (m) | at (s) "
+            "| lowest from the first loss (m) | mission late at the end (s) |\n|" + "---|" * 11)
+    out = [head]
+    keys = sorted({(r.get("controller", "ssnn-appc"), r["personality"], r["first_s"]) for r in rows},
+                  key=lambda k: (k[0] != "ssnn-appc", k[1], k[2]))
+    for c, p, f in keys:
+        rs = [r for r in rows if (r.get("controller", "ssnn-appc"), r["personality"], r["first_s"]) == (c, p, f)]
+        ok = [r for r in rs if "max_true_error_m" in r]
+        worst = max(ok, key=lambda r: r["max_true_error_m"]) if ok else {}
+        lags = [g["lag_s"] for r in ok for g in r.get("mode_lags", [])]
+        out.append(f"| {c} | {p} | {f:g} | {len(rs)} ({sum(r.get('exit') == 0 for r in rs)}) | "
+                   f"{_span([r['rejoins'][0]['left_s'] for r in ok if r['rejoins']], '{:.2f}')} | "
+                   f"{_span(lags)} | {_span([max(r['max_true_error_after_loss_m'] for r in ok)] if ok else [])} | "
+                   f"{_span([worst.get('max_true_error_m')])} | {_span([worst.get('at_s')], '{:.2f}')} | "
+                   f"{_span([min(r['lowest_after_loss_m'] for r in ok)] if ok else [], '{:.2f}')} | "
+                   f"{_span([r['mission_delay_s'] for r in ok], '{:.1f}')} |")
+    return "\n".join(out)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--personality", nargs="+", default=["px4", "ardupilot"])
     ap.add_argument("--first", nargs="+", type=float, default=[5.0, 11.0], help="first loss at this mission time")
     ap.add_argument("--mission", default="paper")
+    ap.add_argument("--controller", default="ssnn-appc", help="ssnn-appc or px4-pos (the baseline)")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--port-base", type=int, default=25000)
-    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--out", type=Path)
+    ap.add_argument("--table", nargs="+", type=Path, help="print the markdown table of these results.json, fly nothing")
     a = ap.parse_args(argv)
+    if a.table:
+        print(table(a.table))
+        return 0
+    if a.out is None:
+        ap.error("--out DIR is needed to fly")
     a.out.mkdir(parents=True, exist_ok=True)
     results_path = a.out / "results.json"
     results = json.loads(results_path.read_text()) if results_path.exists() else []
@@ -106,20 +147,21 @@ def main(argv=None) -> int:
     for k in range(a.repeats):
         for pers in a.personality:
             for first in a.first:
-                tmp = a.out / f"{a.mission}-{pers}-{first:g}-{k}-{int(time.time())}"
+                tmp = a.out / f"{a.mission}-{a.controller}-{pers}-{first:g}-{k}-{int(time.time())}"
                 tmp.mkdir()
                 t0 = time.monotonic()
                 port_pair = (port, port + 1)
                 port = a.port_base + (port + 2 - a.port_base) % 300
                 try:
-                    code, s, err, log, truth = _fly(tmp, pers, a.mission, first, port_pair)
+                    code, s, err, log, truth = _fly(tmp, pers, a.mission, first, port_pair, a.controller)
                 except Exception as exc:  # noqa: BLE001 - a flight that did not finish is reported, not hidden
                     results.append({"mission": a.mission, "personality": pers, "first_s": first, "repeat": k,
                                     "dir": str(tmp), "error": repr(exc)[:500]})
                     results_path.write_text(json.dumps(results, indent=1))
                     print(json.dumps(results[-1]), flush=True)
                     continue
-                row = {"mission": a.mission, "personality": pers, "first_s": first, "repeat": k, "exit": code,
+                row = {"mission": a.mission, "controller": a.controller, "personality": pers, "first_s": first,
+                       "repeat": k, "exit": code,
                        "script": log, "wall_s": round(time.monotonic() - t0, 1), "dir": str(tmp)}
                 try:
                     row.update(analyse(tmp, s, err, truth))

@@ -34,6 +34,8 @@ ENTERED = "armed and in OFFBOARD", "armed and in GUIDED_NOGPS"
 MISSION_S = 20.0  # mission time flown (the re-joins and the time out of offboard come on top)
 AP_LOITER, AP_GUIDED_NOGPS = 5, 20
 PROGRESS = re.compile(r"t=\s*([0-9.]+)s /")
+# bounds only, in wall time: a loaded 2-CPU machine ran the lockstep at a tenth of real time (5 s of flight in 50 s)
+WAIT_S, FLIGHT_S = 600.0, 1500.0
 
 
 def _progress_t(err: str) -> float:
@@ -71,7 +73,7 @@ def _script(personality: str, sim_port: int, log: dict, first_s: float = 5.0):
         alive = lambda: svc.proc.poll() is None  # noqa: E731
         gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{sim_port}", source_system=250, source_component=190)
         try:
-            if not wait_for(lambda: _progress_t(err()) >= first_s or not alive(), 120.0):
+            if not wait_for(lambda: _progress_t(err()) >= first_s or not alive(), WAIT_S):
                 return
             _gcs_mode(gcs, personality, hold=True)
             log["gcs_hold"] = wait_for(lambda: "left offboard" in err() or not alive(), 20.0)
@@ -82,31 +84,45 @@ def _script(personality: str, sim_port: int, log: dict, first_s: float = 5.0):
                     break
             log["gcs_back"] = "re-entered offboard" in err()
             first = _progress_t(err())
-            if not wait_for(lambda: _progress_t(err()) >= first + 4.0 or not alive(), 120.0):  # (the next line)
+            if not wait_for(lambda: _progress_t(err()) >= first + 4.0 or not alive(), WAIT_S):  # (the next line)
                 return
             for k in range(3):
                 relay.inject(_forged_hold(personality, 200 + k))
-            log["forged"] = wait_for(lambda: err().count("re-entered offboard") >= 2 or not alive(), 30.0)
+            log["forged"] = wait_for(lambda: err().count("re-entered offboard") >= 2 or not alive(), 60.0)
         finally:
             gcs.close()
     return run
 
 
-def _fly(tmp, personality: str, mission: str, first_s: float = 5.0, ports: tuple[int, int] | None = None):
+def _fly(tmp, personality: str, mission: str, first_s: float = 5.0, ports: tuple[int, int] | None = None,
+         controller: str = "ssnn-appc"):
     """One flight with the two losses, the first at ``first_s``; ``ports`` (service, simbridge's own) or free ones."""
     port, sim_port = ports or (free_port(), free_port())
     relay = Relay(port)
     relay.start()
     truth = tmp / "truth.csv"
     sim_args = ["--udp", port, "--target", f"127.0.0.1:{relay.address[1]}", "--bind", f"127.0.0.1:{sim_port}",
-                "--lockstep", "--personality", personality, "--truth", truth, "--timeout", 400]
+                "--lockstep", "--personality", personality, "--truth", truth, "--timeout", FLIGHT_S]
     log: dict = {}
     args = ["--udp", port, "--lockstep", "--output", "attitude", "--mission", mission, "--duration", MISSION_S,
-            "--no-zenoh", "--out", tmp / "run"]
+            "--no-zenoh", "--out", tmp / "run", "--controller", controller]
     script = _script(personality, sim_port, log, first_s)
-    code, summary, err = fly_through_relay(tmp, relay, sim_args, args, entered=ENTERED, attack=script, wait_s=120.0,
-                                           timeout_s=400.0, join_s=30.0)
+    code, summary, err = fly_through_relay(tmp, relay, sim_args, args, entered=ENTERED, attack=script, wait_s=WAIT_S,
+                                           timeout_s=FLIGHT_S, join_s=60.0)
     return code, summary, err, log, truth
+
+
+MODE_CHANGE = re.compile(r"t=([0-9.]+): mode (\S+) -> (\S+)")
+
+
+def _held_at(sim_err) -> float | None:
+    """When simbridge's autopilot first left offboard for its hold, on the service's clock (both count from the
+    offboard entry)."""
+    changes = [(float(t), a, b) for t, a, b in MODE_CHANGE.findall(sim_err.read_text())]
+    entry = next((t for t, _, b in changes if b in ("OFFBOARD", "GUIDED_NOGPS")), None)
+    held = next((t for t, a, b in changes if a in ("OFFBOARD", "GUIDED_NOGPS") and b in ("AUTO_LOITER", "LOITER")),
+                None)
+    return None if entry is None or held is None else held - entry
 
 
 def _planned(run, mission: str, t: np.ndarray, delay_s: np.ndarray) -> np.ndarray:
@@ -135,6 +151,10 @@ def test_a_reentry_holds_then_rejoins_the_mission_without_touching_the_ground(tm
     assert s["offboard_reentries"] == 2, s["offboard_reentries"]
     rejoins = s["offboard_rejoins"]
     assert len(rejoins) == 2 and all(r["accepted"] for r in rejoins), rejoins
+    # the GCS's hold is acted on at the HEARTBEAT simbridge announces it with, not a 1 Hz beat later (when the
+    # mission flew on meanwhile, recorded, at the lockstep's pace: seconds of vehicle time)
+    held = _held_at(tmp_path / "sim.err")
+    assert held is not None and -0.01 <= rejoins[0]["left_s"] - held < 0.05, (held, rejoins[0]["left_s"])
     run = tmp_path / "run"
     cols, _ = load_run(run)
     t = np.asarray(cols["t_s"], float)

@@ -307,7 +307,8 @@ class FlightLoop:
         info, timeout_s = s.info, s.cfg.service.reentry_timeout_s
         t_left = self.t_s if self.t_s is not None else 0.0  # the last step flown in offboard
         resume = self.source.plan
-        s.say(f"vehicle {info.sysid} left offboard (now {s.mode_name()}) at t={t_left:.2f}s: mission paused, "
+        s.say(f"vehicle {info.sysid} left offboard (now {s.dialect.mode_name(info.said_custom_mode)}) at "
+              f"t={t_left:.2f}s: mission paused, "
               f"holding where the vehicle is; waiting up to {timeout_s:g} s for it to re-enter offboard")
         self.reentries += 1
         deadline = time.monotonic() + timeout_s

@@ -102,10 +102,14 @@ def _fly(tmp, personality: str, mission: str, first_s: float = 5.0, ports: tuple
     relay.start()
     truth = tmp / "truth.csv"
     sim_args = ["--udp", port, "--target", f"127.0.0.1:{relay.address[1]}", "--bind", f"127.0.0.1:{sim_port}",
-                "--lockstep", "--personality", personality, "--truth", truth, "--timeout", FLIGHT_S]
+                "--lockstep", "--personality", personality, "--truth", truth, "--timeout", FLIGHT_S,
+                "--after-handover-s", 2]  # (the truth to the last step is what is judged: the hold after it is not)
     log: dict = {}
     args = ["--udp", port, "--lockstep", "--output", "attitude", "--mission", mission, "--duration", MISSION_S,
-            "--no-zenoh", "--out", tmp / "run", "--controller", controller]
+            "--no-zenoh", "--out", tmp / "run", "--controller", controller,
+            # a lockstep vehicle is silent while the machine starves either process: at a load of 25 on 2 CPUs
+            # that passed 1 s of wall time in plain flight ("lost: no state message"); not what is tested here
+            "--set", "service.state_timeout_s=10"]
     script = _script(personality, sim_port, log, first_s)
     code, summary, err = fly_through_relay(tmp, relay, sim_args, args, entered=ENTERED, attack=script, wait_s=WAIT_S,
                                            timeout_s=FLIGHT_S, join_s=60.0)

@@ -131,6 +131,7 @@ def main(argv=None) -> int:
     ap.add_argument("--mission", default="paper")
     ap.add_argument("--controller", default="ssnn-appc", help="ssnn-appc or px4-pos (the baseline)")
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--duration", type=float, default=20.0, help="mission time flown (the test's: 20 s)")
     ap.add_argument("--port-base", type=int, default=25000)
     ap.add_argument("--out", type=Path)
     ap.add_argument("--table", nargs="+", type=Path, help="print the markdown table of these results.json, fly nothing")
@@ -153,7 +154,7 @@ def main(argv=None) -> int:
                 port_pair = (port, port + 1)
                 port = a.port_base + (port + 2 - a.port_base) % 300
                 try:
-                    code, s, err, log, truth = _fly(tmp, pers, a.mission, first, port_pair, a.controller)
+                    code, s, err, log, truth = _fly(tmp, pers, a.mission, first, port_pair, a.controller, a.duration)
                 except Exception as exc:  # noqa: BLE001 - a flight that did not finish is reported, not hidden
                     results.append({"mission": a.mission, "personality": pers, "first_s": first, "repeat": k,
                                     "dir": str(tmp), "error": repr(exc)[:500]})

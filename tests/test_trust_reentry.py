@@ -10,7 +10,9 @@ re-entry: the paper mission, from (8, 0, 0) at t = 0, drove the vehicle into the
 53.9 m ArduPilot), and a mission relative to the vehicle was dropped for an endless hover. Now, every built-in
 mission and both personalities: the vehicle's true error (simbridge's truth against the recorded reference) stays
 under 2 m, it never touches the ground, and after each re-entry the reference is the mission's own plan again, later
-by the summary's ``mission_delay_s`` (nothing restarted, nothing skipped).
+by the summary's ``mission_delay_s`` (nothing restarted, nothing skipped). The paper mission is flown with its first
+loss inside its start-up and after it; the service pauses at the HEARTBEAT simbridge announces the hold with (it
+took two, and the mission flew on meanwhile: docs/results/reentry.md).
 """
 
 from __future__ import annotations
@@ -95,7 +97,7 @@ def _script(personality: str, sim_port: int, log: dict, first_s: float = 5.0):
 
 
 def _fly(tmp, personality: str, mission: str, first_s: float = 5.0, ports: tuple[int, int] | None = None,
-         controller: str = "ssnn-appc"):
+         controller: str = "ssnn-appc", mission_s: float = MISSION_S):
     """One flight with the two losses, the first at ``first_s``; ``ports`` (service, simbridge's own) or free ones."""
     port, sim_port = ports or (free_port(), free_port())
     relay = Relay(port)
@@ -105,11 +107,12 @@ def _fly(tmp, personality: str, mission: str, first_s: float = 5.0, ports: tuple
                 "--lockstep", "--personality", personality, "--truth", truth, "--timeout", FLIGHT_S,
                 "--after-handover-s", 2]  # (the truth to the last step is what is judged: the hold after it is not)
     log: dict = {}
-    args = ["--udp", port, "--lockstep", "--output", "attitude", "--mission", mission, "--duration", MISSION_S,
+    args = ["--udp", port, "--lockstep", "--output", "attitude", "--mission", mission, "--duration", mission_s,
             "--no-zenoh", "--out", tmp / "run", "--controller", controller,
             # a lockstep vehicle is silent while the machine starves either process: at a load of 25 on 2 CPUs
-            # that passed 1 s of wall time in plain flight ("lost: no state message"); not what is tested here
-            "--set", "service.state_timeout_s=10"]
+            # that passed 1 s of wall time in plain flight ("lost: no state message"), and once 10 s without a
+            # HEARTBEAT in five flights at once; the watchdog is not what is tested here
+            "--set", "service.state_timeout_s=10", "--set", "service.heartbeat_timeout_s=60"]
     script = _script(personality, sim_port, log, first_s)
     code, summary, err = fly_through_relay(tmp, relay, sim_args, args, entered=ENTERED, attack=script, wait_s=WAIT_S,
                                            timeout_s=FLIGHT_S, join_s=60.0)

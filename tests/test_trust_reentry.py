@@ -110,9 +110,9 @@ def _fly(tmp, personality: str, mission: str, first_s: float = 5.0, ports: tuple
     args = ["--udp", port, "--lockstep", "--output", "attitude", "--mission", mission, "--duration", mission_s,
             "--no-zenoh", "--out", tmp / "run", "--controller", controller,
             # a lockstep vehicle is silent while the machine starves either process: at a load of 25 on 2 CPUs
-            # that passed 1 s of wall time in plain flight ("lost: no state message"), and once 10 s without a
-            # HEARTBEAT in five flights at once; the watchdog is not what is tested here
-            "--set", "service.state_timeout_s=10", "--set", "service.heartbeat_timeout_s=60"]
+            # that passed 1 s of wall time in plain flight ("lost: no state message"), and 10 s in nine flights at
+            # once (the whole VM stalled); the watchdog is not what is tested here
+            "--set", "service.state_timeout_s=120", "--set", "service.heartbeat_timeout_s=120"]
     script = _script(personality, sim_port, log, first_s)
     code, summary, err = fly_through_relay(tmp, relay, sim_args, args, entered=ENTERED, attack=script, wait_s=WAIT_S,
                                            timeout_s=FLIGHT_S, join_s=60.0)

@@ -100,7 +100,7 @@ def _fly(tmp, personality: str, mission: str, first_s: float = 5.0, ports: tuple
          controller: str = "ssnn-appc", mission_s: float = MISSION_S):
     """One flight with the two losses, the first at ``first_s``; ``ports`` (service, simbridge's own) or free ones."""
     port, sim_port = ports or (free_port(), free_port())
-    relay = Relay(port)
+    relay = Relay(port, limit_s=FLIGHT_S)  # (its default 300 s of wall time ended loaded flights mid-way)
     relay.start()
     truth = tmp / "truth.csv"
     sim_args = ["--udp", port, "--target", f"127.0.0.1:{relay.address[1]}", "--bind", f"127.0.0.1:{sim_port}",
@@ -108,11 +108,7 @@ def _fly(tmp, personality: str, mission: str, first_s: float = 5.0, ports: tuple
                 "--after-handover-s", 2]  # (the truth to the last step is what is judged: the hold after it is not)
     log: dict = {}
     args = ["--udp", port, "--lockstep", "--output", "attitude", "--mission", mission, "--duration", mission_s,
-            "--no-zenoh", "--out", tmp / "run", "--controller", controller,
-            # a lockstep vehicle is silent while the machine starves either process: at a load of 25 on 2 CPUs
-            # that passed 1 s of wall time in plain flight ("lost: no state message"), and 10 s in nine flights at
-            # once (the whole VM stalled); the watchdog is not what is tested here
-            "--set", "service.state_timeout_s=120", "--set", "service.heartbeat_timeout_s=120"]
+            "--no-zenoh", "--out", tmp / "run", "--controller", controller]
     script = _script(personality, sim_port, log, first_s)
     code, summary, err = fly_through_relay(tmp, relay, sim_args, args, entered=ENTERED, attack=script, wait_s=WAIT_S,
                                            timeout_s=FLIGHT_S, join_s=60.0)

@@ -57,6 +57,22 @@ def test_watchdog_says_what_went_quiet(cfg):
         dog.check()
 
 
+def test_the_watchdog_excuses_the_services_own_busy_span(cfg):
+    """A re-join's planning read nothing for 1.1 s on a loaded machine, and the lockstep vehicle (silent until
+    stepped) was called lost the moment it ended; the span the service was busy is not the vehicle's silence."""
+    clock = FakeClock()
+    dog = Watchdog(7, cfg.service, clock)
+    for kind in ("ATTITUDE", "LOCAL_POSITION_NED", "HEARTBEAT"):
+        dog.heard(kind)
+    busy = clock.now
+    clock.now += cfg.service.state_timeout_s + 0.5
+    dog.excuse(busy)
+    dog.check()
+    clock.now += cfg.service.state_timeout_s + 0.1  # silent after it: lost as ever
+    with pytest.raises(LinkError, match="no state message"):
+        dog.check()
+
+
 def test_dialects_name_and_recognise_their_modes():
     px4, ap = PX4Dialect(), ArduPilotDialect()
     assert px4.in_offboard(PX4Mode.OFFBOARD) and not px4.in_offboard(PX4Mode.AUTO_LOITER)

@@ -351,8 +351,10 @@ class FlightLoop:
         st = s.state
         t_re = (s.decoder.att_ms - self.t0_ms) / 1000.0
         hold_s = s.cfg.service.reentry_hold_s
+        busy_s = time.monotonic()
         verdict = self.source.rejoin(t_re, resume, t_left, st.position_m, st.velocity_m_s, float(st.euler_rad[2]),
                                      hold_s)
+        s.watchdog.excuse(busy_s)  # (planning and checking the re-join read nothing: not the vehicle's silence)
         plan = self.source.plan
         late = plan.delay_s - resume.delay_s if verdict.accepted else math.inf  # (time out of offboard included)
         if verdict.accepted:

@@ -49,6 +49,18 @@ class Watchdog:
         elif msg_type == "LOCAL_POSITION_NED":
             self.position_s = self.state_s = now
 
+    def excuse(self, since_s: float) -> None:
+        """The service itself was busy from ``since_s`` (``clock()``) to now, reading nothing (a re-join's planning
+        and limits check, seconds on a loaded machine): that span is not the vehicle's silence, so every clock
+        moves on by it. (A lockstep vehicle says nothing until it is stepped again: it was called lost on it.)"""
+        span = max(0.0, self.clock() - since_s)
+        self.heartbeat_s += span
+        self.state_s += span
+        if self.attitude_s is not None:
+            self.attitude_s += span
+        if self.position_s is not None:
+            self.position_s += span
+
     def entered_offboard(self) -> None:
         self.offboard_since_s = self.clock()
 

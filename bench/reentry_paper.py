@@ -104,9 +104,9 @@ def table(paths: list[Path]) -> str:
     """The markdown table of docs/results/reentry.md from results.json files: one row per controller, personality
     and first-loss time; the maxima over the repeats, the ranges of the rest."""
     rows = [r for p in paths for r in json.loads(Path(p).read_text())]
-    head = ("| controller | personality | first loss asked at (s) | runs (exit 0) | first loss at (s) | pause after the "
-            "vehicle's hold (s) | max true error from the first loss (m) | max true error, whole flight (m) | at (s) "
-            "| lowest from the first loss (m) | mission late at the end (s) |\n|" + "---|" * 11)
+    head = ("| controller | personality | first loss asked at (s) | runs (exit 0) | first loss at (s) | pause after "
+            "the vehicle's hold (s) | max true error from the first loss (m) | max true error, whole flight (m) "
+            "| at (s) | lowest from the first loss (m) | mission late at the end (s) |\n|" + "---|" * 11)
     out = [head]
     keys = sorted({(r.get("controller", "ssnn-appc"), r["personality"], r["first_s"]) for r in rows},
                   key=lambda k: (k[0] != "ssnn-appc", k[1], k[2]))

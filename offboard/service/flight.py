@@ -167,7 +167,7 @@ class FlightLoop:
                     s.request_timesync()
                 if self.commands is not None and not self.commands.queue.empty():
                     self.commands.poll(lambda cmd: self._apply(cmd, t))
-                if s.watchdog.heartbeat_since_offboard_entry() and not s.in_offboard():
+                if s.watchdog.heartbeat_since_offboard_entry() and not s.offboard_now():
                     self._wait_reentry()
         finally:
             self.wall_end_s = time.monotonic()
@@ -330,11 +330,12 @@ class FlightLoop:
         info, timeout_s = s.info, s.cfg.service.reentry_timeout_s
         t_left = self.t_s if self.t_s is not None else 0.0  # the last step flown in offboard
         resume = self.source.plan
-        s.say(f"vehicle {info.sysid} left offboard (now {s.mode_name()}) at t={t_left:.2f}s: mission paused, "
+        s.say(f"vehicle {info.sysid} left offboard (now {s.dialect.mode_name(info.said_custom_mode)}) at "
+              f"t={t_left:.2f}s: mission paused, "
               f"holding where the vehicle is; waiting up to {timeout_s:g} s for it to re-enter offboard")
         self.reentries += 1
         deadline = time.monotonic() + timeout_s
-        while not s.in_offboard():
+        while not s.offboard_now():
             if time.monotonic() > deadline:
                 raise LinkError(f"vehicle {info.sysid} stayed out of offboard (mode {s.mode_name()}) for "
                                 f"{timeout_s:g} s; stopping")
@@ -373,8 +374,10 @@ class FlightLoop:
         st = s.state
         t_re = (s.decoder.att_ms - self.t0_ms) / 1000.0
         hold_s = s.cfg.service.reentry_hold_s
+        busy_s = time.monotonic()
         verdict = self.source.rejoin(t_re, resume, t_left, st.position_m, st.velocity_m_s, float(st.euler_rad[2]),
                                      hold_s)
+        s.watchdog.excuse(busy_s)  # (planning and checking the re-join read nothing: not the vehicle's silence)
         plan = self.source.plan
         late = plan.delay_s - resume.delay_s if verdict.accepted else math.inf  # (time out of offboard included)
         if verdict.accepted:

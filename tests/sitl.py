@@ -169,12 +169,12 @@ class Sitl:
 
 
 def arducopter(found: Found, speedup: float = 1.0, port: int | None = None, extra: tuple = (),
-               home: str = HOME, first_instance: int = 0) -> Sitl:
+               home: str = HOME, first_instance: int | None = None) -> Sitl:
     """ArduCopter ``--model quad`` (the README's command), not started. Instance: the first from
-    ``first_instance`` whose RC-input port (5501 + 10 i) is free; it sends MAVLink 2 to udp 127.0.0.1:``port``
-    (``--serial0 udpclient``)."""
+    ``first_instance`` (default :func:`instance_from`) whose RC-input port (5501 + 10 i) is free; it sends
+    MAVLink 2 to udp 127.0.0.1:``port`` (``--serial0 udpclient``)."""
     port = port or free_udp_port()
-    inst = _instance(lambda i: (5501 + 10 * i,), 16, first_instance)
+    inst = _instance(lambda i: (5501 + 10 * i,), 16, instance_from(first_instance))
     work = Path(tempfile.mkdtemp(prefix="sitl-arducopter-"))
     cmd = [str(found.program), "--model", "quad", "--speedup", f"{speedup:g}", "--defaults", str(found.defaults),
            f"-I{inst}", "-w", "--home", home, "--serial0", f"udpclient:127.0.0.1:{port}",
@@ -182,9 +182,18 @@ def arducopter(found: Found, speedup: float = 1.0, port: int | None = None, extr
     return Sitl("arducopter", port, speedup, cmd, dict(os.environ), work, inst)
 
 
+def instance_from(first: int | None = None) -> int:
+    """The first SITL instance to try: ``first`` if given, else ``$SITL_INSTANCE`` (so that runs sharing a machine
+    keep to their own instances), else 0; later ones are tried while an instance's ports are taken."""
+    if first is not None:
+        return first
+    raw = os.environ.get("SITL_INSTANCE", "")
+    return int(raw) if raw.isdigit() and int(raw) < 16 else 0
+
+
 def speedup(default: float) -> float:
-    """The tests' speed-up: ``$SITL_SPEEDUP`` if set (1 on a loaded machine: at 5 the service's loop must keep up
-    with five times the vehicle's stream, and starved of CPU it cannot), else ``default``."""
+    """The tests' speed-up: ``$SITL_SPEEDUP`` if set, else ``default``. At 5 the service's loop must keep up with
+    five times the vehicle's stream; where the machine starves it, tests/sitl_verdict.py flies again at 1."""
     raw = os.environ.get("SITL_SPEEDUP", "")
     try:
         value = float(raw) if raw else default
@@ -198,11 +207,12 @@ def px4_speedup(wanted: float) -> float:
     return wanted if shutil.which("bc") is not None else 1.0
 
 
-def px4(found: Found, speedup: float = 1.0, first_instance: int = 0) -> Sitl:
+def px4(found: Found, speedup: float = 1.0, first_instance: int | None = None) -> Sitl:
     """PX4 SIH quad through ``run_sih.sh`` (PX4_WORKDIR a fresh folder, PX4_INSTANCE the first whose ports are
-    free), not started. It sends its offboard (onboard-mode) link to 127.0.0.1:14540+i."""
+    free, from ``first_instance``: default :func:`instance_from`), not started. It sends its offboard
+    (onboard-mode) link to 127.0.0.1:14540+i."""
     inst = _instance(lambda i: (14540 + i, 14580 + i, 18570 + i, 14280 + i, 13030 + i, 19450 + i), 16,
-                     first_instance)
+                     instance_from(first_instance))
     work = Path(tempfile.mkdtemp(prefix="sitl-px4-"))  # (not "px4_*": PX4 keeps its own /tmp/px4_lock-i)
     env = dict(os.environ, PX4_WORKDIR=str(work), PX4_INSTANCE=str(inst))
     if speedup != 1.0:

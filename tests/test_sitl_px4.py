@@ -1,20 +1,29 @@
-"""The service against the real PX4 SITL with SIH (issue 22): PX4's own firmware, its SIH physics and EKF2.
+"""The service against the real PX4 SITL with SIH: PX4's own firmware, its SIH physics and EKF2.
 
 Found through ``PX4_SITL`` or ``<repo>/../shared/sitl/px4/`` (tests/sitl.py); skipped, with the reason, where it is
 absent. PX4 runs lockstep with SIH at ``PX4_SIM_SPEED_FACTOR`` 5 (measured 4.9x; 1 without ``bc``), in a fresh
 PX4_WORKDIR, on the first instance whose ports are free; nothing is relaxed (no parameter is changed). Judged by
-PX4's ground truth (HIL_STATE_QUATERNION), not by what the service saw. Beside ssnn-appc: px4-pos and PX4's own
-position controller (OFFBOARD position setpoints, tests/sitl_yardstick.py) on the same reference; every flight from
-the ground to landed and disarmed (one handed over is landed by AUTO.LAND before the next). docs/results/sitl.md
-has the table.
+PX4's ground truth (HIL_STATE_QUATERNION), not by what the service saw; every flight from the ground to landed and
+disarmed (one handed over is landed by AUTO.LAND before the next).
+
+Three flights, one per thing CI must prove, each proving several (~1 minute together at x5 on an idle machine):
+ssnn-appc on figure8 through ``attitude``; px4-pos on the square of waypoints through ``rates``; PX4's own position
+controller (OFFBOARD position setpoints, tests/sitl_yardstick.py) on figure8, the yardstick. The other combinations
+are flown by bench/sitl_table.py (docs/results/sitl.md, px4-pos beside ssnn-appc beside PX4's own). Where the
+machine starves the service's loop, tests/sitl_verdict.py decides what a flight proves (flown again in real time,
+or skipped with the measured rate; never failed as if the controller lost, never passed without a warning). SIH
+is lockstep: starved, its own clock slows with the service's loop, so it starves less often than ArduCopter.
+
+The bound is the summary's own lost threshold (2 m), on the truth: SIH's EKF2 is itself 0.1-0.6 m off the truth,
+so every controller's true error is 0.3-1.0 m here (docs/results/sitl.md).
 """
 
 from __future__ import annotations
 
-
 import pytest
 
 import sitl
+import sitl_verdict
 import sitl_yardstick
 from service_procs import Proc
 
@@ -24,69 +33,81 @@ pytestmark = pytest.mark.skipif(bool(FOUND.why), reason=FOUND.why or "PX4 SITL p
 SPEEDUP = sitl.px4_speedup(sitl.speedup(5.0))  # (real time where bc, which PX4's start script needs for a factor, is missing)
 CONFIG = "configs/airframes/sih_autopilot.toml"
 FLIGHT_TIMEOUT_S = 240.0  # wall (a cold kernel cache compiles the controller first: ~60 s)
+PLUMBING = ("vehicle ready after", "the vehicle streams ATTITUDE at", "armed and in OFFBOARD",
+            "requested LAND: result 0", "landed and disarmed")
 
 
 @pytest.fixture(scope="module")
 def vehicle():
-    v = sitl.px4(FOUND, SPEEDUP)
+    v = sitl_verdict.Vehicle(lambda s: sitl.px4(FOUND, s), SPEEDUP, 60.0, "PX4 SIH")
     try:
-        ready = sitl.start_ready(v, 60.0)
-        print(f"\nPX4 SIH x{SPEEDUP:g} (instance {v.instance}): HEARTBEAT after {ready.heartbeat_s:.1f} s, estimator "
-              f"ready after {ready.ready_s:.1f} s wall ({ready.ready_boot_s:.1f} s of its time), flags 0x{ready.flags:x}")
         yield v
     finally:
         v.stop()
 
 
-def fly(v: sitl.Sitl, tmp_path, mission: str, output: str = "attitude", controller: str = "ssnn-appc"):
-    run = tmp_path / "run"
+def fly(v: sitl.Sitl, run, mission: str, output: str, controller: str) -> dict:
+    """One service flight from the ground; what the checks need."""
+    run.mkdir(parents=True, exist_ok=True)
     args = ["--udp", v.port, "--config", CONFIG, "--controller", controller, "--output", output, "--mission", mission,
-            "--no-zenoh", "--out", run]
+            "--no-zenoh", "--out", run / "out"]
     try:
-        with Proc("offboard", args, tmp_path, "service", timeout_s=FLIGHT_TIMEOUT_S) as p:
+        with Proc("offboard", args, run, "service", timeout_s=FLIGHT_TIMEOUT_S) as p:
             rc = p.wait()
     finally:
         assert v.alive(), f"the SITL died: {v.log_tail()}"
         sitl_yardstick.settle_on_ground(v.kind, v.port)  # (the next flight starts on the ground)
-    judged = sitl.judge_by_truth(run)
-    s = judged["summary"]
-    print(f"\n{controller} {output} {mission}: outcome {s['outcome']}; true RMS {judged['rms_m']} (the service's "
-          f"{s['rms_position_m']}), worst {judged['max_after_settle_m']:.3f} m; estimate {judged['estimate_rms_m']:.3f} m "
-          f"off the truth")
-    return rc, p.stderr, judged
+    return {"rc": rc, "err": p.stderr, "run": run / "out", "name": f"{controller} {output} {mission} x{v.speedup:g}"}
 
 
-# the bounds: the summary's own lost threshold (1 m), judged on the truth; SIH's EKF2 is itself 0.1-0.4 m off it
-@pytest.mark.parametrize("controller, mission", [("ssnn-appc", "figure8"), ("px4-pos", "figure8"),
-                                                 ("ssnn-appc", "square"), ("px4-pos", "square")])
-def test_mission_from_the_ground_to_disarmed(vehicle, tmp_path, controller, mission):
-    """figure8 and the square of waypoints, attitude output, supervisor on: landed and disarmed, tracked by the truth."""
-    rc, err, judged = fly(vehicle, tmp_path, mission, controller=controller)
-    assert rc == 0, err[-3000:]
-    for said in ("vehicle ready after", "the vehicle streams ATTITUDE at", "armed and in OFFBOARD",
-                 "requested LAND: result 0", "landed and disarmed"):
+def check_mission(f: dict) -> None:
+    """From the ground to landed and disarmed, tracked by the truth, the plumbing in the service's words."""
+    err = f["err"]
+    assert f["rc"] == 0, err[-3000:]
+    for said in PLUMBING:
         assert said in err, f"{said!r} not in the service's messages:\n{err[-3000:]}"
+    judged = sitl.judge_by_truth(f["run"])
+    s = judged["summary"]
+    print(f"\n{f['name']}: outcome {s['outcome']}; true RMS {judged['rms_m']} (the service's {s['rms_position_m']}), "
+          f"worst {judged['max_after_settle_m']:.3f} m; estimate {judged['estimate_rms_m']:.3f} m off the truth; "
+          f"loop {s['loop_rate_hz']:.0f} Hz, realtime factor {s['realtime_factor']:.2f}")
     assert judged["climb_m"] > 2.0
     assert judged["tracked"], judged
-    assert judged["rms_m"]["10-30"] < judged["summary"]["tracking_rule"]["lost_threshold_m"]
+    assert judged["rms_m"]["10-30"] < s["tracking_rule"]["lost_threshold_m"]
     assert abs(judged["end_height_m"]) < 0.3
 
 
-def test_px4_own_position_controller(vehicle, tmp_path):
-    """The yardstick: PX4's own position controller in OFFBOARD on the figure8 reference, from the ground to AUTO.LAND
-    and the disarm; judged by the truth the same way."""
-    s = sitl_yardstick.fly("px4", vehicle.port, "figure8", CONFIG, tmp_path / "run")
-    judged = sitl.judge_by_truth(tmp_path / "run")
-    print(f"PX4 OFFBOARD position figure8: {s['wall_s']:.1f} s wall; true RMS {judged['rms_m']}, worst "
+def test_ssnn_appc_figure8_attitude(vehicle, tmp_path):
+    """Proves: ssnn-appc, the ``attitude`` output, figure8, supervisor on, from the ground to landed and disarmed
+    in OFFBOARD, tracked by the truth; the plumbing (the estimator waited for, OFFBOARD, LAND, the disarm)."""
+    sitl_verdict.fly_trusted(vehicle, lambda v, run: fly(v, run, "figure8", "attitude", "ssnn-appc"),
+                             check_mission, tmp_path)
+
+
+def test_px4_pos_square_rates(vehicle, tmp_path):
+    """Proves: px4-pos, the ``rates`` output (thrust and body rates through PX4's rate controller), the waypoint
+    mission (the square), supervisor on, from the ground to landed and disarmed, tracked by the truth."""
+    sitl_verdict.fly_trusted(vehicle, lambda v, run: fly(v, run, "square", "rates", "px4-pos"),
+                             check_mission, tmp_path)
+
+
+def fly_own(v: sitl.Sitl, run) -> dict:
+    try:
+        s = sitl_yardstick.fly("px4", v.port, "figure8", CONFIG, run)
+    finally:
+        sitl_yardstick.settle_on_ground(v.kind, v.port)  # (it lands itself; not if it failed on the way)
+    return {"run": run, "wall_s": s["wall_s"]}
+
+
+def check_own(f: dict) -> None:
+    judged = sitl.judge_by_truth(f["run"])
+    print(f"PX4 OFFBOARD position figure8: {f['wall_s']:.1f} s wall; true RMS {judged['rms_m']}, worst "
           f"{judged['max_after_settle_m']:.3f} m")
     assert judged["climb_m"] > 2.0 and abs(judged["end_height_m"]) < 0.3
     assert judged["tracked"], judged
 
 
-@pytest.mark.parametrize("controller", ["ssnn-appc", "px4-pos"])
-def test_rates_output(vehicle, tmp_path, controller):
-    """``rates`` (thrust + body rates through PX4's rate controller) beside ``attitude``: hover from the ground."""
-    rc, err, judged = fly(vehicle, tmp_path, "hover", output="rates", controller=controller)
-    assert judged["climb_m"] > 1.0
-    assert rc == 0 and "landed and disarmed" in err, err[-3000:]
-    assert judged["tracked"], judged
+def test_px4_own_position_controller(vehicle, tmp_path):
+    """Proves: the yardstick flies, PX4's own position controller in OFFBOARD on the figure8 reference, from the
+    ground to AUTO.LAND and the disarm, tracked by the truth the same way: what a user gets without us."""
+    sitl_verdict.fly_trusted(vehicle, fly_own, check_own, tmp_path)

@@ -5,7 +5,9 @@ One SITL per autopilot (tests/sitl.py: a fresh folder, a free port, ended by its
 every flight of the list in turn from the ground (each ends landed and disarmed, so the next starts on the
 ground again). A flight is ``CONTROLLER:OUTPUT:MISSION`` for the service (``python -m offboard --udp PORT
 --controller C --output O --mission M --config CONFIG --no-zenoh --out RUN``) or ``own:-:MISSION`` for the
-autopilot's own position controller (tests/sitl_yardstick.py). One JSON line per flight, then the table rows.
+autopilot's own position controller (tests/sitl_yardstick.py). One JSON line per flight (with how the service's
+loop kept up: tests/sitl_verdict.py ``loop_health``), then the table rows. No flights given: :data:`ALL`, the
+whole matrix, of which the tests (tests/test_sitl_*.py) fly only three.
 
     nice -n 5 python bench/sitl_table.py --autopilot arducopter --speedup 5 \
         ssnn-appc:attitude:figure8 px4-pos:attitude:figure8 own:-:figure8
@@ -25,10 +27,13 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
 import sitl  # noqa: E402
+import sitl_verdict  # noqa: E402
 import sitl_yardstick  # noqa: E402
 
 CONFIGS = {"arducopter": "configs/airframes/ardupilot_quad_autopilot.toml", "px4": "configs/airframes/sih_autopilot.toml"}
 FLIGHT_TIMEOUT_S = 300.0  # wall, per flight
+ALL = tuple(f"{c}:{o}:{m}" for m in ("figure8", "square") for c, o in (
+    ("ssnn-appc", "attitude"), ("px4-pos", "attitude"), ("own", "-"), ("ssnn-appc", "rates"), ("px4-pos", "rates")))
 
 
 def service_cmd(port: int, controller: str, output: str, mission: str, config: str, run: Path,
@@ -69,6 +74,9 @@ def judge(res: dict, run: Path, err: str, own: bool) -> dict:
         return res
     s = j.pop("summary")
     res["seen_rms_m"] = seen_rms(run)
+    health = sitl_verdict.loop_health(run)
+    res["loop"] = {"steps_hz_vehicle": _round(health.steps_hz), "longest_pause_s": _round(health.longest_pause_s, 3),
+                   "starved": health.starved}
     res.update(rms_m=j["rms_m"], max_m=round(j["max_after_settle_m"], 3), tracked_by_truth=j["tracked"],
                outcome=s.get("outcome"), estimate_rms_m=round(j["estimate_rms_m"], 3),
                end_height_m=round(j["end_height_m"], 3), climb_m=round(j["climb_m"], 2),
@@ -140,7 +148,7 @@ def main(argv=None) -> int:
     ap.add_argument("--config", help="the airframe file (default: the autopilot's *_autopilot.toml)")
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                     help="passed to the service (--set), e.g. service.state_rate_hz=100")
-    ap.add_argument("flights", nargs="*", help="CONTROLLER:OUTPUT:MISSION, or own:-:MISSION")
+    ap.add_argument("flights", nargs="*", help="CONTROLLER:OUTPUT:MISSION, or own:-:MISSION (default: all ten)")
     ap.add_argument("--rows-from", type=Path, metavar="LOG", help="print the rows of an earlier run (its output "
                     "LOG, its --out folder) and fly nothing")
     a = ap.parse_args(argv)
@@ -160,7 +168,7 @@ def main(argv=None) -> int:
         ready = sitl.start_ready(v, 120.0)
         print(f"# {a.autopilot} x{speed:g} instance {v.instance} port {v.port}: ready after {ready.ready_s:.1f} s wall",
               file=sys.stderr)
-        for spec in a.flights:
+        for spec in a.flights or ALL:
             r = fly_one(v, spec, config, a.out, sets=tuple(a.sets))
             results.append(r)
             print(json.dumps(r), flush=True)

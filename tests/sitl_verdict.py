@@ -124,17 +124,17 @@ class Vehicle:
             self.sitl = None
 
 
-def fly_trusted(vehicle: Vehicle, fly: Callable[[sitl.Sitl, Path], object], check: Callable[[object], None],
-                out: Path):
-    """Fly ``fly(sitl, run_folder)`` and judge it with ``check(flight)`` (AssertionError on a failure), as the
-    module docstring says: a failure at a healthy loop rate is raised; a starved one is flown once more in real
-    time, then skipped if starved again; a starved pass warns. The flight that was judged."""
+def fly_trusted(vehicle: Vehicle, fly: Callable[[sitl.Sitl, Path], dict], check: Callable[[dict], None],
+                out: Path) -> dict:
+    """Fly ``fly(sitl, folder)`` (a dict whose ``"run"`` is the run folder it left, summary.json and controller.csv)
+    and judge it with ``check(flight)`` (AssertionError on a failure), as the module docstring says: a failure at a
+    healthy loop rate is raised; a starved one is flown once more in real time, then skipped if starved again; a
+    starved pass warns. The flight that was judged."""
     tries = []
     for attempt in range(2):
         v = vehicle.current()
-        run = out / f"run{attempt}"
-        flight = fly(v, run)
-        health = loop_health(run)
+        flight = fly(v, out / f"try{attempt}")
+        health = loop_health(flight["run"])
         print(f"  x{v.speedup:g}: {health.text()}")
         try:
             check(flight)

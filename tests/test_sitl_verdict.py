@@ -48,7 +48,7 @@ def flights(*plan):
         steps_hz, pause_s, passes = plan[len(flown)]
         record(run, steps_hz, pause_s=pause_s)
         flown.append(v.speedup)
-        return {"passes": passes, "at": v.speedup}
+        return {"passes": passes, "at": v.speedup, "run": run}
 
     def check(f):
         assert f["passes"], "the controller lost it"
@@ -112,7 +112,7 @@ def test_a_starved_pass_passes_with_a_warning(tmp_path):
 def test_no_record_is_no_excuse(tmp_path):
     """A flight that failed before it flew (no summary, no rows): its failure stands."""
     def fly(v, run):
-        return {"passes": False}
+        return {"passes": False, "run": run}
 
     def check(f):
         assert f["passes"], "the service exited 1"

@@ -114,6 +114,8 @@ class Vehicle:
         """Restart the SITL in real time; False if it already is (there is no slower speed-up to try)."""
         if self.speedup <= RETRY_SPEEDUP:
             return False
+        print(f"\n{self.label}: the service's loop starved at x{self.speedup:g}; restarting it at x{RETRY_SPEEDUP:g} "
+              "for this flight and the module's others")
         self.stop()
         self.speedup = RETRY_SPEEDUP
         return True

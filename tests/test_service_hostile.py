@@ -208,8 +208,10 @@ def test_unknown_message_flood_against_a_signed_flight(tmp_path):
     signed flight flies as it would."""
     key = tmp_path / "key"
     key.write_bytes(bytes(range(32)))
+    # (state_timeout_s 3 s: two answers in a row lost to the overflow below, each followed by the 0.5 s resend, ran
+    # past the default 1 s once in CI at 86fe24b, "vehicle lost" at 2.8 s; the timeout is not what this test is about)
     code, s, err, rss = fly(tmp_path, "flood", 8.0, attack=_during(unknown_flood(signed_like=True)),
-                            extra=["--signing-key", key])
+                            extra=["--signing-key", key, "--set", "service.state_timeout_s=3"])
     assert len(rss) >= 4 and max(rss) - rss[0] < 25.0, f"service RSS {rss[0]:.0f} -> {max(rss):.0f} MiB"
     # A flood of ~100,000 datagrams a second overflows the service's UDP receive buffer now and then, and the kernel
     # drops the vehicle's answer with the flood's (seen on 2e0221c too, 3-7 times in 8 s on this host in Dec 2026):

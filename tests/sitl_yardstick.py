@@ -247,6 +247,27 @@ def fly(autopilot: str, port: int, mission_name: str, config: str, out: Path, ti
     return summary
 
 
+def fly_settled(v, config: str, run: Path, mission_name: str = "figure8") -> dict:
+    """The tests' yardstick flight on SITL ``v`` (tests/sitl.py's Sitl): :func:`fly`, then the vehicle settled on the
+    ground whatever happened (it lands itself; not if it failed on the way), for the module's next flight."""
+    try:
+        s = fly(v.kind, v.port, mission_name, config, run)
+    finally:
+        settle_on_ground(v.kind, v.port)
+    return {"run": run, "wall_s": s["wall_s"]}
+
+
+def judged_landed(f: dict, label: str) -> dict:
+    """The truth's verdict on a yardstick flight (tests/sitl.py judge_by_truth), printed, after the checks every
+    autopilot's own flight must pass: it climbed past 2 m and ended on the ground."""
+    import sitl
+
+    judged = sitl.judge_by_truth(f["run"])
+    print(f"{label}: {f['wall_s']:.1f} s wall; true RMS {judged['rms_m']}, worst {judged['max_after_settle_m']:.3f} m")
+    assert judged["climb_m"] > 2.0 and abs(judged["end_height_m"]) < 0.3, judged
+    return judged
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--autopilot", choices=tuple(TRUTH_IDS), required=True)

@@ -105,19 +105,8 @@ def test_px4_pos_square_rates(vehicle, tmp_path):
                              lambda f: check_mission(f, 0.4), tmp_path)
 
 
-def fly_own(v: sitl.Sitl, run) -> dict:
-    try:
-        s = sitl_yardstick.fly("arducopter", v.port, "figure8", CONFIG, run)
-    finally:
-        sitl_yardstick.settle_on_ground(v.kind, v.port)  # (it lands itself; not if it failed on the way)
-    return {"run": run, "wall_s": s["wall_s"]}
-
-
 def check_own(f: dict) -> None:
-    judged = sitl.judge_by_truth(f["run"])
-    print(f"ArduCopter GUIDED figure8: {f['wall_s']:.1f} s wall; true RMS {judged['rms_m']}, worst "
-          f"{judged['max_after_settle_m']:.3f} m")
-    assert judged["climb_m"] > 2.0 and abs(judged["end_height_m"]) < 0.3
+    judged = sitl_yardstick.judged_landed(f, "ArduCopter GUIDED figure8")
     assert judged["tracked"], judged
     assert judged["rms_m"]["10-30"] < 0.25  # (measured 0.068 and 0.086 m at x1)
 
@@ -126,4 +115,5 @@ def test_arducopter_own_position_controller(vehicle, tmp_path):
     """Proves: the yardstick flies, ArduCopter's own GUIDED position controller on the figure8 reference (position,
     velocity, acceleration) from its own take-off to LAND and the disarm, judged by the truth the same way (within
     0.25 m RMS): what a user gets without us, on the same SITL and path as ssnn-appc's flight above."""
-    sitl_verdict.fly_trusted(vehicle, fly_own, check_own, tmp_path)
+    sitl_verdict.fly_trusted(vehicle, lambda v, run: sitl_yardstick.fly_settled(v, CONFIG, run), check_own,
+                             tmp_path)

@@ -91,19 +91,8 @@ def test_px4_pos_square_rates(vehicle, tmp_path):
                              check_mission, tmp_path)
 
 
-def fly_own(v: sitl.Sitl, run) -> dict:
-    try:
-        s = sitl_yardstick.fly("px4", v.port, "figure8", CONFIG, run)
-    finally:
-        sitl_yardstick.settle_on_ground(v.kind, v.port)  # (it lands itself; not if it failed on the way)
-    return {"run": run, "wall_s": s["wall_s"]}
-
-
 def check_own(f: dict) -> None:
-    judged = sitl.judge_by_truth(f["run"])
-    print(f"PX4 OFFBOARD position figure8: {f['wall_s']:.1f} s wall; true RMS {judged['rms_m']}, worst "
-          f"{judged['max_after_settle_m']:.3f} m")
-    assert judged["climb_m"] > 2.0 and abs(judged["end_height_m"]) < 0.3
+    judged = sitl_yardstick.judged_landed(f, "PX4 OFFBOARD position figure8")
     # the yardstick's accuracy is PX4's, not ours, and on SIH its EKF2 is itself 0.24-0.59 m off the truth: measured
     # true RMS 0.48-1.43 m and a worst of 2.01 m (past the 2 m "tracked" bound once, in CI). What is asserted is
     # that it flew the path (a bound a wandering flight breaks), not that PX4 tracks it within our own rule
@@ -113,4 +102,5 @@ def check_own(f: dict) -> None:
 def test_px4_own_position_controller(vehicle, tmp_path):
     """Proves: the yardstick flies, PX4's own position controller in OFFBOARD on the figure8 reference, from the
     ground to AUTO.LAND and the disarm, tracked by the truth the same way: what a user gets without us."""
-    sitl_verdict.fly_trusted(vehicle, fly_own, check_own, tmp_path)
+    sitl_verdict.fly_trusted(vehicle, lambda v, run: sitl_yardstick.fly_settled(v, CONFIG, run), check_own,
+                             tmp_path)

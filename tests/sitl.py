@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from simbridge.testing import free_udp_port  # noqa: F401 (also used as sitl.free_udp_port)
+from sitl_truth import judge_by_truth, read_truth  # noqa: F401 (the judge: sitl.judge_by_truth)
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_SITL = ROOT.parent / "shared" / "sitl"
@@ -45,7 +46,6 @@ STOP_WAIT_S = 10.0  # after SIGINT / SIGTERM, this long before SIGKILL
 # (108, with lat_int / lon_int in degE7), PX4's ground truth HIL_STATE_QUATERNION (115). Flights are judged by it.
 TRUTH_IDS = {"arducopter": 108, "px4": 115}
 TRUTH_RATE_HZ = 50.0
-EARTH_RADIUS_M = 6378137.0
 
 
 @dataclass
@@ -288,86 +288,3 @@ def _on_first_heartbeat(conn, hb, kind: str, params: dict, M) -> None:
         conn.mav.command_long_send(sysid, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, mid, 1e6 / hz, 0, 0, 0, 0, 0)
     for name, value in params.items():
         conn.mav.param_set_send(sysid, 1, name.encode(), float(value), M.MAV_PARAM_TYPE_REAL32)
-
-
-def read_truth(tlog: Path) -> list[tuple[float, float, float, float]]:
-    """The simulator's truth in a flight's tlog: (vehicle time s, x east, y north, z up) in metres from the first
-    truth sample (the paper frame's axes). Neither truth message has the vehicle's clock (HIL_STATE_QUATERNION's
-    time_usec is PX4's, not time_boot_ms), so each sample takes the time_boot_ms of the last ATTITUDE before it in
-    the tlog (they come in one stream: within one ATTITUDE interval, 3-5 ms)."""
-    import math
-
-    from offboard.mavlink.protocol import M  # noqa: F401  (MAVLink 2 before pymavlink.mavutil)
-    from pymavlink import mavutil
-
-    log = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
-    out, att_ms, origin = [], None, None
-    for _ in range(10_000_000):  # (bounded: a 64 MiB tlog holds fewer messages)
-        msg = log.recv_match(type=["ATTITUDE", "SIM_STATE", "HIL_STATE_QUATERNION"])
-        if msg is None:
-            break
-        t = msg.get_type()
-        if t == "ATTITUDE":
-            att_ms = msg.time_boot_ms
-            continue
-        if att_ms is None:
-            continue
-        if t == "SIM_STATE":
-            lat, lon, alt = msg.lat_int * 1e-7, msg.lon_int * 1e-7, float(msg.alt)
-        else:
-            lat, lon, alt = msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3
-        if origin is None:
-            origin = (lat, lon, alt, math.cos(math.radians(lat)))
-        north = math.radians(lat - origin[0]) * EARTH_RADIUS_M
-        east = math.radians(lon - origin[1]) * EARTH_RADIUS_M * origin[3]
-        out.append((att_ms / 1000.0, east, north, alt - origin[2]))
-    log.close()
-    return out
-
-
-def judge_by_truth(run_dir: Path) -> dict:
-    """The flight of ``run_dir`` judged by the simulator's truth, not by what the service saw: for every
-    controller.csv row, the true displacement since offboard entry against the reference's, (truth(t) - truth(0))
-    - (ref(t) - ref(0)) (so the estimator's offset on the ground cancels). {"rms_m": {window: RMS of the error
-    norm}, "max_after_settle_m", "tracked" (the summary's own rule: the error stays under lost_threshold_m after
-    settle_s), "estimate_rms_m" (how far the estimate the service flew on was from the truth, the same way), "rows",
-    "climb_m" (highest true altitude over the start), "end_height_m"}."""
-    import csv
-    import json
-
-    import numpy as np
-
-    summary = json.loads((run_dir / "summary.json").read_text())
-    zero_s = summary["reference_zero_boot_ms"] / 1000.0
-    truth = np.array(read_truth(run_dir / "flight.tlog"))
-    if len(truth) < 10:
-        raise AssertionError(f"no simulator truth in {run_dir / 'flight.tlog'} ({len(truth)} samples)")
-    with open(run_dir / "controller.csv") as f:
-        rows = [(float(r["t_s"]), float(r["ref_pos_x"]), float(r["ref_pos_y"]), float(r["ref_pos_z"]),
-                 float(r["pos_x"]), float(r["pos_y"]), float(r["pos_z"])) for r in csv.DictReader(f)]
-    ref, est = np.array(rows)[:, :4], np.array(rows)[:, 4:]
-    tt = zero_s + ref[:, 0]
-    pos = np.stack([np.interp(tt, truth[:, 0], truth[:, k]) for k in (1, 2, 3)], axis=1)
-    # the anchor: a moment where the estimate is taken to be the truth (the estimator's offset cancels), the first
-    # row's (the vehicle on the ground, or just off it where the first rows came late), or the one the run names
-    # ("truth_anchor": tests/sitl_yardstick.py, whose rows start after the autopilot's own take-off); the truth is
-    # moved into the estimate's frame there, then measured against the reference
-    anchor = summary.get("truth_anchor") or {}
-    anchor_s = anchor["boot_ms"] / 1000.0 if anchor else tt[0]
-    est_a = np.array(anchor["ref_m"], dtype=float) if anchor else est[0]
-    true0 = np.array([np.interp(anchor_s, truth[:, 0], truth[:, k]) for k in (1, 2, 3)])
-    err = np.linalg.norm((pos - true0 + est_a) - ref[:, 1:], axis=1)
-    est_err = np.linalg.norm((est - est[0]) - (pos - pos[0]), axis=1)  # the estimate's own error, same footing
-    rule = summary["tracking_rule"]
-    rms = {}
-    for a, b in ((10.0, 30.0), (40.0, 60.0)):
-        sel = (ref[:, 0] >= a) & (ref[:, 0] <= b)
-        rms[f"{a:g}-{b:g}"] = float(np.sqrt(np.mean(err[sel] ** 2))) if sel.any() else None
-    late = err[ref[:, 0] >= rule["settle_s"]]
-    worst = float(late.max()) if late.size else float(err.max())
-    ground = float(np.interp(anchor_s if anchor else zero_s, truth[:, 0], truth[:, 3]))  # (on the ground, both)
-    after = truth[truth[:, 0] >= zero_s]
-    return {"rms_m": rms, "max_after_settle_m": worst, "tracked": worst < rule["lost_threshold_m"],
-            "estimate_rms_m": float(np.sqrt(np.mean(est_err ** 2))),
-            "rows": len(ref), "climb_m": float(after[:, 3].max() - ground), "end_height_m": float(after[-1, 3] - ground),
-            "summary": summary}

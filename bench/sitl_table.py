@@ -79,6 +79,7 @@ def judge(res: dict, run: Path, err: str, own: bool) -> dict:
                    "starved": health.starved}
     res.update(rms_m=j["rms_m"], max_m=round(j["max_after_settle_m"], 3), tracked_by_truth=j["tracked"],
                outcome=s.get("outcome"), estimate_rms_m=round(j["estimate_rms_m"], 3),
+               estimate_fit=_fit(j["estimate_fit"]), rows_lag_s=j["rows_lag_s"],
                end_height_m=round(j["end_height_m"], 3), climb_m=round(j["climb_m"], 2),
                landed_and_disarmed=True if own else ("landed and disarmed" in err),
                handover=s.get("handover_reason") or None, loop_rate_hz=_round(s.get("loop_rate_hz")),
@@ -99,6 +100,11 @@ def seen_rms(run: Path) -> dict:
         m = (t >= lo) & (t <= hi)
         out[f"{lo:g}-{hi:g}"] = round(float(np.sqrt(np.mean(e[m] ** 2))), 3) if m.any() else None
     return out
+
+
+def _fit(fit: dict | None) -> dict | None:
+    """The estimate against the truth (sitl_truth.fit_lag), rounded for the JSON line."""
+    return None if fit is None else {**fit, "rms_m": round(fit["rms_m"], 3)}
 
 
 def _round(x, nd: int = 0):
@@ -125,7 +131,8 @@ def row(r: dict) -> str:
 
 
 def rows_from_log(log: Path, out: Path) -> list[str]:
-    """The rows of a finished run of this script (its JSON lines in ``log``, its run folders in ``out``)."""
+    """The rows of a finished run of this script (its JSON lines in ``log``, its run folders in ``out``), each
+    flight judged again (its new JSON line printed)."""
     rows = []
     for line in log.read_text().splitlines():
         if line.startswith("{"):
@@ -134,6 +141,7 @@ def rows_from_log(log: Path, out: Path) -> list[str]:
                 run = out / r["spec"].replace(":", "-")
                 err_file = out / f"{run.name}.err"
                 r = judge(r, run, err_file.read_text() if err_file.exists() else "", r["spec"].startswith("own:"))
+                print(json.dumps(r), flush=True)
             rows.append(row(r))
     return rows
 

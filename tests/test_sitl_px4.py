@@ -14,8 +14,12 @@ machine starves the service's loop, tests/sitl_verdict.py decides what a flight 
 or skipped with the measured rate; never failed as if the controller lost, never passed without a warning). SIH
 is lockstep: starved, its own clock slows with the service's loop, so it starves less often than ArduCopter.
 
-The bound is the summary's own lost threshold (2 m), on the truth: SIH's EKF2 is itself 0.1-0.6 m off the truth,
-so every controller's true error is 0.3-1.0 m here (docs/results/sitl.md).
+The bound is the summary's own lost threshold (2 m), on the truth. The truth is read right (tests/sitl_truth.py,
+its synthetic tests; the rows' clock is checked here): it is EKF2 that is off, 0.25-0.4 m RMS beyond any constant
+offset or lag in figure8 (0.1-0.2 m in hover), because SIH's simulated GPS reports eph 0.9 m and 0.4 m/s where its
+noise is 0.14-0.2 m and 0.06-0.16 m/s, and EKF2 weights GPS by the larger figures; so every controller's true RMS is
+0.5-1.1 m here against 0.3-0.8 m as it saw it, and no tighter bound on the truth holds for every controller (no
+EKF2 parameter tried helped: docs/results/sitl.md, "Is the truth right?").
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ from __future__ import annotations
 import pytest
 
 import sitl
+import sitl_truth
 import sitl_verdict
 import sitl_yardstick
 from service_procs import Proc
@@ -70,7 +75,10 @@ def check_mission(f: dict) -> None:
     s = judged["summary"]
     print(f"\n{f['name']}: outcome {s['outcome']}; true RMS {judged['rms_m']} (the service's {s['rms_position_m']}), "
           f"worst {judged['max_after_settle_m']:.3f} m; estimate {judged['estimate_rms_m']:.3f} m off the truth; "
-          f"loop {s['loop_rate_hz']:.0f} Hz, realtime factor {s['realtime_factor']:.2f}")
+          f"(fit {judged['estimate_fit']}); loop {s['loop_rate_hz']:.0f} Hz, realtime factor {s['realtime_factor']:.2f}")
+    # the judge's own footing: the rows are on the vehicle's clock (their estimate is the tlog's LOCAL_POSITION_NED
+    # at their time; measured -5 ms, the state's age), else the truth would be taken at the wrong moments
+    assert abs(judged["rows_lag_s"]) <= sitl_truth.ROW_LAG_TOLERANCE_S, judged["rows_lag_s"]
     assert judged["climb_m"] > 2.0
     assert judged["tracked"], judged
     assert judged["rms_m"]["10-30"] < s["tracking_rule"]["lost_threshold_m"]
@@ -93,7 +101,7 @@ def test_px4_pos_square_rates(vehicle, tmp_path):
 
 def check_own(f: dict) -> None:
     judged = sitl_yardstick.judged_landed(f, "PX4 OFFBOARD position figure8")
-    # the yardstick's accuracy is PX4's, not ours, and on SIH its EKF2 is itself 0.24-0.59 m off the truth: measured
+    # the yardstick's accuracy is PX4's, not ours, and on SIH its EKF2 is itself 0.3-0.6 m off the truth: measured
     # true RMS 0.48-1.43 m and a worst of 2.01 m (past the 2 m "tracked" bound once, in CI). What is asserted is
     # that it flew the path (a bound a wandering flight breaks), not that PX4 tracks it within our own rule
     assert max(judged["rms_m"].values()) < 2.0 and judged["max_after_settle_m"] < 4.0, judged

@@ -16,7 +16,8 @@ How each is turned into the estimate's metres (east, north, up: the paper frame'
 Time: neither message carries the vehicle's time_boot_ms (SIM_STATE has no time; this PX4's HIL_STATE_QUATERNION
 sends time_usec 0), so each truth sample takes the time_boot_ms of the last ATTITUDE before it in the tlog: they
 come in one stream, within one ATTITUDE interval (measured on PX4 SIH: the truth's position against its own
-integrated velocity fits best at 0 s lag, 1 cm RMS; the estimate against the truth at 0.00-0.05 s).
+integrated velocity fits best at 0 s lag, 1 cm RMS; EKF2's estimate against it at -0.17 to +0.07 s; the
+service's rows against the tlog's LOCAL_POSITION_NED at -5 ms).
 """
 
 from __future__ import annotations

@@ -149,9 +149,9 @@ def test_cascade_arguments_come_from_the_bundles_in_field_order(cfg):
     for arr in (ctrl.filter_p.zhat, ctrl.filter_a.zhat, ctrl.nn_a.W, ctrl.nn_p.n_arr, ctrl.envelope.violations,
                 ctrl.envelope.rho, ctrl.out.torque_N_m, ctrl.out.internals.position_error_m):
         assert sum(np.shares_memory(arr, b) for b in buffers) == 1
-    assert args["o__saturated"] is ctrl.out.saturated
+    assert args["s__o__saturated"] is ctrl.out.saturated
     par = args["_values"]
-    assert par.dtype == float and par[0:3].tolist() == list(cfg.controller.kp1)  # kp1 is CascadeParams' first field
+    assert par.dtype == float and par[0:3].tolist() == list(cfg.controller.kp1)  # kp1 leads CascadeParams (its position_virtual)
     body = bound.source.split("\n")[1]
     at = 0
     for p in entry.bundle_params:  # the bundles in the kernel's parameter order (ValueError otherwise)

@@ -219,7 +219,8 @@ def test_the_compiled_step_is_its_python_source(cfg):
     if not hasattr(px4_step, "py_func"):
         pytest.skip("OFFBOARD_NO_JIT=1: nothing is compiled")
     a, b = make_controller("px4-pos", cfg), make_controller("px4-pos", cfg)
-    b._step = px4_step.py_func
+    bundles = b._bundles(b.out)  # (the Python source takes the bundles themselves, not the flat entry's leaves)
+    b._step = lambda x, r, dt, *_: px4_step.py_func(x, r, dt, **bundles)
     x = initial_state(cfg.scenario)
     rng = np.random.default_rng(3)
     for k in range(200):

@@ -37,8 +37,9 @@ def _revise(nn, Z, cfg, **kw):
              n_min=c.min_neurons, n_max=c.max_neurons, max_changes=1)
     p.update(kw)
     best = activations(Z, nn.centres, nn.widths, nn.n, nn.h)
-    n = revise_structure(Z, nn.h, best, nn.centres, nn.widths, nn.W, nn.index, nn.n, p["G_th"], p["P_th"], p["nu"],
-                         p["I_th"], p["n_min"], p["n_max"], p["max_changes"], nn.counts)
+    s = nn.structure._replace(split_G=p["G_th"], delete_P=p["P_th"], nu=p["nu"], index_threshold=p["I_th"],
+                              n_min=p["n_min"], n_max=p["n_max"], max_changes=p["max_changes"])
+    n = revise_structure(Z, best, nn.n, nn.arrays, s)
     nn.n_arr[0] = n
     return best
 
@@ -66,8 +67,9 @@ def test_split_boundary_is_inclusive(cfg):
     activations(Z, nn.centres, nn.widths, nn.n, nn.h)
     assert nn.h[10] == pytest.approx(0.8, abs=1e-15)
     nn.h[10] = 0.8  # exact
-    revise_structure(Z, nn.h, 10, nn.centres, nn.widths, nn.W, nn.index, nn.n, 0.8, 0.3, 0.0, 0.1, 3, 30, 1,
-                     nn.counts)
+    s = nn.structure._replace(split_G=0.8, delete_P=0.3, nu=0.0, index_threshold=0.1, n_min=3, n_max=30,
+                              max_changes=1)
+    revise_structure(Z, 10, nn.n, nn.arrays, s)
     assert nn.counts[0] == 1
 
 

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from offboard.config import replace
-from offboard.control.cascade import virtual_control
+from offboard.control.cascade import LoopGains, virtual_control
+from offboard.control.envelope import Envelope
 from offboard.control.ftdo import FiniteTimeDOController, observer_step
 from offboard.control.ssnn import SelfStructuringNetwork, initial_centres, lattice_generator
 from offboard.model.noise import MeasurementNoise
@@ -153,12 +154,14 @@ def test_only_the_plant_gets_heavier(cfg):
 
 # ---------------------------------------------------------------------------------------------------- readings
 
-def test_minus_e_switch_is_exactly_the_e_term():
-    e, eps, r, lam = np.array([0.3, -0.2, 0.1]), np.array([0.4, -0.3, 0.2]), np.full(6, 2.0), np.full(6, 0.1)
+def test_minus_e_switch_is_exactly_the_e_term(cfg):
+    e, eps, r, lam = np.array([0.3, -0.2, 0.1]), np.array([0.4, -0.3, 0.2, 0, 0, 0]), np.full(6, 2.0), np.full(6, 0.1)
+    env = Envelope(cfg.envelope).state._replace(eps=eps, r=r, lam=lam)
+    gains = LoopGains((0.15,) * 3, (0.15,) * 3, 0.6, 3.0, 0.0)
     ref = np.array([1.0, 2.0, 3.0])
     on, off = np.empty(3), np.empty(3)
-    virtual_control(ref, e, eps, r, lam, 0, (0.15,) * 3, (0.15,) * 3, 0.6, 3.0, on)
-    virtual_control(ref, e, eps, r, lam, 0, (0.15,) * 3, (0.15,) * 3, 0.6, 3.0, off, False)
+    virtual_control(ref, e, 0, env, gains, on)
+    virtual_control(ref, e, 0, env, gains, off, False)
     np.testing.assert_allclose(off - on, e, rtol=1e-12)
 
 

@@ -59,7 +59,7 @@ import numpy as np
 
 from ..jit import njit
 
-__all__ = ["floats", "is_bundle", "is_value_bundle", "carve", "FlatEntry", "Bound"]
+__all__ = ["floats", "is_bundle", "is_value_bundle", "is_array_bundle", "carve", "FlatEntry", "Bound"]
 
 SCALARS = (float, int, bool)
 
@@ -83,8 +83,14 @@ def _is_float_tuple(tp) -> bool:
 
 
 def is_value_bundle(tp) -> bool:
-    """A bundle whose fields are all floats, ints, bools or tuples of floats."""
-    return is_bundle(tp) and all(t in SCALARS or _is_float_tuple(t) for t in _hints(tp).values())
+    """A bundle whose fields are all floats, ints, bools, tuples of floats or value bundles (nested)."""
+    return is_bundle(tp) and all(t in SCALARS or _is_float_tuple(t) or is_value_bundle(t)
+                                 for t in _hints(tp).values())
+
+
+def is_array_bundle(tp) -> bool:
+    """A bundle whose fields are all ndarrays or array bundles (nested)."""
+    return is_bundle(tp) and all(t is np.ndarray or is_array_bundle(t) for t in _hints(tp).values())
 
 
 def _check(value, tp) -> None:
@@ -93,12 +99,17 @@ def _check(value, tp) -> None:
 
 
 def _pack(value, tp) -> tuple[np.ndarray, tuple]:
-    """A value bundle as one float64 array, and its layout (the length of each tuple field, None for scalars)."""
+    """A value bundle as one float64 array (nested bundles in place, depth first), and its layout: per field None
+    for a scalar, the length of a tuple field, or the layout of a nested bundle."""
     _check(value, tp)
     hints, flat, layout = _hints(tp), [], []
     for f, v in zip(tp._fields, value):
         t = hints[f]
-        if t in SCALARS:
+        if is_bundle(t):
+            packed, sub = _pack(v, t)
+            flat += packed.tolist()
+            layout.append(sub)
+        elif t in SCALARS:
             if not isinstance(v, numbers.Real) or (t is not float and float(int(v)) != v):
                 raise TypeError(f"{tp.__name__}.{f} must be a {t.__name__}, got {v!r}")
             flat.append(float(v))
@@ -111,13 +122,22 @@ def _pack(value, tp) -> tuple[np.ndarray, tuple]:
     return np.array(flat, dtype=float), tuple(layout)
 
 
-def _unpack_expr(name: str, tp, layout: tuple, alias: str, start: int = 0) -> str:
+def _size(layout: tuple) -> int:
+    """How many floats a value bundle of ``layout`` packs into."""
+    return sum(1 if n is None else n if isinstance(n, int) else _size(n) for n in layout)
+
+
+def _unpack_expr(name: str, tp, layout: tuple, alias: str, start: int = 0, aliases=None) -> str:
     """The expression rebuilding value bundle ``tp`` from the packed array ``name`` (constant offsets from
-    ``start``)."""
+    ``start``); a nested bundle class is named ``aliases(cls)`` (default: its class name)."""
     hints, parts, o = _hints(tp), [], start
+    alias_of = aliases or (lambda cls: cls.__name__)
     for f, n in zip(tp._fields, layout):
         t = hints[f]
-        if n is None:
+        if isinstance(n, tuple):
+            parts.append(_unpack_expr(name, t, n, alias_of(t), o, alias_of))
+            o += _size(n)
+        elif n is None:
             parts.append({float: f"float({name}[{o}])", int: f"int({name}[{o}])",
                           bool: f"bool({name}[{o}] != 0.0)"}[t])
             o += 1
@@ -164,9 +184,50 @@ class Bound(NamedTuple):
     source: str
 
 
+def _array_spec(value, tp, flat: list, homes: dict) -> tuple:
+    """Where each leaf of array bundle ``value`` goes (nested bundles recursively, in field order): None for an
+    array passed flat (appended to ``flat``), (buffer number, offset, shape) for a view of a buffer (the buffer
+    kept in ``homes``), ("nested", spec) for a nested bundle."""
+    _check(value, tp)
+    hints, fields = _hints(tp), []
+    for f, a in zip(tp._fields, value):
+        if is_bundle(hints[f]):
+            fields.append(("nested", _array_spec(a, hints[f], flat, homes)))
+            continue
+        if not isinstance(a, np.ndarray):
+            raise TypeError(f"{tp.__name__}.{f} must be an ndarray, got {type(a).__name__}")
+        home = _home(a)
+        if home is None:
+            fields.append(None)
+            flat.append(a)
+        else:  # a view of a buffer: the buffer is passed (once), the view rebuilt at a constant offset
+            k = homes.setdefault(id(home[0]), (len(homes), home[0]))[0]
+            fields.append((k, home[1], a.shape))
+    return tuple(fields)
+
+
+def _arrays_expr(prefix: str, tp, fields: tuple, alias_of, flat: list) -> str:
+    """The expression rebuilding array bundle ``tp`` of spec ``fields`` (:func:`_array_spec`); the names of the
+    arrays passed flat (``<prefix>__<field>``, nested: ``<prefix>__<field>__<field>``) are appended to ``flat``."""
+    hints, parts = _hints(tp), []
+    for f, home in zip(tp._fields, fields):
+        name = f"{prefix}__{f}"
+        if home is None:
+            flat.append(name)
+            parts.append(name)
+        elif home[0] == "nested":
+            parts.append(_arrays_expr(name, hints[f], home[1], alias_of, flat))
+        else:
+            k, off, shape = home
+            n = int(np.prod(shape))
+            parts.append(f"_h{k}[{off}:{off + n}]" + ("" if len(shape) == 1 else f".reshape({shape!r})"))
+    return f"{alias_of(tp)}({', '.join(parts)})"
+
+
 class FlatEntry:
     """The flat, compiled entry points of ``kernel`` (see the module docstring). ``kernel``'s bundle parameters
-    must come last; ``bind`` takes all of them, by name, but those named in ``per_call`` (passed at each call)."""
+    must come last; ``bind`` takes all of them, by name, but those named in ``per_call`` (passed at each call).
+    A bound bundle may nest bundles of its own kind (arrays in arrays, values in values); a per-call one may not."""
 
     def __init__(self, kernel, per_call: tuple[str, ...] = ()):
         self.kernel = kernel
@@ -183,12 +244,12 @@ class FlatEntry:
         self.bundle_params = self.params[len(self.leading):]
         for p in self.bundle_params:
             tp = self.types[p]
-            if not is_value_bundle(tp) and not all(t is np.ndarray for t in _hints(tp).values()):
+            if not is_value_bundle(tp) and not is_array_bundle(tp):
                 raise TypeError(f"{tp.__name__}: a bundle is either all arrays or all values")
         self.per_call = tuple(per_call)
         for p in self.per_call:
-            if p not in self.bundle_params or is_value_bundle(self.types[p]):
-                raise TypeError(f"{self.py_func.__name__}: per_call {p!r} is not an array bundle parameter")
+            if p not in self.bundle_params or not all(t is np.ndarray for t in _hints(self.types[p]).values()):
+                raise TypeError(f"{self.py_func.__name__}: per_call {p!r} is not a flat array bundle parameter")
         self._compiled: dict = {}
 
     def bind(self, **bundles) -> Bound:
@@ -205,20 +266,8 @@ class FlatEntry:
                 packed, layout = _pack(value, tp)
                 spec.append(("values", sum(v.size for v in values), layout))
                 values.append(packed)
-                continue
-            _check(value, tp)
-            fields = []
-            for f, a in zip(tp._fields, value):
-                if not isinstance(a, np.ndarray):
-                    raise TypeError(f"{tp.__name__}.{f} must be an ndarray, got {type(a).__name__}")
-                home = _home(a)
-                if home is None:
-                    fields.append(None)
-                    flat.append(a)
-                else:  # a view of a buffer: the buffer is passed (once), the view rebuilt at a constant offset
-                    k = homes.setdefault(id(home[0]), (len(homes), home[0]))[0]
-                    fields.append((k, home[1], a.shape))
-            spec.append(("arrays", tuple(fields)))
+            else:
+                spec.append(("arrays", _array_spec(value, tp, flat, homes)))
         key = (tuple(spec), len(homes), bool(values))
         if key not in self._compiled:
             self._compiled[key] = self._generate(*key)
@@ -231,27 +280,20 @@ class FlatEntry:
         """The wrapper's source and its compiled function: parameters ``leading``, the arrays passed flat
         (``<bundle>__<field>``), the buffers ``_h0``, ``_h1`` ... and ``_values`` (every value bundle, packed)."""
         classes: dict = {}
+
+        def alias_of(tp) -> str:
+            return classes.setdefault(tp, f"_B{len(classes)}_{tp.__name__}")
+
         flat, args = list(self.leading), list(self.leading)
         flat += [f"{p}__{f}" for p in self.per_call for f in self.types[p]._fields]
         for p, sp in zip(self.bundle_params, spec):
             tp = self.types[p]
-            alias = classes.setdefault(tp, f"_B{len(classes)}_{tp.__name__}")
             if sp[0] == "per_call":
-                args.append(f"{alias}({', '.join(f'{p}__{f}' for f in tp._fields)})")
-                continue
-            if sp[0] == "values":
-                args.append(_unpack_expr("_values", tp, sp[2], alias, sp[1]))
-                continue
-            parts = []
-            for f, home in zip(tp._fields, sp[1]):
-                if home is None:
-                    flat.append(f"{p}__{f}")
-                    parts.append(f"{p}__{f}")
-                else:
-                    k, off, shape = home
-                    n = int(np.prod(shape))
-                    parts.append(f"_h{k}[{off}:{off + n}]" + ("" if len(shape) == 1 else f".reshape({shape!r})"))
-            args.append(f"{alias}({', '.join(parts)})")
+                args.append(f"{alias_of(tp)}({', '.join(f'{p}__{f}' for f in tp._fields)})")
+            elif sp[0] == "values":
+                args.append(_unpack_expr("_values", tp, sp[2], alias_of(tp), sp[1], alias_of))
+            else:
+                args.append(_arrays_expr(p, tp, sp[1], alias_of, flat))
         flat += [f"_h{k}" for k in range(n_homes)] + (["_values"] if has_values else [])
         kname = self.py_func.__name__
         head = f"({', '.join(flat)}):\n"

@@ -48,17 +48,30 @@ from .numerics import saturate, sig, sig_linear_zone, wrap_angle
 from .ssnn import NetworkArrays, NetworkGains, NetworkStructure, SelfStructuringNetwork, network_update
 from .types import ControlOutput, Internals, Reference, VehicleState
 
-__all__ = ["SSNNAPPC", "CascadeParams", "CascadeOutputs", "cascade_step", "virtual_control", "control_law"]
+__all__ = ["SSNNAPPC", "CascadeParams", "CascadeOutputs", "CascadeInputs", "CascadeState", "CascadeParts", "LoopGains",
+           "cascade_step", "virtual_control", "control_law"]
+
+
+class LoopGains(NamedTuple):
+    """The gains of one virtual control (26) / (41) or one control law (47), per axis of its loop ([controller])."""
+
+    k_a: tuple[float, ...]  # k_1 of (26) / (41), k_3 of (47), per axis (3)
+    k_b: tuple[float, ...]  # k_2 of (26) / (41), k_4 of (47), per axis (3)
+    q_a: float  # the power of k_a's term: q_1 of (26) / (41), q_3 of (47)
+    q_b: float  # the power of k_b's term: q_2 / q_4
+    zone: float  # [controller] linear_zone of sig^q_a (OURS, 0: none, the paper's; numerics.sig_linear_zone)
 
 
 @njit
-def virtual_control(ref_rate: np.ndarray, e: np.ndarray, eps: np.ndarray, r: np.ndarray, lam: np.ndarray,
-                    first_axis: int, k1: tuple[float, ...], k2: tuple[float, ...], q1: float, q2: float,
-                    out: np.ndarray, minus_e: bool = True, zone: float = 0.0) -> None:
-    """(26) / (41): z = ref_rate - e - lambda e - k1 r^-1 sig^q1(eps) - k2 r^-1 sig^q2(eps).
+def virtual_control(ref_rate: np.ndarray, e: np.ndarray, first_axis: int, env: EnvelopeState, g: LoopGains,
+                    out: np.ndarray, minus_e: bool = True) -> None:
+    """(26) / (41): z = ref_rate - e - lambda e - k1 r^-1 sig^q1(eps) - k2 r^-1 sig^q2(eps), per axis j of ``e``,
+    with eps, r, lambda of the envelope's axis ``first_axis + j`` ((24), (25)); ``g``: k1, k2, q1, q2.
 
     ``minus_e = False`` ([readings] minus_e_term) drops the "- e": z = ref_rate - lambda e - ...
-    ``zone`` > 0 ([controller] linear_zone, OURS): sig^q1 with a linear zone (``numerics.sig_linear_zone``)."""
+    ``g.zone`` > 0 ([controller] linear_zone, OURS): sig^q1 with a linear zone (``numerics.sig_linear_zone``)."""
+    eps, r, lam = env.eps, env.r, env.lam
+    k1, k2, q1, q2, zone = g.k_a, g.k_b, g.q_a, g.q_b, g.zone
     for j in range(e.shape[0]):
         i = first_axis + j
         inv_r = 1.0 / r[i]
@@ -68,11 +81,14 @@ def virtual_control(ref_rate: np.ndarray, e: np.ndarray, eps: np.ndarray, r: np.
 
 
 @njit
-def control_law(zhat_dot: np.ndarray, eps: np.ndarray, r: np.ndarray, first_axis: int, d_hat: np.ndarray,
-                robust: np.ndarray, e2: np.ndarray, k3: tuple[float, ...], k4: tuple[float, ...], q3: float,
-                q4: float, out: np.ndarray, zone: float = 0.0) -> None:
-    """(47) without the J factor: d hat z/dt - r eps - hat D - hat mu tanh(e2/U) - k3 sig^q3(e2) - k4 sig^q4(e2);
-    ``zone`` > 0: sig^q3 with a linear zone (OURS, as in :func:`virtual_control`)."""
+def control_law(zhat_dot: np.ndarray, e2: np.ndarray, first_axis: int, env: EnvelopeState, nn: NetworkArrays,
+                g: LoopGains, out: np.ndarray) -> None:
+    """(47) without the J factor, per axis j of ``e2``: d hat z/dt - r eps - hat D - hat mu tanh(e2/U)
+    - k3 sig^q3(e2) - k4 sig^q4(e2), with r, eps of the envelope's axis ``first_axis + j`` and hat D, hat mu
+    tanh(e2/U) the network's of this step ((45), (49)); ``g``: k3, k4, q3, q4; ``g.zone`` > 0: sig^q3 with a
+    linear zone (OURS, as in :func:`virtual_control`)."""
+    eps, r, d_hat, robust = env.eps, env.r, nn.d_hat, nn.robust
+    k3, k4, q3, q4, zone = g.k_a, g.k_b, g.q_a, g.q_b, g.zone
     for j in range(e2.shape[0]):
         i = first_axis + j
         out[j] = (zhat_dot[j] - r[i] * eps[i] - d_hat[j] - robust[j] - k3[j] * sig_linear_zone(e2[j], q3, zone)
@@ -82,26 +98,17 @@ def control_law(zhat_dot: np.ndarray, eps: np.ndarray, r: np.ndarray, first_axis
 class CascadeParams(NamedTuple):
     """The cascade's own gains and model constants (Table 1, [controller], [model])."""
 
-    kp1: tuple[float, ...]  # (26), per position axis
-    kp2: tuple[float, ...]
-    kp3: tuple[float, ...]  # (47)
-    kp4: tuple[float, ...]
-    ka1: tuple[float, ...]  # (41), per attitude axis
-    ka2: tuple[float, ...]
-    ka3: tuple[float, ...]  # (47)
-    ka4: tuple[float, ...]
-    q1: float  # powers of (26), (41)
-    q2: float
+    position_virtual: LoopGains  # (26): kp1, kp2, q1, q2; linear_zone[0]
+    position_law: LoopGains  # (47) position: kp3, kp4, q3, q4; linear_zone[1]
+    attitude_virtual: LoopGains  # (41): ka1, ka2, q1, q2; linear_zone[2]
+    attitude_law: LoopGains  # (47) attitude: ka3, ka4, q3, q4; linear_zone[3]
     minus_e: bool  # [readings] minus_e_term: the "- e" of (26), (41)
-    q3: float  # powers of (47)
-    q4: float
-    zone: tuple[float, ...]  # [controller] linear_zone: sig^q1 of (26), sig^q3 of (47) position, (41), (47) attitude
-    min_vertical: float  # guard of (38) on u_z + g
-    mass: float
-    g: float
-    J: tuple[float, ...]  # inertia (3), the factor of (47)
-    thrust_max: float  # (4)
-    torque_max: tuple[float, ...]  # (4), per torque channel (3)
+    min_vertical: float  # guard of (38) on u_z + g (m/s^2)
+    mass: float  # kg
+    g: float  # m/s^2
+    J: tuple[float, ...]  # inertia (3, kg m^2), the factor of (47)
+    thrust_max: float  # (4), N
+    torque_max: tuple[float, ...]  # (4), per torque channel (3, N m)
     # [setpoint] limits (issue 20, OURS to apply them here): the thrust vector of (38) within PX4's position
     # controller's limits (limits.py) before the attitude is extracted; off: (38) as the paper has it
     limit_on: bool
@@ -124,6 +131,43 @@ class CascadeOutputs(NamedTuple):
     torque: np.ndarray  # sat(tau_omega)
     saturated: np.ndarray  # bool per channel [f, phi, theta, psi]
     excess: np.ndarray  # tau - sat(tau) per channel, the input of (19)
+
+
+class CascadeInputs(NamedTuple):
+    """One step's measurement and reference (world ENU frame, z up; Euler angles ZYX), passed at each call."""
+
+    position: np.ndarray  # p (m)
+    velocity: np.ndarray  # v (m/s)
+    euler: np.ndarray  # Theta = (phi, theta, psi) (rad)
+    euler_rate: np.ndarray  # dTheta/dt (rad/s)
+    position_ref: np.ndarray  # p_d (m), (64)
+    velocity_ref: np.ndarray  # dp_d/dt (m/s)
+
+
+class CascadeState(NamedTuple):
+    """The parts' state, updated in place by a step (array bundles: views of the parts' own arrays)."""
+
+    o: CascadeOutputs  # what the step writes
+    env: EnvelopeState  # the APPF (18)-(25) and its auxiliary (19)
+    fp: FilterState  # the command filter (27)-(29) of z_p
+    fr: FilterState  # of Theta_d
+    fa: FilterState  # of z_a
+    nn_p: NetworkArrays  # the position network (5)-(9)
+    nn_a: NetworkArrays  # the attitude network
+
+
+class CascadeParts(NamedTuple):
+    """The parts' parameters (value bundles), fixed while a controller runs (bound once per ``reset``)."""
+
+    par: CascadeParams
+    env: EnvelopeParams
+    fp: FilterParams  # of z_p
+    fr: FilterParams  # of Theta_d
+    fa: FilterParams  # of z_a
+    nn_p_g: NetworkGains  # (48), (49) of the position network
+    nn_p_s: NetworkStructure  # (8), (9) of the position network
+    nn_a_g: NetworkGains
+    nn_a_s: NetworkStructure
 
 
 @njit
@@ -170,29 +214,27 @@ def _limit_demand(u: np.ndarray, par: CascadeParams) -> float:
 # ~14 ns per array it is handed. Split that way, the step was 1.1 us slower (14.0 vs 13.0 us median, interleaved in
 # one process on the same replayed trajectory); whole, it is under the 80-line limit.
 @njit
-def cascade_step(t: float, dt: float, step: int, pos: np.ndarray, vel: np.ndarray, eul: np.ndarray,
-                 rate: np.ndarray, p_d: np.ndarray, v_d: np.ndarray, psi_d: float,
-                 o: CascadeOutputs, env: EnvelopeState, fp: FilterState, fr: FilterState, fa: FilterState,
-                 nn_p: NetworkArrays, nn_a: NetworkArrays, par: CascadeParams, env_p: EnvelopeParams,
-                 fp_p: FilterParams, fr_p: FilterParams, fa_p: FilterParams, nn_p_g: NetworkGains,
-                 nn_p_s: NetworkStructure, nn_a_g: NetworkGains, nn_a_s: NetworkStructure) -> tuple[float, float, bool]:
+def cascade_step(t: float, dt: float, step: int, psi_d: float, x: CascadeInputs, s: CascadeState,
+                 p: CascadeParts) -> tuple[float, float, bool]:
     """One SSNN-APPC step, in the order of the module docstring; returns (tau_f, sat(tau_f), non-finite caught).
-    Inputs: the measurement (p, v, Theta, omega) and the reference (p_d, dp_d/dt, psi_d) of this step; then the
-    parts, bound by name in ``SSNNAPPC.reset``: their state (array bundles, updated in place; fp, fr, fa are the
-    filters of z_p, Theta_d and z_a), then their parameters (value bundles).
+    Inputs: the time t (s), the step dt (s), the step count, the yaw reference psi_d (rad) and the measurement and
+    reference of this step (``x``); then the parts, bound by name in ``SSNNAPPC.reset``: their state (``s``,
+    updated in place; fp, fr, fa are the filters of z_p, Theta_d and z_a), then their parameters (``p``).
     A non-finite input leaves every state untouched and returns hover thrust with zero torque (flagged).
     """
+    pos, vel, eul, rate, p_d, v_d = x
+    o, env, fp, fr, fa, nn_p, nn_a = s
+    par, env_p, fp_p, fr_p, fa_p, nn_p_g, nn_p_s, nn_a_g, nn_a_s = p
     if not _measurement_finite(pos, vel, eul, rate, p_d, v_d, psi_d):
         return _hold(o, par)
     Z, u, z_a = np.empty(6), np.empty(3), np.empty(3)
-    eps, r, lam = env.eps, env.r, env.lam
 
     # ---- position loop: (17), (18)-(25), (26), (27), (47)
     e_pos, e_vel, z_p = o.position_error, o.velocity_error, o.virtual_velocity
     for i in range(3):
         e_pos[i] = pos[i] - p_d[i]
     evaluate_axes(t, e_pos, 0, env, env_p)
-    virtual_control(v_d, e_pos, eps, r, lam, 0, par.kp1, par.kp2, par.q1, par.q2, z_p, par.minus_e, par.zone[0])
+    virtual_control(v_d, e_pos, 0, env, par.position_virtual, z_p, par.minus_e)
     bank_step(z_p, dt, fp, fp_p)
     zhat = fp.zhat
     for i in range(3):
@@ -200,8 +242,7 @@ def cascade_step(t: float, dt: float, step: int, pos: np.ndarray, vel: np.ndarra
         Z[i] = e_pos[i]
         Z[3 + i] = e_vel[i]
     network_update(Z, e_vel, step, dt, nn_p, nn_p_g, nn_p_s)
-    control_law(fp.zhat_dot, eps, r, 0, nn_p.d_hat, nn_p.robust, e_vel, par.kp3, par.kp4, par.q3, par.q4, u,
-                par.zone[1])
+    control_law(fp.zhat_dot, e_vel, 0, env, nn_p, par.position_law, u)
 
     # ---- attitude extraction (38), the thrust vector first within [setpoint] limits when they are on
     theta_d = o.desired_euler
@@ -217,8 +258,7 @@ def cascade_step(t: float, dt: float, step: int, pos: np.ndarray, vel: np.ndarra
         e_att[i] = eul[i] - zhat[i]
     e_att[2] = wrap_angle(e_att[2])
     evaluate_axes(t, e_att, 3, env, env_p)
-    virtual_control(fr.zhat_dot, e_att, eps, r, lam, 3, par.ka1, par.ka2, par.q1, par.q2, z_a, par.minus_e,
-                    par.zone[2])
+    virtual_control(fr.zhat_dot, e_att, 3, env, par.attitude_virtual, z_a, par.minus_e)
     bank_step(z_a, dt, fa, fa_p)
     zhat = fa.zhat
     for i in range(3):
@@ -226,8 +266,7 @@ def cascade_step(t: float, dt: float, step: int, pos: np.ndarray, vel: np.ndarra
         Z[i] = e_att[i]
         Z[3 + i] = e_rate[i]
     network_update(Z, e_rate, step, dt, nn_a, nn_a_g, nn_a_s)
-    control_law(fa.zhat_dot, eps, r, 3, nn_a.d_hat, nn_a.robust, e_rate, par.ka3, par.ka4, par.q3, par.q4, u,
-                par.zone[3])
+    control_law(fa.zhat_dot, e_rate, 3, env, nn_a, par.attitude_law, u)
     for i in range(3):
         td[i] = par.J[i] * u[i]
 
@@ -252,7 +291,7 @@ def cascade_step(t: float, dt: float, step: int, pos: np.ndarray, vel: np.ndarra
     return tau_raw, f_sat, nonfinite
 
 
-_CASCADE_STEP = FlatEntry(cascade_step)
+_CASCADE_STEP = FlatEntry(cascade_step, per_call=("x",))
 
 
 class SSNNAPPC:
@@ -286,11 +325,13 @@ class SSNNAPPC:
                                         f.sigma[3:], f.eta0[3:], lz[3:6])
         self.nn_p = SelfStructuringNetwork(nn, 6, 3, nn.kw1, nn.kw2, nn.kmu1, nn.upsilon1, nn.kp5, nn.kp6, network)
         self.nn_a = SelfStructuringNetwork(nn, 6, 3, nn.kw3, nn.kw4, nn.kmu2, nn.upsilon2, nn.ka5, nn.ka6, network)
+        lz = floats(g.linear_zone)
         self.params = CascadeParams(
-            kp1=floats(g.kp1), kp2=floats(g.kp2), kp3=floats(g.kp3), kp4=floats(g.kp4),
-            ka1=floats(g.ka1), ka2=floats(g.ka2), ka3=floats(g.ka3), ka4=floats(g.ka4),
-            q1=float(g.q1), q2=float(g.q2), minus_e=bool(cfg.readings.minus_e_term), q3=float(g.q3), q4=float(g.q4),
-            zone=floats(g.linear_zone),
+            position_virtual=LoopGains(floats(g.kp1), floats(g.kp2), float(g.q1), float(g.q2), lz[0]),
+            position_law=LoopGains(floats(g.kp3), floats(g.kp4), float(g.q3), float(g.q4), lz[1]),
+            attitude_virtual=LoopGains(floats(g.ka1), floats(g.ka2), float(g.q1), float(g.q2), lz[2]),
+            attitude_law=LoopGains(floats(g.ka3), floats(g.ka4), float(g.q3), float(g.q4), lz[3]),
+            minus_e=bool(cfg.readings.minus_e_term),
             min_vertical=float(g.min_vertical_accel_m_s2), mass=float(m.mass_kg), g=float(m.gravity_m_s2),
             J=floats(m.inertia_kg_m2), thrust_max=float(m.thrust_max_N), torque_max=floats(m.torque_max_N_m),
             limit_on=bool(cfg.setpoint.limits), tilt_max=float(cfg.setpoint.tilt_max_rad),
@@ -334,9 +375,10 @@ class SSNNAPPC:
         outputs, env = self._outputs, self.envelope
         fp, fr, fa, nn_p, nn_a = self.filter_p, self.filter_ref, self.filter_a, self.nn_p, self.nn_a
         self._step = _CASCADE_STEP.bind(
-            o=outputs, env=env.state, fp=fp.arrays, fr=fr.arrays, fa=fa.arrays, nn_p=nn_p.arrays, nn_a=nn_a.arrays,
-            par=self.params, env_p=env.params, fp_p=fp.params, fr_p=fr.params, fa_p=fa.params, nn_p_g=nn_p.gains,
-            nn_p_s=nn_p.structure, nn_a_g=nn_a.gains, nn_a_s=nn_a.structure)
+            s=CascadeState(o=outputs, env=env.state, fp=fp.arrays, fr=fr.arrays, fa=fa.arrays, nn_p=nn_p.arrays,
+                           nn_a=nn_a.arrays),
+            p=CascadeParts(par=self.params, env=env.params, fp=fp.params, fr=fr.params, fa=fa.params,
+                           nn_p_g=nn_p.gains, nn_p_s=nn_p.structure, nn_a_g=nn_a.gains, nn_a_s=nn_a.structure))
         self._call, self._leaves = self._step.call, self._step.args  # (update's two lookups, once)
         self._n_p, self._n_a = self.nn_p.n_arr, self.nn_a.n_arr
 
@@ -358,9 +400,10 @@ class SSNNAPPC:
             if 0.0 < gap <= self.MAX_DT_S:
                 dt = gap
         self._t_prev = t_s
+        # (the arrays of CascadeInputs, in its field order)
         out.thrust_demand_N, out.thrust_N, nonfinite = self._call(
-            t_s, dt, self.steps, state.position_m, state.velocity_m_s, state.euler_rad, state.euler_rate_rad_s,
-            ref.position_m, ref.velocity_m_s, ref.yaw_rad, *self._leaves)
+            t_s, dt, self.steps, ref.yaw_rad, state.position_m, state.velocity_m_s, state.euler_rad,
+            state.euler_rate_rad_s, ref.position_m, ref.velocity_m_s, *self._leaves)
         self.steps += 1
         ins = out.internals
         if nonfinite:

@@ -26,14 +26,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from ..jit import njit
+from .bundles import FlatEntry
 from .types import ControlOutput, Internals, Reference, VehicleState
 
 __all__ = ["EstimatorParams", "PointMass", "PositionKalman", "KalmanFrontEnd", "FastStepFrontEnd",
-           "kalman_step"]
+           "kalman_step", "KalmanState", "KalmanNoise"]
 
 
 @dataclass(frozen=True)
@@ -60,12 +62,29 @@ class PointMass:
         return cls(model.mass_kg, model.gravity_m_s2, tuple(float(d) for d in model.drag_position_K_N_s_m))
 
 
+class KalmanState(NamedTuple):
+    """The three per-axis filters' state, updated in place."""
+
+    s: np.ndarray  # (3, 3): rows x, y, z; columns p (m), v (m/s), d (m/s^2)
+    P: np.ndarray  # (3, 3, 3): per axis, the covariance of (p, v, d)
+
+
+class KalmanNoise(NamedTuple):
+    """The filter's noise model ([estimator], ``EstimatorParams``), as the step uses it."""
+
+    q: float  # jerk_intensity (m^2/s^5)
+    rp2: float  # r_p^2, the position measurement's variance (m^2)
+    rv2: float  # r_v^2, the velocity measurement's variance (m^2/s^2)
+
+
 @njit
-def kalman_step(s: np.ndarray, P: np.ndarray, h: float, q: float, rp2: float, rv2: float, p: np.ndarray,
-                v: np.ndarray, a_cmd: np.ndarray) -> None:
-    """One predict (over ``h`` s with ``a_cmd``) and update (with ``p``, ``v``) of the three per-axis filters, in
-    place: ``s`` (3 x 3: rows x, y, z; columns p, v, d) and ``P`` (3 x 3 x 3). The module docstring's F, Q; the
-    update is the textbook K = P H^T (H P H^T + R)^-1 with H = [[1, 0, 0], [0, 1, 0]] (a 2 x 2 inverse)."""
+def kalman_step(h: float, p: np.ndarray, v: np.ndarray, a_cmd: np.ndarray, f: KalmanState,
+                noise: KalmanNoise) -> None:
+    """One predict (over ``h`` s with ``a_cmd``, m/s^2) and update (with ``p``, ``v``) of the three per-axis
+    filters, in place: ``f.s`` and ``f.P``. The module docstring's F, Q; the update is the textbook
+    K = P H^T (H P H^T + R)^-1 with H = [[1, 0, 0], [0, 1, 0]] (a 2 x 2 inverse)."""
+    s, P = f
+    q, rp2, rv2 = noise
     h2, h3 = h * h, h * h * h
     Q = np.empty((3, 3))
     Q[0, 0], Q[0, 1], Q[0, 2] = q * h2 * h3 / 20.0, q * h2 * h2 / 8.0, q * h3 / 6.0
@@ -105,18 +124,23 @@ def kalman_step(s: np.ndarray, P: np.ndarray, h: float, q: float, rp2: float, rv
                 Pa[i, j] = Pp[i, j] - K[i, 0] * Pp[0, j] - K[i, 1] * Pp[1, j]
 
 
+_KALMAN_STEP = FlatEntry(kalman_step)
+
+
 class PositionKalman:
     """The three per-axis filters of the module docstring, stepped together by :func:`kalman_step`."""
 
     def __init__(self, par: EstimatorParams):
         self.par = par
         self.rp2, self.rv2 = float(par.position_noise_m) ** 2, float(par.velocity_noise_m_s) ** 2
+        self.noise = KalmanNoise(float(par.jerk_intensity), self.rp2, self.rv2)
         self.reset()
 
     def reset(self) -> None:
         self.s = np.zeros((3, 3))  # rows: axes x, y, z; columns: p, v, d
         self.P = np.zeros((3, 3, 3))
         self.t_prev: float | None = None
+        self._step = _KALMAN_STEP.bind(f=KalmanState(self.s, self.P), noise=self.noise)
 
     def step(self, t_s: float, p: np.ndarray, v: np.ndarray, a_cmd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Predict over the time since the last call with ``a_cmd``, update with (p, v); returns (p_hat, v_hat)
@@ -130,9 +154,9 @@ class PositionKalman:
         elif t_s > self.t_prev:
             h = min(t_s - self.t_prev, 0.1)  # a stalled stream: predict at most 0.1 s
             self.t_prev = t_s
-            kalman_step(self.s, self.P, h, float(self.par.jerk_intensity), self.rp2, self.rv2,
-                        np.ascontiguousarray(p, dtype=np.float64), np.ascontiguousarray(v, dtype=np.float64),
-                        a_cmd)
+            step = self._step
+            step.call(h, np.ascontiguousarray(p, dtype=np.float64), np.ascontiguousarray(v, dtype=np.float64), a_cmd,
+                      *step.args)
         return self.s[:, 0], self.s[:, 1]
 
 

@@ -82,18 +82,20 @@ measurement if it ever becomes non-finite.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
 from ..config import Config
 from ..jit import njit
 from .attitude import extract_attitude
+from .bundles import FlatEntry, floats
 from .envelope import Envelope
 from .numerics import saturate, sig, wrap_angle
 from .types import ControlOutput, Internals, Reference, VehicleState
 
-__all__ = ["FiniteTimeDOController", "observer_step", "ntsm_law", "reference_differentiator_step",
-           "reference_differentiator_matrix"]
+__all__ = ["FiniteTimeDOController", "observer_step", "ntsm_law", "NtsmInputs", "NtsmGains",
+           "reference_differentiator_step", "reference_differentiator_matrix"]
 
 
 @njit
@@ -126,22 +128,46 @@ def observer_step(z: np.ndarray, y: np.ndarray, b: np.ndarray, alpha: np.ndarray
             z[2, i] = z3 - dt * k[2, i] * _sign(z3 - nu2)
 
 
+class NtsmInputs(NamedTuple):
+    """One loop's errors and feed-forward this step (per axis of the loop), passed at each call."""
+
+    e: np.ndarray  # the tracking error (m or rad)
+    e_dot: np.ndarray  # its rate (m/s or rad/s)
+    feedforward: np.ndarray  # the reference's acceleration (m/s^2 or rad/s^2)
+    rate: np.ndarray  # the measured v or omega, the input of the known drag term
+
+
+class NtsmGains(NamedTuple):
+    """One loop's law, (68) or (69) (Table 2, [ftdo]), per axis of the loop."""
+
+    alpha_lin: tuple[float, ...]  # the known linear drag: -K_i / m (1/s) or -K_j / J_j (text under (69))
+    a: float  # alpha_p / alpha_a, the power of the sliding surface, in (1, 2)
+    beta: float  # beta_p / beta_a
+    k1: float  # kt1 / kt3
+    k2: float  # kt2 / kt4
+    r: float  # the power of the reaching term k2 sig^r(s): alpha, or 1 / alpha (``reaching_power``)
+
+
 @njit
-def ntsm_law(e: np.ndarray, e_dot: np.ndarray, feedforward: np.ndarray, rate: np.ndarray, alpha_lin: np.ndarray,
-             z: np.ndarray, first_axis: int, a: float, beta: float, k1: float, k2: float, r: float,
-             s_out: np.ndarray, out: np.ndarray) -> None:
-    """(68)/(69) without the J factor, per axis j of e:
+def ntsm_law(z: np.ndarray, first_axis: int, s_out: np.ndarray, out: np.ndarray, x: NtsmInputs,
+             g: NtsmGains) -> None:
+    """(68)/(69) without the J factor, per axis j of x.e:
 
     s = e + beta sig^a(e_dot);
     out = feedforward - alpha_lin rate - z2 - 1/(a beta) sig^(2-a)(e_dot) - k1 s - k2 sig^r(s)  (r = a by default).
-    z2 is row 1 of the observer state z at column first_axis + j.
+    z2 is row 1 of the observer state z at column first_axis + j; s goes to s_out.
     """
+    e, e_dot, feedforward, rate = x
+    alpha_lin, a, beta, k1, k2, r = g
     c = 1.0 / (a * beta)
     for j in range(e.shape[0]):
         s = e[j] + beta * sig(e_dot[j], a)
         s_out[j] = s
         out[j] = (feedforward[j] - alpha_lin[j] * rate[j] - z[1, first_axis + j] - c * sig(e_dot[j], 2.0 - a)
                   - k1 * s - k2 * sig(s, r))
+
+
+_NTSM_LAW = FlatEntry(ntsm_law, per_call=("x",))
 
 
 def reference_differentiator_matrix(w: float, dt: float) -> np.ndarray:
@@ -214,6 +240,10 @@ class FiniteTimeDOController:
                                      -np.asarray(m.drag_attitude_K_N_m_s, float) / self.J])
         self.alpha_p_lin = self.alpha[:3].copy()
         self.alpha_a_lin = self.alpha[3:].copy()
+        self._law_p = _NTSM_LAW.bind(g=NtsmGains(floats(self.alpha_p_lin), float(p.alpha_p), float(p.beta_p),
+                                                 float(p.kt1), float(p.kt2), float(self.r_p)))
+        self._law_a = _NTSM_LAW.bind(g=NtsmGains(floats(self.alpha_a_lin), float(p.alpha_a), float(p.beta_a),
+                                                 float(p.kt3), float(p.kt4), float(self.r_a)))
         # observer gains (66)/(67): rows lambda1 L^(1/3), lambda2 L^(1/2), lambda3 L (textbook) or lambda_k L^(1/3)
         # on every row (printed); columns x, y, z, phi, theta, psi
         self.printed_observer = cfg.readings.ftdo_observer == "printed"
@@ -307,15 +337,15 @@ class FiniteTimeDOController:
 
     def _trajectory_loop(self, t_s: float, state: VehicleState, ref: Reference) -> float:
         """(68), then (38): the thrust demand tau_f, and Theta_d into ``out.desired_euler_rad``."""
-        p, out, ins, e, ed, u = self.cfg.ftdo, self.out, self.out.internals, self._e, self._ed, self._u
+        out, ins, e, ed, u = self.out, self.out.internals, self._e, self._ed, self._u
         np.subtract(state.position_m, ref.position_m, out=e)
         np.subtract(state.velocity_m_s, ref.velocity_m_s, out=ed)
         self.envelope.evaluate(t_s, e, 0)  # APPF (18)-(25): monitor only
         ins.position_error_m[:] = e
         ins.velocity_error_m_s[:] = ed
         ins.virtual_velocity_m_s[:] = ref.velocity_m_s
-        ntsm_law(e, ed, ref.acceleration_m_s2, state.velocity_m_s, self.alpha_p_lin, self.z, 0, p.alpha_p, p.beta_p,
-                 p.kt1, p.kt2, self.r_p, self.s_p, u)
+        law = self._law_p  # (68); the arrays of NtsmInputs, in its field order
+        law.call(self.z, 0, self.s_p, u, e, ed, ref.acceleration_m_s2, state.velocity_m_s, *law.args)
         theta_d = self._theta_d
         tau_f = extract_attitude(u, ref.yaw_rad, self.mass, self.gravity, self.min_vertical, theta_d)
         out.desired_euler_rad[:] = theta_d
@@ -324,7 +354,7 @@ class FiniteTimeDOController:
     def _attitude_loop(self, t_s: float, state: VehicleState, tau_f: float) -> float:
         """(69): tau into ``out.torque_demand_N_m``. A non-finite demand becomes hover thrust and zero torque
         (counted); returns the thrust demand."""
-        p, out, ins, e, ed, u = self.cfg.ftdo, self.out, self.out.internals, self._e, self._ed, self._u
+        out, ins, e, ed, u = self.out, self.out.internals, self._e, self._ed, self._u
         if not self._initialised:
             self.x1[:] = self._theta_d
             self.x2[:] = 0.0
@@ -338,8 +368,8 @@ class FiniteTimeDOController:
         self.envelope.evaluate(t_s, e, 3)  # APPF (18)-(25): monitor only
         ins.attitude_error_rad[:] = e
         ins.rate_error_rad_s[:] = ed
-        ntsm_law(e, ed, self.x2_dot, state.euler_rate_rad_s, self.alpha_a_lin, self.z, 3, p.alpha_a, p.beta_a,
-                 p.kt3, p.kt4, self.r_a, self.s_a, u)
+        law = self._law_a  # (69)
+        law.call(self.z, 3, self.s_a, u, e, ed, self.x2_dot, state.euler_rate_rad_s, *law.args)
         tau = out.torque_demand_N_m
         np.multiply(self.J, u, out=tau)
         # ---- never emit NaN/inf: fall back to hover thrust and zero torque, and count it

@@ -58,11 +58,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
 from ..config import Config
 from ..jit import compiled_entry, jitable, njit
+from .bundles import FlatEntry
 from .envelope import Envelope
 from .numerics import wrap_angle
 from .px4_att import (RATE_STATE_SIZE, PX4AttitudeParams, attitude_rates, body_rates_to_euler_rates,
@@ -70,7 +72,8 @@ from .px4_att import (RATE_STATE_SIZE, PX4AttitudeParams, attitude_rates, body_r
 from .types import ControlOutput, Reference, VehicleState
 
 __all__ = ["PX4PosParams", "PX4PositionController", "constrain_xy", "limit_tilt", "acceleration_to_thrust",
-           "limit_thrust", "thrust_to_attitude", "velocity_control", "px4_step", "MAX_INTERVAL_S",
+           "limit_thrust", "thrust_to_attitude", "velocity_control", "px4_step", "PX4Constants", "PX4LoopState",
+           "PX4Outputs", "MAX_INTERVAL_S",
            "POS_STATE_SIZE"]
 
 MAX_INTERVAL_S = 0.1  # OURS: the longest interval integrated in one step (a longer gap counts as this)
@@ -277,15 +280,49 @@ def _feedforward(r, c):
     return ax, ay, az
 
 
+class PX4Constants(NamedTuple):
+    """The kernel's constants (float64 arrays, made once by the controller)."""
+
+    position: np.ndarray  # :meth:`PX4PosParams.position_constants` (indices ``C_*``)
+    attitude: np.ndarray  # ``PX4AttitudeParams.attitude_constants``
+    rate: np.ndarray  # ``PX4AttitudeParams.rate_constants`` (torque limits at 15-17, N m)
+
+
+class PX4LoopState(NamedTuple):
+    """The loops' state, advanced in place."""
+
+    position: np.ndarray  # POS_STATE_SIZE (indices ``ST_*``): velocity integral (m/s^2), dv/dt, last v, has-last
+    rate: np.ndarray  # RATE_STATE_SIZE: the rate loop's (px4_att.rate_step; its integral first)
+
+
+class PX4Outputs(NamedTuple):
+    """What a step writes: arrays of the step's ``ControlOutput`` (and its internals), then ``sat``, ``scal``."""
+
+    torque: np.ndarray  # torque_N_m, within the rate constants' limits
+    torque_demand: np.ndarray  # torque_demand_N_m (N m)
+    euler_d: np.ndarray  # desired_euler_rad: thrustToAttitude's (rad)
+    euler_d_filt: np.ndarray  # internals.desired_euler_filtered_rad (the same: PX4 does not filter it)
+    rate_cmd: np.ndarray  # euler_rate_command_rad_s: the attitude P loop's rates as Euler rates (rad/s)
+    vel_sp: np.ndarray  # internals.virtual_velocity_m_s: the velocity setpoint (m/s)
+    e_pos: np.ndarray  # internals.position_error_m: p - p_ref (m)
+    e_vel: np.ndarray  # internals.velocity_error_m_s: v - vel_sp (m/s)
+    e_att: np.ndarray  # internals.attitude_error_rad: Theta - Theta_d, psi wrapped (rad)
+    e_rate: np.ndarray  # internals.rate_error_rad_s: dTheta/dt - the command (rad/s)
+    d_hat: np.ndarray  # internals.d_hat: minus what the integrators hold (m/s^2, rad/s^2)
+    sat: np.ndarray  # saturated: 4 bools [f, phi, theta, psi]
+    scal: np.ndarray  # [thrust demand (N), thrust (N), the excesses over (4) (4)]
+
+
 @njit
-def px4_step(x, r, dt, cp, ca, cr, st, rs, torque, torque_demand, euler_d, euler_d_filt, rate_cmd, vel_sp_out,
-             e_pos, e_vel, e_att, e_rate, d_hat, sat, scal):
+def px4_step(x, r, dt, c: PX4Constants, s: PX4LoopState, o: PX4Outputs):
     """One px4-pos step. x: the state (12 floats: p, v, Theta, dTheta/dt), r: the reference (11: p, v, a, yaw, yaw
-    rate), dt: the interval; cp, ca, cr: the position, attitude and rate constants; st, rs: the position and rate
-    loops' state (advanced in place). Writes the outputs and internals named by the arguments that follow (arrays
-    of the step's ControlOutput), ``sat`` (4 bools) and ``scal`` ([thrust demand, thrust (N), the excesses over (4)
-    (4)]). Returns 0, or 1 (a non-finite input: nothing written, no state moved) or 2 (a non-finite result: the
-    backstop; cannot happen for finite inputs)."""
+    rate), dt: the interval (s); ``c`` the constants, ``s`` the loops' state (advanced in place), ``o`` what the
+    step writes. Returns 0, or 1 (a non-finite input: nothing written, no state moved) or 2 (a non-finite result:
+    the backstop; cannot happen for finite inputs)."""
+    cp, ca, cr = c
+    st, rs = s
+    torque, torque_demand, euler_d, euler_d_filt, rate_cmd, vel_sp_out, e_pos, e_vel, e_att, e_rate, d_hat, sat, \
+        scal = o
     for i in range(12):
         if not math.isfinite(x[i]):
             return 1
@@ -326,6 +363,9 @@ def px4_step(x, r, dt, cp, ca, cr, st, rs, torque, torque_demand, euler_d, euler
     return 0
 
 
+_PX4_STEP = FlatEntry(px4_step)
+
+
 # --------------------------------------------------------------------------------------------------- controller
 
 class PX4PositionController:
@@ -353,8 +393,8 @@ class PX4PositionController:
         self.vel_int, self.rate_integral = self.st[ST_INT:ST_INT + 3], self.rs[0:3]  # views
         self._scal = np.zeros(6)
         self._excess = self._scal[2:6]
-        scratch = ControlOutput()  # (compiled for the types of the arrays every ControlOutput holds)
-        self._step = compiled_entry(px4_step, (0.0,) * 12, (0.0,) * 11, 0.001, *self._arrays(scratch))
+        scratch = _PX4_STEP.bind(**self._bundles(ControlOutput()))  # (compiled for the types of every ControlOutput)
+        self._step = compiled_entry(scratch.call, (0.0,) * 12, (0.0,) * 11, 0.001, *scratch.args)
         self.envelope = Envelope(cfg.envelope, rho_dot_delta_u=cfg.readings.rho_dot_delta_u)
         self.reset()
 
@@ -364,7 +404,7 @@ class PX4PositionController:
         self.rs[:] = 0.0
         self._t_prev: float | None = None
         self.out = ControlOutput()
-        self._args = self._arrays(self.out)
+        self._args = _PX4_STEP.bind(**self._bundles(self.out)).args
         self.steps = 0
 
     def take_over(self, t_s: float, state: VehicleState, ref: Reference, thrust_N: float) -> None:
@@ -401,14 +441,15 @@ class PX4PositionController:
             integral = a_now[i] - ff[i] - self.cp[i] * (vel_sp[i] - v[i])
             self.st[ST_INT + i] = min(max(integral, -g), g)
 
-    def _arrays(self, out: ControlOutput) -> tuple:
-        """px4_step's array arguments: the constants, the loops' state and ``out``'s arrays (made by this controller,
-        float64 and bool in C order: what its compiled entry reads)."""
+    def _bundles(self, out: ControlOutput) -> dict:
+        """px4_step's bundles: the constants, the loops' state and ``out``'s arrays (made by this controller, float64
+        and bool in C order: what its compiled entry reads)."""
         ins = out.internals
-        return (self.cp, self.ca, self.cr, self.st, self.rs, out.torque_N_m, out.torque_demand_N_m,
-                out.desired_euler_rad, ins.desired_euler_filtered_rad, out.euler_rate_command_rad_s,
-                ins.virtual_velocity_m_s, ins.position_error_m, ins.velocity_error_m_s, ins.attitude_error_rad,
-                ins.rate_error_rad_s, ins.d_hat, out.saturated, self._scal)
+        return dict(c=PX4Constants(self.cp, self.ca, self.cr), s=PX4LoopState(self.st, self.rs),
+                    o=PX4Outputs(out.torque_N_m, out.torque_demand_N_m, out.desired_euler_rad,
+                                 ins.desired_euler_filtered_rad, out.euler_rate_command_rad_s, ins.virtual_velocity_m_s,
+                                 ins.position_error_m, ins.velocity_error_m_s, ins.attitude_error_rad,
+                                 ins.rate_error_rad_s, ins.d_hat, out.saturated, self._scal))
 
     def internals(self):
         """Every internal, current (written on every step)."""

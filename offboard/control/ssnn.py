@@ -150,16 +150,19 @@ def network_step(Z: np.ndarray, e2: np.ndarray, n: int, dt: float, use_network: 
 
 
 @njit
-def revise_structure(Z: np.ndarray, h: np.ndarray, best: int, centres: np.ndarray, widths: np.ndarray,
-                     W: np.ndarray, index: np.ndarray, n: int, G_th: float, P_th: float, nu: float,
-                     I_th: float, n_min: int, n_max: int, max_changes: int, counts: np.ndarray) -> int:
-    """Apply (8) and (9) once, with h = h(Z) of the current step. Returns the new neuron count.
+def revise_structure(Z: np.ndarray, best: int, n: int, a: NetworkArrays, s: NetworkStructure) -> int:
+    """Apply (8) and (9) once to the first n neurons of ``a``, with ``a.h`` = h(Z) of the current step and ``best``
+    its most activated neuron; the thresholds G_th, P_th, nu, I_th and the bounds are ``s``'s. Returns the new
+    neuron count.
 
     counts[0] += splits, counts[1] += deletions. A neuron is deleted when I_k < I_th and it is weakly activated
     now (h_k <= P_th), smallest index first (swap with the last active row); never below n_min. Then a split
     happens exactly when h_max <= G_th (deleted neurons had h <= P_th < G_th, so h_max is unchanged unless every
     neuron is weak), never above n_max.
     """
+    h, centres, widths, W, index, counts = a.h, a.centres, a.widths, a.W, a.index, a.counts
+    G_th, P_th, nu, I_th = s.split_G, s.delete_P, s.nu, s.index_threshold
+    n_min, n_max, max_changes = s.n_min, s.n_max, s.max_changes
     # (9): decay the censoring index of weakly activated neurons
     decay = math.exp(-nu)
     for k in range(n):
@@ -214,8 +217,7 @@ def network_update(Z: np.ndarray, e2: np.ndarray, step: int, dt: float, a: Netwo
     n = n_arr[0]
     best = network_step(Z, e2, n, dt, s.use_network, a, g)
     if s.revise and (step + 1) % s.revise_every == 0:
-        n = revise_structure(Z, a.h, best, a.centres, a.widths, a.W, a.index, n, s.split_G, s.delete_P, s.nu,
-                             s.index_threshold, s.n_min, s.n_max, s.max_changes, a.counts)
+        n = revise_structure(Z, best, n, a, s)
         n_arr[0] = n
         if n < n_arr[1]:
             n_arr[1] = n

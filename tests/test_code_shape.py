@@ -71,19 +71,12 @@ MAX_PARAMETERS = 8
 # second SimulationResult); fit_quintic keeps the boundary conditions (p0, v0, a0, p1, v1, a1) as
 # quintic_coefficients, move and brake take them; FlightLoop.__init__ goes with the FlightLoop's own split.
 KNOWN_WIDE = {
-    "offboard/control/cascade.py:cascade_step": 26,
-    "offboard/control/px4_pos.py:px4_step": 21,
     "offboard/model/plant_kernel.py:fused_step": 18,
-    "offboard/control/ssnn.py:revise_structure": 16,
-    "offboard/control/ftdo.py:ntsm_law": 14,
-    "offboard/control/cascade.py:control_law": 13,
-    "offboard/control/cascade.py:virtual_control": 13,
     "offboard/model/inner_loops.py:rate_loop_kernel": 12,
     "offboard/model/noise.py:_measure_kernel": 12,
     "offboard/model/predict.py:predict_state": 12,
     "offboard/recorder.py:FlightRecorder.result": 12,
     "offboard/model/rotors.py:rotor_step": 11,
-    "offboard/control/estimator.py:kalman_step": 9,
     "offboard/mission/trajectory.py:fit_quintic": 9,
     "offboard/service/flight.py:FlightLoop.__init__": 9,
 }

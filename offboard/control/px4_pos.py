@@ -46,8 +46,8 @@ Readings (OURS, where the paper frame or this contract differs from PX4):
   ft-do), so violations count against the same bounds for every controller. The SSNN and filter fields are 0, not
   NaN: the run log must stay finite (``recorder.py``) and the contract test checks it.
 * Speed: the whole step is one numba kernel (:func:`px4_step`, the ``jitable`` pieces of this module and of
-  ``px4_att.py`` inlined), called through its compiled entry with the state as float tuples and the controller's
-  own arrays; the monitor envelope is the APPF's own compiled code. About ssnn-appc's step time. With
+  ``px4_att.py`` inlined), called through its flat entry (``bundles.py``) with the state as float tuples and the
+  controller's own arrays; the monitor envelope is the APPF's own compiled code. About ssnn-appc's step time. With
   ``OFFBOARD_NO_JIT=1`` the same source runs as Python (tests/test_px4_pos.py checks the two agree bit for bit).
 * Never NaN or inf out: a non-finite measurement or reference gives hover thrust and zero torque at a level attitude,
   counted in ``nonfinite_events``, and no integrator or filter moves on that step; a non-finite result (the
@@ -72,9 +72,8 @@ from .px4_att import (RATE_STATE_SIZE, PX4AttitudeParams, attitude_rates, body_r
 from .types import ControlOutput, Reference, VehicleState
 
 __all__ = ["PX4PosParams", "PX4PositionController", "constrain_xy", "limit_tilt", "acceleration_to_thrust",
-           "limit_thrust", "thrust_to_attitude", "velocity_control", "px4_step", "PX4Constants", "PX4LoopState",
-           "PX4Outputs", "MAX_INTERVAL_S",
-           "POS_STATE_SIZE"]
+           "limit_thrust", "thrust_to_attitude", "velocity_control", "px4_step", "PX4Arrays", "PX4Outputs",
+           "MAX_INTERVAL_S", "POS_STATE_SIZE"]
 
 MAX_INTERVAL_S = 0.1  # OURS: the longest interval integrated in one step (a longer gap counts as this)
 _FLT_EPSILON = 1.1920929e-07  # FLT_EPSILON of ControlMath's float arithmetic
@@ -280,19 +279,14 @@ def _feedforward(r, c):
     return ax, ay, az
 
 
-class PX4Constants(NamedTuple):
-    """The kernel's constants (float64 arrays, made once by the controller)."""
+class PX4Arrays(NamedTuple):
+    """The controller's own arrays (float64): the constants, made once, and the loops' state, advanced in place."""
 
-    position: np.ndarray  # :meth:`PX4PosParams.position_constants` (indices ``C_*``)
-    attitude: np.ndarray  # ``PX4AttitudeParams.attitude_constants``
-    rate: np.ndarray  # ``PX4AttitudeParams.rate_constants`` (torque limits at 15-17, N m)
-
-
-class PX4LoopState(NamedTuple):
-    """The loops' state, advanced in place."""
-
-    position: np.ndarray  # POS_STATE_SIZE (indices ``ST_*``): velocity integral (m/s^2), dv/dt, last v, has-last
-    rate: np.ndarray  # RATE_STATE_SIZE: the rate loop's (px4_att.rate_step; its integral first)
+    cp: np.ndarray  # :meth:`PX4PosParams.position_constants` (indices ``C_*``)
+    ca: np.ndarray  # ``PX4AttitudeParams.attitude_constants``
+    cr: np.ndarray  # ``PX4AttitudeParams.rate_constants`` (torque limits at 15-17, N m)
+    st: np.ndarray  # POS_STATE_SIZE (indices ``ST_*``): velocity integral (m/s^2), dv/dt, last v, has-last
+    rs: np.ndarray  # RATE_STATE_SIZE: the rate loop's (px4_att.rate_step; its integral first)
 
 
 class PX4Outputs(NamedTuple):
@@ -314,13 +308,12 @@ class PX4Outputs(NamedTuple):
 
 
 @njit
-def px4_step(x, r, dt, c: PX4Constants, s: PX4LoopState, o: PX4Outputs):
+def px4_step(x, r, dt, a: PX4Arrays, o: PX4Outputs):
     """One px4-pos step. x: the state (12 floats: p, v, Theta, dTheta/dt), r: the reference (11: p, v, a, yaw, yaw
-    rate), dt: the interval (s); ``c`` the constants, ``s`` the loops' state (advanced in place), ``o`` what the
-    step writes. Returns 0, or 1 (a non-finite input: nothing written, no state moved) or 2 (a non-finite result:
-    the backstop; cannot happen for finite inputs)."""
-    cp, ca, cr = c
-    st, rs = s
+    rate), dt: the interval (s); ``a`` the constants and the loops' state (advanced in place), ``o`` what the step
+    writes. Returns 0, or 1 (a non-finite input: nothing written, no state moved) or 2 (a non-finite result: the
+    backstop; cannot happen for finite inputs)."""
+    cp, ca, cr, st, rs = a
     torque, torque_demand, euler_d, euler_d_filt, rate_cmd, vel_sp_out, e_pos, e_vel, e_att, e_rate, d_hat, sat, \
         scal = o
     for i in range(12):
@@ -445,7 +438,7 @@ class PX4PositionController:
         """px4_step's bundles: the constants, the loops' state and ``out``'s arrays (made by this controller, float64
         and bool in C order: what its compiled entry reads)."""
         ins = out.internals
-        return dict(c=PX4Constants(self.cp, self.ca, self.cr), s=PX4LoopState(self.st, self.rs),
+        return dict(a=PX4Arrays(self.cp, self.ca, self.cr, self.st, self.rs),
                     o=PX4Outputs(out.torque_N_m, out.torque_demand_N_m, out.desired_euler_rad,
                                  ins.desired_euler_filtered_rad, out.euler_rate_command_rad_s, ins.virtual_velocity_m_s,
                                  ins.position_error_m, ins.velocity_error_m_s, ins.attitude_error_rad,

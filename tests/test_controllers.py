@@ -142,8 +142,10 @@ def test_cascade_arguments_come_from_the_bundles_in_field_order(cfg):
     ctrl = make_controller("ssnn-appc", cfg)
     bound = ctrl._step
     params = bound.source.split("(", 1)[1].split(")", 1)[0].split(", ")
-    assert params[:len(entry.leading)] == entry.leading
-    args = dict(zip(params[len(entry.leading):], bound.args))
+    n_call = len(entry.leading) + sum(len(entry.types[p]._fields) for p in entry.per_call)  # passed at each call
+    assert params[:len(entry.leading)] == entry.leading and entry.per_call == ("x",)
+    assert params[len(entry.leading):n_call] == [f"x__{f}" for f in entry.types["x"]._fields]
+    args = dict(zip(params[n_call:], bound.args))
     assert len(args) == len(bound.args) < 16, "63 arguments before issue 11"
     buffers = [a for n, a in args.items() if n.startswith("_h")]
     for arr in (ctrl.filter_p.zhat, ctrl.filter_a.zhat, ctrl.nn_a.W, ctrl.nn_p.n_arr, ctrl.envelope.violations,
@@ -197,3 +199,20 @@ def test_value_bundles_round_trip_exactly(cfg):
                    {"p": packed, "NetworkStructure": NetworkStructure})
     assert rebuilt == s and [type(v) for v in rebuilt] == [type(v) for v in s]
     assert s.use_network is True and s.revise is False  # rbf: a network, but no revision
+
+
+def test_nested_value_bundles_round_trip_exactly(cfg):
+    """A value bundle of value bundles (CascadeParams' LoopGains) packs depth first and is rebuilt as it was."""
+    from offboard.control import bundles as B
+    from offboard.control.cascade import CascadeParams, LoopGains
+
+    par = make_controller("ssnn-appc", cfg).params
+    packed, layout = B._pack(par, CascadeParams)
+    assert B._size(layout) == packed.size and packed[:3].tolist() == list(cfg.controller.kp1)
+    names = {CascadeParams: "CP", LoopGains: "LG"}
+    rebuilt = eval(B._unpack_expr("p", CascadeParams, layout, "CP", 0, names.get),
+                   {"p": packed, "CP": CascadeParams, "LG": LoopGains})
+    assert rebuilt == par and type(rebuilt.attitude_law) is LoopGains
+    assert rebuilt.attitude_law.zone == float(cfg.controller.linear_zone[3])
+    with pytest.raises(TypeError, match="LoopGains"):
+        B._pack(par._replace(position_law=tuple(par.position_law)), CascadeParams)

@@ -6,8 +6,9 @@ Usage: python bench/bench_interleave.py --old DIR [--config FILE] [--steps N] [-
 DIR is a checkout (``git worktree add --detach DIR <commit>``); its ``offboard`` package is copied to a temporary
 directory as ``offboard_old`` and imported beside this one (``offboard``). The states and references are recorded
 once, from this checkout's first controller flying the config's scenario on its plant; then, round after round,
-every controller of both checkouts replays them from a reset, which of the two goes first alternating. Each
-round's median and p99 (us) are printed, then the median over the rounds and the ratio new / old.
+each controller of both checkouts replays them from a reset in lockstep (at every step the old one and the new one
+are timed on the same state, which goes first alternating by round), so both see the same load. Each round's
+median and p99 (us) are printed, then the median over the rounds and of the rounds' ratios new / old.
 """
 
 from __future__ import annotations
@@ -58,20 +59,26 @@ def record(cfg, name: str, steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarr
     return np.arange(steps) * sc.dt_s, xs, rs
 
 
-def replay(ctrl, types, ts, xs, rs) -> np.ndarray:
-    """ns per ``update`` over the recorded trajectory, from a reset."""
-    ctrl.reset()
-    st, ref = types.VehicleState(), types.Reference()
-    ns = np.empty(len(ts), dtype=np.int64)
+def replay(pair, types, ts, xs, rs, first: int) -> np.ndarray:
+    """ns per ``update`` of each controller of ``pair`` (old, new) over the recorded trajectory, from a reset, in
+    lockstep: at every step both are timed on the same state, ``pair[first]`` first, so both see the same load."""
+    sides = []
+    for ctrl, tp in zip(pair, types):
+        ctrl.reset()
+        sides.append((ctrl, tp.VehicleState(), tp.Reference()))
+    ns = np.empty((2, len(ts)), dtype=np.int64)
     perf = time.perf_counter_ns
+    order = (first, 1 - first)
     for k in range(len(ts)):
-        st.set_from_vector(xs[k])
         r = rs[k]
-        ref.position_m[:], ref.velocity_m_s[:], ref.acceleration_m_s2[:] = r[0:3], r[3:6], r[6:9]
-        ref.yaw_rad, ref.yaw_rate_rad_s = float(r[9]), float(r[10])
-        t0 = perf()
-        ctrl.update(float(ts[k]), st, ref)
-        ns[k] = perf() - t0
+        for i in order:
+            ctrl, st, ref = sides[i]
+            st.set_from_vector(xs[k])
+            ref.position_m[:], ref.velocity_m_s[:], ref.acceleration_m_s2[:] = r[0:3], r[3:6], r[6:9]
+            ref.yaw_rad, ref.yaw_rate_rad_s = float(r[9]), float(r[10])
+            t0 = perf()
+            ctrl.update(float(ts[k]), st, ref)
+            ns[i, k] = perf() - t0
     return ns
 
 
@@ -86,28 +93,26 @@ def main(argv=None) -> int:
     old_config, old_registry, old_types = import_old(args.old)
     cfg, cfg_old = load_config(args.config), old_config.load_config(args.config)
     ts, xs, rs = record(cfg, args.controllers[0], args.steps)
-    sides = {"old": (old_registry, old_types, cfg_old),
-             "new": (sys.modules["offboard.control.registry"], sys.modules["offboard.control.types"], cfg)}
-    ctrls = {(side, name): reg.make_controller(name, c) for side, (reg, _, c) in sides.items()
-             for name in args.controllers}
-    for (side, _), ctrl in ctrls.items():  # compile / load every kernel before timing
-        replay(ctrl, sides[side][1], ts[:50], xs[:50], rs[:50])
+    types = (old_types, sys.modules["offboard.control.types"])
+    pairs = {n: (old_registry.make_controller(n, cfg_old), make_controller(n, cfg)) for n in args.controllers}
+    for pair in pairs.values():  # compile / load every kernel before timing
+        replay(pair, types, ts[:50], xs[:50], rs[:50], 0)
     print(f"load average {os.getloadavg()}, {args.steps} steps x {args.rounds} rounds, {args.config}")
-    res: dict = {k: [] for k in ctrls}
+    res: dict = {name: [] for name in args.controllers}
     for rnd in range(args.rounds):
-        order = ("old", "new") if rnd % 2 == 0 else ("new", "old")
-        for name in args.controllers:
-            for side in order:
-                ns = replay(ctrls[(side, name)], sides[side][1], ts, xs, rs) / 1e3
-                res[(side, name)].append((np.median(ns), np.percentile(ns, 99)))
-        print(f"round {rnd + 1}: " + "  ".join(f"{n} {s} {res[(s, n)][-1][0]:.2f}/{res[(s, n)][-1][1]:.1f}"
-                                              for n in args.controllers for s in ("old", "new")))
+        for name, pair in pairs.items():
+            ns = replay(pair, types, ts, xs, rs, rnd % 2) / 1e3
+            res[name].append([(np.median(side), np.percentile(side, 99)) for side in ns])
+        last = {n: res[n][-1] for n in args.controllers}
+        print(f"round {rnd + 1}: " + "  ".join(f"{n} old {o[0]:.2f}/{o[1]:.1f} new {w[0]:.2f}/{w[1]:.1f}"
+                                              for n, (o, w) in last.items()))
     print(f"load average {os.getloadavg()}")
+    print("median over the rounds of each round's median and p99 (us); new/old: the median of the rounds' ratios")
     print(f"{'controller':12s} {'old med':>8s} {'new med':>8s} {'new/old':>8s} {'old p99':>8s} {'new p99':>8s}")
     for name in args.controllers:
-        o, n = np.array(res[("old", name)]), np.array(res[("new", name)])
-        om, nm = np.median(o[:, 0]), np.median(n[:, 0])
-        print(f"{name:12s} {om:8.2f} {nm:8.2f} {nm / om:8.3f} {np.median(o[:, 1]):8.1f} {np.median(n[:, 1]):8.1f}")
+        a = np.array(res[name])  # rounds x (old, new) x (median, p99)
+        print(f"{name:12s} {np.median(a[:, 0, 0]):8.2f} {np.median(a[:, 1, 0]):8.2f} "
+              f"{np.median(a[:, 1, 0] / a[:, 0, 0]):8.3f} {np.median(a[:, 0, 1]):8.1f} {np.median(a[:, 1, 1]):8.1f}")
     return 0
 
 

@@ -33,8 +33,9 @@ Bundles nest, each kind in its own: an array bundle may hold array bundles and a
 (the SSNN-APPC step takes ``CascadeState``, the parts' state, and ``CascadeParts``, their parameters). The flat
 entry flattens them to the same leaves (a nested array is ``<bundle>__<field>__<field>``; a nested value bundle is
 packed in place, depth first) and its body rebuilds the nesting. A per-call bundle is flat. Nesting the cascade's
-16 bundles into 2 (and its 10 inputs into ``CascadeInputs``) cost nothing measurable: 14.4 us median against 14.8
-before, interleaved in one process on one replayed trajectory (docs/results/speed.md, "Kernel bundles").
+16 bundles into 2 (and its 10 inputs into ``CascadeInputs``) cost nothing measurable: 15.98 us median against
+15.99 before, the two timed in lockstep in one process on one replayed trajectory (docs/results/speed.md, "Kernel
+bundles").
 
 ``FlatEntry.bind(**bundles)`` takes the bundles by name and checks every type. It returns the wrapper,
 specialised for the tuple lengths (which are part of the generated code), with the matching leaves. Each step then

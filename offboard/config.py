@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 import re
 import tomllib
 import typing
@@ -68,6 +69,7 @@ __all__ = [
     "config_to_dict",
     "parse_override",
     "coerce_value",
+    "check_keys",
     "toml_value",
     "toml_literal",
     "read_document",
@@ -78,7 +80,12 @@ __all__ = [
 
 
 class ConfigError(ValueError):
-    """A configuration file is malformed: says which file, section and key."""
+    """A configuration file is malformed: says which file, section and key. ``problem`` is what is wrong with the
+    value without where it is (``must be true or false, got 1``), for a caller that names the place its own way."""
+
+    def __init__(self, message: str, problem: str = ""):
+        super().__init__(message)
+        self.problem = problem or message
 
 
 @dataclass(frozen=True)
@@ -166,42 +173,62 @@ def _check_names(raw: dict, where: str) -> None:
         for key in body:
             if (section, key) in _MOVED:
                 raise ConfigError(f"{where}: [{section}] {key} has moved to {_MOVED[section, key]}")
-        bad = sorted(set(body) - set(_names(_SECTIONS[section])))
-        if bad:
-            raise ConfigError(f"{where}: [{section}] has unknown key(s) {', '.join(bad)}; known: "
-                              f"{', '.join(_names(_SECTIONS[section]))}")
+        check_keys(body, _names(_SECTIONS[section]), f"{where}: [{section}]")
 
 
-def coerce_value(value, kind, key: str, length: int | None):
+def check_keys(raw: dict, known: typing.Sequence[str], at: str) -> None:
+    """Every key of the table ``raw`` is one of ``known``; else a :class:`ConfigError` "<at> has unknown key(s)
+    ...; known: ..." (the one wording of a config section, a mission's tables and a sweep's)."""
+    bad = sorted(set(raw) - set(known))
+    if bad:
+        raise ConfigError(f"{at} has unknown key(s) {', '.join(bad)}; known: {', '.join(known) or 'none'}")
+
+
+def coerce_value(value, kind, key: str, length: int | None, finite: bool = True):
     """One TOML value as the field's type (``key`` names it in the error): the one coercer of a config field, a
-    sweep's numbers and a --set value; ``kind`` is np.ndarray (a list of numbers, of ``length`` if given), bool,
-    int, float (finite) or str."""
+    mission's segment and header, a sweep's numbers and a --set value. ``kind`` is np.ndarray (a list of numbers,
+    of ``length`` if given, always finite), bool, int, float (finite, or with ``finite=False`` also +-inf: a
+    mission's endless hover; never nan) or str. The :class:`ConfigError` says "<key> <problem>"."""
+    def refuse(problem: str):
+        return ConfigError(f"{key} {problem}", problem)
+
     if kind is np.ndarray:
-        if not isinstance(value, list) or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
-                                                  for v in value):
-            raise ConfigError(f"{key} must be a list of numbers, got {value!r}")
+        if not isinstance(value, (list, tuple, np.ndarray)) or any(_as_float(v) is None for v in value):
+            raise refuse(f"must be a list of {length or ''}{' ' if length else ''}numbers, got {value!r}")
         if length is not None and len(value) != length:
-            raise ConfigError(f"{key} must have {length} entries, got {len(value)}")
-        if not all(np.isfinite(value)):
-            raise ConfigError(f"{key} must be finite, got {value!r}")
+            raise refuse(f"must have {length} entries, got {len(value)}")
+        if not all(math.isfinite(_as_float(v)) for v in value):
+            raise refuse(f"must be finite, got {list(value)!r}")
         return _vec(*value)
     if kind is bool:
         if not isinstance(value, bool):
-            raise ConfigError(f"{key} must be true or false, got {value!r}")
+            raise refuse(f"must be true or false, got {value!r}")
         return value
     if kind is int:
         if not isinstance(value, int) or isinstance(value, bool):
-            raise ConfigError(f"{key} must be an integer, got {value!r}")
+            raise refuse(f"must be an integer, got {value!r}")
         return value
     if kind is float:
-        if not isinstance(value, (int, float)) or isinstance(value, bool) or not np.isfinite(value):
-            raise ConfigError(f"{key} must be a finite number, got {value!r}")
-        return float(value)
+        out = _as_float(value)
+        if out is None or math.isnan(out) or (finite and not math.isfinite(out)):
+            raise refuse(f"must be a {'finite ' if finite else ''}number, got {value!r}")
+        return out
     if kind is str:
         if not isinstance(value, str):
-            raise ConfigError(f"{key} must be a string, got {value!r}")
+            raise refuse(f"must be a string, got {value!r}")
         return value
     raise TypeError(f"unsupported config field type {kind!r} for {key}")  # pragma: no cover - teach it here
+
+
+def _as_float(v) -> float | None:
+    """A real number (not a bool) as a float; None for anything else, nan for an integer too large for a float
+    (an endless value is written inf)."""
+    if not isinstance(v, numbers.Real) or isinstance(v, bool):
+        return None
+    try:
+        return float(v)
+    except OverflowError:
+        return math.nan
 
 
 def _coerce(cls: type, section: str, raw: dict, where: str, set_by: dict | None = None):
@@ -210,9 +237,7 @@ def _coerce(cls: type, section: str, raw: dict, where: str, set_by: dict | None 
     hints = typing.get_type_hints(cls)
     lengths, choices = getattr(cls, "_lengths", {}), getattr(cls, "_choices", {})
     names = _names(cls)
-    unknown = sorted(set(raw) - set(names))
-    if unknown:
-        raise ConfigError(f"{where}: [{section}] has unknown key(s) {', '.join(unknown)}; known: {', '.join(names)}")
+    check_keys(raw, names, f"{where}: [{section}]")
     defaults = {f.name for f in dataclasses.fields(cls)
                 if f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING}
     missing = [n for n in names if n not in raw and n not in defaults]

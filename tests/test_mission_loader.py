@@ -78,7 +78,7 @@ def test_missions_round_trip_through_their_dict_and_json(name):
     ('[[segment]]\nkind = "hover"\nduration_s = 1.0\n[[segment]]\nkind = "goto"\n',
      r"\[\[segment\]\] 2 \(goto\) is missing key\(s\) position_m"),
     ('[[segment]]\nkind = "goto"\nposition_m = [1.0, 2.0]\n',
-     r"\[\[segment\]\] 1 \(goto\) position_m: must be a list of 3 numbers"),
+     r"\[\[segment\]\] 1 \(goto\) position_m: must have 3 entries, got 2"),
     ('[[segment]]\nkind = "goto"\nposition_m = "home"\n', r"\[\[segment\]\] 1 \(goto\) position_m: must be a list"),
     ('[[segment]]\nkind = "hover"\nduration_s = "long"\n', r"\(hover\) duration_s: must be a number, got 'long'"),
     ('[[segment]]\nkind = "hover"\nduration_s = -1.0\n', r"\(hover\) duration_s: must be >= 0, got -1"),
@@ -110,6 +110,31 @@ def test_a_malformed_file_is_refused_naming_file_segment_and_key(tmp_path, text,
         load_mission(path)
     message = str(info.value)
     assert message.startswith(str(path) + ": ") and "\n" not in message
+
+
+@pytest.mark.parametrize("table, key, value, kind", [
+    ('[[segment]]\nkind = "goto"\n', "position_m", '"home"', "vec3"),
+    ('[[segment]]\nkind = "paper"\nduration_s = 5.0\n', "lead_in", "1", bool),
+    ('[[segment]]\nkind = "hover"\n', "duration_s", "nan", float),
+    ('[mission]\n', "yaw_rad", "[0.0]", float),
+    ('[mission]\n', "name", "3", str),
+])
+def test_a_bad_type_is_refused_in_the_config_loaders_words(tmp_path, table, key, value, kind):
+    """One coercer for configs and missions: a mission's bad value is refused with coerce_value's own problem text,
+    after the mission file and the place in it."""
+    import numpy as np
+
+    from offboard.config import coerce_value, toml_value
+
+    text = table + f"{key} = {value}\n" + ("" if table.startswith("[[") else '[[segment]]\nkind = "land"\n')
+    path = _write(tmp_path, text)
+    with pytest.raises(ConfigError) as info:
+        load_mission(path)
+    with pytest.raises(ConfigError) as config_says:
+        coerce_value(toml_value(value), np.ndarray if kind == "vec3" else kind, key, 3 if kind == "vec3" else None,
+                     finite=False)
+    message = str(info.value)
+    assert message.startswith(f"{path}: ") and message.endswith(f"{key}: {config_says.value.problem}"), message
 
 
 def test_an_unknown_name_is_refused_listing_the_builtins():

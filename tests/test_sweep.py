@@ -50,6 +50,12 @@ def _spec(tmp_path, text: str, name: str = "spec.toml"):
     (('mission = "hover"', 'mission = "nowhere.toml"'), "unknown mission"),
     (('set = ["outcome.settle_s=0.5"]', 'set = ["outcome.settle_s=-1"]'), "the base config with [sweep] set"),
     (('name = "tiny"', 'name = "tiny"\nmap = ["model.mass_kg"]'), "map axis model.mass_kg is not an axis"),
+    # a bad type, in the config loader's one wording (offboard.config.coerce_value)
+    (('values = [2.0, -1.0]', 'random = {low = 1.0, high = 2.0, n = "two"}'), "random n must be an integer, got 'two'"),
+    (('values = [2.0, -1.0]', 'random = {low = 1.0, high = 2.0, n = 2, log = 1}'), "random log must be true or false"),
+    (('values = [2.0, -1.0]', 'range = {start = "1", stop = 2.0, num = 2}'), "start must be a finite number, got '1'"),
+    (('duration_s = 1.5', 'duration_s = 1.5\nrepeats = 2.5'), "[sweep]: repeats must be an integer, got 2.5"),
+    (('values = [2.0, -1.0]', 'values = [2.0]\nstep = 1'), "[[axis]] 1 has unknown key(s) step; known: key, "),
 ])
 def test_a_bad_spec_is_a_one_line_error(tmp_path, capsys, change, message):
     from offboard.__main__ import main
@@ -58,6 +64,7 @@ def test_a_bad_spec_is_a_one_line_error(tmp_path, capsys, change, message):
     with pytest.raises(ConfigError, match=None) as err:
         load_spec(path)
     assert message in str(err.value) and "\n" not in str(err.value)
+    assert str(err.value).startswith(f"{path}: "), "the spec file is named first"
     assert main(["sweep", str(path), "--out", str(tmp_path / "out")]) == 2
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0]

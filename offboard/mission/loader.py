@@ -43,7 +43,7 @@ import dataclasses
 import tomllib
 from pathlib import Path
 
-from ..config import ConfigError
+from ..config import ConfigError, check_keys
 from .builtin import BUILTIN_NAMES, builtin_mission
 from .segments import SEGMENT_KINDS, Mission, MissionError
 
@@ -66,9 +66,7 @@ def _segment(raw, n: int, where: str):
     at = f"{at} ({kind})"
     fields = dataclasses.fields(cls)
     names = [f.name for f in fields]
-    unknown = sorted(set(raw) - set(names) - {"kind"})
-    if unknown:
-        raise ConfigError(f"{at} has unknown key(s) {', '.join(unknown)}; known: {', '.join(names) or 'none'}")
+    check_keys({k: v for k, v in raw.items() if k != "kind"}, names, at)
     missing = [f.name for f in fields if f.name not in raw and f.default is dataclasses.MISSING]
     if missing:
         raise ConfigError(f"{at} is missing key(s) {', '.join(missing)}")
@@ -88,10 +86,7 @@ def mission_from_dict(raw: dict, where: str = "<dict>", default_name: str = "") 
     head = raw.get("mission", {})
     if not isinstance(head, dict):
         raise ConfigError(f"{where}: [mission] must be a table, got {head!r}")
-    unknown = sorted(set(head) - set(_MISSION_KEYS))
-    if unknown:
-        raise ConfigError(f"{where}: [mission] has unknown key(s) {', '.join(unknown)}; known: "
-                          f"{', '.join(_MISSION_KEYS)}")
+    check_keys(head, _MISSION_KEYS, f"{where}: [mission]")
     segments = raw.get("segment")
     if isinstance(segments, dict):
         raise ConfigError(f"{where}: [segment] must be written [[segment]], one table per segment")

@@ -13,12 +13,14 @@ acceleration limit, or too short to ramp up and down. :class:`MissionError` says
 from __future__ import annotations
 
 import math
-import numbers
 import types
 import typing
 from dataclasses import dataclass, fields
 from typing import ClassVar
 
+import numpy as np
+
+from ..config import ConfigError, coerce_value
 from .trajectory import CircleShape, GeronoShape
 
 __all__ = ["MissionError", "Takeoff", "Hover", "Goto", "Circle", "Figure8", "PaperSegment", "Land", "Segment",
@@ -111,30 +113,19 @@ def _check_magnitude(name: str, value, endless=()) -> None:
 
 
 def _normalise(name: str, value, hint):
-    """A field value as its declared type: floats, 3-tuples of floats, bools; refuses anything else."""
-    if hint is bool:
-        if not isinstance(value, bool):
-            raise MissionError(f"must be true or false, got {value!r}", key=name)
-        return value
+    """A field value as its declared type (floats, +-inf allowed: an endless hover; 3-tuples of floats; bools;
+    strings), by the config loader's one coercer; its refusal becomes a MissionError on key ``name``."""
     optional = typing.get_origin(hint) in (typing.Union, types.UnionType)
     if optional and value is None:
         return None
     if optional:
         hint = next(a for a in typing.get_args(hint) if a is not type(None))
-    if hint is float:
-        if isinstance(value, bool) or not isinstance(value, numbers.Real):
-            raise MissionError(f"must be a number, got {value!r}", key=name)
-        if math.isnan(value):
-            raise MissionError("must be a number, got nan", key=name)
-        return float(value)
-    if typing.get_origin(hint) is tuple:
-        if (isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != 3
-                or not all(isinstance(v, numbers.Real) and not isinstance(v, bool) for v in value)):
-            raise MissionError(f"must be a list of 3 numbers [x, y, z], got {value!r}", key=name)
-        if not all(math.isfinite(v) for v in value):
-            raise MissionError(f"must be finite, got {list(value)!r}", key=name)
-        return tuple(float(v) for v in value)
-    raise TypeError(f"unsupported segment field type {hint!r} for {name}")  # pragma: no cover
+    try:
+        if typing.get_origin(hint) is tuple:
+            return tuple(float(v) for v in coerce_value(value, np.ndarray, name, len(typing.get_args(hint))))
+        return coerce_value(value, hint, name, None, finite=False)
+    except ConfigError as exc:
+        raise MissionError(exc.problem, key=name) from None
 
 
 @dataclass(frozen=True)
@@ -284,8 +275,7 @@ class Mission:
 
     def __post_init__(self):
         object.__setattr__(self, "segments", tuple(self.segments))
-        if not isinstance(self.name, str):
-            raise MissionError(f"must be a string, got {self.name!r}", key="name")
+        _normalise("name", self.name, str)
         if self.origin not in ORIGINS:
             raise MissionError(f"must be one of {', '.join(ORIGINS)}, got {self.origin!r}", key="origin")
         for key in ("yaw_rad", "max_speed_m_s", "max_accel_m_s2"):

@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import ConfigError, coerce_value, config_from_dict, parse_override, read_document, toml_literal
+from ..config import ConfigError, check_keys, coerce_value, config_from_dict, parse_override, read_document, toml_literal
 from ..control.registry import CONTROLLERS
 from ..mission import load_mission
 from ..mission.builtin import BUILTIN_NAMES
@@ -98,24 +98,18 @@ def _number(raw: dict, name: str, where: str, required: bool = True):
     return v
 
 
-def _check_keys(raw: dict, known, where: str) -> None:
-    bad = sorted(set(raw) - set(known))
-    if bad:
-        raise ConfigError(f"{where}: unknown key(s) {', '.join(bad)}; known: {', '.join(known)}")
-
-
 def _range_values(raw, where: str) -> tuple[tuple, str]:
     if not isinstance(raw, dict):
         raise ConfigError(f"{where}: range must be a table {{start, stop, num}} or {{start, stop, step}}")
-    _check_keys(raw, ("start", "stop", "num", "step"), where)
+    check_keys(raw, ("start", "stop", "num", "step"), where)
     start, stop = _number(raw, "start", where), _number(raw, "stop", where)
     if ("num" in raw) == ("step" in raw):
         raise ConfigError(f"{where}: range needs exactly one of num or step")
     if stop < start:
         raise ConfigError(f"{where}: range stop {stop} is below start {start}")
     if "num" in raw:
-        num = raw["num"]
-        if not isinstance(num, int) or isinstance(num, bool) or num < 1:
+        num = coerce_value(raw["num"], int, f"{where}: range num", None)
+        if num < 1:
             raise ConfigError(f"{where}: range num must be an integer >= 1, got {num!r}")
         if num == 1 and stop != start:
             raise ConfigError(f"{where}: range num = 1 needs start = stop")
@@ -135,15 +129,15 @@ def _range_values(raw, where: str) -> tuple[tuple, str]:
 def _random_values(raw, where: str, default_seed: int) -> tuple[tuple, str]:
     if not isinstance(raw, dict):
         raise ConfigError(f"{where}: random must be a table {{low, high, n, seed, log}}")
-    _check_keys(raw, ("low", "high", "n", "seed", "log"), where)
+    check_keys(raw, ("low", "high", "n", "seed", "log"), where)
     low, high = _number(raw, "low", where), _number(raw, "high", where)
-    n, seed, log = raw.get("n"), raw.get("seed", default_seed), raw.get("log", False)
-    if not isinstance(n, int) or isinstance(n, bool) or not 1 <= n <= 100_000:
+    n = coerce_value(raw.get("n"), int, f"{where}: random n", None)
+    seed = coerce_value(raw.get("seed", default_seed), int, f"{where}: random seed", None)
+    log = coerce_value(raw.get("log", False), bool, f"{where}: random log", None)
+    if not 1 <= n <= 100_000:
         raise ConfigError(f"{where}: random n must be an integer from 1 to 100000, got {n!r}")
-    if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
+    if seed < 0:
         raise ConfigError(f"{where}: random seed must be an integer >= 0, got {seed!r}")
-    if not isinstance(log, bool):
-        raise ConfigError(f"{where}: random log must be true or false, got {log!r}")
     if not high > low or (log and low <= 0):
         raise ConfigError(f"{where}: random needs low < high" + (" and low > 0 with log" if log else ""))
     rng = np.random.default_rng(seed)
@@ -156,7 +150,7 @@ def _axis(raw, n: int, where: str, seed: int) -> Axis:
     at = f"{where}: [[axis]] {n}"
     if not isinstance(raw, dict):
         raise ConfigError(f"{at} must be a table")
-    _check_keys(raw, _AXIS_KEYS, at)
+    check_keys(raw, _AXIS_KEYS, at)
     key = raw.get("key")
     if not isinstance(key, str) or not key:
         raise ConfigError(f"{at}: key must be a --set key such as plant.mass_kg")
@@ -176,8 +170,11 @@ def _axis(raw, n: int, where: str, seed: int) -> Axis:
         values, how = _random_values(raw["random"], at, seed + n)
     if not values:
         raise ConfigError(f"{at}: the axis is empty (no values)")
-    for v in values:
-        parse_override(f"{key}={toml_literal(v)}")  # an unknown section or key names itself
+    try:
+        for v in values:
+            parse_override(f"{key}={toml_literal(v)}")  # an unknown section or key names itself
+    except ConfigError as exc:
+        raise ConfigError(f"{at}: {exc}") from None
     return Axis(key, values, kind, how)
 
 
@@ -189,8 +186,8 @@ def _strings(raw: dict, name: str, where: str, default: tuple) -> tuple[str, ...
 
 
 def _int(raw: dict, name: str, where: str, default: int, lo: int) -> int:
-    v = raw.get(name, default)
-    if not isinstance(v, int) or isinstance(v, bool) or v < lo:
+    v = coerce_value(raw.get(name, default), int, f"{where}: {name}", None)
+    if v < lo:
         raise ConfigError(f"{where}: {name} must be an integer >= {lo}, got {v!r}")
     return v
 
@@ -208,7 +205,10 @@ def _mission_name(raw: dict, spec_dir: Path, document: dict, where: str) -> str:
         raise ConfigError(f"{where}: mission must be a built-in name or a file, got {name!r}")
     elif name not in BUILTIN_NAMES:
         name = str(_relative(spec_dir, name))
-    load_mission(name)  # a bad name or file is a ConfigError naming it
+    try:
+        load_mission(name)
+    except ConfigError as exc:  # it names the mission file; say which spec asked for it
+        raise ConfigError(f"{where}: [sweep] mission: {exc}") from None
     return name
 
 
@@ -219,7 +219,7 @@ def _sweep_table(doc: dict, where: str) -> dict:
     raw = doc.get("sweep")
     if not isinstance(raw, dict):
         raise ConfigError(f"{where}: needs a [sweep] table (with at least config and controllers)")
-    _check_keys(raw, _SWEEP_KEYS, f"{where}: [sweep]")
+    check_keys(raw, _SWEEP_KEYS, f"{where}: [sweep]")
     return raw
 
 

@@ -73,6 +73,7 @@ __all__ = [
     "toml_value",
     "toml_literal",
     "read_document",
+    "read_toml",
     "DISTURBANCE_KINDS",
     "FTDO_OBSERVER_FORMS",
     "CENTRE_LAYOUTS",
@@ -403,17 +404,22 @@ def _blame(msg: str, where: str, set_by: dict) -> str:
     return f"--set {', '.join(blamed)} (on {where}): {msg}" if blamed else f"{where}: {msg}"
 
 
-def _read_document(path: Path, chain: tuple[Path, ...] = ()) -> dict:
-    """One file as a TOML document, laid over the documents it ``extends`` (each checked for unknown names)."""
+def read_toml(path: Path, what: str = "config", via: str = "") -> dict:
+    """A TOML file as a dict, or a :class:`ConfigError` naming it (``what``: config, mission, sweep spec; ``via``
+    says who asked for it): the one reader of a config, a mission and a sweep spec."""
     try:
         text = path.read_bytes()
     except OSError as exc:
-        via = f" (extended by {chain[-1]})" if chain else ""
-        raise ConfigError(f"cannot read config {path}{via}: {exc.strerror or exc}") from exc
+        raise ConfigError(f"cannot read {what} {path}{via}: {exc.strerror or exc}") from exc
     try:
-        raw = tomllib.loads(text.decode("utf-8"))
+        return tomllib.loads(text.decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
+
+
+def _read_document(path: Path, chain: tuple[Path, ...] = ()) -> dict:
+    """One file as a TOML document, laid over the documents it ``extends`` (each checked for unknown names)."""
+    raw = read_toml(path, via=f" (extended by {chain[-1]})" if chain else "")
     base_name = raw.pop("extends", None)
     _check_names(raw, str(path))
     if base_name is None:

@@ -40,10 +40,9 @@ structure, as a dict (e.g. JSON from the command plane), goes through :func:`mis
 from __future__ import annotations
 
 import dataclasses
-import tomllib
 from pathlib import Path
 
-from ..config import ConfigError, check_keys
+from ..config import ConfigError, check_keys, read_toml
 from .builtin import BUILTIN_NAMES, builtin_mission
 from .segments import SEGMENT_KINDS, Mission, MissionError
 
@@ -119,15 +118,7 @@ def mission_to_dict(mission: Mission) -> dict:
 def load_mission_file(path: str | Path) -> Mission:
     """Read and check a mission TOML file; its name defaults to the file's stem."""
     path = Path(path)
-    try:
-        text = path.read_bytes()
-    except OSError as exc:
-        raise ConfigError(f"cannot read mission {path}: {exc.strerror or exc}") from exc
-    try:
-        raw = tomllib.loads(text.decode("utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
-    return mission_from_dict(raw, where=str(path), default_name=path.stem)
+    return mission_from_dict(read_toml(path, "mission"), where=str(path), default_name=path.stem)
 
 
 def load_mission(name_or_path: str | Path) -> Mission:

@@ -35,13 +35,13 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ..config import ConfigError, check_keys, coerce_value, config_from_dict, parse_override, read_document, toml_literal
+from ..config import (ConfigError, check_keys, coerce_value, config_from_dict, parse_override, read_document,
+                      read_toml, toml_literal)
 from ..control.registry import CONTROLLERS
 from ..mission import load_mission
 from ..mission.builtin import BUILTIN_NAMES
@@ -246,12 +246,7 @@ def load_spec(path: str | Path) -> SweepSpec:
     """Read and check a sweep spec (module docstring); ConfigError names the file and key of a mistake."""
     path = Path(path)
     where = str(path)
-    try:
-        doc = tomllib.loads(path.read_text())
-    except OSError as exc:
-        raise ConfigError(f"cannot read sweep spec {path}: {exc.strerror or exc}") from exc
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{where}: not valid TOML: {exc}") from exc
+    doc = read_toml(path, "sweep spec")
     raw = _sweep_table(doc, where)
     spec_dir = path.resolve().parent
     if not isinstance(raw.get("config"), str):

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import subprocess
 import sys
 import time
 from multiprocessing import Pool
@@ -28,6 +27,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import commit  # noqa: E402  (the commit measured, as every bench says it)
 
 FRAMES = {  # airframe name -> config file (relative to the repository)
     "paper": "configs/paper.toml",
@@ -148,17 +149,6 @@ def tuning_jobs() -> list:
         jobs += [(f"ardupilot-quad, Table 1, lag {tau * 1000:g} ms", FRAMES["ardupilot-quad"], m,
                   (f"model.motor_time_constant_s={tau:g}",)) for m in ("figure8",)]
     return jobs
-
-
-def commit() -> str:
-    try:
-        rev = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], cwd=ROOT, capture_output=True, text=True,
-                             timeout=5).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
-                               capture_output=True, text=True, timeout=5).stdout.strip()
-        return rev + ("+dirty" if dirty else "")
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
 
 
 def main(argv=None) -> int:

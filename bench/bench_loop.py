@@ -19,7 +19,6 @@ Usage: python bench/bench_loop.py [--repeats N] [--quick] [--json FILE]
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import subprocess
@@ -30,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from offboard.service.affinity import idlest_cpu  # noqa: E402
 
-from common import (finish, PY, ROOT, fmt, flight_figures, free_port, machine, run_service, service_cmd,  # noqa: E402
+from common import (bench_parser, finish, PY, ROOT, fmt, flight_figures, free_port, machine, run_service, service_cmd,  # noqa: E402
                     stats, temp_dir)
 
 NO_FASTCRC = "import sys\nif sys.argv[3] == 'python-crc':\n    sys.modules['fastcrc'] = None  # pymavlink's fallback\n"
@@ -172,10 +171,8 @@ def table(res: dict) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = bench_parser(__doc__, "bench_loop.json", "one run, 20 s flights, 20000 round trips")
     ap.add_argument("--repeats", type=int, default=3, help="runs of (floor, torque, attitude) (default 3)")
-    ap.add_argument("--quick", action="store_true", help="one run, 20 s flights, 20000 round trips")
-    ap.add_argument("--json", default=str(ROOT / "runs" / "bench_loop.json"))
     args = ap.parse_args(argv)
     repeats, duration, trips = (1, 20.0, 20000) if args.quick else (args.repeats, None, 60000)
     res = {"machine_before": machine(), "floors": [], "lockstep": []}

@@ -15,13 +15,13 @@ Usage: python bench/bench_rate.py [--repeats N] [--rates 250 100] [--against DIR
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from common import ROOT, finish, flight_figures, fmt, machine, run_service, service_cmd, stats, temp_dir  # noqa: E402
+from common import (bench_parser, ROOT, finish, flight_figures, fmt, machine, run_service, service_cmd, stats,  # noqa: E402
+                    temp_dir)
 
 def flight(rate_hz: float | None, tree: Path | None = None) -> dict:
     """One flight; ``tree``: from that checkout (its own offboard and simbridge), else this one."""
@@ -50,13 +50,11 @@ def table(res: dict) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = bench_parser(__doc__, "bench/rate.json", "one flight each")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--rates", type=float, nargs="+", default=[250.0, 100.0])
-    ap.add_argument("--quick", action="store_true", help="one flight each")
     ap.add_argument("--against", default=None, help="another checkout to fly beside this one (before / after)")
     ap.add_argument("--no-baseline", action="store_true", help="skip the 1 kHz truth flights")
-    ap.add_argument("--json", default=str(ROOT / "runs" / "bench" / "rate.json"))
     a = ap.parse_args(argv)
     repeats = 1 if a.quick else a.repeats
     res = {"machine_before": machine(), "runs": {}}

@@ -8,7 +8,6 @@ Usage: python bench/bench_realtime.py [--duration S] [--quick] [--json FILE]
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
@@ -16,7 +15,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from common import (finish, ROOT, CpuHog, fmt, machine, run_service, service_cmd, stats, temp_dir,  # noqa: E402
+from common import (bench_parser, finish, CpuHog, fmt, machine, run_service, service_cmd, stats, temp_dir,  # noqa: E402
                     tlog_setpoint_times_s)
 
 
@@ -54,10 +53,8 @@ def table(res: dict) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = bench_parser(__doc__, "bench_realtime.json", "15 s flights")
     ap.add_argument("--duration", type=float, default=60.0, help="flight seconds of each run (default 60)")
-    ap.add_argument("--quick", action="store_true", help="15 s flights")
-    ap.add_argument("--json", default=str(ROOT / "runs" / "bench_realtime.json"))
     args = ap.parse_args(argv)
     duration = 15.0 if args.quick else args.duration
     res = {"machine_before": machine(), "runs": []}

@@ -10,7 +10,6 @@ Usage: python bench/bench_scale.py [--duration S] [--repeats N] [--quick] [--jso
 
 from __future__ import annotations
 
-import argparse
 import json
 import subprocess
 import sys
@@ -19,7 +18,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from common import (finish, ROOT, fmt, flight_figures, machine, run_service, service_cmd, stats,  # noqa: E402
+from common import (bench_parser, finish, ROOT, fmt, flight_figures, machine, run_service, service_cmd, stats,  # noqa: E402
                     temp_dir, zenoh_config)
 
 
@@ -79,11 +78,9 @@ def table(res: dict) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = bench_parser(__doc__, "bench_scale.json", "10 s flights, one pair")
     ap.add_argument("--duration", type=float, default=20.0, help="flight seconds of each run (default 20)")
     ap.add_argument("--repeats", type=int, default=2, help="Zenoh off/on pairs (default 2)")
-    ap.add_argument("--quick", action="store_true", help="10 s flights, one pair")
-    ap.add_argument("--json", default=str(ROOT / "runs" / "bench_scale.json"))
     args = ap.parse_args(argv)
     duration, repeats = (10.0, 1) if args.quick else (args.duration, args.repeats)
     res = {"machine_before": machine(), "zenoh": [], "fleet": []}

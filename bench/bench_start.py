@@ -8,14 +8,13 @@ Usage: python bench/bench_start.py [--warm N] [--cold N] [--quick] [--json FILE]
 
 from __future__ import annotations
 
-import argparse
 import re
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from common import (finish, ROOT, fmt, machine, run_service, service_cmd, stats, temp_dir,  # noqa: E402
+from common import (bench_parser, finish, fmt, machine, run_service, service_cmd, stats, temp_dir,  # noqa: E402
                     tlog_setpoint_times_s)
 
 READY = re.compile(r"controller \S+ ready in ([0-9.]+) s")
@@ -50,11 +49,9 @@ def table(res: dict) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = bench_parser(__doc__, "bench_start.json", "2 warm runs, 1 cold")
     ap.add_argument("--warm", type=int, default=3, help="runs with the cache warm (default 3)")
     ap.add_argument("--cold", type=int, default=2, help="runs with an empty cache (default 2)")
-    ap.add_argument("--quick", action="store_true", help="2 warm runs, 1 cold")
-    ap.add_argument("--json", default=str(ROOT / "runs" / "bench_start.json"))
     args = ap.parse_args(argv)
     warm, cold = (2, 1) if args.quick else (args.warm, args.cold)
     res = {"machine_before": machine(), "runs": []}

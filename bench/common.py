@@ -7,6 +7,7 @@ multicast and gossip scouting off).
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import platform
@@ -27,18 +28,12 @@ SETPOINT_IDS = (82, 139)  # SET_ATTITUDE_TARGET, SET_ACTUATOR_CONTROL_TARGET
 SERVICE_SYSID = 255
 sys.path.insert(0, str(ROOT))
 from offboard.mavlink.udp import free_port  # noqa: E402  (the one free-port helper)
+from offboard.runlog import git_commit  # noqa: E402  (the one commit reading)
 
 
 def commit() -> str:
-    """The commit measured (12 hex digits, ``+dirty`` with uncommitted changes)."""
-    try:
-        head = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], cwd=ROOT, capture_output=True, text=True,
-                              timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
-                               capture_output=True, text=True, timeout=10).stdout.strip()
-        return head + ("+dirty" if dirty else "") if head else "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
+    """The commit measured (12 hex digits, ``+dirty`` with uncommitted changes; the run folder's own reading)."""
+    return git_commit(ROOT) or "unknown"
 
 
 def load() -> dict:
@@ -181,6 +176,15 @@ def write_json(path: str | Path, res: dict) -> None:
 
 def fmt(x, nd: int = 1) -> str:
     return "-" if x is None else f"{x:.{nd}f}"
+
+
+def bench_parser(doc: str, json_name: str, quick: str) -> argparse.ArgumentParser:
+    """The start of every benchmark script's command line: its docstring as the help, ``--quick`` (``quick`` says
+    what it cuts) and ``--json`` (default ``runs/<json_name>``); the script adds its own options."""
+    ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help=quick)
+    ap.add_argument("--json", default=str(ROOT / "runs" / json_name), help="where the figures go (default %(default)s)")
+    return ap
 
 
 def finish(res: dict, table, json_path) -> int:

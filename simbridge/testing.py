@@ -163,6 +163,20 @@ class SimbridgeProcess:
         self.conn.mav.command_long_send(target[0], target[1], command, 0, *p)
         return self.recv("COMMAND_ACK", timeout=timeout, condition=lambda m: m.command == command)
 
+    def params(self, max_messages: int = 200, timeout: float = 3.0) -> dict:
+        """The vehicle's parameters, name -> value, by PARAM_REQUEST_LIST (as far as they came: at most
+        ``max_messages`` PARAM_VALUEs, each waited for ``timeout`` s)."""
+        self.conn.mav.param_request_list_send(1, 1)
+        found = {}
+        for _ in range(max_messages):
+            m = self.recv("PARAM_VALUE", timeout)
+            if m is None:
+                break
+            found[m.param_id] = m.param_value
+            if len(found) == m.param_count:
+                break
+        return found
+
     def set_mode_px4(self, main: int, sub: int = 0, timeout: float = 3.0):
         return self.command(176, 29, main, sub, timeout=timeout)  # pymavlink px4_map: base 29
 

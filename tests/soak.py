@@ -90,19 +90,6 @@ def _vehicle_state(sb) -> tuple:
     return bool(hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED), hb.custom_mode
 
 
-def _params(sb) -> dict:
-    sb.conn.mav.param_request_list_send(1, 1)
-    params = {}
-    for _ in range(200):
-        m = sb.recv("PARAM_VALUE", 3.0)
-        if m is None:
-            break
-        params[m.param_id] = m.param_value
-        if len(params) == m.param_count:
-            break
-    return params
-
-
 def soak_simbridge(n: int, seed: int) -> dict:
     key = hashlib.sha256(b"soak key").digest()
     with tempfile.TemporaryDirectory(prefix="soak-") as tmp:
@@ -112,7 +99,7 @@ def soak_simbridge(n: int, seed: int) -> dict:
             mav = sb.conn.mav
             mav.set_attitude_target_send(0, 1, 1, 7, [1, 0, 0, 0], 0, 0, 0, 0.0)
             t0 = sb.frame()[1].time_boot_ms
-            before, params0 = _vehicle_state(sb), _params(sb)
+            before, params0 = _vehicle_state(sb), sb.params()
             rss0, wall0 = rss_mb(sb.proc.pid), time.monotonic()
             wrong = M.MAVLink(None, 255, 190)
             wrong.signing.secret_key, wrong.signing.sign_outgoing = hashlib.sha256(b"wrong").digest(), True
@@ -139,7 +126,7 @@ def soak_simbridge(n: int, seed: int) -> dict:
             rss1 = rss_mb(sb.proc.pid)
             check(sb.proc.poll() is None, "simbridge died")
             check(_vehicle_state(sb) == before, "the vehicle's armed state or mode moved")
-            check(_params(sb) == params0, "a parameter moved")
+            check(sb.params() == params0, "a parameter moved")
             check(len(params0) == len(DEFAULT_PARAMS["px4"]), f"parameters before: {params0}")
             check(sb.command(M.MAV_CMD_GET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE) is not None, "no ACK")
             iv = sb.recv("MESSAGE_INTERVAL", 3.0)

@@ -153,15 +153,7 @@ def test_fuzz_with_signing_nothing_unsigned_changes_anything(tmp_path):
         finally:
             other.close()
         assert _state(sb) == before
-        mav.param_request_list_send(1, 1)
-        params = {}
-        for _ in range(50):
-            m = sb.recv("PARAM_VALUE", 3.0)
-            if m is None:
-                break
-            params[m.param_id] = m.param_value
-            if len(params) == m.param_count:
-                break
+        params = sb.params(max_messages=50)
         from simbridge.options import DEFAULT_PARAMS
 
         assert params == pytest.approx({k: v for k, (v, _) in DEFAULT_PARAMS["px4"].items()}, rel=1e-6)

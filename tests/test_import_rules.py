@@ -177,10 +177,11 @@ def violations_of(source: str, module: str, is_package: bool = False, known: boo
     return out
 
 
-def project_modules():
+def project_modules(root: Path = ROOT):
+    """(path, module name, is a package) of every module of the project's packages under ``root``."""
     for pkg in PROJECT:
-        for path in sorted((ROOT / pkg).rglob("*.py")):
-            rel = path.relative_to(ROOT).with_suffix("")
+        for path in sorted((root / pkg).rglob("*.py")):
+            rel = path.relative_to(root).with_suffix("")
             parts = list(rel.parts)
             is_package = parts[-1] == "__init__"
             if is_package:
@@ -188,12 +189,22 @@ def project_modules():
             yield path, ".".join(parts), is_package
 
 
-def test_the_layers_hold():
-    bad = []
-    checked = 0
-    for path, module, is_package in project_modules():
+def layer_violations(root: Path = ROOT) -> tuple[list[str], int]:
+    """The refused imports of every module under ``root``, and how many modules were read."""
+    bad, checked = [], 0
+    for path, module, is_package in project_modules(root):
         bad += violations_of(path.read_text(), module, is_package)
         checked += 1
+    return bad, checked
+
+
+def tree_cycles(root: Path = ROOT) -> list[list[str]]:
+    """The import cycles (lazy imports included) of the modules under ``root``."""
+    return cycles(import_graph({module: (path.read_text(), pkg) for path, module, pkg in project_modules(root)}))
+
+
+def test_the_layers_hold():
+    bad, checked = layer_violations()
     assert checked > 30, "the walk found the project's modules"
     assert not bad, "\n".join(bad)
 
@@ -256,9 +267,27 @@ def cycles(graph: dict) -> list[list[str]]:
 
 
 def test_no_import_cycles():
-    sources = {module: (path.read_text(), pkg) for path, module, pkg in project_modules()}
-    found = cycles(import_graph(sources))
+    found = tree_cycles()
     assert not found, f"import cycles (a lazy import inside a function counts): {found}"
+
+
+def test_the_walk_fails_on_a_planted_back_edge_and_a_planted_lazy_cycle(tmp_path):
+    """The same walk as test_the_layers_hold and test_no_import_cycles, over a copy of the tree with two mistakes
+    planted: the recorder importing the supervisor (a back-edge that once was), and the sweep's run and digest
+    importing each other, one of them inside a function (a cycle behind a lazy import). Both are found; the copy
+    without them passes, so the walk, not the plant, is what fails."""
+    import shutil
+
+    for pkg in PROJECT:
+        shutil.copytree(ROOT / pkg, tmp_path / pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    assert layer_violations(tmp_path)[0] == [] and tree_cycles(tmp_path) == [], "the copy holds as the tree does"
+    recorder, run, digest = (tmp_path / "offboard" / f for f in ("recorder.py", "sweep/run.py", "sweep/digest.py"))
+    recorder.write_text(recorder.read_text() + "\nfrom .supervisor import Supervisor\n")
+    run.write_text(run.read_text() + "\nfrom .digest import write_digest\n")
+    digest.write_text(digest.read_text() + "\n\ndef _later():\n    from . import run\n    return run\n")
+    bad, _ = layer_violations(tmp_path)
+    assert [line for line in bad if "offboard.recorder:" in line and "offboard.supervisor" in line], bad
+    assert ["offboard.sweep.digest", "offboard.sweep.run"] in tree_cycles(tmp_path)
 
 
 def test_a_lazy_import_cycle_is_caught():

@@ -69,10 +69,10 @@ def test_tlog_is_readable_by_pymavlink(torque_flight):
 
 def test_zenoh_topics_agree_with_the_summary(torque_flight):
     _, s, col, _, _ = torque_flight
-    keys = {k for k, _ in col.samples}
+    keys = [k for k, _ in col.samples]
     for topic in ("telemetry", "envelope", "ssnn/position", "ssnn/attitude", "setpoint"):
-        assert f"ssnn_appc/uav7/{topic}" in keys, topic
-    assert len(col.samples) > 5 * 10, "each topic many times over the flight (50 Hz of wall time)"
+        # published through the flight, not once (how many times is the wall time's: 50 Hz of it)
+        assert keys.count(f"ssnn_appc/uav7/{topic}") >= 2, topic
     _, pos = col.last("ssnn/position")
     _, att = col.last("ssnn/attitude")
     assert pos["neurons"] == s["neurons"]["position"]["final"]

@@ -33,19 +33,31 @@ def _wait_for_line(svc: Proc, text: str, timeout_s: float) -> bool:
     return text in svc.stderr
 
 
-@pytest.mark.parametrize("timing", ["lockstep", "real time"])
-def test_a_cold_cache_compiles_before_the_flight(tmp_path, timing):
+# a bound, not a speed: past the service's own wait for the built-in vehicle's compile ([service]
+# sim_start_timeout_s, 600 s) with the controller's compile beside it (x500_autopilot's took 365 s of a 2-core
+# machine at load 11 here, then armed at 370 s; the first bound, 300 s, failed that run though the flight was good)
+BOUND_S = 900.0
+# (timing, the command's --config and --output): the paper's frame both ways, and the first hour's x500 through the
+# autopilot's own loop in real time (simbridge's stock loop and rotor kernels, which once compiled past the
+# service's HEARTBEAT wait)
+CASES = {"lockstep": ("lockstep", [], "torque"), "real time": ("real time", [], "torque"),
+         "x500_autopilot, real time": ("real time", ["--config", "configs/airframes/x500_autopilot.toml"], "attitude")}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_a_cold_cache_compiles_before_the_flight(tmp_path, case):
+    timing, config, output = CASES[case]
     cache = tmp_path / "empty-kernel-cache"
     cache.mkdir()
-    args = ["--sim", "--udp", free_port(), "--output", "torque", "--duration", 3, "--out", tmp_path / "run",
+    args = ["--sim", "--udp", free_port(), *config, "--output", output, "--duration", 3, "--out", tmp_path / "run",
             "--no-zenoh"] + (["--lockstep"] if timing == "lockstep" else [])
     env_before = os.environ.get("NUMBA_CACHE_DIR")
     os.environ["NUMBA_CACHE_DIR"] = str(cache)  # inherited by the service and the simbridge it starts
     try:
-        with Proc("offboard", args, tmp_path, "service", timeout_s=300) as svc:
-            armed = _wait_for_line(svc, "armed and in OFFBOARD", 300)
+        with Proc("offboard", args, tmp_path, "service", timeout_s=BOUND_S + 60) as svc:
+            armed = _wait_for_line(svc, "armed and in OFFBOARD", BOUND_S)
             at_arming = _cache(cache)
-            landed = _wait_for_line(svc, "flight loop ended", 300)  # before the run folder is written
+            landed = _wait_for_line(svc, "flight loop ended", 120)  # before the run folder is written
             after_flight = _cache(cache)
             code = svc.wait()
     finally:

@@ -42,6 +42,9 @@ import queue
 from dataclasses import dataclass, field
 from typing import Callable
 
+import numpy as np
+
+from ..config import ConfigError, coerce_value
 from ..mission import Hover, Mission, mission_from_dict
 from ..mission.segments import MAX_COORDINATE_M
 from .payload import json_object, toml_table
@@ -76,10 +79,10 @@ def parse_command(kind: str, payload: bytes | None) -> Command:
     if unknown:
         raise ValueError(f"unknown key(s) {', '.join(sorted(unknown))} for {kind}")
     if kind == "goto":
-        p = args.get("position_m")
-        if not (isinstance(p, list) and len(p) == 3 and all(isinstance(v, (int, float)) and not isinstance(v, bool)
-                                                            and math.isfinite(v) for v in p)):
-            raise ValueError("goto needs position_m: three finite numbers [x, y, z] (m)")
+        try:  # the config loader's one coercer; the refusal in the command plane's own words
+            p = coerce_value(args.get("position_m"), np.ndarray, "position_m", 3)
+        except ConfigError:
+            raise ValueError("goto needs position_m: three finite numbers [x, y, z] (m)") from None
         if not all(abs(v) <= MAX_COORDINATE_M for v in p):
             raise ValueError(f"goto position_m must be within {MAX_COORDINATE_M:g} m of the origin on every axis")
         args = {"position_m": tuple(float(v) for v in p)}

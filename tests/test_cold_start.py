@@ -72,8 +72,8 @@ def test_a_cold_cache_compiles_before_the_flight(tmp_path, case):
     ready, armed_at = err.find("controller ssnn-appc ready in"), err.find("armed and in OFFBOARD")
     assert 0 <= ready < armed_at, "compiled before the vehicle was armed"
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
-    # flown to its end; the last step recorded within the last half second of the 3 s (the paper's frame steps at
-    # 1 kHz to 2.999 s; x500_autopilot's 200 Hz realistic estimate left its last recorded step at 2.875 s)
+    # flown to its end, the last step recorded within the last half second of the 3 s (x500_autopilot's 200 Hz
+    # realistic estimate left its last recorded step at 2.875 s in one run here)
     assert s["ran_to_end"] and s["sim_s"] > 2.5
     assert "lost" not in err
     with open(tmp_path / "run" / "controller.csv") as f:

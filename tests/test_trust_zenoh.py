@@ -231,3 +231,13 @@ def test_an_accepted_command_is_logged_with_what_it_changes():
                     "zenoh cmd/mission: accepted, mission built-in square"]
     assert plane.report()["log"] == [s.removeprefix("zenoh ") for s in said]
     assert goto.replies[0][1] == {"command": "goto", "accepted": True}
+
+
+@pytest.mark.parametrize("position", [[1.0, "x", 2.0], [1.0, 2.0], [True, 0.0, 0.0], "home", None, {"x": 1}, 7])
+def test_a_goto_without_three_numbers_is_refused_in_the_command_planes_words(position):
+    """The goto's position goes through the config loader's one coercer; the reply keeps the plane's own words."""
+    from offboard.service import commands
+
+    with pytest.raises(ValueError, match=r"^goto needs position_m: three finite numbers \[x, y, z\] \(m\)$"):
+        commands.parse_command("goto", json.dumps({"position_m": position}).encode())
+    assert commands.parse_command("goto", b'{"position_m": [3, -2, 4.5]}').args == {"position_m": (3.0, -2.0, 4.5)}

@@ -40,10 +40,9 @@ structure, as a dict (e.g. JSON from the command plane), goes through :func:`mis
 from __future__ import annotations
 
 import dataclasses
-import tomllib
 from pathlib import Path
 
-from ..config import ConfigError
+from ..config import ConfigError, check_keys, read_toml
 from .builtin import BUILTIN_NAMES, builtin_mission
 from .segments import SEGMENT_KINDS, Mission, MissionError
 
@@ -66,9 +65,7 @@ def _segment(raw, n: int, where: str):
     at = f"{at} ({kind})"
     fields = dataclasses.fields(cls)
     names = [f.name for f in fields]
-    unknown = sorted(set(raw) - set(names) - {"kind"})
-    if unknown:
-        raise ConfigError(f"{at} has unknown key(s) {', '.join(unknown)}; known: {', '.join(names) or 'none'}")
+    check_keys({k: v for k, v in raw.items() if k != "kind"}, names, at)
     missing = [f.name for f in fields if f.name not in raw and f.default is dataclasses.MISSING]
     if missing:
         raise ConfigError(f"{at} is missing key(s) {', '.join(missing)}")
@@ -88,10 +85,7 @@ def mission_from_dict(raw: dict, where: str = "<dict>", default_name: str = "") 
     head = raw.get("mission", {})
     if not isinstance(head, dict):
         raise ConfigError(f"{where}: [mission] must be a table, got {head!r}")
-    unknown = sorted(set(head) - set(_MISSION_KEYS))
-    if unknown:
-        raise ConfigError(f"{where}: [mission] has unknown key(s) {', '.join(unknown)}; known: "
-                          f"{', '.join(_MISSION_KEYS)}")
+    check_keys(head, _MISSION_KEYS, f"{where}: [mission]")
     segments = raw.get("segment")
     if isinstance(segments, dict):
         raise ConfigError(f"{where}: [segment] must be written [[segment]], one table per segment")
@@ -124,15 +118,7 @@ def mission_to_dict(mission: Mission) -> dict:
 def load_mission_file(path: str | Path) -> Mission:
     """Read and check a mission TOML file; its name defaults to the file's stem."""
     path = Path(path)
-    try:
-        text = path.read_bytes()
-    except OSError as exc:
-        raise ConfigError(f"cannot read mission {path}: {exc.strerror or exc}") from exc
-    try:
-        raw = tomllib.loads(text.decode("utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
-    return mission_from_dict(raw, where=str(path), default_name=path.stem)
+    return mission_from_dict(read_toml(path, "mission"), where=str(path), default_name=path.stem)
 
 
 def load_mission(name_or_path: str | Path) -> Mission:

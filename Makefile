@@ -35,6 +35,8 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_realtime.py $(if $(QUICK),--quick)
 	$(BIN)/python bench/bench_scale.py $(if $(QUICK),--quick)
 	$(BIN)/python bench/bench_rate.py $(if $(QUICK),--quick)
+	$(BIN)/python bench/bench_lockstep_hover.py $(if $(QUICK),--quick)
+	$(BIN)/python bench/stream_rates.py $(if $(QUICK),--quick)
 
 simulate: $(STAMP)
 	$(BIN)/python -m offboard simulate --config configs/paper.toml --out runs/ssnn-appc

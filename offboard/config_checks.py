@@ -92,6 +92,8 @@ def flight_checks(cfg) -> list[tuple[bool, str]]:
                  "state_rate_hz", "telemetry_rate_hz", "reentry_timeout_s", "land_timeout_s", "command_ack_timeout_s",
                  "min_state_rate_hz", "ready_timeout_s", "arm_timeout_s"):
         checks.append((getattr(sv, name) > 0, f"[service] {name} must be > 0"))
+    checks.append((0.1 <= sv.guided_timeout_s <= 5.0, "[service] guided_timeout_s must be within 0.1 .. 5 s "
+                   "(ArduCopter's GUID_TIMEOUT range)"))
     checks.append((sv.prestream_s >= 0, "[service] prestream_s must be >= 0"))
     checks.append((0 <= sv.reentry_hold_s <= 60, "[service] reentry_hold_s must be within 0 .. 60 s"))
     checks.append((sv.tlog_max_mb >= 0, "[service] tlog_max_mb must be >= 0 (0: no cap)"))

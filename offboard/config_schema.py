@@ -389,6 +389,7 @@ class ServiceConfig:
     min_state_rate_hz: float = 20.0  # a refused rate request steps down (x0.8) to no lower than this
     ready_timeout_s: float = 120.0  # before arming: wait this long for the estimator and local position
     arm_timeout_s: float = 30.0  # arming is retried (about 1 Hz) while prearm checks settle, this long
+    guided_timeout_s: float = 0.5  # ArduCopter's GUID_TIMEOUT is lowered to this (its time) where it is longer
     telemetry_rate_hz: float = 50.0  # Zenoh publishing rate, apart from the control loop
     zenoh_prefix: str = "ssnn_appc"  # keys are <prefix>/<vehicle>/...
     land_timeout_s: float = 120.0  # after a mission's land marker: LAND must end in a disarm within this

@@ -38,7 +38,7 @@ CONFIG = "configs/airframes/ardupilot_quad_autopilot.toml"
 READY_TIMEOUT_S = 120.0  # wall: boot to "EKF3 IMU0 is using GPS", ~42 s of its time
 SERVICE_TIMEOUT_S = 180.0  # wall, a service run (a cold kernel cache compiles the controller first)
 GUIDED_NOGPS, LAND = 20, 9  # ArduCopter custom modes
-GUID_TIMEOUT_S = 3.0  # ArduCopter's default (copter.parm leaves it), its time
+GUID_TIMEOUT_S = 0.5  # [service] guided_timeout_s: the service lowers ArduCopter's GUID_TIMEOUT (3 s) to it, its time
 OBSERVED_RATE_HZ = 50.0  # SIM_STATE and ATTITUDE on the observer's link, the vehicle's time
 
 
@@ -199,11 +199,11 @@ def test_sitl_killed_and_restarted_under_the_service(tmp_path):
         summary = _summary(tmp_path / "service-out")
         print(f"SITL killed at its t={boot_kill:.2f} s: the service ended rc {rc} after {t_end - t_kill:.2f} s wall "
               f"({SPEEDUP * (t_end - t_kill):.1f} s of the vehicle's clock had it lived); outcome "
-              f"{summary.get('outcome')}; reason {summary.get('reason')!r}; lost_at_s {summary.get('lost_at_s')}")
+              f"{summary.get('outcome')}; reason {summary.get('stop_reason')!r}; lost_at_s {summary.get('lost_at_s')}")
         print("its last words:\n" + "\n".join(err.strip().splitlines()[-6:]))
         assert rc == 2, err[-3000:]
         assert summary["outcome"] == "lost"
-        assert "lost" in summary["reason"] and "lost" in err
+        assert "lost" in summary["stop_reason"] and "lost" in err
         assert t_end - t_kill < 5.0
         assert new.alive()
         _assert_never_armed(new)
@@ -230,6 +230,7 @@ def test_service_killed_then_restarted_over_a_flying_vehicle(tmp_path):
         obs.wait(lambda: obs.last()[0][1] >= row0[1] + GUID_TIMEOUT_S + 7.0, 10.0 + 3.0 * watch_s,
                  "10 s of the vehicle's time after the kill")
         rows, beats = obs.since(t_kill)
+        _dump(rows, tmp_path / "after-kill.csv")
         drift = max(math.hypot(r[2] - row0[2], r[3] - row0[3]) for r in rows)
         heights = [r[4] for r in rows]
         print(f"service killed at t={row0[1]:.2f} s, {row0[4]:.2f} m up: over the next {rows[-1][1] - row0[1]:.1f} s "
@@ -254,6 +255,13 @@ def test_service_killed_then_restarted_over_a_flying_vehicle(tmp_path):
     finally:
         obs.close()
         v.stop()
+
+
+def _dump(rows, path) -> None:
+    """The observer's truth rows as CSV (for the docs page's figures and a failure's post-mortem)."""
+    with open(path, "w") as f:
+        f.write("wall_s,vehicle_s,east_m,north_m,height_m,down_speed_m_s\n")
+        f.writelines(",".join(f"{x:.4f}" for x in r) + "\n" for r in rows)
 
 
 def _summary(run) -> dict:

@@ -88,6 +88,22 @@ class AutopilotDialect:
         else:
             readiness.arm(s, watch)
 
+    def refuse_armed(self, info: VehicleInfo) -> None:
+        """A vehicle already armed when found is not taken over (LinkError; nothing has been sent to it but the
+        discovery's request): the service flies from the ground, and its preflight on a flying vehicle would arm it
+        (accepted), spool up at a thrust far below hover and take off from where it is. Measured on ArduCopter SITL
+        (docs/results/sitl.md "Faults"): a vehicle left hovering by a killed service."""
+        if not info.armed:
+            return
+        mode = self.mode_name(info.custom_mode)
+        orphan = (f" In {mode} with no one sending it setpoints (a service that died?) the autopilot flies its own "
+                  "timeout fallback (ArduCopter: level, holding its altitude, no position hold)."
+                  if self.in_offboard(info.custom_mode) else "")
+        raise LinkError(f"vehicle {info.sysid} is already armed (mode {mode}), perhaps in the air: this service "
+                        "takes off from the ground and will not take over an armed vehicle; nothing was sent to it."
+                        + orphan + " Land it (LAND) from a ground station, or wait for its disarm, then start the "
+                        "service again")
+
     def leave(self, s: Session, land: bool) -> None:
         """Hold (or land), and disarm if on the ground. May raise OSError / LinkError (the caller says so)."""
         r, asked = self.request_hold(s, land)
@@ -180,6 +196,7 @@ class ArduPilotDialect(AutopilotDialect):
         self._ensure_real_thrust(s)
         spool_s = None
         if not s.lockstep:  # a real ArduCopter: ~42 s of its time from boot to a position (readiness)
+            self._shorten_guided_timeout(s)
             self.get_ready(s, watch)
             spool_s = self._spool_time(s)
         # ArduPilot takes attitude setpoints only in GUIDED_NOGPS and needs no proof of life: enter it, arm, then
@@ -230,6 +247,31 @@ class ArduPilotDialect(AutopilotDialect):
             new = link.set_param("GUID_OPTIONS", int(opt) | GUID_OPTIONS_THRUST, on_message=s.on_message)
             if new is None or not (int(new) & GUID_OPTIONS_THRUST):
                 raise LinkError("could not set GUID_OPTIONS bit 3; the controller needs real thrust")
+
+    @staticmethod
+    def _shorten_guided_timeout(s: Session) -> None:
+        """GUID_TIMEOUT (its time) at most ``[service] guided_timeout_s``: how long ArduCopter flies our last
+        setpoint once they stop (the service killed, or stalled) before it levels and holds its altitude
+        (docs/results/sitl.md "Faults": at the default 3 s a dead service's last take-off setpoint flew the SITL into
+        the ground first). A vehicle without the parameter (simbridge) is flown as it is, and said so."""
+        want, link = s.cfg.service.guided_timeout_s, s.link
+        have = None
+        for _ in range(SPOOL_READS):  # (a lost request or answer: ask again)
+            have = link.read_param("GUID_TIMEOUT", on_message=s.on_message)
+            if have is not None:
+                break
+        if have is None:
+            s.say("GUID_TIMEOUT could not be read: if this service stops, the vehicle flies its last setpoint for "
+                  "as long as its own timeout says")
+            return
+        if have <= want + 1e-6:
+            return
+        new = link.set_param("GUID_TIMEOUT", want, on_message=s.on_message)
+        if new is None or new > want + 1e-3:
+            raise LinkError(f"could not set GUID_TIMEOUT to {want:g} s (it is {have:g} s): a stopped service's last "
+                            "setpoint would be flown that long")
+        s.say(f"GUID_TIMEOUT {have:g} s -> {new:g} s ([service] guided_timeout_s): if this service stops, ArduCopter "
+              f"flies its last setpoint for {new:g} s, then levels and holds its altitude in GUIDED_NOGPS")
 
     def request_hold(self, s: Session, land: bool) -> tuple[int, str]:
         """LOITER (holds position, needs a position estimate); where it is refused (no GPS: GUIDED_NOGPS vehicles

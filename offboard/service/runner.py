@@ -185,6 +185,7 @@ class ServiceRun:
         dialect = dialect_for(info)
         say(f"found vehicle sysid {info.sysid} compid {info.compid}: {info.autopilot}, mode "
             f"{dialect.mode_name(info.custom_mode)}, {'armed' if info.armed else 'disarmed'}")
+        dialect.refuse_armed(info)
         encoder = SetpointEncoder(OutputMode(o.output), cfg.model, cfg.setpoint, cfg.tuning)
         s = self.session = Session(link, dialect, cfg, encoder, self.console, self.stop, o.lockstep, self.exchange_s)
         s.use_fast_step(self.fast_step)

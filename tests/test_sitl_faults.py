@@ -39,6 +39,7 @@ READY_TIMEOUT_S = 120.0  # wall: boot to "EKF3 IMU0 is using GPS", ~42 s of its 
 SERVICE_TIMEOUT_S = 180.0  # wall, a service run (a cold kernel cache compiles the controller first)
 GUIDED_NOGPS, LAND = 20, 9  # ArduCopter custom modes
 GUID_TIMEOUT_S = 0.5  # [service] guided_timeout_s: the service lowers ArduCopter's GUID_TIMEOUT (3 s) to it, its time
+FS_GCS_TIMEOUT_S = 5.0  # ArduCopter's default
 OBSERVED_RATE_HZ = 50.0  # SIM_STATE and ATTITUDE on the observer's link, the vehicle's time
 
 
@@ -133,13 +134,14 @@ def armed(obs: Observer) -> bool:
     return bool(beat and beat[1])
 
 
-def start_vehicle(port: int | None = None):
-    """A SITL ready to fly (tests/sitl.py), with an observer on its serial1; (sitl, observer)."""
+def start_vehicle(params: dict | None = None):
+    """A SITL ready to fly (tests/sitl.py; ``params`` set at its start), with an observer on its serial1;
+    (sitl, observer)."""
     obs_port = sitl.free_udp_port()
-    v = sitl.arducopter(FOUND, SPEEDUP, port=port, extra=("--serial1", f"udpclient:127.0.0.1:{obs_port}"))
+    v = sitl.arducopter(FOUND, SPEEDUP, extra=("--serial1", f"udpclient:127.0.0.1:{obs_port}"))
     obs = Observer(obs_port)
     try:
-        ready = sitl.start_ready(v, READY_TIMEOUT_S)
+        ready = sitl.start_ready(v, READY_TIMEOUT_S, params)
     except BaseException:
         obs.close()
         v.stop()
@@ -252,6 +254,41 @@ def test_service_killed_then_restarted_over_a_flying_vehicle(tmp_path):
               f"speed {landed['contact_speed_m_s']:.2f} m/s (truth); SITL: "
               f"{[line for line in v.log_tail(40).splitlines() if 'Hit ground' in line][-1:]}")
         assert landed["contact_speed_m_s"] < 1.0
+    finally:
+        obs.close()
+        v.stop()
+
+
+def test_service_killed_with_the_gcs_failsafe_on(tmp_path):
+    """With ArduCopter's GCS failsafe on (FS_GCS_ENABLE = 5, Land; FS_GCS_TIMEOUT its default 5 s) the service's
+    own HEARTBEAT is what it watches: the service killed by its PID mid-flight, the vehicle levels and holds after
+    GUID_TIMEOUT, then LANDs by itself about FS_GCS_TIMEOUT after our last HEARTBEAT, and disarms on the ground."""
+    v, obs = start_vehicle({"FS_GCS_ENABLE": 5})
+    try:
+        with service(v, tmp_path, "service") as p:
+            fly_until_airborne(p, obs, 2.0)
+            p.kill()
+            t_kill = time.monotonic()
+            row0 = obs.last()[0]
+        obs.wait(lambda: obs.last()[1][2] == LAND or not armed(obs), 30.0, "the GCS failsafe's LAND")
+        _, beats = obs.since(t_kill)
+        t_land = next(b[0] for b in beats if b[2] == LAND)
+        rows, _ = obs.since(t_kill)
+        at = next(r for r in rows if r[0] >= t_land)
+        obs.wait(lambda: not armed(obs), 120.0, "the disarm after the failsafe's LAND")
+        rows, _ = obs.since(t_kill)
+        _dump(rows, tmp_path / "after-kill.csv")
+        touch = next(r for r in rows if r[0] > t_land and r[4] < 0.05)
+        speed = max(r[5] for r in rows if touch[1] - 0.3 <= r[1] <= touch[1])
+        texts = [t for w, t in obs.texts if w >= t_kill]
+        print(f"service killed at t={row0[1]:.2f} s, {row0[4]:.2f} m up: LAND after {at[1] - row0[1]:.1f} s of its time "
+              f"at {at[4]:.2f} m; on the ground {touch[1] - row0[1]:.1f} s after the kill, contact speed {speed:.2f} m/s "
+              f"(truth); it said {texts}")
+        assert min(r[4] for r in rows if r[0] < t_land) > 1.0, "it came down before the failsafe"
+        # our HEARTBEATs come every second of its clock: the LAND is FS_GCS_TIMEOUT after the last, 4-5 s after the
+        # kill (and the vehicle's 10 Hz failsafe check)
+        assert FS_GCS_TIMEOUT_S - 1.5 <= at[1] - row0[1] <= FS_GCS_TIMEOUT_S + 1.0
+        assert speed < 1.0
     finally:
         obs.close()
         v.stop()

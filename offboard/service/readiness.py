@@ -100,6 +100,7 @@ class EstimatorWatch:
 
 def _receive(s: "Session", watch: EstimatorWatch | None, timeout_s: float) -> list:
     """Take what has arrived (into the session, and the watch), waiting up to timeout_s; the messages."""
+    s.heartbeat()
     msgs = s.link.receive(timeout_s)
     for msg in msgs:
         s.on_message(msg)

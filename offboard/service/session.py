@@ -27,6 +27,11 @@ if TYPE_CHECKING:
 __all__ = ["Console", "Session", "open_link"]
 
 MAX_MESSAGES = 200  # the console keeps the last this many messages for summary.json
+# the service's own HEARTBEAT in real time (MAVLink's 1 Hz, as an onboard controller), every second of the wall or
+# of the vehicle's clock, whichever comes first (a SITL at --speedup 5 times out on its own clock): an autopilot can
+# see the service stop (ArduCopter's GCS failsafe, FS_GCS_ENABLE, counts HEARTBEATs of its GCS sysid, 255 as ours;
+# without one it never fires: docs/results/sitl.md "Faults"). Not in lockstep (the built-in vehicle has no failsafe)
+HEARTBEAT_PERIOD_S = 1.0
 
 
 class Console:
@@ -88,6 +93,7 @@ class Session:
         # the ATTITUDE rate the vehicle really streams (Hz of its clock; readiness.measure_rates): the flight
         # loop's expected period in real time. Until it is measured, what was asked
         self.state_rate_hz = cfg.service.state_rate_hz
+        self._heartbeat_due = (0.0, 0)  # when our next HEARTBEAT is due: (monotonic s, the vehicle's ms)
 
     def use_fast_step(self, on: bool) -> None:
         """Lockstep at the controller's own fast step: a step per SYSTEM_TIME, an estimate when one came (decoder).
@@ -159,6 +165,16 @@ class Session:
         if ts1 is not None:
             self.link.mav.timesync_send(0, ts1)
 
+    def heartbeat(self) -> None:
+        """Our HEARTBEAT, when one is due (real time only: :data:`HEARTBEAT_PERIOD_S`)."""
+        if self.lockstep:
+            return
+        now, ms = time.monotonic(), self.decoder.att_ms  # (ms -1 before any state: the wall decides)
+        if now >= self._heartbeat_due[0] or ms >= self._heartbeat_due[1]:
+            self._heartbeat_due = (now + HEARTBEAT_PERIOD_S, ms + int(HEARTBEAT_PERIOD_S * 1000))
+            self.link.mav.heartbeat_send(M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0,
+                                         M.MAV_STATE_ACTIVE)
+
     def pump(self, timeout_s: float) -> bool:
         """Take everything that has arrived (so the state is the newest, not a queued one), then wait up to
         timeout_s for a fresh state; True if a fresh state is ready. In lockstep the vehicle sends one state per
@@ -166,6 +182,7 @@ class Session:
         deadline = time.monotonic() + timeout_s
         wait = timeout_s  # (what has arrived is taken at once: the wait ends on the first datagram)
         drain = not self.lockstep
+        self.heartbeat()
         while True:
             for msg in self.link.receive(wait, drain):
                 self.on_message(msg)

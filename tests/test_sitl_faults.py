@@ -11,10 +11,15 @@ docs/results/sitl.md "Faults".
 * SITL killed (SIGKILL) mid-flight, and a new SITL started at once on the same port (a reboot under a running
   service): the service ends ``lost`` (exit code 2) quickly, with the reason in its summary and log, and never
   flies the new vehicle (it is heard from a new address and ignored; it stays disarmed).
-* Service killed (SIGKILL) mid-flight: ArduCopter's GUIDED_NOGPS holds the last setpoint for GUID_TIMEOUT, then
-  levels and holds its altitude in GUIDED_NOGPS, with no position hold and no mode change; then the service is
-  started again against that flying vehicle: it refuses, says why, and the vehicle flies on untouched; the test's
-  LAND brings it down, and its ground contact speed is the truth's.
+* Service killed (SIGKILL) mid-flight: ArduCopter flies the last setpoint for GUID_TIMEOUT (the service lowers it
+  from 3 s to 0.5 s: at 3 s the last take-off setpoint flew the SITL into the ground), then levels and holds its
+  altitude in GUIDED_NOGPS, with no position hold and no mode change; then the service is started again against
+  that flying vehicle: it refuses, says why, and the vehicle flies on untouched; the test's LAND brings it down,
+  and its ground contact speed is the truth's.
+* Service killed with ArduCopter's GCS failsafe on (FS_GCS_ENABLE = 5): the service's own HEARTBEATs stop, and the
+  vehicle LANDs by itself FS_GCS_TIMEOUT later and disarms.
+
+Three SITL boots and four service runs: ~85 s at x5 on a quiet machine.
 """
 
 from __future__ import annotations
@@ -35,6 +40,9 @@ pytestmark = pytest.mark.skipif(bool(FOUND.why), reason=FOUND.why or "ArduCopter
 
 SPEEDUP = sitl.speedup(5.0)
 CONFIG = "configs/airframes/ardupilot_quad_autopilot.toml"
+# the controller the service flies (the faults are the service's, not the controller's: docs/results/sitl.md
+# "Faults" has both of ours, flown with this set to px4-pos too)
+CONTROLLER = os.environ.get("SITL_FAULTS_CONTROLLER", "ssnn-appc")
 READY_TIMEOUT_S = 120.0  # wall: boot to "EKF3 IMU0 is using GPS", ~42 s of its time
 SERVICE_TIMEOUT_S = 180.0  # wall, a service run (a cold kernel cache compiles the controller first)
 GUIDED_NOGPS, LAND = 20, 9  # ArduCopter custom modes
@@ -146,13 +154,14 @@ def start_vehicle(params: dict | None = None):
         obs.close()
         v.stop()
         raise
-    print(f"\nArduCopter SITL x{SPEEDUP:g} (instance {v.instance}): ready after {ready.ready_s:.1f} s wall")
+    print(f"\nArduCopter SITL x{SPEEDUP:g} (instance {v.instance}): ready after {ready.ready_s:.1f} s wall; the "
+          f"service flies {CONTROLLER}")
     return v, obs
 
 
 def service(v: sitl.Sitl, run, name: str) -> Proc:
     run.mkdir(parents=True, exist_ok=True)
-    args = ["--udp", v.port, "--config", CONFIG, "--controller", "ssnn-appc", "--output", "attitude",
+    args = ["--udp", v.port, "--config", CONFIG, "--controller", CONTROLLER, "--output", "attitude",
             "--mission", "hover", "--no-zenoh", "--out", run / f"{name}-out"]
     return Proc("offboard", args, run, name, timeout_s=SERVICE_TIMEOUT_S)
 
@@ -217,7 +226,7 @@ def test_sitl_killed_and_restarted_under_the_service(tmp_path):
 
 
 def test_service_killed_then_restarted_over_a_flying_vehicle(tmp_path):
-    """The service is killed by its PID mid-flight: ArduCopter holds its last setpoint for GUID_TIMEOUT, then
+    """The service is killed by its PID mid-flight: ArduCopter flies its last setpoint for GUID_TIMEOUT, then
     levels and holds altitude in GUIDED_NOGPS (no mode change, no landing, no position hold). The service started
     again against that vehicle refuses it (exit code 2, a message saying why) and leaves it flying; the test's
     LAND brings it down and the truth gives the ground contact speed."""

@@ -204,18 +204,23 @@ def test_sitl_killed_and_restarted_under_the_service(tmp_path):
             t_kill = time.monotonic()
             boot_kill = obs.last()[0][1]
             new = sitl.arducopter(FOUND, SPEEDUP, port=v.port).start()  # a reboot: the same port, a new process
+            obs.wait(lambda: p.proc.poll() is not None or "error: vehicle" in p.stderr, 60.0, "the service's verdict")
+            t_said = time.monotonic()
             rc = p.wait(60.0)
             t_end = time.monotonic()
         err = p.stderr
         summary = _summary(tmp_path / "service-out")
-        print(f"SITL killed at its t={boot_kill:.2f} s: the service ended rc {rc} after {t_end - t_kill:.2f} s wall "
-              f"({SPEEDUP * (t_end - t_kill):.1f} s of the vehicle's clock had it lived); outcome "
+        print(f"SITL killed at its t={boot_kill:.2f} s: the service said lost after {t_said - t_kill:.2f} s wall "
+              f"({SPEEDUP * (t_said - t_kill):.1f} s of the vehicle's clock had it lived), ended rc {rc} after "
+              f"{t_end - t_kill:.2f} s; outcome "
               f"{summary.get('outcome')}; reason {summary.get('stop_reason')!r}; lost_at_s {summary.get('lost_at_s')}")
         print("its last words:\n" + "\n".join(err.strip().splitlines()[-6:]))
         assert rc == 2, err[-3000:]
         assert summary["outcome"] == "lost"
         assert "lost" in summary["stop_reason"] and "lost" in err
-        assert t_end - t_kill < 5.0
+        # its watchdog's state_timeout_s (1 s of wall time) and the test's 20 ms look at its log, with a margin for
+        # a loaded machine; then the hand-back attempts on a dead link and the run folder
+        assert t_said - t_kill < 1.0 + 2.0
         assert new.alive()
         _assert_never_armed(new)
     finally:

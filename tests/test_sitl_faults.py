@@ -265,8 +265,7 @@ def test_service_killed_then_restarted_over_a_flying_vehicle(tmp_path):
         assert min(r[4] for r in rows2) > 1.0
         landed = land_and_measure(obs)
         print(f"LAND from {landed['from_height_m']:.2f} m: on the ground after {landed['land_s']:.1f} s, contact "
-              f"speed {landed['contact_speed_m_s']:.2f} m/s (truth); SITL: "
-              f"{[line for line in v.log_tail(40).splitlines() if 'Hit ground' in line][-1:]}")
+              f"speed {landed['contact_speed_m_s']:.2f} m/s (truth); it said {[t for w, t in obs.texts if w >= t_kill]}")
         assert landed["contact_speed_m_s"] < 1.0
     finally:
         obs.close()

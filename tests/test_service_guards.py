@@ -446,3 +446,51 @@ def test_the_attitude_bound_shortcut_gives_the_exact_verdict():
         if k % 4 == 0 and step < 0.1:
             assert got, "a small rotation across the yaw wrap is accepted"
     assert verdicts == {True, False}
+
+
+def test_a_vehicle_armed_when_found_is_refused_not_taken_over():
+    """Started over a flying vehicle (one a killed service left in GUIDED_NOGPS), the preflight was granted the mode
+    and the arm and spooled it at thrust 0.05 into the ground at 6.2 m/s (ArduCopter SITL, docs/results/sitl.md
+    "Faults"): an armed vehicle is refused before any command, with what to do; a disarmed one goes on."""
+    from offboard.service.dialects import ArduPilotDialect, PX4Dialect
+    from offboard.service.link import LinkError
+
+    guided_nogps = 20
+    info = VehicleInfo(1, 1, "ardupilot", 2)
+    info.update(hb(guided_nogps), confirmed=True)
+    with pytest.raises(LinkError, match=r"already armed \(mode GUIDED_NOGPS\).*no one sending it setpoints"):
+        ArduPilotDialect().refuse_armed(info)
+    info.update(hb(OFFBOARD), confirmed=True)
+    with pytest.raises(LinkError, match="already armed"):
+        PX4Dialect().refuse_armed(info)
+    info.update(hb(guided_nogps, base_mode=1), confirmed=True)
+    assert ArduPilotDialect().refuse_armed(info) is None
+
+
+def test_the_service_heartbeat_is_due_each_second_of_the_wall_or_the_vehicle_clock(cfg, monkeypatch):
+    """ArduCopter's GCS failsafe sees a killed service only by its HEARTBEATs stopping; a SITL at x5 times them out
+    on its own clock, so one goes every second of either clock, whichever comes first (none in lockstep)."""
+    from offboard.service import session as session_mod
+
+    info = VehicleInfo(1, 1, "ardupilot", 2)
+    s = _session(cfg, info)
+    sent = []
+    s.link = SimpleNamespace(target=info, mav=SimpleNamespace(heartbeat_send=lambda *a: sent.append(a)))
+    s.heartbeat()
+    assert sent == [], "lockstep sends none"
+    s.lockstep = False
+    wall = [10.0]
+    monkeypatch.setattr(session_mod.time, "monotonic", lambda: wall[0])
+    s.heartbeat()  # no state yet: the wall decides
+    s.decoder.att_ms = 50_000
+    s.heartbeat()  # the first state: the vehicle's clock is due at once
+    s.decoder.att_ms = 50_900
+    wall[0] = 10.5
+    s.heartbeat()  # neither clock has run a second
+    s.decoder.att_ms = 51_000  # a second of the vehicle's (0.2 s of the wall at x5)
+    s.heartbeat()
+    wall[0] = 11.6  # a second of the wall, the vehicle's clock stopped (a reboot sets it back)
+    s.decoder.att_ms = 100
+    s.heartbeat()
+    assert len(sent) == 4
+    assert sent[0][:2] == (session_mod.M.MAV_TYPE_ONBOARD_CONTROLLER, session_mod.M.MAV_AUTOPILOT_INVALID)

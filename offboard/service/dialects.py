@@ -100,7 +100,7 @@ class AutopilotDialect:
                   "timeout fallback (ArduCopter: level, holding its altitude, no position hold)."
                   if self.in_offboard(info.custom_mode) else "")
         raise LinkError(f"vehicle {info.sysid} is already armed (mode {mode}), perhaps in the air: this service "
-                        "takes off from the ground and will not take over an armed vehicle; nothing was sent to it."
+                        "takes off from the ground and will not take over an armed vehicle; it was sent no command and no setpoint."
                         + orphan + " Land it (LAND) from a ground station, or wait for its disarm, then start the "
                         "service again")
 

@@ -174,8 +174,7 @@ def fly_until_airborne(p: Proc, obs: Observer, min_height_m: float = 1.5) -> Non
 
 
 def land_and_measure(obs: Observer, timeout_s: float = 120.0) -> dict:
-    """The observer's LAND; wait for the disarm; the truth at ground contact: the down speed (m/s) in the last
-    0.3 s of vehicle time before the height first came within 0.05 m of the ground."""
+    """The observer's LAND; wait for the disarm; the truth at ground contact (:func:`contact`)."""
     t0 = time.monotonic()
     for _ in range(5):
         obs.set_mode(LAND)
@@ -186,9 +185,15 @@ def land_and_measure(obs: Observer, timeout_s: float = 120.0) -> dict:
             continue
     obs.wait(lambda: not armed(obs), timeout_s, "the disarm after LAND")
     rows, _ = obs.since(t0)
-    touch = next((r for r in rows if r[4] < 0.05), rows[-1])
-    speed = max(r[5] for r in rows if touch[1] - 0.3 <= r[1] <= touch[1])
+    touch, speed = contact(rows)
     return {"contact_speed_m_s": speed, "land_s": touch[1] - rows[0][1], "from_height_m": rows[0][4]}
+
+
+def contact(rows) -> tuple:
+    """The truth's ground contact in the observer's ``rows``: the first row within 0.05 m of the ground, and the
+    largest down speed (m/s) in the 0.3 s of vehicle time before it."""
+    touch = next((r for r in rows if r[4] < 0.05), rows[-1])
+    return touch, max(r[5] for r in rows if touch[1] - 0.3 <= r[1] <= touch[1])
 
 
 def test_sitl_killed_and_restarted_under_the_service(tmp_path):
@@ -244,7 +249,7 @@ def test_service_killed_then_restarted_over_a_flying_vehicle(tmp_path):
             row0 = obs.last()[0]
         watch_s = (GUID_TIMEOUT_S + 7.0) / SPEEDUP
         obs.wait(lambda: obs.last()[0][1] >= row0[1] + GUID_TIMEOUT_S + 7.0, 10.0 + 3.0 * watch_s,
-                 "10 s of the vehicle's time after the kill")
+                 "GUID_TIMEOUT and 7 s more of the vehicle's time after the kill")
         rows, beats = obs.since(t_kill)
         _dump(rows, tmp_path / "after-kill.csv")
         drift = max(math.hypot(r[2] - row0[2], r[3] - row0[3]) for r in rows)
@@ -291,8 +296,7 @@ def test_service_killed_with_the_gcs_failsafe_on(tmp_path):
         obs.wait(lambda: not armed(obs), 120.0, "the disarm after the failsafe's LAND")
         rows, _ = obs.since(t_kill)
         _dump(rows, tmp_path / "after-kill.csv")
-        touch = next(r for r in rows if r[0] > t_land and r[4] < 0.05)
-        speed = max(r[5] for r in rows if touch[1] - 0.3 <= r[1] <= touch[1])
+        touch, speed = contact([r for r in rows if r[0] > t_land])
         texts = [t for w, t in obs.texts if w >= t_kill]
         print(f"service killed at t={row0[1]:.2f} s, {row0[4]:.2f} m up: LAND after {at[1] - row0[1]:.1f} s of its time "
               f"at {at[4]:.2f} m; on the ground {touch[1] - row0[1]:.1f} s after the kill, contact speed {speed:.2f} m/s "

@@ -26,7 +26,7 @@ from ..jit import compiled_entry
 from . import plant_kernel
 from .dynamics import (TORQUE_INPUTS, U_F, U_OMEGA_BAR, U_TAU, W_INPUT, plant_constants, plant_derivative, rk4_step,
                        rotor_speed_residual)
-from .rotors import effectiveness, rotor_step
+from .rotors import effectiveness, rotor_constants, rotor_step
 from .scenario import Disturbance, NoDisturbance
 
 _empty = np.empty  # (a global: the fused step allocates the new state every step)
@@ -116,36 +116,35 @@ class QuadrotorPlant:
         self.x = x0.copy()
         self._x_made = None  # the state array step3 made last (anything else is checked before its kernel reads it)
         self.steps = 0
-        self._applied = np.zeros(4)  # the inputs that acted over the last step: [tau_f (N), tau (3, N m)]
-        self._d = np.zeros((3, 6))  # the disturbance at the last step's RK4 stage times t0, t0 + dt/2, t0 + dt
-        self._given = np.zeros((3, 6))  # (a disturbance the kernel cannot compute: its three vectors, from Python)
-        self._dist = np.zeros(4)  # (the paper's (65): start_s, jump_s, scale, jump_scale)
-        self._dist_spec: tuple | None = None
         tau = params.motor_time_constant_s
         self._lag_keep = math.exp(-self.dt_s / tau) if tau > 0 else 0.0  # share of the old actuator state kept
-        self._actuator = np.zeros(4)  # lagged [tau_f, tau (3)], once _lag_started (at the first input)
+        # the fused kernel's arrays, as views of its one step buffer (plant_kernel.S_*)
+        self.step_buffer = b = plant_kernel.step_buffer(plant_constants(params, self.dt_s, self._lag_keep),
+                                                        params.mixer_inverse, ground)
+        self._applied = b[plant_kernel.S_APPLIED]  # the inputs that acted over the last step: [tau_f (N), tau (3, N m)]
+        self._d = b[plant_kernel.S_D].reshape(3, 6)  # the disturbance at the last step's RK4 stage times t0, +dt/2, +dt
+        self._given = b[plant_kernel.S_GIVEN].reshape(3, 6)  # (a disturbance the kernel cannot compute, from Python)
+        self._dist = b[plant_kernel.S_DIST]  # (the paper's (65): start_s, jump_s, scale, jump_scale)
+        self._dist_spec: tuple | None = None
+        self._dist_mode = plant_kernel.DIST_NONE
+        self._actuator = b[plant_kernel.S_ACTUATOR]  # lagged [tau_f, tau (3)], once _lag_started (at the first input)
         self._lag_started = False
+        self._consts = b[plant_kernel.S_CONSTS]  # the kernels' numbers (.dynamics)
+        self._work = b[plant_kernel.S_WORK].reshape(6, 12)  # the kernels' scratch (.dynamics.rk4_step's rows)
         self.rotor_command = np.zeros(4)  # the rotors' lagged commands u (rotor_layout "x" / "plus")
         self._rotor_started = False
         self._rotor_out = np.zeros(4)
+        self._rotor = rotor_constants(params, self._lag_keep) if params.rotor_B is not None else None
         # the box (4): the whole step in one kernel (plant_kernel.py); the rotors take the general path
         self.fused = params.rotor_B is None
         self._dist_given = plant_kernel.DIST_GIVEN
-        self._consts = plant_constants(params, self.dt_s, self._lag_keep)  # the kernels' numbers (.dynamics)
-        self._work = np.empty((6, 12))  # the kernels' scratch (.dynamics.rk4_step's rows)
         self._stages = np.empty((3, 6))  # the general step's disturbance at the RK4 stage times
         self._kernel = plant_kernel.fused_step
         if self.fused:
             # its compiled entry (offboard.jit.compiled_entry), typed on scratch copies of this plant's arrays: the
             # step passes only arrays the plant made itself (float64, C order), the new state too
-            scratch = [a.copy() for a in (self.x, self._dist, self._given, self._actuator, self._consts,
-                                          np.asarray(params.mixer_inverse, float), self._applied, self._d,
-                                          self._work, self.x)]
-            x, dist, given, actuator, consts, mixer_inverse, applied, d, work, out = scratch
-            self._mixer_inverse = mixer_inverse.copy()
-            self._kernel = compiled_entry(plant_kernel.fused_step, x, 0.0, 0.0, 0.0, 0.0, 0.0, plant_kernel.DIST_NONE,
-                                          dist, given, actuator, False, bool(ground), consts, mixer_inverse, applied,
-                                          d, work, out)
+            self._kernel = compiled_entry(plant_kernel.fused_step, self.x.copy(), 0.0, 0.0, 0.0, 0.0, 0.0, b.copy(),
+                                          self.x.copy())
 
     @property
     def last_thrust_N(self) -> float:
@@ -205,15 +204,18 @@ class QuadrotorPlant:
             if spec != self._dist_spec:
                 self._dist_spec = spec
                 self._dist[:] = spec[1:]
+        if mode != self._dist_mode:
+            self._dist_mode = mode
+            self.step_buffer[plant_kernel.S_DIST_MODE] = mode
         x_now = self.x
         if x_now is not self._x_made:  # set from outside the step: the compiled entry reads float64, C order, 12
             x_now = self.x = _state_vector(x_now)
         x = _empty(12)  # a new array each step: callers may keep the last state
         self._x_made = x
-        self._kernel(x_now, float(thrust_N), float(tau_phi), float(tau_theta), float(tau_psi), t0, mode,
-                     self._dist, self._given, self._actuator, self._lag_started, self.ground, self._consts,
-                     self._mixer_inverse, self._applied, self._d, self._work, x)
-        self._lag_started = True
+        self._kernel(x_now, float(thrust_N), float(tau_phi), float(tau_theta), float(tau_psi), t0, self.step_buffer, x)
+        if not self._lag_started:
+            self._lag_started = True
+            self.step_buffer[plant_kernel.S_LAG_STARTED] = 1.0
         self.x = x
         self.steps += 1
         return x
@@ -258,6 +260,7 @@ class QuadrotorPlant:
         a = self._actuator
         if not self._lag_started:
             self._lag_started = True
+            self.step_buffer[plant_kernel.S_LAG_STARTED] = 1.0  # (the fused kernel's copy of the flag)
             a[0] = f
             a[1:] = tq
         else:
@@ -269,8 +272,7 @@ class QuadrotorPlant:
     def _through_rotors(self, f: float, tq: np.ndarray) -> tuple[float, np.ndarray]:
         """The demand allocated to the rotors, saturated, lagged and through the thrust curve (rotors.py)."""
         p, out = self.params, self._rotor_out
-        rotor_step(f, tq, p.rotor_B, p.rotor_B_inv, p.rotor_thrust_max_N, p.rotor_thrust_curve,
-                   p.thrust_model_factor, self._lag_keep, self.rotor_command, self._rotor_started, out)
+        rotor_step(f, tq, self._rotor, self.rotor_command, self._rotor_started, out)
         self._rotor_started = True
         return float(out[0]), out[1:].copy()
 

@@ -10,6 +10,11 @@ step. numba's ``math.sin`` / ``math.cos`` call the same libm as CPython's (no SV
 Disturbance modes (``DIST_*``): none; the paper's (65) on a scenario clock, computed in the kernel from
 (start_s, jump_s, scale, jump_scale); or three vectors computed by the caller (any other disturbance).
 The rotor airframes (``rotors.py``) keep the general path of the plant.
+
+Everything of the plant's own that the kernel reads or writes, but the states, is one float64 array, the **step
+buffer** (:func:`step_buffer`), read by the named slices ``S_*`` (one array for a Python caller to pass, not nine:
+each array argument costs its unboxing at every step). Its flags (the disturbance mode, whether the lag has started,
+the ground) are floats, exact for 0, 1 and 2.
 """
 
 from __future__ import annotations
@@ -22,11 +27,35 @@ from ..jit import njit
 from .dynamics import (C_DT, C_G, C_LAG_KEEP, C_MASS, C_THRUST_MAX, C_TORQUE_MAX, TORQUE_INPUTS, U_F, U_OMEGA_BAR,
                        U_TAU, W_INPUT, rk4_step, rotor_speed_residual)
 
-__all__ = ["DIST_NONE", "DIST_PAPER", "DIST_GIVEN", "fused_step", "paper_disturbance_into"]
+__all__ = ["DIST_NONE", "DIST_PAPER", "DIST_GIVEN", "S_DIST_MODE", "S_LAG_STARTED", "S_GROUND", "S_DIST", "S_GIVEN",
+           "S_ACTUATOR", "S_CONSTS", "S_MIXER_INVERSE", "S_APPLIED", "S_D", "S_WORK", "N_STEP_BUFFER", "step_buffer",
+           "fused_step", "paper_disturbance_into"]
 
 DIST_NONE = 0  # d = 0
 DIST_PAPER = 1  # (65) of (t - start_s), scaled as PaperDisturbance does
 DIST_GIVEN = 2  # the caller's three vectors (d0, dm, d1)
+
+# the layout of the step buffer (see :func:`step_buffer`): three flags, then the arrays (2-D ones row-major)
+S_DIST_MODE, S_LAG_STARTED, S_GROUND = 0, 1, 2
+S_DIST = slice(3, 7)  # the paper's (65): start_s, jump_s, scale, jump_scale
+S_GIVEN = slice(7, 25)  # 3 x 6: the caller's disturbance at the RK4 stage times (DIST_GIVEN)
+S_ACTUATOR = slice(25, 29)  # the lag's state: [tau_f (N), tau (3, N m)]
+S_CONSTS = slice(29, 47)  # the plant constants (.dynamics.plant_constants)
+S_MIXER_INVERSE = slice(47, 63)  # 4 x 4: (2) inverted
+S_APPLIED = slice(63, 67)  # the inputs that acted over the last step: [tau_f (N), tau (3, N m)]
+S_D = slice(67, 85)  # 3 x 6: the disturbance at the last step's RK4 stage times
+S_WORK = slice(85, 157)  # 6 x 12: .dynamics.rk4_step's scratch
+N_STEP_BUFFER = 157
+
+
+def step_buffer(consts: np.ndarray, mixer_inverse: np.ndarray, ground: bool) -> np.ndarray:
+    """A new step buffer (layout ``S_*``): the plant constants ``consts``, ``mixer_inverse`` (4 x 4) and the ground
+    flag written, the disturbance mode DIST_NONE, the lag not started and every other part zero."""
+    b = np.zeros(N_STEP_BUFFER)
+    b[S_CONSTS] = consts
+    b[S_MIXER_INVERSE] = np.asarray(mixer_inverse, float).reshape(16)
+    b[S_GROUND] = 1.0 if ground else 0.0
+    return b
 
 
 @njit
@@ -72,16 +101,20 @@ def _disturbances(mode: int, t0: float, dt: float, dist: np.ndarray, given: np.n
 
 
 @njit
-def fused_step(x: np.ndarray, thrust_N: float, tau0: float, tau1: float, tau2: float, t0: float, dist_mode: int,
-               dist: np.ndarray, given: np.ndarray, actuator: np.ndarray, lag_started: bool, ground: bool,
-               consts: np.ndarray, mixer_inverse: np.ndarray, applied: np.ndarray, d: np.ndarray, work: np.ndarray,
+def fused_step(x: np.ndarray, thrust_N: float, tau0: float, tau1: float, tau2: float, t0: float, plant: np.ndarray,
                out: np.ndarray) -> None:
     """One plant step of (1)-(4) (see the module docstring) at plant time ``t0`` (s); writes the new state into
-    ``out`` (12, not ``x``). The plant's numbers are ``consts`` (:func:`.dynamics.plant_constants`). Writes the
-    inputs that acted into ``applied`` = [tau_f (N), tau (3, N m)], the stage disturbances into ``d`` (3 x 6), and advances the
-    lag state ``actuator`` (4) when the lag's kept share > 0 (``lag_started`` False: it starts at this input).
-    ``work`` (6 x 12) is :func:`.dynamics.rk4_step`'s scratch: the RK4 stages, the stage state and the inputs.
-    (Nothing is allocated or returned: a returned array costs its boxing, about a microsecond a step.)"""
+    ``out`` (12, not ``x``). ``plant`` is the step buffer (layout ``S_*``): the plant's numbers are its constants
+    (:func:`.dynamics.plant_constants`), the disturbance mode is ``plant[S_DIST_MODE]``. Writes the inputs that acted
+    into its ``S_APPLIED`` = [tau_f (N), tau (3, N m)], the stage disturbances into ``S_D`` (3 x 6), and advances the
+    lag state ``S_ACTUATOR`` (4) when the lag's kept share > 0 (``plant[S_LAG_STARTED]`` 0: it starts at this
+    input; the caller sets the flag). ``S_WORK`` (6 x 12) is :func:`.dynamics.rk4_step`'s scratch: the RK4 stages,
+    the stage state and the inputs. (Nothing is allocated or returned: a returned array costs its boxing, about a
+    microsecond a step.)"""
+    dist_mode, lag_started, ground = int(plant[S_DIST_MODE]), plant[S_LAG_STARTED] != 0.0, plant[S_GROUND] != 0.0
+    dist, given, actuator = plant[S_DIST], plant[S_GIVEN].reshape((3, 6)), plant[S_ACTUATOR]
+    consts, mixer_inverse, applied = plant[S_CONSTS], plant[S_MIXER_INVERSE].reshape((4, 4)), plant[S_APPLIED]
+    d, work = plant[S_D].reshape((3, 6)), plant[S_WORK].reshape((6, 12))
     mass, g, thrust_max = consts[C_MASS], consts[C_G], consts[C_THRUST_MAX]
     lag_keep, dt = consts[C_LAG_KEEP], consts[C_DT]
     torque_max = consts[C_TORQUE_MAX]

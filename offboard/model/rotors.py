@@ -20,6 +20,9 @@ shrinks near full thrust and near idle (docs/airframes.md section 0). One step o
 6. The achieved thrust and torques: the effectiveness matrix times T_i.
 
 With the curve the mixer assumes, no lag and no rotor saturated, the output is the demand (to rounding).
+
+The rotors' numbers travel as one float64 array, the **rotor constants** (:func:`rotor_constants`), read by the
+named indices and slices ``RC_*`` (one argument to unbox, not six).
 """
 
 from __future__ import annotations
@@ -30,7 +33,25 @@ import numpy as np
 
 from ..jit import njit
 
-__all__ = ["effectiveness", "rotor_step", "thrust_command", "normalised_torque_authority"]
+__all__ = ["effectiveness", "rotor_step", "thrust_command", "normalised_torque_authority", "rotor_constants",
+           "RC_THRUST_MAX", "RC_MODEL_FACTOR", "RC_KEEP", "RC_CURVE", "RC_B", "RC_B_INV", "N_ROTOR_CONSTANTS"]
+
+# the layout of the rotor constants (see :func:`rotor_constants`; the 4 x 4 matrices row-major)
+RC_THRUST_MAX, RC_MODEL_FACTOR, RC_KEEP = 0, 1, 2
+RC_CURVE, RC_B, RC_B_INV = slice(3, 6), slice(6, 22), slice(22, 38)
+N_ROTOR_CONSTANTS = 38
+
+
+def rotor_constants(params, keep: float) -> np.ndarray:
+    """The rotors' numbers (a :class:`~.plant.PlantParams` with rotors) in one array: T_max per rotor (N), the
+    thrust model factor f, the lag's kept share over one step ``keep`` = exp(-dt / tau) (0 = no lag), the thrust
+    curve [c0, c1, c2], B (4 x 4, :func:`effectiveness`) and its inverse."""
+    c = np.empty(N_ROTOR_CONSTANTS)
+    c[RC_THRUST_MAX], c[RC_MODEL_FACTOR], c[RC_KEEP] = params.rotor_thrust_max_N, params.thrust_model_factor, keep
+    c[RC_CURVE] = params.rotor_thrust_curve
+    c[RC_B] = np.asarray(params.rotor_B, float).reshape(16)
+    c[RC_B_INV] = np.asarray(params.rotor_B_inv, float).reshape(16)
+    return c
 
 
 def effectiveness(layout: str, lever_m: float, yaw_moment_N_m_per_N: float) -> np.ndarray:
@@ -78,11 +99,13 @@ def thrust_command(s: float, f: float) -> float:
 
 
 @njit
-def rotor_step(f_dem: float, tau_dem: np.ndarray, B: np.ndarray, B_inv: np.ndarray, rotor_max_N: float,
-               curve: np.ndarray, model_factor: float, keep: float, u: np.ndarray, started: bool,
+def rotor_step(f_dem: float, tau_dem: np.ndarray, rotor: np.ndarray, u: np.ndarray, started: bool,
                out: np.ndarray) -> None:
-    """One step of the module docstring. ``u`` (4) is the lagged command, updated in place (``started`` False: it
-    starts at this step's command); ``keep`` = exp(-dt / tau) (0 = no lag). ``out`` = achieved [tau_f, tau (3)]."""
+    """One step of the module docstring for the demand ``f_dem`` (N), ``tau_dem`` (3, N m); ``rotor`` the rotor
+    constants (:func:`rotor_constants`). ``u`` (4) is the lagged command, updated in place (``started`` False: it
+    starts at this step's command). ``out`` = achieved [tau_f, tau (3)]."""
+    rotor_max_N, model_factor, keep = rotor[RC_THRUST_MAX], rotor[RC_MODEL_FACTOR], rotor[RC_KEEP]
+    curve, B, B_inv = rotor[RC_CURVE], rotor[RC_B].reshape((4, 4)), rotor[RC_B_INV].reshape((4, 4))
     s = np.empty(4)
     d = np.empty(4)
     y = np.empty(4)

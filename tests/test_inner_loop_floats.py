@@ -90,7 +90,7 @@ def test_compiled_laws_are_the_python_laws_bit_for_bit():
         if k % 997 == 0:
             sp[k % 3] = math.nan
         landed = k % 53 == 0
-        args = (*e, *sp)
+        args = (tuple(float(v) for v in e), tuple(float(v) for v in sp))
         got = inner_loop.rate_loop_kernel(*args, compiled_integral, c._rate_consts, 0.001, landed)
         want = inner_loop.rate_loop_kernel.py_func(*args, python_integral, c._rate_consts, 0.001, landed)
         assert _same(got, want), k

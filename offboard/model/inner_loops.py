@@ -172,7 +172,7 @@ class AttitudeRateController:
         # floats or one of the two float64 arrays above (the integrators are only ever written in place)
         self._attitude_law = compiled_entry(attitude_rates_kernel, (1.0, 0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), 0.0,
                                             self._attitude_consts)
-        self._rate_law = compiled_entry(rate_loop_kernel, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, np.zeros(3),
+        self._rate_law = compiled_entry(rate_loop_kernel, (0.0, 0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), np.zeros(3),
                                         self._rate_consts, 0.001, False)
 
     def reset(self) -> None:
@@ -196,8 +196,8 @@ class AttitudeRateController:
         rate integrators (:attr:`integral`) advance by ``dt_s``. The law is :func:`rate_loop_kernel`; the clipped
         rate setpoint is kept as :attr:`last_rate_sp_frd`."""
         t0, t1, t2, s0, s1, s2 = self._rate_law(
-            float(euler_rad[0]), float(euler_rad[1]), float(euler_rate_rad_s[0]), float(euler_rate_rad_s[1]),
-            float(euler_rate_rad_s[2]), float(rate_sp_frd[0]), float(rate_sp_frd[1]), float(rate_sp_frd[2]),
+            (float(euler_rad[0]), float(euler_rad[1]), float(euler_rate_rad_s[0]), float(euler_rate_rad_s[1]),
+             float(euler_rate_rad_s[2])), (float(rate_sp_frd[0]), float(rate_sp_frd[1]), float(rate_sp_frd[2])),
             self.integral, self._rate_consts, float(dt_s), bool(landed))
         self.last_rate_sp_frd = (s0, s1, s2)
         return t0, t1, t2
@@ -209,8 +209,9 @@ class AttitudeRateController:
         if not self._own_rate_loop:
             return self.rates_to_torque(x[6:9], x[9:12], rate_sp_frd, dt_s, landed)
         t0, t1, t2, s0, s1, s2 = self._rate_law(
-            float(x[6]), float(x[7]), float(x[9]), float(x[10]), float(x[11]), float(rate_sp_frd[0]),
-            float(rate_sp_frd[1]), float(rate_sp_frd[2]), self.integral, self._rate_consts, float(dt_s), bool(landed))
+            (float(x[6]), float(x[7]), float(x[9]), float(x[10]), float(x[11])),
+            (float(rate_sp_frd[0]), float(rate_sp_frd[1]), float(rate_sp_frd[2])), self.integral, self._rate_consts,
+            float(dt_s), bool(landed))
         self.last_rate_sp_frd = (s0, s1, s2)
         return t0, t1, t2
 
@@ -279,15 +280,17 @@ def attitude_rates_kernel(q, q_sp, yaw_rate_ff_frd, c):
 
 
 @njit
-def rate_loop_kernel(phi, theta, dphi, dtheta, dpsi, sp0, sp1, sp2, integral, c, dt_s, landed):
+def rate_loop_kernel(euler_state, rate_sp, integral, c, dt_s, landed):
     """Rate loop (PX4 mc_rate_control as a PI on the FRD rate error, K = the rate bandwidth) and the model-based
     inverse tau = J W^-1(Theta) alpha_body: the paper's torque channels act on the Euler accelerations (eq. 1).
-    (phi, theta) rad and their rates with dpsi (rad/s) are the plant state; sp* the FRD rate setpoint (rad/s);
-    ``integral`` (rad/s^2, FRD) is advanced in place, with anti-windup on the saturated axes and reset while landed;
-    ``c`` from :func:`_rate_consts`. Returns (tau (3, N m, saturated), the clipped rate setpoint (3))."""
-    sp0 = _clip(sp0, -c[R_RATE_MAX], c[R_RATE_MAX])
-    sp1 = _clip(sp1, -c[R_RATE_MAX + 1], c[R_RATE_MAX + 1])
-    sp2 = _clip(sp2, -c[R_RATE_MAX + 2], c[R_RATE_MAX + 2])
+    ``euler_state`` = (phi, theta (rad), dphi, dtheta, dpsi (rad/s)), of the plant state; ``rate_sp`` the FRD rate
+    setpoint (3, rad/s): tuples of floats. ``integral`` (rad/s^2, FRD) is advanced in place, with anti-windup on the
+    saturated axes and reset while landed; ``c`` from :func:`_rate_consts`. Returns (tau (3, N m, saturated), the
+    clipped rate setpoint (3))."""
+    phi, theta, dphi, dtheta, dpsi = euler_state
+    sp0 = _clip(rate_sp[0], -c[R_RATE_MAX], c[R_RATE_MAX])
+    sp1 = _clip(rate_sp[1], -c[R_RATE_MAX + 1], c[R_RATE_MAX + 1])
+    sp2 = _clip(rate_sp[2], -c[R_RATE_MAX + 2], c[R_RATE_MAX + 2])
     # the ZYX kinematics W dTheta/dt, FLU -> FRD (frames.paper_rates_to_frd_body_rates)
     sphi, cphi, sth, cth = math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta)
     r0 = dphi - dpsi * sth

@@ -27,24 +27,43 @@ import math
 import numpy as np
 
 from ..jit import njit
-from .dynamics import (ATTITUDE_INPUTS, C_THRUST_MAX, C_TORQUE_MAX, TORQUE_INPUTS, U_ATT, U_F, U_OMEGA_BAR, U_TAU,
-                       W_INPUT, plant_constants, rk4_step, rotor_speed_residual)
+from .dynamics import (ATTITUDE_INPUTS, C_DT, C_THRUST_MAX, C_TORQUE_MAX, N_CONSTANTS, TORQUE_INPUTS, U_ATT, U_F,
+                       U_OMEGA_BAR, U_TAU, W_INPUT, plant_constants, rk4_step, rotor_speed_residual)
 from .plant import PlantParams
 
-__all__ = ["TORQUE_INPUTS", "ATTITUDE_INPUTS", "INPUT_WIDTH", "predict_state", "StatePredictorKernel"]
+__all__ = ["TORQUE_INPUTS", "ATTITUDE_INPUTS", "INPUT_WIDTH", "M_KIND", "M_CONSTS", "M_MIXER_INVERSE",
+           "N_MODEL", "predictor_model", "predict_state", "StatePredictorKernel"]
 
 INPUT_WIDTH = 7  # one input row: [tau_f (N), tau_phi, tau_theta, tau_psi (N m), phi_d, theta_d, psi_d (rad)]
 MAX_SUBSTEPS = 100_000  # a bound on one call's loop (a horizon of 100 s at 1 ms: far beyond any use)
 
+# the layout of the predictor's model array (see :func:`predictor_model`; the mixer inverse row-major)
+M_KIND, M_CONSTS, M_MIXER_INVERSE = 0, slice(1, 1 + N_CONSTANTS), slice(1 + N_CONSTANTS, 17 + N_CONSTANTS)
+N_MODEL = 17 + N_CONSTANTS
+
+
+def predictor_model(params: PlantParams, kind: int, max_step_s: float) -> np.ndarray:
+    """What :func:`predict_state` predicts with, in one array (``M_*``): the input model ``kind`` (exact as a
+    float), the plant constants (:func:`.dynamics.plant_constants`, their step ``C_DT`` the longest sub-step
+    ``max_step_s``) and (2)'s mixer inverse (4 x 4)."""
+    m = np.empty(N_MODEL)
+    m[M_KIND] = kind
+    m[M_CONSTS] = plant_constants(params, max_step_s)
+    m[M_MIXER_INVERSE] = np.asarray(params.mixer_inverse, float).reshape(16)
+    return m
+
 
 @njit
-def predict_state(kind: int, x0: np.ndarray, t0: float, t1: float, times: np.ndarray, inputs: np.ndarray, n: int,
-                  d: np.ndarray, max_step: float, consts: np.ndarray, mixer_inverse: np.ndarray,
-                  out: np.ndarray) -> int:
-    """``out`` = the 12-state ``x0`` at time ``t0`` moved forward to ``t1`` under the schedule: input row ``inputs[i]``
-    acts from ``times[i]`` (increasing) until ``times[i + 1]``; before ``times[0]`` the first row acts, after
-    ``times[n - 1]`` the last. Returns the number of RK4 sub-steps taken (0: ``t1 <= t0`` or no input, ``out`` =
-    ``x0``). ``consts``: the plant constants (:func:`.dynamics.plant_constants`)."""
+def predict_state(x0: np.ndarray, span_s: tuple, times: np.ndarray, inputs: np.ndarray, n: int, d: np.ndarray,
+                  model: np.ndarray, out: np.ndarray) -> int:
+    """``out`` = the 12-state ``x0`` at time ``t0`` moved forward to ``t1`` (``span_s`` = (t0, t1), s) under the
+    schedule: input row ``inputs[i]`` acts from ``times[i]`` (increasing) until ``times[i + 1]``; before ``times[0]``
+    the first row acts, after ``times[n - 1]`` the last. Returns the number of RK4 sub-steps taken (0: ``t1 <= t0``
+    or no input, ``out`` = ``x0``). ``model``: :func:`predictor_model` (the input model, the plant constants, whose
+    ``C_DT`` is the longest sub-step, and the mixer inverse)."""
+    t0, t1 = span_s
+    kind, consts = int(model[M_KIND]), model[M_CONSTS]
+    mixer_inverse, max_step = model[M_MIXER_INVERSE].reshape((4, 4)), consts[C_DT]
     for i in range(12):
         out[i] = x0[i]
     if not t1 > t0 or n <= 0 or not max_step > 0.0:
@@ -94,10 +113,8 @@ class StatePredictorKernel:
         self.p = params
         self.kind = int(kind)
         self.max_step_s = float(max_step_s)
-        self._consts = plant_constants(params, self.max_step_s)
-        self._mixer_inverse = np.ascontiguousarray(params.mixer_inverse, dtype=float)
+        self._model = predictor_model(params, self.kind, self.max_step_s)
 
     def __call__(self, x0: np.ndarray, t0: float, t1: float, times: np.ndarray, inputs: np.ndarray, n: int,
                  d: np.ndarray, out: np.ndarray) -> int:
-        return predict_state(self.kind, x0, t0, t1, times, inputs, n, d, self.max_step_s, self._consts,
-                             self._mixer_inverse, out)
+        return predict_state(x0, (t0, t1), times, inputs, n, d, self._model, out)

@@ -35,13 +35,19 @@ __all__ = ["MeasurementNoise", "StateSchedule"]
 
 NORMALS_CHUNK = 4096  # standard normals drawn per call of the generator (the same stream as one draw per use)
 
+# the layout of the error model's one array (MeasurementNoise: std, drift, _b, _est and last are its views)
+ERR_STD, ERR_DRIFT, ERR_B = slice(0, 12), slice(12, 18), slice(18, 24)  # white sigma (12), the drift b, its factor
+ERR_EST, ERR_LAST = slice(24, 36), slice(36, 48)  # the estimate, measured - true
+N_ERR = 48
+
 
 @njit
-def _measure_kernel(est: np.ndarray, std: np.ndarray, z: np.ndarray, i: int, delayed: np.ndarray, drift: np.ndarray,
-                    a: float, b: np.ndarray, advance: bool, drifting: bool, x: np.ndarray, last: np.ndarray) -> int:
-    """:meth:`MeasurementNoise.measure`'s arithmetic in one call, in its order: est = std z + delayed; the drift
-    advanced (drift = a drift + b z) and added to p, v; last = est - x. ``z[i:]`` are the next standard normals;
-    returns the index after the ones used."""
+def _measure_kernel(err: np.ndarray, z: np.ndarray, i: int, delayed: np.ndarray, a: float, advance: bool,
+                    drifting: bool, x: np.ndarray) -> int:
+    """:meth:`MeasurementNoise.measure`'s arithmetic in one call, in its order, on the error model's array ``err``
+    (``ERR_*``): est = std z + delayed; the drift advanced (drift = a drift + b z) and added to p, v; last = est - x.
+    ``z[i:]`` are the next standard normals; returns the index after the ones used."""
+    std, drift, b, est, last = err[ERR_STD], err[ERR_DRIFT], err[ERR_B], err[ERR_EST], err[ERR_LAST]
     for k in range(12):
         est[k] = z[i + k] * std[k]
     i += 12
@@ -60,6 +66,7 @@ def _measure_kernel(est: np.ndarray, std: np.ndarray, z: np.ndarray, i: int, del
         last[k] = est[k] - x[k]
     return i
 
+
 class MeasurementNoise:
     """The estimator error model of the module docstring: delay + Gauss-Markov drift + white noise, one generator.
 
@@ -68,20 +75,23 @@ class MeasurementNoise:
     sequence of calls give the same numbers."""
 
     def __init__(self, cfg: NoiseConfig, dt_s: float = 0.001):
-        self.std = np.repeat([cfg.position_m, cfg.velocity_m_s, cfg.attitude_rad, cfg.rate_rad_s], 3).astype(float)
+        self._err = err = np.zeros(N_ERR)  # (the kernel's one array: these are views of it)
+        self.std = err[ERR_STD]
+        self.std[:] = np.repeat([cfg.position_m, cfg.velocity_m_s, cfg.attitude_rad, cfg.rate_rad_s], 3)
         self.drift_std = np.repeat([cfg.position_drift_m, cfg.velocity_drift_m_s], 3).astype(float)
         self.tau_s = float(cfg.drift_time_constant_s)
         self.rng = np.random.default_rng(cfg.seed)
-        self.drift = self.rng.standard_normal(6) * self.drift_std  # stationary start
+        self.drift = err[ERR_DRIFT]
+        self.drift[:] = self.rng.standard_normal(6) * self.drift_std  # stationary start
         self.delay_steps = int(round(cfg.delay_s / dt_s)) if cfg.delay_s > 0 else 0
         self._history = np.zeros((self.delay_steps + 1, 12))  # ring buffer of the truth of the last steps
         self._filled = 0
         self._head = 0
         self._t_prev: float | None = None
-        self.last = np.zeros(12)  # the error of the last estimate (measured - true now)
-        self._est = np.zeros(12)
+        self.last = err[ERR_LAST]  # the error of the last estimate (measured - true now)
+        self._est = err[ERR_EST]
         self._drifting = bool(np.any(self.drift_std > 0))
-        self._h, self._a, self._b = -1.0, 1.0, np.zeros(6)  # the drift's step and factors, kept while h repeats
+        self._h, self._a, self._b = -1.0, 1.0, err[ERR_B]  # the drift's step and factors, kept while h repeats
         # the white and drift draws, from one buffer of the generator's standard normals (drawn NORMALS_CHUNK at a
         # time: the same numbers in the same order as one draw per use, at a fraction of the calls)
         self._z, self._zi = np.zeros(0), 0
@@ -113,13 +123,12 @@ class MeasurementNoise:
             h = t_s - self._t_prev
             if h != self._h:  # (a steady stream: the same step, the same factors)
                 self._h, self._a = h, math.exp(-h / self.tau_s)
-                self._b = self.drift_std * math.sqrt(1.0 - self._a * self._a)
+                np.multiply(self.drift_std, math.sqrt(1.0 - self._a * self._a), out=self._b)
         if self._zi + 18 > len(self._z):  # the generator's next chunk, after what is left of this one
             self._z = np.concatenate((self._z[self._zi:], self.rng.standard_normal(NORMALS_CHUNK)))
             self._zi = 0
-        self._zi = _measure_kernel(est, self.std, self._z, self._zi, self._delayed(x), self.drift, self._a,
-                                   self._b, advance, self._drifting, np.ascontiguousarray(x, dtype=np.float64),
-                                   self.last)
+        self._zi = _measure_kernel(self._err, self._z, self._zi, self._delayed(x), self._a, advance, self._drifting,
+                                   np.ascontiguousarray(x, dtype=np.float64))
         if t_s is not None:
             self._t_prev = t_s
         return est.copy()

@@ -9,7 +9,7 @@ import pytest
 from offboard.control.types import Reference
 from offboard.mission.segments import curve_timing
 from offboard.mission.trajectory import (MIN_JERK_PEAK_ACCEL, MIN_JERK_PEAK_SPEED, CircleShape, Curve,
-                                         GeronoShape, Paper, Poly, SpeedRamp, brake, fit_quintic, move,
+                                         GeronoShape, MotionLimits, Paper, Poly, SpeedRamp, brake, fit_quintic, move,
                                          quintic_coefficients)
 
 
@@ -41,7 +41,7 @@ def test_quintic_meets_its_boundary_states():
 def test_rest_to_rest_goto_peaks_at_the_limits():
     """Flash & Hogan's peaks: the fitted duration makes the binding limit exact and the other one hold."""
     for d, vmax, amax in ((10.0, 2.0, 2.0), (0.5, 2.0, 2.0), (3.0, 1.0, 5.0)):
-        T, c = fit_quintic((0, 0, 0), (0, 0, 0), (0, 0, 0), (d, 0, 0), (0, 0, 0), (0, 0, 0), vmax, amax)
+        T, c = fit_quintic((0, 0, 0), (0, 0, 0), (0, 0, 0), (d, 0, 0), (0, 0, 0), (0, 0, 0), MotionLimits(vmax, amax))
         vp, ap = _peaks(Poly(0, T, 0, c), T)
         assert vp <= vmax * (1 + 1e-6) and ap <= amax * (1 + 1e-6)
         assert max(vp / vmax, ap / amax) == pytest.approx(1.0, abs=1e-3)
@@ -51,7 +51,7 @@ def test_rest_to_rest_goto_peaks_at_the_limits():
 
 def test_goto_from_a_moving_start_keeps_the_limits():
     for v0, a0 in (((1.5, 0.5, 0.0), (0.0, 0.0, 0.0)), ((-1.9, 0.0, 0.3), (0.5, -1.0, 0.0)), ((0, 0, 0), (1, 1, 0))):
-        T, c = fit_quintic((0, 0, 2), v0, a0, (6, 3, 2), (0, 0, 0), (0, 0, 0), 2.0, 2.0)
+        T, c = fit_quintic((0, 0, 2), v0, a0, (6, 3, 2), (0, 0, 0), (0, 0, 0), MotionLimits(2.0, 2.0))
         piece = Poly(0, T, 0, c)
         vp, ap = _peaks(piece, T)
         assert vp <= 2.0 * (1 + 1e-3) and ap <= 2.0 * (1 + 1e-3)
@@ -73,7 +73,7 @@ def test_a_long_move_from_a_moving_start_keeps_near_its_path(v0, a0):
     """A long quintic would carry the start's v and a along (T and T^2 terms) and swing metres off course: the
     move stops first instead, and stays within the limits and within a stopping distance of its path."""
     p0, p1 = np.array([2.6, -2.0, 3.6]), np.array([40.0, 0.0, 2.0])
-    parts = move(p0, v0, a0, p1, (0, 0, 0), (0, 0, 0), 2.0, 2.0)
+    parts = move(p0, v0, a0, p1, (0, 0, 0), (0, 0, 0), MotionLimits(2.0, 2.0))
     for piece, T in _chain(parts):
         p, v, a = piece.states(np.linspace(0.0, T, 2001))
         assert np.linalg.norm(v, axis=1).max() <= 2.0 * (1 + 1e-3)
@@ -84,13 +84,13 @@ def test_a_long_move_from_a_moving_start_keeps_near_its_path(v0, a0):
 
 
 def test_a_short_move_along_the_motion_does_not_stop_first():
-    parts = move((0, 0, 2), (1.0, 0, 0), (0, 0, 0), (3.0, 0, 2), (0, 0, 0), (0, 0, 0), 2.0, 2.0)
+    parts = move((0, 0, 2), (1.0, 0, 0), (0, 0, 0), (3.0, 0, 2), (0, 0, 0), (0, 0, 0), MotionLimits(2.0, 2.0))
     assert len(parts) == 1
 
 
 def test_a_faster_end_state_raises_the_limit_to_it_not_beyond():
     """Joining (64) at 2.45 m/s with a 2 m/s limit: the fit aims at the end state's speed, and finds a T."""
-    T, c = fit_quintic((0, 0, 3), (0, 0, 0), (0, 0, 0), (0, 0, 3), (0, 2.4, 0.5), (-0.72, 0, 0), 2.0, 2.0)
+    T, c = fit_quintic((0, 0, 3), (0, 0, 0), (0, 0, 0), (0, 0, 3), (0, 2.4, 0.5), (-0.72, 0, 0), MotionLimits(2.0, 2.0))
     vp, ap = _peaks(Poly(0, T, 0, c), T)
     assert vp <= math.hypot(2.4, 0.5) * (1 + 1e-3) and ap <= 2.0 * (1 + 1e-3)
     assert T < 10.0
@@ -98,7 +98,7 @@ def test_a_faster_end_state_raises_the_limit_to_it_not_beyond():
 
 def test_brake_stops_smoothly_where_the_quartic_says():
     p0, v0, a0 = np.array([1.0, 2.0, 3.0]), np.array([2.0, -1.0, 0.5]), np.array([-0.3, 0.0, -0.2])  # slowing
-    T, c = brake(p0, v0, a0, 2.0, 2.0)
+    T, c = brake(p0, v0, a0, MotionLimits(2.0, 2.0))
     piece = Poly(0, T, 0, c)
     assert abs(c[:, 5]).max() < 1e-9, "free end position: a quartic (Flash & Hogan, natural boundary condition)"
     p, v, a = piece.states(np.array([0.0, T]))
@@ -106,7 +106,7 @@ def test_brake_stops_smoothly_where_the_quartic_says():
     assert np.allclose(p[1], p0 + v0 * T / 2 + a0 * T * T / 12)
     vp, ap = _peaks(piece, T)
     assert vp <= np.linalg.norm(v0) * (1 + 1e-6) + 1e-9 and ap <= 2.0 * (1 + 1e-3)
-    assert brake(p0, np.zeros(3), np.zeros(3), 2.0, 2.0)[0] == 0.0, "at rest: nothing to do"
+    assert brake(p0, np.zeros(3), np.zeros(3), MotionLimits(2.0, 2.0))[0] == 0.0, "at rest: nothing to do"
 
 
 @pytest.mark.parametrize("shape", [CircleShape((1, 2, 3), 2.5), GeronoShape((0, 0, 2), 4.0, 2.0),

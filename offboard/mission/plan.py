@@ -22,8 +22,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from .segments import (Circle, Figure8, Goto, Hover, Land, Mission, PaperSegment, Takeoff, curve_timing)
-from .trajectory import (PAPER_START, Curve, Hold, Paper, Poly, Shifted, SpeedRamp, brake, fit_quintic, move,
-                         quintic_coefficients)
+from .trajectory import (PAPER_START, Curve, Hold, MotionLimits, Paper, Poly, Shifted, SpeedRamp, brake, fit_quintic,
+                         move, quintic_coefficients)
 
 __all__ = ["Plan", "PlanStart", "YawBlend", "build_plan", "rejoin_plan", "hold_plan", "MAX_YAW_RATE_RAD_S"]
 
@@ -112,6 +112,7 @@ class _Planner:
         self.t = float(t_s)
         self.p, self.v, self.a = (np.array(x, dtype=float) for x in (p, v, a))
         self.pieces: list = []
+        self.limits = MotionLimits(mission.max_speed_m_s, mission.max_accel_m_s2)
 
     def add(self, piece) -> None:
         if not piece.t1 > piece.t0:
@@ -123,11 +124,11 @@ class _Planner:
             self.p, self.v, self.a = p[0], v[0], a[0]
 
     def quintic_to(self, index: int, p1, v1=ZERO3, a1=ZERO3) -> None:
-        for T, c in move(self.p, self.v, self.a, p1, v1, a1, self.m.max_speed_m_s, self.m.max_accel_m_s2):
+        for T, c in move(self.p, self.v, self.a, p1, v1, a1, self.limits):
             self.add(Poly(self.t, self.t + T, index, c))
 
     def stop(self, index: int) -> None:
-        T, c = brake(self.p, self.v, self.a, self.m.max_speed_m_s, self.m.max_accel_m_s2)
+        T, c = brake(self.p, self.v, self.a, self.limits)
         if T > 0:
             self.add(Poly(self.t, self.t + T, index, c))
 
@@ -215,10 +216,10 @@ def _stop_above(pl: _Planner, index: int, accel_m_s2: float) -> None:
     p0, v0 = pl.p.copy(), pl.v.copy()
     if max(float(np.linalg.norm(v0)), float(np.linalg.norm(pl.a))) < 1e-9:
         return
-    Tb, cb = brake(p0, v0, pl.a, pl.m.max_speed_m_s, accel_m_s2)
+    Tb, cb = brake(p0, v0, pl.a, MotionLimits(pl.m.max_speed_m_s, accel_m_s2))
     stop = np.asarray(Poly(0.0, Tb, index, cb).states(np.array([Tb]))[0][0], dtype=float)
     stop[2] = max(stop[2], p0[2])
-    T, c = fit_quintic(p0, v0, pl.a, stop, ZERO3, ZERO3, pl.m.max_speed_m_s, accel_m_s2)
+    T, c = fit_quintic(p0, v0, pl.a, stop, ZERO3, ZERO3, MotionLimits(pl.m.max_speed_m_s, accel_m_s2))
     if T > 0:
         pl.add(Poly(pl.t, pl.t + T, index, c))
 

@@ -23,13 +23,14 @@ The pieces:
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
 from ..model.scenario import reference as paper_reference
 
 __all__ = ["Hold", "Poly", "Curve", "Paper", "CircleShape", "GeronoShape", "SpeedRamp", "quintic_coefficients",
-           "fit_quintic", "brake", "move", "PAPER_START", "Shifted"]
+           "fit_quintic", "brake", "move", "MotionLimits", "PAPER_START", "Shifted"]
 
 REST_EPS = 1e-9  # |v|, |a| below this count as at rest (m/s, m/s^2)
 MIN_JERK_PEAK_SPEED = 15.0 / 8.0  # rest-to-rest quintic: peak |v| = 15/8 D / T (Flash & Hogan 1985)
@@ -328,14 +329,21 @@ def _norm(x) -> float:
     return float(np.linalg.norm(np.asarray(x, dtype=float)))
 
 
-def fit_quintic(p0, v0, a0, p1, v1, a1, max_speed_m_s: float, max_accel_m_s2: float,
-                max_T: float | None = None):
+class MotionLimits(NamedTuple):
+    """The limits a fitted move keeps within (:func:`fit_quintic`, :func:`brake`, :func:`move`)."""
+
+    max_speed_m_s: float
+    max_accel_m_s2: float
+
+
+def fit_quintic(p0, v0, a0, p1, v1, a1, limits: MotionLimits, max_T: float | None = None):
     """The quickest quintic from (p0, v0, a0) to (p1, v1, a1) within the speed and acceleration limits: (T, coeffs).
 
     From rest to rest the timing is exact (Flash & Hogan's peaks): T = max(15/8 D / v_max, sqrt(10/sqrt(3) D /
     a_max)). Otherwise it is searched. A limit below what an end state already has is raised to it (the end state
     cannot be changed). T = 0 if there is nothing to do. With ``max_T``: None if no quintic that short fits;
     without, the closest to fitting if none fits."""
+    max_speed_m_s, max_accel_m_s2 = limits
     ends_at_rest = max(_norm(v0), _norm(a0), _norm(v1), _norm(a1)) < REST_EPS
     if ends_at_rest:
         d = _norm(np.subtract(p1, p0))
@@ -354,7 +362,7 @@ def fit_quintic(p0, v0, a0, p1, v1, a1, max_speed_m_s: float, max_accel_m_s2: fl
     return _fit(make, v_lim, a_lim) or _closest(make, v_lim, a_lim)
 
 
-def brake(p0, v0, a0, max_speed_m_s: float, max_accel_m_s2: float) -> tuple[float, np.ndarray]:
+def brake(p0, v0, a0, limits: MotionLimits) -> tuple[float, np.ndarray]:
     """The quickest smooth stop from (p0, v0, a0): (T, coeffs); T = 0 if already at rest.
 
     Minimum jerk with the stopping point left free (Flash & Hogan's cost, free final position): the natural
@@ -364,6 +372,7 @@ def brake(p0, v0, a0, max_speed_m_s: float, max_accel_m_s2: float) -> tuple[floa
         return 0.0, quintic_coefficients(1.0, p0, v0, a0, p0, v0, a0)
     p0, v0, a0 = (np.asarray(x, dtype=float) for x in (p0, v0, a0))
     zero = np.zeros(3)
+    max_speed_m_s, max_accel_m_s2 = limits
 
     def make(T):
         return quintic_coefficients(T, p0, v0, a0, p0 + 0.5 * v0 * T + a0 * T * T / 12.0, zero, zero)
@@ -372,21 +381,20 @@ def brake(p0, v0, a0, max_speed_m_s: float, max_accel_m_s2: float) -> tuple[floa
     return _fit(make, v_lim, a_lim) or _closest(make, v_lim, a_lim)
 
 
-def move(p0, v0, a0, p1, v1, a1, max_speed_m_s: float, max_accel_m_s2: float) -> list[tuple[float, np.ndarray]]:
+def move(p0, v0, a0, p1, v1, a1, limits: MotionLimits) -> list[tuple[float, np.ndarray]]:
     """From (p0, v0, a0) to (p1, v1, a1) within the limits, as one or two quintics [(T, coeffs), ...].
 
     From rest, one quintic. From a moving start, one quintic if one fits within the time that stopping first
     and then going would take; otherwise the stop, then the quintic from rest. Why: a minimum-jerk quintic
     stretched over a long move carries its start's velocity and acceleration along as terms in T and T^2, and
     swings far off the straight path (several metres on a 30 m goto); stopping first never does."""
-    lim = (max_speed_m_s, max_accel_m_s2)
     if max(_norm(v0), _norm(a0)) < REST_EPS:
-        T, c = fit_quintic(p0, v0, a0, p1, v1, a1, *lim)
+        T, c = fit_quintic(p0, v0, a0, p1, v1, a1, limits)
         return [(T, c)] if T > 0 else []
-    Tb, cb = brake(p0, v0, a0, *lim)
+    Tb, cb = brake(p0, v0, a0, limits)
     stop = _poly_states(cb, np.array([Tb]))[0][0]
-    Tg, cg = fit_quintic(stop, ZERO3, ZERO3, p1, v1, a1, *lim)
-    direct = fit_quintic(p0, v0, a0, p1, v1, a1, *lim, max_T=Tb + Tg)
+    Tg, cg = fit_quintic(stop, ZERO3, ZERO3, p1, v1, a1, limits)
+    direct = fit_quintic(p0, v0, a0, p1, v1, a1, limits, max_T=Tb + Tg)
     if direct is not None:
         return [direct]
     return [(Tb, cb)] + ([(Tg, cg)] if Tg > 0 else [])

@@ -333,7 +333,7 @@ def test_the_loop_says_when_it_cannot_keep_up(cfg):
     it says what the link ignored meanwhile."""
     from offboard.mission import builtin_mission
     from offboard.service import flight as flight_module
-    from offboard.service.flight import FlightLoop
+    from offboard.service.flight import FlightLoop, FlightOutputs
 
     said = []
     counters = {"foreign_datagrams": 0, "foreign_addresses": 0, "junk_datagrams": 0, "bad_frames": 0,
@@ -345,7 +345,7 @@ def test_the_loop_says_when_it_cannot_keep_up(cfg):
                               say=said.append, latency=LatencyCompensator(cfg, "attitude", lockstep=False),
                               encoder=SimpleNamespace(mode="attitude"))
     rec = SimpleNamespace(n=0)
-    loop = FlightLoop(session, None, builtin_mission("hover"), rec, None, 10.0, progress=False)
+    loop = FlightLoop(session, None, builtin_mission("hover"), FlightOutputs(rec), 10.0)
     loop._seen = loop._counts()
     rec.n, session.decoder.skipped = 1000, 900  # stepped 1000 of 1900 fresh states
     counters["foreign_datagrams"], counters["foreign_addresses"] = 5000, 3

@@ -251,12 +251,12 @@ class _Source:
 
 def test_the_flight_loop_withholds_the_setpoint_of_a_hand_over(on):
     from offboard.recorder import FlightRecorder
-    from offboard.service.flight import FlightLoop
+    from offboard.service.flight import FlightLoop, FlightOutputs
 
     ctrl, st, ref, _ = _hovering(on)
     ctrl.reset()
     session, rec = _Session(on, st), FlightRecorder(10, 10, ctrl.internals)
-    loop = FlightLoop(session, ctrl, None, rec, None, 60.0, False, supervisor=Supervisor(on, ctrl))
+    loop = FlightLoop(session, ctrl, None, FlightOutputs(rec), 60.0, supervisor=Supervisor(on, ctrl))
     loop.source = _Source(ref)
     loop._step(0, 20.0)
     assert len(session.sent) == 1 and loop.handed_over is None
@@ -265,7 +265,7 @@ def test_the_flight_loop_withholds_the_setpoint_of_a_hand_over(on):
     assert len(session.sent) == 1, "the hand-over step's setpoint is not sent"
     assert loop.handed_over.kind == "tilt" and "supervisor hands the vehicle over" in loop.end_reason
     assert rec.n == 2, "the step is recorded"
-    plain = FlightLoop(session, ctrl, None, rec, None, 60.0, False)
+    plain = FlightLoop(session, ctrl, None, FlightOutputs(rec), 60.0)
     assert plain.supervisor is None and plain.handed_over is None
 
 

@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import sys
 import time
+from dataclasses import dataclass
 
 import math
 
@@ -62,7 +63,7 @@ from .session import Session
 from .setpoints import OutputMode, WireSetpoint
 from .telemetry import Telemetry
 
-__all__ = ["FlightLoop"]
+__all__ = ["FlightLoop", "FlightOutputs"]
 
 MONITOR_EVERY_S = 5.0  # wall seconds between the loop's looks at its own rate and at what the link ignored
 SKIPPED_WARN_FRACTION = 0.05  # more fresh states than this replaced unstepped: the loop cannot keep up
@@ -72,10 +73,20 @@ STREAM_PERIOD_GAIN = 0.02  # the running mean of the stream's on-time gaps (its 
 PROGRESS_EVERY = 5000  # steps between progress lines (5 s at 1 kHz)
 
 
+@dataclass(frozen=True)
+class FlightOutputs:
+    """Where a flight reports: the recorder (every step), the live telemetry (None: no Zenoh) and the terminal's
+    progress lines."""
+
+    recorder: FlightRecorder
+    telemetry: Telemetry | None = None
+    progress: bool = False
+
+
 class FlightLoop:
     """Flies ``ctrl`` on the session's vehicle for ``duration_s`` of reference time; records every step."""
 
-    def __init__(self, session: Session, ctrl: Controller, mission: Mission, recorder: FlightRecorder, telemetry: Telemetry | None, duration_s: float, progress: bool,
+    def __init__(self, session: Session, ctrl: Controller, mission: Mission, outputs: FlightOutputs, duration_s: float,
                  commands: CommandPlane | None = None, supervisor: Supervisor | None = None):
         self.session = session
         self.ctrl = ctrl
@@ -87,10 +98,10 @@ class FlightLoop:
         self.end_reason = ""  # why the loop ended before the duration, if it did
         self.supervisor = supervisor  # judges every step before its setpoint is sent (None: no supervisor)
         self.handed_over: Handover | None = None  # the supervisor handed the vehicle over: stop, ask for hold
-        self.recorder = recorder
-        self.telemetry = telemetry
+        self.recorder = outputs.recorder
+        self.telemetry = outputs.telemetry
         self.duration_s = duration_s
-        self.progress = progress
+        self.progress = outputs.progress
         svc = session.cfg.service
         self.telemetry_period_s = 1.0 / svc.telemetry_rate_hz
         period = session.period_s

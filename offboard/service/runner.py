@@ -44,7 +44,7 @@ from ..supervisor import Supervisor
 from ..supervisor import warm_up as warm_up_supervisor
 from ..runlog import format_table, write_run
 from .dialects import dialect_for
-from .flight import FlightLoop
+from .flight import FlightLoop, FlightOutputs
 from .latency import LatencyCompensator
 from .link import LinkError, MavLink, VehicleLost
 from .options import ServiceOptions
@@ -202,8 +202,8 @@ class ServiceRun:
         commands = self._open_commands(stack, telemetry) if o.accept_commands else None
         torque_sent = OutputMode(o.output) is OutputMode.TORQUE  # attitude / rates: the autopilot flies the attitude
         supervisor = Supervisor(cfg, ctrl, channels_sent=(True, *(torque_sent,) * 3)) if cfg.supervisor.enabled else None
-        self.flight = FlightLoop(s, ctrl, mission, recorder, telemetry, self.duration_s,
-                                 progress=not o.quiet, commands=commands, supervisor=supervisor)
+        self.flight = FlightLoop(s, ctrl, mission, FlightOutputs(recorder, telemetry, progress=not o.quiet),
+                                 self.duration_s, commands=commands, supervisor=supervisor)
         t0_ms = dialect.preflight(s)
         s.watchdog.entered_offboard()
         self.rss_mb["offboard_entry"] = rss_mb()

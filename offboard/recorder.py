@@ -37,7 +37,7 @@ from .control.types import (ATTITUDE_AXES, AXES, CHANNELS, POSITION_AXES, Contro
                             VehicleState)
 from .metrics import RunningMetrics
 
-__all__ = ["LOG_COLUMNS", "SimulationResult", "FlightRecorder", "log_row", "CHUNK_STEPS", "LOG_CHUNK_ROWS"]
+__all__ = ["LOG_COLUMNS", "SimulationResult", "RunInfo", "FlightRecorder", "log_row", "CHUNK_STEPS", "LOG_CHUNK_ROWS"]
 
 CHUNK_STEPS = 8192  # a bounded recorder folds its full-rate histories into the metrics this often
 # ... and appends its log rows to the binary spool this often (14 KB of bytes)
@@ -104,6 +104,18 @@ class SimulationResult:
     # the file controller.csv's rows were streamed to (``log`` is then empty)
     metrics: RunningMetrics | None = None
     log_path: Path | None = None
+
+
+@dataclass(frozen=True)
+class RunInfo:
+    """What a run was, as :class:`SimulationResult` keeps it (the fields of the same names): the controller's name,
+    the configuration, the run's duration and step (s) and the mission flown."""
+
+    controller: str
+    cfg: Config
+    duration_s: float
+    dt_s: float
+    mission: str = "paper"
 
 
 def log_row(t_s: float, state: VehicleState, ref: Reference, out: ControlOutput, d_true: np.ndarray) -> np.ndarray:
@@ -258,30 +270,29 @@ class FlightRecorder:
             return float(self.t[k - 1])
         return float(self._last[0]) if self.n else None
 
-    def result(self, *, controller: str, cfg: Config, duration_s: float, dt_s: float, completed: bool,
-               reason: str = "", wall_s: float = 0.0, diverged: bool = False,
-               extra: dict | None = None, mission: str = "paper",
-               supervision: SupervisionReport | None = None, simplex: dict | None = None) -> SimulationResult:
+    def result(self, run: RunInfo, *, completed: bool, reason: str = "", wall_s: float = 0.0, diverged: bool = False,
+               extra: dict | None = None, supervision: SupervisionReport | None = None,
+               simplex: dict | None = None) -> SimulationResult:
         """The run as recorded. ``diverged``: the run stopped because the plant state became non-finite.
         ``supervision``: the supervisor's report (``Supervisor.report()``), if one ran. A bounded recorder's spool
         file is complete (and closed) after this; the result names it in ``log_path``."""
         ins = self.internals()
         if self.spool is not None:
-            return self._bounded_result(ins, controller=controller, cfg=cfg, duration_s=duration_s, dt_s=dt_s,
-                                        completed=completed, reason=reason, wall_s=wall_s, diverged=diverged,
-                                        extra=extra, mission=mission, supervision=supervision,
+            return self._bounded_result(ins, controller=run.controller, cfg=run.cfg, duration_s=run.duration_s,
+                                        dt_s=run.dt_s, completed=completed, reason=reason, wall_s=wall_s,
+                                        diverged=diverged, extra=extra, mission=run.mission, supervision=supervision,
                                         simplex=simplex)
         n, log = self.n, self.log[:self.rows]
         checked = log if self.truth is not None else np.delete(log, _D_TRUE, axis=1)
         nonfinite = diverged or ins.nonfinite_events > 0 or not bool(np.all(np.isfinite(checked)))
         return SimulationResult(
-            controller=controller, cfg=cfg, duration_s=duration_s, dt_s=dt_s, completed=completed,
+            controller=run.controller, cfg=run.cfg, duration_s=run.duration_s, dt_s=run.dt_s, completed=completed,
             nonfinite=nonfinite, time_s=self.t[:n], position_error_m=self.e_pos[:n],
             attitude_error_rad=self.e_att[:n], saturated=self.sat[:n], neurons=self.neurons[:n],
             step_time_ns=self.step_ns[:n], log=log, violations=ins.violations.copy(),
             nonfinite_events=int(ins.nonfinite_events), splits=(int(ins.splits[0]), int(ins.splits[1])),
             prunes=(int(ins.prunes[0]), int(ins.prunes[1])), stop_reason=reason, wall_s=wall_s,
-            extra=dict(extra or {}), mission=mission, supervision=supervision, simplex=simplex)
+            extra=dict(extra or {}), mission=run.mission, supervision=supervision, simplex=simplex)
 
     def _bounded_result(self, ins: Internals, *, cfg: Config, diverged: bool, extra, reason: str,
                         **kw) -> SimulationResult:

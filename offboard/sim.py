@@ -27,7 +27,7 @@ from .model.predict import ATTITUDE_INPUTS, TORQUE_INPUTS, StatePredictorKernel
 from .model.stock_loops import AutopilotInnerLoop, mixer_authority, stock_defaults, stock_loop
 from .mission import Mission, load_mission, start_mission
 from .model.scenario import Disturbance, ReferenceSource, disturbance_from_config, initial_state
-from .recorder import LOG_COLUMNS, FlightRecorder, SimulationResult
+from .recorder import LOG_COLUMNS, FlightRecorder, RunInfo, SimulationResult
 from .setpoints import OutputMode, SetpointEncoder
 from .supervisor import make_supervisor
 
@@ -241,8 +241,8 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
     if completed:
         bar.update(duration)
     bar.done()
-    return rec.result(controller=controller, cfg=cfg, duration_s=duration, dt_s=dt, completed=completed,
-                      reason=reason, wall_s=time.perf_counter() - wall0, diverged=reason.startswith("plant"),
-                      mission=name, supervision=None if sup is None else sup.report(), extra=inputs.report(),
+    return rec.result(RunInfo(controller, cfg, duration, dt, name), completed=completed, reason=reason,
+                      wall_s=time.perf_counter() - wall0, diverged=reason.startswith("plant"),
+                      supervision=None if sup is None else sup.report(), extra=inputs.report(),
                       simplex=ctrl.report() if hasattr(ctrl, "switches") else None)
 

@@ -65,27 +65,16 @@ def test_one_free_port_helper():
 MAX_PARAMETERS = 8
 # functions with more parameters, each with its count now (self and cls not counted; a generated flat entry of
 # offboard.control.bundles is not in the source): a new one fails, and so does one that grew or shrank (then
-# lower its entry, or drop it once it is within the limit: the list only shrinks). All but the last three are
-# compiled kernels whose flat arguments were measured cheaper than bundles (offboard/control/bundles.py). The
-# three: FlightRecorder.result's keyword-only arguments are SimulationResult's own fields (a bundle would be a
-# second SimulationResult); fit_quintic keeps the boundary conditions (p0, v0, a0, p1, v1, a1) as
-# quintic_coefficients, move and brake take them; FlightLoop.__init__ goes with the FlightLoop's own split.
+# lower its entry, or drop it once it is within the limit: the list only shrinks). All are compiled kernels whose
+# flat arguments were measured cheaper than bundles (offboard/control/bundles.py).
 KNOWN_WIDE = {
     "offboard/control/cascade.py:cascade_step": 26,
     "offboard/control/px4_pos.py:px4_step": 21,
-    "offboard/model/plant_kernel.py:fused_step": 18,
     "offboard/control/ssnn.py:revise_structure": 16,
     "offboard/control/ftdo.py:ntsm_law": 14,
     "offboard/control/cascade.py:control_law": 13,
     "offboard/control/cascade.py:virtual_control": 13,
-    "offboard/model/inner_loops.py:rate_loop_kernel": 12,
-    "offboard/model/noise.py:_measure_kernel": 12,
-    "offboard/model/predict.py:predict_state": 12,
-    "offboard/recorder.py:FlightRecorder.result": 12,
-    "offboard/model/rotors.py:rotor_step": 11,
     "offboard/control/estimator.py:kalman_step": 9,
-    "offboard/mission/trajectory.py:fit_quintic": 9,
-    "offboard/service/flight.py:FlightLoop.__init__": 9,
 }
 
 

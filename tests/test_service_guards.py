@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from offboard.control.types import ControlOutput, Reference, VehicleState
-from offboard.recorder import FlightRecorder
+from offboard.recorder import FlightRecorder, RunInfo
 from offboard.runlog import summarize, write_run
 from offboard.service.decoder import StateDecoder, VehicleInfo
 from offboard.service.setpoints import OutputMode, SetpointEncoder
@@ -238,16 +238,16 @@ def test_bounded_and_full_recorders_agree(cfg, tmp_path):
     bounded = FlightRecorder(0, 10, lambda: out.internals, spool=tmp_path / "part.csv", cfg=cfg)
     _fill(bounded, n)
     assert len(bounded.t) == CHUNK_STEPS and len(bounded.log) <= 256
-    kw = dict(controller="x", cfg=cfg, duration_s=40.0, dt_s=0.001, completed=True)
-    a = summarize(full.result(**kw))
-    b_res = bounded.result(**kw)
+    run = RunInfo("x", cfg, 40.0, 0.001)
+    a = summarize(full.result(run, completed=True))
+    b_res = bounded.result(run, completed=True)
     b = summarize(b_res)
     qa, qb = a.pop("step_time_us"), b.pop("step_time_us")
     for key in ("median", "p99"):
         assert qb[key] == pytest.approx(qa[key], rel=0.011), key
     assert qb["max"] == qa["max"]
     _assert_close(a, b)
-    write_run(full.result(**kw), tmp_path / "full")
+    write_run(full.result(run, completed=True), tmp_path / "full")
     write_run(b_res, tmp_path / "bounded")
     assert (tmp_path / "full" / "controller.csv").read_bytes() == (tmp_path / "bounded" / "controller.csv").read_bytes()
 
@@ -296,7 +296,7 @@ def test_the_bounded_recorder_memory_is_flat(cfg, tmp_path):
     assert _held_bytes(rec) == held
     grew = _rss_bytes() - rss
     assert grew < 2 << 20, f"grew {grew / 1e6:.1f} MB over 100,000 steps"
-    res = rec.result(controller="x", cfg=cfg, duration_s=120.0, dt_s=0.001, completed=True)
+    res = rec.result(RunInfo("x", cfg, 120.0, 0.001), completed=True)
     assert res.metrics.n == 120_000 and rec.rows_written == 12_000
     full = FlightRecorder(1, 10, lambda: out.internals)
     _fill(full, 20_000, seed=1)

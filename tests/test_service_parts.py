@@ -8,7 +8,7 @@ import pytest
 
 from offboard.control.types import ControlOutput, Internals, Reference, VehicleState
 from offboard.mavlink.protocol import CopterMode, PX4Mode
-from offboard.recorder import LOG_COLUMNS, FlightRecorder
+from offboard.recorder import LOG_COLUMNS, FlightRecorder, RunInfo
 from offboard.service import ServiceOptions
 from offboard.service.decoder import VehicleInfo
 from offboard.service.dialects import ArduPilotDialect, PX4Dialect, dialect_for
@@ -98,7 +98,7 @@ def test_the_recorder_grows_and_judges_finiteness(cfg):
         out.internals.position_error_m[:] = k
         rec.add(0.001 * k, VehicleState(), Reference(), out, 1000 + k)
     assert rec.n == 10 and rec.rows == 4 and len(calls) == 4 and rec.last_t_s == pytest.approx(0.009)
-    res = rec.result(controller="x", cfg=cfg, duration_s=0.01, dt_s=0.001, completed=True, extra={"a": 1})
+    res = rec.result(RunInfo("x", cfg, 0.01, 0.001), completed=True, extra={"a": 1})
     assert res.log.shape == (4, len(LOG_COLUMNS)) and list(res.step_time_ns) == list(range(1000, 1010))
     np.testing.assert_array_equal(res.position_error_m[:, 0], np.arange(10))
     d_true = [LOG_COLUMNS.index(f"d_true_{a}") for a in ("x", "psi")]
@@ -108,7 +108,7 @@ def test_the_recorder_grows_and_judges_finiteness(cfg):
     rec.add(0.01, VehicleState(), Reference(), out, 0)
     rec.add(0.011, VehicleState(), Reference(), out, 0)
     rec.add(0.012, VehicleState(), Reference(), out, 0)
-    assert rec.result(controller="x", cfg=cfg, duration_s=0.02, dt_s=0.001, completed=True).nonfinite
+    assert rec.result(RunInfo("x", cfg, 0.02, 0.001), completed=True).nonfinite
     truth = FlightRecorder(2, 1, lambda: Internals(), truth=lambda t, o: np.full(6, t))
     truth.add(0.5, VehicleState(), Reference(), ControlOutput(), 0)
     assert (truth.log[0, d_true] == 0.5).all()
@@ -129,7 +129,7 @@ def test_the_service_recorder_logs_on_the_flight_clock_at_its_stated_rate(cfg, t
     t += list(np.arange(0, 300) * 0.001)  # re-entry: the reference clock starts again
     for k, tk in enumerate(t):
         rec.add(float(tk), VehicleState(), Reference(), out, k)
-    res = rec.result(controller="x", cfg=cfg, duration_s=3.0, dt_s=0.001, completed=True)
+    res = rec.result(RunInfo("x", cfg, 3.0, 0.001), completed=True)
     logged = np.loadtxt(tmp_path / "c.csv", delimiter=",", skiprows=1, usecols=0) if bounded else res.log[:, 0]
     first, jittery, stall, again = (logged[:100], logged[100:200], logged[200:210], logged[210:])
     np.testing.assert_allclose(first, np.arange(100) * 0.01, atol=1e-12)  # the multiples themselves
@@ -159,7 +159,7 @@ def test_the_bounded_recorder_writes_what_np_savetxt_writes(cfg, tmp_path):
         out.thrust_N = float(rng.standard_normal())
         rec.add(0.001 * k, VehicleState(), Reference(), out, k)
         rows.append(log_row(0.001 * k, VehicleState(), Reference(), out, np.full(6, np.nan)))
-    rec.result(controller="x", cfg=cfg, duration_s=0.04, dt_s=0.001, completed=True)
+    rec.result(RunInfo("x", cfg, 0.04, 0.001), completed=True)
     want = io.StringIO()
     np.savetxt(want, np.array(rows), delimiter=",", fmt="%.9g")
     assert (tmp_path / "c.csv").read_text().split("\n", 1)[1] == want.getvalue()
@@ -178,7 +178,7 @@ def test_the_bounded_recorder_spools_bytes_in_flight_and_text_after(cfg, tmp_pat
     binary = tmp_path / "c.csv.f64"
     assert not (tmp_path / "c.csv").exists()
     assert binary.stat().st_size == 3 * LOG_CHUNK_ROWS * len(LOG_COLUMNS) * 8
-    rec.result(controller="x", cfg=cfg, duration_s=0.05, dt_s=0.001, completed=True)
+    rec.result(RunInfo("x", cfg, 0.05, 0.001), completed=True)
     assert not binary.exists()
     lines = (tmp_path / "c.csv").read_text().splitlines()
     assert lines[0].split(",") == LOG_COLUMNS and len(lines) == 1 + 3 * LOG_CHUNK_ROWS + 5

@@ -39,7 +39,7 @@ from ..mission import Mission, load_mission, start_mission
 from ..model.noise import StateSchedule
 from ..model.plant import PlantParams
 from ..model.predict import ATTITUDE_INPUTS, TORQUE_INPUTS, StatePredictorKernel
-from ..recorder import FlightRecorder
+from ..recorder import FlightRecorder, RunInfo
 from ..supervisor import Supervisor
 from ..supervisor import warm_up as warm_up_supervisor
 from ..runlog import format_table, write_run
@@ -331,10 +331,9 @@ class ServiceRun:
             if f is not None:
                 f.recorder.discard()
             return 1 if code == 0 else code
-        res = f.recorder.result(controller=f.ctrl.name, cfg=self.cfg, duration_s=self.duration_s,
-                                dt_s=self.period_s, completed=completed, reason=reason, wall_s=f.wall_s,
-                                extra=self._summary_extra(), mission=f.mission.name or self.mission_arg,
-                                supervision=self._supervision(),
+        run = RunInfo(f.ctrl.name, self.cfg, self.duration_s, self.period_s, f.mission.name or self.mission_arg)
+        res = f.recorder.result(run, completed=completed, reason=reason, wall_s=f.wall_s,
+                                extra=self._summary_extra(), supervision=self._supervision(),
                                 simplex=f.ctrl.report() if hasattr(f.ctrl, "switches") else None)
         summary = write_run(res, self.out_dir, self.opts.recording)
         print(format_table([summary]))

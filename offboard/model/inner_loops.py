@@ -208,11 +208,16 @@ class AttitudeRateController:
         more than the law); a subclass with its own ``rates_to_torque`` gets the slices."""
         if not self._own_rate_loop:
             return self.rates_to_torque(x[6:9], x[9:12], rate_sp_frd, dt_s, landed)
-        # (the compiled entry converts each element of a tuple as float() would, and refuses a tuple of another
-        # length: the setpoint the attitude law returned goes in as it is, no copy)
-        sp = rate_sp_frd if type(rate_sp_frd) is tuple else (rate_sp_frd[0], rate_sp_frd[1], rate_sp_frd[2])
-        t0, t1, t2, s0, s1, s2 = self._rate_law((x[6], x[7], x[9], x[10], x[11]), sp, self.integral,
-                                                self._rate_consts, float(dt_s), bool(landed))
+        # (Python floats into the tuples: ndarray.item gives them at once, and a tuple of numpy scalars unboxes on a
+        # slow path now and then, measured: p99 5.6 us against 2.6. The compiled entry refuses a tuple of another
+        # length, so the setpoint the attitude law returned, a tuple of floats, goes in as it is)
+        if type(x) is np.ndarray:
+            state = (x.item(6), x.item(7), x.item(9), x.item(10), x.item(11))
+        else:
+            state = (float(x[6]), float(x[7]), float(x[9]), float(x[10]), float(x[11]))
+        sp = rate_sp_frd if type(rate_sp_frd) is tuple else \
+            (float(rate_sp_frd[0]), float(rate_sp_frd[1]), float(rate_sp_frd[2]))
+        t0, t1, t2, s0, s1, s2 = self._rate_law(state, sp, self.integral, self._rate_consts, float(dt_s), bool(landed))
         self.last_rate_sp_frd = (s0, s1, s2)
         return t0, t1, t2
 

@@ -39,12 +39,12 @@ from ..mission import Mission, load_mission, start_mission
 from ..model.noise import StateSchedule
 from ..model.plant import PlantParams
 from ..model.predict import ATTITUDE_INPUTS, TORQUE_INPUTS, StatePredictorKernel
-from ..recorder import FlightRecorder
+from ..recorder import FlightRecorder, RunInfo
 from ..supervisor import Supervisor
 from ..supervisor import warm_up as warm_up_supervisor
 from ..runlog import format_table, write_run
 from .dialects import dialect_for
-from .flight import FlightLoop
+from .flight import FlightLoop, FlightOutputs
 from .latency import LatencyCompensator
 from .link import LinkError, MavLink, VehicleLost
 from .options import ServiceOptions
@@ -203,8 +203,8 @@ class ServiceRun:
         commands = self._open_commands(stack, telemetry) if o.accept_commands else None
         torque_sent = OutputMode(o.output) is OutputMode.TORQUE  # attitude / rates: the autopilot flies the attitude
         supervisor = Supervisor(cfg, ctrl, channels_sent=(True, *(torque_sent,) * 3)) if cfg.supervisor.enabled else None
-        self.flight = FlightLoop(s, ctrl, mission, recorder, telemetry, self.duration_s,
-                                 progress=not o.quiet, commands=commands, supervisor=supervisor)
+        self.flight = FlightLoop(s, ctrl, mission, FlightOutputs(recorder, telemetry, progress=not o.quiet),
+                                 self.duration_s, commands=commands, supervisor=supervisor)
         t0_ms = dialect.preflight(s)
         s.watchdog.entered_offboard()
         self.rss_mb["offboard_entry"] = rss_mb()
@@ -332,10 +332,9 @@ class ServiceRun:
             if f is not None:
                 f.recorder.discard()
             return 1 if code == 0 else code
-        res = f.recorder.result(controller=f.ctrl.name, cfg=self.cfg, duration_s=self.duration_s,
-                                dt_s=self.period_s, completed=completed, reason=reason, wall_s=f.wall_s,
-                                extra=self._summary_extra(), mission=f.mission.name or self.mission_arg,
-                                supervision=self._supervision(),
+        run = RunInfo(f.ctrl.name, self.cfg, self.duration_s, self.period_s, f.mission.name or self.mission_arg)
+        res = f.recorder.result(run, completed=completed, reason=reason, wall_s=f.wall_s,
+                                extra=self._summary_extra(), supervision=self._supervision(),
                                 simplex=f.ctrl.report() if hasattr(f.ctrl, "switches") else None)
         summary = write_run(res, self.out_dir, self.opts.recording)
         print(format_table([summary]))

@@ -29,6 +29,7 @@ import numpy as np
 
 from offboard.config import load_config
 from offboard.mavlink.protocol import M
+from offboard.model import plant_fold
 from offboard.model.noise import StateSchedule
 from offboard.model.plant import QuadrotorPlant
 
@@ -38,6 +39,7 @@ from .autopilot.messages import STREAM_NAMES
 from .ending import HoldWatch
 from . import inner_loop
 from .faults import FaultInjector
+from .fold import LockstepFold
 from .link import LinkSigning, UdpLink
 from .options import STREAM_IDS, BridgeOptions
 from .vehicle import SimVehicle
@@ -89,6 +91,8 @@ class SimBridge:
         # --lockstep-fast-step: a setpoint buys period_steps, the estimate falls due on the schedule inside them
         self.fast_step = bool(options.lockstep_fast_step and self.schedule is not None)
         self._next_estimate_step = 0
+        # a period's plant steps in one compiled call where the per-step round is idle (simbridge/fold.py)
+        self._fold = LockstepFold(self, LOCKSTEP_EXCLUDED, TRUTH_EVERY_STEPS) if options.lockstep else None
         self.truth = [] if options.truth_path is not None else None  # --truth rows (TRUTH_EVERY_STEPS)
         # the window after a hand-over (issue 21): off with after_handover_s = 0
         self.hold_watch = HoldWatch(options.after_handover_s, options.hover_radius_m, path=options.ending_path,
@@ -109,7 +113,9 @@ class SimBridge:
         before the socket opens: a compile at the first setpoint would stall a lockstep client past its state
         timeout."""
         v = self.vehicle
-        QuadrotorPlant(v.params, v.x, v.dt_s).step(0.0, np.zeros(3))
+        scratch = QuadrotorPlant(v.params, v.x, v.dt_s)
+        scratch.step(0.0, np.zeros(3))
+        plant_fold.warm_up(scratch)
         inner_loop.warm_up()
 
     def log(self, text: str) -> None:
@@ -245,10 +251,13 @@ class SimBridge:
         if self.fast_step:
             self._lockstep_fast_period()
             return
-        step = self.step
+        step, fold = self.step, self._fold.run
         n = self.period_steps if self.schedule is None else self.schedule.next_gap_steps()
-        for _ in range(n):
-            step(LOCKSTEP_EXCLUDED)
+        while n > 0:  # (bounded: each round takes at least one step)
+            n -= fold(n)
+            if n > 0:
+                step(LOCKSTEP_EXCLUDED)
+                n -= 1
         ap = self.autopilot
         box = ap.outbox
         if box:

@@ -91,7 +91,8 @@ class HeldSteps:
         self.history = noise._history if delay else np.zeros((1, 12))
         self.delay = delay
         p = plant
-        self.plant_arrays = (p._dist, p._given, p._actuator, p._consts, p._mixer_inverse, p._applied, p._d, p._work)
+        self.plant_arrays = (p._dist, p._given, p._actuator, p._consts, p._mixer_inverse, p._applied, p._d,
+                             p._work) if p.fused else None  # (the rotor airframes: the general step only)
 
 
 def held_steps(h: HeldSteps, thrust_N: float, torque_N_m: tuple, max_steps: int, ground_z_m: float,
@@ -101,7 +102,7 @@ def held_steps(h: HeldSteps, thrust_N: float, torque_N_m: tuple, max_steps: int,
     box (4)) whose disturbance the kernel computes (``kernel_spec()`` not None); else 0 steps, for the caller's
     general way."""
     plant = h.plant
-    if not plant.fused or max_steps <= 0:
+    if h.plant_arrays is None or not plant.fused or max_steps <= 0:
         return 0
     dist = plant.disturbance
     spec = dist.kernel_spec() if hasattr(dist, "kernel_spec") else None
@@ -136,6 +137,7 @@ def held_steps(h: HeldSteps, thrust_N: float, torque_N_m: tuple, max_steps: int,
 
 
 def warm_up(plant) -> None:
-    """Compile the kernel (or load it from numba's cache) on a scratch plant (stepped once, fused): one step of it,
-    no delay line."""
-    held_steps(HeldSteps(plant, None), 0.0, (0.0, 0.0, 0.0), 1, -1.0, -1.0)
+    """Compile the kernel (or load it from numba's cache) on a scratch plant (stepped once; a rotor airframe's, which
+    never folds, compiles nothing): one step of it, no delay line."""
+    if plant.fused:
+        held_steps(HeldSteps(plant, None), 0.0, (0.0, 0.0, 0.0), 1, -1.0, -1.0)

@@ -17,7 +17,7 @@ host is shared: say so beside every figure); whether the flight's controller.csv
 Goal: 25x real time.
 
 Usage: python bench/bench_lockstep_250.py [--repeats N] [--against DIR] [--outputs torque attitude]
-                                          [--controllers ssnn-appc px4-pos] [--json FILE]
+                                          [--controllers ssnn-appc px4-pos] [--lockstep-cpu shared|any] [--json FILE]
 """
 
 from __future__ import annotations
@@ -39,10 +39,12 @@ STATE_RATE_HZ = 250.0
 CONFIGS = {"torque": "x500.toml", "attitude": "x500_autopilot.toml"}
 
 
-def flight(output: str, controller: str, tree: Path) -> dict:
-    """One flight from the checkout ``tree`` (its own offboard and simbridge)."""
+def flight(output: str, controller: str, tree: Path, lockstep_cpu: str = "shared") -> dict:
+    """One flight from the checkout ``tree`` (its own offboard and simbridge); ``lockstep_cpu``: [service]
+    lockstep_cpu ("shared": the pair pinned to the idlest CPU, the default; "any": the scheduler's CPUs)."""
     extra = ["--config", tree / "configs" / "airframes" / CONFIGS[output], "--mission", "figure8",
-             "--controller", controller, "--set", f"noise.state_rate_hz={STATE_RATE_HZ:g}"]
+             "--controller", controller, "--set", f"noise.state_rate_hz={STATE_RATE_HZ:g}",
+             "--set", f"service.lockstep_cpu={lockstep_cpu}"]
     load_before = os.getloadavg()[0]
     with temp_dir("lockstep250") as tmp:
         run = Path(tmp) / "run"
@@ -83,6 +85,8 @@ def main(argv=None) -> int:
     ap.add_argument("--against", default="/tmp/t19s-main", help="the baseline checkout, flown interleaved")
     ap.add_argument("--outputs", nargs="+", default=list(CONFIGS), choices=list(CONFIGS))
     ap.add_argument("--controllers", nargs="+", default=["ssnn-appc", "px4-pos"])
+    ap.add_argument("--lockstep-cpu", default="shared", choices=["shared", "any"],
+                    help="[service] lockstep_cpu of every flight (default: the config's default, shared)")
     ap.add_argument("--quick", action="store_true", help="one round")
     ap.add_argument("--json", default=str(ROOT / "runs" / "bench" / "lockstep_250.json"))
     a = ap.parse_args(argv)
@@ -90,14 +94,14 @@ def main(argv=None) -> int:
     if not (base / "offboard").is_dir():
         print(f"no checkout at {base} (git worktree add --detach {base} main)", file=sys.stderr)
         return 2
-    res = {"machine_before": machine(), "against": str(base), "runs": {}}
+    res = {"machine_before": machine(), "against": str(base), "lockstep_cpu": a.lockstep_cpu, "runs": {}}
     trees = [(ROOT, "this"), (base, "baseline")]
     for i in range(1 if a.quick else a.repeats):  # every configuration of both checkouts once per round
         for output in a.outputs:
             for controller in a.controllers:
                 for tree, code in (trees if i % 2 == 0 else trees[::-1]):
                     key = f"{output}|{controller}|{code}"
-                    r = flight(output, controller, tree)
+                    r = flight(output, controller, tree, a.lockstep_cpu)
                     res["runs"].setdefault(key, []).append(r)
                     print(f"round {i + 1} {key}: {r['realtime_factor']:.2f}x real time, load {r['load_before']} -> "
                           f"{r['load_after']}", file=sys.stderr)

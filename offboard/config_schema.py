@@ -18,7 +18,7 @@ __all__ = ["Vec", "ModelParams", "ScenarioParams", "DisturbanceConfig", "NoiseCo
            "FTDOConfig", "ServiceConfig", "SimbridgeConfig", "ROTOR_LAYOUTS",
            "INNER_LOOP_PROFILES",
            "DISTURBANCE_KINDS", "FTDO_OBSERVER_FORMS", "CENTRE_LAYOUTS", "LATENCY_COMPENSATIONS", "LOCKSTEP_CPUS",
-           "frozen_vec"]
+           "ARDUPILOT_HOLDS", "frozen_vec"]
 
 Vec = np.ndarray  # a per-axis float array; its length is given by the ``_lengths`` of each dataclass
 ROTOR_LAYOUTS = ("none", "x", "plus")
@@ -90,6 +90,7 @@ FTDO_OBSERVER_FORMS = ("textbook", "printed")
 CENTRE_LAYOUTS = ("diagonal", "lattice", "random")
 LATENCY_COMPENSATIONS = ("predict", "off")
 LOCKSTEP_CPUS = ("shared", "any")  # [service] lockstep_cpu (offboard/service/affinity.py)
+ARDUPILOT_HOLDS = ("brake", "loiter")  # [service] ardupilot_hold: ArduCopter's hand-back hold (service/dialects.py)
 
 
 @dataclass(frozen=True)
@@ -390,6 +391,8 @@ class ServiceConfig:
     ready_timeout_s: float = 120.0  # before arming: wait this long for the estimator and local position
     arm_timeout_s: float = 30.0  # arming is retried (about 1 Hz) while prearm checks settle, this long
     guided_timeout_s: float = 0.5  # ArduCopter's GUID_TIMEOUT is lowered to this (its time) where it is longer
+    # ArduCopter's hand-back hold: "brake" (BRAKE, no pilot needed) or "loiter" (LOITER flies the pilot's sticks)
+    ardupilot_hold: str = "brake"
     telemetry_rate_hz: float = 50.0  # Zenoh publishing rate, apart from the control loop
     zenoh_prefix: str = "ssnn_appc"  # keys are <prefix>/<vehicle>/...
     land_timeout_s: float = 120.0  # after a mission's land marker: LAND must end in a disarm within this
@@ -403,4 +406,5 @@ class ServiceConfig:
     # --sim --lockstep: "shared" runs the flight loop and the built-in vehicle on one CPU (they take turns), "any"
     # leaves them to the scheduler (offboard/service/affinity.py)
     lockstep_cpu: str = "shared"
-    _choices: typing.ClassVar = {"latency_compensation": LATENCY_COMPENSATIONS, "lockstep_cpu": LOCKSTEP_CPUS}
+    _choices: typing.ClassVar = {"latency_compensation": LATENCY_COMPENSATIONS, "lockstep_cpu": LOCKSTEP_CPUS,
+                                 "ardupilot_hold": ARDUPILOT_HOLDS}

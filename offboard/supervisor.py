@@ -21,8 +21,8 @@ step's setpoint is already saturated by (4)). Only a controller whose law runs t
 (their envelopes are monitors), so for them the supervisor only hands over.
 
 **Hand-over.** When tracking is lost past hard limits, the supervisor hands the vehicle to the autopilot (the
-service asks for its hold, PX4 HOLD / ArduPilot LOITER, or LAND; offline the run ends there). The limits, checked
-in this order on the step's state (before its setpoint is sent):
+service asks for its hold, PX4 HOLD / ArduPilot BRAKE (``[service] ardupilot_hold``), or LAND; offline the run
+ends there). The limits, checked in this order on the step's state (before its setpoint is sent):
 
 * ``setpoint``: the controller's output is non-finite or beyond the [model] limits (4) (a backstop: the controllers
   already guard it, so this should never fire);

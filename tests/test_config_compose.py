@@ -139,6 +139,8 @@ def test_replace_keeps_the_plant_following_the_model(cfg):
     ("plant.mass_kg=abc", "--set plant.mass_kg=abc: [plant] mass_kg must be a finite number"),
     ("model.torque_max_N_m=[50,50]", "--set model.torque_max_N_m=[50,50]: [model] torque_max_N_m must have 3"),
     ("disturbance.kind=wind", "--set disturbance.kind=wind: [disturbance] kind must be one of"),
+    ("service.ardupilot_hold=alt_hold",
+     "--set service.ardupilot_hold=alt_hold: [service] ardupilot_hold must be one of brake, loiter, got 'alt_hold'"),
     ("plant.mass_kg=-1", "--set plant.mass_kg=-1 (on "),  # a check across keys: the --set of its section
     ("disturbance.seed=-3", "--set disturbance.seed=-3 (on "),  # ... or of the key it names
 ])
@@ -156,3 +158,9 @@ def test_a_bad_file_value_is_still_blamed_on_the_file(tmp_path):
     with pytest.raises(ConfigError) as err:
         load_config(bad, ["disturbance.scale=2"])
     assert str(err.value).startswith(f"{bad}: [plant] mass and inertia must be > 0"), str(err.value)
+
+
+def test_the_ardupilot_hold_is_brake_unless_chosen():
+    """ArduCopter's hand-back hold: BRAKE by default (it needs no pilot), LOITER for a vehicle with one."""
+    assert load_config(PAPER).service.ardupilot_hold == "brake"
+    assert load_config(PAPER, ["service.ardupilot_hold=loiter"]).service.ardupilot_hold == "loiter"

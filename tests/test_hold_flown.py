@@ -33,7 +33,7 @@ def _fly(tmp_path, personality: str, output: str, land: bool = False) -> tuple[d
 
 
 @pytest.mark.parametrize("personality, output, mode", [("px4", "torque", "AUTO_LOITER"),
-                                                        ("ardupilot", "attitude", "LOITER")])
+                                                        ("ardupilot", "attitude", "BRAKE")])
 def test_a_forced_hand_over_ends_hovering_under_the_autopilots_hold(tmp_path, personality, output, mode):
     """Measured (both personalities): handed over at 10.0 s at 2.4 m/s and 7 deg of tilt; after 20 s of hold
     0.15 m from the hand-over point (0.93 m at most), no ground contact."""

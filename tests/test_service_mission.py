@@ -8,6 +8,7 @@ import json
 import socket
 
 import numpy as np
+import pytest
 
 from service_procs import Proc, ZenohCollector, free_port, wait_for, zenoh_client_config
 
@@ -102,16 +103,32 @@ def test_a_forced_loss_in_real_time_ends_in_a_hand_over_to_hold(tmp_path):
     assert modes and modes[-1] == PX4Mode.AUTO_LOITER, "the vehicle ended in hold"
 
 
-def test_ardupilot_hands_over_to_loiter(tmp_path):
-    """The ArduPilot personality's hold is LOITER (ALT_HOLD would fly a throttle stick nobody holds; simbridge
-    refuses it): a forced loss in lockstep ends with LOITER accepted."""
+@pytest.mark.parametrize("hold", ["brake", "loiter"])
+def test_ardupilot_hands_over_to_its_hold(tmp_path, hold):
+    """The ArduPilot personality's hold is ``[service] ardupilot_hold``: BRAKE by default (it needs no pilot;
+    LOITER and ALT_HOLD fly a throttle stick nobody holds), LOITER by choice. A forced loss in lockstep ends with
+    that hold asked for and accepted, and the vehicle's last HEARTBEAT in it."""
     sets = ["supervisor.enabled=true", "supervisor.arm_after_s=2", "disturbance.jump_scale=5", "disturbance.jump_s=6"]
+    sets += [] if hold == "brake" else [f"service.ardupilot_hold={hold}"]  # (brake: the default)
     args = ["--sim", "--lockstep", "--personality", "ardupilot", "--udp", free_port(), "--output", "attitude",
             "--duration", 20, "--out", tmp_path / "run", "--no-zenoh"] + [a for kv in sets for a in ("--set", kv)]
     with Proc("offboard", args, tmp_path, "service", timeout_s=200) as svc:
         code = svc.wait()
     err = svc.stderr
     assert code == 1, err[-3000:]
-    assert "requested hold (LOITER): result 0" in err, err[-3000:]
+    assert f"requested hold ({hold.upper()}): result 0" in err, err[-3000:]
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert s["outcome"] == "handed_over" and 6.0 <= s["handed_over_at_s"] <= 15.0
+    from pymavlink import mavutil
+
+    from offboard.mavlink.protocol import CopterMode
+
+    modes = []
+    tlog = mavutil.mavlink_connection(str(tmp_path / "run" / "flight.tlog"), dialect="ardupilotmega")
+    for _ in range(1_000_000):
+        m = tlog.recv_match(type="HEARTBEAT")
+        if m is None:
+            break
+        if m.get_srcSystem() == 1:
+            modes.append(m.custom_mode)
+    assert modes and modes[-1] == CopterMode[hold.upper()], modes[-5:]

@@ -15,7 +15,7 @@ from simbridge.testing import SimbridgeProcess
 from pymavlink import mavutil  # noqa: E402
 
 M = mavutil.mavlink
-GUIDED_NOGPS, LAND, STABILIZE = 20, 9, 0
+GUIDED_NOGPS, LAND, STABILIZE, BRAKE = 20, 9, 0, 17
 
 
 def q_ned(roll=0.0, pitch=0.0, yaw=0.0):
@@ -58,6 +58,11 @@ def test_ardupilot_streams_only_after_a_request_modes_params_refusals():
         assert {"GUID_OPTIONS", "GUID_TIMEOUT", "WPNAV_SPEED_UP", "WPNAV_SPEED_DN"} <= names
         # modes and refusals: LAND is not armable -> FAILED; no CUSTOM bit -> DENIED; unknown/unsupported -> FAILED
         assert set_mode(sb, LAND).result == M.MAV_RESULT_ACCEPTED
+        assert sb.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_FAILED
+        # BRAKE (the service's hold): taken, said in the HEARTBEAT, and not armable (mode.h allows_arming false)
+        assert set_mode(sb, BRAKE).result == M.MAV_RESULT_ACCEPTED
+        hb = sb.recv("HEARTBEAT", 3.0, condition=lambda m: m.custom_mode == BRAKE)
+        assert hb is not None and mavutil.mode_string_v10(hb) == "BRAKE"
         assert sb.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_FAILED
         assert set_mode(sb, GUIDED_NOGPS, base=0).result == M.MAV_RESULT_DENIED
         assert set_mode(sb, 99).result == M.MAV_RESULT_FAILED
@@ -210,6 +215,9 @@ def test_mode_tables_use_the_shared_wire_vocabulary():
         assert all(isinstance(b, Behaviour) for b in cls.MODE_BEHAVIOUR.values())
         assert cls.BOOT_MODE in cls.MODE_BEHAVIOUR
     assert ArduPilotAutopilot.MODE_BEHAVIOUR[CopterMode.GUIDED_NOGPS] is Behaviour.OFFBOARD
+    # the service's hand-back holds (BRAKE by default, LOITER by choice) both hold position with no pilot here
+    assert ArduPilotAutopilot.MODE_BEHAVIOUR[CopterMode.BRAKE] is Behaviour.HOLD
+    assert ArduPilotAutopilot.MODE_BEHAVIOUR[CopterMode.LOITER] is Behaviour.HOLD
     assert PX4Autopilot.MODE_BEHAVIOUR[PX4Mode.OFFBOARD] is Behaviour.OFFBOARD
     assert ArduPilotAutopilot.ARMABLE == {CopterMode.STABILIZE, CopterMode.GUIDED, CopterMode.LOITER,
                                           CopterMode.GUIDED_NOGPS}

@@ -16,10 +16,14 @@ docs/results/sitl.md "Faults".
   altitude in GUIDED_NOGPS, with no position hold and no mode change; then the service is started again against
   that flying vehicle: it refuses, says why, and the vehicle flies on untouched; the test's LAND brings it down,
   and its ground contact speed is the truth's.
+* Service stopped by Ctrl-C (SIGINT) in its hover: it hands the vehicle back in BRAKE (``[service] ardupilot_hold``,
+  its default), which holds position and altitude with no pilot: watched for 10 s of the vehicle's time by the
+  truth, then the test's LAND. (LOITER, the old hold, flies the pilot's throttle stick: with no RC input it came
+  down and hit the ground at 2.49 m/s.)
 * Service killed with ArduCopter's GCS failsafe on (FS_GCS_ENABLE = 5): the service's own HEARTBEATs stop, and the
   vehicle LANDs by itself FS_GCS_TIMEOUT later and disarms.
 
-Three SITL boots and four service runs: ~85 s at x5 on a quiet machine.
+Four SITL boots and five service runs: ~85 s at x5 on a quiet machine for the first three, the Ctrl-C ~35 s.
 """
 
 from __future__ import annotations
@@ -45,7 +49,8 @@ CONFIG = "configs/airframes/ardupilot_quad_autopilot.toml"
 CONTROLLER = os.environ.get("SITL_FAULTS_CONTROLLER", "ssnn-appc")
 READY_TIMEOUT_S = 120.0  # wall: boot to "EKF3 IMU0 is using GPS", ~42 s of its time
 SERVICE_TIMEOUT_S = 180.0  # wall, a service run (a cold kernel cache compiles the controller first)
-GUIDED_NOGPS, LAND = 20, 9  # ArduCopter custom modes
+GUIDED_NOGPS, LAND, BRAKE = 20, 9, 17  # ArduCopter custom modes
+HOLD_WATCH_S = 10.0  # the service's hand-back hold is watched this long of the vehicle's time after its Ctrl-C
 GUID_TIMEOUT_S = 0.5  # [service] guided_timeout_s: the service lowers ArduCopter's GUID_TIMEOUT (3 s) to it, its time
 FS_GCS_TIMEOUT_S = 5.0  # ArduCopter's default
 OBSERVED_RATE_HZ = 50.0  # SIM_STATE and ATTITUDE on the observer's link, the vehicle's time
@@ -271,6 +276,51 @@ def test_service_killed_then_restarted_over_a_flying_vehicle(tmp_path):
         landed = land_and_measure(obs)
         print(f"LAND from {landed['from_height_m']:.2f} m: on the ground after {landed['land_s']:.1f} s, contact "
               f"speed {landed['contact_speed_m_s']:.2f} m/s (truth); it said {[t for w, t in obs.texts if w >= t_kill]}")
+        assert landed["contact_speed_m_s"] < 1.0
+    finally:
+        obs.close()
+        v.stop()
+
+
+def test_ctrl_c_in_the_air_hands_back_to_brake_which_holds(tmp_path):
+    """Ctrl-C (SIGINT, by its PID) to the service in its hover at 2.5 m: it asks for BRAKE (its default hold) and
+    exits; the vehicle, with no pilot and no RC input, holds by the truth for 10 s of its time: armed, in BRAKE,
+    within 0.5 m of its height and 1 m of its place at the Ctrl-C, no ground contact. The test's LAND then brings
+    it down softly."""
+    v, obs = start_vehicle()
+    try:
+        with service(v, tmp_path, "service") as p:
+            obs.wait(lambda: p.proc.poll() is not None or (armed(obs) and height(obs) > 2.4
+                                                           and abs(obs.last()[0][5]) < 0.3),
+                     SERVICE_TIMEOUT_S, "the service's hover at 2.5 m")
+            assert p.proc.poll() is None, f"the service ended before its hover: {p.stderr[-3000:]}"
+            p.interrupt()  # SIGINT, by its PID
+            t_int = time.monotonic()
+            row0 = obs.last()[0]
+            rc = p.wait(60.0)
+        err = p.stderr
+        print(f"Ctrl-C at t={row0[1]:.2f} s, {row0[4]:.2f} m up, down speed {row0[5]:.2f} m/s: rc {rc}\n"
+              + "\n".join(line for line in err.splitlines() if "requested" in line or "answered" in line))
+        assert "requested hold (BRAKE): result 0" in err, err[-3000:]
+        obs.wait(lambda: obs.last()[0][1] >= row0[1] + HOLD_WATCH_S, 10.0 + 3.0 * HOLD_WATCH_S / SPEEDUP,
+                 f"{HOLD_WATCH_S:g} s of the vehicle's time after the Ctrl-C")
+        rows, beats = obs.since(t_int)
+        _dump(rows, tmp_path / "after-ctrl-c.csv")
+        t_brake = next((b[0] for b in beats if b[2] == BRAKE), None)
+        assert t_brake is not None, f"never in BRAKE: modes {sorted({b[2] for b in beats})}"
+        held = [r for r in rows if r[0] >= t_brake]
+        drift = max(math.hypot(r[2] - row0[2], r[3] - row0[3]) for r in rows)
+        heights = [r[4] for r in rows]
+        print(f"BRAKE after {held[0][1] - row0[1]:.2f} s of its time; over {rows[-1][1] - row0[1]:.1f} s: modes "
+              f"{sorted({b[2] for b in beats})}, armed {all(b[1] for b in beats)}, height {min(heights):.2f}-"
+              f"{max(heights):.2f} m, drift {drift:.2f} m, down speed at most {max(r[5] for r in rows):.2f} m/s")
+        assert rows[-1][1] - held[0][1] >= HOLD_WATCH_S - 1.0, "held for (nearly) the whole watch"
+        assert all(b[1] and b[2] == BRAKE for b in beats if b[0] >= t_brake), beats
+        assert min(heights) > row0[4] - 0.5 and max(heights) < row0[4] + 0.5, "it held its altitude"
+        assert drift < 1.0, "it held its place"
+        landed = land_and_measure(obs)
+        print(f"LAND from {landed['from_height_m']:.2f} m: on the ground after {landed['land_s']:.1f} s, contact "
+              f"speed {landed['contact_speed_m_s']:.2f} m/s (truth)")
         assert landed["contact_speed_m_s"] < 1.0
     finally:
         obs.close()

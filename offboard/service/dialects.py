@@ -170,7 +170,8 @@ class PX4Dialect(AutopilotDialect):
 
 class ArduPilotDialect(AutopilotDialect):
     """ArduCopter: streams only on request, GUID_OPTIONS bit 3 for real thrust, GUIDED_NOGPS then arm (no proof of
-    life); hold is LOITER, or LAND where LOITER is refused (GUIDED_NOGPS vehicles may have no GPS)."""
+    life); hold is BRAKE (or LOITER, ``[service] ardupilot_hold``), or LAND where it is refused (GUIDED_NOGPS
+    vehicles may have no GPS)."""
 
     name = "ardupilot"
     offboard_mode = "GUIDED_NOGPS"
@@ -274,16 +275,19 @@ class ArduPilotDialect(AutopilotDialect):
               f"flies its last setpoint for {new:g} s, then levels and holds its altitude in GUIDED_NOGPS")
 
     def request_hold(self, s: Session, land: bool) -> tuple[int, str]:
-        """LOITER (holds position, needs a position estimate); where it is refused (no GPS: GUIDED_NOGPS vehicles
-        may have none), LAND, which needs none. Not ALT_HOLD: it flies the pilot's throttle stick, and there is
-        no pilot (simbridge refuses it for that reason)."""
+        """``[service] ardupilot_hold``: BRAKE (the default; it stops and holds position and altitude with no pilot
+        input until a mode change, mode_brake.cpp) or LOITER (for a vehicle with a pilot: it flies the pilot's
+        sticks, and with no RC input it came down at 2.49 m/s on SITL, docs/results/sitl.md "Faults"). Both need
+        a position estimate; where the hold is refused (no GPS: GUIDED_NOGPS vehicles may have none), LAND, which
+        needs none. Not ALT_HOLD: it too flies the throttle stick (simbridge refuses it for that reason)."""
         if land:
             return self.request_mode(s.link, CopterMode.LAND, timeout_s=0.5), "LAND"
-        r = self.request_mode(s.link, CopterMode.LOITER, timeout_s=0.5)
+        hold = CopterMode.LOITER if s.cfg.service.ardupilot_hold == "loiter" else CopterMode.BRAKE
+        r = self.request_mode(s.link, hold, timeout_s=0.5)
         if r == M.MAV_RESULT_ACCEPTED:
-            return r, "hold (LOITER)"
-        s.say(f"LOITER answered {r}; asking for LAND instead")
-        return self.request_mode(s.link, CopterMode.LAND, timeout_s=0.5), "LAND (LOITER refused)"
+            return r, f"hold ({hold.name})"
+        s.say(f"{hold.name} answered {r}; asking for LAND instead")
+        return self.request_mode(s.link, CopterMode.LAND, timeout_s=0.5), f"LAND ({hold.name} refused)"
 
 
 _DIALECTS = {d.name: d for d in (PX4Dialect, ArduPilotDialect)}

@@ -7,7 +7,8 @@ Phases:
 3. **flight** (:class:`~.flight.FlightLoop`): one controller step per fresh state message; the reference clock
    starts when the vehicle enters offboard (as simbridge's scenario clock does); setpoints per ``--output``.
 4. **exit**: on the end of the run, Ctrl-C, or a failure, if this service took the vehicle over: request hold
-   (PX4 AUTO/LOITER, ArduPilot ALT_HOLD; LAND with ``--land``), disarm if on the ground (EXTENDED_SYS_STATE).
+   (PX4 AUTO/LOITER, ArduPilot BRAKE or ``[service] ardupilot_hold``; LAND with ``--land``), disarm if on the
+   ground (EXTENDED_SYS_STATE).
    Everything opened is closed in reverse order (an ExitStack), then the run folder is written once.
 
 Exit codes: 0 flown to the end, 1 stopped early (Ctrl-C, or nothing flown), 2 could not fly (the vehicle was not

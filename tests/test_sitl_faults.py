@@ -38,6 +38,7 @@ import pytest
 
 import sitl
 from service_procs import Proc
+from sitl_truth import EARTH_RADIUS_M
 
 FOUND = sitl.find_arducopter()
 pytestmark = pytest.mark.skipif(bool(FOUND.why), reason=FOUND.why or "ArduCopter SITL present")
@@ -105,8 +106,8 @@ class Observer:
                 if self.origin is None:
                     self.origin = (lat, lon, float(msg.alt), math.cos(math.radians(lat)))
                 o = self.origin
-                north = math.radians(lat - o[0]) * sitl.EARTH_RADIUS_M
-                east = math.radians(lon - o[1]) * sitl.EARTH_RADIUS_M * o[3]
+                north = math.radians(lat - o[0]) * EARTH_RADIUS_M
+                east = math.radians(lon - o[1]) * EARTH_RADIUS_M * o[3]
                 self.truth.append((now, self.att_ms / 1000.0, east, north, float(msg.alt) - o[2], float(msg.vd)))
 
     def last(self):

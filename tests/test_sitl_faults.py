@@ -195,6 +195,16 @@ def land_and_measure(obs: Observer, timeout_s: float = 120.0) -> dict:
     return {"contact_speed_m_s": speed, "land_s": touch[1] - rows[0][1], "from_height_m": rows[0][4]}
 
 
+def assert_lands_softly(obs: Observer, since_wall_s: float) -> None:
+    """The observer's LAND (:func:`land_and_measure`) touches down under 1 m/s by the truth; said with the
+    vehicle's texts since ``since_wall_s``."""
+    landed = land_and_measure(obs)
+    print(f"LAND from {landed['from_height_m']:.2f} m: on the ground after {landed['land_s']:.1f} s, contact "
+          f"speed {landed['contact_speed_m_s']:.2f} m/s (truth); it said "
+          f"{[t for w, t in obs.texts if w >= since_wall_s]}")
+    assert landed["contact_speed_m_s"] < 1.0
+
+
 def contact(rows) -> tuple:
     """The truth's ground contact in the observer's ``rows``: the first row within 0.05 m of the ground, and the
     largest down speed (m/s) in the 0.3 s of vehicle time before it."""
@@ -274,10 +284,7 @@ def test_service_killed_then_restarted_over_a_flying_vehicle(tmp_path):
         assert "already armed" in err2
         assert all(b[1] and b[2] == GUIDED_NOGPS for b in beats2), "the refusing service touched the vehicle"
         assert min(r[4] for r in rows2) > 1.0
-        landed = land_and_measure(obs)
-        print(f"LAND from {landed['from_height_m']:.2f} m: on the ground after {landed['land_s']:.1f} s, contact "
-              f"speed {landed['contact_speed_m_s']:.2f} m/s (truth); it said {[t for w, t in obs.texts if w >= t_kill]}")
-        assert landed["contact_speed_m_s"] < 1.0
+        assert_lands_softly(obs, t_kill)
     finally:
         obs.close()
         v.stop()
@@ -319,10 +326,7 @@ def test_ctrl_c_in_the_air_hands_back_to_brake_which_holds(tmp_path):
         assert all(b[1] and b[2] == BRAKE for b in beats if b[0] >= t_brake), beats
         assert min(heights) > row0[4] - 0.5 and max(heights) < row0[4] + 0.5, "it held its altitude"
         assert drift < 1.0, "it held its place"
-        landed = land_and_measure(obs)
-        print(f"LAND from {landed['from_height_m']:.2f} m: on the ground after {landed['land_s']:.1f} s, contact "
-              f"speed {landed['contact_speed_m_s']:.2f} m/s (truth)")
-        assert landed["contact_speed_m_s"] < 1.0
+        assert_lands_softly(obs, t_int)
     finally:
         obs.close()
         v.stop()

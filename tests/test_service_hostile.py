@@ -244,6 +244,10 @@ def test_a_disarm_in_flight_ends_the_flight_as_lost(tmp_path):
             code = svc.wait(60)
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert code == 2, svc.stderr[-2000:]
-    assert "disarmed in flight" in s["stop_reason"] and not s["ran_to_end"], s["stop_reason"]
+    # the disarmed vehicle falls: its landing (EXTENDED_SYS_STATE ON_GROUND after IN_AIR) may be believed before the
+    # second HEARTBEAT that says disarmed (a loaded host, the lockstep loop well ahead of the wall-clock HEARTBEATs):
+    # either is the true reason, and either ends the flight as lost
+    assert ("disarmed in flight" in s["stop_reason"] or "on the ground in flight" in s["stop_reason"]) \
+        and not s["ran_to_end"], s["stop_reason"]
     assert s["tracked"] is False and s["lost_at_s"] == pytest.approx(s["sim_s"])
     assert s["sim_s"] < 25.0, "it did not fly on"

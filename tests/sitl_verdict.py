@@ -151,3 +151,28 @@ def fly_trusted(vehicle: Vehicle, fly: Callable[[sitl.Sitl, Path], dict], check:
             warnings.warn(StarvedLoopWarning(f"passed at x{v.speedup:g} with a {health.text()}"), stacklevel=2)
         return flight
     pytest.skip("no verdict: the service's loop was starved of CPU, not the controller judged; " + "; ".join(tries))
+
+
+def fly_service(v: sitl.Sitl, run: Path, config, flight: tuple[str, str, str], timeout_s: float) -> dict:
+    """One service flight from the ground on the SITL ``v``: ``flight`` = (mission, output, controller), the
+    README's command with ``--config config``; then the vehicle is put back on the ground (the next flight starts
+    there). What the checks need: the exit code, the service's messages, its run folder, a name."""
+    import time
+
+    import sitl_yardstick
+    from service_procs import Proc
+
+    mission, output, controller = flight
+    run.mkdir(parents=True, exist_ok=True)
+    args = ["--udp", v.port, "--config", config, "--controller", controller, "--output", output, "--mission", mission,
+            "--no-zenoh", "--out", run / "out"]
+    t0 = time.monotonic()
+    try:
+        with Proc("offboard", args, run, "service", timeout_s=timeout_s) as p:
+            rc = p.wait()
+    finally:
+        assert v.alive(), f"the SITL died: {v.log_tail()}"
+        landed_by_us = sitl_yardstick.settle_on_ground(v.kind, v.port)
+    name = f"{controller} {output} {mission} x{v.speedup:g}"
+    print(f"\n{name}: {time.monotonic() - t0:.1f} s wall" + (" (landed after a hand-over)" if landed_by_us else ""))
+    return {"rc": rc, "err": p.stderr, "run": run / "out", "name": name}

@@ -20,14 +20,12 @@ controller lost, never passed without a warning).
 
 from __future__ import annotations
 
-import time
 
 import pytest
 
 import sitl
 import sitl_verdict
 import sitl_yardstick
-from service_procs import Proc
 
 FOUND = sitl.find_arducopter()
 pytestmark = pytest.mark.skipif(bool(FOUND.why), reason=FOUND.why or "ArduCopter SITL present")
@@ -51,21 +49,8 @@ def vehicle():
 
 
 def fly(v: sitl.Sitl, run, mission: str, output: str, controller: str) -> dict:
-    """One service flight from the ground; what the checks need."""
-    run.mkdir(parents=True, exist_ok=True)
-    args = ["--udp", v.port, "--config", CONFIG, "--controller", controller, "--output", output, "--mission", mission,
-            "--no-zenoh", "--out", run / "out"]
-    t0 = time.monotonic()
-    try:
-        with Proc("offboard", args, run, "service", timeout_s=FLIGHT_TIMEOUT_S) as p:
-            rc = p.wait()
-    finally:
-        assert v.alive(), f"the SITL died: {v.log_tail()}"
-        landed_by_us = sitl_yardstick.settle_on_ground(v.kind, v.port)  # (the next flight starts on the ground)
-    wall = time.monotonic() - t0
-    print(f"\n{controller} {output} {mission} x{v.speedup:g}: {wall:.1f} s wall"
-          + (" (landed after a hand-over)" if landed_by_us else ""))
-    return {"rc": rc, "err": p.stderr, "run": run / "out", "name": f"{controller} {output} {mission}"}
+    """One service flight from the ground (sitl_verdict.fly_service)."""
+    return sitl_verdict.fly_service(v, run, CONFIG, (mission, output, controller), FLIGHT_TIMEOUT_S)
 
 
 def check_mission(f: dict, rms_max_m: float) -> None:

@@ -30,7 +30,6 @@ import sitl
 import sitl_truth
 import sitl_verdict
 import sitl_yardstick
-from service_procs import Proc
 
 FOUND = sitl.find_px4()
 pytestmark = pytest.mark.skipif(bool(FOUND.why), reason=FOUND.why or "PX4 SITL present")
@@ -52,17 +51,8 @@ def vehicle():
 
 
 def fly(v: sitl.Sitl, run, mission: str, output: str, controller: str) -> dict:
-    """One service flight from the ground; what the checks need."""
-    run.mkdir(parents=True, exist_ok=True)
-    args = ["--udp", v.port, "--config", CONFIG, "--controller", controller, "--output", output, "--mission", mission,
-            "--no-zenoh", "--out", run / "out"]
-    try:
-        with Proc("offboard", args, run, "service", timeout_s=FLIGHT_TIMEOUT_S) as p:
-            rc = p.wait()
-    finally:
-        assert v.alive(), f"the SITL died: {v.log_tail()}"
-        sitl_yardstick.settle_on_ground(v.kind, v.port)  # (the next flight starts on the ground)
-    return {"rc": rc, "err": p.stderr, "run": run / "out", "name": f"{controller} {output} {mission} x{v.speedup:g}"}
+    """One service flight from the ground (sitl_verdict.fly_service)."""
+    return sitl_verdict.fly_service(v, run, CONFIG, (mission, output, controller), FLIGHT_TIMEOUT_S)
 
 
 def check_mission(f: dict) -> None:

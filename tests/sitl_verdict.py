@@ -176,3 +176,16 @@ def fly_service(v: sitl.Sitl, run: Path, config, flight: tuple[str, str, str], t
     name = f"{controller} {output} {mission} x{v.speedup:g}"
     print(f"\n{name}: {time.monotonic() - t0:.1f} s wall" + (" (landed after a hand-over)" if landed_by_us else ""))
     return {"rc": rc, "err": p.stderr, "run": run / "out", "name": name}
+
+
+def running(v: Vehicle):
+    """A module fixture's body: ``yield from running(Vehicle(...))`` gives its tests the vehicle, ended after them."""
+    try:
+        yield v
+    finally:
+        v.stop()
+
+
+def service_flight(config, flight: tuple[str, str, str], timeout_s: float) -> Callable[[sitl.Sitl, Path], dict]:
+    """:func:`fly_service` of ``flight`` = (mission, output, controller), as :func:`fly_trusted` takes it."""
+    return lambda v, run: fly_service(v, run, config, flight, timeout_s)

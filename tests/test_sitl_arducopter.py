@@ -41,16 +41,8 @@ PLUMBING = ("granted at", "vehicle ready after", "the vehicle streams ATTITUDE a
 
 @pytest.fixture(scope="module")
 def vehicle():
-    v = sitl_verdict.Vehicle(lambda s: sitl.arducopter(FOUND, s), SPEEDUP, READY_TIMEOUT_S, "ArduCopter SITL")
-    try:
-        yield v
-    finally:
-        v.stop()
-
-
-def fly(v: sitl.Sitl, run, mission: str, output: str, controller: str) -> dict:
-    """One service flight from the ground (sitl_verdict.fly_service)."""
-    return sitl_verdict.fly_service(v, run, CONFIG, (mission, output, controller), FLIGHT_TIMEOUT_S)
+    yield from sitl_verdict.running(
+        sitl_verdict.Vehicle(lambda s: sitl.arducopter(FOUND, s), SPEEDUP, READY_TIMEOUT_S, "ArduCopter SITL"))
 
 
 def check_mission(f: dict, rms_max_m: float) -> None:
@@ -78,16 +70,16 @@ def test_ssnn_appc_figure8_attitude(vehicle, tmp_path):
     supervisor on, from the ground to landed and disarmed, tracked by the truth within 0.25 m RMS; and the plumbing
     the real firmware needs (rates refused and granted at 333 Hz, the EKF waited for, GUIDED_NOGPS, LAND, the
     disarm), in the service's own words."""
-    sitl_verdict.fly_trusted(vehicle, lambda v, run: fly(v, run, "figure8", "attitude", "ssnn-appc"),
-                             lambda f: check_mission(f, 0.25), tmp_path)
+    flight = sitl_verdict.service_flight(CONFIG, ("figure8", "attitude", "ssnn-appc"), FLIGHT_TIMEOUT_S)
+    sitl_verdict.fly_trusted(vehicle, flight, lambda f: check_mission(f, 0.25), tmp_path)
 
 
 def test_px4_pos_square_rates(vehicle, tmp_path):
     """Proves: px4-pos, the ``rates`` output (thrust and body rates through ArduCopter's rate input), the waypoint
     mission (the square: four 4 m legs with 2 s hovers), supervisor on, from the ground to landed and disarmed,
     tracked by the truth within 0.4 m RMS; the same plumbing."""
-    sitl_verdict.fly_trusted(vehicle, lambda v, run: fly(v, run, "square", "rates", "px4-pos"),
-                             lambda f: check_mission(f, 0.4), tmp_path)
+    flight = sitl_verdict.service_flight(CONFIG, ("square", "rates", "px4-pos"), FLIGHT_TIMEOUT_S)
+    sitl_verdict.fly_trusted(vehicle, flight, lambda f: check_mission(f, 0.4), tmp_path)
 
 
 def check_own(f: dict) -> None:

@@ -43,16 +43,8 @@ PLUMBING = ("vehicle ready after", "the vehicle streams ATTITUDE at", "armed and
 
 @pytest.fixture(scope="module")
 def vehicle():
-    v = sitl_verdict.Vehicle(lambda s: sitl.px4(FOUND, s), SPEEDUP, 60.0, "PX4 SIH")
-    try:
-        yield v
-    finally:
-        v.stop()
-
-
-def fly(v: sitl.Sitl, run, mission: str, output: str, controller: str) -> dict:
-    """One service flight from the ground (sitl_verdict.fly_service)."""
-    return sitl_verdict.fly_service(v, run, CONFIG, (mission, output, controller), FLIGHT_TIMEOUT_S)
+    yield from sitl_verdict.running(
+        sitl_verdict.Vehicle(lambda s: sitl.px4(FOUND, s), SPEEDUP, 60.0, "PX4 SIH"))
 
 
 def check_mission(f: dict) -> None:
@@ -78,15 +70,15 @@ def check_mission(f: dict) -> None:
 def test_ssnn_appc_figure8_attitude(vehicle, tmp_path):
     """Proves: ssnn-appc, the ``attitude`` output, figure8, supervisor on, from the ground to landed and disarmed
     in OFFBOARD, tracked by the truth; the plumbing (the estimator waited for, OFFBOARD, LAND, the disarm)."""
-    sitl_verdict.fly_trusted(vehicle, lambda v, run: fly(v, run, "figure8", "attitude", "ssnn-appc"),
-                             check_mission, tmp_path)
+    flight = sitl_verdict.service_flight(CONFIG, ("figure8", "attitude", "ssnn-appc"), FLIGHT_TIMEOUT_S)
+    sitl_verdict.fly_trusted(vehicle, flight, check_mission, tmp_path)
 
 
 def test_px4_pos_square_rates(vehicle, tmp_path):
     """Proves: px4-pos, the ``rates`` output (thrust and body rates through PX4's rate controller), the waypoint
     mission (the square), supervisor on, from the ground to landed and disarmed, tracked by the truth."""
-    sitl_verdict.fly_trusted(vehicle, lambda v, run: fly(v, run, "square", "rates", "px4-pos"),
-                             check_mission, tmp_path)
+    flight = sitl_verdict.service_flight(CONFIG, ("square", "rates", "px4-pos"), FLIGHT_TIMEOUT_S)
+    sitl_verdict.fly_trusted(vehicle, flight, check_mission, tmp_path)
 
 
 def check_own(f: dict) -> None:

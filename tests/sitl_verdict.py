@@ -189,3 +189,14 @@ def running(v: Vehicle):
 def service_flight(config, flight: tuple[str, str, str], timeout_s: float) -> Callable[[sitl.Sitl, Path], dict]:
     """:func:`fly_service` of ``flight`` = (mission, output, controller), as :func:`fly_trusted` takes it."""
     return lambda v, run: fly_service(v, run, config, flight, timeout_s)
+
+
+def judged_mission(f: dict, plumbing: tuple[str, ...]) -> tuple[dict, dict]:
+    """A service flight's first checks (exit 0, every ``plumbing`` line in the service's messages), then its judge by
+    the truth: (judged, the service's summary)."""
+    err = f["err"]
+    assert f["rc"] == 0, err[-3000:]
+    for said in plumbing:
+        assert said in err, f"{said!r} not in the service's messages:\n{err[-3000:]}"
+    judged = sitl.judge_by_truth(f["run"])
+    return judged, judged["summary"]

@@ -47,12 +47,7 @@ def vehicle():
 
 def check_mission(f: dict, rms_max_m: float) -> None:
     """From the ground to landed and disarmed, tracked by the truth, the plumbing in the service's words."""
-    err = f["err"]
-    assert f["rc"] == 0, err[-3000:]
-    for said in PLUMBING:
-        assert said in err, f"{said!r} not in the service's messages:\n{err[-3000:]}"
-    judged = sitl.judge_by_truth(f["run"])
-    s = judged["summary"]
+    judged, s = sitl_verdict.judged_mission(f, PLUMBING)
     print(f"{f['name']}: outcome {s['outcome']}; true RMS {judged['rms_m']} (the service's {s['rms_position_m']}), "
           f"worst {judged['max_after_settle_m']:.3f} m; loop {s['loop_rate_hz']:.0f} Hz, realtime factor "
           f"{s['realtime_factor']:.2f}")

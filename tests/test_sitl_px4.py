@@ -49,12 +49,7 @@ def vehicle():
 
 def check_mission(f: dict) -> None:
     """From the ground to landed and disarmed, tracked by the truth, the plumbing in the service's words."""
-    err = f["err"]
-    assert f["rc"] == 0, err[-3000:]
-    for said in PLUMBING:
-        assert said in err, f"{said!r} not in the service's messages:\n{err[-3000:]}"
-    judged = sitl.judge_by_truth(f["run"])
-    s = judged["summary"]
+    judged, s = sitl_verdict.judged_mission(f, PLUMBING)
     print(f"\n{f['name']}: outcome {s['outcome']}; true RMS {judged['rms_m']} (the service's {s['rms_position_m']}), "
           f"worst {judged['max_after_settle_m']:.3f} m; estimate {judged['estimate_rms_m']:.3f} m off the truth; "
           f"(fit {judged['estimate_fit']}); loop {s['loop_rate_hz']:.0f} Hz, realtime factor {s['realtime_factor']:.2f}")

@@ -201,12 +201,8 @@ class QuadrotorPlant:
             g[2] = dist(t0 + dt)
         else:
             mode = spec[0]
-            if spec != self._dist_spec:
-                self._dist_spec = spec
-                self._dist[:] = spec[1:]
-        if mode != self._dist_mode:
-            self._dist_mode = mode
-            self.step_buffer[plant_kernel.S_DIST_MODE] = mode
+        if mode != self._dist_mode or (spec is not None and spec != self._dist_spec):
+            self.set_kernel_disturbance(mode, spec)
         x_now = self.x
         if x_now is not self._x_made:  # set from outside the step: the compiled entry reads float64, C order, 12
             x_now = self.x = _state_vector(x_now)
@@ -219,6 +215,17 @@ class QuadrotorPlant:
         self.x = x
         self.steps += 1
         return x
+
+    def set_kernel_disturbance(self, mode: int, spec: tuple | None) -> None:
+        """The fused kernel's disturbance in the step buffer: its mode flag (plant_kernel.DIST_*), and (65)'s numbers
+        from ``spec`` (``kernel_spec()``: mode, start_s, jump_s, scale, jump_scale) where one is given. Called where
+        either changed: by :meth:`step3`, and by whatever else steps the buffer (plant_fold.held_steps)."""
+        if spec is not None and spec != self._dist_spec:
+            self._dist_spec = spec
+            self._dist[:] = spec[1:]
+        if mode != self._dist_mode:
+            self._dist_mode = mode
+            self.step_buffer[plant_kernel.S_DIST_MODE] = mode
 
     def step_general(self, thrust_N: float, torque_N_m: np.ndarray) -> np.ndarray:
         """The step from its pieces: (4) (``saturate_inputs``), the rotors or the lag, the disturbance sampled in

@@ -103,12 +103,7 @@ def held_steps(h: HeldSteps, thrust_N: float, torque_N_m: tuple, max_steps: int,
     spec = dist.kernel_spec() if hasattr(dist, "kernel_spec") else None
     if spec is None:
         return 0
-    if spec != plant._dist_spec:  # (as step3 does)
-        plant._dist_spec = spec
-        plant._dist[:] = spec[1:]
-    if spec[0] != plant._dist_mode:
-        plant._dist_mode = spec[0]
-        plant.step_buffer[plant_kernel.S_DIST_MODE] = spec[0]
+    plant.set_kernel_disturbance(spec[0], spec)  # (as step3 does)
     x_now = plant.x
     if x_now is not plant._x_made:
         return 0  # set from outside: the general step checks and converts it first

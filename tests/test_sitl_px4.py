@@ -7,9 +7,17 @@ PX4's ground truth (HIL_STATE_QUATERNION), not by what the service saw; every fl
 disarmed (one handed over is landed by AUTO.LAND before the next).
 
 Three flights, one per thing CI must prove, each proving several (~1 minute together at x5 on an idle machine):
-ssnn-appc on figure8 through ``attitude``; px4-pos on the square of waypoints through ``rates``; PX4's own position
+ssnn-appc on figure8 through ``attitude``; px4-pos on the hover mission through ``rates``; PX4's own position
 controller (OFFBOARD position setpoints, tests/sitl_yardstick.py) on figure8, the yardstick. The other combinations
-are flown by bench/sitl_table.py (docs/results/sitl.md, px4-pos beside ssnn-appc beside PX4's own). Where the
+are flown by bench/sitl_table.py (docs/results/sitl.md, px4-pos beside ssnn-appc beside PX4's own).
+
+Why ``rates`` flies the hover here and the square on ArduCopter: SIH drags the vehicle by SIH_KDV 1 N per m/s on
+its 1 kg (1.8 m/s^2 at the square's 1.8 m/s), which PX4's position controller, and so px4-pos, meets only through
+its slow velocity integral (MPC_XY_VEL_I_ACC 0.4): px4-pos lags 0.76-1.10 m behind the square as it sees it (3
+flights, idle machine) and reached the supervisor's 1.5 m hand-over once in CI (t = 22.3 s, the fourth leg), which
+tests where its lag ends, not the plumbing. ssnn-appc through ``rates`` on PX4 limit-cycles (~2 Hz, roll +-0.4-0.9
+rad; handed over on tilt in 2 of 3 flights; docs/results/sitl.md), so it is not the flight that proves the output
+either. The waypoint mission's service code is the same on both autopilots, and CI flies it on ArduCopter. Where the
 machine starves the service's loop, tests/sitl_verdict.py decides what a flight proves (flown again in real time,
 or skipped with the measured rate; never failed as if the controller lost, never passed without a warning). SIH
 is lockstep: starved, its own clock slows with the service's loop, so it starves less often than ArduCopter.
@@ -69,10 +77,11 @@ def test_ssnn_appc_figure8_attitude(vehicle, tmp_path):
     sitl_verdict.fly_trusted(vehicle, flight, check_mission, tmp_path)
 
 
-def test_px4_pos_square_rates(vehicle, tmp_path):
-    """Proves: px4-pos, the ``rates`` output (thrust and body rates through PX4's rate controller), the waypoint
-    mission (the square), supervisor on, from the ground to landed and disarmed, tracked by the truth."""
-    flight = sitl_verdict.service_flight(CONFIG, ("square", "rates", "px4-pos"), FLIGHT_TIMEOUT_S)
+def test_px4_pos_hover_rates(vehicle, tmp_path):
+    """Proves: px4-pos, the ``rates`` output (thrust and body rates through PX4's rate controller, PX4's own
+    SET_ATTITUDE_TARGET type mask), supervisor on, from the ground to landed and disarmed, tracked by the truth (the
+    hover: the module docstring says why not the square)."""
+    flight = sitl_verdict.service_flight(CONFIG, ("hover", "rates", "px4-pos"), FLIGHT_TIMEOUT_S)
     sitl_verdict.fly_trusted(vehicle, flight, check_mission, tmp_path)
 
 

@@ -35,7 +35,7 @@ from .bundles import FlatEntry
 from .types import ControlOutput, Internals, Reference, VehicleState
 
 __all__ = ["EstimatorParams", "PointMass", "PositionKalman", "KalmanFrontEnd", "FastStepFrontEnd",
-           "kalman_step", "KalmanState", "KalmanNoise"]
+           "kalman_step", "KalmanState", "KalmanNoise", "all_finite", "point_mass_acceleration"]
 
 
 @dataclass(frozen=True)
@@ -127,6 +127,36 @@ def kalman_step(h: float, p: np.ndarray, v: np.ndarray, a_cmd: np.ndarray, f: Ka
 _KALMAN_STEP = FlatEntry(kalman_step)
 
 
+@njit
+def _finite(x: np.ndarray) -> bool:
+    for i in range(x.shape[0]):
+        if not math.isfinite(x[i]):
+            return False
+    return True
+
+
+@njit
+def all_finite(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> bool:
+    """Every element of the three vectors finite (one compiled call: three ``np.all(np.isfinite(.))`` cost ~15 us
+    a step in the interpreter)."""
+    return _finite(a) and _finite(b) and _finite(c)
+
+
+@njit
+def point_mass_acceleration(euler_rad: np.ndarray, v_m_s: np.ndarray, thrust_N: float, m_kg: float, g_m_s2: float,
+                            drag_N_s_m: np.ndarray, out: np.ndarray) -> None:
+    """The acceleration (m/s^2, paper frame) the model (1) gives ``thrust_N`` along the body z axis of the ZYX Euler
+    angles ``euler_rad``, gravity and the linear drag at the velocity ``v_m_s``, into ``out`` (the same arithmetic,
+    in the same order, as the interpreter's: bit for bit)."""
+    phi, theta, psi = euler_rad[0], euler_rad[1], euler_rad[2]
+    cf, sf, ct, sth, cp, sp = (math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta), math.cos(psi),
+                               math.sin(psi))
+    k = thrust_N / m_kg
+    out[0] = k * (cf * sth * cp + sf * sp) - drag_N_s_m[0] / m_kg * v_m_s[0]  # (1): thrust along body z, drag
+    out[1] = k * (cf * sth * sp - sf * cp) - drag_N_s_m[1] / m_kg * v_m_s[1]
+    out[2] = k * cf * ct - g_m_s2 - drag_N_s_m[2] / m_kg * v_m_s[2]
+
+
 class PositionKalman:
     """The three per-axis filters of the module docstring, stepped together by :func:`kalman_step`."""
 
@@ -182,19 +212,12 @@ class KalmanFrontEnd:
 
     def _commanded_acceleration(self, st: VehicleState) -> np.ndarray:
         thrust = self.m * self.g if self._thrust is None else self._thrust
-        phi, theta, psi = (float(a) for a in st.euler_rad)
-        cf, sf, ct, sth, cp, sp = (math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta), math.cos(psi),
-                                   math.sin(psi))
-        a, k, v = self._acc, thrust / self.m, st.velocity_m_s
-        a[0] = k * (cf * sth * cp + sf * sp) - self.drag[0] / self.m * v[0]  # (1): thrust along body z, drag
-        a[1] = k * (cf * sth * sp - sf * cp) - self.drag[1] / self.m * v[1]
-        a[2] = k * cf * ct - self.g - self.drag[2] / self.m * v[2]
-        return a
+        point_mass_acceleration(st.euler_rad, st.velocity_m_s, thrust, self.m, self.g, self.drag, self._acc)
+        return self._acc
 
     def update(self, t_s: float, state: VehicleState, ref: Reference) -> ControlOutput:
         est = self.state
-        finite = bool(np.all(np.isfinite(state.position_m)) and np.all(np.isfinite(state.velocity_m_s))
-                      and np.all(np.isfinite(state.euler_rad)))
+        finite = all_finite(state.position_m, state.velocity_m_s, state.euler_rad)
         if finite:
             p, v = self.kf.step(t_s, state.position_m, state.velocity_m_s, self._commanded_acceleration(state))
             est.position_m[:], est.velocity_m_s[:] = p, v

@@ -16,15 +16,12 @@ Usage: python bench/bench_service_step.py [--steps 5000] [--repeats 5] [--agains
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import subprocess
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from common import PY, ROOT, finish, fmt, machine, stats  # noqa: E402
+from common import ROOT, child_json, finish, fmt, machine, stats  # noqa: E402
 
 CHILD = r'''
 import json, math, sys, tempfile, time
@@ -71,16 +68,6 @@ print(json.dumps({"cpu_us": 1e6 * cpu / steps, "thrust_N": float(ctrl.update(ste
 '''
 
 
-def measure(tree: Path, controller: str, steps: int) -> dict:
-    load = os.getloadavg()[0]
-    out = subprocess.run([PY, "-c", CHILD, str(tree), controller, str(steps)], cwd=tree,
-                         env={**os.environ, "PYTHONPATH": str(tree)}, capture_output=True, text=True, timeout=600,
-                         check=True).stdout
-    r = json.loads(out.strip().splitlines()[-1])
-    r["load_1m"] = round(load, 2)
-    return r
-
-
 def table(res: dict) -> str:
     lines = ["| controller | code | runs | service CPU us per step (median, range) | 1-min load (range) |",
              "|---|---|---|---|---|"]
@@ -110,7 +97,7 @@ def main(argv=None) -> int:
     for i in range(a.repeats):
         for controller in a.controllers:
             for tree, code in (trees if i % 2 == 0 else trees[::-1]):
-                r = measure(tree, controller, a.steps)
+                r = child_json(CHILD, tree, controller, a.steps)
                 res["runs"].setdefault(f"{controller}|{code}", []).append(r)
                 print(f"round {i + 1} {controller} {code}: {r['cpu_us']:.1f} us, load {r['load_1m']}",
                       file=sys.stderr)

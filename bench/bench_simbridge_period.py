@@ -13,14 +13,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import subprocess
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from common import PY, ROOT, finish, fmt, machine, stats  # noqa: E402
+from common import ROOT, child_json, finish, fmt, machine, stats  # noqa: E402
 
 CHILD = r'''
 import json, sys, time
@@ -56,12 +54,7 @@ print(json.dumps({"cpu_us": 1e6 * cpu / periods, "wall_us": 1e6 * wall / periods
 
 
 def measure(tree: Path, periods: int) -> dict:
-    load = os.getloadavg()[0]
-    out = subprocess.run([PY, "-c", CHILD, str(tree), str(periods)], cwd=tree, env={**os.environ, "PYTHONPATH":
-                         str(tree)}, capture_output=True, text=True, timeout=600, check=True).stdout
-    r = json.loads(out.strip().splitlines()[-1])
-    r["load_1m"] = round(load, 2)
-    return r
+    return child_json(CHILD, tree, periods)
 
 
 def table(res: dict) -> str:

@@ -174,6 +174,18 @@ def write_json(path: str | Path, res: dict) -> None:
     print(f"written: {path}", file=sys.stderr)
 
 
+def child_json(child: str, tree: Path, *args) -> dict:
+    """Run the Python source ``child`` in a fresh process from the checkout ``tree`` (its own offboard and
+    simbridge) with ``args``; its last stdout line as JSON, with the host's 1-min load at its start (``load_1m``)."""
+    load = os.getloadavg()[0]
+    out = subprocess.run([PY, "-c", child, str(tree), *map(str, args)], cwd=tree,
+                         env={**os.environ, "PYTHONPATH": str(tree)}, capture_output=True, text=True, timeout=600,
+                         check=True).stdout
+    r = json.loads(out.strip().splitlines()[-1])
+    r["load_1m"] = round(load, 2)
+    return r
+
+
 def fmt(x, nd: int = 1) -> str:
     return "-" if x is None else f"{x:.{nd}f}"
 

@@ -1,0 +1,46 @@
+"""The ``rates`` output through PX4's stock rate loop on SIH does not limit-cycle (sih_autopilot.toml [controller]).
+
+There (41)'s z_a is the body-rate setpoint sent to the autopilot. With Table 1's ka1 = ka2 = 2.8 and sig^0.6's
+unbounded slope near 0, SIH's ~12 rad/s stock rate loop made it a ~2 Hz limit cycle (docs/results/stock-loops.md
+"The rates output on SIH"): offline, hover, 1 Hz high-passed roll 0.227 rad RMS; 0.007 rad with the file's gains.
+Offline through the same stock loop simbridge runs (offboard/model/stock_loops.py), the file's realistic estimate.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.signal import butter, filtfilt
+
+from offboard.config import load_config
+from offboard.recorder import LOG_COLUMNS
+from offboard.sim import run_simulation
+
+SIH_AP = Path(__file__).resolve().parents[1] / "configs" / "airframes" / "sih_autopilot.toml"
+SETS = ["simbridge.personality=px4", "simbridge.inner_loop=stock", "scenario.output=rates", "scenario.mission=hover"]
+TABLE_1 = ["controller.ka1=[2.8,2.8,2.8]", "controller.ka2=[2.8,2.8,2.8]", "controller.linear_zone=[0,0,0,0]"]
+DURATION_S = 10.0  # OURS: past the climb (3 s) into the hover, where the limit cycle had grown (measured from ~4 s)
+# OURS: between the two measured figures (0.007-0.010 rad with the file's gains, 0.22-0.24 with Table 1's)
+SHAKE_BOUND_RAD = 0.05
+
+
+def shake_rad(overrides: list[str]) -> float:
+    """RMS of roll and pitch above 1 Hz from 5 s on (rad): the manoeuvre-free part of the attitude."""
+    run = run_simulation(load_config(SIH_AP, overrides=SETS + overrides), "ssnn-appc", duration_s=DURATION_S,
+                         progress=False)
+    assert run.completed and not run.nonfinite
+    cols = list(LOG_COLUMNS)
+    t = run.log[:, cols.index("t_s")]
+    grid = np.arange(5.0, t[-1], 0.01)
+    b, a = butter(2, 1.0 / 50.0, "high")
+    return max(float(np.std(filtfilt(b, a, np.interp(grid, t, run.log[:, cols.index(k)]))))
+               for k in ("euler_phi", "euler_theta"))
+
+
+@pytest.mark.parametrize("overrides, shakes", [([], False), (TABLE_1, True)], ids=["file", "table-1"])
+def test_the_rates_output_through_sihs_stock_rate_loop_holds_still(overrides, shakes):
+    """With the file's gains the hover holds still; with Table 1's (the same file otherwise) it shakes: the test
+    tells the two apart."""
+    assert (shake_rad(overrides) > SHAKE_BOUND_RAD) == shakes

@@ -4,7 +4,7 @@ and a restart of either. Each fault is flown short (the ``hover`` mission, kille
 Found through ``ARDUPILOT_SITL`` or ``<repo>/../shared/sitl/arducopter/`` (tests/sitl.py); skipped, with the reason,
 where it is absent. Each test starts its own SITL (``$SITL_SPEEDUP``, default 5) in a fresh folder and ends it, and
 the service, by PID. What the vehicle really does is read from a second MAVLink link the test opens on the SITL's
-``--serial1`` (:class:`Observer`): the simulator's truth (SIM_STATE), the mode and armed state, its STATUSTEXT, so it
+``--serial1`` (tests/sitl_observer.py): the simulator's truth (SIM_STATE), the mode and armed state, its STATUSTEXT, so it
 is seen without the service and after the service is gone. The figures are printed (``-s``) and are in
 docs/results/sitl.md "Faults".
 
@@ -31,14 +31,14 @@ from __future__ import annotations
 import math
 import os
 import signal
-import threading
 import time
 
 import pytest
 
 import sitl
+import sitl_observer
 from service_procs import Proc
-from sitl_truth import EARTH_RADIUS_M
+from sitl_observer import Observer, armed, contact, height
 
 FOUND = sitl.find_arducopter()
 pytestmark = pytest.mark.skipif(bool(FOUND.why), reason=FOUND.why or "ArduCopter SITL present")
@@ -57,103 +57,12 @@ FS_GCS_TIMEOUT_S = 5.0  # ArduCopter's default
 OBSERVED_RATE_HZ = 50.0  # SIM_STATE and ATTITUDE on the observer's link, the vehicle's time
 
 
-class Observer:
-    """A pymavlink link on the SITL's serial1 (``udpin:127.0.0.1:port``), read by a thread until :meth:`close`
-    (bounded by ``max_s`` of wall time). It asks for SIM_STATE and ATTITUDE on its own channel and keeps: ``truth``
-    (wall s, vehicle s, east m, north m, height m over the first sample, down speed m/s), ``beats`` (wall s, armed,
-    custom mode, system status) and ``texts`` (wall s, STATUSTEXT)."""
-
-    def __init__(self, port: int, max_s: float = 300.0):
-        from offboard.mavlink.protocol import M  # noqa: F401  (MAVLink 2 before pymavlink.mavutil)
-        from pymavlink import mavutil
-
-        self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=249, source_component=190,
-                                               dialect="ardupilotmega")
-        self.truth, self.beats, self.texts = [], [], []
-        self.att_ms, self.origin, self.asked_s = None, None, 0.0
-        self.lock, self.done = threading.Lock(), threading.Event()
-        self.deadline = time.monotonic() + max_s
-        self.thread = threading.Thread(target=self._run, daemon=True)
-        self.thread.start()
-
-    def _run(self) -> None:
-        from offboard.mavlink.protocol import M
-
-        while not self.done.is_set() and time.monotonic() < self.deadline:
-            msg = self.conn.recv_match(blocking=True, timeout=0.1)
-            now = time.monotonic()
-            if not self.truth and now - self.asked_s > 1.0 and self.beats:  # (again until SIM_STATE comes)
-                self.asked_s = now
-                for mid in (108, M.MAVLINK_MSG_ID_ATTITUDE):
-                    self.conn.mav.command_long_send(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, mid,
-                                                    1e6 / OBSERVED_RATE_HZ, 0, 0, 0, 0, 0)
-            if msg is None:
-                continue
-            self._take(msg, now, M)
-
-    def _take(self, msg, now: float, M) -> None:
-        t = msg.get_type()
-        with self.lock:
-            if t == "HEARTBEAT" and msg.get_srcComponent() == 1:
-                self.beats.append((now, bool(msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED), msg.custom_mode,
-                                   msg.system_status))
-            elif t == "ATTITUDE":
-                self.att_ms = msg.time_boot_ms
-            elif t == "STATUSTEXT":
-                self.texts.append((now, msg.text))
-            elif t == "SIM_STATE" and self.att_ms is not None:
-                lat, lon = msg.lat_int * 1e-7, msg.lon_int * 1e-7
-                if self.origin is None:
-                    self.origin = (lat, lon, float(msg.alt), math.cos(math.radians(lat)))
-                o = self.origin
-                north = math.radians(lat - o[0]) * EARTH_RADIUS_M
-                east = math.radians(lon - o[1]) * EARTH_RADIUS_M * o[3]
-                self.truth.append((now, self.att_ms / 1000.0, east, north, float(msg.alt) - o[2], float(msg.vd)))
-
-    def last(self):
-        with self.lock:
-            return (self.truth[-1] if self.truth else None), (self.beats[-1] if self.beats else None)
-
-    def since(self, wall_s: float):
-        with self.lock:
-            return [r for r in self.truth if r[0] >= wall_s], [b for b in self.beats if b[0] >= wall_s]
-
-    def wait(self, pred, timeout_s: float, what: str) -> None:
-        end = time.monotonic() + timeout_s
-        while time.monotonic() < end:
-            if pred():
-                return
-            time.sleep(0.02)
-        raise AssertionError(f"timed out after {timeout_s:g} s waiting for {what}")
-
-    def set_mode(self, mode: int) -> None:
-        from offboard.mavlink.protocol import M
-
-        self.conn.mav.command_long_send(1, 1, M.MAV_CMD_DO_SET_MODE, 0, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode,
-                                        0, 0, 0, 0, 0)
-
-    def close(self) -> None:
-        self.done.set()
-        self.thread.join(timeout=2.0)
-        self.conn.close()
-
-
-def height(obs: Observer) -> float:
-    row, _ = obs.last()
-    return row[4] if row else 0.0
-
-
-def armed(obs: Observer) -> bool:
-    _, beat = obs.last()
-    return bool(beat and beat[1])
-
-
 def start_vehicle(params: dict | None = None):
     """A SITL ready to fly (tests/sitl.py; ``params`` set at its start), with an observer on its serial1;
     (sitl, observer)."""
     obs_port = sitl.free_udp_port()
     v = sitl.arducopter(FOUND, SPEEDUP, extra=("--serial1", f"udpclient:127.0.0.1:{obs_port}"))
-    obs = Observer(obs_port)
+    obs = Observer(f"udpin:127.0.0.1:{obs_port}", "arducopter", OBSERVED_RATE_HZ)
     try:
         ready = sitl.start_ready(v, READY_TIMEOUT_S, params)
     except BaseException:
@@ -177,39 +86,6 @@ def fly_until_airborne(p: Proc, obs: Observer, min_height_m: float = 1.5) -> Non
     obs.wait(lambda: p.proc.poll() is not None or (armed(obs) and height(obs) > min_height_m), SERVICE_TIMEOUT_S,
              f"the service's take-off past {min_height_m} m")
     assert p.proc.poll() is None, f"the service ended before the take-off: {p.stderr[-3000:]}"
-
-
-def land_and_measure(obs: Observer, timeout_s: float = 120.0) -> dict:
-    """The observer's LAND; wait for the disarm; the truth at ground contact (:func:`contact`)."""
-    t0 = time.monotonic()
-    for _ in range(5):
-        obs.set_mode(LAND)
-        try:
-            obs.wait(lambda: obs.last()[1][2] == LAND or not armed(obs), 3.0, "LAND")
-            break
-        except AssertionError:
-            continue
-    obs.wait(lambda: not armed(obs), timeout_s, "the disarm after LAND")
-    rows, _ = obs.since(t0)
-    touch, speed = contact(rows)
-    return {"contact_speed_m_s": speed, "land_s": touch[1] - rows[0][1], "from_height_m": rows[0][4]}
-
-
-def assert_lands_softly(obs: Observer, since_wall_s: float) -> None:
-    """The observer's LAND (:func:`land_and_measure`) touches down under 1 m/s by the truth; said with the
-    vehicle's texts since ``since_wall_s``."""
-    landed = land_and_measure(obs)
-    print(f"LAND from {landed['from_height_m']:.2f} m: on the ground after {landed['land_s']:.1f} s, contact "
-          f"speed {landed['contact_speed_m_s']:.2f} m/s (truth); it said "
-          f"{[t for w, t in obs.texts if w >= since_wall_s]}")
-    assert landed["contact_speed_m_s"] < 1.0
-
-
-def contact(rows) -> tuple:
-    """The truth's ground contact in the observer's ``rows``: the first row within 0.05 m of the ground, and the
-    largest down speed (m/s) in the 0.3 s of vehicle time before it."""
-    touch = next((r for r in rows if r[4] < 0.05), rows[-1])
-    return touch, max(r[5] for r in rows if touch[1] - 0.3 <= r[1] <= touch[1])
 
 
 def test_sitl_killed_and_restarted_under_the_service(tmp_path):
@@ -267,7 +143,7 @@ def test_service_killed_then_restarted_over_a_flying_vehicle(tmp_path):
         obs.wait(lambda: obs.last()[0][1] >= row0[1] + GUID_TIMEOUT_S + 7.0, 10.0 + 3.0 * watch_s,
                  "GUID_TIMEOUT and 7 s more of the vehicle's time after the kill")
         rows, beats = obs.since(t_kill)
-        _dump(rows, tmp_path / "after-kill.csv")
+        sitl_observer.dump(rows, tmp_path / "after-kill.csv")
         drift = max(math.hypot(r[2] - row0[2], r[3] - row0[3]) for r in rows)
         heights = [r[4] for r in rows]
         print(f"service killed at t={row0[1]:.2f} s, {row0[4]:.2f} m up: over the next {rows[-1][1] - row0[1]:.1f} s "
@@ -284,7 +160,7 @@ def test_service_killed_then_restarted_over_a_flying_vehicle(tmp_path):
         assert "already armed" in err2
         assert all(b[1] and b[2] == GUIDED_NOGPS for b in beats2), "the refusing service touched the vehicle"
         assert min(r[4] for r in rows2) > 1.0
-        assert_lands_softly(obs, t_kill)
+        sitl_observer.assert_lands_softly(obs, LAND, t_kill)
     finally:
         obs.close()
         v.stop()
@@ -313,7 +189,7 @@ def test_ctrl_c_in_the_air_hands_back_to_brake_which_holds(tmp_path):
         obs.wait(lambda: obs.last()[0][1] >= row0[1] + HOLD_WATCH_S, 10.0 + 3.0 * HOLD_WATCH_S / SPEEDUP,
                  f"{HOLD_WATCH_S:g} s of the vehicle's time after the Ctrl-C")
         rows, beats = obs.since(t_int)
-        _dump(rows, tmp_path / "after-ctrl-c.csv")
+        sitl_observer.dump(rows, tmp_path / "after-ctrl-c.csv")
         t_brake = next((b[0] for b in beats if b[2] == BRAKE), None)
         assert t_brake is not None, f"never in BRAKE: modes {sorted({b[2] for b in beats})}"
         held = [r for r in rows if r[0] >= t_brake]
@@ -326,7 +202,7 @@ def test_ctrl_c_in_the_air_hands_back_to_brake_which_holds(tmp_path):
         assert all(b[1] and b[2] == BRAKE for b in beats if b[0] >= t_brake), beats
         assert min(heights) > row0[4] - 0.5 and max(heights) < row0[4] + 0.5, "it held its altitude"
         assert drift < 1.0, "it held its place"
-        assert_lands_softly(obs, t_int)
+        sitl_observer.assert_lands_softly(obs, LAND, t_int)
     finally:
         obs.close()
         v.stop()
@@ -350,7 +226,7 @@ def test_service_killed_with_the_gcs_failsafe_on(tmp_path):
         at = next(r for r in rows if r[0] >= t_land)
         obs.wait(lambda: not armed(obs), 120.0, "the disarm after the failsafe's LAND")
         rows, _ = obs.since(t_kill)
-        _dump(rows, tmp_path / "after-kill.csv")
+        sitl_observer.dump(rows, tmp_path / "after-kill.csv")
         touch, speed = contact([r for r in rows if r[0] > t_land])
         texts = [t for w, t in obs.texts if w >= t_kill]
         print(f"service killed at t={row0[1]:.2f} s, {row0[4]:.2f} m up: LAND after {at[1] - row0[1]:.1f} s of its time "
@@ -364,13 +240,6 @@ def test_service_killed_with_the_gcs_failsafe_on(tmp_path):
     finally:
         obs.close()
         v.stop()
-
-
-def _dump(rows, path) -> None:
-    """The observer's truth rows as CSV (for the docs page's figures and a failure's post-mortem)."""
-    with open(path, "w") as f:
-        f.write("wall_s,vehicle_s,east_m,north_m,height_m,down_speed_m_s\n")
-        f.writelines(",".join(f"{x:.4f}" for x in r) + "\n" for r in rows)
 
 
 def _summary(run) -> dict:

@@ -44,7 +44,10 @@ CONFIG = "configs/airframes/sih_autopilot.toml"
 CONTROLLER = os.environ.get("SITL_FAULTS_CONTROLLER", "ssnn-appc")
 SERVICE_TIMEOUT_S = 180.0  # wall, a service run (a cold kernel cache compiles the controller first)
 HOLD_WATCH_S = 10.0  # the hand-back hold is watched this long of the vehicle's time
-HOLD_HEIGHT_BOUND_M = 0.5  # ours: the hold keeps the height within this of the hand-over's (measured: see the docs)
+# ours: over HOLD_WATCH_S the hold keeps within these of the truth at the hand-over (measured 0.22 m and 0.72 m: PX4
+# holds EKF2's estimate, itself 0.25-0.4 m RMS off the truth here and wandering; docs/results/sitl.md)
+HOLD_HEIGHT_BOUND_M = 0.5
+HOLD_DRIFT_BOUND_M = 1.5
 MAX_DOWN_SPEED_M_S = 1.0  # never coming down faster than this in a hold; no ground contact faster than this
 STOCK_COM_OF_LOSS_T_S = 1.0  # PX4 commander_params.c PARAM_DEFINE_FLOAT(COM_OF_LOSS_T, 1.0f)
 FAILSAFE_PARAMS = ("COM_OF_LOSS_T", "COM_OBL_RC_ACT", "COM_RC_IN_MODE", "NAV_RCL_ACT", "COM_RCL_EXCEPT",
@@ -157,17 +160,16 @@ def check_handover(f: dict) -> None:
     assert "max_position_error_m" in err and "requested hold (AUTO/LOITER): result 0" in err, err[-3000:]
     assert "rows" in f, f"never armed in AUTO.LOITER after the hand-over: {err[-2000:]}"
     row0, rows, beats = f["row0"], f["rows"], f["beats"]
-    heights = [r[4] for r in rows]
-    drift = max(((r[2] - row0[2]) ** 2 + (r[3] - row0[3]) ** 2) ** 0.5 for r in rows)
-    down = max(r[5] for r in rows)
-    print(f"\nhand-over at {row0[4]:.2f} m (truth), AUTO.LOITER: over {rows[-1][1] - row0[1]:.1f} s of its time modes "
-          f"{sorted({so.px4_name(b[2]) for b in beats})}, armed {all(b[1] for b in beats)}, height "
-          f"{min(heights):.2f}-{max(heights):.2f} m, drift {drift:.2f} m, down speed at most {down:.2f} m/s")
+    first = [r for r in rows if r[1] <= row0[1] + HOLD_WATCH_S]
+    print(f"\nhand-over at {row0[4]:.2f} m (truth), AUTO.LOITER: modes {sorted({so.px4_name(b[2]) for b in beats})}, "
+          f"armed {all(b[1] for b in beats)}; over its first {HOLD_WATCH_S:g} s {_hold_text(first, row0)}; over the "
+          f"whole watch ({rows[-1][1] - row0[1]:.1f} s, the second service's start inside it) {_hold_text(rows, row0)}")
     print("the second service: rc", f.get("rc2"), "\n" + "\n".join(f.get("err2", "").strip().splitlines()[-3:]))
     assert all(b[1] and b[2] == PX4Mode.AUTO_LOITER for b in beats), "left the hold (or disarmed) by itself"
     assert rows[-1][1] - row0[1] >= HOLD_WATCH_S - 0.5
-    assert max(abs(h - row0[4]) for h in heights) < HOLD_HEIGHT_BOUND_M, "it kept its height"
-    assert down < MAX_DOWN_SPEED_M_S and min(heights) > 1.0
+    assert max(abs(r[4] - row0[4]) for r in first) < HOLD_HEIGHT_BOUND_M, "it kept its height"
+    assert max(_drift(r, row0) for r in first) < HOLD_DRIFT_BOUND_M, "it kept its place"
+    assert max(r[5] for r in rows) < MAX_DOWN_SPEED_M_S and min(r[4] for r in rows) > 1.0
     assert f.get("rc2") == 2 and "already armed" in f.get("err2", ""), f.get("err2", "")[-3000:]
     landed = f["landed"]
     assert landed is not None, "disarmed before the test's AUTO.LAND"
@@ -176,10 +178,20 @@ def check_handover(f: dict) -> None:
     assert landed["contact_speed_m_s"] < MAX_DOWN_SPEED_M_S
 
 
+def _drift(r, row0) -> float:
+    return ((r[2] - row0[2]) ** 2 + (r[3] - row0[3]) ** 2) ** 0.5
+
+
+def _hold_text(rows, row0) -> str:
+    heights = [r[4] for r in rows]
+    return (f"height {min(heights):.2f}-{max(heights):.2f} m, drift {max(_drift(r, row0) for r in rows):.2f} m, "
+            f"down speed at most {max(r[5] for r in rows):.2f} m/s")
+
+
 def test_handover_holds_in_auto_loiter_and_a_second_service_is_refused(vehicle, watch, tmp_path):
     """The service hands the vehicle back mid-hover (its supervisor, forced): it asks for AUTO.LOITER (result 0) and
-    exits 1; PX4 holds it, by the truth, for 10 s of its time (armed, AUTO.LOITER, within 0.5 m of its height, never
-    down faster than 1 m/s); a second service refuses it (exit 2, "already armed") and it holds on; AUTO.LAND brings
+    exits 1; PX4 holds it, by the truth, for 10 s of its time (armed, AUTO.LOITER, within 0.5 m of its height and
+    1.5 m of its place) and on while a second service starts (never down faster than 1 m/s); a second service refuses it (exit 2, "already armed") and it holds on; AUTO.LAND brings
     it down under 1 m/s, and PX4 disarms."""
     sitl_verdict.fly_trusted(vehicle, fly_handover(watch), check_handover, tmp_path)
 

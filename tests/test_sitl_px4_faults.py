@@ -140,7 +140,9 @@ def _watch_hold(obs: so.Observer, f: dict, v: sitl.Sitl, run) -> None:
     """After the service's exit: the hold watched by the truth for HOLD_WATCH_S of the vehicle's time from the first
     AUTO.LOITER seen, a second service started (and refused) meanwhile."""
     rows, beats = obs.since(f["t0"])
-    t_hold = next((b[0] for b in beats if b[1] and b[2] == PX4Mode.AUTO_LOITER), None)
+    # (armed in AUTO.LOITER, PX4's mode on the ground, also before OFFBOARD: the service arms first)
+    last_offboard = max((i for i, b in enumerate(beats) if b[2] == PX4Mode.OFFBOARD), default=len(beats))
+    t_hold = next((b[0] for b in beats[last_offboard:] if b[1] and b[2] == PX4Mode.AUTO_LOITER), None)
     if t_hold is None or not so.armed(obs):
         return
     row0 = next(r for r in rows if r[0] >= t_hold - 0.2)  # (a HEARTBEAT comes once a second of its time)

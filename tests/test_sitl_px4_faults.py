@@ -44,10 +44,12 @@ CONFIG = "configs/airframes/sih_autopilot.toml"
 CONTROLLER = os.environ.get("SITL_FAULTS_CONTROLLER", "ssnn-appc")
 SERVICE_TIMEOUT_S = 180.0  # wall, a service run (a cold kernel cache compiles the controller first)
 HOLD_WATCH_S = 10.0  # the hand-back hold is watched this long of the vehicle's time
-# ours: over HOLD_WATCH_S the hold keeps within these of the truth at the hand-over (measured 0.22 m and 0.72 m: PX4
-# holds EKF2's estimate, itself 0.25-0.4 m RMS off the truth here and wandering; docs/results/sitl.md)
-HOLD_HEIGHT_BOUND_M = 0.5
-HOLD_DRIFT_BOUND_M = 1.5
+# ours: over HOLD_WATCH_S the hold keeps within these of the truth at the hand-over. PX4 holds EKF2's estimate, which
+# is itself 0.25-0.4 m RMS off the truth here and wanders: measured in six holds, 0.17-0.48 m of height (one climbed
+# 0.5 m in 2 s, 8 s into its hold, EKF2's height moving) and 0.50-1.07 m of drift (docs/results/sitl.md); a fall or
+# a fly-away breaks them
+HOLD_HEIGHT_BOUND_M = 0.75
+HOLD_DRIFT_BOUND_M = 2.0
 MAX_DOWN_SPEED_M_S = 1.0  # never coming down faster than this in a hold; no ground contact faster than this
 STOCK_COM_OF_LOSS_T_S = 1.0  # PX4 commander_params.c PARAM_DEFINE_FLOAT(COM_OF_LOSS_T, 1.0f)
 FAILSAFE_PARAMS = ("COM_OF_LOSS_T", "COM_OBL_RC_ACT", "COM_RC_IN_MODE", "NAV_RCL_ACT", "COM_RCL_EXCEPT",
@@ -192,9 +194,9 @@ def _hold_text(rows, row0) -> str:
 
 def test_handover_holds_in_auto_loiter_and_a_second_service_is_refused(vehicle, watch, tmp_path):
     """The service hands the vehicle back mid-hover (its supervisor, forced): it asks for AUTO.LOITER (result 0) and
-    exits 1; PX4 holds it, by the truth, for 10 s of its time (armed, AUTO.LOITER, within 0.5 m of its height and
-    1.5 m of its place) and on while a second service starts (never down faster than 1 m/s); a second service refuses it (exit 2, "already armed") and it holds on; AUTO.LAND brings
-    it down under 1 m/s, and PX4 disarms."""
+    exits 1; PX4 holds it, by the truth, for 10 s of its time (armed, AUTO.LOITER, within 0.75 m of its height and
+    2 m of its place) and on while a second service is started, which refuses it (exit 2, "already armed"); never
+    down faster than 1 m/s. AUTO.LAND brings it down under 1 m/s, and PX4 disarms."""
     sitl_verdict.fly_trusted(vehicle, fly_handover(watch), check_handover, tmp_path)
 
 

@@ -4,8 +4,8 @@ and a restart of either. Each fault is flown short (the ``hover`` mission, kille
 Found through ``ARDUPILOT_SITL`` or ``<repo>/../shared/sitl/arducopter/`` (tests/sitl.py); skipped, with the reason,
 where it is absent. Each test starts its own SITL (``$SITL_SPEEDUP``, default 5) in a fresh folder and ends it, and
 the service, by PID. What the vehicle really does is read from a second MAVLink link the test opens on the SITL's
-``--serial1`` (tests/sitl_observer.py): the simulator's truth (SIM_STATE), the mode and armed state, its STATUSTEXT, so it
-is seen without the service and after the service is gone. The figures are printed (``-s``) and are in
+``--serial1`` (tests/sitl_observer.py): the simulator's truth (SIM_STATE), the mode and armed state, its
+STATUSTEXT, so it is seen without the service and after the service is gone. The figures are printed (``-s``) and are in
 docs/results/sitl.md "Faults".
 
 * SITL killed (SIGKILL) mid-flight, and a new SITL started at once on the same port (a reboot under a running

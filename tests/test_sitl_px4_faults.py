@@ -263,6 +263,7 @@ def obs_speed(obs: so.Observer) -> float:
 def check_killed(f: dict) -> None:
     p = f["params"]
     assert "t_kill" in f, f"the service ended before its hover: {f.get('err', '')[-3000:]}"
+    assert None not in p.values() and f["of_loss_t_s"] is not None, f"parameters not read or set: {p}, {f}"
     want = expected_failsafe(p)
     row0, rows, fs = f["row0"], f["rows"], f["failsafe"]
     at = next(r for r in rows if r[0] >= fs[0])
@@ -273,7 +274,7 @@ def check_killed(f: dict) -> None:
     assert fs[1] and fs[2] == want, f"PX4 flew {so.px4_name(fs[2])}, its parameters say {want.name}"
     # its 1 Hz HEARTBEAT shows the change up to 1 s late (its time); commander checks at 10 Hz
     assert f["of_loss_t_s"] - 0.2 <= at[1] - row0[1] <= f["of_loss_t_s"] + 1.5
-    assert min(r[4] for r in rows if r[0] <= fs[0]) > 1.0, "it came down before the failsafe"
+    assert min((r[4] for r in rows if r[0] <= fs[0]), default=row0[4]) > 1.0, "it came down before the failsafe"
     assert f["disarmed"], f"the failsafe ({want.name}) did not land and disarm it: {f['texts']}"
     touch, speed = so.contact([r for r in rows if r[0] >= fs[0]])
     print(f"on the ground {touch[1] - row0[1]:.1f} s after the kill, highest {max(r[4] for r in rows):.2f} m, contact "

@@ -45,7 +45,7 @@ CONTROLLER = os.environ.get("SITL_FAULTS_CONTROLLER", "ssnn-appc")
 SERVICE_TIMEOUT_S = 180.0  # wall, a service run (a cold kernel cache compiles the controller first)
 HOLD_WATCH_S = 10.0  # the hand-back hold is watched this long of the vehicle's time
 # ours: over HOLD_WATCH_S the hold keeps within these of the truth at the hand-over. PX4 holds EKF2's estimate, which
-# is itself 0.25-0.4 m RMS off the truth here and wanders: measured in seven holds, 0.17-0.48 m of height (one
+# is itself 0.25-0.4 m RMS off the truth here and wanders: measured in eight holds, 0.17-0.48 m of height (one
 # climbed 0.5 m in 2 s, 8 s into its hold, EKF2's height moving) and 0.43-1.07 m of drift (docs/results/sitl.md);
 # a fall or a fly-away breaks them
 HOLD_HEIGHT_BOUND_M = 0.75

@@ -15,9 +15,10 @@ Why ``rates`` flies the hover here and the square on ArduCopter: SIH drags the v
 its 1 kg (1.8 m/s^2 at the square's 1.8 m/s), which PX4's position controller, and so px4-pos, meets only through
 its slow velocity integral (MPC_XY_VEL_I_ACC 0.4): px4-pos lags 0.76-1.10 m behind the square as it sees it (3
 flights, idle machine) and reached the supervisor's 1.5 m hand-over once in CI (t = 22.3 s, the fourth leg), which
-tests where its lag ends, not the plumbing. ssnn-appc through ``rates`` on PX4 limit-cycles (~2 Hz, roll
-peak to peak 0.95-2.3 rad in all 5 flights; handed over on tilt in 2; offline through simbridge's PX4 stock loop
-too), so it is not the flight that proves the output
+tests where its lag ends, not the plumbing. ssnn-appc through ``rates`` on PX4 limit-cycled (~2 Hz, roll
+peak to peak 0.95-2.3 rad in 5 flights, 2 handed over on tilt); sih_autopilot.toml's capped attitude gains hold it
+still offline at the state's full rate, but on this loaded host (64-74 steps a second of the vehicle's time) it
+was handed over in 5 of 6 flights (docs/results/stock-loops.md, "The rates output on SIH"), so it is not the flight that proves the output
 either. The waypoint mission's service code is the same on both autopilots, and CI flies it on ArduCopter. Where the
 machine starves the service's loop, tests/sitl_verdict.py decides what a flight proves (flown again in real time,
 or skipped with the measured rate; never failed as if the controller lost, never passed without a warning). SIH

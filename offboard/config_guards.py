@@ -74,6 +74,9 @@ class SimplexConfig:
     max_saturation_duty: float = 0.9  # switch above this fraction of recent steps with a channel saturated
     max_tilt_rad: float = 1.0  # switch above this measured tilt
     max_predicted_tilt_rad: float = 1.45  # switch above this tilt predicted horizon_s ahead
+    # the tilt and predicted-tilt tests switch only once they have held this long without a break (s; PX4's failure
+    # detector's FD_FAIL_R_TTRI / FD_FAIL_P_TTRI as the model): one noisy step's prediction does not switch
+    tilt_trigger_s: float = 0.1
     max_tilt_rate_rad_s: float = 8.0  # switch above this tilt rate (|d phi/dt|, |d theta/dt|)
     max_error_m: float = 1.2  # switch above this position error, measured or predicted (from arm_after_s on)
     max_error_growth_m_s: float = 2.0  # switch when the error grows faster than this while above growth_floor_m

@@ -58,6 +58,25 @@ def test_a_quiet_step_is_recoverable_and_each_test_fires_alone(cfg):
     assert not in_recovery_region(far, p, c) and not in_recovery_region(xt, p, c)
 
 
+def test_the_tilt_tests_switch_only_once_they_have_held_tilt_trigger_s(cfg):
+    """PX4's failure detector's FD_FAIL_R_TTRI as the model: a tilt or predicted tilt past its limit for less than
+    ``tilt_trigger_s`` (one noisy step, or a short slew) does not switch; held that long without a break it does; a
+    break restarts the count; the other reasons are not delayed."""
+    c = cfg.simplex
+    assert 0.0 < c.tilt_trigger_s < c.horizon_s, "a predicted tilt must still switch before it is reached"
+    sim = SimplexController(cfg, make_controller("ssnn-appc", cfg), PX4PositionController(cfg))
+    dt, t = 0.001, 20.0
+    assert sim._persisted(t, ["predicted tilt"]) == [], "one step's prediction does not switch"
+    n = int(round(c.tilt_trigger_s / dt))
+    for k in range(1, n):
+        assert sim._persisted(t + k * dt, ["predicted tilt", "margin"]) == ["margin"], k
+    assert sim._persisted(t + n * dt, ["predicted tilt"]) == ["predicted tilt"], "held tilt_trigger_s: it switches"
+    assert sim._persisted(t + (n + 1) * dt, []) == [] and sim._persisted(t + (n + 2) * dt, ["tilt"]) == []
+    assert sim._persisted(t + (n + 3) * dt, ["predicted tilt"]) == [], "a break restarts the count"
+    assert sim._persisted(t + (n + 3 + n) * dt, ["predicted tilt", "tilt rate"]) == ["predicted tilt", "tilt rate"]
+    assert sim._persisted(t + (n + 4 + n) * dt, ["tilt rate", "saturation"]) == ["tilt rate", "saturation"]
+
+
 def test_the_take_over_is_bumpless(cfg):
     """px4-pos started from the vehicle and the APPC's last thrust asks, on its first step, for that thrust along
     the measured attitude; a plain reset does not (so the test can fail)."""
@@ -95,7 +114,7 @@ def test_a_flight_switches_to_the_safety_controller_and_back():
     from offboard.sim import run_simulation
 
     cfg = load_config(PAPER, ["supervisor.enabled=true", "simplex.enabled=true", "simplex.max_tilt_rad=0.5",
-                              "simplex.back_tilt_rad=0.3"])
+                              "simplex.back_tilt_rad=0.3", "simplex.tilt_trigger_s=0"])  # (the start-up's is brief)
     res = run_simulation(cfg, "ssnn-appc", 16.0, progress=False)
     s = summarize(res)
     assert stress.setpoints_sane(res) and not s["nonfinite"]
@@ -125,7 +144,7 @@ def test_every_setpoint_through_the_switch_is_finite_and_within_the_limits(p, v,
     fires at once; a recovery region that takes the vehicle back at once or never), every output is finite and
     within the [model] limits (4)."""
     over = ["simplex.enabled=true", "simplex.max_tilt_rad=0.01", "simplex.back_tilt_rad=0.005",
-            "simplex.min_dwell_s=0", "simplex.back_hold_s=0"]
+            "simplex.min_dwell_s=0", "simplex.back_hold_s=0", "simplex.tilt_trigger_s=0"]
     if back:
         over += ["simplex.back_error_m=1000", "simplex.max_error_m=2000", "simplex.back_tilt_rad=1.5",
                  "simplex.max_tilt_rad=1.55", "simplex.back_tilt_rate_rad_s=100", "simplex.max_tilt_rate_rad_s=200"]

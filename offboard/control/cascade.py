@@ -418,15 +418,19 @@ class SSNNAPPC:
         """Take the vehicle back from the Simplex safety controller (issue 21, ``simplex.py``; OURS): the command
         filters (27)-(29) restart (their next step starts at the input, xi = 0: no stale virtual control), each
         envelope (18) re-opens so that the error at the last step puts |e_i| at ``reopen_fraction`` of rho_i (never
-        narrower), and the next interval is ``dt_s``. With ``state`` the filters start at what the vehicle is doing
-        (hat z_p = v, hat Theta_d = Theta, hat z_a = dTheta/dt: no step in the commands). The networks keep what
-        they learned. Nothing runs while the
+        narrower), and the next interval is ``dt_s``. With ``state`` the attitude filters start at what the vehicle
+        is doing (hat Theta_d = Theta, hat z_a = dTheta/dt: no step in the attitude commands). The position filter
+        always starts at its own next input (hat z_p(0) = z_p(0), as at t = 0): started at the velocity instead, the
+        gap between the safety controller's velocity and the APPC's virtual velocity (26) (~1 m/s after the burst)
+        became a filter derivative d hat z_p/dt of 10-20 m/s^2 fed forward in (47), and a 1.4 rad Theta_d (38) on
+        the first step, which an autopilot's attitude loop (``attitude`` output) flies at once
+        (docs/results/stress-simplex.md, section 4). The networks keep what they learned. Nothing runs while the
         safety controller flies, so the error used is the vehicle's at ``t_s`` (``last_error``, set by the caller)."""
+        self.filter_p.reset()
         if state is None:
-            for flt in (self.filter_p, self.filter_a, self.filter_ref):
+            for flt in (self.filter_a, self.filter_ref):
                 flt.reset()
-        else:  # bumpless: hat z_p at the velocity, hat Theta_d at the attitude, hat z_a at the Euler rates
-            self.filter_p.start_at(state.velocity_m_s)
+        else:  # bumpless in attitude: hat Theta_d at the attitude, hat z_a at the Euler rates
             self.filter_ref.start_at(state.euler_rad)
             self.filter_a.start_at(state.euler_rate_rad_s)
         self._t_prev = None

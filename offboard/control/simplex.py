@@ -30,11 +30,18 @@ The recoverability test (any one reason switches), on the APPC's step:
   error above ``max_error_m``, or growing faster than ``max_error_growth_m_s`` (low-passed as the duty) while above
   ``growth_floor_m``.
 
+Persistence: ``tilt`` and ``predicted tilt`` switch only once they have held for ``tilt_trigger_s`` without a break
+(:data:`PERSISTENT`), as PX4's failure detector flags a roll or pitch past FD_FAIL_R / FD_FAIL_P only after
+FD_FAIL_R_TTRI / FD_FAIL_P_TTRI (0.3 s by default). Below ``horizon_s``, so a predicted tilt still switches before
+the tilt is predicted to be reached; one step's prediction (a noisy rate, or the autopilot's attitude loop slewing
+to the APPC's first setpoint after a switch back) does not switch.
+
 Hysteresis and dwell: the safety controller flies at least ``min_dwell_s``; the vehicle goes back to the APPC only
 after its error, tilt and tilt rate have sat below the ``back_*`` thresholds (each below its switching threshold:
 the hysteresis) for ``back_hold_s`` without a break. At the switch back the APPC is re-initialised from the flown
-state (:meth:`~offboard.control.cascade.SSNNAPPC.resume`): its command filters start at the vehicle's velocity,
-attitude and rates, its position envelopes re-open around the measured error, and its attitude envelopes restart
+state (:meth:`~offboard.control.cascade.SSNNAPPC.resume`): its attitude command filters start at the vehicle's
+attitude and rates, its position filter at its own first input (no derivative kick), its position envelopes re-open
+around the measured error, and its attitude envelopes restart
 from at least ``back_attitude_rho_rad`` (the safety controller's attitude error is against its own desired attitude,
 which is not the APPC's: sized on it, the APPC broke its attitude envelope at once); its networks keep what they
 learned. The APPC does not run while the safety controller flies.
@@ -55,10 +62,11 @@ from ..model.plant import PlantParams
 from ..model.predict import TORQUE_INPUTS, StatePredictorKernel
 from .types import AXES, ControlOutput, Controller, Internals, Reference, VehicleState
 
-__all__ = ["SimplexController", "recoverability", "in_recovery_region", "REASONS", "APPC_CONTROLLERS"]
+__all__ = ["SimplexController", "recoverability", "in_recovery_region", "REASONS", "PERSISTENT", "APPC_CONTROLLERS"]
 
 REASONS = ("margin", "saturation", "tilt", "tilt rate", "predicted tilt", "predicted error", "error",
            "error growth")
+PERSISTENT = ("tilt", "predicted tilt")  # the reasons that switch only after holding tilt_trigger_s
 APPC_CONTROLLERS = ("ssnn-appc", "rbf", "none")
 PREDICT_STEP_S = 0.02  # OURS: the prediction's RK4 sub-step (0.3 s in 15 steps: the coasting state is smooth)
 
@@ -148,6 +156,7 @@ class SimplexController:
         self._duty = 0.0
         self._growth = 0.0
         self._err_prev: float | None = None
+        self._held_since: dict[str, float] = {}  # PERSISTENT reason -> when it began to hold without a break
 
     def active_is_safety_at_reset(self) -> bool:
         return getattr(self, "active", None) is self.safety
@@ -236,12 +245,25 @@ class SimplexController:
             h = c.horizon_s
             pred = self._pred
             ahead = ref.position_m + ref.velocity_m_s * h + 0.5 * ref.acceleration_m_s2 * h * h
-        return recoverability(t_s, x, ref.position_m, (e, ins.rho), self._duty, self._growth,
-                              None if pred is None else (pred, ahead), c)
+        why = recoverability(t_s, x, ref.position_m, (e, ins.rho), self._duty, self._growth,
+                             None if pred is None else (pred, ahead), c)
+        return self._persisted(t_s, why)
+
+    def _persisted(self, t_s: float, why: list[str]) -> list[str]:
+        """``why`` less the PERSISTENT reasons that have not yet held ``tilt_trigger_s`` without a break."""
+        held = self._held_since
+        for r in PERSISTENT:
+            if r not in why:
+                held.pop(r, None)
+            elif r not in held:
+                held[r] = t_s
+        due = self.c.tilt_trigger_s - 1e-9  # (a clock of float sums: 0.1 s of 1 ms steps may come to 0.0999...)
+        return [r for r in why if r not in held or t_s - held[r] >= due]
 
     def _to_safety(self, t_s: float, state: VehicleState, ref: Reference, thrust_N: float, why: list[str]) -> None:
         self.safety.take_over(t_s, state, ref, thrust_N)
         self.active, self._since, self._region_since = self.safety, t_s, None
+        self._held_since.clear()
         self.switches.append({"at_s": round(float(t_s), 4), "back_at_s": None, "reasons": list(why)})
 
     def _to_primary(self, t_s: float, state: VehicleState) -> None:
@@ -252,6 +274,7 @@ class SimplexController:
         core.resume(t_s, self.c.reopen_fraction, state, self.c.back_attitude_rho_rad)
         self.active, self._since, self._region_since = self.primary, t_s, None
         self._duty = 0.0
+        self._held_since.clear()
 
     def report(self) -> dict:
         """summary.json's Simplex keys (``offboard.runlog``): the safety controller's seconds, every switch (when,

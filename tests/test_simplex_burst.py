@@ -50,6 +50,27 @@ def test_offline_the_switch_to_px4_pos_and_back_holds(attitude_rho):
         assert len(sw) >= 2 and sw[1]["at_s"] - sw[0]["back_at_s"] < 0.1 and "margin" in sw[1]["reasons"], sw
 
 
+@pytest.mark.parametrize("trigger_s", [0.1, 0.0])
+def test_offline_attitude_output_the_switch_back_holds(trigger_s):
+    """The real-time flight's path, offline: the attitude output through simbridge's PX4 stock attitude loop. Before,
+    this flight was handed over exactly as in real time (px4-pos 18.939-20.554 s, again from 20.691 s on predicted
+    tilt, handed over at 22.06 s at 1.5 m): the APPC's first Theta_d after the switch back asked 1.4 rad, the stock
+    loop slewed to it at 4-5 rad/s, and the prediction (those rates held 0.2 s) passed 1.45 rad in 0.14 s. Measured
+    now (the position filter restarting at its own input, tilt_trigger_s = 0.1 s): one switch, 18.939-20.554 s, then
+    SSNN-APPC to the end, max error 0.595 m (during the burst), 0.03 m at 24 s, degraded. With the tilt tests
+    instant (0) the one-step prediction still takes the vehicle back at 20.702 s and it is handed over at 21.88 s:
+    the persistence is what this test sees."""
+    s = _offline(SIMPLEX + ["scenario.output=attitude", f"simplex.tilt_trigger_s={trigger_s}"])
+    sw = [w for w in s["safety_switches"] if w["at_s"] >= 10.0]
+    assert sw and 17.5 < sw[0]["at_s"] < 20.0 and sw[0]["back_at_s"] is not None, sw
+    if trigger_s > 0:
+        assert len(sw) == 1 and s["handed_over_at_s"] is None and s["outcome"] == "degraded", (s["outcome"], sw)
+        assert s["max_position_error_m"] < 0.8 and s["ran_to_end"] and not s["nonfinite"], s["max_position_error_m"]
+    else:
+        assert len(sw) >= 2 and sw[1]["at_s"] - sw[0]["back_at_s"] < 0.3 and "predicted tilt" in sw[1]["reasons"], sw
+        assert s["outcome"] == "handed_over", s["outcome"]
+
+
 def _fly(tmp_path, lockstep: bool, duration_s: float, output: str = "torque",
          allow_hand_over: bool = False) -> tuple[dict, dict, np.ndarray, str]:
     from service_procs import Proc, free_port
@@ -115,6 +136,14 @@ def test_over_mavlink_lockstep_the_burst_is_switched_to_px4_pos_and_back(tmp_pat
     """Lockstep, PX4 personality, torque output; after the flight the service hands the vehicle to its hold and
     simbridge flies it (ending.json)."""
     s, ending, truth, err = _fly(tmp_path, True, 24)
+    _story(s, ending, truth, err, tmp_path / "run")
+
+
+def test_over_mavlink_lockstep_with_the_attitude_output_the_switch_back_holds(tmp_path):
+    """The real-time flight's case (attitude output: simbridge's PX4 stock attitude loop flies the setpoints), in
+    lockstep so that it does not depend on the machine's speed: the switch in the burst, the switch back, no second
+    switch, no hand-over, back on the path under SSNN-APPC, the hold flown after the flight."""
+    s, ending, truth, err = _fly(tmp_path, True, 24, "attitude")
     _story(s, ending, truth, err, tmp_path / "run")
 
 

@@ -1,7 +1,7 @@
 """The Simplex switch under a disturbance x5 mid-flight (offboard/control/simplex.py; [disturbance] burst_*): the
 whole (65) five times for 2 s from t = 17.5 s (about 6 m/s^2 and up to 1.8 rad/s^2, d_z down at ~5 m/s^2 so that
 the 30 N of thrust is all used). SSNN-APPC alone is lost in it; with the Simplex px4-pos takes over, gives the vehicle
-back, and the switch back holds (offline and in lockstep; not in real time with the attitude output). Offline, then over MAVLink (the service and simbridge, lockstep and real time),
+back, and the switch back holds (offline, in lockstep and in real time; torque and attitude outputs). Offline, then over MAVLink (the service and simbridge, lockstep and real time),
 where simbridge's truth and its flown hold judge the flight. Real processes, loopback, bounded."""
 
 from __future__ import annotations
@@ -83,7 +83,7 @@ def _fly(tmp_path, lockstep: bool, duration_s: float, output: str = "torque",
     with Proc("offboard", args, tmp_path, "service", timeout_s=600) as svc:
         code = svc.wait()
     if not lockstep:
-        _real_time_or_skip(svc.stderr)
+        _real_time_or_skip(svc.stderr, tmp_path / "run" / "summary.json")
     assert code == 0 or (allow_hand_over and "supervisor hands the vehicle over" in svc.stderr), svc.stderr[-3000:]
     run = tmp_path / "run"
     s = json.loads((run / "summary.json").read_text())
@@ -94,11 +94,16 @@ def _fly(tmp_path, lockstep: bool, duration_s: float, output: str = "torque",
 REAL_TIME_FLOOR_HZ = 200.0  # below this the 1 kHz controller was not flown in real time (measured pass: 241-420 Hz)
 
 
-def _real_time_or_skip(err: str) -> None:
+def _real_time_or_skip(err: str, summary: Path) -> None:
     """Skip (not pass) a real-time flight the machine could not give real time: the service says how many states it
-    stepped in each 5 s when it falls behind. Measured on the loaded 2-core machine: 44-52 Hz at a 1-min load of 31,
-    where the flight tips at start-up or is handed over at 10.7 s, before any burst: no verdict on the switch."""
+    stepped in each 5 s when it falls behind, and summary.json its mean loop rate (``loop_rate_hz``: the only word
+    when the flight ends in its first 5 s). Measured on the loaded 2-core machine: 44-52 Hz at a 1-min load of 31,
+    where the flight tips at start-up or is handed over at 10.7 s; 20 Hz at a load of 12, tipped at 1.1 s and handed
+    over at 1.3 s, with no 5 s report yet; both before any burst: no verdict on the switch."""
     rates = [float(m) for m in re.findall(r"in the last 5 s \(([0-9.]+) Hz\)", err)]
+    if summary.is_file():
+        mean = json.loads(summary.read_text()).get("loop_rate_hz")
+        rates += [float(mean)] if mean is not None else []
     if rates and min(rates) < REAL_TIME_FLOOR_HZ:
         pytest.skip(f"the flight loop stepped at {min(rates):.0f} Hz (< {REAL_TIME_FLOOR_HZ:.0f}): no real time here")
 
@@ -147,19 +152,18 @@ def test_over_mavlink_lockstep_with_the_attitude_output_the_switch_back_holds(tm
     _story(s, ending, truth, err, tmp_path / "run")
 
 
-def test_over_mavlink_in_real_time_the_burst_is_switched_to_px4_pos_and_the_vehicle_kept_airborne(tmp_path):
+def test_over_mavlink_in_real_time_the_burst_is_switched_to_px4_pos_and_back(tmp_path):
     """Real time, the same flight with the attitude output (on a loaded 2-core machine the 1 kHz torque loop steps
-    at ~250 Hz and flips the vehicle at 6.6 s, before any burst: measured). Here the switch back does NOT hold (an
-    open gap, docs/results/stress-simplex.md): on a quiet machine, 4 runs of 4, px4-pos takes over at 18.94-18.95 s
-    (saturation), gives the vehicle back at 20.55 s, takes it again at 20.69 s (predicted tilt), and the supervisor
-    hands it over at 22.0 s at 1.5 m (true error at most 1.34 m, never below 2.6 m of height). What this test holds
-    is the safety story: the switch in the burst, a switch back, nothing non-finite, never lost and never near the
-    ground, and the run folder telling it."""
+    at ~250 Hz and flips the vehicle at 6.6 s, before any burst: measured). Before, the switch back did not hold
+    here (4 runs of 4 on a quiet machine: px4-pos again 0.14 s after it on predicted tilt, handed over at 22.0 s);
+    the lockstep test above flies the same case without depending on the machine's speed. Measured now, 3 runs of 3
+    (docs/results/stress-simplex.md section 4): one switch at 18.9 s, back at 20.6 s, degraded, true error at most
+    0.58 m. Skipped (not passed) when the loop fell below REAL_TIME_FLOOR_HZ. What it holds: the switch in the
+    burst and back, no second switch, no hand-over, nothing non-finite, never near the ground, the folder telling it."""
     s, ending, truth, err = _fly(tmp_path, False, 24, "attitude", allow_hand_over=True)
     sw = [w for w in s["safety_switches"] if w["at_s"] >= 10.0]
-    assert s["simplex"] is True and sw and 17.5 < sw[0]["at_s"] < 20.0 and sw[0]["back_at_s"] is not None, sw
-    assert s["outcome"] in ("degraded", "handed_over") and not s["nonfinite"], s["outcome"]
-    assert s["handed_over_at_s"] is None or s["handed_over_at_s"] > sw[0]["at_s"], s["handed_over_at_s"]
+    assert s["simplex"] is True and len(sw) == 1 and 17.5 < sw[0]["at_s"] < 20.0 and sw[0]["back_at_s"], sw
+    assert s["outcome"] == "degraded" and s["handed_over_at_s"] is None and not s["nonfinite"], s["outcome"]
     assert "simplex: px4-pos took over at" in err and (tmp_path / "run" / "figures" / "simplex_switch.png").exists()
     assert _true_error(truth, 10.0, 17.5) < 0.3 and _true_error(truth, 17.5, s["duration_s"]) < 2.0
     assert float(truth[truth[:, 0] > 5.0, 3].min()) > 2.0, "never near the ground"

@@ -47,7 +47,7 @@ def fly(folder: Path, output: str, lockstep: bool) -> str:
     sw = s["safety_switches"]
     backs = [w["back_at_s"] for w in sw if w["back_at_s"] is not None]
     after = true_error_m(tr, backs[-1] + 2.0, 24.0) if backs else float("nan")
-    switches = "; ".join(f"{w['at_s']:.2f}-{w['back_at_s'] if w['back_at_s'] is not None else 'end'} "
+    switches = "; ".join(f"{w['at_s']:.2f}-{'end' if w['back_at_s'] is None else format(w['back_at_s'], '.2f')} "
                          f"({', '.join(w['reasons'])})" for w in sw)
     rate, handed = s.get("loop_rate_hz"), s["handed_over_at_s"]
     rate_txt = "-" if rate is None else f"{rate:.0f}"

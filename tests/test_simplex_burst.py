@@ -157,7 +157,7 @@ def test_over_mavlink_in_real_time_the_burst_is_switched_to_px4_pos_and_the_vehi
     """Real time, the same flight with the attitude output (on a loaded 2-core machine the 1 kHz torque loop steps
     at ~250 Hz and flips the vehicle at 6.6 s, before any burst: measured). The switch back is asserted in lockstep
     (the test above) and offline, where the machine's speed does not enter; in real time it is a benchmark
-    (bench/simplex_burst_realtime.py): measured, 6 flights given real time (mean loop 114-889 Hz), 4 switched back
+    (bench/simplex_burst_realtime.py): measured, 7 flights given real time (mean loop 114-914 Hz), 5 switched back
     and held (degraded, true error <= 0.67 m), 1 was never given back (px4-pos to the end, degraded, 1.24 m), 1 was
     taken again on margin 0.47 s after the switch back and handed over at 21.47 s (true error <= 1.28 m)
     (docs/results/stress-simplex.md section 4). What this test holds is the safety story, in every one of them: the

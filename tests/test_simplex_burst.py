@@ -1,7 +1,8 @@
 """The Simplex switch under a disturbance x5 mid-flight (offboard/control/simplex.py; [disturbance] burst_*): the
 whole (65) five times for 2 s from t = 17.5 s (about 6 m/s^2 and up to 1.8 rad/s^2, d_z down at ~5 m/s^2 so that
 the 30 N of thrust is all used). SSNN-APPC alone is lost in it; with the Simplex px4-pos takes over, gives the vehicle
-back, and the switch back holds (offline and in lockstep; not in real time with the attitude output). Offline, then over MAVLink (the service and simbridge, lockstep and real time),
+back, and the switch back holds (offline and in lockstep, torque and attitude outputs; in real time mostly: a
+benchmark, bench/simplex_burst_realtime.py). Offline, then over MAVLink (the service and simbridge, lockstep and real time),
 where simbridge's truth and its flown hold judge the flight. Real processes, loopback, bounded."""
 
 from __future__ import annotations
@@ -50,6 +51,27 @@ def test_offline_the_switch_to_px4_pos_and_back_holds(attitude_rho):
         assert len(sw) >= 2 and sw[1]["at_s"] - sw[0]["back_at_s"] < 0.1 and "margin" in sw[1]["reasons"], sw
 
 
+@pytest.mark.parametrize("trigger_s", [0.1, 0.0])
+def test_offline_attitude_output_the_switch_back_holds(trigger_s):
+    """The real-time flight's path, offline: the attitude output through simbridge's PX4 stock attitude loop. Before,
+    this flight was handed over exactly as in real time (px4-pos 18.939-20.554 s, again from 20.691 s on predicted
+    tilt, handed over at 22.06 s at 1.5 m): the APPC's first Theta_d after the switch back asked 1.4 rad, the stock
+    loop slewed to it at 4-5 rad/s, and the prediction (those rates held 0.2 s) passed 1.45 rad in 0.14 s. Measured
+    now (the position filter restarting at its own input, tilt_trigger_s = 0.1 s): one switch, 18.939-20.554 s, then
+    SSNN-APPC to the end, max error 0.595 m (during the burst), 0.03 m at 24 s, degraded. With the tilt tests
+    instant (0) the one-step prediction still takes the vehicle back at 20.702 s and it is handed over at 21.88 s:
+    the persistence is what this test sees."""
+    s = _offline(SIMPLEX + ["scenario.output=attitude", f"simplex.tilt_trigger_s={trigger_s}"])
+    sw = [w for w in s["safety_switches"] if w["at_s"] >= 10.0]
+    assert sw and 17.5 < sw[0]["at_s"] < 20.0 and sw[0]["back_at_s"] is not None, sw
+    if trigger_s > 0:
+        assert len(sw) == 1 and s["handed_over_at_s"] is None and s["outcome"] == "degraded", (s["outcome"], sw)
+        assert s["max_position_error_m"] < 0.8 and s["ran_to_end"] and not s["nonfinite"], s["max_position_error_m"]
+    else:
+        assert len(sw) >= 2 and sw[1]["at_s"] - sw[0]["back_at_s"] < 0.3 and "predicted tilt" in sw[1]["reasons"], sw
+        assert s["outcome"] == "handed_over", s["outcome"]
+
+
 def _fly(tmp_path, lockstep: bool, duration_s: float, output: str = "torque",
          allow_hand_over: bool = False) -> tuple[dict, dict, np.ndarray, str]:
     from service_procs import Proc, free_port
@@ -62,7 +84,7 @@ def _fly(tmp_path, lockstep: bool, duration_s: float, output: str = "torque",
     with Proc("offboard", args, tmp_path, "service", timeout_s=600) as svc:
         code = svc.wait()
     if not lockstep:
-        _real_time_or_skip(svc.stderr)
+        _real_time_or_skip(svc.stderr, tmp_path / "run" / "summary.json")
     assert code == 0 or (allow_hand_over and "supervisor hands the vehicle over" in svc.stderr), svc.stderr[-3000:]
     run = tmp_path / "run"
     s = json.loads((run / "summary.json").read_text())
@@ -73,11 +95,16 @@ def _fly(tmp_path, lockstep: bool, duration_s: float, output: str = "torque",
 REAL_TIME_FLOOR_HZ = 200.0  # below this the 1 kHz controller was not flown in real time (measured pass: 241-420 Hz)
 
 
-def _real_time_or_skip(err: str) -> None:
+def _real_time_or_skip(err: str, summary: Path) -> None:
     """Skip (not pass) a real-time flight the machine could not give real time: the service says how many states it
-    stepped in each 5 s when it falls behind. Measured on the loaded 2-core machine: 44-52 Hz at a 1-min load of 31,
-    where the flight tips at start-up or is handed over at 10.7 s, before any burst: no verdict on the switch."""
+    stepped in each 5 s when it falls behind, and summary.json its mean loop rate (``loop_rate_hz``: the only word
+    when the flight ends in its first 5 s). Measured on the loaded 2-core machine: 44-52 Hz at a 1-min load of 31,
+    where the flight tips at start-up or is handed over at 10.7 s; 20 Hz at a load of 12, tipped at 1.1 s and handed
+    over at 1.3 s, with no 5 s report yet; both before any burst: no verdict on the switch."""
     rates = [float(m) for m in re.findall(r"in the last 5 s \(([0-9.]+) Hz\)", err)]
+    if summary.is_file():
+        mean = json.loads(summary.read_text()).get("loop_rate_hz")
+        rates += [float(mean)] if mean is not None else []
     if rates and min(rates) < REAL_TIME_FLOOR_HZ:
         pytest.skip(f"the flight loop stepped at {min(rates):.0f} Hz (< {REAL_TIME_FLOOR_HZ:.0f}): no real time here")
 
@@ -118,17 +145,27 @@ def test_over_mavlink_lockstep_the_burst_is_switched_to_px4_pos_and_back(tmp_pat
     _story(s, ending, truth, err, tmp_path / "run")
 
 
+def test_over_mavlink_lockstep_with_the_attitude_output_the_switch_back_holds(tmp_path):
+    """The real-time flight's case (attitude output: simbridge's PX4 stock attitude loop flies the setpoints), in
+    lockstep so that it does not depend on the machine's speed: the switch in the burst, the switch back, no second
+    switch, no hand-over, back on the path under SSNN-APPC, the hold flown after the flight."""
+    s, ending, truth, err = _fly(tmp_path, True, 24, "attitude")
+    _story(s, ending, truth, err, tmp_path / "run")
+
+
 def test_over_mavlink_in_real_time_the_burst_is_switched_to_px4_pos_and_the_vehicle_kept_airborne(tmp_path):
     """Real time, the same flight with the attitude output (on a loaded 2-core machine the 1 kHz torque loop steps
-    at ~250 Hz and flips the vehicle at 6.6 s, before any burst: measured). Here the switch back does NOT hold (an
-    open gap, docs/results/stress-simplex.md): on a quiet machine, 4 runs of 4, px4-pos takes over at 18.94-18.95 s
-    (saturation), gives the vehicle back at 20.55 s, takes it again at 20.69 s (predicted tilt), and the supervisor
-    hands it over at 22.0 s at 1.5 m (true error at most 1.34 m, never below 2.6 m of height). What this test holds
-    is the safety story: the switch in the burst, a switch back, nothing non-finite, never lost and never near the
-    ground, and the run folder telling it."""
+    at ~250 Hz and flips the vehicle at 6.6 s, before any burst: measured). The switch back is asserted in lockstep
+    (the test above) and offline, where the machine's speed does not enter; in real time it is a benchmark
+    (bench/simplex_burst_realtime.py): measured, 7 flights given real time (mean loop 114-914 Hz), 5 switched back
+    and held (degraded, true error <= 0.67 m), 1 was never given back (px4-pos to the end, degraded, 1.24 m), 1 was
+    taken again on margin 0.47 s after the switch back and handed over at 21.47 s (true error <= 1.28 m)
+    (docs/results/stress-simplex.md section 4). What this test holds is the safety story, in every one of them: the
+    switch in the burst, nothing non-finite, never lost, the true error < 2 m, never near the ground, the folder
+    telling it. Skipped (not passed) when the loop fell below REAL_TIME_FLOOR_HZ."""
     s, ending, truth, err = _fly(tmp_path, False, 24, "attitude", allow_hand_over=True)
     sw = [w for w in s["safety_switches"] if w["at_s"] >= 10.0]
-    assert s["simplex"] is True and sw and 17.5 < sw[0]["at_s"] < 20.0 and sw[0]["back_at_s"] is not None, sw
+    assert s["simplex"] is True and sw and 17.5 < sw[0]["at_s"] < 20.0, sw
     assert s["outcome"] in ("degraded", "handed_over") and not s["nonfinite"], s["outcome"]
     assert s["handed_over_at_s"] is None or s["handed_over_at_s"] > sw[0]["at_s"], s["handed_over_at_s"]
     assert "simplex: px4-pos took over at" in err and (tmp_path / "run" / "figures" / "simplex_switch.png").exists()

@@ -180,7 +180,8 @@ def test_over_mavlink_the_service_flies_the_switch_and_reports_it(tmp_path):
 
     args = ["--sim", "--lockstep", "--udp", free_port(), "--output", "torque", "--mission", "paper", "--duration",
             "12", "--no-zenoh", "--quiet", "--out", tmp_path / "run", "--set", "supervisor.enabled=true", "--set",
-            "simplex.enabled=true", "--set", "simplex.max_tilt_rad=0.5", "--set", "simplex.back_tilt_rad=0.3"]
+            "simplex.enabled=true", "--set", "simplex.max_tilt_rad=0.5", "--set", "simplex.back_tilt_rad=0.3",
+            "--set", "simplex.tilt_trigger_s=0"]  # (the start-up's tilt is brief, as offline)
     with Proc("offboard", args, tmp_path, "service", timeout_s=400) as svc:
         assert svc.wait() == 0, svc.stderr[-3000:]
     s = json.loads((tmp_path / "run" / "summary.json").read_text())

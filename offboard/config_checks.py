@@ -33,7 +33,8 @@ _POSITIVE = {
     "ftdo": ("lambda1_p", "lambda2_p", "lambda3_p", "lambda1_a", "lambda2_a", "lambda3_a", "L1", "L2", "kt1", "kt2",
              "kt3", "kt4", "alpha_p", "beta_p", "alpha_a", "beta_a", "reference_differentiator_rad_s"),
 }
-_NON_NEGATIVE = {"filter": ("sigma", "eta0", "linear_zone"), "controller": ("linear_zone",)}
+_NON_NEGATIVE = {"filter": ("sigma", "eta0", "linear_zone"),
+                 "controller": ("linear_zone", "observer_bandwidth_rad_s", "observer_lead_s")}
 _EXPONENTS = {"controller": (("q1", 0, 1), ("q2", 1, np.inf), ("q3", 0, 1), ("q4", 1, np.inf)),
               "ssnn": (("q5", 0, 1), ("q6", 1, np.inf))}
 

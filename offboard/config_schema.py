@@ -310,6 +310,10 @@ class ControllerGains:
     # [sig^q1(eps_p) of (26), sig^q3(e_p2) of (47), sig^q1(eps_a) of (41), sig^q3(e_a2) of (47)], in each argument's
     # unit (eps: none; e_p2 m/s; e_a2 rad/s). 0 = none: the paper's powers.
     linear_zone: Vec = dataclasses.field(default_factory=lambda: frozen_vec(0.0, 0.0, 0.0, 0.0))
+    # OURS (control/accel_observer.py): the observed translational disturbance fed forward into (47)'s u_p, the
+    # observer's bandwidth (rad/s; 0 = off, the paper's) and the lead of its prediction (s, the inner loop's lag)
+    observer_bandwidth_rad_s: float = 0.0
+    observer_lead_s: float = 0.0
     _lengths: typing.ClassVar = {**{k: 3 for k in ("kp1", "kp2", "kp3", "kp4", "ka1", "ka2", "ka3", "ka4")},
                                  "linear_zone": 4}
 

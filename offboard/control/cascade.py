@@ -39,6 +39,7 @@ import numpy as np
 
 from ..config import Config
 from ..jit import njit
+from .accel_observer import AccelerationObserver
 from .attitude import extract_attitude
 from .bundles import FlatEntry, carve, floats
 from .command_filter import CommandFilter, FilterParams, FilterState, bank_step
@@ -116,6 +117,7 @@ class CascadeParams(NamedTuple):
     thr_min: float  # MPC_THR_MIN, normalised
     thr_max: float  # MPC_THR_MAX, normalised
     xy_margin: float  # MPC_THR_XY_MARG, normalised
+    feedforward_on: bool  # [controller] observer_bandwidth_rad_s > 0: the observed d_v subtracted from (47)'s u_p
 
 
 class CascadeOutputs(NamedTuple):
@@ -142,6 +144,7 @@ class CascadeInputs(NamedTuple):
     euler_rate: np.ndarray  # dTheta/dt (rad/s)
     position_ref: np.ndarray  # p_d (m), (64)
     velocity_ref: np.ndarray  # dp_d/dt (m/s)
+    accel_feedforward: np.ndarray  # subtracted from (47)'s u_p (m/s^2; accel_observer.py, OURS; zeros: the paper's)
 
 
 class CascadeState(NamedTuple):
@@ -222,7 +225,7 @@ def cascade_step(t: float, dt: float, step: int, psi_d: float, x: CascadeInputs,
     updated in place; fp, fr, fa are the filters of z_p, Theta_d and z_a), then their parameters (``p``).
     A non-finite input leaves every state untouched and returns hover thrust with zero torque (flagged).
     """
-    pos, vel, eul, rate, p_d, v_d = x
+    pos, vel, eul, rate, p_d, v_d, ff = x
     o, env, fp, fr, fa, nn_p, nn_a = s
     par, env_p, fp_p, fr_p, fa_p, nn_p_g, nn_p_s, nn_a_g, nn_a_s = p
     if not _measurement_finite(pos, vel, eul, rate, p_d, v_d, psi_d):
@@ -243,6 +246,9 @@ def cascade_step(t: float, dt: float, step: int, psi_d: float, x: CascadeInputs,
         Z[3 + i] = e_vel[i]
     network_update(Z, e_vel, step, dt, nn_p, nn_p_g, nn_p_s)
     control_law(fp.zhat_dot, e_vel, 0, env, nn_p, par.position_law, u)
+    if par.feedforward_on:  # the observed disturbance fed forward (accel_observer.py, OURS; off: (47) as printed)
+        for i in range(3):
+            u[i] -= ff[i]
 
     # ---- attitude extraction (38), the thrust vector first within [setpoint] limits when they are on
     theta_d = o.desired_euler
@@ -336,7 +342,10 @@ class SSNNAPPC:
             J=floats(m.inertia_kg_m2), thrust_max=float(m.thrust_max_N), torque_max=floats(m.torque_max_N_m),
             limit_on=bool(cfg.setpoint.limits), tilt_max=float(cfg.setpoint.tilt_max_rad),
             thr_min=float(cfg.setpoint.thrust_min), thr_max=float(cfg.setpoint.thrust_max),
-            xy_margin=float(cfg.setpoint.thrust_xy_margin))
+            xy_margin=float(cfg.setpoint.thrust_xy_margin), feedforward_on=bool(g.observer_bandwidth_rad_s > 0.0))
+        self.observer = (AccelerationObserver(g.observer_bandwidth_rad_s, g.observer_lead_s, m.mass_kg,
+                                              m.gravity_m_s2) if g.observer_bandwidth_rad_s > 0.0 else None)
+        self._ff = np.zeros(3)
         self._excess = np.zeros(4)
         self.out = ControlOutput()
         self.reset()
@@ -347,6 +356,9 @@ class SSNNAPPC:
             flt.reset()
         self.nn_p.reset()
         self.nn_a.reset()
+        if self.observer is not None:
+            self.observer.reset()
+            self._ff = self.observer.feedforward
         self.steps = 0
         self._t_prev = None
         out = self.out = ControlOutput()
@@ -400,10 +412,12 @@ class SSNNAPPC:
             if 0.0 < gap <= self.MAX_DT_S:
                 dt = gap
         self._t_prev = t_s
+        if self.observer is not None:  # the thrust of the previous step, along the attitude measured now
+            self.observer.step(dt, state.velocity_m_s, state.euler_rad, out.thrust_N)
         # (the arrays of CascadeInputs, in its field order)
         out.thrust_demand_N, out.thrust_N, nonfinite = self._call(
             t_s, dt, self.steps, ref.yaw_rad, state.position_m, state.velocity_m_s, state.euler_rad,
-            state.euler_rate_rad_s, ref.position_m, ref.velocity_m_s, *self._leaves)
+            state.euler_rate_rad_s, ref.position_m, ref.velocity_m_s, self._ff, *self._leaves)
         self.steps += 1
         ins = out.internals
         if nonfinite:

@@ -31,20 +31,31 @@ paper's, bit for bit.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
 from ..jit import njit
 
-__all__ = ["AccelerationObserver", "observer_step"]
+__all__ = ["AccelerationObserver", "ObserverParams", "observer_step"]
+
+
+class ObserverParams(NamedTuple):
+    """The observer's constants (a value bundle)."""
+
+    w: float  # bandwidth (rad/s): all three poles at -w
+    mass: float  # kg
+    g: float  # m/s^2
+    lead_s: float  # T_lead (s)
 
 
 @njit
-def observer_step(z: np.ndarray, v: np.ndarray, euler: np.ndarray, thrust_N: float, dt: float, w: float,
-                  mass: float, g: float, lead_s: float, out: np.ndarray) -> None:
+def observer_step(z: np.ndarray, v: np.ndarray, euler: np.ndarray, thrust_N: float, dt: float,
+                  par: ObserverParams, out: np.ndarray) -> None:
     """One ESO step (module docstring) per world axis: ``z`` (3, 3) rows z1, z2, z3 updated in place from the
     measured velocity ``v`` (m/s), Euler angles (rad, ZYX) and the thrust sent the step before (N); writes the
     feed-forward hat d + lead d hat d/dt (m/s^2) into ``out``. A non-finite input leaves z as it is."""
+    w, mass, g, lead_s = par.w, par.mass, par.g, par.lead_s
     phi, theta, psi = euler[0], euler[1], euler[2]
     if not (math.isfinite(phi) and math.isfinite(theta) and math.isfinite(psi) and math.isfinite(thrust_N)
             and math.isfinite(v[0]) and math.isfinite(v[1]) and math.isfinite(v[2])):
@@ -70,10 +81,7 @@ class AccelerationObserver:
     """The ESO of the module docstring with its state; ``step`` returns the feed-forward (m/s^2, world frame)."""
 
     def __init__(self, bandwidth_rad_s: float, lead_s: float, mass_kg: float, g_m_s2: float):
-        self.w = float(bandwidth_rad_s)
-        self.lead_s = float(lead_s)
-        self.mass = float(mass_kg)
-        self.g = float(g_m_s2)
+        self.params = ObserverParams(float(bandwidth_rad_s), float(mass_kg), float(g_m_s2), float(lead_s))
         self.z = np.zeros((3, 3))
         self.feedforward = np.zeros(3)
         self._started = False
@@ -91,6 +99,5 @@ class AccelerationObserver:
                 self.z[0] = velocity_m_s
                 self._started = True
             return self.feedforward
-        observer_step(self.z, velocity_m_s, euler_rad, float(thrust_N), dt, self.w, self.mass, self.g,
-                      self.lead_s, self.feedforward)
+        observer_step(self.z, velocity_m_s, euler_rad, float(thrust_N), dt, self.params, self.feedforward)
         return self.feedforward

@@ -21,7 +21,8 @@ X500_AP = ROOT / "configs" / "airframes" / "x500_autopilot.toml"
 # OURS: figure8 for 15 s, noise off: past the take-off transient and into the 10-30 s RMS window (the figures are
 # the summary's), short enough for a lockstep flight in under a minute
 DURATION_S = 15.0
-# OURS: measured at 20 s, offline 0.087128 m against lockstep 0.087120 m RMS (10-30 s) on PX4 / x500, 0.096156
+# OURS: measured at 20 s (x500_autopilot.toml before its disturbance observer, [controller]; with it the two agree
+# within the same tolerance), offline 0.087128 m against lockstep 0.087120 m RMS (10-30 s) on PX4 / x500, 0.096156
 # against 0.096165 m on ArduCopter / its SITL quad, per axis within 1e-5 m:
 # the same loops on the same plant; what differs is the lockstep's take-off on the ground contact and its start
 # phase of the attitude-loop divider. 0.05 mm is 5 times that. What it tells apart (PX4, 15 s, offline): the torque

@@ -14,9 +14,9 @@ Observer: a linear extended-state observer (ESO) per world axis, of the model th
 with the states z1 -> v, z2 -> d, z3 -> d_dot (d extended by its derivative), observer error e = v - z1:
     z1_dot = (tau_f / m) b_3 - g e_z + z2 + 3 w e,   z2_dot = z3 + 3 w^2 e,   z3_dot = w^3 e
 the gains placing all three observer poles at -w (bandwidth parameterisation): Z. Gao, "Scaling and
-bandwidth-parameterization based controller tuning", Proc. American Control Conference 2003, pp. 4989-4996,
-eq. (13)-(15) for the third-order ESO; J. Han, "From PID to active disturbance rejection control", IEEE Trans. Ind.
-Electron. 56(3), 2009, eq. (15) (the extended state). b_3 is the body z axis of the *measured* attitude and tau_f
+bandwidth-parameterization based controller tuning", Proc. American Control Conference 2003, pp. 4989-4996
+(the linear ESO and its gains from one bandwidth); J. Han, "From PID to active disturbance rejection control",
+IEEE Trans. Ind. Electron. 56(3), 2009, pp. 900-906 (the extended state: the total disturbance as a state). b_3 is the body z axis of the *measured* attitude and tau_f
 the thrust the controller sent the step before: the thrust vector the vehicle really has, so the estimate does not
 absorb the inner loop's lag (an observer driven by the commanded vector would, and would close a loop around it).
 Discretisation: explicit Euler at the controller's step (w dt = 0.01 at 10 rad/s, 1 ms); z1 starts at the first

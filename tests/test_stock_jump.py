@@ -17,9 +17,9 @@ from offboard.sim import run_simulation
 ROOT = Path(__file__).resolve().parents[1]
 X500_AP = ROOT / "configs" / "airframes" / "x500_autopilot.toml"
 # OURS: figure8 to 38 s, noise off; the window 33-38 s is past the jump's first transient. Measured offline at
-# this window (the same flights to 54 s, controller.csv): attitude 0.041 m with the observer, 0.523 m without;
-# rates 0.056 m with it, 0.535 m without. The bound is 2.7x the worst measured with it, and 3.5x below the best
-# measured without.
+# this window (the same flights to 54 s, controller.csv): attitude 0.054 m with the file's observer (5 rad/s),
+# 0.523 m without; rates 0.057 m with it, 0.535 m without. The bound is 2.6x the worst measured with it, and 3.5x
+# below the best measured without.
 DURATION_S, WINDOW_S = 38.0, (33.0, 38.0)
 BOUND_M = 0.15
 

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from offboard.control.follow import FollowMonitor
+from offboard.control.follow import MAX_JUDGED_GAP_S, FollowMonitor
 
 DT = 0.001
 TAU = (0.25, 0.25, 0.357)
@@ -89,3 +89,15 @@ def test_a_vehicle_fighting_a_disturbance_is_not_flagged_one_that_does_not_turn_
             rate = np.array([-0.2 / TAU[0] if turning and 1.0 <= t < 2.0 else 0.0, 0.0, 0.0])
             fired = fired or m.step(t, np.zeros(3), y, rate)
         assert (fired is not None) == flagged, (turning, fired)
+
+
+def test_a_starved_loops_gaps_are_not_judged():
+    """Steps more than MAX_JUDGED_GAP_S apart (a starved service loop) count no excess, however long the vehicle
+    holds still; the same vehicle seen at a healthy rate is flagged (the test can fail)."""
+    for gap, flagged in ((2.0 * MAX_JUDGED_GAP_S, False), (0.005, True)):
+        m = _monitor()
+        fired = None
+        for k in range(int(3.0 / gap)):
+            t = k * gap
+            fired = fired or m.step(t, (0.3 if t >= 1.0 else 0.0, 0.0, 0.0), np.zeros(3))
+        assert (fired is not None) == flagged, (gap, fired, m.residual)

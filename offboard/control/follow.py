@@ -31,7 +31,16 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["FollowMonitor", "FollowVerdict"]
+__all__ = ["FollowMonitor", "FollowVerdict", "MAX_JUDGED_GAP_S"]
+
+# OURS: a step that comes more than this long after the previous one is not judged (it moves the model, and ends
+# any excess being counted). Across such a gap the service's loop was starved (the service says so), the setpoint
+# the vehicle flew was stale, and the first-order model's one step over it is coarse: measured in real time beside
+# two CPU-bound processes at a 1-min load of ~9, the loop stepped at 9 Hz and a normal flight's 0.101 rad roll
+# residual outlasted a 0.15 s persistence, a false alarm that switched the flight to body rates, which a 9 Hz loop
+# could not fly. A healthy loop steps every 3-8 ms (125-333 Hz of state); 20 Hz is the service's own floor of a
+# state rate it accepts ([service] min_state_rate_hz).
+MAX_JUDGED_GAP_S = 0.05
 
 _TWO_PI = 2.0 * math.pi
 
@@ -100,8 +109,10 @@ class FollowMonitor:
         if not dt > 0.0:
             return None
         self._t_prev = t_s
+        judge = t_s - self._t0 >= self.arm_after_s and dt <= MAX_JUDGED_GAP_S
+        if dt > MAX_JUDGED_GAP_S:
+            self._since = [math.nan, math.nan, math.nan]  # a starved loop's gap: no excess counted across it
         dt = min(dt, 0.1)  # (a stalled link: one long step would overshoot the model)
-        judge = t_s - self._t0 >= self.arm_after_s
         for i in range(3):
             y, u = float(measured[i]), float(sent[i])
             if not (math.isfinite(y) and math.isfinite(u)):

@@ -4,6 +4,10 @@ There (41)'s z_a is the body-rate setpoint sent to the autopilot. With Table 1's
 unbounded slope near 0, SIH's ~12 rad/s stock rate loop made it a ~2 Hz limit cycle (docs/results/stock-loops.md
 "The rates output on SIH"): offline, hover, 1 Hz high-passed roll 0.227 rad RMS; 0.007 rad with the file's gains.
 Offline through the same stock loop simbridge runs (offboard/model/stock_loops.py), the file's realistic estimate.
+
+The same cap on the x500 (x500_autopilot.toml [controller]): after the t = 30 s jump, with Table 1's gains the
+attitude loop swung the vehicle past PX4's 45 deg tilt limit and was handed over (noiseless at 41.8 s); with the
+file's it tracks (docs/results/stock-loops.md "The rates output on the x500 after the jump").
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from offboard.recorder import LOG_COLUMNS
 from offboard.sim import run_simulation
 
 SIH_AP = Path(__file__).resolve().parents[1] / "configs" / "airframes" / "sih_autopilot.toml"
+X500_AP = SIH_AP.with_name("x500_autopilot.toml")
 SETS = ["simbridge.personality=px4", "simbridge.inner_loop=stock", "scenario.output=rates", "scenario.mission=hover"]
 TABLE_1 = ["controller.ka1=[2.8,2.8,2.8]", "controller.ka2=[2.8,2.8,2.8]", "controller.linear_zone=[0,0,0,0]"]
 DURATION_S = 10.0  # OURS: past the climb (3 s) into the hover, where the limit cycle had grown (measured from ~4 s)
@@ -44,3 +49,25 @@ def test_the_rates_output_through_sihs_stock_rate_loop_holds_still(overrides, sh
     """With the file's gains the hover holds still; with Table 1's (the same file otherwise) it shakes: the test
     tells the two apart."""
     assert (shake_rad(overrides) > SHAKE_BOUND_RAD) == shakes
+
+
+# OURS: figure8 to 38 s, noise off, the window 33-38 s after the jump's first transient and before Table 1's gains
+# are handed over (41.8 s). Measured (the same flights to 60 s, controller.csv): the largest roll / pitch error of
+# the attitude loop 0.073 rad with the file's gains, 0.354 rad with Table 1's (tilt past 45 deg from 40 s on)
+X500_DURATION_S, X500_WINDOW_S, X500_ATT_ERROR_BOUND_RAD = 38.0, (33.0, 38.0), 0.2
+
+
+@pytest.mark.parametrize("overrides, swings", [([], False), (TABLE_1, True)], ids=["file", "table-1"])
+def test_the_x500s_rates_output_after_the_jump_does_not_swing(overrides, swings):
+    """x500_autopilot.toml, rates, figure8 through PX4's stock loop, noise off: with the file's gains the attitude
+    loop stays within 0.2 rad after the jump; with Table 1's (the same file otherwise) it swings."""
+    sets = ["noise.profile=none", "scenario.mission=figure8", "simbridge.personality=px4",
+            "simbridge.inner_loop=stock", "scenario.output=rates"]
+    run = run_simulation(load_config(X500_AP, overrides=sets + overrides), "ssnn-appc", duration_s=X500_DURATION_S,
+                         progress=False)
+    assert run.completed and not run.nonfinite
+    cols = list(LOG_COLUMNS)
+    t = run.log[:, cols.index("t_s")]
+    w = (t >= X500_WINDOW_S[0]) & (t < X500_WINDOW_S[1])
+    worst = float(np.abs(run.log[w][:, [cols.index("e_att_phi"), cols.index("e_att_theta")]]).max())
+    assert (worst > X500_ATT_ERROR_BOUND_RAD) == swings, worst

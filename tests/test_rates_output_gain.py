@@ -31,17 +31,21 @@ DURATION_S = 10.0  # OURS: past the climb (3 s) into the hover, where the limit 
 SHAKE_BOUND_RAD = 0.05
 
 
-def shake_rad(overrides: list[str]) -> float:
-    """RMS of roll and pitch above 1 Hz from 5 s on (rad): the manoeuvre-free part of the attitude."""
-    run = run_simulation(load_config(SIH_AP, overrides=SETS + overrides), "ssnn-appc", duration_s=DURATION_S,
-                         progress=False)
+def flown_log(path: Path, overrides: list[str], duration_s: float):
+    """ssnn-appc offline with ``overrides``, finite to the end: a function of a log column's name (its values)."""
+    run = run_simulation(load_config(path, overrides=overrides), "ssnn-appc", duration_s=duration_s, progress=False)
     assert run.completed and not run.nonfinite
     cols = list(LOG_COLUMNS)
-    t = run.log[:, cols.index("t_s")]
+    return lambda name: run.log[:, cols.index(name)]
+
+
+def shake_rad(overrides: list[str]) -> float:
+    """RMS of roll and pitch above 1 Hz from 5 s on (rad): the manoeuvre-free part of the attitude."""
+    col = flown_log(SIH_AP, SETS + overrides, DURATION_S)
+    t = col("t_s")
     grid = np.arange(5.0, t[-1], 0.01)
     b, a = butter(2, 1.0 / 50.0, "high")
-    return max(float(np.std(filtfilt(b, a, np.interp(grid, t, run.log[:, cols.index(k)]))))
-               for k in ("euler_phi", "euler_theta"))
+    return max(float(np.std(filtfilt(b, a, np.interp(grid, t, col(k))))) for k in ("euler_phi", "euler_theta"))
 
 
 @pytest.mark.parametrize("overrides, shakes", [([], False), (TABLE_1, True)], ids=["file", "table-1"])
@@ -63,11 +67,8 @@ def test_the_x500s_rates_output_after_the_jump_does_not_swing(overrides, swings)
     loop stays within 0.2 rad after the jump; with Table 1's (the same file otherwise) it swings."""
     sets = ["noise.profile=none", "scenario.mission=figure8", "simbridge.personality=px4",
             "simbridge.inner_loop=stock", "scenario.output=rates"]
-    run = run_simulation(load_config(X500_AP, overrides=sets + overrides), "ssnn-appc", duration_s=X500_DURATION_S,
-                         progress=False)
-    assert run.completed and not run.nonfinite
-    cols = list(LOG_COLUMNS)
-    t = run.log[:, cols.index("t_s")]
+    col = flown_log(X500_AP, sets + overrides, X500_DURATION_S)
+    t = col("t_s")
     w = (t >= X500_WINDOW_S[0]) & (t < X500_WINDOW_S[1])
-    worst = float(np.abs(run.log[w][:, [cols.index("e_att_phi"), cols.index("e_att_theta")]]).max())
+    worst = float(max(np.abs(col("e_att_phi")[w]).max(), np.abs(col("e_att_theta")[w]).max()))
     assert (worst > X500_ATT_ERROR_BOUND_RAD) == swings, worst

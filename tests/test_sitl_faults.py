@@ -51,6 +51,7 @@ CONTROLLER = os.environ.get("SITL_FAULTS_CONTROLLER", "ssnn-appc")
 READY_TIMEOUT_S = 120.0  # wall: boot to "EKF3 IMU0 is using GPS", ~42 s of its time
 SERVICE_TIMEOUT_S = 180.0  # wall, a service run (a cold kernel cache compiles the controller first)
 GUIDED_NOGPS, LAND, BRAKE = 20, 9, 17  # ArduCopter custom modes
+HOVER_SETTLE_S = 3.0  # the Ctrl-C comes this long of the vehicle's time after it first passed 2.4 m (a 10 s hover)
 HOLD_WATCH_S = 10.0  # the service's hand-back hold is watched this long of the vehicle's time after its Ctrl-C
 GUID_TIMEOUT_S = 0.5  # [service] guided_timeout_s: the service lowers ArduCopter's GUID_TIMEOUT (3 s) to it, its time
 FS_GCS_TIMEOUT_S = 5.0  # ArduCopter's default
@@ -167,16 +168,26 @@ def test_service_killed_then_restarted_over_a_flying_vehicle(tmp_path):
 
 
 def test_ctrl_c_in_the_air_hands_back_to_brake_which_holds(tmp_path):
-    """Ctrl-C (SIGINT, by its PID) to the service in its hover at 2.5 m: it asks for BRAKE (its default hold) and
+    """Ctrl-C (SIGINT, by its PID) to the service in its hover at 2.5 m, settled (3 s after the climb): it asks for BRAKE (its default hold) and
     exits; the vehicle, with no pilot and no RC input, holds by the truth for 10 s of its time: armed, in BRAKE,
     within 0.5 m of its height and 1 m of its place at the Ctrl-C, no ground contact. The test's LAND then brings
     it down softly."""
     v, obs = start_vehicle()
+    up: list[float] = []  # the vehicle's time when it first passed 2.4 m
+
+    def settled() -> bool:
+        """HOVER_SETTLE_S of its time above 2.4 m, and still (a Ctrl-C at the end of the climb, decelerating at
+        0.2 m/s, handed BRAKE a throttle below hover: it sagged 0.35-0.54 m and held there)."""
+        row = obs.last()[0]
+        if not (armed(obs) and row[4] > 2.4):
+            return False
+        up[:] = up or [row[1]]
+        return row[1] >= up[0] + HOVER_SETTLE_S and abs(row[5]) < 0.1
+
     try:
         with service(v, tmp_path, "service") as p:
-            obs.wait(lambda: p.proc.poll() is not None or (armed(obs) and height(obs) > 2.4
-                                                           and abs(obs.last()[0][5]) < 0.3),
-                     SERVICE_TIMEOUT_S, "the service's hover at 2.5 m")
+            obs.wait(lambda: p.proc.poll() is not None or settled(), SERVICE_TIMEOUT_S,
+                     "the service's settled hover at 2.5 m")
             assert p.proc.poll() is None, f"the service ended before its hover: {p.stderr[-3000:]}"
             p.interrupt()  # SIGINT, by its PID
             t_int = time.monotonic()

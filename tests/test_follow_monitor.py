@@ -101,3 +101,23 @@ def test_a_starved_loops_gaps_are_not_judged():
             t = k * gap
             fired = fired or m.step(t, (0.3 if t >= 1.0 else 0.0, 0.0, 0.0), np.zeros(3))
         assert (fired is not None) == flagged, (gap, fired, m.residual)
+
+
+def test_a_vehicle_ahead_of_the_model_is_following_not_flagged():
+    """A working loop near its limits can run ahead of the first-order model, past its setpoint (after the jump, in
+    real time: roll 0.70 rad against 0.68 sent and 0.58 modelled). Its residual is as large as a frozen vehicle's,
+    but it is on the setpoint's side of the model: not counted. The same residual behind the model is counted."""
+    for faster, flagged in ((True, False), (False, True)):
+        m = _monitor(effort_fraction=0.1)
+        y, w = np.zeros(3), np.zeros(3)
+        fired = None
+        for k in range(3000):
+            t = k * DT
+            u = np.array([0.6 * min(t, 1.0), 0.0, 0.0])  # a ramp to 0.6 rad over 1 s
+            if faster:  # ahead of the ramp, then overshooting it: a loop 5 times faster than modelled, with lead
+                w[0] = (u[0] + 0.05 - y[0]) / (TAU[0] / 5.0)
+            y[0] += DT * w[0]
+            v = m.step(t, u, y, w)
+            fired = fired or v
+        assert (fired is not None) is flagged, (faster, fired, m.peak)
+        assert m.peak[0] > TOL[0], m.peak  # both went past the tolerance

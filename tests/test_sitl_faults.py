@@ -233,6 +233,8 @@ def test_service_killed_with_the_gcs_failsafe_on(tmp_path):
         obs.wait(lambda: obs.last()[1][2] == LAND or not armed(obs), 30.0, "the GCS failsafe's LAND")
         _, beats = obs.since(t_kill)
         t_land = next(b[0] for b in beats if b[2] == LAND)
+        # the HEARTBEAT that said LAND can come before the next truth row (50 Hz): wait for that row
+        obs.wait(lambda: obs.last()[0][0] >= t_land, 5.0, "a truth row after the LAND")
         rows, _ = obs.since(t_kill)
         at = next(r for r in rows if r[0] >= t_land)
         obs.wait(lambda: not armed(obs), 120.0, "the disarm after the failsafe's LAND")

@@ -64,8 +64,8 @@ from .control.types import AXES, AXIS_CHANNEL, ControlOutput, Controller, Refere
 from .jit import njit
 from .supervision import SupervisionReport
 
-__all__ = ["Supervisor", "Handover", "SupervisionReport", "make_supervisor", "HANDOVER_KINDS", "Verdict", "JudgedStep",
-           "JudgeState", "JudgeLimits", "judge"]
+__all__ = ["Supervisor", "Handover", "SupervisionReport", "make_supervisor", "channels_sent", "HANDOVER_KINDS",
+           "Verdict", "JudgedStep", "JudgeState", "JudgeLimits", "judge"]
 
 
 @dataclass(frozen=True)
@@ -327,9 +327,20 @@ class Supervisor:
                                  tuple(int(n) for n in self.violations_unwidened))
 
 
-def make_supervisor(cfg: Config, ctrl: Controller, origin_m=(0.0, 0.0, 0.0)) -> Supervisor | None:
-    """The configured supervisor for ``ctrl``, or None when ``[supervisor] enabled = false``."""
-    return Supervisor(cfg, ctrl, origin_m) if cfg.supervisor.enabled else None
+def channels_sent(output: str) -> tuple[bool, bool, bool, bool]:
+    """The channels (thrust, roll, pitch, yaw torque) whose saturation reaches the vehicle in ``output``: all four
+    in ``torque``; in ``attitude`` and ``rates`` only the thrust (the autopilot flies the attitude)."""
+    torque = output == "torque"
+    return (True, torque, torque, torque)
+
+
+def make_supervisor(cfg: Config, ctrl: Controller, origin_m=(0.0, 0.0, 0.0),
+                    output: str | None = None) -> Supervisor | None:
+    """The configured supervisor for ``ctrl`` flying ``output`` (default ``[scenario] output``), or None when
+    ``[supervisor] enabled = false``. Offline and over MAVLink alike, only the sent channels' saturation counts."""
+    if not cfg.supervisor.enabled:
+        return None
+    return Supervisor(cfg, ctrl, origin_m, channels_sent(output if output is not None else cfg.scenario.output))
 
 
 def _xyz(v) -> str:

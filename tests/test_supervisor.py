@@ -179,6 +179,22 @@ def test_a_torque_the_service_does_not_send_triggers_nothing(on):
     assert sup.recoveries[:3].tolist() == [1, 1, 1] and sup.recoveries[3:].sum() == 0
 
 
+@pytest.mark.parametrize("output", ["attitude", "rates"])
+def test_offline_as_over_mavlink_the_unsent_torques_trigger_nothing(output):
+    """``simulate`` / ``sweep`` build the supervisor from ``[scenario] output`` as the service builds it from
+    ``--output``: offline through a stock loop in ``attitude`` the yaw torque the controller computes but never
+    sends once re-opened psi (x500_autopilot.toml, realistic seed 5: "degraded" offline, the flight unchanged)."""
+    cfg = load_config(PAPER, ["supervisor.enabled=true", f"scenario.output={output}"])
+    ctrl, st, ref, out = _hovering(cfg)
+    sup, ins = make_supervisor(cfg, ctrl), out.internals
+    ins.attitude_error_rad[:] = 0.3 * ins.rho[3:]
+    out.saturated[:] = (False, True, True, True)
+    for k in range(600):
+        assert sup.step(20.0 + k * 0.001, st, ref, out) is None
+    assert sup.recoveries.sum() == 0
+    assert make_supervisor(cfg, ctrl, output="torque")._sent.all()
+
+
 def test_ftdo_has_no_envelope_to_reopen_but_is_handed_over(on):
     ctrl, st, ref, out = _hovering(on, "ft-do")
     sup = Supervisor(on, ctrl)

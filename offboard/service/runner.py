@@ -41,7 +41,7 @@ from ..model.noise import StateSchedule
 from ..model.plant import PlantParams
 from ..model.predict import ATTITUDE_INPUTS, TORQUE_INPUTS, StatePredictorKernel
 from ..recorder import FlightRecorder, RunInfo
-from ..supervisor import Supervisor
+from ..supervisor import make_supervisor
 from ..supervisor import warm_up as warm_up_supervisor
 from ..runlog import format_table, write_run
 from .dialects import dialect_for
@@ -202,8 +202,7 @@ class ServiceRun:
                                   spool=self.out_dir / "controller.csv.part", cfg=cfg,
                                   log_period_s=cfg.scenario.log_decimation * cfg.scenario.dt_s)
         commands = self._open_commands(stack, telemetry) if o.accept_commands else None
-        torque_sent = OutputMode(o.output) is OutputMode.TORQUE  # attitude / rates: the autopilot flies the attitude
-        supervisor = Supervisor(cfg, ctrl, channels_sent=(True, *(torque_sent,) * 3)) if cfg.supervisor.enabled else None
+        supervisor = make_supervisor(cfg, ctrl, output=OutputMode(o.output).value)
         self.flight = FlightLoop(s, ctrl, mission, FlightOutputs(recorder, telemetry, progress=not o.quiet),
                                  self.duration_s, commands=commands, supervisor=supervisor)
         t0_ms = dialect.preflight(s)

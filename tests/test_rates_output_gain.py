@@ -5,9 +5,9 @@ unbounded slope near 0, SIH's ~12 rad/s stock rate loop made it a ~2 Hz limit cy
 "The rates output on SIH"): offline, hover, 1 Hz high-passed roll 0.227 rad RMS; 0.007 rad with the file's gains.
 Offline through the same stock loop simbridge runs (offboard/model/stock_loops.py), the file's realistic estimate.
 
-The same cap on the x500 (x500_autopilot.toml [controller]): after the t = 30 s jump, with Table 1's gains the
-attitude loop swung the vehicle past PX4's 45 deg tilt limit and was handed over (noiseless at 41.8 s); with the
-file's it tracks (docs/results/stock-loops.md "The rates output on the x500 after the jump").
+The same cap on the x500 (x500_autopilot.toml [controller]): after the t = 30 s jump the attitude loop stays
+within 0.2 rad with it, and with Table 1's gains too. Table 1's swung there only while the offline supervisor
+re-opened envelopes on unsent torques (docs/results/stock-loops.md "The rates output on the x500 after the jump").
 """
 
 from __future__ import annotations
@@ -55,20 +55,23 @@ def test_the_rates_output_through_sihs_stock_rate_loop_holds_still(overrides, sh
     assert (shake_rad(overrides) > SHAKE_BOUND_RAD) == shakes
 
 
-# OURS: figure8 to 38 s, noise off, the window 33-38 s after the jump's first transient and before Table 1's gains
-# are handed over (41.8 s). Measured (the same flights to 60 s, controller.csv): the largest roll / pitch error of
-# the attitude loop 0.073 rad with the file's gains, 0.354 rad with Table 1's (tilt past 45 deg from 40 s on)
+# OURS: figure8 to 38 s, noise off, the window 33-38 s after the jump's first transient. Measured (controller.csv):
+# the largest roll / pitch error of the attitude loop there 0.073 rad with the file's gains, 0.090 rad with Table
+# 1's. Table 1's once swung (0.354 rad, tilt past 45 deg from 40 s, handed over at 41.8 s), but only offline, where
+# the supervisor re-opened the attitude envelopes on the controller's own torques, which the rates output never
+# sends; the service never did that (offboard/supervisor.py channels_sent)
 X500_DURATION_S, X500_WINDOW_S, X500_ATT_ERROR_BOUND_RAD = 38.0, (33.0, 38.0), 0.2
 
 
-@pytest.mark.parametrize("overrides, swings", [([], False), (TABLE_1, True)], ids=["file", "table-1"])
-def test_the_x500s_rates_output_after_the_jump_does_not_swing(overrides, swings):
-    """x500_autopilot.toml, rates, figure8 through PX4's stock loop, noise off: with the file's gains the attitude
-    loop stays within 0.2 rad after the jump; with Table 1's (the same file otherwise) it swings."""
+@pytest.mark.parametrize("overrides", [[], TABLE_1], ids=["file", "table-1"])
+def test_the_x500s_rates_output_after_the_jump_does_not_swing(overrides):
+    """x500_autopilot.toml, rates, figure8 through PX4's stock loop, noise off, the supervisor on as the file
+    ships: the attitude loop stays within 0.2 rad after the jump with the file's gains and with Table 1's. With
+    Table 1's it fails if the supervisor counts the unsent torques' saturation again."""
     sets = ["noise.profile=none", "scenario.mission=figure8", "simbridge.personality=px4",
             "simbridge.inner_loop=stock", "scenario.output=rates"]
     col = flown_log(X500_AP, sets + overrides, X500_DURATION_S)
     t = col("t_s")
     w = (t >= X500_WINDOW_S[0]) & (t < X500_WINDOW_S[1])
     worst = float(max(np.abs(col("e_att_phi")[w]).max(), np.abs(col("e_att_theta")[w]).max()))
-    assert (worst > X500_ATT_ERROR_BOUND_RAD) == swings, worst
+    assert worst < X500_ATT_ERROR_BOUND_RAD, worst

@@ -168,10 +168,10 @@ def test_service_killed_then_restarted_over_a_flying_vehicle(tmp_path):
 
 
 def test_ctrl_c_in_the_air_hands_back_to_brake_which_holds(tmp_path):
-    """Ctrl-C (SIGINT, by its PID) to the service in its hover at 2.5 m, settled (3 s after the climb): it asks for BRAKE (its default hold) and
-    exits; the vehicle, with no pilot and no RC input, holds by the truth for 10 s of its time: armed, in BRAKE,
-    within 0.5 m of its height and 1 m of its place at the Ctrl-C, no ground contact. The test's LAND then brings
-    it down softly."""
+    """Ctrl-C (SIGINT, by its PID) to the service in its hover at 2.5 m, settled (3 s after the climb): it asks
+    for BRAKE (its default hold) and exits; the vehicle, with no pilot and no RC input, holds by the truth for 10 s
+    of its time: armed, in BRAKE, within 0.5 m of its height and 1 m of its place at the Ctrl-C, no ground contact.
+    The test's LAND then brings it down softly."""
     v, obs = start_vehicle()
     up: list[float] = []  # the vehicle's time when it first passed 2.4 m
 

@@ -121,3 +121,26 @@ def test_a_vehicle_ahead_of_the_model_is_following_not_flagged():
             fired = fired or v
         assert (fired is not None) is flagged, (faster, fired, m.peak)
         assert m.peak[0] > TOL[0], m.peak  # both went past the tolerance
+
+
+def test_a_vehicle_past_its_setpoint_beyond_the_model_is_not_behind_it():
+    """Past its setpoint by more than the model trails it, the vehicle is farther from the setpoint than the model
+    is, but on the other side: ahead of the model, not behind it (real time beside two CPU-bound processes, after the
+    jump: roll 0.58-0.68 rad, sent 0.52-0.61 and rising, the vehicle still turning away from it at 0.2-0.7 rad/s; a
+    0.13 rad residual for 0.25 s once switched a normal flight to body rates, which then lost it). Only a vehicle on
+    the model's side of the setpoint, and farther, is behind: the frozen one of the tests above."""
+    m = _monitor(effort_fraction=0.1)
+    y, w = np.zeros(3), np.zeros(3)
+    counted_before = 0  # steps that the rule without the side (|u - y| > |u - m| alone) would have counted
+    for k in range(2500):
+        t = k * DT
+        u = np.array([0.4 * t, 0.0, 0.0])  # a setpoint rising at 0.4 rad/s
+        y_next = 0.4 * t + 0.08 * min(1.0, t / 0.5)  # the vehicle ahead of it by up to 0.08 rad
+        w[0] = (y_next - y[0]) / DT if k else 0.0
+        y[0] = y_next
+        v = m.step(t, u, y, w)
+        assert v is None, (t, v, m.residual)
+        r = m.residual[0]
+        if abs(r) > TOL[0] and abs(u[0] - y[0]) > abs(u[0] - m.model[0]):
+            counted_before += 1
+    assert counted_before * DT > 0.3 + 1.0, counted_before  # the old rule: past the 0.3 s persistence, for > 1 s

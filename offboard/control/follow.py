@@ -20,12 +20,14 @@ A disturbance also moves ``y`` off the model (the paper's t = 30 s jump: up to 0
 x500), but a loop that still works turns the vehicle back towards its setpoint, while one with its attitude gain at
 0 holds its rate at zero. So, given the measured rates ``w`` (``effort_fraction`` k), an axis counts only while the
 vehicle is not turning towards its setpoint at k of the loop's own rate: ``w sign(u - y) < k |u - y| / tau``. And an
-axis counts only while the vehicle is behind the model, farther from its setpoint than the model is, ``|u - y| >
-|u - m|``: one whose gains were zeroed stays put while the model moves on towards ``u``, but a working loop near its
-tilt limit after the jump ran ahead of the first-order model, past its setpoint (roll 0.70 rad against 0.68 sent and
-0.58 modelled, in real time beside two CPU-bound processes: a 0.11-0.12 rad residual for 0.25 s, a false alarm that
-switched the flight to body rates, which then lost it). It stopped following when ``|r|`` on an axis stayed above
-that axis' tolerance, so counted, for ``persistence_s`` without a break.
+axis counts only while the vehicle is behind the model: on the model's side of its setpoint and farther from it,
+``(u - y)(u - m) > 0`` and ``|u - y| > |u - m|``. One whose gains were zeroed stays put while the model moves on
+towards ``u``. A working loop near its tilt limit after the jump runs ahead of the first-order model, past its
+setpoint, in real time beside two CPU-bound processes: roll 0.70 rad against 0.68 sent and 0.58 modelled; and 0.58-0.68
+rad against 0.52-0.61 sent (rising) and the model below it, farther from the setpoint than the model but on its
+other side. Each gave a 0.11-0.13 rad residual for 0.25 s, a false alarm that switched the flight to body rates,
+which then lost it. It stopped following when ``|r|`` on an axis stayed above that axis' tolerance, so counted, for
+``persistence_s`` without a break.
 
 Plain floats, no allocation per step: the monitor runs once per control step (about 2 us).
 """
@@ -132,11 +134,11 @@ class FollowMonitor:
                 continue
             if abs(ri) > self.peak[i]:
                 self.peak[i] = abs(ri)
-            # behind the model: farther from what it was sent than the model is (a vehicle ahead of the model
-            # follows, faster than first order)
-            excess = abs(ri) > self.tolerance[i] and abs(u - y) > abs(u - m[i])
+            # behind the model: on the model's side of what it was sent, and farther from it (a vehicle ahead of
+            # the model, or past its setpoint beyond it, follows, faster than first order)
+            gap, lead = u - y, u - m[i]
+            excess = abs(ri) > self.tolerance[i] and gap * lead > 0.0 and abs(gap) > abs(lead)
             if excess and self.effort is not None and rate is not None:
-                gap = u - y
                 w = float(rate[i])
                 excess = not (w * math.copysign(1.0, gap) >= self.effort * abs(gap) / self.tau_s[i])
             if excess:

@@ -144,3 +144,31 @@ def test_a_vehicle_past_its_setpoint_beyond_the_model_is_not_behind_it():
         if abs(r) > TOL[0] and abs(u[0] - y[0]) > abs(u[0] - m.model[0]):
             counted_before += 1
     assert counted_before * DT > 0.3 + 1.0, counted_before  # the old rule: past the 0.3 s persistence, for > 1 s
+
+
+def test_the_guard_judges_the_thrust_direction_at_the_measured_heading():
+    """The service's guard (offboard/service/following.py), attitude output, x500_autopilot.toml's [follow]: a vehicle
+    that points its thrust where it was sent while its yaw is still 0.25 rad off flies other roll and pitch angles
+    (sent 0.58 / -0.56 rad at yaw 0; flown 0.70 / -0.39 at yaw -0.25, in real time after the jump, where PX4's loop
+    turns the thrust direction first). It follows; compared angle for angle it was 0.12 rad "behind" for 0.25 s, a
+    false alarm that switched the flight to body rates and had it handed over on tilt. A vehicle that holds still
+    while it is sent a tilt is still flagged."""
+    from offboard.config import load_config
+    from offboard.control.types import ControlOutput, VehicleState
+    from offboard.model.frames import tilt_at_heading
+    from offboard.service.following import FollowGuard
+    from offboard.service.setpoints import OutputMode
+
+    from pathlib import Path
+
+    cfg = load_config(Path(__file__).resolve().parents[1] / "configs" / "airframes" / "x500_autopilot.toml",
+                      ["follow.arm_after_s=0"]).follow
+    sent = np.array([0.58, -0.56, 0.0])
+    phi, theta = tilt_at_heading(*sent, -0.25)
+    for flown, flagged in (((phi, theta, -0.25), False), ((0.0, 0.0, 0.0), True)):
+        guard = FollowGuard(cfg, OutputMode.ATTITUDE)
+        out = ControlOutput()
+        out.desired_euler_rad = sent.copy()
+        state = VehicleState(euler_rad=np.array(flown), euler_rate_rad_s=np.zeros(3))
+        actions = [guard.step(k * 0.005, state, out) for k in range(400)]  # 2 s at 200 Hz
+        assert any(a is not None for a in actions) is flagged, (flown, guard.events)

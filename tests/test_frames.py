@@ -112,3 +112,22 @@ def test_paper_state_to_mavlink_is_the_composed_maps():
                                frames.paper_rates_to_frd_body_rates(x[6:9], x[9:12]),
                                frames.enu_to_ned(x[0:3]), frames.enu_to_ned(x[3:6])])
         assert np.array(frames.paper_state_to_mavlink(x)).tobytes() == want.tobytes()
+
+
+def test_tilt_at_heading_points_the_body_z_axis_the_same_way():
+    """tilt_at_heading: the same thrust direction (body z in the world, scipy's rotation) at another heading; at the
+    same heading, the same roll and pitch."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        phi, theta = rng.uniform(-1.2, 1.2, 2)
+        psi, psi_to = rng.uniform(-math.pi, math.pi, 2)
+        a, b = frames.tilt_at_heading(phi, theta, psi, psi_to)
+        z_from = Rotation.from_euler("ZYX", [psi, theta, phi]).as_matrix()[:, 2]
+        z_to = Rotation.from_euler("ZYX", [psi_to, b, a]).as_matrix()[:, 2]
+        np.testing.assert_allclose(z_to, z_from, atol=1e-12)
+        np.testing.assert_allclose(frames.tilt_at_heading(phi, theta, psi, psi), (phi, theta), atol=1e-12)
+    # the flight that needed it: sent (0.58, -0.56) at yaw 0, the vehicle at yaw -0.25 flew (0.69, -0.39)
+    a, b = frames.tilt_at_heading(0.58, -0.56, 0.0, -0.25)
+    assert abs(a - 0.696) < 0.002 and abs(b + 0.394) < 0.002

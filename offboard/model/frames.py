@@ -37,7 +37,7 @@ __all__ = [
     "paper_euler_to_ned_quaternion", "paper_euler_to_ned_wxyz", "ned_quaternion_to_paper_euler",
     "paper_euler_to_ned_euler", "ned_euler_to_paper_euler",
     "paper_rates_to_frd_body_rates", "frd_body_rates_to_paper_rates", "mavlink_state_to_paper",
-    "paper_state_to_mavlink",
+    "paper_state_to_mavlink", "tilt_at_heading",
 ]
 
 _ENU_TO_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])  # its own inverse
@@ -86,6 +86,24 @@ def body_rates_to_euler_rates(euler_rad, body_rate_rad_s) -> np.ndarray:
         q * cphi - r * sphi,
         (q * sphi + r * cphi) / cth,
     ])
+
+
+def tilt_at_heading(phi: float, theta: float, psi: float, psi_to: float) -> tuple[float, float]:
+    """The roll and pitch (rad) that point the body z axis where the attitude (phi, theta, psi) points it, at the
+    heading ``psi_to`` instead of ``psi``: the same thrust direction, seen from another yaw.
+
+    With R = Rz(psi) Ry(theta) Rx(phi), the body z axis in the world is Rz(psi) v, v = (s_theta c_phi, -s_phi,
+    c_theta c_phi). At the heading psi_to it is Rz(psi_to) v' with v' = Rz(psi - psi_to) v, and v' = (s_theta'
+    c_phi', -s_phi', c_theta' c_phi') gives phi' = asin(-v'_y), theta' = atan2(v'_x, v'_z). An autopilot's
+    attitude loop turns the thrust direction first and the heading after (PX4's mc_att_control reduced attitude,
+    ArduPilot's AC_AttitudeControl thrust-vector-and-heading): with the heading still off, its roll and pitch are
+    these, not the ones sent. Plain floats (it runs every control step)."""
+    sp, cp, st, ct = math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta)
+    vx, vy, vz = st * cp, -sp, ct * cp
+    d = psi - psi_to
+    sd, cd = math.sin(d), math.cos(d)
+    wx, wy = cd * vx - sd * vy, sd * vx + cd * vy
+    return math.asin(max(-1.0, min(1.0, -wy))), math.atan2(wx, vz)
 
 
 def _paper_rotation(euler_rad) -> Rotation:

@@ -1,7 +1,8 @@
 """The follow guard (issue 23, item 5): the flight loop's use of :class:`~offboard.control.follow.FollowMonitor`.
 
 With ``[follow] enabled`` and ``--output attitude`` it watches the attitude the vehicle achieves against the
-attitude it was sent, on the stock attitude loop's first-order response; with ``--output rates`` (or after the
+attitude it was sent (its roll and pitch as the thrust direction sent, seen at the measured heading:
+:func:`~offboard.model.frames.tilt_at_heading`), on the stock attitude loop's first-order response; with ``--output rates`` (or after the
 fall-back to rates) the body rates, on the rate loop's. When the vehicle stops following:
 
 * watching attitudes, ``fallback = "rates"``: from this step on the service sends body rates (the controller's own
@@ -19,6 +20,7 @@ from __future__ import annotations
 from ..config_guards import FollowConfig
 from ..control.follow import FollowMonitor, FollowVerdict
 from ..control.types import ControlOutput, VehicleState
+from ..model.frames import tilt_at_heading
 from .setpoints import OutputMode
 
 __all__ = ["FollowGuard", "FALLBACK_ARM_S"]
@@ -64,8 +66,13 @@ class FollowGuard:
             return None
         attitude = self.mode is OutputMode.ATTITUDE
         measured = state.euler_rad if attitude else state.euler_rate_rad_s
-        verdict = mon.step(t_s, self._sent if self._sent is not None else measured, measured,
-                           state.euler_rate_rad_s if attitude else None)
+        sent = self._sent if self._sent is not None else measured
+        if attitude and self._sent is not None:
+            # the sent thrust direction at the measured heading: what the autopilot's loop turns the vehicle to
+            # while its yaw is still off (docs/results/trust.md "The heading")
+            phi, theta = tilt_at_heading(sent[0], sent[1], sent[2], float(measured[2]))
+            sent = (phi, theta, sent[2])
+        verdict = mon.step(t_s, sent, measured, state.euler_rate_rad_s if attitude else None)
         if verdict is not None:
             return self._decide(verdict)
         u = out.desired_euler_rad if attitude else out.euler_rate_command_rad_s

@@ -7,6 +7,7 @@ import os
 import signal
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
@@ -210,3 +211,23 @@ def test_dask_gives_the_numbers_of_the_local_pool(tmp_path):
     assert [r.figures for r in remote.rows] == [r.figures for r in local.rows]  # every figure, to the last digit
     assert [r.error for r in remote.rows] == [r.error for r in local.rows]
     assert local.rows[0].figures.rms_position_10_30_m is None and local.rows[0].figures.max_position_error_m > 0
+
+
+@pytest.mark.parametrize("path", sorted((Path(__file__).resolve().parents[1] / "configs" / "sweeps").glob("*.toml")),
+                         ids=lambda p: p.stem)
+def test_every_shipped_spec_loads_and_every_cell_resolves(path):
+    """What a user runs from configs/sweeps/ loads, and each of its cells' configs resolves (a wrong key or value
+    in a cell would otherwise be only that run's error, found after the others had flown)."""
+    import itertools
+
+    from offboard.config import config_from_dict
+    from offboard.config import toml_literal
+
+    spec = load_spec(path)
+    seeds = tuple(f"{k}={spec.seed}" for k in spec.repeat_seeds)
+    n = 0
+    for values in itertools.product(*(a.values for a in spec.axes)):  # the controllers and repeats change no key
+        config_from_dict(spec.config_document, str(spec.config), spec.fixed + tuple(
+            f"{a.key}={toml_literal(v)}" for a, v in zip(spec.axes, values)) + seeds)
+        n += 1
+    assert n >= 1

@@ -52,8 +52,10 @@ from .types import ControlOutput, Internals, Reference, VehicleState
 __all__ = ["SSNNAPPC", "CascadeParams", "CascadeOutputs", "CascadeInputs", "CascadeState", "CascadeParts", "LoopGains",
            "cascade_step", "virtual_control", "control_law"]
 
-# OURS: a thrust excess below this fraction of (1 N + the demand) is the rounding between the demand and the limited
-# thrust (~1e-16 of it), not a saturation: 1e7 times that rounding, and 5e4 times below 1 mN of a 20 N thrust
+# OURS: a thrust excess below this fraction of (1 N + the demand) is not a saturation. With the [setpoint] limits on,
+# the thrust's demand and the thrust come by different arithmetic (the limited force vector, then (38)), so an
+# untouched demand differs from its thrust by rounding (~1e-16 of it). This is 1e7 times that rounding, and 5e4
+# times below 1 mN of a 20 N thrust. (19) is given the excess as it is either way.
 SATURATION_ROUNDING = 1e-9
 
 
@@ -295,10 +297,7 @@ def cascade_step(t: float, dt: float, step: int, psi_d: float, x: CascadeInputs,
     for i in range(3):
         torque[i] = saturate(td[i], par.torque_max[i])
         excess[1 + i] = td[i] - torque[i]
-    # saturated: the limits took something. With the [setpoint] limits on, the thrust's demand and the thrust come
-    # by different arithmetic (the limited force vector, then (38)), so an untouched demand differs from its
-    # thrust by rounding (~1e-15 N): not a saturation. (19) is given the excess as it is either way.
-    saturated[0] = abs(excess[0]) > SATURATION_ROUNDING * (1.0 + abs(tau_raw))
+    saturated[0] = abs(excess[0]) > SATURATION_ROUNDING * (1.0 + abs(tau_raw))  # more than rounding (its note)
     for c in range(1, 4):
         saturated[c] = excess[c] != 0.0
     advance_auxiliary(excess, dt, env, env_p)

@@ -54,8 +54,9 @@ def _medians(rows: list[dict]) -> list[tuple[float | None, float | None]]:
 
 def table(folders: list[Path]) -> list[str]:
     real, clean = load(folders)
-    out = ["| mission | output | controller | tracked (realistic) | RMS 10-30 median / worst | RMS 40-60 median / worst "
-           "| every run's median 10-30 / 40-60 | noiseless RMS 10-30 / 40-60 | median / noiseless | issue 19's bar |",
+    out = ["| mission | output | controller | tracked (realistic) | RMS 10-30 median / worst "
+           "| RMS 40-60 median / worst | every run's median 10-30 / 40-60 | noiseless RMS 10-30 / 40-60 "
+           "| median / noiseless | issue 19's bar |",
            "|---|---|---|---|---|---|---|---|---|---|"]
     keys = list(dict.fromkeys((r["scenario.mission"], r["scenario.output"]) for r in real))
     controllers = list(dict.fromkeys(r["controller"] for r in real))
@@ -87,7 +88,8 @@ def table(folders: list[Path]) -> list[str]:
                 bar = ("met" if met else "**NOT met**") + f" ({' / '.join(why)})"
             tracked = f"{len(ok)} of {len(rows)}" + (f" ({', '.join(others)})" if others else "")
             out.append(f"| {mission} | {output} | {c} | {tracked} | {_fmt(med[0][0])} / {_fmt(med[0][1])} | "
-                       f"{_fmt(med[1][0])} / {_fmt(med[1][1])} | {_fmt(every[0][0])} / {_fmt(every[1][0])} | {clean_txt} | {' / '.join(ratios) or '-'} | {bar} |")
+                       f"{_fmt(med[1][0])} / {_fmt(med[1][1])} | {_fmt(every[0][0])} / {_fmt(every[1][0])} | "
+                       f"{clean_txt} | {' / '.join(ratios) or '-'} | {bar} |")
     return out
 
 

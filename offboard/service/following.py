@@ -2,8 +2,9 @@
 
 With ``[follow] enabled`` and ``--output attitude`` it watches the attitude the vehicle achieves against the
 attitude it was sent (its roll and pitch as the thrust direction sent, seen at the measured heading:
-:func:`~offboard.model.frames.tilt_at_heading`), on the stock attitude loop's first-order response; with ``--output rates`` (or after the
-fall-back to rates) the body rates, on the rate loop's. When the vehicle stops following:
+:func:`~offboard.model.frames.tilt_at_heading`), on the stock attitude loop's first-order response; with
+``--output rates`` (or after the fall-back to rates) the body rates, on the rate loop's. When the vehicle stops
+following:
 
 * watching attitudes, ``fallback = "rates"``: from this step on the service sends body rates (the controller's own
   attitude loop output, hat z_a, which it computes at every step anyway), which PX4 and ArduPilot fly on their rate
@@ -69,7 +70,7 @@ class FollowGuard:
         sent = self._sent if self._sent is not None else measured
         if attitude and self._sent is not None:
             # the sent thrust direction at the measured heading: what the autopilot's loop turns the vehicle to
-            # while its yaw is still off (docs/results/trust.md "The heading")
+            # while its yaw is still off (docs/results/trust.md "Past the setpoint, and the heading")
             phi, theta = tilt_at_heading(sent[0], sent[1], sent[2], float(measured[2]))
             sent = (phi, theta, sent[2])
         verdict = mon.step(t_s, sent, measured, state.euler_rate_rad_s if attitude else None)

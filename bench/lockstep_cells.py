@@ -25,7 +25,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from common import ROOT, run_service, service_cmd, temp_dir  # noqa: E402
+from common import ROOT, fmt, run_service, service_cmd, temp_dir  # noqa: E402
 
 from offboard.report.truth import true_flight  # noqa: E402
 
@@ -38,7 +38,13 @@ def _f(v) -> float | None:
 
 
 def _fmt(v: float | None) -> str:
-    return "-" if v is None else f"{v:.3f}"
+    return fmt(v, 3)
+
+
+def _cell_range(cell_rows: list[dict], outcome: str, window: str) -> tuple[float, float] | None:
+    """(min, max) of ``window`` over the offline cell's seeds that ended ``outcome``; None if none has it."""
+    vals = [v for v in (_f(r[window]) for r in cell_rows if r["outcome"] == outcome) if v is not None]
+    return (min(vals), max(vals)) if vals else None
 
 
 def cells(folder: Path):
@@ -70,15 +76,18 @@ def fly(config: Path, keys: dict, controller: str, seed: int, tmp: Path) -> dict
     return {"service": s, "truth": true_flight(tmp / "run", tmp / "truth.csv")}
 
 
+def _range_text(rng: tuple[float, float] | None) -> str:
+    return f"{_fmt(rng[0])}-{_fmt(rng[1])}" if rng else "-"
+
+
 def agrees(off: dict, lock: dict, cell_rows: list[dict]) -> bool:
     if lock["outcome"] != off["outcome"]:
         return False
     for w_lock, w_off in WINDOWS:
-        vals = [v for v in (_f(r[w_off]) for r in cell_rows if r["outcome"] == off["outcome"]) if v is not None]
-        x = lock[w_lock]
-        if not vals or x is None:
+        rng, x = _cell_range(cell_rows, off["outcome"], w_off), lock[w_lock]
+        if rng is None or x is None:
             continue
-        lo, hi = min(vals), max(vals)
+        lo, hi = rng
         if not (min(0.75 * lo, lo - 0.01) <= x <= max(1.25 * hi, hi + 0.01)):
             return False
     return True
@@ -109,10 +118,7 @@ def main(argv=None) -> int:
                     t = got["truth"]
                     ok = agrees(off, t, crow)
                     n, agree = n + 1, agree + ok
-                    rng = []
-                    for _, w in WINDOWS:
-                        vals = [v for v in (_f(r[w]) for r in crow if r["outcome"] == off["outcome"]) if v is not None]
-                        rng.append(f"{_fmt(min(vals))}-{_fmt(max(vals))}" if vals else "-")
+                    rng = [_range_text(_cell_range(crow, off["outcome"], w)) for _, w in WINDOWS]
                     print(f"| {config.stem} | {keys.get('scenario.mission')} | {keys.get('scenario.output')} | {c} | "
                           f"{seed} | {off['outcome']}, {_fmt(_f(off['rms_position_10_30_m']))} / "
                           f"{_fmt(_f(off['rms_position_40_60_m']))} | {rng[0]} / {rng[1]} ({len(crow)}) | "

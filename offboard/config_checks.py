@@ -84,6 +84,8 @@ def flight_checks(cfg) -> list[tuple[bool, str]]:
          and sx.growth_floor_m >= 0 and 0 < sx.reopen_fraction < 1,
          "[simplex] needs min_dwell_s, back_hold_s, arm_after_s, growth_floor_m >= 0, max_error_growth_m_s > 0 and "
          "0 < reopen_fraction < 1"),
+        (0 <= sx.safety_observer_bandwidth_rad_s <= 100,
+         "[simplex] safety_observer_bandwidth_rad_s must be in [0, 100] rad/s (0: off)"),
         (o.tracked_max_error_m > 0, "[outcome] needs tracked_max_error_m > 0"),
     ]
     sp = cfg.setpoint

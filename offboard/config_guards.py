@@ -98,6 +98,11 @@ class SimplexConfig:
     safety_xy_vel_p: float = 1.8
     safety_xy_vel_i: float = 0.4
     safety_z_vel_i: float = 2.0
+    # the safety controller's disturbance observer (control/accel_observer.py, run on every step so that it has
+    # converged when the safety controller takes over), its estimate subtracted from the reference acceleration the
+    # safety controller is given (rad/s; 0: off, PX4's stock loop alone; px4-pos only, ft-do has its own; paper.toml
+    # says why it is off)
+    safety_observer_bandwidth_rad_s: float = 0.0
 
 
 @dataclass(frozen=True)

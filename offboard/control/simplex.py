@@ -11,7 +11,9 @@ controller is known to recover from. Here:
 * **safety controller**: ``px4-pos`` (``px4_pos.py``: PX4's stock cascade, flown on every airframe the project
   knows; or ``ft-do`` with ``[simplex] safety_controller``, whose take-over is a plain reset), started **bumpless** (:meth:`~offboard.control.px4_pos.PX4PositionController.take_over`: its velocity
   integral set so that its first acceleration setpoint is the one the APPC's last thrust gave along the measured
-  attitude, its derivative from the measured velocity);
+  attitude, its derivative from the measured velocity); optionally (``safety_observer_bandwidth_rad_s`` > 0, off by
+  default) with the disturbance observer of ``accel_observer.py`` run on every step and its estimate taken from the
+  reference acceleration px4-pos is given (OURS; configs/paper.toml says what it gains and costs);
 * **decision module**: :func:`recoverability` (pure arithmetic on one step) and :class:`SimplexController` (the
   hysteresis and the dwell). Every threshold is ``[simplex]`` (configs/paper.toml says why each value).
 
@@ -60,6 +62,7 @@ import numpy as np
 from ..config import Config
 from ..model.plant import PlantParams
 from ..model.predict import TORQUE_INPUTS, StatePredictorKernel
+from .accel_observer import AccelerationObserver
 from .types import AXES, ControlOutput, Controller, Internals, Reference, VehicleState
 
 __all__ = ["SimplexController", "recoverability", "in_recovery_region", "REASONS", "PERSISTENT", "APPC_CONTROLLERS"]
@@ -140,6 +143,11 @@ class SimplexController:
         self.safety_s = 0.0
         self._viol_done = np.zeros(len(AXES), dtype=np.int64)  # violations of the safety's finished phases
         self._nonfinite_done = 0
+        # [simplex] safety_observer_bandwidth_rad_s: px4-pos's disturbance observer (OURS; ft-do has its own)
+        bw = float(self.c.safety_observer_bandwidth_rad_s) if self.c.safety_controller == "px4-pos" else 0.0
+        self.observer = AccelerationObserver(bw, 0.0, cfg.model.mass_kg, cfg.model.gravity_m_s2) if bw > 0 else None
+        self._hover_N = float(cfg.model.mass_kg * cfg.model.gravity_m_s2)
+        self._sref = Reference()
         self.reset()
 
     # -------------------------------------------------------------------------------------------- contract
@@ -157,6 +165,9 @@ class SimplexController:
         self._growth = 0.0
         self._err_prev: float | None = None
         self._held_since: dict[str, float] = {}  # PERSISTENT reason -> when it began to hold without a break
+        self._thrust_prev = self._hover_N
+        if self.observer is not None:
+            self.observer.reset()
 
     def active_is_safety_at_reset(self) -> bool:
         return getattr(self, "active", None) is self.safety
@@ -202,6 +213,15 @@ class SimplexController:
         if self._err_prev is not None and math.isfinite(err):
             self._growth += a * ((err - self._err_prev) / dt - self._growth)
         self._err_prev = err if math.isfinite(err) else self._err_prev
+        if self.observer is not None:
+            self.observer.step(dt, state.velocity_m_s, state.euler_rad, self._thrust_prev)
+        out = self._fly(t_s, dt, a, x, state, ref)
+        self._thrust_prev = out.thrust_N
+        return out
+
+    def _fly(self, t_s: float, dt: float, a: float, x: np.ndarray, state: VehicleState, ref: Reference
+             ) -> ControlOutput:
+        """The step of the controller that flies now, and the decision to switch (``a``: the duty's low-pass gain)."""
         if not self.on_safety:
             out = self.primary.update(t_s, state, ref)
             self._duty += a * (float(bool(out.saturated.any())) - self._duty)
@@ -224,8 +244,19 @@ class SimplexController:
             out = self.primary.update(t_s, state, ref)
         return out
 
+    def _safety_ref(self, ref: Reference) -> Reference:
+        """The reference the safety controller is given: ``ref`` with the observed disturbance taken from its
+        acceleration (PX4's acceleration feed-forward carries it: module docstring); ``ref`` without the observer."""
+        if self.observer is None:
+            return ref
+        r = self._sref
+        r.position_m[:], r.velocity_m_s[:] = ref.position_m, ref.velocity_m_s
+        r.acceleration_m_s2[:] = ref.acceleration_m_s2 - self.observer.feedforward
+        r.yaw_rad, r.yaw_rate_rad_s = ref.yaw_rad, ref.yaw_rate_rad_s
+        return r
+
     def _safety_step(self, t_s: float, state: VehicleState, ref: Reference) -> ControlOutput:
-        out = self.safety.update(t_s, state, ref)
+        out = self.safety.update(t_s, state, self._safety_ref(ref))
         primary_out = getattr(self._core, "out", None)
         if primary_out is not None:  # the run log's neuron counts stay the APPC's (px4-pos has none)
             out.internals.neurons[:] = primary_out.internals.neurons
@@ -261,7 +292,7 @@ class SimplexController:
         return [r for r in why if r not in held or t_s - held[r] >= due]
 
     def _to_safety(self, t_s: float, state: VehicleState, ref: Reference, thrust_N: float, why: list[str]) -> None:
-        self.safety.take_over(t_s, state, ref, thrust_N)
+        self.safety.take_over(t_s, state, self._safety_ref(ref), thrust_N)
         self.active, self._since, self._region_since = self.safety, t_s, None
         self._held_since.clear()
         self.switches.append({"at_s": round(float(t_s), 4), "back_at_s": None, "reasons": list(why)})

@@ -7,7 +7,8 @@ when it flew the whole run, the RMS position error over 10-30 s / 40-60 s. Every
 supervisor promises: every logged setpoint finite and within the [model] limits (4).
 
 Usage: python bench/stress.py [--frame paper|x500|sih|ardupilot-quad] [--stress NAME ...] [--controllers NAME ...]
-       [--supervisor off|on|both] [--duration S] [--json FILE] [--set KEY=VALUE ...]
+       [--supervisor off|on|both] [--duration S] [--json FILE] [--set KEY=VALUE ...] [--compact]
+       python bench/stress.py --from-json FILE [--compact]     (the matrix of a finished run, flying nothing)
 Runs one at a time (about 10 min for the whole matrix on the 2-core bench machine).
 """
 
@@ -138,14 +139,41 @@ def cell_text(r: dict) -> str:
     return text
 
 
-def matrix_markdown(rows: list[dict], stresses, controllers) -> str:
-    head = ["stress"] + [f"{c} {'on' if sup else 'off'}" for c in controllers for sup in (False, True)]
+def compact_text(r: dict) -> str:
+    """A short cell: T (tracked) with RMS 10-30 / 40-60, D (degraded) with the max error after 10 s, H (handed
+    over) or L (lost) with the time; ``+`` when the Simplex switched, ``!`` when a setpoint was non-finite or over
+    the limits."""
+    o, rms = r["outcome"], r["rms_position_m"]
+    if o == "tracked":
+        text = "T " + " / ".join("-" if rms.get(w) is None else f"{rms[w]:.3f}" for w in ("10-30", "40-60"))
+    elif o == "degraded":
+        text = f"D {r['max_position_error_m']:.2f} m"
+    elif o == "handed_over":
+        text = f"H {r['handed_over_at_s']:.1f}"
+    elif o == "lost":
+        text = "L" + (f" {r['lost_at_s']:.1f}" if r["lost_at_s"] is not None else "")
+    else:
+        text = str(o)
+    return text + ("+" if r.get("safety_switches") else "") + (
+        "!" if not r["setpoints_sane"] or r["nonfinite"] else "")
+
+
+def matrix_markdown(rows: list[dict], stresses, controllers, cell=cell_text) -> str:
+    sups = sorted({r["supervisor"] for r in rows})
+    head = ["stress"] + [f"{c} {'on' if sup else 'off'}" for c in controllers for sup in sups]
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
     by = {(r["stress"], r["controller"], r["supervisor"]): r for r in rows}
     for st in stresses:
-        cells = [STRESSES[st][0]] + [cell_text(by[st, c, sup]) if (st, c, sup) in by else "-"
-                                     for c in controllers for sup in (False, True)]
+        cells = [STRESSES[st][0]] + [cell(by[st, c, sup]) if (st, c, sup) in by else "-"
+                                     for c in controllers for sup in sups]
         lines.append("| " + " | ".join(cells) + " |")
+    if cell is compact_text:  # the outcome counts per column
+        counts = []
+        for c in controllers:
+            for sup in sups:
+                got = [by[st, c, sup]["outcome"] for st in stresses if (st, c, sup) in by]
+                counts.append(" / ".join(str(got.count(o)) for o in ("tracked", "degraded", "handed_over", "lost")))
+        lines.append("| T / D / H / L | " + " | ".join(counts) + " |")
     return "\n".join(lines)
 
 
@@ -168,7 +196,19 @@ def main(argv=None) -> int:
     ap.add_argument("--json", default=str(ROOT / "runs" / "stress.json"), help="where to write every run's figures")
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                     help="one more config override for every cell, applied last (repeatable)")
+    ap.add_argument("--compact", action="store_true",
+                    help="short cells (T / D / H / L, compact_text) and the outcome counts per column")
+    ap.add_argument("--from-json", metavar="FILE", help="print the matrix of an earlier run's --json; fly nothing")
     args = ap.parse_args(argv)
+    cell = compact_text if args.compact else cell_text
+    if args.from_json:
+        done = json.loads(Path(args.from_json).read_text())
+        rows = done["runs"]
+        order = list(dict.fromkeys(r["stress"] for r in rows))
+        print(matrix_markdown(rows, order, list(dict.fromkeys(r["controller"] for r in rows)), cell))
+        print(f"\n{rows[0]['frame']}, commit {done['commit']}, 1-min load {done['load_avg_1m'][0]:.2f} at the start, "
+              f"{done['load_avg_1m'][1]:.2f} at the end; {len(rows)} runs in {done['wall_s']:.0f} s")
+        return 0
     args.stress = args.stress or (list(STRESSES) if args.frame == "paper" else FRAME_STRESSES)
     sups = {"off": (False,), "on": (True,), "both": (False, True)}[args.supervisor]
     load0, t0, rows = os.getloadavg(), time.perf_counter(), []
@@ -179,7 +219,7 @@ def main(argv=None) -> int:
                 print(f"{args.frame} {st:16s} {c:10s} supervisor {'on ' if sup else 'off'}: {cell_text(rows[-1])}",
                       file=sys.stderr, flush=True)
     wall, load1 = time.perf_counter() - t0, os.getloadavg()
-    print(matrix_markdown(rows, args.stress, args.controllers))
+    print(matrix_markdown(rows, args.stress, args.controllers, cell))
     print(f"\n{args.frame} ({FRAMES[args.frame]}), commit {_commit()}, {platform.processor() or platform.machine()} ({os.cpu_count()} cores), "
           f"1-min load {load0[0]:.2f} at the start, {load1[0]:.2f} at the end; {len(rows)} runs in {wall:.0f} s")
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)

@@ -105,6 +105,44 @@ def test_the_switch_is_made_by_the_registry_only_for_the_appc(cfg):
     assert not isinstance(make_controller("ssnn-appc", load_config(PAPER)), SimplexController)
 
 
+@pytest.mark.parametrize("observed", [True, False])
+def test_a_kalman_front_end_follows_the_flight_while_the_safety_controller_flies(observed, monkeypatch):
+    """x500.toml's APPC flies behind a Kalman filter ([estimator] kind = "kalman"). While px4-pos flies, the filter
+    takes every measurement (KalmanFrontEnd.observe), so at the switch back the APPC sees where the vehicle is, and
+    the Simplex's ``seen`` (the run log's true errors) is what the flying controller acted on. Without ``observe``
+    the filter holds the switch's state: the vehicle 3 m away, the APPC's first error is 3 m (measured in flight:
+    3.19 m against a true 0.26 m, then counted `lost`)."""
+    from offboard.control.estimator import KalmanFrontEnd
+
+    if not observed:
+        monkeypatch.delattr(KalmanFrontEnd, "observe")
+    x500 = load_config(ROOT / "configs" / "airframes" / "x500.toml",
+                       ["simplex.enabled=true", "supervisor.enabled=true", "noise.profile=none",
+                        "simplex.min_dwell_s=100"])  # (no switch back but the test's)
+    ctrl = make_controller("ssnn-appc", x500)
+    assert isinstance(ctrl.primary, KalmanFrontEnd)
+    state, ref = VehicleState(), Reference()
+    state.position_m[:] = ref.position_m[:] = (0.0, 0.0, 5.0)
+    dt, t = x500.scenario.dt_s, 0.0
+    for _ in range(500):
+        t += dt
+        ctrl.update(t, state, ref)
+    ctrl._to_safety(t, state, ref, ctrl.primary.inner.out.thrust_N, ["margin"])
+    for k in range(3000):  # 3 s under px4-pos: the vehicle (and its reference) drift 3 m east at 1 m/s
+        t += dt
+        state.position_m[0] = ref.position_m[0] = (k + 1) * dt
+        state.velocity_m_s[0] = ref.velocity_m_s[0] = 1.0
+        ctrl.update(t, state, ref)
+        assert np.array_equal(ctrl.seen.position_m, state.position_m)  # px4-pos acts on the measurement
+    ctrl._to_primary(t + dt, state)
+    ctrl.primary.update(t + dt, state, ref)
+    err = float(np.linalg.norm(ctrl.primary.seen.position_m - state.position_m))
+    if observed:
+        assert err < 0.01, err
+    else:
+        assert err > 1.0, err
+
+
 def test_a_flight_switches_to_the_safety_controller_and_back():
     """A tilt limit the start-up breaks (0.5 rad; the paper run tilts 0.545 rad at 0.2 s): px4-pos flies the
     start-up, the APPC takes the vehicle back once it sits in the recovery region, and then tracks (measured: back

@@ -229,6 +229,17 @@ class KalmanFrontEnd:
             self._thrust = out.thrust_N
         return out
 
+    def observe(self, t_s: float, state: VehicleState, thrust_N: float) -> None:
+        """The filter alone, on a step another controller flew (the Simplex's safety controller,
+        ``offboard.control.simplex``): the measurement taken, with the thrust that step sent as the next prediction's
+        input, so that the filter has followed the vehicle when this controller flies again. Without it the filter
+        held the state of the switch: measured on x500 (inertia x2, the realistic estimate), the APPC's first error
+        after 8.5 s of px4-pos was 3.19 m against a true 0.26 m."""
+        if all_finite(state.position_m, state.velocity_m_s, state.euler_rad):
+            self.kf.step(t_s, state.position_m, state.velocity_m_s, self._commanded_acceleration(state))
+        if math.isfinite(thrust_N):
+            self._thrust = thrust_N
+
     def internals(self) -> Internals:
         return self.inner.internals()
 

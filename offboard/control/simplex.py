@@ -148,6 +148,9 @@ class SimplexController:
         self.observer = AccelerationObserver(bw, 0.0, cfg.model.mass_kg, cfg.model.gravity_m_s2) if bw > 0 else None
         self._hover_N = float(cfg.model.mass_kg * cfg.model.gravity_m_s2)
         self._sref = Reference()
+        # what the controller that flew the last step acted on (the run log's true errors, offboard/sim.py): a front
+        # end's filtered state while the APPC flies, the measurement while the safety controller does
+        self.seen = VehicleState()
         self.reset()
 
     # -------------------------------------------------------------------------------------------- contract
@@ -217,6 +220,10 @@ class SimplexController:
             self.observer.step(dt, state.velocity_m_s, state.euler_rad, self._thrust_prev)
         out = self._fly(t_s, dt, a, x, state, ref)
         self._thrust_prev = out.thrust_N
+        src = getattr(self.primary, "seen", state) if not self.on_safety else state
+        seen = self.seen
+        seen.position_m[:], seen.velocity_m_s[:] = src.position_m, src.velocity_m_s
+        seen.euler_rad[:], seen.euler_rate_rad_s[:] = src.euler_rad, src.euler_rate_rad_s
         return out
 
     def _fly(self, t_s: float, dt: float, a: float, x: np.ndarray, state: VehicleState, ref: Reference
@@ -241,7 +248,10 @@ class SimplexController:
         if (t_s - self._since >= self.c.min_dwell_s and self._region_since is not None
                 and t_s - self._region_since >= self.c.back_hold_s):
             self._to_primary(t_s, state)
-            out = self.primary.update(t_s, state, ref)
+            return self.primary.update(t_s, state, ref)
+        observe = getattr(self.primary, "observe", None)  # a front end's filter follows the flight (KalmanFrontEnd)
+        if observe is not None:
+            observe(t_s, state, out.thrust_N)
         return out
 
     def _safety_ref(self, ref: Reference) -> Reference:

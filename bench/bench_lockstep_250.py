@@ -16,8 +16,13 @@ pooled) median and p99; the service's CPU per exchange; the host's 1-min load be
 host is shared: say so beside every figure); whether the flight's controller.csv is byte for byte the baseline's.
 Goal: 25x real time.
 
+``--lockstep-cpu`` flies each configuration in each of the [service] lockstep_cpu modes named: "shared" (the
+default: the pair on one CPU, taking turns), "split" (issue 19: a CPU each, each end spinning for the other's
+datagram; this checkout only, when the baseline predates it), "any" (the scheduler's).
+
 Usage: python bench/bench_lockstep_250.py [--repeats N] [--against DIR] [--outputs torque attitude]
-                                          [--controllers ssnn-appc px4-pos] [--lockstep-cpu shared|any] [--json FILE]
+                                          [--controllers ssnn-appc px4-pos] [--lockstep-cpu shared split any]
+                                          [--json FILE]
 """
 
 from __future__ import annotations
@@ -60,20 +65,27 @@ def flight(output: str, controller: str, tree: Path, lockstep_cpu: str = "shared
     return f
 
 
+def _modes(tree: Path) -> tuple:
+    """The [service] lockstep_cpu modes the checkout ``tree`` knows (its config_schema's LOCKSTEP_CPUS)."""
+    text = (tree / "offboard" / "config_schema.py").read_text()
+    line = next((ln for ln in text.splitlines() if ln.startswith("LOCKSTEP_CPUS")), "")
+    return tuple(m for m in ("shared", "any", "split") if f'"{m}"' in line)
+
+
 def table(res: dict) -> str:
-    lines = ["| output | controller | code | flights | x real time (median / slowest) | us per exchange (median / "
+    lines = ["| output | controller | code | lockstep_cpu | flights | x real time (median / slowest) | us per exchange (median / "
              "p99, tlog) | service CPU us per exchange | 1-min load before -> after (range) | controller.csv = "
-             "baseline's |", "|---|---|---|---|---|---|---|---|---|"]
+             "baseline's |", "|---|---|---|---|---|---|---|---|---|---|"]
     for key, runs in res["runs"].items():
-        output, controller, code = key.split("|")
+        output, controller, code, mode = key.split("|")
         rt = stats([r["realtime_factor"] for r in runs])
         per = stats([p for r in runs for p in r["periods_us"]])
         cpu = stats([r["service_cpu_us_per_exchange"] for r in runs if r["service_cpu_us_per_exchange"]])
         lb, la = [r["load_before"] for r in runs], [r["load_after"] for r in runs]
-        base = res["runs"].get(f"{output}|{controller}|baseline", [])
+        base = res["runs"].get(f"{output}|{controller}|baseline|shared", [])
         same = "-" if code == "baseline" else (
             f"{sum(r['csv_sha256'] == base[0]['csv_sha256'] for r in runs)} of {len(runs)}" if base else "?")
-        lines.append(f"| {output} | {controller} | {code} | {len(runs)} | {fmt(rt['median'], 2)} / {fmt(rt['min'], 2)}"
+        lines.append(f"| {output} | {controller} | {code} | {mode} | {len(runs)} | {fmt(rt['median'], 2)} / {fmt(rt['min'], 2)}"
                      f" | {fmt(per['median'])} / {fmt(per['p99'])} | {fmt(cpu['median'])} | {min(lb):.2f}-{max(lb):.2f}"
                      f" -> {min(la):.2f}-{max(la):.2f} | {same} |")
     return "\n".join(lines)
@@ -85,8 +97,9 @@ def main(argv=None) -> int:
     ap.add_argument("--against", default="/tmp/t19s-main", help="the baseline checkout, flown interleaved")
     ap.add_argument("--outputs", nargs="+", default=list(CONFIGS), choices=list(CONFIGS))
     ap.add_argument("--controllers", nargs="+", default=["ssnn-appc", "px4-pos"])
-    ap.add_argument("--lockstep-cpu", default="shared", choices=["shared", "any"],
-                    help="[service] lockstep_cpu of every flight (default: the config's default, shared)")
+    ap.add_argument("--lockstep-cpu", nargs="+", default=["shared", "split"], choices=["shared", "split", "any"],
+                    help="[service] lockstep_cpu modes to fly each configuration in (default: shared split; the "
+                         "baseline flies split only if its checkout knows it)")
     ap.add_argument("--quick", action="store_true", help="one round")
     ap.add_argument("--json", default=str(ROOT / "runs" / "bench" / "lockstep_250.json"))
     a = ap.parse_args(argv)
@@ -96,12 +109,14 @@ def main(argv=None) -> int:
         return 2
     res = {"machine_before": machine(), "against": str(base), "lockstep_cpu": a.lockstep_cpu, "runs": {}}
     trees = [(ROOT, "this"), (base, "baseline")]
+    knows = {code: set(_modes(tree)) for tree, code in trees}
     for i in range(1 if a.quick else a.repeats):  # every configuration of both checkouts once per round
         for output in a.outputs:
             for controller in a.controllers:
-                for tree, code in (trees if i % 2 == 0 else trees[::-1]):
-                    key = f"{output}|{controller}|{code}"
-                    r = flight(output, controller, tree, a.lockstep_cpu)
+                flights = [(tree, code, cpu) for tree, code in trees for cpu in a.lockstep_cpu if cpu in knows[code]]
+                for tree, code, cpu in (flights if i % 2 == 0 else flights[::-1]):
+                    key = f"{output}|{controller}|{code}|{cpu}"
+                    r = flight(output, controller, tree, cpu)
                     res["runs"].setdefault(key, []).append(r)
                     print(f"round {i + 1} {key}: {r['realtime_factor']:.2f}x real time, load {r['load_before']} -> "
                           f"{r['load_after']}", file=sys.stderr)

@@ -99,6 +99,7 @@ def flight_checks(cfg) -> list[tuple[bool, str]]:
                    "(ArduCopter's GUID_TIMEOUT range)"))
     checks.append((sv.prestream_s >= 0, "[service] prestream_s must be >= 0"))
     checks.append((0 <= sv.reentry_hold_s <= 60, "[service] reentry_hold_s must be within 0 .. 60 s"))
+    checks.append((0 <= sv.lockstep_spin_us <= 100_000, "[service] lockstep_spin_us must be within 0 .. 100000 us"))
     checks.append((sv.tlog_max_mb >= 0, "[service] tlog_max_mb must be >= 0 (0: no cap)"))
     checks.append((sv.mode_retries >= 1, "[service] mode_retries must be >= 1"))
     checks.append((sv.latency_max_ms > 0 and sv.latency_window_s > 0,

@@ -89,7 +89,7 @@ DISTURBANCE_KINDS = ("paper", "none", "gust")
 FTDO_OBSERVER_FORMS = ("textbook", "printed")
 CENTRE_LAYOUTS = ("diagonal", "lattice", "random")
 LATENCY_COMPENSATIONS = ("predict", "off")
-LOCKSTEP_CPUS = ("shared", "any")  # [service] lockstep_cpu (offboard/service/affinity.py)
+LOCKSTEP_CPUS = ("shared", "any", "split")  # [service] lockstep_cpu (offboard/service/affinity.py)
 ARDUPILOT_HOLDS = ("brake", "loiter")  # [service] ardupilot_hold: ArduCopter's hand-back hold (service/dialects.py)
 
 
@@ -408,7 +408,9 @@ class ServiceConfig:
     latency_residual_s: float = 0.2  # time constant of the model's residual acceleration (0: the model alone)
     timesync_rate_hz: float = 10.0  # TIMESYNC requests to the vehicle per second in real time (0: none)
     # --sim --lockstep: "shared" runs the flight loop and the built-in vehicle on one CPU (they take turns), "any"
-    # leaves them to the scheduler (offboard/service/affinity.py)
+    # leaves them to the scheduler, "split" gives each a CPU of its own where each spins for the other's datagram
+    # (offboard/service/affinity.py)
     lockstep_cpu: str = "shared"
+    lockstep_spin_us: float = 1000.0  # "split": how long each end spins before it sleeps (us; 0: never spins)
     _choices: typing.ClassVar = {"latency_compensation": LATENCY_COMPENSATIONS, "lockstep_cpu": LOCKSTEP_CPUS,
                                  "ardupilot_hold": ARDUPILOT_HOLDS}

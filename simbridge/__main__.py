@@ -151,6 +151,12 @@ def build_parser() -> argparse.ArgumentParser:
                           "fast step) and the estimate comes on its schedule inside it; every answer carries "
                           "SYSTEM_TIME, and ATTITUDE + LOCAL_POSITION_NED only when an estimate fell due (default: "
                           "each setpoint buys the gap to the next estimate)")
+    tim.add_argument("--lockstep-spin-us", type=float, default=0.0, metavar="US",
+                     help="in lockstep, wait for each setpoint by asking the socket without sleeping for up to US "
+                          "microseconds, then sleep (default 0: sleep at once). For a client on a CPU of its own "
+                          "(the service's [service] lockstep_cpu = \"split\" passes it, and pins this process to "
+                          "another CPU): no wake-up per exchange, at the cost of a busy CPU; on a CPU the client "
+                          f"needs it only slows both. At most {MAX_LOCKSTEP_SPIN_US:g}")
     tim.add_argument("--rate", type=_key_value, action="append", default=[], metavar="NAME=HZ",
                      help="stream rate override in Hz (repeatable; names below)")
     tim.add_argument("--duration", type=float, default=None, metavar="S",
@@ -192,6 +198,7 @@ def _add_output(out) -> None:
 
 # OURS: bounds of the numeric flags (anything outside is a one-line error, never a traceback)
 MAX_LOCKSTEP_PERIOD_MS = 1000.0
+MAX_LOCKSTEP_SPIN_US = 100_000.0  # --lockstep-spin-us (the service's [service] lockstep_spin_us has the same range)
 MAX_INITIAL_POSITION_M = 100_000.0
 
 
@@ -228,6 +235,7 @@ def check_args(args: argparse.Namespace) -> None:
         if not 1 <= v <= 255:
             raise ValueError(f"{name} must be a MAVLink id in 1..255, got {v}")
     _finite("--lockstep-period-ms", args.lockstep_period_ms, 0.0, MAX_LOCKSTEP_PERIOD_MS, lo_open=True)
+    _finite("--lockstep-spin-us", args.lockstep_spin_us, 0.0, MAX_LOCKSTEP_SPIN_US)
     _finite("--delay-ms", args.delay_ms, 0.0)
     _finite("--duration", args.duration, 0.0, lo_open=True)
     _finite("--timeout", args.timeout, 0.0, lo_open=True)
@@ -277,7 +285,7 @@ def options_from_args(args: argparse.Namespace) -> BridgeOptions:
         push=args.push,
         initial_position_m=tuple(args.initial_position) if args.initial_position else None,
         initial_yaw_rad=args.initial_yaw, lockstep=args.lockstep, lockstep_period_s=args.lockstep_period_ms / 1000.0,
-        lockstep_fast_step=args.lockstep_fast_step,
+        lockstep_fast_step=args.lockstep_fast_step, lockstep_spin_s=args.lockstep_spin_us * 1e-6,
         rates_hz=dict(args.rate), params=dict(args.param), loss=args.loss, delay_ms=args.delay_ms,
         duplicate=args.duplicate, seed=args.seed,
         signing_key=key,

@@ -81,6 +81,8 @@ class SimBridge:
             if options.signing_key is not None else None
         self.link = UdpLink(options.bind, options.target, options.sysid, options.compid, signing, self.faults,
                             log=self.log, peers=options.peers)
+        if options.lockstep:
+            self.link.spin(options.lockstep_spin_s)
         self.autopilot: Autopilot = make_autopilot(self.vehicle, options, self.link.mav, log=self.log,
                                                    link_counters=self.link.counters)
         self.period_steps = max(1, int(round(options.lockstep_period_s / self.vehicle.dt_s)))

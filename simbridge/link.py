@@ -238,6 +238,11 @@ class UdpLink:
             for d, a in self.faults.apply("out", data, peer, time.monotonic()):
                 self._sendto(d, a)
 
+    def spin(self, spin_s: float) -> None:
+        """From now on a bounded read spins up to ``spin_s`` before it sleeps (``--lockstep-spin-us``;
+        :class:`offboard.mavlink.udp.BoundedRecv`)."""
+        self._bounded.spin_s = max(0.0, float(spin_s))
+
     def _sendto(self, data: bytes, addr) -> None:
         try:
             self.sock.sendto(data, DONTWAIT, addr)

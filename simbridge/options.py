@@ -119,6 +119,7 @@ class BridgeOptions:
     # when an estimate fell due (--lockstep-fast-step; the service's [estimator] fast_step_hz). False: each setpoint
     # buys the gap to the next estimate
     lockstep_fast_step: bool = False
+    lockstep_spin_s: float = 0.0  # --lockstep-spin-us: a lockstep read spins this long before it sleeps (s)
     rates_hz: dict = field(default_factory=dict)  # overrides of DEFAULT_RATES_HZ[personality]
     params: dict = field(default_factory=dict)  # overrides of DEFAULT_PARAMS[personality] values
     loss: float = 0.0

@@ -341,7 +341,8 @@ def test_signing_state_round_trip(tmp_path):
 
 # ------------------------------------------------------------------------------------------------ bad local input
 BAD_FLAGS = [["--udp", "70000"], ["--udp", "0"], ["--sysid", "300"], ["--compid", "0"],
-             ["--lockstep-period-ms", "inf"], ["--lockstep-period-ms", "nan"], ["--stats", "{plain}/s.json"],
+             ["--lockstep-period-ms", "inf"], ["--lockstep-period-ms", "nan"], ["--lockstep-spin-us", "-1"],
+             ["--lockstep-spin-us", "1e9"], ["--lockstep-spin-us", "nan"], ["--stats", "{plain}/s.json"],
              ["--stats", "{tmp}/no/such/dir.json"], ["--duration", "-1"], ["--duration", "nan"], ["--timeout", "-5"],
              ["--param", "MC_ROLL_P=nan"], ["--param", "MC_ROLLRATE_MAX=-1.8"], ["--rate", "ATTITUDE=nan"],
              ["--rate", "ATTITUDE=-3"], ["--delay-ms", "inf"], ["--initial-position", "nan", "0", "0"],

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import socket
 import struct
+import threading
+import time
 
 import pytest
 
@@ -116,3 +118,50 @@ def test_the_bound_is_the_longest_power_of_two_not_above_the_wait():
         assert receive_bound_ms(t) == doubling(t), t
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
         assert BoundedRecv(sock).recv(math.nan) is UNBOUNDED
+
+
+def test_a_spin_takes_a_datagram_that_comes_while_it_spins():
+    rx, tx = _pair()
+    try:
+        b = BoundedRecv(rx, spin_s=0.5)
+        timer = threading.Timer(0.02, lambda: tx.sendto(b"late", rx.getsockname()))
+        timer.start()
+        t0 = time.perf_counter()
+        got = b.recv(2.0)
+        assert got is not EMPTY and got is not UNBOUNDED and got[0] == b"late"
+        timer.join()
+        tx.sendto(b"queued", rx.getsockname())
+        assert b.recv(0.5)[0] == b"queued", "one already queued: the first ask takes it"
+        assert time.perf_counter() - t0 < 2.0
+    finally:
+        rx.close()
+        tx.close()
+
+
+def test_a_spin_that_sees_nothing_ends_in_the_bounded_read():
+    rx, tx = _pair()
+    try:
+        b = BoundedRecv(rx, spin_s=0.005)
+        t0 = time.perf_counter()
+        assert b.recv(0.02) is EMPTY  # the spin's 5 ms, then the bounded read's 16 ms
+        assert time.perf_counter() - t0 >= 0.005 + 0.016 - 0.002
+        b.spin_s = 10.0  # beyond any sane option: the spin is capped at MAX_SPIN_S, and never longer than asked
+        t0 = time.perf_counter()
+        assert b.recv(0.004) is EMPTY
+        assert time.perf_counter() - t0 < 1.0
+        assert b.recv(0.0005) is UNBOUNDED, "under a millisecond: no spin, the caller waits its own way"
+    finally:
+        rx.close()
+        tx.close()
+
+
+def test_the_transport_spins_when_asked():
+    t = UdpTransport("127.0.0.1", 0)
+    try:
+        assert t._bounded.spin_s == 0.0, "off unless asked ([service] lockstep_cpu = 'split')"
+        t.spin(0.001)
+        assert t._bounded.spin_s == 0.001
+        t.spin(-3)
+        assert t._bounded.spin_s == 0.0
+    finally:
+        t.sock.close()

@@ -9,6 +9,13 @@ on it passes ``MSG_DONTWAIT`` (:data:`DONTWAIT`), which behaves as on a non-bloc
 The kernel rounds ``SO_RCVTIMEO`` *up* to its clock tick (4 ms at HZ = 250). A bound is never allowed to become
 longer than the caller asked: :meth:`BoundedRecv.recv` answers :data:`UNBOUNDED` when the bound the kernel keeps
 exceeds the time asked, and the caller waits its usual way.
+
+With :attr:`BoundedRecv.spin_s` above 0 (``[service] lockstep_cpu = "split"``, simbridge ``--lockstep-spin-us``) a
+read first asks the socket again and again, without sleeping, for up to that long, and only then sleeps in the
+bounded read: when the two ends of a lockstep loop each have a CPU of their own, the datagram is then taken within
+a microsecond or two of its arrival, with no wake-up (a sleeping reader on another CPU is woken by an
+inter-processor interrupt, tens of microseconds under a hypervisor). It costs a CPU for as long as it spins; on a
+CPU the other end needs it would only delay the datagram it waits for, so it is for ends on CPUs of their own.
 """
 
 from __future__ import annotations
@@ -16,6 +23,7 @@ from __future__ import annotations
 import math
 import socket
 import struct
+import time
 
 __all__ = ["BoundedRecv", "DONTWAIT", "EMPTY", "UNBOUNDED", "RCVTIMEO_MAX_MS", "free_port", "receive_bound_ms"]
 
@@ -26,6 +34,7 @@ DONTWAIT = socket.MSG_DONTWAIT
 EMPTY = ()  # recv: nothing arrived within the bound (or an ICMP error surfaced instead of a datagram)
 UNBOUNDED = None  # recv: this wait cannot be bounded as asked; wait another way
 _timeval = struct.Struct("@ll")  # struct timeval (s, us)
+MAX_SPIN_S = 0.1  # the longest spin a BoundedRecv takes (s): a guard on the option's range
 
 
 def free_port(kind: int = socket.SOCK_DGRAM) -> int:
@@ -50,8 +59,9 @@ def receive_bound_ms(timeout_s: float) -> int:
 class BoundedRecv:
     """``BoundedRecv(sock)``: :meth:`recv` waits for and reads one datagram of ``sock`` (a blocking UDP socket)."""
 
-    def __init__(self, sock: socket.socket):
+    def __init__(self, sock: socket.socket, spin_s: float = 0.0):
         self.sock = sock
+        self.spin_s = spin_s  # spin (poll without sleeping) up to this long before the bounded read (s; 0: never)
         self._ms = -1  # the SO_RCVTIMEO asked for now (ms; -1: none set) ...
         self._kept_s = 0.0  # ... and the one the kernel keeps (s: rounded up to its tick)
 
@@ -70,7 +80,27 @@ class BoundedRecv:
             self._ms, self._kept_s = ms, sec + usec * 1e-6
         if self._kept_s > timeout_s:
             return UNBOUNDED
+        if self.spin_s > 0.0:
+            got = self._spin(min(self.spin_s, timeout_s, MAX_SPIN_S))
+            if got is not UNBOUNDED:
+                return got
         try:
             return self.sock.recvfrom(65535)
         except OSError:  # EAGAIN: nothing within the bound; ICMP errors surface here on Linux too
             return EMPTY
+
+    def _spin(self, spin_s: float):
+        """A datagram taken by asking without sleeping for up to ``spin_s``; :data:`EMPTY` on an ICMP error (as the
+        bounded read answers one); :data:`UNBOUNDED` if none came (the caller then sleeps in the bounded read; its
+        wait may end up to ``spin_s`` after the caller's: the bound of a wait is its own, the spin's is extra)."""
+        recv, clock = self.sock.recvfrom, time.perf_counter
+        end = clock() + spin_s
+        while True:
+            try:
+                return recv(65535, DONTWAIT)
+            except BlockingIOError:
+                pass
+            except OSError:
+                return EMPTY
+            if clock() >= end:
+                return UNBOUNDED

@@ -51,7 +51,7 @@ from .link import LinkError, MavLink, VehicleLost
 from .options import ServiceOptions
 from .session import Console, Session, open_link
 from .setpoints import OutputMode, SetpointEncoder
-from .affinity import CpuShare
+from .affinity import can_split, pin_lockstep
 from .simproc import SimProcess, SimStartError
 
 __all__ = ["run_service"]
@@ -169,8 +169,9 @@ class ServiceRun:
         o = self.opts  # (the port may have moved)
         sim = None
         if o.sim:
+            spin_us = cfg.service.lockstep_spin_us if cfg.service.lockstep_cpu == "split" and can_split() else 0.0
             sim = SimProcess.for_service(o, self.exchange_s, ending=self.out_dir / "ending.json",
-                                         fast_step=self.fast_step)
+                                         fast_step=self.fast_step, spin_us=spin_us)
             say("starting the built-in vehicle: " + sim.describe())
             stack.enter_context(sim)
         ctrl = self._prepare_controller()
@@ -210,8 +211,10 @@ class ServiceRun:
         self.rss_mb["offboard_entry"] = rss_mb()
         say(f"vehicle {info.sysid} armed and in {dialect.offboard_mode}; flying {self._flight_length()} with "
             f"{o.controller}, output {o.output}, mission {mission.name or self.mission_arg}")
-        if sim is not None and o.lockstep and cfg.service.lockstep_cpu == "shared":
-            self._say_shared(stack.enter_context(CpuShare(sim.proc.pid)))
+        if sim is not None and o.lockstep and cfg.service.lockstep_cpu != "any":
+            self.lockstep_cpu, said = pin_lockstep(stack, cfg.service.lockstep_cpu, sim.proc.pid, link.transport,
+                                                   cfg.service.lockstep_spin_us)
+            say(said)
         cpu0 = time.process_time()
         try:
             self.flight.run(t0_ms)
@@ -250,12 +253,6 @@ class ServiceRun:
         if end < self.duration_s:
             return f"{end:.1f} s (the mission's end; at most {self.duration_s:g} s)"
         return f"{self.duration_s:g} s"
-
-    def _say_shared(self, share: CpuShare) -> None:
-        """The lockstep pair on one CPU (:mod:`.affinity`; this thread gets its CPUs back when the run ends)."""
-        self.lockstep_cpu = share.cpu
-        self.console.say(f"lockstep: flight loop and built-in vehicle on CPU {share.cpu} (they take turns)"
-                         if share.cpu is not None else f"lockstep: not pinned to one CPU ({share.why})")
 
     def _prepare_mission(self) -> Mission:
         """The mission, checked against the limits before any vehicle is touched (a clear refusal otherwise).

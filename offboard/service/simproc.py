@@ -49,11 +49,14 @@ class SimProcess:
         self.ready = False
 
     @classmethod
-    def for_service(cls, opts, period_s: float, ending: Path | None = None, fast_step: bool = False) -> "SimProcess":
+    def for_service(cls, opts, period_s: float, ending: Path | None = None, fast_step: bool = False,
+                    spin_us: float = 0.0) -> "SimProcess":
         """The sim the options ask for: same port, config (with the same --set overrides) and key, lockstep at the
         control period; ``ending``: where it writes how the flight ended after a hand-over (its ``--ending``, issue
         21: the run folder's ``ending.json``), unless ``--sim-args`` names one; ``fast_step``: a setpoint buys
-        ``period_s`` whatever the [noise] stream (simbridge ``--lockstep-fast-step``)."""
+        ``period_s`` whatever the [noise] stream (simbridge ``--lockstep-fast-step``); ``spin_us``: its lockstep
+        reads spin this long before they sleep (``[service] lockstep_cpu = "split"``; simbridge
+        ``--lockstep-spin-us``)."""
         o = opts
         args = ["--udp", str(o.udp_port), "--config", str(o.config), "--personality", o.sim_personality]
         for text in o.overrides:
@@ -62,6 +65,8 @@ class SimProcess:
             args += ["--lockstep", "--lockstep-period-ms", f"{period_s * 1000:g}"]
             if fast_step:  # the controller's own fast step: the estimate comes on its schedule inside it
                 args += ["--lockstep-fast-step"]
+            if spin_us > 0:
+                args += ["--lockstep-spin-us", f"{spin_us:g}"]
         if o.signing_key:
             args += ["--signing-key", str(o.signing_key)]
         if o.signing_passphrase:

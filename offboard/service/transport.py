@@ -77,6 +77,10 @@ class UdpTransport:
         mav.robust_parsing = True
         self.lean = FrameDecoder(mav, lean_ids) if lean_ids else None
 
+    def spin(self, spin_s: float) -> None:
+        """From now on a read spins up to ``spin_s`` for its datagram before it sleeps (:class:`BoundedRecv`)."""
+        self._bounded.spin_s = max(0.0, float(spin_s))
+
     # -- sending -------------------------------------------------------------------------------------------------
     def pin(self, address) -> None:
         """From now on parse only ``address``'s datagrams and send only to it."""

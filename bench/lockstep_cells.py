@@ -3,6 +3,7 @@
 
     python bench/lockstep_cells.py runs/sweep-stock-figure8-x500-20 runs/sweep-stock-missions-x500-20
     python bench/lockstep_cells.py runs/sweep-stock-missions-sih-20 --seeds 0 1 2 --controllers ssnn-appc px4-pos
+    python bench/lockstep_cells.py runs/sweep-realistic-x500 --where noise.profile=realistic   # those cells only
 
 For every cell of each sweep folder (its spec.toml's config, set and axes; results.csv's rows), every controller
 asked for and every seed: the service with ``--sim --lockstep`` and the same file, personality, output, mission and
@@ -99,7 +100,11 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--controllers", nargs="+", default=["ssnn-appc", "px4-pos"])
     ap.add_argument("--jsonl", type=Path, default=None, help="append one JSON line per flight here")
+    ap.add_argument("--where", action="append", default=[], metavar="KEY=VALUE",
+                    help="only the cells whose KEY is VALUE, as results.csv writes it (repeatable; e.g. "
+                         "noise.profile=realistic: a noiseless twin's cells are the same flight for every seed)")
     a = ap.parse_args(argv)
+    where = dict(w.split("=", 1) for w in a.where)
     print("| file | mission | output | controller | seed | offline: outcome, RMS 10-30 / 40-60 | "
           "offline cell range 10-30 / 40-60 (seeds) | lockstep true: outcome, RMS 10-30 / 40-60 | agrees |\n"
           "|---|---|---|---|---|---|---|---|---|", flush=True)
@@ -107,6 +112,8 @@ def main(argv=None) -> int:
     t0 = time.monotonic()
     for folder in a.folders:
         for config, keys, rows in cells(folder):
+            if any(str(keys.get(k, "")).strip('"') != v.strip('"') for k, v in where.items()):
+                continue
             for c in a.controllers:
                 crow = [r for r in rows if r["controller"] == c]
                 for seed in a.seeds:

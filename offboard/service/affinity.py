@@ -72,11 +72,12 @@ def idlest_cpus(allowed: set[int], n: int, sample_s: float = SAMPLE_S) -> list[i
 class CpuShare:
     """``with CpuShare(sim_pid) as share:`` pins this thread and ``sim_pid`` to one CPU, and gives the thread its
     former CPUs back on exit (simbridge ends with the run). ``share.cpu`` is the CPU (None: nothing pinned, and
-    ``share.why`` says why)."""
+    ``share.why`` says why); ``share.cpus`` this thread's and simbridge's (the same one here)."""
 
     def __init__(self, sim_pid: int):
         self.sim_pid = sim_pid
         self.cpu: int | None = None
+        self.cpus: tuple[int, int] | None = None
         self.why = ""
         self._before: set[int] | None = None
 
@@ -87,16 +88,23 @@ class CpuShare:
         try:
             before = os.sched_getaffinity(0)
             if len(before) < 2:
-                self.why = "only one CPU allowed already"
+                self.why = self.TOO_FEW
                 return self
-            cpu = idlest_cpu(before)
-            os.sched_setaffinity(self.sim_pid, {cpu})
-            os.sched_setaffinity(0, {cpu})  # (0: the calling thread on Linux, not the whole process)
+            mine, sims = self._choose(before)
+            os.sched_setaffinity(self.sim_pid, {sims})
+            os.sched_setaffinity(0, {mine})  # (0: the calling thread on Linux, not the whole process)
         except OSError as exc:
             self.why = f"cannot pin: {exc.strerror or exc}"
             return self
-        self._before, self.cpu = before, cpu
+        self._before, self.cpu, self.cpus = before, mine, (mine, sims)
         return self
+
+    TOO_FEW = "only one CPU allowed already"
+
+    def _choose(self, allowed: set[int]) -> tuple[int, int]:
+        """(this thread's CPU, simbridge's): one CPU, the idlest."""
+        cpu = idlest_cpu(allowed)
+        return cpu, cpu
 
     def __exit__(self, *exc) -> None:
         if self._before is not None:
@@ -112,27 +120,12 @@ class CpuSplit(CpuShare):
     idlest (``split.cpus``: the two, this thread's first, and ``split.cpu`` this thread's; None: nothing pinned, and
     ``split.why`` says why); this thread gets its former CPUs back on exit (:meth:`CpuShare.__exit__`)."""
 
-    def __init__(self, sim_pid: int):
-        super().__init__(sim_pid)
-        self.cpus: tuple[int, int] | None = None
+    TOO_FEW = "fewer than two CPUs allowed"
 
-    def __enter__(self) -> "CpuSplit":
-        if not hasattr(os, "sched_setaffinity"):
-            self.why = "this OS cannot pin threads"
-            return self
-        try:
-            before = os.sched_getaffinity(0)
-            if len(before) < 2:
-                self.why = "fewer than two CPUs allowed"
-                return self
-            mine, sims = idlest_cpus(before, 2)
-            os.sched_setaffinity(self.sim_pid, {sims})
-            os.sched_setaffinity(0, {mine})
-        except OSError as exc:
-            self.why = f"cannot pin: {exc.strerror or exc}"
-            return self
-        self._before, self.cpus, self.cpu = before, (mine, sims), mine
-        return self
+    def _choose(self, allowed: set[int]) -> tuple[int, int]:
+        """(this thread's CPU, simbridge's): the two idlest."""
+        mine, sims = idlest_cpus(allowed, 2)
+        return mine, sims
 
 
 def can_split() -> bool:

@@ -3,6 +3,8 @@
 
     python bench/fast_step_mavlink.py --rates 50 --jitters 0 0.1 0.3 --seeds 0 1 2 \\
         --offline runs/sweep-realistic-rates-map
+    python bench/fast_step_mavlink.py --rates 50 --seeds 0 1 2 16 --spec configs/sweeps/realistic-rates-map-20.toml \\
+        --offline runs/sweep-realistic-rates-map-20
 
 x500.toml, torque output, figure8, the realistic estimate at each state rate and jitter, and the spec's [sweep] set
 (configs/sweeps/realistic-rates-map.toml: the cascade at its own 500 Hz step, the predictor between estimates). Each
@@ -44,9 +46,11 @@ def main(argv=None) -> int:
     ap.add_argument("--jitters", type=float, nargs="+", default=[0.0, 0.1, 0.3])
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--offline", type=Path, default=ROOT / "runs" / "sweep-realistic-rates-map")
+    ap.add_argument("--spec", type=Path, default=SPEC, help="the sweep spec whose config and [sweep] set are flown "
+                    "(default: configs/sweeps/realistic-rates-map.toml)")
     a = ap.parse_args(argv)
-    spec = tomllib.loads(SPEC.read_text())["sweep"]
-    config = (SPEC.parent / spec["config"]).resolve()
+    spec = tomllib.loads(a.spec.read_text())["sweep"]
+    config = (a.spec.resolve().parent / spec["config"]).resolve()
     off = offline_rows(a.offline)
     print("| state rate (Hz) | jitter | seed | offline: outcome, true RMS 10-30 / 40-60 (m) | MAVLink lockstep: "
           "service / true flight, true RMS 10-30 / 40-60 (m) |\n|---|---|---|---|---|", flush=True)

@@ -73,9 +73,9 @@ def _modes(tree: Path) -> tuple:
 
 
 def table(res: dict) -> str:
-    lines = ["| output | controller | code | lockstep_cpu | flights | x real time (median / slowest) | us per exchange (median / "
-             "p99, tlog) | service CPU us per exchange | 1-min load before -> after (range) | controller.csv = "
-             "baseline's |", "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| output | controller | code | lockstep_cpu | flights | x real time (median / slowest) | us per exchange "
+             "(median / p99, tlog) | service CPU us per exchange | 1-min load before -> after (range) | controller.csv "
+             "= baseline's |", "|---|---|---|---|---|---|---|---|---|---|"]
     for key, runs in res["runs"].items():
         output, controller, code, mode = key.split("|")
         rt = stats([r["realtime_factor"] for r in runs])
@@ -85,8 +85,8 @@ def table(res: dict) -> str:
         base = res["runs"].get(f"{output}|{controller}|baseline|shared", [])
         same = "-" if code == "baseline" else (
             f"{sum(r['csv_sha256'] == base[0]['csv_sha256'] for r in runs)} of {len(runs)}" if base else "?")
-        lines.append(f"| {output} | {controller} | {code} | {mode} | {len(runs)} | {fmt(rt['median'], 2)} / {fmt(rt['min'], 2)}"
-                     f" | {fmt(per['median'])} / {fmt(per['p99'])} | {fmt(cpu['median'])} | {min(lb):.2f}-{max(lb):.2f}"
+        lines.append(f"| {output} | {controller} | {code} | {mode} | {len(runs)} | {fmt(rt['median'], 2)} / "
+                     f"{fmt(rt['min'], 2)} | {fmt(per['median'])} / {fmt(per['p99'])} | {fmt(cpu['median'])} | {min(lb):.2f}-{max(lb):.2f}"
                      f" -> {min(la):.2f}-{max(la):.2f} | {same} |")
     return "\n".join(lines)
 

@@ -126,8 +126,9 @@ def main(argv=None) -> int:
                     ok = agrees(off, t, crow)
                     n, agree = n + 1, agree + ok
                     rng = [_range_text(_cell_range(crow, off["outcome"], w)) for _, w in WINDOWS]
-                    print(f"| {config.stem} | {keys.get('scenario.mission')} | {keys.get('scenario.output')} | {c} | "
-                          f"{seed} | {off['outcome']}, {_fmt(_f(off['rms_position_10_30_m']))} / "
+                    output = keys.get("scenario.output", "torque")
+                    print(f"| {config.stem} | {keys.get('scenario.mission')} | {output} | {c} | {seed} |"
+                          f" {off['outcome']}, {_fmt(_f(off['rms_position_10_30_m']))} / "
                           f"{_fmt(_f(off['rms_position_40_60_m']))} | {rng[0]} / {rng[1]} ({len(crow)}) | "
                           f"{t['outcome']}, {_fmt(t['rms_10_30'])} / {_fmt(t['rms_40_60'])} | "
                           f"{'yes' if ok else '**no**'} |", flush=True)

@@ -17,6 +17,7 @@ import argparse
 import os
 import socket
 import statistics
+import struct
 import sys
 import time
 
@@ -44,8 +45,9 @@ def one(mode: str, n: int) -> float:
     a, b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM), socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     a.bind(("127.0.0.1", 0))
     b.bind(("127.0.0.1", 0))
-    a.settimeout(WAIT_S)
-    b.settimeout(WAIT_S)
+    for s in (a, b):  # a kernel bound on a blocking read (SO_RCVTIMEO), as BoundedRecv's: Python's own socket
+        # timeout would add a poll before every read, spinning ones included
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, struct.pack("@ll", int(WAIT_S), 0))
     pid = os.fork()
     if pid == 0:  # the echo
         try:

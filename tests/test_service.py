@@ -90,6 +90,8 @@ def test_zenoh_topics_agree_with_the_summary(torque_flight):
     assert sp["mode"] == "torque" and 0.0 <= sp["thrust"] <= 1.0
     _, link = col.last("link")
     assert link["compensation"] == "lockstep" and link["horizon_ms"] == 0.0 and link["rtt_ms"] == -1.0
+    _, tuning = col.last("tuning")  # [tuning] auto is off in paper.toml (and fits only the attitude output)
+    assert tuning["auto"] is False and tuning["fits_tried"] == 0 and s.get("tuning") is None
     assert any("alive" in k for k, _ in col.alive)
 
 

@@ -33,8 +33,10 @@ LEGACY_FIELDS = {
     "setpoint": ["time_s", "mode", "thrust", "thrust_N", "torque_N_m", "q", "rates_frd_rad_s", "saturated"],
 }
 LEGACY_AXIS_FIELDS = ["e", "rho", "lower", "upper", "eps", "delta_u", "violations"]
-# topics added since, after the legacy ones (issue 10: the link's latency)
-ADDED_FIELDS = {"link": ["time_s", "compensation", "delay_ms", "rtt_ms", "horizon_ms", "timesync_answers"]}
+# topics added since, after the legacy ones (issue 10: the link's latency; issue 20: [tuning] auto's fit)
+ADDED_FIELDS = {"link": ["time_s", "compensation", "delay_ms", "rtt_ms", "horizon_ms", "timesync_answers"],
+                "tuning": ["time_s", "auto", "lead_s", "file_lead_s", "floor_scale", "floors_m", "fits_tried",
+                           "fits_used", "lag_s", "r2"]}
 
 
 def test_docs_hold_exactly_the_schema_table():
@@ -67,7 +69,8 @@ def _step(cfg, output: OutputMode):
 def test_payloads_are_the_dataclasses_as_json(cfg, output):
     """to_topics builds its dicts without dataclasses.asdict (issue 11: a fifth of the cost): the same bytes."""
     _, _, _, _, snap = _step(cfg, output)
-    parts = (snap.telemetry, snap.envelope, snap.ssnn_position, snap.ssnn_attitude, snap.setpoint, snap.link)
+    parts = (snap.telemetry, snap.envelope, snap.ssnn_position, snap.ssnn_attitude, snap.setpoint, snap.link,
+             snap.tuning)
     assert snap.to_topics() == {k: json.dumps(asdict(p)).encode() for k, p in zip(TOPICS, parts)}
 
 

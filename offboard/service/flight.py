@@ -58,7 +58,8 @@ from ..supervisor import Handover, Supervisor
 from .commands import Command, CommandPlane
 from .following import FollowGuard
 from .link import LinkError
-from .schema import EnvelopeTopic, LinkTopic, NetworkTopic, SetpointTopic, TelemetrySnapshot, VehicleTopic
+from .schema import (EnvelopeTopic, LinkTopic, NetworkTopic, SetpointTopic, TelemetrySnapshot, TuningTopic,
+                     VehicleTopic)
 from .session import Session
 from .setpoints import OutputMode, WireSetpoint
 from .telemetry import Telemetry
@@ -451,7 +452,8 @@ class FlightLoop:
             telemetry=VehicleTopic.of(t, s.mode_name(), s.info.armed, s.state, self.ref, ins),
             envelope=EnvelopeTopic.of(t, ins),
             ssnn_position=NetworkTopic.of(ins, 0), ssnn_attitude=NetworkTopic.of(ins, 1),
-            setpoint=SetpointTopic.of(t, sp, out, q, rates), link=self._link_topic(t))
+            setpoint=SetpointTopic.of(t, sp, out, q, rates), link=self._link_topic(t),
+            tuning=TuningTopic.of(t, getattr(s.encoder, "tuner", None)))
 
     def _link_topic(self, t: float) -> LinkTopic:
         lat = self.latency

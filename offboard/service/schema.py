@@ -22,7 +22,7 @@ from ..control.types import AXES, AXIS_CHANNEL, CHANNEL_NAMES, ControlOutput, In
 from .setpoints import WireSetpoint
 
 __all__ = ["VehicleTopic", "EnvelopeAxis", "EnvelopeTopic", "NetworkTopic", "SetpointTopic", "LinkTopic",
-           "TelemetrySnapshot",
+           "TuningTopic", "TelemetrySnapshot",
            "TOPICS", "decode_topic", "markdown_table"]
 
 
@@ -151,9 +151,43 @@ class LinkTopic:
         return cls(0.0, "off", 0.0, -1.0, 0.0, 0)
 
 
+@dataclass
+class TuningTopic:
+    """``tuning``: [tuning] auto (issue 20, offboard/setpoints.py ``AutoLead``): the autopilot's attitude response as
+    fitted in flight, and what the service set from it; summary.json ``tuning`` has the same, with every fit."""
+
+    time_s: float = _f("s", "since offboard entry")
+    auto: bool = _f("", "[tuning] auto is fitting (on, and the `attitude` output); false: nothing below moves")
+    lead_s: float = _f("s", "the lead on Theta_d in use (the file's `[setpoint] attitude_lead_s` until the first fit)")
+    file_lead_s: float = _f("s", "the file's lead")
+    floor_scale: float = _f("", "the file's position floors rho_inf times this (1: the file's; never lowered)")
+    floors_m: list[float] = _f("m", "the position floors rho_inf x, y, z set from the fit ([] while the file's stand)")
+    fits_tried: int = _f("", "fits tried so far (one every `[tuning] refit_s` after `first_fit_s`)")
+    fits_used: int = _f("", "of those, the fits that explained the window (`min_r2`, a stable lag)")
+    lag_s: float = _f("s", "the last used fit's equivalent lag, its time constant plus its dead time (what the lead "
+                           "cancels; inner_loop_fit.py); -1 before the first")
+    r2: float = _f("", "the share of the measured attitude's variance the last used fit explains; -1 before the first")
+
+    @classmethod
+    def of(cls, t_s: float, tuner) -> "TuningTopic":
+        """From the encoder's ``AutoLead`` (None: [tuning] auto off or another output)."""
+        if tuner is None:
+            return cls.none(t_s)
+        r = tuner.report()
+        last = r["last_fit"] or {}
+        return cls(t_s, True, float(r["lead_s"]), float(r["file_lead_s"]), float(r["floor_scale"]),
+                   _floats(r["floors_m"] or []), int(r["fits_tried"]), int(r["fits_used"]),
+                   float(last["time_constant_s"] + last["delay_s"]) if last else -1.0, float(last.get("r2", -1.0)))
+
+    @classmethod
+    def none(cls, t_s: float = 0.0) -> "TuningTopic":
+        return cls(t_s, False, 0.0, 0.0, 1.0, [], 0, 0, -1.0, -1.0)
+
+
 # key (under <prefix>/<vehicle>/) -> what it carries, in publishing order
 TOPICS: dict[str, type] = {"telemetry": VehicleTopic, "envelope": EnvelopeTopic, "ssnn/position": NetworkTopic,
-                           "ssnn/attitude": NetworkTopic, "setpoint": SetpointTopic, "link": LinkTopic}
+                           "ssnn/attitude": NetworkTopic, "setpoint": SetpointTopic, "link": LinkTopic,
+                           "tuning": TuningTopic}
 OTHER_KEYS = {"config": "queryable: the effective configuration (every section of the TOML), JSON",
               "alive": "liveliness token: present while the service runs"}
 
@@ -170,11 +204,13 @@ class TelemetrySnapshot:
     ssnn_attitude: NetworkTopic
     setpoint: SetpointTopic
     link: LinkTopic = field(default_factory=LinkTopic.none)
+    tuning: TuningTopic = field(default_factory=TuningTopic.none)
 
     def to_topics(self) -> dict[str, bytes]:
         """Key -> JSON payload: the one place the payloads are written (``dataclasses.asdict``'s dict, built without
         its deep copies: a fifth of the cost, the same JSON; tests/test_service_parts.py)."""
-        parts = (self.telemetry, self.envelope, self.ssnn_position, self.ssnn_attitude, self.setpoint, self.link)
+        parts = (self.telemetry, self.envelope, self.ssnn_position, self.ssnn_attitude, self.setpoint, self.link,
+                 self.tuning)
         return {key: _dumps(_plain(part)).encode() for key, part in zip(TOPICS, parts)}
 
 

@@ -156,7 +156,12 @@ def judge_by_truth(run_dir: Path) -> dict:
         rms[f"{a:g}-{b:g}"] = float(np.sqrt(np.mean(err[sel] ** 2))) if sel.any() else None
     late = err[ref[:, 0] >= rule["settle_s"]]
     worst = float(late.max()) if late.size else float(err.max())
-    ground = float(np.interp(anchor_s if anchor else zero_s, truth[:, 0], truth[:, 3]))  # (on the ground, both)
+    # the ground: the lowest true altitude up to the anchor (the vehicle stands there before it takes off; the
+    # anchor's own altitude is the ground only when the first row comes before the take-off, and under load it came
+    # 0.30 m up: a PX4 SIH x5 flight landed on its ground was judged 0.304 m below it)
+    t_ground = anchor_s if anchor else zero_s
+    before = truth[truth[:, 0] <= t_ground, 3]
+    ground = float(before.min()) if before.size else float(np.interp(t_ground, truth[:, 0], truth[:, 3]))
     after = truth[truth[:, 0] >= zero_s]
     flown = lpos[(lpos[:, 0] >= tt[0]) & (lpos[:, 0] <= tt[-1])] if len(lpos) else lpos
     return {"rms_m": rms, "max_after_settle_m": worst, "tracked": worst < rule["lost_threshold_m"],

@@ -157,8 +157,8 @@ def judge_by_truth(run_dir: Path) -> dict:
     late = err[ref[:, 0] >= rule["settle_s"]]
     worst = float(late.max()) if late.size else float(err.max())
     # the ground: the lowest true altitude up to the anchor (the vehicle stands there before it takes off; the
-    # anchor's own altitude is the ground only when the first row comes before the take-off, and under load it came
-    # 0.30 m up: a PX4 SIH x5 flight landed on its ground was judged 0.304 m below it)
+    # anchor's own altitude is the ground only when the first row comes before the take-off: a late first row, on a
+    # loaded host, would count the climb it missed as a landing below the ground)
     t_ground = anchor_s if anchor else zero_s
     before = truth[truth[:, 0] <= t_ground, 3]
     ground = float(before.min()) if before.size else float(np.interp(t_ground, truth[:, 0], truth[:, 3]))

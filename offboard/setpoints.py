@@ -105,6 +105,8 @@ class AutoLead:
         self.lead_s = float(lead_s)
         self.initial_lead_s = float(lead_s)
         self.fits: list = []
+        self.fits_used = 0  # the fits of ``fits`` that gave a lag (not None) ...
+        self.last_used = None  # ... and the last of them (a LagFit; None before the first)
         self._leads: list = []
         self.floor_scale = 1.0  # the file's position floors times this (never lowered; 1 without floors tuning)
         self.floors_due = False  # a new floor_scale for the controller (the caller: apply_floors)
@@ -132,6 +134,8 @@ class AutoLead:
             if scale > self.floor_scale:
                 self.floor_scale, self.floors_due = scale, True
         self.fits.append((t_s, fit, self.lead_s))
+        if fit is not None:
+            self.fits_used, self.last_used = self.fits_used + 1, fit
         return lead
 
     def apply_floors(self, ctrl, envelope: EnvelopeConfig) -> list | None:
@@ -152,10 +156,10 @@ class AutoLead:
 
     def report(self) -> dict:
         """summary.json ``tuning``: the lead in use, the file's, and every fit (time, T, dead time, gain, r2)."""
-        last = next((f for _, f, _ in reversed(self.fits) if f is not None), None)
+        last = self.last_used
         return {"auto": True, "lead_s": self.lead_s, "file_lead_s": self.initial_lead_s, "floor_scale": self.floor_scale,
                 "floors_m": self.floors_m,
-                "fits_tried": len(self.fits), "fits_used": sum(1 for _, f, _ in self.fits if f is not None),
+                "fits_tried": len(self.fits), "fits_used": self.fits_used,
                 "last_fit": None if last is None else last.as_dict(),
                 "history": [[round(t, 3), None if f is None else round(f.time_constant_s, 4),
                              None if f is None else round(f.delay_s, 4), round(lead, 4)]

@@ -170,14 +170,15 @@ class TuningTopic:
 
     @classmethod
     def of(cls, t_s: float, tuner) -> "TuningTopic":
-        """From the encoder's ``AutoLead`` (None: [tuning] auto off or another output)."""
+        """From the encoder's ``AutoLead`` (None: [tuning] auto off or another output): its fields as they stand,
+        not its ``report()``, which lists every fit (this runs at the telemetry rate, in the flight loop)."""
         if tuner is None:
             return cls.none(t_s)
-        r = tuner.report()
-        last = r["last_fit"] or {}
-        return cls(t_s, True, float(r["lead_s"]), float(r["file_lead_s"]), float(r["floor_scale"]),
-                   _floats(r["floors_m"] or []), int(r["fits_tried"]), int(r["fits_used"]),
-                   float(last["time_constant_s"] + last["delay_s"]) if last else -1.0, float(last.get("r2", -1.0)))
+        last = tuner.last_used
+        return cls(t_s, True, float(tuner.lead_s), float(tuner.initial_lead_s), float(tuner.floor_scale),
+                   _floats(tuner.floors_m or []), len(tuner.fits), int(tuner.fits_used),
+                   -1.0 if last is None else float(last.time_constant_s + last.delay_s),
+                   -1.0 if last is None else float(last.r2))
 
     @classmethod
     def none(cls, t_s: float = 0.0) -> "TuningTopic":

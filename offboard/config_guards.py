@@ -24,8 +24,10 @@ class SupervisorConfig:
     recover_ratio: float = 0.95  # |e| / rho on an axis above this re-opens that axis' envelope
     reopen_fraction: float = 0.25  # the re-opened envelope puts |e| at this fraction of rho (eps = tan(pi/8))
     saturation_s: float = 0.5  # a channel saturated this long without a break re-opens the axes it drives
-    max_position_error_m: float = 1.5  # hand over at this position error (from arm_after_s on; < lost 2 m)
-    arm_after_s: float = 10.0  # the position-error limit is not applied to the start-up before this
+    max_position_error_m: float = 1.5  # hand over at this position error (< lost 2 m)
+    # the limit applies in full from here; before, over the second half of the start-up, with an allowance on top
+    # (offboard.control.startup_allowance)
+    arm_after_s: float = 10.0
     max_tilt_rad: float = 1.0471975511965976  # hand over above this tilt (60 deg: PX4 FD_FAIL_R/P)
     geofence_margin_m: float = 0.0  # hand over this far outside the [limits] geofence
 
@@ -78,10 +80,10 @@ class SimplexConfig:
     # detector's FD_FAIL_R_TTRI / FD_FAIL_P_TTRI as the model): one noisy step's prediction does not switch
     tilt_trigger_s: float = 0.1
     max_tilt_rate_rad_s: float = 8.0  # switch above this tilt rate (|d phi/dt|, |d theta/dt|)
-    max_error_m: float = 1.2  # switch above this position error, measured or predicted (from arm_after_s on)
+    max_error_m: float = 1.2  # switch above this position error, measured or predicted (+ the start-up allowance)
     max_error_growth_m_s: float = 2.0  # switch when the error grows faster than this while above growth_floor_m
     growth_floor_m: float = 0.3
-    arm_after_s: float = 10.0  # the error tests start here (the start-up transient is the envelope's)
+    arm_after_s: float = 10.0  # the error tests apply in full from here, the growth test starts here
     min_dwell_s: float = 1.0  # the safety controller flies at least this long
     back_error_m: float = 0.8  # back to SSNN-APPC once error, tilt and tilt rate sit below these ...
     back_tilt_rad: float = 0.4

@@ -29,9 +29,11 @@ ends there). The limits, checked in this order on the step's state (before its s
 * ``tilt``: the vehicle's tilt from upright, acos(cos phi cos theta), is above ``max_tilt_rad``;
 * ``geofence``: the vehicle is outside the [limits] geofence (relative to the mission origin) by more than
   ``geofence_margin_m``;
-* ``position_error``: from ``arm_after_s`` on (the start-up transient is not judged), |p - p_d| >=
-  ``max_position_error_m``. The defaults are 1.5 m and 10 s (issue 21: below [outcome]'s 2 m lost_threshold_m, so a
-  hand-over is no longer the loss renamed; before, both were 1 m).
+* ``position_error``: |p - p_d| >= ``max_position_error_m``, from ``arm_after_s`` on. The defaults are 1.5 m and 10
+  s (issue 21: below [outcome]'s 2 m lost_threshold_m, so a hand-over is no longer the loss renamed; before, both
+  were 1 m). The first half of the start-up is not judged; over the second half the limit carries an allowance
+  that comes down linearly to 0 at ``arm_after_s`` (:mod:`offboard.control.startup_allowance`), so a run that leaves
+  the path late in the start-up is handed over then, not at the instant the loss is judged.
 
 With the Simplex switch on (``offboard.control.simplex``) the APPC hands the vehicle to px4-pos first; these limits
 are then reached only once px4-pos too has failed. Envelope recovery acts only while the APPC flies
@@ -60,6 +62,7 @@ import numpy as np
 
 from .config import Config, SupervisorConfig
 from .control.bundles import FlatEntry, floats
+from .control.startup_allowance import new_startup_state, startup_allowance_m
 from .control.types import AXES, AXIS_CHANNEL, ControlOutput, Controller, Reference, VehicleState
 from .jit import njit
 from .supervision import SupervisionReport
@@ -119,6 +122,7 @@ class JudgeState(NamedTuple):
     sat_since: np.ndarray  # (4) s: when each channel's unbroken saturation began, NaN if it is not saturated
     targets: np.ndarray  # (6) the rho each axis asks to be re-opened to
     origin_m: np.ndarray  # (3) the mission origin, the geofence's reference point
+    startup: np.ndarray  # (3) the start-up allowance's state (offboard.control.startup_allowance)
 
 
 class JudgeLimits(NamedTuple):
@@ -167,7 +171,8 @@ def judge(t: float, thrust: float, recover: bool, step: JudgedStep, st: JudgeSta
     if not inside:
         return _GEOFENCE, 0.0, 0
     err = math.sqrt(err2)
-    if t >= lim.arm_after_s and not err < lim.max_position_error_m:
+    allowance = startup_allowance_m(t, err, lim.arm_after_s, st.startup)
+    if allowance < math.inf and not err < lim.max_position_error_m + allowance:
         return _POSITION_ERROR, err, 0
     if not recover:
         return _NONE, 0.0, 0
@@ -258,12 +263,14 @@ class Supervisor:
         self.violations_unwidened = np.zeros(len(AXES), dtype=np.int64)
         self._targets = np.zeros(len(AXES))  # the rho each axis asks to be re-opened to (judge)
         self._sat_since = np.full(4, math.nan)  # when each channel's current saturation began (NaN: not saturated)
+        self._startup = new_startup_state()  # the start-up allowance's (offboard.control.startup_allowance)
         self.origin_m = np.zeros(3)  # the mission origin (paper frame), set by start()
         self.handover: Handover | None = None
         self.start(origin_m)
         c = self.cfg
         self._judge = _JUDGE.bind(
-            st=JudgeState(sat_since=self._sat_since, targets=self._targets, origin_m=self.origin_m),
+            st=JudgeState(sat_since=self._sat_since, targets=self._targets, origin_m=self.origin_m,
+                          startup=self._startup),
             lim=JudgeLimits(thrust_max_N=self.thrust_max_N, torque_max_N_m=floats(self.torque_max_N_m),
                             cos_max_tilt=self.cos_max_tilt, fence_lo_m=floats(self.fence_lo_m),
                             fence_hi_m=floats(self.fence_hi_m), arm_after_s=float(c.arm_after_s),
@@ -275,6 +282,7 @@ class Supervisor:
         controller, whose envelope restarts with it): saturation timers cleared, the flight's counts kept."""
         self.origin_m[:] = np.asarray(origin_m, dtype=float).reshape(3)  # (in place: judge's state holds it)
         self._sat_since[:] = math.nan
+        self._startup[:] = math.nan
 
     # ------------------------------------------------------------------------------------------------- per step
 

@@ -32,29 +32,35 @@ def _quiet():
 def test_a_quiet_step_is_recoverable_and_each_test_fires_alone(cfg):
     c = cfg.simplex
     x, p, e, rho = _quiet()
-    assert recoverability(20.0, x, p, (e, rho), 0.0, 0.0, (x.copy(), p), c) == []
+    assert recoverability(x, p, (e, rho), 0.0, 0.0, (x.copy(), p), c) == []
     assert in_recovery_region(x, p, c)
     e2 = e.copy()
     e2[4] = 0.5 * (1 - c.min_margin) + 0.01  # |e|/rho just past 1 - min_margin on theta
-    assert recoverability(20.0, x, p, (e2, rho), 0.0, 0.0, None, c) == ["margin"]
-    assert recoverability(20.0, x, p, (e, rho), c.max_saturation_duty + 0.01, 0.0, None, c) == ["saturation"]
+    assert recoverability(x, p, (e2, rho), 0.0, 0.0, None, c) == ["margin"]
+    assert recoverability(x, p, (e, rho), c.max_saturation_duty + 0.01, 0.0, None, c) == ["saturation"]
     xt = x.copy()
     xt[6] = c.max_tilt_rad + 0.01
-    assert "tilt" in recoverability(20.0, xt, p, (e, rho), 0.0, 0.0, None, c)
+    assert "tilt" in recoverability(xt, p, (e, rho), 0.0, 0.0, None, c)
     xr = x.copy()
     xr[10] = c.max_tilt_rate_rad_s + 0.1
-    assert recoverability(20.0, xr, p, (e, rho), 0.0, 0.0, None, c) == ["tilt rate"]
+    assert recoverability(xr, p, (e, rho), 0.0, 0.0, None, c) == ["tilt rate"]
     ahead = x.copy()
     ahead[7] = c.max_predicted_tilt_rad + 0.01
-    assert recoverability(20.0, x, p, (e, rho), 0.0, 0.0, (ahead, p), c) == ["predicted tilt"]
+    assert recoverability(x, p, (e, rho), 0.0, 0.0, (ahead, p), c) == ["predicted tilt"]
     far = x.copy()
     far[0] = c.max_error_m + 0.01
-    assert set(recoverability(20.0, far, p, (e, rho), 0.0, 0.0, None, c)) == {"error"}
-    assert recoverability(c.arm_after_s - 1.0, far, p, (e, rho), 0.0, 0.0, None, c) == [], \
-        "the error tests wait for arm_after_s (the start-up is the envelope's)"
+    assert set(recoverability(far, p, (e, rho), 0.0, 0.0, None, c)) == {"error"}
+    assert recoverability(far, p, (e, rho), 0.0, None, None, c, math.inf) == [], \
+        "the start-up's first half: the error tests are not applied"
+    assert recoverability(far, p, (e, rho), 0.0, None, None, c, c.max_error_m + 0.02) == [], \
+        "the second half: the start-up allowance is on top of max_error_m"
+    assert recoverability(far, p, (e, rho), 0.0, None, None, c, c.max_error_m) == ["error"], \
+        "without an allowance left the start-up is judged as the flight (issue 21: no drift unjudged for 10 s)"
     grow = x.copy()
     grow[0] = c.growth_floor_m + 0.05
-    assert recoverability(20.0, grow, p, (e, rho), 0.0, c.max_error_growth_m_s + 0.1, None, c) == ["error growth"]
+    assert recoverability(grow, p, (e, rho), 0.0, c.max_error_growth_m_s + 0.1, None, c) == ["error growth"]
+    assert recoverability(grow, p, (e, rho), 0.0, None, None, c) == [], \
+        "the growth test waits for arm_after_s (the start-up is the envelope's)"
     assert not in_recovery_region(far, p, c) and not in_recovery_region(xt, p, c)
 
 

@@ -28,9 +28,12 @@ The recoverability test (any one reason switches), on the APPC's step:
 * ``predicted tilt`` / ``predicted error``: the plant model (:mod:`offboard.model.predict`, the controller's own
   [model]) run ``horizon_s`` ahead with the step's thrust held and no torque (the vehicle coasting at its measured
   rates), its tilt and its position error against the reference extrapolated at its velocity and acceleration;
-* ``error`` / ``error growth`` (from ``arm_after_s`` on: the start-up transient is the envelope's): the position
-  error above ``max_error_m``, or growing faster than ``max_error_growth_m_s`` (low-passed as the duty) while above
-  ``growth_floor_m``.
+* ``error`` / ``error growth``: the position error above ``max_error_m``, or (from ``arm_after_s`` on: the start-up
+  transient is the envelope's) growing faster than ``max_error_growth_m_s`` (low-passed as the duty) while above
+  ``growth_floor_m``. Before ``arm_after_s`` the error tests (``predicted error`` too) follow the supervisor's
+  start-up rule (:mod:`offboard.control.startup_allowance`): not judged over the first half, then with an
+  allowance that comes down to 0 at ``arm_after_s``, so that a run leaving the path late in the start-up switches
+  to the safety controller before the supervisor hands it over.
 
 Persistence: ``tilt`` and ``predicted tilt`` switch only once they have held for ``tilt_trigger_s`` without a break
 (:data:`PERSISTENT`), as PX4's failure detector flags a roll or pitch past FD_FAIL_R / FD_FAIL_P only after
@@ -63,6 +66,7 @@ from ..config import Config
 from ..model.plant import PlantParams
 from ..model.predict import TORQUE_INPUTS, StatePredictorKernel
 from .accel_observer import AccelerationObserver
+from .startup_allowance import new_startup_state, startup_allowance_m
 from .types import AXES, ControlOutput, Controller, Internals, Reference, VehicleState
 
 __all__ = ["SimplexController", "recoverability", "in_recovery_region", "REASONS", "PERSISTENT", "APPC_CONTROLLERS"]
@@ -79,12 +83,16 @@ def tilt_of(phi: float, theta: float) -> float:
     return math.acos(max(-1.0, min(1.0, math.cos(phi) * math.cos(theta))))
 
 
-def recoverability(t_s: float, x: np.ndarray, p_ref: np.ndarray, envelope: tuple[np.ndarray, np.ndarray],
-                   duty: float, growth_m_s: float, ahead: tuple[np.ndarray, np.ndarray] | None, c) -> list[str]:
-    """The reasons (module docstring, :data:`REASONS`) the step at ``t_s`` is no longer easy to recover, empty if
-    none. ``x``: the measured 12-state; ``p_ref``: the reference position; ``envelope``: (e, rho), the APPC's six
-    errors and envelopes; ``duty``, ``growth_m_s``: the low-passed saturation duty and error growth; ``ahead``:
-    (the state ``horizon_s`` ahead, the reference position there), None without a prediction; ``c``: [simplex]."""
+def recoverability(x: np.ndarray, p_ref: np.ndarray, envelope: tuple[np.ndarray, np.ndarray], duty: float,
+                   growth_m_s: float | None, ahead: tuple[np.ndarray, np.ndarray] | None, c,
+                   error_limit_m: float | None = None) -> list[str]:
+    """The reasons (module docstring, :data:`REASONS`) the step is no longer easy to recover, empty if none. ``x``:
+    the measured 12-state; ``p_ref``: the reference position; ``envelope``: (e, rho), the APPC's six errors and
+    envelopes; ``duty``: the low-passed saturation duty; ``growth_m_s``: the low-passed error growth, None before
+    ``arm_after_s`` (the growth test waits for it); ``ahead``: (the state ``horizon_s`` ahead, the reference position
+    there), None without a prediction; ``c``: [simplex]; ``error_limit_m``: the error tests' limit at this step,
+    ``max_error_m`` (the default) from ``arm_after_s`` on, plus the start-up allowance before it, inf in the
+    start-up's unjudged first half (:mod:`offboard.control.startup_allowance`)."""
     e, rho = envelope
     predicted, p_ref_ahead = ahead if ahead is not None else (None, None)
     why = []
@@ -100,17 +108,18 @@ def recoverability(t_s: float, x: np.ndarray, p_ref: np.ndarray, envelope: tuple
         why.append("tilt")
     if not max(abs(x[9]), abs(x[10])) <= c.max_tilt_rate_rad_s:
         why.append("tilt rate")
-    armed = t_s >= c.arm_after_s
+    limit = c.max_error_m if error_limit_m is None else error_limit_m
+    judged = limit < math.inf  # the error tests (the start-up's first half is not judged)
     if predicted is not None:
         if not tilt_of(predicted[6], predicted[7]) <= c.max_predicted_tilt_rad:
             why.append("predicted tilt")
-        if armed and not float(np.linalg.norm(predicted[0:3] - p_ref_ahead)) <= c.max_error_m:
+        if judged and not float(np.linalg.norm(predicted[0:3] - p_ref_ahead)) <= limit:
             why.append("predicted error")
-    if armed:
+    if judged:
         err = float(np.linalg.norm(x[0:3] - p_ref))
-        if not err <= c.max_error_m:
+        if not err <= limit:
             why.append("error")
-        elif err > c.growth_floor_m and growth_m_s > c.max_error_growth_m_s:
+        elif growth_m_s is not None and err > c.growth_floor_m and growth_m_s > c.max_error_growth_m_s:
             why.append("error growth")
     return why
 
@@ -167,6 +176,7 @@ class SimplexController:
         self._duty = 0.0
         self._growth = 0.0
         self._err_prev: float | None = None
+        self._startup = new_startup_state()  # the start-up allowance's (offboard.control.startup_allowance)
         self._held_since: dict[str, float] = {}  # PERSISTENT reason -> when it began to hold without a break
         self._thrust_prev = self._hover_N
         if self.observer is not None:
@@ -286,8 +296,11 @@ class SimplexController:
             h = c.horizon_s
             pred = self._pred
             ahead = ref.position_m + ref.velocity_m_s * h + 0.5 * ref.acceleration_m_s2 * h * h
-        why = recoverability(t_s, x, ref.position_m, (e, ins.rho), self._duty, self._growth,
-                             None if pred is None else (pred, ahead), c)
+        limit = c.max_error_m + startup_allowance_m(t_s, float(np.linalg.norm(x[0:3] - ref.position_m)),
+                                                    c.arm_after_s, self._startup)
+        why = recoverability(x, ref.position_m, (e, ins.rho), self._duty,
+                             self._growth if t_s >= c.arm_after_s else None, None if pred is None else (pred, ahead),
+                             c, limit)
         return self._persisted(t_s, why)
 
     def _persisted(self, t_s: float, why: list[str]) -> list[str]:

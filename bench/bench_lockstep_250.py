@@ -20,9 +20,14 @@ Goal: 25x real time.
 default: the pair on one CPU, taking turns), "split" (issue 19: a CPU each, each end spinning for the other's
 datagram; this checkout only, when the baseline predates it), "any" (the scheduler's).
 
+``--zenoh off on`` flies each of them also with Zenoh on (``on``: a peer session on a free loopback TCP port, no
+scouting, as ``bench/bench_scale.py``'s; telemetry at the service's default rate): what a user's default flight,
+which publishes, costs beside ``--no-zenoh`` (the default here, and every pass before 2026-12-25). Its rows say
+"+zenoh" in the lockstep_cpu column.
+
 Usage: python bench/bench_lockstep_250.py [--repeats N] [--against DIR] [--outputs torque attitude]
                                           [--controllers ssnn-appc px4-pos] [--lockstep-cpu shared split any]
-                                          [--json FILE]
+                                          [--zenoh off on] [--json FILE]
 """
 
 from __future__ import annotations
@@ -38,22 +43,25 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from common import (ROOT, finish, flight_figures, fmt, machine, run_service, service_cmd, stats, temp_dir,  # noqa: E402
-                    tlog_setpoint_times_s)
+                    tlog_setpoint_times_s, zenoh_config)
 
 STATE_RATE_HZ = 250.0
+GOAL_X = 25.0  # issue 19's goal: x real time at this state rate
 CONFIGS = {"torque": "x500.toml", "attitude": "x500_autopilot.toml"}
 
 
-def flight(output: str, controller: str, tree: Path, lockstep_cpu: str = "shared") -> dict:
+def flight(output: str, controller: str, tree: Path, lockstep_cpu: str = "shared", zenoh: bool = False) -> dict:
     """One flight from the checkout ``tree`` (its own offboard and simbridge); ``lockstep_cpu``: [service]
-    lockstep_cpu ("shared": the pair pinned to the idlest CPU, the default; "any": the scheduler's CPUs)."""
+    lockstep_cpu ("shared": the pair pinned to the idlest CPU, the default; "any": the scheduler's CPUs);
+    ``zenoh``: publish on a loopback peer session (else ``--no-zenoh``)."""
     extra = ["--config", tree / "configs" / "airframes" / CONFIGS[output], "--mission", "figure8",
              "--controller", controller, "--set", f"noise.state_rate_hz={STATE_RATE_HZ:g}",
              "--set", f"service.lockstep_cpu={lockstep_cpu}"]
     load_before = os.getloadavg()[0]
     with temp_dir("lockstep250") as tmp:
         run = Path(tmp) / "run"
-        s = run_service(service_cmd(run, output, lockstep=True, extra=extra), env={"PYTHONPATH": str(tree)},
+        zcfg = zenoh_config(Path(tmp)) if zenoh else None
+        s = run_service(service_cmd(run, output, lockstep=True, zenoh=zcfg, extra=extra), env={"PYTHONPATH": str(tree)},
                         cwd=tree, lost_ok=True)
         f = flight_figures(s, run)
         t = tlog_setpoint_times_s(run / "flight.tlog")
@@ -73,20 +81,21 @@ def _modes(tree: Path) -> tuple:
 
 
 def table(res: dict) -> str:
-    lines = ["| output | controller | code | lockstep_cpu | flights | x real time (median / slowest) | us per exchange "
+    lines = ["| output | controller | code | lockstep_cpu | flights | x real time (median / slowest) | flights >= 25x | us per exchange "
              "(median / p99, tlog) | service CPU us per exchange | 1-min load before -> after (range) | controller.csv "
-             "= baseline's |", "|---|---|---|---|---|---|---|---|---|---|"]
+             "= baseline's |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for key, runs in res["runs"].items():
         output, controller, code, mode = key.split("|")
         rt = stats([r["realtime_factor"] for r in runs])
         per = stats([p for r in runs for p in r["periods_us"]])
         cpu = stats([r["service_cpu_us_per_exchange"] for r in runs if r["service_cpu_us_per_exchange"]])
         lb, la = [r["load_before"] for r in runs], [r["load_after"] for r in runs]
-        base = res["runs"].get(f"{output}|{controller}|baseline|shared", [])
+        base = [r for k, rs in res["runs"].items() if k.startswith(f"{output}|{controller}|baseline|") for r in rs]
         same = "-" if code == "baseline" else (
             f"{sum(r['csv_sha256'] == base[0]['csv_sha256'] for r in runs)} of {len(runs)}" if base else "?")
+        goal = sum(r["realtime_factor"] >= GOAL_X for r in runs)
         lines.append(f"| {output} | {controller} | {code} | {mode} | {len(runs)} | {fmt(rt['median'], 2)} / "
-                     f"{fmt(rt['min'], 2)} | {fmt(per['median'])} / {fmt(per['p99'])} | {fmt(cpu['median'])} | {min(lb):.2f}-{max(lb):.2f}"
+                     f"{fmt(rt['min'], 2)} | {goal} of {len(runs)} | {fmt(per['median'])} / {fmt(per['p99'])} | {fmt(cpu['median'])} | {min(lb):.2f}-{max(lb):.2f}"
                      f" -> {min(la):.2f}-{max(la):.2f} | {same} |")
     return "\n".join(lines)
 
@@ -100,6 +109,9 @@ def main(argv=None) -> int:
     ap.add_argument("--lockstep-cpu", nargs="+", default=["shared", "split"], choices=["shared", "split", "any"],
                     help="[service] lockstep_cpu modes to fly each configuration in (default: shared split; the "
                          "baseline flies split only if its checkout knows it)")
+    ap.add_argument("--zenoh", nargs="+", default=["off"], choices=["off", "on"],
+                    help="fly each configuration with Zenoh off (--no-zenoh, the default) and/or on (a loopback peer "
+                         "session, no scouting)")
     ap.add_argument("--quick", action="store_true", help="one round")
     ap.add_argument("--json", default=str(ROOT / "runs" / "bench" / "lockstep_250.json"))
     a = ap.parse_args(argv)
@@ -107,16 +119,18 @@ def main(argv=None) -> int:
     if not (base / "offboard").is_dir():
         print(f"no checkout at {base} (git worktree add --detach {base} main)", file=sys.stderr)
         return 2
-    res = {"machine_before": machine(), "against": str(base), "lockstep_cpu": a.lockstep_cpu, "runs": {}}
+    res = {"machine_before": machine(), "against": str(base), "lockstep_cpu": a.lockstep_cpu, "zenoh": a.zenoh,
+           "runs": {}}
     trees = [(ROOT, "this"), (base, "baseline")]
     knows = {code: set(_modes(tree)) for tree, code in trees}
     for i in range(1 if a.quick else a.repeats):  # every configuration of both checkouts once per round
         for output in a.outputs:
             for controller in a.controllers:
-                flights = [(tree, code, cpu) for tree, code in trees for cpu in a.lockstep_cpu if cpu in knows[code]]
-                for tree, code, cpu in (flights if i % 2 == 0 else flights[::-1]):
-                    key = f"{output}|{controller}|{code}|{cpu}"
-                    r = flight(output, controller, tree, cpu)
+                flights = [(tree, code, cpu, z) for tree, code in trees for cpu in a.lockstep_cpu if cpu in knows[code]
+                           for z in a.zenoh]
+                for tree, code, cpu, z in (flights if i % 2 == 0 else flights[::-1]):
+                    key = f"{output}|{controller}|{code}|{cpu}{'+zenoh' if z == 'on' else ''}"
+                    r = flight(output, controller, tree, cpu, zenoh=z == "on")
                     res["runs"].setdefault(key, []).append(r)
                     print(f"round {i + 1} {key}: {r['realtime_factor']:.2f}x real time, load {r['load_before']} -> "
                           f"{r['load_after']}", file=sys.stderr)

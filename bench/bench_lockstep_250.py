@@ -68,7 +68,7 @@ def flight(output: str, controller: str, tree: Path, lockstep_cpu: str = "shared
         f["periods_us"] = (np.diff(t[-f["steps"]:]) * 1e6).tolist() if len(t) > 2 else []
         f["csv_sha256"] = hashlib.sha256((run / "controller.csv").read_bytes()).hexdigest()
     f.update(outcome=s.get("outcome"), load_before=round(load_before, 2), load_after=round(os.getloadavg()[0], 2),
-             exchanges=s["setpoints_sent"], exit_code=s["exit_code"])
+             exchanges=s["setpoints_sent"], exit_code=s["exit_code"], cpu=s.get("lockstep_cpu"))
     f["service_cpu_us_per_exchange"] = 1e6 * s["cpu_s"] / f["steps"] if s.get("cpu_s") else None
     return f
 

@@ -173,6 +173,15 @@ def test_offboard_loss_drops_to_hold_within_com_of_loss_t():
             if lpn.time_boot_ms - t_start >= 3000:
                 break
         assert -lpn.z > 1.0, "did not lift"
+        # the last setpoint on the newest state queued: a loop that fell behind the stream (this process held off the
+        # CPU on a loaded host) reads old states, and COM_OF_LOSS_T counts from the vehicle's clock at the last
+        # setpoint, not from the state it answered (a CI run measured 1.54 s so, with the loss itself on time)
+        for _ in range(10000):  # (bounded: the queue holds at most a few seconds of the stream)
+            m = sb.conn.recv_match(type="LOCAL_POSITION_NED", blocking=False)
+            if m is None:
+                break
+            lpn = m
+        hover_sp(lpn)
         t_stop = lpn.time_boot_ms  # the last setpoint went out after this state
         hb = heartbeat_with(sb, LOITER, timeout=5.0)
         assert hb is not None, "no Hold after setpoints stopped"

@@ -14,13 +14,14 @@ docs/results/sitl.md "Faults on PX4 SIH".
   AUTO.LOITER and exits; PX4 holds (the truth, for 10 s of its time): armed, in AUTO.LOITER, its height kept, never
   coming down faster than 1 m/s. A second service started over it refuses it (already armed) and sends it
   nothing; the test's AUTO.LAND brings it down under 1 m/s and PX4 disarms.
-* Service killed (SIGKILL, by its PID) in its hover in OFFBOARD: PX4 flies the last setpoint for COM_OF_LOSS_T, then
-  its offboard-loss failsafe: COM_OBL_RC_ACT (stock 0, Position mode), which needs manual control; this SITL has
-  none (COM_RC_IN_MODE 1, no joystick), so NAV_RCL_ACT's action is flown instead (stock 2, Return: PX4
+* Service killed (SIGKILL, by its PID) in its hover in OFFBOARD (configs/missions/hover-long.toml, so the hover lasts
+  long enough to be seen: the truth 1.9 m or more up, under 0.3 m/s vertically). PX4 flies the last setpoint for
+  COM_OF_LOSS_T, then its offboard-loss failsafe: COM_OBL_RC_ACT (stock 0, Position mode), which needs manual control;
+  this SITL has none (COM_RC_IN_MODE 1, no joystick), so NAV_RCL_ACT's action is flown instead (stock 2, Return: PX4
   failsafe.cpp checkModeFallback / manualControlLossFallbackAction). The mode it reports is checked against the one
-  its parameters (read from the vehicle) predict; the truth must stay airborne until then and touch down under
-  1 m/s. At x5 PX4's start script sets COM_OF_LOSS_T to 5 s of its time (1 s of wall time, for the x5 clients);
-  the test puts it back to the stock 1.0 s just before the kill (and back after), so the delay is a real vehicle's.
+  its parameters (read from the vehicle) predict; the truth must stay airborne until then and touch down under 1 m/s.
+  At x5 PX4's start script sets COM_OF_LOSS_T to 5 s of its time (1 s of wall time, for the x5 clients); the test puts
+  it back to the stock 1.0 s just before the kill (and back after), so the delay is a real vehicle's.
 """
 
 from __future__ import annotations
@@ -55,7 +56,10 @@ STOCK_COM_OF_LOSS_T_S = 1.0  # PX4 commander_params.c PARAM_DEFINE_FLOAT(COM_OF_
 FAILSAFE_PARAMS = ("COM_OF_LOSS_T", "COM_OBL_RC_ACT", "COM_RC_IN_MODE", "NAV_RCL_ACT", "COM_RCL_EXCEPT",
                    "NAV_DLL_ACT")
 OBSERVED_RATE_HZ = 25.0  # truth and ATTITUDE on the observer's link, the vehicle's time
-HOVER_M = 2.4  # the hover mission's 2.5 m, within EKF2's error
+# ours: "in its hover" by the truth. The missions' 2.5 m is EKF2's height, which is 0.2-0.5 m off the truth here
+# (docs/results/sitl.md): a 2.4 m bound was never met in one CI run, whose hover ended without the kill
+HOVER_M = 1.9
+KILL_MISSION = "configs/missions/hover-long.toml"  # 40 s of hover (8 s of wall time at x5) to see it in and kill
 
 
 class Watch:
@@ -93,10 +97,10 @@ def watch():
         w.close()
 
 
-def service(v: sitl.Sitl, run, name: str, *extra: str) -> Proc:
+def service(v: sitl.Sitl, run, name: str, *extra: str, mission: str = "hover") -> Proc:
     run.mkdir(parents=True, exist_ok=True)
     args = ["--udp", v.port, "--config", CONFIG, "--controller", CONTROLLER, "--output", "attitude",
-            "--mission", "hover", "--no-zenoh", "--out", run / f"{name}-out", *extra]
+            "--mission", mission, "--no-zenoh", "--out", run / f"{name}-out", *extra]
     return Proc("offboard", args, run, name, timeout_s=SERVICE_TIMEOUT_S)
 
 
@@ -207,7 +211,7 @@ def fly_killed(watch: Watch):
         obs = watch.of(v)
         f = {"run": run / "service-out", "params": obs.read_params(FAILSAFE_PARAMS)}
         try:
-            with service(v, run, "service") as p:
+            with service(v, run, "service", mission=KILL_MISSION) as p:
                 obs.wait(lambda: p.proc.poll() is not None or (in_mode(obs, PX4Mode.OFFBOARD) and
                                                               so.height(obs) > HOVER_M
                                                               and abs(obs.last()[0][5]) < 0.3),

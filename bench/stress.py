@@ -106,7 +106,8 @@ def run_cell(stress: str, controller: str, supervised: bool, duration_s: float |
     s = summarize(res)
     keep = ("outcome", "degraded_reasons", "tracked", "lost_at_s", "recoveries", "recoveries_per_axis",
             "handed_over_at_s", "handover_reason", "safety_s", "safety_switches", "rms_position_m",
-            "max_position_error_m", "envelope_violations", "envelope_violations_unwidened", "nonfinite",
+            "max_position_error_m", "envelope_violations", "envelope_violations_unwidened", "envelope_contained",
+            "envelope_floored", "nonfinite",
             "ran_to_end", "simulated_s", "wall_s")
     return {"frame": frame, "stress": stress, "controller": controller, "supervisor": supervised,
             "simplex_on": bool(cfg.simplex.enabled), "setpoints_sane":
@@ -122,7 +123,8 @@ def cell_text(r: dict) -> str:
         text = f"**lost** {r['lost_at_s']:.1f} s" if r["lost_at_s"] is not None else "**lost**"
     elif o == "degraded":
         parts = ([f"safety {r['safety_s']:.1f} s"] if r.get("safety_s") else []) + (
-            [f"{r['recoveries']} re-opens"] if r["recoveries"] else []) + ([] if r["tracked"] else ["off tolerance"])
+            [f"{r['recoveries']} re-opens"] if r["recoveries"] else []) + (
+            [f"widened {_widened(r)} steps"] if _widened(r) else []) + ([] if r["tracked"] else ["off tolerance"])
         text = "degraded" + (f" ({', '.join(parts)})" if parts else "")
         if r["max_position_error_m"] is not None:
             text += f", max {r['max_position_error_m']:.2f} m"
@@ -139,10 +141,16 @@ def cell_text(r: dict) -> str:
     return text
 
 
+def _widened(r: dict) -> int:
+    """The steps whose envelope the controller itself widened (its containment and torque floor; 0 in a json of
+    before them)."""
+    return int(r.get("envelope_contained") or 0) + int(r.get("envelope_floored") or 0)
+
+
 def compact_text(r: dict) -> str:
     """A short cell: T (tracked) with RMS 10-30 / 40-60, D (degraded) with the max error after 10 s, H (handed
-    over) or L (lost) with the time; ``+`` when the Simplex switched, ``!`` when a setpoint was non-finite or over
-    the limits."""
+    over) or L (lost) with the time; ``+`` when the Simplex switched, ``~`` when the controller widened its own
+    envelope (control/envelope.py "Containment"), ``!`` when a setpoint was non-finite or over the limits."""
     o, rms = r["outcome"], r["rms_position_m"]
     if o == "tracked":
         text = "T " + " / ".join("-" if rms.get(w) is None else f"{rms[w]:.3f}" for w in ("10-30", "40-60"))
@@ -154,7 +162,7 @@ def compact_text(r: dict) -> str:
         text = "L" + (f" {r['lost_at_s']:.1f}" if r["lost_at_s"] is not None else "")
     else:
         text = str(o)
-    return text + ("+" if r.get("safety_switches") else "") + (
+    return text + ("+" if r.get("safety_switches") else "") + ("~" if _widened(r) else "") + (
         "!" if not r["setpoints_sane"] or r["nonfinite"] else "")
 
 

@@ -73,6 +73,10 @@ def flight_checks(cfg) -> list[tuple[bool, str]]:
                    and fo.persistence_s > 0 and fo.leak_s > 0 and fo.arm_after_s >= 0 and fo.effort_fraction >= 0,
                    "[follow] needs positive time constants, tolerances, persistence_s and leak_s, arm_after_s >= 0 "
                    "and effort_fraction >= 0"))
+    en = cfg.envelope
+    checks.append((en.contain_ratio == 0.0 or en.contain_fraction < en.contain_ratio,
+                   "[envelope] needs contain_fraction < contain_ratio (or contain_ratio = 0, off): a containment "
+                   "must leave the error inside the ratio it acts at"))
     sx = cfg.simplex
     checks += [
         (sx.safety_controller in ("px4-pos", "ft-do"), "[simplex] safety_controller must be \"px4-pos\" or \"ft-do\""),

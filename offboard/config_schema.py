@@ -264,8 +264,19 @@ class EnvelopeConfig:
     beta_upper: Vec
     excess_cap: Vec  # [f, phi, theta, psi], units of each channel
     clamp_fraction: float
+    # OURS (issue 21; offboard/control/envelope.py "Containment"): the envelope kept around the error under
+    # saturation, not only widened by (19). contain_ratio > 0: an error that reaches this share of its envelope (20)
+    # restarts that axis's decay (18) from |e| / contain_fraction in the same step, before (24); 0: off, as printed
+    contain_ratio: float = 0.0
+    contain_fraction: float = 0.5
+    # saturated_floor_m > 0: once the roll or pitch torque has been saturated saturated_floor_after_s in a row, the
+    # position envelopes are kept at least this wide (m) while it lasts, then decay by (18) again; 0: off
+    saturated_floor_m: float = 0.0
+    saturated_floor_after_s: float = 0.02
     _lengths: typing.ClassVar = {"rho0": 6, "rho_inf": 6, "gamma_1_s": 6, "k1": 6, "k2": 6, "beta_lower": 6,
                                  "beta_upper": 6, "excess_cap": 4}
+    _ranges: typing.ClassVar = {"contain_ratio": (0.0, 0.99), "contain_fraction": (0.05, 0.95),
+                                "saturated_floor_m": (0.0, 10.0), "saturated_floor_after_s": (0.001, 1.0)}
 
 
 @dataclass(frozen=True)

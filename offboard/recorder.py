@@ -100,6 +100,10 @@ class SimulationResult:
     # the Simplex switch's report (issue 21, offboard.control.simplex): the safety controller's seconds, its
     # switches and their reasons; None: no Simplex ran
     simplex: dict | None = None
+    # the controller's own envelope widenings per axis (Internals ``contained``, ``floored``; OURS); None: not kept
+    contained: np.ndarray | None = None
+    floored: np.ndarray | None = None
+    violations_unwidened: np.ndarray | None = None  # (6,) Internals ``violations_unwidened``; None: = violations
     # a bounded recorder's run: the metrics folded so far (the histories above then hold only the last chunk) and
     # the file controller.csv's rows were streamed to (``log`` is then empty)
     metrics: RunningMetrics | None = None
@@ -116,6 +120,14 @@ class RunInfo:
     duration_s: float
     dt_s: float
     mission: str = "paper"
+
+
+def _widenings(ins: Internals) -> dict:
+    """The controller's own envelope widenings of a run (SimulationResult ``contained``, ``floored``,
+    ``violations_unwidened``), copied out of its internals."""
+    unwidened = ins.violations_unwidened
+    return {"contained": ins.contained.copy(), "floored": ins.floored.copy(),
+            "violations_unwidened": None if unwidened is None else unwidened.copy()}
 
 
 def log_row(t_s: float, state: VehicleState, ref: Reference, out: ControlOutput, d_true: np.ndarray) -> np.ndarray:
@@ -292,7 +304,8 @@ class FlightRecorder:
             step_time_ns=self.step_ns[:n], log=log, violations=ins.violations.copy(),
             nonfinite_events=int(ins.nonfinite_events), splits=(int(ins.splits[0]), int(ins.splits[1])),
             prunes=(int(ins.prunes[0]), int(ins.prunes[1])), stop_reason=reason, wall_s=wall_s,
-            extra=dict(extra or {}), mission=run.mission, supervision=supervision, simplex=simplex)
+            extra=dict(extra or {}), mission=run.mission, supervision=supervision, simplex=simplex,
+            **_widenings(ins))
 
     def _bounded_result(self, ins: Internals, *, cfg: Config, diverged: bool, extra, reason: str,
                         **kw) -> SimulationResult:
@@ -312,7 +325,8 @@ class FlightRecorder:
             saturated=held[3], neurons=held[4], step_time_ns=held[5], log=np.zeros((0, len(LOG_COLUMNS))),
             violations=ins.violations.copy(), nonfinite_events=int(ins.nonfinite_events),
             splits=(int(ins.splits[0]), int(ins.splits[1])), prunes=(int(ins.prunes[0]), int(ins.prunes[1])),
-            stop_reason=reason, extra=dict(extra or {}), metrics=self.metrics, log_path=self.spool, **kw)
+            stop_reason=reason, extra=dict(extra or {}), metrics=self.metrics, log_path=self.spool,
+            **_widenings(ins), **kw)
 
     def discard(self) -> None:
         """Close and delete a bounded recorder's spool file (nothing was flown worth a run folder)."""

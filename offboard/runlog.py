@@ -11,14 +11,17 @@ Outcome (issue 21; issues 8 and 9 before it), judged by the true flight, never b
   does not excuse it), else ``handed_over`` (the supervisor handed the vehicle to the autopilot: ``handed_over_at_s``,
   ``handover_reason``), else ``degraded`` when any of ``degraded_reasons`` holds: the Simplex safety controller flew
   part of it (``safety_s`` seconds, its ``safety_switches`` with their reasons), an envelope was re-opened
-  (``recoveries``), or the error left the tolerance (not ``tracked``); else ``tracked``. Null when not judged (a run
+  (``recoveries``) or widened by the controller itself (``envelope_contained``, ``envelope_floored``: its
+  containment and torque floor, control/envelope.py), or the error left the tolerance (not ``tracked``); else
+  ``tracked``. Null when not judged (a run
   shorter than the settle time).
 
 ``ran_to_end`` (it replaces issue 8's ``completed``, which said true beside a lost run) only says the run reached
 its planned end, or a hand-over, without a stop, an interruption or a non-finite state: how it flew is the
 outcome's. ``envelope_violations`` counts steps against the envelope the controller flew (widened by the
-supervisor's re-opens); ``envelope_violations_unwidened`` against (18) without any re-open (the supervisor counts
-them; with no supervisor nothing widens and the two are equal).
+supervisor's re-opens and the controller's own widenings); ``envelope_violations_unwidened`` against (18) without
+any re-open (the supervisor counts them; without one, the controller does where it widens its own envelope, and
+where it does not nothing widens and the two are equal).
 """
 
 from __future__ import annotations
@@ -78,13 +81,17 @@ def tracking_outcome(t: np.ndarray, err_norm: np.ndarray, lost_threshold_m: floa
 
 
 def degraded_reasons(tracked: bool | None, recoveries: int, safety_s: float, safety_why: list[str],
-                     max_error_m: float | None = None, tolerance_m: float | None = None) -> list[str]:
-    """Why a run that was neither lost nor handed over is ``degraded`` (empty: it is ``tracked``)."""
+                     max_error_m: float | None = None, tolerance_m: float | None = None,
+                     contained: int = 0) -> list[str]:
+    """Why a run that was neither lost nor handed over is ``degraded`` (empty: it is ``tracked``). ``contained``:
+    the steps whose envelope the controller itself widened (its containment and torque floor)."""
     why = []
     if safety_s > 0:
         why.append(f"safety controller flew {safety_s:.2f} s" + (f" ({', '.join(safety_why)})" if safety_why else ""))
     if recoveries > 0:
         why.append(f"envelope re-opened {recoveries} times")
+    if contained > 0:
+        why.append(f"envelope widened by the controller in {contained} steps")
     if tracked is False:
         what = f"max error {max_error_m:.3f} m" if max_error_m is not None else "error"
         why.append(f"{what} not below the tolerance" + (f" {tolerance_m:g} m" if tolerance_m is not None else ""))
@@ -112,17 +119,24 @@ def supervision_summary(res: SimulationResult, tracking: dict, nonfinite: bool =
     per_axis = sv.recoveries_per_axis if sv is not None else (0,) * len(AXES)
     at = sv.handed_over_at_s if sv is not None else None
     recoveries = int(sum(per_axis))
+    contained = tuple(int(v) for v in (res.contained if res.contained is not None else np.zeros(len(AXES))))
+    floored = tuple(int(v) for v in (res.floored if res.floored is not None else np.zeros(len(AXES))))
+    widened = sum(contained) + sum(floored)
     safety_s = float(sx.get("safety_s", 0.0))
     tracked = tracking["tracked"]
-    outcome = run_outcome(tracked, recoveries, at, tracking["lost_at_s"], nonfinite, safety_s)
+    outcome = run_outcome(tracked, recoveries + widened, at, tracking["lost_at_s"], nonfinite, safety_s)
     why = (degraded_reasons(tracked, recoveries, safety_s, list(sx.get("reasons", [])),
-                            tracking["max_position_error_m"], oc.tracked_max_error_m) if outcome == "degraded" else [])
+                            tracking["max_position_error_m"], oc.tracked_max_error_m, widened)
+           if outcome == "degraded" else [])
+    own = res.violations_unwidened if res.violations_unwidened is not None else res.violations
     unwidened = (sv.violations_unwidened_per_axis if sv is not None and sv.violations_unwidened_per_axis is not None
-                 else tuple(int(v) for v in res.violations))
+                 else tuple(int(v) for v in own))
     return {"outcome": outcome, "degraded_reasons": why, "supervisor": sv is not None,
             "simplex": bool(sx), "safety_s": safety_s, "safety_switches": list(sx.get("switches", [])),
             "recoveries": recoveries, "recoveries_per_axis": dict(zip(AXES, (int(n) for n in per_axis))),
             "handed_over_at_s": at, "handover_reason": sv.handover_reason if sv is not None else "",
+            "envelope_contained": sum(contained), "envelope_contained_per_axis": dict(zip(AXES, contained)),
+            "envelope_floored": sum(floored), "envelope_floored_per_axis": dict(zip(AXES, floored)),
             "envelope_violations_unwidened": int(sum(unwidened)),
             "envelope_violations_unwidened_per_axis": dict(zip(AXES, (int(v) for v in unwidened)))}
 
@@ -196,7 +210,8 @@ def summarize(res: SimulationResult) -> dict:
     }
     summary.update(res.extra)
     if "tracked" in res.extra:  # the service judged the flight itself (a lost vehicle): the outcome follows it
-        summary["outcome"] = run_outcome(summary["tracked"], summary["recoveries"], summary["handed_over_at_s"],
+        summary["outcome"] = run_outcome(summary["tracked"], summary["recoveries"] + summary["envelope_contained"]
+                                         + summary["envelope_floored"], summary["handed_over_at_s"],
                                          summary["lost_at_s"], summary["nonfinite"], summary["safety_s"])
     return summary
 

@@ -117,10 +117,13 @@ def test_table_header_says_outcome():
 @pytest.mark.slow
 def test_a_heavier_plant_is_lost_after_the_jump(tmp_path):
     """The issue's figure: --set plant.mass_kg=2.5 on the paper config loses the path soon after the t = 30 s jump
-    (thrust 30 N against 2.5 kg (g + 3 m/s^2) = 32 N). Measured: lost at 31.255 s."""
+    (thrust 30 N against 2.5 kg (g + 3 m/s^2) = 32 N). Measured: lost at 31.255 s, with the paper's envelope law
+    (the containment and torque floor off; paper.toml's own, on, loses it later: docs/results/stress-simplex.md
+    section 8)."""
     out = tmp_path / "heavy"
     proc = _cli(["simulate", "--config", PAPER, "--duration", 35, "--out", out, "--quiet",
-                 "--set", "plant.mass_kg=2.5"], timeout=600)
+                 "--set", "plant.mass_kg=2.5", "--set", "envelope.contain_ratio=0",
+                 "--set", "envelope.saturated_floor_m=0"], timeout=600)
     assert proc.returncode == 0, proc.stderr
     s = json.loads((out / "summary.json").read_text())
     assert s["ran_to_end"] is True and s["nonfinite"] is False, "ran_to_end (once completed) keeps its meaning"

@@ -1,6 +1,7 @@
 """The Simplex switch under a disturbance x5 mid-flight (offboard/control/simplex.py; [disturbance] burst_*): the
 whole (65) five times for 2 s from t = 17.5 s (about 6 m/s^2 and up to 1.8 rad/s^2, d_z down at ~5 m/s^2 so that
-the 30 N of thrust is all used). SSNN-APPC alone is lost in it; with the Simplex px4-pos takes over, gives the vehicle
+the 30 N of thrust is all used). SSNN-APPC alone is lost in it with the paper's envelope law (with paper.toml's
+containment, not: the offline tests say both); with the Simplex px4-pos takes over, gives the vehicle
 back, and the switch back holds (offline and in lockstep, torque and attitude outputs; in real time mostly: a
 benchmark, bench/simplex_burst_realtime.py). Offline, then over MAVLink (the service and simbridge, lockstep and real time),
 where simbridge's truth and its flown hold judge the flight. Real processes, loopback, bounded."""
@@ -19,19 +20,35 @@ from offboard.config import load_config
 PAPER = Path(__file__).resolve().parents[1] / "configs" / "paper.toml"
 BURST = ["disturbance.burst_scale=5", "disturbance.burst_start_s=17.5", "disturbance.burst_duration_s=2"]
 SIMPLEX = ["supervisor.enabled=true", "simplex.enabled=true"]
+# the paper's envelope law (paper.toml's containment and torque floor off): the offline switch tests below were
+# measured with it, and it is what loses the APPC alone in the burst (with them it flies it: the last test here)
+PAPER_LAW = ["envelope.contain_ratio=0", "envelope.saturated_floor_m=0"]
 
 
-def _offline(sets: list[str], duration_s: float = 24.0) -> dict:
+def _offline(sets: list[str], duration_s: float = 24.0, law: list[str] = PAPER_LAW) -> dict:
     from offboard.runlog import summarize
     from offboard.sim import run_simulation
 
-    return summarize(run_simulation(load_config(PAPER, BURST + sets), "ssnn-appc", duration_s, progress=False))
+    cfg = load_config(PAPER, BURST + law + sets)
+    return summarize(run_simulation(cfg, "ssnn-appc", duration_s, progress=False))
 
 
 def test_offline_ssnn_appc_alone_is_lost_in_the_burst():
     """Measured: lost at 19.8 s (the tilt past 1.8 rad at 19.3 s, thrust saturated from 17.6 s)."""
     s = _offline([], 21.0)
     assert s["outcome"] == "lost" and 18.0 < s["lost_at_s"] < 21.0, (s["outcome"], s["lost_at_s"])
+
+
+def test_offline_the_containment_flies_the_burst_without_a_safety_controller():
+    """paper.toml as it ships (the containment and torque floor on; docs/results/stress-simplex.md section 8):
+    SSNN-APPC alone is not lost in the burst. Measured: degraded, max 1.05 m (torque output); the Simplex on top
+    still switches once (saturation) and gives the vehicle back, max 0.92 m (0.49 m with the paper's law)."""
+    alone = _offline([], 24.0, [])
+    assert alone["outcome"] == "degraded" and alone["lost_at_s"] is None and alone["max_position_error_m"] < 1.5, alone
+    both = _offline(SIMPLEX, 24.0, [])
+    sw = both["safety_switches"]
+    assert both["outcome"] == "degraded" and both["handed_over_at_s"] is None, both
+    assert sw and sw[0]["back_at_s"] is not None and both["max_position_error_m"] < 1.5, (sw, both)
 
 
 @pytest.mark.parametrize("attitude_rho", [4.0, 0.0])

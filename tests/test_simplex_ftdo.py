@@ -14,6 +14,10 @@ from offboard.config import load_config
 PAPER = Path(__file__).resolve().parents[1] / "configs" / "paper.toml"
 WIND = ["disturbance.step_force_N=[15.0,0.0,0.0]", "disturbance.step_start_s=35", "disturbance.step_duration_s=5"]
 ON = ["supervisor.enabled=true", "simplex.enabled=true"]
+# the paper's envelope law (paper.toml's containment and torque floor off): with them the APPC flies the wind step
+# itself and no safety controller is needed (docs/results/stress-simplex.md section 8); here the safety controllers
+# are what is measured
+PAPER_LAW = ["envelope.contain_ratio=0", "envelope.saturated_floor_m=0"]
 
 
 def test_the_registry_builds_the_configured_safety_controller():
@@ -50,7 +54,7 @@ def test_the_wind_step_with_each_safety_controller(safety):
 
     name, _, observed = safety.partition(" ")
     sets = [f"simplex.safety_controller={name}"] + (["simplex.safety_observer_bandwidth_rad_s=5"] if observed else [])
-    cfg = load_config(PAPER, ["noise.profile=none"] + WIND + ON + sets)
+    cfg = load_config(PAPER, ["noise.profile=none"] + WIND + ON + PAPER_LAW + sets)
     s = summarize(run_simulation(cfg, "ssnn-appc", 42.0, progress=False))
     sw = s["safety_switches"]
     assert sw and 35.0 <= sw[0]["at_s"] < 36.0, sw

@@ -1,5 +1,6 @@
 """A subset of the stress matrix of issues 9 and 21 (bench/stress.py has the whole of it, docs/results/stress.md shows it): short
-runs where the stress bites early. With the supervisor off the APPC controllers are lost; with it on (the supervisor
+runs where the stress bites early. With the supervisor off the APPC controllers are lost (with the paper's envelope
+law: ``PAPER_LAW``); with it on (the supervisor
 and, for the APPC controllers, the Simplex switch: issue 21) no run ends lost, and every setpoint stays finite and
 within the limits (4). Outcomes are issue 21's: lost at 2 m, hand-over at 1.5 m."""
 
@@ -15,8 +16,14 @@ sys.path.insert(0, str(ROOT / "bench"))
 import stress  # noqa: E402  (bench/stress.py: the matrix's stresses and its per-run check)
 
 
-def _cell(name, controller, supervised, duration_s):
-    r = stress.run_cell(name, controller, supervised, duration_s)
+# the paper's envelope law: the containment and the torque floor off (paper.toml has them on: with them these
+# stresses are no longer lost without a supervisor, docs/results/stress-simplex.md section 8), so that the
+# supervisor's own protection of a run that would be lost is what is tested here
+PAPER_LAW = ("envelope.contain_ratio=0", "envelope.saturated_floor_m=0")
+
+
+def _cell(name, controller, supervised, duration_s, frame="paper"):
+    r = stress.run_cell(name, controller, supervised, duration_s, frame, extra=PAPER_LAW)
     assert r["setpoints_sane"] and not r["nonfinite"], r
     return r
 
@@ -76,8 +83,7 @@ def test_simulate_records_the_hand_over(tmp_path):
 def test_an_airframe_file_is_not_lost_where_it_would_be():
     """The same kind of stress on the x500 file: inertia x2, torques /2, figure8. Lost without the supervisor
     (docs/results/stress.md, the per-airframe matrix); with it and the Simplex not lost (degraded or handed over before the 2 m)."""
-    off = stress.run_cell("inertia-x2", "ssnn-appc", False, 34.0, frame="x500")
+    off = _cell("inertia-x2", "ssnn-appc", False, 34.0, "x500")
     assert off["outcome"] == "lost" and 30.0 < off["lost_at_s"] < 34.0, off
-    on = stress.run_cell("inertia-x2", "ssnn-appc", True, 34.0, frame="x500")
+    on = _cell("inertia-x2", "ssnn-appc", True, 34.0, "x500")
     assert on["outcome"] in ("degraded", "handed_over") and on["lost_at_s"] is None, on
-    assert on["setpoints_sane"] and not on["nonfinite"]

@@ -5,6 +5,7 @@ One ``update`` is, in order (paper equation numbers):
 Position loop
     e_p1 = p - p_d                                                                    (17)
     rho_p, eps_p, r_p, lambda_p from the APPF                                          (18)-(25)
+    (OURS, [envelope] contain_ratio > 0: an axis near its envelope widened first; envelope.py "Containment")
     z_p = dp_d/dt - e_p1 - lambda_p e_p1 - k_p1 r_p^-1 sig^q1(eps_p) - k_p2 r_p^-1 sig^q2(eps_p)     (26)
     hat z_p, d hat z_p/dt = command filter(z_p)                                       (27)-(29)
     e_p2 = v - hat z_p                                                                (17)
@@ -14,7 +15,7 @@ Attitude extraction
     tau_f, phi_d, theta_d from u_p and psi_d                                          (37)-(38)
 Attitude loop
     hat Theta_d, d hat Theta_d/dt = command filter(Theta_d)                           (27), (40)
-    e_a1 = Theta - hat Theta_d                                                        (40)
+    e_a1 = Theta - hat Theta_d; rho_a, eps_a, r_a, lambda_a (and containment)         (40), (18)-(25)
     z_a = d hat Theta_d/dt - e_a1 - lambda_a e_a1 - k_a1 r_a^-1 sig^q1(eps_a) - k_a2 r_a^-1 sig^q2(eps_a)  (41)
     hat z_a, d hat z_a/dt = command filter(z_a)                                       (27)-(29)
     e_a2 = omega - hat z_a
@@ -22,6 +23,7 @@ Attitude loop
                    - k_a3 sig^q3(e_a2) - k_a4 sig^q4(e_a2)),  Z_a = [e_a1, e_a2]       (47)
 Saturation
     sat(tau) by (4); delta_u advanced by (19) with the excess tau - sat(tau)
+    (OURS, [envelope] saturated_floor_m > 0: the position floors held while roll/pitch torque stays saturated)
 
 Readings (docs/design.md §5): (26) is read with the same "- e - lambda e" pair as (41) (e_{p,1} is a diagonal matrix times
 lambda in the text); (41)'s fractional powers act on eps_a; e_2 is measured against the *filtered* virtual control,
@@ -44,7 +46,8 @@ from .attitude import extract_attitude
 from .bundles import FlatEntry, carve, floats
 from .command_filter import CommandFilter, FilterParams, FilterState, bank_step
 from .limits import SetpointLimits, limit_force
-from .envelope import Envelope, EnvelopeParams, EnvelopeState, advance_auxiliary, evaluate_axes
+from .envelope import (Envelope, EnvelopeParams, EnvelopeState, advance_auxiliary, evaluate_contained,
+                       hold_position_floors)
 from .numerics import saturate, sig, sig_linear_zone, wrap_angle
 from .ssnn import NetworkArrays, NetworkGains, NetworkStructure, SelfStructuringNetwork, network_update
 from .types import ControlOutput, Internals, Reference, VehicleState
@@ -242,7 +245,7 @@ def cascade_step(t: float, dt: float, step: int, psi_d: float, x: CascadeInputs,
     e_pos, e_vel, z_p = o.position_error, o.velocity_error, o.virtual_velocity
     for i in range(3):
         e_pos[i] = pos[i] - p_d[i]
-    evaluate_axes(t, e_pos, 0, env, env_p)
+    evaluate_contained(t, e_pos, 0, env, env_p)
     virtual_control(v_d, e_pos, 0, env, par.position_virtual, z_p, par.minus_e)
     bank_step(z_p, dt, fp, fp_p)
     zhat = fp.zhat
@@ -269,7 +272,7 @@ def cascade_step(t: float, dt: float, step: int, psi_d: float, x: CascadeInputs,
     for i in range(3):
         e_att[i] = eul[i] - zhat[i]
     e_att[2] = wrap_angle(e_att[2])
-    evaluate_axes(t, e_att, 3, env, env_p)
+    evaluate_contained(t, e_att, 3, env, env_p)
     virtual_control(fr.zhat_dot, e_att, 3, env, par.attitude_virtual, z_a, par.minus_e)
     bank_step(z_a, dt, fa, fa_p)
     zhat = fa.zhat
@@ -301,6 +304,7 @@ def cascade_step(t: float, dt: float, step: int, psi_d: float, x: CascadeInputs,
     for c in range(1, 4):
         saturated[c] = excess[c] != 0.0
     advance_auxiliary(excess, dt, env, env_p)
+    hold_position_floors(t, dt, saturated[1] or saturated[2], env, env_p)
     return tau_raw, f_sat, nonfinite
 
 
@@ -372,7 +376,9 @@ class SSNNAPPC:
         ins, env = out.internals, self.envelope
         # internals are views of the parts' state: nothing is copied on the hot path
         ins.rho, ins.eps, ins.delta_u, ins.violations = env.rho, env.eps, env.delta_u, env.violations
-        ins.recoveries = env.recoveries
+        ins.recoveries, ins.contained, ins.floored = env.recoveries, env.contained, env.floored
+        ec = self.cfg.envelope
+        ins.violations_unwidened = env.unwidened if (ec.contain_ratio > 0 or ec.saturated_floor_m > 0) else None
         ins.desired_euler_filtered_rad = self.filter_ref.zhat
         out.euler_rate_command_rad_s = self.filter_a.zhat
         out.desired_euler_rate_rad_s = self.filter_ref.zhat_dot

@@ -21,6 +21,19 @@ Envelope recovery (OURS, not in the paper; docs/results/stress.md "Graceful degr
 rho_i(t) = (R_i - rho_inf) exp(-gamma (t - t_i)) + rho_inf + k1 (exp(k2 delta_u) - 1), with R_i = rho_0 and t_i = 0
 until :meth:`Envelope.reopen` restarts the decay of axis i at t_i from a larger R_i (the supervisor,
 ``offboard.supervisor``, decides when). Without a reopen this is (18) exactly, bit for bit.
+
+Containment (OURS, [envelope] contain_ratio > 0; docs/results/stress-simplex.md section 8): (20) is the APPF's
+promise, and under saturation (19) widens the envelope too slowly to keep it. Measured on the paper frame: a push
+(disturbance x2 at 30 s, a 15 N wind step) drives the attitude error past rho_phi/theta within 50-200 ms of torque
+saturation; (24)'s tan then sits at its clamp, (47)'s r eps reaches 1e9 N m, the saturated torque loses its
+damping and the vehicle flips. :func:`contain_axes` keeps the promise in the same step: an axis whose |e| has
+reached contain_ratio rho restarts its decay (18) from |e| / contain_fraction (the reopen law above), and the
+transform is evaluated again, so eps stays finite and below tan(pi contain_ratio / 2)-ish. Each such step is counted
+in ``contained``. :func:`hold_position_floors`: the position loop's stiffness near e = 0 is r eps ~ (pi / (2 rho))^2
+(1/s^2 per m of rho: 200 at the paper's 0.1 m floor, a 14 rad/s loop), more than a torque-saturated attitude loop
+can follow; while roll or pitch torque stays saturated ([envelope] saturated_floor_after_s in a row) the position
+envelopes are held at least ``saturated_floor_m`` wide, and decay by (18) again after it. Counted in ``floored``.
+Both off (0): the paper's law, bit for bit.
 """
 
 from __future__ import annotations
@@ -37,7 +50,7 @@ from .bundles import FlatEntry, carve, floats
 from .types import AXIS_CHANNEL
 
 __all__ = ["rho_of", "rho_rate_of", "transform", "delta_u_step", "delta_u_rate", "evaluate_axes", "advance_auxiliary",
-           "EnvelopeState", "EnvelopeParams", "Envelope"]
+           "restart_decay", "contain_axes", "evaluate_contained", "hold_position_floors", "EnvelopeState", "EnvelopeParams", "Envelope"]
 
 
 @njit
@@ -99,6 +112,10 @@ class EnvelopeState(NamedTuple):
     violations: np.ndarray  # int64 per axis: steps with e on or outside (20)
     rho_start: np.ndarray  # R_i: the rho_0 of (18)'s decay per axis; rho_0 until a recovery restarts it (OURS)
     t_start: np.ndarray  # t_i: when that decay started (s); 0 until a recovery
+    contained: np.ndarray  # int64 per axis: steps whose envelope contain_axes widened (OURS)
+    floored: np.ndarray  # int64 per axis (x, y, z used): steps hold_position_floors widened (OURS)
+    saturated_run_s: np.ndarray  # [0]: how long roll or pitch torque has been saturated in a row (s)
+    unwidened: np.ndarray  # int64 per axis: steps outside (18)/(20) as printed, no restart (with either one on)
 
 
 class EnvelopeParams(NamedTuple):
@@ -116,6 +133,10 @@ class EnvelopeParams(NamedTuple):
     ks1: float  # (19)
     ks2: float
     rho_dot_delta_u: bool  # [readings]: the delta_u term of rho_dot
+    contain_ratio: float  # containment (module docstring; 0: off)
+    contain_fraction: float
+    floor_m: float  # the position floor held under torque saturation (m; 0: off)
+    floor_after_s: float  # after this long of it (s)
 
 
 @njit
@@ -153,8 +174,83 @@ def advance_auxiliary(excess: np.ndarray, dt: float, st: EnvelopeState, par: Env
         delta_u_dot[c] = delta_u_rate(delta_u[c], excess[c], ks1, ks2, cap[c])
 
 
+@njit
+def restart_decay(t: float, i: int, rho_want: float, st: EnvelopeState, par: EnvelopeParams,
+                  keep_decay: bool = True) -> float:
+    """The reopen law (module docstring): restart (18)'s decay of axis i at t so that rho is at least ``rho_want``
+    there. The new R_i is rho_want less the delta_u term, never below rho_inf, and with ``keep_decay`` never below
+    the decaying part it replaces (a reopen never narrows the envelope); returns it. The next evaluation uses it."""
+    k1, k2, rho_inf = par.k1[i], par.k2[i], par.rho_inf[i]
+    start = max(rho_want - k1 * (math.exp(k2 * st.delta_u[AXIS_CHANNEL[i]]) - 1.0), rho_inf)
+    if keep_decay:
+        start = max(start, rho_of(t - st.t_start[i], 0.0, st.rho_start[i], rho_inf, par.gamma[i], k1, k2))
+    st.rho_start[i] = start
+    st.t_start[i] = t
+    return start
+
+
+@njit
+def contain_axes(t: float, e: np.ndarray, first_axis: int, st: EnvelopeState, par: EnvelopeParams) -> None:
+    """Containment (module docstring), after :func:`evaluate_axes` of the same axes and step: an axis whose |e|
+    has reached contain_ratio of its rho restarts from |e| / contain_fraction, counted in ``contained``; the
+    widened axes are evaluated again (a step already outside (20) stays counted in ``violations``). With the
+    containment or the torque floor on, the step is also counted against (18) as printed (rho_0 at t = 0, never
+    restarted, this step's delta_u) in ``unwidened``: what the widenings hid."""
+    ratio = par.contain_ratio
+    if not (ratio > 0.0 or par.floor_m > 0.0):
+        return
+    for j in range(e.shape[0]):
+        i = first_axis + j
+        rho = rho_of(t, st.delta_u[AXIS_CHANNEL[i]], par.rho0[i], par.rho_inf[i], par.gamma[i], par.k1[i], par.k2[i])
+        if not (-par.beta_lo[i] * rho < e[j] < par.beta_hi[i] * rho):
+            st.unwidened[i] += 1
+    if not ratio > 0.0:
+        return
+    again = False
+    for j in range(e.shape[0]):
+        i = first_axis + j
+        a = abs(e[j])
+        if a > ratio * st.rho[i] and math.isfinite(a):
+            restart_decay(t, i, a / par.contain_fraction, st, par)
+            st.contained[i] += 1
+            again = True
+    if again:
+        violations = st.violations.copy()
+        evaluate_axes(t, e, first_axis, st, par)
+        st.violations[:] = violations  # (the step is counted once, against the envelope before it was widened)
+
+
+@njit
+def evaluate_contained(t: float, e: np.ndarray, first_axis: int, st: EnvelopeState, par: EnvelopeParams) -> None:
+    """:func:`evaluate_axes`, then :func:`contain_axes`: the cascade's envelope step for a group of axes."""
+    evaluate_axes(t, e, first_axis, st, par)
+    contain_axes(t, e, first_axis, st, par)
+
+
+@njit
+def hold_position_floors(t: float, dt: float, torque_saturated: bool, st: EnvelopeState,
+                         par: EnvelopeParams) -> None:
+    """The position floor under torque saturation (module docstring), at the end of a step: ``torque_saturated``
+    says roll or pitch torque was saturated this step; once that has lasted floor_after_s, each position axis whose
+    rho is below floor_m restarts so that rho is floor_m (counted in ``floored``). rho itself is held there, (19)'s
+    delta_u term included: as that term grows under the saturation, the decaying part R_i is lowered to match
+    (``keep_decay`` off), so the floor is a floor on rho, not a margin added to (19)'s widening (a containment's
+    wider envelope is never narrowed: rho is then above floor_m and nothing is restarted)."""
+    if not par.floor_m > 0.0:
+        return
+    run = st.saturated_run_s[0] + dt if torque_saturated else 0.0
+    st.saturated_run_s[0] = run
+    if run >= par.floor_after_s:
+        for i in range(3):
+            if st.rho[i] < par.floor_m:
+                restart_decay(t, i, par.floor_m, st, par, False)
+                st.floored[i] += 1
+
+
 _EVALUATE = FlatEntry(evaluate_axes)
 _ADVANCE = FlatEntry(advance_auxiliary)
+_CONTAIN = FlatEntry(contain_axes)
+_HOLD = FlatEntry(hold_position_floors)
 
 
 @dataclass
@@ -178,6 +274,10 @@ class Envelope:
     rho_start: np.ndarray = field(default_factory=lambda: np.zeros(6))
     t_start: np.ndarray = field(default_factory=lambda: np.zeros(6))
     recoveries: np.ndarray = field(default_factory=lambda: np.zeros(6, dtype=np.int64))  # reopen() per axis
+    contained: np.ndarray = field(default_factory=lambda: np.zeros(6, dtype=np.int64))  # contain_axes per axis
+    floored: np.ndarray = field(default_factory=lambda: np.zeros(6, dtype=np.int64))  # hold_position_floors
+    saturated_run_s: np.ndarray = field(default_factory=lambda: np.zeros(1))
+    unwidened: np.ndarray = field(default_factory=lambda: np.zeros(6, dtype=np.int64))
 
     def __post_init__(self):
         c = self.cfg
@@ -185,18 +285,24 @@ class Envelope:
                                      k1=floats(c.k1), k2=floats(c.k2), beta_lo=floats(c.beta_lower),
                                      beta_hi=floats(c.beta_upper), cap=floats(c.excess_cap),
                                      clamp_fraction=float(c.clamp_fraction), ks1=float(c.ks1), ks2=float(c.ks2),
-                                     rho_dot_delta_u=bool(self.rho_dot_delta_u))
-        carve([(self, n) for n in ("delta_u", "delta_u_dot", "rho", "eps", "r", "lam", "rho_start", "t_start")])
-        carve([(self, "violations"), (self, "recoveries")], np.int64)  # (two buffers: one array each to unbox)
+                                     rho_dot_delta_u=bool(self.rho_dot_delta_u), contain_ratio=float(c.contain_ratio),
+                                     contain_fraction=float(c.contain_fraction), floor_m=float(c.saturated_floor_m),
+                                     floor_after_s=float(c.saturated_floor_after_s))
+        carve([(self, n) for n in ("delta_u", "delta_u_dot", "rho", "eps", "r", "lam", "rho_start", "t_start",
+                                   "saturated_run_s")])
+        carve([(self, n) for n in ("violations", "recoveries", "contained", "floored", "unwidened")], np.int64)
         self.state = EnvelopeState(delta_u=self.delta_u, delta_u_dot=self.delta_u_dot, rho=self.rho, eps=self.eps,
                                    r=self.r, lam=self.lam, violations=self.violations, rho_start=self.rho_start,
-                                   t_start=self.t_start)
+                                   t_start=self.t_start, contained=self.contained, floored=self.floored,
+                                   saturated_run_s=self.saturated_run_s, unwidened=self.unwidened)
         self._bind()
         self.reset()
 
     def _bind(self) -> None:
         self._evaluate = _EVALUATE.bind(st=self.state, par=self.params)
         self._advance = _ADVANCE.bind(st=self.state, par=self.params)
+        self._contain = _CONTAIN.bind(st=self.state, par=self.params)
+        self._hold = _HOLD.bind(st=self.state, par=self.params)
 
     def set_floors(self, rho_inf_pos_m) -> None:
         """The position floors rho_inf (x, y, z, m) replaced, the attitude floors and the state kept (OURS:
@@ -229,12 +335,7 @@ class Envelope:
         ``evaluate`` uses it."""
         if not (0 <= axis < 6 and math.isfinite(t_s) and math.isfinite(rho_m)):
             raise ValueError(f"reopen needs an axis 0..5 and a finite time and rho, got {axis}, {t_s}, {rho_m}")
-        p = self.params
-        ch = AXIS_CHANNEL[axis]
-        widening = p.k1[axis] * (math.exp(p.k2[axis] * float(self.delta_u[ch])) - 1.0)
-        start = max(rho_m - widening, self.decay_part(axis, t_s), p.rho_inf[axis])
-        self.rho_start[axis] = start
-        self.t_start[axis] = t_s
+        start = restart_decay(float(t_s), int(axis), float(rho_m), self.state, self.params)
         self.recoveries[axis] += 1
         return start
 
@@ -245,3 +346,13 @@ class Envelope:
     def advance(self, excess: np.ndarray, dt_s: float) -> None:
         bound = self._advance
         bound.call(np.asarray(excess, dtype=float), dt_s, *bound.args)
+
+    def contain(self, t_s: float, e: np.ndarray, first_axis: int) -> None:
+        """:func:`contain_axes` (after ``evaluate`` of the same axes and step)."""
+        bound = self._contain
+        bound.call(t_s, np.asarray(e, dtype=float), first_axis, *bound.args)
+
+    def hold_floors(self, t_s: float, dt_s: float, torque_saturated: bool) -> None:
+        """:func:`hold_position_floors` (after ``advance``)."""
+        bound = self._hold
+        bound.call(t_s, dt_s, bool(torque_saturated), *bound.args)

@@ -101,6 +101,13 @@ class Internals:
     # envelope recoveries per axis since the last reset (OURS: the supervisor's reopen, envelope.py); 0 for a
     # controller without them (ft-do's envelope is a monitor only)
     recoveries: np.ndarray = field(default_factory=lambda: np.zeros(6, dtype=np.int64))
+    # steps whose envelope the controller itself widened (OURS, envelope.py "Containment"): ``contained`` by the
+    # containment, ``floored`` by the position floor held under torque saturation; 0 for a controller without them
+    contained: np.ndarray = field(default_factory=lambda: np.zeros(6, dtype=np.int64))
+    floored: np.ndarray = field(default_factory=lambda: np.zeros(6, dtype=np.int64))
+    # steps outside (18) as printed, never widened, per axis, where the controller widens its own envelope; None:
+    # it does not, and ``violations`` are those
+    violations_unwidened: np.ndarray | None = None
     nonfinite_events: int = 0  # steps where a non-finite value was caught and replaced
 
 

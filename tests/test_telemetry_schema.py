@@ -33,6 +33,7 @@ LEGACY_FIELDS = {
     "setpoint": ["time_s", "mode", "thrust", "thrust_N", "torque_N_m", "q", "rates_frd_rad_s", "saturated"],
 }
 LEGACY_AXIS_FIELDS = ["e", "rho", "lower", "upper", "eps", "delta_u", "violations"]
+ADDED_AXIS_FIELDS = ["widened"]  # after the legacy ones (issue 21: the controller's own envelope widenings)
 # topics added since, after the legacy ones (issue 10: the link's latency; issue 20: [tuning] auto's fit)
 ADDED_FIELDS = {"link": ["time_s", "compensation", "delay_ms", "rtt_ms", "horizon_ms", "timesync_answers"],
                 "tuning": ["time_s", "auto", "lead_s", "file_lead_s", "floor_scale", "floors_m", "fits_tried",
@@ -84,7 +85,7 @@ def test_payloads_keep_their_names_and_shapes(cfg, output):
         assert list(payloads[key]) == names, key
     axes = payloads["envelope"]["axes"]
     assert list(axes) == ["x", "y", "z", "phi", "theta", "psi"]
-    assert all(list(a) == LEGACY_AXIS_FIELDS for a in axes.values())
+    assert all(list(a) == LEGACY_AXIS_FIELDS + ADDED_AXIS_FIELDS for a in axes.values())
     assert all(a["lower"] == -a["rho"] == -a["upper"] for a in axes.values())
     sp_json = payloads["setpoint"]
     assert sp_json["mode"] == output.value and list(sp_json["saturated"]) == ["thrust", "phi", "theta", "psi"]

@@ -68,6 +68,8 @@ class EnvelopeAxis:
     eps: float = _f("", "transformed error (24)")
     delta_u: float = _f("", "saturation auxiliary (19) of the axis' saturation channel")
     violations: int = _f("steps", "steps with \\|e\\| >= rho so far")
+    widened: int = _f("steps", "steps whose envelope the controller itself widened so far (its containment and "
+                      "torque floor, control/envelope.py; 0 where it has none)")
 
 
 @dataclass
@@ -81,7 +83,8 @@ class EnvelopeTopic:
     def of(cls, t_s: float, ins: Internals):
         e = np.concatenate([ins.position_error_m, ins.attitude_error_rad])
         axes = {a: EnvelopeAxis(float(e[i]), float(ins.rho[i]), -float(ins.rho[i]), float(ins.rho[i]),
-                                float(ins.eps[i]), float(ins.delta_u[AXIS_CHANNEL[i]]), int(ins.violations[i]))
+                                float(ins.eps[i]), float(ins.delta_u[AXIS_CHANNEL[i]]), int(ins.violations[i]),
+                                int(ins.contained[i] + ins.floored[i]))
                 for i, a in enumerate(AXES)}
         return cls(t_s, axes)
 

@@ -28,8 +28,9 @@ promise, and under saturation (19) widens the envelope too slowly to keep it. Me
 saturation; (24)'s tan then sits at its clamp, (47)'s r eps reaches 1e9 N m, the saturated torque loses its
 damping and the vehicle flips. :func:`contain_axes` keeps the promise in the same step: an axis whose |e| has
 reached contain_ratio rho restarts its decay (18) from |e| / contain_fraction (the reopen law above), and the
-transform is evaluated again, so eps stays finite and below tan(pi contain_ratio / 2)-ish. Each such step is counted
-in ``contained``. :func:`hold_position_floors`: the position loop's stiffness near e = 0 is r eps ~ (pi / (2 rho))^2
+transform is evaluated again: with beta = beta_bar = 1 the eps the cascade uses never exceeds tan(pi contain_ratio
+/ 2) (3.08 at 0.8), and a restarted axis reads tan(pi contain_fraction / 2) (1 at 0.5). Each such step is counted in
+``contained``. :func:`hold_position_floors`: the position loop's stiffness near e = 0 is r eps ~ (pi / (2 rho))^2
 (1/s^2 per m of rho: 200 at the paper's 0.1 m floor, a 14 rad/s loop), more than a torque-saturated attitude loop
 can follow; while roll or pitch torque stays saturated ([envelope] saturated_floor_after_s in a row) the position
 envelopes are held at least ``saturated_floor_m`` wide, and decay by (18) again after it. Counted in ``floored``.
@@ -50,7 +51,8 @@ from .bundles import FlatEntry, carve, floats
 from .types import AXIS_CHANNEL
 
 __all__ = ["rho_of", "rho_rate_of", "transform", "delta_u_step", "delta_u_rate", "evaluate_axes", "advance_auxiliary",
-           "restart_decay", "contain_axes", "evaluate_contained", "hold_position_floors", "EnvelopeState", "EnvelopeParams", "Envelope"]
+           "restart_decay", "contain_axes", "evaluate_contained", "hold_position_floors", "EnvelopeState",
+           "EnvelopeParams", "Envelope"]
 
 
 @njit

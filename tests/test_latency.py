@@ -225,10 +225,15 @@ def test_the_residual_learns_a_disturbance_the_model_does_not_know(cfg, params):
 
 @pytest.mark.slow
 def test_a_delayed_link_diverges_without_compensation_and_tracks_with_it(cfg):
-    """20 ms each way (a loop delay of 40 ms), counted in steps: the torque output diverges before the jump
-    uncompensated, and tracks through the jump at t = 30 s compensated, as the clean flight does."""
-    off = delayed_flight(load_config(PAPER, ["service.latency_compensation=off"]), "torque", 20, 25.0)
+    """20 ms each way (a loop delay of 40 ms), counted in steps: with the paper's envelope law the torque output
+    diverges before the jump uncompensated, and tracks through the jump at t = 30 s compensated, as the clean flight
+    does. With paper.toml's containment (envelope.py) the uncompensated flight is held, four times less accurate
+    (measured: 0.090 m RMS over 10-30 s, max 0.42 m, against 0.022 m compensated)."""
+    law = ["envelope.contain_ratio=0", "envelope.saturated_floor_m=0"]
+    off = delayed_flight(load_config(PAPER, ["service.latency_compensation=off"] + law), "torque", 20, 25.0)
     assert not off["bounded"], "without compensation the 40 ms loop delay loses the vehicle"
+    held = delayed_flight(load_config(PAPER, ["service.latency_compensation=off"]), "torque", 20, 25.0)
+    assert held["bounded"] and held["max_after_1s"] < 1.0 and held["rms_10_30"] > 2 * 0.0222, held
     on = delayed_flight(cfg, "torque", 20, 34.0)
     assert on["bounded"] and on["max_after_1s"] < 1.0, on
     assert on["rms_10_30"] == pytest.approx(0.0222, rel=0.1)

@@ -62,6 +62,7 @@ import numpy as np
 
 from .config import Config, SupervisorConfig
 from .control.bundles import FlatEntry, floats
+from .control.envelope import rho_of
 from .control.startup_allowance import new_startup_state, startup_allowance_m
 from .control.types import AXES, AXIS_CHANNEL, ControlOutput, Controller, Reference, VehicleState
 from .jit import njit
@@ -217,8 +218,7 @@ def count_unwidened(t: float, e_pos: np.ndarray, e_att: np.ndarray, delta_u: np.
         e = e_pos[i] if i < 3 else e_att[i - 3]
         ch = AXIS_CHANNEL[i]
         du = delta_u[ch] if math.isfinite(delta_u[ch]) else 0.0
-        rho = (env[0, i] - env[1, i]) * math.exp(-env[2, i] * t) + env[1, i] + env[3, i] * (
-            math.exp(env[4, i] * du) - 1.0)
+        rho = rho_of(t, du, env[0, i], env[1, i], env[2, i], env[3, i], env[4, i])
         if not (-env[5, i] * rho < e < env[6, i] * rho):
             counts[i] += 1
 

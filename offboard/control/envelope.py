@@ -322,12 +322,6 @@ class Envelope:
         self.rho_start[:] = self.params.rho0
         self.recoveries[:] = 0
 
-    def decay_part(self, axis: int, t_s: float) -> float:
-        """(R_i - rho_inf) exp(-gamma (t - t_i)) + rho_inf: (18) of ``axis`` at ``t_s`` without its delta_u term."""
-        p = self.params
-        return rho_of(t_s - float(self.t_start[axis]), 0.0, float(self.rho_start[axis]), p.rho_inf[axis],
-                      p.gamma[axis], p.k1[axis], p.k2[axis])
-
     def reopen(self, axis: int, t_s: float, rho_m: float) -> float:
         """Envelope recovery (OURS): restart (18)'s decay of ``axis`` at ``t_s`` so that rho is at least ``rho_m``
         there (units of the axis), then let it decay again at the same gamma towards rho_inf.

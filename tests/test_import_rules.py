@@ -18,8 +18,8 @@ Every other package and module has its place too, lowest first (each imports onl
 * beside control, model and MAVLink: ``metrics`` (the summary's figures);
 * ``mission`` (plans and limits: config and model's scenario), ``supervision`` (what a supervised run reports),
   ``supervisor`` (judges the controller's output: config, the controller's types, ``supervision``, and the kernels'
-  bundles of ``control.bundles``, and the start-up allowance of ``control.startup_allowance`` it shares with the
-  Simplex switch);
+  bundles of ``control.bundles``, the start-up allowance of ``control.startup_allowance`` it shares with the
+  Simplex switch, and the envelope (18) of ``control.envelope`` it counts against);
 * ``recorder`` (one log row, one result), then ``runlog`` (the run folder);
 * ``sim`` (the offline loop: controller, plant, mission, recorder, supervisor; no networking) and ``service``
   (the MAVLink loop: the same plus MAVLink and the run folder; never the sweep, Foxglove, the report or simbridge);
@@ -72,9 +72,10 @@ RULES = {
     # plans and judges
     "offboard.mission": (("offboard.mission", "offboard.model") + BASE, IO_LIBRARIES),
     "offboard.supervision": (("offboard.supervision",) + BASE, IO_LIBRARIES),
-    # (and the compiled kernels' calling convention, control.bundles)
+    # (and the compiled kernels' calling convention, control.bundles; the envelope (18) as printed, control.envelope)
     "offboard.supervisor": (("offboard.supervisor", "offboard.supervision", "offboard.control.types",
-                             "offboard.control.bundles", "offboard.control.startup_allowance") + BASE, IO_LIBRARIES),
+                             "offboard.control.bundles", "offboard.control.startup_allowance",
+                             "offboard.control.envelope") + BASE, IO_LIBRARIES),
     # what a flight records, and the run folder
     "offboard.recorder": (("offboard.recorder", "offboard.supervision", "offboard.control.types", "offboard.metrics")
                           + BASE, IO_LIBRARIES),

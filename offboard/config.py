@@ -384,7 +384,8 @@ def _validate(cfg: Config, where: str, set_by: dict | None = None) -> None:
          "[noise] needs drift_time_constant_s > 0 and 0 <= jitter < 1"),
         (cfg.noise.delay_s <= 1.0 and cfg.noise.state_rate_hz <= 1.0 / sc.dt_s,
          "[noise] needs delay_s <= 1 s and state_rate_hz <= the plant's rate 1/dt_s"),
-        (o.lost_threshold_m > 0 and o.settle_s >= 0, "[outcome] needs lost_threshold_m > 0 and settle_s >= 0"),
+        (o.lost_threshold_m > 0 and o.settle_s >= 0 and o.startup_lost_threshold_m >= o.lost_threshold_m,
+         "[outcome] needs lost_threshold_m > 0, settle_s >= 0 and startup_lost_threshold_m >= lost_threshold_m"),
         (d.seed >= 0 and cfg.noise.seed >= 0 and nn.centre_seed >= 0, "seeds must be >= 0"),
     ]
     checks += flight_checks(cfg)

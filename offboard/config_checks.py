@@ -62,8 +62,10 @@ def flight_checks(cfg) -> list[tuple[bool, str]]:
     checks += [
         (0.0 < su.reopen_fraction < su.recover_ratio < 1.0,
          "[supervisor] needs 0 < reopen_fraction < recover_ratio < 1"),
-        (su.saturation_s > 0 and su.max_position_error_m > 0 and su.arm_after_s >= 0,
-         "[supervisor] needs saturation_s > 0, max_position_error_m > 0 and arm_after_s >= 0"),
+        (su.saturation_s > 0 and su.max_position_error_m > 0 and su.arm_after_s >= 0
+         and su.startup_max_position_error_m >= su.max_position_error_m,
+         "[supervisor] needs saturation_s > 0, max_position_error_m > 0, arm_after_s >= 0 and "
+         "startup_max_position_error_m >= max_position_error_m"),
         (0.0 < su.max_tilt_rad < np.pi and su.geofence_margin_m >= 0,
          "[supervisor] needs 0 < max_tilt_rad < pi and geofence_margin_m >= 0"),
     ]
@@ -83,7 +85,8 @@ def flight_checks(cfg) -> list[tuple[bool, str]]:
         (sx.horizon_s >= 0 and sx.duty_window_s > 0 and 0 < sx.min_margin < 1 and 0 < sx.max_saturation_duty <= 1,
          "[simplex] needs horizon_s >= 0, duty_window_s > 0, 0 < min_margin < 1, 0 < max_saturation_duty <= 1"),
         (0 < sx.back_tilt_rad < sx.max_tilt_rad < np.pi and 0 < sx.back_tilt_rate_rad_s < sx.max_tilt_rate_rad_s
-         and 0 < sx.back_error_m < sx.max_error_m, "[simplex] each back_* threshold must be > 0 and below its max_*"),
+         and 0 < sx.back_error_m < sx.max_error_m <= sx.startup_max_error_m,
+         "[simplex] each back_* threshold must be > 0 and below its max_* (and max_error_m <= startup_max_error_m)"),
         (sx.min_dwell_s >= 0 and sx.back_hold_s >= 0 and sx.arm_after_s >= 0 and sx.max_error_growth_m_s > 0
          and sx.growth_floor_m >= 0 and 0 < sx.reopen_fraction < 1,
          "[simplex] needs min_dwell_s, back_hold_s, arm_after_s, growth_floor_m >= 0, max_error_growth_m_s > 0 and "

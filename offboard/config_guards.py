@@ -28,7 +28,9 @@ class SupervisorConfig:
     # the limit applies in full from here; before, over the second half of the start-up, with an allowance on top
     # (offboard.control.startup_allowance)
     arm_after_s: float = 10.0
-    max_tilt_rad: float = 1.0471975511965976  # hand over above this tilt (60 deg: PX4 FD_FAIL_R/P)
+    # before arm_after_s the limit (allowance included, and in the start-up's first half) is never above this (m)
+    startup_max_position_error_m: float = 3.0
+    max_tilt_rad: float = 1.5707963267948966  # hand over above this tilt (90 deg: the thrust holds no height)
     geofence_margin_m: float = 0.0  # hand over this far outside the [limits] geofence
 
 
@@ -70,6 +72,10 @@ class SimplexConfig:
 
     enabled: bool = False
     safety_controller: str = "px4-pos"
+    # which recoverability reasons switch (offboard.control.simplex SIMPLEX_TRIGGERS): "flight", the true flight
+    # leaving the path (error, error growth, predicted error); "all", those and the APPC's own state (margin,
+    # saturation, tilt, tilt rate, predicted tilt), which only the paper's envelope law without the containment needs
+    triggers: str = "flight"
     horizon_s: float = 0.2  # the plant-model prediction's horizon
     min_margin: float = 0.15  # switch when 1 - |e_i|/rho_i falls below this on any axis
     duty_window_s: float = 0.5  # the saturation duty's time constant
@@ -81,6 +87,7 @@ class SimplexConfig:
     tilt_trigger_s: float = 0.1
     max_tilt_rate_rad_s: float = 8.0  # switch above this tilt rate (|d phi/dt|, |d theta/dt|)
     max_error_m: float = 1.2  # switch above this position error, measured or predicted (+ the start-up allowance)
+    startup_max_error_m: float = 2.4  # before arm_after_s that limit (allowance included) is never above this (m)
     max_error_growth_m_s: float = 2.0  # switch when the error grows faster than this while above growth_floor_m
     growth_floor_m: float = 0.3
     arm_after_s: float = 10.0  # the error tests apply in full from here, the growth test starts here
@@ -105,6 +112,7 @@ class SimplexConfig:
     # safety controller is given (rad/s; 0: off, PX4's stock loop alone; px4-pos only, ft-do has its own; paper.toml
     # says why it is off)
     safety_observer_bandwidth_rad_s: float = 0.0
+    _choices: typing.ClassVar = {"triggers": ("flight", "all")}
 
 
 @dataclass(frozen=True)

@@ -197,7 +197,9 @@ class OutcomeConfig:
     """How a run is judged in summary.json (OURS, the paper has no such test). Optional."""
 
     lost_threshold_m: float = 2.0  # lost from the first step after settle_s with the position error norm >= this
-    settle_s: float = 10.0  # the start-up transient (the envelope has shrunk to ~ rho_inf by then) is not judged
+    settle_s: float = 10.0  # the start-up transient (the envelope has shrunk to ~ rho_inf by then) is judged only by:
+    # lost also from the first step before settle_s with the position error norm >= this (the start-up's own bound)
+    startup_lost_threshold_m: float = 4.0
     # tracked (issue 21) only if the largest error after settle_s stays below this (else degraded, or lost)
     tracked_max_error_m: float = 0.5
 

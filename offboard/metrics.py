@@ -10,6 +10,8 @@ histogram of 1 % wide bins (the step time is a diagnostic of the machine, not of
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = ["RunningMetrics", "SUMMARY_WINDOWS"]
@@ -63,11 +65,13 @@ class RunningMetrics:
     """Everything ``summary.json`` derives from the full-rate histories (see :func:`offboard.runlog.summarize`).
 
     ``jump_s``: the disturbance jump (the "after_30" maximum); ``lost_threshold_m``, ``settle_s``,
-    ``tracked_max_error_m`` (None: the lost threshold): the tracking rule (:func:`offboard.runlog.tracking_outcome`)."""
+    ``tracked_max_error_m`` (None: the lost threshold), ``startup_lost_m`` (the start-up's bound, inf: none): the
+    tracking rule (:func:`offboard.runlog.tracking_outcome`)."""
 
     def __init__(self, jump_s: float, lost_threshold_m: float, settle_s: float,
-                 tracked_max_error_m: float | None = None):
+                 tracked_max_error_m: float | None = None, startup_lost_m: float = math.inf):
         self.jump_s, self.lost_threshold_m, self.settle_s = jump_s, lost_threshold_m, settle_s
+        self.startup_lost_m = startup_lost_m
         self.tracked_max_error_m = lost_threshold_m if tracked_max_error_m is None else tracked_max_error_m
         self.n = 0
         self.position = [_Window(lo, hi) for lo, hi in SUMMARY_WINDOWS["position"]]
@@ -116,6 +120,9 @@ class RunningMetrics:
 
     def _fold_outcome(self, t, ep) -> None:
         after = t >= self.settle_s
+        early = ~after & ~(ep < self.startup_lost_m)  # the start-up's own bound (a NaN counts, as after it)
+        if self.lost_at_s is None and early.any():
+            self.lost_at_s = float(t[int(np.argmax(early))])
         if not after.any():
             return
         self.judged = True
@@ -139,7 +146,8 @@ class RunningMetrics:
     # -- reading ---------------------------------------------------------------------------------------------------
     def outcome(self, nonfinite: bool) -> dict:
         if not self.judged:
-            return {"tracked": None, "lost_at_s": None, "max_position_error_m": None}
+            return {"tracked": None if self.lost_at_s is None else False, "lost_at_s": self.lost_at_s,
+                    "max_position_error_m": None}
         within = (self.lost_at_s is None and not nonfinite and self.max_after_settle is not None
                   and self.max_after_settle < self.tracked_max_error_m)
         return {"tracked": within, "lost_at_s": self.lost_at_s, "max_position_error_m": self.max_after_settle}

@@ -189,7 +189,7 @@ class FlightRecorder:
             if cfg is None:
                 raise ValueError("a bounded recorder (spool) needs cfg for its metrics")
             self.metrics = RunningMetrics(cfg.disturbance.jump_s, cfg.outcome.lost_threshold_m, cfg.outcome.settle_s,
-                                          cfg.outcome.tracked_max_error_m)
+                                          cfg.outcome.tracked_max_error_m, cfg.outcome.startup_lost_threshold_m)
             self.binary_spool = self.spool.with_name(self.spool.name + ".f64")
             self._spool_file = open(self.binary_spool, "wb")
 

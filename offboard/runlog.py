@@ -3,7 +3,8 @@
 Outcome (issue 21; issues 8 and 9 before it), judged by the true flight, never by the supervisor's thresholds.
 ``[outcome]`` sets the rule (configs/paper.toml says why its values): after ``settle_s``,
 
-* ``lost_at_s``: the first step with the true position error norm >= ``lost_threshold_m`` (null if none);
+* ``lost_at_s``: the first step with the true position error norm >= ``lost_threshold_m`` (null if none), or
+  before ``settle_s`` the first with it >= ``startup_lost_threshold_m`` (the start-up's own bound);
   ``max_position_error_m`` the largest error after the settle time;
 * ``tracked`` (bool): no loss, no non-finite value, and that largest error strictly below
   ``tracked_max_error_m``;
@@ -27,6 +28,7 @@ where it does not nothing widens and the two are equal).
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 from pathlib import Path
@@ -64,15 +66,19 @@ def git_commit(repo: Path | None = None) -> str | None:
 
 
 def tracking_outcome(t: np.ndarray, err_norm: np.ndarray, lost_threshold_m: float, settle_s: float,
-                     nonfinite: bool = False, tracked_max_error_m: float | None = None) -> dict:
+                     nonfinite: bool = False, tracked_max_error_m: float | None = None,
+                     startup_lost_m: float = math.inf) -> dict:
     """``tracked``, ``lost_at_s`` and ``max_position_error_m`` of a run (module docstring); a NaN error counts as
-    lost. ``tracked_max_error_m`` None: the lost threshold."""
+    lost. ``tracked_max_error_m`` None: the lost threshold; ``startup_lost_m``: the start-up's bound (inf: none)."""
     after = t >= settle_s
+    early = ~after & ~(err_norm < startup_lost_m)
+    lost_early = float(t[int(np.argmax(early))]) if early.any() else None
     if not after.any():
-        return {"tracked": None, "lost_at_s": None, "max_position_error_m": None}
+        return {"tracked": None if lost_early is None else False, "lost_at_s": lost_early,
+                "max_position_error_m": None}
     e, ta = err_norm[after], t[after]
     bad = ~(e < lost_threshold_m)
-    lost = float(ta[int(np.argmax(bad))]) if bad.any() else None
+    lost = lost_early if lost_early is not None else (float(ta[int(np.argmax(bad))]) if bad.any() else None)
     finite = e[np.isfinite(e)]
     worst = float(finite.max()) if len(finite) else None
     bound = lost_threshold_m if tracked_max_error_m is None else tracked_max_error_m
@@ -151,7 +157,8 @@ def summarize(res: SimulationResult) -> dict:
     dist, oc = res.cfg.disturbance, res.cfg.outcome
     mx = res.metrics
     if mx is None:
-        mx = RunningMetrics(dist.jump_s, oc.lost_threshold_m, oc.settle_s, oc.tracked_max_error_m)
+        mx = RunningMetrics(dist.jump_s, oc.lost_threshold_m, oc.settle_s, oc.tracked_max_error_m,
+                            oc.startup_lost_threshold_m)
         mx.fold(res.time_s, res.position_error_m, res.attitude_error_rad, res.saturated, res.neurons,
                 res.step_time_ns)
     rms_pos = {w.label: w.rms() for w in mx.position}
@@ -178,7 +185,8 @@ def summarize(res: SimulationResult) -> dict:
         **supervision_summary(res, tracking, res.nonfinite),
         **tracking,
         "tracking_rule": {"lost_threshold_m": oc.lost_threshold_m, "settle_s": oc.settle_s,
-                          "tracked_max_error_m": oc.tracked_max_error_m},
+                          "tracked_max_error_m": oc.tracked_max_error_m,
+                          "startup_lost_threshold_m": oc.startup_lost_threshold_m},
         "nonfinite": res.nonfinite,
         "nonfinite_events": res.nonfinite_events,
         "stop_reason": res.stop_reason,

@@ -26,14 +26,17 @@ ends there). The limits, checked in this order on the step's state (before its s
 
 * ``setpoint``: the controller's output is non-finite or beyond the [model] limits (4) (a backstop: the controllers
   already guard it, so this should never fire);
-* ``tilt``: the vehicle's tilt from upright, acos(cos phi cos theta), is above ``max_tilt_rad``;
+* ``tilt``: the vehicle's tilt from upright, acos(cos phi cos theta), is above ``max_tilt_rad`` (90 deg: on its
+  side, its thrust holds no height; configs/paper.toml says why not 60 deg);
 * ``geofence``: the vehicle is outside the [limits] geofence (relative to the mission origin) by more than
   ``geofence_margin_m``;
 * ``position_error``: |p - p_d| >= ``max_position_error_m``, from ``arm_after_s`` on. The defaults are 1.5 m and 10
   s (issue 21: below [outcome]'s 2 m lost_threshold_m, so a hand-over is no longer the loss renamed; before, both
-  were 1 m). The first half of the start-up is not judged; over the second half the limit carries an allowance
-  that comes down linearly to 0 at ``arm_after_s`` (:mod:`offboard.control.startup_allowance`), so a run that leaves
-  the path late in the start-up is handed over then, not at the instant the loss is judged.
+  were 1 m). The first half of the start-up is judged only against ``startup_max_position_error_m``; over the
+  second half the limit carries an allowance that comes down linearly to 0 at ``arm_after_s``
+  (:mod:`offboard.control.startup_allowance`), so a run that leaves the path late in the start-up is handed over
+  then, not at the instant the loss is judged. Before ``arm_after_s`` the limit is never above
+  ``startup_max_position_error_m`` (3 m, below [outcome]'s 4 m start-up loss as 1.5 m is below its 2 m).
 
 With the Simplex switch on (``offboard.control.simplex``) the APPC hands the vehicle to px4-pos first; these limits
 are then reached only once px4-pos too has failed. Envelope recovery acts only while the APPC flies
@@ -136,6 +139,7 @@ class JudgeLimits(NamedTuple):
     fence_hi_m: tuple[float, ...]  # (3)
     arm_after_s: float
     max_position_error_m: float
+    startup_max_position_error_m: float  # the cap on the start-up's limit (allowance included), before arm_after_s
     recover_ratio: float
     reopen_fraction: float
     saturation_s: float
@@ -172,8 +176,10 @@ def judge(t: float, thrust: float, recover: bool, step: JudgedStep, st: JudgeSta
     if not inside:
         return _GEOFENCE, 0.0, 0
     err = math.sqrt(err2)
-    allowance = startup_allowance_m(t, err, lim.arm_after_s, st.startup)
-    if allowance < math.inf and not err < lim.max_position_error_m + allowance:
+    limit = lim.max_position_error_m + startup_allowance_m(t, err, lim.arm_after_s, st.startup)
+    if t < lim.arm_after_s:
+        limit = min(limit, lim.startup_max_position_error_m)
+    if not err < limit:
         return _POSITION_ERROR, err, 0
     if not recover:
         return _NONE, 0.0, 0
@@ -274,7 +280,9 @@ class Supervisor:
             lim=JudgeLimits(thrust_max_N=self.thrust_max_N, torque_max_N_m=floats(self.torque_max_N_m),
                             cos_max_tilt=self.cos_max_tilt, fence_lo_m=floats(self.fence_lo_m),
                             fence_hi_m=floats(self.fence_hi_m), arm_after_s=float(c.arm_after_s),
-                            max_position_error_m=float(c.max_position_error_m), recover_ratio=float(c.recover_ratio),
+                            max_position_error_m=float(c.max_position_error_m),
+                            startup_max_position_error_m=float(c.startup_max_position_error_m),
+                            recover_ratio=float(c.recover_ratio),
                             reopen_fraction=float(c.reopen_fraction), saturation_s=float(c.saturation_s)))
 
     def start(self, origin_m) -> None:
@@ -302,7 +310,7 @@ class Supervisor:
             ins.rho, out.saturated if self._all_sent else out.saturated & self._sent, *j.args)
         if limit:
             kind = Verdict(limit).kind
-            self.handover = Handover(float(t_s), kind, self._why(kind, value, state, out))
+            self.handover = Handover(float(t_s), kind, self._why(kind, value, state, out, float(t_s)))
             return self.handover
         if mask:
             for i in range(len(AXES)):
@@ -311,12 +319,16 @@ class Supervisor:
                     self.recoveries[i] += 1
         return None
 
-    def _why(self, kind: str, value: float, state: VehicleState, out: ControlOutput) -> str:
+    def _why(self, kind: str, value: float, state: VehicleState, out: ControlOutput, t_s: float) -> str:
         """The hand-over's reason in words (only when it happens)."""
         c = self.cfg
         if kind == "tilt":
             return f"tilt {value:.3f} rad is above max_tilt_rad {c.max_tilt_rad:g}"
         if kind == "position_error":
+            if t_s < c.arm_after_s:
+                return (f"position error {value:.3f} m in the start-up (before arm_after_s {c.arm_after_s:g} s) "
+                        f"reached its limit, max_position_error_m {c.max_position_error_m:g} m with the start-up "
+                        f"allowance, at most startup_max_position_error_m {c.startup_max_position_error_m:g} m")
             return f"position error {value:.3f} m reached max_position_error_m {c.max_position_error_m:g} m"
         if kind == "geofence":
             return (f"position {_xyz(state.position_m - self.origin_m)} m (from the mission origin) is outside the "

@@ -126,11 +126,13 @@ def _stress(name: str, duration_s: float, extra=()):
     return r
 
 
-@pytest.mark.parametrize("name, duration_s", [("disturbance-x2", 36.0), ("wind-step", 42.0), ("inertia-x2", 14.0)])
+@pytest.mark.parametrize("name, duration_s", [("disturbance-x2", 36.0), ("wind-step", 42.0), ("noise", 20.0)])
 def test_a_push_that_loses_the_paper_law_is_flown_through(name, duration_s):
     """Supervisor off, paper frame (docs/results/stress-simplex.md section 8): with the paper's law the run is lost
-    (2 m) within a second or two of the push; with paper.toml's containment and torque floor it is not lost, stays
-    under 1 m, and says what it did: degraded, the widenings counted, and the steps outside (18) as printed too."""
+    (2 m) within a second or two of the push (the realistic estimate: at 17.2 s); with paper.toml's containment and
+    torque floor it is not lost, stays under 1 m, and says what it did: degraded, the widenings counted, and the
+    steps outside (18) as printed too. (Inertia x2, once here, is lost in its start-up since the start-up is judged:
+    18 m off at 3 s, tests/test_stress.py.)"""
     law = _stress(name, duration_s, PAPER_LAW)
     assert law["outcome"] == "lost", law
     kept = _stress(name, duration_s)

@@ -20,7 +20,8 @@ import stress  # noqa: E402
 
 @pytest.fixture(scope="module")
 def cfg():
-    return load_config(PAPER, ["simplex.enabled=true", "supervisor.enabled=true"])
+    # every reason (the switch's mechanics, as the paper's envelope law needs them); paper.toml's "flight" below
+    return load_config(PAPER, ["simplex.enabled=true", "supervisor.enabled=true", "simplex.triggers=all"])
 
 
 def _quiet():
@@ -62,6 +63,30 @@ def test_a_quiet_step_is_recoverable_and_each_test_fires_alone(cfg):
     assert recoverability(grow, p, (e, rho), 0.0, None, None, c) == [], \
         "the growth test waits for arm_after_s (the start-up is the envelope's)"
     assert not in_recovery_region(far, p, c) and not in_recovery_region(xt, p, c)
+
+
+def test_the_flight_triggers_switch_on_the_path_alone():
+    """paper.toml's [simplex] triggers = "flight": the APPC's own state (margin, saturation, tilt, tilt rate,
+    predicted tilt) no longer switches, the error, its growth and the predicted error still do."""
+    c = load_config(PAPER, ["simplex.enabled=true", "supervisor.enabled=true"]).simplex
+    assert c.triggers == "flight"
+    x, p, e, rho = _quiet()
+    bad = x.copy()
+    bad[6], bad[10] = c.max_tilt_rad + 0.3, c.max_tilt_rate_rad_s + 1.0
+    e2 = e.copy()
+    e2[4] = 0.49
+    ahead = x.copy()
+    ahead[7] = c.max_predicted_tilt_rad + 0.1
+    assert recoverability(bad, p, (e2, rho), 1.0, 0.0, (ahead, p), c) == [], "the APPC's state alone: no switch"
+    far = bad.copy()
+    far[0] = c.max_error_m + 0.01
+    assert recoverability(far, p, (e2, rho), 1.0, 0.0, (ahead, p), c) == ["error"]
+    grow = x.copy()
+    grow[0] = c.growth_floor_m + 0.05
+    assert recoverability(grow, p, (e2, rho), 1.0, c.max_error_growth_m_s + 0.1, None, c) == ["error growth"]
+    off = x.copy()
+    off[0] = c.max_error_m + 0.01
+    assert recoverability(x, p, (e, rho), 0.0, 0.0, (off, p), c) == ["predicted error"]
 
 
 def test_the_tilt_tests_switch_only_once_they_have_held_tilt_trigger_s(cfg):
@@ -157,7 +182,8 @@ def test_a_flight_switches_to_the_safety_controller_and_back():
     from offboard.runlog import summarize
     from offboard.sim import run_simulation
 
-    cfg = load_config(PAPER, ["supervisor.enabled=true", "simplex.enabled=true", "simplex.max_tilt_rad=0.5",
+    cfg = load_config(PAPER, ["supervisor.enabled=true", "simplex.enabled=true", "simplex.triggers=all",
+                              "simplex.max_tilt_rad=0.5",
                               "simplex.back_tilt_rad=0.3", "simplex.tilt_trigger_s=0"])  # (the start-up's is brief)
     res = run_simulation(cfg, "ssnn-appc", 16.0, progress=False)
     s = summarize(res)
@@ -187,10 +213,10 @@ def test_every_setpoint_through_the_switch_is_finite_and_within_the_limits(p, v,
     """Whatever the state, the APPC's last thrust (even absurd or non-finite) and the switching (a tilt limit that
     fires at once; a recovery region that takes the vehicle back at once or never), every output is finite and
     within the [model] limits (4)."""
-    over = ["simplex.enabled=true", "simplex.max_tilt_rad=0.01", "simplex.back_tilt_rad=0.005",
+    over = ["simplex.enabled=true", "simplex.triggers=all", "simplex.max_tilt_rad=0.01", "simplex.back_tilt_rad=0.005",
             "simplex.min_dwell_s=0", "simplex.back_hold_s=0", "simplex.tilt_trigger_s=0"]
     if back:
-        over += ["simplex.back_error_m=1000", "simplex.max_error_m=2000", "simplex.back_tilt_rad=1.5",
+        over += ["simplex.back_error_m=1000", "simplex.max_error_m=2000", "simplex.startup_max_error_m=3000", "simplex.back_tilt_rad=1.5",
                  "simplex.max_tilt_rad=1.55", "simplex.back_tilt_rate_rad_s=100", "simplex.max_tilt_rate_rad_s=200"]
     cfg = load_config(PAPER, over)
     m = cfg.model
@@ -224,7 +250,7 @@ def test_over_mavlink_the_service_flies_the_switch_and_reports_it(tmp_path):
 
     args = ["--sim", "--lockstep", "--udp", free_port(), "--output", "torque", "--mission", "paper", "--duration",
             "12", "--no-zenoh", "--quiet", "--out", tmp_path / "run", "--set", "supervisor.enabled=true", "--set",
-            "simplex.enabled=true", "--set", "simplex.max_tilt_rad=0.5", "--set", "simplex.back_tilt_rad=0.3",
+            "simplex.enabled=true", "--set", "simplex.triggers=all", "--set", "simplex.max_tilt_rad=0.5", "--set", "simplex.back_tilt_rad=0.3",
             "--set", "simplex.tilt_trigger_s=0"]  # (the start-up's tilt is brief, as offline)
     with Proc("offboard", args, tmp_path, "service", timeout_s=400) as svc:
         assert svc.wait() == 0, svc.stderr[-3000:]

@@ -19,7 +19,9 @@ from offboard.config import load_config
 
 PAPER = Path(__file__).resolve().parents[1] / "configs" / "paper.toml"
 BURST = ["disturbance.burst_scale=5", "disturbance.burst_start_s=17.5", "disturbance.burst_duration_s=2"]
-SIMPLEX = ["supervisor.enabled=true", "simplex.enabled=true"]
+# every trigger (the switch's mechanics, as measured: a switch on saturation in the burst); with paper.toml's
+# "flight" triggers the contained APPC flies the burst without one (the second offline test)
+SIMPLEX = ["supervisor.enabled=true", "simplex.enabled=true", "simplex.triggers=all"]
 # the paper's envelope law (paper.toml's containment and torque floor off): the offline switch tests below were
 # measured with it, and it is what loses the APPC alone in the burst (with them it flies it: the last test here)
 PAPER_LAW = ["envelope.contain_ratio=0", "envelope.saturated_floor_m=0"]
@@ -41,10 +43,15 @@ def test_offline_ssnn_appc_alone_is_lost_in_the_burst():
 
 def test_offline_the_containment_flies_the_burst_without_a_safety_controller():
     """paper.toml as it ships (the containment and torque floor on; docs/results/stress-simplex.md section 8):
-    SSNN-APPC alone is not lost in the burst. Measured: degraded, max 1.05 m (torque output); the Simplex on top
-    still switches once (saturation) and gives the vehicle back, max 0.92 m (0.49 m with the paper's law)."""
+    SSNN-APPC alone is not lost in the burst. Measured: degraded, max 1.05 m (torque output). With the supervisor and
+    the Simplex as they ship ([simplex] triggers = "flight"), nothing switches: max 0.92 m, the error never at the
+    1.2 m error test. With every trigger the Simplex switches once (saturation, 19.18 s) and gives the vehicle back
+    (20.94 s), max 0.92 m (0.49 m with the paper's law)."""
     alone = _offline([], 24.0, [])
     assert alone["outcome"] == "degraded" and alone["lost_at_s"] is None and alone["max_position_error_m"] < 1.5, alone
+    shipped = _offline(["supervisor.enabled=true", "simplex.enabled=true"], 24.0, [])
+    assert shipped["outcome"] == "degraded" and shipped["handed_over_at_s"] is None, shipped
+    assert shipped["safety_switches"] == [] and shipped["max_position_error_m"] < 1.2, shipped
     both = _offline(SIMPLEX, 24.0, [])
     sw = both["safety_switches"]
     assert both["outcome"] == "degraded" and both["handed_over_at_s"] is None, both

@@ -58,8 +58,9 @@ def test_the_supervisor_judges_the_second_half_of_the_start_up(on):
     sup, st, ref, out = _supervisor(on)
     m = on.supervisor.max_position_error_m
     assert sup.step(0.0, st, ref, out) is None  # on its reference
-    _off(ref, st, 3.0)
-    assert sup.step(4.0, st, ref, out) is None, "3 m off in the first half: the start-up's, not judged"
+    cap = on.supervisor.startup_max_position_error_m
+    _off(ref, st, cap - 0.01)
+    assert sup.step(4.0, st, ref, out) is None, "2.99 m off in the first half: the start-up's"
     _off(ref, st, 0.4)
     assert sup.step(5.0, st, ref, out) is None  # the midpoint: e_mid = 0.4 m
     _off(ref, st, m + 0.4 * 0.5 - 0.01)  # at 7.5 s the allowance is 0.4 m x (10 - 7.5) / 5
@@ -68,6 +69,23 @@ def test_the_supervisor_judges_the_second_half_of_the_start_up(on):
     h = sup.step(9.0, st, ref, out)
     assert h is not None and h.kind == "position_error" and h.t_s == 9.0, \
         "a run that leaves its path late in the start-up is handed over then, not when the loss is judged at 10 s"
+
+
+def test_the_start_up_is_never_judged_above_its_cap(on):
+    """Before arm_after_s the limit, allowance included, is never above [supervisor] startup_max_position_error_m
+    (3 m; [outcome] loses a start-up at 4 m): in the first half, and in the second with a large e_mid."""
+    cap = on.supervisor.startup_max_position_error_m
+    assert on.supervisor.max_position_error_m < cap < on.outcome.startup_lost_threshold_m
+    sup, st, ref, out = _supervisor(on)
+    assert sup.step(0.0, st, ref, out) is None
+    _off(ref, st, cap + 0.01)
+    h = sup.step(2.0, st, ref, out)
+    assert h is not None and h.kind == "position_error" and "start-up" in h.reason, h
+    sup, st, ref, out = _supervisor(on)
+    _off(ref, st, 2.9)
+    assert sup.step(0.0, st, ref, out) is None and sup.step(5.0, st, ref, out) is None  # e_mid = 2.9 m
+    _off(ref, st, cap + 0.01)  # under 1.5 + 2.9 x 0.9, above the cap
+    assert sup.step(5.5, st, ref, out).kind == "position_error"
 
 
 def test_a_start_up_far_off_at_its_midpoint_is_left_alone_while_it_converges(on):

@@ -19,7 +19,10 @@ import stress  # noqa: E402  (bench/stress.py: the matrix's stresses and its per
 # the paper's envelope law: the containment and the torque floor off (paper.toml has them on: with them these
 # stresses are no longer lost without a supervisor, docs/results/stress-simplex.md section 8), so that the
 # supervisor's own protection of a run that would be lost is what is tested here
-PAPER_LAW = ("envelope.contain_ratio=0", "envelope.saturated_floor_m=0")
+# (and the Simplex's every trigger and the 60 deg tilt hand-over those mechanics were measured with:
+# docs/results/stress-simplex.md section 9)
+PAPER_LAW = ("envelope.contain_ratio=0", "envelope.saturated_floor_m=0", "simplex.triggers=all",
+             "supervisor.max_tilt_rad=1.0471975511965976")
 
 
 def _cell(name, controller, supervised, duration_s, frame="paper"):
@@ -61,8 +64,13 @@ def test_no_controller_is_lost_with_the_supervisor_on(controller):
 
 
 def test_the_heavy_start_is_lost_without_the_supervisor():
+    """Lost in the start-up, where it is (measured: 2.39 s, the error past [outcome] startup_lost_threshold_m = 4 m),
+    not at the 10 s the start-up's end used to judge it (then it read lost at 10.0 s, and paper.toml's law,
+    which comes back from 18 m off, read degraded)."""
     off = _cell("inertia-x2", "ssnn-appc", False, 12.0)
-    assert off["outcome"] == "lost" and off["lost_at_s"] == pytest.approx(10.0), off
+    assert off["outcome"] == "lost" and 1.0 < off["lost_at_s"] < 5.0, off
+    shipped = stress.run_cell("inertia-x2", "ssnn-appc", False, 12.0, "paper")
+    assert shipped["outcome"] == "lost" and shipped["lost_at_s"] < 5.0, shipped
 
 
 def test_simulate_records_the_hand_over(tmp_path):

@@ -108,7 +108,9 @@ def test_each_hard_limit_hands_over_once_and_for_good(on, kind):
     if kind == "setpoint":
         out.torque_N_m[1] = math.inf
     elif kind == "tilt":
-        st.euler_rad[:] = (0.8, 0.8, 0.0)  # acos(cos 0.8 cos 0.8) = 1.12 rad > 60 deg
+        st.euler_rad[:] = (1.3, 1.0, 0.0)  # acos(cos 1.3 cos 1.0) = 1.47 rad < 90 deg: flown on
+        assert sup.step(19.999, st, ref, out) is None, "past 60 deg, inside 90 deg, a tracking flight is not handed over"
+        st.euler_rad[:] = (1.7, 0.3, 0.0)  # acos(cos 1.7 cos 0.3) = 1.69 rad > 90 deg: on its side
     elif kind == "geofence":
         st.position_m[2] = ref.position_m[2] = -0.6  # below [limits] geofence_min_m z = -0.5 (origin 0)
     else:
@@ -123,7 +125,7 @@ def test_each_hard_limit_hands_over_once_and_for_good(on, kind):
 
 def test_the_position_error_limit_waits_for_the_start_up_and_the_geofence_moves_with_the_origin(on):
     ctrl, st, ref, out = _hovering(on)
-    ref.position_m[0] += 3.0  # 3 m off: a start-up, not a loss, before arm_after_s (10 s)
+    ref.position_m[0] += 2.9  # 2.9 m off: a start-up, not a loss, before arm_after_s (10 s; under its 3 m cap)
     sup = Supervisor(on, ctrl)
     assert sup.step(9.999, st, ref, out) is None
     assert sup.step(10.0, st, ref, out).kind == "position_error"
@@ -201,7 +203,7 @@ def test_ftdo_has_no_envelope_to_reopen_but_is_handed_over(on):
     assert sup.reopen is None
     out.internals.position_error_m[0] = 2.0 * out.internals.rho[0]
     assert sup.step(20.0, st, ref, out) is None and sup.recoveries.sum() == 0
-    st.euler_rad[1] = 1.2
+    st.euler_rad[1] = 1.7
     assert sup.step(20.001, st, ref, out).kind == "tilt"
 
 
@@ -276,7 +278,7 @@ def test_the_flight_loop_withholds_the_setpoint_of_a_hand_over(on):
     loop.source = _Source(ref)
     loop._step(0, 20.0)
     assert len(session.sent) == 1 and loop.handed_over is None
-    st.euler_rad[0] = 1.2  # tipped past 60 deg
+    st.euler_rad[0] = 1.7  # tipped past 90 deg
     loop._step(1, 20.001)
     assert len(session.sent) == 1, "the hand-over step's setpoint is not sent"
     assert loop.handed_over.kind == "tilt" and "supervisor hands the vehicle over" in loop.end_reason

@@ -31,9 +31,19 @@ The recoverability test (any one reason switches), on the APPC's step:
 * ``error`` / ``error growth``: the position error above ``max_error_m``, or (from ``arm_after_s`` on: the start-up
   transient is the envelope's) growing faster than ``max_error_growth_m_s`` (low-passed as the duty) while above
   ``growth_floor_m``. Before ``arm_after_s`` the error tests (``predicted error`` too) follow the supervisor's
-  start-up rule (:mod:`offboard.control.startup_allowance`): not judged over the first half, then with an
-  allowance that comes down to 0 at ``arm_after_s``, so that a run leaving the path late in the start-up switches
-  to the safety controller before the supervisor hands it over.
+  start-up rule (:mod:`offboard.control.startup_allowance`): over the first half only against
+  ``startup_max_error_m``, then with an allowance that comes down to 0 at ``arm_after_s`` (never above
+  ``startup_max_error_m``), so that a run leaving the path in the start-up switches to the safety controller before
+  the supervisor hands it over.
+
+Which reasons switch (``[simplex] triggers``, OURS, 2026-12-25; docs/results/stress-simplex.md section 9):
+``"flight"`` (the default) keeps only :data:`FLIGHT_REASONS`, the true flight leaving the path (``error``,
+``error growth``, ``predicted error``); ``"all"`` keeps every reason above. The other five read the APPC's own state,
+and they were chosen against the paper's envelope law, under which a margin, a saturation or a tilt past them was
+the loss on its way. With the containment of ``envelope.py`` (paper.toml's law) the APPC passes through each of them
+and recovers. Measured over the four stress matrices, every switch on one of them handed the vehicle to a px4-pos
+that could not hold it (a hand-over, in cells the APPC flies alone), and no switch on one of them saved a cell.
+The margin cannot fire at all there: the containment keeps 1 - |e|/rho at 1 - contain_ratio = 0.2 or above.
 
 Persistence: ``tilt`` and ``predicted tilt`` switch only once they have held for ``tilt_trigger_s`` without a break
 (:data:`PERSISTENT`), as PX4's failure detector flags a roll or pitch past FD_FAIL_R / FD_FAIL_P only after
@@ -69,10 +79,12 @@ from .accel_observer import AccelerationObserver
 from .startup_allowance import new_startup_state, startup_allowance_m
 from .types import AXES, ControlOutput, Controller, Internals, Reference, VehicleState
 
-__all__ = ["SimplexController", "recoverability", "in_recovery_region", "REASONS", "PERSISTENT", "APPC_CONTROLLERS"]
+__all__ = ["SimplexController", "recoverability", "in_recovery_region", "REASONS", "FLIGHT_REASONS", "PERSISTENT",
+           "APPC_CONTROLLERS"]
 
 REASONS = ("margin", "saturation", "tilt", "tilt rate", "predicted tilt", "predicted error", "error",
            "error growth")
+FLIGHT_REASONS = ("predicted error", "error", "error growth")  # [simplex] triggers = "flight": these alone switch
 PERSISTENT = ("tilt", "predicted tilt")  # the reasons that switch only after holding tilt_trigger_s
 APPC_CONTROLLERS = ("ssnn-appc", "rbf", "none")
 PREDICT_STEP_S = 0.02  # OURS: the prediction's RK4 sub-step (0.3 s in 15 steps: the coasting state is smooth)
@@ -92,7 +104,8 @@ def recoverability(x: np.ndarray, p_ref: np.ndarray, envelope: tuple[np.ndarray,
     ``arm_after_s`` (the growth test waits for it); ``ahead``: (the state ``horizon_s`` ahead, the reference position
     there), None without a prediction; ``c``: [simplex]; ``error_limit_m``: the error tests' limit at this step,
     ``max_error_m`` (the default) from ``arm_after_s`` on, plus the start-up allowance before it, inf in the
-    start-up's unjudged first half (:mod:`offboard.control.startup_allowance`)."""
+    start-up's unjudged first half (:mod:`offboard.control.startup_allowance`). With ``c.triggers`` "flight" only
+    :data:`FLIGHT_REASONS` are returned."""
     e, rho = envelope
     predicted, p_ref_ahead = ahead if ahead is not None else (None, None)
     why = []
@@ -121,6 +134,8 @@ def recoverability(x: np.ndarray, p_ref: np.ndarray, envelope: tuple[np.ndarray,
             why.append("error")
         elif growth_m_s is not None and err > c.growth_floor_m and growth_m_s > c.max_error_growth_m_s:
             why.append("error growth")
+    if c.triggers == "flight":
+        return [r for r in why if r in FLIGHT_REASONS]
     return why
 
 
@@ -298,6 +313,8 @@ class SimplexController:
             ahead = ref.position_m + ref.velocity_m_s * h + 0.5 * ref.acceleration_m_s2 * h * h
         limit = c.max_error_m + startup_allowance_m(t_s, float(np.linalg.norm(x[0:3] - ref.position_m)),
                                                     c.arm_after_s, self._startup)
+        if t_s < c.arm_after_s:
+            limit = min(limit, c.startup_max_error_m)
         why = recoverability(x, ref.position_m, (e, ins.rho), self._duty,
                              self._growth if t_s >= c.arm_after_s else None, None if pred is None else (pred, ahead),
                              c, limit)

@@ -25,8 +25,9 @@ def true_flight(run_dir: str | Path, truth_csv: str | Path, lost_threshold_m: fl
                 settle_s: float = 10.0, tracked_max_error_m: float | None = None) -> dict:
     """{"rms_10_30", "rms_40_60", "max_after_settle", "outcome", "estimate_rms"} of the true position error norm (m).
     ``estimate_rms``: the RMS of estimate - truth over the flight (what the vehicle's estimate adds). The rule is
-    issue 21's (``offboard.runlog``): lost at ``lost_threshold_m``, tracked only below ``tracked_max_error_m``, else
-    degraded; None: the run's own (summary.json ``tracking_rule``), else [outcome]'s defaults (2 m, 0.5 m)."""
+    issue 21's (``offboard.runlog``): lost at ``lost_threshold_m`` (before ``settle_s`` at the rule's
+    ``startup_lost_threshold_m``), tracked only below ``tracked_max_error_m``, else degraded; None: the run's own
+    (summary.json ``tracking_rule``), else [outcome]'s defaults (2 m, 0.5 m; 4 m in the start-up)."""
     from . import load_run
 
     cols, _ = load_run(Path(run_dir))
@@ -47,9 +48,10 @@ def true_flight(run_dir: str | Path, truth_csv: str | Path, lost_threshold_m: fl
         lost_threshold_m = float(rule.get("lost_threshold_m", default.lost_threshold_m))
     if tracked_max_error_m is None:
         tracked_max_error_m = float(rule.get("tracked_max_error_m", default.tracked_max_error_m))
+    startup_m = float(rule.get("startup_lost_threshold_m", default.startup_lost_threshold_m))
     late = t >= settle_s
     worst = float(e[late].max()) if np.any(late) else None
-    lost = worst is not None and not worst < lost_threshold_m
+    lost = (worst is not None and not worst < lost_threshold_m) or bool(np.any(~late & ~(e < startup_m)))
     est_err = np.linalg.norm(truth[:, 4:7] - truth[:, 1:4], axis=1)
     run_outcome = summary.get("outcome") or ""
     # the run's own verdict stands where it ended the flight early (a hand-over) or where the Simplex flew part of

@@ -95,3 +95,19 @@ def test_an_airframe_file_is_not_lost_where_it_would_be():
     assert off["outcome"] == "lost" and 30.0 < off["lost_at_s"] < 34.0, off
     on = _cell("inertia-x2", "ssnn-appc", True, 34.0, "x500")
     assert on["outcome"] in ("degraded", "handed_over") and on["lost_at_s"] is None, on
+
+
+def test_as_shipped_the_supervisor_hands_over_no_run_the_appc_flies_and_the_simplex_saves_the_thrust_dip():
+    """paper.toml as it ships (the containment; [simplex] triggers "flight"; [supervisor] 90 deg), supervisor and
+    Simplex on (docs/results/stress-simplex.md section 9). Disturbance x2 flies above 60 deg for ~5 s at 0.43 m of
+    error: under the old 60 deg rule and tilt triggers it was handed over at 32.4-33.4 s; now it is flown, degraded,
+    with no switch. The thrust dip, lost alone (36.4 s), is switched to px4-pos on the error and flown, degraded
+    (measured: max 1.28 m, px4-pos 3.7 s)."""
+    alone = stress.run_cell("thrust-dip", "ssnn-appc", False, 45.0, "paper")
+    assert alone["outcome"] == "lost", alone
+    x2 = stress.run_cell("disturbance-x2", "ssnn-appc", True, 40.0, "paper")
+    assert x2["outcome"] == "degraded" and x2["safety_switches"] == [] and x2["max_position_error_m"] < 1.0, x2
+    dip = stress.run_cell("thrust-dip", "ssnn-appc", True, 45.0, "paper")
+    assert dip["setpoints_sane"] and dip["outcome"] == "degraded" and dip["lost_at_s"] is None, dip
+    assert dip["safety_switches"] and dip["safety_switches"][0]["reasons"] == ["error"], dip["safety_switches"]
+    assert dip["max_position_error_m"] < 2.0 and dip["handed_over_at_s"] is None, dip

@@ -72,7 +72,7 @@ class SimplexConfig:
 
     enabled: bool = False
     safety_controller: str = "px4-pos"
-    # which recoverability reasons switch (offboard.control.simplex SIMPLEX_TRIGGERS): "flight", the true flight
+    # which recoverability reasons switch (offboard.control.simplex FLIGHT_REASONS): "flight", the true flight
     # leaving the path (error, error growth, predicted error); "all", those and the APPC's own state (margin,
     # saturation, tilt, tilt rate, predicted tilt), which only the paper's envelope law without the containment needs
     triggers: str = "flight"

@@ -29,6 +29,29 @@ def test_tracked_while_under_the_threshold_after_the_settle_time():
     assert tracking_outcome(T, np.full(len(T), 0.1), 1.0, 10.0, nonfinite=True)["tracked"] is False
 
 
+def test_the_start_up_is_lost_past_its_own_bound():
+    """[outcome] startup_lost_threshold_m (issue 21, 2026-12-25): before the settle time a run is lost once its error
+    reaches the start-up's bound (4 m in paper.toml), however well it ends; the same in the streamed metrics."""
+    from offboard.metrics import RunningMetrics
+
+    e = np.where(T < 10.0, 3.0, 0.1)
+    e[2500] = 4.0  # 4 m off at 2.5 s, then back on the path
+    assert tracking_outcome(T, e, 2.0, 10.0)["tracked"] is True, "without the bound the start-up is not judged"
+    out = tracking_outcome(T, e, 2.0, 10.0, startup_lost_m=4.0)
+    assert out["tracked"] is False and out["lost_at_s"] == pytest.approx(2.5) and out["max_position_error_m"] == 0.1
+    assert tracking_outcome(T, np.where(T < 10.0, 3.99, 0.1), 2.0, 10.0, startup_lost_m=4.0)["tracked"] is True
+    short = tracking_outcome(T[:5000], e[:5000], 2.0, 10.0, startup_lost_m=4.0)
+    assert short["tracked"] is False and short["lost_at_s"] == pytest.approx(2.5), "lost before the settle time"
+    mx = RunningMetrics(30.0, 2.0, 10.0, 0.5, 4.0)
+    z = np.zeros((len(T), 3))
+    z[:, 0] = e
+    for lo in range(0, len(T), 7000):  # chunk by chunk, as a flight streams it
+        sl = slice(lo, lo + 7000)
+        mx.fold(T[sl], z[sl], z[sl], np.zeros((len(T[sl]), 4), bool), np.zeros((len(T[sl]), 2), int),
+                np.zeros(len(T[sl])))
+    assert mx.outcome(False) == {"tracked": False, "lost_at_s": pytest.approx(2.5), "max_position_error_m": 0.1}
+
+
 def test_table_cells():
     assert outcome_cell({"tracked": True, "ran_to_end": True}) == "tracked"  # issue 9: the outcome, not "yes"
     assert outcome_cell({"tracked": False, "lost_at_s": 31.255, "ran_to_end": True}) == "lost at 31.3 s"

@@ -15,7 +15,7 @@ Outcome (issue 21; issues 8 and 9 before it), judged by the true flight, never b
   (``recoveries``) or widened by the controller itself (``envelope_contained``, ``envelope_floored``: its
   containment and torque floor, control/envelope.py), or the error left the tolerance (not ``tracked``); else
   ``tracked``. Null when not judged (a run
-  shorter than the settle time).
+  shorter than the settle time that its start-up's bound did not lose).
 
 ``ran_to_end`` (it replaces issue 8's ``completed``, which said true beside a lost run) only says the run reached
 its planned end, or a hand-over, without a stop, an interruption or a non-finite state: how it flew is the

@@ -66,7 +66,7 @@ import numpy as np
 from .config import Config, SupervisorConfig
 from .control.bundles import FlatEntry, floats
 from .control.envelope import rho_of
-from .control.startup_allowance import new_startup_state, startup_allowance_m
+from .control.startup_allowance import new_startup_state, startup_limit_m
 from .control.types import AXES, AXIS_CHANNEL, ControlOutput, Controller, Reference, VehicleState
 from .jit import njit
 from .supervision import SupervisionReport
@@ -176,9 +176,8 @@ def judge(t: float, thrust: float, recover: bool, step: JudgedStep, st: JudgeSta
     if not inside:
         return _GEOFENCE, 0.0, 0
     err = math.sqrt(err2)
-    limit = lim.max_position_error_m + startup_allowance_m(t, err, lim.arm_after_s, st.startup)
-    if t < lim.arm_after_s:
-        limit = min(limit, lim.startup_max_position_error_m)
+    limit = startup_limit_m(t, err, lim.max_position_error_m, lim.startup_max_position_error_m, lim.arm_after_s,
+                            st.startup)
     if not err < limit:
         return _POSITION_ERROR, err, 0
     if not recover:

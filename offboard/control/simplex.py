@@ -76,7 +76,7 @@ from ..config import Config
 from ..model.plant import PlantParams
 from ..model.predict import TORQUE_INPUTS, StatePredictorKernel
 from .accel_observer import AccelerationObserver
-from .startup_allowance import new_startup_state, startup_allowance_m
+from .startup_allowance import new_startup_state, startup_limit_m
 from .types import AXES, ControlOutput, Controller, Internals, Reference, VehicleState
 
 __all__ = ["SimplexController", "recoverability", "in_recovery_region", "REASONS", "FLIGHT_REASONS", "PERSISTENT",
@@ -311,10 +311,8 @@ class SimplexController:
             h = c.horizon_s
             pred = self._pred
             ahead = ref.position_m + ref.velocity_m_s * h + 0.5 * ref.acceleration_m_s2 * h * h
-        limit = c.max_error_m + startup_allowance_m(t_s, float(np.linalg.norm(x[0:3] - ref.position_m)),
-                                                    c.arm_after_s, self._startup)
-        if t_s < c.arm_after_s:
-            limit = min(limit, c.startup_max_error_m)
+        limit = startup_limit_m(t_s, float(np.linalg.norm(x[0:3] - ref.position_m)), c.max_error_m,
+                                c.startup_max_error_m, c.arm_after_s, self._startup)
         why = recoverability(x, ref.position_m, (e, ins.rho), self._duty,
                              self._growth if t_s >= c.arm_after_s else None, None if pred is None else (pred, ahead),
                              c, limit)

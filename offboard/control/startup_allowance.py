@@ -34,7 +34,7 @@ import numpy as np
 
 from ..jit import jitable
 
-__all__ = ["startup_allowance_m", "new_startup_state"]
+__all__ = ["startup_allowance_m", "startup_limit_m", "new_startup_state"]
 
 
 def new_startup_state():
@@ -60,3 +60,12 @@ def startup_allowance_m(t_s: float, err_m: float, arm_after_s: float, state) -> 
     if not span > 0.0:
         return 0.0
     return state[2] * max(0.0, min(1.0, (arm_after_s - t_s) / span))
+
+
+@jitable
+def startup_limit_m(t_s: float, err_m: float, limit_m: float, cap_m: float, arm_after_s: float, state) -> float:
+    """A position-error limit at ``t_s``: ``limit_m`` plus :func:`startup_allowance_m`, and before ``arm_after_s``
+    never above ``cap_m`` (the start-up's cap: [supervisor] startup_max_position_error_m, [simplex]
+    startup_max_error_m), so the unjudged first half is judged against ``cap_m``. ``state`` as for the allowance."""
+    limit = limit_m + startup_allowance_m(t_s, err_m, arm_after_s, state)
+    return min(limit, cap_m) if t_s < arm_after_s else limit

@@ -25,7 +25,7 @@ from .model.plant import PlantParams, QuadrotorPlant
 from .model.inner_loops import AttitudeRateController, InnerLoopGains
 from .model.predict import ATTITUDE_INPUTS, TORQUE_INPUTS, StatePredictorKernel
 from .model.stock_loops import AutopilotInnerLoop, mixer_authority, stock_defaults, stock_loop
-from .mission import Mission, load_mission, start_mission
+from .mission import Mission, judged_by_mission, load_mission, start_mission
 from .model.scenario import Disturbance, ReferenceSource, disturbance_from_config, initial_state
 from .recorder import LOG_COLUMNS, FlightRecorder, RunInfo, SimulationResult
 from .setpoints import OutputMode, SetpointEncoder
@@ -79,7 +79,8 @@ class Progress:
 
 def _what_to_fly(cfg: Config, x0: np.ndarray, reference: ReferenceSource | None, mission: Mission | None,
                  duration_s: float | None) -> tuple:
-    """(source, name, duration_s, origin) of a run: the reference, or the mission started from x0."""
+    """(cfg, source, name, duration_s, origin) of a run: the reference, or the mission started from x0; cfg judged
+    by the mission's tracking tolerance when it sets one (:func:`~offboard.mission.judged_by_mission`)."""
     sc = cfg.scenario
     if reference is not None:
         source, name, end_s = reference, getattr(reference, "name", "custom"), sc.duration_s
@@ -87,11 +88,12 @@ def _what_to_fly(cfg: Config, x0: np.ndarray, reference: ReferenceSource | None,
         mission = mission if mission is not None else load_mission(sc.mission)
         source = start_mission(mission, cfg, 0.0, x0[0:3], x0[3:6], float(x0[8]))
         name, end_s = mission.name or sc.mission, source.end_time_s
+        cfg = judged_by_mission(cfg, mission)
     origin = source.plan.origin_m if hasattr(source, "plan") else (0.0, 0.0, 0.0)
     duration = (end_s if end_s < float("inf") else sc.duration_s) if duration_s is None else float(duration_s)
     if not duration > 0:
         raise ValueError("duration must be > 0")
-    return source, name, duration, origin
+    return cfg, source, name, duration, origin
 
 
 def _controller(cfg: Config, controller: str, dt_s: float) -> tuple:
@@ -184,7 +186,7 @@ def run_simulation(cfg: Config, controller: str = "ssnn-appc", duration_s: float
     With ``[supervisor] enabled`` the supervisor (:mod:`offboard.supervisor`) judges every step: it may re-open
     envelopes, and a hand-over ends the run at that step (its setpoint is recorded but never applied)."""
     sc, dt, x0 = cfg.scenario, cfg.scenario.dt_s, initial_state(cfg.scenario)
-    source, name, duration, origin = _what_to_fly(cfg, x0, reference, mission, duration_s)
+    cfg, source, name, duration, origin = _what_to_fly(cfg, x0, reference, mission, duration_s)
     n_steps = int(round(duration / dt))
     ctrl, fast_steps = _controller(cfg, controller, dt)
     sup = make_supervisor(cfg, ctrl, origin)

@@ -16,11 +16,11 @@ from .limits import DEFAULT_LIMITS, MissionLimits, validate
 from .loader import load_mission, load_mission_file, mission_from_dict, mission_to_dict
 from .plan import Plan, build_plan
 from .reference import MissionReference, Phase, Verdict
-from .start import start_mission
+from .start import judged_by_mission, start_mission
 from .segments import (SEGMENT_KINDS, Circle, Figure8, Goto, Hover, Land, Mission, MissionError, PaperSegment,
                        Takeoff)
 
 __all__ = ["Mission", "MissionError", "Takeoff", "Hover", "Goto", "Circle", "Figure8", "PaperSegment", "Land",
            "SEGMENT_KINDS", "MissionReference", "Phase", "Verdict", "MissionLimits", "DEFAULT_LIMITS", "validate",
            "Plan", "build_plan", "BUILTIN_NAMES", "builtin_mission", "load_mission", "load_mission_file",
-           "mission_from_dict", "mission_to_dict", "start_mission"]
+           "mission_from_dict", "mission_to_dict", "start_mission", "judged_by_mission"]

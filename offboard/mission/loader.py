@@ -9,6 +9,7 @@ x, y horizontal, z up)::
     yaw_rad = 0.0              # the yaw flown throughout
     max_speed_m_s = 2.0        # the smoothing's limits: gotos, stops and curve ramps keep within them
     max_accel_m_s2 = 2.0
+    tracked_max_error_m = 0.5  # optional: the mission's tracking tolerance (m); absent: [outcome]'s
 
     [[segment]]                # one table per segment, flown in order
     kind = "takeoff"
@@ -48,7 +49,7 @@ from .segments import SEGMENT_KINDS, Mission, MissionError
 
 __all__ = ["load_mission", "load_mission_file", "mission_from_dict", "mission_to_dict"]
 
-_MISSION_KEYS = ("name", "origin", "yaw_rad", "max_speed_m_s", "max_accel_m_s2")
+_MISSION_KEYS = ("name", "origin", "yaw_rad", "max_speed_m_s", "max_accel_m_s2", "tracked_max_error_m")
 
 
 def _segment(raw, n: int, where: str):
@@ -103,7 +104,7 @@ def mission_from_dict(raw: dict, where: str = "<dict>", default_name: str = "") 
 
 def mission_to_dict(mission: Mission) -> dict:
     """The file structure of ``mission`` (round-trips through :func:`mission_from_dict`; JSON-able)."""
-    head = {k: getattr(mission, k) for k in _MISSION_KEYS}
+    head = {k: getattr(mission, k) for k in _MISSION_KEYS if getattr(mission, k) is not None}
     segments = []
     for seg in mission.segments:
         row = {"kind": seg.kind}

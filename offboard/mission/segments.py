@@ -36,6 +36,7 @@ MAX_DURATION_S = 1.0e5
 MAX_ROUNDS = 1000.0
 MAX_ANGLE_RAD = 2 * math.pi
 SPEED_RANGE = (0.01, 100.0)  # m/s, and m/s^2 for max_accel_m_s2
+MAX_TOLERANCE_M = 100.0  # a tracking tolerance (tracked_max_error_m); the flight also keeps it below the lost threshold
 _MAGNITUDES = {"altitude_m": MAX_COORDINATE_M, "radius_m": MAX_COORDINATE_M, "half_length_m": MAX_COORDINATE_M,
                "half_width_m": MAX_COORDINATE_M, "duration_s": MAX_DURATION_S, "speed_m_s": SPEED_RANGE[1],
                "turns": MAX_ROUNDS, "laps": MAX_ROUNDS, "start_angle_rad": MAX_ANGLE_RAD,
@@ -264,7 +265,10 @@ class Mission:
     """Segments flown in order, at one yaw, from a mission origin, smoothed within a speed and acceleration.
 
     ``max_speed_m_s`` and ``max_accel_m_s2`` time the gotos, stops and curve ramps (they are the smoothing's
-    limits, not the safety limits: those are ``MissionLimits``, checked by ``validate``)."""
+    limits, not the safety limits: those are ``MissionLimits``, checked by ``validate``).
+    ``tracked_max_error_m`` is the mission's tracking tolerance (issue 21): a run of it is ``tracked`` only if its
+    largest true error after the start-up stays below it; None: ``[outcome] tracked_max_error_m`` of the config
+    (:func:`~offboard.mission.start.judged_by_mission`)."""
 
     segments: tuple[Segment, ...]
     name: str = ""
@@ -272,6 +276,7 @@ class Mission:
     yaw_rad: float = 0.0
     max_speed_m_s: float = 2.0
     max_accel_m_s2: float = 2.0
+    tracked_max_error_m: float | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "segments", tuple(self.segments))
@@ -288,6 +293,12 @@ class Mission:
                                    key=key)
             _check_magnitude(key, value)
             object.__setattr__(self, key, value)
+        if self.tracked_max_error_m is not None:
+            tol = _normalise("tracked_max_error_m", self.tracked_max_error_m, float)
+            if not (math.isfinite(tol) and 0 < tol <= MAX_TOLERANCE_M):
+                raise MissionError(f"must be a number in (0, {_g(MAX_TOLERANCE_M)}] m, got {tol!r}",
+                                   key="tracked_max_error_m")
+            object.__setattr__(self, "tracked_max_error_m", tol)
         if not self.segments:
             raise MissionError("a mission needs at least one segment")
         for i, seg in enumerate(self.segments):

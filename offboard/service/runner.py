@@ -36,7 +36,7 @@ from ..config import Config, config_to_dict, load_config
 from ..control.registry import make_controller, warm_up, with_fast_step
 from ..mavlink.signing import key_file_warning, load_signing_key
 from ..paths import new_run_dir
-from ..mission import Mission, load_mission, start_mission
+from ..mission import Mission, judged_by_mission, load_mission, start_mission
 from ..model.noise import StateSchedule
 from ..model.plant import PlantParams
 from ..model.predict import ATTITUDE_INPUTS, TORQUE_INPUTS, StatePredictorKernel
@@ -159,9 +159,9 @@ class ServiceRun:
         return ctrl
 
     def _fly(self, stack: ExitStack) -> None:
-        o, cfg, say = self.opts, self.cfg, self.console.say
         stack.enter_context(self.stop.installed())
         mission = self._prepare_mission()
+        o, cfg, say = self.opts, self.cfg, self.console.say  # (cfg: judged by the mission's tolerance, if it sets one)
         # listen first (what a vehicle sends meanwhile waits in the socket), then start the built-in vehicle, and
         # prepare the controller while it boots (the two start-ups overlap); the vehicle is only
         # touched once the controller is ready
@@ -259,6 +259,7 @@ class ServiceRun:
         A vehicle-relative mission is checked from its origin, where it starts."""
         try:
             mission = load_mission(self.mission_arg)
+            self.cfg = judged_by_mission(self.cfg, mission)
             # (the vehicle's own start is checked at entry)
             self.mission_end_s = start_mission(mission, self.cfg, 0.0, (0.0, 0.0, 0.0)).end_time_s
         except ValueError as exc:  # ConfigError (the file), MissionError (the plan or the limits)

@@ -17,7 +17,8 @@ key                     payload
                         paper frame, z up) and hover; smooth from the running reference
 ``cmd/hover``           ``{}``: stop smoothly where the reference is and hover
 ``cmd/mission``         ``{"name": "figure8"}`` or ``{"toml": "<a mission file's text>"}``: fly that mission from
-                        where the reference is
+                        where the reference is (the run keeps the tracking tolerance it started with: a
+                        ``tracked_max_error_m`` sent this way does not change how the run is judged)
 ``cmd/land``            ``{}``: hand the vehicle to the autopilot's LAND
 ``cmd/abort``           ``{}``: stop flying and hand the vehicle to the autopilot's hold
 ======================  =========================================================================================

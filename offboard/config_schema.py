@@ -327,8 +327,17 @@ class ControllerGains:
     # observer's bandwidth (rad/s; 0 = off, the paper's) and the lead of its prediction (s, the inner loop's lag)
     observer_bandwidth_rad_s: float = 0.0
     observer_lead_s: float = 0.0
+    # OURS (control/cascade.py _allocate_saturated; docs/results/stress-simplex.md section 10): how a thrust vector
+    # of (38) longer than thrust_max is brought within it. "direction": its direction kept and its length clipped
+    # by (4), as the paper has it. "px4": PX4's position controller's allocation (MPC_THR_XY_MARG, the horizontal
+    # first up to saturation_xy_margin of thrust_max, then the vertical, then the horizontal the rest), on those
+    # steps only. [setpoint] limits, where on, take precedence (they limit every step).
+    saturation_allocation: str = "direction"
+    saturation_xy_margin: float = 0.5  # normalised (of thrust_max), MPC_THR_XY_MARG's range
     _lengths: typing.ClassVar = {**{k: 3 for k in ("kp1", "kp2", "kp3", "kp4", "ka1", "ka2", "ka3", "ka4")},
                                  "linear_zone": 4}
+    _choices: typing.ClassVar = {"saturation_allocation": ("direction", "px4")}
+    _ranges: typing.ClassVar = {"saturation_xy_margin": (0.0, 0.5)}
 
 
 @dataclass(frozen=True)

@@ -111,7 +111,7 @@ def test_a_containment_that_would_not_contain_is_refused(ratio, fraction):
 
 
 # ---------------------------------------------------------------------------------------------------- flights
-PAPER_LAW = ("envelope.contain_ratio=0", "envelope.saturated_floor_m=0")
+PAPER_LAW = ("envelope.contain_ratio=0", "envelope.saturated_floor_m=0", "controller.saturation_allocation=direction")
 
 
 def _stress(name: str, duration_s: float, extra=()):

@@ -229,7 +229,7 @@ def test_a_delayed_link_diverges_without_compensation_and_tracks_with_it(cfg):
     diverges before the jump uncompensated, and tracks through the jump at t = 30 s compensated, as the clean flight
     does. With paper.toml's containment (envelope.py) the uncompensated flight is held, four times less accurate
     (measured: 0.090 m RMS over 10-30 s, max 0.42 m, against 0.022 m compensated)."""
-    law = ["envelope.contain_ratio=0", "envelope.saturated_floor_m=0"]
+    law = ["envelope.contain_ratio=0", "envelope.saturated_floor_m=0", "controller.saturation_allocation=direction"]
     off = delayed_flight(load_config(PAPER, ["service.latency_compensation=off"] + law), "torque", 20, 25.0)
     assert not off["bounded"], "without compensation the 40 ms loop delay loses the vehicle"
     held = delayed_flight(load_config(PAPER, ["service.latency_compensation=off"]), "torque", 20, 25.0)

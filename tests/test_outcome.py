@@ -146,7 +146,8 @@ def test_a_heavier_plant_is_lost_after_the_jump(tmp_path):
     out = tmp_path / "heavy"
     proc = _cli(["simulate", "--config", PAPER, "--duration", 35, "--out", out, "--quiet",
                  "--set", "plant.mass_kg=2.5", "--set", "envelope.contain_ratio=0",
-                 "--set", "envelope.saturated_floor_m=0"], timeout=600)
+                 "--set", "envelope.saturated_floor_m=0", "--set", "controller.saturation_allocation=direction"],
+                timeout=600)
     assert proc.returncode == 0, proc.stderr
     s = json.loads((out / "summary.json").read_text())
     assert s["ran_to_end"] is True and s["nonfinite"] is False, "ran_to_end (once completed) keeps its meaning"

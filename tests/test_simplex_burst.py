@@ -24,7 +24,7 @@ BURST = ["disturbance.burst_scale=5", "disturbance.burst_start_s=17.5", "disturb
 SIMPLEX = ["supervisor.enabled=true", "simplex.enabled=true", "simplex.triggers=all"]
 # the paper's envelope law (paper.toml's containment and torque floor off): the offline switch tests below were
 # measured with it, and it is what loses the APPC alone in the burst (with them it flies it: the last test here)
-PAPER_LAW = ["envelope.contain_ratio=0", "envelope.saturated_floor_m=0"]
+PAPER_LAW = ["envelope.contain_ratio=0", "envelope.saturated_floor_m=0", "controller.saturation_allocation=direction"]
 
 
 def _offline(sets: list[str], duration_s: float = 24.0, law: list[str] = PAPER_LAW) -> dict:

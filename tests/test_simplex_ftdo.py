@@ -17,7 +17,8 @@ ON = ["supervisor.enabled=true", "simplex.enabled=true"]
 # the paper's envelope law (paper.toml's containment and torque floor off): with them the APPC flies the wind step
 # itself and no safety controller is needed (docs/results/stress-simplex.md section 8); here the safety controllers
 # are what is measured
-PAPER_LAW = ["envelope.contain_ratio=0", "envelope.saturated_floor_m=0", "simplex.triggers=all"]
+PAPER_LAW = ["envelope.contain_ratio=0", "envelope.saturated_floor_m=0", "simplex.triggers=all",
+             "controller.saturation_allocation=direction"]
 
 
 def test_the_registry_builds_the_configured_safety_controller():

@@ -20,9 +20,10 @@ import stress  # noqa: E402  (bench/stress.py: the matrix's stresses and its per
 # stresses are no longer lost without a supervisor, docs/results/stress-simplex.md section 8), so that the
 # supervisor's own protection of a run that would be lost is what is tested here
 # (and the Simplex's every trigger and the 60 deg tilt hand-over those mechanics were measured with:
-# docs/results/stress-simplex.md section 9)
+# docs/results/stress-simplex.md section 9), and (4)'s clipping of the thrust vector along its direction
+# (paper.toml allocates it PX4's way: section 10)
 PAPER_LAW = ("envelope.contain_ratio=0", "envelope.saturated_floor_m=0", "simplex.triggers=all",
-             "supervisor.max_tilt_rad=1.0471975511965976")
+             "supervisor.max_tilt_rad=1.0471975511965976", "controller.saturation_allocation=direction")
 
 
 def _cell(name, controller, supervised, duration_s, frame="paper"):
@@ -97,17 +98,30 @@ def test_an_airframe_file_is_not_lost_where_it_would_be():
     assert on["outcome"] in ("degraded", "handed_over") and on["lost_at_s"] is None, on
 
 
-def test_as_shipped_the_supervisor_hands_over_no_run_the_appc_flies_and_the_simplex_saves_the_thrust_dip():
-    """paper.toml as it ships (the containment; [simplex] triggers "flight"; [supervisor] 90 deg), supervisor and
-    Simplex on (docs/results/stress-simplex.md section 9). Disturbance x2 flies above 60 deg for ~5 s at 0.43 m of
-    error: under the old 60 deg rule and tilt triggers it was handed over at 32.4-33.4 s; now it is flown, degraded,
-    with no switch. The thrust dip, lost alone (36.4 s), is switched to px4-pos on the error and flown, degraded
-    (measured: max 1.28 m, px4-pos 3.7 s)."""
-    alone = stress.run_cell("thrust-dip", "ssnn-appc", False, 45.0, "paper")
-    assert alone["outcome"] == "lost", alone
+def test_as_shipped_the_supervisor_hands_over_no_run_the_appc_flies_and_the_thrust_dip_is_flown():
+    """paper.toml as it ships (the containment; [simplex] triggers "flight"; [supervisor] 90 deg; [controller]
+    saturation_allocation "px4"), supervisor and Simplex on (docs/results/stress-simplex.md sections 9 and 10).
+    Disturbance x2 flies above 60 deg for ~5 s at 0.43 m of error: under the old 60 deg rule and tilt triggers it
+    was handed over at 32.4-33.4 s; now it is flown, degraded, with no switch. The thrust dip, with the thrust
+    vector allocated PX4's way at saturation, is flown alone and supervised with no switch (measured: 0.92 / 0.90 m;
+    ft-do alone 1.05 m)."""
     x2 = stress.run_cell("disturbance-x2", "ssnn-appc", True, 40.0, "paper")
     assert x2["outcome"] == "degraded" and x2["safety_switches"] == [] and x2["max_position_error_m"] < 1.0, x2
-    dip = stress.run_cell("thrust-dip", "ssnn-appc", True, 45.0, "paper")
+    for supervised in (False, True):
+        dip = stress.run_cell("thrust-dip", "ssnn-appc", supervised, 45.0, "paper")
+        assert dip["setpoints_sane"] and dip["outcome"] == "degraded" and dip["lost_at_s"] is None, dip
+        assert dip["max_position_error_m"] < 1.0 and dip["handed_over_at_s"] is None, dip
+        assert not dip["safety_switches"], dip["safety_switches"]
+
+
+def test_with_the_papers_clipping_the_dip_is_lost_alone_and_the_simplex_saves_it():
+    """[controller] saturation_allocation = "direction" ((4) clips (38)'s vector along its direction, as the
+    paper): the dip is lost alone (36.4 s: the vehicle rolls to 81 deg at full thrust), and supervised the Simplex
+    switches to px4-pos on the error and the run is flown, degraded (measured: max 1.28 m, px4-pos 3.7 s)."""
+    clip = ("controller.saturation_allocation=direction",)
+    alone = stress.run_cell("thrust-dip", "ssnn-appc", False, 45.0, "paper", extra=clip)
+    assert alone["outcome"] == "lost", alone
+    dip = stress.run_cell("thrust-dip", "ssnn-appc", True, 45.0, "paper", extra=clip)
     assert dip["setpoints_sane"] and dip["outcome"] == "degraded" and dip["lost_at_s"] is None, dip
     assert dip["safety_switches"] and dip["safety_switches"][0]["reasons"] == ["error"], dip["safety_switches"]
     assert dip["max_position_error_m"] < 2.0 and dip["handed_over_at_s"] is None, dip

@@ -13,6 +13,7 @@ Position loop
           - k_p3 sig^q3(e_p2) - k_p4 sig^q4(e_p2),   Z_p = [e_p1, e_p2]                 (47), (45)
 Attitude extraction
     tau_f, phi_d, theta_d from u_p and psi_d                                          (37)-(38)
+    (OURS, [controller] saturation_allocation "px4": a vector beyond thrust_max allocated as PX4 does; limits.py)
 Attitude loop
     hat Theta_d, d hat Theta_d/dt = command filter(Theta_d)                           (27), (40)
     e_a1 = Theta - hat Theta_d; rho_a, eps_a, r_a, lambda_a (and containment)         (40), (18)-(25)
@@ -45,10 +46,10 @@ from .accel_observer import AccelerationObserver
 from .attitude import extract_attitude
 from .bundles import FlatEntry, carve, floats
 from .command_filter import CommandFilter, FilterParams, FilterState, bank_step
-from .limits import SetpointLimits, limit_force
+from .limits import SetpointLimits, allocate_saturated, limit_force
 from .envelope import (Envelope, EnvelopeParams, EnvelopeState, advance_auxiliary, evaluate_contained,
                        hold_position_floors)
-from .numerics import saturate, sig, sig_linear_zone, wrap_angle
+from .numerics import finite_inputs, saturate, sig, sig_linear_zone, wrap_angle
 from .ssnn import NetworkArrays, NetworkGains, NetworkStructure, SelfStructuringNetwork, network_update
 from .types import ControlOutput, Internals, Reference, VehicleState
 
@@ -126,6 +127,8 @@ class CascadeParams(NamedTuple):
     thr_min: float  # MPC_THR_MIN, normalised
     thr_max: float  # MPC_THR_MAX, normalised
     xy_margin: float  # MPC_THR_XY_MARG, normalised
+    alloc_on: bool  # [controller] saturation_allocation "px4" (OURS, _limit_demand), where limit_on is off
+    alloc_margin: float  # [controller] saturation_xy_margin, normalised
     feedforward_on: bool  # [controller] observer_bandwidth_rad_s > 0: the observed d_v subtracted from (47)'s u_p
 
 
@@ -183,16 +186,6 @@ class CascadeParts(NamedTuple):
 
 
 @njit
-def _measurement_finite(pos: np.ndarray, vel: np.ndarray, eul: np.ndarray, rate: np.ndarray, p_d: np.ndarray,
-                        v_d: np.ndarray, psi_d: float) -> bool:
-    finite = math.isfinite(psi_d)
-    for i in range(3):
-        finite = finite and math.isfinite(pos[i]) and math.isfinite(vel[i]) and math.isfinite(eul[i]) \
-            and math.isfinite(rate[i]) and math.isfinite(p_d[i]) and math.isfinite(v_d[i])
-    return finite
-
-
-@njit
 def _hold(o: CascadeOutputs, par: CascadeParams) -> tuple[float, float, bool]:
     """A non-finite measurement: touch no state, emit hover thrust and zero torque, flag it."""
     torque_demand, torque, saturated = o.torque_demand, o.torque, o.saturated
@@ -207,16 +200,24 @@ def _hold(o: CascadeOutputs, par: CascadeParams) -> tuple[float, float, bool]:
 
 @njit
 def _limit_demand(u: np.ndarray, par: CascadeParams) -> float:
-    """[setpoint] limits on (38)'s thrust vector m (u_x, u_y, u_z + g) (limits.py): u rewritten in place to the
-    limited one; returns the demand's magnitude before the limits (N)."""
+    """(38)'s thrust vector m (u_x, u_y, u_z + g) within [setpoint] limits (limits.py), or, with them off and
+    [controller] saturation_allocation "px4", allocated PX4's way where it is longer than thrust_max
+    (``limits.allocate_saturated``): u rewritten in place; returns the demand's magnitude before (N), NaN where u
+    is left as (38) made it (bit for bit)."""
     m = par.mass
     fz = u[2] + par.g
     if not fz >= par.min_vertical:  # the guard of (38)
         fz = par.min_vertical
     fx, fy, fz = m * u[0], m * u[1], m * fz
-    tau_raw = math.sqrt(fx * fx + fy * fy + fz * fz)
-    lim = SetpointLimits(True, par.tilt_max, par.thr_min, par.thr_max, par.xy_margin, par.thrust_max, 0.0, 0.0, 0.0)
-    fx, fy, fz = limit_force(fx, fy, fz, m * par.g, lim)
+    if par.limit_on:
+        tau_raw = math.sqrt(fx * fx + fy * fy + fz * fz)
+        lim = SetpointLimits(True, par.tilt_max, par.thr_min, par.thr_max, par.xy_margin, par.thrust_max, 0.0, 0.0,
+                             0.0)
+        fx, fy, fz = limit_force(fx, fy, fz, m * par.g, lim)
+    else:
+        fx, fy, fz, tau_raw = allocate_saturated(fx, fy, fz, par.thrust_max, par.alloc_margin)
+        if not math.isfinite(tau_raw):
+            return tau_raw
     u[0], u[1], u[2] = fx / m, fy / m, fz / m - par.g
     return tau_raw
 
@@ -237,7 +238,7 @@ def cascade_step(t: float, dt: float, step: int, psi_d: float, x: CascadeInputs,
     pos, vel, eul, rate, p_d, v_d, ff = x
     o, env, fp, fr, fa, nn_p, nn_a = s
     par, env_p, fp_p, fr_p, fa_p, nn_p_g, nn_p_s, nn_a_g, nn_a_s = p
-    if not _measurement_finite(pos, vel, eul, rate, p_d, v_d, psi_d):
+    if not finite_inputs(pos, vel, eul, rate, p_d, v_d, psi_d):
         return _hold(o, par)
     Z, u, z_a = np.empty(6), np.empty(3), np.empty(3)
 
@@ -261,7 +262,7 @@ def cascade_step(t: float, dt: float, step: int, psi_d: float, x: CascadeInputs,
 
     # ---- attitude extraction (38), the thrust vector first within [setpoint] limits when they are on
     theta_d = o.desired_euler
-    tau_raw = _limit_demand(u, par) if par.limit_on else math.nan
+    tau_raw = _limit_demand(u, par) if par.limit_on or par.alloc_on else math.nan
     tau_f = extract_attitude(u, psi_d, par.mass, par.g, par.min_vertical, theta_d)
     tau_raw = tau_raw if math.isfinite(tau_raw) else tau_f
 
@@ -353,7 +354,8 @@ class SSNNAPPC:
             J=floats(m.inertia_kg_m2), thrust_max=float(m.thrust_max_N), torque_max=floats(m.torque_max_N_m),
             limit_on=bool(cfg.setpoint.limits), tilt_max=float(cfg.setpoint.tilt_max_rad),
             thr_min=float(cfg.setpoint.thrust_min), thr_max=float(cfg.setpoint.thrust_max),
-            xy_margin=float(cfg.setpoint.thrust_xy_margin), feedforward_on=bool(g.observer_bandwidth_rad_s > 0.0))
+            xy_margin=float(cfg.setpoint.thrust_xy_margin), alloc_on=g.saturation_allocation == "px4",
+            alloc_margin=float(g.saturation_xy_margin), feedforward_on=bool(g.observer_bandwidth_rad_s > 0.0))
         self.observer = (AccelerationObserver(g.observer_bandwidth_rad_s, g.observer_lead_s, m.mass_kg,
                                               m.gravity_m_s2) if g.observer_bandwidth_rad_s > 0.0 else None)
         self._ff = np.zeros(3)

@@ -41,7 +41,7 @@ from typing import NamedTuple
 from ..jit import jitable
 from .px4_pos import limit_thrust, limit_tilt
 
-__all__ = ["SetpointLimits", "limit_force", "limit_body_rates", "force_to_euler", "euler_to_force_direction",
+__all__ = ["SetpointLimits", "limit_force", "allocate_saturated", "limit_body_rates", "force_to_euler", "euler_to_force_direction",
            "tilt_of_euler", "limits_from_config"]
 
 
@@ -122,6 +122,23 @@ def limit_force(fx: float, fy: float, fz: float, fallback_N: float, lim: Setpoin
         s = thr_max / norm
         tx, ty, tz = tx * s, ty * s, tz * s
     return tx * tmax_N, ty * tmax_N, tz * tmax_N
+
+
+@jitable
+def allocate_saturated(fx: float, fy: float, fz: float, thrust_max_N: float, margin: float):
+    """A thrust vector (N, paper frame, z up, fz > 0) longer than ``thrust_max_N`` brought within it by PX4's
+    position controller's allocation (``limit_thrust``, PositionControl::_velocityControl: the horizontal first up
+    to ``margin`` of thrust_max, then the vertical, then the horizontal what is left), not clipped along its
+    direction as (4) does ([controller] saturation_allocation, OURS; docs/results/stress-simplex.md section 10).
+    Returns (fx, fy, fz, the magnitude before, N); a vector within thrust_max (or non-finite) comes back as it is,
+    with NaN for the magnitude. At exactly thrust_max the two allocations agree: the change is continuous."""
+    tx, ty, tz = fx / thrust_max_N, fy / thrust_max_N, fz / thrust_max_N
+    big = max(abs(tx), abs(ty), abs(tz))  # (scaled first: no square overflows)
+    n = big * math.sqrt((tx / big) ** 2 + (ty / big) ** 2 + (tz / big) ** 2) if big > 0.0 else 0.0
+    if not n > 1.0:
+        return fx, fy, fz, math.nan
+    tx, ty, tz = limit_thrust(tx, ty, tz, 1.0, margin)  # (no square of a component: no overflow)
+    return tx * thrust_max_N, ty * thrust_max_N, tz * thrust_max_N, n * thrust_max_N
 
 
 @jitable

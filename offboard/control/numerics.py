@@ -1,4 +1,5 @@
-"""Scalar helpers every kernel shares: the signed power of docs/design.md §5, clamps, the saturation (4), angle wrapping."""
+"""Scalar helpers every kernel shares: the signed power of docs/design.md §5, clamps, the saturation (4), angle wrapping;
+and the cascade's check that its inputs are finite."""
 
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ import math
 
 from ..jit import njit
 
-__all__ = ["sig", "sig_linear_zone", "clamp", "saturate", "wrap_angle"]
+__all__ = ["sig", "sig_linear_zone", "clamp", "saturate", "wrap_angle", "finite_inputs"]
 
 @njit
 def sig(x: float, q: float) -> float:
@@ -56,3 +57,13 @@ def saturate(value: float, limit: float) -> float:
 def wrap_angle(a: float) -> float:
     """Wrap to [-pi, pi): a - 2 pi floor((a + pi) / (2 pi)); pi itself maps to -pi."""
     return a - 2.0 * math.pi * math.floor((a + math.pi) / (2.0 * math.pi))
+
+
+@njit
+def finite_inputs(pos, vel, eul, rate, p_d, v_d, psi_d: float) -> bool:
+    """Whether a cascade step's measurement and reference are all finite (the 3-vectors and the yaw reference)."""
+    finite = math.isfinite(psi_d)
+    for i in range(3):
+        finite = finite and math.isfinite(pos[i]) and math.isfinite(vel[i]) and math.isfinite(eul[i]) \
+            and math.isfinite(rate[i]) and math.isfinite(p_d[i]) and math.isfinite(v_d[i])
+    return finite

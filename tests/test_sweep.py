@@ -231,3 +231,21 @@ def test_every_shipped_spec_loads_and_every_cell_resolves(path):
             f"{a.key}={toml_literal(v)}" for a, v in zip(spec.axes, values)) + seeds)
         n += 1
     assert n >= 1
+
+
+def test_a_stop_inside_a_held_block_waits_for_its_end():
+    """The sweep's row and its count are written together (offboard/sweep/run.py ``_Signals.holding``): a fresh
+    clone's CI once had the interrupt land between them, and the invocation record said "ran 0" beside its row."""
+    from offboard.sweep.run import _Signals
+
+    done, before = [], signal.getsignal(signal.SIGINT)
+    signals = _Signals()
+    with pytest.raises(KeyboardInterrupt):
+        with signals:
+            with signals.holding():
+                os.kill(os.getpid(), signal.SIGINT)
+                done.append("row")
+                done.append("count")  # both run before the stop is raised
+            done.append("after")  # never reached: the stop comes at the block's end
+    assert done == ["row", "count"]
+    assert signal.getsignal(signal.SIGINT) is before  # the handler it replaced is back

@@ -14,6 +14,7 @@ every row written, and the next invocation carries on.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import signal
@@ -78,10 +79,29 @@ def _note(row: RunRow) -> str:
 
 class _Signals:
     """While the sweep runs, Ctrl-C and SIGTERM stop it (rows kept), even when the shell that started it in the
-    background left SIGINT ignored."""
+    background left SIGINT ignored. Inside :meth:`holding` a stop waits until the block is done, so that a row
+    written to the table is always counted with it (the interrupt came between the two once: a resumed sweep's
+    record said "ran 0" of an invocation that had written its row)."""
+
+    def __init__(self):
+        self.held, self.pending = 0, False
+
+    @contextlib.contextmanager
+    def holding(self):
+        self.held += 1
+        try:
+            yield
+        finally:
+            self.held -= 1
+            if not self.held and self.pending:
+                self.pending = False
+                raise KeyboardInterrupt
 
     def __enter__(self):
         def handler(signum, frame):
+            if self.held:
+                self.pending = True
+                return
             raise KeyboardInterrupt
 
         self.old = {}
@@ -113,10 +133,13 @@ def run_sweep(opts: SweepOptions) -> SweepResult:
     bar = SweepProgress(len(cells), result.skipped, enabled=not opts.quiet)
     bar.start()
 
+    signals = _Signals()
+
     def on_result(row: RunRow, blob: bytes | None) -> None:
-        table.append(row)
-        result.ran += 1  # counted with the row it wrote (an interrupt in the mcap write below keeps the count)
-        result.failed += int(not row.ok)
+        with signals.holding():  # the row and its count together (an interrupt in the mcap write keeps both)
+            table.append(row)
+            result.ran += 1
+            result.failed += int(not row.ok)
         if blob is not None:
             _write_mcap(out, row.key, blob)
         bar.update(_note(row), failed=not row.ok)
@@ -124,7 +147,7 @@ def run_sweep(opts: SweepOptions) -> SweepResult:
     t0 = time.monotonic()
     tasks = make_tasks(spec, todo, mcap=opts.mcap)
     try:
-        with _Signals():
+        with signals:
             if opts.dask:
                 run_dask(tasks, opts.dask, on_result, opts.timeout_s)
             else:

@@ -327,7 +327,7 @@ class ControllerGains:
     # observer's bandwidth (rad/s; 0 = off, the paper's) and the lead of its prediction (s, the inner loop's lag)
     observer_bandwidth_rad_s: float = 0.0
     observer_lead_s: float = 0.0
-    # OURS (control/cascade.py _allocate_saturated; docs/results/stress-simplex.md section 10): how a thrust vector
+    # OURS (control/limits.py allocate_saturated; docs/results/stress-simplex.md section 10): how a thrust vector
     # of (38) longer than thrust_max is brought within it. "direction": its direction kept and its length clipped
     # by (4), as the paper has it. "px4": PX4's position controller's allocation (MPC_THR_XY_MARG, the horizontal
     # first up to saturation_xy_margin of thrust_max, then the vertical, then the horizontal the rest), on those

@@ -41,8 +41,8 @@ from typing import NamedTuple
 from ..jit import jitable
 from .px4_pos import limit_thrust, limit_tilt
 
-__all__ = ["SetpointLimits", "limit_force", "allocate_saturated", "limit_body_rates", "force_to_euler", "euler_to_force_direction",
-           "tilt_of_euler", "limits_from_config"]
+__all__ = ["SetpointLimits", "limit_force", "allocate_saturated", "limit_body_rates", "force_to_euler",
+           "euler_to_force_direction", "tilt_of_euler", "limits_from_config"]
 
 
 class SetpointLimits(NamedTuple):

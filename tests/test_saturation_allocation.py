@@ -46,9 +46,10 @@ def test_the_allocation_is_finite_within_thrust_max_and_inert_below_it(ux, uy, u
     assert np.all(np.isfinite(f)) and f[2] >= 0.0
     assert np.linalg.norm(f) <= par.thrust_max * (1 + 1e-9)
     h, h_demand = math.hypot(f[0], f[1]), par.mass * math.hypot(ux, uy)
-    # the horizontal keeps its direction, and at least the margin of it (or all of it, if that is less)
-    assert h >= min(h_demand, margin * par.thrust_max) * (1 - 1e-6) - 1e-9 * par.thrust_max
-    if h > 1e-9 * par.thrust_max:
+    # the horizontal keeps its direction, and at least the margin of it (or all of it, if that is less), to within
+    # rounding: PX4's sqrt(1 - a^2) is 1.0 for a below ~1.5e-8, so a horizontal that small can vanish
+    assert h >= min(h_demand, margin * par.thrust_max) * (1 - 1e-6) - 1e-6 * par.thrust_max
+    if h > 1e-6 * par.thrust_max:
         assert (f[0] * ux + f[1] * uy) >= h * math.hypot(ux, uy) * (1 - 1e-6)
 
 

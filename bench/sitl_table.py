@@ -156,6 +156,8 @@ def main(argv=None) -> int:
     ap.add_argument("--config", help="the airframe file (default: the autopilot's *_autopilot.toml)")
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                     help="passed to the service (--set), e.g. service.state_rate_hz=100")
+    ap.add_argument("--mocap", action="store_true", help="PX4: EKF2 on a motion-capture pose (SIH's truth with "
+                    "5 mm of noise, tests/sitl_mocap.py) instead of SIH's GPS")
     ap.add_argument("flights", nargs="*", help="CONTROLLER:OUTPUT:MISSION, or own:-:MISSION (default: all ten)")
     ap.add_argument("--rows-from", type=Path, metavar="LOG", help="print the rows of an earlier run (its output "
                     "LOG, its --out folder) and fly nothing")
@@ -170,7 +172,7 @@ def main(argv=None) -> int:
     config = a.config or CONFIGS[a.autopilot]
     speed = a.speedup if a.autopilot == "arducopter" else sitl.px4_speedup(a.speedup)
     v = (sitl.arducopter(found, speed, port=a.port, first_instance=a.instance) if a.autopilot == "arducopter"
-         else sitl.px4(found, speed, first_instance=a.instance))
+         else sitl.px4(found, speed, first_instance=a.instance, mocap=a.mocap))
     results = []
     try:
         ready = sitl.start_ready(v, 120.0)

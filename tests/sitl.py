@@ -128,6 +128,7 @@ class Sitl:
     proc: subprocess.Popen | None = None
     started_s: float = 0.0
     log_path: Path = field(default=None)
+    mocap: object = None  # a tests/sitl_mocap.py MocapRelay, started and stopped with the vehicle (PX4 only)
 
     def start(self) -> "Sitl":
         self.log_path = self.workdir / "sitl.out"
@@ -136,6 +137,8 @@ class Sitl:
         # a session of its own: whatever it starts (PX4's module clients, its rcS shell) is in its process group
         self.proc = subprocess.Popen(self.cmd, cwd=self.workdir, env=self.env, stdout=self._log,
                                      stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
+        if self.mocap is not None:
+            self.mocap.start()
         return self
 
     def alive(self) -> bool:
@@ -144,6 +147,8 @@ class Sitl:
     def stop(self) -> int | None:
         """SIGINT (ArduCopter) / SIGTERM (PX4), then SIGKILL after STOP_WAIT_S; then anything left in its process
         group (which it leads: the group's id is its PID). Its working folder is removed. The exit code."""
+        if self.mocap is not None:
+            self.mocap.stop()
         p = self.proc
         if p is not None:
             if p.poll() is None:
@@ -207,17 +212,25 @@ def px4_speedup(wanted: float) -> float:
     return wanted if shutil.which("bc") is not None else 1.0
 
 
-def px4(found: Found, speedup: float = 1.0, first_instance: int | None = None) -> Sitl:
+def px4(found: Found, speedup: float = 1.0, first_instance: int | None = None, mocap: bool = False,
+        mocap_seed: int = 0) -> Sitl:
     """PX4 SIH quad through ``run_sih.sh`` (PX4_WORKDIR a fresh folder, PX4_INSTANCE the first whose ports are
     free, from ``first_instance``: default :func:`instance_from`), not started. It sends its offboard
-    (onboard-mode) link to 127.0.0.1:14540+i."""
-    inst = _instance(lambda i: (14540 + i, 14580 + i, 18570 + i, 14280 + i, 13030 + i, 19450 + i), 16,
+    (onboard-mode) link to 127.0.0.1:14540+i. ``mocap``: EKF2 on a motion-capture pose instead of SIH's GPS
+    (tests/sitl_mocap.py: its parameters at boot, its relay started and stopped with the vehicle)."""
+    inst = _instance(lambda i: (14540 + i, 14580 + i, 18570 + i, 14280 + i, 13030 + i, 19450 + i, 19410 + i), 16,
                      instance_from(first_instance))
     work = Path(tempfile.mkdtemp(prefix="sitl-px4-"))  # (not "px4_*": PX4 keeps its own /tmp/px4_lock-i)
     env = dict(os.environ, PX4_WORKDIR=str(work), PX4_INSTANCE=str(inst))
     if speedup != 1.0:
         env["PX4_SIM_SPEED_FACTOR"] = f"{speedup:g}"
-    return Sitl("px4", 14540 + inst, speedup, [str(found.program)], env, work, inst)
+    v = Sitl("px4", 14540 + inst, speedup, [str(found.program)], env, work, inst)
+    if mocap:
+        import sitl_mocap
+
+        v.env = sitl_mocap.boot_env(v.env)
+        v.mocap = sitl_mocap.MocapRelay(inst, work, seed=mocap_seed)
+    return v
 
 
 @dataclass

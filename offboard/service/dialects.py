@@ -113,8 +113,16 @@ class AutopilotDialect:
             s.say(f"on the ground: disarm result {r}")
 
 
+def no_global_position(flags: int | None) -> bool:
+    """An estimator report (PX4's ESTIMATOR_STATUS flags) that says the vehicle has a local but no absolute
+    horizontal position: EKF2 on vision or motion capture without GPS. None (no report: lockstep) is False."""
+    return (flags is not None and bool(flags & M.EKF_POS_HORIZ_REL)
+            and not flags & M.EKF_POS_HORIZ_ABS)
+
+
 class PX4Dialect(AutopilotDialect):
-    """PX4: OFFBOARD (main mode 6) after a setpoint stream (proof of life), arm first; hold is AUTO/LOITER."""
+    """PX4: OFFBOARD (main mode 6) after a setpoint stream (proof of life), arm first (OFFBOARD first on a vehicle
+    with no global position: :func:`no_global_position`); hold is AUTO/LOITER (LAND where that is refused)."""
 
     name = "px4"
     offboard_mode = "OFFBOARD"
@@ -141,12 +149,21 @@ class PX4Dialect(AutopilotDialect):
         if not s.lockstep:
             self.get_ready(s, watch)
         self._prove_life(s)
-        self.arm(s, watch)
-        s.took_over = True
         link, ack_s = s.link, s.cfg.service.command_ack_timeout_s  # (no setpoint goes out while it waits)
-        s.with_retries("OFFBOARD", lambda: self.request_mode(link, PX4Mode.OFFBOARD, on_message=s.on_message,
-                                                              timeout_s=ack_s))
-        return s.decoder.att_ms  # the reference clock starts at offboard entry
+        offboard = (lambda: s.with_retries("OFFBOARD", lambda: self.request_mode(
+            link, PX4Mode.OFFBOARD, on_message=s.on_message, timeout_s=ack_s)))
+        if no_global_position(watch.flags):
+            s.say("the vehicle has no global position (its estimator reports no absolute horizontal position: "
+                  "vision or motion capture, no GPS), and PX4 arms a multirotor in its hold (AUTO/LOITER) only "
+                  "with one: OFFBOARD first, then arm (the order of PX4's own ROS 2 offboard example)")
+            offboard()
+            s.took_over = True
+            self.arm(s, watch)
+        else:
+            self.arm(s, watch)
+            s.took_over = True
+            offboard()
+        return s.decoder.att_ms  # the reference clock starts once armed and in offboard
 
     @staticmethod
     def _prove_life(s: Session) -> None:
@@ -164,8 +181,14 @@ class PX4Dialect(AutopilotDialect):
             s.check_stop()
 
     def request_hold(self, s: Session, land: bool) -> tuple[int, str]:
+        """AUTO/LOITER (AUTO/LAND with ``land``). PX4 refuses LOITER to a multirotor without a global position
+        (commander ModeUtil/mode_requirements.cpp: it needs one; LAND needs only a local position), so a refused
+        LOITER is followed by LAND: the vehicle is never left in OFFBOARD with no one flying it."""
         r = self.request_mode(s.link, PX4Mode.AUTO_LAND if land else PX4Mode.AUTO_LOITER, timeout_s=0.5)
-        return r, "LAND" if land else "hold (AUTO/LOITER)"
+        if land or r == M.MAV_RESULT_ACCEPTED:
+            return r, "LAND" if land else "hold (AUTO/LOITER)"
+        r_land = self.request_mode(s.link, PX4Mode.AUTO_LAND, timeout_s=0.5)
+        return r_land, f"hold (AUTO/LOITER), refused (result {r}), then LAND"
 
 
 class ArduPilotDialect(AutopilotDialect):

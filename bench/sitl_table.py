@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import subprocess
 import sys
 import time
@@ -186,6 +187,11 @@ def main(argv=None) -> int:
                 print(f"# the SITL died:\n{v.log_tail()}", file=sys.stderr)
                 break
     finally:
+        a.out.mkdir(parents=True, exist_ok=True)
+        try:  # the SITL's own log, kept (its working folder goes with it)
+            shutil.copy(v.log_path, a.out / f"{a.autopilot}-sitl.out")
+        except (OSError, TypeError):
+            pass
         v.stop()
     print("\n".join([HEADER, *(row(r) for r in results)]))
     return 0

@@ -23,7 +23,8 @@ What a real mocap bridge (vrpn / mavros, or a MAVLink router) does, here on its 
 * :data:`PARAMS` are what PX4's mocap page asks of EKF2: vision position, height and yaw fused
   (EKF2_EV_CTRL 11), vision as the height reference (EKF2_HGT_REF 3), GPS and the barometer not fused
   (EKF2_GPS_CTRL 0, EKF2_BARO_CTRL 0), nor SIH's distance sensor (EKF2_RNG_CTRL 0: beside vision it moved
-  the height 0.05 m on the ground and 0.2 m in flight, measured), and the vision noise floor at the noise sent (EKF2_EVP_NOISE,
+  the height 0.05 m on the ground and 0.2 m in flight, measured), nor the magnetometer (EKF2_MAG_TYPE 5, none: the
+  heading is the pose's; beside it the magnetometer held arming back, "heading estimate not stable"), and the vision noise floor at the noise sent (EKF2_EVP_NOISE,
   EKF2_EVA_NOISE). They are given at boot as PX4_PARAM_* (PX4's rcS sets them), so EKF2 starts on them.
 
 The relay runs in a thread of the test process, bounded in time, and closes its socket when stopped.
@@ -33,9 +34,11 @@ from __future__ import annotations
 
 import math
 import socket
+import struct
 import subprocess
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -45,6 +48,7 @@ RATE_HZ = 50.0  # the pose's rate (PX4's page: 30-50 Hz for EKF2)
 NOISE_M = 0.005  # position noise, standard deviation per axis (m); ours: above a camera system's, see above
 NOISE_RAD = 0.005  # attitude noise, per axis (rad)
 PARAMS = {"EKF2_EV_CTRL": 11, "EKF2_HGT_REF": 3, "EKF2_GPS_CTRL": 0, "EKF2_BARO_CTRL": 0, "EKF2_RNG_CTRL": 0,
+          "EKF2_MAG_TYPE": 5,
           "EKF2_EVP_NOISE": 0.01, "EKF2_EVA_NOISE": 0.01, "EKF2_EV_DELAY": 0.0}
 MAX_RUN_S = 3600.0  # the relay stops itself after this long (a bound on its loop)
 
@@ -82,6 +86,7 @@ class MocapRelay:
         self.last_ned = None  # the last pose's position sent (north, east, down; m)
         self.sent = self.truth_seen = 0
         self.rate_set = None  # the stream command's exit code, once it has run
+        self.errors, self.last_error = 0, ""  # truth samples that could not be turned into a pose, and why
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="mocap-relay", daemon=True)
 
@@ -127,7 +132,11 @@ class MocapRelay:
             for msg in msgs:
                 if msg.get_type() == "HIL_STATE_QUATERNION":
                     self.truth_seen += 1
-                    self._send(self.odometry(msg))
+                    try:
+                        self._send(self.odometry(msg))
+                    except (ValueError, TypeError, struct.error) as exc:  # (kept, and the next sample tried)
+                        self.errors += 1
+                        self.last_error = f"{type(exc).__name__}: {exc}"
 
     def odometry(self, hil):
         """ODOMETRY for one HIL_STATE_QUATERNION: the pose in the north-east-down frame about the first sample,
@@ -156,3 +165,45 @@ class MocapRelay:
             int(time.monotonic() * 1e6), self.M.MAV_FRAME_LOCAL_NED, self.M.MAV_FRAME_BODY_FRD,
             *pos.tolist(), q.tolist(), nan, nan, nan, nan, nan, nan, pcov, [nan] * 21, 0,
             self.M.MAV_ESTIMATOR_TYPE_VISION, 100)
+
+
+def main(argv=None) -> int:
+    """``--boot-env``: the PX4_PARAM_* assignments (for ``env ... run_sih.sh``); else run the relay for PX4
+    instance ``--instance`` (its working folder ``--workdir``: PX4_WORKDIR) until Ctrl-C or ``--seconds``."""
+    import argparse
+    import sys
+
+    ap = argparse.ArgumentParser(description="A motion-capture pose for PX4 SIH: SIH's truth, with noise, to "
+                                 "EKF2 as ODOMETRY (tests/sitl_mocap.py's docstring says what and why)")
+    ap.add_argument("--boot-env", action="store_true", help="print the EKF2 parameters as PX4_PARAM_*=V and exit")
+    ap.add_argument("--instance", type=int, default=0, help="PX4_INSTANCE (default 0)")
+    ap.add_argument("--workdir", type=Path, help="PX4_WORKDIR of that instance (for its px4-mavlink command)")
+    ap.add_argument("--seconds", type=float, default=MAX_RUN_S, help=f"stop after this long (default {MAX_RUN_S:g})")
+    ap.add_argument("--seed", type=int, default=0, help="the noise's seed (default 0)")
+    a = ap.parse_args(argv)
+    if a.boot_env:
+        print(" ".join(f"{k}={v}" for k, v in boot_env({}).items()))
+        return 0
+    if a.workdir is None:
+        ap.error("--workdir (PX4_WORKDIR) is needed to run the relay")
+    relay = MocapRelay(a.instance, a.workdir, seed=a.seed).start()
+    print(f"mocap: truth from 127.0.0.1:{relay.listen}, poses to 127.0.0.1:{relay.px4} (Ctrl-C to stop)",
+          file=sys.stderr)
+    end = time.monotonic() + min(a.seconds, MAX_RUN_S)
+    try:
+        while time.monotonic() < end and relay._thread.is_alive():
+            time.sleep(0.5)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        relay.stop()
+    print(f"mocap: {relay.sent} poses sent from {relay.truth_seen} truth samples ({relay.errors} unusable)",
+          file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # (offboard, when run as a script)
+    sys.exit(main())

@@ -1,10 +1,22 @@
-"""The service against the real PX4 SITL with SIH: PX4's own firmware, its SIH physics and EKF2.
+"""The service against the real PX4 SITL with SIH: PX4's own firmware, its SIH physics and EKF2, on a
+motion-capture pose.
 
 Found through ``PX4_SITL`` or ``<repo>/../shared/sitl/px4/`` (tests/sitl.py); skipped, with the reason, where it is
 absent. PX4 runs lockstep with SIH at ``PX4_SIM_SPEED_FACTOR`` 5 (measured 4.9x; 1 without ``bc``), in a fresh
-PX4_WORKDIR, on the first instance whose ports are free; nothing is relaxed (no parameter is changed). Judged by
-PX4's ground truth (HIL_STATE_QUATERNION), not by what the service saw; every flight from the ground to landed and
-disarmed (one handed over is landed by AUTO.LAND before the next).
+PX4_WORKDIR, on the first instance whose ports are free. Judged by PX4's ground truth (HIL_STATE_QUATERNION), not
+by what the service saw; every flight from the ground to landed and disarmed (one handed over is landed by
+AUTO.LAND before the next).
+
+Why motion capture (tests/sitl_mocap.py): on SIH's simulated GPS, EKF2 is 0.25-0.4 m RMS off the truth in
+figure8 whatever flies, because that GPS reports eph 0.9 m and 0.4 m/s for a noise of 0.14-0.2 m and 0.06-0.16
+m/s and EKF2 weights it by the larger figures (docs/results/sitl.md, "Is the truth right?"), so no bound tighter
+than the 2 m lost threshold held there for any controller. Here EKF2 fuses SIH's truth with 5 mm of noise, as an
+indoor lab's camera system gives it, with GPS, the barometer and the range finder off (the only parameters
+changed, at boot; no check is relaxed). Then the truth is what the vehicle flew on to a few centimetres, and the
+bound is the mission's own: ``tracked`` (the summary's tracking_rule, 0.5 m) after 10 s, on the truth. Without a
+global position PX4 arms a multirotor only outside its hold (AUTO/LOITER needs one), so the service enters OFFBOARD
+first, and says so: that is among the plumbing checked. The GPS path, as a user gets SIH out of the box, is flown by
+tests/test_sitl_px4_faults.py (its hold, refusal and failsafe) and by bench/sitl_table.py without ``--mocap``.
 
 Three flights, one per thing CI must prove, each proving several (~1 minute together at x5 on an idle machine):
 ssnn-appc on figure8 through ``attitude``; px4-pos on the hover mission through ``rates``; PX4's own position
@@ -14,22 +26,11 @@ are flown by bench/sitl_table.py (docs/results/sitl.md, px4-pos beside ssnn-appc
 Why ``rates`` flies the hover here and the square on ArduCopter: SIH drags the vehicle by SIH_KDV 1 N per m/s on
 its 1 kg (1.8 m/s^2 at the square's 1.8 m/s), which PX4's position controller, and so px4-pos, meets only through
 its slow velocity integral (MPC_XY_VEL_I_ACC 0.4): px4-pos lags 0.76-1.10 m behind the square as it sees it (3
-flights, idle machine) and reached the supervisor's 1.5 m hand-over once in CI (t = 22.3 s, the fourth leg), which
-tests where its lag ends, not the plumbing. ssnn-appc through ``rates`` on PX4 limit-cycled (~2 Hz, roll
-peak to peak 0.95-2.3 rad in 5 flights, 2 handed over on tilt); sih_autopilot.toml's capped attitude gains hold it
-still offline at the state's full rate, but on this loaded host (64-74 steps a second of the vehicle's time) it
-was handed over in 5 of 6 flights (docs/results/stock-loops.md, "The rates output on SIH"), so it is not the flight that proves the output
-either. The waypoint mission's service code is the same on both autopilots, and CI flies it on ArduCopter. Where the
-machine starves the service's loop, tests/sitl_verdict.py decides what a flight proves (flown again in real time,
-or skipped with the measured rate; never failed as if the controller lost, never passed without a warning). SIH
-is lockstep: starved, its own clock slows with the service's loop, so it starves less often than ArduCopter.
-
-The bound is the summary's own lost threshold (2 m), on the truth. The truth is read right (tests/sitl_truth.py,
-its synthetic tests; the rows' clock is checked here): it is EKF2 that is off, 0.25-0.4 m RMS beyond any constant
-offset or lag in figure8 (0.1-0.2 m in hover), because SIH's simulated GPS reports eph 0.9 m and 0.4 m/s where its
-noise is 0.14-0.2 m and 0.06-0.16 m/s, and EKF2 weights GPS by the larger figures; so every controller's true RMS is
-0.5-1.1 m here against 0.3-0.8 m as it saw it, and no tighter bound on the truth holds for every controller (no
-EKF2 parameter tried helped: docs/results/sitl.md, "Is the truth right?").
+flights, idle machine), which tests where its lag ends, not the plumbing. The waypoint mission's service code is
+the same on both autopilots, and CI flies it on ArduCopter. Where the machine starves the service's loop,
+tests/sitl_verdict.py decides what a flight proves (flown again in real time, or skipped with the measured rate;
+never failed as if the controller lost, never passed without a warning). SIH is lockstep: starved, its own clock
+slows with the service's loop, so it starves less often than ArduCopter.
 """
 
 from __future__ import annotations
@@ -47,14 +48,15 @@ pytestmark = pytest.mark.skipif(bool(FOUND.why), reason=FOUND.why or "PX4 SITL p
 SPEEDUP = sitl.px4_speedup(sitl.speedup(5.0))  # (real time where bc, which PX4's start script needs for a factor, is missing)
 CONFIG = "configs/airframes/sih_autopilot.toml"
 FLIGHT_TIMEOUT_S = 240.0  # wall (a cold kernel cache compiles the controller first: ~60 s)
-PLUMBING = ("vehicle ready after", "the vehicle streams ATTITUDE at", "armed and in OFFBOARD",
-            "requested LAND: result 0", "landed and disarmed")
+PLUMBING = ("vehicle ready after", "the vehicle streams ATTITUDE at", "no global position", "OFFBOARD first",
+            "armed and in OFFBOARD", "requested LAND: result 0", "landed and disarmed")
+ESTIMATE_OFF_M = 0.1  # EKF2 on the pose against the truth, beyond offset and lag (measured 0.048-0.059 m RMS)
 
 
 @pytest.fixture(scope="module")
 def vehicle():
     yield from sitl_verdict.running(
-        sitl_verdict.Vehicle(lambda s: sitl.px4(FOUND, s), SPEEDUP, 60.0, "PX4 SIH"))
+        sitl_verdict.Vehicle(lambda s: sitl.px4(FOUND, s, mocap=True), SPEEDUP, 60.0, "PX4 SIH, motion capture"))
 
 
 def check_mission(f: dict) -> None:
@@ -66,9 +68,11 @@ def check_mission(f: dict) -> None:
     # the judge's own footing: the rows are on the vehicle's clock (their estimate is the tlog's LOCAL_POSITION_NED
     # at their time; measured -5 ms, the state's age), else the truth would be taken at the wrong moments
     assert abs(judged["rows_lag_s"]) <= sitl_truth.ROW_LAG_TOLERANCE_S, judged["rows_lag_s"]
+    # the footing of a tight bound: EKF2 flew on a pose within centimetres of the truth
+    assert judged["estimate_fit"]["rms_m"] < ESTIMATE_OFF_M, judged["estimate_fit"]
     assert judged["climb_m"] > 2.0
-    assert judged["tracked"], judged
-    assert judged["rms_m"]["10-30"] < s["tracking_rule"]["lost_threshold_m"]
+    # tracked by the truth, by the mission's own rule (its tolerance after settle_s), not only "not lost"
+    assert judged["max_after_settle_m"] < s["tracking_rule"]["tracked_max_error_m"], judged
     assert abs(judged["end_height_m"]) < 0.3
 
 
@@ -89,10 +93,11 @@ def test_px4_pos_hover_rates(vehicle, tmp_path):
 
 def check_own(f: dict) -> None:
     judged = sitl_yardstick.judged_landed(f, "PX4 OFFBOARD position figure8")
-    # the yardstick's accuracy is PX4's, not ours, and on SIH its EKF2 is itself 0.3-0.6 m off the truth: measured
-    # true RMS 0.48-1.43 m and a worst of 2.01 m (past the 2 m "tracked" bound once, in CI). What is asserted is
-    # that it flew the path (a bound a wandering flight breaks), not that PX4 tracks it within our own rule
-    assert max(judged["rms_m"].values()) < 2.0 and judged["max_after_settle_m"] < 4.0, judged
+    # the yardstick's accuracy is PX4's, not ours: on the pose it lags figure8 by 0.5-0.6 m RMS (measured; its
+    # worst 0.8 m), past our 0.5 m "tracked". What is asserted is that it flew the path (a bound a wandering flight
+    # breaks) on a good estimate, not that PX4 tracks it within our own rule
+    assert judged["estimate_fit"]["rms_m"] < ESTIMATE_OFF_M, judged["estimate_fit"]
+    assert max(judged["rms_m"].values()) < 1.0 and judged["max_after_settle_m"] < 1.5, judged
 
 
 def test_px4_own_position_controller(vehicle, tmp_path):

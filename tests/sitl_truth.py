@@ -34,6 +34,7 @@ PX4_EARTH_RADIUS_M = 6371000.0  # PX4 lib/geo CONSTANTS_RADIUS_OF_EARTH, EKF2's 
 LAG_SEARCH_S = 0.5  # the lags tried between two position series: +-0.5 s (0.45 s at 1.5 m/s would be 0.7 m)
 LAG_STEP_S = 0.005
 ROW_LAG_TOLERANCE_S = 0.02  # rows further than this off the vehicle's clock are re-timed (one 50 Hz interval)
+END_WINDOW_S = 1.0  # the truth's last second: its vertical speed says whether the flight ended at rest
 
 
 def px4_project(lat_deg, lon_deg, lat0_deg: float, lon0_deg: float):
@@ -126,7 +127,8 @@ def judge_by_truth(run_dir: Path) -> dict:
     "estimate_fit" (:func:`fit_lag` of the tlog's LOCAL_POSITION_NED against the truth: the estimator's lag
     (negative: late), its offset (its origin against the truth's first sample) and its error beyond both), "rows_lag_s" (controller.csv's estimate against the tlog's LOCAL_POSITION_NED: how far
     the rows' clock is off the vehicle's; beyond :data:`ROW_LAG_TOLERANCE_S` the rows are re-timed by it),
-    "rows", "climb_m" (highest true altitude over the start), "end_height_m"}."""
+    "rows", "climb_m" (highest true altitude over the start), "end_height_m", "end_speed_m_s" (the truth's mean
+    vertical speed over its last :data:`END_WINDOW_S`: at rest, or not)}."""
     summary = json.loads((run_dir / "summary.json").read_text())
     zero_s = summary["reference_zero_boot_ms"] / 1000.0
     truth, lpos = read_flight(run_dir / "flight.tlog")
@@ -163,10 +165,14 @@ def judge_by_truth(run_dir: Path) -> dict:
     before = truth[truth[:, 0] <= t_ground, 3]
     ground = float(before.min()) if before.size else float(np.interp(t_ground, truth[:, 0], truth[:, 3]))
     after = truth[truth[:, 0] >= zero_s]
+    last = truth[truth[:, 0] >= truth[-1, 0] - END_WINDOW_S]
+    span = float(last[-1, 0] - last[0, 0])
+    end_speed = abs(float(last[-1, 3] - last[0, 3])) / span if span > 0 else float("inf")
     flown = lpos[(lpos[:, 0] >= tt[0]) & (lpos[:, 0] <= tt[-1])] if len(lpos) else lpos
     return {"rms_m": rms, "max_after_settle_m": worst, "tracked": worst < rule["lost_threshold_m"],
             "estimate_rms_m": float(np.sqrt(np.mean(est_err ** 2))),
             "estimate_fit": fit_lag(flown[:, 0], flown[:, 1:], truth) if len(flown) >= 10 else None,
             "rows_lag_s": rows_lag,
             "rows": len(ref), "climb_m": float(after[:, 3].max() - ground), "end_height_m": float(after[-1, 3] - ground),
+            "end_speed_m_s": end_speed,
             "summary": summary}

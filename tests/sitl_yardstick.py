@@ -43,6 +43,7 @@ COPTER_GUIDED, COPTER_LAND = 4, 9
 PX4_OFFBOARD, PX4_AUTO, PX4_LAND = 6, 4, 6  # main 6; main 4 sub 6
 TAKEOFF_DONE_FRACTION = 0.95  # ArduCopter's own take-off is done at 95 % of the altitude
 ACK_TIMEOUT_S = 3.0  # wall
+END_SPEED_M_S = 0.05  # the truth's vertical speed over its last second below which a flight ended at rest
 
 
 class Link:
@@ -257,14 +258,17 @@ def fly_settled(v, config: str, run: Path, mission_name: str = "figure8") -> dic
     return {"run": run, "wall_s": s["wall_s"]}
 
 
-def judged_landed(f: dict, label: str) -> dict:
+def judged_landed(f: dict, label: str, ground_tolerance_m: float | None = 0.3) -> dict:
     """The truth's verdict on a yardstick flight (tests/sitl.py judge_by_truth), printed, after the checks every
-    autopilot's own flight must pass: it climbed past 2 m and ended on the ground."""
+    autopilot's own flight must pass: it climbed past 2 m and ended at rest, within ``ground_tolerance_m`` of the
+    height it started from (None: not asked, where the simulator's ground is not one height: tests/test_sitl_px4.py)."""
     import sitl
 
     judged = sitl.judge_by_truth(f["run"])
-    print(f"{label}: {f['wall_s']:.1f} s wall; true RMS {judged['rms_m']}, worst {judged['max_after_settle_m']:.3f} m")
-    assert judged["climb_m"] > 2.0 and abs(judged["end_height_m"]) < 0.3, judged
+    print(f"{label}: {f['wall_s']:.1f} s wall; true RMS {judged['rms_m']}, worst {judged['max_after_settle_m']:.3f} m; "
+          f"ended {judged['end_height_m']:+.3f} m from its start height, at {judged['end_speed_m_s']:.3f} m/s")
+    assert judged["climb_m"] > 2.0 and judged["end_speed_m_s"] < END_SPEED_M_S, judged
+    assert ground_tolerance_m is None or abs(judged["end_height_m"]) < ground_tolerance_m, judged
     return judged
 
 

@@ -73,7 +73,10 @@ def check_mission(f: dict) -> None:
     assert judged["climb_m"] > 2.0
     # tracked by the truth, by the mission's own rule (its tolerance after settle_s), not only "not lost"
     assert judged["max_after_settle_m"] < s["tracking_rule"]["tracked_max_error_m"], judged
-    assert abs(judged["end_height_m"]) < 0.3
+    # ended at rest on the ground. Not at the height it started from: SIH's resting height moves from landing to
+    # landing (measured 0.004-0.198 m below the boot position in one session, and from -0.66 to +0.68 m against
+    # the flight's own start over a 10-flight table), so "on the ground" is the truth at rest after the disarm
+    assert judged["end_speed_m_s"] < sitl_yardstick.END_SPEED_M_S, judged
 
 
 def test_ssnn_appc_figure8_attitude(vehicle, tmp_path):
@@ -92,7 +95,7 @@ def test_px4_pos_hover_rates(vehicle, tmp_path):
 
 
 def check_own(f: dict) -> None:
-    judged = sitl_yardstick.judged_landed(f, "PX4 OFFBOARD position figure8")
+    judged = sitl_yardstick.judged_landed(f, "PX4 OFFBOARD position figure8", ground_tolerance_m=None)  # (as above)
     # the yardstick's accuracy is PX4's, not ours: on the pose it lags figure8 by 0.5-0.6 m RMS (measured; its
     # worst 0.8 m), past our 0.5 m "tracked". What is asserted is that it flew the path (a bound a wandering flight
     # breaks) on a good estimate, not that PX4 tracks it within our own rule

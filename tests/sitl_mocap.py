@@ -186,6 +186,13 @@ def main(argv=None) -> int:
         return 0
     if a.workdir is None:
         ap.error("--workdir (PX4_WORKDIR) is needed to run the relay")
+    import signal
+
+    def _stop(signum, frame):  # SIGTERM (kill), and SIGINT even in a background job (where it starts ignored)
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
     relay = MocapRelay(a.instance, a.workdir, seed=a.seed).start()
     print(f"mocap: truth from 127.0.0.1:{relay.listen}, poses to 127.0.0.1:{relay.px4} (Ctrl-C to stop)",
           file=sys.stderr)

@@ -125,6 +125,25 @@ class Observer:
         self.conn.mav.command_long_send(self.sysid, 1, M.MAV_CMD_DO_SET_MODE, 0, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
                                         *params, 0, 0, 0, 0)
 
+    def set_param(self, name: str, value: float, timeout_s: float = 10.0) -> None:
+        """PARAM_SET (a float, as ArduPilot takes every parameter), asked again every second until PARAM_VALUE
+        says ``value`` (wall ``timeout_s``; AssertionError after it)."""
+        from offboard.mavlink.protocol import M
+
+        # PARAM_VALUE as read (_param_value): the value, or, for an integer type, the float's bytes as an integer
+        # (PX4's encoding; ArduPilot sends the integer's value as a float, which that reading turns into its bytes)
+        said = (float(value), struct.unpack("<i", struct.pack("<f", float(value)))[0])
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            self.conn.mav.param_set_send(self.sysid, 1, name.encode(), float(value), M.MAV_PARAM_TYPE_REAL32)
+            t_next = time.monotonic() + 1.0
+            while time.monotonic() < min(t_next, end):
+                with self.lock:
+                    if self.params.get(name) in said:
+                        return
+                time.sleep(0.02)
+        raise AssertionError(f"{name} not set to {value:g} within {timeout_s:g} s")
+
     def read_params(self, names, timeout_s: float = 10.0) -> dict:
         """The vehicle's values of ``names`` (PARAM_REQUEST_READ, asked again every second; wall ``timeout_s``)."""
         end = time.monotonic() + timeout_s

@@ -2,8 +2,9 @@
 and a restart of either. Each fault is flown short (the ``hover`` mission, killed during its take-off or hover).
 
 Found through ``ARDUPILOT_SITL`` or ``<repo>/../shared/sitl/arducopter/`` (tests/sitl.py); skipped, with the reason,
-where it is absent. Each test starts its own SITL (``$SITL_SPEEDUP``, default 5) in a fresh folder and ends it, and
-the service, by PID. What the vehicle really does is read from a second MAVLink link the test opens on the SITL's
+where it is absent. The SITL's kill starts its own SITL (``$SITL_SPEEDUP``, default 5) in a fresh folder; the other
+three share one (a module fixture: each begins on the ground, disarmed, with the GCS failsafe off, and ends landed),
+which saves two of EKF3's boots. Each ends its SITL, and the service, by PID. What the vehicle really does is read from a second MAVLink link the test opens on the SITL's
 ``--serial1`` (tests/sitl_observer.py): the simulator's truth (SIM_STATE), the mode and armed state, its
 STATUSTEXT, so it is seen without the service and after the service is gone. The figures are printed (``-s``) and are in
 docs/results/sitl.md "Faults".
@@ -23,7 +24,7 @@ docs/results/sitl.md "Faults".
 * Service killed with ArduCopter's GCS failsafe on (FS_GCS_ENABLE = 5): the service's own HEARTBEATs stop, and the
   vehicle LANDs by itself FS_GCS_TIMEOUT later and disarms.
 
-Four SITL boots and five service runs: ~85 s at x5 on a quiet machine for the first three, the Ctrl-C ~35 s.
+Two SITL boots and five service runs.
 """
 
 from __future__ import annotations
@@ -63,7 +64,7 @@ def start_vehicle(params: dict | None = None):
     (sitl, observer)."""
     obs_port = sitl.free_udp_port()
     v = sitl.arducopter(FOUND, SPEEDUP, extra=("--serial1", f"udpclient:127.0.0.1:{obs_port}"))
-    obs = Observer(f"udpin:127.0.0.1:{obs_port}", "arducopter", OBSERVED_RATE_HZ)
+    obs = Observer(f"udpin:127.0.0.1:{obs_port}", "arducopter", OBSERVED_RATE_HZ, max_s=900.0)  # (the shared one)
     try:
         ready = sitl.start_ready(v, READY_TIMEOUT_S, params)
     except BaseException:
@@ -72,6 +73,29 @@ def start_vehicle(params: dict | None = None):
         raise
     print(f"\nArduCopter SITL x{SPEEDUP:g} (instance {v.instance}): ready after {ready.ready_s:.1f} s wall; the "
           f"service flies {CONTROLLER}")
+    return v, obs
+
+
+@pytest.fixture(scope="module")
+def shared():
+    """One SITL and its observer for the faults that leave it flying (the kill of the SITL has its own)."""
+    v, obs = start_vehicle()
+    try:
+        yield v, obs
+    finally:
+        obs.close()
+        v.stop()
+
+
+@pytest.fixture
+def vehicle(shared):
+    """The shared SITL as each test must find it: on the ground, disarmed, the GCS failsafe off (a test that failed
+    in the air is landed by the observer first)."""
+    v, obs = shared
+    assert v.alive(), f"the shared SITL is gone; its log:\n{v.log_tail()}"
+    if armed(obs):
+        sitl_observer.land_and_measure(obs, LAND)
+    obs.set_param("FS_GCS_ENABLE", 0)
     return v, obs
 
 
@@ -128,51 +152,47 @@ def test_sitl_killed_and_restarted_under_the_service(tmp_path):
         v.stop()
 
 
-def test_service_killed_then_restarted_over_a_flying_vehicle(tmp_path):
+def test_service_killed_then_restarted_over_a_flying_vehicle(vehicle, tmp_path):
     """The service is killed by its PID mid-flight: ArduCopter flies its last setpoint for GUID_TIMEOUT, then
     levels and holds altitude in GUIDED_NOGPS (no mode change, no landing, no position hold). The service started
     again against that vehicle refuses it (exit code 2, a message saying why) and leaves it flying; the test's
     LAND brings it down and the truth gives the ground contact speed."""
-    v, obs = start_vehicle()
-    try:
-        with service(v, tmp_path, "service") as p:
-            fly_until_airborne(p, obs, 2.0)
-            p.kill()  # SIGKILL, by its PID
-            t_kill = time.monotonic()
-            row0 = obs.last()[0]
-        watch_s = (GUID_TIMEOUT_S + 7.0) / SPEEDUP
-        obs.wait(lambda: obs.last()[0][1] >= row0[1] + GUID_TIMEOUT_S + 7.0, 10.0 + 3.0 * watch_s,
-                 "GUID_TIMEOUT and 7 s more of the vehicle's time after the kill")
-        rows, beats = obs.since(t_kill)
-        sitl_observer.dump(rows, tmp_path / "after-kill.csv")
-        drift = max(math.hypot(r[2] - row0[2], r[3] - row0[3]) for r in rows)
-        heights = [r[4] for r in rows]
-        print(f"service killed at t={row0[1]:.2f} s, {row0[4]:.2f} m up: over the next {rows[-1][1] - row0[1]:.1f} s "
-              f"(its time) modes {sorted({b[2] for b in beats})}, armed {all(b[1] for b in beats)}, height "
-              f"{min(heights):.2f}-{max(heights):.2f} m, drift {drift:.2f} m")
-        assert all(b[1] and b[2] == GUIDED_NOGPS for b in beats), beats
-        assert min(heights) > 1.0
-        with service(v, tmp_path, "again") as p2:
-            rc = p2.wait(SERVICE_TIMEOUT_S)
-        err2 = p2.stderr
-        rows2, beats2 = obs.since(t_kill)
-        print("started again: rc", rc, "\n" + "\n".join(err2.strip().splitlines()[-4:]))
-        assert rc == 2, err2[-3000:]
-        assert "already armed" in err2
-        assert all(b[1] and b[2] == GUIDED_NOGPS for b in beats2), "the refusing service touched the vehicle"
-        assert min(r[4] for r in rows2) > 1.0
-        sitl_observer.assert_lands_softly(obs, LAND, t_kill)
-    finally:
-        obs.close()
-        v.stop()
+    v, obs = vehicle
+    with service(v, tmp_path, "service") as p:
+        fly_until_airborne(p, obs, 2.0)
+        p.kill()  # SIGKILL, by its PID
+        t_kill = time.monotonic()
+        row0 = obs.last()[0]
+    watch_s = (GUID_TIMEOUT_S + 7.0) / SPEEDUP
+    obs.wait(lambda: obs.last()[0][1] >= row0[1] + GUID_TIMEOUT_S + 7.0, 10.0 + 3.0 * watch_s,
+             "GUID_TIMEOUT and 7 s more of the vehicle's time after the kill")
+    rows, beats = obs.since(t_kill)
+    sitl_observer.dump(rows, tmp_path / "after-kill.csv")
+    drift = max(math.hypot(r[2] - row0[2], r[3] - row0[3]) for r in rows)
+    heights = [r[4] for r in rows]
+    print(f"service killed at t={row0[1]:.2f} s, {row0[4]:.2f} m up: over the next {rows[-1][1] - row0[1]:.1f} s "
+          f"(its time) modes {sorted({b[2] for b in beats})}, armed {all(b[1] for b in beats)}, height "
+          f"{min(heights):.2f}-{max(heights):.2f} m, drift {drift:.2f} m")
+    assert all(b[1] and b[2] == GUIDED_NOGPS for b in beats), beats
+    assert min(heights) > 1.0
+    with service(v, tmp_path, "again") as p2:
+        rc = p2.wait(SERVICE_TIMEOUT_S)
+    err2 = p2.stderr
+    rows2, beats2 = obs.since(t_kill)
+    print("started again: rc", rc, "\n" + "\n".join(err2.strip().splitlines()[-4:]))
+    assert rc == 2, err2[-3000:]
+    assert "already armed" in err2
+    assert all(b[1] and b[2] == GUIDED_NOGPS for b in beats2), "the refusing service touched the vehicle"
+    assert min(r[4] for r in rows2) > 1.0
+    sitl_observer.assert_lands_softly(obs, LAND, t_kill)
 
 
-def test_ctrl_c_in_the_air_hands_back_to_brake_which_holds(tmp_path):
+def test_ctrl_c_in_the_air_hands_back_to_brake_which_holds(vehicle, tmp_path):
     """Ctrl-C (SIGINT, by its PID) to the service in its hover at 2.5 m, settled (3 s after the climb): it asks
     for BRAKE (its default hold) and exits; the vehicle, with no pilot and no RC input, holds by the truth for 10 s
     of its time: armed, in BRAKE, within 0.5 m of its height and 1 m of its place at the Ctrl-C, no ground contact.
     The test's LAND then brings it down softly."""
-    v, obs = start_vehicle()
+    v, obs = vehicle
     up: list[float] = []  # the vehicle's time when it first passed 2.4 m
 
     def settled() -> bool:
@@ -184,46 +204,43 @@ def test_ctrl_c_in_the_air_hands_back_to_brake_which_holds(tmp_path):
         up[:] = up or [row[1]]
         return row[1] >= up[0] + HOVER_SETTLE_S and abs(row[5]) < 0.1
 
-    try:
-        with service(v, tmp_path, "service") as p:
-            obs.wait(lambda: p.proc.poll() is not None or settled(), SERVICE_TIMEOUT_S,
-                     "the service's settled hover at 2.5 m")
-            assert p.proc.poll() is None, f"the service ended before its hover: {p.stderr[-3000:]}"
-            p.interrupt()  # SIGINT, by its PID
-            t_int = time.monotonic()
-            row0 = obs.last()[0]
-            rc = p.wait(60.0)
-        err = p.stderr
-        print(f"Ctrl-C at t={row0[1]:.2f} s, {row0[4]:.2f} m up, down speed {row0[5]:.2f} m/s: rc {rc}\n"
-              + "\n".join(line for line in err.splitlines() if "requested" in line or "answered" in line))
-        assert "requested hold (BRAKE): result 0" in err, err[-3000:]
-        obs.wait(lambda: obs.last()[0][1] >= row0[1] + HOLD_WATCH_S, 10.0 + 3.0 * HOLD_WATCH_S / SPEEDUP,
-                 f"{HOLD_WATCH_S:g} s of the vehicle's time after the Ctrl-C")
-        rows, beats = obs.since(t_int)
-        sitl_observer.dump(rows, tmp_path / "after-ctrl-c.csv")
-        t_brake = next((b[0] for b in beats if b[2] == BRAKE), None)
-        assert t_brake is not None, f"never in BRAKE: modes {sorted({b[2] for b in beats})}"
-        held = [r for r in rows if r[0] >= t_brake]
-        drift = max(math.hypot(r[2] - row0[2], r[3] - row0[3]) for r in rows)
-        heights = [r[4] for r in rows]
-        print(f"BRAKE after {held[0][1] - row0[1]:.2f} s of its time; over {rows[-1][1] - row0[1]:.1f} s: modes "
-              f"{sorted({b[2] for b in beats})}, armed {all(b[1] for b in beats)}, height {min(heights):.2f}-"
-              f"{max(heights):.2f} m, drift {drift:.2f} m, down speed at most {max(r[5] for r in rows):.2f} m/s")
-        assert rows[-1][1] - held[0][1] >= HOLD_WATCH_S - 1.0, "held for (nearly) the whole watch"
-        assert all(b[1] and b[2] == BRAKE for b in beats if b[0] >= t_brake), beats
-        assert min(heights) > row0[4] - 0.5 and max(heights) < row0[4] + 0.5, "it held its altitude"
-        assert drift < 1.0, "it held its place"
-        sitl_observer.assert_lands_softly(obs, LAND, t_int)
-    finally:
-        obs.close()
-        v.stop()
+    with service(v, tmp_path, "service") as p:
+        obs.wait(lambda: p.proc.poll() is not None or settled(), SERVICE_TIMEOUT_S,
+                 "the service's settled hover at 2.5 m")
+        assert p.proc.poll() is None, f"the service ended before its hover: {p.stderr[-3000:]}"
+        p.interrupt()  # SIGINT, by its PID
+        t_int = time.monotonic()
+        row0 = obs.last()[0]
+        rc = p.wait(60.0)
+    err = p.stderr
+    print(f"Ctrl-C at t={row0[1]:.2f} s, {row0[4]:.2f} m up, down speed {row0[5]:.2f} m/s: rc {rc}\n"
+          + "\n".join(line for line in err.splitlines() if "requested" in line or "answered" in line))
+    assert "requested hold (BRAKE): result 0" in err, err[-3000:]
+    obs.wait(lambda: obs.last()[0][1] >= row0[1] + HOLD_WATCH_S, 10.0 + 3.0 * HOLD_WATCH_S / SPEEDUP,
+             f"{HOLD_WATCH_S:g} s of the vehicle's time after the Ctrl-C")
+    rows, beats = obs.since(t_int)
+    sitl_observer.dump(rows, tmp_path / "after-ctrl-c.csv")
+    t_brake = next((b[0] for b in beats if b[2] == BRAKE), None)
+    assert t_brake is not None, f"never in BRAKE: modes {sorted({b[2] for b in beats})}"
+    held = [r for r in rows if r[0] >= t_brake]
+    drift = max(math.hypot(r[2] - row0[2], r[3] - row0[3]) for r in rows)
+    heights = [r[4] for r in rows]
+    print(f"BRAKE after {held[0][1] - row0[1]:.2f} s of its time; over {rows[-1][1] - row0[1]:.1f} s: modes "
+          f"{sorted({b[2] for b in beats})}, armed {all(b[1] for b in beats)}, height {min(heights):.2f}-"
+          f"{max(heights):.2f} m, drift {drift:.2f} m, down speed at most {max(r[5] for r in rows):.2f} m/s")
+    assert rows[-1][1] - held[0][1] >= HOLD_WATCH_S - 1.0, "held for (nearly) the whole watch"
+    assert all(b[1] and b[2] == BRAKE for b in beats if b[0] >= t_brake), beats
+    assert min(heights) > row0[4] - 0.5 and max(heights) < row0[4] + 0.5, "it held its altitude"
+    assert drift < 1.0, "it held its place"
+    sitl_observer.assert_lands_softly(obs, LAND, t_int)
 
 
-def test_service_killed_with_the_gcs_failsafe_on(tmp_path):
+def test_service_killed_with_the_gcs_failsafe_on(vehicle, tmp_path):
     """With ArduCopter's GCS failsafe on (FS_GCS_ENABLE = 5, Land; FS_GCS_TIMEOUT its default 5 s) the service's
     own HEARTBEAT is what it watches: the service killed by its PID mid-flight, the vehicle levels and holds after
     GUID_TIMEOUT, then LANDs by itself about FS_GCS_TIMEOUT after our last HEARTBEAT, and disarms on the ground."""
-    v, obs = start_vehicle({"FS_GCS_ENABLE": 5})
+    v, obs = vehicle
+    obs.set_param("FS_GCS_ENABLE", 5)  # (the next test's fixture turns it off again)
     try:
         with service(v, tmp_path, "service") as p:
             fly_until_airborne(p, obs, 2.0)
@@ -251,8 +268,8 @@ def test_service_killed_with_the_gcs_failsafe_on(tmp_path):
         assert FS_GCS_TIMEOUT_S - 1.5 <= at[1] - row0[1] <= FS_GCS_TIMEOUT_S + 1.0
         assert speed < 1.0
     finally:
-        obs.close()
-        v.stop()
+        if v.alive():
+            obs.set_param("FS_GCS_ENABLE", 0)
 
 
 def _summary(run) -> dict:

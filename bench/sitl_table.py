@@ -166,6 +166,8 @@ def main(argv=None) -> int:
     if a.rows_from:
         print("\n".join([HEADER, *rows_from_log(a.rows_from, a.out)]))
         return 0
+    if a.mocap and a.autopilot != "px4":
+        ap.error("--mocap is for PX4 SIH (ArduCopter SITL's EKF3 is already within 0.02 m of its truth)")
     found = sitl.find_arducopter() if a.autopilot == "arducopter" else sitl.find_px4()
     if found.why:
         print(found.why, file=sys.stderr)

@@ -229,7 +229,11 @@ def px4(found: Found, speedup: float = 1.0, first_instance: int | None = None, m
         import sitl_mocap
 
         v.env = sitl_mocap.boot_env(v.env)
-        v.mocap = sitl_mocap.MocapRelay(inst, work, seed=mocap_seed)
+        try:
+            v.mocap = sitl_mocap.MocapRelay(inst, work, seed=mocap_seed)
+        except OSError:  # (its port taken since the instance was chosen)
+            shutil.rmtree(work, ignore_errors=True)
+            raise
     return v
 
 

@@ -24,8 +24,10 @@ What a real mocap bridge (vrpn / mavros, or a MAVLink router) does, here on its 
   (EKF2_EV_CTRL 11), vision as the height reference (EKF2_HGT_REF 3), GPS and the barometer not fused
   (EKF2_GPS_CTRL 0, EKF2_BARO_CTRL 0), nor SIH's distance sensor (EKF2_RNG_CTRL 0: beside vision it moved
   the height 0.05 m on the ground and 0.2 m in flight, measured), nor the magnetometer (EKF2_MAG_TYPE 5, none: the
-  heading is the pose's; beside it the magnetometer held arming back, "heading estimate not stable"), and the vision noise floor at the noise sent (EKF2_EVP_NOISE,
-  EKF2_EVA_NOISE). They are given at boot as PX4_PARAM_* (PX4's rcS sets them), so EKF2 starts on them.
+  heading is the pose's; beside it the magnetometer held arming back, "heading estimate not stable"); the vision
+  noise floors at 0.01 m and 0.01 rad (EKF2_EVP_NOISE, EKF2_EVA_NOISE; ours: EKF2 fuses the larger of floor and
+  message, so twice the noise sent), and no vision delay (EKF2_EV_DELAY 0: the pose is stamped on arrival).
+  They are given at boot as PX4_PARAM_* (PX4's rcS sets them), so EKF2 starts on them.
 
 The relay runs in a thread of the test process, bounded in time, and closes its socket when stopped.
 """
@@ -34,7 +36,6 @@ from __future__ import annotations
 
 import math
 import socket
-import struct
 import subprocess
 import threading
 import time
@@ -50,7 +51,7 @@ NOISE_RAD = 0.005  # attitude noise, per axis (rad)
 PARAMS = {"EKF2_EV_CTRL": 11, "EKF2_HGT_REF": 3, "EKF2_GPS_CTRL": 0, "EKF2_BARO_CTRL": 0, "EKF2_RNG_CTRL": 0,
           "EKF2_MAG_TYPE": 5,
           "EKF2_EVP_NOISE": 0.01, "EKF2_EVA_NOISE": 0.01, "EKF2_EV_DELAY": 0.0}
-MAX_RUN_S = 3600.0  # the relay stops itself after this long (a bound on its loop)
+MAX_RUN_S = 4 * 3600.0  # the relay stops itself after this long (a bound on its loop; a 10-flight table is ~15 min)
 
 
 def boot_env(env: dict) -> dict:
@@ -68,13 +69,13 @@ class MocapRelay:
     counts the poses sent, ``truth_seen`` the truth samples read."""
 
     def __init__(self, instance: int, workdir, seed: int = 0, noise_m: float = NOISE_M, noise_rad: float = NOISE_RAD,
-                 rate_hz: float = RATE_HZ):
+                 rate_hz: float = RATE_HZ, ports_: tuple[int, int] | None = None):
         from offboard.mavlink.protocol import M  # (MAVLink 2 before pymavlink's dialect)
         from pymavlink.dialects.v20 import common
 
         self.M = M
         self.instance, self.workdir = instance, workdir
-        self.listen, self.px4 = ports(instance)
+        self.listen, self.px4 = ports_ or ports(instance)  # (``ports_``: others than the instance's, for tests)
         self.noise_m, self.noise_rad, self.rate_hz = noise_m, noise_rad, rate_hz
         self.rng = np.random.default_rng(seed)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -105,6 +106,7 @@ class MocapRelay:
             self.sock.sendto(msg.pack(self.mav), ("127.0.0.1", self.px4))
         except OSError:
             pass
+        self.mav.seq = (self.mav.seq + 1) % 256  # (pack() leaves the sequence where it was; send() would move it)
 
     def _raise_rate(self) -> None:
         """The truth's stream to :data:`RATE_HZ`, by PX4's shell (module docstring); its exit code is kept."""
@@ -134,7 +136,7 @@ class MocapRelay:
                     self.truth_seen += 1
                     try:
                         self._send(self.odometry(msg))
-                    except (ValueError, TypeError, struct.error) as exc:  # (kept, and the next sample tried)
+                    except Exception as exc:  # noqa: BLE001 (counted and kept, and the next sample tried)
                         self.errors += 1
                         self.last_error = f"{type(exc).__name__}: {exc}"
 

@@ -95,6 +95,9 @@ def test_a_refused_hold_becomes_land():
     r, asked = PX4Dialect().request_hold(Session(link), land=False)
     assert link.sent == ["AUTO_LOITER", "AUTO_LAND"] and r == M.MAV_RESULT_ACCEPTED
     assert "refused" in asked and "LAND" in asked
+    link = Link(refuse={PX4Mode.AUTO_LOITER: -1})  # no answer in time: not a refusal, no LAND
+    r, asked = PX4Dialect().request_hold(Session(link), land=False)
+    assert link.sent == ["AUTO_LOITER"] and r == -1 and asked == "hold (AUTO/LOITER)"
     link = Link()  # accepted: the hold alone
     r, asked = PX4Dialect().request_hold(Session(link), land=False)
     assert link.sent == ["AUTO_LOITER"] and asked == "hold (AUTO/LOITER)"

@@ -269,7 +269,10 @@ def test_service_killed_with_the_gcs_failsafe_on(vehicle, tmp_path):
         assert speed < 1.0
     finally:
         if v.alive():
-            obs.set_param("FS_GCS_ENABLE", 0)
+            try:
+                obs.set_param("FS_GCS_ENABLE", 0)
+            except AssertionError as exc:  # (the next test's fixture tries again; the test's own failure stands)
+                print(f"FS_GCS_ENABLE not turned off: {exc}")
 
 
 def _summary(run) -> dict:

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import sitl_mocap
+from simbridge.testing import free_udp_port
 from sitl_truth import PX4_EARTH_RADIUS_M
 from offboard.mavlink.protocol import M
 
@@ -28,7 +29,8 @@ class Hil:
 
 @pytest.fixture
 def relay(tmp_path):
-    r = sitl_mocap.MocapRelay(15, tmp_path, seed=3, noise_m=0.0, noise_rad=0.0)  # (not started: no thread)
+    r = sitl_mocap.MocapRelay(15, tmp_path, seed=3, noise_m=0.0, noise_rad=0.0,  # (not started: no thread)
+                              ports_=(free_udp_port(), free_udp_port()))
     yield r
     r.stop()
 
@@ -48,7 +50,8 @@ def test_the_pose_is_north_east_down_about_the_first_sample(relay):
 
 
 def test_the_noise_is_what_the_covariance_says(tmp_path):
-    r = sitl_mocap.MocapRelay(15, tmp_path, seed=5, noise_m=0.005, noise_rad=0.005)
+    r = sitl_mocap.MocapRelay(15, tmp_path, seed=5, noise_m=0.005, noise_rad=0.005,
+                              ports_=(free_udp_port(), free_udp_port()))
     try:
         r.odometry(Hil())
         poses = [r.odometry(Hil(north_m=1.0)) for _ in range(2000)]

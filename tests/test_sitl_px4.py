@@ -11,8 +11,9 @@ Why motion capture (tests/sitl_mocap.py): on SIH's simulated GPS, EKF2 is 0.25-0
 figure8 whatever flies, because that GPS reports eph 0.9 m and 0.4 m/s for a noise of 0.14-0.2 m and 0.06-0.16
 m/s and EKF2 weights it by the larger figures (docs/results/sitl.md, "Is the truth right?"), so no bound tighter
 than the 2 m lost threshold held there for any controller. Here EKF2 fuses SIH's truth with 5 mm of noise, as an
-indoor lab's camera system gives it, with GPS, the barometer and the range finder off (the only parameters
-changed, at boot; no check is relaxed). Then the truth is what the vehicle flew on to a few centimetres, and the
+indoor lab's camera system gives it, with GPS, the barometer, the range finder and the magnetometer off and the
+vision noise floors and delay set (tests/sitl_mocap.py PARAMS: the only parameters changed, at boot; no check is
+relaxed). Then the truth is what the vehicle flew on to a few centimetres, and the
 bound is the mission's own: ``tracked`` (the summary's tracking_rule, 0.5 m) after 10 s, on the truth. Without a
 global position PX4 arms a multirotor only outside its hold (AUTO/LOITER needs one), so the service enters OFFBOARD
 first, and says so: that is among the plumbing checked. The GPS path, as a user gets SIH out of the box, is flown by
@@ -69,7 +70,7 @@ def check_mission(f: dict) -> None:
     # at their time; measured -5 ms, the state's age), else the truth would be taken at the wrong moments
     assert abs(judged["rows_lag_s"]) <= sitl_truth.ROW_LAG_TOLERANCE_S, judged["rows_lag_s"]
     # the footing of a tight bound: EKF2 flew on a pose within centimetres of the truth
-    assert judged["estimate_fit"]["rms_m"] < ESTIMATE_OFF_M, judged["estimate_fit"]
+    assert (judged["estimate_fit"] or {}).get("rms_m", float("inf")) < ESTIMATE_OFF_M, judged["estimate_fit"]
     assert judged["climb_m"] > 2.0
     # tracked by the truth, by the mission's own rule (its tolerance after settle_s), not only "not lost"
     assert judged["max_after_settle_m"] < s["tracking_rule"]["tracked_max_error_m"], judged
@@ -99,7 +100,7 @@ def check_own(f: dict) -> None:
     # the yardstick's accuracy is PX4's, not ours: on the pose it lags figure8 by 0.5-0.6 m RMS (measured; its
     # worst 0.8 m), past our 0.5 m "tracked". What is asserted is that it flew the path (a bound a wandering flight
     # breaks) on a good estimate, not that PX4 tracks it within our own rule
-    assert judged["estimate_fit"]["rms_m"] < ESTIMATE_OFF_M, judged["estimate_fit"]
+    assert (judged["estimate_fit"] or {}).get("rms_m", float("inf")) < ESTIMATE_OFF_M, judged["estimate_fit"]
     assert max(judged["rms_m"].values()) < 1.0 and judged["max_after_settle_m"] < 1.5, judged
 
 

@@ -113,6 +113,9 @@ class AutopilotDialect:
             s.say(f"on the ground: disarm result {r}")
 
 
+REFUSALS = (M.MAV_RESULT_TEMPORARILY_REJECTED, M.MAV_RESULT_DENIED, M.MAV_RESULT_UNSUPPORTED, M.MAV_RESULT_FAILED)
+
+
 def no_global_position(flags: int | None) -> bool:
     """An estimator report (PX4's ESTIMATOR_STATUS flags) that says the vehicle has a local but no absolute
     horizontal position: EKF2 on vision or motion capture without GPS. None (no report: lockstep) is False."""
@@ -183,9 +186,10 @@ class PX4Dialect(AutopilotDialect):
     def request_hold(self, s: Session, land: bool) -> tuple[int, str]:
         """AUTO/LOITER (AUTO/LAND with ``land``). PX4 refuses LOITER to a multirotor without a global position
         (commander ModeUtil/mode_requirements.cpp: it needs one; LAND needs only a local position), so a refused
-        LOITER is followed by LAND: the vehicle is never left in OFFBOARD with no one flying it."""
+        LOITER (an answer of :data:`REFUSALS`) is followed by LAND: the vehicle is never left in OFFBOARD with no one
+        flying it. No answer in time is not taken for a refusal."""
         r = self.request_mode(s.link, PX4Mode.AUTO_LAND if land else PX4Mode.AUTO_LOITER, timeout_s=0.5)
-        if land or r == M.MAV_RESULT_ACCEPTED:
+        if land or r not in REFUSALS:  # (no answer, -1, is not a refusal: the hold may have been taken)
             return r, "LAND" if land else "hold (AUTO/LOITER)"
         r_land = self.request_mode(s.link, PX4Mode.AUTO_LAND, timeout_s=0.5)
         return r_land, f"hold (AUTO/LOITER), refused (result {r}), then LAND"

@@ -14,7 +14,8 @@ than the 2 m lost threshold held there for any controller. Here EKF2 fuses SIH's
 indoor lab's camera system gives it, with GPS, the barometer, the range finder and the magnetometer off and the
 vision noise floors and delay set (tests/sitl_mocap.py PARAMS: the only parameters changed, at boot; no check is
 relaxed). Then the truth is what the vehicle flew on to a few centimetres, and the
-bound is the mission's own: ``tracked`` (the summary's tracking_rule, 0.5 m) after 10 s, on the truth. Without a
+bound is the mission's own: ``tracked`` (the summary's tracking_rule, 0.5 m) after 10 s, on the truth, for
+ssnn-appc (px4-pos, PX4's stock position law, within 1 m: its lag is PX4's). Without a
 global position PX4 arms a multirotor only outside its hold (AUTO/LOITER needs one), so the service enters OFFBOARD
 first, and says so: that is among the plumbing checked. The GPS path, as a user gets SIH out of the box, is flown by
 tests/test_sitl_px4_faults.py (its hold, refusal and failsafe) and by bench/sitl_table.py without ``--mocap``.
@@ -51,6 +52,7 @@ CONFIG = "configs/airframes/sih_autopilot.toml"
 FLIGHT_TIMEOUT_S = 240.0  # wall (a cold kernel cache compiles the controller first: ~60 s)
 PLUMBING = ("vehicle ready after", "the vehicle streams ATTITUDE at", "no global position", "OFFBOARD first",
             "armed and in OFFBOARD", "requested LAND: result 0", "landed and disarmed")
+YARDSTICK_MAX_M = 1.0  # px4-pos's worst error on the truth after 10 s (check_mission says why)
 ESTIMATE_OFF_M = 0.1  # EKF2 on the pose against the truth, beyond offset and lag (measured 0.048-0.059 m RMS)
 
 
@@ -72,8 +74,11 @@ def check_mission(f: dict) -> None:
     # the footing of a tight bound: EKF2 flew on a pose within centimetres of the truth
     assert (judged["estimate_fit"] or {}).get("rms_m", float("inf")) < ESTIMATE_OFF_M, judged["estimate_fit"]
     assert judged["climb_m"] > 2.0
-    # tracked by the truth, by the mission's own rule (its tolerance after settle_s), not only "not lost"
-    assert judged["max_after_settle_m"] < s["tracking_rule"]["tracked_max_error_m"], judged
+    # ssnn-appc: tracked by the truth, by the mission's own rule (its tolerance after settle_s), not only "not lost".
+    # px4-pos is PX4's stock position law, whose lag is PX4's (on figure8 0.45-0.55 m RMS, as PX4's own): its hover's
+    # worst was 0.24-0.45 m in four runs, so it is held to YARDSTICK_MAX_M, a bound a wandering flight breaks
+    bound = s["tracking_rule"]["tracked_max_error_m"] if s.get("controller") == "ssnn-appc" else YARDSTICK_MAX_M
+    assert judged["max_after_settle_m"] < bound, judged
     # ended at rest on the ground. Not at the height it started from: SIH's resting height moves from landing to
     # landing (measured 0.004-0.198 m below the boot position in one session, and from -0.66 to +0.68 m against
     # the flight's own start over a 10-flight table), so "on the ground" is the truth at rest after the disarm

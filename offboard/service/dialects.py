@@ -187,7 +187,8 @@ class PX4Dialect(AutopilotDialect):
         """AUTO/LOITER (AUTO/LAND with ``land``). PX4 refuses LOITER to a multirotor without a global position
         (commander ModeUtil/mode_requirements.cpp: it needs one; LAND needs only a local position), so a refused
         LOITER (an answer of :data:`REFUSALS`) is followed by LAND: the vehicle is never left in OFFBOARD with no one
-        flying it. No answer in time is not taken for a refusal."""
+        flying it. No answer in time is not taken for a refusal. (Measured on PX4 main's SIH without GPS: LOITER in
+        flight is accepted, and PX4's own mode fallback flies AUTO.LAND: docs/autopilots.md.)"""
         r = self.request_mode(s.link, PX4Mode.AUTO_LAND if land else PX4Mode.AUTO_LOITER, timeout_s=0.5)
         if land or r not in REFUSALS:  # (no answer, -1, is not a refusal: the hold may have been taken)
             return r, "LAND" if land else "hold (AUTO/LOITER)"

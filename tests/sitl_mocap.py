@@ -15,8 +15,9 @@ What a real mocap bridge (vrpn / mavros, or a MAVLink router) does, here on its 
   own shell command, ``px4-mavlink --instance i stream -r RATE -s HIL_STATE_QUATERNION -u 19450+i`` (that link
   answers no MAVLink command: SET_MESSAGE_INTERVAL there is not acknowledged and changes nothing).
 * It sends ODOMETRY (frame MAV_FRAME_LOCAL_NED, child MAV_FRAME_BODY_FRD: pose only, velocities NaN; estimator
-  type VISION, since PX4 routes MOCAP to vehicle_mocap_odometry, which EKF2 does not read) back on the same link, position and attitude each with white noise of :data:`NOISE_M` / :data:`NOISE_RAD` (standard
-  deviation per axis; OURS: a few times a Vicon or OptiTrack system's sub-millimetre jitter, so the figure is not
+  type VISION, since PX4 routes MOCAP to vehicle_mocap_odometry, which EKF2 does not read) back on the same
+  link, position and attitude each with white noise of :data:`NOISE_M` / :data:`NOISE_RAD` (standard deviation per
+  axis; OURS: a few times a Vicon or OptiTrack system's sub-millimetre jitter, so the figure is not
   flattered), and that covariance. The local frame is north-east-down about the first truth sample, projected as
   EKF2 projects GPS (sitl_truth.px4_project); up to the timestamp (the arrival time: no TIMESYNC is answered, so
   PX4 stamps the sample on receipt, PX4 Timesync::sync_stamp) it is the same truth the judge reads.
@@ -81,7 +82,8 @@ class MocapRelay:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", self.listen))
         self.sock.settimeout(0.1)
-        self.mav = common.MAVLink(None, srcSystem=245, srcComponent=197)  # a system of its own (PX4 ignores commands from its own id); MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY
+        # a system of its own (PX4 ignores commands from its own id); MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY
+        self.mav = common.MAVLink(None, srcSystem=245, srcComponent=197)
         self.mav.robust_parsing = True
         self.origin = None
         self.last_ned = None  # the last pose's position sent (north, east, down; m)

@@ -18,7 +18,21 @@ import signal
 import sys
 from pathlib import Path
 
-from .paths import DEFAULT_CONFIG, new_run_dir
+_START_UP_SIGINT: list[int] = []  # a Ctrl-C that came before a command's own handling (module docstring of main)
+
+
+def _start_up_sigint(signum, frame):
+    """Ctrl-C in the start-up: noted, then raised as usual. A KeyboardInterrupt raised while importlib runs a weakref
+    callback is only printed ("Exception ignored in: _get_module_lock...") and lost, and the run went on (seen once
+    in a fresh clone's CI); the note is checked again once the imports are done (:meth:`_StopFlag.install`)."""
+    _START_UP_SIGINT.append(signum)
+    raise KeyboardInterrupt
+
+
+if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # (not where the caller ignores it)
+    signal.signal(signal.SIGINT, _start_up_sigint)
+
+from .paths import DEFAULT_CONFIG, new_run_dir  # noqa: E402  (after the handler: the imports are the start-up)
 
 DEFAULT_UDP_PORT = 14550  # the usual MAVLink GCS port, where PX4 SITL and simbridge send by default
 
@@ -281,6 +295,9 @@ class _StopFlag:
         return self.stop
 
     def install(self):
+        if _START_UP_SIGINT:  # a Ctrl-C in the imports whose KeyboardInterrupt was lost: abort now
+            raise KeyboardInterrupt
+
         def handler(signum, frame):
             if self.stop:
                 raise KeyboardInterrupt

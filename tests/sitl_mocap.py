@@ -84,6 +84,7 @@ class MocapRelay:
         self.sock.settimeout(0.1)
         # a system of its own (PX4 ignores commands from its own id); MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY
         self.mav = common.MAVLink(None, srcSystem=245, srcComponent=197)
+        self._dialect = common
         self.mav.robust_parsing = True
         self.origin = None
         self.last_ned = None  # the last pose's position sent (north, east, down; m)
@@ -129,8 +130,10 @@ class MocapRelay:
                 data, _ = self.sock.recvfrom(4096)
             except (socket.timeout, OSError):
                 continue
-            try:
-                msgs = self.mav.parse_buffer(data) or []
+            try:  # each datagram on its own: a junk frame's claimed length must not swallow the next datagram
+                parser = self._dialect.MAVLink(None)
+                parser.robust_parsing = True
+                msgs = parser.parse_buffer(data) or []
             except Exception:  # noqa: BLE001 (a bad datagram is dropped)
                 continue
             for msg in msgs:

@@ -77,3 +77,42 @@ def test_the_boot_parameters_turn_ekf2_to_the_pose():
         assert env[f"PX4_PARAM_EKF2_{off}"] == "0"
     assert env["PX4_PARAM_EKF2_MAG_TYPE"] == "5"
     assert sitl_mocap.ports(2) == (19412, 19452)
+
+
+def test_junk_on_the_relays_port_is_dropped_and_the_truth_still_flows(tmp_path):
+    """The relay's loopback port is open to any sender: junk, a truncated frame, another message and a flood of
+    them are dropped without a pose or an error; a HIL_STATE_QUATERNION among them still comes out as ODOMETRY."""
+    import socket
+    import time
+
+    from pymavlink.dialects.v20 import common
+
+    listen, px4 = free_udp_port(), free_udp_port()
+    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sink.bind(("127.0.0.1", px4))
+    sink.settimeout(20.0)  # (pymavlink's robust parsing of a kilobyte of junk takes tens of ms a datagram)
+    r = sitl_mocap.MocapRelay(15, tmp_path, seed=1, ports_=(listen, px4))
+    r.rate_set = 0  # (no PX4 shell to raise the stream's rate: not asked)
+    r.start()
+    mav = common.MAVLink(None, srcSystem=1, srcComponent=1)
+    src = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        hb = mav.heartbeat_encode(2, 12, 0, 0, 0).pack(mav)
+        for junk in (b"", b"\x00" * 300, b"\xfd\x09", hb[:-3], hb, bytes(range(256)) * 4):
+            for _ in range(20):
+                src.sendto(junk, ("127.0.0.1", listen))
+        h = Hil(north_m=1.0)
+        msg = mav.hil_state_quaternion_encode(0, h.attitude_quaternion, 0, 0, 0, h.lat, h.lon, h.alt, 0, 0, 0,
+                                              0, 0, 0, 0, 0)
+        src.sendto(msg.pack(mav), ("127.0.0.1", listen))
+        data, _ = sink.recvfrom(4096)
+        out = common.MAVLink(None).parse_buffer(data)
+        assert [m.get_type() for m in out] == ["ODOMETRY"]
+        deadline = time.monotonic() + 5.0
+        while r.truth_seen < 1 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert r.truth_seen == 1 and r.sent == 1 and r.errors == 0
+    finally:
+        src.close()
+        sink.close()
+        r.stop()

@@ -85,7 +85,6 @@ class MocapRelay:
         # a system of its own (PX4 ignores commands from its own id); MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY
         self.mav = common.MAVLink(None, srcSystem=245, srcComponent=197)
         self._dialect = common
-        self.mav.robust_parsing = True
         self.origin = None
         self.last_ned = None  # the last pose's position sent (north, east, down; m)
         self.sent = self.truth_seen = 0
